@@ -1,0 +1,102 @@
+"""Actuation: one rule that merges the speed and steering commands.
+
+The speed controller asks for a drive or brake torque, the steering controller
+for a steering angle and, in sharp turns, a brake torque.  :func:`combine`
+turns both into the plant's inputs (plant interface contract v1):
+
+* brake per wheel ``tau_brake = max(speed brake, steering brake)``;
+* while the steering brake rule fires (``steer_cmd.braking``), the drive
+  torque is suppressed (0 on every wheel): the robot does not push while its
+  course is still more than the threshold away from the reference, even at
+  rest, where it first steers the wheels and then drives;
+* otherwise the speed controller's drive torque goes to all four wheels;
+* ``delta_cmd`` is the steering controller's.
+
+The applied total torque in the speed controller's convention,
+``u_applied = 4 (drive - brake)``, is returned so the caller can hand it to
+:meth:`~gaavoid_cosim.controllers.speed.SpeedController.report_applied`; the
+speed controller then keeps its integrator from winding up against the
+suppressed drive (and skips the gain adaptation of that frame)::
+
+    act = combine(speed_cmd, steer_cmd)
+    speed_controller.report_applied(act.u_applied)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from gaavoid_cosim.controllers.speed import N_WHEELS, SpeedCommand
+from gaavoid_cosim.controllers.steering import SteeringCommand
+
+__all__ = ["Actuation", "combine"]
+
+
+@dataclass(frozen=True)
+class Actuation:
+    """Plant inputs of one frame.
+
+    Parameters
+    ----------
+    tau_fl, tau_fr, tau_rl, tau_rr : float
+        Drive torque per wheel, N.m, ``>= 0``.
+    tau_brake : float
+        Brake torque per wheel, N.m, ``>= 0``.
+    delta_cmd : float
+        Commanded steering angle, rad.
+    drive_suppressed : bool
+        True when the steering brake rule removed a requested drive torque.
+    u_applied : float
+        ``4 (drive - brake)``, N.m, the applied total in the speed
+        controller's convention.
+    """
+
+    tau_fl: float
+    tau_fr: float
+    tau_rl: float
+    tau_rr: float
+    tau_brake: float
+    delta_cmd: float
+    drive_suppressed: bool
+    u_applied: float
+
+    def as_dict(self) -> dict[str, float]:
+        """The six plant inputs by their contract names (N.m, rad)."""
+        return {
+            "tau_fl": self.tau_fl,
+            "tau_fr": self.tau_fr,
+            "tau_rl": self.tau_rl,
+            "tau_rr": self.tau_rr,
+            "tau_brake": self.tau_brake,
+            "delta_cmd": self.delta_cmd,
+        }
+
+
+def combine(speed_cmd: SpeedCommand, steer_cmd: SteeringCommand) -> Actuation:
+    """Merge the speed and steering commands into the plant inputs.
+
+    Parameters
+    ----------
+    speed_cmd : SpeedCommand
+        Output of the speed controller.
+    steer_cmd : SteeringCommand
+        Output of the steering controller.
+
+    Returns
+    -------
+    Actuation
+        See the module docstring for the rule.
+    """
+    brake = max(speed_cmd.brake_torque_per_wheel, steer_cmd.brake_torque_per_wheel, 0.0)
+    requested = max(speed_cmd.drive_torque_per_wheel, 0.0)
+    drive = 0.0 if steer_cmd.braking else requested
+    return Actuation(
+        tau_fl=drive,
+        tau_fr=drive,
+        tau_rl=drive,
+        tau_rr=drive,
+        tau_brake=brake,
+        delta_cmd=float(steer_cmd.delta_cmd),
+        drive_suppressed=bool(steer_cmd.braking and requested > 0.0),
+        u_applied=N_WHEELS * (drive - brake),
+    )

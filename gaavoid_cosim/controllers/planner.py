@@ -1,0 +1,856 @@
+r"""Genetic-algorithm velocity planner (paper §2.1, Eq. 1-9).
+
+Every frame the planner searches the disk ``|v| <= v_max`` for the robot's
+next velocity with a small genetic algorithm whose fitness (Eq. 5) is
+
+.. math::
+
+    f(v_i) = \begin{cases} -\infty & v_i \text{ infeasible} \\
+             \alpha S(v_i) + \beta G(v_i) + \gamma C(v_i) & \text{otherwise} \end{cases}
+
+* ``S`` (Eq. 1-2): cosine between ``v_i`` and the repulsion
+  ``R = sum_j (P_A - P_Oj) / |P_A - P_Oj|^3`` over the perceived obstacles
+  (an obstacle whose centre coincides with the robot's adds nothing);
+* ``G`` (Eq. 3): ``|v_i| cos(dtheta) / v_max``, dtheta the angle to the goal;
+* ``C`` (Eq. 4): cosine between ``v_i`` and ``v_{t-1}``, the planner's own
+  previous output (what the paper's decision stage produced last frame, not
+  the measured velocity);
+* a cosine whose vectors are undefined (zero candidate, no obstacle or
+  ``|R|`` cancelling to rounding noise, goal at the robot, no or zero previous
+  output) counts 0.
+
+Feasibility (the ``paper`` mode, :class:`PaperEvaluator`)
+--------------------------------------------------------
+* **Perception.** Obstacles whose *centre* is farther than ``sensing_range``
+  (4 m) from the robot's centre are ignored (paper §3: "a distance of 4 m or
+  less from the robot").
+* **Velocity obstacles.** Robot and obstacle are disks: the obstacle radius is
+  inflated by ``robot_radius`` (0.57 m, the circumscribed radius of the
+  0.8 x 0.8 m footprint, so the VO is conservative for any yaw).  A candidate
+  is inside obstacle ``j``'s VO when, at constant velocities, the relative
+  motion ``v_i - v_Oj`` brings the centres within ``r_Oj + robot_radius``
+  within ``vo_horizon`` seconds (a truncated VO: the cone of Fig. 1 cut at the
+  time horizon).  When the disks already overlap, a candidate is inside the
+  VO (time to collision 0) unless it strictly separates them,
+  ``(v_i - v_Oj) . (P_Oj - P_A) < 0``: a robot caught inside may only leave.
+* **Walls.** The footprint is the axis-aligned square of half-size
+  ``PlannerInputs.half_size`` (0.4 m; the reference plant does not yaw).  A
+  candidate is infeasible when, moving straight at ``v_i``, the square would
+  touch a wall of the plane within ``wall_horizon`` seconds.  A robot already
+  on or past a wall may move along it or back into the plane, never further
+  out.  Near a wall this limits the approach speed to ``gap / wall_horizon``.
+
+Search
+------
+* Initial population (``population`` rows): the previous output, the measured
+  velocity, the goal direction at ``v_max`` and at ``v_max / 2``, zero, then
+  uniform random points of the ``v_max`` disk (every row clipped to the disk).
+* Each generation keeps the ``elite_count`` fittest rows unchanged and fills
+  the rest with children: two parents by tournament (``tournament_size``,
+  ties to the first drawn), crossover Eq. 6-7 with one ``k ~ U(0, 1)`` for
+  both components (the child lies on the segment, inside the disk), then, with
+  probability ``mutation_probability``, Eq. 8-9 with the square restored: one
+  component picked at random is redrawn uniformly in
+  ``[-sqrt(v_max^2 - other^2), +sqrt(v_max^2 - other^2)]``.
+* All random numbers of one decision come from one call of fixed size to the
+  planner's ``numpy.random.Generator`` (tournament indices are
+  ``floor(u * population)``): same seed, same decisions, whatever the inputs.
+
+Fallback
+--------
+If the fittest row after the last generation is infeasible, a fixed fan
+(``fallback_directions`` directions x ``fallback_speeds`` fractions of
+``v_max``) is evaluated: the fittest feasible fan velocity is taken
+(``source="fan"``).  If none is feasible, the candidate of population plus fan
+with the longest time to collision (obstacles and walls, at constant velocity)
+is taken (``source="longest_ttc"``), unless even that is below ``stop_time``:
+then the planner commands zero velocity, i.e. the speed controller brakes
+(``source="stop"``).  The output is always finite with ``|v| <= v_max``.
+
+Extension point
+---------------
+The feasibility and fitness of a candidate batch is one strategy,
+:class:`CandidateEvaluator`; :attr:`PlannerConfig.mode` names it in a
+registry (:func:`register_evaluator`).  A dynamics-aware mode that rolls each
+candidate through the closed loop plugs in there without touching the search.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import numbers
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+from gaavoid_cosim.signals import Bounds, ObstacleSet
+
+__all__ = [
+    "PlannerConfig",
+    "PlannerInputs",
+    "PlannerDecision",
+    "Evaluation",
+    "BoundEvaluator",
+    "CandidateEvaluator",
+    "PaperEvaluator",
+    "GAPlanner",
+    "register_evaluator",
+    "planner_modes",
+    "crossover",
+    "mutate_rows",
+    "perceive",
+    "repulsion",
+    "fitness_terms",
+    "obstacle_time_to_collision",
+    "wall_time_to_collision",
+]
+
+_EVALUATORS: dict[str, type[CandidateEvaluator]] = {}
+
+
+def _is_int(x: object) -> bool:
+    return isinstance(x, numbers.Integral) and not isinstance(x, bool)
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Configuration of the GA planner.
+
+    Parameters
+    ----------
+    population : int
+        Candidates per generation, ``>= 2``.
+    generations : int
+        Generations per decision, ``>= 0``.
+    weights : tuple of float
+        ``(alpha, beta, gamma)`` of Eq. 5, each ``>= 0``, summing to 1 within
+        1e-9.  The default is the paper's Set 4.
+    v_max : float
+        Largest speed, m/s.
+    robot_radius : float
+        Robot radius added to each obstacle radius in the VO test, m.
+    vo_horizon : float
+        Time horizon of the truncated VO, s (finite).
+    wall_horizon : float
+        A candidate that would touch a wall within this time is infeasible, s.
+    sensing_range : float
+        Obstacles whose centre is farther are ignored, m.
+    mutation_probability : float
+        Probability that a child is mutated (Eq. 8-9), in [0, 1].
+    elite_count : int
+        Rows carried unchanged to the next generation, ``0 <= E < population``.
+    tournament_size : int
+        Rows drawn per parent selection, ``>= 1``.
+    fallback_directions : int
+        Directions of the fallback fan, ``>= 1`` (evenly spaced from 0 rad).
+    fallback_speeds : tuple of float
+        Speeds of the fallback fan as fractions of ``v_max``, each in (0, 1].
+    stop_time : float
+        Fallback commands zero velocity when no candidate has a longer time to
+        collision than this, s.
+    mode : str
+        Name of the candidate evaluator (``"paper"``; see :func:`planner_modes`).
+    """
+
+    population: int = 30
+    generations: int = 8
+    weights: tuple[float, float, float] = (0.225, 0.625, 0.15)
+    v_max: float = 3.5
+    robot_radius: float = 0.57
+    vo_horizon: float = 2.0
+    wall_horizon: float = 0.5
+    sensing_range: float = 4.0
+    mutation_probability: float = 0.2
+    elite_count: int = 2
+    tournament_size: int = 2
+    fallback_directions: int = 16
+    fallback_speeds: tuple[float, ...] = (1.0 / 3.0, 2.0 / 3.0, 1.0)
+    stop_time: float = 0.25
+    mode: str = "paper"
+
+    def __post_init__(self) -> None:
+        def fail(name: str, why: str) -> None:
+            raise ValueError(f"PlannerConfig.{name} {why}, got {getattr(self, name)!r}")
+
+        if not _is_int(self.population) or self.population < 2:
+            fail("population", "must be an integer >= 2")
+        if not _is_int(self.generations) or self.generations < 0:
+            fail("generations", "must be an integer >= 0")
+        w = tuple(self.weights)
+        if len(w) != 3 or not all(math.isfinite(x) and x >= 0.0 for x in w):
+            fail("weights", "(alpha, beta, gamma) must be three finite values >= 0")
+        if abs(sum(w) - 1.0) > 1e-9:
+            fail("weights", f"(alpha, beta, gamma) must sum to 1 (sum {sum(w)!r})")
+        if not (math.isfinite(self.v_max) and self.v_max > 0.0):
+            fail("v_max", "must be finite and > 0")
+        if not (math.isfinite(self.robot_radius) and self.robot_radius >= 0.0):
+            fail("robot_radius", "must be finite and >= 0")
+        if not (math.isfinite(self.vo_horizon) and self.vo_horizon > 0.0):
+            fail("vo_horizon", "must be finite and > 0")
+        if not (math.isfinite(self.wall_horizon) and self.wall_horizon >= 0.0):
+            fail("wall_horizon", "must be finite and >= 0")
+        if math.isnan(self.sensing_range) or self.sensing_range <= 0.0:
+            fail("sensing_range", "must be > 0 (inf allowed)")
+        if not (0.0 <= self.mutation_probability <= 1.0):
+            fail("mutation_probability", "must lie in [0, 1]")
+        if not _is_int(self.elite_count) or not 0 <= self.elite_count < self.population:
+            fail("elite_count", "must be an integer in [0, population)")
+        if not _is_int(self.tournament_size) or self.tournament_size < 1:
+            fail("tournament_size", "must be an integer >= 1")
+        if not _is_int(self.fallback_directions) or self.fallback_directions < 1:
+            fail("fallback_directions", "must be an integer >= 1")
+        fs = tuple(self.fallback_speeds)
+        if not fs or not all(math.isfinite(x) and 0.0 < x <= 1.0 for x in fs):
+            fail("fallback_speeds", "must be a non-empty tuple of fractions in (0, 1]")
+        if not (math.isfinite(self.stop_time) and self.stop_time >= 0.0):
+            fail("stop_time", "must be finite and >= 0")
+        if self.mode not in _EVALUATORS:
+            fail("mode", f"must be one of {planner_modes()}")
+
+
+def _vector(name: str, value: object) -> np.ndarray:
+    arr = np.array(value, dtype=float)
+    if arr.shape != (2,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"PlannerInputs.{name} must be a finite (2,) vector, got {value!r}")
+    return arr
+
+
+@dataclass(frozen=True)
+class PlannerInputs:
+    """What the planner sees in one frame (world frame, SI).
+
+    Parameters
+    ----------
+    position : array_like, shape (2,)
+        Robot centre, m.
+    velocity : array_like, shape (2,)
+        Measured robot velocity, m/s.
+    goal : array_like, shape (2,)
+        Goal point, m.
+    obstacles : ObstacleSet
+        Obstacles (positions m, velocities m/s, radii m), world frame; the
+        planner applies its own sensing range.
+    bounds : Bounds
+        Walls of the plane, m.
+    previous : array_like, shape (2,), optional
+        The planner's previous output ``v_{t-1}``, m/s; None at the first frame.
+    half_size : float
+        Half the side of the square footprint for the wall rule, m.
+    """
+
+    position: np.ndarray
+    velocity: np.ndarray
+    goal: np.ndarray
+    obstacles: ObstacleSet
+    bounds: Bounds
+    previous: np.ndarray | None = None
+    half_size: float = 0.4
+
+    def __post_init__(self) -> None:
+        for name in ("position", "velocity", "goal"):
+            object.__setattr__(self, name, _vector(name, getattr(self, name)))
+        if self.previous is not None:
+            object.__setattr__(self, "previous", _vector("previous", self.previous))
+        if not (math.isfinite(self.half_size) and self.half_size >= 0.0):
+            raise ValueError(
+                f"PlannerInputs.half_size must be finite and >= 0, got {self.half_size!r}"
+            )
+        obs = self.obstacles
+        if not isinstance(obs, ObstacleSet):
+            raise ValueError(f"PlannerInputs.obstacles must be an ObstacleSet, got {obs!r}")
+        if len(obs) and not (
+            np.all(np.isfinite(obs.positions))
+            and np.all(np.isfinite(obs.velocities))
+            and np.all(np.isfinite(obs.radii))
+            and np.all(obs.radii >= 0.0)
+        ):
+            raise ValueError("PlannerInputs.obstacles must be finite with radii >= 0")
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Judgement of a batch of ``K`` candidate velocities.
+
+    Parameters
+    ----------
+    fitness : numpy.ndarray, shape (K,)
+        Eq. 5 fitness, ``-inf`` where infeasible.
+    feasible : numpy.ndarray of bool, shape (K,)
+    """
+
+    fitness: np.ndarray
+    feasible: np.ndarray
+
+
+@dataclass(frozen=True)
+class PlannerDecision:
+    """Summary of one planner decision.
+
+    Parameters
+    ----------
+    velocity : numpy.ndarray, shape (2,)
+        The chosen velocity, m/s.
+    fitness : float
+        Its fitness (``-inf`` when infeasible).
+    feasible : bool
+        True when the chosen velocity is outside every VO and wall constraint.
+    fallback_used : bool
+        True when the GA's best was infeasible and the fallback chose.
+    source : str
+        ``"ga"``, ``"fan"``, ``"longest_ttc"`` or ``"stop"`` (see module doc).
+    n_obstacles : int
+        Obstacles within the sensing range.
+
+    Notes
+    -----
+    The predicted time to contact of the choice is not computed on the fast
+    path; ``planner.evaluator.bind(inputs).time_to_collision(v[None])`` gives it
+    (with ``inputs.obstacles`` limited by :func:`perceive`).
+    """
+
+    velocity: np.ndarray
+    fitness: float
+    feasible: bool
+    fallback_used: bool
+    source: str
+    n_obstacles: int
+
+
+# --------------------------------------------------------------------------- geometry
+def perceive(position: np.ndarray, obstacles: ObstacleSet, sensing_range: float) -> ObstacleSet:
+    """Obstacles whose centre lies within ``sensing_range`` (m) of ``position`` (m)."""
+    if len(obstacles) == 0:
+        return obstacles
+    d = obstacles.positions - position
+    mask = d[:, 0] ** 2 + d[:, 1] ** 2 <= sensing_range**2
+    return obstacles if mask.all() else obstacles.subset(mask)
+
+
+def repulsion(position: np.ndarray, obstacle_positions: np.ndarray) -> np.ndarray:
+    """Eq. 1: ``R = sum_j (P_A - P_Oj) / |P_A - P_Oj|^3``, 1/m^2.
+
+    Obstacles at the robot's own centre contribute nothing.  A result smaller
+    than 1e-9 of the summed contribution magnitudes (symmetric obstacles that
+    cancel) is returned as exactly zero, so its direction counts as undefined.
+    """
+    if len(obstacle_positions) == 0:
+        return np.zeros(2)
+    d = position - obstacle_positions
+    n = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
+    if n.all():
+        inv2 = n**-2.0  # |contribution| = 1 / |d|^2
+        r = (inv2 / n) @ d
+    else:  # an obstacle at the robot's centre adds nothing
+        safe = np.where(n > 0.0, n, np.inf)
+        inv2 = safe**-2.0
+        r = (inv2 / safe) @ d
+    if math.hypot(r[0], r[1]) <= 1e-9 * float(inv2.sum()):
+        return np.zeros(2)
+    return r
+
+
+def _cosine_to(candidates: np.ndarray, norms: np.ndarray, ref: np.ndarray | None) -> np.ndarray:
+    """Cosine between each row and ``ref``; 0 where either vector is zero."""
+    if ref is None:
+        return np.zeros(len(candidates))
+    rn = math.hypot(ref[0], ref[1])
+    if rn == 0.0:
+        return np.zeros(len(candidates))
+    dot = candidates[:, 0] * ref[0] + candidates[:, 1] * ref[1]
+    ok = norms > 0.0
+    cos = np.where(ok, dot / (np.where(ok, norms, 1.0) * rn), 0.0)
+    return np.clip(cos, -1.0, 1.0)
+
+
+def fitness_terms(
+    candidates: np.ndarray, inputs: PlannerInputs, v_max: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The Eq. 2-4 terms ``(S, G, C)`` of each candidate (dimensionless).
+
+    Parameters
+    ----------
+    candidates : numpy.ndarray, shape (K, 2)
+        Velocities, m/s.
+    inputs : PlannerInputs
+        Its obstacles are used as given (apply :func:`perceive` first).
+    v_max : float
+        Normalising speed of ``G``, m/s.
+    """
+    norms = np.hypot(candidates[:, 0], candidates[:, 1])
+    r = repulsion(inputs.position, inputs.obstacles.positions)
+    s = _cosine_to(candidates, norms, r)
+    to_goal = inputs.goal - inputs.position
+    gn = math.hypot(to_goal[0], to_goal[1])
+    if gn > 0.0:
+        g = (candidates[:, 0] * to_goal[0] + candidates[:, 1] * to_goal[1]) / (gn * v_max)
+    else:
+        g = np.zeros(len(candidates))
+    c = _cosine_to(candidates, norms, inputs.previous)
+    return s, g, c
+
+
+def obstacle_time_to_collision(
+    candidates: np.ndarray,
+    position: np.ndarray,
+    obstacles: ObstacleSet,
+    robot_radius: float,
+) -> np.ndarray:
+    """Time until each candidate velocity first touches each obstacle, s.
+
+    Robot and obstacles move at constant velocity; contact is centre distance
+    ``<= r_O + robot_radius``.
+
+    Parameters
+    ----------
+    candidates : numpy.ndarray, shape (K, 2)
+        Robot velocities, m/s.
+    position : numpy.ndarray, shape (2,)
+        Robot centre, m.
+    obstacles : ObstacleSet
+        ``N`` obstacles.
+    robot_radius : float
+        Added to each obstacle radius, m.
+
+    Returns
+    -------
+    numpy.ndarray, shape (K, N)
+        Time to contact, s: ``inf`` when the paths never come within the
+        combined radius; 0 when the disks already overlap and the candidate
+        does not strictly separate them; ``inf`` when overlapping and separating.
+    """
+    d = obstacles.positions - position  # (N, 2) robot -> obstacle
+    rad = obstacles.radii + robot_radius
+    c = d[:, 0] ** 2 + d[:, 1] ** 2 - rad**2  # (N,), <= 0 when overlapping
+    wx = candidates[:, 0:1] - obstacles.velocities[:, 0]  # (K, N) relative velocity
+    wy = candidates[:, 1:2] - obstacles.velocities[:, 1]
+    dw = wx * d[:, 0] + wy * d[:, 1]
+    disc = dw * dw - (wx * wx + wy * wy) * c
+    overlap = c <= 0.0
+    hit = (dw > 0.0) & (disc >= 0.0) & ~overlap
+    denom = np.where(hit, dw + np.sqrt(np.maximum(disc, 0.0)), 1.0)
+    with np.errstate(over="ignore"):  # c / (subnormal) -> inf, as it should
+        ttc = np.where(hit, c / denom, np.inf)  # smaller root, stable form c / (dw + sqrt(disc))
+    return np.where(overlap & (dw >= 0.0), 0.0, ttc)
+
+
+def wall_time_to_collision(
+    candidates: np.ndarray, position: np.ndarray, bounds: Bounds, half_size: float
+) -> np.ndarray:
+    """Time until the square footprint, moving at each candidate, touches a wall, s.
+
+    Parameters
+    ----------
+    candidates : numpy.ndarray, shape (K, 2)
+        Robot velocities, m/s.
+    position : numpy.ndarray, shape (2,)
+        Robot centre, m.
+    bounds : Bounds
+        Walls, m.
+    half_size : float
+        Half side of the axis-aligned footprint, m.
+
+    Returns
+    -------
+    numpy.ndarray, shape (K,)
+        ``inf`` for zero velocity or motion parallel to / away from every wall
+        within reach; 0 when the footprint already touches (or crosses) the
+        wall it moves toward.
+    """
+    lo = np.array([bounds.xmin, bounds.ymin]) + half_size
+    hi = np.array([bounds.xmax, bounds.ymax]) - half_size
+    gap_hi = np.maximum(hi - position, 0.0)
+    gap_lo = np.maximum(position - lo, 0.0)
+    pos = candidates > 0.0
+    moving = pos | (candidates < 0.0)
+    speed = np.where(moving, np.abs(candidates), 1.0)
+    gap = np.where(pos, gap_hi, gap_lo)
+    with np.errstate(over="ignore"):  # gap / (subnormal speed) -> inf, as it should
+        t = np.where(moving, gap / speed, np.inf)
+    return t.min(axis=1)
+
+
+# --------------------------------------------------------------------------- evaluators
+class BoundEvaluator(ABC):
+    """Judge of candidate batches for one decision (made by :meth:`CandidateEvaluator.bind`)."""
+
+    @abstractmethod
+    def evaluate(self, candidates: np.ndarray) -> Evaluation:
+        """Fitness and feasibility of ``candidates`` (K, 2), m/s."""
+
+    @abstractmethod
+    def time_to_collision(self, candidates: np.ndarray) -> np.ndarray:
+        """Predicted time to the first contact of each candidate, s (K,); ``inf``: none.
+
+        The planner only calls it in the fallback, when no candidate is feasible.
+        """
+
+
+class CandidateEvaluator(ABC):
+    """Strategy that judges batches of candidate velocities.
+
+    Subclasses implement :meth:`bind`, which does the per-decision work once
+    and returns a :class:`BoundEvaluator`; the planner binds once per
+    decision and evaluates once per generation.
+
+    Parameters
+    ----------
+    config : PlannerConfig
+    """
+
+    def __init__(self, config: PlannerConfig) -> None:
+        self.config = config
+
+    @abstractmethod
+    def bind(self, inputs: PlannerInputs) -> BoundEvaluator:
+        """Prepare for one decision.
+
+        Parameters
+        ----------
+        inputs : PlannerInputs
+            With the obstacles already limited to the sensing range.
+        """
+
+    def evaluate(self, candidates: np.ndarray, inputs: PlannerInputs) -> Evaluation:
+        """Judge one batch: ``bind(inputs).evaluate(candidates)``."""
+        return self.bind(inputs).evaluate(np.asarray(candidates, dtype=float).reshape(-1, 2))
+
+
+class PaperEvaluator(CandidateEvaluator):
+    """The paper's judgement: Eq. 1-5 with the truncated VO and the wall rule."""
+
+    def bind(self, inputs: PlannerInputs) -> BoundEvaluator:
+        return _PaperBound(self.config, inputs)
+
+
+class _PaperBound(BoundEvaluator):
+    """Fused, vectorised form of :func:`fitness_terms` and the VO / wall rules.
+
+    One matrix product per batch gives every dot product needed; feasibility
+    is tested without division (``c <= H * (dw + sqrt(disc))`` for obstacles,
+    ``gap <= H_w * v.n`` for walls).  The exact time to collision comes from
+    :func:`obstacle_time_to_collision` and :func:`wall_time_to_collision`; the
+    tests check that both forms agree.
+    """
+
+    def __init__(self, cfg: PlannerConfig, inputs: PlannerInputs) -> None:
+        alpha, beta, gamma = cfg.weights
+        obs = inputs.obstacles
+        n = len(obs)
+        position = inputs.position
+        self._cfg, self._inputs, self._n = cfg, inputs, n
+
+        # Fitness: f = (alpha S + gamma C) + beta G = v.a / |v| + v.b
+        a = alpha * _unit(repulsion(position, obs.positions))
+        if inputs.previous is not None:
+            a = a + gamma * _unit(inputs.previous)
+        to_goal = inputs.goal - position
+        gn = math.hypot(to_goal[0], to_goal[1])
+        b = to_goal * (beta / (gn * cfg.v_max)) if gn > 0.0 else np.zeros(2)
+
+        # Obstacles: d robot -> obstacle, c = |d|^2 - (r_O + r_A)^2 (<= 0: overlapping)
+        d = obs.positions - position
+        rad = obs.radii + cfg.robot_radius
+        self._c = d[:, 0] ** 2 + d[:, 1] ** 2 - rad**2
+        vo = obs.velocities
+        self._overlap = np.flatnonzero(self._c <= 0.0)
+        self._d_ov, self._vo_ov = d[self._overlap], vo[self._overlap]
+
+        # Walls (+x, +y, -x, -y normals): distance the footprint can still travel
+        lo = np.array([inputs.bounds.xmin, inputs.bounds.ymin]) + inputs.half_size
+        hi = np.array([inputs.bounds.xmax, inputs.bounds.ymax]) - inputs.half_size
+        gaps = np.concatenate([np.maximum(hi - position, 0.0), np.maximum(position - lo, 0.0)])
+        # t = gap / (v.n) <= H_w with v.n > 0  <=>  v.n >= limit (tiny > 0 when gap = 0)
+        tiny = np.nextafter(0.0, 1.0)
+        if cfg.wall_horizon > 0.0:
+            with np.errstate(over="ignore"):  # a tiny horizon: no speed limit (inf)
+                self._wall_limit = np.maximum(gaps / cfg.wall_horizon, tiny)
+        else:
+            self._wall_limit = np.where(gaps > 0.0, np.inf, tiny)
+
+        # prod = v @ mat + offset; columns: (v - v_O).d (n) | |v_O|^2 - 2 v.v_O (n)
+        # | v.n for the wall normals +x, +y, -x, -y (4) | v.a | v.b
+        vod = vo[:, 0] * d[:, 0] + vo[:, 1] * d[:, 1]
+        vo2 = vo[:, 0] ** 2 + vo[:, 1] ** 2
+        normals = np.array([[1.0, 0.0, -1.0, 0.0], [0.0, 1.0, 0.0, -1.0]])
+        self._mat = np.concatenate([d.T, -2.0 * vo.T, normals, a[:, None], b[:, None]], axis=1)
+        self._offset = np.concatenate([-vod, vo2, np.zeros(6)])
+
+    def evaluate(self, candidates: np.ndarray) -> Evaluation:
+        cfg, n = self._cfg, self._n
+        v = candidates
+        prod = v @ self._mat
+        prod += self._offset
+        nrm2 = v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1]
+        # v.a / |v|; a zero candidate has v.a = 0, the floor only avoids 0 / 0
+        fit = prod[:, 2 * n + 4] / np.maximum(np.sqrt(nrm2), 1e-300) + prod[:, 2 * n + 5]
+        bad = (prod[:, 2 * n : 2 * n + 4] >= self._wall_limit).any(axis=1)
+        if n:
+            c = self._c
+            dw = prod[:, :n]  # (v - v_O) . d
+            ww = prod[:, n : 2 * n] + nrm2[:, None]  # |v - v_O|^2
+            disc = dw * dw - ww * c
+            root = dw + np.sqrt(np.maximum(disc, 0.0))  # c / root = time to contact
+            # (dw > 0 is implied: with c > 0 and disc >= 0, dw <= 0 gives root <= 0)
+            in_vo = (disc >= 0.0) & (c <= cfg.vo_horizon * root)
+            if len(self._overlap):  # exact relative velocity for the overlapping ones
+                d_ov, vo_ov = self._d_ov, self._vo_ov
+                wx = v[:, 0:1] - vo_ov[:, 0]
+                wy = v[:, 1:2] - vo_ov[:, 1]
+                in_vo[:, self._overlap] = wx * d_ov[:, 0] + wy * d_ov[:, 1] >= 0.0
+            bad |= in_vo.any(axis=1)
+        return Evaluation(np.where(bad, -np.inf, fit), ~bad)
+
+    def time_to_collision(self, candidates: np.ndarray) -> np.ndarray:
+        inp = self._inputs
+        t = wall_time_to_collision(candidates, inp.position, inp.bounds, inp.half_size)
+        if self._n:
+            t_obs = obstacle_time_to_collision(
+                candidates, inp.position, inp.obstacles, self._cfg.robot_radius
+            )
+            t = np.minimum(t, t_obs.min(axis=1))
+        return t
+
+
+def _unit(vec: np.ndarray) -> np.ndarray:
+    """``vec / |vec|``, or zeros for the zero vector (undefined direction)."""
+    nv = math.hypot(vec[0], vec[1])
+    return vec / nv if nv > 0.0 else np.zeros(2)
+
+
+def register_evaluator(mode: str, cls: type[CandidateEvaluator]) -> None:
+    """Make ``cls`` available as ``PlannerConfig(mode=mode)``."""
+    if not (isinstance(cls, type) and issubclass(cls, CandidateEvaluator)):
+        raise ValueError(f"register_evaluator: {cls!r} is not a CandidateEvaluator subclass")
+    _EVALUATORS[str(mode)] = cls
+
+
+def planner_modes() -> tuple[str, ...]:
+    """Names of the registered evaluator modes."""
+    return tuple(_EVALUATORS)
+
+
+register_evaluator("paper", PaperEvaluator)
+
+
+# --------------------------------------------------------------------------- planner
+def crossover(p1: np.ndarray, p2: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """Intermediate recombination, Eq. 6-7: ``p1 + k (p2 - p1)``.
+
+    Parameters
+    ----------
+    p1, p2 : numpy.ndarray, shape (M, 2)
+        Parent velocities, m/s.
+    k : numpy.ndarray, shape (M, 1)
+        One factor per child in [0, 1], applied to both components (as printed).
+
+    Returns
+    -------
+    numpy.ndarray, shape (M, 2)
+        Children, on the segment between their parents (so inside the disk).
+    """
+    return p1 + k * (p2 - p1)
+
+
+def mutate_rows(
+    children: np.ndarray,
+    mask: np.ndarray,
+    component: np.ndarray,
+    factor: np.ndarray,
+    v_max: float,
+    rows: np.ndarray | None = None,
+) -> None:
+    """Eq. 8-9 with the square restored, in place.
+
+    For each row where ``mask`` holds, component ``component`` (0 = x, 1 = y)
+    is redrawn as ``factor * sqrt(v_max^2 - other^2)``, ``factor`` in [-1, 1],
+    i.e. uniformly in the range that keeps ``|v| <= v_max``.
+
+    Parameters
+    ----------
+    children : numpy.ndarray, shape (M, 2)
+        Velocities, m/s; modified in place.
+    mask : numpy.ndarray of bool, shape (M,)
+    component : numpy.ndarray of int, shape (M,)
+    factor : numpy.ndarray, shape (M,)
+    v_max : float
+        m/s.
+    rows : numpy.ndarray, optional
+        ``arange(M)``, passed to save its creation.
+    """
+    if rows is None:
+        rows = np.arange(len(children))
+    other = children[rows, 1 - component]
+    redrawn = factor * np.sqrt(np.maximum(v_max * v_max - other * other, 0.0))
+    children[rows, component] = np.where(mask, redrawn, children[rows, component])
+
+
+def _clip_speed(vec: np.ndarray, v_max: float) -> np.ndarray:
+    """Copy of the 2-vector ``vec`` (m/s), scaled back onto the disk if longer than ``v_max``."""
+    x, y = float(vec[0]), float(vec[1])
+    nv = math.hypot(x, y)
+    if nv > v_max:
+        x, y = x * (v_max / nv), y * (v_max / nv)
+        while math.hypot(x, y) > v_max:  # rounding: shrink by a few ulps
+            x, y = x * (1.0 - 2.0**-52), y * (1.0 - 2.0**-52)
+    return np.array([x, y])
+
+
+class GAPlanner:
+    """The paper's GA planner: one velocity decision per frame.
+
+    Parameters
+    ----------
+    config : PlannerConfig, optional
+        Defaults to ``PlannerConfig()``.
+    seed : int
+        Seed of the planner's random generator.
+    evaluator : CandidateEvaluator, optional
+        Overrides the evaluator named by ``config.mode``.
+    """
+
+    def __init__(
+        self,
+        config: PlannerConfig | None = None,
+        seed: int = 0,
+        evaluator: CandidateEvaluator | None = None,
+    ) -> None:
+        self.config = config if config is not None else PlannerConfig()
+        self.evaluator = (
+            evaluator if evaluator is not None else _EVALUATORS[self.config.mode](self.config)
+        )
+        c = self.config
+        ang = 2.0 * np.pi * np.arange(c.fallback_directions) / c.fallback_directions
+        dirs = np.column_stack([np.cos(ang), np.sin(ang)])
+        fan = np.concatenate([dirs * (s * c.v_max) for s in c.fallback_speeds])
+        self._fan = np.array([_clip_speed(row, c.v_max) for row in fan])
+        self._seed = seed
+        self.reset(seed)
+
+    @property
+    def fan(self) -> np.ndarray:
+        """The fallback fan, shape (D * S, 2), m/s; a copy."""
+        return self._fan.copy()
+
+    @property
+    def last_decision(self) -> PlannerDecision | None:
+        """Summary of the last :meth:`step`, or None before the first."""
+        return self._last
+
+    def reset(self, seed: int | None = None) -> None:
+        """Restart the random generator, from ``seed`` or, when None, the last seed given."""
+        if seed is not None:
+            self._seed = seed
+        self._rng = np.random.default_rng(self._seed)
+        self._last: PlannerDecision | None = None
+
+    def _initial_population(self, inputs: PlannerInputs, u: np.ndarray) -> np.ndarray:
+        """Seeded rows, then uniform points of the disk from the ``2 P`` numbers ``u``."""
+        c = self.config
+        p = c.population
+        rad = c.v_max * np.sqrt(u[:p])
+        ang = (2.0 * np.pi) * u[p:]
+        pop = np.empty((p, 2))
+        pop[:, 0] = rad * np.cos(ang)
+        pop[:, 1] = rad * np.sin(ang)
+        to_goal = inputs.goal - inputs.position
+        gn = math.hypot(to_goal[0], to_goal[1])
+        goal_dir = to_goal / gn if gn > 0.0 else np.zeros(2)
+        seeds = [inputs.velocity, goal_dir * c.v_max, goal_dir * (0.5 * c.v_max), np.zeros(2)]
+        if inputs.previous is not None:
+            seeds.insert(0, inputs.previous)
+        for i, vec in enumerate(seeds[:p]):
+            pop[i] = _clip_speed(vec, c.v_max)
+        return pop
+
+    def step(self, t: float, inputs: PlannerInputs) -> np.ndarray:
+        """Choose the velocity of this frame.
+
+        Parameters
+        ----------
+        t : float
+            Time of the frame, s (not used; the master owns time).
+        inputs : PlannerInputs
+
+        Returns
+        -------
+        numpy.ndarray, shape (2,)
+            Chosen velocity, m/s, finite with ``|v| <= v_max``.
+        """
+        c = self.config
+        perceived = perceive(inputs.position, inputs.obstacles, c.sensing_range)
+        seen = inputs if perceived is inputs.obstacles else _with_obstacles(inputs, perceived)
+        judge = self.evaluator.bind(seen)
+
+        p, e, g, n_t = c.population, c.elite_count, c.generations, c.tournament_size
+        nc = p - e
+        n_pick = 2 * nc * n_t
+        # Every random number of this decision, in one draw of fixed size.
+        u = self._rng.random(2 * p + g * (n_pick + 4 * nc))
+        pop = self._initial_population(seen, u[: 2 * p])
+        fit = judge.evaluate(pop).fitness
+        if g:
+            rest = u[2 * p :].reshape(g, n_pick + 4 * nc)
+            picks = (rest[:, :n_pick] * p).astype(np.intp).reshape(g, 2, nc, n_t)
+            draws = rest[:, n_pick:].reshape(g, 4, nc)
+            ks = draws[:, 0, :, None]  # Eq. 6-7: one k per child for both components
+            mutate = draws[:, 1] < c.mutation_probability
+            comp = (draws[:, 2] < 0.5).astype(np.intp)  # component to redraw
+            factor = 2.0 * draws[:, 3] - 1.0  # position of the redraw in [-lim, lim]
+        rows = np.arange(nc)
+        for gen in range(g):
+            idx = picks[gen]  # (2 parents, nc children, tournament)
+            win = idx[..., 0]
+            best = fit[win]
+            for j in range(1, n_t):
+                cand = idx[..., j]
+                f_c = fit[cand]
+                better = f_c > best  # ties keep the first drawn
+                win = np.where(better, cand, win)
+                if j < n_t - 1:
+                    best = np.where(better, f_c, best)
+            par = pop[win]
+            child = crossover(par[0], par[1], ks[gen])
+            mutate_rows(child, mutate[gen], comp[gen], factor[gen], c.v_max, rows)
+            keep = np.argsort(-fit, kind="stable")[:e]
+            pop = np.concatenate([pop[keep], child])
+            fit = np.concatenate([fit[keep], judge.evaluate(child).fitness])
+
+        best_i = int(np.argmax(fit))
+        if fit[best_i] > -np.inf:
+            choice = (pop[best_i], float(fit[best_i]), True, "ga")
+        else:
+            choice = self._fallback(judge, pop)
+        v = _clip_speed(choice[0], c.v_max)
+        self._last = PlannerDecision(
+            velocity=v.copy(),
+            fitness=choice[1],
+            feasible=choice[2],
+            fallback_used=choice[3] != "ga",
+            source=choice[3],
+            n_obstacles=len(perceived),
+        )
+        return v
+
+    def _fallback(
+        self, judge: BoundEvaluator, pop: np.ndarray
+    ) -> tuple[np.ndarray, float, bool, str]:
+        """Choice when the whole final population is infeasible (see module doc)."""
+        ev_f = judge.evaluate(self._fan)
+        if ev_f.feasible.any():
+            j = int(np.argmax(ev_f.fitness))
+            return self._fan[j], float(ev_f.fitness[j]), True, "fan"
+        cand = np.concatenate([pop, self._fan])
+        ttc = judge.time_to_collision(cand)
+        j = int(np.argmax(ttc))  # first of equal times
+        if ttc[j] < self.config.stop_time:
+            return np.zeros(2), -np.inf, False, "stop"
+        return cand[j], -np.inf, False, "longest_ttc"
+
+
+def _with_obstacles(inputs: PlannerInputs, obstacles: ObstacleSet) -> PlannerInputs:
+    """``inputs`` with other obstacles, without re-validating the rest."""
+    out = copy.copy(inputs)
+    object.__setattr__(out, "obstacles", obstacles)
+    return out

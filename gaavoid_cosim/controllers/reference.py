@@ -1,0 +1,120 @@
+r"""Reference smoothing of the planner output (paper Eq. 12).
+
+The planner may change its decision sharply from one frame to the next.  The
+speed and steering controllers follow a weighted moving average of the last
+``M`` planner outputs instead:
+
+.. math::
+
+    v_{ref,t} = \sum_{i=1}^{M} w_i \, v_{plan,t-i+1},
+    \qquad w_i = \frac{2 (M - i + 1)}{M (M + 1)},
+
+where ``i = 1`` is the newest sample.  The weights decrease linearly with age
+and sum to 1.  Until ``M`` samples have been seen, the average runs over the
+``k < M`` available samples with the first ``k`` weights renormalised to sum
+to 1 (``w_i * (sum_{j<=k} w_j)^-1``), so the first output equals the first
+planner output and the filter never averages in made-up zeros.
+"""
+
+from __future__ import annotations
+
+import numbers
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["ReferenceConfig", "ReferenceFilter", "reference_weights"]
+
+
+def reference_weights(period: int) -> np.ndarray:
+    """Linear Eq. 12 weights, newest first.
+
+    Parameters
+    ----------
+    period : int
+        Number ``M`` of averaged samples (frames), ``M >= 1``.
+
+    Returns
+    -------
+    numpy.ndarray, shape (M,)
+        ``w_i = 2 (M - i + 1) / (M (M + 1))`` for ``i = 1 .. M`` (dimensionless),
+        decreasing, summing to 1.
+    """
+    m = int(period)
+    i = np.arange(1, m + 1)
+    return 2.0 * (m - i + 1) / (m * (m + 1))
+
+
+@dataclass(frozen=True)
+class ReferenceConfig:
+    """Configuration of the reference filter.
+
+    Parameters
+    ----------
+    period : int
+        ``M``, the number of planner outputs (frames) averaged; a positive
+        integer.  The paper uses 5, 10, 15, 30 and 50.
+    """
+
+    period: int = 10
+
+    def __post_init__(self) -> None:
+        p = self.period
+        if isinstance(p, bool) or not isinstance(p, numbers.Integral) or p < 1:
+            raise ValueError(f"ReferenceConfig.period must be a positive integer, got {p!r}")
+
+
+class ReferenceFilter:
+    """Weighted moving average of the planner's 2-D velocity decisions.
+
+    Parameters
+    ----------
+    config : ReferenceConfig
+        Filter period ``M``.
+    """
+
+    def __init__(self, config: ReferenceConfig | None = None) -> None:
+        self.config = config if config is not None else ReferenceConfig()
+        self._weights = reference_weights(self.config.period)
+        self._buffer = np.zeros((self.config.period, 2))  # row 0 = newest
+        self._count = 0
+
+    @property
+    def weights(self) -> np.ndarray:
+        """The ``M`` weights, newest first (dimensionless, sum 1); a copy."""
+        return self._weights.copy()
+
+    @property
+    def count(self) -> int:
+        """Number of samples in the window (``<= M``)."""
+        return self._count
+
+    def reset(self) -> None:
+        """Forget every stored sample."""
+        self._buffer[:] = 0.0
+        self._count = 0
+
+    def step(self, t: float, v_plan: np.ndarray) -> np.ndarray:
+        """Add the planner output of this frame and return the smoothed reference.
+
+        Parameters
+        ----------
+        t : float
+            Time of the frame, s (not used by the filter; the master owns time).
+        v_plan : array_like, shape (2,)
+            Planner output, m/s, world frame.
+
+        Returns
+        -------
+        numpy.ndarray, shape (2,)
+            Smoothed reference velocity ``v_ref``, m/s.
+        """
+        v = np.asarray(v_plan, dtype=float)
+        if v.shape != (2,) or not np.all(np.isfinite(v)):
+            raise ValueError(f"ReferenceFilter.step: v_plan must be a finite (2,) vector, got {v}")
+        m = self.config.period
+        self._buffer[1:] = self._buffer[:-1].copy()
+        self._buffer[0] = v
+        self._count = min(self._count + 1, m)
+        w = self._weights[: self._count]
+        return (w @ self._buffer[: self._count]) / w.sum()
