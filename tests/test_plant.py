@@ -207,7 +207,8 @@ def test_wrong_unit_is_named(tmp_path: Path, reference_fmu: Path) -> None:
         text = text[:start] + tag + text[end:]
         text = text.replace(
             '<Unit name="rad">',
-            '<Unit name="deg"><BaseUnit rad="1" factor="0.0174532925199433"/></Unit><Unit name="rad">',
+            '<Unit name="deg"><BaseUnit rad="1" factor="0.0174532925199433"/></Unit>'
+            '<Unit name="rad">',
         )
         return text.encode()
 
