@@ -30,6 +30,24 @@ OUTPUTS: dict[str, str] = {
     "delta": "rad",
 }
 
+#: Start values of a run (the start pose, robot at rest): name -> unit.  A plant
+#: takes them through FMU variables of the same name, through a mapping file's
+#: ``[start]`` table, or (``course0`` only) through ``delta0``, the steering
+#: start of a plant that steers all wheels (course = psi0 + delta); see
+#: :data:`START_FALLBACKS` and ``fmu/README.md``.
+START: dict[str, str] = {
+    "x0": "m",
+    "y0": "m",
+    "course0": "rad",
+}
+
+#: FMU variables tried, in order, for a start value the mapping does not route.
+START_FALLBACKS: dict[str, tuple[str, ...]] = {
+    "x0": ("x0",),
+    "y0": ("y0",),
+    "course0": ("course0", "delta0"),
+}
+
 #: The four drive-torque inputs, in the order front-left, front-right, rear-left, rear-right.
 WHEEL_TORQUES: tuple[str, ...] = ("tau_fl", "tau_fr", "tau_rl", "tau_rr")
 
@@ -40,6 +58,29 @@ UNIT_ALIASES: dict[str, frozenset[str]] = {
     "m": frozenset({"m"}),
     "m/s": frozenset({"m/s", "m.s-1", "m s-1"}),
 }
+
+
+def same_unit(expected: str, declared: str | None) -> bool:
+    """Whether a declared unit is the expected one (contract spellings accepted).
+
+    Parameters
+    ----------
+    expected : str
+        A contract unit or any other unit string (e.g. ``"deg"`` from a mapping).
+    declared : str or None
+        Unit the FMU declares; ``None`` or empty means "not declared".
+
+    Returns
+    -------
+    bool
+        ``True`` when undeclared, equal, or an accepted spelling of a contract unit.
+    """
+    if not declared:
+        return True
+    for aliases in UNIT_ALIASES.values():
+        if expected.strip() in aliases:
+            return declared.strip() in aliases
+    return declared.strip() == expected.strip()
 
 
 def unit_matches(contract_unit: str, declared: str | None) -> bool:

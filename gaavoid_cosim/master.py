@@ -106,11 +106,9 @@ def simulate(
     n_frames = int(round(limit / h))
     world = World(scenario, seed)
     controller.reset(seed)
-    # Start values by the reference plant's parameter names; a plant that
-    # lacks one keeps its own default.
+    # The start pose goes through the contract's start values (x0, y0,
+    # course0); the plant adapter routes them and checks the plant starts there.
     x0, y0 = scenario.robot.start
-    start = {"x0": x0, "y0": y0, "delta0": scenario.robot.course}
-    start = {k: v for k, v in start.items() if plant.has_variable(k)}
 
     rows: dict[str, list[float]] = {name: [] for name in COLUMNS}
     obstacle_rows: list[np.ndarray] = []
@@ -118,7 +116,7 @@ def simulate(
     error: str | None = None
     wall0 = time.perf_counter()
     try:
-        outputs = plant.reset(start)
+        outputs = plant.reset_pose(x0, y0, scenario.robot.course)
         for k in range(n_frames + 1):
             t = k * h
             state = _state(outputs)
@@ -177,6 +175,10 @@ class RunConfig:
         Planner mode (``"paper"``, or another registered evaluator).
     plant : str or pathlib.Path, optional
         FMU file; ``None`` builds (when missing) and uses the reference plant.
+    plant_map : str or pathlib.Path, optional
+        Mapping file (TOML) for a plant whose names, units or conventions
+        differ from the contract; ``None`` uses ``<plant stem>.map.toml``
+        beside the FMU if there is one (see ``fmu/README.md``).
     duration : float, optional
         Simulated time limit, s; default the scenario's timeout.
     rtol : float
@@ -192,6 +194,7 @@ class RunConfig:
     pid: str = "adaptive"
     planner: str = "paper"
     plant: str | Path | None = None
+    plant_map: str | Path | None = None
     duration: float | None = None
     rtol: float = 1e-6
     population: int | None = None
@@ -234,15 +237,41 @@ def default_plant_path() -> Path:
     return build_fmu("reference")
 
 
-_PLANTS: dict[tuple[str, float], Plant] = {}
+_PLANTS: dict[tuple[str, float, str, float, float], Plant] = {}
 
 
-def open_plant(path: str | Path, rtol: float = 1e-6) -> Plant:
-    """A loaded plant, kept per process so repeated runs skip the unpacking."""
-    key = (str(Path(path).resolve()), float(rtol))
+def open_plant(path: str | Path, rtol: float = 1e-6, mapping: str | Path | None = None) -> Plant:
+    """A loaded plant, kept per process so repeated runs skip the unpacking.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The FMU.
+    rtol : float
+        Relative tolerance of the Model Exchange solver.
+    mapping : str or pathlib.Path, optional
+        Mapping file; ``None`` uses the sidecar ``<stem>.map.toml`` if present.
+
+    Notes
+    -----
+    The cache key holds the files' modification times, so a rebuilt FMU or an
+    edited mapping is loaded afresh.
+    """
+    from gaavoid_cosim.mapping import sidecar_path
+
+    fmu = Path(path).resolve()
+    map_file = Path(mapping).resolve() if mapping is not None else sidecar_path(fmu)
+    key = (
+        str(fmu),
+        float(rtol),
+        str(map_file) if (mapping is not None or map_file.is_file()) else "",
+        fmu.stat().st_mtime if fmu.exists() else 0.0,
+        map_file.stat().st_mtime if map_file.is_file() else 0.0,
+    )
     plant = _PLANTS.get(key)
     if plant is None:
-        plant = _PLANTS[key] = Plant(path, rtol=rtol)
+        plant = Plant(path, rtol=rtol, mapping=mapping)
+        _PLANTS[key] = plant
     return plant
 
 
@@ -262,6 +291,6 @@ def run(config: RunConfig) -> RunResult:
     from gaavoid_cosim.stack import PaperController
 
     scenario = resolve_scenario(config.scenario)
-    plant = open_plant(config.plant or default_plant_path(), config.rtol)
+    plant = open_plant(config.plant or default_plant_path(), config.rtol, config.plant_map)
     controller = PaperController(config.stack_config(scenario.run.frame_rate))
     return simulate(plant, controller, scenario, config.seed, duration=config.duration)

@@ -10,13 +10,24 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from plant_models.bicycle import BicyclePlantParams, build_bicycle_plant
 from plant_models.definition import PlantDefinition
 from plant_models.reference import ReferencePlantParams, build_reference_plant
+from plant_models.tyre import TyrePlantParams, build_tyre_plant
 
-__all__ = ["PLANTS", "PlantDefinition", "ReferencePlantParams", "get_plant"]
+__all__ = [
+    "PLANTS",
+    "BicyclePlantParams",
+    "PlantDefinition",
+    "ReferencePlantParams",
+    "TyrePlantParams",
+    "get_plant",
+]
 
 PLANTS: dict[str, Callable[..., PlantDefinition]] = {
     "reference": build_reference_plant,
+    "bicycle": build_bicycle_plant,
+    "tyre": build_tyre_plant,
 }
 """Plant builders by name; each is called as ``builder()`` for the defaults."""
 

@@ -469,7 +469,7 @@ def test_compile_failure_is_one_clear_error(tmp_path: Path, monkeypatch) -> None
 
 def test_unknown_plant_is_value_error(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="unknown plant"):
-        build_fmu("bicycle", tmp_path)
+        build_fmu("no-such-plant", tmp_path)
 
 
 @pytest.fixture(scope="module")
