@@ -1230,6 +1230,51 @@ class Plant:
             return {"method": "finite difference", "v_scale": v_channel.scale}
         return None
 
+    def derivative_name(self, state: str) -> str:
+        """Name of the FMU variable that is the time derivative of ``state``."""
+        var = self._vars.get(state)
+        der = next(
+            (
+                d.variable
+                for d in self._md.derivatives
+                if var is not None and d.variable.derivative is var
+            ),
+            None,
+        )
+        if der is None:
+            raise PlantError(f"{self.path}: declares no derivative of {state!r}")
+        return der.name
+
+    def read(self, names: Sequence[str]) -> list[float]:
+        """Current values of FMU variables by their own names (no mapping applied)."""
+        self._require_instance()
+        vrs = [self._variable(n).valueReference for n in names]
+        return [float(v) for v in self._call("reading variables", self._get_reals, vrs)]
+
+    def directional_derivative(
+        self, unknowns: Sequence[str], knowns: Sequence[str], seed: Sequence[float]
+    ) -> list[float]:
+        """FMU directional derivative ``d(unknowns)/d(knowns) . seed`` by variable names.
+
+        Requires an FMU that declares directional derivatives; names are the
+        FMU's own (no mapping applied).
+        """
+        self._require_instance()
+        if not self.info.directional_derivatives:
+            raise PlantError(f"{self.path}: the FMU provides no directional derivatives")
+        u = [self._variable(n).valueReference for n in unknowns]
+        k = [self._variable(n).valueReference for n in knowns]
+        values = self._call(
+            "directional derivative", self._fmu.getDirectionalDerivative, u, k, list(seed)
+        )
+        return [float(v) for v in values]
+
+    def _variable(self, name: str):
+        var = self._vars.get(name)
+        if var is None:
+            raise PlantError(f"{self.path}: no variable named {name!r}")
+        return var
+
     @property
     def sensitivity_source(self) -> str:
         """Where :meth:`speed_sensitivity` takes its number from."""

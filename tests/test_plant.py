@@ -236,3 +236,24 @@ def test_copy_of_fmu_loads(tmp_path: Path, reference_fmu: Path) -> None:
     shutil.copy(reference_fmu, copy)
     with Plant(copy) as plant:
         assert plant.info.kind == "ME" and plant.info.fmi_version == "3.0"
+
+
+def test_name_based_derivatives(reference_fmu: Path) -> None:
+    """The public derivative API agrees with the plant's parameters."""
+    from plant_models.reference import ReferencePlantParams
+
+    p = ReferencePlantParams()
+    m_eff = p.m + 4 * p.J_w / p.r_w**2
+    with Plant(reference_fmu) as plant:
+        plant.reset({"v0": 2.0})
+        der_v = plant.derivative_name("v")
+        plant.set_inputs({"tau_fl": 1.0})
+        (dv,) = plant.read([der_v])
+        (b,) = plant.directional_derivative([der_v], ["tau_fl"], [1.0])
+        with pytest.raises(PlantError, match="no variable named 'nope'"):
+            plant.read(["nope"])
+        with pytest.raises(PlantError, match="no derivative of 'tau_fl'"):
+            plant.derivative_name("tau_fl")
+    assert b == pytest.approx(1.0 / (p.r_w * m_eff), rel=1e-12)
+    rolling = p.c_rr * p.m * p.g * math.tanh(2.0 / p.v_eps)
+    assert dv == pytest.approx((1.0 / p.r_w - rolling - p.b_v * 2.0) / m_eff, rel=1e-12)

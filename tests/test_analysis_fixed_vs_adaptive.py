@@ -1,0 +1,48 @@
+"""analysis/fixed_vs_adaptive.py runs end to end with small settings."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+from gaavoid_cosim import linear
+from gaavoid_cosim.controllers.speed import SpeedConfig
+
+SCRIPT = Path(__file__).resolve().parents[1] / "analysis" / "fixed_vs_adaptive.py"
+
+
+@pytest.fixture(scope="module")
+def script():
+    spec = importlib.util.spec_from_file_location("fixed_vs_adaptive", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_main_writes_the_report(tmp_path: Path, reference_fmu: Path, script) -> None:
+    analysis = script.main(
+        out_dir=tmp_path,
+        seeds=1,
+        duration=2.0,
+        sweep_seeds=1,
+        rate_scales=(1.0,),
+        periods=(10,),
+        plant=reference_fmu,
+        n_freq=300,
+        show_plot=False,
+    )
+    for name in ("report.html", "report.md", "numbers.json"):
+        assert (tmp_path / name).is_file()
+    numbers = json.loads((tmp_path / "numbers.json").read_text())
+    assert numbers["verdict"]["summary"] == analysis.verdict["summary"]
+    assert numbers["config"]["seeds"] == [0]
+    assert "gaavoid report control" in numbers["command"] and "--seeds 1" in numbers["command"]
+    # the fixed-gain numbers are those of an independent loop_margins call
+    loop = linear.speed_loop(SpeedConfig(), linear.linearise_casadi(2.0))
+    margins = linear.loop_margins(loop)
+    assert numbers["margins"]["discrete"]["gain_margin"] == pytest.approx(margins.gain_margin)
+    assert numbers["margins"]["discrete"]["ms"] == pytest.approx(margins.ms, rel=1e-6)
+    assert analysis.verdict["summary"] in (tmp_path / "report.md").read_text()
