@@ -82,7 +82,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     scenario = resolve_scenario(args.scenario)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    with Plant(_plant_path(args.plant)) as plant:
+    with Plant(_plant_path(args.plant), mapping=args.map) as plant:
         result = simulate(
             plant,
             OpenLoopController(config),
@@ -174,6 +174,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         pid=modes[0],
         planner=args.planner,
         plant=plant,
+        plant_map=args.map,
         duration=args.duration,
     )
     out = Path(args.out)
@@ -191,6 +192,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             "pid": mode,
             "planner": config.planner,
             "plant": str(plant),
+            "plant_map": None if args.map is None else str(args.map),
         }
         metrics["error"] = result.error
         tag = f"{mode}_pid"
@@ -224,6 +226,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from gaavoid_cosim.bench import bench_stepping
 
         bench_stepping(_plant_path(args.plant), frames=args.frames, repeats=args.repeats)
+    elif args.what == "sweep":
+        from gaavoid_cosim.sweep import bench_sweep
+
+        bench_sweep(
+            args.sweep, seeds=args.sweep_seeds, jobs=args.jobs, plant=_plant_path(args.plant)
+        )
     else:
         from gaavoid_cosim.bench import bench_planner
 
@@ -234,7 +242,48 @@ def cmd_bench(args: argparse.Namespace) -> int:
 # ----------------------------------------------------------------------- main
 
 
-def build_parser() -> argparse.ArgumentParser:
+#: Sub-commands whose modules are heavy to import (python-control, Dask, the
+#: report builders): imported only when the command line asks for them.
+_LAZY_COMMANDS: dict[str, tuple[str, list[tuple[str, str]]]] = {
+    "check-fmu": (
+        "check an FMU against the plant contract (read it, then probe it)",
+        [("gaavoid_cosim.fmucheck", "add_check_fmu_command")],
+    ),
+    "sweep": (
+        "run a grid of runs into one resumable results table",
+        [("gaavoid_cosim.sweep", "add_sweep_command")],
+    ),
+    "report": (
+        "generate an HTML + Markdown report (paper, control, plants)",
+        [
+            ("gaavoid_cosim.paper_report", "add_report_paper_command"),
+            ("gaavoid_cosim.control_report", "add_report_control_command"),
+            ("gaavoid_cosim.plants_report", "add_report_plants_command"),
+        ],
+    ),
+}
+
+
+def _add_lazy_commands(sub, argv: Sequence[str] | None) -> None:
+    """Register the heavy sub-commands; only the one named on the line is imported."""
+    import importlib
+
+    first = next((a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith("-")), "")
+    for name, (summary, adders) in _LAZY_COMMANDS.items():
+        if name != first:
+            sub.add_parser(name, help=summary)
+            continue
+        functions = [getattr(importlib.import_module(m), f) for m, f in adders]
+        if name == "report":
+            report = sub.add_parser(name, help=summary)
+            group = report.add_subparsers(dest="report", required=True)
+            for add in functions:
+                add(group)
+        else:
+            functions[0](sub)
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="gaavoid",
         description="Co-simulation of a 4-wheeled robot avoiding moving obstacles.",
@@ -249,6 +298,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("simulate", help="open-loop run: constant torque and steering")
     p.add_argument("--plant", default=None, help="FMU file (default: the reference plant)")
+    p.add_argument("--map", default=None, help="mapping file for --plant (fmu/README.md)")
     p.add_argument("--scenario", default="paper")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--duration", type=float, default=20.0, help="simulated time, s")
@@ -269,24 +319,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--pid", choices=["fixed", "adaptive", "both"], default="both")
     p.add_argument("--planner", default="paper", help="planner mode")
     p.add_argument("--plant", default=None, help="FMU file (default: the reference plant)")
+    p.add_argument("--map", default=None, help="mapping file for --plant (fmu/README.md)")
     p.add_argument("--duration", type=float, default=None, help="time limit, s")
     p.add_argument("--out", default="runs/paper")
     p.add_argument("--animate", action="store_true", help="also write a GIF of the run")
     p.set_defaults(func=cmd_run)
 
+    _add_lazy_commands(sub, argv)
+
     p = sub.add_parser("bench", help="benchmarks printed as ratios from one run")
-    p.add_argument("what", choices=["stepping", "planner"])
+    p.add_argument("what", choices=["stepping", "planner", "sweep"])
     p.add_argument("--plant", default=None)
     p.add_argument("--frames", type=int, default=600)
     p.add_argument("--repeats", type=int, default=5)
-    p.add_argument("--seeds", type=int, default=50)
+    p.add_argument("--seeds", type=int, default=50, help="planner: seeds per policy")
+    p.add_argument("--sweep", default="table3", help="sweep: the sweep to time")
+    p.add_argument("--sweep-seeds", type=int, default=None, help="sweep: seeds override")
+    p.add_argument("--jobs", type=int, default=2, help="sweep: workers of the pool and cluster")
     p.set_defaults(func=cmd_bench)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``gaavoid`` console script; returns the exit code."""
-    parser = build_parser()
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     try:
         return args.func(args)
