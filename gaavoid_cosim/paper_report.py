@@ -488,6 +488,7 @@ class _Doc:
         def inline(text: str) -> str:
             text = html.escape(text)
             text = re.sub(r"\*\*(.+?)\*\*", r"<b>\1</b>", text)
+            text = re.sub(r"(?<![\w*])\*(?!\s)(.+?)(?<!\s)\*(?![\w*])", r"<i>\1</i>", text)
             return re.sub(r"`(.+?)`", r"<code>\1</code>", text)
 
         body = []
