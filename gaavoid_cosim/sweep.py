@@ -50,7 +50,6 @@ import time
 import tomllib
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -58,6 +57,7 @@ import numpy as np
 
 from gaavoid_cosim.master import RunConfig
 from gaavoid_cosim.metrics import RunMetrics
+from gaavoid_cosim.packaged import packaged_tomls
 
 __all__ = [
     "CONFIG_COLUMNS",
@@ -416,16 +416,9 @@ def run_id(values: Mapping[str, Any]) -> str:
 
 # ----------------------------------------------------------------------------- named sweeps
 
-_PACKAGE_DIR = "sweeps"
-
 
 def _packaged() -> dict[str, Any]:
-    root = resources.files("gaavoid_cosim").joinpath(_PACKAGE_DIR)
-    return {
-        entry.name[: -len(".toml")]: entry
-        for entry in root.iterdir()
-        if entry.name.endswith(".toml") and entry.is_file()
-    }
+    return packaged_tomls("sweeps")
 
 
 def list_sweeps() -> list[str]:

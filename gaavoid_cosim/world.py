@@ -67,7 +67,6 @@ import os
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import MISSING, dataclass, field, fields
-from importlib import resources
 from numbers import Integral, Real
 from pathlib import Path
 from typing import Any, ClassVar
@@ -76,6 +75,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .geometry import circumscribed_radius, rectangle_sdf
+from .packaged import packaged_tomls
 from .signals import Bounds, ObstacleSet
 
 __all__ = [
@@ -700,16 +700,9 @@ def _build(section_cls: type, table: Any, prefix: str) -> Any:
 
 # --------------------------------------------------------------------------- loading
 
-_PACKAGE_DIR = "scenarios"
-
 
 def _packaged() -> dict[str, Any]:
-    root = resources.files("gaavoid_cosim").joinpath(_PACKAGE_DIR)
-    return {
-        entry.name[: -len(".toml")]: entry
-        for entry in root.iterdir()
-        if entry.name.endswith(".toml") and entry.is_file()
-    }
+    return packaged_tomls("scenarios")
 
 
 def list_scenarios() -> list[str]:
