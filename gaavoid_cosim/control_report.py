@@ -25,12 +25,9 @@ What is computed (see :mod:`gaavoid_cosim.linear` for the models)
 from __future__ import annotations
 
 import argparse
-import base64
-import html
 import io
 import json
 import math
-import re
 import sys
 import time
 from collections.abc import Sequence
@@ -43,6 +40,7 @@ import numpy as np
 from gaavoid_cosim import linear
 from gaavoid_cosim.controllers.speed import SpeedConfig
 from gaavoid_cosim.metrics import RunMetrics, compute_metrics
+from gaavoid_cosim.report_doc import ReportDocument
 
 __all__ = [
     "DEFAULT_OUT",
@@ -1040,93 +1038,6 @@ def analyse_control(
 # ================================================================================= document
 
 
-class _Doc:
-    """Blocks rendered as Markdown (figures as files) and as one self-contained HTML page."""
-
-    def __init__(self) -> None:
-        self.blocks: list[tuple[Any, ...]] = []
-        self.figures: dict[str, bytes] = {}
-
-    def h(self, level: int, text: str) -> None:
-        self.blocks.append(("h", level, text))
-
-    def p(self, text: str) -> None:
-        self.blocks.append(("p", text))
-
-    def ul(self, items: Sequence[str]) -> None:
-        self.blocks.append(("ul", list(items)))
-
-    def table(self, header: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
-        self.blocks.append(("table", [str(h) for h in header], [[str(c) for c in r] for r in rows]))
-
-    def figure(self, name: str, png: bytes, caption: str) -> None:
-        if name in self.figures:
-            raise ValueError(f"figure {name!r} added twice")
-        self.figures[name] = png
-        self.blocks.append(("fig", name, caption))
-
-    def markdown(self) -> str:
-        parts = []
-        for b in self.blocks:
-            if b[0] == "h":
-                parts.append(f"{'#' * b[1]} {b[2]}")
-            elif b[0] == "p":
-                parts.append(b[1])
-            elif b[0] == "ul":
-                parts.append("\n".join(f"- {x}" for x in b[1]))
-            elif b[0] == "table":
-                esc = [[c.replace("|", "\\|") for c in r] for r in [b[1], *b[2]]]
-                lines = ["| " + " | ".join(esc[0]) + " |", "|" + "---|" * len(b[1])]
-                lines += ["| " + " | ".join(r) + " |" for r in esc[1:]]
-                parts.append("\n".join(lines))
-            elif b[0] == "fig":
-                parts.append(f"![{b[2]}](figures/{b[1]}.png)\n\n*{b[2]}*")
-        return "\n\n".join(parts) + "\n"
-
-    @staticmethod
-    def _inline(text: str) -> str:
-        out = html.escape(text)
-        out = re.sub(r"\*\*(.+?)\*\*", r"<strong>\1</strong>", out)
-        return re.sub(r"`(.+?)`", r"<code>\1</code>", out)
-
-    def html(self, title: str) -> str:
-        body = []
-        for b in self.blocks:
-            if b[0] == "h":
-                body.append(f"<h{b[1]}>{self._inline(b[2])}</h{b[1]}>")
-            elif b[0] == "p":
-                body.append(f"<p>{self._inline(b[1])}</p>")
-            elif b[0] == "ul":
-                body.append("<ul>" + "".join(f"<li>{self._inline(x)}</li>" for x in b[1]) + "</ul>")
-            elif b[0] == "table":
-                head = "".join(f"<th>{self._inline(c)}</th>" for c in b[1])
-                rows = "".join(
-                    "<tr>" + "".join(f"<td>{self._inline(c)}</td>" for c in r) + "</tr>"
-                    for r in b[2]
-                )
-                body.append(f"<table><thead><tr>{head}</tr></thead><tbody>{rows}</tbody></table>")
-            elif b[0] == "fig":
-                data = base64.b64encode(self.figures[b[1]]).decode("ascii")
-                body.append(
-                    f'<figure><img alt="{html.escape(b[2])}" src="data:image/png;base64,{data}">'
-                    f"<figcaption>{self._inline(b[2])}</figcaption></figure>"
-                )
-        css = (
-            "body{font-family:system-ui,sans-serif;max-width:1150px;margin:2em auto;"
-            "padding:0 1em;line-height:1.45;color:#222}table{border-collapse:collapse;"
-            "margin:.8em 0;font-size:88%}th,td{border:1px solid #bbb;padding:3px 7px;"
-            "text-align:right}th{background:#eee}td:first-child,th:first-child{text-align:left}"
-            "img{max-width:100%}figcaption{font-size:90%;font-style:italic}"
-            "code{background:#f2f2f2;padding:0 3px}"
-        )
-        return (
-            f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8"><title>'
-            f"{html.escape(title)}</title><style>{css}</style></head><body>\n"
-            + "\n".join(body)
-            + "\n</body></html>\n"
-        )
-
-
 def _f(x: float, digits: int = 3) -> str:
     if x is None or (isinstance(x, float) and math.isnan(x)):
         return "n/a"
@@ -1452,7 +1363,7 @@ def _fig_sweep(an: ControlAnalysis) -> bytes:
 # ==================================================================================== writing
 
 
-def _definitions(doc: _Doc, an: ControlAnalysis) -> None:
+def _definitions(doc: ReportDocument, an: ControlAnalysis) -> None:
     c = an.config
     doc.h(2, "1. Metric definitions")
     doc.p(
@@ -1555,7 +1466,7 @@ def _definitions(doc: _Doc, an: ControlAnalysis) -> None:
     )
 
 
-def _verdict_section(doc: _Doc, an: ControlAnalysis) -> None:
+def _verdict_section(doc: ReportDocument, an: ControlAnalysis) -> None:
     v = an.verdict
     doc.h(2, "2. Verdict")
     if not v:
@@ -1585,7 +1496,7 @@ def _verdict_section(doc: _Doc, an: ControlAnalysis) -> None:
         f"(n = {len(seeds)}), each run once with fixed and once with adaptive gains; the 30 Hz "
         "loop exactly as co-simulated (FMU plant, one frame per step)."
     )
-    doc.ul(
+    doc.items(
         [
             "Controller alone, same set points and brake flags for both (nlsys replay of the "
             "fixed runs; the nlsys model reproduces the co-simulation, see section 6): IAE "
@@ -1667,10 +1578,10 @@ def _retuned_lines(an: ControlAnalysis) -> list[str]:
     ]
 
 
-def _build_doc(an: ControlAnalysis) -> _Doc:
+def _build_doc(an: ControlAnalysis) -> ReportDocument:
     c = an.config
     sp = an.speed
-    doc = _Doc()
+    doc = ReportDocument()
     doc.h(1, "Speed loop: fixed versus adaptive PID gains (python-control analysis)")
     doc.p(
         f"Produced by `{an.command or 'gaavoid report control'}`; python-control "
@@ -2089,7 +2000,7 @@ def _build_doc(an: ControlAnalysis) -> _Doc:
         doc.figure("sweep", _fig_sweep(an), "Sweep over the adaptation-rate scale and M.")
 
     doc.h(2, "8. Caveats")
-    doc.ul(
+    doc.items(
         [
             "A frozen-gain envelope is a necessary check, not a proof: a loop whose gains move "
             "can misbehave although every frozen loop is stable. The nlsys model, which carries "
@@ -2140,7 +2051,7 @@ def write_control_report(an: ControlAnalysis, out_dir: str | Path = DEFAULT_OUT)
     doc = _build_doc(an)
     title = "Speed loop: fixed versus adaptive PID gains"
     (out / "report.html").write_text(doc.html(title), encoding="utf-8")
-    (out / "report.md").write_text(doc.markdown(), encoding="utf-8")
+    (out / "report.md").write_text(doc.markdown("figures"), encoding="utf-8")
     for name, png in doc.figures.items():
         (figs / f"{name}.png").write_bytes(png)
     (out / "numbers.json").write_text(json.dumps(an.numbers(), indent=2) + "\n", encoding="utf-8")

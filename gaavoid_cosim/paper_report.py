@@ -29,21 +29,19 @@ Statistics
 from __future__ import annotations
 
 import argparse
-import base64
 import functools
-import html
 import io
 import math
 import os
-import re
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from gaavoid_cosim.report_doc import ReportDocument
 from gaavoid_cosim.sweep import ResultsFileError, SweepResults, read_results
 
 __all__ = [
@@ -438,97 +436,6 @@ def judge(effect: Effect, paper_value: float) -> str:
 # ----------------------------------------------------------------------------- document
 
 
-@dataclass
-class _Doc:
-    """Blocks rendered both as Markdown and as one self-contained HTML file."""
-
-    blocks: list[tuple] = field(default_factory=list)
-    figures: dict[str, bytes] = field(default_factory=dict)
-
-    def h(self, level: int, text: str) -> None:
-        self.blocks.append(("h", level, text))
-
-    def p(self, text: str) -> None:
-        self.blocks.append(("p", text))
-
-    def items(self, lines: Sequence[str]) -> None:
-        self.blocks.append(("ul", list(lines)))
-
-    def table(self, header: Sequence[str], rows: Sequence[Sequence[str]]) -> None:
-        self.blocks.append(("table", list(header), [list(r) for r in rows]))
-
-    def figure(self, name: str, png: bytes, caption: str) -> None:
-        self.figures[name] = png
-        self.blocks.append(("figure", name, caption))
-
-    def markdown(self, figure_dir: str) -> str:
-        out = []
-        for block in self.blocks:
-            kind = block[0]
-            if kind == "h":
-                out.append("#" * block[1] + " " + block[2])
-            elif kind == "p":
-                out.append(block[1])
-            elif kind == "ul":
-                out.append("\n".join(f"- {line}" for line in block[1]))
-            elif kind == "table":
-                header, rows = block[1], block[2]
-
-                def cells(r: Sequence[str]) -> str:
-                    return "| " + " | ".join(c.replace("|", "\\|") for c in r) + " |"
-
-                lines = [cells(header), "|" + "|".join("---" for _ in header) + "|"]
-                lines += [cells(r) for r in rows]
-                out.append("\n".join(lines))
-            elif kind == "figure":
-                out.append(f"![{block[2]}]({figure_dir}/{block[1]}.png)\n\n*{block[2]}*")
-        return "\n\n".join(out) + "\n"
-
-    def html(self, title: str) -> str:
-        def inline(text: str) -> str:
-            text = html.escape(text)
-            text = re.sub(r"\*\*(.+?)\*\*", r"<b>\1</b>", text)
-            text = re.sub(r"(?<![\w*])\*(?!\s)(.+?)(?<!\s)\*(?![\w*])", r"<i>\1</i>", text)
-            return re.sub(r"`(.+?)`", r"<code>\1</code>", text)
-
-        body = []
-        for block in self.blocks:
-            kind = block[0]
-            if kind == "h":
-                body.append(f"<h{block[1]}>{inline(block[2])}</h{block[1]}>")
-            elif kind == "p":
-                body.append(f"<p>{inline(block[1])}</p>")
-            elif kind == "ul":
-                body.append("<ul>" + "".join(f"<li>{inline(x)}</li>" for x in block[1]) + "</ul>")
-            elif kind == "table":
-                head = "".join(f"<th>{inline(c)}</th>" for c in block[1])
-                rows = "".join(
-                    "<tr>" + "".join(f"<td>{inline(c)}</td>" for c in r) + "</tr>" for r in block[2]
-                )
-                body.append(f"<table><thead><tr>{head}</tr></thead><tbody>{rows}</tbody></table>")
-            elif kind == "figure":
-                data = base64.b64encode(self.figures[block[1]]).decode("ascii")
-                body.append(
-                    f'<figure><img alt="{html.escape(block[2])}" '
-                    f'src="data:image/png;base64,{data}"><figcaption>{inline(block[2])}'
-                    "</figcaption></figure>"
-                )
-        style = (
-            "body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;"
-            "line-height:1.45;color:#222}table{border-collapse:collapse;margin:1em 0;"
-            "font-size:90%}th,td{border:1px solid #bbb;padding:3px 7px;text-align:right}"
-            "th{background:#eee}td:first-child,th:first-child{text-align:left}"
-            "figure{margin:1.5em 0}img{max-width:100%}figcaption{font-style:italic;"
-            "font-size:90%}code{background:#f3f3f3;padding:0 3px}"
-        )
-        return (
-            '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
-            f"<title>{html.escape(title)}</title><style>{style}</style></head><body>\n"
-            + "\n".join(body)
-            + "\n</body></html>\n"
-        )
-
-
 def _png(fig: Any) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
@@ -556,7 +463,7 @@ def _weights_key(row: dict[str, Any]) -> tuple[float, float, float]:
     return (row["alpha"], row["beta"], row["gamma"])
 
 
-def _provenance(doc: _Doc, label: str, results: SweepResults) -> None:
+def _provenance(doc: ReportDocument, label: str, results: SweepResults) -> None:
     failed = results.failed()
     seeds = sorted({r["seed"] for r in results.rows})
     text = (
@@ -577,7 +484,7 @@ def _provenance(doc: _Doc, label: str, results: SweepResults) -> None:
     doc.p(text)
 
 
-def _table3_section(doc: _Doc, results: SweepResults | None) -> Verdict | None:
+def _table3_section(doc: ReportDocument, results: SweepResults | None) -> Verdict | None:
     claim = "Control error falls with the period (paper: −29.9 % from period 5 to 50)"
     doc.h(2, "Table 3: period × weight set")
     if results is None:
@@ -833,7 +740,7 @@ def _other_measures_note(other: dict[str, Effect], paper_values: Sequence[float]
     return text
 
 
-def _table5_section(doc: _Doc, results: SweepResults | None) -> Verdict | None:
+def _table5_section(doc: ReportDocument, results: SweepResults | None) -> Verdict | None:
     claim = (
         "The self-tuning PID beats the fixed gains (paper Table 5: 0.35569 → 0.29003, −18.5 %; "
         "the abstract says −13.6 %)"
@@ -979,7 +886,7 @@ def _settings_text(rows: Sequence[dict[str, Any]]) -> str:
 
 
 def _alpha_section(
-    doc: _Doc, results: SweepResults | None, table3: SweepResults | None
+    doc: ReportDocument, results: SweepResults | None, table3: SweepResults | None
 ) -> Verdict | None:
     claim = "Travel time grows with alpha (paper: +9.54 % per 0.1 alpha)"
     doc.h(2, "Travel time vs alpha")
@@ -1250,7 +1157,7 @@ def build_paper_report(
             f"no sweep results in {root} (expected table3/, table5/ or alpha/): run "
             "`gaavoid sweep table3`, `gaavoid sweep table5` and `gaavoid sweep alpha` first"
         )
-    doc = _Doc()
+    doc = ReportDocument()
     doc.h(1, "The paper's experiments, re-measured")
     doc.p(
         "Kim, Kim and Jo, *Genetic Algorithm based Obstacle Avoidance for 4-Wheeled Robot*: "
@@ -1268,7 +1175,7 @@ def build_paper_report(
         )
         if v is not None
     ]
-    summary = _Doc()
+    summary = ReportDocument()
     summary.h(2, "Verdicts")
     summary.table(
         ["claim", "verdict", "ours [95 % CI]", "paper"],
