@@ -109,7 +109,7 @@ def bench_stepping(plant_path: str | Path, frames: int = 600, repeats: int = 5) 
             for _ in range(frames):
                 plant.speed_sensitivity(H)
 
-        rows["speed sensitivity (2 directional derivatives)"] = (
+        rows["speed sensitivity (directional derivatives)"] = (
             _median_time(sens_loop, repeats) / frames * 1e6
         )
 
@@ -131,3 +131,10 @@ def bench_stepping(plant_path: str | Path, frames: int = 600, repeats: int = 5) 
     for label, us in rows.items():
         print(f"{label:48s} {us:10.2f} {us / floor:11.1f} {us / fmpy_step:12.3f}")
     return rows
+
+
+def bench_planner(seeds: int = 50, plant: str | Path | None = None, **kwargs):
+    """The planner benchmark; see :func:`gaavoid_cosim.bench_planner.bench_planner`."""
+    from gaavoid_cosim.bench_planner import bench_planner as _bench_planner
+
+    return _bench_planner(seeds=seeds, plant=plant, **kwargs)

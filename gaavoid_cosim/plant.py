@@ -1216,11 +1216,13 @@ class Plant:
             if not states:
                 return None
             used = [i for i, s in enumerate(seed) if s != 0.0]
+            v_state = states.index(v_channel.vr) if v_channel.vr in states else None
             return {
                 "method": "directional",
+                "scalar": v_state is not None and self._speed_is_scalar(v_channel.vr),
                 "states": states,
                 "ders": ders,
-                "v_state": states.index(v_channel.vr) if v_channel.vr in states else None,
+                "v_state": v_state,
                 "v": v_channel.vr,
                 "v_scale": v_channel.scale,
                 "in_vrs": [self._in_vrs[i] for i in used],
@@ -1312,9 +1314,31 @@ class Plant:
             return self._call("directional derivative", self._sensitivity_directional, h)
         return self._call("finite-difference sensitivity", self._sensitivity_fd, h)
 
+    def _speed_is_scalar(self, v_vr: int) -> bool:
+        """Whether der(v) depends on no state but v (ModelStructure dependencies)."""
+        states = {d.variable.derivative.valueReference for d in self._md.derivatives}
+        for d in self._md.derivatives:
+            if d.variable.derivative.valueReference != v_vr:
+                continue
+            if d.dependencies is None:  # not declared: may depend on anything
+                return False
+            return all(
+                dep.valueReference == v_vr for dep in d.dependencies if dep.valueReference in states
+            )
+        return False
+
     def _sensitivity_directional(self, h: float) -> float | None:
         s = self._sens
         dd = self._fmu.getDirectionalDerivative
+        if s["scalar"]:
+            # der(v) = f(v, u): two calls give the exact closed form
+            der_v = s["ders"][s["v_state"]]
+            av = float(dd([der_v], [s["v"]], [1.0])[0])
+            bv = float(dd([der_v], s["in_vrs"], s["in_seed"])[0])
+            if not (math.isfinite(av) and math.isfinite(bv)):
+                return None
+            sens = bv * h if abs(av * h) < 1e-9 else bv * math.expm1(av * h) / av
+            return float(s["v_scale"] * sens)
         n = len(s["states"])
         v_state = s["v_state"]
         unknowns = list(s["ders"]) if v_state is not None else [*s["ders"], s["v"]]
