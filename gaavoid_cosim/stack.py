@@ -14,6 +14,19 @@ The speed controller's one-frame sensitivity comes from the plant adapter
 (FMU directional derivatives) when it has one, else from
 :attr:`StackConfig.nominal_sensitivity`, the reference plant's
 ``h / (r_w m_eff)``.
+
+Planners (:data:`PLANNERS`)
+---------------------------
+* ``"paper"``: the GA with the paper's VO test (the default);
+* ``"rollout"``: the GA judging candidates by their predicted closed-loop
+  path (:mod:`gaavoid_cosim.controllers.rollout`); the stack hands it a
+  snapshot of the reference filter, speed and steering controllers every
+  frame, and carries out its emergency brake (``source == "brake"``): drive
+  cut, :attr:`~gaavoid_cosim.controllers.rollout.LoopModel.brake_torque` on
+  every wheel, course held;
+* ``"orca"`` and ``"straight"``: peers that replace only the planner
+  (:mod:`gaavoid_cosim.peers`); the reference filter, speed and steering
+  controllers are the same.
 """
 
 from __future__ import annotations
@@ -24,9 +37,22 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from gaavoid_cosim.controllers.actuation import combine
-from gaavoid_cosim.controllers.planner import GAPlanner, PlannerConfig, PlannerInputs
+from gaavoid_cosim.controllers.actuation import Actuation, combine
+from gaavoid_cosim.controllers.planner import (
+    GAPlanner,
+    PlannerConfig,
+    PlannerInputs,
+    evaluator_class,
+    planner_modes,
+)
 from gaavoid_cosim.controllers.reference import ReferenceConfig, ReferenceFilter
+from gaavoid_cosim.controllers.rollout import (
+    LoopModel,
+    RolloutConfig,
+    RolloutEvaluator,
+    VehicleModel,
+    snapshot,
+)
 from gaavoid_cosim.controllers.speed import SpeedConfig, SpeedController
 from gaavoid_cosim.controllers.steering import SteeringConfig, SteeringController
 from gaavoid_cosim.frame import FrameCommand
@@ -35,6 +61,23 @@ from gaavoid_cosim.world import World
 
 #: ``h / (r_w m_eff)`` of the reference plant at 30 Hz: (1/30 s) / (0.1 m * 40 kg).
 REFERENCE_SENSITIVITY = (1.0 / 30.0) / (0.1 * 40.0)
+
+#: Peer planners that replace the GA (see :mod:`gaavoid_cosim.peers`).
+PEERS = ("orca", "straight")
+
+
+def planner_names() -> tuple[str, ...]:
+    """Names :meth:`StackConfig.paper` accepts: the GA modes, then the peers."""
+    return (*planner_modes(), *PEERS)
+
+
+#: The planners of the benchmark, in table order.
+PLANNERS = ("paper", "rollout", "orca", "straight")
+
+#: GA size of the rollout mode in the stack: each evaluation rolls the candidates
+#: through the closed loop, so it searches with fewer of them than the paper mode
+#: (20 + 5 x 18 = 110 candidates per decision instead of 30 + 8 x 28 = 254).
+ROLLOUT_GA = {"population": 20, "generations": 5}
 
 
 @dataclass(frozen=True)
@@ -53,6 +96,13 @@ class StackConfig:
         Brake rule.
     nominal_sensitivity : float
         ``dv/du`` over one frame used when the plant gives none, (m/s)/(N.m).
+    rollout : RolloutConfig
+        Horizon, margins and backend of the ``"rollout"`` mode.
+    vehicle : VehicleModel
+        The rollout mode's model of the plant (the reference plant's values).
+    peer : str, optional
+        ``"orca"`` or ``"straight"``: replaces the GA (``planner`` is then
+        used only for ``v_max``); None: the GA in ``planner.mode``.
     """
 
     planner: PlannerConfig = field(default_factory=PlannerConfig)
@@ -60,12 +110,32 @@ class StackConfig:
     speed: SpeedConfig = field(default_factory=SpeedConfig)
     steering: SteeringConfig = field(default_factory=SteeringConfig)
     nominal_sensitivity: float = REFERENCE_SENSITIVITY
+    rollout: RolloutConfig = field(default_factory=RolloutConfig)
+    vehicle: VehicleModel = field(default_factory=VehicleModel)
+    peer: str | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.nominal_sensitivity) and self.nominal_sensitivity > 0):
             raise ValueError(
                 f"StackConfig.nominal_sensitivity must be > 0, got {self.nominal_sensitivity!r}"
             )
+        if self.peer is not None and self.peer not in PEERS:
+            raise ValueError(f"StackConfig.peer must be None or one of {PEERS}, got {self.peer!r}")
+
+    @property
+    def planner_name(self) -> str:
+        """The planner this stack runs: the peer's name or the GA's mode."""
+        return self.peer if self.peer is not None else self.planner.mode
+
+    @property
+    def loop(self) -> LoopModel:
+        """The downstream controllers and plant model, as the rollout mode repeats them."""
+        return LoopModel(
+            reference=self.reference,
+            speed=self.speed,
+            steering=self.steering,
+            vehicle=self.vehicle,
+        )
 
     @classmethod
     def paper(
@@ -78,13 +148,25 @@ class StackConfig:
         frame_rate: float = 30.0,
         **planner_overrides: object,
     ) -> StackConfig:
-        """The paper's stack with the knobs its experiments vary."""
+        """The paper's stack with the knobs its experiments vary.
+
+        ``planner_mode`` is any name of :func:`planner_names`: a GA mode
+        (``"paper"``, ``"rollout"``) or a peer (``"orca"``, ``"straight"``).
+        """
         h = 1.0 / frame_rate
+        if planner_mode not in planner_names():
+            raise ValueError(f"planner must be one of {planner_names()}, got {planner_mode!r}")
+        peer = planner_mode if planner_mode in PEERS else None
         # Perception is the world's job (scenario [perception]); the planner
         # must not filter the perceived obstacles a second time.
         planner = replace(
-            PlannerConfig(), weights=tuple(weights), mode=planner_mode, sensing_range=math.inf
+            PlannerConfig(),
+            weights=tuple(weights),
+            mode="paper" if peer else planner_mode,
+            sensing_range=math.inf,
         )
+        if planner_mode == "rollout":
+            planner = replace(planner, **ROLLOUT_GA)
         if planner_overrides:
             planner = replace(planner, **planner_overrides)
         return cls(
@@ -92,7 +174,25 @@ class StackConfig:
             reference=ReferenceConfig(period=period),
             speed=replace(SpeedConfig(), adaptive=adaptive, sample_time=h),
             nominal_sensitivity=REFERENCE_SENSITIVITY * 30.0 * h,
+            peer=peer,
         )
+
+
+def make_planner(config: StackConfig):
+    """The planner of ``config``: a :class:`GAPlanner` or a peer.
+
+    Every planner has ``reset(seed)``, ``step(t, inputs) -> v`` and
+    ``last_decision``.
+    """
+    if config.peer is not None:
+        from gaavoid_cosim.peers import make_peer
+
+        return make_peer(config.peer, config.planner, frame_period=config.speed.sample_time)
+    cls = evaluator_class(config.planner.mode)
+    if issubclass(cls, RolloutEvaluator):
+        evaluator = cls(config.planner, loop=config.loop, settings=config.rollout)
+        return GAPlanner(config.planner, evaluator=evaluator)
+    return GAPlanner(config.planner)
 
 
 class PaperController:
@@ -100,11 +200,14 @@ class PaperController:
 
     def __init__(self, config: StackConfig | None = None) -> None:
         self.config = config or StackConfig()
-        self.planner = GAPlanner(self.config.planner)
+        self.planner = make_planner(self.config)
         self.reference = ReferenceFilter(self.config.reference)
         self.speed = SpeedController(self.config.speed)
         self.steering = SteeringController(self.config.steering)
         self._previous: np.ndarray | None = None
+        evaluator = getattr(self.planner, "evaluator", None)
+        self._needs_loop = bool(getattr(evaluator, "needs_loop_state", False))
+        self._brake_torque = self.config.loop.brake_torque
 
     def reset(self, seed: int) -> None:
         """Reset every controller; the planner's random generator takes ``seed``."""
@@ -118,27 +221,34 @@ class PaperController:
         self, t: float, state: RobotState, world: World, sensitivity: float | None
     ) -> FrameCommand:
         """Commands for the frame starting at ``t`` (s)."""
+        s = sensitivity if sensitivity is not None else self.config.nominal_sensitivity
+        scenario = world.scenario
         inputs = PlannerInputs(
             position=state.position,
             velocity=state.velocity,
-            goal=np.asarray(world.scenario.goal.center, dtype=float),
+            goal=np.asarray(scenario.goal.center, dtype=float),
             obstacles=world.perceive(state.position),
             bounds=world.bounds,
             previous=self._previous,
-            half_size=0.5 * max(world.scenario.robot.footprint),
+            half_size=0.5 * max(scenario.robot.footprint),
+            goal_half=scenario.goal.half_extents,
+            loop=snapshot(self.reference, self.speed, self.steering, state, s)
+            if self._needs_loop
+            else None,
         )
         t0 = time.perf_counter()
         v_plan = self.planner.step(t, inputs)
         planner_time = time.perf_counter() - t0
         self._previous = v_plan
         v_ref = self.reference.step(t, v_plan)
-        s = sensitivity if sensitivity is not None else self.config.nominal_sensitivity
         speed_cmd = self.speed.step(t, v_ref, state.v, s)
         steer_cmd = self.steering.step(t, v_ref, state)
         act = combine(speed_cmd, steer_cmd)
+        decision = self.planner.last_decision
+        if decision is not None and decision.source == "brake":
+            act = self._emergency_brake(state, act)
         self.speed.report_applied(act.u_applied)
         kp, ki, kd = self.speed.gains
-        decision = self.planner.last_decision
         record = {
             "v_plan_x": v_plan[0],
             "v_plan_y": v_plan[1],
@@ -157,3 +267,17 @@ class PaperController:
             "steer_brake": float(steer_cmd.braking),
         }
         return FrameCommand(act.as_dict(), record)
+
+    def _emergency_brake(self, state: RobotState, act: Actuation) -> Actuation:
+        """Drive cut, full brake on every wheel, course held (rollout mode, ``"brake"``)."""
+        b = self._brake_torque
+        return Actuation(
+            tau_fl=0.0,
+            tau_fr=0.0,
+            tau_rl=0.0,
+            tau_rr=0.0,
+            tau_brake=b,
+            delta_cmd=float(state.course - state.psi),
+            drive_suppressed=act.tau_fl > 0.0,
+            u_applied=-4.0 * b,
+        )

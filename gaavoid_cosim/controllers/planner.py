@@ -71,8 +71,11 @@ Extension point
 ---------------
 The feasibility and fitness of a candidate batch is one strategy,
 :class:`CandidateEvaluator`; :attr:`PlannerConfig.mode` names it in a
-registry (:func:`register_evaluator`).  A dynamics-aware mode that rolls each
-candidate through the closed loop plugs in there without touching the search.
+registry (:func:`register_evaluator`).  A bound evaluator may replace the
+fallback above with its own (:meth:`BoundEvaluator.fallback`).  Built-in
+modes: ``"paper"`` (this module) and ``"rollout"``
+(:mod:`gaavoid_cosim.controllers.rollout`, loaded on first use), which judges
+each candidate by its predicted closed-loop trajectory.
 """
 
 from __future__ import annotations
@@ -98,6 +101,7 @@ __all__ = [
     "GAPlanner",
     "register_evaluator",
     "planner_modes",
+    "evaluator_class",
     "crossover",
     "mutate_rows",
     "perceive",
@@ -108,6 +112,18 @@ __all__ = [
 ]
 
 _EVALUATORS: dict[str, type[CandidateEvaluator]] = {}
+
+#: Built-in modes defined in other modules, imported when first named.
+_BUILTIN_MODES = {"rollout": "gaavoid_cosim.controllers.rollout"}
+
+
+def _load_mode(mode: object) -> None:
+    """Import the module of a built-in mode not registered yet."""
+    module = _BUILTIN_MODES.get(mode) if isinstance(mode, str) else None
+    if module is not None and mode not in _EVALUATORS:
+        import importlib
+
+        importlib.import_module(module)
 
 
 def _is_int(x: object) -> bool:
@@ -206,6 +222,7 @@ class PlannerConfig:
             fail("fallback_speeds", "must be a non-empty tuple of fractions in (0, 1]")
         if not (math.isfinite(self.stop_time) and self.stop_time >= 0.0):
             fail("stop_time", "must be finite and >= 0")
+        _load_mode(self.mode)
         if self.mode not in _EVALUATORS:
             fail("mode", f"must be one of {planner_modes()}")
 
@@ -238,6 +255,14 @@ class PlannerInputs:
         The planner's previous output ``v_{t-1}``, m/s; None at the first frame.
     half_size : float
         Half the side of the square footprint for the wall rule, m.
+    goal_half : array_like, shape (2,), optional
+        Half sizes of the goal box along x and y, m; modes that predict the
+        path stop judging it once the centre is inside.  None: a goal point.
+    loop : object, optional
+        State of the controllers downstream of the planner (reference filter,
+        speed and steering), for modes that roll candidates through them
+        (:class:`gaavoid_cosim.controllers.rollout.LoopState`); ignored by
+        the paper mode.
     """
 
     position: np.ndarray
@@ -247,12 +272,19 @@ class PlannerInputs:
     bounds: Bounds
     previous: np.ndarray | None = None
     half_size: float = 0.4
+    goal_half: np.ndarray | None = None
+    loop: object | None = None
 
     def __post_init__(self) -> None:
         for name in ("position", "velocity", "goal"):
             object.__setattr__(self, name, _vector(name, getattr(self, name)))
         if self.previous is not None:
             object.__setattr__(self, "previous", _vector("previous", self.previous))
+        if self.goal_half is not None:
+            gh = _vector("goal_half", self.goal_half)
+            if (gh < 0.0).any():
+                raise ValueError(f"PlannerInputs.goal_half must be >= 0, got {self.goal_half!r}")
+            object.__setattr__(self, "goal_half", gh)
         if not (math.isfinite(self.half_size) and self.half_size >= 0.0):
             raise ValueError(
                 f"PlannerInputs.half_size must be finite and >= 0, got {self.half_size!r}"
@@ -299,9 +331,15 @@ class PlannerDecision:
     fallback_used : bool
         True when the GA's best was infeasible and the fallback chose.
     source : str
-        ``"ga"``, ``"fan"``, ``"longest_ttc"`` or ``"stop"`` (see module doc).
+        ``"ga"``, ``"fan"``, ``"longest_ttc"`` or ``"stop"`` (see module doc);
+        the rollout mode adds ``"brake"`` (emergency brake, see
+        :mod:`gaavoid_cosim.controllers.rollout`).
     n_obstacles : int
         Obstacles within the sensing range.
+    predicted_contact : float
+        Predicted time to the first contact of the choice, s: ``inf`` when
+        none is predicted, NaN when the mode does not compute it on its fast
+        path (the paper mode).
 
     Notes
     -----
@@ -316,6 +354,7 @@ class PlannerDecision:
     fallback_used: bool
     source: str
     n_obstacles: int
+    predicted_contact: float = math.nan
 
 
 # --------------------------------------------------------------------------- geometry
@@ -486,6 +525,26 @@ class BoundEvaluator(ABC):
         The planner only calls it in the fallback, when no candidate is feasible.
         """
 
+    def fallback(
+        self, population: np.ndarray, fan: np.ndarray
+    ) -> tuple[np.ndarray, float, bool, str, float] | None:
+        """Choice when the whole final population is infeasible, or None for the default.
+
+        Parameters
+        ----------
+        population : numpy.ndarray, shape (P, 2)
+            The final population, m/s.
+        fan : numpy.ndarray, shape (F, 2)
+            The planner's fallback fan, m/s.
+
+        Returns
+        -------
+        tuple or None
+            ``(velocity, fitness, feasible, source, predicted_contact)``; None
+            lets the planner apply its own fallback (module doc).
+        """
+        return None
+
 
 class CandidateEvaluator(ABC):
     """Strategy that judges batches of candidate velocities.
@@ -498,6 +557,9 @@ class CandidateEvaluator(ABC):
     ----------
     config : PlannerConfig
     """
+
+    #: True when the evaluator reads :attr:`PlannerInputs.loop`.
+    needs_loop_state: bool = False
 
     def __init__(self, config: PlannerConfig) -> None:
         self.config = config
@@ -627,8 +689,19 @@ def register_evaluator(mode: str, cls: type[CandidateEvaluator]) -> None:
 
 
 def planner_modes() -> tuple[str, ...]:
-    """Names of the registered evaluator modes."""
+    """Names of the registered evaluator modes (the built-in ones included)."""
+    for mode in _BUILTIN_MODES:
+        _load_mode(mode)
     return tuple(_EVALUATORS)
+
+
+def evaluator_class(mode: str) -> type[CandidateEvaluator]:
+    """The evaluator class registered as ``mode``."""
+    _load_mode(mode)
+    try:
+        return _EVALUATORS[mode]
+    except KeyError:
+        raise ValueError(f"unknown planner mode {mode!r}; known: {planner_modes()}") from None
 
 
 register_evaluator("paper", PaperEvaluator)
@@ -789,7 +862,8 @@ class GAPlanner:
         # Every random number of this decision, in one draw of fixed size.
         u = self._rng.random(2 * p + g * (n_pick + 4 * nc))
         pop = self._initial_population(seen, u[: 2 * p])
-        fit = judge.evaluate(pop).fitness
+        ev = judge.evaluate(pop)
+        fit, feas = ev.fitness, ev.feasible
         if g:
             rest = u[2 * p :].reshape(g, n_pick + 4 * nc)
             picks = (rest[:, :n_pick] * p).astype(np.intp).reshape(g, 2, nc, n_t)
@@ -815,13 +889,15 @@ class GAPlanner:
             mutate_rows(child, mutate[gen], comp[gen], factor[gen], c.v_max, rows)
             keep = np.argsort(-fit, kind="stable")[:e]
             pop = np.concatenate([pop[keep], child])
-            fit = np.concatenate([fit[keep], judge.evaluate(child).fitness])
+            ev = judge.evaluate(child)
+            fit = np.concatenate([fit[keep], ev.fitness])
+            feas = np.concatenate([feas[keep], ev.feasible])
 
         best_i = int(np.argmax(fit))
-        if fit[best_i] > -np.inf:
-            choice = (pop[best_i], float(fit[best_i]), True, "ga")
+        if feas[best_i]:
+            choice = (pop[best_i], float(fit[best_i]), True, "ga", math.nan)
         else:
-            choice = self._fallback(judge, pop)
+            choice = judge.fallback(pop, self._fan) or self._fallback(judge, pop)
         v = _clip_speed(choice[0], c.v_max)
         self._last = PlannerDecision(
             velocity=v.copy(),
@@ -830,23 +906,24 @@ class GAPlanner:
             fallback_used=choice[3] != "ga",
             source=choice[3],
             n_obstacles=len(perceived),
+            predicted_contact=choice[4],
         )
         return v
 
     def _fallback(
         self, judge: BoundEvaluator, pop: np.ndarray
-    ) -> tuple[np.ndarray, float, bool, str]:
+    ) -> tuple[np.ndarray, float, bool, str, float]:
         """Choice when the whole final population is infeasible (see module doc)."""
         ev_f = judge.evaluate(self._fan)
         if ev_f.feasible.any():
             j = int(np.argmax(ev_f.fitness))
-            return self._fan[j], float(ev_f.fitness[j]), True, "fan"
+            return self._fan[j], float(ev_f.fitness[j]), True, "fan", math.nan
         cand = np.concatenate([pop, self._fan])
         ttc = judge.time_to_collision(cand)
         j = int(np.argmax(ttc))  # first of equal times
         if ttc[j] < self.config.stop_time:
-            return np.zeros(2), -np.inf, False, "stop"
-        return cand[j], -np.inf, False, "longest_ttc"
+            return np.zeros(2), -np.inf, False, "stop", float(ttc[j])
+        return cand[j], -np.inf, False, "longest_ttc", float(ttc[j])
 
 
 def _with_obstacles(inputs: PlannerInputs, obstacles: ObstacleSet) -> PlannerInputs:
