@@ -235,7 +235,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
     else:
         from gaavoid_cosim.bench import bench_planner
 
-        bench_planner(seeds=args.seeds, plant=_plant_path(args.plant))
+        bench_planner(
+            seeds=args.seeds,
+            plant=_plant_path(args.plant),
+            scenarios=args.scenarios.split(","),
+            planners=args.planners.split(","),
+            workers=args.jobs,
+            duration=args.duration,
+        )
     return EXIT_OK
 
 
@@ -317,7 +324,9 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
         "--weights", type=_weights, default=(0.3, 0.7, 0.0), help="alpha,beta,gamma (sum 1)"
     )
     p.add_argument("--pid", choices=["fixed", "adaptive", "both"], default="both")
-    p.add_argument("--planner", default="paper", help="planner mode")
+    p.add_argument(
+        "--planner", default="paper", help="paper (the paper's GA), rollout, orca or straight"
+    )
     p.add_argument("--plant", default=None, help="FMU file (default: the reference plant)")
     p.add_argument("--map", default=None, help="mapping file for --plant (fmu/README.md)")
     p.add_argument("--duration", type=float, default=None, help="time limit, s")
@@ -335,7 +344,12 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=int, default=50, help="planner: seeds per policy")
     p.add_argument("--sweep", default="table3", help="sweep: the sweep to time")
     p.add_argument("--sweep-seeds", type=int, default=None, help="sweep: seeds override")
-    p.add_argument("--jobs", type=int, default=2, help="sweep: workers of the pool and cluster")
+    p.add_argument("--jobs", type=int, default=2, help="planner, sweep: worker processes")
+    p.add_argument("--scenarios", default="paper,dense", help="planner: scenarios, comma-separated")
+    p.add_argument(
+        "--planners", default="paper,rollout,orca,straight", help="planner: planners to compare"
+    )
+    p.add_argument("--duration", type=float, default=None, help="planner: time limit per run, s")
     p.set_defaults(func=cmd_bench)
     return parser
 
