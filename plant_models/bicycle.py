@@ -50,11 +50,9 @@ from dataclasses import asdict, dataclass, field, fields
 import casadi as ca
 
 from plant_models.definition import (
-    InputSpec,
-    OutputSpec,
     PlantDefinition,
     StateSpec,
-    parameter_specs,
+    symbolic_plant,
 )
 from plant_models.integrate import StepIntegrator
 from plant_models.integrate import make_integrator as _make_integrator
@@ -227,25 +225,19 @@ def build_bicycle_plant(params: BicyclePlantParams | None = None) -> PlantDefini
     params = BicyclePlantParams() if params is None else params
     if not isinstance(params, BicyclePlantParams):
         raise TypeError(f"params must be BicyclePlantParams, got {type(params).__name__}")
-    x = ca.MX.sym("x", len(STATES))
-    u = ca.MX.sym("u", len(INPUTS))
-    p = ca.MX.sym("p", len(fields(BicyclePlantParams)))
-    xdot, y = _equations(x, u, p)
-    inputs: tuple[InputSpec, ...] = INPUTS
-    outputs: tuple[OutputSpec, ...] = OUTPUTS
-    return PlantDefinition(
-        name="bicycle",
-        description=(
+    return symbolic_plant(
+        "bicycle",
+        (
             "Car-like robot (kinematic bicycle): front wheels steer to one rate-limited, "
             "angle-limited angle, the body yaws, no slip; longitudinal dynamics of the "
             "reference plant."
         ),
-        parameters=parameter_specs(params, fixed=_START_FIELDS),
-        states=STATES,
-        inputs=inputs,
-        outputs=outputs,
-        ode=ca.Function("bicycle_ode", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"]),
-        out=ca.Function("bicycle_out", [x, u, p], [y], ["x", "u", "p"], ["y"]),
+        params,
+        _equations,
+        STATES,
+        INPUTS,
+        OUTPUTS,
+        fixed=_START_FIELDS,
     )
 
 

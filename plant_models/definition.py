@@ -300,3 +300,45 @@ class PlantDefinition:
         p = self.parameter_vector() if p is None else list(p)
         index = {n: i for i, n in enumerate(self.parameter_names)}
         return [float(p[index[s.start_parameter]]) for s in self.states]
+
+
+def symbolic_plant(
+    name: str,
+    description: str,
+    params: Any,
+    equations: Any,
+    states: tuple[StateSpec, ...],
+    inputs: tuple[InputSpec, ...],
+    outputs: tuple[OutputSpec, ...],
+    fixed: frozenset[str] = frozenset(),
+) -> PlantDefinition:
+    """A :class:`PlantDefinition` from a parameter dataclass and its equations.
+
+    Parameters
+    ----------
+    name, description : str
+        Plant name (FMU model identifier) and its description.
+    params : dataclass instance
+        Parameter values; field metadata gives units and descriptions.
+    equations : callable
+        ``equations(x, u, p) -> (xdot, y)`` on CasADi ``MX`` symbols, with
+        ``p`` in the field order of ``params``.
+    states, inputs, outputs : tuple
+        The variable specs, in vector order.
+    fixed : frozenset of str
+        Parameter fields that are fixed start values (see :func:`parameter_specs`).
+    """
+    x = ca.MX.sym("x", len(states))
+    u = ca.MX.sym("u", len(inputs))
+    p = ca.MX.sym("p", len(fields(params)))
+    xdot, y = equations(x, u, p)
+    return PlantDefinition(
+        name=name,
+        description=description,
+        parameters=parameter_specs(params, fixed=fixed),
+        states=states,
+        inputs=inputs,
+        outputs=outputs,
+        ode=ca.Function(f"{name}_ode", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"]),
+        out=ca.Function(f"{name}_out", [x, u, p], [y], ["x", "u", "p"], ["y"]),
+    )

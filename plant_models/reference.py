@@ -37,7 +37,7 @@ from plant_models.definition import (
     OutputSpec,
     PlantDefinition,
     StateSpec,
-    parameter_specs,
+    symbolic_plant,
 )
 from plant_models.integrate import StepIntegrator
 from plant_models.integrate import make_integrator as _make_integrator
@@ -213,23 +213,19 @@ def build_reference_plant(params: ReferencePlantParams | None = None) -> PlantDe
     params = ReferencePlantParams() if params is None else params
     if not isinstance(params, ReferencePlantParams):
         raise TypeError(f"params must be ReferencePlantParams, got {type(params).__name__}")
-    x = ca.MX.sym("x", len(STATES))
-    u = ca.MX.sym("u", len(INPUTS))
-    p = ca.MX.sym("p", len(fields(ReferencePlantParams)))
-    xdot, y = _equations(x, u, p)
-    return PlantDefinition(
-        name="reference",
-        description=(
+    return symbolic_plant(
+        "reference",
+        (
             "Four-wheel-steered robot (paper reference plant): all wheels steer to one "
             "rate-limited angle, the body does not yaw, longitudinal dynamics with "
             "drive, brake, rolling resistance and viscous loss."
         ),
-        parameters=parameter_specs(params, fixed=_START_FIELDS),
-        states=STATES,
-        inputs=INPUTS,
-        outputs=OUTPUTS,
-        ode=ca.Function("reference_ode", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"]),
-        out=ca.Function("reference_out", [x, u, p], [y], ["x", "u", "p"], ["y"]),
+        params,
+        _equations,
+        STATES,
+        INPUTS,
+        OUTPUTS,
+        fixed=_START_FIELDS,
     )
 
 

@@ -47,7 +47,7 @@ from dataclasses import asdict, dataclass, field, fields
 
 import casadi as ca
 
-from plant_models.definition import PlantDefinition, StateSpec, parameter_specs
+from plant_models.definition import PlantDefinition, StateSpec, symbolic_plant
 from plant_models.integrate import StepIntegrator
 from plant_models.integrate import make_integrator as _make_integrator
 from plant_models.reference import INPUTS, OUTPUTS
@@ -288,23 +288,19 @@ def build_tyre_plant(params: TyrePlantParams | None = None) -> PlantDefinition:
     params = TyrePlantParams() if params is None else params
     if not isinstance(params, TyrePlantParams):
         raise TypeError(f"params must be TyrePlantParams, got {type(params).__name__}")
-    x = ca.MX.sym("x", len(STATES))
-    u = ca.MX.sym("u", len(INPUTS))
-    p = ca.MX.sym("p", len(fields(TyrePlantParams)))
-    xdot, y = _equations(x, u, p)
-    return PlantDefinition(
-        name="tyre",
-        description=(
+    return symbolic_plant(
+        "tyre",
+        (
             "Four-wheel-steered robot as a rigid body on four tyres: per-wheel spin, "
             "longitudinal and lateral slip, friction-limited combined tyre forces, yaw "
             "dynamics; all wheels steer to one rate-limited angle."
         ),
-        parameters=parameter_specs(params, fixed=_START_FIELDS),
-        states=STATES,
-        inputs=INPUTS,
-        outputs=OUTPUTS,
-        ode=ca.Function("tyre_ode", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"]),
-        out=ca.Function("tyre_out", [x, u, p], [y], ["x", "u", "p"], ["y"]),
+        params,
+        _equations,
+        STATES,
+        INPUTS,
+        OUTPUTS,
+        fixed=_START_FIELDS,
     )
 
 
