@@ -84,3 +84,13 @@ def test_rejects_bad_sample():
         f.step(0.0, [np.nan, 0.0])
     with pytest.raises(ValueError, match="v_plan"):
         f.step(0.0, [1.0, 2.0, 3.0])
+
+
+def test_history_is_a_copy_of_the_window() -> None:
+    filt = ReferenceFilter(ReferenceConfig(period=3))
+    filt.step(0.0, np.array([1.0, 0.0]))
+    filt.step(0.0, np.array([0.0, 2.0]))
+    hist = filt.history
+    np.testing.assert_array_equal(hist, [[0.0, 2.0], [1.0, 0.0], [0.0, 0.0]])
+    hist[0] = 99.0
+    assert filt.history[0, 0] == 0.0

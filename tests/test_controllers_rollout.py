@@ -110,7 +110,7 @@ def test_reference_coefficients_repeat_the_filter(count):
     filt = ReferenceFilter(ReferenceConfig(period=period))
     for v in rng.uniform(-3, 3, (count, 2)):
         filt.step(0.0, v)
-    buffer = filt._buffer.copy()
+    buffer = filt.history
     a, bm = R.reference_coefficients(period, count, frames)
     c = np.array([1.3, -0.4])
     for j in range(frames):

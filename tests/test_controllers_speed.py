@@ -274,3 +274,15 @@ def test_reference_magnitude_and_determinism():
         assert cc.u_total == pytest.approx(ca.u_total, abs=1e-9)
     a.reset()
     assert a.integral == 0.0 and a.last_command is None and a.gains == (20.0, 0.8, 8.0)
+
+
+def test_loop_state_is_what_the_next_step_starts_from() -> None:
+    ctrl = SpeedController(SpeedConfig())
+    start = ctrl.loop_state
+    assert start["integral"] == 0.0 and math.isnan(start["r_prev"]) and start["sat_prev"]
+    ctrl.step(0.0, 1.0, 0.2, 0.008)
+    after = ctrl.loop_state
+    assert after["integral"] == pytest.approx(ctrl.integral)
+    assert after["e_prev"] == pytest.approx(0.8) and after["r_prev"] == pytest.approx(1.0)
+    after["integral"] = 99.0  # a copy: the controller is not changed
+    assert ctrl.loop_state["integral"] == pytest.approx(ctrl.integral)

@@ -104,3 +104,12 @@ def test_wrap_angle():
         [wrap_angle(a) for a in (0.0, math.pi, -math.pi, 3 * math.pi / 2, -7.0)],
         [0.0, -math.pi, -math.pi, -math.pi / 2, -7.0 + 2 * math.pi],
     )
+
+
+def test_last_delta_cmd_follows_the_commands() -> None:
+    ctrl = SteeringController()
+    assert ctrl.last_delta_cmd is None
+    cmd = ctrl.step(0.0, np.array([0.0, 1.0]), state(course=math.pi / 2))
+    assert ctrl.last_delta_cmd == cmd.delta_cmd
+    ctrl.reset()
+    assert ctrl.last_delta_cmd is None

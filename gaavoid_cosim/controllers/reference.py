@@ -89,6 +89,11 @@ class ReferenceFilter:
         """Number of samples in the window (``<= M``)."""
         return self._count
 
+    @property
+    def history(self) -> np.ndarray:
+        """The window of planner outputs, shape (M, 2), row 0 the newest, m/s; a copy."""
+        return self._buffer.copy()
+
     def reset(self) -> None:
         """Forget every stored sample."""
         self._buffer[:] = 0.0

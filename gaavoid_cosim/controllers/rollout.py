@@ -397,21 +397,22 @@ def snapshot(reference, speed, steering, state, sensitivity: float | None) -> Lo
 
     Notes
     -----
-    Reads the controllers' private fields (buffer, derivative state, previous
-    set point, saturation flag, last command): the rollout must start from the
-    exact state the controllers will step from.
+    The rollout must start from the exact state the controllers will step
+    from: the reference window, the PID's internal state and the last
+    steering command.
     """
-    held = steering._last_delta_cmd
+    held = steering.last_delta_cmd
+    pid = speed.loop_state
     return LoopState(
-        ref_buffer=reference._buffer.copy(),
+        ref_buffer=reference.history,
         ref_count=reference.count,
         gains=speed.gains,
-        integral=speed._integral,
-        deriv=speed._deriv,
-        e_prev=speed._e_prev,
-        r_prev=speed._ref_prev,
-        sat_prev=bool(speed._sat_prev),
-        phi_prev=tuple(float(x) for x in speed._phi_prev),
+        integral=pid["integral"],
+        deriv=pid["deriv"],
+        e_prev=pid["e_prev"],
+        r_prev=pid["r_prev"],
+        sat_prev=pid["sat_prev"],
+        phi_prev=pid["phi_prev"],
         last_delta_cmd=math.nan if held is None else float(held),
         sensitivity=float(sensitivity) if sensitivity is not None else math.nan,
         speed=float(state.v),

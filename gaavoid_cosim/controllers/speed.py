@@ -305,6 +305,24 @@ class SpeedController:
         return self._integral
 
     @property
+    def loop_state(self) -> dict[str, object]:
+        """Everything the next :meth:`step` starts from, for predicting it.
+
+        Keys: ``integral`` (m), ``deriv`` (filtered derivative, m/s^2),
+        ``e_prev`` (m/s), ``r_prev`` (previous set point, m/s, NaN before the
+        first step), ``sat_prev`` (no adaptation from the previous frame),
+        ``phi_prev`` (the (e, I, d) regressor of the previous output).
+        """
+        return {
+            "integral": self._integral,
+            "deriv": self._deriv,
+            "e_prev": self._e_prev,
+            "r_prev": self._ref_prev,
+            "sat_prev": bool(self._sat_prev),
+            "phi_prev": tuple(float(x) for x in self._phi_prev),
+        }
+
+    @property
     def last_error(self) -> float:
         """Speed error ``|v_ref| - v`` of the last step (the PID input), m/s."""
         return self._last_error

@@ -104,6 +104,11 @@ class SteeringController:
         self.config = config if config is not None else SteeringConfig()
         self.reset()
 
+    @property
+    def last_delta_cmd(self) -> float | None:
+        """The steering command of the last step, rad; None before the first."""
+        return self._last_delta_cmd
+
     def reset(self) -> None:
         """Forget the previous command."""
         self._last_delta_cmd: float | None = None
