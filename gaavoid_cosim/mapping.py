@@ -242,6 +242,22 @@ class PlantMapping:
         return _parse(data, where, Path(source) if source is not None else None)
 
 
+def _contract_entries(
+    where: str, data: Mapping[str, Any], section: str, names: Mapping[str, str], kind: str
+) -> dict[str, Any]:
+    """The entries of a ``[section]`` keyed by contract names (no ``ignore`` allowed)."""
+    entries = {}
+    for name, raw in _table(where, data, section).items():
+        if name not in names:
+            raise _fail(
+                where,
+                f"{section}.{name}",
+                f"is not a contract {kind} ({kind}s: {', '.join(names)})",
+            )
+        entries[name] = _entry(where, section, name, raw, names[name], False)
+    return entries
+
+
 def load_mapping(path: str | Path) -> PlantMapping:
     """Read and validate a mapping file.
 
@@ -433,25 +449,8 @@ def _parse(data: Mapping[str, Any], where: str, source: Path | None) -> PlantMap
     if dup:
         raise _fail(where, "inputs", f"FMU inputs {dup} are fed twice; use one [[fan_in]]")
 
-    outputs = {}
-    for name, raw in _table(where, data, "outputs").items():
-        if name not in contract.OUTPUTS:
-            raise _fail(
-                where,
-                f"outputs.{name}",
-                f"is not a contract output (outputs: {', '.join(contract.OUTPUTS)})",
-            )
-        outputs[name] = _entry(where, "outputs", name, raw, contract.OUTPUTS[name], False)
-
-    start = {}
-    for name, raw in _table(where, data, "start").items():
-        if name not in contract.START:
-            raise _fail(
-                where,
-                f"start.{name}",
-                f"is not a contract start value (start values: {', '.join(contract.START)})",
-            )
-        start[name] = _entry(where, "start", name, raw, contract.START[name], False)
+    outputs = _contract_entries(where, data, "outputs", contract.OUTPUTS, "output")
+    start = _contract_entries(where, data, "start", contract.START, "start value")
 
     parameters = {}
     for name, value in _table(where, data, "parameters").items():
