@@ -1,7 +1,7 @@
 """The same seeds on every plant: success, travel time, collisions, control error.
 
 Builds the five plants of the catalogue (reference, bicycle, tyre, cs2_robot,
-cs3_rover; :mod:`gaavoid_cosim.plants_report`), runs the paper's controllers
+cs3_rover; :mod:`gaavoid_cosim.reports.plants`), runs the paper's controllers
 unchanged on each and writes ``report.md``, ``report.html`` (figures embedded),
 ``runs.csv`` and ``figures/*.png``.
 
@@ -19,7 +19,7 @@ import webbrowser
 from collections.abc import Sequence
 from pathlib import Path
 
-from gaavoid_cosim.plants_report import (
+from gaavoid_cosim.reports.plants import (
     DEFAULT_OUT,
     PLANT_NAMES,
     PlantsReport,

@@ -6,7 +6,7 @@ metrics), co-simulates the paper's stack with fixed and with self-tuning gains,
 analyses the adaptive gains along each run (frozen-gain envelope, nonlinear
 ``control.nlsys`` replay), sweeps the adaptation rates and the period M, and
 writes ``report.html`` (self-contained), ``report.md``, ``figures/`` and
-``numbers.json`` with :mod:`gaavoid_cosim.control_report`.
+``numbers.json`` with :mod:`gaavoid_cosim.reports.control`.
 
     python analysis/fixed_vs_adaptive.py                      # ~2 min, 10 seeds
     python analysis/fixed_vs_adaptive.py --seeds 2 --duration 4 --sweep-seeds 1
@@ -22,7 +22,7 @@ import webbrowser
 from collections.abc import Sequence
 from pathlib import Path
 
-from gaavoid_cosim.control_report import (
+from gaavoid_cosim.reports.control import (
     ControlAnalysis,
     ControlReportConfig,
     analyse_control,

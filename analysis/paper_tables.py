@@ -2,7 +2,7 @@
 
 Runs the named sweeps ``table3``, ``table5`` and ``alpha`` (resuming whatever is already
 in the results directory) and writes ``report.html`` (figures embedded), ``report.md`` and
-``figures/*.png`` with :func:`gaavoid_cosim.paper_report.build_paper_report`.
+``figures/*.png`` with :func:`gaavoid_cosim.reports.paper.build_paper_report`.
 
     python analysis/paper_tables.py --jobs 2              # the full grids, ~470 runs
     python analysis/paper_tables.py --seeds 1 --duration 3  # a quick look
@@ -19,8 +19,8 @@ import webbrowser
 from collections.abc import Sequence
 from pathlib import Path
 
-from gaavoid_cosim.paper_report import PaperReport, build_paper_report
-from gaavoid_cosim.sweep import run_sweep, spec_from_args
+from gaavoid_cosim.experiments.sweep import run_sweep, spec_from_args
+from gaavoid_cosim.reports.paper import PaperReport, build_paper_report
 
 SWEEPS = ("table3", "table5", "alpha")
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from gaavoid_cosim import linear
+from gaavoid_cosim.analysis import loops as linear
 from gaavoid_cosim.controllers.speed import SpeedConfig
 
 SCRIPT = Path(__file__).resolve().parents[1] / "analysis" / "fixed_vs_adaptive.py"

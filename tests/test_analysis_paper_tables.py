@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from gaavoid_cosim import paper_report
+from gaavoid_cosim.reports import paper as paper_report
 
 SCRIPT = Path(__file__).resolve().parents[1] / "analysis" / "paper_tables.py"
 

@@ -1,4 +1,4 @@
-"""Tests of the planner benchmark (gaavoid_cosim.bench_planner), with tiny settings.
+"""Tests of the planner benchmark (gaavoid_cosim.bench.planner), with tiny settings.
 
 They check that the benchmark runs and reports consistent numbers, never a speed.
 """
@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from gaavoid_cosim.bench_planner import _aggregate, bench_planner, record_states, time_decisions
+from gaavoid_cosim.bench.planner import _aggregate, bench_planner, record_states, time_decisions
 
 
 def test_tiny_benchmark_reports_every_table(reference_fmu: Path, capsys):

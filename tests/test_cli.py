@@ -100,7 +100,7 @@ def test_corrupt_fmu_exit_code_from_console(tmp_path: Path) -> None:
 def test_broken_scenario_file(tmp_path: Path, reference_fmu: Path, capsys) -> None:
     from importlib.resources import files
 
-    paper = files("gaavoid_cosim").joinpath("scenarios/paper.toml").read_text()
+    paper = files("gaavoid_cosim").joinpath("world/scenarios/paper.toml").read_text()
     assert "width = 10.0" in paper
     scenario = tmp_path / "broken.toml"
     scenario.write_text(paper.replace("width = 10.0", "width = -1.0"))

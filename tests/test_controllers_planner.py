@@ -27,7 +27,7 @@ from gaavoid_cosim.controllers.planner import (
     repulsion,
     wall_time_to_collision,
 )
-from gaavoid_cosim.signals import Bounds, ObstacleSet
+from gaavoid_cosim.core.signals import Bounds, ObstacleSet
 
 PLANE = Bounds(0.0, 10.0, 0.0, 20.0)
 

@@ -21,7 +21,7 @@ from gaavoid_cosim.controllers.planner import (
     planner_modes,
 )
 from gaavoid_cosim.controllers.reference import ReferenceConfig, ReferenceFilter
-from gaavoid_cosim.signals import Bounds, ObstacleSet
+from gaavoid_cosim.core.signals import Bounds, ObstacleSet
 from gaavoid_cosim.world import World, load_scenario
 
 PLANE = Bounds(0.0, 10.0, 0.0, 20.0)
@@ -212,8 +212,9 @@ class _Script:
 
 def _drive(reference_fmu: Path, command, source="ga", k0=40, frames=30):
     """Warm up for k0 frames, then hold ``command``; return the prediction and the plant's log."""
-    from gaavoid_cosim.master import open_plant, simulate
-    from gaavoid_cosim.stack import PaperController, StackConfig
+    from gaavoid_cosim.controllers.stack import PaperController, StackConfig
+    from gaavoid_cosim.experiments.cosim import simulate
+    from gaavoid_cosim.experiments.runner import open_plant
 
     cfg = StackConfig.paper(planner_mode="rollout")
     ctrl = PaperController(cfg)
@@ -288,10 +289,10 @@ class _OneObstacle:
 @pytest.mark.parametrize("offset", [0.0, 0.3])
 def test_avoids_an_oncoming_obstacle_through_the_plant(reference_fmu, offset):
     """The stack in rollout mode, on the FMU, passes a head-on 2 m/s obstacle without contact."""
-    from gaavoid_cosim.geometry import footprint_disk_distance
-    from gaavoid_cosim.master import open_plant
-    from gaavoid_cosim.signals import RobotState
-    from gaavoid_cosim.stack import PaperController, StackConfig
+    from gaavoid_cosim.controllers.stack import PaperController, StackConfig
+    from gaavoid_cosim.core.signals import RobotState
+    from gaavoid_cosim.experiments.runner import open_plant
+    from gaavoid_cosim.world.geometry import footprint_disk_distance
 
     scenario = load_scenario("paper")
     plant = open_plant(reference_fmu)

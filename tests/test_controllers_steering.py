@@ -12,7 +12,7 @@ from gaavoid_cosim.controllers.steering import (
     SteeringController,
     wrap_angle,
 )
-from gaavoid_cosim.signals import RobotState
+from gaavoid_cosim.core.signals import RobotState
 
 
 def state(course=0.0, v=2.0, psi=0.0, delta=None) -> RobotState:

@@ -129,7 +129,7 @@ from gaavoid_cosim.controllers.planner import (
 from gaavoid_cosim.controllers.reference import ReferenceConfig, reference_weights
 from gaavoid_cosim.controllers.speed import N_WHEELS, SpeedConfig
 from gaavoid_cosim.controllers.steering import SteeringConfig
-from gaavoid_cosim.signals import Bounds, ObstacleSet
+from gaavoid_cosim.core.signals import Bounds, ObstacleSet
 
 __all__ = [
     "BACKENDS",

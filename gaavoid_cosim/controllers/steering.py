@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gaavoid_cosim.signals import RobotState
+from gaavoid_cosim.core.signals import RobotState
 
 __all__ = ["SteeringConfig", "SteeringCommand", "SteeringController", "wrap_angle"]
 

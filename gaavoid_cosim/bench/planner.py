@@ -1,0 +1,487 @@
+"""The planner benchmark: GA (paper and rollout modes) against ORCA and straight-to-goal.
+
+One call of :func:`bench_planner` prints three tables measured in the same run:
+
+1. **Decision time on identical recorded states.**  States (the planner's
+   inputs, with the controllers' state) are recorded from closed-loop runs of
+   the rollout mode on each scenario; every planner then decides on every
+   recorded state, the planners taking turns state by state, in this one
+   process.  Mean, median and 99th percentile per planner, and the ratio to
+   ORCA's.
+2. **Closed loop on identical seeds.**  For every scenario, planner and seed:
+   one co-simulated run (reference FMU, the same reference filter, speed PID
+   and steering for every planner).  Success (goal reached within the
+   timeout), contact onsets per run, runs without contact, travel time of the
+   successful runs (and its ratio to the paper mode's), decision time
+   mean / p99 over all decisions (ratio to ORCA), and the onsets that happened
+   with the robot at rest (speed below ``REST_SPEED``: an obstacle drove into
+   a stopped robot) or after the planner had predicted a contact it found no
+   way to avoid (the rollout mode's ``predicted_contact``).
+3. **Run cost.**  Wall time per frame of each planner's runs against the
+   plant-only floor: an open-loop run (:mod:`gaavoid_cosim.controllers.openloop`) through
+   :func:`gaavoid_cosim.experiments.cosim.simulate` on the same plant, measured in this
+   process.
+
+The runs may be spread over ``workers`` processes (at most the machine's
+cores); decision and frame times measured in a worker then include the
+contention of the others, which the table says.  Nothing here asserts a speed.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import math
+import multiprocessing
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gaavoid_cosim.controllers.stack import PLANNERS
+
+__all__ = [
+    "REST_SPEED",
+    "PlannerBench",
+    "bench_planner",
+    "record_states",
+    "time_decisions",
+]
+
+#: Below this speed (m/s) the robot counts as at rest when a contact begins.
+REST_SPEED = 0.05
+
+#: Contact onsets whose planner had predicted, within this many frames before, a
+#: contact it could not avoid, count as "predicted unavoidable".
+PREDICTED_WINDOW = 15
+
+
+@dataclass
+class PlannerBench:
+    """Everything :func:`bench_planner` measured (plain data, JSON-ready via :meth:`to_dict`).
+
+    Attributes
+    ----------
+    decision : dict
+        Planner -> ``{"mean_ms", "p50_ms", "p99_ms", "states"}`` on recorded states.
+    closed_loop : dict
+        Scenario -> planner -> aggregate metrics (see :func:`_aggregate`).
+    floor_ms_per_frame : float
+        Open-loop (plant-only) wall time per frame, ms.
+    settings : dict
+        Seeds, scenarios, planners, workers, duration.
+    """
+
+    decision: dict[str, dict[str, float]] = field(default_factory=dict)
+    closed_loop: dict[str, dict[str, dict[str, float]]] = field(default_factory=dict)
+    floor_ms_per_frame: float = math.nan
+    settings: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict with NaN as None."""
+
+        def clean(x: Any) -> Any:
+            if isinstance(x, dict):
+                return {k: clean(v) for k, v in x.items()}
+            if isinstance(x, list | tuple):
+                return [clean(v) for v in x]
+            if isinstance(x, float) and not math.isfinite(x):
+                return None
+            return x
+
+        return clean(
+            {
+                "decision": self.decision,
+                "closed_loop": self.closed_loop,
+                "floor_ms_per_frame": self.floor_ms_per_frame,
+                "settings": self.settings,
+            }
+        )
+
+
+# ----------------------------------------------------------------------------- runs
+def _controller(scenario, planner: str, seed: int):
+    from gaavoid_cosim.controllers.stack import PaperController
+    from gaavoid_cosim.experiments.config import RunConfig
+
+    config = RunConfig(seed=seed, planner=planner)
+    return PaperController(config.stack_config(scenario.run.frame_rate))
+
+
+class _Recorder:
+    """Wraps a frame controller; keeps each decision's source and predicted contact."""
+
+    def __init__(self, controller, keep_inputs: bool = False) -> None:
+        self.controller = controller
+        self.sources: list[str] = []
+        self.predicted: list[float] = []
+        self.inputs: list[Any] = []
+        self._keep = keep_inputs
+        planner = controller.planner
+        step = planner.step
+
+        def planner_step(t, inputs):
+            if self._keep:
+                self.inputs.append(inputs)
+            return step(t, inputs)
+
+        planner.step = planner_step
+
+    def reset(self, seed: int) -> None:
+        self.controller.reset(seed)
+
+    def step(self, t, state, world, sensitivity):
+        out = self.controller.step(t, state, world, sensitivity)
+        d = self.controller.planner.last_decision
+        self.sources.append(d.source if d is not None else "")
+        self.predicted.append(d.predicted_contact if d is not None else math.nan)
+        return out
+
+
+def _one_run(task: tuple[str, str, int, str | None, float | None]) -> dict[str, Any]:
+    """One closed-loop run; returns its metrics and the per-decision times (worker side)."""
+    from gaavoid_cosim.experiments.cosim import simulate
+    from gaavoid_cosim.experiments.metrics import clearances, compute_metrics, contact_onsets
+    from gaavoid_cosim.experiments.runner import default_plant_path, open_plant, resolve_scenario
+
+    scenario_name, planner, seed, plant_path, duration = task
+    scenario = resolve_scenario(scenario_name)
+    plant = open_plant(plant_path or default_plant_path())
+    rec = _Recorder(_controller(scenario, planner, seed))
+    result = simulate(plant, rec, scenario, seed, duration=duration)
+    m = compute_metrics(result.log, result.scenario, result.goal_time)
+    onsets = contact_onsets(clearances(result.log, scenario))
+    frames = np.flatnonzero(onsets.any(axis=1))
+    per_frame = onsets.sum(axis=1)
+    v = result.log["v"]
+    at_rest = int(sum(per_frame[k] for k in frames if abs(v[k]) < REST_SPEED))
+    pred = np.asarray(rec.predicted, dtype=float)
+    predicted = 0
+    for k in frames:
+        window = pred[max(0, k - PREDICTED_WINDOW) : k + 1]
+        if np.isfinite(window).any():
+            predicted += int(per_frame[k])
+    times = result.log["planner_time"]
+    return {
+        "scenario": scenario_name,
+        "planner": planner,
+        "seed": seed,
+        "success": bool(m.success),
+        "travel_time": m.travel_time,
+        "collisions": int(m.collisions),
+        "at_rest": at_rest,
+        "predicted": predicted,
+        "min_clearance": m.min_clearance,
+        "fallback_fraction": m.fallback_fraction,
+        "decision_ms": (times[np.isfinite(times)] * 1e3).tolist(),
+        "frames": len(result.log),
+        "wall_time": result.wall_time,
+        "error": result.error,
+    }
+
+
+def _aggregate(rows: list[dict[str, Any]]) -> dict[str, float]:
+    n = len(rows)
+    ok = [r for r in rows if r["success"]]
+    times = np.concatenate([np.asarray(r["decision_ms"]) for r in rows]) if rows else np.zeros(0)
+    frames = sum(r["frames"] for r in rows)
+    wall = sum(r["wall_time"] for r in rows)
+    return {
+        "runs": n,
+        "success": sum(r["success"] for r in rows) / n if n else math.nan,
+        "clean": sum(r["success"] and r["collisions"] == 0 for r in rows) / n if n else math.nan,
+        "collisions_per_run": sum(r["collisions"] for r in rows) / n if n else math.nan,
+        "at_rest_per_run": sum(r["at_rest"] for r in rows) / n if n else math.nan,
+        "predicted_per_run": sum(r["predicted"] for r in rows) / n if n else math.nan,
+        "travel_time": float(np.mean([r["travel_time"] for r in ok])) if ok else math.nan,
+        "decision_mean_ms": float(times.mean()) if times.size else math.nan,
+        "decision_p99_ms": float(np.percentile(times, 99)) if times.size else math.nan,
+        "fallback_fraction": float(np.nanmean([r["fallback_fraction"] for r in rows]))
+        if rows
+        else math.nan,
+        "ms_per_frame": 1e3 * wall / frames if frames else math.nan,
+        "errors": sum(r["error"] is not None for r in rows),
+    }
+
+
+# ----------------------------------------------------------------------------- decisions
+def record_states(
+    scenario: str,
+    seeds: Sequence[int],
+    plant: str | Path | None = None,
+    *,
+    planner: str = "rollout",
+    duration: float | None = None,
+) -> list[Any]:
+    """Planner inputs of every frame of closed-loop runs (with the controllers' state).
+
+    Parameters
+    ----------
+    scenario : str
+        Packaged scenario name or TOML path.
+    seeds : sequence of int
+    plant : path, optional
+        FMU; default the reference plant.
+    planner : str
+        The planner that drives the recorded runs; its inputs carry the
+        controllers' snapshot (the rollout mode needs it).
+    duration : float, optional
+        Simulated time limit per run, s.
+
+    Returns
+    -------
+    list of PlannerInputs
+    """
+    from gaavoid_cosim.experiments.cosim import simulate
+    from gaavoid_cosim.experiments.runner import default_plant_path, open_plant, resolve_scenario
+
+    sc = resolve_scenario(scenario)
+    pl = open_plant(plant or default_plant_path())
+    states: list[Any] = []
+    for seed in seeds:
+        rec = _Recorder(_controller(sc, planner, seed), keep_inputs=True)
+        simulate(pl, rec, sc, seed, duration=duration)
+        states.extend(rec.inputs)
+    return states
+
+
+def time_decisions(
+    states: Sequence[Any], planners: Sequence[str], scenario: str = "paper", seed: int = 0
+) -> dict[str, dict[str, float]]:
+    """Time each planner's decision on the same states, taking turns state by state.
+
+    Parameters
+    ----------
+    states : sequence of PlannerInputs
+        From :func:`record_states`.
+    planners : sequence of str
+        Names of :data:`gaavoid_cosim.controllers.stack.PLANNERS`.
+    scenario : str
+        Scenario the planners are configured for (frame rate).
+    seed : int
+        Seed of the GA planners.
+
+    Returns
+    -------
+    dict
+        Planner -> ``{"mean_ms", "p50_ms", "p99_ms", "states"}``.
+    """
+    from gaavoid_cosim.experiments.runner import resolve_scenario
+
+    sc = resolve_scenario(scenario)
+    objs = {}
+    for name in planners:
+        ctrl = _controller(sc, name, seed)
+        objs[name] = ctrl.planner
+        ctrl.planner.reset(seed)
+    samples: dict[str, list[float]] = {name: [] for name in planners}
+    clock = time.perf_counter
+    for inputs in states:
+        for name, planner in objs.items():
+            t0 = clock()
+            planner.step(0.0, inputs)
+            samples[name].append(clock() - t0)
+    out = {}
+    for name, s in samples.items():
+        a = np.asarray(s) * 1e3
+        out[name] = {
+            "mean_ms": float(a.mean()) if a.size else math.nan,
+            "p50_ms": float(np.median(a)) if a.size else math.nan,
+            "p99_ms": float(np.percentile(a, 99)) if a.size else math.nan,
+            "states": int(a.size),
+        }
+    return out
+
+
+def _floor_ms_per_frame(plant: str | Path | None, scenario: str, frames: int = 600) -> float:
+    """Open-loop wall time per frame through master.simulate, ms (median of 3)."""
+    from gaavoid_cosim.controllers.openloop import OpenLoopConfig, OpenLoopController
+    from gaavoid_cosim.experiments.cosim import simulate
+    from gaavoid_cosim.experiments.runner import default_plant_path, open_plant, resolve_scenario
+
+    sc = resolve_scenario(scenario)
+    pl = open_plant(plant or default_plant_path())
+    h = sc.run.frame_period
+    ctrl = OpenLoopController(OpenLoopConfig(torque=0.3, delta_cmd=sc.robot.course))
+    walls = []
+    for _ in range(3):
+        r = simulate(pl, ctrl, sc, 0, duration=frames * h, stop_at_goal=False)
+        walls.append(r.wall_time / max(len(r.log), 1))
+    return 1e3 * float(np.median(walls))
+
+
+# ----------------------------------------------------------------------------- report
+def _fmt(x: float, digits: int = 2) -> str:
+    return "n/a" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
+
+
+def _ratio(a: float, b: float) -> str:
+    if not (math.isfinite(a) and math.isfinite(b)) or b == 0.0:
+        return "n/a"
+    return f"{a / b:.2f}"
+
+
+def _print(report: PlannerBench) -> None:
+    s = report.settings
+    print(
+        f"planner benchmark: {s['seeds']} seeds, scenarios {', '.join(s['scenarios'])}, "
+        f"planners {', '.join(s['planners'])}, {s['workers']} worker process(es)"
+    )
+    dec = report.decision
+    if dec:
+        ref = dec.get("orca", {}).get("mean_ms", math.nan)
+        ref99 = dec.get("orca", {}).get("p99_ms", math.nan)
+        n_states = next(iter(dec.values()))["states"]
+        print(f"\n1. decision time on {n_states} identical recorded states (this process)")
+        print(
+            f"{'planner':10s} {'mean ms':>9s} {'p50 ms':>8s} {'p99 ms':>8s} "
+            f"{'x ORCA mean':>12s} {'x ORCA p99':>11s}"
+        )
+        for name, d in dec.items():
+            print(
+                f"{name:10s} {_fmt(d['mean_ms'], 3):>9s} {_fmt(d['p50_ms'], 3):>8s} "
+                f"{_fmt(d['p99_ms'], 3):>8s} {_ratio(d['mean_ms'], ref):>12s} "
+                f"{_ratio(d['p99_ms'], ref99):>11s}"
+            )
+    floor = report.floor_ms_per_frame
+    for scen, table in report.closed_loop.items():
+        print(
+            f"\n2. closed loop, scenario {scen!r}, {s['seeds']} seeds "
+            "(the same seeds for every planner)"
+        )
+        tt_ref = table.get("paper", {}).get("travel_time", math.nan)
+        d_ref = table.get("orca", {}).get("decision_mean_ms", math.nan)
+        d99_ref = table.get("orca", {}).get("decision_p99_ms", math.nan)
+        head = (
+            f"{'planner':10s} {'success':>8s} {'no-contact':>10s} {'onsets/run':>10s} "
+            f"{'at rest':>8s} {'predicted':>9s} {'travel s':>9s} {'x paper':>8s} "
+            f"{'dec mean/p99 ms':>16s} {'x ORCA':>11s} {'fallback':>9s}"
+        )
+        print(head)
+        for name, a in table.items():
+            dec_ms = _fmt(a["decision_mean_ms"]) + " / " + _fmt(a["decision_p99_ms"])
+            dec_x = (
+                _ratio(a["decision_mean_ms"], d_ref) + "/" + _ratio(a["decision_p99_ms"], d99_ref)
+            )
+            print(
+                f"{name:10s} {_fmt(a['success'], 3):>8s} {_fmt(a['clean'], 3):>10s} "
+                f"{_fmt(a['collisions_per_run'], 3):>10s} {_fmt(a['at_rest_per_run'], 3):>8s} "
+                f"{_fmt(a['predicted_per_run'], 3):>9s} {_fmt(a['travel_time']):>9s} "
+                f"{_ratio(a['travel_time'], tt_ref):>8s} "
+                f"{dec_ms:>16s} {dec_x:>11s} "
+                f"{_fmt(a['fallback_fraction'], 4):>9s}"
+            )
+    print(
+        f"\n3. run cost per frame against the plant-only floor ({_fmt(floor, 3)} ms/frame, "
+        "open-loop master.simulate)"
+    )
+    print(f"{'scenario':10s} {'planner':10s} {'ms/frame':>9s} {'x floor':>8s}")
+    for scen, table in report.closed_loop.items():
+        for name, a in table.items():
+            print(
+                f"{scen:10s} {name:10s} {_fmt(a['ms_per_frame'], 3):>9s} "
+                f"{_ratio(a['ms_per_frame'], floor):>8s}"
+            )
+    if s["workers"] > 1:
+        print(
+            f"\n(closed-loop decision and frame times come from {s['workers']} concurrent "
+            "worker processes and include their contention; table 1 and the floor do not)"
+        )
+    print(
+        f"'at rest': onsets with the robot slower than {REST_SPEED} m/s (an obstacle drove "
+        f"into it); 'predicted': onsets within {PREDICTED_WINDOW} frames after the planner "
+        "predicted a contact it could not avoid"
+    )
+
+
+def bench_planner(
+    seeds: int | Sequence[int] = 50,
+    plant: str | Path | None = None,
+    *,
+    scenarios: Sequence[str] = ("paper", "dense"),
+    planners: Sequence[str] = PLANNERS,
+    workers: int = 1,
+    duration: float | None = None,
+    state_seeds: int = 3,
+    max_states: int = 600,
+    show: bool = True,
+) -> PlannerBench:
+    """Run the planner benchmark (module docstring) and print its tables.
+
+    Parameters
+    ----------
+    seeds : int or sequence of int
+        Seeds of the closed-loop runs: ``range(seeds)`` or the given ones.
+    plant : path, optional
+        FMU; default the reference plant (built when missing).
+    scenarios : sequence of str
+        Packaged scenario names or TOML paths.
+    planners : sequence of str
+        Planner names (:data:`gaavoid_cosim.controllers.stack.PLANNERS`).
+    workers : int
+        Processes for the closed-loop runs, ``>= 1``.
+    duration : float, optional
+        Simulated time limit per run, s (default: the scenario's timeout).
+    state_seeds : int
+        Runs (per scenario) whose states are recorded for table 1; 0 skips it.
+    max_states : int
+        Most recorded states timed (evenly thinned).
+    show : bool
+        Print the tables.
+
+    Returns
+    -------
+    PlannerBench
+    """
+    seed_list = list(range(seeds)) if isinstance(seeds, int) else [int(s) for s in seeds]
+    if not seed_list:
+        raise ValueError("bench_planner: seeds must name at least one seed")
+    if workers < 1:
+        raise ValueError(f"bench_planner: workers must be >= 1, got {workers!r}")
+    unknown = [p for p in planners if p not in PLANNERS]
+    if unknown:
+        raise ValueError(f"bench_planner: unknown planners {unknown}; known: {PLANNERS}")
+    if "orca" in planners:
+        from gaavoid_cosim.controllers.peers import require_pyrvo
+
+        require_pyrvo()
+    plant_s = None if plant is None else str(plant)
+    report = PlannerBench(
+        settings={
+            "seeds": len(seed_list),
+            "first_seed": seed_list[0],
+            "scenarios": list(scenarios),
+            "planners": list(planners),
+            "workers": workers,
+            "duration": duration,
+        }
+    )
+    # 1. decision time on identical recorded states (before the pool, alone)
+    if state_seeds > 0:
+        states: list[Any] = []
+        for scen in scenarios:
+            states.extend(record_states(scen, seed_list[:state_seeds], plant_s, duration=duration))
+        if len(states) > max_states:
+            keep = np.linspace(0, len(states) - 1, max_states).round().astype(int)
+            states = [states[i] for i in keep]
+        report.decision = time_decisions(states, planners, scenarios[0])
+    report.floor_ms_per_frame = _floor_ms_per_frame(plant_s, scenarios[0])
+    # 2. closed loop
+    tasks = [(sc, p, s, plant_s, duration) for sc in scenarios for p in planners for s in seed_list]
+    if workers == 1:
+        rows = [_one_run(t) for t in tasks]
+    else:
+        ctx = multiprocessing.get_context("spawn")
+        with cf.ProcessPoolExecutor(min(workers, os.cpu_count() or 1), mp_context=ctx) as ex:
+            rows = list(ex.map(_one_run, tasks, chunksize=1))
+    for scen in scenarios:
+        report.closed_loop[scen] = {
+            p: _aggregate([r for r in rows if r["scenario"] == scen and r["planner"] == p])
+            for p in planners
+        }
+    if show:
+        _print(report)
+    return report

@@ -1,0 +1,337 @@
+"""The paper's control stack as one frame controller.
+
+Per frame, in this fixed order (DESIGN §2):
+
+1. perception: the world's obstacles within the sensing range;
+2. :class:`~gaavoid_cosim.controllers.planner.GAPlanner` -> ``v_plan``;
+3. :class:`~gaavoid_cosim.controllers.reference.ReferenceFilter` (Eq. 12) -> ``v_ref``;
+4. :class:`~gaavoid_cosim.controllers.speed.SpeedController` on ``|v_ref|``;
+5. :class:`~gaavoid_cosim.controllers.steering.SteeringController` on the
+   direction of ``v_ref``, with the brake rule;
+6. :func:`~gaavoid_cosim.controllers.actuation.combine` -> plant inputs.
+
+The speed controller's one-frame sensitivity comes from the plant adapter
+(FMU directional derivatives) when it has one, else from
+:attr:`StackConfig.nominal_sensitivity`, the reference plant's
+``h / (r_w m_eff)``.
+
+Planners (:mod:`gaavoid_cosim.controllers.registry`)
+----------------------------------------------------
+* ``"paper"``: the GA with the paper's VO test (the default);
+* ``"rollout"``: the GA judging candidates by their predicted closed-loop
+  path (:mod:`gaavoid_cosim.controllers.rollout`); the stack hands it a
+  snapshot of the reference filter, speed and steering controllers every
+  frame, and carries out its emergency brake (``source == "brake"``): drive
+  cut, :attr:`~gaavoid_cosim.controllers.rollout.LoopModel.brake_torque` on
+  every wheel, course held;
+* ``"orca"`` and ``"straight"``: peers that replace only the planner
+  (:mod:`gaavoid_cosim.controllers.peers`); the reference filter, speed and steering
+  controllers are the same;
+* any name added with :func:`~gaavoid_cosim.controllers.registry.register_planner`,
+  or a planner instance handed to :class:`PaperController`, replaces the GA
+  the same way.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from gaavoid_cosim.controllers.actuation import Actuation, combine
+from gaavoid_cosim.controllers.planner import (
+    GAPlanner,
+    PlannerConfig,
+    PlannerInputs,
+    evaluator_class,
+)
+from gaavoid_cosim.controllers.reference import ReferenceConfig, ReferenceFilter
+from gaavoid_cosim.controllers.registry import check_name, is_ga_mode, make_registered
+from gaavoid_cosim.controllers.rollout import (
+    LoopModel,
+    RolloutConfig,
+    RolloutEvaluator,
+    VehicleModel,
+    snapshot,
+)
+from gaavoid_cosim.controllers.speed import SpeedConfig, SpeedController
+from gaavoid_cosim.controllers.steering import SteeringConfig, SteeringController
+from gaavoid_cosim.core.planning import PlannerDecision, source_code
+from gaavoid_cosim.core.protocols import FrameCommand, Planner, last_decision
+from gaavoid_cosim.core.signals import RobotState
+from gaavoid_cosim.world import World
+
+#: ``h / (r_w m_eff)`` of the reference plant at 30 Hz: (1/30 s) / (0.1 m * 40 kg).
+REFERENCE_SENSITIVITY = (1.0 / 30.0) / (0.1 * 40.0)
+
+#: The built-in planners, in the benchmark's table order.
+PLANNERS = ("paper", "rollout", "orca", "straight")
+
+#: GA size of the rollout mode in the stack: each evaluation rolls the candidates
+#: through the closed loop, so it searches with fewer of them than the paper mode
+#: (20 + 5 x 18 = 110 candidates per decision instead of 30 + 8 x 28 = 254).
+ROLLOUT_GA = {"population": 20, "generations": 5}
+
+
+@dataclass(frozen=True)
+class StackConfig:
+    """Settings of every controller in the stack.
+
+    Parameters
+    ----------
+    planner : PlannerConfig
+        GA planner (weights, population, VO horizon, mode).
+    reference : ReferenceConfig
+        Period ``M`` of the weighted moving average.
+    speed : SpeedConfig
+        PID gains, limits and adaptation.
+    steering : SteeringConfig
+        Brake rule.
+    nominal_sensitivity : float
+        ``dv/du`` over one frame used when the plant gives none, (m/s)/(N.m).
+    rollout : RolloutConfig
+        Horizon, margins and backend of the ``"rollout"`` mode.
+    vehicle : VehicleModel
+        The rollout mode's model of the plant (the reference plant's values).
+    replacement : str, optional
+        Name of a planner that replaces the GA (a peer such as ``"orca"`` or
+        a registered name; ``planner`` is then used only for ``v_max`` and the
+        robot radius); None: the GA in ``planner.mode``.
+    """
+
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    speed: SpeedConfig = field(default_factory=SpeedConfig)
+    steering: SteeringConfig = field(default_factory=SteeringConfig)
+    nominal_sensitivity: float = REFERENCE_SENSITIVITY
+    rollout: RolloutConfig = field(default_factory=RolloutConfig)
+    vehicle: VehicleModel = field(default_factory=VehicleModel)
+    replacement: str | None = None
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.nominal_sensitivity) and self.nominal_sensitivity > 0):
+            raise ValueError(
+                f"StackConfig.nominal_sensitivity must be > 0, got {self.nominal_sensitivity!r}"
+            )
+        if self.replacement is not None:
+            check_name(self.replacement)
+            if is_ga_mode(self.replacement):
+                raise ValueError(
+                    f"StackConfig.replacement must name a planner that replaces the GA, "
+                    f"not the GA mode {self.replacement!r} (set planner.mode instead)"
+                )
+
+    @property
+    def planner_name(self) -> str:
+        """The planner this stack runs: the replacement's name or the GA's mode."""
+        return self.replacement if self.replacement is not None else self.planner.mode
+
+    @property
+    def loop(self) -> LoopModel:
+        """The downstream controllers and plant model, as the rollout mode repeats them."""
+        return LoopModel(
+            reference=self.reference,
+            speed=self.speed,
+            steering=self.steering,
+            vehicle=self.vehicle,
+        )
+
+    @classmethod
+    def paper(
+        cls,
+        *,
+        period: int = 10,
+        weights: tuple[float, float, float] = (0.3, 0.7, 0.0),
+        adaptive: bool = True,
+        planner_mode: str = "paper",
+        frame_rate: float = 30.0,
+        **planner_overrides: object,
+    ) -> StackConfig:
+        """The paper's stack with the knobs its experiments vary.
+
+        ``planner_mode`` is any name of
+        :func:`~gaavoid_cosim.controllers.registry.planner_names`: a GA mode
+        (``"paper"``, ``"rollout"``), a peer (``"orca"``, ``"straight"``) or a
+        registered planner.
+        """
+        h = 1.0 / frame_rate
+        check_name(planner_mode)
+        peer = None if is_ga_mode(planner_mode) else planner_mode
+        # Perception is the world's job (scenario [perception]); the planner
+        # must not filter the perceived obstacles a second time.
+        planner = replace(
+            PlannerConfig(),
+            weights=tuple(weights),
+            mode="paper" if peer else planner_mode,
+            sensing_range=math.inf,
+        )
+        if planner_mode == "rollout":
+            planner = replace(planner, **ROLLOUT_GA)
+        if planner_overrides:
+            planner = replace(planner, **planner_overrides)
+        return cls(
+            planner=planner,
+            reference=ReferenceConfig(period=period),
+            speed=replace(SpeedConfig(), adaptive=adaptive, sample_time=h),
+            nominal_sensitivity=REFERENCE_SENSITIVITY * 30.0 * h,
+            replacement=peer,
+        )
+
+
+def make_planner(config: StackConfig) -> Planner:
+    """The planner of ``config``: a :class:`GAPlanner` or the planner replacing it."""
+    if config.replacement is not None:
+        return make_registered(config.replacement, config)
+    cls = evaluator_class(config.planner.mode)
+    if issubclass(cls, RolloutEvaluator):
+        evaluator = cls(config.planner, loop=config.loop, settings=config.rollout)
+        return GAPlanner(config.planner, evaluator=evaluator)
+    return GAPlanner(config.planner)
+
+
+class PaperController:
+    """Planner, reference filter, speed and steering controllers, per frame.
+
+    Parameters
+    ----------
+    config : StackConfig, optional
+        Settings of every controller; default the paper's.
+    planner : Planner, optional
+        A planner instance to use instead of the one ``config`` names; the
+        rest of the stack is unchanged.
+    """
+
+    def __init__(self, config: StackConfig | None = None, planner: Planner | None = None) -> None:
+        self.config = config or StackConfig()
+        if planner is not None and not isinstance(planner, Planner):
+            raise TypeError(
+                f"planner must have reset(seed) and step(t, inputs) methods, got {planner!r}"
+            )
+        self.planner: Planner = planner if planner is not None else make_planner(self.config)
+        self.reference = ReferenceFilter(self.config.reference)
+        self.speed = SpeedController(self.config.speed)
+        self.steering = SteeringController(self.config.steering)
+        self._previous: np.ndarray | None = None
+        evaluator = getattr(self.planner, "evaluator", None)
+        self._needs_loop = bool(getattr(evaluator, "needs_loop_state", False))
+        self._brake_torque = self.config.loop.brake_torque
+
+    def reset(self, seed: int) -> None:
+        """Reset every controller; the planner's random generator takes ``seed``."""
+        self.planner.reset(seed)
+        self.reference.reset()
+        self.speed.reset()
+        self.steering.reset()
+        self._previous = None
+
+    def step(
+        self, t: float, state: RobotState, world: World, sensitivity: float | None
+    ) -> FrameCommand:
+        """Commands for the frame starting at ``t`` (s)."""
+        s = sensitivity if sensitivity is not None else self.config.nominal_sensitivity
+        scenario = world.scenario
+        inputs = PlannerInputs(
+            position=state.position,
+            velocity=state.velocity,
+            goal=np.asarray(scenario.goal.center, dtype=float),
+            obstacles=world.perceive(state.position),
+            bounds=world.bounds,
+            previous=self._previous,
+            half_size=0.5 * max(scenario.robot.footprint),
+            goal_half=scenario.goal.half_extents,
+            loop=snapshot(self.reference, self.speed, self.steering, state, s)
+            if self._needs_loop
+            else None,
+        )
+        t0 = time.perf_counter()
+        v_plan = np.asarray(self.planner.step(t, inputs), dtype=float)
+        planner_time = time.perf_counter() - t0
+        if v_plan.shape != (2,) or not np.all(np.isfinite(v_plan)):
+            raise ValueError(
+                f"planner {type(self.planner).__name__} returned {v_plan!r} at t = {t:.3f} s; "
+                "a planner must return a finite velocity [vx, vy] in m/s"
+            )
+        decision = last_decision(self.planner)
+        return self.follow(
+            t, state, v_plan, sensitivity, planner_time=planner_time, decision=decision
+        )
+
+    def follow(
+        self,
+        t: float,
+        state: RobotState,
+        v_plan: np.ndarray,
+        sensitivity: float | None,
+        *,
+        planner_time: float = math.nan,
+        decision: PlannerDecision | None = None,
+    ) -> FrameCommand:
+        """The stack below the planner: ``v_plan`` (m/s) through Eq. 12, the PID and steering.
+
+        :meth:`step` calls it with the planner's output; a script that plans
+        itself calls it directly (``CoSimulation.step(velocity=...)``).
+
+        Parameters
+        ----------
+        t : float
+            Simulated time, s.
+        state : RobotState
+            The plant's outputs at ``t``.
+        v_plan : numpy.ndarray, shape (2,)
+            The desired velocity, m/s.
+        sensitivity : float or None
+            The plant's one-frame speed sensitivity, (m/s)/(N.m); ``None``
+            uses :attr:`StackConfig.nominal_sensitivity`.
+        planner_time : float
+            Wall time of the decision, s, for the log (NaN: not planned here).
+        decision : PlannerDecision, optional
+            What the planner reported of ``v_plan``; its source ``"brake"``
+            makes the stack brake (rollout mode).
+        """
+        s = sensitivity if sensitivity is not None else self.config.nominal_sensitivity
+        v_plan = np.asarray(v_plan, dtype=float)
+        self._previous = v_plan
+        v_ref = self.reference.step(t, v_plan)
+        speed_cmd = self.speed.step(t, v_ref, state.v, s)
+        steer_cmd = self.steering.step(t, v_ref, state)
+        act = combine(speed_cmd, steer_cmd)
+        if decision is not None and decision.source == "brake":
+            act = self._emergency_brake(state, act)
+        self.speed.report_applied(act.u_applied)
+        kp, ki, kd = self.speed.gains
+        record = {
+            "v_plan_x": v_plan[0],
+            "v_plan_y": v_plan[1],
+            "v_ref_x": v_ref[0],
+            "v_ref_y": v_ref[1],
+            "v_ref": math.hypot(v_ref[0], v_ref[1]),
+            "speed_error": math.hypot(v_ref[0], v_ref[1]) - state.v,
+            "tau_drive": act.tau_fl,
+            "tau_brake": act.tau_brake,
+            "delta_cmd": act.delta_cmd,
+            "kp": kp,
+            "ki": ki,
+            "kd": kd,
+            "planner_time": planner_time,
+            "planner_fallback": float(decision is not None and decision.fallback_used),
+            "planner_source": source_code(decision.source if decision is not None else None),
+            "predicted_contact": decision.predicted_contact if decision is not None else math.nan,
+            "steer_brake": float(steer_cmd.braking),
+        }
+        return FrameCommand(act.as_dict(), record)
+
+    def _emergency_brake(self, state: RobotState, act: Actuation) -> Actuation:
+        """Drive cut, full brake on every wheel, course held (rollout mode, ``"brake"``)."""
+        b = self._brake_torque
+        return Actuation(
+            tau_fl=0.0,
+            tau_fr=0.0,
+            tau_rl=0.0,
+            tau_rr=0.0,
+            tau_brake=b,
+            delta_cmd=float(state.course - state.psi),
+            drive_suppressed=act.tau_fl > 0.0,
+            u_applied=-4.0 * b,
+        )

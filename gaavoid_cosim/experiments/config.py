@@ -1,0 +1,86 @@
+"""What one co-simulated run of the paper's stack is, as data."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+#: Speed-controller modes a run accepts.
+PID_MODES = ("fixed", "adaptive")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """One co-simulation run of the paper's stack, as data (what a sweep varies).
+
+    Parameters
+    ----------
+    scenario : str or pathlib.Path
+        Packaged scenario name (``"paper"``, ``"dense"``) or a TOML file.
+    seed : int
+        Seed of the obstacles and of the planner.
+    period : int
+        ``M`` of the reference filter (Eq. 12), frames.
+    weights : tuple of float
+        ``(alpha, beta, gamma)`` of the fitness (Eq. 5); they must sum to 1.
+    pid : {"fixed", "adaptive"}
+        Fixed Table-4 gains, or the self-tuning MIT rule.
+    planner : str
+        Planner name: a GA mode (``"paper"``, ``"rollout"``), a peer
+        (``"orca"``, ``"straight"``) or a name added with
+        :func:`gaavoid_cosim.register_planner`.
+    plant : str or pathlib.Path, optional
+        FMU file; ``None`` builds (when missing) and uses the reference plant.
+    plant_map : str or pathlib.Path, optional
+        Mapping file (TOML) for a plant whose names, units or conventions
+        differ from the contract; ``None`` uses ``<plant stem>.map.toml``
+        beside the FMU if there is one (see ``fmu/README.md``).
+    duration : float, optional
+        Simulated time limit, s; default the scenario's timeout.
+    rtol : float
+        Relative tolerance of the Model Exchange solver.
+    population, generations : int, optional
+        GA size overrides; ``None`` keeps the planner's defaults.
+    """
+
+    scenario: str | Path = "paper"
+    seed: int = 0
+    period: int = 10
+    weights: tuple[float, float, float] = (0.3, 0.7, 0.0)
+    pid: str = "adaptive"
+    planner: str = "paper"
+    plant: str | Path | None = None
+    plant_map: str | Path | None = None
+    duration: float | None = None
+    rtol: float = 1e-6
+    population: int | None = None
+    generations: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.pid not in PID_MODES:
+            raise ValueError(f"RunConfig.pid must be one of {PID_MODES}, got {self.pid!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"RunConfig.seed must be an integer >= 0, got {self.seed!r}")
+        if self.duration is not None and not self.duration > 0:
+            raise ValueError(f"RunConfig.duration must be > 0 s, got {self.duration!r}")
+        object.__setattr__(self, "weights", tuple(float(w) for w in self.weights))
+        # Validate the controller settings now, not frames into a run.
+        self.stack_config()
+
+    def stack_config(self, frame_rate: float = 30.0):
+        """The :class:`~gaavoid_cosim.controllers.stack.StackConfig` this run uses."""
+        from gaavoid_cosim.controllers.stack import StackConfig
+
+        overrides = {
+            k: v
+            for k, v in (("population", self.population), ("generations", self.generations))
+            if v is not None
+        }
+        return StackConfig.paper(
+            period=self.period,
+            weights=self.weights,
+            adaptive=self.pid == "adaptive",
+            planner_mode=self.planner,
+            frame_rate=frame_rate,
+            **overrides,
+        )

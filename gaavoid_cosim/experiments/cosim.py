@@ -1,0 +1,366 @@
+"""The stepping API: one co-simulation that a script drives frame by frame.
+
+:class:`CoSimulation` resolves a :class:`~gaavoid_cosim.experiments.config.RunConfig`
+into its parts -- the scenario and its seeded world, the plant (an FMU through
+fmpy, unless a plant object is given) and the frame controller (the paper's
+stack, unless a controller or a planner is given) -- and steps them with the
+frame loop of :mod:`gaavoid_cosim.core.loop`.  :func:`gaavoid_cosim.run`, the
+sweeps and the Gymnasium environment are all built on it.
+
+Each :meth:`CoSimulation.step` advances one frame of ``h = 1 / frame_rate``
+seconds, with one of three deciders:
+
+* nothing: the configured controller decides (the whole stack, planner
+  included);
+* ``velocity=[vx, vy]`` (m/s): a desired velocity goes through the paper's
+  reference filter (Eq. 12), self-tuning PID and steering with its brake rule
+  -- the script replaces only the planner;
+* ``inputs={...}``: the contract inputs themselves, held over the frame --
+  drive torque per wheel ``tau_fl``, ``tau_fr``, ``tau_rl``, ``tau_rr`` (N.m),
+  brake torque per wheel ``tau_brake`` (N.m, >= 0) and steering command
+  ``delta_cmd`` (rad); missing names are 0.
+
+Example
+-------
+>>> import gaavoid_cosim as gc
+>>> with gc.CoSimulation(gc.RunConfig(seed=3)) as sim:  # doctest: +SKIP
+...     sim.reset()
+...     while not sim.done:
+...         sim.step(velocity=[0.0, 1.0])
+...     print(sim.result().metrics().travel_time)
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from types import TracebackType
+
+import numpy as np
+
+from gaavoid_cosim.core import contract
+from gaavoid_cosim.core.loop import FrameLoop, PlantFault
+from gaavoid_cosim.core.protocols import FrameCommand, FrameController, Planner, PlantLike
+from gaavoid_cosim.core.signals import RobotState
+from gaavoid_cosim.experiments.config import RunConfig
+from gaavoid_cosim.experiments.result import RunResult
+from gaavoid_cosim.world import Scenario, World
+
+__all__ = ["CoSimulation", "simulate"]
+
+
+class CoSimulation:
+    """One co-simulation run, stepped by the caller.
+
+    Parameters
+    ----------
+    config : RunConfig, optional
+        Scenario, seed, stack settings and plant; default ``RunConfig()`` (the
+        paper scenario, seed 0, adaptive PID, the reference FMU).
+    planner : Planner, optional
+        A planner instance that replaces the one ``config.planner`` names;
+        the reference filter, PID and steering stay the paper's.
+    controller : FrameController, optional
+        A frame controller that replaces the whole stack (``planner`` is then
+        not allowed).  ``step(velocity=...)`` needs the paper's stack.
+    plant : PlantLike or str or pathlib.Path, optional
+        A plant object (an open :class:`~gaavoid_cosim.fmi.plant.Plant`) or
+        an FMU path; default ``config.plant`` (the reference FMU, built when
+        missing).
+    scenario : Scenario, optional
+        A scenario object; default the one ``config.scenario`` names.
+    """
+
+    def __init__(
+        self,
+        config: RunConfig | None = None,
+        *,
+        planner: Planner | None = None,
+        controller: FrameController | None = None,
+        plant: PlantLike | str | Path | None = None,
+        scenario: Scenario | None = None,
+    ) -> None:
+        from gaavoid_cosim.experiments.runner import (
+            default_plant_path,
+            open_plant,
+            resolve_scenario,
+        )
+
+        self.config = config if config is not None else RunConfig()
+        if planner is not None and controller is not None:
+            raise ValueError("give a planner or a controller, not both")
+        self.scenario = scenario if scenario is not None else resolve_scenario(self.config.scenario)
+        if plant is None or isinstance(plant, str | Path):
+            path = plant if plant is not None else self.config.plant
+            self.plant: PlantLike = open_plant(
+                path if path is not None else default_plant_path(),
+                self.config.rtol,
+                self.config.plant_map,
+            )
+        else:
+            self.plant = plant
+        if controller is not None:
+            if not isinstance(controller, FrameController):
+                raise TypeError(
+                    f"controller must have reset(seed) and step(t, state, world, sensitivity), "
+                    f"got {controller!r}"
+                )
+            self.controller: FrameController = controller
+        else:
+            from gaavoid_cosim.controllers.stack import PaperController
+
+            self.controller = PaperController(
+                self.config.stack_config(self.scenario.run.frame_rate), planner=planner
+            )
+        # The result names the configuration only when the stack came from it.
+        self._result_config = self.config if controller is None else None
+        self._loop: FrameLoop | None = None
+        self._world: World | None = None
+        self._seed = self.config.seed
+
+    # ------------------------------------------------------------ lifecycle
+    def __enter__(self) -> CoSimulation:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """End the run; the plant stays loaded for the next run in this process."""
+        self._loop = None
+
+    def reset(
+        self, seed: int | None = None, *, duration: float | None = None, stop_at_goal: bool = True
+    ) -> RobotState:
+        """Start a new run: place the obstacles, reset the controllers and the plant.
+
+        Parameters
+        ----------
+        seed : int, optional
+            Seed of the obstacles and of every random choice of the
+            controllers; default ``config.seed``.
+        duration : float, optional
+            Simulated time limit, s; default ``config.duration``, else the
+            scenario's timeout.
+        stop_at_goal : bool
+            End the run when the robot centre enters the goal box.
+
+        Returns
+        -------
+        RobotState
+            The robot at ``t = 0`` (at rest at the scenario's start).  If the
+            plant fails at reset, :attr:`done` is True and :attr:`error` says why.
+        """
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
+            raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+        self._seed = self.config.seed if seed is None else seed
+        limit = duration if duration is not None else self.config.duration
+        limit = self.scenario.run.timeout if limit is None else float(limit)
+        if not (math.isfinite(limit) and limit > 0):
+            raise ValueError(f"duration must be a finite time > 0 s, got {limit!r}")
+        h = self.scenario.run.frame_period
+        self._world = World(self.scenario, self._seed)
+        self.controller.reset(self._seed)
+        x0, y0 = self.scenario.robot.start
+        self._loop = FrameLoop(
+            self.plant,
+            self._world,
+            frame_period=h,
+            n_frames=int(round(limit / h)),
+            start=(x0, y0, self.scenario.robot.course),
+            stop_at_goal=stop_at_goal,
+        )
+        self._loop.reset()
+        return self.state if self._loop.error is None else _nan_state()
+
+    def step(
+        self,
+        inputs: Mapping[str, float] | None = None,
+        *,
+        velocity: Sequence[float] | np.ndarray | None = None,
+    ) -> RobotState:
+        """Advance one frame; see the module doc for the three ways to decide.
+
+        Parameters
+        ----------
+        inputs : mapping of str to float, optional
+            Contract inputs to hold over the frame (N.m, rad).
+        velocity : array_like, shape (2,), optional
+            Desired velocity ``[vx, vy]``, m/s, through the paper's stack below
+            the planner.
+
+        Returns
+        -------
+        RobotState
+            The robot at the end of the frame.
+
+        Raises
+        ------
+        RuntimeError
+            When the run has ended (:attr:`done`) or was never reset.
+        ValueError
+            For unknown input names, non-finite values, or both deciders at once.
+        """
+        loop = self._require_loop()
+        if inputs is not None and velocity is not None:
+            raise ValueError("give inputs or velocity, not both")
+        if loop.done:
+            raise RuntimeError("the run has ended (sim.done): call reset() to start another")
+        try:
+            sensitivity = loop.sensitivity()
+        except PlantFault as exc:
+            loop.error, loop.done = str(exc), True
+            return _nan_state()
+        world = self._world
+        assert world is not None
+        if inputs is not None:
+            command = FrameCommand(_contract_inputs(inputs))
+        elif velocity is not None:
+            follow = getattr(self.controller, "follow", None)
+            if follow is None:
+                raise ValueError(
+                    "step(velocity=...) needs the paper's stack as the controller; "
+                    f"{type(self.controller).__name__} has no follow()"
+                )
+            v = np.asarray(velocity, dtype=float)
+            if v.shape != (2,) or not np.all(np.isfinite(v)):
+                raise ValueError(f"velocity must be a finite [vx, vy] in m/s, got {velocity!r}")
+            command = follow(loop.t, loop.state, v, sensitivity)
+        else:
+            command = self.controller.step(loop.t, loop.state, world, sensitivity)
+        loop.step(command)
+        return self.state if loop.error is None else _nan_state()
+
+    def run(self) -> RunResult:
+        """Step to the end with the configured controller; the run's result."""
+        loop = self._require_loop()
+        loop.run(self.controller)
+        return self.result()
+
+    # ---------------------------------------------------------------- state
+    def _require_loop(self) -> FrameLoop:
+        if self._loop is None:
+            raise RuntimeError("call reset() before stepping the co-simulation")
+        return self._loop
+
+    @property
+    def state(self) -> RobotState:
+        """The robot now: position (m), yaw (rad), speed (m/s), course (rad), steering (rad)."""
+        return self._require_loop().state
+
+    @property
+    def world(self) -> World:
+        """The obstacle world now (obstacles, walls, goal, perception)."""
+        self._require_loop()
+        assert self._world is not None
+        return self._world
+
+    @property
+    def t(self) -> float:
+        """Simulated time now, s."""
+        return self._require_loop().t
+
+    @property
+    def frame(self) -> int:
+        """Frames stepped so far."""
+        return self._require_loop().frame
+
+    @property
+    def frame_period(self) -> float:
+        """``h``, s."""
+        return self.scenario.run.frame_period
+
+    @property
+    def done(self) -> bool:
+        """True once the goal is reached, the time limit is hit or the plant failed."""
+        return self._require_loop().done
+
+    @property
+    def reached_goal(self) -> bool:
+        """True when the robot centre entered the goal box."""
+        return self._require_loop().goal_time is not None
+
+    @property
+    def truncated(self) -> bool:
+        """True when the run ended at the time limit without reaching the goal."""
+        return self._require_loop().truncated
+
+    @property
+    def error(self) -> str | None:
+        """The plant fault that ended the run, if any."""
+        return self._require_loop().error
+
+    def result(self) -> RunResult:
+        """What the run produced so far (it need not have ended)."""
+        loop = self._require_loop()
+        info = getattr(self.plant, "info", None)
+        return RunResult(
+            loop.log(),
+            self.scenario,
+            self._seed,
+            loop.goal_time,
+            loop.wall_time,
+            info,
+            loop.error,
+            config=self._result_config,
+        )
+
+
+def _nan_state() -> RobotState:
+    return RobotState(*(math.nan,) * 6)
+
+
+def _contract_inputs(inputs: Mapping[str, float]) -> dict[str, float]:
+    unknown = sorted(set(inputs) - set(contract.INPUTS))
+    if unknown:
+        raise ValueError(
+            f"unknown plant inputs {unknown}; the contract's are {list(contract.INPUTS)}"
+        )
+    values = {name: float(inputs.get(name, 0.0)) for name in contract.INPUTS}
+    bad = {k: v for k, v in values.items() if not math.isfinite(v)}
+    if bad:
+        raise ValueError(f"plant inputs must be finite, got {bad}")
+    if values["tau_brake"] < 0:
+        raise ValueError(f"tau_brake must be >= 0 N.m, got {values['tau_brake']!r}")
+    return values
+
+
+def simulate(
+    plant: PlantLike,
+    controller: FrameController,
+    scenario: Scenario,
+    seed: int,
+    *,
+    duration: float | None = None,
+    stop_at_goal: bool = True,
+) -> RunResult:
+    """Run one co-simulation to its end with an already loaded plant and controller.
+
+    Parameters
+    ----------
+    plant : PlantLike
+        The plant; it is reset here, so one plant serves many runs.
+    controller : FrameController
+        Called once per frame.
+    scenario : Scenario
+        World description (plane, start, goal, obstacles, timeout).
+    seed : int
+        Seed of the obstacles and of the controller's random choices.
+    duration : float, optional
+        Simulated time limit, s; default the scenario's timeout.
+    stop_at_goal : bool
+        End the run when the goal box is reached.
+
+    Returns
+    -------
+    RunResult
+    """
+    sim = CoSimulation(controller=controller, plant=plant, scenario=scenario)
+    sim.reset(seed, duration=duration, stop_at_goal=stop_at_goal)
+    return sim.run()

@@ -1,0 +1,350 @@
+"""Per-run metrics computed from the per-frame log (:class:`~gaavoid_cosim.core.runlog.RunLog`).
+
+Conventions
+-----------
+- Row ``k`` of the log is frame ``k`` at time ``t_k`` (see :mod:`gaavoid_cosim.core.runlog`).
+- Collisions are *contact onsets*, counted per obstacle on the frames of the
+  log: frame ``k`` is an onset for obstacle ``j`` when the exact signed distance
+  between the footprint and the disk (:mod:`gaavoid_cosim.world.geometry`) is
+  ``<= 0`` at frame ``k`` and ``> 0`` at frame ``k - 1`` (or ``k`` is the first
+  frame).  A disk that touches, leaves and touches again counts twice.  Contact
+  is sampled at the frame rate: a graze that begins and ends between two frames
+  is not seen.
+- Integrals over time (IAE) hold each frame's value until the next frame (the
+  zero-order hold the controllers apply) and cover ``[t_0, t_{T-1}]``.
+- The paper's control error (Eq. 10) is the mean over frames ``t >= 1`` of
+  ``|(|v_ref,t-1| - v_t) / e_t-1|`` with ``e_t-1 = speed_error_t-1 =
+  |v_ref,t-1| - v_t-1``: the fraction of last frame's speed error still left
+  one frame later.  Frames with ``|e_t-1| < e_min`` (default 0.05 m/s) are left
+  out, since the ratio of two near-zero numbers says nothing about tracking;
+  it is NaN when no frame qualifies.
+- Undefined values are NaN (e.g. travel time of a failed run, clearance with
+  no obstacles); :meth:`RunMetrics.to_dict` turns them into ``None``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+
+from gaavoid_cosim.core.runlog import RunLog
+from gaavoid_cosim.world import Scenario
+from gaavoid_cosim.world.geometry import footprint_disk_distance_frames
+
+__all__ = [
+    "DEFAULT_E_MIN",
+    "RunMetrics",
+    "clearances",
+    "compute_metrics",
+    "contact_onsets",
+    "first_goal_time",
+    "paper_control_error",
+]
+
+#: Guard of the paper's control-error ratio, m/s: frames with a smaller previous error are skipped.
+DEFAULT_E_MIN = 0.05
+
+_REQUIRED = (
+    "t",
+    "x",
+    "y",
+    "psi",
+    "v",
+    "v_ref",
+    "speed_error",
+    "kp",
+    "ki",
+    "kd",
+    "planner_time",
+    "planner_fallback",
+)
+
+
+@dataclass(frozen=True)
+class RunMetrics:
+    """Metrics of one run.
+
+    Attributes
+    ----------
+    success : bool
+        The goal box was reached no later than the scenario's timeout.
+    travel_time : float
+        Time at which the goal was reached, s; NaN if the run failed.
+    collisions : int
+        Contact onsets summed over obstacles (the paper's "number of collisions").
+    min_clearance : float
+        Smallest footprint-disk signed distance over frames and obstacles, m;
+        negative is a penetration depth; NaN without obstacles.
+    path_length : float
+        Length of the polyline through the logged centres, m.
+    control_error_paper : float
+        The paper's Eq. 10 ratio (dimensionless), see the module docstring; NaN if no frame
+        passes the guard.
+    control_error_frames : int
+        Frames that entered ``control_error_paper``.
+    mean_abs_error, rmse : float
+        Mean of ``|speed_error|`` and root mean square of ``speed_error`` over all frames, m/s.
+    iae : float
+        Integral of ``|speed_error|`` over time, m.
+    kp_initial, kp_final, kp_min, kp_max : float
+        Proportional gain: first, last, smallest and largest logged value, N.m.s/m.
+    ki_initial, ki_final, ki_min, ki_max : float
+        Integral gain, N.m/m.
+    kd_initial, kd_final, kd_min, kd_max : float
+        Derivative gain, N.m.s2/m.
+    planner_time_mean_ms, planner_time_p99_ms, planner_time_max_ms : float
+        Wall time of one planner decision: mean, 99th percentile (linear
+        interpolation) and maximum, ms; frames with NaN (no decision) are skipped.
+    fallback_fraction : float
+        Fraction of decisions for which no candidate was feasible.
+    frames : int
+        Number of logged frames.
+    """
+
+    success: bool
+    travel_time: float
+    collisions: int
+    min_clearance: float
+    path_length: float
+    control_error_paper: float
+    control_error_frames: int
+    mean_abs_error: float
+    rmse: float
+    iae: float
+    kp_initial: float
+    kp_final: float
+    kp_min: float
+    kp_max: float
+    ki_initial: float
+    ki_final: float
+    ki_min: float
+    ki_max: float
+    kd_initial: float
+    kd_final: float
+    kd_min: float
+    kd_max: float
+    planner_time_mean_ms: float
+    planner_time_p99_ms: float
+    planner_time_max_ms: float
+    fallback_fraction: float
+    frames: int
+
+    def to_dict(self) -> dict[str, Any]:
+        """The metrics as plain Python values, JSON-ready: NaN and infinities become ``None``."""
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool | np.bool_):
+                out[f.name] = bool(value)
+            elif isinstance(value, int | np.integer):
+                out[f.name] = int(value)
+            else:
+                value = float(value)
+                out[f.name] = value if math.isfinite(value) else None
+        return out
+
+
+def _column(log: RunLog, name: str, n: int) -> np.ndarray:
+    try:
+        col = np.asarray(log[name], dtype=float)
+    except KeyError:
+        raise ValueError(f"RunLog has no column {name!r} (metrics need {_REQUIRED})") from None
+    if col.shape != (n,):
+        raise ValueError(f"RunLog column {name!r} has shape {col.shape}, expected ({n},)")
+    return col
+
+
+def _obstacles(log: RunLog, scenario: Scenario, n: int) -> tuple[np.ndarray, np.ndarray]:
+    pos = np.asarray(log.obstacle_positions, dtype=float)
+    if pos.size == 0:
+        if scenario.n_obstacles:
+            raise ValueError(
+                f"RunLog has no obstacle positions but the scenario has {scenario.n_obstacles}"
+            )
+        return np.zeros((n, 0, 2)), np.zeros(0)
+    if pos.ndim != 3 or pos.shape[0] != n or pos.shape[2] != 2:
+        raise ValueError(f"RunLog obstacle_positions has shape {pos.shape}, expected ({n}, N, 2)")
+    m = pos.shape[1]
+    radii = np.asarray(log.obstacle_radii, dtype=float)
+    if radii.shape == (m,) and np.all(radii > 0):
+        return pos, radii
+    # A log read back from CSV without radii carries zeros: take them from the scenario.
+    if scenario.n_obstacles == m:
+        return pos, scenario.obstacle_radii()
+    raise ValueError(
+        f"RunLog obstacle_radii {radii!r} do not give {m} positive radii and the scenario has "
+        f"{scenario.n_obstacles} obstacles, not {m}"
+    )
+
+
+def clearances(log: RunLog, scenario: Scenario) -> np.ndarray:
+    """Footprint-disk signed distances per frame and obstacle, m, shape (T, N).
+
+    The footprint is ``scenario.robot.footprint`` at the logged ``x``, ``y``, ``psi``;
+    the disks are the logged obstacle positions with the log's radii (or the
+    scenario's, when the log carries none).
+    """
+    n = len(log)
+    pos, radii = _obstacles(log, scenario, n)
+    return footprint_disk_distance_frames(
+        _column(log, "x", n),
+        _column(log, "y", n),
+        _column(log, "psi", n),
+        scenario.robot.half_extents,
+        pos,
+        radii,
+    )
+
+
+def contact_onsets(distances: np.ndarray) -> np.ndarray:
+    """Frames at which contact with each obstacle begins.
+
+    Parameters
+    ----------
+    distances : numpy.ndarray, shape (T, N)
+        Signed footprint-disk distances, m.
+
+    Returns
+    -------
+    numpy.ndarray of bool, shape (T, N)
+        True where the distance is ``<= 0`` and was ``> 0`` one frame before
+        (every contact on the first frame is an onset).
+    """
+    d = np.asarray(distances, dtype=float)
+    if d.ndim != 2:
+        raise ValueError(f"distances must have shape (T, N), got {d.shape}")
+    contact = d <= 0.0
+    before = np.zeros_like(contact)
+    before[1:] = contact[:-1]
+    return contact & ~before
+
+
+def paper_control_error(
+    v_ref: np.ndarray, v: np.ndarray, speed_error: np.ndarray, e_min: float = DEFAULT_E_MIN
+) -> tuple[float, int]:
+    """The paper's Eq. 10 ratio averaged over the frames that pass the guard.
+
+    Parameters
+    ----------
+    v_ref : numpy.ndarray, shape (T,)
+        Speed set point per frame (its magnitude is used), m/s.
+    v : numpy.ndarray, shape (T,)
+        Measured speed per frame, m/s.
+    speed_error : numpy.ndarray, shape (T,)
+        ``|v_ref| - v`` per frame, m/s (the PID input as logged).
+    e_min : float
+        Frames ``t`` with ``|speed_error_t-1| < e_min`` are skipped, m/s, > 0.
+
+    Returns
+    -------
+    ratio : float
+        Mean of ``|(|v_ref_t-1| - v_t) / speed_error_t-1|``; NaN if no frame qualifies.
+    frames : int
+        Number of frames averaged.
+    """
+    if not (math.isfinite(e_min) and e_min > 0):
+        raise ValueError(f"e_min must be a finite speed > 0 m/s, got {e_min!r}")
+    e_prev = np.asarray(speed_error, dtype=float)[:-1]
+    remaining = np.abs(np.asarray(v_ref, dtype=float)[:-1]) - np.asarray(v, dtype=float)[1:]
+    used = np.abs(e_prev) >= e_min
+    if not np.any(used):
+        return math.nan, 0
+    return float(np.mean(np.abs(remaining[used] / e_prev[used]))), int(np.count_nonzero(used))
+
+
+def first_goal_time(log: RunLog, scenario: Scenario) -> float | None:
+    """Time of the first logged frame whose robot centre is inside the goal box, s (or None)."""
+    n = len(log)
+    inside = scenario.goal.contains(np.column_stack([_column(log, "x", n), _column(log, "y", n)]))
+    hits = np.flatnonzero(inside)
+    return float(_column(log, "t", n)[hits[0]]) if hits.size else None
+
+
+def _gain_summary(name: str, values: np.ndarray) -> dict[str, float]:
+    return {
+        f"{name}_initial": float(values[0]),
+        f"{name}_final": float(values[-1]),
+        f"{name}_min": float(np.min(values)),
+        f"{name}_max": float(np.max(values)),
+    }
+
+
+def compute_metrics(
+    log: RunLog,
+    scenario: Scenario,
+    goal_time: float | None,
+    *,
+    e_min: float = DEFAULT_E_MIN,
+) -> RunMetrics:
+    """Compute the metrics of one run.
+
+    Parameters
+    ----------
+    log : RunLog
+        The run's per-frame log; needs the columns ``t, x, y, psi, v, v_ref,
+        speed_error, kp, ki, kd, planner_time, planner_fallback`` and the
+        obstacle positions (and radii, else the scenario's are used).
+    scenario : Scenario
+        The scenario run (footprint, goal, timeout).
+    goal_time : float or None
+        When the goal was reached, s, or None if it was not.
+    e_min : float, optional
+        Guard of the paper's control error, m/s.
+
+    Returns
+    -------
+    RunMetrics
+
+    Raises
+    ------
+    ValueError
+        An empty log, a missing or mis-shaped column, times that do not
+        increase, or a negative/non-finite ``goal_time``.
+    """
+    n = len(log)
+    if n == 0:
+        raise ValueError("RunLog is empty: no frames to measure")
+    cols = {name: _column(log, name, n) for name in _REQUIRED}
+    t = cols["t"]
+    if n > 1 and not np.all(np.diff(t) > 0):
+        raise ValueError("RunLog column 't' must increase strictly")
+    if goal_time is not None and not (math.isfinite(goal_time) and goal_time >= 0):
+        raise ValueError(f"goal_time must be None or a finite time >= 0 s, got {goal_time!r}")
+    success = goal_time is not None and goal_time <= scenario.run.timeout
+
+    dist = clearances(log, scenario)
+    collisions = int(np.count_nonzero(contact_onsets(dist)))
+    min_clearance = float(np.min(dist)) if dist.size else math.nan
+
+    steps = np.hypot(np.diff(cols["x"]), np.diff(cols["y"]))
+    e = cols["speed_error"]
+    ratio, ratio_frames = paper_control_error(cols["v_ref"], cols["v"], e, e_min)
+
+    planner_ms = cols["planner_time"] * 1e3
+    decided = planner_ms[np.isfinite(planner_ms)]
+    fallback = cols["planner_fallback"]
+    fallback = fallback[np.isfinite(fallback)]
+
+    return RunMetrics(
+        success=bool(success),
+        travel_time=float(goal_time) if success else math.nan,
+        collisions=collisions,
+        min_clearance=min_clearance,
+        path_length=float(np.sum(steps)),
+        control_error_paper=ratio,
+        control_error_frames=ratio_frames,
+        mean_abs_error=float(np.mean(np.abs(e))),
+        rmse=float(np.sqrt(np.mean(e**2))),
+        iae=float(np.sum(np.abs(e[:-1]) * np.diff(t))),
+        **_gain_summary("kp", cols["kp"]),
+        **_gain_summary("ki", cols["ki"]),
+        **_gain_summary("kd", cols["kd"]),
+        planner_time_mean_ms=float(np.mean(decided)) if decided.size else math.nan,
+        planner_time_p99_ms=float(np.percentile(decided, 99)) if decided.size else math.nan,
+        planner_time_max_ms=float(np.max(decided)) if decided.size else math.nan,
+        fallback_fraction=float(np.mean(fallback >= 0.5)) if fallback.size else math.nan,
+        frames=n,
+    )

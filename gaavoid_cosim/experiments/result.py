@@ -1,0 +1,164 @@
+"""What one co-simulated run produced, and how it is measured and saved."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from gaavoid_cosim.core.runlog import RunLog
+from gaavoid_cosim.world import Scenario
+
+if TYPE_CHECKING:
+    from gaavoid_cosim.experiments.config import RunConfig
+    from gaavoid_cosim.experiments.metrics import RunMetrics
+
+__all__ = ["RunResult", "save_runs"]
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """Everything one run produced.
+
+    Attributes
+    ----------
+    log : RunLog
+        Per-frame signals (columns and units: :data:`gaavoid_cosim.core.runlog.COLUMNS`).
+    scenario : Scenario
+        The scenario that was run.
+    seed : int
+        The seed of the world and the planner.
+    goal_time : float or None
+        Time the goal box was reached, s; ``None`` if it was not.
+    wall_time : float
+        Wall-clock duration of the run, s.
+    plant : object
+        What was stepped (:class:`gaavoid_cosim.fmi.plant.PlantInfo` for an FMU).
+    error : str or None
+        The plant fault that ended the run early, if any.
+    config : RunConfig or None
+        The configuration run, when the run came from one.
+    """
+
+    log: RunLog
+    scenario: Scenario
+    seed: int
+    goal_time: float | None
+    wall_time: float
+    plant: Any
+    error: str | None = None
+    config: RunConfig | None = None
+
+    @property
+    def reached_goal(self) -> bool:
+        """True when the goal box was reached within the scenario's timeout."""
+        return self.goal_time is not None and self.goal_time <= self.scenario.run.timeout
+
+    def metrics(self) -> RunMetrics:
+        """The run's metrics (success, travel time, contacts, control errors, ...).
+
+        Raises
+        ------
+        ValueError
+            When the log holds no frame (the plant failed at reset: see
+            :attr:`error`).
+        """
+        from gaavoid_cosim.experiments.metrics import compute_metrics
+
+        if len(self.log) == 0 and self.error:
+            raise ValueError(f"the run has no frame to measure: {self.error}")
+        return compute_metrics(self.log, self.scenario, self.goal_time)
+
+    def describe(self) -> dict[str, Any]:
+        """The metrics as a JSON-ready dict, with the configuration and the error."""
+        metrics: dict[str, Any] = self.metrics().to_dict() if len(self.log) else {}
+        config = self.config
+        metrics["config"] = (
+            None
+            if config is None
+            else {
+                "scenario": str(config.scenario),
+                "seed": config.seed,
+                "period": config.period,
+                "weights": list(config.weights),
+                "pid": config.pid,
+                "planner": config.planner,
+                "plant": None if config.plant is None else str(config.plant),
+                "plant_map": None if config.plant_map is None else str(config.plant_map),
+            }
+        )
+        metrics["error"] = self.error
+        return metrics
+
+    @property
+    def tag(self) -> str:
+        """File-name tag of the run's outputs: ``"<pid>_pid"`` (``"run"`` without a config)."""
+        return f"{self.config.pid}_pid" if self.config is not None else "run"
+
+    def save(self, directory: str | Path, *, animate: bool = False) -> dict[str, Path]:
+        """Write what ``gaavoid run`` writes for this run into ``directory``.
+
+        Parameters
+        ----------
+        directory : str or pathlib.Path
+            Created if missing.
+        animate : bool
+            Also write the GIF (slow: a few seconds per run).
+
+        Returns
+        -------
+        dict of str to pathlib.Path
+            The files written, by kind (see :func:`save_runs`).
+        """
+        return save_runs({self.tag: self}, directory, animate=animate)[self.tag]
+
+
+def save_runs(
+    results: Mapping[str, RunResult], directory: str | Path, *, animate: bool = False
+) -> dict[str, dict[str, Path]]:
+    """Write the outputs of one or more runs of the same scenario into one folder.
+
+    Per run, with ``TAG`` the key of ``results`` (``gaavoid run`` uses
+    ``fixed_pid`` and ``adaptive_pid``): ``log_TAG.csv`` (per-frame log, a
+    header with units), ``metrics_TAG.json`` (:meth:`RunResult.describe`),
+    ``trajectory_TAG.png`` and, with ``animate``, ``run_TAG.gif``.  For all
+    runs together: ``speed_tracking.png`` (reference vs actual speed and the
+    gains, one panel per run).
+
+    Returns
+    -------
+    dict
+        ``{TAG: {"log": path, "metrics": path, "trajectory": path[, "gif": path]},
+        "speed_tracking": {"plot": path}}``.
+    """
+    from gaavoid_cosim.reports.figures import animate_run, plot_speed_tracking, plot_trajectory
+
+    out = Path(directory)
+    out.mkdir(parents=True, exist_ok=True)
+    written: dict[str, dict[str, Path]] = {}
+    logs: dict[str, RunLog] = {}
+    for tag, result in results.items():
+        files: dict[str, Path] = {"log": result.log.write_csv(out / f"log_{tag}.csv")}
+        description = result.describe()
+        files["metrics"] = out / f"metrics_{tag}.json"
+        files["metrics"].write_text(json.dumps(description, indent=2, default=str) + "\n")
+        if len(result.log):
+            label = tag.replace("_pid", " PID").replace("_", " ")
+            files["trajectory"] = plot_trajectory(
+                result.log,
+                result.scenario,
+                out / f"trajectory_{tag}.png",
+                metrics=description,
+                title=f"{result.scenario.name}, seed {result.seed}, {label}",
+            )
+            if animate:
+                files["gif"] = animate_run(
+                    result.log, result.scenario, out / f"run_{tag}.gif", dpi=80
+                )
+            logs[label] = result.log
+        written[tag] = files
+    if logs:
+        written["speed_tracking"] = {"plot": plot_speed_tracking(logs, out / "speed_tracking.png")}
+    return written

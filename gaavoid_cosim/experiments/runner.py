@@ -1,0 +1,96 @@
+"""Run one configuration: resolve the scenario, open the plant, run the stack."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from gaavoid_cosim.core.protocols import FrameController, Planner, PlantLike
+from gaavoid_cosim.experiments.config import RunConfig
+from gaavoid_cosim.experiments.result import RunResult
+from gaavoid_cosim.fmi.plant import Plant
+from gaavoid_cosim.world import Scenario, load_scenario
+
+
+def resolve_scenario(scenario: str | Path | Scenario) -> Scenario:
+    """A :class:`Scenario` from a packaged name, a TOML path or a Scenario."""
+    return scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+
+
+def default_plant_path() -> Path:
+    """The reference plant's FMU, built first when missing or stale."""
+    from plant_models.export import build_fmu
+
+    return build_fmu("reference")
+
+
+_PLANTS: dict[tuple[str, float, str, float, float], Plant] = {}
+
+
+def open_plant(path: str | Path, rtol: float = 1e-6, mapping: str | Path | None = None) -> Plant:
+    """A loaded plant, kept per process so repeated runs skip the unpacking.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The FMU.
+    rtol : float
+        Relative tolerance of the Model Exchange solver.
+    mapping : str or pathlib.Path, optional
+        Mapping file; ``None`` uses the sidecar ``<stem>.map.toml`` if present.
+
+    Notes
+    -----
+    The cache key holds the files' modification times, so a rebuilt FMU or an
+    edited mapping is loaded afresh.
+    """
+    from gaavoid_cosim.fmi.mapping import sidecar_path
+
+    fmu = Path(path).resolve()
+    map_file = Path(mapping).resolve() if mapping is not None else sidecar_path(fmu)
+    key = (
+        str(fmu),
+        float(rtol),
+        str(map_file) if (mapping is not None or map_file.is_file()) else "",
+        fmu.stat().st_mtime if fmu.exists() else 0.0,
+        map_file.stat().st_mtime if map_file.is_file() else 0.0,
+    )
+    plant = _PLANTS.get(key)
+    if plant is None:
+        plant = Plant(path, rtol=rtol, mapping=mapping)
+        _PLANTS[key] = plant
+    return plant
+
+
+def run(
+    config: RunConfig | None = None,
+    *,
+    planner: Planner | None = None,
+    controller: FrameController | None = None,
+    plant: PlantLike | str | Path | None = None,
+) -> RunResult:
+    """Run one co-simulation to its end: the paper's stack on one scenario and seed.
+
+    Parameters
+    ----------
+    config : RunConfig, optional
+        Scenario, seed, stack settings and plant; default ``RunConfig()``.
+    planner : Planner, optional
+        A planner instance replacing the one ``config.planner`` names (the
+        reference filter, PID and steering stay the paper's).
+    controller : FrameController, optional
+        A frame controller replacing the whole stack.
+    plant : PlantLike or str or pathlib.Path, optional
+        A plant object or an FMU path replacing ``config.plant``.
+
+    Returns
+    -------
+    RunResult
+        The log, the goal time and any plant fault; ``result.metrics()`` gives
+        the numbers, ``result.save(directory)`` writes what ``gaavoid run``
+        writes.
+    """
+    from gaavoid_cosim.experiments.cosim import CoSimulation
+
+    with CoSimulation(config, planner=planner, controller=controller, plant=plant) as sim:
+        sim.reset()
+        return sim.run()

@@ -1,0 +1,1378 @@
+"""Sweeps: a grid of run configurations -> one resumable results table.
+
+A sweep is a :class:`SweepSpec`: fixed :class:`~gaavoid_cosim.experiments.config.RunConfig`
+fields (``base``) and axes (``grid``) whose Cartesian product, in the order the
+axes are written (the last axis varies fastest), gives the runs.  Named sweeps
+are packaged TOML files in ``gaavoid_cosim/sweeps/`` (:func:`list_sweeps`); a
+user's grid file has the same schema (``docs/sweeps.md``).
+
+Executors
+---------
+- ``jobs == 1``: serial, in this process;
+- ``jobs > 1``: a local process pool (``spawn`` start method, one FMU per worker);
+- ``dask=True``: a fresh ``distributed.LocalCluster`` with ``jobs`` worker
+  processes of one thread each; ``dask_scheduler="tcp://HOST:PORT"`` joins an
+  existing cluster (its workers must see the same plant FMU path).
+
+Every executor runs the same function on the same :class:`RunConfig`, so the
+same seeds give the same numbers serially, in the pool and on Dask.
+
+Results
+-------
+``OUT/results.csv`` holds one row per finished run, appended (flush + fsync)
+as each run finishes, in completion order; ``OUT/sweep.json`` describes the
+sweep, so that ``resume=True`` can check the file belongs to it, and skip the
+runs already recorded.  A kill loses only the runs in flight; a torn last line
+(a kill during the write) is dropped on reading.  A run that raises, or whose
+plant faults, is recorded with ``status = "failed"`` and its error, and the
+sweep goes on; ``retry_failed=True`` runs those again (the newest row of a run
+wins).  :attr:`SweepResults.rows` is in grid order, whatever the executor.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import csv
+import dataclasses
+import difflib
+import hashlib
+import io
+import itertools
+import json
+import math
+import multiprocessing
+import os
+import socket
+import sys
+import threading
+import time
+import tomllib
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gaavoid_cosim.core.packaged import packaged_tomls
+from gaavoid_cosim.experiments.config import RunConfig
+from gaavoid_cosim.experiments.metrics import RunMetrics
+
+__all__ = [
+    "sweep",
+    "require_main_guard",
+    "CONFIG_COLUMNS",
+    "COLUMNS",
+    "METRIC_COLUMNS",
+    "TIMING_COLUMNS",
+    "GridFileError",
+    "ResultsFileError",
+    "SweepError",
+    "SweepResults",
+    "SweepSpec",
+    "add_sweep_command",
+    "bench_sweep",
+    "list_sweeps",
+    "load_sweep",
+    "read_results",
+    "run_sweep",
+]
+
+FORMAT = "gaavoid-sweep-results"
+FORMAT_VERSION = 1
+RESULTS_NAME = "results.csv"
+SIDECAR_NAME = "sweep.json"
+DEFAULT_OUT_ROOT = Path("runs") / "sweeps"
+#: How long joining a Dask scheduler may take, s.
+DASK_CONNECT_TIMEOUT = 10.0
+
+# ----------------------------------------------------------------------------- errors
+
+
+class SweepError(ValueError):
+    """A sweep that cannot be defined, started or resumed; the message says why."""
+
+
+class GridFileError(SweepError):
+    """A grid file (or a named sweep) that is not valid."""
+
+
+class ResultsFileError(SweepError):
+    """A results file or sidecar that is unreadable, corrupt or belongs to another sweep."""
+
+
+# ----------------------------------------------------------------------------- columns
+
+#: RunConfig fields a grid may set.
+_FIELDS = tuple(f.name for f in dataclasses.fields(RunConfig))
+#: Value types of the RunConfig fields (a field not listed here is text).
+_FIELD_TYPES: dict[str, type] = {
+    "seed": int,
+    "period": int,
+    "duration": float,
+    "rtol": float,
+    "population": int,
+    "generations": int,
+}
+
+#: Columns that describe the run: ``index`` (grid position), ``run_id``, then every
+#: RunConfig field in order (``weights`` as ``alpha, beta, gamma``).
+CONFIG_COLUMNS: tuple[str, ...] = ("index", "run_id") + tuple(
+    c for f in _FIELDS for c in (("alpha", "beta", "gamma") if f == "weights" else (f,))
+)
+#: Outcome of the run: ``status`` is ``"ok"`` or ``"failed"``; ``wall_time`` in s.
+STATUS_COLUMNS: tuple[str, ...] = ("status", "error", "wall_time", "worker")
+#: The per-run metrics, :class:`~gaavoid_cosim.experiments.metrics.RunMetrics` fields in order.
+METRIC_COLUMNS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(RunMetrics))
+COLUMNS: tuple[str, ...] = CONFIG_COLUMNS + STATUS_COLUMNS + METRIC_COLUMNS
+#: Columns that measure the machine, not the run: they differ between executors.
+TIMING_COLUMNS: tuple[str, ...] = (
+    "wall_time",
+    "worker",
+    "planner_time_mean_ms",
+    "planner_time_p99_ms",
+    "planner_time_max_ms",
+)
+
+_TYPES: dict[str, type] = {c: _FIELD_TYPES.get(c, str) for c in CONFIG_COLUMNS}
+_TYPES.update(index=int, alpha=float, beta=float, gamma=float)
+_TYPES.update(status=str, error=str, wall_time=float, worker=str)
+for _f in dataclasses.fields(RunMetrics):
+    _TYPES[_f.name] = {"bool": bool, "int": int}.get(str(_f.type), float)
+
+# ----------------------------------------------------------------------------- the spec
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_real(v: Any) -> bool:
+    return (_is_int(v) or isinstance(v, float)) and math.isfinite(v)
+
+
+def _check_value(key: str, value: Any, where: str) -> Any:
+    """One RunConfig field value from TOML, normalised (weights -> tuple); raises GridFileError."""
+
+    def bad(why: str) -> GridFileError:
+        return GridFileError(f"{where}: {key} = {value!r}: {why}")
+
+    if key in ("seed", "period", "population", "generations"):
+        if not _is_int(value):
+            raise bad("must be an integer")
+        return int(value)
+    if key == "weights":
+        if not (
+            isinstance(value, list | tuple) and len(value) == 3 and all(_is_real(w) for w in value)
+        ):
+            raise bad("must be three numbers [alpha, beta, gamma]")
+        return tuple(float(w) for w in value)
+    if key in ("duration", "rtol"):
+        if not _is_real(value):
+            raise bad("must be a number")
+        return float(value)
+    if not isinstance(value, str) or not value:  # scenario, pid, planner, plant, ...
+        raise bad("must be a non-empty string")
+    return value
+
+
+def _unknown_key(key: str, known: Iterable[str], where: str) -> GridFileError:
+    known = sorted(known)
+    near = difflib.get_close_matches(key, known, n=1)
+    hint = f"; did you mean {near[0]!r}?" if near else ""
+    return GridFileError(f"{where}: unknown key {key!r} (known: {', '.join(known)}){hint}")
+
+
+def _seed_axis(value: Any, where: str) -> tuple[int, ...]:
+    """``[0, 1, 2]`` or ``{start = 0, count = 20}`` -> seeds."""
+    if isinstance(value, Mapping):
+        for key in value:
+            if key not in ("start", "count"):
+                raise _unknown_key(key, ("count", "start"), f"{where}.seed")
+        start, count = value.get("start", 0), value.get("count")
+        if not (_is_int(start) and start >= 0 and _is_int(count) and count >= 1):
+            raise GridFileError(
+                f"{where}: seed = {dict(value)!r}: needs integers start >= 0 and count >= 1"
+            )
+        return tuple(range(start, start + count))
+    if not isinstance(value, list) or not value:
+        raise GridFileError(
+            f"{where}: seed = {value!r}: must be a non-empty list of seeds or "
+            "{start = S, count = N}"
+        )
+    return tuple(_check_value("seed", v, where) for v in value)
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A grid of runs: fixed RunConfig fields and axes to vary.
+
+    Parameters
+    ----------
+    name : str
+        Name of the sweep (the default results directory ``runs/sweeps/NAME``).
+    base : tuple of (str, object)
+        RunConfig fields held fixed, as ``(field, value)`` pairs.
+    grid : tuple of (str, tuple)
+        Axes ``(field, values)``, outermost first; the runs are their product.
+    description : str
+        Free text.
+    source : str, optional
+        File the spec was read from (for messages; not part of its identity).
+    """
+
+    name: str
+    base: tuple[tuple[str, Any], ...] = ()
+    grid: tuple[tuple[str, tuple[Any, ...]], ...] = ()
+    description: str = ""
+    source: str | None = field(default=None, compare=False)
+
+    def __post_init__(self) -> None:
+        where = self.source or f"sweep {self.name!r}"
+        if not isinstance(self.name, str) or not self.name:
+            raise GridFileError(f"{where}: SweepSpec.name must be a non-empty string")
+        keys = [k for k, _ in self.base] + [k for k, _ in self.grid]
+        for key in keys:
+            if key not in _FIELDS:
+                raise _unknown_key(key, _FIELDS, where)
+        dup = sorted({k for k in keys if keys.count(k) > 1})
+        if dup:
+            raise GridFileError(f"{where}: {dup[0]!r} is set twice (in base and/or grid)")
+        for key, values in self.grid:
+            if not values:
+                raise GridFileError(f"{where}: grid axis {key!r} has no values")
+
+    # -- construction -------------------------------------------------------------
+
+    @classmethod
+    def from_dict(
+        cls, data: Mapping[str, Any], *, source: str | None = None, root: Path | None = None
+    ) -> SweepSpec:
+        """A spec from parsed TOML (``[sweep]``, ``[base]``, ``[grid]``).
+
+        Relative file paths in ``scenario`` and ``plant`` (anything ending in
+        ``.toml``/``.fmu`` or with a directory part) are taken relative to ``root``.
+        """
+        where = source or "grid"
+        for key in data:
+            if key not in ("sweep", "base", "grid"):
+                raise _unknown_key(key, ("base", "grid", "sweep"), where)
+        meta = data.get("sweep", {})
+        if not isinstance(meta, Mapping):
+            raise GridFileError(f"{where}: [sweep] must be a table")
+        for key in meta:
+            if key not in ("name", "description"):
+                raise _unknown_key(key, ("description", "name"), f"{where} [sweep]")
+        name = meta.get("name", Path(source).stem if source else "sweep")
+        description = meta.get("description", "")
+        if not isinstance(name, str) or not name or not isinstance(description, str):
+            raise GridFileError(f"{where}: [sweep] name and description must be strings")
+
+        def section(key: str) -> Mapping[str, Any]:
+            table = data.get(key, {})
+            if not isinstance(table, Mapping):
+                raise GridFileError(f"{where}: [{key}] must be a table")
+            for k in table:
+                if k not in _FIELDS:
+                    raise _unknown_key(k, _FIELDS, f"{where} [{key}]")
+            return table
+
+        base_t, grid_t = section("base"), section("grid")
+        if not grid_t:
+            raise GridFileError(f"{where}: [grid] needs at least one axis (e.g. seed = [0, 1])")
+        base = tuple(
+            (k, _relocate(k, _check_value(k, v, f"{where} [base]"), root))
+            for k, v in base_t.items()
+        )
+        grid = []
+        for k, v in grid_t.items():
+            if k == "seed":
+                values = _seed_axis(v, f"{where} [grid]")
+            else:
+                if not isinstance(v, list) or not v:
+                    raise GridFileError(
+                        f"{where} [grid]: {k} = {v!r}: an axis must be a non-empty list"
+                    )
+                values = tuple(_relocate(k, _check_value(k, x, f"{where} [grid]"), root) for x in v)
+            grid.append((k, values))
+        spec = cls(name, base, tuple(grid), description, source)
+        try:
+            spec.configs()
+        except ValueError as exc:
+            raise GridFileError(f"{where}: {exc}") from None
+        return spec
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form; two specs with equal dicts define the same runs."""
+        return {
+            "name": self.name,
+            "description": self.description,
+            "base": {k: _jsonable(v) for k, v in self.base},
+            "grid": [[k, [_jsonable(v) for v in values]] for k, values in self.grid],
+        }
+
+    @classmethod
+    def from_sidecar(cls, data: Mapping[str, Any], source: str) -> SweepSpec:
+        """Inverse of :meth:`to_dict` (as stored in ``sweep.json``)."""
+        try:
+            base = tuple((k, _from_json(k, v)) for k, v in data["base"].items())
+            grid = tuple((k, tuple(_from_json(k, v) for v in vs)) for k, vs in data["grid"])
+            return cls(data["name"], base, grid, data.get("description", ""), source)
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise ResultsFileError(f"{source}: sweep description is not valid: {exc}") from None
+
+    # -- variants -----------------------------------------------------------------
+
+    def replaced(self, **values: Any) -> SweepSpec:
+        """The spec with fields fixed to ``values`` (an axis of the same name is removed)."""
+        grid = tuple((k, v) for k, v in self.grid if k not in values)
+        base = tuple((k, v) for k, v in self.base if k not in values)
+        base += tuple((k, _jsonable(v) if k != "weights" else tuple(v)) for k, v in values.items())
+        if not grid:
+            raise GridFileError(f"sweep {self.name!r}: nothing left to vary")
+        return dataclasses.replace(self, base=base, grid=grid)
+
+    def with_seeds(self, seeds: int | Sequence[int]) -> SweepSpec:
+        """The spec with the seed axis set to ``range(seeds)`` (or the given seeds)."""
+        values = tuple(range(seeds)) if isinstance(seeds, int) else tuple(int(s) for s in seeds)
+        if not values or any(s < 0 for s in values):
+            raise GridFileError(
+                f"sweep {self.name!r}: needs at least one seed, each >= 0, got {seeds!r}"
+            )
+        grid = [(k, v) for k, v in self.grid if k != "seed"]
+        base = tuple((k, v) for k, v in self.base if k != "seed")
+        # Keep the seed axis where it was (innermost when it is added).
+        keys = [k for k, _ in self.grid]
+        pos = keys.index("seed") if "seed" in keys else len(grid)
+        grid.insert(pos, ("seed", values))
+        return dataclasses.replace(self, base=base, grid=tuple(grid))
+
+    # -- the runs -----------------------------------------------------------------
+
+    @property
+    def axes(self) -> dict[str, tuple[Any, ...]]:
+        """The grid axes, outermost first."""
+        return dict(self.grid)
+
+    def __len__(self) -> int:
+        return math.prod(len(v) for _, v in self.grid)
+
+    def runs(self) -> list[tuple[str, RunConfig]]:
+        """Every run of the grid as ``(run_id, config)``, in grid order (last axis fastest)."""
+        base = dict(self.base)
+        keys = [k for k, _ in self.grid]
+        out = []
+        for combo in itertools.product(*(v for _, v in self.grid)):
+            values = {**base, **dict(zip(keys, combo, strict=True))}
+            try:
+                out.append((run_id(values), RunConfig(**values)))
+            except ValueError as exc:
+                shown = ", ".join(f"{k}={v!r}" for k, v in zip(keys, combo, strict=True))
+                raise GridFileError(f"sweep {self.name!r}, run ({shown}): {exc}") from None
+        return out
+
+    def configs(self) -> list[RunConfig]:
+        """Every run of the grid, in grid order (the last axis fastest)."""
+        return [config for _, config in self.runs()]
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+def _from_json(key: str, value: Any) -> Any:
+    if key == "weights":
+        return tuple(float(w) for w in value)
+    return value
+
+
+#: Fields that may name a file: relative paths in a grid file are relative to the file.
+_PATH_FIELDS = ("scenario", "plant", "plant_map")
+
+
+def _relocate(key: str, value: Any, root: Path | None) -> Any:
+    """A relative file path in a grid file is relative to the grid file."""
+    if root is None or key not in _PATH_FIELDS:
+        return value
+    looks_like_path = "/" in value or value.endswith((".toml", ".fmu", ".json"))
+    if looks_like_path and not Path(value).is_absolute():
+        return str((root / value).resolve())
+    return value
+
+
+def run_id(values: Mapping[str, Any]) -> str:
+    """A stable identifier (16 hex digits) of a run, from the fields its sweep sets.
+
+    Only the fields the spec sets (``base`` and one value per axis) enter, so a
+    field added to :class:`RunConfig` later, with a default, changes no identifier.
+    """
+    data = {k: _jsonable(v) for k, v in values.items()}
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+# ----------------------------------------------------------------------------- named sweeps
+
+
+def _packaged() -> dict[str, Any]:
+    return packaged_tomls("experiments/sweeps")
+
+
+def list_sweeps() -> list[str]:
+    """Names of the packaged sweeps, sorted (``["alpha", "table3", "table5"]``)."""
+    return sorted(_packaged())
+
+
+def load_sweep(name_or_path: str | os.PathLike[str]) -> SweepSpec:
+    """A named sweep (``"table3"``) or a grid file (a path ending in ``.toml``).
+
+    Raises
+    ------
+    GridFileError
+        Unknown name (the message lists the known ones), invalid TOML, unknown
+        keys, bad values.
+    FileNotFoundError
+        A grid file that does not exist.
+    """
+    text = os.fspath(name_or_path)
+    is_path = text.endswith(".toml") or "/" in text or os.sep in text
+    if not is_path:
+        packaged = _packaged()
+        if text not in packaged:
+            raise GridFileError(
+                f"unknown sweep {text!r} (known: {', '.join(sorted(packaged))}); "
+                "give a path ending in .toml for your own grid"
+            )
+        source, raw, root = f"sweep {text!r}", packaged[text].read_bytes(), None
+    else:
+        path = Path(text)
+        if not path.is_file():
+            raise FileNotFoundError(f"grid file {path} does not exist")
+        source, raw, root = str(path), path.read_bytes(), path.resolve().parent
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise GridFileError(f"{source}: not valid TOML: {exc}") from None
+    if not is_path:
+        data.setdefault("sweep", {}).setdefault("name", text)
+    return SweepSpec.from_dict(data, source=source, root=root)
+
+
+# ----------------------------------------------------------------------------- one run
+
+
+def _config_row(index: int, config: RunConfig) -> dict[str, Any]:
+    """The :data:`CONFIG_COLUMNS` of a run (``run_id`` is left to the caller)."""
+    row: dict[str, Any] = {"index": index, "run_id": None}
+    for name in _FIELDS:
+        value = getattr(config, name)
+        if name == "weights":
+            row["alpha"], row["beta"], row["gamma"] = value
+        elif value is None or isinstance(value, bool | int | float):
+            row[name] = value
+        else:
+            row[name] = str(value)
+    return row
+
+
+def _one_line(text: str) -> str:
+    return " | ".join(part.strip() for part in str(text).splitlines() if part.strip())
+
+
+def execute_run(index: int, config: RunConfig, ident: str) -> dict[str, Any]:
+    """Run one configuration and return its results row; never raises for a failed run.
+
+    Parameters
+    ----------
+    index : int
+        Position of the run in the grid.
+    config : RunConfig
+        What to run; ``config.plant`` should be a path already (no build in workers).
+    ident : str
+        The run's :func:`run_id` (from the values its spec sets).
+    """
+    from gaavoid_cosim.experiments.metrics import compute_metrics
+    from gaavoid_cosim.experiments.runner import run
+
+    row: dict[str, Any] = {c: None for c in COLUMNS}
+    row.update(_config_row(index, config))
+    row["run_id"] = ident
+    row["status"] = "ok"
+    row["worker"] = f"{socket.gethostname()}:{os.getpid()}"
+    t0 = time.perf_counter()
+    try:
+        result = run(config)
+        if result.error:
+            row["status"], row["error"] = "failed", _one_line(f"plant fault: {result.error}")
+        try:
+            row.update(compute_metrics(result.log, result.scenario, result.goal_time).to_dict())
+        except ValueError as exc:
+            row["status"] = "failed"
+            row["error"] = row["error"] or _one_line(f"metrics: {exc}")
+    except Exception as exc:  # noqa: BLE001 - recorded, the sweep goes on
+        row["status"], row["error"] = "failed", _one_line(f"{type(exc).__name__}: {exc}")
+    row["wall_time"] = time.perf_counter() - t0
+    return row
+
+
+# ----------------------------------------------------------------------------- the file
+
+
+def _format(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool | np.bool_):
+        return "true" if value else "false"
+    if isinstance(value, float | np.floating):
+        value = float(value)
+        return repr(value) if math.isfinite(value) else ""
+    return _one_line(str(value)) if isinstance(value, str) else str(value)
+
+
+def _parse(column: str, text: str) -> Any:
+    if text == "":
+        return None
+    kind = _TYPES[column]
+    if kind is bool:
+        if text not in ("true", "false"):
+            raise ValueError(f"expected true or false, got {text!r}")
+        return text == "true"
+    return kind(text)
+
+
+def _row_line(row: Mapping[str, Any]) -> str:
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow([_format(row.get(c)) for c in COLUMNS])
+    return buf.getvalue()
+
+
+@dataclass(frozen=True)
+class SweepResults:
+    """The results table of a sweep.
+
+    Attributes
+    ----------
+    spec : SweepSpec
+        The sweep the rows belong to.
+    rows : list of dict
+        One row per recorded run (the newest row of each run), in grid order;
+        keys are :data:`COLUMNS`.
+    path : pathlib.Path or None
+        The ``results.csv`` read or written.
+    """
+
+    spec: SweepSpec
+    rows: list[dict[str, Any]]
+    path: Path | None = None
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    @property
+    def complete(self) -> bool:
+        """Every run of the grid has a row."""
+        return len(self.rows) == len(self.spec)
+
+    def ok(self) -> list[dict[str, Any]]:
+        """Rows of runs that finished without error."""
+        return [r for r in self.rows if r["status"] == "ok"]
+
+    def failed(self) -> list[dict[str, Any]]:
+        """Rows of runs that raised or whose plant faulted."""
+        return [r for r in self.rows if r["status"] != "ok"]
+
+    def column(self, name: str, rows: Sequence[Mapping[str, Any]] | None = None) -> np.ndarray:
+        """One numeric column as floats (``None`` -> NaN)."""
+        rows = self.rows if rows is None else rows
+        return np.array([np.nan if r[name] is None else float(r[name]) for r in rows], dtype=float)
+
+    def comparable(self) -> list[dict[str, Any]]:
+        """The rows without :data:`TIMING_COLUMNS` (equal across executors for equal seeds)."""
+        return [{k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in self.rows]
+
+
+def _sidecar(spec: SweepSpec, plant_sha: str | None) -> dict[str, Any]:
+    from importlib import metadata
+
+    try:
+        version = metadata.version("gaavoid-cosim")
+    except metadata.PackageNotFoundError:  # pragma: no cover - running from a source tree
+        version = None
+    return {
+        "format": FORMAT,
+        "version": FORMAT_VERSION,
+        "package_version": version,
+        "columns": list(COLUMNS),
+        "runs": len(spec),
+        "plant_sha256": plant_sha,
+        "sweep": spec.to_dict(),
+    }
+
+
+def _read_sidecar(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ResultsFileError(
+            f"{path} is missing: cannot tell which sweep {path.parent / RESULTS_NAME} belongs to"
+        ) from None
+    except (OSError, ValueError) as exc:
+        raise ResultsFileError(f"{path} is not valid JSON: {exc}") from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise ResultsFileError(f"{path} is not a sweep description (format {FORMAT!r})")
+    if data.get("version") != FORMAT_VERSION:
+        raise ResultsFileError(
+            f"{path}: format version {data.get('version')!r}, this version reads {FORMAT_VERSION}"
+        )
+    if data.get("columns") != list(COLUMNS):
+        raise ResultsFileError(
+            f"{path}: written with other columns (another version of gaavoid); "
+            "start a new sweep in another directory"
+        )
+    return data
+
+
+def _read_rows(path: Path, spec: SweepSpec) -> tuple[dict[str, dict[str, Any]], int | None]:
+    """Rows by run id (newest wins) and the byte offset of a torn last line (or None)."""
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ResultsFileError(f"cannot read {path}: {exc}") from None
+    torn_at = None
+    if raw and not raw.endswith(b"\n"):
+        torn_at = raw.rfind(b"\n") + 1
+        raw = raw[:torn_at]
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ResultsFileError(f"{path} is corrupt: not UTF-8 text ({exc})") from None
+    lines = text.splitlines()
+    header = ",".join(COLUMNS)
+    if not lines:
+        if torn_at is not None and torn_at == 0:
+            raise ResultsFileError(f"{path} is corrupt: its header line is incomplete")
+        raise ResultsFileError(f"{path} is corrupt: it is empty (no header)")
+    if lines[0] != header:
+        raise ResultsFileError(
+            f"{path} is corrupt or not a sweep results file: its header is not the "
+            f"{len(COLUMNS)} columns {COLUMNS[0]},{COLUMNS[1]},..."
+        )
+    ids = {ident: i for i, (ident, _) in enumerate(spec.runs())}
+    rows: dict[str, dict[str, Any]] = {}
+    for lineno, fields_ in enumerate(csv.reader(lines[1:]), start=2):
+        if len(fields_) != len(COLUMNS):
+            raise ResultsFileError(
+                f"{path} is corrupt at line {lineno}: {len(fields_)} fields, "
+                f"expected {len(COLUMNS)}"
+            )
+        row = {}
+        for column, value in zip(COLUMNS, fields_, strict=True):
+            try:
+                row[column] = _parse(column, value)
+            except ValueError as exc:
+                raise ResultsFileError(
+                    f"{path} is corrupt at line {lineno}, column {column!r}: {exc}"
+                ) from None
+        ident = row["run_id"]
+        if ident not in ids or ids[ident] != row["index"]:
+            raise ResultsFileError(
+                f"{path} line {lineno}: run {row['index']} ({ident}) is not a run of sweep "
+                f"{spec.name!r} as described in {SIDECAR_NAME}"
+            )
+        if row["status"] not in ("ok", "failed"):
+            raise ResultsFileError(f"{path} is corrupt at line {lineno}: status {row['status']!r}")
+        rows[ident] = row
+    return rows, torn_at
+
+
+def read_results(out_dir: str | os.PathLike[str]) -> SweepResults:
+    """Read a sweep's results directory (``results.csv`` + ``sweep.json``).
+
+    A torn last line (a kill while writing it) is ignored; anything else that
+    does not parse is a :class:`ResultsFileError` naming the file and line.
+    """
+    out = Path(out_dir)
+    csv_path = out / RESULTS_NAME
+    if not csv_path.is_file():
+        raise ResultsFileError(f"no sweep results in {out} ({RESULTS_NAME} is missing)")
+    meta = _read_sidecar(out / SIDECAR_NAME)
+    spec = SweepSpec.from_sidecar(meta["sweep"], str(out / SIDECAR_NAME))
+    rows, _ = _read_rows(csv_path, spec)
+    ordered = sorted(rows.values(), key=lambda r: r["index"])
+    return SweepResults(spec, ordered, csv_path)
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _prepare(
+    out: Path, spec: SweepSpec, plant_sha: str | None, resume: bool, overwrite: bool
+) -> dict[str, dict[str, Any]]:
+    """Create or reopen the results file; return the rows already recorded."""
+    csv_path, side_path = out / RESULTS_NAME, out / SIDECAR_NAME
+    exists = csv_path.exists() or side_path.exists()
+    if exists and not (resume or overwrite):
+        raise SweepError(
+            f"{out} already holds sweep results; pass resume to continue them "
+            "or overwrite to start again"
+        )
+    if exists and resume:
+        meta = _read_sidecar(side_path)
+        if _identity(meta["sweep"]) != _identity(spec.to_dict()):
+            old = SweepSpec.from_sidecar(meta["sweep"], str(side_path))
+            diff = _spec_difference(old, spec)
+            raise ResultsFileError(
+                f"{out} holds results of a different sweep ({diff}); "
+                "use another output directory or overwrite"
+            )
+        if plant_sha and meta.get("plant_sha256") and meta["plant_sha256"] != plant_sha:
+            raise ResultsFileError(
+                f"{out} was computed with another plant FMU (sha256 {meta['plant_sha256'][:12]}…, "
+                f"now {plant_sha[:12]}…); mixing them would mix two models: "
+                "use another output directory or overwrite"
+            )
+        if not csv_path.exists():
+            _write_header(csv_path)
+            return {}
+        rows, torn_at = _read_rows(csv_path, spec)
+        if torn_at is not None:
+            with open(csv_path, "r+b") as fh:
+                fh.truncate(torn_at)
+                os.fsync(fh.fileno())
+        return rows
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = side_path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(_sidecar(spec, plant_sha), indent=2) + "\n")
+    os.replace(tmp, side_path)
+    _write_header(csv_path)
+    return {}
+
+
+def _identity(spec_dict: Mapping[str, Any]) -> dict[str, Any]:
+    """What makes two sweeps the same (the description is free text)."""
+    return {k: spec_dict.get(k) for k in ("name", "base", "grid")}
+
+
+def _write_header(path: Path) -> None:
+    with open(path, "w", newline="") as fh:
+        fh.write(",".join(COLUMNS) + "\n")
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+def _spec_difference(old: SweepSpec, new: SweepSpec) -> str:
+    a, b = old.to_dict(), new.to_dict()
+    for key in ("name", "base", "grid"):
+        if a[key] != b[key]:
+            if key == "grid":
+                ka, kb = dict(a["grid"]), dict(b["grid"])
+                for axis in sorted(set(ka) | set(kb)):
+                    if ka.get(axis) != kb.get(axis):
+                        return f"grid axis {axis!r}: {ka.get(axis)} there, {kb.get(axis)} here"
+                return "grid axes in another order"
+            return f"{key}: {a[key]!r} there, {b[key]!r} here"
+    return "description"
+
+
+# ----------------------------------------------------------------------------- executors
+
+
+GUARD_MESSAGE = (
+    "this sweep starts worker processes, and each worker imports your script {script} again; "
+    "without a guard every worker would start the sweep anew. Put the call under\n"
+    '    if __name__ == "__main__":\n'
+    "        ...\n"
+    "(register planners at the top level, outside the guard), or run it with jobs=1."
+)
+
+
+def _has_main_guard(source: str) -> bool:
+    """Does ``source`` have a top-level ``if __name__ == "__main__":`` block?"""
+    import ast
+
+    try:
+        tree = ast.parse(source)
+    except SyntaxError:
+        return True  # not ours to judge
+    for node in tree.body:
+        if isinstance(node, ast.If) and isinstance(node.test, ast.Compare):
+            names = [node.test.left, *node.test.comparators]
+            if any(isinstance(n, ast.Name) and n.id == "__name__" for n in names) and any(
+                isinstance(n, ast.Constant) and n.value == "__main__" for n in names
+            ):
+                return True
+    return False
+
+
+def require_main_guard() -> None:
+    """Refuse to start worker processes from an unguarded script (see :data:`GUARD_MESSAGE`).
+
+    Worker processes are started with the ``spawn`` method (a process pool,
+    Dask's LocalCluster): each imports the main script again.  A script whose
+    sweep call is not under ``if __name__ == "__main__":`` would make every
+    worker start the sweep again; Python then kills the workers and the
+    sweep would see nothing but "worker process died".
+
+    Raises
+    ------
+    SweepError
+        When called inside a worker that is importing the main script, or
+        from a main script that has no ``__main__`` guard.
+    """
+    main = sys.modules.get("__main__")
+    script = getattr(main, "__file__", None)
+    if (
+        multiprocessing.parent_process() is not None
+        and getattr(main, "__name__", "") == "__mp_main__"
+    ):
+        raise SweepError(GUARD_MESSAGE.format(script=script or "(the main module)"))
+    if not script or not str(script).endswith(".py") or not os.path.isfile(script):
+        return  # an interactive session, python -c, a notebook, a console script
+    if "site-packages" in str(script) or Path(script).name == "__main__.py":
+        return  # a module run with -m or an installed entry point: guarded by construction
+    with open(script, encoding="utf-8", errors="replace") as fh:
+        if not _has_main_guard(fh.read()):
+            raise SweepError(GUARD_MESSAGE.format(script=script))
+
+
+def _watch_parent(parent: int) -> None:  # pragma: no cover - runs in pool workers
+    """Pool-worker initializer: exit when the sweep process is gone (e.g. killed)."""
+
+    def loop() -> None:
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=loop, daemon=True).start()
+
+
+class _Executors:
+    """Opens the executor the options ask for; ``make()`` may be called again after a crash."""
+
+    def __init__(
+        self,
+        jobs: int,
+        dask: bool,
+        dask_scheduler: str | None,
+        executor: cf.Executor | None,
+    ) -> None:
+        self.jobs, self.dask, self.scheduler, self.given = jobs, dask, dask_scheduler, executor
+        self.cluster = self.client = None
+        self.current: cf.Executor | None = None
+
+    @property
+    def serial(self) -> bool:
+        return self.given is None and not self.dask and not self.scheduler and self.jobs == 1
+
+    def describe(self) -> str:
+        if self.given is not None:
+            return type(self.given).__name__
+        if self.scheduler:
+            return f"Dask cluster at {self.scheduler}"
+        if self.dask:
+            return f"Dask LocalCluster, {self.jobs} worker processes"
+        return "serial" if self.jobs == 1 else f"process pool, {self.jobs} workers"
+
+    def window(self) -> int:
+        if self.client is not None:
+            return 2 * max(1, sum(self.client.nthreads().values()))
+        return 2 * self.jobs
+
+    def make(self) -> cf.Executor:
+        if self.given is not None:
+            self.current = self.given
+            return self.current
+        if not self.scheduler:
+            require_main_guard()
+        if self.dask or self.scheduler:
+            self.current = self._dask()
+        else:
+            self.current = cf.ProcessPoolExecutor(
+                max_workers=self.jobs,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=_watch_parent,
+                initargs=(os.getpid(),),
+            )
+        return self.current
+
+    def _dask(self) -> cf.Executor:
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:
+            raise SweepError("Dask is not installed: pip install 'gaavoid-cosim[dask]'") from None
+        if self.client is None:
+            if self.scheduler:
+                try:
+                    self.client = Client(self.scheduler, timeout=DASK_CONNECT_TIMEOUT)
+                except (OSError, TimeoutError) as exc:
+                    raise SweepError(
+                        f"cannot reach the Dask scheduler at {self.scheduler}: {exc}"
+                    ) from None
+            else:
+                import logging
+
+                self.cluster = LocalCluster(
+                    n_workers=self.jobs,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                    silence_logs=logging.ERROR,
+                )
+                self.client = Client(self.cluster)
+        return self.client.get_executor(pure=False)
+
+    def _shutdown(self, wait: bool) -> None:
+        ex, self.current = self.current, None
+        if ex is None or ex is self.given:
+            return
+        if isinstance(ex, cf.ProcessPoolExecutor):
+            ex.shutdown(wait=wait, cancel_futures=True)
+        else:  # Dask's ClientExecutor has no cancel_futures
+            ex.shutdown(wait=wait)
+
+    def discard(self) -> None:
+        """Drop a broken executor (a process pool whose worker died)."""
+        self._shutdown(wait=False)
+
+    def close(self) -> None:
+        self._shutdown(wait=False)
+        if self.client is not None:
+            self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+        self.client = self.cluster = None
+
+
+def _failed_row(index: int, config: RunConfig, ident: str, exc: BaseException) -> dict[str, Any]:
+    row: dict[str, Any] = {c: None for c in COLUMNS}
+    row.update(_config_row(index, config))
+    row.update(run_id=ident, status="failed", error=_one_line(f"{type(exc).__name__}: {exc}"))
+    return row
+
+
+def _drive(
+    tasks: list[tuple[int, RunConfig, str]],
+    executors: _Executors,
+    on_row: Callable[[dict[str, Any]], None],
+) -> None:
+    """Run ``tasks`` on the executor, calling ``on_row`` as each finishes (in completion order)."""
+    if executors.serial:
+        for task in tasks:
+            on_row(execute_run(*task))
+        return
+    pending = list(reversed(tasks))
+    inflight: dict[cf.Future, tuple[int, RunConfig, str]] = {}
+    ex = executors.make()
+    window = executors.window()
+    while pending or inflight:
+        while pending and len(inflight) < window:
+            task = pending.pop()
+            inflight[ex.submit(execute_run, *task)] = task
+        done, _ = cf.wait(inflight, return_when=cf.FIRST_COMPLETED)
+        broken = False
+        for fut in done:
+            task = inflight.pop(fut)
+            try:
+                row = fut.result()
+            except cf.process.BrokenProcessPool as exc:
+                broken = True
+                row = _failed_row(*task, RuntimeError(f"worker process died: {exc}"))
+            except Exception as exc:  # noqa: BLE001 - e.g. a Dask KilledWorker
+                row = _failed_row(*task, exc)
+            on_row(row)
+        if broken:
+            # Every run in flight on the dead pool is lost with it: record them too.
+            for fut, task in list(inflight.items()):
+                on_row(_failed_row(*task, RuntimeError("worker process died (run in flight)")))
+                del inflight[fut]
+            executors.discard()
+            ex = executors.make()
+            window = executors.window()
+
+
+# ----------------------------------------------------------------------------- the sweep
+
+
+def run_sweep(
+    spec: SweepSpec,
+    out_dir: str | os.PathLike[str] | None = None,
+    *,
+    jobs: int = 1,
+    dask: bool = False,
+    dask_scheduler: str | None = None,
+    executor: cf.Executor | None = None,
+    resume: bool = False,
+    overwrite: bool = False,
+    retry_failed: bool = False,
+    plant: str | os.PathLike[str] | None = None,
+    progress: bool = True,
+) -> SweepResults:
+    """Run every configuration of ``spec`` and record one row per finished run.
+
+    Parameters
+    ----------
+    spec : SweepSpec
+        The grid.
+    out_dir : path, optional
+        Results directory; default ``runs/sweeps/<spec.name>``.
+    jobs : int
+        Worker processes (1: serial in this process); with ``dask``, the
+        LocalCluster's worker count.
+    dask : bool
+        Start a ``distributed.LocalCluster`` (processes, one thread each).
+    dask_scheduler : str, optional
+        ``tcp://HOST:PORT`` of an existing Dask scheduler to join.
+    executor : concurrent.futures.Executor, optional
+        Any executor to use instead (it is not shut down here).
+    resume : bool
+        Continue the results in ``out_dir``: skip recorded runs.  They must be
+        of the same sweep (checked against ``sweep.json``) and plant.
+    overwrite : bool
+        Discard results already in ``out_dir``.
+    retry_failed : bool
+        With ``resume``, run again the runs recorded as failed.
+    plant : path, optional
+        FMU used where the spec names none; default the reference plant,
+        built once here if missing (never in the workers).
+    progress : bool
+        Show a progress bar with ETA on stderr.
+
+    Returns
+    -------
+    SweepResults
+        All rows, in grid order.
+
+    Raises
+    ------
+    SweepError
+        Results of another sweep in ``out_dir``, a corrupt results file,
+        an unreachable Dask scheduler, bad options.
+    """
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise SweepError(f"jobs must be an integer >= 1, got {jobs!r}")
+    if resume and overwrite:
+        raise SweepError("resume and overwrite exclude each other")
+    if dask and dask_scheduler:
+        raise SweepError("give either dask (a new LocalCluster) or dask_scheduler, not both")
+    out = Path(out_dir) if out_dir is not None else DEFAULT_OUT_ROOT / spec.name
+    runs = spec.runs()
+    configs = [config for _, config in runs]
+    if plant is None and any(c.plant is None for c in configs):
+        from gaavoid_cosim.experiments.runner import default_plant_path
+
+        plant = default_plant_path()
+    plant_path = None if plant is None else Path(plant).resolve()
+    if plant_path is not None and not plant_path.is_file():
+        raise SweepError(f"plant FMU {plant_path} does not exist")
+    own_plants = any(c.plant is not None for c in configs)
+    plant_sha = _sha256(plant_path) if plant_path is not None and not own_plants else None
+
+    done = _prepare(out, spec, plant_sha, resume, overwrite)
+    tasks = []
+    for i, (ident, config) in enumerate(runs):
+        row = done.get(ident)
+        if row is not None and not (retry_failed and row["status"] != "ok"):
+            continue
+        if config.plant is None:
+            config = dataclasses.replace(config, plant=plant_path)
+        tasks.append((i, config, ident))
+
+    executors = _Executors(jobs, dask, dask_scheduler, executor)
+    from tqdm import tqdm
+
+    bar = tqdm(
+        total=len(configs),
+        initial=len(configs) - len(tasks),
+        desc=spec.name,
+        unit="run",
+        disable=not progress,
+        file=sys.stderr,
+        dynamic_ncols=True,
+    )
+    failures = 0
+    with open(out / RESULTS_NAME, "a", newline="") as fh:
+
+        def record(row: dict[str, Any]) -> None:
+            nonlocal failures
+            fh.write(_row_line(row))
+            fh.flush()
+            os.fsync(fh.fileno())
+            done[row["run_id"]] = row
+            if row["status"] != "ok":
+                failures += 1
+                bar.set_postfix(failed=failures)
+                if progress:
+                    bar.write(
+                        f"run {row['index']} (seed {row['seed']}) failed: {row['error']}",
+                        file=sys.stderr,
+                    )
+            bar.update(1)
+
+        try:
+            _drive(tasks, executors, record)
+        finally:
+            executors.close()
+            bar.close()
+    ordered = sorted(done.values(), key=lambda r: r["index"])
+    return SweepResults(spec, ordered, out / RESULTS_NAME)
+
+
+def sweep(
+    grid_or_name: str | os.PathLike[str] | SweepSpec | Mapping[str, Any],
+    *,
+    jobs: int = 1,
+    dask: bool = False,
+    dask_scheduler: str | None = None,
+    out: str | os.PathLike[str] | None = None,
+    seeds: int | Sequence[int] | None = None,
+    resume: bool = False,
+    overwrite: bool = False,
+    plant: str | os.PathLike[str] | None = None,
+    progress: bool = True,
+) -> SweepResults:
+    """Run a grid of runs into one resumable results table.
+
+    Parameters
+    ----------
+    grid_or_name : str, path, SweepSpec or mapping
+        A named sweep (``"table3"``, ``"table5"``, ``"alpha"``; see
+        :func:`list_sweeps`), a sweep TOML file, a :class:`SweepSpec`, or the
+        TOML's content as a dict (``{"sweep": {...}, "base": {...}, "grid": {...}}``,
+        schema in ``docs/sweeps.md``).
+    jobs : int
+        Worker processes (1: serial, in this process).  With more than one,
+        call this under ``if __name__ == "__main__":`` (it refuses otherwise).
+    dask : bool
+        Run on a new Dask ``LocalCluster`` of ``jobs`` worker processes.
+    dask_scheduler : str, optional
+        ``tcp://HOST:PORT`` of a running Dask scheduler to use instead.
+    out : path, optional
+        Results folder; default ``runs/sweeps/<name>``.
+    seeds : int or sequence of int, optional
+        Replace the grid's seeds: ``n`` means seeds ``0 .. n-1``.
+    resume, overwrite : bool
+        Continue the results already in ``out`` / discard them.
+    plant : path, optional
+        FMU for the runs that name none; default the reference plant.
+    progress : bool
+        Show a progress bar on stderr.
+
+    Returns
+    -------
+    SweepResults
+        Every row (configuration, status, metrics), in grid order; also in
+        ``out/results.csv``.
+    """
+    if isinstance(grid_or_name, SweepSpec):
+        spec = grid_or_name
+    elif isinstance(grid_or_name, Mapping):
+        spec = SweepSpec.from_dict(grid_or_name, source="sweep()")
+    else:
+        spec = load_sweep(grid_or_name)
+    if seeds is not None:
+        spec = spec.with_seeds(seeds)
+    return run_sweep(
+        spec,
+        out,
+        jobs=jobs,
+        dask=dask,
+        dask_scheduler=dask_scheduler,
+        resume=resume,
+        overwrite=overwrite,
+        plant=plant,
+        progress=progress,
+    )
+
+
+# ----------------------------------------------------------------------------- CLI
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def add_sweep_command(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register ``gaavoid sweep NAME|FILE.toml`` on an argparse sub-parser group."""
+    names = ", ".join(list_sweeps())
+    p = subparsers.add_parser(
+        "sweep",
+        help="run a grid of runs into one resumable results table",
+        description=(
+            f"Run a named sweep ({names}) or a grid file; one row per finished run is "
+            "appended to OUT/results.csv (see docs/sweeps.md)."
+        ),
+    )
+    p.add_argument("sweep", nargs="?", help=f"a named sweep ({names}) or a grid file FILE.toml")
+    p.add_argument("--list", action="store_true", help="list the named sweeps and exit")
+    p.add_argument(
+        "--jobs", type=_positive_int, default=os.cpu_count() or 1, help="worker processes"
+    )
+    where = p.add_mutually_exclusive_group()
+    where.add_argument(
+        "--dask", action="store_true", help="run on a new Dask LocalCluster of --jobs workers"
+    )
+    where.add_argument("--dask-scheduler", metavar="tcp://HOST:PORT", help="join a Dask cluster")
+    p.add_argument("--seeds", type=_positive_int, default=None, help="use seeds 0 .. N-1")
+    p.add_argument("--duration", type=float, default=None, help="simulated time limit, s")
+    p.add_argument("--plant", default=None, help="FMU file (default: the reference plant)")
+    p.add_argument("--out", default=None, help="results directory (default: runs/sweeps/NAME)")
+    again = p.add_mutually_exclusive_group()
+    again.add_argument("--resume", action="store_true", help="continue, skipping finished runs")
+    again.add_argument("--overwrite", action="store_true", help="discard earlier results")
+    p.add_argument("--retry-failed", action="store_true", help="with --resume: rerun failures")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_sweep)
+    return p
+
+
+def spec_from_args(
+    sweep: str, *, seeds: int | None = None, duration: float | None = None
+) -> SweepSpec:
+    """The spec a ``gaavoid sweep`` command line asks for."""
+    spec = load_sweep(sweep)
+    if seeds is not None:
+        spec = spec.with_seeds(seeds)
+    if duration is not None:
+        spec = spec.replaced(duration=float(duration))
+        spec.configs()
+    return spec
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """Handler of ``gaavoid sweep``; prints a summary, returns 0 (1 if any run failed)."""
+    if args.list or not args.sweep:
+        for name in list_sweeps():
+            spec = load_sweep(name)
+            print(f"{name:8s} {len(spec):4d} runs  {spec.description}")
+        return 0
+    if args.retry_failed and not args.resume:
+        raise SweepError("--retry-failed needs --resume")
+    spec = spec_from_args(args.sweep, seeds=args.seeds, duration=args.duration)
+    t0 = time.perf_counter()
+    results = run_sweep(
+        spec,
+        args.out,
+        jobs=args.jobs,
+        dask=args.dask,
+        dask_scheduler=args.dask_scheduler,
+        resume=args.resume,
+        overwrite=args.overwrite,
+        retry_failed=args.retry_failed,
+        plant=args.plant,
+        progress=not args.no_progress,
+    )
+    wall = time.perf_counter() - t0
+    n_failed = len(results.failed())
+    print(
+        f"sweep {spec.name}: {len(results)}/{len(spec)} runs recorded, {n_failed} failed, "
+        f"{wall:.1f} s wall"
+    )
+    print(f"results {results.path}")
+    return 1 if n_failed else 0
+
+
+def _standalone(argv: Sequence[str] | None = None) -> int:
+    """The sweep command alone, as a test drives it in a child process."""
+    parser = argparse.ArgumentParser(prog="gaavoid")
+    add_sweep_command(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(["sweep", *(sys.argv[1:] if argv is None else argv)])
+    try:
+        return args.func(args)
+    except (ValueError, OSError) as exc:
+        print(f"gaavoid: error: {exc}", file=sys.stderr)
+        return 1
+
+
+# ----------------------------------------------------------------------------- benchmark
+
+
+def bench_sweep(
+    sweep: str = "table3",
+    *,
+    seeds: int | None = None,
+    duration: float | None = None,
+    jobs: int = 2,
+    plant: str | os.PathLike[str] | None = None,
+    out_dir: str | os.PathLike[str] | None = None,
+    progress: bool = False,
+) -> dict[str, float]:
+    """Time one sweep serially, in a ``jobs``-process pool and on a ``jobs``-worker LocalCluster.
+
+    Each executor runs the whole sweep once, into its own directory; the wall
+    times include starting the pool or the cluster.  Prints the times, the
+    ratios to the serial run, and whether the three tables are equal.
+
+    Parameters
+    ----------
+    sweep : str
+        Named sweep or grid file (default ``"table3"``, 150 runs).
+    seeds, duration : optional
+        Overrides, as for ``gaavoid sweep``.
+    jobs : int
+        Workers of the pool and of the cluster.
+    plant : path, optional
+        FMU; default the reference plant (built once, before timing).
+    out_dir : path, optional
+        Where the three results directories go; default a temporary directory.
+
+    Returns
+    -------
+    dict
+        ``{"serial": s, "pool": s, "dask": s, "runs": n, "identical": 0/1}``.
+    """
+    import tempfile
+
+    from gaavoid_cosim.experiments.runner import default_plant_path
+
+    spec = spec_from_args(sweep, seeds=seeds, duration=duration)
+    plant = Path(plant) if plant is not None else default_plant_path()
+    cases = [
+        ("serial", {"jobs": 1}),
+        ("pool", {"jobs": jobs}),
+        ("dask", {"jobs": jobs, "dask": True}),
+    ]
+    labels = {
+        "serial": "--jobs 1 (serial)",
+        "pool": f"--jobs {jobs} (process pool)",
+        "dask": f"--dask, LocalCluster {jobs} workers",
+    }
+    times: dict[str, float] = {}
+    tables = {}
+    with tempfile.TemporaryDirectory(prefix="gaavoid-bench-") as tmp:
+        root = Path(out_dir) if out_dir is not None else Path(tmp)
+        for name, options in cases:
+            t0 = time.perf_counter()
+            res = run_sweep(
+                spec, root / name, overwrite=True, plant=plant, progress=progress, **options
+            )
+            times[name] = time.perf_counter() - t0
+            tables[name] = res.comparable()
+    identical = tables["serial"] == tables["pool"] == tables["dask"]
+    n = len(spec)
+    print(f"sweep {spec.name}: {n} runs, {os.cpu_count()} cores on this machine")
+    print(f"{'executor':36s} {'wall s':>8s} {'runs/s':>8s} {'vs serial':>10s}")
+    for name, _ in cases:
+        print(
+            f"{labels[name]:36s} {times[name]:8.2f} {n / times[name]:8.2f} "
+            f"{times['serial'] / times[name]:9.2f}x"
+        )
+    print(f"same numbers on all three executors: {'yes' if identical else 'NO'}")
+    print("target: 150 runs in <= 60 s on 2 cores")
+    return {**times, "runs": float(n), "identical": float(identical)}

@@ -1,0 +1,800 @@
+"""``gaavoid report plants``: the same seeds on every plant, in one table.
+
+The catalogue holds five plants that satisfy the plant interface contract:
+
+===========  =======================================================  =====================
+name         what                                                     FMU
+===========  =======================================================  =====================
+reference    the paper's robot: four-wheel steering, body fixed       CasADi, FMI 3.0 ME
+bicycle      car-like kinematic bicycle, front steering, body yaws    CasADi, FMI 3.0 ME
+tyre         four steered wheels on slipping tyres, rigid-body yaw    CasADi, FMI 3.0 ME
+cs2_robot    the reference equations in Python, RK4 inside the FMU    pythonfmu, FMI 2.0 CS
+cs3_rover    compass degrees, km/h, total torque, motor lag; mapped   pythonfmu3, FMI 3.0 CS
+===========  =======================================================  =====================
+
+:func:`prepare_plants` builds them into a work directory (the CasADi ones with
+:func:`plant_models.export.build_fmu`, the Python ones with
+:func:`build_foreign_fmu` from the sources in ``fmu/foreign/``; no binary is
+committed).  :func:`run_plants_report` runs the paper's controllers unchanged
+on each for the same seeds and writes ``report.md``, ``report.html`` (figures
+embedded), ``runs.csv`` and ``figures/*.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import csv
+import html
+import math
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "DEFAULT_OUT",
+    "FOREIGN",
+    "FOREIGN_DIR",
+    "ForeignBuildError",
+    "PLANT_NAMES",
+    "PlantEntry",
+    "PlantsReport",
+    "PlantsReportConfig",
+    "add_report_plants_command",
+    "build_foreign_fmu",
+    "build_python_fmus",
+    "prepare_plants",
+    "run_plants_report",
+]
+
+#: Sources of the Python-built plants (in the repository, not an import package).
+FOREIGN_DIR = Path(__file__).resolve().parents[2] / "fmu" / "foreign"
+
+#: Default report directory.
+DEFAULT_OUT = Path("analysis/reports/plants")
+
+
+@dataclass(frozen=True)
+class _Foreign:
+    script: str
+    tool: str  # "pythonfmu" (FMI 2.0 CS) or "pythonfmu3" (FMI 3.0 CS)
+    mapping: str | None
+    description: str
+
+
+#: The Python-built plants: name -> source, exporter, mapping file.
+FOREIGN: dict[str, _Foreign] = {
+    "cs2_robot": _Foreign(
+        "cs2_robot.py",
+        "pythonfmu",
+        None,
+        "reference equations in Python, RK4 inside the FMU (pythonfmu, FMI 2.0 CS)",
+    ),
+    "cs3_rover": _Foreign(
+        "cs3_rover.py",
+        "pythonfmu3",
+        "cs3_rover.map.toml",
+        "compass degrees, km/h, one total torque, motor lag; through its mapping "
+        "(pythonfmu3, FMI 3.0 CS)",
+    ),
+}
+
+_CASADI = {
+    "reference": "paper's robot: four-wheel steering, body does not yaw (CasADi, FMI 3.0 ME)",
+    "bicycle": "kinematic bicycle, front steering, body yaws (CasADi, FMI 3.0 ME)",
+    "tyre": "four steered wheels on slipping tyres, rigid-body dynamics (CasADi, FMI 3.0 ME)",
+}
+
+#: Every plant of the comparison, in table order.
+PLANT_NAMES: tuple[str, ...] = (*_CASADI, *FOREIGN)
+
+
+class ForeignBuildError(RuntimeError):
+    """A Python plant could not be exported; the message names the script and the tool."""
+
+
+# ------------------------------------------------------------------ building
+
+_DRIVER = r"""
+import json, sys
+jobs = json.loads(sys.argv[1])
+for job in jobs:
+    if job["tool"] == "pythonfmu":
+        from pythonfmu import FmuBuilder
+        opts = {"canGetAndSetFMUstate": True} if job["state"] else {}
+    else:
+        from pythonfmu3 import FmuBuilder
+        opts = {"canGetAndSetFMUState": True} if job["state"] else {}
+    import os, pathlib, shutil, tempfile
+    with tempfile.TemporaryDirectory() as tmp:
+        built = pathlib.Path(FmuBuilder.build_FMU(job["script"], dest=tmp, **opts))
+        shutil.move(str(built), job["dest"] + ".partial")
+        os.replace(job["dest"] + ".partial", job["dest"])
+    print(job["dest"], flush=True)
+"""
+
+
+def build_python_fmus(jobs: Sequence[dict[str, Any]], timeout: float = 300.0) -> list[Path]:
+    """Export Python plant classes to FMUs, all in one child process.
+
+    The exporters import the script to describe it; doing that in a child
+    keeps the caller's modules and ``sys.path`` clean.
+
+    Parameters
+    ----------
+    jobs : sequence of dict
+        Each with ``script`` (path of a ``.py`` file holding one slave class),
+        ``dest`` (the ``.fmu`` path to write), ``tool`` (``"pythonfmu"`` for
+        FMI 2.0 CS, ``"pythonfmu3"`` for FMI 3.0 CS) and ``state`` (bool:
+        declare FMU state get/set).  Two scripts must not share a file name:
+        the name is the module name inside the interpreter that runs the FMU.
+    timeout : float
+        Seconds for the whole batch.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The FMUs written.
+
+    Raises
+    ------
+    ForeignBuildError
+        A tool is missing or a script could not be exported.
+    """
+    import json
+
+    payload = []
+    stems: dict[str, str] = {}
+    for job in jobs:
+        script = Path(job["script"]).resolve()
+        if job["tool"] not in ("pythonfmu", "pythonfmu3"):
+            raise ForeignBuildError(f"{script}: unknown exporter {job['tool']!r}")
+        if script.stem in stems and stems[script.stem] != str(script):
+            raise ForeignBuildError(f"{script}: module name {script.stem!r} is used twice")
+        stems[script.stem] = str(script)
+        dest = Path(job["dest"]).resolve()
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        payload.append(
+            {"script": str(script), "dest": str(dest), "tool": job["tool"], "state": job["state"]}
+        )
+    if not payload:
+        return []
+    with tempfile.TemporaryDirectory(prefix="gaavoid-pyfmu-") as cwd:
+        try:
+            proc = subprocess.run(
+                [sys.executable, "-c", _DRIVER, json.dumps(payload)],
+                capture_output=True,
+                text=True,
+                timeout=timeout,
+                cwd=cwd,
+                check=False,
+            )
+        except subprocess.TimeoutExpired:
+            raise ForeignBuildError(
+                f"exporting {len(payload)} Python FMUs took > {timeout} s"
+            ) from None
+    if proc.returncode != 0:
+        done = set(proc.stdout.split())
+        failed = next((j["script"] for j in payload if j["dest"] not in done), "?")
+        last = (proc.stderr.strip().splitlines() or ["no message"])[-1]
+        raise ForeignBuildError(f"{failed}: export failed: {last}")
+    return [Path(j["dest"]) for j in payload]
+
+
+def build_foreign_fmu(name: str, out_dir: str | Path) -> Path:
+    """Build one of the :data:`FOREIGN` plants into ``out_dir/<name>.fmu``.
+
+    Its mapping file, if it has one, is copied beside it as the sidecar
+    ``<name>.map.toml``, which the plant adapter picks up.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`FOREIGN`.
+    out_dir : path
+        Destination directory.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    return _build_foreign([name], Path(out_dir))[name]
+
+
+def _up_to_date(target: Path, source: Path) -> bool:
+    return target.is_file() and target.stat().st_mtime > source.stat().st_mtime
+
+
+def _build_foreign(names: Sequence[str], out: Path, reuse: bool = False) -> dict[str, Path]:
+    unknown = sorted(set(names) - set(FOREIGN))
+    if unknown:
+        raise ValueError(f"unknown foreign plants {unknown}; known: {sorted(FOREIGN)}")
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = [
+        {
+            "script": FOREIGN_DIR / FOREIGN[n].script,
+            "dest": out / f"{n}.fmu",
+            "tool": FOREIGN[n].tool,
+            "state": True,
+        }
+        for n in names
+        if not (reuse and _up_to_date(out / f"{n}.fmu", FOREIGN_DIR / FOREIGN[n].script))
+    ]
+    build_python_fmus(jobs)
+    paths = {}
+    for n in names:
+        paths[n] = out / f"{n}.fmu"
+        side = out / f"{n}.map.toml"
+        if FOREIGN[n].mapping:
+            shutil.copyfile(FOREIGN_DIR / FOREIGN[n].mapping, side)
+        else:
+            side.unlink(missing_ok=True)
+    return paths
+
+
+@dataclass(frozen=True)
+class PlantEntry:
+    """A plant ready to run.
+
+    Attributes
+    ----------
+    name : str
+        Catalogue name.
+    path : pathlib.Path
+        Its FMU.
+    mapping : pathlib.Path or None
+        Its mapping file (the sidecar beside the FMU), if any.
+    description : str
+        One line.
+    """
+
+    name: str
+    path: Path
+    mapping: Path | None
+    description: str
+
+
+def prepare_plants(
+    work_dir: str | Path, names: Sequence[str] = PLANT_NAMES, *, reuse: bool = True
+) -> list[PlantEntry]:
+    """Build the named plants into ``work_dir``.
+
+    Parameters
+    ----------
+    work_dir : path
+        Where the FMUs go (created).
+    names : sequence of str
+        Names from :data:`PLANT_NAMES`.
+    reuse : bool
+        Keep an FMU already in ``work_dir`` that is newer than its sources
+        (``plant_models`` for the CasADi plants, the script for the Python ones).
+
+    Returns
+    -------
+    list of PlantEntry
+        In the order of ``names``.
+    """
+    from plant_models.export import build_fmu
+
+    unknown = [n for n in names if n not in PLANT_NAMES]
+    if unknown:
+        raise ValueError(f"unknown plants {unknown}; known: {list(PLANT_NAMES)}")
+    out = Path(work_dir)
+    foreign = _build_foreign([n for n in names if n in FOREIGN], out, reuse=reuse)
+    entries = []
+    for n in names:
+        if n in FOREIGN:
+            side = out / f"{n}.map.toml"
+            entries.append(
+                PlantEntry(n, foreign[n], side if side.is_file() else None, FOREIGN[n].description)
+            )
+        else:
+            path = build_fmu(n, out_dir=out, force=not reuse)
+            entries.append(PlantEntry(n, path, None, _CASADI[n]))
+    return entries
+
+
+# ------------------------------------------------------------------ running
+
+
+@dataclass(frozen=True)
+class PlantsReportConfig:
+    """What ``report plants`` runs.
+
+    Parameters
+    ----------
+    seeds : tuple of int
+        The seeds run on every plant.
+    plants : tuple of str
+        Plant names (:data:`PLANT_NAMES`).
+    scenario : str
+        Scenario name or TOML path.
+    pid : {"fixed", "adaptive"}
+        Speed controller mode.
+    duration : float, optional
+        Simulated time limit per run, s; default the scenario's timeout.
+    workers : int
+        Worker processes (1 runs in this process).
+    out_dir : pathlib.Path
+        Report directory.
+    work_dir : pathlib.Path, optional
+        Where the FMUs are built; default ``out_dir / "fmus"``.
+    """
+
+    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+    plants: tuple[str, ...] = PLANT_NAMES
+    scenario: str = "paper"
+    pid: str = "adaptive"
+    duration: float | None = None
+    workers: int = 1
+    out_dir: Path = DEFAULT_OUT
+    work_dir: Path | None = None
+
+    def __post_init__(self) -> None:
+        seeds = tuple(self.seeds)
+        if not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds):
+            raise ValueError(f"PlantsReportConfig.seeds must be integers >= 0, got {self.seeds!r}")
+        object.__setattr__(self, "seeds", seeds)
+        plants = tuple(self.plants)
+        bad = [p for p in plants if p not in PLANT_NAMES]
+        if not plants or bad:
+            raise ValueError(
+                f"PlantsReportConfig.plants must be among {list(PLANT_NAMES)}, got {self.plants!r}"
+            )
+        object.__setattr__(self, "plants", plants)
+        if self.pid not in ("fixed", "adaptive"):
+            raise ValueError(f"PlantsReportConfig.pid must be fixed or adaptive, got {self.pid!r}")
+        if self.duration is not None and not self.duration > 0:
+            raise ValueError(f"PlantsReportConfig.duration must be > 0 s, got {self.duration!r}")
+        if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers < 1:
+            raise ValueError(f"PlantsReportConfig.workers must be >= 1, got {self.workers!r}")
+        object.__setattr__(self, "out_dir", Path(self.out_dir))
+        if self.work_dir is not None:
+            object.__setattr__(self, "work_dir", Path(self.work_dir))
+
+
+_RUN_KEYS = (
+    "success",
+    "travel_time",
+    "collisions",
+    "min_clearance",
+    "control_error_paper",
+    "mean_abs_error",
+    "rmse",
+)
+
+
+def _run_one(job: dict[str, Any]) -> dict[str, Any]:
+    """One (plant, seed) run; returns the row and the log's arrays for the figures."""
+    from gaavoid_cosim.experiments.config import RunConfig
+    from gaavoid_cosim.experiments.metrics import compute_metrics
+    from gaavoid_cosim.experiments.runner import run
+
+    config = RunConfig(
+        scenario=job["scenario"],
+        seed=job["seed"],
+        pid=job["pid"],
+        plant=job["path"],
+        plant_map=job["mapping"],
+        duration=job["duration"],
+    )
+    t0 = time.perf_counter()
+    result = run(config)
+    wall = time.perf_counter() - t0
+    metrics = compute_metrics(result.log, result.scenario, result.goal_time).to_dict()
+    row = {"plant": job["plant"], "seed": job["seed"]}
+    row |= {k: metrics.get(k) for k in _RUN_KEYS}
+    row["frames"] = len(result.log)
+    row["wall_time"] = wall
+    row["error"] = result.error or ""
+    keep = ("t", "x", "y", "psi", "v", "v_ref")
+    trace = {k: [float(v) for v in result.log[k]] for k in keep} if len(result.log) else {}
+    return {"row": row, "trace": trace}
+
+
+@dataclass(frozen=True)
+class PlantsReport:
+    """What :func:`run_plants_report` wrote.
+
+    Attributes
+    ----------
+    rows : list of dict
+        One per (plant, seed): the run's metrics.
+    summary : list of dict
+        One per plant: success rate, mean travel time, collisions, control error.
+    markdown, html, csv : pathlib.Path
+        The files.
+    figures : list of pathlib.Path
+        PNG files.
+    plants : list of PlantEntry
+        The plants run.
+    """
+
+    rows: list[dict[str, Any]]
+    summary: list[dict[str, Any]]
+    markdown: Path
+    html: Path
+    csv: Path
+    figures: list[Path] = field(default_factory=list)
+    plants: list[PlantEntry] = field(default_factory=list)
+
+
+def _mean(values: list[float]) -> float:
+    values = [v for v in values if v is not None and math.isfinite(v)]
+    return sum(values) / len(values) if values else math.nan
+
+
+def _summarise(rows: list[dict[str, Any]], plants: Sequence[str]) -> list[dict[str, Any]]:
+    out = []
+    for p in plants:
+        mine = [r for r in rows if r["plant"] == p]
+        ok = [r for r in mine if r["success"]]
+        out.append(
+            {
+                "plant": p,
+                "runs": len(mine),
+                "success": len(ok),
+                "travel_time": _mean([r["travel_time"] for r in ok]),
+                "collisions": _mean([float(r["collisions"]) for r in mine]),
+                "min_clearance": min(
+                    (r["min_clearance"] for r in mine if r["min_clearance"] is not None),
+                    default=math.nan,
+                ),
+                "control_error_paper": _mean([r["control_error_paper"] for r in mine]),
+                "mean_abs_error": _mean([r["mean_abs_error"] for r in mine]),
+                "faults": sum(1 for r in mine if r["error"]),
+            }
+        )
+    return out
+
+
+def run_plants_report(
+    config: PlantsReportConfig | None = None, *, progress: bool = False
+) -> PlantsReport:
+    """Build every plant, run the same seeds on each, write the report.
+
+    Parameters
+    ----------
+    config : PlantsReportConfig, optional
+    progress : bool
+        Print one line per finished run.
+
+    Returns
+    -------
+    PlantsReport
+    """
+    config = config or PlantsReportConfig()
+    out = config.out_dir
+    out.mkdir(parents=True, exist_ok=True)
+    entries = prepare_plants(config.work_dir or out / "fmus", config.plants)
+    jobs = [
+        {
+            "plant": e.name,
+            "path": str(e.path),
+            "mapping": str(e.mapping) if e.mapping else None,
+            "seed": s,
+            "scenario": config.scenario,
+            "pid": config.pid,
+            "duration": config.duration,
+        }
+        for e in entries
+        for s in config.seeds
+    ]
+    results: list[dict[str, Any]] = []
+    if config.workers == 1:
+        for job in jobs:
+            results.append(_run_one(job))
+            if progress:
+                _print_progress(results[-1]["row"], len(results), len(jobs))
+    else:
+        with ProcessPoolExecutor(config.workers, mp_context=get_context("spawn")) as pool:
+            for res in pool.map(_run_one, jobs):
+                results.append(res)
+                if progress:
+                    _print_progress(res["row"], len(results), len(jobs))
+    rows = [r["row"] for r in results]
+    summary = _summarise(rows, config.plants)
+    first = config.seeds[0]
+    traces = {r["row"]["plant"]: r["trace"] for r in results if r["row"]["seed"] == first}
+    figures = _figures(traces, config, out / "figures")
+    csv_path = _write_csv(rows, out / "runs.csv")
+    md = _write_markdown(summary, rows, entries, config, figures, out / "report.md")
+    page = _write_html(summary, rows, entries, config, figures, out / "report.html")
+    return PlantsReport(rows, summary, md, page, csv_path, figures, entries)
+
+
+def _print_progress(row: dict[str, Any], k: int, n: int) -> None:
+    status = "goal" if row["success"] else ("FAULT" if row["error"] else "no goal")
+    tt = row["travel_time"]
+    print(
+        f"[{k}/{n}] {row['plant']:10s} seed {row['seed']:3d}  {status:7s}"
+        + (f"  {tt:6.2f} s" if isinstance(tt, float) else "")
+        + f"  collisions {row['collisions']}  ({row['wall_time']:.1f} s wall)",
+        flush=True,
+    )
+
+
+# ------------------------------------------------------------------ writing
+
+
+def _fmt(value: Any, digits: int = 2) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "n/a"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.{digits}f}"
+    return str(value)
+
+
+def _summary_table(summary: list[dict[str, Any]]) -> list[list[str]]:
+    head = [
+        "plant",
+        "success",
+        "travel time (s)",
+        "collisions / run",
+        "min clearance (m)",
+        "control error (paper)",
+        "mean abs e (m/s)",
+        "faults",
+    ]
+    body = [
+        [
+            s["plant"],
+            f"{s['success']}/{s['runs']}",
+            _fmt(s["travel_time"]),
+            _fmt(s["collisions"]),
+            _fmt(s["min_clearance"], 3),
+            _fmt(s["control_error_paper"], 3),
+            _fmt(s["mean_abs_error"], 3),
+            str(s["faults"]),
+        ]
+        for s in summary
+    ]
+    return [head, *body]
+
+
+def _runs_table(rows: list[dict[str, Any]]) -> list[list[str]]:
+    head = ["plant", "seed", "success", "travel time (s)", "collisions", "control error", "fault"]
+    body = [
+        [
+            r["plant"],
+            str(r["seed"]),
+            _fmt(r["success"]),
+            _fmt(r["travel_time"]),
+            str(r["collisions"]),
+            _fmt(r["control_error_paper"], 3),
+            (r["error"][:60] + "...") if len(r["error"]) > 60 else (r["error"] or "-"),
+        ]
+        for r in rows
+    ]
+    return [head, *body]
+
+
+def _markdown_table(table: list[list[str]]) -> str:
+    head, *body = table
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines += ["| " + " | ".join(c.replace("|", "/") for c in r) + " |" for r in body]
+    return "\n".join(lines)
+
+
+def _html_table(table: list[list[str]]) -> str:
+    head, *body = table
+    h = "".join(f"<th>{html.escape(c)}</th>" for c in head)
+    b = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in body)
+    return f"<table><thead><tr>{h}</tr></thead><tbody>{b}</tbody></table>"
+
+
+def _intro(config: PlantsReportConfig) -> str:
+    seeds = ", ".join(str(s) for s in config.seeds)
+    limit = f"{config.duration:g} s" if config.duration else "the scenario's timeout"
+    return (
+        f"Scenario `{config.scenario}`, seeds {seeds}, {config.pid} PID, time limit {limit}. "
+        "The same controllers, unchanged, on every plant; travel time is the mean over the "
+        "runs that reached the goal; control error (paper) is the Eq. 10 ratio."
+    )
+
+
+def _command(config: PlantsReportConfig) -> str:
+    seeds = " ".join(str(s) for s in config.seeds)
+    cmd = f"gaavoid report plants --seeds {seeds} --scenario {config.scenario} --pid {config.pid}"
+    if config.duration:
+        cmd += f" --duration {config.duration:g}"
+    return cmd
+
+
+def _write_markdown(summary, rows, entries, config, figures, path: Path) -> Path:
+    parts = [
+        "# Plant comparison",
+        "",
+        _intro(config),
+        "",
+        _markdown_table(_summary_table(summary)),
+        "",
+        "## Plants",
+        "",
+        *[f"- **{e.name}**: {e.description}" for e in entries],
+        "",
+        "## Runs",
+        "",
+        _markdown_table(_runs_table(rows)),
+        "",
+        "## Figures",
+        "",
+        *[f"![{f.stem}](figures/{f.name})" for f in figures],
+        "",
+        f"Made by `{_command(config)}`.",
+        "",
+    ]
+    path.write_text("\n".join(parts), encoding="utf-8")
+    return path
+
+
+def _write_html(summary, rows, entries, config, figures, path: Path) -> Path:
+    imgs = "".join(
+        f'<figure><img alt="{f.stem}" src="data:image/png;base64,'
+        f'{base64.b64encode(f.read_bytes()).decode()}"/></figure>'
+        for f in figures
+    )
+    plants = "".join(
+        f"<li><b>{html.escape(e.name)}</b>: {html.escape(e.description)}</li>" for e in entries
+    )
+    page = f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>Plant comparison</title>
+<style>
+body {{ font-family: sans-serif; max-width: 70em; margin: 2em auto; }}
+table {{ border-collapse: collapse; margin: 1em 0; }}
+th, td {{ border: 1px solid #bbb; padding: 0.25em 0.6em; text-align: right; }}
+th:first-child, td:first-child {{ text-align: left; }}
+img {{ max-width: 100%; }}
+</style></head><body>
+<h1>Plant comparison</h1>
+<p>{html.escape(_intro(config))}</p>
+{_html_table(_summary_table(summary))}
+<h2>Plants</h2><ul>{plants}</ul>
+<h2>Figures</h2>{imgs}
+<h2>Runs</h2>
+{_html_table(_runs_table(rows))}
+<p>Made by <code>{html.escape(_command(config))}</code>.</p>
+</body></html>
+"""
+    path.write_text(page, encoding="utf-8")
+    return path
+
+
+def _write_csv(rows: list[dict[str, Any]], path: Path) -> Path:
+    keys = ["plant", "seed", *_RUN_KEYS, "frames", "wall_time", "error"]
+    with path.open("w", newline="", encoding="utf-8") as fh:
+        writer = csv.DictWriter(fh, fieldnames=keys)
+        writer.writeheader()
+        for r in rows:
+            writer.writerow({k: r.get(k) for k in keys})
+    return path
+
+
+def _figures(traces: dict[str, dict], config: PlantsReportConfig, where: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from gaavoid_cosim.experiments.runner import resolve_scenario
+    from gaavoid_cosim.world.geometry import footprint_corners
+
+    where.mkdir(parents=True, exist_ok=True)
+    scenario = resolve_scenario(config.scenario)
+    half = np.asarray(scenario.robot.footprint, dtype=float) / 2
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    seed = config.seeds[0]
+
+    fig, axes = plt.subplots(1, len(traces), figsize=(2.6 * len(traces), 5.2), squeeze=False)
+    for ax, (k, (name, tr)) in zip(axes[0], enumerate(traces.items()), strict=True):
+        w, length = scenario.plane.width, scenario.plane.length
+        ax.plot([0, w, w, 0, 0], [0, 0, length, length, 0], color="k", lw=1.5)
+        gx, gy = scenario.goal.center
+        sx, sy = scenario.goal.size
+        ax.add_patch(plt.Rectangle((gx - sx / 2, gy - sy / 2), sx, sy, color="g", alpha=0.3))
+        if tr:
+            c = colours[k % len(colours)]
+            ax.plot(tr["x"], tr["y"], color=c, lw=1.5)
+            every = max(int(round(1.0 / scenario.run.frame_period)), 1)
+            for i in range(0, len(tr["t"]), every):
+                corners = footprint_corners(tr["x"][i], tr["y"][i], tr["psi"][i], half)
+                ax.fill(corners[:, 0], corners[:, 1], fill=False, ec=c, lw=0.6)
+        ax.set_title(name, fontsize=9)
+        ax.set_aspect("equal")
+        ax.set_xlim(-0.5, w + 0.5)
+        ax.set_ylim(-0.5, length + 0.5)
+        ax.tick_params(labelsize=7)
+    fig.suptitle(f"{scenario.name}, seed {seed}: path and footprint every second", fontsize=10)
+    fig.tight_layout()
+    traj = where / "trajectories.png"
+    fig.savefig(traj, dpi=90)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    for k, (name, tr) in enumerate(traces.items()):
+        if tr:
+            ax.plot(tr["t"], tr["v"], color=colours[k % len(colours)], label=name, lw=1.2)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("v (m/s)")
+    ax.set_title(f"speed, seed {seed}", fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    speed = where / "speed.png"
+    fig.savefig(speed, dpi=90)
+    plt.close(fig)
+    return [traj, speed]
+
+
+# ------------------------------------------------------------------ command line
+
+
+def cmd_report_plants(args: argparse.Namespace) -> int:
+    """Handler of ``gaavoid report plants``; prints the summary table."""
+    config = PlantsReportConfig(
+        seeds=tuple(args.seeds),
+        plants=tuple(args.plants),
+        scenario=args.scenario,
+        pid=args.pid,
+        duration=args.duration,
+        workers=args.workers,
+        out_dir=Path(args.out),
+    )
+    report = run_plants_report(config, progress=not args.quiet)
+    table = _summary_table(report.summary)
+    widths = [max(len(r[i]) for r in table) for i in range(len(table[0]))]
+    for r in table:
+        print(
+            "  ".join(
+                c.rjust(w) if i else c.ljust(w)
+                for i, (c, w) in enumerate(zip(r, widths, strict=True))
+            )
+        )
+    print(f"report {report.html}")
+    print(f"       {report.markdown}")
+    return 0
+
+
+def add_report_plants_command(report_subparsers: Any) -> argparse.ArgumentParser:
+    """Register ``plants`` under ``gaavoid report``.
+
+    Parameters
+    ----------
+    report_subparsers : argparse._SubParsersAction
+        The sub-parsers of the ``report`` command.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+    """
+    p = report_subparsers.add_parser(
+        "plants",
+        help="the same seeds on every plant: success, travel time, collisions, control error",
+    )
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4], help="seeds to run")
+    p.add_argument(
+        "--plants",
+        nargs="+",
+        default=list(PLANT_NAMES),
+        choices=list(PLANT_NAMES),
+        help="plants to compare",
+    )
+    p.add_argument("--scenario", default="paper", help="scenario name or TOML file")
+    p.add_argument("--pid", choices=["fixed", "adaptive"], default="adaptive")
+    p.add_argument("--duration", type=float, default=None, help="time limit per run, s")
+    p.add_argument("--workers", type=int, default=1, help="worker processes")
+    p.add_argument("--out", default=str(DEFAULT_OUT), help="report directory")
+    p.add_argument("--quiet", action="store_true", help="no line per run")
+    p.set_defaults(func=cmd_report_plants)
+    return p

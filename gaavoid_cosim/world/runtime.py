@@ -1,0 +1,211 @@
+"""The runtime world: one seeded realisation of a scenario, moving obstacles in a walled plane."""
+
+from __future__ import annotations
+
+import math
+from numbers import Integral
+from typing import ClassVar
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from gaavoid_cosim.core.signals import Bounds, ObstacleSet
+from gaavoid_cosim.world.scenario import Scenario, ScenarioError
+
+__all__ = ["World"]
+
+
+# --------------------------------------------------------------------------- world
+
+
+class World:
+    """One seeded realisation of a scenario: moving obstacles in a walled plane.
+
+    Spawning (from ``numpy.random.default_rng(seed)``, in this order): headings
+    uniform in [0, 2 pi) for all obstacles; one speed per obstacle drawn
+    uniformly from its group's list; then positions by rejection sampling,
+    obstacle by obstacle in group order, uniform over the centres that keep
+    the disk inside the plane, subject to :meth:`Scenario.spawn_admissible` and
+    to not overlapping any obstacle placed before (centre distance >= sum of
+    radii).  Each obstacle gets at most :attr:`max_tries` candidates.
+
+    Motion: straight lines at constant speed; a disk bounces off a wall when
+    its surface touches it (specular reflection: the velocity component normal
+    to the wall flips).  :meth:`step` folds the straight-line displacement back
+    into the plane exactly, so any step length, including one that crosses a
+    wall or several, gives the exact position.  Obstacles pass through each
+    other and through the robot.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        What to realise.
+    seed : int, optional
+        Spawn seed, >= 0; default ``scenario.spawn.seed``.
+
+    Raises
+    ------
+    ScenarioError
+        When an obstacle cannot be placed within :attr:`max_tries` candidates.
+    """
+
+    #: Candidate positions drawn per obstacle before spawning gives up.
+    max_tries: ClassVar[int] = 20_000
+    _batch: ClassVar[int] = 64
+
+    def __init__(self, scenario: Scenario, seed: int | None = None) -> None:
+        if not isinstance(scenario, Scenario):
+            raise TypeError(f"scenario must be a Scenario, not {type(scenario).__name__}")
+        self._scenario = scenario
+        self._radii = scenario.obstacle_radii()
+        self._groups = scenario.obstacle_groups()
+        size = np.array([scenario.plane.width, scenario.plane.length])
+        self._lo = np.repeat(self._radii[:, None], 2, axis=1)
+        self._hi = size[None, :] - self._radii[:, None]
+        self._span = self._hi - self._lo  # room each centre has to move in, m
+        self._seed = scenario.spawn.seed
+        self.reset(seed)
+
+    # ----------------------------------------------------------------------- state
+
+    @property
+    def scenario(self) -> Scenario:
+        """The scenario realised."""
+        return self._scenario
+
+    @property
+    def seed(self) -> int:
+        """The seed of the current spawn."""
+        return self._seed
+
+    @property
+    def time(self) -> float:
+        """Time since the last reset, s."""
+        return self._time
+
+    @property
+    def bounds(self) -> Bounds:
+        """The plane, m."""
+        return self._scenario.bounds
+
+    @property
+    def n_obstacles(self) -> int:
+        """Number of obstacles."""
+        return len(self._radii)
+
+    @property
+    def radii(self) -> np.ndarray:
+        """Obstacle radii, m, shape (N,) (a copy)."""
+        return self._radii.copy()
+
+    def reset(self, seed: int | None = None) -> None:
+        """Respawn the obstacles and set the time to 0.
+
+        Parameters
+        ----------
+        seed : int, optional
+            New spawn seed, >= 0; default: the current :attr:`seed` (so a bare
+            ``reset()`` reproduces the current episode's start).
+        """
+        if seed is not None:
+            if isinstance(seed, bool) or not isinstance(seed, Integral) or seed < 0:
+                raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+            self._seed = int(seed)
+        rng = np.random.default_rng(self._seed)
+        n = self.n_obstacles
+        headings = rng.uniform(0.0, 2.0 * np.pi, size=n)
+        speeds = np.empty(n)
+        for i, group in enumerate(self._scenario.obstacles):
+            sel = self._groups == i
+            speeds[sel] = rng.choice(np.asarray(group.speeds), size=group.count)
+        self._positions = self._spawn_positions(rng)
+        self._velocities = speeds[:, None] * np.column_stack([np.cos(headings), np.sin(headings)])
+        self._time = 0.0
+
+    def _spawn_positions(self, rng: np.random.Generator) -> np.ndarray:
+        n = self.n_obstacles
+        positions = np.empty((n, 2))
+        for k in range(n):
+            r = self._radii[k]
+            tries = 0
+            while True:
+                batch = min(self._batch, self.max_tries - tries)
+                if batch <= 0:
+                    g = int(self._groups[k])
+                    index = k - int(np.count_nonzero(self._groups < g))
+                    group = self._scenario.obstacles[g]
+                    raise ScenarioError(
+                        f"could not place obstacle {index} of this group (radius {r:g} m) in "
+                        f"{self.max_tries} tries with seed {self._seed}: too many obstacles for "
+                        "the free area (they must not overlap and must respect spawn.clearance)",
+                        key=f"obstacles[{g}].count",
+                        value=group.count,
+                        source=self._scenario.source,
+                    )
+                cand = rng.uniform(self._lo[k], self._hi[k], size=(batch, 2))
+                ok = self._scenario.spawn_admissible(cand, r)
+                if k:
+                    gap = np.linalg.norm(cand[:, None, :] - positions[None, :k, :], axis=2)
+                    ok &= np.all(gap >= r + self._radii[None, :k], axis=1)
+                tries += batch
+                hits = np.flatnonzero(ok)
+                if hits.size:
+                    positions[k] = cand[hits[0]]
+                    break
+        return positions
+
+    # ----------------------------------------------------------------------- dynamics
+
+    def step(self, h: float) -> None:
+        """Advance the obstacles by ``h`` seconds, bouncing off the walls exactly.
+
+        Parameters
+        ----------
+        h : float
+            Step length, s, > 0.
+        """
+        h = float(h)
+        if not (math.isfinite(h) and h > 0):
+            raise ValueError(f"h must be a finite step > 0 s, got {h!r}")
+        span = self._span
+        unfolded = self._positions - self._lo + self._velocities * h
+        k = np.floor(unfolded / span)
+        odd = np.mod(k, 2.0) == 1.0
+        rest = unfolded - k * span
+        folded = np.where(odd, span - rest, rest)
+        self._positions = np.clip(self._lo + folded, self._lo, self._hi)
+        self._velocities = np.where(odd, -self._velocities, self._velocities)
+        self._time += h
+
+    # ----------------------------------------------------------------------- queries
+
+    def obstacles(self) -> ObstacleSet:
+        """All obstacles now (copies of the world's state)."""
+        return ObstacleSet(self._positions.copy(), self._velocities.copy(), self._radii.copy())
+
+    def perceive(self, position: ArrayLike) -> ObstacleSet:
+        """The obstacles the robot senses from ``position``.
+
+        An obstacle is sensed when the distance from ``position`` (the robot's
+        centre) to the obstacle's surface (``perception.measure = "surface"``,
+        the default) or centre (``"centre"``) is <= ``perception.range``.
+
+        Parameters
+        ----------
+        position : array_like, shape (2,)
+            Robot centre, m.
+        """
+        p = np.asarray(position, dtype=float)
+        if p.shape != (2,):
+            raise ValueError(f"position must have shape (2,), got {p.shape}")
+        dist = np.hypot(self._positions[:, 0] - p[0], self._positions[:, 1] - p[1])
+        if self._scenario.perception.measure == "surface":
+            dist = dist - self._radii
+        return self.obstacles().subset(dist <= self._scenario.perception.range)
+
+    def goal_reached(self, position: ArrayLike) -> bool:
+        """Whether the robot's centre ``position`` (m) is inside the closed goal box."""
+        p = np.asarray(position, dtype=float)
+        if p.shape != (2,):
+            raise ValueError(f"position must have shape (2,), got {p.shape}")
+        return bool(self._scenario.goal.contains(p))

@@ -1,0 +1,119 @@
+"""Tests of the control stack: planner selection and the emergency brake."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import pickle
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gaavoid_cosim.controllers.peers import StraightPlanner
+from gaavoid_cosim.controllers.planner import GAPlanner, PaperEvaluator, PlannerDecision
+from gaavoid_cosim.controllers.rollout import RolloutEvaluator
+from gaavoid_cosim.controllers.stack import PLANNERS, PaperController, StackConfig, make_planner
+from gaavoid_cosim.core.signals import RobotState
+from gaavoid_cosim.experiments.config import RunConfig
+from gaavoid_cosim.world import World, load_scenario
+
+HAS_PYRVO = importlib.util.find_spec("pyrvo") is not None
+
+
+@pytest.mark.parametrize("name", PLANNERS)
+def test_each_planner_name_selects_its_planner(name):
+    if name == "orca" and not HAS_PYRVO:
+        pytest.skip("pyrvo not installed")
+    cfg = RunConfig(planner=name).stack_config()
+    assert cfg.planner_name == name
+    planner = make_planner(cfg)
+    if name == "paper":
+        assert isinstance(planner, GAPlanner) and type(planner.evaluator) is PaperEvaluator
+    elif name == "rollout":
+        assert isinstance(planner, GAPlanner) and isinstance(planner.evaluator, RolloutEvaluator)
+    elif name == "orca":
+        from gaavoid_cosim.controllers.peers import OrcaPlanner
+
+        assert isinstance(planner, OrcaPlanner)
+    else:
+        assert isinstance(planner, StraightPlanner)
+
+
+def test_unknown_planner_is_named_with_the_known_ones():
+    with pytest.raises(ValueError, match="unknown planner 'dwa'; known: paper, rollout, orca"):
+        StackConfig.paper(planner_mode="dwa")
+    with pytest.raises(ValueError, match="unknown planner 'dwa'; known: paper, rollout"):
+        RunConfig(planner="dwa")
+    with pytest.raises(ValueError, match="not the GA mode 'paper'"):
+        StackConfig(replacement="paper")
+
+
+def test_rollout_mode_models_the_stack_it_runs_in():
+    cfg = RunConfig(planner="rollout", period=5, pid="fixed").stack_config()
+    evaluator = make_planner(cfg).evaluator
+    assert evaluator.loop.reference.period == 5
+    assert evaluator.loop.speed.adaptive is False
+    assert evaluator.loop.frame_period == pytest.approx(1.0 / 30.0)
+    assert PaperController(cfg)._needs_loop
+    assert not PaperController(RunConfig(planner="paper").stack_config())._needs_loop
+
+
+def test_configs_are_plain_and_picklable():
+    for name in ("paper", "rollout", "straight"):
+        cfg = RunConfig(planner=name).stack_config()
+        assert pickle.loads(pickle.dumps(cfg)) == cfg
+
+
+class _Braking:
+    """A planner stub whose decision is the rollout mode's emergency brake."""
+
+    last_decision = None
+
+    def reset(self, seed=None):
+        pass
+
+    def step(self, t, inputs):
+        self.last_decision = PlannerDecision(np.zeros(2), -math.inf, True, True, "brake", 3)
+        return np.zeros(2)
+
+
+def test_emergency_brake_cuts_drive_and_holds_course():
+    cfg = RunConfig(planner="rollout").stack_config()
+    ctrl = PaperController(cfg)
+    ctrl.reset(0)
+    ctrl.planner = _Braking()
+    world = World(load_scenario("paper"), seed=0)
+    state = RobotState(x=5.0, y=5.0, psi=0.0, v=2.5, course=1.4, delta=1.4)
+    cmd = ctrl.step(0.0, state, world, None)
+    for wheel in ("tau_fl", "tau_fr", "tau_rl", "tau_rr"):
+        assert cmd.inputs[wheel] == 0.0
+    assert cmd.inputs["tau_brake"] == cfg.loop.brake_torque == cfg.speed.brake_torque_max
+    assert cmd.inputs["delta_cmd"] == pytest.approx(1.4)
+    assert cmd.record["planner_fallback"] == 1.0
+
+
+def test_cli_run_selects_the_rollout_mode(tmp_path: Path, reference_fmu: Path):
+    from gaavoid_cosim.cli import main
+
+    out = tmp_path / "run"
+    code = main(
+        [
+            "run",
+            "--planner",
+            "rollout",
+            "--pid",
+            "fixed",
+            "--duration",
+            "0.5",
+            "--plant",
+            str(reference_fmu),
+            "--out",
+            str(out),
+        ]
+    )
+    assert code == 0
+    metrics = json.loads((out / "metrics_fixed_pid.json").read_text())
+    assert metrics["config"]["planner"] == "rollout"
+    assert metrics["frames"] == 15

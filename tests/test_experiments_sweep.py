@@ -1,0 +1,444 @@
+"""Tests of gaavoid_cosim.experiments.sweep: grids, executors, resumable results, faults."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from gaavoid_cosim.experiments import sweep
+from gaavoid_cosim.experiments.sweep import (
+    COLUMNS,
+    GridFileError,
+    ResultsFileError,
+    SweepError,
+    SweepSpec,
+    list_sweeps,
+    load_sweep,
+    read_results,
+    run_sweep,
+)
+from gaavoid_cosim.reports.paper import PAPER_TABLE2
+
+SHORT = 2.0  # s simulated per run in the fast tests
+
+
+def mini_spec(duration: float = SHORT, seeds=(0, 1), periods=(5, 10)) -> SweepSpec:
+    return SweepSpec(
+        "mini",
+        base=(("duration", duration),),
+        grid=(("period", tuple(periods)), ("seed", tuple(seeds))),
+    )
+
+
+def write_grid(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+def data_lines(path: Path) -> list[str]:
+    return path.read_text().splitlines()[1:]
+
+
+# ----------------------------------------------------------------------------- named sweeps
+
+
+def test_named_sweeps_are_the_papers_grids():
+    assert list_sweeps() == ["alpha", "table3", "table5"]
+    t3 = load_sweep("table3")
+    axes = t3.axes
+    assert len(t3) == 150
+    assert axes["period"] == (5, 10, 15, 30, 50)
+    assert axes["weights"] == tuple(PAPER_TABLE2[k] for k in range(1, 7))
+    assert axes["seed"] == (0, 1, 2, 3, 4)
+    assert {c.pid for c in t3.configs()} == {"adaptive"}
+
+    t5 = load_sweep("table5")
+    assert t5.axes["pid"] == ("fixed", "adaptive")
+    assert len(t5.axes["seed"]) >= 20
+    # Paired: every seed runs under both PIDs with the same other settings.
+    configs = t5.configs()
+    fixed = {(c.seed, c.period, c.weights) for c in configs if c.pid == "fixed"}
+    adaptive = {(c.seed, c.period, c.weights) for c in configs if c.pid == "adaptive"}
+    assert fixed == adaptive
+
+    al = load_sweep("alpha")
+    alphas = [w[0] for w in al.axes["weights"]]
+    assert len(al.axes["seed"]) >= 20
+    assert alphas == sorted(alphas) and len(alphas) >= 5
+    assert all(abs(sum(w) - 1.0) < 1e-12 for w in al.axes["weights"])
+
+
+def test_unknown_sweep_name_lists_the_known_ones():
+    with pytest.raises(GridFileError, match=r"unknown sweep 'tabel3' \(known: alpha, table3, "):
+        load_sweep("tabel3")
+
+
+def test_grid_order_is_last_axis_fastest_and_ids_are_stable():
+    spec = mini_spec()
+    configs = spec.configs()
+    assert [(c.period, c.seed) for c in configs] == [(5, 0), (5, 1), (10, 0), (10, 1)]
+    ids = [ident for ident, _ in spec.runs()]
+    assert len(set(ids)) == 4
+    assert ids == [ident for ident, _ in mini_spec().runs()]
+    # The identifier depends on the values the spec sets, not on RunConfig's other defaults.
+    assert sweep.run_id({"period": 5, "seed": 0, "duration": SHORT}) == ids[0]
+
+
+def test_with_seeds_and_replaced():
+    spec = load_sweep("table5").with_seeds(3)
+    assert spec.axes["seed"] == (0, 1, 2) and len(spec) == 6
+    short = spec.replaced(duration=1.5)
+    assert {c.duration for c in short.configs()} == {1.5}
+    assert spec.to_dict() != short.to_dict()
+    with pytest.raises(GridFileError, match="nothing left to vary"):
+        SweepSpec("x", grid=(("seed", (0,)),)).replaced(seed=1)
+
+
+# ----------------------------------------------------------------------------- grid files
+
+
+def test_grid_file_round_trip(tmp_path):
+    path = write_grid(
+        tmp_path / "mine.toml",
+        """
+[sweep]
+name = "mine"
+description = "two periods"
+[base]
+duration = 2.0
+weights = [0.5, 0.5, 0.0]
+[grid]
+period = [5, 10]
+seed = {start = 3, count = 2}
+""",
+    )
+    spec = load_sweep(path)
+    assert spec.name == "mine" and len(spec) == 4
+    assert [(c.period, c.seed, c.weights) for c in spec.configs()][1] == (5, 4, (0.5, 0.5, 0.0))
+    assert SweepSpec.from_sidecar(spec.to_dict(), "x") == spec
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("[grid]\nperod = [5]\n", r"unknown key 'perod' .*did you mean 'period'"),
+        ("[base]\nseeds = 3\n[grid]\nperiod = [5]\n", r"\[base\]: unknown key 'seeds'"),
+        ("[grids]\nperiod = [5]\n", r"unknown key 'grids' \(known: base, grid, sweep\)"),
+        ("[sweep]\ntitle = 'x'\n[grid]\nperiod = [5]\n", r"\[sweep\]: unknown key 'title'"),
+        ("[grid]\nseed = {first = 0, count = 2}\n", r"grid\]\.seed: unknown key 'first'"),
+    ],
+)
+def test_grid_file_unknown_keys(tmp_path, text, message):
+    with pytest.raises(GridFileError, match=message):
+        load_sweep(write_grid(tmp_path / "g.toml", text))
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("[grid]\nperiod = ['5']\n", r"period = '5': must be an integer"),
+        ("[grid]\nweights = [[0.5, 0.5]]\n", r"must be three numbers"),
+        ("[grid]\nperiod = []\n", r"non-empty list"),
+        ("[grid]\nweights = [[0.5, 0.6, 0.0]]\n", r"run \(weights=\(0.5, 0.6, 0.0\)\)"),
+        ("[grid]\npid = ['fuzzy']\n", r"pid must be one of"),
+        ("[base]\nperiod = 5\n[grid]\nperiod = [5]\n", r"'period' is set twice"),
+        ("[base]\nperiod = 5\n", r"\[grid\] needs at least one axis"),
+        ("[grid\nperiod = [5]\n", r"not valid TOML"),
+    ],
+)
+def test_grid_file_bad_values(tmp_path, text, message):
+    with pytest.raises(GridFileError, match=message):
+        load_sweep(write_grid(tmp_path / "g.toml", text))
+
+
+def test_grid_file_missing(tmp_path):
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        load_sweep(tmp_path / "nope.toml")
+
+
+def test_grid_file_paths_are_relative_to_the_file(tmp_path):
+    sub = tmp_path / "grids"
+    sub.mkdir()
+    path = write_grid(sub / "g.toml", '[base]\nscenario = "../my.toml"\n[grid]\nseed = [0]\n')
+    (config,) = load_sweep(path).configs()
+    assert Path(config.scenario) == (tmp_path / "my.toml").resolve()
+    # A packaged scenario name stays a name.
+    path = write_grid(sub / "h.toml", '[base]\nscenario = "dense"\n[grid]\nseed = [0]\n')
+    assert load_sweep(path).configs()[0].scenario == "dense"
+
+
+# ----------------------------------------------------------------------------- executors
+
+
+def test_same_numbers_serial_pool_and_dask(tmp_path, reference_fmu):
+    """Same seeds -> same table serially, in a process pool, on a LocalCluster, on a joined one."""
+    distributed = pytest.importorskip("distributed")
+    spec = mini_spec(duration=3.0)
+    kw = {"plant": reference_fmu, "progress": False}
+    serial = run_sweep(spec, tmp_path / "serial", jobs=1, **kw)
+    pool = run_sweep(spec, tmp_path / "pool", jobs=2, **kw)
+    own = run_sweep(spec, tmp_path / "dask", jobs=2, dask=True, **kw)
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        joined = run_sweep(spec, tmp_path / "join", dask_scheduler=cluster.scheduler_address, **kw)
+    assert [r["status"] for r in serial.rows] == ["ok"] * 4
+    assert serial.complete
+    assert serial.comparable() == pool.comparable() == own.comparable() == joined.comparable()
+    # The runs differ from each other (the test would pass trivially otherwise).
+    assert len({r["path_length"] for r in serial.rows}) == 4
+    # The pool ran in other processes than this one.
+    assert {r["worker"].split(":")[1] for r in pool.rows} != {str(os.getpid())}
+    assert read_results(tmp_path / "pool").comparable() == serial.comparable()
+
+
+def test_unreachable_scheduler_is_one_clear_error(tmp_path, reference_fmu, monkeypatch):
+    pytest.importorskip("distributed")
+    monkeypatch.setattr(sweep, "DASK_CONNECT_TIMEOUT", 1.0)
+    with pytest.raises(SweepError, match="cannot reach the Dask scheduler at tcp://127.0.0.1:9"):
+        run_sweep(
+            mini_spec(),
+            tmp_path,
+            dask_scheduler="tcp://127.0.0.1:9",
+            plant=reference_fmu,
+            progress=False,
+        )
+
+
+def test_failed_run_is_recorded_and_the_sweep_goes_on(tmp_path, reference_fmu, capsys):
+    spec = SweepSpec(
+        "faults",
+        base=(("duration", 1.0),),
+        grid=(("scenario", ("paper", str(tmp_path / "missing.toml"))), ("seed", (0,))),
+    )
+    res = run_sweep(spec, tmp_path / "out", plant=reference_fmu, progress=True)
+    ok, bad = res.rows
+    assert ok["status"] == "ok" and ok["frames"] == 30
+    assert bad["status"] == "failed" and "missing.toml" in bad["error"]
+    assert bad["control_error_paper"] is None
+    err = capsys.readouterr().err
+    assert "run 1 (seed 0) failed: FileNotFoundError" in err
+    assert "faults: 100%" in err and "2/2" in err  # the progress bar
+    # The failure is on disk too, and retry_failed runs only it again.
+    assert [r["status"] for r in read_results(tmp_path / "out").rows] == ["ok", "failed"]
+    n_lines = len(data_lines(tmp_path / "out" / "results.csv"))
+    again = run_sweep(
+        spec, tmp_path / "out", resume=True, retry_failed=True, plant=reference_fmu, progress=False
+    )
+    assert len(data_lines(tmp_path / "out" / "results.csv")) == n_lines + 1
+    assert len(again) == 2 and again.rows[1]["status"] == "failed"
+
+
+def test_bad_options(tmp_path, reference_fmu):
+    with pytest.raises(SweepError, match="jobs must be an integer >= 1"):
+        run_sweep(mini_spec(), tmp_path, jobs=0, plant=reference_fmu)
+    with pytest.raises(SweepError, match="exclude each other"):
+        run_sweep(mini_spec(), tmp_path, resume=True, overwrite=True, plant=reference_fmu)
+    with pytest.raises(SweepError, match="does not exist"):
+        run_sweep(mini_spec(), tmp_path, plant=tmp_path / "none.fmu")
+
+
+# ----------------------------------------------------------------------------- resume
+
+
+@pytest.fixture
+def finished(tmp_path, reference_fmu):
+    """A finished 4-run sweep in tmp_path/done."""
+    res = run_sweep(mini_spec(), tmp_path / "done", plant=reference_fmu, progress=False)
+    return res
+
+
+def test_resume_skips_finished_runs(tmp_path, reference_fmu, finished, monkeypatch):
+    def must_not_run(*args):
+        raise AssertionError("a finished run was run again")
+
+    monkeypatch.setattr(sweep, "execute_run", must_not_run)
+    again = run_sweep(
+        mini_spec(), tmp_path / "done", resume=True, plant=reference_fmu, progress=False
+    )
+    assert again.rows == finished.rows
+    assert len(data_lines(tmp_path / "done" / "results.csv")) == 4
+
+
+def test_existing_results_need_resume_or_overwrite(tmp_path, reference_fmu, finished):
+    with pytest.raises(SweepError, match="already holds sweep results; pass resume"):
+        run_sweep(mini_spec(), tmp_path / "done", plant=reference_fmu)
+    res = run_sweep(
+        mini_spec(seeds=(0,)),
+        tmp_path / "done",
+        overwrite=True,
+        plant=reference_fmu,
+        progress=False,
+    )
+    assert len(res) == 2 and len(data_lines(tmp_path / "done" / "results.csv")) == 2
+
+
+def test_resume_of_another_sweep_is_refused(tmp_path, reference_fmu, finished):
+    with pytest.raises(ResultsFileError, match=r"different sweep \(grid axis 'seed': \[0, 1\]"):
+        run_sweep(mini_spec(seeds=(0, 1, 2)), tmp_path / "done", resume=True, plant=reference_fmu)
+
+
+def test_resume_with_another_plant_is_refused(tmp_path, reference_fmu, finished):
+    other = tmp_path / "other.fmu"
+    other.write_bytes(reference_fmu.read_bytes() + b"\0")
+    with pytest.raises(ResultsFileError, match="another plant FMU"):
+        run_sweep(mini_spec(), tmp_path / "done", resume=True, plant=other)
+
+
+def test_torn_last_line_is_dropped_and_rerun(tmp_path, reference_fmu, finished):
+    path = tmp_path / "done" / "results.csv"
+    lines = path.read_text().splitlines(keepends=True)
+    path.write_text("".join(lines[:-1]) + lines[-1][: len(lines[-1]) // 2])
+    torn = read_results(tmp_path / "done")
+    assert len(torn) == 3 and not torn.complete
+    resumed = run_sweep(
+        mini_spec(), tmp_path / "done", resume=True, plant=reference_fmu, progress=False
+    )
+    assert resumed.comparable() == finished.comparable()
+    assert path.read_text().endswith("\n") and len(data_lines(path)) == 4
+
+
+def test_corrupt_results_are_one_clear_error(tmp_path, finished):
+    out = tmp_path / "done"
+    path = out / "results.csv"
+    good = path.read_text()
+    lines = good.splitlines(keepends=True)
+
+    path.write_text(lines[0] + lines[1] + "1,2,3\n" + lines[2])
+    with pytest.raises(ResultsFileError, match=r"corrupt at line 3: 3 fields, expected"):
+        read_results(out)
+
+    fields = lines[1].rstrip("\n").split(",")
+    fields[COLUMNS.index("seed")] = "zero"
+    path.write_text(lines[0] + ",".join(fields) + "\n")
+    with pytest.raises(ResultsFileError, match=r"corrupt at line 2, column 'seed'"):
+        read_results(out)
+
+    path.write_text("not,a,sweep\n")
+    with pytest.raises(ResultsFileError, match="not a sweep results file"):
+        read_results(out)
+
+    path.write_bytes(b"\xff\xfe garbage")
+    with pytest.raises(ResultsFileError, match="corrupt"):
+        read_results(out)
+
+    path.write_text(good)
+    (out / "sweep.json").write_text("{not json")
+    with pytest.raises(ResultsFileError, match="sweep.json is not valid JSON"):
+        read_results(out)
+    (out / "sweep.json").unlink()
+    with pytest.raises(ResultsFileError, match="sweep.json is missing"):
+        read_results(out)
+    with pytest.raises(ResultsFileError, match="no sweep results"):
+        read_results(tmp_path / "empty")
+
+
+def test_rows_of_another_sweep_are_refused(tmp_path, reference_fmu, finished):
+    other = run_sweep(
+        mini_spec(periods=(15,)), tmp_path / "other", plant=reference_fmu, progress=False
+    )
+    assert len(other) == 2
+    target = tmp_path / "done" / "results.csv"
+    target.write_text(target.read_text() + data_lines(tmp_path / "other" / "results.csv")[0] + "\n")
+    with pytest.raises(ResultsFileError, match="is not a run of sweep 'mini'"):
+        read_results(tmp_path / "done")
+
+
+def test_sidecar_describes_the_sweep(tmp_path, finished):
+    meta = json.loads((tmp_path / "done" / "sweep.json").read_text())
+    assert meta["runs"] == 4 and meta["columns"] == list(COLUMNS)
+    assert meta["sweep"] == mini_spec().to_dict()
+    assert len(meta["plant_sha256"]) == 64
+
+
+def test_killed_sweep_resumes_to_the_uninterrupted_table(tmp_path, reference_fmu):
+    """A sweep killed mid-way loses only the run in flight; --resume completes it."""
+    grid = write_grid(
+        tmp_path / "kill.toml",
+        "[base]\nduration = 2.0\n[grid]\nperiod = [5, 10, 15, 30]\nseed = [0, 1, 2]\n",
+    )
+    out = tmp_path / "killed"
+    cmd = [
+        sys.executable,
+        "-c",
+        "import sys; from gaavoid_cosim.experiments.sweep import _standalone; sys.exit(_standalone())",
+        str(grid),
+        "--jobs",
+        "2",
+        "--plant",
+        str(reference_fmu),
+        "--out",
+        str(out),
+        "--no-progress",
+    ]
+    proc = subprocess.Popen(
+        cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+    )
+    results = out / "results.csv"
+    deadline = time.monotonic() + 60
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            if results.exists() and len(data_lines(results)) >= 3:
+                break
+            time.sleep(0.01)
+        assert proc.poll() is None, proc.stderr.read().decode()
+        os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its pool workers
+    finally:
+        proc.wait(timeout=30)
+    recorded = len(data_lines(results))
+    assert 3 <= recorded < 12, recorded
+
+    spec = load_sweep(grid)
+    resumed = run_sweep(spec, out, resume=True, jobs=1, plant=reference_fmu, progress=False)
+    whole = run_sweep(spec, tmp_path / "whole", jobs=1, plant=reference_fmu, progress=False)
+    assert resumed.complete
+    assert resumed.comparable() == whole.comparable()
+    assert len(data_lines(results)) == 12  # nothing recorded twice
+
+
+# ----------------------------------------------------------------------------- CLI + bench
+
+
+def test_cli_lists_runs_and_reports_errors(tmp_path, reference_fmu, capsys):
+    assert sweep._standalone(["--list"]) == 0
+    listed = capsys.readouterr().out
+    assert "table3" in listed and "150 runs" in listed
+    assert sweep._standalone(["nosuch"]) == 1
+    assert "unknown sweep 'nosuch' (known: alpha, table3, table5)" in capsys.readouterr().err
+
+    grid = write_grid(tmp_path / "g.toml", "[base]\nduration = 1.0\n[grid]\nseed = [0, 1]\n")
+    args = ["--jobs", "1", "--plant", str(reference_fmu), "--out", str(tmp_path / "o")]
+    assert sweep._standalone([str(grid), *args, "--no-progress"]) == 0
+    assert "2/2 runs recorded, 0 failed" in capsys.readouterr().out
+    assert sweep._standalone([str(grid), *args]) == 1
+    assert "pass resume" in capsys.readouterr().err
+    assert sweep._standalone([str(grid), *args, "--resume", "--seeds", "3"]) == 1
+    assert "different sweep" in capsys.readouterr().err
+
+
+def test_add_sweep_command_registers_its_handler():
+    parser = argparse.ArgumentParser()
+    sweep.add_sweep_command(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["sweep", "table5", "--dask", "--jobs", "3", "--seeds", "20"])
+    assert args.func is sweep.cmd_sweep
+    assert (args.sweep, args.dask, args.jobs, args.seeds) == ("table5", True, 3, 20)
+    with pytest.raises(SystemExit):
+        parser.parse_args(["sweep", "table5", "--dask", "--dask-scheduler", "tcp://x:1"])
+
+
+def test_bench_sweep_prints_ratios(tmp_path, reference_fmu, capsys):
+    pytest.importorskip("distributed")
+    grid = write_grid(tmp_path / "b.toml", "[base]\nduration = 1.0\n[grid]\nseed = [0, 1]\n")
+    times = sweep.bench_sweep(str(grid), jobs=2, plant=reference_fmu)
+    out = capsys.readouterr().out
+    assert set(times) >= {"serial", "pool", "dask"} and times["identical"] == 1.0
+    assert "vs serial" in out and "same numbers on all three executors: yes" in out
+    assert out.count("x\n") == 3

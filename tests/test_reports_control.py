@@ -1,0 +1,263 @@
+"""The fixed-vs-adaptive control report: its numbers against independent computations."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gaavoid_cosim.analysis import loops as linear
+from gaavoid_cosim.controllers.speed import SpeedConfig, pid_discrete_coefficients
+from gaavoid_cosim.experiments.config import RunConfig
+from gaavoid_cosim.experiments.metrics import compute_metrics
+from gaavoid_cosim.experiments.runner import run
+from gaavoid_cosim.reports import control as cr
+from plant_models.reference import ReferencePlantParams
+
+H = 1.0 / 30.0
+
+
+@pytest.fixture(scope="module")
+def report(reference_fmu: Path, tmp_path_factory: pytest.TempPathFactory):
+    config = cr.ControlReportConfig(
+        seeds=(0,),
+        duration=3.0,
+        plant=str(reference_fmu),
+        operating_speeds=(0.5, 2.0, 3.5),
+        step_run=6.0,
+        rate_scales=(0.0, 1.0),
+        sweep_periods=(10,),
+        sweep_seeds=(0,),
+        n_freq=400,
+    )
+    analysis = cr.analyse_control(config)
+    out = tmp_path_factory.mktemp("control_report")
+    paths = cr.write_control_report(analysis, out)
+    numbers = json.loads(paths["numbers"].read_text())
+    return analysis, paths, numbers
+
+
+def test_files_are_written_and_self_contained(report) -> None:
+    analysis, paths, _ = report
+    html = paths["html"].read_text()
+    md = paths["markdown"].read_text()
+    images = re.findall(r'<img [^>]*src="([^"]+)"', html)
+    assert images and all(src.startswith("data:image/png;base64,") for src in images)
+    figures = sorted(p.stem for p in paths["figures"].glob("*.png"))
+    assert len(images) == len(figures)
+    for name in figures:
+        assert f"(figures/{name}.png)" in md
+    for needle in ("step", "bode", "nyquist", "gang_of_four", "gains", "envelope"):
+        assert needle in figures
+    # definitions first, then the verdict, then the analyses
+    order = [md.index(h) for h in ("Metric definitions", "Verdict", "Linearisation", "Fixed gains")]
+    assert order == sorted(order)
+    assert analysis.verdict["summary"] in md
+    md_tables = sum(1 for line in md.splitlines() if line.startswith("|---|"))
+    assert html.count("<table>") == md_tables > 5
+
+
+def test_fixed_gain_margin_equals_a_hand_computation(report) -> None:
+    """1/|L(-1)| from the plant constants and the PID coefficients, by hand."""
+    _, _, numbers = report
+    p = ReferencePlantParams()
+    m_eff = p.m + 4 * p.J_w / p.r_w**2
+    a, b = -p.b_v / m_eff, 1 / (p.r_w * m_eff)
+    ad, bd = math.exp(a * H), b * math.expm1(a * H) / a
+    num, den = pid_discrete_coefficients(SpeedConfig())
+    q = -1.0  # z = -1, so z^-1 = -1
+    c = np.polyval(num[::-1], q) / np.polyval(den[::-1], q)
+    pz = bd * q / (1 - ad * q)
+    gm = 1 / abs(c * pz)
+    fixed = numbers["margins"]["discrete"]
+    assert fixed["gain_margin"] == pytest.approx(gm, rel=1e-9)
+    assert numbers["nyquist_gain_margin"]["discrete"] == pytest.approx(gm, rel=1e-9)
+    assert numbers["gain_limits"]["discrete"][1] == pytest.approx(gm, rel=1e-8)
+    # python-control's phase margin agrees; its discrete gain margin does not
+    pc = numbers["python_control"]["discrete"]
+    assert fixed["phase_margin"] == pytest.approx(pc["phase_margin"], abs=1e-6)
+    assert fixed["ms"] == pytest.approx(1 / pc["stability_margin"], rel=1e-6)
+
+
+def test_step_validation_and_linearisation_numbers(report) -> None:
+    analysis, _, numbers = report
+    errors = numbers["step_validation"]["max_abs_error"]
+    assert errors["discrete"] < numbers["step_validation"]["tolerance"]
+    assert errors["discrete + 1 frame"] > 0.3
+    for row in numbers["linearisation"]:
+        assert row["max_rel_diff"] < 1e-9
+        assert row["a_fmu"] == pytest.approx(linear.linearise_casadi(row["v0"]).a, rel=1e-9)
+    assert [r["v0"] for r in numbers["linearisation"]] == list(analysis.config.operating_speeds)
+
+
+def test_cosimulation_numbers_match_a_fresh_run(report, reference_fmu: Path) -> None:
+    _, _, numbers = report
+    logs = {}
+    for mode in ("fixed", "adaptive"):
+        result = run(RunConfig(seed=0, pid=mode, plant=reference_fmu, duration=3.0))
+        metrics = compute_metrics(result.log, result.scenario, result.goal_time)
+        reported = numbers["runs"][0]["metrics"][mode]
+        assert reported["iae"] == pytest.approx(metrics.iae, rel=1e-9)
+        assert reported["rmse"] == pytest.approx(metrics.rmse, rel=1e-9)
+        logs[mode] = result.log
+    log = logs["adaptive"]
+    # the envelope's worst Ms and GM from loop_margins on every logged frame
+    cfg = RunConfig().stack_config().speed
+    ms, gm = [], []
+    for kp, ki, kd, v in zip(log["kp"], log["ki"], log["kd"], log["v"], strict=True):
+        lin = linear.linearise_casadi(float(np.clip(v, 0.5, 3.5)))
+        m = linear.loop_margins(linear.speed_loop(linear.with_gains(cfg, kp, ki, kd), lin), 600)
+        ms.append(m.ms)
+        gm.append(m.gain_margin)
+    worst = numbers["runs"][0]["envelope_worst"]
+    assert worst["ms_max"] == pytest.approx(max(ms), rel=2e-3)
+    assert worst["gain_margin_min"] == pytest.approx(min(gm), rel=2e-3)
+    assert numbers["runs"][0]["nlsys_error"]["adaptive"]["v"] < 1e-3
+
+
+def test_verdict_follows_its_rule(report) -> None:
+    _, _, numbers = report
+    v = numbers["verdict"]
+    env, fixed = v["envelope"], v["fixed"]
+    cost = (
+        env["ms_max"] > fixed["ms"] * (1 + cr.ROBUSTNESS_TOLERANCE)
+        or env["disk_margin_min"] < fixed["disk_margin"] * (1 - cr.ROBUSTNESS_TOLERANCE)
+        or env["gain_margin_min"] < fixed["gain_margin"] * (1 - cr.ROBUSTNESS_TOLERANCE)
+        or env["phase_margin_min"] < fixed["phase_margin"] - cr.PHASE_TOLERANCE
+        or env["spectral_radius_max"] >= 1
+    )
+    assert v["robustness_cost"] is cost
+    rep, charge = v["replay_iae"], v["charge_rmse"]
+    better = (
+        rep["adaptive_mean"] < rep["fixed_mean"]
+        and charge["adaptive_mean"] < charge["fixed_mean"]
+        and 2 * rep["adaptive_lower"] > rep["pairs"]
+        and 2 * charge["adaptive_lower"] > charge["pairs"]
+    )
+    assert v["controller_better"] is better
+    assert ("buys lower tracking error" in v["summary"]) is better
+    assert ("without a cost in robustness" in v["summary"]) is (not cost)
+    rt = v["retuned"]["replay_iae"]
+    assert v["retuned_better"] is (rt["fixed_mean"] < rt["adaptive_mean"])
+    assert ("better still" in v["summary"]) is v["retuned_better"]
+    # the replay's numbers are those of the nlsys on the fixed run's set points
+    runs = numbers["runs"][0]["replay"]
+    assert rep["fixed_mean"] == pytest.approx(runs["fixed"]["iae"])
+
+
+def test_gain_box_worst_corner(report) -> None:
+    analysis, _, numbers = report
+    box = numbers["gain_box"]
+    speed = analysis.speed
+    kp, ki, kd = box["ms_at"]
+    loop = linear.speed_loop(linear.with_gains(speed, kp, ki, kd), linear.linearise_casadi(2.0))
+    assert linear.loop_margins(loop).ms == pytest.approx(box["ms"], rel=2e-3)
+    assert box["ms"] >= numbers["margins"]["discrete"]["ms"]
+    assert speed.kp_bounds[0] <= kp <= speed.kp_bounds[1]
+    with pytest.raises(ValueError, match="points"):
+        cr.gain_box_envelope(speed, 2.0, points=1)
+
+
+def test_sweep_cells(report) -> None:
+    analysis, _, numbers = report
+    cells = numbers["sweep"]
+    assert [(c["period"], c["scale"]) for c in cells] == [(10, 0.0), (10, 1.0)]
+    fixed_cell = cells[0]
+    # scale 0 is fixed gains: every frame carries the Table-4 loop
+    assert fixed_cell["ms_max"] == pytest.approx(numbers["margins"]["discrete"]["ms"], rel=2e-3)
+    assert fixed_cell["ms_adapted_max"] == pytest.approx(fixed_cell["ms_max"])
+    # the fixed sweep run is the comparison's fixed run (same seed, period, duration)
+    assert fixed_cell["mean_abs_error"] == pytest.approx(
+        numbers["runs"][0]["metrics"]["fixed"]["mean_abs_error"], rel=1e-12
+    )
+    assert analysis.sweep[1].scale == 1.0
+
+
+def test_tracking_metrics_by_hand() -> None:
+    speed = SpeedConfig()
+    log = {
+        "t": np.arange(5) * H,
+        "speed_error": np.array([1.0, -0.5, 0.2, 0.1, 0.0]),
+        "steer_brake": np.array([0.0, 1.0, 0.0, 0.0, np.nan]),
+        "tau_drive": np.array([5.0, 0.0, 1.0, 0.5, 0.0]),  # frame 0 at the drive limit
+        "tau_brake": np.zeros(5),
+    }
+    m = cr.tracking_metrics(log, speed)
+    assert m["ise"] == pytest.approx((1.0 + 0.25 + 0.04 + 0.01) * H)
+    assert m["charge_fraction"] == pytest.approx(3 / 5)
+    assert m["charge_rmse"] == pytest.approx(math.sqrt((0.04 + 0.01 + 0.0) / 3))
+
+
+@pytest.mark.parametrize(
+    "field,value",
+    [
+        ("seeds", ()),
+        ("seeds", (-1,)),
+        ("duration", 0.0),
+        ("period", 0),
+        ("rate_scales", (-1.0,)),
+        ("sweep_periods", (0,)),
+        ("operating_speeds", (0.0,)),
+        ("step_size", 0.0),
+        ("step_run", 1.0),
+        ("speed_band", (2.0, 1.0)),
+        ("n_freq", 10),
+        ("step_tolerance", math.nan),
+    ],
+)
+def test_config_rejects_bad_values(field: str, value) -> None:
+    with pytest.raises(ValueError, match=field):
+        cr.ControlReportConfig(**{field: value})
+
+
+def test_cli_entry_is_registered() -> None:
+    parser = argparse.ArgumentParser(prog="gaavoid")
+    sub = parser.add_subparsers(dest="command")
+    report_parser = sub.add_parser("report")
+    group = report_parser.add_subparsers(dest="report")
+    cr.add_report_control_command(group)
+    args = parser.parse_args(
+        ["report", "control", "--seeds", "2", "--rate-scales", "0,1,2", "--periods", "5,10"]
+    )
+    assert args.func is cr.cmd_report_control
+    assert args.seeds == 2 and args.rate_scales == (0.0, 1.0, 2.0) and args.periods == (5, 10)
+    with pytest.raises(SystemExit):
+        parser.parse_args(["report", "control", "--rate-scales", "a,b"])
+    line = cr.command_line(cr.ControlReportConfig(seeds=(0, 1), duration=4.0), "out")
+    assert "--seeds 2" in line and "--duration 4" in line
+
+
+@pytest.mark.slow
+def test_cli_writes_the_report(tmp_path: Path, reference_fmu: Path, capsys) -> None:
+    parser = argparse.ArgumentParser(prog="gaavoid")
+    sub = parser.add_subparsers(dest="command")
+    group = sub.add_parser("report").add_subparsers(dest="report")
+    cr.add_report_control_command(group)
+    args = parser.parse_args(
+        [
+            "report",
+            "control",
+            "--out",
+            str(tmp_path),
+            "--seeds",
+            "1",
+            "--duration",
+            "2",
+            "--sweep-seeds",
+            "1",
+            "--rate-scales",
+            "0",
+            "--periods",
+            "10",
+            "--plant",
+            str(reference_fmu),
+        ]
+    )
+    assert args.func(args) == 0
+    out = capsys.readouterr().out
+    assert "report" in out and (tmp_path / "report.html").exists()

@@ -1,0 +1,137 @@
+"""``gaavoid report plants`` and analysis/compare_plants.py on short runs."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import importlib.util
+import re
+from pathlib import Path
+
+import pytest
+
+from gaavoid_cosim.reports.plants import (
+    PLANT_NAMES,
+    ForeignBuildError,
+    PlantsReportConfig,
+    add_report_plants_command,
+    build_python_fmus,
+    prepare_plants,
+    run_plants_report,
+)
+
+SCRIPT = Path(__file__).resolve().parents[1] / "analysis" / "compare_plants.py"
+
+
+@pytest.fixture(scope="session")
+def work_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The shared plant work directory, filled once per session."""
+    where = tmp_path_factory.getbasetemp() / "plants"
+    prepare_plants(where)
+    return where
+
+
+def test_report_on_every_plant(tmp_path: Path, work_dir: Path) -> None:
+    config = PlantsReportConfig(seeds=(3,), duration=2.0, out_dir=tmp_path, work_dir=work_dir)
+    report = run_plants_report(config)
+    assert [r["plant"] for r in report.rows] == list(PLANT_NAMES)
+    assert all(r["seed"] == 3 and r["frames"] == 60 and r["error"] == "" for r in report.rows)
+    assert all(not r["success"] for r in report.rows)  # 2 s is too short for 18 m
+    assert [s["runs"] for s in report.summary] == [1] * len(PLANT_NAMES)
+    # Markdown: the summary table with every plant, and the command that made it
+    md = report.markdown.read_text()
+    assert "| plant | success | travel time (s) |" in md
+    for name in PLANT_NAMES:
+        assert f"| {name} | 0/1 |" in md
+    assert "gaavoid report plants --seeds 3 --scenario paper --pid adaptive --duration 2" in md
+    # HTML: self-contained, the figures embedded
+    page = report.html.read_text()
+    assert len(re.findall(r'src="data:image/png;base64,', page)) == len(report.figures) == 2
+    assert not re.search(r'src="(?!data:)', page)
+    assert all(f.is_file() and f.stat().st_size > 1000 for f in report.figures)
+    with report.csv.open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == len(PLANT_NAMES) and rows[0]["plant"] == "reference"
+
+
+def test_summary_counts_successes_and_faults(tmp_path: Path, work_dir: Path) -> None:
+    config = PlantsReportConfig(
+        seeds=(0, 1), plants=("reference", "cs2_robot"), out_dir=tmp_path, work_dir=work_dir
+    )
+    report = run_plants_report(config)
+    for s in report.summary:
+        mine = [r for r in report.rows if r["plant"] == s["plant"]]
+        assert s["success"] == sum(bool(r["success"]) for r in mine) == 2
+        times = [r["travel_time"] for r in mine]
+        assert s["travel_time"] == pytest.approx(sum(times) / 2)
+        assert s["faults"] == 0
+    # the same equations through two exporters: the same outcome
+    ref, cs2 = report.summary
+    assert cs2["travel_time"] == pytest.approx(ref["travel_time"], abs=0.5)
+
+
+def test_the_analysis_script(tmp_path: Path, work_dir: Path) -> None:
+    spec = importlib.util.spec_from_file_location("compare_plants", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    report = module.main(
+        tmp_path, [0], plants=["bicycle"], duration=1.0, work_dir=work_dir, show_plot=False
+    )
+    assert report.html.is_file() and report.markdown.is_file()
+    assert [r["plant"] for r in report.rows] == ["bicycle"]
+
+
+def test_command_registration(tmp_path: Path, work_dir: Path, capsys) -> None:
+    parser = argparse.ArgumentParser(prog="gaavoid")
+    report = parser.add_subparsers(dest="command").add_parser("report")
+    add_report_plants_command(report.add_subparsers(dest="what"))
+    args = parser.parse_args(
+        ["report", "plants", "--seeds", "5", "--plants", "tyre", "--duration", "1"]
+        + ["--out", str(tmp_path), "--quiet"]
+    )
+    assert (args.seeds, args.plants, args.duration) == ([5], ["tyre"], 1.0)
+    # the handler builds into out/fmus; point it at the shared directory instead
+    (tmp_path / "fmus").symlink_to(work_dir, target_is_directory=True)
+    assert args.func(args) == 0
+    out = capsys.readouterr().out
+    assert re.search(r"^tyre\s+0/1\s", out, re.M) and f"report {tmp_path}" in out
+    with pytest.raises(SystemExit):
+        parser.parse_args(["report", "plants", "--plants", "nope"])
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"seeds": ()}, "seeds"),
+        ({"seeds": (-1,)}, "seeds"),
+        ({"plants": ("reference", "nope")}, "plants"),
+        ({"pid": "both"}, "pid"),
+        ({"duration": 0.0}, "duration"),
+        ({"workers": 0}, "workers"),
+    ],
+)
+def test_config_is_validated(kwargs, message: str) -> None:
+    with pytest.raises(ValueError, match=f"PlantsReportConfig.{message}"):
+        PlantsReportConfig(**kwargs)
+
+
+def test_prepare_reuses_fresh_fmus(work_dir: Path) -> None:
+    before = {p.name: p.stat().st_mtime_ns for p in work_dir.glob("*.fmu")}
+    entries = prepare_plants(work_dir)
+    assert {p.name: p.stat().st_mtime_ns for p in work_dir.glob("*.fmu")} == before
+    mapped = {e.name: e.mapping for e in entries}
+    assert mapped["cs3_rover"] == work_dir / "cs3_rover.map.toml"
+    assert all(mapped[n] is None for n in PLANT_NAMES if n != "cs3_rover")
+    with pytest.raises(ValueError, match="unknown plants"):
+        prepare_plants(work_dir, ["reference", "unicycle"])
+
+
+def test_a_broken_python_plant_is_one_build_error(tmp_path: Path) -> None:
+    script = tmp_path / "broken_plant.py"
+    script.write_text("def broken(:\n")
+    with pytest.raises(ForeignBuildError, match=r"broken_plant.py: export failed: .*SyntaxError"):
+        build_python_fmus(
+            [{"script": script, "dest": tmp_path / "x.fmu", "tool": "pythonfmu", "state": False}]
+        )
+    with pytest.raises(ForeignBuildError, match="unknown exporter"):
+        build_python_fmus([{"script": script, "dest": tmp_path / "x.fmu", "tool": "x", "state": 0}])
