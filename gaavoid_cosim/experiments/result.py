@@ -133,7 +133,7 @@ def save_runs(
         ``{TAG: {"log": path, "metrics": path, "trajectory": path[, "gif": path]},
         "speed_tracking": {"plot": path}}``.
     """
-    from gaavoid_cosim.reports.figures import animate_run, plot_speed_tracking, plot_trajectory
+    from gaavoid_cosim.experiments.figures import animate_run, plot_speed_tracking, plot_trajectory
 
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)

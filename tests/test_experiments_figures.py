@@ -1,4 +1,4 @@
-"""Tests of gaavoid_cosim.reports.figures: files of the right format, frame counts, edge cases."""
+"""Tests of gaavoid_cosim.experiments.figures: files of the right format, frame counts, edge cases."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from PIL import Image
 
 from gaavoid_cosim.core.runlog import COLUMNS, RunLog
 from gaavoid_cosim.experiments.metrics import compute_metrics
-from gaavoid_cosim.reports.figures import (
+from gaavoid_cosim.experiments.figures import (
     _format_metrics,
     animate_run,
     contact_points,

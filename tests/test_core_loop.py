@@ -1,0 +1,132 @@
+"""The frame loop over protocols: a pure-Python plant and world, no FMU."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gaavoid_cosim.core.loop import FrameLoop, PlantFault, robot_state
+from gaavoid_cosim.core.protocols import FrameCommand, PlantLike, WorldLike
+from gaavoid_cosim.core.runlog import COLUMNS
+from gaavoid_cosim.core.signals import ObstacleSet
+
+H = 0.1
+
+
+class PointPlant:
+    """Moves at a speed equal to the drive torque along +y; fails on demand."""
+
+    info = "point plant"
+
+    def __init__(self, fail_at_step: int | None = None, fail_at_reset: bool = False) -> None:
+        self.fail_at_step, self.fail_at_reset = fail_at_step, fail_at_reset
+
+    def reset_pose(self, x0: float, y0: float, course0: float) -> dict[str, float]:
+        if self.fail_at_reset:
+            raise PlantFault("cannot start")
+        self.steps = 0
+        self.out = {"x": x0, "y": y0, "psi": 0.0, "v": 0.0, "course": course0, "delta": course0}
+        return dict(self.out)
+
+    def step(self, h: float, inputs: dict[str, float]) -> dict[str, float]:
+        self.steps += 1
+        if self.fail_at_step is not None and self.steps == self.fail_at_step:
+            raise PlantFault(f"failed at step {self.steps}")
+        v = inputs["tau_fl"]
+        self.out = self.out | {"v": v, "y": self.out["y"] + v * h}
+        return dict(self.out)
+
+    def speed_sensitivity(self, h: float) -> float | None:
+        return None
+
+
+class LineWorld:
+    """One obstacle moving along +x; the goal is y >= 1."""
+
+    def __init__(self) -> None:
+        self.x = 0.0
+
+    def goal_reached(self, position: np.ndarray) -> bool:
+        return bool(position[1] >= 1.0)
+
+    def obstacles(self) -> ObstacleSet:
+        return ObstacleSet(np.array([[self.x, 5.0]]), np.array([[1.0, 0.0]]), np.array([0.2]))
+
+    def step(self, h: float) -> None:
+        self.x += h
+
+
+def drive(speed: float) -> FrameCommand:
+    return FrameCommand({"tau_fl": speed}, {"tau_drive": speed})
+
+
+def make(plant: PointPlant, n_frames: int = 50) -> FrameLoop:
+    return FrameLoop(plant, LineWorld(), frame_period=H, n_frames=n_frames, start=(0.0, 0.0, 1.0))
+
+
+def test_the_fakes_satisfy_the_protocols() -> None:
+    assert isinstance(PointPlant(), PlantLike) and isinstance(LineWorld(), WorldLike)
+
+
+def test_rows_hold_the_state_at_the_start_of_each_frame_and_the_goal_ends_the_run() -> None:
+    loop = make(PointPlant())
+    loop.reset()
+    while not loop.done:
+        loop.step(drive(2.0))
+    log = loop.log()
+    # y: 0, 0.2, 0.4, 0.6, 0.8 logged; the step from 0.8 reaches 1.0 at t = 0.5 s
+    np.testing.assert_allclose(log["y"], [0.0, 0.2, 0.4, 0.6, 0.8])
+    np.testing.assert_allclose(log["t"], np.arange(5) * H)
+    assert loop.goal_time == pytest.approx(0.5) and not loop.truncated
+    np.testing.assert_allclose(log.obstacle_positions[:, 0, 0], np.arange(5) * H)
+    assert math.isnan(log["kp"][0])  # a column nobody wrote is NaN, not missing
+    assert set(log.columns) == set(COLUMNS)
+
+
+def test_frame_limit_truncates() -> None:
+    loop = make(PointPlant(), n_frames=3)
+    loop.reset()
+    while not loop.done:
+        loop.step(drive(0.0))
+    assert loop.truncated and loop.goal_time is None and len(loop.log()) == 3
+
+
+def test_a_fault_mid_run_keeps_every_frame_before_it() -> None:
+    loop = make(PointPlant(fail_at_step=3))
+    loop.reset()
+    while not loop.done:
+        loop.step(drive(0.1))
+    assert loop.error == "failed at step 3" and loop.done and not loop.truncated
+    # frames 0, 1, 2 were logged (the third with its command before the plant refused it)
+    assert len(loop.log()) == 3 and loop.frame == 2
+    with pytest.raises(RuntimeError, match="has ended"):
+        loop.step(drive(0.1))
+
+
+def test_a_fault_at_reset_is_recorded_not_raised() -> None:
+    loop = make(PointPlant(fail_at_reset=True))
+    loop.reset()
+    assert loop.done and loop.error == "cannot start" and len(loop.log()) == 0
+    with pytest.raises(RuntimeError, match="not been reset"):
+        _ = loop.state
+
+
+def test_reset_starts_afresh() -> None:
+    loop = make(PointPlant())
+    loop.reset()
+    loop.step(drive(1.0))
+    loop.reset()
+    assert len(loop.log()) == 0 and loop.t == 0.0 and loop.state.y == 0.0
+
+
+def test_robot_state_reads_the_contract_outputs() -> None:
+    s = robot_state({"x": 1, "y": 2, "psi": 0.1, "v": 3, "course": 0.5, "delta": 0.4})
+    assert (s.x, s.y, s.v, s.course) == (1, 2, 3, 0.5)
+
+
+@pytest.mark.parametrize(("h", "n"), [(0.0, 1), (-1.0, 1), (0.1, -1)])
+def test_bad_clock_is_refused(h: float, n: int) -> None:
+    with pytest.raises(ValueError, match="frame"):
+        FrameLoop(PointPlant(), LineWorld(), frame_period=h, n_frames=n, start=(0, 0, 0))
