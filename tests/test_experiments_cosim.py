@@ -118,3 +118,101 @@ def test_csv_round_trip(plant: Plant, tmp_path: Path) -> None:
     for name in ("t", "x", "y", "v", "tau_drive"):
         np.testing.assert_allclose(back[name], result.log[name], rtol=1e-15, err_msg=name)
     np.testing.assert_allclose(back.obstacle_positions, result.log.obstacle_positions, rtol=1e-15)
+
+
+# ------------------------------------------------------------------ CoSimulation
+
+
+class _ConstantPlanner:
+    """Always asks for the same velocity."""
+
+    def __init__(self, v: tuple[float, float]) -> None:
+        self.v = np.asarray(v, dtype=float)
+
+    def reset(self, seed: int) -> None:
+        pass
+
+    def step(self, t: float, inputs) -> np.ndarray:
+        return self.v
+
+
+def test_stepping_by_velocity_equals_a_run_with_that_planner(reference_fmu: Path) -> None:
+    from gaavoid_cosim.experiments.cosim import CoSimulation
+
+    config = RunConfig(seed=2, plant=reference_fmu, duration=1.0)
+    whole = run(config, planner=_ConstantPlanner((0.5, 1.5)))
+    with CoSimulation(config) as sim:
+        state = sim.reset()
+        assert (state.x, state.y, state.v) == (5.0, 1.0, 0.0) and sim.t == 0.0
+        while not sim.done:
+            sim.step(velocity=[0.5, 1.5])
+        stepped = sim.result()
+    assert sim.frame == len(stepped.log) == len(whole.log) == 30 and sim.truncated
+    for name in ("x", "y", "v", "course", "tau_drive", "tau_brake", "delta_cmd", "kp"):
+        np.testing.assert_array_equal(stepped.log[name], whole.log[name], err_msg=name)
+    assert np.all(np.isnan(stepped.log["planner_time"]))  # nobody planned inside the stack
+
+
+def test_stepping_with_contract_inputs_drives_the_plant(reference_fmu: Path) -> None:
+    from gaavoid_cosim.experiments.cosim import CoSimulation
+
+    with CoSimulation(RunConfig(plant=reference_fmu, duration=0.5)) as sim:
+        sim.reset(seed=5)
+        wheels = {n: 1.0 for n in ("tau_fl", "tau_fr", "tau_rl", "tau_rr")}
+        while not sim.done:
+            state = sim.step({**wheels, "delta_cmd": math.pi / 2})
+        assert state.v > 0.05 and state.y > 1.0 and abs(state.x - 5.0) < 1e-9
+        assert sim.world.scenario.name == "paper" and len(sim.world.obstacles()) == 15
+        with pytest.raises(RuntimeError, match="has ended"):
+            sim.step(wheels)
+
+
+def test_stepping_with_no_decider_runs_the_whole_stack(reference_fmu: Path) -> None:
+    from gaavoid_cosim.experiments.cosim import CoSimulation
+
+    config = RunConfig(seed=4, plant=reference_fmu, duration=1.0)
+    whole = run(config)
+    with CoSimulation(config) as sim:
+        sim.reset()
+        while not sim.done:
+            sim.step()
+        np.testing.assert_array_equal(sim.result().log["y"], whole.log["y"])
+
+
+@pytest.mark.parametrize(
+    ("call", "message"),
+    [
+        (lambda sim: sim.step({"tau_front": 1.0}), "unknown plant inputs \\['tau_front'\\]"),
+        (lambda sim: sim.step({"tau_fl": math.nan}), "must be finite"),
+        (lambda sim: sim.step({"tau_brake": -1.0}), "tau_brake must be >= 0"),
+        (lambda sim: sim.step(velocity=[1.0]), "finite \\[vx, vy\\]"),
+        (lambda sim: sim.step({"tau_fl": 1.0}, velocity=[0, 1]), "not both"),
+        (lambda sim: sim.reset(seed=-3), "seed must be an integer >= 0"),
+    ],
+)
+def test_bad_steps_are_named(reference_fmu: Path, call, message: str) -> None:
+    from gaavoid_cosim.experiments.cosim import CoSimulation
+
+    with CoSimulation(RunConfig(plant=reference_fmu, duration=0.5)) as sim:
+        sim.reset()
+        with pytest.raises(ValueError, match=message):
+            call(sim)
+
+
+def test_stepping_before_reset_says_so(reference_fmu: Path) -> None:
+    from gaavoid_cosim.experiments.cosim import CoSimulation
+
+    sim = CoSimulation(RunConfig(plant=reference_fmu))
+    with pytest.raises(RuntimeError, match="call reset"):
+        sim.step()
+
+
+def test_velocity_steps_need_the_paper_stack(plant: Plant) -> None:
+    from gaavoid_cosim.experiments.cosim import CoSimulation
+
+    with CoSimulation(controller=OpenLoopController(), plant=plant) as sim:
+        sim.reset()
+        with pytest.raises(ValueError, match="needs the paper's stack"):
+            sim.step(velocity=[0.0, 1.0])
+        sim.step()  # the open-loop controller decides
+        assert sim.frame == 1 and sim.result().config is None

@@ -118,6 +118,7 @@ class CoSimulation:
         self._loop: FrameLoop | None = None
         self._world: World | None = None
         self._seed = self.config.seed
+        self._closed = False
 
     # ------------------------------------------------------------ lifecycle
     def __enter__(self) -> CoSimulation:
@@ -132,8 +133,11 @@ class CoSimulation:
         self.close()
 
     def close(self) -> None:
-        """End the run; the plant stays loaded for the next run in this process."""
-        self._loop = None
+        """End the co-simulation: no more steps; its state and result stay readable.
+
+        The plant stays loaded for the next run in this process.
+        """
+        self._closed = True
 
     def reset(
         self, seed: int | None = None, *, duration: float | None = None, stop_at_goal: bool = True
@@ -157,6 +161,8 @@ class CoSimulation:
             The robot at ``t = 0`` (at rest at the scenario's start).  If the
             plant fails at reset, :attr:`done` is True and :attr:`error` says why.
         """
+        if self._closed:
+            raise RuntimeError("this co-simulation is closed: make a new one")
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
             raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
         self._seed = self.config.seed if seed is None else seed
@@ -208,6 +214,8 @@ class CoSimulation:
             For unknown input names, non-finite values, or both deciders at once.
         """
         loop = self._require_loop()
+        if self._closed:
+            raise RuntimeError("this co-simulation is closed: make a new one")
         if inputs is not None and velocity is not None:
             raise ValueError("give inputs or velocity, not both")
         if loop.done:
