@@ -1,4 +1,4 @@
-"""Tests of the GA planner (paper Eq. 1-9, DESIGN §4)."""
+"""Tests of the GA planner (paper Eq. 1-9, with the choices of docs/decisions.md)."""
 
 from __future__ import annotations
 

@@ -20,7 +20,7 @@ next velocity with a small genetic algorithm whose fitness (Eq. 5) is
   output) counts 0.
 
 Feasibility (the ``paper`` mode, :class:`PaperEvaluator`)
---------------------------------------------------------
+---------------------------------------------------------
 * **Perception.** Obstacles whose *centre* is farther than ``sensing_range``
   (4 m) from the robot's centre are ignored (paper §3: "a distance of 4 m or
   less from the robot").

@@ -72,6 +72,7 @@ Judgement (:class:`RolloutConfig`)
   ``-1e6 + 1e3 * first_violation + clip(min_slack, -1, 1) + 1e-3 f``: the GA
   still climbs toward the latest violation when nothing is feasible.
 * **Fallback** (no feasible candidate after the search), in order:
+
   1. the fittest feasible velocity of the planner's fan (``source="fan"``);
   2. the emergency brake (``source="brake"``): the stack cuts the drive,
      applies ``LoopModel.brake_torque`` (10 N.m) per wheel and holds the
@@ -96,9 +97,9 @@ warning).  The tests check that both agree to 1e-9.  Measured here, 28
 candidates, 30 + 10 judged frames, 7 obstacles: C 126 us per batch (137 us
 judging every frame; 169 us without skipping far pairs, which is what
 branch-free code such as CasADi SX generation would have to do), numpy
-10.4 ms.  Rolling candidates through the FMU is not an option: its state
-save/restore is not available (DESIGN 5) and one co-simulated frame costs
-about 0.4 ms, some 2 s per decision.
+10.4 ms.  Rolling candidates through the FMU is ruled out for cost: the
+export repairs its state save/restore (``fmu/CONTRACT.md``), but one
+co-simulated frame costs about 0.4 ms, some 2 s per decision.
 """
 
 from __future__ import annotations

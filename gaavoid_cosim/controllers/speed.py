@@ -6,7 +6,7 @@ is the total drive torque ``u`` (N.m) of the four wheels, split equally.  A
 negative ``u`` brakes; the controller never drives backwards.
 
 Discrete form (sample time ``h``, one call per frame)
-----------------------------------------------------
+-----------------------------------------------------
 .. math::
 
     I_k &= I_{k-1} + h\,e_k                       &\text{(backward rectangle, m)}\\
@@ -39,8 +39,8 @@ reports it with :meth:`SpeedController.report_applied`; the integration of
 that frame is then undone if it pushed against the override, and the frame
 counts as saturated for the adaptation.
 
-Self-tuning (MIT rule, DESIGN §4)
----------------------------------
+Self-tuning (MIT rule, ``docs/decisions.md``)
+---------------------------------------------
 At frame ``t`` the controller judges the previous frame's output by the error
 one frame later, ``e^a_t = |v_ref,t-1| - v_t``, with the loss
 ``J = 0.5 (e^a_t / e_s)^2`` and

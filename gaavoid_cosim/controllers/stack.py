@@ -1,6 +1,6 @@
 """The paper's control stack as one frame controller.
 
-Per frame, in this fixed order (DESIGN §2):
+Per frame, in this fixed order (``docs/decisions.md``, co-simulation timing):
 
 1. perception: the world's obstacles within the sensing range;
 2. :class:`~gaavoid_cosim.controllers.planner.GAPlanner` -> ``v_plan``;

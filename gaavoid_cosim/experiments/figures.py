@@ -425,7 +425,7 @@ def plot_speed_tracking(
     """Reference vs actual speed over frames per run, and the PID gains (paper Fig. 5).
 
     One panel per entry of ``logs`` (in order) shows the speed controller's
-    set point ``v_ref`` = |smoothed reference velocity| (blue) and the
+    set point ``v_ref`` (the magnitude of the smoothed reference velocity, blue) and the
     robot's speed ``v`` (orange) against the frame number, with frames
     where the steering brake rule fired shaded grey and the mean
     ``|v_ref - v|`` in the panel title.  Three panels below show ``Kp``,
