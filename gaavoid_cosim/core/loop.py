@@ -194,6 +194,8 @@ class FrameLoop:
         radii = self.world.obstacles().radii.copy()
         return RunLog(
             columns={name: np.asarray(v, dtype=float) for name, v in self._rows.items()},
-            obstacle_positions=np.asarray(self._obstacles, dtype=float).reshape(-1, len(radii), 2),
+            obstacle_positions=np.asarray(self._obstacles, dtype=float).reshape(
+                len(self._obstacles), len(radii), 2
+            ),
             obstacle_radii=radii,
         )

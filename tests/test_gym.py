@@ -1,0 +1,311 @@
+"""The Gymnasium environment: API conformance, seeding, reward terms, episode ends."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import gaavoid_cosim.world
+from gaavoid_cosim.gym import ENV_ID, PaperObstaclesEnv
+from gaavoid_cosim.world import World, load_scenario
+
+PAPER_TOML = Path(gaavoid_cosim.world.__file__).parent / "scenarios" / "paper.toml"
+
+# A short lane without obstacles: start (2, 1), goal box 1 x 1 m at (2, 4).
+OPEN_LANE = """
+name = "open-lane"
+obstacles = []
+[plane]
+width = 4.0
+length = 6.0
+[robot]
+start = [2.0, 1.0]
+course = 1.5707963267948966
+footprint = [0.8, 0.8]
+[goal]
+center = [2.0, 4.0]
+size = [1.0, 1.0]
+[spawn]
+clearance = 0.0
+[perception]
+range = 4.0
+[run]
+timeout = 10.0
+frame_rate = 30.0
+"""
+
+# A 4 x 4 m box with four large disks bouncing around the robot's start: contacts are certain.
+CROWDED = """
+name = "crowded"
+[plane]
+width = 4.0
+length = 4.0
+[robot]
+start = [2.0, 2.0]
+course = 1.5707963267948966
+footprint = [0.8, 0.8]
+[goal]
+center = [0.5, 3.5]
+size = [0.6, 0.6]
+[[obstacles]]
+count = 4
+radius = 0.4
+speeds = [1.0]
+[spawn]
+clearance = 0.0
+[perception]
+range = 4.0
+[run]
+timeout = 10.0
+frame_rate = 30.0
+"""
+
+#: check_env's advice that this environment declines on purpose: the action is a velocity in
+#: m/s (not normalised to [-1, 1]) and positions and speeds have no finite bounds.
+EXPECTED_WARNINGS = ("normalized space", "is -infinity", "is infinity")
+
+
+@pytest.fixture
+def everything_seen(tmp_path: Path) -> Path:
+    """The paper scenario with an unlimited perception range (every obstacle in a slot)."""
+    text = PAPER_TOML.read_text()
+    assert "range = 4.0" in text
+    path = tmp_path / "paper_all.toml"
+    path.write_text(text.replace("range = 4.0", "range = inf", 1))
+    return path
+
+
+def _write(tmp_path: Path, name: str, text: str) -> Path:
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    return path
+
+
+def _episode(env, seed: int, n: int, action_seed: int = 0):
+    """``n`` steps of seeded random actions; observations, rewards, flags and infos."""
+    rng = np.random.default_rng(action_seed)
+    obs, info = env.reset(seed=seed)
+    out = [(obs, 0.0, False, False, info)]
+    for _ in range(n):
+        out.append(env.step(rng.uniform(-3.5, 3.5, size=2).astype(np.float32)))
+        if out[-1][2] or out[-1][3]:
+            break
+    return out
+
+
+def test_make_and_check_env(reference_fmu: Path) -> None:
+    env = gymnasium.make(ENV_ID, plant=reference_fmu, duration=1.0)
+    assert env.unwrapped.spec.id == ENV_ID
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped)
+    unexpected = [
+        str(w.message) for w in caught if not any(e in str(w.message) for e in EXPECTED_WARNINGS)
+    ]
+    assert unexpected == []
+    env.close()
+
+
+def test_spaces_and_labels(reference_fmu: Path) -> None:
+    env = PaperObstaclesEnv(plant=reference_fmu, duration=1.0, n_obstacles=3)
+    assert env.observation_space.shape == (14 + 7 * 3,)
+    assert len(env.labels) == env.observation_space.shape[0]
+    assert env.labels[:3] == ("x [m]", "y [m]", "v [m/s]")
+    assert env.labels[-1] == "obs2_present [1]"
+    np.testing.assert_array_equal(env.action_space.low, [-3.5, -3.5])
+    np.testing.assert_array_equal(env.action_space.high, [3.5, 3.5])
+    obs, info = env.reset(seed=2)
+    assert obs in env.observation_space
+    scenario = load_scenario("paper")
+    np.testing.assert_allclose(obs[:2], scenario.robot.start)
+    np.testing.assert_allclose(obs[7:9], np.subtract(scenario.goal.center, scenario.robot.start))
+    assert obs[13] == pytest.approx(1.0)  # time left, s
+    assert info["t"] == 0.0 and info["seed"] == 2 and info["error"] is None
+
+
+def test_same_seed_same_episode(reference_fmu: Path, everything_seen: Path) -> None:
+    a = PaperObstaclesEnv(everything_seen, plant=reference_fmu, duration=1.5)
+    b = PaperObstaclesEnv(everything_seen, plant=reference_fmu, duration=1.5)
+    first, second = _episode(a, seed=5, n=30), _episode(b, seed=5, n=30)
+    again = _episode(a, seed=5, n=30)  # the same environment, reset again
+    assert len(first) == len(second) == len(again) == 31
+    for x, y, z in zip(first, second, again, strict=True):
+        np.testing.assert_array_equal(x[0], y[0])
+        np.testing.assert_array_equal(x[0], z[0])
+        assert x[1] == y[1] == z[1]
+        assert x[2:4] == y[2:4] == z[2:4]
+        assert x[4] == y[4] == z[4]
+    # the episode of seed 5 has the obstacles of World(scenario, 5), as gc.run(seed=5) would
+    a.reset(seed=5)
+    np.testing.assert_array_equal(
+        a.sim.world.obstacles().positions, World(a.scenario, 5).obstacles().positions
+    )
+
+
+def test_different_seed_different_episode(reference_fmu: Path, everything_seen: Path) -> None:
+    env = PaperObstaclesEnv(everything_seen, plant=reference_fmu, duration=1.0)
+    five, six = _episode(env, seed=5, n=10), _episode(env, seed=6, n=10)
+    assert not np.array_equal(five[0][0], six[0][0])  # obstacle slots differ at t = 0
+    assert not np.array_equal(five[-1][0], six[-1][0])
+
+
+def test_unseeded_resets_are_reproducible(reference_fmu: Path) -> None:
+    a = PaperObstaclesEnv(plant=reference_fmu, duration=1.0, seed=7)
+    b = PaperObstaclesEnv(plant=reference_fmu, duration=1.0, seed=7)
+    # never seeded: the first episode is RunConfig.seed's, the next ones come from it
+    seeds_a = [a.reset()[1]["seed"] for _ in range(3)]
+    seeds_b = [b.reset()[1]["seed"] for _ in range(3)]
+    assert seeds_a == seeds_b and seeds_a[0] == 7 and len(set(seeds_a)) == 3
+    # reset(seed=s) restarts the sequence
+    a.reset(seed=11)
+    b.reset(seed=11)
+    obs_a, info_a = a.reset()
+    obs_b, info_b = b.reset()
+    assert info_a["seed"] == info_b["seed"] != 11
+    np.testing.assert_array_equal(obs_a, obs_b)
+
+
+# Without obstacles the slots' radius and speed bounds are exactly [0, 0]; the checker flags that.
+@pytest.mark.filterwarnings("ignore:.*maximum and minimum values are equal")
+def test_straight_to_goal_terminates_at_the_goal(reference_fmu: Path, tmp_path: Path) -> None:
+    lane = _write(tmp_path, "lane", OPEN_LANE)
+    env = gymnasium.make(ENV_ID, scenario=lane, plant=reference_fmu, n_obstacles=2)
+    obs, info = env.reset(seed=0)
+    d0 = info["goal_distance"]
+    assert d0 == pytest.approx(2.5)  # from y = 1 to the box edge y = 3.5
+    progress, goal_terms, steps = 0.0, [], 0
+    terminated = truncated = False
+    while not (terminated or truncated):
+        to_goal = obs[7:9].astype(float)
+        obs, reward, terminated, truncated, info = env.step(2.0 * to_goal / np.linalg.norm(to_goal))
+        terms = info["reward_terms"]
+        assert reward == pytest.approx(sum(terms.values()), abs=1e-12)
+        progress += terms["progress"]
+        goal_terms.append(terms["goal"])
+        assert terms["contact"] == 0.0
+        steps += 1
+    assert terminated and not truncated and info["reached_goal"]
+    assert info["goal_distance"] == 0.0
+    assert progress == pytest.approx(d0, abs=1e-9)  # every metre of progress paid once
+    assert goal_terms[-1] == 10.0 and not any(goal_terms[:-1])
+    assert not np.any(obs[14:])  # no obstacle: the slots are padding
+    result = env.unwrapped.result()
+    assert result.metrics().success
+    assert result.goal_time == pytest.approx(info["t"])
+    assert steps == len(result.log)
+    assert 1.0 < info["t"] < 5.0  # 2.5 m at up to 2 m/s, from rest
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(2, dtype=np.float32))
+
+
+def test_truncated_at_the_duration(reference_fmu: Path) -> None:
+    env = PaperObstaclesEnv(plant=reference_fmu, duration=0.5)
+    env.reset(seed=0)
+    flags = []
+    for _ in range(15):
+        obs, _, terminated, truncated, info = env.step(np.zeros(2, dtype=np.float32))
+        flags.append((terminated, truncated))
+    assert flags[:-1] == [(False, False)] * 14
+    assert flags[-1] == (False, True)
+    assert info["t"] == pytest.approx(0.5) and obs[13] == pytest.approx(0.0)
+
+
+def test_contact_onsets_are_penalised_and_match_the_metrics(
+    reference_fmu: Path, tmp_path: Path
+) -> None:
+    box = _write(tmp_path, "crowded", CROWDED)
+    env = PaperObstaclesEnv(box, plant=reference_fmu, duration=3.0, contact_penalty=2.0)
+    obs, info = env.reset(seed=1)
+    total_contact, contacts_before_last = 0.0, info["contacts"]
+    done = False
+    while not done:
+        contacts_before_last = info["contacts"]
+        obs, _, terminated, truncated, info = env.step(np.zeros(2, dtype=np.float32))
+        total_contact += info["reward_terms"]["contact"]
+        done = terminated or truncated
+        if info["in_contact"]:
+            assert info["min_clearance"] <= 0.0
+    start_contacts = env.reset(seed=1)[1]["contacts"]  # onsets at t = 0 earn no penalty
+    assert info["contacts"] - start_contacts >= 2
+    assert total_contact == pytest.approx(-2.0 * (info["contacts"] - start_contacts))
+    # the run log ends one frame before the last state the agent saw
+    env.reset(seed=1)
+    for _ in range(int(round(3.0 * 30))):
+        env.step(np.zeros(2, dtype=np.float32))
+    assert env.result().metrics().collisions == contacts_before_last
+
+
+def test_obstacle_slots_nearest_first_then_padding(
+    reference_fmu: Path, everything_seen: Path
+) -> None:
+    k = 20
+    env = PaperObstaclesEnv(everything_seen, plant=reference_fmu, duration=1.0, n_obstacles=k)
+    obs, info = env.reset(seed=3)
+    slots = obs[14:].reshape(k, 7)
+    n = env.scenario.n_obstacles
+    np.testing.assert_array_equal(slots[:, 6], [1.0] * n + [0.0] * (k - n))
+    assert np.all(np.diff(slots[:n, 5]) >= 0)  # clearance ascending
+    assert slots[0, 5] == pytest.approx(info["min_clearance"], abs=1e-6)
+    assert not np.any(slots[n:])
+    np.testing.assert_allclose(
+        np.sort(np.hypot(slots[:n, 2], slots[:n, 3])),
+        np.sort(np.hypot(*env.sim.world.obstacles().velocities.T)),
+        rtol=1e-6,
+    )
+
+
+def test_actions_are_clipped_to_the_speed_disk(reference_fmu: Path) -> None:
+    env = PaperObstaclesEnv(plant=reference_fmu, duration=1.0)
+    env.reset(seed=0)
+    obs, *_ = env.step(np.array([10.0, 10.0], dtype=np.float32))
+    np.testing.assert_allclose(obs[11:13], [3.5 / math.sqrt(2)] * 2, rtol=1e-6)
+    obs, *_ = env.step(np.array([-1.0, 2.0], dtype=np.float32))
+    np.testing.assert_allclose(obs[11:13], [-1.0, 2.0])
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array([np.nan, 0.0]))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "message"),
+    [
+        ({"planner": "orca"}, ValueError, "agent is the planner"),
+        ({"weights": (0.5, 0.5, 0.0)}, ValueError, "agent is the planner"),
+        ({"colour": "red"}, TypeError, "unknown setting"),
+        ({"n_obstacles": -1}, ValueError, "n_obstacles"),
+        ({"contact_penalty": -1.0}, ValueError, "contact_penalty"),
+        ({"goal_bonus": math.inf}, ValueError, "goal_bonus"),
+        ({"pid": "pd"}, ValueError, "pid must be one of"),
+        ({"render_mode": "human"}, ValueError, "render_mode"),
+    ],
+)
+def test_bad_settings_are_named(kwargs: dict, error: type, message: str) -> None:
+    with pytest.raises(error, match=message):
+        PaperObstaclesEnv(**kwargs)
+
+
+def test_bad_reset_seed_is_named(reference_fmu: Path) -> None:
+    env = PaperObstaclesEnv(plant=reference_fmu, duration=1.0)
+    with pytest.raises(ValueError, match="seed"):
+        env.reset(seed=-1)
+    with pytest.raises(ValueError, match="options"):
+        env.reset(options={"duration": 3.0})
+
+
+def test_missing_gymnasium_names_the_extra() -> None:
+    code = (
+        "import sys; sys.modules['gymnasium'] = None\n"
+        "try:\n"
+        "    import gaavoid_cosim.gym\n"
+        "except ImportError as exc:\n"
+        "    print(exc)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert 'pip install "gaavoid-cosim[gym]"' in out.stdout
