@@ -134,7 +134,7 @@ def test_save_writes_what_the_cli_writes(reference_fmu: Path, tmp_path: Path) ->
     config = gc.RunConfig(seed=2, duration=1.0, pid="adaptive", plant=reference_fmu)
     written = gc.run(config).save(api_out)
     assert sorted(p.name for p in api_out.iterdir()) == sorted(p.name for p in cli_out.iterdir())
-    assert written["log"].name == "log_adaptive_pid.csv"
+    assert sorted(p.name for p in written.values()) == sorted(p.name for p in api_out.iterdir())
     cli_log = gc.RunLog.read_csv(cli_out / "log_adaptive_pid.csv")
     api_log = gc.RunLog.read_csv(api_out / "log_adaptive_pid.csv")
     for name in cli_log.columns:

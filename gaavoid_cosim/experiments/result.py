@@ -110,9 +110,14 @@ class RunResult:
         Returns
         -------
         dict of str to pathlib.Path
-            The files written, by kind (see :func:`save_runs`).
+            The files written, by kind: ``"log"``, ``"metrics"``,
+            ``"trajectory"``, ``"plot"`` (speed tracking) and, with
+            ``animate``, ``"gif"`` (see :func:`save_runs`).
         """
-        return save_runs({self.tag: self}, directory, animate=animate)[self.tag]
+        written = save_runs({self.tag: self}, directory, animate=animate)
+        files = dict(written[self.tag])
+        files.update(written.get("speed_tracking", {}))
+        return files
 
 
 def save_runs(
