@@ -31,23 +31,23 @@ Observation
 (origin at its lower-left corner, x across, y along), SI units.  :attr:`PaperObstaclesEnv.labels`
 names every entry with its unit.
 
-==========  ============================  =====  ===========================================
-index       name                          unit   meaning
-==========  ============================  =====  ===========================================
-0, 1        ``x``, ``y``                  m      robot centre
-2           ``v``                         m/s    robot speed along its direction of travel
-3, 4        ``cos_course``, ``sin_course`` 1     direction of travel
-5, 6        ``cos_psi``, ``sin_psi``      1      body yaw (orients the square footprint)
-7, 8        ``goal_dx``, ``goal_dy``      m      goal-box centre minus robot centre
-9, 10       ``v_ref_x``, ``v_ref_y``      m/s    the reference filter's output last frame
-11, 12      ``last_vx``, ``last_vy``      m/s    the last action, after clipping
-13          ``time_left``                 s      simulated time until truncation
-14 + 7 k    ``obs{k}_dx``, ``obs{k}_dy``  m      obstacle centre minus robot centre
-+2, +3      ``obs{k}_vx``, ``obs{k}_vy``  m/s    obstacle velocity
-+4          ``obs{k}_radius``             m      obstacle disk radius
-+5          ``obs{k}_clearance``          m      footprint-to-disk distance (< 0: contact)
-+6          ``obs{k}_present``            1      1 for a perceived obstacle, 0 for padding
-==========  ============================  =====  ===========================================
+==========  ==============================  =====  ===========================================
+index       name                            unit   meaning
+==========  ==============================  =====  ===========================================
+0, 1        ``x``, ``y``                    m      robot centre
+2           ``v``                           m/s    robot speed along its direction of travel
+3, 4        ``cos_course``, ``sin_course``  1      direction of travel
+5, 6        ``cos_psi``, ``sin_psi``        1      body yaw (orients the square footprint)
+7, 8        ``goal_dx``, ``goal_dy``        m      goal-box centre minus robot centre
+9, 10       ``v_ref_x``, ``v_ref_y``        m/s    the reference filter's output last frame
+11, 12      ``last_vx``, ``last_vy``        m/s    the last action, after clipping
+13          ``time_left``                   s      simulated time until truncation
+14 + 7 k    ``obs{k}_dx``, ``obs{k}_dy``    m      obstacle centre minus robot centre
++2, +3      ``obs{k}_vx``, ``obs{k}_vy``    m/s    obstacle velocity
++4          ``obs{k}_radius``               m      obstacle disk radius
++5          ``obs{k}_clearance``            m      footprint-to-disk distance (< 0: contact)
++6          ``obs{k}_present``              1      1 for a perceived obstacle, 0 for padding
+==========  ==============================  =====  ===========================================
 
 The obstacle slots hold the ``K`` nearest obstacles the robot *perceives* (the scenario's
 ``[perception]`` range), nearest first by clearance, the exact signed distance between the

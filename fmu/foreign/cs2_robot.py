@@ -7,7 +7,7 @@ variables carry the contract names; pythonfmu 0.7 writes no units, which the
 contract accepts.  It can save and restore its state (``canGetAndSetFMUstate``),
 so the plant adapter takes the speed sensitivity by finite differences.
 
-Built by ``gaavoid_cosim.plants_report.build_foreign_fmu("cs2_robot", out_dir)``
+Built by ``gaavoid_cosim.reports.plants.build_foreign_fmu("cs2_robot", out_dir)``
 (the tests and ``gaavoid report plants`` do it; no binary is committed).
 """
 

@@ -16,7 +16,7 @@ Variables (FMU names and units):
 * start values ``east0``, ``north0`` (m), ``steer0`` (deg); ``heading_fixed``
   (deg) is the constant compass heading of the body; ``motor_lag`` (s).
 
-Built by ``gaavoid_cosim.plants_report.build_foreign_fmu("cs3_rover", out_dir)``.
+Built by ``gaavoid_cosim.reports.plants.build_foreign_fmu("cs3_rover", out_dir)``.
 """
 
 import math

@@ -29,7 +29,7 @@ the one frame of delay that the ZOH plant ``P(z) = b_d / (z - a_d)`` already
 contains (it is strictly proper: a ``z^-1`` between input and output).  There
 is **no additional** computation delay: ``L(z) = C(z) P(z)``.  A model with an
 extra ``z^-1`` (``extra_delay=1``) describes a loop that applies ``u_k`` one
-frame later; :func:`cosim_speed_step` and ``tests/test_linear.py`` show that the
+frame later; :func:`cosim_speed_step` and ``tests/test_analysis_loops.py`` show that the
 co-simulated step matches ``extra_delay=0`` to about 1e-5 and misses
 ``extra_delay=1`` by more than half the step.
 
