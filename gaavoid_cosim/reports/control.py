@@ -6,13 +6,13 @@
 ``gaavoid report control`` and ``analysis/fixed_vs_adaptive.py`` call both.
 
 What is computed (see :mod:`gaavoid_cosim.analysis.loops` for the models)
------------------------------------------------------------------
+-------------------------------------------------------------------------
 1. The plant's speed dynamics linearised at the operating speeds, from the
    CasADi Jacobian and from the FMU's directional derivatives.
 2. The discrete loop model checked against a co-simulated small step.
 3. The fixed (Table 4) gains: poles, step metrics, margins, Ms, Mt, disk margin,
    bandwidth, IAE/ISE/ITAE; python-control's own margins beside an independent
-   computation (1/|L(-1)| and a gain scan).
+   computation (``1/|L(-1)|`` and a gain scan).
 4. The adaptive gains: co-simulated runs of the paper's stack with fixed and with
    self-tuning gains on the same seeds; the frozen-gain envelope along each
    adaptive run; the nonlinear loop model (``control.nlsys``) replaying each
@@ -276,7 +276,7 @@ class RunPair:
     nlsys_error : dict
         Largest ``|nlsys - cosim|`` of ``v`` (m/s) and of the gains, per mode.
     replay : dict
-        IAE (m), RMSE and mean |e| (m/s) of both controllers replayed
+        IAE (m), RMSE and mean ``|e|`` (m/s) of both controllers replayed
         (nlsys) on the fixed run's set points and brake flags (and, under
         ``"retuned"``, of the fixed PID at the median final adapted gains).
     nlsys : dict

@@ -860,7 +860,7 @@ def _table5_section(doc: ReportDocument, results: SweepResults | None) -> Verdic
     else:
         explanation = (
             f"{level} {note} The self-tuning rule "
-            "(MIT rule on J = ½ (e/e_scale)², DESIGN §4) shrinks the error one frame ahead; "
+            "(MIT rule on J = ½ (e/e_scale)², e the next frame's speed error) shrinks it; "
             "how much that moves the Eq. 10 ratio depends on the gain bounds and step sizes "
             "η, which the paper does not give, and on the plant's torque limit, which caps "
             "what any gain can do."
