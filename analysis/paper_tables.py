@@ -19,7 +19,7 @@ import webbrowser
 from collections.abc import Sequence
 from pathlib import Path
 
-from gaavoid_cosim.experiments.sweep import run_sweep, spec_from_args
+from gaavoid_cosim.experiments.sweep import load_sweep, run_sweep
 from gaavoid_cosim.reports.paper import PaperReport, build_paper_report
 
 SWEEPS = ("table3", "table5", "alpha")
@@ -73,7 +73,7 @@ def main(
     root = Path(results_dir) if results_dir is not None else out / "sweeps"
     results = {}
     for name in SWEEPS:
-        spec = spec_from_args(name, seeds=seeds, duration=duration)
+        spec = load_sweep(name, seeds=seeds, duration=duration)
         target = root / name
         results[name] = run_sweep(
             spec,

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import argparse
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -10,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from gaavoid_cosim.cli import main
+from gaavoid_cosim.cli.main import build_parser
 
 
 def _gaavoid(*args: str) -> subprocess.CompletedProcess[str]:
@@ -113,3 +116,187 @@ def test_bench_stepping_prints_ratios(reference_fmu: Path, capsys) -> None:
     assert main(["bench", "stepping", "--plant", str(reference_fmu), "--frames", "30"]) == 0
     out = capsys.readouterr().out
     assert "x raw call" in out and "fmpy stepping" in out and "direct CasADi" in out
+
+
+# ----------------------------------------------------------------------------- the CLI bar
+
+
+def _parsers(parser: argparse.ArgumentParser):
+    """The parser and every sub-command parser below it."""
+    yield parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in dict.fromkeys(action.choices.values()):
+                yield from _parsers(sub)
+
+
+def test_version() -> None:
+    import gaavoid_cosim
+
+    proc = _gaavoid("--version")
+    assert proc.returncode == 0
+    assert proc.stdout.strip() == f"gaavoid {gaavoid_cosim.__version__}"
+
+
+def test_every_help_shows_defaults_and_no_markup() -> None:
+    parsers = list(_parsers(build_parser(full=True)))
+    names = {p.prog for p in parsers}
+    for prog in ("gaavoid sweep", "gaavoid report control", "gaavoid bench planner"):
+        assert prog in names
+    markup = re.compile(r"``|:(func|class|meth|mod|data|attr|ref):")
+    for parser in parsers:
+        text = parser.format_help()
+        assert not markup.search(text), (parser.prog, markup.search(text).group())
+        for action in parser._actions:
+            takes_value = action.option_strings and action.nargs != 0
+            if not takes_value or isinstance(action, argparse._VersionAction):
+                continue
+            help_text = parser._get_formatter()._expand_help(action)
+            assert "default" in help_text, (parser.prog, action.option_strings, help_text)
+    run_help = " ".join(next(p for p in parsers if p.prog == "gaavoid run").format_help().split())
+    assert "(default: 0.3,0.7,0.0)" in run_help and "(default: both)" in run_help
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["run", "--weights", "0.3,0.7"], "--weights must be three numbers"),
+        (["run", "--weights", "0.5,0.5,0.5"], "--weights must be three numbers"),
+        (["run", "--seed", "-1"], "--seed must be an integer >= 0, got '-1'"),
+        (["run", "--seed", "one"], "--seed must be an integer >= 0, got 'one'"),
+        (["run", "--period", "0"], "--period must be an integer >= 1"),
+        (["run", "--pid", "sometimes"], "--pid must be one of fixed, adaptive, both"),
+        (["run", "--duration", "0"], "--duration must be a finite number > 0 s"),
+        (["run", "--planner", "nope"], "--planner: unknown planner 'nope'; known: paper"),
+        (["simulate", "--torque", "nan"], "--torque must be a finite number"),
+        (["simulate", "--brake", "-1"], "--brake must be a finite number >= 0 N.m"),
+        (["build-fmu", "--plant", "nope"], "--plant must be one of reference, bicycle, tyre"),
+        (["sweep", "table3", "--jobs", "0"], "--jobs must be an integer >= 1"),
+        (["sweep", "table3", "--retry-failed"], "--retry-failed needs --resume"),
+        (["report", "control", "--rate-scales", "a,b"], "--rate-scales must be numbers"),
+        (["report", "control", "--periods", "5,0"], "--periods must be integers"),
+        (["report", "plants", "--plants", "nope"], "--plants must be one of reference"),
+        (["bench", "planner", "--seeds", "0"], "--seeds must be an integer >= 1"),
+        (["bench", "sweep", "--jobs", "x"], "--jobs must be an integer >= 1"),
+        (["check-fmu", "x.fmu", "--kind", "XX"], "--kind must be one of auto, ME, CS"),
+        (["check-fmu", "x.fmu", "--timeout", "0"], "--timeout must be a finite number > 0 s"),
+    ],
+)
+def test_a_bad_value_exits_1_naming_the_flag(args: list[str], message: str, capsys) -> None:
+    assert main(args) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("gaavoid: error: "), err
+    assert message in err[0], err[0]
+
+
+@pytest.mark.parametrize(
+    "args",
+    [[], ["run", "--no-such-flag"], ["run", "--seed"], ["check-fmu"], ["report"], ["bench"]],
+)
+def test_a_malformed_command_line_is_a_usage_error(args: list[str], capsys) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(args)
+    assert exc.value.code == 2
+    assert "usage: gaavoid" in capsys.readouterr().err
+
+
+def test_run_shows_progress(reference_fmu: Path, tmp_path: Path, capsys) -> None:
+    args = ["run", "--plant", str(reference_fmu), "--duration", "1", "--pid", "fixed"]
+    assert main([*args, "--out", str(tmp_path)]) == 0
+    err = capsys.readouterr().err
+    assert "fixed PID: 100%" in err and "30/30" in err and "frame" in err
+    assert main([*args, "--out", str(tmp_path), "--no-progress"]) == 0
+    assert capsys.readouterr().err == ""
+
+
+def test_bench_planner_shows_progress(reference_fmu: Path, capsys) -> None:
+    code = main(
+        ["bench", "planner", "--plant", str(reference_fmu), "--seeds", "2", "--jobs", "1"]
+        + ["--scenarios", "paper", "--planners", "paper,straight", "--duration", "0.5"]
+    )
+    assert code == 0
+    captured = capsys.readouterr()
+    assert "recording paper: 100%" in captured.err
+    assert "closed loop: 100%" in captured.err and "4/4" in captured.err
+    assert "2. closed loop, scenario 'paper'" in captured.out
+
+
+def test_bench_stepping_shows_progress(reference_fmu: Path, capsys) -> None:
+    args = ["bench", "stepping", "--plant", str(reference_fmu), "--frames", "10", "--repeats", "1"]
+    assert main(args) == 0
+    assert "stepping: 100%" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------- sweep
+
+
+def test_sweep_lists_runs_and_reports_errors(tmp_path: Path, reference_fmu: Path, capsys) -> None:
+    assert main(["sweep", "--list"]) == 0
+    listed = capsys.readouterr().out
+    assert "table3" in listed and "150 runs" in listed
+    assert main(["sweep", "nosuch"]) == 1
+    assert "unknown sweep 'nosuch' (known: alpha, table3, table5)" in capsys.readouterr().err
+
+    grid = tmp_path / "g.toml"
+    grid.write_text("[base]\nduration = 1.0\n[grid]\nseed = [0, 1]\n")
+    args = ["sweep", str(grid), "--jobs", "1", "--plant", str(reference_fmu)]
+    args += ["--out", str(tmp_path / "o")]
+    assert main([*args, "--no-progress"]) == 0
+    assert "2/2 runs recorded, 0 failed" in capsys.readouterr().out
+    assert main(args) == 1
+    assert "pass resume" in capsys.readouterr().err
+    assert main([*args, "--resume", "--seeds", "3"]) == 1
+    assert "different sweep" in capsys.readouterr().err
+
+
+def test_sweep_options_reach_the_handler() -> None:
+    from gaavoid_cosim.cli.sweep import cmd_sweep
+
+    parser = build_parser(["sweep"])
+    args = parser.parse_args(["sweep", "table5", "--dask", "--jobs", "3", "--seeds", "20"])
+    assert args.func is cmd_sweep
+    assert (args.sweep, args.dask, args.jobs, args.seeds) == ("table5", True, 3, 20)
+    with pytest.raises(SystemExit):  # two executors at once: a usage error
+        parser.parse_args(["sweep", "table5", "--dask", "--dask-scheduler", "tcp://x:1"])
+
+
+def test_report_control_options_reach_the_handler() -> None:
+    from gaavoid_cosim.cli.report import cmd_report_control
+
+    args = build_parser(["report"]).parse_args(
+        ["report", "control", "--seeds", "2", "--rate-scales", "0,1,2", "--periods", "5,10"]
+    )
+    assert args.func is cmd_report_control
+    assert args.seeds == 2 and args.rate_scales == (0.0, 1.0, 2.0) and args.periods == (5, 10)
+
+
+def test_check_fmu_options_reach_the_handler() -> None:
+    from gaavoid_cosim.cli.check import cmd_check_fmu
+
+    args = build_parser(["check-fmu"]).parse_args(
+        ["check-fmu", "x.fmu", "--map", "m.toml", "--kind", "ME"]
+    )
+    assert args.func is cmd_check_fmu
+    assert (args.path, args.map, args.kind, args.in_process) == ("x.fmu", "m.toml", "ME", False)
+
+
+def test_help_imports_no_heavy_module() -> None:
+    code = (
+        "import sys; from gaavoid_cosim.cli.main import build_parser; build_parser([]); "
+        "heavy = [m for m in ('control', 'distributed', 'fmpy', 'casadi', 'matplotlib') "
+        "if m in sys.modules]; print(heavy)"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]"
+
+
+def test_every_argparse_parser_lives_in_cli() -> None:
+    package = Path(__file__).resolve().parents[1] / "gaavoid_cosim"
+    outside = [
+        str(path.relative_to(package))
+        for path in package.rglob("*.py")
+        if "cli" not in path.relative_to(package).parts
+        and re.search(r"^\s*(import argparse|from argparse import)", path.read_text(), re.M)
+    ]
+    assert outside == []

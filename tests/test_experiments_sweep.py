@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import signal
@@ -13,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from gaavoid_cosim.experiments import sweep
+from gaavoid_cosim.experiments import executor, sweep
 from gaavoid_cosim.experiments.sweep import (
     COLUMNS,
     GridFileError,
@@ -202,7 +201,7 @@ def test_same_numbers_serial_pool_and_dask(tmp_path, reference_fmu):
 
 def test_unreachable_scheduler_is_one_clear_error(tmp_path, reference_fmu, monkeypatch):
     pytest.importorskip("distributed")
-    monkeypatch.setattr(sweep, "DASK_CONNECT_TIMEOUT", 1.0)
+    monkeypatch.setattr(executor, "DASK_CONNECT_TIMEOUT", 1.0)
     with pytest.raises(SweepError, match="cannot reach the Dask scheduler at tcp://127.0.0.1:9"):
         run_sweep(
             mini_spec(),
@@ -368,8 +367,9 @@ def test_killed_sweep_resumes_to_the_uninterrupted_table(tmp_path, reference_fmu
     out = tmp_path / "killed"
     cmd = [
         sys.executable,
-        "-c",
-        "import sys; from gaavoid_cosim.experiments.sweep import _standalone; sys.exit(_standalone())",
+        "-m",
+        "gaavoid_cosim.cli",
+        "sweep",
         str(grid),
         "--jobs",
         "2",
@@ -404,34 +404,7 @@ def test_killed_sweep_resumes_to_the_uninterrupted_table(tmp_path, reference_fmu
     assert len(data_lines(results)) == 12  # nothing recorded twice
 
 
-# ----------------------------------------------------------------------------- CLI + bench
-
-
-def test_cli_lists_runs_and_reports_errors(tmp_path, reference_fmu, capsys):
-    assert sweep._standalone(["--list"]) == 0
-    listed = capsys.readouterr().out
-    assert "table3" in listed and "150 runs" in listed
-    assert sweep._standalone(["nosuch"]) == 1
-    assert "unknown sweep 'nosuch' (known: alpha, table3, table5)" in capsys.readouterr().err
-
-    grid = write_grid(tmp_path / "g.toml", "[base]\nduration = 1.0\n[grid]\nseed = [0, 1]\n")
-    args = ["--jobs", "1", "--plant", str(reference_fmu), "--out", str(tmp_path / "o")]
-    assert sweep._standalone([str(grid), *args, "--no-progress"]) == 0
-    assert "2/2 runs recorded, 0 failed" in capsys.readouterr().out
-    assert sweep._standalone([str(grid), *args]) == 1
-    assert "pass resume" in capsys.readouterr().err
-    assert sweep._standalone([str(grid), *args, "--resume", "--seeds", "3"]) == 1
-    assert "different sweep" in capsys.readouterr().err
-
-
-def test_add_sweep_command_registers_its_handler():
-    parser = argparse.ArgumentParser()
-    sweep.add_sweep_command(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(["sweep", "table5", "--dask", "--jobs", "3", "--seeds", "20"])
-    assert args.func is sweep.cmd_sweep
-    assert (args.sweep, args.dask, args.jobs, args.seeds) == ("table5", True, 3, 20)
-    with pytest.raises(SystemExit):
-        parser.parse_args(["sweep", "table5", "--dask", "--dask-scheduler", "tcp://x:1"])
+# ----------------------------------------------------------------------------- bench
 
 
 def test_bench_sweep_prints_ratios(tmp_path, reference_fmu, capsys):

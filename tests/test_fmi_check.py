@@ -6,7 +6,6 @@ pieces of the check are exercised one by one.
 
 from __future__ import annotations
 
-import argparse
 import math
 import shutil
 from pathlib import Path
@@ -14,15 +13,15 @@ from pathlib import Path
 import fmpy
 import pytest
 
+from gaavoid_cosim.cli import main as gaavoid
 from gaavoid_cosim.core import contract
-from gaavoid_cosim.fmi.check import (
-    add_check_fmu_command,
-    check_fmu,
-    format_report,
-    main,
-    probe_plant,
-)
+from gaavoid_cosim.fmi.check import check_fmu, format_report, probe_plant
 from gaavoid_cosim.reports.plants import FOREIGN_DIR, PlantEntry, prepare_plants
+
+
+def main(argv: list[str]) -> int:
+    """``gaavoid check-fmu ARGV``; its exit code."""
+    return gaavoid(["check-fmu", *argv])
 
 
 @pytest.fixture(scope="session")
@@ -109,17 +108,6 @@ def test_probe_reports_start_pose_and_signs(plants) -> None:
     assert result["problems"] == []
     assert result["facts"]["distance"] > 0.0
     assert result["facts"]["sensitivity_source"] == "directional derivatives"
-
-
-def test_command_registration() -> None:
-    parser = argparse.ArgumentParser(prog="gaavoid")
-    sub = parser.add_subparsers(dest="command")
-    p = add_check_fmu_command(sub)
-    args = parser.parse_args(["check-fmu", "x.fmu", "--map", "m.toml", "--kind", "ME"])
-    assert args.func.__name__ == "cmd_check_fmu" and p.prog.endswith("check-fmu")
-    assert (args.path, args.map, args.kind, args.in_process) == ("x.fmu", "m.toml", "ME", False)
-    with pytest.raises(SystemExit):
-        parser.parse_args(["check-fmu", "x.fmu", "--kind", "XX"])
 
 
 @pytest.mark.parametrize(

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import re
@@ -12,6 +11,7 @@ import numpy as np
 import pytest
 
 from gaavoid_cosim.analysis import loops as linear
+from gaavoid_cosim.cli import main as gaavoid
 from gaavoid_cosim.controllers.speed import SpeedConfig, pid_discrete_coefficients
 from gaavoid_cosim.experiments.config import RunConfig
 from gaavoid_cosim.experiments.metrics import compute_metrics
@@ -215,49 +215,19 @@ def test_config_rejects_bad_values(field: str, value) -> None:
         cr.ControlReportConfig(**{field: value})
 
 
-def test_cli_entry_is_registered() -> None:
-    parser = argparse.ArgumentParser(prog="gaavoid")
-    sub = parser.add_subparsers(dest="command")
-    report_parser = sub.add_parser("report")
-    group = report_parser.add_subparsers(dest="report")
-    cr.add_report_control_command(group)
-    args = parser.parse_args(
-        ["report", "control", "--seeds", "2", "--rate-scales", "0,1,2", "--periods", "5,10"]
-    )
-    assert args.func is cr.cmd_report_control
-    assert args.seeds == 2 and args.rate_scales == (0.0, 1.0, 2.0) and args.periods == (5, 10)
-    with pytest.raises(SystemExit):
-        parser.parse_args(["report", "control", "--rate-scales", "a,b"])
+def test_command_line_reproduces_the_config() -> None:
     line = cr.command_line(cr.ControlReportConfig(seeds=(0, 1), duration=4.0), "out")
     assert "--seeds 2" in line and "--duration 4" in line
 
 
 @pytest.mark.slow
-def test_cli_writes_the_report(tmp_path: Path, reference_fmu: Path, capsys) -> None:
-    parser = argparse.ArgumentParser(prog="gaavoid")
-    sub = parser.add_subparsers(dest="command")
-    group = sub.add_parser("report").add_subparsers(dest="report")
-    cr.add_report_control_command(group)
-    args = parser.parse_args(
-        [
-            "report",
-            "control",
-            "--out",
-            str(tmp_path),
-            "--seeds",
-            "1",
-            "--duration",
-            "2",
-            "--sweep-seeds",
-            "1",
-            "--rate-scales",
-            "0",
-            "--periods",
-            "10",
-            "--plant",
-            str(reference_fmu),
-        ]
+def test_the_command_writes_the_report(tmp_path: Path, reference_fmu: Path, capsys) -> None:
+    code = gaavoid(
+        ["report", "control", "--out", str(tmp_path), "--seeds", "1", "--duration", "2"]
+        + ["--sweep-seeds", "1", "--rate-scales", "0,1", "--periods", "10"]
+        + ["--plant", str(reference_fmu)]
     )
-    assert args.func(args) == 0
-    out = capsys.readouterr().out
-    assert "report" in out and (tmp_path / "report.html").exists()
+    assert code == 0
+    captured = capsys.readouterr()
+    assert "report" in captured.out and (tmp_path / "report.html").exists()
+    assert "sweep: 100%" in captured.err and "2/2" in captured.err  # the progress bar

@@ -7,7 +7,6 @@ travel time +9.54 % per 0.1 alpha), then check the report measures them.
 
 from __future__ import annotations
 
-import argparse
 import base64
 import math
 import re
@@ -15,6 +14,7 @@ import re
 import numpy as np
 import pytest
 
+from gaavoid_cosim.cli import main as gaavoid
 from gaavoid_cosim.experiments import sweep
 from gaavoid_cosim.experiments.sweep import COLUMNS, ResultsFileError, load_sweep, run_sweep
 from gaavoid_cosim.reports import paper as pr
@@ -243,11 +243,8 @@ def test_report_errors(tmp_path, synthetic_results):
 
 def test_report_paper_command(tmp_path, synthetic_results, capsys):
     root = synthetic_results(t5_seeds=3, a_seeds=3)
-    parser = argparse.ArgumentParser()
-    report_group = parser.add_subparsers(dest="report")
-    pr.add_report_paper_command(report_group)
-    args = parser.parse_args(["paper", "--results", str(root), "--out", str(tmp_path / "r")])
-    assert args.func(args) == 0
-    out = capsys.readouterr().out
-    assert out.count("paper ") >= 3 and "report.html" in out
+    assert gaavoid(["report", "paper", "--results", str(root), "--out", str(tmp_path / "r")]) == 0
+    captured = capsys.readouterr()
+    assert captured.out.count("paper ") >= 3 and "report.html" in captured.out
     assert (tmp_path / "r" / "report.html").is_file()
+    assert "paper report: 100%" in captured.err and "3/3" in captured.err  # the progress bar

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import csv
 import importlib.util
 import re
@@ -10,11 +9,11 @@ from pathlib import Path
 
 import pytest
 
+from gaavoid_cosim.cli import main as gaavoid
 from gaavoid_cosim.reports.plants import (
     PLANT_NAMES,
     ForeignBuildError,
     PlantsReportConfig,
-    add_report_plants_command,
     build_python_fmus,
     prepare_plants,
     run_plants_report,
@@ -81,24 +80,6 @@ def test_the_analysis_script(tmp_path: Path, work_dir: Path) -> None:
     assert [r["plant"] for r in report.rows] == ["bicycle"]
 
 
-def test_command_registration(tmp_path: Path, work_dir: Path, capsys) -> None:
-    parser = argparse.ArgumentParser(prog="gaavoid")
-    report = parser.add_subparsers(dest="command").add_parser("report")
-    add_report_plants_command(report.add_subparsers(dest="what"))
-    args = parser.parse_args(
-        ["report", "plants", "--seeds", "5", "--plants", "tyre", "--duration", "1"]
-        + ["--out", str(tmp_path), "--quiet"]
-    )
-    assert (args.seeds, args.plants, args.duration) == ([5], ["tyre"], 1.0)
-    # the handler builds into out/fmus; point it at the shared directory instead
-    (tmp_path / "fmus").symlink_to(work_dir, target_is_directory=True)
-    assert args.func(args) == 0
-    out = capsys.readouterr().out
-    assert re.search(r"^tyre\s+0/1\s", out, re.M) and f"report {tmp_path}" in out
-    with pytest.raises(SystemExit):
-        parser.parse_args(["report", "plants", "--plants", "nope"])
-
-
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
@@ -135,3 +116,18 @@ def test_a_broken_python_plant_is_one_build_error(tmp_path: Path) -> None:
         )
     with pytest.raises(ForeignBuildError, match="unknown exporter"):
         build_python_fmus([{"script": script, "dest": tmp_path / "x.fmu", "tool": "x", "state": 0}])
+
+
+def test_the_command(tmp_path: Path, work_dir: Path, capsys) -> None:
+    # the command builds into out/fmus; point it at the shared directory instead
+    (tmp_path / "fmus").symlink_to(work_dir, target_is_directory=True)
+    code = gaavoid(
+        ["report", "plants", "--seeds", "5", "--plants", "tyre", "--duration", "1"]
+        + ["--out", str(tmp_path)]
+    )
+    assert code == 0
+    captured = capsys.readouterr()
+    assert re.search(r"^tyre\s+0/1\s", captured.out, re.M) and f"report {tmp_path}" in captured.out
+    assert "plants: 100%" in captured.err and "1/1" in captured.err  # the progress bar
+    assert gaavoid(["report", "plants", "--plants", "nope"]) == 1
+    assert "--plants must be one of reference, " in capsys.readouterr().err

@@ -22,6 +22,13 @@ One call of :func:`bench_planner` prints three tables measured in the same run:
    :func:`gaavoid_cosim.experiments.cosim.simulate` on the same plant, measured in this
    process.
 
+Every closed-loop run is one :func:`gaavoid_cosim.experiments.runner.run` of a
+:class:`~gaavoid_cosim.experiments.config.RunConfig`, spread over worker
+processes by :class:`~gaavoid_cosim.experiments.executor.Executor`.  Decision
+sources and predicted contacts come from the run log (``planner_source``,
+``predicted_contact``); the recorded states of table 1 from a
+:class:`RecordingPlanner` handed to the run.
+
 The runs may be spread over ``workers`` processes (at most the machine's
 cores); decision and frame times measured in a worker then include the
 contention of the others, which the table says.  Nothing here asserts a speed.
@@ -29,9 +36,7 @@ contention of the others, which the table says.  Nothing here asserts a speed.
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import math
-import multiprocessing
 import os
 import time
 from collections.abc import Sequence
@@ -41,7 +46,9 @@ from typing import Any
 
 import numpy as np
 
+from gaavoid_cosim.controllers.registry import planner_names
 from gaavoid_cosim.controllers.stack import PLANNERS
+from gaavoid_cosim.experiments.executor import Executor
 
 __all__ = [
     "REST_SPEED",
@@ -103,68 +110,81 @@ class PlannerBench:
 
 
 # ----------------------------------------------------------------------------- runs
-def _controller(scenario, planner: str, seed: int):
-    from gaavoid_cosim.controllers.stack import PaperController
+def _config(scenario: str, planner: str, seed: int, plant: str | None, duration: float | None):
     from gaavoid_cosim.experiments.config import RunConfig
 
-    config = RunConfig(seed=seed, planner=planner)
-    return PaperController(config.stack_config(scenario.run.frame_rate))
+    return RunConfig(scenario=scenario, seed=seed, planner=planner, plant=plant, duration=duration)
 
 
-class _Recorder:
-    """Wraps a frame controller; keeps each decision's source and predicted contact."""
+def _planner(config, frame_rate: float):
+    """A fresh planner of ``config``, as the stack of a run of ``config`` builds it."""
+    from gaavoid_cosim.controllers.stack import make_planner
 
-    def __init__(self, controller, keep_inputs: bool = False) -> None:
-        self.controller = controller
-        self.sources: list[str] = []
-        self.predicted: list[float] = []
+    return make_planner(config.stack_config(frame_rate))
+
+
+class RecordingPlanner:
+    """A planner that keeps the inputs of every decision of the planner it wraps.
+
+    It satisfies :class:`~gaavoid_cosim.core.protocols.Planner` and passes the
+    wrapped planner's ``last_decision`` and ``evaluator`` through, so the
+    stack treats it as the wrapped planner (the rollout mode still gets the
+    controllers' state and can still brake).
+
+    Parameters
+    ----------
+    planner : Planner
+        The planner that decides.
+    """
+
+    def __init__(self, planner: Any) -> None:
+        self.planner = planner
         self.inputs: list[Any] = []
-        self._keep = keep_inputs
-        planner = controller.planner
-        step = planner.step
 
-        def planner_step(t, inputs):
-            if self._keep:
-                self.inputs.append(inputs)
-            return step(t, inputs)
+    @property
+    def evaluator(self) -> Any:
+        """The wrapped planner's candidate evaluator, if it has one."""
+        return getattr(self.planner, "evaluator", None)
 
-        planner.step = planner_step
+    @property
+    def last_decision(self) -> Any:
+        """The wrapped planner's last decision, if it reports one."""
+        return getattr(self.planner, "last_decision", None)
 
     def reset(self, seed: int) -> None:
-        self.controller.reset(seed)
+        """Reset the wrapped planner; the recorded inputs stay."""
+        self.planner.reset(seed)
 
-    def step(self, t, state, world, sensitivity):
-        out = self.controller.step(t, state, world, sensitivity)
-        d = self.controller.planner.last_decision
-        self.sources.append(d.source if d is not None else "")
-        self.predicted.append(d.predicted_contact if d is not None else math.nan)
-        return out
+    def step(self, t: float, inputs: Any) -> np.ndarray:
+        """Record ``inputs``, then let the wrapped planner decide."""
+        self.inputs.append(inputs)
+        return self.planner.step(t, inputs)
 
 
-def _one_run(task: tuple[str, str, int, str | None, float | None]) -> dict[str, Any]:
+def _one_run(
+    scenario_name: str, planner: str, seed: int, plant_path: str | None, duration: float | None
+) -> dict[str, Any]:
     """One closed-loop run; returns its metrics and the per-decision times (worker side)."""
-    from gaavoid_cosim.experiments.cosim import simulate
-    from gaavoid_cosim.experiments.metrics import clearances, compute_metrics, contact_onsets
-    from gaavoid_cosim.experiments.runner import default_plant_path, open_plant, resolve_scenario
+    from gaavoid_cosim.experiments.metrics import clearances, contact_onsets
+    from gaavoid_cosim.experiments.runner import run
 
-    scenario_name, planner, seed, plant_path, duration = task
-    scenario = resolve_scenario(scenario_name)
-    plant = open_plant(plant_path or default_plant_path())
-    rec = _Recorder(_controller(scenario, planner, seed))
-    result = simulate(plant, rec, scenario, seed, duration=duration)
-    m = compute_metrics(result.log, result.scenario, result.goal_time)
-    onsets = contact_onsets(clearances(result.log, scenario))
+    result = run(_config(scenario_name, planner, seed, plant_path, duration))
+    m = result.metrics()
+    log = result.log
+    onsets = contact_onsets(clearances(log, result.scenario))
     frames = np.flatnonzero(onsets.any(axis=1))
     per_frame = onsets.sum(axis=1)
-    v = result.log["v"]
+    v = log["v"]
     at_rest = int(sum(per_frame[k] for k in frames if abs(v[k]) < REST_SPEED))
-    pred = np.asarray(rec.predicted, dtype=float)
+    # The stack logs each decision's predicted time to contact (inf: none predicted,
+    # NaN: not computed); a finite one is a contact the planner found no way to avoid.
+    pred = log["predicted_contact"]
     predicted = 0
     for k in frames:
         window = pred[max(0, k - PREDICTED_WINDOW) : k + 1]
         if np.isfinite(window).any():
             predicted += int(per_frame[k])
-    times = result.log["planner_time"]
+    times = log["planner_time"]
     return {
         "scenario": scenario_name,
         "planner": planner,
@@ -177,7 +197,7 @@ def _one_run(task: tuple[str, str, int, str | None, float | None]) -> dict[str, 
         "min_clearance": m.min_clearance,
         "fallback_fraction": m.fallback_fraction,
         "decision_ms": (times[np.isfinite(times)] * 1e3).tolist(),
-        "frames": len(result.log),
+        "frames": len(log),
         "wall_time": result.wall_time,
         "error": result.error,
     }
@@ -215,6 +235,7 @@ def record_states(
     *,
     planner: str = "rollout",
     duration: float | None = None,
+    progress: bool = False,
 ) -> list[Any]:
     """Planner inputs of every frame of closed-loop runs (with the controllers' state).
 
@@ -230,21 +251,27 @@ def record_states(
         controllers' snapshot (the rollout mode needs it).
     duration : float, optional
         Simulated time limit per run, s.
+    progress : bool
+        Show a progress bar on stderr.
 
     Returns
     -------
     list of PlannerInputs
+        Recorded by a :class:`RecordingPlanner` around the planner of each run.
     """
-    from gaavoid_cosim.experiments.cosim import simulate
-    from gaavoid_cosim.experiments.runner import default_plant_path, open_plant, resolve_scenario
+    from gaavoid_cosim.experiments.executor import progress_bar
+    from gaavoid_cosim.experiments.runner import resolve_scenario, run
 
-    sc = resolve_scenario(scenario)
-    pl = open_plant(plant or default_plant_path())
+    frame_rate = resolve_scenario(scenario).run.frame_rate
+    plant_s = None if plant is None else str(plant)
     states: list[Any] = []
-    for seed in seeds:
-        rec = _Recorder(_controller(sc, planner, seed), keep_inputs=True)
-        simulate(pl, rec, sc, seed, duration=duration)
-        states.extend(rec.inputs)
+    with progress_bar(len(seeds), f"recording {scenario}", enabled=progress) as bar:
+        for seed in seeds:
+            config = _config(scenario, planner, seed, plant_s, duration)
+            recorder = RecordingPlanner(_planner(config, frame_rate))
+            run(config, planner=recorder)
+            states.extend(recorder.inputs)
+            bar.update(1)
     return states
 
 
@@ -271,12 +298,11 @@ def time_decisions(
     """
     from gaavoid_cosim.experiments.runner import resolve_scenario
 
-    sc = resolve_scenario(scenario)
+    frame_rate = resolve_scenario(scenario).run.frame_rate
     objs = {}
     for name in planners:
-        ctrl = _controller(sc, name, seed)
-        objs[name] = ctrl.planner
-        ctrl.planner.reset(seed)
+        objs[name] = _planner(_config(scenario, name, seed, None, None), frame_rate)
+        objs[name].reset(seed)
     samples: dict[str, list[float]] = {name: [] for name in planners}
     clock = time.perf_counter
     for inputs in states:
@@ -297,7 +323,10 @@ def time_decisions(
 
 
 def _floor_ms_per_frame(plant: str | Path | None, scenario: str, frames: int = 600) -> float:
-    """Open-loop wall time per frame through master.simulate, ms (median of 3)."""
+    """Open-loop wall time per frame through :func:`~gaavoid_cosim.experiments.cosim.simulate`, ms.
+
+    The median of 3 runs of the plant alone (the same frame loop as every run).
+    """
     from gaavoid_cosim.controllers.openloop import OpenLoopConfig, OpenLoopController
     from gaavoid_cosim.experiments.cosim import simulate
     from gaavoid_cosim.experiments.runner import default_plant_path, open_plant, resolve_scenario
@@ -376,7 +405,7 @@ def _print(report: PlannerBench) -> None:
             )
     print(
         f"\n3. run cost per frame against the plant-only floor ({_fmt(floor, 3)} ms/frame, "
-        "open-loop master.simulate)"
+        "open-loop simulate)"
     )
     print(f"{'scenario':10s} {'planner':10s} {'ms/frame':>9s} {'x floor':>8s}")
     for scen, table in report.closed_loop.items():
@@ -408,6 +437,7 @@ def bench_planner(
     state_seeds: int = 3,
     max_states: int = 600,
     show: bool = True,
+    progress: bool = False,
 ) -> PlannerBench:
     """Run the planner benchmark (module docstring) and print its tables.
 
@@ -420,7 +450,9 @@ def bench_planner(
     scenarios : sequence of str
         Packaged scenario names or TOML paths.
     planners : sequence of str
-        Planner names (:data:`gaavoid_cosim.controllers.stack.PLANNERS`).
+        Planner names (:func:`gaavoid_cosim.controllers.registry.planner_names`;
+        a name registered at the top level of an importable module or script
+        works in the worker processes too).
     workers : int
         Processes for the closed-loop runs, ``>= 1``.
     duration : float, optional
@@ -431,6 +463,8 @@ def bench_planner(
         Most recorded states timed (evenly thinned).
     show : bool
         Print the tables.
+    progress : bool
+        Show progress bars on stderr (recording, then the closed-loop runs).
 
     Returns
     -------
@@ -441,14 +475,18 @@ def bench_planner(
         raise ValueError("bench_planner: seeds must name at least one seed")
     if workers < 1:
         raise ValueError(f"bench_planner: workers must be >= 1, got {workers!r}")
-    unknown = [p for p in planners if p not in PLANNERS]
+    known = planner_names()
+    unknown = [p for p in planners if p not in known]
     if unknown:
-        raise ValueError(f"bench_planner: unknown planners {unknown}; known: {PLANNERS}")
+        raise ValueError(f"bench_planner: unknown planners {unknown}; known: {', '.join(known)}")
     if "orca" in planners:
         from gaavoid_cosim.controllers.peers import require_pyrvo
 
         require_pyrvo()
-    plant_s = None if plant is None else str(plant)
+    from gaavoid_cosim.experiments.runner import default_plant_path
+
+    # The plant is built here if missing, once, never in the workers.
+    plant_s = str(plant) if plant is not None else str(default_plant_path())
     report = PlannerBench(
         settings={
             "seeds": len(seed_list),
@@ -463,7 +501,11 @@ def bench_planner(
     if state_seeds > 0:
         states: list[Any] = []
         for scen in scenarios:
-            states.extend(record_states(scen, seed_list[:state_seeds], plant_s, duration=duration))
+            states.extend(
+                record_states(
+                    scen, seed_list[:state_seeds], plant_s, duration=duration, progress=progress
+                )
+            )
         if len(states) > max_states:
             keep = np.linspace(0, len(states) - 1, max_states).round().astype(int)
             states = [states[i] for i in keep]
@@ -471,12 +513,8 @@ def bench_planner(
     report.floor_ms_per_frame = _floor_ms_per_frame(plant_s, scenarios[0])
     # 2. closed loop
     tasks = [(sc, p, s, plant_s, duration) for sc in scenarios for p in planners for s in seed_list]
-    if workers == 1:
-        rows = [_one_run(t) for t in tasks]
-    else:
-        ctx = multiprocessing.get_context("spawn")
-        with cf.ProcessPoolExecutor(min(workers, os.cpu_count() or 1), mp_context=ctx) as ex:
-            rows = list(ex.map(_one_run, tasks, chunksize=1))
+    with Executor(min(workers, os.cpu_count() or 1)) as executor:
+        rows = executor.map(_one_run, tasks, progress="closed loop" if progress else None)
     for scen in scenarios:
         report.closed_loop[scen] = {
             p: _aggregate([r for r in rows if r["scenario"] == scen and r["planner"] == p])

@@ -69,7 +69,9 @@ def _raw_call_floor(plant: Plant, calls: int) -> float:
     return _median_time(loop, 5) / calls
 
 
-def bench_stepping(plant_path: str | Path, frames: int = 600, repeats: int = 5) -> dict:
+def bench_stepping(
+    plant_path: str | Path, frames: int = 600, repeats: int = 5, *, progress: bool = False
+) -> dict:
     """Time fmpy stepping of the FMU against the raw FMI call and direct CasADi.
 
     Parameters
@@ -80,20 +82,25 @@ def bench_stepping(plant_path: str | Path, frames: int = 600, repeats: int = 5) 
         Communication steps per timed loop (600 = 20 s at 30 Hz).
     repeats : int
         Timed loops per row; the median is reported.
+    progress : bool
+        Show a progress bar (one step per row) on stderr.
 
     Returns
     -------
     dict
         Row name -> microseconds per step (or per call for the floor).
     """
+    from gaavoid_cosim.experiments.executor import progress_bar
     from plant_models.reference import make_integrator
 
     profile = input_profile(frames)
     names = list(contract.INPUTS)
     rows: dict[str, float] = {}
+    bar = progress_bar(4, "stepping", unit="row", enabled=progress)
     with Plant(plant_path) as plant:
         plant.reset()
         rows["raw FMI get call (floor)"] = _raw_call_floor(plant, 20000) * 1e6
+        bar.update(1)
 
         def fmpy_loop() -> None:
             plant.reset()
@@ -104,6 +111,7 @@ def bench_stepping(plant_path: str | Path, frames: int = 600, repeats: int = 5) 
         rows["fmpy stepping (adapter, CVode re-init)"] = (
             (_median_time(fmpy_loop, repeats) - reset_only) / frames * 1e6
         )
+        bar.update(1)
 
         def sens_loop() -> None:
             for _ in range(frames):
@@ -112,6 +120,7 @@ def bench_stepping(plant_path: str | Path, frames: int = 600, repeats: int = 5) 
         rows["speed sensitivity (directional derivatives)"] = (
             _median_time(sens_loop, repeats) / frames * 1e6
         )
+        bar.update(1)
 
     for label, rtol in (("direct CasADi CVODES, rtol 1e-6", 1e-6),):
         integrator = make_integrator(H, rtol=rtol, atol=rtol * 1e-2)
@@ -123,6 +132,8 @@ def bench_stepping(plant_path: str | Path, frames: int = 600, repeats: int = 5) 
                 x = integrator(x, u)
 
         rows[label] = _median_time(casadi_loop, repeats) / frames * 1e6
+        bar.update(1)
+    bar.close()
 
     floor = rows["raw FMI get call (floor)"]
     fmpy_step = rows["fmpy stepping (adapter, CVode re-init)"]
@@ -131,10 +142,3 @@ def bench_stepping(plant_path: str | Path, frames: int = 600, repeats: int = 5) 
     for label, us in rows.items():
         print(f"{label:48s} {us:10.2f} {us / floor:11.1f} {us / fmpy_step:12.3f}")
     return rows
-
-
-def bench_planner(seeds: int = 50, plant: str | Path | None = None, **kwargs):
-    """The planner benchmark; see :func:`gaavoid_cosim.bench.planner.bench_planner`."""
-    from gaavoid_cosim.bench.planner import bench_planner as _bench_planner
-
-    return _bench_planner(seeds=seeds, plant=plant, **kwargs)

@@ -1,24 +1,39 @@
-"""The ``gaavoid`` command line.
+"""The ``gaavoid`` command: the parser, its sub-commands and the error handling.
 
-Every user-facing fault (a bad FMU, a broken scenario, weights that do not sum
-to 1, …) is printed as one line ``gaavoid: error: …`` with exit code 1; a
-usage error exits with 2 (argparse).
+Every user-facing fault (a bad value on the command line, a bad FMU, a broken
+scenario, ...) is printed as one line ``gaavoid: error: ...`` with exit code 1;
+only a malformed command line (an unknown flag, a missing argument) is a usage
+error with exit code 2 (argparse).  Every argparse parser of the package lives
+in this ``cli`` package: ``main`` (``build-fmu``, ``simulate``, ``run``),
+:mod:`~gaavoid_cosim.cli.bench`, :mod:`~gaavoid_cosim.cli.sweep`,
+:mod:`~gaavoid_cosim.cli.report` and :mod:`~gaavoid_cosim.cli.check`.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import math
 import sys
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+from gaavoid_cosim import __version__
+from gaavoid_cosim.cli.common import (
+    EXIT_FAILED,
+    EXIT_OK,
+    EXIT_USAGE,
+    HelpFormatter,
+    UserError,
+    add_command,
+    choice,
+    integer,
+    number,
+    weights,
+)
 
-
-class UserError(Exception):
-    """A fault the user can fix; printed without a traceback."""
+__all__ = ["EXIT_FAILED", "EXIT_OK", "EXIT_USAGE", "UserError", "build_parser", "main"]
 
 
 def _user_errors() -> tuple[type[BaseException], ...]:
@@ -29,27 +44,15 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     return (UserError, PlantError, ScenarioError, FmuBuildError, ValueError, OSError)
 
 
-def _weights(text: str) -> tuple[float, float, float]:
-    parts = [p for p in text.replace(" ", "").split(",") if p]
-    try:
-        values = tuple(float(p) for p in parts)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"weights must be three numbers A,B,C, got {text!r}"
-        ) from None
-    if len(values) != 3:
-        raise argparse.ArgumentTypeError(f"weights must be three numbers A,B,C, got {text!r}")
-    return values  # the sum is checked by the planner config, with its own message
-
-
-def _plant_path(arg: str | None) -> Path:
+def plant_path(arg: str | None) -> Path:
+    """The FMU a ``--plant`` option names, or the reference plant (built when missing)."""
     from gaavoid_cosim.experiments.runner import default_plant_path
 
     if arg is None:
         return default_plant_path()
     path = Path(arg)
     if not path.exists():
-        raise UserError(f"plant FMU {path} does not exist")
+        raise UserError(f"--plant: plant FMU {path} does not exist")
     return path
 
 
@@ -82,7 +85,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     scenario = resolve_scenario(args.scenario)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    with Plant(_plant_path(args.plant), mapping=args.map) as plant:
+    with Plant(plant_path(args.plant), mapping=args.map) as plant:
         result = simulate(
             plant,
             OpenLoopController(config),
@@ -159,13 +162,37 @@ def _decorate(metrics: dict) -> dict:
     return m
 
 
+def _run_with_progress(config, enabled: bool):
+    """One run of ``config`` through the stepping API, with a bar of the frames on stderr.
+
+    The same frames as :func:`gaavoid_cosim.experiments.runner.run`: each step
+    lets the configured stack decide.
+    """
+    from gaavoid_cosim.experiments.cosim import CoSimulation
+    from gaavoid_cosim.experiments.executor import progress_bar
+
+    with CoSimulation(config) as sim:
+        sim.reset()
+        limit = config.duration if config.duration is not None else sim.scenario.run.timeout
+        total = int(round(limit / sim.frame_period))
+        with progress_bar(total, f"{config.pid} PID", unit="frame", enabled=enabled) as bar:
+            while not sim.done:
+                sim.step()
+                bar.update()
+        return sim.result()
+
+
 def cmd_run(args: argparse.Namespace) -> int:
+    from gaavoid_cosim.controllers.registry import UnknownPlannerError, check_name
     from gaavoid_cosim.experiments.config import RunConfig
     from gaavoid_cosim.experiments.result import save_runs
-    from gaavoid_cosim.experiments.runner import run
 
+    try:
+        check_name(args.planner)
+    except UnknownPlannerError as exc:
+        raise UserError(f"--planner: {exc}") from None
     modes = ["fixed", "adaptive"] if args.pid == "both" else [args.pid]
-    plant = _plant_path(args.plant)
+    plant = plant_path(args.plant)
     base = RunConfig(
         scenario=args.scenario,
         seed=args.seed,
@@ -181,7 +208,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     results = {}
     for mode in modes:
-        result = run(replace(base, pid=mode))
+        result = _run_with_progress(replace(base, pid=mode), not args.no_progress)
         results[result.tag] = result
     save_runs(results, out, animate=args.animate)
     columns, failed = [], False
@@ -196,147 +223,168 @@ def cmd_run(args: argparse.Namespace) -> int:
     return EXIT_FAILED if failed else EXIT_OK
 
 
-# ---------------------------------------------------------------------- bench
-
-
-def cmd_bench(args: argparse.Namespace) -> int:
-    if args.what == "stepping":
-        from gaavoid_cosim.bench.stepping import bench_stepping
-
-        bench_stepping(_plant_path(args.plant), frames=args.frames, repeats=args.repeats)
-    elif args.what == "sweep":
-        from gaavoid_cosim.experiments.sweep import bench_sweep
-
-        bench_sweep(
-            args.sweep, seeds=args.sweep_seeds, jobs=args.jobs, plant=_plant_path(args.plant)
-        )
-    else:
-        from gaavoid_cosim.bench.stepping import bench_planner
-
-        bench_planner(
-            seeds=args.seeds,
-            plant=_plant_path(args.plant),
-            scenarios=args.scenarios.split(","),
-            planners=args.planners.split(","),
-            workers=args.jobs,
-            duration=args.duration,
-        )
-    return EXIT_OK
-
-
 # ----------------------------------------------------------------------- main
 
 
-#: Sub-commands whose modules are heavy to import (python-control, Dask, the
-#: report builders): imported only when the command line asks for them.
-_LAZY_COMMANDS: dict[str, tuple[str, list[tuple[str, str]]]] = {
+#: Sub-commands whose modules may be heavy to import (python-control, Dask, the
+#: report builders): the full parser of one is built only when the command line
+#: names it, so ``gaavoid --help`` stays fast.
+_LAZY_COMMANDS: dict[str, tuple[str, str]] = {
     "check-fmu": (
         "check an FMU against the plant contract (read it, then probe it)",
-        [("gaavoid_cosim.fmi.check", "add_check_fmu_command")],
+        "gaavoid_cosim.cli.check:add_check_fmu_command",
     ),
     "sweep": (
         "run a grid of runs into one resumable results table",
-        [("gaavoid_cosim.experiments.sweep", "add_sweep_command")],
+        "gaavoid_cosim.cli.sweep:add_sweep_command",
     ),
     "report": (
         "generate an HTML + Markdown report (paper, control, plants)",
-        [
-            ("gaavoid_cosim.reports.paper", "add_report_paper_command"),
-            ("gaavoid_cosim.reports.control", "add_report_control_command"),
-            ("gaavoid_cosim.reports.plants", "add_report_plants_command"),
-        ],
+        "gaavoid_cosim.cli.report:add_report_command",
+    ),
+    "bench": (
+        "benchmarks printed as ratios from one run",
+        "gaavoid_cosim.cli.bench:add_bench_command",
     ),
 }
 
 
-def _add_lazy_commands(sub, argv: Sequence[str] | None) -> None:
-    """Register the heavy sub-commands; only the one named on the line is imported."""
-    import importlib
+def _command_named(argv: Sequence[str] | None) -> str:
+    return next((a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith("-")), "")
 
-    first = next((a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith("-")), "")
-    for name, (summary, adders) in _LAZY_COMMANDS.items():
-        if name != first:
-            sub.add_parser(name, help=summary)
+
+def _add_lazy_commands(sub: argparse._SubParsersAction, wanted: str | None) -> None:
+    """Register the heavy sub-commands; only ``wanted`` (``None``: all) gets its full parser."""
+    for name, (summary, where) in _LAZY_COMMANDS.items():
+        if wanted is not None and name != wanted:
+            add_command(sub, name, help=summary)
             continue
-        functions = [getattr(importlib.import_module(m), f) for m, f in adders]
-        if name == "report":
-            report = sub.add_parser(name, help=summary)
-            group = report.add_subparsers(dest="report", required=True)
-            for add in functions:
-                add(group)
-        else:
-            functions[0](sub)
+        module, function = where.split(":")
+        getattr(importlib.import_module(module), function)(sub)
 
 
-def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+def build_parser(
+    argv: Sequence[str] | None = None, *, full: bool = False
+) -> argparse.ArgumentParser:
+    """The ``gaavoid`` parser.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        The command line (default ``sys.argv[1:]``): only the sub-command it
+        names is built in full.
+    full : bool
+        Build every sub-command in full (imports every command's modules).
+    """
     parser = argparse.ArgumentParser(
         prog="gaavoid",
         description="Co-simulation of a 4-wheeled robot avoiding moving obstacles.",
+        formatter_class=HelpFormatter,
     )
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser.add_argument("--version", action="version", version=f"gaavoid {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    plant_help = "FMU file (default: the reference plant, built when missing)"
+    map_help = "mapping file for --plant, see fmu/README.md (default: <stem>.map.toml if present)"
 
-    p = sub.add_parser("build-fmu", help="export a CasADi plant to a repaired FMU")
-    p.add_argument("--plant", default="reference", help="plant name (default: reference)")
+    p = add_command(sub, "build-fmu", help="export a CasADi plant to a repaired FMU")
+    p.add_argument(
+        "--plant",
+        default="reference",
+        type=choice("--plant", ("reference", "bicycle", "tyre")),
+        metavar="{reference,bicycle,tyre}",
+        help="plant name",
+    )
     p.add_argument("--out", default=None, help="output directory (default: fmu/)")
     p.add_argument("--force", action="store_true", help="rebuild even if up to date")
     p.set_defaults(func=cmd_build_fmu)
 
-    p = sub.add_parser("simulate", help="open-loop run: constant torque and steering")
-    p.add_argument("--plant", default=None, help="FMU file (default: the reference plant)")
-    p.add_argument("--map", default=None, help="mapping file for --plant (fmu/README.md)")
-    p.add_argument("--scenario", default="paper")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--duration", type=float, default=20.0, help="simulated time, s")
-    p.add_argument("--torque", type=float, default=0.5, help="drive torque per wheel, N.m")
-    p.add_argument("--delta", type=float, default=math.pi / 2, help="steering command, rad")
-    p.add_argument("--brake", type=float, default=0.0, help="brake torque per wheel, N.m")
-    p.add_argument("--brake-after", type=float, default=None, help="time to start braking, s")
-    p.add_argument("--out", default="runs/simulate")
+    p = add_command(sub, "simulate", help="open-loop run: constant torque and steering")
+    p.add_argument("--plant", default=None, help=plant_help)
+    p.add_argument("--map", default=None, help=map_help)
+    p.add_argument("--scenario", default="paper", help="scenario name or TOML file")
+    p.add_argument("--seed", type=integer("--seed", 0), default=0, help="seed of the obstacles")
+    p.add_argument(
+        "--duration",
+        type=number("--duration", minimum=0, strict=True, unit="s"),
+        default=20.0,
+        help="simulated time, s",
+    )
+    p.add_argument(
+        "--torque", type=number("--torque"), default=0.5, help="drive torque per wheel, N.m"
+    )
+    p.add_argument(
+        "--delta",
+        type=number("--delta"),
+        default=math.pi / 2,
+        help="steering command, rad (default: pi/2)",
+    )
+    p.add_argument(
+        "--brake",
+        type=number("--brake", minimum=0, unit="N.m"),
+        default=0.0,
+        help="brake torque per wheel, N.m",
+    )
+    p.add_argument(
+        "--brake-after",
+        type=number("--brake-after", minimum=0, unit="s"),
+        default=None,
+        help="time to start braking, s (default: never)",
+    )
+    p.add_argument("--out", default="runs/simulate", help="output directory")
     p.set_defaults(func=cmd_simulate)
 
-    p = sub.add_parser("run", help="the paper's controllers on a scenario")
+    p = add_command(sub, "run", help="the paper's controllers on a scenario")
     p.add_argument("--scenario", default="paper", help="scenario name or TOML file")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--period", type=int, default=10, help="reference filter period M, frames")
     p.add_argument(
-        "--weights", type=_weights, default=(0.3, 0.7, 0.0), help="alpha,beta,gamma (sum 1)"
+        "--seed", type=integer("--seed", 0), default=0, help="seed of the obstacles and the GA"
     )
-    p.add_argument("--pid", choices=["fixed", "adaptive", "both"], default="both")
     p.add_argument(
-        "--planner", default="paper", help="paper (the paper's GA), rollout, orca or straight"
+        "--period",
+        type=integer("--period", 1),
+        default=10,
+        help="reference filter period M, frames",
     )
-    p.add_argument("--plant", default=None, help="FMU file (default: the reference plant)")
-    p.add_argument("--map", default=None, help="mapping file for --plant (fmu/README.md)")
-    p.add_argument("--duration", type=float, default=None, help="time limit, s")
-    p.add_argument("--out", default="runs/paper")
+    p.add_argument(
+        "--weights",
+        type=weights("--weights"),
+        default="0.3,0.7,0.0",
+        metavar="ALPHA,BETA,GAMMA",
+        help="fitness weights of the planner, summing to 1",
+    )
+    p.add_argument(
+        "--pid",
+        type=choice("--pid", ("fixed", "adaptive", "both")),
+        default="both",
+        metavar="{fixed,adaptive,both}",
+        help="speed controller: fixed gains, self-tuning, or one run of each",
+    )
+    p.add_argument(
+        "--planner",
+        default="paper",
+        help="paper (the paper's GA), rollout, orca, straight, or a registered name",
+    )
+    p.add_argument("--plant", default=None, help=plant_help)
+    p.add_argument("--map", default=None, help=map_help)
+    p.add_argument(
+        "--duration",
+        type=number("--duration", minimum=0, strict=True, unit="s"),
+        default=None,
+        help="time limit, s (default: the scenario's timeout)",
+    )
+    p.add_argument("--out", default="runs/paper", help="output directory")
     p.add_argument("--animate", action="store_true", help="also write a GIF of the run")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_run)
 
-    _add_lazy_commands(sub, argv)
-
-    p = sub.add_parser("bench", help="benchmarks printed as ratios from one run")
-    p.add_argument("what", choices=["stepping", "planner", "sweep"])
-    p.add_argument("--plant", default=None)
-    p.add_argument("--frames", type=int, default=600)
-    p.add_argument("--repeats", type=int, default=5)
-    p.add_argument("--seeds", type=int, default=50, help="planner: seeds per policy")
-    p.add_argument("--sweep", default="table3", help="sweep: the sweep to time")
-    p.add_argument("--sweep-seeds", type=int, default=None, help="sweep: seeds override")
-    p.add_argument("--jobs", type=int, default=2, help="planner, sweep: worker processes")
-    p.add_argument("--scenarios", default="paper,dense", help="planner: scenarios, comma-separated")
-    p.add_argument(
-        "--planners", default="paper,rollout,orca,straight", help="planner: planners to compare"
-    )
-    p.add_argument("--duration", type=float, default=None, help="planner: time limit per run, s")
-    p.set_defaults(func=cmd_bench)
+    _add_lazy_commands(sub, None if full else _command_named(argv))
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``gaavoid`` console script; returns the exit code."""
-    parser = build_parser(argv)
-    args = parser.parse_args(argv)
     try:
+        parser = build_parser(argv)
+        args = parser.parse_args(argv)
         return args.func(args)
     except _user_errors() as exc:
         print(f"gaavoid: error: {exc}", file=sys.stderr)

@@ -8,6 +8,8 @@ user's grid file has the same schema (``docs/sweeps.md``).
 
 Executors
 ---------
+The runs go through :class:`gaavoid_cosim.experiments.executor.Executor`:
+
 - ``jobs == 1``: serial, in this process;
 - ``jobs > 1``: a local process pool (``spawn`` start method, one FMU per worker);
 - ``dask=True``: a fresh ``distributed.LocalCluster`` with ``jobs`` worker
@@ -31,7 +33,6 @@ wins).  :attr:`SweepResults.rows` is in grid order, whatever the executor.
 
 from __future__ import annotations
 
-import argparse
 import concurrent.futures as cf
 import csv
 import dataclasses
@@ -41,11 +42,9 @@ import io
 import itertools
 import json
 import math
-import multiprocessing
 import os
 import socket
 import sys
-import threading
 import time
 import tomllib
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -57,6 +56,13 @@ import numpy as np
 
 from gaavoid_cosim.core.packaged import packaged_tomls
 from gaavoid_cosim.experiments.config import RunConfig
+from gaavoid_cosim.experiments.executor import (
+    Executor,
+    ExecutorError,
+    TaskFailed,
+    progress_bar,
+    require_main_guard,
+)
 from gaavoid_cosim.experiments.metrics import RunMetrics
 
 __all__ = [
@@ -71,7 +77,6 @@ __all__ = [
     "SweepError",
     "SweepResults",
     "SweepSpec",
-    "add_sweep_command",
     "bench_sweep",
     "list_sweeps",
     "load_sweep",
@@ -84,8 +89,6 @@ FORMAT_VERSION = 1
 RESULTS_NAME = "results.csv"
 SIDECAR_NAME = "sweep.json"
 DEFAULT_OUT_ROOT = Path("runs") / "sweeps"
-#: How long joining a Dask scheduler may take, s.
-DASK_CONNECT_TIMEOUT = 10.0
 
 # ----------------------------------------------------------------------------- errors
 
@@ -428,8 +431,22 @@ def list_sweeps() -> list[str]:
     return sorted(_packaged())
 
 
-def load_sweep(name_or_path: str | os.PathLike[str]) -> SweepSpec:
+def load_sweep(
+    name_or_path: str | os.PathLike[str],
+    *,
+    seeds: int | Sequence[int] | None = None,
+    duration: float | None = None,
+) -> SweepSpec:
     """A named sweep (``"table3"``) or a grid file (a path ending in ``.toml``).
+
+    Parameters
+    ----------
+    name_or_path : str or path
+        A packaged sweep's name (:func:`list_sweeps`) or a grid file.
+    seeds : int or sequence of int, optional
+        Replace the grid's seeds: ``n`` means seeds ``0 .. n-1``.
+    duration : float, optional
+        Simulated time limit of every run, s (replaces the grid's).
 
     Raises
     ------
@@ -460,7 +477,13 @@ def load_sweep(name_or_path: str | os.PathLike[str]) -> SweepSpec:
         raise GridFileError(f"{source}: not valid TOML: {exc}") from None
     if not is_path:
         data.setdefault("sweep", {}).setdefault("name", text)
-    return SweepSpec.from_dict(data, source=source, root=root)
+    spec = SweepSpec.from_dict(data, source=source, root=root)
+    if seeds is not None:
+        spec = spec.with_seeds(seeds)
+    if duration is not None:
+        spec = spec.replaced(duration=float(duration))
+        spec.configs()  # each run's RunConfig checks the duration
+    return spec
 
 
 # ----------------------------------------------------------------------------- one run
@@ -496,7 +519,6 @@ def execute_run(index: int, config: RunConfig, ident: str) -> dict[str, Any]:
     ident : str
         The run's :func:`run_id` (from the values its spec sets).
     """
-    from gaavoid_cosim.experiments.metrics import compute_metrics
     from gaavoid_cosim.experiments.runner import run
 
     row: dict[str, Any] = {c: None for c in COLUMNS}
@@ -510,7 +532,7 @@ def execute_run(index: int, config: RunConfig, ident: str) -> dict[str, Any]:
         if result.error:
             row["status"], row["error"] = "failed", _one_line(f"plant fault: {result.error}")
         try:
-            row.update(compute_metrics(result.log, result.scenario, result.goal_time).to_dict())
+            row.update(result.metrics().to_dict())
         except ValueError as exc:
             row["status"] = "failed"
             row["error"] = row["error"] or _one_line(f"metrics: {exc}")
@@ -784,174 +806,7 @@ def _spec_difference(old: SweepSpec, new: SweepSpec) -> str:
     return "description"
 
 
-# ----------------------------------------------------------------------------- executors
-
-
-GUARD_MESSAGE = (
-    "this sweep starts worker processes, and each worker imports your script {script} again; "
-    "without a guard every worker would start the sweep anew. Put the call under\n"
-    '    if __name__ == "__main__":\n'
-    "        ...\n"
-    "(register planners at the top level, outside the guard), or run it with jobs=1."
-)
-
-
-def _has_main_guard(source: str) -> bool:
-    """Does ``source`` have a top-level ``if __name__ == "__main__":`` block?"""
-    import ast
-
-    try:
-        tree = ast.parse(source)
-    except SyntaxError:
-        return True  # not ours to judge
-    for node in tree.body:
-        if isinstance(node, ast.If) and isinstance(node.test, ast.Compare):
-            names = [node.test.left, *node.test.comparators]
-            if any(isinstance(n, ast.Name) and n.id == "__name__" for n in names) and any(
-                isinstance(n, ast.Constant) and n.value == "__main__" for n in names
-            ):
-                return True
-    return False
-
-
-def require_main_guard() -> None:
-    """Refuse to start worker processes from an unguarded script (see :data:`GUARD_MESSAGE`).
-
-    Worker processes are started with the ``spawn`` method (a process pool,
-    Dask's LocalCluster): each imports the main script again.  A script whose
-    sweep call is not under ``if __name__ == "__main__":`` would make every
-    worker start the sweep again; Python then kills the workers and the
-    sweep would see nothing but "worker process died".
-
-    Raises
-    ------
-    SweepError
-        When called inside a worker that is importing the main script, or
-        from a main script that has no ``__main__`` guard.
-    """
-    main = sys.modules.get("__main__")
-    script = getattr(main, "__file__", None)
-    if (
-        multiprocessing.parent_process() is not None
-        and getattr(main, "__name__", "") == "__mp_main__"
-    ):
-        raise SweepError(GUARD_MESSAGE.format(script=script or "(the main module)"))
-    if not script or not str(script).endswith(".py") or not os.path.isfile(script):
-        return  # an interactive session, python -c, a notebook, a console script
-    if "site-packages" in str(script) or Path(script).name == "__main__.py":
-        return  # a module run with -m or an installed entry point: guarded by construction
-    with open(script, encoding="utf-8", errors="replace") as fh:
-        if not _has_main_guard(fh.read()):
-            raise SweepError(GUARD_MESSAGE.format(script=script))
-
-
-def _watch_parent(parent: int) -> None:  # pragma: no cover - runs in pool workers
-    """Pool-worker initializer: exit when the sweep process is gone (e.g. killed)."""
-
-    def loop() -> None:
-        while True:
-            time.sleep(0.5)
-            if os.getppid() != parent:
-                os._exit(1)
-
-    threading.Thread(target=loop, daemon=True).start()
-
-
-class _Executors:
-    """Opens the executor the options ask for; ``make()`` may be called again after a crash."""
-
-    def __init__(
-        self,
-        jobs: int,
-        dask: bool,
-        dask_scheduler: str | None,
-        executor: cf.Executor | None,
-    ) -> None:
-        self.jobs, self.dask, self.scheduler, self.given = jobs, dask, dask_scheduler, executor
-        self.cluster = self.client = None
-        self.current: cf.Executor | None = None
-
-    @property
-    def serial(self) -> bool:
-        return self.given is None and not self.dask and not self.scheduler and self.jobs == 1
-
-    def describe(self) -> str:
-        if self.given is not None:
-            return type(self.given).__name__
-        if self.scheduler:
-            return f"Dask cluster at {self.scheduler}"
-        if self.dask:
-            return f"Dask LocalCluster, {self.jobs} worker processes"
-        return "serial" if self.jobs == 1 else f"process pool, {self.jobs} workers"
-
-    def window(self) -> int:
-        if self.client is not None:
-            return 2 * max(1, sum(self.client.nthreads().values()))
-        return 2 * self.jobs
-
-    def make(self) -> cf.Executor:
-        if self.given is not None:
-            self.current = self.given
-            return self.current
-        if not self.scheduler:
-            require_main_guard()
-        if self.dask or self.scheduler:
-            self.current = self._dask()
-        else:
-            self.current = cf.ProcessPoolExecutor(
-                max_workers=self.jobs,
-                mp_context=multiprocessing.get_context("spawn"),
-                initializer=_watch_parent,
-                initargs=(os.getpid(),),
-            )
-        return self.current
-
-    def _dask(self) -> cf.Executor:
-        try:
-            from distributed import Client, LocalCluster
-        except ImportError:
-            raise SweepError("Dask is not installed: pip install 'gaavoid-cosim[dask]'") from None
-        if self.client is None:
-            if self.scheduler:
-                try:
-                    self.client = Client(self.scheduler, timeout=DASK_CONNECT_TIMEOUT)
-                except (OSError, TimeoutError) as exc:
-                    raise SweepError(
-                        f"cannot reach the Dask scheduler at {self.scheduler}: {exc}"
-                    ) from None
-            else:
-                import logging
-
-                self.cluster = LocalCluster(
-                    n_workers=self.jobs,
-                    threads_per_worker=1,
-                    processes=True,
-                    dashboard_address=None,
-                    silence_logs=logging.ERROR,
-                )
-                self.client = Client(self.cluster)
-        return self.client.get_executor(pure=False)
-
-    def _shutdown(self, wait: bool) -> None:
-        ex, self.current = self.current, None
-        if ex is None or ex is self.given:
-            return
-        if isinstance(ex, cf.ProcessPoolExecutor):
-            ex.shutdown(wait=wait, cancel_futures=True)
-        else:  # Dask's ClientExecutor has no cancel_futures
-            ex.shutdown(wait=wait)
-
-    def discard(self) -> None:
-        """Drop a broken executor (a process pool whose worker died)."""
-        self._shutdown(wait=False)
-
-    def close(self) -> None:
-        self._shutdown(wait=False)
-        if self.client is not None:
-            self.client.close()
-        if self.cluster is not None:
-            self.cluster.close()
-        self.client = self.cluster = None
+# ----------------------------------------------------------------------------- running
 
 
 def _failed_row(index: int, config: RunConfig, ident: str, exc: BaseException) -> dict[str, Any]:
@@ -963,42 +818,12 @@ def _failed_row(index: int, config: RunConfig, ident: str, exc: BaseException) -
 
 def _drive(
     tasks: list[tuple[int, RunConfig, str]],
-    executors: _Executors,
+    executor: Executor,
     on_row: Callable[[dict[str, Any]], None],
 ) -> None:
     """Run ``tasks`` on the executor, calling ``on_row`` as each finishes (in completion order)."""
-    if executors.serial:
-        for task in tasks:
-            on_row(execute_run(*task))
-        return
-    pending = list(reversed(tasks))
-    inflight: dict[cf.Future, tuple[int, RunConfig, str]] = {}
-    ex = executors.make()
-    window = executors.window()
-    while pending or inflight:
-        while pending and len(inflight) < window:
-            task = pending.pop()
-            inflight[ex.submit(execute_run, *task)] = task
-        done, _ = cf.wait(inflight, return_when=cf.FIRST_COMPLETED)
-        broken = False
-        for fut in done:
-            task = inflight.pop(fut)
-            try:
-                row = fut.result()
-            except cf.process.BrokenProcessPool as exc:
-                broken = True
-                row = _failed_row(*task, RuntimeError(f"worker process died: {exc}"))
-            except Exception as exc:  # noqa: BLE001 - e.g. a Dask KilledWorker
-                row = _failed_row(*task, exc)
-            on_row(row)
-        if broken:
-            # Every run in flight on the dead pool is lost with it: record them too.
-            for fut, task in list(inflight.items()):
-                on_row(_failed_row(*task, RuntimeError("worker process died (run in flight)")))
-                del inflight[fut]
-            executors.discard()
-            ex = executors.make()
-            window = executors.window()
+    for i, value in executor.imap_unordered(execute_run, tasks):
+        on_row(_failed_row(*tasks[i], value.error) if isinstance(value, TaskFailed) else value)
 
 
 # ----------------------------------------------------------------------------- the sweep
@@ -1088,18 +913,8 @@ def run_sweep(
             config = dataclasses.replace(config, plant=plant_path)
         tasks.append((i, config, ident))
 
-    executors = _Executors(jobs, dask, dask_scheduler, executor)
-    from tqdm import tqdm
-
-    bar = tqdm(
-        total=len(configs),
-        initial=len(configs) - len(tasks),
-        desc=spec.name,
-        unit="run",
-        disable=not progress,
-        file=sys.stderr,
-        dynamic_ncols=True,
-    )
+    runner = Executor(jobs, dask=dask, dask_scheduler=dask_scheduler, executor=executor)
+    bar = progress_bar(len(configs), spec.name, initial=len(configs) - len(tasks), enabled=progress)
     failures = 0
     with open(out / RESULTS_NAME, "a", newline="") as fh:
 
@@ -1120,9 +935,11 @@ def run_sweep(
             bar.update(1)
 
         try:
-            _drive(tasks, executors, record)
+            _drive(tasks, runner, record)
+        except ExecutorError as exc:
+            raise SweepError(str(exc)) from None
         finally:
-            executors.close()
+            runner.close()
             bar.close()
     ordered = sorted(done.values(), key=lambda r: r["index"])
     return SweepResults(spec, ordered, out / RESULTS_NAME)
@@ -1195,111 +1012,6 @@ def sweep(
     )
 
 
-# ----------------------------------------------------------------------------- CLI
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
-
-
-def add_sweep_command(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    """Register ``gaavoid sweep NAME|FILE.toml`` on an argparse sub-parser group."""
-    names = ", ".join(list_sweeps())
-    p = subparsers.add_parser(
-        "sweep",
-        help="run a grid of runs into one resumable results table",
-        description=(
-            f"Run a named sweep ({names}) or a grid file; one row per finished run is "
-            "appended to OUT/results.csv (see docs/sweeps.md)."
-        ),
-    )
-    p.add_argument("sweep", nargs="?", help=f"a named sweep ({names}) or a grid file FILE.toml")
-    p.add_argument("--list", action="store_true", help="list the named sweeps and exit")
-    p.add_argument(
-        "--jobs", type=_positive_int, default=os.cpu_count() or 1, help="worker processes"
-    )
-    where = p.add_mutually_exclusive_group()
-    where.add_argument(
-        "--dask", action="store_true", help="run on a new Dask LocalCluster of --jobs workers"
-    )
-    where.add_argument("--dask-scheduler", metavar="tcp://HOST:PORT", help="join a Dask cluster")
-    p.add_argument("--seeds", type=_positive_int, default=None, help="use seeds 0 .. N-1")
-    p.add_argument("--duration", type=float, default=None, help="simulated time limit, s")
-    p.add_argument("--plant", default=None, help="FMU file (default: the reference plant)")
-    p.add_argument("--out", default=None, help="results directory (default: runs/sweeps/NAME)")
-    again = p.add_mutually_exclusive_group()
-    again.add_argument("--resume", action="store_true", help="continue, skipping finished runs")
-    again.add_argument("--overwrite", action="store_true", help="discard earlier results")
-    p.add_argument("--retry-failed", action="store_true", help="with --resume: rerun failures")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=cmd_sweep)
-    return p
-
-
-def spec_from_args(
-    sweep: str, *, seeds: int | None = None, duration: float | None = None
-) -> SweepSpec:
-    """The spec a ``gaavoid sweep`` command line asks for."""
-    spec = load_sweep(sweep)
-    if seeds is not None:
-        spec = spec.with_seeds(seeds)
-    if duration is not None:
-        spec = spec.replaced(duration=float(duration))
-        spec.configs()
-    return spec
-
-
-def cmd_sweep(args: argparse.Namespace) -> int:
-    """Handler of ``gaavoid sweep``; prints a summary, returns 0 (1 if any run failed)."""
-    if args.list or not args.sweep:
-        for name in list_sweeps():
-            spec = load_sweep(name)
-            print(f"{name:8s} {len(spec):4d} runs  {spec.description}")
-        return 0
-    if args.retry_failed and not args.resume:
-        raise SweepError("--retry-failed needs --resume")
-    spec = spec_from_args(args.sweep, seeds=args.seeds, duration=args.duration)
-    t0 = time.perf_counter()
-    results = run_sweep(
-        spec,
-        args.out,
-        jobs=args.jobs,
-        dask=args.dask,
-        dask_scheduler=args.dask_scheduler,
-        resume=args.resume,
-        overwrite=args.overwrite,
-        retry_failed=args.retry_failed,
-        plant=args.plant,
-        progress=not args.no_progress,
-    )
-    wall = time.perf_counter() - t0
-    n_failed = len(results.failed())
-    print(
-        f"sweep {spec.name}: {len(results)}/{len(spec)} runs recorded, {n_failed} failed, "
-        f"{wall:.1f} s wall"
-    )
-    print(f"results {results.path}")
-    return 1 if n_failed else 0
-
-
-def _standalone(argv: Sequence[str] | None = None) -> int:
-    """The sweep command alone, as a test drives it in a child process."""
-    parser = argparse.ArgumentParser(prog="gaavoid")
-    add_sweep_command(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(["sweep", *(sys.argv[1:] if argv is None else argv)])
-    try:
-        return args.func(args)
-    except (ValueError, OSError) as exc:
-        print(f"gaavoid: error: {exc}", file=sys.stderr)
-        return 1
-
-
 # ----------------------------------------------------------------------------- benchmark
 
 
@@ -1341,7 +1053,7 @@ def bench_sweep(
 
     from gaavoid_cosim.experiments.runner import default_plant_path
 
-    spec = spec_from_args(sweep, seeds=seeds, duration=duration)
+    spec = load_sweep(sweep, seeds=seeds, duration=duration)
     plant = Path(plant) if plant is not None else default_plant_path()
     cases = [
         ("serial", {"jobs": 1}),

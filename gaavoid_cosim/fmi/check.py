@@ -1,4 +1,4 @@
-"""``gaavoid check-fmu``: is this FMU a plant the controllers can run on?
+"""Is this FMU a plant the controllers can run on? (``gaavoid check-fmu``)
 
 Two stages, both reported in full (the check never stops at the first problem
 it can get past):
@@ -24,7 +24,6 @@ problem.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import signal
@@ -40,9 +39,7 @@ __all__ = [
     "CheckReport",
     "PROBE_FRAMES",
     "PROBE_TIMEOUT",
-    "add_check_fmu_command",
     "check_fmu",
-    "cmd_check_fmu",
     "format_report",
     "probe_plant",
 ]
@@ -319,10 +316,13 @@ def _probe_isolated(
     path: Path, mapping: str | Path | None, kind: str, frames: int, timeout: float
 ) -> dict[str, Any]:
     """Run :func:`probe_plant` in a child process; a crash or hang becomes a problem."""
-    cmd = [sys.executable, "-m", "gaavoid_cosim.fmi.check", "--probe", str(path)]
-    cmd += ["--kind", kind, "--frames", str(frames)]
-    if mapping is not None:
-        cmd += ["--map", str(mapping)]
+    job = {
+        "path": str(path),
+        "map": None if mapping is None else str(mapping),
+        "kind": kind,
+        "frames": frames,
+    }
+    cmd = [sys.executable, "-m", "gaavoid_cosim.fmi.check", json.dumps(job)]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)
     except subprocess.TimeoutExpired as exc:
@@ -476,87 +476,25 @@ def format_report(report: CheckReport) -> str:
     return "\n".join(lines)
 
 
-# ------------------------------------------------------------------- command line
-
-
-def cmd_check_fmu(args: argparse.Namespace) -> int:
-    """Handler of ``gaavoid check-fmu``; returns the exit code (0 pass, 1 fail)."""
-    report = check_fmu(
-        args.path,
-        args.map,
-        kind=args.kind,
-        frames=args.frames,
-        isolate=not args.in_process,
-        timeout=args.timeout,
-    )
-    print(format_report(report))
-    return 0 if report.ok else 1
-
-
-def add_check_fmu_command(subparsers: Any) -> argparse.ArgumentParser:
-    """Register ``check-fmu`` on an argparse sub-parser collection.
-
-    Parameters
-    ----------
-    subparsers : argparse._SubParsersAction
-        What ``parser.add_subparsers()`` returned.
-
-    Returns
-    -------
-    argparse.ArgumentParser
-        The new sub-parser (its handler is in ``func``).
-    """
-    p = subparsers.add_parser(
-        "check-fmu",
-        help="check an FMU against the plant contract (read it, then probe it)",
-        description=__doc__.split("\n\n")[0],
-    )
-    p.add_argument("path", help="the .fmu file")
-    p.add_argument(
-        "--map", default=None, help="mapping file (TOML); default <stem>.map.toml beside the FMU"
-    )
-    p.add_argument("--kind", choices=["auto", "ME", "CS"], default="auto", help="interface")
-    p.add_argument(
-        "--frames", type=int, default=PROBE_FRAMES, help="frames of the straight-ahead probe"
-    )
-    p.add_argument(
-        "--timeout", type=float, default=PROBE_TIMEOUT, help="seconds the probe may take"
-    )
-    p.add_argument(
-        "--in-process", action="store_true", help="probe in this process (no crash isolation)"
-    )
-    p.set_defaults(func=cmd_check_fmu)
-    return p
+# ------------------------------------------------------------------- child process
 
 
 def _probe_main(argv: Sequence[str]) -> int:
-    """Child-process entry: run the probe, print stages and one JSON result line."""
-    parser = argparse.ArgumentParser(prog="gaavoid_cosim.fmi.check")
-    parser.add_argument("--probe", required=True)
-    parser.add_argument("--map", default=None)
-    parser.add_argument("--kind", default="auto")
-    parser.add_argument("--frames", type=int, default=PROBE_FRAMES)
-    args = parser.parse_args(argv)
+    """Child-process entry: run the probe, print stages and one JSON result line.
+
+    ``argv`` is one JSON object: ``{"path", "map", "kind", "frames"}``.
+    """
+    job = json.loads(argv[0])
 
     def stage(name: str) -> None:
         print(_STAGE_TAG + name, flush=True)
 
-    result = probe_plant(args.probe, args.map, kind=args.kind, frames=args.frames, stage=stage)
+    result = probe_plant(
+        job["path"], job["map"], kind=job["kind"], frames=int(job["frames"]), stage=stage
+    )
     print(_RESULT_TAG + json.dumps(result), flush=True)
     return 0
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m gaavoid_cosim.fmi.check PATH [--map M]`` (or ``--probe`` for the child)."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if "--probe" in argv:
-        return _probe_main(argv)
-    parser = argparse.ArgumentParser(prog="python -m gaavoid_cosim.fmi.check")
-    sub = parser.add_subparsers(dest="command", required=True)
-    add_check_fmu_command(sub)
-    args = parser.parse_args(["check-fmu", *argv])
-    return args.func(args)
-
-
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(_probe_main(sys.argv[1:]))

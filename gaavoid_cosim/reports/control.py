@@ -24,7 +24,6 @@ What is computed (see :mod:`gaavoid_cosim.analysis.loops` for the models)
 
 from __future__ import annotations
 
-import argparse
 import io
 import json
 import math
@@ -39,7 +38,7 @@ import numpy as np
 
 from gaavoid_cosim.analysis import loops as linear
 from gaavoid_cosim.controllers.speed import SpeedConfig
-from gaavoid_cosim.experiments.metrics import RunMetrics, compute_metrics
+from gaavoid_cosim.experiments.metrics import RunMetrics
 from gaavoid_cosim.reports.document import ReportDocument
 
 __all__ = [
@@ -50,9 +49,7 @@ __all__ = [
     "ControlReportConfig",
     "RunPair",
     "SweepCell",
-    "add_report_control_command",
     "analyse_control",
-    "cmd_report_control",
     "gain_box_envelope",
     "median_final_gains",
     "command_line",
@@ -226,7 +223,9 @@ class ControlReportConfig:
 
 
 def tracking_metrics(log: Any, speed: SpeedConfig) -> dict[str, float]:
-    """Tracking numbers of one co-simulated run beyond :func:`compute_metrics`.
+    """Tracking numbers of one co-simulated run beyond its metrics.
+
+    Its metrics are :meth:`~gaavoid_cosim.experiments.result.RunResult.metrics`.
 
     Parameters
     ----------
@@ -451,8 +450,7 @@ def _stack_run(
     replaces Table 4 for a fixed run)."""
     from gaavoid_cosim.controllers.stack import PaperController
     from gaavoid_cosim.experiments.config import RunConfig
-    from gaavoid_cosim.experiments.cosim import simulate
-    from gaavoid_cosim.experiments.runner import default_plant_path, open_plant, resolve_scenario
+    from gaavoid_cosim.experiments.runner import resolve_scenario, run
 
     adaptive = scale is not None and scale > 0
     rc = RunConfig(
@@ -471,8 +469,7 @@ def _stack_run(
         stack = replace(stack, speed=replace(stack.speed, learning_rates=eta))
     if gains is not None and not adaptive:
         stack = replace(stack, speed=linear.with_gains(stack.speed, *gains))
-    plant = open_plant(rc.plant or default_plant_path(), rc.rtol)
-    result = simulate(plant, PaperController(stack), scenario, seed, duration=rc.duration)
+    result = run(rc, controller=PaperController(stack))
     if result.error:
         raise RuntimeError(f"co-simulation seed {seed}, M {period}: {result.error}")
     return result, stack
@@ -492,7 +489,7 @@ def _pair(config: ControlReportConfig, seed: int) -> RunPair:
     adaptive, astack = _stack_run(config, seed, config.period, 1.0)
     metrics = {}
     for mode, res, stack in (("fixed", fixed, fstack), ("adaptive", adaptive, astack)):
-        m = compute_metrics(res.log, res.scenario, res.goal_time)
+        m = res.metrics()
         metrics[mode] = _metrics_dict(m, tracking_metrics(res.log, stack.speed))
     log = adaptive.log
     env = linear.frozen_gain_envelope(
@@ -542,7 +539,7 @@ def _retune(config: ControlReportConfig, pairs: list[RunPair]) -> None:
     gains = median_final_gains(pairs)
     for p in pairs:
         res, stack = _stack_run(config, p.seed, config.period, None, gains)
-        m = compute_metrics(res.log, res.scenario, res.goal_time)
+        m = res.metrics()
         rep = linear.replay_log(p.fixed.log, stack.speed, stack.steering)
         p.retuned = {
             "gains": list(gains),
@@ -551,14 +548,23 @@ def _retune(config: ControlReportConfig, pairs: list[RunPair]) -> None:
         p.replay["retuned"] = _replay_metrics(rep, stack.speed.sample_time)
 
 
-def _sweep(config: ControlReportConfig) -> list[SweepCell]:
+def _sweep(config: ControlReportConfig, progress: bool = False) -> list[SweepCell]:
+    from gaavoid_cosim.experiments.executor import Executor
+
+    tasks = [
+        (config, seed, period, scale if scale > 0 else None)
+        for period in config.sweep_periods
+        for scale in config.rate_scales
+        for seed in config.sweep_seeds
+    ]
+    runs = Executor().imap(_stack_run, tasks, progress="sweep" if progress else None)
     cells = []
     for period in config.sweep_periods:
         for scale in config.rate_scales:
             rows, worst, adapted, final = [], [], [], []
-            for seed in config.sweep_seeds:
-                res, stack = _stack_run(config, seed, period, scale if scale > 0 else None)
-                m = compute_metrics(res.log, res.scenario, res.goal_time)
+            for _seed in config.sweep_seeds:
+                res, stack = next(runs)
+                m = res.metrics()
                 extra = tracking_metrics(res.log, stack.speed)
                 rows.append((m.mean_abs_error, m.rmse, m.control_error_paper, extra["charge_rmse"]))
                 log = res.log
@@ -1006,7 +1012,7 @@ def analyse_control(
         f"sweep: {len(config.rate_scales)} rate scales x {len(config.sweep_periods)} periods "
         f"x {len(config.sweep_seeds)} seeds"
     )
-    sweep = _sweep(config)
+    sweep = _sweep(config, progress)
     timings["sweep"] = time.perf_counter() - t3
     verdict = _verdict(config, pairs, margins["discrete"], box)
     timings["total"] = time.perf_counter() - t0
@@ -2060,61 +2066,7 @@ def write_control_report(an: ControlAnalysis, out_dir: str | Path = DEFAULT_OUT)
     }
 
 
-# ======================================================================================== CLI
-
-
-def _float_list(text: str) -> tuple[float, ...]:
-    try:
-        return tuple(float(x) for x in text.split(",") if x.strip())
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected numbers separated by commas, got {text!r}"
-        ) from None
-
-
-def _int_list(text: str) -> tuple[int, ...]:
-    try:
-        return tuple(int(x) for x in text.split(",") if x.strip())
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected integers separated by commas, got {text!r}"
-        ) from None
-
-
-def add_report_control_command(
-    report_subparsers: argparse._SubParsersAction,
-) -> argparse.ArgumentParser:
-    """Register ``gaavoid report control`` on the ``report`` sub-command group."""
-    d = ControlReportConfig()
-    p = report_subparsers.add_parser(
-        "control",
-        help="fixed vs adaptive PID gains on the 30 Hz speed loop (python-control): HTML, Markdown",
-    )
-    p.add_argument(
-        "--out", default=str(DEFAULT_OUT), help=f"report directory (default: {DEFAULT_OUT})"
-    )
-    p.add_argument("--seeds", type=int, default=len(d.seeds), help="seeds 0..N-1 of the comparison")
-    p.add_argument("--duration", type=float, default=None, help="time limit per run, s")
-    p.add_argument("--period", type=int, default=d.period, help="reference period M, frames")
-    p.add_argument(
-        "--sweep-seeds", type=int, default=len(d.sweep_seeds), help="seeds per sweep cell"
-    )
-    p.add_argument(
-        "--rate-scales",
-        type=_float_list,
-        default=d.rate_scales,
-        help="adaptation-rate factors of the sweep, e.g. 0,0.5,1,2",
-    )
-    p.add_argument(
-        "--periods",
-        type=_int_list,
-        default=d.sweep_periods,
-        help="periods M of the sweep, e.g. 5,10,30",
-    )
-    p.add_argument("--plant", default=None, help="FMU file (default: the reference plant)")
-    p.add_argument("--scenario", default=d.scenario, help="scenario name or TOML file")
-    p.set_defaults(func=cmd_report_control)
-    return p
+# ============================================================================= command line
 
 
 def command_line(config: ControlReportConfig, out: str | Path) -> str:
@@ -2133,25 +2085,3 @@ def command_line(config: ControlReportConfig, out: str | Path) -> str:
     if config.scenario != "paper":
         parts.append(f"--scenario {config.scenario}")
     return " ".join(parts)
-
-
-def cmd_report_control(args: argparse.Namespace) -> int:
-    """Handler of ``gaavoid report control``: analyse, write, print the verdict and paths."""
-    config = ControlReportConfig(
-        seeds=tuple(range(args.seeds)),
-        duration=args.duration,
-        scenario=args.scenario,
-        period=args.period,
-        plant=args.plant,
-        rate_scales=tuple(args.rate_scales),
-        sweep_periods=tuple(args.periods),
-        sweep_seeds=tuple(range(args.sweep_seeds)),
-    )
-    an = analyse_control(config, progress=True)
-    an.command = command_line(config, args.out)
-    paths = write_control_report(an, args.out)
-    if an.verdict:
-        print(an.verdict["summary"])
-    print(f"report {paths['html']}")
-    print(f"       {paths['markdown']}")
-    return 0

@@ -28,7 +28,6 @@ Statistics
 
 from __future__ import annotations
 
-import argparse
 import functools
 import io
 import math
@@ -41,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from gaavoid_cosim.experiments.executor import progress_bar
 from gaavoid_cosim.experiments.sweep import ResultsFileError, SweepResults, read_results
 from gaavoid_cosim.reports.document import ReportDocument
 
@@ -52,7 +52,6 @@ __all__ = [
     "Effect",
     "PaperReport",
     "Verdict",
-    "add_report_paper_command",
     "alpha_growth",
     "build_paper_report",
     "cell_stats",
@@ -1131,6 +1130,7 @@ def build_paper_report(
     table3: SweepResults | None = None,
     table5: SweepResults | None = None,
     alpha: SweepResults | None = None,
+    progress: bool = False,
 ) -> PaperReport:
     """Write ``report.html`` (figures embedded), ``report.md`` and ``figures/*.png``.
 
@@ -1142,6 +1142,8 @@ def build_paper_report(
         Where the report goes (created).
     table3, table5, alpha : SweepResults, optional
         Results to use instead of reading them from ``results_dir``.
+    progress : bool
+        Show a progress bar of the sections on stderr.
 
     Raises
     ------
@@ -1166,15 +1168,19 @@ def build_paper_report(
         "reference plant FMU) with spread and confidence intervals. Methods at the end."
     )
     verdict_slot = len(doc.blocks)
-    verdicts = [
-        v
-        for v in (
-            _table3_section(doc, table3),
-            _table5_section(doc, table5),
-            _alpha_section(doc, alpha, table3),
-        )
-        if v is not None
+    sections: list[tuple[str, Callable[[], Verdict | None]]] = [
+        ("table 3", lambda: _table3_section(doc, table3)),
+        ("table 5", lambda: _table5_section(doc, table5)),
+        ("alpha", lambda: _alpha_section(doc, alpha, table3)),
     ]
+    verdicts = []
+    with progress_bar(len(sections), "paper report", unit="section", enabled=progress) as bar:
+        for name, section in sections:
+            bar.set_postfix_str(name)
+            verdict = section()
+            if verdict is not None:
+                verdicts.append(verdict)
+            bar.update(1)
     summary = ReportDocument()
     summary.h(2, "Verdicts")
     summary.table(
@@ -1207,34 +1213,3 @@ def build_paper_report(
     html_path.write_text(doc.html("The paper's experiments, re-measured"), encoding="utf-8")
     md_path.write_text(doc.markdown("figures"), encoding="utf-8")
     return PaperReport(html_path, md_path, figures, verdicts)
-
-
-# ----------------------------------------------------------------------------- CLI
-
-
-def add_report_paper_command(
-    report_subparsers: argparse._SubParsersAction,
-) -> argparse.ArgumentParser:
-    """Register ``gaavoid report paper`` on the ``report`` sub-command group."""
-    p = report_subparsers.add_parser(
-        "paper",
-        help="Tables 3 and 5 and the paper's claims from the sweep results, as HTML + Markdown",
-    )
-    p.add_argument(
-        "--results",
-        default=str(DEFAULT_RESULTS),
-        help="directory holding table3/, table5/, alpha/ (default: runs/sweeps)",
-    )
-    p.add_argument("--out", default=str(DEFAULT_OUT), help="report directory")
-    p.set_defaults(func=cmd_report_paper)
-    return p
-
-
-def cmd_report_paper(args: argparse.Namespace) -> int:
-    """Handler of ``gaavoid report paper``: writes the report, prints its paths and verdicts."""
-    report = build_paper_report(args.results, args.out)
-    for v in report.verdicts:
-        print(v.line())
-    print(f"report {report.html}")
-    print(f"       {report.markdown}")
-    return 0

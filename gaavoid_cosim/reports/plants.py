@@ -22,7 +22,6 @@ embedded), ``runs.csv`` and ``figures/*.png``.
 
 from __future__ import annotations
 
-import argparse
 import base64
 import csv
 import html
@@ -33,11 +32,11 @@ import sys
 import tempfile
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
+
+from gaavoid_cosim.experiments.executor import Executor
 
 __all__ = [
     "DEFAULT_OUT",
@@ -48,7 +47,6 @@ __all__ = [
     "PlantEntry",
     "PlantsReport",
     "PlantsReportConfig",
-    "add_report_plants_command",
     "build_foreign_fmu",
     "build_python_fmus",
     "prepare_plants",
@@ -375,7 +373,6 @@ _RUN_KEYS = (
 def _run_one(job: dict[str, Any]) -> dict[str, Any]:
     """One (plant, seed) run; returns the row and the log's arrays for the figures."""
     from gaavoid_cosim.experiments.config import RunConfig
-    from gaavoid_cosim.experiments.metrics import compute_metrics
     from gaavoid_cosim.experiments.runner import run
 
     config = RunConfig(
@@ -389,7 +386,7 @@ def _run_one(job: dict[str, Any]) -> dict[str, Any]:
     t0 = time.perf_counter()
     result = run(config)
     wall = time.perf_counter() - t0
-    metrics = compute_metrics(result.log, result.scenario, result.goal_time).to_dict()
+    metrics = result.metrics().to_dict()
     row = {"plant": job["plant"], "seed": job["seed"]}
     row |= {k: metrics.get(k) for k in _RUN_KEYS}
     row["frames"] = len(result.log)
@@ -465,7 +462,7 @@ def run_plants_report(
     ----------
     config : PlantsReportConfig, optional
     progress : bool
-        Print one line per finished run.
+        Show a progress bar of the runs on stderr.
 
     Returns
     -------
@@ -488,18 +485,10 @@ def run_plants_report(
         for e in entries
         for s in config.seeds
     ]
-    results: list[dict[str, Any]] = []
-    if config.workers == 1:
-        for job in jobs:
-            results.append(_run_one(job))
-            if progress:
-                _print_progress(results[-1]["row"], len(results), len(jobs))
-    else:
-        with ProcessPoolExecutor(config.workers, mp_context=get_context("spawn")) as pool:
-            for res in pool.map(_run_one, jobs):
-                results.append(res)
-                if progress:
-                    _print_progress(res["row"], len(results), len(jobs))
+    with Executor(config.workers) as executor:
+        results = executor.map(
+            _run_one, [(job,) for job in jobs], progress="plants" if progress else None
+        )
     rows = [r["row"] for r in results]
     summary = _summarise(rows, config.plants)
     first = config.seeds[0]
@@ -509,17 +498,6 @@ def run_plants_report(
     md = _write_markdown(summary, rows, entries, config, figures, out / "report.md")
     page = _write_html(summary, rows, entries, config, figures, out / "report.html")
     return PlantsReport(rows, summary, md, page, csv_path, figures, entries)
-
-
-def _print_progress(row: dict[str, Any], k: int, n: int) -> None:
-    status = "goal" if row["success"] else ("FAULT" if row["error"] else "no goal")
-    tt = row["travel_time"]
-    print(
-        f"[{k}/{n}] {row['plant']:10s} seed {row['seed']:3d}  {status:7s}"
-        + (f"  {tt:6.2f} s" if isinstance(tt, float) else "")
-        + f"  collisions {row['collisions']}  ({row['wall_time']:.1f} s wall)",
-        flush=True,
-    )
 
 
 # ------------------------------------------------------------------ writing
@@ -535,7 +513,8 @@ def _fmt(value: Any, digits: int = 2) -> str:
     return str(value)
 
 
-def _summary_table(summary: list[dict[str, Any]]) -> list[list[str]]:
+def summary_table(summary: list[dict[str, Any]]) -> list[list[str]]:
+    """The per-plant summary as text cells, a header row first."""
     head = [
         "plant",
         "success",
@@ -617,7 +596,7 @@ def _write_markdown(summary, rows, entries, config, figures, path: Path) -> Path
         "",
         _intro(config),
         "",
-        _markdown_table(_summary_table(summary)),
+        _markdown_table(summary_table(summary)),
         "",
         "## Plants",
         "",
@@ -658,7 +637,7 @@ img {{ max-width: 100%; }}
 </style></head><body>
 <h1>Plant comparison</h1>
 <p>{html.escape(_intro(config))}</p>
-{_html_table(_summary_table(summary))}
+{_html_table(summary_table(summary))}
 <h2>Plants</h2><ul>{plants}</ul>
 <h2>Figures</h2>{imgs}
 <h2>Runs</h2>
@@ -735,66 +714,3 @@ def _figures(traces: dict[str, dict], config: PlantsReportConfig, where: Path) -
     fig.savefig(speed, dpi=90)
     plt.close(fig)
     return [traj, speed]
-
-
-# ------------------------------------------------------------------ command line
-
-
-def cmd_report_plants(args: argparse.Namespace) -> int:
-    """Handler of ``gaavoid report plants``; prints the summary table."""
-    config = PlantsReportConfig(
-        seeds=tuple(args.seeds),
-        plants=tuple(args.plants),
-        scenario=args.scenario,
-        pid=args.pid,
-        duration=args.duration,
-        workers=args.workers,
-        out_dir=Path(args.out),
-    )
-    report = run_plants_report(config, progress=not args.quiet)
-    table = _summary_table(report.summary)
-    widths = [max(len(r[i]) for r in table) for i in range(len(table[0]))]
-    for r in table:
-        print(
-            "  ".join(
-                c.rjust(w) if i else c.ljust(w)
-                for i, (c, w) in enumerate(zip(r, widths, strict=True))
-            )
-        )
-    print(f"report {report.html}")
-    print(f"       {report.markdown}")
-    return 0
-
-
-def add_report_plants_command(report_subparsers: Any) -> argparse.ArgumentParser:
-    """Register ``plants`` under ``gaavoid report``.
-
-    Parameters
-    ----------
-    report_subparsers : argparse._SubParsersAction
-        The sub-parsers of the ``report`` command.
-
-    Returns
-    -------
-    argparse.ArgumentParser
-    """
-    p = report_subparsers.add_parser(
-        "plants",
-        help="the same seeds on every plant: success, travel time, collisions, control error",
-    )
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4], help="seeds to run")
-    p.add_argument(
-        "--plants",
-        nargs="+",
-        default=list(PLANT_NAMES),
-        choices=list(PLANT_NAMES),
-        help="plants to compare",
-    )
-    p.add_argument("--scenario", default="paper", help="scenario name or TOML file")
-    p.add_argument("--pid", choices=["fixed", "adaptive"], default="adaptive")
-    p.add_argument("--duration", type=float, default=None, help="time limit per run, s")
-    p.add_argument("--workers", type=int, default=1, help="worker processes")
-    p.add_argument("--out", default=str(DEFAULT_OUT), help="report directory")
-    p.add_argument("--quiet", action="store_true", help="no line per run")
-    p.set_defaults(func=cmd_report_plants)
-    return p

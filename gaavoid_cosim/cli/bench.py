@@ -1,0 +1,120 @@
+"""``gaavoid bench stepping|planner|sweep``: benchmarks printed as ratios measured in one run."""
+
+from __future__ import annotations
+
+import argparse
+
+from gaavoid_cosim.cli.common import EXIT_OK, add_command, integer, number
+
+__all__ = ["add_bench_command", "cmd_bench"]
+
+#: The planners the planner benchmark compares by default.
+DEFAULT_PLANNERS = "paper,rollout,orca,straight"
+
+
+def _names(text: str) -> list[str]:
+    return [p for p in text.replace(" ", "").split(",") if p]
+
+
+def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register ``gaavoid bench`` and its three benchmarks."""
+    bench = add_command(subparsers, "bench", help="benchmarks printed as ratios from one run")
+    group = bench.add_subparsers(dest="what", required=True, metavar="{stepping,planner,sweep}")
+    plant_help = "FMU file (default: the reference plant)"
+
+    p = add_command(
+        group, "stepping", help="fmpy stepping against the raw FMI call and direct CasADi"
+    )
+    p.add_argument("--plant", default=None, help=plant_help)
+    p.add_argument(
+        "--frames", type=integer("--frames", 1), default=600, help="frames per timed loop"
+    )
+    p.add_argument(
+        "--repeats", type=integer("--repeats", 1), default=5, help="timed loops per row (median)"
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_bench)
+
+    p = add_command(
+        group,
+        "planner",
+        help="GA planner modes against ORCA and straight-to-goal: decision time, closed loop",
+    )
+    p.add_argument("--plant", default=None, help=plant_help)
+    p.add_argument(
+        "--seeds", type=integer("--seeds", 1), default=50, help="seeds 0 .. N-1 per planner"
+    )
+    p.add_argument(
+        "--jobs", type=integer("--jobs", 1), default=2, help="worker processes of the runs"
+    )
+    p.add_argument("--scenarios", default="paper,dense", help="scenarios, comma-separated")
+    p.add_argument(
+        "--planners", default=DEFAULT_PLANNERS, help="planners to compare, comma-separated"
+    )
+    p.add_argument(
+        "--duration",
+        type=number("--duration", minimum=0, strict=True, unit="s"),
+        default=None,
+        help="time limit per run, s (default: the scenario's timeout)",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_bench)
+
+    p = add_command(
+        group,
+        "sweep",
+        help="one sweep serially, in a process pool and on a Dask LocalCluster",
+    )
+    p.add_argument("--plant", default=None, help=plant_help)
+    p.add_argument("--sweep", default="table3", help="the named sweep or grid file to time")
+    p.add_argument(
+        "--sweep-seeds",
+        type=integer("--sweep-seeds", 1),
+        default=None,
+        help="use seeds 0 .. N-1 (default: the sweep's seeds)",
+    )
+    p.add_argument(
+        "--jobs",
+        type=integer("--jobs", 1),
+        default=2,
+        help="workers of the process pool and of the cluster",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_bench)
+    return bench
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    """Handler of ``gaavoid bench``: runs the benchmark named by ``args.what``."""
+    from gaavoid_cosim.cli.main import plant_path
+
+    progress = not args.no_progress
+    if args.what == "stepping":
+        from gaavoid_cosim.bench.stepping import bench_stepping
+
+        bench_stepping(
+            plant_path(args.plant), frames=args.frames, repeats=args.repeats, progress=progress
+        )
+    elif args.what == "sweep":
+        from gaavoid_cosim.experiments.sweep import bench_sweep
+
+        bench_sweep(
+            args.sweep,
+            seeds=args.sweep_seeds,
+            jobs=args.jobs,
+            plant=plant_path(args.plant),
+            progress=progress,
+        )
+    else:
+        from gaavoid_cosim.bench.planner import bench_planner
+
+        bench_planner(
+            seeds=args.seeds,
+            plant=plant_path(args.plant),
+            scenarios=_names(args.scenarios),
+            planners=_names(args.planners),
+            workers=args.jobs,
+            duration=args.duration,
+            progress=progress,
+        )
+    return EXIT_OK

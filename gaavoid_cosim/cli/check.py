@@ -1,0 +1,80 @@
+"""``gaavoid check-fmu PATH``: is this FMU a plant the controllers can run on?"""
+
+from __future__ import annotations
+
+import argparse
+
+from gaavoid_cosim.cli.common import (
+    EXIT_FAILED,
+    EXIT_OK,
+    add_command,
+    choice,
+    integer,
+    number,
+)
+
+__all__ = ["add_check_fmu_command", "cmd_check_fmu"]
+
+DESCRIPTION = (
+    "Check an FMU against the plant contract. First it is read without running "
+    "anything (archive, model description, binary, mapping file, contract "
+    "binding); then, if reading found no problem, it is probed in a child "
+    "process: reset to the paper scenario's start, stepped straight ahead, "
+    "then turned. Exit code 0 when there is no problem, else 1; one line per problem."
+)
+
+
+def add_check_fmu_command(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register ``check-fmu`` on an argparse sub-parser group."""
+    from gaavoid_cosim.fmi.check import PROBE_FRAMES, PROBE_TIMEOUT
+
+    p = add_command(
+        subparsers,
+        "check-fmu",
+        help="check an FMU against the plant contract (read it, then probe it)",
+        description=DESCRIPTION,
+    )
+    p.add_argument("path", help="the .fmu file")
+    p.add_argument(
+        "--map", default=None, help="mapping file (TOML) (default: <stem>.map.toml beside the FMU)"
+    )
+    p.add_argument(
+        "--kind",
+        type=choice("--kind", ("auto", "ME", "CS")),
+        default="auto",
+        metavar="{auto,ME,CS}",
+        help="interface to check: Model Exchange, Co-Simulation, or whichever the FMU has",
+    )
+    p.add_argument(
+        "--frames",
+        type=integer("--frames", 1),
+        default=PROBE_FRAMES,
+        help="frames of the straight-ahead probe",
+    )
+    p.add_argument(
+        "--timeout",
+        type=number("--timeout", minimum=0, strict=True, unit="s"),
+        default=PROBE_TIMEOUT,
+        help="seconds the probe may take",
+    )
+    p.add_argument(
+        "--in-process", action="store_true", help="probe in this process (no crash isolation)"
+    )
+    p.set_defaults(func=cmd_check_fmu)
+    return p
+
+
+def cmd_check_fmu(args: argparse.Namespace) -> int:
+    """Handler of ``gaavoid check-fmu``; returns the exit code (0 pass, 1 fail)."""
+    from gaavoid_cosim.fmi.check import check_fmu, format_report
+
+    report = check_fmu(
+        args.path,
+        args.map,
+        kind=args.kind,
+        frames=args.frames,
+        isolate=not args.in_process,
+        timeout=args.timeout,
+    )
+    print(format_report(report))
+    return EXIT_OK if report.ok else EXIT_FAILED

@@ -1,0 +1,244 @@
+"""``gaavoid report paper|control|plants``: HTML + Markdown reports.
+
+The report modules are imported only when ``report`` is on the command line:
+the control report loads python-control.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from gaavoid_cosim.cli.common import (
+    EXIT_OK,
+    add_command,
+    choice,
+    float_list,
+    int_list,
+    integer,
+    number,
+)
+
+__all__ = [
+    "add_report_command",
+    "add_report_control_command",
+    "add_report_paper_command",
+    "add_report_plants_command",
+    "cmd_report_control",
+    "cmd_report_paper",
+    "cmd_report_plants",
+]
+
+
+def add_report_command(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register ``gaavoid report`` and its three reports."""
+    report = add_command(
+        subparsers, "report", help="generate an HTML + Markdown report (paper, control, plants)"
+    )
+    group = report.add_subparsers(dest="report", required=True, metavar="{paper,control,plants}")
+    add_report_paper_command(group)
+    add_report_control_command(group)
+    add_report_plants_command(group)
+    return report
+
+
+# ------------------------------------------------------------------ paper
+
+
+def add_report_paper_command(
+    report_subparsers: argparse._SubParsersAction,
+) -> argparse.ArgumentParser:
+    """Register ``gaavoid report paper`` on the ``report`` sub-command group."""
+    from gaavoid_cosim.reports.paper import DEFAULT_OUT, DEFAULT_RESULTS
+
+    p = add_command(
+        report_subparsers,
+        "paper",
+        help="Tables 3 and 5 and the paper's claims from the sweep results, as HTML + Markdown",
+    )
+    p.add_argument(
+        "--results",
+        default=str(DEFAULT_RESULTS),
+        help="directory holding the results of the sweeps table3/, table5/, alpha/",
+    )
+    p.add_argument("--out", default=str(DEFAULT_OUT), help="report directory")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_report_paper)
+    return p
+
+
+def cmd_report_paper(args: argparse.Namespace) -> int:
+    """Handler of ``gaavoid report paper``: writes the report, prints its paths and verdicts."""
+    from gaavoid_cosim.reports.paper import build_paper_report
+
+    report = build_paper_report(args.results, args.out, progress=not args.no_progress)
+    for v in report.verdicts:
+        print(v.line())
+    print(f"report {report.html}")
+    print(f"       {report.markdown}")
+    return EXIT_OK
+
+
+# ------------------------------------------------------------------ control
+
+
+def add_report_control_command(
+    report_subparsers: argparse._SubParsersAction,
+) -> argparse.ArgumentParser:
+    """Register ``gaavoid report control`` on the ``report`` sub-command group."""
+    from gaavoid_cosim.reports.control import DEFAULT_OUT, ControlReportConfig
+
+    d = ControlReportConfig()
+    p = add_command(
+        report_subparsers,
+        "control",
+        help="fixed vs adaptive PID gains on the 30 Hz speed loop (python-control): HTML, Markdown",
+    )
+    p.add_argument("--out", default=str(DEFAULT_OUT), help="report directory")
+    p.add_argument(
+        "--seeds",
+        type=integer("--seeds", 1),
+        default=len(d.seeds),
+        help="seeds 0 .. N-1 of the fixed-vs-adaptive comparison",
+    )
+    p.add_argument(
+        "--duration",
+        type=number("--duration", minimum=0, strict=True, unit="s"),
+        default=None,
+        help="time limit per run, s (default: the scenario's timeout)",
+    )
+    p.add_argument(
+        "--period", type=integer("--period", 1), default=d.period, help="reference period M, frames"
+    )
+    p.add_argument(
+        "--sweep-seeds",
+        type=integer("--sweep-seeds", 1),
+        default=len(d.sweep_seeds),
+        help="seeds per sweep cell",
+    )
+    p.add_argument(
+        "--rate-scales",
+        type=float_list("--rate-scales", minimum=0),
+        default=d.rate_scales,
+        help="adaptation-rate factors of the sweep (0: fixed gains)",
+    )
+    p.add_argument(
+        "--periods",
+        type=int_list("--periods", minimum=1),
+        default=d.sweep_periods,
+        help="periods M of the sweep, frames",
+    )
+    p.add_argument("--plant", default=None, help="FMU file (default: the reference plant)")
+    p.add_argument("--scenario", default=d.scenario, help="scenario name or TOML file")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_report_control)
+    return p
+
+
+def cmd_report_control(args: argparse.Namespace) -> int:
+    """Handler of ``gaavoid report control``: analyse, write, print the verdict and paths."""
+    from gaavoid_cosim.reports.control import (
+        ControlReportConfig,
+        analyse_control,
+        command_line,
+        write_control_report,
+    )
+
+    config = ControlReportConfig(
+        seeds=tuple(range(args.seeds)),
+        duration=args.duration,
+        scenario=args.scenario,
+        period=args.period,
+        plant=args.plant,
+        rate_scales=tuple(args.rate_scales),
+        sweep_periods=tuple(args.periods),
+        sweep_seeds=tuple(range(args.sweep_seeds)),
+    )
+    an = analyse_control(config, progress=not args.no_progress)
+    an.command = command_line(config, args.out)
+    paths = write_control_report(an, args.out)
+    if an.verdict:
+        print(an.verdict["summary"])
+    print(f"report {paths['html']}")
+    print(f"       {paths['markdown']}")
+    return EXIT_OK
+
+
+# ------------------------------------------------------------------ plants
+
+
+def add_report_plants_command(
+    report_subparsers: argparse._SubParsersAction,
+) -> argparse.ArgumentParser:
+    """Register ``gaavoid report plants`` on the ``report`` sub-command group."""
+    from gaavoid_cosim.reports.plants import DEFAULT_OUT, PLANT_NAMES
+
+    p = add_command(
+        report_subparsers,
+        "plants",
+        help="the same seeds on every plant: success, travel time, collisions, control error",
+    )
+    p.add_argument(
+        "--seeds", type=integer("--seeds", 0), nargs="+", default=[0, 1, 2, 3, 4], help="seeds"
+    )
+    p.add_argument(
+        "--plants",
+        nargs="+",
+        type=choice("--plants", PLANT_NAMES),
+        default=list(PLANT_NAMES),
+        metavar="PLANT",
+        help=f"plants to compare, among {', '.join(PLANT_NAMES)}",
+    )
+    p.add_argument("--scenario", default="paper", help="scenario name or TOML file")
+    p.add_argument(
+        "--pid",
+        type=choice("--pid", ("fixed", "adaptive")),
+        default="adaptive",
+        metavar="{fixed,adaptive}",
+        help="speed controller",
+    )
+    p.add_argument(
+        "--duration",
+        type=number("--duration", minimum=0, strict=True, unit="s"),
+        default=None,
+        help="time limit per run, s (default: the scenario's timeout)",
+    )
+    p.add_argument(
+        "--workers", type=integer("--workers", 1), default=1, help="worker processes (1: serial)"
+    )
+    p.add_argument("--out", default=str(DEFAULT_OUT), help="report directory")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_report_plants)
+    return p
+
+
+def cmd_report_plants(args: argparse.Namespace) -> int:
+    """Handler of ``gaavoid report plants``; prints the summary table."""
+    from gaavoid_cosim.reports.plants import (
+        PlantsReportConfig,
+        run_plants_report,
+        summary_table,
+    )
+
+    config = PlantsReportConfig(
+        seeds=tuple(args.seeds),
+        plants=tuple(args.plants),
+        scenario=args.scenario,
+        pid=args.pid,
+        duration=args.duration,
+        workers=args.workers,
+        out_dir=Path(args.out),
+    )
+    report = run_plants_report(config, progress=not args.quiet)
+    table = summary_table(report.summary)
+    widths = [max(len(r[i]) for r in table) for i in range(len(table[0]))]
+    for r in table:
+        print(
+            "  ".join(
+                c.rjust(w) if i else c.ljust(w)
+                for i, (c, w) in enumerate(zip(r, widths, strict=True))
+            )
+        )
+    print(f"report {report.html}")
+    print(f"       {report.markdown}")
+    return EXIT_OK

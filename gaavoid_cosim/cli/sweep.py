@@ -1,0 +1,101 @@
+"""``gaavoid sweep NAME|FILE.toml``: a grid of runs into one resumable results table."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+from gaavoid_cosim.cli.common import EXIT_FAILED, EXIT_OK, UserError, add_command, integer, number
+
+__all__ = ["add_sweep_command", "cmd_sweep"]
+
+
+def add_sweep_command(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register ``gaavoid sweep`` on an argparse sub-parser group."""
+    from gaavoid_cosim.experiments.sweep import list_sweeps
+
+    names = ", ".join(list_sweeps())
+    p = add_command(
+        subparsers,
+        "sweep",
+        help="run a grid of runs into one resumable results table",
+        description=(
+            f"Run a named sweep ({names}) or a grid file; one row per finished run is "
+            "appended to OUT/results.csv (grid files: docs/sweeps.md)."
+        ),
+    )
+    p.add_argument("sweep", nargs="?", help=f"a named sweep ({names}) or a grid file FILE.toml")
+    p.add_argument("--list", action="store_true", help="list the named sweeps and exit")
+    p.add_argument(
+        "--jobs",
+        type=integer("--jobs", 1),
+        default=os.cpu_count() or 1,
+        help="worker processes; 1 runs in this process (default: the number of cores, "
+        f"{os.cpu_count() or 1} here)",
+    )
+    where = p.add_mutually_exclusive_group()
+    where.add_argument(
+        "--dask", action="store_true", help="run on a new Dask LocalCluster of --jobs workers"
+    )
+    where.add_argument(
+        "--dask-scheduler",
+        metavar="tcp://HOST:PORT",
+        help="join a running Dask cluster (default: none, a local process pool)",
+    )
+    p.add_argument(
+        "--seeds",
+        type=integer("--seeds", 1),
+        default=None,
+        help="use seeds 0 .. N-1 (default: the grid's seeds)",
+    )
+    p.add_argument(
+        "--duration",
+        type=number("--duration", minimum=0, strict=True, unit="s"),
+        default=None,
+        help="simulated time limit per run, s (default: the scenario's timeout)",
+    )
+    p.add_argument("--plant", default=None, help="FMU file (default: the reference plant)")
+    p.add_argument("--out", default=None, help="results directory (default: runs/sweeps/NAME)")
+    again = p.add_mutually_exclusive_group()
+    again.add_argument("--resume", action="store_true", help="continue, skipping finished runs")
+    again.add_argument("--overwrite", action="store_true", help="discard earlier results")
+    p.add_argument("--retry-failed", action="store_true", help="with --resume: rerun failures")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_sweep)
+    return p
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """Handler of ``gaavoid sweep``; prints a summary, returns 0 (1 if any run failed)."""
+    from gaavoid_cosim.experiments.sweep import list_sweeps, load_sweep, run_sweep
+
+    if args.list or not args.sweep:
+        for name in list_sweeps():
+            spec = load_sweep(name)
+            print(f"{name:8s} {len(spec):4d} runs  {spec.description}")
+        return EXIT_OK
+    if args.retry_failed and not args.resume:
+        raise UserError("--retry-failed needs --resume")
+    spec = load_sweep(args.sweep, seeds=args.seeds, duration=args.duration)
+    t0 = time.perf_counter()
+    results = run_sweep(
+        spec,
+        args.out,
+        jobs=args.jobs,
+        dask=args.dask,
+        dask_scheduler=args.dask_scheduler,
+        resume=args.resume,
+        overwrite=args.overwrite,
+        retry_failed=args.retry_failed,
+        plant=args.plant,
+        progress=not args.no_progress,
+    )
+    wall = time.perf_counter() - t0
+    n_failed = len(results.failed())
+    print(
+        f"sweep {spec.name}: {len(results)}/{len(spec)} runs recorded, {n_failed} failed, "
+        f"{wall:.1f} s wall"
+    )
+    print(f"results {results.path}")
+    return EXIT_FAILED if n_failed else EXIT_OK
