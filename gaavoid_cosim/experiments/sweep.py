@@ -3,7 +3,7 @@
 A sweep is a :class:`SweepSpec`: fixed :class:`~gaavoid_cosim.experiments.config.RunConfig`
 fields (``base``) and axes (``grid``) whose Cartesian product, in the order the
 axes are written (the last axis varies fastest), gives the runs.  Named sweeps
-are packaged TOML files in ``gaavoid_cosim/sweeps/`` (:func:`list_sweeps`); a
+are packaged TOML files in ``gaavoid_cosim/experiments/sweeps/`` (:func:`list_sweeps`); a
 user's grid file has the same schema (``docs/sweeps.md``).
 
 Executors
