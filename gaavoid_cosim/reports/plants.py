@@ -471,7 +471,10 @@ def run_plants_report(
     config = config or PlantsReportConfig()
     out = config.out_dir
     out.mkdir(parents=True, exist_ok=True)
-    entries = prepare_plants(config.work_dir or out / "fmus", config.plants)
+    work = config.work_dir or out / "fmus"
+    if progress:
+        print(f"plants: building {len(config.plants)} FMUs in {work} ...", file=sys.stderr)
+    entries = prepare_plants(work, config.plants)
     jobs = [
         {
             "plant": e.name,
