@@ -6,15 +6,27 @@ A name is either a mode of the paper's GA (its candidate evaluator:
 that replaces the GA altogether: the built-in peers ``"orca"`` and
 ``"straight"``, or one added with :func:`register_planner`.
 
-Registration is per process.  For sweeps that run in worker processes,
-register at the top level of an importable module (or of the script, outside
-its ``if __name__ == "__main__":`` block), so that each worker registers the
-name again when it imports the code.
+Registration is per process.  Three ways make a planner known wherever it is
+needed, worker processes and the command line included:
+
+* **an import path** ``"package.module:factory"`` as the planner name: the
+  module is imported and ``factory`` registered under that name the first time
+  the name is used, in whichever process uses it (``gaavoid run --planner
+  mypkg.planners:make_straight``; a sweep grid's ``planner`` axis);
+* **an entry point** in the group ``gaavoid_cosim.planners`` of an installed
+  distribution (``[project.entry-points."gaavoid_cosim.planners"]
+  mine = "mypkg.planners:make_straight"`` in its pyproject.toml): the name
+  ``mine`` is then known in every process;
+* :func:`register_planner` at the top level of an importable module, or of a
+  script outside its ``if __name__ == "__main__":`` block, so that each worker
+  registers the name again when it imports the code.
 """
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
+from importlib.metadata import entry_points
 from typing import TYPE_CHECKING
 
 from gaavoid_cosim.controllers.planner import planner_modes
@@ -24,6 +36,7 @@ if TYPE_CHECKING:
     from gaavoid_cosim.core.protocols import Planner
 
 __all__ = [
+    "ENTRY_POINT_GROUP",
     "PlannerFactory",
     "UnknownPlannerError",
     "check_name",
@@ -59,8 +72,58 @@ _FACTORIES: dict[str, PlannerFactory] = {"orca": _orca, "straight": _straight}
 _BUILTIN = frozenset(_FACTORIES)
 
 
+#: Entry-point group of planners that installed distributions provide.
+ENTRY_POINT_GROUP = "gaavoid_cosim.planners"
+_entry_points_loaded = False
+
+
+def _load_entry_points() -> None:
+    """Register the planners that installed distributions declare (once per process)."""
+    global _entry_points_loaded
+    if _entry_points_loaded:
+        return
+    _entry_points_loaded = True
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name not in _FACTORIES and ep.name not in planner_modes():
+            _FACTORIES[ep.name] = _deferred(ep.value, ep.load)
+
+
+def _deferred(spec: str, load: Callable[[], object]) -> PlannerFactory:
+    """A factory that imports its target on first call and checks that it is callable."""
+
+    def factory(stack: StackConfig) -> Planner:
+        target = load()
+        if not callable(target):
+            raise UnknownPlannerError(f"planner {spec!r} names {target!r}, which is not callable")
+        return target(stack)  # type: ignore[no-any-return]
+
+    return factory
+
+
+def _import_path(name: str) -> PlannerFactory:
+    """The factory an import path ``"package.module:attribute"`` names; imported now."""
+    module_name, _, attribute = name.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise UnknownPlannerError(
+            f"planner {name!r}: cannot import module {module_name!r} ({exc})"
+        ) from None
+    target = module
+    for part in attribute.split("."):
+        target = getattr(target, part, None)
+        if target is None:
+            raise UnknownPlannerError(
+                f"planner {name!r}: module {module_name!r} has no attribute {attribute!r}"
+            )
+    if not callable(target):
+        raise UnknownPlannerError(f"planner {name!r} names {target!r}, which is not callable")
+    return target  # type: ignore[return-value]
+
+
 def planner_names() -> tuple[str, ...]:
     """Every planner name known in this process: the GA's modes, then the others."""
+    _load_entry_points()
     return (*planner_modes(), *_FACTORIES)
 
 
@@ -70,11 +133,18 @@ def is_ga_mode(name: str) -> bool:
 
 
 def check_name(name: object) -> str:
-    """``name`` if it is a known planner, else :class:`UnknownPlannerError` listing the known."""
+    """``name`` if it is a known planner, else :class:`UnknownPlannerError` listing the known.
+
+    An import path ``"package.module:factory"`` not seen before is imported and
+    registered here.
+    """
+    if isinstance(name, str) and name not in planner_names() and ":" in name:
+        _FACTORIES[name] = _import_path(name)
     if not isinstance(name, str) or name not in planner_names():
         raise UnknownPlannerError(
             f"unknown planner {name!r}; known: {', '.join(planner_names())} "
-            "(add one with gaavoid_cosim.register_planner)"
+            "(add one with gaavoid_cosim.register_planner, an entry point in the group "
+            f"{ENTRY_POINT_GROUP!r}, or name it as 'package.module:factory')"
         )
     return name
 
