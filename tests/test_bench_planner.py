@@ -75,7 +75,7 @@ def test_aggregate_counts():
     "kwargs,match",
     [
         ({"seeds": []}, "seeds"),
-        ({"planners": ("dwa",)}, "unknown planners"),
+        ({"planners": ("dwa",)}, "unknown planner .dwa.; known: paper"),
         ({"workers": 0}, "workers"),
     ],
 )

@@ -46,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from gaavoid_cosim.controllers.registry import planner_names
+from gaavoid_cosim.controllers.registry import check_name
 from gaavoid_cosim.controllers.stack import PLANNERS
 from gaavoid_cosim.experiments.executor import Executor
 
@@ -475,10 +475,8 @@ def bench_planner(
         raise ValueError("bench_planner: seeds must name at least one seed")
     if workers < 1:
         raise ValueError(f"bench_planner: workers must be >= 1, got {workers!r}")
-    known = planner_names()
-    unknown = [p for p in planners if p not in known]
-    if unknown:
-        raise ValueError(f"bench_planner: unknown planners {unknown}; known: {', '.join(known)}")
+    for name in planners:
+        check_name(name)  # an import path is imported here; an unknown name lists the known
     if "orca" in planners:
         from gaavoid_cosim.controllers.peers import require_pyrvo
 
