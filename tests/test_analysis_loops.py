@@ -352,3 +352,56 @@ def test_nlsys_at_equilibrium_stays_there() -> None:
     np.testing.assert_allclose(run.u, lin.u0, rtol=1e-9)
     with pytest.raises(ValueError, match="one length"):
         linear.simulate_speed_loop(sys, np.ones(5), np.ones(4))
+
+
+def test_nlsys_is_the_projected_speed_controller_exactly() -> None:
+    """The projected law in the nlsys equals SpeedController(adaptation="projected")."""
+    from gaavoid_cosim.controllers.adaptation import CERTIFIED_30HZ
+
+    cfg = replace(SpeedConfig(), adaptive=True, adaptation="projected")
+    steering = SteeringConfig()
+    rng = np.random.default_rng(11)
+    n = 240
+    r = np.clip(np.cumsum(rng.normal(0, 0.15, n)) + 1.5, 0.0, 3.5)
+    r[:20] = 2.5
+    flags = (rng.random(n) < 0.1).astype(float)
+    ref = _reference_loop(cfg, steering, r, flags)
+    run = linear.simulate_speed_loop(linear.speed_loop_nlsys(cfg, steering), r, flags)
+    np.testing.assert_allclose(run.v, ref[:, 0], atol=1e-9)
+    gains = np.column_stack([run.kp, run.ki, run.kd])
+    np.testing.assert_allclose(gains, ref[:, 2:], atol=1e-8)
+    # Table 4 starts projected onto the certified box, and the gains never leave it
+    assert tuple(gains[0]) == (20.0, 0.8, 1.0)
+    assert all(CERTIFIED_30HZ.contains(g, tol=1e-12) for g in gains)
+    assert np.ptp(run.kp) > 1.0
+
+
+def test_nlsys_law_argument_overrides_the_config() -> None:
+    cfg = replace(SpeedConfig(), adaptive=True)
+    assert linear.adaptation_of(cfg)[0] == "mit"
+    assert linear.adaptation_of(cfg, "paper")[0] == "paper"
+    with pytest.raises(ValueError, match="adaptation law"):
+        linear.adaptation_of(cfg, "sigma")
+
+
+def test_nlsys_paper_law_steps_kp_by_a_constant() -> None:
+    """Eq. 10-11 as printed: dL/dKp = -s, so Kp rises by eta_p s_t every adapting frame."""
+    wide = replace(
+        SpeedConfig(),
+        adaptive=True,
+        kp_bounds=(0.0, 1e9),
+        ki_bounds=(0.0, 1e9),
+        kd_bounds=(0.0, 1e9),
+    )
+    run = linear.simulate_speed_loop(
+        linear.speed_loop_nlsys(wide, law="paper"), np.full(90, 2.0), v_init=0.0
+    )
+    dkp = np.diff(run.kp)
+    moving = dkp != 0
+    bd = linear.linearise_casadi(2.0).zoh(H)[1]
+    # above the tanh bend the one-frame sensitivity is b_d; every step is eta_p b_d, upward
+    late = moving & (run.v[1:] > 0.5)
+    assert np.sum(late) > 20
+    np.testing.assert_allclose(dkp[late], 100.0 * bd, rtol=1e-6)
+    assert np.all(dkp[moving] > 0)
+    assert run.kp[-1] > 60.0  # and nothing stops it

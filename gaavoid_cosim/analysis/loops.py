@@ -77,6 +77,11 @@ import control as ct
 import numpy as np
 from scipy.optimize import brentq
 
+from gaavoid_cosim.controllers.adaptation import (
+    ProjectedGradientConfig,
+    paper_eq10_step,
+    projected_gradient_step,
+)
 from gaavoid_cosim.controllers.speed import N_WHEELS, SpeedConfig, pid_discrete_coefficients
 from gaavoid_cosim.controllers.steering import SteeringConfig
 from gaavoid_cosim.core.protocols import FrameCommand
@@ -90,6 +95,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "NLSYS_INPUTS",
+    "NLSYS_LAWS",
     "NLSYS_OUTPUTS",
     "NLSYS_STATES",
     "CosimStep",
@@ -105,6 +111,7 @@ __all__ = [
     "frozen_gain_envelope",
     "gain_stability_limits",
     "linearise_casadi",
+    "adaptation_of",
     "linearise_fmu",
     "loop_margins",
     "nyquist_point_gain_margin",
@@ -1328,6 +1335,31 @@ NLSYS_INPUTS = ("v_ref", "steer_brake")
 NLSYS_OUTPUTS = ("v", "u", "kp", "ki", "kd", "e")
 
 
+#: Laws :func:`speed_loop_nlsys` models: the two of the controller and Eq. 10-11 as printed.
+NLSYS_LAWS = ("mit", "projected", "paper")
+
+
+def adaptation_of(
+    cfg: SpeedConfig, law: str | None = None, projection: ProjectedGradientConfig | None = None
+) -> tuple[str, ProjectedGradientConfig]:
+    """The adaptation law and projected-law settings a speed configuration runs.
+
+    Parameters
+    ----------
+    cfg : SpeedConfig
+        Its ``adaptation`` and ``projection`` fields are used when present.
+    law : str, optional
+        Overrides ``cfg``: one of :data:`NLSYS_LAWS`.
+    projection : ProjectedGradientConfig, optional
+        Overrides ``cfg``'s settings of the projected law.
+    """
+    name = law if law is not None else getattr(cfg, "adaptation", "mit")
+    if name not in NLSYS_LAWS:
+        raise ValueError(f"adaptation law must be one of {NLSYS_LAWS}, got {name!r}")
+    proj = projection or getattr(cfg, "projection", None) or ProjectedGradientConfig()
+    return name, proj
+
+
 class _Frame:
     """One frame of the speed controller, actuation rule and plant, as pure functions."""
 
@@ -1336,6 +1368,8 @@ class _Frame:
         cfg: SpeedConfig,
         steering: SteeringConfig,
         params: ReferencePlantParams | None,
+        law: str | None = None,
+        projection: ProjectedGradientConfig | None = None,
     ) -> None:
         from plant_models.reference import make_integrator
 
@@ -1347,6 +1381,19 @@ class _Frame:
         self.lo = np.array([cfg.kp_bounds[0], cfg.ki_bounds[0], cfg.kd_bounds[0]])
         self.hi = np.array([cfg.kp_bounds[1], cfg.ki_bounds[1], cfg.kd_bounds[1]])
         self.eta = np.asarray(cfg.learning_rates, dtype=float)
+        self.law, self.projection = adaptation_of(cfg, law, projection)
+        self.gain_set = (
+            self.projection.resolve(cfg.sample_time, cfg.derivative_time_constant)
+            if self.law == "projected"
+            else None
+        )
+
+    def initial_gains(self) -> tuple[float, float, float]:
+        """The gains of the first frame (projected onto the gain set for that law)."""
+        g = np.array([self.cfg.kp, self.cfg.ki, self.cfg.kd])
+        if self.gain_set is not None and self.cfg.adaptive:
+            g = self.gain_set.project(g)
+        return (float(g[0]), float(g[1]), float(g[2]))
 
     def sensitivity(self, v: float, drive: float, brake: float) -> float:
         """``dv_{k+1}/du_k`` as the plant adapter computes it, (m/s)/(N.m)."""
@@ -1368,8 +1415,13 @@ class _Frame:
         if started and c.adaptive and not sat_prev:
             ea = ref_prev - v
             s = self.sensitivity(v, x[13], x[14])
-            grad = (ea / c.error_scale**2) * (-s) * phi
-            gains = np.clip(gains - self.eta * grad, self.lo, self.hi)
+            if self.law == "projected":
+                gains = projected_gradient_step(gains, ea, s, phi, self.projection, self.gain_set)
+            elif self.law == "paper":
+                gains = paper_eq10_step(gains, ea, e_prev, s, phi, tuple(self.eta), c.error_min)
+            else:
+                grad = (ea / c.error_scale**2) * (-s) * phi
+                gains = np.clip(gains - self.eta * grad, self.lo, self.hi)
         kp, ki, kd = gains
         e = r - v
         h, tf = c.sample_time, c.derivative_time_constant
@@ -1442,6 +1494,9 @@ def speed_loop_nlsys(
     steering: SteeringConfig | None = None,
     params: ReferencePlantParams | None = None,
     name: str = "speed_loop",
+    *,
+    law: str | None = None,
+    projection: ProjectedGradientConfig | None = None,
 ) -> ct.NonlinearIOSystem:
     """The speed loop with the adaptation law as states, as a discrete ``control.nlsys``.
 
@@ -1466,22 +1521,31 @@ def speed_loop_nlsys(
     Parameters
     ----------
     cfg : SpeedConfig
-        The speed controller's settings (``adaptive`` selects the MIT rule).
+        The speed controller's settings (``adaptive`` turns the adaptation on).
     steering : SteeringConfig, optional
         Brake gain and cap of the steering brake.
     params : ReferencePlantParams, optional
         Plant constants.
     name : str
         System name.
+    law : {"mit", "projected", "paper"}, optional
+        Adaptation law (:mod:`gaavoid_cosim.controllers.adaptation`); default
+        the one ``cfg`` names (the MIT rule when it names none).  ``"paper"``
+        is Eq. 10-11 as printed, with ``cfg.learning_rates`` and no bounds.
+    projection : ProjectedGradientConfig, optional
+        Settings of the projected law; default ``cfg``'s or the defaults.
 
     Returns
     -------
     control.NonlinearIOSystem
         Discrete, ``dt = cfg.sample_time``; the settings are baked in, and
-        ``params["initial_gains"]`` holds ``(kp, ki, kd)`` of ``cfg`` for
+        ``params["initial_gains"]`` holds the first frame's ``(kp, ki, kd)``
+        (``cfg``'s, projected onto the gain set for the projected law) for
         :func:`speed_loop_initial_state`.
     """
-    frame = _Frame(cfg, steering if steering is not None else SteeringConfig(), params)
+    frame = _Frame(
+        cfg, steering if steering is not None else SteeringConfig(), params, law, projection
+    )
 
     def updfcn(t, x, u, p):
         return frame.update(x, u[0], u[1])
@@ -1497,7 +1561,7 @@ def speed_loop_nlsys(
         states=list(NLSYS_STATES),
         dt=cfg.sample_time,
         name=name,
-        params={"initial_gains": (cfg.kp, cfg.ki, cfg.kd)},
+        params={"initial_gains": frame.initial_gains(), "law": frame.law},
     )
 
 
@@ -1598,6 +1662,9 @@ def replay_log(
     cfg: SpeedConfig,
     steering: SteeringConfig | None = None,
     params: ReferencePlantParams | None = None,
+    *,
+    law: str | None = None,
+    projection: ProjectedGradientConfig | None = None,
 ) -> NlsysRun:
     """Drive the nonlinear loop model with a run log's set points and brake flags.
 
@@ -1609,12 +1676,14 @@ def replay_log(
         The speed controller to replay (e.g. the run's own, or the other mode's).
     steering : SteeringConfig, optional
     params : ReferencePlantParams, optional
+    law, projection : optional
+        Adaptation law and its settings, as for :func:`speed_loop_nlsys`.
 
     Returns
     -------
     NlsysRun
     """
-    sys = speed_loop_nlsys(cfg, steering, params)
+    sys = speed_loop_nlsys(cfg, steering, params, law=law, projection=projection)
     return simulate_speed_loop(
         sys, log["v_ref"], np.nan_to_num(log["steer_brake"]), v_init=float(log["v"][0])
     )

@@ -1,0 +1,1146 @@
+r"""Robust margins of the speed loop over the plant's uncertainty, and certified gain sets.
+
+The paper fixes the robot's mass (38 kg) and nothing else that the speed loop
+depends on.  This module evaluates the discrete speed loop of
+:mod:`gaavoid_cosim.analysis.loops` over an :class:`UncertaintyBox`:
+
+* plant: mass ``m`` (kg), wheel radius ``r_w`` (m), viscous loss ``b_v``
+  (N.s/m) -- the linear speed dynamics are ``a = -b_v / m_eff`` (1/s) and
+  ``b = 1 / (r_w m_eff)`` ((m/s^2)/(N.m)) with ``m_eff = m + 4 J_w / r_w^2``;
+  the rolling resistance ``c_rr`` only shifts the equilibrium torque (it
+  matters for the saturation headroom, :mod:`.saturation`, not for the loop);
+* latency ``lambda h`` between the controller's output and the plant, ``lambda``
+  in frames (0 = as co-simulated);
+* controller timing: frame rate ``1/h`` (Hz) and derivative filter ``T_f`` (s).
+  These are known to the controller; they are in the box because the paper
+  does not give them, and a fixed gain set is judged over them.
+
+Plant with latency
+------------------
+With the torque ``u_k`` held over a frame and applied ``tau = lambda h`` later
+(``0 <= lambda <= 1``), the exact discretisation of ``dv/dt = a v + b u`` is::
+
+    v_{k+1} = a_d v_k + g_1 u_k + g_2 u_{k-1},
+    g_1 = b (e^{a (h - tau)} - 1) / a,   g_2 = b (e^{a h} - e^{a (h - tau)}) / a
+
+so ``P(z) = (g_1 z + g_2) / (z (z - a_d))`` (``lambda = 0``: the ZOH plant of
+:mod:`.loops`; ``lambda = 1``: one extra frame).  Whole frames beyond one are
+a further ``z^-n``.  :func:`loop_response` evaluates ``L = C P`` on the unit
+circle vectorised over plant points; :func:`closed_loop_matrix` builds the
+same loop as a state-space matrix with ``scipy.linalg.expm`` (the
+independent route used for the cross-checks and the Lyapunov certificate).
+
+Certified gain sets
+-------------------
+:func:`certify_gain_set` checks a box ``Theta`` of gains for the projected
+adaptation law (:mod:`gaavoid_cosim.controllers.adaptation`): the worst Ms over
+a grid of ``Theta`` times the plant box, a seeded random sample refined with
+:func:`gaavoid_cosim.analysis.loops.loop_margins`, and a common quadratic
+Lyapunov function ``V = x' P x`` over the vertices of ``Theta`` and of the
+input gain ``b`` at every grid point of ``(a, lambda)`` (an LMI solved with
+cvxpy).  The closed-loop matrix is affine in each of ``b, K_p, K_i, K_d``, so
+it lies in the convex hull of its values at those vertices, and
+``A' P A - rho^2 P <= 0`` (affine in ``A`` after a Schur complement) holds on
+the whole hull: the unsaturated loop decays at least as ``rho^k`` for gains
+that vary arbitrarily inside ``Theta`` and any fixed or varying ``b`` in its
+range, at the gridded ``(a, lambda)``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+
+from gaavoid_cosim.controllers.adaptation import GainSet
+from plant_models.reference import ReferencePlantParams
+
+__all__ = [
+    "FULL_BOX",
+    "PLANT_BOX",
+    "LyapunovCertificate",
+    "PlantPoint",
+    "RobustMargins",
+    "UncertaintyBox",
+    "certify_gain_set",
+    "closed_loop_matrix",
+    "common_lyapunov",
+    "design_gain_set",
+    "frame_rate_limit",
+    "gain_set_worst_ms",
+    "latency_limit",
+    "loop_response",
+    "noise_sensitivity",
+    "plant_points",
+    "robust_margins",
+    "spectral_radius",
+]
+
+_NOMINAL = ReferencePlantParams()
+
+
+def _range(name: str, value: tuple[float, float], positive: bool = True) -> tuple[float, float]:
+    lo, hi = (float(x) for x in value)
+    ok = math.isfinite(lo) and math.isfinite(hi) and lo <= hi and (lo > 0 if positive else lo >= 0)
+    if not ok:
+        raise ValueError(
+            f"UncertaintyBox.{name} must be (low, high) with {'0 <' if positive else '0 <='} "
+            f"low <= high, got {value!r}"
+        )
+    return lo, hi
+
+
+@dataclass(frozen=True)
+class UncertaintyBox:
+    """Ranges of what the speed loop depends on and the paper does not pin down.
+
+    Parameters
+    ----------
+    mass : tuple of float
+        Robot mass, kg (paper: 38; 30 is a lighter build, 60 carries a 22 kg load).
+    wheel_radius : tuple of float
+        m (0.1 +- 10 %: tyre wear and pressure).
+    viscous_loss : tuple of float
+        ``b_v``, N.s/m (4 halved or doubled: drive-line friction is rarely known
+        better).
+    rolling_resistance : tuple of float
+        ``c_rr`` (0.015 halved or doubled); enters only the equilibrium torque.
+    latency : tuple of float
+        Delay of the torque after the frame it was computed in, frames.
+    frame_rate : tuple of float
+        Controller frame rate, Hz.
+    derivative_time_constant : tuple of float
+        ``T_f`` of the PID's derivative filter, s.
+    wheel_inertia : float
+        ``J_w`` of one wheel, kg.m^2 (not varied).
+    points : int
+        Grid points per plant range (mass, wheel radius, viscous loss; >= 2).
+    latency_points : int
+        Grid points of the latency range (>= 2).
+    frame_rates : tuple of float, optional
+        Frame rates of the grid, Hz; default ``(15, 20, 30, 45, 60)`` clipped to
+        the range (or its one value).
+    tf_points : int
+        Grid points of the ``T_f`` range.
+    """
+
+    mass: tuple[float, float] = (30.0, 60.0)
+    wheel_radius: tuple[float, float] = (0.09, 0.11)
+    viscous_loss: tuple[float, float] = (2.0, 8.0)
+    rolling_resistance: tuple[float, float] = (0.0075, 0.03)
+    latency: tuple[float, float] = (0.0, 1.0)
+    frame_rate: tuple[float, float] = (15.0, 60.0)
+    derivative_time_constant: tuple[float, float] = (1.0 / 30.0, 0.2)
+    wheel_inertia: float = _NOMINAL.J_w
+    points: int = 3
+    latency_points: int = 5
+    frame_rates: tuple[float, ...] | None = None
+    tf_points: int = 3
+
+    def __post_init__(self) -> None:
+        for name in ("mass", "wheel_radius", "frame_rate", "derivative_time_constant"):
+            object.__setattr__(self, name, _range(name, getattr(self, name)))
+        for name in ("viscous_loss", "rolling_resistance", "latency"):
+            object.__setattr__(self, name, _range(name, getattr(self, name), positive=False))
+        if self.viscous_loss[0] <= 0:
+            raise ValueError(
+                f"UncertaintyBox.viscous_loss must be > 0 N.s/m, got {self.viscous_loss!r}"
+            )
+        if not (math.isfinite(self.wheel_inertia) and self.wheel_inertia >= 0):
+            raise ValueError(
+                f"UncertaintyBox.wheel_inertia must be >= 0, got {self.wheel_inertia!r}"
+            )
+        for name in ("points", "latency_points", "tf_points"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 2:
+                raise ValueError(f"UncertaintyBox.{name} must be an integer >= 2, got {value!r}")
+        if self.frame_rates is not None:
+            rates = tuple(float(x) for x in self.frame_rates)
+            lo, hi = self.frame_rate
+            if not rates or any(not (lo <= r <= hi) for r in rates):
+                raise ValueError(
+                    f"UncertaintyBox.frame_rates must lie in frame_rate {self.frame_rate}, "
+                    f"got {self.frame_rates!r}"
+                )
+            object.__setattr__(self, "frame_rates", rates)
+
+    def with_timing(self, frame_rate: float, derivative_time_constant: float) -> UncertaintyBox:
+        """The same plant ranges with the controller timing fixed (the plant-side box)."""
+        from dataclasses import replace
+
+        return replace(
+            self,
+            frame_rate=(frame_rate, frame_rate),
+            derivative_time_constant=(derivative_time_constant, derivative_time_constant),
+            frame_rates=None,
+        )
+
+    def grid(self, name: str) -> np.ndarray:
+        """Grid values of one range (``name`` as the field)."""
+        lo, hi = getattr(self, name)
+        if lo == hi:
+            return np.array([lo])
+        if name == "latency":
+            return np.linspace(lo, hi, self.latency_points)
+        if name == "frame_rate":
+            default = (15.0, 20.0, 30.0, 45.0, 60.0)
+            rates = self.frame_rates or tuple(r for r in default if lo <= r <= hi)
+            return np.unique(np.r_[lo, rates, hi])
+        if name == "derivative_time_constant":
+            return np.linspace(lo, hi, self.tf_points)
+        return np.linspace(lo, hi, self.points)
+
+    def describe(self) -> list[tuple[str, str, str]]:
+        """``(quantity, range, grid)`` rows for a report table."""
+        rows = []
+        units = {
+            "mass": "kg",
+            "wheel_radius": "m",
+            "viscous_loss": "N.s/m",
+            "rolling_resistance": "-",
+            "latency": "frames",
+            "frame_rate": "Hz",
+            "derivative_time_constant": "s",
+        }
+        for name, unit in units.items():
+            lo, hi = getattr(self, name)
+            g = self.grid(name) if name != "rolling_resistance" else np.array([lo, hi])
+            rows.append(
+                (
+                    f"{name.replace('_', ' ')} ({unit})",
+                    f"{lo:.4g} - {hi:.4g}",
+                    ", ".join(f"{x:.4g}" for x in g),
+                )
+            )
+        return rows
+
+
+#: The box of the report: plant ranges and controller timings (see :class:`UncertaintyBox`).
+FULL_BOX = UncertaintyBox()
+
+#: The plant-side box at the stack's timing (30 Hz, ``T_f = 0.1`` s): what the
+#: controller cannot know.  The projected law's gain set is certified over it.
+PLANT_BOX = FULL_BOX.with_timing(30.0, 0.1)
+
+
+@dataclass(frozen=True)
+class PlantPoint:
+    """One point of the box with its discrete plant coefficients.
+
+    Attributes
+    ----------
+    mass, wheel_radius, viscous_loss : float
+        kg, m, N.s/m.
+    latency : float
+        Frames (any value >= 0; whole frames beyond one add ``z^-1`` each).
+    frame_rate, derivative_time_constant : float
+        Hz, s.
+    a, b : float
+        ``df/dv`` (1/s) and ``df/du`` ((m/s^2)/(N.m)).
+    """
+
+    mass: float
+    wheel_radius: float
+    viscous_loss: float
+    latency: float
+    frame_rate: float
+    derivative_time_constant: float
+    a: float = field(init=False)
+    b: float = field(init=False)
+
+    def __post_init__(self) -> None:
+        m_eff = self.mass + 4.0 * _NOMINAL.J_w / self.wheel_radius**2
+        object.__setattr__(self, "a", -self.viscous_loss / m_eff)
+        object.__setattr__(self, "b", 1.0 / (self.wheel_radius * m_eff))
+
+    @property
+    def h(self) -> float:
+        """Frame period, s."""
+        return 1.0 / self.frame_rate
+
+    def coefficients(self) -> tuple[float, float, float, int]:
+        """``(a_d, g_1, g_2, n)``: ``P(z) = (g_1 z + g_2) / (z^(n+1) (z - a_d))``."""
+        h, a, b = self.h, self.a, self.b
+        whole = int(math.floor(self.latency))
+        frac = self.latency - whole
+        if whole >= 1 and frac == 0.0:
+            whole, frac = whole - 1, 1.0
+        tau = frac * h
+        ad = math.exp(a * h)
+        g1 = b * math.expm1(a * (h - tau)) / a
+        g2 = b * (math.exp(a * h) - math.exp(a * (h - tau))) / a
+        return ad, g1, g2, whole
+
+    def as_dict(self) -> dict[str, float]:
+        """The box coordinates, for tables."""
+        return {
+            "mass": float(self.mass),
+            "wheel_radius": float(self.wheel_radius),
+            "viscous_loss": float(self.viscous_loss),
+            "latency": float(self.latency),
+            "frame_rate": float(self.frame_rate),
+            "derivative_time_constant": float(self.derivative_time_constant),
+        }
+
+
+def nominal_point(frame_rate: float = 30.0, tf: float = 0.1, latency: float = 0.0) -> PlantPoint:
+    """The reference plant (38 kg, 0.1 m, 4 N.s/m) at a timing."""
+    return PlantPoint(_NOMINAL.m, _NOMINAL.r_w, _NOMINAL.b_v, latency, frame_rate, tf)
+
+
+def plant_points(box: UncertaintyBox) -> list[PlantPoint]:
+    """Every grid point of the box (mass x radius x loss x latency x rate x T_f)."""
+    return [
+        PlantPoint(*p)
+        for p in itertools.product(
+            box.grid("mass"),
+            box.grid("wheel_radius"),
+            box.grid("viscous_loss"),
+            box.grid("latency"),
+            box.grid("frame_rate"),
+            box.grid("derivative_time_constant"),
+        )
+    ]
+
+
+# ================================================================================ frequency
+
+
+def theta_grid(n: int = 1200) -> np.ndarray:
+    """Normalised frequencies ``omega h`` (rad), log-spaced, ending exactly at pi."""
+    return np.r_[np.logspace(-5, math.log10(math.pi), n - 1, endpoint=False), math.pi]
+
+
+def _controller(gains: Sequence[float], h: float, tf: float, q: np.ndarray) -> np.ndarray:
+    kp, ki, kd = (float(g) for g in gains)
+    beta = tf / (tf + h)
+    return kp + ki * h / (1.0 - q) + kd / (tf + h) * (1.0 - q) / (1.0 - beta * q)
+
+
+def loop_response(
+    gains: Sequence[float], points: Sequence[PlantPoint], theta: np.ndarray
+) -> np.ndarray:
+    """``L(e^{j theta})`` for each plant point, shape ``(len(points), len(theta))``.
+
+    Parameters
+    ----------
+    gains : sequence of float
+        ``(K_p, K_i, K_d)``.
+    points : sequence of PlantPoint
+    theta : numpy.ndarray
+        Normalised frequencies ``omega h`` in (0, pi], rad.
+    """
+    q = np.exp(-1j * np.asarray(theta, dtype=float))
+    out = np.empty((len(points), q.size), dtype=complex)
+    cache: dict[tuple[float, float], np.ndarray] = {}
+    for i, p in enumerate(points):
+        key = (p.h, p.derivative_time_constant)
+        c = cache.get(key)
+        if c is None:
+            c = cache[key] = _controller(gains, p.h, p.derivative_time_constant, q)
+        ad, g1, g2, n = p.coefficients()
+        out[i] = c * q ** (1 + n) * (g1 + g2 * q) / (1.0 - ad * q)
+    return out
+
+
+def _characteristic(gains: Sequence[float], p: PlantPoint) -> np.ndarray:
+    """Closed-loop characteristic polynomial, coefficients of ``q^0, q^1, ...``.
+
+    Read as descending powers of ``z`` they give the closed-loop poles.
+    """
+    kp, ki, kd = (float(g) for g in gains)
+    h, tf = p.h, p.derivative_time_constant
+    beta = tf / (tf + h)
+    kdp = kd / (tf + h)
+    one_q = np.array([1.0, -1.0])
+    fb = np.array([1.0, -beta])
+    if ki > 0:
+        dc = np.convolve(one_q, fb)
+        nc = kp * dc + ki * h * np.r_[fb, 0.0] + kdp * np.convolve(one_q, one_q)
+    else:  # the integrator factor cancels
+        dc = fb
+        nc = kp * fb + kdp * one_q
+    ad, g1, g2, n = p.coefficients()
+    dp = np.array([1.0, -ad])
+    np_ = np.r_[np.zeros(1 + n), g1, g2]
+    a = np.convolve(dc, dp)
+    b = np.convolve(nc, np_)
+    size = max(a.size, b.size)
+    return np.r_[a, np.zeros(size - a.size)] + np.r_[b, np.zeros(size - b.size)]
+
+
+def spectral_radius(gains: Sequence[float], points: Sequence[PlantPoint]) -> np.ndarray:
+    """Largest closed-loop pole magnitude per plant point (batched companion eigenvalues)."""
+    chars = [_characteristic(gains, p) for p in points]
+    out = np.empty(len(chars))
+    by_size: dict[int, list[int]] = {}
+    for i, c in enumerate(chars):
+        by_size.setdefault(c.size, []).append(i)
+    for size, idx in by_size.items():
+        deg = size - 1
+        comp = np.zeros((len(idx), deg, deg))
+        coeffs = np.array([chars[i] for i in idx])
+        comp[:, 0, :] = -coeffs[:, 1:] / coeffs[:, :1]
+        if deg > 1:
+            comp[:, np.arange(1, deg), np.arange(deg - 1)] = 1.0
+        out[idx] = np.max(np.abs(np.linalg.eigvals(comp)), axis=1)
+    return out
+
+
+def _margins_from_response(lv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ms, upper gain margin and phase margin per row of ``L`` samples (end = Nyquist)."""
+    s = 1.0 / (1.0 + lv)
+    ms = np.max(np.abs(s), axis=1)
+    n = lv.shape[0]
+    gm = np.full(n, np.inf)
+    pm = np.full(n, np.inf)
+    im = lv.imag
+    sign = np.sign(im)
+    cross = (sign[:, :-1] * sign[:, 1:]) < 0
+    rows, cols = np.nonzero(cross)
+    if rows.size:
+        f = im[rows, cols] / (im[rows, cols] - im[rows, cols + 1])
+        lc = lv[rows, cols] + f * (lv[rows, cols + 1] - lv[rows, cols])
+        ok = (lc.real < 0) & (np.abs(lc.real) < 1)
+        for r, m in zip(rows[ok], np.abs(lc.real[ok]), strict=True):
+            gm[r] = min(gm[r], 1.0 / m)
+    end = lv[:, -1]
+    ok = (end.real < 0) & (np.abs(end) < 1) & (np.abs(end) > 0)
+    gm[ok] = np.minimum(gm[ok], 1.0 / np.abs(end[ok]))
+    mag = np.abs(lv)
+    sign = np.sign(mag - 1.0)
+    rows, cols = np.nonzero((sign[:, :-1] * sign[:, 1:]) < 0)
+    if rows.size:
+        f = (mag[rows, cols] - 1.0) / (mag[rows, cols] - mag[rows, cols + 1])
+        ph0 = np.angle(lv[rows, cols])
+        dph = np.angle(lv[rows, cols + 1] / lv[rows, cols])
+        phase = np.degrees(np.angle(np.exp(1j * (ph0 + f * dph))))
+        np.minimum.at(pm, rows, 180.0 - np.abs(phase))
+    return ms, gm, pm
+
+
+@dataclass(frozen=True)
+class RobustMargins:
+    """Worst margins of one gain set over a box (every point of its grid).
+
+    Attributes
+    ----------
+    gains : tuple of float
+        ``(K_p, K_i, K_d)``.
+    points : int
+        Plant points evaluated.
+    unstable : int
+        Points whose closed loop is unstable (spectral radius >= 1).
+    ms_max, gain_margin_min, phase_margin_min : float
+        Worst Ms (inf when a point is unstable), upper gain margin (factor) and
+        phase margin (deg) over the stable points.
+    spectral_radius_max : float
+        Largest closed-loop pole magnitude.
+    ms_at, gain_margin_at, phase_margin_at : dict
+        Box coordinates of the worst point of each.
+    ms : numpy.ndarray
+        Ms per point (inf where unstable), in :func:`plant_points` order.
+    """
+
+    gains: tuple[float, float, float]
+    points: int
+    unstable: int
+    ms_max: float
+    gain_margin_min: float
+    phase_margin_min: float
+    spectral_radius_max: float
+    ms_at: dict[str, float]
+    gain_margin_at: dict[str, float]
+    phase_margin_at: dict[str, float]
+    ms: np.ndarray = field(repr=False)
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready values (no per-point array)."""
+        return {
+            "gains": list(self.gains),
+            "points": self.points,
+            "unstable": self.unstable,
+            "ms_max": self.ms_max,
+            "gain_margin_min": self.gain_margin_min,
+            "phase_margin_min": self.phase_margin_min,
+            "spectral_radius_max": self.spectral_radius_max,
+            "ms_at": self.ms_at,
+            "gain_margin_at": self.gain_margin_at,
+            "phase_margin_at": self.phase_margin_at,
+        }
+
+
+def robust_margins(
+    gains: Sequence[float],
+    box: UncertaintyBox | Sequence[PlantPoint],
+    n_theta: int = 1200,
+    chunk: int = 256,
+) -> RobustMargins:
+    """Worst Ms, gain and phase margin of a gain set over a box.
+
+    Parameters
+    ----------
+    gains : sequence of float
+        ``(K_p, K_i, K_d)``.
+    box : UncertaintyBox or sequence of PlantPoint
+    n_theta : int
+        Frequency-grid size (log-spaced ``omega h`` up to pi, Nyquist included).
+    chunk : int
+        Plant points per vectorised block.
+
+    Returns
+    -------
+    RobustMargins
+    """
+    pts = plant_points(box) if isinstance(box, UncertaintyBox) else list(box)
+    if not pts:
+        raise ValueError("robust_margins: no plant points")
+    g = tuple(float(x) for x in gains)
+    theta = theta_grid(n_theta)
+    rho = spectral_radius(g, pts)
+    ms = np.empty(len(pts))
+    gm = np.empty(len(pts))
+    pm = np.empty(len(pts))
+    for i in range(0, len(pts), chunk):
+        lv = loop_response(g, pts[i : i + chunk], theta)
+        ms[i : i + chunk], gm[i : i + chunk], pm[i : i + chunk] = _margins_from_response(lv)
+    stable = rho < 1.0
+    ms = np.where(stable, ms, np.inf)
+    i_ms = int(np.argmax(ms))
+    if np.any(stable):
+        gm_s, pm_s = np.where(stable, gm, np.inf), np.where(stable, pm, np.inf)
+        i_gm, i_pm = int(np.argmin(gm_s)), int(np.argmin(pm_s))
+        gm_min, pm_min = float(gm_s[i_gm]), float(pm_s[i_pm])
+        gm_at, pm_at = pts[i_gm].as_dict(), pts[i_pm].as_dict()
+    else:
+        gm_min = pm_min = math.nan
+        gm_at = pm_at = {}
+    return RobustMargins(
+        gains=g,
+        points=len(pts),
+        unstable=int(np.sum(~stable)),
+        ms_max=float(ms[i_ms]),
+        gain_margin_min=gm_min,
+        phase_margin_min=pm_min,
+        spectral_radius_max=float(np.max(rho)),
+        ms_at=pts[i_ms].as_dict(),
+        gain_margin_at=gm_at,
+        phase_margin_at=pm_at,
+        ms=ms,
+    )
+
+
+# ========================================================================= stability limits
+
+
+def _stable(gains: Sequence[float], p: PlantPoint) -> bool:
+    return bool(spectral_radius(gains, [p])[0] < 1.0)
+
+
+def _bisect(fun, lo: float, hi: float, tol: float) -> float:
+    """Boundary between ``fun(lo)`` (True) and ``fun(hi)`` (False)."""
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        if fun(mid):
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def frame_rate_limit(
+    gains: Sequence[float],
+    point: PlantPoint | None = None,
+    rates: tuple[float, float] = (1.0, 240.0),
+    tol: float = 1e-3,
+) -> float:
+    """Lowest frame rate (Hz) down to which the loop stays stable.
+
+    Scans downward from ``rates[1]`` (the plant, latency in frames and ``T_f``
+    of ``point`` kept) and bisects the first loss of stability.
+
+    Returns
+    -------
+    float
+        Hz; ``rates[0]`` when stable down to it; NaN when unstable at ``rates[1]``.
+    """
+    p0 = point or nominal_point()
+
+    def ok(rate: float) -> bool:
+        return _stable(
+            gains,
+            PlantPoint(
+                p0.mass,
+                p0.wheel_radius,
+                p0.viscous_loss,
+                p0.latency,
+                rate,
+                p0.derivative_time_constant,
+            ),
+        )
+
+    grid = np.geomspace(rates[1], rates[0], 200)
+    if not ok(grid[0]):
+        return math.nan
+    for hi, lo in itertools.pairwise(grid):
+        if not ok(lo):
+            return _bisect(lambda r: ok(1.0 / r), 1.0 / hi, 1.0 / lo, tol / hi**2) ** -1
+    return float(rates[0])
+
+
+def latency_limit(
+    gains: Sequence[float],
+    point: PlantPoint | None = None,
+    max_frames: float = 30.0,
+    tol: float = 1e-4,
+) -> float:
+    """Largest latency (frames) the loop tolerates before it becomes unstable.
+
+    Returns
+    -------
+    float
+        Frames of extra delay at the stability boundary (``max_frames`` when
+        stable up to it; NaN when unstable without latency).
+    """
+    p0 = point or nominal_point()
+
+    def ok(lat: float) -> bool:
+        return _stable(
+            gains,
+            PlantPoint(
+                p0.mass,
+                p0.wheel_radius,
+                p0.viscous_loss,
+                lat,
+                p0.frame_rate,
+                p0.derivative_time_constant,
+            ),
+        )
+
+    if not ok(0.0):
+        return math.nan
+    grid = np.linspace(0.0, max_frames, int(max_frames * 8) + 1)
+    for lo, hi in itertools.pairwise(grid):
+        if not ok(hi):
+            return _bisect(ok, lo, hi, tol)
+    return float(max_frames)
+
+
+def noise_sensitivity(
+    gains: Sequence[float], point: PlantPoint | None = None, n_theta: int = 20000
+) -> dict[str, float]:
+    """How speed-measurement noise reaches the torque (``CS = C / (1 + L)``).
+
+    Parameters
+    ----------
+    gains : sequence of float
+    point : PlantPoint, optional
+        Default the nominal plant at 30 Hz.
+    n_theta : int
+        Frequency samples of the H2 integral.
+
+    Returns
+    -------
+    dict
+        ``c_nyquist`` (``|C(-1)|``, N.m per m/s: the gain of a frame-to-frame
+        alternating noise), ``cs_peak`` (``max |CS|``) and ``cs_h2`` (N.m per
+        m/s: the torque RMS per m/s RMS of white noise on the speed, from the
+        impulse response ``sqrt(sum c_k^2)``), ``cs_h2_frequency`` (the same from
+        ``sqrt(1/pi integral_0^pi |CS|^2 d theta)``, the cross-check).
+    """
+    p = point or nominal_point()
+    theta = np.linspace(0.0, math.pi, n_theta)[1:]
+    q = np.exp(-1j * theta)
+    c = _controller(gains, p.h, p.derivative_time_constant, q)
+    lv = loop_response(gains, [p], theta)[0]
+    cs = c / (1.0 + lv)
+    c_nyq = abs(_controller(gains, p.h, p.derivative_time_constant, np.array([-1.0 + 0j]))[0])
+    h2_freq = math.sqrt(float(np.trapezoid(np.abs(cs) ** 2, theta)) / math.pi)
+    # impulse response of CS from the state-space loop (independent of the above)
+    a_cl, b_n, c_u, d_u = _noise_to_torque(gains, p)
+    x = b_n.copy()
+    total = d_u**2
+    for _ in range(200000):
+        y = float(c_u @ x)
+        total += y * y
+        x = a_cl @ x
+        if np.max(np.abs(x)) < 1e-12 and abs(y) < 1e-12:
+            break
+    return {
+        "c_nyquist": float(c_nyq),
+        "cs_peak": float(np.max(np.abs(cs))),
+        "cs_h2": math.sqrt(total),
+        "cs_h2_frequency": h2_freq,
+    }
+
+
+# ============================================================================== state space
+
+
+def _plant_expm(p: PlantPoint) -> tuple[float, float, float]:
+    """``(a_d, g_1, g_2)`` from ``scipy.linalg.expm`` (latency <= 1 frame)."""
+    if p.latency > 1.0:
+        raise ValueError(f"state-space loop: latency must be <= 1 frame, got {p.latency!r}")
+    h = p.h
+    tau = p.latency * h
+    aug = np.array([[p.a, p.b], [0.0, 0.0]])
+    e1 = scipy.linalg.expm(aug * (h - tau))
+    e2 = scipy.linalg.expm(aug * tau)
+    # u_k acts over the last h - tau of the frame; u_{k-1} over the first tau, then decays
+    return math.exp(p.a * h), float(e1[0, 1]), float(e1[0, 0] * e2[0, 1])
+
+
+def closed_loop_matrix(gains: Sequence[float], p: PlantPoint) -> np.ndarray:
+    """State matrix of the unsaturated loop (set point 0), latency <= 1 frame.
+
+    State ``x_k = (v_k, u_{k-1}, I_{k-1}, d_{k-1}, e_{k-1})`` (m/s, N.m, m,
+    m/s^2, m/s).  The plant coefficients come from ``scipy.linalg.expm`` of
+    the augmented matrix ``[[a, b], [0, 0]]`` over ``h - tau`` and ``tau``, an
+    independent route to :meth:`PlantPoint.coefficients`.
+    """
+    ad, g1, g2 = _plant_expm(p)
+    return _closed_loop(gains, ad, g1, g2, p.h, p.derivative_time_constant)
+
+
+def _regressor_map(h: float, tf: float) -> np.ndarray:
+    k1 = 1.0 / (tf + h)
+    beta = tf / (tf + h)
+    return np.array(
+        [
+            [-1.0, 0.0, 0.0, 0.0, 0.0],  # e_k = -v_k
+            [-h, 0.0, 1.0, 0.0, 0.0],  # I_k = I_{k-1} + h e_k
+            [-k1, 0.0, 0.0, beta, -k1],  # d_k = beta d_{k-1} + (e_k - e_{k-1}) / (T_f + h)
+        ]
+    )
+
+
+def _closed_loop(
+    gains: Sequence[float], ad: float, g1: float, g2: float, h: float, tf: float
+) -> np.ndarray:
+    m = _regressor_map(h, tf)
+    k = np.asarray(gains, dtype=float)
+    a0 = np.zeros((5, 5))
+    a0[0, 0], a0[0, 1] = ad, g2
+    a0[2] = m[1]
+    a0[3] = m[2]
+    a0[4, 0] = -1.0
+    bu = np.array([g1, 1.0, 0.0, 0.0, 0.0])
+    return a0 + np.outer(bu, k @ m)
+
+
+def _noise_to_torque(
+    gains: Sequence[float], p: PlantPoint
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """``(A, B, C, D)`` from speed noise ``n`` (measured ``v + n``) to the torque ``u``.
+
+    The measurement enters wherever ``v`` enters the regressor (column 0 of
+    the regressor map), so ``u_k = K M x_k + (K M e_0) n_k``.
+    """
+    ad, g1, g2 = _plant_expm(p)
+    h, tf = p.h, p.derivative_time_constant
+    a_cl = _closed_loop(gains, ad, g1, g2, h, tf)
+    m = _regressor_map(h, tf)
+    k = np.asarray(gains, dtype=float)
+    du = float(k @ m[:, 0])
+    bn = np.array([g1 * du, du, m[1, 0], m[2, 0], m[0, 0]])
+    return a_cl, bn, k @ m, du
+
+
+# =========================================================================== certification
+
+
+@dataclass(frozen=True)
+class LyapunovCertificate:
+    """A common quadratic Lyapunov function over the vertices of a gain set.
+
+    Attributes
+    ----------
+    feasible : bool
+        At every grid point the solver found ``P`` and the eigenvalue check
+        confirms the decrease.
+    rho : float
+        Certified decay factor per frame: ``V(x_{k+1}) <= rho^2 V(x_k)``.
+    vertices : int
+        Vertex matrices in the LMI.
+    max_check : float
+        ``max_i lambda_max(P^-1/2 A_i' P A_i P^-1/2)`` recomputed with numpy
+        (must be ``<= rho^2``).
+    condition : float
+        Condition number of ``P``.
+    solver : str
+        cvxpy solver used.
+    p : numpy.ndarray
+        ``P`` (5 x 5) in scaled state coordinates, at the worst grid point.
+    scaling : numpy.ndarray
+        State scales ``T``: ``P`` applies to ``x / T``.
+    groups : int
+        Grid points ``(a, latency)``, one LMI each.
+    failed : tuple
+        ``(a, latency)`` of the grid points without a solution.
+    """
+
+    feasible: bool
+    rho: float
+    vertices: int
+    max_check: float
+    condition: float
+    solver: str
+    p: np.ndarray = field(repr=False)
+    scaling: np.ndarray = field(repr=False)
+    groups: int = 0
+    failed: tuple[tuple[float, float], ...] = ()
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready values."""
+        return {
+            "feasible": self.feasible,
+            "rho": self.rho,
+            "vertices": self.vertices,
+            "max_check": self.max_check,
+            "condition": self.condition,
+            "solver": self.solver,
+            "groups": self.groups,
+            "failed": [list(x) for x in self.failed],
+        }
+
+
+def _vertex_groups(
+    gain_set: GainSet, box: UncertaintyBox
+) -> list[tuple[float, float, list[np.ndarray]]]:
+    """Per grid point ``(a, lambda)``: the loop matrices at the vertices of ``Theta`` x ``b``."""
+    h = 1.0 / box.frame_rate[0]
+    tf = box.derivative_time_constant[0]
+    pts = plant_points(box)
+    a_vals = [p.a for p in pts]
+    b_vals = (min(p.b for p in pts), max(p.b for p in pts))
+    a_grid = np.linspace(min(a_vals), max(a_vals), max(3, box.points))
+    groups = []
+    for a in a_grid:
+        for lam in box.grid("latency"):
+            mats = []
+            for b in b_vals:
+                tau = lam * h
+                ad = math.exp(a * h)
+                g1 = b * math.expm1(a * (h - tau)) / a
+                g2 = b * (math.exp(a * h) - math.exp(a * (h - tau))) / a
+                for k in gain_set.vertices():
+                    mats.append(_closed_loop(k, ad, g1, g2, h, tf))
+            groups.append((float(a), float(lam), mats))
+    return groups
+
+
+#: State scales of the Lyapunov function: m/s, N.m, m, m/s^2, m/s.
+_STATE_SCALES = np.array([1.0, 20.0, 5.0, 10.0, 1.0])
+
+
+def _solve_lyapunov(mats: list[np.ndarray], rho: float, solver: str) -> np.ndarray | None:
+    """``P >= I`` with ``A_i' P A_i <= rho^2 P`` for every matrix, or None."""
+    import cvxpy as cp
+
+    p = cp.Variable((5, 5), symmetric=True)
+    cons = [p >> np.eye(5)] + [a.T @ p @ a - rho**2 * p << 0 for a in mats]
+    prob = cp.Problem(cp.Minimize(0), cons)
+    try:
+        prob.solve(solver=solver)
+    except cp.SolverError:
+        return None
+    if prob.status not in ("optimal", "optimal_inaccurate") or p.value is None:
+        return None
+    return np.asarray(p.value)
+
+
+def _decay(pm: np.ndarray, mats: list[np.ndarray]) -> float:
+    """``max_i lambda_max(P^-1/2 A_i' P A_i P^-1/2)`` with numpy (inf if P is not > 0)."""
+    w, v = np.linalg.eigh(0.5 * (pm + pm.T))
+    if np.min(w) <= 0:
+        return math.inf
+    inv_sqrt = v @ np.diag(w**-0.5) @ v.T
+    return max(float(np.max(np.linalg.eigvalsh(inv_sqrt @ a.T @ pm @ a @ inv_sqrt))) for a in mats)
+
+
+def common_lyapunov(
+    gain_set: GainSet,
+    box: UncertaintyBox = PLANT_BOX,
+    rho: float | None = None,
+    steps: int = 8,
+    solver: str | None = None,
+) -> LyapunovCertificate:
+    """One ``P > 0`` per grid point ``(a, lambda)`` valid at every vertex of ``Theta`` x ``b``.
+
+    For each grid point of the loss pole ``a`` and the latency, find (cvxpy)
+    ``P >= I`` with ``A_i' P A_i <= rho^2 P`` for the 16 vertex matrices (8 gain
+    corners x the two extremes of ``b``), then recompute
+    ``max_i lambda_max(P^-1/2 A_i' P A_i P^-1/2)`` with numpy: it must not
+    exceed ``rho^2``.  The loop matrix is affine in each of ``b, K_p, K_i,
+    K_d``, so ``V = x' P x`` shrinks by at least ``rho^2`` per frame for every
+    gain sequence inside ``Theta`` and every ``b`` in its range, constant or
+    not.  One ``P`` for all latencies at once is not feasible; the latency is
+    fixed for a plant, so it is not needed.
+
+    Parameters
+    ----------
+    gain_set : GainSet
+        ``Theta``; its timing must be the box's (one frame rate and ``T_f``),
+        and ``K_i`` low > 0 (at ``K_i = 0`` the integrator state is marginal).
+    box : UncertaintyBox
+    rho : float, optional
+        Decay factor to certify at every grid point; default the smallest
+        found by bisection (``steps`` halvings between the largest frozen
+        spectral radius and 1) per point.
+    steps : int
+        Bisection steps.
+    solver : str, optional
+        cvxpy solver (default Clarabel, else SCS).
+
+    Returns
+    -------
+    LyapunovCertificate
+        ``rho`` is the worst over the grid points; ``p`` that of the worst point.
+    """
+    import cvxpy as cp
+
+    if box.frame_rate[0] != box.frame_rate[1] or (
+        box.derivative_time_constant[0] != box.derivative_time_constant[1]
+    ):
+        raise ValueError("common_lyapunov: the box must fix one frame rate and one T_f")
+    if not gain_set.matches(1.0 / box.frame_rate[0], box.derivative_time_constant[0]):
+        raise ValueError(
+            "common_lyapunov: the gain set was certified for another timing than the box's"
+        )
+    if gain_set.ki[0] <= 0:
+        raise ValueError(
+            "common_lyapunov: Ki = 0 leaves the integrator state marginally stable; "
+            "the gain set needs Ki low > 0"
+        )
+    chosen = solver or ("CLARABEL" if "CLARABEL" in cp.installed_solvers() else "SCS")
+    t = np.diag(_STATE_SCALES)
+    ti = np.diag(1.0 / _STATE_SCALES)
+    worst: tuple[float, np.ndarray] | None = None
+    failed: list[tuple[float, float]] = []
+    count, conds = 0, []
+    for a, lam, raw in _vertex_groups(gain_set, box):
+        mats = [ti @ m @ t for m in raw]
+        count += len(mats)
+
+        def attempt(r: float, mats: list[np.ndarray] = mats) -> tuple[float, np.ndarray] | None:
+            pm = _solve_lyapunov(mats, r, chosen)
+            if pm is None:
+                return None
+            decay = _decay(pm, mats)
+            return (decay, pm) if decay <= r**2 * (1 + 1e-9) and decay < 1.0 else None
+
+        if rho is not None:
+            found = attempt(rho)
+        else:
+            lo = max(float(np.max(np.abs(np.linalg.eigvals(m)))) for m in mats)
+            hi = 1.0 - 1e-7
+            found = attempt(hi)
+            for _ in range(steps if found else 0):
+                mid = 0.5 * (lo + hi)
+                trial = attempt(mid)
+                if trial is None:
+                    lo = mid
+                else:
+                    hi, found = mid, trial
+        if found is None:
+            failed.append((a, lam))
+            continue
+        w = np.linalg.eigvalsh(0.5 * (found[1] + found[1].T))
+        conds.append(float(w[-1] / w[0]))
+        if worst is None or found[0] > worst[0]:
+            worst = found
+    groups = len(conds) + len(failed)
+    if failed or worst is None:
+        return LyapunovCertificate(
+            False,
+            math.nan,
+            count,
+            math.nan,
+            math.nan,
+            chosen,
+            np.full((5, 5), np.nan),
+            _STATE_SCALES,
+            groups=groups,
+            failed=tuple(failed),
+        )
+    decay, pm = worst
+    return LyapunovCertificate(
+        True,
+        math.sqrt(decay),
+        count,
+        decay,
+        max(conds),
+        chosen,
+        pm,
+        _STATE_SCALES,
+        groups=groups,
+        failed=(),
+    )
+
+
+def _gain_grid(gain_set: GainSet, n: int) -> np.ndarray:
+    axes = [np.linspace(lo, hi, n) for lo, hi in (gain_set.kp, gain_set.ki, gain_set.kd)]
+    return np.array(list(itertools.product(*axes)))
+
+
+def gain_set_worst_ms(
+    gain_set: GainSet, box: UncertaintyBox = PLANT_BOX, n: int = 5, n_theta: int = 800
+) -> tuple[float, tuple[float, float, float], dict[str, float]]:
+    """Worst Ms over an ``n^3`` grid of the gain set times the box grid.
+
+    Returns
+    -------
+    ms, gains, point
+        The worst Ms (inf if any loop is unstable), the gains and the box point.
+    """
+    pts = plant_points(box)
+    worst, at, where = -1.0, (0.0, 0.0, 0.0), {}
+    for g in _gain_grid(gain_set, n):
+        rm = robust_margins(tuple(g), pts, n_theta=n_theta)
+        if rm.ms_max > worst:
+            worst, at, where = rm.ms_max, tuple(float(x) for x in g), rm.ms_at
+    return worst, at, where
+
+
+def _refined_sample(
+    gain_set: GainSet, box: UncertaintyBox, samples: int, seed: int
+) -> tuple[float, tuple[float, ...], dict[str, float]]:
+    """Worst Ms of random (gains, plant) samples with :func:`loops.loop_margins`."""
+    from gaavoid_cosim.analysis import loops
+    from gaavoid_cosim.controllers.speed import SpeedConfig
+
+    rng = np.random.default_rng(seed)
+    lo, hi = gain_set.low, gain_set.high
+    worst, at, where = -1.0, (), {}
+    for _ in range(samples):
+        g = lo + (hi - lo) * rng.random(3)
+        u = rng.random(4)
+        mass = box.mass[0] + (box.mass[1] - box.mass[0]) * u[0]
+        rw = box.wheel_radius[0] + (box.wheel_radius[1] - box.wheel_radius[0]) * u[1]
+        bv = box.viscous_loss[0] + (box.viscous_loss[1] - box.viscous_loss[0]) * u[2]
+        lat = box.latency[0] + (box.latency[1] - box.latency[0]) * u[3]
+        p = PlantPoint(mass, rw, bv, lat, box.frame_rate[0], box.derivative_time_constant[0])
+        ad, g1, g2, n = p.coefficients()
+        cfg = SpeedConfig(
+            kp=float(g[0]),
+            ki=float(g[1]),
+            kd=float(g[2]),
+            sample_time=p.h,
+            derivative_time_constant=p.derivative_time_constant,
+        )
+        c_num, c_den = loops._pid_polynomials(cfg, continuous=False)
+        loop = loops.SpeedLoop(
+            np.array([g1, g2]), np.r_[1.0, -ad, 0.0], c_num, c_den, p.h, n, "sample"
+        )
+        m = loops.loop_margins(loop, 1500)
+        ms = m.ms if m.stable else math.inf
+        if ms > worst:
+            worst, at, where = ms, tuple(float(x) for x in g), p.as_dict()
+    return worst, at, where
+
+
+def certify_gain_set(
+    gain_set: GainSet,
+    box: UncertaintyBox = PLANT_BOX,
+    ms_limit: float = 2.0,
+    n: int = 5,
+    samples: int = 200,
+    seed: int = 0,
+    lyapunov: bool = True,
+) -> dict[str, Any]:
+    """Check a gain box for the projected law: robust Ms and a common Lyapunov function.
+
+    Parameters
+    ----------
+    gain_set : GainSet
+    box : UncertaintyBox
+        Plant ranges at the gain set's timing.
+    ms_limit : float
+        Largest accepted Ms.
+    n : int
+        Grid points per gain axis.
+    samples : int
+        Random (gains, plant) samples for the refined cross-check (seeded).
+    seed : int
+    lyapunov : bool
+        Solve the LMI as well.
+
+    Returns
+    -------
+    dict
+        ``ms_grid`` (worst on the grid) with ``ms_grid_gains`` / ``ms_grid_point``,
+        ``ms_sample`` (worst refined sample) likewise, ``lyapunov`` (summary or
+        None), ``certified`` (both Ms values <= ``ms_limit`` and, if asked, the
+        LMI feasible).
+    """
+    ms_grid, g_grid, p_grid = gain_set_worst_ms(gain_set, box, n)
+    ms_s, g_s, p_s = (
+        _refined_sample(gain_set, box, samples, seed) if samples else (math.nan, (), {})
+    )
+    cert = common_lyapunov(gain_set, box) if lyapunov else None
+    ok = ms_grid <= ms_limit and (not samples or ms_s <= ms_limit)
+    if cert is not None:
+        ok = ok and cert.feasible
+    return {
+        "gain_set": {"kp": gain_set.kp, "ki": gain_set.ki, "kd": gain_set.kd},
+        "frame_rate": 1.0 / gain_set.sample_time,
+        "derivative_time_constant": gain_set.derivative_time_constant,
+        "ms_limit": ms_limit,
+        "ms_grid": ms_grid,
+        "ms_grid_gains": list(g_grid),
+        "ms_grid_point": p_grid,
+        "ms_sample": ms_s,
+        "ms_sample_gains": list(g_s),
+        "ms_sample_point": p_s,
+        "samples": samples,
+        "grid": n,
+        "lyapunov": cert.summary() if cert is not None else None,
+        "certified": bool(ok),
+    }
+
+
+def design_gain_set(
+    frame_rate: float,
+    derivative_time_constant: float = 0.1,
+    box: UncertaintyBox = FULL_BOX,
+    ki: tuple[float, float] = (0.1, 2.0),
+    kd: tuple[float, float] = (0.0, 1.0),
+    kp_low: float = 2.0,
+    ms_limit: float = 2.0,
+    n: int = 3,
+    tol: float = 0.25,
+) -> GainSet | None:
+    """The largest ``K_p`` ceiling whose box keeps the grid's worst Ms <= ``ms_limit``.
+
+    Bisection on the upper bound of ``K_p`` with the other intervals fixed,
+    over the plant ranges of ``box`` at ``frame_rate`` and ``T_f``; the result
+    is rounded down to ``tol``.  ``None`` when even ``K_p = kp_low`` fails.
+    """
+    plant_box = box.with_timing(frame_rate, derivative_time_constant)
+    h = 1.0 / frame_rate
+
+    def make(kp_hi: float) -> GainSet:
+        return GainSet(
+            kp=(kp_low, kp_hi),
+            ki=ki,
+            kd=kd,
+            sample_time=h,
+            derivative_time_constant=derivative_time_constant,
+            note=f"design_gain_set at {frame_rate:g} Hz",
+        )
+
+    def ok(kp_hi: float) -> bool:
+        return gain_set_worst_ms(make(kp_hi), plant_box, n, n_theta=600)[0] <= ms_limit
+
+    if not ok(kp_low):
+        return None
+    lo, hi = kp_low, 4.0 * kp_low
+    while ok(hi) and hi < 1e3:
+        lo, hi = hi, 2.0 * hi
+    kp_hi = _bisect(ok, lo, hi, tol / 4)
+    return make(max(kp_low, math.floor(kp_hi / tol) * tol))
