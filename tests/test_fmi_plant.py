@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import math
+import os
 import shutil
+import subprocess
+import sys
 import zipfile
 from pathlib import Path
 
@@ -12,7 +15,16 @@ import pytest
 
 from gaavoid_cosim.bench.stepping import input_profile
 from gaavoid_cosim.core import contract
-from gaavoid_cosim.fmi.plant import ContractError, Plant, PlantError, PlantLoadError, PlantStepError
+from gaavoid_cosim.fmi.plant import (
+    EXTRACT_PREFIX,
+    ContractError,
+    Plant,
+    PlantError,
+    PlantLoadError,
+    PlantStepError,
+    extraction_owner,
+    reap_stale_extractions,
+)
 
 H = 1.0 / 30.0
 
@@ -217,12 +229,37 @@ def test_wrong_unit_is_named(tmp_path: Path, reference_fmu: Path) -> None:
         Plant(bad)
 
 
-def test_extracted_files_are_removed(reference_fmu: Path) -> None:
-    plant = Plant(reference_fmu)
-    where = Path(plant._unzip_dir)
-    assert where.is_dir()
-    plant.close()
+def test_an_fmu_is_unpacked_once_per_process_and_removed_by_its_last_user(
+    tmp_path: Path, reference_fmu: Path
+) -> None:
+    fmu = tmp_path / "once.fmu"  # a path of its own: no other plant of this process shares it
+    shutil.copy(reference_fmu, fmu)
+    first, second = Plant(fmu), Plant(fmu)
+    where = Path(first._unzip_dir)
+    assert second._unzip_dir == first._unzip_dir and where.is_dir()
+    assert extraction_owner(where) == os.getpid()
+    first.close()
+    assert where.is_dir()  # the second plant still uses it
+    second.close()
     assert not where.exists()
+
+
+def test_folders_left_by_dead_processes_are_reaped(tmp_path: Path) -> None:
+    """A process killed inside an FMU cannot clean up; the next extraction does it for it."""
+    proc = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
+    dead = int(proc.stdout)  # that process has ended
+    stale = tmp_path / f"{EXTRACT_PREFIX}p{dead}-abcd"
+    mine = tmp_path / f"{EXTRACT_PREFIX}p{os.getpid()}-abcd"
+    other = tmp_path / f"{EXTRACT_PREFIX}something"  # not named by this scheme: left alone
+    for folder in (stale, mine, other):
+        (folder / "binaries").mkdir(parents=True)
+    assert reap_stale_extractions(tmp_path) == [stale]
+    assert not stale.exists() and mine.is_dir() and other.is_dir()
 
 
 def test_unit_aliases() -> None:

@@ -35,7 +35,9 @@ FMU and the variable or call at fault.
 
 from __future__ import annotations
 
+import atexit
 import math
+import os
 import shutil
 import sys
 import tempfile
@@ -61,10 +63,15 @@ __all__ = [
     "PlantInfo",
     "PlantLoadError",
     "PlantStepError",
+    "EXTRACT_PREFIX",
+    "acquire_extraction",
     "bind_contract",
     "binary_path",
     "check_platform",
+    "extraction_owner",
     "read_model_description",
+    "reap_stale_extractions",
+    "release_extraction",
 ]
 
 #: Types a contract variable may have.
@@ -78,6 +85,12 @@ MESSAGES_KEPT = 50
 
 #: Tolerance of the start-pose check, m and rad.
 START_TOLERANCE = 1e-6
+
+#: Largest total size of an FMU's unpacked files, bytes (a larger archive is refused).
+MAX_EXTRACTED_BYTES = 2 * 1024**3
+
+#: Largest ``modelDescription.xml`` read, bytes.
+MAX_DESCRIPTION_BYTES = 256 * 1024**2
 
 
 class PlantError(PlantFault):
@@ -150,8 +163,90 @@ def _fmpy():
     return fmpy
 
 
+def _short(text: str, limit: int = 200) -> str:
+    """``text`` on one line, cut to ``limit`` characters (hostile files can hold anything)."""
+    one = " ".join(str(text).split())
+    return one if len(one) <= limit else one[: limit - 3] + "..."
+
+
+def _archive_members(path: Path) -> list[zipfile.ZipInfo]:
+    """The archive's members, refused when they could not be extracted safely."""
+    try:
+        with zipfile.ZipFile(path) as zf:
+            members = zf.infolist()
+    except (zipfile.BadZipFile, OSError, ValueError) as exc:
+        raise PlantLoadError(
+            f"{path}: is not an FMU (unreadable zip archive: {_short(exc)})"
+        ) from exc
+    for info in members:
+        name = info.filename
+        parts = name.replace("\\", "/").split("/")
+        if "\\" in name or name.startswith("/") or ":" in name or ".." in parts:
+            raise PlantLoadError(
+                f"{path}: the archive member {_short(name, 80)!r} would be written outside the "
+                "FMU's folder (absolute path, drive letter, backslash or '..'); refused"
+            )
+    total = sum(info.file_size for info in members)
+    if total > MAX_EXTRACTED_BYTES:
+        raise PlantLoadError(
+            f"{path}: the archive unpacks to {total / 1e9:.3g} GB, more than the "
+            f"{MAX_EXTRACTED_BYTES / 1e9:.3g} GB an FMU may take; refused"
+        )
+    return members
+
+
+def _check_description_text(path: Path, data: bytes) -> None:
+    """Refuse a model description fmpy would misreport: not XML, wrong root, no version."""
+    import xml.etree.ElementTree as ET
+
+    if b"<!DOCTYPE" in data or b"<!ENTITY" in data:
+        raise PlantLoadError(
+            f"{path}: invalid modelDescription.xml: it declares a DTD or entities, which an FMI "
+            "model description never does (refused: entity expansion can exhaust memory)"
+        )
+    if not data.strip():
+        raise PlantLoadError(f"{path}: invalid modelDescription.xml: the file is empty")
+    try:
+        root = ET.fromstring(data)
+    except ET.ParseError as exc:
+        line, column = getattr(exc, "position", (0, 0))
+        what = str(exc).split(":")[0]
+        raise PlantLoadError(
+            f"{path}: invalid modelDescription.xml: not well-formed XML ({_short(what, 80)} at "
+            f"line {line}, column {column + 1})"
+        ) from None
+    except (LookupError, ValueError) as exc:  # an encoding Python does not know
+        raise PlantLoadError(
+            f"{path}: invalid modelDescription.xml: cannot be decoded ({_short(exc, 80)})"
+        ) from None
+    tag = root.tag.rsplit("}", 1)[-1]
+    if tag != "fmiModelDescription":
+        raise PlantLoadError(
+            f"{path}: invalid modelDescription.xml: the root element is <{_short(tag, 60)}>, "
+            "not <fmiModelDescription>"
+        )
+    version = root.get("fmiVersion")
+    if version is None:
+        raise PlantLoadError(
+            f"{path}: invalid modelDescription.xml: <fmiModelDescription> has no fmiVersion "
+            "attribute"
+        )
+    if version != "2.0" and not version.startswith("3."):
+        raise PlantLoadError(
+            f"{path}: FMI {_short(version, 40)} is not supported (FMI 2.0 and 3.0 are)"
+        )
+
+
 def read_model_description(path: str | Path):
     """Read and sanity-check an FMU's model description, or raise PlantLoadError.
+
+    Before fmpy reads the XML (with schema validation) the archive and the XML
+    are checked here, so that every way they can be broken gets a message that
+    says what is wrong: members that would be written outside the extraction
+    folder, an archive that unpacks to more than :data:`MAX_EXTRACTED_BYTES`, a
+    corrupt member, XML that is not well-formed, a DTD or entity declarations,
+    a root element other than ``fmiModelDescription``, a missing or unsupported
+    ``fmiVersion``.
 
     Parameters
     ----------
@@ -169,13 +264,22 @@ def read_model_description(path: str | Path):
         raise PlantLoadError(f"{path}: is not a file")
     if not zipfile.is_zipfile(path):
         raise PlantLoadError(f"{path}: is not an FMU (not a zip archive)")
+    members = {info.filename: info for info in _archive_members(path)}
+    if "modelDescription.xml" not in members:
+        raise PlantLoadError(f"{path}: is not an FMU (no modelDescription.xml in the archive)")
+    if members["modelDescription.xml"].file_size > MAX_DESCRIPTION_BYTES:
+        raise PlantLoadError(
+            f"{path}: modelDescription.xml is {members['modelDescription.xml'].file_size / 1e6:.3g}"
+            f" MB, more than the {MAX_DESCRIPTION_BYTES / 1e6:.3g} MB read; refused"
+        )
     try:
         with zipfile.ZipFile(path) as zf:
-            names = zf.namelist()
-    except (zipfile.BadZipFile, OSError) as exc:
-        raise PlantLoadError(f"{path}: is not an FMU (unreadable zip archive: {exc})") from exc
-    if "modelDescription.xml" not in names:
-        raise PlantLoadError(f"{path}: is not an FMU (no modelDescription.xml in the archive)")
+            data = zf.read("modelDescription.xml")
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError, NotImplementedError) as exc:
+        raise PlantLoadError(
+            f"{path}: is not an FMU (modelDescription.xml cannot be unpacked: {_short(exc)})"
+        ) from exc
+    _check_description_text(path, data)
     from fmpy.model_description import read_model_description as fmpy_read
 
     try:
@@ -183,12 +287,15 @@ def read_model_description(path: str | Path):
     except Exception as exc:  # fmpy raises ValidationError, plain Exception, lxml errors
         problems = [str(p) for p in getattr(exc, "problems", None) or []]
         if problems:
-            first = " ".join(problems[0].split())
+            first = _short(problems[0])
             more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
             detail = f"{first}{more}"
         else:
             text = str(exc).strip()
-            detail = " ".join(text.splitlines()[0].split()) if text else type(exc).__name__
+            detail = _short(text.splitlines()[0]) if text else type(exc).__name__
+            if isinstance(exc, KeyError | IndexError | AttributeError | TypeError):
+                # fmpy stumbled over a reference it could not resolve
+                detail = f"inconsistent content ({type(exc).__name__}: {detail})"
         raise PlantLoadError(f"{path}: invalid modelDescription.xml: {detail}") from exc
     if md.fmiVersion not in ("2.0",) and not str(md.fmiVersion).startswith("3."):
         raise PlantLoadError(f"{path}: FMI {md.fmiVersion} is not supported (FMI 2.0 and 3.0 are)")
@@ -239,6 +346,132 @@ def check_platform(path: Path, md: Any, kind: str) -> None:
             f"{path}: no binary for this platform (expected {wanted}); "
             f"binaries in the FMU: {', '.join(have) or 'none'}"
         )
+
+
+# --------------------------------------------------------------------------- extraction
+
+#: Prefix of the folders FMUs are unpacked into, in the temp dir; ``p<pid>-`` follows.
+EXTRACT_PREFIX = "gaavoid-fmu-"
+
+
+@dataclass
+class _Extraction:
+    folder: str
+    owner: int  # process id that made it (a forked child must not remove it)
+    users: int = 0
+
+
+#: Unpacked FMUs of this process: (resolved path, mtime_ns, size) -> extraction.
+_EXTRACTIONS: dict[tuple[str, int, int], _Extraction] = {}
+_EXIT_HOOKED = False
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OSError):
+        return True  # someone else's process: alive
+    return True
+
+
+def extraction_owner(folder: str | Path) -> int | None:
+    """The process id an extraction folder's name records, or ``None`` if it is not one."""
+    name = Path(folder).name
+    if not name.startswith(EXTRACT_PREFIX + "p"):
+        return None
+    digits = name[len(EXTRACT_PREFIX) + 1 :].split("-", 1)[0]
+    return int(digits) if digits.isdigit() else None
+
+
+def reap_stale_extractions(temp_dir: str | Path | None = None) -> list[Path]:
+    """Remove the unpacked FMUs whose owner process is gone (it crashed or was killed).
+
+    Every extraction folder's name holds its owner's process id; a folder
+    whose owner no longer runs is left over from a process that could not
+    clean up (killed with SIGKILL, crashed inside an FMU).  Called before every
+    new extraction, so left-overs never pile up.
+
+    Parameters
+    ----------
+    temp_dir : str or pathlib.Path, optional
+        Where to look; default :func:`tempfile.gettempdir`.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The folders removed.
+    """
+    where = Path(temp_dir if temp_dir is not None else tempfile.gettempdir())
+    removed = []
+    try:
+        entries = list(where.glob(EXTRACT_PREFIX + "p*"))
+    except OSError:
+        return removed
+    for folder in entries:
+        pid = extraction_owner(folder)
+        if pid is None or _pid_alive(pid) or not folder.is_dir():
+            continue
+        shutil.rmtree(folder, ignore_errors=True)
+        if not folder.exists():
+            removed.append(folder)
+    return removed
+
+
+def _remove_own_extractions() -> None:
+    for key, entry in list(_EXTRACTIONS.items()):
+        if entry.owner == os.getpid():
+            shutil.rmtree(entry.folder, ignore_errors=True)
+        _EXTRACTIONS.pop(key, None)
+
+
+def acquire_extraction(path: str | Path) -> str:
+    """The folder an FMU is unpacked into, unpacked once per process and shared.
+
+    Each call must be paired with :func:`release_extraction`; the folder is
+    removed when its last user releases it, and in any case when the process
+    exits.  A folder left by a process that died without cleaning up is
+    removed by the next extraction in any process (:func:`reap_stale_extractions`).
+
+    Raises
+    ------
+    PlantLoadError
+        The archive cannot be unpacked.
+    """
+    global _EXIT_HOOKED
+
+    fmu = Path(path).resolve()
+    st = fmu.stat()
+    key = (str(fmu), st.st_mtime_ns, st.st_size)
+    entry = _EXTRACTIONS.get(key)
+    if entry is None or entry.owner != os.getpid() or not Path(entry.folder).is_dir():
+        reap_stale_extractions()
+        folder = tempfile.mkdtemp(prefix=f"{EXTRACT_PREFIX}p{os.getpid()}-")
+        try:
+            _fmpy().extract(str(fmu), unzipdir=folder)
+        except Exception as exc:
+            shutil.rmtree(folder, ignore_errors=True)
+            raise PlantLoadError(f"{path}: cannot extract the archive: {_short(exc)}") from exc
+        entry = _Extraction(folder, os.getpid())
+        _EXTRACTIONS[key] = entry
+        if not _EXIT_HOOKED:
+            atexit.register(_remove_own_extractions)
+            _EXIT_HOOKED = True
+    entry.users += 1
+    return entry.folder
+
+
+def release_extraction(folder: str) -> None:
+    """Give back a folder from :func:`acquire_extraction`; the last user removes it."""
+    for key, entry in list(_EXTRACTIONS.items()):
+        if entry.folder == folder:
+            entry.users -= 1
+            if entry.users <= 0:
+                _EXTRACTIONS.pop(key, None)
+                if entry.owner == os.getpid():
+                    shutil.rmtree(folder, ignore_errors=True)
+            return
 
 
 # --------------------------------------------------------------------------- binding
@@ -640,6 +873,10 @@ class Plant:
         the FMU when it exists, else binds the contract names directly.
     sensitivity : {"auto", "none"}
         ``"none"`` turns :meth:`speed_sensitivity` off (always ``None``).
+    unzip_dir : str or pathlib.Path, optional
+        A folder the FMU is already unpacked into (by another process, which
+        also removes it); default: unpacked once per process
+        (:func:`acquire_extraction`) and released at :meth:`close`.
 
     Raises
     ------
@@ -660,6 +897,7 @@ class Plant:
         instance_name: str = "plant",
         mapping: PlantMapping | str | Path | None = None,
         sensitivity: str = "auto",
+        unzip_dir: str | Path | None = None,
     ) -> None:
         self.path = Path(path)
         if kind not in ("auto", "ME", "CS"):
@@ -671,6 +909,9 @@ class Plant:
         self.rtol = float(rtol)
         self._instance_name = instance_name
         self._unzip_dir = ""
+        self._owns_dir = False
+        #: Called with the name of each stage a call enters (``"doStep"``, ...), or None.
+        self.stage_hook: Any = None
         self._fmu: Any = None
         self._solver: Any = None
         self._instantiated = self._initialised = self._fatal = False
@@ -694,13 +935,10 @@ class Plant:
         self._in_offset = np.array([c.offset for c in self._channels_in])
         self._out_scale = np.array([c.scale for c in self._channels_out])
         self._out_offset = np.array([c.offset for c in self._channels_out])
-        self._unzip_dir = tempfile.mkdtemp(prefix="gaavoid-fmu-")
-        try:
-            _fmpy().extract(str(self.path), unzipdir=self._unzip_dir)
-        except Exception as exc:
-            shutil.rmtree(self._unzip_dir, ignore_errors=True)
-            self._unzip_dir = ""
-            raise PlantLoadError(f"{self.path}: cannot extract the archive: {exc}") from exc
+        if unzip_dir is not None:
+            self._unzip_dir, self._owns_dir = str(unzip_dir), False
+        else:
+            self._unzip_dir, self._owns_dir = acquire_extraction(self.path), True
         self._time = 0.0
         self._held = np.zeros(len(contract.INPUTS))
         self._sens = self._sensitivity_plan() if sensitivity == "auto" else None
@@ -857,7 +1095,9 @@ class Plant:
         self._held = np.zeros(len(contract.INPUTS))
         self._time = float(start_time)
         try:
+            self._stage("instantiate")
             self._instantiate()
+            self._stage("initialise")
             self._initialise(values, start_time)
         except PlantError:
             self._free_instance()
@@ -867,6 +1107,7 @@ class Plant:
             detail = f"; FMU says: {self.messages[-1]}" if self.messages else ""
             raise PlantError(f"{self.path}: initialisation failed: {exc}{detail}") from exc
         try:
+            self._stage("read outputs")
             return self.outputs()
         except PlantError:
             self._free_instance()
@@ -1004,7 +1245,8 @@ class Plant:
         """Free the instance and remove the extracted files."""
         self._free_instance()
         if getattr(self, "_unzip_dir", None):
-            shutil.rmtree(self._unzip_dir, ignore_errors=True)
+            if getattr(self, "_owns_dir", False):
+                release_extraction(self._unzip_dir)
             self._unzip_dir = ""
 
     def _free_instance(self) -> None:
@@ -1103,6 +1345,10 @@ class Plant:
             self._held[names.index(name)] = value
         self._call("set inputs", self._write_inputs)
 
+    def _stage(self, name: str) -> None:
+        if self.stage_hook is not None:
+            self.stage_hook(name)
+
     def _call(self, what: str, fn, *args):
         try:
             return fn(*args)
@@ -1135,13 +1381,17 @@ class Plant:
         if not (h > 0 and math.isfinite(h)):
             raise PlantStepError(f"{self.path}: communication step must be > 0 s, got {h}")
         if inputs:
+            self._stage("set inputs")
             self.set_inputs(inputs)
         t0, t1 = self._time, self._time + h
         if self.info.kind == "ME":
+            self._stage("integration")
             self._call("integration", self._step_me, t0, t1)
         else:
+            self._stage("doStep")
             self._call("doStep", self._step_cs, t0, h)
         self._time = t1
+        self._stage("read outputs")
         return self.outputs()
 
     def _step_me(self, t0: float, t1: float) -> None:
@@ -1311,6 +1561,7 @@ class Plant:
         if self._sens is None:
             return None
         self._require_instance()
+        self._stage("speed sensitivity")
         if self._sens["method"] == "directional":
             return self._call("directional derivative", self._sensitivity_directional, h)
         return self._call("finite-difference sensitivity", self._sensitivity_fd, h)
