@@ -314,20 +314,20 @@ CASES: dict[str, Case] = {
     ),
     "missing contract variable": Case(
         "reference",
-        r"^tau_brake: missing \(contract input, unit N.m\)$",
+        r"^tau_brake: missing \(contract input, unit N.m\)",
         "read",
         ContractError,
         edit=_xml_edit(lambda t: t.replace('name="tau_brake"', 'name="brake"')),
     ),
     "input declared as output": Case(
         "bad_input_as_output",
-        r"^tau_fl: causality is output, contract says input$",
+        r"^tau_fl: causality is output, contract says input",
         "read",
         ContractError,
     ),
     "input of integer type": Case(
         "bad_integer_input",
-        r"^tau_brake: type is Integer, contract needs a real number$",
+        r"^tau_brake: type is Integer, contract needs a real number",
         "read",
         ContractError,
     ),
@@ -340,14 +340,14 @@ CASES: dict[str, Case] = {
     ),
     "mapping onto a missing variable": Case(
         "cs3_rover",
-        r"^x: mapped to 'easting', which the FMU does not declare$",
+        r"^x: mapped to 'easting', which the FMU does not declare",
         "read",
         ContractError,
         mapping=_mapping(lambda t: t.replace('x = "east"', 'x = "easting"')),
     ),
     "mapping unit disagrees with the FMU": Case(
         "cs3_rover",
-        r"^delta_cmd: steer_cmd has unit 'deg', the mapping says 'grad'$",
+        r"^delta_cmd: steer_cmd has unit 'deg', the mapping says 'grad'",
         "read",
         ContractError,
         mapping=_mapping(
@@ -365,7 +365,7 @@ CASES: dict[str, Case] = {
     ),
     "mapping parameter the FMU lacks": Case(
         "cs3_rover",
-        r"^\[parameters\] gain: the FMU declares no such variable$",
+        r"^\[parameters\] gain: the FMU declares no such variable",
         "read",
         ContractError,
         mapping=_mapping(lambda t: t + "gain = 2.0\n"),

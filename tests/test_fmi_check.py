@@ -52,7 +52,7 @@ def test_header_and_table_of_a_mapped_plant(plants) -> None:
     assert h["binary"].startswith(f"binaries/{fmpy.platform_tuple}/Cs3Rover.")
     assert h["binary"].endswith(" (present)")
     assert h["capabilities"] == "FMU state get/set"
-    assert h["mapping"].endswith("cs3_rover.map.toml")
+    assert h["mapping"].endswith("cs3_rover.map.toml (version 1)")
     status = {(r.role, r.name): r.status for r in report.rows}
     assert status[("input", "tau_fl+tau_fr+tau_rl+tau_rr")] == "fan-in"
     assert status[("output", "v")] == "mapped" and status[("start", "course0")] == "mapped"
@@ -83,7 +83,12 @@ def test_without_its_mapping_the_rover_fails_on_every_name(plants, tmp_path, cap
     assert code == 1
     problems = [ln for ln in text.splitlines() if ln.startswith("problem: ")]
     assert len(problems) == len(contract.INPUTS) + len(contract.OUTPUTS)
-    assert "problem: tau_fl: missing (contract input, unit N.m)" in problems
+    # every problem line says what to change, and which FMU variables are candidates
+    (fl,) = [p for p in problems if p.startswith("problem: tau_fl: missing (contract input")]
+    assert 'map it in a mapping file: tau_fl = "<FMU variable>" under [inputs]' in fl
+    assert "drive_torque, brake_torque, steer_cmd" in fl and "--draft-map" in fl
+    (course,) = [p for p in problems if p.startswith("problem: course: missing")]
+    assert "east, north, heading, speed, track, steer" in course
     assert text.rstrip().endswith(f"FAIL: {len(problems)} problems")
     assert "probe (" not in text  # reading failed: nothing was run
     # the same FMU with --map passes
@@ -127,3 +132,144 @@ def test_missing_file_is_one_problem(tmp_path: Path, capsys) -> None:
     assert main([str(tmp_path / "absent.fmu")]) == 1
     out = capsys.readouterr().out
     assert f"problem: {tmp_path / 'absent.fmu'}: no such FMU file" in out
+
+
+# ------------------------------------------------------------------ mapping version 2
+
+
+@pytest.fixture(scope="session")
+def rate_car(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The rate-steered pythonfmu3 car (no units, no start pose), with its shipped mapping."""
+    from gaavoid_cosim.reports.plants import build_python_fmus
+
+    out = tmp_path_factory.mktemp("car")
+    script = FOREIGN_DIR / "rate_car.py"
+    job = {"script": script, "dest": out / "rate_car.fmu", "tool": "pythonfmu3", "state": True}
+    (path,) = build_python_fmus([job])
+    shutil.copyfile(FOREIGN_DIR / "rate_car.map.toml", out / "rate_car.map.toml")
+    return path
+
+
+def _variant(tmp_path: Path, old: str, new: str) -> Path:
+    text = (FOREIGN_DIR / "rate_car.map.toml").read_text()
+    assert old in text
+    path = tmp_path / "variant.toml"
+    path.write_text(text.replace(old, new))
+    return path
+
+
+def test_rate_car_passes_and_its_turn_is_measured(rate_car) -> None:
+    report = check_fmu(rate_car, isolate=False)
+    assert report.ok, report.problems
+    h = report.header
+    assert h["mapping"].endswith("rate_car.map.toml (version 2)")
+    assert h["kinematics"].startswith("front_steer, L 0.6 m, l_r 0.3 m")
+    assert h["adapter"].startswith("steering servo in the co-simulation")
+    status = {(r.role, r.name): r.status for r in report.rows}
+    assert status[("output", "course")] == "derived"
+    assert status[("start", "x0")] == status[("start", "course0")] == "transform"
+    p = report.probe
+    assert p["kinematics_guess"] == "front_steer"
+    assert p["lever"] == pytest.approx(0.5, abs=0.02)
+    assert p["wheelbase"] == pytest.approx(0.6, rel=0.1)
+    assert p["speed_ratio"] == pytest.approx(1.0, abs=0.01)
+    assert p["steering_return"] > 0.95
+    assert not report.warnings
+
+
+def test_a_rate_input_mapped_as_an_angle_is_caught(rate_car, tmp_path) -> None:
+    mapping = _variant(
+        tmp_path,
+        'delta_cmd = { variable = "steer_rate", command = "rate" }',
+        'delta_cmd = "steer_rate"',
+    )
+    report = check_fmu(rate_car, mapping, isolate=False)
+    (problem,) = report.problems
+    assert "the steering angle stayed at 0.15 rad (it came back 0 % of the way)" in problem
+    assert (
+        'delta_cmd seems to drive a steering rate, not an angle: write command = "rate"' in problem
+    )
+
+
+def test_a_speed_in_km_h_mapped_as_m_s_is_caught(rate_car, tmp_path) -> None:
+    mapping = _variant(tmp_path, 'v = { variable = "speed_kph", unit = "km/h" }', 'v = "speed_kph"')
+    (problem,) = check_fmu(rate_car, mapping, isolate=False).problems
+    assert "(ratio 0.278, close to 0.278: v in km/h?)" in problem
+    assert "give the right unit / scale in the mapping" in problem
+
+
+def test_a_declared_class_the_probe_contradicts_is_a_warning(rate_car, tmp_path) -> None:
+    mapping = _variant(
+        tmp_path,
+        'kinematics = "front_steer"\nwheelbase = 0.6                 # m, the FMU\'s parameter '
+        "wheelbase\nrear_axle = 0.3",
+        'kinematics = "all_wheel_steer"\n# rear_axle = 0.3',
+    )
+    report = check_fmu(rate_car, mapping, isolate=False)
+    assert report.ok
+    assert any(
+        "declares kinematics = 'all_wheel_steer', the probe measured 'front_steer'" in w
+        for w in report.warnings
+    )
+
+
+def test_a_wrong_rear_axle_is_a_warning(rate_car, tmp_path) -> None:
+    mapping = _variant(tmp_path, "rear_axle = 0.3", "rear_axle = 0.6")
+    report = check_fmu(rate_car, mapping, isolate=False)
+    assert any(
+        "declares rear_axle / wheelbase = 1, the probe measured 0.5" in w for w in report.warnings
+    )
+
+
+def test_draft_map_for_the_rate_car(rate_car, tmp_path, capsys) -> None:
+    """No sidecar: the draft is guessed from the names and descriptions, then probed."""
+    from gaavoid_cosim.fmi.mapping import load_mapping
+
+    bare = tmp_path / "car.fmu"
+    shutil.copy(rate_car, bare)
+    draft = tmp_path / "out" / "car.map.toml"
+    report = check_fmu(bare, draft_map=draft, isolate=False)
+    assert report.ok, report.problems
+    assert report.header["draft written"] == str(draft)
+    text = draft.read_text()
+    assert "#   steer_rate         input" in text  # every FMU variable listed
+    m = load_mapping(draft)
+    assert m.version == 2 and m.rate_steering and m.start_strategy == "transform"
+    k = m.kinematics
+    assert k is not None and (k.kind, k.wheelbase, k.rear_axle) == ("front_steer", 0.6, 0.3)
+    assert (k.steer_max, k.steer_rate_max) == (0.6, 1.2)
+    assert m.derived["course"].text == "yaw + atan(lr / wheelbase * tan(steer))"
+    assert m.outputs["v"].conversion.scale == pytest.approx(1 / 3.6)
+    assert m.inputs["tau_brake"].conversion.scale == 0.25
+    assert m.fan_in[0].variable == "throttle"
+
+
+def test_draft_map_for_the_reference_plant(plants, tmp_path) -> None:
+    from gaavoid_cosim.fmi.mapping import load_mapping
+
+    bare = tmp_path / "robot.fmu"
+    shutil.copy(plants["reference"].path, bare)
+    report = check_fmu(bare, draft_map=tmp_path / "robot.toml", isolate=False)
+    assert report.ok, report.problems
+    m = load_mapping(tmp_path / "robot.toml")
+    assert all(t.variable == name for name, t in m.outputs.items())
+    assert m.start["course0"].variable == "delta0"
+    assert m.kinematics is not None and m.kinematics.kind == "all_wheel_steer"
+
+
+def test_draft_map_of_a_bicycle_measures_the_layout(plants, tmp_path) -> None:
+    """The bicycle declares L and l_r: the draft takes them, the probe agrees."""
+    from gaavoid_cosim.fmi.mapping import load_mapping
+
+    bare = tmp_path / "bike.fmu"
+    shutil.copy(plants["bicycle"].path, bare)
+    report = check_fmu(bare, draft_map=tmp_path / "bike.toml", isolate=False)
+    assert report.ok, report.problems
+    k = load_mapping(tmp_path / "bike.toml").kinematics
+    assert k is not None and k.kind == "front_steer"
+    assert report.probe["lever"] == pytest.approx(k.lever, abs=0.03)
+
+
+def test_draft_and_map_are_exclusive(tmp_path) -> None:
+    with pytest.raises(ValueError, match="give a mapping or draft_map, not both"):
+        check_fmu(tmp_path / "x.fmu", tmp_path / "m.toml", draft_map=tmp_path / "d.toml")

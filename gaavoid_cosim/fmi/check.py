@@ -16,6 +16,18 @@ it can get past):
    ``course``, and that a larger ``delta_cmd`` turns the course to the left
    (counter-clockwise) — sign and offset mistakes of a mapping show up here.
 
+The probe also compares the speed with the motion (a ``v`` in km/h mapped as
+m/s moves 3.6 times less than it says), brings ``delta_cmd`` back to straight
+(a steering-*rate* input mapped as an angle keeps its angle: detected), and
+measures how the plant turns (yaw rate and side slip), from which it guesses
+the kinematic class and compares it with the one the mapping declares.
+
+Every ``problem:`` line says what to change.  ``draft_map=FILE``
+(``gaavoid check-fmu FMU --draft-map FILE``) first writes a commented draft
+mapping from the FMU's names, units and descriptions
+(:mod:`gaavoid_cosim.fmi.draft`), checks the FMU with it, and rewrites the
+draft with what the probe measured.
+
 The probe runs in a child process by default: a foreign FMU that crashes
 (segmentation fault) or hangs is reported as one problem instead of taking the
 caller down.  Exit code 0 when there is no problem, else 1; one line per
@@ -42,6 +54,7 @@ __all__ = [
     "check_fmu",
     "format_report",
     "probe_plant",
+    "write_draft",
 ]
 
 #: Frames of the straight-ahead part of the probe (1 s at 30 Hz).
@@ -58,6 +71,13 @@ PROBE_TURN = 0.3
 
 #: Largest angle between the direction moved and the reported course, rad.
 COURSE_TOLERANCE = math.radians(10.0)
+
+#: Accepted range of (distance moved) / (integral of v) over the straight part.
+SPEED_RATIO = (0.8, 1.25)
+
+#: A steering angle that comes back less than this share of the way when ``delta_cmd``
+#: returns to straight does not follow an angle command.
+RETURN_SHARE = 0.2
 
 _RESULT_TAG = "gaavoid-probe-result: "
 _STAGE_TAG = "gaavoid-probe-stage: "
@@ -116,6 +136,7 @@ def _start_pose() -> tuple[float, float, float]:
 
 def _read(path: Path, mapping: str | Path | None, kind: str) -> CheckReport:
     """Stage 1: everything that can be learned without loading the binary."""
+    from gaavoid_cosim.fmi.adapters import MappingAdapter
     from gaavoid_cosim.fmi.mapping import MappingError, PlantMapping, load_mapping, sidecar_path
     from gaavoid_cosim.fmi.plant import (
         PlantError,
@@ -138,7 +159,8 @@ def _read(path: Path, mapping: str | Path | None, kind: str) -> CheckReport:
     chosen = ("CS" if "CS" in offers else "ME") if kind == "auto" else kind
     if chosen not in offers:
         problems.append(
-            f"{path}: has no {chosen} interface (offers: {', '.join(offers) or 'none'})"
+            f"{path}: has no {chosen} interface (offers: {', '.join(offers) or 'none'}); "
+            f"check it with --kind {offers[0] if offers else 'auto'}"
         )
     else:
         iface = md.modelExchange if chosen == "ME" else md.coSimulation
@@ -159,7 +181,7 @@ def _read(path: Path, mapping: str | Path | None, kind: str) -> CheckReport:
             check_platform(path, md, chosen)
             header["binary"] = f"{binary_path(md, chosen)} (present)"
         except PlantError as exc:
-            problems.append(str(exc))
+            problems.append(f"{exc}; rebuild or export the FMU for this platform")
             header["binary"] = f"{binary_path(md, chosen)} (MISSING)"
     header["variables"] = str(len(md.modelVariables))
     try:
@@ -169,18 +191,87 @@ def _read(path: Path, mapping: str | Path | None, kind: str) -> CheckReport:
             plan = load_mapping(sidecar_path(path))
         else:
             plan = PlantMapping()
-        header["mapping"] = str(plan.source) if plan.source else "none (contract names)"
+        header["mapping"] = (
+            f"{plan.source} (version {plan.version})" if plan.source else "none (contract names)"
+        )
     except MappingError as exc:
         header["mapping"] = f"{mapping or sidecar_path(path)} (INVALID)"
         return CheckReport(path, header, (), (*problems, str(exc)))
-    binding = bind_contract(md.modelVariables, plan)
-    return CheckReport(
-        path,
-        header,
-        binding.rows,
-        (*problems, *binding.problems),
-        binding.warnings,
+    kin = plan.kinematics
+    header["kinematics"] = (
+        kin.describe() if kin is not None else "not declared (the controllers identify it)"
     )
+    binding = bind_contract(md.modelVariables, plan, md.unitDefinitions)
+    if plan.needs_adapter and not binding.problems:
+        plain = [c.contract for c in binding.outputs]
+        lines = MappingAdapter(plan, plain, [n for n, _ in binding.reads]).describe()
+        for i, line in enumerate(lines):
+            header["adapter" if i == 0 else f"adapter ({i + 1})"] = line
+    advice = {r.problem: _advice(r, md.modelVariables, plan) for r in binding.rows if r.problem}
+    bound = [f"{p}; {advice[p]}" if advice.get(p) else p for p in binding.problems]
+    return CheckReport(path, header, binding.rows, (*problems, *bound), binding.warnings)
+
+
+_SECTION = {"input": "inputs", "output": "outputs", "start": "start", "parameter": "parameters"}
+
+
+def _advice(row: Any, variables: Sequence[Any], plan: Any) -> str:
+    """What to change for one failing row of the contract table (appended to its problem)."""
+    from gaavoid_cosim.fmi.mapping import UNIT_CONVERSIONS
+
+    section = _SECTION.get(row.role, row.role)
+    name = row.name
+    if row.role == "input":
+        causality = ("input",)
+    elif row.role == "output":
+        causality = ("output", "local")
+    else:
+        causality = ("parameter", "input", "local", "output")
+    reals = [v for v in variables if v.type in ("Real", "Float64") and v.causality in causality]
+    names = ", ".join(v.name for v in reals[:12]) + (", ..." if len(reals) > 12 else "")
+    listing = f" (the FMU's candidates: {names})" if names else ""
+    key = f"[{section}.{name}]" if "+" not in name else "the [[fan_in]] block"
+    if row.status == "derived" or (row.status == "missing" and row.conversion.startswith("= ")):
+        return f"write the expression with the FMU's variable names{listing}"
+    if row.role == "parameter":
+        if row.status == "missing":
+            return f"remove it from [parameters] or correct the name{listing}"
+        return "remove it from [parameters]: only parameters and start values can be set"
+    if row.status == "missing":
+        mapped = name in getattr(plan, section, {}) or "+" in name
+        if mapped:
+            return f"correct the variable name in {key}{listing}"
+        where = f"[{section}]" if row.role != "start" else "[start]"
+        return (
+            f'map it in a mapping file: {name} = "<FMU variable>" under {where}{listing}; '
+            "gaavoid check-fmu FMU --draft-map FILE writes a draft"
+        )
+    if row.status == "wrong causality":
+        if row.role == "start":
+            return (
+                f"route {name} to a parameter the FMU lets you set{listing}, or write "
+                'strategy = "transform" in [start] (mapping version 2)'
+            )
+        return f"map it to one of the FMU's {causality[0]} variables{listing}"
+    if row.status == "wrong type":
+        drop = f"; or drop it with {name} = {{ ignore = true }} in [inputs]"
+        return "the FMU must declare it as a real (Float64) variable: a mapping cannot convert " + (
+            "integers" + (drop if row.role == "input" else "")
+        )
+    if row.status == "wrong unit":
+        if row.problem and ("is in" in row.problem and "):" in row.problem):
+            return ""  # a dimension problem: its message says what to change
+        contract_unit = row.unit
+        table = UNIT_CONVERSIONS.get((row.fmu_unit, contract_unit))
+        scale = "" if table is not None else f", scale = <{contract_unit} per {row.fmu_unit}>"
+        if name in getattr(plan, section, {}):
+            return f'write unit = "{row.fmu_unit}"{scale} in {key}'
+        variable = row.variable or name
+        return (
+            f'convert it in a mapping file: {name} = {{ variable = "{variable}", '
+            f'unit = "{row.fmu_unit}"{scale} }} under [{section}]'
+        )
+    return ""
 
 
 def _declares_dd(path: Path, kind: str) -> bool:
@@ -199,6 +290,68 @@ def _declares_dd(path: Path, kind: str) -> bool:
 
 
 # ------------------------------------------------------------------- probing
+
+
+def _ratio_hint(ratio: float) -> str:
+    """A likely unit mix-up behind a (distance moved) / (integral of v) ratio."""
+    causes = {
+        1 / 3.6: "v in km/h?",
+        3.6: "v divided by 3.6 once too often?",
+        1e-3: "v in mm/s, or x, y in km?",
+        1e-2: "v in cm/s?",
+        1e2: "x, y in cm?",
+        1e3: "x, y in mm, or v in km/s?",
+    }
+    for r, what in causes.items():
+        if abs(math.log(ratio / r)) < 0.1:
+            return f", close to {r:.3g}: {what}"
+    return ""
+
+
+def _turn_facts(rows: list[dict[str, float]], h: float) -> dict[str, Any]:
+    """How the plant turned: yaw rate, side slip, and the kinematic class they suggest."""
+    last = rows[-6:]
+    a, b = last[0], last[-1]
+    span = h * (len(last) - 1)
+    yaw_rate = _wrap(b["psi"] - a["psi"]) / span
+    course_rate = _wrap(b["course"] - a["course"]) / span
+    delta = b["delta"]
+    beta = _wrap(b["course"] - b["psi"])
+    facts: dict[str, Any] = {
+        "yaw_rate": yaw_rate,
+        "side_slip": beta,
+        "turn_delta": delta,
+        "turn_speed": b["v"],
+    }
+    yaw_total = abs(_wrap(rows[-1]["psi"] - rows[0]["psi"]))
+    course_total = abs(_wrap(rows[-1]["course"] - rows[0]["course"]))
+    if abs(delta) < 0.02 or course_total < 1e-3:
+        return facts
+    if yaw_total < 0.2 * course_total:
+        facts["kinematics_guess"] = "all_wheel_steer"
+    elif abs(beta) < 0.1 * abs(delta) and abs(course_rate) > 0:
+        facts["kinematics_guess"] = "differential"
+    else:
+        facts["kinematics_guess"] = "front_steer"
+        lever = math.tan(beta) / math.tan(delta)
+        facts["lever"] = lever
+        if abs(yaw_rate) > 1e-6 and b["v"] > 1e-3:
+            facts["wheelbase"] = b["v"] * math.cos(beta) * math.tan(delta) / yaw_rate
+    return facts
+
+
+def _describe_turn(facts: dict[str, Any]) -> str:
+    parts = [
+        f"yaw rate {facts.get('yaw_rate', math.nan):.3g} rad/s",
+        f"side slip {facts.get('side_slip', math.nan):.3g} rad at steering "
+        f"{facts.get('turn_delta', math.nan):.3g} rad",
+    ]
+    if "wheelbase" in facts:
+        parts.append(
+            f"wheelbase ~ {facts['wheelbase']:.3g} m, rear_axle / wheelbase ~ "
+            f"{facts.get('lever', math.nan):.3g}"
+        )
+    return ", ".join(parts)
 
 
 def probe_plant(
@@ -268,9 +421,24 @@ def probe_plant(
         if not end["v"] > 1e-3:
             raise _ProbeFailed(
                 f"a drive torque of {PROBE_TORQUE:g} N.m per wheel for {frames * h:.2g} s left "
-                f"v = {end['v']:.4g} m/s: v must grow positive (check the sign and scale of "
-                "the torque inputs and of v)"
+                f"v = {end['v']:.4g} m/s: v must grow positive (if x, y moved backwards, negate "
+                "the weights of the torque fan-in or the scales of the wheel torques; if they "
+                "moved forwards, negate the scale of v)"
             )
+        path_length = sum(
+            math.hypot(b["x"] - a["x"], b["y"] - a["y"])
+            for a, b in zip(rows, rows[1:], strict=False)
+        )
+        integral = sum(0.5 * h * (a["v"] + b["v"]) for a, b in zip(rows, rows[1:], strict=False))
+        if path_length > 0.02 and integral > 0:
+            ratio = path_length / integral
+            facts["speed_ratio"] = ratio
+            if not SPEED_RATIO[0] <= ratio <= SPEED_RATIO[1]:
+                raise _ProbeFailed(
+                    f"x, y moved {path_length:.4g} m while v integrates to {integral:.4g} m "
+                    f"(ratio {ratio:.3g}{_ratio_hint(ratio)}): v or x, y is in the wrong unit; "
+                    "give the right unit / scale in the mapping"
+                )
         worst = 0.0
         for a, b in zip(rows, rows[1:], strict=False):
             dx, dy = b["x"] - a["x"], b["y"] - a["y"]
@@ -281,29 +449,79 @@ def probe_plant(
         if worst > COURSE_TOLERANCE:
             raise _ProbeFailed(
                 f"x, y moved {math.degrees(worst):.1f} deg away from the reported course: course "
-                "must be the direction of motion (check the scale/offset of x, y and course)"
+                "must be the direction of motion (fix the scale/offset of course -- compass "
+                "angles take scale = -pi/180, offset = pi/2 -- or of x, y; a plant without a "
+                'course output takes an expression, e.g. course = { expr = "yaw + slip" })'
             )
         stage("step with a turn")
-        before = end["course"]
+        before = end
         turn = dict(inputs, delta_cmd=straight + PROBE_TURN)
+        turning = [end]
         for _ in range(max(frames // 2, 1)):
-            end = plant.step(h, turn)
-        change = _wrap(end["course"] - before)
+            turning.append(plant.step(h, turn))
+        end = turning[-1]
+        change = _wrap(end["course"] - before["course"])
         facts["course_change_deg"] = math.degrees(change)
         if not change > 0.05:
             raise _ProbeFailed(
                 f"raising delta_cmd by {PROBE_TURN} rad changed the course by {change:.3g} rad; "
-                "it must turn counter-clockwise (check the signs of delta_cmd, delta and course)"
+                "it must turn counter-clockwise (steering positive to the right: negate the "
+                "scales of delta_cmd and delta; else negate the scale of course)"
             )
-        if abs(_wrap(end["delta"] - turn["delta_cmd"])) > 0.05:
+        facts.update(_turn_facts(turning, h))
+        stage("step back to straight")
+        turned = max(frames // 2, 1) * h
+        held = end["delta"]
+        back = dict(inputs, delta_cmd=straight)
+        for _ in range(max(frames // 2, 1)):
+            end = plant.step(h, back)
+        swing = _wrap(held - straight)
+        if abs(swing) > 0.02:
+            share = 1.0 - _wrap(end["delta"] - straight) / swing
+            facts["steering_return"] = share
+            if share < RETURN_SHARE:
+                rate = plant.adapter is not None and plant.adapter.rate
+                raise _ProbeFailed(
+                    f"with delta_cmd back at {straight:.3g} rad for {turned:.2g} s "
+                    f"the steering angle stayed at {end['delta']:.3g} rad (it came back "
+                    f"{100 * share:.0f} % of the way): "
+                    + (
+                        "the FMU's steering input does not take the servo's rate; it seems to "
+                        'take an angle: remove command = "rate" from [inputs.delta_cmd]'
+                        if rate
+                        else "delta_cmd seems to drive a steering rate, not an angle: write "
+                        'command = "rate" in [inputs.delta_cmd] and give [plant] '
+                        "steer_rate_max (mapping version 2)"
+                    )
+                )
+        if abs(_wrap(turning[-1]["delta"] - turn["delta_cmd"])) > 0.05:
             warnings.append(
-                f"delta = {end['delta']:.3g} rad did not reach delta_cmd = "
-                f"{turn['delta_cmd']:.3g} rad within {max(frames // 2, 1) * h:.2g} s "
+                f"delta = {turning[-1]['delta']:.3g} rad did not reach delta_cmd = "
+                f"{turn['delta_cmd']:.3g} rad within {turned:.2g} s "
                 "(a steering limit or lag, or a wrong delta mapping)"
             )
+        declared = plant.mapping.kinematics
+        guess = facts.get("kinematics_guess")
+        if declared is not None and guess and guess != declared.kind:
+            warnings.append(
+                f"the mapping declares kinematics = {declared.kind!r}, the probe measured "
+                f"{guess!r} ({_describe_turn(facts)}); check [plant] kinematics"
+            )
+        elif declared is not None and declared.kind == "front_steer" and "lever" in facts:
+            if abs(facts["lever"] - declared.lever) > 0.1:
+                warnings.append(
+                    f"the mapping declares rear_axle / wheelbase = {declared.lever:.3g}, the "
+                    f"probe measured {facts['lever']:.3g}; check [plant] rear_axle and wheelbase"
+                )
         stage("close")
     except (PlantError, _ProbeFailed) as exc:
-        problems.append(str(exc))
+        text = str(exc)
+        if "does not start at the scenario's start pose" in text:
+            text += (
+                '; a plant that cannot be told where to start takes strategy = "transform" '
+                "in [start] (mapping version 2)"
+            )
+        problems.append(text)
     except Exception as exc:  # a foreign FMU may raise anything; report it, do not crash
         problems.append(f"{path}: unexpected {type(exc).__name__} during the probe: {exc}")
     finally:
@@ -331,7 +549,8 @@ def _probe_isolated(
         return {
             "problems": [
                 f"{path}: the FMU did not finish the probe within {timeout:g} s "
-                f"(stage: {last}); it hangs"
+                f"(stage: {last}); it hangs: the FMU needs fixing, or raise --timeout if it is "
+                "only slow"
             ],
             "warnings": [],
             "facts": {},
@@ -351,7 +570,10 @@ def _probe_isolated(
     tail = [ln for ln in proc.stderr.strip().splitlines() if ln.strip()][-1:]
     detail = f"; last message: {tail[0].strip()}" if tail else ""
     return {
-        "problems": [f"{path}: the FMU {what} during the probe (stage: {last}){detail}"],
+        "problems": [
+            f"{path}: the FMU {what} during the probe (stage: {last}){detail}; the FMU itself "
+            "needs fixing (no mapping can help; --in-process shows its own output)"
+        ],
         "warnings": [],
         "facts": {},
     }
@@ -370,6 +592,7 @@ def check_fmu(
     frames: int = PROBE_FRAMES,
     isolate: bool = True,
     timeout: float = PROBE_TIMEOUT,
+    draft_map: str | Path | None = None,
 ) -> CheckReport:
     """Check an FMU against the plant contract: read it, then probe it.
 
@@ -387,6 +610,9 @@ def check_fmu(
         Probe in a child process (a crash or hang of the FMU becomes a problem).
     timeout : float
         Seconds the child process may take, s.
+    draft_map : str or pathlib.Path, optional
+        Write a draft mapping to this file first and check the FMU with it
+        (:func:`write_draft`); ``mapping`` must then be None.
 
     Returns
     -------
@@ -399,6 +625,12 @@ def check_fmu(
     if not timeout > 0:
         raise ValueError(f"check_fmu: timeout must be > 0 s, got {timeout!r}")
     path = Path(path)
+    if draft_map is not None:
+        if mapping is not None:
+            raise ValueError("check_fmu: give a mapping or draft_map, not both")
+        return write_draft(
+            path, draft_map, kind=kind, frames=frames, isolate=isolate, timeout=timeout
+        )
     report = _read(path, mapping, kind)
     if report.problems:
         return report
@@ -414,6 +646,73 @@ def check_fmu(
         (*report.warnings, *result["warnings"]),
         dict(result["facts"]),
     )
+
+
+def write_draft(
+    path: str | Path,
+    draft_map: str | Path,
+    *,
+    kind: str = "auto",
+    frames: int = PROBE_FRAMES,
+    isolate: bool = True,
+    timeout: float = PROBE_TIMEOUT,
+) -> CheckReport:
+    """Write a commented draft mapping for an FMU, check the FMU with it, refine it.
+
+    1. The draft is guessed from the model description
+       (:func:`gaavoid_cosim.fmi.draft.draft_from_description`) and written.
+    2. The FMU is checked with it (read, then probed).
+    3. What the probe measured -- the kinematic class, wheelbase and side-slip
+       lever of a car-like plant, a steering input that behaves like a rate --
+       is written into the draft, and the FMU is checked once more.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The FMU.
+    draft_map : str or pathlib.Path
+        The TOML file to write (overwritten).
+    kind, frames, isolate, timeout
+        As for :func:`check_fmu`.
+
+    Returns
+    -------
+    CheckReport
+        The check with the final draft; its header names the draft, and every
+        guess the draft could not make is a problem saying what to write.
+    """
+    from gaavoid_cosim.fmi.draft import draft_from_description, refine_draft, render_draft
+    from gaavoid_cosim.fmi.plant import PlantError, read_model_description
+
+    path, target = Path(path), Path(draft_map)
+    try:
+        md = read_model_description(path)
+    except PlantError as exc:
+        return CheckReport(path, {"file": str(path)}, (), (str(exc),))
+    draft = draft_from_description(path, md)
+
+    def save(measured: str | None = None) -> str | None:
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_text(render_draft(draft, measured), encoding="utf-8")
+        except OSError as exc:
+            return f"{target}: cannot write the draft mapping: {exc.strerror or exc}"
+        return None
+
+    failed = save()
+    if failed:
+        return CheckReport(path, {"file": str(path)}, (), (failed,))
+    options = {"kind": kind, "frames": frames, "isolate": isolate, "timeout": timeout}
+    report = check_fmu(path, target, **options)
+    measured = refine_draft(draft, report.probe, report.problems)
+    if measured is not None:
+        failed = save(measured)
+        if failed:
+            return CheckReport(path, report.header, report.rows, (*report.problems, failed))
+        report = check_fmu(path, target, **options)
+    header = {**report.header, "draft written": str(target)}
+    problems = (*report.problems, *(f"draft: {p}" for p in draft.problems))
+    return CheckReport(path, header, report.rows, problems, report.warnings, report.probe)
 
 
 # ------------------------------------------------------------------- printing
@@ -448,7 +747,9 @@ def format_report(report: CheckReport) -> str:
     if report.probe:
         p = report.probe
         lines.append("")
-        lines.append("probe (paper scenario start, 1 s straight ahead, then a 0.3 rad turn):")
+        lines.append(
+            "probe (paper scenario start, 1 s straight ahead, a 0.3 rad turn, back to straight):"
+        )
         sens = p.get("sensitivity")
         facts = [
             ("reset", f"{p.get('reset_ms', math.nan):.1f} ms"),
@@ -456,6 +757,14 @@ def format_report(report: CheckReport) -> str:
             ("v after straight part", f"{p.get('v_after_straight', math.nan):.4g} m/s"),
             ("course mismatch", f"{p.get('course_mismatch_deg', math.nan):.2f} deg"),
             ("course change in turn", f"{p.get('course_change_deg', math.nan):.1f} deg"),
+            ("distance / integral of v", f"{p.get('speed_ratio', math.nan):.3f}"),
+            ("steering back to straight", f"{100 * p.get('steering_return', math.nan):.0f} %"),
+            (
+                "turn",
+                (_describe_turn(p) + f" -> {p['kinematics_guess']}")
+                if "kinematics_guess" in p
+                else "nan",
+            ),
             (
                 "speed sensitivity",
                 (f"{sens:.4g} (m/s)/(N.m)" if isinstance(sens, float) else "none (nominal)")

@@ -1,10 +1,9 @@
 """Mapping files: how a foreign FMU's variables stand in for the plant contract.
 
-A mapping file is TOML (schema version 1, documented in ``fmu/README.md``).
-It renames, scales and offsets the FMU's own variables onto the contract
-names, feeds one FMU input from several contract inputs (fan-in), sets FMU
-parameters and tells which FMU variables take the start pose.  Every
-conversion uses one convention, whatever the direction::
+A mapping file is TOML, schema version 2 (version 1 files are read too; the
+schema is documented in ``fmu/README.md``).  Per variable it renames, scales
+and offsets the FMU's own variables onto the contract names, with one
+convention whatever the direction::
 
     contract value = scale * FMU value + offset
 
@@ -12,37 +11,63 @@ so a variable in degrees always has ``scale = pi / 180``; the adapter inverts
 it for inputs (``FMU value = (contract value - offset) / scale``).  A fan-in
 input receives ``(sum_k weight_k * contract_k - offset) / scale``.
 
-Example::
+Version 2 adds what a plant built unlike the reference robot needs:
 
-    version = 1
-    description = "rover: compass angles in degrees, speed in km/h"
+* ``[plant]``: its kinematic class (``all_wheel_steer``, ``front_steer`` with
+  ``wheelbase`` and ``rear_axle``, ``differential``) and its steering limits
+  (``steer_max``, ``steer_rate_max``), which the controllers use;
+* ``[inputs.delta_cmd] command = "rate"``: the FMU takes a steering *rate*;
+  the co-simulation closes the steering servo itself each frame, with the
+  declared rate limit;
+* ``[outputs] NAME = { expr = "..." }``: an output computed from the FMU's
+  variables (parsed by :mod:`gaavoid_cosim.fmi.expressions`, never ``eval``);
+* ``[frame]``: a rotation and an offset from the FMU's world frame to the
+  plane's;
+* ``[start] strategy = "transform"``: for a plant that cannot be told where
+  to start, the adapter moves the frame so that the plant's own start pose
+  lands on the scenario's.
+
+Example (version 2)::
+
+    version = 2
+    description = "rate-steered car, no units"
+
+    [plant]
+    kinematics = "front_steer"
+    wheelbase = 0.6                      # m
+    rear_axle = 0.3                      # m, body centre ahead of the rear axle
+    steer_max = 0.55                     # rad
+    steer_rate_max = 1.2                 # rad/s
 
     [inputs]
-    tau_brake = "brake_torque"                          # a plain rename
-    delta_cmd = { variable = "steer_cmd", unit = "deg", scale = -0.017453292519943295 }
+    tau_brake = "brk"
+    delta_cmd = { variable = "steer_rate", command = "rate" }
 
-    [[fan_in]]                                          # one total torque
-    variable = "drive_torque"
+    [[fan_in]]
+    variable = "throttle"
     sources = ["tau_fl", "tau_fr", "tau_rl", "tau_rr"]
 
     [outputs]
-    v = { variable = "speed", unit = "km/h" }           # scale from the unit table
+    x = "px"
+    y = "py"
+    psi = "yaw"
+    v = "spd"
+    course = { expr = "yaw + atan(0.5 * tan(steer))" }
+    delta = "steer"
 
     [start]
-    course0 = { variable = "track0", unit = "deg", scale = -0.017453292519943295,
-                offset = 1.5707963267948966 }
-
-    [parameters]                                        # FMU values, set at every reset
-    motor_lag = 0.05
+    strategy = "transform"
 
 This module only reads and validates the file; binding it to an FMU (does the
 variable exist, is it an input, does its unit agree) is the plant adapter's
-job (:mod:`gaavoid_cosim.fmi.plant`).
+job (:mod:`gaavoid_cosim.fmi.plant`), and the per-frame work of version 2
+(servo, expressions, frame) is :mod:`gaavoid_cosim.fmi.adapters`.
 """
 
 from __future__ import annotations
 
 import math
+import sys
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -50,26 +75,46 @@ from pathlib import Path
 from typing import Any
 
 from gaavoid_cosim.core import contract
+from gaavoid_cosim.core.kinematics import KINEMATIC_CLASSES, Kinematics
+from gaavoid_cosim.fmi.expressions import Expression, ExpressionError, parse_expression
 
 __all__ = [
     "Conversion",
     "FanIn",
+    "Frame",
     "MAPPING_VERSION",
     "MappingError",
     "PlantMapping",
+    "RATE_UNIT",
+    "START_STRATEGIES",
+    "STEERING_COMMANDS",
+    "SUPPORTED_VERSIONS",
     "UNIT_CONVERSIONS",
     "Target",
     "load_mapping",
     "sidecar_path",
 ]
 
-#: Schema version of the mapping files this module reads.
-MAPPING_VERSION = 1
+#: Schema version this module writes and documents.
+MAPPING_VERSION = 2
+
+#: Schema versions this module reads.
+SUPPORTED_VERSIONS = (1, 2)
+
+#: Contract unit of a steering-rate input (``command = "rate"``).
+RATE_UNIT = "rad/s"
+
+#: What an FMU's steering input means: an angle (the contract's) or a rate.
+STEERING_COMMANDS = ("angle", "rate")
+
+#: How the start pose reaches the plant.
+START_STRATEGIES = ("variables", "transform")
 
 #: Built-in scales ``(FMU unit, contract unit) -> scale`` used when an entry
 #: names a ``unit`` but no ``scale``: contract value = scale * FMU value.
 UNIT_CONVERSIONS: dict[tuple[str, str], float] = {
     ("deg", "rad"): math.pi / 180.0,
+    ("deg/s", "rad/s"): math.pi / 180.0,
     ("km/h", "m/s"): 1.0 / 3.6,
     ("mm/s", "m/s"): 1e-3,
     ("cm/s", "m/s"): 1e-2,
@@ -81,11 +126,24 @@ UNIT_CONVERSIONS: dict[tuple[str, str], float] = {
     ("kN.m", "N.m"): 1e3,
 }
 
-_TOP_KEYS = frozenset(
+_V1_TOP = frozenset(
     {"version", "description", "inputs", "fan_in", "outputs", "start", "parameters"}
 )
+_V2_TOP = _V1_TOP | {"plant", "frame"}
 _ENTRY_KEYS = frozenset({"variable", "unit", "scale", "offset", "ignore"})
+_STEER_KEYS = frozenset({"command", "time_constant"})
 _FAN_KEYS = frozenset({"variable", "sources", "weights", "unit", "scale", "offset"})
+_PLANT_KEYS = frozenset(
+    {"kinematics", "wheelbase", "rear_axle", "steer_max", "steer_rate_max", "yaw_rate_max"}
+)
+_FRAME_KEYS = frozenset({"rotation", "offset"})
+_PLANT_UNITS = {
+    "wheelbase": "m",
+    "rear_axle": "m",
+    "steer_max": "rad",
+    "steer_rate_max": "rad/s",
+    "yaw_rate_max": "rad/s",
+}
 
 
 class MappingError(ValueError):
@@ -98,6 +156,17 @@ def sidecar_path(fmu_path: str | Path) -> Path:
     return p.with_name(p.stem + ".map.toml")
 
 
+def _normal_problem(value: float, zero_ok: bool) -> str | None:
+    """Why ``value`` cannot be a scale / offset, or None (finite, not subnormal)."""
+    if not math.isfinite(value):
+        return "must be finite"
+    if value == 0.0:
+        return None if zero_ok else "must not be 0"
+    if abs(value) < sys.float_info.min:
+        return f"is subnormal (|value| < {sys.float_info.min:.3g}): it would overflow the FMU"
+    return None
+
+
 @dataclass(frozen=True)
 class Conversion:
     """``contract value = scale * FMU value + offset``.
@@ -105,9 +174,9 @@ class Conversion:
     Parameters
     ----------
     scale : float
-        Non-zero, finite factor (contract units per FMU unit).
+        Non-zero, finite, normal (not subnormal) factor (contract units per FMU unit).
     offset : float
-        Finite offset, contract units.
+        Finite offset, contract units (0 or a normal number).
     unit : str or None
         The unit the FMU variable declares, as the mapping expects it;
         ``None`` when the FMU variable is in the contract's unit.
@@ -118,10 +187,12 @@ class Conversion:
     unit: str | None = None
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.scale) and self.scale != 0.0):
-            raise ValueError(f"Conversion.scale must be finite and non-zero, got {self.scale!r}")
-        if not math.isfinite(self.offset):
-            raise ValueError(f"Conversion.offset must be finite, got {self.offset!r}")
+        why = _normal_problem(self.scale, zero_ok=False)
+        if why is not None:
+            raise ValueError(f"Conversion.scale {why}, got {self.scale!r}")
+        why = _normal_problem(self.offset, zero_ok=True)
+        if why is not None:
+            raise ValueError(f"Conversion.offset {why}, got {self.offset!r}")
 
     @property
     def is_identity(self) -> bool:
@@ -160,12 +231,31 @@ class Target:
         How the FMU value relates to the contract value.
     ignore : bool
         Inputs only: the FMU has no such input and the commands are dropped.
+    command : {"angle", "rate"}
+        ``delta_cmd`` only: whether the FMU variable takes a steering angle
+        (rad, the contract's) or a steering rate (rad/s, the adapter closes
+        the servo loop).
+    time_constant : float or None
+        ``command = "rate"`` only: time constant of the adapter's servo, s;
+        ``None`` for one frame (dead-beat on a pure rate integrator).
     """
 
     contract: str
     variable: str | None
     conversion: Conversion = field(default_factory=Conversion)
     ignore: bool = False
+    command: str = "angle"
+    time_constant: float | None = None
+
+    @property
+    def contract_unit(self) -> str:
+        """The contract-side unit of this entry (``rad/s`` for a rate command)."""
+        if self.command == "rate":
+            return RATE_UNIT
+        for table in (contract.INPUTS, contract.OUTPUTS, contract.START):
+            if self.contract in table:
+                return table[self.contract]
+        return ""
 
 
 @dataclass(frozen=True)
@@ -179,7 +269,7 @@ class FanIn:
     sources : tuple of str
         Contract inputs summed.
     weights : tuple of float
-        One finite weight per source (default 1 each).
+        One finite weight per source (default 1 each), not all zero.
     conversion : Conversion
         ``sum_k w_k * contract_k = scale * FMU value + offset``.
     """
@@ -188,6 +278,53 @@ class FanIn:
     sources: tuple[str, ...]
     weights: tuple[float, ...]
     conversion: Conversion = field(default_factory=Conversion)
+
+
+@dataclass(frozen=True)
+class Frame:
+    """From the FMU's world frame to the plane's: rotate by ``rotation``, then shift.
+
+    ``[x, y]_plane = R(rotation) [x, y]_FMU + offset``; yaw and course gain
+    ``rotation``; speed and steering angle do not change.
+
+    Parameters
+    ----------
+    rotation : float
+        Rad, counter-clockwise.
+    offset : tuple of float
+        ``(dx, dy)``, m.
+    """
+
+    rotation: float = 0.0
+    offset: tuple[float, float] = (0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        dx, dy = self.offset
+        for label, value in (("rotation", self.rotation), ("dx", dx), ("dy", dy)):
+            why = _normal_problem(float(value), zero_ok=True)
+            if why is not None:
+                raise ValueError(f"Frame.{label} {why}, got {value!r}")
+
+    @property
+    def is_identity(self) -> bool:
+        """True when the two frames agree."""
+        return self.rotation == 0.0 and self.offset == (0.0, 0.0)
+
+    def to_world(self, x: float, y: float) -> tuple[float, float]:
+        """An FMU-frame position in the plane's frame, m."""
+        c, s = math.cos(self.rotation), math.sin(self.rotation)
+        return c * x - s * y + self.offset[0], s * x + c * y + self.offset[1]
+
+    def to_fmu(self, x: float, y: float) -> tuple[float, float]:
+        """A plane position in the FMU's frame, m."""
+        c, s = math.cos(self.rotation), math.sin(self.rotation)
+        dx, dy = x - self.offset[0], y - self.offset[1]
+        return c * dx + s * dy, -s * dx + c * dy
+
+    def then(self, outer: Frame) -> Frame:
+        """This frame followed by ``outer`` (``outer.to_world(self.to_world(p))``)."""
+        ox, oy = outer.to_world(*self.offset)
+        return Frame(outer.rotation + self.rotation, (ox, oy))
 
 
 @dataclass(frozen=True)
@@ -210,6 +347,19 @@ class PlantMapping:
         Free text from the file.
     source : pathlib.Path or None
         The file it was read from.
+    version : int
+        Schema version of the file (1 or 2).
+    kinematics : Kinematics or None
+        The ``[plant]`` table: kinematic class and steering limits; ``None``
+        when the file declares none.
+    derived : dict of str to Expression
+        Contract outputs computed from FMU variables (``expr``).
+    frame : Frame
+        FMU world frame -> plane frame.
+    start_strategy : {"variables", "transform"}
+        ``"variables"``: the start pose goes to FMU start variables and the
+        plant must start there; ``"transform"``: what can be routed is, and
+        the frame is moved so that the plant's own start pose is the asked one.
     """
 
     inputs: dict[str, Target] = field(default_factory=dict)
@@ -219,11 +369,58 @@ class PlantMapping:
     parameters: dict[str, float] = field(default_factory=dict)
     description: str = ""
     source: Path | None = None
+    version: int = MAPPING_VERSION
+    kinematics: Kinematics | None = None
+    derived: dict[str, Expression] = field(default_factory=dict)
+    frame: Frame = field(default_factory=Frame)
+    start_strategy: str = "variables"
+
+    def __post_init__(self) -> None:
+        if self.start_strategy not in START_STRATEGIES:
+            raise ValueError(
+                f"PlantMapping.start_strategy must be one of {START_STRATEGIES}, "
+                f"got {self.start_strategy!r}"
+            )
+        both = sorted(set(self.derived) & set(self.outputs))
+        if both:
+            raise ValueError(f"PlantMapping: outputs {both} are both mapped and derived")
 
     @property
     def is_identity(self) -> bool:
         """True for a mapping that changes nothing."""
-        return not (self.inputs or self.fan_in or self.outputs or self.start or self.parameters)
+        return not (
+            self.inputs
+            or self.fan_in
+            or self.outputs
+            or self.start
+            or self.parameters
+            or self.derived
+            or self.kinematics is not None
+            or not self.frame.is_identity
+            or self.start_strategy != "variables"
+        )
+
+    @property
+    def steering(self) -> Target | None:
+        """The ``delta_cmd`` entry, if the file has one."""
+        return self.inputs.get("delta_cmd")
+
+    @property
+    def rate_steering(self) -> bool:
+        """True when ``delta_cmd`` drives a steering-rate input (the adapter's servo)."""
+        target = self.steering
+        return target is not None and target.command == "rate"
+
+    @property
+    def needs_adapter(self) -> bool:
+        """True when the per-frame adapter has work: a servo, expressions or a frame."""
+        return (
+            self.rate_steering
+            or bool(self.derived)
+            or not self.frame.is_identity
+            or self.start_strategy == "transform"
+            or (self.kinematics is not None and self.kinematics.steer_max is not None)
+        )
 
     def fan_in_of(self, name: str) -> FanIn | None:
         """The fan-in that consumes contract input ``name``, if any."""
@@ -240,22 +437,6 @@ class PlantMapping:
         """
         where = str(source) if source is not None else "mapping"
         return _parse(data, where, Path(source) if source is not None else None)
-
-
-def _contract_entries(
-    where: str, data: Mapping[str, Any], section: str, names: Mapping[str, str], kind: str
-) -> dict[str, Any]:
-    """The entries of a ``[section]`` keyed by contract names (no ``ignore`` allowed)."""
-    entries = {}
-    for name, raw in _table(where, data, section).items():
-        if name not in names:
-            raise _fail(
-                where,
-                f"{section}.{name}",
-                f"is not a contract {kind} ({kind}s: {', '.join(names)})",
-            )
-        entries[name] = _entry(where, section, name, raw, names[name], False)
-    return entries
 
 
 def load_mapping(path: str | Path) -> PlantMapping:
@@ -280,6 +461,8 @@ def load_mapping(path: str | Path) -> PlantMapping:
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise MappingError(f"{p}: no such mapping file") from None
+    except IsADirectoryError:
+        raise MappingError(f"{p}: is a directory, not a mapping file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise MappingError(f"{p}: cannot read the mapping file: {exc}") from None
     try:
@@ -304,6 +487,14 @@ def _number(where: str, key: str, value: Any) -> float:
     return float(value)
 
 
+def _normal(where: str, key: str, value: Any, zero_ok: bool) -> float:
+    number = _number(where, key, value)
+    why = _normal_problem(number, zero_ok)
+    if why is not None:
+        raise _fail(where, key, f"{why}, got {value!r}")
+    return number
+
+
 def _name(where: str, key: str, value: Any) -> str:
     if not isinstance(value, str) or not value.strip():
         raise _fail(where, key, f"must be a non-empty variable name, got {value!r}")
@@ -315,9 +506,7 @@ def _conversion(where: str, key: str, entry: Mapping[str, Any], contract_unit: s
     if unit is not None:
         unit = _name(where, f"{key}.unit", unit)
     if "scale" in entry:
-        scale = _number(where, f"{key}.scale", entry["scale"])
-        if scale == 0.0:
-            raise _fail(where, f"{key}.scale", "must not be 0")
+        scale = _normal(where, f"{key}.scale", entry["scale"], zero_ok=False)
     elif unit is not None and not contract.unit_matches(contract_unit, unit):
         scale = UNIT_CONVERSIONS.get((unit, contract_unit))
         if scale is None:
@@ -330,12 +519,20 @@ def _conversion(where: str, key: str, entry: Mapping[str, Any], contract_unit: s
             )
     else:
         scale = 1.0
-    offset = _number(where, f"{key}.offset", entry["offset"]) if "offset" in entry else 0.0
+    offset = (
+        _normal(where, f"{key}.offset", entry["offset"], zero_ok=True) if "offset" in entry else 0.0
+    )
     return Conversion(scale=scale, offset=offset, unit=unit)
 
 
 def _entry(
-    where: str, section: str, name: str, raw: Any, contract_unit: str, allow_ignore: bool
+    where: str,
+    section: str,
+    name: str,
+    raw: Any,
+    contract_unit: str,
+    allow_ignore: bool,
+    version: int,
 ) -> Target:
     key = f"{section}.{name}"
     if isinstance(raw, str):
@@ -344,14 +541,20 @@ def _entry(
         raise _fail(
             where, key, f"must be a variable name or a table {{variable = ...}}, got {raw!r}"
         )
-    unknown = sorted(set(raw) - _ENTRY_KEYS)
+    steer = section == "inputs" and name == "delta_cmd"
+    allowed = set(_ENTRY_KEYS) | (_STEER_KEYS if steer and version >= 2 else set())
+    unknown = sorted(set(raw) - allowed)
     if unknown:
+        hint = ""
+        if steer and version < 2 and set(unknown) & _STEER_KEYS:
+            hint = "; 'command' and 'time_constant' need version = 2"
         raise _fail(
             where,
             key,
-            f"unknown keys {unknown} (allowed: {sorted(_ENTRY_KEYS - {'ignore'})}"
+            f"unknown keys {unknown} (allowed: {sorted(allowed - {'ignore'})}"
             + (", ignore" if allow_ignore else "")
-            + ")",
+            + ")"
+            + hint,
         )
     if "ignore" in raw:
         if not allow_ignore:
@@ -364,7 +567,26 @@ def _entry(
     if "variable" not in raw:
         raise _fail(where, key, "needs 'variable' (the FMU variable's name)")
     variable = _name(where, f"{key}.variable", raw["variable"])
-    return Target(name, variable, _conversion(where, key, raw, contract_unit))
+    command = raw.get("command", "angle")
+    if command not in STEERING_COMMANDS:
+        raise _fail(
+            where, f"{key}.command", f"must be one of {list(STEERING_COMMANDS)}, got {command!r}"
+        )
+    time_constant = None
+    if "time_constant" in raw:
+        if command != "rate":
+            raise _fail(where, f"{key}.time_constant", "is for command = 'rate' only")
+        time_constant = _number(where, f"{key}.time_constant", raw["time_constant"])
+        if not time_constant > 0:
+            raise _fail(where, f"{key}.time_constant", f"must be > 0 s, got {time_constant!r}")
+    unit = RATE_UNIT if command == "rate" else contract_unit
+    return Target(
+        name,
+        variable,
+        _conversion(where, key, raw, unit),
+        command=command,
+        time_constant=time_constant,
+    )
 
 
 def _table(where: str, data: Mapping[str, Any], key: str) -> Mapping[str, Any]:
@@ -374,25 +596,175 @@ def _table(where: str, data: Mapping[str, Any], key: str) -> Mapping[str, Any]:
     return value
 
 
+def _plant(where: str, data: Mapping[str, Any]) -> Kinematics | None:
+    if "plant" not in data:
+        return None
+    table = _table(where, data, "plant")
+    unknown = sorted(set(table) - _PLANT_KEYS)
+    if unknown:
+        raise _fail(where, "plant", f"unknown keys {unknown} (allowed: {sorted(_PLANT_KEYS)})")
+    kind = table.get("kinematics")
+    if kind is None:
+        raise _fail(where, "plant.kinematics", f"missing; one of {', '.join(KINEMATIC_CLASSES)}")
+    if kind not in KINEMATIC_CLASSES:
+        raise _fail(
+            where,
+            "plant.kinematics",
+            f"must be one of {', '.join(KINEMATIC_CLASSES)}, got {kind!r}",
+        )
+    values: dict[str, float] = {}
+    for key, unit in _PLANT_UNITS.items():
+        if key not in table:
+            continue
+        value = _number(where, f"plant.{key}", table[key])
+        if key == "rear_axle" and value == 0.0:
+            values[key] = value
+            continue
+        if not value > 0 or abs(value) < sys.float_info.min:
+            raise _fail(where, f"plant.{key}", f"must be > 0 {unit}, got {table[key]!r}")
+        values[key] = value
+    steer_only = {"wheelbase", "rear_axle"}
+    if kind != "front_steer":
+        extra = sorted(steer_only & set(values))
+        if extra:
+            raise _fail(
+                where, f"plant.{extra[0]}", f"is for kinematics = 'front_steer', not {kind!r}"
+            )
+    else:
+        if "wheelbase" not in values:
+            raise _fail(
+                where,
+                "plant.wheelbase",
+                "missing: a front_steer plant needs its wheelbase (front to rear axle, m)",
+            )
+        lr = values.get("rear_axle", 0.5 * values["wheelbase"])
+        if lr > values["wheelbase"]:
+            raise _fail(
+                where,
+                "plant.rear_axle",
+                f"must be <= wheelbase = {values['wheelbase']!r} m, got {lr!r}",
+            )
+        if values.get("steer_max", 0.0) >= math.pi / 2:
+            raise _fail(
+                where,
+                "plant.steer_max",
+                f"must be < pi/2 rad for a front_steer plant, got {values['steer_max']!r}",
+            )
+    if kind != "differential" and "yaw_rate_max" in values:
+        raise _fail(
+            where, "plant.yaw_rate_max", f"is for kinematics = 'differential', not {kind!r}"
+        )
+    try:
+        return Kinematics(kind=kind, source="declared", **values)
+    except ValueError as exc:  # pragma: no cover - every case is checked above
+        raise _fail(where, "plant", str(exc)) from None
+
+
+def _frame(where: str, data: Mapping[str, Any]) -> Frame:
+    if "frame" not in data:
+        return Frame()
+    table = _table(where, data, "frame")
+    unknown = sorted(set(table) - _FRAME_KEYS)
+    if unknown:
+        raise _fail(where, "frame", f"unknown keys {unknown} (allowed: {sorted(_FRAME_KEYS)})")
+    rotation = (
+        _normal(where, "frame.rotation", table["rotation"], zero_ok=True)
+        if "rotation" in table
+        else 0.0
+    )
+    offset = table.get("offset", [0.0, 0.0])
+    if not isinstance(offset, list) or len(offset) != 2:
+        raise _fail(where, "frame.offset", f"must be [dx, dy] in m, got {offset!r}")
+    dx, dy = (_normal(where, "frame.offset", o, zero_ok=True) for o in offset)
+    return Frame(rotation, (dx, dy))
+
+
+def _outputs(
+    where: str, data: Mapping[str, Any], version: int
+) -> tuple[dict[str, Target], dict[str, Expression]]:
+    outputs: dict[str, Target] = {}
+    derived: dict[str, Expression] = {}
+    for name, raw in _table(where, data, "outputs").items():
+        key = f"outputs.{name}"
+        if name not in contract.OUTPUTS:
+            raise _fail(
+                where,
+                key,
+                f"is not a contract output (outputs: {', '.join(contract.OUTPUTS)})",
+            )
+        if isinstance(raw, Mapping) and "expr" in raw:
+            if version < 2:
+                raise _fail(where, f"{key}.expr", "output expressions need version = 2")
+            if set(raw) != {"expr"}:
+                raise _fail(
+                    where,
+                    key,
+                    f"an expression takes no other keys, got {sorted(set(raw) - {'expr'})} "
+                    "(write the scale into the expression)",
+                )
+            try:
+                derived[name] = parse_expression(raw["expr"])
+            except ExpressionError as exc:
+                raise _fail(where, f"{key}.expr", str(exc)) from None
+            continue
+        outputs[name] = _entry(where, "outputs", name, raw, contract.OUTPUTS[name], False, version)
+    return outputs, derived
+
+
+def _start(where: str, data: Mapping[str, Any], version: int) -> tuple[dict[str, Target], str]:
+    table = dict(_table(where, data, "start"))
+    strategy = table.pop("strategy", "variables")
+    if "strategy" in _table(where, data, "start") and version < 2:
+        raise _fail(where, "start.strategy", "needs version = 2")
+    if strategy not in START_STRATEGIES:
+        raise _fail(
+            where, "start.strategy", f"must be one of {list(START_STRATEGIES)}, got {strategy!r}"
+        )
+    start = {}
+    for name, raw in table.items():
+        if name not in contract.START:
+            raise _fail(
+                where,
+                f"start.{name}",
+                f"is not a contract start value (start values: {', '.join(contract.START)}"
+                + (", or strategy" if version >= 2 else "")
+                + ")",
+            )
+        start[name] = _entry(where, "start", name, raw, contract.START[name], False, version)
+    return start, strategy
+
+
 def _parse(data: Mapping[str, Any], where: str, source: Path | None) -> PlantMapping:
     if not isinstance(data, Mapping):
         raise MappingError(f"{where}: a mapping must be a table, got {type(data).__name__}")
-    unknown = sorted(set(data) - _TOP_KEYS)
-    if unknown:
-        raise MappingError(
-            f"{where}: unknown top-level keys {unknown} (allowed: {sorted(_TOP_KEYS)})"
-        )
     version = data.get("version")
     if version is None:
-        raise _fail(where, "version", f"missing; this reader understands version {MAPPING_VERSION}")
-    if isinstance(version, bool) or version != MAPPING_VERSION:
         raise _fail(
-            where, "version", f"is {version!r}; this reader understands version {MAPPING_VERSION}"
+            where, "version", f"missing; this reader understands versions 1 and {MAPPING_VERSION}"
+        )
+    if isinstance(version, bool) or version not in SUPPORTED_VERSIONS:
+        raise _fail(
+            where,
+            "version",
+            f"is {version!r}; this reader understands versions 1 and {MAPPING_VERSION}",
+        )
+    top = _V2_TOP if version >= 2 else _V1_TOP
+    unknown = sorted(set(data) - top)
+    if unknown:
+        hint = ""
+        if version < 2 and set(unknown) <= _V2_TOP:
+            hint = (
+                "; [plant] and [frame] are version 2 tables: write version = 2 "
+                "(every version 1 entry means the same in version 2)"
+            )
+        raise MappingError(
+            f"{where}: unknown top-level keys {unknown} (allowed: {sorted(top)}){hint}"
         )
     description = data.get("description", "")
     if not isinstance(description, str):
         raise _fail(where, "description", f"must be a string, got {description!r}")
 
+    kinematics = _plant(where, data) if version >= 2 else None
     inputs: dict[str, Target] = {}
     for name, raw in _table(where, data, "inputs").items():
         if name not in contract.INPUTS:
@@ -401,7 +773,16 @@ def _parse(data: Mapping[str, Any], where: str, source: Path | None) -> PlantMap
                 f"inputs.{name}",
                 f"is not a contract input (inputs: {', '.join(contract.INPUTS)})",
             )
-        inputs[name] = _entry(where, "inputs", name, raw, contract.INPUTS[name], True)
+        inputs[name] = _entry(where, "inputs", name, raw, contract.INPUTS[name], True, version)
+    steer = inputs.get("delta_cmd")
+    if steer is not None and steer.command == "rate":
+        if kinematics is None or kinematics.steer_rate_max is None:
+            raise _fail(
+                where,
+                "inputs.delta_cmd.command",
+                "= 'rate' needs the plant's steering rate limit: give [plant] steer_rate_max "
+                "(rad/s) and the kinematics",
+            )
 
     fans = data.get("fan_in", [])
     if not isinstance(fans, list):
@@ -441,7 +822,13 @@ def _parse(data: Mapping[str, Any], where: str, source: Path | None) -> PlantMap
             raise _fail(
                 where, f"{key}.weights", f"must list one number per source, got {weights_raw!r}"
             )
-        weights = tuple(_number(where, f"{key}.weights", w) for w in weights_raw)
+        weights = tuple(_normal(where, f"{key}.weights", w, zero_ok=True) for w in weights_raw)
+        if not any(weights):
+            raise _fail(
+                where,
+                f"{key}.weights",
+                f"are all zero ({weights_raw!r}): {variable!r} would never receive a command",
+            )
         conversion = _conversion(where, key, raw, units.pop())
         fan_in.append(FanIn(variable, tuple(sources), weights, conversion))
     targets = [t.variable for t in inputs.values() if t.variable] + [f.variable for f in fan_in]
@@ -449,8 +836,9 @@ def _parse(data: Mapping[str, Any], where: str, source: Path | None) -> PlantMap
     if dup:
         raise _fail(where, "inputs", f"FMU inputs {dup} are fed twice; use one [[fan_in]]")
 
-    outputs = _contract_entries(where, data, "outputs", contract.OUTPUTS, "output")
-    start = _contract_entries(where, data, "start", contract.START, "start value")
+    outputs, derived = _outputs(where, data, version)
+    start, strategy = _start(where, data, version)
+    frame = _frame(where, data) if version >= 2 else Frame()
 
     parameters = {}
     for name, value in _table(where, data, "parameters").items():
@@ -464,4 +852,9 @@ def _parse(data: Mapping[str, Any], where: str, source: Path | None) -> PlantMap
         parameters=parameters,
         description=description,
         source=source,
+        version=int(version),
+        kinematics=kinematics,
+        derived=derived,
+        frame=frame,
+        start_strategy=strategy,
     )

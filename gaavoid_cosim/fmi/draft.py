@@ -1,0 +1,636 @@
+"""A commented draft mapping file for an FMU, from what its model description says.
+
+``gaavoid check-fmu FMU --draft-map FILE`` writes one.  The draft is a
+version 2 mapping (``fmu/README.md``) guessed from the FMU's variables:
+
+* **names**: each contract variable is matched against a table of aliases
+  (``yaw``/``heading`` for ``psi``, ``speed``/``spd`` for ``v``,
+  ``throttle``/``drive_torque`` for a total torque fed from the four wheels,
+  ``steer_rate`` for a steering-rate input, ...), by the whole name and by its
+  words;
+* **units**: a declared unit other than the contract's goes into ``unit`` (the
+  built-in table gives the scale); an undeclared one is guessed from the name
+  or the description (``_kph``, ``km/h``, ``deg``) and marked as a guess;
+  "clockwise" or "positive to the right" in a description flips the sign;
+* **kinematic class**: from parameters such as ``wheelbase`` / ``lr`` (front
+  steering) or ``track`` (differential drive), else all-wheel steering; the
+  probe of ``check-fmu`` then measures it (yaw rate and side slip in a turn)
+  and the draft is rewritten with what it measured;
+* **what is missing** (no course output, no start parameters): ``course``
+  as an expression of yaw and steering, ``[start] strategy = "transform"``.
+
+Every guess that could not be made is a commented ``# problem:`` line that
+says what to write; :attr:`Draft.problems` lists them.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from gaavoid_cosim.core import contract
+from gaavoid_cosim.core.kinematics import Kinematics
+from gaavoid_cosim.fmi.mapping import RATE_UNIT, UNIT_CONVERSIONS
+
+__all__ = ["Draft", "Entry", "draft_from_description", "render_draft"]
+
+DEG = math.pi / 180.0
+
+#: Aliases of the contract outputs (normalised: lower case, no separators).
+OUTPUT_ALIASES: dict[str, tuple[str, ...]] = {
+    "x": ("x", "posx", "px", "xpos", "positionx", "east", "easting", "xw", "xworld"),
+    "y": ("y", "posy", "py", "ypos", "positiony", "north", "northing", "yw", "yworld"),
+    "psi": ("psi", "yaw", "heading", "theta", "hdg", "yawangle", "orientation", "bodyyaw"),
+    "v": ("v", "speed", "spd", "vel", "velocity", "speedkph", "speedkmh", "speedms", "u"),
+    "course": ("course", "track", "chi", "cog", "courseangle", "courseoverground"),
+    "delta": ("delta", "steer", "steering", "steerangle", "steeringangle", "deltaf", "wheelangle"),
+}
+#: Aliases of the contract inputs.
+INPUT_ALIASES: dict[str, tuple[str, ...]] = {
+    "delta_cmd": (
+        "deltacmd",
+        "steercmd",
+        "steeringcmd",
+        "steercommand",
+        "steeringcommand",
+        "steer",
+        "steering",
+        "steerrate",
+        "steeringrate",
+        "deltadot",
+        "steerratecmd",
+        "delta",
+    ),
+    "tau_brake": ("taubrake", "brake", "braketorque", "brk", "brakecmd", "braking"),
+}
+#: Aliases of one total drive torque (fed from the four wheel torques).
+TOTAL_TORQUE_ALIASES = (
+    "throttle",
+    "drive",
+    "drivetorque",
+    "torque",
+    "motortorque",
+    "tau",
+    "taudrive",
+    "totaltorque",
+    "wheeltorque",
+)
+#: Aliases of the start values.
+START_ALIASES: dict[str, tuple[str, ...]] = {
+    "x0": ("x0", "xstart", "xinit", "posx0", "east0", "startx", "px0"),
+    "y0": ("y0", "ystart", "yinit", "posy0", "north0", "starty", "py0"),
+    "course0": ("course0", "psi0", "yaw0", "heading0", "theta0", "track0", "delta0", "steer0"),
+}
+_WHEELBASE = ("wheelbase", "l", "wheelbaselength", "lwb", "axledistance")
+_REAR_AXLE = ("lr", "lrear", "b", "rearaxle", "cgtorear", "distrear")
+_FRONT_AXLE = ("lf", "lfront", "a", "frontaxle", "cgtofront", "distfront")
+_TRACK = ("track", "trackwidth", "wheelseparation", "axletrack", "wheeltrack")
+_STEER_MAX = ("maxsteer", "steermax", "deltamax", "maxsteering", "steeringlimit", "steerlimit")
+_RATE_MAX = ("maxsteerrate", "steerratemax", "wmax", "steeringratelimit", "maxsteeringrate")
+
+_MEANING = {
+    "x": "position of the body centre, world x, m",
+    "y": "position of the body centre, world y, m",
+    "psi": "body yaw, rad",
+    "v": "speed, m/s",
+    "course": "direction of travel, rad",
+    "delta": "actual steering angle, rad",
+    "delta_cmd": "steering command, rad (or a rate, rad/s, with command = 'rate')",
+    "tau_brake": "brake torque per wheel, N.m",
+}
+
+
+def _norm(name: str) -> str:
+    return re.sub(r"[^a-z0-9]", "", name.lower())
+
+
+def _words(name: str) -> set[str]:
+    spaced = re.sub(r"([a-z])([A-Z])", r"\1 \2", name)
+    return {w for w in re.split(r"[^A-Za-z0-9]+", spaced.lower()) if w}
+
+
+@dataclass
+class Entry:
+    """One line of a draft table: a contract name and the TOML value written for it."""
+
+    name: str
+    value: str | None  # the TOML value; None: not found (written as a problem)
+    comment: str = ""
+    problem: str | None = None
+
+
+@dataclass
+class Draft:
+    """A draft mapping, before rendering.
+
+    Attributes
+    ----------
+    fmu : pathlib.Path
+        The FMU it was made for.
+    variables : list of tuple
+        ``(name, causality, type, unit, description)`` of every FMU variable.
+    kinematics : Kinematics
+        The guessed (or, after the probe, measured) kinematic class.
+    kinematics_note : str
+        Where the guess came from.
+    plant_extra : dict
+        ``[plant]`` values other than the kinematics (``steer_max``, ...), as TOML text.
+    sections : dict of str to list of Entry
+        ``inputs``, ``outputs``, ``start``.
+    fan_in : list of str
+        ``[[fan_in]]`` blocks as TOML text.
+    strategy : str
+        ``[start] strategy``.
+    rate_input : bool
+        ``delta_cmd`` drives a steering rate.
+    problems : list of str
+        What the user must still decide, one line each, saying what to write.
+    """
+
+    fmu: Path
+    variables: list[tuple[str, str, str, str, str]] = field(default_factory=list)
+    kinematics: Kinematics = field(default_factory=Kinematics)
+    kinematics_note: str = "no wheelbase or track parameter found: the paper's class"
+    plant_extra: dict[str, str] = field(default_factory=dict)
+    sections: dict[str, list[Entry]] = field(default_factory=dict)
+    fan_in: list[str] = field(default_factory=list)
+    strategy: str = "variables"
+    rate_input: bool = False
+    problems: list[str] = field(default_factory=list)
+
+
+# ------------------------------------------------------------------ matching
+
+
+def _score(var: Any, aliases: Sequence[str]) -> float:
+    """How well a variable's name matches: 3 whole name, 2 a word, 1 a prefix/suffix, 0 none.
+
+    Earlier aliases win ties; outputs beat locals.
+    """
+    n = _norm(var.name)
+    local = 0.5 if var.causality == "local" else 0.0
+    if n in aliases:
+        return 3 + (len(aliases) - list(aliases).index(n)) / 100 - local
+    words = _words(var.name)
+    if any(a in words for a in aliases if len(a) > 1):
+        return 2 - local
+    if any(n.startswith(a) or n.endswith(a) for a in aliases if len(a) > 3):
+        return 1 - local
+    return 0.0
+
+
+def _best(candidates: Sequence[Any], aliases: Sequence[str], taken: set[str]) -> Any | None:
+    scored = [(_score(v, aliases), v) for v in candidates if v.name not in taken]
+    scored = [(s, v) for s, v in scored if s > 0]
+    if not scored:
+        return None
+    scored.sort(key=lambda sv: -sv[0])
+    return scored[0][1]
+
+
+def _unit(var: Any) -> str:
+    unit = var.unit or (var.declaredType.unit if var.declaredType is not None else None)
+    return (unit or "").strip()
+
+
+def _text(var: Any) -> str:
+    return f"{var.name} {var.description or ''}".lower()
+
+
+def _guess_unit(var: Any, contract_unit: str) -> tuple[str | None, str]:
+    """The unit to write (None: the contract's) and a note on where it came from."""
+    declared = _unit(var)
+    if declared:
+        if contract.unit_matches(contract_unit, declared):
+            return None, ""
+        return declared, f"the FMU declares {declared!r}"
+    text = _text(var)
+    hints = {
+        "km/h": ("kph", "kmh", "km/h", "km_h"),
+        "deg": ("deg", "degree"),
+        "deg/s": ("deg/s", "degps", "deg_s"),
+        "mm": ("_mm", " mm"),
+        "cm": ("_cm", " cm"),
+    }
+    for unit, words in hints.items():
+        if (unit, contract_unit) in UNIT_CONVERSIONS and any(w in text for w in words):
+            return unit, f"guessed from the name/description (the FMU declares no unit): {unit}"
+    return None, ""
+
+
+def _clockwise(var: Any) -> bool:
+    text = _text(var)
+    return any(
+        w in text
+        for w in ("clockwise", "positive to the right", "right positive", "positive right", "cw")
+    ) and not any(w in text for w in ("counter-clockwise", "counterclockwise", "anticlockwise"))
+
+
+def _compass(var: Any) -> bool:
+    text = _text(var)
+    return "compass" in text or "from north" in text
+
+
+def _entry_for(
+    name: str, var: Any, contract_unit: str, *, signed: bool = False
+) -> tuple[str, str, float, float]:
+    """TOML value, comment, scale and offset for one contract name bound to ``var``."""
+    unit, note = _guess_unit(var, contract_unit)
+    scale = UNIT_CONVERSIONS.get((unit, contract_unit), 1.0) if unit else 1.0
+    offset = 0.0
+    notes = [note] if note else []
+    if signed and (_clockwise(var) or _compass(var)):
+        scale = -scale
+        notes.append("sign flipped: the description says clockwise / to the right")
+        if _compass(var) and name in ("psi", "course", "course0"):
+            offset = math.pi / 2
+            notes.append("compass: clockwise from north, offset pi/2")
+    parts = [f'variable = "{var.name}"']
+    if unit:
+        parts.append(f'unit = "{unit}"')
+    if scale != (UNIT_CONVERSIONS.get((unit, contract_unit), 1.0) if unit else 1.0):
+        parts.append(f"scale = {scale!r}")
+    if offset:
+        parts.append(f"offset = {offset!r}")
+    value = f'"{var.name}"' if len(parts) == 1 else "{ " + ", ".join(parts) + " }"
+    return value, "; ".join(notes), scale, offset
+
+
+def _parameter(params: Sequence[Any], aliases: Sequence[str]) -> Any | None:
+    for v in params:
+        if _norm(v.name) in aliases:
+            return v
+    return None
+
+
+def _number(var: Any) -> float | None:
+    try:
+        value = float(var.start)
+    except (TypeError, ValueError):
+        return None
+    return value if math.isfinite(value) else None
+
+
+def draft_from_description(path: str | Path, md: Any) -> Draft:
+    """Guess a mapping from an FMU's model description.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The FMU (named in the draft's header).
+    md : fmpy ModelDescription
+        Its model description.
+
+    Returns
+    -------
+    Draft
+    """
+    draft = Draft(Path(path))
+    variables = [v for v in md.modelVariables if v.causality != "independent"]
+    draft.variables = [
+        (v.name, v.causality, v.type, _unit(v), " ".join((v.description or "").split()))
+        for v in variables
+    ]
+    real = [v for v in variables if v.type in ("Real", "Float64")]
+    ins = [v for v in real if v.causality == "input"]
+    outs = [v for v in real if v.causality in ("output", "local")]
+    outs.sort(key=lambda v: v.causality != "output")  # outputs before locals
+    params = [v for v in real if v.causality == "parameter"]
+    settable = params + [v for v in real if v.initial in ("exact", "approx") and v in outs]
+    taken: set[str] = set()
+
+    # kinematic class from the parameters -------------------------------------------------
+    wheelbase = _parameter(params, _WHEELBASE)
+    rear = _parameter(params, _REAR_AXLE)
+    front = _parameter(params, _FRONT_AXLE)
+    track = _parameter(params, _TRACK)
+    steer_max = _parameter(params, _STEER_MAX)
+    rate_max = _parameter(params, _RATE_MAX)
+    lr_expr = None
+    if wheelbase is not None and _number(wheelbase):
+        L = _number(wheelbase)
+        assert L is not None
+        lr = _number(rear) if rear is not None else None
+        if lr is None and front is not None and _number(front) is not None:
+            lr = L - float(_number(front))  # type: ignore[arg-type]
+        lr = 0.5 * L if lr is None or not 0 <= lr <= L else lr
+        draft.kinematics = Kinematics("front_steer", wheelbase=L, rear_axle=lr, source="declared")
+        draft.kinematics_note = f"parameter {wheelbase.name} = {L:g} m" + (
+            f", {rear.name} = {lr:g} m" if rear is not None else ", rear axle guessed at L/2"
+        )
+        lr_expr = f"{rear.name} / {wheelbase.name}" if rear is not None else repr(lr / L)
+    elif track is not None:
+        draft.kinematics = Kinematics("differential", source="declared")
+        draft.kinematics_note = f"parameter {track.name}: left and right wheels driven apart"
+    for key, var in (("steer_max", steer_max), ("steer_rate_max", rate_max)):
+        value = _number(var) if var is not None else None
+        if value is not None and value > 0:
+            u = _unit(var)
+            if u in ("deg", "deg/s"):
+                value *= DEG
+            draft.plant_extra[key] = f"{value!r}  # from {var.name}" + (f" ({u})" if u else "")
+
+    # inputs -----------------------------------------------------------------------------
+    inputs: list[Entry] = []
+    steer = _best(ins, INPUT_ALIASES["delta_cmd"], taken)
+    if steer is not None:
+        taken.add(steer.name)
+        rate = any(w in _words(steer.name) for w in ("rate", "dot", "speed")) or (
+            "rate" in (steer.description or "").lower()
+        )
+        if _unit(steer) and "/s" in _unit(steer):
+            rate = True
+        draft.rate_input = rate
+        value, note, _, _ = _entry_for(
+            "delta_cmd", steer, RATE_UNIT if rate else "rad", signed=True
+        )
+        if rate:
+            value = (
+                value[:-2] + ', command = "rate" }'
+                if value.startswith("{")
+                else f'{{ variable = {value}, command = "rate" }}'
+            )
+            note = "; ".join(x for x in (note, "a steering rate: the co-simulation servo") if x)
+            if "steer_rate_max" not in draft.plant_extra:
+                draft.problems.append(
+                    f"{steer.name} takes a steering rate: give the plant's steering rate limit "
+                    "as [plant] steer_rate_max (rad/s)"
+                )
+        inputs.append(Entry("delta_cmd", value, note))
+    else:
+        missing = "no FMU input looks like a steering command"
+        inputs.append(Entry("delta_cmd", None, problem=missing))
+    brake = _best(ins, INPUT_ALIASES["tau_brake"], taken)
+    if brake is not None:
+        taken.add(brake.name)
+        total = "total" in _text(brake) or "all wheels" in _text(brake)
+        value, note, scale, _ = _entry_for("tau_brake", brake, "N.m")
+        if total:
+            value = "{ " + f'variable = "{brake.name}", scale = 0.25' + " }"
+            note = "the description says total: per-wheel contract = 0.25 x FMU"
+        inputs.append(Entry("tau_brake", value, note))
+    else:
+        inputs.append(Entry("tau_brake", "{ ignore = true }", "no brake input found: dropped"))
+        draft.problems.append(
+            "no FMU input looks like a brake: the draft ignores tau_brake; map it if the plant "
+            "has one (the steering brake rule and the planner's emergency brake use it)"
+        )
+    wheels = {}
+    for w, words in zip(
+        contract.WHEEL_TORQUES,
+        (("fl", "frontleft"), ("fr", "frontright"), ("rl", "rearleft"), ("rr", "rearright")),
+        strict=True,
+    ):
+        var = next(
+            (
+                v
+                for v in ins
+                if v.name not in taken
+                and (_norm(v.name) == _norm(w) or (_words(v.name) & set(words)))
+            ),
+            None,
+        )
+        if var is not None:
+            wheels[w] = var
+    if len(wheels) == 4:
+        for w, var in wheels.items():
+            taken.add(var.name)
+            value, note, _, _ = _entry_for(w, var, "N.m")
+            inputs.append(Entry(w, value, note))
+    else:
+        left = next(
+            (v for v in ins if v.name not in taken and {"left", "l"} & _words(v.name)), None
+        )
+        right = next(
+            (v for v in ins if v.name not in taken and {"right", "r"} & _words(v.name)), None
+        )
+        total = _best(ins, TOTAL_TORQUE_ALIASES, taken)
+        if left is not None and right is not None:
+            for var, srcs in ((left, '"tau_fl", "tau_rl"'), (right, '"tau_fr", "tau_rr"')):
+                taken.add(var.name)
+                draft.fan_in.append(f'variable = "{var.name}"\nsources = [{srcs}]')
+        elif total is not None:
+            taken.add(total.name)
+            draft.fan_in.append(
+                f'variable = "{total.name}"\nsources = ["tau_fl", "tau_fr", "tau_rl", "tau_rr"]'
+            )
+        else:
+            draft.problems.append(
+                "no FMU input looks like a drive torque: map tau_fl, tau_fr, tau_rl, tau_rr "
+                "in [inputs], or one total torque with a [[fan_in]] block"
+            )
+    draft.sections["inputs"] = inputs
+
+    # outputs ----------------------------------------------------------------------------
+    outputs: list[Entry] = []
+    found: dict[str, tuple[Any, float, float]] = {}
+    for name in ("x", "y", "psi", "v", "delta", "course"):
+        var = _best(outs, OUTPUT_ALIASES[name], set())
+        if var is None or (name == "course" and var is found.get("psi", (None,))[0]):
+            continue
+        signed = name in ("psi", "course", "delta")
+        value, note, scale, offset = _entry_for(name, var, contract.OUTPUTS[name], signed=signed)
+        found[name] = (var, scale, offset)
+        outputs.append(Entry(name, value, note))
+    if "course" not in found:
+        expr = _course_expression(draft.kinematics, found, lr_expr)
+        if expr is not None:
+            outputs.append(
+                Entry("course", f'{{ expr = "{expr}" }}', "no course output: from yaw and steering")
+            )
+        else:
+            outputs.append(
+                Entry(
+                    "course",
+                    None,
+                    problem="no output looks like the course, and no yaw or steering "
+                    "to derive it from",
+                )
+            )
+    for name in contract.OUTPUTS:
+        if name not in found and name != "course":
+            outputs.append(Entry(name, None, problem=f"no FMU output looks like {name}"))
+    order = list(contract.OUTPUTS)
+    outputs.sort(key=lambda e: order.index(e.name))
+    draft.sections["outputs"] = outputs
+
+    # start ------------------------------------------------------------------------------
+    start: list[Entry] = []
+    for name in contract.START:
+        aliases = START_ALIASES[name]
+        if name == "course0":
+            # the steering start is the course only when all wheels steer and the body is fixed
+            steering = ("delta0", "steer0")
+            body = tuple(a for a in aliases if a not in steering)
+            aliases = steering if draft.kinematics.kind == "all_wheel_steer" else body
+            if draft.kinematics.kind == "all_wheel_steer":
+                aliases = ("course0", *steering)
+        var = _best(settable, aliases, taken)
+        if var is None:
+            continue
+        taken.add(var.name)
+        value, note, _, _ = _entry_for(name, var, contract.START[name], signed=True)
+        start.append(Entry(name, value, note))
+    if len(start) < len(contract.START):
+        draft.strategy = "transform"
+    draft.sections["start"] = start
+    for e in (*inputs, *outputs):
+        if e.problem:
+            draft.problems.append(
+                f'{e.name}: {e.problem}; write {e.name} = "<FMU variable>" under '
+                f"[{'inputs' if e.name in contract.INPUTS else 'outputs'}]"
+                + ("" if e.name in contract.INPUTS else ' or an expression { expr = "..." }')
+            )
+    return draft
+
+
+def _course_expression(
+    kin: Kinematics, found: dict[str, tuple[Any, float, float]], lr_expr: str | None
+) -> str | None:
+    if "psi" not in found:
+        return None
+
+    def term(name: str) -> str:
+        var, scale, offset = found[name]
+        text = var.name if scale == 1.0 else f"{scale!r} * {var.name}"
+        return text if not offset else f"({text} + {offset!r})"
+
+    if kin.kind == "differential":
+        return term("psi")
+    if "delta" not in found:
+        return None
+    if kin.kind == "all_wheel_steer":
+        return f"{term('psi')} + {term('delta')}"
+    return f"{term('psi')} + atan({lr_expr or repr(kin.lever)} * tan({term('delta')}))"
+
+
+# ------------------------------------------------------------------ rendering
+
+
+def render_draft(draft: Draft, measured: str | None = None) -> str:
+    """The draft as a commented TOML mapping file (version 2).
+
+    Parameters
+    ----------
+    draft : Draft
+    measured : str, optional
+        A line saying what the probe measured (written into the header).
+    """
+    lines = [
+        f"# Draft mapping for {draft.fmu.name}, written by gaavoid check-fmu --draft-map.",
+        "# Every value is a guess from the FMU's names, units and descriptions: read it,",
+        "# correct it, then run  gaavoid check-fmu FMU --map THIS_FILE  until it passes.",
+        "# Convention of every entry: contract value = scale * FMU value + offset.",
+        "#",
+        "# The FMU's variables (name, causality, type, unit, description):",
+    ]
+    for name, causality, typ, unit, text in draft.variables:
+        lines.append(f"#   {name:<18} {causality:<10} {typ:<8} {unit or '-':<7} {text}"[:118])
+    if measured:
+        lines += ["#", f"# measured by the probe: {measured}"]
+    if draft.problems:
+        lines.append("#")
+        lines += [f"# problem: {p}" for p in draft.problems]
+    lines += ["", "version = 2", f'description = "draft for {draft.fmu.name}"', ""]
+    k = draft.kinematics
+    lines += ["[plant]", f"# kinematic class: {draft.kinematics_note}"]
+    lines.append(f'kinematics = "{k.kind}"')
+    if k.kind == "front_steer":
+        lines.append(f"wheelbase = {k.wheelbase!r}  # m, front to rear axle")
+        lines.append(f"rear_axle = {k.rear_axle!r}  # m, rear axle to the body centre")
+    for key, text in draft.plant_extra.items():
+        lines.append(f"{key} = {text}")
+    if draft.rate_input and "steer_rate_max" not in draft.plant_extra:
+        lines.append(
+            "steer_rate_max = 1.5707963267948966  # problem: a guess (90 deg/s); "
+            "write the plant's steering rate limit, rad/s"
+        )
+    for section in ("inputs", "outputs"):
+        lines += ["", f"[{section}]"]
+        for e in draft.sections.get(section, []):
+            if e.value is None:
+                meaning = _MEANING.get(e.name, "")
+                lines.append(f'# {e.name} = "?"  # problem: {e.problem} ({meaning})')
+            else:
+                lines.append(f"{e.name} = {e.value}" + (f"  # {e.comment}" if e.comment else ""))
+        if section == "inputs":
+            for block in draft.fan_in:
+                lines += ["", "[[fan_in]]  # one FMU input fed from several contract inputs", block]
+    lines += ["", "[start]"]
+    if draft.strategy == "transform":
+        lines.append(
+            'strategy = "transform"  # the plant cannot take the whole start pose: the frame is '
+            "moved onto the scenario's start"
+        )
+    for e in draft.sections.get("start", []):
+        lines.append(f"{e.name} = {e.value}" + (f"  # {e.comment}" if e.comment else ""))
+    return "\n".join(lines) + "\n"
+
+
+def refine_draft(draft: Draft, facts: dict[str, Any], problems: Sequence[str]) -> str | None:
+    """Write what a probe measured into a draft; a line saying what changed, or None.
+
+    Parameters
+    ----------
+    draft : Draft
+        Changed in place.
+    facts : dict
+        ``CheckReport.probe``: ``kinematics_guess``, ``wheelbase``, ``lever``, ...
+    problems : sequence of str
+        The check's problems (a steering input that behaves like a rate is one).
+
+    Returns
+    -------
+    str or None
+        ``None`` when the probe taught nothing new.
+    """
+    changes = []
+    if any("seems to drive a steering rate" in p for p in problems) and not draft.rate_input:
+        entry = next(e for e in draft.sections["inputs"] if e.name == "delta_cmd")
+        if entry.value is not None:
+            variable = re.search(r'"([^"]+)"', entry.value)
+            if variable is not None:
+                entry.value = f'{{ variable = "{variable.group(1)}", command = "rate" }}'
+                entry.comment = "the probe: the steering angle does not come back, a rate input"
+                draft.rate_input = True
+                changes.append("delta_cmd drives a steering rate")
+    guess = facts.get("kinematics_guess")
+    if guess is not None and guess != draft.kinematics.kind:
+        if guess == "front_steer" and facts.get("wheelbase", 0) > 0:
+            wheelbase = float(f"{facts['wheelbase']:.3g}")
+            lever = min(max(float(facts.get("lever", 0.5)), 0.0), 1.0)
+            draft.kinematics = Kinematics(
+                "front_steer", wheelbase=wheelbase, rear_axle=round(lever * wheelbase, 3)
+            )
+        elif guess != "front_steer":
+            draft.kinematics = Kinematics(guess)
+        else:
+            return None
+        draft.kinematics_note = "measured by the probe (yaw rate and side slip in a turn)"
+        changes.append(f"kinematics {draft.kinematics.describe()}")
+        course = next((e for e in draft.sections["outputs"] if e.name == "course"), None)
+        if course is not None and course.value is not None and "expr" in course.value:
+            psi = next((e for e in draft.sections["outputs"] if e.name == "psi"), None)
+            delta = next((e for e in draft.sections["outputs"] if e.name == "delta"), None)
+            names = {}
+            for key, e in (("psi", psi), ("delta", delta)):
+                m = re.search(r'"([^"]+)"', e.value) if e is not None and e.value else None
+                if m is not None and e is not None and e.value.startswith('"'):
+                    names[key] = m.group(1)
+            if "psi" in names:
+                k = draft.kinematics
+                if k.kind == "differential":
+                    expr = names["psi"]
+                elif "delta" not in names:
+                    expr = None
+                elif k.kind == "all_wheel_steer":
+                    expr = f"{names['psi']} + {names['delta']}"
+                else:
+                    expr = f"{names['psi']} + atan({k.lever!r} * tan({names['delta']}))"
+                if expr is not None:
+                    course.value = f'{{ expr = "{expr}" }}'
+    return "; ".join(changes) if changes else None
