@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import math
+import re
+import time
 
 import numpy as np
 import pytest
 
-from gaavoid_cosim.core.loop import FrameLoop, PlantFault, robot_state
+from gaavoid_cosim.core.loop import MAX_FRAMES, FrameLoop, PlantFault, RunLimitError, robot_state
 from gaavoid_cosim.core.protocols import FrameCommand, PlantLike, WorldLike
-from gaavoid_cosim.core.runlog import COLUMNS
+from gaavoid_cosim.core.runlog import COLUMNS, RunLog
 from gaavoid_cosim.core.signals import ObstacleSet
 
 H = 0.1
@@ -130,3 +132,131 @@ def test_robot_state_reads_the_contract_outputs() -> None:
 def test_bad_clock_is_refused(h: float, n: int) -> None:
     with pytest.raises(ValueError, match="frame"):
         FrameLoop(PointPlant(), LineWorld(), frame_period=h, n_frames=n, start=(0, 0, 0))
+
+
+# ------------------------------------------------------------------- bounds and the log file
+
+
+class SlowPlant(PointPlant):
+    """Each step takes ``pause`` s of wall-clock time; remembers the deadlines it was told."""
+
+    def __init__(self, pause: float) -> None:
+        super().__init__()
+        self.pause, self.deadlines = pause, []
+
+    def step(self, h: float, inputs: dict[str, float]) -> dict[str, float]:
+        time.sleep(self.pause)
+        return super().step(h, inputs)
+
+    def set_deadline(self, when: float | None) -> None:
+        self.deadlines.append(when)
+
+
+def test_the_log_file_is_written_frame_by_frame_and_equals_the_csv(tmp_path) -> None:
+    streamed = tmp_path / "stream.csv"
+    loop = FrameLoop(
+        PointPlant(fail_at_step=4),
+        LineWorld(),
+        frame_period=H,
+        n_frames=50,
+        start=(0.0, 0.0, 1.0),
+        log_file=streamed,
+    )
+    loop.reset()
+    loop.step(drive(0.5))
+    loop.step(drive(0.5))
+    # already on disk, before the run ends: header + 2 rows
+    assert len(streamed.read_text().splitlines()) == 3
+    while not loop.done:
+        loop.step(drive(0.5))
+    assert loop.error == "failed at step 4"
+    written = loop.log().write_csv(tmp_path / "after.csv")
+    assert streamed.read_text() == written.read_text()
+    back = RunLog.read_csv(streamed)
+    assert len(back) == 4 and back.obstacle_positions.shape == (4, 1, 2)
+
+
+def test_a_fault_at_reset_leaves_a_log_file_with_its_header_only(tmp_path) -> None:
+    streamed = tmp_path / "stream.csv"
+    loop = FrameLoop(
+        PointPlant(fail_at_reset=True),
+        LineWorld(),
+        frame_period=H,
+        n_frames=5,
+        start=(0.0, 0.0, 1.0),
+        log_file=streamed,
+    )
+    loop.reset()
+    assert loop.error == "cannot start"
+    assert len(RunLog.read_csv(streamed)) == 0
+    assert streamed.read_text().startswith("t [s],x [m],")
+
+
+def test_the_wall_clock_limit_ends_the_run_naming_the_frame() -> None:
+    plant = SlowPlant(pause=0.05)
+    loop = FrameLoop(
+        plant, LineWorld(), frame_period=H, n_frames=1000, start=(0.0, 0.0, 1.0), wall_limit=0.3
+    )
+    t0 = time.monotonic()
+    loop.reset()
+    while not loop.done:
+        loop.step(drive(0.01))
+    assert time.monotonic() - t0 < 1.0
+    assert re.fullmatch(
+        r"the run exceeded its wall-clock limit of 0.3 s at t = [\d.]+ s "
+        r"\(frame (\d+) of 1000\); the \1 frames before it are kept",
+        loop.error,
+    ), loop.error
+    assert 3 <= len(loop.log()) <= 7 and not loop.truncated
+    # the plant was told the deadline at reset and released from it at the end
+    assert plant.deadlines[0] == pytest.approx(t0 + 0.3, abs=0.1) and plant.deadlines[-1] is None
+
+
+def test_more_frames_than_a_run_may_have_are_refused_with_the_number() -> None:
+    with pytest.raises(RunLimitError, match=r"2,000,000 frames, more than the 1,000,000"):
+        FrameLoop(
+            PointPlant(), LineWorld(), frame_period=H, n_frames=2 * MAX_FRAMES, start=(0, 0, 0)
+        )
+    with pytest.raises(RunLimitError, match="wall-clock limit must be a finite time > 0 s"):
+        FrameLoop(
+            PointPlant(),
+            LineWorld(),
+            frame_period=H,
+            n_frames=1,
+            start=(0, 0, 0),
+            wall_limit=math.nan,
+        )
+
+
+class CoursePlant(PointPlant):
+    """Moves along its course (+y, course pi/2) at speed ``tau_fl``; reports ``v * lie``."""
+
+    def __init__(self, lie: float) -> None:
+        super().__init__()
+        self.lie = lie
+
+    def step(self, h: float, inputs: dict[str, float]) -> dict[str, float]:
+        out = super().step(h, inputs)
+        return out | {"v": out["v"] * self.lie}
+
+
+@pytest.mark.parametrize(("lie", "fails"), [(1.0, False), (3.6, True), (0.0, True)])
+def test_the_motion_check_catches_outputs_that_do_not_describe_one_motion(lie, fails) -> None:
+    loop = FrameLoop(
+        CoursePlant(lie),
+        LineWorld(),
+        frame_period=H,
+        n_frames=20,
+        start=(0.0, -5.0, math.pi / 2),
+        check_motion=True,
+    )
+    loop.reset()
+    while not loop.done:
+        loop.step(drive(1.0))
+    if not fails:
+        assert loop.error is None and loop.truncated
+        return
+    assert "do not describe one motion in 3 frames in a row" in loop.error
+    assert "is not in the contract's unit or convention" in loop.error
+    # three flagged frames, the run ended at the third: rows 0, 1, 2 are kept
+    assert len(loop.log()) == 3

@@ -13,23 +13,43 @@ Every frame ``k`` (``t_k = k h``, ``h`` the frame period):
 
 A fault of the plant (:class:`PlantFault`) ends the run early: the log keeps
 every frame up to the fault and :attr:`FrameLoop.error` carries the message,
-so nothing computed is lost.  This module knows nothing of FMI, of the
-controllers or of scenario files: it works on the protocols of
-:mod:`gaavoid_cosim.core.protocols`.
+so nothing computed is lost.  With ``log_file`` every row is also written to a
+CSV file as it is logged (and flushed), so even the death of this process
+leaves the log on disk up to the last frame; the file is the one
+:meth:`~gaavoid_cosim.core.runlog.RunLog.write_csv` writes.
+
+Bounds: a run has at most :data:`MAX_FRAMES` frames (more is refused at
+construction, with the number asked for), and an optional wall-clock limit
+(``wall_limit``): when it runs out the run ends as a failure that names the
+frame.  A plant with a ``set_deadline(when)`` method (the isolated FMU
+adapter) is told the deadline, so a step that hangs is stopped at it too.
+
+This module knows nothing of FMI, of the controllers or of scenario files: it
+works on the protocols of :mod:`gaavoid_cosim.core.protocols`.
 """
 
 from __future__ import annotations
 
+import csv
+import math
 import time
 from collections.abc import Mapping
+from pathlib import Path
+from typing import IO
 
 import numpy as np
 
+from gaavoid_cosim.core.plausibility import MotionCheck
 from gaavoid_cosim.core.protocols import FrameCommand, FrameController, PlantLike, WorldLike
 from gaavoid_cosim.core.runlog import COLUMNS, RunLog
 from gaavoid_cosim.core.signals import RobotState
 
-__all__ = ["FrameLoop", "PlantFault", "robot_state"]
+__all__ = ["MAX_FRAMES", "FrameLoop", "PlantFault", "RunLimitError", "robot_state"]
+
+#: Most frames one run may have (10^6 frames = 9.3 h at 30 Hz; the log takes ~0.4 GB).
+MAX_FRAMES = 1_000_000
+
+_NAMES = tuple(COLUMNS)
 
 
 class PlantFault(Exception):
@@ -37,6 +57,10 @@ class PlantFault(Exception):
 
     The FMU adapter's :class:`~gaavoid_cosim.fmi.plant.PlantError` is one.
     """
+
+
+class RunLimitError(ValueError):
+    """A run that would exceed :data:`MAX_FRAMES`, or a limit that is not a positive time."""
 
 
 def robot_state(outputs: Mapping[str, float]) -> RobotState:
@@ -63,11 +87,29 @@ class FrameLoop:
     frame_period : float
         ``h``, s, > 0.
     n_frames : int
-        Frame limit: the run ends (truncated) at ``t = n_frames h``.
+        Frame limit: the run ends (truncated) at ``t = n_frames h``; at most
+        :data:`MAX_FRAMES`.
     start : tuple of float
         ``(x0, y0, course0)``: start pose at rest, m, m, rad.
     stop_at_goal : bool
         End the run when the robot centre is inside the goal box.
+    wall_limit : float, optional
+        Wall-clock seconds the run may take from :meth:`reset` (> 0); when
+        they run out the run ends with an error naming the frame.  ``None``:
+        no limit.
+    log_file : str or pathlib.Path, optional
+        CSV file each row is written to as it is logged (created or
+        truncated at :meth:`reset`, flushed every frame).
+    check_motion : bool
+        End the run when the plant's outputs stop describing one motion
+        (:class:`~gaavoid_cosim.core.plausibility.MotionCheck`: ``x, y`` must
+        move with ``v`` along ``course``), as for a plant fault.
+
+    Raises
+    ------
+    RunLimitError
+        ``n_frames`` above :data:`MAX_FRAMES`, or a ``wall_limit`` that is
+        not a finite time > 0.
     """
 
     def __init__(
@@ -79,25 +121,42 @@ class FrameLoop:
         n_frames: int,
         start: tuple[float, float, float],
         stop_at_goal: bool = True,
+        wall_limit: float | None = None,
+        log_file: str | Path | None = None,
+        check_motion: bool = False,
     ) -> None:
         if not frame_period > 0:
             raise ValueError(f"frame period must be > 0 s, got {frame_period!r}")
         if n_frames < 0:
             raise ValueError(f"frame limit must be >= 0, got {n_frames!r}")
+        if n_frames > MAX_FRAMES:
+            raise RunLimitError(
+                f"the run would have {n_frames:,} frames, more than the {MAX_FRAMES:,} a run "
+                "may have (shorten the duration or lower the frame rate)"
+            )
+        if wall_limit is not None and not (math.isfinite(wall_limit) and wall_limit > 0):
+            raise RunLimitError(f"wall-clock limit must be a finite time > 0 s, got {wall_limit!r}")
         self.plant = plant
         self.world = world
         self.h = float(frame_period)
         self.n_frames = int(n_frames)
         self.start = start
         self.stop_at_goal = stop_at_goal
-        self._rows: dict[str, list[float]] = {name: [] for name in COLUMNS}
-        self._obstacles: list[np.ndarray] = []
+        self.wall_limit = None if wall_limit is None else float(wall_limit)
+        self.log_file = None if log_file is None else Path(log_file)
+        self._motion = MotionCheck(self.h) if check_motion else None
+        self._sink: IO[str] | None = None
+        self._writer: csv._writer | None = None  # type: ignore[name-defined]
+        self._table = np.zeros((0, len(_NAMES)))
+        self._positions = np.zeros((0, 0, 2))
+        self._rows = 0
         self._outputs: dict[str, float] | None = None
         self.frame = 0
         self.goal_time: float | None = None
         self.error: str | None = None
         self.done = True
         self._wall = 0.0
+        self._deadline: float | None = None
 
     # ---------------------------------------------------------------- state
     @property
@@ -134,15 +193,24 @@ class FrameLoop:
     # ------------------------------------------------------------- stepping
     def reset(self) -> None:
         """Start the plant at the start pose; clear the log."""
-        self._rows = {name: [] for name in COLUMNS}
-        self._obstacles = []
+        self._close_sink()
+        n_obs = len(self.world.obstacles().radii)
+        self._table = np.zeros((min(self.n_frames, 1024), len(_NAMES)))
+        self._positions = np.zeros((len(self._table), n_obs, 2))
+        self._rows = 0
         self.frame, self.goal_time, self.error, self._outputs = 0, None, None, None
         self.done = False
+        if self._motion is not None:
+            self._motion.reset()
         wall0 = time.perf_counter()
+        self._deadline = None if self.wall_limit is None else time.monotonic() + self.wall_limit
+        self._tell_deadline(self._deadline)
+        if self.log_file is not None:
+            self._open_sink(n_obs)
         try:
             self._outputs = dict(self.plant.reset_pose(*self.start))
         except PlantFault as exc:
-            self.error, self.done = str(exc), True
+            self._end(str(exc))
         self._wall = time.perf_counter() - wall0
         if not self.done:
             self._check_end()
@@ -158,15 +226,21 @@ class FrameLoop:
         if self.done:
             raise RuntimeError("the run has ended: reset it before stepping again")
         wall0 = time.perf_counter()
-        row = {"t": self.t, **self.outputs, **command.record}
-        for name in COLUMNS:
-            self._rows[name].append(float(row.get(name, np.nan)))
-        self._obstacles.append(self.world.obstacles().positions.copy())
+        before = self.outputs
+        row = {"t": self.t, **before, **command.record}
+        self._log_row([float(row.get(name, math.nan)) for name in _NAMES])
         try:
-            self._outputs = dict(self.plant.step(self.h, command.inputs))
+            after = dict(self.plant.step(self.h, command.inputs))
         except PlantFault as exc:
-            self.error, self.done = str(exc), True
+            self._end(str(exc))
+            self._wall += time.perf_counter() - wall0
+            return
+        fault = self._motion.check(before, after, self.t) if self._motion is not None else None
+        if fault is not None:
+            where = getattr(self.plant, "path", None)
+            self._end(f"{where}: {fault}" if where is not None else fault)  # the outputs stay those of the last plausible frame
         else:
+            self._outputs = after
             self.world.step(self.h)
             self.frame += 1
             self._check_end()
@@ -178,24 +252,74 @@ class FrameLoop:
             try:
                 sensitivity = self.sensitivity()
             except PlantFault as exc:
-                self.error, self.done = str(exc), True
+                self._end(str(exc))
                 break
             self.step(controller.step(self.t, self.state, self.world, sensitivity))  # type: ignore[arg-type]
 
     def _check_end(self) -> None:
         if self.stop_at_goal and self.world.goal_reached(self.state.position):
-            self.goal_time, self.done = self.t, True
+            self.goal_time = self.t
+            self._end(None)
         elif self.frame >= self.n_frames:
-            self.done = True
+            self._end(None)
+        elif self._deadline is not None and time.monotonic() > self._deadline:
+            self._end(
+                f"the run exceeded its wall-clock limit of {self.wall_limit:g} s at "
+                f"t = {self.t:g} s (frame {self.frame} of {self.n_frames}); "
+                f"the {self._rows} frames before it are kept"
+            )
+
+    def _end(self, error: str | None) -> None:
+        self.error, self.done = error, True
+        self._tell_deadline(None)
+        self._close_sink()
+
+    def _tell_deadline(self, when: float | None) -> None:
+        setter = getattr(self.plant, "set_deadline", None)
+        if callable(setter):
+            setter(when)
 
     # ------------------------------------------------------------------ log
+    def _log_row(self, values: list[float]) -> None:
+        k = self._rows
+        if k == len(self._table):
+            grow = max(1024, k)
+            self._table = np.concatenate([self._table, np.zeros((grow, len(_NAMES)))])
+            pad = np.zeros((grow, *self._positions.shape[1:]))
+            self._positions = np.concatenate([self._positions, pad])
+        self._table[k] = values
+        positions = self.world.obstacles().positions
+        self._positions[k] = positions
+        self._rows = k + 1
+        if self._writer is not None:
+            self._writer.writerow([*values, *positions.reshape(-1).tolist()])
+            assert self._sink is not None
+            self._sink.flush()
+
+    def _open_sink(self, n_obs: int) -> None:
+        assert self.log_file is not None
+        self._sink = self.log_file.open("w", newline="")
+        self._writer = csv.writer(self._sink)
+        header = [f"{c} [{COLUMNS[c]}]" for c in _NAMES]
+        header += [f"obs{j}_{a} [m]" for j in range(n_obs) for a in "xy"]
+        self._writer.writerow(header)
+        self._sink.flush()
+
+    def _close_sink(self) -> None:
+        sink, self._sink, self._writer = self._sink, None, None
+        if sink is not None:
+            sink.close()
+
+    def close(self) -> None:
+        """Close the log file (the run's end does it too)."""
+        self._close_sink()
+
     def log(self) -> RunLog:
         """The per-frame log so far (one row per stepped frame)."""
         radii = self.world.obstacles().radii.copy()
+        k = self._rows
         return RunLog(
-            columns={name: np.asarray(v, dtype=float) for name, v in self._rows.items()},
-            obstacle_positions=np.asarray(self._obstacles, dtype=float).reshape(
-                len(self._obstacles), len(radii), 2
-            ),
+            columns={name: self._table[:k, i].copy() for i, name in enumerate(_NAMES)},
+            obstacle_positions=self._positions[:k].reshape(k, len(radii), 2).copy(),
             obstacle_radii=radii,
         )

@@ -9,6 +9,7 @@ obstacle positions of row ``k`` are those at ``t_k``.
 from __future__ import annotations
 
 import csv
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -101,7 +102,10 @@ class RunLog:
         path = Path(path)
         with path.open(newline="") as fh:
             header = [_bare(name) for name in next(csv.reader(fh))]
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        with warnings.catch_warnings():  # a log with no row (a fault at reset) is valid
+            warnings.simplefilter("ignore", UserWarning)
+            data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        data = data.reshape(-1, len(header))
         columns = {c: data[:, i] for i, c in enumerate(header) if not c.startswith("obs")}
         obs_idx = [i for i, c in enumerate(header) if c.startswith("obs")]
         positions = data[:, obs_idx].reshape(len(data), len(obs_idx) // 2, 2)
