@@ -171,7 +171,7 @@ def test_rate_car_passes_and_its_turn_is_measured(rate_car) -> None:
     p = report.probe
     assert p["kinematics_guess"] == "front_steer"
     assert p["lever"] == pytest.approx(0.5, abs=0.02)
-    assert p["wheelbase"] == pytest.approx(0.6, rel=0.1)
+    assert p["wheelbase"] == pytest.approx(0.6, rel=1e-3)
     assert p["speed_ratio"] == pytest.approx(1.0, abs=0.01)
     assert p["steering_return"] > 0.95
     assert not report.warnings
@@ -242,6 +242,11 @@ def test_draft_map_for_the_rate_car(rate_car, tmp_path, capsys) -> None:
     assert m.outputs["v"].conversion.scale == pytest.approx(1 / 3.6)
     assert m.inputs["tau_brake"].conversion.scale == 0.25
     assert m.fan_in[0].variable == "throttle"
+    # the command line does the same, and the draft it writes passes as --map
+    again = tmp_path / "cli.toml"
+    assert main([str(bare), "--draft-map", str(again), "--in-process"]) == 0
+    assert f"draft written  {again}" in capsys.readouterr().out
+    assert main([str(bare), "--map", str(again), "--in-process"]) == 0
 
 
 def test_draft_map_for_the_reference_plant(plants, tmp_path) -> None:

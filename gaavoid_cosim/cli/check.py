@@ -20,7 +20,9 @@ DESCRIPTION = (
     "anything (archive, model description, binary, mapping file, contract "
     "binding); then, if reading found no problem, it is probed in a child "
     "process: reset to the paper scenario's start, stepped straight ahead, "
-    "then turned. Exit code 0 when there is no problem, else 1; one line per problem."
+    "turned and steered back. With --draft-map FILE a draft mapping is written "
+    "first and the FMU is checked with it. Exit code 0 when there is no problem, "
+    "else 1; one line per problem, each saying what to change."
 )
 
 
@@ -35,8 +37,16 @@ def add_check_fmu_command(subparsers: argparse._SubParsersAction) -> argparse.Ar
         description=DESCRIPTION,
     )
     p.add_argument("path", help="the .fmu file")
-    p.add_argument(
+    maps = p.add_mutually_exclusive_group()
+    maps.add_argument(
         "--map", default=None, help="mapping file (TOML) (default: <stem>.map.toml beside the FMU)"
+    )
+    maps.add_argument(
+        "--draft-map",
+        default=None,
+        metavar="FILE",
+        help="write a commented draft mapping (guessed from the FMU's names, units and "
+        "descriptions, refined by the probe) to FILE, then check the FMU with it",
     )
     p.add_argument(
         "--kind",
@@ -75,6 +85,7 @@ def cmd_check_fmu(args: argparse.Namespace) -> int:
         frames=args.frames,
         isolate=not args.in_process,
         timeout=args.timeout,
+        draft_map=args.draft_map,
     )
     print(format_report(report))
     return EXIT_OK if report.ok else EXIT_FAILED

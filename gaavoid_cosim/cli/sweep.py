@@ -56,6 +56,12 @@ def add_sweep_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
         help="simulated time limit per run, s (default: the scenario's timeout)",
     )
     p.add_argument("--plant", default=None, help="FMU file (default: the reference plant)")
+    p.add_argument(
+        "--map",
+        default=None,
+        help="mapping file (TOML) for that plant, recorded in sweep.json "
+        "(default: <stem>.map.toml beside the FMU, if any)",
+    )
     p.add_argument("--out", default=None, help="results directory (default: runs/sweeps/NAME)")
     again = p.add_mutually_exclusive_group()
     again.add_argument("--resume", action="store_true", help="continue, skipping finished runs")
@@ -89,6 +95,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         overwrite=args.overwrite,
         retry_failed=args.retry_failed,
         plant=args.plant,
+        plant_map=args.map,
         progress=not args.no_progress,
     )
     wall = time.perf_counter() - t0

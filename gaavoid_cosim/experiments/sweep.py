@@ -50,7 +50,7 @@ import tomllib
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 
@@ -147,7 +147,7 @@ for _f in dataclasses.fields(RunMetrics):
 # ----------------------------------------------------------------------------- the spec
 
 
-def _is_int(v: Any) -> bool:
+def _is_int(v: Any) -> TypeGuard[int]:
     return isinstance(v, int) and not isinstance(v, bool)
 
 
@@ -618,7 +618,9 @@ class SweepResults:
         return [{k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in self.rows]
 
 
-def _sidecar(spec: SweepSpec, plant_sha: str | None) -> dict[str, Any]:
+def _sidecar(
+    spec: SweepSpec, plant_sha: str | None, plant_map: dict[str, Any] | None = None
+) -> dict[str, Any]:
     from importlib import metadata
 
     try:
@@ -632,6 +634,7 @@ def _sidecar(spec: SweepSpec, plant_sha: str | None) -> dict[str, Any]:
         "columns": list(COLUMNS),
         "runs": len(spec),
         "plant_sha256": plant_sha,
+        "plant_map": plant_map,
         "sweep": spec.to_dict(),
     }
 
@@ -738,7 +741,12 @@ def _sha256(path: Path) -> str:
 
 
 def _prepare(
-    out: Path, spec: SweepSpec, plant_sha: str | None, resume: bool, overwrite: bool
+    out: Path,
+    spec: SweepSpec,
+    plant_sha: str | None,
+    resume: bool,
+    overwrite: bool,
+    plant_map: dict[str, Any] | None = None,
 ) -> dict[str, dict[str, Any]]:
     """Create or reopen the results file; return the rows already recorded."""
     csv_path, side_path = out / RESULTS_NAME, out / SIDECAR_NAME
@@ -763,6 +771,14 @@ def _prepare(
                 f"now {plant_sha[:12]}…); mixing them would mix two models: "
                 "use another output directory or overwrite"
             )
+        old_map = meta.get("plant_map") or None
+        if (old_map or {}).get("sha256") != (plant_map or {}).get("sha256"):
+            was = f"mapping {old_map['path']}" if old_map else "no mapping"
+            now = f"mapping {plant_map['path']}" if plant_map else "no mapping"
+            raise ResultsFileError(
+                f"{out} was computed with {was}, this sweep uses {now} (a different plant "
+                "mapping is a different plant): use another output directory or overwrite"
+            )
         if not csv_path.exists():
             _write_header(csv_path)
             return {}
@@ -774,10 +790,27 @@ def _prepare(
         return rows
     out.mkdir(parents=True, exist_ok=True)
     tmp = side_path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(_sidecar(spec, plant_sha), indent=2) + "\n")
+    tmp.write_text(json.dumps(_sidecar(spec, plant_sha, plant_map), indent=2) + "\n")
     os.replace(tmp, side_path)
     _write_header(csv_path)
     return {}
+
+
+def _plant_map(
+    plant_map: str | os.PathLike[str] | None,
+) -> tuple[Path | None, dict[str, Any] | None]:
+    """The mapping file's path and its record for ``sweep.json`` (validated first)."""
+    if plant_map is None:
+        return None, None
+    from gaavoid_cosim.fmi.mapping import MappingError, load_mapping
+
+    path = Path(plant_map).resolve()
+    try:
+        load_mapping(path)
+    except MappingError as exc:
+        raise SweepError(str(exc)) from None
+    text = path.read_text(encoding="utf-8")
+    return path, {"path": str(path), "sha256": _sha256(path), "text": text}
 
 
 def _identity(spec_dict: Mapping[str, Any]) -> dict[str, Any]:
@@ -841,6 +874,7 @@ def run_sweep(
     overwrite: bool = False,
     retry_failed: bool = False,
     plant: str | os.PathLike[str] | None = None,
+    plant_map: str | os.PathLike[str] | None = None,
     progress: bool = True,
 ) -> SweepResults:
     """Run every configuration of ``spec`` and record one row per finished run.
@@ -870,6 +904,11 @@ def run_sweep(
     plant : path, optional
         FMU used where the spec names none; default the reference plant,
         built once here if missing (never in the workers).
+    plant_map : path, optional
+        Mapping file (``fmu/README.md``) for the runs that take ``plant``
+        (those whose grid names neither a plant nor a mapping); validated
+        here, recorded in ``sweep.json`` (path, sha256 and text), and a
+        resume with another mapping is refused.
     progress : bool
         Show a progress bar with ETA on stderr.
 
@@ -902,15 +941,22 @@ def run_sweep(
         raise SweepError(f"plant FMU {plant_path} does not exist")
     own_plants = any(c.plant is not None for c in configs)
     plant_sha = _sha256(plant_path) if plant_path is not None and not own_plants else None
+    map_path, map_record = _plant_map(plant_map)
+    if map_record is None and plant_path is not None and not own_plants:
+        from gaavoid_cosim.fmi.mapping import sidecar_path
 
-    done = _prepare(out, spec, plant_sha, resume, overwrite)
+        side = sidecar_path(plant_path)  # picked up by the plant adapter: record it too
+        map_record = _plant_map(side)[1] if side.is_file() else None
+
+    done = _prepare(out, spec, plant_sha, resume, overwrite, map_record)
     tasks = []
     for i, (ident, config) in enumerate(runs):
         row = done.get(ident)
         if row is not None and not (retry_failed and row["status"] != "ok"):
             continue
         if config.plant is None:
-            config = dataclasses.replace(config, plant=plant_path)
+            extra = {"plant_map": map_path} if config.plant_map is None and map_path else {}
+            config = dataclasses.replace(config, plant=plant_path, **extra)
         tasks.append((i, config, ident))
 
     runner = Executor(jobs, dask=dask, dask_scheduler=dask_scheduler, executor=executor)
@@ -956,6 +1002,7 @@ def sweep(
     resume: bool = False,
     overwrite: bool = False,
     plant: str | os.PathLike[str] | None = None,
+    plant_map: str | os.PathLike[str] | None = None,
     progress: bool = True,
 ) -> SweepResults:
     """Run a grid of runs into one resumable results table.
@@ -982,6 +1029,8 @@ def sweep(
         Continue the results already in ``out`` / discard them.
     plant : path, optional
         FMU for the runs that name none; default the reference plant.
+    plant_map : path, optional
+        Mapping file for those runs (recorded in ``sweep.json``).
     progress : bool
         Show a progress bar on stderr.
 
@@ -1008,6 +1057,7 @@ def sweep(
         resume=resume,
         overwrite=overwrite,
         plant=plant,
+        plant_map=plant_map,
         progress=progress,
     )
 
@@ -1055,7 +1105,7 @@ def bench_sweep(
 
     spec = load_sweep(sweep, seeds=seeds, duration=duration)
     plant = Path(plant) if plant is not None else default_plant_path()
-    cases = [
+    cases: list[tuple[str, dict[str, Any]]] = [
         ("serial", {"jobs": 1}),
         ("pool", {"jobs": jobs}),
         ("dask", {"jobs": jobs, "dask": True}),

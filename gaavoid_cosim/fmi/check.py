@@ -335,8 +335,13 @@ def _turn_facts(rows: list[dict[str, float]], h: float) -> dict[str, Any]:
         facts["kinematics_guess"] = "front_steer"
         lever = math.tan(beta) / math.tan(delta)
         facts["lever"] = lever
-        if abs(yaw_rate) > 1e-6 and b["v"] > 1e-3:
-            facts["wheelbase"] = b["v"] * math.cos(beta) * math.tan(delta) / yaw_rate
+        yaw = _wrap(b["psi"] - a["psi"])
+        path = sum(
+            math.hypot(q["x"] - p["x"], q["y"] - p["y"])
+            for p, q in zip(last, last[1:], strict=False)
+        )
+        if abs(yaw) > 1e-9 and path > 1e-4:  # yaw per distance: cos(beta) tan(delta) / L
+            facts["wheelbase"] = math.cos(beta) * math.tan(delta) * path / yaw
     return facts
 
 
