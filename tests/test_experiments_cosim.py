@@ -9,10 +9,18 @@ import numpy as np
 import pytest
 
 from gaavoid_cosim.controllers.openloop import OpenLoopConfig, OpenLoopController
+from gaavoid_cosim.core.loop import RunLimitError
 from gaavoid_cosim.core.protocols import FrameCommand
 from gaavoid_cosim.experiments.config import RunConfig
-from gaavoid_cosim.experiments.cosim import simulate
+from gaavoid_cosim.experiments.cosim import CoSimulation, simulate
+from gaavoid_cosim.experiments.limits import (
+    WALL_BASE,
+    WALL_PER_SIMULATED_SECOND,
+    RunLimits,
+    is_own_plant,
+)
 from gaavoid_cosim.experiments.runner import resolve_scenario, run
+from gaavoid_cosim.fmi.isolated import IsolatedPlant
 from gaavoid_cosim.fmi.plant import Plant
 
 H = 1.0 / 30.0
@@ -216,3 +224,87 @@ def test_velocity_steps_need_the_paper_stack(plant: Plant) -> None:
             sim.step(velocity=[0.0, 1.0])
         sim.step()  # the open-loop controller decides
         assert sim.frame == 1 and sim.result().config is None
+
+
+# ------------------------------------------------------------------ isolation and bounds
+
+
+def test_a_run_isolates_a_foreign_fmu_and_gets_the_same_numbers(reference_fmu: Path) -> None:
+    """The session's reference build lives outside fmu/: to the runner it is foreign."""
+    config = RunConfig(seed=4, plant=reference_fmu, duration=2.0)
+    with CoSimulation(config) as sim:
+        assert isinstance(sim.plant, IsolatedPlant)
+        sim.reset()
+        isolated = sim.run()
+    local = run(config, limits=RunLimits(isolate="never"))
+    assert isolated.error is None and local.error is None and len(local.log) == 60
+    for name in local.log.columns:
+        if name != "planner_time":
+            np.testing.assert_array_equal(isolated.log[name], local.log[name], err_msg=name)
+
+
+def test_own_builds_and_foreign_fmus_are_told_apart(reference_fmu: Path) -> None:
+    from gaavoid_cosim.experiments.runner import default_plant_path
+
+    assert is_own_plant(default_plant_path())
+    assert not is_own_plant(reference_fmu)
+    assert RunLimits().isolates(reference_fmu)
+    assert RunLimits(isolate="always").isolates(default_plant_path())
+    assert not RunLimits(isolate="never").isolates(reference_fmu)
+
+
+def test_the_log_file_is_written_as_the_run_goes(reference_fmu: Path, tmp_path: Path) -> None:
+    streamed = tmp_path / "log.csv"
+    result = run(RunConfig(seed=1, plant=reference_fmu, duration=1.0), log_file=streamed)
+    assert streamed.read_text() == result.log.write_csv(tmp_path / "again.csv").read_text()
+
+
+@pytest.mark.parametrize(
+    ("duration", "message"),
+    [
+        (
+            1e9,
+            r"duration 1e\+09 s at 30 Hz would be 30,000,000,000 frames, more than the "
+            r"1,000,000 a run may have \(at most 33333.3 s at 30 Hz\)",
+        ),
+        (1e-6, r"duration 1e-06 s at 30 Hz is shorter than one frame"),
+    ],
+)
+def test_absurd_durations_are_refused_before_anything_starts(duration, message) -> None:
+    with pytest.raises(RunLimitError, match=message):
+        CoSimulation(RunConfig(duration=duration), plant="/nonexistent.fmu")
+    sim = CoSimulation(controller=OpenLoopController(), plant=_NeverPlant())
+    with pytest.raises(RunLimitError, match=message):
+        sim.reset(duration=duration)
+
+
+class _NeverPlant:
+    """A plant that must never be reached."""
+
+    info = "never"
+
+    def reset_pose(self, *args):
+        raise AssertionError("reset_pose reached")
+
+    step = speed_sensitivity = reset_pose
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"isolate": "sometimes"}, "isolate must be one of auto, always, never"),
+        ({"step_timeout": 0}, "step_timeout must be a finite time > 0 s"),
+        ({"start_timeout": math.inf}, "start_timeout must be a finite time > 0 s"),
+        ({"wall_limit": -1.0}, "wall_limit must be a finite time > 0 s"),
+        ({"wall_limit": "10"}, "wall_limit must be a number of seconds"),
+        ({"check_motion": 1}, "check_motion must be True or False"),
+    ],
+)
+def test_bad_limits_are_named(kwargs, message) -> None:
+    with pytest.raises(ValueError, match=message):
+        RunLimits(**kwargs)
+
+
+def test_the_default_wall_limit_grows_with_the_duration() -> None:
+    assert RunLimits().wall_limit_for(60.0) == WALL_BASE + 60.0 * WALL_PER_SIMULATED_SECOND
+    assert RunLimits(wall_limit=5.0).wall_limit_for(60.0) == 5.0

@@ -298,10 +298,56 @@ def test_sections_validate_on_direct_construction(paper):
 
 
 def test_groups_that_cannot_be_packed_fail_in_the_world():
-    # Twenty disks of r 0.5 m (15.7 m^2) cannot fit without overlap in a 4 x 4 m plane.
-    scenario = _small(obstacles=[{"count": 20, "radius": 0.5, "speeds": [1.0]}])
-    with pytest.raises(ScenarioError, match=r"obstacles\[0\]\.count = 20: could not place"):
+    # Twelve disks of r 0.5 m (9.4 m^2, 59 % of the plane) leave too little room for a
+    # random placement in a 4 x 4 m plane: the World's sampler gives up, naming the group.
+    scenario = _small(obstacles=[{"count": 12, "radius": 0.5, "speeds": [1.0]}])
+    with pytest.raises(ScenarioError, match=r"obstacles\[0\]\.count = 12: could not place"):
         World(scenario, seed=0)
+
+
+def test_obstacles_that_cannot_fit_are_refused_at_load_time():
+    # Twenty disks of r 0.5 m cover 15.7 m^2 of a 16 m^2 plane: refused before any sampling.
+    with pytest.raises(ScenarioError, match=r"cover 15\.71 m2 together, more than 90% of"):
+        _small(obstacles=[{"count": 20, "radius": 0.5, "speeds": [1.0]}])
+    # an absurd count is refused at once too, with the number (no array of that size is made)
+    with pytest.raises(ScenarioError, match=r"1,000,000,000,000 obstacles in all, more than"):
+        _small(obstacles=[{"count": 10**12, "radius": 1e-9, "speeds": [1.0]}])
+
+
+@pytest.mark.parametrize(
+    ("run", "message"),
+    [
+        ({"frame_rate": 1e9}, r"60 s at this rate would be 60,000,000,000 frames, more than"),
+        ({"frame_rate": 1e-9}, r"frame period 1e\+09 s is longer than run.timeout = 60 s"),
+        ({"timeout": 1e300}, r"would be 3e\+301 frames|would be [\d,]+ frames"),
+    ],
+)
+def test_absurd_frame_counts_are_refused_with_the_number(run, message):
+    with pytest.raises(ScenarioError, match=r"run\.frame_rate = .*" + message):
+        _small(run=run)
+
+
+@pytest.mark.parametrize(
+    "obstacles",
+    [
+        [],
+        [
+            {"count": 0, "radius": 0.25, "speeds": [1.0]},
+            {"count": 0, "radius": 0.2, "speeds": [2.0]},
+        ],
+    ],
+    ids=["no groups", "every count 0"],
+)
+def test_a_scenario_without_obstacles_works_everywhere(obstacles):
+    """Documented as valid: loads, builds a world, moves, perceives and logs nothing."""
+    scenario = _small(obstacles=obstacles)
+    world = World(scenario, seed=3)
+    world.step(0.5)
+    obs = world.obstacles()
+    assert obs.positions.shape == (0, 2) and obs.velocities.shape == (0, 2)
+    assert obs.radii.shape == (0,)
+    seen = world.perceive(np.array([1.0, 1.0]))
+    assert len(seen.radii) == 0
 
 
 # --------------------------------------------------------------------------- spawning

@@ -20,6 +20,14 @@ seconds, with one of three deciders:
   brake torque per wheel ``tau_brake`` (N.m, >= 0) and steering command
   ``delta_cmd`` (rad); missing names are 0.
 
+Every run is isolated and bounded by a :class:`~gaavoid_cosim.experiments.limits.RunLimits`
+(default: the FMU in a child process unless it is the project's own build, a
+watchdog on every step, a wall-clock limit per run); a crash or a hang of the
+plant ends the run with :attr:`CoSimulation.error` naming the stage, the
+signal and the time, and the log keeps every frame before it.  A run longer
+than :data:`~gaavoid_cosim.core.loop.MAX_FRAMES` frames is refused before
+anything starts.
+
 Example
 -------
 >>> import gaavoid_cosim as gc
@@ -40,10 +48,11 @@ from types import TracebackType
 import numpy as np
 
 from gaavoid_cosim.core import contract
-from gaavoid_cosim.core.loop import FrameLoop, PlantFault
+from gaavoid_cosim.core.loop import MAX_FRAMES, FrameLoop, PlantFault, RunLimitError
 from gaavoid_cosim.core.protocols import FrameCommand, FrameController, Planner, PlantLike
 from gaavoid_cosim.core.signals import RobotState
 from gaavoid_cosim.experiments.config import RunConfig
+from gaavoid_cosim.experiments.limits import RunLimits
 from gaavoid_cosim.experiments.result import RunResult
 from gaavoid_cosim.world import Scenario, World
 
@@ -70,6 +79,14 @@ class CoSimulation:
         missing).
     scenario : Scenario, optional
         A scenario object; default the one ``config.scenario`` names.
+    limits : RunLimits, optional
+        Isolation, watchdog and wall-clock limit; default ``RunLimits()``.
+
+    Raises
+    ------
+    RunLimitError
+        The configured duration at the scenario's frame rate would make more
+        than :data:`~gaavoid_cosim.core.loop.MAX_FRAMES` frames.
     """
 
     def __init__(
@@ -80,23 +97,30 @@ class CoSimulation:
         controller: FrameController | None = None,
         plant: PlantLike | str | Path | None = None,
         scenario: Scenario | None = None,
+        limits: RunLimits | None = None,
     ) -> None:
         from gaavoid_cosim.experiments.runner import (
             default_plant_path,
-            open_plant,
+            open_run_plant,
             resolve_scenario,
         )
 
         self.config = config if config is not None else RunConfig()
         if planner is not None and controller is not None:
             raise ValueError("give a planner or a controller, not both")
+        if limits is not None and not isinstance(limits, RunLimits):
+            raise TypeError(f"limits must be a RunLimits, got {limits!r}")
+        self.limits = limits if limits is not None else RunLimits()
         self.scenario = scenario if scenario is not None else resolve_scenario(self.config.scenario)
+        # Refuse an absurd run before anything starts.
+        self._frames_for(self.config.duration)
         if plant is None or isinstance(plant, str | Path):
             path = plant if plant is not None else self.config.plant
-            self.plant: PlantLike = open_plant(
+            self.plant: PlantLike = open_run_plant(
                 path if path is not None else default_plant_path(),
                 self.config.rtol,
                 self.config.plant_map,
+                self.limits,
             )
         else:
             self.plant = plant
@@ -138,9 +162,38 @@ class CoSimulation:
         The plant stays loaded for the next run in this process.
         """
         self._closed = True
+        if self._loop is not None:
+            self._loop.close()
+
+    def _frames_for(self, duration: float | None) -> tuple[float, int]:
+        """The time limit (s) and frame count of a run of ``duration`` (None: the timeout)."""
+        limit = self.scenario.run.timeout if duration is None else duration
+        if isinstance(limit, bool) or not isinstance(limit, int | float):
+            raise ValueError(f"duration must be a number of seconds, got {limit!r}")
+        limit = float(limit)
+        if not (math.isfinite(limit) and limit > 0):
+            raise ValueError(f"duration must be a finite time > 0 s, got {limit!r}")
+        rate = self.scenario.run.frame_rate
+        frames = int(round(limit * rate))
+        if frames > MAX_FRAMES:
+            raise RunLimitError(
+                f"duration {limit:g} s at {rate:g} Hz would be {frames:,} frames, more than the "
+                f"{MAX_FRAMES:,} a run may have (at most {MAX_FRAMES / rate:g} s at {rate:g} Hz)"
+            )
+        if frames < 1:
+            raise RunLimitError(
+                f"duration {limit:g} s at {rate:g} Hz is shorter than one frame "
+                f"({1 / rate:g} s): the run would have no frame"
+            )
+        return limit, frames
 
     def reset(
-        self, seed: int | None = None, *, duration: float | None = None, stop_at_goal: bool = True
+        self,
+        seed: int | None = None,
+        *,
+        duration: float | None = None,
+        stop_at_goal: bool = True,
+        log_file: str | Path | None = None,
     ) -> RobotState:
         """Start a new run: place the obstacles, reset the controllers and the plant.
 
@@ -154,23 +207,31 @@ class CoSimulation:
             scenario's timeout.
         stop_at_goal : bool
             End the run when the robot centre enters the goal box.
+        log_file : str or pathlib.Path, optional
+            CSV file the log is written to frame by frame (flushed every frame),
+            as :meth:`~gaavoid_cosim.core.runlog.RunLog.write_csv` writes it.
 
         Returns
         -------
         RobotState
             The robot at ``t = 0`` (at rest at the scenario's start).  If the
             plant fails at reset, :attr:`done` is True and :attr:`error` says why.
+
+        Raises
+        ------
+        RunLimitError
+            The duration would make more than :data:`~gaavoid_cosim.core.loop.MAX_FRAMES`
+            frames, or less than one.
         """
         if self._closed:
             raise RuntimeError("this co-simulation is closed: make a new one")
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
             raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+        limit, frames = self._frames_for(duration if duration is not None else self.config.duration)
         self._seed = self.config.seed if seed is None else seed
-        limit = duration if duration is not None else self.config.duration
-        limit = self.scenario.run.timeout if limit is None else float(limit)
-        if not (math.isfinite(limit) and limit > 0):
-            raise ValueError(f"duration must be a finite time > 0 s, got {limit!r}")
         h = self.scenario.run.frame_period
+        if self._loop is not None:
+            self._loop.close()
         self._world = World(self.scenario, self._seed)
         self.controller.reset(self._seed)
         x0, y0 = self.scenario.robot.start
@@ -178,9 +239,12 @@ class CoSimulation:
             self.plant,
             self._world,
             frame_period=h,
-            n_frames=int(round(limit / h)),
+            n_frames=frames,
             start=(x0, y0, self.scenario.robot.course),
             stop_at_goal=stop_at_goal,
+            wall_limit=self.limits.wall_limit_for(limit),
+            log_file=log_file,
+            check_motion=self.limits.check_motion,
         )
         self._loop.reset()
         return self.state if self._loop.error is None else _nan_state()
@@ -340,20 +404,23 @@ def _contract_inputs(inputs: Mapping[str, float]) -> dict[str, float]:
 
 
 def simulate(
-    plant: PlantLike,
+    plant: PlantLike | str | Path,
     controller: FrameController,
     scenario: Scenario,
     seed: int,
     *,
     duration: float | None = None,
     stop_at_goal: bool = True,
+    limits: RunLimits | None = None,
+    log_file: str | Path | None = None,
 ) -> RunResult:
-    """Run one co-simulation to its end with an already loaded plant and controller.
+    """Run one co-simulation to its end with a plant and a controller.
 
     Parameters
     ----------
-    plant : PlantLike
-        The plant; it is reset here, so one plant serves many runs.
+    plant : PlantLike or str or pathlib.Path
+        The plant (it is reset here, so one plant serves many runs), or an FMU
+        path, opened as ``limits`` say (by default in a child process).
     controller : FrameController
         Called once per frame.
     scenario : Scenario
@@ -364,11 +431,20 @@ def simulate(
         Simulated time limit, s; default the scenario's timeout.
     stop_at_goal : bool
         End the run when the goal box is reached.
+    limits : RunLimits, optional
+        Isolation (for an FMU path), watchdog and wall-clock limit.
+    log_file : str or pathlib.Path, optional
+        CSV file the log is written to frame by frame.
 
     Returns
     -------
     RunResult
     """
-    sim = CoSimulation(controller=controller, plant=plant, scenario=scenario)
-    sim.reset(seed, duration=duration, stop_at_goal=stop_at_goal)
+    sim = CoSimulation(
+        controller=controller,
+        plant=plant,
+        scenario=scenario,
+        limits=limits,
+    )
+    sim.reset(seed, duration=duration, stop_at_goal=stop_at_goal, log_file=log_file)
     return sim.run()

@@ -38,7 +38,8 @@ length (see :mod:`gaavoid_cosim.core.signals`)::
 
     [[obstacles]]               # zero or more groups (``obstacles = []`` for none)
     name = "large"              # optional, default ""
-    count = 9                   # integer >= 0
+    count = 9                   # integer >= 0; at most 100,000 obstacles in all, and
+                                # their disks may cover at most 90 % of the plane
     radius = 0.25               # m, > 0, diameter < width and < length
     speeds = [1.0, 2.0]         # m/s, each > 0; every obstacle draws one, uniformly
 
@@ -54,7 +55,8 @@ length (see :mod:`gaavoid_cosim.core.signals`)::
 
     [run]
     timeout = 60.0              # s, > 0: a run that has not reached the goal fails
-    frame_rate = 30.0           # Hz, > 0: communication steps per second
+    frame_rate = 30.0           # Hz, > 0: communication steps per second; a run at the
+                                # timeout has at least 1 and at most 1,000,000 frames
 
 Errors are :class:`ScenarioError` (a :class:`ValueError`) naming the file, the
 key and the offending value.
@@ -74,6 +76,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from gaavoid_cosim.core.loop import MAX_FRAMES
 from gaavoid_cosim.core.packaged import packaged_tomls
 from gaavoid_cosim.core.signals import Bounds
 from gaavoid_cosim.world.geometry import circumscribed_radius, rectangle_sdf
@@ -96,6 +99,13 @@ _MISSING = object()
 
 #: Perception distance measures: from the robot's centre to the obstacle's surface or centre.
 PERCEPTION_MEASURES = ("surface", "centre")
+
+#: Most obstacles a scenario may have, all groups together.
+MAX_OBSTACLES = 100_000
+
+#: Largest fraction of the plane the obstacles' disks may cover together (the densest
+#: packing of equal disks covers 0.9069; a random placement stalls near 0.55).
+MAX_COVER = 0.9
 
 
 class ScenarioError(ValueError):
@@ -414,6 +424,21 @@ class Run:
     def __post_init__(self) -> None:
         _set(self, "timeout", _positive(self.timeout, "run.timeout"))
         _set(self, "frame_rate", _positive(self.frame_rate, "run.frame_rate"))
+        frames = self.timeout * self.frame_rate
+        if frames > MAX_FRAMES:
+            raise ScenarioError(
+                f"a run of run.timeout = {self.timeout:g} s at this rate would be "
+                f"{frames:,.0f} frames, more than the {MAX_FRAMES:,} a run may have",
+                key="run.frame_rate",
+                value=self.frame_rate,
+            )
+        if round(frames) < 1:
+            raise ScenarioError(
+                f"the frame period {1 / self.frame_rate:g} s is longer than run.timeout = "
+                f"{self.timeout:g} s: a run would have no frame",
+                key="run.frame_rate",
+                value=self.frame_rate,
+            )
 
     @property
     def frame_period(self) -> float:
@@ -524,6 +549,21 @@ class Scenario:
                     key=f"obstacles[{i}].radius",
                     value=group.radius,
                 )
+        total = sum(g.count for g in self.obstacles)
+        if total > MAX_OBSTACLES:
+            raise ScenarioError(
+                f"{total:,} obstacles in all, more than the {MAX_OBSTACLES:,} a scenario may have",
+                key="obstacles",
+                value=[g.count for g in self.obstacles],
+            )
+        cover = sum(g.count * math.pi * g.radius**2 for g in self.obstacles)
+        if cover > MAX_COVER * w * length:
+            raise ScenarioError(
+                f"the obstacles' disks cover {cover:.4g} m2 together, more than "
+                f"{MAX_COVER:.0%} of the plane's {w * length:.4g} m2: they cannot all be placed",
+                key="obstacles",
+                value=[{"count": g.count, "radius": g.radius} for g in self.obstacles],
+            )
         for i, group in enumerate(self.obstacles):
             if group.count and not self._has_spawn_room(group.radius):
                 r = group.radius
