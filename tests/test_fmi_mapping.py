@@ -350,8 +350,7 @@ BAD_V2 = {
     ),
     "unknown kinematics": (
         V2 + '[plant]\nkinematics = "bicycle"\n',
-        r"\[plant.kinematics\] must be one of all_wheel_steer, front_steer, differential, "
-        r"got 'bicycle'",
+        r"\[plant.kinematics\] must be one of all_wheel_steer, front_steer, got 'bicycle'",
     ),
     "front steer without wheelbase": (
         V2 + '[plant]\nkinematics = "front_steer"\n',
@@ -372,10 +371,6 @@ BAD_V2 = {
     "wheelbase on an all-wheel-steer plant": (
         V2 + '[plant]\nkinematics = "all_wheel_steer"\nwheelbase = 0.6\n',
         r"\[plant.wheelbase\] is for kinematics = 'front_steer', not 'all_wheel_steer'",
-    ),
-    "yaw rate limit on a car": (
-        V2 + CAR + "yaw_rate_max = 1.0\n",
-        r"\[plant.yaw_rate_max\] is for kinematics = 'differential'",
     ),
     "unknown plant key": (V2 + CAR + "mass = 3\n", r"\[plant\] unknown keys \['mass'\]"),
     "rate without a rate limit": (

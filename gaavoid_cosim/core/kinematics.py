@@ -6,7 +6,7 @@ the course (the direction of the velocity of the body centre); a mapping file
 declares it (``[plant]`` table, ``fmu/README.md``), or the plant is identified
 by a short open-loop experiment.
 
-Three classes:
+Two classes:
 
 ``all_wheel_steer``
     Every wheel steers to one angle; the body does not yaw
@@ -18,11 +18,6 @@ Three classes:
     rear axle, the side slip is ``beta = atan(l_r tan(delta) / L)``,
     ``course = psi + beta`` and ``dpsi/dt = v cos(beta) tan(delta) / L``.  At rest
     the course can swing by ``beta`` only; the rest of a turn needs motion.
-``differential``
-    Left and right wheels driven apart (differential drive, skid steer): the
-    body turns about its centre, ``course = psi``; it can turn in place at up to
-    ``yaw_rate_max``.
-
 Only numbers and formulas here; no FMI, no controllers.
 """
 
@@ -34,7 +29,7 @@ from dataclasses import dataclass, replace
 __all__ = ["KINEMATIC_CLASSES", "Kinematics"]
 
 #: The kinematic classes a plant may declare.
-KINEMATIC_CLASSES: tuple[str, ...] = ("all_wheel_steer", "front_steer", "differential")
+KINEMATIC_CLASSES: tuple[str, ...] = ("all_wheel_steer", "front_steer")
 
 #: Where a :class:`Kinematics` came from.
 SOURCES: tuple[str, ...] = ("default", "declared", "identified")
@@ -69,8 +64,6 @@ class Kinematics:
         no limit declared.
     steer_rate_max : float, optional
         Limit of ``|d(delta)/dt|``, rad/s; ``None``: not declared.
-    yaw_rate_max : float, optional
-        ``differential`` only: largest turn rate, rad/s.
     source : str
         ``"default"``, ``"declared"`` (a mapping file) or ``"identified"``.
     """
@@ -80,7 +73,6 @@ class Kinematics:
     rear_axle: float | None = None
     steer_max: float | None = None
     steer_rate_max: float | None = None
-    yaw_rate_max: float | None = None
     source: str = "default"
 
     def __post_init__(self) -> None:
@@ -90,7 +82,7 @@ class Kinematics:
             )
         if self.source not in SOURCES:
             raise ValueError(f"Kinematics.source must be one of {SOURCES}, got {self.source!r}")
-        for name in ("steer_max", "steer_rate_max", "yaw_rate_max"):
+        for name in ("steer_max", "steer_rate_max"):
             _positive(name, getattr(self, name))
         if self.kind == "front_steer":
             _positive("wheelbase", self.wheelbase, allow_none=False)
@@ -113,8 +105,6 @@ class Kinematics:
             for name in ("wheelbase", "rear_axle"):
                 if getattr(self, name) is not None:
                     raise ValueError(f"Kinematics.{name} is for front_steer only, not {self.kind}")
-        if self.kind != "differential" and self.yaw_rate_max is not None:
-            raise ValueError(f"Kinematics.yaw_rate_max is for differential only, not {self.kind}")
 
     # ---------------------------------------------------------------- formulas
 
@@ -125,18 +115,16 @@ class Kinematics:
 
     @property
     def lever(self) -> float:
-        """``l_r / L`` (front_steer; 1 for all-wheel steering, 0 for differential)."""
+        """``l_r / L`` (front_steer; 1 for all-wheel steering)."""
         if self.kind == "front_steer":
             assert self.wheelbase is not None and self.rear_axle is not None
             return self.rear_axle / self.wheelbase
-        return 1.0 if self.kind == "all_wheel_steer" else 0.0
+        return 1.0
 
     def side_slip(self, delta: float) -> float:
         """``course - psi`` for a steering angle ``delta`` (rad), rad."""
         if self.kind == "all_wheel_steer":
             return delta
-        if self.kind == "differential":
-            return 0.0
         return math.atan(self.lever * math.tan(delta))
 
     def steering_for_slip(self, beta: float) -> float:
@@ -147,16 +135,12 @@ class Kinematics:
         """
         if self.kind == "all_wheel_steer":
             return beta
-        if self.kind == "differential" or self.lever == 0.0:
+        if self.lever == 0.0:
             return 0.0
         return math.atan(math.tan(beta) / self.lever)
 
     def yaw_rate(self, v: float, delta: float) -> float:
-        """``dpsi/dt`` at speed ``v`` (m/s) and steering ``delta`` (rad), rad/s.
-
-        ``differential`` plants yaw by their wheel torques, not by ``delta``:
-        0 is returned (their turn is commanded through the adapter).
-        """
+        """``dpsi/dt`` at speed ``v`` (m/s) and steering ``delta`` (rad), rad/s."""
         if self.kind != "front_steer":
             return 0.0
         assert self.wheelbase is not None
@@ -182,8 +166,6 @@ class Kinematics:
             parts.append(f"|delta| <= {math.degrees(self.steer_max):.4g} deg")
         if self.steer_rate_max is not None:
             parts.append(f"|d delta/dt| <= {math.degrees(self.steer_rate_max):.4g} deg/s")
-        if self.yaw_rate_max is not None:
-            parts.append(f"|yaw rate| <= {math.degrees(self.yaw_rate_max):.4g} deg/s")
         return ", ".join(parts) + f" ({self.source})"
 
     def as_dict(self) -> dict[str, object]:
@@ -194,6 +176,5 @@ class Kinematics:
             "rear_axle": self.rear_axle,
             "steer_max": self.steer_max,
             "steer_rate_max": self.steer_rate_max,
-            "yaw_rate_max": self.yaw_rate_max,
             "source": self.source,
         }

@@ -314,7 +314,6 @@ def _turn_facts(rows: list[dict[str, float]], h: float) -> dict[str, Any]:
     a, b = last[0], last[-1]
     span = h * (len(last) - 1)
     yaw_rate = _wrap(b["psi"] - a["psi"]) / span
-    course_rate = _wrap(b["course"] - a["course"]) / span
     delta = b["delta"]
     beta = _wrap(b["course"] - b["psi"])
     facts: dict[str, Any] = {
@@ -329,8 +328,6 @@ def _turn_facts(rows: list[dict[str, float]], h: float) -> dict[str, Any]:
         return facts
     if yaw_total < 0.2 * course_total:
         facts["kinematics_guess"] = "all_wheel_steer"
-    elif abs(beta) < 0.1 * abs(delta) and abs(course_rate) > 0:
-        facts["kinematics_guess"] = "differential"
     else:
         facts["kinematics_guess"] = "front_steer"
         lever = math.tan(beta) / math.tan(delta)

@@ -13,7 +13,7 @@ version 2 mapping (``fmu/README.md``) guessed from the FMU's variables:
   or the description (``_kph``, ``km/h``, ``deg``) and marked as a guess;
   "clockwise" or "positive to the right" in a description flips the sign;
 * **kinematic class**: from parameters such as ``wheelbase`` / ``lr`` (front
-  steering) or ``track`` (differential drive), else all-wheel steering; the
+  steering), else all-wheel steering; the
   probe of ``check-fmu`` then measures it (yaw rate and side slip in a turn)
   and the draft is rewritten with what it measured;
 * **what is missing** (no course output, no start parameters): ``course``
@@ -88,7 +88,6 @@ START_ALIASES: dict[str, tuple[str, ...]] = {
 _WHEELBASE = ("wheelbase", "l", "wheelbaselength", "lwb", "axledistance")
 _REAR_AXLE = ("lr", "lrear", "b", "rearaxle", "cgtorear", "distrear")
 _FRONT_AXLE = ("lf", "lfront", "a", "frontaxle", "cgtofront", "distfront")
-_TRACK = ("track", "trackwidth", "wheelseparation", "axletrack", "wheeltrack")
 _STEER_MAX = ("maxsteer", "steermax", "deltamax", "maxsteering", "steeringlimit", "steerlimit")
 _RATE_MAX = ("maxsteerrate", "steerratemax", "wmax", "steeringratelimit", "maxsteeringrate")
 
@@ -154,7 +153,7 @@ class Draft:
     fmu: Path
     variables: list[tuple[str, str, str, str, str]] = field(default_factory=list)
     kinematics: Kinematics = field(default_factory=Kinematics)
-    kinematics_note: str = "no wheelbase or track parameter found: the paper's class"
+    kinematics_note: str = "no wheelbase parameter found: the paper's class"
     plant_extra: dict[str, str] = field(default_factory=dict)
     sections: dict[str, list[Entry]] = field(default_factory=dict)
     fan_in: list[str] = field(default_factory=list)
@@ -307,7 +306,6 @@ def draft_from_description(path: str | Path, md: Any) -> Draft:
     wheelbase = _parameter(params, _WHEELBASE)
     rear = _parameter(params, _REAR_AXLE)
     front = _parameter(params, _FRONT_AXLE)
-    track = _parameter(params, _TRACK)
     steer_max = _parameter(params, _STEER_MAX)
     rate_max = _parameter(params, _RATE_MAX)
     lr_expr = None
@@ -323,9 +321,6 @@ def draft_from_description(path: str | Path, md: Any) -> Draft:
             f", {rear.name} = {lr:g} m" if rear is not None else ", rear axle guessed at L/2"
         )
         lr_expr = f"{rear.name} / {wheelbase.name}" if rear is not None else repr(lr / L)
-    elif track is not None:
-        draft.kinematics = Kinematics("differential", source="declared")
-        draft.kinematics_note = f"parameter {track.name}: left and right wheels driven apart"
     for key, var in (("steer_max", steer_max), ("steer_rate_max", rate_max)):
         value = _number(var) if var is not None else None
         if value is not None and value > 0:
@@ -499,8 +494,6 @@ def _course_expression(
         text = var.name if scale == 1.0 else f"{scale!r} * {var.name}"
         return text if not offset else f"({text} + {offset!r})"
 
-    if kin.kind == "differential":
-        return term("psi")
     if "delta" not in found:
         return None
     if kin.kind == "all_wheel_steer":
@@ -623,9 +616,7 @@ def refine_draft(draft: Draft, facts: dict[str, Any], problems: Sequence[str]) -
                     names[key] = m.group(1)
             if "psi" in names:
                 k = draft.kinematics
-                if k.kind == "differential":
-                    expr = names["psi"]
-                elif "delta" not in names:
+                if "delta" not in names:
                     expr = None
                 elif k.kind == "all_wheel_steer":
                     expr = f"{names['psi']} + {names['delta']}"

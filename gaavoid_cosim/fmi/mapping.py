@@ -14,7 +14,7 @@ input receives ``(sum_k weight_k * contract_k - offset) / scale``.
 Version 2 adds what a plant built unlike the reference robot needs:
 
 * ``[plant]``: its kinematic class (``all_wheel_steer``, ``front_steer`` with
-  ``wheelbase`` and ``rear_axle``, ``differential``) and its steering limits
+  ``wheelbase`` and ``rear_axle``) and its steering limits
   (``steer_max``, ``steer_rate_max``), which the controllers use;
 * ``[inputs.delta_cmd] command = "rate"``: the FMU takes a steering *rate*;
   the co-simulation closes the steering servo itself each frame, with the
@@ -133,16 +133,13 @@ _V2_TOP = _V1_TOP | {"plant", "frame"}
 _ENTRY_KEYS = frozenset({"variable", "unit", "scale", "offset", "ignore"})
 _STEER_KEYS = frozenset({"command", "time_constant"})
 _FAN_KEYS = frozenset({"variable", "sources", "weights", "unit", "scale", "offset"})
-_PLANT_KEYS = frozenset(
-    {"kinematics", "wheelbase", "rear_axle", "steer_max", "steer_rate_max", "yaw_rate_max"}
-)
+_PLANT_KEYS = frozenset({"kinematics", "wheelbase", "rear_axle", "steer_max", "steer_rate_max"})
 _FRAME_KEYS = frozenset({"rotation", "offset"})
 _PLANT_UNITS = {
     "wheelbase": "m",
     "rear_axle": "m",
     "steer_max": "rad",
     "steer_rate_max": "rad/s",
-    "yaw_rate_max": "rad/s",
 }
 
 
@@ -650,10 +647,6 @@ def _plant(where: str, data: Mapping[str, Any]) -> Kinematics | None:
                 "plant.steer_max",
                 f"must be < pi/2 rad for a front_steer plant, got {values['steer_max']!r}",
             )
-    if kind != "differential" and "yaw_rate_max" in values:
-        raise _fail(
-            where, "plant.yaw_rate_max", f"is for kinematics = 'differential', not {kind!r}"
-        )
     try:
         return Kinematics(kind=kind, source="declared", **values)
     except ValueError as exc:  # pragma: no cover - every case is checked above
