@@ -52,7 +52,9 @@ import numpy as np
 
 from gaavoid_cosim.core import contract
 from gaavoid_cosim.core.loop import PlantFault
+from gaavoid_cosim.fmi.adapters import MappingAdapter
 from gaavoid_cosim.fmi.mapping import Conversion, PlantMapping, load_mapping, sidecar_path
+from gaavoid_cosim.fmi.units import dimension_problem
 
 __all__ = [
     "BindingRow",
@@ -533,6 +535,7 @@ class _OutputChannel:
     variable: str
     scale: float
     offset: float
+    contract: str = ""  # the contract output it carries (mapping v2: not all have a channel)
 
 
 @dataclass(frozen=True)
@@ -557,6 +560,7 @@ class ContractBinding:
     outputs: tuple[_OutputChannel, ...] = ()
     start: dict[str, tuple[str, Conversion]] = field(default_factory=dict)
     parameters: dict[str, float] = field(default_factory=dict)
+    reads: tuple[tuple[str, int], ...] = ()  # (FMU name, vr) read for output expressions
 
     @property
     def ok(self) -> bool:
@@ -578,7 +582,11 @@ def _settable_start(var: Any) -> bool:
     return var.causality in ("local", "output") and var.initial in ("exact", "approx")
 
 
-def bind_contract(variables: Sequence[Any], mapping: PlantMapping | None = None) -> ContractBinding:
+def bind_contract(
+    variables: Sequence[Any],
+    mapping: PlantMapping | None = None,
+    unit_definitions: Sequence[Any] | None = None,
+) -> ContractBinding:
     """Bind the contract to an FMU's variables, directly or through a mapping.
 
     Parameters
@@ -588,6 +596,10 @@ def bind_contract(variables: Sequence[Any], mapping: PlantMapping | None = None)
     mapping : PlantMapping, optional
         The mapping; ``None`` binds every contract name to the FMU variable of
         the same name.
+    unit_definitions : sequence of fmpy Unit, optional
+        ``modelDescription.unitDefinitions``: a unit whose definition is not the
+        contract quantity (e.g. a rate bound to the steering angle) is a problem
+        (:func:`gaavoid_cosim.fmi.units.dimension_problem`).
 
     Returns
     -------
@@ -602,6 +614,7 @@ def bind_contract(variables: Sequence[Any], mapping: PlantMapping | None = None)
     input_names = list(contract.INPUTS)
     in_channels: list[_InputChannel] = []
     out_channels: list[_OutputChannel] = []
+    reads: dict[str, int] = {}  # FMU variables the mapping's output expressions read
 
     def check_var(
         role: str,
@@ -654,6 +667,11 @@ def bind_contract(variables: Sequence[Any], mapping: PlantMapping | None = None)
             return None, BindingRow(
                 role, name, unit, variable, fmu_unit, conv_text, "wrong type", msg
             )
+        dim = dimension_problem(name, variable, fmu_unit, unit, unit_definitions)
+        if dim is not None:
+            return None, BindingRow(
+                role, name, unit, variable, fmu_unit, conv_text, "wrong unit", dim
+            )
         expected = conv.unit or unit
         if not contract.same_unit(expected, fmu_unit or None):
             if conv.unit:
@@ -684,7 +702,20 @@ def bind_contract(variables: Sequence[Any], mapping: PlantMapping | None = None)
             continue
         variable = target.variable if target is not None else name
         conv = target.conversion if target is not None else Conversion()
+        unit = target.contract_unit if target is not None else unit  # rad/s: a rate command
         var, row = check_var("input", name, unit, variable, conv, "input", target is not None)
+        if target is not None and target.command == "rate":
+            text = "rate servo" + (f"; {row.conversion}" if row.conversion else "")
+            row = BindingRow(
+                row.role,
+                row.name,
+                row.unit,
+                row.variable,
+                row.fmu_unit,
+                text,
+                row.status,
+                row.problem,
+            )
         rows.append(row)
         if var is None:
             problems.append(row.problem or "")
@@ -726,6 +757,37 @@ def bind_contract(variables: Sequence[Any], mapping: PlantMapping | None = None)
 
     # outputs ------------------------------------------------------------------
     for name, unit in contract.OUTPUTS.items():
+        expr = mapping.derived.get(name)
+        if expr is not None:  # mapping v2: an expression over FMU variables
+            bad = []
+            for ref in expr.names:
+                ref_var = by_name.get(ref)
+                if ref_var is None:
+                    bad.append(
+                        f"{name}: the expression {expr.text!r} reads {ref!r}, "
+                        "which the FMU does not declare"
+                    )
+                elif ref_var.type not in _REAL_TYPES:
+                    bad.append(
+                        f"{name}: the expression {expr.text!r} reads {ref}, of type "
+                        f"{ref_var.type}; it needs a real number"
+                    )
+                else:
+                    reads[ref] = ref_var.valueReference
+            rows.append(
+                BindingRow(
+                    "output",
+                    name,
+                    unit,
+                    ", ".join(expr.names) or "-",
+                    "",
+                    f"= {expr.text}",
+                    "missing" if bad else "derived",
+                    bad[0] if bad else None,
+                )
+            )
+            problems.extend(bad)
+            continue
         target = mapping.outputs.get(name)
         variable = target.variable if target is not None else name
         conv = target.conversion if target is not None else Conversion()
@@ -736,7 +798,9 @@ def bind_contract(variables: Sequence[Any], mapping: PlantMapping | None = None)
         if var is None:
             problems.append(row.problem or "")
             continue
-        out_channels.append(_OutputChannel(var.valueReference, var.name, conv.scale, conv.offset))
+        out_channels.append(
+            _OutputChannel(var.valueReference, var.name, conv.scale, conv.offset, name)
+        )
 
     # start values -------------------------------------------------------------
     start: dict[str, tuple[str, Conversion]] = {}
@@ -754,6 +818,9 @@ def bind_contract(variables: Sequence[Any], mapping: PlantMapping | None = None)
             continue
         candidates = contract.START_FALLBACKS[name]
         chosen = next((c for c in candidates if c in by_name), None)
+        if chosen is None and mapping.start_strategy == "transform":
+            rows.append(BindingRow("start", name, unit, "", "", "frame moved", "transform"))
+            continue
         if chosen is None:
             rows.append(BindingRow("start", name, unit, "", "", "", "default"))
             warnings.append(
@@ -816,6 +883,7 @@ def bind_contract(variables: Sequence[Any], mapping: PlantMapping | None = None)
         outputs=tuple(out_channels),
         start=start,
         parameters=dict(mapping.parameters),
+        reads=tuple(reads.items()),
     )
 
 
@@ -921,13 +989,28 @@ class Plant:
         self.info = self._choose_interface(kind)
         self._check_platform()
         self._vars = {v.name: v for v in self._md.modelVariables}
-        self.binding = bind_contract(self._md.modelVariables, self.mapping)
+        self.binding = bind_contract(
+            self._md.modelVariables, self.mapping, self._md.unitDefinitions
+        )
         if self.binding.problems:
             raise ContractError(self.path, list(self.binding.problems))
         self._channels_in = self.binding.inputs
         self._channels_out = self.binding.outputs
         self._in_vrs = [c.vr for c in self._channels_in]
         self._out_vrs = [c.vr for c in self._channels_out]
+        # Mapping v2 (gaavoid_cosim.fmi.adapters): steering-rate servo, output
+        # expressions, frame transform, start-pose strategy.  Called in
+        # _fmu_inputs, _read_outputs and reset_pose; None for a plain mapping.
+        self.adapter: MappingAdapter | None = None
+        self._read_vrs: list[int] = []
+        self._step_h: float | None = None
+        if self.mapping.needs_adapter:
+            self.adapter = MappingAdapter(
+                self.mapping,
+                [c.contract for c in self._channels_out],
+                [name for name, _ in self.binding.reads],
+            )
+            self._read_vrs = [vr for _, vr in self.binding.reads]
         self._in_matrix = np.array([c.weights for c in self._channels_in]).reshape(
             len(self._channels_in), len(contract.INPUTS)
         )
@@ -1013,6 +1096,8 @@ class Plant:
         dict
             Only the start values the plant can take (see :data:`contract.START`).
         """
+        if self.adapter is not None:  # mapping v2: the pose in the FMU's frame
+            x0, y0, course0 = self.adapter.start_pose(x0, y0, course0)
         pose = {"x0": float(x0), "y0": float(y0), "course0": float(course0)}
         out = {}
         for name, (variable, conv) in self.binding.start.items():
@@ -1045,7 +1130,13 @@ class Plant:
             start values could not be routed (declare ``x0``/``y0``/``course0``
             or map them in the mapping file's ``[start]`` table).
         """
+        if self.adapter is not None:
+            self.adapter.begin()
         out = self.reset(self.start_values(x0, y0, course0), start_time)
+        if self.adapter is not None:  # mapping v2 [start] strategy = "transform": move the frame
+            vector = np.array([out[n] for n in contract.OUTPUTS])
+            if self.adapter.started(x0, y0, course0, vector):
+                out = self.outputs()
         wrong = []
         if abs(out["x"] - x0) > START_TOLERANCE:
             wrong.append(f"x = {out['x']:.6g} m (asked {x0:.6g})")
@@ -1316,6 +1407,8 @@ class Plant:
 
     def _fmu_inputs(self, held: np.ndarray) -> list[float]:
         """FMU input values (FMU units) for contract inputs ``held``."""
+        if self.adapter is not None:  # mapping v2: steering clamp and rate servo
+            held = self.adapter.inputs(held, self._step_h)
         return list((self._in_matrix @ held - self._in_offset) / self._in_scale)
 
     def _write_inputs(self) -> None:
@@ -1380,9 +1473,13 @@ class Plant:
         self._require_instance()
         if not (h > 0 and math.isfinite(h)):
             raise PlantStepError(f"{self.path}: communication step must be > 0 s, got {h}")
+        self._step_h = h
         if inputs:
             self._stage("set inputs")
             self.set_inputs(inputs)
+        elif self.adapter is not None and self.adapter.rate:
+            self._stage("set inputs")  # the servo's rate follows the measured steering
+            self._call("set inputs", self._write_inputs)
         t0, t1 = self._time, self._time + h
         if self.info.kind == "ME":
             self._stage("integration")
@@ -1414,6 +1511,11 @@ class Plant:
                 raise PlantStepError(f"{self.path}: the FMU asked to terminate at t = {t0 + h:g} s")
 
     def _read_outputs(self) -> np.ndarray:
+        if self.adapter is not None:  # mapping v2: expressions and the frame transform
+            values = np.asarray(self._get_reals(self._out_vrs + self._read_vrs), dtype=float)
+            n = len(self._out_vrs)
+            plain = self._out_scale * values[:n] + self._out_offset
+            return self.adapter.outputs(plain, values[n:])
         values = np.asarray(self._get_reals(self._out_vrs), dtype=float)
         return self._out_scale * values + self._out_offset
 
@@ -1428,9 +1530,12 @@ class Plant:
         self._require_instance()
         values = self._call("reading outputs", self._read_outputs)
         out = dict(zip(contract.OUTPUTS, (float(v) for v in values), strict=True))
+        source = {c.contract: c.variable for c in self._channels_out}
+        if self.adapter is not None:
+            source |= {k: self.adapter.source_of(k) for k in self.mapping.derived}
         bad = [
-            f"{k} = {v}" + (f" ({c.variable})" if c.variable != k else "")
-            for (k, v), c in zip(out.items(), self._channels_out, strict=True)
+            f"{k} = {v}" + (f" ({source[k]})" if source.get(k, k) != k else "")
+            for k, v in out.items()
             if not math.isfinite(v)
         ]
         if bad:
@@ -1455,7 +1560,9 @@ class Plant:
         seed = self._wheel_seed()
         if not np.any(seed != 0.0):
             return None  # no wheel torque reaches the FMU
-        v_channel = self._channels_out[list(contract.OUTPUTS).index("v")]
+        v_channel = next((c for c in self._channels_out if c.contract == "v"), None)
+        if v_channel is None:
+            return None  # mapping v2: v is an expression, not one FMU variable
         if self.info.kind == "ME" and self.info.directional_derivatives:
             states, ders = [], []
             for d in self._md.derivatives:
@@ -1626,7 +1733,7 @@ class Plant:
         names = list(contract.INPUTS)
         held = self._held.copy()
         t0 = self._time
-        v_vr = self._out_vrs[list(contract.OUTPUTS).index("v")]
+        v_vr = next(c.vr for c in self._channels_out if c.contract == "v")
         saved = self._get_fmu_state()
         speeds = []
         try:
