@@ -28,8 +28,6 @@ PLANE = Bounds(0.0, 10.0, 0.0, 20.0)
 H = 1.0 / 30.0
 HALF = np.array([0.4, 0.4])
 
-needs_c = pytest.mark.skipif(not R.compiled_available(), reason="no C compiler here")
-
 
 def obstacles(pos, vel, rad) -> ObstacleSet:
     return ObstacleSet(
@@ -82,7 +80,6 @@ def problem(state=None, position=(5.0, 5.0), obs=None, settings=None, goal=(5.0,
         (R.RolloutConfig, "margin_shrink", -1.0),
         (R.RolloutConfig, "slack_cap", 0.0),
         (R.RolloutConfig, "clearance_weight", -0.5),
-        (R.RolloutConfig, "backend", "gpu"),
         (R.VehicleModel, "m_eff", 0.0),
         (R.VehicleModel, "b_v", 0.0),
         (R.VehicleModel, "rolling_force", -1.0),
@@ -92,7 +89,27 @@ def problem(state=None, position=(5.0, 5.0), obs=None, settings=None, goal=(5.0,
 )
 def test_configs_reject_bad_values(cls, field, value):
     with pytest.raises(ValueError, match=field):
-        cls(**{field: value})
+        if cls is R.VehicleModel:
+            dataclasses.replace(R.VehicleModel.reference(), **{field: value})
+        else:
+            cls(**{field: value})
+
+
+def test_vehicle_model_comes_from_the_plant(reference_fmu):
+    """The rollout's plant model is the FMU's own parameters, not a copy of them."""
+    from gaavoid_cosim.fmi.plant import read_model_description
+
+    md = read_model_description(reference_fmu)
+    fmu = {v.name: float(v.start) for v in md.modelVariables if v.causality == "parameter"}
+    assert R.VehicleModel.from_parameters(fmu) == R.VehicleModel.reference()
+    veh = R.VehicleModel.reference()
+    assert veh.m_eff == fmu["m"] + 4 * fmu["J_w"] / fmu["r_w"] ** 2
+    assert veh.rolling_force == fmu["c_rr"] * fmu["m"] * fmu["g"]
+    # another plant's values reach the model
+    heavier = R.VehicleModel.from_parameters({**fmu, "m": 60.0})
+    assert heavier.m_eff == 60.0 + 4 * fmu["J_w"] / fmu["r_w"] ** 2
+    with pytest.raises(ValueError, match="tau_steer"):
+        R.VehicleModel.from_parameters({k: v for k, v in fmu.items() if k != "tau_steer"})
 
 
 def test_mode_is_registered_and_selectable():
@@ -117,49 +134,106 @@ def test_reference_coefficients_repeat_the_filter(count):
         np.testing.assert_allclose(filt.step(0.0, c), a[j] * c + bm[j] @ buffer, atol=1e-12)
 
 
-@pytest.mark.parametrize("backend", ["numpy", "c"])
-def test_obstacle_prediction_is_the_world_motion(backend):
-    if backend == "c" and not R.compiled_available():
-        pytest.skip("no C compiler here")
+def test_obstacle_prediction_is_the_world_motion():
     world = World(load_scenario("paper"), seed=4)
     obs = world.obstacles()
     frames = 90  # 3 s: several obstacles bounce off a wall
-    if backend == "numpy":
-        pred = R.predict_obstacles_numpy(obs, world.bounds, H, frames)
-    else:
-        pred = R.predict_obstacles(obs, world.bounds, H, frames)
+    pred = R.predict_obstacles(obs, world.bounds, H, frames)
     for j in range(frames):
         world.step(H)
         np.testing.assert_allclose(pred[j], world.obstacles().positions, atol=1e-9)
 
 
-@needs_c
-@pytest.mark.parametrize("brake", [False, True])
-def test_compiled_kernel_agrees_with_numpy(brake):
+def _random_problem(rng, n_max=14):
+    n = int(rng.integers(0, n_max))
+    obs = obstacles(
+        rng.uniform([0, 0], [10, 20], (n, 2)),
+        rng.uniform(-2, 2, (n, 2)),
+        rng.uniform(0.1, 0.3, n),
+    )
+    loop = R.LoopModel()
+    state = dataclasses.replace(
+        R.LoopState.at_rest(loop, speed=rng.uniform(0, 3.5), course=rng.uniform(-4, 4)),
+        ref_buffer=rng.uniform(-3, 3, (10, 2)),
+        ref_count=int(rng.integers(0, 11)),
+        integral=rng.uniform(-1, 1),
+        deriv=rng.uniform(-2, 2),
+        e_prev=rng.uniform(-1, 1),
+        r_prev=rng.uniform(0, 3.5),
+        sat_prev=bool(rng.integers(0, 2)),
+        phi_prev=tuple(rng.uniform(-1, 1, 3)),
+        last_delta_cmd=rng.uniform(-4, 4),
+    )
+    return loop, state, problem(state, rng.uniform([1, 1], [9, 19]), obs)
+
+
+@pytest.mark.parametrize("adaptive", [False, True])
+def test_rollout_repeats_the_controllers(adaptive):
+    """The rollout's closed loop is the controller classes stepped on the same plant model.
+
+    The controllers below are the ones the stack runs; the plant is the
+    rollout's own closed-form frame.  Speed, course and position agree to
+    1e-12 over the horizon, for random controller states and candidates.
+    """
+    from gaavoid_cosim.controllers import kernels as K
+    from gaavoid_cosim.controllers.actuation import combine
+    from gaavoid_cosim.controllers.speed import SpeedConfig, SpeedController
+    from gaavoid_cosim.controllers.steering import SteeringController
+    from gaavoid_cosim.core.signals import RobotState
+
+    rng = np.random.default_rng(11 + adaptive)
+    speed_cfg = dataclasses.replace(SpeedConfig(), adaptive=adaptive)
+    for trial in range(8):
+        _, state, _ = _random_problem(rng)
+        loop = R.LoopModel(speed=speed_cfg)
+        state = dataclasses.replace(state, gains=(20.0, 0.8, 8.0), sensitivity=8e-3)
+        prob = R.RolloutProblem.build(
+            loop, R.RolloutConfig(), state, np.array([5.0, 10.0]), np.array([5.0, 19.0]),
+            np.zeros(2), ObstacleSet.empty(), Bounds(-1e3, 1e3, -1e3, 1e3), HALF,
+        )  # fmt: skip
+        c = rng.uniform(-3.0, 3.0, 2)
+        pred = R.rollout(prob, c[None], trajectory=True).trajectory[0]
+        # the controllers, set to the snapshot's state
+        filt = ReferenceFilter(loop.reference)
+        for v in state.ref_buffer[: state.ref_count][::-1]:
+            filt.step(0.0, v)
+        spd = SpeedController(speed_cfg)
+        spd._ps[:] = state.pid_vector()
+        steer = SteeringController(loop.steering)
+        steer._last_delta_cmd = state.last_delta_cmd
+        pc = K.plant_constants(prob.params)
+        x, y, v, chi = 5.0, 10.0, state.speed, state.course
+        for j in range(prob.horizon):
+            rs = RobotState(x, y, 0.0, v, chi, chi)
+            v_ref = filt.step(0.0, c)
+            act = combine(spd.step(0.0, v_ref, v, state.sensitivity), steer.step(0.0, v_ref, rs))
+            spd.report_applied(act.u_applied)
+            v, dist, turn = K.plant_frame(pc, v, act.tau_fl, act.tau_brake, act.delta_cmd - chi)
+            x += dist * math.cos(chi + 0.5 * turn)
+            y += dist * math.sin(chi + 0.5 * turn)
+            chi += turn
+            np.testing.assert_allclose(
+                pred[j], [x, y, v, chi], rtol=0, atol=1e-12, err_msg=f"trial {trial} frame {j}"
+            )
+
+
+def test_early_stop_keeps_the_first_violation():
     rng = np.random.default_rng(7)
-    for trial in range(6):
-        n = int(rng.integers(0, 14))
-        obs = obstacles(
-            rng.uniform([0, 0], [10, 20], (n, 2)),
-            rng.uniform(-2, 2, (n, 2)),
-            rng.uniform(0.1, 0.3, n),
-        )
-        loop = R.LoopModel()
-        state = R.LoopState.at_rest(loop, speed=rng.uniform(0, 3.5), course=rng.uniform(-4, 4))
-        prob = problem(state, rng.uniform([1, 1], [9, 19]), obs)
+    for _ in range(6):
+        _, _, prob = _random_problem(rng)
         cand = rng.uniform(-2.5, 2.5, (20, 2))
         cand[0] = 0.0
-        a = R.rollout(prob, cand, brake=brake, trajectory=True, backend="numpy")
-        b = R.rollout(prob, cand, brake=brake, trajectory=True, backend="c")
-        np.testing.assert_allclose(b.table, a.table, atol=1e-9, err_msg=f"trial {trial}")
-        np.testing.assert_allclose(b.trajectory, a.trajectory, atol=1e-9, equal_nan=True)
-        part = R.rollout(prob, cand, brake=brake, full=False, backend="c")
-        np.testing.assert_array_equal(part["first_violation"], a["first_violation"])
+        for brake in (False, True):
+            whole = R.rollout(prob, cand, brake=brake, full=True)
+            part = R.rollout(prob, cand, brake=brake, full=False)
+            np.testing.assert_array_equal(part["first_violation"], whole["first_violation"])
+            feasible = whole["first_violation"] > prob.frames
+            np.testing.assert_array_equal(part.table[feasible], whole.table[feasible])
 
 
 def test_rollout_stops_at_the_goal_box():
     prob = problem(position=(5.0, 17.5))
-    res = R.rollout_numpy(prob, np.array([[0.0, 3.0], [3.0, 0.0]]))
+    res = R.rollout(prob, np.array([[0.0, 3.0], [3.0, 0.0]]))
     reached = res["reached"]
     assert reached[0] <= prob.frames and reached[1] > prob.frames
     assert res["frames_used"][0] == reached[0]
@@ -173,8 +247,8 @@ def test_speed_dependent_margin_makes_close_passes_infeasible():
     straight = np.array([[0.0, 3.0]])
     loose = problem(state, obs=obs, settings=R.RolloutConfig(margin=0.05, margin_per_speed=0.0))
     tight = problem(state, obs=obs, settings=R.RolloutConfig(margin=0.05, margin_per_speed=0.05))
-    assert R.rollout_numpy(loose, straight)["first_violation"][0] > loose.frames
-    assert R.rollout_numpy(tight, straight)["first_violation"][0] <= tight.frames
+    assert R.rollout(loose, straight)["first_violation"][0] > loose.frames
+    assert R.rollout(tight, straight)["first_violation"][0] <= tight.frames
 
 
 def test_margin_never_asks_more_than_the_clearance_now():
@@ -183,7 +257,7 @@ def test_margin_never_asks_more_than_the_clearance_now():
     obs = obstacles([5.0 + 0.4 + 0.25 + 0.03, 5.0], [0.0, 0.0], [0.25])
     state = R.LoopState.at_rest(R.LoopModel(), speed=0.0, course=0.35)
     prob = problem(state, obs=obs)
-    res = R.rollout_numpy(prob, np.array([[-2.0, 0.0], [2.0, 0.0]]))
+    res = R.rollout(prob, np.array([[-2.0, 0.0], [2.0, 0.0]]))
     assert res["first_violation"][0] > prob.frames  # away: feasible
     assert res["first_contact"][1] <= prob.frames  # into it: contact
 
@@ -338,8 +412,8 @@ def test_brake_fallback_when_nothing_else_is_clear():
     assert d.source == "brake" and d.feasible and d.fallback_used
     np.testing.assert_array_equal(v, [0.0, 0.0])
     prob = pl.evaluator.bind(scene).problem
-    brake = R.rollout_numpy(prob, np.zeros((1, 2)), brake=True)
-    soft = R.rollout_numpy(prob, np.zeros((1, 2)))
+    brake = R.rollout(prob, np.zeros((1, 2)), brake=True)
+    soft = R.rollout(prob, np.zeros((1, 2)))
     assert brake["first_violation"][0] > prob.frames  # the stopping path is clear
     assert soft["first_contact"][0] <= prob.frames  # the filtered stop is not
 
@@ -415,18 +489,18 @@ def test_property_bounded_and_consistent(scene, seed):
     assert math.hypot(v[0], v[1]) <= cfg.v_max
     d = pl.last_decision
     np.testing.assert_array_equal(d.velocity, v)
-    # independent of the compiled kernel: the numpy reference judges the choice,
-    # on the obstacles the planner perceived (centre within sensing_range)
+    # a separate rollout of the choice over the whole horizon (not the search's
+    # early-stopped one), on the obstacles the planner perceived
     seen = dataclasses.replace(
         scene, obstacles=perceive(scene.position, scene.obstacles, cfg.sensing_range)
     )
     prob = pl.evaluator.bind(seen).problem
     if d.source in ("ga", "fan"):
         assert d.feasible and not math.isfinite(d.predicted_contact)
-        res = R.rollout_numpy(prob, v[None])
+        res = R.rollout(prob, v[None])
         assert res["first_violation"][0] > prob.frames
     elif d.source == "brake" and d.feasible:
-        res = R.rollout_numpy(prob, np.zeros((1, 2)), brake=True)
+        res = R.rollout(prob, np.zeros((1, 2)), brake=True)
         assert res["first_violation"][0] > prob.frames
         np.testing.assert_array_equal(v, [0.0, 0.0])
     else:

@@ -26,7 +26,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from gaavoid_cosim.controllers.speed import N_WHEELS, SpeedCommand
+from gaavoid_cosim.controllers import kernels as K
+from gaavoid_cosim.controllers.speed import SpeedCommand
 from gaavoid_cosim.controllers.steering import SteeringCommand
 
 __all__ = ["Actuation", "combine"]
@@ -85,11 +86,14 @@ def combine(speed_cmd: SpeedCommand, steer_cmd: SteeringCommand) -> Actuation:
     Returns
     -------
     Actuation
-        See the module docstring for the rule.
+        See the module docstring for the rule
+        (:func:`~gaavoid_cosim.controllers.kernels.actuate`, which the rollout
+        planner predicts with).
     """
-    brake = max(speed_cmd.brake_torque_per_wheel, steer_cmd.brake_torque_per_wheel, 0.0)
-    requested = max(speed_cmd.drive_torque_per_wheel, 0.0)
-    drive = 0.0 if steer_cmd.braking else requested
+    braking = bool(steer_cmd.braking)
+    drive, brake, u_applied = K.actuate(
+        float(speed_cmd.u_total), braking, float(steer_cmd.brake_torque_per_wheel)
+    )
     return Actuation(
         tau_fl=drive,
         tau_fr=drive,
@@ -97,6 +101,6 @@ def combine(speed_cmd: SpeedCommand, steer_cmd: SteeringCommand) -> Actuation:
         tau_rr=drive,
         tau_brake=brake,
         delta_cmd=float(steer_cmd.delta_cmd),
-        drive_suppressed=bool(steer_cmd.braking and requested > 0.0),
-        u_applied=N_WHEELS * (drive - brake),
+        drive_suppressed=braking and speed_cmd.u_total > 0.0,
+        u_applied=u_applied,
     )

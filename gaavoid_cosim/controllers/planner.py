@@ -88,6 +88,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gaavoid_cosim.controllers import kernels as K
 from gaavoid_cosim.core.planning import PlannerDecision, PlannerInputs
 from gaavoid_cosim.core.signals import Bounds, ObstacleSet
 
@@ -246,7 +247,7 @@ class Evaluation:
 # --------------------------------------------------------------------------- geometry
 def perceive(position: np.ndarray, obstacles: ObstacleSet, sensing_range: float) -> ObstacleSet:
     """Obstacles whose centre lies within ``sensing_range`` (m) of ``position`` (m)."""
-    if len(obstacles) == 0:
+    if len(obstacles) == 0 or sensing_range == math.inf:
         return obstacles
     d = obstacles.positions - position
     mask = d[:, 0] ** 2 + d[:, 1] ** 2 <= sensing_range**2
@@ -259,21 +260,10 @@ def repulsion(position: np.ndarray, obstacle_positions: np.ndarray) -> np.ndarra
     Obstacles at the robot's own centre contribute nothing.  A result smaller
     than 1e-9 of the summed contribution magnitudes (symmetric obstacles that
     cancel) is returned as exactly zero, so its direction counts as undefined.
+    (:func:`gaavoid_cosim.controllers.kernels.repulsion`, which both modes use.)
     """
-    if len(obstacle_positions) == 0:
-        return np.zeros(2)
-    d = position - obstacle_positions
-    n = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
-    if n.all():
-        inv2 = n**-2.0  # |contribution| = 1 / |d|^2
-        r = (inv2 / n) @ d
-    else:  # an obstacle at the robot's centre adds nothing
-        safe = np.where(n > 0.0, n, np.inf)
-        inv2 = safe**-2.0
-        r = (inv2 / safe) @ d
-    if math.hypot(r[0], r[1]) <= 1e-9 * float(inv2.sum()):
-        return np.zeros(2)
-    return r
+    pos = np.ascontiguousarray(obstacle_positions, dtype=np.float64).reshape(-1, 2)
+    return np.array(K.repulsion(float(position[0]), float(position[1]), pos))
 
 
 def _cosine_to(candidates: np.ndarray, norms: np.ndarray, ref: np.ndarray | None) -> np.ndarray:
@@ -411,6 +401,27 @@ class BoundEvaluator(ABC):
         The planner only calls it in the fallback, when no candidate is feasible.
         """
 
+    def search(
+        self, u: np.ndarray, planner: GAPlanner
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """The whole GA in one compiled call, or None to let the planner drive it.
+
+        Parameters
+        ----------
+        u : numpy.ndarray
+            Every random number of the decision (:meth:`GAPlanner.step`).
+        planner : GAPlanner
+            The planner searching (its configuration and packed GA settings).
+
+        Returns
+        -------
+        tuple or None
+            ``(population (P, 2) m/s, fitness (P,), feasible (P,))`` after the
+            last generation, the same as the planner's own loop would give
+            with :meth:`evaluate`; None: the planner runs that loop.
+        """
+        return None
+
     def fallback(
         self, population: np.ndarray, fan: np.ndarray
     ) -> tuple[np.ndarray, float, bool, str, float] | None:
@@ -468,87 +479,80 @@ class CandidateEvaluator(ABC):
 class PaperEvaluator(CandidateEvaluator):
     """The paper's judgement: Eq. 1-5 with the truncated VO and the wall rule."""
 
+    def __init__(self, config: PlannerConfig) -> None:
+        super().__init__(config)
+        c = config
+        self.packed = np.array(
+            [*c.weights, c.v_max, c.robot_radius, c.vo_horizon, c.wall_horizon], dtype=float
+        )
+
     def bind(self, inputs: PlannerInputs) -> BoundEvaluator:
-        return _PaperBound(self.config, inputs)
+        return _PaperBound(self, inputs)
+
+
+def _xy(vec: np.ndarray | None) -> np.ndarray:
+    """A float64 (2,) array (zeros for None)."""
+    if vec is None:
+        return np.zeros(2)
+    return np.ascontiguousarray(vec, dtype=np.float64)
 
 
 class _PaperBound(BoundEvaluator):
-    """Fused, vectorised form of :func:`fitness_terms` and the VO / wall rules.
+    """Fused, compiled form of :func:`fitness_terms` and the VO / wall rules.
 
-    One matrix product per batch gives every dot product needed; feasibility
-    is tested without division (``c <= H * (dw + sqrt(disc))`` for obstacles,
-    ``gap <= H_w * v.n`` for walls).  The exact time to collision comes from
-    :func:`obstacle_time_to_collision` and :func:`wall_time_to_collision`; the
-    tests check that both forms agree.
+    Feasibility is tested without division (``c <= H * (dw + sqrt(disc))``
+    for obstacles, ``v.n >= gap / H_w`` for walls) by
+    :func:`~gaavoid_cosim.controllers.kernels.paper_evaluate`.  The exact time
+    to collision comes from :func:`obstacle_time_to_collision` and
+    :func:`wall_time_to_collision`; the tests check that both forms agree.
     """
 
-    def __init__(self, cfg: PlannerConfig, inputs: PlannerInputs) -> None:
-        alpha, beta, gamma = cfg.weights
+    def __init__(self, ev: PaperEvaluator, inputs: PlannerInputs) -> None:
+        cfg = ev.config
         obs = inputs.obstacles
-        n = len(obs)
-        position = inputs.position
-        self._cfg, self._inputs, self._n = cfg, inputs, n
-
-        # Fitness: f = (alpha S + gamma C) + beta G = v.a / |v| + v.b
-        a = alpha * _unit(repulsion(position, obs.positions))
-        if inputs.previous is not None:
-            a = a + gamma * _unit(inputs.previous)
-        to_goal = inputs.goal - position
-        gn = math.hypot(to_goal[0], to_goal[1])
-        b = to_goal * (beta / (gn * cfg.v_max)) if gn > 0.0 else np.zeros(2)
-
-        # Obstacles: d robot -> obstacle, c = |d|^2 - (r_O + r_A)^2 (<= 0: overlapping)
-        d = obs.positions - position
-        rad = obs.radii + cfg.robot_radius
-        self._c = d[:, 0] ** 2 + d[:, 1] ** 2 - rad**2
-        vo = obs.velocities
-        self._overlap = np.flatnonzero(self._c <= 0.0)
-        self._d_ov, self._vo_ov = d[self._overlap], vo[self._overlap]
-
-        # Walls (+x, +y, -x, -y normals): distance the footprint can still travel
-        lo = np.array([inputs.bounds.xmin, inputs.bounds.ymin]) + inputs.half_size
-        hi = np.array([inputs.bounds.xmax, inputs.bounds.ymax]) - inputs.half_size
-        gaps = np.concatenate([np.maximum(hi - position, 0.0), np.maximum(position - lo, 0.0)])
-        # t = gap / (v.n) <= H_w with v.n > 0  <=>  v.n >= limit (tiny > 0 when gap = 0)
-        tiny = np.nextafter(0.0, 1.0)
-        if cfg.wall_horizon > 0.0:
-            with np.errstate(over="ignore"):  # a tiny horizon: no speed limit (inf)
-                self._wall_limit = np.maximum(gaps / cfg.wall_horizon, tiny)
-        else:
-            self._wall_limit = np.where(gaps > 0.0, np.inf, tiny)
-
-        # prod = v @ mat + offset; columns: (v - v_O).d (n) | |v_O|^2 - 2 v.v_O (n)
-        # | v.n for the wall normals +x, +y, -x, -y (4) | v.a | v.b
-        vod = vo[:, 0] * d[:, 0] + vo[:, 1] * d[:, 1]
-        vo2 = vo[:, 0] ** 2 + vo[:, 1] ** 2
-        normals = np.array([[1.0, 0.0, -1.0, 0.0], [0.0, 1.0, 0.0, -1.0]])
-        self._mat = np.concatenate([d.T, -2.0 * vo.T, normals, a[:, None], b[:, None]], axis=1)
-        self._offset = np.concatenate([-vod, vo2, np.zeros(6)])
+        b, half = inputs.bounds, inputs.half_size
+        lo = np.array([b.xmin + half, b.ymin + half])
+        hi = np.array([b.xmax - half, b.ymax - half])
+        self._cfg, self._inputs, self._n = cfg, inputs, len(obs)
+        self._position = _xy(inputs.position)
+        self._goal = _xy(inputs.goal)
+        self._velocity = _xy(inputs.velocity)
+        self._previous = _xy(inputs.previous)
+        self._has_previous = inputs.previous is not None
+        self._consts, self._obst = K.paper_bind(
+            self._position,
+            self._goal,
+            self._previous,
+            self._has_previous,
+            np.ascontiguousarray(obs.positions, dtype=np.float64),
+            np.ascontiguousarray(obs.velocities, dtype=np.float64),
+            np.ascontiguousarray(obs.radii, dtype=np.float64),
+            lo,
+            hi,
+            ev.packed,
+        )
 
     def evaluate(self, candidates: np.ndarray) -> Evaluation:
-        cfg, n = self._cfg, self._n
-        v = candidates
-        prod = v @ self._mat
-        prod += self._offset
-        nrm2 = v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1]
-        # v.a / |v|; a zero candidate has v.a = 0, the floor only avoids 0 / 0
-        fit = prod[:, 2 * n + 4] / np.maximum(np.sqrt(nrm2), 1e-300) + prod[:, 2 * n + 5]
-        bad = (prod[:, 2 * n : 2 * n + 4] >= self._wall_limit).any(axis=1)
-        if n:
-            c = self._c
-            dw = prod[:, :n]  # (v - v_O) . d
-            ww = prod[:, n : 2 * n] + nrm2[:, None]  # |v - v_O|^2
-            disc = dw * dw - ww * c
-            root = dw + np.sqrt(np.maximum(disc, 0.0))  # c / root = time to contact
-            # (dw > 0 is implied: with c > 0 and disc >= 0, dw <= 0 gives root <= 0)
-            in_vo = (disc >= 0.0) & (c <= cfg.vo_horizon * root)
-            if len(self._overlap):  # exact relative velocity for the overlapping ones
-                d_ov, vo_ov = self._d_ov, self._vo_ov
-                wx = v[:, 0:1] - vo_ov[:, 0]
-                wy = v[:, 1:2] - vo_ov[:, 1]
-                in_vo[:, self._overlap] = wx * d_ov[:, 0] + wy * d_ov[:, 1] >= 0.0
-            bad |= in_vo.any(axis=1)
-        return Evaluation(np.where(bad, -np.inf, fit), ~bad)
+        cand = np.ascontiguousarray(candidates, dtype=np.float64).reshape(-1, 2)
+        fit = np.empty(len(cand))
+        feas = np.empty(len(cand), dtype=bool)
+        K.paper_evaluate(cand, self._consts, self._obst, fit, feas)
+        return Evaluation(fit, feas)
+
+    def search(
+        self, u: np.ndarray, planner: GAPlanner
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return K.ga_paper(
+            u,
+            planner.packed,
+            self._position,
+            self._goal,
+            self._velocity,
+            self._previous,
+            self._has_previous,
+            self._consts,
+            self._obst,
+        )
 
     def time_to_collision(self, candidates: np.ndarray) -> np.ndarray:
         inp = self._inputs
@@ -608,6 +612,11 @@ def crossover(p1: np.ndarray, p2: np.ndarray, k: np.ndarray) -> np.ndarray:
     -------
     numpy.ndarray, shape (M, 2)
         Children, on the segment between their parents (so inside the disk).
+
+    Notes
+    -----
+    The GA's own crossover is inside
+    :func:`~gaavoid_cosim.controllers.kernels.ga_children` (the same formula).
     """
     return p1 + k * (p2 - p1)
 
@@ -636,24 +645,22 @@ def mutate_rows(
     v_max : float
         m/s.
     rows : numpy.ndarray, optional
-        ``arange(M)``, passed to save its creation.
+        Not used (kept for callers of the earlier signature).
+
+    Notes
+    -----
+    The GA's own mutation is :func:`~gaavoid_cosim.controllers.kernels.mutate_row`,
+    which this applies row by row.
     """
-    if rows is None:
-        rows = np.arange(len(children))
-    other = children[rows, 1 - component]
-    redrawn = factor * np.sqrt(np.maximum(v_max * v_max - other * other, 0.0))
-    children[rows, component] = np.where(mask, redrawn, children[rows, component])
+    for i in np.flatnonzero(mask):
+        children[i] = K.mutate_row(
+            float(children[i, 0]), float(children[i, 1]), int(component[i]), float(factor[i]), v_max
+        )
 
 
 def _clip_speed(vec: np.ndarray, v_max: float) -> np.ndarray:
     """Copy of the 2-vector ``vec`` (m/s), scaled back onto the disk if longer than ``v_max``."""
-    x, y = float(vec[0]), float(vec[1])
-    nv = math.hypot(x, y)
-    if nv > v_max:
-        x, y = x * (v_max / nv), y * (v_max / nv)
-        while math.hypot(x, y) > v_max:  # rounding: shrink by a few ulps
-            x, y = x * (1.0 - 2.0**-52), y * (1.0 - 2.0**-52)
-    return np.array([x, y])
+    return np.array(K.clip_speed(float(vec[0]), float(vec[1]), v_max))
 
 
 class GAPlanner:
@@ -684,6 +691,21 @@ class GAPlanner:
         dirs = np.column_stack([np.cos(ang), np.sin(ang)])
         fan = np.concatenate([dirs * (s * c.v_max) for s in c.fallback_speeds])
         self._fan = np.array([_clip_speed(row, c.v_max) for row in fan])
+        #: GA settings as the compiled search reads them: population, elite count,
+        #: generations, tournament size, mutation probability, v_max (m/s).
+        self.packed = np.array(
+            [
+                c.population,
+                c.elite_count,
+                c.generations,
+                c.tournament_size,
+                c.mutation_probability,
+                c.v_max,
+            ],
+            dtype=float,
+        )
+        nc = c.population - c.elite_count
+        self._n_random = 2 * c.population + c.generations * (2 * nc * c.tournament_size + 4 * nc)
         self._seed = seed
         self.reset(seed)
 
@@ -704,25 +726,6 @@ class GAPlanner:
         self._rng = np.random.default_rng(self._seed)
         self._last: PlannerDecision | None = None
 
-    def _initial_population(self, inputs: PlannerInputs, u: np.ndarray) -> np.ndarray:
-        """Seeded rows, then uniform points of the disk from the ``2 P`` numbers ``u``."""
-        c = self.config
-        p = c.population
-        rad = c.v_max * np.sqrt(u[:p])
-        ang = (2.0 * np.pi) * u[p:]
-        pop = np.empty((p, 2))
-        pop[:, 0] = rad * np.cos(ang)
-        pop[:, 1] = rad * np.sin(ang)
-        to_goal = inputs.goal - inputs.position
-        gn = math.hypot(to_goal[0], to_goal[1])
-        goal_dir = to_goal / gn if gn > 0.0 else np.zeros(2)
-        seeds = [inputs.velocity, goal_dir * c.v_max, goal_dir * (0.5 * c.v_max), np.zeros(2)]
-        if inputs.previous is not None:
-            seeds.insert(0, inputs.previous)
-        for i, vec in enumerate(seeds[:p]):
-            pop[i] = _clip_speed(vec, c.v_max)
-        return pop
-
     def step(self, t: float, inputs: PlannerInputs) -> np.ndarray:
         """Choose the velocity of this frame.
 
@@ -741,44 +744,10 @@ class GAPlanner:
         perceived = perceive(inputs.position, inputs.obstacles, c.sensing_range)
         seen = inputs if perceived is inputs.obstacles else _with_obstacles(inputs, perceived)
         judge = self.evaluator.bind(seen)
-
-        p, e, g, n_t = c.population, c.elite_count, c.generations, c.tournament_size
-        nc = p - e
-        n_pick = 2 * nc * n_t
         # Every random number of this decision, in one draw of fixed size.
-        u = self._rng.random(2 * p + g * (n_pick + 4 * nc))
-        pop = self._initial_population(seen, u[: 2 * p])
-        ev = judge.evaluate(pop)
-        fit, feas = ev.fitness, ev.feasible
-        if g:
-            rest = u[2 * p :].reshape(g, n_pick + 4 * nc)
-            picks = (rest[:, :n_pick] * p).astype(np.intp).reshape(g, 2, nc, n_t)
-            draws = rest[:, n_pick:].reshape(g, 4, nc)
-            ks = draws[:, 0, :, None]  # Eq. 6-7: one k per child for both components
-            mutate = draws[:, 1] < c.mutation_probability
-            comp = (draws[:, 2] < 0.5).astype(np.intp)  # component to redraw
-            factor = 2.0 * draws[:, 3] - 1.0  # position of the redraw in [-lim, lim]
-        rows = np.arange(nc)
-        for gen in range(g):
-            idx = picks[gen]  # (2 parents, nc children, tournament)
-            win = idx[..., 0]
-            best = fit[win]
-            for j in range(1, n_t):
-                cand = idx[..., j]
-                f_c = fit[cand]
-                better = f_c > best  # ties keep the first drawn
-                win = np.where(better, cand, win)
-                if j < n_t - 1:
-                    best = np.where(better, f_c, best)
-            par = pop[win]
-            child = crossover(par[0], par[1], ks[gen])
-            mutate_rows(child, mutate[gen], comp[gen], factor[gen], c.v_max, rows)
-            keep = np.argsort(-fit, kind="stable")[:e]
-            pop = np.concatenate([pop[keep], child])
-            ev = judge.evaluate(child)
-            fit = np.concatenate([fit[keep], ev.fitness])
-            feas = np.concatenate([feas[keep], ev.feasible])
-
+        u = self._rng.random(self._n_random)
+        found = judge.search(u, self)
+        pop, fit, feas = found if found is not None else self._search(judge, seen, u)
         best_i = int(np.argmax(fit))
         if feas[best_i]:
             choice = (pop[best_i], float(fit[best_i]), True, "ga", math.nan)
@@ -795,6 +764,43 @@ class GAPlanner:
             predicted_contact=choice[4],
         )
         return v
+
+    def _search(
+        self, judge: BoundEvaluator, inputs: PlannerInputs, u: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The GA driven from here, judging each generation with ``judge.evaluate``.
+
+        The same steps as the compiled searches (``kernels.ga_paper``), for
+        evaluators without one.
+        """
+        c = self.config
+        p, e, g = c.population, c.elite_count, c.generations
+        nc = p - e
+        width = 2 * nc * c.tournament_size + 4 * nc
+        previous = inputs.previous
+        pop = K.ga_seed_population(
+            u,
+            p,
+            c.v_max,
+            _xy(inputs.position),
+            _xy(inputs.goal),
+            _xy(inputs.velocity),
+            _xy(previous),
+            previous is not None,
+        )
+        ev = judge.evaluate(pop)
+        fit, feas = np.asarray(ev.fitness, dtype=float), np.asarray(ev.feasible, dtype=bool)
+        for gen in range(g):
+            row = u[2 * p + gen * width : 2 * p + (gen + 1) * width]
+            child = K.ga_children(
+                pop, fit, row, nc, c.tournament_size, c.mutation_probability, c.v_max
+            )
+            keep = K.ga_keep(fit, e)
+            ev = judge.evaluate(child)
+            pop = np.concatenate([pop[keep], child])
+            fit = np.concatenate([fit[keep], np.asarray(ev.fitness, dtype=float)])
+            feas = np.concatenate([feas[keep], np.asarray(ev.feasible, dtype=bool)])
+        return pop, fit, feas
 
     def _fallback(
         self, judge: BoundEvaluator, pop: np.ndarray

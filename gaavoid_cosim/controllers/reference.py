@@ -18,10 +18,13 @@ planner output and the filter never averages in made-up zeros.
 
 from __future__ import annotations
 
+import math
 import numbers
 from dataclasses import dataclass
 
 import numpy as np
+
+from gaavoid_cosim.controllers import kernels as K
 
 __all__ = ["ReferenceConfig", "ReferenceFilter", "reference_weights"]
 
@@ -115,11 +118,10 @@ class ReferenceFilter:
             Smoothed reference velocity ``v_ref``, m/s.
         """
         v = np.asarray(v_plan, dtype=float)
-        if v.shape != (2,) or not np.all(np.isfinite(v)):
+        if v.shape != (2,):
             raise ValueError(f"ReferenceFilter.step: v_plan must be a finite (2,) vector, got {v}")
-        m = self.config.period
-        self._buffer[1:] = self._buffer[:-1].copy()
-        self._buffer[0] = v
-        self._count = min(self._count + 1, m)
-        w = self._weights[: self._count]
-        return (w @ self._buffer[: self._count]) / w.sum()
+        vx, vy = float(v[0]), float(v[1])
+        if not (math.isfinite(vx) and math.isfinite(vy)):
+            raise ValueError(f"ReferenceFilter.step: v_plan must be a finite (2,) vector, got {v}")
+        rx, ry, self._count = K.reference_push(self._buffer, self._count, self._weights, vx, vy)
+        return np.array([rx, ry])

@@ -66,17 +66,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gaavoid_cosim.controllers import kernels as K
+
 __all__ = [
     "N_WHEELS",
     "ANTI_WINDUP_MODES",
     "SpeedConfig",
     "SpeedCommand",
     "SpeedController",
+    "initial_speed_state",
+    "pack_speed_config",
     "pid_discrete_coefficients",
+    "reference_speed",
 ]
 
 #: Number of driven wheels; the total torque is split equally over them.
-N_WHEELS = 4
+N_WHEELS = K.N_WHEELS
 
 #: Accepted values of :attr:`SpeedConfig.anti_windup`.
 ANTI_WINDUP_MODES = ("conditional", "none")
@@ -245,8 +250,37 @@ def pid_discrete_coefficients(config: SpeedConfig) -> tuple[np.ndarray, np.ndarr
     return num, den
 
 
+def pack_speed_config(config: SpeedConfig) -> np.ndarray:
+    """The configuration as the compiled code reads it (layout ``kernels.SP_*``)."""
+    out = np.empty(K.SP_COUNT)
+    out[K.SP_H] = config.sample_time
+    out[K.SP_TF] = config.derivative_time_constant
+    out[K.SP_UMAX] = config.u_max
+    out[K.SP_UMIN] = config.u_min
+    out[K.SP_AW] = float(config.anti_windup == "conditional")
+    out[K.SP_ADAPT] = float(config.adaptive)
+    out[K.SP_ETA : K.SP_ETA + 3] = config.learning_rates
+    out[K.SP_LO : K.SP_LO + 3] = (config.kp_bounds[0], config.ki_bounds[0], config.kd_bounds[0])
+    out[K.SP_HI : K.SP_HI + 3] = (config.kp_bounds[1], config.ki_bounds[1], config.kd_bounds[1])
+    out[K.SP_ES] = config.error_scale
+    return out
+
+
+def initial_speed_state(config: SpeedConfig) -> np.ndarray:
+    """The PID state at rest (layout ``kernels.PS_*``): initial gains, zero memory."""
+    out = np.zeros(K.PS_COUNT)
+    out[K.PS_KP : K.PS_KP + 3] = (config.kp, config.ki, config.kd)
+    out[K.PS_R] = math.nan  # no set point yet
+    out[K.PS_SAT] = 1.0  # no gradient before a first output exists
+    return out
+
+
 class SpeedController:
     """Discrete PID speed controller with optional MIT-rule self-tuning.
+
+    The arithmetic of a step is :func:`~gaavoid_cosim.controllers.kernels.speed_step`
+    and :func:`~gaavoid_cosim.controllers.kernels.speed_override`, the same
+    compiled functions the rollout planner predicts with.
 
     Parameters
     ----------
@@ -256,43 +290,42 @@ class SpeedController:
 
     def __init__(self, config: SpeedConfig | None = None) -> None:
         self.config = config if config is not None else SpeedConfig()
-        bounds = (self.config.kp_bounds, self.config.ki_bounds, self.config.kd_bounds)
-        self._lo = np.array([b[0] for b in bounds], dtype=float)
-        self._hi = np.array([b[1] for b in bounds], dtype=float)
-        self._eta = np.asarray(self.config.learning_rates, dtype=float)
+        self._packed = pack_speed_config(self.config)
         self.reset()
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
         """Return to rest: initial gains, zero integral, derivative and history."""
-        c = self.config
-        self._gains = np.array([c.kp, c.ki, c.kd], dtype=float)
-        self._integral = 0.0  # m
-        self._deriv = 0.0  # m/s^2
-        self._e_prev = 0.0  # m/s
-        self._ref_prev = math.nan  # m/s
-        self._phi_prev = np.zeros(3)  # (e, I, d) used in the previous output
-        self._sat_prev = True  # no gradient before a first output exists
-        self._last_di = 0.0
+        self._ps = initial_speed_state(self.config)
         self._last_error = math.nan
         self._adapt_error = math.nan
         self._paper_ratio = math.nan
         self._last_command: SpeedCommand | None = None
 
     @property
+    def packed_config(self) -> np.ndarray:
+        """The configuration as the compiled code reads it (``kernels.SP_*``); a copy."""
+        return self._packed.copy()
+
+    @property
+    def state_vector(self) -> np.ndarray:
+        """The PID state the next :meth:`step` starts from (``kernels.PS_*``); a copy."""
+        return self._ps.copy()
+
+    @property
     def kp(self) -> float:
         """Current proportional gain, N.m per m/s."""
-        return float(self._gains[0])
+        return float(self._ps[K.PS_KP])
 
     @property
     def ki(self) -> float:
         """Current integral gain, N.m per m."""
-        return float(self._gains[1])
+        return float(self._ps[K.PS_KI])
 
     @property
     def kd(self) -> float:
         """Current derivative gain, N.m.s per m/s."""
-        return float(self._gains[2])
+        return float(self._ps[K.PS_KD])
 
     @property
     def gains(self) -> tuple[float, float, float]:
@@ -302,7 +335,7 @@ class SpeedController:
     @property
     def integral(self) -> float:
         """Integral of the speed error, m."""
-        return self._integral
+        return float(self._ps[K.PS_I])
 
     @property
     def loop_state(self) -> dict[str, object]:
@@ -313,13 +346,14 @@ class SpeedController:
         first step), ``sat_prev`` (no adaptation from the previous frame),
         ``phi_prev`` (the (e, I, d) regressor of the previous output).
         """
+        ps = self._ps
         return {
-            "integral": self._integral,
-            "deriv": self._deriv,
-            "e_prev": self._e_prev,
-            "r_prev": self._ref_prev,
-            "sat_prev": bool(self._sat_prev),
-            "phi_prev": tuple(float(x) for x in self._phi_prev),
+            "integral": float(ps[K.PS_I]),
+            "deriv": float(ps[K.PS_D]),
+            "e_prev": float(ps[K.PS_E]),
+            "r_prev": float(ps[K.PS_R]),
+            "sat_prev": bool(ps[K.PS_SAT] != 0.0),
+            "phi_prev": tuple(float(x) for x in ps[K.PS_PHI : K.PS_PHI + 3]),
         }
 
     @property
@@ -372,7 +406,7 @@ class SpeedController:
         SpeedCommand
         """
         c = self.config
-        r = float(np.linalg.norm(np.asarray(v_ref, dtype=float)))
+        r = reference_speed(v_ref)
         v = float(v)
         if not (math.isfinite(r) and math.isfinite(v)):
             raise ValueError(f"SpeedController.step: non-finite v_ref={v_ref!r} or v={v!r}")
@@ -382,49 +416,20 @@ class SpeedController:
                     "SpeedController.step: adaptive mode needs a finite sensitivity "
                     f"(m/s per N.m), got {sensitivity!r}"
                 )
-
-        # --- judge the previous output (Eq. 10 ratio, MIT rule)
-        if math.isnan(self._ref_prev):
-            self._adapt_error = math.nan
-            self._paper_ratio = math.nan
+            sens = float(sensitivity)
         else:
-            ea = self._ref_prev - v
-            self._adapt_error = ea
-            self._paper_ratio = ea / self._e_prev if abs(self._e_prev) >= c.error_min else math.nan
-            if c.adaptive and not self._sat_prev:
-                grad = (ea / c.error_scale**2) * (-float(sensitivity)) * self._phi_prev
-                self._gains = np.clip(self._gains - self._eta * grad, self._lo, self._hi)
-
-        # --- PID
-        kp, ki, kd = (float(g) for g in self._gains)
-        e = r - v
-        h = c.sample_time
-        tf = c.derivative_time_constant
-        d = (tf * self._deriv + (e - self._e_prev)) / (tf + h)
-        i_new = self._integral + h * e
-        u_raw = kp * e + ki * i_new + kd * d
-        if c.anti_windup == "conditional" and (
-            (u_raw > c.u_max and e > 0.0) or (u_raw < c.u_min and e < 0.0)
-        ):
-            i_new = self._integral
-            u_raw = kp * e + ki * i_new + kd * d
-        u = min(max(u_raw, c.u_min), c.u_max)
-        saturated = bool(u != u_raw)
-
-        self._last_di = i_new - self._integral
-        self._integral = i_new
-        self._deriv = d
-        self._phi_prev = np.array([e, i_new, d])
-        self._e_prev = e
-        self._ref_prev = r
-        self._sat_prev = saturated
-        self._last_error = e
-
+            sens = 0.0
+        e_prev = float(self._ps[K.PS_E])
+        started = not math.isnan(self._ps[K.PS_R])
+        u, saturated, ea = K.speed_step(self._packed, self._ps, r, v, sens)
+        self._adapt_error = ea
+        self._paper_ratio = ea / e_prev if started and abs(e_prev) >= c.error_min else math.nan
+        self._last_error = float(self._ps[K.PS_E])
         cmd = SpeedCommand(
             drive_torque_per_wheel=max(u, 0.0) / N_WHEELS,
             brake_torque_per_wheel=max(-u, 0.0) / N_WHEELS,
             u_total=u,
-            saturated=saturated,
+            saturated=bool(saturated),
         )
         self._last_command = cmd
         return cmd
@@ -452,12 +457,17 @@ class SpeedController:
         cmd = self._last_command
         if cmd is None:
             raise RuntimeError("SpeedController.report_applied called before step")
-        gap = cmd.u_total - float(u_applied)
-        if abs(gap) <= 1e-9 * max(1.0, abs(cmd.u_total)):
-            return False
-        self._sat_prev = True
-        if self._last_di != 0.0 and math.copysign(1.0, self._last_di) == math.copysign(1.0, gap):
-            self._integral -= self._last_di
-            self._phi_prev[1] = self._integral
-            self._last_di = 0.0
-        return True
+        return bool(K.speed_override(self._ps, cmd.u_total, float(u_applied)))
+
+
+def reference_speed(v_ref: np.ndarray | float) -> float:
+    """The set point ``|v_ref|`` (m/s) of a reference velocity (2,) or of a speed."""
+    if isinstance(v_ref, float | int):
+        return abs(float(v_ref))
+    a = np.asarray(v_ref, dtype=float).reshape(-1)
+    if a.size == 1:
+        return abs(float(a[0]))
+    if a.size != 2:
+        raise ValueError(f"v_ref must be a (2,) velocity or a speed, got {v_ref!r}")
+    x, y = float(a[0]), float(a[1])
+    return math.sqrt(x * x + y * y)

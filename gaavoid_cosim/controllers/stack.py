@@ -54,6 +54,7 @@ from gaavoid_cosim.controllers.rollout import (
     RolloutConfig,
     RolloutEvaluator,
     VehicleModel,
+    default_brake_torque,
     snapshot,
 )
 from gaavoid_cosim.controllers.speed import SpeedConfig, SpeedController
@@ -92,9 +93,10 @@ class StackConfig:
     nominal_sensitivity : float
         ``dv/du`` over one frame used when the plant gives none, (m/s)/(N.m).
     rollout : RolloutConfig
-        Horizon, margins and backend of the ``"rollout"`` mode.
-    vehicle : VehicleModel
-        The rollout mode's model of the plant (the reference plant's values).
+        Horizon and margins of the ``"rollout"`` mode.
+    vehicle : VehicleModel, optional
+        The rollout mode's model of the plant; None: the reference plant's
+        definition (:meth:`~gaavoid_cosim.controllers.rollout.VehicleModel.reference`).
     replacement : str, optional
         Name of a planner that replaces the GA (a peer such as ``"orca"`` or
         a registered name; ``planner`` is then used only for ``v_max`` and the
@@ -107,7 +109,7 @@ class StackConfig:
     steering: SteeringConfig = field(default_factory=SteeringConfig)
     nominal_sensitivity: float = REFERENCE_SENSITIVITY
     rollout: RolloutConfig = field(default_factory=RolloutConfig)
-    vehicle: VehicleModel = field(default_factory=VehicleModel)
+    vehicle: VehicleModel | None = None
     replacement: str | None = None
 
     def __post_init__(self) -> None:
@@ -135,7 +137,7 @@ class StackConfig:
             reference=self.reference,
             speed=self.speed,
             steering=self.steering,
-            vehicle=self.vehicle,
+            vehicle=self.vehicle if self.vehicle is not None else VehicleModel.reference(),
         )
 
     @classmethod
@@ -216,7 +218,7 @@ class PaperController:
         self._previous: np.ndarray | None = None
         evaluator = getattr(self.planner, "evaluator", None)
         self._needs_loop = bool(getattr(evaluator, "needs_loop_state", False))
-        self._brake_torque = self.config.loop.brake_torque
+        self._brake_torque = default_brake_torque(self.config.speed)
 
     def reset(self, seed: int) -> None:
         """Reset every controller; the planner's random generator takes ``seed``."""

@@ -5,8 +5,10 @@ The robot steers all four wheels to one angle, so its direction of travel
 steering angle that points the course along the smoothed reference velocity:
 
 * desired course ``chi* = atan2(v_ref,y, v_ref,x)``, unwrapped to within pi of
-  the measured course ``chi`` (``chi* = chi + wrap(atan2(...) - chi)``, wrap to
-  [-pi, pi)), so the command carries no 2 pi jumps;
+  the measured course ``chi``: ``chi* = chi + err`` with ``err`` the signed
+  angle from the course direction to ``v_ref`` in [-pi, pi]
+  (:func:`~gaavoid_cosim.controllers.kernels.course_error`), so the command
+  carries no 2 pi jumps;
 * ``delta_cmd = chi* - psi`` with ``psi`` the body yaw (0 for the reference
   plant, whose body does not yaw);
 * when ``|v_ref| < v_ref_min`` the direction is undefined: the previous
@@ -30,9 +32,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gaavoid_cosim.controllers import kernels as K
 from gaavoid_cosim.core.signals import RobotState
 
-__all__ = ["SteeringConfig", "SteeringCommand", "SteeringController", "wrap_angle"]
+__all__ = [
+    "SteeringConfig",
+    "SteeringCommand",
+    "SteeringController",
+    "pack_steering_config",
+    "wrap_angle",
+]
 
 
 def wrap_angle(angle: float) -> float:
@@ -69,6 +78,16 @@ class SteeringConfig:
                 raise ValueError(f"SteeringConfig.{name} must be finite and >= 0, got {val!r}")
 
 
+def pack_steering_config(config: SteeringConfig) -> np.ndarray:
+    """The configuration as the compiled code reads it (layout ``kernels.ST_*``)."""
+    out = np.empty(K.ST_COUNT)
+    out[K.ST_THR] = config.brake_threshold
+    out[K.ST_KB] = config.brake_gain
+    out[K.ST_BMAX] = config.brake_torque_max
+    out[K.ST_VMIN] = config.v_ref_min
+    return out
+
+
 @dataclass(frozen=True)
 class SteeringCommand:
     """Output of the steering controller for one frame.
@@ -94,6 +113,9 @@ class SteeringCommand:
 class SteeringController:
     """Points the course along the smoothed reference velocity.
 
+    The arithmetic is :func:`~gaavoid_cosim.controllers.kernels.steer_step`,
+    which the rollout planner predicts with.
+
     Parameters
     ----------
     config : SteeringConfig
@@ -102,6 +124,7 @@ class SteeringController:
 
     def __init__(self, config: SteeringConfig | None = None) -> None:
         self.config = config if config is not None else SteeringConfig()
+        self._packed = pack_steering_config(self.config)
         self.reset()
 
     @property
@@ -129,20 +152,29 @@ class SteeringController:
         -------
         SteeringCommand
         """
-        c = self.config
         vr = np.asarray(v_ref, dtype=float)
-        if vr.shape != (2,) or not np.all(np.isfinite(vr)):
+        if vr.shape != (2,):
             raise ValueError(
                 f"SteeringController.step: v_ref must be a finite (2,) vector, got {vr}"
             )
-        if math.hypot(vr[0], vr[1]) < c.v_ref_min:
-            held = self._last_delta_cmd if self._last_delta_cmd is not None else state.delta
-            self._last_delta_cmd = float(held)
-            return SteeringCommand(float(held), 0.0, False, 0.0)
+        vx, vy = float(vr[0]), float(vr[1])
+        if not (math.isfinite(vx) and math.isfinite(vy)):
+            raise ValueError(
+                f"SteeringController.step: v_ref must be a finite (2,) vector, got {vr}"
+            )
         course = float(state.course)
-        err = wrap_angle(math.atan2(vr[1], vr[0]) - course)
-        delta_cmd = course + err - float(state.psi)
-        braking = abs(err) > c.brake_threshold
-        brake = min(c.brake_gain * abs(float(state.v)), c.brake_torque_max) if braking else 0.0
-        self._last_delta_cmd = delta_cmd
-        return SteeringCommand(delta_cmd, brake, braking, err)
+        held = self._last_delta_cmd if self._last_delta_cmd is not None else float(state.delta)
+        delta_cmd, braking, brake, err, _ = K.steer_step(
+            self._packed,
+            vx,
+            vy,
+            math.sqrt(vx * vx + vy * vy),
+            course,
+            math.cos(course),
+            math.sin(course),
+            float(state.psi),
+            float(state.v),
+            held,
+        )
+        self._last_delta_cmd = float(delta_cmd)
+        return SteeringCommand(float(delta_cmd), float(brake), bool(braking), float(err))

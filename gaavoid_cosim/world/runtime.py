@@ -6,13 +6,80 @@ import math
 from numbers import Integral
 from typing import ClassVar
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
 from gaavoid_cosim.core.signals import Bounds, ObstacleSet
 from gaavoid_cosim.world.scenario import Scenario, ScenarioError
 
-__all__ = ["World"]
+__all__ = ["World", "fold_motion"]
+
+
+# --------------------------------------------------------------------------- motion
+
+
+def _motion_kernel(pos, vel, lo, hi, times, out_pos, out_vel):
+    n = pos.shape[0]
+    for j in range(times.shape[0]):
+        t = times[j]
+        for i in range(n):
+            for a in range(2):
+                span = max(hi[i, a] - lo[i, a], 1e-12)
+                unfolded = pos[i, a] - lo[i, a] + vel[i, a] * t
+                k = math.floor(unfolded / span)
+                rest = unfolded - k * span
+                odd = k - 2.0 * math.floor(0.5 * k) == 1.0
+                folded = span - rest if odd else rest
+                out_pos[j, i, a] = min(max(lo[i, a] + folded, lo[i, a]), hi[i, a])
+                out_vel[j, i, a] = -vel[i, a] if odd else vel[i, a]
+
+
+try:
+    _motion = numba.njit(cache=True, error_model="numpy", nogil=True)(_motion_kernel)
+except RuntimeError:  # no writable cache location: compile in every process
+    _motion = numba.njit(cache=False, error_model="numpy", nogil=True)(_motion_kernel)
+
+
+def fold_motion(
+    positions: np.ndarray,
+    velocities: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    times: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Disks moving straight at constant speed, bouncing off walls, at the given times.
+
+    The straight-line displacement is folded back into the room each centre
+    has, ``[lo, hi]`` per axis (the plane shrunk by the radius): a disk
+    bounces when its surface touches a wall, the velocity component normal to
+    it flips.  Exact for any time, however many walls the displacement crosses.
+    The world moves its obstacles with it (``times = [h]``) and the rollout
+    planner predicts them with it (``times = h, 2h, ...``).
+
+    Parameters
+    ----------
+    positions, velocities : numpy.ndarray, shape (N, 2)
+        Centres (m) and velocities (m/s) now.
+    lo, hi : numpy.ndarray, shape (N, 2)
+        Lowest and highest centre coordinate of each disk, m.
+    times : numpy.ndarray, shape (T,)
+        Times from now, s.
+
+    Returns
+    -------
+    positions, velocities : numpy.ndarray, shape (T, N, 2)
+        Centres (m) and velocities (m/s) at each time.
+    """
+    pos = np.ascontiguousarray(positions, dtype=np.float64)
+    vel = np.ascontiguousarray(velocities, dtype=np.float64)
+    lo_ = np.ascontiguousarray(lo, dtype=np.float64)
+    hi_ = np.ascontiguousarray(hi, dtype=np.float64)
+    t = np.ascontiguousarray(times, dtype=np.float64).reshape(-1)
+    out_pos = np.empty((len(t), len(pos), 2))
+    out_vel = np.empty((len(t), len(pos), 2))
+    _motion(pos, vel, lo_, hi_, t, out_pos, out_vel)
+    return out_pos, out_vel
 
 
 # --------------------------------------------------------------------------- world
@@ -32,9 +99,9 @@ class World:
     Motion: straight lines at constant speed; a disk bounces off a wall when
     its surface touches it (specular reflection: the velocity component normal
     to the wall flips).  :meth:`step` folds the straight-line displacement back
-    into the plane exactly, so any step length, including one that crosses a
-    wall or several, gives the exact position.  Obstacles pass through each
-    other and through the robot.
+    into the plane exactly (:func:`fold_motion`), so any step length,
+    including one that crosses a wall or several, gives the exact position.
+    Obstacles pass through each other and through the robot.
 
     Parameters
     ----------
@@ -62,7 +129,7 @@ class World:
         size = np.array([scenario.plane.width, scenario.plane.length])
         self._lo = np.repeat(self._radii[:, None], 2, axis=1)
         self._hi = size[None, :] - self._radii[:, None]
-        self._span = self._hi - self._lo  # room each centre has to move in, m
+        self._one = np.ones(1)
         self._seed = scenario.spawn.seed
         self.reset(seed)
 
@@ -167,14 +234,8 @@ class World:
         h = float(h)
         if not (math.isfinite(h) and h > 0):
             raise ValueError(f"h must be a finite step > 0 s, got {h!r}")
-        span = self._span
-        unfolded = self._positions - self._lo + self._velocities * h
-        k = np.floor(unfolded / span)
-        odd = np.mod(k, 2.0) == 1.0
-        rest = unfolded - k * span
-        folded = np.where(odd, span - rest, rest)
-        self._positions = np.clip(self._lo + folded, self._lo, self._hi)
-        self._velocities = np.where(odd, -self._velocities, self._velocities)
+        pos, vel = fold_motion(self._positions, self._velocities, self._lo, self._hi, self._one * h)
+        self._positions, self._velocities = pos[0], vel[0]
         self._time += h
 
     # ----------------------------------------------------------------------- queries

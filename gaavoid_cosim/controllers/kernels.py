@@ -1,0 +1,1181 @@
+r"""The stack's per-frame arithmetic and the searches built on it, compiled with numba.
+
+Everything the controllers compute each frame is written here once, as small
+typed functions compiled by `numba <https://numba.pydata.org>`_
+(``@njit``, cached on disk):
+
+* the speed PID with its filtered derivative, conditional anti-windup and the
+  MIT-rule gain step (:func:`speed_step`), and the bookkeeping when another
+  rule overrides its torque (:func:`speed_override`);
+* the steering command with the brake rule (:func:`steer_step`) and the
+  course error it is based on (:func:`course_error`);
+* the actuation rule (:func:`actuate`);
+* the Eq. 12 reference average (:func:`reference_push`);
+* the planner's model of the reference plant over one frame (:func:`plant_frame`);
+* the paper mode's VO and wall tests with the Eq. 5 fitness
+  (:func:`paper_bind`, :func:`paper_evaluate`);
+* the rollout of candidate velocities through the closed loop
+  (:func:`rollout_batch`);
+* the genetic algorithm: initial population, tournaments, crossover, mutation,
+  elites (:func:`ga_children`), and whole searches for the two built-in modes
+  (:func:`ga_paper`, :func:`ga_rollout`).
+
+The Python classes (:class:`~gaavoid_cosim.controllers.speed.SpeedController`,
+:class:`~gaavoid_cosim.controllers.steering.SteeringController`,
+:func:`~gaavoid_cosim.controllers.actuation.combine`,
+:class:`~gaavoid_cosim.controllers.reference.ReferenceFilter`) call the same
+functions the rollout calls, so a prediction repeats the controllers exactly.
+The obstacles' straight-line motion with wall bounces is the world's
+(:func:`gaavoid_cosim.world.runtime.fold_motion`); the rollout takes its
+predictions from there.
+
+Why one file
+------------
+numba's on-disk cache notices a change of the file that defines a function,
+not of the files defining the functions it calls.  Keeping every compiled
+function of the package's controllers in this one file means an edit here
+recompiles everything that depends on it.
+
+Compilation and its cache
+-------------------------
+Functions compile on their first call (typically a few seconds in all, once
+per machine) and are cached next to this file in ``__pycache__``; when that
+directory is not writable numba uses ``$NUMBA_CACHE_DIR`` or the user's cache
+directory (``~/.cache/numba``).  When no cache location is writable at all
+the functions still compile, without a cache (so in every new process), and
+:data:`CACHE_WARNING` says so once.
+
+Packed parameters
+-----------------
+Configurations reach the compiled code as float64 vectors whose layouts are
+the ``SP_*`` (speed PID), ``ST_*`` (steering), ``PS_*`` (PID state) and
+``RP_*`` (rollout problem) index constants below; the Python side packs them
+once per configuration (``pack_*`` functions of the controller modules).
+Booleans are stored as 0.0 / 1.0.  All units SI: m, s, m/s, rad, N.m.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numba
+import numpy as np
+
+__all__ = [
+    "CACHE_WARNING",
+    "actuate",
+    "clip_speed",
+    "course_error",
+    "footprint_clearance",
+    "ga_children",
+    "ga_keep",
+    "ga_paper",
+    "ga_rollout",
+    "ga_seed_population",
+    "mutate_row",
+    "paper_bind",
+    "paper_evaluate",
+    "plant_constants",
+    "plant_frame",
+    "reference_push",
+    "repulsion",
+    "rollout_batch",
+    "rollout_pack",
+    "speed_override",
+    "speed_step",
+    "steer_step",
+]
+
+#: Set when no cache location is writable: the functions are compiled in every process.
+CACHE_WARNING: str | None = None
+
+
+def _jit(fn):
+    """``numba.njit`` with the on-disk cache (or without it when nothing is writable)."""
+    global CACHE_WARNING
+    opts = {"error_model": "numpy", "nogil": True}
+    try:
+        return numba.njit(cache=True, **opts)(fn)
+    except RuntimeError as exc:  # numba: "cannot cache function ...: no locator available"
+        if CACHE_WARNING is None:
+            CACHE_WARNING = (
+                f"gaavoid_cosim: numba cannot cache the compiled controllers ({exc}); they are "
+                "compiled in every process. Set NUMBA_CACHE_DIR to a writable directory."
+            )
+            warnings.warn(CACHE_WARNING, RuntimeWarning, stacklevel=2)
+        return numba.njit(cache=False, **opts)(fn)
+
+
+# =============================================================================== layouts
+# Speed PID configuration (SpeedConfig), packed by speed.pack_speed_config.
+SP_H = 0  # sample time h, s
+SP_TF = 1  # derivative filter time constant T_f, s
+SP_UMAX = 2  # largest total drive torque, N.m
+SP_UMIN = 3  # most negative total torque (full braking), N.m
+SP_AW = 4  # 1: conditional anti-windup
+SP_ADAPT = 5  # 1: MIT-rule adaptation
+SP_ETA = 6  # 6, 7, 8: learning rates of kp, ki, kd
+SP_LO = 9  # 9, 10, 11: lower gain bounds
+SP_HI = 12  # 12, 13, 14: upper gain bounds
+SP_ES = 15  # error scale e_s, m/s
+SP_COUNT = 16
+
+# Speed PID state (SpeedController), one vector per controller or rollout candidate.
+PS_KP, PS_KI, PS_KD = 0, 1, 2  # gains now
+PS_I = 3  # integral of the error, m
+PS_D = 4  # filtered derivative, m/s^2
+PS_E = 5  # last error, m/s
+PS_R = 6  # last set point |v_ref|, m/s; NaN before the first step
+PS_SAT = 7  # 1: last frame saturated or overridden (no gain step from it)
+PS_PHI = 8  # 8, 9, 10: (e, I, d) regressor of the last output
+PS_DI = 11  # integration taken in the last step, m
+PS_COUNT = 12
+
+# Steering configuration (SteeringConfig), packed by steering.pack_steering_config.
+ST_THR = 0  # brake threshold, rad
+ST_KB = 1  # brake gain, N.m per m/s per wheel
+ST_BMAX = 2  # brake cap per wheel, N.m
+ST_VMIN = 3  # reference speeds below this have no direction, m/s
+ST_COUNT = 4
+
+#: Driven wheels (the total torque is split equally).
+N_WHEELS = 4
+
+# Rollout problem (one decision), packed by rollout.RolloutProblem.build.
+RP_H = 0  # frame period, s
+RP_X0, RP_Y0, RP_V0, RP_CHI0, RP_PSI = 1, 2, 3, 4, 5  # robot now: m, m, m/s, rad, rad
+RP_DC0 = 6  # last steering command, rad (NaN: none)
+RP_SENS = 7  # plant sensitivity dv/du, (m/s)/(N.m), held over the horizon
+RP_MEFF, RP_RW, RP_BV, RP_FROLL, RP_WMAX, RP_TAU = 8, 9, 10, 11, 12, 13  # plant model
+RP_GX, RP_GY, RP_GHX, RP_GHY = 14, 15, 16, 17  # goal box centre and half sizes, m
+RP_XLO, RP_XHI, RP_YLO, RP_YHI = 18, 19, 20, 21  # centre limits from the walls, m
+RP_FA, RP_FB, RP_CIRC = 22, 23, 24  # footprint half length, half width, circumradius, m
+RP_M0, RP_KV, RP_WM, RP_CAP = 25, 26, 27, 28  # margin m, margin per speed s, wall margin m, cap m
+RP_BRAKE = 29  # emergency brake per wheel, N.m
+RP_TAIL, RP_TSTEP = 30, 31  # tail frames, judged every tstep
+RP_ALPHA, RP_BETA, RP_GAMMA = 32, 33, 34  # Eq. 5 weights
+RP_REPX, RP_REPY, RP_PREVX, RP_PREVY = 35, 36, 37, 38  # unit repulsion, unit previous output
+RP_VMAX, RP_WC, RP_DGOAL = 39, 40, 41  # v_max m/s, clearance weight, goal distance now m
+RP_COUNT = 42
+
+# Rollout result columns (rollout.OUTPUTS).
+RO_FV, RO_FC, RO_NC, RO_MS, RO_RF, RO_XE, RO_YE, RO_VE, RO_FU, RO_FIT = range(10)
+RO_COUNT = 10
+
+#: Base of the graded fitness of infeasible rollout candidates.
+INFEASIBLE = -1e6
+
+
+# =============================================================================== frame
+@_jit
+def reference_push(buffer, count, weights, vx, vy):
+    """Eq. 12: push ``(vx, vy)`` (m/s) into ``buffer`` (M, 2), newest first; the average.
+
+    Returns ``(rx, ry, count)``: the weighted mean over the ``count`` stored
+    samples with the first ``count`` weights renormalised, m/s, and the new count.
+    """
+    m = buffer.shape[0]
+    for i in range(m - 1, 0, -1):
+        buffer[i, 0] = buffer[i - 1, 0]
+        buffer[i, 1] = buffer[i - 1, 1]
+    buffer[0, 0] = vx
+    buffer[0, 1] = vy
+    count = min(count + 1, m)
+    sx = 0.0
+    sy = 0.0
+    sw = 0.0
+    for i in range(count):
+        sx += weights[i] * buffer[i, 0]
+        sy += weights[i] * buffer[i, 1]
+        sw += weights[i]
+    return sx / sw, sy / sw, count
+
+
+@_jit
+def speed_step(sp, ps, r, v, sens):
+    """One step of the speed PID: the MIT-rule gain step, then the PID; ``ps`` in place.
+
+    Parameters
+    ----------
+    sp : float64 array (SP_COUNT,)
+        Packed :class:`~gaavoid_cosim.controllers.speed.SpeedConfig`.
+    ps : float64 array (PS_COUNT,)
+        PID state, updated.
+    r : float
+        Set point ``|v_ref|``, m/s.
+    v : float
+        Measured speed, m/s.
+    sens : float
+        Plant sensitivity ``dv_t / du_{t-1}``, (m/s)/(N.m) (used when adapting).
+
+    Returns
+    -------
+    u : float
+        Limited total torque, N.m.
+    saturated : bool
+        The unlimited output was beyond a limit.
+    ea : float
+        ``|v_ref,t-1| - v_t``, m/s (NaN at the first step).
+    """
+    ea = math.nan
+    if not math.isnan(ps[PS_R]):
+        ea = ps[PS_R] - v
+        if sp[SP_ADAPT] != 0.0 and ps[PS_SAT] == 0.0:
+            es = sp[SP_ES]
+            g = (ea / (es * es)) * (-sens)
+            for n in range(3):
+                k = ps[PS_KP + n] - sp[SP_ETA + n] * (g * ps[PS_PHI + n])
+                ps[PS_KP + n] = min(max(k, sp[SP_LO + n]), sp[SP_HI + n])
+    kp = ps[PS_KP]
+    ki = ps[PS_KI]
+    kd = ps[PS_KD]
+    h = sp[SP_H]
+    tf = sp[SP_TF]
+    umax = sp[SP_UMAX]
+    umin = sp[SP_UMIN]
+    e = r - v
+    d = (tf * ps[PS_D] + (e - ps[PS_E])) / (tf + h)
+    i_old = ps[PS_I]
+    i_new = i_old + h * e
+    u_raw = kp * e + ki * i_new + kd * d
+    if sp[SP_AW] != 0.0 and ((u_raw > umax and e > 0.0) or (u_raw < umin and e < 0.0)):
+        i_new = i_old
+        u_raw = kp * e + ki * i_new + kd * d
+    u = min(max(u_raw, umin), umax)
+    saturated = u != u_raw
+    ps[PS_DI] = i_new - i_old
+    ps[PS_I] = i_new
+    ps[PS_D] = d
+    ps[PS_PHI] = e
+    ps[PS_PHI + 1] = i_new
+    ps[PS_PHI + 2] = d
+    ps[PS_E] = e
+    ps[PS_R] = r
+    ps[PS_SAT] = 1.0 if saturated else 0.0
+    return u, saturated, ea
+
+
+@_jit
+def speed_override(ps, u, u_applied):
+    """The torque applied differs from the command ``u``: no gain step, undo a pushing integration.
+
+    ``u`` and ``u_applied`` are total torques, N.m; ``ps`` is updated.  Returns
+    True when they differ (beyond 1e-9 relative).
+    """
+    gap = u - u_applied
+    if abs(gap) <= 1e-9 * max(1.0, abs(u)):
+        return False
+    ps[PS_SAT] = 1.0
+    di = ps[PS_DI]
+    if di != 0.0 and math.copysign(1.0, di) == math.copysign(1.0, gap):
+        ps[PS_I] -= di
+        ps[PS_PHI + 1] = ps[PS_I]
+        ps[PS_DI] = 0.0
+    return True
+
+
+@_jit
+def _atan2(y, x):
+    """``atan2(y, x)``; a series when ``|y| <= 0.1 x`` (error below 1e-17), else libm."""
+    if x > 0.0 and abs(y) <= 0.1 * x:
+        t = y / x
+        t2 = t * t
+        return t * (
+            1.0
+            + t2
+            * (
+                -1.0 / 3.0
+                + t2
+                * (
+                    1.0 / 5.0
+                    + t2
+                    * (
+                        -1.0 / 7.0
+                        + t2
+                        * (1.0 / 9.0 + t2 * (-1.0 / 11.0 + t2 * (1.0 / 13.0 + t2 * (-1.0 / 15.0))))
+                    )
+                )
+            )
+        )
+    return math.atan2(y, x)
+
+
+@_jit
+def course_error(ux, uy, vrx, vry):
+    """Signed angle from the course direction ``(ux, uy)`` to ``(vrx, vry)``, rad, in [-pi, pi]."""
+    return _atan2(ux * vry - uy * vrx, ux * vrx + uy * vry)
+
+
+@_jit
+def steer_step(stp, vrx, vry, r, course, ux, uy, psi, v, held):
+    """Steering command of one frame with the brake rule.
+
+    Parameters
+    ----------
+    stp : float64 array (ST_COUNT,)
+        Packed :class:`~gaavoid_cosim.controllers.steering.SteeringConfig`.
+    vrx, vry : float
+        Smoothed reference velocity, m/s; ``r`` its magnitude.
+    course : float
+        Measured course, rad; ``(ux, uy)`` its unit vector.
+    psi : float
+        Body yaw, rad.
+    v : float
+        Speed, m/s.
+    held : float
+        The command to hold when the reference has no direction, rad.
+
+    Returns
+    -------
+    delta_cmd : float
+        Steering command, rad.
+    braking : bool
+        The brake rule fires.
+    brake : float
+        Steering brake per wheel, N.m.
+    err : float
+        Course change still needed, rad (0 when holding).
+    hold : bool
+        The reference had no direction (``r < v_ref_min``): ``held`` is returned.
+    """
+    if r < stp[ST_VMIN]:
+        return held, False, 0.0, 0.0, True
+    err = course_error(ux, uy, vrx, vry)
+    braking = abs(err) > stp[ST_THR]
+    brake = min(stp[ST_KB] * abs(v), stp[ST_BMAX]) if braking else 0.0
+    return course + err - psi, braking, brake, err, False
+
+
+@_jit
+def actuate(u, braking, steer_brake):
+    """Merge the speed command ``u`` (total, N.m) and the steering brake (per wheel, N.m).
+
+    Returns ``(drive, brake, u_applied)``: drive and brake torque per wheel
+    (N.m, the drive cut while the brake rule fires) and ``4 (drive - brake)``.
+    """
+    brake = max(max(max(-u, 0.0) / N_WHEELS, steer_brake), 0.0)
+    drive = 0.0 if braking else max(max(u, 0.0) / N_WHEELS, 0.0)
+    return drive, brake, N_WHEELS * (drive - brake)
+
+
+# =============================================================================== plant model
+@_jit
+def _servo_z(z, q):
+    """``asinh(q sinh(z))`` for ``0 < q < 1``; series when ``|z| <= 0.1`` (error below 1e-17)."""
+    if abs(z) <= 0.1:
+        z2 = z * z
+        sh = z * (1.0 + z2 * (1.0 / 6.0 + z2 * (1.0 / 120.0 + z2 * (1.0 / 5040.0 + z2 / 362880.0))))
+        y = q * sh
+        y2 = y * y
+        return y * (
+            1.0 + y2 * (-1.0 / 6.0 + y2 * (3.0 / 40.0 + y2 * (-5.0 / 112.0 + y2 * (35.0 / 1152.0))))
+        )
+    return math.asinh(math.sinh(z) * q)
+
+
+@_jit
+def _small_sincos(a):
+    """``(cos a, sin a)``; a series when ``|a| <= 0.08`` rad (error below 1e-15), else libm."""
+    if abs(a) > 0.08:
+        return math.cos(a), math.sin(a)
+    a2 = a * a
+    s = a * (1.0 - a2 * (1.0 / 6.0) * (1.0 - a2 * (1.0 / 20.0) * (1.0 - a2 * (1.0 / 42.0))))
+    c = 1.0 - a2 * 0.5 * (1.0 - a2 * (1.0 / 12.0) * (1.0 - a2 * (1.0 / 30.0)))
+    return c, s
+
+
+@_jit
+def plant_constants(p):
+    """Constants of :func:`plant_frame` from the packed problem ``p``, once per batch.
+
+    ``(h, q, dq, f_per_tau, froll, bv, wt, servo_q, wh)``: frame period (s),
+    ``exp(-b_v h / m_eff)``, ``(1 - q) m_eff / b_v`` (s), ``4 / r_w`` (1/m),
+    rolling force (N), ``b_v`` (N.s/m), ``w_max tau`` (rad),
+    ``exp(-h / tau)`` and ``w_max h`` (rad).
+    """
+    h = p[RP_H]
+    meff = p[RP_MEFF]
+    bv = p[RP_BV]
+    q = math.exp(-bv / meff * h)
+    return (
+        h,
+        q,
+        (1.0 - q) * meff / bv,
+        N_WHEELS / p[RP_RW],
+        p[RP_FROLL],
+        bv,
+        p[RP_WMAX] * p[RP_TAU],
+        math.exp(-h / p[RP_TAU]),
+        p[RP_WMAX] * h,
+    )
+
+
+@_jit
+def plant_frame(pc, v, drive, brake, es):
+    """The reference plant over one frame with held inputs, in closed form.
+
+    Speed: ``m_eff v' = 4 drive / r_w - 4 brake / r_w - c_rr m g - b_v v``
+    (the ``tanh`` sign taken as 1), stopped at 0.  Steering error ``es``
+    (command minus angle, rad) under ``delta' = w_max tanh(e / (w_max tau))``:
+    ``sinh(e(t) / (w_max tau)) = sinh(e_0 / (w_max tau)) exp(-t / tau)``.
+
+    Parameters
+    ----------
+    pc : tuple
+        :func:`plant_constants`.
+    v : float
+        Speed, m/s.
+    drive, brake : float
+        Torque per wheel, N.m.
+    es : float
+        Steering error at the start of the frame, rad.
+
+    Returns
+    -------
+    v : float
+        Speed at the end of the frame, m/s.
+    dist : float
+        Distance travelled, m.
+    turn : float
+        Change of the steering angle (= of the course), rad.
+    """
+    h, q, dq, f_per_tau, froll, bv, wt, servo_q, wh = pc
+    vinf = (f_per_tau * drive - (f_per_tau * brake + froll)) / bv
+    vlin = vinf + (v - vinf) * q
+    if vlin < 0.0:
+        dist = 0.5 * v * (h * v / (v - vlin))
+        v_new = 0.0
+    else:
+        dist = vinf * h + (v - vinf) * dq
+        v_new = vlin
+    z0 = es / wt
+    if abs(z0) > 20.0:
+        e1 = es - math.copysign(wh, es)
+    else:
+        e1 = wt * _servo_z(z0, servo_q)
+    return v_new, dist, es - e1
+
+
+# =============================================================================== paper mode
+@_jit
+def _unit(x, y):
+    """``(x, y) / |(x, y)|``, or zeros for the zero vector."""
+    n = math.sqrt(x * x + y * y)
+    if n > 0.0:
+        return x / n, y / n
+    return 0.0, 0.0
+
+
+@_jit
+def repulsion(px, py, obs_pos):
+    """Eq. 1: ``R = sum_j (P_A - P_Oj) / |P_A - P_Oj|^3``, 1/m^2.
+
+    An obstacle at the robot's centre adds nothing; a sum below 1e-9 of the
+    summed contribution magnitudes (symmetric obstacles cancelling) is zero.
+    """
+    rx = 0.0
+    ry = 0.0
+    total = 0.0
+    for j in range(obs_pos.shape[0]):
+        dx = px - obs_pos[j, 0]
+        dy = py - obs_pos[j, 1]
+        n2 = dx * dx + dy * dy
+        if n2 > 0.0:
+            inv2 = 1.0 / n2
+            s = inv2 / math.sqrt(n2)
+            rx += s * dx
+            ry += s * dy
+            total += inv2
+    if math.sqrt(rx * rx + ry * ry) <= 1e-9 * total:
+        return 0.0, 0.0
+    return rx, ry
+
+
+@_jit
+def paper_bind(
+    position, goal, previous, has_previous, obs_pos, obs_vel, obs_rad, lo, hi, cfg
+):  # fmt: skip
+    """Per-decision constants of the paper mode.
+
+    Parameters
+    ----------
+    position, goal, previous : float64 arrays (2,)
+        Robot centre (m), goal (m), previous output (m/s, used when ``has_previous``).
+    obs_pos, obs_vel : float64 arrays (n, 2); obs_rad : (n,)
+        Perceived obstacles, m, m/s, m.
+    lo, hi : float64 arrays (2,)
+        Lowest and highest centre the footprint allows (walls less half size), m.
+    cfg : float64 array
+        ``alpha, beta, gamma, v_max, robot_radius, vo_horizon, wall_horizon``.
+
+    Returns
+    -------
+    consts : float64 array (9,)
+        ``a_x, a_y, b_x, b_y`` (fitness ``v.a / |v| + v.b``), the four wall
+        speed limits along +x, +y, -x, -y (m/s), ``vo_horizon`` (s).
+    obst : float64 array (n, 7)
+        Per obstacle ``d_x, d_y`` (robot to obstacle, m), ``c = |d|^2 - (r + r_A)^2``
+        (m^2), ``v_O`` (m/s), ``v_O . d`` (m^2/s) and ``|v_O|^2`` (m^2/s^2).
+    """
+    alpha = cfg[0]
+    beta = cfg[1]
+    gamma = cfg[2]
+    vmax = cfg[3]
+    r_a = cfg[4]
+    wall_h = cfg[6]
+    px = position[0]
+    py = position[1]
+    rx, ry = repulsion(px, py, obs_pos)
+    ux, uy = _unit(rx, ry)
+    ax = alpha * ux
+    ay = alpha * uy
+    if has_previous:
+        qx, qy = _unit(previous[0], previous[1])
+        ax = ax + gamma * qx
+        ay = ay + gamma * qy
+    gx = goal[0] - px
+    gy = goal[1] - py
+    gn = math.hypot(gx, gy)
+    consts = np.empty(9)
+    consts[0] = ax
+    consts[1] = ay
+    if gn > 0.0:
+        s = beta / (gn * vmax)
+        consts[2] = gx * s
+        consts[3] = gy * s
+    else:
+        consts[2] = 0.0
+        consts[3] = 0.0
+    gaps = (
+        max(hi[0] - px, 0.0),
+        max(hi[1] - py, 0.0),
+        max(px - lo[0], 0.0),
+        max(py - lo[1], 0.0),
+    )
+    tiny = 5e-324
+    for i in range(4):
+        if wall_h > 0.0:
+            consts[4 + i] = max(gaps[i] / wall_h, tiny)
+        else:
+            consts[4 + i] = math.inf if gaps[i] > 0.0 else tiny
+    consts[8] = cfg[5]
+    n = obs_pos.shape[0]
+    obst = np.empty((n, 7))
+    for j in range(n):
+        dx = obs_pos[j, 0] - px
+        dy = obs_pos[j, 1] - py
+        rad = obs_rad[j] + r_a
+        vx = obs_vel[j, 0]
+        vy = obs_vel[j, 1]
+        obst[j, 0] = dx
+        obst[j, 1] = dy
+        obst[j, 2] = dx * dx + dy * dy - rad * rad
+        obst[j, 3] = vx
+        obst[j, 4] = vy
+        obst[j, 5] = vx * dx + vy * dy
+        obst[j, 6] = vx * vx + vy * vy
+    return consts, obst
+
+
+@_jit
+def _paper_one(vx, vy, consts, obst):
+    """Fitness of one candidate (m/s); ``-inf`` when infeasible."""
+    nrm2 = vx * vx + vy * vy
+    if vx >= consts[4] or vy >= consts[5] or -vx >= consts[6] or -vy >= consts[7]:
+        return -math.inf
+    horizon = consts[8]
+    for j in range(obst.shape[0]):
+        dx = obst[j, 0]
+        dy = obst[j, 1]
+        c = obst[j, 2]
+        if c <= 0.0:  # overlapping: only strictly separating velocities leave the VO
+            if (vx - obst[j, 3]) * dx + (vy - obst[j, 4]) * dy >= 0.0:
+                return -math.inf
+            continue
+        dw = (vx * dx + vy * dy) - obst[j, 5]  # (v - v_O) . d
+        ww = (-2.0 * (vx * obst[j, 3] + vy * obst[j, 4]) + obst[j, 6]) + nrm2  # |v - v_O|^2
+        disc = dw * dw - ww * c
+        # with c > 0 and disc >= 0, dw <= 0 gives a root <= 0: never inside
+        if disc >= 0.0 and c <= horizon * (dw + math.sqrt(disc)):
+            return -math.inf
+    return (vx * consts[0] + vy * consts[1]) / max(math.sqrt(nrm2), 1e-300) + (
+        vx * consts[2] + vy * consts[3]
+    )
+
+
+@_jit
+def paper_evaluate(cand, consts, obst, fit, feas):
+    """Eq. 5 fitness and feasibility of each candidate row (m/s) into ``fit``, ``feas``."""
+    for k in range(cand.shape[0]):
+        f = _paper_one(cand[k, 0], cand[k, 1], consts, obst)
+        fit[k] = f
+        feas[k] = f != -math.inf
+
+
+# =============================================================================== rollout
+@_jit
+def _sdf(dx, dy, cpsi, spsi, fa, fb, rad):
+    """Signed distance (m) from a rectangle (half sizes ``fa`` along ``psi``, ``fb``) to a disk.
+
+    ``(dx, dy)`` is the disk centre relative to the rectangle's, m; ``rad`` its radius.
+    """
+    lx = cpsi * dx + spsi * dy
+    ly = -spsi * dx + cpsi * dy
+    qx = abs(lx) - fa
+    qy = abs(ly) - fb
+    ox = max(qx, 0.0)
+    oy = max(qy, 0.0)
+    return math.sqrt(ox * ox + oy * oy) + min(max(qx, qy), 0.0) - rad
+
+
+@_jit
+def footprint_clearance(px, py, psi, fa, fb, obs_pos, obs_rad, shrink):
+    """Per obstacle: the footprint's clearance now less ``shrink``, at least 0, m.
+
+    The footprint is centred at ``(px, py)`` (m), yawed ``psi`` (rad), half
+    sizes ``fa``, ``fb`` (m); obstacles are disks ``obs_pos`` (n, 2), ``obs_rad`` (n,).
+    """
+    c = math.cos(psi)
+    s = math.sin(psi)
+    out = np.empty(obs_pos.shape[0])
+    for i in range(obs_pos.shape[0]):
+        d = _sdf(obs_pos[i, 0] - px, obs_pos[i, 1] - py, c, s, fa, fb, obs_rad[i])
+        out[i] = max(d - shrink, 0.0)
+    return out
+
+
+# Raw numbers of one decision handed to rollout_pack, in this order.
+RW_X, RW_Y, RW_V, RW_CHI, RW_PSI, RW_DC, RW_SENS = 0, 1, 2, 3, 4, 5, 6  # robot, loop
+RW_GX, RW_GY, RW_GHX, RW_GHY = 7, 8, 9, 10  # goal box, m
+RW_XMIN, RW_XMAX, RW_YMIN, RW_YMAX = 11, 12, 13, 14  # walls, m
+RW_FA, RW_FB = 15, 16  # footprint half sizes, m
+RW_PREVX, RW_PREVY, RW_HAS_PREV = 17, 18, 19  # previous output, m/s
+RW_SHRINK, RW_WALL_MARGIN = 20, 21  # margin shrink, wall margin, m
+RW_COUNT = 22
+
+
+@_jit
+def rollout_pack(static, raw, obs_pos, obs_rad):
+    """The packed problem ``p`` (RP_*) and obstacle table of one decision.
+
+    Parameters
+    ----------
+    static : float64 array (RP_COUNT,)
+        The entries fixed by the configuration (plant model, margins, weights).
+    raw : float64 array (RW_COUNT,)
+        The decision's numbers (RW_* layout): robot now, loop, goal box,
+        walls, footprint, previous output, margin settings.
+    obs_pos, obs_rad : float64 arrays (n, 2), (n,)
+        Perceived obstacles now, m.
+
+    Returns
+    -------
+    p : float64 array (RP_COUNT,)
+    otab : float64 array (n, 2)
+        Radius and the largest margin each obstacle may ask (clearance now
+        less the shrink, at least 0), m.
+    """
+    p = static.copy()
+    px = raw[RW_X]
+    py = raw[RW_Y]
+    psi = raw[RW_PSI]
+    fa = raw[RW_FA]
+    fb = raw[RW_FB]
+    cp = abs(math.cos(psi))
+    sn = abs(math.sin(psi))
+    ex = fa * cp + fb * sn
+    ey = fa * sn + fb * cp
+    p[RP_X0] = px
+    p[RP_Y0] = py
+    p[RP_V0] = max(raw[RW_V], 0.0)
+    p[RP_CHI0] = raw[RW_CHI]
+    p[RP_PSI] = psi
+    p[RP_DC0] = raw[RW_DC]
+    p[RP_SENS] = raw[RW_SENS]
+    gx = raw[RW_GX]
+    gy = raw[RW_GY]
+    p[RP_GX] = gx
+    p[RP_GY] = gy
+    p[RP_GHX] = raw[RW_GHX]
+    p[RP_GHY] = raw[RW_GHY]
+    xlo = raw[RW_XMIN] + ex
+    xhi = raw[RW_XMAX] - ex
+    ylo = raw[RW_YMIN] + ey
+    yhi = raw[RW_YMAX] - ey
+    p[RP_XLO] = xlo
+    p[RP_XHI] = xhi
+    p[RP_YLO] = ylo
+    p[RP_YHI] = yhi
+    p[RP_FA] = fa
+    p[RP_FB] = fb
+    p[RP_CIRC] = math.hypot(fa, fb)
+    rx, ry = repulsion(px, py, obs_pos)
+    p[RP_REPX], p[RP_REPY] = _unit(rx, ry)
+    if raw[RW_HAS_PREV] != 0.0:
+        p[RP_PREVX], p[RP_PREVY] = _unit(raw[RW_PREVX], raw[RW_PREVY])
+    else:
+        p[RP_PREVX] = 0.0
+        p[RP_PREVY] = 0.0
+    p[RP_DGOAL] = math.hypot(gx - px, gy - py)
+    # a margin never asks for more clearance than the robot has now (less a shrink)
+    shrink = raw[RW_SHRINK]
+    wall_now = min(min(px - xlo, xhi - px), min(py - ylo, yhi - py))
+    p[RP_WM] = min(raw[RW_WALL_MARGIN], max(wall_now - shrink, 0.0))
+    n = obs_pos.shape[0]
+    otab = np.empty((n, 2))
+    otab[:, 0] = obs_rad
+    otab[:, 1] = footprint_clearance(px, py, psi, fa, fb, obs_pos, obs_rad, shrink)
+    return p, otab
+
+
+@_jit
+def _judge(p, x, y, v, op, otab, cpsi, spsi, total, frame, st):
+    """Walls and obstacles at one judged frame: update first violation, contact, slack of ``st``.
+
+    ``st`` holds ``first_violation, first_contact, contact_frames, min_slack``.
+    """
+    wall = min(min(x - p[RP_XLO], p[RP_XHI] - x), min(y - p[RP_YLO], p[RP_YHI] - y))
+    slack = wall - p[RP_WM]
+    contact = wall < 0.0
+    m = p[RP_M0] + p[RP_KV] * v
+    reach = p[RP_CIRC] + m + p[RP_CAP]
+    fa = p[RP_FA]
+    fb = p[RP_FB]
+    for i in range(otab.shape[0]):
+        rad = otab[i, 0]
+        dx = op[i, 0] - x
+        dy = op[i, 1] - y
+        lim = rad + reach
+        if dx * dx + dy * dy > lim * lim:
+            continue
+        sdf = _sdf(dx, dy, cpsi, spsi, fa, fb, rad)
+        if sdf <= 0.0:
+            contact = True
+        mi = min(m, otab[i, 1])
+        if sdf - mi < slack:
+            slack = sdf - mi
+    if slack < 0.0 and st[0] > total:
+        st[0] = frame
+    if contact:
+        if st[1] > total:
+            st[1] = frame
+        st[2] += 1.0
+    if slack < st[3]:
+        st[3] = slack
+    return contact
+
+
+@_jit
+def rollout_batch(cand, ref_a, ref_b, p, sp, stp, ps0, opos, otab, brake_mode, full, out, traj):
+    """Roll candidate planner outputs through the closed loop (rollout module docstring).
+
+    Parameters
+    ----------
+    cand : float64 array (K, 2)
+        Candidate planner outputs, m/s, each held over the horizon.
+    ref_a, ref_b : float64 arrays (N,), (N, 2)
+        Eq. 12 over the horizon: ``v_ref,j = ref_a[j] c + ref_b[j]``
+        (:func:`~gaavoid_cosim.controllers.rollout.reference_coefficients`).
+    p : float64 array (RP_COUNT,)
+        Packed problem.
+    sp, stp : float64 arrays
+        Packed speed and steering configurations.
+    ps0 : float64 array (PS_COUNT,)
+        PID state now.
+    opos : float64 array (N + tail, n, 2)
+        Predicted obstacle centres at frames 1.., m.
+    otab : float64 array (n, 2)
+        Per obstacle: radius and largest margin it may ask, m.
+    brake_mode : bool
+        Roll out the emergency brake instead of the candidates.
+    full : bool
+        Judge every frame; False stops a candidate at its first violation.
+    out : float64 array (K, RO_COUNT)
+        Results (rollout.OUTPUTS).
+    traj : float64 array (K, N, 4) or (0, 0, 4)
+        ``x, y, v, course`` per frame when not empty.
+    """
+    k_n = cand.shape[0]
+    n_h = ref_a.shape[0]
+    h = p[RP_H]
+    psi = p[RP_PSI]
+    cpsi = math.cos(psi)
+    spsi = math.sin(psi)
+    n_tail = int(p[RP_TAIL])
+    t_step = max(int(p[RP_TSTEP]), 1)
+    total = n_h + n_tail
+    big = float(total + 1)
+    x0 = p[RP_X0]
+    y0 = p[RP_Y0]
+    chi0 = p[RP_CHI0]
+    sens = p[RP_SENS]
+    want_traj = traj.shape[0] > 0
+    pc = plant_constants(p)
+    gx = p[RP_GX]
+    gy = p[RP_GY]
+    ghx = p[RP_GHX]
+    ghy = p[RP_GHY]
+    vmax = p[RP_VMAX]
+    wmax = p[RP_WMAX]
+    a0 = 0.0
+    if p[RP_DGOAL] > 0.0:
+        g0x = gx - x0
+        g0y = gy - y0
+        c0 = math.cos(chi0)
+        s0 = math.sin(chi0)
+        a0 = abs(math.atan2(c0 * g0y - s0 * g0x, c0 * g0x + s0 * g0y))
+    togo0 = p[RP_DGOAL] / vmax + a0 / wmax
+    # per-candidate state: plant x, y, v, chi, ux, uy; last steering command; alive
+    xs = np.full(k_n, x0)
+    ys = np.full(k_n, y0)
+    vs = np.full(k_n, p[RP_V0])
+    chis = np.full(k_n, chi0)
+    uxs = np.full(k_n, math.cos(chi0))
+    uys = np.full(k_n, math.sin(chi0))
+    ldc = np.full(k_n, p[RP_DC0])
+    pid = np.empty((k_n, PS_COUNT))
+    for k in range(k_n):
+        pid[k, :] = ps0
+    st = np.empty((k_n, 4))  # first violation, first contact, contact frames, min slack
+    st[:, 0] = big
+    st[:, 1] = big
+    st[:, 2] = 0.0
+    st[:, 3] = p[RP_CAP]
+    reached = np.full(k_n, big)
+    used = np.zeros(k_n)
+    alive = np.ones(k_n, dtype=np.bool_)
+    n_alive = k_n
+    for j in range(n_h):
+        if n_alive == 0:
+            break
+        ra = ref_a[j]
+        rbx = ref_b[j, 0]
+        rby = ref_b[j, 1]
+        op = opos[j]
+        for k in range(k_n):
+            if not alive[k]:
+                continue
+            v = vs[k]
+            chi = chis[k]
+            ux = uxs[k]
+            uy = uys[k]
+            if brake_mode:
+                drive = 0.0
+                brk = p[RP_BRAKE]
+                es = chi0 - chi
+            else:
+                vrx = ra * cand[k, 0] + rbx
+                vry = ra * cand[k, 1] + rby
+                r = math.sqrt(vrx * vrx + vry * vry)
+                ps = pid[k]
+                u, _, _ = speed_step(sp, ps, r, v, sens)
+                held = ldc[k]
+                if math.isnan(held):
+                    held = chi - psi
+                dcmd, braking, brake_st, err, hold = steer_step(
+                    stp, vrx, vry, r, chi, ux, uy, psi, v, held
+                )
+                ldc[k] = dcmd
+                es = held + psi - chi if hold else err
+                drive, brk, u_app = actuate(u, braking, brake_st)
+                speed_override(ps, u, u_app)
+            v, dist, turn = plant_frame(pc, v, drive, brk, es)
+            ch, sh = _small_sincos(0.5 * turn)
+            mx = ux * ch - uy * sh
+            my = ux * sh + uy * ch
+            x = xs[k] + dist * mx
+            y = ys[k] + dist * my
+            xs[k] = x
+            ys[k] = y
+            vs[k] = v
+            chis[k] = chi + turn
+            uxs[k] = mx * ch - my * sh
+            uys[k] = mx * sh + my * ch
+            if want_traj:
+                traj[k, j, 0] = x
+                traj[k, j, 1] = y
+                traj[k, j, 2] = v
+                traj[k, j, 3] = chis[k]
+            used[k] = j + 1
+            if abs(x - gx) <= ghx and abs(y - gy) <= ghy:
+                reached[k] = j + 1
+                alive[k] = False
+                n_alive -= 1
+                continue
+            _judge(p, x, y, v, op, otab, cpsi, spsi, total, j + 1.0, st[k])
+            if not full and st[k, 0] <= total:
+                alive[k] = False
+                n_alive -= 1
+    # tail: straight on at the final speed and course, judged every t_step frames
+    step = t_step
+    while step <= n_tail and n_alive > 0:
+        j = n_h + step - 1
+        op = opos[j]
+        for k in range(k_n):
+            if not alive[k]:
+                continue
+            x = xs[k] + vs[k] * uxs[k] * (step * h)
+            y = ys[k] + vs[k] * uys[k] * (step * h)
+            if abs(x - gx) <= ghx and abs(y - gy) <= ghy:
+                reached[k] = j + 1
+                alive[k] = False
+                n_alive -= 1
+                continue
+            nc0 = st[k, 2]
+            _judge(p, x, y, vs[k], op, otab, cpsi, spsi, total, j + 1.0, st[k])
+            st[k, 2] = nc0 + (st[k, 2] - nc0) * t_step
+            if not full and st[k, 0] <= total:
+                alive[k] = False
+                n_alive -= 1
+        step += t_step
+    cap = p[RP_CAP]
+    for k in range(k_n):
+        ms = min(st[k, 3], cap)
+        xe = xs[k]
+        ye = ys[k]
+        o = out[k]
+        o[RO_FV] = st[k, 0]
+        o[RO_FC] = st[k, 1]
+        o[RO_NC] = st[k, 2]
+        o[RO_MS] = ms
+        o[RO_RF] = reached[k]
+        o[RO_XE] = xe
+        o[RO_YE] = ye
+        o[RO_VE] = vs[k]
+        o[RO_FU] = used[k]
+        # fitness: trajectory S and G, the paper's C on the command, clearance term
+        cx = cand[k, 0]
+        cy = cand[k, 1]
+        gdx = gx - xe
+        gdy = gy - ye
+        gdist = math.sqrt(gdx * gdx + gdy * gdy)
+        a_end = 0.0
+        if gdist > 0.0:
+            a_end = abs(math.atan2(uxs[k] * gdy - uys[k] * gdx, uxs[k] * gdx + uys[k] * gdy))
+        togo = 0.0 if reached[k] <= n_h else gdist / vmax + a_end / wmax
+        gterm = (togo0 - togo) / (max(used[k], 1.0) * h)
+        dx = xe - x0
+        dy = ye - y0
+        dn = math.sqrt(dx * dx + dy * dy)
+        sterm = (dx * p[RP_REPX] + dy * p[RP_REPY]) / dn if dn > 1e-9 else 0.0
+        cn = math.sqrt(cx * cx + cy * cy)
+        cterm = min(max((cx * p[RP_PREVX] + cy * p[RP_PREVY]) / cn, -1.0), 1.0) if cn > 0.0 else 0.0
+        f = (
+            p[RP_ALPHA] * sterm
+            + p[RP_BETA] * gterm
+            + p[RP_GAMMA] * cterm
+            + p[RP_WC] * (ms / cap - 1.0)
+        )
+        if st[k, 0] > total:
+            o[RO_FIT] = f
+        else:  # graded far below every feasible value: first violation, then slack
+            o[RO_FIT] = INFEASIBLE + 1e3 * st[k, 0] + min(max(ms, -1.0), 1.0) + 1e-3 * f
+
+
+# =============================================================================== GA
+@_jit
+def clip_speed(x, y, vmax):
+    """``(x, y)`` (m/s) scaled back onto the disk ``|v| <= v_max`` when longer."""
+    nv = math.hypot(x, y)
+    if nv > vmax:
+        x = x * (vmax / nv)
+        y = y * (vmax / nv)
+        while math.hypot(x, y) > vmax:  # rounding: shrink by a few ulps
+            x = x * (1.0 - 2.0**-52)
+            y = y * (1.0 - 2.0**-52)
+    return x, y
+
+
+@_jit
+def ga_seed_population(u, p, vmax, position, goal, velocity, previous, has_previous):
+    """Initial population (p, 2), m/s: seeded rows, then uniform points of the disk.
+
+    Seeds, in order: the previous output (when given), the measured velocity,
+    the goal direction at ``v_max`` and at ``v_max / 2``, zero; every row is
+    clipped to the disk.  The uniform rows use ``u[:p]`` (radius ``v_max
+    sqrt(u)``) and ``u[p:2p]`` (angle ``2 pi u``).
+    """
+    pop = np.empty((p, 2))
+    for i in range(p):
+        rad = vmax * math.sqrt(u[i])
+        ang = (2.0 * math.pi) * u[p + i]
+        pop[i, 0] = rad * math.cos(ang)
+        pop[i, 1] = rad * math.sin(ang)
+    gx = goal[0] - position[0]
+    gy = goal[1] - position[1]
+    gn = math.hypot(gx, gy)
+    dx = gx / gn if gn > 0.0 else 0.0
+    dy = gy / gn if gn > 0.0 else 0.0
+    seeds = np.empty((5, 2))
+    ns = 0
+    if has_previous:
+        seeds[0, 0] = previous[0]
+        seeds[0, 1] = previous[1]
+        ns = 1
+    seeds[ns, 0] = velocity[0]
+    seeds[ns, 1] = velocity[1]
+    seeds[ns + 1, 0] = dx * vmax
+    seeds[ns + 1, 1] = dy * vmax
+    seeds[ns + 2, 0] = dx * (0.5 * vmax)
+    seeds[ns + 2, 1] = dy * (0.5 * vmax)
+    seeds[ns + 3, 0] = 0.0
+    seeds[ns + 3, 1] = 0.0
+    for i in range(min(ns + 4, p)):
+        pop[i, 0], pop[i, 1] = clip_speed(seeds[i, 0], seeds[i, 1], vmax)
+    return pop
+
+
+@_jit
+def mutate_row(x, y, component, factor, vmax):
+    """Eq. 8-9 with the square restored: redraw one component within the disk.
+
+    ``component`` 0 redraws x, 1 redraws y, as ``factor * sqrt(v_max^2 - other^2)``
+    with ``factor`` in [-1, 1].  Returns the new ``(x, y)``, m/s.
+    """
+    if component == 0:
+        return factor * math.sqrt(max(vmax * vmax - y * y, 0.0)), y
+    return x, factor * math.sqrt(max(vmax * vmax - x * x, 0.0))
+
+
+@_jit
+def ga_keep(fit, e):
+    """Indices of the ``e`` fittest rows, fittest first, ties to the lower index."""
+    keep = np.empty(e, dtype=np.int64)
+    taken = np.zeros(fit.shape[0], dtype=np.bool_)
+    for i in range(e):
+        best = -1
+        for j in range(fit.shape[0]):
+            if not taken[j] and (best < 0 or fit[j] > fit[best]):
+                best = j
+        keep[i] = best
+        taken[best] = True
+    return keep
+
+
+@_jit
+def ga_children(pop, fit, row, nc, n_t, mutation_probability, vmax):
+    """One generation's children (nc, 2), m/s, from the numbers ``row`` of that generation.
+
+    ``row`` holds ``2 nc n_t`` tournament draws (parent, child, draw order;
+    index ``floor(u P)``, ties keep the first drawn), then four blocks of
+    ``nc``: the crossover factor ``k`` (Eq. 6-7, one for both components),
+    the mutation draw (mutate when below ``mutation_probability``), the
+    component draw (below 0.5: y) and the redraw position (``2 u - 1``).
+    """
+    p = pop.shape[0]
+    n_pick = 2 * nc * n_t
+    child = np.empty((nc, 2))
+    for c in range(nc):
+        w0 = 0
+        w1 = 0
+        for parent in range(2):
+            base = (parent * nc + c) * n_t
+            win = int(row[base] * p)
+            best = fit[win]
+            for t in range(1, n_t):
+                cand = int(row[base + t] * p)
+                if fit[cand] > best:
+                    win = cand
+                    best = fit[cand]
+            if parent == 0:
+                w0 = win
+            else:
+                w1 = win
+        k = row[n_pick + c]
+        x = pop[w0, 0] + k * (pop[w1, 0] - pop[w0, 0])
+        y = pop[w0, 1] + k * (pop[w1, 1] - pop[w0, 1])
+        if row[n_pick + nc + c] < mutation_probability:
+            comp = 1 if row[n_pick + 2 * nc + c] < 0.5 else 0
+            x, y = mutate_row(x, y, comp, 2.0 * row[n_pick + 3 * nc + c] - 1.0, vmax)
+        child[c, 0] = x
+        child[c, 1] = y
+    return child
+
+
+@_jit
+def _next_generation(pop, fit, feas, keep, child, cfit, cfeas):
+    e = keep.shape[0]
+    nc = child.shape[0]
+    npop = np.empty((e + nc, 2))
+    nfit = np.empty(e + nc)
+    nfeas = np.empty(e + nc, dtype=np.bool_)
+    for i in range(e):
+        npop[i, 0] = pop[keep[i], 0]
+        npop[i, 1] = pop[keep[i], 1]
+        nfit[i] = fit[keep[i]]
+        nfeas[i] = feas[keep[i]]
+    for i in range(nc):
+        npop[e + i, 0] = child[i, 0]
+        npop[e + i, 1] = child[i, 1]
+        nfit[e + i] = cfit[i]
+        nfeas[e + i] = cfeas[i]
+    return npop, nfit, nfeas
+
+
+@_jit
+def ga_paper(u, ga, position, goal, velocity, previous, has_previous, consts, obst):
+    """The GA with the paper's evaluator, start to end; returns ``(pop, fit, feas)``.
+
+    ``ga`` holds ``population, elite_count, generations, tournament_size,
+    mutation_probability, v_max``; ``u`` every random number of the decision
+    (:meth:`~gaavoid_cosim.controllers.planner.GAPlanner.step`).
+    """
+    p = int(ga[0])
+    e = int(ga[1])
+    g = int(ga[2])
+    n_t = int(ga[3])
+    mp = ga[4]
+    vmax = ga[5]
+    nc = p - e
+    width = 2 * nc * n_t + 4 * nc
+    pop = ga_seed_population(u, p, vmax, position, goal, velocity, previous, has_previous)
+    fit = np.empty(p)
+    feas = np.empty(p, dtype=np.bool_)
+    paper_evaluate(pop, consts, obst, fit, feas)
+    cfit = np.empty(nc)
+    cfeas = np.empty(nc, dtype=np.bool_)
+    for gen in range(g):
+        row = u[2 * p + gen * width : 2 * p + (gen + 1) * width]
+        child = ga_children(pop, fit, row, nc, n_t, mp, vmax)
+        keep = ga_keep(fit, e)
+        paper_evaluate(child, consts, obst, cfit, cfeas)
+        pop, fit, feas = _next_generation(pop, fit, feas, keep, child, cfit, cfeas)
+    return pop, fit, feas
+
+
+@_jit
+def ga_rollout(
+    u, ga, position, goal, velocity, previous, has_previous,
+    ref_a, ref_b, p, sp, stp, ps0, opos, otab,
+):  # fmt: skip
+    """The GA with the rollout evaluator, start to end; returns ``(pop, fit, feas)``.
+
+    Arguments as :func:`ga_paper`, then those of :func:`rollout_batch`;
+    candidates are judged with ``full=False`` (stopped at their first violation).
+    """
+    pn = int(ga[0])
+    e = int(ga[1])
+    g = int(ga[2])
+    n_t = int(ga[3])
+    mp = ga[4]
+    vmax = ga[5]
+    nc = pn - e
+    width = 2 * nc * n_t + 4 * nc
+    total = ref_a.shape[0] + int(p[RP_TAIL])
+    no_traj = np.empty((0, 0, 4))
+    pop = ga_seed_population(u, pn, vmax, position, goal, velocity, previous, has_previous)
+    out = np.empty((pn, RO_COUNT))
+    rollout_batch(pop, ref_a, ref_b, p, sp, stp, ps0, opos, otab, False, False, out, no_traj)
+    fit = out[:, RO_FIT].copy()
+    feas = out[:, RO_FV] > total
+    cout = np.empty((nc, RO_COUNT))
+    for gen in range(g):
+        row = u[2 * pn + gen * width : 2 * pn + (gen + 1) * width]
+        child = ga_children(pop, fit, row, nc, n_t, mp, vmax)
+        keep = ga_keep(fit, e)
+        rollout_batch(child, ref_a, ref_b, p, sp, stp, ps0, opos, otab, False, False, cout, no_traj)
+        cfit = cout[:, RO_FIT].copy()
+        cfeas = cout[:, RO_FV] > total
+        pop, fit, feas = _next_generation(pop, fit, feas, keep, child, cfit, cfeas)
+    return pop, fit, feas
