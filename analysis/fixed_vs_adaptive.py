@@ -4,8 +4,12 @@ Linearises the plant, validates the discrete loop model against a co-simulated
 step, analyses the Table-4 gains (margins, Ms, Mt, disk margin, bandwidth, step
 metrics), co-simulates the paper's stack with fixed and with self-tuning gains,
 analyses the adaptive gains along each run (frozen-gain envelope, nonlinear
-``control.nlsys`` replay), sweeps the adaptation rates and the period M, and
-writes ``report.html`` (self-contained), ``report.md``, ``figures/`` and
+``control.nlsys`` replay), sweeps the adaptation rates and the period M, then
+takes the loop beyond the nominal linear case (saturation: validity of the linear
+metrics, circle criterion, describing function, large co-simulated steps; robust
+margins over an uncertainty box; the projected normalised-gradient law on a
+certified gain box against fixed gains and the MIT rule; Eq. 10-11 as printed),
+and writes ``report.html`` (self-contained), ``report.md``, ``figures/`` and
 ``numbers.json`` with :mod:`gaavoid_cosim.reports.control`.
 
     python analysis/fixed_vs_adaptive.py                      # ~2 min, 10 seeds
@@ -29,6 +33,7 @@ from gaavoid_cosim.reports.control import (
     command_line,
     write_control_report,
 )
+from gaavoid_cosim.reports.control_robust import RobustReportConfig
 
 _DEFAULT = ControlReportConfig()
 
@@ -44,6 +49,7 @@ def main(
     period: int = _DEFAULT.period,
     plant: str | Path | None = None,
     n_freq: int = _DEFAULT.n_freq,
+    robust: RobustReportConfig | None = None,
     progress: bool = False,
     show_plot: bool = False,
 ) -> ControlAnalysis:
@@ -69,6 +75,9 @@ def main(
         FMU; default the reference plant.
     n_freq : int
         Frequency-grid size.
+    robust : RobustReportConfig, optional
+        Settings of the saturation, robust-margin and three-law sections;
+        default :class:`RobustReportConfig`'s.
     progress : bool
         Print the stages to stderr.
     show_plot : bool
@@ -90,6 +99,7 @@ def main(
         if isinstance(sweep_seeds, int)
         else tuple(sweep_seeds),
         n_freq=n_freq,
+        robust=robust if robust is not None else RobustReportConfig(),
     )
     analysis = analyse_control(config, progress=progress)
     analysis.command = command_line(config, out_dir)

@@ -9,7 +9,9 @@ from pathlib import Path
 import pytest
 
 from gaavoid_cosim.analysis import loops as linear
+from gaavoid_cosim.analysis.robust import UncertaintyBox
 from gaavoid_cosim.controllers.speed import SpeedConfig
+from gaavoid_cosim.reports.control_robust import RobustReportConfig
 
 SCRIPT = Path(__file__).resolve().parents[1] / "analysis" / "fixed_vs_adaptive.py"
 
@@ -32,6 +34,18 @@ def test_main_writes_the_report(tmp_path: Path, reference_fmu: Path, script) -> 
         periods=(10,),
         plant=reference_fmu,
         n_freq=300,
+        robust=RobustReportConfig(
+            large_steps=(1.0,),
+            large_step_run=4.0,
+            box=UncertaintyBox(points=2, latency_points=2, frame_rates=(15.0,), tf_points=2),
+            n_theta=300,
+            design_rates=(),
+            lyapunov_steps=0,
+            certify_samples=0,
+            envelope_stride=30,
+            eq10_duration=2.0,
+            windup_duration=8.5,
+        ),
         show_plot=False,
     )
     for name in ("report.html", "report.md", "numbers.json"):
@@ -46,3 +60,6 @@ def test_main_writes_the_report(tmp_path: Path, reference_fmu: Path, script) -> 
     assert numbers["margins"]["discrete"]["gain_margin"] == pytest.approx(margins.gain_margin)
     assert numbers["margins"]["discrete"]["ms"] == pytest.approx(margins.ms, rel=1e-6)
     assert analysis.verdict["summary"] in (tmp_path / "report.md").read_text()
+    # the second half is in the same report
+    assert numbers["robustness"]["laws"]["seeds"] == [0]
+    assert "Eq. 10-11 as printed" in (tmp_path / "report.md").read_text()

@@ -183,7 +183,9 @@ def test_switching_between_vertices_decays() -> None:
 def test_certify_and_design_reproduce_the_packaged_box() -> None:
     out = robust.certify_gain_set(CERTIFIED_30HZ, robust.PLANT_BOX, n=5, samples=40)
     assert out["certified"] and out["ms_grid"] <= 2.0 and out["ms_sample"] <= out["ms_grid"]
-    designed = robust.design_gain_set(
-        30.0, 0.1, robust.FULL_BOX, ki=CERTIFIED_30HZ.ki, kd=CERTIFIED_30HZ.kd, kp_low=16.0
-    )
-    assert designed is not None and designed.kp[1] >= CERTIFIED_30HZ.kp[1]
+    found = robust.design_gain_set(30.0, 0.1, robust.FULL_BOX)
+    assert found is not None
+    designed, scale = found
+    assert scale >= 1.0 and designed.kp[1] >= CERTIFIED_30HZ.kp[1]
+    slow = robust.design_gain_set(15.0, 0.1, robust.FULL_BOX)
+    assert slow is not None and slow[1] < 1.0  # fewer frames per second: smaller gains

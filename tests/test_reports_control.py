@@ -11,15 +11,31 @@ import numpy as np
 import pytest
 
 from gaavoid_cosim.analysis import loops as linear
+from gaavoid_cosim.analysis import robust
 from gaavoid_cosim.cli import main as gaavoid
 from gaavoid_cosim.controllers.speed import SpeedConfig, pid_discrete_coefficients
 from gaavoid_cosim.experiments.config import RunConfig
 from gaavoid_cosim.experiments.metrics import compute_metrics
 from gaavoid_cosim.experiments.runner import run
 from gaavoid_cosim.reports import control as cr
+from gaavoid_cosim.reports.control_robust import RobustReportConfig
 from plant_models.reference import ReferencePlantParams
 
 H = 1.0 / 30.0
+
+#: A small second half: two large steps, a 2-point plant grid, one extra frame rate.
+SMALL_ROBUST = RobustReportConfig(
+    large_steps=(0.05, 1.0),
+    large_step_run=5.0,
+    box=robust.UncertaintyBox(points=2, latency_points=2, frame_rates=(15.0, 60.0), tf_points=2),
+    n_theta=300,
+    design_rates=(15.0,),
+    lyapunov_steps=0,
+    certify_samples=5,
+    envelope_stride=15,
+    eq10_duration=3.0,
+    windup_duration=9.0,
+)
 
 
 @pytest.fixture(scope="module")
@@ -34,6 +50,7 @@ def report(reference_fmu: Path, tmp_path_factory: pytest.TempPathFactory):
         sweep_periods=(10,),
         sweep_seeds=(0,),
         n_freq=400,
+        robust=SMALL_ROBUST,
     )
     analysis = cr.analyse_control(config)
     out = tmp_path_factory.mktemp("control_report")
@@ -54,8 +71,22 @@ def test_files_are_written_and_self_contained(report) -> None:
         assert f"(figures/{name}.png)" in md
     for needle in ("step", "bode", "nyquist", "gang_of_four", "gains", "envelope"):
         assert needle in figures
+    for needle in ("saturation_steps", "circle", "robust_box", "three_laws", "eq10_divergence"):
+        assert needle in figures
     # definitions first, then the verdict, then the analyses
-    order = [md.index(h) for h in ("Metric definitions", "Verdict", "Linearisation", "Fixed gains")]
+    headings = [line for line in md.splitlines() if line.startswith("## ")]
+    wanted = (
+        "Metric definitions",
+        "Verdict",
+        "Linearisation",
+        "Fixed gains",
+        "Saturation and windup",
+        "Robust margins over the uncertainty box",
+        "An adaptive law with a guarantee",
+        "Eq. 10-11 as printed",
+        "Caveats",
+    )
+    order = [next(i for i, h in enumerate(headings) if name in h) for name in wanted]
     assert order == sorted(order)
     assert analysis.verdict["summary"] in md
     md_tables = sum(1 for line in md.splitlines() if line.startswith("|---|"))
@@ -231,3 +262,71 @@ def test_the_command_writes_the_report(tmp_path: Path, reference_fmu: Path, caps
     captured = capsys.readouterr()
     assert "report" in captured.out and (tmp_path / "report.html").exists()
     assert "sweep: 100%" in captured.err and "2/2" in captured.err  # the progress bar
+
+
+# ------------------------------------------------------------- saturation, box, three laws
+
+
+def test_linear_validity_and_large_steps_in_the_report(report) -> None:
+    _, _, numbers = report
+    r = numbers["robustness"]
+    v = r["validity"]["1"]
+    first = 20 + 0.8 * H + 8 / (0.1 + H)
+    assert v["first_frame"] == pytest.approx(first)
+    assert v["step_up"] == pytest.approx((20.0 - v["u0"]) / first, rel=1e-9)
+    small, big = r["large_steps"]
+    assert small["saturated_frames"] == 0 and big["saturated_frames"] > 0
+    assert big["rise_cosim"] > 1.4 * big["rise_linear"]
+    assert max(small["nlsys_vs_cosim"], big["nlsys_vs_cosim"]) < 1e-4
+
+
+def test_robust_worst_point_two_ways(report) -> None:
+    """Table 4's worst Ms over the plant box, recomputed from the CasADi linearisation."""
+    _, _, numbers = report
+    row = numbers["robustness"]["robust_margins"]["fixed (Table 4)"]
+    pb = row["plant_box"]
+    at = pb["ms_at"]
+    assert at["latency"] in (0.0, 1.0)  # a latency the loops module can build
+    params = ReferencePlantParams(m=at["mass"], r_w=at["wheel_radius"], b_v=at["viscous_loss"])
+    lin = linear.linearise_casadi(2.0, params)
+    loop = linear.speed_loop(SpeedConfig(), lin, extra_delay=int(at["latency"]))
+    assert linear.loop_margins(loop).ms == pytest.approx(pb["ms_max"], rel=2e-3)
+    assert row["refined_ms_at_worst"] == pytest.approx(pb["ms_max"], rel=2e-3)
+    n = row["noise"]
+    assert n["c_nyquist"] == pytest.approx(row["c_nyquist_formula"], rel=1e-12)
+    assert n["cs_h2"] == pytest.approx(n["cs_h2_frequency"], rel=1e-5)
+
+
+def test_projected_runs_match_a_fresh_run_and_targets_follow_their_rule(
+    report, reference_fmu: Path
+) -> None:
+    _, _, numbers = report
+    laws = numbers["robustness"]["laws"]
+    result = run(RunConfig(seed=0, pid="projected", plant=reference_fmu, duration=3.0))
+    m = compute_metrics(result.log, result.scenario, result.goal_time)
+    reported = laws["per_seed"]["projected"][0]
+    assert reported["rmse"] == pytest.approx(m.rmse, rel=1e-9)
+    assert reported["iae"] == pytest.approx(m.iae, rel=1e-9)
+    rep = laws["comparison"]["replay_iae"]["projected_vs_mit"]
+    chg = laws["comparison"]["charge_rmse"]["projected_vs_mit"]
+    tracks = rep["b_mean"] <= rep["a_mean"] and chg["b_mean"] <= chg["a_mean"]
+    assert laws["tracks_at_least_as_well"] is tracks
+    assert laws["box_ms_target_met"] is (laws["worst_box_ms"]["projected"] <= 2.0)
+    # the MIT run's replay IAE in this table is the one of section 6
+    assert laws["per_seed"]["mit"][0]["replay_iae"] == pytest.approx(
+        numbers["runs"][0]["replay"]["adaptive"]["iae"]
+    )
+    assert max(e["v"] for e in laws["nlsys_error"]) < 1e-3
+
+
+def test_certificate_and_eq10_numbers(report) -> None:
+    _, _, numbers = report
+    r = numbers["robustness"]
+    cert = r["certificate"]
+    assert cert["lyapunov"]["feasible"] and cert["ms_grid"] <= 2.0
+    e = r["eq10"]
+    assert e["kp_step_median"] == pytest.approx(e["kp_step_expected"], rel=1e-6)
+    assert e["kp_steps_negative"] == 0 and e["kp_final"] > 20.0
+    circle = {c["name"]: c for c in r["circle"]}
+    assert circle["fixed (Table 4)"]["global_pass"]
+    assert not circle["MIT box corner lhl"]["global_pass"]  # Kp 2, Ki 4, Kd 0

@@ -1108,39 +1108,47 @@ def design_gain_set(
     frame_rate: float,
     derivative_time_constant: float = 0.1,
     box: UncertaintyBox = FULL_BOX,
-    ki: tuple[float, float] = (0.1, 2.0),
-    kd: tuple[float, float] = (0.0, 1.0),
-    kp_low: float = 2.0,
+    base: GainSet | None = None,
     ms_limit: float = 2.0,
     n: int = 3,
-    tol: float = 0.25,
-) -> GainSet | None:
-    """The largest ``K_p`` ceiling whose box keeps the grid's worst Ms <= ``ms_limit``.
+    max_scale: float = 4.0,
+    tol: float = 0.01,
+) -> tuple[GainSet, float] | None:
+    """The base box scaled as far as the grid's worst Ms stays <= ``ms_limit``.
 
-    Bisection on the upper bound of ``K_p`` with the other intervals fixed,
-    over the plant ranges of ``box`` at ``frame_rate`` and ``T_f``; the result
-    is rounded down to ``tol``.  ``None`` when even ``K_p = kp_low`` fails.
+    Every bound of ``base`` (default: the packaged 30 Hz box) is multiplied by
+    one factor ``s``, found by bisection in ``(0, max_scale]`` over the plant
+    ranges of ``box`` at ``frame_rate`` and ``T_f``, rounded down to ``tol``.
+    A slower frame rate adds delay, so the loop's crossover (about ``b K_p``)
+    must come down roughly in proportion: one factor keeps the box's shape.
+
+    Returns
+    -------
+    (GainSet, float) or None
+        The box and its factor; None when even ``s = tol`` fails.
     """
-    plant_box = box.with_timing(frame_rate, derivative_time_constant)
-    h = 1.0 / frame_rate
+    from gaavoid_cosim.controllers.adaptation import CERTIFIED_30HZ
 
-    def make(kp_hi: float) -> GainSet:
+    b0 = base or CERTIFIED_30HZ
+    plant_box = box.with_timing(frame_rate, derivative_time_constant)
+
+    def make(scale: float) -> GainSet:
         return GainSet(
-            kp=(kp_low, kp_hi),
-            ki=ki,
-            kd=kd,
-            sample_time=h,
+            kp=(b0.kp[0] * scale, b0.kp[1] * scale),
+            ki=(b0.ki[0] * scale, b0.ki[1] * scale),
+            kd=(b0.kd[0] * scale, b0.kd[1] * scale),
+            sample_time=1.0 / frame_rate,
             derivative_time_constant=derivative_time_constant,
-            note=f"design_gain_set at {frame_rate:g} Hz",
+            note=f"design_gain_set: the 30 Hz box x {scale:g} at {frame_rate:g} Hz",
         )
 
-    def ok(kp_hi: float) -> bool:
-        return gain_set_worst_ms(make(kp_hi), plant_box, n, n_theta=600)[0] <= ms_limit
+    def ok(scale: float) -> bool:
+        return gain_set_worst_ms(make(scale), plant_box, n, n_theta=600)[0] <= ms_limit
 
-    if not ok(kp_low):
+    if not ok(tol):
         return None
-    lo, hi = kp_low, 4.0 * kp_low
-    while ok(hi) and hi < 1e3:
-        lo, hi = hi, 2.0 * hi
-    kp_hi = _bisect(ok, lo, hi, tol / 4)
-    return make(max(kp_low, math.floor(kp_hi / tol) * tol))
+    if ok(max_scale):
+        return make(max_scale), max_scale
+    scale = _bisect(ok, tol, max_scale, tol / 4)
+    scale = max(tol, math.floor(scale / tol) * tol)
+    return make(scale), scale

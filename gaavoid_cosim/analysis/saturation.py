@@ -57,6 +57,7 @@ from scipy.optimize import brentq
 
 from gaavoid_cosim.analysis import loops
 from gaavoid_cosim.controllers.speed import SpeedConfig
+from plant_models.reference import ReferencePlantParams
 
 if TYPE_CHECKING:
     from gaavoid_cosim.fmi.plant import Plant
@@ -363,9 +364,17 @@ def _rise(t: np.ndarray, y: np.ndarray) -> float:
 
 
 def nlsys_step(
-    cfg: SpeedConfig, v0: float, dv: float, t_step: float, duration: float
+    cfg: SpeedConfig,
+    v0: float,
+    dv: float,
+    t_step: float,
+    duration: float,
+    params: ReferencePlantParams | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Base and step runs of the nonlinear loop model (limits on), from rest.
+
+    ``params`` selects another plant (mass, wheel radius, losses); default the
+    reference plant.
 
     Returns
     -------
@@ -375,7 +384,7 @@ def nlsys_step(
     h = cfg.sample_time
     n = int(round(duration / h)) + 1
     k_step = int(round(t_step / h))
-    sys = loops.speed_loop_nlsys(replace(cfg, adaptive=False))
+    sys = loops.speed_loop_nlsys(replace(cfg, adaptive=False), params=params)
     r_base = np.full(n, v0)
     r_step = r_base.copy()
     r_step[k_step:] += dv

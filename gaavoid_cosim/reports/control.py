@@ -20,6 +20,10 @@ What is computed (see :mod:`gaavoid_cosim.analysis.loops` for the models)
    adaptation rates and the period ``M``.
 5. A verdict with numbers: does the adaptive law buy lower tracking error, and
    at what cost in robustness.
+6. Beyond the nominal linear loop (:mod:`gaavoid_cosim.reports.control_robust`):
+   saturation and windup, robust margins over an uncertainty box, the projected
+   normalised-gradient law on a certified gain box beside fixed gains and the MIT
+   rule, and the paper's Eq. 10-11 as printed.
 """
 
 from __future__ import annotations
@@ -39,6 +43,13 @@ import numpy as np
 from gaavoid_cosim.analysis import loops as linear
 from gaavoid_cosim.controllers.speed import SpeedConfig
 from gaavoid_cosim.experiments.metrics import RunMetrics
+from gaavoid_cosim.reports.control_robust import (
+    RobustAnalysis,
+    RobustReportConfig,
+    analyse_robustness,
+    verdict_lines,
+    write_sections,
+)
 from gaavoid_cosim.reports.document import ReportDocument
 
 __all__ = [
@@ -138,6 +149,9 @@ class ControlReportConfig:
         Seeds of every sweep cell.
     n_freq : int
         Frequency-grid size of the margins and envelopes.
+    robust : RobustReportConfig
+        Saturation, robust-margin and three-law settings
+        (:mod:`gaavoid_cosim.reports.control_robust`).
     """
 
     seeds: tuple[int, ...] = tuple(range(10))
@@ -159,6 +173,7 @@ class ControlReportConfig:
     sweep_periods: tuple[int, ...] = (5, 10, 15, 30, 50)
     sweep_seeds: tuple[int, ...] = (0, 1, 2)
     n_freq: int = 2000
+    robust: RobustReportConfig = field(default_factory=RobustReportConfig)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "seeds", _ints("seeds", self.seeds, 0))
@@ -361,6 +376,7 @@ class ControlAnalysis:
     verdict: dict[str, Any]
     timings: dict[str, float]
     command: str = ""
+    robust: RobustAnalysis | None = None
 
     def numbers(self) -> dict[str, Any]:
         """All reported numbers as plain JSON-ready values (non-finite floats as None)."""
@@ -427,6 +443,7 @@ class ControlAnalysis:
                 "gain_box": self.gain_box,
                 "sweep": [asdict(c) for c in self.sweep],
                 "verdict": self.verdict,
+                "robustness": self.robust.numbers() if self.robust is not None else None,
                 "timings": self.timings,
                 "command": self.command,
             }
@@ -1015,6 +1032,9 @@ def analyse_control(
     sweep = _sweep(config, progress)
     timings["sweep"] = time.perf_counter() - t3
     verdict = _verdict(config, pairs, margins["discrete"], box)
+    t4 = time.perf_counter()
+    robust = analyse_robustness(config, speed, plant, pairs, say)
+    timings["robustness"] = time.perf_counter() - t4
     timings["total"] = time.perf_counter() - t0
     return ControlAnalysis(
         config=config,
@@ -1035,6 +1055,7 @@ def analyse_control(
         sweep=sweep,
         verdict=verdict,
         timings=timings,
+        robust=robust,
     )
 
 
@@ -1465,6 +1486,45 @@ def _definitions(doc: ReportDocument, an: ControlAnalysis) -> None:
                 "m",
                 "same reference for both controllers",
             ],
+            [
+                "largest linear step",
+                "(u_max - u0) / max_k y_u(k), y_u the step response of CS (first frame "
+                "Kp + Ki h + Kd/(T_f + h))",
+                "m/s",
+                "linear loop; beyond it the torque saturates",
+            ],
+            [
+                "circle criterion (sector [k1, 1])",
+                "nominal loop stable and L(e^{jwh}) outside the disk on [-1/k1, -1]; k1 -> 0: "
+                "Re L > -1 for all w",
+                "-",
+                "saturation as a sector nonlinearity, PID linear",
+            ],
+            [
+                "describing-function limit cycle",
+                "L(e^{jwh}) = -1/N(A), N the saturation's describing function",
+                "rad/s, N.m",
+                "symmetric saturation at the smaller torque headroom",
+            ],
+            [
+                "worst case over a box",
+                "max Ms, min GM, min PM, max rho over every grid point of the box",
+                "-, factor, deg, -",
+                "plant box: mass, wheel radius, losses, latency at 30 Hz; full box: also "
+                "frame rate and T_f",
+            ],
+            [
+                "noise to torque",
+                "|C(-1)|; ||CS||_2 = sqrt(sum of the squared impulse response)",
+                "N.m per m/s",
+                "nominal plant, white speed-measurement noise",
+            ],
+            [
+                "Lyapunov decay rho",
+                "V = x' P x with A_i' P A_i <= rho^2 P at every vertex (cvxpy LMI)",
+                "per frame",
+                "certified gain box x the plant's input gain b, per (loss pole, latency)",
+            ],
         ],
     )
 
@@ -1548,8 +1608,25 @@ def _verdict_section(doc: ReportDocument, an: ControlAnalysis) -> None:
             f"or gain margin falls by more than {100 * ROBUSTNESS_TOLERANCE:g} % against the fixed "
             f"loop, the phase margin falls by more than {PHASE_TOLERANCE:g} deg, or a frozen loop "
             "is unstable. Better tracking is declared when, with the same set points, the IAE "
-            "and the in-charge RMSE are lower on average and in most seeds.",
+            "and the in-charge RMSE are lower on average and in most seeds. These robustness "
+            "numbers are for the nominal plant; the plant box follows.",
+            *(verdict_lines(an.robust) if an.robust is not None else []),
         ]
+    )
+
+
+def _load_text(an: ControlAnalysis) -> str:
+    """The slow pole's time constant and the error a 1 N.m load leaves, for the text."""
+    rho = an.margins["discrete"].spectral_radius
+    tau = -an.speed.sample_time / math.log(rho) if 0 < rho < 1 else math.nan
+    load = an.robust.load if an.robust is not None else {}
+    if not load:
+        return f"time constant {tau:.3g} s"
+    err = ", ".join(f"{x['error']:.3g} m/s after {x['t']:g} s" for x in load["points"])
+    return (
+        f"time constant {tau:.3g} s; a 1 N.m load torque leaves a speed error of {err} "
+        f"(python-control step of PS; the state-space recursion agrees to "
+        f"{load['cross_check']:.1e} m/s"
     )
 
 
@@ -1673,8 +1750,11 @@ def _build_doc(an: ControlAnalysis) -> ReportDocument:
     doc.p(
         "Poles first: discrete closed-loop poles "
         + ", ".join(f"{abs(p):.6f}" if abs(p.imag) < 1e-12 else f"{p:.4f}" for p in poles)
-        + f" (spectral radius {an.margins['discrete'].spectral_radius:.6f} < 1: stable; the "
-        "slowest pole is the PI zero's near-cancellation, a slow creep of small amplitude)."
+        + f" (spectral radius {an.margins['discrete'].spectral_radius:.6f} < 1: stable). The "
+        "slowest pole sits next to the PI zero (Kp/Ki = "
+        f"{sp.kp / sp.ki if sp.ki else math.inf:.3g} s): the integral action is nearly inert, "
+        + _load_text(an)
+        + ")."
     )
     names = list(an.loops)
     rows = []
@@ -2002,7 +2082,8 @@ def _build_doc(an: ControlAnalysis) -> ReportDocument:
         )
         doc.figure("sweep", _fig_sweep(an), "Sweep over the adaptation-rate scale and M.")
 
-    doc.h(2, "8. Caveats")
+    caveat = write_sections(doc, an.robust, sp, 8) if an.robust is not None else 8
+    doc.h(2, f"{caveat}. Caveats")
     doc.items(
         [
             "A frozen-gain envelope is a necessary check, not a proof: a loop whose gains move "
