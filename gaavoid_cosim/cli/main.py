@@ -353,10 +353,11 @@ def build_parser(
     )
     p.add_argument(
         "--pid",
-        type=choice("--pid", ("fixed", "adaptive", "both")),
+        type=choice("--pid", ("fixed", "adaptive", "projected", "both")),
         default="both",
-        metavar="{fixed,adaptive,both}",
-        help="speed controller: fixed gains, self-tuning, or one run of each",
+        metavar="{fixed,adaptive,projected,both}",
+        help="speed controller: fixed gains, the MIT rule, the projected law with a "
+        "certified gain box, or one fixed and one MIT-rule run",
     )
     p.add_argument(
         "--planner",

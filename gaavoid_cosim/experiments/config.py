@@ -5,8 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-#: Speed-controller modes a run accepts.
-PID_MODES = ("fixed", "adaptive")
+#: Speed-controller modes a run accepts: Table-4 gains, the MIT rule, the projected
+#: normalised gradient (:mod:`gaavoid_cosim.controllers.adaptation`).
+PID_MODES = ("fixed", "adaptive", "projected")
 
 
 @dataclass(frozen=True)
@@ -23,8 +24,10 @@ class RunConfig:
         ``M`` of the reference filter (Eq. 12), frames.
     weights : tuple of float
         ``(alpha, beta, gamma)`` of the fitness (Eq. 5); they must sum to 1.
-    pid : {"fixed", "adaptive"}
-        Fixed Table-4 gains, or the self-tuning MIT rule.
+    pid : {"fixed", "adaptive", "projected"}
+        Fixed Table-4 gains, the self-tuning MIT rule, or the projected
+        normalised gradient onto a certified gain box (a law with a stability
+        guarantee, :mod:`gaavoid_cosim.controllers.adaptation`).
     planner : str
         Planner name: a GA mode (``"paper"``, ``"rollout"``), a peer
         (``"orca"``, ``"straight"``) or a name added with
@@ -69,6 +72,8 @@ class RunConfig:
 
     def stack_config(self, frame_rate: float = 30.0):
         """The :class:`~gaavoid_cosim.controllers.stack.StackConfig` this run uses."""
+        from dataclasses import replace
+
         from gaavoid_cosim.controllers.stack import StackConfig
 
         overrides = {
@@ -76,11 +81,14 @@ class RunConfig:
             for k, v in (("population", self.population), ("generations", self.generations))
             if v is not None
         }
-        return StackConfig.paper(
+        stack = StackConfig.paper(
             period=self.period,
             weights=self.weights,
-            adaptive=self.pid == "adaptive",
+            adaptive=self.pid != "fixed",
             planner_mode=self.planner,
             frame_rate=frame_rate,
             **overrides,
         )
+        if self.pid == "projected":
+            stack = replace(stack, speed=replace(stack.speed, adaptation="projected"))
+        return stack
