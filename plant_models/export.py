@@ -44,6 +44,9 @@ __all__ = ["CASADI_VERSION", "FmuBuildError", "UNITS", "build_fmu", "default_out
 CASADI_VERSION = "3.8.2"
 """The CasADi version whose generated code the repairs were written against."""
 
+# The installed CasADi (``casadi.__version__`` exists at run time; its bundled stubs omit it).
+_CASADI_INSTALLED: str = ca.__version__  # type: ignore[attr-defined]
+
 TIME_VR = 4294967295
 """Value reference CasADi gives the independent variable ``time``."""
 
@@ -117,10 +120,10 @@ def build_fmu(
         newest = max(p.stat().st_mtime for p in _source_files())
         if target.stat().st_mtime > newest:
             return target
-    if ca.__version__.split(".")[:2] != CASADI_VERSION.split(".")[:2]:
+    if _CASADI_INSTALLED.split(".")[:2] != CASADI_VERSION.split(".")[:2]:
         # Within the minor version the text checks of every repair decide.
         raise FmuBuildError(
-            f"casadi {ca.__version__} is installed, but the FMU repairs were written against "
+            f"casadi {_CASADI_INSTALLED} is installed, but the FMU repairs were written against "
             f"casadi {CASADI_VERSION}; review plant_models/export.py before changing the pin"
         )
     try:
@@ -224,8 +227,8 @@ def _dae_builder(plant: PlantDefinition) -> ca.DaeBuilder:
     """The plant as a CasADi DaeBuilder (explicit ODE, outputs by binding equations)."""
     dae = ca.DaeBuilder(plant.name)
 
-    def attrs(unit: str, description: str, **extra: object) -> dict[str, object]:
-        d: dict[str, object] = {"description": description, **extra}
+    def attrs(unit: str, description: str, **extra: str | float) -> dict[str, str | float]:
+        d: dict[str, str | float] = {"description": description, **extra}
         if unit:
             d["unit"] = unit
         return d
@@ -461,7 +464,7 @@ def _replace_once(text: str, old: str, new: str, what: str) -> str:
     if n != 1:
         raise FmuBuildError(
             f"repair '{what}': expected the generated text to contain the anchor exactly once, "
-            f"found {n} times (casadi {ca.__version__}); anchor:\n{old}"
+            f"found {n} times (casadi {_CASADI_INSTALLED}); anchor:\n{old}"
         )
     return text.replace(old, new)
 
@@ -511,7 +514,7 @@ def _repair_model_description(plant: PlantDefinition, gen: _Generated, layout: _
         raise FmuBuildError("repair 'header': expected fmiVersion 3.0, structured naming")
     del root.attrib["generationDateAndTime"]
     root.set("instantiationToken", _TOKEN_PLACEHOLDER)
-    root.set("generationTool", f"CasADi {ca.__version__} + plant_models.export")
+    root.set("generationTool", f"CasADi {_CASADI_INSTALLED} + plant_models.export")
     root.set("description", plant.description)
 
     me = root.find("ModelExchange")
@@ -525,7 +528,7 @@ def _repair_model_description(plant: PlantDefinition, gen: _Generated, layout: _
     # Units: <UnitDefinitions> for every unit used (fmpy rejects undefined units).
     if root.find("UnitDefinitions") is not None:
         raise FmuBuildError("repair 'units': the generated XML already has <UnitDefinitions>")
-    used = sorted({el.get("unit") for el in root.iter("Float64") if el.get("unit")})
+    used = sorted({unit for el in root.iter("Float64") if (unit := el.get("unit"))})
     unknown = [u for u in used if u not in UNITS]
     if not used or unknown:
         raise FmuBuildError(f"repair 'units': units {unknown or used} missing from export.UNITS")
@@ -548,10 +551,10 @@ def _repair_model_description(plant: PlantDefinition, gen: _Generated, layout: _
         raise FmuBuildError(
             "repair 'names': no `__assign__der(...)__` locals found; casadi's naming changed"
         )
-    dead_vrs = set()
+    dead_vrs: set[str] = set()
     for el in list(mv):
         if el.get("name") in layout.dead:
-            dead_vrs.add(el.get("valueReference"))
+            dead_vrs.add(el.get("valueReference", "?"))
             mv.remove(el)
     arrays = ("x_vr", "z_vr", "u_vr", "p_vr", "xdot_vr", "alg_vr", "y_vr", "zero_vr")
     live = {str(vr) for a in arrays for vr in layout.vr_array(gen, a)}
@@ -572,7 +575,7 @@ def _repair_model_description(plant: PlantDefinition, gen: _Generated, layout: _
     values.update({s.name: s.start for s in plant.inputs})
     fixed = {s.name for s in plant.parameters if s.fixed}
     for el in mv:
-        name = el.get("name")
+        name = el.get("name", "")
         if name in plant.state_names and (el.get("initial") != "exact" or "start" not in el.attrib):
             raise FmuBuildError(
                 f"repair 'state start': state {name} is not initial='exact' with start"
@@ -582,8 +585,11 @@ def _repair_model_description(plant: PlantDefinition, gen: _Generated, layout: _
                 raise FmuBuildError(f"repair 'start values': unexpected start on {name}")
             continue
         value = values[name]
-        binary = layout.start[layout.offsets[int(el.get("valueReference"))]]
-        written = float(el.get("start"))
+        binary = layout.start[layout.offsets[layout.vr(name)]]
+        start = el.get("start")
+        if start is None:
+            raise FmuBuildError(f"repair 'start values': {name} has no start in the XML")
+        written = float(start)
         if binary != value or not np.isclose(written, value, rtol=1e-5, atol=1e-12):
             raise FmuBuildError(
                 f"repair 'start values': {name} has start {written} in the XML and {binary} in "
@@ -601,7 +607,7 @@ def _repair_model_description(plant: PlantDefinition, gen: _Generated, layout: _
     deps = _dependencies(plant, layout)
     name_of = {str(v.vr): v.name for v in layout.variables}
     found = {
-        (el.tag, name_of.get(el.get("valueReference"), "?")): sorted(
+        (el.tag, name_of.get(el.get("valueReference", "?"), "?")): sorted(
             int(d) for d in (el.get("dependencies") or "").split()
         )
         for el in ms

@@ -231,7 +231,10 @@ def _equations(x: ca.MX, u: ca.MX, p: ca.MX) -> tuple[ca.MX, ca.MX]:
     a, b = par["a"], par["b"]
     positions = ((a, b), (a, -b), (-a, b), (-a, -b))
     cd, sd = ca.cos(delta), ca.sin(delta)
-    fbx_total, fby_total, mz = 0, 0, 0
+    # Body-frame force sums (N) and yaw moment (N m), accumulated over the four wheels.
+    fbx_total: ca.MX | int = 0
+    fby_total: ca.MX | int = 0
+    mz: ca.MX | int = 0
     omega_dot = []
     for i, (xi, yi) in enumerate(positions):
         vwx = vx - r * yi
