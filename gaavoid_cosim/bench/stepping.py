@@ -49,18 +49,19 @@ def _raw_call_floor(plant: Plant, calls: int) -> float:
 
     fmu = plant._fmu
     vr = plant._out_vrs[:1]
+    vals = (ctypes.c_double * 1)()
     if plant.info.fmi_version == "3.0":
-        fn, vr_t, val_t = fmu.fmi3GetFloat64, ctypes.c_uint32, ctypes.c_double
-        vrs, vals = (vr_t * 1)(*vr), (val_t * 1)()
+        get3 = fmu.fmi3GetFloat64
+        vrs3 = (ctypes.c_uint32 * 1)(*vr)  # fmi3ValueReference: uint32_t
 
         def call() -> None:
-            fn(fmu.component, vrs, 1, vals, 1)
+            get3(fmu.component, vrs3, 1, vals, 1)
     else:
-        fn, vr_t, val_t = fmu.fmi2GetReal, ctypes.c_uint, ctypes.c_double
-        vrs, vals = (vr_t * 1)(*vr), (val_t * 1)()
+        get2 = fmu.fmi2GetReal
+        vrs2 = (ctypes.c_uint * 1)(*vr)  # fmi2ValueReference: unsigned int
 
         def call() -> None:
-            fn(fmu.component, vrs, 1, vals)
+            get2(fmu.component, vrs2, 1, vals)
 
     def loop() -> None:
         for _ in range(calls):

@@ -33,7 +33,7 @@ DECISION_SOURCES: tuple[str, ...] = (
 def source_code(source: str | None) -> float:
     """The run-log code of a decision source: its index in :data:`DECISION_SOURCES`, else -1."""
     try:
-        return float(DECISION_SOURCES.index(source))  # type: ignore[arg-type]
+        return float(DECISION_SOURCES.index(source))
     except ValueError:
         return -1.0
 

@@ -16,12 +16,12 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from matplotlib import rc_context
 from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.collections import EllipseCollection, LineCollection
+from matplotlib.collections import Collection, EllipseCollection, LineCollection
 from matplotlib.colors import Normalize, to_rgba
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
@@ -35,6 +35,9 @@ from gaavoid_cosim.experiments.metrics import contact_onsets as metrics_contact_
 from gaavoid_cosim.world import Scenario
 from gaavoid_cosim.world.geometry import footprint_corners, footprint_disk_distance_frames
 
+if TYPE_CHECKING:
+    from matplotlib.typing import RcKeyType
+
 __all__ = [
     "animate_run",
     "contact_points",
@@ -43,7 +46,7 @@ __all__ = [
     "plot_trajectory",
 ]
 
-_RC = {
+_RC: dict[RcKeyType, Any] = {
     "font.size": 11,
     "axes.titlesize": 12,
     "axes.labelsize": 11,
@@ -347,10 +350,11 @@ def plot_trajectory(
         ax.set_xlim(lo[0], hi[0])  # a path that leaves the plane stays visible
         ax.set_ylim(lo[1], hi[1])
         norm = Normalize(vmin=0.0, vmax=max(float(np.nanmax(v)), 0.1))
+        mappable: Collection
         if n >= 2:
             pts = np.column_stack([x, y])
-            segs = np.stack([pts[:-1], pts[1:]], axis=1)
-            lc = LineCollection(segs, cmap="viridis", norm=norm, lw=2.5, zorder=4.5)
+            segs = np.stack([pts[:-1], pts[1:]], axis=1)  # (n - 1, 2, 2): one line per frame step
+            lc = LineCollection(list(segs), cmap="viridis", norm=norm, lw=2.5, zorder=4.5)
             lc.set_array(0.5 * (v[:-1] + v[1:]))
             ax.add_collection(lc)
             mappable = lc
@@ -557,7 +561,7 @@ def plot_speed_tracking(
 
 # --------------------------------------------------------------------------- animation
 
-_GIF_RC = {"font.size": 7, "axes.titlesize": 9, "axes.labelsize": 7}
+_GIF_RC: dict[RcKeyType, Any] = {"font.size": 7, "axes.titlesize": 9, "axes.labelsize": 7}
 
 #: Colours every GIF palette keeps exactly, besides those of the first frame.
 _GIF_SWATCHES = ("red", "0.35", "black", "white", "tab:blue", _OBSTACLE_COLOUR, "darkred")
@@ -773,7 +777,8 @@ def animate_run(
                 gap = np.hypot(pos[k, :, 0] - x[k], pos[k, :, 1] - y[k]) - surface * radii
                 fc = np.tile(red, (radii.size, 1))
                 fc[:, 3] = np.where(gap <= rng_m, 0.9, 0.3)
-                disks.set_facecolors(fc)
+                # An (N, 4) RGBA array is a valid colour list; the stub takes sequences only.
+                disks.set_facecolor(fc)  # type: ignore[arg-type]
             k0 = 0 if trail is None else int(np.searchsorted(t, t[k] - trail))
             trail_line.set_data(x[k0 : k + 1], y[k0 : k + 1])
             body.set_xy(footprint_corners(x[k], y[k], psi[k], half))

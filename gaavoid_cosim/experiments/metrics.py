@@ -330,7 +330,7 @@ def compute_metrics(
 
     return RunMetrics(
         success=bool(success),
-        travel_time=float(goal_time) if success else math.nan,
+        travel_time=float(goal_time) if success and goal_time is not None else math.nan,
         collisions=collisions,
         min_clearance=min_clearance,
         path_length=float(np.sum(steps)),

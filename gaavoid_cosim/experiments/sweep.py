@@ -955,7 +955,9 @@ def run_sweep(
         if row is not None and not (retry_failed and row["status"] != "ok"):
             continue
         if config.plant is None:
-            extra = {"plant_map": map_path} if config.plant_map is None and map_path else {}
+            extra: dict[str, Any] = (
+                {"plant_map": map_path} if config.plant_map is None and map_path else {}
+            )
             config = dataclasses.replace(config, plant=plant_path, **extra)
         tasks.append((i, config, ident))
 

@@ -262,7 +262,9 @@ def _bootstrap(
     return math.nan, math.nan, "none"
 
 
-def relative_change(before: Sequence[float], after: Sequence[float]) -> Effect:
+def relative_change(
+    before: Sequence[float] | np.ndarray, after: Sequence[float] | np.ndarray
+) -> Effect:
     """``mean(after) / mean(before) - 1`` over paired units, with a bootstrap interval.
 
     Pairs with a non-finite member are dropped.
@@ -289,7 +291,9 @@ def relative_change(before: Sequence[float], after: Sequence[float]) -> Effect:
     return Effect(estimate, low, high, n, f"{method} bootstrap over {n} pairs")
 
 
-def paired_difference(before: Sequence[float], after: Sequence[float]) -> CellStats:
+def paired_difference(
+    before: Sequence[float] | np.ndarray, after: Sequence[float] | np.ndarray
+) -> CellStats:
     """Mean of ``after - before`` over pairs with a t-interval (pairs with a NaN are dropped)."""
     b = np.asarray(before, dtype=float)
     a = np.asarray(after, dtype=float)
@@ -308,9 +312,9 @@ def _log_slope(alpha: np.ndarray, log_t: np.ndarray, groups: np.ndarray) -> floa
 
 
 def alpha_growth(
-    alpha: Sequence[float],
-    travel_time: Sequence[float],
-    seeds: Sequence[int] | None = None,
+    alpha: Sequence[float] | np.ndarray,
+    travel_time: Sequence[float] | np.ndarray,
+    seeds: Sequence[int] | np.ndarray | None = None,
     groups: Sequence[Any] | None = None,
     per: float = 0.1,
 ) -> Effect:
@@ -596,8 +600,8 @@ def _table3_section(doc: ReportDocument, results: SweepResults | None) -> Verdic
     if p1 != p0:
         by_unit = {(r["period"], r["seed"], _weights_key(r)): r for r in rows}
         units = sorted({(r["seed"], _weights_key(r)) for r in rows})
-        pairs = [(by_unit.get((p0, *u)), by_unit.get((p1, *u))) for u in units]
-        pairs = [(a, b) for a, b in pairs if a is not None and b is not None]
+        candidates = [(by_unit.get((p0, *u)), by_unit.get((p1, *u))) for u in units]
+        pairs = [(a, b) for a, b in candidates if a is not None and b is not None]
         before = _values([a for a, _ in pairs], "control_error_paper")
         after = _values([b for _, b in pairs], "control_error_paper")
         effect = relative_change(before, after)
@@ -608,12 +612,12 @@ def _table3_section(doc: ReportDocument, results: SweepResults | None) -> Verdic
                 _values([b for _, b in sel], "control_error_paper"),
             )
             k = _set_number(sel[0][0]) if sel else None
-            paper = (
+            paper_change = (
                 PAPER_TABLE3[(50, k)][0] / PAPER_TABLE3[(5, k)][0] - 1.0
                 if k and (p0, p1) == (5, 50)
                 else math.nan
             )
-            per_set.append([set_label(*w), eff.text(), _pct(paper)])
+            per_set.append([set_label(*w), eff.text(), _pct(paper_change)])
         for metric, label in (("mean_abs_error", "mean |e|"), ("rmse", "RMSE"), ("iae", "IAE")):
             other_effects[label] = relative_change(
                 _values([a for a, _ in pairs], metric), _values([b for _, b in pairs], metric)

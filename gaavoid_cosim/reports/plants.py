@@ -231,8 +231,9 @@ def _build_foreign(names: Sequence[str], out: Path, reuse: bool = False) -> dict
     for n in names:
         paths[n] = out / f"{n}.fmu"
         side = out / f"{n}.map.toml"
-        if FOREIGN[n].mapping:
-            shutil.copyfile(FOREIGN_DIR / FOREIGN[n].mapping, side)
+        mapping = FOREIGN[n].mapping
+        if mapping:
+            shutil.copyfile(FOREIGN_DIR / mapping, side)
         else:
             side.unlink(missing_ok=True)
     return paths
