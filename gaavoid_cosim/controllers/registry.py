@@ -95,7 +95,7 @@ def _deferred(spec: str, load: Callable[[], object]) -> PlannerFactory:
         target = load()
         if not callable(target):
             raise UnknownPlannerError(f"planner {spec!r} names {target!r}, which is not callable")
-        return target(stack)  # type: ignore[no-any-return]
+        return target(stack)
 
     return factory
 
@@ -109,7 +109,7 @@ def _import_path(name: str) -> PlannerFactory:
         raise UnknownPlannerError(
             f"planner {name!r}: cannot import module {module_name!r} ({exc})"
         ) from None
-    target = module
+    target: object = module
     for part in attribute.split("."):
         target = getattr(target, part, None)
         if target is None:
@@ -118,7 +118,7 @@ def _import_path(name: str) -> PlannerFactory:
             )
     if not callable(target):
         raise UnknownPlannerError(f"planner {name!r} names {target!r}, which is not callable")
-    return target  # type: ignore[return-value]
+    return target
 
 
 def planner_names() -> tuple[str, ...]:
