@@ -1114,12 +1114,15 @@ def _next_generation(pop, fit, feas, keep, child, cfit, cfeas):
 
 
 @_jit
-def ga_paper(u, ga, position, goal, velocity, previous, has_previous, consts, obst):
+def ga_paper(
+    u, ga, cfg, position, goal, velocity, previous, has_previous, obs_pos, obs_vel, obs_rad, lo, hi
+):  # fmt: skip
     """The GA with the paper's evaluator, start to end; returns ``(pop, fit, feas)``.
 
     ``ga`` holds ``population, elite_count, generations, tournament_size,
     mutation_probability, v_max``; ``u`` every random number of the decision
-    (:meth:`~gaavoid_cosim.controllers.planner.GAPlanner.step`).
+    (:meth:`~gaavoid_cosim.controllers.planner.GAPlanner.step`).  The other
+    arguments are those of :func:`paper_bind`.
     """
     p = int(ga[0])
     e = int(ga[1])
@@ -1129,6 +1132,9 @@ def ga_paper(u, ga, position, goal, velocity, previous, has_previous, consts, ob
     vmax = ga[5]
     nc = p - e
     width = 2 * nc * n_t + 4 * nc
+    consts, obst = paper_bind(
+        position, goal, previous, has_previous, obs_pos, obs_vel, obs_rad, lo, hi, cfg
+    )
     pop = ga_seed_population(u, p, vmax, position, goal, velocity, previous, has_previous)
     fit = np.empty(p)
     feas = np.empty(p, dtype=np.bool_)

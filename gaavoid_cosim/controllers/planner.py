@@ -508,51 +508,43 @@ class _PaperBound(BoundEvaluator):
     """
 
     def __init__(self, ev: PaperEvaluator, inputs: PlannerInputs) -> None:
-        cfg = ev.config
         obs = inputs.obstacles
         b, half = inputs.bounds, inputs.half_size
-        lo = np.array([b.xmin + half, b.ymin + half])
-        hi = np.array([b.xmax - half, b.ymax - half])
-        self._cfg, self._inputs, self._n = cfg, inputs, len(obs)
-        self._position = _xy(inputs.position)
-        self._goal = _xy(inputs.goal)
-        self._velocity = _xy(inputs.velocity)
-        self._previous = _xy(inputs.previous)
-        self._has_previous = inputs.previous is not None
-        self._consts, self._obst = K.paper_bind(
-            self._position,
-            self._goal,
-            self._previous,
-            self._has_previous,
+        self._ev, self._inputs, self._n = ev, inputs, len(obs)
+        self._cfg = ev.config
+        self._args = (
+            ev.packed,
+            _xy(inputs.position),
+            _xy(inputs.goal),
+            _xy(inputs.velocity),
+            _xy(inputs.previous),
+            inputs.previous is not None,
             np.ascontiguousarray(obs.positions, dtype=np.float64),
             np.ascontiguousarray(obs.velocities, dtype=np.float64),
             np.ascontiguousarray(obs.radii, dtype=np.float64),
-            lo,
-            hi,
-            ev.packed,
+            np.array([b.xmin + half, b.ymin + half]),
+            np.array([b.xmax - half, b.ymax - half]),
         )
+        self._bound: tuple[np.ndarray, np.ndarray] | None = None
+
+    def _constants(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._bound is None:
+            cfg, pos, goal, _, prev, has_prev, opos, ovel, orad, lo, hi = self._args
+            self._bound = K.paper_bind(pos, goal, prev, has_prev, opos, ovel, orad, lo, hi, cfg)
+        return self._bound
 
     def evaluate(self, candidates: np.ndarray) -> Evaluation:
+        consts, obst = self._constants()
         cand = np.ascontiguousarray(candidates, dtype=np.float64).reshape(-1, 2)
         fit = np.empty(len(cand))
         feas = np.empty(len(cand), dtype=bool)
-        K.paper_evaluate(cand, self._consts, self._obst, fit, feas)
+        K.paper_evaluate(cand, consts, obst, fit, feas)
         return Evaluation(fit, feas)
 
     def search(
         self, u: np.ndarray, planner: GAPlanner
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return K.ga_paper(
-            u,
-            planner.packed,
-            self._position,
-            self._goal,
-            self._velocity,
-            self._previous,
-            self._has_previous,
-            self._consts,
-            self._obst,
-        )
+        return K.ga_paper(u, planner.packed, *self._args)
 
     def time_to_collision(self, candidates: np.ndarray) -> np.ndarray:
         inp = self._inputs
@@ -705,7 +697,7 @@ class GAPlanner:
             dtype=float,
         )
         nc = c.population - c.elite_count
-        self._n_random = 2 * c.population + c.generations * (2 * nc * c.tournament_size + 4 * nc)
+        self._u = np.empty(2 * c.population + c.generations * (2 * nc * c.tournament_size + 4 * nc))
         self._seed = seed
         self.reset(seed)
 
@@ -745,7 +737,7 @@ class GAPlanner:
         seen = inputs if perceived is inputs.obstacles else _with_obstacles(inputs, perceived)
         judge = self.evaluator.bind(seen)
         # Every random number of this decision, in one draw of fixed size.
-        u = self._rng.random(self._n_random)
+        u = self._rng.random(out=self._u)
         found = judge.search(u, self)
         pop, fit, feas = found if found is not None else self._search(judge, seen, u)
         best_i = int(np.argmax(fit))
