@@ -242,31 +242,34 @@ def _overshoot(t: np.ndarray, v: np.ndarray, target: float, start: float) -> flo
 
 
 def _windup(
-    speed: SpeedConfig, row: dict[str, Any], duration: float, dv: float = 2.0
+    speed: SpeedConfig,
+    row: dict[str, Any],
+    duration: float,
+    plant: dict[str, float] | None = None,
+    dv: float = 2.0,
 ) -> dict[str, Any]:
-    """Gains that fail the circle criterion on a plant of the box, stepped in the nonlinear loop.
+    """Gains that fail the circle criterion, stepped in the nonlinear loop.
 
-    The plant is the row's worst point of the plant box (its mass, wheel radius
-    and losses; no latency: the failure is at low frequency); the step from
-    1 m/s saturates the drive, and the runs compare the conditional
+    ``plant`` (mass, wheel radius, losses) selects a plant of the box (no
+    latency: the failures are at low frequency); None is the reference plant.
+    The step from 1 m/s saturates the drive; the runs compare the conditional
     anti-windup with none and with the linear loop (no limits).
     """
     from plant_models.reference import ReferencePlantParams
 
-    where = row["box_min_real_at"]
-    params = ReferencePlantParams(
-        m=where["mass"], r_w=where["wheel_radius"], b_v=where["viscous_loss"]
+    params = (
+        ReferencePlantParams(m=plant["mass"], r_w=plant["wheel_radius"], b_v=plant["viscous_loss"])
+        if plant
+        else None
     )
     gains = row["gains"]
     out: dict[str, Any] = {
+        "name": row["name"],
         "gains": [float(g) for g in gains],
         "dv": dv,
         "duration": duration,
-        "plant": {
-            "mass": where["mass"],
-            "wheel_radius": where["wheel_radius"],
-            "viscous_loss": where["viscous_loss"],
-        },
+        "plant": dict(plant) if plant else {"mass": 38.0, "wheel_radius": 0.1, "viscous_loss": 4.0},
+        "k1": row["k1"] if plant is None else math.nan,
     }
     v0, t_step = 1.0, 3.0
     base = linear.with_gains(speed, *gains)
@@ -484,10 +487,16 @@ def analyse_robustness(
     for v in CERTIFIED_30HZ.vertices():
         circle.append(_circle_row("certified box corner", tuple(v), speed, box_pts))
     load = _load_disturbance(speed, linear.linearise_casadi(config.nominal_speed))
-    box_failing = [c for c in circle if c["box_pass"] < c["box_points"] and c["global_pass"]]
-    pick = next((c for c in box_failing if c["name"] == "certified box corner"), None)
-    pick = pick or (box_failing[0] if box_failing else None)
-    windup = _windup(speed, pick, rc.windup_duration) if pick else {}
+    # a corner that fails on the nominal plant and does reach the torque limit in the
+    # speed range; else one that fails on a plant of the box
+    nominal_fail = [c for c in circle if not c["global_pass"] and c["linear_step_up"] < 3.5]
+    box_fail = [c for c in circle if c["box_pass"] < c["box_points"] and c["global_pass"]]
+    windup: dict[str, Any] = {}
+    if nominal_fail:
+        windup = _windup(speed, nominal_fail[0], rc.windup_duration)
+    elif box_fail:
+        where = box_fail[0]["box_min_real_at"]
+        windup = _windup(speed, box_fail[0], rc.windup_duration, where)
     timings["saturation"] = time.perf_counter() - t0
 
     # ---- 3a. the projected law's runs (needed for its gain sets in the table)
@@ -1180,29 +1189,42 @@ def _saturation_section(doc: ReportDocument, an: RobustAnalysis, speed: SpeedCon
         _fig_circle(an, speed),
         "Nyquist curves against the circle criterion's line Re L = -1.",
     )
+    fails = [c for c in an.circle if not c["global_pass"]]
+    if fails:
+        doc.p(
+            "Nominal failures: "
+            + "; ".join(
+                f"{tuple(round(x, 3) for x in c['gains'])} (largest linear step "
+                f"{_fmt(c['linear_step_up'], 3)} m/s"
+                + (
+                    ", beyond the 0-3.5 m/s speed range: it never reaches the limit)"
+                    if c["linear_step_up"] > 3.5
+                    else ")"
+                )
+                for c in fails
+            )
+            + ". Over the plant box the criterion fails wherever Ki/Kp exceeds about the loss "
+            "pole |a| = b_v/m_eff (low losses, heavy robot), Table 4 and the MIT rule's gains "
+            "included (column 'plant box: pass')."
+        )
     w = an.windup
     if w:
         pl = w["plant"]
+        c, nw, li = w["conditional"], w["none"], w["linear"]
         doc.p(
-            "The nominal failures are the low-Kp, high-Ki corners, whose commands stay small: "
-            "their largest linear step (column 'linear step up') exceeds the 0-3.5 m/s speed "
-            "range, so they never reach the limit and the criterion's failure costs nothing "
-            "there. Over the plant box the criterion fails wherever Ki/Kp exceeds about the "
-            "loss pole |a| = b_v/m_eff (low losses, heavy robot): Table 4 and the MIT rule's "
-            "gains included. A corner that fails there, in the nonlinear loop on that plant "
-            f"({pl['mass']:g} kg, {pl['wheel_radius']:g} m, {pl['viscous_loss']:g} N.s/m): gains "
-            f"{tuple(round(x, 3) for x in w['gains'])}, step {w['dv']:g} m/s from 1 m/s, "
-            f"{w['duration']:g} s. Overshoot {_fmt(w['conditional']['overshoot_percent'], 3)} % "
-            f"with the conditional anti-windup, {_fmt(w['none']['overshoot_percent'], 3)} % "
-            f"without, {_fmt(w['linear']['overshoot_percent'], 3)} % for the linear loop; "
-            f"settling (2 %) {_fmt(w['conditional']['settling_time'], 3)} / "
-            f"{_fmt(w['none']['settling_time'], 3)} / {_fmt(w['linear']['settling_time'], 3)} s; "
-            "peak-to-peak over the last 5 s "
-            f"{_fmt(w['conditional']['tail_peak_to_peak'], 3)} / "
-            f"{_fmt(w['none']['tail_peak_to_peak'], 3)} m/s. No describing-function limit "
-            "cycle is predicted for any row and none appears: the criterion is sufficient "
-            "only, and where it fails the cost is windup (overshoot, slow settling), which the "
-            "conditional anti-windup removes."
+            f"A failing corner in the nonlinear loop: {w['name']} "
+            f"{tuple(round(x, 3) for x in w['gains'])} on the plant {pl['mass']:g} kg, "
+            f"{pl['wheel_radius']:g} m, {pl['viscous_loss']:g} N.s/m, a {w['dv']:g} m/s step from "
+            f"1 m/s (it saturates the drive), {w['duration']:g} s. Conditional anti-windup / "
+            f"none / linear loop without limits: overshoot {_fmt(c['overshoot_percent'], 3)} / "
+            f"{_fmt(nw['overshoot_percent'], 3)} / {_fmt(li['overshoot_percent'], 3)} %, "
+            f"settling (2 %) {_fmt(c['settling_time'], 3)} / {_fmt(nw['settling_time'], 3)} / "
+            f"{_fmt(li['settling_time'], 3)} s, peak-to-peak over the last 5 s "
+            f"{_fmt(c['tail_peak_to_peak'], 3)} / {_fmt(nw['tail_peak_to_peak'], 3)} / "
+            f"{_fmt(li['tail_peak_to_peak'], 3)} m/s. The describing function predicts no limit "
+            "cycle for any row, and none appears: the circle criterion is sufficient only, and "
+            "its failure here marks the corners where saturation is not proven harmless, not "
+            "an instability that was found."
         )
 
 
