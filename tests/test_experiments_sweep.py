@@ -56,7 +56,7 @@ def test_named_sweeps_are_the_papers_grids():
     assert len(t3) == 150
     assert axes["period"] == (5, 10, 15, 30, 50)
     assert axes["weights"] == tuple(PAPER_TABLE2[k] for k in range(1, 7))
-    assert axes["seed"] == (0, 1, 2, 3, 4)
+    assert tuple(axes["seed"]) == (0, 1, 2, 3, 4)
     assert {c.pid for c in t3.configs()} == {"adaptive"}
 
     t5 = load_sweep("table5")
@@ -93,7 +93,7 @@ def test_grid_order_is_last_axis_fastest_and_ids_are_stable():
 
 def test_with_seeds_and_replaced():
     spec = load_sweep("table5").with_seeds(3)
-    assert spec.axes["seed"] == (0, 1, 2) and len(spec) == 6
+    assert tuple(spec.axes["seed"]) == (0, 1, 2) and len(spec) == 6
     short = spec.replaced(duration=1.5)
     assert {c.duration for c in short.configs()} == {1.5}
     assert spec.to_dict() != short.to_dict()
@@ -146,7 +146,7 @@ def test_grid_file_unknown_keys(tmp_path, text, message):
         ("[grid]\nperiod = ['5']\n", r"period = '5': must be an integer"),
         ("[grid]\nweights = [[0.5, 0.5]]\n", r"must be three numbers"),
         ("[grid]\nperiod = []\n", r"non-empty list"),
-        ("[grid]\nweights = [[0.5, 0.6, 0.0]]\n", r"run \(weights=\(0.5, 0.6, 0.0\)\)"),
+        ("[grid]\nweights = [[0.5, 0.6, 0.0]]\n", r"weights = \(0.5, 0.6, 0.0\): .*sum to 1"),
         ("[grid]\npid = ['fuzzy']\n", r"pid must be one of"),
         ("[base]\nperiod = 5\n[grid]\nperiod = [5]\n", r"'period' is set twice"),
         ("[base]\nperiod = 5\n", r"\[grid\] needs at least one axis"),
@@ -268,7 +268,9 @@ def test_resume_skips_finished_runs(tmp_path, reference_fmu, finished, monkeypat
 
 
 def test_existing_results_need_resume_or_overwrite(tmp_path, reference_fmu, finished):
-    with pytest.raises(SweepError, match="already holds sweep results; pass resume"):
+    with pytest.raises(
+        SweepError, match=r"already holds sweep results: pass --resume \(resume=True\)"
+    ):
         run_sweep(mini_spec(), tmp_path / "done", plant=reference_fmu)
     res = run_sweep(
         mini_spec(seeds=(0,)),
@@ -415,3 +417,94 @@ def test_bench_sweep_prints_ratios(tmp_path, reference_fmu, capsys):
     assert set(times) >= {"serial", "pool", "dask"} and times["identical"] == 1.0
     assert "vs serial" in out and "same numbers on all three executors: yes" in out
     assert out.count("x\n") == 3
+
+
+# ----------------------------------------------------------------------------- checksums and scale
+
+
+@pytest.mark.parametrize(
+    ("column", "value"),
+    [("travel_time", "7.1"), ("collisions", "0"), ("status", "failed"), ("seed", "1")],
+)
+def test_a_hand_edited_row_is_found_on_resume(tmp_path, reference_fmu, finished, column, value):
+    """A plausible edit (a number that parses) still does not match the row's checksum."""
+    out = tmp_path / "done"
+    path = out / "results.csv"
+    lines = path.read_text().splitlines(keepends=True)
+    fields = lines[2].rstrip("\n").split(",")
+    if fields[COLUMNS.index(column)] == value:
+        value = value + "1"
+    fields[COLUMNS.index(column)] = value
+    path.write_text("".join([lines[0], lines[1], ",".join(fields) + "\n", *lines[3:]]))
+    message = r"results.csv line 3 \(run 1\) does not match its checksum: a value in it was changed"
+    with pytest.raises(ResultsFileError, match=message):
+        run_sweep(mini_spec(), out, resume=True, plant=reference_fmu, progress=False)
+    with pytest.raises(ResultsFileError, match=message):
+        read_results(out)
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: load_sweep("table3", seeds=10**12),
+        lambda: SweepSpec.from_dict({"grid": {"seed": {"start": 0, "count": 10**12}}}),
+        lambda: SweepSpec("big", grid=(("seed", range(10**6)), ("period", tuple(range(1, 101))))),
+    ],
+    ids=["--seeds", "seed count in a grid file", "product of axes"],
+)
+def test_absurd_grids_are_refused_with_their_size(make):
+    with pytest.raises(
+        GridFileError,
+        match=r"the grid would have [\d,]+ runs, more than the "
+        r"10,000,000 a sweep may have \(at one second per run: [\d,.e+]+ years\)",
+    ):
+        make()
+
+
+class _Stop(BaseException):
+    """Ends the fake sweep below (not an Exception: the executor records those as failures)."""
+
+
+def _fake_sweep(spec, out, monkeypatch, stop_after, **kwargs):
+    """Run ``spec`` with a fake run (no co-simulation) for ``stop_after`` runs; calls, s, bytes."""
+    import tracemalloc
+
+    calls = []
+
+    def fake_run(index, config, ident, limits=None):
+        calls.append(index)
+        if len(calls) > stop_after:
+            raise _Stop
+        row = dict.fromkeys(COLUMNS)
+        row.update(sweep._config_row(index, config), run_id=ident, status="ok", wall_time=0.0)
+        return row
+
+    monkeypatch.setattr(sweep, "execute_run", fake_run)
+    fmu = out.parent / "stub.fmu"
+    fmu.write_bytes(b"stub")  # never opened: the fake run does not run it
+    spec.config_at(0)  # imports done before measuring
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    with pytest.raises(_Stop):
+        sweep.execute_sweep(spec, out, plant=fmu, progress=False, **kwargs)
+    elapsed = time.perf_counter() - t0
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    return calls, elapsed, peak
+
+
+def test_a_million_run_grid_starts_at_once_with_flat_memory(tmp_path, monkeypatch):
+    small = SweepSpec("small", base=(("duration", 1.0),), grid=(("seed", range(10**3)),))
+    big = SweepSpec("million", base=(("duration", 1.0),), grid=(("seed", range(10**6)),))
+    assert len(big) == 10**6
+    _, _, peak_small = _fake_sweep(small, tmp_path / "small", monkeypatch, 200)
+    calls, elapsed, peak_big = _fake_sweep(big, tmp_path / "big", monkeypatch, 200)
+    rows = data_lines(tmp_path / "big" / "results.csv")
+    assert len(rows) == 200 and calls[:3] == [0, 1, 2]
+    assert elapsed < 10.0, elapsed  # no expansion of the grid before the first run
+    # 1000 times the runs, about the same memory: one status byte per run (1 MB), no configs
+    assert peak_big - peak_small < 3e6, (peak_small, peak_big)
+    assert len((tmp_path / "big" / "sweep.json").read_text()) < 2000  # the seed axis as a range
+    # a resume reads the 200 rows back and goes on from run 200
+    calls, _, _ = _fake_sweep(big, tmp_path / "big", monkeypatch, 10, resume=True)
+    assert calls[0] == 200

@@ -233,27 +233,35 @@ class Executor:
     ) -> Iterator[tuple[int, Any]]:
         """``(position, result)`` of every task, in completion order.
 
-        A task that raises, or whose worker process dies, gives a
-        :class:`TaskFailed` as its result; the others go on (a broken process
-        pool is replaced, and every task that was in flight on it fails).
+        ``tasks`` is consumed lazily -- only :meth:`window` tasks are in flight
+        at once -- so a generator of a million tasks starts at once and holds
+        no more than that.  A task that raises, or whose worker process dies,
+        gives a :class:`TaskFailed` as its result; the others go on (a broken
+        process pool is replaced, and every task that was in flight on it fails).
         """
-        tasks = [tuple(t) for t in tasks]
+        source = enumerate(tuple(t) for t in tasks)
         if self.serial:
-            for i, task in enumerate(tasks):
+            for i, task in source:
                 try:
                     value = fn(*task)
                 except Exception as exc:  # noqa: BLE001 - handed to the caller
                     value = TaskFailed(exc)
                 yield i, value
             return
-        pending = list(reversed(list(enumerate(tasks))))
         inflight: dict[cf.Future[Any], int] = {}
         ex = self._make()
         window = self.window()
-        while pending or inflight:
-            while pending and len(inflight) < window:
-                i, task = pending.pop()
+        exhausted = False
+        while not exhausted or inflight:
+            while not exhausted and len(inflight) < window:
+                item = next(source, None)
+                if item is None:
+                    exhausted = True
+                    break
+                i, task = item
                 inflight[ex.submit(fn, *task)] = i
+            if not inflight:
+                break
             done, _ = cf.wait(inflight, return_when=cf.FIRST_COMPLETED)
             broken = False
             for fut in done:

@@ -25,10 +25,24 @@ Results
 as each run finishes, in completion order; ``OUT/sweep.json`` describes the
 sweep, so that ``resume=True`` can check the file belongs to it, and skip the
 runs already recorded.  A kill loses only the runs in flight; a torn last line
-(a kill during the write) is dropped on reading.  A run that raises, or whose
-plant faults, is recorded with ``status = "failed"`` and its error, and the
-sweep goes on; ``retry_failed=True`` runs those again (the newest row of a run
-wins).  :attr:`SweepResults.rows` is in grid order, whatever the executor.
+(a kill during the write) is dropped on reading.  Every row ends with a
+checksum of its other fields: a row edited by hand, or corrupted, is refused
+on reading, naming its line.  A run that raises, or whose plant faults, is
+recorded with ``status = "failed"`` and its error, and the sweep goes on;
+``retry_failed=True`` runs those again (the newest row of a run wins).
+:attr:`SweepResults.rows` is in grid order, whatever the executor.
+
+Scale
+-----
+The grid is never expanded as a whole: runs are generated one at a time as
+workers take them (a seed axis ``{start, count}`` or ``seeds=N`` is a
+``range``), finished runs are remembered in one byte per run, and the results
+file is read line by line, so a million-run grid starts at once and its memory
+does not grow with the grid (:func:`execute_sweep`; :func:`run_sweep` also
+returns every row).  A grid of more than :data:`MAX_RUNS` runs is refused with
+its size.  Every run is isolated and bounded by the sweep's
+:class:`~gaavoid_cosim.experiments.limits.RunLimits` (watchdog, wall-clock
+limit per run): a stuck plant is a failed row naming the step.
 """
 
 from __future__ import annotations
@@ -39,7 +53,6 @@ import dataclasses
 import difflib
 import hashlib
 import io
-import itertools
 import json
 import math
 import os
@@ -47,7 +60,7 @@ import socket
 import sys
 import time
 import tomllib
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeGuard
@@ -63,6 +76,7 @@ from gaavoid_cosim.experiments.executor import (
     progress_bar,
     require_main_guard,
 )
+from gaavoid_cosim.experiments.limits import RunLimits
 from gaavoid_cosim.experiments.metrics import RunMetrics
 
 __all__ = [
@@ -77,7 +91,10 @@ __all__ = [
     "SweepError",
     "SweepResults",
     "SweepSpec",
+    "MAX_RUNS",
+    "SweepSummary",
     "bench_sweep",
+    "execute_sweep",
     "list_sweeps",
     "load_sweep",
     "read_results",
@@ -85,7 +102,9 @@ __all__ = [
 ]
 
 FORMAT = "gaavoid-sweep-results"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: Most runs a sweep may have (at a second per run, 10^7 runs take four months).
+MAX_RUNS = 10_000_000
 RESULTS_NAME = "results.csv"
 SIDECAR_NAME = "sweep.json"
 DEFAULT_OUT_ROOT = Path("runs") / "sweeps"
@@ -128,7 +147,9 @@ CONFIG_COLUMNS: tuple[str, ...] = ("index", "run_id") + tuple(
 STATUS_COLUMNS: tuple[str, ...] = ("status", "error", "wall_time", "worker")
 #: The per-run metrics, :class:`~gaavoid_cosim.experiments.metrics.RunMetrics` fields in order.
 METRIC_COLUMNS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(RunMetrics))
-COLUMNS: tuple[str, ...] = CONFIG_COLUMNS + STATUS_COLUMNS + METRIC_COLUMNS
+#: The last column: 16 hex digits of the SHA-256 of the row's other fields as written.
+CHECKSUM_COLUMN = "checksum"
+COLUMNS: tuple[str, ...] = CONFIG_COLUMNS + STATUS_COLUMNS + METRIC_COLUMNS + (CHECKSUM_COLUMN,)
 #: Columns that measure the machine, not the run: they differ between executors.
 TIMING_COLUMNS: tuple[str, ...] = (
     "wall_time",
@@ -140,7 +161,7 @@ TIMING_COLUMNS: tuple[str, ...] = (
 
 _TYPES: dict[str, type] = {c: _FIELD_TYPES.get(c, str) for c in CONFIG_COLUMNS}
 _TYPES.update(index=int, alpha=float, beta=float, gamma=float)
-_TYPES.update(status=str, error=str, wall_time=float, worker=str)
+_TYPES.update(status=str, error=str, wall_time=float, worker=str, checksum=str)
 for _f in dataclasses.fields(RunMetrics):
     _TYPES[_f.name] = {"bool": bool, "int": int}.get(str(_f.type), float)
 
@@ -187,7 +208,16 @@ def _unknown_key(key: str, known: Iterable[str], where: str) -> GridFileError:
     return GridFileError(f"{where}: unknown key {key!r} (known: {', '.join(known)}){hint}")
 
 
-def _seed_axis(value: Any, where: str) -> tuple[int, ...]:
+def _check_size(runs: int, where: str) -> None:
+    """Refuse a grid of more than :data:`MAX_RUNS` runs, with its size."""
+    if runs > MAX_RUNS:
+        raise GridFileError(
+            f"{where}: the grid would have {runs:,} runs, more than the {MAX_RUNS:,} a sweep "
+            f"may have (at one second per run: {runs / 3.15576e7:,.3g} years)"
+        )
+
+
+def _seed_axis(value: Any, where: str) -> Sequence[int]:
     """``[0, 1, 2]`` or ``{start = 0, count = 20}`` -> seeds."""
     if isinstance(value, Mapping):
         for key in value:
@@ -198,7 +228,8 @@ def _seed_axis(value: Any, where: str) -> tuple[int, ...]:
             raise GridFileError(
                 f"{where}: seed = {dict(value)!r}: needs integers start >= 0 and count >= 1"
             )
-        return tuple(range(start, start + count))
+        _check_size(count, f"{where}: seed = {dict(value)!r}")
+        return range(start, start + count)
     if not isinstance(value, list) or not value:
         raise GridFileError(
             f"{where}: seed = {value!r}: must be a non-empty list of seeds or "
@@ -245,6 +276,9 @@ class SweepSpec:
         for key, values in self.grid:
             if not values:
                 raise GridFileError(f"{where}: grid axis {key!r} has no values")
+        grid = tuple((k, v if isinstance(v, range) else tuple(v)) for k, v in self.grid)
+        object.__setattr__(self, "grid", grid)
+        _check_size(len(self), where)
 
     # -- construction -------------------------------------------------------------
 
@@ -301,7 +335,7 @@ class SweepSpec:
             grid.append((k, values))
         spec = cls(name, base, tuple(grid), description, source)
         try:
-            spec.configs()
+            spec.validate()
         except ValueError as exc:
             raise GridFileError(f"{where}: {exc}") from None
         return spec
@@ -312,7 +346,7 @@ class SweepSpec:
             "name": self.name,
             "description": self.description,
             "base": {k: _jsonable(v) for k, v in self.base},
-            "grid": [[k, [_jsonable(v) for v in values]] for k, values in self.grid],
+            "grid": [[k, _axis_json(values)] for k, values in self.grid],
         }
 
     @classmethod
@@ -320,7 +354,7 @@ class SweepSpec:
         """Inverse of :meth:`to_dict` (as stored in ``sweep.json``)."""
         try:
             base = tuple((k, _from_json(k, v)) for k, v in data["base"].items())
-            grid = tuple((k, tuple(_from_json(k, v) for v in vs)) for k, vs in data["grid"])
+            grid = tuple((k, _axis_from_json(k, vs)) for k, vs in data["grid"])
             return cls(data["name"], base, grid, data.get("description", ""), source)
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise ResultsFileError(f"{source}: sweep description is not valid: {exc}") from None
@@ -338,8 +372,15 @@ class SweepSpec:
 
     def with_seeds(self, seeds: int | Sequence[int]) -> SweepSpec:
         """The spec with the seed axis set to ``range(seeds)`` (or the given seeds)."""
-        values = tuple(range(seeds)) if isinstance(seeds, int) else tuple(int(s) for s in seeds)
-        if not values or any(s < 0 for s in values):
+        if isinstance(seeds, int) and not isinstance(seeds, bool):
+            _check_size(
+                seeds * (len(self) // max(len(self.axes.get("seed", (0,))), 1)),
+                f"sweep {self.name!r} with {seeds:,} seeds",
+            )
+            values: Sequence[int] = range(seeds)
+        else:
+            values = tuple(int(s) for s in seeds)
+        if not values or (not isinstance(values, range) and any(s < 0 for s in values)):
             raise GridFileError(
                 f"sweep {self.name!r}: needs at least one seed, each >= 0, got {seeds!r}"
             )
@@ -361,19 +402,74 @@ class SweepSpec:
     def __len__(self) -> int:
         return math.prod(len(v) for _, v in self.grid)
 
-    def runs(self) -> list[tuple[str, RunConfig]]:
-        """Every run of the grid as ``(run_id, config)``, in grid order (last axis fastest)."""
+    def values_at(self, index: int) -> dict[str, Any]:
+        """The RunConfig fields of run ``index`` (grid order, the last axis fastest)."""
+        if not 0 <= index < len(self):
+            raise IndexError(f"sweep {self.name!r} has no run {index}")
+        values = dict(self.base)
+        picked = []
+        for key, axis in reversed(self.grid):
+            index, k = divmod(index, len(axis))
+            picked.append((key, axis[k]))
+        values.update(reversed(picked))
+        return values
+
+    def run_id_at(self, index: int) -> str:
+        """The :func:`run_id` of run ``index``."""
+        return run_id(self.values_at(index))
+
+    def config_at(self, index: int) -> RunConfig:
+        """The RunConfig of run ``index``; GridFileError names the run if it is invalid."""
+        values = self.values_at(index)
+        try:
+            return RunConfig(**values)
+        except ValueError as exc:
+            keys = [k for k, _ in self.grid]
+            shown = ", ".join(f"{k}={values[k]!r}" for k in keys)
+            raise GridFileError(f"sweep {self.name!r}, run ({shown}): {exc}") from None
+
+    def validate(self) -> None:
+        """Check every axis value (against the first value of the other axes), cheaply.
+
+        The whole grid is not built: a combination that is invalid although
+        each of its values is valid on its own is found when it is run (it is
+        recorded as a failed run naming it).
+        """
+        base = dict(self.base)
+        first = {k: v[0] for k, v in self.grid}
+        for key, axis in self.grid:
+            for value in axis if not isinstance(axis, range) else (axis[0], axis[-1]):
+                try:
+                    RunConfig(**{**base, **first, key: value})
+                except ValueError as exc:
+                    raise GridFileError(f"sweep {self.name!r}, {key} = {value!r}: {exc}") from None
+
+    def iter_runs(self) -> Iterator[tuple[int, str]]:
+        """``(index, run_id)`` of every run, in grid order, generated one at a time.
+
+        An odometer over the axes (``itertools.product`` would copy every axis,
+        a million-seed range included, into a tuple first).
+        """
         base = dict(self.base)
         keys = [k for k, _ in self.grid]
-        out = []
-        for combo in itertools.product(*(v for _, v in self.grid)):
-            values = {**base, **dict(zip(keys, combo, strict=True))}
-            try:
-                out.append((run_id(values), RunConfig(**values)))
-            except ValueError as exc:
-                shown = ", ".join(f"{k}={v!r}" for k, v in zip(keys, combo, strict=True))
-                raise GridFileError(f"sweep {self.name!r}, run ({shown}): {exc}") from None
-        return out
+        axes = [v for _, v in self.grid]
+        digits = [0] * len(axes)
+        for index in range(len(self)):
+            values = {**base, **{k: a[d] for k, a, d in zip(keys, axes, digits, strict=True)}}
+            yield index, run_id(values)
+            for pos in range(len(axes) - 1, -1, -1):  # the last axis fastest
+                digits[pos] += 1
+                if digits[pos] < len(axes[pos]):
+                    break
+                digits[pos] = 0
+
+    def runs(self) -> list[tuple[str, RunConfig]]:
+        """Every run of the grid as ``(run_id, config)``, in grid order (last axis fastest).
+
+        Builds the whole grid: for small grids (reports, tests); sweeps use
+        :meth:`iter_runs` and :meth:`config_at`.
+        """
+        return [(ident, self.config_at(i)) for i, ident in self.iter_runs()]
 
     def configs(self) -> list[RunConfig]:
         """Every run of the grid, in grid order (the last axis fastest)."""
@@ -392,6 +488,20 @@ def _from_json(key: str, value: Any) -> Any:
     if key == "weights":
         return tuple(float(w) for w in value)
     return value
+
+
+def _axis_json(values: Sequence[Any]) -> Any:
+    """An axis as JSON: a range as ``{"start", "count"}``, else the list of values."""
+    if isinstance(values, range) and values.step == 1:
+        return {"start": values.start, "count": len(values)}
+    return [_jsonable(v) for v in values]
+
+
+def _axis_from_json(key: str, values: Any) -> Sequence[Any]:
+    if isinstance(values, Mapping):
+        start, count = int(values["start"]), int(values["count"])
+        return range(start, start + count)
+    return tuple(_from_json(key, v) for v in values)
 
 
 #: Fields that may name a file: relative paths in a grid file are relative to the file.
@@ -482,7 +592,7 @@ def load_sweep(
         spec = spec.with_seeds(seeds)
     if duration is not None:
         spec = spec.replaced(duration=float(duration))
-        spec.configs()  # each run's RunConfig checks the duration
+        spec.validate()  # RunConfig checks the duration
     return spec
 
 
@@ -507,7 +617,9 @@ def _one_line(text: str) -> str:
     return " | ".join(part.strip() for part in str(text).splitlines() if part.strip())
 
 
-def execute_run(index: int, config: RunConfig, ident: str) -> dict[str, Any]:
+def execute_run(
+    index: int, config: RunConfig, ident: str, limits: RunLimits | None = None
+) -> dict[str, Any]:
     """Run one configuration and return its results row; never raises for a failed run.
 
     Parameters
@@ -518,6 +630,8 @@ def execute_run(index: int, config: RunConfig, ident: str) -> dict[str, Any]:
         What to run; ``config.plant`` should be a path already (no build in workers).
     ident : str
         The run's :func:`run_id` (from the values its spec sets).
+    limits : RunLimits, optional
+        Isolation, watchdog and wall-clock limit of the run; default ``RunLimits()``.
     """
     from gaavoid_cosim.experiments.runner import run
 
@@ -528,7 +642,7 @@ def execute_run(index: int, config: RunConfig, ident: str) -> dict[str, Any]:
     row["worker"] = f"{socket.gethostname()}:{os.getpid()}"
     t0 = time.perf_counter()
     try:
-        result = run(config)
+        result = run(config, limits=limits)
         if result.error:
             row["status"], row["error"] = "failed", _one_line(f"plant fault: {result.error}")
         try:
@@ -567,9 +681,15 @@ def _parse(column: str, text: str) -> Any:
     return kind(text)
 
 
+def _checksum(fields_: Sequence[str]) -> str:
+    """16 hex digits of the SHA-256 of a row's fields (all but the checksum), as written."""
+    return hashlib.sha256("\x1f".join(fields_).encode("utf-8")).hexdigest()[:16]
+
+
 def _row_line(row: Mapping[str, Any]) -> str:
+    fields_ = [_format(row.get(c)) for c in COLUMNS[:-1]]
     buf = io.StringIO()
-    csv.writer(buf, lineterminator="\n").writerow([_format(row.get(c)) for c in COLUMNS])
+    csv.writer(buf, lineterminator="\n").writerow([*fields_, _checksum(fields_)])
     return buf.getvalue()
 
 
@@ -614,8 +734,9 @@ class SweepResults:
         return np.array([np.nan if r[name] is None else float(r[name]) for r in rows], dtype=float)
 
     def comparable(self) -> list[dict[str, Any]]:
-        """The rows without :data:`TIMING_COLUMNS` (equal across executors for equal seeds)."""
-        return [{k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in self.rows]
+        """The rows without :data:`TIMING_COLUMNS` and the checksum (equal across executors)."""
+        skip = (*TIMING_COLUMNS, CHECKSUM_COLUMN)  # the checksum covers the timings
+        return [{k: v for k, v in r.items() if k not in skip} for r in self.rows]
 
 
 def _sidecar(
@@ -662,57 +783,100 @@ def _read_sidecar(path: Path) -> dict[str, Any]:
     return data
 
 
-def _read_rows(path: Path, spec: SweepSpec) -> tuple[dict[str, dict[str, Any]], int | None]:
-    """Rows by run id (newest wins) and the byte offset of a torn last line (or None)."""
+def _iter_rows(path: Path, spec: SweepSpec) -> Iterator[tuple[int, dict[str, Any]]]:
+    """``(line number, row)`` of every complete row of ``path``, read line by line.
+
+    Every row is checked: its field count, each value's type, its checksum and
+    that its run id is the grid's at its index.  A torn last line (no newline:
+    a kill while writing it) is not yielded; :func:`_torn_tail` finds it.
+    """
+    header = ",".join(COLUMNS)
     try:
-        raw = path.read_bytes()
+        fh = open(path, "rb")  # noqa: SIM115 - closed in the finally below
     except OSError as exc:
         raise ResultsFileError(f"cannot read {path}: {exc}") from None
-    torn_at = None
-    if raw and not raw.endswith(b"\n"):
-        torn_at = raw.rfind(b"\n") + 1
-        raw = raw[:torn_at]
     try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ResultsFileError(f"{path} is corrupt: not UTF-8 text ({exc})") from None
-    lines = text.splitlines()
-    header = ",".join(COLUMNS)
-    if not lines:
-        if torn_at is not None and torn_at == 0:
-            raise ResultsFileError(f"{path} is corrupt: its header line is incomplete")
-        raise ResultsFileError(f"{path} is corrupt: it is empty (no header)")
-    if lines[0] != header:
-        raise ResultsFileError(
-            f"{path} is corrupt or not a sweep results file: its header is not the "
-            f"{len(COLUMNS)} columns {COLUMNS[0]},{COLUMNS[1]},..."
-        )
-    ids = {ident: i for i, (ident, _) in enumerate(spec.runs())}
-    rows: dict[str, dict[str, Any]] = {}
-    for lineno, fields_ in enumerate(csv.reader(lines[1:]), start=2):
-        if len(fields_) != len(COLUMNS):
+        first = fh.readline()
+        if not first.endswith(b"\n"):
+            if first:
+                raise ResultsFileError(f"{path} is corrupt: its header line is incomplete")
+            raise ResultsFileError(f"{path} is corrupt: it is empty (no header)")
+        if first.rstrip(b"\r\n") != header.encode():
             raise ResultsFileError(
-                f"{path} is corrupt at line {lineno}: {len(fields_)} fields, "
-                f"expected {len(COLUMNS)}"
+                f"{path} is corrupt or not a sweep results file: its header is not the "
+                f"{len(COLUMNS)} columns {COLUMNS[0]},{COLUMNS[1]},..."
             )
-        row = {}
-        for column, value in zip(COLUMNS, fields_, strict=True):
+        n = len(spec)
+        for lineno, raw in enumerate(fh, start=2):
+            if not raw.endswith(b"\n"):
+                return  # torn last line
             try:
-                row[column] = _parse(column, value)
-            except ValueError as exc:
+                text = raw.decode("utf-8")
+            except UnicodeDecodeError as exc:
                 raise ResultsFileError(
-                    f"{path} is corrupt at line {lineno}, column {column!r}: {exc}"
+                    f"{path} is corrupt at line {lineno}: not UTF-8 text ({exc})"
                 ) from None
-        ident = row["run_id"]
-        if ident not in ids or ids[ident] != row["index"]:
-            raise ResultsFileError(
-                f"{path} line {lineno}: run {row['index']} ({ident}) is not a run of sweep "
-                f"{spec.name!r} as described in {SIDECAR_NAME}"
-            )
-        if row["status"] not in ("ok", "failed"):
-            raise ResultsFileError(f"{path} is corrupt at line {lineno}: status {row['status']!r}")
-        rows[ident] = row
-    return rows, torn_at
+            try:
+                (fields_,) = list(csv.reader([text]))
+            except (csv.Error, ValueError) as exc:
+                raise ResultsFileError(f"{path} is corrupt at line {lineno}: {exc}") from None
+            if len(fields_) != len(COLUMNS):
+                raise ResultsFileError(
+                    f"{path} is corrupt at line {lineno}: {len(fields_)} fields, "
+                    f"expected {len(COLUMNS)}"
+                )
+            row = {}
+            for column, value in zip(COLUMNS, fields_, strict=True):
+                try:
+                    row[column] = _parse(column, value)
+                except ValueError as exc:
+                    raise ResultsFileError(
+                        f"{path} is corrupt at line {lineno}, column {column!r}: {exc}"
+                    ) from None
+            if fields_[-1] != _checksum(fields_[:-1]):
+                raise ResultsFileError(
+                    f"{path} line {lineno} (run {fields_[0]}) does not match its checksum: "
+                    "a value in it was changed after it was written (edited by hand, or "
+                    "corrupted); restore the file, or delete that line and resume to run "
+                    "the run again"
+                )
+            ident, index = row["run_id"], row["index"]
+            if not (isinstance(index, int) and 0 <= index < n and spec.run_id_at(index) == ident):
+                raise ResultsFileError(
+                    f"{path} line {lineno}: run {index} ({ident}) is not a run of sweep "
+                    f"{spec.name!r} as described in {SIDECAR_NAME}"
+                )
+            if row["status"] not in ("ok", "failed"):
+                raise ResultsFileError(
+                    f"{path} is corrupt at line {lineno}: status {row['status']!r}"
+                )
+            yield lineno, row
+    finally:
+        fh.close()
+
+
+def _torn_tail(path: Path) -> int | None:
+    """Byte offset of a torn last line (no newline), or None."""
+    with open(path, "rb") as fh:
+        size = fh.seek(0, os.SEEK_END)
+        if size == 0:
+            return None
+        fh.seek(size - 1)
+        if fh.read(1) == b"\n":
+            return None
+        back = min(size, 1 << 16)
+        while True:
+            fh.seek(size - back)
+            chunk = fh.read(back)
+            at = chunk.rfind(b"\n")
+            if at >= 0 or back == size:
+                return size - back + at + 1
+            back = min(size, back * 2)
+
+
+def _read_rows(path: Path, spec: SweepSpec) -> dict[str, dict[str, Any]]:
+    """Every row of ``path`` by run id (the newest row of a run wins)."""
+    return {row["run_id"]: row for _, row in _iter_rows(path, spec)}
 
 
 def read_results(out_dir: str | os.PathLike[str]) -> SweepResults:
@@ -727,7 +891,7 @@ def read_results(out_dir: str | os.PathLike[str]) -> SweepResults:
         raise ResultsFileError(f"no sweep results in {out} ({RESULTS_NAME} is missing)")
     meta = _read_sidecar(out / SIDECAR_NAME)
     spec = SweepSpec.from_sidecar(meta["sweep"], str(out / SIDECAR_NAME))
-    rows, _ = _read_rows(csv_path, spec)
+    rows = _read_rows(csv_path, spec)
     ordered = sorted(rows.values(), key=lambda r: r["index"])
     return SweepResults(spec, ordered, csv_path)
 
@@ -740,6 +904,10 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
+#: Status of a run in the bytes :func:`_prepare` returns.
+_NOT_RUN, _OK, _FAILED = 0, 1, 2
+
+
 def _prepare(
     out: Path,
     spec: SweepSpec,
@@ -747,29 +915,27 @@ def _prepare(
     resume: bool,
     overwrite: bool,
     plant_map: dict[str, Any] | None = None,
-) -> dict[str, dict[str, Any]]:
-    """Create or reopen the results file; return the rows already recorded."""
+) -> bytearray:
+    """Create or reopen the results file; one status byte per run of the grid."""
     csv_path, side_path = out / RESULTS_NAME, out / SIDECAR_NAME
+    status = bytearray(len(spec))
     exists = csv_path.exists() or side_path.exists()
     if exists and not (resume or overwrite):
         raise SweepError(
-            f"{out} already holds sweep results; pass resume to continue them "
-            "or overwrite to start again"
+            f"{out} already holds sweep results: pass --resume (resume=True) to continue "
+            "them, or --overwrite (overwrite=True) to start again"
         )
+    again = "use another output directory, or --overwrite (overwrite=True)"
     if exists and resume:
         meta = _read_sidecar(side_path)
         if _identity(meta["sweep"]) != _identity(spec.to_dict()):
             old = SweepSpec.from_sidecar(meta["sweep"], str(side_path))
             diff = _spec_difference(old, spec)
-            raise ResultsFileError(
-                f"{out} holds results of a different sweep ({diff}); "
-                "use another output directory or overwrite"
-            )
+            raise ResultsFileError(f"{out} holds results of a different sweep ({diff}); {again}")
         if plant_sha and meta.get("plant_sha256") and meta["plant_sha256"] != plant_sha:
             raise ResultsFileError(
                 f"{out} was computed with another plant FMU (sha256 {meta['plant_sha256'][:12]}…, "
-                f"now {plant_sha[:12]}…); mixing them would mix two models: "
-                "use another output directory or overwrite"
+                f"now {plant_sha[:12]}…); mixing them would mix two models: {again}"
             )
         old_map = meta.get("plant_map") or None
         if (old_map or {}).get("sha256") != (plant_map or {}).get("sha256"):
@@ -777,23 +943,25 @@ def _prepare(
             now = f"mapping {plant_map['path']}" if plant_map else "no mapping"
             raise ResultsFileError(
                 f"{out} was computed with {was}, this sweep uses {now} (a different plant "
-                "mapping is a different plant): use another output directory or overwrite"
+                f"mapping is a different plant): {again}"
             )
         if not csv_path.exists():
             _write_header(csv_path)
-            return {}
-        rows, torn_at = _read_rows(csv_path, spec)
+            return status
+        for _, row in _iter_rows(csv_path, spec):
+            status[row["index"]] = _OK if row["status"] == "ok" else _FAILED
+        torn_at = _torn_tail(csv_path)
         if torn_at is not None:
             with open(csv_path, "r+b") as fh:
                 fh.truncate(torn_at)
                 os.fsync(fh.fileno())
-        return rows
+        return status
     out.mkdir(parents=True, exist_ok=True)
     tmp = side_path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(_sidecar(spec, plant_sha, plant_map), indent=2) + "\n")
     os.replace(tmp, side_path)
     _write_header(csv_path)
-    return {}
+    return status
 
 
 def _plant_map(
@@ -842,24 +1010,176 @@ def _spec_difference(old: SweepSpec, new: SweepSpec) -> str:
 # ----------------------------------------------------------------------------- running
 
 
-def _failed_row(index: int, config: RunConfig, ident: str, exc: BaseException) -> dict[str, Any]:
+def _failed_row(index: int, config: Any, ident: str, exc: BaseException) -> dict[str, Any]:
     row: dict[str, Any] = {c: None for c in COLUMNS}
-    row.update(_config_row(index, config))
+    if isinstance(config, RunConfig):
+        row.update(_config_row(index, config))
+    else:
+        row["index"] = index
     row.update(run_id=ident, status="failed", error=_one_line(f"{type(exc).__name__}: {exc}"))
     return row
 
 
 def _drive(
-    tasks: list[tuple[int, RunConfig, str]],
+    tasks: Iterable[tuple[Any, ...]],
     executor: Executor,
     on_row: Callable[[dict[str, Any]], None],
 ) -> None:
-    """Run ``tasks`` on the executor, calling ``on_row`` as each finishes (in completion order)."""
-    for i, value in executor.imap_unordered(execute_run, tasks):
-        on_row(_failed_row(*tasks[i], value.error) if isinstance(value, TaskFailed) else value)
+    """Run ``tasks`` on the executor, calling ``on_row`` as each finishes (in completion order).
+
+    ``tasks`` is consumed lazily: only the tasks in flight are held.
+    """
+    inflight: dict[int, tuple[Any, ...]] = {}
+
+    def pulled() -> Iterator[tuple[Any, ...]]:
+        for i, task in enumerate(tasks):
+            inflight[i] = task
+            yield task
+
+    for i, value in executor.imap_unordered(execute_run, pulled()):
+        task = inflight.pop(i)
+        on_row(_failed_row(*task[:3], value.error) if isinstance(value, TaskFailed) else value)
 
 
-# ----------------------------------------------------------------------------- the sweep
+@dataclass(frozen=True)
+class SweepSummary:
+    """What :func:`execute_sweep` did, without the rows (they are in :attr:`path`).
+
+    Attributes
+    ----------
+    spec : SweepSpec
+        The grid.
+    path : pathlib.Path
+        The ``results.csv``.
+    recorded : int
+        Runs with a row (earlier ones included, on resume).
+    failed : int
+        Of those, runs whose newest row failed.
+    ran : int
+        Runs run by this call.
+    """
+
+    spec: SweepSpec
+    path: Path
+    recorded: int
+    failed: int
+    ran: int
+
+    @property
+    def complete(self) -> bool:
+        """Every run of the grid has a row."""
+        return self.recorded == len(self.spec)
+
+
+def execute_sweep(
+    spec: SweepSpec,
+    out_dir: str | os.PathLike[str] | None = None,
+    *,
+    jobs: int = 1,
+    dask: bool = False,
+    dask_scheduler: str | None = None,
+    executor: cf.Executor | None = None,
+    resume: bool = False,
+    overwrite: bool = False,
+    retry_failed: bool = False,
+    plant: str | os.PathLike[str] | None = None,
+    plant_map: str | os.PathLike[str] | None = None,
+    limits: RunLimits | None = None,
+    progress: bool = True,
+) -> SweepSummary:
+    """Run the grid into ``out_dir/results.csv``, holding one byte per run in memory.
+
+    The parameters are those of :func:`run_sweep`; the rows are not collected
+    (read them with :func:`read_results`).
+    """
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise SweepError(f"jobs must be an integer >= 1, got {jobs!r}")
+    if resume and overwrite:
+        raise SweepError("resume and overwrite exclude each other")
+    if dask and dask_scheduler:
+        raise SweepError("give either dask (a new LocalCluster) or dask_scheduler, not both")
+    if limits is not None and not isinstance(limits, RunLimits):
+        raise SweepError(f"limits must be a RunLimits, got {limits!r}")
+    out = Path(out_dir) if out_dir is not None else DEFAULT_OUT_ROOT / spec.name
+    axes = dict(spec.grid)
+    names_plant = "plant" in axes or dict(spec.base).get("plant") is not None
+    takes_default = "plant" not in axes and dict(spec.base).get("plant") is None
+    if plant is None and takes_default:
+        from gaavoid_cosim.experiments.runner import default_plant_path
+
+        plant = default_plant_path()
+    plant_path = None if plant is None else Path(plant).resolve()
+    if plant_path is not None and not plant_path.is_file():
+        raise SweepError(f"plant FMU {plant_path} does not exist")
+    plant_sha = _sha256(plant_path) if plant_path is not None and not names_plant else None
+    map_path, map_record = _plant_map(plant_map)
+    if map_record is None and plant_path is not None and not names_plant:
+        from gaavoid_cosim.fmi.mapping import sidecar_path
+
+        side = sidecar_path(plant_path)  # picked up by the plant adapter: record it too
+        map_record = _plant_map(side)[1] if side.is_file() else None
+
+    status = _prepare(out, spec, plant_sha, resume, overwrite, map_record)
+    counts = {"ran": 0, "failed": status.count(_FAILED)}
+    invalid: list[dict[str, Any]] = []
+
+    def tasks() -> Iterator[tuple[Any, ...]]:
+        for i, ident in spec.iter_runs():
+            if status[i] == _OK or (status[i] == _FAILED and not retry_failed):
+                continue
+            try:
+                config = spec.config_at(i)
+            except GridFileError as exc:  # a combination of valid values that is not valid
+                invalid.append(_failed_row(i, None, ident, exc))
+                continue
+            if config.plant is None:
+                extra: dict[str, Any] = (
+                    {"plant_map": map_path} if config.plant_map is None and map_path else {}
+                )
+                config = dataclasses.replace(config, plant=plant_path, **extra)
+            yield (i, config, ident) if limits is None else (i, config, ident, limits)
+
+    skipped = status.count(_OK) + (0 if retry_failed else status.count(_FAILED))
+    todo = len(spec) - skipped
+    runner = Executor(jobs, dask=dask, dask_scheduler=dask_scheduler, executor=executor)
+    bar = progress_bar(len(spec), spec.name, initial=len(spec) - todo, enabled=progress)
+    with open(out / RESULTS_NAME, "a", newline="") as fh:
+
+        def record(row: dict[str, Any]) -> None:
+            fh.write(_row_line(row))
+            fh.flush()
+            os.fsync(fh.fileno())
+            i = row["index"]
+            was = status[i]
+            status[i] = _OK if row["status"] == "ok" else _FAILED
+            counts["failed"] += (status[i] == _FAILED) - (was == _FAILED)
+            counts["ran"] += 1
+            if row["status"] != "ok":
+                bar.set_postfix(failed=counts["failed"])
+                if progress:
+                    bar.write(
+                        f"run {row['index']} (seed {row['seed']}) failed: {row['error']}",
+                        file=sys.stderr,
+                    )
+            bar.update(1)
+
+        def rows() -> Iterator[tuple[Any, ...]]:
+            for task in tasks():
+                while invalid:
+                    record(invalid.pop())
+                yield task
+            while invalid:
+                record(invalid.pop())
+
+        try:
+            _drive(rows(), runner, record)
+        except ExecutorError as exc:
+            raise SweepError(str(exc)) from None
+        finally:
+            runner.close()
+            bar.close()
+    recorded = len(status) - status.count(_NOT_RUN)
+    return SweepSummary(spec, out / RESULTS_NAME, recorded, counts["failed"], counts["ran"])
 
 
 def run_sweep(
@@ -875,6 +1195,7 @@ def run_sweep(
     retry_failed: bool = False,
     plant: str | os.PathLike[str] | None = None,
     plant_map: str | os.PathLike[str] | None = None,
+    limits: RunLimits | None = None,
     progress: bool = True,
 ) -> SweepResults:
     """Run every configuration of ``spec`` and record one row per finished run.
@@ -896,7 +1217,8 @@ def run_sweep(
         Any executor to use instead (it is not shut down here).
     resume : bool
         Continue the results in ``out_dir``: skip recorded runs.  They must be
-        of the same sweep (checked against ``sweep.json``) and plant.
+        of the same sweep (checked against ``sweep.json``) and plant, and every
+        row must match its checksum.
     overwrite : bool
         Discard results already in ``out_dir``.
     retry_failed : bool
@@ -909,13 +1231,17 @@ def run_sweep(
         (those whose grid names neither a plant nor a mapping); validated
         here, recorded in ``sweep.json`` (path, sha256 and text), and a
         resume with another mapping is refused.
+    limits : RunLimits, optional
+        Isolation, per-step watchdog and per-run wall-clock limit of every
+        run; default ``RunLimits()``.  A run stopped by them is a failed row.
     progress : bool
         Show a progress bar with ETA on stderr.
 
     Returns
     -------
     SweepResults
-        All rows, in grid order.
+        All rows, in grid order (read back from the results file; for very
+        large grids use :func:`execute_sweep`, which keeps no rows).
 
     Raises
     ------
@@ -923,74 +1249,22 @@ def run_sweep(
         Results of another sweep in ``out_dir``, a corrupt results file,
         an unreachable Dask scheduler, bad options.
     """
-    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
-        raise SweepError(f"jobs must be an integer >= 1, got {jobs!r}")
-    if resume and overwrite:
-        raise SweepError("resume and overwrite exclude each other")
-    if dask and dask_scheduler:
-        raise SweepError("give either dask (a new LocalCluster) or dask_scheduler, not both")
-    out = Path(out_dir) if out_dir is not None else DEFAULT_OUT_ROOT / spec.name
-    runs = spec.runs()
-    configs = [config for _, config in runs]
-    if plant is None and any(c.plant is None for c in configs):
-        from gaavoid_cosim.experiments.runner import default_plant_path
-
-        plant = default_plant_path()
-    plant_path = None if plant is None else Path(plant).resolve()
-    if plant_path is not None and not plant_path.is_file():
-        raise SweepError(f"plant FMU {plant_path} does not exist")
-    own_plants = any(c.plant is not None for c in configs)
-    plant_sha = _sha256(plant_path) if plant_path is not None and not own_plants else None
-    map_path, map_record = _plant_map(plant_map)
-    if map_record is None and plant_path is not None and not own_plants:
-        from gaavoid_cosim.fmi.mapping import sidecar_path
-
-        side = sidecar_path(plant_path)  # picked up by the plant adapter: record it too
-        map_record = _plant_map(side)[1] if side.is_file() else None
-
-    done = _prepare(out, spec, plant_sha, resume, overwrite, map_record)
-    tasks = []
-    for i, (ident, config) in enumerate(runs):
-        row = done.get(ident)
-        if row is not None and not (retry_failed and row["status"] != "ok"):
-            continue
-        if config.plant is None:
-            extra: dict[str, Any] = (
-                {"plant_map": map_path} if config.plant_map is None and map_path else {}
-            )
-            config = dataclasses.replace(config, plant=plant_path, **extra)
-        tasks.append((i, config, ident))
-
-    runner = Executor(jobs, dask=dask, dask_scheduler=dask_scheduler, executor=executor)
-    bar = progress_bar(len(configs), spec.name, initial=len(configs) - len(tasks), enabled=progress)
-    failures = 0
-    with open(out / RESULTS_NAME, "a", newline="") as fh:
-
-        def record(row: dict[str, Any]) -> None:
-            nonlocal failures
-            fh.write(_row_line(row))
-            fh.flush()
-            os.fsync(fh.fileno())
-            done[row["run_id"]] = row
-            if row["status"] != "ok":
-                failures += 1
-                bar.set_postfix(failed=failures)
-                if progress:
-                    bar.write(
-                        f"run {row['index']} (seed {row['seed']}) failed: {row['error']}",
-                        file=sys.stderr,
-                    )
-            bar.update(1)
-
-        try:
-            _drive(tasks, runner, record)
-        except ExecutorError as exc:
-            raise SweepError(str(exc)) from None
-        finally:
-            runner.close()
-            bar.close()
-    ordered = sorted(done.values(), key=lambda r: r["index"])
-    return SweepResults(spec, ordered, out / RESULTS_NAME)
+    summary = execute_sweep(
+        spec,
+        out_dir,
+        jobs=jobs,
+        dask=dask,
+        dask_scheduler=dask_scheduler,
+        executor=executor,
+        resume=resume,
+        overwrite=overwrite,
+        retry_failed=retry_failed,
+        plant=plant,
+        plant_map=plant_map,
+        limits=limits,
+        progress=progress,
+    )
+    return read_results(summary.path.parent)
 
 
 def sweep(
@@ -1005,6 +1279,7 @@ def sweep(
     overwrite: bool = False,
     plant: str | os.PathLike[str] | None = None,
     plant_map: str | os.PathLike[str] | None = None,
+    limits: RunLimits | None = None,
     progress: bool = True,
 ) -> SweepResults:
     """Run a grid of runs into one resumable results table.
@@ -1033,6 +1308,8 @@ def sweep(
         FMU for the runs that name none; default the reference plant.
     plant_map : path, optional
         Mapping file for those runs (recorded in ``sweep.json``).
+    limits : RunLimits, optional
+        Isolation, watchdog and wall-clock limit of every run.
     progress : bool
         Show a progress bar on stderr.
 
@@ -1060,6 +1337,7 @@ def sweep(
         overwrite=overwrite,
         plant=plant,
         plant_map=plant_map,
+        limits=limits,
         progress=progress,
     )
 
