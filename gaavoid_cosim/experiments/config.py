@@ -4,6 +4,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from gaavoid_cosim.experiments.readings import Reading
+    from gaavoid_cosim.world import Scenario
 
 #: Speed-controller modes a run accepts: Table-4 gains, the MIT rule, the projected
 #: normalised gradient (:mod:`gaavoid_cosim.controllers.adaptation`).
@@ -43,7 +48,14 @@ class RunConfig:
     rtol : float
         Relative tolerance of the Model Exchange solver.
     population, generations : int, optional
-        GA size overrides; ``None`` keeps the planner's defaults.
+        GA size overrides; ``None`` keeps the planner's defaults (or the
+        reading's ``ga_size``).
+    reading : str, optional
+        A reading of the paper's open decisions
+        (:mod:`gaavoid_cosim.experiments.readings`): a preset (``"today"``,
+        ``"paper-calibrated"``), a reading file (``.toml``), ``option=value``
+        items, or several of these separated by commas; ``None`` is today's
+        reading (``docs/decisions.md``).
     """
 
     scenario: str | Path = "paper"
@@ -58,6 +70,7 @@ class RunConfig:
     rtol: float = 1e-6
     population: int | None = None
     generations: int | None = None
+    reading: str | None = None
 
     def __post_init__(self) -> None:
         if self.pid not in PID_MODES:
@@ -67,7 +80,9 @@ class RunConfig:
         if self.duration is not None and not self.duration > 0:
             raise ValueError(f"RunConfig.duration must be > 0 s, got {self.duration!r}")
         object.__setattr__(self, "weights", tuple(float(w) for w in self.weights))
-        # Validate the controller settings now, not frames into a run.
+        if self.reading is not None and (not isinstance(self.reading, str) or not self.reading):
+            raise ValueError(f"RunConfig.reading must be a non-empty text, got {self.reading!r}")
+        # Validate the controller settings (and the reading) now, not frames into a run.
         self.stack_config()
 
     def stack_config(self, frame_rate: float = 30.0):
@@ -87,8 +102,26 @@ class RunConfig:
             adaptive=self.pid != "fixed",
             planner_mode=self.planner,
             frame_rate=frame_rate,
-            **overrides,
         )
+        stack = self.resolved_reading().apply_stack(stack)
+        if overrides:
+            stack = replace(stack, planner=replace(stack.planner, **overrides))
         if self.pid == "projected":
             stack = replace(stack, speed=replace(stack.speed, adaptation="projected"))
         return stack
+
+    def resolved_reading(self) -> Reading:
+        """The :class:`~gaavoid_cosim.experiments.readings.Reading` this run uses."""
+        from gaavoid_cosim.experiments.readings import load_reading
+
+        return load_reading(self.reading)
+
+    def scenario_object(self) -> Scenario:
+        """The :class:`~gaavoid_cosim.world.Scenario` this run uses (the reading applied)."""
+        from gaavoid_cosim.experiments.runner import resolve_scenario
+
+        return self.resolved_reading().apply_scenario(resolve_scenario(self.scenario))
+
+    def plant_map_path(self) -> str | Path | None:
+        """The mapping file this run opens its plant with (a reading may generate one)."""
+        return self.resolved_reading().plant_map(self.plant_map)

@@ -56,7 +56,46 @@ from gaavoid_cosim.experiments.limits import RunLimits
 from gaavoid_cosim.experiments.result import RunResult
 from gaavoid_cosim.world import Scenario, World
 
-__all__ = ["CoSimulation", "simulate"]
+__all__ = ["CoSimulation", "run_frames", "simulate"]
+
+
+def run_frames(scenario: Scenario, duration: float | None) -> tuple[float, int]:
+    """The time limit (s) and the frame count of a run of ``duration`` s on ``scenario``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Gives the frame rate, and the timeout when ``duration`` is None.
+    duration : float, optional
+        Simulated time, s.
+
+    Raises
+    ------
+    RunLimitError
+        The run would have more than :data:`~gaavoid_cosim.core.loop.MAX_FRAMES`
+        frames, or less than one; the message gives the number.
+    ValueError
+        ``duration`` is not a finite time > 0 s.
+    """
+    limit = scenario.run.timeout if duration is None else duration
+    if isinstance(limit, bool) or not isinstance(limit, int | float):
+        raise ValueError(f"duration must be a number of seconds, got {limit!r}")
+    limit = float(limit)
+    if not (math.isfinite(limit) and limit > 0):
+        raise ValueError(f"duration must be a finite time > 0 s, got {limit!r}")
+    rate = scenario.run.frame_rate
+    frames = int(round(limit * rate))
+    if frames > MAX_FRAMES:
+        raise RunLimitError(
+            f"duration {limit:g} s at {rate:g} Hz would be {frames:,} frames, more than the "
+            f"{MAX_FRAMES:,} a run may have (at most {MAX_FRAMES / rate:g} s at {rate:g} Hz)"
+        )
+    if frames < 1:
+        raise RunLimitError(
+            f"duration {limit:g} s at {rate:g} Hz is shorter than one frame "
+            f"({1 / rate:g} s): the run would have no frame"
+        )
+    return limit, frames
 
 
 class CoSimulation:
@@ -102,7 +141,6 @@ class CoSimulation:
         from gaavoid_cosim.experiments.runner import (
             default_plant_path,
             open_run_plant,
-            resolve_scenario,
         )
 
         self.config = config if config is not None else RunConfig()
@@ -111,7 +149,12 @@ class CoSimulation:
         if limits is not None and not isinstance(limits, RunLimits):
             raise TypeError(f"limits must be a RunLimits, got {limits!r}")
         self.limits = limits if limits is not None else RunLimits()
-        self.scenario = scenario if scenario is not None else resolve_scenario(self.config.scenario)
+        # The configuration's reading (experiments.readings) applies to a given scenario too.
+        self.scenario = (
+            self.config.resolved_reading().apply_scenario(scenario)
+            if scenario is not None
+            else self.config.scenario_object()
+        )
         # Refuse an absurd run before anything starts.
         self._frames_for(self.config.duration)
         if plant is None or isinstance(plant, str | Path):
@@ -119,7 +162,7 @@ class CoSimulation:
             self.plant: PlantLike = open_run_plant(
                 path if path is not None else default_plant_path(),
                 self.config.rtol,
-                self.config.plant_map,
+                self.config.plant_map_path(),
                 self.limits,
             )
         else:
@@ -167,25 +210,7 @@ class CoSimulation:
 
     def _frames_for(self, duration: float | None) -> tuple[float, int]:
         """The time limit (s) and frame count of a run of ``duration`` (None: the timeout)."""
-        limit = self.scenario.run.timeout if duration is None else duration
-        if isinstance(limit, bool) or not isinstance(limit, int | float):
-            raise ValueError(f"duration must be a number of seconds, got {limit!r}")
-        limit = float(limit)
-        if not (math.isfinite(limit) and limit > 0):
-            raise ValueError(f"duration must be a finite time > 0 s, got {limit!r}")
-        rate = self.scenario.run.frame_rate
-        frames = int(round(limit * rate))
-        if frames > MAX_FRAMES:
-            raise RunLimitError(
-                f"duration {limit:g} s at {rate:g} Hz would be {frames:,} frames, more than the "
-                f"{MAX_FRAMES:,} a run may have (at most {MAX_FRAMES / rate:g} s at {rate:g} Hz)"
-            )
-        if frames < 1:
-            raise RunLimitError(
-                f"duration {limit:g} s at {rate:g} Hz is shorter than one frame "
-                f"({1 / rate:g} s): the run would have no frame"
-            )
-        return limit, frames
+        return run_frames(self.scenario, duration)
 
     def reset(
         self,

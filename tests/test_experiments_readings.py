@@ -1,0 +1,235 @@
+"""Readings of the paper's open decisions: parsing, application, and today's numbers unchanged."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gaavoid_cosim.controllers.speed import SpeedController
+from gaavoid_cosim.experiments.config import RunConfig
+from gaavoid_cosim.experiments.readings import (
+    OPTIONS,
+    PRESETS,
+    Reading,
+    ReadingError,
+    load_reading,
+)
+from gaavoid_cosim.world import load_scenario
+
+# ----------------------------------------------------------------------------- the options
+
+
+def test_every_option_has_its_default_among_the_plausible_values_and_parses_them() -> None:
+    for name, opt in OPTIONS.items():
+        assert opt.default in opt.plausible, name
+        for value in opt.plausible:
+            assert opt.parse(opt.text(value)) == value, (name, value)
+        assert opt.decision.endswith("?"), name
+
+
+def test_defaults_are_dropped_so_equal_readings_compare_equal() -> None:
+    a = Reading((("drive_torque_max", 5.0), ("gain_basis", "per-wheel")))
+    b = load_reading("gain_basis=per-wheel")
+    assert a == b
+    assert a.spec == "gain_basis=per-wheel"
+    assert Reading().spec == "today" and Reading().is_default
+    assert load_reading(None) == load_reading("today") == Reading()
+
+
+def test_items_apply_left_to_right_and_files_nest(tmp_path: Path) -> None:
+    base = tmp_path / "base.toml"
+    base.write_text('[options]\ndrive_torque_max = "inf"\nbrake_gain = 2\n')
+    mine = tmp_path / "mine.toml"
+    mine.write_text('name = "mine"\nbase = "base.toml"\n[options]\nbrake_gain = 4.0\n')
+    r = load_reading(f"{mine},vo_horizon=4")
+    assert r["drive_torque_max"] == math.inf
+    assert r["brake_gain"] == 4.0
+    assert r["vo_horizon"] == 4.0
+    assert load_reading(f"{mine},brake_gain=1")["brake_gain"] == 1.0
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        ("drive_torq_max=10", "did you mean 'drive_torque_max'"),
+        ("drive_torque_max=-1", "must be > 0"),
+        ("drive_torque_max=lots", "is not a number"),
+        ("brake_torque_max=inf", "must be finite"),
+        ("gain_basis=per-axle", "is not one of total, per-wheel"),
+        ("paper-calibrate", "unknown preset 'paper-calibrated'"[:22]),
+        ("today,,gain_basis=total", "empty item"),
+        ("missing.toml", "does not exist"),
+    ],
+)
+def test_bad_readings_are_one_clear_error(text: str, needle: str) -> None:
+    with pytest.raises(ReadingError, match=None) as err:
+        load_reading(text)
+    assert needle in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_a_bad_reading_file_names_the_file_and_the_key(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[options]\nvo_horizont = 3\n")
+    with pytest.raises(ReadingError, match=r"bad\.toml.*vo_horizont.*did you mean 'vo_horizon'"):
+        load_reading(str(bad))
+    bad.write_text("[option]\n")
+    with pytest.raises(ReadingError, match=r"bad\.toml.*unknown key 'option'"):
+        load_reading(str(bad))
+
+
+def test_runconfig_refuses_a_bad_reading_at_construction() -> None:
+    with pytest.raises(ValueError, match="unknown option 'nope'"):
+        RunConfig(reading="nope=1")
+    with pytest.raises(ValueError, match="non-empty text"):
+        RunConfig(reading="")
+
+
+def test_every_preset_is_a_valid_reading() -> None:
+    for name in PRESETS:
+        assert load_reading(name) == Reading(tuple(PRESETS[name].items()))
+
+
+# ----------------------------------------------------------------------------- application
+
+
+def test_today_changes_nothing_in_the_stack_or_the_scenario() -> None:
+    for planner in ("paper", "rollout", "straight"):
+        for pid in ("fixed", "adaptive", "projected"):
+            plain = RunConfig(planner=planner, pid=pid, period=15)
+            today = replace(plain, reading="today")
+            assert today.stack_config() == plain.stack_config()
+    assert RunConfig(reading="today").scenario_object() == load_scenario("paper")
+    assert RunConfig(reading="today").plant_map_path() is None
+
+
+def test_gain_units_rescale_gains_bounds_and_rates() -> None:
+    base = RunConfig().stack_config().speed
+    wheel = RunConfig(reading="gain_basis=per-wheel").stack_config().speed
+    assert (wheel.kp, wheel.ki, wheel.kd) == (80.0, 3.2, 32.0)
+    assert wheel.kp_bounds == (8.0, 160.0) and wheel.kd_bounds == (0.0, 64.0)
+    assert wheel.learning_rates == tuple(16 * x for x in base.learning_rates)
+    h = base.sample_time
+    frame = RunConfig(reading="pid_time=frame,learning_rate_scale=0.1").stack_config().speed
+    assert frame.kp == base.kp
+    assert frame.ki == pytest.approx(base.ki / h) and frame.kd == pytest.approx(base.kd * h)
+    assert frame.derivative_time_constant == 0.0
+    assert frame.learning_rates == pytest.approx(
+        (
+            0.1 * base.learning_rates[0],
+            0.1 * base.learning_rates[1] / h**2,
+            0.1 * base.learning_rates[2] * h**2,
+        )
+    )
+
+
+def test_per_frame_pid_is_the_frame_update_game_code_writes() -> None:
+    """Per frame: u = Kp e + Ki sum(e) + Kd (e_k - e_k-1), Table-4 numbers, nothing divided by h."""
+    cfg = RunConfig(reading="pid_time=frame,drive_torque_max=inf,brake_torque_max=40", pid="fixed")
+    speed = replace(cfg.stack_config().speed, brake_torque_max=math.inf)
+    ctl = SpeedController(speed)
+    rng = np.random.default_rng(3)
+    errors = rng.normal(0.0, 0.4, size=40)
+    total, previous = 0.0, 0.0
+    for e in errors:
+        command = ctl.step(0.0, 2.0, 2.0 - e)
+        total += e
+        expected = 20.0 * e + 0.8 * total + 8.0 * (e - previous)
+        previous = e
+        assert command.u_total == pytest.approx(expected, rel=1e-9, abs=1e-9)
+
+
+def test_limits_brake_and_planner_options_reach_their_fields() -> None:
+    s = RunConfig(
+        reading="drive_torque_max=inf,brake_torque_max=40,brake_gain=4,anti_windup=none,"
+        "vo_robot_radius=0.4,vo_horizon=1,ga_size=60x16"
+    ).stack_config()
+    assert s.speed.drive_torque_max == math.inf and s.speed.brake_torque_max == 40.0
+    assert s.steering.brake_gain == 4.0 and s.steering.brake_torque_max == 40.0
+    assert s.speed.anti_windup == "none"
+    assert s.planner.robot_radius == 0.4 and s.planner.vo_horizon == 1.0
+    assert (s.planner.population, s.planner.generations) == (60, 16)
+
+
+def test_ga_size_leaves_other_modes_and_explicit_sizes_alone() -> None:
+    rollout = RunConfig(planner="rollout", reading="ga_size=60x16").stack_config()
+    assert rollout.planner == RunConfig(planner="rollout").stack_config().planner
+    explicit = RunConfig(population=12, reading="ga_size=60x16").stack_config()
+    assert (explicit.planner.population, explicit.planner.generations) == (12, 16)
+
+
+def test_scenario_options_change_perception_speeds_and_spawn() -> None:
+    sc = RunConfig(
+        reading="perception_range=2,perception_measure=centre,obstacle_speeds=large-slow,"
+        "spawn_clearance=3"
+    ).scenario_object()
+    assert sc.perception.range == 2.0 and sc.perception.measure == "centre"
+    speeds = {g.name: g.speeds for g in sc.obstacles}
+    assert speeds == {"large": (1.0,), "small": (2.0,)}
+    assert sc.spawn.clearance == 3.0
+    fast = RunConfig(reading="obstacle_speeds=large-fast").scenario_object()
+    assert {g.name: g.speeds for g in fast.obstacles} == {"large": (2.0,), "small": (1.0,)}
+
+
+def test_obstacle_speeds_needs_the_paper_groups(tmp_path: Path) -> None:
+    text = (Path(__file__).parents[1] / "gaavoid_cosim/world/scenarios/paper.toml").read_text()
+    other = tmp_path / "other.toml"
+    other.write_text(text.replace('name = "large"', 'name = "big"'))
+    with pytest.raises(ReadingError, match="no obstacle groups named 'large' and 'small'"):
+        RunConfig(scenario=str(other), reading="obstacle_speeds=large-slow").scenario_object()
+
+
+def test_plant_options_write_one_mapping_per_content(tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv("GAAVOID_CACHE", str(tmp_path))
+    path = Path(RunConfig(reading="drag=20").plant_map_path())
+    assert path.parent == tmp_path / "readings"
+    assert "b_v = 20.0" in path.read_text() and "version = 2" in path.read_text()
+    assert Path(RunConfig(reading="drag=20").plant_map_path()) == path
+    assert Path(RunConfig(reading="drag=8").plant_map_path()) != path
+    with pytest.raises(ReadingError, match="already names the mapping"):
+        RunConfig(reading="drag=20", plant_map="mine.map.toml").plant_map_path()
+
+
+# ----------------------------------------------------------------------------- runs
+
+
+def test_same_seed_same_log_under_the_default_reading(reference_fmu: Path) -> None:
+    from gaavoid_cosim.experiments.runner import run
+
+    plain = run(RunConfig(seed=4, plant=reference_fmu, duration=3.0))
+    today = run(RunConfig(seed=4, plant=reference_fmu, duration=3.0, reading="today"))
+    assert set(plain.log.columns) == set(today.log.columns)
+    for name, column in plain.log.columns.items():
+        if name != "planner_time":  # wall time of each decision, not a result
+            np.testing.assert_array_equal(column, today.log.columns[name], err_msg=name)
+
+
+def test_a_reading_changes_the_run(reference_fmu: Path, tmp_path, monkeypatch) -> None:
+    from gaavoid_cosim.experiments.runner import run
+
+    monkeypatch.setenv("GAAVOID_CACHE", str(tmp_path))
+    plain = run(RunConfig(seed=4, plant=reference_fmu, duration=2.0))
+    fast = run(RunConfig(seed=4, plant=reference_fmu, duration=2.0, reading="drive_torque_max=inf"))
+    drag = run(RunConfig(seed=4, plant=reference_fmu, duration=2.0, reading="drag=20"))
+    assert np.max(fast.log["tau_drive"]) > 5.0 >= np.max(plain.log["tau_drive"]) - 1e-12
+    assert not np.array_equal(drag.log["v"], plain.log["v"])
+    assert fast.config is not None and fast.config.reading == "drive_torque_max=inf"
+
+
+def test_a_sweep_grid_can_vary_the_reading() -> None:
+    from gaavoid_cosim.experiments.sweep import CONFIG_COLUMNS, SweepSpec
+
+    spec = SweepSpec.from_dict(
+        {"grid": {"reading": ["today", "drive_torque_max=inf"], "seed": [0, 1]}}
+    )
+    configs = spec.configs()
+    assert [c.reading for c in configs] == ["today", "today", "drive_torque_max=inf"] * 1 + [
+        "drive_torque_max=inf"
+    ]
+    assert "reading" in CONFIG_COLUMNS
+    with pytest.raises(ValueError, match="unknown option"):
+        SweepSpec.from_dict({"grid": {"reading": ["drive=3"], "seed": [0]}})
