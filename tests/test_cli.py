@@ -165,7 +165,7 @@ def test_every_help_shows_defaults_and_no_markup() -> None:
         (["run", "--seed", "-1"], "--seed must be an integer >= 0, got '-1'"),
         (["run", "--seed", "one"], "--seed must be an integer >= 0, got 'one'"),
         (["run", "--period", "0"], "--period must be an integer >= 1"),
-        (["run", "--pid", "sometimes"], "--pid must be one of fixed, adaptive, both"),
+        (["run", "--pid", "sometimes"], "--pid must be one of fixed, adaptive, projected, both"),
         (["run", "--duration", "0"], "--duration must be a finite number > 0 s"),
         (["run", "--planner", "nope"], "--planner: unknown planner 'nope'; known: paper"),
         (["simulate", "--torque", "nan"], "--torque must be a finite number"),
@@ -205,7 +205,7 @@ def test_run_shows_progress(reference_fmu: Path, tmp_path: Path, capsys) -> None
     assert main([*args, "--out", str(tmp_path)]) == 0
     err = capsys.readouterr().err
     assert "fixed PID: 100%" in err and "30/30" in err and "frame" in err
-    assert main([*args, "--out", str(tmp_path), "--no-progress"]) == 0
+    assert main([*args, "--out", str(tmp_path), "--no-progress", "--overwrite"]) == 0
     assert capsys.readouterr().err == ""
 
 
@@ -244,7 +244,7 @@ def test_sweep_lists_runs_and_reports_errors(tmp_path: Path, reference_fmu: Path
     assert main([*args, "--no-progress"]) == 0
     assert "2/2 runs recorded, 0 failed" in capsys.readouterr().out
     assert main(args) == 1
-    assert "pass resume" in capsys.readouterr().err
+    assert "pass --resume (resume=True) to continue them, or --overwrite" in capsys.readouterr().err
     assert main([*args, "--resume", "--seeds", "3"]) == 1
     assert "different sweep" in capsys.readouterr().err
 
@@ -300,3 +300,92 @@ def test_every_argparse_parser_lives_in_cli() -> None:
         and re.search(r"^\s*(import argparse|from argparse import)", path.read_text(), re.M)
     ]
     assert outside == []
+
+
+# ------------------------------------------------------------------ output folders and limits
+
+
+def _run(*args: str) -> list[str]:
+    return ["run", "--duration", "0.5", "--no-progress", *args]
+
+
+def test_the_default_out_names_the_scenario_and_the_seed(
+    reference_fmu: Path, tmp_path: Path, monkeypatch, capsys
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert main(_run("--plant", str(reference_fmu), "--pid", "fixed", "--seed", "3")) == 0
+    assert (tmp_path / "runs" / "paper-seed3" / "log_fixed_pid.csv").is_file()
+    assert "outputs in runs/paper-seed3/" in capsys.readouterr().out
+    assert main(["simulate", "--plant", str(reference_fmu), "--duration", "0.2"]) == 0
+    assert (tmp_path / "runs" / "simulate-paper-seed0" / "log.csv").is_file()
+
+
+def test_a_folder_holding_another_run_is_refused_unless_overwrite(
+    reference_fmu: Path, tmp_path: Path, capsys
+) -> None:
+    out = tmp_path / "o"
+    args = _run("--plant", str(reference_fmu), "--out", str(out))
+    assert main([*args, "--pid", "both"]) == 0
+    capsys.readouterr()
+    before = (out / "log_adaptive_pid.csv").read_text()
+    assert main([*args, "--pid", "fixed"]) == 1
+    err = capsys.readouterr().err
+    assert re.search(r"--out: .*o already holds the outputs of a run \(log_adaptive_pid.csv, ", err)
+    assert "pass --overwrite to replace them" in err
+    assert (out / "log_adaptive_pid.csv").read_text() == before  # nothing was touched
+    assert main([*args, "--pid", "fixed", "--overwrite"]) == 0
+    # the earlier run's files are gone: the folder holds one run, not a mix
+    assert not (out / "log_adaptive_pid.csv").exists() and (out / "log_fixed_pid.csv").exists()
+    assert not (out / "metrics_adaptive_pid.json").exists()
+
+
+def test_an_unwritable_out_is_refused_before_anything_runs(tmp_path: Path, capsys) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    hangs = tmp_path / "never-opened.fmu"  # the check comes first: no plant is needed
+    hangs.write_text("x")
+    assert main(_run("--plant", str(hangs), "--out", str(blocker))) == 1
+    assert f"--out: {blocker} exists and is not a folder" in capsys.readouterr().err
+    assert main(_run("--plant", str(hangs), "--out", str(blocker / "sub"))) == 1
+    assert f"--out: cannot write to {blocker / 'sub'}: Not a directory" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (
+            ["run", "--duration", "1e9"],
+            r"--duration: duration 1e\+09 s at 30 Hz would be "
+            r"30,000,000,000 frames, more than the 1,000,000",
+        ),
+        (["simulate", "--duration", "1e-6"], r"--duration: .* is shorter than one frame"),
+        (["run", "--scenario", "nowhere/x.toml"], r"--scenario: scenario file nowhere/x.toml does"),
+        (["run", "--map", "nowhere.toml"], r"--map: mapping file nowhere.toml does not exist"),
+        (["run", "--step-timeout", "0"], r"--step-timeout must be a finite number > 0 s"),
+        (["sweep", "table3", "--wall-limit", "nan"], r"--wall-limit must be a finite number > 0"),
+        (["run", "--isolate", "maybe"], r"--isolate must be one of auto, always, never"),
+        (
+            ["sweep", "table3", "--seeds", "1000000000000"],
+            r"30,000,000,000,000 runs, more than "
+            r"the 10,000,000 a sweep may have",
+        ),
+    ],
+)
+def test_absurd_values_are_refused_up_front_naming_the_flag(args, message, tmp_path, capsys):
+    assert main([*args, "--out", str(tmp_path / "o")]) == 1
+    err = capsys.readouterr().err
+    assert re.search(message, err), err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()  # refused before the folder was made
+
+
+def test_limit_options_reach_every_run_command() -> None:
+    from gaavoid_cosim.cli.common import limits_from
+
+    for command in (["run"], ["simulate"], ["sweep", "table3"]):
+        parser = build_parser(command)
+        args = parser.parse_args(
+            [*command, "--isolate", "always", "--step-timeout", "2.5", "--wall-limit", "30"]
+        )
+        limits = limits_from(args)
+        assert (limits.isolate, limits.step_timeout, limits.wall_limit) == ("always", 2.5, 30.0)

@@ -46,7 +46,8 @@ def add_check_fmu_command(subparsers: argparse._SubParsersAction) -> argparse.Ar
         default=None,
         metavar="FILE",
         help="write a commented draft mapping (guessed from the FMU's names, units and "
-        "descriptions, refined by the probe) to FILE, then check the FMU with it",
+        "descriptions, refined by the probe) to FILE, then check the FMU with it "
+        "(default: no draft)",
     )
     p.add_argument(
         "--kind",

@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import tempfile
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
@@ -25,6 +27,10 @@ __all__ = [
     "HelpFormatter",
     "UserError",
     "add_command",
+    "add_limit_options",
+    "limits_from",
+    "prepare_out",
+    "slug",
     "choice",
     "float_list",
     "int_list",
@@ -191,3 +197,103 @@ def weights(flag: str) -> Callable[[str], tuple[float, float, float]]:
         return values[0], values[1], values[2]
 
     return parse
+
+
+# ------------------------------------------------------------------ isolation, limits, outputs
+
+
+def add_limit_options(parser: argparse.ArgumentParser) -> None:
+    """``--isolate``, ``--step-timeout`` and ``--wall-limit`` (see :func:`limits_from`)."""
+    group = parser.add_argument_group("isolation and limits")
+    group.add_argument(
+        "--isolate",
+        type=choice("--isolate", ("auto", "always", "never")),
+        default="auto",
+        metavar="{auto,always,never}",
+        help="run the FMU in a child process, so that a crash or a hang of it ends the run "
+        "with an error instead of this process; auto: every FMU but the project's own "
+        "builds in fmu/",
+    )
+    group.add_argument(
+        "--step-timeout",
+        type=number("--step-timeout", minimum=0, strict=True, unit="s"),
+        default=None,
+        metavar="S",
+        help="seconds one step of an isolated plant may take before it is stopped (default: 10)",
+    )
+    group.add_argument(
+        "--wall-limit",
+        type=number("--wall-limit", minimum=0, strict=True, unit="s"),
+        default=None,
+        metavar="S",
+        help="wall-clock seconds one run may take (default: 60 + 10 per simulated second)",
+    )
+
+
+def limits_from(args: argparse.Namespace) -> Any:
+    """The :class:`~gaavoid_cosim.experiments.limits.RunLimits` the limit options ask for."""
+    from gaavoid_cosim.experiments.limits import RunLimits
+
+    options: dict[str, Any] = {"isolate": args.isolate}
+    if args.step_timeout is not None:
+        options["step_timeout"] = args.step_timeout
+    if args.wall_limit is not None:
+        options["wall_limit"] = args.wall_limit
+    return RunLimits(**options)
+
+
+def slug(text: str) -> str:
+    """``text`` as a safe file-name part (letters, digits, ``.``, ``_``, ``-``)."""
+    out = "".join(c if c.isalnum() or c in "._-" else "-" for c in text).strip("-.")
+    return out or "run"
+
+
+def prepare_out(
+    path: str | Path,
+    produces: Sequence[str],
+    *,
+    overwrite: bool = False,
+    flag: str = "--out",
+) -> Path:
+    """Make sure the output folder can take this run's files, before anything runs.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The folder (created if missing).
+    produces : sequence of str
+        Glob patterns of the files a run writes there; a folder that already
+        holds such a file holds another run.
+    overwrite : bool
+        Remove the files of the earlier run instead of refusing.
+    flag : str
+        The option that named the folder, for the messages.
+
+    Raises
+    ------
+    UserError
+        The path is a file, the folder holds another run (without
+        ``overwrite``), or it cannot be created or written.
+    """
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"{flag}: {out} exists and is not a folder")
+    earlier = sorted({p for pattern in produces for p in out.glob(pattern)}) if out.is_dir() else []
+    if earlier and not overwrite:
+        shown = ", ".join(p.name for p in earlier[:3]) + (", ..." if len(earlier) > 3 else "")
+        raise UserError(
+            f"{flag}: {out} already holds the outputs of a run ({shown}); pass --overwrite to "
+            f"replace them, or give another {flag}"
+        )
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as exc:
+        raise UserError(f"{flag}: cannot write to {out}: {exc.strerror or exc}") from None
+    for old in earlier:
+        try:
+            old.unlink()
+        except OSError as exc:
+            raise UserError(f"{flag}: cannot remove {old}: {exc.strerror or exc}") from None
+    return out

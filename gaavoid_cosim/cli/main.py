@@ -27,9 +27,13 @@ from gaavoid_cosim.cli.common import (
     HelpFormatter,
     UserError,
     add_command,
+    add_limit_options,
     choice,
     integer,
+    limits_from,
     number,
+    prepare_out,
+    slug,
     weights,
 )
 
@@ -42,6 +46,37 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     from plant_models.export import FmuBuildError
 
     return (UserError, PlantError, ScenarioError, FmuBuildError, ValueError, OSError)
+
+
+def scenario_of(arg: str):
+    """The scenario ``--scenario`` names; an error names the flag."""
+    from gaavoid_cosim.experiments.runner import resolve_scenario
+
+    text = str(arg)
+    if text.endswith(".toml") or "/" in text:
+        path = Path(text)
+        if not path.is_file():
+            raise UserError(f"--scenario: scenario file {path} does not exist")
+    return resolve_scenario(text)
+
+
+def check_duration(scenario, duration: float | None) -> None:
+    """Refuse a ``--duration`` that makes an absurd number of frames, before anything runs."""
+    from gaavoid_cosim.core.loop import RunLimitError
+    from gaavoid_cosim.experiments.cosim import run_frames
+
+    try:
+        run_frames(scenario, duration)
+    except RunLimitError as exc:
+        flag = "--duration" if duration is not None else "--scenario (its run.timeout)"
+        raise UserError(f"{flag}: {exc}") from None
+
+
+def map_path(arg: str | None) -> str | None:
+    """The mapping file ``--map`` names (checked to exist), or None."""
+    if arg is not None and not Path(arg).is_file():
+        raise UserError(f"--map: mapping file {arg} does not exist")
+    return arg
 
 
 def plant_path(arg: str | None) -> Path:
@@ -70,11 +105,14 @@ def cmd_build_fmu(args: argparse.Namespace) -> int:
 # ------------------------------------------------------------------- simulate
 
 
+#: What ``gaavoid simulate`` writes into its folder.
+SIMULATE_OUTPUTS = ("log.csv",)
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     from gaavoid_cosim.controllers.openloop import OpenLoopConfig, OpenLoopController
-    from gaavoid_cosim.experiments.cosim import simulate
-    from gaavoid_cosim.experiments.runner import resolve_scenario
-    from gaavoid_cosim.fmi.plant import Plant
+    from gaavoid_cosim.experiments.config import RunConfig
+    from gaavoid_cosim.experiments.cosim import CoSimulation
 
     config = OpenLoopConfig(
         torque=args.torque,
@@ -82,19 +120,20 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         delta_cmd=args.delta,
         brake_after=math.inf if args.brake_after is None else args.brake_after,
     )
-    scenario = resolve_scenario(args.scenario)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    with Plant(plant_path(args.plant), mapping=args.map) as plant:
-        result = simulate(
-            plant,
-            OpenLoopController(config),
-            scenario,
-            seed=args.seed,
-            duration=args.duration,
-            stop_at_goal=False,
-        )
-    csv_path = result.log.write_csv(out / "log.csv")
+    scenario = scenario_of(args.scenario)
+    check_duration(scenario, args.duration)
+    limits = limits_from(args)
+    plant = plant_path(args.plant)
+    mapping = map_path(args.map)
+    default = Path("runs") / f"simulate-{slug(scenario.name)}-seed{args.seed}"
+    out = prepare_out(args.out or default, SIMULATE_OUTPUTS, overwrite=args.overwrite)
+    csv_path = out / "log.csv"
+    run = RunConfig(seed=args.seed, plant=plant, plant_map=mapping, duration=args.duration)
+    with CoSimulation(
+        run, controller=OpenLoopController(config), scenario=scenario, limits=limits
+    ) as sim:
+        sim.reset(log_file=csv_path, stop_at_goal=False)
+        result = sim.run()
     log = result.log
     print(f"plant      {result.plant.path} (FMI {result.plant.fmi_version} {result.plant.kind})")
     print(f"frames     {len(log)}  ({log['t'][-1] if len(log) else 0:.3f} s simulated)")
@@ -104,7 +143,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             f"v = {log['v'][-1]:.3f} m/s"
         )
     print(f"wall time  {result.wall_time:.3f} s")
-    print(f"log        {csv_path}")
+    print(f"log        {csv_path} (every frame up to the end of the run)")
     if result.error:
         print(f"gaavoid: error: {result.error}", file=sys.stderr)
         return EXIT_FAILED
@@ -162,17 +201,18 @@ def _decorate(metrics: dict) -> dict:
     return m
 
 
-def _run_with_progress(config, enabled: bool):
+def _run_with_progress(config, enabled: bool, limits=None, log_file: Path | None = None):
     """One run of ``config`` through the stepping API, with a bar of the frames on stderr.
 
     The same frames as :func:`gaavoid_cosim.experiments.runner.run`: each step
-    lets the configured stack decide.
+    lets the configured stack decide; the log is written to ``log_file`` frame
+    by frame.
     """
     from gaavoid_cosim.experiments.cosim import CoSimulation
     from gaavoid_cosim.experiments.executor import progress_bar
 
-    with CoSimulation(config) as sim:
-        sim.reset()
+    with CoSimulation(config, limits=limits) as sim:
+        sim.reset(log_file=log_file)
         limit = config.duration if config.duration is not None else sim.scenario.run.timeout
         total = int(round(limit / sim.frame_period))
         with progress_bar(total, f"{config.pid} PID", unit="frame", enabled=enabled) as bar:
@@ -180,6 +220,10 @@ def _run_with_progress(config, enabled: bool):
                 sim.step()
                 bar.update()
         return sim.result()
+
+
+#: What ``gaavoid run`` writes into its folder (a folder holding any of them holds a run).
+RUN_OUTPUTS = ("log_*.csv", "metrics_*.json", "trajectory_*.png", "run_*.gif", "speed_tracking.png")
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -192,7 +236,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     except UnknownPlannerError as exc:
         raise UserError(f"--planner: {exc}") from None
     modes = ["fixed", "adaptive"] if args.pid == "both" else [args.pid]
+    scenario = scenario_of(args.scenario)
+    check_duration(scenario, args.duration)
+    limits = limits_from(args)
     plant = plant_path(args.plant)
+    mapping = map_path(args.map)
     base = RunConfig(
         scenario=args.scenario,
         seed=args.seed,
@@ -201,14 +249,16 @@ def cmd_run(args: argparse.Namespace) -> int:
         pid=modes[0],
         planner=args.planner,
         plant=plant,
-        plant_map=args.map,
+        plant_map=mapping,
         duration=args.duration,
     )
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    default = Path("runs") / f"{slug(scenario.name)}-seed{args.seed}"
+    out = prepare_out(args.out or default, RUN_OUTPUTS, overwrite=args.overwrite)
     results = {}
     for mode in modes:
-        result = _run_with_progress(replace(base, pid=mode), not args.no_progress)
+        config = replace(base, pid=mode)
+        log_file = out / f"log_{config.pid}_pid.csv"
+        result = _run_with_progress(config, not args.no_progress, limits, log_file)
         results[result.tag] = result
     save_runs(results, out, animate=args.animate)
     columns, failed = [], False
@@ -330,7 +380,14 @@ def build_parser(
         default=None,
         help="time to start braking, s (default: never)",
     )
-    p.add_argument("--out", default="runs/simulate", help="output directory")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="output folder (default: runs/simulate-SCENARIO-seedN); it must not hold "
+        "another run's log unless --overwrite",
+    )
+    p.add_argument("--overwrite", action="store_true", help="replace the log already in --out")
+    add_limit_options(p)
     p.set_defaults(func=cmd_simulate)
 
     p = add_command(sub, "run", help="the paper's controllers on a scenario")
@@ -372,9 +429,18 @@ def build_parser(
         default=None,
         help="time limit, s (default: the scenario's timeout)",
     )
-    p.add_argument("--out", default="runs/paper", help="output directory")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="output folder (default: runs/SCENARIO-seedN); it must not hold another run's "
+        "outputs unless --overwrite",
+    )
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace the outputs of a run already in --out"
+    )
     p.add_argument("--animate", action="store_true", help="also write a GIF of the run")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_limit_options(p)
     p.set_defaults(func=cmd_run)
 
     _add_lazy_commands(sub, None if full else _command_named(argv))

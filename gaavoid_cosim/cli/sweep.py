@@ -6,7 +6,16 @@ import argparse
 import os
 import time
 
-from gaavoid_cosim.cli.common import EXIT_FAILED, EXIT_OK, UserError, add_command, integer, number
+from gaavoid_cosim.cli.common import (
+    EXIT_FAILED,
+    EXIT_OK,
+    UserError,
+    add_command,
+    add_limit_options,
+    integer,
+    limits_from,
+    number,
+)
 
 __all__ = ["add_sweep_command", "cmd_sweep"]
 
@@ -68,13 +77,14 @@ def add_sweep_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     again.add_argument("--overwrite", action="store_true", help="discard earlier results")
     p.add_argument("--retry-failed", action="store_true", help="with --resume: rerun failures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_limit_options(p)
     p.set_defaults(func=cmd_sweep)
     return p
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Handler of ``gaavoid sweep``; prints a summary, returns 0 (1 if any run failed)."""
-    from gaavoid_cosim.experiments.sweep import list_sweeps, load_sweep, run_sweep
+    from gaavoid_cosim.experiments.sweep import execute_sweep, list_sweeps, load_sweep
 
     if args.list or not args.sweep:
         for name in list_sweeps():
@@ -84,8 +94,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if args.retry_failed and not args.resume:
         raise UserError("--retry-failed needs --resume")
     spec = load_sweep(args.sweep, seeds=args.seeds, duration=args.duration)
+    limits = limits_from(args)
     t0 = time.perf_counter()
-    results = run_sweep(
+    summary = execute_sweep(
         spec,
         args.out,
         jobs=args.jobs,
@@ -96,13 +107,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         retry_failed=args.retry_failed,
         plant=args.plant,
         plant_map=args.map,
+        limits=limits,
         progress=not args.no_progress,
     )
     wall = time.perf_counter() - t0
-    n_failed = len(results.failed())
     print(
-        f"sweep {spec.name}: {len(results)}/{len(spec)} runs recorded, {n_failed} failed, "
-        f"{wall:.1f} s wall"
+        f"sweep {spec.name}: {summary.recorded}/{len(spec)} runs recorded, {summary.failed} "
+        f"failed ({summary.ran} run now), {wall:.1f} s wall"
     )
-    print(f"results {results.path}")
-    return EXIT_FAILED if n_failed else EXIT_OK
+    print(f"results {summary.path}")
+    return EXIT_FAILED if summary.failed else EXIT_OK
