@@ -44,7 +44,7 @@ def test_main_writes_the_report(tmp_path: Path, reference_fmu: Path, script) -> 
             certify_samples=0,
             envelope_stride=30,
             eq10_duration=2.0,
-            windup_duration=8.5,
+            windup_duration=20.0,
         ),
         show_plot=False,
     )

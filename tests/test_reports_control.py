@@ -34,7 +34,7 @@ SMALL_ROBUST = RobustReportConfig(
     certify_samples=5,
     envelope_stride=15,
     eq10_duration=3.0,
-    windup_duration=9.0,
+    windup_duration=20.0,
 )
 
 
@@ -292,6 +292,7 @@ def test_robust_worst_point_two_ways(report) -> None:
     loop = linear.speed_loop(SpeedConfig(), lin, extra_delay=int(at["latency"]))
     assert linear.loop_margins(loop).ms == pytest.approx(pb["ms_max"], rel=2e-3)
     assert row["refined_ms_at_worst"] == pytest.approx(pb["ms_max"], rel=2e-3)
+    assert row["poly_rho_at_worst"] == pytest.approx(row["state_space_rho_at_worst"], rel=1e-7)
     n = row["noise"]
     assert n["c_nyquist"] == pytest.approx(row["c_nyquist_formula"], rel=1e-12)
     assert n["cs_h2"] == pytest.approx(n["cs_h2_frequency"], rel=1e-5)

@@ -1415,7 +1415,7 @@ class _Frame:
         if started and c.adaptive and not sat_prev:
             ea = ref_prev - v
             s = self.sensitivity(v, x[13], x[14])
-            if self.law == "projected":
+            if self.law == "projected" and self.gain_set is not None:
                 gains = projected_gradient_step(gains, ea, s, phi, self.projection, self.gain_set)
             elif self.law == "paper":
                 gains = paper_eq10_step(gains, ea, e_prev, s, phi, tuple(self.eta), c.error_min)

@@ -500,7 +500,8 @@ def robust_margins(
     pts = plant_points(box) if isinstance(box, UncertaintyBox) else list(box)
     if not pts:
         raise ValueError("robust_margins: no plant points")
-    g = tuple(float(x) for x in gains)
+    g0, g1, g2 = (float(x) for x in gains)
+    g = (g0, g1, g2)
     theta = theta_grid(n_theta)
     rho = spectral_radius(g, pts)
     ms = np.empty(len(pts))
@@ -1003,7 +1004,7 @@ def gain_set_worst_ms(
     for g in _gain_grid(gain_set, n):
         rm = robust_margins(tuple(g), pts, n_theta=n_theta)
         if rm.ms_max > worst:
-            worst, at, where = rm.ms_max, tuple(float(x) for x in g), rm.ms_at
+            worst, at, where = rm.ms_max, rm.gains, rm.ms_at
     return worst, at, where
 
 
@@ -1016,7 +1017,9 @@ def _refined_sample(
 
     rng = np.random.default_rng(seed)
     lo, hi = gain_set.low, gain_set.high
-    worst, at, where = -1.0, (), {}
+    worst: float = -1.0
+    at: tuple[float, ...] = ()
+    where: dict[str, float] = {}
     for _ in range(samples):
         g = lo + (hi - lo) * rng.random(3)
         u = rng.random(4)

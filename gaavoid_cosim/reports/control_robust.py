@@ -99,7 +99,7 @@ class RobustReportConfig:
     certify_samples: int = 200
     envelope_stride: int = 5
     eq10_duration: float = 10.0
-    windup_duration: float = 20.0
+    windup_duration: float = 40.0
 
     def __post_init__(self) -> None:
         steps = tuple(float(x) for x in self.large_steps)
@@ -112,9 +112,9 @@ class RobustReportConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"RobustReportConfig.{name} must be > 0, got {v!r}")
-        if self.windup_duration <= 8.0:
+        if self.windup_duration < 20.0:
             raise ValueError(
-                f"RobustReportConfig.windup_duration must exceed 8 s, got {self.windup_duration!r}"
+                f"RobustReportConfig.windup_duration must be >= 20 s, got {self.windup_duration!r}"
             )
         if self.large_step_run <= 3.5:
             raise ValueError(
@@ -185,6 +185,11 @@ class RobustAnalysis:
 
 
 # ================================================================================ helpers
+
+
+def _triple(values: Sequence[float] | np.ndarray) -> tuple[float, float, float]:
+    a, b, c = (float(x) for x in values)
+    return (a, b, c)
 
 
 def _paired(a: np.ndarray, b: np.ndarray) -> dict[str, Any]:
@@ -273,22 +278,37 @@ def _windup(
     }
     v0, t_step = 1.0, 3.0
     base = linear.with_gains(speed, *gains)
+    h = speed.sample_time
+    n = int(round(duration / h)) + 1
+    k = int(round(t_step / h))
+    r = np.full(n, v0)
+    r[k:] += dv
+    five = int(round(5.0 / h))
     for name, cfg in (
         ("conditional", replace(base, anti_windup="conditional")),
         ("none", replace(base, anti_windup="none")),
         ("linear", linear.limits_off(base)),
     ):
-        t, vb, vs = saturation.nlsys_step(cfg, v0, dv, t_step, duration, params)
-        k = int(round(t_step / cfg.sample_time))
-        tail = vs[-int(5.0 / cfg.sample_time) :]
+        vs = linear.simulate_speed_loop(linear.speed_loop_nlsys(cfg, params=params), r).v
+        t = np.arange(n) * h
         y = (vs[k:] - v0) / dv
         above = np.flatnonzero(np.abs(y - 1.0) > 0.02)
+        mid = vs[n // 2 - five : n // 2]
+        tail = vs[-five:]
         out[name] = {
             "overshoot_percent": _overshoot(t[k:], vs[k:], v0 + dv, v0),
-            "settling_time": float((above[-1] + 1) * cfg.sample_time) if above.size else 0.0,
+            "settling_time": float((above[-1] + 1) * h) if above.size else 0.0,
             "final_error": float(v0 + dv - vs[-1]),
+            "mid_peak_to_peak": float(np.max(mid) - np.min(mid)),
             "tail_peak_to_peak": float(np.max(tail) - np.min(tail)),
         }
+    out["decaying"] = bool(
+        all(
+            out[m]["tail_peak_to_peak"] < 0.8 * out[m]["mid_peak_to_peak"]
+            or out[m]["tail_peak_to_peak"] < 1e-3
+            for m in ("conditional", "none")
+        )
+    )
     return out
 
 
@@ -334,6 +354,7 @@ def _margin_row(
         "refined_ms_at_worst": refined.ms if refined.stable else math.inf,
         "refined_rho_at_worst": refined.spectral_radius,
         "state_space_rho_at_worst": ss_rho,
+        "poly_rho_at_worst": float(robust.spectral_radius(g, [p])[0]),
         "frame_rate_limit": robust.frame_rate_limit(g, nominal),
         "frame_rate_limit_light": robust.frame_rate_limit(g, light),
         "latency_limit": robust.latency_limit(g, nominal),
@@ -477,7 +498,7 @@ def analyse_robustness(
     }
     if pairs:
         finals = np.array([[p.adaptive.log[k][-1] for k in ("kp", "ki", "kd")] for p in pairs])
-        gain_sets["MIT rule, median final"] = tuple(float(x) for x in np.median(finals, axis=0))
+        gain_sets["MIT rule, median final"] = _triple(np.median(finals, axis=0))
     circle = [_circle_row(n, g, speed, box_pts) for n, g in gain_sets.items()]
     for i, kp in enumerate(MIT_BOX[0]):
         for j, ki in enumerate(MIT_BOX[1]):
@@ -521,7 +542,7 @@ def analyse_robustness(
         proj_runs.append((res, stack))
     if proj_runs:
         finals = np.array([[r.log[k][-1] for k in ("kp", "ki", "kd")] for r, _ in proj_runs])
-        gain_sets["projected, median final"] = tuple(float(x) for x in np.median(finals, axis=0))
+        gain_sets["projected, median final"] = _triple(np.median(finals, axis=0))
     cert_worst, cert_at, _ = robust.gain_set_worst_ms(CERTIFIED_30HZ, rc.plant_box, 5, 600)
     gain_sets["certified box, worst grid gains"] = cert_at
     timings["projected_runs"] = time.perf_counter() - t1
@@ -577,7 +598,7 @@ def analyse_robustness(
     t4 = time.perf_counter()
     if pairs:
         h = speed.sample_time
-        per = {"fixed": [], "mit": [], "projected": []}
+        per: dict[str, list[dict[str, Any]]] = {"fixed": [], "mit": [], "projected": []}
         series = []
         cache: dict[tuple[float, float, float], float] = {}
         nl_err = []
@@ -652,8 +673,8 @@ def analyse_robustness(
                 "projected_vs_fixed": _paired(col("fixed", key), col("projected", key)),
             }
         worst_box = {law: float(np.max(col(law, "box_ms_max"))) for law in per}
-        rep, chg = comp["replay_iae"]["projected_vs_mit"], comp["charge_rmse"]["projected_vs_mit"]
-        tracks = bool(rep["b_mean"] <= rep["a_mean"] and chg["b_mean"] <= chg["a_mean"])
+        iae, chg = comp["replay_iae"]["projected_vs_mit"], comp["charge_rmse"]["projected_vs_mit"]
+        tracks = bool(iae["b_mean"] <= iae["a_mean"] and chg["b_mean"] <= chg["a_mean"])
         laws.update(
             per_seed={
                 law: [{k: v for k, v in r.items()} for r in rows] for law, rows in per.items()
@@ -1219,12 +1240,20 @@ def _saturation_section(doc: ReportDocument, an: RobustAnalysis, speed: SpeedCon
             f"none / linear loop without limits: overshoot {_fmt(c['overshoot_percent'], 3)} / "
             f"{_fmt(nw['overshoot_percent'], 3)} / {_fmt(li['overshoot_percent'], 3)} %, "
             f"settling (2 %) {_fmt(c['settling_time'], 3)} / {_fmt(nw['settling_time'], 3)} / "
-            f"{_fmt(li['settling_time'], 3)} s, peak-to-peak over the last 5 s "
-            f"{_fmt(c['tail_peak_to_peak'], 3)} / {_fmt(nw['tail_peak_to_peak'], 3)} / "
-            f"{_fmt(li['tail_peak_to_peak'], 3)} m/s. The describing function predicts no limit "
-            "cycle for any row, and none appears: the circle criterion is sufficient only, and "
-            "its failure here marks the corners where saturation is not proven harmless, not "
-            "an instability that was found."
+            f"{_fmt(li['settling_time'], 3)} s; peak-to-peak speed over the 5 s before "
+            f"{w['duration'] / 2:g} s and before {w['duration']:g} s: "
+            f"{_fmt(c['mid_peak_to_peak'], 3)} -> {_fmt(c['tail_peak_to_peak'], 3)} / "
+            f"{_fmt(nw['mid_peak_to_peak'], 3)} -> {_fmt(nw['tail_peak_to_peak'], 3)} / "
+            f"{_fmt(li['mid_peak_to_peak'], 3)} -> {_fmt(li['tail_peak_to_peak'], 3)} m/s. "
+            + (
+                "The oscillation decays: no limit cycle, as the describing function predicts "
+                "(none for any row). Saturation makes this corner overshoot more and settle "
+                "more slowly than its linear loop, with or without anti-windup; the criterion is "
+                "sufficient only, and its failure marks where saturation is not proven harmless."
+                if w["decaying"]
+                else "The oscillation does NOT decay within the run: the describing function "
+                "predicts no limit cycle here, so the two checks disagree."
+            )
         )
 
 
@@ -1298,9 +1327,10 @@ def _robust_section(doc: ReportDocument, an: RobustAnalysis, n: int) -> None:
         "polynomial route) and its spectral radius with the state-space loop built from "
         "scipy's matrix exponential: "
         + "; ".join(
-            f"{name}: rho {_fmt(an.margins[name]['plant_box']['spectral_radius_max'], 7)} grid vs "
-            f"{_fmt(an.margins[name]['state_space_rho_at_worst'], 7)} state space at the worst Ms "
-            "point"
+            f"{name}: Ms {_fmt(an.margins[name]['plant_box']['ms_max'], 5)} grid vs "
+            f"{_fmt(an.margins[name]['refined_ms_at_worst'], 5)} refined, spectral radius "
+            f"{_fmt(an.margins[name]['poly_rho_at_worst'], 8)} (polynomial roots) vs "
+            f"{_fmt(an.margins[name]['state_space_rho_at_worst'], 8)} (state space)"
             for name in names
         )
         + ". 'Light corner' = 30 kg, 0.09 m, 2 N.s/m. Stability limits by bisection on the "
