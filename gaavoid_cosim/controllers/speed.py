@@ -67,6 +67,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from gaavoid_cosim.controllers import kernels as K
+from gaavoid_cosim.controllers.adaptation import (
+    ADAPTATION_LAWS,
+    ProjectedGradientConfig,
+    projected_gradient_step,
+)
 
 __all__ = [
     "N_WHEELS",
@@ -133,6 +138,13 @@ class SpeedConfig:
         ``e_s``, m/s, normalises the adaptation loss.
     error_min : float
         m/s; the Eq. 10 ratio is NaN when ``|e_{t-1}| < error_min``.
+    adaptation : {"mit", "projected"}
+        Law used when ``adaptive``: the MIT rule above, or the projected
+        normalised gradient of :mod:`gaavoid_cosim.controllers.adaptation`
+        (its own rates and certified gain box; the bounds and rates above
+        are then unused).
+    projection : ProjectedGradientConfig, optional
+        Settings of the projected law; None: its defaults.
     """
 
     kp: float = 20.0
@@ -150,6 +162,8 @@ class SpeedConfig:
     kd_bounds: tuple[float, float] = (0.0, 16.0)
     error_scale: float = 1.0
     error_min: float = 1e-3
+    adaptation: str = "mit"
+    projection: ProjectedGradientConfig | None = None
 
     def __post_init__(self) -> None:
         for name in ("kp", "ki", "kd", "derivative_time_constant"):
@@ -177,6 +191,14 @@ class SpeedConfig:
             )
         for name in ("kp_bounds", "ki_bounds", "kd_bounds"):
             _check_bounds(name, getattr(self, name))
+        if self.adaptation not in ADAPTATION_LAWS:
+            raise ValueError(
+                f"SpeedConfig.adaptation must be one of {ADAPTATION_LAWS}, got {self.adaptation!r}"
+            )
+        if self.adaptive and self.adaptation == "projected":
+            (self.projection or ProjectedGradientConfig()).resolve(
+                self.sample_time, self.derivative_time_constant
+            )
         if self.adaptive:
             for gain in ("kp", "ki", "kd"):
                 lo, hi = getattr(self, f"{gain}_bounds")
@@ -258,7 +280,7 @@ def pack_speed_config(config: SpeedConfig) -> np.ndarray:
     out[K.SP_UMAX] = config.u_max
     out[K.SP_UMIN] = config.u_min
     out[K.SP_AW] = float(config.anti_windup == "conditional")
-    out[K.SP_ADAPT] = float(config.adaptive)
+    out[K.SP_ADAPT] = float(config.adaptive and config.adaptation == "mit")
     out[K.SP_ETA : K.SP_ETA + 3] = config.learning_rates
     out[K.SP_LO : K.SP_LO + 3] = (config.kp_bounds[0], config.ki_bounds[0], config.kd_bounds[0])
     out[K.SP_HI : K.SP_HI + 3] = (config.kp_bounds[1], config.ki_bounds[1], config.kd_bounds[1])
@@ -291,12 +313,22 @@ class SpeedController:
     def __init__(self, config: SpeedConfig | None = None) -> None:
         self.config = config if config is not None else SpeedConfig()
         self._packed = pack_speed_config(self.config)
+        c = self.config
+        self._projection = c.projection or ProjectedGradientConfig()
+        self._gain_set = (
+            self._projection.resolve(c.sample_time, c.derivative_time_constant)
+            if c.adaptive and c.adaptation == "projected"
+            else None
+        )
         self.reset()
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
         """Return to rest: initial gains, zero integral, derivative and history."""
         self._ps = initial_speed_state(self.config)
+        if self._gain_set is not None:  # the projected law starts inside its box
+            g = slice(K.PS_KP, K.PS_KP + 3)
+            self._ps[g] = self._gain_set.project(self._ps[g])
         self._last_error = math.nan
         self._adapt_error = math.nan
         self._paper_ratio = math.nan
@@ -421,6 +453,13 @@ class SpeedController:
             sens = 0.0
         e_prev = float(self._ps[K.PS_E])
         started = not math.isnan(self._ps[K.PS_R])
+        if self._gain_set is not None and started and self._ps[K.PS_SAT] == 0.0:
+            g = slice(K.PS_KP, K.PS_KP + 3)
+            phi = self._ps[K.PS_PHI : K.PS_PHI + 3]
+            ea = float(self._ps[K.PS_R]) - v
+            self._ps[g] = projected_gradient_step(
+                self._ps[g], ea, sens, phi, self._projection, self._gain_set
+            )
         u, saturated, ea = K.speed_step(self._packed, self._ps, r, v, sens)
         self._adapt_error = ea
         self._paper_ratio = ea / e_prev if started and abs(e_prev) >= c.error_min else math.nan
