@@ -260,3 +260,30 @@ def test_the_motion_check_catches_outputs_that_do_not_describe_one_motion(lie, f
     assert "is not in the contract's unit or convention" in loop.error
     # three flagged frames, the run ended at the third: rows 0, 1, 2 are kept
     assert len(loop.log()) == 3
+
+
+class ReversedPlant(PointPlant):
+    """A forward drive moves it backwards (a mapping with reversed torque weights)."""
+
+    def step(self, h: float, inputs: dict[str, float]) -> dict[str, float]:
+        v = -inputs["tau_fl"]
+        self.out = self.out | {"v": v, "y": self.out["y"] + v * h, "course": math.pi / 2}
+        return dict(self.out)
+
+
+def test_the_motion_check_catches_a_drive_of_the_wrong_sign() -> None:
+    loop = FrameLoop(
+        ReversedPlant(),
+        LineWorld(),
+        frame_period=H,
+        n_frames=50,
+        start=(0.0, -5.0, math.pi / 2),
+        check_motion=True,
+    )
+    loop.reset()
+    while not loop.done:
+        loop.step(drive(1.0))
+    assert "the plant moves backwards (v = -1 m/s at t = 1 s) after 10 frames of forward drive" in (
+        loop.error
+    )
+    assert len(loop.log()) == 10

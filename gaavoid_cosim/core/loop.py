@@ -235,10 +235,16 @@ class FrameLoop:
             self._end(str(exc))
             self._wall += time.perf_counter() - wall0
             return
-        fault = self._motion.check(before, after, self.t) if self._motion is not None else None
+        fault = (
+            self._motion.check(before, after, self.t, command.inputs)
+            if self._motion is not None
+            else None
+        )
         if fault is not None:
             where = getattr(self.plant, "path", None)
-            self._end(f"{where}: {fault}" if where is not None else fault)  # the outputs stay those of the last plausible frame
+            self._end(
+                f"{where}: {fault}" if where is not None else fault
+            )  # the outputs stay those of the last plausible frame
         else:
             self._outputs = after
             self.world.step(self.h)

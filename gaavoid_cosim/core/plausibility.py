@@ -16,6 +16,12 @@ reports a fault after ``frames`` flagged frames in a row (one odd frame, e.g.
 a plant that resets an angle, is not a fault).  A speed above
 :data:`MAX_SPEED` is reported at once.
 
+It also checks the sign of the drive: a forward drive torque with no brake
+cannot drive the robot backwards.  When the wheel torques sum to more than
+:data:`DRIVE_MIN` with no brake and ``v`` stays below ``-SPEED_MIN`` for
+:data:`DRIVE_FRAMES` frames in a row, the torque inputs (or ``v``) have the
+wrong sign -- a mapping with reversed weights or scale.
+
 Numbers only: no FMI, no controllers.
 """
 
@@ -24,10 +30,21 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
-__all__ = ["MAX_SPEED", "MotionCheck"]
+__all__ = ["DRIVE_FRAMES", "DRIVE_MIN", "MAX_SPEED", "SPEED_MIN", "MotionCheck"]
 
 #: Largest speed a plant may report, m/s (the paper's robot drives at up to 3.5 m/s).
 MAX_SPEED = 100.0
+
+#: Total forward drive torque (N.m) from which a backward motion is implausible.
+DRIVE_MIN = 0.2
+
+#: Speed (m/s) below which (negative) a forward-driven robot counts as moving backwards.
+SPEED_MIN = 0.05
+
+#: Frames in a row of backward motion under forward drive that make a fault.
+DRIVE_FRAMES = 10
+
+_WHEELS = ("tau_fl", "tau_fr", "tau_rl", "tau_rr")
 
 
 class MotionCheck:
@@ -62,15 +79,30 @@ class MotionCheck:
         self.abs_tol, self.rel_tol, self.max_speed = float(abs_tol), float(rel_tol), max_speed
         self._flagged: list[str] = []
         self._first_t = 0.0
+        self._backwards = 0
 
     def reset(self) -> None:
         """Forget the flagged frames (a new run)."""
         self._flagged = []
+        self._backwards = 0
 
     def check(
-        self, before: Mapping[str, float], after: Mapping[str, float], t: float
+        self,
+        before: Mapping[str, float],
+        after: Mapping[str, float],
+        t: float,
+        inputs: Mapping[str, float] | None = None,
     ) -> str | None:
         """The fault, if the frame from ``before`` (at ``t``) to ``after`` completes one.
+
+        Parameters
+        ----------
+        before, after : mapping
+            Contract outputs at ``t`` and ``t + h``.
+        t : float
+            Time of ``before``, s.
+        inputs : mapping, optional
+            The contract inputs held over the frame (for the drive check).
 
         Returns
         -------
@@ -85,6 +117,10 @@ class MotionCheck:
                 "plant has diverged"
             )
         h = self.h
+        if inputs is not None:
+            fault = self._drive(after["v"], inputs, t)
+            if fault is not None:
+                return fault
         dx, dy = after["x"] - before["x"], after["y"] - before["y"]
         v0, c0, c1 = before["v"], before["course"], after["course"]
         ex = 0.5 * h * (v0 * math.cos(c0) + v1 * math.cos(c1))
@@ -108,4 +144,20 @@ class MotionCheck:
             f"from t = {self._first_t:g} s to {t + h:g} s (last frame: {detail}): one of v "
             "(m/s, speed along the course), course (rad, direction of the velocity) or x, y (m) "
             "is not in the contract's unit or convention"
+        )
+
+    def _drive(self, v: float, inputs: Mapping[str, float], t: float) -> str | None:
+        drive = sum(float(inputs.get(w, 0.0)) for w in _WHEELS)
+        if drive > DRIVE_MIN and float(inputs.get("tau_brake", 0.0)) <= 0.0 and v < -SPEED_MIN:
+            self._backwards += 1
+        else:
+            self._backwards = 0
+            return None
+        if self._backwards < DRIVE_FRAMES:
+            return None
+        return (
+            f"the plant moves backwards (v = {v:.3g} m/s at t = {t + self.h:g} s) after "
+            f"{DRIVE_FRAMES} frames of forward drive ({drive:.3g} N.m in all, no brake): the "
+            "sign of the torque inputs, or of v, is reversed (check the mapping's weights "
+            "and scales)"
         )

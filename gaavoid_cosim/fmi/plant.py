@@ -88,6 +88,9 @@ MESSAGES_KEPT = 50
 #: Tolerance of the start-pose check, m and rad.
 START_TOLERANCE = 1e-6
 
+#: Largest speed a plant may report at the start, which is at rest, m/s.
+START_SPEED_TOLERANCE = 1e-3
+
 #: Largest total size of an FMU's unpacked files, bytes (a larger archive is refused).
 MAX_EXTRACTED_BYTES = 2 * 1024**3
 
@@ -1151,6 +1154,12 @@ class Plant:
                 + "; ".join(wrong)
                 + f" (start values routed: {routes or 'none'}; declare x0/y0/course0 in the "
                 "FMU or route them in the mapping file's [start] table)"
+            )
+        if abs(out["v"]) > START_SPEED_TOLERANCE:
+            raise PlantError(
+                f"{self.path}: the plant does not start at rest: v = {out['v']:.6g} m/s after "
+                "initialisation (a run starts with the robot standing; check the FMU's start "
+                "speed, and the unit and scale of v)"
             )
         return out
 
