@@ -475,9 +475,9 @@ class SpeedLoop:
     @property
     def l_den(self) -> np.ndarray:
         """Denominator of ``L = C P`` (with the extra delay ``z^n``)."""
-        den = np.polymul(self.c_den, self.p_den)
+        den = np.asarray(np.polymul(self.c_den, self.p_den))
         if self.extra_delay:
-            den = np.polymul(den, np.r_[1.0, np.zeros(self.extra_delay)])
+            den = np.asarray(np.polymul(den, np.r_[1.0, np.zeros(self.extra_delay)]))
         return den
 
     @property
@@ -1186,8 +1186,8 @@ class GainEnvelope:
         """
         sel = np.ones(len(self), dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
         if not np.any(sel):
-            keys = ("spectral_radius_max", "ms_max", "mt_max", "gain_margin_min")
-            keys += ("phase_margin_min", "disk_margin_min")
+            keys: tuple[str, ...] = ("spectral_radius_max", "ms_max", "mt_max")
+            keys += ("gain_margin_min", "phase_margin_min", "disk_margin_min")
             return dict.fromkeys(keys, math.nan)
         return {
             "spectral_radius_max": float(np.max(self.spectral_radius[sel])),

@@ -163,16 +163,18 @@ class StackConfig:
         peer = None if is_ga_mode(planner_mode) else planner_mode
         # Perception is the world's job (scenario [perception]); the planner
         # must not filter the perceived obstacles a second time.
+        w_alpha, w_beta, w_gamma = (float(w) for w in weights)
         planner = replace(
             PlannerConfig(),
-            weights=tuple(weights),
+            weights=(w_alpha, w_beta, w_gamma),
             mode="paper" if peer else planner_mode,
             sensing_range=math.inf,
         )
         if planner_mode == "rollout":
-            planner = replace(planner, **ROLLOUT_GA)
+            planner = replace(planner, **ROLLOUT_GA)  # type: ignore[arg-type]  # int fields
         if planner_overrides:
-            planner = replace(planner, **planner_overrides)
+            # Validated by PlannerConfig itself, which names any bad field.
+            planner = replace(planner, **planner_overrides)  # type: ignore[arg-type]
         return cls(
             planner=planner,
             reference=ReferenceConfig(period=period),

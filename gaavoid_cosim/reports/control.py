@@ -972,11 +972,9 @@ def analyse_control(
     )
     horizon = float(step.t[-1])
     step_errors = {}
-    for name, kw in (
-        ("discrete", {}),
-        ("discrete + 1 frame", {"extra_delay": 1}),
-    ):
-        _, y = linear.step_response(linear.speed_loop(free, lin_step, **kw), horizon)
+    for name, extra_delay in (("discrete", 0), ("discrete + 1 frame", 1)):
+        loop = linear.speed_loop(free, lin_step, extra_delay=extra_delay)
+        _, y = linear.step_response(loop, horizon)
         step_errors[name] = float(np.max(np.abs(y - step.response)))
     cont = linear.speed_loop(free, lin_step, continuous=True)
     tc, yc = linear.step_response(cont, horizon)

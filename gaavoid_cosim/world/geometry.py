@@ -97,7 +97,7 @@ def footprint_corners(x: float, y: float, psi: float, half_extents: ArrayLike) -
     return local @ rot.T + np.array([x, y], dtype=float)
 
 
-def _to_body(dx: np.ndarray, dy: np.ndarray, psi: np.ndarray) -> np.ndarray:
+def _to_body(dx: np.ndarray, dy: np.ndarray, psi: np.ndarray | float) -> np.ndarray:
     c, s = np.cos(psi), np.sin(psi)
     return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=-1)
 
