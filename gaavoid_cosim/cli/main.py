@@ -37,6 +37,12 @@ from gaavoid_cosim.cli.common import (
     weights,
 )
 
+#: Help of ``--reading`` (``run`` and ``sweep``).
+READING_HELP = (
+    "a reading of the paper's open decisions: a preset (today, paper-calibrated), a reading "
+    "file (.toml) or option=value items, comma-separated (docs/fidelity.md; default: today)"
+)
+
 __all__ = ["EXIT_FAILED", "EXIT_OK", "EXIT_USAGE", "UserError", "build_parser", "main"]
 
 
@@ -251,6 +257,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         plant=plant,
         plant_map=mapping,
         duration=args.duration,
+        reading=args.reading,
     )
     default = Path("runs") / f"{slug(scenario.name)}-seed{args.seed}"
     out = prepare_out(args.out or default, RUN_OUTPUTS, overwrite=args.overwrite)
@@ -421,6 +428,7 @@ def build_parser(
         default="paper",
         help="paper (the paper's GA), rollout, orca, straight, or a registered name",
     )
+    p.add_argument("--reading", default=None, help=READING_HELP)
     p.add_argument("--plant", default=None, help=plant_help)
     p.add_argument("--map", default=None, help=map_help)
     p.add_argument(

@@ -35,10 +35,15 @@ def add_report_command(subparsers: argparse._SubParsersAction) -> argparse.Argum
     report = add_command(
         subparsers, "report", help="generate an HTML + Markdown report (paper, control, plants)"
     )
-    group = report.add_subparsers(dest="report", required=True, metavar="{paper,control,plants}")
+    group = report.add_subparsers(
+        dest="report", required=True, metavar="{paper,control,plants,fidelity}"
+    )
     add_report_paper_command(group)
     add_report_control_command(group)
     add_report_plants_command(group)
+    from gaavoid_cosim.cli.fidelity import add_report_fidelity_command
+
+    add_report_fidelity_command(group)
     return report
 
 

@@ -16,6 +16,7 @@ from gaavoid_cosim.cli.common import (
     limits_from,
     number,
 )
+from gaavoid_cosim.cli.main import READING_HELP
 
 __all__ = ["add_sweep_command", "cmd_sweep"]
 
@@ -65,6 +66,7 @@ def add_sweep_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
         help="simulated time limit per run, s (default: the scenario's timeout)",
     )
     p.add_argument("--plant", default=None, help="FMU file (default: the reference plant)")
+    p.add_argument("--reading", default=None, help=READING_HELP + "; replaces the grid's")
     p.add_argument(
         "--map",
         default=None,
@@ -94,6 +96,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if args.retry_failed and not args.resume:
         raise UserError("--retry-failed needs --resume")
     spec = load_sweep(args.sweep, seeds=args.seeds, duration=args.duration)
+    if args.reading is not None:
+        spec = spec.replaced(reading=args.reading)
+        spec.validate()  # RunConfig checks the reading
     limits = limits_from(args)
     t0 = time.perf_counter()
     summary = execute_sweep(

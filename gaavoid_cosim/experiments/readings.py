@@ -45,7 +45,7 @@ plausible values): ``gain_basis``, ``pid_time``, ``drive_torque_max``,
 ``brake_torque_max``, ``brake_gain``, ``learning_rate_scale``,
 ``anti_windup``, ``vo_robot_radius``, ``vo_horizon``, ``ga_size``,
 ``perception_range``, ``perception_measure``, ``obstacle_speeds``,
-``spawn_clearance``, ``drag``.
+``spawn_clearance``, ``drag``, ``wheel_radius``.
 """
 
 from __future__ import annotations
@@ -327,11 +327,21 @@ OPTIONS: dict[str, Option] = {
             why="Not given; 4 N.s/m (today's drive-line loss) or Unity-like body drag "
             "(rigidbody drag 0.5 1/s x 38 kg ~ 20 N.s/m).",
         ),
+        _opt(
+            name="wheel_radius",
+            target="plant",
+            decision="How large are the wheels (torque to force)?",
+            default=0.1,
+            plausible=(0.05, 0.1, 0.2),
+            unit="m",
+            why="Table 1 gives mass and size, no wheels; the radius sets how much speed a "
+            "newton-metre buys per frame (the Eq. 10 ratio's plant gain h / (r_w m_eff)).",
+        ),
     )
 }
 
 #: Plant options and the FMU parameter each sets (reference plant, FMU units).
-_PLANT_PARAMETERS = {"drag": "b_v"}
+_PLANT_PARAMETERS = {"drag": "b_v", "wheel_radius": "r_w"}
 
 #: Named readings: preset name -> option values (options left out keep today's value).
 #: ``paper-calibrated`` is the reading the fidelity study's calibration found closest to

@@ -1110,6 +1110,20 @@ def _explain_alpha(
 # ----------------------------------------------------------------------------- the report
 
 
+def _calibrated_verdicts(root: Path) -> dict[str, Verdict]:
+    """The claims under the ``paper-calibrated`` reading, by claim, from ``ROOT/*-calibrated``."""
+    found = {n: _load(root, f"{n}-calibrated") for n in ("table3", "table5", "alpha")}
+    if all(v is None for v in found.values()):
+        return {}
+    scratch = ReportDocument()
+    out = [
+        _table3_section(scratch, found["table3"]),
+        _table5_section(scratch, found["table5"]),
+        _alpha_section(scratch, found["alpha"], found["table3"]),
+    ]
+    return {v.claim: v for v in out if v is not None}
+
+
 @dataclass(frozen=True)
 class PaperReport:
     """Files written by :func:`build_paper_report` and the verdicts in them."""
@@ -1187,10 +1201,32 @@ def build_paper_report(
             bar.update(1)
     summary = ReportDocument()
     summary.h(2, "Verdicts")
+    calibrated = _calibrated_verdicts(root)
+    header = ["claim", "verdict", "ours [95 % CI]", "paper"]
+    if calibrated:
+        header += ["paper-calibrated reading [95 % CI], verdict"]
     summary.table(
-        ["claim", "verdict", "ours [95 % CI]", "paper"],
-        [[v.claim, v.outcome, v.measured.text(), _pct(v.paper_value)] for v in verdicts],
+        header,
+        [
+            [v.claim, v.outcome, v.measured.text(), _pct(v.paper_value)]
+            + (
+                [
+                    f"{calibrated[v.claim].measured.text()} — {calibrated[v.claim].outcome}"
+                    if v.claim in calibrated
+                    else "not run"
+                ]
+                if calibrated
+                else []
+            )
+            for v in verdicts
+        ],
     )
+    if calibrated:
+        summary.p(
+            "Last column: the same claims under the reading `paper-calibrated` of the paper's "
+            "open decisions (sweeps `table3-calibrated`, `table5-calibrated`, `alpha-calibrated`; "
+            "`gaavoid report fidelity` says how it was found and what it changes)."
+        )
     summary.items([f"**{v.outcome}** — {v.claim}. {v.explanation}" for v in verdicts])
     doc.blocks[verdict_slot:verdict_slot] = summary.blocks
     doc.h(2, "Methods")

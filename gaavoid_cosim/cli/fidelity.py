@@ -1,0 +1,137 @@
+"""``gaavoid report fidelity``: the fidelity study of the paper's open decisions, as a report."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from gaavoid_cosim.cli.common import EXIT_OK, UserError, add_command, integer, number
+
+__all__ = ["add_report_fidelity_command", "cmd_report_fidelity"]
+
+
+def add_report_fidelity_command(
+    report_subparsers: argparse._SubParsersAction,
+) -> argparse.ArgumentParser:
+    """Register ``gaavoid report fidelity`` on the ``report`` sub-command group."""
+    from gaavoid_cosim.reports.fidelity import FidelityConfig
+
+    d = FidelityConfig()
+    p = add_command(
+        report_subparsers,
+        "fidelity",
+        help="which reading of the paper reproduces its numbers: screen, calibration, "
+        "held-out comparison (runs what is missing), HTML + Markdown",
+    )
+    p.add_argument("--out", default=str(d.out), help="report directory")
+    p.add_argument("--results", default=str(d.results), help="the study's run cache directory")
+    p.add_argument("--sweeps", default=str(d.sweeps), help="results root of the held-out sweeps")
+    p.add_argument("--jobs", type=integer("--jobs", 1), default=d.jobs, help="worker processes")
+    p.add_argument(
+        "--screen-seeds",
+        type=integer("--screen-seeds", 1),
+        default=len(d.screen_seeds),
+        help=f"seeds of the screen and calibration design ({d.screen_seeds[0]} ..)",
+    )
+    p.add_argument(
+        "--horizon",
+        type=number("--horizon", minimum=0, strict=True, unit="s"),
+        default=d.horizon,
+        help="time limit of the screen and calibration runs, s",
+    )
+    p.add_argument(
+        "--options",
+        default=None,
+        metavar="OPT,OPT",
+        help="options to screen (default: all)",
+    )
+    p.add_argument(
+        "--space",
+        default=None,
+        metavar="OPT,OPT",
+        help="options the calibration searches (default: those the screen finds to matter)",
+    )
+    p.add_argument(
+        "--trials", type=integer("--trials", 0), default=d.trials, help="calibration budget"
+    )
+    p.add_argument(
+        "--confirm",
+        type=integer("--confirm", 0),
+        default=d.confirm,
+        help="best trials re-measured on fresh calibration seeds",
+    )
+    p.add_argument(
+        "--held-out-seeds",
+        type=integer("--held-out-seeds", 1),
+        default=None,
+        help="seeds 0 .. N-1 of the held-out sweeps (default: the sweeps' own)",
+    )
+    p.add_argument(
+        "--no-held-out", action="store_true", help="do not run the held-out sweeps (use any found)"
+    )
+    p.add_argument(
+        "--rollout-seeds",
+        type=integer("--rollout-seeds", 0),
+        default=d.rollout_seeds,
+        help="seeds of the rollout planner's check under the calibrated reading",
+    )
+    p.add_argument("--plant", default=None, help="FMU file (default: the reference plant)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_report_fidelity)
+    return p
+
+
+def _names(text: str | None, flag: str) -> tuple[str, ...] | None:
+    from gaavoid_cosim.experiments.readings import OPTIONS
+
+    if text is None:
+        return None
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    bad = [n for n in names if n not in OPTIONS]
+    if bad or not names:
+        raise UserError(f"{flag}: unknown option(s) {bad or text!r} (known: {', '.join(OPTIONS)})")
+    return names
+
+
+def cmd_report_fidelity(args: argparse.Namespace) -> int:
+    """Handler of ``gaavoid report fidelity``: runs what is missing, writes the report."""
+    from gaavoid_cosim.reports.fidelity import FidelityConfig, build_fidelity_report
+
+    d = FidelityConfig()
+    plant = None
+    if args.plant is not None:
+        plant = Path(args.plant)
+        if not plant.is_file():
+            raise UserError(f"--plant: plant FMU {plant} does not exist")
+    config = FidelityConfig(
+        out=Path(args.out),
+        results=Path(args.results),
+        sweeps=Path(args.sweeps),
+        jobs=args.jobs,
+        screen_seeds=tuple(range(d.screen_seeds[0], d.screen_seeds[0] + args.screen_seeds)),
+        confirm_seeds=tuple(
+            range(
+                d.screen_seeds[0] + args.screen_seeds,
+                d.screen_seeds[0] + args.screen_seeds + len(d.confirm_seeds),
+            )
+        ),
+        horizon=args.horizon,
+        options=_names(args.options, "--options"),
+        space=_names(args.space, "--space"),
+        trials=args.trials,
+        confirm=args.confirm,
+        held_out=not args.no_held_out,
+        held_out_seeds=args.held_out_seeds,
+        rollout_seeds=args.rollout_seeds,
+        plant=plant,
+        progress=not args.no_progress,
+    )
+    report = build_fidelity_report(config)
+    print(f"best reading        {report.best.spec}")
+    print(f"paper-calibrated    {report.preset.spec}")
+    for label, verdicts in report.verdicts.items():
+        for v in verdicts:
+            print(f"{label:18s}  {v.line()}")
+    print(f"report {report.html}")
+    print(f"       {report.markdown}")
+    return EXIT_OK

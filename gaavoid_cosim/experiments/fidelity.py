@@ -1,0 +1,836 @@
+r"""The fidelity study: which reading of the paper reproduces its numbers?
+
+Three steps, each a batch of co-simulated runs through
+:class:`~gaavoid_cosim.experiments.executor.Executor`, each run remembered in a
+cache file so an interrupted study resumes where it stopped:
+
+1. **Screen** (:func:`screen`): every option of
+   :mod:`~gaavoid_cosim.experiments.readings` at each of its plausible values,
+   one at a time from today's reading, measured on a small design
+   (:class:`Design`): which option moves which claim, by how much.
+2. **Calibration** (:func:`calibrate`): Optuna's TPE sampler (seeded) searches
+   the combinations of the options that the screen found to matter, for the
+   reading with the smallest :func:`loss`, on the same design and seeds.
+3. **Held-out comparison**: the best reading is run on the paper's full
+   designs with seeds the screen and calibration never saw (the named sweeps
+   ``table3-calibrated``, ``table5-calibrated``, ``alpha-calibrated``; the
+   report does this part).
+
+The claims and the loss
+-----------------------
+:func:`measure` reduces the runs of one reading to the paper's quantities,
+each with a standard error (:class:`Estimates`): the control error, travel
+time and collisions of every Table-3 cell of the design (adaptive PID), the
+change of the control error from the smallest to the largest period, the
+change from fixed to adaptive gains, the growth of travel time per 0.1 alpha
+and the share of runs that reach the goal.  :func:`loss` compares them with
+the paper's numbers (:class:`PaperTargets`) as squared z-scores,
+
+.. math::
+
+    z = \frac{\text{ours} - \text{paper}}{\sqrt{se_\text{ours}^2 + se_\text{paper}^2}},
+
+where ``se_paper`` is the paper's own uncertainty: a Table 3 cell is a mean
+of 5 runs whose spread the paper does not give, so its scatter about a
+period + set additive model (on the log scale for control error and travel
+time) stands for it; the claims' uncertainties come from the same table
+(period change, alpha growth) or, for Table 5, from the gap between its
+table (-18.5 %) and its abstract (-13.6 %).  The cell terms are averaged
+over cells.  The loss is the mean of the six terms (cell control error,
+cell travel time, cell collisions, period change, PID change, alpha growth)
+plus an arrival penalty ``((0.95 - arrived) / 0.05)^2`` when fewer than 95 %
+of the runs reach the goal (the paper's robot always arrives).  A reading
+the paper's numbers are consistent with scores about 1 per term; the log
+scale keeps a factor of two as far from the paper whichever side it lies.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gaavoid_cosim.experiments.config import RunConfig
+from gaavoid_cosim.experiments.executor import Executor, TaskFailed, progress_bar
+from gaavoid_cosim.experiments.readings import OPTIONS, Reading, load_reading
+
+__all__ = [
+    "TABLE2",
+    "Design",
+    "Estimates",
+    "PaperTargets",
+    "RunCache",
+    "ScreenEntry",
+    "Trial",
+    "calibrate",
+    "loss",
+    "measure",
+    "measure_run",
+    "run_design",
+    "screen",
+    "screen_variants",
+    "table_alpha_growth",
+    "zscores",
+]
+
+#: The paper's Table 2 weight sets, set number -> (alpha, beta, gamma).
+TABLE2: dict[int, tuple[float, float, float]] = {
+    1: (0.3, 0.7, 0.0),
+    2: (0.5, 0.5, 0.0),
+    3: (0.7, 0.3, 0.0),
+    4: (0.225, 0.625, 0.15),
+    5: (0.425, 0.425, 0.15),
+    6: (0.625, 0.225, 0.15),
+}
+
+#: Required share of runs that reach the goal (the paper's robot always does).
+ARRIVAL_TARGET = 0.95
+#: Resamples of the quick bootstrap of the claims' standard errors.
+BOOTSTRAP = 200
+_BOOTSTRAP_SEED = 12345
+
+
+# ----------------------------------------------------------------------------- targets
+
+
+@dataclass(frozen=True)
+class PaperTargets:
+    """The paper's numbers and their uncertainty (see the module doc).
+
+    Parameters
+    ----------
+    table3 : mapping
+        ``(period, set) -> (control error, travel time s, collisions)``.
+    period_change, period_change_se : float
+        Control-error change from period 5 to 50 (relative) and its standard error.
+    pid_change, pid_change_se : float
+        Control-error change from fixed to adaptive gains (Table 5) and its
+        standard error.
+    alpha_growth, alpha_growth_se : float
+        Travel-time growth per 0.1 alpha and its standard error.
+    cell_log_sd_error, cell_log_sd_time, cell_sd_collisions : float
+        Uncertainty of one Table 3 cell: log control error, log travel time,
+        collisions per run.
+    """
+
+    table3: Mapping[tuple[int, int], tuple[float, float, float]]
+    period_change: float
+    period_change_se: float
+    pid_change: float
+    pid_change_se: float
+    alpha_growth: float
+    alpha_growth_se: float
+    cell_log_sd_error: float
+    cell_log_sd_time: float
+    cell_sd_collisions: float
+
+    @classmethod
+    def from_table3(
+        cls,
+        table3: Mapping[tuple[int, int], tuple[float, float, float]],
+        *,
+        pid_change: float,
+        pid_change_se: float,
+    ) -> PaperTargets:
+        """Targets with the uncertainties estimated from Table 3 itself.
+
+        Parameters
+        ----------
+        table3 : mapping
+            The paper's Table 3, ``(period, set) -> (control error, travel time, collisions)``.
+        pid_change, pid_change_se : float
+            Table 5's change and the uncertainty granted to it.
+        """
+        periods = sorted({p for p, _ in table3})
+        sets = sorted({k for _, k in table3})
+        arr = np.array([[table3[(p, k)] for k in sets] for p in periods], dtype=float)
+
+        def residual_sd(x: np.ndarray) -> float:
+            r = x - x.mean(0) - x.mean(1, keepdims=True) + x.mean()
+            dof = (x.shape[0] - 1) * (x.shape[1] - 1)
+            return float(np.sqrt((r**2).sum() / dof))
+
+        ce = arr[..., 0]
+        change = ce[-1] / ce[0] - 1.0
+        rng = np.random.default_rng(_BOOTSTRAP_SEED)
+        boots = []
+        for _ in range(BOOTSTRAP):
+            pick = rng.integers(0, len(periods), size=len(periods))
+            boots.append(table_alpha_growth(table3, [periods[i] for i in pick]))
+        return cls(
+            table3=dict(table3),
+            period_change=float(np.mean(ce[-1]) / np.mean(ce[0]) - 1.0),
+            period_change_se=float(np.std(change, ddof=1) / math.sqrt(len(sets))),
+            pid_change=pid_change,
+            pid_change_se=pid_change_se,
+            alpha_growth=table_alpha_growth(table3, periods),
+            alpha_growth_se=float(np.nanstd(boots, ddof=1)),
+            cell_log_sd_error=residual_sd(np.log(ce)),
+            cell_log_sd_time=residual_sd(np.log(arr[..., 1])),
+            cell_sd_collisions=residual_sd(arr[..., 2]),
+        )
+
+
+def table_alpha_growth(
+    table3: Mapping[tuple[int, int], tuple[float, float, float]], periods: Sequence[int]
+) -> float:
+    """Travel-time growth per 0.1 alpha fitted to a Table 3 (rows of ``periods``, repeats kept).
+
+    The same estimator as :func:`measure` applies to runs: least squares of
+    log(travel time) on alpha with one intercept per period (each occurrence
+    in ``periods`` its own) and gamma.
+    """
+    alpha, log_t, groups = [], [], []
+    for i, p in enumerate(periods):
+        for k, w in TABLE2.items():
+            if (p, k) in table3:
+                alpha.append(w[0])
+                log_t.append(math.log(table3[(p, k)][1]))
+                groups.append(f"{i}/{w[2]}")
+    slope = log_slope(np.array(alpha), np.array(log_t), groups)
+    return math.exp(0.1 * slope) - 1.0 if math.isfinite(slope) else math.nan
+
+
+# ----------------------------------------------------------------------------- the design
+
+
+@dataclass(frozen=True)
+class Design:
+    """The runs that measure one reading: periods x weight sets x PID modes x seeds.
+
+    Parameters
+    ----------
+    periods : tuple of int
+        Reference-filter periods (the smallest and largest give the period claim).
+    sets : tuple of int
+        Table 2 weight sets (pairs of equal gamma give the alpha claim).
+    pids : tuple of str
+        PID modes (``fixed`` and ``adaptive`` give the Table 5 claim).
+    seeds : tuple of int
+        Seeds; keep them apart from the held-out ones.
+    scenario : str
+        Scenario name or file.
+    duration : float, optional
+        Time limit per run, s (None: the scenario's, 60 s).
+    """
+
+    periods: tuple[int, ...] = (5, 50)
+    sets: tuple[int, ...] = (1, 3, 4, 6)
+    pids: tuple[str, ...] = ("fixed", "adaptive")
+    seeds: tuple[int, ...] = (1000, 1001, 1002)
+    scenario: str = "paper"
+    duration: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("periods", "sets", "pids", "seeds"):
+            if not getattr(self, name):
+                raise ValueError(f"Design.{name} must not be empty")
+        bad = [k for k in self.sets if k not in TABLE2]
+        if bad:
+            raise ValueError(f"Design.sets: {bad} are not Table 2 sets (1-6)")
+
+    def configs(self, reading: Reading, plant: str | os.PathLike[str] | None) -> list[RunConfig]:
+        """The runs of this design under ``reading``, in a fixed order."""
+        spec = None if reading.is_default else reading.spec
+        return [
+            RunConfig(
+                scenario=self.scenario,
+                seed=seed,
+                period=period,
+                weights=TABLE2[k],
+                pid=pid,
+                planner="paper",
+                plant=None if plant is None else Path(plant),
+                duration=self.duration,
+                reading=spec,
+            )
+            for period in self.periods
+            for k in self.sets
+            for pid in self.pids
+            for seed in self.seeds
+        ]
+
+    def __len__(self) -> int:
+        return len(self.periods) * len(self.sets) * len(self.pids) * len(self.seeds)
+
+
+# ----------------------------------------------------------------------------- one run
+
+
+def _set_of(weights: Sequence[float]) -> int | None:
+    for k, w in TABLE2.items():
+        if np.allclose(w, weights, atol=1e-9):
+            return k
+    return None
+
+
+def measure_run(config: RunConfig) -> dict[str, Any]:
+    """Run ``config`` and return its metrics plus the extra control-error forms.
+
+    Besides :class:`~gaavoid_cosim.experiments.metrics.RunMetrics`, the row
+    holds ``ce_signed`` (the Eq. 10 ratio averaged with its sign),
+    ``ce_pooled`` (``sum |e'_t| / sum |e_t-1|`` over the same frames: the
+    error left per unit of error) and ``steer_brake_fraction`` (share of
+    frames the steering brake fired).  Never raises for a failed run: the
+    row has ``status = "failed"`` and ``error``.
+    """
+    from gaavoid_cosim.experiments.metrics import DEFAULT_E_MIN
+    from gaavoid_cosim.experiments.runner import run
+
+    row: dict[str, Any] = {
+        "seed": config.seed,
+        "period": config.period,
+        "set": _set_of(config.weights),
+        "pid": config.pid,
+        "reading": config.reading or "today",
+        "status": "ok",
+        "error": "",
+    }
+    t0 = time.perf_counter()
+    try:
+        result = run(config)
+        metrics = result.metrics().to_dict()
+        row.update(
+            {
+                k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                for k, v in metrics.items()
+            }
+        )
+        log = result.log
+        e = np.asarray(log["speed_error"], dtype=float)
+        v = np.asarray(log["v"], dtype=float)
+        v_ref = np.abs(np.asarray(log["v_ref"], dtype=float))
+        e_prev, left = e[:-1], v_ref[:-1] - v[1:]
+        used = np.abs(e_prev) >= DEFAULT_E_MIN
+        row["ce_signed"] = float(np.mean(left[used] / e_prev[used])) if used.any() else None
+        row["ce_pooled"] = (
+            float(np.sum(np.abs(left[used])) / np.sum(np.abs(e_prev[used]))) if used.any() else None
+        )
+        row["steer_brake_fraction"] = float(np.mean(np.asarray(log["steer_brake"], dtype=float)))
+        if result.error:
+            row["status"], row["error"] = "failed", f"plant fault: {result.error}"
+    except Exception as exc:  # noqa: BLE001 - recorded, the study goes on
+        row["status"], row["error"] = "failed", f"{type(exc).__name__}: {exc}"
+    row["wall_time"] = time.perf_counter() - t0
+    return row
+
+
+def _config_key(config: RunConfig) -> str:
+    data = {
+        f.name: getattr(config, f.name)
+        for f in dataclasses.fields(config)
+        if f.name not in ("plant",)
+    }
+    text = json.dumps(data, sort_keys=True, default=str, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+class RunCache:
+    """Finished runs by configuration, in a JSON-lines file (appended as runs finish).
+
+    Parameters
+    ----------
+    path : path or None
+        The file (created with its directory); None keeps the runs in memory only.
+    """
+
+    def __init__(self, path: str | os.PathLike[str] | None) -> None:
+        self.path = Path(path) if path is not None else None
+        self.rows: dict[str, dict[str, Any]] = {}
+        if self.path is not None and self.path.is_file():
+            with self.path.open(encoding="utf-8") as fh:
+                for line in fh:
+                    try:
+                        item = json.loads(line)
+                    except json.JSONDecodeError:
+                        continue  # a torn last line after a kill
+                    self.rows[item["key"]] = item["row"]
+
+    def get(self, config: RunConfig) -> dict[str, Any] | None:
+        """The recorded row of ``config``, if any."""
+        return self.rows.get(_config_key(config))
+
+    def put(self, config: RunConfig, row: Mapping[str, Any]) -> None:
+        """Record ``row`` as the result of ``config``."""
+        key = _config_key(config)
+        self.rows[key] = dict(row)
+        if self.path is not None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            with self.path.open("a", encoding="utf-8") as fh:
+                fh.write(json.dumps({"key": key, "row": dict(row)}) + "\n")
+                fh.flush()
+
+
+def run_design(
+    reading: Reading,
+    design: Design,
+    *,
+    executor: Executor,
+    cache: RunCache,
+    plant: str | os.PathLike[str] | None = None,
+    progress: str | None = None,
+) -> list[dict[str, Any]]:
+    """The rows of every run of ``design`` under ``reading`` (cached runs are not rerun)."""
+    configs = design.configs(reading, plant)
+    todo = [c for c in configs if cache.get(c) is None]
+    if todo:
+        bar = progress_bar(len(todo), progress or "", unit="run", enabled=progress is not None)
+        with bar:
+            for i, value in executor.imap_unordered(measure_run, [(c,) for c in todo]):
+                if isinstance(value, TaskFailed):
+                    value = {"status": "failed", "error": f"{value.error}"}
+                cache.put(todo[i], value)
+                bar.update(1)
+    rows = []
+    for c in configs:
+        row = cache.get(c)
+        assert row is not None
+        rows.append(row)
+    return rows
+
+
+# ----------------------------------------------------------------------------- estimates
+
+
+@dataclass(frozen=True)
+class Estimates:
+    """The paper's quantities measured on one reading's runs (NaN: not measurable).
+
+    Attributes
+    ----------
+    cells : dict
+        ``(period, set) -> dict`` with ``control_error``, ``travel_time``,
+        ``collisions`` (means over the adaptive runs), ``arrived``, ``runs``.
+    period_change, period_change_se : float
+        Control-error change from the smallest to the largest period.
+    pid_change, pid_change_se : float
+        Control-error change from fixed to adaptive gains.
+    alpha_growth, alpha_growth_se : float
+        Travel-time growth per 0.1 alpha (arrived runs, one intercept per
+        period, gamma and PID).
+    arrival : float
+        Share of runs that reached the goal.
+    runs, failed : int
+        Runs measured, and those that failed (not counted).
+    control_error, travel_time, collisions : float
+        Means over all adaptive runs (travel time: arrived runs).
+    extra : dict
+        Means of the other control-error forms (``ce_signed``, ``ce_pooled``)
+        and of ``mean_abs_error`` and ``steer_brake_fraction``.
+    """
+
+    cells: dict[tuple[int, int], dict[str, float]]
+    period_change: float
+    period_change_se: float
+    pid_change: float
+    pid_change_se: float
+    alpha_growth: float
+    alpha_growth_se: float
+    arrival: float
+    runs: int
+    failed: int
+    control_error: float
+    travel_time: float
+    collisions: float
+    extra: dict[str, float] = field(default_factory=dict)
+
+
+def _num(row: Mapping[str, Any], key: str) -> float:
+    v = row.get(key)
+    return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else math.nan
+
+
+def _ratio_change(before: np.ndarray, after: np.ndarray) -> tuple[float, float]:
+    keep = np.isfinite(before) & np.isfinite(after)
+    b, a = before[keep], after[keep]
+    if b.size < 2 or np.mean(b) == 0:
+        return math.nan, math.nan
+    est = float(np.mean(a) / np.mean(b) - 1.0)
+    rng = np.random.default_rng(_BOOTSTRAP_SEED)
+    idx = rng.integers(0, b.size, size=(BOOTSTRAP, b.size))
+    boots = np.mean(a[idx], axis=1) / np.mean(b[idx], axis=1) - 1.0
+    return est, float(np.std(boots, ddof=1))
+
+
+def log_slope(alpha: np.ndarray, log_t: np.ndarray, groups: Sequence[str]) -> float:
+    """Least-squares slope of ``log_t`` on ``alpha`` with one intercept per group."""
+    labels = sorted(set(groups))
+    g = np.asarray(groups)
+    design = np.column_stack([alpha] + [(g == x).astype(float) for x in labels])
+    if design.shape[0] <= design.shape[1] or np.linalg.matrix_rank(design) < design.shape[1]:
+        return math.nan
+    return float(np.linalg.lstsq(design, log_t, rcond=None)[0][0])
+
+
+def _alpha_growth(rows: Sequence[Mapping[str, Any]]) -> tuple[float, float]:
+    arrived = [r for r in rows if r.get("success") and math.isfinite(_num(r, "travel_time"))]
+    if len(arrived) < 3:
+        return math.nan, math.nan
+    alpha = np.array([TABLE2[r["set"]][0] for r in arrived])
+    log_t = np.log([_num(r, "travel_time") for r in arrived])
+    groups = [f"{r['period']}/{TABLE2[r['set']][2]}/{r['pid']}" for r in arrived]
+    slope = log_slope(alpha, log_t, groups)
+    if not math.isfinite(slope):
+        return math.nan, math.nan
+    est = math.exp(0.1 * slope) - 1.0
+    seeds = sorted({r["seed"] for r in arrived})
+    if len(seeds) < 2:
+        return est, math.nan
+    by_seed = {s: [i for i, r in enumerate(arrived) if r["seed"] == s] for s in seeds}
+    rng = np.random.default_rng(_BOOTSTRAP_SEED)
+    boots = []
+    for _ in range(BOOTSTRAP):
+        idx = np.concatenate([by_seed[s] for s in rng.choice(seeds, size=len(seeds))])
+        b = log_slope(alpha[idx], log_t[idx], [groups[i] for i in idx])
+        if math.isfinite(b):
+            boots.append(math.exp(0.1 * b) - 1.0)
+    return est, float(np.std(boots, ddof=1)) if len(boots) > 1 else math.nan
+
+
+def _mean(values: Iterable[float]) -> float:
+    x = np.array([v for v in values if math.isfinite(v)], dtype=float)
+    return float(np.mean(x)) if x.size else math.nan
+
+
+def measure(rows: Sequence[Mapping[str, Any]]) -> Estimates:
+    """The paper's quantities from the rows of one reading's runs (:func:`run_design`)."""
+    ok = [r for r in rows if r.get("status") == "ok" and r.get("set") is not None]
+    failed = len(rows) - len(ok)
+    adaptive = [r for r in ok if r["pid"] == "adaptive"]
+    cells: dict[tuple[int, int], dict[str, float]] = {}
+    for r in adaptive:
+        cells.setdefault((r["period"], r["set"]), {})
+    for key in cells:
+        cell = [r for r in adaptive if (r["period"], r["set"]) == key]
+        cells[key] = {
+            "control_error": _mean(_num(r, "control_error_paper") for r in cell),
+            "log_sd_error": float(np.std(np.log([_num(r, "control_error_paper") for r in cell])))
+            if len(cell) > 1 and all(_num(r, "control_error_paper") > 0 for r in cell)
+            else math.nan,
+            "travel_time": _mean(_num(r, "travel_time") for r in cell if r.get("success")),
+            "collisions": _mean(_num(r, "collisions") for r in cell),
+            "arrived": float(sum(1 for r in cell if r.get("success"))),
+            "runs": float(len(cell)),
+        }
+    periods = sorted({r["period"] for r in ok})
+    period_change = period_se = math.nan
+    if len(periods) >= 2:
+        p0, p1 = periods[0], periods[-1]
+        by = {(r["period"], r["seed"], r["set"], r["pid"]): r for r in ok}
+        units = sorted({(r["seed"], r["set"], r["pid"]) for r in ok})
+        pairs = [(by.get((p0, *u)), by.get((p1, *u))) for u in units]
+        pairs_ = [(a, b) for a, b in pairs if a is not None and b is not None]
+        period_change, period_se = _ratio_change(
+            np.array([_num(a, "control_error_paper") for a, _ in pairs_]),
+            np.array([_num(b, "control_error_paper") for _, b in pairs_]),
+        )
+    by_pid = {(r["pid"], r["period"], r["seed"], r["set"]): r for r in ok}
+    units_pid = sorted({(r["period"], r["seed"], r["set"]) for r in ok})
+    fixed = [by_pid.get(("fixed", *u)) for u in units_pid]
+    adapt = [by_pid.get(("adaptive", *u)) for u in units_pid]
+    pid_pairs = [(f, a) for f, a in zip(fixed, adapt, strict=True) if f and a]
+    pid_change, pid_se = _ratio_change(
+        np.array([_num(f, "control_error_paper") for f, _ in pid_pairs]),
+        np.array([_num(a, "control_error_paper") for _, a in pid_pairs]),
+    )
+    growth, growth_se = _alpha_growth(ok)
+    extra = {
+        key: _mean(_num(r, key) for r in adaptive)
+        for key in ("ce_signed", "ce_pooled", "mean_abs_error", "steer_brake_fraction")
+    }
+    return Estimates(
+        cells=cells,
+        period_change=period_change,
+        period_change_se=period_se,
+        pid_change=pid_change,
+        pid_change_se=pid_se,
+        alpha_growth=growth,
+        alpha_growth_se=growth_se,
+        arrival=float(np.mean([bool(r.get("success")) for r in ok])) if ok else math.nan,
+        runs=len(ok),
+        failed=failed,
+        control_error=_mean(_num(r, "control_error_paper") for r in adaptive),
+        travel_time=_mean(_num(r, "travel_time") for r in adaptive if r.get("success")),
+        collisions=_mean(_num(r, "collisions") for r in adaptive),
+        extra=extra,
+    )
+
+
+#: Names of the loss terms, in order.
+LOSS_TERMS = (
+    "cell_control_error",
+    "cell_travel_time",
+    "cell_collisions",
+    "period_change",
+    "pid_change",
+    "alpha_growth",
+    "arrival",
+)
+
+#: z-score given to a claim that cannot be measured (e.g. no run arrived): far, not NaN.
+_MISSING_Z = 10.0
+
+
+def _z(ours: float, ours_se: float, paper: float, paper_se: float) -> float:
+    if not math.isfinite(ours):
+        return _MISSING_Z
+    se = math.hypot(ours_se if math.isfinite(ours_se) else 0.0, paper_se)
+    return (ours - paper) / se
+
+
+def zscores(est: Estimates, targets: PaperTargets) -> dict[str, float]:
+    """Signed distance of each claim to the paper, in units of the combined uncertainty.
+
+    The cell claims (``cell_control_error``, ``cell_travel_time``,
+    ``cell_collisions``) are the root mean square of the cells' z-scores with
+    the sign of their mean; ``arrival`` is the shortfall below 95 % in units
+    of 5 %.  :data:`_MISSING_Z` stands for a claim that cannot be measured.
+    """
+    cells: dict[str, list[float]] = {"ce": [], "tt": [], "co": []}
+    for (period, k), cell in est.cells.items():
+        paper = targets.table3.get((period, k))
+        if paper is None:
+            continue
+        n = max(cell["runs"], 1.0)
+        sd = cell["log_sd_error"]
+        own = (sd if math.isfinite(sd) else targets.cell_log_sd_error) / math.sqrt(n)
+        ce = cell["control_error"]
+        cells["ce"].append(
+            _z(math.log(ce), own, math.log(paper[0]), targets.cell_log_sd_error)
+            if ce > 0
+            else _MISSING_Z
+        )
+        arrived = max(cell["arrived"], 1.0)
+        tt = cell["travel_time"]
+        cells["tt"].append(
+            _z(
+                math.log(tt),
+                targets.cell_log_sd_time / math.sqrt(arrived),
+                math.log(paper[1]),
+                targets.cell_log_sd_time,
+            )
+            if math.isfinite(tt)
+            else _MISSING_Z
+        )
+        co = cell["collisions"]
+        co_se = math.sqrt(max(co, 0.5) / n) if math.isfinite(co) else 0.0
+        cells["co"].append(_z(co, co_se, paper[2], targets.cell_sd_collisions))
+
+    def rms(z: list[float]) -> float:
+        if not z:
+            return _MISSING_Z
+        return math.copysign(math.sqrt(float(np.mean(np.square(z)))), float(np.mean(z)))
+
+    shortfall = max(0.0, ARRIVAL_TARGET - est.arrival) if math.isfinite(est.arrival) else 1.0
+    return {
+        "cell_control_error": rms(cells["ce"]),
+        "cell_travel_time": rms(cells["tt"]),
+        "cell_collisions": rms(cells["co"]),
+        "period_change": _z(
+            est.period_change,
+            est.period_change_se,
+            targets.period_change,
+            targets.period_change_se,
+        ),
+        "pid_change": _z(
+            est.pid_change, est.pid_change_se, targets.pid_change, targets.pid_change_se
+        ),
+        "alpha_growth": _z(
+            est.alpha_growth, est.alpha_growth_se, targets.alpha_growth, targets.alpha_growth_se
+        ),
+        "arrival": -shortfall / (1.0 - ARRIVAL_TARGET),
+    }
+
+
+def loss(est: Estimates, targets: PaperTargets) -> tuple[float, dict[str, float]]:
+    """The distance of ``est`` to the paper (module doc) and its terms (squared z-scores).
+
+    Returns
+    -------
+    total : float
+        Mean of the six claim terms plus the arrival penalty.
+    terms : dict
+        Each term of :data:`LOSS_TERMS`: the square of :func:`zscores`.
+    """
+    terms = {k: v * v for k, v in zscores(est, targets).items()}
+    claims = [terms[k] for k in LOSS_TERMS[:-1]]
+    return float(np.mean(claims) + terms["arrival"]), terms
+
+
+# ----------------------------------------------------------------------------- screen
+
+
+@dataclass(frozen=True)
+class ScreenEntry:
+    """One reading of the screen: an option at one value, measured.
+
+    Attributes
+    ----------
+    option, value : str
+        The option changed from today's reading ("" for today's reading itself).
+    reading : Reading
+    estimates : Estimates
+    loss : float
+    terms : dict
+    """
+
+    option: str
+    value: str
+    reading: Reading
+    estimates: Estimates
+    loss: float
+    terms: dict[str, float]
+
+
+def screen_variants(
+    base: Reading | None = None, options: Sequence[str] | None = None
+) -> list[tuple[str, str, Reading]]:
+    """``(option, value, reading)``: ``base`` itself, then each option at each other value."""
+    base = base if base is not None else Reading()
+    out = [("", "", base)]
+    for name in options if options is not None else list(OPTIONS):
+        opt = OPTIONS[name]
+        for value in opt.plausible:
+            if value == base[name]:
+                continue
+            out.append((name, opt.text(value), base.with_values(**{name: value})))
+    return out
+
+
+def screen(
+    targets: PaperTargets,
+    design: Design,
+    *,
+    executor: Executor,
+    cache: RunCache,
+    base: Reading | None = None,
+    options: Sequence[str] | None = None,
+    plant: str | os.PathLike[str] | None = None,
+    progress: bool = False,
+) -> list[ScreenEntry]:
+    """Measure ``base`` and every one-option change of it (:func:`screen_variants`)."""
+    variants = screen_variants(base, options)
+    entries = []
+    for option, value, reading in variants:
+        label = f"screen {option}={value}" if option else "screen today"
+        rows = run_design(
+            reading,
+            design,
+            executor=executor,
+            cache=cache,
+            plant=plant,
+            progress=label if progress else None,
+        )
+        est = measure(rows)
+        total, terms = loss(est, targets)
+        entries.append(ScreenEntry(option, value, reading, est, total, terms))
+    return entries
+
+
+# ----------------------------------------------------------------------------- calibration
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One reading the calibration measured."""
+
+    number: int
+    reading: Reading
+    estimates: Estimates
+    loss: float
+    terms: dict[str, float]
+
+
+def calibrate(
+    targets: PaperTargets,
+    design: Design,
+    space: Mapping[str, Sequence[Any]],
+    *,
+    trials: int,
+    executor: Executor,
+    cache: RunCache,
+    base: Reading | None = None,
+    seed: int = 0,
+    start: Sequence[Reading] = (),
+    plant: str | os.PathLike[str] | None = None,
+    progress: bool = False,
+) -> list[Trial]:
+    """Search ``space`` for the reading with the smallest :func:`loss` (Optuna TPE, seeded).
+
+    Parameters
+    ----------
+    targets : PaperTargets
+    design : Design
+        Runs per trial (the same seeds for every trial: readings are compared
+        on common random numbers).
+    space : mapping
+        Option name -> the values to search (categorical).
+    trials : int
+        Readings to measure (the budget), including ``start``.
+    executor, cache
+        Where the runs go, and the runs already made (a repeated calibration
+        with the same seed replays its trials from the cache).
+    base : Reading, optional
+        Values of the options outside ``space``; default today's.
+    seed : int
+        Seed of the sampler.
+    start : sequence of Reading
+        Readings measured first (enqueued), e.g. the screen's best.
+
+    Returns
+    -------
+    list of Trial
+        In the order measured.
+    """
+    try:
+        import optuna
+    except ImportError as exc:
+        raise ImportError(
+            "the calibration needs Optuna: pip install 'gaavoid-cosim[fidelity]' "
+            f"(or pip install optuna); {exc}"
+        ) from None
+
+    if trials < 1:
+        raise ValueError(f"trials must be >= 1, got {trials!r}")
+    for name, values in space.items():
+        if name not in OPTIONS:
+            raise ValueError(f"calibration space: unknown option {name!r}")
+        if not values:
+            raise ValueError(f"calibration space: option {name!r} has no values")
+    base = base if base is not None else Reading()
+    texts = {
+        name: [OPTIONS[name].text(OPTIONS[name].parse(v)) for v in vs] for name, vs in space.items()
+    }
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    sampler = optuna.samplers.TPESampler(seed=seed, n_startup_trials=min(10, trials))
+    study = optuna.create_study(direction="minimize", sampler=sampler)
+    for reading in start:
+        study.enqueue_trial({name: OPTIONS[name].text(reading[name]) for name in space})
+    out: list[Trial] = []
+    with progress_bar(trials, "calibration", unit="trial", enabled=progress) as bar:
+        for number in range(trials):
+            trial = study.ask()
+            values = {name: trial.suggest_categorical(name, texts[name]) for name in space}
+            reading = base.with_values(**values)
+            rows = run_design(reading, design, executor=executor, cache=cache, plant=plant)
+            est = measure(rows)
+            total, terms = loss(est, targets)
+            study.tell(trial, total)
+            out.append(Trial(number, reading, est, total, terms))
+            bar.update(1)
+            bar.set_postfix_str(f"best {min(t.loss for t in out):.2f}")
+    return out
+
+
+def reading_from(spec: str | Reading | None) -> Reading:
+    """A :class:`Reading` from a text, a reading or None (today's)."""
+    return load_reading(spec)

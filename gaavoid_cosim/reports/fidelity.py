@@ -1,0 +1,876 @@
+"""``gaavoid report fidelity``: which reading of the paper reproduces its numbers.
+
+Runs what is missing of the fidelity study (:mod:`gaavoid_cosim.experiments.fidelity`)
+-- the screen, the calibration, the held-out sweeps, the rollout check -- and
+writes one self-contained HTML page and its Markdown twin:
+
+1. the options and their plausible values (:data:`~gaavoid_cosim.experiments.readings.OPTIONS`);
+2. the screen: which option moves which claim, by how much;
+3. the calibration: the loss, the space searched, the budget, the best readings;
+4. today's reading and the packaged ``paper-calibrated`` reading on held-out
+   seeds (the named sweeps ``table3``/``table5``/``alpha`` and their
+   ``-calibrated`` twins): Table 3 cell by cell, the three claims with the
+   paper report's statistics and verdicts, what still does not match;
+5. the rollout planner under the calibrated reading when it changes a torque
+   limit or the brake rule.
+
+Every run is cached (``RESULTS/runs.jsonl`` for the study, the sweeps'
+``results.csv``), so the report resumes after an interruption and rebuilds in
+seconds once everything has run.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gaavoid_cosim.experiments.executor import Executor
+from gaavoid_cosim.experiments.fidelity import (
+    LOSS_TERMS,
+    TABLE2,
+    Design,
+    Estimates,
+    PaperTargets,
+    RunCache,
+    ScreenEntry,
+    Trial,
+    calibrate,
+    measure,
+    measure_run,
+    run_design,
+    screen,
+    zscores,
+)
+from gaavoid_cosim.experiments.readings import OPTIONS, PRESETS, Reading, load_reading
+from gaavoid_cosim.experiments.sweep import SweepResults, load_sweep, run_sweep
+from gaavoid_cosim.reports.document import ReportDocument
+from gaavoid_cosim.reports.paper import (
+    PAPER_PID_CHANGE_ABSTRACT,
+    PAPER_PID_CHANGE_TABLE5,
+    PAPER_TABLE3,
+    PaperReport,
+    Verdict,
+    build_paper_report,
+)
+
+__all__ = [
+    "FidelityConfig",
+    "FidelityReport",
+    "build_fidelity_report",
+    "paper_targets",
+    "select_space",
+]
+
+DEFAULT_OUT = Path("analysis") / "reports" / "fidelity"
+DEFAULT_RESULTS = Path("runs") / "fidelity"
+DEFAULT_SWEEPS = Path("runs") / "sweeps"
+
+#: Claim labels of the loss terms, for tables and figures.
+TERM_LABELS = {
+    "cell_control_error": "control error (cells)",
+    "cell_travel_time": "travel time (cells)",
+    "cell_collisions": "collisions (cells)",
+    "period_change": "period 5→50",
+    "pid_change": "fixed→adaptive",
+    "alpha_growth": "per 0.1 α",
+    "arrival": "arrival ≥ 95 %",
+}
+
+#: Options that change a torque limit or the brake rule (safety-relevant: rollout check).
+SAFETY_OPTIONS = ("drive_torque_max", "brake_torque_max", "brake_gain")
+
+
+def paper_targets() -> PaperTargets:
+    """The paper's numbers as the study's targets (Table 3 uncertainties from its scatter).
+
+    Table 5's change (-18.5 %) is granted a standard error of 0.05, the gap
+    between the table and the abstract's -13.6 % for the same comparison.
+    """
+    return PaperTargets.from_table3(
+        PAPER_TABLE3,
+        pid_change=PAPER_PID_CHANGE_TABLE5,
+        pid_change_se=abs(PAPER_PID_CHANGE_TABLE5 - PAPER_PID_CHANGE_ABSTRACT),
+    )
+
+
+@dataclass(frozen=True)
+class FidelityConfig:
+    """What the fidelity report runs.
+
+    Parameters
+    ----------
+    out : path
+        Where the report goes.
+    results : path
+        The study's run cache (``runs.jsonl``).
+    sweeps : path
+        Results root of the held-out sweeps (``table3``, ``table3-calibrated``, ...).
+    jobs : int
+        Worker processes.
+    screen_seeds, confirm_seeds : tuple of int
+        Seeds of the screen and calibration design, and of the confirmation of
+        the best trials (all apart from the held-out seeds 0-19).
+    horizon : float
+        Time limit of the screen and calibration runs, s (the paper's longest
+        travel time is 23 s; a run still on its way at the limit counts as
+        not arrived).
+    periods, sets : tuple of int
+        The design's periods and Table 2 weight sets.
+    options : tuple of str, optional
+        Options screened (default: all).
+    space : tuple of str, optional
+        Options searched by the calibration; None: those the screen found to
+        move the loss by more than ``space_threshold``.
+    space_threshold : float
+        Least change of the loss (squared z units) that selects an option.
+    trials : int
+        Calibration budget (readings measured).
+    confirm : int
+        Best trials re-measured on ``confirm_seeds`` before one is picked.
+    calibration_seed : int
+        Seed of the TPE sampler.
+    held_out : bool
+        Run the held-out sweeps (today's and ``paper-calibrated``).
+    held_out_seeds : int, optional
+        Seeds of the held-out sweeps (None: the sweeps' own: 5 for Table 3, 20
+        for Table 5 and alpha).
+    held_out_duration : float, optional
+        Time limit of the held-out runs, s (None: the scenario's 60 s; shorter
+        only for quick checks of the machinery).
+    rollout_seeds : int
+        Seeds of the rollout planner's check under the calibrated reading.
+    plant : path, optional
+        FMU (default: the reference plant).
+    progress : bool
+        Progress bars on stderr.
+    """
+
+    out: Path = DEFAULT_OUT
+    results: Path = DEFAULT_RESULTS
+    sweeps: Path = DEFAULT_SWEEPS
+    jobs: int = 2
+    screen_seeds: tuple[int, ...] = (1000, 1001)
+    confirm_seeds: tuple[int, ...] = (1002, 1003)
+    horizon: float = 30.0
+    periods: tuple[int, ...] = (5, 50)
+    sets: tuple[int, ...] = (1, 3, 4, 6)
+    options: tuple[str, ...] | None = None
+    space: tuple[str, ...] | None = None
+    space_threshold: float = 1.0
+    trials: int = 24
+    confirm: int = 3
+    calibration_seed: int = 0
+    held_out: bool = True
+    held_out_seeds: int | None = None
+    held_out_duration: float | None = None
+    rollout_seeds: int = 4
+    plant: Path | None = None
+    progress: bool = False
+
+    @property
+    def design(self) -> Design:
+        """The screen and calibration design."""
+        return Design(
+            self.periods, self.sets, ("fixed", "adaptive"), self.screen_seeds, duration=self.horizon
+        )
+
+
+@dataclass(frozen=True)
+class FidelityReport:
+    """What :func:`build_fidelity_report` wrote and found."""
+
+    html: Path
+    markdown: Path
+    figures: list[Path]
+    best: Reading
+    preset: Reading
+    verdicts: dict[str, list[Verdict]] = field(default_factory=dict)
+
+
+def select_space(entries: Sequence[ScreenEntry], threshold: float) -> list[str]:
+    """Options for which some value moves the screen's loss by more than ``threshold``."""
+    base = next(e for e in entries if not e.option)
+    picked = []
+    for name in OPTIONS:
+        moved = [abs(e.loss - base.loss) for e in entries if e.option == name]
+        if moved and max(moved) > threshold:
+            picked.append(name)
+    return picked
+
+
+# ----------------------------------------------------------------------------- figures
+
+
+def _png(fig: Any) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    return buf.getvalue()
+
+
+def _fmt(x: float, digits: int = 3, pct: bool = False) -> str:
+    if not math.isfinite(x):
+        return "n/a"
+    return f"{100 * x:+.1f} %" if pct else f"{x:.{digits}f}"
+
+
+def _screen_figure(entries: Sequence[ScreenEntry], targets: PaperTargets) -> bytes:
+    from matplotlib.figure import Figure
+
+    labels = ["today"] + [f"{e.option}={e.value}" for e in entries if e.option]
+    z = np.array([[zscores(e.estimates, targets)[k] for k in LOSS_TERMS] for e in entries])
+    fig = Figure(figsize=(10.5, 0.32 * len(entries) + 1.8))
+    ax = fig.subplots()
+    clipped = np.clip(z, -12, 12)
+    im = ax.imshow(clipped, cmap="RdBu_r", vmin=-12, vmax=12, aspect="auto")
+    for i in range(z.shape[0]):
+        for j in range(z.shape[1]):
+            ax.text(j, i, f"{z[i, j]:+.1f}", ha="center", va="center", fontsize=6.5)
+    ax.set_xticks(
+        range(len(LOSS_TERMS)),
+        [TERM_LABELS[k] for k in LOSS_TERMS],
+        rotation=20,
+        ha="right",
+        fontsize=8,
+    )
+    ax.set_yticks(range(len(labels)), labels, fontsize=7)
+    ax.set_title("Screen: signed distance to the paper per claim (z; 0 = the paper's value)")
+    fig.colorbar(im, ax=ax, shrink=0.6, label="z (clipped at ±12)")
+    return _png(fig)
+
+
+def _calibration_figure(trials: Sequence[Trial], today_loss: float) -> bytes:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(7, 3.8))
+    ax = fig.subplots()
+    losses = np.array([t.loss for t in trials])
+    ax.semilogy(range(len(losses)), losses, "o", ms=4, label="trial")
+    ax.semilogy(range(len(losses)), np.minimum.accumulate(losses), "-", label="best so far")
+    ax.axhline(today_loss, color="gray", ls=":", label="today's reading")
+    ax.set(xlabel="trial", ylabel="loss (mean squared z)", title="Calibration (Optuna TPE)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _png(fig)
+
+
+def _cells_figure(today: SweepResults | None, best: SweepResults | None) -> bytes:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(11, 4.2))
+    axes = fig.subplots(1, 2)
+    for ax, metric, idx, label in (
+        (axes[0], "control_error_paper", 0, "control error (Eq. 10)"),
+        (axes[1], "travel_time", 1, "travel time (s)"),
+    ):
+        for res, color, name in ((today, "#1f77b4", "today"), (best, "#d62728", "calibrated")):
+            if res is None:
+                continue
+            xs, ys = [], []
+            for (p, k), paper in PAPER_TABLE3.items():
+                cell = [
+                    r
+                    for r in res.ok()
+                    if r["period"] == p
+                    and np.allclose((r["alpha"], r["beta"], r["gamma"]), TABLE2[k])
+                ]
+                vals = [r[metric] for r in cell if r[metric] is not None]
+                if vals:
+                    xs.append(paper[idx])
+                    ys.append(float(np.mean(vals)))
+            ax.plot(xs, ys, "o", color=color, alpha=0.75, label=f"{name} reading")
+        lims = [min(ax.get_xlim()[0], ax.get_ylim()[0]), max(ax.get_xlim()[1], ax.get_ylim()[1])]
+        ax.plot(lims, lims, "k--", lw=0.8, label="equal to the paper")
+        ax.set(xlabel=f"paper, {label}", ylabel=f"ours, {label}", title=f"Table 3 cells: {label}")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    return _png(fig)
+
+
+def _alpha_figure(today: SweepResults | None, best: SweepResults | None) -> bytes:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(7.5, 4.2))
+    ax = fig.subplots()
+    for res, color, name in ((today, "#1f77b4", "today"), (best, "#d62728", "calibrated")):
+        if res is None:
+            continue
+        rows = res.ok()
+        alphas = sorted({r["alpha"] for r in rows})
+        means, labels = [], []
+        for a in alphas:
+            cell = [r for r in rows if r["alpha"] == a]
+            tt = [r["travel_time"] for r in cell if r["success"]]
+            means.append(float(np.mean(tt)) if tt else math.nan)
+            labels.append(f"{len(tt)}/{len(cell)}")
+        ax.plot(alphas, means, "o-", color=color, label=f"{name} reading (arrived runs)")
+        for a, m, text in zip(alphas, means, labels, strict=True):
+            if math.isfinite(m):
+                ax.annotate(
+                    text,
+                    (a, m),
+                    textcoords="offset points",
+                    xytext=(4, -11),
+                    fontsize=7,
+                    color=color,
+                )
+    for gamma, marker, k_set in ((0.0, "s", (1, 2, 3)), (0.15, "^", (4, 5, 6))):
+        xs = [TABLE2[k][0] for k in k_set]
+        ys = [np.mean([PAPER_TABLE3[(p, k)][1] for p in (5, 10, 15, 30, 50)]) for k in k_set]
+        ax.plot(
+            xs,
+            ys,
+            marker + "--",
+            color="k",
+            alpha=0.7,
+            label=f"paper Table 3, γ {gamma:g} (mean over periods)",
+        )
+    ax.set(
+        xlabel="alpha",
+        ylabel="travel time (s)",
+        title="Travel time vs alpha (labels: arrived/runs)",
+    )
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _png(fig)
+
+
+# ----------------------------------------------------------------------------- steps
+
+
+def _held_out(name: str, config: FidelityConfig, executor_jobs: int, plant: Path) -> SweepResults:
+    spec = load_sweep(name, seeds=config.held_out_seeds, duration=config.held_out_duration)
+    return run_sweep(
+        spec,
+        config.sweeps / name,
+        jobs=executor_jobs,
+        resume=True,
+        plant=plant,
+        progress=config.progress,
+    )
+
+
+def _load_held_out(name: str, config: FidelityConfig) -> SweepResults | None:
+    from gaavoid_cosim.experiments.sweep import read_results
+
+    path = config.sweeps / name
+    return read_results(path) if (path / "results.csv").is_file() else None
+
+
+def _rollout_check(
+    config: FidelityConfig, preset: Reading, executor: Executor, cache: RunCache, plant: Path
+) -> list[list[str]]:
+    from gaavoid_cosim.experiments.config import RunConfig
+
+    rows = []
+    for label, reading in (("today", Reading()), ("paper-calibrated", preset)):
+        configs = [
+            RunConfig(
+                seed=s,
+                planner="rollout",
+                plant=plant,
+                duration=config.held_out_duration,
+                reading=None if reading.is_default else reading.spec,
+            )
+            for s in range(config.rollout_seeds)
+        ]
+        todo = [c for c in configs if cache.get(c) is None]
+        for i, value in executor.imap_unordered(measure_run, [(c,) for c in todo]):
+            cache.put(todo[i], value if isinstance(value, dict) else {"status": "failed"})
+        res = [cache.get(c) or {} for c in configs]
+        ok = [r for r in res if r.get("status") == "ok"]
+        onsets = [r.get("collisions") or 0 for r in ok]
+        rows.append(
+            [
+                label,
+                f"{sum(1 for r in ok if r.get('success'))}/{len(configs)}",
+                f"{sum(1 for o in onsets if o == 0)}/{len(configs)}",
+                f"{np.mean(onsets):.2f}" if onsets else "n/a",
+                f"{np.mean([r['travel_time'] for r in ok if r.get('success')]):.2f}"
+                if any(r.get("success") for r in ok)
+                else "n/a",
+                f"{np.nanmin([r.get('min_clearance') or np.nan for r in ok]):.3f}" if ok else "n/a",
+            ]
+        )
+    return rows
+
+
+def _verdicts(
+    table3: SweepResults | None,
+    table5: SweepResults | None,
+    alpha: SweepResults | None,
+    out: Path,
+) -> PaperReport | None:
+    if table3 is None and table5 is None and alpha is None:
+        return None
+    root = out / "_empty"
+    return build_paper_report(root, out, table3=table3, table5=table5, alpha=alpha)
+
+
+# ----------------------------------------------------------------------------- the report
+
+
+def _options_section(doc: ReportDocument) -> None:
+    doc.h(2, "The options")
+    doc.p(
+        "Each choice the paper's text leaves open, as a named option of "
+        "`gaavoid_cosim.experiments.readings` (settable as `RunConfig(reading=...)`, "
+        "`gaavoid run --reading`, `gaavoid sweep --reading` or a sweep grid's `reading` axis). "
+        "Today's value is the project's default reading (docs/decisions.md)."
+    )
+    doc.table(
+        ["option", "decision", "today", "plausible values", "why"],
+        [
+            [
+                f"`{o.name}`",
+                o.decision,
+                o.text(o.default) + (f" {o.unit}" if o.unit else ""),
+                ", ".join(o.text(v) for v in o.plausible),
+                o.why,
+            ]
+            for o in OPTIONS.values()
+        ],
+    )
+
+
+def _estimate_row(label: str, est: Estimates, total: float) -> list[str]:
+    return [
+        label,
+        _fmt(est.control_error),
+        _fmt(est.period_change, pct=True),
+        _fmt(est.pid_change, pct=True),
+        _fmt(est.alpha_growth, pct=True),
+        f"{100 * est.arrival:.0f} %" if math.isfinite(est.arrival) else "n/a",
+        _fmt(est.travel_time, 1),
+        _fmt(est.collisions, 2),
+        _fmt(est.extra.get("ce_pooled", math.nan)),
+        _fmt(est.extra.get("steer_brake_fraction", math.nan), 2),
+        f"{total:.1f}",
+    ]
+
+
+_ESTIMATE_HEADER = [
+    "reading",
+    "control error",
+    "period 5→50",
+    "fixed→adaptive",
+    "per 0.1 α",
+    "arrived",
+    "travel time s",
+    "collisions",
+    "Eq. 10 pooled",
+    "steer-brake frames",
+    "loss",
+]
+
+
+def _paper_row(targets: PaperTargets) -> list[str]:
+    ce = float(np.mean([v[0] for v in targets.table3.values()]))
+    tt = float(np.mean([v[1] for v in targets.table3.values()]))
+    co = float(np.mean([v[2] for v in targets.table3.values()]))
+    return [
+        "**paper**",
+        _fmt(ce),
+        _fmt(targets.period_change, pct=True),
+        _fmt(targets.pid_change, pct=True),
+        _fmt(targets.alpha_growth, pct=True),
+        "100 %",
+        _fmt(tt, 1),
+        _fmt(co, 2),
+        "–",
+        "–",
+        "–",
+    ]
+
+
+def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityReport:
+    """Run what is missing of the fidelity study and write the report.
+
+    Parameters
+    ----------
+    config : FidelityConfig, optional
+        Budgets, seeds and paths; default :class:`FidelityConfig()`.
+
+    Returns
+    -------
+    FidelityReport
+    """
+    from gaavoid_cosim.experiments.runner import default_plant_path
+
+    config = config if config is not None else FidelityConfig()
+    started = time.perf_counter()
+    plant = Path(config.plant) if config.plant is not None else default_plant_path()
+    targets = paper_targets()
+    cache = RunCache(Path(config.results) / "runs.jsonl")
+    design = config.design
+    preset = load_reading("paper-calibrated")
+    with Executor(config.jobs) as executor:
+        entries = screen(
+            targets,
+            design,
+            executor=executor,
+            cache=cache,
+            options=config.options,
+            plant=plant,
+            progress=config.progress,
+        )
+        base = entries[0]
+        space_names = (
+            list(config.space)
+            if config.space is not None
+            else select_space(entries, config.space_threshold)
+        )
+        space = {name: OPTIONS[name].plausible for name in space_names}
+        # Start the search from the best value of each selected option in the screen.
+        start_values = {}
+        for name in space_names:
+            own = [e for e in entries if e.option == name]
+            best_own = min(own, key=lambda e: e.loss)
+            if best_own.loss < base.loss:
+                start_values[name] = best_own.reading[name]
+        start = [Reading(tuple(start_values.items()))] if start_values else []
+        trials = (
+            calibrate(
+                targets,
+                design,
+                space,
+                trials=config.trials,
+                executor=executor,
+                cache=cache,
+                seed=config.calibration_seed,
+                start=start,
+                plant=plant,
+                progress=config.progress,
+            )
+            if space and config.trials > 0
+            else []
+        )
+        ranked = sorted(trials, key=lambda t: t.loss)
+        seen: list[Reading] = []
+        for t in ranked:
+            if t.reading not in seen:
+                seen.append(t.reading)
+        confirm_design = Design(
+            config.periods,
+            config.sets,
+            ("fixed", "adaptive"),
+            config.confirm_seeds,
+            duration=config.horizon,
+        )
+        confirmed = []
+        for reading in seen[: config.confirm]:
+            rows = run_design(reading, design, executor=executor, cache=cache, plant=plant)
+            rows += run_design(reading, confirm_design, executor=executor, cache=cache, plant=plant)
+            est = measure(rows)
+            from gaavoid_cosim.experiments.fidelity import loss as loss_of
+
+            total, _ = loss_of(est, targets)
+            confirmed.append((total, reading, est))
+        confirmed.sort(key=lambda x: x[0])
+        best = confirmed[0][1] if confirmed else base.reading
+        held: dict[str, SweepResults | None] = {}
+        for name in ("table3", "table5", "alpha"):
+            for suffix in ("", "-calibrated"):
+                key = name + suffix
+                held[key] = (
+                    _held_out(key, config, config.jobs, plant)
+                    if config.held_out
+                    else _load_held_out(key, config)
+                )
+        safety = any(opt in dict(preset.values) for opt in SAFETY_OPTIONS)
+        rollout_rows = (
+            _rollout_check(config, preset, executor, cache, plant)
+            if safety and config.rollout_seeds > 0
+            else []
+        )
+
+    out = Path(config.out)
+    out.mkdir(parents=True, exist_ok=True)
+    today_report = _verdicts(held["table3"], held["table5"], held["alpha"], out / "today")
+    best_report = _verdicts(
+        held["table3-calibrated"],
+        held["table5-calibrated"],
+        held["alpha-calibrated"],
+        out / "calibrated",
+    )
+
+    doc = ReportDocument()
+    doc.h(1, "Which reading of the paper reproduces its numbers?")
+    doc.p(
+        "The paper leaves several choices open (the units of its PID gains, the torque limits, "
+        "the brake rule's gain, the VO's size, the GA's size, the perception, the obstacles' "
+        "speeds, the plant's losses). Each is an option here; a *reading* is one value for each. "
+        "This report screens every option against the paper's published numbers, calibrates "
+        "the combination closest to them, and compares today's reading with the calibrated one "
+        "on seeds held out of both steps."
+    )
+    verdict_slot = len(doc.blocks)
+    _options_section(doc)
+
+    # -- method
+    doc.h(2, "Method and loss")
+    doc.p(
+        f"Screen and calibration design: periods {', '.join(map(str, config.periods))} × "
+        f"Table 2 sets {', '.join(map(str, config.sets))} × fixed and adaptive PID × seeds "
+        f"{', '.join(map(str, config.screen_seeds))} = {len(design)} runs per reading, each "
+        f"cut at {config.horizon:g} s (the paper's longest travel time is 23 s; a run still on "
+        "its way counts as not arrived). Held-out comparison: the named sweeps on seeds 0–19, "
+        "which neither step used, with the full 60 s."
+    )
+    doc.p(
+        "Loss: the squared distance of each claim to the paper in units of the combined "
+        "uncertainty, z = (ours − paper) / √(se_ours² + se_paper²), averaged over six claims — "
+        "the control error, travel time and collisions of every Table 3 cell of the design "
+        "(log scale for the first two), the control-error change from period 5 to 50, the "
+        "change from fixed to adaptive gains and the travel-time growth per 0.1 α — plus "
+        "((0.95 − arrived)/0.05)² when fewer than 95 % of the runs reach the goal. The paper "
+        "gives no spread; its own scatter stands for it: a Table 3 cell's residual about a "
+        f"period + set model is {targets.cell_log_sd_error:.3f} in log control error, "
+        f"{targets.cell_log_sd_time:.3f} in log travel time and "
+        f"{targets.cell_sd_collisions:.2f} collisions; the period change's standard error over "
+        f"its six sets is {targets.period_change_se:.3f}; the α growth's "
+        f"({_fmt(targets.alpha_growth, pct=True)} by our estimator on its Table 3; the abstract "
+        f"says +9.54 %) {targets.alpha_growth_se:.3f} over its periods; Table 5's "
+        f"{_fmt(targets.pid_change, pct=True)} gets {targets.pid_change_se:.3f}, its gap to the "
+        "abstract's −13.6 %. A reading the paper is consistent with scores about 1 per term; "
+        "why squared z: it weighs each claim by how precisely both sides know it, and a claim "
+        "we cannot measure (no arrival to time) counts z = 10."
+    )
+
+    # -- screen
+    doc.h(2, "Screen: which option moves which claim")
+    doc.p(
+        "Each row changes one option from today's reading. Columns: the measured claims "
+        "(means over the design's adaptive runs; changes as ratios of paired means), the "
+        "share of runs arriving within the horizon, the pooled Eq. 10 ratio "
+        "(Σ|e′|/Σ|e|, the error left per unit of error), the share of frames in which the "
+        "steering brake fires, and the loss."
+    )
+    doc.table(
+        _ESTIMATE_HEADER,
+        [_paper_row(targets)]
+        + [
+            _estimate_row(f"{e.option}={e.value}" if e.option else "**today**", e.estimates, e.loss)
+            for e in entries
+        ],
+    )
+    doc.figure(
+        "screen",
+        _screen_figure(entries, targets),
+        "Signed distance of each claim to the paper (z) for today's reading and each "
+        "one-option change; blue below the paper, red above.",
+    )
+    movers = []
+    for term in LOSS_TERMS:
+        z0 = zscores(base.estimates, targets)[term]
+        shifts = sorted(
+            ((abs(zscores(e.estimates, targets)[term]) - abs(z0), e) for e in entries if e.option),
+            key=lambda x: x[0],
+        )
+        if shifts and shifts[0][0] < -1.0:
+            d, e = shifts[0]
+            movers.append(
+                f"{TERM_LABELS[term]}: `{e.option}={e.value}` brings it closest "
+                f"(|z| {abs(z0):.1f} → {abs(z0) + d:.1f})"
+            )
+        else:
+            movers.append(f"{TERM_LABELS[term]}: no single option brings it closer by 1 z")
+    doc.items(movers)
+
+    # -- calibration
+    doc.h(2, "Calibration")
+    if trials:
+        size = math.prod(len(v) for v in space.values())
+        coverage = 100 * len({t.reading for t in trials}) / size
+        doc.p(
+            f"Space: the options that moved the screen's loss by more than "
+            f"{config.space_threshold:g} — "
+            + ", ".join(
+                f"`{n}` ∈ {{{', '.join(OPTIONS[n].text(v) for v in space[n])}}}"
+                for n in space_names
+            )
+            + f" ({size} combinations); the others keep "
+            f"today's value. Optuna TPE (seed {config.calibration_seed}), {len(trials)} trials "
+            f"(the budget), the first one the combination of each option's best screen value. "
+            f"The {len(confirmed)} best distinct readings were then re-measured on seeds "
+            f"{', '.join(map(str, config.confirm_seeds))} as well and the lowest loss over both "
+            "seed sets picked (against the winner's curse of a small design). This is a partial "
+            f"search: it covers {coverage:.1f} % of the space."
+        )
+        doc.figure(
+            "calibration",
+            _calibration_figure(trials, base.loss),
+            "Loss of each calibration trial and the best so far.",
+        )
+        doc.table(
+            _ESTIMATE_HEADER,
+            [_estimate_row(f"`{r.spec}` (confirmed)", est, total) for total, r, est in confirmed]
+            + [_estimate_row(f"`{t.reading.spec}`", t.estimates, t.loss) for t in ranked[:5]],
+        )
+    else:
+        doc.p("No calibration ran (empty space or no budget).")
+    same = best == preset
+    doc.p(
+        f"Best reading of this study: `{best.spec}`. The packaged preset `paper-calibrated` is "
+        f"`{preset.spec}`"
+        + (
+            " — the same."
+            if same
+            else " — a different reading (the preset is what the named sweeps run; rerun the study "
+            "with the preset's budget to reproduce it, or update the preset)."
+        )
+    )
+
+    # -- held-out comparison
+    doc.h(2, "Held-out comparison: today's reading and paper-calibrated")
+    if best_report is None and today_report is None:
+        doc.p("The held-out sweeps have not run (`--no-held-out`).")
+    rows_v = []
+    if today_report is not None or best_report is not None:
+        tv = {v.claim: v for v in (today_report.verdicts if today_report else [])}
+        bv = {v.claim: v for v in (best_report.verdicts if best_report else [])}
+        for claim in list(dict.fromkeys([*tv, *bv])):
+            t, b = tv.get(claim), bv.get(claim)
+            paper_value = (t or b).paper_value  # type: ignore[union-attr]
+            rows_v.append(
+                [
+                    claim,
+                    _fmt(paper_value, pct=True),
+                    f"{t.measured.text()} — {t.outcome}" if t else "n/a",
+                    f"{b.measured.text()} — {b.outcome}" if b else "n/a",
+                ]
+            )
+        doc.table(["claim", "paper", "today (held out)", "paper-calibrated (held out)"], rows_v)
+        for label, rep in (("today", today_report), ("paper-calibrated", best_report)):
+            if rep is not None:
+                doc.p(
+                    f"The full paper report under {label}'s reading: `{rep.html.relative_to(out)}`."
+                )
+    arrival_rows = []
+    for key, label in (("table3", "today"), ("table3-calibrated", "paper-calibrated")):
+        res = held.get(key)
+        if res is None:
+            continue
+        for k in sorted(TABLE2):
+            cell = [
+                r for r in res.ok() if np.allclose((r["alpha"], r["beta"], r["gamma"]), TABLE2[k])
+            ]
+            if not cell:
+                continue
+            arrived = [r for r in cell if r["success"]]
+            arrival_rows.append(
+                [
+                    label,
+                    f"Set {k}",
+                    f"{len(arrived)}/{len(cell)}",
+                    f"{100 * len(arrived) / len(cell):.0f} %",
+                    _fmt(float(np.mean([r["travel_time"] for r in arrived])), 1)
+                    if arrived
+                    else "n/a",
+                    _fmt(
+                        float(
+                            np.mean(
+                                [
+                                    r["control_error_paper"]
+                                    for r in cell
+                                    if r["control_error_paper"] is not None
+                                ]
+                            )
+                        )
+                    ),
+                    _fmt(float(np.mean([r["collisions"] for r in cell])), 2),
+                ]
+            )
+    if arrival_rows:
+        doc.p(
+            "Table 3 per weight set (all periods, held-out seeds): the target is ≥ 95 % of "
+            "the runs reaching the goal within 60 s."
+        )
+        doc.table(
+            ["reading", "set", "arrived", "share", "travel time s", "control error", "collisions"],
+            arrival_rows,
+        )
+    if held.get("table3") is not None or held.get("table3-calibrated") is not None:
+        doc.figure(
+            "cells",
+            _cells_figure(held.get("table3"), held.get("table3-calibrated")),
+            "Table 3 cell means against the paper's: today's reading and the calibrated "
+            "one (held-out seeds 0–4). On the diagonal, a cell equals the paper's.",
+        )
+    if held.get("alpha") is not None or held.get("alpha-calibrated") is not None:
+        doc.figure(
+            "alpha",
+            _alpha_figure(held.get("alpha"), held.get("alpha-calibrated")),
+            "Travel time vs alpha, held-out seeds 0–19, and the paper's Table 3.",
+        )
+
+    # -- rollout
+    doc.h(2, "The rollout planner under the calibrated reading")
+    if rollout_rows:
+        doc.p(
+            f"`paper-calibrated` changes a torque limit or the brake rule, so the dynamics-aware "
+            f"`rollout` planner (whose emergency brake uses the brake limit) was run on the paper "
+            f"scenario, seeds 0–{config.rollout_seeds - 1}, under both readings:"
+        )
+        doc.table(
+            ["reading", "reached", "no contact", "onsets/run", "travel time s", "min clearance m"],
+            rollout_rows,
+        )
+    else:
+        doc.p(
+            "`paper-calibrated` changes no torque limit and not the brake rule: nothing to "
+            "check for the rollout planner."
+        )
+
+    # -- verdict summary up front
+    summary = ReportDocument()
+    summary.h(2, "Summary")
+    summary.p(
+        f"Best reading (packaged as `paper-calibrated`): `{preset.spec}`. Today's reading on "
+        f"the screen design: loss {base.loss:.1f}; the study's best: "
+        f"{confirmed[0][0]:.1f}."
+        if confirmed
+        else f"Today's reading on the screen design: loss {base.loss:.1f}."
+    )
+    if rows_v:
+        summary.table(["claim", "paper", "today (held out)", "paper-calibrated (held out)"], rows_v)
+    doc.blocks[verdict_slot:verdict_slot] = summary.blocks
+    doc.h(2, "Reproduce")
+    doc.p(
+        f"`gaavoid report fidelity --jobs {config.jobs} --trials {config.trials}` (this report; "
+        f"{time.perf_counter() - started:.0f} s this time, most runs cached), "
+        "`gaavoid sweep table3-calibrated`, `gaavoid sweep table5-calibrated`, "
+        "`gaavoid sweep alpha-calibrated`, `gaavoid run --reading paper-calibrated`."
+    )
+
+    fig_dir = out / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    figures = []
+    for name, png in doc.figures.items():
+        path = fig_dir / f"{name}.png"
+        path.write_bytes(png)
+        figures.append(path)
+    html_path, md_path = out / "report.html", out / "report.md"
+    html_path.write_text(
+        doc.html("Which reading of the paper reproduces its numbers?"), encoding="utf-8"
+    )
+    md_path.write_text(doc.markdown("figures"), encoding="utf-8")
+    verdicts = {
+        "today": today_report.verdicts if today_report else [],
+        "paper-calibrated": best_report.verdicts if best_report else [],
+    }
+    return FidelityReport(html_path, md_path, figures, best, preset, verdicts)
+
+
+def _env_jobs() -> int:
+    return max(1, min(2, os.cpu_count() or 1))
+
+
+_ = PRESETS  # the presets are documented with the options
