@@ -116,6 +116,10 @@ def test_bench_stepping_prints_ratios(reference_fmu: Path, capsys) -> None:
     assert main(["bench", "stepping", "--plant", str(reference_fmu), "--frames", "30"]) == 0
     out = capsys.readouterr().out
     assert "x raw call" in out and "fmpy stepping" in out and "direct CasADi" in out
+    # the isolation rows: the same loops in this process and in a child, and their ratios
+    assert "isolation: the plant in a child process vs in this process" in out
+    assert re.search(r"plant only +[\d.]+ us +[\d.]+ us +[\d.]+ ", out), out
+    assert re.search(r"closed loop +[\d.]+ us +[\d.]+ us +[\d.]+ ", out), out
 
 
 # ----------------------------------------------------------------------------- the CLI bar

@@ -89,7 +89,9 @@ def bench_stepping(
     Returns
     -------
     dict
-        Row name -> microseconds per step (or per call for the floor).
+        Row name -> microseconds per step (or per call for the floor); and
+        the isolation ratios (isolated / in-process, wall and CPU time, plant
+        only and closed loop) of :func:`gaavoid_cosim.bench.isolation.bench_isolation`.
     """
     from gaavoid_cosim.experiments.executor import progress_bar
     from plant_models.reference import make_integrator
@@ -142,4 +144,10 @@ def bench_stepping(
     print(f"{'':48s} {'us/step':>10s} {'x raw call':>11s} {'x fmpy step':>12s}")
     for label, us in rows.items():
         print(f"{label:48s} {us:10.2f} {us / floor:11.1f} {us / fmpy_step:12.3f}")
+    # What running the plant in a child process costs (gaavoid_cosim.bench.isolation).
+    from gaavoid_cosim.bench.isolation import bench_isolation
+
+    for loop, row in bench_isolation(plant_path, frames, repeats).items():
+        rows[f"isolation wall ratio, {loop}"] = row["wall ratio"]
+        rows[f"isolation cpu ratio, {loop}"] = row["cpu ratio"]
     return rows

@@ -42,6 +42,7 @@ import shutil
 import sys
 import tempfile
 import zipfile
+import zlib
 from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -280,7 +281,14 @@ def read_model_description(path: str | Path):
     try:
         with zipfile.ZipFile(path) as zf:
             data = zf.read("modelDescription.xml")
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError, NotImplementedError) as exc:
+    except (
+        zipfile.BadZipFile,
+        zlib.error,
+        OSError,
+        ValueError,
+        EOFError,
+        NotImplementedError,
+    ) as exc:
         raise PlantLoadError(
             f"{path}: is not an FMU (modelDescription.xml cannot be unpacked: {_short(exc)})"
         ) from exc
