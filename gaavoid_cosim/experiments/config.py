@@ -91,11 +91,6 @@ class RunConfig:
 
         from gaavoid_cosim.controllers.stack import StackConfig
 
-        overrides = {
-            k: v
-            for k, v in (("population", self.population), ("generations", self.generations))
-            if v is not None
-        }
         stack = StackConfig.paper(
             period=self.period,
             weights=self.weights,
@@ -104,8 +99,10 @@ class RunConfig:
             frame_rate=frame_rate,
         )
         stack = self.resolved_reading().apply_stack(stack)
-        if overrides:
-            stack = replace(stack, planner=replace(stack.planner, **overrides))
+        if self.population is not None:
+            stack = replace(stack, planner=replace(stack.planner, population=self.population))
+        if self.generations is not None:
+            stack = replace(stack, planner=replace(stack.planner, generations=self.generations))
         if self.pid == "projected":
             stack = replace(stack, speed=replace(stack.speed, adaptation="projected"))
         return stack
@@ -124,4 +121,5 @@ class RunConfig:
 
     def plant_map_path(self) -> str | Path | None:
         """The mapping file this run opens its plant with (a reading may generate one)."""
-        return self.resolved_reading().plant_map(self.plant_map)
+        path = self.resolved_reading().plant_map(self.plant_map)
+        return path if path is None or isinstance(path, str | Path) else Path(path)

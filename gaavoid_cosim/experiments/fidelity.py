@@ -39,7 +39,10 @@ table (-18.5 %) and its abstract (-13.6 %).  The cell terms are averaged
 over cells.  The loss is the mean of the six terms (cell control error,
 cell travel time, cell collisions, period change, PID change, alpha growth)
 plus an arrival penalty ``((0.95 - arrived) / 0.05)^2`` when fewer than 95 %
-of the runs reach the goal (the paper's robot always arrives).  A reading
+of the runs reach the goal (the paper's robot always arrives).  Each |z| is
+clipped at 10, the value a claim that cannot be measured gets (no high-alpha
+run arrives: no travel-time growth): otherwise a reading that measures a
+claim badly would score worse than one that cannot measure it.  A reading
 the paper's numbers are consistent with scores about 1 per term; the log
 scale keeps a factor of two as far from the paper whichever side it lies.
 """
@@ -576,15 +579,17 @@ LOSS_TERMS = (
     "arrival",
 )
 
-#: z-score given to a claim that cannot be measured (e.g. no run arrived): far, not NaN.
+#: z-score given to a claim that cannot be measured (e.g. no run arrived), and the largest
+#: |z| any claim counts: a claim 30 z away is as wrong as one we cannot measure.
 _MISSING_Z = 10.0
 
 
 def _z(ours: float, ours_se: float, paper: float, paper_se: float) -> float:
+    """The z-score, clipped to +-_MISSING_Z (so a claim we cannot measure is as far as any)."""
     if not math.isfinite(ours):
         return _MISSING_Z
     se = math.hypot(ours_se if math.isfinite(ours_se) else 0.0, paper_se)
-    return (ours - paper) / se
+    return max(-_MISSING_Z, min(_MISSING_Z, (ours - paper) / se))
 
 
 def zscores(est: Estimates, targets: PaperTargets) -> dict[str, float]:
@@ -819,8 +824,8 @@ def calibrate(
     with progress_bar(trials, "calibration", unit="trial", enabled=progress) as bar:
         for number in range(trials):
             trial = study.ask()
-            values = {name: trial.suggest_categorical(name, texts[name]) for name in space}
-            reading = base.with_values(**values)
+            chosen = {name: trial.suggest_categorical(name, texts[name]) for name in space}
+            reading = base.with_values(**chosen)
             rows = run_design(reading, design, executor=executor, cache=cache, plant=plant)
             est = measure(rows)
             total, terms = loss(est, targets)

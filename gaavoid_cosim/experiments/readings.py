@@ -348,7 +348,14 @@ _PLANT_PARAMETERS = {"drag": "b_v", "wheel_radius": "r_w"}
 #: the paper (``gaavoid report fidelity``; ``docs/fidelity.md`` gives its distance).
 PRESETS: dict[str, dict[str, Value]] = {
     "today": {},
-    "paper-calibrated": {},
+    # gaavoid report fidelity (screen seeds 1000-1001, 30 TPE trials, confirmed on 1002-1003):
+    # loss 31.6 against today's 131.5 on the same design; see docs/fidelity.md.
+    "paper-calibrated": {
+        "learning_rate_scale": 10.0,
+        "perception_range": 2.0,
+        "perception_measure": "centre",
+        "obstacle_speeds": "large-slow",
+    },
 }
 
 
@@ -450,37 +457,28 @@ class Reading:
                 kp_bounds=scaled(speed.kp_bounds, g[0]),
                 ki_bounds=scaled(speed.ki_bounds, g[1]),
                 kd_bounds=scaled(speed.kd_bounds, g[2]),
-                learning_rates=tuple(
-                    eta * gi * gi * lr for eta, gi in zip(speed.learning_rates, g, strict=True)
+                learning_rates=(
+                    speed.learning_rates[0] * g[0] ** 2 * lr,
+                    speed.learning_rates[1] * g[1] ** 2 * lr,
+                    speed.learning_rates[2] * g[2] ** 2 * lr,
                 ),
                 derivative_time_constant=0.0 if per_frame else speed.derivative_time_constant,
             )
         given = dict(self.values)
-        speed_changes = {
-            field_: float(given[key]) if isinstance(given[key], float) else given[key]
-            for key, field_ in (
-                ("drive_torque_max", "drive_torque_max"),
-                ("brake_torque_max", "brake_torque_max"),
-                ("anti_windup", "anti_windup"),
-            )
-            if key in given
-        }
-        steering_changes = {
-            field_: float(given[key])
-            for key, field_ in (
-                ("brake_gain", "brake_gain"),
-                ("brake_torque_max", "brake_torque_max"),
-            )
-            if key in given
-        }
-        planner_changes = {
-            field_: float(given[key])
-            for key, field_ in (("vo_robot_radius", "robot_radius"), ("vo_horizon", "vo_horizon"))
-            if key in given
-        }
-        speed = replace(speed, **speed_changes) if speed_changes else speed
-        steering = replace(steering, **steering_changes) if steering_changes else steering
-        planner = replace(planner, **planner_changes) if planner_changes else planner
+        if "drive_torque_max" in given:
+            speed = replace(speed, drive_torque_max=float(given["drive_torque_max"]))
+        if "brake_torque_max" in given:
+            cap = float(given["brake_torque_max"])
+            speed = replace(speed, brake_torque_max=cap)
+            steering = replace(steering, brake_torque_max=cap)
+        if "anti_windup" in given:
+            speed = replace(speed, anti_windup=str(given["anti_windup"]))
+        if "brake_gain" in given:
+            steering = replace(steering, brake_gain=float(given["brake_gain"]))
+        if "vo_robot_radius" in given:
+            planner = replace(planner, robot_radius=float(given["vo_robot_radius"]))
+        if "vo_horizon" in given:
+            planner = replace(planner, vo_horizon=float(given["vo_horizon"]))
         if "ga_size" in given and planner.mode == "paper" and stack.replacement is None:
             pop, gens = (int(x) for x in str(given["ga_size"]).split("x"))
             planner = replace(planner, population=pop, generations=gens)
@@ -491,16 +489,11 @@ class Reading:
         if not any(OPTIONS[k].target == "scenario" for k, _ in self.values):
             return scenario
         given = dict(self.values)
-        perception_changes = {
-            field_: given[key]
-            for key, field_ in (("perception_range", "range"), ("perception_measure", "measure"))
-            if key in given
-        }
-        perception = (
-            replace(scenario.perception, **perception_changes)
-            if perception_changes
-            else scenario.perception
-        )
+        perception = scenario.perception
+        if "perception_range" in given:
+            perception = replace(perception, range=float(given["perception_range"]))
+        if "perception_measure" in given:
+            perception = replace(perception, measure=str(given["perception_measure"]))
         spawn = (
             replace(scenario.spawn, clearance=float(given["spawn_clearance"]))
             if "spawn_clearance" in given

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import io
 import math
-import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -49,7 +48,7 @@ from gaavoid_cosim.experiments.fidelity import (
     screen,
     zscores,
 )
-from gaavoid_cosim.experiments.readings import OPTIONS, PRESETS, Reading, load_reading
+from gaavoid_cosim.experiments.readings import OPTIONS, Reading, load_reading
 from gaavoid_cosim.experiments.sweep import SweepResults, load_sweep, run_sweep
 from gaavoid_cosim.reports.document import ReportDocument
 from gaavoid_cosim.reports.paper import (
@@ -417,6 +416,78 @@ def _verdicts(
 # ----------------------------------------------------------------------------- the report
 
 
+def _mismatch_notes(
+    measured: Sequence[tuple[Reading, Estimates]], targets: PaperTargets, preset: Reading
+) -> list[str]:
+    """Evidence on the claims no measured reading reaches: the best value over all of them."""
+    from gaavoid_cosim.controllers.stack import REFERENCE_SENSITIVITY
+
+    notes = []
+    n = len({r for r, _ in measured})
+    ce = [(e.control_error, r) for r, e in measured if math.isfinite(e.control_error)]
+    if ce:
+        low, who = min(ce, key=lambda x: x[0])
+        brake = [e.extra.get("steer_brake_fraction", math.nan) for _, e in measured]
+        brake = [b for b in brake if math.isfinite(b)]
+        pooled = [e.extra.get("ce_pooled", math.nan) for _, e in measured]
+        pooled = [p for p in pooled if math.isfinite(p)]
+        b_d = REFERENCE_SENSITIVITY
+        notes.append(
+            f"**Control error level (Eq. 10)**: the paper's cells are 0.085–0.211; the lowest of "
+            f"the {n} readings measured is {low:.3f} (`{who.spec}`), the pooled form "
+            f"Σ|e′|/Σ|e| no lower than {min(pooled):.3f}. Two mechanisms hold it near 1 in every "
+            f"reading: the steering brake cuts the drive in "
+            f"{100 * min(brake):.0f}–{100 * max(brake):.0f} % of the frames, where the error "
+            "left one frame later is at least the error before (no drive, brake on: ratio ≥ 1), "
+            "and the plant's one-frame gain is small — a newton-metre of total torque changes the "
+            f"speed by {b_d:.4f} m/s per frame, so even a pure proportional step with Table 4's "
+            f"Kp leaves |1 − b_d Kp| = {abs(1 - b_d * 20):.2f} of the error (total-torque gains) "
+            f"or {abs(1 - b_d * 80):.2f} (per-wheel gains), before torque limits. The paper's "
+            "0.11–0.21 needs a loop that removes 80–90 % of the error every frame; no reading "
+            "of the options here produces that."
+            if pooled and brake
+            else f"Control error: lowest {low:.3f}."
+        )
+    ok = [
+        (e.alpha_growth, r, e)
+        for r, e in measured
+        if math.isfinite(e.alpha_growth) and e.arrival >= 0.95
+    ]
+    if ok:
+        g, who, e = min(ok, key=lambda x: abs(x[0] - targets.alpha_growth))
+        notes.append(
+            f"**Travel time vs α**: among the readings whose runs arrive ≥ 95 % of the time, the "
+            f"growth closest to the paper's {_fmt(targets.alpha_growth, pct=True)} per 0.1 α is "
+            f"{_fmt(g, pct=True)} ± {100 * e.alpha_growth_se:.1f} % (`{who.spec}`). Readings "
+            "that keep today's 4 m perception leave high-α runs stuck (Eq. 2's S is a cosine: a "
+            "far obstacle repels as much as a near one, and with α > β the robot backs away); "
+            "a 2 m range is what lets them arrive."
+        )
+    else:
+        notes.append(
+            "**Travel time vs α**: no measured reading had ≥ 95 % of its screen runs arrive "
+            "with a measurable growth."
+        )
+    pc = [(e.period_change, r) for r, e in measured if math.isfinite(e.period_change)]
+    if pc:
+        best_pc, who = min(pc, key=lambda x: x[0])
+        notes.append(
+            f"**Control error vs period**: the largest fall from period 5 to 50 over the "
+            f"readings measured is {_fmt(best_pc, pct=True)} (`{who.spec}`), the paper's "
+            f"{_fmt(targets.period_change, pct=True)}; with a ratio near 1 there is little to "
+            "fall."
+        )
+    pid = [(e.pid_change, r) for r, e in measured if math.isfinite(e.pid_change)]
+    if pid:
+        best_pid, who = min(pid, key=lambda x: x[0])
+        notes.append(
+            f"**Fixed → adaptive**: the largest fall over the readings measured is "
+            f"{_fmt(best_pid, pct=True)} (`{who.spec}`), the paper's "
+            f"{_fmt(targets.pid_change, pct=True)} (Table 5)."
+        )
+    return notes
+
+
 def _options_section(doc: ReportDocument) -> None:
     doc.h(2, "The options")
     doc.p(
@@ -712,7 +783,14 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
         doc.table(
             _ESTIMATE_HEADER,
             [_estimate_row(f"`{r.spec}` (confirmed)", est, total) for total, r, est in confirmed]
-            + [_estimate_row(f"`{t.reading.spec}`", t.estimates, t.loss) for t in ranked[:5]],
+            + [
+                _estimate_row(f"`{t.reading.spec}`", t.estimates, t.loss)
+                for t in [
+                    t
+                    for i, t in enumerate(ranked)
+                    if t.reading not in [u.reading for u in ranked[:i]]
+                ][:5]
+            ],
         )
     else:
         doc.p("No calibration ran (empty space or no budget).")
@@ -737,14 +815,15 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
         tv = {v.claim: v for v in (today_report.verdicts if today_report else [])}
         bv = {v.claim: v for v in (best_report.verdicts if best_report else [])}
         for claim in list(dict.fromkeys([*tv, *bv])):
-            t, b = tv.get(claim), bv.get(claim)
-            paper_value = (t or b).paper_value  # type: ignore[union-attr]
+            v_today, v_best = tv.get(claim), bv.get(claim)
+            either = v_today if v_today is not None else v_best
+            assert either is not None
             rows_v.append(
                 [
                     claim,
-                    _fmt(paper_value, pct=True),
-                    f"{t.measured.text()} — {t.outcome}" if t else "n/a",
-                    f"{b.measured.text()} — {b.outcome}" if b else "n/a",
+                    _fmt(either.paper_value, pct=True),
+                    f"{v_today.measured.text()} — {v_today.outcome}" if v_today else "n/a",
+                    f"{v_best.measured.text()} — {v_best.outcome}" if v_best else "n/a",
                 ]
             )
         doc.table(["claim", "paper", "today (held out)", "paper-calibrated (held out)"], rows_v)
@@ -811,6 +890,13 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
             "Travel time vs alpha, held-out seeds 0–19, and the paper's Table 3.",
         )
 
+    # -- what does not match
+    doc.h(2, "What still does not match, and why")
+    measured = [(e.reading, e.estimates) for e in entries] + [
+        (t.reading, t.estimates) for t in trials
+    ]
+    doc.items(_mismatch_notes(measured, targets, preset))
+
     # -- rollout
     doc.h(2, "The rollout planner under the calibrated reading")
     if rollout_rows:
@@ -833,9 +919,10 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
     summary = ReportDocument()
     summary.h(2, "Summary")
     summary.p(
-        f"Best reading (packaged as `paper-calibrated`): `{preset.spec}`. Today's reading on "
-        f"the screen design: loss {base.loss:.1f}; the study's best: "
-        f"{confirmed[0][0]:.1f}."
+        f"Best reading of this study: `{best.spec}` (loss {confirmed[0][0]:.1f} over the "
+        f"screen and confirmation seeds; today's reading {base.loss:.1f} on the screen seeds). "
+        f"The packaged preset `paper-calibrated`: `{preset.spec}`"
+        + (" (the same)." if best == preset else " (a different one).")
         if confirmed
         else f"Today's reading on the screen design: loss {base.loss:.1f}."
     )
@@ -867,10 +954,3 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
         "paper-calibrated": best_report.verdicts if best_report else [],
     }
     return FidelityReport(html_path, md_path, figures, best, preset, verdicts)
-
-
-def _env_jobs() -> int:
-    return max(1, min(2, os.cpu_count() or 1))
-
-
-_ = PRESETS  # the presets are documented with the options

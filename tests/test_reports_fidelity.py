@@ -1,0 +1,98 @@
+"""``gaavoid report fidelity``: the space selection, and the whole report on a tiny budget."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from gaavoid_cosim.experiments.fidelity import Estimates, ScreenEntry
+from gaavoid_cosim.experiments.readings import Reading
+from gaavoid_cosim.reports.fidelity import (
+    FidelityConfig,
+    build_fidelity_report,
+    paper_targets,
+    select_space,
+)
+
+
+def _entry(option: str, value: str, total: float) -> ScreenEntry:
+    est = Estimates(
+        {},
+        *(math.nan,) * 6,
+        arrival=1.0,
+        runs=1,
+        failed=0,
+        control_error=math.nan,
+        travel_time=math.nan,
+        collisions=math.nan,
+    )
+    reading = Reading() if not option else Reading(((option, value),))
+    return ScreenEntry(option, value, reading, est, total, {})
+
+
+def test_the_space_holds_the_options_that_move_the_loss() -> None:
+    entries = [
+        _entry("", "", 100.0),
+        _entry("brake_gain", "2", 99.5),
+        _entry("brake_gain", "4", 100.4),
+        _entry("perception_range", "2", 50.0),
+        _entry("drive_torque_max", "inf", 103.0),
+    ]
+    assert select_space(entries, 1.0) == ["drive_torque_max", "perception_range"]
+    assert select_space(entries, 10.0) == ["perception_range"]
+
+
+def test_targets_grant_table5_the_gap_to_the_abstract() -> None:
+    t = paper_targets()
+    assert t.pid_change == pytest.approx(-0.1846, abs=1e-4)
+    assert t.pid_change_se == pytest.approx(0.1846 - 0.136, abs=1e-4)
+
+
+@pytest.mark.slow
+def test_the_report_runs_end_to_end_on_a_tiny_budget(
+    reference_fmu: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import gaavoid_cosim.experiments.readings as readings
+
+    monkeypatch.setitem(readings.PRESETS, "paper-calibrated", {"drive_torque_max": 20.0})
+    config = FidelityConfig(
+        out=tmp_path / "out",
+        results=tmp_path / "res",
+        sweeps=tmp_path / "sweeps",
+        jobs=1,
+        screen_seeds=(1000,),
+        confirm_seeds=(1001,),
+        horizon=2.0,
+        periods=(5, 50),
+        sets=(1, 3),
+        options=("drive_torque_max",),
+        space_threshold=-1.0,  # search every screened option
+        trials=2,
+        confirm=1,
+        held_out_seeds=1,
+        held_out_duration=2.0,
+        rollout_seeds=1,
+        plant=reference_fmu,
+    )
+    report = build_fidelity_report(config)
+    html = report.html.read_text()
+    md = report.markdown.read_text()
+    for text in ("The options", "Screen", "Calibration", "Held-out comparison", "rollout"):
+        assert text in md, text
+    assert "data:image/png;base64," in html and "figures/" not in html
+    assert {p.name for p in report.figures} == {
+        "screen.png",
+        "calibration.png",
+        "cells.png",
+        "alpha.png",
+    }
+    assert report.preset == Reading((("drive_torque_max", 20.0),))
+    assert set(report.verdicts) == {"today", "paper-calibrated"}
+    assert len(report.verdicts["paper-calibrated"]) == 3
+    # The paper report under either reading is written beside it, and the sweeps resume.
+    assert (tmp_path / "out" / "calibrated" / "report.html").is_file()
+    assert (tmp_path / "sweeps" / "table3-calibrated" / "results.csv").is_file()
+    again = build_fidelity_report(config)
+    assert again.verdicts["today"][0].measured == report.verdicts["today"][0].measured
