@@ -233,3 +233,47 @@ def test_a_sweep_grid_can_vary_the_reading() -> None:
     assert "reading" in CONFIG_COLUMNS
     with pytest.raises(ValueError, match="unknown option"):
         SweepSpec.from_dict({"grid": {"reading": ["drive=3"], "seed": [0]}})
+
+
+# ----------------------------------------------------------------------------- command line
+
+
+def test_cli_refuses_a_bad_reading_in_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    from gaavoid_cosim.cli.main import main
+
+    assert main(["run", "--reading", "drive_torque=3", "--duration", "1"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("gaavoid: error:") and "unknown option 'drive_torque'" in err
+    assert len(err.splitlines()) == 1
+    assert main(["sweep", "table5", "--reading", "gain_basis=per-axle", "--jobs", "1"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "gain_basis" in err and len(err.splitlines()) == 1
+
+
+def test_cli_sweep_reading_replaces_the_grids(tmp_path: Path, reference_fmu: Path) -> None:
+    from gaavoid_cosim.cli.main import main
+    from gaavoid_cosim.experiments.sweep import read_results
+
+    out = tmp_path / "t5"
+    code = main(
+        [
+            "sweep",
+            "table5-calibrated",
+            "--seeds",
+            "1",
+            "--duration",
+            "1",
+            "--jobs",
+            "1",
+            "--plant",
+            str(reference_fmu),
+            "--reading",
+            "today,brake_gain=2",
+            "--out",
+            str(out),
+            "--no-progress",
+        ]
+    )
+    assert code == 0
+    rows = read_results(out).rows
+    assert [r["reading"] for r in rows] == ["today,brake_gain=2"] * 2
