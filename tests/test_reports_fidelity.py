@@ -96,3 +96,9 @@ def test_the_report_runs_end_to_end_on_a_tiny_budget(
     assert (tmp_path / "sweeps" / "table3-calibrated" / "results.csv").is_file()
     again = build_fidelity_report(config)
     assert again.verdicts["today"][0].measured == report.verdicts["today"][0].measured
+    # The paper report of the same results root gains the calibrated column.
+    from gaavoid_cosim.reports.paper import build_paper_report
+
+    paper = build_paper_report(tmp_path / "sweeps", tmp_path / "paper")
+    text = paper.markdown.read_text()
+    assert "paper-calibrated reading [95 % CI], verdict" in text

@@ -736,7 +736,10 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
         "screen",
         _screen_figure(entries, targets),
         "Signed distance of each claim to the paper (z) for today's reading and each "
-        "one-option change; blue below the paper, red above.",
+        "one-option change; blue below the paper, red above, |z| clipped at 10. A cell in "
+        "which no run arrives counts +10 in travel time (slower than any), an α growth that "
+        "cannot be fitted because no high-α run arrives +10, arrival the shortfall below 95 % "
+        "in units of 5 %.",
     )
     movers = []
     for term in LOSS_TERMS:
