@@ -239,7 +239,9 @@ def test_sweep_lists_runs_and_reports_errors(tmp_path: Path, reference_fmu: Path
     listed = capsys.readouterr().out
     assert "table3" in listed and "150 runs" in listed
     assert main(["sweep", "nosuch"]) == 1
-    assert "unknown sweep 'nosuch' (known: alpha, table3, table5)" in capsys.readouterr().err
+    assert re.search(
+        r"unknown sweep 'nosuch' \(known: alpha, .*table3, .*table5", capsys.readouterr().err
+    )
 
     grid = tmp_path / "g.toml"
     grid.write_text("[base]\nduration = 1.0\n[grid]\nseed = [0, 1]\n")

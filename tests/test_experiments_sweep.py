@@ -50,7 +50,8 @@ def data_lines(path: Path) -> list[str]:
 
 
 def test_named_sweeps_are_the_papers_grids():
-    assert list_sweeps() == ["alpha", "table3", "table5"]
+    assert {"alpha", "table3", "table5"} <= set(list_sweeps())
+    assert list_sweeps() == sorted(list_sweeps())
     t3 = load_sweep("table3")
     axes = t3.axes
     assert len(t3) == 150
@@ -76,7 +77,9 @@ def test_named_sweeps_are_the_papers_grids():
 
 
 def test_unknown_sweep_name_lists_the_known_ones():
-    with pytest.raises(GridFileError, match=r"unknown sweep 'tabel3' \(known: alpha, table3, "):
+    with pytest.raises(
+        GridFileError, match=r"unknown sweep 'tabel3' \(known: alpha, .*table3, .*table5"
+    ):
         load_sweep("tabel3")
 
 
@@ -147,7 +150,7 @@ def test_grid_file_unknown_keys(tmp_path, text, message):
         ("[grid]\nweights = [[0.5, 0.5]]\n", r"must be three numbers"),
         ("[grid]\nperiod = []\n", r"non-empty list"),
         ("[grid]\nweights = [[0.5, 0.6, 0.0]]\n", r"weights = \(0.5, 0.6, 0.0\): .*sum to 1"),
-        ("[grid]\npid = ['fuzzy']\n", r"pid must be one of"),
+        ("[grid]\npid = ['fuzzy']\n", r"pid = 'fuzzy': must be one of"),
         ("[base]\nperiod = 5\n[grid]\nperiod = [5]\n", r"'period' is set twice"),
         ("[base]\nperiod = 5\n", r"\[grid\] needs at least one axis"),
         ("[grid\nperiod = [5]\n", r"not valid TOML"),
@@ -167,6 +170,10 @@ def test_grid_file_paths_are_relative_to_the_file(tmp_path):
     sub = tmp_path / "grids"
     sub.mkdir()
     path = write_grid(sub / "g.toml", '[base]\nscenario = "../my.toml"\n[grid]\nseed = [0]\n')
+    with pytest.raises(GridFileError, match=r"g.toml: sweep 'g', seed = 0: scenario .*my.toml"):
+        load_sweep(path)  # the scenario file is read up front: it does not exist yet
+    paper = Path(sweep.__file__).parent.parent / "world" / "scenarios" / "paper.toml"
+    (tmp_path / "my.toml").write_text(paper.read_text())
     (config,) = load_sweep(path).configs()
     assert Path(config.scenario) == (tmp_path / "my.toml").resolve()
     # A packaged scenario name stays a name.

@@ -426,7 +426,7 @@ class SweepSpec:
         except ValueError as exc:
             keys = [k for k, _ in self.grid]
             shown = ", ".join(f"{k}={values[k]!r}" for k in keys)
-            raise GridFileError(f"sweep {self.name!r}, run ({shown}): {exc}") from None
+            raise GridFileError(f"sweep {self.name!r}, run ({shown}): {_reason(exc)}") from None
 
     def validate(self) -> None:
         """Check every axis value (against the first value of the other axes), cheaply.
@@ -435,14 +435,32 @@ class SweepSpec:
         each of its values is valid on its own is found when it is run (it is
         recorded as a failed run naming it).
         """
+        from gaavoid_cosim.experiments.cosim import run_frames
+
         base = dict(self.base)
         first = {k: v[0] for k, v in self.grid}
-        for key, axis in self.grid:
-            for value in axis if not isinstance(axis, range) else (axis[0], axis[-1]):
-                try:
-                    RunConfig(**{**base, **first, key: value})
-                except ValueError as exc:
-                    raise GridFileError(f"sweep {self.name!r}, {key} = {value!r}: {exc}") from None
+        checked: set[tuple[str, float | None]] = set()
+        settings = [
+            (key, value)
+            for key, axis in self.grid
+            for value in (axis if not isinstance(axis, range) else (axis[0], axis[-1]))
+        ]
+        for key, value in settings or [("", None)]:
+            shown = f"{key} = {value!r}" if key else "base"
+            try:
+                config = RunConfig(**({**base, **first, key: value} if key else base))
+                # the number of frames, refused up front when absurd (once per scenario)
+                frames_key = (str(config.scenario), config.duration)
+                if frames_key not in checked:
+                    run_frames(config.scenario_object(), config.duration)
+                    checked.add(frames_key)
+            except ValueError as exc:
+                raise GridFileError(f"sweep {self.name!r}, {shown}: {_reason(exc)}") from None
+            except OSError as exc:  # a scenario file that cannot be read
+                what = exc.strerror or str(exc)
+                raise GridFileError(
+                    f"sweep {self.name!r}, {shown}: scenario {exc.filename or ''}: {what}"
+                ) from None
 
     def iter_runs(self) -> Iterator[tuple[int, str]]:
         """``(index, run_id)`` of every run, in grid order, generated one at a time.
@@ -474,6 +492,24 @@ class SweepSpec:
     def configs(self) -> list[RunConfig]:
         """Every run of the grid, in grid order (the last axis fastest)."""
         return [config for _, config in self.runs()]
+
+
+def _reason(exc: BaseException) -> str:
+    """An error of the configuration classes without their name (``RunConfig.seed must ...``).
+
+    The grid's key and value are named by the caller; ``RunConfig.seed`` is not
+    what the user wrote.
+    """
+    text = str(exc)
+    head, sep, rest = text.partition(" ")
+    if (
+        sep
+        and "." in head
+        and head.split(".")[0][:1].isupper()
+        and head.split(".")[0].isidentifier()
+    ):
+        return rest
+    return text
 
 
 def _jsonable(value: Any) -> Any:
