@@ -1222,6 +1222,26 @@ case(
     None,
     budget=120,
 )
+case(
+    "cli/gaavoid sweep --jobs 2, one plant hangs and one segfaults: two failed rows",
+    "cli",
+    _cli(
+        "sweep",
+        "{where}/grid.toml",
+        "--jobs",
+        "2",
+        "--out",
+        "{out}",
+        "--step-timeout",
+        "2",
+        grid=("hang", 1),
+    ),
+    "fails",
+    r"(?s)(?=.*did not answer within 2 s in stage 'doStep' at t = 1 s)"
+    r"(?=.*crashed \(SIGSEGV\) in stage 'doStep' at t = 1 s)",
+    None,
+    budget=180,
+)
 
 
 # ============================================================================ running a case
@@ -1535,7 +1555,9 @@ def _table(counts: dict[str, int], leftovers: list[str]) -> str:
         klass, what = name.split("/", 1)
         hit = [k for k, v in verdict.items() if v]
         message = _one_line(obs.message).replace("|", "\\|")
-        message = re.sub(r"/\S*/(\S+\.(fmu|toml|csv))", r"\1", message)
+        # the test's temp folders say nothing: cut them (and the unpacked FMU's folder) out
+        message = re.sub(r"/[^\s'\"]*?pytest-\d+/[^/\s'\"]+/", "", message)
+        message = re.sub(r"temp/gaavoid-fmu-p\d+-[^/\s]+/", "(unpacked)/", message)
         if len(message) > 160:
             message = message[:157] + "..."
         rows.append(
@@ -1551,3 +1573,40 @@ def _table(counts: dict[str, int], leftovers: list[str]) -> str:
         "|---|---|---|---|---|---|---|---|---|\n"
     )
     return head + "\n".join(rows) + "\n"
+
+
+@pytest.mark.slow
+def test_without_isolation_a_crash_ends_the_process_but_the_log_survives(env: Env, tmp_path):
+    """--isolate never: the FMU runs in gaavoid's process; its crash ends it, not the log."""
+    mapping = hostile.chaos_mapping(tmp_path / "crash.map.toml", "segfault", at=1.0)
+    out = tmp_path / "out"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gaavoid_cosim.cli",
+            *CLI_RUN,
+            "--isolate",
+            "never",
+            "--plant",
+            str(env.fmus["chaos"]),
+            "--map",
+            str(mapping),
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+        env=dict(os.environ, TMPDIR=str(env.temp)),
+    )
+    assert proc.returncode == -signal.SIGSEGV, proc.stderr
+    log = RunLog.read_csv(out / "log_fixed_pid.csv")
+    assert len(log) == ROWS_AT_1S and log["t"][-1] == pytest.approx(1.0)
+    # its unpacked FMU is left behind, and the next extraction (any process) removes it
+    assert len(list(env.temp.glob(EXTRACT_PREFIX + "*"))) == 1
+    with IsolatedPlant(env.fmus["reference"]):
+        pass
+    runner.close_plants()
+    assert list(env.temp.glob(EXTRACT_PREFIX + "*")) == []

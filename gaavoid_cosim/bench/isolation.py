@@ -23,6 +23,7 @@ import statistics
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from gaavoid_cosim.bench.stepping import H, input_profile
 from gaavoid_cosim.core import contract
@@ -85,7 +86,7 @@ def bench_isolation(
     scenario = resolve_scenario("paper")
     x0, y0 = scenario.robot.start
     stack = RunConfig().stack_config(scenario.run.frame_rate)
-    plants = {
+    plants: dict[str, Any] = {
         "in-process": Plant(plant_path),
         "isolated": IsolatedPlant(plant_path),
     }

@@ -111,11 +111,11 @@ def open_run_plant(
 
 def close_plants() -> None:
     """Close every plant this process keeps (their child processes end, their files go)."""
-    for cache in (_ISOLATED, _PLANTS):
-        plants = list(cache.values())
-        cache.clear()
-        for plant in plants:
-            plant.close()
+    plants: list[Plant | IsolatedPlant] = [*_ISOLATED.values(), *_PLANTS.values()]
+    _ISOLATED.clear()
+    _PLANTS.clear()
+    for plant in plants:
+        plant.close()
 
 
 atexit.register(close_plants)

@@ -258,7 +258,7 @@ class SweepSpec:
 
     name: str
     base: tuple[tuple[str, Any], ...] = ()
-    grid: tuple[tuple[str, tuple[Any, ...]], ...] = ()
+    grid: tuple[tuple[str, Sequence[Any]], ...] = ()
     description: str = ""
     source: str | None = field(default=None, compare=False)
 
@@ -372,7 +372,11 @@ class SweepSpec:
 
     def with_seeds(self, seeds: int | Sequence[int]) -> SweepSpec:
         """The spec with the seed axis set to ``range(seeds)`` (or the given seeds)."""
-        if isinstance(seeds, int) and not isinstance(seeds, bool):
+        if isinstance(seeds, bool):
+            raise GridFileError(
+                f"sweep {self.name!r}: seeds must be a count or a list, got {seeds!r}"
+            )
+        if isinstance(seeds, int):
             _check_size(
                 seeds * (len(self) // max(len(self.axes.get("seed", (0,))), 1)),
                 f"sweep {self.name!r} with {seeds:,} seeds",
@@ -395,7 +399,7 @@ class SweepSpec:
     # -- the runs -----------------------------------------------------------------
 
     @property
-    def axes(self) -> dict[str, tuple[Any, ...]]:
+    def axes(self) -> dict[str, Sequence[Any]]:
         """The grid axes, outermost first."""
         return dict(self.grid)
 
@@ -1074,7 +1078,8 @@ def _drive(
 
     for i, value in executor.imap_unordered(execute_run, pulled()):
         task = inflight.pop(i)
-        on_row(_failed_row(*task[:3], value.error) if isinstance(value, TaskFailed) else value)
+        failed = isinstance(value, TaskFailed)
+        on_row(_failed_row(task[0], task[1], task[2], value.error) if failed else value)
 
 
 @dataclass(frozen=True)

@@ -169,7 +169,7 @@ def _fmpy():
     return fmpy
 
 
-def _short(text: str, limit: int = 200) -> str:
+def _short(text: object, limit: int = 200) -> str:
     """``text`` on one line, cut to ``limit`` characters (hostile files can hold anything)."""
     one = " ".join(str(text).split())
     return one if len(one) <= limit else one[: limit - 3] + "..."
@@ -417,7 +417,7 @@ def reap_stale_extractions(temp_dir: str | Path | None = None) -> list[Path]:
         The folders removed.
     """
     where = Path(temp_dir if temp_dir is not None else tempfile.gettempdir())
-    removed = []
+    removed: list[Path] = []
     try:
         entries = list(where.glob(EXTRACT_PREFIX + "p*"))
     except OSError:
@@ -714,7 +714,7 @@ def bind_contract(
         variable = target.variable if target is not None else name
         conv = target.conversion if target is not None else Conversion()
         unit = target.contract_unit if target is not None else unit  # rad/s: a rate command
-        var, row = check_var("input", name, unit, variable, conv, "input", target is not None)
+        var, row = check_var("input", name, unit, str(variable), conv, "input", target is not None)
         if target is not None and target.command == "rate":
             text = "rate servo" + (f"; {row.conversion}" if row.conversion else "")
             row = BindingRow(
@@ -1035,7 +1035,7 @@ class Plant:
             self._unzip_dir, self._owns_dir = acquire_extraction(self.path), True
         self._time = 0.0
         self._held = np.zeros(len(contract.INPUTS))
-        self._sens = self._sensitivity_plan() if sensitivity == "auto" else None
+        self._sens: Any = self._sensitivity_plan() if sensitivity == "auto" else None
 
     # ------------------------------------------------------------------ loading
 
@@ -1081,7 +1081,7 @@ class Plant:
         flag = element.get("providesDirectionalDerivatives") or element.get(
             "providesDirectionalDerivative", "false"
         )
-        return flag.strip().lower() == "true"
+        return (flag or "").strip().lower() == "true"
 
     def _check_platform(self) -> None:
         check_platform(self.path, self._md, self.info.kind)
