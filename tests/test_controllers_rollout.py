@@ -80,6 +80,9 @@ def problem(state=None, position=(5.0, 5.0), obs=None, settings=None, goal=(5.0,
         (R.RolloutConfig, "margin_shrink", -1.0),
         (R.RolloutConfig, "slack_cap", 0.0),
         (R.RolloutConfig, "clearance_weight", -0.5),
+        (R.RolloutConfig, "goal_margin", -0.1),
+        (R.RolloutConfig, "resume_after", 30),
+        (R.RolloutConfig, "resume_after", -1),
         (R.VehicleModel, "m_eff", 0.0),
         (R.VehicleModel, "b_v", 0.0),
         (R.VehicleModel, "rolling_force", -1.0),
@@ -134,6 +137,24 @@ def test_reference_coefficients_repeat_the_filter(count):
         np.testing.assert_allclose(filt.step(0.0, c), a[j] * c + bm[j] @ buffer, atol=1e-12)
 
 
+@pytest.mark.parametrize("count,switch", [(0, 5), (4, 10), (10, 1)])
+def test_sequence_coefficients_repeat_the_filter(count, switch):
+    rng = np.random.default_rng(count + switch)
+    period, frames = 10, 25
+    filt = ReferenceFilter(ReferenceConfig(period=period))
+    for v in rng.uniform(-3, 3, (count, 2)):
+        filt.step(0.0, v)
+    buffer = filt.history
+    a, bm = R.reference_coefficients(period, count, frames)
+    seq = R.sequence_coefficients(period, count, frames, switch)
+    c, c2 = np.array([1.3, -0.4]), np.array([-2.0, 0.7])
+    for j in range(frames):
+        out = filt.step(0.0, c if j < switch else c2)
+        want = (a[j] - seq[j]) * c + seq[j] * c2 + bm[j] @ buffer
+        np.testing.assert_allclose(out, want, atol=1e-12)
+    assert (seq[:switch] == 0).all() and seq[-1] == pytest.approx(a[-1])
+
+
 def test_obstacle_prediction_is_the_world_motion():
     world = World(load_scenario("paper"), seed=4)
     obs = world.obstacles()
@@ -167,13 +188,14 @@ def _random_problem(rng, n_max=14):
     return loop, state, problem(state, rng.uniform([1, 1], [9, 19]), obs)
 
 
-@pytest.mark.parametrize("adaptive", [False, True])
-def test_rollout_repeats_the_controllers(adaptive):
+@pytest.mark.parametrize("adaptive,resume", [(False, 0), (True, 0), (False, 12)])
+def test_rollout_repeats_the_controllers(adaptive, resume):
     """The rollout's closed loop is the controller classes stepped on the same plant model.
 
     The controllers below are the ones the stack runs; the plant is the
     rollout's own closed-form frame.  Speed, course and position agree to
-    1e-12 over the horizon, for random controller states and candidates.
+    1e-12 over the horizon, for random controller states and candidates,
+    held or (``resume``) as a command sequence that turns to the goal.
     """
     from gaavoid_cosim.controllers import kernels as K
     from gaavoid_cosim.controllers.actuation import combine
@@ -187,12 +209,13 @@ def test_rollout_repeats_the_controllers(adaptive):
         _, state, _ = _random_problem(rng)
         loop = R.LoopModel(speed=speed_cfg)
         state = dataclasses.replace(state, gains=(20.0, 0.8, 8.0), sensitivity=8e-3)
+        goal = np.array([5.0, 19.0])
         prob = R.RolloutProblem.build(
-            loop, R.RolloutConfig(), state, np.array([5.0, 10.0]), np.array([5.0, 19.0]),
+            loop, R.RolloutConfig(resume_after=resume), state, np.array([5.0, 10.0]), goal,
             np.zeros(2), ObstacleSet.empty(), Bounds(-1e3, 1e3, -1e3, 1e3), HALF,
         )  # fmt: skip
         c = rng.uniform(-3.0, 3.0, 2)
-        pred = R.rollout(prob, c[None], trajectory=True).trajectory[0]
+        pred = R.rollout(prob, c[None], trajectory=True, sequence=resume > 0).trajectory[0]
         # the controllers, set to the snapshot's state
         filt = ReferenceFilter(loop.reference)
         for v in state.ref_buffer[: state.ref_count][::-1]:
@@ -203,9 +226,12 @@ def test_rollout_repeats_the_controllers(adaptive):
         steer._last_delta_cmd = state.last_delta_cmd
         pc = K.plant_constants(prob.params)
         x, y, v, chi = 5.0, 10.0, state.speed, state.course
+        command = c
         for j in range(prob.horizon):
+            if resume and j == resume:  # the plan turns to the goal, at v_max
+                command = 3.5 * (goal - (x, y)) / math.hypot(*(goal - (x, y)))
             rs = RobotState(x, y, 0.0, v, chi, chi)
-            v_ref = filt.step(0.0, c)
+            v_ref = filt.step(0.0, command)
             act = combine(spd.step(0.0, v_ref, v, state.sensitivity), steer.step(0.0, v_ref, rs))
             spd.report_applied(act.u_applied)
             v, dist, turn = K.plant_frame(pc, v, act.tau_fl, act.tau_brake, act.delta_cmd - chi)
@@ -229,6 +255,19 @@ def test_early_stop_keeps_the_first_violation():
             np.testing.assert_array_equal(part["first_violation"], whole["first_violation"])
             feasible = whole["first_violation"] > prob.frames
             np.testing.assert_array_equal(part.table[feasible], whole.table[feasible])
+
+
+def test_goal_margin_keeps_judging_a_path_that_grazes_the_box():
+    # a path along x = 5.45: inside the 1 m goal box (|x - 5| <= 0.5), 5 cm from its edge
+    straight = np.array([[0.0, 3.0]])
+    loose = problem(position=(5.45, 17.5))
+    assert R.rollout(loose, straight)["reached"][0] <= loose.frames
+    settings = R.RolloutConfig(goal_margin=0.1)
+    tight = problem(position=(5.45, 17.5), settings=settings)
+    assert R.rollout(tight, straight)["reached"][0] > tight.frames  # not arrived: judged on
+    assert R.rollout(problem(position=(5.0, 17.5), settings=settings), straight)["reached"][0] <= (
+        tight.frames
+    )
 
 
 def test_rollout_stops_at_the_goal_box():
@@ -480,10 +519,11 @@ def scene(draw):
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(scene=scene(), seed=st.integers(0, 1000))
-def test_property_bounded_and_consistent(scene, seed):
+@given(scene=scene(), seed=st.integers(0, 1000), resume=st.sampled_from([0, 0, 10]))
+def test_property_bounded_and_consistent(scene, seed, resume):
     cfg = PlannerConfig(mode="rollout", population=12, generations=3)
-    pl = GAPlanner(cfg, seed=seed)
+    evaluator = R.RolloutEvaluator(cfg, settings=R.RolloutConfig(resume_after=resume))
+    pl = GAPlanner(cfg, seed=seed, evaluator=evaluator)
     v = pl.step(0.0, scene)
     assert v.shape == (2,) and np.isfinite(v).all()
     assert math.hypot(v[0], v[1]) <= cfg.v_max
@@ -497,8 +537,9 @@ def test_property_bounded_and_consistent(scene, seed):
     prob = pl.evaluator.bind(seen).problem
     if d.source in ("ga", "fan"):
         assert d.feasible and not math.isfinite(d.predicted_contact)
-        res = R.rollout(prob, v[None])
-        assert res["first_violation"][0] > prob.frames
+        held = R.rollout(prob, v[None])["first_violation"][0]
+        plan = R.rollout(prob, v[None], sequence=True)["first_violation"][0] if resume else 0
+        assert max(held, plan) > prob.frames  # one of its plans is feasible
     elif d.source == "brake" and d.feasible:
         res = R.rollout(prob, np.zeros((1, 2)), brake=True)
         assert res["first_violation"][0] > prob.frames

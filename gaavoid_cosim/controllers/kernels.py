@@ -64,6 +64,7 @@ import numpy as np
 
 __all__ = [
     "CACHE_WARNING",
+    "warm_up",
     "actuate",
     "clip_speed",
     "course_error",
@@ -81,6 +82,7 @@ __all__ = [
     "reference_push",
     "repulsion",
     "rollout_batch",
+    "rollout_best",
     "rollout_pack",
     "speed_override",
     "speed_step",
@@ -767,16 +769,24 @@ def _judge(p, x, y, v, op, otab, cpsi, spsi, total, frame, st):
 
 
 @_jit
-def rollout_batch(cand, ref_a, ref_b, p, sp, stp, ps0, opos, otab, brake_mode, full, out, traj):
+def rollout_batch(
+    cand, ref_a, ref_b, ref_s, p, sp, stp, ps0, opos, otab, brake_mode, full, out, traj
+):  # fmt: skip
     """Roll candidate planner outputs through the closed loop (rollout module docstring).
 
     Parameters
     ----------
     cand : float64 array (K, 2)
-        Candidate planner outputs, m/s, each held over the horizon.
+        Candidate planner outputs, m/s, each held over the horizon (or, with
+        ``ref_s``, until the switch).
     ref_a, ref_b : float64 arrays (N,), (N, 2)
         Eq. 12 over the horizon: ``v_ref,j = ref_a[j] c + ref_b[j]``
         (:func:`~gaavoid_cosim.controllers.rollout.reference_coefficients`).
+    ref_s : float64 array (N,) or (0,)
+        Command sequences: from the first frame ``j`` with ``ref_s[j] > 0``
+        on, the plan's command is ``v_max`` toward the goal from where the
+        candidate is then, and ``v_ref,j = (ref_a[j] - ref_s[j]) c +
+        ref_s[j] c_2 + ref_b[j]``; empty: every command held.
     p : float64 array (RP_COUNT,)
         Packed problem.
     sp, stp : float64 arrays
@@ -846,13 +856,26 @@ def rollout_batch(cand, ref_a, ref_b, p, sp, stp, ps0, opos, otab, brake_mode, f
     used = np.zeros(k_n)
     alive = np.ones(k_n, dtype=np.bool_)
     n_alive = k_n
+    c2x = np.zeros(k_n)
+    c2y = np.zeros(k_n)
+    switched = False
     for j in range(n_h):
         if n_alive == 0:
             break
         ra = ref_a[j]
         rbx = ref_b[j, 0]
         rby = ref_b[j, 1]
+        rs = ref_s[j] if ref_s.shape[0] > 0 else 0.0
         op = opos[j]
+        if rs > 0.0 and not switched:  # the plans turn toward the goal from where they are
+            switched = True
+            for k in range(k_n):
+                dx = gx - xs[k]
+                dy = gy - ys[k]
+                dn = math.sqrt(dx * dx + dy * dy)
+                if dn > 0.0:
+                    c2x[k] = vmax * dx / dn
+                    c2y[k] = vmax * dy / dn
         for k in range(k_n):
             if not alive[k]:
                 continue
@@ -865,8 +888,12 @@ def rollout_batch(cand, ref_a, ref_b, p, sp, stp, ps0, opos, otab, brake_mode, f
                 brk = p[RP_BRAKE]
                 es = chi0 - chi
             else:
-                vrx = ra * cand[k, 0] + rbx
-                vry = ra * cand[k, 1] + rby
+                if rs > 0.0:
+                    vrx = (ra - rs) * cand[k, 0] + rs * c2x[k] + rbx
+                    vry = (ra - rs) * cand[k, 1] + rs * c2y[k] + rby
+                else:
+                    vrx = ra * cand[k, 0] + rbx
+                    vry = ra * cand[k, 1] + rby
                 r = math.sqrt(vrx * vrx + vry * vry)
                 ps = pid[k]
                 u, _, _ = speed_step(sp, ps, r, v, sens)
@@ -1151,14 +1178,38 @@ def ga_paper(
 
 
 @_jit
+def rollout_best(cand, ref_a, ref_b, ref_s, p, sp, stp, ps0, opos, otab, full, out, tmp):
+    """Each candidate as a held command and, when ``ref_s`` is given, as a command sequence.
+
+    ``out`` (K, RO_COUNT) receives, per candidate, the result of the better
+    plan (higher fitness; a feasible plan always has the higher);
+    ``tmp`` is scratch of the same shape.  Returns the number of
+    candidates whose sequence was the better.
+    """
+    nt = np.empty((0, 0, 4))
+    held = np.empty(0)
+    rollout_batch(cand, ref_a, ref_b, held, p, sp, stp, ps0, opos, otab, False, full, out, nt)
+    if ref_s.shape[0] == 0:
+        return 0
+    rollout_batch(cand, ref_a, ref_b, ref_s, p, sp, stp, ps0, opos, otab, False, full, tmp, nt)
+    n = 0
+    for k in range(cand.shape[0]):
+        if tmp[k, RO_FIT] > out[k, RO_FIT]:
+            out[k, :] = tmp[k, :]
+            n += 1
+    return n
+
+
+@_jit
 def ga_rollout(
     u, ga, position, goal, velocity, previous, has_previous,
-    ref_a, ref_b, p, sp, stp, ps0, opos, otab,
+    ref_a, ref_b, ref_s, p, sp, stp, ps0, opos, otab,
 ):  # fmt: skip
     """The GA with the rollout evaluator, start to end; returns ``(pop, fit, feas)``.
 
     Arguments as :func:`ga_paper`, then those of :func:`rollout_batch`;
-    candidates are judged with ``full=False`` (stopped at their first violation).
+    candidates are judged with ``full=False`` (stopped at their first
+    violation), by their better plan (:func:`rollout_best`).
     """
     pn = int(ga[0])
     e = int(ga[1])
@@ -1169,19 +1220,71 @@ def ga_rollout(
     nc = pn - e
     width = 2 * nc * n_t + 4 * nc
     total = ref_a.shape[0] + int(p[RP_TAIL])
-    no_traj = np.empty((0, 0, 4))
     pop = ga_seed_population(u, pn, vmax, position, goal, velocity, previous, has_previous)
     out = np.empty((pn, RO_COUNT))
-    rollout_batch(pop, ref_a, ref_b, p, sp, stp, ps0, opos, otab, False, False, out, no_traj)
+    tmp = np.empty((pn, RO_COUNT))
+    rollout_best(pop, ref_a, ref_b, ref_s, p, sp, stp, ps0, opos, otab, False, out, tmp)
     fit = out[:, RO_FIT].copy()
     feas = out[:, RO_FV] > total
     cout = np.empty((nc, RO_COUNT))
+    ctmp = np.empty((nc, RO_COUNT))
     for gen in range(g):
         row = u[2 * pn + gen * width : 2 * pn + (gen + 1) * width]
         child = ga_children(pop, fit, row, nc, n_t, mp, vmax)
         keep = ga_keep(fit, e)
-        rollout_batch(child, ref_a, ref_b, p, sp, stp, ps0, opos, otab, False, False, cout, no_traj)
+        rollout_best(child, ref_a, ref_b, ref_s, p, sp, stp, ps0, opos, otab, False, cout, ctmp)
         cfit = cout[:, RO_FIT].copy()
         cfeas = cout[:, RO_FV] > total
         pop, fit, feas = _next_generation(pop, fit, feas, keep, child, cfit, cfeas)
     return pop, fit, feas
+
+
+# =============================================================================== warm-up
+def warm_up() -> float:
+    """Compile, or load from the cache, every compiled function the stack runs.
+
+    Runs the paper's stack in both GA modes for a few frames of the packaged
+    paper scenario (no plant: the robot is held at the start), so the first
+    decision of a real run does not pay for compilation.  Useful once after
+    installing, e.g. when building an image: ``python -c "from
+    gaavoid_cosim.controllers.kernels import warm_up; warm_up()"``.
+
+    Returns
+    -------
+    float
+        Wall time taken, s.
+    """
+    import time
+
+    from gaavoid_cosim.controllers.rollout import RolloutEvaluator, snapshot
+    from gaavoid_cosim.controllers.stack import PaperController, StackConfig
+    from gaavoid_cosim.core.planning import PlannerInputs
+    from gaavoid_cosim.core.signals import RobotState
+    from gaavoid_cosim.world import World, load_scenario
+
+    t0 = time.perf_counter()
+    scenario = load_scenario("paper")
+    x0, y0 = scenario.robot.start
+    course = scenario.robot.course
+    state = RobotState(x0, y0, 0.0, 0.0, course, course)
+    for mode in ("paper", "rollout"):
+        ctrl = PaperController(StackConfig.paper(planner_mode=mode))
+        ctrl.reset(0)
+        world = World(scenario, 0)
+        for k in range(3):
+            ctrl.step(k * scenario.run.frame_period, state, world, None)
+            world.step(scenario.run.frame_period)
+        evaluator = getattr(ctrl.planner, "evaluator", None)
+        if isinstance(evaluator, RolloutEvaluator):  # the fallback's own rollouts
+            inputs = PlannerInputs(
+                position=state.position,
+                velocity=state.velocity,
+                goal=np.asarray(scenario.goal.center, dtype=float),
+                obstacles=world.perceive(state.position),
+                bounds=world.bounds,
+                half_size=0.5 * max(scenario.robot.footprint),
+                goal_half=scenario.goal.half_extents,
+                loop=snapshot(ctrl.reference, ctrl.speed, ctrl.steering, state, None),
+            )
+            evaluator.bind(inputs).fallback(np.zeros((2, 2)), np.zeros((1, 2)))
+    return time.perf_counter() - t0

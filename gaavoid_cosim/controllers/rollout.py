@@ -146,6 +146,7 @@ __all__ = [
     "predict_obstacles",
     "reference_coefficients",
     "rollout",
+    "sequence_coefficients",
     "snapshot",
 ]
 
@@ -313,6 +314,17 @@ class RolloutConfig:
         satisfied; also the distance beyond which pairs are not examined, m, ``> 0``.
     clearance_weight : float
         Weight ``w_c`` of the clearance term, ``>= 0``.
+    goal_margin : float
+        A predicted path counts as arrived (and stops being judged) only once
+        its centre is this far inside the goal box, m, ``>= 0``: a path the
+        model sees just entering the box may, driven, pass just beside it.
+    resume_after : int
+        Command sequences: when ``> 0``, every candidate is also judged as
+        the plan "hold it for ``resume_after`` frames, then head for the
+        goal at ``v_max``" and counts by the better of its two plans (the
+        planner still outputs the candidate; it plans again next frame).
+        0: candidates are held over the whole horizon.  ``< horizon``.
+        Default 10 frames (1/3 s), chosen by measurement (``docs/planner.md``).
     """
 
     horizon: int = 30
@@ -324,6 +336,8 @@ class RolloutConfig:
     margin_shrink: float = 0.005
     slack_cap: float = 1.0
     clearance_weight: float = 0.0
+    goal_margin: float = 0.0
+    resume_after: int = 10
 
     def __post_init__(self) -> None:
         h = self.horizon
@@ -341,6 +355,7 @@ class RolloutConfig:
             "wall_margin",
             "margin_shrink",
             "clearance_weight",
+            "goal_margin",
         ):
             val = getattr(self, name)
             if not (math.isfinite(val) and val >= 0.0):
@@ -348,6 +363,11 @@ class RolloutConfig:
         if not (math.isfinite(self.slack_cap) and self.slack_cap > 0.0):
             raise ValueError(
                 f"RolloutConfig.slack_cap must be finite and > 0, got {self.slack_cap!r}"
+            )
+        r = self.resume_after
+        if isinstance(r, bool) or not isinstance(r, int) or not 0 <= r < self.horizon:
+            raise ValueError(
+                f"RolloutConfig.resume_after must be an integer in [0, horizon), got {r!r}"
             )
 
 
@@ -573,6 +593,26 @@ def reference_coefficients(period: int, count: int, frames: int) -> tuple[np.nda
     return a, bm
 
 
+def sequence_coefficients(period: int, count: int, frames: int, switch: int) -> np.ndarray:
+    """Eq. 12 weight of a plan's second segment, which starts at frame ``switch``.
+
+    With the plan's command ``c`` before frame ``switch`` and ``c_2`` from it
+    on, ``v_ref,j = (A[j] - S[j]) c + S[j] c_2 + Bm[j] @ buffer``
+    (:func:`reference_coefficients` for ``A`` and ``Bm``).
+
+    Returns
+    -------
+    S : numpy.ndarray, shape (frames,)
+        0 before ``switch``.
+    """
+    w = reference_weights(period)
+    out = np.zeros(frames)
+    for j in range(switch, frames):
+        cnt = min(count + j + 1, period)
+        out[j] = w[: min(j - switch + 1, cnt)].sum() / w[:cnt].sum()
+    return out
+
+
 def _static_params(loop: LoopModel, settings: RolloutConfig, planner: PlannerConfig) -> np.ndarray:
     """The entries of the packed problem fixed by the configuration (the rest NaN)."""
     veh = loop.vehicle
@@ -614,6 +654,9 @@ class RolloutProblem:
     ref_a : numpy.ndarray, shape (N,)
     ref_b : numpy.ndarray, shape (N, 2)
         Eq. 12 over the horizon: ``v_ref,j = ref_a[j] c + ref_b[j]``, m/s.
+    ref_s : numpy.ndarray, shape (N,) or (0,)
+        :func:`sequence_coefficients` when candidates are also judged as
+        command sequences (``RolloutConfig.resume_after``); empty: not.
     obstacle_positions : numpy.ndarray, shape (N + tail, n, 2)
         Predicted centres at frames 1.., m.
     obstacle_table : numpy.ndarray, shape (n, 2)
@@ -627,6 +670,7 @@ class RolloutProblem:
     steer_params: np.ndarray
     ref_a: np.ndarray
     ref_b: np.ndarray
+    ref_s: np.ndarray
     obstacle_positions: np.ndarray
     obstacle_table: np.ndarray
 
@@ -661,6 +705,7 @@ class RolloutProblem:
         static: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
         previous: np.ndarray | None = None,
         planner: PlannerConfig | None = None,
+        sequence: np.ndarray | None = None,
     ) -> RolloutProblem:
         """Pack one decision.
 
@@ -689,11 +734,22 @@ class RolloutProblem:
             (None: undefined).  The repulsion Eq. 1 of ``S`` comes from ``obstacles``.
         planner : PlannerConfig, optional
             Weights and ``v_max`` of the fitness when ``static`` is None.
+        sequence : numpy.ndarray, optional
+            :func:`sequence_coefficients` for ``state.ref_count`` (computed
+            when None and ``settings.resume_after > 0``).
         """
         n_h = settings.horizon
         if coefficients is None:
             coefficients = reference_coefficients(loop.reference.period, state.ref_count, n_h)
         a, bm = coefficients
+        if sequence is None:
+            sequence = (
+                sequence_coefficients(
+                    loop.reference.period, state.ref_count, n_h, settings.resume_after
+                )
+                if settings.resume_after > 0
+                else np.zeros(0)
+            )
         if static is None:
             planner = planner if planner is not None else PlannerConfig()
             static = (
@@ -716,8 +772,8 @@ class RolloutProblem:
                 sens,
                 float(goal_center[0]),
                 float(goal_center[1]),
-                float(goal_half[0]),
-                float(goal_half[1]),
+                max(float(goal_half[0]) - settings.goal_margin, 0.0),
+                max(float(goal_half[1]) - settings.goal_margin, 0.0),
                 bounds.xmin,
                 bounds.xmax,
                 bounds.ymin,
@@ -741,16 +797,26 @@ class RolloutProblem:
             opos = predict_obstacles(obstacles, bounds, loop.frame_period, frames)
         else:
             opos = np.zeros((frames, 0, 2))
-        return cls(p, state.pid_vector(), static[1], static[2], a, ref_b, opos, table)
+        return cls(p, state.pid_vector(), static[1], static[2], a, ref_b, sequence, opos, table)
 
     def run(
-        self, candidates: np.ndarray, brake: bool, full: bool, out: np.ndarray, traj: np.ndarray
+        self,
+        candidates: np.ndarray,
+        brake: bool,
+        full: bool,
+        out: np.ndarray,
+        traj: np.ndarray,
+        sequence: bool = False,
     ) -> None:
-        """:func:`~gaavoid_cosim.controllers.kernels.rollout_batch` on this problem."""
+        """:func:`~gaavoid_cosim.controllers.kernels.rollout_batch` on this problem.
+
+        ``sequence``: roll the candidates out as command sequences (``ref_s``).
+        """
         K.rollout_batch(
             candidates,
             self.ref_a,
             self.ref_b,
+            self.ref_s if sequence else _NO_SEQ,
             self.params,
             self.speed_params,
             self.steer_params,
@@ -765,6 +831,7 @@ class RolloutProblem:
 
 
 _NO_TRAJ = np.empty((0, 0, 4))
+_NO_SEQ = np.empty(0)
 
 
 def rollout(
@@ -774,6 +841,7 @@ def rollout(
     brake: bool = False,
     full: bool = True,
     trajectory: bool = False,
+    sequence: bool = False,
 ) -> RolloutResult:
     """Roll candidates out through the closed loop (see the module docstring).
 
@@ -791,15 +859,20 @@ def rollout(
         exact either way).
     trajectory : bool
         Also return the predicted ``x, y, v, course`` per frame.
+    sequence : bool
+        Roll each candidate out as its command sequence (the problem's
+        ``ref_s``, which must not be empty) instead of holding it.
 
     Returns
     -------
     RolloutResult
     """
+    if sequence and len(problem.ref_s) == 0:
+        raise ValueError("rollout: sequence=True needs a problem built with resume_after > 0")
     cand = np.ascontiguousarray(np.asarray(candidates, dtype=np.float64).reshape(-1, 2))
     out = np.empty((len(cand), len(OUTPUTS)))
     traj = np.full((len(cand), problem.horizon, 4), np.nan) if trajectory else _NO_TRAJ
-    problem.run(cand, bool(brake), bool(full), out, traj)
+    problem.run(cand, bool(brake), bool(full), out, traj, bool(sequence))
     return RolloutResult(out, traj if trajectory else None)
 
 
@@ -838,6 +911,7 @@ class RolloutEvaluator(CandidateEvaluator):
         self.loop = loop if loop is not None else LoopModel()
         self.settings = settings if settings is not None else RolloutConfig()
         self._coefficients: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+        self._sequences: dict[int, np.ndarray] = {}
         #: Packed problem, speed and steering vectors fixed by the configuration.
         self.static = (
             _static_params(self.loop, self.settings, config),
@@ -852,6 +926,17 @@ class RolloutEvaluator(CandidateEvaluator):
         if co is None:
             co = reference_coefficients(self.loop.reference.period, count, n_h)
             self._coefficients[(count, n_h)] = co
+        return co
+
+    def sequence(self, count: int) -> np.ndarray:
+        """Cached :func:`sequence_coefficients` for ``count`` samples (empty when not used)."""
+        n = self.settings.resume_after
+        if n == 0:
+            return _NO_SEQ
+        co = self._sequences.get(count)
+        if co is None:
+            period, horizon = self.loop.reference.period, self.settings.horizon
+            co = self._sequences[count] = sequence_coefficients(period, count, horizon, n)
         return co
 
     def bind(self, inputs: PlannerInputs) -> BoundEvaluator:
@@ -885,6 +970,7 @@ class _RolloutBound(BoundEvaluator):
             ev.coefficients(min(state.ref_count, loop.reference.period)),
             ev.static,
             previous=inputs.previous,
+            sequence=ev.sequence(min(state.ref_count, loop.reference.period)),
         )
         self._h = loop.frame_period
         self._total = self._problem.frames
@@ -896,7 +982,28 @@ class _RolloutBound(BoundEvaluator):
 
     # ------------------------------------------------------------------ scoring
     def _table(self, candidates: np.ndarray, brake: bool = False, full: bool = False) -> np.ndarray:
-        return rollout(self._problem, candidates, brake=brake, full=full).table
+        """Per candidate, the result of its better plan (held or sequence; brake: the brake)."""
+        prob = self._problem
+        if brake or len(prob.ref_s) == 0:
+            return rollout(prob, candidates, brake=brake, full=full).table
+        cand = np.ascontiguousarray(np.asarray(candidates, dtype=np.float64).reshape(-1, 2))
+        out = np.empty((len(cand), len(OUTPUTS)))
+        K.rollout_best(
+            cand,
+            prob.ref_a,
+            prob.ref_b,
+            prob.ref_s,
+            prob.params,
+            prob.speed_params,
+            prob.steer_params,
+            prob.pid,
+            prob.obstacle_positions,
+            prob.obstacle_table,
+            full,
+            out,
+            np.empty_like(out),
+        )
+        return out
 
     def evaluate(self, candidates: np.ndarray) -> Evaluation:
         t = self._table(candidates)
@@ -917,6 +1024,7 @@ class _RolloutBound(BoundEvaluator):
             previous is not None,
             prob.ref_a,
             prob.ref_b,
+            prob.ref_s,
             prob.params,
             prob.speed_params,
             prob.steer_params,
