@@ -183,7 +183,7 @@ class FrameLoop:
 
     @property
     def wall_time(self) -> float:
-        """Wall-clock time spent in :meth:`reset` and :meth:`step`, s."""
+        """Wall-clock time spent in :meth:`reset`, :meth:`step` and :meth:`run`'s decisions, s."""
         return self._wall
 
     def sensitivity(self) -> float | None:
@@ -253,14 +253,20 @@ class FrameLoop:
         self._wall += time.perf_counter() - wall0
 
     def run(self, controller: FrameController) -> None:
-        """Step to the end with ``controller`` deciding every frame (already reset)."""
+        """Step to the end with ``controller`` deciding every frame (already reset).
+
+        The controller's decisions (and the plant's sensitivity) count in :attr:`wall_time`.
+        """
         while not self.done:
+            wall0 = time.perf_counter()
             try:
                 sensitivity = self.sensitivity()
             except PlantFault as exc:
                 self._end(str(exc))
                 break
-            self.step(controller.step(self.t, self.state, self.world, sensitivity))  # type: ignore[arg-type]
+            command = controller.step(self.t, self.state, self.world, sensitivity)  # type: ignore[arg-type]
+            self._wall += time.perf_counter() - wall0
+            self.step(command)
 
     def _check_end(self) -> None:
         if self.stop_at_goal and self.world.goal_reached(self.state.position):
