@@ -18,6 +18,7 @@ Two classes:
     rear axle, the side slip is ``beta = atan(l_r tan(delta) / L)``,
     ``course = psi + beta`` and ``dpsi/dt = v cos(beta) tan(delta) / L``.  At rest
     the course can swing by ``beta`` only; the rest of a turn needs motion.
+
 Only numbers and formulas here; no FMI, no controllers.
 """
 
