@@ -416,6 +416,74 @@ def _verdicts(
 # ----------------------------------------------------------------------------- the report
 
 
+def _cell_rows(
+    today: SweepResults | None, best: SweepResults | None, targets: PaperTargets
+) -> list[list[str]]:
+    """Table 3 cell by cell: the paper, today's and the calibrated means, the calibrated z."""
+    if today is None and best is None:
+        return []
+
+    def cell(res: SweepResults | None, p: int, k: int) -> list[dict[str, Any]]:
+        if res is None:
+            return []
+        return [
+            r
+            for r in res.ok()
+            if r["period"] == p and np.allclose((r["alpha"], r["beta"], r["gamma"]), TABLE2[k])
+        ]
+
+    def mean(rows: list[dict[str, Any]], key: str) -> float:
+        vals = [r[key] for r in rows if r[key] is not None]
+        return float(np.mean(vals)) if vals else math.nan
+
+    out = []
+    for (p, k), (ce_p, tt_p, co_p) in sorted(PAPER_TABLE3.items()):
+        t_rows, b_rows = cell(today, p, k), cell(best, p, k)
+        if not t_rows and not b_rows:
+            continue
+        ce_t, ce_b = mean(t_rows, "control_error_paper"), mean(b_rows, "control_error_paper")
+        tt_t, tt_b = mean(t_rows, "travel_time"), mean(b_rows, "travel_time")
+        co_t, co_b = mean(t_rows, "collisions"), mean(b_rows, "collisions")
+        n = max(len(b_rows), 1)
+        arrived = sum(1 for r in b_rows if r["success"])
+        sd, sdt = targets.cell_log_sd_error, targets.cell_log_sd_time
+        z_ce = (
+            (math.log(ce_b) - math.log(ce_p)) / math.hypot(sd, sd / math.sqrt(n))
+            if ce_b > 0
+            else math.nan
+        )
+        z_tt = (
+            (math.log(tt_b) - math.log(tt_p)) / math.hypot(sdt, sdt / math.sqrt(max(arrived, 1)))
+            if math.isfinite(tt_b)
+            else math.nan
+        )
+        z_co = (
+            (co_b - co_p) / math.hypot(targets.cell_sd_collisions, math.sqrt(max(co_b, 0.5) / n))
+            if math.isfinite(co_b)
+            else math.nan
+        )
+        t_arr = f" ({sum(1 for r in t_rows if r['success'])}/{len(t_rows)})" if t_rows else ""
+        out.append(
+            [
+                str(p),
+                f"Set {k}",
+                f"{ce_p:.3f}",
+                _fmt(ce_t),
+                _fmt(ce_b),
+                f"{z_ce:+.1f}" if math.isfinite(z_ce) else "n/a",
+                f"{tt_p:.1f}",
+                _fmt(tt_t, 1) + t_arr,
+                _fmt(tt_b, 1) + f" ({arrived}/{len(b_rows)})",
+                f"{z_tt:+.1f}" if math.isfinite(z_tt) else "n/a",
+                f"{co_p:.1f}",
+                _fmt(co_t, 1),
+                _fmt(co_b, 1),
+                f"{z_co:+.1f}" if math.isfinite(z_co) else "n/a",
+            ]
+        )
+    return out
+
+
 def _mismatch_notes(
     measured: Sequence[tuple[Reading, Estimates]], targets: PaperTargets, preset: Reading
 ) -> list[str]:
@@ -878,6 +946,33 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
         doc.table(
             ["reading", "set", "arrived", "share", "travel time s", "control error", "collisions"],
             arrival_rows,
+        )
+    cell_rows = _cell_rows(held.get("table3"), held.get("table3-calibrated"), targets)
+    if cell_rows:
+        doc.p(
+            "Table 3 cell by cell (held-out seeds): the paper's value, today's and the calibrated "
+            "reading's means, and the calibrated reading's distance z to the paper (control error "
+            "and travel time on the log scale, with the paper's cell uncertainty and ours; "
+            "travel time over the arrived runs, arrived/runs beside it)."
+        )
+        doc.table(
+            [
+                "period",
+                "set",
+                "control error paper",
+                "today",
+                "calibrated",
+                "z",
+                "travel time paper",
+                "today",
+                "calibrated",
+                "z",
+                "collisions paper",
+                "today",
+                "calibrated",
+                "z",
+            ],
+            cell_rows,
         )
     if held.get("table3") is not None or held.get("table3-calibrated") is not None:
         doc.figure(
