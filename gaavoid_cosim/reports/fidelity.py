@@ -1026,6 +1026,41 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
     )
     if rows_v:
         summary.table(["claim", "paper", "today (held out)", "paper-calibrated (held out)"], rows_v)
+
+    targets_notes = []
+    t3b = held.get("table3-calibrated")
+    if t3b is not None:
+        shares = []
+        for k in sorted(TABLE2):
+            cell = [
+                r for r in t3b.ok() if np.allclose((r["alpha"], r["beta"], r["gamma"]), TABLE2[k])
+            ]
+            if cell:
+                shares.append((k, sum(1 for r in cell if r["success"]) / len(cell)))
+        short = [f"Set {k} {100 * sh:.0f} %" for k, sh in shares if sh < 0.95]
+        targets_notes.append(
+            "Arrival within 60 s under `paper-calibrated`, held-out Table 3: "
+            + ", ".join(f"Set {k} {100 * sh:.0f} %" for k, sh in shares)
+            + (
+                " — target (≥ 95 % for every set) met."
+                if not short
+                else f" — target (≥ 95 % for every set) **not met** for {', '.join(short)}."
+            )
+        )
+    if best_report is not None:
+        hit = [v for v in best_report.verdicts if v.outcome == "reproduced"]
+        targets_notes.append(
+            f"Claims whose 95 % interval holds the paper's number under `paper-calibrated`: "
+            f"{len(hit)} of {len(best_report.verdicts)}"
+            + (
+                f" ({'; '.join(v.claim for v in hit)})."
+                if hit
+                else ". None of the three sizes is reached: the section *What still does not "
+                "match* names the paper numbers no reading of these options produces, with "
+                "the best value any measured reading gave."
+            )
+        )
+    summary.items(targets_notes)
     doc.blocks[verdict_slot:verdict_slot] = summary.blocks
     doc.h(2, "Reproduce")
     doc.p(
