@@ -211,7 +211,7 @@ case("archive/no such file", "load", _missing, "refused", r"nowhere.fmu: no such
 case("archive/a folder", "load", _folder, "refused", r"folder.fmu: is not a file")
 for label, name in (
     ("a member escaping the folder (..)", "../../evil.py"),
-    ("an absolute member", "/tmp/evil.py"),
+    ("an absolute member", "/absolute/evil.py"),
     ("a member with backslashes", "binaries\\x86_64-linux\\evil.so"),
 ):
     case(
