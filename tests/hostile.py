@@ -261,7 +261,13 @@ def chaos_mapping(
 ) -> Path:
     """Write a mapping file that selects a fault of the chaos plant; its path."""
     code = fault if isinstance(fault, int) else (FMI3_FAULTS if fmi3 else FAULTS)[fault]
-    lines = ["version = 1", "", "[parameters]", f"fault_code = {float(code)!r}", f"fault_time = {float(at)!r}"]
+    lines = [
+        "version = 1",
+        "",
+        "[parameters]",
+        f"fault_code = {float(code)!r}",
+        f"fault_time = {float(at)!r}",
+    ]
     if not fmi3:
         lines += [f"fault_stage = {float(stage)!r}", f"fault_value = {float(value)!r}"]
     path.write_text("\n".join(lines) + "\n")
