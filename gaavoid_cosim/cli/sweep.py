@@ -89,9 +89,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from gaavoid_cosim.experiments.sweep import execute_sweep, list_sweeps, load_sweep
 
     if args.list or not args.sweep:
-        for name in list_sweeps():
+        names = list_sweeps()
+        width = max(len(n) for n in names)
+        for name in names:
             spec = load_sweep(name)
-            print(f"{name:8s} {len(spec):4d} runs  {spec.description}")
+            print(f"{name:{width}s} {len(spec):4d} runs  {spec.description}")
         return EXIT_OK
     if args.retry_failed and not args.resume:
         raise UserError("--retry-failed needs --resume")
