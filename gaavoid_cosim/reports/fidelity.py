@@ -170,7 +170,7 @@ class FidelityConfig:
     held_out: bool = True
     held_out_seeds: int | None = None
     held_out_duration: float | None = None
-    rollout_seeds: int = 4
+    rollout_seeds: int = 10
     plant: Path | None = None
     progress: bool = False
 
@@ -723,10 +723,9 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
                     if config.held_out
                     else _load_held_out(key, config)
                 )
-        safety = any(opt in dict(preset.values) for opt in SAFETY_OPTIONS)
         rollout_rows = (
             _rollout_check(config, preset, executor, cache, plant)
-            if safety and config.rollout_seeds > 0
+            if config.rollout_seeds > 0
             else []
         )
 
@@ -997,21 +996,27 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
 
     # -- rollout
     doc.h(2, "The rollout planner under the calibrated reading")
+    changed = [o for o in SAFETY_OPTIONS if o in dict(preset.values)]
+    what = (
+        f"`paper-calibrated` changes {', '.join(f'`{o}`' for o in changed)} (a torque limit or "
+        "the brake rule; the rollout planner's emergency brake uses the brake limit)"
+        if changed
+        else "`paper-calibrated` changes no torque limit and not the brake rule, but it changes "
+        "what the planners perceive"
+        if any(OPTIONS[k].target == "scenario" for k, _ in preset.values)
+        else "`paper-calibrated` changes no torque limit, brake rule or perception"
+    )
     if rollout_rows:
         doc.p(
-            f"`paper-calibrated` changes a torque limit or the brake rule, so the dynamics-aware "
-            f"`rollout` planner (whose emergency brake uses the brake limit) was run on the paper "
-            f"scenario, seeds 0–{config.rollout_seeds - 1}, under both readings:"
+            f"{what}. The dynamics-aware `rollout` planner on the paper scenario, seeds "
+            f"0–{config.rollout_seeds - 1} (60 s), under both readings:"
         )
         doc.table(
             ["reading", "reached", "no contact", "onsets/run", "travel time s", "min clearance m"],
             rollout_rows,
         )
     else:
-        doc.p(
-            "`paper-calibrated` changes no torque limit and not the brake rule: nothing to "
-            "check for the rollout planner."
-        )
+        doc.p(f"{what}; the rollout check did not run (`--rollout-seeds 0`).")
 
     # -- verdict summary up front
     summary = ReportDocument()
