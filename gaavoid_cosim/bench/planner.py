@@ -65,6 +65,22 @@ REST_SPEED = 0.05
 #: contact it could not avoid, count as "predicted unavoidable".
 PREDICTED_WINDOW = 15
 
+#: Speed targets the tables are read against: a GA mode's decision on the recorded
+#: states at most this many times ORCA's mean, and its run cost per frame at most this
+#: many times the plant-only floor.
+DECISION_TARGET_X_ORCA = {"paper": 2.0, "rollout": 3.0}
+FRAME_TARGET_X_FLOOR = {"paper": 2.0, "rollout": 2.5}
+
+
+def _target_line(what: str, limits: dict[str, float], values: dict[str, float], ref: float) -> str:
+    """``targets (...): paper 1.58x <= 2.0x met; ...`` for the planners measured."""
+    parts = []
+    for name, limit in limits.items():
+        if name in values and math.isfinite(values[name]) and math.isfinite(ref) and ref > 0:
+            x = values[name] / ref
+            parts.append(f"{name} {x:.2f}x <= {limit:.1f}x {'met' if x <= limit else 'missed'}")
+    return f"targets ({what}): " + ("; ".join(parts) if parts else "n/a")
+
 
 @dataclass
 class PlannerBench:
@@ -375,6 +391,8 @@ def _print(report: PlannerBench) -> None:
                 f"{_fmt(d['p99_ms'], 3):>8s} {_ratio(d['mean_ms'], ref):>12s} "
                 f"{_ratio(d['p99_ms'], ref99):>11s}"
             )
+        means = {name: d["mean_ms"] for name, d in dec.items()}
+        print(_target_line("decision mean vs ORCA", DECISION_TARGET_X_ORCA, means, ref))
     floor = report.floor_ms_per_frame
     for scen, table in report.closed_loop.items():
         print(
@@ -414,6 +432,8 @@ def _print(report: PlannerBench) -> None:
                 f"{scen:10s} {name:10s} {_fmt(a['ms_per_frame'], 3):>9s} "
                 f"{_ratio(a['ms_per_frame'], floor):>8s}"
             )
+        frame = {name: a["ms_per_frame"] for name, a in table.items()}
+        print(_target_line(f"{scen}, run per frame vs floor", FRAME_TARGET_X_FLOOR, frame, floor))
     if s["workers"] > 1:
         print(
             f"\n(closed-loop decision and frame times come from {s['workers']} concurrent "
