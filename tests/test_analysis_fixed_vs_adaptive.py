@@ -24,6 +24,7 @@ def script():
     return module
 
 
+@pytest.mark.slow
 def test_main_writes_the_report(tmp_path: Path, reference_fmu: Path, script) -> None:
     analysis = script.main(
         out_dir=tmp_path,

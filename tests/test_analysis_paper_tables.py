@@ -21,6 +21,7 @@ def paper_tables():
     return module
 
 
+@pytest.mark.slow
 def test_paper_tables_one_seed(tmp_path, reference_fmu, paper_tables, monkeypatch):
     monkeypatch.setattr(paper_report, "N_RESAMPLES", 999)
     report = paper_tables.main(

@@ -143,6 +143,7 @@ def test_certified_box_keeps_ms_below_two_on_a_grid() -> None:
     assert robust.gain_set_worst_ms(wider, robust.PLANT_BOX, n=2, n_theta=600)[0] > 2.0
 
 
+@pytest.mark.slow
 def test_lyapunov_certificate_of_the_packaged_box() -> None:
     cert = robust.common_lyapunov(CERTIFIED_30HZ, robust.PLANT_BOX, rho=0.9999)
     assert cert.feasible and cert.groups == 15 and cert.vertices == 15 * 16
@@ -159,6 +160,7 @@ def _any_group_matrices() -> list[np.ndarray]:
     return robust._vertex_groups(CERTIFIED_30HZ, robust.PLANT_BOX)[0][2]
 
 
+@pytest.mark.slow
 def test_lyapunov_fails_for_the_mit_box_and_rejects_bad_sets() -> None:
     mit = GainSet(kp=(2.0, 40.0), ki=(0.1, 4.0), kd=(0.0, 16.0))
     assert not robust.common_lyapunov(mit, robust.PLANT_BOX, rho=0.99999).feasible

@@ -85,6 +85,7 @@ def test_nlsys_confirms_the_nyquist_limit_cycle() -> None:
     assert np.max(np.abs(free.u[-10:])) > 1e3
 
 
+@pytest.mark.slow
 def test_large_step_saturates_and_is_slower_than_linear(reference_fmu: Path) -> None:
     with Plant(reference_fmu) as plant:
         (small, big) = sat.cosim_large_steps(plant, SpeedConfig(), (0.05, 1.0), duration=5.0)

@@ -91,6 +91,7 @@ def test_a_registered_name_works_in_a_config_and_in_a_sweep(
     assert len(table) == 2 and len(table.ok()) == 2 and not table.failed()
 
 
+@pytest.mark.slow
 def test_a_registered_name_works_on_the_command_line(
     registered: str, reference_fmu: Path, tmp_path: Path
 ) -> None:
@@ -125,6 +126,7 @@ def test_a_planner_returning_garbage_is_named(reference_fmu: Path) -> None:
         gc.run(gc.RunConfig(plant=reference_fmu, duration=0.5), planner=Broken())
 
 
+@pytest.mark.slow
 def test_save_writes_what_the_cli_writes(reference_fmu: Path, tmp_path: Path) -> None:
     from gaavoid_cosim.cli import main
 

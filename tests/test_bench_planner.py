@@ -14,6 +14,7 @@ import pytest
 from gaavoid_cosim.bench.planner import _aggregate, bench_planner, record_states, time_decisions
 
 
+@pytest.mark.slow
 def test_tiny_benchmark_reports_every_table(reference_fmu: Path, capsys):
     planners = ("paper", "rollout", "straight")
     if importlib.util.find_spec("pyrvo") is not None:

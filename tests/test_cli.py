@@ -24,6 +24,7 @@ def _gaavoid(*args: str) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.slow
 def test_build_fmu_then_open_loop_twenty_seconds(tmp_path: Path) -> None:
     built = _gaavoid("build-fmu", "--out", str(tmp_path / "fmu"))
     assert built.returncode == 0, built.stderr
@@ -41,6 +42,7 @@ def test_build_fmu_then_open_loop_twenty_seconds(tmp_path: Path) -> None:
     assert len(rows) == 601  # header + 600 frames
 
 
+@pytest.mark.slow
 def test_run_writes_every_output(tmp_path: Path, reference_fmu: Path, capsys) -> None:
     out = tmp_path / "run"
     code = main(
@@ -204,6 +206,7 @@ def test_a_malformed_command_line_is_a_usage_error(args: list[str], capsys) -> N
     assert "usage: gaavoid" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_run_shows_progress(reference_fmu: Path, tmp_path: Path, capsys) -> None:
     args = ["run", "--plant", str(reference_fmu), "--duration", "1", "--pid", "fixed"]
     assert main([*args, "--out", str(tmp_path)]) == 0
@@ -213,6 +216,7 @@ def test_run_shows_progress(reference_fmu: Path, tmp_path: Path, capsys) -> None
     assert capsys.readouterr().err == ""
 
 
+@pytest.mark.slow
 def test_bench_planner_shows_progress(reference_fmu: Path, capsys) -> None:
     code = main(
         ["bench", "planner", "--plant", str(reference_fmu), "--seeds", "2", "--jobs", "1"]

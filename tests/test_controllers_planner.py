@@ -507,6 +507,7 @@ def planner_scene(draw):
     )
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(scene=planner_scene(), seed=st.integers(0, 1000))
 def test_property_always_finite_bounded_and_consistent(scene, seed):

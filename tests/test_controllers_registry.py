@@ -100,6 +100,7 @@ def test_a_bad_import_path_is_named(plugin_dir: Path, name: str, message: str) -
         check_name(name)
 
 
+@pytest.mark.slow
 def test_an_import_path_works_on_the_command_line(plugin_dir: Path, reference_fmu: Path) -> None:
     out = plugin_dir / "out"
     args = ["run", "--planner", "myplanners:make", "--pid", "fixed", "--duration", "1"]

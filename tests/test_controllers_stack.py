@@ -94,6 +94,7 @@ def test_emergency_brake_cuts_drive_and_holds_course():
     assert cmd.record["planner_fallback"] == 1.0
 
 
+@pytest.mark.slow
 def test_cli_run_selects_the_rollout_mode(tmp_path: Path, reference_fmu: Path):
     from gaavoid_cosim.cli import main
 

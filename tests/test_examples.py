@@ -49,6 +49,7 @@ def test_every_example_documents_itself() -> None:
         assert guards, f"{name} has no __main__ guard"
 
 
+@pytest.mark.slow
 def test_run_scenario_prints_the_run_metrics(reference_fmu: Path, tmp_path: Path) -> None:
     out = _run("run_scenario.py", "--seed", "1", "--plant", reference_fmu, "--save", tmp_path)
     printed = dict(re.findall(r"^\s*(\w+): (\S+)", out, flags=re.MULTILINE))
@@ -65,6 +66,7 @@ def test_run_scenario_prints_the_run_metrics(reference_fmu: Path, tmp_path: Path
     assert (tmp_path / "metrics_adaptive_pid.json").is_file()
 
 
+@pytest.mark.slow
 def test_own_planner_runs_as_instance_and_by_name(reference_fmu: Path) -> None:
     out = _run("own_planner.py", "--seed", "2", "--plant", reference_fmu)
     lines = {m[0]: m[1] for m in re.findall(r"^\s*(instance|registered): (.*)$", out, re.M)}
@@ -74,6 +76,7 @@ def test_own_planner_runs_as_instance_and_by_name(reference_fmu: Path) -> None:
     assert "same planner, same seed, same run: True" in out
 
 
+@pytest.mark.slow
 def test_drive_the_loop_steps_to_the_limit(reference_fmu: Path) -> None:
     out = _run("drive_the_loop.py", "--seed", "3", "--plant", reference_fmu, "--hand-over", "1")
     rows = re.findall(r"^\s+(\d+\.\d\d)\s+(-?\d+\.\d\d)\s+(-?\d+\.\d\d)", out, flags=re.MULTILINE)
@@ -84,6 +87,7 @@ def test_drive_the_loop_steps_to_the_limit(reference_fmu: Path) -> None:
     assert f"{FRAMES} frames" in out
 
 
+@pytest.mark.slow
 def test_small_sweep_prints_the_table(reference_fmu: Path, tmp_path: Path) -> None:
     out = _run("small_sweep.py", "--plant", reference_fmu, "--out", tmp_path / "sweep")
     rows = re.findall(r"^\s*(fixed|adaptive)\s+(\d+)\s+(\w+)\s+(True|False)", out, flags=re.M)
@@ -102,6 +106,7 @@ def test_small_sweep_prints_the_table(reference_fmu: Path, tmp_path: Path) -> No
     assert {r["frames"] for r in table} == {str(FRAMES)}
 
 
+@pytest.mark.slow
 def test_gym_random_policy_runs_an_episode(reference_fmu: Path) -> None:
     out = _run("gym_random_policy.py", "--seed", "4", "--plant", reference_fmu)
     assert "observation: 49 entries" in out

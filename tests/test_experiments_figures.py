@@ -1,4 +1,4 @@
-"""Tests of gaavoid_cosim.experiments.figures: files of the right format, frame counts, edge cases."""
+"""Tests of the per-run figures: files of the right format, frame counts, edge cases."""
 
 from __future__ import annotations
 
@@ -9,7 +9,6 @@ import pytest
 from PIL import Image
 
 from gaavoid_cosim.core.runlog import COLUMNS, RunLog
-from gaavoid_cosim.experiments.metrics import compute_metrics
 from gaavoid_cosim.experiments.figures import (
     _format_metrics,
     animate_run,
@@ -18,6 +17,7 @@ from gaavoid_cosim.experiments.figures import (
     plot_speed_tracking,
     plot_trajectory,
 )
+from gaavoid_cosim.experiments.metrics import compute_metrics
 from gaavoid_cosim.world import Scenario, World, load_scenario
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -135,6 +135,7 @@ def test_plot_trajectory_writes_png(tmp_path, log, paper):
     _check_png(out)
 
 
+@pytest.mark.slow
 def test_plot_speed_tracking_writes_png(tmp_path, paper):
     logs = {
         "fixed PID": synthetic_log(paper, 60),
@@ -144,6 +145,7 @@ def test_plot_speed_tracking_writes_png(tmp_path, paper):
     _check_png(out)
 
 
+@pytest.mark.slow
 def test_plot_speed_tracking_accepts_per_run_metrics(tmp_path, paper):
     logs = {"adaptive PID": synthetic_log(paper, 30, adaptive=True)}
     out = plot_speed_tracking(

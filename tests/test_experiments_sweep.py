@@ -184,6 +184,7 @@ def test_grid_file_paths_are_relative_to_the_file(tmp_path):
 # ----------------------------------------------------------------------------- executors
 
 
+@pytest.mark.slow
 def test_same_numbers_serial_pool_and_dask(tmp_path, reference_fmu):
     """Same seeds -> same table serially, in a process pool, on a LocalCluster, on a joined one."""
     distributed = pytest.importorskip("distributed")
@@ -367,6 +368,7 @@ def test_sidecar_describes_the_sweep(tmp_path, finished):
     assert len(meta["plant_sha256"]) == 64
 
 
+@pytest.mark.slow
 def test_killed_sweep_resumes_to_the_uninterrupted_table(tmp_path, reference_fmu):
     """A sweep killed mid-way loses only the run in flight; --resume completes it."""
     grid = write_grid(
@@ -416,6 +418,7 @@ def test_killed_sweep_resumes_to_the_uninterrupted_table(tmp_path, reference_fmu
 # ----------------------------------------------------------------------------- bench
 
 
+@pytest.mark.slow
 def test_bench_sweep_prints_ratios(tmp_path, reference_fmu, capsys):
     pytest.importorskip("distributed")
     grid = write_grid(tmp_path / "b.toml", "[base]\nduration = 1.0\n[grid]\nseed = [0, 1]\n")

@@ -522,6 +522,7 @@ def test_loading_refuses_it_before_a_run(name, tmp_path, good, python_plants, ca
     assert re.search(case.expect.lstrip("^").rstrip("$"), err), err
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(MID_RUN))
 def test_a_run_aborted_mid_way_keeps_its_log(name, tmp_path, good, python_plants) -> None:
     """In a child process: the plant faults at t = 1 s of a 3 s run."""

@@ -30,6 +30,7 @@ def plants(tmp_path_factory: pytest.TempPathFactory) -> dict[str, PlantEntry]:
     return {e.name: e for e in prepare_plants(tmp_path_factory.getbasetemp() / "plants")}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["reference", "bicycle", "tyre", "cs2_robot", "cs3_rover"])
 def test_every_catalogue_plant_passes(plants, name: str, capsys) -> None:
     code = main([str(plants[name].path)])

@@ -80,6 +80,7 @@ def test_imports_point_down(path: Path) -> None:
     assert not upward, f"{path.relative_to(PACKAGE)} imports a layer that is not below it: {upward}"
 
 
+@pytest.mark.slow
 def test_only_fmi_imports_fmpy() -> None:
     users = []
     for path in PACKAGE.rglob("*.py"):

@@ -119,6 +119,7 @@ def _run_in_subprocess(fmu: Path, body: str) -> subprocess.CompletedProcess[str]
 # ----------------------------------------------------------------------------- validators
 
 
+@pytest.mark.slow
 def test_fmpy_validate_fmu_reports_no_problem(fmu: Path) -> None:
     assert validate_fmu(str(fmu)) == []
 
@@ -130,6 +131,7 @@ def _fmutool() -> str:
     return found
 
 
+@pytest.mark.slow
 def test_fmutool_check_reports_no_error(fmu: Path) -> None:
     proc = subprocess.run(
         [_fmutool(), "-input", str(fmu), "-check"], capture_output=True, text=True, timeout=120
@@ -142,6 +144,7 @@ def test_fmutool_check_reports_no_error(fmu: Path) -> None:
     assert "No semantic error against the FMI-3 standard." in log
 
 
+@pytest.mark.slow
 def test_fmutool_check_detects_a_broken_fmu(fmu: Path, tmp_path: Path) -> None:
     """The assertion above can fail: a broken model description is reported."""
     broken = tmp_path / "broken.fmu"
@@ -423,6 +426,7 @@ def test_fmu_agrees_with_direct_casadi_integration(fmu: Path) -> None:
 # ----------------------------------------------------------------------------- build behaviour
 
 
+@pytest.mark.slow
 def test_build_is_deterministic(fmu: Path, tmp_path: Path) -> None:
     a = build_fmu("reference", tmp_path / "a", force=True)
     b = build_fmu("reference", tmp_path / "b", force=True)
@@ -435,6 +439,7 @@ def test_build_is_deterministic(fmu: Path, tmp_path: Path) -> None:
     assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["reference.fmu"]
 
 
+@pytest.mark.slow
 def test_skip_when_fresh(tmp_path: Path) -> None:
     path = build_fmu("reference", tmp_path)
     newest_source = max(p.stat().st_mtime for p in export._source_files())

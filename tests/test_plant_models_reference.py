@@ -144,6 +144,7 @@ def test_steering_0_to_90_deg_takes_one_second() -> None:
         assert _reach_time(t_arr, err, tol) == pytest.approx(predicted, abs=2e-4)
 
 
+@pytest.mark.slow
 def test_braking_from_3_mps_stops_without_reversing() -> None:
     prm = ReferencePlantParams(v0=3.0)
     brake = 5.0  # N.m per wheel

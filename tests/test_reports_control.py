@@ -59,6 +59,7 @@ def report(reference_fmu: Path, tmp_path_factory: pytest.TempPathFactory):
     return analysis, paths, numbers
 
 
+@pytest.mark.slow
 def test_files_are_written_and_self_contained(report) -> None:
     analysis, paths, _ = report
     html = paths["html"].read_text()
@@ -93,6 +94,7 @@ def test_files_are_written_and_self_contained(report) -> None:
     assert html.count("<table>") == md_tables > 5
 
 
+@pytest.mark.slow
 def test_fixed_gain_margin_equals_a_hand_computation(report) -> None:
     """1/|L(-1)| from the plant constants and the PID coefficients, by hand."""
     _, _, numbers = report
@@ -115,6 +117,7 @@ def test_fixed_gain_margin_equals_a_hand_computation(report) -> None:
     assert fixed["ms"] == pytest.approx(1 / pc["stability_margin"], rel=1e-6)
 
 
+@pytest.mark.slow
 def test_step_validation_and_linearisation_numbers(report) -> None:
     analysis, _, numbers = report
     errors = numbers["step_validation"]["max_abs_error"]
@@ -126,6 +129,7 @@ def test_step_validation_and_linearisation_numbers(report) -> None:
     assert [r["v0"] for r in numbers["linearisation"]] == list(analysis.config.operating_speeds)
 
 
+@pytest.mark.slow
 def test_cosimulation_numbers_match_a_fresh_run(report, reference_fmu: Path) -> None:
     _, _, numbers = report
     logs = {}
@@ -151,6 +155,7 @@ def test_cosimulation_numbers_match_a_fresh_run(report, reference_fmu: Path) -> 
     assert numbers["runs"][0]["nlsys_error"]["adaptive"]["v"] < 1e-3
 
 
+@pytest.mark.slow
 def test_verdict_follows_its_rule(report) -> None:
     _, _, numbers = report
     v = numbers["verdict"]
@@ -181,6 +186,7 @@ def test_verdict_follows_its_rule(report) -> None:
     assert rep["fixed_mean"] == pytest.approx(runs["fixed"]["iae"])
 
 
+@pytest.mark.slow
 def test_gain_box_worst_corner(report) -> None:
     analysis, _, numbers = report
     box = numbers["gain_box"]
@@ -194,6 +200,7 @@ def test_gain_box_worst_corner(report) -> None:
         cr.gain_box_envelope(speed, 2.0, points=1)
 
 
+@pytest.mark.slow
 def test_sweep_cells(report) -> None:
     analysis, _, numbers = report
     cells = numbers["sweep"]
@@ -267,6 +274,7 @@ def test_the_command_writes_the_report(tmp_path: Path, reference_fmu: Path, caps
 # ------------------------------------------------------------- saturation, box, three laws
 
 
+@pytest.mark.slow
 def test_linear_validity_and_large_steps_in_the_report(report) -> None:
     _, _, numbers = report
     r = numbers["robustness"]
@@ -280,6 +288,7 @@ def test_linear_validity_and_large_steps_in_the_report(report) -> None:
     assert max(small["nlsys_vs_cosim"], big["nlsys_vs_cosim"]) < 1e-4
 
 
+@pytest.mark.slow
 def test_robust_worst_point_two_ways(report) -> None:
     """Table 4's worst Ms over the plant box, recomputed from the CasADi linearisation."""
     _, _, numbers = report
@@ -320,6 +329,7 @@ def test_projected_runs_match_a_fresh_run_and_targets_follow_their_rule(
     assert max(e["v"] for e in laws["nlsys_error"]) < 1e-3
 
 
+@pytest.mark.slow
 def test_certificate_and_eq10_numbers(report) -> None:
     _, _, numbers = report
     r = numbers["robustness"]

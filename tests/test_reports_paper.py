@@ -183,6 +183,7 @@ def synthetic_results(tmp_path, monkeypatch):
     return make
 
 
+@pytest.mark.slow
 def test_report_measures_known_effects_and_is_self_contained(tmp_path, synthetic_results):
     root = synthetic_results()
     report = build_paper_report(root, tmp_path / "report")
@@ -209,6 +210,7 @@ def test_report_measures_known_effects_and_is_self_contained(tmp_path, synthetic
     assert md.count("| reproduced |") == 3
 
 
+@pytest.mark.slow
 def test_report_no_effect_and_opposite_effect(tmp_path, synthetic_results):
     root = synthetic_results(period_change=0.0, pid_change=0.2, growth=0.0, t5_seeds=5, a_seeds=5)
     report = build_paper_report(root, tmp_path / "report")
@@ -241,6 +243,7 @@ def test_report_errors(tmp_path, synthetic_results):
         build_paper_report(root, tmp_path / "report")
 
 
+@pytest.mark.slow
 def test_report_paper_command(tmp_path, synthetic_results, capsys):
     root = synthetic_results(t5_seeds=3, a_seeds=3)
     assert gaavoid(["report", "paper", "--results", str(root), "--out", str(tmp_path / "r")]) == 0
