@@ -349,6 +349,22 @@ def test_a_folder_holding_another_run_is_refused_unless_overwrite(
     assert not (out / "metrics_adaptive_pid.json").exists()
 
 
+def test_the_same_command_again_replaces_its_own_outputs(
+    reference_fmu: Path, tmp_path: Path, capsys
+) -> None:
+    out = tmp_path / "o"
+    args = _run("--plant", str(reference_fmu), "--out", str(out), "--pid", "fixed")
+    assert main([*args, "--seed", "4"]) == 0
+    first = (out / "log_fixed_pid.csv").read_text()
+    assert main([*args, "--seed", "4"]) == 0  # the same run: same seed, same numbers
+    again = (out / "log_fixed_pid.csv").read_text()
+    assert again.splitlines()[0] == first.splitlines()[0]
+    assert len(again.splitlines()) == len(first.splitlines()) == 16  # header + 15 frames
+    capsys.readouterr()
+    assert main([*args, "--seed", "5"]) == 1  # another run: refused
+    assert "already holds the outputs of a run" in capsys.readouterr().err
+
+
 def test_an_unwritable_out_is_refused_before_anything_runs(tmp_path: Path, capsys) -> None:
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")

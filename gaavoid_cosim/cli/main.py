@@ -18,8 +18,12 @@ import sys
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from gaavoid_cosim import __version__
+
+if TYPE_CHECKING:
+    from gaavoid_cosim.experiments.config import RunConfig
 from gaavoid_cosim.cli.common import (
     EXIT_FAILED,
     EXIT_OK,
@@ -229,6 +233,26 @@ def _run_with_progress(config, enabled: bool, limits=None, log_file: Path | None
 
 
 #: What ``gaavoid run`` writes into its folder (a folder holding any of them holds a run).
+def _holds_only(out: Path, configs: Sequence[RunConfig]) -> bool:
+    """Does ``out`` hold the outputs of exactly these configurations and nothing else?"""
+    import json
+
+    from gaavoid_cosim.experiments.result import config_record
+
+    found = sorted(out.glob("metrics_*.json")) if out.is_dir() else []
+    if not found:
+        return False
+    wanted = [json.loads(json.dumps(config_record(c))) for c in configs]
+    for path in found:
+        try:
+            record = json.loads(path.read_text()).get("config")
+        except (OSError, ValueError, AttributeError):
+            return False
+        if record not in wanted:
+            return False
+    return True
+
+
 RUN_OUTPUTS = ("log_*.csv", "metrics_*.json", "trajectory_*.png", "run_*.gif", "speed_tracking.png")
 
 
@@ -260,7 +284,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         reading=args.reading,
     )
     default = Path("runs") / f"{slug(scenario.name)}-seed{args.seed}"
-    out = prepare_out(args.out or default, RUN_OUTPUTS, overwrite=args.overwrite)
+    configs = [replace(base, pid=mode) for mode in modes]
+    out_arg = Path(args.out or default)
+    # The same command again makes the same run (same seed, same numbers): its
+    # outputs are replaced without --overwrite; another run's are not.
+    again = _holds_only(out_arg, configs)
+    out = prepare_out(out_arg, RUN_OUTPUTS, overwrite=args.overwrite or again)
     results = {}
     for mode in modes:
         config = replace(base, pid=mode)

@@ -15,7 +15,7 @@ if TYPE_CHECKING:
     from gaavoid_cosim.experiments.config import RunConfig
     from gaavoid_cosim.experiments.metrics import RunMetrics
 
-__all__ = ["RunResult", "save_runs"]
+__all__ = ["RunResult", "config_record", "save_runs"]
 
 
 @dataclass(frozen=True)
@@ -74,21 +74,7 @@ class RunResult:
     def describe(self) -> dict[str, Any]:
         """The metrics as a JSON-ready dict, with the configuration and the error."""
         metrics: dict[str, Any] = self.metrics().to_dict() if len(self.log) else {}
-        config = self.config
-        metrics["config"] = (
-            None
-            if config is None
-            else {
-                "scenario": str(config.scenario),
-                "seed": config.seed,
-                "period": config.period,
-                "weights": list(config.weights),
-                "pid": config.pid,
-                "planner": config.planner,
-                "plant": None if config.plant is None else str(config.plant),
-                "plant_map": None if config.plant_map is None else str(config.plant_map),
-            }
-        )
+        metrics["config"] = None if self.config is None else config_record(self.config)
         metrics["error"] = self.error
         return metrics
 
@@ -118,6 +104,22 @@ class RunResult:
         files = dict(written[self.tag])
         files.update(written.get("speed_tracking", {}))
         return files
+
+
+def config_record(config: RunConfig) -> dict[str, Any]:
+    """The settings of a run as they are written to its metrics JSON (``"config"``)."""
+    return {
+        "scenario": str(config.scenario),
+        "seed": config.seed,
+        "period": config.period,
+        "weights": list(config.weights),
+        "pid": config.pid,
+        "planner": config.planner,
+        "plant": None if config.plant is None else str(config.plant),
+        "plant_map": None if config.plant_map is None else str(config.plant_map),
+        "duration": config.duration,
+        "reading": getattr(config, "reading", None),
+    }
 
 
 def save_runs(
