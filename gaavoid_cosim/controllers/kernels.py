@@ -1179,45 +1179,23 @@ def ga_paper(
 
 @_jit
 def rollout_best(cand, ref_a, ref_b, ref_s, p, sp, stp, ps0, opos, otab, full, out, tmp):
-    """Each candidate as a held command and, where that fails, as a command sequence.
+    """Each candidate as a held command and, when ``ref_s`` is given, as a command sequence.
 
-    ``out`` (K, RO_COUNT) receives, per candidate, the held plan's result;
-    when ``ref_s`` is given and the held plan is infeasible with its first
-    violation after the switch (before it, both plans are the same), the
-    sequence plan is rolled out too and its result replaces the held one if
-    its fitness is higher (a feasible plan always has the higher).  ``tmp``
-    is scratch of the same shape.  Returns the number of candidates whose
-    sequence was the better.
+    ``out`` (K, RO_COUNT) receives, per candidate, the result of the better
+    plan (higher fitness; a feasible plan always has the higher);
+    ``tmp`` is scratch of the same shape.  Returns the number of
+    candidates whose sequence was the better.
     """
     nt = np.empty((0, 0, 4))
     held = np.empty(0)
     rollout_batch(cand, ref_a, ref_b, held, p, sp, stp, ps0, opos, otab, False, full, out, nt)
     if ref_s.shape[0] == 0:
         return 0
-    switch = 0
-    while switch < ref_s.shape[0] and ref_s[switch] == 0.0:
-        switch += 1
-    total = ref_a.shape[0] + int(p[RP_TAIL])
-    idx = np.empty(cand.shape[0], dtype=np.int64)
-    m = 0
-    for k in range(cand.shape[0]):
-        fv = out[k, RO_FV]
-        if fv <= total and fv > switch:  # frames 1..switch are the same in both plans
-            idx[m] = k
-            m += 1
-    if m == 0:
-        return 0
-    sub = np.empty((m, 2))
-    for i in range(m):
-        sub[i, 0] = cand[idx[i], 0]
-        sub[i, 1] = cand[idx[i], 1]
-    res = tmp[:m]
-    rollout_batch(sub, ref_a, ref_b, ref_s, p, sp, stp, ps0, opos, otab, False, full, res, nt)
+    rollout_batch(cand, ref_a, ref_b, ref_s, p, sp, stp, ps0, opos, otab, False, full, tmp, nt)
     n = 0
-    for i in range(m):
-        k = idx[i]
-        if res[i, RO_FIT] > out[k, RO_FIT]:
-            out[k, :] = res[i, :]
+    for k in range(cand.shape[0]):
+        if tmp[k, RO_FIT] > out[k, RO_FIT]:
+            out[k, :] = tmp[k, :]
             n += 1
     return n
 

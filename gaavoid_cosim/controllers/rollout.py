@@ -319,11 +319,10 @@ class RolloutConfig:
         its centre is this far inside the goal box, m, ``>= 0``: a path the
         model sees just entering the box may, driven, pass just beside it.
     resume_after : int
-        Command sequences: when ``> 0``, a candidate whose held plan is
-        infeasible is also judged as the plan "hold it for ``resume_after``
-        frames, then head for the goal at ``v_max``" and counts by the better
-        of its two plans (the planner still outputs the candidate; it plans
-        again next frame).
+        Command sequences: when ``> 0``, every candidate is also judged as
+        the plan "hold it for ``resume_after`` frames, then head for the
+        goal at ``v_max``" and counts by the better of its two plans (the
+        planner still outputs the candidate; it plans again next frame).
         0: candidates are held over the whole horizon.  ``< horizon``.
         Default 10 frames (1/3 s), chosen by measurement (``docs/planner.md``).
     """
