@@ -221,6 +221,7 @@ def _advice(row: Any, variables: Sequence[Any], plan: Any) -> str:
 
     section = _SECTION.get(row.role, row.role)
     name = row.name
+    causality: tuple[str, ...]
     if row.role == "input":
         causality = ("input",)
     elif row.role == "output":
@@ -286,7 +287,7 @@ def _declares_dd(path: Path, kind: str) -> bool:
     flag = element.get("providesDirectionalDerivatives") or element.get(
         "providesDirectionalDerivative", "false"
     )
-    return flag.strip().lower() == "true"
+    return (flag or "").strip().lower() == "true"
 
 
 # ------------------------------------------------------------------- probing
@@ -704,14 +705,17 @@ def write_draft(
     failed = save()
     if failed:
         return CheckReport(path, {"file": str(path)}, (), (failed,))
-    options = {"kind": kind, "frames": frames, "isolate": isolate, "timeout": timeout}
-    report = check_fmu(path, target, **options)
+
+    def probe() -> CheckReport:
+        return check_fmu(path, target, kind=kind, frames=frames, isolate=isolate, timeout=timeout)
+
+    report = probe()
     measured = refine_draft(draft, report.probe, report.problems)
     if measured is not None:
         failed = save(measured)
         if failed:
             return CheckReport(path, report.header, report.rows, (*report.problems, failed))
-        report = check_fmu(path, target, **options)
+        report = probe()
     header = {**report.header, "draft written": str(target)}
     problems = (*report.problems, *(f"draft: {p}" for p in draft.problems))
     return CheckReport(path, header, report.rows, problems, report.warnings, report.probe)

@@ -322,12 +322,12 @@ def draft_from_description(path: str | Path, md: Any) -> Draft:
         )
         lr_expr = f"{rear.name} / {wheelbase.name}" if rear is not None else repr(lr / L)
     for key, var in (("steer_max", steer_max), ("steer_rate_max", rate_max)):
-        value = _number(var) if var is not None else None
-        if value is not None and value > 0:
+        limit = _number(var) if var is not None else None
+        if var is not None and limit is not None and limit > 0:
             u = _unit(var)
             if u in ("deg", "deg/s"):
-                value *= DEG
-            draft.plant_extra[key] = f"{value!r}  # from {var.name}" + (f" ({u})" if u else "")
+                limit *= DEG
+            draft.plant_extra[key] = f"{limit!r}  # from {var.name}" + (f" ({u})" if u else "")
 
     # inputs -----------------------------------------------------------------------------
     inputs: list[Entry] = []
@@ -362,9 +362,9 @@ def draft_from_description(path: str | Path, md: Any) -> Draft:
     brake = _best(ins, INPUT_ALIASES["tau_brake"], taken)
     if brake is not None:
         taken.add(brake.name)
-        total = "total" in _text(brake) or "all wheels" in _text(brake)
+        brake_total = "total" in _text(brake) or "all wheels" in _text(brake)
         value, note, scale, _ = _entry_for("tau_brake", brake, "N.m")
-        if total:
+        if brake_total:
             value = "{ " + f'variable = "{brake.name}", scale = 0.25' + " }"
             note = "the description says total: per-wheel contract = 0.25 x FMU"
         inputs.append(Entry("tau_brake", value, note))
@@ -611,8 +611,9 @@ def refine_draft(draft: Draft, facts: dict[str, Any], problems: Sequence[str]) -
             delta = next((e for e in draft.sections["outputs"] if e.name == "delta"), None)
             names = {}
             for key, e in (("psi", psi), ("delta", delta)):
-                m = re.search(r'"([^"]+)"', e.value) if e is not None and e.value else None
-                if m is not None and e is not None and e.value.startswith('"'):
+                value = e.value if e is not None else None
+                m = re.search(r'"([^"]+)"', value) if value else None
+                if m is not None and value is not None and value.startswith('"'):
                     names[key] = m.group(1)
             if "psi" in names:
                 k = draft.kinematics

@@ -505,8 +505,8 @@ def _conversion(where: str, key: str, entry: Mapping[str, Any], contract_unit: s
     if "scale" in entry:
         scale = _normal(where, f"{key}.scale", entry["scale"], zero_ok=False)
     elif unit is not None and not contract.unit_matches(contract_unit, unit):
-        scale = UNIT_CONVERSIONS.get((unit, contract_unit))
-        if scale is None:
+        known_scale = UNIT_CONVERSIONS.get((unit, contract_unit))
+        if known_scale is None:
             known = ", ".join(f"{a} -> {b}" for a, b in UNIT_CONVERSIONS)
             raise _fail(
                 where,
@@ -514,6 +514,7 @@ def _conversion(where: str, key: str, entry: Mapping[str, Any], contract_unit: s
                 f"no built-in conversion from {unit!r} to the contract's {contract_unit!r}; "
                 f"give 'scale' (known conversions: {known})",
             )
+        scale = known_scale
     else:
         scale = 1.0
     offset = (

@@ -31,7 +31,7 @@ CONTRACT_DIMENSIONS: dict[str, tuple[int, ...]] = {
     "rad/s": (0, 0, -1, 0, 0, 0, 0),
 }
 
-_QUANTITY = {
+_QUANTITY: dict[tuple[int, ...], str] = {
     (1, 2, -2, 0, 0, 0, 0): "a torque",
     (0, 0, 0, 0, 0, 0, 0): "an angle or a pure number",
     (0, 1, 0, 0, 0, 0, 0): "a length",
