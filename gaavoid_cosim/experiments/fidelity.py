@@ -39,7 +39,7 @@ table (-18.5 %) and its abstract (-13.6 %).  The cell terms are averaged
 over cells.  The loss is the mean of the six terms (cell control error,
 cell travel time, cell collisions, period change, PID change, alpha growth)
 plus an arrival penalty ``((0.95 - arrived) / 0.05)^2`` when fewer than 95 %
-of the runs reach the goal (the paper's robot always arrives).  Each |z| is
+of the runs reach the goal (the paper's robot always arrives).  Each ``|z|`` is
 clipped at 10, the value a claim that cannot be measured gets (no high-alpha
 run arrives: no travel-time growth): otherwise a reading that measures a
 claim badly would score worse than one that cannot measure it.  A reading
