@@ -1457,5 +1457,6 @@ def bench_sweep(
             f"{times['serial'] / times[name]:9.2f}x"
         )
     print(f"same numbers on all three executors: {'yes' if identical else 'NO'}")
-    print("target: 150 runs in <= 60 s on 2 cores")
+    verdict = "met" if times["pool"] <= 30.0 else "missed"
+    print(f"target: {n} runs in <= 30 s on {jobs} workers: {times['pool']:.1f} s, {verdict}")
     return {**times, "runs": float(n), "identical": float(identical)}
