@@ -290,6 +290,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     # outputs are replaced without --overwrite; another run's are not.
     again = _holds_only(out_arg, configs)
     out = prepare_out(out_arg, RUN_OUTPUTS, overwrite=args.overwrite or again)
+    # Compile (the first run after installing: seconds) or load the compiled
+    # controllers now, so that the logged planner times are the decisions' own.
+    from gaavoid_cosim.controllers.kernels import warm_up
+
+    if not args.no_progress:
+        print("loading the compiled controllers (compiled once after installing)", file=sys.stderr)
+    warm_up()
     results = {}
     for mode in modes:
         config = replace(base, pid=mode)
