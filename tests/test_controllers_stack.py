@@ -6,6 +6,7 @@ import importlib.util
 import json
 import math
 import pickle
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -118,3 +119,17 @@ def test_cli_run_selects_the_rollout_mode(tmp_path: Path, reference_fmu: Path):
     metrics = json.loads((out / "metrics_fixed_pid.json").read_text())
     assert metrics["config"]["planner"] == "rollout"
     assert metrics["frames"] == 15
+
+
+def test_kinematics_reach_the_steering_and_the_rollout_model():
+    from gaavoid_cosim.core.kinematics import Kinematics
+
+    assert StackConfig().kinematics == Kinematics()
+    car = Kinematics("front_steer", wheelbase=0.6, rear_axle=0.3, steer_max=math.radians(35))
+    cfg = replace(StackConfig.paper(planner_mode="rollout"), kinematics=car)
+    ctrl = PaperController(cfg)
+    assert ctrl.steering.kinematics is car
+    assert ctrl.planner.evaluator.loop.kinematics is car
+    assert cfg.loop.kinematics is car
+    with pytest.raises(ValueError, match="StackConfig.kinematics must be a Kinematics"):
+        StackConfig(kinematics="front_steer")  # type: ignore[arg-type]

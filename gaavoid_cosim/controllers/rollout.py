@@ -130,6 +130,7 @@ from gaavoid_cosim.controllers.planner import (
 from gaavoid_cosim.controllers.reference import ReferenceConfig, reference_weights
 from gaavoid_cosim.controllers.speed import SpeedConfig, pack_speed_config
 from gaavoid_cosim.controllers.steering import SteeringConfig, pack_steering_config
+from gaavoid_cosim.core.kinematics import Kinematics
 from gaavoid_cosim.core.signals import Bounds, ObstacleSet
 from gaavoid_cosim.world.runtime import fold_motion
 
@@ -264,6 +265,10 @@ class LoopModel:
         Default :meth:`VehicleModel.reference`.
     brake_torque : float, optional
         Emergency brake per wheel, N.m; default :func:`default_brake_torque`.
+    kinematics : Kinematics
+        The plant's kinematic class (:mod:`gaavoid_cosim.core.kinematics`),
+        which the steering law and the predicted motion follow; default the
+        paper's robot (``all_wheel_steer``).
     """
 
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
@@ -271,8 +276,11 @@ class LoopModel:
     steering: SteeringConfig = field(default_factory=SteeringConfig)
     vehicle: VehicleModel = field(default_factory=VehicleModel.reference)
     brake_torque: float | None = None
+    kinematics: Kinematics = field(default_factory=Kinematics)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.kinematics, Kinematics):
+            raise ValueError(f"LoopModel.kinematics must be a Kinematics, got {self.kinematics!r}")
         bt = default_brake_torque(self.speed) if self.brake_torque is None else self.brake_torque
         if not (math.isfinite(bt) and bt > 0.0):
             raise ValueError(f"LoopModel.brake_torque must be finite and > 0 N.m, got {bt!r}")

@@ -59,6 +59,7 @@ from gaavoid_cosim.controllers.rollout import (
 )
 from gaavoid_cosim.controllers.speed import SpeedConfig, SpeedController
 from gaavoid_cosim.controllers.steering import SteeringConfig, SteeringController
+from gaavoid_cosim.core.kinematics import Kinematics
 from gaavoid_cosim.core.planning import PlannerDecision, source_code
 from gaavoid_cosim.core.protocols import FrameCommand, Planner, last_decision
 from gaavoid_cosim.core.signals import RobotState
@@ -101,6 +102,10 @@ class StackConfig:
         Name of a planner that replaces the GA (a peer such as ``"orca"`` or
         a registered name; ``planner`` is then used only for ``v_max`` and the
         robot radius); None: the GA in ``planner.mode``.
+    kinematics : Kinematics
+        How steering turns the plant (:mod:`gaavoid_cosim.core.kinematics`):
+        the steering controller's law and the rollout's model follow its
+        class; default the paper's robot (``all_wheel_steer``).
     """
 
     planner: PlannerConfig = field(default_factory=PlannerConfig)
@@ -111,8 +116,13 @@ class StackConfig:
     rollout: RolloutConfig = field(default_factory=RolloutConfig)
     vehicle: VehicleModel | None = None
     replacement: str | None = None
+    kinematics: Kinematics = field(default_factory=Kinematics)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.kinematics, Kinematics):
+            raise ValueError(
+                f"StackConfig.kinematics must be a Kinematics, got {self.kinematics!r}"
+            )
         if not (math.isfinite(self.nominal_sensitivity) and self.nominal_sensitivity > 0):
             raise ValueError(
                 f"StackConfig.nominal_sensitivity must be > 0, got {self.nominal_sensitivity!r}"
@@ -138,6 +148,7 @@ class StackConfig:
             speed=self.speed,
             steering=self.steering,
             vehicle=self.vehicle if self.vehicle is not None else VehicleModel.reference(),
+            kinematics=self.kinematics,
         )
 
     @classmethod
@@ -216,7 +227,7 @@ class PaperController:
         self.planner: Planner = planner if planner is not None else make_planner(self.config)
         self.reference = ReferenceFilter(self.config.reference)
         self.speed = SpeedController(self.config.speed)
-        self.steering = SteeringController(self.config.steering)
+        self.steering = SteeringController(self.config.steering, kinematics=self.config.kinematics)
         self._previous: np.ndarray | None = None
         evaluator = getattr(self.planner, "evaluator", None)
         self._needs_loop = bool(getattr(evaluator, "needs_loop_state", False))

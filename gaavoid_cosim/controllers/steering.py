@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gaavoid_cosim.controllers import kernels as K
+from gaavoid_cosim.core.kinematics import Kinematics
 from gaavoid_cosim.core.signals import RobotState
 
 __all__ = [
@@ -120,10 +121,20 @@ class SteeringController:
     ----------
     config : SteeringConfig
         Brake rule settings.
+    kinematics : Kinematics, optional
+        How steering turns the plant; default the paper's robot
+        (``all_wheel_steer``).
     """
 
-    def __init__(self, config: SteeringConfig | None = None) -> None:
+    def __init__(
+        self, config: SteeringConfig | None = None, kinematics: Kinematics | None = None
+    ) -> None:
         self.config = config if config is not None else SteeringConfig()
+        if kinematics is not None and not isinstance(kinematics, Kinematics):
+            raise ValueError(
+                f"SteeringController: kinematics must be a Kinematics, got {kinematics!r}"
+            )
+        self.kinematics = kinematics if kinematics is not None else Kinematics()
         self._packed = pack_steering_config(self.config)
         self.reset()
 
