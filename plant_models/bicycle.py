@@ -8,15 +8,18 @@ makes the side-slip angle ``beta`` with the body axis, and the body yaws: the
 body; steering alone swings its course by ``beta`` (at most
 ``atan(l_r tan(delta_max) / L)``).
 
-Default geometry: the steered axle lies under the body centre and the rear
-axle at the back edge of the footprint (``l_r = L = 0.4`` m).  Then
-``beta = delta``: the course of the body centre is ``psi + delta``, the
-convention of the plant interface contract that the steering controller
-relies on (it commands ``delta_cmd = course* - psi``), and the robot turns on
-a circle of radius ``L / sin(delta)`` (0.70 m at ``delta_max``).  With the body
-centre halfway between the axles (``l_r = L / 2``) the course follows only
-about half the steering angle; ``fmu/README.md`` reports how the paper's
-controllers fare on that geometry.
+Default geometry: a car's -- the body centre lies halfway between the axles
+(``L = 0.6`` m, ``l_r = L / 2 = 0.3`` m), both axles inside the 0.8 x 0.8 m
+footprint.  The course of the body centre then follows only part of the
+steering angle, ``beta = atan(tan(delta) / 2)`` (19.3 degrees at
+``delta_max``), and the body centre turns on a circle of radius
+``L / (cos(beta) tan(delta)) = l_r / sin(beta)`` (0.91 m at ``delta_max``);
+at rest steering swings the course by ``beta`` only, the rest of any turn is
+yaw, which needs motion.  The
+controllers know this from the plant's kinematic class (``front_steer``,
+``fmu/README.md``).  ``l_r = L`` puts the steered axle under the body centre:
+then ``beta = delta`` and the course is ``psi + delta``, like a robot that
+steers all its wheels.
 
 States ``(x, y, psi, v, delta)``; inputs and outputs are those of the plant
 interface contract v1 (``fmu/CONTRACT.md``).  Dynamics::
@@ -127,8 +130,8 @@ class BicyclePlantParams:
     w_max: float = _p(math.pi / 2, "rad/s", "steering rate limit")
     tau_steer: float = _p(0.02, "s", "steering servo time constant near the command")
     v_eps: float = _p(0.05, "m/s", "speed scale of the smoothed sign tanh(v/v_eps)")
-    L: float = _p(0.4, "m", "wheelbase")
-    l_r: float = _p(0.4, "m", "distance from the body centre back to the rear axle")
+    L: float = _p(0.6, "m", "wheelbase")
+    l_r: float = _p(0.3, "m", "distance from the body centre back to the rear axle")
     delta_max: float = _p(math.radians(35.0), "rad", "front steering angle limit")
     x0: float = _p(5.0, "m", "start value of x")
     y0: float = _p(1.0, "m", "start value of y")

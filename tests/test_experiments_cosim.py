@@ -308,3 +308,20 @@ def test_bad_limits_are_named(kwargs, message) -> None:
 def test_the_default_wall_limit_grows_with_the_duration() -> None:
     assert RunLimits().wall_limit_for(60.0) == WALL_BASE + 60.0 * WALL_PER_SIMULATED_SECOND
     assert RunLimits(wall_limit=5.0).wall_limit_for(60.0) == 5.0
+
+
+def test_the_reference_plant_runs_as_before_it_was_identified(reference_fmu: Path) -> None:
+    """The identified stack (all-wheel steering, the FMU's parameters) changes no number."""
+    from gaavoid_cosim.controllers.stack import PaperController
+
+    config = RunConfig(seed=2, plant=reference_fmu, planner="rollout", duration=2.0)
+    told = run(config)
+    assert told.plant_model is not None
+    assert told.plant_model["kinematics"] == "all_wheel_steer (identified)"
+    assert told.describe()["plant_model"]["vehicle_source"] == "fmu parameters"
+    untold = run(config, controller=PaperController(config.stack_config()))
+    assert untold.plant_model is None  # its own controller: nothing was told
+    assert len(told.log) == len(untold.log) == 60
+    for name in told.log.columns:
+        if name != "planner_time":  # wall time
+            np.testing.assert_array_equal(told.log[name], untold.log[name], err_msg=name)

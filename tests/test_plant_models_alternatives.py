@@ -60,7 +60,8 @@ def test_registry_has_the_alternatives() -> None:
     assert plant_models.get_plant("tyre").state_names[-1] == "delta"
 
 
-def test_bicycle_body_yaws_on_a_circle_of_radius_l_over_sin_delta() -> None:
+def test_bicycle_body_yaws_on_a_circle() -> None:
+    """Centre between the axles: the body centre turns on L / (cos(beta) tan(delta))."""
     p = BicyclePlantParams()
     plant = build_bicycle_plant()
     x = np.array(plant.start_state(), dtype=float)
@@ -73,11 +74,13 @@ def test_bicycle_body_yaws_on_a_circle_of_radius_l_over_sin_delta() -> None:
     path = np.array(path)
     arc = np.sum(np.hypot(np.diff(path[:, 0]), np.diff(path[:, 1])))
     turned = path[-1, 2] - path[0, 2]
+    assert (p.L, p.l_r) == (0.6, 0.3)  # a car's layout
     assert turned > 1.0  # the footprint really rotated
-    assert turned / arc == pytest.approx(math.sin(0.4) / p.L, rel=1e-4)
-    # with the steered axle under the body centre, the course is psi + delta
+    beta = math.atan(p.l_r / p.L * math.tan(0.4))
+    assert turned / arc == pytest.approx(math.cos(beta) * math.tan(0.4) / p.L, rel=1e-4)
+    # the course follows only part of the steering angle
     y = np.asarray(plant.out(x, _u(delta_cmd=0.4), plant.parameter_vector())).ravel()
-    assert y[4] == pytest.approx(x[2] + x[4])
+    assert y[4] == pytest.approx(x[2] + beta) and beta < 0.5 * 0.4 + 0.01
 
 
 @pytest.mark.parametrize("l_r", [0.4, 0.2])
@@ -114,7 +117,7 @@ def test_bicycle_longitudinal_dynamics_are_the_reference_ones() -> None:
 @pytest.mark.parametrize(
     ("field", "value", "message"),
     [
-        ("l_r", 0.5, "l_r must be <= L"),
+        ("l_r", 0.7, "l_r must be <= L"),
         ("delta_max", math.pi / 2, "delta_max must be < pi/2"),
         ("m", -1.0, "m must be > 0"),
         ("L", math.nan, "L must be finite"),
@@ -315,3 +318,45 @@ def test_controllers_reach_the_goal_on_every_plant(plants, name: str, tmp_path: 
     assert code == 0 and metrics["error"] is None
     assert metrics["success"], f"{name}: no goal in {metrics['frames']} frames"
     assert metrics["travel_time"] < 20.0
+
+
+def test_sweep_with_a_mapping_records_it(plants, tmp_path: Path) -> None:
+    """``gaavoid sweep --plant FMU --map MAP``: the runs use it, sweep.json records it."""
+    import shutil
+
+    from gaavoid_cosim.experiments.sweep import ResultsFileError, SweepError, SweepSpec, run_sweep
+
+    bare = tmp_path / "car.fmu"  # no sidecar: only --map makes it a plant
+    shutil.copy(plants["rate_car"].path, bare)
+    spec = SweepSpec.from_dict(
+        {"sweep": {"name": "car"}, "base": {"duration": 0.5}, "grid": {"seed": [0, 1]}}
+    )
+    out = tmp_path / "sweep"
+    mapping = plants["rate_car"].mapping
+    results = run_sweep(spec, out, plant=bare, plant_map=mapping, progress=False)
+    assert [r["status"] for r in results.rows] == ["ok", "ok"]
+    meta = json.loads((out / "sweep.json").read_text())
+    record = meta["plant_map"]
+    assert record["path"] == str(Path(mapping).resolve())
+    assert record["text"] == Path(mapping).read_text()
+    assert len(record["sha256"]) == 64
+    # a resume with another mapping (or none) is refused: it would be another plant
+    other = tmp_path / "other.toml"
+    other.write_text(Path(mapping).read_text().replace("rear_axle = 0.3", "rear_axle = 0.25"))
+    with pytest.raises(ResultsFileError, match="was computed with mapping .*uses mapping"):
+        run_sweep(spec, out, plant=bare, plant_map=other, resume=True, progress=False)
+    with pytest.raises(SweepError, match="no such mapping file"):
+        run_sweep(spec, tmp_path / "x", plant=bare, plant_map=tmp_path / "nope.toml")
+    # the command line
+    code = gaavoid(
+        ["sweep", str(_grid(tmp_path)), "--plant", str(bare), "--map", str(mapping)]
+        + ["--jobs", "1", "--out", str(tmp_path / "cli"), "--no-progress"]
+    )
+    assert code == 0
+    assert json.loads((tmp_path / "cli" / "sweep.json").read_text())["plant_map"]["sha256"]
+
+
+def _grid(where: Path) -> Path:
+    path = where / "grid.toml"
+    path.write_text('[sweep]\nname = "car"\n[base]\nduration = 0.5\n[grid]\nseed = [0]\n')
+    return path

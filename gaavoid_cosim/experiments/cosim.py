@@ -111,7 +111,13 @@ class CoSimulation:
         the reference filter, PID and steering stay the paper's.
     controller : FrameController, optional
         A frame controller that replaces the whole stack (``planner`` is then
-        not allowed).  ``step(velocity=...)`` needs the paper's stack.
+        not allowed).  ``step(velocity=...)`` needs the paper's stack.  Without
+        one, the paper's stack is told the plant's kinematic class and the
+        rollout's model of it
+        (:func:`~gaavoid_cosim.experiments.identify.stack_for_plant`: declared
+        by the mapping, read from the FMU's parameters or identified by a short
+        experiment, once per plant and process); :attr:`plant_model` and the
+        result's metrics JSON say which.
     plant : PlantLike or str or pathlib.Path, optional
         A plant object (an open :class:`~gaavoid_cosim.fmi.plant.Plant`) or
         an FMU path; default ``config.plant`` (the reference FMU, built when
@@ -167,6 +173,9 @@ class CoSimulation:
             )
         else:
             self.plant = plant
+        #: What the stack was told about the plant (:meth:`PlantModel.record`); None
+        #: when the caller gave its own controller.
+        self.plant_model: dict | None = None
         if controller is not None:
             if not isinstance(controller, FrameController):
                 raise TypeError(
@@ -176,10 +185,14 @@ class CoSimulation:
             self.controller: FrameController = controller
         else:
             from gaavoid_cosim.controllers.stack import PaperController
+            from gaavoid_cosim.experiments.identify import plant_model, stack_for_plant
 
-            self.controller = PaperController(
-                self.config.stack_config(self.scenario.run.frame_rate), planner=planner
-            )
+            stack = self.config.stack_config(self.scenario.run.frame_rate)
+            h = self.scenario.run.frame_period
+            model = plant_model(self.plant, h)
+            stack = stack_for_plant(stack, self.plant, h, model=model)
+            self.plant_model = model.record()
+            self.controller = PaperController(stack, planner=planner)
         # The result names the configuration only when the stack came from it.
         self._result_config = self.config if controller is None else None
         self._loop: FrameLoop | None = None
@@ -406,6 +419,7 @@ class CoSimulation:
             info,
             loop.error,
             config=self._result_config,
+            plant_model=self.plant_model,
         )
 
 

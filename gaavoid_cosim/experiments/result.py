@@ -40,6 +40,11 @@ class RunResult:
         The plant fault that ended the run early, if any.
     config : RunConfig or None
         The configuration run, when the run came from one.
+    plant_model : dict or None
+        What the paper's stack was told about the plant (kinematic class,
+        rollout model and where each came from,
+        :meth:`gaavoid_cosim.experiments.identify.PlantModel.record`); None
+        when the run used another controller.
     """
 
     log: RunLog
@@ -50,6 +55,7 @@ class RunResult:
     plant: Any
     error: str | None = None
     config: RunConfig | None = None
+    plant_model: dict[str, Any] | None = None
 
     @property
     def reached_goal(self) -> bool:
@@ -75,6 +81,7 @@ class RunResult:
         """The metrics as a JSON-ready dict, with the configuration and the error."""
         metrics: dict[str, Any] = self.metrics().to_dict() if len(self.log) else {}
         metrics["config"] = None if self.config is None else config_record(self.config)
+        metrics["plant_model"] = self.plant_model
         metrics["error"] = self.error
         return metrics
 

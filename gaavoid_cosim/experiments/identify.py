@@ -1,0 +1,520 @@
+"""Identify a plant's longitudinal dynamics, steering servo and kinematic class by experiment.
+
+The rollout planner predicts with a model of the plant.  For the reference
+plant the model's numbers are the FMU's parameters; a foreign plant names its
+parameters its own way (or hides them), so its model is *identified*: a short
+open-loop experiment through the plant interface contract (about 3 s of
+simulated time, run once per plant and process) and least-squares fits:
+
+1. **Speed**: one frame of ``h`` with the total drive torque ``T`` and the
+   total brake torque ``B`` held is, while the robot rolls forwards,
+   ``v' = alpha v + beta T + beta_b B + gamma``.  The continuous model
+   ``dv/dt = b (T - B) - a v - c`` (the reference plant's form) follows:
+   ``a = -ln(alpha) / h``, ``b = beta a / (1 - alpha)``, ``c = -gamma a / (1 - alpha)``.
+   The drive steps through 4, 1, 0 N.m and a brake of 2 N.m.
+2. **Steering servo**: a 0.4 rad step of ``delta_cmd``; the largest rate seen is
+   the rate limit ``w_max``, the settling near the command gives ``tau_steer``.
+3. **Kinematic class** (unless declared): a turn at about 0.5 m/s; a body that
+   does not yaw steers all wheels, one that yaws with side slip is car-like
+   (wheelbase ``L = cos(beta) tan(delta) ds / dpsi``, ``l_r / L =
+   tan(beta) / tan(delta)``).
+
+Everything is in contract units; :meth:`PlantIdentity.parameters` gives the
+reference plant's parameter names (``m``, ``r_w``, ``J_w``, ``c_rr``, ``g``,
+``b_v``, ``w_max``, ``tau_steer``) with values that reproduce the identified
+dynamics (``r_w = 1`` m, ``J_w = 0``).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gaavoid_cosim.controllers.rollout import PLANT_PARAMETERS, VehicleModel
+from gaavoid_cosim.controllers.stack import StackConfig
+from gaavoid_cosim.core import contract
+from gaavoid_cosim.core.kinematics import Kinematics
+from gaavoid_cosim.core.protocols import PlantLike
+
+__all__ = [
+    "IdentificationError",
+    "IdentificationWarning",
+    "PlantIdentity",
+    "PlantModel",
+    "identify_kinematics",
+    "identify_plant",
+    "plant_model",
+    "stack_for_plant",
+]
+
+#: Drive torque per wheel of each phase of the speed experiment (N.m) and its frames.
+SPEED_PHASES: tuple[tuple[float, float, int], ...] = (
+    (1.0, 0.0, 45),  # per wheel drive, per wheel brake, frames
+    (0.25, 0.0, 15),
+    (0.0, 0.0, 15),
+    (0.0, 0.5, 10),
+)
+
+#: Speeds below this are left out of the speed fit (the smoothed sign of friction), m/s.
+FIT_MIN_SPEED = 0.2
+
+#: Steering step of the servo experiment, rad.
+SERVO_STEP = 0.4
+
+#: Start pose ``(x0, y0, course0)`` of the experiments, m and rad (heading +y).
+START: tuple[float, float, float] = (5.0, 5.0, math.pi / 2)
+
+
+class IdentificationError(RuntimeError):
+    """The experiment could not identify the plant (the message says what was seen)."""
+
+
+@dataclass(frozen=True)
+class PlantIdentity:
+    """What :func:`identify_plant` found (SI units, contract conventions).
+
+    Attributes
+    ----------
+    a : float
+        Speed decay rate, 1/s (``b_v / m_eff`` for the reference plant).
+    b : float
+        Acceleration per total torque, (m/s^2)/(N.m) (``1 / (r_w m_eff)``).
+    c : float
+        Constant deceleration while rolling, m/s^2 (rolling resistance).
+    brake_ratio : float
+        Effect of a total brake torque relative to a total drive torque (-1 for
+        the reference plant: a brake torque decelerates as much as the same
+        drive torque accelerates).
+    w_max : float
+        Steering rate limit, rad/s.
+    tau_steer : float
+        Steering servo time constant near the command, s.
+    kinematics : Kinematics
+        Declared (passed in) or identified.
+    fit_rms : float
+        RMS residual of the speed fit, m/s per frame.
+    """
+
+    a: float
+    b: float
+    c: float
+    brake_ratio: float
+    w_max: float
+    tau_steer: float
+    kinematics: Kinematics = field(default_factory=Kinematics)
+    fit_rms: float = 0.0
+
+    def parameters(self) -> dict[str, float]:
+        """The reference plant's parameter names with values giving these dynamics.
+
+        ``r_w = 1`` m and ``J_w = 0`` make ``m`` the effective mass ``1 / b``;
+        ``b_v = a / b``; ``c_rr = c / g``.
+        """
+        g = 9.81
+        return {
+            "m": 1.0 / self.b,
+            "r_w": 1.0,
+            "J_w": 0.0,
+            "c_rr": max(self.c, 0.0) / g,
+            "g": g,
+            "b_v": max(self.a, 1e-9) / self.b,
+            "w_max": self.w_max,
+            "tau_steer": self.tau_steer,
+        }
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain values (JSON-ready)."""
+        return {
+            "a": self.a,
+            "b": self.b,
+            "c": self.c,
+            "brake_ratio": self.brake_ratio,
+            "w_max": self.w_max,
+            "tau_steer": self.tau_steer,
+            "kinematics": self.kinematics.as_dict(),
+            "fit_rms": self.fit_rms,
+        }
+
+
+def _inputs(per_wheel: float, brake: float, delta_cmd: float) -> dict[str, float]:
+    out = {n: per_wheel for n in contract.WHEEL_TORQUES}
+    out["tau_brake"] = brake
+    out["delta_cmd"] = delta_cmd
+    return out
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def identify_plant(
+    plant: PlantLike,
+    *,
+    h: float = 1.0 / 30.0,
+    declared: Kinematics | None = None,
+    start: tuple[float, float, float] = START,
+) -> PlantIdentity:
+    """Run the experiment on ``plant`` and fit its model (see the module docstring).
+
+    Parameters
+    ----------
+    plant : PlantLike
+        Reset here (up to three times); reset it again before a run.
+    h : float
+        Frame period, s.
+    declared : Kinematics, optional
+        The kinematic class the mapping declares; the turn experiment is then
+        skipped and this one is kept (its steering limits too).
+    start : tuple of float
+        Start pose ``(x0, y0, course0)`` of the experiment, m and rad.
+
+    Returns
+    -------
+    PlantIdentity
+
+    Raises
+    ------
+    IdentificationError
+        The robot did not move, or the fit is not a decaying speed.
+    """
+    a, b, c, brake_ratio, fit_rms = _speed(plant, h, start)
+    w_max, tau = _servo(plant, h, start)
+    kinematics = declared if declared is not None else identify_kinematics(plant, h=h, start=start)
+    return PlantIdentity(a, b, c, brake_ratio, w_max, tau, kinematics, fit_rms)
+
+
+def _speed(
+    plant: PlantLike, h: float, start: tuple[float, float, float]
+) -> tuple[float, float, float, float, float]:
+    """The speed experiment: ``(a, b, c, brake_ratio, fit_rms)``."""
+    out = plant.reset_pose(*start)
+    straight = float(out["delta"])
+    v, drive, brake = [float(out["v"])], [], []
+    for per_wheel, per_brake, frames in SPEED_PHASES:
+        for _ in range(frames):
+            out = plant.step(h, _inputs(per_wheel, per_brake, straight))
+            v.append(float(out["v"]))
+            drive.append(4.0 * per_wheel)
+            brake.append(4.0 * per_brake)
+    speeds = np.asarray(v)
+    if not np.all(np.isfinite(speeds)):
+        raise IdentificationError("the speed output became non-finite during the experiment")
+    rows = [
+        k for k in range(len(drive)) if speeds[k] > FIT_MIN_SPEED and speeds[k + 1] > FIT_MIN_SPEED
+    ]
+    if len(rows) < 10:
+        raise IdentificationError(
+            f"the robot reached only {speeds.max():.3g} m/s with {4 * SPEED_PHASES[0][0]:g} N.m "
+            "of total drive torque: too slow to identify its speed dynamics"
+        )
+    A = np.column_stack(
+        [speeds[rows], np.asarray(drive)[rows], np.asarray(brake)[rows], np.ones(len(rows))]
+    )
+    target = speeds[[k + 1 for k in rows]]
+    coef, *_ = np.linalg.lstsq(A, target, rcond=None)
+    alpha, beta, beta_b, gamma = (float(c) for c in coef)
+    fit_rms = float(np.sqrt(np.mean((A @ coef - target) ** 2)))
+    if not (0.0 < alpha <= 1.0 + 1e-9 and beta > 0.0):
+        raise IdentificationError(
+            f"the speed does not follow a drive torque as a decaying first-order system "
+            f"(fit v' = {alpha:.4g} v + {beta:.4g} T + {gamma:.4g})"
+        )
+    alpha = min(alpha, 1.0 - 1e-12)
+    a = -math.log(alpha) / h
+    gain = a / (1.0 - alpha)
+    return a, beta * gain, -gamma * gain, beta_b / beta, fit_rms
+
+
+def _servo(plant: PlantLike, h: float, start: tuple[float, float, float]) -> tuple[float, float]:
+    """The steering step: ``(w_max, tau_steer)``."""
+    out = plant.reset_pose(*start)
+    d0 = float(out["delta"])
+    deltas = [d0]
+    for _ in range(20):
+        out = plant.step(h, _inputs(0.0, 0.0, d0 + SERVO_STEP))
+        deltas.append(float(out["delta"]))
+    steps = np.diff(deltas)
+    w_max = float(np.max(np.abs(steps))) / h
+    if not (w_max > 0 and math.isfinite(w_max)):
+        raise IdentificationError("the steering angle did not move when delta_cmd did")
+    errors = np.abs(d0 + SERVO_STEP - np.asarray(deltas))
+    ratios = [
+        errors[k + 1] / errors[k]
+        for k in range(len(errors) - 1)
+        if 1e-9 < errors[k] < 0.05 and errors[k + 1] > 1e-12
+    ]
+    tau = -h / math.log(min(ratios)) if ratios and 0 < min(ratios) < 1 else h / 4
+    return w_max, max(tau, 1e-3)
+
+
+def identify_kinematics(
+    plant: PlantLike,
+    *,
+    h: float = 1.0 / 30.0,
+    start: tuple[float, float, float] = START,
+) -> Kinematics:
+    """The kinematic class of ``plant`` from a turn (see the module docstring, step 3).
+
+    Drives to about 0.5 m/s, steers 0.25 rad and reads the yaw rate and the
+    side slip.  A body that does not yaw (less than a fifth of the course
+    change) steers all its wheels; one that yaws is ``front_steer`` with the
+    wheelbase and the rear-axle distance the turn shows.
+
+    Parameters
+    ----------
+    plant : PlantLike
+        Reset here; reset it again before a run.
+    h : float
+        Frame period, s.
+    start : tuple of float
+        Start pose ``(x0, y0, course0)``, m and rad.
+
+    Raises
+    ------
+    IdentificationError
+        The robot did not move in the turn.
+    """
+    out = plant.reset_pose(*start)
+    d0 = float(out["delta"])
+    for _ in range(20):
+        out = plant.step(h, _inputs(0.6, 0.0, d0))
+    rows = [out]
+    for _ in range(24):
+        rows.append(plant.step(h, _inputs(0.3, 0.0, d0 + 0.25)))
+    last = rows[-9:]  # the steering has settled: yaw per distance is cos(beta) tan(delta) / L
+    yaw = _wrap(last[-1]["psi"] - last[0]["psi"])
+    path = sum(
+        math.hypot(b["x"] - a["x"], b["y"] - a["y"]) for a, b in zip(last, last[1:], strict=False)
+    )
+    yaw_total = abs(_wrap(rows[-1]["psi"] - rows[0]["psi"]))
+    course_total = abs(_wrap(rows[-1]["course"] - rows[0]["course"]))
+    delta = float(last[-1]["delta"]) - d0
+    beta = _wrap(last[-1]["course"] - last[-1]["psi"])
+    seen = (yaw, path, yaw_total, course_total, delta, beta)
+    if not all(math.isfinite(value) for value in seen):
+        raise IdentificationError("the outputs became non-finite in the turn experiment")
+    if path < 1e-3:
+        raise IdentificationError(
+            f"the robot moved {path:.3g} m in the turn experiment: too little to tell how it turns"
+        )
+    if course_total < 1e-3 or yaw_total < 0.2 * course_total or abs(yaw) < 1e-9:
+        return Kinematics("all_wheel_steer", source="identified")
+    lever = min(max(math.tan(beta) / math.tan(delta), 0.0), 1.0)
+    wheelbase = math.cos(beta) * math.tan(delta) * path / yaw
+    if not (math.isfinite(wheelbase) and wheelbase > 0):
+        return Kinematics("all_wheel_steer", source="identified")
+    return Kinematics(
+        "front_steer", wheelbase=wheelbase, rear_axle=lever * wheelbase, source="identified"
+    )
+
+
+# ------------------------------------------------------------------ what a run uses
+
+
+class IdentificationWarning(UserWarning):
+    """A plant could not be identified: the controllers keep the reference plant's model."""
+
+
+#: Where the rollout's model of a plant came from (:attr:`PlantModel.vehicle_source`).
+VEHICLE_SOURCES: tuple[str, ...] = ("fmu parameters", "identified", "default")
+
+
+@dataclass(frozen=True)
+class PlantModel:
+    """What the controllers are told about one plant (:func:`plant_model`).
+
+    Attributes
+    ----------
+    kinematics : Kinematics
+        Declared by the mapping's ``[plant]`` table, else identified (a turn),
+        else the default (``all_wheel_steer``) when the turn failed.
+    vehicle : VehicleModel
+        The rollout planner's model of the speed and steering dynamics.
+    vehicle_source : str
+        ``"fmu parameters"`` (the FMU declares the reference plant's parameter
+        names, :data:`~gaavoid_cosim.controllers.rollout.PLANT_PARAMETERS`),
+        ``"identified"`` (:func:`identify_plant`) or ``"default"`` (the
+        reference plant's, when neither worked).
+    identity : PlantIdentity, optional
+        The fit, when the speed and servo experiments ran.
+    problems : tuple of str
+        Why a part could not be measured (empty when all went well).
+    """
+
+    kinematics: Kinematics
+    vehicle: VehicleModel
+    vehicle_source: str
+    identity: PlantIdentity | None = None
+    problems: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.vehicle_source not in VEHICLE_SOURCES:
+            raise ValueError(
+                f"PlantModel.vehicle_source must be one of {VEHICLE_SOURCES}, "
+                f"got {self.vehicle_source!r}"
+            )
+
+    def record(self) -> dict[str, Any]:
+        """JSON-ready: the kinematic class (one line and its fields), the model and its source."""
+        return {
+            "kinematics": self.kinematics.describe(),
+            "kinematics_detail": self.kinematics.as_dict(),
+            "vehicle_source": self.vehicle_source,
+            "vehicle": asdict(self.vehicle),
+            "identified": None if self.identity is None else self.identity.as_dict(),
+            "problems": list(self.problems),
+        }
+
+
+_MODELS: dict[tuple, PlantModel] = {}
+
+
+def _mtime(path: object) -> int:
+    try:
+        return Path(str(path)).stat().st_mtime_ns
+    except OSError:
+        return 0
+
+
+def _cache_key(plant: PlantLike, h: float, start: tuple[float, float, float]) -> tuple | None:
+    """Path and modification time of the FMU and of its mapping; None: not an FMU plant."""
+    path = getattr(getattr(plant, "info", None), "path", None)
+    if path is None:
+        return None
+    mapping = getattr(plant, "mapping", None)
+    source = getattr(mapping, "source", None)
+    where = (str(source), _mtime(source)) if source is not None else ("", repr(mapping))
+    return (str(Path(path).resolve()), _mtime(path), *where, float(h), tuple(start))
+
+
+def _fmu_parameters(plant: PlantLike, start: tuple[float, float, float]) -> dict[str, float]:
+    """The reference plant's parameters as the FMU has them (its mapping applied); {} if absent."""
+    has = getattr(plant, "has_variable", None)
+    read = getattr(plant, "read", None)
+    if has is None or read is None or not all(has(name) for name in PLANT_PARAMETERS):
+        return {}
+    plant.reset_pose(*start)  # parameters are read from an instance: the mapping's values set
+    return dict(zip(PLANT_PARAMETERS, read(list(PLANT_PARAMETERS)), strict=True))
+
+
+def _why(exc: BaseException) -> str:
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if isinstance(exc, IdentificationError) else f"{type(exc).__name__}: {text}"
+
+
+def _measure(plant: PlantLike, h: float, start: tuple[float, float, float]) -> PlantModel:
+    problems: list[str] = []
+    declared = getattr(getattr(plant, "mapping", None), "kinematics", None)
+    if declared is not None:
+        declared = declared.with_source("declared")
+    vehicle, vehicle_source = None, "default"
+    try:
+        params = _fmu_parameters(plant, start)
+        if params:
+            vehicle, vehicle_source = VehicleModel.from_parameters(params), "fmu parameters"
+    except Exception as exc:  # noqa: BLE001 - any fault of the plant: a warning, defaults kept
+        problems.append(f"reading its parameters failed ({_why(exc)})")
+    kinematics = declared
+    if kinematics is None:
+        try:
+            kinematics = identify_kinematics(plant, h=h, start=start)
+        except Exception as exc:  # noqa: BLE001
+            problems.append(f"the turn experiment failed ({_why(exc)})")
+            kinematics = Kinematics()
+    identity = None
+    if vehicle is None:
+        try:
+            identity = identify_plant(plant, h=h, declared=kinematics, start=start)
+            vehicle = VehicleModel.from_parameters(identity.parameters())
+            vehicle_source = "identified"
+        except Exception as exc:  # noqa: BLE001
+            problems.append(f"the speed and steering experiments failed ({_why(exc)})")
+            vehicle, vehicle_source = VehicleModel.reference(), "default"
+    return PlantModel(kinematics, vehicle, vehicle_source, identity, tuple(problems))
+
+
+def plant_model(
+    plant: PlantLike, h: float, *, start: tuple[float, float, float] = START
+) -> PlantModel:
+    """What the controllers are told about ``plant``: its kinematic class and model.
+
+    * kinematic class: the mapping's ``[plant]`` table when it declares one,
+      else :func:`identify_kinematics`;
+    * the rollout's model: :meth:`VehicleModel.from_parameters` when the FMU
+      declares the reference plant's parameter names (their values as the
+      mapping sets them), else :func:`identify_plant`.
+
+    Measured once per plant (FMU file and mapping, with their modification
+    times) and frame period in a process; a plant object that is not an FMU
+    (no ``info.path``) is measured every time.  The experiments step the plant:
+    reset it before a run (the frame loop does).
+
+    Parameters
+    ----------
+    plant : PlantLike
+        An opened plant (:class:`~gaavoid_cosim.fmi.plant.Plant`, an isolated
+        one or any object with ``reset_pose`` and ``step``).
+    h : float
+        Frame period, s.
+    start : tuple of float
+        Start pose of the experiments ``(x0, y0, course0)``, m and rad.
+
+    Returns
+    -------
+    PlantModel
+        A part that cannot be measured (the plant faults, does not move, ...)
+        keeps the reference plant's default; an :class:`IdentificationWarning`
+        names the plant and why.
+    """
+    key = _cache_key(plant, h, start)
+    if key is not None and key in _MODELS:
+        return _MODELS[key]
+    model = _measure(plant, h, start)
+    if model.problems:
+        name = getattr(getattr(plant, "info", None), "path", None) or type(plant).__name__
+        warnings.warn(
+            f"{name}: {'; '.join(model.problems)}; what could not be measured keeps the "
+            f"reference plant's default (kinematics: {model.kinematics.describe()}; the "
+            f"rollout's model: {model.vehicle_source})",
+            IdentificationWarning,
+            stacklevel=2,
+        )
+    if key is not None:
+        _MODELS[key] = model
+    return model
+
+
+def stack_for_plant(
+    config: StackConfig, plant: PlantLike, h: float, *, model: PlantModel | None = None
+) -> StackConfig:
+    """``config`` with the plant's kinematic class and rollout model (:func:`plant_model`).
+
+    What the caller set itself is kept: a ``config.kinematics`` whose source
+    is not ``"default"`` and a ``config.vehicle`` that is not None.
+
+    Parameters
+    ----------
+    config : StackConfig
+        The stack's settings.
+    plant : PlantLike
+        The plant the stack will drive.
+    h : float
+        Frame period, s.
+    model : PlantModel, optional
+        Already measured (:func:`plant_model`); default measured here.
+
+    Returns
+    -------
+    StackConfig
+    """
+    if config.kinematics.source != "default" and config.vehicle is not None:
+        return config
+    model = model if model is not None else plant_model(plant, h)
+    kinematics = config.kinematics if config.kinematics.source != "default" else model.kinematics
+    vehicle = config.vehicle if config.vehicle is not None else model.vehicle
+    return replace(config, kinematics=kinematics, vehicle=vehicle)

@@ -1,0 +1,169 @@
+"""Identification of a plant's model by experiment (experiments/identify.py)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import pytest
+
+from gaavoid_cosim.core.kinematics import Kinematics
+from gaavoid_cosim.experiments.identify import IdentificationError, identify_plant
+from gaavoid_cosim.fmi.plant import Plant
+from gaavoid_cosim.reports.plants import PlantEntry, prepare_plants
+
+
+@pytest.fixture(scope="session")
+def plants(tmp_path_factory: pytest.TempPathFactory) -> dict[str, PlantEntry]:
+    """Every plant of the catalogue, built once per session (shared work directory)."""
+    return {e.name: e for e in prepare_plants(tmp_path_factory.getbasetemp() / "plants")}
+
+
+def _reference_truth() -> tuple[float, float, float]:
+    m, r_w, J_w, c_rr, g, b_v = 38.0, 0.1, 0.005, 0.015, 9.81, 4.0
+    m_eff = m + 4 * J_w / r_w**2
+    return b_v / m_eff, 1 / (r_w * m_eff), c_rr * m * g / m_eff
+
+
+def test_reference_plant_identified_exactly(plants) -> None:
+    with Plant(plants["reference"].path) as plant:
+        ident = identify_plant(plant)
+    a, b, c = _reference_truth()
+    assert (ident.a, ident.b, ident.c) == pytest.approx((a, b, c), rel=1e-3)
+    assert ident.brake_ratio == pytest.approx(-1.0, abs=1e-3)
+    assert ident.w_max == pytest.approx(math.pi / 2, rel=1e-3)
+    assert ident.tau_steer == pytest.approx(0.02, rel=0.2)
+    assert ident.kinematics == Kinematics("all_wheel_steer", source="identified")
+    p = ident.parameters()  # the reference plant's names, the same dynamics
+    assert p["r_w"] == 1.0 and p["J_w"] == 0.0
+    assert 1 / (p["r_w"] * p["m"]) == pytest.approx(b, rel=1e-3)
+    assert p["b_v"] / p["m"] == pytest.approx(a, rel=1e-3)
+    assert p["c_rr"] * p["g"] == pytest.approx(c, rel=1e-3)
+
+
+def test_car_layouts_identified(plants) -> None:
+    """The bicycle (CasADi, contract names) and the rate car (foreign, own frame, no units)."""
+    for name, mass, radius, inertia, rolling, drag in (
+        ("bicycle", 38.0, 0.1, 0.005, 0.015, 4.0),
+        ("rate_car", 45.0, 0.12, 0.006, 0.02, 5.0),
+    ):
+        with Plant(plants[name].path) as plant:
+            ident = identify_plant(plant)
+        k = ident.kinematics
+        assert (k.kind, k.source) == ("front_steer", "identified"), name
+        assert k.wheelbase == pytest.approx(0.6, rel=1e-3), name
+        assert k.lever == pytest.approx(0.5, abs=1e-3), name
+        m_eff = mass + 4 * inertia / radius**2
+        assert ident.b == pytest.approx(1 / (radius * m_eff), rel=1e-3), name
+        assert ident.a == pytest.approx(drag / m_eff, rel=1e-3), name
+        assert ident.c == pytest.approx(rolling * mass * 9.81 / m_eff, rel=2e-3), name
+    assert ident.w_max == pytest.approx(1.2, rel=1e-6)  # the rate car's own limit
+
+
+def test_a_declared_class_is_kept(plants) -> None:
+    declared = Kinematics("front_steer", wheelbase=0.5, rear_axle=0.1, source="declared")
+    with Plant(plants["rate_car"].path) as plant:
+        assert identify_plant(plant, declared=declared).kinematics is declared
+
+
+def test_a_plant_that_does_not_move_is_one_clear_error() -> None:
+    class Stuck:
+        info = None
+
+        def reset_pose(self, x0, y0, course0):
+            return {"x": x0, "y": y0, "psi": 0.0, "v": 0.0, "course": course0, "delta": 0.0}
+
+        def step(self, h, inputs):
+            return {"x": 0.0, "y": 0.0, "psi": 0.0, "v": 0.0, "course": 0.0, "delta": 0.0}
+
+        def speed_sensitivity(self, h):
+            return None
+
+    with pytest.raises(IdentificationError, match=r"reached only 0 m/s .*too slow to identify"):
+        identify_plant(Stuck())
+
+
+# ------------------------------------------------------------------ what a run uses
+
+
+def test_stack_for_the_reference_plant_is_todays(plants) -> None:
+    """Identified all-wheel steering, the model from the FMU's parameters: the same stack."""
+    from gaavoid_cosim.controllers.rollout import VehicleModel
+    from gaavoid_cosim.controllers.stack import StackConfig
+    from gaavoid_cosim.experiments.identify import plant_model, stack_for_plant
+
+    base = StackConfig.paper(planner_mode="rollout")
+    with Plant(plants["reference"].path) as plant:
+        stack = stack_for_plant(base, plant, 1 / 30)
+        model = plant_model(plant, 1 / 30)
+        assert plant_model(plant, 1 / 30) is model  # measured once per plant and process
+    assert model.vehicle_source == "fmu parameters" and model.problems == ()
+    assert stack.vehicle == VehicleModel.reference()
+    assert stack.kinematics == Kinematics("all_wheel_steer", source="identified")
+    # only where each came from differs from the stack built without the plant
+    assert replace(stack, vehicle=None, kinematics=Kinematics()) == base
+    # what the caller set itself is kept
+    own = Kinematics("front_steer", wheelbase=0.5, source="declared")
+    with Plant(plants["reference"].path) as plant:
+        assert stack_for_plant(replace(base, kinematics=own), plant, 1 / 30).kinematics is own
+
+
+def test_declared_class_beats_identified_and_the_model_is_identified(plants) -> None:
+    from gaavoid_cosim.controllers.stack import StackConfig
+    from gaavoid_cosim.experiments.identify import plant_model, stack_for_plant
+
+    entry = plants["rate_car"]
+    with Plant(entry.path, mapping=entry.mapping) as plant:
+        model = plant_model(plant, 1 / 30)
+        stack = stack_for_plant(StackConfig.paper(), plant, 1 / 30, model=model)
+    k = model.kinematics
+    assert (k.kind, k.source, k.wheelbase, k.rear_axle) == ("front_steer", "declared", 0.6, 0.3)
+    assert (k.steer_max, k.steer_rate_max) == (0.6, 1.2)  # the mapping's limits
+    assert stack.kinematics == k
+    # foreign parameter names: the rollout's model comes from the experiment
+    assert model.vehicle_source == "identified" and model.identity is not None
+    m_eff = 45.0 + 4 * 0.006 / 0.12**2
+    v = stack.vehicle
+    assert v is not None and 1 / (v.r_w * v.m_eff) == pytest.approx(1 / (0.12 * m_eff), rel=1e-3)
+    assert v.b_v / v.m_eff == pytest.approx(5.0 / m_eff, rel=1e-3)
+    assert v.w_max == pytest.approx(1.2, rel=1e-6)
+    record = model.record()
+    assert record["kinematics"] == k.describe() and record["vehicle_source"] == "identified"
+
+
+def test_a_plant_that_cannot_be_identified_warns_and_keeps_the_defaults() -> None:
+    from gaavoid_cosim.controllers.rollout import VehicleModel
+    from gaavoid_cosim.controllers.stack import StackConfig
+    from gaavoid_cosim.experiments.identify import IdentificationWarning, stack_for_plant
+
+    class Faulty:
+        info = None
+
+        def reset_pose(self, x0, y0, course0):
+            raise RuntimeError("the licence server is down")
+
+        def step(self, h, inputs):  # pragma: no cover - never reached
+            raise AssertionError
+
+        def speed_sensitivity(self, h):  # pragma: no cover
+            return None
+
+    with pytest.warns(IdentificationWarning, match=r"Faulty: the turn experiment failed \(Runt"):
+        stack = stack_for_plant(StackConfig.paper(), Faulty(), 1 / 30)
+    assert stack.kinematics == Kinematics()
+    assert stack.vehicle == VehicleModel.reference()
+
+
+def test_every_run_uses_it_and_says_so(plants) -> None:
+    """``run`` on the bicycle: the stack steers a front_steer plant; the metrics JSON says it."""
+    from gaavoid_cosim.experiments.config import RunConfig
+    from gaavoid_cosim.experiments.cosim import CoSimulation
+
+    config = RunConfig(plant=plants["bicycle"].path, duration=0.5)
+    with CoSimulation(config) as sim:
+        assert sim.controller.config.kinematics.kind == "front_steer"  # type: ignore[attr-defined]
+        sim.reset()
+        described = sim.run().describe()
+    record = described["plant_model"]
+    assert record["kinematics"] == "front_steer, L 0.6 m, l_r 0.3 m (identified)"
+    assert record["vehicle_source"] == "fmu parameters"
