@@ -60,3 +60,15 @@ def test_speed_controller_does_not_wind_up_during_turn_suppression():
                 ctl.report_applied(act.u_applied)
     assert reported.integral == pytest.approx(0.0, abs=1e-12)
     assert silent.integral == pytest.approx(60 * h * 0.1)
+
+
+def test_creeping_turn_keeps_the_drive_and_the_steering_brake():
+    """The rule fires below the creep speed: brake as asked, but the drive is not cut."""
+    creep = SteeringCommand(
+        delta_cmd=0.6, brake_torque_per_wheel=0.3, braking=True, cuts_drive=False
+    )
+    act = combine(DRIVE, creep)
+    assert (act.tau_fl, act.tau_fr, act.tau_rl, act.tau_rr) == (3.0, 3.0, 3.0, 3.0)
+    assert act.tau_brake == 0.3 and not act.drive_suppressed
+    assert act.u_applied == pytest.approx(4 * (3.0 - 0.3))
+    assert TURN.cuts_drive is True and STRAIGHT.cuts_drive is False  # default: cut iff braking

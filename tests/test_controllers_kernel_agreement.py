@@ -71,11 +71,12 @@ def test_loop_model_frame_is_the_compiled_frame(adaptive, anti_windup):
         course = rng.uniform(-math.pi, math.pi)
         turn = 0.5 * math.pi if flag else 0.0
         vrx, vry = math.cos(course + turn), math.sin(course + turn)
-        _, braking, steer_brake, _, _ = K.steer_step(
-            stp, vrx, vry, 1.0, course, math.cos(course), math.sin(course), 0.0, v, 0.0
+        nan = math.nan
+        _, braking, steer_brake, _, _, cut = K.steer_step(
+            stp, vrx, vry, 1.0, course, math.cos(course), math.sin(course), 0.0, v, 0.0, nan, nan
         )
-        assert braking == bool(flag)
-        drive, brake, u_applied = K.actuate(u, braking, steer_brake)
+        assert braking == bool(flag) and cut == braking  # default creep speed 0: always cut
+        drive, brake, u_applied = K.actuate(u, cut, steer_brake)
         K.speed_override(ps, u, u_applied)
 
         mine = {

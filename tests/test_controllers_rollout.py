@@ -546,3 +546,91 @@ def test_property_bounded_and_consistent(scene, seed, resume):
         np.testing.assert_array_equal(v, [0.0, 0.0])
     else:
         assert not d.feasible and d.fallback_used and d.source in ("brake", "longest_ttc")
+
+
+# ----------------------------------------------------------------------------- front steer
+def _car():
+    from gaavoid_cosim.core.kinematics import Kinematics
+
+    return Kinematics("front_steer", wheelbase=0.6, rear_axle=0.3, steer_max=math.radians(35))
+
+
+def _drive_bicycle(command, source="ga", k0=40, frames=30):
+    """The stack on a car (CasADi bicycle, integrated directly): warm up, then hold ``command``.
+
+    Returns the rollout's prediction (x, y, v, course per frame), the bicycle's
+    own states over the same frames and the loop state the prediction started from.
+    """
+    from gaavoid_cosim.controllers.stack import PaperController, StackConfig
+    from gaavoid_cosim.core.signals import RobotState
+    from plant_models.bicycle import BicyclePlantParams, make_integrator
+
+    cfg = dataclasses.replace(StackConfig.paper(planner_mode="rollout"), kinematics=_car())
+    ctrl = PaperController(cfg)
+    bike = make_integrator(H, BicyclePlantParams())
+    x = np.array([5.0, 3.0, math.pi / 2, 0.0, 0.0])  # x, y, psi, v, delta
+
+    def measured(x):
+        beta = math.atan(0.5 * math.tan(x[4]))
+        return RobotState(x[0], x[1], x[2], x[3], x[2] + beta, x[4])
+
+    names = ("tau_fl", "tau_fr", "tau_rl", "tau_rr", "tau_brake", "delta_cmd")
+    real, problem, loop_state = [], None, None
+    for k in range(k0 + frames):
+        state = measured(x)
+        if k < k0:
+            v_plan, decision = np.array([0.6 * math.sin(k / 7.0), 2.5]), None
+        else:
+            v_plan = np.asarray(command, dtype=float)
+            decision = PlannerDecision(v_plan, 0.0, True, True, source, 0)
+        if k == k0:
+            loop_state = R.snapshot(ctrl.reference, ctrl.speed, ctrl.steering, state, None)
+            problem = R.RolloutProblem.build(
+                cfg.loop, cfg.rollout, loop_state, state.position, np.array([5.0, 19.0]),
+                np.zeros(2), ObstacleSet.empty(), PLANE, HALF,
+            )  # fmt: skip
+        cmd = ctrl.follow(k * H, state, v_plan, None, decision=decision)
+        x = np.asarray(bike(x, [cmd.inputs[n] for n in names]), dtype=float).reshape(-1)
+        if k >= k0:
+            s = measured(x)
+            real.append((s.x, s.y, s.v, s.course))
+    pred = R.rollout(problem, np.array([command], float), brake=source == "brake", trajectory=True)
+    return pred.trajectory[0], np.array(real), loop_state
+
+
+@pytest.mark.parametrize(
+    "command", [(0.0, 3.0), (3.0, 0.0), (0.0, -2.0), (0.0, 0.0), (-1.0, 1.0), (2.5, 2.5)]
+)
+def test_car_rollout_agrees_with_the_bicycle_equations(command):
+    """A front_steer loop predicts the kinematic bicycle: 1 s from 2.5 m/s, straight to 180 deg."""
+    pred, real, state = _drive_bicycle(command)
+    assert state.speed > 2.0
+    err = np.hypot(*(pred[:, :2] - real[:, :2]).T)
+    assert err.max() < 5e-3, f"worst position error {err.max():.4g} m"
+    assert np.abs(pred[:, 2] - real[:, 2]).max() < 1e-2
+    assert np.abs(np.angle(np.exp(1j * (pred[:, 3] - real[:, 3])))).max() < 5e-3
+
+
+def test_car_emergency_brake_holds_the_steering():
+    pred, real, state = _drive_bicycle((0.0, 0.0), source="brake")
+    assert state.speed > 2.0 and real[-1, 2] < 1e-2 and pred[-1, 2] == 0.0
+    assert np.hypot(*(pred[:, :2] - real[:, :2]).T).max() < 5e-3
+
+
+def test_reference_robot_model_is_not_the_car_model():
+    """The same turn predicted with each class: the car's path differs (it must yaw)."""
+    ref_loop, car_loop = R.LoopModel(), R.LoopModel(kinematics=_car())
+    paths = []
+    for loop in (ref_loop, car_loop):
+        state = R.LoopState.at_rest(loop, speed=2.0, course=math.pi / 2, psi=math.pi / 2)
+        prob = R.RolloutProblem.build(
+            loop, R.RolloutConfig(), state, np.array([5.0, 5.0]), np.array([5.0, 19.0]),
+            np.zeros(2), ObstacleSet.empty(), PLANE, HALF,
+        )  # fmt: skip
+        paths.append(R.rollout(prob, np.array([[3.0, 0.0]]), trajectory=True).trajectory[0])
+    # the same longitudinal model and brake rule down to the car's creep speed (0.7 m/s),
+    # below which the car keeps driving while it turns; its course lags: it must yaw
+    fast = paths[0][:, 2] > 0.75
+    np.testing.assert_array_equal(paths[1][fast, 2], paths[0][fast, 2])
+    assert paths[1][-1, 2] > paths[0][-1, 2] + 0.05
+    assert paths[1][-1, 3] - paths[0][-1, 3] > 0.1

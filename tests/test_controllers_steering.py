@@ -7,11 +7,16 @@ import math
 import numpy as np
 import pytest
 
+from gaavoid_cosim.controllers import kernels as K
 from gaavoid_cosim.controllers.steering import (
+    FRONT_STEER_CREEP,
+    FRONT_STEER_MAX,
     SteeringConfig,
     SteeringController,
+    pack_steering_config,
     wrap_angle,
 )
+from gaavoid_cosim.core.kinematics import Kinematics
 from gaavoid_cosim.core.signals import RobotState
 
 
@@ -113,3 +118,117 @@ def test_last_delta_cmd_follows_the_commands() -> None:
     assert ctrl.last_delta_cmd == cmd.delta_cmd
     ctrl.reset()
     assert ctrl.last_delta_cmd is None
+
+
+# ----------------------------------------------------------------------------- options
+STEER_35 = math.radians(35.0)
+
+
+def car(steer_max=STEER_35, rear_axle=0.3):
+    return Kinematics("front_steer", wheelbase=0.6, rear_axle=rear_axle, steer_max=steer_max)
+
+
+@pytest.mark.parametrize(
+    "field,value,match",
+    [
+        ("creep_speed", -0.1, "creep_speed must be >= 0"),
+        ("creep_speed", math.nan, "creep_speed must be >= 0"),
+        ("creep_speed", "slow", "creep_speed must be a number"),
+        ("brake_trigger", "steering_rate", "brake_trigger must be one of course_error"),
+        ("brake_gain", True, "brake_gain must be a number"),
+    ],
+)
+def test_options_reject_bad_values(field, value, match):
+    with pytest.raises(ValueError, match=match):
+        SteeringConfig(**{field: value})
+
+
+def test_creep_speed_by_kinematic_class():
+    assert SteeringConfig().creep_for(Kinematics()) == 0.0
+    assert SteeringConfig().creep_for(car()) == FRONT_STEER_CREEP
+    assert SteeringConfig(creep_speed=0.2).creep_for(car()) == 0.2
+    assert SteeringConfig(creep_speed=math.inf).creep_for(Kinematics()) == math.inf
+    with pytest.raises(ValueError, match="kinematics must be a Kinematics"):
+        SteeringController(kinematics="front_steer")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("creep", [0.0, 0.5, math.inf])
+def test_drive_cut_only_at_or_above_the_creep_speed(creep):
+    ctl = SteeringController(SteeringConfig(creep_speed=creep))
+    for v in (0.0, 0.3, 0.5, 2.0):
+        cmd = ctl.step(0.0, heading(1.0), state(course=0.0, v=v))
+        assert cmd.braking  # the rule fires at every speed
+        assert cmd.cuts_drive == (v >= creep)
+        assert cmd.brake_torque_per_wheel == pytest.approx(min(v, 10.0))
+
+
+def test_default_options_are_todays_rule():
+    """Default config: the same packed numbers for the old fields, cut whenever it fires."""
+    packed = pack_steering_config(SteeringConfig())
+    assert packed[K.ST_CREEP] == 0.0 and packed[K.ST_TRIG] == 0.0 and packed[K.ST_KIND] == 0.0
+    ctl = SteeringController()
+    cmd = ctl.step(0.0, heading(0.5), state(course=0.0, v=0.0))
+    assert cmd.braking and cmd.cuts_drive and cmd.delta_cmd == 0.5
+
+
+def test_reference_turn_trigger_reads_the_change_between_frames():
+    ctl = SteeringController(SteeringConfig(brake_trigger="reference_turn"))
+    first = ctl.step(0.0, heading(1.0), state(course=0.0))
+    assert not first.braking  # no previous direction yet, although the course is far off
+    steady = ctl.step(0.0, heading(1.0), state(course=0.0))
+    assert not steady.braking and steady.course_error == pytest.approx(1.0)
+    turned = ctl.step(0.0, heading(1.0 + math.radians(2.5)), state(course=0.9))
+    assert turned.braking and turned.cuts_drive
+    small = ctl.step(0.0, heading(1.0 + math.radians(4.0)), state(course=0.9))
+    assert not small.braking  # 1.5 deg since the last frame
+    ctl.step(0.0, np.zeros(2), state(course=0.9))  # no direction: the last one is kept
+    assert ctl.last_reference == pytest.approx(tuple(heading(1.0 + math.radians(4.0))))
+    assert ctl.step(0.0, heading(1.0 + math.radians(7.0)), state(course=0.9)).braking
+    ctl.reset()
+    assert math.isnan(ctl.last_reference[0])
+
+
+def test_front_steer_law_points_the_course_through_the_side_slip():
+    kin = car()
+    ctl = SteeringController(kinematics=kin)
+    beta_max = math.atan(0.5 * math.tan(math.radians(35.0)))
+    for e in (0.05, -0.2, 0.99 * beta_max):
+        cmd = ctl.step(0.0, heading(0.4 + e), state(course=0.4, psi=0.4, delta=0.0))
+        assert kin.side_slip(cmd.delta_cmd) == pytest.approx(e, abs=1e-12)
+        assert abs(cmd.delta_cmd) <= math.radians(35.0)
+    for e in (1.01 * beta_max, 1.5, -3.0, 3.0):  # beyond the slip: full lock toward e
+        cmd = ctl.step(0.0, heading(0.4 + e), state(course=0.4, psi=0.4, delta=0.0))
+        assert cmd.delta_cmd == pytest.approx(math.copysign(math.radians(35.0), wrap_angle(e)))
+    # the course error is counted from the course, the slip from the yaw
+    cmd = ctl.step(0.0, heading(0.5), state(course=0.5, psi=0.4, delta=kin.steering_for_slip(0.1)))
+    assert cmd.delta_cmd == pytest.approx(kin.steering_for_slip(0.1)) and not cmd.braking
+
+
+def test_front_steer_limits():
+    undeclared = SteeringController(kinematics=car(steer_max=None))
+    cmd = undeclared.step(0.0, heading(2.0), state(course=0.0, psi=0.0, delta=0.0))
+    assert cmd.delta_cmd == pytest.approx(FRONT_STEER_MAX)
+    tight = SteeringController(kinematics=car(steer_max=math.radians(20)))
+    assert tight.step(0.0, heading(-2.0), state(course=0.0)).delta_cmd == pytest.approx(
+        -math.radians(20)
+    )
+    rear = SteeringController(kinematics=car(rear_axle=0.0))  # course = psi: steer by yaw error
+    assert rear.step(0.0, heading(0.3), state(course=0.0, psi=0.0)).delta_cmd == pytest.approx(0.3)
+    assert rear.step(0.0, heading(1.3), state(course=0.0, psi=0.0)).delta_cmd == pytest.approx(
+        math.radians(35)
+    )
+
+
+def test_front_steer_course_converges_on_a_bicycle():
+    """Closed loop on the bicycle's equations: a 90 deg turn from rest with creeping."""
+    kin = car()
+    ctl = SteeringController(kinematics=kin)
+    h, v, psi, delta, chi = 1.0 / 30.0, 0.0, 0.0, 0.0, 0.0
+    target = math.pi / 2
+    for k in range(150):
+        cmd = ctl.step(k * h, heading(target), state(course=chi, psi=psi, v=v, delta=delta))
+        delta += max(min(cmd.delta_cmd - delta, math.pi / 2 * h), -math.pi / 2 * h)
+        v = 0.0 if cmd.cuts_drive else min(v + 0.1, FRONT_STEER_CREEP * 1.2)
+        psi += v * math.cos(kin.side_slip(delta)) * math.tan(delta) / 0.6 * h
+        chi = psi + kin.side_slip(delta)
+    assert abs(chi - target) < math.radians(2) and abs(psi - target) < math.radians(5)

@@ -5,10 +5,14 @@ for a steering angle and, in sharp turns, a brake torque.  :func:`combine`
 turns both into the plant's inputs (plant interface contract v1):
 
 * brake per wheel ``tau_brake = max(speed brake, steering brake)``;
-* while the steering brake rule fires (``steer_cmd.braking``), the drive
-  torque is suppressed (0 on every wheel): the robot does not push while its
-  course is still more than the threshold away from the reference, even at
-  rest, where it first steers the wheels and then drives;
+* while the steering brake rule fires at or above the creep speed
+  (``steer_cmd.cuts_drive``;
+  :attr:`~gaavoid_cosim.controllers.steering.SteeringConfig.creep_speed`),
+  the drive torque is suppressed (0 on every wheel): with the default creep
+  speed 0 of the paper's robot it does not push while its course is still
+  more than the threshold away from the reference, even at rest, where it
+  first steers the wheels and then drives; a car (``front_steer``), which
+  cannot turn in place, keeps its drive below its creep speed;
 * otherwise the speed controller's drive torque goes to all four wheels;
 * ``delta_cmd`` is the steering controller's.
 
@@ -90,9 +94,9 @@ def combine(speed_cmd: SpeedCommand, steer_cmd: SteeringCommand) -> Actuation:
         (:func:`~gaavoid_cosim.controllers.kernels.actuate`, which the rollout
         planner predicts with).
     """
-    braking = bool(steer_cmd.braking)
+    cut = bool(steer_cmd.cuts_drive)
     drive, brake, u_applied = K.actuate(
-        float(speed_cmd.u_total), braking, float(steer_cmd.brake_torque_per_wheel)
+        float(speed_cmd.u_total), cut, float(steer_cmd.brake_torque_per_wheel)
     )
     return Actuation(
         tau_fl=drive,
@@ -101,6 +105,6 @@ def combine(speed_cmd: SpeedCommand, steer_cmd: SteeringCommand) -> Actuation:
         tau_rr=drive,
         tau_brake=brake,
         delta_cmd=float(steer_cmd.delta_cmd),
-        drive_suppressed=braking and speed_cmd.u_total > 0.0,
+        drive_suppressed=cut and speed_cmd.u_total > 0.0,
         u_applied=u_applied,
     )

@@ -139,7 +139,18 @@ ST_THR = 0  # brake threshold, rad
 ST_KB = 1  # brake gain, N.m per m/s per wheel
 ST_BMAX = 2  # brake cap per wheel, N.m
 ST_VMIN = 3  # reference speeds below this have no direction, m/s
-ST_COUNT = 4
+ST_CREEP = 4  # the brake rule cuts the drive only at |v| >= this, m/s (0: always, inf: never)
+ST_TRIG = 5  # brake trigger: 0 course error, 1 turn of the reference between frames
+ST_KIND = 6  # kinematic class: 0 all_wheel_steer, 1 front_steer
+ST_LEVER = 7  # front_steer: l_r / L
+ST_SMAX = 8  # front_steer: steering limit, rad
+ST_BETAMAX = 9  # front_steer: largest side slip, atan(lever tan(steer_max)), rad
+ST_L = 10  # front_steer: wheelbase L, m
+ST_COUNT = 11
+
+#: Codes of SteeringConfig.brake_trigger (ST_TRIG) and of the kinematic class (ST_KIND).
+TRIGGERS = ("course_error", "reference_turn")
+KINDS = ("all_wheel_steer", "front_steer")
 
 #: Driven wheels (the total torque is split equally).
 N_WHEELS = 4
@@ -159,7 +170,10 @@ RP_TAIL, RP_TSTEP = 30, 31  # tail frames, judged every tstep
 RP_ALPHA, RP_BETA, RP_GAMMA = 32, 33, 34  # Eq. 5 weights
 RP_REPX, RP_REPY, RP_PREVX, RP_PREVY = 35, 36, 37, 38  # unit repulsion, unit previous output
 RP_VMAX, RP_WC, RP_DGOAL = 39, 40, 41  # v_max m/s, clearance weight, goal distance now m
-RP_COUNT = 42
+RP_PRX, RP_PRY = 42, 43  # last reference with a direction, m/s (NaN: none), brake trigger
+RP_D0 = 44  # measured steering angle now, rad (front_steer)
+RP_WXMIN, RP_WXMAX, RP_WYMIN, RP_WYMAX = 45, 46, 47, 48  # walls, m (front_steer: body yaws)
+RP_COUNT = 49
 
 # Rollout result columns (rollout.OUTPUTS).
 RO_FV, RO_FC, RO_NC, RO_MS, RO_RF, RO_XE, RO_YE, RO_VE, RO_FU, RO_FIT = range(10)
@@ -310,13 +324,20 @@ def course_error(ux, uy, vrx, vry):
 
 
 @_jit
-def steer_step(stp, vrx, vry, r, course, ux, uy, psi, v, held):
+def _wrap(a):
+    """``a`` (rad) wrapped to [-pi, pi)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@_jit
+def steer_step(stp, vrx, vry, r, course, ux, uy, psi, v, held, prx, pry):
     """Steering command of one frame with the brake rule.
 
     Parameters
     ----------
     stp : float64 array (ST_COUNT,)
-        Packed :class:`~gaavoid_cosim.controllers.steering.SteeringConfig`.
+        Packed :class:`~gaavoid_cosim.controllers.steering.SteeringConfig`
+        with the plant's kinematic class.
     vrx, vry : float
         Smoothed reference velocity, m/s; ``r`` its magnitude.
     course : float
@@ -327,37 +348,65 @@ def steer_step(stp, vrx, vry, r, course, ux, uy, psi, v, held):
         Speed, m/s.
     held : float
         The command to hold when the reference has no direction, rad.
+    prx, pry : float
+        The previous frame's reference velocity with a direction, m/s (NaN:
+        none); only the trigger ``reference_turn`` reads it.
 
     Returns
     -------
     delta_cmd : float
-        Steering command, rad.
+        Steering command, rad: ``all_wheel_steer`` ``chi* - psi``;
+        ``front_steer`` the steering whose side slip is ``e = chi* - psi``
+        (wrapped) while ``|e|`` is below the largest side slip, else full lock
+        toward ``e``.
     braking : bool
-        The brake rule fires.
+        The brake rule fires: trigger ``course_error`` ``|chi* - chi| >
+        threshold``; ``reference_turn`` the reference direction turned by more
+        than the threshold since the previous frame.
     brake : float
         Steering brake per wheel, N.m.
     err : float
         Course change still needed, rad (0 when holding).
     hold : bool
         The reference had no direction (``r < v_ref_min``): ``held`` is returned.
+    cut : bool
+        The drive is cut: ``braking`` and ``|v| >= creep_speed``.
     """
     if r < stp[ST_VMIN]:
-        return held, False, 0.0, 0.0, True
+        return held, False, 0.0, 0.0, True, False
     err = course_error(ux, uy, vrx, vry)
-    braking = abs(err) > stp[ST_THR]
+    if stp[ST_TRIG] == 0.0:
+        braking = abs(err) > stp[ST_THR]
+    elif math.isnan(prx):
+        braking = False
+    else:
+        braking = abs(course_error(prx, pry, vrx, vry)) > stp[ST_THR]
     brake = min(stp[ST_KB] * abs(v), stp[ST_BMAX]) if braking else 0.0
-    return course + err - psi, braking, brake, err, False
+    cut = braking and abs(v) >= stp[ST_CREEP]
+    if stp[ST_KIND] == 0.0:
+        return course + err - psi, braking, brake, err, False, cut
+    e = _wrap(course + err - psi)
+    smax = stp[ST_SMAX]
+    lever = stp[ST_LEVER]
+    if lever == 0.0:  # the course does not follow the steering: steer by the yaw error
+        delta = e
+    elif abs(e) < stp[ST_BETAMAX]:
+        delta = math.atan(math.tan(e) / lever)
+    else:
+        delta = math.copysign(smax, e)
+    return min(max(delta, -smax), smax), braking, brake, err, False, cut
 
 
 @_jit
-def actuate(u, braking, steer_brake):
+def actuate(u, cut, steer_brake):
     """Merge the speed command ``u`` (total, N.m) and the steering brake (per wheel, N.m).
 
     Returns ``(drive, brake, u_applied)``: drive and brake torque per wheel
-    (N.m, the drive cut while the brake rule fires) and ``4 (drive - brake)``.
+    (N.m, the drive cut when ``cut``, which :func:`steer_step` sets while the
+    brake rule fires at or above the creep speed) and ``4 (drive - brake)``.
     """
     brake = max(max(max(-u, 0.0) / N_WHEELS, steer_brake), 0.0)
-    drive = 0.0 if braking else max(max(u, 0.0) / N_WHEELS, 0.0)
+    drive = 0.0 if cut else max(max(u, 0.0) / N_WHEELS, 0.0)
     return drive, brake, N_WHEELS * (drive - brake)
 
 
@@ -654,7 +703,8 @@ RW_XMIN, RW_XMAX, RW_YMIN, RW_YMAX = 11, 12, 13, 14  # walls, m
 RW_FA, RW_FB = 15, 16  # footprint half sizes, m
 RW_PREVX, RW_PREVY, RW_HAS_PREV = 17, 18, 19  # previous output, m/s
 RW_SHRINK, RW_WALL_MARGIN = 20, 21  # margin shrink, wall margin, m
-RW_COUNT = 22
+RW_PRX, RW_PRY, RW_DELTA = 22, 23, 24  # last reference with a direction m/s, steering rad
+RW_COUNT = 25
 
 
 @_jit
@@ -720,6 +770,13 @@ def rollout_pack(static, raw, obs_pos, obs_rad):
         p[RP_PREVX] = 0.0
         p[RP_PREVY] = 0.0
     p[RP_DGOAL] = math.hypot(gx - px, gy - py)
+    p[RP_PRX] = raw[RW_PRX]
+    p[RP_PRY] = raw[RW_PRY]
+    p[RP_D0] = raw[RW_DELTA]
+    p[RP_WXMIN] = raw[RW_XMIN]
+    p[RP_WXMAX] = raw[RW_XMAX]
+    p[RP_WYMIN] = raw[RW_YMIN]
+    p[RP_WYMAX] = raw[RW_YMAX]
     # a margin never asks for more clearance than the robot has now (less a shrink)
     shrink = raw[RW_SHRINK]
     wall_now = min(min(px - xlo, xhi - px), min(py - ylo, yhi - py))
@@ -732,12 +789,22 @@ def rollout_pack(static, raw, obs_pos, obs_rad):
 
 
 @_jit
-def _judge(p, x, y, v, op, otab, cpsi, spsi, total, frame, st):
+def _judge(p, x, y, v, op, otab, cpsi, spsi, total, frame, st, yaws):
     """Walls and obstacles at one judged frame: update first violation, contact, slack of ``st``.
 
-    ``st`` holds ``first_violation, first_contact, contact_frames, min_slack``.
+    ``st`` holds ``first_violation, first_contact, contact_frames, min_slack``;
+    ``yaws``: the footprint's yaw ``(cpsi, spsi)`` is this frame's, so its
+    extents toward the walls are taken from it (else the decision's, packed).
     """
-    wall = min(min(x - p[RP_XLO], p[RP_XHI] - x), min(y - p[RP_YLO], p[RP_YHI] - y))
+    if yaws:
+        ex = p[RP_FA] * abs(cpsi) + p[RP_FB] * abs(spsi)
+        ey = p[RP_FA] * abs(spsi) + p[RP_FB] * abs(cpsi)
+        wall = min(
+            min(x - (p[RP_WXMIN] + ex), (p[RP_WXMAX] - ex) - x),
+            min(y - (p[RP_WYMIN] + ey), (p[RP_WYMAX] - ey) - y),
+        )
+    else:
+        wall = min(min(x - p[RP_XLO], p[RP_XHI] - x), min(y - p[RP_YLO], p[RP_YHI] - y))
     slack = wall - p[RP_WM]
     contact = wall < 0.0
     m = p[RP_M0] + p[RP_KV] * v
@@ -844,6 +911,15 @@ def rollout_batch(
     uxs = np.full(k_n, math.cos(chi0))
     uys = np.full(k_n, math.sin(chi0))
     ldc = np.full(k_n, p[RP_DC0])
+    # the brake trigger's last reference; a car's yaw and steering angle
+    prxs = np.full(k_n, p[RP_PRX])
+    prys = np.full(k_n, p[RP_PRY])
+    car = stp[ST_KIND] != 0.0
+    psis = np.full(k_n, psi)
+    dls = np.full(k_n, p[RP_D0])
+    lever = stp[ST_LEVER]
+    wheelbase = stp[ST_L]
+    smax = stp[ST_SMAX]
     pid = np.empty((k_n, PS_COUNT))
     for k in range(k_n):
         pid[k, :] = ps0
@@ -886,7 +962,8 @@ def rollout_batch(
             if brake_mode:
                 drive = 0.0
                 brk = p[RP_BRAKE]
-                es = chi0 - chi
+                # the course held; a car holds its steering angle
+                es = p[RP_D0] - dls[k] if car else chi0 - chi
             else:
                 if rs > 0.0:
                     vrx = (ra - rs) * cand[k, 0] + rs * c2x[k] + rbx
@@ -898,27 +975,65 @@ def rollout_batch(
                 ps = pid[k]
                 u, _, _ = speed_step(sp, ps, r, v, sens)
                 held = ldc[k]
-                if math.isnan(held):
-                    held = chi - psi
-                dcmd, braking, brake_st, err, hold = steer_step(
-                    stp, vrx, vry, r, chi, ux, uy, psi, v, held
-                )
+                if car:
+                    if math.isnan(held):
+                        held = dls[k]
+                    dcmd, braking, brake_st, err, hold, cut = steer_step(
+                        stp, vrx, vry, r, chi, ux, uy, psis[k], v, held, prxs[k], prys[k]
+                    )
+                    es = min(max(dcmd, -smax), smax) - dls[k]
+                else:
+                    if math.isnan(held):
+                        held = chi - psi
+                    dcmd, braking, brake_st, err, hold, cut = steer_step(
+                        stp, vrx, vry, r, chi, ux, uy, psi, v, held, prxs[k], prys[k]
+                    )
+                    es = held + psi - chi if hold else err
+                if not hold:
+                    prxs[k] = vrx
+                    prys[k] = vry
                 ldc[k] = dcmd
-                es = held + psi - chi if hold else err
-                drive, brk, u_app = actuate(u, braking, brake_st)
+                drive, brk, u_app = actuate(u, cut, brake_st)
                 speed_override(ps, u, u_app)
             v, dist, turn = plant_frame(pc, v, drive, brk, es)
-            ch, sh = _small_sincos(0.5 * turn)
-            mx = ux * ch - uy * sh
-            my = ux * sh + uy * ch
-            x = xs[k] + dist * mx
-            y = ys[k] + dist * my
-            xs[k] = x
-            ys[k] = y
-            vs[k] = v
-            chis[k] = chi + turn
-            uxs[k] = mx * ch - my * sh
-            uys[k] = mx * sh + my * ch
+            if car:
+                # kinematic bicycle: the servo moved the wheels by ``turn``; the body
+                # yaws along the travelled distance with the mid-frame curvature
+                d_old = dls[k]
+                d_mid = d_old + 0.5 * turn
+                d_new = d_old + turn
+                b_mid = math.atan(lever * math.tan(d_mid))
+                dpsi = dist * math.cos(b_mid) * math.tan(d_mid) / wheelbase
+                psi_old = psis[k]
+                c_mid = psi_old + 0.5 * dpsi + b_mid
+                psi_new = psi_old + dpsi
+                chi_new = psi_new + math.atan(lever * math.tan(d_new))
+                x = xs[k] + dist * math.cos(c_mid)
+                y = ys[k] + dist * math.sin(c_mid)
+                dls[k] = d_new
+                psis[k] = psi_new
+                xs[k] = x
+                ys[k] = y
+                vs[k] = v
+                chis[k] = chi_new
+                uxs[k] = math.cos(chi_new)
+                uys[k] = math.sin(chi_new)
+                cps = math.cos(psi_new)
+                sps = math.sin(psi_new)
+            else:
+                ch, sh = _small_sincos(0.5 * turn)
+                mx = ux * ch - uy * sh
+                my = ux * sh + uy * ch
+                x = xs[k] + dist * mx
+                y = ys[k] + dist * my
+                xs[k] = x
+                ys[k] = y
+                vs[k] = v
+                chis[k] = chi + turn
+                uxs[k] = mx * ch - my * sh
+                uys[k] = mx * sh + my * ch
+                cps = cpsi
+                sps = spsi
             if want_traj:
                 traj[k, j, 0] = x
                 traj[k, j, 1] = y
@@ -930,7 +1045,7 @@ def rollout_batch(
                 alive[k] = False
                 n_alive -= 1
                 continue
-            _judge(p, x, y, v, op, otab, cpsi, spsi, total, j + 1.0, st[k])
+            _judge(p, x, y, v, op, otab, cps, sps, total, j + 1.0, st[k], car)
             if not full and st[k, 0] <= total:
                 alive[k] = False
                 n_alive -= 1
@@ -950,7 +1065,13 @@ def rollout_batch(
                 n_alive -= 1
                 continue
             nc0 = st[k, 2]
-            _judge(p, x, y, vs[k], op, otab, cpsi, spsi, total, j + 1.0, st[k])
+            if car:
+                _judge(
+                    p, x, y, vs[k], op, otab, math.cos(psis[k]), math.sin(psis[k]), total,
+                    j + 1.0, st[k], True,
+                )  # fmt: skip
+            else:
+                _judge(p, x, y, vs[k], op, otab, cpsi, spsi, total, j + 1.0, st[k], False)
             st[k, 2] = nc0 + (st[k, 2] - nc0) * t_step
             if not full and st[k, 0] <= total:
                 alive[k] = False

@@ -406,6 +406,11 @@ class LoopState:
         ``dv/du`` over one frame, (m/s)/(N.m), held over the horizon.
     speed, course, psi : float
         Measured speed (m/s), course (rad) and body yaw (rad).
+    delta : float
+        Measured steering angle, rad (the ``front_steer`` model starts from it).
+    last_reference : tuple of float
+        The steering controller's last reference velocity with a direction,
+        m/s (NaNs: none), which the brake trigger ``reference_turn`` compares with.
     """
 
     ref_buffer: np.ndarray
@@ -422,6 +427,8 @@ class LoopState:
     speed: float
     course: float
     psi: float
+    delta: float = 0.0
+    last_reference: tuple[float, float] = (math.nan, math.nan)
 
     @classmethod
     def at_rest(
@@ -430,8 +437,20 @@ class LoopState:
         speed: float = 0.0,
         course: float = 0.0,
         psi: float = 0.0,
+        delta: float | None = None,
     ) -> LoopState:
-        """Freshly reset controllers with the robot at ``speed`` (m/s) along ``course`` (rad)."""
+        """Freshly reset controllers with the robot at ``speed`` (m/s) along ``course`` (rad).
+
+        ``delta`` (rad): the steering angle; default what the loop's
+        kinematics needs for ``course`` at yaw ``psi`` (``course - psi`` for
+        all-wheel steering).
+        """
+        if delta is None:
+            kin = loop.kinematics
+            delta = 0.0
+            if kin.kind == "front_steer":
+                slip = (course - psi + math.pi) % (2.0 * math.pi) - math.pi
+                delta = kin.limit(kin.steering_for_slip(min(max(slip, -1.5), 1.5)))
         c = loop.speed
         return cls(
             ref_buffer=np.zeros((loop.reference.period, 2)),
@@ -448,6 +467,7 @@ class LoopState:
             speed=float(speed),
             course=float(course),
             psi=float(psi),
+            delta=float(delta),
         )
 
     def pid_vector(self) -> np.ndarray:
@@ -507,6 +527,8 @@ def snapshot(reference, speed, steering, state, sensitivity: float | None) -> Lo
         speed=float(state.v),
         course=float(state.course),
         psi=float(state.psi),
+        delta=float(state.delta),
+        last_reference=tuple(getattr(steering, "last_reference", (math.nan, math.nan))),
     )
 
 
@@ -763,7 +785,7 @@ class RolloutProblem:
             static = (
                 _static_params(loop, settings, planner),
                 pack_speed_config(loop.speed),
-                pack_steering_config(loop.steering),
+                pack_steering_config(loop.steering, loop.kinematics),
             )
         sens = state.sensitivity
         if not math.isfinite(sens):
@@ -793,6 +815,9 @@ class RolloutProblem:
                 float(previous is not None),
                 settings.margin_shrink,
                 settings.wall_margin,
+                float(state.last_reference[0]),
+                float(state.last_reference[1]),
+                float(state.delta),
             ]
         )
         obs_pos = np.ascontiguousarray(obstacles.positions, dtype=np.float64)
@@ -924,7 +949,7 @@ class RolloutEvaluator(CandidateEvaluator):
         self.static = (
             _static_params(self.loop, self.settings, config),
             pack_speed_config(self.loop.speed),
-            pack_steering_config(self.loop.steering),
+            pack_steering_config(self.loop.steering, self.loop.kinematics),
         )
 
     def coefficients(self, count: int, horizon: int | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -962,7 +987,9 @@ class _RolloutBound(BoundEvaluator):
             vel = inputs.velocity
             speed = math.hypot(vel[0], vel[1])
             course = math.atan2(vel[1], vel[0]) if speed > 0.0 else 0.0
-            state = LoopState.at_rest(loop, speed=speed, course=course)
+            # a car without a loop state is taken with its wheels straight
+            psi = course if loop.kinematics.kind == "front_steer" else 0.0
+            state = LoopState.at_rest(loop, speed=speed, course=course, psi=psi)
         half = inputs.goal_half if inputs.goal_half is not None else np.zeros(2)
         self._state, self._inputs = state, inputs
         self._problem = RolloutProblem.build(

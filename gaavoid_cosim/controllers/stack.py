@@ -23,7 +23,7 @@ Planners (:mod:`gaavoid_cosim.controllers.registry`)
   snapshot of the reference filter, speed and steering controllers every
   frame, and carries out its emergency brake (``source == "brake"``): drive
   cut, :attr:`~gaavoid_cosim.controllers.rollout.LoopModel.brake_torque` on
-  every wheel, course held;
+  every wheel, course held (a ``front_steer`` plant: steering angle held);
 * ``"orca"`` and ``"straight"``: peers that replace only the planner
   (:mod:`gaavoid_cosim.controllers.peers`); the reference filter, speed and steering
   controllers are the same;
@@ -338,15 +338,24 @@ class PaperController:
         return FrameCommand(act.as_dict(), record)
 
     def _emergency_brake(self, state: RobotState, act: Actuation) -> Actuation:
-        """Drive cut, full brake on every wheel, course held (rollout mode, ``"brake"``)."""
+        """Drive cut, full brake on every wheel (rollout mode, ``"brake"``).
+
+        The course is held (``delta_cmd = course - psi``); a ``front_steer``
+        plant holds its steering angle instead (``delta_cmd = delta``), which
+        is what the rollout predicts for it.
+        """
         b = self._brake_torque
+        if self.config.kinematics.kind == "front_steer":
+            hold = float(state.delta)
+        else:
+            hold = float(state.course - state.psi)
         return Actuation(
             tau_fl=0.0,
             tau_fr=0.0,
             tau_rl=0.0,
             tau_rr=0.0,
             tau_brake=b,
-            delta_cmd=float(state.course - state.psi),
+            delta_cmd=hold,
             drive_suppressed=act.tau_fl > 0.0,
             u_applied=-4.0 * b,
         )

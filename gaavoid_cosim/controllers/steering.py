@@ -1,28 +1,67 @@
 """Steering controller: steer toward the reference direction, brake in sharp turns.
 
-The robot steers all four wheels to one angle, so its direction of travel
-(course) follows the steering (paper §2.2.2).  The controller commands the
-steering angle that points the course along the smoothed reference velocity:
+The controller commands the steering angle that points the course (the
+direction of travel of the body centre) along the smoothed reference velocity:
 
 * desired course ``chi* = atan2(v_ref,y, v_ref,x)``, unwrapped to within pi of
   the measured course ``chi``: ``chi* = chi + err`` with ``err`` the signed
   angle from the course direction to ``v_ref`` in [-pi, pi]
   (:func:`~gaavoid_cosim.controllers.kernels.course_error`), so the command
   carries no 2 pi jumps;
-* ``delta_cmd = chi* - psi`` with ``psi`` the body yaw (0 for the reference
-  plant, whose body does not yaw);
 * when ``|v_ref| < v_ref_min`` the direction is undefined: the previous
   command is held (or, before any command, the measured steering angle), and
   the brake rule does not fire.
 
-Brake rule (paper §3): when the course change still needed this frame,
-``|chi* - chi|``, exceeds ``brake_threshold`` (2 degrees), the wheels brake in
-proportion to the speed, ``k_brake * |v|`` per wheel, capped at
-``brake_torque_max``.  The default ``k_brake = 1`` N.m per m/s per wheel gives,
-on the reference plant (``r m_eff`` about 4 kg.m), a deceleration of about
-``|v|`` m/s^2: a robot at 3 m/s that turns for one second (90 degrees at the
-steering rate limit) slows to roughly a third of its speed, shrinking its
-turning radius ``v / w_max`` accordingly.
+The steering law follows the plant's kinematic class
+(:class:`~gaavoid_cosim.core.kinematics.Kinematics`):
+
+``all_wheel_steer`` (the paper's robot, §2.2.2)
+    The course follows the steering, ``chi = psi + delta``:
+    ``delta_cmd = chi* - psi`` (``psi`` the body yaw, 0 for the reference
+    plant, whose body does not yaw).
+``front_steer`` (a car: kinematic bicycle)
+    The course is ``psi + beta(delta)`` with the side slip
+    ``beta = atan(l_r tan(delta) / L)``; the rest of a turn is yaw, which
+    needs motion.  With ``e = chi* - psi`` (wrapped to [-pi, pi)):
+    ``delta_cmd = atan(tan(e) L / l_r)`` (the steering whose side slip is
+    ``e``) while ``|e|`` is below the largest side slip
+    ``atan(l_r tan(steer_max) / L)``, else ``+-steer_max`` toward ``e``.  As the
+    body yaws, ``e`` shrinks and the wheels straighten; inside the slip range
+    the course equals ``chi*`` as soon as the wheels are there, and the body
+    turns onto it at ``de/dt = -v sin(e) / l_r`` (time constant ``l_r / v``:
+    0.1 s at 3 m/s with ``l_r = 0.3`` m).  ``steer_max`` is the
+    declared limit, 35 degrees when none is declared
+    (:data:`FRONT_STEER_MAX`); with ``l_r = 0`` (centre on the rear axle) the
+    course cannot follow the steering and ``delta_cmd = clip(e)``.
+
+Brake rule (paper §3)
+---------------------
+When it fires, the wheels brake in proportion to the speed,
+``k_brake * |v|`` per wheel, capped at ``brake_torque_max``, and the drive is
+cut while ``|v| >= creep_speed`` (:func:`~gaavoid_cosim.controllers.actuation.combine`).
+What makes it fire is :attr:`SteeringConfig.brake_trigger`:
+
+``"course_error"`` (default)
+    the course change still needed this frame, ``|chi* - chi|``, exceeds
+    ``brake_threshold`` (2 degrees);
+``"reference_turn"``
+    the paper's words read literally, "when the steering angle that should
+    change per frame is more than 2 deg": the direction of the reference
+    velocity turned by more than ``brake_threshold`` since the previous frame
+    (no previous direction: it does not fire).
+
+``creep_speed`` (m/s): 0 cuts the drive whenever the rule fires (the
+default for ``all_wheel_steer``: the robot first turns its wheels, then
+drives); ``inf`` never cuts it.  A car cannot turn in place: at rest with a
+large course error a cut drive would stand it still for good, so its default
+(``creep_speed = None``, by kinematic class) is :data:`FRONT_STEER_CREEP`: below
+that speed the drive stays on while it turns.
+
+The default ``k_brake = 1`` N.m per m/s per wheel gives, on the reference
+plant (``r m_eff`` about 4 kg.m), a deceleration of about ``|v|`` m/s^2: a
+robot at 3 m/s that turns for one second (90 degrees at the steering rate
+limit) slows to roughly a third of its speed, shrinking its turning radius
+``v / w_max`` accordingly.
 """
 
 from __future__ import annotations
@@ -37,12 +76,25 @@ from gaavoid_cosim.core.kinematics import Kinematics
 from gaavoid_cosim.core.signals import RobotState
 
 __all__ = [
+    "BRAKE_TRIGGERS",
+    "FRONT_STEER_CREEP",
+    "FRONT_STEER_MAX",
     "SteeringConfig",
     "SteeringCommand",
     "SteeringController",
     "pack_steering_config",
     "wrap_angle",
 ]
+
+
+#: What can fire the brake rule (:attr:`SteeringConfig.brake_trigger`).
+BRAKE_TRIGGERS: tuple[str, ...] = K.TRIGGERS
+
+#: Creep speed of a ``front_steer`` plant when ``SteeringConfig.creep_speed`` is None, m/s.
+FRONT_STEER_CREEP = 0.7
+
+#: Steering limit of a ``front_steer`` plant that declares none, rad (35 degrees).
+FRONT_STEER_MAX = math.radians(35.0)
 
 
 def wrap_angle(angle: float) -> float:
@@ -57,35 +109,93 @@ class SteeringConfig:
     Parameters
     ----------
     brake_threshold : float
-        Course change needed in one frame above which the brake rule fires,
-        rad (paper: 2 degrees).
+        Angle above which the brake rule fires, rad (paper: 2 degrees): the
+        course change needed (trigger ``"course_error"``) or the reference's
+        turn since the previous frame (``"reference_turn"``).
     brake_gain : float
         ``k_brake``, brake torque per wheel per unit speed, N.m per m/s.
     brake_torque_max : float
         Cap of the steering brake per wheel, N.m.
     v_ref_min : float
         Reference speeds below this have no direction, m/s.
+    creep_speed : float, optional
+        While the rule fires the drive is cut only at ``|v| >= creep_speed``,
+        m/s, ``>= 0``: 0 always cuts it, ``math.inf`` never does.  None (the
+        default): by kinematic class, 0 for ``all_wheel_steer`` (today's rule),
+        :data:`FRONT_STEER_CREEP` for ``front_steer``.
+    brake_trigger : str
+        What fires the rule, one of :data:`BRAKE_TRIGGERS`: ``"course_error"``
+        (the default, ``|chi* - chi| > brake_threshold``) or
+        ``"reference_turn"`` (the reference direction turned by more than
+        ``brake_threshold`` since the previous frame).
     """
 
     brake_threshold: float = math.radians(2.0)
     brake_gain: float = 1.0
     brake_torque_max: float = 10.0
     v_ref_min: float = 1e-3
+    creep_speed: float | None = None
+    brake_trigger: str = "course_error"
 
     def __post_init__(self) -> None:
         for name in ("brake_threshold", "brake_gain", "brake_torque_max", "v_ref_min"):
             val = getattr(self, name)
+            if isinstance(val, bool) or not isinstance(val, int | float):
+                raise ValueError(f"SteeringConfig.{name} must be a number, got {val!r}")
             if not (math.isfinite(val) and val >= 0.0):
                 raise ValueError(f"SteeringConfig.{name} must be finite and >= 0, got {val!r}")
+        c = self.creep_speed
+        if c is not None:
+            if isinstance(c, bool) or not isinstance(c, int | float):
+                raise ValueError(
+                    f"SteeringConfig.creep_speed must be a number of m/s or None, got {c!r}"
+                )
+            if math.isnan(c) or c < 0.0:
+                raise ValueError(f"SteeringConfig.creep_speed must be >= 0 m/s, got {c!r}")
+        if self.brake_trigger not in BRAKE_TRIGGERS:
+            raise ValueError(
+                f"SteeringConfig.brake_trigger must be one of {', '.join(BRAKE_TRIGGERS)}, "
+                f"got {self.brake_trigger!r}"
+            )
+
+    def creep_for(self, kinematics: Kinematics | None = None) -> float:
+        """The creep speed in force for a plant of ``kinematics``, m/s."""
+        if self.creep_speed is not None:
+            return float(self.creep_speed)
+        if kinematics is not None and kinematics.kind == "front_steer":
+            return FRONT_STEER_CREEP
+        return 0.0
 
 
-def pack_steering_config(config: SteeringConfig) -> np.ndarray:
-    """The configuration as the compiled code reads it (layout ``kernels.ST_*``)."""
-    out = np.empty(K.ST_COUNT)
+def pack_steering_config(
+    config: SteeringConfig, kinematics: Kinematics | None = None
+) -> np.ndarray:
+    """The configuration as the compiled code reads it (layout ``kernels.ST_*``).
+
+    ``kinematics`` (default the paper's robot) selects the steering law and
+    the creep speed when ``config.creep_speed`` is None.
+    """
+    kin = kinematics if kinematics is not None else Kinematics()
+    out = np.zeros(K.ST_COUNT)
     out[K.ST_THR] = config.brake_threshold
     out[K.ST_KB] = config.brake_gain
     out[K.ST_BMAX] = config.brake_torque_max
     out[K.ST_VMIN] = config.v_ref_min
+    out[K.ST_CREEP] = config.creep_for(kin)
+    out[K.ST_TRIG] = float(BRAKE_TRIGGERS.index(config.brake_trigger))
+    out[K.ST_KIND] = float(K.KINDS.index(kin.kind))
+    if kin.kind == "front_steer":
+        assert kin.wheelbase is not None
+        smax = kin.steer_max if kin.steer_max is not None else FRONT_STEER_MAX
+        out[K.ST_LEVER] = kin.lever
+        out[K.ST_SMAX] = smax
+        out[K.ST_BETAMAX] = math.atan(kin.lever * math.tan(smax))
+        out[K.ST_L] = kin.wheelbase
+    else:
+        out[K.ST_LEVER] = 1.0
+        out[K.ST_SMAX] = math.inf if kin.steer_max is None else kin.steer_max
+        out[K.ST_BETAMAX] = out[K.ST_SMAX]
+        out[K.ST_L] = math.nan
     return out
 
 
@@ -103,12 +213,20 @@ class SteeringCommand:
         True when the brake rule fired this frame.
     course_error : float
         Course change still needed, ``chi* - chi``, rad (0 when holding).
+    cuts_drive : bool, optional
+        The drive is cut this frame (the rule fires at ``|v| >= creep_speed``);
+        None: the same as ``braking`` (creep speed 0).
     """
 
     delta_cmd: float
     brake_torque_per_wheel: float
     braking: bool
     course_error: float = 0.0
+    cuts_drive: bool | None = None
+
+    def __post_init__(self) -> None:
+        if self.cuts_drive is None:
+            object.__setattr__(self, "cuts_drive", bool(self.braking))
 
 
 class SteeringController:
@@ -135,17 +253,28 @@ class SteeringController:
                 f"SteeringController: kinematics must be a Kinematics, got {kinematics!r}"
             )
         self.kinematics = kinematics if kinematics is not None else Kinematics()
-        self._packed = pack_steering_config(self.config)
+        self._packed = pack_steering_config(self.config, self.kinematics)
         self.reset()
+
+    @property
+    def packed(self) -> np.ndarray:
+        """The configuration and kinematics as the compiled code reads them (a copy)."""
+        return self._packed.copy()
 
     @property
     def last_delta_cmd(self) -> float | None:
         """The steering command of the last step, rad; None before the first."""
         return self._last_delta_cmd
 
+    @property
+    def last_reference(self) -> tuple[float, float]:
+        """The last reference velocity that had a direction, m/s; NaNs before one."""
+        return self._last_ref
+
     def reset(self) -> None:
-        """Forget the previous command."""
+        """Forget the previous command and reference."""
         self._last_delta_cmd: float | None = None
+        self._last_ref: tuple[float, float] = (math.nan, math.nan)
 
     def step(self, t: float, v_ref: np.ndarray, state: RobotState) -> SteeringCommand:
         """Compute the steering command of one frame.
@@ -175,7 +304,7 @@ class SteeringController:
             )
         course = float(state.course)
         held = self._last_delta_cmd if self._last_delta_cmd is not None else float(state.delta)
-        delta_cmd, braking, brake, err, _ = K.steer_step(
+        delta_cmd, braking, brake, err, hold, cut = K.steer_step(
             self._packed,
             vx,
             vy,
@@ -186,6 +315,12 @@ class SteeringController:
             float(state.psi),
             float(state.v),
             held,
+            self._last_ref[0],
+            self._last_ref[1],
         )
         self._last_delta_cmd = float(delta_cmd)
-        return SteeringCommand(float(delta_cmd), float(brake), bool(braking), float(err))
+        if not hold:
+            self._last_ref = (vx, vy)
+        return SteeringCommand(
+            float(delta_cmd), float(brake), bool(braking), float(err), cuts_drive=bool(cut)
+        )
