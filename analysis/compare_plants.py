@@ -1,9 +1,10 @@
 """The same seeds on every plant: success, travel time, collisions, control error.
 
-Builds the five plants of the catalogue (reference, bicycle, tyre, cs2_robot,
-cs3_rover; :mod:`gaavoid_cosim.reports.plants`), runs the paper's controllers
-unchanged on each and writes ``report.md``, ``report.html`` (figures embedded),
-``runs.csv`` and ``figures/*.png``.
+Builds the plants of the catalogue (reference, bicycle, tyre, cs2_robot,
+cs3_rover, rate_car; :mod:`gaavoid_cosim.reports.plants`), runs the paper's
+controllers on each with the paper's and the rollout planner side by side and
+writes ``report.md``, ``report.html`` (figures embedded), ``runs.csv`` and
+``figures/*.png``.
 
     python analysis/compare_plants.py                          # seeds 0-4, full runs
     python analysis/compare_plants.py --seeds 0 --duration 3   # a quick look
@@ -33,6 +34,7 @@ def main(
     seeds: Sequence[int] = (0, 1, 2, 3, 4),
     *,
     plants: Sequence[str] = PLANT_NAMES,
+    planners: Sequence[str] = ("paper", "rollout"),
     duration: float | None = None,
     workers: int = 1,
     work_dir: str | Path | None = None,
@@ -49,6 +51,8 @@ def main(
         Seeds run on every plant.
     plants : sequence of str
         Plant names.
+    planners : sequence of str
+        Planners run on every plant.
     duration : float, optional
         Simulated time limit per run, s; default the scenario's timeout.
     workers : int
@@ -67,6 +71,7 @@ def main(
     config = PlantsReportConfig(
         seeds=tuple(seeds),
         plants=tuple(plants),
+        planners=tuple(planners),
         duration=duration,
         workers=workers,
         out_dir=Path(out_dir),

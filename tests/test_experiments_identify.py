@@ -33,7 +33,7 @@ def test_reference_plant_identified_exactly(plants) -> None:
     assert ident.brake_ratio == pytest.approx(-1.0, abs=1e-3)
     assert ident.w_max == pytest.approx(math.pi / 2, rel=1e-3)
     assert ident.tau_steer == pytest.approx(0.02, rel=0.2)
-    assert ident.kinematics == Kinematics("all_wheel_steer", source="identified")
+    assert ident.kinematics == Kinematics("all_wheel_steer", source="identified")  # no limit
     p = ident.parameters()  # the reference plant's names, the same dynamics
     assert p["r_w"] == 1.0 and p["J_w"] == 0.0
     assert 1 / (p["r_w"] * p["m"]) == pytest.approx(b, rel=1e-3)
@@ -53,6 +53,8 @@ def test_car_layouts_identified(plants) -> None:
         assert (k.kind, k.source) == ("front_steer", "identified"), name
         assert k.wheelbase == pytest.approx(0.6, rel=1e-3), name
         assert k.lever == pytest.approx(0.5, abs=1e-3), name
+        limit = math.radians(35.0) if name == "bicycle" else 0.6  # the FMU's delta_max, max_steer
+        assert k.steer_max == pytest.approx(limit, rel=1e-6), name
         m_eff = mass + 4 * inertia / radius**2
         assert ident.b == pytest.approx(1 / (radius * m_eff), rel=1e-3), name
         assert ident.a == pytest.approx(drag / m_eff, rel=1e-3), name
@@ -165,5 +167,5 @@ def test_every_run_uses_it_and_says_so(plants) -> None:
         sim.reset()
         described = sim.run().describe()
     record = described["plant_model"]
-    assert record["kinematics"] == "front_steer, L 0.6 m, l_r 0.3 m (identified)"
+    assert record["kinematics"] == "front_steer, L 0.6 m, l_r 0.3 m, |delta| <= 35 deg (identified)"
     assert record["vehicle_source"] == "fmu parameters"

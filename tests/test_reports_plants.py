@@ -30,19 +30,40 @@ def work_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return where
 
 
+@pytest.mark.slow  # about 15 s: six plants and their prediction errors
 def test_report_on_every_plant(tmp_path: Path, work_dir: Path) -> None:
-    config = PlantsReportConfig(seeds=(3,), duration=2.0, out_dir=tmp_path, work_dir=work_dir)
+    config = PlantsReportConfig(
+        seeds=(3,), duration=2.0, out_dir=tmp_path, work_dir=work_dir, planners=("rollout",)
+    )
     report = run_plants_report(config)
     assert [r["plant"] for r in report.rows] == list(PLANT_NAMES)
     assert all(r["seed"] == 3 and r["frames"] == 60 and r["error"] == "" for r in report.rows)
+    assert all(r["planner"] == "rollout" for r in report.rows)
     assert all(not r["success"] for r in report.rows)  # 2 s is too short for 18 m
+    # every plant got going; none stood still for 2 s (the rollout planner may wait a while)
+    assert all(r["standstill"] < 2.0 and r["path_length"] > 0.2 for r in report.rows)
     assert [s["runs"] for s in report.summary] == [1] * len(PLANT_NAMES)
     # Markdown: the summary table with every plant, and the command that made it
     md = report.markdown.read_text()
-    assert "| plant | success | travel time (s) |" in md
+    assert "| plant | planner | success | travel time (s) |" in md
     for name in PLANT_NAMES:
-        assert f"| {name} | 0/1 |" in md
-    assert "gaavoid report plants --seeds 3 --scenario paper --pid adaptive --duration 2" in md
+        assert f"| {name} | rollout | 0/1 |" in md
+    assert (
+        "gaavoid report plants --seeds 3 --scenario paper --pid adaptive --planners rollout "
+        "--duration 2"
+    ) in md
+    # the rollout's one-second prediction, per plant, with the model it used
+    errors = {r["plant"]: r for r in report.prediction}
+    assert list(errors) == list(PLANT_NAMES)
+    for name in ("reference", "bicycle", "cs2_robot", "rate_car"):  # the model's own class
+        assert errors[name]["position"] < 3e-3 and errors[name]["speed"] < 1e-2, errors[name]
+    assert errors["bicycle"]["kinematics"].startswith("front_steer, L 0.6 m, l_r 0.3 m")
+    assert errors["rate_car"]["kinematics"].endswith("(declared)")
+    for name in ("tyre", "cs3_rover"):  # slipping tyres, a motor lag: outside the model
+        assert errors[name]["position"] < 0.15, errors[name]
+    assert errors["rate_car"]["model_source"] == "identified"  # foreign parameter names
+    assert errors["reference"]["model_source"] == "fmu parameters"
+    assert "| plant | kinematic class the rollout predicts with | its speed and steering" in md
     # HTML: self-contained, the figures embedded
     page = report.html.read_text()
     assert len(re.findall(r'src="data:image/png;base64,', page)) == len(report.figures) == 2
@@ -55,7 +76,12 @@ def test_report_on_every_plant(tmp_path: Path, work_dir: Path) -> None:
 
 def test_summary_counts_successes_and_faults(tmp_path: Path, work_dir: Path) -> None:
     config = PlantsReportConfig(
-        seeds=(0, 1), plants=("reference", "cs2_robot"), out_dir=tmp_path, work_dir=work_dir
+        seeds=(0, 1),
+        plants=("reference", "cs2_robot"),
+        out_dir=tmp_path,
+        work_dir=work_dir,
+        planners=("paper",),
+        prediction=False,
     )
     report = run_plants_report(config)
     for s in report.summary:
@@ -77,7 +103,10 @@ def test_the_analysis_script(tmp_path: Path, work_dir: Path) -> None:
         tmp_path, [0], plants=["bicycle"], duration=1.0, work_dir=work_dir, show_plot=False
     )
     assert report.html.is_file() and report.markdown.is_file()
-    assert [r["plant"] for r in report.rows] == ["bicycle"]
+    assert [(r["plant"], r["planner"]) for r in report.rows] == [
+        ("bicycle", "paper"),
+        ("bicycle", "rollout"),
+    ]
 
 
 @pytest.mark.parametrize(
@@ -89,6 +118,9 @@ def test_the_analysis_script(tmp_path: Path, work_dir: Path) -> None:
         ({"pid": "both"}, "pid"),
         ({"duration": 0.0}, "duration"),
         ({"workers": 0}, "workers"),
+        ({"planners": ()}, "planners"),
+        ({"planners": ("paper", "nope")}, "planners"),
+        ({"planners": ("paper", "paper")}, "planners"),
     ],
 )
 def test_config_is_validated(kwargs, message: str) -> None:
@@ -102,7 +134,8 @@ def test_prepare_reuses_fresh_fmus(work_dir: Path) -> None:
     assert {p.name: p.stat().st_mtime_ns for p in work_dir.glob("*.fmu")} == before
     mapped = {e.name: e.mapping for e in entries}
     assert mapped["cs3_rover"] == work_dir / "cs3_rover.map.toml"
-    assert all(mapped[n] is None for n in PLANT_NAMES if n != "cs3_rover")
+    assert mapped["rate_car"] == work_dir / "rate_car.map.toml"
+    assert all(mapped[n] is None for n in PLANT_NAMES if n not in ("cs3_rover", "rate_car"))
     with pytest.raises(ValueError, match="unknown plants"):
         prepare_plants(work_dir, ["reference", "unicycle"])
 
@@ -123,11 +156,24 @@ def test_the_command(tmp_path: Path, work_dir: Path, capsys) -> None:
     (tmp_path / "fmus").symlink_to(work_dir, target_is_directory=True)
     code = gaavoid(
         ["report", "plants", "--seeds", "5", "--plants", "tyre", "--duration", "1"]
-        + ["--out", str(tmp_path)]
+        + ["--out", str(tmp_path), "--no-prediction"]
     )
     assert code == 0
     captured = capsys.readouterr()
-    assert re.search(r"^tyre\s+0/1\s", captured.out, re.M) and f"report {tmp_path}" in captured.out
-    assert "plants: 100%" in captured.err and "1/1" in captured.err  # the progress bar
+    for planner in ("paper", "rollout"):  # side by side
+        assert re.search(rf"^tyre\s+{planner}\s+0/1\s", captured.out, re.M), captured.out
+    assert f"report {tmp_path}" in captured.out
+    assert "plants: 100%" in captured.err and "2/2" in captured.err  # the progress bar
     assert gaavoid(["report", "plants", "--plants", "nope"]) == 1
     assert "--plants must be one of reference, " in capsys.readouterr().err
+
+
+def test_longest_standstill_counts_frames_before_the_goal() -> None:
+    from gaavoid_cosim.reports.plants import longest_standstill
+
+    h = 0.1
+    t = [k * h for k in range(10)]
+    v = [0.0, 0.0, 0.0, 0.5, 0.01, 0.02, 0.6, 0.0, 0.0, 0.0]
+    assert longest_standstill(t, v, None) == pytest.approx(0.3)
+    assert longest_standstill(t, v, 0.75) == pytest.approx(0.3)  # the last three are after it
+    assert longest_standstill(t, [1.0] * 10, None) == 0.0

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from gaavoid_cosim.cli.common import (
     EXIT_OK,
+    UserError,
     add_command,
     choice,
     float_list,
@@ -196,6 +197,13 @@ def add_report_plants_command(
     )
     p.add_argument("--scenario", default="paper", help="scenario name or TOML file")
     p.add_argument(
+        "--planners",
+        nargs="+",
+        default=["paper", "rollout"],
+        metavar="PLANNER",
+        help="planners run on every plant, side by side",
+    )
+    p.add_argument(
         "--pid",
         type=choice("--pid", ("fixed", "adaptive")),
         default="adaptive",
@@ -212,6 +220,11 @@ def add_report_plants_command(
         "--workers", type=integer("--workers", 1), default=1, help="worker processes (1: serial)"
     )
     p.add_argument("--out", default=str(DEFAULT_OUT), help="report directory")
+    p.add_argument(
+        "--no-prediction",
+        action="store_true",
+        help="skip the rollout planner's one-second prediction error per plant",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_report_plants)
     return p
@@ -219,15 +232,24 @@ def add_report_plants_command(
 
 def cmd_report_plants(args: argparse.Namespace) -> int:
     """Handler of ``gaavoid report plants``; prints the summary table."""
+    from gaavoid_cosim.controllers.registry import UnknownPlannerError, check_name
     from gaavoid_cosim.reports.plants import (
         PlantsReportConfig,
+        prediction_table,
         run_plants_report,
         summary_table,
     )
 
+    for name in args.planners:
+        try:
+            check_name(name)
+        except UnknownPlannerError as exc:
+            raise UserError(f"--planners: {exc}") from None
     config = PlantsReportConfig(
         seeds=tuple(args.seeds),
         plants=tuple(args.plants),
+        planners=tuple(args.planners),
+        prediction=not args.no_prediction,
         scenario=args.scenario,
         pid=args.pid,
         duration=args.duration,
@@ -235,15 +257,18 @@ def cmd_report_plants(args: argparse.Namespace) -> int:
         out_dir=Path(args.out),
     )
     report = run_plants_report(config, progress=not args.quiet)
-    table = summary_table(report.summary)
-    widths = [max(len(r[i]) for r in table) for i in range(len(table[0]))]
-    for r in table:
-        print(
-            "  ".join(
-                c.rjust(w) if i else c.ljust(w)
-                for i, (c, w) in enumerate(zip(r, widths, strict=True))
+    tables = [summary_table(report.summary)]
+    if report.prediction:
+        tables.append(prediction_table(report.prediction))
+    for table in tables:
+        widths = [max(len(r[i]) for r in table) for i in range(len(table[0]))]
+        for r in table:
+            print(
+                "  ".join(
+                    c.rjust(w) if i else c.ljust(w)
+                    for i, (c, w) in enumerate(zip(r, widths, strict=True))
+                )
             )
-        )
     print(f"report {report.html}")
     print(f"       {report.markdown}")
     return EXIT_OK

@@ -3,8 +3,9 @@
 The rollout planner predicts with a model of the plant.  For the reference
 plant the model's numbers are the FMU's parameters; a foreign plant names its
 parameters its own way (or hides them), so its model is *identified*: a short
-open-loop experiment through the plant interface contract (about 3 s of
-simulated time, run once per plant and process) and least-squares fits:
+open-loop experiment through the plant interface contract (at most 6.5 s of
+simulated time, run once per plant and process, and only the parts a plant
+needs) and least-squares fits:
 
 1. **Speed**: one frame of ``h`` with the total drive torque ``T`` and the
    total brake torque ``B`` held is, while the robot rolls forwards,
@@ -17,7 +18,8 @@ simulated time, run once per plant and process) and least-squares fits:
 3. **Kinematic class** (unless declared): a turn at about 0.5 m/s; a body that
    does not yaw steers all wheels, one that yaws with side slip is car-like
    (wheelbase ``L = cos(beta) tan(delta) ds / dpsi``, ``l_r / L =
-   tan(beta) / tan(delta)``).
+   tan(beta) / tan(delta)``); a car's steering limit is where its wheels stop
+   under an 80 degree command at rest.
 
 Everything is in contract units; :meth:`PlantIdentity.parameters` gives the
 reference plant's parameter names (``m``, ``r_w``, ``J_w``, ``c_rr``, ``g``,
@@ -65,6 +67,9 @@ FIT_MIN_SPEED = 0.2
 
 #: Steering step of the servo experiment, rad.
 SERVO_STEP = 0.4
+
+#: Steering command of a car's limit experiment (rad, 80 degrees) and its frames.
+LIMIT_STEP, LIMIT_FRAMES = 1.4, 45
 
 #: Start pose ``(x0, y0, course0)`` of the experiments, m and rad (heading +y).
 START: tuple[float, float, float] = (5.0, 5.0, math.pi / 2)
@@ -309,8 +314,30 @@ def identify_kinematics(
     if not (math.isfinite(wheelbase) and wheelbase > 0):
         return Kinematics("all_wheel_steer", source="identified")
     return Kinematics(
-        "front_steer", wheelbase=wheelbase, rear_axle=lever * wheelbase, source="identified"
+        "front_steer",
+        wheelbase=wheelbase,
+        rear_axle=lever * wheelbase,
+        steer_max=_steer_limit(plant, h, start),
+        source="identified",
     )
+
+
+def _steer_limit(plant: PlantLike, h: float, start: tuple[float, float, float]) -> float | None:
+    """A car's steering limit: where the wheels stop under a :data:`LIMIT_STEP` command; rad.
+
+    None when they reach the command (no limit below it) or do not settle.
+    """
+    out = plant.reset_pose(*start)
+    d0 = float(out["delta"])
+    seen = []
+    for _ in range(LIMIT_FRAMES):
+        out = plant.step(h, _inputs(0.0, 0.0, d0 + LIMIT_STEP))
+        seen.append(float(out["delta"]) - d0)
+    reached, before = seen[-1], seen[-4]
+    settled = math.isfinite(reached) and abs(reached - before) < 1e-6
+    if not settled or reached >= LIMIT_STEP - 1e-3 or not 0.0 < reached < math.pi / 2:
+        return None
+    return reached
 
 
 # ------------------------------------------------------------------ what a run uses

@@ -1,23 +1,29 @@
 """``gaavoid report plants``: the same seeds on every plant, in one table.
 
-The catalogue holds five plants that satisfy the plant interface contract:
+The catalogue holds six plants that satisfy the plant interface contract:
 
 ===========  =======================================================  =====================
 name         what                                                     FMU
 ===========  =======================================================  =====================
 reference    the paper's robot: four-wheel steering, body fixed       CasADi, FMI 3.0 ME
-bicycle      car-like kinematic bicycle, front steering, body yaws    CasADi, FMI 3.0 ME
+bicycle      car-like kinematic bicycle, centre between the axles     CasADi, FMI 3.0 ME
 tyre         four steered wheels on slipping tyres, rigid-body yaw    CasADi, FMI 3.0 ME
 cs2_robot    the reference equations in Python, RK4 inside the FMU    pythonfmu, FMI 2.0 CS
 cs3_rover    compass degrees, km/h, total torque, motor lag; mapped   pythonfmu3, FMI 3.0 CS
+rate_car     a car steered by a rate, foreign names, no units; mapped pythonfmu3, FMI 3.0 CS
 ===========  =======================================================  =====================
 
 :func:`prepare_plants` builds them into a work directory (the CasADi ones with
 :func:`plant_models.export.build_fmu`, the Python ones with
 :func:`build_foreign_fmu` from the sources in ``fmu/foreign/``; no binary is
-committed).  :func:`run_plants_report` runs the paper's controllers unchanged
-on each for the same seeds and writes ``report.md``, ``report.html`` (figures
-embedded), ``runs.csv`` and ``figures/*.png``.
+committed).  :func:`run_plants_report` runs the paper's controllers on each,
+with every planner of :attr:`PlantsReportConfig.planners` (the paper's GA and
+the rollout planner by default) for the same seeds; each run tells the stack
+its plant (:func:`~gaavoid_cosim.experiments.identify.stack_for_plant`: the
+kinematic class and the rollout's model, declared, read from the FMU or
+identified).  :func:`prediction_error` measures how well the rollout planner
+predicts each plant over one second.  It writes ``report.md``, ``report.html``
+(figures embedded), ``runs.csv`` and ``figures/*.png``.
 """
 
 from __future__ import annotations
@@ -49,8 +55,12 @@ __all__ = [
     "PlantsReportConfig",
     "build_foreign_fmu",
     "build_python_fmus",
+    "longest_standstill",
+    "prediction_error",
+    "prediction_table",
     "prepare_plants",
     "run_plants_report",
+    "summary_table",
 ]
 
 #: Sources of the Python-built plants (in the repository, not an import package).
@@ -83,11 +93,19 @@ FOREIGN: dict[str, _Foreign] = {
         "compass degrees, km/h, one total torque, motor lag; through its mapping "
         "(pythonfmu3, FMI 3.0 CS)",
     ),
+    "rate_car": _Foreign(
+        "rate_car.py",
+        "pythonfmu3",
+        "rate_car.map.toml",
+        "car-like (front steering, body yaws), steered by a steering rate, no units, no "
+        "start pose, no course output; through its version 2 mapping (pythonfmu3, FMI 3.0 CS)",
+    ),
 }
 
 _CASADI = {
     "reference": "paper's robot: four-wheel steering, body does not yaw (CasADi, FMI 3.0 ME)",
-    "bicycle": "kinematic bicycle, front steering, body yaws (CasADi, FMI 3.0 ME)",
+    "bicycle": "kinematic bicycle, front steering, body yaws, centre between the axles "
+    "(CasADi, FMI 3.0 ME)",
     "tyre": "four steered wheels on slipping tyres, rigid-body dynamics (CasADi, FMI 3.0 ME)",
 }
 
@@ -326,6 +344,12 @@ class PlantsReportConfig:
         Report directory.
     work_dir : pathlib.Path, optional
         Where the FMUs are built; default ``out_dir / "fmus"``.
+    planners : tuple of str
+        Planners run on every plant and seed (any planner name; default the
+        paper's GA and the rollout planner, side by side).
+    prediction : bool
+        Also measure how well the rollout planner's model predicts each plant
+        over one second (:func:`prediction_error`).
     """
 
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
@@ -336,6 +360,8 @@ class PlantsReportConfig:
     workers: int = 1
     out_dir: Path = DEFAULT_OUT
     work_dir: Path | None = None
+    planners: tuple[str, ...] = ("paper", "rollout")
+    prediction: bool = True
 
     def __post_init__(self) -> None:
         seeds = tuple(self.seeds)
@@ -358,6 +384,47 @@ class PlantsReportConfig:
         object.__setattr__(self, "out_dir", Path(self.out_dir))
         if self.work_dir is not None:
             object.__setattr__(self, "work_dir", Path(self.work_dir))
+        from gaavoid_cosim.controllers.registry import planner_names
+
+        planners = tuple(self.planners)
+        known = planner_names()
+        if (
+            not planners
+            or any(p not in known for p in planners)
+            or len(set(planners)) < len(planners)
+        ):
+            raise ValueError(
+                f"PlantsReportConfig.planners must be distinct names among {list(known)}, "
+                f"got {self.planners!r}"
+            )
+        object.__setattr__(self, "planners", planners)
+
+
+#: A robot slower than this stands still, m/s.
+STANDSTILL_SPEED = 0.05
+
+
+def longest_standstill(t: Any, v: Any, goal_time: float | None) -> float:
+    """Longest time (s) the robot stood still before the goal: speed below :data:`STANDSTILL_SPEED`.
+
+    Frames at or after ``goal_time`` do not count; each frame that stands
+    still counts one frame period.
+    """
+    import numpy as np
+
+    t = np.asarray(t, dtype=float)
+    v = np.asarray(v, dtype=float)
+    if len(t) < 2:
+        return 0.0
+    h = float(t[1] - t[0])
+    still = np.abs(v) < STANDSTILL_SPEED
+    if goal_time is not None:
+        still &= t < goal_time
+    best = run = 0
+    for s in still:
+        run = run + 1 if s else 0
+        best = max(best, run)
+    return best * h
 
 
 _RUN_KEYS = (
@@ -368,6 +435,7 @@ _RUN_KEYS = (
     "control_error_paper",
     "mean_abs_error",
     "rmse",
+    "path_length",
 )
 
 
@@ -380,6 +448,7 @@ def _run_one(job: dict[str, Any]) -> dict[str, Any]:
         scenario=job["scenario"],
         seed=job["seed"],
         pid=job["pid"],
+        planner=job.get("planner", "paper"),
         plant=job["path"],
         plant_map=job["mapping"],
         duration=job["duration"],
@@ -388,8 +457,15 @@ def _run_one(job: dict[str, Any]) -> dict[str, Any]:
     result = run(config)
     wall = time.perf_counter() - t0
     metrics = result.metrics().to_dict()
-    row = {"plant": job["plant"], "seed": job["seed"]}
+    row = {"plant": job["plant"], "planner": config.planner, "seed": job["seed"]}
     row |= {k: metrics.get(k) for k in _RUN_KEYS}
+    log = result.log
+    row["standstill"] = (
+        longest_standstill(log["t"], log["v"], result.goal_time) if len(log) else math.nan
+    )
+    told = result.plant_model or {}
+    row["kinematics"] = told.get("kinematics", "")
+    row["model_source"] = told.get("vehicle_source", "")
     row["frames"] = len(result.log)
     row["wall_time"] = wall
     row["error"] = result.error or ""
@@ -405,15 +481,19 @@ class PlantsReport:
     Attributes
     ----------
     rows : list of dict
-        One per (plant, seed): the run's metrics.
+        One per (plant, planner, seed): the run's metrics.
     summary : list of dict
-        One per plant: success rate, mean travel time, collisions, control error.
+        One per (plant, planner): success rate, mean travel time, collisions,
+        longest standstill, control error.
     markdown, html, csv : pathlib.Path
         The files.
     figures : list of pathlib.Path
         PNG files.
     plants : list of PlantEntry
         The plants run.
+    prediction : list of dict
+        Per plant: the rollout's prediction error over one second
+        (:func:`prediction_error`); empty when not measured.
     """
 
     rows: list[dict[str, Any]]
@@ -423,6 +503,7 @@ class PlantsReport:
     csv: Path
     figures: list[Path] = field(default_factory=list)
     plants: list[PlantEntry] = field(default_factory=list)
+    prediction: list[dict[str, Any]] = field(default_factory=list)
 
 
 def _mean(values: list[float]) -> float:
@@ -430,28 +511,39 @@ def _mean(values: list[float]) -> float:
     return sum(values) / len(values) if values else math.nan
 
 
-def _summarise(rows: list[dict[str, Any]], plants: Sequence[str]) -> list[dict[str, Any]]:
+def _summarise(
+    rows: list[dict[str, Any]], plants: Sequence[str], planners: Sequence[str] = ("paper",)
+) -> list[dict[str, Any]]:
     out = []
     for p in plants:
-        mine = [r for r in rows if r["plant"] == p]
-        ok = [r for r in mine if r["success"]]
-        out.append(
-            {
-                "plant": p,
-                "runs": len(mine),
-                "success": len(ok),
-                "travel_time": _mean([r["travel_time"] for r in ok]),
-                "collisions": _mean([float(r["collisions"]) for r in mine]),
-                "min_clearance": min(
-                    (r["min_clearance"] for r in mine if r["min_clearance"] is not None),
-                    default=math.nan,
-                ),
-                "control_error_paper": _mean([r["control_error_paper"] for r in mine]),
-                "mean_abs_error": _mean([r["mean_abs_error"] for r in mine]),
-                "faults": sum(1 for r in mine if r["error"]),
-            }
-        )
+        for planner in planners:
+            mine = [r for r in rows if r["plant"] == p and r.get("planner", "paper") == planner]
+            if mine:
+                out.append(_summary_row(p, planner, mine))
     return out
+
+
+def _summary_row(p: str, planner: str, mine: list[dict[str, Any]]) -> dict[str, Any]:
+    ok = [r for r in mine if r["success"]]
+    return {
+        "plant": p,
+        "planner": planner,
+        "runs": len(mine),
+        "success": len(ok),
+        "travel_time": _mean([r["travel_time"] for r in ok]),
+        "collisions": _mean([float(r["collisions"]) for r in mine]),
+        "min_clearance": min(
+            (r["min_clearance"] for r in mine if r["min_clearance"] is not None),
+            default=math.nan,
+        ),
+        "control_error_paper": _mean([r["control_error_paper"] for r in mine]),
+        "mean_abs_error": _mean([r["mean_abs_error"] for r in mine]),
+        "standstill": max(
+            (r["standstill"] for r in mine if math.isfinite(r.get("standstill", math.nan))),
+            default=math.nan,
+        ),
+        "faults": sum(1 for r in mine if r["error"]),
+    }
 
 
 def run_plants_report(
@@ -481,12 +573,14 @@ def run_plants_report(
             "plant": e.name,
             "path": str(e.path),
             "mapping": str(e.mapping) if e.mapping else None,
+            "planner": planner,
             "seed": s,
             "scenario": config.scenario,
             "pid": config.pid,
             "duration": config.duration,
         }
         for e in entries
+        for planner in config.planners
         for s in config.seeds
     ]
     with Executor(config.workers) as executor:
@@ -494,14 +588,169 @@ def run_plants_report(
             _run_one, [(job,) for job in jobs], progress="plants" if progress else None
         )
     rows = [r["row"] for r in results]
-    summary = _summarise(rows, config.plants)
-    first = config.seeds[0]
-    traces = {r["row"]["plant"]: r["trace"] for r in results if r["row"]["seed"] == first}
+    summary = _summarise(rows, config.plants, config.planners)
+    first, shown = config.seeds[0], config.planners[-1]
+    traces = {
+        r["row"]["plant"]: r["trace"]
+        for r in results
+        if r["row"]["seed"] == first and r["row"]["planner"] == shown
+    }
     figures = _figures(traces, config, out / "figures")
+    prediction = []
+    if config.prediction:
+        with Executor(config.workers) as executor:
+            prediction = executor.map(
+                prediction_error,
+                [(e.path, e.mapping) for e in entries],
+                progress="prediction" if progress else None,
+            )
+        for e, row in zip(entries, prediction, strict=True):
+            row["plant"] = e.name
     csv_path = _write_csv(rows, out / "runs.csv")
-    md = _write_markdown(summary, rows, entries, config, figures, out / "report.md")
-    page = _write_html(summary, rows, entries, config, figures, out / "report.html")
-    return PlantsReport(rows, summary, md, page, csv_path, figures, entries)
+    md = _write_markdown(summary, rows, entries, config, figures, out / "report.md", prediction)
+    page = _write_html(summary, rows, entries, config, figures, out / "report.html", prediction)
+    return PlantsReport(rows, summary, md, page, csv_path, figures, entries, prediction)
+
+
+#: Constant planner outputs held for a second after the warm-up, m/s (:func:`prediction_error`).
+PREDICTION_COMMANDS: tuple[tuple[float, float], ...] = (
+    (0.0, 3.0),
+    (3.0, 0.0),
+    (0.0, -2.0),
+    (0.0, 0.0),
+    (-1.0, 1.0),
+    (2.5, 2.5),
+)
+
+
+class _Scripted:
+    """A planner that weaves for ``k0`` frames, then holds ``command``; keeps the inputs at k0."""
+
+    def __init__(self, command: tuple[float, float], k0: int) -> None:
+        self.command, self.k0 = command, k0
+        self.k, self.saved = 0, None
+        self.last_decision: Any = None
+
+    def reset(self, seed: int) -> None:
+        self.k = 0
+
+    def step(self, t: float, inputs: Any) -> Any:
+        import numpy as np
+
+        from gaavoid_cosim.core.planning import PlannerDecision
+
+        v = (0.3 * math.sin(self.k / 7.0), 3.0) if self.k < self.k0 else self.command
+        if self.k == self.k0:
+            self.saved = inputs
+        self.k += 1
+        out = np.asarray(v, dtype=float)
+        self.last_decision = PlannerDecision(out, 0.0, True, False, "ga", 0)
+        return out
+
+
+def prediction_error(
+    path: str | Path,
+    mapping: str | Path | None = None,
+    *,
+    commands: Sequence[tuple[float, float]] = PREDICTION_COMMANDS,
+    warmup: int = 40,
+    frames: int = 30,
+) -> dict[str, Any]:
+    """How well the rollout planner's model predicts a plant over ``frames`` frames (1 s).
+
+    The stack a run would give the plant (its kinematic class and model,
+    :func:`~gaavoid_cosim.experiments.identify.stack_for_plant`) drives it
+    on the paper scenario's start with a weaving command for ``warmup``
+    frames, then holds each of ``commands``; the rollout predicts the same
+    second from the controllers' state at the switch.  The worst deviation of
+    position, speed and course over the second, over all commands, is kept.
+
+    Returns
+    -------
+    dict
+        ``position`` (m), ``speed`` (m/s), ``course`` (rad): the worst errors;
+        ``kinematics``: the class the stack used (one line); ``model_source``:
+        where the rollout's speed and steering model came from
+        (:attr:`~gaavoid_cosim.experiments.identify.PlantModel.vehicle_source`).
+    """
+    import numpy as np
+
+    from gaavoid_cosim.controllers import rollout as R
+    from gaavoid_cosim.controllers.stack import PaperController, StackConfig
+    from gaavoid_cosim.core.signals import ObstacleSet
+    from gaavoid_cosim.experiments.cosim import simulate
+    from gaavoid_cosim.experiments.identify import plant_model, stack_for_plant
+    from gaavoid_cosim.experiments.runner import open_plant, resolve_scenario
+
+    scenario = resolve_scenario("paper")
+    h = scenario.run.frame_period
+    plant = open_plant(path, mapping=mapping)
+    model = plant_model(plant, h)
+    cfg = stack_for_plant(StackConfig.paper(planner_mode="rollout"), plant, h, model=model)
+    half = 0.5 * np.asarray(scenario.robot.footprint, dtype=float)
+    worst = np.zeros(3)
+    for command in commands:
+        ctrl = PaperController(cfg)
+        script = _Scripted(command, warmup)
+        ctrl.planner = script
+        result = simulate(
+            plant, ctrl, scenario, 0, duration=(warmup + frames + 1) * h, stop_at_goal=False
+        )
+        inp = script.saved
+        assert inp is not None and inp.loop is not None
+        problem = R.RolloutProblem.build(
+            cfg.loop,
+            cfg.rollout,
+            inp.loop,
+            inp.position,
+            inp.goal,
+            np.zeros(2),
+            ObstacleSet.empty(),
+            inp.bounds,
+            half,
+        )
+        pred = R.rollout(problem, np.array([command], float), trajectory=True).trajectory[0]
+        log = result.log
+        sl = slice(warmup + 1, warmup + 1 + frames)
+        real = np.column_stack([log["x"][sl], log["y"][sl], log["v"][sl], log["course"][sl]])
+        n = min(len(pred), len(real))
+        err = [
+            float(np.hypot(*(pred[:n, :2] - real[:n, :2]).T).max()),
+            float(np.abs(pred[:n, 2] - real[:n, 2]).max()),
+            float(np.abs(np.angle(np.exp(1j * (pred[:n, 3] - real[:n, 3])))).max()),
+        ]
+        worst = np.maximum(worst, err)
+    return {
+        "position": float(worst[0]),
+        "speed": float(worst[1]),
+        "course": float(worst[2]),
+        "kinematics": cfg.kinematics.describe(),
+        "model_source": model.vehicle_source,
+    }
+
+
+def prediction_table(prediction: list[dict[str, Any]]) -> list[list[str]]:
+    """The prediction errors as text cells, a header row first."""
+    head = [
+        "plant",
+        "kinematic class the rollout predicts with",
+        "its speed and steering model",
+        "position (mm)",
+        "speed (m/s)",
+        "course (mrad)",
+    ]
+    body = [
+        [
+            r["plant"],
+            r["kinematics"],
+            r.get("model_source", ""),
+            f"{1e3 * r['position']:.2f}",
+            f"{r['speed']:.4f}",
+            f"{1e3 * r['course']:.2f}",
+        ]
+        for r in prediction
+    ]
+    return [head, *body]
 
 
 # ------------------------------------------------------------------ writing
@@ -521,9 +770,11 @@ def summary_table(summary: list[dict[str, Any]]) -> list[list[str]]:
     """The per-plant summary as text cells, a header row first."""
     head = [
         "plant",
+        "planner",
         "success",
         "travel time (s)",
         "collisions / run",
+        "longest standstill (s)",
         "min clearance (m)",
         "control error (paper)",
         "mean abs e (m/s)",
@@ -532,9 +783,11 @@ def summary_table(summary: list[dict[str, Any]]) -> list[list[str]]:
     body = [
         [
             s["plant"],
+            s.get("planner", "paper"),
             f"{s['success']}/{s['runs']}",
             _fmt(s["travel_time"]),
             _fmt(s["collisions"]),
+            _fmt(s.get("standstill", math.nan)),
             _fmt(s["min_clearance"], 3),
             _fmt(s["control_error_paper"], 3),
             _fmt(s["mean_abs_error"], 3),
@@ -546,14 +799,26 @@ def summary_table(summary: list[dict[str, Any]]) -> list[list[str]]:
 
 
 def _runs_table(rows: list[dict[str, Any]]) -> list[list[str]]:
-    head = ["plant", "seed", "success", "travel time (s)", "collisions", "control error", "fault"]
+    head = [
+        "plant",
+        "planner",
+        "seed",
+        "success",
+        "travel time (s)",
+        "collisions",
+        "standstill (s)",
+        "control error",
+        "fault",
+    ]
     body = [
         [
             r["plant"],
+            r.get("planner", "paper"),
             str(r["seed"]),
             _fmt(r["success"]),
             _fmt(r["travel_time"]),
             str(r["collisions"]),
+            _fmt(r.get("standstill", math.nan)),
             _fmt(r["control_error_paper"], 3),
             (r["error"][:60] + "...") if len(r["error"]) > 60 else (r["error"] or "-"),
         ]
@@ -580,21 +845,56 @@ def _intro(config: PlantsReportConfig) -> str:
     seeds = ", ".join(str(s) for s in config.seeds)
     limit = f"{config.duration:g} s" if config.duration else "the scenario's timeout"
     return (
-        f"Scenario `{config.scenario}`, seeds {seeds}, {config.pid} PID, time limit {limit}. "
-        "The same controllers, unchanged, on every plant; travel time is the mean over the "
-        "runs that reached the goal; control error (paper) is the Eq. 10 ratio."
+        f"Scenario `{config.scenario}`, seeds {seeds}, {config.pid} PID, time limit {limit}, "
+        f"planners {', '.join(config.planners)}. "
+        "The same controllers on every plant (they read the plant's kinematic class); travel "
+        "time is the mean over the runs that reached the goal; collisions are contact onsets; "
+        "the longest standstill is the longest time below "
+        f"{STANDSTILL_SPEED:g} m/s before the goal; control error (paper) is the Eq. 10 ratio."
     )
 
 
 def _command(config: PlantsReportConfig) -> str:
     seeds = " ".join(str(s) for s in config.seeds)
     cmd = f"gaavoid report plants --seeds {seeds} --scenario {config.scenario} --pid {config.pid}"
+    cmd += f" --planners {' '.join(config.planners)}"
     if config.duration:
         cmd += f" --duration {config.duration:g}"
     return cmd
 
 
-def _write_markdown(summary, rows, entries, config, figures, path: Path) -> Path:
+def _told(rows: list[dict[str, Any]], plant: str) -> str:
+    """What the stack was told about ``plant`` in its runs (one sentence)."""
+    told = sorted(
+        {(r.get("kinematics", ""), r.get("model_source", "")) for r in rows if r["plant"] == plant}
+    )
+    if not told or not told[0][0]:
+        return ""
+    return "Controllers told: " + "; ".join(f"{k}, rollout model from {m}" for k, m in told) + "."
+
+
+def _prediction_intro() -> str:
+    return (
+        "Rollout prediction over one second: the worst deviation of the rollout planner's "
+        "prediction from the co-simulated plant, over six commands held for 1 s after a "
+        "40-frame warm-up (the model is the plant's kinematic class with its declared or "
+        "identified parameters)."
+    )
+
+
+def _write_markdown(summary, rows, entries, config, figures, path: Path, prediction=()) -> Path:
+    predicted = (
+        [
+            "## Prediction",
+            "",
+            _prediction_intro(),
+            "",
+            _markdown_table(prediction_table(list(prediction))),
+            "",
+        ]
+        if prediction
+        else []
+    )
     parts = [
         "# Plant comparison",
         "",
@@ -602,9 +902,10 @@ def _write_markdown(summary, rows, entries, config, figures, path: Path) -> Path
         "",
         _markdown_table(summary_table(summary)),
         "",
+        *predicted,
         "## Plants",
         "",
-        *[f"- **{e.name}**: {e.description}" for e in entries],
+        *[f"- **{e.name}**: {e.description}. {_told(rows, e.name)}" for e in entries],
         "",
         "## Runs",
         "",
@@ -621,14 +922,22 @@ def _write_markdown(summary, rows, entries, config, figures, path: Path) -> Path
     return path
 
 
-def _write_html(summary, rows, entries, config, figures, path: Path) -> Path:
+def _write_html(summary, rows, entries, config, figures, path: Path, prediction=()) -> Path:
     imgs = "".join(
         f'<figure><img alt="{f.stem}" src="data:image/png;base64,'
         f'{base64.b64encode(f.read_bytes()).decode()}"/></figure>'
         for f in figures
     )
     plants = "".join(
-        f"<li><b>{html.escape(e.name)}</b>: {html.escape(e.description)}</li>" for e in entries
+        f"<li><b>{html.escape(e.name)}</b>: {html.escape(e.description)}. "
+        f"{html.escape(_told(rows, e.name))}</li>"
+        for e in entries
+    )
+    predicted = (
+        f"<h2>Prediction</h2><p>{html.escape(_prediction_intro())}</p>"
+        + _html_table(prediction_table(list(prediction)))
+        if prediction
+        else ""
     )
     page = f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>Plant comparison</title>
@@ -642,6 +951,7 @@ img {{ max-width: 100%; }}
 <h1>Plant comparison</h1>
 <p>{html.escape(_intro(config))}</p>
 {_html_table(summary_table(summary))}
+{predicted}
 <h2>Plants</h2><ul>{plants}</ul>
 <h2>Figures</h2>{imgs}
 <h2>Runs</h2>
@@ -654,7 +964,8 @@ img {{ max-width: 100%; }}
 
 
 def _write_csv(rows: list[dict[str, Any]], path: Path) -> Path:
-    keys = ["plant", "seed", *_RUN_KEYS, "frames", "wall_time", "error"]
+    keys = ["plant", "planner", "seed", *_RUN_KEYS, "standstill", "kinematics", "model_source"]
+    keys += ["frames", "wall_time", "error"]
     with path.open("w", newline="", encoding="utf-8") as fh:
         writer = csv.DictWriter(fh, fieldnames=keys)
         writer.writeheader()
@@ -698,7 +1009,11 @@ def _figures(traces: dict[str, dict], config: PlantsReportConfig, where: Path) -
         ax.set_xlim(-0.5, w + 0.5)
         ax.set_ylim(-0.5, length + 0.5)
         ax.tick_params(labelsize=7)
-    fig.suptitle(f"{scenario.name}, seed {seed}: path and footprint every second", fontsize=10)
+    fig.suptitle(
+        f"{scenario.name}, seed {seed}, {config.planners[-1]} planner: path and footprint "
+        "every second",
+        fontsize=10,
+    )
     fig.tight_layout()
     traj = where / "trajectories.png"
     fig.savefig(traj, dpi=90)
@@ -710,7 +1025,7 @@ def _figures(traces: dict[str, dict], config: PlantsReportConfig, where: Path) -
             ax.plot(tr["t"], tr["v"], color=colours[k % len(colours)], label=name, lw=1.2)
     ax.set_xlabel("t (s)")
     ax.set_ylabel("v (m/s)")
-    ax.set_title(f"speed, seed {seed}", fontsize=10)
+    ax.set_title(f"speed, seed {seed}, {config.planners[-1]} planner", fontsize=10)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
