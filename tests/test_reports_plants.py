@@ -62,6 +62,8 @@ def test_report_on_every_plant(tmp_path: Path, work_dir: Path) -> None:
     for name in ("tyre", "cs3_rover"):  # slipping tyres, a motor lag: outside the model
         assert errors[name]["position"] < 0.15, errors[name]
     assert errors["rate_car"]["model_source"] == "identified"  # foreign parameter names
+    for name in ("bicycle", "rate_car"):  # untold, the cars are predicted as all-wheel steering
+        assert errors[name]["before_position"] > 0.1, errors[name]
     assert errors["reference"]["model_source"] == "fmu parameters"
     assert "| plant | kinematic class the rollout predicts with | its speed and steering" in md
     # HTML: self-contained, the figures embedded

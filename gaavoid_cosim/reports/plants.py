@@ -600,7 +600,7 @@ def run_plants_report(
     if config.prediction:
         with Executor(config.workers) as executor:
             prediction = executor.map(
-                prediction_error,
+                _prediction_both,
                 [(e.path, e.mapping) for e in entries],
                 progress="prediction" if progress else None,
             )
@@ -655,6 +655,7 @@ def prediction_error(
     commands: Sequence[tuple[float, float]] = PREDICTION_COMMANDS,
     warmup: int = 40,
     frames: int = 30,
+    told: bool = True,
 ) -> dict[str, Any]:
     """How well the rollout planner's model predicts a plant over ``frames`` frames (1 s).
 
@@ -664,6 +665,10 @@ def prediction_error(
     frames, then holds each of ``commands``; the rollout predicts the same
     second from the controllers' state at the switch.  The worst deviation of
     position, speed and course over the second, over all commands, is kept.
+
+    ``told=False`` keeps the stack untold (the reference plant's kinematic
+    class, model and steering law): how the rollout predicted every plant before
+    it knew them.
 
     Returns
     -------
@@ -686,7 +691,9 @@ def prediction_error(
     h = scenario.run.frame_period
     plant = open_plant(path, mapping=mapping)
     model = plant_model(plant, h)
-    cfg = stack_for_plant(StackConfig.paper(planner_mode="rollout"), plant, h, model=model)
+    cfg = StackConfig.paper(planner_mode="rollout")
+    if told:
+        cfg = stack_for_plant(cfg, plant, h, model=model)
     half = 0.5 * np.asarray(scenario.robot.footprint, dtype=float)
     worst = np.zeros(3)
     for command in commands:
@@ -725,12 +732,25 @@ def prediction_error(
         "speed": float(worst[1]),
         "course": float(worst[2]),
         "kinematics": cfg.kinematics.describe(),
-        "model_source": model.vehicle_source,
+        "model_source": model.vehicle_source if told else "default",
     }
 
 
+def _prediction_both(path: str | Path, mapping: str | Path | None) -> dict[str, Any]:
+    """:func:`prediction_error` told the plant, and untold (``before_*`` keys)."""
+    row = prediction_error(path, mapping)
+    before = prediction_error(path, mapping, told=False)
+    row |= {f"before_{k}": before[k] for k in ("position", "speed", "course")}
+    return row
+
+
 def prediction_table(prediction: list[dict[str, Any]]) -> list[list[str]]:
-    """The prediction errors as text cells, a header row first."""
+    """The prediction errors as text cells, a header row first.
+
+    Rows with ``before_*`` keys (:func:`run_plants_report`) also show the
+    errors of the untold stack (the reference plant's model and steering law).
+    """
+    before = bool(prediction) and all("before_position" in r for r in prediction)
     head = [
         "plant",
         "kinematic class the rollout predicts with",
@@ -739,17 +759,19 @@ def prediction_table(prediction: list[dict[str, Any]]) -> list[list[str]]:
         "speed (m/s)",
         "course (mrad)",
     ]
-    body = [
-        [
-            r["plant"],
-            r["kinematics"],
-            r.get("model_source", ""),
-            f"{1e3 * r['position']:.2f}",
-            f"{r['speed']:.4f}",
-            f"{1e3 * r['course']:.2f}",
-        ]
-        for r in prediction
-    ]
+    if before:
+        head += ["untold: position (mm)", "speed (m/s)", "course (mrad)"]
+    body = []
+    for r in prediction:
+        cells = [r["plant"], r["kinematics"], r.get("model_source", "")]
+        keys = ("", "before_") if before else ("",)
+        for k in keys:
+            cells += [
+                f"{1e3 * r[k + 'position']:.2f}",
+                f"{r[k + 'speed']:.4f}",
+                f"{1e3 * r[k + 'course']:.2f}",
+            ]
+        body.append(cells)
     return [head, *body]
 
 
@@ -830,7 +852,7 @@ def _runs_table(rows: list[dict[str, Any]]) -> list[list[str]]:
 def _markdown_table(table: list[list[str]]) -> str:
     head, *body = table
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    lines += ["| " + " | ".join(c.replace("|", "/") for c in r) + " |" for r in body]
+    lines += ["| " + " | ".join(c.replace("|", "\\|") for c in r) + " |" for r in body]
     return "\n".join(lines)
 
 
@@ -877,8 +899,10 @@ def _prediction_intro() -> str:
     return (
         "Rollout prediction over one second: the worst deviation of the rollout planner's "
         "prediction from the co-simulated plant, over six commands held for 1 s after a "
-        "40-frame warm-up (the model is the plant's kinematic class with its declared or "
-        "identified parameters)."
+        "40-frame warm-up. The model is the plant's kinematic class (declared or identified) "
+        "with its speed and steering model from the FMU's parameters or identified; 'untold' "
+        "is the same measurement with the stack not told the plant (the reference plant's "
+        "model and steering law, as before the kinematic classes)."
     )
 
 
