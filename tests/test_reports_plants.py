@@ -179,3 +179,40 @@ def test_longest_standstill_counts_frames_before_the_goal() -> None:
     assert longest_standstill(t, v, None) == pytest.approx(0.3)
     assert longest_standstill(t, v, 0.75) == pytest.approx(0.3)  # the last three are after it
     assert longest_standstill(t, [1.0] * 10, None) == 0.0
+
+
+def test_targets_judge_each_plant_against_the_reference() -> None:
+    from gaavoid_cosim.reports.plants import target_rows, target_table
+
+    def row(plant, planner, success, collisions, standstill, faults=0):
+        return {
+            "plant": plant,
+            "planner": planner,
+            "runs": 20,
+            "success": success,
+            "collisions": collisions,
+            "standstill": standstill,
+            "faults": faults,
+        }
+
+    summary = [
+        row("reference", "paper", 10, 3.0, 9.0),  # another planner: not judged
+        row("reference", "rollout", 20, 0.1, 1.5),
+        row("bicycle", "rollout", 19, 0.2, 1.9),  # 95 %, twice the reference's: met
+        row("tyre", "rollout", 18, 0.0, 0.5),  # 90 %: missed
+        row("cs2_robot", "rollout", 20, 0.25, 0.5),  # more than twice the contacts
+        row("rate_car", "rollout", 20, 0.0, 2.5),  # stood still 2.5 s
+        row("cs3_rover", "rollout", 20, 0.0, 0.5, faults=1),
+    ]
+    rows = target_rows(summary)
+    assert [(r["plant"], r["met"]) for r in rows] == [
+        ("reference", True),
+        ("bicycle", True),
+        ("tyre", False),
+        ("cs2_robot", False),
+        ("rate_car", False),
+        ("cs3_rover", False),
+    ]
+    table = target_table(rows)
+    assert table[2] == ["bicycle", "95 %", "0.20", "0.10", "1.90", "met"]
+    assert target_rows(summary, "orca") == []

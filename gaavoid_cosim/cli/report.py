@@ -238,6 +238,8 @@ def cmd_report_plants(args: argparse.Namespace) -> int:
         prediction_table,
         run_plants_report,
         summary_table,
+        target_rows,
+        target_table,
     )
 
     for name in args.planners:
@@ -258,6 +260,9 @@ def cmd_report_plants(args: argparse.Namespace) -> int:
     )
     report = run_plants_report(config, progress=not args.quiet)
     tables = [summary_table(report.summary)]
+    goal = target_rows(report.summary, "rollout")
+    if goal:
+        tables.append(target_table(goal))
     if report.prediction:
         tables.append(prediction_table(report.prediction))
     for table in tables:
@@ -269,6 +274,7 @@ def cmd_report_plants(args: argparse.Namespace) -> int:
                     for i, (c, w) in enumerate(zip(r, widths, strict=True))
                 )
             )
+        print()
     print(f"report {report.html}")
     print(f"       {report.markdown}")
     return EXIT_OK

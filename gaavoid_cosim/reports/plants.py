@@ -61,6 +61,8 @@ __all__ = [
     "prepare_plants",
     "run_plants_report",
     "summary_table",
+    "target_rows",
+    "target_table",
 ]
 
 #: Sources of the Python-built plants (in the repository, not an import package).
@@ -736,6 +738,80 @@ def prediction_error(
     }
 
 
+#: The issue's targets on the paper scenario: arrival rate, contact onsets per run
+#: relative to the reference plant's, longest standstill before the goal (s).
+TARGET_SUCCESS, TARGET_CONTACT_RATIO, TARGET_STANDSTILL = 0.95, 2.0, 2.0
+
+
+def target_rows(summary: list[dict[str, Any]], planner: str = "rollout") -> list[dict[str, Any]]:
+    """Each plant against the targets, with ``planner``'s runs.
+
+    Targets: the goal reached in at least :data:`TARGET_SUCCESS` of the runs;
+    contact onsets per run at most :data:`TARGET_CONTACT_RATIO` times the
+    reference plant's (with the same planner; none allowed when the reference
+    has none); no standstill longer than :data:`TARGET_STANDSTILL` s before the
+    goal.  Empty when ``planner`` did not run.
+
+    Returns
+    -------
+    list of dict
+        ``plant``, ``arrival`` (fraction), ``collisions`` (per run),
+        ``reference_collisions``, ``standstill`` (s) and ``met`` (bool), per plant.
+    """
+    mine = [s for s in summary if s.get("planner", "paper") == planner]
+    ref = next((s for s in mine if s["plant"] == "reference"), None)
+    out = []
+    for s in mine:
+        arrival = s["success"] / s["runs"] if s["runs"] else 0.0
+        ref_c = ref["collisions"] if ref is not None else math.nan
+        contacts_ok = not math.isfinite(ref_c) or s["collisions"] <= TARGET_CONTACT_RATIO * ref_c
+        still_ok = not (s["standstill"] > TARGET_STANDSTILL)
+        met = arrival >= TARGET_SUCCESS and contacts_ok and still_ok and s["faults"] == 0
+        out.append(
+            {
+                "plant": s["plant"],
+                "arrival": arrival,
+                "collisions": s["collisions"],
+                "reference_collisions": ref_c,
+                "standstill": s["standstill"],
+                "met": met,
+            }
+        )
+    return out
+
+
+def target_table(rows: list[dict[str, Any]]) -> list[list[str]]:
+    """:func:`target_rows` as text cells, a header row first."""
+    head = [
+        "plant",
+        "arrival",
+        "contact onsets / run",
+        "reference's",
+        "longest standstill (s)",
+        "targets",
+    ]
+    body = [
+        [
+            r["plant"],
+            f"{100 * r['arrival']:.0f} %",
+            _fmt(r["collisions"]),
+            _fmt(r["reference_collisions"]),
+            _fmt(r["standstill"]),
+            "met" if r["met"] else "missed",
+        ]
+        for r in rows
+    ]
+    return [head, *body]
+
+
+def _targets_intro(planner: str) -> str:
+    return (
+        f"Targets, {planner} planner: the goal in at least {100 * TARGET_SUCCESS:.0f} % of "
+        f"the runs, contact onsets per run at most {TARGET_CONTACT_RATIO:g} times the "
+        f"reference plant's, no standstill longer than {TARGET_STANDSTILL:g} s before the goal."
+    )
+
+
 def _prediction_both(path: str | Path, mapping: str | Path | None) -> dict[str, Any]:
     """:func:`prediction_error` told the plant, and untold (``before_*`` keys)."""
     row = prediction_error(path, mapping)
@@ -907,6 +983,19 @@ def _prediction_intro() -> str:
 
 
 def _write_markdown(summary, rows, entries, config, figures, path: Path, prediction=()) -> Path:
+    goal = target_rows(summary, "rollout")
+    targets = (
+        [
+            "## Targets",
+            "",
+            _targets_intro("rollout"),
+            "",
+            _markdown_table(target_table(goal)),
+            "",
+        ]
+        if goal
+        else []
+    )
     predicted = (
         [
             "## Prediction",
@@ -926,6 +1015,7 @@ def _write_markdown(summary, rows, entries, config, figures, path: Path, predict
         "",
         _markdown_table(summary_table(summary)),
         "",
+        *targets,
         *predicted,
         "## Plants",
         "",
@@ -947,6 +1037,13 @@ def _write_markdown(summary, rows, entries, config, figures, path: Path, predict
 
 
 def _write_html(summary, rows, entries, config, figures, path: Path, prediction=()) -> Path:
+    goal = target_rows(summary, "rollout")
+    targets = (
+        f"<h2>Targets</h2><p>{html.escape(_targets_intro('rollout'))}</p>"
+        + _html_table(target_table(goal))
+        if goal
+        else ""
+    )
     imgs = "".join(
         f'<figure><img alt="{f.stem}" src="data:image/png;base64,'
         f'{base64.b64encode(f.read_bytes()).decode()}"/></figure>'
@@ -975,6 +1072,7 @@ img {{ max-width: 100%; }}
 <h1>Plant comparison</h1>
 <p>{html.escape(_intro(config))}</p>
 {_html_table(summary_table(summary))}
+{targets}
 {predicted}
 <h2>Plants</h2><ul>{plants}</ul>
 <h2>Figures</h2>{imgs}
