@@ -169,3 +169,39 @@ def test_every_run_uses_it_and_says_so(plants) -> None:
     record = described["plant_model"]
     assert record["kinematics"] == "front_steer, L 0.6 m, l_r 0.3 m, |delta| <= 35 deg (identified)"
     assert record["vehicle_source"] == "fmu parameters"
+
+
+def test_a_slow_or_faulting_plant_stops_the_experiments() -> None:
+    """Past the wall-clock budget, or after a fault, no further experiment runs."""
+    import time
+
+    from gaavoid_cosim.experiments.identify import IdentificationWarning, plant_model
+
+    class Slow:
+        info = None
+        resets = 0
+
+        def reset_pose(self, x0, y0, course0):
+            Slow.resets += 1
+            return {"x": x0, "y": y0, "psi": 0.0, "v": 0.0, "course": course0, "delta": 0.0}
+
+        def step(self, h, inputs):
+            time.sleep(0.01)
+            return {"x": 0.0, "y": 0.0, "psi": 0.0, "v": 0.0, "course": 0.0, "delta": 0.0}
+
+        def speed_sensitivity(self, h):  # pragma: no cover
+            return None
+
+    with pytest.warns(IdentificationWarning, match="took more than 0.05 s of wall-clock time"):
+        model = plant_model(Slow(), 1 / 30, budget=0.05)
+    assert model.problems[1] == "the speed and steering experiments skipped"
+    assert Slow.resets == 1 and model.kinematics == Kinematics()
+
+    class Crashes(Slow):
+        def step(self, h, inputs):
+            raise OSError("the plant process died")
+
+    Slow.resets = 0
+    with pytest.warns(IdentificationWarning, match=r"turn experiment failed \(OSError: the plant"):
+        model = plant_model(Crashes(), 1 / 30)
+    assert Slow.resets == 1  # the speed experiment did not reset it again

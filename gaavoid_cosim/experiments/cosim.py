@@ -163,13 +163,12 @@ class CoSimulation:
         )
         # Refuse an absurd run before anything starts.
         self._frames_for(self.config.duration)
+        fmu: str | Path | None = None  # the FMU file this co-simulation opened
         if plant is None or isinstance(plant, str | Path):
             path = plant if plant is not None else self.config.plant
+            fmu = path if path is not None else default_plant_path()
             self.plant: PlantLike = open_run_plant(
-                path if path is not None else default_plant_path(),
-                self.config.rtol,
-                self.config.plant_map_path(),
-                self.limits,
+                fmu, self.config.rtol, self.config.plant_map_path(), self.limits
             )
         else:
             self.plant = plant
@@ -189,7 +188,7 @@ class CoSimulation:
 
             stack = self.config.stack_config(self.scenario.run.frame_rate)
             h = self.scenario.run.frame_period
-            model = plant_model(self.plant, h)
+            model = plant_model(self.plant, h, probe=self._probe(fmu))
             stack = stack_for_plant(stack, self.plant, h, model=model)
             self.plant_model = model.record()
             self.controller = PaperController(stack, planner=planner)
@@ -199,6 +198,30 @@ class CoSimulation:
         self._world: World | None = None
         self._seed = self.config.seed
         self._closed = False
+
+    def _probe(self, fmu: str | Path | None):
+        """A foreign FMU stepped in this process is identified in a child process.
+
+        The experiments (:func:`~gaavoid_cosim.experiments.identify.plant_model`)
+        step the plant before the run; run in this process, a crash in them
+        would end it before the run's log starts.  None: the experiments step
+        the run's plant (isolated already, the project's own build, or a plant
+        object).
+        """
+        from gaavoid_cosim.experiments.limits import is_own_plant
+
+        if fmu is None or self.limits.isolates(fmu) or is_own_plant(fmu):
+            return None
+        from gaavoid_cosim.fmi.isolated import IsolatedPlant
+
+        limits, config = self.limits, self.config
+        return lambda: IsolatedPlant(
+            fmu,
+            rtol=config.rtol,
+            mapping=config.plant_map_path(),
+            step_timeout=limits.step_timeout,
+            start_timeout=limits.start_timeout,
+        )
 
     # ------------------------------------------------------------ lifecycle
     def __enter__(self) -> CoSimulation:

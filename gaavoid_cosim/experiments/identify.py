@@ -30,7 +30,10 @@ dynamics (``r_w = 1`` m, ``J_w = 0``).
 from __future__ import annotations
 
 import math
+import time
 import warnings
+from collections.abc import Callable
+from contextlib import AbstractContextManager as ContextManager
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -434,39 +437,95 @@ def _why(exc: BaseException) -> str:
     return text if isinstance(exc, IdentificationError) else f"{type(exc).__name__}: {text}"
 
 
-def _measure(plant: PlantLike, h: float, start: tuple[float, float, float]) -> PlantModel:
+#: Wall-clock time the experiments on one plant may take, s; a slower plant keeps the defaults.
+WALL_BUDGET = 5.0
+
+
+class _Budgeted:
+    """``plant`` whose ``reset_pose`` and ``step`` stop the experiments past a deadline."""
+
+    def __init__(self, plant: PlantLike, budget: float) -> None:
+        self._plant, self._budget = plant, budget
+        self._deadline = time.perf_counter() + budget
+
+    def _check(self) -> None:
+        if time.perf_counter() > self._deadline:
+            raise _Stop(f"the experiments took more than {self._budget:g} s of wall-clock time")
+
+    def reset_pose(self, x0: float, y0: float, course0: float) -> dict[str, float]:
+        self._check()
+        return self._plant.reset_pose(x0, y0, course0)
+
+    def step(self, h: float, inputs: dict[str, float]) -> dict[str, float]:
+        self._check()
+        return self._plant.step(h, inputs)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._plant, name)
+
+
+class _Stop(IdentificationError):
+    """Stop every further experiment (the wall-clock budget ran out)."""
+
+
+def _measure(
+    plant: PlantLike, h: float, start: tuple[float, float, float], budget: float
+) -> PlantModel:
+    """The parts in order; after a fault of the plant (or the budget) the rest keep defaults."""
     problems: list[str] = []
+    timed: Any = _Budgeted(plant, budget)
     declared = getattr(getattr(plant, "mapping", None), "kinematics", None)
     if declared is not None:
         declared = declared.with_source("declared")
-    vehicle, vehicle_source = None, "default"
-    try:
-        params = _fmu_parameters(plant, start)
-        if params:
-            vehicle, vehicle_source = VehicleModel.from_parameters(params), "fmu parameters"
-    except Exception as exc:  # noqa: BLE001 - any fault of the plant: a warning, defaults kept
-        problems.append(f"reading its parameters failed ({_why(exc)})")
+    vehicle: VehicleModel | None = None
+    vehicle_source = "default"
+    stopped = False
+
+    def attempt(what: str, fn: Any) -> Any:
+        nonlocal stopped
+        if stopped:
+            problems.append(f"{what} skipped")
+            return None
+        try:
+            return fn()
+        except Exception as exc:  # noqa: BLE001 - any fault of the plant: a warning, defaults
+            problems.append(f"{what} failed ({_why(exc)})")
+            # a faulting plant (crash, hang, error status) or the budget: no more experiments
+            stopped = isinstance(exc, _Stop) or not isinstance(exc, IdentificationError)
+            return None
+
+    params = attempt("reading its parameters", lambda: _fmu_parameters(timed, start))
+    if params:
+        vehicle, vehicle_source = VehicleModel.from_parameters(params), "fmu parameters"
     kinematics = declared
     if kinematics is None:
-        try:
-            kinematics = identify_kinematics(plant, h=h, start=start)
-        except Exception as exc:  # noqa: BLE001
-            problems.append(f"the turn experiment failed ({_why(exc)})")
-            kinematics = Kinematics()
+        kinematics = attempt(
+            "the turn experiment", lambda: identify_kinematics(timed, h=h, start=start)
+        )
+    kinematics = kinematics if kinematics is not None else Kinematics()
     identity = None
     if vehicle is None:
-        try:
-            identity = identify_plant(plant, h=h, declared=kinematics, start=start)
-            vehicle = VehicleModel.from_parameters(identity.parameters())
-            vehicle_source = "identified"
-        except Exception as exc:  # noqa: BLE001
-            problems.append(f"the speed and steering experiments failed ({_why(exc)})")
-            vehicle, vehicle_source = VehicleModel.reference(), "default"
+        identity = attempt(
+            "the speed and steering experiments",
+            lambda: identify_plant(timed, h=h, declared=kinematics, start=start),
+        )
+        if identity is not None:
+            vehicle, vehicle_source = (
+                VehicleModel.from_parameters(identity.parameters()),
+                "identified",
+            )
+    if vehicle is None:
+        vehicle = VehicleModel.reference()
     return PlantModel(kinematics, vehicle, vehicle_source, identity, tuple(problems))
 
 
 def plant_model(
-    plant: PlantLike, h: float, *, start: tuple[float, float, float] = START
+    plant: PlantLike,
+    h: float,
+    *,
+    start: tuple[float, float, float] = START,
+    budget: float = WALL_BUDGET,
+    probe: Callable[[], ContextManager[PlantLike]] | None = None,
 ) -> PlantModel:
     """What the controllers are told about ``plant``: its kinematic class and model.
 
@@ -490,18 +549,40 @@ def plant_model(
         Frame period, s.
     start : tuple of float
         Start pose of the experiments ``(x0, y0, course0)``, m and rad.
+    budget : float
+        Wall-clock time the experiments may take, s (:data:`WALL_BUDGET`).
+    probe : callable, optional
+        Opens another instance of the same plant for the experiments (a
+        context manager; e.g. the FMU in a child process, so that a crash in
+        them cannot end this process); called only when ``plant`` is not
+        measured yet.  Default: the experiments step ``plant`` itself.
 
     Returns
     -------
     PlantModel
         A part that cannot be measured (the plant faults, does not move, ...)
         keeps the reference plant's default; an :class:`IdentificationWarning`
-        names the plant and why.
+        names the plant and why.  After a fault of the plant (an exception
+        other than :class:`IdentificationError`: a crash, a hang, an error
+        status) or past ``budget`` no further experiment is run: the run that
+        follows meets the fault itself.
     """
     key = _cache_key(plant, h, start)
     if key is not None and key in _MODELS:
         return _MODELS[key]
-    model = _measure(plant, h, start)
+    if probe is None:
+        model = _measure(plant, h, start, budget)
+    else:
+        try:
+            with probe() as other:
+                model = _measure(other, h, start, budget)
+        except Exception as exc:  # noqa: BLE001 - the probe did not open: defaults, a warning
+            model = PlantModel(
+                Kinematics(),
+                VehicleModel.reference(),
+                "default",
+                problems=(f"opening it for the experiments failed ({_why(exc)})",),
+            )
     if model.problems:
         name = getattr(getattr(plant, "info", None), "path", None) or type(plant).__name__
         warnings.warn(
