@@ -7,7 +7,8 @@ typed functions compiled by `numba <https://numba.pydata.org>`_
 * the speed PID with its filtered derivative, conditional anti-windup and the
   MIT-rule gain step (:func:`speed_step`), and the bookkeeping when another
   rule overrides its torque (:func:`speed_override`);
-* the steering command with the brake rule (:func:`steer_step`) and the
+* the steering command with the brake rule (:func:`steer_step`: the law of
+  the plant's kinematic class, the brake trigger and the creep speed) and the
   course error it is based on (:func:`course_error`);
 * the actuation rule (:func:`actuate`);
 * the Eq. 12 reference average (:func:`reference_push`);
@@ -15,7 +16,7 @@ typed functions compiled by `numba <https://numba.pydata.org>`_
 * the paper mode's VO and wall tests with the Eq. 5 fitness
   (:func:`paper_bind`, :func:`paper_evaluate`);
 * the rollout of candidate velocities through the closed loop
-  (:func:`rollout_batch`);
+  (:func:`rollout_batch`; a ``front_steer`` plant as a kinematic bicycle);
 * the genetic algorithm: initial population, tournaments, crossover, mutation,
   elites (:func:`ga_children`), and whole searches for the two built-in modes
   (:func:`ga_paper`, :func:`ga_rollout`).

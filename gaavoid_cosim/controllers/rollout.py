@@ -34,6 +34,21 @@ Model
   4 mm/s in speed (the stop: the plant's ``tanh`` creep) and 0.1 mrad in
   course; ``tests/test_controllers_rollout.py`` holds them to 5 mm, 0.01 m/s
   and 2 mrad.
+* **Plant of another kinematic class** (:attr:`LoopModel.kinematics`).  For
+  ``front_steer`` (a car, :mod:`gaavoid_cosim.core.kinematics`) the same
+  speed and servo solutions move the speed and the steering angle ``delta``;
+  the body then yaws as a kinematic bicycle, ``dpsi = dist cos(beta) tan(delta)
+  / L`` with ``beta = atan(l_r tan(delta) / L)`` taken at the frame's mean
+  steering angle, the course is ``psi + beta`` and the position advances
+  along the frame's mean course; the footprint turns with ``psi`` (obstacles
+  and walls).  The emergency brake holds the steering angle.  Against a
+  direct CVODES integration of the bicycle plant
+  (:mod:`plant_models.bicycle`, ``L = 0.6`` m, ``l_r = 0.3`` m) through the same
+  controllers, over 1 s from 2.4 m/s (straight, turns of up to 70 degrees,
+  stop, emergency brake) the largest errors are 0.83 mm in position, 8.4 mm/s
+  in speed (the emergency stop's ``tanh`` creep) and 0.6 mrad in course; the
+  tests hold them to 5 mm, 0.01 m/s and 5 mrad.  ``all_wheel_steer`` runs the
+  code above, unchanged.
 * **Obstacles** move in straight lines and bounce off the walls exactly as the
   world moves them (:func:`predict_obstacles`): for a perceived obstacle the
   prediction is exact.  Obstacles outside the sensing range are unknown.
@@ -64,7 +79,8 @@ Judgement (:class:`RolloutConfig`)
   |heading error to the goal| / w_max``, per second of horizon used (0 time
   to go once in the goal box; 1 for driving straight at the goal at
   ``v_max``): it values turning toward the goal, which at rest must happen
-  before any driving (the 2 degree brake rule cuts the drive).  ``S`` is the
+  before any driving (the 2 degree brake rule cuts the drive; a car creeps,
+  :mod:`~gaavoid_cosim.controllers.steering`).  ``S`` is the
   cosine between the repulsion Eq. 1 and the predicted displacement, ``C`` the
   paper's Eq. 4 on the command; the clearance term (``clearance_weight``,
   default 0) penalises a path close to its margin.
@@ -76,8 +92,9 @@ Judgement (:class:`RolloutConfig`)
   1. the fittest feasible velocity of the planner's fan (``source="fan"``);
   2. the emergency brake (``source="brake"``): the stack cuts the drive,
      applies ``LoopModel.brake_torque`` (10 N.m) per wheel and holds the
-     course; it is chosen when its own stopping path, followed by standing
-     still to the end of the tail, is itself feasible;
+     course (a car: its steering angle); it is chosen when its own stopping
+     path, followed by standing still to the end of the tail, is itself
+     feasible;
   3. otherwise the option (population, fan or the brake) whose predicted
      first contact is latest, then with the fewest frames in contact, then
      with the largest slack (``source="longest_ttc"`` or ``"brake"``).  Its
@@ -136,6 +153,7 @@ from gaavoid_cosim.world.runtime import fold_motion
 
 __all__ = [
     "OUTPUTS",
+    "PLANT_PARAMETERS",
     "LoopModel",
     "LoopState",
     "RolloutConfig",
