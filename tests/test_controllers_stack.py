@@ -95,6 +95,22 @@ def test_emergency_brake_cuts_drive_and_holds_course():
     assert cmd.record["planner_fallback"] == 1.0
 
 
+def test_emergency_brake_of_a_car_holds_its_steering():
+    from gaavoid_cosim.core.kinematics import Kinematics
+
+    car = Kinematics("front_steer", wheelbase=0.6, rear_axle=0.3)
+    cfg = replace(RunConfig(planner="rollout").stack_config(), kinematics=car)
+    ctrl = PaperController(cfg)
+    ctrl.reset(0)
+    ctrl.planner = _Braking()
+    world = World(load_scenario("paper"), seed=0)
+    # body yawed 1.2 rad, wheels at 0.3 rad: course = psi + atan(tan(0.3) / 2)
+    state = RobotState(x=5.0, y=5.0, psi=1.2, v=2.5, course=1.2 + car.side_slip(0.3), delta=0.3)
+    cmd = ctrl.step(0.0, state, world, None)
+    assert cmd.inputs["tau_fl"] == 0.0 and cmd.inputs["tau_brake"] == cfg.loop.brake_torque
+    assert cmd.inputs["delta_cmd"] == 0.3  # not course - psi, which a car cannot hold at rest
+
+
 @pytest.mark.slow
 def test_cli_run_selects_the_rollout_mode(tmp_path: Path, reference_fmu: Path):
     from gaavoid_cosim.cli import main
