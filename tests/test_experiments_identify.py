@@ -205,3 +205,13 @@ def test_a_slow_or_faulting_plant_stops_the_experiments() -> None:
     with pytest.warns(IdentificationWarning, match=r"turn experiment failed \(OSError: the plant"):
         model = plant_model(Crashes(), 1 / 30)
     assert Slow.resets == 1  # the speed experiment did not reset it again
+
+
+def test_a_motor_lag_does_not_bias_the_speed_fit(plants) -> None:
+    """cs3_rover: the reference robot behind a 0.05 s motor lag and foreign names."""
+    entry = plants["cs3_rover"]
+    with Plant(entry.path, mapping=entry.mapping) as plant:
+        ident = identify_plant(plant)
+    a, b, c = _reference_truth()
+    assert (ident.a, ident.b, ident.c) == pytest.approx((a, b, c), rel=0.03)
+    assert ident.brake_ratio == pytest.approx(-1.0, abs=0.02)

@@ -12,7 +12,8 @@ needs) and least-squares fits:
    ``v' = alpha v + beta T + beta_b B + gamma``.  The continuous model
    ``dv/dt = b (T - B) - a v - c`` (the reference plant's form) follows:
    ``a = -ln(alpha) / h``, ``b = beta a / (1 - alpha)``, ``c = -gamma a / (1 - alpha)``.
-   The drive steps through 4, 1, 0 N.m and a brake of 2 N.m.
+   The drive steps through 4, 1, 0 N.m and a brake of 2 N.m; the first
+   :data:`SETTLE` frames after each step are left out (a motor's lag settles).
 2. **Steering servo**: a 0.4 rad step of ``delta_cmd``; the largest rate seen is
    the rate limit ``w_max``, the settling near the command gives ``tau_steer``.
 3. **Kinematic class** (unless declared): a turn at about 0.5 m/s; a body that
@@ -67,6 +68,9 @@ SPEED_PHASES: tuple[tuple[float, float, int], ...] = (
 
 #: Speeds below this are left out of the speed fit (the smoothed sign of friction), m/s.
 FIT_MIN_SPEED = 0.2
+
+#: Frames after each change of torque left out of the speed fit (a drive line's lag settles).
+SETTLE = 5
 
 #: Steering step of the servo experiment, rad.
 SERVO_STEP = 0.4
@@ -202,18 +206,21 @@ def _speed(
     """The speed experiment: ``(a, b, c, brake_ratio, fit_rms)``."""
     out = plant.reset_pose(*start)
     straight = float(out["delta"])
-    v, drive, brake = [float(out["v"])], [], []
+    v, drive, brake, since = [float(out["v"])], [], [], []
     for per_wheel, per_brake, frames in SPEED_PHASES:
-        for _ in range(frames):
+        for k in range(frames):
             out = plant.step(h, _inputs(per_wheel, per_brake, straight))
             v.append(float(out["v"]))
             drive.append(4.0 * per_wheel)
             brake.append(4.0 * per_brake)
+            since.append(k)
     speeds = np.asarray(v)
     if not np.all(np.isfinite(speeds)):
         raise IdentificationError("the speed output became non-finite during the experiment")
     rows = [
-        k for k in range(len(drive)) if speeds[k] > FIT_MIN_SPEED and speeds[k + 1] > FIT_MIN_SPEED
+        k
+        for k in range(len(drive))
+        if speeds[k] > FIT_MIN_SPEED and speeds[k + 1] > FIT_MIN_SPEED and since[k] >= SETTLE
     ]
     if len(rows) < 10:
         raise IdentificationError(
