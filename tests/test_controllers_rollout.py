@@ -619,7 +619,10 @@ def test_car_emergency_brake_holds_the_steering():
 
 def test_reference_robot_model_is_not_the_car_model():
     """The same turn predicted with each class: the car's path differs (it must yaw)."""
-    ref_loop, car_loop = R.LoopModel(), R.LoopModel(kinematics=_car())
+    from gaavoid_cosim.controllers.steering import SteeringConfig
+
+    cut = SteeringConfig(creep_speed=0.0)  # the same brake rule for both
+    ref_loop, car_loop = R.LoopModel(steering=cut), R.LoopModel(steering=cut, kinematics=_car())
     paths = []
     for loop in (ref_loop, car_loop):
         state = R.LoopState.at_rest(loop, speed=2.0, course=math.pi / 2, psi=math.pi / 2)
@@ -628,9 +631,7 @@ def test_reference_robot_model_is_not_the_car_model():
             np.zeros(2), ObstacleSet.empty(), PLANE, HALF,
         )  # fmt: skip
         paths.append(R.rollout(prob, np.array([[3.0, 0.0]]), trajectory=True).trajectory[0])
-    # the same longitudinal model and brake rule down to the car's creep speed (0.7 m/s),
-    # below which the car keeps driving while it turns; its course lags: it must yaw
-    fast = paths[0][:, 2] > 0.75
-    np.testing.assert_array_equal(paths[1][fast, 2], paths[0][fast, 2])
-    assert paths[1][-1, 2] > paths[0][-1, 2] + 0.05
+    # the same longitudinal model and brake rule while both are turning, but the car's
+    # course lags: it must yaw
+    np.testing.assert_array_equal(paths[1][:20, 2], paths[0][:20, 2])
     assert paths[1][-1, 3] - paths[0][-1, 3] > 0.1

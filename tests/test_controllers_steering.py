@@ -145,7 +145,8 @@ def test_options_reject_bad_values(field, value, match):
 
 def test_creep_speed_by_kinematic_class():
     assert SteeringConfig().creep_for(Kinematics()) == 0.0
-    assert SteeringConfig().creep_for(car()) == FRONT_STEER_CREEP
+    assert SteeringConfig().creep_for(car()) == FRONT_STEER_CREEP == math.inf
+    assert not SteeringController(kinematics=car()).step(0.0, heading(2.0), state(v=3.0)).cuts_drive
     assert SteeringConfig(creep_speed=0.2).creep_for(car()) == 0.2
     assert SteeringConfig(creep_speed=math.inf).creep_for(Kinematics()) == math.inf
     with pytest.raises(ValueError, match="kinematics must be a Kinematics"):
@@ -220,7 +221,7 @@ def test_front_steer_limits():
 
 
 def test_front_steer_course_converges_on_a_bicycle():
-    """Closed loop on the bicycle's equations: a 90 deg turn from rest with creeping."""
+    """Closed loop on the bicycle's equations: a 90 deg turn from rest, driving through it."""
     kin = car()
     ctl = SteeringController(kinematics=kin)
     h, v, psi, delta, chi = 1.0 / 30.0, 0.0, 0.0, 0.0, 0.0
@@ -228,7 +229,7 @@ def test_front_steer_course_converges_on_a_bicycle():
     for k in range(150):
         cmd = ctl.step(k * h, heading(target), state(course=chi, psi=psi, v=v, delta=delta))
         delta += max(min(cmd.delta_cmd - delta, math.pi / 2 * h), -math.pi / 2 * h)
-        v = 0.0 if cmd.cuts_drive else min(v + 0.1, FRONT_STEER_CREEP * 1.2)
+        v = 0.0 if cmd.cuts_drive else min(v + 0.1, 1.0)  # never cut: drives at 1 m/s
         psi += v * math.cos(kin.side_slip(delta)) * math.tan(delta) / 0.6 * h
         chi = psi + kin.side_slip(delta)
     assert abs(chi - target) < math.radians(2) and abs(psi - target) < math.radians(5)

@@ -44,9 +44,9 @@ Model
   and walls).  The emergency brake holds the steering angle.  Against a
   direct CVODES integration of the bicycle plant
   (:mod:`plant_models.bicycle`, ``L = 0.6`` m, ``l_r = 0.3`` m) through the same
-  controllers, over 1 s from 2.4 m/s (straight, turns of up to 70 degrees,
-  stop, emergency brake) the largest errors are 0.83 mm in position, 8.4 mm/s
-  in speed (the emergency stop's ``tanh`` creep) and 0.6 mrad in course; the
+  controllers, over 1 s from 2.4 m/s (straight, turns of up to 120 degrees,
+  stop, emergency brake) the largest errors are 2.4 mm in position, 8.4 mm/s
+  in speed (the emergency stop's ``tanh`` creep) and 1.1 mrad in course; the
   tests hold them to 5 mm, 0.01 m/s and 5 mrad.  ``all_wheel_steer`` runs the
   code above, unchanged.
 * **Obstacles** move in straight lines and bounce off the walls exactly as the

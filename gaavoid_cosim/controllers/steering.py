@@ -54,8 +54,15 @@ What makes it fire is :attr:`SteeringConfig.brake_trigger`:
 default for ``all_wheel_steer``: the robot first turns its wheels, then
 drives); ``inf`` never cuts it.  A car cannot turn in place: at rest with a
 large course error a cut drive would stand it still for good, so its default
-(``creep_speed = None``, by kinematic class) is :data:`FRONT_STEER_CREEP`: below
-that speed the drive stays on while it turns.
+(``creep_speed = None``, by kinematic class) is :data:`FRONT_STEER_CREEP`,
+``inf``: the drive is never cut, and the steering brake alone slows it while
+its course is off.  Its turning circle is set by the steering angle, not by
+the speed, so slowing to a crawl buys a car no tighter turn, only a slower
+one.  Measured on the project's bicycle (paper scenario and the dense one,
+seeds 0-19, rollout planner): creep speeds 0.5, 0.7 and 1.0 m/s all arrive
+on the paper scenario with no contact; on the dense scenario 0.7 m/s gives
+1.55 contact onsets per run, 1.5 m/s 1.45, ``inf`` 0.45 (the reference plant
+0.55 on the same seeds); ``docs/planner.md`` has the table.
 
 The default ``k_brake = 1`` N.m per m/s per wheel gives, on the reference
 plant (``r m_eff`` about 4 kg.m), a deceleration of about ``|v|`` m/s^2: a
@@ -90,8 +97,9 @@ __all__ = [
 #: What can fire the brake rule (:attr:`SteeringConfig.brake_trigger`).
 BRAKE_TRIGGERS: tuple[str, ...] = K.TRIGGERS
 
-#: Creep speed of a ``front_steer`` plant when ``SteeringConfig.creep_speed`` is None, m/s.
-FRONT_STEER_CREEP = 0.7
+#: Creep speed of a ``front_steer`` plant when ``SteeringConfig.creep_speed`` is None, m/s:
+#: never cut the drive (measured best of 0.5, 0.7, 1.0, 1.5 m/s and inf; module docstring).
+FRONT_STEER_CREEP = math.inf
 
 #: Steering limit of a ``front_steer`` plant that declares none, rad (35 degrees).
 FRONT_STEER_MAX = math.radians(35.0)
