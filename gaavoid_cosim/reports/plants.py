@@ -10,7 +10,7 @@ bicycle      car-like kinematic bicycle, centre between the axles     CasADi, FM
 tyre         four steered wheels on slipping tyres, rigid-body yaw    CasADi, FMI 3.0 ME
 cs2_robot    the reference equations in Python, RK4 inside the FMU    pythonfmu, FMI 2.0 CS
 cs3_rover    compass degrees, km/h, total torque, motor lag; mapped   pythonfmu3, FMI 3.0 CS
-rate_car     a car steered by a rate, foreign names, no units; mapped pythonfmu3, FMI 3.0 CS
+rate_car     car steered by a rate, foreign names, no units; mapped   pythonfmu3, FMI 3.0 CS
 ===========  =======================================================  =====================
 
 :func:`prepare_plants` builds them into a work directory (the CasADi ones with
