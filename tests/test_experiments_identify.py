@@ -215,3 +215,18 @@ def test_a_motor_lag_does_not_bias_the_speed_fit(plants) -> None:
     a, b, c = _reference_truth()
     assert (ident.a, ident.b, ident.c) == pytest.approx((a, b, c), rel=0.03)
     assert ident.brake_ratio == pytest.approx(-1.0, abs=0.02)
+
+
+def test_absurd_fmu_parameters_are_a_warning_not_a_crash(plants, tmp_path) -> None:
+    """A mapping that sets b_v = 0: the rollout's model cannot come from it; identified instead."""
+    from gaavoid_cosim.experiments.identify import IdentificationWarning, plant_model
+
+    mapping = tmp_path / "zero.map.toml"
+    mapping.write_text("version = 2\n[parameters]\nb_v = 0.0\n")
+    with Plant(plants["reference"].path, mapping=mapping) as plant:
+        with pytest.warns(
+            IdentificationWarning, match=r"reading its parameters failed \(VehicleModel.b_v must"
+        ):
+            model = plant_model(plant, 1 / 30)
+    assert model.vehicle_source == "identified"
+    assert model.vehicle.b_v / model.vehicle.m_eff == pytest.approx(0.0, abs=1e-4)  # no drag

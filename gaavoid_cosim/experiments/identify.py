@@ -501,9 +501,16 @@ def _measure(
             stopped = isinstance(exc, _Stop) or not isinstance(exc, IdentificationError)
             return None
 
-    params = attempt("reading its parameters", lambda: _fmu_parameters(timed, start))
-    if params:
-        vehicle, vehicle_source = VehicleModel.from_parameters(params), "fmu parameters"
+    def from_fmu() -> VehicleModel | None:
+        params = _fmu_parameters(timed, start)
+        try:
+            return VehicleModel.from_parameters(params) if params else None
+        except ValueError as exc:  # values out of range: not a fault of the plant
+            raise IdentificationError(str(exc)) from None
+
+    vehicle = attempt("reading its parameters", from_fmu)
+    if vehicle is not None:
+        vehicle_source = "fmu parameters"
     kinematics = declared
     if kinematics is None:
         kinematics = attempt(
@@ -517,10 +524,9 @@ def _measure(
             lambda: identify_plant(timed, h=h, declared=kinematics, start=start),
         )
         if identity is not None:
-            vehicle, vehicle_source = (
-                VehicleModel.from_parameters(identity.parameters()),
-                "identified",
-            )
+            fitted = identity.parameters()
+            vehicle = attempt("the identified model", lambda: VehicleModel.from_parameters(fitted))
+            vehicle_source = "identified" if vehicle is not None else "default"
     if vehicle is None:
         vehicle = VehicleModel.reference()
     return PlantModel(kinematics, vehicle, vehicle_source, identity, tuple(problems))
