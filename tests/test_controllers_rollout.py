@@ -635,3 +635,51 @@ def test_reference_robot_model_is_not_the_car_model():
     # course lags: it must yaw
     np.testing.assert_array_equal(paths[1][:20, 2], paths[0][:20, 2])
     assert paths[1][-1, 3] - paths[0][-1, 3] > 0.1
+
+
+def _closing_scene(creep_speed):
+    """A car at rest, three obstacles closing in (paper scenario, seed 17, t = 0.70 s, rounded)."""
+    from gaavoid_cosim.controllers.steering import SteeringConfig
+
+    loop = R.LoopModel(steering=SteeringConfig(creep_speed=creep_speed), kinematics=_car())
+    state = dataclasses.replace(
+        R.LoopState.at_rest(loop, speed=0.0, course=math.pi / 2, psi=math.pi / 2), ref_count=10
+    )
+    obs = obstacles(
+        [[3.664, 2.087], [6.016, 2.944], [4.776, 3.156]],
+        [[0.531, 0.848], [-0.765, -0.644], [1.73, 1.004]],
+        [0.25, 0.25, 0.2],
+    )
+    scene = inputs(position=(5.0, 1.0), obs=obs, loop=state, previous=(0.0, 0.0))
+    return R.RolloutEvaluator(PlannerConfig(mode="rollout"), loop), scene
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_car_at_rest_drives_away_from_closing_obstacles(seed):
+    """Standing still is no escape for a car; with its drive never cut it is predicted to leave.
+
+    With the drive cut above 0.7 m/s while the course is off (the car's former
+    default), no held command of a 192-velocity fan is predicted clear and the
+    planner keeps the car at rest (it stood 2.67 s on this seed of the
+    rate-steered car); with the default (never cut) the GA finds a moving plan
+    whose predicted path is clear.
+    """
+    ang = np.linspace(0.0, 2.0 * np.pi, 48, endpoint=False)
+    fan = np.concatenate([np.column_stack([np.cos(ang), np.sin(ang)]) * s for s in (1, 2, 3, 3.5)])
+    found = {}
+    for creep in (0.7, None):
+        ev, scene = _closing_scene(creep)
+        clear = ev.bind(scene).evaluate(np.vstack([fan, np.zeros((1, 2))])).feasible
+        assert not clear[-1]  # standing still is not clear either
+        pl = GAPlanner(PlannerConfig(mode="rollout"), seed=seed, evaluator=ev)
+        v = pl.step(0.0, scene)
+        found[creep] = (int(clear[:-1].sum()), v, pl.last_decision)
+    n_cut, v_cut, d_cut = found[0.7]
+    assert n_cut == 0 and not d_cut.feasible and np.linalg.norm(v_cut) == 0.0
+    n_on, v_on, d_on = found[None]
+    assert n_on > 20 and d_on.source == "ga" and d_on.feasible
+    assert np.linalg.norm(v_on) > 1.0
+    ev, scene = _closing_scene(None)
+    res = R.rollout(ev.bind(scene).problem, v_on[None], trajectory=True)
+    assert res["first_violation"][0] > ev.bind(scene).problem.frames  # its path is clear
+    assert res.trajectory[0][-1, 2] > 1.0  # and it drives off
