@@ -549,3 +549,149 @@ def test_unusual_search_settings_still_give_bounded_output(kw):
     for scene in (make_inputs(obs=ring(centre=(5.0, 5.0))), make_inputs(previous=(1.0, 0.0))):
         v = pl.step(0.0, scene)
         assert np.isfinite(v).all() and math.hypot(*v) <= cfg.v_max
+
+
+# ----------------------------------------------------------------------------- readings of S
+def _inputs_with_world(rng, n_world: int) -> PlannerInputs:
+    world = obstacles(
+        rng.uniform(-1, 11, (n_world, 2)),
+        rng.uniform(-2, 2, (n_world, 2)),
+        rng.uniform(0.1, 0.5, n_world),
+    )
+    position = rng.uniform(1.0, 9.0, 2)
+    seen = perceive(position, world, 3.0)
+    return make_inputs(
+        position=position,
+        goal=rng.uniform(0, 20, 2),
+        obs=seen,
+        previous=rng.uniform(-3, 3, 2),
+        world_obstacles=world,
+    )
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {"safety_speed": "speed"},
+        {"safety_zero": "one"},
+        {"repulsion_range": math.inf},
+        {"repulsion_range": 2.0},
+        {"repulsion_range": 6.0, "repulsion_measure": "centre"},
+        {"repulsion_range": 2.0, "safety_speed": "speed", "safety_zero": "one"},
+    ],
+)
+def test_readings_of_s_agree_with_the_reference_definitions(changes) -> None:
+    """The compiled fitness equals Eq. 5 from fitness_terms under every reading of S."""
+    rng = np.random.default_rng(11)
+    cfg = PlannerConfig(weights=(0.5, 0.35, 0.15), **changes)
+    for _ in range(30):
+        inputs = _inputs_with_world(rng, int(rng.integers(0, 12)))
+        cand = rng.uniform(-2.5, 2.5, (40, 2))
+        cand[0] = 0.0
+        ev = PaperEvaluator(cfg).bind(inputs).evaluate(cand)
+        s, g, c = fitness_terms(cand, inputs, cfg.v_max, cfg)
+        f = 0.5 * s + 0.35 * g + 0.15 * c
+        ok = ev.feasible
+        np.testing.assert_allclose(ev.fitness[ok], f[ok], rtol=0, atol=1e-12)
+
+
+def test_default_readings_of_s_are_todays_fitness() -> None:
+    """Naming the defaults changes no bit of the fitness."""
+    rng = np.random.default_rng(12)
+    plain = PlannerConfig(weights=(0.5, 0.35, 0.15))
+    named = PlannerConfig(
+        weights=(0.5, 0.35, 0.15), repulsion_range=None, safety_zero="zero", safety_speed="cosine"
+    )
+    for _ in range(20):
+        inputs = _inputs_with_world(rng, int(rng.integers(0, 12)))
+        cand = rng.uniform(-2.5, 2.5, (40, 2))
+        a = PaperEvaluator(plain).bind(inputs).evaluate(cand)
+        b = PaperEvaluator(named).bind(inputs).evaluate(cand)
+        np.testing.assert_array_equal(a.fitness, b.fitness)
+    assert not PaperEvaluator(plain).needs_world_obstacles
+
+
+def test_safety_speed_scores_a_fast_escape_above_a_slow_one() -> None:
+    obs = obstacles([5.0, 6.0], [0.0, 0.0], [0.2])  # R points to -y
+    inputs = make_inputs(position=(5.0, 5.0), goal=(9.0, 5.0), obs=obs)
+    away = np.array([[0.0, -0.5], [0.0, -3.0]])  # slow and fast, straight away from it
+    cosine = PaperEvaluator(PlannerConfig(weights=(1.0, 0.0, 0.0))).bind(inputs).evaluate(away)
+    speed = (
+        PaperEvaluator(PlannerConfig(weights=(1.0, 0.0, 0.0), safety_speed="speed"))
+        .bind(inputs)
+        .evaluate(away)
+    )
+    assert cosine.fitness[0] == pytest.approx(cosine.fitness[1]) == pytest.approx(1.0)
+    np.testing.assert_allclose(speed.fitness, [0.5 / 3.5, 3.0 / 3.5])
+
+
+def test_repulsion_range_takes_the_world_obstacles_the_perception_left_out() -> None:
+    near = obstacles([5.0, 7.0], [0.0, 0.0], [0.3])
+    far = obstacles([[5.0, 7.0], [9.0, 5.0]], np.zeros((2, 2)), [0.3, 0.5])
+    inputs = make_inputs(position=(5.0, 5.0), obs=near, world_obstacles=far)
+    cand = np.array([[-1.0, 0.0], [1.0, 0.0]])
+    cases = {
+        None: [0.0, 0.0],  # the perceived obstacle alone: R along -y
+        math.inf: None,  # both: R leans to -x, so -x scores above +x
+        3.4: [0.0, 0.0],  # the far one's surface is 3.5 m away: left out
+        3.5: None,
+    }
+    for rr, expected in cases.items():
+        cfg = PlannerConfig(weights=(1.0, 0.0, 0.0), repulsion_range=rr)
+        s, _, _ = fitness_terms(cand, inputs, cfg.v_max, cfg)
+        if expected is not None:
+            np.testing.assert_allclose(s, expected, atol=1e-12)
+        else:
+            assert s[0] > 0.0 > s[1]
+    centre = PlannerConfig(repulsion_range=3.9, repulsion_measure="centre")
+    assert len(planner_mod.repulsion_obstacles(inputs, centre)) == 1  # centre 4 m away
+    # without world obstacles the range applies to the ones given
+    alone = make_inputs(position=(5.0, 5.0), obs=far)
+    assert len(planner_mod.repulsion_obstacles(alone, PlannerConfig(repulsion_range=3.4))) == 1
+    assert PaperEvaluator(PlannerConfig(repulsion_range=2.0)).needs_world_obstacles
+
+
+def test_a_constant_s_at_zero_repulsion_makes_the_same_decisions() -> None:
+    """The GA ranks: S = 1 where R = 0 shifts every fitness alike and decides as S = 0."""
+    zero = GAPlanner(PlannerConfig(weights=(0.5, 0.5, 0.0)), seed=3)
+    one = GAPlanner(PlannerConfig(weights=(0.5, 0.5, 0.0), safety_zero="one"), seed=3)
+    previous = None
+    for k in range(5):
+        # nothing perceived: R = 0
+        step_in = make_inputs(position=(5.0, 5.0), goal=(8.0, 15.0), previous=previous)
+        a, b = zero.step(k / 30, step_in), one.step(k / 30, step_in)
+        np.testing.assert_array_equal(a, b)
+        assert one.last_decision.fitness == pytest.approx(zero.last_decision.fitness + 0.5)
+        previous = a
+    assert np.hypot(*previous) > 1.0  # it does move toward the goal
+
+
+def test_a_literal_nan_s_keeps_the_previous_output() -> None:
+    """S = 0/0 where R = 0: every comparison fails and the first row, the previous output, wins."""
+    cfg = PlannerConfig(weights=(0.5, 0.5, 0.0), safety_zero="nan")
+    planner = GAPlanner(cfg, seed=3)
+    still = planner.step(0.0, make_inputs(position=(5.0, 5.0), goal=(8.0, 15.0)))
+    np.testing.assert_array_equal(still, [0.0, 0.0])  # first row: the measured velocity, 0
+    prev = np.array([1.0, 0.5])
+    v = planner.step(1 / 30, make_inputs(position=(5.0, 5.0), goal=(8.0, 15.0), previous=prev))
+    np.testing.assert_array_equal(v, prev)
+    # with an obstacle in R the fitness is defined again and the GA searches
+    obs = obstacles([5.0, 3.0], [0.0, 0.0], [0.2])
+    seen = make_inputs(position=(5.0, 5.0), goal=(8.0, 15.0), obs=obs, previous=prev)
+    assert not np.array_equal(planner.step(2 / 30, seen), prev)
+
+
+@pytest.mark.parametrize(
+    "field,value",
+    [
+        ("repulsion_range", 0.0),
+        ("repulsion_range", math.nan),
+        ("repulsion_range", "all"),
+        ("repulsion_measure", "edge"),
+        ("safety_zero", "half"),
+        ("safety_speed", "fast"),
+    ],
+)
+def test_bad_readings_of_s_are_refused_by_name(field, value) -> None:
+    with pytest.raises(ValueError, match=f"PlannerConfig.{field}"):
+        PlannerConfig(**{field: value})

@@ -162,6 +162,32 @@ def test_ga_size_leaves_other_modes_and_explicit_sizes_alone() -> None:
     assert (explicit.planner.population, explicit.planner.generations) == (12, 16)
 
 
+def test_readings_of_s_reach_the_paper_planner_only() -> None:
+    s = RunConfig(reading="repulsion_obstacles=all,safety_zero=one,safety_speed=speed")
+    planner = s.stack_config().planner
+    assert planner.repulsion_range == math.inf and planner.repulsion_measure == "surface"
+    assert (planner.safety_zero, planner.safety_speed) == ("one", "speed")
+    within = RunConfig(reading="perception_measure=centre,repulsion_obstacles=6").stack_config()
+    assert within.planner.repulsion_range == 6.0
+    assert within.planner.repulsion_measure == "centre"  # measured like the perception
+    assert RunConfig().stack_config().planner.repulsion_range is None
+    rollout = RunConfig(planner="rollout", reading="repulsion_obstacles=all,safety_speed=speed")
+    assert rollout.stack_config().planner == RunConfig(planner="rollout").stack_config().planner
+
+
+def test_repulsion_obstacles_takes_numbers_as_text_and_refuses_other_distances(
+    tmp_path: Path,
+) -> None:
+    path = tmp_path / "r.toml"
+    path.write_text("[options]\nrepulsion_obstacles = 6\n")
+    assert load_reading(str(path))["repulsion_obstacles"] == "6"
+    assert load_reading("repulsion_obstacles=perceived").is_default
+    with pytest.raises(ReadingError, match="repulsion_obstacles: '7' is not one of"):
+        load_reading("repulsion_obstacles=7")
+    with pytest.raises(ReadingError, match="safety_zero: 'half' is not one of"):
+        load_reading("safety_zero=half")
+
+
 def test_scenario_options_change_perception_speeds_and_spawn() -> None:
     sc = RunConfig(
         reading="perception_range=2,perception_measure=centre,obstacle_speeds=large-slow,"
@@ -218,6 +244,21 @@ def test_a_reading_changes_the_run(reference_fmu: Path, tmp_path, monkeypatch) -
     assert np.max(fast.log["tau_drive"]) > 5.0 >= np.max(plain.log["tau_drive"]) - 1e-12
     assert not np.array_equal(drag.log["v"], plain.log["v"])
     assert fast.config is not None and fast.config.reading == "drive_torque_max=inf"
+
+
+def test_the_readings_of_s_change_the_run(reference_fmu: Path) -> None:
+    from gaavoid_cosim.experiments.runner import run
+
+    def log(reading: str | None):
+        cfg = RunConfig(seed=4, weights=(0.625, 0.225, 0.15), plant=reference_fmu, duration=3.0)
+        return run(replace(cfg, reading=reading)).log
+
+    plain = log(None)
+    for reading in ("repulsion_obstacles=all", "safety_speed=speed"):
+        assert not np.array_equal(log(reading)["v_plan_x"], plain["v_plan_x"]), reading
+    one = log("safety_zero=one")  # the GA ranks: a constant S decides alike
+    for name in ("v_plan_x", "v_plan_y", "x", "y"):
+        np.testing.assert_array_equal(one[name], plain[name], err_msg=name)
 
 
 def test_a_sweep_grid_can_vary_the_reading() -> None:

@@ -546,7 +546,7 @@ def repulsion(px, py, obs_pos):
 
 @_jit
 def paper_bind(
-    position, goal, previous, has_previous, obs_pos, obs_vel, obs_rad, lo, hi, cfg
+    position, goal, previous, has_previous, obs_pos, obs_vel, obs_rad, rep_pos, lo, hi, cfg
 ):  # fmt: skip
     """Per-decision constants of the paper mode.
 
@@ -555,17 +555,25 @@ def paper_bind(
     position, goal, previous : float64 arrays (2,)
         Robot centre (m), goal (m), previous output (m/s, used when ``has_previous``).
     obs_pos, obs_vel : float64 arrays (n, 2); obs_rad : (n,)
-        Perceived obstacles, m, m/s, m.
+        Perceived obstacles (the VO test), m, m/s, m.
+    rep_pos : float64 array (k, 2)
+        Centres of the obstacles that enter the repulsion ``R`` (Eq. 1), m;
+        by default the same array as ``obs_pos``.
     lo, hi : float64 arrays (2,)
         Lowest and highest centre the footprint allows (walls less half size), m.
-    cfg : float64 array
-        ``alpha, beta, gamma, v_max, robot_radius, vo_horizon, wall_horizon``.
+    cfg : float64 array (9,)
+        ``alpha, beta, gamma, v_max, robot_radius, vo_horizon, wall_horizon,
+        s_zero, safety_speed``: ``s_zero`` is the value of ``S`` when ``R = 0``
+        (0 by default; 1; NaN for a literal 0/0); ``safety_speed`` 0 for the
+        pure cosine ``S = R.v / (|R| |v|)``, 1 for ``S = R.v / (|R| v_max)``
+        (the speed enters ``S`` as it enters ``G``).
 
     Returns
     -------
-    consts : float64 array (9,)
-        ``a_x, a_y, b_x, b_y`` (fitness ``v.a / |v| + v.b``), the four wall
-        speed limits along +x, +y, -x, -y (m/s), ``vo_horizon`` (s).
+    consts : float64 array (10,)
+        ``a_x, a_y, b_x, b_y`` (fitness ``v.a / |v| + v.b + f_0``), the four
+        wall speed limits along +x, +y, -x, -y (m/s), ``vo_horizon`` (s),
+        ``f_0`` (``alpha s_zero`` when ``R = 0``, else 0).
     obst : float64 array (n, 7)
         Per obstacle ``d_x, d_y`` (robot to obstacle, m), ``c = |d|^2 - (r + r_A)^2``
         (m^2), ``v_O`` (m/s), ``v_O . d`` (m^2/s) and ``|v_O|^2`` (m^2/s^2).
@@ -578,10 +586,15 @@ def paper_bind(
     wall_h = cfg[6]
     px = position[0]
     py = position[1]
-    rx, ry = repulsion(px, py, obs_pos)
+    rx, ry = repulsion(px, py, rep_pos)
     ux, uy = _unit(rx, ry)
-    ax = alpha * ux
-    ay = alpha * uy
+    speed_s = cfg[8] != 0.0
+    if speed_s:  # alpha R.v / (|R| v_max): linear in v, part of b
+        ax = 0.0
+        ay = 0.0
+    else:
+        ax = alpha * ux
+        ay = alpha * uy
     if has_previous:
         qx, qy = _unit(previous[0], previous[1])
         ax = ax + gamma * qx
@@ -589,7 +602,7 @@ def paper_bind(
     gx = goal[0] - px
     gy = goal[1] - py
     gn = math.hypot(gx, gy)
-    consts = np.empty(9)
+    consts = np.empty(10)
     consts[0] = ax
     consts[1] = ay
     if gn > 0.0:
@@ -599,6 +612,10 @@ def paper_bind(
     else:
         consts[2] = 0.0
         consts[3] = 0.0
+    if speed_s:
+        consts[2] += alpha * ux / vmax
+        consts[3] += alpha * uy / vmax
+    consts[9] = alpha * cfg[7] if ux == 0.0 and uy == 0.0 and cfg[7] != 0.0 else 0.0
     gaps = (
         max(hi[0] - px, 0.0),
         max(hi[1] - py, 0.0),
@@ -651,9 +668,12 @@ def _paper_one(vx, vy, consts, obst):
         # with c > 0 and disc >= 0, dw <= 0 gives a root <= 0: never inside
         if disc >= 0.0 and c <= horizon * (dw + math.sqrt(disc)):
             return -math.inf
-    return (vx * consts[0] + vy * consts[1]) / max(math.sqrt(nrm2), 1e-300) + (
+    f = (vx * consts[0] + vy * consts[1]) / max(math.sqrt(nrm2), 1e-300) + (
         vx * consts[2] + vy * consts[3]
     )
+    if consts[9] != 0.0:  # S = s_zero where R = 0 (NaN included)
+        f = f + consts[9]
+    return f
 
 
 @_jit
@@ -1264,7 +1284,8 @@ def _next_generation(pop, fit, feas, keep, child, cfit, cfeas):
 
 @_jit
 def ga_paper(
-    u, ga, cfg, position, goal, velocity, previous, has_previous, obs_pos, obs_vel, obs_rad, lo, hi
+    u, ga, cfg, position, goal, velocity, previous, has_previous, obs_pos, obs_vel, obs_rad,
+    rep_pos, lo, hi,
 ):  # fmt: skip
     """The GA with the paper's evaluator, start to end; returns ``(pop, fit, feas)``.
 
@@ -1282,7 +1303,7 @@ def ga_paper(
     nc = p - e
     width = 2 * nc * n_t + 4 * nc
     consts, obst = paper_bind(
-        position, goal, previous, has_previous, obs_pos, obs_vel, obs_rad, lo, hi, cfg
+        position, goal, previous, has_previous, obs_pos, obs_vel, obs_rad, rep_pos, lo, hi, cfg
     )
     pop = ga_seed_population(u, p, vmax, position, goal, velocity, previous, has_previous)
     fit = np.empty(p)

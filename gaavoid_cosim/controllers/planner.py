@@ -19,6 +19,30 @@ next velocity with a small genetic algorithm whose fitness (Eq. 5) is
   ``|R|`` cancelling to rounding noise, goal at the robot, no or zero previous
   output) counts 0.
 
+Readings of Eq. 1-2 (the paper mode; defaults = the above)
+----------------------------------------------------------
+The paper leaves three things about ``S`` open; :class:`PlannerConfig` names them:
+
+* ``repulsion_range``: which obstacles enter ``R``.  None (default): the ones
+  the planner sees, i.e. the perceived ones that the VO test uses.  A distance
+  (m, ``inf`` for all): every obstacle of the world
+  (:attr:`PlannerInputs.world_obstacles`) whose distance from the robot's
+  centre, to its surface or centre (``repulsion_measure``), is within it,
+  independently of the perception.  Eq. 1 sums over "N obstacles".
+* ``safety_zero``: ``S`` where ``R = 0`` (Eq. 2 divides by ``|R|``).
+  ``"zero"`` (default, what normalising a zero vector gives in game-engine
+  code), ``"one"`` (nothing to flee: every direction safe) or ``"nan"`` (the
+  literal 0/0).  The GA compares fitness only by rank (tournaments, elites,
+  the final choice), so every constant ranks the candidates alike and
+  ``"one"`` makes the same decisions as ``"zero"``; ``"nan"`` makes every
+  comparison false, so the first-drawn rows win and the previous output is
+  kept.
+* ``safety_speed``: ``"cosine"`` (default, Eq. 2 as printed: a fast and a slow
+  candidate in one direction score alike) or ``"speed"``:
+  ``S = R.v_i / (|R| v_max)``, the speed entering ``S`` as it enters ``G``
+  (Eq. 3), so that moving away from the obstacles fast scores higher than
+  slowly and towards them slowly less badly than fast.
+
 Feasibility (the ``paper`` mode, :class:`PaperEvaluator`)
 ---------------------------------------------------------
 * **Perception.** Obstacles whose *centre* is farther than ``sensing_range``
@@ -108,12 +132,20 @@ __all__ = [
     "mutate_rows",
     "perceive",
     "repulsion",
+    "repulsion_obstacles",
     "fitness_terms",
     "obstacle_time_to_collision",
     "wall_time_to_collision",
 ]
 
 _EVALUATORS: dict[str, type[CandidateEvaluator]] = {}
+
+#: Where :attr:`PlannerConfig.repulsion_range` is measured to.
+REPULSION_MEASURES = ("surface", "centre")
+#: :attr:`PlannerConfig.safety_zero` -> the value of ``S`` where ``R = 0``.
+SAFETY_ZERO = {"zero": 0.0, "one": 1.0, "nan": math.nan}
+#: :attr:`PlannerConfig.safety_speed` -> its code in the packed configuration.
+SAFETY_SPEED = {"cosine": 0.0, "speed": 1.0}
 
 #: Built-in modes defined in other modules, imported when first named.
 _BUILTIN_MODES = {"rollout": "gaavoid_cosim.controllers.rollout"}
@@ -170,6 +202,17 @@ class PlannerConfig:
         collision than this, s.
     mode : str
         Name of the candidate evaluator (``"paper"``; see :func:`planner_modes`).
+    repulsion_range : float or None
+        Paper mode: None, ``R`` over the obstacles the planner sees; a
+        distance (m, > 0, ``inf`` allowed), ``R`` over the world's obstacles
+        within it (module doc).
+    repulsion_measure : str
+        ``"surface"`` or ``"centre"``: where ``repulsion_range`` is measured to.
+    safety_zero : str
+        Paper mode: ``S`` where ``R = 0``, ``"zero"``, ``"one"`` or ``"nan"``.
+    safety_speed : str
+        Paper mode: ``"cosine"`` (Eq. 2 as printed) or ``"speed"``
+        (``R.v / (|R| v_max)``).
     """
 
     population: int = 30
@@ -187,6 +230,10 @@ class PlannerConfig:
     fallback_speeds: tuple[float, ...] = (1.0 / 3.0, 2.0 / 3.0, 1.0)
     stop_time: float = 0.25
     mode: str = "paper"
+    repulsion_range: float | None = None
+    repulsion_measure: str = "surface"
+    safety_zero: str = "zero"
+    safety_speed: str = "cosine"
 
     def __post_init__(self) -> None:
         def fail(name: str, why: str) -> None:
@@ -227,6 +274,17 @@ class PlannerConfig:
         _load_mode(self.mode)
         if self.mode not in _EVALUATORS:
             fail("mode", f"must be one of {planner_modes()}")
+        rr = self.repulsion_range
+        if rr is not None and (
+            isinstance(rr, bool) or not isinstance(rr, numbers.Real) or math.isnan(rr) or rr <= 0.0
+        ):
+            fail("repulsion_range", "must be None or a distance > 0 (inf allowed)")
+        if self.repulsion_measure not in REPULSION_MEASURES:
+            fail("repulsion_measure", f"must be one of {REPULSION_MEASURES}")
+        if self.safety_zero not in SAFETY_ZERO:
+            fail("safety_zero", f"must be one of {tuple(SAFETY_ZERO)}")
+        if self.safety_speed not in SAFETY_SPEED:
+            fail("safety_speed", f"must be one of {tuple(SAFETY_SPEED)}")
 
 
 @dataclass(frozen=True)
@@ -279,8 +337,35 @@ def _cosine_to(candidates: np.ndarray, norms: np.ndarray, ref: np.ndarray | None
     return np.clip(cos, -1.0, 1.0)
 
 
+def repulsion_obstacles(inputs: PlannerInputs, config: PlannerConfig) -> ObstacleSet:
+    """The obstacles that enter the repulsion ``R`` under ``config`` (module doc).
+
+    ``config.repulsion_range`` None: ``inputs.obstacles`` (those the planner
+    sees).  A distance: those of ``inputs.world_obstacles`` (or, when the
+    caller gives none, of ``inputs.obstacles``) whose distance from the robot's
+    centre to their surface or centre (``config.repulsion_measure``) is at most
+    the range, m.
+    """
+    rr = config.repulsion_range
+    if rr is None:
+        return inputs.obstacles
+    pool = inputs.world_obstacles if inputs.world_obstacles is not None else inputs.obstacles
+    if len(pool) == 0 or rr == math.inf:
+        return pool
+    d = np.hypot(
+        pool.positions[:, 0] - inputs.position[0], pool.positions[:, 1] - inputs.position[1]
+    )
+    if config.repulsion_measure == "surface":
+        d = d - pool.radii
+    mask = d <= rr
+    return pool if mask.all() else pool.subset(mask)
+
+
 def fitness_terms(
-    candidates: np.ndarray, inputs: PlannerInputs, v_max: float
+    candidates: np.ndarray,
+    inputs: PlannerInputs,
+    v_max: float,
+    config: PlannerConfig | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The Eq. 2-4 terms ``(S, G, C)`` of each candidate (dimensionless).
 
@@ -291,11 +376,21 @@ def fitness_terms(
     inputs : PlannerInputs
         Its obstacles are used as given (apply :func:`perceive` first).
     v_max : float
-        Normalising speed of ``G``, m/s.
+        Normalising speed of ``G`` (and of ``S`` with ``safety_speed="speed"``), m/s.
+    config : PlannerConfig, optional
+        Its readings of ``S`` (``repulsion_range``, ``safety_zero``,
+        ``safety_speed``); None: the defaults.
     """
     norms = np.hypot(candidates[:, 0], candidates[:, 1])
-    r = repulsion(inputs.position, inputs.obstacles.positions)
-    s = _cosine_to(candidates, norms, r)
+    cfg = config if config is not None else PlannerConfig()
+    r = repulsion(inputs.position, repulsion_obstacles(inputs, cfg).positions)
+    if r[0] == 0.0 and r[1] == 0.0:
+        s = np.full(len(candidates), SAFETY_ZERO[cfg.safety_zero])
+    elif cfg.safety_speed == "speed":
+        rn = math.hypot(r[0], r[1])
+        s = (candidates[:, 0] * r[0] + candidates[:, 1] * r[1]) / (rn * v_max)
+    else:
+        s = _cosine_to(candidates, norms, r)
     to_goal = inputs.goal - inputs.position
     gn = math.hypot(to_goal[0], to_goal[1])
     if gn > 0.0:
@@ -483,8 +578,22 @@ class PaperEvaluator(CandidateEvaluator):
         super().__init__(config)
         c = config
         self.packed = np.array(
-            [*c.weights, c.v_max, c.robot_radius, c.vo_horizon, c.wall_horizon], dtype=float
+            [
+                *c.weights,
+                c.v_max,
+                c.robot_radius,
+                c.vo_horizon,
+                c.wall_horizon,
+                SAFETY_ZERO[c.safety_zero],
+                SAFETY_SPEED[c.safety_speed],
+            ],
+            dtype=float,
         )
+
+    @property
+    def needs_world_obstacles(self) -> bool:
+        """True when ``R`` is taken over the world's obstacles (``repulsion_range`` set)."""
+        return self.config.repulsion_range is not None
 
     def bind(self, inputs: PlannerInputs) -> BoundEvaluator:
         return _PaperBound(self, inputs)
@@ -512,6 +621,8 @@ class _PaperBound(BoundEvaluator):
         b, half = inputs.bounds, inputs.half_size
         self._ev, self._inputs, self._n = ev, inputs, len(obs)
         self._cfg = ev.config
+        opos = np.ascontiguousarray(obs.positions, dtype=np.float64)
+        rep = repulsion_obstacles(inputs, self._cfg)
         self._args = (
             ev.packed,
             _xy(inputs.position),
@@ -519,9 +630,10 @@ class _PaperBound(BoundEvaluator):
             _xy(inputs.velocity),
             _xy(inputs.previous),
             inputs.previous is not None,
-            np.ascontiguousarray(obs.positions, dtype=np.float64),
+            opos,
             np.ascontiguousarray(obs.velocities, dtype=np.float64),
             np.ascontiguousarray(obs.radii, dtype=np.float64),
+            opos if rep is obs else np.ascontiguousarray(rep.positions, dtype=np.float64),
             np.array([b.xmin + half, b.ymin + half]),
             np.array([b.xmax - half, b.ymax - half]),
         )
@@ -529,8 +641,10 @@ class _PaperBound(BoundEvaluator):
 
     def _constants(self) -> tuple[np.ndarray, np.ndarray]:
         if self._bound is None:
-            cfg, pos, goal, _, prev, has_prev, opos, ovel, orad, lo, hi = self._args
-            self._bound = K.paper_bind(pos, goal, prev, has_prev, opos, ovel, orad, lo, hi, cfg)
+            cfg, pos, goal, _, prev, has_prev, opos, ovel, orad, rpos, lo, hi = self._args
+            self._bound = K.paper_bind(
+                pos, goal, prev, has_prev, opos, ovel, orad, rpos, lo, hi, cfg
+            )
         return self._bound
 
     def evaluate(self, candidates: np.ndarray) -> Evaluation:

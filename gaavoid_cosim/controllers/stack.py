@@ -231,6 +231,7 @@ class PaperController:
         self._previous: np.ndarray | None = None
         evaluator = getattr(self.planner, "evaluator", None)
         self._needs_loop = bool(getattr(evaluator, "needs_loop_state", False))
+        self._needs_world = bool(getattr(evaluator, "needs_world_obstacles", False))
         self._brake_torque = default_brake_torque(self.config.speed)
 
     def reset(self, seed: int) -> None:
@@ -259,6 +260,7 @@ class PaperController:
             loop=snapshot(self.reference, self.speed, self.steering, state, s)
             if self._needs_loop
             else None,
+            world_obstacles=world.obstacles() if self._needs_world else None,
         )
         t0 = time.perf_counter()
         v_plan = np.asarray(self.planner.step(t, inputs), dtype=float)

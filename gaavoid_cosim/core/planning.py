@@ -74,6 +74,10 @@ class PlannerInputs:
         speed and steering), for modes that roll candidates through them
         (:class:`gaavoid_cosim.controllers.rollout.LoopState`); ignored by
         the paper mode.
+    world_obstacles : ObstacleSet, optional
+        Every obstacle of the world, perceived or not, for modes whose
+        repulsion is not limited to the perceived ones (the paper mode with
+        ``PlannerConfig.repulsion_range`` set); None: not given.
     """
 
     position: np.ndarray
@@ -85,6 +89,7 @@ class PlannerInputs:
     half_size: float = 0.4
     goal_half: np.ndarray | None = None
     loop: object | None = None
+    world_obstacles: ObstacleSet | None = None
 
     def __post_init__(self) -> None:
         for name in ("position", "velocity", "goal"):
@@ -110,6 +115,9 @@ class PlannerInputs:
             and np.all(obs.radii >= 0.0)
         ):
             raise ValueError("PlannerInputs.obstacles must be finite with radii >= 0")
+        wo = self.world_obstacles
+        if wo is not None and not isinstance(wo, ObstacleSet):
+            raise ValueError(f"PlannerInputs.world_obstacles must be an ObstacleSet, got {wo!r}")
 
 
 @dataclass(frozen=True)

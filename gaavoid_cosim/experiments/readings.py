@@ -44,8 +44,8 @@ See :data:`OPTIONS` (and ``docs/fidelity.md``, which gives the reasons for the
 plausible values): ``gain_basis``, ``pid_time``, ``drive_torque_max``,
 ``brake_torque_max``, ``brake_gain``, ``learning_rate_scale``,
 ``anti_windup``, ``vo_robot_radius``, ``vo_horizon``, ``ga_size``,
-``perception_range``, ``perception_measure``, ``obstacle_speeds``,
-``spawn_clearance``, ``drag``, ``wheel_radius``.
+``repulsion_obstacles``, ``safety_zero``, ``safety_speed``, ``perception_range``,
+``perception_measure``, ``obstacle_speeds``, ``spawn_clearance``, ``drag``, ``wheel_radius``.
 """
 
 from __future__ import annotations
@@ -163,6 +163,8 @@ class Option:
                 )
             return number
         text = str(value).strip() if isinstance(value, str) else None
+        if text is None and isinstance(value, int | float) and not isinstance(value, bool):
+            text = f"{float(value):g}"  # a choice written as a number, e.g. 2 for "2"
         allowed = self.choices if self.choices is not None else self.plausible
         if text not in allowed:
             raise ReadingError(
@@ -281,15 +283,51 @@ OPTIONS: dict[str, Option] = {
             why="Not given; applies to the paper-mode GA only.",
         ),
         _opt(
+            name="repulsion_obstacles",
+            target="planner",
+            decision="Which obstacles enter the repulsion R of Eq. 1?",
+            default="perceived",
+            plausible=("perceived", "2", "4", "6", "all"),
+            choices=("perceived", "all", "1", "2", "3", "4", "5", "6", "8", "10"),
+            unit="m",
+            why="Eq. 1 sums over 'N obstacles' without saying which: the perceived ones "
+            "(today: the same set as the VO test), every obstacle of the plane, or those "
+            "within a distance of their own (m, measured like perception_measure), "
+            "independently of the perception range.  Paper mode only.",
+        ),
+        _opt(
+            name="safety_zero",
+            target="planner",
+            decision="What is S (Eq. 2) when R = 0, e.g. with no obstacle perceived?",
+            default="zero",
+            plausible=("zero", "one"),
+            choices=("zero", "one", "nan"),
+            why="Eq. 2 divides by |R|.  'zero': a zero vector normalises to zero, as in "
+            "game-engine code (today); 'one': nothing to flee, every direction safe; 'nan' "
+            "(accepted, not plausible): the literal 0/0, with which the robot keeps its "
+            "previous output and never starts when nothing is in sight.  The GA ranks, so "
+            "'one' decides as 'zero' does.  Paper mode only.",
+        ),
+        _opt(
+            name="safety_speed",
+            target="planner",
+            decision="Does the speed of a candidate enter S (Eq. 2)?",
+            default="cosine",
+            plausible=("cosine", "speed"),
+            why="Eq. 2 as printed is a pure cosine: a fast and a slow candidate in one "
+            "direction score alike, so at high alpha nothing favours speed; 'speed': "
+            "R.v / (|R| v_max), the form of G in Eq. 3.  Paper mode only.",
+        ),
+        _opt(
             name="perception_range",
             target="scenario",
-            decision="Which obstacles does the planner see (VO and R alike)?",
+            decision="Which obstacles does the planner see (the VO test, and R by default)?",
             default=4.0,
             plausible=(2.0, 4.0, 6.0),
             unit="m",
             allow_inf=True,
-            why="§3: 'only obstacles with a distance of 4 m or less'; the range is also the "
-            "only limit on which obstacles enter the repulsion R.",
+            why="§3: 'only obstacles with a distance of 4 m or less'; R takes the same "
+            "obstacles unless repulsion_obstacles says otherwise.",
         ),
         _opt(
             name="perception_measure",
@@ -434,7 +472,8 @@ class Reading:
         4x; per frame, the integral gain is ``Ki / h`` and the derivative gain
         ``Kd h`` in SI units with an unfiltered difference (``T_f = 0``).  A
         learning rate ``eta`` on a gain ``K`` expressed as ``g K_SI`` becomes
-        ``g^2 eta`` in SI.  ``ga_size`` applies to the paper-mode GA only.
+        ``g^2 eta`` in SI.  ``ga_size`` and the readings of ``S`` (``repulsion_obstacles``,
+        ``safety_zero``, ``safety_speed``) apply to the paper-mode GA only.
         """
         if self.is_default:
             return stack
@@ -479,9 +518,21 @@ class Reading:
             planner = replace(planner, robot_radius=float(given["vo_robot_radius"]))
         if "vo_horizon" in given:
             planner = replace(planner, vo_horizon=float(given["vo_horizon"]))
-        if "ga_size" in given and planner.mode == "paper" and stack.replacement is None:
+        paper_ga = planner.mode == "paper" and stack.replacement is None
+        if "ga_size" in given and paper_ga:
             pop, gens = (int(x) for x in str(given["ga_size"]).split("x"))
             planner = replace(planner, population=pop, generations=gens)
+        if paper_ga and "repulsion_obstacles" in given:
+            which = str(given["repulsion_obstacles"])
+            planner = replace(
+                planner,
+                repulsion_range=math.inf if which == "all" else float(which),
+                repulsion_measure=str(self["perception_measure"]),
+            )
+        if paper_ga and "safety_zero" in given:
+            planner = replace(planner, safety_zero=str(given["safety_zero"]))
+        if paper_ga and "safety_speed" in given:
+            planner = replace(planner, safety_speed=str(given["safety_speed"]))
         return replace(stack, speed=speed, steering=steering, planner=planner)
 
     def apply_scenario(self, scenario: Scenario) -> Scenario:
