@@ -743,7 +743,8 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
     doc.h(1, "Which reading of the paper reproduces its numbers?")
     doc.p(
         "The paper leaves several choices open (the units of its PID gains, the torque limits, "
-        "the brake rule's gain, the VO's size, the GA's size, the perception, the obstacles' "
+        "the brake rule's gain, the VO's size, the GA's size, which obstacles enter the "
+        "repulsion and how its safety term S reads, the perception, the obstacles' "
         "speeds, the plant's losses). Each is an option here; a *reading* is one value for each. "
         "This report screens every option against the paper's published numbers, calibrates "
         "the combination closest to them, and compares today's reading with the calibrated one "
