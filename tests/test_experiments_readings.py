@@ -155,6 +155,16 @@ def test_limits_brake_and_planner_options_reach_their_fields() -> None:
     assert (s.planner.population, s.planner.generations) == (60, 16)
 
 
+def test_brake_rule_options_reach_the_steering_config() -> None:
+    s = RunConfig(reading="brake_trigger=reference_turn,creep_speed=inf").stack_config()
+    assert s.steering.brake_trigger == "reference_turn" and s.steering.creep_speed == math.inf
+    today = RunConfig().stack_config().steering
+    assert today.brake_trigger == "course_error" and today.creep_speed is None  # by kinematics
+    assert load_reading("creep_speed=0").is_default
+    with pytest.raises(ReadingError, match="creep_speed: must be >= 0"):
+        load_reading("creep_speed=-1")
+
+
 def test_ga_size_leaves_other_modes_and_explicit_sizes_alone() -> None:
     rollout = RunConfig(planner="rollout", reading="ga_size=60x16").stack_config()
     assert rollout.planner == RunConfig(planner="rollout").stack_config().planner
@@ -246,7 +256,7 @@ def test_a_reading_changes_the_run(reference_fmu: Path, tmp_path, monkeypatch) -
     assert fast.config is not None and fast.config.reading == "drive_torque_max=inf"
 
 
-def test_the_readings_of_s_change_the_run(reference_fmu: Path) -> None:
+def test_the_controller_readings_change_the_run(reference_fmu: Path) -> None:
     from gaavoid_cosim.experiments.runner import run
 
     def log(reading: str | None):
@@ -254,8 +264,20 @@ def test_the_readings_of_s_change_the_run(reference_fmu: Path) -> None:
         return run(replace(cfg, reading=reading)).log
 
     plain = log(None)
-    for reading in ("repulsion_obstacles=all", "safety_speed=speed"):
-        assert not np.array_equal(log(reading)["v_plan_x"], plain["v_plan_x"]), reading
+    never = log("creep_speed=inf")  # the drive is no longer cut while the brake fires
+    fired = plain["steer_brake"] > 0.5
+    assert fired.any()
+    assert np.all(plain["tau_drive"][fired] == 0.0)
+    assert np.any(never["tau_drive"][never["steer_brake"] > 0.5] > 0.0)
+    for reading in (
+        "repulsion_obstacles=all",
+        "safety_speed=speed",
+        "brake_trigger=reference_turn",
+    ):
+        other = log(reading)
+        assert not all(
+            np.array_equal(other[c], plain[c]) for c in ("v_plan_x", "v_plan_y", "steer_brake")
+        ), reading
     one = log("safety_zero=one")  # the GA ranks: a constant S decides alike
     for name in ("v_plan_x", "v_plan_y", "x", "y"):
         np.testing.assert_array_equal(one[name], plain[name], err_msg=name)

@@ -2,7 +2,8 @@
 
 The paper fixes the structure of the stack (Eq. 1-12, Tables 1, 2 and 4) but not
 several numbers and conventions that decide how big its effects come out: the
-units of the PID gains, the torque limits, the brake rule's gain, the VO's
+units of the PID gains, the torque limits, the brake rule's gain, trigger and
+drive cut, which obstacles enter the repulsion and how its safety term reads, the VO's
 radius and horizon, the GA's size, the perception, the obstacles' speeds and
 the plant's losses.  ``docs/decisions.md`` records the one reading the project
 runs by default.  This module names each of those choices as an
@@ -42,7 +43,8 @@ The options
 -----------
 See :data:`OPTIONS` (and ``docs/fidelity.md``, which gives the reasons for the
 plausible values): ``gain_basis``, ``pid_time``, ``drive_torque_max``,
-``brake_torque_max``, ``brake_gain``, ``learning_rate_scale``,
+``brake_torque_max``, ``brake_gain``, ``brake_trigger``, ``creep_speed``,
+``learning_rate_scale``,
 ``anti_windup``, ``vo_robot_radius``, ``vo_horizon``, ``ga_size``,
 ``repulsion_obstacles``, ``safety_zero``, ``safety_speed``, ``perception_range``,
 ``perception_measure``, ``obstacle_speeds``, ``spawn_clearance``, ``drag``, ``wheel_radius``.
@@ -235,6 +237,30 @@ OPTIONS: dict[str, Option] = {
             unit="N.m per m/s per wheel",
             why="§3 gives the threshold (2 degrees per frame) but not the gain; 1 N.m per m/s "
             "(today) decelerates at about v m/s^2.",
+        ),
+        _opt(
+            name="brake_trigger",
+            target="steering",
+            decision="What fires the steering brake: the course error or the reference's turn?",
+            default="course_error",
+            plausible=("course_error", "reference_turn"),
+            why="§3: 'brake ... when the steering angle that should change per frame is more "
+            "than 2 degrees'.  'course_error': the course change still needed this frame "
+            "exceeds 2 degrees (today); 'reference_turn': the reference direction turned by "
+            "more than 2 degrees since the previous frame, the words read literally.",
+        ),
+        _opt(
+            name="creep_speed",
+            target="steering",
+            decision="Is the drive cut while the steering brake fires?",
+            default=0.0,
+            plausible=(0.0, 1.0, math.inf),
+            unit="m/s",
+            inclusive=True,
+            allow_inf=True,
+            why="The paper says the robot brakes, not that the drive stops.  The drive is cut "
+            "only at speeds >= creep_speed: 0 always cuts it (today, for the all-wheel-steer "
+            "robot), inf never does (brake and drive act together), 1 m/s lets it creep.",
         ),
         _opt(
             name="learning_rate_scale",
@@ -514,6 +540,10 @@ class Reading:
             speed = replace(speed, anti_windup=str(given["anti_windup"]))
         if "brake_gain" in given:
             steering = replace(steering, brake_gain=float(given["brake_gain"]))
+        if "brake_trigger" in given:
+            steering = replace(steering, brake_trigger=str(given["brake_trigger"]))
+        if "creep_speed" in given:
+            steering = replace(steering, creep_speed=float(given["creep_speed"]))
         if "vo_robot_radius" in given:
             planner = replace(planner, robot_radius=float(given["vo_robot_radius"]))
         if "vo_horizon" in given:
