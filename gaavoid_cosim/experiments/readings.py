@@ -315,7 +315,6 @@ OPTIONS: dict[str, Option] = {
             default="perceived",
             plausible=("perceived", "2", "4", "6", "all"),
             choices=("perceived", "all", "1", "2", "3", "4", "5", "6", "8", "10"),
-            unit="m",
             why="Eq. 1 sums over 'N obstacles' without saying which: the perceived ones "
             "(today: the same set as the VO test), every obstacle of the plane, or those "
             "within a distance of their own (m, measured like perception_measure), "
@@ -412,13 +411,18 @@ _PLANT_PARAMETERS = {"drag": "b_v", "wheel_radius": "r_w"}
 #: the paper (``gaavoid report fidelity``; ``docs/fidelity.md`` gives its distance).
 PRESETS: dict[str, dict[str, Value]] = {
     "today": {},
-    # gaavoid report fidelity (screen seeds 1000-1001, 30 TPE trials, confirmed on 1002-1003):
-    # loss 31.6 against today's 131.5 on the same design; see docs/fidelity.md.
+    # gaavoid report fidelity --trials 80 (screen seeds 1000-1001, 80 TPE trials over the 12
+    # options that moved the loss, confirmed on 1002-1003): loss 26.9 over seeds 1000-1003,
+    # today's 131.5 on 1000-1001; the earlier preset (learning_rate_scale=10,
+    # perception_range=2, perception_measure=centre, obstacle_speeds=large-slow) 31.6.
     "paper-calibrated": {
-        "learning_rate_scale": 10.0,
+        "brake_gain": 2.0,
+        "brake_trigger": "reference_turn",
+        "creep_speed": 1.0,
+        "learning_rate_scale": 0.1,
         "perception_range": 2.0,
-        "perception_measure": "centre",
-        "obstacle_speeds": "large-slow",
+        "spawn_clearance": 3.0,
+        "wheel_radius": 0.2,
     },
 }
 

@@ -84,7 +84,13 @@ TERM_LABELS = {
 }
 
 #: Options that change a torque limit or the brake rule (safety-relevant: rollout check).
-SAFETY_OPTIONS = ("drive_torque_max", "brake_torque_max", "brake_gain")
+SAFETY_OPTIONS = (
+    "drive_torque_max",
+    "brake_torque_max",
+    "brake_gain",
+    "brake_trigger",
+    "creep_speed",
+)
 
 
 def paper_targets() -> PaperTargets:
@@ -500,19 +506,32 @@ def _mismatch_notes(
         pooled = [e.extra.get("ce_pooled", math.nan) for _, e in measured]
         pooled = [p for p in pooled if math.isfinite(p)]
         b_d = REFERENCE_SENSITIVITY
+        uncut = [
+            (e.control_error, r)
+            for r, e in measured
+            if math.isfinite(e.control_error) and float(r["creep_speed"]) == math.inf
+        ]
+        uncut_note = ""
+        if uncut:
+            low_u, who_u = min(uncut, key=lambda x: x[0])
+            uncut_note = (
+                " The cut alone is not what holds it up: with the drive never cut "
+                f"(`creep_speed=inf`, brake and drive together) the lowest is {low_u:.3f}"
+                + (" (the reading above)." if who_u == who else f" (`{who_u.spec}`).")
+            )
         notes.append(
             f"**Control error level (Eq. 10)**: the paper's cells are 0.085–0.211; the lowest of "
             f"the {n} readings measured is {low:.3f} (`{who.spec}`), the pooled form "
-            f"Σ|e′|/Σ|e| no lower than {min(pooled):.3f}. Two mechanisms hold it near 1 in every "
-            f"reading: the steering brake cuts the drive in "
-            f"{100 * min(brake):.0f}–{100 * max(brake):.0f} % of the frames, where the error "
-            "left one frame later is at least the error before (no drive, brake on: ratio ≥ 1), "
-            "and the plant's one-frame gain is small — a newton-metre of total torque changes the "
-            f"speed by {b_d:.4f} m/s per frame, so even a pure proportional step with Table 4's "
-            f"Kp leaves |1 − b_d Kp| = {abs(1 - b_d * 20):.2f} of the error (total-torque gains) "
-            f"or {abs(1 - b_d * 80):.2f} (per-wheel gains), before torque limits. The paper's "
-            "0.11–0.21 needs a loop that removes 80–90 % of the error every frame; no reading "
-            "of the options here produces that."
+            f"Σ|e′|/Σ|e| no lower than {min(pooled):.3f}. Two mechanisms hold it near 1: the "
+            f"steering brake fires in {100 * min(brake):.0f}–{100 * max(brake):.0f} % of the "
+            "frames, and while it brakes (with the drive cut, today's rule) the error left one "
+            "frame later is at least the error before (ratio ≥ 1); and the plant's one-frame "
+            "gain is small — a newton-metre of total torque changes the speed by "
+            f"{b_d:.4f} m/s per frame, so even a pure proportional step with Table 4's Kp "
+            f"leaves |1 − b_d Kp| = {abs(1 - b_d * 20):.2f} of the error (total-torque gains) or "
+            f"{abs(1 - b_d * 80):.2f} (per-wheel gains), before torque limits.{uncut_note} The "
+            "paper's 0.11–0.21 needs a loop that removes 80–90 % of the error every frame; no "
+            "reading of the options here produces that."
             if pooled and brake
             else f"Control error: lowest {low:.3f}."
         )
@@ -527,9 +546,10 @@ def _mismatch_notes(
             f"**Travel time vs α**: among the readings whose runs arrive ≥ 95 % of the time, the "
             f"growth closest to the paper's {_fmt(targets.alpha_growth, pct=True)} per 0.1 α is "
             f"{_fmt(g, pct=True)} ± {100 * e.alpha_growth_se:.1f} % (`{who.spec}`). Readings "
-            "that keep today's 4 m perception leave high-α runs stuck (Eq. 2's S is a cosine: a "
-            "far obstacle repels as much as a near one, and with α > β the robot backs away); "
-            "a 2 m range is what lets them arrive."
+            "in which R takes every perceived obstacle within today's 4 m leave high-α runs "
+            "stuck (Eq. 2's S is a cosine: a far obstacle repels as much as a near one, and "
+            "with α > β the robot backs away); limiting R to 2 m (`perception_range=2` or "
+            "`repulsion_obstacles=2`) is what lets them arrive."
         )
     else:
         notes.append(
@@ -743,7 +763,8 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
     doc.h(1, "Which reading of the paper reproduces its numbers?")
     doc.p(
         "The paper leaves several choices open (the units of its PID gains, the torque limits, "
-        "the brake rule's gain, the VO's size, the GA's size, which obstacles enter the "
+        "the brake rule's gain, trigger and drive cut, the VO's size, the GA's size, which "
+        "obstacles enter the "
         "repulsion and how its safety term S reads, the perception, the obstacles' "
         "speeds, the plant's losses). Each is an option here; a *reading* is one value for each. "
         "This report screens every option against the paper's published numbers, calibrates "
@@ -844,7 +865,7 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
             f"The {len(confirmed)} best distinct readings were then re-measured on seeds "
             f"{', '.join(map(str, config.confirm_seeds))} as well and the lowest loss over both "
             "seed sets picked (against the winner's curse of a small design). This is a partial "
-            f"search: it covers {coverage:.1f} % of the space."
+            f"search: it covers {coverage:.2g} % of the space."
         )
         doc.figure(
             "calibration",
@@ -998,13 +1019,16 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
     # -- rollout
     doc.h(2, "The rollout planner under the calibrated reading")
     changed = [o for o in SAFETY_OPTIONS if o in dict(preset.values)]
+    seen = [k for k, _ in preset.values if k.startswith("perception")]
     what = (
-        f"`paper-calibrated` changes {', '.join(f'`{o}`' for o in changed)} (a torque limit or "
-        "the brake rule; the rollout planner's emergency brake uses the brake limit)"
+        f"`paper-calibrated` changes {', '.join(f'`{o}`' for o in changed)} (torque limits or "
+        "the brake rule, which the rollout planner's closed loop and its predictions share; "
+        "its emergency brake uses the brake limit)"
+        + (f" and what the planners perceive ({', '.join(f'`{o}`' for o in seen)})" if seen else "")
         if changed
         else "`paper-calibrated` changes no torque limit and not the brake rule, but it changes "
         "what the planners perceive"
-        if any(OPTIONS[k].target == "scenario" for k, _ in preset.values)
+        if seen
         else "`paper-calibrated` changes no torque limit, brake rule or perception"
     )
     if rollout_rows:
@@ -1065,6 +1089,14 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
                 "match* names the paper numbers no reading of these options produces, with "
                 "the best value any measured reading gave."
             )
+        )
+    if len(rollout_rows) == 2:
+        today_row, cal_row = rollout_rows
+        targets_notes.append(
+            f"Its price in safety: the rollout planner runs without contact in {cal_row[2]} "
+            f"seeds under `paper-calibrated` ({cal_row[3]} contact onsets per run), in "
+            f"{today_row[2]} under today's reading — a reading for comparing with the paper, "
+            "not a setting to drive with (section *The rollout planner*)."
         )
     summary.items(targets_notes)
     doc.blocks[verdict_slot:verdict_slot] = summary.blocks
