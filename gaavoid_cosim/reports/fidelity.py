@@ -1019,16 +1019,20 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
     # -- rollout
     doc.h(2, "The rollout planner under the calibrated reading")
     changed = [o for o in SAFETY_OPTIONS if o in dict(preset.values)]
-    seen = [k for k, _ in preset.values if k.startswith("perception")]
+    perceives = [k for k, _ in preset.values if k.startswith("perception")]
     what = (
         f"`paper-calibrated` changes {', '.join(f'`{o}`' for o in changed)} (torque limits or "
         "the brake rule, which the rollout planner's closed loop and its predictions share; "
         "its emergency brake uses the brake limit)"
-        + (f" and what the planners perceive ({', '.join(f'`{o}`' for o in seen)})" if seen else "")
+        + (
+            f" and what the planners perceive ({', '.join(f'`{o}`' for o in perceives)})"
+            if perceives
+            else ""
+        )
         if changed
         else "`paper-calibrated` changes no torque limit and not the brake rule, but it changes "
         "what the planners perceive"
-        if seen
+        if perceives
         else "`paper-calibrated` changes no torque limit, brake rule or perception"
     )
     if rollout_rows:
