@@ -303,7 +303,8 @@ def _reference_loop(cfg: SpeedConfig, steering: SteeringConfig, r, flags, v0=0.0
         s = b * math.expm1(a * H) / a
         cmd = ctl.step(k * H, np.array([rk, 0.0]), v, s)
         brake = min(steering.brake_gain * abs(v), steering.brake_torque_max) if fk else 0.0
-        act = combine(cmd, SteeringCommand(delta, brake, bool(fk), 0.0))
+        cut = bool(fk) and abs(v) >= steering.creep_for()
+        act = combine(cmd, SteeringCommand(delta, brake, bool(fk), 0.0, cuts_drive=cut))
         ctl.report_applied(act.u_applied)
         out.append((v, act.u_applied, *ctl.gains))
         held = [act.tau_fl, act.tau_fr, act.tau_rl, act.tau_rr, act.tau_brake, delta]
@@ -325,6 +326,23 @@ def test_nlsys_is_the_speed_controller_exactly() -> None:
     np.testing.assert_allclose(run.u, ref[:, 1], atol=1e-8)
     np.testing.assert_allclose(np.column_stack([run.kp, run.ki, run.kd]), ref[:, 2:], atol=1e-8)
     assert np.ptp(run.kp) > 1.0  # the law did adapt
+
+
+@pytest.mark.parametrize("creep", [1.0, math.inf])
+def test_nlsys_cuts_the_drive_only_above_the_creep_speed(creep: float) -> None:
+    cfg = replace(SpeedConfig(), adaptive=True)
+    steering = SteeringConfig(creep_speed=creep)
+    n = 150
+    r = np.full(n, 2.5)
+    flags = np.zeros(n)
+    flags[10:120] = 1.0  # the brake rule fires from rest up to speed
+    ref = _reference_loop(cfg, steering, r, flags)
+    run = linear.simulate_speed_loop(linear.speed_loop_nlsys(cfg, steering), r, flags)
+    np.testing.assert_allclose(run.v, ref[:, 0], atol=1e-9)
+    np.testing.assert_allclose(run.u, ref[:, 1], atol=1e-8)
+    always = linear.simulate_speed_loop(linear.speed_loop_nlsys(cfg, SteeringConfig()), r, flags)
+    # with the drive cut from 0 m/s the robot only slows; with a creep speed it drives on
+    assert always.v[119] < 0.5 < run.v[119]
 
 
 def test_nlsys_replays_a_cosimulation(reference_fmu: Path) -> None:

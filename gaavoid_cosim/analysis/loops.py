@@ -1375,6 +1375,7 @@ class _Frame:
 
         self.cfg = cfg
         self.steering = steering
+        self.creep = steering.creep_for()  # m/s; the reference robot steers all its wheels
         self.params = params if params is not None else ReferencePlantParams()
         self.jac = _jacobian(self.params)
         self.step_plant = make_integrator(cfg.sample_time, self.params)
@@ -1438,6 +1439,7 @@ class _Frame:
         di = i_new - integral
         phi = np.array([e, i_new, d])
         # actuation: the steering brake rule (its flag is an input) suppresses the drive
+        # at speeds of at least the creep speed (0 for the reference robot: always)
         drive_req = max(u, 0.0) / N_WHEELS
         brake_req = max(-u, 0.0) / N_WHEELS
         braking = flag > 0.5
@@ -1447,7 +1449,7 @@ class _Frame:
             else 0.0
         )
         brake = max(brake_req, steer_brake, 0.0)
-        drive = 0.0 if braking else drive_req
+        drive = 0.0 if braking and abs(v) >= self.creep else drive_req
         u_applied = N_WHEELS * (drive - brake)
         gap = u - u_applied
         if abs(gap) > 1e-9 * max(1.0, abs(u)):
@@ -1523,7 +1525,8 @@ def speed_loop_nlsys(
     cfg : SpeedConfig
         The speed controller's settings (``adaptive`` turns the adaptation on).
     steering : SteeringConfig, optional
-        Brake gain and cap of the steering brake.
+        Brake gain, cap and creep speed of the steering brake (the brake flag
+        is an input, so ``brake_trigger`` does not apply here).
     params : ReferencePlantParams, optional
         Plant constants.
     name : str
