@@ -722,6 +722,25 @@ class RolloutProblem:
     obstacle_positions: np.ndarray
     obstacle_table: np.ndarray
 
+    def kernel_arrays(self, sequence: bool = True) -> tuple[np.ndarray, ...]:
+        """The arrays in the order the compiled rollouts take them.
+
+        ``(ref_a, ref_b, ref_s, params, speed_params, steer_params, pid,
+        obstacle_positions, obstacle_table)``; ``sequence=False`` passes no
+        command sequence in place of ``ref_s``.
+        """
+        return (
+            self.ref_a,
+            self.ref_b,
+            self.ref_s if sequence else _NO_SEQ,
+            self.params,
+            self.speed_params,
+            self.steer_params,
+            self.pid,
+            self.obstacle_positions,
+            self.obstacle_table,
+        )
+
     @property
     def obstacle_radii(self) -> np.ndarray:
         """Radii, m, shape (n,)."""
@@ -863,22 +882,7 @@ class RolloutProblem:
 
         ``sequence``: roll the candidates out as command sequences (``ref_s``).
         """
-        K.rollout_batch(
-            candidates,
-            self.ref_a,
-            self.ref_b,
-            self.ref_s if sequence else _NO_SEQ,
-            self.params,
-            self.speed_params,
-            self.steer_params,
-            self.pid,
-            self.obstacle_positions,
-            self.obstacle_table,
-            brake,
-            full,
-            out,
-            traj,
-        )
+        K.rollout_batch(candidates, *self.kernel_arrays(sequence), brake, full, out, traj)
 
 
 _NO_TRAJ = np.empty((0, 0, 4))
@@ -1041,21 +1045,7 @@ class _RolloutBound(BoundEvaluator):
             return rollout(prob, candidates, brake=brake, full=full).table
         cand = np.ascontiguousarray(np.asarray(candidates, dtype=np.float64).reshape(-1, 2))
         out = np.empty((len(cand), len(OUTPUTS)))
-        K.rollout_best(
-            cand,
-            prob.ref_a,
-            prob.ref_b,
-            prob.ref_s,
-            prob.params,
-            prob.speed_params,
-            prob.steer_params,
-            prob.pid,
-            prob.obstacle_positions,
-            prob.obstacle_table,
-            full,
-            out,
-            np.empty_like(out),
-        )
+        K.rollout_best(cand, *prob.kernel_arrays(), full, out, np.empty_like(out))
         return out
 
     def evaluate(self, candidates: np.ndarray) -> Evaluation:
@@ -1075,15 +1065,7 @@ class _RolloutBound(BoundEvaluator):
             _xy(inp.velocity),
             _xy(previous),
             previous is not None,
-            prob.ref_a,
-            prob.ref_b,
-            prob.ref_s,
-            prob.params,
-            prob.speed_params,
-            prob.steer_params,
-            prob.pid,
-            prob.obstacle_positions,
-            prob.obstacle_table,
+            *prob.kernel_arrays(),
         )
 
     def time_to_collision(self, candidates: np.ndarray) -> np.ndarray:
