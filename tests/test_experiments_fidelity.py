@@ -11,10 +11,14 @@ import pytest
 from gaavoid_cosim.experiments.config import RunConfig
 from gaavoid_cosim.experiments.executor import Executor
 from gaavoid_cosim.experiments.fidelity import (
+    ARRIVAL_TARGET,
     TABLE2,
     Design,
     PaperTargets,
     RunCache,
+    Trial,
+    arrival_shortfall,
+    best_first,
     calibrate,
     loss,
     measure,
@@ -89,9 +93,39 @@ def test_the_loss_grows_with_the_distance_and_penalises_missing_arrivals() -> No
     stuck = [dict(r, success=False, travel_time=None) if r["set"] in (3, 6) else r for r in near]
     est = measure(stuck)
     assert est.arrival == pytest.approx(4 / 6)
+    assert est.arrival_by_set == {1: 1.0, 2: 1.0, 3: 0.0, 4: 1.0, 5: 1.0, 6: 0.0}
     l_stuck, t_stuck = loss(est, TARGETS)
-    assert t_stuck["arrival"] == pytest.approx(((0.95 - 4 / 6) / 0.05) ** 2)
+    # The target is per set: the worst set (none arrived) counts, not the mean over sets.
+    assert t_stuck["arrival"] == pytest.approx((0.95 / 0.05) ** 2)
     assert l_stuck > l_near + t_stuck["arrival"] - 1e-9
+
+
+def test_one_set_short_of_the_target_is_a_shortfall_even_when_the_mean_meets_it() -> None:
+    rows = _paper_rows()
+    # Set 6 loses 10 of its 50 runs: 80 % for that set, 96.7 % over all 300 runs.
+    misses = [i for i, r in enumerate(rows) if r["set"] == 6][:10]
+    for i in misses:
+        rows[i] = dict(rows[i], success=False, travel_time=None)
+    est = measure(rows)
+    assert est.arrival > ARRIVAL_TARGET
+    assert est.arrival_by_set[6] == pytest.approx(0.8)
+    assert arrival_shortfall(est) == pytest.approx(0.15)
+    assert zscores(est, TARGETS)["arrival"] == pytest.approx(-0.15 / 0.05)
+    assert arrival_shortfall(measure(_paper_rows())) == 0.0
+
+
+def test_best_first_ranks_readings_that_meet_arrival_before_lower_losses() -> None:
+    ok = measure(_paper_rows())
+    short = measure(
+        [dict(r, success=False, travel_time=None) if r["set"] == 3 else r for r in _paper_rows()]
+    )
+    trials = [
+        Trial(0, Reading((("brake_gain", 2.0),)), short, 1.0, {}),
+        Trial(1, Reading((("brake_gain", 4.0),)), ok, 5.0, {}),
+        Trial(2, Reading(), ok, 3.0, {}),
+    ]
+    assert [t.number for t in best_first(trials)] == [2, 1, 0]
+    assert [t.meets_arrival for t in trials] == [False, True, True]
 
 
 def test_screen_variants_change_one_option_at_a_time() -> None:

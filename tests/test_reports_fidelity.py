@@ -50,6 +50,17 @@ def test_targets_grant_table5_the_gap_to_the_abstract() -> None:
     assert t.pid_change_se == pytest.approx(0.1846 - 0.136, abs=1e-4)
 
 
+def test_held_out_seeds_start_after_the_used_ones_and_may_not_overlap_them() -> None:
+    config = FidelityConfig()
+    assert config.held_out_seed_range("table3") == range(20, 25)
+    assert config.held_out_seed_range("alpha-calibrated") == range(20, 40)
+    assert FidelityConfig(held_out_seeds=3).held_out_seed_range("table5") == range(20, 23)
+    with pytest.raises(ValueError, match=r"seeds \[1000\] are both calibration and held-out"):
+        FidelityConfig(held_out_first_seed=995, held_out_seeds=6)
+    with pytest.raises(ValueError, match="held_out_first_seed must be >= 0"):
+        FidelityConfig(held_out_first_seed=-1)
+
+
 @pytest.mark.slow
 def test_the_report_runs_end_to_end_on_a_tiny_budget(
     reference_fmu: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
@@ -94,6 +105,11 @@ def test_the_report_runs_end_to_end_on_a_tiny_budget(
     # The paper report under either reading is written beside it, and the sweeps resume.
     assert (tmp_path / "out" / "calibrated" / "report.html").is_file()
     assert (tmp_path / "sweeps" / "table3-calibrated" / "results.csv").is_file()
+    # Held out means seeds from 20 on, which neither the screen nor the calibration used.
+    from gaavoid_cosim.experiments.sweep import read_results
+
+    held = read_results(tmp_path / "sweeps" / "alpha-calibrated")
+    assert {r["seed"] for r in held.rows} == {20}
     again = build_fidelity_report(config)
     assert again.verdicts["today"][0].measured == report.verdicts["today"][0].measured
     # The paper report of the same results root gains the calibrated column.

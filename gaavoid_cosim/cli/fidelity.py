@@ -64,7 +64,15 @@ def add_report_fidelity_command(
         "--held-out-seeds",
         type=integer("--held-out-seeds", 1),
         default=None,
-        help="seeds 0 .. N-1 of the held-out sweeps (default: the sweeps' own)",
+        help="seeds per cell of the held-out sweeps (default: the sweeps' own, 5 for Table 3, "
+        "20 for Table 5 and alpha)",
+    )
+    p.add_argument(
+        "--held-out-first-seed",
+        type=integer("--held-out-first-seed", 0),
+        default=d.held_out_first_seed,
+        help=f"first seed of the held-out sweeps (default {d.held_out_first_seed}: seeds no step "
+        "of the study used)",
     )
     p.add_argument(
         "--no-held-out", action="store_true", help="do not run the held-out sweeps (use any found)"
@@ -122,6 +130,7 @@ def cmd_report_fidelity(args: argparse.Namespace) -> int:
         confirm=args.confirm,
         held_out=not args.no_held_out,
         held_out_seeds=args.held_out_seeds,
+        held_out_first_seed=args.held_out_first_seed,
         rollout_seeds=args.rollout_seeds,
         plant=plant,
         progress=not args.no_progress,

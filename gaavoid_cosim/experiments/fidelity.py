@@ -23,7 +23,7 @@ each with a standard error (:class:`Estimates`): the control error, travel
 time and collisions of every Table-3 cell of the design (adaptive PID), the
 change of the control error from the smallest to the largest period, the
 change from fixed to adaptive gains, the growth of travel time per 0.1 alpha
-and the share of runs that reach the goal.  :func:`loss` compares them with
+and the share of runs that reach the goal, per Table 2 set.  :func:`loss` compares them with
 the paper's numbers (:class:`PaperTargets`) as squared z-scores,
 
 .. math::
@@ -39,7 +39,11 @@ table (-18.5 %) and its abstract (-13.6 %).  The cell terms are averaged
 over cells.  The loss is the mean of the six terms (cell control error,
 cell travel time, cell collisions, period change, PID change, alpha growth)
 plus an arrival penalty ``((0.95 - arrived) / 0.05)^2`` when fewer than 95 %
-of the runs reach the goal (the paper's robot always arrives).  Each ``|z|`` is
+of some Table 2 set's runs reach the goal (``arrived``: the worst set's share;
+the paper's robot always arrives, and the target is stated per set).  The
+calibration also treats that shortfall as a constraint
+(:func:`arrival_shortfall`): a reading with a set below 95 % ranks after every
+reading without one, whatever its loss.  Each ``|z|`` is
 clipped at 10, the value a claim that cannot be measured gets (no high-alpha
 run arrives: no travel-time growth): otherwise a reading that measures a
 claim badly would score worse than one that cannot measure it.  A reading
@@ -74,6 +78,8 @@ __all__ = [
     "RunCache",
     "ScreenEntry",
     "Trial",
+    "arrival_shortfall",
+    "best_first",
     "calibrate",
     "loss",
     "measure",
@@ -422,6 +428,9 @@ class Estimates:
         period, gamma and PID).
     arrival : float
         Share of runs that reached the goal.
+    arrival_by_set : dict
+        Table 2 set -> share of its runs (every period and PID mode) that
+        reached the goal.
     runs, failed : int
         Runs measured, and those that failed (not counted).
     control_error, travel_time, collisions : float
@@ -445,6 +454,22 @@ class Estimates:
     travel_time: float
     collisions: float
     extra: dict[str, float] = field(default_factory=dict)
+    arrival_by_set: dict[int, float] = field(default_factory=dict)
+
+
+def arrival_shortfall(est: Estimates) -> float:
+    """How far the worst Table 2 set's arrival falls below 95 % (0: every set meets it).
+
+    Returns
+    -------
+    float
+        ``max(0, 0.95 - min over sets of the share arrived)``, a fraction;
+        1 when nothing was measured.
+    """
+    shares = [v for v in est.arrival_by_set.values() if math.isfinite(v)]
+    if not shares:
+        shares = [est.arrival] if math.isfinite(est.arrival) else [0.0]
+    return max(0.0, ARRIVAL_TARGET - min(shares))
 
 
 def _num(row: Mapping[str, Any], key: str) -> float:
@@ -559,6 +584,10 @@ def measure(rows: Sequence[Mapping[str, Any]]) -> Estimates:
         alpha_growth=growth,
         alpha_growth_se=growth_se,
         arrival=float(np.mean([bool(r.get("success")) for r in ok])) if ok else math.nan,
+        arrival_by_set={
+            k: float(np.mean([bool(r.get("success")) for r in ok if r["set"] == k]))
+            for k in sorted({r["set"] for r in ok})
+        },
         runs=len(ok),
         failed=failed,
         control_error=_mean(_num(r, "control_error_paper") for r in adaptive),
@@ -597,8 +626,9 @@ def zscores(est: Estimates, targets: PaperTargets) -> dict[str, float]:
 
     The cell claims (``cell_control_error``, ``cell_travel_time``,
     ``cell_collisions``) are the root mean square of the cells' z-scores with
-    the sign of their mean; ``arrival`` is the shortfall below 95 % in units
-    of 5 %.  :data:`_MISSING_Z` stands for a claim that cannot be measured.
+    the sign of their mean; ``arrival`` is the worst Table 2 set's shortfall
+    below 95 % (:func:`arrival_shortfall`) in units of 5 %.  :data:`_MISSING_Z`
+    stands for a claim that cannot be measured.
     """
     cells: dict[str, list[float]] = {"ce": [], "tt": [], "co": []}
     for (period, k), cell in est.cells.items():
@@ -635,7 +665,7 @@ def zscores(est: Estimates, targets: PaperTargets) -> dict[str, float]:
             return _MISSING_Z
         return math.copysign(math.sqrt(float(np.mean(np.square(z)))), float(np.mean(z)))
 
-    shortfall = max(0.0, ARRIVAL_TARGET - est.arrival) if math.isfinite(est.arrival) else 1.0
+    shortfall = arrival_shortfall(est)
     return {
         "cell_control_error": rms(cells["ce"]),
         "cell_travel_time": rms(cells["tt"]),
@@ -754,6 +784,16 @@ class Trial:
     loss: float
     terms: dict[str, float]
 
+    @property
+    def meets_arrival(self) -> bool:
+        """Whether every Table 2 set of the design arrived in >= 95 % of its runs."""
+        return arrival_shortfall(self.estimates) == 0.0
+
+
+def best_first(trials: Iterable[Trial]) -> list[Trial]:
+    """``trials`` ranked: those meeting the arrival target first, then by loss."""
+    return sorted(trials, key=lambda t: (not t.meets_arrival, t.loss))
+
 
 def calibrate(
     targets: PaperTargets,
@@ -770,6 +810,11 @@ def calibrate(
     progress: bool = False,
 ) -> list[Trial]:
     """Search ``space`` for the reading with the smallest :func:`loss` (Optuna TPE, seeded).
+
+    The arrival target is a constraint of the search as well as a term of the
+    loss: the sampler is told each trial's :func:`arrival_shortfall` and
+    prefers readings in which every Table 2 set arrives (rank the result with
+    :func:`best_first`).
 
     Parameters
     ----------
@@ -829,6 +874,8 @@ def calibrate(
             rows = run_design(reading, design, executor=executor, cache=cache, plant=plant)
             est = measure(rows)
             total, terms = loss(est, targets)
+            # Feasible (<= 0) when every set arrives; TPE models the infeasible apart.
+            trial.set_constraint("arrival_shortfall", arrival_shortfall(est))
             study.tell(trial, total)
             out.append(Trial(number, reading, est, total, terms))
             bar.update(1)

@@ -8,9 +8,10 @@ writes one self-contained HTML page and its Markdown twin:
 2. the screen: which option moves which claim, by how much;
 3. the calibration: the loss, the space searched, the budget, the best readings;
 4. today's reading and the packaged ``paper-calibrated`` reading on held-out
-   seeds (the named sweeps ``table3``/``table5``/``alpha`` and their
-   ``-calibrated`` twins): Table 3 cell by cell, the three claims with the
-   paper report's statistics and verdicts, what still does not match;
+   seeds (from seed 20 on, seeds no step of the study chose with; the named
+   sweeps ``table3``/``table5``/``alpha`` and their ``-calibrated`` twins):
+   Table 3 cell by cell, the three claims with the paper report's statistics
+   and verdicts, what still does not match;
 5. the rollout planner under the calibrated reading when it changes a torque
    limit or the brake rule.
 
@@ -41,6 +42,8 @@ from gaavoid_cosim.experiments.fidelity import (
     RunCache,
     ScreenEntry,
     Trial,
+    arrival_shortfall,
+    best_first,
     calibrate,
     measure,
     measure_run,
@@ -48,6 +51,7 @@ from gaavoid_cosim.experiments.fidelity import (
     screen,
     zscores,
 )
+from gaavoid_cosim.experiments.fidelity import loss as loss_of
 from gaavoid_cosim.experiments.readings import OPTIONS, Reading, load_reading
 from gaavoid_cosim.experiments.sweep import SweepResults, load_sweep, run_sweep
 from gaavoid_cosim.reports.document import ReportDocument
@@ -70,7 +74,7 @@ __all__ = [
 
 DEFAULT_OUT = Path("analysis") / "reports" / "fidelity"
 DEFAULT_RESULTS = Path("runs") / "fidelity"
-DEFAULT_SWEEPS = Path("runs") / "sweeps"
+DEFAULT_SWEEPS = Path("runs") / "fidelity" / "held-out"
 
 #: Claim labels of the loss terms, for tables and figures.
 TERM_LABELS = {
@@ -122,7 +126,7 @@ class FidelityConfig:
         Worker processes.
     screen_seeds, confirm_seeds : tuple of int
         Seeds of the screen and calibration design, and of the confirmation of
-        the best trials (all apart from the held-out seeds 0-19).
+        the best trials (all apart from the held-out seeds).
     horizon : float
         Time limit of the screen and calibration runs, s (the paper's longest
         travel time is 23 s; a run still on its way at the limit counts as
@@ -145,8 +149,13 @@ class FidelityConfig:
     held_out : bool
         Run the held-out sweeps (today's and ``paper-calibrated``).
     held_out_seeds : int, optional
-        Seeds of the held-out sweeps (None: the sweeps' own: 5 for Table 3, 20
-        for Table 5 and alpha).
+        Seeds per cell of the held-out sweeps (None: the sweeps' own: 5 for
+        Table 3, 20 for Table 5 and alpha).
+    held_out_first_seed : int
+        First seed of the held-out sweeps: seeds ``first .. first + n - 1``.
+        20 by default: seeds 0-19 are the named sweeps' own, and the study's
+        earlier candidates were looked at on them, so a comparison on them
+        would no longer be held out.
     held_out_duration : float, optional
         Time limit of the held-out runs, s (None: the scenario's 60 s; shorter
         only for quick checks of the machinery).
@@ -175,10 +184,33 @@ class FidelityConfig:
     calibration_seed: int = 0
     held_out: bool = True
     held_out_seeds: int | None = None
+    held_out_first_seed: int = 20
     held_out_duration: float | None = None
     rollout_seeds: int = 10
     plant: Path | None = None
     progress: bool = False
+
+    def __post_init__(self) -> None:
+        if self.held_out_first_seed < 0:
+            raise ValueError(
+                f"FidelityConfig.held_out_first_seed must be >= 0, got {self.held_out_first_seed}"
+            )
+        chosen = set(self.screen_seeds) | set(self.confirm_seeds)
+        for name in ("table3", "table5", "alpha"):
+            clash = chosen & set(self.held_out_seed_range(name))
+            if clash:
+                raise ValueError(
+                    f"FidelityConfig: seeds {sorted(clash)} are both calibration and held-out "
+                    f"seeds ({name}); a held-out comparison needs seeds the study never used"
+                )
+
+    def held_out_seed_range(self, name: str) -> range:
+        """The seeds of the held-out sweep ``name`` (``table3``, ``alpha-calibrated``, ...)."""
+        n = self.held_out_seeds
+        if n is None:
+            grid = dict(load_sweep(name).grid)
+            n = len(grid["seed"]) if "seed" in grid else 1
+        return range(self.held_out_first_seed, self.held_out_first_seed + n)
 
     @property
     def design(self) -> Design:
@@ -198,6 +230,10 @@ class FidelityReport:
     best: Reading
     preset: Reading
     verdicts: dict[str, list[Verdict]] = field(default_factory=dict)
+
+
+def _seeds_text(seeds: range) -> str:
+    return f"{seeds.start}–{seeds.stop - 1}" if len(seeds) > 1 else str(seeds.start)
 
 
 def select_space(entries: Sequence[ScreenEntry], threshold: float) -> list[str]:
@@ -351,7 +387,9 @@ def _alpha_figure(today: SweepResults | None, best: SweepResults | None) -> byte
 
 
 def _held_out(name: str, config: FidelityConfig, executor_jobs: int, plant: Path) -> SweepResults:
-    spec = load_sweep(name, seeds=config.held_out_seeds, duration=config.held_out_duration)
+    spec = load_sweep(
+        name, seeds=list(config.held_out_seed_range(name)), duration=config.held_out_duration
+    )
     return run_sweep(
         spec,
         config.sweeps / name,
@@ -538,12 +576,13 @@ def _mismatch_notes(
     ok = [
         (e.alpha_growth, r, e)
         for r, e in measured
-        if math.isfinite(e.alpha_growth) and e.arrival >= 0.95
+        if math.isfinite(e.alpha_growth) and arrival_shortfall(e) == 0.0
     ]
     if ok:
         g, who, e = min(ok, key=lambda x: abs(x[0] - targets.alpha_growth))
         notes.append(
-            f"**Travel time vs α**: among the readings whose runs arrive ≥ 95 % of the time, the "
+            f"**Travel time vs α**: among the readings whose every set arrives in ≥ 95 % of its "
+            "runs, the "
             f"growth closest to the paper's {_fmt(targets.alpha_growth, pct=True)} per 0.1 α is "
             f"{_fmt(g, pct=True)} ± {100 * e.alpha_growth_se:.1f} % (`{who.spec}`). Readings "
             "in which R takes every perceived obstacle within today's 4 m leave high-α runs "
@@ -711,7 +750,7 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
             if space and config.trials > 0
             else []
         )
-        ranked = sorted(trials, key=lambda t: t.loss)
+        ranked = best_first(trials)
         seen: list[Reading] = []
         for t in ranked:
             if t.reading not in seen:
@@ -728,11 +767,10 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
             rows = run_design(reading, design, executor=executor, cache=cache, plant=plant)
             rows += run_design(reading, confirm_design, executor=executor, cache=cache, plant=plant)
             est = measure(rows)
-            from gaavoid_cosim.experiments.fidelity import loss as loss_of
-
             total, _ = loss_of(est, targets)
             confirmed.append((total, reading, est))
-        confirmed.sort(key=lambda x: x[0])
+        # The arrival target first (on all four seeds), then the loss.
+        confirmed.sort(key=lambda x: (arrival_shortfall(x[2]) > 0, x[0]))
         best = confirmed[0][1] if confirmed else base.reading
         held: dict[str, SweepResults | None] = {}
         for name in ("table3", "table5", "alpha"):
@@ -781,8 +819,10 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
         f"Table 2 sets {', '.join(map(str, config.sets))} × fixed and adaptive PID × seeds "
         f"{', '.join(map(str, config.screen_seeds))} = {len(design)} runs per reading, each "
         f"cut at {config.horizon:g} s (the paper's longest travel time is 23 s; a run still on "
-        "its way counts as not arrived). Held-out comparison: the named sweeps on seeds 0–19, "
-        "which neither step used, with the full 60 s."
+        "its way counts as not arrived). Held-out comparison: the named sweeps on seeds "
+        f"{_seeds_text(config.held_out_seed_range('table3'))} (Table 3) and "
+        f"{_seeds_text(config.held_out_seed_range('alpha'))} (Table 5, α), which no step of the "
+        "study used, with the full 60 s."
     )
     doc.p(
         "Loss: the squared distance of each claim to the paper in units of the combined "
@@ -790,7 +830,9 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
         "the control error, travel time and collisions of every Table 3 cell of the design "
         "(log scale for the first two), the control-error change from period 5 to 50, the "
         "change from fixed to adaptive gains and the travel-time growth per 0.1 α — plus "
-        "((0.95 − arrived)/0.05)² when fewer than 95 % of the runs reach the goal. The paper "
+        "((0.95 − arrived)/0.05)² when the worst Table 2 set has fewer than 95 % of its runs "
+        "reaching the goal (the target is stated per set; the calibration also treats it as a "
+        "constraint). The paper "
         "gives no spread; its own scatter stands for it: a Table 3 cell's residual about a "
         f"period + set model is {targets.cell_log_sd_error:.3f} in log control error, "
         f"{targets.cell_log_sd_time:.3f} in log travel time and "
@@ -863,8 +905,11 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
             f"today's value. Optuna TPE (seed {config.calibration_seed}), {len(trials)} trials "
             f"(the budget), the first one the combination of each option's best screen value. "
             f"The {len(confirmed)} best distinct readings were then re-measured on seeds "
-            f"{', '.join(map(str, config.confirm_seeds))} as well and the lowest loss over both "
-            "seed sets picked (against the winner's curse of a small design). This is a partial "
+            f"{', '.join(map(str, config.confirm_seeds))} as well, and among those whose every "
+            "Table 2 set arrives in ≥ 95 % of the runs over both seed sets, the lowest loss "
+            "picked (against the winner's curse of a small design; the sampler is told the "
+            "arrival shortfall as a constraint, and trials that meet it rank first). This is a "
+            "partial "
             f"search: it covers {coverage:.2g} % of the space."
         )
         doc.figure(
@@ -1000,13 +1045,15 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
             "cells",
             _cells_figure(held.get("table3"), held.get("table3-calibrated")),
             "Table 3 cell means against the paper's: today's reading and the calibrated "
-            "one (held-out seeds 0–4). On the diagonal, a cell equals the paper's.",
+            f"one (held-out seeds {_seeds_text(config.held_out_seed_range('table3'))}). On the "
+            "diagonal, a cell equals the paper's.",
         )
     if held.get("alpha") is not None or held.get("alpha-calibrated") is not None:
         doc.figure(
             "alpha",
             _alpha_figure(held.get("alpha"), held.get("alpha-calibrated")),
-            "Travel time vs alpha, held-out seeds 0–19, and the paper's Table 3.",
+            "Travel time vs alpha, held-out seeds "
+            f"{_seeds_text(config.held_out_seed_range('alpha'))}, and the paper's Table 3.",
         )
 
     # -- what does not match
