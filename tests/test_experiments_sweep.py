@@ -302,6 +302,30 @@ def test_resume_with_another_plant_is_refused(tmp_path, reference_fmu, finished)
         run_sweep(mini_spec(), tmp_path / "done", resume=True, plant=other)
 
 
+def test_resume_after_a_reading_changed_meaning_is_refused(tmp_path, reference_fmu):
+    # A reading file (like a re-calibrated preset) can mean other options on the next run.
+    mine = tmp_path / "mine.toml"
+    mine.write_text("[options]\nbrake_gain = 2\n")
+    spec = SweepSpec(
+        "mini-reading",
+        base=(("duration", SHORT), ("reading", str(mine))),
+        grid=(("seed", (0,)),),
+    )
+    run_sweep(spec, tmp_path / "out", plant=reference_fmu, progress=False)
+    meta = json.loads((tmp_path / "out" / "sweep.json").read_text())
+    assert meta["readings"] == {str(mine): "brake_gain=2"}
+    # Unchanged: the resume is accepted.
+    run_sweep(spec, tmp_path / "out", resume=True, plant=reference_fmu, progress=False)
+    mine.write_text("[options]\nbrake_gain = 4\n")
+    with pytest.raises(ResultsFileError, match=r"reading .*mine.toml' = 'brake_gain=2'; it is now"):
+        run_sweep(spec, tmp_path / "out", resume=True, plant=reference_fmu)
+    # A description written before readings were recorded cannot be trusted either.
+    del meta["readings"]
+    (tmp_path / "out" / "sweep.json").write_text(json.dumps(meta))
+    with pytest.raises(ResultsFileError, match="does not record what its readings"):
+        run_sweep(spec, tmp_path / "out", resume=True, plant=reference_fmu)
+
+
 def test_torn_last_line_is_dropped_and_rerun(tmp_path, reference_fmu, finished):
     path = tmp_path / "done" / "results.csv"
     lines = path.read_text().splitlines(keepends=True)

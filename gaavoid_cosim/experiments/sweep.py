@@ -796,8 +796,23 @@ def _sidecar(
         "runs": len(spec),
         "plant_sha256": plant_sha,
         "plant_map": plant_map,
+        "readings": _readings(spec),
         "sweep": spec.to_dict(),
     }
+
+
+def _readings(spec: SweepSpec) -> dict[str, str]:
+    """Each reading the sweep names (a preset, a file) -> the options it stands for now.
+
+    A preset or a reading file can change between two runs of the same grid
+    (a re-calibrated ``paper-calibrated``, an edited file); ``sweep.json``
+    records what each name meant, so a resume cannot mix two readings.
+    """
+    from gaavoid_cosim.experiments.readings import load_reading
+
+    named = [v for k, v in spec.base if k == "reading"]
+    named += [v for k, values in spec.grid if k == "reading" for v in values]
+    return {str(n): load_reading(n).spec for n in named if n is not None}
 
 
 def _read_sidecar(path: Path) -> dict[str, Any]:
@@ -977,6 +992,19 @@ def _prepare(
                 f"{out} was computed with another plant FMU (sha256 {meta['plant_sha256'][:12]}…, "
                 f"now {plant_sha[:12]}…); mixing them would mix two models: {again}"
             )
+        now_readings = _readings(spec)
+        old_readings = meta.get("readings")
+        if old_readings is None and any(o != "today" for o in now_readings.values()):
+            raise ResultsFileError(
+                f"{out} does not record what its readings ({', '.join(now_readings)}) stood for "
+                f"(written by an earlier version): {again}"
+            )
+        for name, options in now_readings.items():
+            if old_readings is not None and old_readings.get(name, options) != options:
+                raise ResultsFileError(
+                    f"{out} was computed with reading {name!r} = {old_readings[name]!r}; it is "
+                    f"now {options!r} (mixing them would mix two readings): {again}"
+                )
         old_map = meta.get("plant_map") or None
         if (old_map or {}).get("sha256") != (plant_map or {}).get("sha256"):
             was = f"mapping {old_map['path']}" if old_map else "no mapping"
