@@ -9,9 +9,17 @@ import importlib.util
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from gaavoid_cosim.bench.planner import _aggregate, bench_planner, record_states, time_decisions
+from gaavoid_cosim.bench.planner import (
+    _aggregate,
+    bench_planner,
+    bench_readings,
+    record_states,
+    time_decisions,
+)
+from gaavoid_cosim.experiments.readings import Reading, ReadingError
 
 
 @pytest.mark.slow
@@ -32,11 +40,13 @@ def test_tiny_benchmark_reports_every_table(reference_fmu: Path, capsys):
     assert "1. decision time on 8 identical recorded states" in out
     assert "2. closed loop, scenario 'paper'" in out
     assert "3. run cost per frame" in out
-    assert set(report.decision) == set(planners)
+    assert "reading today" in out.splitlines()[0]
+    assert set(report.decision) == {"today"} and set(report.decision["today"]) == set(planners)
     assert all(
-        d["states"] == 8 and d["p99_ms"] >= d["p50_ms"] > 0.0 for d in report.decision.values()
+        d["states"] == 8 and d["p99_ms"] >= d["p50_ms"] > 0.0
+        for d in report.decision["today"].values()
     )
-    table = report.closed_loop["paper"]
+    table = report.closed_loop["paper"]["today"]
     assert set(table) == set(planners)
     for row in table.values():
         assert row["runs"] == 1 and row["errors"] == 0
@@ -45,7 +55,10 @@ def test_tiny_benchmark_reports_every_table(reference_fmu: Path, capsys):
     # a 1 s run cannot reach the goal 18 m away
     assert table["straight"]["success"] == 0.0 and math.isnan(table["straight"]["travel_time"])
     assert report.floor_ms_per_frame > 0.0
-    assert report.to_dict()["closed_loop"]["paper"]["straight"]["travel_time"] is None
+    assert report.to_dict()["closed_loop"]["paper"]["today"]["straight"]["travel_time"] is None
+    assert [(r["planner"], r["reading"], r["seed"]) for r in report.runs] == [
+        (p, "today", 3) for p in planners
+    ]
 
 
 def test_decisions_are_timed_on_the_same_states(reference_fmu: Path):
@@ -83,3 +96,89 @@ def test_aggregate_counts():
 def test_bad_settings_are_named(kwargs, match):
     with pytest.raises(ValueError, match=match):
         bench_planner(**{"seeds": 1, **kwargs}, show=False)
+
+
+# ----------------------------------------------------------------------------- readings
+def test_readings_are_labelled_by_their_text_and_checked_once():
+    assert bench_readings(None) == {"today": Reading()}
+    both = bench_readings(["today", "paper-calibrated"])
+    assert list(both) == ["today", "paper-calibrated"]
+    assert both["paper-calibrated"].spec.startswith("brake_gain=2,")
+    assert list(bench_readings("brake_gain=4")) == ["brake_gain=4"]
+    with pytest.raises(ReadingError, match="'today' and 'brake_gain=1' are the same reading"):
+        bench_readings(["today", "brake_gain=1"])  # 1 is today's brake gain
+    with pytest.raises(ReadingError, match="at least one reading"):
+        bench_readings([])
+
+
+def test_every_run_is_made_under_the_reading(reference_fmu: Path, capsys):
+    """The rows of two readings on one seed are the runs RunConfig(reading=...) makes."""
+    from gaavoid_cosim.experiments.config import RunConfig
+    from gaavoid_cosim.experiments.runner import run
+
+    readings = ["today", "perception_range=2"]
+    report = bench_planner(
+        seeds=[0],
+        plant=reference_fmu,
+        scenarios=("paper",),
+        planners=("rollout",),
+        duration=3.0,
+        reading=readings,
+        state_seeds=0,
+    )
+    out = capsys.readouterr().out
+    assert "readings today, perception_range=2 (the same seeds under each)" in out
+    assert "rollout    perception_range=2 " in out  # the closed-loop table's reading column
+    assert report.settings["readings"] == {r: r for r in readings}
+    rows = {r["reading"]: r for r in report.runs}
+    assert set(rows) == set(readings) and all(r["error"] is None for r in rows.values())
+    for text in readings:
+        alone = run(
+            RunConfig(seed=0, planner="rollout", plant=reference_fmu, duration=3.0, reading=text)
+        )
+        assert rows[text]["min_clearance"] == alone.metrics().min_clearance
+    # a 2 m perception changes the run: the reading reached it
+    assert rows["today"]["min_clearance"] != rows["perception_range=2"]["min_clearance"]
+
+
+def test_recorded_states_follow_the_reading(reference_fmu: Path):
+    def farthest(states) -> float:
+        gaps = [
+            float(np.max(np.linalg.norm(s.obstacles.positions - s.position, axis=1)
+                         - s.obstacles.radii))
+            for s in states
+            if len(s.obstacles.radii)
+        ]  # fmt: skip
+        return max(gaps)
+
+    today = record_states("paper", [0], reference_fmu, duration=3.0)
+    near = record_states("paper", [0], reference_fmu, duration=3.0, reading="perception_range=2")
+    assert len(near) == len(today) == 90
+    assert farthest(today) > 2.0 >= farthest(near)
+
+
+def test_a_bad_reading_is_refused_before_anything_runs(tmp_path: Path, monkeypatch):
+    import gaavoid_cosim.bench.planner as bench
+
+    def no_run(*args, **kwargs):
+        raise AssertionError("a run started")
+
+    monkeypatch.setattr(bench, "record_states", no_run)
+    monkeypatch.setattr(bench, "_floor_ms_per_frame", no_run)
+    with pytest.raises(ReadingError, match="unknown preset 'bogus'"):
+        bench_planner(seeds=1, reading="bogus", show=False)
+    with pytest.raises(ReadingError, match="option brake_gain: must be > 0"):
+        bench_planner(seeds=1, reading=["today", "brake_gain=-1"], show=False)
+    # a reading that builds but cannot apply to a scenario is named with it
+    source = Path(bench.__file__).parents[1] / "world" / "scenarios" / "paper.toml"
+    text = source.read_text(encoding="utf-8").replace('name = "large"', 'name = "big"')
+    scenario = tmp_path / "no-large.toml"
+    scenario.write_text(text, encoding="utf-8")
+    with pytest.raises(ReadingError, match=r"reading 'obstacle_speeds=large-slow' on scenario"):
+        bench_planner(
+            seeds=1,
+            scenarios=(str(scenario),),
+            planners=("straight",),
+            reading="obstacle_speeds=large-slow",
+            show=False,
+        )

@@ -183,6 +183,11 @@ def test_every_help_shows_defaults_and_no_markup() -> None:
         (["report", "control", "--periods", "5,0"], "--periods must be integers"),
         (["report", "plants", "--plants", "nope"], "--plants must be one of reference"),
         (["bench", "planner", "--seeds", "0"], "--seeds must be an integer >= 1"),
+        (["bench", "planner", "--reading", "bogus"], "--reading: reading 'bogus': unknown preset"),
+        (
+            ["bench", "planner", "--reading", "today", "--reading", "brake_gain=1"],
+            "--reading: readings 'today' and 'brake_gain=1' are the same reading",
+        ),
         (["bench", "sweep", "--jobs", "x"], "--jobs must be an integer >= 1"),
         (["check-fmu", "x.fmu", "--kind", "XX"], "--kind must be one of auto, ME, CS"),
         (["check-fmu", "x.fmu", "--timeout", "0"], "--timeout must be a finite number > 0 s"),
@@ -227,6 +232,21 @@ def test_bench_planner_shows_progress(reference_fmu: Path, capsys) -> None:
     assert "recording paper: 100%" in captured.err
     assert "closed loop: 100%" in captured.err and "4/4" in captured.err
     assert "2. closed loop, scenario 'paper'" in captured.out
+
+
+def test_bench_planner_compares_readings_on_the_same_seeds(reference_fmu: Path, capsys) -> None:
+    code = main(
+        ["bench", "planner", "--plant", str(reference_fmu), "--seeds", "1", "--jobs", "1"]
+        + ["--scenarios", "paper", "--planners", "straight", "--duration", "0.5"]
+        + ["--reading", "today", "--reading", "paper-calibrated", "--no-progress"]
+    )
+    assert code == 0
+    out = capsys.readouterr().out
+    assert "readings today, paper-calibrated (the same seeds under each)" in out.splitlines()[0]
+    assert "  reading paper-calibrated = brake_gain=2," in out
+    for label in ("today", "paper-calibrated"):
+        assert f"reading {label}\n" in out  # a decision-time table per reading
+        assert f"straight   {label} " in out  # a closed-loop row per reading
 
 
 def test_bench_stepping_shows_progress(reference_fmu: Path, capsys) -> None:

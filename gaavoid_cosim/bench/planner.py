@@ -29,6 +29,15 @@ sources and predicted contacts come from the run log (``planner_source``,
 ``predicted_contact``); the recorded states of table 1 from a
 :class:`RecordingPlanner` handed to the run.
 
+Every run is made under a reading of the paper's open decisions
+(:mod:`gaavoid_cosim.experiments.readings`; default ``"today"``): the
+closed-loop runs and the recorded runs of table 1 are
+``RunConfig(reading=...)`` runs, and the planners timed in table 1 are built
+under it too.  Several readings may be compared in one call: every table is
+then made once per reading, on the same seeds (a paired comparison), and the
+tables carry a ``reading`` column.  The plant-only floor of table 3 is the
+plant with its own parameters, whatever the reading.
+
 The runs may be spread over ``workers`` processes (at most the machine's
 cores); decision and frame times measured in a worker then include the
 contention of the others, which the table says.  Nothing here asserts a speed.
@@ -40,7 +49,7 @@ import math
 import os
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -49,11 +58,13 @@ import numpy as np
 from gaavoid_cosim.controllers.registry import check_name
 from gaavoid_cosim.controllers.stack import PLANNERS
 from gaavoid_cosim.experiments.executor import Executor
+from gaavoid_cosim.experiments.readings import Reading, ReadingError, load_reading
 
 __all__ = [
     "REST_SPEED",
     "PlannerBench",
     "bench_planner",
+    "bench_readings",
     "record_states",
     "time_decisions",
 ]
@@ -89,17 +100,28 @@ class PlannerBench:
     Attributes
     ----------
     decision : dict
-        Planner -> ``{"mean_ms", "p50_ms", "p99_ms", "states"}`` on recorded states.
+        Reading label -> planner -> ``{"mean_ms", "p50_ms", "p99_ms", "states"}``
+        on the states recorded under that reading.
     closed_loop : dict
-        Scenario -> planner -> aggregate metrics (see :func:`_aggregate`).
+        Scenario -> reading label -> planner -> aggregate metrics (see
+        :func:`_aggregate`).
+    runs : list of dict
+        One row per closed-loop run, in task order: ``scenario``, ``reading``
+        (label), ``planner``, ``seed``, ``success``, ``travel_time`` (s),
+        ``collisions`` (contact onsets), ``at_rest``, ``predicted``,
+        ``min_clearance`` (m), ``fallback_fraction``, ``frames``, ``wall_time``
+        (s), ``error``; the same seed under two readings is a pair.
     floor_ms_per_frame : float
         Open-loop (plant-only) wall time per frame, ms.
     settings : dict
-        Seeds, scenarios, planners, workers, duration.
+        Seeds, scenarios, planners, workers, duration, and ``readings``: reading
+        label (the text it was named by) -> its canonical text
+        (:attr:`~gaavoid_cosim.experiments.readings.Reading.spec`).
     """
 
-    decision: dict[str, dict[str, float]] = field(default_factory=dict)
-    closed_loop: dict[str, dict[str, dict[str, float]]] = field(default_factory=dict)
+    decision: dict[str, dict[str, dict[str, float]]] = field(default_factory=dict)
+    closed_loop: dict[str, dict[str, dict[str, dict[str, float]]]] = field(default_factory=dict)
+    runs: list[dict[str, Any]] = field(default_factory=list)
     floor_ms_per_frame: float = math.nan
     settings: dict[str, Any] = field(default_factory=dict)
 
@@ -119,17 +141,83 @@ class PlannerBench:
             {
                 "decision": self.decision,
                 "closed_loop": self.closed_loop,
+                "runs": self.runs,
                 "floor_ms_per_frame": self.floor_ms_per_frame,
                 "settings": self.settings,
             }
         )
 
 
+# ----------------------------------------------------------------------------- readings
+ReadingLike = str | os.PathLike[str] | Reading | None
+
+
+def bench_readings(reading: ReadingLike | Sequence[ReadingLike] = None) -> dict[str, Reading]:
+    """The readings a benchmark is made under, by label, each checked once.
+
+    Parameters
+    ----------
+    reading : str, path, Reading, None, or a sequence of them
+        One reading (None: today's) or several to compare; each is read by
+        :func:`~gaavoid_cosim.experiments.readings.load_reading`.
+
+    Returns
+    -------
+    dict
+        Label (the text the reading was named by; its canonical text for a
+        :class:`~gaavoid_cosim.experiments.readings.Reading` without a name) ->
+        reading, in the order given.
+
+    Raises
+    ------
+    ReadingError
+        A reading that cannot be built, none given, or two that are the same reading.
+    """
+    items: list[ReadingLike]
+    if reading is None or isinstance(reading, str | os.PathLike | Reading):
+        items = [reading]
+    else:
+        items = list(reading)
+    if not items:
+        raise ReadingError("bench_planner: reading must name at least one reading")
+    out: dict[str, Reading] = {}
+    for item in items:
+        r = load_reading(item)
+        label = r.name.strip() or r.spec
+        for other_label, other in out.items():
+            if other == r:
+                raise ReadingError(
+                    f"readings {other_label!r} and {label!r} are the same "
+                    f"reading ({r.spec}); name each reading once"
+                )
+        out[label] = r
+    return out
+
+
+def _run_reading(reading: Reading | None) -> str | None:
+    """What ``RunConfig.reading`` is given: None for today's, else the canonical text."""
+    return None if reading is None or reading.is_default else reading.spec
+
+
 # ----------------------------------------------------------------------------- runs
-def _config(scenario: str, planner: str, seed: int, plant: str | None, duration: float | None):
+def _config(
+    scenario: str,
+    planner: str,
+    seed: int,
+    plant: str | None,
+    duration: float | None,
+    reading: Reading | None = None,
+):
     from gaavoid_cosim.experiments.config import RunConfig
 
-    return RunConfig(scenario=scenario, seed=seed, planner=planner, plant=plant, duration=duration)
+    return RunConfig(
+        scenario=scenario,
+        seed=seed,
+        planner=planner,
+        plant=plant,
+        duration=duration,
+        reading=_run_reading(reading),
+    )
 
 
 def _planner(config, frame_rate: float):
@@ -177,14 +265,12 @@ class RecordingPlanner:
         return self.planner.step(t, inputs)
 
 
-def _one_run(
-    scenario_name: str, planner: str, seed: int, plant_path: str | None, duration: float | None
-) -> dict[str, Any]:
-    """One closed-loop run; returns its metrics and the per-decision times (worker side)."""
+def _one_run(scenario_name: str, label: str, config: Any) -> dict[str, Any]:
+    """One closed-loop run of ``config``; its metrics and per-decision times (worker side)."""
     from gaavoid_cosim.experiments.metrics import clearances, contact_onsets
     from gaavoid_cosim.experiments.runner import run
 
-    result = run(_config(scenario_name, planner, seed, plant_path, duration))
+    result = run(config)
     m = result.metrics()
     log = result.log
     onsets = contact_onsets(clearances(log, result.scenario))
@@ -203,8 +289,9 @@ def _one_run(
     times = log["planner_time"]
     return {
         "scenario": scenario_name,
-        "planner": planner,
-        "seed": seed,
+        "reading": label,
+        "planner": config.planner,
+        "seed": config.seed,
         "success": bool(m.success),
         "travel_time": m.travel_time,
         "collisions": int(m.collisions),
@@ -251,6 +338,7 @@ def record_states(
     *,
     planner: str = "rollout",
     duration: float | None = None,
+    reading: ReadingLike = None,
     progress: bool = False,
 ) -> list[Any]:
     """Planner inputs of every frame of closed-loop runs (with the controllers' state).
@@ -267,6 +355,8 @@ def record_states(
         controllers' snapshot (the rollout mode needs it).
     duration : float, optional
         Simulated time limit per run, s.
+    reading : str, path or Reading, optional
+        The reading the runs are made under (default today's).
     progress : bool
         Show a progress bar on stderr.
 
@@ -276,14 +366,15 @@ def record_states(
         Recorded by a :class:`RecordingPlanner` around the planner of each run.
     """
     from gaavoid_cosim.experiments.executor import progress_bar
-    from gaavoid_cosim.experiments.runner import resolve_scenario, run
+    from gaavoid_cosim.experiments.runner import run
 
-    frame_rate = resolve_scenario(scenario).run.frame_rate
     plant_s = None if plant is None else str(plant)
+    r = load_reading(reading)
     states: list[Any] = []
     with progress_bar(len(seeds), f"recording {scenario}", enabled=progress) as bar:
         for seed in seeds:
-            config = _config(scenario, planner, seed, plant_s, duration)
+            config = _config(scenario, planner, seed, plant_s, duration, r)
+            frame_rate = config.scenario_object().run.frame_rate
             recorder = RecordingPlanner(_planner(config, frame_rate))
             run(config, planner=recorder)
             states.extend(recorder.inputs)
@@ -292,7 +383,11 @@ def record_states(
 
 
 def time_decisions(
-    states: Sequence[Any], planners: Sequence[str], scenario: str = "paper", seed: int = 0
+    states: Sequence[Any],
+    planners: Sequence[str],
+    scenario: str = "paper",
+    seed: int = 0,
+    reading: ReadingLike = None,
 ) -> dict[str, dict[str, float]]:
     """Time each planner's decision on the same states, taking turns state by state.
 
@@ -306,18 +401,19 @@ def time_decisions(
         Scenario the planners are configured for (frame rate).
     seed : int
         Seed of the GA planners.
+    reading : str, path or Reading, optional
+        The reading the planners are configured under (default today's).
 
     Returns
     -------
     dict
         Planner -> ``{"mean_ms", "p50_ms", "p99_ms", "states"}``.
     """
-    from gaavoid_cosim.experiments.runner import resolve_scenario
-
-    frame_rate = resolve_scenario(scenario).run.frame_rate
+    r = load_reading(reading)
     objs = {}
     for name in planners:
-        objs[name] = _planner(_config(scenario, name, seed, None, None), frame_rate)
+        config = _config(scenario, name, seed, None, None, r)
+        objs[name] = _planner(config, config.scenario_object().run.frame_rate)
         objs[name].reset(seed)
     samples: dict[str, list[float]] = {name: [] for name in planners}
     clock = time.perf_counter
@@ -371,16 +467,34 @@ def _ratio(a: float, b: float) -> str:
 
 def _print(report: PlannerBench) -> None:
     s = report.settings
+    readings: dict[str, str] = s["readings"]
+    multi = len(readings) > 1
+    width = max(len("reading"), *(len(label) for label in readings))
+
+    def col(label: str) -> str:
+        """The reading column of a row (only when several readings are compared)."""
+        return f"{label:{width}s} " if multi else ""
+
+    which = (
+        f"readings {', '.join(readings)} (the same seeds under each)"
+        if multi
+        else f"reading {next(iter(readings))}"
+    )
     print(
         f"planner benchmark: {s['seeds']} seeds, scenarios {', '.join(s['scenarios'])}, "
-        f"planners {', '.join(s['planners'])}, {s['workers']} worker process(es)"
+        f"planners {', '.join(s['planners'])}, {s['workers']} worker process(es), {which}"
     )
-    dec = report.decision
-    if dec:
+    for label, spec in readings.items():
+        if spec != label:
+            print(f"  reading {label} = {spec}")
+    for label, dec in report.decision.items():
         ref = dec.get("orca", {}).get("mean_ms", math.nan)
         ref99 = dec.get("orca", {}).get("p99_ms", math.nan)
         n_states = next(iter(dec.values()))["states"]
-        print(f"\n1. decision time on {n_states} identical recorded states (this process)")
+        print(
+            f"\n1. decision time on {n_states} identical recorded states (this process), "
+            f"reading {label}"
+        )
         print(
             f"{'planner':10s} {'mean ms':>9s} {'p50 ms':>8s} {'p99 ms':>8s} "
             f"{'x ORCA mean':>12s} {'x ORCA p99':>11s}"
@@ -394,46 +508,65 @@ def _print(report: PlannerBench) -> None:
         means = {name: d["mean_ms"] for name, d in dec.items()}
         print(_target_line("decision mean vs ORCA", DECISION_TARGET_X_ORCA, means, ref))
     floor = report.floor_ms_per_frame
-    for scen, table in report.closed_loop.items():
-        print(
-            f"\n2. closed loop, scenario {scen!r}, {s['seeds']} seeds "
-            "(the same seeds for every planner)"
-        )
-        tt_ref = table.get("paper", {}).get("travel_time", math.nan)
-        d_ref = table.get("orca", {}).get("decision_mean_ms", math.nan)
-        d99_ref = table.get("orca", {}).get("decision_p99_ms", math.nan)
+    for scen, by_reading in report.closed_loop.items():
+        if multi:
+            title = (
+                f"\n2. closed loop, scenario {scen!r}, {s['seeds']} seeds "
+                "(the same seeds for every planner and reading; ratios within a reading)"
+            )
+        else:
+            title = (
+                f"\n2. closed loop, scenario {scen!r}, reading {next(iter(readings))}, "
+                f"{s['seeds']} seeds (the same seeds for every planner)"
+            )
+        print(title)
         head = (
-            f"{'planner':10s} {'success':>8s} {'no-contact':>10s} {'onsets/run':>10s} "
-            f"{'at rest':>8s} {'predicted':>9s} {'travel s':>9s} {'x paper':>8s} "
-            f"{'dec mean/p99 ms':>16s} {'x ORCA':>11s} {'fallback':>9s}"
+            f"{'planner':10s} {col('reading')}{'success':>8s} {'no-contact':>10s} "
+            f"{'onsets/run':>10s} {'at rest':>8s} {'predicted':>9s} {'travel s':>9s} "
+            f"{'x paper':>8s} {'dec mean/p99 ms':>16s} {'x ORCA':>11s} {'fallback':>9s}"
         )
         print(head)
-        for name, a in table.items():
-            dec_ms = _fmt(a["decision_mean_ms"]) + " / " + _fmt(a["decision_p99_ms"])
-            dec_x = (
-                _ratio(a["decision_mean_ms"], d_ref) + "/" + _ratio(a["decision_p99_ms"], d99_ref)
-            )
-            print(
-                f"{name:10s} {_fmt(a['success'], 3):>8s} {_fmt(a['clean'], 3):>10s} "
-                f"{_fmt(a['collisions_per_run'], 3):>10s} {_fmt(a['at_rest_per_run'], 3):>8s} "
-                f"{_fmt(a['predicted_per_run'], 3):>9s} {_fmt(a['travel_time']):>9s} "
-                f"{_ratio(a['travel_time'], tt_ref):>8s} "
-                f"{dec_ms:>16s} {dec_x:>11s} "
-                f"{_fmt(a['fallback_fraction'], 4):>9s}"
-            )
+        for name in s["planners"]:
+            for label, table in by_reading.items():
+                a = table[name]
+                tt_ref = table.get("paper", {}).get("travel_time", math.nan)
+                d_ref = table.get("orca", {}).get("decision_mean_ms", math.nan)
+                d99_ref = table.get("orca", {}).get("decision_p99_ms", math.nan)
+                dec_ms = _fmt(a["decision_mean_ms"]) + " / " + _fmt(a["decision_p99_ms"])
+                dec_x = (
+                    _ratio(a["decision_mean_ms"], d_ref)
+                    + "/"
+                    + _ratio(a["decision_p99_ms"], d99_ref)
+                )
+                print(
+                    f"{name:10s} {col(label)}{_fmt(a['success'], 3):>8s} "
+                    f"{_fmt(a['clean'], 3):>10s} "
+                    f"{_fmt(a['collisions_per_run'], 3):>10s} {_fmt(a['at_rest_per_run'], 3):>8s} "
+                    f"{_fmt(a['predicted_per_run'], 3):>9s} {_fmt(a['travel_time']):>9s} "
+                    f"{_ratio(a['travel_time'], tt_ref):>8s} "
+                    f"{dec_ms:>16s} {dec_x:>11s} "
+                    f"{_fmt(a['fallback_fraction'], 4):>9s}"
+                )
     print(
         f"\n3. run cost per frame against the plant-only floor ({_fmt(floor, 3)} ms/frame, "
-        "open-loop simulate)"
+        "open-loop simulate, the plant's own parameters)"
+        + ("" if multi else f", reading {next(iter(readings))}")
     )
-    print(f"{'scenario':10s} {'planner':10s} {'ms/frame':>9s} {'x floor':>8s}")
-    for scen, table in report.closed_loop.items():
-        for name, a in table.items():
+    print(f"{'scenario':10s} {'planner':10s} {col('reading')}{'ms/frame':>9s} {'x floor':>8s}")
+    for scen, by_reading in report.closed_loop.items():
+        for name in s["planners"]:
+            for label, table in by_reading.items():
+                a = table[name]
+                print(
+                    f"{scen:10s} {name:10s} {col(label)}{_fmt(a['ms_per_frame'], 3):>9s} "
+                    f"{_ratio(a['ms_per_frame'], floor):>8s}"
+                )
+        for label, table in by_reading.items():
+            frame = {name: a["ms_per_frame"] for name, a in table.items()}
+            what = f"{scen}, reading {label}" if multi else scen
             print(
-                f"{scen:10s} {name:10s} {_fmt(a['ms_per_frame'], 3):>9s} "
-                f"{_ratio(a['ms_per_frame'], floor):>8s}"
+                _target_line(f"{what}, run per frame vs floor", FRAME_TARGET_X_FLOOR, frame, floor)
             )
-        frame = {name: a["ms_per_frame"] for name, a in table.items()}
-        print(_target_line(f"{scen}, run per frame vs floor", FRAME_TARGET_X_FLOOR, frame, floor))
     if s["workers"] > 1:
         print(
             f"\n(closed-loop decision and frame times come from {s['workers']} concurrent "
@@ -446,6 +579,36 @@ def _print(report: PlannerBench) -> None:
     )
 
 
+def _run_configs(
+    scenarios: Sequence[str],
+    planners: Sequence[str],
+    seeds: Sequence[int],
+    plant: str | None,
+    duration: float | None,
+    readings: dict[str, Reading],
+) -> list[tuple[str, str, Any]]:
+    """``(scenario, reading label, RunConfig)`` of every closed-loop run, each reading checked.
+
+    Building the configurations applies every reading to every planner's stack,
+    scenario and plant mapping, so a reading that cannot apply fails here,
+    before any run starts, with one error naming it.
+    """
+    tasks: list[tuple[str, str, Any]] = []
+    for scen in scenarios:
+        for label, reading in readings.items():
+            for planner in planners:
+                try:
+                    first = _config(scen, planner, seeds[0], plant, duration, reading)
+                    first.scenario_object()
+                    first.plant_map_path()
+                except ReadingError as exc:
+                    raise ReadingError(
+                        f"bench_planner: reading {label!r} on scenario {scen!r}: {exc}"
+                    ) from None
+                tasks.extend((scen, label, replace(first, seed=seed)) for seed in seeds)
+    return tasks
+
+
 def bench_planner(
     seeds: int | Sequence[int] = 50,
     plant: str | Path | None = None,
@@ -454,6 +617,7 @@ def bench_planner(
     planners: Sequence[str] = PLANNERS,
     workers: int = 1,
     duration: float | None = None,
+    reading: ReadingLike | Sequence[ReadingLike] = None,
     state_seeds: int = 3,
     max_states: int = 600,
     show: bool = True,
@@ -477,10 +641,16 @@ def bench_planner(
         Processes for the closed-loop runs, ``>= 1``.
     duration : float, optional
         Simulated time limit per run, s (default: the scenario's timeout).
+    reading : str, path, Reading, None, or a sequence of them
+        The reading of the paper's open decisions every run is made under
+        (:mod:`gaavoid_cosim.experiments.readings`; None: today's), or several
+        readings to compare on the same seeds.  Each is checked, against every
+        scenario and planner, before anything runs.
     state_seeds : int
-        Runs (per scenario) whose states are recorded for table 1; 0 skips it.
+        Runs (per scenario and reading) whose states are recorded for table 1;
+        0 skips it.
     max_states : int
-        Most recorded states timed (evenly thinned).
+        Most recorded states timed per reading (evenly thinned).
     show : bool
         Print the tables.
     progress : bool
@@ -489,6 +659,13 @@ def bench_planner(
     Returns
     -------
     PlannerBench
+
+    Raises
+    ------
+    ValueError
+        No seeds, ``workers < 1``, an unknown planner, or a reading that cannot
+        be built or applied
+        (:class:`~gaavoid_cosim.experiments.readings.ReadingError`).
     """
     seed_list = list(range(seeds)) if isinstance(seeds, int) else [int(s) for s in seeds]
     if not seed_list:
@@ -497,14 +674,18 @@ def bench_planner(
         raise ValueError(f"bench_planner: workers must be >= 1, got {workers!r}")
     for name in planners:
         check_name(name)  # an import path is imported here; an unknown name lists the known
+    readings = bench_readings(reading)
     if "orca" in planners:
         from gaavoid_cosim.controllers.peers import require_pyrvo
 
         require_pyrvo()
+    # Every reading is applied to every run's settings now, before the plant is built.
+    checked = _run_configs(scenarios, planners, seed_list, None, duration, readings)
     from gaavoid_cosim.experiments.runner import default_plant_path
 
     # The plant is built here if missing, once, never in the workers.
     plant_s = str(plant) if plant is not None else str(default_plant_path())
+    tasks = [(scen, label, replace(c, plant=plant_s)) for scen, label, c in checked]
     report = PlannerBench(
         settings={
             "seeds": len(seed_list),
@@ -513,31 +694,47 @@ def bench_planner(
             "planners": list(planners),
             "workers": workers,
             "duration": duration,
+            "readings": {label: r.spec for label, r in readings.items()},
         }
     )
     # 1. decision time on identical recorded states (before the pool, alone)
     if state_seeds > 0:
-        states: list[Any] = []
-        for scen in scenarios:
-            states.extend(
-                record_states(
-                    scen, seed_list[:state_seeds], plant_s, duration=duration, progress=progress
+        for label, r in readings.items():
+            states: list[Any] = []
+            for scen in scenarios:
+                states.extend(
+                    record_states(
+                        scen,
+                        seed_list[:state_seeds],
+                        plant_s,
+                        duration=duration,
+                        reading=r,
+                        progress=progress,
+                    )
                 )
-            )
-        if len(states) > max_states:
-            keep = np.linspace(0, len(states) - 1, max_states).round().astype(int)
-            states = [states[i] for i in keep]
-        report.decision = time_decisions(states, planners, scenarios[0])
+            if len(states) > max_states:
+                keep = np.linspace(0, len(states) - 1, max_states).round().astype(int)
+                states = [states[i] for i in keep]
+            report.decision[label] = time_decisions(states, planners, scenarios[0], reading=r)
     report.floor_ms_per_frame = _floor_ms_per_frame(plant_s, scenarios[0])
     # 2. closed loop
-    tasks = [(sc, p, s, plant_s, duration) for sc in scenarios for p in planners for s in seed_list]
     with Executor(min(workers, os.cpu_count() or 1)) as executor:
         rows = executor.map(_one_run, tasks, progress="closed loop" if progress else None)
     for scen in scenarios:
         report.closed_loop[scen] = {
-            p: _aggregate([r for r in rows if r["scenario"] == scen and r["planner"] == p])
-            for p in planners
+            label: {
+                p: _aggregate(
+                    [
+                        r
+                        for r in rows
+                        if r["scenario"] == scen and r["reading"] == label and r["planner"] == p
+                    ]
+                )
+                for p in planners
+            }
+            for label in readings
         }
+    report.runs = [{k: v for k, v in r.items() if k != "decision_ms"} for r in rows]
     if show:
         _print(report)
     return report

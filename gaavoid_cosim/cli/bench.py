@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from gaavoid_cosim.cli.common import EXIT_OK, add_command, integer, number
+from gaavoid_cosim.cli.common import EXIT_OK, UserError, add_command, integer, number
 
 __all__ = ["add_bench_command", "cmd_bench"]
 
@@ -57,6 +57,16 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
         default=None,
         help="time limit per run, s (default: the scenario's timeout)",
     )
+    p.add_argument(
+        "--reading",
+        action="append",
+        default=None,
+        metavar="READING",
+        help="run every table under this reading of the paper's open decisions: a preset "
+        "(today, paper-calibrated), a reading file (.toml) or option=value items, "
+        "comma-separated; repeat the flag to compare readings on the same seeds "
+        "(default: today)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_bench)
 
@@ -107,14 +117,21 @@ def cmd_bench(args: argparse.Namespace) -> int:
         )
     else:
         from gaavoid_cosim.bench.planner import bench_planner
+        from gaavoid_cosim.experiments.readings import ReadingError
 
-        bench_planner(
-            seeds=args.seeds,
-            plant=plant_path(args.plant),
-            scenarios=_names(args.scenarios),
-            planners=_names(args.planners),
-            workers=args.jobs,
-            duration=args.duration,
-            progress=progress,
-        )
+        # bench_planner checks every reading (built, and applied to every run's
+        # settings) before it builds the default plant or runs anything.
+        try:
+            bench_planner(
+                seeds=args.seeds,
+                plant=None if args.plant is None else plant_path(args.plant),
+                scenarios=_names(args.scenarios),
+                planners=_names(args.planners),
+                workers=args.jobs,
+                duration=args.duration,
+                reading=args.reading,
+                progress=progress,
+            )
+        except ReadingError as exc:
+            raise UserError(f"--reading: {exc}") from None
     return EXIT_OK
