@@ -19,7 +19,7 @@ from gaavoid_cosim.bench.planner import (
     record_states,
     time_decisions,
 )
-from gaavoid_cosim.experiments.readings import Reading, ReadingError
+from gaavoid_cosim.experiments.readings import Reading, ReadingError, load_reading
 
 
 @pytest.mark.slow
@@ -103,7 +103,8 @@ def test_readings_are_labelled_by_their_text_and_checked_once():
     assert bench_readings(None) == {"today": Reading()}
     both = bench_readings(["today", "paper-calibrated"])
     assert list(both) == ["today", "paper-calibrated"]
-    assert both["paper-calibrated"].spec.startswith("brake_gain=2,")
+    assert both["paper-calibrated"] == load_reading("paper-calibrated")
+    assert not both["paper-calibrated"].is_default
     assert list(bench_readings("brake_gain=4")) == ["brake_gain=4"]
     with pytest.raises(ReadingError, match="'today' and 'brake_gain=1' are the same reading"):
         bench_readings(["today", "brake_gain=1"])  # 1 is today's brake gain

@@ -13,6 +13,7 @@ import pytest
 
 from gaavoid_cosim.cli import main
 from gaavoid_cosim.cli.main import build_parser
+from gaavoid_cosim.experiments.readings import load_reading
 
 
 def _gaavoid(*args: str) -> subprocess.CompletedProcess[str]:
@@ -243,7 +244,8 @@ def test_bench_planner_compares_readings_on_the_same_seeds(reference_fmu: Path, 
     assert code == 0
     out = capsys.readouterr().out
     assert "readings today, paper-calibrated (the same seeds under each)" in out.splitlines()[0]
-    assert "  reading paper-calibrated = brake_gain=2," in out
+    preset = load_reading("paper-calibrated").spec
+    assert f"  reading paper-calibrated = {preset}" in out
     for label in ("today", "paper-calibrated"):
         assert f"reading {label}\n" in out  # a decision-time table per reading
         assert f"straight   {label} " in out  # a closed-loop row per reading

@@ -412,17 +412,20 @@ _PLANT_PARAMETERS = {"drag": "b_v", "wheel_radius": "r_w"}
 PRESETS: dict[str, dict[str, Value]] = {
     "today": {},
     # gaavoid report fidelity --trials 80 (screen seeds 1000-1001, 80 TPE trials over the 12
-    # options that moved the loss, confirmed on 1002-1003): loss 26.9 over seeds 1000-1003,
-    # today's 131.5 on 1000-1001; the earlier preset (learning_rate_scale=10,
-    # perception_range=2, perception_measure=centre, obstacle_speeds=large-slow) 31.6.
+    # options that moved the loss, every Table 2 set arriving in >= 95 % of its runs as a
+    # constraint, confirmed on 1002-1003): loss 28.6 over seeds 1000-1003, every set arriving.
+    # The earlier preset (brake_gain=2, brake_trigger=reference_turn, creep_speed=1,
+    # learning_rate_scale=0.1, perception_range=2, spawn_clearance=3, wheel_radius=0.2) scores
+    # 29.2 on the same seeds, set 6 arriving in 14 of 16 runs; today's reading 367.9 (sets 3
+    # and 6 arriving in 1 of 20).
     "paper-calibrated": {
-        "brake_gain": 2.0,
+        "brake_gain": 0.5,
         "brake_trigger": "reference_turn",
         "creep_speed": 1.0,
-        "learning_rate_scale": 0.1,
-        "perception_range": 2.0,
-        "spawn_clearance": 3.0,
-        "wheel_radius": 0.2,
+        "learning_rate_scale": 10.0,
+        "repulsion_obstacles": 2.0,
+        "safety_speed": "speed",
+        "obstacle_speeds": "large-slow",
     },
 }
 
