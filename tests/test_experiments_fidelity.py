@@ -20,6 +20,8 @@ from gaavoid_cosim.experiments.fidelity import (
     arrival_shortfall,
     best_first,
     calibrate,
+    claims_loss,
+    claims_ranking,
     loss,
     measure,
     run_design,
@@ -126,6 +128,26 @@ def test_best_first_ranks_readings_that_meet_arrival_before_lower_losses() -> No
     ]
     assert [t.number for t in best_first(trials)] == [2, 1, 0]
     assert [t.meets_arrival for t in trials] == [False, True, True]
+
+
+def test_claims_ranking_takes_readings_that_arrive_closest_to_the_three_claims() -> None:
+    exact = measure(_paper_rows())
+    # Control error 5x the paper's in every cell: far on Table 3, the same three claims.
+    level_off = measure(
+        [dict(r, control_error_paper=5 * r["control_error_paper"]) for r in _paper_rows()]
+    )
+    # Adaptive gains no better than fixed: the Table 5 claim lost.
+    no_pid = measure([dict(r, control_error_paper=1.0) for r in _paper_rows()])
+    stuck = measure(
+        [dict(r, success=False, travel_time=None) if r["set"] == 6 else r for r in _paper_rows()]
+    )
+    a, b, c, d = (Reading((("brake_gain", g),)) for g in (0.5, 2.0, 4.0, 1.0))
+    assert claims_loss(level_off, TARGETS) == pytest.approx(claims_loss(exact, TARGETS), abs=1e-9)
+    assert loss(level_off, TARGETS)[0] > loss(exact, TARGETS)[0] + 10
+    assert claims_loss(no_pid, TARGETS) > 1
+    ranked = claims_ranking([(c, no_pid), (d, stuck), (a, exact), (b, level_off)], TARGETS)
+    assert ranked[-1] == c and set(ranked[:2]) == {a, b}
+    assert d not in ranked  # set 6 never arrives
 
 
 def test_screen_variants_change_one_option_at_a_time() -> None:

@@ -75,9 +75,9 @@ def test_the_report_runs_end_to_end_on_a_tiny_budget(
         jobs=1,
         screen_seeds=(1000,),
         confirm_seeds=(1001,),
-        horizon=2.0,
+        horizon=12.0,  # long enough for sets 1 and 4 to arrive (about 7 s)
         periods=(5, 50),
-        sets=(1, 3),
+        sets=(1, 4),
         options=("drive_torque_max",),
         space_threshold=-1.0,  # search every screened option
         trials=2,
@@ -100,7 +100,16 @@ def test_the_report_runs_end_to_end_on_a_tiny_budget(
         "alpha.png",
     }
     assert report.preset == Reading((("drive_torque_max", 20.0),))
-    assert set(report.verdicts) == {"today", "paper-calibrated"}
+    # Sets 1 and 4 arrive within 12 s, so a second candidate (closest to the three claims) is
+    # picked; unless it is the preset, it is run held out beside it.
+    assert report.claims is not None
+    assert "A second candidate: closest to the three claims alone" in md
+    if report.claims == report.preset:
+        assert set(report.verdicts) == {"today", "paper-calibrated"}
+    else:
+        assert set(report.verdicts) == {"today", "paper-calibrated", "claims-closest"}
+        assert len(report.verdicts["claims-closest"]) == 3
+        assert "claims-closest (held out)" in md
     assert len(report.verdicts["paper-calibrated"]) == 3
     # The paper report under either reading is written beside it, and the sweeps resume.
     assert (tmp_path / "out" / "calibrated" / "report.html").is_file()

@@ -71,6 +71,8 @@ from gaavoid_cosim.experiments.executor import Executor, TaskFailed, progress_ba
 from gaavoid_cosim.experiments.readings import OPTIONS, Reading, load_reading
 
 __all__ = [
+    "ARRIVAL_TARGET",
+    "CLAIM_TERMS",
     "TABLE2",
     "Design",
     "Estimates",
@@ -81,6 +83,8 @@ __all__ = [
     "arrival_shortfall",
     "best_first",
     "calibrate",
+    "claims_loss",
+    "claims_ranking",
     "loss",
     "measure",
     "measure_run",
@@ -699,6 +703,41 @@ def loss(est: Estimates, targets: PaperTargets) -> tuple[float, dict[str, float]
     terms = {k: v * v for k, v in zscores(est, targets).items()}
     claims = [terms[k] for k in LOSS_TERMS[:-1]]
     return float(np.mean(claims) + terms["arrival"]), terms
+
+
+#: The paper's three claims, the terms of :func:`claims_loss`.
+CLAIM_TERMS = ("period_change", "pid_change", "alpha_growth")
+
+
+def claims_loss(est: Estimates, targets: PaperTargets) -> float:
+    """Mean squared z of the paper's three claims alone (period, fixed vs adaptive, alpha).
+
+    The distance a reading has to the claims the paper makes in words, without
+    Table 3's levels: the report's second candidate is the reading that
+    minimises it among those whose every set arrives (:func:`claims_ranking`).
+    """
+    z = zscores(est, targets)
+    return float(np.mean([z[k] ** 2 for k in CLAIM_TERMS]))
+
+
+def claims_ranking(
+    measured: Iterable[tuple[Reading, Estimates]], targets: PaperTargets
+) -> list[Reading]:
+    """The distinct readings of ``measured`` that meet the arrival target, closest claims first.
+
+    Parameters
+    ----------
+    measured : iterable of (Reading, Estimates)
+        Readings measured on one design (the screen's and the calibration's).
+    targets : PaperTargets
+
+    Returns
+    -------
+    list of Reading
+        Those with no :func:`arrival_shortfall`, by :func:`claims_loss`.
+    """
+    pool = {r: e for r, e in measured if arrival_shortfall(e) == 0.0}
+    return sorted(pool, key=lambda r: claims_loss(pool[r], targets))
 
 
 # ----------------------------------------------------------------------------- screen

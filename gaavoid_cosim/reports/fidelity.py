@@ -22,6 +22,7 @@ seconds once everything has run.
 
 from __future__ import annotations
 
+import hashlib
 import io
 import math
 import time
@@ -34,6 +35,8 @@ import numpy as np
 
 from gaavoid_cosim.experiments.executor import Executor
 from gaavoid_cosim.experiments.fidelity import (
+    ARRIVAL_TARGET,
+    CLAIM_TERMS,
     LOSS_TERMS,
     TABLE2,
     Design,
@@ -45,6 +48,8 @@ from gaavoid_cosim.experiments.fidelity import (
     arrival_shortfall,
     best_first,
     calibrate,
+    claims_loss,
+    claims_ranking,
     measure,
     measure_run,
     run_design,
@@ -222,7 +227,13 @@ class FidelityConfig:
 
 @dataclass(frozen=True)
 class FidelityReport:
-    """What :func:`build_fidelity_report` wrote and found."""
+    """What :func:`build_fidelity_report` wrote and found.
+
+    ``best`` is the study's best reading by its loss, ``preset`` the packaged
+    ``paper-calibrated``, ``claims`` the second candidate (the arriving
+    reading closest to the paper's three claims alone; None when none
+    arrived), ``verdicts`` the paper report's verdicts per reading held out.
+    """
 
     html: Path
     markdown: Path
@@ -230,6 +241,17 @@ class FidelityReport:
     best: Reading
     preset: Reading
     verdicts: dict[str, list[Verdict]] = field(default_factory=dict)
+    claims: Reading | None = None
+
+
+def _set_shares(res: SweepResults) -> list[tuple[int, float]]:
+    """``(Table 2 set, share of its runs that reached the goal)`` of a Table 3 sweep."""
+    shares = []
+    for k in sorted(TABLE2):
+        cell = [r for r in res.ok() if np.allclose((r["alpha"], r["beta"], r["gamma"]), TABLE2[k])]
+        if cell:
+            shares.append((k, sum(1 for r in cell if r["success"]) / len(cell)))
+    return shares
 
 
 def _seeds_text(seeds: range) -> str:
@@ -386,24 +408,39 @@ def _alpha_figure(today: SweepResults | None, best: SweepResults | None) -> byte
 # ----------------------------------------------------------------------------- steps
 
 
-def _held_out(name: str, config: FidelityConfig, executor_jobs: int, plant: Path) -> SweepResults:
+def _held_out_dir(name: str, config: FidelityConfig, reading: Reading | None) -> Path:
+    """Where a held-out sweep goes; a reading other than the sweep's own gets its own folder."""
+    if reading is None:
+        return config.sweeps / name
+    tag = hashlib.sha256(reading.spec.encode()).hexdigest()[:10]
+    return config.sweeps / f"reading-{tag}" / name
+
+
+def _held_out(
+    name: str, config: FidelityConfig, plant: Path, reading: Reading | None = None
+) -> SweepResults:
+    """The named sweep on the held-out seeds (under ``reading`` instead of its own if given)."""
     spec = load_sweep(
         name, seeds=list(config.held_out_seed_range(name)), duration=config.held_out_duration
     )
+    if reading is not None:
+        spec = spec.replaced(reading=reading.spec)
     return run_sweep(
         spec,
-        config.sweeps / name,
-        jobs=executor_jobs,
+        _held_out_dir(name, config, reading),
+        jobs=config.jobs,
         resume=True,
         plant=plant,
         progress=config.progress,
     )
 
 
-def _load_held_out(name: str, config: FidelityConfig) -> SweepResults | None:
+def _load_held_out(
+    name: str, config: FidelityConfig, reading: Reading | None = None
+) -> SweepResults | None:
     from gaavoid_cosim.experiments.sweep import read_results
 
-    path = config.sweeps / name
+    path = _held_out_dir(name, config, reading)
     return read_results(path) if (path / "results.csv").is_file() else None
 
 
@@ -573,44 +610,72 @@ def _mismatch_notes(
             if pooled and brake
             else f"Control error: lowest {low:.3f}."
         )
-    ok = [
-        (e.alpha_growth, r, e)
-        for r, e in measured
-        if math.isfinite(e.alpha_growth) and arrival_shortfall(e) == 0.0
-    ]
-    if ok:
-        g, who, e = min(ok, key=lambda x: abs(x[0] - targets.alpha_growth))
-        notes.append(
-            f"**Travel time vs α**: among the readings whose every set arrives in ≥ 95 % of its "
-            "runs, the "
-            f"growth closest to the paper's {_fmt(targets.alpha_growth, pct=True)} per 0.1 α is "
-            f"{_fmt(g, pct=True)} ± {100 * e.alpha_growth_se:.1f} % (`{who.spec}`). Readings "
-            "in which R takes every perceived obstacle within today's 4 m leave high-α runs "
-            "stuck (Eq. 2's S is a cosine: a far obstacle repels as much as a near one, and "
-            "with α > β the robot backs away); limiting R to 2 m (`perception_range=2` or "
-            "`repulsion_obstacles=2`) is what lets them arrive."
+    arriving = [(r, e) for r, e in measured if arrival_shortfall(e) == 0.0]
+    z_of = {r: zscores(e, targets) for r, e in arriving}
+    explain = {
+        "alpha_growth": " Readings in which R takes every perceived obstacle within today's 4 m "
+        "leave high-α runs stuck (Eq. 2's S is a cosine: a far obstacle repels as much as a "
+        "near one, and with α > β the robot backs away); limiting R to 2 m "
+        "(`perception_range=2` or `repulsion_obstacles=2`) is what lets them arrive.",
+        "period_change": " With an Eq. 10 ratio near 1 there is little to fall.",
+        "pid_change": "",
+    }
+    for term, label, value, se, paper in (
+        (
+            "period_change",
+            "Control error vs period (5 → 50)",
+            lambda e: e.period_change,
+            lambda e: e.period_change_se,
+            targets.period_change,
+        ),
+        (
+            "pid_change",
+            "Fixed → adaptive (Table 5)",
+            lambda e: e.pid_change,
+            lambda e: e.pid_change_se,
+            targets.pid_change,
+        ),
+        (
+            "alpha_growth",
+            "Travel time vs α",
+            lambda e: e.alpha_growth,
+            lambda e: e.alpha_growth_se,
+            targets.alpha_growth,
+        ),
+    ):
+        every = [(value(e), r) for r, e in measured if math.isfinite(value(e))]
+        own = [(r, e) for r, e in arriving if math.isfinite(value(e))]
+        if not every:
+            notes.append(f"**{label}**: not measurable in any reading.")
+            continue
+        nearest, who_x = min(every, key=lambda x: abs(x[0] - paper))
+        text = (
+            f"**{label}** (paper {_fmt(paper, pct=True)}): over the {n} readings measured the "
+            f"nearest is {_fmt(nearest, pct=True)} (`{who_x.spec}`)"
         )
-    else:
+        if own:
+            r, e = min(own, key=lambda x: abs(z_of[x[0]][term]))
+            z = z_of[r][term]
+            text += (
+                f"; among those whose every set arrives, the closest is {_fmt(value(e), pct=True)} "
+                f"± {100 * se(e):.1f} % (z = {z:+.1f}, `{r.spec}`), so a reading "
+                + ("reaches it on the screen design." if abs(z) < 2 else "does not reach it.")
+            )
+        else:
+            text += "; no reading whose every set arrives measured it."
+        notes.append(text + explain[term])
+    joint = [r for r in z_of if all(abs(z_of[r][t]) < 2 for t in CLAIM_TERMS)]
+    if arriving:
         notes.append(
-            "**Travel time vs α**: no measured reading had ≥ 95 % of its screen runs arrive "
-            "with a measurable growth."
-        )
-    pc = [(e.period_change, r) for r, e in measured if math.isfinite(e.period_change)]
-    if pc:
-        best_pc, who = min(pc, key=lambda x: x[0])
-        notes.append(
-            f"**Control error vs period**: the largest fall from period 5 to 50 over the "
-            f"readings measured is {_fmt(best_pc, pct=True)} (`{who.spec}`), the paper's "
-            f"{_fmt(targets.period_change, pct=True)}; with a ratio near 1 there is little to "
-            "fall."
-        )
-    pid = [(e.pid_change, r) for r, e in measured if math.isfinite(e.pid_change)]
-    if pid:
-        best_pid, who = min(pid, key=lambda x: x[0])
-        notes.append(
-            f"**Fixed → adaptive**: the largest fall over the readings measured is "
-            f"{_fmt(best_pid, pct=True)} (`{who.spec}`), the paper's "
-            f"{_fmt(targets.pid_change, pct=True)} (Table 5)."
+            "**The three claims together**: "
+            + (
+                f"{len(joint)} of the {len(arriving)} arriving readings have all three within "
+                f"2 z on the screen design (e.g. `{joint[0].spec}`)."
+                if joint
+                else f"none of the {len(arriving)} readings whose every set arrives has all "
+                "three within 2 z of the paper on the screen design; a reading that reaches one "
+                "claim misses another (the second candidate above is the closest on the three)."
+            )
         )
     return notes
 
@@ -777,9 +842,29 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
             for suffix in ("", "-calibrated"):
                 key = name + suffix
                 held[key] = (
-                    _held_out(key, config, config.jobs, plant)
+                    _held_out(key, config, plant)
                     if config.held_out
                     else _load_held_out(key, config)
+                )
+        # The second candidate: the reading closest to the paper's three claims alone.
+        claims_confirmed = []
+        for reading in claims_ranking(
+            [(e.reading, e.estimates) for e in entries]
+            + [(t.reading, t.estimates) for t in trials],
+            targets,
+        )[: config.confirm]:
+            rows = run_design(reading, design, executor=executor, cache=cache, plant=plant)
+            rows += run_design(reading, confirm_design, executor=executor, cache=cache, plant=plant)
+            est = measure(rows)
+            claims_confirmed.append((claims_loss(est, targets), reading, est))
+        claims_confirmed.sort(key=lambda x: (arrival_shortfall(x[2]) > 0, x[0]))
+        claims = next((r for _, r, e in claims_confirmed if arrival_shortfall(e) == 0.0), None)
+        if claims is not None and claims != preset:
+            for name in ("table3", "table5", "alpha"):
+                held[f"{name}-claims"] = (
+                    _held_out(name, config, plant, claims)
+                    if config.held_out
+                    else _load_held_out(name, config, claims)
                 )
         rollout_rows = (
             _rollout_check(config, preset, executor, cache, plant)
@@ -795,6 +880,12 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
         held["table5-calibrated"],
         held["alpha-calibrated"],
         out / "calibrated",
+    )
+    claims_report = _verdicts(
+        held.get("table3-claims"),
+        held.get("table5-claims"),
+        held.get("alpha-claims"),
+        out / "claims-closest",
     )
 
     doc = ReportDocument()
@@ -943,34 +1034,75 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
         )
     )
 
+    # -- the second candidate
+    doc.h(2, "A second candidate: closest to the three claims alone")
+    if claims_confirmed:
+        preset_claims = next(
+            (claims_loss(est, targets) for _, r, est in confirmed if r == preset), math.nan
+        )
+        doc.p(
+            "The loss weighs Table 3's levels (control error, travel time, collisions per cell) "
+            "as much as the paper's three claims; the claims alone are what the paper states in "
+            "words. Among every reading measured above (screen and calibration) whose every set "
+            "arrived, the "
+            f"{len(claims_confirmed)} closest to the three claims (mean squared z of the period, "
+            "fixed → adaptive and α claims) were re-measured on the confirmation seeds too, and "
+            "the closest over the four seeds among those still arriving is run on the held-out "
+            "seeds beside the preset. It is chosen by a rule on the calibration seeds alone; it "
+            "is not the preset, because the study's loss ranks the readings."
+        )
+        doc.table(
+            ["reading", "claims z² (4 seeds)", *_ESTIMATE_HEADER[1:]],
+            [
+                [f"`{r.spec}`", f"{c:.1f}", *_estimate_row("", est, loss_of(est, targets)[0])[1:]]
+                for c, r, est in claims_confirmed
+            ],
+        )
+        doc.p(
+            f"Picked: `{claims.spec}`"
+            + (
+                " — the preset itself."
+                if claims == preset
+                else f"; the preset's claims z² over the same four seeds is {preset_claims:.1f}."
+            )
+            if claims is not None
+            else "None of them arrived on the confirmation seeds."
+        )
+    else:
+        doc.p("No reading measured had every set arriving: no second candidate.")
+
     # -- held-out comparison
     doc.h(2, "Held-out comparison: today's reading and paper-calibrated")
     if best_report is None and today_report is None:
         doc.p("The held-out sweeps have not run (`--no-held-out`).")
     rows_v = []
+    columns = [("today", today_report), ("paper-calibrated", best_report)]
+    if claims_report is not None:
+        columns.append(("claims-closest", claims_report))
+    header_v = ["claim", "paper"] + [f"{label} (held out)" for label, _ in columns]
     if today_report is not None or best_report is not None:
-        tv = {v.claim: v for v in (today_report.verdicts if today_report else [])}
-        bv = {v.claim: v for v in (best_report.verdicts if best_report else [])}
-        for claim in list(dict.fromkeys([*tv, *bv])):
-            v_today, v_best = tv.get(claim), bv.get(claim)
-            either = v_today if v_today is not None else v_best
-            assert either is not None
-            rows_v.append(
-                [
-                    claim,
-                    _fmt(either.paper_value, pct=True),
-                    f"{v_today.measured.text()} — {v_today.outcome}" if v_today else "n/a",
-                    f"{v_best.measured.text()} — {v_best.outcome}" if v_best else "n/a",
-                ]
-            )
-        doc.table(["claim", "paper", "today (held out)", "paper-calibrated (held out)"], rows_v)
-        for label, rep in (("today", today_report), ("paper-calibrated", best_report)):
+        by_label = {
+            label: {v.claim: v for v in (rep.verdicts if rep else [])} for label, rep in columns
+        }
+        for claim in list(dict.fromkeys(c for vs in by_label.values() for c in vs)):
+            found = [vs[claim] for vs in by_label.values() if claim in vs]
+            cells = []
+            for label, _ in columns:
+                v = by_label[label].get(claim)
+                cells.append(f"{v.measured.text()} — {v.outcome}" if v else "n/a")
+            rows_v.append([claim, _fmt(found[0].paper_value, pct=True), *cells])
+        doc.table(header_v, rows_v)
+        for label, rep in columns:
             if rep is not None:
                 doc.p(
                     f"The full paper report under {label}'s reading: `{rep.html.relative_to(out)}`."
                 )
     arrival_rows = []
-    for key, label in (("table3", "today"), ("table3-calibrated", "paper-calibrated")):
+    for key, label in (
+        ("table3", "today"),
+        ("table3-calibrated", "paper-calibrated"),
+        ("table3-claims", "claims-closest"),
+    ):
         res = held.get(key)
         if res is None:
             continue
@@ -1106,18 +1238,12 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
         else f"Today's reading on the screen design: loss {base.loss:.1f}."
     )
     if rows_v:
-        summary.table(["claim", "paper", "today (held out)", "paper-calibrated (held out)"], rows_v)
+        summary.table(header_v, rows_v)
 
     targets_notes = []
     t3b = held.get("table3-calibrated")
     if t3b is not None:
-        shares = []
-        for k in sorted(TABLE2):
-            cell = [
-                r for r in t3b.ok() if np.allclose((r["alpha"], r["beta"], r["gamma"]), TABLE2[k])
-            ]
-            if cell:
-                shares.append((k, sum(1 for r in cell if r["success"]) / len(cell)))
+        shares = _set_shares(t3b)
         short = [f"Set {k} {100 * sh:.0f} %" for k, sh in shares if sh < 0.95]
         targets_notes.append(
             "Arrival within 60 s under `paper-calibrated`, held-out Table 3: "
@@ -1141,13 +1267,44 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
                 "the best value any measured reading gave."
             )
         )
+    if claims_report is not None and claims is not None:
+        hit_c = [v for v in claims_report.verdicts if v.outcome == "reproduced"]
+        t3c = held.get("table3-claims")
+        short_c = (
+            [k for k, sh in _set_shares(t3c) if sh < ARRIVAL_TARGET] if t3c is not None else []
+        )
+        targets_notes.append(
+            f"The second candidate (closest to the three claims alone, `{claims.spec}`): "
+            f"{len(hit_c)} of {len(claims_report.verdicts)} claims' intervals hold the paper's "
+            "number held out"
+            + (f" ({'; '.join(v.claim for v in hit_c)})" if hit_c else "")
+            + (
+                f"; arrival below 95 % for set(s) {', '.join(map(str, short_c))}."
+                if short_c
+                else "; every set arrives in ≥ 95 % of its runs."
+            )
+        )
     if len(rollout_rows) == 2:
         today_row, cal_row = rollout_rows
+        worse = (
+            float(cal_row[3]) > float(today_row[3])
+            if "n/a" not in (cal_row[3], today_row[3])
+            else True
+        )
         targets_notes.append(
-            f"Its price in safety: the rollout planner runs without contact in {cal_row[2]} "
-            f"seeds under `paper-calibrated` ({cal_row[3]} contact onsets per run), in "
-            f"{today_row[2]} under today's reading — a reading for comparing with the paper, "
-            "not a setting to drive with (section *The rollout planner*)."
+            (
+                f"Its price in safety: the rollout planner runs without contact in {cal_row[2]} "
+                f"seeds under `paper-calibrated` ({cal_row[3]} contact onsets per run), in "
+                f"{today_row[2]} under today's reading — a reading for comparing with the paper, "
+                "not a setting to drive with (section *The rollout planner*)."
+            )
+            if worse
+            else (
+                f"Safety: the rollout planner runs without contact in {cal_row[2]} seeds under "
+                f"`paper-calibrated` ({cal_row[3]} contact onsets per run) and {today_row[2]} "
+                "under today's reading: the reading's brake rule costs it nothing on this check "
+                "(section *The rollout planner*)."
+            )
         )
     summary.items(targets_notes)
     doc.blocks[verdict_slot:verdict_slot] = summary.blocks
@@ -1175,4 +1332,6 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
         "today": today_report.verdicts if today_report else [],
         "paper-calibrated": best_report.verdicts if best_report else [],
     }
-    return FidelityReport(html_path, md_path, figures, best, preset, verdicts)
+    if claims_report is not None:
+        verdicts["claims-closest"] = claims_report.verdicts
+    return FidelityReport(html_path, md_path, figures, best, preset, verdicts, claims)
