@@ -127,3 +127,4 @@ def test_the_report_runs_end_to_end_on_a_tiny_budget(
     paper = build_paper_report(tmp_path / "sweeps", tmp_path / "paper")
     text = paper.markdown.read_text()
     assert "paper-calibrated reading [95 % CI], verdict" in text
+    assert "The preset then and now: `drive_torque_max=20`." in text

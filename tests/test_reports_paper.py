@@ -251,3 +251,25 @@ def test_report_paper_command(tmp_path, synthetic_results, capsys):
     assert captured.out.count("paper ") >= 3 and "report.html" in captured.out
     assert (tmp_path / "r" / "report.html").is_file()
     assert "paper report: 100%" in captured.err and "3/3" in captured.err  # the progress bar
+
+
+def test_the_calibrated_column_says_which_preset_its_sweeps_ran(monkeypatch, tmp_path):
+    from gaavoid_cosim.experiments.readings import load_reading
+    from gaavoid_cosim.experiments.sweep import SweepResults
+
+    now = load_reading("paper-calibrated").spec
+    spec = load_sweep("table3-calibrated", seeds=1)
+
+    def loader(recorded):
+        def load(root, name):
+            return SweepResults(spec, [], None, recorded) if name.endswith("calibrated") else None
+
+        return load
+
+    monkeypatch.setattr(pr, "_load", loader({"paper-calibrated": now}))
+    assert pr._calibrated_provenance(tmp_path) == f"The preset then and now: `{now}`."
+    monkeypatch.setattr(pr, "_load", loader({"paper-calibrated": "brake_gain=4"}))
+    text = pr._calibrated_provenance(tmp_path)
+    assert "ran with another `paper-calibrated`** (`brake_gain=4`)" in text and now in text
+    monkeypatch.setattr(pr, "_load", loader(None))
+    assert "do not record which options" in pr._calibrated_provenance(tmp_path)

@@ -55,6 +55,12 @@ def add_report_fidelity_command(
         "--trials", type=integer("--trials", 0), default=d.trials, help="calibration budget"
     )
     p.add_argument(
+        "--claims-trials",
+        type=integer("--claims-trials", 0),
+        default=None,
+        help="budget of the second search, on the paper's three claims alone (default: --trials)",
+    )
+    p.add_argument(
         "--confirm",
         type=integer("--confirm", 0),
         default=d.confirm,
@@ -127,6 +133,7 @@ def cmd_report_fidelity(args: argparse.Namespace) -> int:
         options=_names(args.options, "--options"),
         space=_names(args.space, "--space"),
         trials=args.trials,
+        claims_trials=args.claims_trials,
         confirm=args.confirm,
         held_out=not args.no_held_out,
         held_out_seeds=args.held_out_seeds,

@@ -59,7 +59,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -815,7 +815,7 @@ def screen(
 
 @dataclass(frozen=True)
 class Trial:
-    """One reading the calibration measured."""
+    """One reading the calibration measured (``loss``: the value of the search's objective)."""
 
     number: int
     reading: Reading
@@ -847,6 +847,7 @@ def calibrate(
     start: Sequence[Reading] = (),
     plant: str | os.PathLike[str] | None = None,
     progress: bool = False,
+    objective: Callable[[Estimates, PaperTargets], float] | None = None,
 ) -> list[Trial]:
     """Search ``space`` for the reading with the smallest :func:`loss` (Optuna TPE, seeded).
 
@@ -874,6 +875,11 @@ def calibrate(
         Seed of the sampler.
     start : sequence of Reading
         Readings measured first (enqueued), e.g. the screen's best.
+    objective : callable, optional
+        What the search minimises, ``objective(estimates, targets)``; default
+        :func:`loss` (e.g. :func:`claims_loss` for the paper's three claims
+        alone).  ``Trial.loss`` holds its value, ``Trial.terms`` the terms of
+        :func:`loss` either way.
 
     Returns
     -------
@@ -913,6 +919,8 @@ def calibrate(
             rows = run_design(reading, design, executor=executor, cache=cache, plant=plant)
             est = measure(rows)
             total, terms = loss(est, targets)
+            if objective is not None:
+                total = float(objective(est, targets))
             # Feasible (<= 0) when every set arrives; TPE models the infeasible apart.
             trial.set_constraint("arrival_shortfall", arrival_shortfall(est))
             study.tell(trial, total)

@@ -746,11 +746,16 @@ class SweepResults:
         keys are :data:`COLUMNS`.
     path : pathlib.Path or None
         The ``results.csv`` read or written.
+    readings : dict or None
+        Each reading the sweep names (a preset, a file) -> the options it
+        stood for when the sweep started (``sweep.json``); None when the file
+        predates that record.
     """
 
     spec: SweepSpec
     rows: list[dict[str, Any]]
     path: Path | None = None
+    readings: dict[str, str] | None = None
 
     def __len__(self) -> int:
         return len(self.rows)
@@ -948,7 +953,7 @@ def read_results(out_dir: str | os.PathLike[str]) -> SweepResults:
     spec = SweepSpec.from_sidecar(meta["sweep"], str(out / SIDECAR_NAME))
     rows = _read_rows(csv_path, spec)
     ordered = sorted(rows.values(), key=lambda r: r["index"])
-    return SweepResults(spec, ordered, csv_path)
+    return SweepResults(spec, ordered, csv_path, meta.get("readings"))
 
 
 def _sha256(path: Path) -> str:

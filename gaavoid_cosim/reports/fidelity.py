@@ -147,6 +147,10 @@ class FidelityConfig:
         Least change of the loss (squared z units) that selects an option.
     trials : int
         Calibration budget (readings measured).
+    claims_trials : int, optional
+        Budget of the second search, whose objective is the paper's three
+        claims alone (:func:`~gaavoid_cosim.experiments.fidelity.claims_loss`);
+        None: the same as ``trials``.
     confirm : int
         Best trials re-measured on ``confirm_seeds`` before one is picked.
     calibration_seed : int
@@ -185,6 +189,7 @@ class FidelityConfig:
     space: tuple[str, ...] | None = None
     space_threshold: float = 1.0
     trials: int = 24
+    claims_trials: int | None = None
     confirm: int = 3
     calibration_seed: int = 0
     held_out: bool = True
@@ -216,6 +221,11 @@ class FidelityConfig:
             grid = dict(load_sweep(name).grid)
             n = len(grid["seed"]) if "seed" in grid else 1
         return range(self.held_out_first_seed, self.held_out_first_seed + n)
+
+    @property
+    def claims_budget(self) -> int:
+        """Trials of the second search (``claims_trials``, else ``trials``)."""
+        return self.trials if self.claims_trials is None else self.claims_trials
 
     @property
     def design(self) -> Design:
@@ -815,6 +825,26 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
             if space and config.trials > 0
             else []
         )
+        # The second search: the same space, the paper's three claims alone as the objective.
+        so_far = [(e.reading, e.estimates) for e in entries]
+        so_far += [(t.reading, t.estimates) for t in trials]
+        claims_trials = (
+            calibrate(
+                targets,
+                design,
+                space,
+                trials=config.claims_budget,
+                executor=executor,
+                cache=cache,
+                seed=config.calibration_seed,
+                start=claims_ranking(so_far, targets)[:1],
+                plant=plant,
+                progress=config.progress,
+                objective=claims_loss,
+            )
+            if space and config.claims_budget > 0
+            else []
+        )
         ranked = best_first(trials)
         seen: list[Reading] = []
         for t in ranked:
@@ -848,11 +878,8 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
                 )
         # The second candidate: the reading closest to the paper's three claims alone.
         claims_confirmed = []
-        for reading in claims_ranking(
-            [(e.reading, e.estimates) for e in entries]
-            + [(t.reading, t.estimates) for t in trials],
-            targets,
-        )[: config.confirm]:
+        measured = so_far + [(t.reading, t.estimates) for t in claims_trials]
+        for reading in claims_ranking(measured, targets)[: config.confirm]:
             rows = run_design(reading, design, executor=executor, cache=cache, plant=plant)
             rows += run_design(reading, confirm_design, executor=executor, cache=cache, plant=plant)
             est = measure(rows)
@@ -1043,8 +1070,11 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
         doc.p(
             "The loss weighs Table 3's levels (control error, travel time, collisions per cell) "
             "as much as the paper's three claims; the claims alone are what the paper states in "
-            "words. Among every reading measured above (screen and calibration) whose every set "
-            "arrived, the "
+            "words. A second search minimised them alone: Optuna TPE over the same space with "
+            f"the same seed and arrival constraint, {len(claims_trials)} trials, the first the "
+            "arriving reading closest to the claims so far, the objective the mean squared z of "
+            "the three claims. Among every reading measured (screen and both searches) whose "
+            "every set arrived, the "
             f"{len(claims_confirmed)} closest to the three claims (mean squared z of the period, "
             "fixed → adaptive and α claims) were re-measured on the confirmation seeds too, and "
             "the closest over the four seeds among those still arriving is run on the held-out "
@@ -1190,9 +1220,6 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
 
     # -- what does not match
     doc.h(2, "What still does not match, and why")
-    measured = [(e.reading, e.estimates) for e in entries] + [
-        (t.reading, t.estimates) for t in trials
-    ]
     doc.items(_mismatch_notes(measured, targets, preset))
 
     # -- rollout

@@ -1124,6 +1124,28 @@ def _calibrated_verdicts(root: Path) -> dict[str, Verdict]:
     return {v.claim: v for v in out if v is not None}
 
 
+def _calibrated_provenance(root: Path) -> str:
+    """Which options ``paper-calibrated`` stood for when the ``*-calibrated`` sweeps ran."""
+    from gaavoid_cosim.experiments.readings import load_reading
+
+    now = load_reading("paper-calibrated").spec
+    found = [_load(root, f"{n}-calibrated") for n in ("table3", "table5", "alpha")]
+    recorded = {(r.readings or {}).get("paper-calibrated") for r in found if r is not None}
+    if recorded == {now}:
+        return f"The preset then and now: `{now}`."
+    if None in recorded:
+        return (
+            "**Some of these sweeps do not record which options `paper-calibrated` stood for "
+            f"when they ran** (an earlier version); the preset is now `{now}`: run them again "
+            "(`gaavoid sweep table3-calibrated --overwrite`, ...) to be sure of this column."
+        )
+    old = ", ".join(f"`{spec}`" for spec in sorted(recorded - {now}))
+    return (
+        f"**These sweeps ran with another `paper-calibrated`** ({old}); the preset is now "
+        f"`{now}`: run them again (`--overwrite`) for the column to be the preset's."
+    )
+
+
 @dataclass(frozen=True)
 class PaperReport:
     """Files written by :func:`build_paper_report` and the verdicts in them."""
@@ -1225,7 +1247,8 @@ def build_paper_report(
         summary.p(
             "Last column: the same claims under the reading `paper-calibrated` of the paper's "
             "open decisions (sweeps `table3-calibrated`, `table5-calibrated`, `alpha-calibrated`; "
-            "`gaavoid report fidelity` says how it was found and what it changes)."
+            "`gaavoid report fidelity` says how it was found and what it changes). "
+            + _calibrated_provenance(root)
         )
     summary.items([f"**{v.outcome}** — {v.claim}. {v.explanation}" for v in verdicts])
     doc.blocks[verdict_slot:verdict_slot] = summary.blocks
