@@ -52,9 +52,9 @@ def test_targets_grant_table5_the_gap_to_the_abstract() -> None:
 
 def test_held_out_seeds_start_after_the_used_ones_and_may_not_overlap_them() -> None:
     config = FidelityConfig()
-    assert config.held_out_seed_range("table3") == range(20, 25)
-    assert config.held_out_seed_range("alpha-calibrated") == range(20, 40)
-    assert FidelityConfig(held_out_seeds=3).held_out_seed_range("table5") == range(20, 23)
+    assert config.held_out_seed_range("table3") == range(40, 45)
+    assert config.held_out_seed_range("alpha-calibrated") == range(40, 60)
+    assert FidelityConfig(held_out_seeds=3).held_out_seed_range("table5") == range(40, 43)
     with pytest.raises(ValueError, match=r"seeds \[1000\] are both calibration and held-out"):
         FidelityConfig(held_out_first_seed=995, held_out_seeds=6)
     with pytest.raises(ValueError, match="held_out_first_seed must be >= 0"):
@@ -114,11 +114,11 @@ def test_the_report_runs_end_to_end_on_a_tiny_budget(
     # The paper report under either reading is written beside it, and the sweeps resume.
     assert (tmp_path / "out" / "calibrated" / "report.html").is_file()
     assert (tmp_path / "sweeps" / "table3-calibrated" / "results.csv").is_file()
-    # Held out means seeds from 20 on, which neither the screen nor the calibration used.
+    # Held out means seeds from 40 on, which neither the screen nor the calibration used.
     from gaavoid_cosim.experiments.sweep import read_results
 
     held = read_results(tmp_path / "sweeps" / "alpha-calibrated")
-    assert {r["seed"] for r in held.rows} == {20}
+    assert {r["seed"] for r in held.rows} == {40}
     again = build_fidelity_report(config)
     assert again.verdicts["today"][0].measured == report.verdicts["today"][0].measured
     # The paper report of the same results root gains the calibrated column.

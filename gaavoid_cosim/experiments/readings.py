@@ -411,21 +411,23 @@ _PLANT_PARAMETERS = {"drag": "b_v", "wheel_radius": "r_w"}
 #: the paper (``gaavoid report fidelity``; ``docs/fidelity.md`` gives its distance).
 PRESETS: dict[str, dict[str, Value]] = {
     "today": {},
-    # gaavoid report fidelity --trials 80 (screen seeds 1000-1001, 80 TPE trials over the 12
-    # options that moved the loss, every Table 2 set arriving in >= 95 % of its runs as a
-    # constraint, confirmed on 1002-1003): loss 28.6 over seeds 1000-1003, every set arriving.
-    # The earlier preset (brake_gain=2, brake_trigger=reference_turn, creep_speed=1,
-    # learning_rate_scale=0.1, perception_range=2, spawn_clearance=3, wheel_radius=0.2) scores
-    # 29.2 on the same seeds, set 6 arriving in 14 of 16 runs; today's reading 367.9 (sets 3
-    # and 6 arriving in 1 of 20).
+    # gaavoid report fidelity --trials 80: screen seeds 1000-1001, two TPE searches of 80 trials
+    # over the 12 options that moved the loss (one on the loss, one on the three claims alone),
+    # every Table 2 set arriving in >= 95 % of its runs as a constraint, the best three by the
+    # loss confirmed on 1002-1003: loss 27.6 over seeds 1000-1003, every set arriving (found by
+    # the second search). Earlier presets on the same seeds: 28.6 (the first search's best,
+    # repulsion_obstacles=2 instead of perception_range=2, no perception_measure or
+    # wheel_radius), 29.2 (set 6 arriving in 14 of 16 runs); today's reading 367.9.
     "paper-calibrated": {
         "brake_gain": 0.5,
         "brake_trigger": "reference_turn",
         "creep_speed": 1.0,
         "learning_rate_scale": 10.0,
-        "repulsion_obstacles": 2.0,
         "safety_speed": "speed",
+        "perception_range": 2.0,
+        "perception_measure": "centre",
         "obstacle_speeds": "large-slow",
+        "wheel_radius": 0.05,
     },
 }
 

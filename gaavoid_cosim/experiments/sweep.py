@@ -349,6 +349,19 @@ class SweepSpec:
             "grid": [[k, _axis_json(values)] for k, values in self.grid],
         }
 
+    def reading_options(self) -> dict[str, str]:
+        """Each reading the sweep names (a preset, a file) -> the options it stands for now.
+
+        A preset or a reading file can change between two runs of the same grid
+        (a re-calibrated ``paper-calibrated``, an edited file); ``sweep.json``
+        records this, so a resume cannot mix two readings.
+        """
+        from gaavoid_cosim.experiments.readings import load_reading
+
+        named = [v for k, v in self.base if k == "reading"]
+        named += [v for k, values in self.grid if k == "reading" for v in values]
+        return {str(n): load_reading(n).spec for n in named if n is not None}
+
     @classmethod
     def from_sidecar(cls, data: Mapping[str, Any], source: str) -> SweepSpec:
         """Inverse of :meth:`to_dict` (as stored in ``sweep.json``)."""
@@ -801,23 +814,9 @@ def _sidecar(
         "runs": len(spec),
         "plant_sha256": plant_sha,
         "plant_map": plant_map,
-        "readings": _readings(spec),
+        "readings": spec.reading_options(),
         "sweep": spec.to_dict(),
     }
-
-
-def _readings(spec: SweepSpec) -> dict[str, str]:
-    """Each reading the sweep names (a preset, a file) -> the options it stands for now.
-
-    A preset or a reading file can change between two runs of the same grid
-    (a re-calibrated ``paper-calibrated``, an edited file); ``sweep.json``
-    records what each name meant, so a resume cannot mix two readings.
-    """
-    from gaavoid_cosim.experiments.readings import load_reading
-
-    named = [v for k, v in spec.base if k == "reading"]
-    named += [v for k, values in spec.grid if k == "reading" for v in values]
-    return {str(n): load_reading(n).spec for n in named if n is not None}
 
 
 def _read_sidecar(path: Path) -> dict[str, Any]:
@@ -997,7 +996,7 @@ def _prepare(
                 f"{out} was computed with another plant FMU (sha256 {meta['plant_sha256'][:12]}…, "
                 f"now {plant_sha[:12]}…); mixing them would mix two models: {again}"
             )
-        now_readings = _readings(spec)
+        now_readings = spec.reading_options()
         old_readings = meta.get("readings")
         if old_readings is None and any(o != "today" for o in now_readings.values()):
             raise ResultsFileError(

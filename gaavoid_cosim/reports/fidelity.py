@@ -8,7 +8,7 @@ writes one self-contained HTML page and its Markdown twin:
 2. the screen: which option moves which claim, by how much;
 3. the calibration: the loss, the space searched, the budget, the best readings;
 4. today's reading and the packaged ``paper-calibrated`` reading on held-out
-   seeds (from seed 20 on, seeds no step of the study chose with; the named
+   seeds (from seed 40 on, seeds no step of the study chose with; the named
    sweeps ``table3``/``table5``/``alpha`` and their ``-calibrated`` twins):
    Table 3 cell by cell, the three claims with the paper report's statistics
    and verdicts, what still does not match;
@@ -22,9 +22,11 @@ seconds once everything has run.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import io
 import math
+import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -162,9 +164,10 @@ class FidelityConfig:
         Table 3, 20 for Table 5 and alpha).
     held_out_first_seed : int
         First seed of the held-out sweeps: seeds ``first .. first + n - 1``.
-        20 by default: seeds 0-19 are the named sweeps' own, and the study's
-        earlier candidates were looked at on them, so a comparison on them
-        would no longer be held out.
+        40 by default: seeds 0-19 are the named sweeps' own and an earlier
+        preset was compared on them; 20-39 were used while the study's
+        selection rules were last revised (``docs/fidelity.md``).  A block
+        once looked at while choosing is no longer held out.
     held_out_duration : float, optional
         Time limit of the held-out runs, s (None: the scenario's 60 s; shorter
         only for quick checks of the machinery).
@@ -194,7 +197,7 @@ class FidelityConfig:
     calibration_seed: int = 0
     held_out: bool = True
     held_out_seeds: int | None = None
-    held_out_first_seed: int = 20
+    held_out_first_seed: int = 40
     held_out_duration: float | None = None
     rollout_seeds: int = 10
     plant: Path | None = None
@@ -435,11 +438,26 @@ def _held_out(
     )
     if reading is not None:
         spec = spec.replaced(reading=reading.spec)
+    out = _held_out_dir(name, config, reading)
+    # The study's own cache: results of another grid (other seeds) or of a preset that has
+    # since been re-calibrated are stale, and started again rather than refused.
+    stale = False
+    if (out / "results.csv").is_file():
+        from gaavoid_cosim.experiments.sweep import read_results
+
+        old = read_results(out)
+        same_grid = {k: v for k, v in old.spec.to_dict().items() if k != "description"} == {
+            k: v for k, v in spec.to_dict().items() if k != "description"
+        }
+        stale = not same_grid or old.readings != spec.reading_options()
+        if stale:
+            print(f"{out}: held another grid or reading than now; started again", file=sys.stderr)
     return run_sweep(
         spec,
-        _held_out_dir(name, config, reading),
+        out,
         jobs=config.jobs,
-        resume=True,
+        resume=not stale,
+        overwrite=stale,
         plant=plant,
         progress=config.progress,
     )
@@ -845,7 +863,12 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
             if space and config.claims_budget > 0
             else []
         )
-        ranked = best_first(trials)
+        # The best by the loss is taken over both searches: the second one's trials were
+        # measured on the same design, so they are candidates like the first one's.
+        rescored = [
+            dataclasses.replace(t, loss=loss_of(t.estimates, targets)[0]) for t in claims_trials
+        ]
+        ranked = best_first([*trials, *rescored])
         seen: list[Reading] = []
         for t in ranked:
             if t.reading not in seen:
@@ -1022,7 +1045,8 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
             + f" ({size} combinations); the others keep "
             f"today's value. Optuna TPE (seed {config.calibration_seed}), {len(trials)} trials "
             f"(the budget), the first one the combination of each option's best screen value. "
-            f"The {len(confirmed)} best distinct readings were then re-measured on seeds "
+            f"The {len(confirmed)} best distinct readings by the loss — of this search and of "
+            "the second one below, on the same design — were then re-measured on seeds "
             f"{', '.join(map(str, config.confirm_seeds))} as well, and among those whose every "
             "Table 2 set arrives in ≥ 95 % of the runs over both seed sets, the lowest loss "
             "picked (against the winner's curse of a small design; the sampler is told the "
