@@ -63,7 +63,7 @@ def test_held_out_seeds_start_after_the_used_ones_and_may_not_overlap_them() -> 
 
 @pytest.mark.slow
 def test_the_report_runs_end_to_end_on_a_tiny_budget(
-    reference_fmu: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    reference_fmu: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys
 ) -> None:
     import gaavoid_cosim.experiments.readings as readings
 
@@ -128,3 +128,13 @@ def test_the_report_runs_end_to_end_on_a_tiny_budget(
     text = paper.markdown.read_text()
     assert "paper-calibrated reading [95 % CI], verdict" in text
     assert "The preset then and now: `drive_torque_max=20`." in text
+    # Once the preset is re-calibrated, the study's own held-out sweep of it starts again
+    # (a resume would mix two readings); the paper report then names the new preset.
+    from gaavoid_cosim.reports.fidelity import _held_out
+
+    monkeypatch.setitem(readings.PRESETS, "paper-calibrated", {"drive_torque_max": 10.0})
+    capsys.readouterr()
+    redone = _held_out("table5-calibrated", config, reference_fmu)
+    assert "held another grid or reading than now; started again" in capsys.readouterr().err
+    assert redone.readings == {"paper-calibrated": "drive_torque_max=10"}
+    assert {r["seed"] for r in redone.rows} == {40}
