@@ -117,3 +117,29 @@ def test_orca_runs_in_the_stack(reference_fmu: Path):
     assert result.error is None
     assert np.all(np.isfinite(result.log["v_plan_x"]))
     assert result.log["y"][-1] > result.log["y"][0]  # drives toward the goal
+
+
+@needs_pyrvo
+def test_an_orca_decision_depends_on_its_inputs_only():
+    # Decisions taken before must not change the next one (a reused RVO2 simulator did).
+    crowd = ObstacleSet(
+        np.array([[5.0, 8.0], [6.0, 7.0], [4.0, 9.0]]),
+        np.array([[0.0, -2.0], [-1.0, 0.0], [1.0, -1.0]]),
+        np.array([0.25, 0.5, 0.25]),
+    )
+    later = scene((5.0, 6.0), (0.5, 3.0), (5.0, 19.0), one_obstacle((5.2, 8.5), (0.0, -1.0)))
+    used = OrcaPlanner()
+    for k in range(20):
+        used.step(k / 30, scene((5.0, 5.0 + 0.05 * k), (0.0, 3.0), (5.0, 19.0), crowd))
+    np.testing.assert_array_equal(used.step(1.0, later), OrcaPlanner().step(1.0, later))
+
+
+@needs_pyrvo
+def test_orca_runs_are_reproducible(reference_fmu: Path):
+    from gaavoid_cosim.experiments.config import RunConfig
+    from gaavoid_cosim.experiments.runner import run
+
+    config = RunConfig(planner="orca", seed=3, plant=reference_fmu, duration=6.0)
+    first, again = run(config), run(config)
+    np.testing.assert_array_equal(first.log["v_plan_x"], again.log["v_plan_x"])
+    np.testing.assert_array_equal(first.log["x"], again.log["x"])

@@ -149,8 +149,6 @@ class OrcaPlanner:
     def __init__(self, config: OrcaConfig | None = None) -> None:
         self.config = config if config is not None else OrcaConfig()
         self._pyrvo = require_pyrvo()
-        self._sim = None
-        self._walls: tuple[float, float, float, float, float] | None = None
         self._last: PlannerDecision | None = None
 
     @property
@@ -163,26 +161,29 @@ class OrcaPlanner:
         self._last = None
 
     def _simulator(self, inputs: PlannerInputs):
+        """A fresh RVO2 simulator holding the walls.
+
+        Built anew for every decision: a simulator reused with its agents
+        cleared carries state from earlier decisions into the next ones, and
+        the same seed then gives another run (measured: seed 3 of the paper
+        scenario arrived in 7.7 s, 15.9 s or not at all in one process).
+        """
+        c = self.config
+        full = c.responsibility == "full"
+        sim = self._pyrvo.RVOSimulator()
+        sim.set_time_step(c.frame_period * (0.5 if full else 1.0))
         b = inputs.bounds
-        key = (b.xmin, b.xmax, b.ymin, b.ymax, inputs.half_size)
-        if self._sim is None or self._walls != key:
-            c = self.config
-            full = c.responsibility == "full"
-            sim = self._pyrvo.RVOSimulator()
-            sim.set_time_step(c.frame_period * (0.5 if full else 1.0))
-            out = max(c.robot_radius - inputs.half_size, 0.0)
-            x0, x1, y0, y1 = b.xmin - out, b.xmax + out, b.ymin - out, b.ymax + out
-            # clockwise: a bounding polygon the agents stay inside
-            sim.add_obstacle([(x0, y0), (x0, y1), (x1, y1), (x1, y0)])
-            sim.process_obstacles()
-            self._sim, self._walls = sim, key
-        return self._sim
+        out = max(c.robot_radius - inputs.half_size, 0.0)
+        x0, x1, y0, y1 = b.xmin - out, b.xmax + out, b.ymin - out, b.ymax + out
+        # clockwise: a bounding polygon the agents stay inside
+        sim.add_obstacle([(x0, y0), (x0, y1), (x1, y1), (x1, y0)])
+        sim.process_obstacles()
+        return sim
 
     def step(self, t: float, inputs: PlannerInputs) -> np.ndarray:
         """Velocity of this frame, m/s, ``|v| <= v_max``."""
         c = self.config
         sim = self._simulator(inputs)
-        sim.clear_agents()
         full = c.responsibility == "full"
         v_a = inputs.velocity
         horizon = c.time_horizon * (0.5 if full else 1.0)
