@@ -827,41 +827,30 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
             if best_own.loss < base.loss:
                 start_values[name] = best_own.reading[name]
         start = [Reading(tuple(start_values.items()))] if start_values else []
-        trials = (
-            calibrate(
+
+        def search(budget: int, first: Sequence[Reading], objective: Any = None) -> list[Trial]:
+            if not space or budget <= 0:
+                return []
+            return calibrate(
                 targets,
                 design,
                 space,
-                trials=config.trials,
+                trials=budget,
                 executor=executor,
                 cache=cache,
                 seed=config.calibration_seed,
-                start=start,
+                start=first,
                 plant=plant,
                 progress=config.progress,
+                objective=objective,
             )
-            if space and config.trials > 0
-            else []
-        )
+
+        trials = search(config.trials, start)
         # The second search: the same space, the paper's three claims alone as the objective.
         so_far = [(e.reading, e.estimates) for e in entries]
         so_far += [(t.reading, t.estimates) for t in trials]
-        claims_trials = (
-            calibrate(
-                targets,
-                design,
-                space,
-                trials=config.claims_budget,
-                executor=executor,
-                cache=cache,
-                seed=config.calibration_seed,
-                start=claims_ranking(so_far, targets)[:1],
-                plant=plant,
-                progress=config.progress,
-                objective=claims_loss,
-            )
-            if space and config.claims_budget > 0
-            else []
+        claims_trials = search(
+            config.claims_budget, claims_ranking(so_far, targets)[:1], claims_loss
         )
         # The best by the loss is taken over both searches: the second one's trials were
         # measured on the same design, so they are candidates like the first one's.
