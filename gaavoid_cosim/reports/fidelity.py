@@ -322,16 +322,32 @@ def _screen_figure(entries: Sequence[ScreenEntry], targets: PaperTargets) -> byt
     return _png(fig)
 
 
-def _calibration_figure(trials: Sequence[Trial], today_loss: float) -> bytes:
+def _calibration_figure(
+    searches: Sequence[tuple[str, Sequence[Trial]]], today_loss: float
+) -> bytes:
+    """Loss of every trial of each search (all on the loss), and the best so far of each."""
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(7, 3.8))
     ax = fig.subplots()
-    losses = np.array([t.loss for t in trials])
-    ax.semilogy(range(len(losses)), losses, "o", ms=4, label="trial")
-    ax.semilogy(range(len(losses)), np.minimum.accumulate(losses), "-", label="best so far")
+    for (label, trials), colour in zip(searches, ("C0", "C2"), strict=False):
+        if not trials:
+            continue
+        losses = np.array([t.loss for t in trials])
+        ax.semilogy(range(len(losses)), losses, "o", ms=4, color=colour, label=f"{label}: trial")
+        ax.semilogy(
+            range(len(losses)),
+            np.minimum.accumulate(losses),
+            "-",
+            color=colour,
+            label=f"{label}: best so far",
+        )
     ax.axhline(today_loss, color="gray", ls=":", label="today's reading")
-    ax.set(xlabel="trial", ylabel="loss (mean squared z)", title="Calibration (Optuna TPE)")
+    ax.set(
+        xlabel="trial",
+        ylabel="loss (mean squared z), screen seeds",
+        title="Calibration (Optuna TPE)",
+    )
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     return _png(fig)
@@ -1045,8 +1061,12 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
         )
         doc.figure(
             "calibration",
-            _calibration_figure(trials, base.loss),
-            "Loss of each calibration trial and the best so far.",
+            _calibration_figure(
+                [("search on the loss", trials), ("search on the claims", rescored)], base.loss
+            ),
+            "Loss of each trial of the two searches on the screen seeds (the second search "
+            "minimised the three claims; its trials are shown by their loss) and the best so far "
+            "of each. The preset is picked after the confirmation seeds, below.",
         )
         doc.table(
             _ESTIMATE_HEADER,
