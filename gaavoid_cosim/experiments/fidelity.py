@@ -10,7 +10,9 @@ cache file so an interrupted study resumes where it stopped:
    (:class:`Design`): which option moves which claim, by how much.
 2. **Calibration** (:func:`calibrate`): Optuna's TPE sampler (seeded) searches
    the combinations of the options that the screen found to matter, for the
-   reading with the smallest :func:`loss`, on the same design and seeds.
+   reading with the smallest :func:`loss` (or another objective, such as
+   :func:`claims_loss`, the paper's three claims alone), on the same design
+   and seeds, with the arrival target as a constraint.
 3. **Held-out comparison**: the best reading is run on the paper's full
    designs with seeds the screen and calibration never saw (the named sweeps
    ``table3-calibrated``, ``table5-calibrated``, ``alpha-calibrated``; the
