@@ -1139,7 +1139,7 @@ def _calibrated_provenance(root: Path) -> str:
             f"when they ran** (an earlier version); the preset is now `{now}`: run them again "
             "(`gaavoid sweep table3-calibrated --overwrite`, ...) to be sure of this column."
         )
-    old = ", ".join(f"`{spec}`" for spec in sorted(recorded - {now}))
+    old = ", ".join(f"`{spec}`" for spec in sorted(r for r in recorded - {now} if r is not None))
     return (
         f"**These sweeps ran with another `paper-calibrated`** ({old}); the preset is now "
         f"`{now}`: run them again (`--overwrite`) for the column to be the preset's."
