@@ -19,6 +19,7 @@ from gaavoid_cosim.experiments.sweep import (
     ResultsFileError,
     SweepError,
     SweepSpec,
+    holds_results_of,
     list_sweeps,
     load_sweep,
     read_results,
@@ -316,7 +317,9 @@ def test_resume_after_a_reading_changed_meaning_is_refused(tmp_path, reference_f
     assert meta["readings"] == {str(mine): "brake_gain=2"}
     # Unchanged: the resume is accepted.
     run_sweep(spec, tmp_path / "out", resume=True, plant=reference_fmu, progress=False)
+    assert holds_results_of(tmp_path / "out", spec)
     mine.write_text("[options]\nbrake_gain = 4\n")
+    assert not holds_results_of(tmp_path / "out", spec)
     with pytest.raises(ResultsFileError, match=r"reading .*mine.toml' = 'brake_gain=2'; it is now"):
         run_sweep(spec, tmp_path / "out", resume=True, plant=reference_fmu)
     # A description written before readings were recorded cannot be trusted either.

@@ -95,6 +95,7 @@ __all__ = [
     "SweepSummary",
     "bench_sweep",
     "execute_sweep",
+    "holds_results_of",
     "list_sweeps",
     "load_sweep",
     "read_results",
@@ -1051,6 +1052,20 @@ def _plant_map(
         raise SweepError(str(exc)) from None
     text = path.read_text(encoding="utf-8")
     return path, {"path": str(path), "sha256": _sha256(path), "text": text}
+
+
+def holds_results_of(out_dir: str | os.PathLike[str], spec: SweepSpec) -> bool:
+    """Whether ``out_dir``'s results are runs of ``spec`` as it stands now.
+
+    The same grid (name, base, axes) and every reading it names still
+    standing for the same options: what a resume of ``spec`` into
+    ``out_dir`` requires (it refuses otherwise, saying why).
+    """
+    old = read_results(out_dir)
+    return (
+        _identity(old.spec.to_dict()) == _identity(spec.to_dict())
+        and old.readings == spec.reading_options()
+    )
 
 
 def _identity(spec_dict: Mapping[str, Any]) -> dict[str, Any]:

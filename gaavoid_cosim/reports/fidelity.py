@@ -60,7 +60,12 @@ from gaavoid_cosim.experiments.fidelity import (
 )
 from gaavoid_cosim.experiments.fidelity import loss as loss_of
 from gaavoid_cosim.experiments.readings import OPTIONS, Reading, load_reading
-from gaavoid_cosim.experiments.sweep import SweepResults, load_sweep, run_sweep
+from gaavoid_cosim.experiments.sweep import (
+    SweepResults,
+    holds_results_of,
+    load_sweep,
+    run_sweep,
+)
 from gaavoid_cosim.reports.document import ReportDocument
 from gaavoid_cosim.reports.paper import (
     PAPER_PID_CHANGE_ABSTRACT,
@@ -257,14 +262,19 @@ class FidelityReport:
     claims: Reading | None = None
 
 
-def _set_shares(res: SweepResults) -> list[tuple[int, float]]:
-    """``(Table 2 set, share of its runs that reached the goal)`` of a Table 3 sweep."""
-    shares = []
+def _by_set(res: SweepResults) -> list[tuple[int, list[dict[str, Any]]]]:
+    """``(Table 2 set, its finished runs)`` of a Table 3 sweep, sets without runs left out."""
+    out = []
     for k in sorted(TABLE2):
         cell = [r for r in res.ok() if np.allclose((r["alpha"], r["beta"], r["gamma"]), TABLE2[k])]
         if cell:
-            shares.append((k, sum(1 for r in cell if r["success"]) / len(cell)))
-    return shares
+            out.append((k, cell))
+    return out
+
+
+def _set_shares(res: SweepResults) -> list[tuple[int, float]]:
+    """``(Table 2 set, share of its runs that reached the goal)`` of a Table 3 sweep."""
+    return [(k, sum(1 for r in cell if r["success"]) / len(cell)) for k, cell in _by_set(res)]
 
 
 def _seeds_text(seeds: range) -> str:
@@ -457,17 +467,9 @@ def _held_out(
     out = _held_out_dir(name, config, reading)
     # The study's own cache: results of another grid (other seeds) or of a preset that has
     # since been re-calibrated are stale, and started again rather than refused.
-    stale = False
-    if (out / "results.csv").is_file():
-        from gaavoid_cosim.experiments.sweep import read_results
-
-        old = read_results(out)
-        same_grid = {k: v for k, v in old.spec.to_dict().items() if k != "description"} == {
-            k: v for k, v in spec.to_dict().items() if k != "description"
-        }
-        stale = not same_grid or old.readings != spec.reading_options()
-        if stale:
-            print(f"{out}: held another grid or reading than now; started again", file=sys.stderr)
+    stale = (out / "results.csv").is_file() and not holds_results_of(out, spec)
+    if stale:
+        print(f"{out}: held another grid or reading than now; started again", file=sys.stderr)
     return run_sweep(
         spec,
         out,
@@ -664,29 +666,21 @@ def _mismatch_notes(
         "period_change": " With an Eq. 10 ratio near 1 there is little to fall.",
         "pid_change": "",
     }
-    for term, label, value, se, paper in (
-        (
-            "period_change",
-            "Control error vs period (5 → 50)",
-            lambda e: e.period_change,
-            lambda e: e.period_change_se,
-            targets.period_change,
-        ),
-        (
-            "pid_change",
-            "Fixed → adaptive (Table 5)",
-            lambda e: e.pid_change,
-            lambda e: e.pid_change_se,
-            targets.pid_change,
-        ),
-        (
-            "alpha_growth",
-            "Travel time vs α",
-            lambda e: e.alpha_growth,
-            lambda e: e.alpha_growth_se,
-            targets.alpha_growth,
-        ),
-    ):
+    labels = {
+        "period_change": "Control error vs period (5 → 50)",
+        "pid_change": "Fixed → adaptive (Table 5)",
+        "alpha_growth": "Travel time vs α",
+    }
+    for term in CLAIM_TERMS:
+        # Estimates and PaperTargets name each claim (and its standard error) by its term.
+        label, paper = labels[term], getattr(targets, term)
+
+        def value(e: Estimates, term: str = term) -> float:
+            return getattr(e, term)
+
+        def se(e: Estimates, term: str = term) -> float:
+            return getattr(e, f"{term}_se")
+
         every = [(value(e), r) for r, e in measured if math.isfinite(value(e))]
         own = [(r, e) for r, e in arriving if math.isfinite(value(e))]
         if not every:
@@ -885,13 +879,17 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
             config.confirm_seeds,
             duration=config.horizon,
         )
-        confirmed = []
-        for reading in seen[: config.confirm]:
+
+        def on_both_seed_sets(reading: Reading) -> Estimates:
+            """``reading`` measured on the screen seeds and the confirmation seeds together."""
             rows = run_design(reading, design, executor=executor, cache=cache, plant=plant)
             rows += run_design(reading, confirm_design, executor=executor, cache=cache, plant=plant)
-            est = measure(rows)
-            total, _ = loss_of(est, targets)
-            confirmed.append((total, reading, est))
+            return measure(rows)
+
+        confirmed = []
+        for reading in seen[: config.confirm]:
+            est = on_both_seed_sets(reading)
+            confirmed.append((loss_of(est, targets)[0], reading, est))
         # The arrival target first (on all four seeds), then the loss.
         confirmed.sort(key=lambda x: (arrival_shortfall(x[2]) > 0, x[0]))
         best = confirmed[0][1] if confirmed else base.reading
@@ -908,9 +906,7 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
         claims_confirmed = []
         measured = so_far + [(t.reading, t.estimates) for t in claims_trials]
         for reading in claims_ranking(measured, targets)[: config.confirm]:
-            rows = run_design(reading, design, executor=executor, cache=cache, plant=plant)
-            rows += run_design(reading, confirm_design, executor=executor, cache=cache, plant=plant)
-            est = measure(rows)
+            est = on_both_seed_sets(reading)
             claims_confirmed.append((claims_loss(est, targets), reading, est))
         claims_confirmed.sort(key=lambda x: (arrival_shortfall(x[2]) > 0, x[0]))
         claims = next((r for _, r, e in claims_confirmed if arrival_shortfall(e) == 0.0), None)
@@ -1169,12 +1165,7 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
         res = held.get(key)
         if res is None:
             continue
-        for k in sorted(TABLE2):
-            cell = [
-                r for r in res.ok() if np.allclose((r["alpha"], r["beta"], r["gamma"]), TABLE2[k])
-            ]
-            if not cell:
-                continue
+        for k, cell in _by_set(res):
             arrived = [r for r in cell if r["success"]]
             arrival_rows.append(
                 [
