@@ -27,7 +27,10 @@ __all__ = [
     "HelpFormatter",
     "UserError",
     "add_command",
+    "add_first_seed_option",
+    "add_interface_option",
     "add_limit_options",
+    "first_seed_range",
     "limits_from",
     "prepare_out",
     "slug",
@@ -197,6 +200,61 @@ def weights(flag: str) -> Callable[[str], tuple[float, float, float]]:
         return values[0], values[1], values[2]
 
     return parse
+
+
+# ------------------------------------------------------------------ interface, seeds
+
+#: The FMI interfaces ``--interface`` takes (``RunConfig.interface``).
+INTERFACE_CHOICES = ("auto", "me", "cs")
+
+#: Seeds are below this bound (``--first-seed N`` with ``--seeds S`` needs ``N + S <= 2**32``):
+#: every seed then fits 32 bits, as numpy's and the tools' seeds do.
+SEED_BOUND = 2**32
+
+
+def add_interface_option(parser: argparse.ArgumentParser, *, default: str | None = "auto") -> None:
+    """``--interface {auto,me,cs}``: the FMI interface of the plant to step.
+
+    ``default=None`` leaves the choice to what the command runs (a sweep's grid).
+    """
+    kept = "" if default is not None else " (default: the grid's, auto unless it sets one)"
+    parser.add_argument(
+        "--interface",
+        type=choice("--interface", INTERFACE_CHOICES),
+        default=default,
+        metavar="{auto,me,cs}",
+        help="FMI interface of the plant: me (Model Exchange, the reference), cs "
+        "(CoSimulation), auto (CoSimulation when the FMU has it, else Model Exchange)" + kept,
+    )
+
+
+def add_first_seed_option(parser: argparse.ArgumentParser, *, what: str = "--seeds") -> None:
+    """``--first-seed N``: the seed block starts at N (seeds N .. N + count - 1)."""
+    parser.add_argument(
+        "--first-seed",
+        type=integer("--first-seed", 0),
+        default=None,
+        metavar="N",
+        help=f"start the seeds at N: seeds N .. N+{what.lstrip('-').upper()}-1, e.g. a block "
+        "never used while developing (default: 0, or the grid's own seeds)",
+    )
+
+
+def first_seed_range(first: int | None, count: int, flag: str = "--seeds") -> range:
+    """Seeds ``first .. first + count - 1`` (``first`` None: from 0), checked against the bound.
+
+    Raises
+    ------
+    UserError
+        ``first + count`` is above :data:`SEED_BOUND`.
+    """
+    start = 0 if first is None else first
+    if start + count > SEED_BOUND:
+        raise UserError(
+            f"--first-seed {start} with {flag} {count}: the last seed would be "
+            f"{start + count - 1}; seeds must stay below 2**32 = {SEED_BOUND}"
+        )
+    return range(start, start + count)
 
 
 # ------------------------------------------------------------------ isolation, limits, outputs

@@ -31,6 +31,7 @@ from gaavoid_cosim.cli.common import (
     HelpFormatter,
     UserError,
     add_command,
+    add_interface_option,
     add_limit_options,
     choice,
     integer,
@@ -89,6 +90,27 @@ def map_path(arg: str | None) -> str | None:
     return arg
 
 
+#: How the command lines name the FMI interfaces.
+_INTERFACE_LABELS = {"ME": "Model Exchange", "CS": "CoSimulation"}
+
+
+def checked_interface(plant: Path, interface: str) -> str:
+    """The interface (``"ME"`` or ``"CS"``) ``--interface`` steps on ``plant``, checked first.
+
+    An FMU without the interface asked for is refused here, before anything
+    runs, with one line naming the FMU and what it offers.
+    """
+    from gaavoid_cosim.experiments.runner import interface_of
+    from gaavoid_cosim.fmi.plant import PlantLoadError
+
+    try:
+        return interface_of(plant, interface)
+    except PlantLoadError as exc:
+        if interface == "auto":
+            raise
+        raise UserError(f"--interface {interface}: {exc}") from None
+
+
 def plant_path(arg: str | None) -> Path:
     """The FMU a ``--plant`` option names, or the reference plant (built when missing)."""
     from gaavoid_cosim.experiments.runner import default_plant_path
@@ -134,11 +156,18 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     check_duration(scenario, args.duration)
     limits = limits_from(args)
     plant = plant_path(args.plant)
+    checked_interface(plant, args.interface)
     mapping = map_path(args.map)
     default = Path("runs") / f"simulate-{slug(scenario.name)}-seed{args.seed}"
     out = prepare_out(args.out or default, SIMULATE_OUTPUTS, overwrite=args.overwrite)
     csv_path = out / "log.csv"
-    run = RunConfig(seed=args.seed, plant=plant, plant_map=mapping, duration=args.duration)
+    run = RunConfig(
+        seed=args.seed,
+        plant=plant,
+        plant_map=mapping,
+        duration=args.duration,
+        interface=args.interface,
+    )
     with CoSimulation(
         run, controller=OpenLoopController(config), scenario=scenario, limits=limits
     ) as sim:
@@ -229,6 +258,10 @@ def _run_with_progress(config, enabled: bool, limits=None, log_file: Path | None
             while not sim.done:
                 sim.step()
                 bar.update()
+            # The total was the time limit's frames; a run that ends sooner (at the
+            # goal, on a fault) ends its bar full at the frames it ran.
+            bar.total = bar.n
+            bar.refresh()
         return sim.result()
 
 
@@ -257,6 +290,7 @@ RUN_OUTPUTS = ("log_*.csv", "metrics_*.json", "trajectory_*.png", "run_*.gif", "
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from gaavoid_cosim.cli.stages import StageReporter, prepare_run
     from gaavoid_cosim.controllers.registry import UnknownPlannerError, check_name
     from gaavoid_cosim.experiments.config import RunConfig
     from gaavoid_cosim.experiments.result import save_runs
@@ -269,7 +303,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     scenario = scenario_of(args.scenario)
     check_duration(scenario, args.duration)
     limits = limits_from(args)
-    plant = plant_path(args.plant)
+    # The first run after installing builds the FMU and compiles the controllers
+    # (seconds; said on stderr while it lasts), later runs load both at once; the
+    # logged planner times are then the decisions' own.
+    stages = StageReporter(enabled=not args.no_progress)
+    plant = prepare_run(
+        lambda: plant_path(args.plant), args.planner, stages, builds=args.plant is None
+    )
+    stepped = checked_interface(plant, args.interface)
     mapping = map_path(args.map)
     base = RunConfig(
         scenario=args.scenario,
@@ -282,6 +323,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         plant_map=mapping,
         duration=args.duration,
         reading=args.reading,
+        interface=args.interface,
     )
     default = Path("runs") / f"{slug(scenario.name)}-seed{args.seed}"
     configs = [replace(base, pid=mode) for mode in modes]
@@ -290,20 +332,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     # outputs are replaced without --overwrite; another run's are not.
     again = _holds_only(out_arg, configs)
     out = prepare_out(out_arg, RUN_OUTPUTS, overwrite=args.overwrite or again)
-    # Compile (the first run after installing: seconds) or load the compiled
-    # controllers now, so that the logged planner times are the decisions' own.
-    from gaavoid_cosim.controllers.kernels import warm_up
-
-    if not args.no_progress:
-        print("loading the compiled controllers (compiled once after installing)", file=sys.stderr)
-    warm_up()
     results = {}
     for mode in modes:
         config = replace(base, pid=mode)
         log_file = out / f"log_{config.pid}_pid.csv"
+        stages.say(f"running seed {args.seed} with the {mode} PID")
         result = _run_with_progress(config, not args.no_progress, limits, log_file)
         results[result.tag] = result
-    save_runs(results, out, animate=args.animate)
+    plots = "writing the plots" + (" and the GIFs" if args.animate else "")
+    with stages.stage(plots, when="now", talkative=True):
+        save_runs(results, out, animate=args.animate)
+    stages.close()
     columns, failed = [], False
     for result in results.values():
         label = result.tag.replace("_pid", " PID")
@@ -312,6 +351,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             print(f"gaavoid: error: {result.error}", file=sys.stderr)
             failed = True
     _print_table(columns)
+    print(f"plant {plant} ({_INTERFACE_LABELS[stepped]} interface)")
     print(f"outputs in {out}/")
     return EXIT_FAILED if failed else EXIT_OK
 
@@ -430,6 +470,7 @@ def build_parser(
         "another run's log unless --overwrite",
     )
     p.add_argument("--overwrite", action="store_true", help="replace the log already in --out")
+    add_interface_option(p)
     add_limit_options(p)
     p.set_defaults(func=cmd_simulate)
 
@@ -484,6 +525,7 @@ def build_parser(
     )
     p.add_argument("--animate", action="store_true", help="also write a GIF of the run")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_interface_option(p)
     add_limit_options(p)
     p.set_defaults(func=cmd_run)
 

@@ -11,7 +11,10 @@ from gaavoid_cosim.cli.common import (
     EXIT_OK,
     UserError,
     add_command,
+    add_first_seed_option,
+    add_interface_option,
     add_limit_options,
+    first_seed_range,
     integer,
     limits_from,
     number,
@@ -59,6 +62,7 @@ def add_sweep_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
         default=None,
         help="use seeds 0 .. N-1 (default: the grid's seeds)",
     )
+    add_first_seed_option(p)
     p.add_argument(
         "--duration",
         type=number("--duration", minimum=0, strict=True, unit="s"),
@@ -66,6 +70,7 @@ def add_sweep_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
         help="simulated time limit per run, s (default: the scenario's timeout)",
     )
     p.add_argument("--plant", default=None, help="FMU file (default: the reference plant)")
+    add_interface_option(p, default=None)
     p.add_argument("--reading", default=None, help=READING_HELP + "; replaces the grid's")
     p.add_argument(
         "--map",
@@ -98,6 +103,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if args.retry_failed and not args.resume:
         raise UserError("--retry-failed needs --resume")
     spec = load_sweep(args.sweep, seeds=args.seeds, duration=args.duration)
+    if args.first_seed is not None:
+        count = len(spec.axes.get("seed", (0,)))  # --seeds, or the grid's own count
+        block = first_seed_range(args.first_seed, count)
+        spec = spec.with_first_seed(block.start, len(block))
+    if args.interface is not None:
+        spec = spec.replaced(interface=args.interface)
     if args.reading is not None:
         spec = spec.replaced(reading=args.reading)
         spec.validate()  # RunConfig checks the reading
@@ -122,5 +133,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         f"sweep {spec.name}: {summary.recorded}/{len(spec)} runs recorded, {summary.failed} "
         f"failed ({summary.ran} run now), {wall:.1f} s wall"
     )
+    ran = spec.seed_block()
+    last = ran["first_seed"] + ran["count"] - 1
+    shown = f"seeds {ran['first_seed']}-{last}" if ran["contiguous"] else "seeds (a list)"
+    print(f"{shown}, interface {', '.join(spec.interfaces())}")
     print(f"results {summary.path}")
     return EXIT_FAILED if summary.failed else EXIT_OK

@@ -14,6 +14,34 @@ if TYPE_CHECKING:
 #: normalised gradient (:mod:`gaavoid_cosim.controllers.adaptation`).
 PID_MODES = ("fixed", "adaptive", "projected")
 
+#: FMI interfaces a run may step: ``"auto"`` (CoSimulation when the FMU has it, else
+#: Model Exchange), ``"me"`` (Model Exchange, the project's reference) or ``"cs"``
+#: (CoSimulation).
+INTERFACES = ("auto", "me", "cs")
+
+
+def plant_kind(interface: str) -> str:
+    """The ``kind`` :class:`~gaavoid_cosim.fmi.plant.Plant` takes for an interface name.
+
+    Parameters
+    ----------
+    interface : {"auto", "me", "cs"}
+        As :attr:`RunConfig.interface`.
+
+    Returns
+    -------
+    str
+        ``"auto"``, ``"ME"`` or ``"CS"``.
+
+    Raises
+    ------
+    ValueError
+        ``interface`` is not one of :data:`INTERFACES`.
+    """
+    if interface not in INTERFACES:
+        raise ValueError(f"interface must be one of {', '.join(INTERFACES)}, got {interface!r}")
+    return "auto" if interface == "auto" else interface.upper()
+
 
 @dataclass(frozen=True)
 class RunConfig:
@@ -47,6 +75,12 @@ class RunConfig:
         Simulated time limit, s; default the scenario's timeout.
     rtol : float
         Relative tolerance of the Model Exchange solver.
+    interface : {"auto", "me", "cs"}
+        The FMI interface of the plant to step: ``"auto"`` steps CoSimulation
+        when the FMU has it, else Model Exchange; ``"me"`` and ``"cs"`` ask
+        for one (an FMU without it is refused when the plant is opened,
+        naming what it offers).  A plant object handed to the run is used as
+        it is.
     population, generations : int, optional
         GA size overrides; ``None`` keeps the planner's defaults (or the
         reading's ``ga_size``).
@@ -68,6 +102,7 @@ class RunConfig:
     plant_map: str | Path | None = None
     duration: float | None = None
     rtol: float = 1e-6
+    interface: str = "auto"
     population: int | None = None
     generations: int | None = None
     reading: str | None = None
@@ -80,6 +115,11 @@ class RunConfig:
         if self.duration is not None and not self.duration > 0:
             raise ValueError(f"RunConfig.duration must be > 0 s, got {self.duration!r}")
         object.__setattr__(self, "weights", tuple(float(w) for w in self.weights))
+        if not isinstance(self.interface, str) or self.interface not in INTERFACES:
+            raise ValueError(
+                f"RunConfig.interface must be one of {', '.join(INTERFACES)}, "
+                f"got {self.interface!r}"
+            )
         if self.reading is not None and (not isinstance(self.reading, str) or not self.reading):
             raise ValueError(f"RunConfig.reading must be a non-empty text, got {self.reading!r}")
         # Validate the controller settings (and the reading) now, not frames into a run.
@@ -106,6 +146,11 @@ class RunConfig:
         if self.pid == "projected":
             stack = replace(stack, speed=replace(stack.speed, adaptation="projected"))
         return stack
+
+    @property
+    def plant_kind(self) -> str:
+        """The ``kind`` the plant is opened with: ``"auto"``, ``"ME"`` or ``"CS"``."""
+        return plant_kind(self.interface)
 
     def resolved_reading(self) -> Reading:
         """The :class:`~gaavoid_cosim.experiments.readings.Reading` this run uses."""

@@ -168,7 +168,11 @@ class CoSimulation:
             path = plant if plant is not None else self.config.plant
             fmu = path if path is not None else default_plant_path()
             self.plant: PlantLike = open_run_plant(
-                fmu, self.config.rtol, self.config.plant_map_path(), self.limits
+                fmu,
+                self.config.rtol,
+                self.config.plant_map_path(),
+                self.limits,
+                kind=self.config.plant_kind,
             )
         else:
             self.plant = plant
@@ -217,6 +221,7 @@ class CoSimulation:
         limits, config = self.limits, self.config
         return lambda: IsolatedPlant(
             fmu,
+            kind=config.plant_kind,
             rtol=config.rtol,
             mapping=config.plant_map_path(),
             step_timeout=limits.step_timeout,

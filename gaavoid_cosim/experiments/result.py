@@ -81,6 +81,7 @@ class RunResult:
         """The metrics as a JSON-ready dict, with the configuration and the error."""
         metrics: dict[str, Any] = self.metrics().to_dict() if len(self.log) else {}
         metrics["config"] = None if self.config is None else config_record(self.config)
+        metrics["plant"] = plant_record(self.plant)
         metrics["plant_model"] = self.plant_model
         metrics["error"] = self.error
         return metrics
@@ -126,6 +127,24 @@ def config_record(config: RunConfig) -> dict[str, Any]:
         "plant_map": None if config.plant_map is None else str(config.plant_map),
         "duration": config.duration,
         "reading": getattr(config, "reading", None),
+        "interface": getattr(config, "interface", "auto"),
+    }
+
+
+def plant_record(info: Any) -> dict[str, Any] | None:
+    """What was stepped, as written to the metrics JSON (``"plant"``); None without an FMU.
+
+    ``interface`` is the FMI interface that ran (``"ME"`` or ``"CS"``), whatever
+    the configuration asked for (``"auto"`` picks CoSimulation when the FMU has it).
+    """
+    kind = getattr(info, "kind", None)
+    if kind is None:
+        return None
+    return {
+        "path": str(getattr(info, "path", "")),
+        "fmi_version": getattr(info, "fmi_version", None),
+        "interface": kind,
+        "model_name": getattr(info, "model_name", None),
     }
 
 

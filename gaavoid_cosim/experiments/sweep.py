@@ -104,6 +104,8 @@ __all__ = [
 
 FORMAT = "gaavoid-sweep-results"
 FORMAT_VERSION = 2
+#: Seeds stay below this bound (every seed fits 32 bits).
+SEED_BOUND = 2**32
 #: Most runs a sweep may have (at a second per run, 10^7 runs take four months).
 MAX_RUNS = 10_000_000
 RESULTS_NAME = "results.csv"
@@ -391,11 +393,17 @@ class SweepSpec:
                 f"sweep {self.name!r}: seeds must be a count or a list, got {seeds!r}"
             )
         if isinstance(seeds, int):
+            seeds = range(seeds)
+        if isinstance(seeds, range) and seeds.step == 1:
             _check_size(
-                seeds * (len(self) // max(len(self.axes.get("seed", (0,))), 1)),
-                f"sweep {self.name!r} with {seeds:,} seeds",
+                len(seeds) * (len(self) // max(len(self.axes.get("seed", (0,))), 1)),
+                f"sweep {self.name!r} with {len(seeds):,} seeds",
             )
-            values: Sequence[int] = range(seeds)
+            if seeds.start < 0:
+                raise GridFileError(
+                    f"sweep {self.name!r}: seeds must be >= 0, got first seed {seeds.start}"
+                )
+            values: Sequence[int] = seeds
         else:
             values = tuple(int(s) for s in seeds)
         if not values or (not isinstance(values, range) and any(s < 0 for s in values)):
@@ -409,6 +417,55 @@ class SweepSpec:
         pos = keys.index("seed") if "seed" in keys else len(grid)
         grid.insert(pos, ("seed", values))
         return dataclasses.replace(self, base=base, grid=tuple(grid))
+
+    def with_first_seed(self, first: int, count: int | None = None) -> SweepSpec:
+        """The spec with the seed axis ``first .. first + count - 1``.
+
+        Parameters
+        ----------
+        first : int
+            The first seed, ``>= 0`` (a block of seeds never used while
+            developing, for instance).
+        count : int, optional
+            How many seeds; default as many as the grid's seed axis has (1 if
+            the grid has none).
+
+        Raises
+        ------
+        GridFileError
+            ``first < 0``, ``count < 1``, or the last seed at or above
+            :data:`SEED_BOUND`.
+        """
+        if not _is_int(first) or first < 0:
+            raise GridFileError(
+                f"sweep {self.name!r}: the first seed must be an integer >= 0, got {first!r}"
+            )
+        n = len(self.axes.get("seed", (0,))) if count is None else count
+        if not _is_int(n) or n < 1:
+            raise GridFileError(f"sweep {self.name!r}: needs at least one seed, got {count!r}")
+        if first + n > SEED_BOUND:
+            raise GridFileError(
+                f"sweep {self.name!r}: seeds {first} .. {first + n - 1} go past the bound "
+                f"2**32 = {SEED_BOUND} (every seed must fit 32 bits)"
+            )
+        return self.with_seeds(range(first, first + n))
+
+    def seed_block(self) -> dict[str, Any]:
+        """The seeds the sweep runs, as recorded in ``sweep.json``: first, count, contiguous."""
+        axis = self.axes.get("seed")
+        if axis is None:
+            seed = dict(self.base).get("seed", 0)
+            return {"first_seed": seed, "count": 1, "contiguous": True}
+        contiguous = isinstance(axis, range) or list(axis) == list(
+            range(axis[0], axis[0] + len(axis))
+        )
+        return {"first_seed": int(min(axis)), "count": len(axis), "contiguous": contiguous}
+
+    def interfaces(self) -> list[str]:
+        """The ``interface`` values the runs ask for (``RunConfig.interface``), in order."""
+        if "interface" in self.axes:
+            return [str(v) for v in self.axes["interface"]]
+        return [str(dict(self.base).get("interface", "auto"))]
 
     # -- the runs -----------------------------------------------------------------
 
@@ -600,6 +657,8 @@ def load_sweep(
     *,
     seeds: int | Sequence[int] | None = None,
     duration: float | None = None,
+    first_seed: int | None = None,
+    interface: str | None = None,
 ) -> SweepSpec:
     """A named sweep (``"table3"``) or a grid file (a path ending in ``.toml``).
 
@@ -608,7 +667,13 @@ def load_sweep(
     name_or_path : str or path
         A packaged sweep's name (:func:`list_sweeps`) or a grid file.
     seeds : int or sequence of int, optional
-        Replace the grid's seeds: ``n`` means seeds ``0 .. n-1``.
+        Replace the grid's seeds: ``n`` means seeds ``0 .. n-1`` (from
+        ``first_seed`` when it is given).
+    first_seed : int, optional
+        Start the seeds here: ``first_seed .. first_seed + n - 1``, ``n`` from
+        ``seeds`` or the grid's seed count.
+    interface : {"auto", "me", "cs"}, optional
+        The FMI interface of every run (replaces the grid's).
     duration : float, optional
         Simulated time limit of every run, s (replaces the grid's).
 
@@ -642,11 +707,20 @@ def load_sweep(
     if not is_path:
         data.setdefault("sweep", {}).setdefault("name", text)
     spec = SweepSpec.from_dict(data, source=source, root=root)
-    if seeds is not None:
+    if first_seed is not None:
+        if seeds is not None and not isinstance(seeds, int):
+            raise GridFileError(
+                f"{source}: first_seed goes with a count of seeds, got seeds={seeds!r}"
+            )
+        spec = spec.with_first_seed(first_seed, seeds)
+    elif seeds is not None:
         spec = spec.with_seeds(seeds)
     if duration is not None:
         spec = spec.replaced(duration=float(duration))
         spec.validate()  # RunConfig checks the duration
+    if interface is not None:
+        spec = spec.replaced(interface=interface)
+        spec.validate()  # RunConfig checks the interface
     return spec
 
 
@@ -799,7 +873,10 @@ class SweepResults:
 
 
 def _sidecar(
-    spec: SweepSpec, plant_sha: str | None, plant_map: dict[str, Any] | None = None
+    spec: SweepSpec,
+    plant_sha: str | None,
+    plant_map: dict[str, Any] | None = None,
+    interfaces: dict[str, str | None] | None = None,
 ) -> dict[str, Any]:
     from importlib import metadata
 
@@ -816,6 +893,8 @@ def _sidecar(
         "plant_sha256": plant_sha,
         "plant_map": plant_map,
         "readings": spec.reading_options(),
+        "interfaces": interfaces,
+        "seeds": spec.seed_block(),
         "sweep": spec.to_dict(),
     }
 
@@ -975,6 +1054,7 @@ def _prepare(
     resume: bool,
     overwrite: bool,
     plant_map: dict[str, Any] | None = None,
+    interfaces: dict[str, str | None] | None = None,
 ) -> bytearray:
     """Create or reopen the results file; one status byte per run of the grid."""
     csv_path, side_path = out / RESULTS_NAME, out / SIDECAR_NAME
@@ -1031,7 +1111,8 @@ def _prepare(
         return status
     out.mkdir(parents=True, exist_ok=True)
     tmp = side_path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(_sidecar(spec, plant_sha, plant_map), indent=2) + "\n")
+    sidecar = _sidecar(spec, plant_sha, plant_map, interfaces)
+    tmp.write_text(json.dumps(sidecar, indent=2) + "\n")
     os.replace(tmp, side_path)
     _write_header(csv_path)
     return status
@@ -1052,6 +1133,31 @@ def _plant_map(
         raise SweepError(str(exc)) from None
     text = path.read_text(encoding="utf-8")
     return path, {"path": str(path), "sha256": _sha256(path), "text": text}
+
+
+def _interfaces(spec: SweepSpec, plant: Path | None) -> dict[str, str | None]:
+    """Each interface the runs ask for -> the one they step on ``plant`` (None: not known).
+
+    An interface the plant lacks is refused here, before any run, naming the
+    FMU and what it offers.  When the grid names its plants, or the FMU cannot
+    be read (``"auto"``), each run opens (and refuses) its own.
+    """
+    from gaavoid_cosim.experiments.runner import interface_of
+    from gaavoid_cosim.fmi.plant import PlantError
+
+    out: dict[str, str | None] = {}
+    for asked in spec.interfaces():
+        if plant is None:
+            out[asked] = None
+            continue
+        try:
+            out[asked] = interface_of(plant, asked)
+        except PlantError as exc:
+            if asked == "auto":  # an unreadable FMU: each run reports it (a failed row)
+                out[asked] = None
+                continue
+            raise SweepError(f"sweep {spec.name!r}, interface = {asked!r}: {exc}") from None
+    return out
 
 
 def holds_results_of(out_dir: str | os.PathLike[str], spec: SweepSpec) -> bool:
@@ -1088,8 +1194,18 @@ def _spec_difference(old: SweepSpec, new: SweepSpec) -> str:
                 ka, kb = dict(a["grid"]), dict(b["grid"])
                 for axis in sorted(set(ka) | set(kb)):
                     if ka.get(axis) != kb.get(axis):
-                        return f"grid axis {axis!r}: {ka.get(axis)} there, {kb.get(axis)} here"
+                        what = f"grid axis {axis!r}: {ka.get(axis)} there, {kb.get(axis)} here"
+                        if axis == "seed" and ka.get(axis) and kb.get(axis):
+                            first = old.seed_block()["first_seed"], new.seed_block()["first_seed"]
+                            what += f" (first seed {first[0]} there, {first[1]} here)"
+                        return what
                 return "grid axes in another order"
+            if key == "base":
+                keys = sorted(set(a["base"]) | set(b["base"]))
+                changed = [k for k in keys if a["base"].get(k) != b["base"].get(k)]
+                return "; ".join(
+                    f"{k}: {a['base'].get(k)!r} there, {b['base'].get(k)!r} here" for k in changed
+                )
             return f"{key}: {a[key]!r} there, {b[key]!r} here"
     return "description"
 
@@ -1207,7 +1323,8 @@ def execute_sweep(
         side = sidecar_path(plant_path)  # picked up by the plant adapter: record it too
         map_record = _plant_map(side)[1] if side.is_file() else None
 
-    status = _prepare(out, spec, plant_sha, resume, overwrite, map_record)
+    interfaces = _interfaces(spec, plant_path if not names_plant else None)
+    status = _prepare(out, spec, plant_sha, resume, overwrite, map_record, interfaces)
     counts = {"ran": 0, "failed": status.count(_FAILED)}
     invalid: list[dict[str, Any]] = []
 
@@ -1363,6 +1480,8 @@ def sweep(
     dask_scheduler: str | None = None,
     out: str | os.PathLike[str] | None = None,
     seeds: int | Sequence[int] | None = None,
+    first_seed: int | None = None,
+    interface: str | None = None,
     resume: bool = False,
     overwrite: bool = False,
     plant: str | os.PathLike[str] | None = None,
@@ -1389,7 +1508,15 @@ def sweep(
     out : path, optional
         Results folder; default ``runs/sweeps/<name>``.
     seeds : int or sequence of int, optional
-        Replace the grid's seeds: ``n`` means seeds ``0 .. n-1``.
+        Replace the grid's seeds: ``n`` means seeds ``0 .. n-1`` (from
+        ``first_seed`` when it is given).
+    first_seed : int, optional
+        Start the seeds here: ``first_seed .. first_seed + n - 1``, ``n`` from
+        ``seeds`` or the grid's seed count (recorded in ``sweep.json``; a
+        resume with another first seed is refused).
+    interface : {"auto", "me", "cs"}, optional
+        The FMI interface of every run, replacing the grid's (recorded in
+        ``sweep.json`` with the interface it steps on the plant).
     resume, overwrite : bool
         Continue the results already in ``out`` / discard them.
     plant : path, optional
@@ -1413,8 +1540,15 @@ def sweep(
         spec = SweepSpec.from_dict(grid_or_name, source="sweep()")
     else:
         spec = load_sweep(grid_or_name)
-    if seeds is not None:
+    if first_seed is not None:
+        if seeds is not None and not isinstance(seeds, int):
+            raise GridFileError(f"first_seed goes with a count of seeds, got seeds={seeds!r}")
+        spec = spec.with_first_seed(first_seed, seeds)
+    elif seeds is not None:
         spec = spec.with_seeds(seeds)
+    if interface is not None:
+        spec = spec.replaced(interface=interface)
+        spec.validate()
     return run_sweep(
         spec,
         out,
@@ -1442,6 +1576,7 @@ def bench_sweep(
     plant: str | os.PathLike[str] | None = None,
     out_dir: str | os.PathLike[str] | None = None,
     progress: bool = False,
+    interface: str | None = None,
 ) -> dict[str, float]:
     """Time one sweep serially, in a ``jobs``-process pool and on a ``jobs``-worker LocalCluster.
 
@@ -1461,6 +1596,10 @@ def bench_sweep(
         FMU; default the reference plant (built once, before timing).
     out_dir : path, optional
         Where the three results directories go; default a temporary directory.
+    progress : bool
+        Show progress bars on stderr.
+    interface : {"auto", "me", "cs"}, optional
+        The FMI interface of every run (default: the sweep's own, ``"auto"``).
 
     Returns
     -------
@@ -1471,7 +1610,7 @@ def bench_sweep(
 
     from gaavoid_cosim.experiments.runner import default_plant_path
 
-    spec = load_sweep(sweep, seeds=seeds, duration=duration)
+    spec = load_sweep(sweep, seeds=seeds, duration=duration, interface=interface)
     plant = Path(plant) if plant is not None else default_plant_path()
     cases: list[tuple[str, dict[str, Any]]] = [
         ("serial", {"jobs": 1}),
@@ -1496,7 +1635,12 @@ def bench_sweep(
             tables[name] = res.comparable()
     identical = tables["serial"] == tables["pool"] == tables["dask"]
     n = len(spec)
-    print(f"sweep {spec.name}: {n} runs, {os.cpu_count()} cores on this machine")
+    stepped = ", ".join(
+        f"{asked} -> {ran}" for asked, ran in _interfaces(spec, plant.resolve()).items()
+    )
+    print(
+        f"sweep {spec.name}: {n} runs, {os.cpu_count()} cores on this machine, interface {stepped}"
+    )
     print(f"{'executor':36s} {'wall s':>8s} {'runs/s':>8s} {'vs serial':>10s}")
     for name, _ in cases:
         print(
