@@ -39,8 +39,10 @@ recompiles everything that depends on it.
 
 Compilation and its cache
 -------------------------
-Functions compile on their first call (typically a few seconds in all, once
-per machine) and are cached next to this file in ``__pycache__``; when that
+Functions compile on their first call (seconds each, once per machine; a run
+compiles only the functions it calls, and
+:mod:`~gaavoid_cosim.controllers.warmup` compiles them before a run starts)
+and are cached next to this file in ``__pycache__``; when that
 directory is not writable numba uses ``$NUMBA_CACHE_DIR`` or the user's cache
 directory (``~/.cache/numba``).  When no cache location is writable at all
 the functions still compile, without a cache (so in every new process), and
@@ -65,7 +67,6 @@ import numpy as np
 
 __all__ = [
     "CACHE_WARNING",
-    "warm_up",
     "actuate",
     "clip_speed",
     "course_error",
@@ -1380,54 +1381,3 @@ def ga_rollout(
         cfeas = cout[:, RO_FV] > total
         pop, fit, feas = _next_generation(pop, fit, feas, keep, child, cfit, cfeas)
     return pop, fit, feas
-
-
-# =============================================================================== warm-up
-def warm_up() -> float:
-    """Compile, or load from the cache, every compiled function the stack runs.
-
-    Runs the paper's stack in both GA modes for a few frames of the packaged
-    paper scenario (no plant: the robot is held at the start), so the first
-    decision of a real run does not pay for compilation.  Useful once after
-    installing, e.g. when building an image: ``python -c "from
-    gaavoid_cosim.controllers.kernels import warm_up; warm_up()"``.
-
-    Returns
-    -------
-    float
-        Wall time taken, s.
-    """
-    import time
-
-    from gaavoid_cosim.controllers.rollout import RolloutEvaluator, snapshot
-    from gaavoid_cosim.controllers.stack import PaperController, StackConfig
-    from gaavoid_cosim.core.planning import PlannerInputs
-    from gaavoid_cosim.core.signals import RobotState
-    from gaavoid_cosim.world import World, load_scenario
-
-    t0 = time.perf_counter()
-    scenario = load_scenario("paper")
-    x0, y0 = scenario.robot.start
-    course = scenario.robot.course
-    state = RobotState(x0, y0, 0.0, 0.0, course, course)
-    for mode in ("paper", "rollout"):
-        ctrl = PaperController(StackConfig.paper(planner_mode=mode))
-        ctrl.reset(0)
-        world = World(scenario, 0)
-        for k in range(3):
-            ctrl.step(k * scenario.run.frame_period, state, world, None)
-            world.step(scenario.run.frame_period)
-        evaluator = getattr(ctrl.planner, "evaluator", None)
-        if isinstance(evaluator, RolloutEvaluator):  # the fallback's own rollouts
-            inputs = PlannerInputs(
-                position=state.position,
-                velocity=state.velocity,
-                goal=np.asarray(scenario.goal.center, dtype=float),
-                obstacles=world.perceive(state.position),
-                bounds=world.bounds,
-                half_size=0.5 * max(scenario.robot.footprint),
-                goal_half=scenario.goal.half_extents,
-                loop=snapshot(ctrl.reference, ctrl.speed, ctrl.steering, state, None),
-            )
-            evaluator.bind(inputs).fallback(np.zeros((2, 2)), np.zeros((1, 2)))
-    return time.perf_counter() - t0

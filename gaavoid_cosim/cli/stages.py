@@ -1,0 +1,355 @@
+"""Stage lines on stderr for the slow parts of a command: a first run talks, later runs are quiet.
+
+The first ``gaavoid run`` after installing builds the reference plant's FMU
+and compiles the controllers with numba; later runs load both in
+milliseconds.  A :class:`StageReporter` says what the command is doing while
+such a stage is slow, and says nothing when it is fast:
+
+* a stage opened with ``when="compile"`` announces itself the moment numba
+  starts compiling inside it (a load from numba's cache compiles nothing and
+  prints nothing);
+* one opened with ``when="slow"`` announces itself once it has lasted
+  :attr:`StageReporter.announce_after` seconds (the FMU build: the check that
+  an FMU is up to date takes milliseconds);
+* one opened with ``talkative=True`` (writing the plots, which takes seconds
+  on every run) speaks only once an earlier stage of the same command has
+  spoken, i.e. on a first run.
+
+While an announced stage lasts, a background thread adds a line whenever
+nothing was written for :attr:`StageReporter.beat` seconds, naming the
+function numba is compiling when there is one; a stage that spoke ends with
+the time it took.  Every line starts with ``gaavoid:``.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, TextIO
+
+__all__ = ["NOTES", "PREFIX", "Stage", "StageReporter", "prepare_run"]
+
+#: The start of every stage line.
+PREFIX = "gaavoid: "
+
+#: How a stage decides to speak (see the module docstring).
+When = Literal["now", "slow", "compile"]
+
+
+@dataclass
+class Stage:
+    """One open stage of a :class:`StageReporter` (mutable: it is the reporter's bookkeeping).
+
+    Attributes
+    ----------
+    text : str
+        What the command is doing, e.g. ``"compiling the paper planner"``.
+    note : str
+        Said in parentheses on the announcing line (expected cost), or empty.
+    when : {"now", "slow", "compile"}
+        What makes the stage speak.
+    talkative : bool
+        Speak only when an earlier stage spoke.
+    start : float
+        ``time.perf_counter()`` when the stage opened, s.
+    after : float
+        A ``when="slow"`` stage speaks once it has lasted this long, s.
+    announced : bool
+        The announcing line was written.
+    detail : str
+        The function numba compiles now (its name), or empty.
+    """
+
+    text: str
+    note: str
+    when: When
+    talkative: bool
+    start: float
+    after: float
+    announced: bool = False
+    detail: str = field(default="")
+
+    def elapsed(self) -> float:
+        """Seconds since the stage opened."""
+        return time.perf_counter() - self.start
+
+
+class StageReporter:
+    """Writes stage lines for the slow stages of one command (see the module docstring).
+
+    Parameters
+    ----------
+    stream : text stream, optional
+        Where the lines go (default ``sys.stderr``, looked up when writing).
+    enabled : bool
+        False: write nothing (``--no-progress``).
+    announce_after : float
+        A ``when="slow"`` stage speaks after this long, s (> 0).
+    beat : float
+        While an announced stage lasts, the longest time without a line, s (> 0).
+
+    Raises
+    ------
+    ValueError
+        ``announce_after`` or ``beat`` is not a positive finite number.
+    """
+
+    def __init__(
+        self,
+        stream: TextIO | None = None,
+        *,
+        enabled: bool = True,
+        announce_after: float = 0.3,
+        beat: float = 1.5,
+    ) -> None:
+        for name, value in (("announce_after", announce_after), ("beat", beat)):
+            if not (0.0 < value < float("inf")):
+                raise ValueError(f"StageReporter.{name} must be > 0 s and finite, got {value!r}")
+        self._stream = stream
+        self.enabled = bool(enabled)
+        self.announce_after = float(announce_after)
+        self.beat = float(beat)
+        #: An earlier stage of this command spoke (so ``talkative`` stages speak too).
+        self.spoke = False
+        self._open: list[Stage] = []
+        self._lock = threading.RLock()
+        self._last_line = time.perf_counter()
+        self._wake = threading.Event()
+        self._ticker: threading.Thread | None = None
+
+    # ------------------------------------------------------------------ lines
+    def write(self, text: str) -> None:
+        """Write one line ``gaavoid: <text>`` now (when enabled)."""
+        if not self.enabled:
+            return
+        with self._lock:
+            stream = self._stream if self._stream is not None else sys.stderr
+            stream.write(f"{PREFIX}{text}\n")
+            stream.flush()
+            self._last_line = time.perf_counter()
+
+    def say(self, text: str) -> None:
+        """Write ``text`` as a line only when an earlier stage spoke (a first run)."""
+        if self.spoke:
+            self.write(text)
+
+    def _announce(self, stage: Stage) -> None:
+        with self._lock:
+            if stage.announced:
+                return
+            stage.announced = True
+            self.spoke = True
+            note = f" ({stage.note})" if stage.note else ""
+            self.write(f"{stage.text}{note}...")
+
+    # ----------------------------------------------------------------- stages
+    @contextmanager
+    def stage(
+        self,
+        text: str,
+        *,
+        note: str = "",
+        when: When = "slow",
+        talkative: bool = False,
+        after: float | None = None,
+    ) -> Iterator[Stage]:
+        """A stage of the command, open for the ``with`` block.
+
+        Parameters
+        ----------
+        text : str
+            What the command does in it, e.g. ``"building the reference plant FMU"``.
+        note : str
+            Said in parentheses when the stage speaks, e.g. the expected cost.
+        when : {"now", "slow", "compile"}
+            ``"now"``: speak at once; ``"slow"``: after :attr:`announce_after`
+            seconds; ``"compile"``: when numba starts compiling in it.
+        talkative : bool
+            Speak only if an earlier stage of this command spoke.
+        after : float, optional
+            ``when="slow"``: speak after this long, s (default
+            :attr:`announce_after`).
+
+        Yields
+        ------
+        Stage
+            The open stage.
+        """
+        if when not in ("now", "slow", "compile"):
+            raise ValueError(f"when must be 'now', 'slow' or 'compile', got {when!r}")
+        wait = self.announce_after if after is None else float(after)
+        if not (0.0 < wait < float("inf")):
+            raise ValueError(f"after must be > 0 s and finite, got {after!r}")
+        stage = Stage(text, note, when, bool(talkative), time.perf_counter(), wait)
+        with self._lock:
+            self._open.append(stage)
+            if when == "now" and (self.spoke or not talkative):
+                self._announce(stage)
+        self._start_ticker()
+        listener = _compile_listener(self, stage) if when == "compile" else None
+        try:
+            if listener is None:
+                yield stage
+            else:
+                from numba.core import event
+
+                with event.install_listener("numba:compile", listener):
+                    yield stage
+        finally:
+            with self._lock:
+                self._open.remove(stage)
+                if stage.announced:
+                    self.write(f"  {stage.text}: done in {stage.elapsed():.1f} s")
+
+    def _may_speak(self, stage: Stage) -> bool:
+        return not stage.talkative or self.spoke
+
+    # ----------------------------------------------------------------- ticker
+    def _start_ticker(self) -> None:
+        with self._lock:
+            if self._ticker is not None or not self.enabled:
+                return
+            self._ticker = threading.Thread(target=self._tick, name="gaavoid-stages", daemon=True)
+            self._ticker.start()
+
+    def _tick(self) -> None:
+        while not self._wake.wait(0.05):
+            with self._lock:
+                now = time.perf_counter()
+                for stage in self._open:
+                    if (
+                        not stage.announced
+                        and stage.when == "slow"
+                        and self._may_speak(stage)
+                        and stage.elapsed() >= stage.after
+                    ):
+                        self._announce(stage)
+                spoken = [s for s in self._open if s.announced]
+                if spoken and now - self._last_line >= self.beat:
+                    stage = spoken[-1]
+                    what = f" (now {stage.detail})" if stage.detail else ""
+                    self.write(f"  still {stage.text}{what}: {stage.elapsed():.0f} s")
+
+    def close(self) -> None:
+        """Stop the background thread (idempotent)."""
+        self._wake.set()
+        ticker, self._ticker = self._ticker, None
+        if ticker is not None:
+            ticker.join(timeout=1.0)
+
+    def __enter__(self) -> StageReporter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _compile_listener(reporter: StageReporter, stage: Stage) -> Any:
+    """A numba listener of compile events: the first makes ``stage`` speak, each names a function.
+
+    numba fires these events only when it compiles, never when it loads a
+    function from its cache.
+    """
+    from numba.core import event
+
+    class CompileListener(event.Listener):
+        def on_start(self, ev: event.Event) -> None:
+            data = ev.data if isinstance(ev.data, dict) else {}
+            func = getattr(data.get("dispatcher"), "py_func", None)
+            with reporter._lock:
+                # numba's own overloads (named impl, <lambda>, ...) compile inside
+                # the package's functions: the package's function is the one named.
+                if str(getattr(func, "__module__", "")).startswith("gaavoid_cosim"):
+                    stage.detail = str(getattr(func, "__name__", ""))
+                if reporter._may_speak(stage):
+                    reporter._announce(stage)
+
+        def on_end(self, ev: event.Event) -> None:
+            pass
+
+    return CompileListener()
+
+
+# ------------------------------------------------------------------ gaavoid run
+
+#: What the first run's stages cost on a quiet 2-core machine (docs/planner.md, section Speed).
+NOTES = {
+    "fmu": "when missing or stale, about 2 s",
+    "controllers": "speed PID, steering, filter, world; once after installing, about 4 s",
+    "paper": "once after installing, about 9 s",
+    "rollout": "once after installing, about 40 s",
+}
+
+
+def prepare_run(
+    plant: Callable[[], Path], planner: str, stages: StageReporter, *, builds: bool
+) -> Path:
+    """The run's plant FMU and its compiled stack, each stage said while it is slow.
+
+    numba compiles, or loads from its cache, the controllers and the one
+    compiled planner ``planner`` runs (:mod:`gaavoid_cosim.controllers.warmup`);
+    a peer compiles only the controllers.  When ``builds`` (the reference plant,
+    built when missing or stale) the FMU is built in a thread meanwhile: its C
+    compiler is another process, so on two cores the build costs no wall time.
+
+    Parameters
+    ----------
+    plant : callable
+        Returns the FMU's path, building it first when needed.
+    planner : str
+        The run's planner name.
+    stages : StageReporter
+        Where the stage lines go.
+    builds : bool
+        ``plant`` may build an FMU (run it in a thread, as a stage of its own).
+
+    Returns
+    -------
+    pathlib.Path
+        What ``plant`` returned.
+    """
+    import importlib
+    from concurrent.futures import ThreadPoolExecutor
+
+    if not builds:
+        path = plant()
+        _compile(planner, stages)
+        return path
+
+    def build() -> Path:
+        # Imported outside the stage (CasADi: a fraction of a second), so that the
+        # stage lasts milliseconds when the FMU is up to date and then says nothing.
+        importlib.import_module("plant_models.export")
+        with stages.stage(
+            "building the reference plant FMU", note=NOTES["fmu"], when="slow", after=0.1
+        ):
+            return plant()
+
+    with ThreadPoolExecutor(1, thread_name_prefix="gaavoid-fmu") as pool:
+        future = pool.submit(build)
+        _compile(planner, stages)
+        return future.result()
+
+
+def _compile(planner: str, stages: StageReporter) -> None:
+    from gaavoid_cosim.controllers.warmup import (
+        compiled_mode,
+        warm_up_controllers,
+        warm_up_planner,
+    )
+
+    with stages.stage(
+        "compiling the controllers",
+        note=NOTES["controllers"],
+        when="compile",
+    ):
+        warm_up_controllers()
+    mode = compiled_mode(planner)
+    if mode is not None:
+        with stages.stage(f"compiling the {mode} planner", note=NOTES[mode], when="compile"):
+            warm_up_planner(mode)
