@@ -41,6 +41,17 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from gaavoid_cosim.controllers.actuation import Actuation, combine
+from gaavoid_cosim.controllers.frame import (
+    O_BRAKE,
+    O_BRAKING,
+    O_DELTA,
+    O_DRIVE,
+    O_RX,
+    O_RY,
+    OUT_COUNT,
+    can_fuse,
+    follow_fused,
+)
 from gaavoid_cosim.controllers.planner import (
     GAPlanner,
     PlannerConfig,
@@ -229,10 +240,15 @@ class PaperController:
         self.speed = SpeedController(self.config.speed)
         self.steering = SteeringController(self.config.steering, kinematics=self.config.kinematics)
         self._previous: np.ndarray | None = None
+        self._world: World | None = None  # the world whose constants are in _constants
+        self._constants: dict = {}
         evaluator = getattr(self.planner, "evaluator", None)
         self._needs_loop = bool(getattr(evaluator, "needs_loop_state", False))
         self._needs_world = bool(getattr(evaluator, "needs_world_obstacles", False))
         self._brake_torque = default_brake_torque(self.config.speed)
+        # follow() in one compiled call when the controllers allow it (controllers.frame).
+        self._fuse = can_fuse(self.speed)
+        self._out = np.zeros(OUT_COUNT)
 
     def reset(self, seed: int) -> None:
         """Reset every controller; the planner's random generator takes ``seed``."""
@@ -241,22 +257,20 @@ class PaperController:
         self.speed.reset()
         self.steering.reset()
         self._previous = None
+        self._world = None
 
     def step(
         self, t: float, state: RobotState, world: World, sensitivity: float | None
     ) -> FrameCommand:
         """Commands for the frame starting at ``t`` (s)."""
         s = sensitivity if sensitivity is not None else self.config.nominal_sensitivity
-        scenario = world.scenario
-        inputs = PlannerInputs(
-            position=state.position,
+        position = state.position
+        inputs = self._planner_inputs(
+            world,
+            position=position,
             velocity=state.velocity,
-            goal=np.asarray(scenario.goal.center, dtype=float),
-            obstacles=world.perceive(state.position),
-            bounds=world.bounds,
+            obstacles=world.perceive(position),
             previous=self._previous,
-            half_size=0.5 * max(scenario.robot.footprint),
-            goal_half=scenario.goal.half_extents,
             loop=snapshot(self.reference, self.speed, self.steering, state, s)
             if self._needs_loop
             else None,
@@ -265,7 +279,7 @@ class PaperController:
         t0 = time.perf_counter()
         v_plan = np.asarray(self.planner.step(t, inputs), dtype=float)
         planner_time = time.perf_counter() - t0
-        if v_plan.shape != (2,) or not np.all(np.isfinite(v_plan)):
+        if v_plan.shape != (2,) or not (math.isfinite(v_plan[0]) and math.isfinite(v_plan[1])):
             raise ValueError(
                 f"planner {type(self.planner).__name__} returned {v_plan!r} at t = {t:.3f} s; "
                 "a planner must return a finite velocity [vx, vy] in m/s"
@@ -274,6 +288,50 @@ class PaperController:
         return self.follow(
             t, state, v_plan, sensitivity, planner_time=planner_time, decision=decision
         )
+
+    def _planner_inputs(self, world: World, **frame: object) -> PlannerInputs:
+        """The planner's inputs of this frame; the world's constants are read once per world.
+
+        For the project's :class:`~gaavoid_cosim.world.World`, whose goal,
+        plane and footprint were validated when its scenario was read, and
+        whose obstacles are finite by construction, the inputs are checked
+        once per world (the first frame goes through
+        :class:`~gaavoid_cosim.core.planning.PlannerInputs`' own checks) and
+        later frames check only what changes: the measured position and
+        velocity must be finite.  Any other world is checked every frame.
+        """
+        if self._world is not world:
+            scenario = world.scenario
+            self._constants = {
+                "goal": np.asarray(scenario.goal.center, dtype=float),
+                "bounds": world.bounds,
+                "half_size": 0.5 * max(scenario.robot.footprint),
+                "goal_half": scenario.goal.half_extents,
+            }
+            checked = PlannerInputs(**self._constants, **frame)  # type: ignore[arg-type]
+            self._world = world if type(world) is World else None
+            return checked
+        position, velocity = frame["position"], frame["velocity"]
+        if not (
+            math.isfinite(position[0])  # type: ignore[index]
+            and math.isfinite(position[1])  # type: ignore[index]
+            and math.isfinite(velocity[0])  # type: ignore[index]
+            and math.isfinite(velocity[1])  # type: ignore[index]
+        ):
+            return PlannerInputs(**self._constants, **frame)  # type: ignore[arg-type]  # says what
+        previous = frame["previous"]
+        fields = {
+            **frame,
+            "previous": None if previous is None else np.array(previous, dtype=float),
+            "goal": self._constants["goal"].copy(),
+            "bounds": self._constants["bounds"],
+            "half_size": self._constants["half_size"],
+            "goal_half": self._constants["goal_half"].copy(),
+        }
+        inputs = object.__new__(PlannerInputs)
+        for name, value in fields.items():
+            object.__setattr__(inputs, name, value)
+        return inputs
 
     def follow(
         self,
@@ -309,6 +367,10 @@ class PaperController:
         """
         s = sensitivity if sensitivity is not None else self.config.nominal_sensitivity
         v_plan = np.asarray(v_plan, dtype=float)
+        if self._fuse and (decision is None or decision.source != "brake"):
+            fused = self._follow_fused(state, v_plan, s, planner_time, decision)
+            if fused is not None:
+                return fused
         self._previous = v_plan
         v_ref = self.reference.step(t, v_plan)
         speed_cmd = self.speed.step(t, v_ref, state.v, s)
@@ -338,6 +400,76 @@ class PaperController:
             "steer_brake": float(steer_cmd.braking),
         }
         return FrameCommand(act.as_dict(), record)
+
+    def _follow_fused(
+        self,
+        state: RobotState,
+        v_plan: np.ndarray,
+        s: float,
+        planner_time: float,
+        decision: PlannerDecision | None,
+    ) -> FrameCommand | None:
+        """:meth:`follow` in one compiled call (:mod:`gaavoid_cosim.controllers.frame`).
+
+        None when an input is not finite: the object path then says which.
+        """
+        if v_plan.shape != (2,):
+            return None
+        vx, vy = float(v_plan[0]), float(v_plan[1])
+        v, course = float(state.v), float(state.course)
+        if not (
+            math.isfinite(vx)
+            and math.isfinite(vy)
+            and math.isfinite(v)
+            and (math.isfinite(s) or not self.config.speed.adaptive)
+        ):
+            return None
+        self._previous = v_plan
+        out = follow_fused(
+            self.reference,
+            self.speed,
+            self.steering,
+            vx,
+            vy,
+            v,
+            course,
+            float(state.psi),
+            float(state.delta),
+            float(s),
+            self._out,
+        )
+        rx, ry = float(out[O_RX]), float(out[O_RY])
+        drive, brake, delta_cmd = float(out[O_DRIVE]), float(out[O_BRAKE]), float(out[O_DELTA])
+        ps = self.speed._ps
+        v_ref = math.hypot(rx, ry)
+        record = {
+            "v_plan_x": vx,
+            "v_plan_y": vy,
+            "v_ref_x": rx,
+            "v_ref_y": ry,
+            "v_ref": v_ref,
+            "speed_error": v_ref - state.v,
+            "tau_drive": drive,
+            "tau_brake": brake,
+            "delta_cmd": delta_cmd,
+            "kp": float(ps[0]),
+            "ki": float(ps[1]),
+            "kd": float(ps[2]),
+            "planner_time": planner_time,
+            "planner_fallback": float(decision is not None and decision.fallback_used),
+            "planner_source": source_code(decision.source if decision is not None else None),
+            "predicted_contact": decision.predicted_contact if decision is not None else math.nan,
+            "steer_brake": float(out[O_BRAKING]),
+        }
+        inputs = {
+            "tau_fl": drive,
+            "tau_fr": drive,
+            "tau_rl": drive,
+            "tau_rr": drive,
+            "tau_brake": brake,
+            "delta_cmd": delta_cmd,
+        }
+        return FrameCommand(inputs, record)
 
     def _emergency_brake(self, state: RobotState, act: Actuation) -> Actuation:
         """Drive cut, full brake on every wheel (rollout mode, ``"brake"``).

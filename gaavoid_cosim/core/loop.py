@@ -14,9 +14,16 @@ Every frame ``k`` (``t_k = k h``, ``h`` the frame period):
 A fault of the plant (:class:`PlantFault`) ends the run early: the log keeps
 every frame up to the fault and :attr:`FrameLoop.error` carries the message,
 so nothing computed is lost.  With ``log_file`` every row is also written to a
-CSV file as it is logged (and flushed), so even the death of this process
-leaves the log on disk up to the last frame; the file is the one
+CSV file as it is logged (one unbuffered write per row, so the row is in the
+operating system's hands before the next frame starts), so even the death of
+this process leaves the log on disk up to the last frame; the file is the one
 :meth:`~gaavoid_cosim.core.runlog.RunLog.write_csv` writes.
+
+The per-frame work outside the plant and the controller is kept small: the
+log is a preallocated table written row by row through column indices worked
+out once per run, the robot's state is built once per frame, and the world's
+motion and goal test are compiled or read from constants
+(:mod:`gaavoid_cosim.world.kernels`).
 
 Bounds: a run has at most :data:`MAX_FRAMES` frames (more is refused at
 construction, with the number asked for), and an optional wall-clock limit
@@ -31,11 +38,12 @@ works on the protocols of :mod:`gaavoid_cosim.core.protocols`.
 from __future__ import annotations
 
 import csv
+import io
 import math
+import os
 import time
 from collections.abc import Mapping
 from pathlib import Path
-from typing import IO
 
 import numpy as np
 
@@ -50,6 +58,19 @@ __all__ = ["MAX_FRAMES", "FrameLoop", "PlantFault", "RunLimitError", "robot_stat
 MAX_FRAMES = 1_000_000
 
 _NAMES = tuple(COLUMNS)
+
+#: Column of each log name in a row.
+_INDEX = {name: i for i, name in enumerate(_NAMES)}
+
+#: A row nobody wrote: NaN in every column.
+_BLANK = [math.nan] * len(_NAMES)
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    """Write every byte of ``data`` to the file descriptor ``fd``."""
+    view = memoryview(data)
+    while view:
+        view = view[os.write(fd, view) :]
 
 
 class PlantFault(Exception):
@@ -145,12 +166,15 @@ class FrameLoop:
         self.wall_limit = None if wall_limit is None else float(wall_limit)
         self.log_file = None if log_file is None else Path(log_file)
         self._motion = MotionCheck(self.h) if check_motion else None
-        self._sink: IO[str] | None = None
-        self._writer: csv._writer | None = None  # type: ignore[name-defined]
+        self._sink: int | None = None  # file descriptor of the log file
         self._table = np.zeros((0, len(_NAMES)))
         self._positions = np.zeros((0, 0, 2))
         self._rows = 0
         self._outputs: dict[str, float] | None = None
+        self._state: RobotState | None = None
+        # The world's obstacle centres without a copy, when it offers them.
+        now = getattr(type(world), "positions_now", None)
+        self._now: property | None = now if isinstance(now, property) else None
         self.frame = 0
         self.goal_time: float | None = None
         self.error: str | None = None
@@ -174,7 +198,9 @@ class FrameLoop:
     @property
     def state(self) -> RobotState:
         """The robot's state at :attr:`t`."""
-        return robot_state(self.outputs)
+        if self._state is None:
+            self._state = robot_state(self.outputs)
+        return self._state
 
     @property
     def truncated(self) -> bool:
@@ -195,10 +221,11 @@ class FrameLoop:
         """Start the plant at the start pose; clear the log."""
         self._close_sink()
         n_obs = len(self.world.obstacles().radii)
-        self._table = np.zeros((min(self.n_frames, 1024), len(_NAMES)))
+        self._table = np.full((min(self.n_frames, 1024), len(_NAMES)), math.nan)
         self._positions = np.zeros((len(self._table), n_obs, 2))
         self._rows = 0
         self.frame, self.goal_time, self.error, self._outputs = 0, None, None, None
+        self._state = None
         self.done = False
         if self._motion is not None:
             self._motion.reset()
@@ -226,9 +253,23 @@ class FrameLoop:
         if self.done:
             raise RuntimeError("the run has ended: reset it before stepping again")
         wall0 = time.perf_counter()
-        before = self.outputs
-        row = {"t": self.t, **before, **command.record}
-        self._log_row([float(row.get(name, math.nan)) for name in _NAMES])
+        before = self._outputs
+        if before is None:
+            raise RuntimeError("the loop has not been reset (or the plant failed at reset)")
+        t = self.frame * self.h
+        # The row: t, then the outputs, then the record (a later name wins), NaN elsewhere.
+        row = _BLANK.copy()
+        row[0] = t
+        index = _INDEX
+        for name, value in before.items():
+            j = index.get(name)
+            if j is not None:
+                row[j] = float(value)
+        for name, value in command.record.items():
+            j = index.get(name)
+            if j is not None:
+                row[j] = float(value)
+        self._log_row(row)
         try:
             after = dict(self.plant.step(self.h, command.inputs))
         except PlantFault as exc:
@@ -236,7 +277,7 @@ class FrameLoop:
             self._wall += time.perf_counter() - wall0
             return
         fault = (
-            self._motion.check(before, after, self.t, command.inputs)
+            self._motion.check(before, after, t, command.inputs)
             if self._motion is not None
             else None
         )
@@ -246,7 +287,7 @@ class FrameLoop:
                 f"{where}: {fault}" if where is not None else fault
             )  # the outputs stay those of the last plausible frame
         else:
-            self._outputs = after
+            self._outputs, self._state = after, None
             self.world.step(self.h)
             self.frame += 1
             self._check_end()
@@ -256,16 +297,20 @@ class FrameLoop:
         """Step to the end with ``controller`` deciding every frame (already reset).
 
         The controller's decisions (and the plant's sensitivity) count in :attr:`wall_time`.
+        Whatever ends the run -- also an exception raised by the controller or
+        the plant -- the rows logged so far are in the log (and in the log file).
         """
+        perf = time.perf_counter
+        plant, world, h, decide = self.plant, self.world, self.h, controller.step
         while not self.done:
-            wall0 = time.perf_counter()
+            wall0 = perf()
             try:
-                sensitivity = self.sensitivity()
+                sensitivity = plant.speed_sensitivity(h)
             except PlantFault as exc:
                 self._end(str(exc))
                 break
-            command = controller.step(self.t, self.state, self.world, sensitivity)  # type: ignore[arg-type]
-            self._wall += time.perf_counter() - wall0
+            command = decide(self.frame * h, self.state, world, sensitivity)  # type: ignore[arg-type]
+            self._wall += perf() - wall0
             self.step(command)
 
     def _check_end(self) -> None:
@@ -296,31 +341,37 @@ class FrameLoop:
         k = self._rows
         if k == len(self._table):
             grow = max(1024, k)
-            self._table = np.concatenate([self._table, np.zeros((grow, len(_NAMES)))])
+            more = np.full((grow, len(_NAMES)), math.nan)
+            self._table = np.concatenate([self._table, more])
             pad = np.zeros((grow, *self._positions.shape[1:]))
             self._positions = np.concatenate([self._positions, pad])
         self._table[k] = values
-        positions = self.world.obstacles().positions
+        positions = (
+            self._now.fget(self.world)
+            if self._now is not None and self._now.fget is not None
+            else self.world.obstacles().positions
+        )
         self._positions[k] = positions
         self._rows = k + 1
-        if self._writer is not None:
-            self._writer.writerow([*values, *positions.reshape(-1).tolist()])
-            assert self._sink is not None
-            self._sink.flush()
+        if self._sink is not None:
+            # One row, as csv.writer writes floats (repr, CRLF), in one unbuffered
+            # write: it is on disk for the operating system before the next frame.
+            line = ",".join(map(repr, [*values, *positions.reshape(-1).tolist()]))
+            _write_all(self._sink, (line + "\r\n").encode())
 
     def _open_sink(self, n_obs: int) -> None:
         assert self.log_file is not None
-        self._sink = self.log_file.open("w", newline="")
-        self._writer = csv.writer(self._sink)
         header = [f"{c} [{COLUMNS[c]}]" for c in _NAMES]
         header += [f"obs{j}_{a} [m]" for j in range(n_obs) for a in "xy"]
-        self._writer.writerow(header)
-        self._sink.flush()
+        text = io.StringIO()
+        csv.writer(text).writerow(header)
+        self._sink = os.open(self.log_file, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
+        _write_all(self._sink, text.getvalue().encode())
 
     def _close_sink(self) -> None:
-        sink, self._sink, self._writer = self._sink, None, None
+        sink, self._sink = self._sink, None
         if sink is not None:
-            sink.close()
+            os.close(sink)
 
     def close(self) -> None:
         """Close the log file (the run's end does it too)."""

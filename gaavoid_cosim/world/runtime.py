@@ -11,6 +11,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from gaavoid_cosim.core.signals import Bounds, ObstacleSet
+from gaavoid_cosim.world.kernels import perceive_select, step_in_place
 from gaavoid_cosim.world.scenario import Scenario, ScenarioError
 
 __all__ = ["World", "fold_motion"]
@@ -129,8 +130,14 @@ class World:
         size = np.array([scenario.plane.width, scenario.plane.length])
         self._lo = np.repeat(self._radii[:, None], 2, axis=1)
         self._hi = size[None, :] - self._radii[:, None]
-        self._one = np.ones(1)
         self._seed = scenario.spawn.seed
+        # Constants of every frame's queries, read once: the perception rule, the
+        # goal box (as Goal.contains computes it) and the plane.
+        self._reach = float(scenario.perception.range)
+        self._surface = scenario.perception.measure == "surface"
+        self._goal_center = tuple(float(c) for c in scenario.goal.center)
+        self._goal_half = tuple(float(s) for s in scenario.goal.half_extents)
+        self._bounds = scenario.bounds
         self.reset(seed)
 
     # ----------------------------------------------------------------------- state
@@ -153,7 +160,7 @@ class World:
     @property
     def bounds(self) -> Bounds:
         """The plane, m."""
-        return self._scenario.bounds
+        return self._bounds
 
     @property
     def n_obstacles(self) -> int:
@@ -234,8 +241,9 @@ class World:
         h = float(h)
         if not (math.isfinite(h) and h > 0):
             raise ValueError(f"h must be a finite step > 0 s, got {h!r}")
-        pos, vel = fold_motion(self._positions, self._velocities, self._lo, self._hi, self._one * h)
-        self._positions, self._velocities = pos[0], vel[0]
+        # fold_motion's arithmetic, in place (the arrays are the world's own:
+        # obstacles() and perceive() hand out copies).
+        step_in_place(self._positions, self._velocities, self._lo, self._hi, h)
         self._time += h
 
     # ----------------------------------------------------------------------- queries
@@ -243,6 +251,17 @@ class World:
     def obstacles(self) -> ObstacleSet:
         """All obstacles now (copies of the world's state)."""
         return ObstacleSet(self._positions.copy(), self._velocities.copy(), self._radii.copy())
+
+    @property
+    def positions_now(self) -> np.ndarray:
+        """Obstacle centres now, m, shape (N, 2): the world's own array, read-only view.
+
+        For a caller that copies it at once (the frame loop's log); it changes
+        in place when the world steps.
+        """
+        view = self._positions.view()
+        view.flags.writeable = False
+        return view
 
     def perceive(self, position: ArrayLike) -> ObstacleSet:
         """The obstacles the robot senses from ``position``.
@@ -259,14 +278,22 @@ class World:
         p = np.asarray(position, dtype=float)
         if p.shape != (2,):
             raise ValueError(f"position must have shape (2,), got {p.shape}")
-        dist = np.hypot(self._positions[:, 0] - p[0], self._positions[:, 1] - p[1])
-        if self._scenario.perception.measure == "surface":
-            dist = dist - self._radii
-        return self.obstacles().subset(dist <= self._scenario.perception.range)
+        pos, vel, radii = perceive_select(
+            self._positions,
+            self._velocities,
+            self._radii,
+            float(p[0]),
+            float(p[1]),
+            self._reach,
+            self._surface,
+        )
+        return ObstacleSet(pos, vel, radii)
 
     def goal_reached(self, position: ArrayLike) -> bool:
         """Whether the robot's centre ``position`` (m) is inside the closed goal box."""
         p = np.asarray(position, dtype=float)
         if p.shape != (2,):
             raise ValueError(f"position must have shape (2,), got {p.shape}")
-        return bool(self._scenario.goal.contains(p))
+        (cx, cy), (hx, hy) = self._goal_center, self._goal_half
+        # Goal.contains on floats: |p - centre| <= half size, per axis (closed box).
+        return bool(abs(float(p[0]) - cx) <= hx and abs(float(p[1]) - cy) <= hy)

@@ -1,0 +1,157 @@
+"""The stack below the planner in one compiled call per frame.
+
+:meth:`~gaavoid_cosim.controllers.stack.PaperController.follow` runs the
+reference filter (Eq. 12), the speed PID and the steering controller with its
+brake rule, merges their commands and tells the PID what was applied.  Each of
+those is a Python object around a compiled kernel of
+:mod:`gaavoid_cosim.controllers.kernels`; :func:`follow_fused` calls the same
+kernels, in the same order, with the same arguments, inside one compiled
+function (:func:`follow_kernel`), and leaves every controller object in the
+state its own ``step`` would have left it in.  Its results are therefore the
+same numbers, to the last bit, as the three ``step`` calls and
+:func:`~gaavoid_cosim.controllers.actuation.combine` it replaces (the stack's
+tests compare both on random frames).
+
+It applies only where nothing in Python happens between the kernels: the
+speed controller's MIT rule (not the projected-gradient law, whose step is
+Python) and a decision that is not the rollout's emergency brake.
+:func:`can_fuse` says so; the stack takes the object path otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from gaavoid_cosim.controllers import kernels as K
+from gaavoid_cosim.controllers.reference import ReferenceFilter
+from gaavoid_cosim.controllers.speed import N_WHEELS, SpeedCommand, SpeedController
+from gaavoid_cosim.controllers.steering import SteeringController
+
+__all__ = ["OUT_COUNT", "can_fuse", "follow_fused", "follow_kernel"]
+
+# Slots of the kernel's output vector.
+O_RX, O_RY, O_COUNT = 0, 1, 2  # smoothed reference, m/s; samples in the window
+O_U, O_SAT, O_EA = 3, 4, 5  # total torque N.m, saturated (1/0), MIT-rule error m/s
+O_DELTA, O_BRAKING, O_SBRAKE, O_HOLD = 6, 7, 8, 9  # steering command rad, rule, brake N.m, hold
+O_DRIVE, O_BRAKE, O_UAPP = 10, 11, 12  # per wheel drive and brake N.m, applied total N.m
+O_E, O_R = 13, 14  # PID error after the step m/s, set point |v_ref| m/s
+OUT_COUNT = 15
+
+
+def _follow(
+    buffer, count, weights, sp, ps, stp, vx, vy, v, sens, course, psi, held, prx, pry, out
+):  # pragma: no cover - compiled
+    rx, ry, count = K.reference_push(buffer, count, weights, vx, vy)
+    r = math.sqrt(rx * rx + ry * ry)
+    u, saturated, ea = K.speed_step(sp, ps, r, v, sens)
+    delta, braking, sbrake, _, hold, cut = K.steer_step(
+        stp, rx, ry, r, course, math.cos(course), math.sin(course), psi, v, held, prx, pry
+    )
+    drive, brake, u_applied = K.actuate(u, cut, sbrake)
+    K.speed_override(ps, u, u_applied)
+    out[O_RX] = rx
+    out[O_RY] = ry
+    out[O_COUNT] = count
+    out[O_U] = u
+    out[O_SAT] = 1.0 if saturated else 0.0
+    out[O_EA] = ea
+    out[O_DELTA] = delta
+    out[O_BRAKING] = 1.0 if braking else 0.0
+    out[O_SBRAKE] = sbrake
+    out[O_HOLD] = 1.0 if hold else 0.0
+    out[O_DRIVE] = drive
+    out[O_BRAKE] = brake
+    out[O_UAPP] = u_applied
+    out[O_E] = ps[K.PS_E]
+    out[O_R] = r
+
+
+try:
+    follow_kernel = numba.njit(cache=True, error_model="numpy", nogil=True)(_follow)
+except RuntimeError:  # no writable cache location: compile in every process
+    follow_kernel = numba.njit(cache=False, error_model="numpy", nogil=True)(_follow)
+
+
+def can_fuse(speed: SpeedController) -> bool:
+    """Whether :func:`follow_fused` may stand in for ``speed``'s step (the MIT rule or none)."""
+    return speed._gain_set is None
+
+
+def follow_fused(
+    reference: ReferenceFilter,
+    speed: SpeedController,
+    steering: SteeringController,
+    vx: float,
+    vy: float,
+    v: float,
+    course: float,
+    psi: float,
+    delta: float,
+    sensitivity: float,
+    out: np.ndarray,
+) -> np.ndarray:
+    """One frame of the three controllers and the merge; ``out`` (``OUT_COUNT``,) filled.
+
+    Parameters
+    ----------
+    reference, speed, steering : controllers
+        Updated as their ``step`` (and the speed controller's
+        ``report_applied``) would update them.
+    vx, vy : float
+        The planner's output, m/s, finite.
+    v, course, psi, delta : float
+        Measured speed (m/s, finite), course, yaw and steering angle (rad).
+    sensitivity : float
+        ``dv/du`` of the plant over one frame, (m/s)/(N.m); finite when the
+        speed controller adapts.
+    out : numpy.ndarray, shape (OUT_COUNT,)
+        Receives the results (slots ``O_*``).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``out``.
+    """
+    ps = speed._ps
+    e_prev = float(ps[K.PS_E])
+    started = not math.isnan(ps[K.PS_R])
+    held = steering._last_delta_cmd
+    prx, pry = steering._last_ref
+    follow_kernel(
+        reference._buffer,
+        reference._count,
+        reference._weights,
+        speed._packed,
+        ps,
+        steering._packed,
+        vx,
+        vy,
+        v,
+        sensitivity if speed.config.adaptive else 0.0,
+        course,
+        psi,
+        held if held is not None else delta,
+        prx,
+        pry,
+        out,
+    )
+    (rx, ry, count, u, sat, ea, dcmd, _, _, hold, _, _, _, e, _) = out.tolist()
+    reference._count = int(count)
+    speed._adapt_error = ea
+    speed._paper_ratio = (
+        ea / e_prev if started and abs(e_prev) >= speed.config.error_min else math.nan
+    )
+    speed._last_error = e
+    speed._last_command = SpeedCommand(
+        drive_torque_per_wheel=max(u, 0.0) / N_WHEELS,
+        brake_torque_per_wheel=max(-u, 0.0) / N_WHEELS,
+        u_total=u,
+        saturated=sat != 0.0,
+    )
+    steering._last_delta_cmd = dcmd
+    if hold == 0.0:
+        steering._last_ref = (rx, ry)
+    return out
