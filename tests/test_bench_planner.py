@@ -183,3 +183,70 @@ def test_a_bad_reading_is_refused_before_anything_runs(tmp_path: Path, monkeypat
             reading="obstacle_speeds=large-slow",
             show=False,
         )
+
+
+# ------------------------------------------------------------------ intervals, seeds, interface
+def test_aggregate_gives_every_rate_its_interval():
+    from gaavoid_cosim.experiments.intervals import poisson_rate, wilson
+
+    row = dict(success=True, travel_time=10.0, collisions=0, at_rest=0, predicted=0,
+               fallback_fraction=0.0, decision_ms=[1.0], frames=300, wall_time=0.6,
+               error=None)  # fmt: skip
+    hit = {**row, "collisions": 2, "at_rest": 1, "predicted": 2}
+    a = _aggregate([row] * 7 + [hit] * 3)  # 10 runs, 3 with contact, 6 onsets
+    assert a["success"] == 1.0 and a["success_ci"] == pytest.approx([0.72247, 1.0], abs=5e-6)
+    assert a["clean"] == 0.7 and a["clean_ci"] == list(wilson(7, 10))
+    assert a["collisions_per_run"] == 0.6
+    assert a["collisions_per_run_ci"] == list(poisson_rate(6, 10))
+    assert a["at_rest_per_run_ci"] == list(poisson_rate(3, 10))
+    assert a["predicted_per_run_ci"] == list(poisson_rate(6, 10))
+    assert (a["successes"], a["clean_runs"], a["onsets"]) == (10, 7, 6)
+    none = _aggregate([])
+    assert math.isnan(none["success"]) and all(math.isnan(x) for x in none["clean_ci"])
+
+
+def test_a_block_of_fresh_seeds_and_the_interface_are_recorded(reference_fmu: Path, capsys):
+    report = bench_planner(
+        seeds=range(4000, 4002),
+        plant=reference_fmu,
+        scenarios=("paper",),
+        planners=("straight",),
+        duration=0.3,
+        interface="me",
+        state_seeds=0,
+    )
+    out = capsys.readouterr().out
+    s = report.settings
+    assert (s["seeds"], s["first_seed"], s["seed_list"]) == (2, 4000, [4000, 4001])
+    assert (s["interface"], s["interface_ran"]) == ("me", "ME")
+    assert [r["seed"] for r in report.runs] == [4000, 4001]
+    assert "2 seeds (4000-4001)" in out.splitlines()[0] and "interface me (ME ran)" in out
+    # 0.3 s cannot reach the goal: 0 of 2, Wilson [0, 0.658]
+    assert "straight     0.000 [0.000, 0.658]" in out
+    assert report.floor_me_ms_per_frame == report.floor_ms_per_frame > 0.0
+    assert report.to_dict()["closed_loop"]["paper"]["today"]["straight"]["success_ci"] == [
+        0.0,
+        pytest.approx(0.65762, abs=5e-6),
+    ]
+
+
+def test_an_interface_the_fmu_lacks_or_a_bad_one_is_refused_before_any_run(
+    reference_fmu: Path, tmp_path: Path, monkeypatch
+):
+    from fmu_variants import without_interface
+
+    from gaavoid_cosim.bench import planner as bench
+    from gaavoid_cosim.fmi.plant import PlantLoadError
+
+    def must_not_run(*args):
+        raise AssertionError("a run started")
+
+    monkeypatch.setattr(bench, "_one_run", must_not_run)
+    monkeypatch.setattr(bench, "record_states", must_not_run)
+    me_only = without_interface(reference_fmu, "CS", tmp_path / "me_only.fmu")
+    with pytest.raises(PlantLoadError, match="has no CoSimulation interface"):
+        bench_planner(seeds=1, plant=me_only, planners=("straight",), interface="cs", show=False)
+    with pytest.raises(ValueError, match="interface must be one of auto, me, cs"):
+        bench_planner(seeds=1, plant=me_only, planners=("straight",), interface="x", show=False)
+    with pytest.raises(ValueError, match="seeds must be >= 0"):
+        bench_planner(seeds=[-1], plant=me_only, planners=("straight",), show=False)

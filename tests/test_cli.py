@@ -437,3 +437,182 @@ def test_limit_options_reach_every_run_command() -> None:
         )
         limits = limits_from(args)
         assert (limits.isolate, limits.step_timeout, limits.wall_limit) == ("always", 2.5, 30.0)
+
+
+# ------------------------------------------------------------------ --interface and --first-seed
+
+PLANT_COMMANDS = [
+    ["run"],
+    ["simulate"],
+    ["sweep", "table3"],
+    ["bench", "stepping"],
+    ["bench", "planner"],
+    ["bench", "sweep"],
+]
+
+
+@pytest.mark.parametrize("command", PLANT_COMMANDS, ids=" ".join)
+def test_every_command_with_a_plant_takes_an_interface(command: list[str]) -> None:
+    parser = build_parser(command)
+    default = parser.parse_args(command)
+    # a sweep (and its benchmark) keeps its grid's interface unless one is given
+    assert default.interface == (None if "sweep" in command else "auto")
+    for value in ("me", "cs", "auto"):
+        assert parser.parse_args([*command, "--interface", value]).interface == value
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["run", "--interface", "ME"], "--interface must be one of auto, me, cs; got 'ME'"),
+        (["bench", "planner", "--interface", "fmi"], "--interface must be one of auto, me, cs"),
+        (["sweep", "table3", "--first-seed", "-1"], "--first-seed must be an integer >= 0"),
+        (
+            ["sweep", "table3", "--first-seed", str(2**32 - 1), "--seeds", "2"],
+            "--first-seed 4294967295 with --seeds 2: the last seed would be 4294967296",
+        ),
+        (
+            ["bench", "planner", "--first-seed", str(2**32 - 5), "--seeds", "10"],
+            "seeds must stay below 2**32",
+        ),
+        (["report", "control", "--first-seed", "x"], "--first-seed must be an integer >= 0"),
+        (
+            ["report", "control", "--first-seed", str(2**32 - 1), "--seeds", "1"],
+            "with --sweep-seeds 3: the last seed would be",
+        ),
+        (["report", "plants", "--first-seed", "-3"], "--first-seed must be an integer >= 0"),
+    ],
+)
+def test_a_bad_interface_or_first_seed_is_one_line(args: list[str], message: str, capsys) -> None:
+    assert main(args) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("gaavoid: error: "), err
+    assert message in err[0], err[0]
+
+
+def test_an_interface_the_fmu_lacks_is_one_line_naming_what_it_offers(
+    reference_fmu: Path, tmp_path: Path, capsys
+) -> None:
+    from fmu_variants import without_interface
+
+    me_only = without_interface(reference_fmu, "CS", tmp_path / "me_only.fmu")
+    for command in (
+        ["run", "--duration", "0.3", "--out", str(tmp_path / "r")],
+        ["simulate", "--duration", "0.3", "--out", str(tmp_path / "s")],
+        ["sweep", "table3", "--seeds", "1", "--jobs", "1", "--out", str(tmp_path / "w")],
+        ["bench", "planner", "--seeds", "1", "--planners", "straight"],
+        ["bench", "stepping"],
+    ):
+        assert main([*command, "--plant", str(me_only), "--interface", "cs"]) == 1, command
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1, (command, err)
+        assert "me_only.fmu: has no CoSimulation interface" in err[0], err[0]
+        assert "it offers: ModelExchange (me)" in err[0], err[0]
+    assert not (tmp_path / "w" / "results.csv").exists()
+
+
+def test_run_records_the_interface_asked_for_and_the_one_that_ran(
+    reference_fmu: Path, tmp_path: Path, capsys
+) -> None:
+    out = tmp_path / "run"
+    args = ["run", "--plant", str(reference_fmu), "--duration", "0.3", "--pid", "fixed"]
+    assert main([*args, "--interface", "me", "--out", str(out), "--no-progress"]) == 0
+    assert "(Model Exchange interface)" in capsys.readouterr().out
+    metrics = json.loads((out / "metrics_fixed_pid.json").read_text())
+    assert metrics["config"]["interface"] == "me"
+    assert metrics["plant"]["interface"] == "ME"
+    assert metrics["plant"]["path"] == str(reference_fmu)
+
+
+def test_sweep_runs_a_fresh_block_of_seeds_on_the_interface(
+    reference_fmu: Path, tmp_path: Path, capsys
+) -> None:
+    grid = tmp_path / "g.toml"
+    grid.write_text("[base]\nduration = 0.5\n[grid]\nseed = [0, 1]\n")
+    args = ["sweep", str(grid), "--jobs", "1", "--plant", str(reference_fmu), "--no-progress"]
+    args += ["--out", str(tmp_path / "o")]
+    assert main([*args, "--first-seed", "300", "--interface", "me"]) == 0
+    assert "seeds 300-301, interface me" in capsys.readouterr().out
+    meta = json.loads((tmp_path / "o" / "sweep.json").read_text())
+    assert meta["seeds"]["first_seed"] == 300 and meta["interfaces"] == {"me": "ME"}
+    assert main([*args, "--first-seed", "302", "--interface", "me", "--resume"]) == 1
+    assert "first seed 300 there, 302 here" in capsys.readouterr().err
+    assert main([*args, "--first-seed", "300", "--interface", "auto", "--resume"]) == 1
+    assert "interface: 'me' there, 'auto' here" in capsys.readouterr().err
+
+
+def test_bench_planner_writes_its_seeds_and_interface_to_json(
+    reference_fmu: Path, tmp_path: Path, capsys
+) -> None:
+    out = tmp_path / "bench.json"
+    code = main(
+        ["bench", "planner", "--plant", str(reference_fmu), "--seeds", "1", "--jobs", "1"]
+        + ["--first-seed", "9000", "--interface", "me", "--scenarios", "paper"]
+        + ["--planners", "straight", "--duration", "0.3", "--no-progress", "--json", str(out)]
+    )
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "1 seeds (9000-9000)" in printed and f"measurements in {out}" in printed
+    data = json.loads(out.read_text())
+    assert data["settings"]["first_seed"] == 9000 and data["settings"]["seed_list"] == [9000]
+    assert data["settings"]["interface"] == "me" and data["settings"]["interface_ran"] == "ME"
+    assert [r["seed"] for r in data["runs"]] == [9000]
+    assert data["closed_loop"]["paper"]["today"]["straight"]["success_ci"][0] == 0.0
+
+
+def test_reports_take_a_first_seed(monkeypatch) -> None:
+    from gaavoid_cosim.cli import report as cli_report
+    from gaavoid_cosim.reports import control, plants
+
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    def capture(config, **kwargs):
+        seen["config"] = config
+        raise Stop
+
+    monkeypatch.setattr(control, "analyse_control", capture)
+    monkeypatch.setattr(plants, "run_plants_report", capture)
+    parser = build_parser(["report"])
+    args = parser.parse_args(["report", "control", "--first-seed", "700", "--seeds", "2"])
+    with pytest.raises(Stop):
+        cli_report.cmd_report_control(args)
+    assert seen["config"].seeds == (700, 701) and seen["config"].sweep_seeds == (700, 701, 702)
+    assert "--first-seed 700" in control.command_line(seen["config"], "out")
+    args = parser.parse_args(["report", "plants", "--first-seed", "50", "--seeds", "0", "3"])
+    with pytest.raises(Stop):
+        cli_report.cmd_report_plants(args)
+    assert seen["config"].seeds == (50, 53)
+    args = parser.parse_args(["report", "plants"])
+    with pytest.raises(Stop):
+        cli_report.cmd_report_plants(args)
+    assert seen["config"].seeds == (0, 1, 2, 3, 4)
+
+
+def test_report_fidelity_takes_a_first_seed(monkeypatch) -> None:
+    from gaavoid_cosim.cli import fidelity as cli_fidelity
+    from gaavoid_cosim.reports import fidelity
+
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    def capture(config):
+        seen["config"] = config
+        raise Stop
+
+    monkeypatch.setattr(fidelity, "build_fidelity_report", capture)
+    parser = build_parser(["report"])
+    args = parser.parse_args(["report", "fidelity", "--first-seed", "5000", "--screen-seeds", "3"])
+    with pytest.raises(Stop):
+        cli_fidelity.cmd_report_fidelity(args)
+    assert seen["config"].screen_seeds == (5000, 5001, 5002)
+    assert seen["config"].confirm_seeds == (5003, 5004)
+    default = fidelity.FidelityConfig()
+    with pytest.raises(Stop):
+        cli_fidelity.cmd_report_fidelity(parser.parse_args(["report", "fidelity"]))
+    assert seen["config"].screen_seeds == default.screen_seeds
+    assert seen["config"].confirm_seeds == default.confirm_seeds

@@ -325,3 +325,47 @@ def test_the_reference_plant_runs_as_before_it_was_identified(reference_fmu: Pat
     for name in told.log.columns:
         if name != "planner_time":  # wall time
             np.testing.assert_array_equal(told.log[name], untold.log[name], err_msg=name)
+
+
+# ----------------------------------------------------------------------------- the FMI interface
+
+
+def test_the_interface_is_a_checked_setting() -> None:
+    from gaavoid_cosim.experiments.config import INTERFACES, plant_kind
+
+    assert RunConfig().interface == "auto" and INTERFACES == ("auto", "me", "cs")
+    assert [RunConfig(interface=i).plant_kind for i in INTERFACES] == ["auto", "ME", "CS"]
+    assert plant_kind("cs") == "CS"
+    for bad in ("ME", "co-sim", "", None):
+        with pytest.raises(ValueError, match="RunConfig.interface must be one of auto, me, cs"):
+            RunConfig(interface=bad)
+
+
+@pytest.mark.parametrize("isolate", ["never", "always"])
+def test_the_interface_reaches_the_plant_and_the_metrics(
+    reference_fmu: Path, tmp_path: Path, isolate: str
+) -> None:
+    from fmu_variants import offers, without_interface
+
+    from gaavoid_cosim.fmi.plant import PlantLoadError
+
+    me_only = without_interface(reference_fmu, "CS", tmp_path / "me_only.fmu")
+    assert offers(me_only) == {"ME"}
+    limits = RunLimits(isolate=isolate)
+    result = run(RunConfig(seed=1, plant=me_only, interface="me", duration=0.3), limits=limits)
+    record = result.describe()
+    assert record["config"]["interface"] == "me"
+    assert record["plant"]["interface"] == "ME" and record["plant"]["path"] == str(me_only)
+    # "cs" on an FMU without CoSimulation: refused when the plant opens, naming what it offers
+    with pytest.raises(PlantLoadError, match=r"me_only.fmu: has no CS interface \(offers: ME\)"):
+        run(RunConfig(seed=1, plant=me_only, interface="cs", duration=0.3), limits=limits)
+
+
+def test_auto_steps_cosimulation_when_the_fmu_has_it(reference_fmu: Path, tmp_path: Path) -> None:
+    from fmu_variants import offers
+
+    from gaavoid_cosim.experiments.runner import interface_of
+
+    both = offers(reference_fmu)
+    assert interface_of(reference_fmu, "auto") == ("CS" if "CS" in both else "ME")
+    assert interface_of(reference_fmu, "me") == "ME"

@@ -545,3 +545,67 @@ def test_a_million_run_grid_starts_at_once_with_flat_memory(tmp_path, monkeypatc
     # a resume reads the 200 rows back and goes on from run 200
     calls, _, _ = _fake_sweep(big, tmp_path / "big", monkeypatch, 10, resume=True)
     assert calls[0] == 200
+
+
+# ------------------------------------------------------------------ first seed, interface
+
+
+def test_first_seed_moves_the_seed_block():
+    grid_seeds = len(load_sweep("table3").axes["seed"])
+    spec = load_sweep("table3", seeds=3, first_seed=1000)
+    assert spec.axes["seed"] == range(1000, 1003)
+    assert spec.seed_block() == {"first_seed": 1000, "count": 3, "contiguous": True}
+    kept = load_sweep("table3", first_seed=500)  # the grid's own count of seeds
+    assert kept.axes["seed"] == range(500, 500 + grid_seeds)
+    assert [k for k, _ in kept.grid] == [k for k, _ in load_sweep("table3").grid]
+    assert {c.seed for c in mini_spec().with_first_seed(7).configs()} == {7, 8}
+    assert load_sweep("table3").seed_block()["first_seed"] == 0
+
+
+@pytest.mark.parametrize(
+    "first,count,message",
+    [
+        (-1, 3, "first seed must be an integer >= 0, got -1"),
+        (2**32 - 2, 3, "seeds 4294967294 .. 4294967296 go past the bound 2\\*\\*32"),
+        (0, 0, "needs at least one seed"),
+    ],
+)
+def test_a_bad_first_seed_is_refused(first, count, message):
+    with pytest.raises(GridFileError, match=message):
+        load_sweep("table3").with_first_seed(first, count)
+
+
+def test_interface_is_a_column_and_a_grid_key():
+    assert "interface" in COLUMNS
+    spec = load_sweep("table3", seeds=1, interface="me")
+    assert {c.interface for c in spec.configs()} == {"me"} and spec.interfaces() == ["me"]
+    assert load_sweep("table3").interfaces() == ["auto"]
+    with pytest.raises(GridFileError, match="interface = 'ME': must be one of auto, me, cs"):
+        load_sweep("table3", interface="ME")
+
+
+def test_sweep_records_seeds_and_interface_and_refuses_to_mix_them(tmp_path, reference_fmu):
+    spec = mini_spec(periods=(5,)).with_first_seed(40, 1).replaced(interface="me")
+    res = run_sweep(spec, tmp_path / "s", plant=reference_fmu, progress=False)
+    assert [(r["seed"], r["interface"], r["status"]) for r in res.rows] == [(40, "me", "ok")]
+    meta = json.loads((tmp_path / "s" / "sweep.json").read_text())
+    assert meta["interfaces"] == {"me": "ME"}
+    assert meta["seeds"] == {"first_seed": 40, "count": 1, "contiguous": True}
+    other_seed = mini_spec(periods=(5,)).with_first_seed(41, 1).replaced(interface="me")
+    with pytest.raises(ResultsFileError, match="first seed 40 there, 41 here"):
+        run_sweep(other_seed, tmp_path / "s", resume=True, plant=reference_fmu)
+    other_iface = mini_spec(periods=(5,)).with_first_seed(40, 1).replaced(interface="auto")
+    with pytest.raises(ResultsFileError, match="interface: 'me' there, 'auto' here"):
+        run_sweep(other_iface, tmp_path / "s", resume=True, plant=reference_fmu)
+    again = run_sweep(spec, tmp_path / "s", resume=True, plant=reference_fmu, progress=False)
+    assert again.rows == res.rows
+
+
+def test_an_interface_the_plant_lacks_is_refused_before_any_run(tmp_path, reference_fmu):
+    from fmu_variants import without_interface
+
+    me_only = without_interface(reference_fmu, "CS", tmp_path / "me_only.fmu")
+    spec = mini_spec(periods=(5,), seeds=(0,)).replaced(interface="cs")
+    with pytest.raises(SweepError, match=r"interface = 'cs': .*me_only.fmu: has no CoSimulation"):
+        run_sweep(spec, tmp_path / "s", plant=me_only, progress=False)
+    assert not (tmp_path / "s" / "results.csv").exists()

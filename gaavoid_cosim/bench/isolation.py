@@ -52,7 +52,12 @@ def _timed(fn: Callable[[], int], pid: Callable[[], int | None]) -> tuple[float,
 
 
 def bench_isolation(
-    plant_path: str | Path, frames: int = 600, repeats: int = 5, closed_loop: bool = True
+    plant_path: str | Path,
+    frames: int = 600,
+    repeats: int = 5,
+    closed_loop: bool = True,
+    *,
+    interface: str = "auto",
 ) -> dict[str, dict[str, float]]:
     """Time in-process against isolated stepping; print microseconds per frame and the ratios.
 
@@ -66,6 +71,9 @@ def bench_isolation(
         Timed loops per mode; the median is reported.
     closed_loop : bool
         Also time the paper's stack.
+    interface : {"auto", "me", "cs"}
+        The FMI interface both plants step (``"auto"``: CoSimulation when the
+        FMU has it).
 
     Returns
     -------
@@ -75,7 +83,7 @@ def bench_isolation(
         ``isolated cpu`` (microseconds per frame) and the two ratios.
     """
     from gaavoid_cosim.controllers.stack import PaperController
-    from gaavoid_cosim.experiments.config import RunConfig
+    from gaavoid_cosim.experiments.config import RunConfig, plant_kind
     from gaavoid_cosim.experiments.cosim import simulate
     from gaavoid_cosim.experiments.limits import RunLimits
     from gaavoid_cosim.experiments.runner import resolve_scenario
@@ -87,8 +95,8 @@ def bench_isolation(
     x0, y0 = scenario.robot.start
     stack = RunConfig().stack_config(scenario.run.frame_rate)
     plants: dict[str, Any] = {
-        "in-process": Plant(plant_path),
-        "isolated": IsolatedPlant(plant_path),
+        "in-process": Plant(plant_path, kind=plant_kind(interface)),
+        "isolated": IsolatedPlant(plant_path, kind=plant_kind(interface)),
     }
 
     def plant_only(plant) -> Callable[[], int]:
@@ -148,7 +156,11 @@ def bench_isolation(
         for plant in plants.values():
             plant.close()
     print()
-    print(f"isolation: the plant in a child process vs in this process, median of {repeats}")
+    kind = plants["in-process"].info.kind
+    print(
+        f"isolation: the plant in a child process vs in this process, median of {repeats}, "
+        f"{kind} interface"
+    )
     print(
         f"{'loop (per frame)':28s} {'in-process':>12s} {'isolated':>12s} {'ratio':>7s}"
         f" {'cpu in-proc':>12s} {'cpu isol.':>12s} {'ratio':>7s}"

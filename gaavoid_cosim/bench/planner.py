@@ -16,7 +16,10 @@ One call of :func:`bench_planner` prints three tables measured in the same run:
    mean / p99 over all decisions (ratio to ORCA), and the onsets that happened
    with the robot at rest (speed below ``REST_SPEED``: an obstacle drove into
    a stopped robot) or after the planner had predicted a contact it found no
-   way to avoid (the rollout mode's ``predicted_contact``).
+   way to avoid (the rollout mode's ``predicted_contact``).  Every share of
+   runs is printed with its Wilson 95 % interval and every count per run with
+   its exact Poisson (Garwood) 95 % interval
+   (:mod:`gaavoid_cosim.experiments.intervals`).
 3. **Run cost.**  Wall time per frame of each planner's runs against the
    plant-only floor: an open-loop run (:mod:`gaavoid_cosim.controllers.openloop`) through
    :func:`gaavoid_cosim.experiments.cosim.simulate` on the same plant, measured in this
@@ -58,6 +61,7 @@ import numpy as np
 from gaavoid_cosim.controllers.registry import check_name
 from gaavoid_cosim.controllers.stack import PLANNERS
 from gaavoid_cosim.experiments.executor import Executor
+from gaavoid_cosim.experiments.intervals import format_interval, poisson_rate, wilson
 from gaavoid_cosim.experiments.readings import Reading, ReadingError, load_reading
 
 __all__ = [
@@ -112,9 +116,16 @@ class PlannerBench:
         ``min_clearance`` (m), ``fallback_fraction``, ``frames``, ``wall_time``
         (s), ``error``; the same seed under two readings is a pair.
     floor_ms_per_frame : float
-        Open-loop (plant-only) wall time per frame, ms.
+        Open-loop (plant-only) wall time per frame on the interface the runs
+        step, ms.
+    floor_me_ms_per_frame : float
+        The same floor on Model Exchange (the reference interface), ms: the
+        same number when the runs step Model Exchange; NaN when the FMU has no
+        Model Exchange interface.
     settings : dict
-        Seeds, scenarios, planners, workers, duration, and ``readings``: reading
+        Seeds (``seeds``: how many, ``first_seed``, ``seed_list``), scenarios,
+        planners, workers, duration, ``interface`` (asked for) and
+        ``interface_ran`` (``"ME"`` or ``"CS"``), and ``readings``: reading
         label (the text it was named by) -> its canonical text
         (:attr:`~gaavoid_cosim.experiments.readings.Reading.spec`).
     """
@@ -123,6 +134,7 @@ class PlannerBench:
     closed_loop: dict[str, dict[str, dict[str, dict[str, float]]]] = field(default_factory=dict)
     runs: list[dict[str, Any]] = field(default_factory=list)
     floor_ms_per_frame: float = math.nan
+    floor_me_ms_per_frame: float = math.nan
     settings: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
@@ -143,6 +155,7 @@ class PlannerBench:
                 "closed_loop": self.closed_loop,
                 "runs": self.runs,
                 "floor_ms_per_frame": self.floor_ms_per_frame,
+                "floor_me_ms_per_frame": self.floor_me_ms_per_frame,
                 "settings": self.settings,
             }
         )
@@ -207,6 +220,7 @@ def _config(
     plant: str | None,
     duration: float | None,
     reading: Reading | None = None,
+    interface: str = "auto",
 ):
     from gaavoid_cosim.experiments.config import RunConfig
 
@@ -217,6 +231,7 @@ def _config(
         plant=plant,
         duration=duration,
         reading=_run_reading(reading),
+        interface=interface,
     )
 
 
@@ -306,19 +321,49 @@ def _one_run(scenario_name: str, label: str, config: Any) -> dict[str, Any]:
     }
 
 
-def _aggregate(rows: list[dict[str, Any]]) -> dict[str, float]:
+#: The shares of runs :func:`_aggregate` gives with a Wilson interval (``<name>_ci``).
+SHARES = ("success", "clean")
+#: The counts per run :func:`_aggregate` gives with an exact Poisson interval (``<name>_ci``).
+COUNTS_PER_RUN = ("collisions_per_run", "at_rest_per_run", "predicted_per_run")
+
+
+def _aggregate(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The closed-loop table's numbers for one planner, with 95 % intervals of the rates.
+
+    ``success`` and ``clean`` (arrived without any contact onset) are shares
+    of runs with their Wilson interval (``success_ci``, ``clean_ci``); the
+    counts per run (``collisions_per_run``, ``at_rest_per_run``,
+    ``predicted_per_run``) have the exact Poisson interval of their total
+    over the runs (``..._ci``).  NaN (and NaN intervals) without runs.
+    """
     n = len(rows)
     ok = [r for r in rows if r["success"]]
     times = np.concatenate([np.asarray(r["decision_ms"]) for r in rows]) if rows else np.zeros(0)
     frames = sum(r["frames"] for r in rows)
     wall = sum(r["wall_time"] for r in rows)
+    counts = {
+        "success": sum(bool(r["success"]) for r in rows),
+        "clean": sum(bool(r["success"]) and r["collisions"] == 0 for r in rows),
+        "collisions_per_run": sum(int(r["collisions"]) for r in rows),
+        "at_rest_per_run": sum(int(r["at_rest"]) for r in rows),
+        "predicted_per_run": sum(int(r["predicted"]) for r in rows),
+    }
+    intervals: dict[str, Any] = {}
+    for name in SHARES:
+        intervals[f"{name}_ci"] = list(wilson(counts[name], n))
+    for name in COUNTS_PER_RUN:
+        intervals[f"{name}_ci"] = list(poisson_rate(counts[name], n))
     return {
         "runs": n,
-        "success": sum(r["success"] for r in rows) / n if n else math.nan,
-        "clean": sum(r["success"] and r["collisions"] == 0 for r in rows) / n if n else math.nan,
-        "collisions_per_run": sum(r["collisions"] for r in rows) / n if n else math.nan,
-        "at_rest_per_run": sum(r["at_rest"] for r in rows) / n if n else math.nan,
-        "predicted_per_run": sum(r["predicted"] for r in rows) / n if n else math.nan,
+        "success": counts["success"] / n if n else math.nan,
+        "clean": counts["clean"] / n if n else math.nan,
+        "collisions_per_run": counts["collisions_per_run"] / n if n else math.nan,
+        "at_rest_per_run": counts["at_rest_per_run"] / n if n else math.nan,
+        "predicted_per_run": counts["predicted_per_run"] / n if n else math.nan,
+        **intervals,
+        "successes": counts["success"],
+        "clean_runs": counts["clean"],
+        "onsets": counts["collisions_per_run"],
         "travel_time": float(np.mean([r["travel_time"] for r in ok])) if ok else math.nan,
         "decision_mean_ms": float(times.mean()) if times.size else math.nan,
         "decision_p99_ms": float(np.percentile(times, 99)) if times.size else math.nan,
@@ -340,6 +385,7 @@ def record_states(
     duration: float | None = None,
     reading: ReadingLike = None,
     progress: bool = False,
+    interface: str = "auto",
 ) -> list[Any]:
     """Planner inputs of every frame of closed-loop runs (with the controllers' state).
 
@@ -359,6 +405,8 @@ def record_states(
         The reading the runs are made under (default today's).
     progress : bool
         Show a progress bar on stderr.
+    interface : {"auto", "me", "cs"}
+        The FMI interface of the plant the runs step.
 
     Returns
     -------
@@ -373,7 +421,7 @@ def record_states(
     states: list[Any] = []
     with progress_bar(len(seeds), f"recording {scenario}", enabled=progress) as bar:
         for seed in seeds:
-            config = _config(scenario, planner, seed, plant_s, duration, r)
+            config = _config(scenario, planner, seed, plant_s, duration, r, interface)
             frame_rate = config.scenario_object().run.frame_rate
             recorder = RecordingPlanner(_planner(config, frame_rate))
             run(config, planner=recorder)
@@ -434,17 +482,20 @@ def time_decisions(
     return out
 
 
-def _floor_ms_per_frame(plant: str | Path | None, scenario: str, frames: int = 600) -> float:
+def _floor_ms_per_frame(
+    plant: str | Path | None, scenario: str, frames: int = 600, kind: str = "auto"
+) -> float:
     """Open-loop wall time per frame through :func:`~gaavoid_cosim.experiments.cosim.simulate`, ms.
 
-    The median of 3 runs of the plant alone (the same frame loop as every run).
+    The median of 3 runs of the plant alone (the same frame loop as every run),
+    stepped through the interface ``kind`` (``"auto"``, ``"ME"`` or ``"CS"``).
     """
     from gaavoid_cosim.controllers.openloop import OpenLoopConfig, OpenLoopController
     from gaavoid_cosim.experiments.cosim import simulate
     from gaavoid_cosim.experiments.runner import default_plant_path, open_plant, resolve_scenario
 
     sc = resolve_scenario(scenario)
-    pl = open_plant(plant or default_plant_path())
+    pl = open_plant(plant or default_plant_path(), kind=kind)
     h = sc.run.frame_period
     ctrl = OpenLoopController(OpenLoopConfig(torque=0.3, delta_cmd=sc.robot.course))
     walls = []
@@ -465,6 +516,21 @@ def _ratio(a: float, b: float) -> str:
     return f"{a / b:.2f}"
 
 
+def _rate(a: dict[str, Any], key: str) -> str:
+    """``0.980 [0.950, 0.992]``: a rate of the closed-loop table and its 95 % interval."""
+    value, ci = a[key], a.get(f"{key}_ci") or (math.nan, math.nan)
+    return format_interval(value, (ci[0], ci[1]), 3)
+
+
+def _seed_text(s: dict[str, Any]) -> str:
+    """``200 seeds (1000-1199)``, or the count alone for seeds that are not a block."""
+    seeds = s.get("seed_list") or []
+    n, first = s["seeds"], s.get("first_seed", 0)
+    if seeds and seeds != list(range(first, first + n)):
+        return f"{n} seeds (a list from {first})"
+    return f"{n} seeds ({first}-{first + n - 1})"
+
+
 def _print(report: PlannerBench) -> None:
     s = report.settings
     readings: dict[str, str] = s["readings"]
@@ -481,8 +547,9 @@ def _print(report: PlannerBench) -> None:
         else f"reading {next(iter(readings))}"
     )
     print(
-        f"planner benchmark: {s['seeds']} seeds, scenarios {', '.join(s['scenarios'])}, "
-        f"planners {', '.join(s['planners'])}, {s['workers']} worker process(es), {which}"
+        f"planner benchmark: {_seed_text(s)}, scenarios {', '.join(s['scenarios'])}, "
+        f"planners {', '.join(s['planners'])}, {s['workers']} worker process(es), {which}, "
+        f"interface {s.get('interface', 'auto')} ({s.get('interface_ran', 'ME')} ran)"
     )
     for label, spec in readings.items():
         if spec != label:
@@ -508,24 +575,46 @@ def _print(report: PlannerBench) -> None:
         means = {name: d["mean_ms"] for name, d in dec.items()}
         print(_target_line("decision mean vs ORCA", DECISION_TARGET_X_ORCA, means, ref))
     floor = report.floor_ms_per_frame
+    floor_me = report.floor_me_ms_per_frame
+    ran = s.get("interface_ran", "ME")
+    seeds = _seed_text(s)
     for scen, by_reading in report.closed_loop.items():
         if multi:
             title = (
-                f"\n2. closed loop, scenario {scen!r}, {s['seeds']} seeds "
+                f"\n2. closed loop, scenario {scen!r}, {seeds} "
                 "(the same seeds for every planner and reading; ratios within a reading)"
             )
         else:
             title = (
                 f"\n2. closed loop, scenario {scen!r}, reading {next(iter(readings))}, "
-                f"{s['seeds']} seeds (the same seeds for every planner)"
+                f"{seeds} (the same seeds for every planner)"
             )
         print(title)
+        print("   rates with their 95 % interval [low, high]")
+        cell = 22
         head = (
-            f"{'planner':10s} {col('reading')}{'success':>8s} {'no-contact':>10s} "
-            f"{'onsets/run':>10s} {'at rest':>8s} {'predicted':>9s} {'travel s':>9s} "
-            f"{'x paper':>8s} {'dec mean/p99 ms':>16s} {'x ORCA':>11s} {'fallback':>9s}"
+            f"{'planner':10s} {col('reading')}{'success':>{cell}s} {'no-contact':>{cell}s} "
+            f"{'onsets/run':>{cell}s} {'at rest':>{cell}s} {'predicted':>{cell}s}"
         )
         print(head)
+        for name in s["planners"]:
+            for label, table in by_reading.items():
+                a = table[name]
+                cells = [
+                    _rate(a, key)
+                    for key in (
+                        "success",
+                        "clean",
+                        "collisions_per_run",
+                        "at_rest_per_run",
+                        "predicted_per_run",
+                    )
+                ]
+                print(f"{name:10s} {col(label)}" + " ".join(f"{c:>{cell}s}" for c in cells))
+        print(
+            f"{'planner':10s} {col('reading')}{'travel s':>9s} {'x paper':>8s} "
+            f"{'dec mean/p99 ms':>16s} {'x ORCA':>11s} {'fallback':>9s}"
+        )
         for name in s["planners"]:
             for label, table in by_reading.items():
                 a = table[name]
@@ -539,20 +628,23 @@ def _print(report: PlannerBench) -> None:
                     + _ratio(a["decision_p99_ms"], d99_ref)
                 )
                 print(
-                    f"{name:10s} {col(label)}{_fmt(a['success'], 3):>8s} "
-                    f"{_fmt(a['clean'], 3):>10s} "
-                    f"{_fmt(a['collisions_per_run'], 3):>10s} {_fmt(a['at_rest_per_run'], 3):>8s} "
-                    f"{_fmt(a['predicted_per_run'], 3):>9s} {_fmt(a['travel_time']):>9s} "
+                    f"{name:10s} {col(label)}{_fmt(a['travel_time']):>9s} "
                     f"{_ratio(a['travel_time'], tt_ref):>8s} "
                     f"{dec_ms:>16s} {dec_x:>11s} "
                     f"{_fmt(a['fallback_fraction'], 4):>9s}"
                 )
+    both = ran != "ME" and math.isfinite(floor_me)
     print(
-        f"\n3. run cost per frame against the plant-only floor ({_fmt(floor, 3)} ms/frame, "
-        "open-loop simulate, the plant's own parameters)"
+        f"\n3. run cost per frame against the plant-only floor ({_fmt(floor, 3)} ms/frame on "
+        f"{ran}"
+        + (f", {_fmt(floor_me, 3)} ms/frame on ME" if both else "")
+        + ", open-loop simulate, the plant's own parameters)"
         + ("" if multi else f", reading {next(iter(readings))}")
     )
-    print(f"{'scenario':10s} {'planner':10s} {col('reading')}{'ms/frame':>9s} {'x floor':>8s}")
+    print(
+        f"{'scenario':10s} {'planner':10s} {col('reading')}{'ms/frame':>9s} {'x floor':>8s}"
+        + (f" {'x ME floor':>11s}" if both else "")
+    )
     for scen, by_reading in report.closed_loop.items():
         for name in s["planners"]:
             for label, table in by_reading.items():
@@ -560,6 +652,7 @@ def _print(report: PlannerBench) -> None:
                 print(
                     f"{scen:10s} {name:10s} {col(label)}{_fmt(a['ms_per_frame'], 3):>9s} "
                     f"{_ratio(a['ms_per_frame'], floor):>8s}"
+                    + (f" {_ratio(a['ms_per_frame'], floor_me):>11s}" if both else "")
                 )
         for label, table in by_reading.items():
             frame = {name: a["ms_per_frame"] for name, a in table.items()}
@@ -576,6 +669,11 @@ def _print(report: PlannerBench) -> None:
         f"'at rest': onsets with the robot slower than {REST_SPEED} m/s (an obstacle drove "
         f"into it); 'predicted': onsets within {PREDICTED_WINDOW} frames after the planner "
         "predicted a contact it could not avoid"
+    )
+    print(
+        "intervals: Wilson 95 % for the shares of runs (success, no-contact); exact Poisson "
+        "(Garwood) 95 % for the onsets per run (onsets clustered in a few runs make the "
+        "true spread wider)"
     )
 
 
@@ -618,6 +716,7 @@ def bench_planner(
     workers: int = 1,
     duration: float | None = None,
     reading: ReadingLike | Sequence[ReadingLike] = None,
+    interface: str = "auto",
     state_seeds: int = 3,
     max_states: int = 600,
     show: bool = True,
@@ -628,7 +727,8 @@ def bench_planner(
     Parameters
     ----------
     seeds : int or sequence of int
-        Seeds of the closed-loop runs: ``range(seeds)`` or the given ones.
+        Seeds of the closed-loop runs: ``range(seeds)`` or the given ones
+        (``range(first, first + n)`` for a block never used while developing).
     plant : path, optional
         FMU; default the reference plant (built when missing).
     scenarios : sequence of str
@@ -646,6 +746,10 @@ def bench_planner(
         (:mod:`gaavoid_cosim.experiments.readings`; None: today's), or several
         readings to compare on the same seeds.  Each is checked, against every
         scenario and planner, before anything runs.
+    interface : {"auto", "me", "cs"}
+        The FMI interface of the plant every run steps (``"auto"``:
+        CoSimulation when the FMU has it).  The plant-only floor is measured
+        on it, and on Model Exchange too when that differs.
     state_seeds : int
         Runs (per scenario and reading) whose states are recorded for table 1;
         0 skips it.
@@ -670,6 +774,11 @@ def bench_planner(
     seed_list = list(range(seeds)) if isinstance(seeds, int) else [int(s) for s in seeds]
     if not seed_list:
         raise ValueError("bench_planner: seeds must name at least one seed")
+    if any(s < 0 for s in seed_list):
+        raise ValueError(f"bench_planner: seeds must be >= 0, got {min(seed_list)}")
+    from gaavoid_cosim.experiments.config import plant_kind
+
+    kind = plant_kind(interface)  # a bad interface is refused before anything runs
     if workers < 1:
         raise ValueError(f"bench_planner: workers must be >= 1, got {workers!r}")
     for name in planners:
@@ -681,15 +790,22 @@ def bench_planner(
         require_pyrvo()
     # Every reading is applied to every run's settings now, before the plant is built.
     checked = _run_configs(scenarios, planners, seed_list, None, duration, readings)
-    from gaavoid_cosim.experiments.runner import default_plant_path
+    from gaavoid_cosim.experiments.runner import default_plant_path, interface_of
 
     # The plant is built here if missing, once, never in the workers.
     plant_s = str(plant) if plant is not None else str(default_plant_path())
-    tasks = [(scen, label, replace(c, plant=plant_s)) for scen, label, c in checked]
+    ran = interface_of(plant_s, interface)  # an interface the FMU lacks is refused here
+    tasks = [
+        (scen, label, replace(c, plant=plant_s, interface=interface)) for scen, label, c in checked
+    ]
     report = PlannerBench(
         settings={
             "seeds": len(seed_list),
             "first_seed": seed_list[0],
+            "seed_list": seed_list,
+            "interface": interface,
+            "interface_ran": ran,
+            "plant": plant_s,
             "scenarios": list(scenarios),
             "planners": list(planners),
             "workers": workers,
@@ -710,13 +826,25 @@ def bench_planner(
                         duration=duration,
                         reading=r,
                         progress=progress,
+                        interface=interface,
                     )
                 )
             if len(states) > max_states:
                 keep = np.linspace(0, len(states) - 1, max_states).round().astype(int)
                 states = [states[i] for i in keep]
             report.decision[label] = time_decisions(states, planners, scenarios[0], reading=r)
-    report.floor_ms_per_frame = _floor_ms_per_frame(plant_s, scenarios[0])
+    report.floor_ms_per_frame = _floor_ms_per_frame(plant_s, scenarios[0], kind=kind)
+    if ran == "ME":
+        report.floor_me_ms_per_frame = report.floor_ms_per_frame
+    else:
+        from gaavoid_cosim.fmi.plant import PlantLoadError
+
+        try:
+            interface_of(plant_s, "me")
+        except PlantLoadError:
+            pass  # no Model Exchange interface: no reference floor
+        else:
+            report.floor_me_ms_per_frame = _floor_ms_per_frame(plant_s, scenarios[0], kind="ME")
     # 2. closed loop
     with Executor(min(workers, os.cpu_count() or 1)) as executor:
         rows = executor.map(_one_run, tasks, progress="closed loop" if progress else None)

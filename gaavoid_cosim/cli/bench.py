@@ -4,7 +4,16 @@ from __future__ import annotations
 
 import argparse
 
-from gaavoid_cosim.cli.common import EXIT_OK, UserError, add_command, integer, number
+from gaavoid_cosim.cli.common import (
+    EXIT_OK,
+    UserError,
+    add_command,
+    add_first_seed_option,
+    add_interface_option,
+    first_seed_range,
+    integer,
+    number,
+)
 
 __all__ = ["add_bench_command", "cmd_bench"]
 
@@ -32,6 +41,7 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     p.add_argument(
         "--repeats", type=integer("--repeats", 1), default=5, help="timed loops per row (median)"
     )
+    add_interface_option(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_bench)
 
@@ -42,8 +52,13 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     )
     p.add_argument("--plant", default=None, help=plant_help)
     p.add_argument(
-        "--seeds", type=integer("--seeds", 1), default=50, help="seeds 0 .. N-1 per planner"
+        "--seeds",
+        type=integer("--seeds", 1),
+        default=50,
+        help="seeds per planner: 0 .. N-1, or from --first-seed",
     )
+    add_first_seed_option(p)
+    add_interface_option(p)
     p.add_argument(
         "--jobs", type=integer("--jobs", 1), default=2, help="worker processes of the runs"
     )
@@ -67,6 +82,13 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
         "comma-separated; repeat the flag to compare readings on the same seeds "
         "(default: today)",
     )
+    p.add_argument(
+        "--json",
+        default=None,
+        metavar="FILE",
+        help="also write everything measured (settings, tables, one row per run) to FILE as "
+        "JSON (default: none)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_bench)
 
@@ -83,6 +105,7 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
         default=None,
         help="use seeds 0 .. N-1 (default: the sweep's seeds)",
     )
+    add_interface_option(p, default=None)
     p.add_argument(
         "--jobs",
         type=integer("--jobs", 1),
@@ -96,42 +119,77 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
 
 def cmd_bench(args: argparse.Namespace) -> int:
     """Handler of ``gaavoid bench``: runs the benchmark named by ``args.what``."""
-    from gaavoid_cosim.cli.main import plant_path
+    from gaavoid_cosim.cli.main import checked_interface, plant_path
 
     progress = not args.no_progress
     if args.what == "stepping":
+        import inspect
+
         from gaavoid_cosim.bench.stepping import bench_stepping
 
+        plant = plant_path(args.plant)
+        checked_interface(plant, args.interface)
+        options: dict = {}
+        if "interface" in inspect.signature(bench_stepping).parameters:
+            options["interface"] = args.interface
+        elif args.interface != "auto":
+            raise UserError(
+                "--interface: bench stepping does not choose an interface yet (it steps the "
+                "FMU's default, CoSimulation when the FMU has it)"
+            )
         bench_stepping(
-            plant_path(args.plant), frames=args.frames, repeats=args.repeats, progress=progress
+            plant, frames=args.frames, repeats=args.repeats, progress=progress, **options
         )
     elif args.what == "sweep":
         from gaavoid_cosim.experiments.sweep import bench_sweep
 
+        plant = plant_path(args.plant)
+        if args.interface is not None:
+            checked_interface(plant, args.interface)
         bench_sweep(
             args.sweep,
             seeds=args.sweep_seeds,
             jobs=args.jobs,
-            plant=plant_path(args.plant),
+            plant=plant,
+            progress=progress,
+            interface=args.interface,
+        )
+    elif args.what == "planner":
+        _bench_planner(args, plant_path, checked_interface, progress)
+    return EXIT_OK
+
+
+def _bench_planner(args: argparse.Namespace, plant_path, checked_interface, progress: bool) -> None:
+    """``gaavoid bench planner``: the seeds, the interface and the readings checked first."""
+    import json
+    from pathlib import Path
+
+    from gaavoid_cosim.bench.planner import bench_planner
+    from gaavoid_cosim.experiments.readings import ReadingError
+
+    seeds = first_seed_range(args.first_seed, args.seeds)
+    plant = None if args.plant is None else plant_path(args.plant)
+    if plant is not None:
+        checked_interface(plant, args.interface)
+    out = None if args.json is None else Path(args.json)
+    if out is not None and (out.is_dir() or not out.parent.is_dir()):
+        raise UserError(f"--json: cannot write {out} (a folder, or its folder does not exist)")
+    # bench_planner checks every reading (built, and applied to every run's
+    # settings) before it builds the default plant or runs anything.
+    try:
+        report = bench_planner(
+            seeds=seeds,
+            plant=plant,
+            scenarios=_names(args.scenarios),
+            planners=_names(args.planners),
+            workers=args.jobs,
+            duration=args.duration,
+            reading=args.reading,
+            interface=args.interface,
             progress=progress,
         )
-    else:
-        from gaavoid_cosim.bench.planner import bench_planner
-        from gaavoid_cosim.experiments.readings import ReadingError
-
-        # bench_planner checks every reading (built, and applied to every run's
-        # settings) before it builds the default plant or runs anything.
-        try:
-            bench_planner(
-                seeds=args.seeds,
-                plant=None if args.plant is None else plant_path(args.plant),
-                scenarios=_names(args.scenarios),
-                planners=_names(args.planners),
-                workers=args.jobs,
-                duration=args.duration,
-                reading=args.reading,
-                progress=progress,
-            )
-        except ReadingError as exc:
-            raise UserError(f"--reading: {exc}") from None
-    return EXIT_OK
+    except ReadingError as exc:
+        raise UserError(f"--reading: {exc}") from None
+    if out is not None:
+        out.write_text(json.dumps(report.to_dict(), indent=2) + "\n")
+        print(f"measurements in {out}")

@@ -5,7 +5,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from gaavoid_cosim.cli.common import EXIT_OK, UserError, add_command, integer, number
+from gaavoid_cosim.cli.common import (
+    EXIT_OK,
+    UserError,
+    add_command,
+    first_seed_range,
+    integer,
+    number,
+)
 
 __all__ = ["add_report_fidelity_command", "cmd_report_fidelity"]
 
@@ -31,7 +38,15 @@ def add_report_fidelity_command(
         "--screen-seeds",
         type=integer("--screen-seeds", 1),
         default=len(d.screen_seeds),
-        help=f"seeds of the screen and calibration design ({d.screen_seeds[0]} ..)",
+        help="seeds of the screen and calibration design, from --first-seed",
+    )
+    p.add_argument(
+        "--first-seed",
+        type=integer("--first-seed", 0),
+        default=d.screen_seeds[0],
+        metavar="N",
+        help="first seed of the screen and calibration design; the confirmation seeds follow "
+        "it (the held-out sweeps have their own, --held-out-first-seed)",
     )
     p.add_argument(
         "--horizon",
@@ -111,24 +126,23 @@ def cmd_report_fidelity(args: argparse.Namespace) -> int:
     """Handler of ``gaavoid report fidelity``: runs what is missing, writes the report."""
     from gaavoid_cosim.reports.fidelity import FidelityConfig, build_fidelity_report
 
-    d = FidelityConfig()
     plant = None
     if args.plant is not None:
         plant = Path(args.plant)
         if not plant.is_file():
             raise UserError(f"--plant: plant FMU {plant} does not exist")
+    d = FidelityConfig()
+    screen = first_seed_range(args.first_seed, args.screen_seeds, "--screen-seeds")
+    confirm = first_seed_range(
+        screen.stop, len(d.confirm_seeds), "--screen-seeds (and the confirmation seeds after it)"
+    )
     config = FidelityConfig(
         out=Path(args.out),
         results=Path(args.results),
         sweeps=Path(args.sweeps),
         jobs=args.jobs,
-        screen_seeds=tuple(range(d.screen_seeds[0], d.screen_seeds[0] + args.screen_seeds)),
-        confirm_seeds=tuple(
-            range(
-                d.screen_seeds[0] + args.screen_seeds,
-                d.screen_seeds[0] + args.screen_seeds + len(d.confirm_seeds),
-            )
-        ),
+        screen_seeds=tuple(screen),
+        confirm_seeds=tuple(confirm),
         horizon=args.horizon,
         options=_names(args.options, "--options"),
         space=_names(args.space, "--space"),

@@ -13,7 +13,9 @@ from gaavoid_cosim.cli.common import (
     EXIT_OK,
     UserError,
     add_command,
+    add_first_seed_option,
     choice,
+    first_seed_range,
     float_list,
     int_list,
     integer,
@@ -105,7 +107,7 @@ def add_report_control_command(
         "--seeds",
         type=integer("--seeds", 1),
         default=len(d.seeds),
-        help="seeds 0 .. N-1 of the fixed-vs-adaptive comparison",
+        help="seeds of the fixed-vs-adaptive comparison: 0 .. N-1, or from --first-seed",
     )
     p.add_argument(
         "--duration",
@@ -120,8 +122,9 @@ def add_report_control_command(
         "--sweep-seeds",
         type=integer("--sweep-seeds", 1),
         default=len(d.sweep_seeds),
-        help="seeds per sweep cell",
+        help="seeds per sweep cell (from --first-seed too)",
     )
+    add_first_seed_option(p)
     p.add_argument(
         "--rate-scales",
         type=float_list("--rate-scales", minimum=0),
@@ -150,15 +153,17 @@ def cmd_report_control(args: argparse.Namespace) -> int:
         write_control_report,
     )
 
+    seeds = first_seed_range(args.first_seed, args.seeds)
+    sweep_seeds = first_seed_range(args.first_seed, args.sweep_seeds, "--sweep-seeds")
     config = ControlReportConfig(
-        seeds=tuple(range(args.seeds)),
+        seeds=tuple(seeds),
         duration=args.duration,
         scenario=args.scenario,
         period=args.period,
         plant=args.plant,
         rate_scales=tuple(args.rate_scales),
         sweep_periods=tuple(args.periods),
-        sweep_seeds=tuple(range(args.sweep_seeds)),
+        sweep_seeds=tuple(sweep_seeds),
     )
     an = analyse_control(config, progress=not args.no_progress)
     an.command = command_line(config, args.out)
@@ -185,7 +190,19 @@ def add_report_plants_command(
         help="the same seeds on every plant: success, travel time, collisions, control error",
     )
     p.add_argument(
-        "--seeds", type=integer("--seeds", 0), nargs="+", default=[0, 1, 2, 3, 4], help="seeds"
+        "--seeds",
+        type=integer("--seeds", 0),
+        nargs="+",
+        default=[0, 1, 2, 3, 4],
+        help="seeds, counted from --first-seed",
+    )
+    p.add_argument(
+        "--first-seed",
+        type=integer("--first-seed", 0),
+        default=0,
+        metavar="N",
+        help="added to every seed of --seeds: the default seeds 0 .. 4 become N .. N+4, a "
+        "block never used while developing",
     )
     p.add_argument(
         "--plants",
@@ -247,8 +264,10 @@ def cmd_report_plants(args: argparse.Namespace) -> int:
             check_name(name)
         except UnknownPlannerError as exc:
             raise UserError(f"--planners: {exc}") from None
+    top = max(args.seeds)
+    first_seed_range(args.first_seed, top + 1)  # the largest seed stays below the bound
     config = PlantsReportConfig(
-        seeds=tuple(args.seeds),
+        seeds=tuple(args.first_seed + s for s in args.seeds),
         plants=tuple(args.plants),
         planners=tuple(args.planners),
         prediction=not args.no_prediction,

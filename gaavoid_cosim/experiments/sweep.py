@@ -719,8 +719,13 @@ def load_sweep(
         spec = spec.replaced(duration=float(duration))
         spec.validate()  # RunConfig checks the duration
     if interface is not None:
+        from gaavoid_cosim.experiments.config import INTERFACES
+
+        if interface not in INTERFACES:
+            raise GridFileError(
+                f"{source}: interface = {interface!r}: must be one of {', '.join(INTERFACES)}"
+            )
         spec = spec.replaced(interface=interface)
-        spec.validate()  # RunConfig checks the interface
     return spec
 
 

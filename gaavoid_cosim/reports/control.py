@@ -2151,8 +2151,13 @@ def write_control_report(an: ControlAnalysis, out_dir: str | Path = DEFAULT_OUT)
 def command_line(config: ControlReportConfig, out: str | Path) -> str:
     """The ``gaavoid report control`` command that reproduces ``config`` (when it can)."""
     parts = ["gaavoid report control", f"--out {out}", f"--seeds {len(config.seeds)}"]
-    if config.seeds != tuple(range(len(config.seeds))):
-        parts[-1] = f"(seeds {list(config.seeds)})"
+    first = config.seeds[0]
+    block = tuple(range(first, first + len(config.seeds)))
+    sweep_block = tuple(range(first, first + len(config.sweep_seeds)))
+    if config.seeds != block or config.sweep_seeds != sweep_block:
+        parts[-1] = f"(seeds {list(config.seeds)}, sweep seeds {list(config.sweep_seeds)})"
+    elif first:
+        parts.append(f"--first-seed {first}")
     if config.duration is not None:
         parts.append(f"--duration {config.duration:g}")
     parts.append(f"--period {config.period}")
