@@ -2,10 +2,12 @@
 
 Kept apart from the export logic so the C reads as C.  ``@MODEL@`` stands for the
 model identifier.  The memory struct gains the fields below; ``pm_vr_kind``,
-``pm_start_vr`` and ``PM_TOKEN`` are generated per model by the export.
+``pm_start_vr``, ``PM_TOKEN`` and the CoSimulation tolerances ``PM_CS_RTOL`` and
+``PM_CS_ATOL`` are generated per model by the export.
 """
 
 INCLUDES = """\
+#include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -18,6 +20,12 @@ MEMORY_FIELDS = """\
   // plant_models.export: logger of the importer
   fmi3InstanceEnvironment instance_environment;
   fmi3LogMessageCallback log_message;
+  // plant_models.export: CoSimulation (fmi3DoStep's embedded integrator)
+  int cosim;  // 1: instantiated for CoSimulation
+  double cs_h;  // last accepted internal step, s (0: none yet)
+  double cs_k[7][N_X + 1];  // Dormand-Prince stage derivatives
+  double cs_x1[N_X + 1];  // candidate state of a step
+  double cs_xs[N_X + 1];  // stage state
 """
 
 HELPERS = r"""
@@ -74,6 +82,7 @@ typedef struct {
   int zeroind;
   char token[40];
   double t;
+  double cs_h;
   double v[SZ_MEM];
   int triggerable[N_ZERO + 1];
 } pm_fmu_state;
@@ -89,6 +98,7 @@ static void pm_save(const casadi_fmi_memory* m, pm_fmu_state* s) {
   s->zeroind = m->zeroind;
   strncpy(s->token, PM_TOKEN, sizeof s->token - 1);
   s->t = m->t;
+  s->cs_h = m->cs_h;
   for (i = 0; i < SZ_MEM; ++i) s->v[i] = m->v[i];
   for (i = 0; i < N_ZERO; ++i) s->triggerable[i] = m->triggerable[i];
 }
@@ -104,11 +114,146 @@ static void pm_restore(casadi_fmi_memory* m, const pm_fmu_state* s) {
   m->continuous_states_changed = s->continuous_states_changed;
   m->zeroind = s->zeroind;
   m->t = s->t;
+  m->cs_h = s->cs_h;
   for (i = 0; i < SZ_MEM; ++i) m->v[i] = s->v[i];
   for (i = 0; i < SZ_MEM; ++i) m->d[i] = 0;
   for (i = 0; i < N_ZERO; ++i) m->triggerable[i] = s->triggerable[i];
   // The evaluation buffers belong to the old point: evaluate again before use
   m->up_to_date = 0;
+}
+
+/* ---- plant_models.export: the CoSimulation step ----
+   fmi3DoStep integrates the model's own CasADi-generated right-hand side (the
+   function the Model Exchange interface evaluates) with the inputs held, by the
+   Dormand-Prince 5(4) embedded Runge-Kutta pair with error control (local
+   extrapolation, first-same-as-last, the step size carried from one
+   communication step to the next). */
+/* PM_CS_RTOL and PM_CS_ATOL, its tolerances, are generated with the tables. */
+#define PM_CS_MAX_STEPS 100000
+
+/* xdot = f(t, x, u, p) with u and p already in m->u and m->p; 0 on success. */
+static int pm_rhs(casadi_fmi_memory* m, double t, const double* x, double* xdot) {
+  size_t i;
+  int mem, flag;
+  double tt = t;
+  i = 0;
+  m->arg[i++] = &tt;
+  m->arg[i++] = x;
+  m->arg[i++] = m->z;
+  m->arg[i++] = m->p;
+  m->arg[i++] = m->u;
+  i = 0;
+  m->res[i++] = xdot;
+  m->res[i++] = 0;
+  m->res[i++] = 0;
+  m->res[i++] = 0;
+  mem = @MODEL@_checkout();
+  flag = @MODEL@(m->arg, m->res, m->iw, m->w, mem);
+  @MODEL@_release(mem);
+  if (flag) return flag;
+  for (i = 0; i < N_X; ++i) {
+    if (xdot[i] != xdot[i] || xdot[i] - xdot[i] != 0) return 1;  /* NaN or infinite */
+  }
+  return 0;
+}
+
+/* Integrate the states in m->v from t0 over h; 0 on success, else the states are
+   left as they were and *why says what failed. */
+static int pm_integrate(casadi_fmi_memory* m, double t0, double h, const char** why) {
+  static const double c2 = 1.0 / 5, c3 = 3.0 / 10, c4 = 4.0 / 5, c5 = 8.0 / 9;
+  static const double a21 = 1.0 / 5;
+  static const double a31 = 3.0 / 40, a32 = 9.0 / 40;
+  static const double a41 = 44.0 / 45, a42 = -56.0 / 15, a43 = 32.0 / 9;
+  static const double a51 = 19372.0 / 6561, a52 = -25360.0 / 2187, a53 = 64448.0 / 6561,
+                      a54 = -212.0 / 729;
+  static const double a61 = 9017.0 / 3168, a62 = -355.0 / 33, a63 = 46732.0 / 5247,
+                      a64 = 49.0 / 176, a65 = -5103.0 / 18656;
+  static const double b1 = 35.0 / 384, b3 = 500.0 / 1113, b4 = 125.0 / 192,
+                      b5 = -2187.0 / 6784, b6 = 11.0 / 84;
+  /* b - b_hat: the error estimate of the embedded fourth-order solution */
+  static const double e1 = 71.0 / 57600, e3 = -71.0 / 16695, e4 = 71.0 / 1920,
+                      e5 = -17253.0 / 339200, e6 = 22.0 / 525, e7 = -1.0 / 40;
+  double x[N_X + 1];
+  double (*k)[N_X + 1] = m->cs_k;
+  double *x1 = m->cs_x1, *xs = m->cs_xs;
+  double t = t0, t_end = t0 + h, dt, err, sc, d, fac, done_h = m->cs_h;
+  size_t i;
+  long steps = 0;
+  int last;
+  for (i = 0; i < N_P; ++i) m->p[i] = m->v[p_vr[i]];
+  for (i = 0; i < N_U; ++i) m->u[i] = m->v[u_vr[i]];
+  for (i = 0; i < N_X; ++i) x[i] = m->v[x_vr[i]];
+  if (N_X == 0) return 0;
+  if (pm_rhs(m, t, x, k[0])) {
+    *why = "the right-hand side is not finite at the start of the step";
+    return 1;
+  }
+  dt = m->cs_h > 0 ? m->cs_h : h / 8;
+  for (;;) {
+    if (++steps > PM_CS_MAX_STEPS) {
+      *why = "more than 100000 internal steps in one communication step";
+      return 1;
+    }
+    last = 0;
+    if (dt >= t_end - t) {
+      dt = t_end - t;
+      last = 1;
+    }
+    if (dt <= 1e-14 * (1.0 + (t < 0 ? -t : t))) {
+      *why = "the internal step fell below 1e-14 s";
+      return 1;
+    }
+    for (i = 0; i < N_X; ++i) xs[i] = x[i] + dt * a21 * k[0][i];
+    if (pm_rhs(m, t + c2 * dt, xs, k[1])) goto reject_nonfinite;
+    for (i = 0; i < N_X; ++i) xs[i] = x[i] + dt * (a31 * k[0][i] + a32 * k[1][i]);
+    if (pm_rhs(m, t + c3 * dt, xs, k[2])) goto reject_nonfinite;
+    for (i = 0; i < N_X; ++i)
+      xs[i] = x[i] + dt * (a41 * k[0][i] + a42 * k[1][i] + a43 * k[2][i]);
+    if (pm_rhs(m, t + c4 * dt, xs, k[3])) goto reject_nonfinite;
+    for (i = 0; i < N_X; ++i)
+      xs[i] = x[i] + dt * (a51 * k[0][i] + a52 * k[1][i] + a53 * k[2][i] + a54 * k[3][i]);
+    if (pm_rhs(m, t + c5 * dt, xs, k[4])) goto reject_nonfinite;
+    for (i = 0; i < N_X; ++i)
+      xs[i] = x[i] + dt * (a61 * k[0][i] + a62 * k[1][i] + a63 * k[2][i] + a64 * k[3][i]
+                           + a65 * k[4][i]);
+    if (pm_rhs(m, t + dt, xs, k[5])) goto reject_nonfinite;
+    for (i = 0; i < N_X; ++i)
+      x1[i] = x[i] + dt * (b1 * k[0][i] + b3 * k[2][i] + b4 * k[3][i] + b5 * k[4][i]
+                           + b6 * k[5][i]);
+    if (pm_rhs(m, t + dt, x1, k[6])) goto reject_nonfinite;
+    err = 0;
+    for (i = 0; i < N_X; ++i) {
+      d = dt * (e1 * k[0][i] + e3 * k[2][i] + e4 * k[3][i] + e5 * k[4][i] + e6 * k[5][i]
+                + e7 * k[6][i]);
+      sc = PM_CS_ATOL + PM_CS_RTOL * (fabs(x[i]) > fabs(x1[i]) ? fabs(x[i]) : fabs(x1[i]));
+      err += (d / sc) * (d / sc);
+    }
+    err = sqrt(err / N_X);
+    if (!(err == err)) goto reject_nonfinite;
+    /* Step-size factor: 0.9 err^(-1/5), kept within [0.2, 5] */
+    fac = err > 0 ? 0.9 * pow(err, -0.2) : 5.0;
+    if (fac > 5.0) fac = 5.0;
+    if (fac < 0.2) fac = 0.2;
+    if (err <= 1.0) {
+      t = last ? t_end : t + dt;
+      for (i = 0; i < N_X; ++i) {
+        x[i] = x1[i];
+        k[0][i] = k[6][i];  /* first same as last */
+      }
+      /* the clipped last step says nothing about the step size the solution allows */
+      if (!last || done_h <= 0) done_h = dt * fac;
+      if (last) break;
+      dt *= fac;
+    } else {
+      dt *= fac;  /* err > 1: fac < 0.9 */
+    }
+    continue;
+  reject_nonfinite:
+    dt *= 0.2;
+  }
+  for (i = 0; i < N_X; ++i) m->v[x_vr[i]] = x[i];
+  m->cs_h = done_h;
+  return 0;
 }
 /* ---- end plant_models.export helpers ---- */
 """
@@ -126,6 +271,8 @@ FMI3_Export fmi3Status fmi3Reset(fmi3Instance instance) {
   // Reset derivative buffer
   for (i = 0; i < SZ_MEM; ++i) m->d[i] = 0;
   m->t = 0;
+  // No internal step of the CoSimulation integrator yet
+  m->cs_h = 0;
   // Not evaluated
   m->up_to_date = 0;
   // Zero index is negative: No event
@@ -140,26 +287,21 @@ FMI3_Export fmi3Status fmi3Reset(fmi3Instance instance) {
 """
 
 _INSTANTIATE = """\
-FMI3_Export fmi3Instance fmi3InstantiateModelExchange(
+/* One instance for either interface (cosim: 0 Model Exchange, 1 CoSimulation) */
+static fmi3Instance pm_instantiate(const char* fn, int cosim,
     fmi3String instanceName,
     fmi3String instantiationToken,
-    fmi3String resourcePath,
-    fmi3Boolean visible,
-    fmi3Boolean loggingOn,
     fmi3InstanceEnvironment instanceEnvironment,
     fmi3LogMessageCallback logMessage) {
   // Local variables
   casadi_fmi_memory* m;
   char* name;
+  char msg[160];
   size_t len;
-  // Unused variables
-  (void)resourcePath;  // unused
-  (void)visible;  // unused
-  (void)loggingOn;  // unused: errors are always logged
   // The token must be the one of the modelDescription.xml this binary was built with
   if (!instantiationToken || strcmp(instantiationToken, PM_TOKEN) != 0) {
-    if (logMessage) logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-      "fmi3InstantiateModelExchange: instantiationToken does not match this binary");
+    snprintf(msg, sizeof msg, "%s: instantiationToken does not match this binary", fn);
+    if (logMessage) logMessage(instanceEnvironment, fmi3Error, "logStatusError", msg);
     return 0;
   }
   // Allocate memory structure and a copy of the instance name
@@ -182,10 +324,104 @@ FMI3_Export fmi3Instance fmi3InstantiateModelExchange(
   m->instance_name = name;
   m->instance_environment = instanceEnvironment;
   m->log_message = logMessage;
+  m->cosim = cosim;
   // Call reset function (return flag does not need to be checked)
   (void)fmi3Reset(m);
   // Return pointer to instance
   return m;
+}
+FMI3_Export fmi3Instance fmi3InstantiateModelExchange(
+    fmi3String instanceName,
+    fmi3String instantiationToken,
+    fmi3String resourcePath,
+    fmi3Boolean visible,
+    fmi3Boolean loggingOn,
+    fmi3InstanceEnvironment instanceEnvironment,
+    fmi3LogMessageCallback logMessage) {
+  (void)resourcePath;  // unused
+  (void)visible;  // unused
+  (void)loggingOn;  // unused: errors are always logged
+  return pm_instantiate("fmi3InstantiateModelExchange", 0, instanceName, instantiationToken,
+    instanceEnvironment, logMessage);
+}
+"""
+
+_INSTANTIATE_CS = """\
+FMI3_Export fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName,
+    fmi3String instantiationToken,
+    fmi3String resourcePath,
+    fmi3Boolean visible,
+    fmi3Boolean loggingOn,
+    fmi3Boolean eventModeUsed,
+    fmi3Boolean earlyReturnAllowed,
+    const fmi3ValueReference requiredIntermediateVariables[],
+    size_t nRequiredIntermediateVariables,
+    fmi3InstanceEnvironment instanceEnvironment,
+    fmi3LogMessageCallback logMessage,
+    fmi3IntermediateUpdateCallback intermediateUpdate) {
+  (void)resourcePath;  // unused
+  (void)visible;  // unused
+  (void)loggingOn;  // unused: errors are always logged
+  (void)earlyReturnAllowed;  // a step never returns early
+  (void)requiredIntermediateVariables;  // no intermediate updates
+  (void)nRequiredIntermediateVariables;  // unused
+  (void)intermediateUpdate;  // unused
+  if (eventModeUsed) {
+    if (logMessage) logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+      "fmi3InstantiateCoSimulation: this FMU has no event mode (hasEventMode=false)");
+    return 0;
+  }
+  return pm_instantiate("fmi3InstantiateCoSimulation", 1, instanceName, instantiationToken,
+    instanceEnvironment, logMessage);
+}
+"""
+
+_DO_STEP = """\
+FMI3_Export fmi3Status fmi3DoStep(fmi3Instance instance,
+    fmi3Float64 currentCommunicationPoint,
+    fmi3Float64 communicationStepSize,
+    fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+    fmi3Boolean* eventHandlingNeeded,
+    fmi3Boolean* terminateSimulation,
+    fmi3Boolean* earlyReturn,
+    fmi3Float64* lastSuccessfulTime) {
+  casadi_fmi_memory* m;
+  const char* why = "";
+  double t0 = currentCommunicationPoint, h = communicationStepSize;
+  (void)noSetFMUStatePriorToCurrentPoint;  // unused: states are kept either way
+  m = (casadi_fmi_memory*)instance;
+  if (!m) return fmi3Error;
+  if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False;
+  if (terminateSimulation) *terminateSimulation = fmi3False;
+  if (earlyReturn) *earlyReturn = fmi3False;
+  if (lastSuccessfulTime) *lastSuccessfulTime = m->t;
+  if (!m->cosim) {
+    pm_log(m, "fmi3DoStep: the instance was created for Model Exchange");
+    return fmi3Error;
+  }
+  if (!m->initialized) {
+    pm_log(m, "fmi3DoStep: call fmi3ExitInitializationMode first");
+    return fmi3Error;
+  }
+  if (!(h > 0) || h - h != 0) {
+    pm_log(m, "fmi3DoStep: communicationStepSize must be > 0 and finite, got %g", h);
+    return fmi3Error;
+  }
+  if (!(fabs(t0 - m->t) <= 1e-9 * (1.0 + fabs(m->t)))) {
+    pm_log(m, "fmi3DoStep: currentCommunicationPoint %.17g differs from the FMU's time %.17g",
+      t0, m->t);
+    return fmi3Error;
+  }
+  if (pm_integrate(m, m->t, h, &why)) {
+    pm_log(m, "fmi3DoStep: integration from t = %.17g s over %g s failed: %s", m->t, h, why);
+    // Outputs stay those of the last communication point
+    m->up_to_date = 0;
+    return fmi3Error;
+  }
+  m->t = t0 + h;
+  m->up_to_date = 0;
+  if (lastSuccessfulTime) *lastSuccessfulTime = m->t;
+  return fmi3OK;
 }
 """
 
@@ -487,6 +723,8 @@ FMI3_Export fmi3Status fmi3DeserializeFMUState(fmi3Instance instance,
 FUNCTIONS = {
     "fmi3Reset": _RESET,
     "fmi3InstantiateModelExchange": _INSTANTIATE,
+    "fmi3InstantiateCoSimulation": _INSTANTIATE_CS,
+    "fmi3DoStep": _DO_STEP,
     "fmi3FreeInstance": _FREE_INSTANCE,
     "fmi3SetFloat64": _SET_FLOAT64,
     "fmi3GetFloat64": _GET_FLOAT64,

@@ -65,6 +65,29 @@ UNITS: dict[str, dict[str, int]] = {
 }
 """SI base-unit exponents of every unit a plant may use (``<UnitDefinitions>``)."""
 
+COSIMULATION_ATTRIBUTES: dict[str, str] = {
+    "canHandleVariableCommunicationStepSize": "true",
+    "canGetAndSetFMUState": "true",
+    "canSerializeFMUState": "true",
+    "providesDirectionalDerivatives": "true",
+    "providesAdjointDerivatives": "true",
+    "hasEventMode": "false",
+    "providesIntermediateUpdate": "false",
+    "mightReturnEarlyFromDoStep": "false",
+    "maxOutputDerivativeOrder": "0",
+}
+"""Capabilities of the ``<CoSimulation>`` interface every built FMU declares.
+
+Directional derivatives are those of the model's equations at the current
+point, as under Model Exchange (the stack takes its speed sensitivity from them).
+"""
+
+CS_RTOL = 1e-9
+"""Relative tolerance of ``fmi3DoStep``'s embedded Dormand-Prince 5(4) integrator."""
+
+CS_ATOL = 1e-9
+"""Absolute tolerance of the embedded integrator (state units: m, m/s, rad, rad/s)."""
+
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 _LOCK = threading.Lock()  # export_fmu writes into the working directory
 
@@ -524,6 +547,13 @@ def _repair_model_description(plant: PlantDefinition, gen: _Generated, layout: _
         if me.get(flag) not in (None, "false"):
             raise FmuBuildError(f"repair 'FMU state': {flag} is already {me.get(flag)!r}")
         me.set(flag, "true")
+    # CoSimulation beside ModelExchange: the same binary and variables; fmi3DoStep
+    # integrates the model's equations with the embedded Dormand-Prince method.
+    if root.find("CoSimulation") is not None:
+        raise FmuBuildError("repair 'CoSimulation': the generated XML already declares it")
+    cs = ET.Element("CoSimulation", COSIMULATION_ATTRIBUTES)
+    cs.set("modelIdentifier", me.get("modelIdentifier", plant.name))
+    root.insert(list(root).index(me) + 1, cs)
 
     # Units: <UnitDefinitions> for every unit used (fmpy rejects undefined units).
     if root.find("UnitDefinitions") is not None:
@@ -540,7 +570,7 @@ def _repair_model_description(plant: PlantDefinition, gen: _Generated, layout: _
     ET.SubElement(
         cats, "Category", name="logStatusError", description="Calls that return fmi3Error"
     )
-    root.insert(list(root).index(me) + 1, units)
+    root.insert(list(root).index(cs) + 1, units)
     root.insert(list(root).index(units) + 1, cats)
 
     mv = root.find("ModelVariables")
@@ -667,6 +697,8 @@ def _repair_build_description(plant: PlantDefinition, gen: _Generated) -> str:
 _FUNCTION_SHA256 = {
     "fmi3Reset": "7fef0793f362c89fa8390f06aff4b993",
     "fmi3InstantiateModelExchange": "569dbb25b9dd10863fec96b6e3d4a6ac",
+    "fmi3InstantiateCoSimulation": "8f12041cc205efb3239d014982583ff0",
+    "fmi3DoStep": "3325d1e92a6ac014c0f52e7012803944",
     "fmi3FreeInstance": "8104e8dfd769797c00c4ef9ea9e9e10b",
     "fmi3SetFloat64": "258c93988d9a65c547b455fcebe13c49",
     "fmi3GetFloat64": "3380621dd981a5dd299c8fae413503c2",
@@ -684,7 +716,7 @@ _FUNCTION_SHA256 = {
 # Stubs of unsupported calls that return fmi3Fatal (which would end the whole
 # simulation) and their count after the function replacements; they become fmi3Error.
 _FATAL_STUBS = {
-    "  // Not implemented\n  return fmi3Fatal;\n": 13,
+    "  // Not implemented\n  return fmi3Fatal;\n": 12,
     "  // Type not implemented\n  return fmi3Fatal;\n": 26,
     "  // Clocks not implemented\n  return fmi3Fatal;\n": 4,
 }
@@ -750,7 +782,7 @@ def _repair_wrapper(plant: PlantDefinition, gen: _Generated, layout: _Layout) ->
         + w.MEMORY_FIELDS
         + "} casadi_fmi_memory;\n"
         + _tables(plant, gen, layout)
-        + w.HELPERS,
+        + w.HELPERS.replace("@MODEL@", mid),
         "memory struct",
     )
     for name, text in w.FUNCTIONS.items():
@@ -795,6 +827,8 @@ def _tables(plant: PlantDefinition, gen: _Generated, layout: _Layout) -> str:
         "/* plant_models.export: start parameter of each state (order of x_vr) */\n"
         f"static const fmi3ValueReference pm_start_vr[N_X] = {{{', '.join(map(str, start_vr))}}};\n"
         f'#define PM_TOKEN "{_TOKEN_PLACEHOLDER}"\n'
+        f"#define PM_CS_RTOL {CS_RTOL!r}\n"
+        f"#define PM_CS_ATOL {CS_ATOL!r}\n"
     )
 
 

@@ -310,7 +310,12 @@ CASES: dict[str, Case] = {
         "raw", r"FMI 1.0 is not supported \(FMI 2.0 and 3.0 are\)", "read", PlantLoadError, raw=b""
     ),
     "no Co-Simulation interface": Case(
-        "reference", r"has no CS interface \(offers: ME\)", "read", PlantLoadError, kind="CS"
+        "reference",
+        r"has no CS interface \(offers: ME\)",
+        "read",
+        PlantLoadError,
+        kind="CS",
+        edit=_xml_edit(lambda t: re.sub(r"\s*<CoSimulation [^>]*/>", "", t)),
     ),
     "missing contract variable": Case(
         "reference",

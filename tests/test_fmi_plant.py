@@ -271,8 +271,10 @@ def test_unit_aliases() -> None:
 def test_copy_of_fmu_loads(tmp_path: Path, reference_fmu: Path) -> None:
     copy = tmp_path / "copy.fmu"
     shutil.copy(reference_fmu, copy)
-    with Plant(copy) as plant:
-        assert plant.info.kind == "ME" and plant.info.fmi_version == "3.0"
+    with Plant(copy) as plant:  # both interfaces are built; CoSimulation is the default
+        assert plant.info.kind == "CS" and plant.info.fmi_version == "3.0"
+    with Plant(copy, kind="ME") as plant:
+        assert plant.info.kind == "ME"
 
 
 def test_name_based_derivatives(reference_fmu: Path) -> None:

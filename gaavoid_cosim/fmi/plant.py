@@ -54,6 +54,7 @@ import numpy as np
 from gaavoid_cosim.core import contract
 from gaavoid_cosim.core.loop import PlantFault
 from gaavoid_cosim.fmi.adapters import MappingAdapter
+from gaavoid_cosim.fmi.calls import FrameCalls
 from gaavoid_cosim.fmi.mapping import Conversion, PlantMapping, load_mapping, sidecar_path
 from gaavoid_cosim.fmi.units import dimension_problem
 
@@ -901,6 +902,9 @@ def bind_contract(
 # --------------------------------------------------------------------------- adapter
 
 
+_INPUT_INDEX = {name: i for i, name in enumerate(contract.INPUTS)}
+
+
 class _HeldInputs:
     """Stand-in for fmpy's input object: inputs are set once per step and held."""
 
@@ -992,6 +996,7 @@ class Plant:
         #: Called with the name of each stage a call enters (``"doStep"``, ...), or None.
         self.stage_hook: Any = None
         self._fmu: Any = None
+        self._calls: FrameCalls | None = None
         self._solver: Any = None
         self._instantiated = self._initialised = self._fatal = False
         self.messages: deque[str] = deque(maxlen=MESSAGES_KEPT)
@@ -1029,6 +1034,19 @@ class Plant:
         self._in_offset = np.array([c.offset for c in self._channels_in])
         self._out_scale = np.array([c.scale for c in self._channels_out])
         self._out_offset = np.array([c.offset for c in self._channels_out])
+        # The contract names bound as they are (no mapping): no conversion per frame
+        self._plain_in = (
+            self.adapter is None
+            and self._in_matrix.shape[0] == self._in_matrix.shape[1]
+            and np.array_equal(self._in_matrix, np.eye(len(contract.INPUTS)))
+            and not self._in_offset.any()
+            and bool((self._in_scale == 1.0).all())
+        )
+        self._plain_out = (
+            self.adapter is None
+            and not self._out_offset.any()
+            and bool((self._out_scale == 1.0).all())
+        )
         if unzip_dir is not None:
             self._unzip_dir, self._owns_dir = str(unzip_dir), False
         else:
@@ -1252,6 +1270,9 @@ class Plant:
             else:
                 fmu.instantiate(callbacks=self._fmi2_callbacks(), loggingOn=True)
             self._instantiated = fmu.component is not None
+            self._calls = FrameCalls(
+                fmu, self.info.fmi_version, self._in_vrs, self._out_vrs + self._read_vrs
+            )
         except Exception as exc:
             detail = f"; FMU says: {self.messages[-1]}" if self.messages else ""
             raise PlantLoadError(
@@ -1359,6 +1380,7 @@ class Plant:
 
     def _free_instance(self) -> None:
         fmu, self._fmu, self._solver = getattr(self, "_fmu", None), None, None
+        self._calls = None
         if fmu is None:
             return
         # Only undo what was done: calling an FMU function on an instance that
@@ -1422,15 +1444,17 @@ class Plant:
             return self._fmu.getFloat64(vrs)
         return self._fmu.getReal(vrs)
 
-    def _fmu_inputs(self, held: np.ndarray) -> list[float]:
+    def _fmu_inputs(self, held: np.ndarray) -> np.ndarray:
         """FMU input values (FMU units) for contract inputs ``held``."""
+        if self._plain_in:
+            return held
         if self.adapter is not None:  # mapping v2: steering clamp and rate servo
             held = self.adapter.inputs(held, self._step_h)
-        return list((self._in_matrix @ held - self._in_offset) / self._in_scale)
+        return (self._in_matrix @ held - self._in_offset) / self._in_scale
 
     def _write_inputs(self) -> None:
-        if self._in_vrs:
-            self._set_reals(self._in_vrs, self._fmu_inputs(self._held))
+        assert self._calls is not None  # set with the instance
+        self._calls.set(self._fmu_inputs(self._held))
 
     def set_inputs(self, inputs: Mapping[str, float]) -> None:
         """Set contract inputs; those not given keep their held value.
@@ -1441,18 +1465,20 @@ class Plant:
             An unknown input name, or a value that is NaN or infinite.
         """
         self._require_instance()
-        names = list(contract.INPUTS)
+        held = self._held
         for name, value in inputs.items():
-            if name not in contract.INPUTS:
+            index = _INPUT_INDEX.get(name)
+            if index is None:
                 raise PlantStepError(
-                    f"{self.path}: {name!r} is not a contract input (inputs: {', '.join(names)})"
+                    f"{self.path}: {name!r} is not a contract input "
+                    f"(inputs: {', '.join(contract.INPUTS)})"
                 )
             value = float(value)
             if not math.isfinite(value):
                 raise PlantStepError(
                     f"{self.path}: input {name} is {value} at t = {self._time:g} s"
                 )
-            self._held[names.index(name)] = value
+            held[index] = value
         self._call("set inputs", self._write_inputs)
 
     def _stage(self, name: str) -> None:
@@ -1522,18 +1548,19 @@ class Plant:
             raise PlantStepError(f"{self.path}: the FMU asked to terminate at t = {t1:g} s")
 
     def _step_cs(self, t0: float, h: float) -> None:
-        result = self._fmu.doStep(currentCommunicationPoint=t0, communicationStepSize=h)
-        if self.info.fmi_version == "3.0" and result is not None and len(result) >= 2:
-            if result[1]:
-                raise PlantStepError(f"{self.path}: the FMU asked to terminate at t = {t0 + h:g} s")
+        assert self._calls is not None  # set with the instance
+        if self._calls.do_step(t0, h):
+            raise PlantStepError(f"{self.path}: the FMU asked to terminate at t = {t0 + h:g} s")
 
     def _read_outputs(self) -> np.ndarray:
+        assert self._calls is not None  # set with the instance
+        values = self._calls.get()
+        if self._plain_out:
+            return values
         if self.adapter is not None:  # mapping v2: expressions and the frame transform
-            values = np.asarray(self._get_reals(self._out_vrs + self._read_vrs), dtype=float)
             n = len(self._out_vrs)
             plain = self._out_scale * values[:n] + self._out_offset
-            return self.adapter.outputs(plain, values[n:])
-        values = np.asarray(self._get_reals(self._out_vrs), dtype=float)
+            return self.adapter.outputs(plain, values[n:].copy())
         return self._out_scale * values + self._out_offset
 
     def outputs(self) -> dict[str, float]:
@@ -1546,7 +1573,10 @@ class Plant:
         """
         self._require_instance()
         values = self._call("reading outputs", self._read_outputs)
-        out = dict(zip(contract.OUTPUTS, (float(v) for v in values), strict=True))
+        listed = values.tolist()
+        out = dict(zip(contract.OUTPUTS, listed, strict=True))
+        if all(map(math.isfinite, listed)):
+            return out
         source = {c.contract: c.variable for c in self._channels_out}
         if self.adapter is not None:
             source |= {k: self.adapter.source_of(k) for k in self.mapping.derived}
@@ -1573,14 +1603,20 @@ class Plant:
         return (self._in_matrix @ split) / self._in_scale
 
     def _sensitivity_plan(self) -> dict[str, Any] | None:
-        """How to compute dv/du: from directional derivatives (ME) or FMU state (CS)."""
+        """How to compute dv/du: from directional derivatives, else from the FMU state (CS).
+
+        Directional derivatives of the model's equations serve either interface
+        when the FMU declares them with its state derivatives (the project's own
+        FMUs do, for ModelExchange and CoSimulation alike), so both interfaces
+        give the adaptive PID the same number at the same point.
+        """
         seed = self._wheel_seed()
         if not np.any(seed != 0.0):
             return None  # no wheel torque reaches the FMU
         v_channel = next((c for c in self._channels_out if c.contract == "v"), None)
         if v_channel is None:
             return None  # mapping v2: v is an expression, not one FMU variable
-        if self.info.kind == "ME" and self.info.directional_derivatives:
+        if self.info.directional_derivatives and self._md.derivatives:
             states, ders = [], []
             for d in self._md.derivatives:
                 var = d.variable
@@ -1705,7 +1741,8 @@ class Plant:
 
     def _sensitivity_directional(self, h: float) -> float | None:
         s = self._sens
-        dd = self._fmu.getDirectionalDerivative
+        assert self._calls is not None  # set with the instance
+        dd = self._calls.directional
         if s["scalar"]:
             # der(v) = f(v, u): two calls give the exact closed form
             der_v = s["ders"][s["v_state"]]
@@ -1728,7 +1765,7 @@ class Plant:
             if v_state is None:
                 c[j] = col[n]
         col = dd(unknowns, s["in_vrs"], s["in_seed"])
-        b = np.asarray(col[:n], dtype=float)
+        b = np.array(col[:n], dtype=float)
         d = 0.0 if v_state is not None else float(col[n])
         if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b)) and np.isfinite(d)):
             return None
@@ -1746,7 +1783,8 @@ class Plant:
         return float(s["v_scale"] * sens)
 
     def _sensitivity_fd(self, h: float) -> float:
-        fmu = self._fmu
+        fmu, calls = self._fmu, self._calls
+        assert calls is not None  # set with the instance
         names = list(contract.INPUTS)
         held = self._held.copy()
         t0 = self._time
@@ -1758,7 +1796,7 @@ class Plant:
                 probe = held.copy()
                 for w in contract.WHEEL_TORQUES:
                     probe[names.index(w)] += sign * FD_TORQUE_STEP / 2 / len(contract.WHEEL_TORQUES)
-                self._set_reals(self._in_vrs, self._fmu_inputs(probe))
+                calls.set(self._fmu_inputs(probe))
                 self._step_cs(t0, h)
                 speeds.append(float(self._get_reals([v_vr])[0]))
                 if self.info.fmi_version == "3.0":
@@ -1770,7 +1808,7 @@ class Plant:
                 fmu.freeFMUState(saved)
             else:
                 fmu.freeFMUstate(saved)
-            self._set_reals(self._in_vrs, self._fmu_inputs(held))
+            calls.set(self._fmu_inputs(held))
         return float(self._sens["v_scale"] * (speeds[0] - speeds[1]) / FD_TORQUE_STEP)
 
     # ------------------------------------------------------------ state handling
