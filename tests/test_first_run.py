@@ -157,6 +157,19 @@ def _run(args: list[str], cache: Path) -> subprocess.CompletedProcess[str]:
     )
 
 
+def _cold(cache: Path) -> list[str]:
+    """``cache_is_cold`` of the paper and the rollout planner, in a process using ``cache``."""
+    code = (
+        "from gaavoid_cosim.cli.stages import _WITNESSES, cache_is_cold\n"
+        "print(cache_is_cold(_WITNESSES['paper']), cache_is_cold(_WITNESSES['rollout']))"
+    )
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), PYTHONPATH=str(ROOT))
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True
+    )
+    return proc.stdout.split()
+
+
 def _stage_lines(stderr: str) -> list[str]:
     return [line for line in stderr.splitlines() if line.startswith(PREFIX)]
 
@@ -166,6 +179,7 @@ def test_the_first_paper_run_talks_compiles_only_the_paper_mode_and_the_next_is_
     tmp_path: Path, reference_fmu: Path
 ) -> None:
     cache = tmp_path / "numba-cache"
+    assert _cold(cache) == ["True", "True"]
     args = ["run", "--pid", "fixed", "--plant", str(reference_fmu), "--out"]
     first = _run([*args, str(tmp_path / "first")], cache)
     assert first.returncode == 0, first.stderr[-2000:]
@@ -192,6 +206,7 @@ def test_the_first_paper_run_talks_compiles_only_the_paper_mode_and_the_next_is_
     cached = {p.name.split("-")[0] for p in cache.rglob("*.nbi")}
     assert {"kernels.ga_paper", "kernels.paper_evaluate", "kernels.speed_step"} <= cached
     assert not {name for name in cached if "rollout" in name}, sorted(cached)
+    assert _cold(cache) == ["False", "True"]
     # The run reached the goal before the time limit; its bar ends full.
     bars = re.findall(r"fixed PID: +(\d+)%\|[^|]*\| (\d+)/(\d+)", first.stderr)
     # (1800 frames: the paper scenario's 60 s time limit at 30 frames/s)

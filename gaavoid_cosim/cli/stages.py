@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, TextIO
 
-__all__ = ["NOTES", "PREFIX", "Stage", "StageReporter", "prepare_run"]
+__all__ = ["NOTES", "PREFIX", "Stage", "StageReporter", "cache_is_cold", "prepare_run"]
 
 #: The start of every stage line.
 PREFIX = "gaavoid: "
@@ -336,6 +336,44 @@ def prepare_run(
         return future.result()
 
 
+#: Compiled functions whose absence from numba's cache means a stage will compile.
+_WITNESSES = {
+    "controllers": ("reference_push", "speed_step", "steer_step", "actuate"),
+    "paper": ("paper_bind", "paper_evaluate", "ga_paper"),
+    "rollout": ("rollout_pack", "rollout_batch", "rollout_best", "ga_rollout"),
+}
+
+
+def cache_is_cold(names: tuple[str, ...]) -> bool | None:
+    """Does numba's on-disk cache lack any of these compiled functions of the kernels?
+
+    A cheap look at numba's cache index (milliseconds, nothing compiled), so that
+    a first run can say it compiles before it starts to.
+
+    Parameters
+    ----------
+    names : tuple of str
+        Names of compiled functions of :mod:`gaavoid_cosim.controllers.kernels`.
+
+    Returns
+    -------
+    bool or None
+        True: at least one has no cached version for this source (missing or
+        stale); False: all have one; None: this numba cannot tell (no cache,
+        or its internals differ from numba 0.60-0.68's).
+    """
+    from gaavoid_cosim.controllers import kernels
+
+    try:
+        for name in names:
+            index = getattr(kernels, name)._cache._cache_file._load_index()
+            if not index:
+                return True
+    except Exception:  # numba internals: any change means "cannot tell"
+        return None
+    return False
+
+
 def _compile(planner: str, stages: StageReporter) -> None:
     from gaavoid_cosim.controllers.warmup import (
         compiled_mode,
@@ -343,13 +381,15 @@ def _compile(planner: str, stages: StageReporter) -> None:
         warm_up_planner,
     )
 
+    # A cold cache is said at once; otherwise a stage speaks if numba compiles after all.
+    def when(part: str) -> When:
+        return "now" if cache_is_cold(_WITNESSES[part]) else "compile"
+
     with stages.stage(
-        "compiling the controllers",
-        note=NOTES["controllers"],
-        when="compile",
+        "compiling the controllers", note=NOTES["controllers"], when=when("controllers")
     ):
         warm_up_controllers()
     mode = compiled_mode(planner)
     if mode is not None:
-        with stages.stage(f"compiling the {mode} planner", note=NOTES[mode], when="compile"):
+        with stages.stage(f"compiling the {mode} planner", note=NOTES[mode], when=when(mode)):
             warm_up_planner(mode)
