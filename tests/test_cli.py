@@ -118,7 +118,12 @@ def test_broken_scenario_file(tmp_path: Path, reference_fmu: Path, capsys) -> No
 def test_bench_stepping_prints_ratios(reference_fmu: Path, capsys) -> None:
     assert main(["bench", "stepping", "--plant", str(reference_fmu), "--frames", "30"]) == 0
     out = capsys.readouterr().out
-    assert "x raw call" in out and "fmpy stepping" in out and "direct CasADi" in out
+    assert "x raw call" in out and "direct CasADi" in out
+    # both interfaces of the FMU, side by side, with the ratio to the ME step
+    # (30 frames less a reset may come out negative on a busy machine: a sign is allowed)
+    assert re.search(r"ME: Plant.step \(adapter, CVode re-init\) +-?[\d.]+ +-?[\d.]+ +1.000", out)
+    assert re.search(r"CS: set \+ doStep \+ get \(fmpy FMI calls, buffers once\) +-?[\d.]+ ", out)
+    assert "CS: speed sensitivity (directional derivatives)" in out
     # the isolation rows: the same loops in this process and in a child, and their ratios
     assert "isolation: the plant in a child process vs in this process" in out
     assert re.search(r"plant only +[\d.]+ us +[\d.]+ us +[\d.]+ ", out), out
@@ -249,6 +254,13 @@ def test_bench_planner_compares_readings_on_the_same_seeds(reference_fmu: Path, 
     for label in ("today", "paper-calibrated"):
         assert f"reading {label}\n" in out  # a decision-time table per reading
         assert f"straight   {label} " in out  # a closed-loop row per reading
+
+
+def test_bench_stepping_times_one_interface(reference_fmu: Path, capsys) -> None:
+    args = ["bench", "stepping", "--plant", str(reference_fmu), "--frames", "10", "--repeats", "1"]
+    assert main([*args, "--interface", "cs"]) == 0
+    out = capsys.readouterr().out
+    assert "CS: Plant.step" in out and "ME: Plant.step" not in out
 
 
 def test_bench_stepping_shows_progress(reference_fmu: Path, capsys) -> None:

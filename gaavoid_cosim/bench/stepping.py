@@ -70,8 +70,29 @@ def _raw_call_floor(plant: Plant, calls: int) -> float:
     return _median_time(loop, 5) / calls
 
 
+def _interfaces(plant_path: str | Path, interface: str) -> list[str]:
+    """The interfaces (``"ME"``, ``"CS"``) to time: the one asked, or every one offered."""
+    from gaavoid_cosim.fmi.plant import read_model_description
+
+    md = read_model_description(plant_path)
+    offered = [k for k, el in (("ME", md.modelExchange), ("CS", md.coSimulation)) if el]
+    if interface == "auto":
+        return offered
+    kind = interface.upper()
+    if kind not in offered:
+        raise ValueError(
+            f"{plant_path}: has no {kind} interface (offers: {', '.join(offered) or 'none'})"
+        )
+    return [kind]
+
+
 def bench_stepping(
-    plant_path: str | Path, frames: int = 600, repeats: int = 5, *, progress: bool = False
+    plant_path: str | Path,
+    frames: int = 600,
+    repeats: int = 5,
+    *,
+    interface: str = "auto",
+    progress: bool = False,
 ) -> dict:
     """Time fmpy stepping of the FMU against the raw FMI call and direct CasADi.
 
@@ -83,6 +104,9 @@ def bench_stepping(
         Communication steps per timed loop (600 = 20 s at 30 Hz).
     repeats : int
         Timed loops per row; the median is reported.
+    interface : {"auto", "me", "cs"}
+        The interface whose rows are timed; ``"auto"`` times every interface the
+        FMU offers, side by side.
     progress : bool
         Show a progress bar (one step per row) on stderr.
 
@@ -92,38 +116,83 @@ def bench_stepping(
         Row name -> microseconds per step (or per call for the floor); and
         the isolation ratios (isolated / in-process, wall and CPU time, plant
         only and closed loop) of :func:`gaavoid_cosim.bench.isolation.bench_isolation`.
+
+    Notes
+    -----
+    Per interface, three ways through fmpy are timed on the same input
+    profile: fmpy's low-level FMI functions on buffers made once
+    (:class:`~gaavoid_cosim.fmi.calls.FrameCalls`: set the inputs, step, get the
+    outputs), fmpy's convenience methods (``setFloat64``, ``doStep``,
+    ``getFloat64``; CoSimulation only), and the project's :class:`Plant`
+    adapter (contract names, checks, the solver for Model Exchange).
     """
     from gaavoid_cosim.experiments.executor import progress_bar
+    from gaavoid_cosim.fmi.calls import FrameCalls
     from plant_models.reference import make_integrator
 
+    kinds = _interfaces(plant_path, interface)
     profile = input_profile(frames)
     names = list(contract.INPUTS)
     rows: dict[str, float] = {}
-    bar = progress_bar(4, "stepping", unit="row", enabled=progress)
-    with Plant(plant_path) as plant:
-        plant.reset()
-        rows["raw FMI get call (floor)"] = _raw_call_floor(plant, 20000) * 1e6
-        bar.update(1)
-
-        def fmpy_loop() -> None:
+    bar = progress_bar(1 + 3 * len(kinds) + 1, "stepping", unit="row", enabled=progress)
+    for kind in kinds:
+        with Plant(plant_path, kind=kind) as plant:
             plant.reset()
-            for u in profile:
-                plant.step(H, dict(zip(names, u, strict=True)))
+            if "raw FMI get call (floor)" not in rows:
+                rows["raw FMI get call (floor)"] = _raw_call_floor(plant, 20000) * 1e6
+                bar.update(1)
+            reset_only = _median_time(plant.reset, repeats)
 
-        reset_only = _median_time(plant.reset, repeats)
-        rows["fmpy stepping (adapter, CVode re-init)"] = (
-            (_median_time(fmpy_loop, repeats) - reset_only) / frames * 1e6
-        )
-        bar.update(1)
+            def adapter_loop(plant: Plant = plant) -> None:
+                plant.reset()
+                for u in profile:
+                    plant.step(H, dict(zip(names, u, strict=True)))
 
-        def sens_loop() -> None:
-            for _ in range(frames):
-                plant.speed_sensitivity(H)
+            solver = ", CVode re-init" if kind == "ME" else ""
+            rows[f"{kind}: Plant.step (adapter{solver})"] = (
+                (_median_time(adapter_loop, repeats) - reset_only) / frames * 1e6
+            )
+            bar.update(1)
+            if kind == "CS":
+                in_vrs, out_vrs = plant._in_vrs, plant._out_vrs
 
-        rows["speed sensitivity (directional derivatives)"] = (
-            _median_time(sens_loop, repeats) / frames * 1e6
-        )
-        bar.update(1)
+                def calls_loop(plant: Plant = plant, vrs=(in_vrs, out_vrs)) -> None:
+                    plant.reset()  # a new instance: buffers for it
+                    calls, t = FrameCalls(plant._fmu, plant.info.fmi_version, *vrs), 0.0
+                    for u in profile:
+                        calls.set(u)
+                        calls.do_step(t, H)
+                        calls.get()
+                        t += H
+
+                def convenience_loop(plant: Plant = plant, vrs=(in_vrs, out_vrs)) -> None:
+                    plant.reset()
+                    fmu, t = plant._fmu, 0.0
+                    for u in profile:
+                        fmu.setFloat64(vrs[0], list(u))
+                        fmu.doStep(t, H)
+                        fmu.getFloat64(vrs[1])
+                        t += H
+
+                rows["CS: set + doStep + get (fmpy FMI calls, buffers once)"] = (
+                    (_median_time(calls_loop, repeats) - reset_only) / frames * 1e6
+                )
+                bar.update(1)
+                if plant.info.fmi_version == "3.0":
+                    rows["CS: set + doStep + get (fmpy methods)"] = (
+                        (_median_time(convenience_loop, repeats) - reset_only) / frames * 1e6
+                    )
+                bar.update(1)
+            else:
+                bar.update(2)
+
+            def sens_loop(plant: Plant = plant) -> None:
+                for _ in range(frames):
+                    plant.speed_sensitivity(H)
+
+            rows[f"{kind}: speed sensitivity ({plant.sensitivity_source})"] = (
+                _median_time(sens_loop, repeats) / frames * 1e6
+            )
 
     for label, rtol in (("direct CasADi CVODES, rtol 1e-6", 1e-6),):
         integrator = make_integrator(H, rtol=rtol, atol=rtol * 1e-2)
@@ -139,15 +208,16 @@ def bench_stepping(
     bar.close()
 
     floor = rows["raw FMI get call (floor)"]
-    fmpy_step = rows["fmpy stepping (adapter, CVode re-init)"]
+    me_step = rows.get("ME: Plant.step (adapter, CVode re-init)")
     print(f"stepping benchmark: {frames} frames at 30 Hz, median of {repeats}")
-    print(f"{'':48s} {'us/step':>10s} {'x raw call':>11s} {'x fmpy step':>12s}")
+    print(f"{'':56s} {'us/step':>10s} {'x raw call':>11s} {'x ME step':>10s}")
     for label, us in rows.items():
-        print(f"{label:48s} {us:10.2f} {us / floor:11.1f} {us / fmpy_step:12.3f}")
+        vs_me = f"{us / me_step:10.3f}" if me_step else f"{'-':>10s}"
+        print(f"{label:56s} {us:10.2f} {us / floor:11.1f} {vs_me}")
     # What running the plant in a child process costs (gaavoid_cosim.bench.isolation).
     from gaavoid_cosim.bench.isolation import bench_isolation
 
-    for loop, row in bench_isolation(plant_path, frames, repeats).items():
+    for loop, row in bench_isolation(plant_path, frames, repeats, interface=interface).items():
         rows[f"isolation wall ratio, {loop}"] = row["wall ratio"]
         rows[f"isolation cpu ratio, {loop}"] = row["cpu ratio"]
     return rows
