@@ -1,4 +1,4 @@
-"""Tests of the peer planners: ORCA through pyrvo, straight-to-goal."""
+"""Tests of the peer planners: ORCA through pyrvo, DWA, straight-to-goal."""
 
 from __future__ import annotations
 
@@ -9,7 +9,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gaavoid_cosim.controllers.peers import OrcaConfig, OrcaPlanner, StraightPlanner, make_peer
+from gaavoid_cosim.controllers.peers import (
+    DwaConfig,
+    DwaPlanner,
+    OrcaConfig,
+    OrcaPlanner,
+    StraightPlanner,
+    make_peer,
+)
 from gaavoid_cosim.controllers.planner import PlannerConfig, PlannerInputs
 from gaavoid_cosim.core.signals import Bounds, ObstacleSet
 
@@ -20,13 +27,14 @@ needs_pyrvo = pytest.mark.skipif(
 )
 
 
-def scene(position, velocity, goal, obs=None) -> PlannerInputs:
+def scene(position, velocity, goal, obs=None, goal_half=None) -> PlannerInputs:
     return PlannerInputs(
         position=np.asarray(position, dtype=float),
         velocity=np.asarray(velocity, dtype=float),
         goal=np.asarray(goal, dtype=float),
         obstacles=obs if obs is not None else ObstacleSet.empty(),
         bounds=PLANE,
+        goal_half=goal_half,
     )
 
 
@@ -76,8 +84,11 @@ def test_straight_goes_to_goal_at_vmax():
 
 def test_make_peer_names():
     assert isinstance(make_peer("straight", PlannerConfig(v_max=2.0)), StraightPlanner)
+    dwa = make_peer("dwa", PlannerConfig(v_max=2.0), reference_period=10)
+    assert isinstance(dwa, DwaPlanner)
+    assert dwa.config.v_max == 2.0 and dwa.config.lead == 3.0
     with pytest.raises(ValueError, match="unknown peer"):
-        make_peer("dwa")
+        make_peer("nope")
 
 
 @needs_pyrvo
@@ -141,5 +152,132 @@ def test_orca_runs_are_reproducible(reference_fmu: Path):
 
     config = RunConfig(planner="orca", seed=3, plant=reference_fmu, duration=6.0)
     first, again = run(config), run(config)
+    np.testing.assert_array_equal(first.log["v_plan_x"], again.log["v_plan_x"])
+    np.testing.assert_array_equal(first.log["x"], again.log["x"])
+
+
+# ----------------------------------------------------------------------------- DWA
+@pytest.mark.parametrize(
+    "field,value",
+    [
+        ("v_max", 0.0),
+        ("accel", -1.0),
+        ("w_max", math.nan),
+        ("horizon", math.inf),
+        ("dt", 5.0),  # longer than the horizon
+        ("n_speeds", 0),
+        ("n_turns", 4),  # even: 0 rad/s not sampled
+        ("n_turns", 2.0),
+        ("margin", -0.1),
+        ("lead", -1.0),
+        ("w_heading", True),
+    ],
+)
+def test_dwa_config_rejects_bad_values(field, value):
+    with pytest.raises(ValueError, match=field):
+        DwaConfig(**{field: value})
+
+
+def test_dwa_config_rejects_all_zero_weights():
+    with pytest.raises(ValueError, match="w_heading, w_clearance and w_speed"):
+        DwaConfig(w_heading=0.0, w_clearance=0.0, w_speed=0.0)
+
+
+def drive(planner, obs: ObstacleSet, position, speed, course, goal, seconds, h=1.0 / 30.0):
+    """A kinematic robot that follows the planner's command within the DWA's own limits.
+
+    Speed toward the commanded speed by at most ``accel h`` per frame, course
+    toward the commanded direction by at most ``w_max h``; obstacles move
+    straight (the plane is large enough that they do not bounce here).
+    Returns the path ``(T, 2)``, the obstacle paths ``(T, N, 2)`` and the speeds.
+    """
+    c = DwaConfig()  # the limits of the kinematic robot (the DWA's defaults)
+    p = np.asarray(position, float)
+    path, obs_path, speeds = [p.copy()], [obs.positions.copy()], [speed]
+    planner.reset(0)
+    for k in range(int(round(seconds / h))):
+        now = ObstacleSet(obs.positions + obs.velocities * k * h, obs.velocities, obs.radii)
+        v = speed * np.array([math.cos(course), math.sin(course)])
+        goal_half = np.array([0.5, 0.5])
+        cmd = planner.step(k * h, scene(p, v, goal, now, goal_half))
+        target = math.hypot(*cmd)
+        speed += float(np.clip(target - speed, -c.decel * h, c.accel * h))
+        if target > 1e-9:
+            turn = math.remainder(math.atan2(cmd[1], cmd[0]) - course, 2 * math.pi)
+            course += float(np.clip(turn, -c.w_max * h, c.w_max * h))
+        p = p + speed * h * np.array([math.cos(course), math.sin(course)])
+        path.append(p.copy())
+        obs_path.append(obs.positions + obs.velocities * (k + 1) * h)
+        speeds.append(speed)
+        if abs(p[0] - goal[0]) <= 0.5 and abs(p[1] - goal[1]) <= 0.5:
+            break
+    return np.array(path), np.array(obs_path), np.array(speeds)
+
+
+def test_dwa_avoids_a_head_on_obstacle():
+    # the robot drives at 3 m/s toward an obstacle coming straight at it at 2 m/s
+    obs = one_obstacle((5.0, 11.0), (0.0, -2.0))
+    planner = DwaPlanner(DwaConfig(lead=0.0))
+    path, obs_path, _ = drive(planner, obs, (5.0, 3.0), 3.0, math.pi / 2, (5.0, 19.0), 4.0)
+    gap = np.hypot(*(path - obs_path[:, 0]).T) - 0.25 - planner.config.robot_radius
+    assert gap.min() > 0.0
+    # the same robot driving straight at the goal hits it
+    straight = StraightPlanner(3.5)
+    s_path, s_obs, _ = drive(straight, obs, (5.0, 3.0), 3.0, math.pi / 2, (5.0, 19.0), 4.0)
+    s_gap = np.hypot(*(s_path - s_obs[:, 0]).T) - 0.25 - planner.config.robot_radius
+    assert s_gap.min() < 0.0
+    assert planner.last_decision is not None and planner.last_decision.source == "dwa"
+
+
+def test_dwa_reaches_the_goal_in_an_empty_world():
+    planner = DwaPlanner(DwaConfig(lead=0.0))
+    path, _, speeds = drive(planner, ObstacleSet.empty(), (5.0, 1.0), 0.0, 0.0, (5.0, 19.0), 20.0)
+    end = path[-1]
+    assert abs(end[0] - 5.0) <= 0.5 and abs(end[1] - 19.0) <= 0.5
+    assert speeds.max() > 3.0  # it speeds up to near v_max (3.5 m/s) on the way
+    # it turned from facing +x to the goal within the course-rate limit
+    assert np.all(speeds <= planner.config.v_max + 1e-12)
+
+
+def test_dwa_keeps_within_its_window_and_leads_the_filter():
+    c = DwaConfig()  # lead 3 frames
+    planner = DwaPlanner(c)
+    v = planner.step(0.0, scene((5.0, 5.0), (0.0, 2.0), (5.0, 19.0), goal_half=np.ones(2) * 0.5))
+    # the chosen speed is at most 2 + accel h; the command leads it by (1 + lead) periods
+    assert math.hypot(*v) <= 2.0 + c.accel * c.frame_period * (1 + c.lead) + 1e-12
+    assert math.hypot(*v) > 2.0  # free space: it speeds up
+    np.testing.assert_allclose(math.atan2(v[1], v[0]), math.pi / 2, atol=1e-12)
+
+
+def test_dwa_with_no_admissible_command_reports_a_fallback():
+    # walled in: the footprint touches the top wall and an obstacle sits on it
+    obs = one_obstacle((5.0, 18.9), (0.0, -1.0), r=0.5)
+    planner = DwaPlanner()
+    planner.step(0.0, scene((5.0, 17.8), (0.0, 3.5), (5.0, 10.0), obs))
+    d = planner.last_decision
+    assert d is not None and d.source == "longest_ttc" and d.fallback_used and not d.feasible
+
+
+def test_dwa_decisions_repeat_bit_for_bit():
+    crowd = ObstacleSet(
+        np.array([[5.0, 8.0], [6.0, 7.0], [4.0, 9.0]]),
+        np.array([[0.0, -2.0], [-1.0, 0.0], [1.0, -1.0]]),
+        np.array([0.25, 0.5, 0.25]),
+    )
+    inputs = scene((5.0, 5.0), (0.3, 2.5), (5.0, 19.0), crowd)
+    used = DwaPlanner()
+    for k in range(10):
+        used.step(k / 30, scene((5.0, 4.0 + 0.1 * k), (0.0, 2.0), (5.0, 19.0), crowd))
+    np.testing.assert_array_equal(used.step(1.0, inputs), DwaPlanner().step(1.0, inputs))
+
+
+def test_dwa_runs_in_the_stack_and_repeats(reference_fmu: Path):
+    from gaavoid_cosim.experiments.config import RunConfig
+    from gaavoid_cosim.experiments.runner import run
+
+    config = RunConfig(planner="dwa", seed=3, plant=reference_fmu, duration=3.0)
+    first, again = run(config), run(config)
+    assert first.error is None
+    assert first.log["y"][-1] > first.log["y"][0] + 0.5  # drives toward the goal
     np.testing.assert_array_equal(first.log["v_plan_x"], again.log["v_plan_x"])
     np.testing.assert_array_equal(first.log["x"], again.log["x"])

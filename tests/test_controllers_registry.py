@@ -53,8 +53,8 @@ def plugin_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
 
 
 def test_built_in_names_come_first() -> None:
-    assert planner_names()[:4] == ("paper", "rollout", "orca", "straight")
-    assert is_ga_mode("rollout") and not is_ga_mode("orca")
+    assert planner_names()[:5] == ("paper", "rollout", "orca", "straight", "dwa")
+    assert is_ga_mode("rollout") and not is_ga_mode("orca") and not is_ga_mode("dwa")
 
 
 def test_a_registered_factory_gets_the_stack_config() -> None:

@@ -3,8 +3,8 @@
 A name is either a mode of the paper's GA (its candidate evaluator:
 ``"paper"``, ``"rollout"``, or one added with
 :func:`~gaavoid_cosim.controllers.planner.register_evaluator`) or a planner
-that replaces the GA altogether: the built-in peers ``"orca"`` and
-``"straight"``, or one added with :func:`register_planner`.
+that replaces the GA altogether: the built-in peers ``"orca"``, ``"dwa"``
+and ``"straight"``, or one added with :func:`register_planner`.
 
 Registration is per process.  Three ways make a planner known wherever it is
 needed, worker processes and the command line included:
@@ -61,6 +61,17 @@ def _orca(stack: StackConfig) -> Planner:
     return make_peer("orca", stack.planner, frame_period=stack.speed.sample_time)
 
 
+def _dwa(stack: StackConfig) -> Planner:
+    from gaavoid_cosim.controllers.peers import make_peer
+
+    return make_peer(
+        "dwa",
+        stack.planner,
+        frame_period=stack.speed.sample_time,
+        reference_period=stack.reference.period,
+    )
+
+
 def _straight(stack: StackConfig) -> Planner:
     from gaavoid_cosim.controllers.peers import make_peer
 
@@ -68,7 +79,7 @@ def _straight(stack: StackConfig) -> Planner:
 
 
 #: Planners that replace the GA, by name (the peers first).
-_FACTORIES: dict[str, PlannerFactory] = {"orca": _orca, "straight": _straight}
+_FACTORIES: dict[str, PlannerFactory] = {"orca": _orca, "straight": _straight, "dwa": _dwa}
 _BUILTIN = frozenset(_FACTORIES)
 
 
