@@ -530,6 +530,7 @@ def snapshot(reference, speed, steering, state, sensitivity: float | None) -> Lo
     """
     held = steering.last_delta_cmd
     pid = speed.loop_state
+    last_ref = getattr(steering, "last_reference", (math.nan, math.nan))
     return LoopState(
         ref_buffer=reference.history,
         ref_count=reference.count,
@@ -546,7 +547,7 @@ def snapshot(reference, speed, steering, state, sensitivity: float | None) -> Lo
         course=float(state.course),
         psi=float(state.psi),
         delta=float(state.delta),
-        last_reference=tuple(getattr(steering, "last_reference", (math.nan, math.nan))),
+        last_reference=(float(last_ref[0]), float(last_ref[1])),
     )
 
 
