@@ -175,7 +175,7 @@ def _stage_lines(stderr: str) -> list[str]:
 
 
 @pytest.mark.slow
-def test_the_first_paper_run_talks_compiles_only_the_paper_mode_and_the_next_is_quiet(
+def test_the_first_paper_run_talks_and_compiles_only_the_paper_mode(
     tmp_path: Path, reference_fmu: Path
 ) -> None:
     cache = tmp_path / "numba-cache"
@@ -213,7 +213,23 @@ def test_the_first_paper_run_talks_compiles_only_the_paper_mode_and_the_next_is_
     assert bars and bars[-1][0] == "100", bars[-1:]
     assert int(bars[-1][1]) == int(bars[-1][2]) < 1800, bars[-1:]
 
-    again = _run([*args, str(tmp_path / "again")], cache)
-    assert again.returncode == 0, again.stderr[-2000:]
-    assert _stage_lines(again.stderr) == []
-    assert "fixed PID: 100%" in again.stderr
+
+@pytest.mark.slow
+def test_the_warm_up_compiles_everything_a_paper_run_calls(
+    tmp_path: Path, reference_fmu: Path
+) -> None:
+    """After ``warm_up(["paper"])`` a run compiles nothing more and says nothing."""
+    cache = tmp_path / "numba-cache"
+    code = "from gaavoid_cosim.controllers.warmup import warm_up\nwarm_up(['paper'])"
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), PYTHONPATH=str(ROOT))
+    subprocess.run([sys.executable, "-c", code], env=env, check=True, timeout=600)
+    compiled = sorted(p.name for p in cache.rglob("*") if p.is_file())
+    assert any(name.startswith("kernels.ga_paper") for name in compiled)
+    assert not [name for name in compiled if "rollout" in name]
+    args = ["run", "--pid", "both", "--plant", str(reference_fmu), "--out", str(tmp_path / "r")]
+    run = _run(args, cache)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert _stage_lines(run.stderr) == [], run.stderr[-2000:]
+    assert "fixed PID: 100%" in run.stderr and "adaptive PID: 100%" in run.stderr
+    # Every compiled function of the run was in numba's cache already: none was added.
+    assert sorted(p.name for p in cache.rglob("*") if p.is_file()) == compiled
