@@ -89,7 +89,7 @@ def test_aggregate_counts():
     "kwargs,match",
     [
         ({"seeds": []}, "seeds"),
-        ({"planners": ("dwa",)}, "unknown planner .dwa.; known: paper"),
+        ({"planners": ("nosuch",)}, "unknown planner .nosuch.; known: paper"),
         ({"workers": 0}, "workers"),
     ],
 )

@@ -369,3 +369,21 @@ def test_auto_steps_cosimulation_when_the_fmu_has_it(reference_fmu: Path, tmp_pa
     both = offers(reference_fmu)
     assert interface_of(reference_fmu, "auto") == ("CS" if "CS" in both else "ME")
     assert interface_of(reference_fmu, "me") == "ME"
+
+
+def test_both_interfaces_run_and_each_is_recorded(reference_fmu: Path, tmp_path: Path) -> None:
+    from fmu_variants import offers, without_interface
+
+    from gaavoid_cosim.fmi.plant import PlantLoadError
+
+    if offers(reference_fmu) != {"ME", "CS"}:
+        pytest.skip("this build of the reference plant has one interface")
+    ran = {}
+    for asked in ("auto", "me", "cs"):
+        result = run(RunConfig(seed=1, plant=reference_fmu, interface=asked, duration=0.3))
+        ran[asked] = result.describe()["plant"]["interface"]
+        assert len(result.log) == 9 and result.error is None
+    assert ran == {"auto": "CS", "me": "ME", "cs": "CS"}
+    cs_only = without_interface(reference_fmu, "ME", tmp_path / "cs_only.fmu")
+    with pytest.raises(PlantLoadError, match=r"cs_only.fmu: has no ME interface \(offers: CS\)"):
+        run(RunConfig(seed=1, plant=cs_only, interface="me", duration=0.3))

@@ -156,10 +156,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     check_duration(scenario, args.duration)
     limits = limits_from(args)
     plant = plant_path(args.plant)
-    checked_interface(plant, args.interface)
     mapping = map_path(args.map)
     default = Path("runs") / f"simulate-{slug(scenario.name)}-seed{args.seed}"
     out = prepare_out(args.out or default, SIMULATE_OUTPUTS, overwrite=args.overwrite)
+    checked_interface(plant, args.interface)  # after --out: its check comes first
     csv_path = out / "log.csv"
     run = RunConfig(
         seed=args.seed,
@@ -310,7 +310,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     plant = prepare_run(
         lambda: plant_path(args.plant), args.planner, stages, builds=args.plant is None
     )
-    stepped = checked_interface(plant, args.interface)
     mapping = map_path(args.map)
     base = RunConfig(
         scenario=args.scenario,
@@ -332,6 +331,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     # outputs are replaced without --overwrite; another run's are not.
     again = _holds_only(out_arg, configs)
     out = prepare_out(out_arg, RUN_OUTPUTS, overwrite=args.overwrite or again)
+    stepped = checked_interface(plant, args.interface)  # after --out: its check comes first
     results = {}
     for mode in modes:
         config = replace(base, pid=mode)
