@@ -123,22 +123,16 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
     progress = not args.no_progress
     if args.what == "stepping":
-        import inspect
-
         from gaavoid_cosim.bench.stepping import bench_stepping
 
         plant = plant_path(args.plant)
         checked_interface(plant, args.interface)
-        options: dict = {}
-        if "interface" in inspect.signature(bench_stepping).parameters:
-            options["interface"] = args.interface
-        elif args.interface != "auto":
-            raise UserError(
-                "--interface: bench stepping does not choose an interface yet (it steps the "
-                "FMU's default, CoSimulation when the FMU has it)"
-            )
         bench_stepping(
-            plant, frames=args.frames, repeats=args.repeats, progress=progress, **options
+            plant,
+            frames=args.frames,
+            repeats=args.repeats,
+            interface=args.interface,
+            progress=progress,
         )
     elif args.what == "sweep":
         from gaavoid_cosim.experiments.sweep import bench_sweep
