@@ -250,3 +250,24 @@ def test_an_interface_the_fmu_lacks_or_a_bad_one_is_refused_before_any_run(
         bench_planner(seeds=1, plant=me_only, planners=("straight",), interface="x", show=False)
     with pytest.raises(ValueError, match="seeds must be >= 0"):
         bench_planner(seeds=[-1], plant=me_only, planners=("straight",), show=False)
+
+
+def test_on_cosimulation_the_run_cost_is_read_against_the_me_floor_too(reference_fmu: Path, capsys):
+    from fmu_variants import offers
+
+    if offers(reference_fmu) != {"ME", "CS"}:
+        pytest.skip("this build of the reference plant has one interface")
+    report = bench_planner(
+        seeds=[0],
+        plant=reference_fmu,
+        scenarios=("paper",),
+        planners=("straight",),
+        duration=0.3,
+        interface="cs",
+        state_seeds=0,
+    )
+    out = capsys.readouterr().out
+    assert report.settings["interface_ran"] == "CS"
+    assert report.floor_ms_per_frame > 0.0 and report.floor_me_ms_per_frame > 0.0
+    assert "ms/frame on CS" in out and "ms/frame on ME" in out and "x ME floor" in out
+    assert "run per frame on CS vs the ME floor" in out

@@ -85,6 +85,9 @@ PREDICTED_WINDOW = 15
 #: many times the plant-only floor.
 DECISION_TARGET_X_ORCA = {"paper": 2.0, "rollout": 3.0}
 FRAME_TARGET_X_FLOOR = {"paper": 2.0, "rollout": 2.5}
+#: On CoSimulation, the paper mode's run cost per frame against the Model Exchange floor
+#: measured in the same run (issue 20: the whole frame cheaper than ME stepping alone).
+FRAME_TARGET_X_ME_FLOOR = {"paper": 0.5}
 
 
 def _target_line(what: str, limits: dict[str, float], values: dict[str, float], ref: float) -> str:
@@ -660,6 +663,15 @@ def _print(report: PlannerBench) -> None:
             print(
                 _target_line(f"{what}, run per frame vs floor", FRAME_TARGET_X_FLOOR, frame, floor)
             )
+            if both:
+                print(
+                    _target_line(
+                        f"{what}, run per frame on {ran} vs the ME floor",
+                        FRAME_TARGET_X_ME_FLOOR,
+                        frame,
+                        floor_me,
+                    )
+                )
     if s["workers"] > 1:
         print(
             f"\n(closed-loop decision and frame times come from {s['workers']} concurrent "
