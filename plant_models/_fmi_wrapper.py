@@ -23,6 +23,7 @@ MEMORY_FIELDS = """\
   // plant_models.export: CoSimulation (fmi3DoStep's embedded integrator)
   int cosim;  // 1: instantiated for CoSimulation
   double cs_h;  // last accepted internal step, s (0: none yet)
+  unsigned long long cs_evaluations;  // right-hand sides evaluated by fmi3DoStep so far
   double cs_k[7][N_X + 1];  // Dormand-Prince stage derivatives
   double cs_x1[N_X + 1];  // candidate state of a step
   double cs_xs[N_X + 1];  // stage state
@@ -150,11 +151,18 @@ static int pm_rhs(casadi_fmi_memory* m, double t, const double* x, double* xdot)
   mem = @MODEL@_checkout();
   flag = @MODEL@(m->arg, m->res, m->iw, m->w, mem);
   @MODEL@_release(mem);
+  ++m->cs_evaluations;
   if (flag) return flag;
   for (i = 0; i < N_X; ++i) {
     if (xdot[i] != xdot[i] || xdot[i] - xdot[i] != 0) return 1;  /* NaN or infinite */
   }
   return 0;
+}
+
+/* Right-hand sides that fmi3DoStep of this instance has evaluated (not an FMI function:
+   benchmarks count the cost of a step with it, free of machine load). */
+FMI3_Export unsigned long long pm_rhs_evaluations(fmi3Instance instance) {
+  return instance ? ((casadi_fmi_memory*)instance)->cs_evaluations : 0;
 }
 
 /* Integrate the states in m->v from t0 over h; 0 on success, else the states are

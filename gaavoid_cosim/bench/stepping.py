@@ -70,6 +70,23 @@ def _raw_call_floor(plant: Plant, calls: int) -> float:
     return _median_time(loop, 5) / calls
 
 
+def rhs_evaluations(plant: Plant) -> int | None:
+    """Right-hand sides the instance's ``fmi3DoStep`` has evaluated, or None.
+
+    The project's FMUs export ``pm_rhs_evaluations`` (not an FMI function) so
+    that the cost of a CoSimulation step can be counted, free of machine load;
+    a foreign FMU does not have it.
+    """
+    import ctypes
+
+    fmu = plant._fmu
+    count = getattr(getattr(fmu, "dll", None), "pm_rhs_evaluations", None)
+    if count is None:
+        return None
+    count.restype, count.argtypes = ctypes.c_ulonglong, [ctypes.c_void_p]
+    return int(count(fmu.component))
+
+
 def _interfaces(plant_path: str | Path, interface: str) -> list[str]:
     """The interfaces (``"ME"``, ``"CS"``) to time: the one asked, or every one offered."""
     from gaavoid_cosim.fmi.plant import read_model_description
@@ -131,6 +148,7 @@ def bench_stepping(
     from plant_models.reference import make_integrator
 
     kinds = _interfaces(plant_path, interface)
+    evaluations: float | None = None
     profile = input_profile(frames)
     names = list(contract.INPUTS)
     rows: dict[str, float] = {}
@@ -177,6 +195,12 @@ def bench_stepping(
                 rows["CS: set + doStep + get (fmpy FMI calls, buffers once)"] = (
                     (_median_time(calls_loop, repeats) - reset_only) / frames * 1e6
                 )
+                plant.reset()
+                for u in profile:  # one more pass, counted instead of timed
+                    plant.step(H, dict(zip(names, u, strict=True)))
+                counted = rhs_evaluations(plant)
+                if counted is not None:
+                    evaluations = counted / frames
                 bar.update(1)
                 if plant.info.fmi_version == "3.0":
                     rows["CS: set + doStep + get (fmpy methods)"] = (
@@ -214,6 +238,12 @@ def bench_stepping(
     for label, us in rows.items():
         vs_me = f"{us / me_step:10.3f}" if me_step else f"{'-':>10s}"
         print(f"{label:56s} {us:10.2f} {us / floor:11.1f} {vs_me}")
+    if evaluations is not None:
+        rows["CS: right-hand-side evaluations per step (a count)"] = evaluations
+        print(
+            f"CS: the FMU's embedded integrator evaluated the right-hand side {evaluations:.1f} "
+            "times per step on this profile (a count, free of machine load)"
+        )
     # What running the plant in a child process costs (gaavoid_cosim.bench.isolation).
     from gaavoid_cosim.bench.isolation import bench_isolation
 
