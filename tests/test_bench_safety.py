@@ -33,6 +33,7 @@ def _row(planner, seed, success, classes, min_clearance=0.1):
         "planner": planner,
         "seed": seed,
         "success": success,
+        "travel_time": 7.0 + seed if success else 60.0,
         "onsets": len(classes),
         "min_clearance": min_clearance,
         "error": None,
@@ -51,6 +52,7 @@ def test_the_table_counts_runs_onsets_and_classes():
     assert a["onsets"] == 2 and a["onsets_per_run"] == 0.2
     assert a["classes"]["spawn"] == 1 and a["classes"]["trapped"] == 1
     assert a["min_clearance"] == -0.3
+    assert a["travel_time"] == pytest.approx(7.0 + 4.0)  # seeds 0-8 arrived
     lo, hi = a["clean_ci"]
     assert lo < 0.8 < hi and 0.0 <= lo and hi <= 1.0
     lo, hi = a["onsets_ci"]

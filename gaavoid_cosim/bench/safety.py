@@ -302,12 +302,17 @@ def spawn_escapes(
     }
 
 
-def _one(planner: str, scenario: str, seed: int, plant: str | None) -> dict[str, Any]:
+def _one(
+    planner: str, scenario: str, seed: int, plant: str | None, interface: str = "auto"
+) -> dict[str, Any]:
     """One run and its classified onsets (worker side)."""
     from gaavoid_cosim.experiments.config import RunConfig
     from gaavoid_cosim.experiments.runner import run
 
-    result = run(RunConfig(scenario=scenario, planner=planner, seed=seed, plant=plant))
+    config = RunConfig(
+        scenario=scenario, planner=planner, seed=seed, plant=plant, interface=interface
+    )
+    result = run(config)
     m = result.metrics()
     onsets = classify_onsets(result.log, result.scenario) if result.error is None else []
     return {
@@ -331,6 +336,7 @@ def safety_runs(
     *,
     scenario: str = "paper",
     plant: str | Path | None = None,
+    interface: str = "auto",
     jobs: int = 1,
     out: str | Path | None = None,
     progress: bool = False,
@@ -347,6 +353,9 @@ def safety_runs(
         Packaged scenario name or TOML path.
     plant : path, optional
         FMU; default the reference plant.
+    interface : {"auto", "me", "cs"}
+        FMI interface the runs step (:attr:`RunConfig.interface
+        <gaavoid_cosim.experiments.config.RunConfig.interface>`).
     jobs : int
         Worker processes, ``>= 1``.
     out : path, optional
@@ -361,6 +370,7 @@ def safety_runs(
         One row per run (:func:`_one`), in seed order, the planners in turn.
     """
     from gaavoid_cosim.controllers.registry import check_name
+    from gaavoid_cosim.experiments.config import INTERFACES
     from gaavoid_cosim.experiments.executor import Executor
     from gaavoid_cosim.experiments.runner import default_plant_path
 
@@ -369,9 +379,11 @@ def safety_runs(
         raise ValueError("safety_runs: seeds must name at least one seed")
     for name in planners:
         check_name(name)
+    if interface not in INTERFACES:
+        raise ValueError(f"safety_runs: interface must be one of {INTERFACES}, got {interface!r}")
     plant_s = str(plant) if plant is not None else str(default_plant_path())
     # seed-major: a batch cut short still has every planner on the same first seeds
-    tasks = [(p, scenario, s, plant_s) for s in seed_list for p in planners]
+    tasks = [(p, scenario, s, plant_s, interface) for s in seed_list for p in planners]
     rows: list[dict[str, Any]] = []
     fh = open(out, "a", encoding="utf-8") if out is not None else None  # noqa: SIM115
     try:
@@ -401,7 +413,8 @@ def safety_table(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
         Planner -> ``runs``, ``seeds`` (first, last), ``clean`` (arrived with no
         onset) with ``clean_ci`` (Wilson), ``onsets`` (count), ``onsets_per_run``
         with ``onsets_ci`` (Garwood), ``arrived`` with ``arrived_ci`` (Wilson),
-        ``classes`` (onsets per class), ``min_clearance`` (m), ``errors``.
+        ``classes`` (onsets per class), ``travel_time`` (mean over the runs
+        that arrived, s), ``min_clearance`` (m), ``errors``.
     """
     out: dict[str, dict[str, Any]] = {}
     for p in dict.fromkeys(r["planner"] for r in rows):
@@ -426,6 +439,9 @@ def safety_table(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
             "arrived": arrived / n,
             "arrived_ci": wilson(arrived, n),
             "classes": classes,
+            "travel_time": float(np.mean([r["travel_time"] for r in rs if r["success"]]))
+            if arrived
+            else math.nan,
             "min_clearance": float(np.nanmin([r["min_clearance"] for r in rs])),
             "errors": sum(r["error"] is not None for r in rs),
         }
@@ -436,7 +452,7 @@ def format_table(table: dict[str, dict[str, Any]]) -> str:
     """The safety table as Markdown (intervals in brackets)."""
     head = (
         "| planner | runs | seeds | clean [95 % CI] | onsets/run [95 % CI] | arrived [95 % CI] "
-        "| min clearance m | onsets by class |\n|---|---|---|---|---|---|---|---|"
+        "| travel s | min clearance m | onsets by class |\n|---|---|---|---|---|---|---|---|---|"
     )
     lines = [head]
     for p, a in table.items():
@@ -446,7 +462,7 @@ def format_table(table: dict[str, dict[str, Any]]) -> str:
             f"| {a['clean']:.4f} [{a['clean_ci'][0]:.4f}, {a['clean_ci'][1]:.4f}] "
             f"| {a['onsets_per_run']:.4f} [{a['onsets_ci'][0]:.4f}, {a['onsets_ci'][1]:.4f}] "
             f"| {a['arrived']:.4f} [{a['arrived_ci'][0]:.4f}, {a['arrived_ci'][1]:.4f}] "
-            f"| {a['min_clearance']:.3f} | {cls} |"
+            f"| {a['travel_time']:.2f} | {a['min_clearance']:.3f} | {cls} |"
         )
     return "\n".join(lines)
 
@@ -467,6 +483,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=20, help="number of seeds from --first-seed")
     ap.add_argument("--scenario", default="paper")
     ap.add_argument("--plant", default=None, help="FMU (default the reference plant)")
+    ap.add_argument("--interface", choices=("auto", "me", "cs"), default="auto")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--out", default=None, help="JSON-lines file the rows are appended to")
     ap.add_argument("--progress", action="store_true")
@@ -486,6 +503,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         range(args.first_seed, args.first_seed + args.seeds),
         scenario=args.scenario,
         plant=args.plant,
+        interface=args.interface,
         jobs=args.jobs,
         out=args.out,
         progress=args.progress,
