@@ -189,6 +189,30 @@ def test_a_step_that_does_not_divide_the_frame_lands_on_time(fmus: dict[str, Pat
         assert one[key] == pytest.approx(three[key], abs=1e-8)
 
 
+def test_the_step_cost_is_counted_and_follows_the_stiffness(fmus: dict[str, Path]) -> None:
+    """``pm_rhs_evaluations`` counts the right-hand sides: the stiff tyre plant needs more."""
+    from gaavoid_cosim.bench.stepping import input_profile, rhs_evaluations
+
+    names = list(contract.INPUTS)
+    per_frame = {}
+    for name in ("reference", "tyre"):
+        with Plant(fmus[name], kind="CS") as plant:
+            plant.reset_pose(5.0, 1.0, math.pi / 2)
+            assert rhs_evaluations(plant) == 0
+            for u in input_profile(60):
+                plant.step(H, dict(zip(names, u, strict=True)))
+            count = rhs_evaluations(plant)
+            assert count is not None
+            per_frame[name] = count / 60
+    # at least one Dormand-Prince step (7 evaluations, the first reused) per frame
+    assert per_frame["reference"] >= 7
+    assert per_frame["tyre"] > 2 * per_frame["reference"]
+    with Plant(fmus["reference"], kind="ME") as plant:  # Model Exchange does not count
+        plant.reset_pose(5.0, 1.0, math.pi / 2)
+        plant.step(H)
+        assert rhs_evaluations(plant) == 0
+
+
 # ----------------------------------------------------------------------------- what the stack takes
 
 
