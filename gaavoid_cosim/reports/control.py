@@ -919,7 +919,8 @@ def analyse_control(
     scenario = resolve_scenario(config.scenario)
     rc = RunConfig(scenario=config.scenario, period=config.period, weights=config.weights)
     speed = replace(rc.stack_config(scenario.run.frame_rate).speed, adaptive=False)
-    plant = open_plant(config.plant or default_plant_path())
+    # The linearisation reads the FMU's directional derivatives: Model Exchange.
+    plant = open_plant(config.plant or default_plant_path(), kind="ME")
 
     # 1. linearisation
     say("linearising the plant")
