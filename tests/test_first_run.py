@@ -131,6 +131,13 @@ def test_the_fmu_build_is_a_stage_of_its_own(tmp_path: Path) -> None:
     assert any("building the reference plant FMU: done in" in line for line in lines)
 
 
+def test_the_warm_up_command_refuses_an_unknown_mode(capsys: pytest.CaptureFixture[str]) -> None:
+    from gaavoid_cosim.controllers.warmup import main
+
+    assert main(["--planner-only", "orca"]) == 2
+    assert "unknown mode 'orca'" in capsys.readouterr().err
+
+
 def test_a_build_error_reaches_the_caller() -> None:
     from plant_models.export import FmuBuildError
 
@@ -185,17 +192,20 @@ def test_the_first_paper_run_talks_and_compiles_only_the_paper_mode(
     assert first.returncode == 0, first.stderr[-2000:]
     said = _stage_lines(first.stderr)
     announced = [line for line in said if line.endswith("...")]
+    # The planner compiles in a second process while this one compiles the controllers;
+    # the run then loads it from the cache without compiling "the rest".
     assert announced == [
+        f"{PREFIX}compiling the paper planner in a second process "
+        "(once after installing, about 9 s)...",
         f"{PREFIX}compiling the controllers "
-        "(speed PID, steering, filter, world; once after installing, about 4 s)...",
-        f"{PREFIX}compiling the paper planner (once after installing, about 9 s)...",
+        "(speed PID, steering, filter, world; once after installing, about 6 s)...",
         f"{PREFIX}writing the plots...",
     ]
     order = [
+        "compiling the paper planner in a second process (",
         "compiling the controllers (",
         "compiling the controllers: done in",
-        "compiling the paper planner (",
-        "compiling the paper planner: done in",
+        "compiling the paper planner in a second process: done in",
         "running seed 0 with the fixed PID",
         "writing the plots...",
         "writing the plots: done in",

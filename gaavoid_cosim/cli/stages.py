@@ -23,11 +23,12 @@ the time it took.  Every line starts with ``gaavoid:``.
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, TextIO
@@ -157,6 +158,7 @@ class StageReporter:
         when: When = "slow",
         talkative: bool = False,
         after: float | None = None,
+        names: bool = False,
     ) -> Iterator[Stage]:
         """A stage of the command, open for the ``with`` block.
 
@@ -174,6 +176,9 @@ class StageReporter:
         after : float, optional
             ``when="slow"``: speak after this long, s (default
             :attr:`announce_after`).
+        names : bool
+            Name the function numba compiles in the stage's lines (always so
+            for ``when="compile"``); for stages that compile in this process.
 
         Yields
         ------
@@ -191,7 +196,7 @@ class StageReporter:
             if when == "now" and (self.spoke or not talkative):
                 self._announce(stage)
         self._start_ticker()
-        listener = _compile_listener(self, stage) if when == "compile" else None
+        listener = _compile_listener(self, stage) if when == "compile" or names else None
         try:
             if listener is None:
                 yield stage
@@ -277,10 +282,11 @@ def _compile_listener(reporter: StageReporter, stage: Stage) -> Any:
 
 # ------------------------------------------------------------------ gaavoid run
 
-#: What the first run's stages cost on a quiet 2-core machine (docs/planner.md, section Speed).
+#: What the first run's stages cost: the CPU time each took here, which is about their wall
+#: time on a quiet machine (docs/planner.md, section Speed).
 NOTES = {
     "fmu": "when missing or stale, about 2 s",
-    "controllers": "speed PID, steering, filter, world; once after installing, about 4 s",
+    "controllers": "speed PID, steering, filter, world; once after installing, about 6 s",
     "paper": "once after installing, about 9 s",
     "rollout": "once after installing, about 40 s",
 }
@@ -374,6 +380,67 @@ def cache_is_cold(names: tuple[str, ...]) -> bool | None:
     return False
 
 
+class _PlannerProcess:
+    """A second process compiling a GA mode's planner alone into numba's cache.
+
+    numba compiles one function at a time in a process (it holds a lock), so
+    on a machine with two cores the planner compiles in a child while this
+    process compiles the controllers.  The child is an optimisation only: when
+    it cannot start or fails, this process compiles what is missing.
+    """
+
+    def __init__(self, mode: str) -> None:
+        import subprocess
+
+        self.mode = mode
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "gaavoid_cosim.controllers.warmup", "--planner-only", mode],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+        )
+        self.stage: Stage | None = None
+        self._reader = threading.Thread(target=self._read, name="gaavoid-warmup", daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            if self.stage is not None and line.strip():
+                self.stage.detail = line.strip()
+
+    def wait(self, timeout: float = 600.0) -> bool:
+        """Wait for the child; True when it compiled everything it was asked to."""
+        import subprocess
+
+        try:
+            return self.proc.wait(timeout=timeout) == 0
+        except subprocess.TimeoutExpired:
+            self.kill()
+            return False
+
+    def kill(self) -> None:
+        """End the child if it still runs."""
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+
+
+def _planner_process(mode: str | None) -> _PlannerProcess | None:
+    """A child compiling ``mode``'s planner, when that saves time; else None."""
+    from gaavoid_cosim.controllers import kernels
+
+    if mode is None or (os.cpu_count() or 1) < 2 or kernels.CACHE_WARNING is not None:
+        return None
+    if cache_is_cold(_WITNESSES[mode]) is not True:
+        return None
+    try:
+        return _PlannerProcess(mode)
+    except OSError:
+        return None
+
+
 def _compile(planner: str, stages: StageReporter) -> None:
     from gaavoid_cosim.controllers.warmup import (
         compiled_mode,
@@ -385,11 +452,33 @@ def _compile(planner: str, stages: StageReporter) -> None:
     def when(part: str) -> When:
         return "now" if cache_is_cold(_WITNESSES[part]) else "compile"
 
-    with stages.stage(
-        "compiling the controllers", note=NOTES["controllers"], when=when("controllers")
-    ):
-        warm_up_controllers()
     mode = compiled_mode(planner)
-    if mode is not None:
-        with stages.stage(f"compiling the {mode} planner", note=NOTES[mode], when=when(mode)):
+    helper = _planner_process(mode)
+    with ExitStack() as open_stages:
+        if helper is not None:
+            helper.stage = open_stages.enter_context(
+                stages.stage(
+                    f"compiling the {mode} planner in a second process",
+                    note=NOTES[str(mode)],
+                    when="now",
+                )
+            )
+            open_stages.callback(helper.kill)
+        with stages.stage(
+            "compiling the controllers",
+            note=NOTES["controllers"],
+            when=when("controllers"),
+            names=True,
+        ):
+            warm_up_controllers()
+        if mode is None:
+            return
+        done = helper is not None and helper.wait()
+        open_stages.close()
+        trigger: When
+        if done:  # loaded from the cache the child filled; speaks only if it missed something
+            text, note, trigger = f"compiling the rest of the {mode} planner", "", "compile"
+        else:
+            text, note, trigger = f"compiling the {mode} planner", NOTES[mode], when(mode)
+        with stages.stage(text, note=note, when=trigger, names=True):
             warm_up_planner(mode)

@@ -11,8 +11,15 @@ compiled, or loaded, before the run starts.
 Only what is asked for is compiled: :func:`warm_up_controllers` the stack
 below the planner (the Eq. 12 filter, the speed PID, the steering with its
 brake rule, the actuation rule) and the world's obstacle motion;
-:func:`warm_up_planner` one planner on top of them.  A ``"paper"`` run never
-compiles the rollout mode.
+:func:`warm_up_planner` one planner on top of them, or, with ``below=False``,
+the planner alone (its decisions are made, the stack below it is not called),
+so that another process can compile the controllers meanwhile.  A ``"paper"``
+run never compiles the rollout mode.
+
+From a shell (e.g. once when building an image)::
+
+    python -m gaavoid_cosim.controllers.warmup              # both GA modes
+    python -m gaavoid_cosim.controllers.warmup paper        # the paper mode only
 
 Typical first-compile costs are stated in ``docs/planner.md`` (section Speed);
 with a warm cache each of these calls takes tens of milliseconds.
@@ -52,8 +59,12 @@ def compiled_mode(planner: str) -> str | None:
     return planner if planner in COMPILED_MODES else None
 
 
-def _step_stack(planner: str) -> None:
-    """Step the stack with ``planner`` for a few frames of the paper scenario, robot held."""
+def _step_stack(planner: str, below: bool = True) -> None:
+    """Step the stack with ``planner`` for a few frames of the paper scenario, robot held.
+
+    ``below=False``: only the planner decides; the stack below it is not
+    called (so not compiled) and the obstacles do not move.
+    """
     from gaavoid_cosim.controllers.rollout import RolloutEvaluator, snapshot
     from gaavoid_cosim.controllers.stack import PaperController, StackConfig
     from gaavoid_cosim.core.planning import PlannerInputs
@@ -67,10 +78,17 @@ def _step_stack(planner: str) -> None:
     state = RobotState(x0, y0, 0.0, 0.0, course, course)
     ctrl = PaperController(StackConfig.paper(planner_mode=planner))
     ctrl.reset(0)
+    if not below:
+
+        def follow(t: float, state: RobotState, v_plan: np.ndarray, *args, **kwargs) -> None:
+            ctrl._previous = v_plan  # what the stack's own follow keeps for the next frame
+
+        ctrl.follow = follow  # type: ignore[method-assign, assignment]
     world = World(scenario, 0)
     for k in range(_FRAMES):
         ctrl.step(k * h, state, world, None)
-        world.step(h)
+        if below:
+            world.step(h)
     evaluator = getattr(ctrl.planner, "evaluator", None)
     if isinstance(evaluator, RolloutEvaluator):  # the fallback's own rollouts
         inputs = PlannerInputs(
@@ -101,7 +119,7 @@ def warm_up_controllers() -> float:
     return time.perf_counter() - t0
 
 
-def warm_up_planner(planner: str) -> float:
+def warm_up_planner(planner: str, *, below: bool = True) -> float:
     """Compile, or load, the compiled planner a run with ``planner`` calls.
 
     Parameters
@@ -109,6 +127,9 @@ def warm_up_planner(planner: str) -> float:
     planner : str
         A planner name; a name whose decisions are not compiled
         (:func:`compiled_mode` is None) returns at once.
+    below : bool
+        Also step the stack below the planner (compiling it too, when it is not
+        compiled yet); False: the planner alone.
 
     Returns
     -------
@@ -119,7 +140,7 @@ def warm_up_planner(planner: str) -> float:
     if mode is None:
         return 0.0
     t0 = time.perf_counter()
-    _step_stack(mode)
+    _step_stack(mode, below=below)
     return time.perf_counter() - t0
 
 
@@ -145,3 +166,50 @@ def warm_up(planners: Iterable[str] = COMPILED_MODES) -> float:
     for planner in dict.fromkeys(planners):
         warm_up_planner(planner)
     return time.perf_counter() - t0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m gaavoid_cosim.controllers.warmup [--planner-only] [MODE ...]``.
+
+    Compiles (or loads) the controllers and the named GA modes (default: both);
+    ``--planner-only`` compiles the modes' planners alone and prints the name of
+    each function numba starts compiling on stdout, one a line (what
+    :func:`gaavoid_cosim.cli.stages.prepare_run` shows while it waits).  Exit
+    code 0, or 2 for an unknown mode.
+    """
+    import sys
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    alone = "--planner-only" in args
+    modes = [a for a in args if a != "--planner-only"] or list(COMPILED_MODES)
+    unknown = [m for m in modes if m not in COMPILED_MODES]
+    if unknown:
+        print(
+            f"warmup: unknown mode {unknown[0]!r}; the compiled modes are "
+            f"{', '.join(COMPILED_MODES)}",
+            file=sys.stderr,
+        )
+        return 2
+    if not alone:
+        warm_up(modes)
+        return 0
+    from numba.core import event
+
+    class Names(event.Listener):
+        def on_start(self, ev: event.Event) -> None:
+            data = ev.data if isinstance(ev.data, dict) else {}
+            func = getattr(data.get("dispatcher"), "py_func", None)
+            if str(getattr(func, "__module__", "")).startswith("gaavoid_cosim"):
+                print(getattr(func, "__name__", ""), flush=True)
+
+        def on_end(self, ev: event.Event) -> None:
+            pass
+
+    with event.install_listener("numba:compile", Names()):
+        for mode in modes:
+            warm_up_planner(mode, below=False)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
