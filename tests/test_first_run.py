@@ -18,7 +18,7 @@ from pathlib import Path
 import numba
 import pytest
 
-from gaavoid_cosim.cli.stages import PREFIX, StageReporter, prepare_run
+from gaavoid_cosim.cli.stages import PREFIX, StageReporter, prepare_run, timeline
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -147,6 +147,26 @@ def test_a_build_error_reaches_the_caller() -> None:
     with StageReporter(io.StringIO()) as stages:
         with pytest.raises(FmuBuildError, match="no C compiler"):
             prepare_run(broken, "straight", stages, builds=True)
+
+
+def test_the_timeline_notes_each_stderr_line_and_the_silences() -> None:
+    """The measuring tool (``python -m gaavoid_cosim.cli.stages``) on a scripted command."""
+    code = (
+        "import sys, time\n"
+        "print('first', file=sys.stderr, flush=True)\n"
+        "time.sleep(0.3)\n"
+        "sys.stderr.write('bar: 50%|\\rbar: 100%|\\n')\n"
+        "print('on stdout')\n"
+        "sys.exit(3)\n"
+    )
+    result = timeline([sys.executable, "-c", code])
+    assert [line for _, line in result.lines] == ["first", "bar: 50%|", "bar: 100%|"]
+    assert result.returncode == 3
+    gaps = result.silences()
+    assert [line for _, line in gaps] == ["first", "bar: 50%|", "bar: 100%|", "<exit>"]
+    # The sleep is a silence at least that long (a lower bound: no speed is asserted).
+    assert gaps[1][0] >= 0.3 and result.longest_silence()[1] in ("first", "bar: 50%|")
+    assert result.total >= sum(gap for gap, _ in gaps) - 1e-9
 
 
 # ------------------------------------------------------------- the first run

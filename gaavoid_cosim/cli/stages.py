@@ -482,3 +482,125 @@ def _compile(planner: str, stages: StageReporter) -> None:
             text, note, trigger = f"compiling the {mode} planner", NOTES[mode], when(mode)
         with stages.stage(text, note=note, when=trigger, names=True):
             warm_up_planner(mode)
+
+
+# ------------------------------------------------------------------ measuring the silences
+
+
+@dataclass(frozen=True)
+class Timeline:
+    """What a command wrote on stderr, and when (see :func:`timeline`).
+
+    Attributes
+    ----------
+    lines : tuple of (float, str)
+        Each non-empty stderr line (split at newlines and carriage returns, so
+        each redraw of a progress bar counts) with the time it arrived, s since
+        the start.
+    total : float
+        Wall time until the command exited, s.
+    cpu : float
+        User + system CPU time of the command and its children, s.
+    returncode : int
+        The command's exit code.
+    """
+
+    lines: tuple[tuple[float, str], ...]
+    total: float
+    cpu: float
+    returncode: int
+
+    def silences(self) -> list[tuple[float, str]]:
+        """Each gap without a line, s, and the line that ended it (``"<exit>"`` for the last)."""
+        gaps, last = [], 0.0
+        for t, line in self.lines:
+            gaps.append((t - last, line))
+            last = t
+        gaps.append((self.total - last, "<exit>"))
+        return gaps
+
+    def longest_silence(self) -> tuple[float, str]:
+        """The longest gap, s, and the line that ended it."""
+        return max(self.silences(), key=lambda gap: gap[0])
+
+
+def timeline(cmd: list[str], env: dict[str, str] | None = None) -> Timeline:
+    """Run ``cmd`` and note when each line of its stderr arrives (its stdout is discarded).
+
+    Parameters
+    ----------
+    cmd : list of str
+        The command line.
+    env : dict, optional
+        Its environment (default: this process's).
+
+    Returns
+    -------
+    Timeline
+    """
+    import resource
+    import subprocess
+
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, env=env
+    )
+    assert proc.stderr is not None
+    fd, pending, lines = proc.stderr.fileno(), b"", []
+    while chunk := os.read(fd, 4096):
+        now = time.perf_counter() - t0
+        pending += chunk
+        parts = pending.replace(b"\r", b"\n").split(b"\n")
+        pending = parts.pop()
+        lines += [(now, p.decode(errors="replace")) for p in parts if p.strip()]
+    if pending.strip():
+        lines.append((time.perf_counter() - t0, pending.decode(errors="replace")))
+    code = proc.wait()
+    total = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return Timeline(tuple(lines), total, cpu, code)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m gaavoid_cosim.cli.stages [--fresh-cache] -- COMMAND ...``.
+
+    Runs the command, prints each of its stderr lines with the time it came
+    (progress-bar redraws only when their bar starts or ends), then the wall
+    time, the CPU time and the longest silence.  ``--fresh-cache`` runs it with
+    ``NUMBA_CACHE_DIR`` set to a new empty directory, as on a first run after
+    installing.  Returns the command's exit code.
+    """
+    import tempfile
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    fresh = "--fresh-cache" in args[: args.index("--")] if "--" in args else False
+    cmd = args[args.index("--") + 1 :] if "--" in args else args
+    if not cmd:
+        print("usage: python -m gaavoid_cosim.cli.stages [--fresh-cache] -- COMMAND ...")
+        return 2
+    with tempfile.TemporaryDirectory(prefix="gaavoid-numba-") as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache) if fresh else None
+        result = timeline(cmd, env)
+    import re
+
+    def bar(line: str) -> str | None:  # a tqdm bar's description, None for other lines
+        match = re.match(r"^(.*?):\s*\d+%\|", line)
+        return match.group(1) if match else None
+
+    keys = [bar(line) for _, line in result.lines] + [None]
+    for i, (t, line) in enumerate(result.lines):
+        key = keys[i]
+        if key is None or key != keys[i - 1] or key != keys[i + 1] or "100%" in line:
+            print(f"{t:7.2f}  {line}")
+    gap, before = result.longest_silence()
+    print(
+        f"wall {result.total:.2f} s, CPU {result.cpu:.2f} s, exit code {result.returncode}; "
+        f"longest silence {gap:.2f} s, before: {before}"
+    )
+    return result.returncode
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
