@@ -18,10 +18,13 @@ FRAME = 1.0 / 30.0
 
 def _one(args: tuple[str, int, str]) -> tuple[bool, float, int, str]:
     import gaavoid_cosim as gc
+    from gaavoid_cosim.experiments.limits import RunLimits
 
     plant, seed, interface = args
     rtol = 1e-10 if interface == "me" else 1e-6
-    result = gc.run(gc.RunConfig(seed=seed, plant=plant, interface=interface, rtol=rtol))
+    config = gc.RunConfig(seed=seed, plant=plant, interface=interface, rtol=rtol)
+    # in process: the FMU is the project's own build (a temporary copy of it)
+    result = gc.run(config, limits=RunLimits(isolate="never"))
     m = result.metrics()
     return m.success, m.travel_time, m.collisions, result.plant.kind
 

@@ -1745,9 +1745,16 @@ class Plant:
         dd = self._calls.directional
         if s["scalar"]:
             # der(v) = f(v, u): two calls give the exact closed form
-            der_v = s["ders"][s["v_state"]]
-            av = float(dd([der_v], [s["v"]], [1.0])[0])
-            bv = float(dd([der_v], s["in_vrs"], s["in_seed"])[0])
+            queries = s.get("queries")
+            if queries is None or queries[0] is not self._calls:
+                der_v = s["ders"][s["v_state"]]
+                queries = s["queries"] = (
+                    self._calls,
+                    self._calls.directional_query([der_v], [s["v"]]),
+                    self._calls.directional_query([der_v], s["in_vrs"]),
+                )
+            av = float(queries[1]((1.0,))[0])
+            bv = float(queries[2](s["in_seed"])[0])
             if not (math.isfinite(av) and math.isfinite(bv)):
                 return None
             sens = bv * h if abs(av * h) < 1e-9 else bv * math.expm1(av * h) / av
