@@ -228,15 +228,20 @@ def add_interface_option(parser: argparse.ArgumentParser, *, default: str | None
     )
 
 
-def add_first_seed_option(parser: argparse.ArgumentParser, *, what: str = "--seeds") -> None:
-    """``--first-seed N``: the seed block starts at N (seeds N .. N + count - 1)."""
+def add_first_seed_option(
+    parser: argparse.ArgumentParser, *, what: str = "--seeds", default: str = "0"
+) -> None:
+    """``--first-seed N``: the seed block starts at N (seeds N .. N + count - 1).
+
+    ``default`` is what the help says the seeds start at without the option.
+    """
     parser.add_argument(
         "--first-seed",
         type=integer("--first-seed", 0),
         default=None,
         metavar="N",
         help=f"start the seeds at N: seeds N .. N+{what.lstrip('-').upper()}-1, e.g. a block "
-        "never used while developing (default: 0, or the grid's own seeds)",
+        f"never used while developing (default: {default})",
     )
 
 

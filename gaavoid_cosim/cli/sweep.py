@@ -62,7 +62,7 @@ def add_sweep_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
         default=None,
         help="use seeds 0 .. N-1 (default: the grid's seeds)",
     )
-    add_first_seed_option(p)
+    add_first_seed_option(p, default="the grid's own seeds")
     p.add_argument(
         "--duration",
         type=number("--duration", minimum=0, strict=True, unit="s"),
