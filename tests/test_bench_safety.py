@@ -90,6 +90,17 @@ def test_runs_are_written_as_they_end_and_read_back(reference_fmu: Path, tmp_pat
     assert back[0]["onsets"] == rows[0]["onsets"] == len(rows[0]["contacts"])
 
 
+def test_standing_contact_finds_an_obstacle_that_drives_into_the_start():
+    from gaavoid_cosim.bench.safety import standing_contact
+
+    # seed 10121: found while tuning; its rollout run was touched at 0.867 s, standing still
+    t = standing_contact(10121, within=2.0)
+    assert t == pytest.approx(26 / 30)
+    assert standing_contact(10122, within=0.5) == math.inf  # nothing reaches it that soon
+    with pytest.raises(ValueError, match="within"):
+        standing_contact(1, within=0.0)
+
+
 def test_bad_command_line_is_one_clear_error(capsys):
     with pytest.raises(SystemExit):
         main(["--seeds", "0"])

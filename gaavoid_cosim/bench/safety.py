@@ -72,6 +72,7 @@ __all__ = [
     "safety_runs",
     "safety_table",
     "spawn_escapes",
+    "standing_contact",
 ]
 
 #: Below this speed (m/s) the robot counts as standing at an onset.
@@ -300,6 +301,43 @@ def spawn_escapes(
         "latest_contact": math.inf if latest > total else latest * h,
         "brake_contact": math.inf if brake[0, fc_col] > total else float(brake[0, fc_col]) * h,
     }
+
+
+def standing_contact(seed: int, *, scenario: str = "paper", within: float = 2.0) -> float:
+    """When an obstacle first touches a robot that stands at the start, s (inf: not ``within``).
+
+    The world of ``seed`` is stepped frame by frame as a run steps it, the
+    footprint held at the scenario's start pose; no plant or planner runs.  A
+    short time marks a start no planner may escape (compare
+    :func:`spawn_escapes`).
+
+    Parameters
+    ----------
+    seed : int
+    scenario : str
+        Packaged scenario name or TOML path.
+    within : float
+        How long to look, s, ``> 0``.
+    """
+    from gaavoid_cosim.experiments.runner import resolve_scenario
+    from gaavoid_cosim.world.geometry import footprint_disk_distance
+    from gaavoid_cosim.world.runtime import World
+
+    if not (math.isfinite(within) and within > 0.0):
+        raise ValueError(f"standing_contact: within must be finite and > 0 s, got {within!r}")
+    sc = resolve_scenario(scenario)
+    world = World(sc, seed)
+    h = sc.run.frame_period
+    x, y = sc.robot.start
+    for k in range(int(round(within / h)) + 1):
+        obs = world.obstacles()
+        d = footprint_disk_distance(
+            x, y, sc.robot.course, sc.robot.half_extents, obs.positions, obs.radii
+        )
+        if (d <= 0.0).any():
+            return k * h
+        world.step(h)
+    return math.inf
 
 
 def _one(
