@@ -609,3 +609,15 @@ def test_an_interface_the_plant_lacks_is_refused_before_any_run(tmp_path, refere
     with pytest.raises(SweepError, match=r"interface = 'cs': .*me_only.fmu: has no CoSimulation"):
         run_sweep(spec, tmp_path / "s", plant=me_only, progress=False)
     assert not (tmp_path / "s" / "results.csv").exists()
+
+
+def test_results_of_an_earlier_version_are_not_held(tmp_path, finished):
+    """Results written with other columns (before ``interface`` was one) are stale, not an error."""
+    out = tmp_path / "done"
+    assert holds_results_of(out, mini_spec())
+    meta = json.loads((out / "sweep.json").read_text())
+    meta["columns"] = [c for c in meta["columns"] if c != "interface"]
+    (out / "sweep.json").write_text(json.dumps(meta))
+    assert not holds_results_of(out, mini_spec())
+    with pytest.raises(ResultsFileError, match="written with other columns"):
+        read_results(out)

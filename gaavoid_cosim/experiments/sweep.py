@@ -1170,8 +1170,17 @@ def holds_results_of(out_dir: str | os.PathLike[str], spec: SweepSpec) -> bool:
 
     The same grid (name, base, axes) and every reading it names still
     standing for the same options: what a resume of ``spec`` into
-    ``out_dir`` requires (it refuses otherwise, saying why).
+    ``out_dir`` requires (it refuses otherwise, saying why).  Results written by
+    another version of the package, with other columns (a field added to
+    :class:`RunConfig`, such as ``interface``), are not: False.
     """
+    try:
+        meta = json.loads((Path(out_dir) / SIDECAR_NAME).read_text())
+    except (OSError, ValueError):
+        meta = None
+    if isinstance(meta, dict) and meta.get("format") == FORMAT:
+        if meta.get("version") != FORMAT_VERSION or meta.get("columns") != list(COLUMNS):
+            return False
     old = read_results(out_dir)
     return (
         _identity(old.spec.to_dict()) == _identity(spec.to_dict())
