@@ -2,26 +2,32 @@
 
 One call of :func:`bench_frame` runs the stack (the paper mode by default) on
 a scenario for a block of seeds, in this one process, with the plant loaded
-in this process, and splits every frame's wall time into
+in this process, and splits each frame's wall time into
 
-* **plant**: the plant's ``step`` and ``speed_sensitivity`` calls (timed
-  around each call);
-* **decision**: the planner's ``step`` (the stack's own ``planner_time``
-  column of the log);
-* **rest**: everything else -- the frame overhead: perception, the
+* **plant**: the plant's ``step`` and ``speed_sensitivity`` calls in the run
+  (timed around each call);
+* **decision**: the planner's decisions in the run (the stack's own
+  ``planner_time`` column of the log);
+* **rest** = run - plant - decision: the frame overhead -- perception, the
   planner's inputs, the reference filter, speed and steering controllers,
   the log, the world's motion, the goal and motion checks.
 
-Beside it, measured in the same call, the **plant-only floor**: the same
-plant reset to the same start and stepped with the inputs of the first
-seed's run, replayed from its log in a bare loop (``speed_sensitivity`` and
-``step`` per frame, nothing else).  Every row is printed in ms per frame and
-as a ratio to that floor.  Each quantity is the median over ``repeats``
-passes over the seeds; the first seed is run once, untimed, before them
-(compilation and caches).
+Beside them, measured in the same call, two floors:
 
-Timing the plant's calls adds two clock reads per call (about 0.1 us) to the
-frame; they count in the plant's share.  Nothing here asserts a speed.
+* the **plant-only floor**: the same plant reset to each run's start and
+  stepped with that run's inputs, replayed from its log in a bare loop
+  (``speed_sensitivity`` then ``step`` per frame) -- the same plant work;
+* the **bare decision**: the planner reset with each run's seed and called
+  on the inputs it got in that run (recorded in a first, untimed pass) in a
+  bare loop -- the same decisions.
+
+Every figure is printed in ms per frame and as a ratio to the plant-only
+floor, and is the median over ``repeats`` passes (a pass: every run, then
+every replay, of the seeds).  The first, untimed pass also compiles and warms
+whatever needs it.  Timing the plant's calls adds two clock reads per call;
+they count partly in the plant's share, partly in the rest.  The runs of a
+busy machine are noisy: compare ratios of one call.  Nothing here asserts a
+speed.
 """
 
 from __future__ import annotations
@@ -36,46 +42,16 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["FrameBench", "FrameSplit", "bench_frame", "plant_floor", "split_runs"]
-
-
-@dataclass(frozen=True)
-class FrameSplit:
-    """Wall time of one pass over the seeds, split per frame.
-
-    Attributes
-    ----------
-    frames : int
-        Frames stepped over all the seeds.
-    total, plant, decision : float
-        Seconds: the runs (from the first step to the result), the plant's
-        calls, the planner's decisions.
-    """
-
-    frames: int
-    total: float
-    plant: float
-    decision: float
-
-    @property
-    def rest(self) -> float:
-        """Seconds outside the plant and the decision."""
-        return self.total - self.plant - self.decision
-
-    def per_frame_ms(self) -> dict[str, float]:
-        """Each share in ms per frame."""
-        n = max(self.frames, 1)
-        return {
-            "total": 1e3 * self.total / n,
-            "plant": 1e3 * self.plant / n,
-            "decision": 1e3 * self.decision / n,
-            "rest": 1e3 * self.rest / n,
-        }
+__all__ = ["FrameBench", "bench_frame", "replay_decisions", "replay_plant"]
 
 
 @dataclass
 class FrameBench:
-    """What :func:`bench_frame` measured (ms per frame, medians over the repeats)."""
+    """What :func:`bench_frame` measured: ms per frame, medians over the passes.
+
+    ``total``, ``plant``, ``decision`` and ``rest`` split the runs; ``floor``
+    (the plant-only floor) and ``bare_decision`` are the replays.
+    """
 
     scenario: str
     planner: str
@@ -87,12 +63,36 @@ class FrameBench:
     decision: float
     rest: float
     floor: float
+    bare_decision: float
     repeats: int
     passes: list[dict[str, float]] = field(default_factory=list)
 
     def ratio(self, value: float) -> float:
         """``value`` (ms/frame) over the plant-only floor."""
         return value / self.floor if self.floor > 0 else math.nan
+
+
+class _Recorder:
+    """Wraps a planner and keeps ``(t, inputs)`` of every call (passes the rest through)."""
+
+    def __init__(self, planner: Any) -> None:
+        self.planner = planner
+        self.calls: list[tuple[float, Any]] = []
+
+    @property
+    def evaluator(self) -> Any:
+        return getattr(self.planner, "evaluator", None)
+
+    @property
+    def last_decision(self) -> Any:
+        return getattr(self.planner, "last_decision", None)
+
+    def reset(self, seed: int) -> None:
+        self.planner.reset(seed)
+
+    def step(self, t: float, inputs: Any) -> Any:
+        self.calls.append((t, inputs))
+        return self.planner.step(t, inputs)
 
 
 class _Clock:
@@ -114,15 +114,11 @@ class _Clock:
         return timed
 
 
-def split_runs(sim: Any, seeds: list[int]) -> tuple[FrameSplit, list[Any]]:
-    """Run ``sim`` (a reset-able :class:`~gaavoid_cosim.experiments.cosim.CoSimulation`) per seed.
+def _timed_runs(sim: Any, seeds: list[int]) -> tuple[float, float, list[Any]]:
+    """Run ``sim`` once per seed: wall seconds of the runs, of the plant's calls in them, results.
 
-    The plant's ``step`` and ``speed_sensitivity`` are timed for the length
-    of the call (instance attributes over the methods, removed afterwards).
-
-    Returns
-    -------
-    FrameSplit, list of RunResult
+    The plant's ``step`` and ``speed_sensitivity`` are timed for the length of
+    the call (instance attributes over the methods, removed afterwards).
     """
     plant = sim.plant
     clock = _Clock()
@@ -130,59 +126,68 @@ def split_runs(sim: Any, seeds: list[int]) -> tuple[FrameSplit, list[Any]]:
     for name in names:
         setattr(plant, name, clock.wrap(getattr(plant, name)))
     results = []
-    total = decision = 0.0
-    frames = 0
+    total = 0.0
     try:
         for seed in seeds:
             sim.reset(seed)
             t0 = time.perf_counter()
-            result = sim.run()
+            results.append(sim.run())
             total += time.perf_counter() - t0
-            results.append(result)
-            frames += len(result.log)
-            times = result.log["planner_time"]
-            decision += float(np.sum(times[np.isfinite(times)]))
     finally:
         for name in names:
             vars(plant).pop(name, None)
-    return FrameSplit(frames, total, clock.seconds, decision), results
+    return total, clock.seconds, results
 
 
-def plant_floor(plant: Any, result: Any, frame_period: float) -> tuple[float, int]:
-    """Seconds per frame of the plant alone, replaying the inputs of ``result``'s log.
+def _decision_seconds(result: Any) -> float:
+    """Wall seconds of the run's decisions (its log's ``planner_time``)."""
+    times = result.log["planner_time"]
+    return float(times[np.isfinite(times)].sum())
 
-    The plant is reset to the run's start (``log`` row 0) and stepped in a bare
-    loop: ``speed_sensitivity(h)`` then ``step(h, inputs)`` per frame, the
-    inputs the stack applied in that run (drive torque on every wheel, brake,
-    steering command).
 
-    Returns
-    -------
-    seconds_per_frame : float
-    frames : int
+def replay_plant(plant: Any, result: Any, frame_period: float) -> float:
+    """Wall seconds of the plant alone on the inputs of ``result``'s log.
+
+    The plant is reset to the run's start and stepped in a bare loop:
+    ``speed_sensitivity(h)`` then ``step(h, inputs)`` per logged frame, with the
+    inputs the stack applied (drive torque on every wheel, brake, steering).
     """
     log = result.log
-    start = result.scenario.robot
-    x0, y0 = start.start
-    drive, brake, steer = log["tau_drive"], log["tau_brake"], log["delta_cmd"]
+    robot = result.scenario.robot
+    x0, y0 = robot.start
     inputs = [
         {
-            "tau_fl": float(d),
-            "tau_fr": float(d),
-            "tau_rl": float(d),
-            "tau_rr": float(d),
-            "tau_brake": float(b),
-            "delta_cmd": float(s),
+            "tau_fl": d,
+            "tau_fr": d,
+            "tau_rl": d,
+            "tau_rr": d,
+            "tau_brake": b,
+            "delta_cmd": c,
         }
-        for d, b, s in zip(drive, brake, steer, strict=True)
+        for d, b, c in zip(
+            log["tau_drive"].tolist(),
+            log["tau_brake"].tolist(),
+            log["delta_cmd"].tolist(),
+            strict=True,
+        )
     ]
-    plant.reset_pose(x0, y0, start.course)
+    plant.reset_pose(x0, y0, robot.course)
     step, sens, h = plant.step, plant.speed_sensitivity, frame_period
     t0 = time.perf_counter()
     for u in inputs:
         sens(h)
         step(h, u)
-    return (time.perf_counter() - t0) / max(len(inputs), 1), len(inputs)
+    return time.perf_counter() - t0
+
+
+def replay_decisions(planner: Any, seed: int, calls: list[tuple[float, Any]]) -> float:
+    """Wall seconds of ``planner`` deciding on recorded inputs, reset with ``seed`` first."""
+    planner.reset(seed)
+    step = planner.step
+    t0 = time.perf_counter()
+    for t, inputs in calls:
+        step(t, inputs)
+    return time.perf_counter() - t0
 
 
 def bench_frame(
@@ -193,7 +198,8 @@ def bench_frame(
     scenario: str = "paper",
     planner: str = "paper",
     pid: str = "adaptive",
-    repeats: int = 3,
+    duration: float | None = None,
+    repeats: int = 5,
     progress: bool = True,
     printer: Callable[[str], None] = print,
 ) -> FrameBench:
@@ -210,8 +216,10 @@ def bench_frame(
     scenario, planner, pid : str
         What runs: a scenario name or file, a planner name, ``"fixed"`` or
         ``"adaptive"``.
+    duration : float, optional
+        Time limit per run, s; default the scenario's timeout.
     repeats : int
-        Passes over the seeds, >= 1; every figure is the median over them.
+        Timed passes over the seeds, >= 1; every figure is the median over them.
     progress : bool
         Print a line per pass.
     printer : callable
@@ -220,34 +228,71 @@ def bench_frame(
     Returns
     -------
     FrameBench
+
+    Raises
+    ------
+    ValueError
+        A bad count, or a run whose frames differ between passes (the
+        benchmark would not compare like with like).
     """
     from gaavoid_cosim.experiments.config import RunConfig
     from gaavoid_cosim.experiments.cosim import CoSimulation
     from gaavoid_cosim.experiments.runner import default_plant_path, open_plant
 
-    if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
-        raise ValueError(f"seeds must be an integer >= 1, got {seeds!r}")
-    if isinstance(first_seed, bool) or not isinstance(first_seed, int) or first_seed < 0:
-        raise ValueError(f"first_seed must be an integer >= 0, got {first_seed!r}")
+    for name, value, least in (("seeds", seeds, 1), ("first_seed", first_seed, 0)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < least:
+            raise ValueError(f"{name} must be an integer >= {least}, got {value!r}")
     if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
         raise ValueError(f"repeats must be an integer >= 1, got {repeats!r}")
-    config = RunConfig(scenario=scenario, planner=planner, pid=pid, seed=first_seed)
+    config = RunConfig(
+        scenario=scenario, planner=planner, pid=pid, seed=first_seed, duration=duration
+    )
     path = Path(plant) if plant is not None else default_plant_path()
     loaded = open_plant(path, config.rtol, config.plant_map_path())
     block = list(range(first_seed, first_seed + seeds))
     passes: list[dict[str, float]] = []
     with CoSimulation(config, plant=loaded) as sim:
         h = sim.frame_period
-        split_runs(sim, block[:1])  # warm-up: compilation, caches
+        controller: Any = sim.controller
+        bare = controller.planner
+        recorder = _Recorder(bare)
+        controller.planner = recorder  # the untimed pass records every decision's inputs
+        calls: dict[int, list[tuple[float, Any]]] = {}
+        lengths: dict[int, int] = {}
+        try:
+            for seed in block:
+                recorder.calls = []
+                sim.reset(seed)
+                lengths[seed] = len(sim.run().log)
+                calls[seed] = recorder.calls
+        finally:
+            controller.planner = bare
         for r in range(repeats):
-            split, results = split_runs(sim, block)
-            floor, _ = plant_floor(loaded, results[0], h)
-            row = split.per_frame_ms() | {"floor": 1e3 * floor, "frames": float(split.frames)}
+            total, plant_in_run, results = _timed_runs(sim, block)
+            for seed, result in zip(block, results, strict=True):
+                if len(result.log) != lengths[seed]:
+                    raise ValueError(
+                        f"seed {seed}: {len(result.log)} frames in a timed pass, "
+                        f"{lengths[seed]} in the recorded one"
+                    )
+            decision = sum(_decision_seconds(res) for res in results)
+            floor = sum(replay_plant(loaded, res, h) for res in results)
+            bare_s = sum(replay_decisions(bare, seed, calls[seed]) for seed in block)
+            n = sum(lengths.values())
+            row = {
+                "frames": float(n),
+                "total": 1e3 * total / n,
+                "plant": 1e3 * plant_in_run / n,
+                "decision": 1e3 * decision / n,
+                "rest": 1e3 * (total - plant_in_run - decision) / n,
+                "floor": 1e3 * floor / n,
+                "bare_decision": 1e3 * bare_s / n,
+            }
             passes.append(row)
             if progress:
                 printer(
-                    f"  pass {r + 1}/{repeats}: {split.frames} frames, "
-                    f"rest {row['rest']:.4f} ms/frame, floor {row['floor']:.4f} ms/frame"
+                    f"  pass {r + 1}/{repeats}: {n} frames, rest {row['rest']:.4f} ms/frame, "
+                    f"plant-only floor {row['floor']:.4f} ms/frame"
                 )
 
     def med(key: str) -> float:
@@ -264,6 +309,7 @@ def bench_frame(
         decision=med("decision"),
         rest=med("rest"),
         floor=med("floor"),
+        bare_decision=med("bare_decision"),
         repeats=repeats,
         passes=passes,
     )
@@ -277,13 +323,14 @@ def _print(b: FrameBench, printer: Callable[[str], None]) -> None:
         f"\nframe cost: {b.planner} planner, {b.pid} PID, scenario {b.scenario}, seeds {seeds} "
         f"({b.frames} frames per pass; medians of {b.repeats} passes, this process)"
     )
-    printer(f"{'':34s} {'ms/frame':>9s} {'x floor':>8s}")
+    printer(f"{'':36s} {'ms/frame':>9s} {'x floor':>8s}")
     rows = [
         ("plant-only floor (replayed inputs)", b.floor),
+        ("bare decision (recorded inputs)", b.bare_decision),
         ("run, per frame", b.total),
         ("  plant step + sensitivity", b.plant),
         ("  planner decision", b.decision),
         ("  rest: the frame overhead", b.rest),
     ]
     for label, value in rows:
-        printer(f"{label:34s} {value:9.4f} {b.ratio(value):8.3f}")
+        printer(f"{label:36s} {value:9.4f} {b.ratio(value):8.3f}")

@@ -38,12 +38,16 @@ O_U, O_SAT, O_EA = 3, 4, 5  # total torque N.m, saturated (1/0), MIT-rule error 
 O_DELTA, O_BRAKING, O_SBRAKE, O_HOLD = 6, 7, 8, 9  # steering command rad, rule, brake N.m, hold
 O_DRIVE, O_BRAKE, O_UAPP = 10, 11, 12  # per wheel drive and brake N.m, applied total N.m
 O_E, O_R = 13, 14  # PID error after the step m/s, set point |v_ref| m/s
-OUT_COUNT = 15
+O_EPREV, O_STARTED = 15, 16  # PID error before the step m/s, a set point was stored (1/0)
+O_KP, O_KI, O_KD = 17, 18, 19  # gains after the frame
+OUT_COUNT = 20
 
 
 def _follow(
     buffer, count, weights, sp, ps, stp, vx, vy, v, sens, course, psi, held, prx, pry, out
 ):  # pragma: no cover - compiled
+    out[O_EPREV] = ps[K.PS_E]
+    out[O_STARTED] = 0.0 if math.isnan(ps[K.PS_R]) else 1.0
     rx, ry, count = K.reference_push(buffer, count, weights, vx, vy)
     r = math.sqrt(rx * rx + ry * ry)
     u, saturated, ea = K.speed_step(sp, ps, r, v, sens)
@@ -67,6 +71,9 @@ def _follow(
     out[O_UAPP] = u_applied
     out[O_E] = ps[K.PS_E]
     out[O_R] = r
+    out[O_KP] = ps[K.PS_KP]
+    out[O_KI] = ps[K.PS_KI]
+    out[O_KD] = ps[K.PS_KD]
 
 
 try:
@@ -92,8 +99,8 @@ def follow_fused(
     delta: float,
     sensitivity: float,
     out: np.ndarray,
-) -> np.ndarray:
-    """One frame of the three controllers and the merge; ``out`` (``OUT_COUNT``,) filled.
+) -> list[float]:
+    """One frame of the three controllers and the merge.
 
     Parameters
     ----------
@@ -108,16 +115,14 @@ def follow_fused(
         ``dv/du`` of the plant over one frame, (m/s)/(N.m); finite when the
         speed controller adapts.
     out : numpy.ndarray, shape (OUT_COUNT,)
-        Receives the results (slots ``O_*``).
+        Scratch space the kernel writes its results to.
 
     Returns
     -------
-    numpy.ndarray
-        ``out``.
+    list of float
+        The results, by slot ``O_*``.
     """
-    ps = speed._ps
-    e_prev = float(ps[K.PS_E])
-    started = not math.isnan(ps[K.PS_R])
+    config = speed.config
     held = steering._last_delta_cmd
     prx, pry = steering._last_ref
     follow_kernel(
@@ -125,12 +130,12 @@ def follow_fused(
         reference._count,
         reference._weights,
         speed._packed,
-        ps,
+        speed._ps,
         steering._packed,
         vx,
         vy,
         v,
-        sensitivity if speed.config.adaptive else 0.0,
+        sensitivity if config.adaptive else 0.0,
         course,
         psi,
         held if held is not None else delta,
@@ -138,20 +143,28 @@ def follow_fused(
         pry,
         out,
     )
-    (rx, ry, count, u, sat, ea, dcmd, _, _, hold, _, _, _, e, _) = out.tolist()
-    reference._count = int(count)
+    res = out.tolist()
+    rx, ry, u, ea, e_prev = res[O_RX], res[O_RY], res[O_U], res[O_EA], res[O_EPREV]
+    reference._count = int(res[O_COUNT])
     speed._adapt_error = ea
     speed._paper_ratio = (
-        ea / e_prev if started and abs(e_prev) >= speed.config.error_min else math.nan
+        ea / e_prev if res[O_STARTED] != 0.0 and abs(e_prev) >= config.error_min else math.nan
     )
-    speed._last_error = e
-    speed._last_command = SpeedCommand(
-        drive_torque_per_wheel=max(u, 0.0) / N_WHEELS,
-        brake_torque_per_wheel=max(-u, 0.0) / N_WHEELS,
-        u_total=u,
-        saturated=sat != 0.0,
+    speed._last_error = res[O_E]
+    # The command speed.step returns (SpeedCommand has no checks: its fields at once).
+    command = object.__new__(SpeedCommand)
+    object.__setattr__(
+        command,
+        "__dict__",
+        {
+            "drive_torque_per_wheel": max(u, 0.0) / N_WHEELS,
+            "brake_torque_per_wheel": max(-u, 0.0) / N_WHEELS,
+            "u_total": u,
+            "saturated": res[O_SAT] != 0.0,
+        },
     )
-    steering._last_delta_cmd = dcmd
-    if hold == 0.0:
+    speed._last_command = command
+    steering._last_delta_cmd = res[O_DELTA]
+    if res[O_HOLD] == 0.0:
         steering._last_ref = (rx, ry)
-    return out
+    return res

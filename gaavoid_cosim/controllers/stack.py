@@ -46,6 +46,9 @@ from gaavoid_cosim.controllers.frame import (
     O_BRAKING,
     O_DELTA,
     O_DRIVE,
+    O_KD,
+    O_KI,
+    O_KP,
     O_RX,
     O_RY,
     OUT_COUNT,
@@ -73,7 +76,7 @@ from gaavoid_cosim.controllers.steering import SteeringConfig, SteeringControlle
 from gaavoid_cosim.core.kinematics import Kinematics
 from gaavoid_cosim.core.planning import PlannerDecision, source_code
 from gaavoid_cosim.core.protocols import FrameCommand, Planner, last_decision
-from gaavoid_cosim.core.signals import RobotState
+from gaavoid_cosim.core.signals import Bounds, ObstacleSet, RobotState
 from gaavoid_cosim.world import World
 
 #: ``h / (r_w m_eff)`` of the reference plant at 30 Hz: (1/30 s) / (0.1 m * 40 kg).
@@ -240,8 +243,11 @@ class PaperController:
         self.speed = SpeedController(self.config.speed)
         self.steering = SteeringController(self.config.steering, kinematics=self.config.kinematics)
         self._previous: np.ndarray | None = None
-        self._world: World | None = None  # the world whose constants are in _constants
-        self._constants: dict = {}
+        # The world whose constants (goal, plane, footprint) are read, and those.
+        self._world: World | None = None
+        self._goal = self._goal_half = np.zeros(2)
+        self._half_size = 0.0
+        self._bounds: Bounds | None = None
         evaluator = getattr(self.planner, "evaluator", None)
         self._needs_loop = bool(getattr(evaluator, "needs_loop_state", False))
         self._needs_world = bool(getattr(evaluator, "needs_world_obstacles", False))
@@ -264,18 +270,13 @@ class PaperController:
     ) -> FrameCommand:
         """Commands for the frame starting at ``t`` (s)."""
         s = sensitivity if sensitivity is not None else self.config.nominal_sensitivity
-        position = state.position
-        inputs = self._planner_inputs(
-            world,
-            position=position,
-            velocity=state.velocity,
-            obstacles=world.perceive(position),
-            previous=self._previous,
-            loop=snapshot(self.reference, self.speed, self.steering, state, s)
+        loop = (
+            snapshot(self.reference, self.speed, self.steering, state, s)
             if self._needs_loop
-            else None,
-            world_obstacles=world.obstacles() if self._needs_world else None,
+            else None
         )
+        world_obstacles = world.obstacles() if self._needs_world else None
+        inputs = self._planner_inputs(world, state, loop, world_obstacles)
         t0 = time.perf_counter()
         v_plan = np.asarray(self.planner.step(t, inputs), dtype=float)
         planner_time = time.perf_counter() - t0
@@ -285,11 +286,21 @@ class PaperController:
                 "a planner must return a finite velocity [vx, vy] in m/s"
             )
         decision = last_decision(self.planner)
+        if self._fuse and (decision is None or decision.source != "brake"):
+            fused = self._follow_fused(state, v_plan, s, planner_time, decision)
+            if fused is not None:
+                return fused
         return self.follow(
             t, state, v_plan, sensitivity, planner_time=planner_time, decision=decision
         )
 
-    def _planner_inputs(self, world: World, **frame: object) -> PlannerInputs:
+    def _planner_inputs(
+        self,
+        world: World,
+        state: RobotState,
+        loop: object,
+        world_obstacles: ObstacleSet | None,
+    ) -> PlannerInputs:
         """The planner's inputs of this frame; the world's constants are read once per world.
 
         For the project's :class:`~gaavoid_cosim.world.World`, whose goal,
@@ -297,41 +308,58 @@ class PaperController:
         whose obstacles are finite by construction, the inputs are checked
         once per world (the first frame goes through
         :class:`~gaavoid_cosim.core.planning.PlannerInputs`' own checks) and
-        later frames check only what changes: the measured position and
-        velocity must be finite.  Any other world is checked every frame.
+        later frames check only what changes: the measured position, speed and
+        course must be finite floats.  Any other world is checked every frame.
         """
-        if self._world is not world:
+        previous = self._previous
+        if self._world is world:
+            x, y, v, course = state.x, state.y, state.v, state.course
+            if (
+                type(x) is float
+                and type(y) is float
+                and math.isfinite(x)
+                and math.isfinite(y)
+                and math.isfinite(v)
+                and math.isfinite(course)
+            ):
+                inputs = object.__new__(PlannerInputs)
+                object.__setattr__(
+                    inputs,
+                    "__dict__",
+                    {
+                        "position": np.array([x, y]),
+                        "velocity": state.velocity,
+                        "goal": self._goal.copy(),
+                        "obstacles": world.perceive_xy(x, y),
+                        "bounds": self._bounds,
+                        "previous": None if previous is None else np.array(previous, dtype=float),
+                        "half_size": self._half_size,
+                        "goal_half": self._goal_half.copy(),
+                        "loop": loop,
+                        "world_obstacles": world_obstacles,
+                    },
+                )
+                return inputs
+        else:
             scenario = world.scenario
-            self._constants = {
-                "goal": np.asarray(scenario.goal.center, dtype=float),
-                "bounds": world.bounds,
-                "half_size": 0.5 * max(scenario.robot.footprint),
-                "goal_half": scenario.goal.half_extents,
-            }
-            checked = PlannerInputs(**self._constants, **frame)  # type: ignore[arg-type]
+            self._goal = np.asarray(scenario.goal.center, dtype=float)
+            self._goal_half = scenario.goal.half_extents
+            self._half_size = 0.5 * max(scenario.robot.footprint)
+            self._bounds = world.bounds
             self._world = world if type(world) is World else None
-            return checked
-        position, velocity = frame["position"], frame["velocity"]
-        if not (
-            math.isfinite(position[0])  # type: ignore[index]
-            and math.isfinite(position[1])  # type: ignore[index]
-            and math.isfinite(velocity[0])  # type: ignore[index]
-            and math.isfinite(velocity[1])  # type: ignore[index]
-        ):
-            return PlannerInputs(**self._constants, **frame)  # type: ignore[arg-type]  # says what
-        previous = frame["previous"]
-        fields = {
-            **frame,
-            "previous": None if previous is None else np.array(previous, dtype=float),
-            "goal": self._constants["goal"].copy(),
-            "bounds": self._constants["bounds"],
-            "half_size": self._constants["half_size"],
-            "goal_half": self._constants["goal_half"].copy(),
-        }
-        inputs = object.__new__(PlannerInputs)
-        for name, value in fields.items():
-            object.__setattr__(inputs, name, value)
-        return inputs
+        position = state.position
+        return PlannerInputs(
+            position=position,
+            velocity=state.velocity,
+            goal=self._goal,
+            obstacles=world.perceive(position),
+            bounds=self._bounds,  # type: ignore[arg-type]
+            previous=previous,
+            half_size=self._half_size,
+            goal_half=self._goal_half,
+            loop=loop,
+            world_obstacles=world_obstacles,
+        )
 
     def follow(
         self,
@@ -425,7 +453,7 @@ class PaperController:
         ):
             return None
         self._previous = v_plan
-        out = follow_fused(
+        res = follow_fused(
             self.reference,
             self.speed,
             self.steering,
@@ -438,10 +466,14 @@ class PaperController:
             float(s),
             self._out,
         )
-        rx, ry = float(out[O_RX]), float(out[O_RY])
-        drive, brake, delta_cmd = float(out[O_DRIVE]), float(out[O_BRAKE]), float(out[O_DELTA])
-        ps = self.speed._ps
+        rx, ry = res[O_RX], res[O_RY]
+        drive, brake, delta_cmd = res[O_DRIVE], res[O_BRAKE], res[O_DELTA]
         v_ref = math.hypot(rx, ry)
+        if decision is None:
+            fallback, source, contact = 0.0, source_code(None), math.nan
+        else:
+            fallback = float(decision.fallback_used)
+            source, contact = source_code(decision.source), decision.predicted_contact
         record = {
             "v_plan_x": vx,
             "v_plan_y": vy,
@@ -452,14 +484,14 @@ class PaperController:
             "tau_drive": drive,
             "tau_brake": brake,
             "delta_cmd": delta_cmd,
-            "kp": float(ps[0]),
-            "ki": float(ps[1]),
-            "kd": float(ps[2]),
+            "kp": res[O_KP],
+            "ki": res[O_KI],
+            "kd": res[O_KD],
             "planner_time": planner_time,
-            "planner_fallback": float(decision is not None and decision.fallback_used),
-            "planner_source": source_code(decision.source if decision is not None else None),
-            "predicted_contact": decision.predicted_contact if decision is not None else math.nan,
-            "steer_brake": float(out[O_BRAKING]),
+            "planner_fallback": fallback,
+            "planner_source": source,
+            "predicted_contact": contact,
+            "steer_brake": res[O_BRAKING],
         }
         inputs = {
             "tau_fl": drive,
@@ -469,7 +501,9 @@ class PaperController:
             "tau_brake": brake,
             "delta_cmd": delta_cmd,
         }
-        return FrameCommand(inputs, record)
+        command = object.__new__(FrameCommand)  # the two dicts are its only fields
+        object.__setattr__(command, "__dict__", {"inputs": inputs, "record": record})
+        return command
 
     def _emergency_brake(self, state: RobotState, act: Actuation) -> Actuation:
         """Drive cut, full brake on every wheel (rollout mode, ``"brake"``).

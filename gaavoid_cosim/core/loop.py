@@ -40,6 +40,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import operator
 import os
 import time
 from collections.abc import Mapping
@@ -62,8 +63,20 @@ _NAMES = tuple(COLUMNS)
 #: Column of each log name in a row.
 _INDEX = {name: i for i, name in enumerate(_NAMES)}
 
-#: A row nobody wrote: NaN in every column.
-_BLANK = [math.nan] * len(_NAMES)
+
+class _Row(dict):
+    """One frame's values by log name; a column nobody named reads NaN."""
+
+    def __missing__(self, key: str) -> float:
+        return math.nan
+
+
+#: The row's values in :data:`COLUMNS` order, from a :class:`_Row`.
+_IN_ORDER = operator.itemgetter(*_NAMES)
+
+#: Rows kept as tuples before they are written to the table together (the last
+#: block is written whenever the log is read or the run ends).
+BLOCK = 64
 
 
 def _write_all(fd: int, data: bytes) -> None:
@@ -86,14 +99,21 @@ class RunLimitError(ValueError):
 
 def robot_state(outputs: Mapping[str, float]) -> RobotState:
     """A :class:`RobotState` from the plant's contract outputs."""
-    return RobotState(
-        x=outputs["x"],
-        y=outputs["y"],
-        psi=outputs["psi"],
-        v=outputs["v"],
-        course=outputs["course"],
-        delta=outputs["delta"],
+    # RobotState has no checks of its own: filling its fields at once is the same object.
+    state = object.__new__(RobotState)
+    object.__setattr__(
+        state,
+        "__dict__",
+        {
+            "x": outputs["x"],
+            "y": outputs["y"],
+            "psi": outputs["psi"],
+            "v": outputs["v"],
+            "course": outputs["course"],
+            "delta": outputs["delta"],
+        },
     )
+    return state
 
 
 class FrameLoop:
@@ -172,9 +192,10 @@ class FrameLoop:
         self._rows = 0
         self._outputs: dict[str, float] | None = None
         self._state: RobotState | None = None
-        # The world's obstacle centres without a copy, when it offers them.
-        now = getattr(type(world), "positions_now", None)
-        self._now: property | None = now if isinstance(now, property) else None
+        self._pending: list[tuple] = []  # rows not yet in the table
+        # The world copies its obstacle centres into the log's row, when it can.
+        self._copy_positions = getattr(type(world), "copy_positions", None)
+        self._goal_xy = getattr(type(world), "goal_reached_xy", None)  # the same test on floats
         self.frame = 0
         self.goal_time: float | None = None
         self.error: str | None = None
@@ -224,6 +245,7 @@ class FrameLoop:
         self._table = np.full((min(self.n_frames, 1024), len(_NAMES)), math.nan)
         self._positions = np.zeros((len(self._table), n_obs, 2))
         self._rows = 0
+        self._pending = []
         self.frame, self.goal_time, self.error, self._outputs = 0, None, None, None
         self._state = None
         self.done = False
@@ -257,19 +279,7 @@ class FrameLoop:
         if before is None:
             raise RuntimeError("the loop has not been reset (or the plant failed at reset)")
         t = self.frame * self.h
-        # The row: t, then the outputs, then the record (a later name wins), NaN elsewhere.
-        row = _BLANK.copy()
-        row[0] = t
-        index = _INDEX
-        for name, value in before.items():
-            j = index.get(name)
-            if j is not None:
-                row[j] = float(value)
-        for name, value in command.record.items():
-            j = index.get(name)
-            if j is not None:
-                row[j] = float(value)
-        self._log_row(row)
+        self._log_row(t, before, command.record)
         try:
             after = dict(self.plant.step(self.h, command.inputs))
         except PlantFault as exc:
@@ -302,6 +312,7 @@ class FrameLoop:
         """
         perf = time.perf_counter
         plant, world, h, decide = self.plant, self.world, self.h, controller.step
+        step = self.step
         while not self.done:
             wall0 = perf()
             try:
@@ -309,12 +320,19 @@ class FrameLoop:
             except PlantFault as exc:
                 self._end(str(exc))
                 break
-            command = decide(self.frame * h, self.state, world, sensitivity)  # type: ignore[arg-type]
+            state = self._state if self._state is not None else self.state
+            command = decide(self.frame * h, state, world, sensitivity)  # type: ignore[arg-type]
             self._wall += perf() - wall0
-            self.step(command)
+            step(command)
+
+    def _goal_reached(self) -> bool:
+        if self._goal_xy is not None and self._outputs is not None:
+            out = self._outputs
+            return bool(self._goal_xy(self.world, float(out["x"]), float(out["y"])))
+        return bool(self.world.goal_reached(self.state.position))
 
     def _check_end(self) -> None:
-        if self.stop_at_goal and self.world.goal_reached(self.state.position):
+        if self.stop_at_goal and self._goal_reached():
             self.goal_time = self.t
             self._end(None)
         elif self.frame >= self.n_frames:
@@ -327,6 +345,7 @@ class FrameLoop:
             )
 
     def _end(self, error: str | None) -> None:
+        self._write_block()
         self.error, self.done = error, True
         self._tell_deadline(None)
         self._close_sink()
@@ -337,27 +356,63 @@ class FrameLoop:
             setter(when)
 
     # ------------------------------------------------------------------ log
-    def _log_row(self, values: list[float]) -> None:
+    def _log_row(self, t: float, outputs: Mapping[str, float], record: Mapping[str, float]) -> None:
+        """Row :attr:`_rows`: ``t``, then the outputs, then the record (a later name wins).
+
+        Columns nobody wrote stay NaN; names the log does not know are dropped.
+        The row joins the block of pending rows, written to the table
+        :data:`BLOCK` rows at a time (and whenever the log is read).
+        """
         k = self._rows
-        if k == len(self._table):
+        if k == len(self._positions):
             grow = max(1024, k)
-            more = np.full((grow, len(_NAMES)), math.nan)
-            self._table = np.concatenate([self._table, more])
             pad = np.zeros((grow, *self._positions.shape[1:]))
             self._positions = np.concatenate([self._positions, pad])
-        self._table[k] = values
-        positions = (
-            self._now.fget(self.world)
-            if self._now is not None and self._now.fget is not None
-            else self.world.obstacles().positions
-        )
-        self._positions[k] = positions
+        named = _Row(t=t)
+        named.update(outputs)
+        named.update(record)
+        values = _IN_ORDER(named)
+        if self._copy_positions is not None:
+            self._copy_positions(self.world, self._positions[k])
+        else:
+            self._positions[k] = self.world.obstacles().positions
         self._rows = k + 1
+        pending = self._pending
+        pending.append(values)
         if self._sink is not None:
-            # One row, as csv.writer writes floats (repr, CRLF), in one unbuffered
+            # The row, as csv.writer writes floats (repr, CRLF), in one unbuffered
             # write: it is on disk for the operating system before the next frame.
-            line = ",".join(map(repr, [*values, *positions.reshape(-1).tolist()]))
-            _write_all(self._sink, (line + "\r\n").encode())
+            try:
+                row = [*map(float, values), *self._positions[k].reshape(-1).tolist()]
+            except (TypeError, ValueError):
+                self._write_block()  # says which value
+                raise
+            _write_all(self._sink, (",".join(map(repr, row)) + "\r\n").encode())
+        if len(pending) >= BLOCK:
+            self._write_block()
+
+    def _write_block(self) -> None:
+        """Write the pending rows to the table (grown as needed)."""
+        rows, self._pending = self._pending, []
+        if not rows:
+            return
+        k0 = self._rows - len(rows)
+        if self._rows > len(self._table):
+            more = np.full((max(1024, self._rows - len(self._table)), len(_NAMES)), math.nan)
+            self._table = np.concatenate([self._table, more])
+        try:
+            self._table[k0 : self._rows] = rows
+        except (TypeError, ValueError):
+            for i, row in enumerate(rows):
+                for name, value in zip(_NAMES, row, strict=True):
+                    try:
+                        float(value)
+                    except (TypeError, ValueError):
+                        raise ValueError(
+                            f"the log's column {name!r} of frame {k0 + i} got {value!r}, "
+                            "not a number (a frame controller's record holds numbers only)"
+                        ) from None
+            raise
 
     def _open_sink(self, n_obs: int) -> None:
         assert self.log_file is not None
@@ -379,6 +434,7 @@ class FrameLoop:
 
     def log(self) -> RunLog:
         """The per-frame log so far (one row per stepped frame)."""
+        self._write_block()
         radii = self.world.obstacles().radii.copy()
         k = self._rows
         return RunLog(

@@ -120,15 +120,18 @@ class MotionCheck:
             )
         h = self.h
         if inputs is not None:
-            fault = self._drive(after["v"], inputs, t)
-            if fault is not None:
-                return fault
+            if v1 < -SPEED_MIN:  # moving backwards: is it under forward drive?
+                fault = self._drive(v1, inputs, t)
+                if fault is not None:
+                    return fault
+            else:
+                self._backwards = 0
         dx, dy = after["x"] - before["x"], after["y"] - before["y"]
         v0, c0, c1 = before["v"], before["course"], after["course"]
         ex = 0.5 * h * (v0 * math.cos(c0) + v1 * math.cos(c1))
         ey = 0.5 * h * (v0 * math.sin(c0) + v1 * math.sin(c1))
         error = math.hypot(dx - ex, dy - ey)
-        if error <= self.abs_tol and self.rel_tol >= 0.0:  # within the tolerance, however far
+        if error <= self.abs_tol and self.rel_tol >= 0.0:  # within it, however far it moved
             if self._flagged:
                 self._flagged = []
             return None
@@ -153,9 +156,6 @@ class MotionCheck:
         )
 
     def _drive(self, v: float, inputs: Mapping[str, float], t: float) -> str | None:
-        if v >= -SPEED_MIN:  # not moving backwards: nothing to count (the common frame)
-            self._backwards = 0
-            return None
         drive = sum(float(inputs.get(w, 0.0)) for w in _WHEELS)
         if drive > DRIVE_MIN and float(inputs.get("tau_brake", 0.0)) <= 0.0 and v < -SPEED_MIN:
             self._backwards += 1

@@ -80,6 +80,21 @@ class ObstacleSet:
         return len(self.radii)
 
     @classmethod
+    def trusted(
+        cls, positions: np.ndarray, velocities: np.ndarray, radii: np.ndarray
+    ) -> ObstacleSet:
+        """An obstacle set from arrays already known to have the right shapes (not checked).
+
+        For the world's per-frame perception, whose arrays are shaped by
+        construction; anything else should call the class, which checks.
+        """
+        obs = object.__new__(cls)
+        object.__setattr__(
+            obs, "__dict__", {"positions": positions, "velocities": velocities, "radii": radii}
+        )
+        return obs
+
+    @classmethod
     def empty(cls) -> ObstacleSet:
         """An obstacle set with no obstacles."""
         return cls(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0))

@@ -36,30 +36,22 @@ def _step_kernel(pos, vel, lo, hi, t):  # pragma: no cover - compiled
                 vel[i, a] = -vel[i, a]
 
 
-def _perceive_kernel(pos, vel, radii, px, py, reach, surface):  # pragma: no cover - compiled
+def _perceive_kernel(pos, vel, radii, px, py, reach, surface, out_pos, out_vel, out_r):
+    # pragma: no cover - compiled
     n = pos.shape[0]
-    keep = np.empty(n, dtype=np.bool_)
-    count = 0
+    j = 0
     for i in range(n):
         d = math.hypot(pos[i, 0] - px, pos[i, 1] - py)
         if surface:
             d = d - radii[i]
-        keep[i] = d <= reach
-        if keep[i]:
-            count += 1
-    out_pos = np.empty((count, 2))
-    out_vel = np.empty((count, 2))
-    out_r = np.empty(count)
-    j = 0
-    for i in range(n):
-        if keep[i]:
+        if d <= reach:
             out_pos[j, 0] = pos[i, 0]
             out_pos[j, 1] = pos[i, 1]
             out_vel[j, 0] = vel[i, 0]
             out_vel[j, 1] = vel[i, 1]
             out_r[j] = radii[i]
             j += 1
-    return out_pos, out_vel, out_r
+    return j
 
 
 def _compile(fn):
@@ -73,9 +65,11 @@ def _compile(fn):
 #: its room ``[lo, hi]`` (per axis), in place; the arithmetic of ``fold_motion``.
 step_in_place = _compile(_step_kernel)
 
-#: ``perceive_select(pos, vel, radii, px, py, reach, surface)``: the centres,
-#: velocities and radii (new arrays, in world order) of the disks whose centre
-#: (``surface`` False) or surface (True) is within ``reach`` m of ``(px, py)``.
+#: ``perceive_select(pos, vel, radii, px, py, reach, surface, out_pos, out_vel, out_r)``:
+#: writes the centres, velocities and radii (in world order) of the disks whose
+#: centre (``surface`` False) or surface (True) is within ``reach`` m of
+#: ``(px, py)`` to the first rows of the ``out_*`` arrays (as long as the inputs);
+#: returns how many.
 perceive_select = _compile(_perceive_kernel)
 
 
@@ -85,4 +79,4 @@ def warm_up() -> None:
     vel = np.array([[0.5, -0.5]])
     lo, hi = np.zeros((1, 2)), np.full((1, 2), 2.0)
     step_in_place(pos, vel, lo, hi, 0.1)
-    perceive_select(pos, vel, np.array([0.2]), 0.0, 0.0, 4.0, True)
+    perceive_select(pos, vel, np.array([0.2]), 0.0, 0.0, 4.0, True, pos * 0, vel * 0, lo[0] * 0)

@@ -252,16 +252,9 @@ class World:
         """All obstacles now (copies of the world's state)."""
         return ObstacleSet(self._positions.copy(), self._velocities.copy(), self._radii.copy())
 
-    @property
-    def positions_now(self) -> np.ndarray:
-        """Obstacle centres now, m, shape (N, 2): the world's own array, read-only view.
-
-        For a caller that copies it at once (the frame loop's log); it changes
-        in place when the world steps.
-        """
-        view = self._positions.view()
-        view.flags.writeable = False
-        return view
+    def copy_positions(self, out: np.ndarray) -> None:
+        """Copy the obstacle centres now (m) into ``out``, shape (N, 2) (the frame loop's log)."""
+        out[...] = self._positions
 
     def perceive(self, position: ArrayLike) -> ObstacleSet:
         """The obstacles the robot senses from ``position``.
@@ -278,22 +271,28 @@ class World:
         p = np.asarray(position, dtype=float)
         if p.shape != (2,):
             raise ValueError(f"position must have shape (2,), got {p.shape}")
-        pos, vel, radii = perceive_select(
-            self._positions,
-            self._velocities,
-            self._radii,
-            float(p[0]),
-            float(p[1]),
-            self._reach,
-            self._surface,
-        )
-        return ObstacleSet(pos, vel, radii)
+        return self.perceive_xy(float(p[0]), float(p[1]))
+
+    def perceive_xy(self, x: float, y: float) -> ObstacleSet:
+        """:meth:`perceive` from the point ``(x, y)``, m."""
+        n = len(self._radii)
+        pos, vel, radii = np.empty((n, 2)), np.empty((n, 2)), np.empty(n)
+        k = perceive_select(
+            self._positions, self._velocities, self._radii, x, y, self._reach, self._surface,
+            pos, vel, radii,
+        )  # fmt: skip
+        # Fresh arrays of shapes (k, 2), (k, 2), (k,) by construction: no need to check them.
+        return ObstacleSet.trusted(pos[:k], vel[:k], radii[:k])
 
     def goal_reached(self, position: ArrayLike) -> bool:
         """Whether the robot's centre ``position`` (m) is inside the closed goal box."""
         p = np.asarray(position, dtype=float)
         if p.shape != (2,):
             raise ValueError(f"position must have shape (2,), got {p.shape}")
+        return self.goal_reached_xy(float(p[0]), float(p[1]))
+
+    def goal_reached_xy(self, x: float, y: float) -> bool:
+        """:meth:`goal_reached` of the point ``(x, y)``, m."""
         (cx, cy), (hx, hy) = self._goal_center, self._goal_half
         # Goal.contains on floats: |p - centre| <= half size, per axis (closed box).
-        return bool(abs(float(p[0]) - cx) <= hx and abs(float(p[1]) - cy) <= hy)
+        return abs(x - cx) <= hx and abs(y - cy) <= hy
