@@ -199,6 +199,7 @@ def bench_frame(
     planner: str = "paper",
     pid: str = "adaptive",
     duration: float | None = None,
+    interface: str = "auto",
     repeats: int = 5,
     progress: bool = True,
     printer: Callable[[str], None] = print,
@@ -218,6 +219,8 @@ def bench_frame(
         ``"adaptive"``.
     duration : float, optional
         Time limit per run, s; default the scenario's timeout.
+    interface : {"auto", "ME", "CS"}
+        FMI interface of the plant (:func:`~gaavoid_cosim.experiments.runner.open_plant`).
     repeats : int
         Timed passes over the seeds, >= 1; every figure is the median over them.
     progress : bool
@@ -248,7 +251,7 @@ def bench_frame(
         scenario=scenario, planner=planner, pid=pid, seed=first_seed, duration=duration
     )
     path = Path(plant) if plant is not None else default_plant_path()
-    loaded = open_plant(path, config.rtol, config.plant_map_path())
+    loaded = open_plant(path, config.rtol, config.plant_map_path(), kind=interface)
     block = list(range(first_seed, first_seed + seeds))
     passes: list[dict[str, float]] = []
     with CoSimulation(config, plant=loaded) as sim:

@@ -28,7 +28,9 @@ def _names(text: str) -> list[str]:
 def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register ``gaavoid bench`` and its three benchmarks."""
     bench = add_command(subparsers, "bench", help="benchmarks printed as ratios from one run")
-    group = bench.add_subparsers(dest="what", required=True, metavar="{stepping,planner,sweep}")
+    group = bench.add_subparsers(
+        dest="what", required=True, metavar="{stepping,planner,sweep,frame}"
+    )
     plant_help = "FMU file (default: the reference plant)"
 
     p = add_command(
@@ -114,6 +116,33 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_bench)
+    p = add_command(
+        group,
+        "frame",
+        help="the stack's cost per frame outside the plant and the decision",
+    )
+    p.add_argument("--plant", default=None, help=plant_help)
+    p.add_argument(
+        "--seeds",
+        type=integer("--seeds", 1),
+        default=6,
+        help="seeds: 0 .. N-1, or from --first-seed",
+    )
+    add_first_seed_option(p)
+    p.add_argument("--scenario", default="paper", help="packaged scenario name or scenario file")
+    p.add_argument("--planner", default="paper", help="planner of the stack (default: paper)")
+    p.add_argument(
+        "--pid",
+        choices=("fixed", "adaptive"),
+        default="adaptive",
+        help="PID gains (default: adaptive)",
+    )
+    p.add_argument(
+        "--repeats", type=integer("--repeats", 1), default=5, help="timed passes (median)"
+    )
+    add_interface_option(p)
+    p.add_argument("--no-progress", action="store_true", help="no line per pass")
+    p.set_defaults(func=cmd_bench)
     return bench
 
 
@@ -150,6 +179,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         )
     elif args.what == "planner":
         _bench_planner(args, plant_path, checked_interface, progress)
+    elif args.what == "frame":
+        _bench_frame(args, plant_path, checked_interface, progress)
     return EXIT_OK
 
 
@@ -187,3 +218,28 @@ def _bench_planner(args: argparse.Namespace, plant_path, checked_interface, prog
     if out is not None:
         out.write_text(json.dumps(report.to_dict(), indent=2) + "\n")
         print(f"measurements in {out}")
+
+
+def _bench_frame(args: argparse.Namespace, plant_path, checked_interface, progress: bool) -> None:
+    """``gaavoid bench frame``: the seeds, the interface and the planner checked first."""
+    from gaavoid_cosim.bench.frame import bench_frame
+    from gaavoid_cosim.controllers.registry import check_name
+
+    seeds = first_seed_range(args.first_seed, args.seeds)
+    try:
+        check_name(args.planner)
+    except ValueError as exc:
+        raise UserError(f"--planner: {exc}") from None
+    plant = plant_path(args.plant)
+    kind = checked_interface(plant, args.interface)
+    bench_frame(
+        plant=plant,
+        seeds=len(seeds),
+        first_seed=seeds.start,
+        scenario=args.scenario,
+        planner=args.planner,
+        pid=args.pid,
+        interface=kind,
+        repeats=args.repeats,
+        progress=progress,
+    )
