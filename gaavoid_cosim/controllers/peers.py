@@ -43,9 +43,9 @@ is a speed ``s'`` and a course rate ``omega``.  Every decision
    the walls as the world moves them;
 3. **rejects** a command whose path brings the robot's square footprint (it
    keeps its yaw: the body does not turn; the disk of ``robot_radius`` when
-   the yaw is not given) within ``margin`` of an obstacle disk, or its centre within ``half_size +
-   wall_margin`` of a wall, at any sampled time, or that cannot stop before
-   an obstacle: braking to rest along its arc after the command lead
+   the yaw is not given) within ``margin`` of an obstacle disk, or its
+   centre within ``half_size + wall_margin`` of a wall, at any sampled time,
+   or that cannot stop before an obstacle: braking to rest along its arc after the command lead
    (``s'^2 / (2 stop_decel)`` of braking distance), the robot must not touch
    an obstacle or a wall before it stands.  Once a path's centre is in the
    goal box nothing after is judged (the run ends there);
@@ -53,8 +53,7 @@ is a speed ``s'`` and a course rate ``omega``.  Every decision
    w_speed speed`` (heading: ``1 - |angle to the goal from the path's end| / pi``;
    clearance: the path's smallest clearance, capped at ``clearance_cap``;
    speed: ``s' / v_max``, each in ``[0, 1]``), and takes the best (ties: the
-   first sampled).
-   When none is admissible it takes the command whose first contact is
+   first sampled).  When none is admissible it takes the command whose first contact is
    latest, then the slowest (``source="longest_ttc"``; ROS's DWA would stop,
    which in a world of moving obstacles waits to be hit).
 
@@ -68,7 +67,9 @@ chosen command.  Its measured state (speed, course) comes from the
 controllers' snapshot the stack gives planners that ask for it
 (``inputs.loop``); without one, from the measured velocity (the course of the
 last output at rest).  Nothing is random: the same inputs give the same
-decision.
+decision.  The model is the all-wheel-steered robot's: for a plant that
+steers like a car (``front_steer``) the course is not the body's direction
+and the arcs are not its paths.
 
 Straight-to-goal
 ----------------
