@@ -460,6 +460,7 @@ PLANT_COMMANDS = [
     ["bench", "stepping"],
     ["bench", "planner"],
     ["bench", "sweep"],
+    ["bench", "frame"],
 ]
 
 
