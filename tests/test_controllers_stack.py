@@ -149,3 +149,112 @@ def test_kinematics_reach_the_steering_and_the_rollout_model():
     assert cfg.loop.kinematics is car
     with pytest.raises(ValueError, match="StackConfig.kinematics must be a Kinematics"):
         StackConfig(kinematics="front_steer")  # type: ignore[arg-type]
+
+
+# ------------------------------------------------------------- the lean frame: same numbers
+
+
+def _controller_state(ctrl: PaperController) -> tuple:
+    """Everything the stack below the planner carries from one frame to the next."""
+    speed, steering, reference = ctrl.speed, ctrl.steering, ctrl.reference
+    cmd = speed.last_command
+    return (
+        reference.history.tobytes(),
+        reference.count,
+        speed.state_vector.tobytes(),
+        speed.last_error,
+        speed.adaptation_error,
+        speed.paper_ratio,
+        None if cmd is None else (cmd.drive_torque_per_wheel, cmd.brake_torque_per_wheel,
+                                  cmd.u_total, cmd.saturated),
+        steering.last_delta_cmd,
+        steering.last_reference,
+    )  # fmt: skip
+
+
+def _same(a: object, b: object) -> bool:
+    """Equal, with NaN equal to NaN (bit for bit for floats)."""
+    if isinstance(a, tuple) and isinstance(b, tuple):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, float) and isinstance(b, float):
+        return (math.isnan(a) and math.isnan(b)) or a == b
+    return a == b
+
+
+@pytest.mark.parametrize("pid", ["fixed", "adaptive"])
+def test_the_fused_stack_below_the_planner_computes_what_the_controllers_do(pid):
+    """controllers.frame against the three controllers' own steps, on random frames."""
+    cfg = RunConfig(pid=pid).stack_config()
+    fused, objects = PaperController(cfg), PaperController(cfg)
+    assert fused._fuse
+    objects._fuse = False
+    rng = np.random.default_rng(7)
+    for ctrl in (fused, objects):
+        ctrl.reset(0)
+    used = {"hold": 0, "brake rule": 0}
+    for k in range(400):
+        # slow and fast references, sharp turns (the brake rule), tiny ones (hold)
+        scale = [0.01, 0.5, 3.0][k % 3]
+        v_plan = rng.normal(size=2) * scale
+        state = RobotState(
+            x=float(rng.uniform(0, 10)),
+            y=float(rng.uniform(0, 20)),
+            psi=float(rng.uniform(-3, 3)),
+            v=float(rng.uniform(-0.2, 3.0)),
+            course=float(rng.uniform(-3, 3)),
+            delta=float(rng.uniform(-1, 1)),
+        )
+        s = float(rng.uniform(0.004, 0.012))
+        a = fused.follow(k / 30, state, v_plan, s, planner_time=0.001)
+        b = objects.follow(k / 30, state, v_plan, s, planner_time=0.001)
+        assert a.inputs == b.inputs, k
+        assert _same(tuple(a.record.items()), tuple(b.record.items())), k
+        assert _same(_controller_state(fused), _controller_state(objects)), k
+        used["brake rule"] += a.record["steer_brake"] == 1.0
+        used["hold"] += scale == 0.01
+    assert all(used.values()), used  # both special paths were taken
+
+
+def test_a_non_finite_planner_output_is_named_on_the_fused_path_too():
+    ctrl = PaperController(RunConfig().stack_config())
+    ctrl.reset(0)
+    state = RobotState(x=5.0, y=5.0, psi=0.0, v=1.0, course=0.0, delta=0.0)
+    with pytest.raises(ValueError, match="ReferenceFilter.step: v_plan must be a finite"):
+        ctrl.follow(0.0, state, np.array([math.nan, 1.0]), 0.008)
+
+
+def _golden_runs() -> dict:
+    return json.loads((Path(__file__).parent / "golden_frame.json").read_text())["runs"]
+
+
+@pytest.mark.parametrize("case", sorted(_golden_runs()))
+def test_runs_compute_the_numbers_the_frame_loop_computed_before_it_was_made_lean(
+    case: str, reference_fmu: Path
+):
+    """Stored values come from the code before the lean-frame change (tests/golden_frame.json).
+
+    The plant steps Model Exchange (the reference) so that only the frame code
+    is under test; the tolerance allows for a rebuilt FMU's last bits.
+    """
+    from gaavoid_cosim.experiments.limits import RunLimits
+    from gaavoid_cosim.experiments.runner import run
+
+    want = _golden_runs()[case]
+    planner, pid, seed, duration = case.split("/")
+    config = RunConfig(
+        scenario="paper",
+        seed=int(seed),
+        planner=planner,
+        pid=pid,
+        duration=float(duration),
+        plant=reference_fmu,
+        interface="me",
+    )
+    log = run(config, limits=RunLimits(isolate="never")).log
+    assert len(log) == want["frames"]
+    rows = want["rows"]
+    for name in ("x", "y", "v", "tau_drive", "tau_brake", "delta_cmd", "kp", "v_ref"):
+        np.testing.assert_allclose(log[name][rows], want[name], rtol=1e-7, atol=1e-9, err_msg=name)
+    np.testing.assert_allclose(
+        log.obstacle_positions[rows, 0, 0], want["obs0_x"], rtol=0, atol=1e-12
+    )
