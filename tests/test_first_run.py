@@ -160,10 +160,16 @@ def test_the_timeline_notes_each_stderr_line_and_the_silences() -> None:
         "sys.exit(3)\n"
     )
     result = timeline([sys.executable, "-c", code])
-    assert [line for _, line in result.lines] == ["first", "bar: 50%|", "bar: 100%|"]
+    assert [line for _, line in result.lines] == ["first", "bar: 50%|", "bar: 100%|", "on stdout"]
     assert result.returncode == 3
     gaps = result.silences()
-    assert [line for _, line in gaps] == ["first", "bar: 50%|", "bar: 100%|", "<exit>"]
+    assert [line for _, line in gaps] == [
+        "first",
+        "bar: 50%|",
+        "bar: 100%|",
+        "on stdout",
+        "<exit>",
+    ]
     # The sleep is a silence at least that long (a lower bound: no speed is asserted).
     assert gaps[1][0] >= 0.3 and result.longest_silence()[1] in ("first", "bar: 50%|")
     assert result.total >= sum(gap for gap, _ in gaps) - 1e-9

@@ -106,7 +106,7 @@ class StageReporter:
         *,
         enabled: bool = True,
         announce_after: float = 0.3,
-        beat: float = 1.5,
+        beat: float = 1.2,
     ) -> None:
         for name, value in (("announce_after", announce_after), ("beat", beat)):
             if not (0.0 < value < float("inf")):
@@ -489,14 +489,14 @@ def _compile(planner: str, stages: StageReporter) -> None:
 
 @dataclass(frozen=True)
 class Timeline:
-    """What a command wrote on stderr, and when (see :func:`timeline`).
+    """What a command wrote, and when (see :func:`timeline`).
 
     Attributes
     ----------
     lines : tuple of (float, str)
-        Each non-empty stderr line (split at newlines and carriage returns, so
-        each redraw of a progress bar counts) with the time it arrived, s since
-        the start.
+        Each non-empty line of its stdout and stderr (split at newlines and
+        carriage returns, so each redraw of a progress bar counts) with the
+        time it arrived, s since the start.
     total : float
         Wall time until the command exited, s.
     cpu : float
@@ -525,7 +525,7 @@ class Timeline:
 
 
 def timeline(cmd: list[str], env: dict[str, str] | None = None) -> Timeline:
-    """Run ``cmd`` and note when each line of its stderr arrives (its stdout is discarded).
+    """Run ``cmd`` and note when each line it writes arrives (stdout and stderr, as one stream).
 
     Parameters
     ----------
@@ -544,10 +544,10 @@ def timeline(cmd: list[str], env: dict[str, str] | None = None) -> Timeline:
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     proc = subprocess.Popen(
-        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, env=env
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env
     )
-    assert proc.stderr is not None
-    fd, pending, lines = proc.stderr.fileno(), b"", []
+    assert proc.stdout is not None
+    fd, pending, lines = proc.stdout.fileno(), b"", []
     while chunk := os.read(fd, 4096):
         now = time.perf_counter() - t0
         pending += chunk
@@ -566,7 +566,7 @@ def timeline(cmd: list[str], env: dict[str, str] | None = None) -> Timeline:
 def main(argv: list[str] | None = None) -> int:
     """``python -m gaavoid_cosim.cli.stages [--fresh-cache] -- COMMAND ...``.
 
-    Runs the command, prints each of its stderr lines with the time it came
+    Runs the command, prints each line it writes with the time it came
     (progress-bar redraws only when their bar starts or ends), then the wall
     time, the CPU time and the longest silence.  ``--fresh-cache`` runs it with
     ``NUMBA_CACHE_DIR`` set to a new empty directory, as on a first run after
