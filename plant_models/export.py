@@ -36,7 +36,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from plant_models import get_plant
+from plant_models import PLANTS, get_plant
 from plant_models.definition import PlantDefinition
 
 __all__ = ["CASADI_VERSION", "FmuBuildError", "UNITS", "build_fmu", "default_out_dir", "main"]
@@ -136,13 +136,18 @@ def build_fmu(
         If a step fails: export, a repair whose generated text no longer matches,
         no C compiler, compilation, or packing.
     """
-    definition = get_plant(plant)
+    if plant not in PLANTS:
+        get_plant(plant)  # raises the ValueError that names the known plants
     out = Path(out_dir) if out_dir is not None else default_out_dir()
-    target = out / f"{definition.name}.fmu"
+    target = out / f"{plant}.fmu"
+    # Up to date: decided before the CasADi model is built (every run asks this)
     if not force and target.exists():
         newest = max(p.stat().st_mtime for p in _source_files())
         if target.stat().st_mtime > newest:
             return target
+    definition = get_plant(plant)
+    if definition.name != plant:
+        raise FmuBuildError(f"plant {plant!r} is registered under another name: {definition.name}")
     if _CASADI_INSTALLED.split(".")[:2] != CASADI_VERSION.split(".")[:2]:
         # Within the minor version the text checks of every repair decide.
         raise FmuBuildError(
@@ -835,8 +840,6 @@ def _tables(plant: PlantDefinition, gen: _Generated, layout: _Layout) -> str:
 def main(argv: list[str] | None = None) -> int:
     """Command line: ``python -m plant_models.export [--plant NAME] [--out-dir DIR] [--force]``."""
     import argparse
-
-    from plant_models import PLANTS
 
     parser = argparse.ArgumentParser(description="Build a plant FMU (FMI 3.0 Model Exchange).")
     parser.add_argument("--plant", default="reference", choices=sorted(PLANTS))

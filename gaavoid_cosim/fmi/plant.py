@@ -476,6 +476,16 @@ def acquire_extraction(path: str | Path) -> str:
     return entry.folder
 
 
+#: Loaded binaries of the project's own FMUs with no live instance, kept for the next instance
+#: of the same FMU in this process: (folder, model identifier, fmpy class, instance name) ->
+#: fmpy objects.  Loading a binary (fmpy binds every FMI function) costs more than a run's
+#: first hundred frames; a sweep makes one instance per run.
+_IDLE_BINARIES: dict[tuple[str, str, str, str], list[Any]] = {}
+#: Extraction folders whose last user handed its use to the idle binaries (they stay).
+_HELD_BY_IDLE: set[str] = set()
+_IDLE_PER_KEY = 2
+
+
 def release_extraction(folder: str) -> None:
     """Give back a folder from :func:`acquire_extraction`; the last user removes it."""
     for key, entry in list(_EXTRACTIONS.items()):
@@ -996,11 +1006,14 @@ class Plant:
         #: Called with the name of each stage a call enters (``"doStep"``, ...), or None.
         self.stage_hook: Any = None
         self._fmu: Any = None
+        self._binary_key: tuple[str, str, str, str] = ("", "", "", "")
         self._calls: FrameCalls | None = None
         self._solver: Any = None
         self._instantiated = self._initialised = self._fatal = False
         self.messages: deque[str] = deque(maxlen=MESSAGES_KEPT)
         self._md = read_model_description(self.path)
+        # The project's own builds: a freed instance leaves its binary loaded for the next
+        self._reuse_binary = str(self._md.generationTool or "").endswith("plant_models.export")
         self.mapping = self._resolve_mapping(mapping)
         self.info = self._choose_interface(kind)
         self._check_platform()
@@ -1250,17 +1263,24 @@ class Plant:
             from fmpy.fmi2 import FMU2Model, FMU2Slave
 
             cls = FMU2Model if self.info.kind == "ME" else FMU2Slave
+        key = (self._unzip_dir, iface.modelIdentifier, cls.__name__, self._instance_name)
+        idle = _IDLE_BINARIES.get(key) if self._reuse_binary else None
         try:
-            fmu = cls(
-                guid=self._md.guid
-                if self.info.fmi_version == "2.0"
-                else self._md.instantiationToken,
-                unzipDirectory=self._unzip_dir,
-                modelIdentifier=iface.modelIdentifier,
-                instanceName=self._instance_name,
+            fmu = (
+                idle.pop()
+                if idle
+                else cls(
+                    guid=self._md.guid
+                    if self.info.fmi_version == "2.0"
+                    else self._md.instantiationToken,
+                    unzipDirectory=self._unzip_dir,
+                    modelIdentifier=iface.modelIdentifier,
+                    instanceName=self._instance_name,
+                )
             )
         except Exception as exc:
             raise PlantLoadError(f"{self.path}: the FMU's binary cannot be loaded: {exc}") from exc
+        self._binary_key = key
         self._fmu = fmu
         self._instantiated = self._initialised = False
         try:
@@ -1375,7 +1395,12 @@ class Plant:
         self._free_instance()
         if getattr(self, "_unzip_dir", None):
             if getattr(self, "_owns_dir", False):
-                release_extraction(self._unzip_dir)
+                if self._unzip_dir in _HELD_BY_IDLE or not any(
+                    key[0] == self._unzip_dir for key, idle in _IDLE_BINARIES.items() if idle
+                ):
+                    release_extraction(self._unzip_dir)
+                else:  # an idle binary loaded from the folder keeps this use of it
+                    _HELD_BY_IDLE.add(self._unzip_dir)
             self._unzip_dir = ""
 
     def _free_instance(self) -> None:
@@ -1397,6 +1422,20 @@ class Plant:
             self._instantiated = self._initialised = self._fatal = False
             return
         freed = False
+        if getattr(self, "_instantiated", False) and getattr(self, "_reuse_binary", False):
+            idle = _IDLE_BINARIES.setdefault(getattr(self, "_binary_key", ("",) * 4), [])
+            if len(idle) < _IDLE_PER_KEY:
+                try:  # free the instance, keep the binary loaded for the next one
+                    if self.info.fmi_version == "3.0":
+                        fmu.fmi3FreeInstance(fmu.component)
+                    else:
+                        fmu.fmi2FreeInstance(fmu.component)
+                    fmu.component = None
+                    idle.append(fmu)
+                    self._instantiated = self._initialised = self._fatal = False
+                    return
+                except Exception:
+                    pass
         if getattr(self, "_instantiated", False):
             try:
                 fmu.freeInstance()  # fmpy unloads the library here too
