@@ -524,7 +524,11 @@ def build_parser(
         "--overwrite", action="store_true", help="replace the outputs of a run already in --out"
     )
     p.add_argument("--animate", action="store_true", help="also write a GIF of the run")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress bar, and no stage lines on a first run (building the FMU, compiling)",
+    )
     add_interface_option(p)
     add_limit_options(p)
     p.set_defaults(func=cmd_run)

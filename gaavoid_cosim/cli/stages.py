@@ -5,7 +5,10 @@ and compiles the controllers with numba; later runs load both in
 milliseconds.  A :class:`StageReporter` says what the command is doing while
 such a stage is slow, and says nothing when it is fast:
 
-* a stage opened with ``when="compile"`` announces itself the moment numba
+* a stage opened with ``when="now"`` speaks at once (:func:`prepare_run` opens
+  its compile stages so when numba's cache index lacks them, see
+  :func:`cache_is_cold`);
+* one opened with ``when="compile"`` announces itself the moment numba
   starts compiling inside it (a load from numba's cache compiles nothing and
   prints nothing);
 * one opened with ``when="slow"`` announces itself once it has lasted
@@ -19,6 +22,11 @@ While an announced stage lasts, a background thread adds a line whenever
 nothing was written for :attr:`StageReporter.beat` seconds, naming the
 function numba is compiling when there is one; a stage that spoke ends with
 the time it took.  Every line starts with ``gaavoid:``.
+
+:func:`prepare_run` is ``gaavoid run``'s first stage: the FMU build in a
+thread, the controllers compiled in this process and the planner in a second
+one.  :func:`timeline` (``python -m gaavoid_cosim.cli.stages --fresh-cache --
+COMMAND``) measures a command's silences: when each line it writes arrives.
 """
 
 from __future__ import annotations
@@ -33,7 +41,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, TextIO
 
-__all__ = ["NOTES", "PREFIX", "Stage", "StageReporter", "cache_is_cold", "prepare_run"]
+__all__ = [
+    "NOTES",
+    "PREFIX",
+    "Stage",
+    "StageReporter",
+    "Timeline",
+    "cache_is_cold",
+    "prepare_run",
+    "timeline",
+]
 
 #: The start of every stage line.
 PREFIX = "gaavoid: "
