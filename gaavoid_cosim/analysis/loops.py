@@ -291,9 +291,10 @@ def linearise_casadi(v0: float, params: ReferencePlantParams | None = None) -> S
 
 def _require_speed_fmu(plant: Plant) -> str:
     """Check the plant can be linearised here; return the name of ``der(v)``."""
-    if plant.info.kind != "ME" or not plant.info.directional_derivatives:
+    if not plant.info.directional_derivatives:
         raise ValueError(
-            f"{plant.path}: linearise_fmu needs a Model Exchange FMU with directional derivatives"
+            f"{plant.path}: linearise_fmu needs an FMU with directional derivatives (of its "
+            f"equations; the {plant.info.kind} interface declares none)"
         )
     missing = [n for n in ("v", "v0", *_WHEELS, "tau_brake") if not plant.has_variable(n)]
     if missing:
@@ -317,9 +318,9 @@ def linearise_fmu(
     Parameters
     ----------
     plant : Plant
-        A loaded plant adapter (Model Exchange, with directional derivatives,
-        variables named as in the plant contract and a start-speed parameter
-        ``v0``: the reference plant).
+        A loaded plant adapter (either interface, with directional derivatives
+        of its equations, variables named as in the plant contract and a
+        start-speed parameter ``v0``: the reference plant).
     v0 : float
         Operating speed, m/s (> 0).
     start_values : mapping, optional
