@@ -287,3 +287,103 @@ def test_the_motion_check_catches_a_drive_of_the_wrong_sign() -> None:
         loop.error
     )
     assert len(loop.log()) == 10
+
+
+# ------------------------------------------------------------------- crashes keep every frame
+
+
+class CrashingPlant(PointPlant):
+    """Raises an exception that is not a PlantFault (a bug, a dead FMU) at step ``at``."""
+
+    def __init__(self, at: int) -> None:
+        super().__init__()
+        self.at = at
+
+    def step(self, h: float, inputs: dict[str, float]) -> dict[str, float]:
+        if self.steps + 1 == self.at:
+            raise OSError("the plant died")
+        return super().step(h, inputs)
+
+
+class Driver:
+    """A frame controller that drives at 0.1 and raises at frame ``at`` (None: never)."""
+
+    def __init__(self, at: int | None = None) -> None:
+        self.at, self.k = at, 0
+
+    def reset(self, seed: int) -> None:
+        self.k = 0
+
+    def step(self, t, state, world, sensitivity) -> FrameCommand:
+        if self.k == self.at:
+            raise KeyboardInterrupt  # the caller's crash: Ctrl-C in the middle of a run
+        self.k += 1
+        return drive(0.1)
+
+
+@pytest.mark.parametrize("k", [1, 5, 70, 130])
+def test_a_plant_that_raises_at_frame_k_leaves_k_rows_on_disk_and_in_memory(tmp_path, k) -> None:
+    streamed = tmp_path / "log.csv"
+    loop = FrameLoop(
+        CrashingPlant(at=k), LineWorld(), frame_period=H, n_frames=500, start=(0, 0, 1),
+        log_file=streamed, stop_at_goal=False,
+    )  # fmt: skip
+    loop.reset()
+    with pytest.raises(OSError, match="the plant died"):
+        loop.run(Driver())
+    # frame k-1 (0-based) was logged before its step raised: k rows
+    assert len(RunLog.read_csv(streamed)) == k
+    log = loop.log()
+    assert len(log) == k
+    np.testing.assert_allclose(log["y"], 0.1 * H * np.arange(k), atol=1e-12)
+
+
+@pytest.mark.parametrize("k", [3, 64, 65, 200])
+def test_a_caller_that_crashes_at_frame_k_leaves_k_rows_on_disk_and_in_memory(tmp_path, k) -> None:
+    streamed = tmp_path / "log.csv"
+    loop = FrameLoop(
+        PointPlant(), LineWorld(), frame_period=H, n_frames=500, start=(0, 0, 1),
+        log_file=streamed, stop_at_goal=False,
+    )  # fmt: skip
+    loop.reset()
+    with pytest.raises(KeyboardInterrupt):
+        loop.run(Driver(at=k))
+    assert len(RunLog.read_csv(streamed)) == k
+    assert len(loop.log()) == k
+    loop.close()
+    assert streamed.read_text() == loop.log().write_csv(tmp_path / "again.csv").read_text()
+
+
+def test_a_long_run_logs_every_frame_through_the_blocks() -> None:
+    from gaavoid_cosim.core.loop import BLOCK
+
+    n = 3 * BLOCK + 5  # blocks written and one left pending, and a table that grows
+    loop = FrameLoop(
+        PointPlant(), LineWorld(), frame_period=H, n_frames=n, start=(0, 0, 1), stop_at_goal=False
+    )
+    loop.reset()
+    speeds = np.linspace(0.0, 1.0, n)
+    for s in speeds:
+        loop.step(FrameCommand({"tau_fl": float(s)}, {"tau_drive": float(s)}))
+    log = loop.log()
+    assert len(log) == n and loop.truncated
+    np.testing.assert_array_equal(log["tau_drive"], speeds)
+    np.testing.assert_allclose(log["y"][1:], np.cumsum(speeds[:-1] * H), rtol=1e-12)
+    np.testing.assert_allclose(log.obstacle_positions[:, 0, 0], np.arange(n) * H, rtol=1e-12)
+
+
+def test_the_record_overrides_an_output_unknown_names_are_dropped_and_gaps_are_nan() -> None:
+    loop = make(PointPlant())
+    loop.reset()
+    loop.step(FrameCommand({"tau_fl": 0.5}, {"x": 7.0, "not a column": 3.0, "kp": True}))
+    log = loop.log()
+    assert log["x"][0] == 7.0 and log["kp"][0] == 1.0 and math.isnan(log["ki"][0])
+    assert "not a column" not in log.columns
+
+
+def test_a_record_value_that_is_not_a_number_is_named() -> None:
+    loop = make(PointPlant())
+    loop.reset()
+    loop.step(FrameCommand({"tau_fl": 0.5}, {"kp": "fast"}))
+    with pytest.raises(ValueError, match=r"column 'kp' of frame 0 got 'fast', not a number"):
+        loop.log()
