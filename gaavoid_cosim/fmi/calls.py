@@ -12,7 +12,7 @@ exceptions as fmpy's methods, without the allocations.
 from __future__ import annotations
 
 import ctypes
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -59,9 +59,7 @@ class FrameCalls:
         self._flag_refs = [ctypes.byref(f) for f in self._flags]
         self._last_time = ctypes.c_double()
         self._last_time_ref = ctypes.byref(self._last_time)
-        self._directional: dict[
-            tuple[tuple[int, ...], tuple[int, ...]], Callable[[Sequence[float]], np.ndarray]
-        ] = {}
+        self._directional: dict[tuple[tuple[int, ...], tuple[int, ...]], tuple[Any, ...]] = {}
 
     def set(self, values: np.ndarray) -> None:
         """Set the inputs (FMU units, order of ``in_vrs``)."""
@@ -100,41 +98,35 @@ class FrameCalls:
     def directional(
         self, unknowns: Sequence[int], knowns: Sequence[int], seed: Sequence[float]
     ) -> np.ndarray:
-        """``d(unknowns)/d(knowns) . seed`` (FMU units), a view of a buffer kept per query."""
-        key = (tuple(unknowns), tuple(knowns))
-        query = self._directional.get(key)
-        if query is None:
-            query = self._directional[key] = self.directional_query(unknowns, knowns)
-        return query(seed)
+        """``d(unknowns)/d(knowns) . seed`` (FMU units), a view of a buffer kept per query.
 
-    def directional_query(
-        self, unknowns: Sequence[int], knowns: Sequence[int]
-    ) -> Callable[[Sequence[float]], np.ndarray]:
-        """A function ``seed -> d(unknowns)/d(knowns) . seed`` with its buffers made now.
-
-        What it returns is a view of its own output buffer, overwritten by its next call.
+        The buffers of each (unknowns, knowns) pair are made on its first call.
         """
-        n_u, n_k = len(unknowns), len(knowns)
-        u_vrs, k_vrs = _array(self._vr_type, unknowns), _array(self._vr_type, knowns)
-        seed_buf = _array(ctypes.c_double, [0.0] * n_k)
-        out_buf = _array(ctypes.c_double, [0.0] * n_u)
-        seed_view = np.frombuffer(seed_buf, dtype=np.float64)[:n_k]
-        out_view = np.frombuffer(out_buf, dtype=np.float64)[:n_u]
+        key = (tuple(unknowns), tuple(knowns))
+        bufs = self._directional.get(key)
+        if bufs is None:
+            n_u, n_k = len(unknowns), len(knowns)
+            seed_buf = _array(ctypes.c_double, [0.0] * n_k)
+            out_buf = _array(ctypes.c_double, [0.0] * n_u)
+            bufs = self._directional[key] = (
+                _array(self._vr_type, unknowns),
+                n_u,
+                _array(self._vr_type, knowns),
+                n_k,
+                seed_buf,
+                np.frombuffer(seed_buf, dtype=np.float64)[:n_k],
+                out_buf,
+                np.frombuffer(out_buf, dtype=np.float64)[:n_u],
+            )
+        u_vrs, n_u, k_vrs, n_k, seed_buf, seed_view, out_buf, out_view = bufs
+        seed_view[:] = seed
         fmu = self._fmu
         if self._fmi3:
-            call = fmu.fmi3GetDirectionalDerivative
-
-            def query(seed: Sequence[float]) -> np.ndarray:
-                seed_view[:] = seed
-                call(fmu.component, u_vrs, n_u, k_vrs, n_k, seed_buf, n_k, out_buf, n_u)
-                return out_view
-
+            fmu.fmi3GetDirectionalDerivative(
+                fmu.component, u_vrs, n_u, k_vrs, n_k, seed_buf, n_k, out_buf, n_u
+            )
         else:
-            call = fmu.fmi2GetDirectionalDerivative
-
-            def query(seed: Sequence[float]) -> np.ndarray:
-                seed_view[:] = seed
-                call(fmu.component, u_vrs, n_u, k_vrs, n_k, seed_buf, out_buf)
-                return out_view
-
-        return query
+            fmu.fmi2GetDirectionalDerivative(
+                fmu.component, u_vrs, n_u, k_vrs, n_k, seed_buf, out_buf
+            )
+        return out_view

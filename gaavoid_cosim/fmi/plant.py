@@ -24,10 +24,15 @@ else ``delta0`` for ``course0``), initialises, and checks that the plant
 really starts there.
 
 Speed sensitivity ``dv/du`` over one frame (the self-tuning PID needs it):
-from the FMU's directional derivatives (ME: the zero-order-hold response of
-the linearisation), else by a central finite difference over one ``doStep``
-with the FMU state saved and restored (CS with ``canGetAndSetFMUState``), else
-``None`` (the controller then uses its nominal value).
+from the FMU's directional derivatives of its equations, under either
+interface (the zero-order-hold response of the linearisation), else by a
+central finite difference over one ``doStep`` with the FMU state saved and
+restored (CS with ``canGetAndSetFMUState``), else ``None`` (the controller then
+uses its nominal value).
+
+The per-frame calls (set the inputs, step, read the outputs, the directional
+derivatives) go through fmpy's FMI functions on buffers made once per instance
+(:class:`~gaavoid_cosim.fmi.calls.FrameCalls`).
 
 Every fault becomes one :class:`PlantError` subclass whose message names the
 FMU and the variable or call at fault.
@@ -1742,12 +1747,13 @@ class Plant:
         The total torque ``u`` is split equally over the four wheels (through
         the mapping, if any).
 
-        * ME with directional derivatives: the linearisation ``A = df/dx``,
+        * Directional derivatives (either interface): the linearisation ``A = df/dx``,
           ``b = df/du``, ``c = dv/dx``, ``d = dv/du`` at the current point gives
           the zero-order-hold response ``c (int_0^h e^{A t} dt) b + d``; for a
           plant whose speed is a state with ``a = d(dv/dt)/dv`` this is
           ``b (e^{a h} - 1) / a``.
-        * CS with FMU state save/restore: a central difference of the speed
+        * CS with FMU state save/restore and no directional derivatives: a
+          central difference of the speed
           after one ``doStep`` of length ``h`` with the total torque changed by
           +-:data:`FD_TORQUE_STEP` / 2; the state is restored afterwards.
 
@@ -1784,16 +1790,9 @@ class Plant:
         dd = self._calls.directional
         if s["scalar"]:
             # der(v) = f(v, u): two calls give the exact closed form
-            queries = s.get("queries")
-            if queries is None or queries[0] is not self._calls:
-                der_v = s["ders"][s["v_state"]]
-                queries = s["queries"] = (
-                    self._calls,
-                    self._calls.directional_query([der_v], [s["v"]]),
-                    self._calls.directional_query([der_v], s["in_vrs"]),
-                )
-            av = float(queries[1]((1.0,))[0])
-            bv = float(queries[2](s["in_seed"])[0])
+            der_v = s["ders"][s["v_state"]]
+            av = float(dd([der_v], [s["v"]], [1.0])[0])
+            bv = float(dd([der_v], s["in_vrs"], s["in_seed"])[0])
             if not (math.isfinite(av) and math.isfinite(bv)):
                 return None
             sens = bv * h if abs(av * h) < 1e-9 else bv * math.expm1(av * h) / av
