@@ -296,3 +296,50 @@ def test_name_based_derivatives(reference_fmu: Path) -> None:
     assert b == pytest.approx(1.0 / (p.r_w * m_eff), rel=1e-12)
     rolling = p.c_rr * p.m * p.g * math.tanh(2.0 / p.v_eps)
     assert dv == pytest.approx((1.0 / p.r_w - rolling - p.b_v * 2.0) / m_eff, rel=1e-12)
+
+
+def test_a_freed_instance_leaves_the_binary_of_an_own_fmu_for_the_next(
+    tmp_path: Path, reference_fmu: Path
+) -> None:
+    """Runs of one process reuse the loaded binary, and a reused one starts afresh."""
+    fmu = tmp_path / "reuse.fmu"  # a path of its own: no other plant of this process shares it
+    shutil.copy(reference_fmu, fmu)
+    profile = input_profile(30)
+    runs, binaries, folders = [], [], []
+    for _ in range(3):
+        with Plant(fmu) as plant:
+            assert plant._reuse_binary  # built by plant_models.export
+            plant.reset_pose(5.0, 1.0, math.pi / 2)
+            runs.append(_run_profile(plant, profile))
+            binaries.append(plant._fmu)
+            folders.append(plant._unzip_dir)
+    assert binaries[1] is binaries[0] and binaries[2] is binaries[0]
+    assert folders[0] == folders[1] == folders[2] and Path(folders[0]).is_dir()
+    np.testing.assert_array_equal(runs[0], runs[1])
+    np.testing.assert_array_equal(runs[0], runs[2])
+    # two plants at once: each has its own binary object (an instance each)
+    with Plant(fmu) as a, Plant(fmu) as b:
+        a.reset_pose(5.0, 1.0, math.pi / 2)
+        b.reset_pose(5.0, 1.0, math.pi / 2)
+        assert a._fmu is not b._fmu
+        np.testing.assert_array_equal(_run_profile(a, profile), runs[0])
+        np.testing.assert_array_equal(_run_profile(b, profile), runs[0])
+
+
+def test_a_foreign_fmu_unloads_its_binary_with_its_instance(
+    tmp_path: Path, reference_fmu: Path
+) -> None:
+    def edit(name: str, data: bytes) -> bytes:
+        if name != "modelDescription.xml":
+            return data
+        return data.replace(b"+ plant_models.export", b"+ another exporter")
+
+    foreign = _rewrite(reference_fmu, tmp_path / "foreign.fmu", edit)
+    with Plant(foreign) as plant:
+        assert not plant._reuse_binary
+        plant.reset_pose(5.0, 1.0, math.pi / 2)
+        first = plant._fmu
+        plant.reset_pose(5.0, 1.0, math.pi / 2)
+        assert plant._fmu is not first
+        where = Path(plant._unzip_dir)
+    assert not where.exists()  # its last user removed the unpacked files

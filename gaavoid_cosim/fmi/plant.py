@@ -450,7 +450,9 @@ def acquire_extraction(path: str | Path) -> str:
 
     Each call must be paired with :func:`release_extraction`; the folder is
     removed when its last user releases it, and in any case when the process
-    exits.  A folder left by a process that died without cleaning up is
+    exits.  A folder of one of the project's own FMUs whose binary stays
+    loaded for the next instance (:class:`Plant` keeps it after ``close``)
+    stays until the process exits.  A folder left by a process that died without cleaning up is
     removed by the next extraction in any process (:func:`reap_stale_extractions`).
 
     Raises
