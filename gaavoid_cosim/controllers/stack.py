@@ -280,7 +280,7 @@ class PaperController:
         t0 = time.perf_counter()
         v_plan = np.asarray(self.planner.step(t, inputs), dtype=float)
         planner_time = time.perf_counter() - t0
-        if v_plan.shape != (2,) or not (math.isfinite(v_plan[0]) and math.isfinite(v_plan[1])):
+        if v_plan.shape != (2,) or not all(map(math.isfinite, v_plan.tolist())):
             raise ValueError(
                 f"planner {type(self.planner).__name__} returned {v_plan!r} at t = {t:.3f} s; "
                 "a planner must return a finite velocity [vx, vy] in m/s"

@@ -47,7 +47,8 @@ class RobotState:
     @property
     def velocity(self) -> np.ndarray:
         """Velocity vector ``v * [cos(course), sin(course)]``, m/s."""
-        return self.v * np.array([np.cos(self.course), np.sin(self.course)])
+        v, course = self.v, self.course
+        return np.array([v * np.cos(course), v * np.sin(course)])  # the same products
 
 
 @dataclass(frozen=True)
