@@ -76,7 +76,10 @@ Episode end
 ``terminated`` when the robot centre is in the goal box, or when the plant faults (then the
 reward of that frame is 0, the observation is the last valid one and ``info["error"]`` says
 what failed).  ``truncated`` when the simulated time reaches ``duration`` (default the
-scenario's timeout, 60 s for ``"paper"``) without either.
+scenario's timeout, 60 s for ``"paper"``) without either.  The registration's
+``max_episode_steps`` is :data:`MAX_EPISODE_STEPS` (1800, the paper's 60 s), so
+``gymnasium.make`` adds a ``TimeLimit`` that ends the default episode on the same step; for a
+longer episode pass ``max_episode_steps=env.unwrapped.episode_steps`` (or ``-1``) as well.
 
 Seeding
 -------
@@ -106,6 +109,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 
 try:
@@ -119,14 +123,20 @@ except ImportError as exc:  # pragma: no cover - exercised in a subprocess by th
 
 from gaavoid_cosim.core.signals import RobotState
 from gaavoid_cosim.experiments.config import RunConfig
-from gaavoid_cosim.experiments.cosim import CoSimulation
+from gaavoid_cosim.experiments.cosim import CoSimulation, run_frames
 from gaavoid_cosim.experiments.result import RunResult
 from gaavoid_cosim.world.geometry import footprint_disk_distance
 
-__all__ = ["ENV_ID", "EnvSettings", "PaperObstaclesEnv"]
+__all__ = ["ENV_ID", "MAX_EPISODE_STEPS", "EnvSettings", "PaperObstaclesEnv"]
 
 #: The registered id.
 ENV_ID = "gaavoid/PaperObstacles-v0"
+
+#: ``max_episode_steps`` of the registration: the default episode's frames, the ``"paper"``
+#: scenario's 60 s timeout at 30 frames per second.  ``gymnasium.make`` wraps the
+#: environment in a ``TimeLimit`` of that many steps; a longer episode needs its own
+#: ``gymnasium.make(..., max_episode_steps=n)`` (``env.unwrapped.episode_steps``).
+MAX_EPISODE_STEPS = 1800
 
 #: RunConfig fields that only the built-in planners read; the agent is the planner here.
 _PLANNER_FIELDS = ("planner", "weights", "population", "generations")
@@ -158,6 +168,114 @@ _SLOT: tuple[tuple[str, str], ...] = (
     ("clearance", "m"),
     ("present", "1"),
 )
+
+
+# --------------------------------------------------------------------------- the frame's kernel
+#
+# One compiled call per step computes what the environment adds to a frame: the signed
+# footprint-to-disk distance of every obstacle (contacts, their onsets, the smallest
+# clearance), the goal distance, and the observation with its obstacle slots, cast to
+# float32 and clipped to the bounds.  It does the numpy forms' arithmetic in their order --
+# ``footprint_disk_distance`` and ``Goal.distance`` (``math.hypot`` compiled matches
+# ``np.hypot`` bit for bit), ``np.argsort(kind="stable")`` (a stable insertion sort), the
+# float32 cast and ``np.clip`` -- so the numbers are the same to the last bit (the tests
+# compare both).  Trigonometry and the filter's output are computed outside, as before.
+
+
+def _rect_sdf(px, py, a, b):  # pragma: no cover - compiled
+    """``rectangle_sdf`` of one point ``(px, py)`` to the rectangle of half extents ``(a, b)``."""
+    qx = abs(px) - a
+    qy = abs(py) - b
+    outside = math.hypot(max(qx, 0.0), max(qy, 0.0))
+    inside = min(max(qx, qy), 0.0)
+    return outside + inside
+
+
+def _clearance(cx, cy, r, x, y, c, s, a, b):  # pragma: no cover - compiled
+    """``footprint_disk_distance`` of one disk: centre ``(cx, cy)``, radius ``r``."""
+    dx = cx - x
+    dy = cy - y
+    return _rect_sdf(c * dx + s * dy, -s * dx + c * dy, a, b) - r
+
+
+def _clip32(value, lo, hi):  # pragma: no cover - compiled
+    """``np.clip`` of one float32 (NaN kept; a tie keeps the bound, as numpy's loop does)."""
+    if value != value:
+        return value
+    m = value if value > lo else lo
+    if m != m:
+        return m
+    return m if m < hi else hi
+
+
+def _frame_kernel(
+    head, world_pos, world_r, contact, seen_pos, seen_vel, seen_r, fp, goal, low, high, order, obs
+):  # pragma: no cover - compiled
+    # fp: x, y, cos psi, sin psi (np.cos/np.sin), half length, half width of the footprint
+    # goal: centre x, y and half sizes of the goal box
+    x, y, c, s, a, b = fp[0], fp[1], fp[2], fp[3], fp[4], fp[5]
+    n = world_pos.shape[0]
+    onsets = 0
+    touching = 0
+    nearest = math.inf
+    for i in range(n):
+        d = _clearance(world_pos[i, 0], world_pos[i, 1], world_r[i], x, y, c, s, a, b)
+        now = d <= 0.0
+        if now:
+            touching += 1
+            if not contact[i]:
+                onsets += 1
+        contact[i] = now
+        if d < nearest or d != d:
+            nearest = d
+    d_goal = max(_rect_sdf(x - goal[0], y - goal[1], goal[2], goal[3]), 0.0)
+    h = head.shape[0]
+    for j in range(h):
+        obs[j] = np.float32(head[j])
+    for j in range(h, obs.shape[0]):
+        obs[j] = np.float32(0.0)
+    k = (obs.shape[0] - h) // 7
+    m = seen_pos.shape[0]
+    if k > 0 and m > 0:
+        dist = np.empty(m)
+        for i in range(m):
+            dist[i] = _clearance(seen_pos[i, 0], seen_pos[i, 1], seen_r[i], x, y, c, s, a, b)
+            # stable insertion: after every earlier obstacle of equal clearance
+            j = i
+            while j > 0 and dist[i] < dist[order[j - 1]]:
+                order[j] = order[j - 1]
+                j -= 1
+            order[j] = i
+        for slot in range(min(k, m)):
+            i = order[slot]
+            base = h + 7 * slot
+            obs[base] = np.float32(seen_pos[i, 0] - x)
+            obs[base + 1] = np.float32(seen_pos[i, 1] - y)
+            obs[base + 2] = np.float32(seen_vel[i, 0])
+            obs[base + 3] = np.float32(seen_vel[i, 1])
+            obs[base + 4] = np.float32(seen_r[i])
+            obs[base + 5] = np.float32(dist[i])
+            obs[base + 6] = np.float32(1.0)
+    for j in range(obs.shape[0]):
+        obs[j] = _clip32(obs[j], low[j], high[j])
+    return onsets, touching, nearest, d_goal
+
+
+def _compile(fn):
+    try:
+        return numba.njit(cache=True, error_model="numpy", nogil=True)(fn)
+    except RuntimeError:  # no writable cache location: compile in every process
+        return numba.njit(cache=False, error_model="numpy", nogil=True)(fn)
+
+
+# The helpers are compiled into the kernel (numba reads these globals when it compiles it).
+_rect_sdf = _compile(_rect_sdf)
+_clearance = _compile(_clearance)
+_clip32 = _compile(_clip32)
+#: ``frame_kernel(head, world_pos, world_r, contact, seen_pos, seen_vel, seen_r, fp, goal,
+#: low, high, order, obs) -> (onsets, in_contact, min_clearance, goal_distance)``: updates
+#: ``contact`` (bool, one per obstacle) and writes the observation to ``obs`` (float32).
+frame_kernel = _compile(_frame_kernel)
 
 
 @dataclass(frozen=True)
@@ -210,9 +328,10 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         Seed of the first episode when ``reset`` is given none, >= 0.
     duration : float, optional
         Episode length limit, s; default the scenario's timeout.
-    period, pid, plant_map, rtol
-        The :class:`RunConfig` fields of the stack below the planner: filter period ``M``
-        (frames), ``"adaptive"`` or ``"fixed"`` PID, mapping file, solver tolerance.
+    period, pid, plant_map, rtol, interface
+        The :class:`RunConfig` fields of the stack below the planner and of the plant: filter
+        period ``M`` (frames), ``"adaptive"`` or ``"fixed"`` PID, mapping file, solver
+        tolerance, FMI interface (``"auto"``, ``"me"`` or ``"cs"``).
     n_obstacles, progress_weight, contact_penalty, goal_bonus
         :class:`EnvSettings`.
     render_mode : None
@@ -248,12 +367,12 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
                 "where the agent is the planner (settings of the stack below it: period, pid, "
                 "plant_map, rtol)"
             )
-        unknown = sorted(set(run_config) - {"period", "pid", "plant_map", "rtol"})
+        unknown = sorted(set(run_config) - {"period", "pid", "plant_map", "rtol", "interface"})
         if unknown:
             raise TypeError(
                 f"unknown setting(s) {', '.join(unknown)} of {ENV_ID}; known: scenario, plant, "
-                "seed, duration, period, pid, plant_map, rtol, n_obstacles, progress_weight, "
-                "contact_penalty, goal_bonus"
+                "seed, duration, period, pid, plant_map, rtol, interface, n_obstacles, "
+                "progress_weight, contact_penalty, goal_bonus"
             )
         if render_mode is not None:
             raise ValueError(
@@ -269,6 +388,7 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self.scenario = self.sim.scenario
         self._v_max = float(self.sim.controller.config.planner.v_max)  # type: ignore[attr-defined]
         self._limit = float(duration) if duration is not None else self.scenario.run.timeout
+        self._steps = run_frames(self.scenario, self._limit)[1]
         self._half = self.scenario.robot.half_extents
         self.action_space = spaces.Box(-self._v_max, self._v_max, shape=(2,), dtype=np.float32)
         self._low, self._high = self._bounds()
@@ -279,8 +399,39 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self._contacts = 0
         self._last_action = np.zeros(2)
         self._last_obs: np.ndarray | None = None
+        # Per-step constants and buffers of the frame's kernel.
+        n = self.scenario.n_obstacles
+        self._radii = np.zeros(n)
+        self._positions = np.zeros((n, 2))
+        self._order = np.zeros(n, dtype=np.int64)
+        self._fp = np.zeros(6)
+        self._fp[4:] = self._half
+        goal = self.scenario.goal
+        self._goal = np.array([*np.asarray(goal.center, dtype=float), *goal.half_extents])
+        self._goal_center = (float(self._goal[0]), float(self._goal[1]))
+        self._goal_distance = math.nan
+        # The filter's weights and their sums, by the number of samples in its window.
+        reference = self.sim.controller.reference  # type: ignore[attr-defined]
+        weights = reference.weights
+        self._reference = reference
+        self._weights = [(w, w.sum()) for w in (weights[:k] for k in range(len(weights) + 1))]
 
     # ------------------------------------------------------------------ spaces
+    @property
+    def duration(self) -> float:
+        """The episode length limit, s (``truncated`` when the simulated time reaches it)."""
+        return self._limit
+
+    @property
+    def episode_steps(self) -> int:
+        """Steps of an episode that runs to its ``duration`` (frames of ``h`` s)."""
+        return self._steps
+
+    @property
+    def last_velocity(self) -> np.ndarray:
+        """The last action after clipping: the velocity given to the stack, m/s (a copy)."""
+        return np.array(self._last_action, dtype=float)
+
     @property
     def labels(self) -> tuple[str, ...]:
         """Every observation entry as ``"name [unit]"``, in order."""
@@ -349,12 +500,25 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         if self.sim.error is not None:
             raise RuntimeError(f"the plant failed at reset: {self.sim.error}")
         self._last_action = np.zeros(2)
-        distances = self._clearances(state)
-        self._contact = distances <= 0.0
-        self._contacts = int(np.count_nonzero(self._contact))
-        obs = self._observe(state)
+        world = self.sim.world
+        self._radii = world.radii
+        self._positions = np.zeros((len(self._radii), 2))
+        self._order = np.zeros(len(self._radii), dtype=np.int64)
+        self._contact = np.zeros(len(self._radii), dtype=bool)
+        obs, onsets, touching, nearest = self._frame(state)
+        self._contacts = onsets
         self._last_obs = obs
-        return obs.copy(), self._info(state, distances)
+        info = {
+            "t": self.sim.t,
+            "seed": self._episode_seed,
+            "reached_goal": self.sim.reached_goal,
+            "contacts": self._contacts,
+            "in_contact": touching,
+            "min_clearance": nearest,
+            "goal_distance": self._goal_distance,
+            "error": self.sim.error,
+        }
+        return obs.copy(), info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Hold the desired velocity ``action`` (m/s) for one frame.
@@ -366,37 +530,40 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         """
         if self._last_obs is None:
             raise RuntimeError("call reset() before step()")
-        a = np.asarray(action, dtype=float).reshape(-1)
-        if a.shape != (2,) or not np.all(np.isfinite(a)):
-            raise ValueError(f"action must be a finite [vx, vy] in m/s, got {action!r}")
-        velocity = self._clip(a)
-        before = self.sim.state
-        d_before = float(self.scenario.goal.distance(before.position))
-        state = self.sim.step(velocity=velocity)
+        velocity = self._clip(self._checked(action))
+        sim = self.sim
+        before = sim.state
+        d_before = self._goal_distance  # of ``before``: the last state observed
+        state = sim.step(velocity=velocity)
         self._last_action = velocity
-        if self.sim.error is not None:
+        error = sim.error
+        if error is not None:
             info = self._info(before, self._clearances(before))
             info["reward_terms"] = {"progress": 0.0, "contact": 0.0, "goal": 0.0}
             return self._last_obs.copy(), 0.0, True, False, info
-        distances = self._clearances(state)
-        contact = distances <= 0.0
-        onsets = int(np.count_nonzero(contact & ~self._contact))
-        self._contact = contact
+        obs, onsets, touching, nearest = self._frame(state)
         self._contacts += onsets
-        reached = self.sim.reached_goal
+        reached = sim.reached_goal
         s = self.settings
         terms = {
-            "progress": s.progress_weight
-            * (d_before - float(self.scenario.goal.distance(state.position))),
+            "progress": s.progress_weight * (d_before - self._goal_distance),
             "contact": -s.contact_penalty * onsets,
             "goal": s.goal_bonus if reached else 0.0,
         }
-        obs = self._observe(state)
         self._last_obs = obs
-        info = self._info(state, distances)
-        info["reward_terms"] = terms
+        info = {
+            "t": sim.t,
+            "seed": self._episode_seed,
+            "reached_goal": reached,
+            "contacts": self._contacts,
+            "in_contact": touching,
+            "min_clearance": nearest,
+            "goal_distance": self._goal_distance,
+            "error": error,
+            "reward_terms": terms,
+        }
         reward = float(terms["progress"] + terms["contact"] + terms["goal"])
-        return obs.copy(), reward, bool(reached), bool(self.sim.truncated), info
+        return obs.copy(), reward, bool(reached), bool(sim.truncated), info
 
     def close(self) -> None:
         """End the episode (the plant stays loaded in this process for the next environment)."""
@@ -408,10 +575,80 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         return self.sim.result()
 
     # ------------------------------------------------------------------ helpers
-    def _clip(self, a: np.ndarray) -> np.ndarray:
-        a = np.clip(a, -self._v_max, self._v_max)
-        speed = math.hypot(a[0], a[1])
-        return a * (self._v_max / speed) if speed > self._v_max else a
+    @staticmethod
+    def _checked(action: Any) -> tuple[float, float]:
+        """The action as two finite floats, m/s; anything else is refused with its value."""
+        if type(action) is np.ndarray and action.shape == (2,) and action.dtype.kind == "f":
+            vx, vy = float(action[0]), float(action[1])
+        else:
+            a = np.asarray(action, dtype=float).reshape(-1)
+            if a.shape != (2,):
+                raise ValueError(f"action must be a finite [vx, vy] in m/s, got {action!r}")
+            vx, vy = float(a[0]), float(a[1])
+        if not (math.isfinite(vx) and math.isfinite(vy)):
+            raise ValueError(f"action must be a finite [vx, vy] in m/s, got {action!r}")
+        return vx, vy
+
+    def _clip(self, a: tuple[float, float]) -> np.ndarray:
+        """Clip to the box, then scale onto the disk ``|v| <= v_max`` (direction kept), m/s."""
+        v = self._v_max
+        vx = min(max(a[0], -v), v)
+        vy = min(max(a[1], -v), v)
+        speed = math.hypot(vx, vy)
+        if speed > v:
+            scale = v / speed
+            return np.array([vx * scale, vy * scale])
+        return np.array([vx, vy])
+
+    def _frame(self, state: RobotState) -> tuple[np.ndarray, int, int, float]:
+        """The observation of ``state``, the contact onsets and contacts now, the min clearance.
+
+        Updates the contact flags and :attr:`_goal_distance`, m.
+        """
+        x, y, psi = state.x, state.y, state.psi
+        world = self.sim.world
+        world.copy_positions(self._positions)
+        seen = world.perceive_xy(x, y)
+        course = state.course
+        reference = self._reference
+        n = reference.count
+        if n:
+            w, total = self._weights[n]
+            v_ref = (w @ reference.history[:n]) / total
+            v_ref_x, v_ref_y = v_ref[0], v_ref[1]
+        else:
+            v_ref_x = v_ref_y = 0.0
+        gx, gy = self._goal_center
+        last = self._last_action
+        head = np.array(
+            (
+                x,
+                y,
+                state.v,
+                math.cos(course),
+                math.sin(course),
+                math.cos(psi),
+                math.sin(psi),
+                gx - x,
+                gy - y,
+                v_ref_x,
+                v_ref_y,
+                last[0],
+                last[1],
+                max(self._limit - self.sim.t, 0.0),
+            )
+        )
+        fp = self._fp
+        fp[0], fp[1] = x, y
+        p = np.float64(psi)  # the footprint turns by numpy's cos and sin, as before
+        fp[2], fp[3] = np.cos(p), np.sin(p)
+        obs = np.empty(len(self._low), dtype=np.float32)
+        onsets, touching, nearest, self._goal_distance = frame_kernel(
+            head, self._positions, self._radii, self._contact,
+            seen.positions, seen.velocities, seen.radii,
+            fp, self._goal, self._low, self._high, self._order, obs,
+        )  # fmt: skip
+        return obs, onsets, touching, nearest
 
     def _clearances(self, state: RobotState) -> np.ndarray:
         obstacles = self.sim.world.obstacles()
@@ -420,48 +657,6 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         return footprint_disk_distance(
             state.x, state.y, state.psi, self._half, obstacles.positions, obstacles.radii
         )
-
-    def _v_ref(self) -> np.ndarray:
-        reference = self.sim.controller.reference  # type: ignore[attr-defined]
-        n = reference.count
-        if n == 0:
-            return np.zeros(2)
-        w = reference.weights[:n]
-        return np.asarray((w @ reference.history[:n]) / w.sum())
-
-    def _observe(self, state: RobotState) -> np.ndarray:
-        goal = np.asarray(self.scenario.goal.center, dtype=float) - state.position
-        head = [
-            state.x,
-            state.y,
-            state.v,
-            math.cos(state.course),
-            math.sin(state.course),
-            math.cos(state.psi),
-            math.sin(state.psi),
-            goal[0],
-            goal[1],
-            *self._v_ref(),
-            *self._last_action,
-            max(self._limit - self.sim.t, 0.0),
-        ]
-        k = self.settings.n_obstacles
-        slots = np.zeros((k, len(_SLOT)))
-        perceived = self.sim.world.perceive(state.position)
-        if k and len(perceived):
-            clearance = footprint_disk_distance(
-                state.x, state.y, state.psi, self._half, perceived.positions, perceived.radii
-            )
-            nearest = np.argsort(clearance, kind="stable")[:k]
-            n = len(nearest)
-            slots[:n, 0:2] = perceived.positions[nearest] - state.position
-            slots[:n, 2:4] = perceived.velocities[nearest]
-            slots[:n, 4] = perceived.radii[nearest]
-            slots[:n, 5] = clearance[nearest]
-            slots[:n, 6] = 1.0
-        obs = np.concatenate([np.asarray(head, dtype=float), slots.reshape(-1)])
-        # float32 rounding may step a value just past an exact bound; nothing else can.
-        return np.clip(obs.astype(np.float32), self._low, self._high)
 
     def _info(self, state: RobotState, distances: np.ndarray) -> dict[str, Any]:
         return {
@@ -477,4 +672,8 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
 
 
 if ENV_ID not in gymnasium.registry:
-    gymnasium.register(id=ENV_ID, entry_point="gaavoid_cosim.gym:PaperObstaclesEnv")
+    gymnasium.register(
+        id=ENV_ID,
+        entry_point="gaavoid_cosim.gym:PaperObstaclesEnv",
+        max_episode_steps=MAX_EPISODE_STEPS,
+    )

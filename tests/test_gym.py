@@ -14,8 +14,9 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import gaavoid_cosim.world
-from gaavoid_cosim.gym import ENV_ID, PaperObstaclesEnv
+from gaavoid_cosim.gym import ENV_ID, MAX_EPISODE_STEPS, PaperObstaclesEnv
 from gaavoid_cosim.world import World, load_scenario
+from gaavoid_cosim.world.geometry import footprint_disk_distance
 
 PAPER_TOML = Path(gaavoid_cosim.world.__file__).parent / "scenarios" / "paper.toml"
 
@@ -309,3 +310,140 @@ def test_missing_gymnasium_names_the_extra() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert 'pip install "gaavoid-cosim[gym]"' in out.stdout
+
+
+def test_registration_limits_the_default_episode_where_the_env_does(reference_fmu: Path) -> None:
+    spec = gymnasium.spec(ENV_ID)
+    paper = load_scenario("paper")
+    assert spec.max_episode_steps == MAX_EPISODE_STEPS
+    assert MAX_EPISODE_STEPS == round(paper.run.timeout * paper.run.frame_rate)
+    env = gymnasium.make(ENV_ID, plant=reference_fmu)
+    assert env.spec is not None and env.spec.max_episode_steps == MAX_EPISODE_STEPS
+    assert env.unwrapped.episode_steps == MAX_EPISODE_STEPS
+    env.reset(seed=0)
+    steps, truncated, terminated, info = 0, False, False, {}
+    while not (terminated or truncated):
+        _, _, terminated, truncated, info = env.step(np.zeros(2, dtype=np.float32))
+        steps += 1
+    # the environment's own limit and gymnasium's TimeLimit end the episode on the same step
+    assert (steps, terminated, truncated) == (MAX_EPISODE_STEPS, False, True)
+    assert info["t"] == pytest.approx(paper.run.timeout) and env.unwrapped.sim.truncated
+    # a longer episode is limited by what make is told
+    longer = gymnasium.make(ENV_ID, plant=reference_fmu, duration=70.0, max_episode_steps=2100)
+    assert longer.spec.max_episode_steps == longer.unwrapped.episode_steps == 2100
+
+
+def test_interface_is_a_setting(reference_fmu: Path) -> None:
+    me = PaperObstaclesEnv(plant=reference_fmu, duration=0.5, interface="me")
+    cs = PaperObstaclesEnv(plant=reference_fmu, duration=0.5, interface="cs")
+    assert me.config.interface == "me" and cs.config.interface == "cs"
+    a, b = _episode(me, seed=4, n=15), _episode(cs, seed=4, n=15)
+    assert len(a) == len(b) == 16 and a[-1][3] and b[-1][3]  # both truncated at 0.5 s
+    # two integrators of one model: the same episode to well within a millimetre
+    np.testing.assert_allclose(a[-1][0][:2], b[-1][0][:2], atol=1e-3)
+    with pytest.raises(ValueError, match="interface must be one of"):
+        PaperObstaclesEnv(plant=reference_fmu, interface="fmi2")
+
+
+def _numpy_frame(env: PaperObstaclesEnv, state, world_pos, world_r, seen, contact_before):
+    """The observation, onsets, contacts, min clearance and goal distance in numpy forms.
+
+    The environment's per-step quantities as it computed them before its frame kernel:
+    footprint_disk_distance, Goal.distance, a stable argsort, a float32 cast and np.clip.
+    """
+    half = env.scenario.robot.half_extents
+    d_all = footprint_disk_distance(state.x, state.y, state.psi, half, world_pos, world_r)
+    contact = d_all <= 0.0
+    onsets = int(np.count_nonzero(contact & ~contact_before))
+    nearest = float(d_all.min()) if d_all.size else math.inf
+    goal = env.scenario.goal
+    d_goal = float(goal.distance(np.array([state.x, state.y])))
+    head = np.asarray(
+        [
+            state.x,
+            state.y,
+            state.v,
+            math.cos(state.course),
+            math.sin(state.course),
+            math.cos(state.psi),
+            math.sin(state.psi),
+            *(np.asarray(goal.center, dtype=float) - np.array([state.x, state.y])),
+            0.25,
+            -0.5,
+            1.0,
+            2.0,
+            3.0,
+        ],
+        dtype=float,
+    )
+    k = env.settings.n_obstacles
+    slots = np.zeros((k, 7))
+    if k and len(seen[2]):
+        pos, vel, r = seen
+        clearance = footprint_disk_distance(state.x, state.y, state.psi, half, pos, r)
+        order = np.argsort(clearance, kind="stable")[:k]
+        n = len(order)
+        slots[:n, 0:2] = pos[order] - np.array([state.x, state.y])
+        slots[:n, 2:4] = vel[order]
+        slots[:n, 4] = r[order]
+        slots[:n, 5] = clearance[order]
+        slots[:n, 6] = 1.0
+    obs = np.concatenate([head, slots.reshape(-1)]).astype(np.float32)
+    obs = np.clip(obs, env._low, env._high)
+    return obs, onsets, int(np.count_nonzero(contact)), nearest, d_goal, contact
+
+
+@pytest.mark.parametrize("k", [0, 3, 20])
+def test_frame_kernel_matches_the_numpy_forms_bit_for_bit(reference_fmu: Path, k: int) -> None:
+    from gaavoid_cosim.core.signals import RobotState
+    from gaavoid_cosim.gym import frame_kernel
+
+    env = PaperObstaclesEnv(plant=reference_fmu, duration=1.0, n_obstacles=k)
+    rng = np.random.default_rng(11)
+    for trial in range(300):
+        n = int(rng.integers(0, 12))
+        world_pos = rng.uniform(-1.0, 6.0, size=(n, 2))
+        if n > 3:  # equal clearances: the nearest-first order must be the stable one
+            world_pos[1] = world_pos[0]
+        world_r = rng.choice([0.0, 0.2, 0.3, 0.5], size=n)
+        vel = rng.uniform(-1.0, 1.0, size=(n, 2))
+        keep = rng.random(n) < 0.7
+        seen = (world_pos[keep], vel[keep], world_r[keep])
+        x, y = rng.uniform(0.0, 5.0, size=2)
+        if n and trial % 7 == 0:  # a disk centred on the robot: deepest contact
+            x, y = world_pos[-1]
+        psi = float(rng.uniform(-10.0, 10.0))
+        state = RobotState(float(x), float(y), psi, float(rng.uniform(-1, 4)), 1.0, 0.0)
+        contact = rng.random(n) < 0.3
+        want = _numpy_frame(env, state, world_pos, world_r, seen, contact.copy())
+        head = np.array(
+            [
+                state.x,
+                state.y,
+                state.v,
+                math.cos(state.course),
+                math.sin(state.course),
+                math.cos(psi),
+                math.sin(psi),
+                env._goal[0] - state.x,
+                env._goal[1] - state.y,
+                0.25,
+                -0.5,
+                1.0,
+                2.0,
+                3.0,
+            ]
+        )
+        fp = np.array(
+            [state.x, state.y, np.cos(np.float64(psi)), np.sin(np.float64(psi)), 0.4, 0.4]
+        )
+        obs = np.empty(len(env._low), dtype=np.float32)
+        got = frame_kernel(
+            head, world_pos, world_r, contact, *seen, fp, env._goal, env._low, env._high,
+            np.zeros(n, dtype=np.int64), obs,
+        )  # fmt: skip
+        assert obs.tobytes() == want[0].tobytes()
+        assert got[0] == want[1] and got[1] == want[2]
+        assert math.copysign(1.0, got[2]) == math.copysign(1.0, want[3])
+        assert got[2] == want[3] and got[3] == want[4]
+        np.testing.assert_array_equal(contact, want[5])

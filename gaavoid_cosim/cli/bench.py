@@ -1,4 +1,4 @@
-"""``gaavoid bench stepping|planner|sweep``: benchmarks printed as ratios measured in one run."""
+"""``gaavoid bench stepping|planner|sweep|gym``: benchmarks printed as ratios from one run."""
 
 from __future__ import annotations
 
@@ -26,10 +26,10 @@ def _names(text: str) -> list[str]:
 
 
 def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    """Register ``gaavoid bench`` and its three benchmarks."""
+    """Register ``gaavoid bench`` and its benchmarks."""
     bench = add_command(subparsers, "bench", help="benchmarks printed as ratios from one run")
     group = bench.add_subparsers(
-        dest="what", required=True, metavar="{stepping,planner,sweep,frame}"
+        dest="what", required=True, metavar="{stepping,planner,sweep,gym,frame}"
     )
     plant_help = "FMU file (default: the reference plant)"
 
@@ -116,6 +116,28 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_bench)
+
+    p = add_command(
+        group,
+        "gym",
+        help="the Gymnasium env's steps/s with random actions against CoSimulation and the plant",
+    )
+    p.add_argument("--plant", default=None, help=plant_help)
+    p.add_argument("--scenario", default="paper", help="packaged scenario name or scenario file")
+    p.add_argument(
+        "--steps", type=integer("--steps", 1), default=3000, help="env steps per timed loop"
+    )
+    p.add_argument(
+        "--repeats", type=integer("--repeats", 1), default=3, help="timed loops per row (median)"
+    )
+    p.add_argument(
+        "--seed",
+        type=integer("--seed", 0),
+        default=0,
+        help="seed of the first episode and of the action space",
+    )
+    add_interface_option(p)
+    p.set_defaults(func=cmd_bench, no_progress=True)
     p = add_command(
         group,
         "frame",
@@ -179,6 +201,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         )
     elif args.what == "planner":
         _bench_planner(args, plant_path, checked_interface, progress)
+    elif args.what == "gym":
+        _bench_gym(args, plant_path, checked_interface)
     elif args.what == "frame":
         _bench_frame(args, plant_path, checked_interface, progress)
     return EXIT_OK
@@ -218,6 +242,28 @@ def _bench_planner(args: argparse.Namespace, plant_path, checked_interface, prog
     if out is not None:
         out.write_text(json.dumps(report.to_dict(), indent=2) + "\n")
         print(f"measurements in {out}")
+
+
+def _bench_gym(args: argparse.Namespace, plant_path, checked_interface) -> None:
+    """``gaavoid bench gym``: the plant, the interface and the scenario checked first."""
+    from gaavoid_cosim.cli.main import scenario_of
+
+    scenario_of(args.scenario)  # a missing file or an unknown name is refused here
+    plant = plant_path(args.plant)
+    checked_interface(plant, args.interface)
+    try:
+        from gaavoid_cosim.bench.gym import bench_gym
+
+        bench_gym(
+            plant=plant,
+            scenario=args.scenario,
+            steps=args.steps,
+            repeats=args.repeats,
+            seed=args.seed,
+            interface=args.interface,
+        )
+    except ImportError as exc:
+        raise UserError(f"bench gym: {exc}") from None
 
 
 def _bench_frame(args: argparse.Namespace, plant_path, checked_interface, progress: bool) -> None:

@@ -1,0 +1,283 @@
+"""``gaavoid bench gym``: the Gymnasium environment's steps per second, beside its floors.
+
+Three loops do the same simulated work, one after the other, in this process:
+
+1. **env**: the environment as ``gymnasium.make`` returns it (its wrappers
+   included), stepped with random actions from its action space seeded with
+   ``seed`` (``action_space.sample()`` counts: it is part of a random policy),
+   reset whenever an episode is terminated or truncated;
+2. **CoSimulation**: the bare ``CoSimulation.step(velocity=...)`` loop under
+   the environment, fed the velocities the environment passed it (after its
+   clipping) and reset where the environment was reset, to the same seeds;
+3. **plant**: the plant alone, ``speed_sensitivity(h)`` and ``step(h, inputs)``
+   per frame on the inputs the stack applied in loop 2 (read from the runs'
+   logs), reset to the start pose where the runs started.
+
+Each loop is timed ``repeats`` times (interleaved, so that a change of machine
+load hits all three alike) and the median is printed, in steps per second and
+microseconds per step, with its ratio to the floors measured in the same run.
+Nothing here asserts a speed; the test only checks that the benchmark runs.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["TARGET_STEPS_PER_S", "GymBench", "bench_gym"]
+
+#: Issue 20's target for the environment with random actions, in one process, steps/s.
+TARGET_STEPS_PER_S = 5000.0
+
+
+@dataclass(frozen=True)
+class GymBench:
+    """What ``bench_gym`` measured; times in s per step (medians over the repeats).
+
+    Parameters
+    ----------
+    steps : int
+        Environment steps per timed loop.
+    episodes : int
+        Episodes the loop ran through (resets included in the time).
+    env_s, cosim_s, plant_s : float
+        Median wall time per step of the environment loop, of the bare
+        ``CoSimulation.step(velocity=...)`` loop, and of the plant alone, s.
+    sample_s : float
+        Median wall time of one ``action_space.sample()``, s (inside ``env_s``).
+    samples : dict of str to list of float
+        Every repeat's time per step, s, by loop.
+    """
+
+    steps: int
+    episodes: int
+    env_s: float
+    cosim_s: float
+    plant_s: float
+    sample_s: float
+    samples: dict[str, list[float]] = field(default_factory=dict)
+
+    @property
+    def steps_per_s(self) -> float:
+        """The environment's steps per second (random actions, wrappers included)."""
+        return 1.0 / self.env_s
+
+
+def _check_count(name: str, value: int, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return value
+
+
+def _env_loop(env: Any, steps: int, seed: int) -> tuple[float, list[tuple[int, int]]]:
+    """Time ``steps`` random-action steps: the wall time, s, and the episodes' (seed, steps)."""
+    space = env.action_space
+    space.seed(seed)
+    sample, step, reset = space.sample, env.step, env.reset
+    t0 = time.perf_counter()
+    _, info = reset(seed=seed)
+    episodes = [(info["seed"], 0)]
+    n = 0
+    for _ in range(steps):
+        _, _, terminated, truncated, info = step(sample())
+        n += 1
+        if terminated or truncated:
+            episodes[-1] = (episodes[-1][0], n)
+            n = 0
+            _, info = reset()
+            episodes.append((info["seed"], 0))
+    wall = time.perf_counter() - t0
+    episodes[-1] = (episodes[-1][0], n)
+    return wall, episodes
+
+
+def _recorded_velocities(env: Any, episodes: list[tuple[int, int]], seed: int) -> list:
+    """The clipped velocities the environment passed to ``CoSimulation.step`` (untimed)."""
+    inner: Any = env.unwrapped
+    space = env.action_space
+    space.seed(seed)
+    out = []
+    env.reset(seed=seed)
+    for i, (_, n) in enumerate(episodes):
+        if i:
+            env.reset()
+        velocities = []
+        for _ in range(n):
+            env.step(space.sample())
+            velocities.append(np.array(inner.last_velocity, dtype=float))
+        out.append(velocities)
+    return out
+
+
+def _cosim_loop(sim: Any, episodes: list[tuple[int, int]], velocities: list, limit: float) -> float:
+    step = sim.step
+    t0 = time.perf_counter()
+    for (seed, _), vs in zip(episodes, velocities, strict=True):
+        sim.reset(seed, duration=limit)
+        for v in vs:
+            step(velocity=v)
+    return time.perf_counter() - t0
+
+
+def _plant_inputs(sim: Any, episodes: list[tuple[int, int]], velocities: list, limit: float):
+    """Per episode, the plant inputs the stack applied in the CoSimulation loop (untimed)."""
+    out = []
+    for (seed, _), vs in zip(episodes, velocities, strict=True):
+        sim.reset(seed, duration=limit)
+        for v in vs:
+            sim.step(velocity=v)
+        log = sim.result().log
+        out.append(
+            [
+                {
+                    "tau_fl": d,
+                    "tau_fr": d,
+                    "tau_rl": d,
+                    "tau_rr": d,
+                    "tau_brake": b,
+                    "delta_cmd": c,
+                }
+                for d, b, c in zip(
+                    log["tau_drive"].tolist(),
+                    log["tau_brake"].tolist(),
+                    log["delta_cmd"].tolist(),
+                    strict=True,
+                )
+            ]
+        )
+    return out
+
+
+def _plant_loop(plant: Any, start: tuple[float, float, float], inputs: list, h: float) -> float:
+    step, sens, reset = plant.step, plant.speed_sensitivity, plant.reset_pose
+    t0 = time.perf_counter()
+    for episode in inputs:
+        reset(*start)
+        for u in episode:
+            sens(h)
+            step(h, u)
+    return time.perf_counter() - t0
+
+
+def _sample_loop(space: Any, steps: int, seed: int) -> float:
+    space.seed(seed)
+    sample = space.sample
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        sample()
+    return time.perf_counter() - t0
+
+
+def bench_gym(
+    *,
+    plant: str | Path | None = None,
+    scenario: str | Path = "paper",
+    steps: int = 3000,
+    repeats: int = 3,
+    seed: int = 0,
+    interface: str = "auto",
+    printer: Callable[[str], None] = print,
+) -> GymBench:
+    """Time the Gymnasium environment with random actions against its floors; print them.
+
+    Parameters
+    ----------
+    plant : str or pathlib.Path, optional
+        FMU file; default the reference plant.  A foreign FMU runs in a child
+        process (as every run of it does), and so do all three loops.
+    scenario : str or pathlib.Path
+        Packaged scenario name or scenario file.
+    steps : int
+        Environment steps per timed loop, >= 1.
+    repeats : int
+        Timed loops per row, >= 1 (the median is printed).
+    seed : int
+        Seed of the first episode and of the action space, >= 0.
+    interface : {"auto", "me", "cs"}
+        FMI interface of the plant.
+    printer : callable
+        Where the lines go.
+
+    Returns
+    -------
+    GymBench
+    """
+    import gymnasium
+
+    import gaavoid_cosim.gym as gym_env
+
+    _check_count("steps", steps, 1)
+    _check_count("repeats", repeats, 1)
+    _check_count("seed", seed, 0)
+    env = gymnasium.make(gym_env.ENV_ID, scenario=scenario, plant=plant, interface=interface)
+    inner: Any = env.unwrapped
+    sim = inner.sim
+    limit = inner.duration
+    h = sim.frame_period
+    robot = sim.scenario.robot
+    start = (float(robot.start[0]), float(robot.start[1]), float(robot.course))
+    printer(
+        f"gymnasium env {gym_env.ENV_ID} on {sim.scenario.name!r}, random actions (seed {seed}), "
+        f"{steps} steps per loop, median of {repeats}; plant {getattr(sim.plant, 'path', plant)}"
+    )
+    # Warm up (compiled kernels, caches) and record the work every loop repeats.
+    _env_loop(env, min(steps, 300), seed)
+    _, episodes = _env_loop(env, steps, seed)
+    velocities = _recorded_velocities(env, episodes, seed)
+    inputs = _plant_inputs(sim, episodes, velocities, limit)
+    samples: dict[str, list[float]] = {"env": [], "cosim": [], "plant": [], "sample": []}
+    for _ in range(repeats):
+        wall, again = _env_loop(env, steps, seed)
+        assert again == episodes, "the environment loop is not reproducible"
+        samples["env"].append(wall / steps)
+        samples["cosim"].append(_cosim_loop(sim, episodes, velocities, limit) / steps)
+        samples["plant"].append(_plant_loop(sim.plant, start, inputs, h) / steps)
+        samples["sample"].append(_sample_loop(env.action_space, steps, seed) / steps)
+    env.close()
+    med = {k: statistics.median(v) for k, v in samples.items()}
+    report = GymBench(
+        steps=steps,
+        episodes=len(episodes),
+        env_s=med["env"],
+        cosim_s=med["cosim"],
+        plant_s=med["plant"],
+        sample_s=med["sample"],
+        samples=samples,
+    )
+    _print(report, printer)
+    return report
+
+
+def _print(b: GymBench, printer: Callable[[str], None]) -> None:
+    def ratio(a: float, floor: float) -> str:
+        return f"{a / floor:.2f}" if floor > 0 and math.isfinite(a / floor) else "n/a"
+
+    printer(f"episodes per loop: {b.episodes} (their resets are in every loop's time)")
+    printer(f"{'loop':44s} {'steps/s':>9s} {'us/step':>9s} {'x cosim':>8s} {'x plant':>8s}")
+    rows = (
+        ("env: gymnasium.make, action_space.sample()", b.env_s),
+        ("CoSimulation.step(velocity=...) (floor)", b.cosim_s),
+        ("plant only: sensitivity + step (floor)", b.plant_s),
+    )
+    for label, s in rows:
+        printer(
+            f"{label:44s} {1.0 / s:9.0f} {1e6 * s:9.1f} "
+            f"{ratio(s, b.cosim_s):>8s} {ratio(s, b.plant_s):>8s}"
+        )
+    printer(
+        f"in the env's time: action_space.sample() {1e6 * b.sample_s:.1f} us/step, "
+        f"the env's own work {1e6 * (b.env_s - b.cosim_s - b.sample_s):.1f} us/step, "
+        f"CoSimulation above the plant {1e6 * (b.cosim_s - b.plant_s):.1f} us/step"
+    )
+    met = "met" if b.steps_per_s >= TARGET_STEPS_PER_S else "missed"
+    printer(
+        f"target (issue 20): env >= {TARGET_STEPS_PER_S:.0f} steps/s: {b.steps_per_s:.0f} ({met}); "
+        f"the CoSimulation floor alone allows {1.0 / b.cosim_s:.0f} steps/s"
+    )
