@@ -127,7 +127,7 @@ from gaavoid_cosim.experiments.cosim import CoSimulation, run_frames
 from gaavoid_cosim.experiments.result import RunResult
 from gaavoid_cosim.world.geometry import footprint_disk_distance
 
-__all__ = ["ENV_ID", "MAX_EPISODE_STEPS", "EnvSettings", "PaperObstaclesEnv"]
+__all__ = ["ENV_ID", "MAX_EPISODE_STEPS", "EnvSettings", "PaperObstaclesEnv", "VelocityBox"]
 
 #: The registered id.
 ENV_ID = "gaavoid/PaperObstacles-v0"
@@ -278,6 +278,37 @@ _clip32 = _compile(_clip32)
 frame_kernel = _compile(_frame_kernel)
 
 
+class VelocityBox(spaces.Box):
+    """The action space: a bounded ``Box`` whose :meth:`sample` draws Box's numbers faster.
+
+    ``Box.sample`` sorts the coordinates by the kind of their interval (bounded, bounded on
+    one side, unbounded) and makes one generator call per kind; every coordinate of this box
+    is bounded, so the other kinds are empty, draw nothing, and the samples are its one
+    uniform draw cast to the box's dtype.  That draw is all this ``sample`` makes, with the
+    bounds as two numbers when every coordinate has the same ones (numpy's uniform computes
+    ``low + (high - low) u`` either way; the scalar form skips its broadcasting).  The same
+    seed gives the same samples as ``Box.sample`` (the tests compare both), in a fraction of
+    its time.  A mask or a probability goes to ``Box.sample`` (which refuses them).
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        if not self.is_bounded("both"):
+            raise ValueError("VelocityBox needs finite bounds on every coordinate")
+        low, high = self.low.astype(float), self.high.astype(float)
+        same = bool(np.all(low == low.flat[0]) and np.all(high == high.flat[0]))
+        self._bounds: tuple[Any, Any] = (
+            (float(low.flat[0]), float(high.flat[0])) if same else (self.low, self.high)
+        )
+
+    def sample(self, mask: Any = None, **kwargs: Any) -> np.ndarray:
+        """A uniform sample of the box, m/s; see the class documentation."""
+        if mask is not None or any(v is not None for v in kwargs.values()):
+            return super().sample(mask, **kwargs)
+        low, high = self._bounds
+        return self.np_random.uniform(low, high, size=self.shape).astype(self.dtype)
+
+
 @dataclass(frozen=True)
 class EnvSettings:
     """The environment's own settings (the run's are a :class:`RunConfig`).
@@ -390,7 +421,7 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self._limit = float(duration) if duration is not None else self.scenario.run.timeout
         self._steps = run_frames(self.scenario, self._limit)[1]
         self._half = self.scenario.robot.half_extents
-        self.action_space = spaces.Box(-self._v_max, self._v_max, shape=(2,), dtype=np.float32)
+        self.action_space = VelocityBox(-self._v_max, self._v_max, shape=(2,), dtype=np.float32)
         self._low, self._high = self._bounds()
         self.observation_space = spaces.Box(self._low, self._high, dtype=np.float32)
         self._episode_seed = seed

@@ -447,3 +447,44 @@ def test_frame_kernel_matches_the_numpy_forms_bit_for_bit(reference_fmu: Path, k
         assert math.copysign(1.0, got[2]) == math.copysign(1.0, want[3])
         assert got[2] == want[3] and got[3] == want[4]
         np.testing.assert_array_equal(contact, want[5])
+
+
+@pytest.mark.parametrize(
+    ("low", "high", "shape"),
+    [
+        (-3.5, 3.5, (2,)),
+        (np.array([-1.0, -2.0], np.float32), np.array([3.0, 0.5], np.float32), None),
+        (-1.0, 1.0, (3, 2)),
+    ],
+)
+def test_velocity_box_samples_what_box_samples(low, high, shape) -> None:
+    from gymnasium import spaces
+
+    from gaavoid_cosim.gym import VelocityBox
+
+    for seed in range(5):
+        box = spaces.Box(low, high, shape=shape, dtype=np.float32)
+        fast = VelocityBox(low, high, shape=shape, dtype=np.float32)
+        assert fast == box
+        box.seed(seed)
+        fast.seed(seed)
+        a = np.array([box.sample() for _ in range(500)])
+        b = np.array([fast.sample() for _ in range(500)])
+        assert a.dtype == b.dtype == np.float32 and a.tobytes() == b.tobytes()
+        # the generators end in the same state: later draws agree too
+        assert box.np_random.bit_generator.state == fast.np_random.bit_generator.state
+    with pytest.raises(gymnasium.error.Error, match="mask"):
+        fast.sample(mask=np.ones(2))
+    with pytest.raises(ValueError, match="finite bounds"):
+        VelocityBox(-np.inf, 1.0, shape=(2,), dtype=np.float32)
+
+
+def test_the_env_samples_actions_as_a_box_would(reference_fmu: Path) -> None:
+    from gymnasium import spaces
+
+    env = PaperObstaclesEnv(plant=reference_fmu, duration=1.0)
+    box = spaces.Box(-3.5, 3.5, shape=(2,), dtype=np.float32)
+    env.action_space.seed(9)
+    box.seed(9)
+    for _ in range(50):
+        assert env.action_space.sample().tobytes() == box.sample().tobytes()

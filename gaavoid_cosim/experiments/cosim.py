@@ -367,7 +367,8 @@ class CoSimulation:
                     f"{type(self.controller).__name__} has no follow()"
                 )
             v = np.asarray(velocity, dtype=float)
-            if v.shape != (2,) or not np.all(np.isfinite(v)):
+            # two floats: math.isfinite is np.isfinite without numpy's per-call overhead
+            if v.shape != (2,) or not (math.isfinite(v[0]) and math.isfinite(v[1])):
                 raise ValueError(f"velocity must be a finite [vx, vy] in m/s, got {velocity!r}")
             command = follow(loop.t, loop.state, v, sensitivity)
         else:
