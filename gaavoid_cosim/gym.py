@@ -301,10 +301,10 @@ class VelocityBox(spaces.Box):
             (float(low.flat[0]), float(high.flat[0])) if same else (self.low, self.high)
         )
 
-    def sample(self, mask: Any = None, **kwargs: Any) -> np.ndarray:
+    def sample(self, mask: None = None, probability: None = None) -> Any:
         """A uniform sample of the box, m/s; see the class documentation."""
-        if mask is not None or any(v is not None for v in kwargs.values()):
-            return super().sample(mask, **kwargs)
+        if mask is not None or probability is not None:
+            return super().sample(mask, probability)
         low, high = self._bounds
         return self.np_random.uniform(low, high, size=self.shape).astype(self.dtype)
 

@@ -21,7 +21,9 @@ Nothing here asserts a speed; the test only checks that the benchmark runs.
 
 from __future__ import annotations
 
+import functools
 import math
+import os
 import statistics
 import time
 from collections.abc import Callable
@@ -53,7 +55,13 @@ class GymBench:
     sample_s : float
         Median wall time of one ``action_space.sample()``, s (inside ``env_s``).
     samples : dict of str to list of float
-        Every repeat's time per step, s, by loop.
+        Every repeat's wall time per step, s, by loop (``env``, ``cosim``, ``plant``,
+        ``sample``).
+    cpu : dict of str to float
+        The same loops' median processor time per step, s (``time.process_time``): less
+        sensitive than the wall time to other processes on a shared machine.
+    load : tuple of float
+        The machine's 1-minute load average before and after the timed loops.
     """
 
     steps: int
@@ -63,6 +71,8 @@ class GymBench:
     plant_s: float
     sample_s: float
     samples: dict[str, list[float]] = field(default_factory=dict)
+    cpu: dict[str, float] = field(default_factory=dict)
+    load: tuple[float, float] = (math.nan, math.nan)
 
     @property
     def steps_per_s(self) -> float:
@@ -76,14 +86,22 @@ def _check_count(name: str, value: int, minimum: int) -> int:
     return value
 
 
-def _env_loop(env: Any, steps: int, seed: int) -> tuple[float, list[tuple[int, int]]]:
-    """Time ``steps`` random-action steps: the wall time, s, and the episodes' (seed, steps)."""
+def _load() -> float:
+    try:
+        return os.getloadavg()[0]
+    except OSError:  # not offered on this system
+        return math.nan
+
+
+def _env_loop(env: Any, steps: int, seed: int, episodes: list[tuple[int, int]]) -> float:
+    """Time ``steps`` random-action steps: the wall time, s; the episodes' (seed, steps) to
+    ``episodes``."""
     space = env.action_space
     space.seed(seed)
     sample, step, reset = space.sample, env.step, env.reset
     t0 = time.perf_counter()
     _, info = reset(seed=seed)
-    episodes = [(info["seed"], 0)]
+    episodes.append((info["seed"], 0))
     n = 0
     for _ in range(steps):
         _, _, terminated, truncated, info = step(sample())
@@ -95,7 +113,7 @@ def _env_loop(env: Any, steps: int, seed: int) -> tuple[float, list[tuple[int, i
             episodes.append((info["seed"], 0))
     wall = time.perf_counter() - t0
     episodes[-1] = (episodes[-1][0], n)
-    return wall, episodes
+    return wall
 
 
 def _recorded_velocities(env: Any, episodes: list[tuple[int, int]], seed: int) -> list:
@@ -228,18 +246,28 @@ def bench_gym(
         f"{steps} steps per loop, median of {repeats}; plant {getattr(sim.plant, 'path', plant)}"
     )
     # Warm up (compiled kernels, caches) and record the work every loop repeats.
-    _env_loop(env, min(steps, 300), seed)
-    _, episodes = _env_loop(env, steps, seed)
+    _env_loop(env, min(steps, 300), seed, [])
+    episodes: list[tuple[int, int]] = []
+    _env_loop(env, steps, seed, episodes)
     velocities = _recorded_velocities(env, episodes, seed)
     inputs = _plant_inputs(sim, episodes, velocities, limit)
     samples: dict[str, list[float]] = {"env": [], "cosim": [], "plant": [], "sample": []}
+    cpu: dict[str, list[float]] = {k: [] for k in samples}
+    load0 = _load()
+
+    def timed(key: str, loop: Callable[[], float]) -> None:
+        c0 = time.process_time()
+        samples[key].append(loop() / steps)
+        cpu[key].append((time.process_time() - c0) / steps)
+
     for _ in range(repeats):
-        wall, again = _env_loop(env, steps, seed)
-        assert again == episodes, "the environment loop is not reproducible"
-        samples["env"].append(wall / steps)
-        samples["cosim"].append(_cosim_loop(sim, episodes, velocities, limit) / steps)
-        samples["plant"].append(_plant_loop(sim.plant, start, inputs, h) / steps)
-        samples["sample"].append(_sample_loop(env.action_space, steps, seed) / steps)
+        again: list[tuple[int, int]] = []
+        timed("env", functools.partial(_env_loop, env, steps, seed, again))
+        if again != episodes:
+            raise RuntimeError("the environment loop did not repeat its episodes")
+        timed("cosim", lambda: _cosim_loop(sim, episodes, velocities, limit))
+        timed("plant", lambda: _plant_loop(sim.plant, start, inputs, h))
+        timed("sample", lambda: _sample_loop(env.action_space, steps, seed))
     env.close()
     med = {k: statistics.median(v) for k, v in samples.items()}
     report = GymBench(
@@ -250,6 +278,8 @@ def bench_gym(
         plant_s=med["plant"],
         sample_s=med["sample"],
         samples=samples,
+        cpu={k: statistics.median(v) for k, v in cpu.items()},
+        load=(load0, _load()),
     )
     _print(report, printer)
     return report
@@ -259,17 +289,26 @@ def _print(b: GymBench, printer: Callable[[str], None]) -> None:
     def ratio(a: float, floor: float) -> str:
         return f"{a / floor:.2f}" if floor > 0 and math.isfinite(a / floor) else "n/a"
 
-    printer(f"episodes per loop: {b.episodes} (their resets are in every loop's time)")
-    printer(f"{'loop':44s} {'steps/s':>9s} {'us/step':>9s} {'x cosim':>8s} {'x plant':>8s}")
-    rows = (
-        ("env: gymnasium.make, action_space.sample()", b.env_s),
-        ("CoSimulation.step(velocity=...) (floor)", b.cosim_s),
-        ("plant only: sensitivity + step (floor)", b.plant_s),
+    printer(
+        f"episodes per loop: {b.episodes} (their resets are in every loop's time); "
+        f"load average {b.load[0]:.2f} before, {b.load[1]:.2f} after"
     )
-    for label, s in rows:
+    printer(
+        f"{'loop':44s} {'steps/s':>9s} {'us/step':>9s} {'x cosim':>8s} {'x plant':>8s} "
+        f"{'cpu us/step':>12s} {'cpu x cosim':>12s}"
+    )
+    rows = (
+        ("env: gymnasium.make, action_space.sample()", "env", b.env_s),
+        ("CoSimulation.step(velocity=...) (floor)", "cosim", b.cosim_s),
+        ("plant only: sensitivity + step (floor)", "plant", b.plant_s),
+    )
+    cpu_cosim = b.cpu.get("cosim", math.nan)
+    for label, key, s in rows:
+        c = b.cpu.get(key, math.nan)
         printer(
             f"{label:44s} {1.0 / s:9.0f} {1e6 * s:9.1f} "
-            f"{ratio(s, b.cosim_s):>8s} {ratio(s, b.plant_s):>8s}"
+            f"{ratio(s, b.cosim_s):>8s} {ratio(s, b.plant_s):>8s} "
+            f"{1e6 * c:12.1f} {ratio(c, cpu_cosim):>12s}"
         )
     printer(
         f"in the env's time: action_space.sample() {1e6 * b.sample_s:.1f} us/step, "
