@@ -320,7 +320,9 @@ class FrameLoop:
             except PlantFault as exc:
                 self._end(str(exc))
                 break
-            state = self._state if self._state is not None else self.state
+            state = self._state
+            if state is None:  # the outputs are the loop's own: no copy to read them
+                state = self._state = robot_state(self._outputs)  # type: ignore[arg-type]
             command = decide(self.frame * h, state, world, sensitivity)  # type: ignore[arg-type]
             self._wall += perf() - wall0
             step(command)
