@@ -318,7 +318,8 @@ def prepare_run(
     compiled planner ``planner`` runs (:mod:`gaavoid_cosim.controllers.warmup`);
     a peer compiles only the controllers.  When ``builds`` (the reference plant,
     built when missing or stale) the FMU is built in a thread meanwhile: its C
-    compiler is another process, so on two cores the build costs no wall time.
+    compiler is another process, so the build runs beside the compilation (here
+    it always ended before the controllers had compiled).
 
     Parameters
     ----------
