@@ -43,10 +43,10 @@ def test_each_planner_name_selects_its_planner(name):
 
 
 def test_unknown_planner_is_named_with_the_known_ones():
-    with pytest.raises(ValueError, match="unknown planner 'dwa'; known: paper, rollout, orca"):
-        StackConfig.paper(planner_mode="dwa")
-    with pytest.raises(ValueError, match="unknown planner 'dwa'; known: paper, rollout"):
-        RunConfig(planner="dwa")
+    with pytest.raises(ValueError, match="unknown planner 'nope'; known: paper, rollout, orca"):
+        StackConfig.paper(planner_mode="nope")
+    with pytest.raises(ValueError, match="unknown planner 'nope'; known: paper, rollout"):
+        RunConfig(planner="nope")
     with pytest.raises(ValueError, match="not the GA mode 'paper'"):
         StackConfig(replacement="paper")
 
