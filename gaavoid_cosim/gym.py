@@ -23,7 +23,9 @@ the disk ``|v| <= v_max`` is first clipped to the box, then scaled onto the disk
 kept).  The velocity then goes through the paper's stack below the planner, as a planner's
 output would: the reference filter (Eq. 12, a weighted moving average over ``period`` frames),
 the speed PID (self-tuning unless ``pid="fixed"``) and the steering controller with its brake
-rule, which turn it into wheel torques and a steering command for the plant.
+rule, which turn it into wheel torques and a steering command for the plant.  The space is a
+:class:`VelocityBox`: a ``Box`` whose ``sample()`` draws ``Box.sample()``'s numbers for the
+same seed, faster.
 
 Observation
 -----------
@@ -209,11 +211,14 @@ def _clip32(value, lo, hi):  # pragma: no cover - compiled
 
 
 def _frame_kernel(
-    head, world_pos, world_r, contact, seen_pos, seen_vel, seen_r, fp, goal, low, high, order, obs
+    head, world_pos, world_r, contact, seen_pos, seen_vel, seen_r, geometry, bounds, obs
 ):  # pragma: no cover - compiled
-    # fp: x, y, cos psi, sin psi (np.cos/np.sin), half length, half width of the footprint
-    # goal: centre x, y and half sizes of the goal box
-    x, y, c, s, a, b = fp[0], fp[1], fp[2], fp[3], fp[4], fp[5]
+    # head: the observation's first entries (x and y first), then cos psi and sin psi of the
+    # footprint (numpy's); geometry: the footprint's half length and half width, the goal
+    # box's centre x, y and half sizes; bounds: the observation's low (row 0) and high (row 1)
+    h = head.shape[0] - 2  # the observation's entries before the obstacle slots
+    x, y, c, s = head[0], head[1], head[h], head[h + 1]
+    a, b = geometry[0], geometry[1]
     n = world_pos.shape[0]
     onsets = 0
     touching = 0
@@ -228,8 +233,7 @@ def _frame_kernel(
         contact[i] = now
         if d < nearest or d != d:
             nearest = d
-    d_goal = max(_rect_sdf(x - goal[0], y - goal[1], goal[2], goal[3]), 0.0)
-    h = head.shape[0]
+    d_goal = max(_rect_sdf(x - geometry[2], y - geometry[3], geometry[4], geometry[5]), 0.0)
     for j in range(h):
         obs[j] = np.float32(head[j])
     for j in range(h, obs.shape[0]):
@@ -238,6 +242,7 @@ def _frame_kernel(
     m = seen_pos.shape[0]
     if k > 0 and m > 0:
         dist = np.empty(m)
+        order = np.empty(m, dtype=np.int64)
         for i in range(m):
             dist[i] = _clearance(seen_pos[i, 0], seen_pos[i, 1], seen_r[i], x, y, c, s, a, b)
             # stable insertion: after every earlier obstacle of equal clearance
@@ -257,7 +262,7 @@ def _frame_kernel(
             obs[base + 5] = np.float32(dist[i])
             obs[base + 6] = np.float32(1.0)
     for j in range(obs.shape[0]):
-        obs[j] = _clip32(obs[j], low[j], high[j])
+        obs[j] = _clip32(obs[j], bounds[0, j], bounds[1, j])
     return onsets, touching, nearest, d_goal
 
 
@@ -272,9 +277,9 @@ def _compile(fn):
 _rect_sdf = _compile(_rect_sdf)
 _clearance = _compile(_clearance)
 _clip32 = _compile(_clip32)
-#: ``frame_kernel(head, world_pos, world_r, contact, seen_pos, seen_vel, seen_r, fp, goal,
-#: low, high, order, obs) -> (onsets, in_contact, min_clearance, goal_distance)``: updates
-#: ``contact`` (bool, one per obstacle) and writes the observation to ``obs`` (float32).
+#: ``frame_kernel(head, world_pos, world_r, contact, seen_pos, seen_vel, seen_r, geometry,
+#: bounds, obs) -> (onsets, in_contact, min_clearance, goal_distance)``: updates ``contact``
+#: (bool, one per obstacle) and writes the observation to ``obs`` (float32).
 frame_kernel = _compile(_frame_kernel)
 
 
@@ -434,12 +439,11 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         n = self.scenario.n_obstacles
         self._radii = np.zeros(n)
         self._positions = np.zeros((n, 2))
-        self._order = np.zeros(n, dtype=np.int64)
-        self._fp = np.zeros(6)
-        self._fp[4:] = self._half
         goal = self.scenario.goal
-        self._goal = np.array([*np.asarray(goal.center, dtype=float), *goal.half_extents])
-        self._goal_center = (float(self._goal[0]), float(self._goal[1]))
+        centre = np.asarray(goal.center, dtype=float)
+        self._geometry = np.array([*self._half, *centre, *goal.half_extents])
+        self._goal_center = (float(centre[0]), float(centre[1]))
+        self._bounds32 = np.stack([self._low, self._high])
         self._goal_distance = math.nan
         # The filter's weights and their sums, by the number of samples in its window.
         reference = self.sim.controller.reference  # type: ignore[attr-defined]
@@ -534,7 +538,6 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         world = self.sim.world
         self._radii = world.radii
         self._positions = np.zeros((len(self._radii), 2))
-        self._order = np.zeros(len(self._radii), dtype=np.int64)
         self._contact = np.zeros(len(self._radii), dtype=bool)
         obs, onsets, touching, nearest = self._frame(state)
         self._contacts = onsets
@@ -651,6 +654,7 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             v_ref_x = v_ref_y = 0.0
         gx, gy = self._goal_center
         last = self._last_action
+        p = np.float64(psi)  # the footprint turns by numpy's cos and sin, as before
         head = np.array(
             (
                 x,
@@ -667,17 +671,14 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
                 last[0],
                 last[1],
                 max(self._limit - self.sim.t, 0.0),
+                np.cos(p),
+                np.sin(p),
             )
         )
-        fp = self._fp
-        fp[0], fp[1] = x, y
-        p = np.float64(psi)  # the footprint turns by numpy's cos and sin, as before
-        fp[2], fp[3] = np.cos(p), np.sin(p)
         obs = np.empty(len(self._low), dtype=np.float32)
         onsets, touching, nearest, self._goal_distance = frame_kernel(
             head, self._positions, self._radii, self._contact,
-            seen.positions, seen.velocities, seen.radii,
-            fp, self._goal, self._low, self._high, self._order, obs,
+            seen.positions, seen.velocities, seen.radii, self._geometry, self._bounds32, obs,
         )  # fmt: skip
         return obs, onsets, touching, nearest
 

@@ -425,23 +425,21 @@ def test_frame_kernel_matches_the_numpy_forms_bit_for_bit(reference_fmu: Path, k
                 math.sin(state.course),
                 math.cos(psi),
                 math.sin(psi),
-                env._goal[0] - state.x,
-                env._goal[1] - state.y,
+                env._goal_center[0] - state.x,
+                env._goal_center[1] - state.y,
                 0.25,
                 -0.5,
                 1.0,
                 2.0,
                 3.0,
+                np.cos(np.float64(psi)),  # the footprint's yaw, as numpy turns it
+                np.sin(np.float64(psi)),
             ]
-        )
-        fp = np.array(
-            [state.x, state.y, np.cos(np.float64(psi)), np.sin(np.float64(psi)), 0.4, 0.4]
         )
         obs = np.empty(len(env._low), dtype=np.float32)
         got = frame_kernel(
-            head, world_pos, world_r, contact, *seen, fp, env._goal, env._low, env._high,
-            np.zeros(n, dtype=np.int64), obs,
-        )  # fmt: skip
+            head, world_pos, world_r, contact, *seen, env._geometry, env._bounds32, obs
+        )
         assert obs.tobytes() == want[0].tobytes()
         assert got[0] == want[1] and got[1] == want[2]
         assert math.copysign(1.0, got[2]) == math.copysign(1.0, want[3])

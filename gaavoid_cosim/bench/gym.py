@@ -310,10 +310,12 @@ def _print(b: GymBench, printer: Callable[[str], None]) -> None:
             f"{ratio(s, b.cosim_s):>8s} {ratio(s, b.plant_s):>8s} "
             f"{1e6 * c:12.1f} {ratio(c, cpu_cosim):>12s}"
         )
+    cpu = {k: 1e6 * b.cpu.get(k, math.nan) for k in ("env", "cosim", "plant", "sample")}
     printer(
-        f"in the env's time: action_space.sample() {1e6 * b.sample_s:.1f} us/step, "
-        f"the env's own work {1e6 * (b.env_s - b.cosim_s - b.sample_s):.1f} us/step, "
-        f"CoSimulation above the plant {1e6 * (b.cosim_s - b.plant_s):.1f} us/step"
+        f"processor time per env step: action_space.sample() {cpu['sample']:.1f} us, "
+        f"the env's own work {cpu['env'] - cpu['cosim'] - cpu['sample']:.1f} us, "
+        f"CoSimulation above the plant {cpu['cosim'] - cpu['plant']:.1f} us, "
+        f"the plant {cpu['plant']:.1f} us"
     )
     met = "met" if b.steps_per_s >= TARGET_STEPS_PER_S else "missed"
     printer(
