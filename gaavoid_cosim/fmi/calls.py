@@ -4,9 +4,11 @@ fmpy's convenience methods (``setFloat64``, ``doStep``, ``getFloat64``,
 ``getDirectionalDerivative``) build new ctypes arrays on every call; at one call
 per variable group per frame that costs more than a whole CoSimulation step of
 the project's FMU.  :class:`FrameCalls` holds the value-reference arrays and the
-value buffers of one instance, and calls fmpy's wrapped C functions
-(``fmu.fmi3SetFloat64`` and kin) on them: the same status checks and
-exceptions as fmpy's methods, without the allocations.
+value buffers of one instance, and calls the C functions fmpy bound when it
+loaded the binary (with fmpy's argument types) on them, checking each status
+as fmpy does: a status above ``warning`` raises fmpy's ``FMICallException``.
+When fmpy's call logger is set, fmpy's own wrappers are called, so the log
+stays complete.
 """
 
 from __future__ import annotations
@@ -22,6 +24,23 @@ __all__ = ["FrameCalls"]
 
 def _array(ctype: Any, values: Sequence[float] | Sequence[int]) -> Any:
     return (ctype * max(1, len(values)))(*values)
+
+
+def _checked(fmu: Any, name: str) -> Any:
+    """The C function ``name`` of a loaded FMU, raising on a status above warning."""
+    from fmpy.fmi1 import FMICallException
+
+    if getattr(fmu, "fmiCallLogger", None) is not None:
+        return getattr(fmu, name)  # fmpy's wrapper: it logs, checks and raises
+    c_fun = fmu._functions[name]
+
+    def call(*args: Any) -> int:
+        status = c_fun(*args)
+        if status > 1:  # fmi2/fmi3: 0 OK, 1 Warning, 2 Discard, 3 Error, 4 Fatal
+            raise FMICallException(function=name, status=status)
+        return status
+
+    return call
 
 
 class FrameCalls:
@@ -60,39 +79,42 @@ class FrameCalls:
         self._last_time = ctypes.c_double()
         self._last_time_ref = ctypes.byref(self._last_time)
         self._directional: dict[tuple[tuple[int, ...], tuple[int, ...]], tuple[Any, ...]] = {}
+        self._component = fmu.component
+        prefix = "fmi3" if self._fmi3 else "fmi2"
+        self._set_fn = _checked(fmu, f"{prefix}SetFloat64" if self._fmi3 else "fmi2SetReal")
+        self._get_fn = _checked(fmu, f"{prefix}GetFloat64" if self._fmi3 else "fmi2GetReal")
+        self._derivative_fn = _checked(fmu, f"{prefix}GetDirectionalDerivative")
+        # Model Exchange instances have no doStep: looked up on first use
+        self._step_fn: Any = None
 
     def set(self, values: np.ndarray) -> None:
         """Set the inputs (FMU units, order of ``in_vrs``)."""
         if not self._n_in:
             return
         self._in_view[:] = values
-        fmu = self._fmu
         if self._fmi3:
-            fmu.fmi3SetFloat64(fmu.component, self._in_vrs, self._n_in, self._in_buf, self._n_in)
+            self._set_fn(self._component, self._in_vrs, self._n_in, self._in_buf, self._n_in)
         else:
-            fmu.fmi2SetReal(fmu.component, self._in_vrs, self._n_in, self._in_buf)
+            self._set_fn(self._component, self._in_vrs, self._n_in, self._in_buf)
 
     def get(self) -> np.ndarray:
         """The outputs now (FMU units, order of ``out_vrs``), a view of the buffer."""
-        fmu = self._fmu
         if self._fmi3:
-            fmu.fmi3GetFloat64(
-                fmu.component, self._out_vrs, self._n_out, self._out_buf, self._n_out
-            )
+            self._get_fn(self._component, self._out_vrs, self._n_out, self._out_buf, self._n_out)
         else:
-            fmu.fmi2GetReal(fmu.component, self._out_vrs, self._n_out, self._out_buf)
+            self._get_fn(self._component, self._out_vrs, self._n_out, self._out_buf)
         return self._out_view
 
     def do_step(self, t: float, h: float) -> bool:
         """One CoSimulation step from ``t`` over ``h`` s; True if the FMU asks to terminate."""
-        fmu = self._fmu
+        step = self._step_fn
+        if step is None:
+            step = self._step_fn = _checked(self._fmu, "fmi3DoStep" if self._fmi3 else "fmi2DoStep")
         if self._fmi3:
             refs = self._flag_refs
-            fmu.fmi3DoStep(
-                fmu.component, t, h, True, refs[0], refs[1], refs[2], self._last_time_ref
-            )
+            step(self._component, t, h, True, refs[0], refs[1], refs[2], self._last_time_ref)
             return bool(self._flags[1].value)
-        fmu.fmi2DoStep(fmu.component, t, h, True)
+        step(self._component, t, h, True)
         return False
 
     def directional(
@@ -120,13 +142,10 @@ class FrameCalls:
             )
         u_vrs, n_u, k_vrs, n_k, seed_buf, seed_view, out_buf, out_view = bufs
         seed_view[:] = seed
-        fmu = self._fmu
         if self._fmi3:
-            fmu.fmi3GetDirectionalDerivative(
-                fmu.component, u_vrs, n_u, k_vrs, n_k, seed_buf, n_k, out_buf, n_u
+            self._derivative_fn(
+                self._component, u_vrs, n_u, k_vrs, n_k, seed_buf, n_k, out_buf, n_u
             )
         else:
-            fmu.fmi2GetDirectionalDerivative(
-                fmu.component, u_vrs, n_u, k_vrs, n_k, seed_buf, out_buf
-            )
+            self._derivative_fn(self._component, u_vrs, n_u, k_vrs, n_k, seed_buf, out_buf)
         return out_view
