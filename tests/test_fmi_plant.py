@@ -301,29 +301,28 @@ def test_name_based_derivatives(reference_fmu: Path) -> None:
 def test_a_freed_instance_leaves_the_binary_of_an_own_fmu_for_the_next(
     tmp_path: Path, reference_fmu: Path
 ) -> None:
-    """Runs of one process reuse the loaded binary, and a reused one starts afresh."""
+    """A reset reuses the loaded binary and starts afresh; the last user unloads it."""
+    from gaavoid_cosim.fmi import plant as plant_module
+
     fmu = tmp_path / "reuse.fmu"  # a path of its own: no other plant of this process shares it
     shutil.copy(reference_fmu, fmu)
     profile = input_profile(30)
-    runs, binaries, folders = [], [], []
-    for _ in range(3):
-        with Plant(fmu) as plant:
-            assert plant._reuse_binary  # built by plant_models.export
-            plant.reset_pose(5.0, 1.0, math.pi / 2)
-            runs.append(_run_profile(plant, profile))
+    with Plant(fmu) as plant, Plant(fmu) as other:
+        assert plant._reuse_binary  # built by plant_models.export
+        runs, binaries = [], []
+        for _ in range(3):
+            runs.append(_run_profile(plant, profile))  # each run resets the plant
             binaries.append(plant._fmu)
-            folders.append(plant._unzip_dir)
-    assert binaries[1] is binaries[0] and binaries[2] is binaries[0]
-    assert folders[0] == folders[1] == folders[2] and Path(folders[0]).is_dir()
-    np.testing.assert_array_equal(runs[0], runs[1])
-    np.testing.assert_array_equal(runs[0], runs[2])
-    # two plants at once: each has its own binary object (an instance each)
-    with Plant(fmu) as a, Plant(fmu) as b:
-        a.reset_pose(5.0, 1.0, math.pi / 2)
-        b.reset_pose(5.0, 1.0, math.pi / 2)
-        assert a._fmu is not b._fmu
-        np.testing.assert_array_equal(_run_profile(a, profile), runs[0])
-        np.testing.assert_array_equal(_run_profile(b, profile), runs[0])
+        assert binaries[1] is binaries[0] and binaries[2] is binaries[0]
+        np.testing.assert_array_equal(runs[0], runs[1])
+        np.testing.assert_array_equal(runs[0], runs[2])
+        # two plants at once: each has its own binary object (an instance each)
+        np.testing.assert_array_equal(_run_profile(other, profile), runs[0])
+        assert other._fmu is not plant._fmu
+        where = Path(plant._unzip_dir)
+    assert not where.exists()  # the last user removed the unpacked files ...
+    idle = [k for k, v in plant_module._IDLE_BINARIES.items() if k[0] == str(where) and v]
+    assert idle == []  # ... and unloaded the binaries kept for the next instance
 
 
 def test_a_foreign_fmu_unloads_its_binary_with_its_instance(

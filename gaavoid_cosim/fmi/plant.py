@@ -450,10 +450,10 @@ def acquire_extraction(path: str | Path) -> str:
 
     Each call must be paired with :func:`release_extraction`; the folder is
     removed when its last user releases it, and in any case when the process
-    exits.  A folder of one of the project's own FMUs whose binary stays
-    loaded for the next instance (:class:`Plant` keeps it after ``close``)
-    stays until the process exits.  A folder left by a process that died without cleaning up is
-    removed by the next extraction in any process (:func:`reap_stale_extractions`).
+    exits.  The binaries of the project's own FMUs that :class:`Plant` keeps
+    loaded between two instances are unloaded before their folder is removed.
+    A folder left by a process that died without cleaning up is removed by the
+    next extraction in any process (:func:`reap_stale_extractions`).
 
     Raises
     ------
@@ -484,13 +484,21 @@ def acquire_extraction(path: str | Path) -> str:
 
 
 #: Loaded binaries of the project's own FMUs with no live instance, kept for the next instance
-#: of the same FMU in this process: (folder, model identifier, fmpy class, instance name) ->
-#: fmpy objects.  Loading a binary (fmpy binds every FMI function) costs more than a run's
-#: first hundred frames; a sweep makes one instance per run.
+#: of the same FMU in this process while its unpacked folder is in use: (folder, model
+#: identifier, fmpy class, instance name) -> fmpy objects.  Loading a binary (fmpy binds every
+#: FMI function) costs more than a run's first hundred frames, and every run resets its plant.
 _IDLE_BINARIES: dict[tuple[str, str, str, str], list[Any]] = {}
-#: Extraction folders whose last user handed its use to the idle binaries (they stay).
-_HELD_BY_IDLE: set[str] = set()
 _IDLE_PER_KEY = 2
+
+
+def _unload_idle(folder: str) -> None:
+    """Unload the idle binaries loaded from ``folder`` (before the folder is removed)."""
+    for key in [k for k in _IDLE_BINARIES if k[0] == folder]:
+        for fmu in _IDLE_BINARIES.pop(key):
+            try:
+                fmu.freeLibrary()
+            except Exception:
+                pass
 
 
 def release_extraction(folder: str) -> None:
@@ -500,6 +508,7 @@ def release_extraction(folder: str) -> None:
             entry.users -= 1
             if entry.users <= 0:
                 _EXTRACTIONS.pop(key, None)
+                _unload_idle(folder)
                 if entry.owner == os.getpid():
                     shutil.rmtree(folder, ignore_errors=True)
             return
@@ -1402,12 +1411,7 @@ class Plant:
         self._free_instance()
         if getattr(self, "_unzip_dir", None):
             if getattr(self, "_owns_dir", False):
-                if self._unzip_dir in _HELD_BY_IDLE or not any(
-                    key[0] == self._unzip_dir for key, idle in _IDLE_BINARIES.items() if idle
-                ):
-                    release_extraction(self._unzip_dir)
-                else:  # an idle binary loaded from the folder keeps this use of it
-                    _HELD_BY_IDLE.add(self._unzip_dir)
+                release_extraction(self._unzip_dir)
             self._unzip_dir = ""
 
     def _free_instance(self) -> None:
