@@ -3,7 +3,10 @@
 Layers, bottom to top (a module may import its own layer's package and any
 layer below; ``fmi`` and ``controllers`` never import each other):
 
-    core < world < fmi, controllers < experiments < analysis < reports, bench < cli, gym
+    core < world < fmi, controllers < experiments < analysis, gym < reports, bench < cli
+
+The Gymnasium environment (``gym``) is an application of the co-simulation,
+beside the analysis; its benchmark (``bench.gym``) sits above it.
 
 Imports under ``if TYPE_CHECKING:`` are annotations, not dependencies: they may
 name a class of a higher layer (``core.protocols`` names ``World`` that way).
@@ -31,10 +34,10 @@ LAYER = {
     "controllers": 2,
     "experiments": 3,
     "analysis": 4,
+    "gym": 4,
     "reports": 5,
     "bench": 5,
     "cli": 6,
-    "gym": 6,
 }
 
 

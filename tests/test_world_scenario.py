@@ -237,6 +237,11 @@ BAD = [
     (_set(("spawn", "seed"), -1), "spawn.seed", ">= 0"),
     (_set(("spawn", "seed"), 1.5), "spawn.seed", "integer"),
     (_set(("spawn", "clearance"), 30.0), "obstacles[0]", "no position"),
+    (_set(("spawn", "start_free_time"), -0.1), "spawn.start_free_time", ">= 0"),
+    (_set(("spawn", "start_free_time"), float("nan")), "spawn.start_free_time", "finite"),
+    (_set(("spawn", "start_free_time"), float("inf")), "spawn.start_free_time", "finite"),
+    (_set(("spawn", "start_free_time"), True), "spawn.start_free_time", "must be a number"),
+    (_set(("spawn", "start_free_time"), 61.0), "spawn.start_free_time", "run.timeout"),
     (_delete(("run",)), "run", "missing"),
     (_delete(("plane", "length")), "plane.length", "missing"),
     (_set(("plane",), 10.0), "plane", "must be a table"),
@@ -581,3 +586,68 @@ def test_packaged_path_is_a_real_file():
 
     here = Path(gaavoid_cosim.__file__).parent / "world" / "scenarios"
     assert {p.stem for p in here.glob("*.toml")} == set(list_scenarios())
+
+
+# --------------------------------------------------------------------------- start_free_time
+
+
+def _standing_touch(world: World, until: float) -> float:
+    """When an obstacle first touches the footprint standing at the start, stepping the world."""
+    from gaavoid_cosim.world.geometry import footprint_disk_distance
+
+    sc = world.scenario
+    h = sc.run.frame_period
+    x, y = sc.robot.start
+    for k in range(int(round(until / h)) + 1):
+        obs = world.obstacles()
+        d = footprint_disk_distance(
+            x, y, sc.robot.course, sc.robot.half_extents, obs.positions, obs.radii
+        )
+        if (d <= 0.0).any():
+            return k * h
+        world.step(h)
+    return math.inf
+
+
+def test_start_free_time_zero_draws_the_same_worlds(paper, paper_dict):
+    paper_dict["spawn"]["start_free_time"] = 0.0
+    same = Scenario.from_dict(paper_dict)
+    for seed in range(40):
+        a, b = World(paper, seed).obstacles(), World(same, seed).obstacles()
+        assert np.array_equal(a.positions, b.positions)
+        assert np.array_equal(a.velocities, b.velocities)
+
+
+def test_start_free_time_keeps_obstacles_off_the_standing_robot(paper):
+    free = load_scenario("paper-free-start")
+    assert free.spawn.start_free_time == 1.5
+    changed = touched = 0
+    for seed in range(120):
+        ruled, plain = World(free, seed), World(paper, seed)
+        assert np.array_equal(ruled.obstacles().velocities, plain.obstacles().velocities)
+        moved = not np.array_equal(ruled.obstacles().positions, plain.obstacles().positions)
+        hit = _standing_touch(plain, 1.5) < math.inf
+        # A layout changes exactly when the rule rejected one of its obstacles.
+        assert moved == hit, seed
+        changed += moved
+        touched += hit
+        assert _standing_touch(ruled, 1.5) == math.inf, seed
+    assert changed > 0  # the rule did something on this block
+
+
+def test_touches_standing_robot_follows_bounces(paper):
+    world = World(paper, 0)
+    sc = world.scenario
+    x, y = sc.robot.start
+    # A small obstacle 2 m to the right of the start, driving at the robot at 1 m/s:
+    # it arrives after about 2 - 0.4 - 0.2 = 1.4 s.
+    k = len(world.radii) - 1
+    centre = np.array([[x + 2.0, y]])
+    toward = np.array([-1.0, 0.0])
+    assert not world.touches_standing_robot(centre, toward, k, 1.3)[0]
+    assert world.touches_standing_robot(centre, toward, k, 1.5)[0]
+    # Driving away it bounces off the wall x = 10 m (2.8 m out) and comes back to touch the
+    # footprint's side x = 5.4 m (4.2 m back): 7.0 s of path.
+    away = -toward
+    assert not world.touches_standing_robot(centre, away, k, 6.8)[0]
+    assert world.touches_standing_robot(centre, away, k, 7.2)[0]

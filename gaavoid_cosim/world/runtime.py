@@ -11,6 +11,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from gaavoid_cosim.core.signals import Bounds, ObstacleSet
+from gaavoid_cosim.world.geometry import footprint_disk_distance
 from gaavoid_cosim.world.kernels import perceive_select, step_in_place
 from gaavoid_cosim.world.scenario import Scenario, ScenarioError
 
@@ -95,7 +96,10 @@ class World:
     obstacle by obstacle in group order, uniform over the centres that keep
     the disk inside the plane, subject to :meth:`Scenario.spawn_admissible` and
     to not overlapping any obstacle placed before (centre distance >= sum of
-    radii).  Each obstacle gets at most :attr:`max_tries` candidates.
+    radii) and, when ``spawn.start_free_time`` is set, to not touching the
+    footprint standing at the start pose at any frame up to that time on its
+    path (:meth:`touches_standing_robot`).  Each obstacle gets at most
+    :attr:`max_tries` candidates.
 
     Motion: straight lines at constant speed; a disk bounces off a wall when
     its surface touches it (specular reflection: the velocity component normal
@@ -120,6 +124,7 @@ class World:
     #: Candidate positions drawn per obstacle before spawning gives up.
     max_tries: ClassVar[int] = 20_000
     _batch: ClassVar[int] = 64
+    _chunk: ClassVar[int] = 128
 
     def __init__(self, scenario: Scenario, seed: int | None = None) -> None:
         if not isinstance(scenario, Scenario):
@@ -192,12 +197,70 @@ class World:
         for i, group in enumerate(self._scenario.obstacles):
             sel = self._groups == i
             speeds[sel] = rng.choice(np.asarray(group.speeds), size=group.count)
-        self._positions = self._spawn_positions(rng)
         self._velocities = speeds[:, None] * np.column_stack([np.cos(headings), np.sin(headings)])
+        self._positions = self._spawn_positions(rng, self._velocities)
         self._time = 0.0
 
-    def _spawn_positions(self, rng: np.random.Generator) -> np.ndarray:
+    def touches_standing_robot(
+        self, centres: np.ndarray, velocity: np.ndarray, k: int, until: float
+    ) -> np.ndarray:
+        """Which starting centres of obstacle ``k`` touch the robot standing at its start.
+
+        Each centre moves with ``velocity`` on its path (:func:`fold_motion`,
+        wall bounces included) and is checked at every frame from t = 0 to
+        ``until``: its disk against the footprint at the scenario's start pose
+        (:func:`~gaavoid_cosim.world.geometry.footprint_disk_distance`, contact
+        at a distance <= 0, as a run's contact onsets count it).
+
+        Parameters
+        ----------
+        centres : numpy.ndarray, shape (M, 2)
+            Starting centres, m.
+        velocity : numpy.ndarray, shape (2,)
+            The obstacle's velocity, m/s.
+        k : int
+            Index of the obstacle (its radius and room).
+        until : float
+            Last time checked, s, >= 0.
+
+        Returns
+        -------
+        numpy.ndarray of bool, shape (M,)
+        """
+        sc = self._scenario
+        h = sc.run.frame_period
+        frames = int(math.floor(until / h + 1e-9)) + 1
+        x, y = sc.robot.start
+        touched = np.zeros(len(centres), dtype=bool)
+        # Chunks of frames keep the memory small whatever the time; a centre
+        # that touched is not followed further.
+        for first in range(0, frames, self._chunk):
+            todo = np.flatnonzero(~touched)
+            if not todo.size:
+                break
+            times = h * np.arange(first, min(first + self._chunk, frames))
+            m = len(todo)
+            path, _ = fold_motion(
+                centres[todo],
+                np.broadcast_to(velocity, (m, 2)),
+                np.broadcast_to(self._lo[k], (m, 2)),
+                np.broadcast_to(self._hi[k], (m, 2)),
+                times,
+            )
+            d = footprint_disk_distance(
+                x,
+                y,
+                sc.robot.course,
+                sc.robot.half_extents,
+                path.reshape(-1, 2),
+                np.full(len(times) * m, self._radii[k]),
+            )
+            touched[todo] = (d.reshape(len(times), m) <= 0.0).any(axis=0)
+        return touched
+
+    def _spawn_positions(self, rng: np.random.Generator, velocities: np.ndarray) -> np.ndarray:
         n = self.n_obstacles
+        free_time = self._scenario.spawn.start_free_time
         positions = np.empty((n, 2))
         for k in range(n):
             r = self._radii[k]
@@ -211,7 +274,8 @@ class World:
                     raise ScenarioError(
                         f"could not place obstacle {index} of this group (radius {r:g} m) in "
                         f"{self.max_tries} tries with seed {self._seed}: too many obstacles for "
-                        "the free area (they must not overlap and must respect spawn.clearance)",
+                        "the free area (they must not overlap and must respect spawn.clearance"
+                        " and spawn.start_free_time)",
                         key=f"obstacles[{g}].count",
                         value=group.count,
                         source=self._scenario.source,
@@ -221,6 +285,9 @@ class World:
                 if k:
                     gap = np.linalg.norm(cand[:, None, :] - positions[None, :k, :], axis=2)
                     ok &= np.all(gap >= r + self._radii[None, :k], axis=1)
+                if free_time > 0.0 and ok.any():
+                    idx = np.flatnonzero(ok)
+                    ok[idx] = ~self.touches_standing_robot(cand[idx], velocities[k], k, free_time)
                 tries += batch
                 hits = np.flatnonzero(ok)
                 if hits.size:

@@ -48,6 +48,9 @@ length (see :mod:`gaavoid_cosim.core.signals`)::
                                 # this far from the start point and from the goal box
     seed = 0                    # optional, default 0: the seed used when a World is
                                 # built without one
+    start_free_time = 0.0       # s, optional, default 0 (no rule): no obstacle touches
+                                # the robot standing at its start pose at any frame
+                                # up to this time (its path, bounces included)
 
     [perception]
     range = 4.0                 # m, > 0 (inf allowed: perceive everything)
@@ -364,10 +367,18 @@ class Spawn:
         point and the goal box.
     seed : int, optional
         Default seed of a :class:`World` built from this scenario, >= 0.
+    start_free_time : float, optional
+        s, >= 0 (default 0: no such rule).  No obstacle may touch the robot's
+        footprint, standing at its start pose, at any frame from t = 0 to this
+        time while it moves on its path (wall bounces included); spawning
+        draws such an obstacle's position again.  It keeps out the starts that
+        no command escapes (an obstacle that reaches the start within about a
+        second), which the packaged scenarios keep for the published numbers.
     """
 
     clearance: float
     seed: int = 0
+    start_free_time: float = 0.0
 
     def __post_init__(self) -> None:
         clearance = _real(self.clearance, "spawn.clearance")
@@ -378,6 +389,10 @@ class Spawn:
         if seed < 0:
             raise ScenarioError("must be >= 0", key="spawn.seed", value=self.seed)
         _set(self, "seed", seed)
+        free = _real(self.start_free_time, "spawn.start_free_time")
+        if free < 0:
+            raise ScenarioError("must be >= 0 s", key="spawn.start_free_time", value=free)
+        _set(self, "start_free_time", free)
 
 
 @dataclass(frozen=True)
@@ -540,6 +555,13 @@ class Scenario:
                 "the start lies inside the goal box",
                 key="robot.start",
                 value=list(self.robot.start),
+            )
+        if self.spawn.start_free_time > self.run.timeout:
+            raise ScenarioError(
+                f"must not exceed run.timeout = {self.run.timeout:g} s (a rule beyond the "
+                "run's end would constrain nothing a run sees)",
+                key="spawn.start_free_time",
+                value=self.spawn.start_free_time,
             )
         for i, group in enumerate(self.obstacles):
             if 2 * group.radius >= min(w, length):
