@@ -13,7 +13,6 @@ from gaavoid_cosim.bench.safety import (
     ClassifyConfig,
     classify_onsets,
     format_table,
-    main,
     read_rows,
     safety_runs,
     safety_table,
@@ -101,10 +100,28 @@ def test_standing_contact_finds_an_obstacle_that_drives_into_the_start():
         standing_contact(1, within=0.0)
 
 
-def test_bad_command_line_is_one_clear_error(capsys):
-    with pytest.raises(SystemExit):
-        main(["--seeds", "0"])
-    assert "--seeds must be >= 1" in capsys.readouterr().err
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--seeds", "0"], "--seeds must be an integer >= 1"),
+        (["--planners", "rollout,nope"], "--planners"),
+        (["--planners", ","], "name at least one planner"),
+        (["--scenario", "no-such-scenario"], "no-such-scenario"),
+        (["--first-seed", "-1"], "--first-seed"),
+        (["--out", "/no/such/folder/rows.jsonl"], "--out: cannot write"),
+    ],
+)
+def test_bad_command_line_is_one_clear_error(capsys, args, words):
+    from gaavoid_cosim.cli import main as cli
+
+    code = None
+    try:
+        code = cli(["bench", "safety", *args, "--no-progress"])
+    except SystemExit as exc:
+        code = exc.code
+    err = capsys.readouterr().err
+    assert code in (1, 2), err  # the CLI's user errors exit 1, argparse's usage errors 2
+    assert words in err and "Traceback" not in err
     with pytest.raises(ValueError, match="at least one seed"):
         safety_runs(["straight"], [])
 

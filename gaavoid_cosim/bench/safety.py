@@ -53,7 +53,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -511,62 +511,46 @@ def read_rows(path: str | Path) -> list[dict[str, Any]]:
         return [json.loads(line) for line in fh if line.strip()]
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m gaavoid_cosim.bench.safety --planners rollout,dwa --first-seed N --seeds K``."""
-    import argparse
+def print_safety(
+    rows: Sequence[dict[str, Any]],
+    *,
+    scenario: str = "paper",
+    plant: str | Path | None = None,
+    spawn_check: bool = False,
+    printer: Callable[[str], None] = print,
+) -> None:
+    """Print the table of ``rows``, one line per classified onset and, optionally, spawn checks.
 
-    ap = argparse.ArgumentParser(prog="python -m gaavoid_cosim.bench.safety")
-    ap.add_argument("--planners", default="rollout", help="comma-separated planner names")
-    ap.add_argument("--first-seed", type=int, default=0)
-    ap.add_argument("--seeds", type=int, default=20, help="number of seeds from --first-seed")
-    ap.add_argument("--scenario", default="paper")
-    ap.add_argument("--plant", default=None, help="FMU (default the reference plant)")
-    ap.add_argument("--interface", choices=("auto", "me", "cs"), default="auto")
-    ap.add_argument("--jobs", type=int, default=1)
-    ap.add_argument("--out", default=None, help="JSON-lines file the rows are appended to")
-    ap.add_argument("--progress", action="store_true")
-    ap.add_argument(
-        "--spawn-check",
-        action="store_true",
-        help="check every seed with a 'spawn' onset with spawn_escapes (rollout model)",
-    )
-    args = ap.parse_args(argv)
-    if args.seeds < 1 or args.first_seed < 0:
-        ap.error(f"--seeds must be >= 1 and --first-seed >= 0, got {args.seeds}, {args.first_seed}")
-    if args.jobs < 1:
-        ap.error(f"--jobs must be >= 1, got {args.jobs}")
-    planners = [p for p in args.planners.split(",") if p]
-    rows = safety_runs(
-        planners,
-        range(args.first_seed, args.first_seed + args.seeds),
-        scenario=args.scenario,
-        plant=args.plant,
-        interface=args.interface,
-        jobs=args.jobs,
-        out=args.out,
-        progress=args.progress,
-    )
-    print(format_table(safety_table(rows)))
+    Parameters
+    ----------
+    rows : sequence of dict
+        Rows of :func:`safety_runs`.
+    scenario : str
+        The scenario the rows ran (for the spawn checks).
+    plant : path, optional
+        The plant the rows ran (for the spawn checks); default the reference plant.
+    spawn_check : bool
+        Check every seed with a ``spawn`` onset with :func:`spawn_escapes`.
+    printer : callable
+        Where the lines go.
+    """
+    printer(format_table(safety_table(rows)))
     for r in rows:
         for o in r["contacts"]:
-            print(
+            printer(
                 f"{r['planner']} seed {r['seed']} t {o['t']:.2f} s obstacle {o['obstacle']} "
                 f"{o['cls']}: v {o['speed']:.2f} m/s, seen {o['seen_for']:.2f} s from "
                 f"{o['seen_from']}, hit from {o['bearing']}, lead {o['lead_time']:.2f} s, "
                 f"fallbacks {o['fallback_frames']}, bounced {o['bounced']}, "
                 f"closing {o['closing_speed']:.2f} m/s, depth {o['depth']:.3f} m"
             )
-    if args.spawn_check:
-        seeds = sorted({r["seed"] for r in rows if any(o["cls"] == "spawn" for o in r["contacts"])})
-        for seed in seeds:
-            e = spawn_escapes(seed, scenario=args.scenario, plant=args.plant)
-            print(
-                f"spawn check seed {seed}: {e['contact_free']} of {e['commands']} held commands "
-                f"free of contact; latest first contact {e['latest_contact']:.3f} s "
-                f"(emergency brake {e['brake_contact']:.3f} s)"
-            )
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+    if not spawn_check:
+        return
+    seeds = sorted({r["seed"] for r in rows if any(o["cls"] == "spawn" for o in r["contacts"])})
+    for seed in seeds:
+        e = spawn_escapes(seed, scenario=scenario, plant=plant)
+        printer(
+            f"spawn check seed {seed}: {e['contact_free']} of {e['commands']} held commands "
+            f"free of contact; latest first contact {e['latest_contact']:.3f} s "
+            f"(emergency brake {e['brake_contact']:.3f} s)"
+        )

@@ -1,4 +1,4 @@
-"""``gaavoid bench stepping|planner|sweep|gym``: benchmarks printed as ratios from one run."""
+"""``gaavoid bench stepping|planner|sweep|gym|frame|safety``: benchmarks and the safety table."""
 
 from __future__ import annotations
 
@@ -29,7 +29,7 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     """Register ``gaavoid bench`` and its benchmarks."""
     bench = add_command(subparsers, "bench", help="benchmarks printed as ratios from one run")
     group = bench.add_subparsers(
-        dest="what", required=True, metavar="{stepping,planner,sweep,gym,frame}"
+        dest="what", required=True, metavar="{stepping,planner,sweep,gym,frame,safety}"
     )
     plant_help = "FMU file (default: the reference plant)"
 
@@ -165,6 +165,42 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     add_interface_option(p)
     p.add_argument("--no-progress", action="store_true", help="no line per pass")
     p.set_defaults(func=cmd_bench)
+
+    p = add_command(
+        group,
+        "safety",
+        help="contacts of each planner on a block of seeds, every onset classified, with "
+        "95 %% intervals",
+    )
+    p.add_argument("--plant", default=None, help=plant_help)
+    p.add_argument(
+        "--planners", default="rollout", help="planners, comma-separated (default: rollout)"
+    )
+    p.add_argument(
+        "--seeds",
+        type=integer("--seeds", 1),
+        default=20,
+        help="seeds per planner: 0 .. N-1, or from --first-seed",
+    )
+    add_first_seed_option(p)
+    p.add_argument("--scenario", default="paper", help="packaged scenario name or scenario file")
+    add_interface_option(p)
+    p.add_argument(
+        "--jobs", type=integer("--jobs", 1), default=2, help="worker processes of the runs"
+    )
+    p.add_argument(
+        "--out",
+        default=None,
+        metavar="FILE",
+        help="JSON-lines file each run's row is appended to as it ends (default: none)",
+    )
+    p.add_argument(
+        "--spawn-check",
+        action="store_true",
+        help="check every seed with a 'spawn' onset against a dense grid of held commands",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_bench)
     return bench
 
 
@@ -205,7 +241,46 @@ def cmd_bench(args: argparse.Namespace) -> int:
         _bench_gym(args, plant_path, checked_interface)
     elif args.what == "frame":
         _bench_frame(args, plant_path, checked_interface, progress)
+    elif args.what == "safety":
+        _bench_safety(args, plant_path, checked_interface, progress)
     return EXIT_OK
+
+
+def _bench_safety(args: argparse.Namespace, plant_path, checked_interface, progress: bool) -> None:
+    """``gaavoid bench safety``: planners, scenario, plant and output checked before any run."""
+    from pathlib import Path
+
+    from gaavoid_cosim.bench.safety import print_safety, safety_runs
+    from gaavoid_cosim.cli.main import scenario_of
+    from gaavoid_cosim.controllers.registry import check_name
+
+    seeds = first_seed_range(args.first_seed, args.seeds)
+    planners = _names(args.planners)
+    if not planners:
+        raise UserError("--planners: name at least one planner")
+    for name in planners:
+        try:
+            check_name(name)
+        except ValueError as exc:
+            raise UserError(f"--planners: {exc}") from None
+    scenario_of(args.scenario)  # a missing file or an unknown name is refused here
+    plant = None if args.plant is None else plant_path(args.plant)
+    if plant is not None:
+        checked_interface(plant, args.interface)
+    out = None if args.out is None else Path(args.out)
+    if out is not None and (out.is_dir() or not out.parent.is_dir()):
+        raise UserError(f"--out: cannot write {out} (a folder, or its folder does not exist)")
+    rows = safety_runs(
+        planners,
+        seeds,
+        scenario=args.scenario,
+        plant=plant,
+        interface=args.interface,
+        jobs=args.jobs,
+        out=out,
+        progress=progress,
+    )
+    print_safety(rows, scenario=args.scenario, plant=plant, spawn_check=args.spawn_check)
 
 
 def _bench_planner(args: argparse.Namespace, plant_path, checked_interface, progress: bool) -> None:

@@ -539,7 +539,9 @@ class DwaPlanner:
             order = np.lexsort((s[:, 0], -first))
             best = int(order[0])
             v = self._command(speed, course, float(s[best, 0]), float(w[best, 0]), gain)
-            self._remember(v, "longest_ttc", False, n_obs)
+            k = int(first[best])
+            contact = float(self._times[k]) if k < len(self._times) else math.nan
+            self._remember(v, "longest_ttc", False, n_obs, predicted_contact=contact)
             return v
         ex, ey = px[:, -1], py[:, -1]
         to_goal = np.arctan2(inputs.goal[1] - ey, inputs.goal[0] - ex)
@@ -569,6 +571,7 @@ class DwaPlanner:
         feasible: bool,
         n_obstacles: int,
         fitness: float = math.nan,
+        predicted_contact: float = math.nan,
     ) -> None:
         self._last = PlannerDecision(
             velocity=v.copy(),
@@ -577,6 +580,7 @@ class DwaPlanner:
             fallback_used=not feasible,
             source=source,
             n_obstacles=n_obstacles,
+            predicted_contact=predicted_contact,
         )
 
 

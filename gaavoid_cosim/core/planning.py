@@ -27,6 +27,7 @@ DECISION_SOURCES: tuple[str, ...] = (
     "brake",
     "orca",
     "straight",
+    "dwa",
 )
 
 
