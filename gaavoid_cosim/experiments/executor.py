@@ -392,9 +392,20 @@ class Executor:
         else:  # Dask's ClientExecutor has no cancel_futures
             ex.shutdown(wait=wait)
 
-    def close(self) -> None:
-        """Stop the pool or the cluster this executor started (a given executor is left)."""
-        self._shutdown(wait=False)
+    def close(self, wait: bool = True) -> None:
+        """Stop the pool or the cluster this executor started (a given executor is left).
+
+        Parameters
+        ----------
+        wait : bool
+            Join the pool's worker processes (default).  Not joining them is
+            for an interrupted caller, which must not wait for a task still
+            running; on a normal end every task is done and joining is quick.
+            (A pool left unjoined until the interpreter exits makes Python's
+            own exit hook of ``concurrent.futures`` print "OSError: [Errno 9]
+            Bad file descriptor" when its wake-up pipe is already closed.)
+        """
+        self._shutdown(wait=wait)
         if self.client is not None:
             self.client.close()
         if self.cluster is not None:
@@ -410,4 +421,4 @@ class Executor:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
-        self.close()
+        self.close(wait=exc_type is None)

@@ -1390,12 +1390,15 @@ def execute_sweep(
             while invalid:
                 record(invalid.pop())
 
+        finished = False
         try:
             _drive(rows(), runner, record)
+            finished = True
         except ExecutorError as exc:
             raise SweepError(str(exc)) from None
         finally:
-            runner.close()
+            # Join the workers after a normal end; an interrupted sweep does not wait.
+            runner.close(wait=finished)
             bar.close()
     recorded = len(status) - status.count(_NOT_RUN)
     return SweepSummary(spec, out / RESULTS_NAME, recorded, counts["failed"], counts["ran"])
