@@ -591,24 +591,6 @@ def test_packaged_path_is_a_real_file():
 # --------------------------------------------------------------------------- start_free_time
 
 
-def _standing_touch(world: World, until: float) -> float:
-    """When an obstacle first touches the footprint standing at the start, stepping the world."""
-    from gaavoid_cosim.world.geometry import footprint_disk_distance
-
-    sc = world.scenario
-    h = sc.run.frame_period
-    x, y = sc.robot.start
-    for k in range(int(round(until / h)) + 1):
-        obs = world.obstacles()
-        d = footprint_disk_distance(
-            x, y, sc.robot.course, sc.robot.half_extents, obs.positions, obs.radii
-        )
-        if (d <= 0.0).any():
-            return k * h
-        world.step(h)
-    return math.inf
-
-
 def test_start_free_time_zero_draws_the_same_worlds(paper, paper_dict):
     paper_dict["spawn"]["start_free_time"] = 0.0
     same = Scenario.from_dict(paper_dict)
@@ -619,19 +601,22 @@ def test_start_free_time_zero_draws_the_same_worlds(paper, paper_dict):
 
 
 def test_start_free_time_keeps_obstacles_off_the_standing_robot(paper):
+    # standing_contact steps the world frame by frame with the footprint held at the start:
+    # a check of the rule independent of the path check that spawning uses.
+    from gaavoid_cosim.bench.safety import standing_contact
+
     free = load_scenario("paper-free-start")
     assert free.spawn.start_free_time == 1.5
-    changed = touched = 0
+    changed = 0
     for seed in range(120):
         ruled, plain = World(free, seed), World(paper, seed)
         assert np.array_equal(ruled.obstacles().velocities, plain.obstacles().velocities)
         moved = not np.array_equal(ruled.obstacles().positions, plain.obstacles().positions)
-        hit = _standing_touch(plain, 1.5) < math.inf
+        hit = standing_contact(seed, scenario="paper", within=1.5) < math.inf
         # A layout changes exactly when the rule rejected one of its obstacles.
         assert moved == hit, seed
         changed += moved
-        touched += hit
-        assert _standing_touch(ruled, 1.5) == math.inf, seed
+        assert standing_contact(seed, scenario="paper-free-start", within=1.5) == math.inf, seed
     assert changed > 0  # the rule did something on this block
 
 
