@@ -223,6 +223,65 @@ def test_a_non_finite_planner_output_is_named_on_the_fused_path_too():
         ctrl.follow(0.0, state, np.array([math.nan, 1.0]), 0.008)
 
 
+def _decision_fields(d: PlannerDecision) -> tuple:
+    return (
+        tuple(d.velocity.tolist()),
+        d.fitness,
+        d.feasible,
+        d.fallback_used,
+        d.source,
+        d.n_obstacles,
+        d.predicted_contact,
+    )
+
+
+@pytest.mark.parametrize("pid", ["fixed", "adaptive"])
+def test_the_paper_modes_fast_path_decides_what_the_planner_decides(pid):
+    """PaperController's fast path (decide_on_world) against planner.step, on random frames.
+
+    Robot states are drawn over the plane and next to obstacles, so that the
+    GA's best row is sometimes infeasible and the fallback decides.
+    """
+    cfg = RunConfig(pid=pid).stack_config()
+    fast, general = PaperController(cfg), PaperController(cfg)
+    assert fast._fast is fast.planner
+    general._fast = None
+    scenario = load_scenario("paper")
+    worlds = [World(scenario, 3), World(scenario, 3)]
+    rng = np.random.default_rng(11)
+    for ctrl in (fast, general):
+        ctrl.reset(5)
+    sources = set()
+    h = scenario.run.frame_period
+    for k in range(300):
+        if k % 4 == 3:  # on top of an obstacle: nothing is feasible
+            ox, oy = worlds[0].obstacles().positions[k % worlds[0].n_obstacles]
+            x, y = float(ox) + 0.05, float(oy) - 0.05
+        else:
+            x, y = float(rng.uniform(0.5, 9.5)), float(rng.uniform(0.5, 19.5))
+        state = RobotState(
+            x=x,
+            y=y,
+            psi=0.0,
+            v=float(rng.uniform(0.0, 3.0)),
+            course=float(rng.uniform(-3, 3)),
+            delta=float(rng.uniform(-0.5, 0.5)),
+        )
+        s = None if k % 5 == 0 else float(rng.uniform(0.004, 0.012))
+        a = fast.step(k * h, state, worlds[0], s)
+        b = general.step(k * h, state, worlds[1], s)
+        ra, rb = dict(a.record), dict(b.record)
+        ra.pop("planner_time"), rb.pop("planner_time")
+        assert a.inputs == b.inputs, k
+        assert _same(tuple(ra.items()), tuple(rb.items())), k
+        da, db = fast.planner.last_decision, general.planner.last_decision
+        assert _same(_decision_fields(da), _decision_fields(db)), k
+        sources.add(da.source)
+        for w in worlds:
+            w.step(h)
+    assert "ga" in sources and len(sources) > 1, sources  # the fallback decided too
+
+
 def _golden_runs() -> dict:
     return json.loads((Path(__file__).parent / "golden_frame.json").read_text())["runs"]
 

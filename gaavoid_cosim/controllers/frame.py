@@ -29,8 +29,16 @@ from gaavoid_cosim.controllers import kernels as K
 from gaavoid_cosim.controllers.reference import ReferenceFilter
 from gaavoid_cosim.controllers.speed import N_WHEELS, SpeedCommand, SpeedController
 from gaavoid_cosim.controllers.steering import SteeringController
+from gaavoid_cosim.world.kernels import perceive_select
 
-__all__ = ["OUT_COUNT", "can_fuse", "follow_fused", "follow_kernel"]
+__all__ = [
+    "FR_COUNT",
+    "OUT_COUNT",
+    "can_fuse",
+    "follow_fused",
+    "follow_kernel",
+    "paper_decide_kernel",
+]
 
 # Slots of the kernel's output vector.
 O_RX, O_RY, O_COUNT = 0, 1, 2  # smoothed reference, m/s; samples in the window
@@ -80,6 +88,71 @@ try:
     follow_kernel = numba.njit(cache=True, error_model="numpy", nogil=True)(_follow)
 except RuntimeError:  # no writable cache location: compile in every process
     follow_kernel = numba.njit(cache=False, error_model="numpy", nogil=True)(_follow)
+
+
+# Slots of the paper decision's frame vector (what GAPlanner.step reads of its inputs).
+FR_X, FR_Y = 0, 1  # robot centre, m
+FR_GX, FR_GY = 2, 3  # goal point, m
+FR_VX, FR_VY = 4, 5  # measured velocity, m/s
+FR_PX, FR_PY, FR_HAS_PREV = 6, 7, 8  # previous output m/s; 1 when there is one
+FR_LOX, FR_LOY, FR_HIX, FR_HIY = 9, 10, 11, 12  # centre limits from the walls, m
+FR_COUNT = 13
+
+# Slots of the paper decision's result vector.
+D_VX, D_VY, D_FIT = 0, 1, 2  # the chosen velocity (clipped to the disk) m/s, its fitness
+D_COUNT = 3
+
+
+def _paper_decide(
+    u, ga, cfg, fr, wpos, wvel, wrad, reach, surface, opos, ovel, orad, pop_out, fit_out,
+    feas_out, res,
+):  # fmt: skip  # pragma: no cover - compiled
+    # The world's perception (World.perceive_xy), into the obstacle buffers.
+    k = perceive_select(wpos, wvel, wrad, fr[FR_X], fr[FR_Y], reach, surface, opos, ovel, orad)
+    op = opos[:k]
+    pop, fit, feas = K.ga_paper(
+        u, ga, cfg, fr[FR_X : FR_Y + 1], fr[FR_GX : FR_GY + 1], fr[FR_VX : FR_VY + 1],
+        fr[FR_PX : FR_PY + 1], fr[FR_HAS_PREV] != 0.0, op, ovel[:k], orad[:k], op,
+        fr[FR_LOX : FR_LOY + 1], fr[FR_HIX : FR_HIY + 1],
+    )  # fmt: skip
+    # numpy.argmax: the first NaN, else the first largest.
+    best = 0
+    top = fit[0]
+    if not math.isnan(top):
+        for i in range(1, fit.shape[0]):
+            f = fit[i]
+            if math.isnan(f):
+                best = i
+                break
+            if f > top:
+                top = f
+                best = i
+    if feas[best]:
+        vx, vy = K.clip_speed(pop[best, 0], pop[best, 1], ga[5])
+        res[D_VX] = vx
+        res[D_VY] = vy
+        res[D_FIT] = fit[best]
+        return k
+    pop_out[:, :] = pop
+    fit_out[:] = fit
+    feas_out[:] = feas
+    return -1 - k
+
+
+#: ``paper_decide_kernel(u, ga, cfg, fr, wpos, wvel, wrad, reach, surface, opos, ovel,
+#: orad, pop_out, fit_out, feas_out, res) -> int``: the paper mode's decision on the
+#: world's obstacles in one call: the world's perception from the robot centre
+#: (``perceive_select`` into ``opos, ovel, orad``), then
+#: :func:`~gaavoid_cosim.controllers.kernels.ga_paper` on the perceived obstacles with
+#: the frame vector ``fr`` (slots ``FR_*``), then the fittest row as ``GAPlanner.step``
+#: picks it (``numpy.argmax``).  Returns the number ``k`` of perceived obstacles, with
+#: the chosen velocity (clipped to the disk) and its fitness in ``res`` (slots ``D_*``),
+#: when that row is feasible; else ``-1 - k``, with the final population, fitness and
+#: feasibility in ``pop_out, fit_out, feas_out`` for the planner's fallback.
+try:
+    paper_decide_kernel = numba.njit(cache=True, error_model="numpy", nogil=True)(_paper_decide)
+except RuntimeError:  # no writable cache location: compile in every process
+    paper_decide_kernel = numba.njit(cache=False, error_model="numpy", nogil=True)(_paper_decide)
 
 
 def can_fuse(speed: SpeedController) -> bool:

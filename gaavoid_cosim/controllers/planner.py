@@ -108,11 +108,13 @@ import copy
 import math
 import numbers
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from gaavoid_cosim.controllers import kernels as K
+from gaavoid_cosim.controllers.frame import D_COUNT, paper_decide_kernel
 from gaavoid_cosim.core.planning import PlannerDecision, PlannerInputs
 from gaavoid_cosim.core.signals import Bounds, ObstacleSet
 
@@ -812,6 +814,14 @@ class GAPlanner:
         )
         nc = c.population - c.elite_count
         self._u = np.empty(2 * c.population + c.generations * (2 * nc * c.tournament_size + 4 * nc))
+        # Buffers of decide_on_world: its result, the final population for the
+        # fallback, and the perceived obstacles (sized for the world's count).
+        self._res = np.empty(D_COUNT)
+        self._pop_out = np.empty((c.population, 2))
+        self._fit_out = np.empty(c.population)
+        self._feas_out = np.empty(c.population, dtype=bool)
+        self._seen: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._lazy: tuple[float, float, float, int] | None = None
         self._seed = seed
         self.reset(seed)
 
@@ -822,8 +832,24 @@ class GAPlanner:
 
     @property
     def last_decision(self) -> PlannerDecision | None:
-        """Summary of the last :meth:`step`, or None before the first."""
-        return self._last
+        """Summary of the last decision, or None before the first.
+
+        After :meth:`decide_on_world` chose the GA's best row, the summary is
+        built when first read.
+        """
+        last = self._last
+        if last is None and self._lazy is not None:
+            vx, vy, fitness, n = self._lazy
+            last = self._last = PlannerDecision(
+                velocity=np.array([vx, vy]),
+                fitness=fitness,
+                feasible=True,
+                fallback_used=False,
+                source="ga",
+                n_obstacles=n,
+                predicted_contact=math.nan,
+            )
+        return last
 
     def reset(self, seed: int | None = None) -> None:
         """Restart the random generator, from ``seed`` or, when None, the last seed given."""
@@ -831,6 +857,7 @@ class GAPlanner:
             self._seed = seed
         self._rng = np.random.default_rng(self._seed)
         self._last: PlannerDecision | None = None
+        self._lazy = None
 
     def step(self, t: float, inputs: PlannerInputs) -> np.ndarray:
         """Choose the velocity of this frame.
@@ -860,6 +887,7 @@ class GAPlanner:
         else:
             choice = judge.fallback(pop, self._fan) or self._fallback(judge, pop)
         v = _clip_speed(choice[0], c.v_max)
+        self._lazy = None
         self._last = PlannerDecision(
             velocity=v.copy(),
             fitness=choice[1],
@@ -870,6 +898,82 @@ class GAPlanner:
             predicted_contact=choice[4],
         )
         return v
+
+    def decide_on_world(
+        self,
+        frame: np.ndarray,
+        positions: np.ndarray,
+        velocities: np.ndarray,
+        radii: np.ndarray,
+        reach: float,
+        surface: bool,
+        inputs_of: Callable[[ObstacleSet], PlannerInputs],
+    ) -> tuple[float, float]:
+        """:meth:`step` of the paper mode on the world's obstacles, in one compiled call.
+
+        The same decision as :meth:`step` on the inputs the stack builds (the
+        stack's fast path, :class:`~gaavoid_cosim.controllers.stack.PaperController`):
+        the world's perception, the GA, the choice of the fittest row
+        (:func:`~gaavoid_cosim.controllers.frame.paper_decide_kernel`), with
+        the fallback in Python when that row is infeasible.  For a planner with
+        the :class:`PaperEvaluator` itself, an infinite ``sensing_range`` and
+        no ``repulsion_range`` (the caller checks).
+
+        Parameters
+        ----------
+        frame : numpy.ndarray, shape (FR_COUNT,)
+            Robot centre (m), goal (m), measured velocity (m/s), previous
+            output (m/s) and whether there is one, centre limits from the
+            walls (m), in the slots ``FR_*`` of :mod:`~gaavoid_cosim.controllers.frame`.
+        positions, velocities, radii : numpy.ndarray
+            Every obstacle of the world: centres (N, 2) m, velocities (N, 2)
+            m/s, radii (N,) m (read, not changed).
+        reach : float
+            Perception range, m.
+        surface : bool
+            The range is measured to the obstacle's surface (else its centre).
+        inputs_of : callable
+            ``inputs_of(perceived) -> PlannerInputs``: the inputs :meth:`step`
+            would get, for the fallback (called only then).
+
+        Returns
+        -------
+        tuple of float
+            The chosen velocity ``(vx, vy)``, m/s, ``|v| <= v_max``.
+        """
+        n = len(radii)
+        seen = self._seen
+        if seen is None or len(seen[2]) != n:
+            seen = self._seen = (np.empty((n, 2)), np.empty((n, 2)), np.empty(n))
+        opos, ovel, orad = seen
+        u = self._rng.random(out=self._u)
+        k = paper_decide_kernel(
+            u, self.packed, self.evaluator.packed, frame, positions, velocities, radii,
+            reach, surface, opos, ovel, orad, self._pop_out, self._fit_out, self._feas_out,
+            self._res,
+        )  # fmt: skip
+        if k >= 0:
+            vx, vy, fitness = self._res.tolist()
+            self._last, self._lazy = None, (vx, vy, fitness, k)
+            return vx, vy
+        k = -1 - k
+        perceived = ObstacleSet.trusted(opos[:k].copy(), ovel[:k].copy(), orad[:k].copy())
+        judge = self.evaluator.bind(inputs_of(perceived))
+        pop = self._pop_out.copy()
+        choice = judge.fallback(pop, self._fan) or self._fallback(judge, pop)
+        v = _clip_speed(choice[0], self.config.v_max)
+        self._lazy = None
+        self._last = PlannerDecision(
+            velocity=v.copy(),
+            fitness=choice[1],
+            feasible=choice[2],
+            fallback_used=choice[3] != "ga",
+            source=choice[3],
+            n_obstacles=k,
+            predicted_contact=choice[4],
+        )
+        vx, vy = v.tolist()
+        return vx, vy
 
     def _search(
         self, judge: BoundEvaluator, inputs: PlannerInputs, u: np.ndarray

@@ -42,6 +42,20 @@ import numpy as np
 
 from gaavoid_cosim.controllers.actuation import Actuation, combine
 from gaavoid_cosim.controllers.frame import (
+    FR_COUNT,
+    FR_GX,
+    FR_GY,
+    FR_HAS_PREV,
+    FR_HIX,
+    FR_HIY,
+    FR_LOX,
+    FR_LOY,
+    FR_PX,
+    FR_PY,
+    FR_VX,
+    FR_VY,
+    FR_X,
+    FR_Y,
     O_BRAKE,
     O_BRAKING,
     O_DELTA,
@@ -57,6 +71,7 @@ from gaavoid_cosim.controllers.frame import (
 )
 from gaavoid_cosim.controllers.planner import (
     GAPlanner,
+    PaperEvaluator,
     PlannerConfig,
     PlannerInputs,
     evaluator_class,
@@ -242,7 +257,7 @@ class PaperController:
         self.reference = ReferenceFilter(self.config.reference)
         self.speed = SpeedController(self.config.speed)
         self.steering = SteeringController(self.config.steering, kinematics=self.config.kinematics)
-        self._previous: np.ndarray | None = None
+        self._previous: np.ndarray | tuple[float, float] | None = None
         # The world whose constants (goal, plane, footprint) are read, and those.
         self._world: World | None = None
         self._goal = self._goal_half = np.zeros(2)
@@ -255,6 +270,24 @@ class PaperController:
         # follow() in one compiled call when the controllers allow it (controllers.frame).
         self._fuse = can_fuse(self.speed)
         self._out = np.zeros(OUT_COUNT)
+        # The paper mode's decision and the stack below it without the planner's
+        # Python objects (step): the GA itself with the paper's evaluator, perceiving
+        # every obstacle the world senses, under the fused controllers.
+        planner_obj = self.planner
+        pc = self.config.planner
+        fast = (
+            self._fuse
+            and type(planner_obj) is GAPlanner
+            and type(planner_obj.evaluator) is PaperEvaluator
+            and planner_obj.config.sensing_range == math.inf
+            and planner_obj.config.repulsion_range is None
+            and not self._needs_loop
+            and not self._needs_world
+            and pc is planner_obj.config
+        )
+        # The planner the fast path is for (one put in its place later takes the general path).
+        self._fast = planner_obj if fast else None
+        self._frame = np.zeros(FR_COUNT)  # the decision's frame vector (slots FR_*)
 
     def reset(self, seed: int) -> None:
         """Reset every controller; the planner's random generator takes ``seed``."""
@@ -270,6 +303,10 @@ class PaperController:
     ) -> FrameCommand:
         """Commands for the frame starting at ``t`` (s)."""
         s = sensitivity if sensitivity is not None else self.config.nominal_sensitivity
+        if self._fast is self.planner and self._world is world:
+            command = self._step_fast(t, state, world, s, sensitivity)
+            if command is not None:
+                return command
         loop = (
             snapshot(self.reference, self.speed, self.steering, state, s)
             if self._needs_loop
@@ -293,6 +330,105 @@ class PaperController:
         return self.follow(
             t, state, v_plan, sensitivity, planner_time=planner_time, decision=decision
         )
+
+    def _step_fast(
+        self,
+        t: float,
+        state: RobotState,
+        world: World,
+        s: float,
+        sensitivity: float | None,
+    ) -> FrameCommand | None:
+        """:meth:`step` of the paper mode on the world it read last frame, in two compiled calls.
+
+        The planner decides on the world's arrays
+        (:meth:`~gaavoid_cosim.controllers.planner.GAPlanner.decide_on_world`)
+        with the inputs :meth:`_planner_inputs` would give it, written to one
+        frame vector, and the stack below follows in one call; no
+        :class:`PlannerInputs` or decision object is made unless the fallback
+        needs it or someone reads ``last_decision``.  The same numbers as the
+        general path.  None when a measured value is not a finite float: the
+        general path then checks and says which.
+        """
+        x, y, v, course = state.x, state.y, state.v, state.course
+        if not (
+            type(x) is float
+            and type(y) is float
+            and math.isfinite(x)
+            and math.isfinite(y)
+            and math.isfinite(v)
+            and math.isfinite(course)
+        ):
+            return None
+        fr = self._frame
+        fr[FR_X] = x
+        fr[FR_Y] = y
+        fr[FR_VX] = v * np.cos(course)  # RobotState.velocity's products
+        fr[FR_VY] = v * np.sin(course)
+        previous = self._previous
+        if previous is None:
+            fr[FR_PX] = fr[FR_PY] = fr[FR_HAS_PREV] = 0.0
+        else:
+            fr[FR_PX], fr[FR_PY] = previous[0], previous[1]
+            fr[FR_HAS_PREV] = 1.0
+        planner: GAPlanner = self.planner  # type: ignore[assignment]  # checked in __init__
+        t0 = time.perf_counter()
+        vx, vy = planner.decide_on_world(
+            fr,
+            world._positions,
+            world._velocities,
+            world._radii,
+            world._reach,
+            world._surface,
+            lambda perceived: self._fallback_inputs(world, state, perceived),
+        )
+        planner_time = time.perf_counter() - t0
+        if not (math.isfinite(vx) and math.isfinite(vy)):
+            raise ValueError(
+                f"planner {type(planner).__name__} returned {np.array([vx, vy])!r} at "
+                f"t = {t:.3f} s; a planner must return a finite velocity [vx, vy] in m/s"
+            )
+        decision = planner._last  # None: the GA's best row, built only when read
+        if decision is None:
+            fallback, source, contact = 0.0, 0.0, math.nan  # source_code("ga")
+        else:
+            fallback = float(decision.fallback_used)
+            source, contact = source_code(decision.source), decision.predicted_contact
+        command = self._follow_xy(state, vx, vy, s, planner_time, fallback, source, contact)
+        if command is None:
+            return self.follow(
+                t,
+                state,
+                np.array([vx, vy]),
+                sensitivity,
+                planner_time=planner_time,
+                decision=planner.last_decision,
+            )
+        return command
+
+    def _fallback_inputs(
+        self, world: World, state: RobotState, perceived: ObstacleSet
+    ) -> PlannerInputs:
+        """The inputs :meth:`_planner_inputs` gives the planner, with the perceived obstacles."""
+        previous = self._previous
+        inputs = object.__new__(PlannerInputs)
+        object.__setattr__(
+            inputs,
+            "__dict__",
+            {
+                "position": np.array([state.x, state.y]),
+                "velocity": state.velocity,
+                "goal": self._goal.copy(),
+                "obstacles": perceived,
+                "bounds": self._bounds,
+                "previous": None if previous is None else np.array(previous, dtype=float),
+                "half_size": self._half_size,
+                "goal_half": self._goal_half.copy(),
+                "loop": None,
+                "world_obstacles": None,
+            },
+        )
+        return inputs
 
     def _planner_inputs(
         self,
@@ -347,6 +483,11 @@ class PaperController:
             self._half_size = 0.5 * max(scenario.robot.footprint)
             self._bounds = world.bounds
             self._world = world if type(world) is World else None
+            b, half, fr = self._bounds, self._half_size, self._frame
+            fr[FR_GX], fr[FR_GY] = self._goal[0], self._goal[1]
+            # The wall limits as _PaperBound computes them.
+            fr[FR_LOX], fr[FR_LOY] = b.xmin + half, b.ymin + half
+            fr[FR_HIX], fr[FR_HIY] = b.xmax - half, b.ymax - half
         position = state.position
         return PlannerInputs(
             position=position,
@@ -443,7 +584,30 @@ class PaperController:
         """
         if v_plan.shape != (2,):
             return None
-        vx, vy = float(v_plan[0]), float(v_plan[1])
+        if decision is None:
+            fallback, source, contact = 0.0, source_code(None), math.nan
+        else:
+            fallback = float(decision.fallback_used)
+            source, contact = source_code(decision.source), decision.predicted_contact
+        return self._follow_xy(
+            state, float(v_plan[0]), float(v_plan[1]), s, planner_time, fallback, source, contact
+        )
+
+    def _follow_xy(
+        self,
+        state: RobotState,
+        vx: float,
+        vy: float,
+        s: float,
+        planner_time: float,
+        fallback: float,
+        source: float,
+        contact: float,
+    ) -> FrameCommand | None:
+        """:meth:`_follow_fused` on ``v_plan = (vx, vy)`` (m/s) and the decision's log codes.
+
+        None when an input is not finite.  Keeps ``(vx, vy)`` as the previous output.
+        """
         v, course = float(state.v), float(state.course)
         if not (
             math.isfinite(vx)
@@ -452,7 +616,7 @@ class PaperController:
             and (math.isfinite(s) or not self.config.speed.adaptive)
         ):
             return None
-        self._previous = v_plan
+        self._previous = (vx, vy)
         res = follow_fused(
             self.reference,
             self.speed,
@@ -469,11 +633,6 @@ class PaperController:
         rx, ry = res[O_RX], res[O_RY]
         drive, brake, delta_cmd = res[O_DRIVE], res[O_BRAKE], res[O_DELTA]
         v_ref = math.hypot(rx, ry)
-        if decision is None:
-            fallback, source, contact = 0.0, source_code(None), math.nan
-        else:
-            fallback = float(decision.fallback_used)
-            source, contact = source_code(decision.source), decision.predicted_contact
         record = {
             "v_plan_x": vx,
             "v_plan_y": vy,
