@@ -14,7 +14,7 @@ stays complete.
 from __future__ import annotations
 
 import ctypes
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -149,3 +149,31 @@ class FrameCalls:
         else:
             self._derivative_fn(self._component, u_vrs, n_u, k_vrs, n_k, seed_buf, out_buf)
         return out_view
+
+    def prepared_directional(
+        self, unknown: int, knowns: Sequence[int], seed: Sequence[float]
+    ) -> Callable[[], float]:
+        """:meth:`directional` of one unknown with fixed knowns and seed, as a call of no arguments.
+
+        The call returns ``d(unknown)/d(knowns) . seed`` (FMU units) as a float;
+        its buffers are its own (made here, the seed written once).
+        """
+        n_k = len(knowns)
+        u_vrs = _array(self._vr_type, [unknown])
+        k_vrs = _array(self._vr_type, knowns)
+        seed_buf = _array(ctypes.c_double, list(seed))
+        out_buf = _array(ctypes.c_double, [0.0])
+        fn, component = self._derivative_fn, self._component
+        if self._fmi3:
+
+            def call3() -> float:
+                fn(component, u_vrs, 1, k_vrs, n_k, seed_buf, n_k, out_buf, 1)
+                return out_buf[0]
+
+            return call3
+
+        def call2() -> float:
+            fn(component, u_vrs, 1, k_vrs, n_k, seed_buf, out_buf)
+            return out_buf[0]
+
+        return call2

@@ -931,6 +931,22 @@ def bind_contract(
 _INPUT_INDEX = {name: i for i, name in enumerate(contract.INPUTS)}
 
 
+def _reraise(exc: BaseException) -> None:
+    raise exc
+
+
+def _scalar_sensitivity(av: float, bv: float, h: float, scale: float) -> float | None:
+    """``b (e^{a h} - 1) / a`` of a scalar speed, times ``scale``; None when not finite."""
+    if not (math.isfinite(av) and math.isfinite(bv)):
+        return None
+    sens = bv * h if abs(av * h) < 1e-9 else bv * math.expm1(av * h) / av
+    return float(scale * sens)
+
+
+#: The contract inputs in order, as a dict's keys compare (a full set of inputs).
+_INPUT_NAMES = list(contract.INPUTS)
+
+
 class _HeldInputs:
     """Stand-in for fmpy's input object: inputs are set once per step and held."""
 
@@ -1076,6 +1092,9 @@ class Plant:
             and not self._out_offset.any()
             and bool((self._out_scale == 1.0).all())
         )
+        # CoSimulation with the contract bound as it is: step() sets, steps and
+        # reads in one Python call (_step_plain_cs).
+        self._plain_cs = self._plain_in and self._plain_out and self.info.kind == "CS"
         if unzip_dir is not None:
             self._unzip_dir, self._owns_dir = str(unzip_dir), False
         else:
@@ -1083,6 +1102,7 @@ class Plant:
         self._time = 0.0
         self._held = np.zeros(len(contract.INPUTS))
         self._sens: Any = self._sensitivity_plan() if sensitivity == "auto" else None
+        self._prepared: tuple[Any, ...] | None = None  # speed_sensitivity's calls, per instance
 
     # ------------------------------------------------------------------ loading
 
@@ -1563,6 +1583,14 @@ class Plant:
         dict
             The contract outputs at the end of the step.
         """
+        if (
+            self._plain_cs
+            and self.stage_hook is None
+            and self._fmu is not None
+            and inputs
+            and list(inputs) == _INPUT_NAMES
+        ):
+            return self._step_plain_cs(h, inputs)
         self._require_instance()
         if not (h > 0 and math.isfinite(h)):
             raise PlantStepError(f"{self.path}: communication step must be > 0 s, got {h}")
@@ -1583,6 +1611,42 @@ class Plant:
         self._time = t1
         self._stage("read outputs")
         return self.outputs()
+
+    def _step_plain_cs(self, h: float, inputs: Mapping[str, float]) -> dict[str, float]:
+        """:meth:`step` of a CoSimulation plant bound as the contract is, with every input given.
+
+        The same calls, checks and errors as the general path (``set_inputs``,
+        ``doStep``, ``outputs``), in one Python call: the inputs in contract
+        order set at once, no stage reports (no ``stage_hook``).
+        """
+        if not (h > 0 and math.isfinite(h)):
+            raise PlantStepError(f"{self.path}: communication step must be > 0 s, got {h}")
+        self._step_h = h
+        values = list(map(float, inputs.values()))
+        if not all(map(math.isfinite, values)):
+            self.set_inputs(inputs)  # names the bad input
+        held = self._held
+        held[:] = values
+        calls = self._calls
+        assert calls is not None  # set with the instance
+        t0 = self._time
+        what = "set inputs"
+        try:
+            calls.set(held)
+            what = "doStep"
+            if calls.do_step(t0, h):
+                raise PlantStepError(f"{self.path}: the FMU asked to terminate at t = {t0 + h:g} s")
+            self._time = t0 + h
+            what = "reading outputs"
+            listed = calls.get().tolist()
+        except PlantError:
+            raise
+        except Exception as exc:
+            self._call(what, _reraise, exc)  # the general path's error
+            raise
+        if all(map(math.isfinite, listed)):
+            return dict(zip(contract.OUTPUTS, listed, strict=True))
+        return self.outputs()  # names the non-finite outputs
 
     def _step_me(self, t0: float, t1: float) -> None:
         fmu = self._fmu
@@ -1769,8 +1833,23 @@ class Plant:
             The sensitivity, or ``None`` when neither is available (the caller
             then uses the plant's parameters).
         """
-        if self._sens is None:
+        sens = self._sens
+        if sens is None:
             return None
+        if sens["method"] == "directional" and sens["scalar"] and self.stage_hook is None:
+            calls = self._calls
+            if calls is not None and self._fmu is not None:
+                prepared = self._prepared
+                if prepared is None or prepared[0] is not calls:
+                    prepared = self._prepared = self._prepare_scalar(calls)
+                try:
+                    av, bv = prepared[1](), prepared[2]()
+                except PlantError:
+                    raise
+                except Exception as exc:
+                    self._call("directional derivative", _reraise, exc)  # the general path's error
+                    raise
+                return _scalar_sensitivity(av, bv, h, sens["v_scale"])
         self._require_instance()
         self._stage("speed sensitivity")
         if self._sens["method"] == "directional":
@@ -1790,6 +1869,16 @@ class Plant:
             )
         return False
 
+    def _prepare_scalar(self, calls: FrameCalls) -> tuple[FrameCalls, Any, Any]:
+        """The two directional derivatives of a scalar speed, prepared on ``calls``."""
+        s = self._sens
+        der_v = s["ders"][s["v_state"]]
+        return (
+            calls,
+            calls.prepared_directional(der_v, [s["v"]], [1.0]),
+            calls.prepared_directional(der_v, s["in_vrs"], s["in_seed"]),
+        )
+
     def _sensitivity_directional(self, h: float) -> float | None:
         s = self._sens
         assert self._calls is not None  # set with the instance
@@ -1799,10 +1888,7 @@ class Plant:
             der_v = s["ders"][s["v_state"]]
             av = float(dd([der_v], [s["v"]], [1.0])[0])
             bv = float(dd([der_v], s["in_vrs"], s["in_seed"])[0])
-            if not (math.isfinite(av) and math.isfinite(bv)):
-                return None
-            sens = bv * h if abs(av * h) < 1e-9 else bv * math.expm1(av * h) / av
-            return float(s["v_scale"] * sens)
+            return _scalar_sensitivity(av, bv, h, s["v_scale"])
         n = len(s["states"])
         v_state = s["v_state"]
         unknowns = list(s["ders"]) if v_state is not None else [*s["ders"], s["v"]]
