@@ -98,22 +98,37 @@ FR_PX, FR_PY, FR_HAS_PREV = 6, 7, 8  # previous output m/s; 1 when there is one
 FR_LOX, FR_LOY, FR_HIX, FR_HIY = 9, 10, 11, 12  # centre limits from the walls, m
 FR_COUNT = 13
 
-# Slots of the paper decision's result vector.
+# Slots of the paper decision's result.
 D_VX, D_VY, D_FIT = 0, 1, 2  # the chosen velocity (clipped to the disk) m/s, its fitness
 D_COUNT = 3
 
+# The paper decision's work vector: GAPlanner.packed, PaperEvaluator.packed, the
+# frame vector, the result, then every random number of the decision.
+W_GA = 0
+W_CFG = W_GA + 6
+W_FR = W_CFG + 9
+W_RES = W_FR + FR_COUNT
+W_U = W_RES + D_COUNT
 
-def _paper_decide(
-    u, ga, cfg, fr, wpos, wvel, wrad, reach, surface, opos, ovel, orad, pop_out, fit_out,
-    feas_out, res,
-):  # fmt: skip  # pragma: no cover - compiled
-    # The world's perception (World.perceive_xy), into the obstacle buffers.
+# Columns of the perceived-obstacle buffer: centre m, velocity m/s, radius m.
+OB_X, OB_VX, OB_R = 0, 2, 4
+OB_COUNT = 5
+
+
+def _paper_decide(work, wpos, wvel, wrad, reach, surface, obs, pop_out):
+    # pragma: no cover - compiled
+    fr = work[W_FR : W_FR + FR_COUNT]
+    ga = work[W_GA:W_CFG]
+    opos = obs[:, OB_X : OB_X + 2]
+    ovel = obs[:, OB_VX : OB_VX + 2]
+    orad = obs[:, OB_R]
+    # The world's perception (World.perceive_xy), into the obstacle buffer.
     k = perceive_select(wpos, wvel, wrad, fr[FR_X], fr[FR_Y], reach, surface, opos, ovel, orad)
     op = opos[:k]
     pop, fit, feas = K.ga_paper(
-        u, ga, cfg, fr[FR_X : FR_Y + 1], fr[FR_GX : FR_GY + 1], fr[FR_VX : FR_VY + 1],
-        fr[FR_PX : FR_PY + 1], fr[FR_HAS_PREV] != 0.0, op, ovel[:k], orad[:k], op,
-        fr[FR_LOX : FR_LOY + 1], fr[FR_HIX : FR_HIY + 1],
+        work[W_U:], ga, work[W_CFG:W_FR], fr[FR_X : FR_Y + 1], fr[FR_GX : FR_GY + 1],
+        fr[FR_VX : FR_VY + 1], fr[FR_PX : FR_PY + 1], fr[FR_HAS_PREV] != 0.0, op, ovel[:k],
+        orad[:k], op, fr[FR_LOX : FR_LOY + 1], fr[FR_HIX : FR_HIY + 1],
     )  # fmt: skip
     # numpy.argmax: the first NaN, else the first largest.
     best = 0
@@ -129,26 +144,25 @@ def _paper_decide(
                 best = i
     if feas[best]:
         vx, vy = K.clip_speed(pop[best, 0], pop[best, 1], ga[5])
-        res[D_VX] = vx
-        res[D_VY] = vy
-        res[D_FIT] = fit[best]
+        work[W_RES + D_VX] = vx
+        work[W_RES + D_VY] = vy
+        work[W_RES + D_FIT] = fit[best]
         return k
     pop_out[:, :] = pop
-    fit_out[:] = fit
-    feas_out[:] = feas
     return -1 - k
 
 
-#: ``paper_decide_kernel(u, ga, cfg, fr, wpos, wvel, wrad, reach, surface, opos, ovel,
-#: orad, pop_out, fit_out, feas_out, res) -> int``: the paper mode's decision on the
-#: world's obstacles in one call: the world's perception from the robot centre
-#: (``perceive_select`` into ``opos, ovel, orad``), then
-#: :func:`~gaavoid_cosim.controllers.kernels.ga_paper` on the perceived obstacles with
-#: the frame vector ``fr`` (slots ``FR_*``), then the fittest row as ``GAPlanner.step``
-#: picks it (``numpy.argmax``).  Returns the number ``k`` of perceived obstacles, with
-#: the chosen velocity (clipped to the disk) and its fitness in ``res`` (slots ``D_*``),
-#: when that row is feasible; else ``-1 - k``, with the final population, fitness and
-#: feasibility in ``pop_out, fit_out, feas_out`` for the planner's fallback.
+#: ``paper_decide_kernel(work, wpos, wvel, wrad, reach, surface, obs, pop_out) -> int``:
+#: the paper mode's decision on the world's obstacles in one call.  ``work`` holds the
+#: GA's and the evaluator's packed settings, the frame vector (slots ``FR_*``) and the
+#: decision's random numbers at the offsets ``W_*``; ``wpos, wvel, wrad, reach,
+#: surface`` are the world's obstacles and perception.  The world's perception from
+#: the robot centre (``perceive_select``, into the columns ``OB_*`` of ``obs``), then
+#: :func:`~gaavoid_cosim.controllers.kernels.ga_paper` on the perceived obstacles, then
+#: the fittest row as ``GAPlanner.step`` picks it (``numpy.argmax``).  Returns the
+#: number ``k`` of perceived obstacles, with the chosen velocity (clipped to the disk)
+#: and its fitness in ``work`` (slots ``W_RES + D_*``), when that row is feasible; else
+#: ``-1 - k``, with the final population in ``pop_out`` for the planner's fallback.
 try:
     paper_decide_kernel = numba.njit(cache=True, error_model="numpy", nogil=True)(_paper_decide)
 except RuntimeError:  # no writable cache location: compile in every process

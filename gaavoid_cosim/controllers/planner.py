@@ -114,7 +114,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from gaavoid_cosim.controllers import kernels as K
-from gaavoid_cosim.controllers.frame import D_COUNT, paper_decide_kernel
+from gaavoid_cosim.controllers.frame import (
+    D_COUNT,
+    FR_COUNT,
+    OB_COUNT,
+    OB_R,
+    OB_VX,
+    OB_X,
+    W_CFG,
+    W_FR,
+    W_RES,
+    W_U,
+    paper_decide_kernel,
+)
 from gaavoid_cosim.core.planning import PlannerDecision, PlannerInputs
 from gaavoid_cosim.core.signals import Bounds, ObstacleSet
 
@@ -814,13 +826,11 @@ class GAPlanner:
         )
         nc = c.population - c.elite_count
         self._u = np.empty(2 * c.population + c.generations * (2 * nc * c.tournament_size + 4 * nc))
-        # Buffers of decide_on_world: its result, the final population for the
-        # fallback, and the perceived obstacles (sized for the world's count).
-        self._res = np.empty(D_COUNT)
+        # Buffers of decide_on_world (made on its first call): the work vector
+        # (frame.W_*), the final population for the fallback, the perceived obstacles.
+        self._work: np.ndarray | None = None
         self._pop_out = np.empty((c.population, 2))
-        self._fit_out = np.empty(c.population)
-        self._feas_out = np.empty(c.population, dtype=bool)
-        self._seen: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._seen = np.empty((0, OB_COUNT))
         self._lazy: tuple[float, float, float, int] | None = None
         self._seed = seed
         self.reset(seed)
@@ -941,23 +951,31 @@ class GAPlanner:
         tuple of float
             The chosen velocity ``(vx, vy)``, m/s, ``|v| <= v_max``.
         """
-        n = len(radii)
+        work = self._work
+        if work is None:
+            work = self._work = np.empty(W_U + len(self._u))
+            work[:W_CFG] = self.packed
+            work[W_CFG:W_FR] = self.evaluator.packed
+            self._u_view = work[W_U:]
+            self._res_view = work[W_RES : W_RES + D_COUNT]
+        work[W_FR : W_FR + FR_COUNT] = frame
         seen = self._seen
-        if seen is None or len(seen[2]) != n:
-            seen = self._seen = (np.empty((n, 2)), np.empty((n, 2)), np.empty(n))
-        opos, ovel, orad = seen
-        u = self._rng.random(out=self._u)
+        if len(seen) != len(radii):
+            seen = self._seen = np.empty((len(radii), OB_COUNT))
+        self._rng.random(out=self._u_view)  # the draw of step (self._u)
         k = paper_decide_kernel(
-            u, self.packed, self.evaluator.packed, frame, positions, velocities, radii,
-            reach, surface, opos, ovel, orad, self._pop_out, self._fit_out, self._feas_out,
-            self._res,
-        )  # fmt: skip
+            work, positions, velocities, radii, reach, surface, seen, self._pop_out
+        )
         if k >= 0:
-            vx, vy, fitness = self._res.tolist()
+            vx, vy, fitness = self._res_view.tolist()
             self._last, self._lazy = None, (vx, vy, fitness, k)
             return vx, vy
         k = -1 - k
-        perceived = ObstacleSet.trusted(opos[:k].copy(), ovel[:k].copy(), orad[:k].copy())
+        perceived = ObstacleSet.trusted(
+            seen[:k, OB_X : OB_X + 2].copy(),
+            seen[:k, OB_VX : OB_VX + 2].copy(),
+            seen[:k, OB_R].copy(),
+        )
         judge = self.evaluator.bind(inputs_of(perceived))
         pop = self._pop_out.copy()
         choice = judge.fallback(pop, self._fan) or self._fallback(judge, pop)
