@@ -64,15 +64,19 @@ _NAMES = tuple(COLUMNS)
 _INDEX = {name: i for i, name in enumerate(_NAMES)}
 
 
-class _Row(dict):
-    """One frame's values by log name; a column nobody named reads NaN."""
+def _row_layout(outputs: tuple[str, ...], record: tuple[str, ...]) -> operator.itemgetter:
+    """The log row in :data:`COLUMNS` order from ``(t, *outputs values, *record values, NaN)``.
 
-    def __missing__(self, key: str) -> float:
-        return math.nan
+    For outputs and a record with these names in this order: a later name
+    wins, a column nobody named reads the NaN at the end, names the log does
+    not know are dropped.
+    """
+    where: dict[str, int] = {}
+    for i, name in enumerate(("t", *outputs, *record)):
+        where[name] = i
+    nan = 1 + len(outputs) + len(record)
+    return operator.itemgetter(*(where.get(name, nan) for name in _NAMES))
 
-
-#: The row's values in :data:`COLUMNS` order, from a :class:`_Row`.
-_IN_ORDER = operator.itemgetter(*_NAMES)
 
 #: Rows kept as tuples before they are written to the table together (the last
 #: block is written whenever the log is read or the run ends).
@@ -193,6 +197,8 @@ class FrameLoop:
         self._outputs: dict[str, float] | None = None
         self._state: RobotState | None = None
         self._pending: list[tuple] = []  # rows not yet in the table
+        # Names of the last row's outputs and record, and the row layout they give.
+        self._layout: tuple[tuple[str, ...], tuple[str, ...], operator.itemgetter] | None = None
         # The world copies its obstacle centres into the log's row, when it can.
         self._copy_positions = getattr(type(world), "copy_positions", None)
         self._goal_xy = getattr(type(world), "goal_reached_xy", None)  # the same test on floats
@@ -370,10 +376,15 @@ class FrameLoop:
             grow = max(1024, k)
             pad = np.zeros((grow, *self._positions.shape[1:]))
             self._positions = np.concatenate([self._positions, pad])
-        named = _Row(t=t)
-        named.update(outputs)
-        named.update(record)
-        values = _IN_ORDER(named)
+        out_names, record_names = tuple(outputs), tuple(record)
+        layout = self._layout
+        if layout is None or layout[0] != out_names or layout[1] != record_names:
+            layout = self._layout = (
+                out_names,
+                record_names,
+                _row_layout(out_names, record_names),
+            )
+        values = layout[2]((t, *outputs.values(), *record.values(), math.nan))
         if self._copy_positions is not None:
             self._copy_positions(self.world, self._positions[k])
         else:
