@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gaavoid_cosim.bench.frame import _Recorder, bench_frame, replay_decisions, replay_plant
+from gaavoid_cosim.bench.frame import bench_frame, replay_decisions, replay_plant
+from gaavoid_cosim.bench.planner import RecordingPlanner
 
 
 def test_a_tiny_benchmark_splits_the_frames_and_prints_ratios(reference_fmu: Path) -> None:
@@ -41,14 +42,15 @@ def test_the_replays_do_the_runs_work_again(reference_fmu: Path) -> None:
         assert plant.outputs() == final  # the same inputs drive the plant to the same state
         # the recorded inputs make the planner decide what it decided in the run
         planner = sim.controller.planner
-        recorder = _Recorder(planner)
+        recorder = RecordingPlanner(planner)
         sim.controller.planner = recorder
         sim.reset()
         logged = sim.run().log
         sim.controller.planner = planner
-        assert replay_decisions(planner, 1, recorder.calls) > 0
+        calls = list(zip(recorder.times, recorder.inputs, strict=True))
+        assert replay_decisions(planner, 1, calls) > 0
         planner.reset(1)
-        again = np.array([planner.step(t, inputs) for t, inputs in recorder.calls])
+        again = np.array([planner.step(t, inputs) for t, inputs in calls])
         np.testing.assert_array_equal(again[:, 0], logged["v_plan_x"])
         np.testing.assert_array_equal(again[:, 1], logged["v_plan_y"])
 

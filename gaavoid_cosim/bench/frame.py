@@ -72,29 +72,6 @@ class FrameBench:
         return value / self.floor if self.floor > 0 else math.nan
 
 
-class _Recorder:
-    """Wraps a planner and keeps ``(t, inputs)`` of every call (passes the rest through)."""
-
-    def __init__(self, planner: Any) -> None:
-        self.planner = planner
-        self.calls: list[tuple[float, Any]] = []
-
-    @property
-    def evaluator(self) -> Any:
-        return getattr(self.planner, "evaluator", None)
-
-    @property
-    def last_decision(self) -> Any:
-        return getattr(self.planner, "last_decision", None)
-
-    def reset(self, seed: int) -> None:
-        self.planner.reset(seed)
-
-    def step(self, t: float, inputs: Any) -> Any:
-        self.calls.append((t, inputs))
-        return self.planner.step(t, inputs)
-
-
 class _Clock:
     """Adds the wall time of every call of a wrapped method to :attr:`seconds`."""
 
@@ -145,17 +122,13 @@ def _decision_seconds(result: Any) -> float:
     return float(times[np.isfinite(times)].sum())
 
 
-def replay_plant(plant: Any, result: Any, frame_period: float) -> float:
-    """Wall seconds of the plant alone on the inputs of ``result``'s log.
+def logged_inputs(log: Any) -> list[dict[str, float]]:
+    """The plant inputs a run's stack applied, one dict per logged frame.
 
-    The plant is reset to the run's start and stepped in a bare loop:
-    ``speed_sensitivity(h)`` then ``step(h, inputs)`` per logged frame, with the
-    inputs the stack applied (drive torque on every wheel, brake, steering).
+    The drive torque goes to every wheel (N·m), with the brake torque (N·m)
+    and the steering command (rad), as the stack sends them.
     """
-    log = result.log
-    robot = result.scenario.robot
-    x0, y0 = robot.start
-    inputs = [
+    return [
         {
             "tau_fl": d,
             "tau_fr": d,
@@ -171,6 +144,18 @@ def replay_plant(plant: Any, result: Any, frame_period: float) -> float:
             strict=True,
         )
     ]
+
+
+def replay_plant(plant: Any, result: Any, frame_period: float) -> float:
+    """Wall seconds of the plant alone on the inputs of ``result``'s log.
+
+    The plant is reset to the run's start and stepped in a bare loop:
+    ``speed_sensitivity(h)`` then ``step(h, inputs)`` per logged frame, with the
+    inputs the stack applied (drive torque on every wheel, brake, steering).
+    """
+    robot = result.scenario.robot
+    x0, y0 = robot.start
+    inputs = logged_inputs(result.log)
     plant.reset_pose(x0, y0, robot.course)
     step, sens, h = plant.step, plant.speed_sensitivity, frame_period
     t0 = time.perf_counter()
@@ -238,6 +223,7 @@ def bench_frame(
         A bad count, or a run whose frames differ between passes (the
         benchmark would not compare like with like).
     """
+    from gaavoid_cosim.bench.planner import RecordingPlanner
     from gaavoid_cosim.experiments.config import RunConfig
     from gaavoid_cosim.experiments.cosim import CoSimulation
     from gaavoid_cosim.experiments.runner import default_plant_path, open_plant
@@ -258,16 +244,16 @@ def bench_frame(
         h = sim.frame_period
         controller: Any = sim.controller
         bare = controller.planner
-        recorder = _Recorder(bare)
+        recorder = RecordingPlanner(bare)
         controller.planner = recorder  # the untimed pass records every decision's inputs
         calls: dict[int, list[tuple[float, Any]]] = {}
         lengths: dict[int, int] = {}
         try:
             for seed in block:
-                recorder.calls = []
+                recorder.times, recorder.inputs = [], []
                 sim.reset(seed)
                 lengths[seed] = len(sim.run().log)
-                calls[seed] = recorder.calls
+                calls[seed] = list(zip(recorder.times, recorder.inputs, strict=True))
         finally:
             controller.planner = bare
         for r in range(repeats):

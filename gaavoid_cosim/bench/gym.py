@@ -33,6 +33,8 @@ from typing import Any
 
 import numpy as np
 
+from gaavoid_cosim.bench.frame import logged_inputs
+
 __all__ = ["TARGET_STEPS_PER_S", "GymBench", "bench_gym"]
 
 #: Issue 20's target for the environment with random actions, in one process, steps/s.
@@ -151,25 +153,7 @@ def _plant_inputs(sim: Any, episodes: list[tuple[int, int]], velocities: list, l
         sim.reset(seed, duration=limit)
         for v in vs:
             sim.step(velocity=v)
-        log = sim.result().log
-        out.append(
-            [
-                {
-                    "tau_fl": d,
-                    "tau_fr": d,
-                    "tau_rl": d,
-                    "tau_rr": d,
-                    "tau_brake": b,
-                    "delta_cmd": c,
-                }
-                for d, b, c in zip(
-                    log["tau_drive"].tolist(),
-                    log["tau_brake"].tolist(),
-                    log["delta_cmd"].tolist(),
-                    strict=True,
-                )
-            ]
-        )
+        out.append(logged_inputs(sim.result().log))
     return out
 
 

@@ -262,6 +262,8 @@ class RecordingPlanner:
     def __init__(self, planner: Any) -> None:
         self.planner = planner
         self.inputs: list[Any] = []
+        #: Time of each recorded decision, s (the ``t`` of its ``step``).
+        self.times: list[float] = []
 
     @property
     def evaluator(self) -> Any:
@@ -278,7 +280,8 @@ class RecordingPlanner:
         self.planner.reset(seed)
 
     def step(self, t: float, inputs: Any) -> np.ndarray:
-        """Record ``inputs``, then let the wrapped planner decide."""
+        """Record ``t`` and ``inputs``, then let the wrapped planner decide."""
+        self.times.append(t)
         self.inputs.append(inputs)
         return self.planner.step(t, inputs)
 
