@@ -811,12 +811,13 @@ def rollout_pack(static, raw, obs_pos, obs_rad):
 
 
 @_jit
-def _judge(p, x, y, v, op, otab, cpsi, spsi, total, frame, st, yaws):
-    """Walls and obstacles at one judged frame: update first violation, contact, slack of ``st``.
+def _judge(p, x, y, v, op, otab, cpsi, spsi, total, frame, fv, fc, nc, ms, yaws):
+    """Walls and obstacles at one judged frame.
 
-    ``st`` holds ``first_violation, first_contact, contact_frames, min_slack``;
-    ``yaws``: the footprint's yaw ``(cpsi, spsi)`` is this frame's, so its
-    extents toward the walls are taken from it (else the decision's, packed).
+    ``fv, fc, nc, ms`` (first violation, first contact, contact frames, min
+    slack) are returned updated; ``yaws``: the footprint's yaw ``(cpsi,
+    spsi)`` is this frame's, so its extents toward the walls are taken from
+    it (else the decision's, packed).
     """
     if yaws:
         ex = p[RP_FA] * abs(cpsi) + p[RP_FB] * abs(spsi)
@@ -846,15 +847,358 @@ def _judge(p, x, y, v, op, otab, cpsi, spsi, total, frame, st, yaws):
         mi = min(m, otab[i, 1])
         if sdf - mi < slack:
             slack = sdf - mi
-    if slack < 0.0 and st[0] > total:
-        st[0] = frame
+    if slack < 0.0 and fv > total:
+        fv = frame
     if contact:
-        if st[1] > total:
-            st[1] = frame
-        st[2] += 1.0
-    if slack < st[3]:
-        st[3] = slack
-    return contact
+        if fc > total:
+            fc = frame
+        nc += 1.0
+    if slack < ms:
+        ms = slack
+    return fv, fc, nc, ms
+
+
+# One candidate's rollout state (scratch vector of _horizon, _tail, _finish).
+S_X, S_Y, S_V, S_CHI, S_UX, S_UY = 0, 1, 2, 3, 4, 5  # plant: m, m, m/s, rad, course unit
+S_LDC, S_PRX, S_PRY, S_PSI, S_DL = 6, 7, 8, 9, 10  # last command; brake trigger; a car's yaw, delta
+S_FV, S_FC, S_NC, S_MS = 11, 12, 13, 14  # first violation, first contact, contact frames, slack
+S_REACHED, S_USED, S_ALIVE, S_SWITCHED = 15, 16, 17, 18  # goal frame, frames used, flags
+S_C2X, S_C2Y = 19, 20  # the plan's command after the switch, m/s
+S_COUNT = 21
+
+# Constants of one batch (_rollout_constants).
+C_CPSI, C_SPSI, C_TOGO0 = 0, 1, 2
+C_COUNT = 3
+
+
+@_jit
+def _rollout_constants(p):
+    """``(cos psi, sin psi, time to go now)`` of the packed problem, once per batch."""
+    cst = np.empty(C_COUNT)
+    psi = p[RP_PSI]
+    cst[C_CPSI] = math.cos(psi)
+    cst[C_SPSI] = math.sin(psi)
+    x0 = p[RP_X0]
+    y0 = p[RP_Y0]
+    chi0 = p[RP_CHI0]
+    a0 = 0.0
+    if p[RP_DGOAL] > 0.0:
+        g0x = p[RP_GX] - x0
+        g0y = p[RP_GY] - y0
+        c0 = math.cos(chi0)
+        s0 = math.sin(chi0)
+        a0 = abs(math.atan2(c0 * g0y - s0 * g0x, c0 * g0x + s0 * g0y))
+    cst[C_TOGO0] = p[RP_DGOAL] / p[RP_VMAX] + a0 / p[RP_WMAX]
+    return cst
+
+
+@_jit
+def _start(s, ps, p, ps0, n_h):
+    """Fill a candidate's state ``s`` and PID state ``ps`` with the robot and the loop now.
+
+    ``n_h``: horizon frames (frame indices above horizon plus tail mean none).
+    """
+    big = float(n_h + int(p[RP_TAIL]) + 1)
+    chi0 = p[RP_CHI0]
+    s[S_X] = p[RP_X0]
+    s[S_Y] = p[RP_Y0]
+    s[S_V] = p[RP_V0]
+    s[S_CHI] = chi0
+    s[S_UX] = math.cos(chi0)
+    s[S_UY] = math.sin(chi0)
+    s[S_LDC] = p[RP_DC0]
+    s[S_PRX] = p[RP_PRX]
+    s[S_PRY] = p[RP_PRY]
+    s[S_PSI] = p[RP_PSI]
+    s[S_DL] = p[RP_D0]
+    s[S_NC] = 0.0
+    s[S_MS] = p[RP_CAP]
+    s[S_USED] = 0.0
+    s[S_ALIVE] = 1.0
+    s[S_SWITCHED] = 0.0
+    s[S_C2X] = 0.0
+    s[S_C2Y] = 0.0
+    s[S_FV] = big
+    s[S_FC] = big
+    s[S_REACHED] = big
+    for i in range(PS_COUNT):
+        ps[i] = ps0[i]
+
+
+@_jit
+def _horizon(
+    s, ps, cx, cy, j0, fork, ref_a, ref_b, ref_s, p, sp, stp, pc, cst, opos, otab,
+    brake_mode, full, traj, k,
+):  # fmt: skip
+    """Frames ``j0 ..`` of the horizon for one candidate ``(cx, cy)``, state ``s`` and ``ps``.
+
+    With ``fork``, stop at the start of the frame where the plan switches
+    (the first ``ref_s[j] > 0``) and return that frame; else (or when the
+    candidate stops first, or there is no switch) return -1.  ``traj``
+    (empty: none) receives row ``k``.
+    """
+    n_h = ref_a.shape[0]
+    total = n_h + int(p[RP_TAIL])
+    psi = p[RP_PSI]
+    cpsi = cst[C_CPSI]
+    spsi = cst[C_SPSI]
+    chi0 = p[RP_CHI0]
+    sens = p[RP_SENS]
+    gx = p[RP_GX]
+    gy = p[RP_GY]
+    ghx = p[RP_GHX]
+    ghy = p[RP_GHY]
+    vmax = p[RP_VMAX]
+    car = stp[ST_KIND] != 0.0
+    lever = stp[ST_LEVER]
+    wheelbase = stp[ST_L]
+    smax = stp[ST_SMAX]
+    want_traj = traj.shape[0] > 0
+    has_seq = ref_s.shape[0] > 0
+    xk = s[S_X]
+    yk = s[S_Y]
+    v = s[S_V]
+    chi = s[S_CHI]
+    ux = s[S_UX]
+    uy = s[S_UY]
+    ldc = s[S_LDC]
+    prx = s[S_PRX]
+    pry = s[S_PRY]
+    psik = s[S_PSI]
+    dl = s[S_DL]
+    fv = s[S_FV]
+    fc = s[S_FC]
+    nc = s[S_NC]
+    ms = s[S_MS]
+    reached = s[S_REACHED]
+    used = s[S_USED]
+    alive = s[S_ALIVE] != 0.0
+    switched = s[S_SWITCHED] != 0.0
+    c2x = s[S_C2X]
+    c2y = s[S_C2Y]
+    forked = -1
+    j = j0
+    while alive and j < n_h:
+        ra = ref_a[j]
+        rbx = ref_b[j, 0]
+        rby = ref_b[j, 1]
+        rs = ref_s[j] if has_seq else 0.0
+        if rs > 0.0 and not switched:  # the plan turns toward the goal from where it is
+            if fork:
+                forked = j
+                break
+            switched = True
+            dx = gx - xk
+            dy = gy - yk
+            dn = math.sqrt(dx * dx + dy * dy)
+            if dn > 0.0:
+                c2x = vmax * dx / dn
+                c2y = vmax * dy / dn
+        if brake_mode:
+            drive = 0.0
+            brk = p[RP_BRAKE]
+            # the course held; a car holds its steering angle
+            es = p[RP_D0] - dl if car else chi0 - chi
+        else:
+            if rs > 0.0:
+                vrx = (ra - rs) * cx + rs * c2x + rbx
+                vry = (ra - rs) * cy + rs * c2y + rby
+            else:
+                vrx = ra * cx + rbx
+                vry = ra * cy + rby
+            r = math.sqrt(vrx * vrx + vry * vry)
+            u, _, _ = speed_step(sp, ps, r, v, sens)
+            held = ldc
+            if car:
+                if math.isnan(held):
+                    held = dl
+                dcmd, braking, brake_st, err, hold, cut = steer_step(
+                    stp, vrx, vry, r, chi, ux, uy, psik, v, held, prx, pry
+                )
+                es = min(max(dcmd, -smax), smax) - dl
+            else:
+                if math.isnan(held):
+                    held = chi - psi
+                dcmd, braking, brake_st, err, hold, cut = steer_step(
+                    stp, vrx, vry, r, chi, ux, uy, psi, v, held, prx, pry
+                )
+                es = held + psi - chi if hold else err
+            if not hold:
+                prx = vrx
+                pry = vry
+            ldc = dcmd
+            drive, brk, u_app = actuate(u, cut, brake_st)
+            speed_override(ps, u, u_app)
+        v, dist, turn = plant_frame(pc, v, drive, brk, es)
+        if car:
+            # kinematic bicycle: the servo moved the wheels by ``turn``; the body
+            # yaws along the travelled distance with the mid-frame curvature
+            d_old = dl
+            d_mid = d_old + 0.5 * turn
+            d_new = d_old + turn
+            b_mid = math.atan(lever * math.tan(d_mid))
+            dpsi = dist * math.cos(b_mid) * math.tan(d_mid) / wheelbase
+            psi_old = psik
+            c_mid = psi_old + 0.5 * dpsi + b_mid
+            psi_new = psi_old + dpsi
+            chi = psi_new + math.atan(lever * math.tan(d_new))
+            xk = xk + dist * math.cos(c_mid)
+            yk = yk + dist * math.sin(c_mid)
+            dl = d_new
+            psik = psi_new
+            ux = math.cos(chi)
+            uy = math.sin(chi)
+            cps = math.cos(psi_new)
+            sps = math.sin(psi_new)
+        else:
+            ch, sh = _small_sincos(0.5 * turn)
+            mx = ux * ch - uy * sh
+            my = ux * sh + uy * ch
+            xk = xk + dist * mx
+            yk = yk + dist * my
+            chi = chi + turn
+            ux = mx * ch - my * sh
+            uy = mx * sh + my * ch
+            cps = cpsi
+            sps = spsi
+        if want_traj:
+            traj[k, j, 0] = xk
+            traj[k, j, 1] = yk
+            traj[k, j, 2] = v
+            traj[k, j, 3] = chi
+        used = j + 1.0
+        j += 1
+        if abs(xk - gx) <= ghx and abs(yk - gy) <= ghy:
+            reached = used
+            alive = False
+            break
+        fv, fc, nc, ms = _judge(
+            p, xk, yk, v, opos[j - 1], otab, cps, sps, total, used, fv, fc, nc, ms, car
+        )
+        if not full and fv <= total:
+            alive = False
+    s[S_X] = xk
+    s[S_Y] = yk
+    s[S_V] = v
+    s[S_CHI] = chi
+    s[S_UX] = ux
+    s[S_UY] = uy
+    s[S_LDC] = ldc
+    s[S_PRX] = prx
+    s[S_PRY] = pry
+    s[S_PSI] = psik
+    s[S_DL] = dl
+    s[S_FV] = fv
+    s[S_FC] = fc
+    s[S_NC] = nc
+    s[S_MS] = ms
+    s[S_REACHED] = reached
+    s[S_USED] = used
+    s[S_ALIVE] = 1.0 if alive else 0.0
+    s[S_SWITCHED] = 1.0 if switched else 0.0
+    s[S_C2X] = c2x
+    s[S_C2Y] = c2y
+    return forked
+
+
+@_jit
+def _tail(s, p, cst, opos, otab, n_h, car, full):
+    """The tail of one candidate: straight on at its final speed and course (module doc)."""
+    n_tail = int(p[RP_TAIL])
+    t_step = max(int(p[RP_TSTEP]), 1)
+    total = n_h + n_tail
+    h = p[RP_H]
+    gx = p[RP_GX]
+    gy = p[RP_GY]
+    ghx = p[RP_GHX]
+    ghy = p[RP_GHY]
+    xs = s[S_X]
+    ys = s[S_Y]
+    vs = s[S_V]
+    uxs = s[S_UX]
+    uys = s[S_UY]
+    if car:
+        cps = math.cos(s[S_PSI])
+        sps = math.sin(s[S_PSI])
+    else:
+        cps = cst[C_CPSI]
+        sps = cst[C_SPSI]
+    fv = s[S_FV]
+    fc = s[S_FC]
+    nc = s[S_NC]
+    ms = s[S_MS]
+    alive = s[S_ALIVE] != 0.0
+    step = t_step
+    while step <= n_tail and alive:
+        j = n_h + step - 1
+        x = xs + vs * uxs * (step * h)
+        y = ys + vs * uys * (step * h)
+        if abs(x - gx) <= ghx and abs(y - gy) <= ghy:
+            s[S_REACHED] = j + 1
+            alive = False
+            break
+        nc0 = nc
+        fv, fc, nc, ms = _judge(
+            p, x, y, vs, opos[j], otab, cps, sps, total, j + 1.0, fv, fc, nc, ms, car
+        )
+        nc = nc0 + (nc - nc0) * t_step
+        if not full and fv <= total:
+            alive = False
+        step += t_step
+    s[S_FV] = fv
+    s[S_FC] = fc
+    s[S_NC] = nc
+    s[S_MS] = ms
+    s[S_ALIVE] = 1.0 if alive else 0.0
+
+
+@_jit
+def _finish(s, cx, cy, p, cst, n_h, o):
+    """The result row ``o`` (rollout.OUTPUTS) of one candidate ``(cx, cy)`` from its state."""
+    total = n_h + int(p[RP_TAIL])
+    h = p[RP_H]
+    cap = p[RP_CAP]
+    gx = p[RP_GX]
+    gy = p[RP_GY]
+    vmax = p[RP_VMAX]
+    wmax = p[RP_WMAX]
+    fv = s[S_FV]
+    ms = min(s[S_MS], cap)
+    xe = s[S_X]
+    ye = s[S_Y]
+    ux = s[S_UX]
+    uy = s[S_UY]
+    reached = s[S_REACHED]
+    used = s[S_USED]
+    o[RO_FV] = fv
+    o[RO_FC] = s[S_FC]
+    o[RO_NC] = s[S_NC]
+    o[RO_MS] = ms
+    o[RO_RF] = reached
+    o[RO_XE] = xe
+    o[RO_YE] = ye
+    o[RO_VE] = s[S_V]
+    o[RO_FU] = used
+    # fitness: trajectory S and G, the paper's C on the command, clearance term
+    gdx = gx - xe
+    gdy = gy - ye
+    gdist = math.sqrt(gdx * gdx + gdy * gdy)
+    a_end = 0.0
+    if gdist > 0.0:
+        a_end = abs(math.atan2(ux * gdy - uy * gdx, ux * gdx + uy * gdy))
+    togo = 0.0 if reached <= n_h else gdist / vmax + a_end / wmax
+    gterm = (cst[C_TOGO0] - togo) / (max(used, 1.0) * h)
+    dx = xe - p[RP_X0]
+    dy = ye - p[RP_Y0]
+    dn = math.sqrt(dx * dx + dy * dy)
+    sterm = (dx * p[RP_REPX] + dy * p[RP_REPY]) / dn if dn > 1e-9 else 0.0
+    cn = math.sqrt(cx * cx + cy * cy)
+    cterm = min(max((cx * p[RP_PREVX] + cy * p[RP_PREVY]) / cn, -1.0), 1.0) if cn > 0.0 else 0.0
+    f = p[RP_ALPHA] * sterm + p[RP_BETA] * gterm + p[RP_GAMMA] * cterm + p[RP_WC] * (ms / cap - 1.0)
+    if fv > total:
+        o[RO_FIT] = f
+    else:  # graded far below every feasible value: first violation, then slack
+        o[RO_FIT] = INFEASIBLE + 1e3 * fv + min(max(ms, -1.0), 1.0) + 1e-3 * f
 
 
 @_jit
@@ -895,252 +1239,75 @@ def rollout_batch(
     traj : float64 array (K, N, 4) or (0, 0, 4)
         ``x, y, v, course`` per frame when not empty.
     """
-    k_n = cand.shape[0]
     n_h = ref_a.shape[0]
-    h = p[RP_H]
-    psi = p[RP_PSI]
-    cpsi = math.cos(psi)
-    spsi = math.sin(psi)
-    n_tail = int(p[RP_TAIL])
-    t_step = max(int(p[RP_TSTEP]), 1)
-    total = n_h + n_tail
-    big = float(total + 1)
-    x0 = p[RP_X0]
-    y0 = p[RP_Y0]
-    chi0 = p[RP_CHI0]
-    sens = p[RP_SENS]
-    want_traj = traj.shape[0] > 0
     pc = plant_constants(p)
-    gx = p[RP_GX]
-    gy = p[RP_GY]
-    ghx = p[RP_GHX]
-    ghy = p[RP_GHY]
-    vmax = p[RP_VMAX]
-    wmax = p[RP_WMAX]
-    a0 = 0.0
-    if p[RP_DGOAL] > 0.0:
-        g0x = gx - x0
-        g0y = gy - y0
-        c0 = math.cos(chi0)
-        s0 = math.sin(chi0)
-        a0 = abs(math.atan2(c0 * g0y - s0 * g0x, c0 * g0x + s0 * g0y))
-    togo0 = p[RP_DGOAL] / vmax + a0 / wmax
-    # per-candidate state: plant x, y, v, chi, ux, uy; last steering command; alive
-    xs = np.full(k_n, x0)
-    ys = np.full(k_n, y0)
-    vs = np.full(k_n, p[RP_V0])
-    chis = np.full(k_n, chi0)
-    uxs = np.full(k_n, math.cos(chi0))
-    uys = np.full(k_n, math.sin(chi0))
-    ldc = np.full(k_n, p[RP_DC0])
-    # the brake trigger's last reference; a car's yaw and steering angle
-    prxs = np.full(k_n, p[RP_PRX])
-    prys = np.full(k_n, p[RP_PRY])
+    cst = _rollout_constants(p)
     car = stp[ST_KIND] != 0.0
-    psis = np.full(k_n, psi)
-    dls = np.full(k_n, p[RP_D0])
-    lever = stp[ST_LEVER]
-    wheelbase = stp[ST_L]
-    smax = stp[ST_SMAX]
-    pid = np.empty((k_n, PS_COUNT))
-    for k in range(k_n):
-        pid[k, :] = ps0
-    st = np.empty((k_n, 4))  # first violation, first contact, contact frames, min slack
-    st[:, 0] = big
-    st[:, 1] = big
-    st[:, 2] = 0.0
-    st[:, 3] = p[RP_CAP]
-    reached = np.full(k_n, big)
-    used = np.zeros(k_n)
-    alive = np.ones(k_n, dtype=np.bool_)
-    n_alive = k_n
-    c2x = np.zeros(k_n)
-    c2y = np.zeros(k_n)
-    switched = False
-    for j in range(n_h):
-        if n_alive == 0:
-            break
-        ra = ref_a[j]
-        rbx = ref_b[j, 0]
-        rby = ref_b[j, 1]
-        rs = ref_s[j] if ref_s.shape[0] > 0 else 0.0
-        op = opos[j]
-        if rs > 0.0 and not switched:  # the plans turn toward the goal from where they are
-            switched = True
-            for k in range(k_n):
-                dx = gx - xs[k]
-                dy = gy - ys[k]
-                dn = math.sqrt(dx * dx + dy * dy)
-                if dn > 0.0:
-                    c2x[k] = vmax * dx / dn
-                    c2y[k] = vmax * dy / dn
-        for k in range(k_n):
-            if not alive[k]:
-                continue
-            v = vs[k]
-            chi = chis[k]
-            ux = uxs[k]
-            uy = uys[k]
-            if brake_mode:
-                drive = 0.0
-                brk = p[RP_BRAKE]
-                # the course held; a car holds its steering angle
-                es = p[RP_D0] - dls[k] if car else chi0 - chi
-            else:
-                if rs > 0.0:
-                    vrx = (ra - rs) * cand[k, 0] + rs * c2x[k] + rbx
-                    vry = (ra - rs) * cand[k, 1] + rs * c2y[k] + rby
-                else:
-                    vrx = ra * cand[k, 0] + rbx
-                    vry = ra * cand[k, 1] + rby
-                r = math.sqrt(vrx * vrx + vry * vry)
-                ps = pid[k]
-                u, _, _ = speed_step(sp, ps, r, v, sens)
-                held = ldc[k]
-                if car:
-                    if math.isnan(held):
-                        held = dls[k]
-                    dcmd, braking, brake_st, err, hold, cut = steer_step(
-                        stp, vrx, vry, r, chi, ux, uy, psis[k], v, held, prxs[k], prys[k]
-                    )
-                    es = min(max(dcmd, -smax), smax) - dls[k]
-                else:
-                    if math.isnan(held):
-                        held = chi - psi
-                    dcmd, braking, brake_st, err, hold, cut = steer_step(
-                        stp, vrx, vry, r, chi, ux, uy, psi, v, held, prxs[k], prys[k]
-                    )
-                    es = held + psi - chi if hold else err
-                if not hold:
-                    prxs[k] = vrx
-                    prys[k] = vry
-                ldc[k] = dcmd
-                drive, brk, u_app = actuate(u, cut, brake_st)
-                speed_override(ps, u, u_app)
-            v, dist, turn = plant_frame(pc, v, drive, brk, es)
-            if car:
-                # kinematic bicycle: the servo moved the wheels by ``turn``; the body
-                # yaws along the travelled distance with the mid-frame curvature
-                d_old = dls[k]
-                d_mid = d_old + 0.5 * turn
-                d_new = d_old + turn
-                b_mid = math.atan(lever * math.tan(d_mid))
-                dpsi = dist * math.cos(b_mid) * math.tan(d_mid) / wheelbase
-                psi_old = psis[k]
-                c_mid = psi_old + 0.5 * dpsi + b_mid
-                psi_new = psi_old + dpsi
-                chi_new = psi_new + math.atan(lever * math.tan(d_new))
-                x = xs[k] + dist * math.cos(c_mid)
-                y = ys[k] + dist * math.sin(c_mid)
-                dls[k] = d_new
-                psis[k] = psi_new
-                xs[k] = x
-                ys[k] = y
-                vs[k] = v
-                chis[k] = chi_new
-                uxs[k] = math.cos(chi_new)
-                uys[k] = math.sin(chi_new)
-                cps = math.cos(psi_new)
-                sps = math.sin(psi_new)
-            else:
-                ch, sh = _small_sincos(0.5 * turn)
-                mx = ux * ch - uy * sh
-                my = ux * sh + uy * ch
-                x = xs[k] + dist * mx
-                y = ys[k] + dist * my
-                xs[k] = x
-                ys[k] = y
-                vs[k] = v
-                chis[k] = chi + turn
-                uxs[k] = mx * ch - my * sh
-                uys[k] = mx * sh + my * ch
-                cps = cpsi
-                sps = spsi
-            if want_traj:
-                traj[k, j, 0] = x
-                traj[k, j, 1] = y
-                traj[k, j, 2] = v
-                traj[k, j, 3] = chis[k]
-            used[k] = j + 1
-            if abs(x - gx) <= ghx and abs(y - gy) <= ghy:
-                reached[k] = j + 1
-                alive[k] = False
-                n_alive -= 1
-                continue
-            _judge(p, x, y, v, op, otab, cps, sps, total, j + 1.0, st[k], car)
-            if not full and st[k, 0] <= total:
-                alive[k] = False
-                n_alive -= 1
-    # tail: straight on at the final speed and course, judged every t_step frames
-    step = t_step
-    while step <= n_tail and n_alive > 0:
-        j = n_h + step - 1
-        op = opos[j]
-        for k in range(k_n):
-            if not alive[k]:
-                continue
-            x = xs[k] + vs[k] * uxs[k] * (step * h)
-            y = ys[k] + vs[k] * uys[k] * (step * h)
-            if abs(x - gx) <= ghx and abs(y - gy) <= ghy:
-                reached[k] = j + 1
-                alive[k] = False
-                n_alive -= 1
-                continue
-            nc0 = st[k, 2]
-            if car:
-                _judge(
-                    p, x, y, vs[k], op, otab, math.cos(psis[k]), math.sin(psis[k]), total,
-                    j + 1.0, st[k], True,
-                )  # fmt: skip
-            else:
-                _judge(p, x, y, vs[k], op, otab, cpsi, spsi, total, j + 1.0, st[k], False)
-            st[k, 2] = nc0 + (st[k, 2] - nc0) * t_step
-            if not full and st[k, 0] <= total:
-                alive[k] = False
-                n_alive -= 1
-        step += t_step
-    cap = p[RP_CAP]
-    for k in range(k_n):
-        ms = min(st[k, 3], cap)
-        xe = xs[k]
-        ye = ys[k]
-        o = out[k]
-        o[RO_FV] = st[k, 0]
-        o[RO_FC] = st[k, 1]
-        o[RO_NC] = st[k, 2]
-        o[RO_MS] = ms
-        o[RO_RF] = reached[k]
-        o[RO_XE] = xe
-        o[RO_YE] = ye
-        o[RO_VE] = vs[k]
-        o[RO_FU] = used[k]
-        # fitness: trajectory S and G, the paper's C on the command, clearance term
+    s = np.empty(S_COUNT)
+    ps = np.empty(PS_COUNT)
+    for k in range(cand.shape[0]):
         cx = cand[k, 0]
         cy = cand[k, 1]
-        gdx = gx - xe
-        gdy = gy - ye
-        gdist = math.sqrt(gdx * gdx + gdy * gdy)
-        a_end = 0.0
-        if gdist > 0.0:
-            a_end = abs(math.atan2(uxs[k] * gdy - uys[k] * gdx, uxs[k] * gdx + uys[k] * gdy))
-        togo = 0.0 if reached[k] <= n_h else gdist / vmax + a_end / wmax
-        gterm = (togo0 - togo) / (max(used[k], 1.0) * h)
-        dx = xe - x0
-        dy = ye - y0
-        dn = math.sqrt(dx * dx + dy * dy)
-        sterm = (dx * p[RP_REPX] + dy * p[RP_REPY]) / dn if dn > 1e-9 else 0.0
-        cn = math.sqrt(cx * cx + cy * cy)
-        cterm = min(max((cx * p[RP_PREVX] + cy * p[RP_PREVY]) / cn, -1.0), 1.0) if cn > 0.0 else 0.0
-        f = (
-            p[RP_ALPHA] * sterm
-            + p[RP_BETA] * gterm
-            + p[RP_GAMMA] * cterm
-            + p[RP_WC] * (ms / cap - 1.0)
-        )
-        if st[k, 0] > total:
-            o[RO_FIT] = f
-        else:  # graded far below every feasible value: first violation, then slack
-            o[RO_FIT] = INFEASIBLE + 1e3 * st[k, 0] + min(max(ms, -1.0), 1.0) + 1e-3 * f
+        _start(s, ps, p, ps0, n_h)
+        _horizon(
+            s, ps, cx, cy, 0, False, ref_a, ref_b, ref_s, p, sp, stp, pc, cst, opos, otab,
+            brake_mode, full, traj, k,
+        )  # fmt: skip
+        _tail(s, p, cst, opos, otab, n_h, car, full)
+        _finish(s, cx, cy, p, cst, n_h, out[k])
+
+
+@_jit
+def rollout_best(cand, ref_a, ref_b, ref_s, p, sp, stp, ps0, opos, otab, full, out, tmp):
+    """Each candidate as a held command and, when ``ref_s`` is given, as a command sequence.
+
+    ``out`` (K, RO_COUNT) receives, per candidate, the result of the better
+    plan (higher fitness; a feasible plan always has the higher);
+    ``tmp`` is scratch of the same shape.  Returns the number of
+    candidates whose sequence was the better.
+
+    The two plans of a candidate are the same up to the switch: that part is
+    rolled out once and both plans go on from there.
+    """
+    n_h = ref_a.shape[0]
+    pc = plant_constants(p)
+    cst = _rollout_constants(p)
+    car = stp[ST_KIND] != 0.0
+    held = np.empty(0)
+    nt = np.empty((0, 0, 4))
+    s = np.empty(S_COUNT)
+    ps = np.empty(PS_COUNT)
+    s2 = np.empty(S_COUNT)
+    ps2 = np.empty(PS_COUNT)
+    seq = ref_s.shape[0] > 0
+    n = 0
+    for k in range(cand.shape[0]):
+        cx = cand[k, 0]
+        cy = cand[k, 1]
+        _start(s, ps, p, ps0, n_h)
+        jf = _horizon(
+            s, ps, cx, cy, 0, seq, ref_a, ref_b, ref_s, p, sp, stp, pc, cst, opos, otab,
+            False, full, nt, k,
+        )  # fmt: skip
+        if jf >= 0:  # the plans part at frame jf
+            s2[:] = s
+            ps2[:] = ps
+            _horizon(
+                s, ps, cx, cy, jf, False, ref_a, ref_b, held, p, sp, stp, pc, cst, opos, otab,
+                False, full, nt, k,
+            )  # fmt: skip
+            _horizon(
+                s2, ps2, cx, cy, jf, False, ref_a, ref_b, ref_s, p, sp, stp, pc, cst, opos,
+                otab, False, full, nt, k,
+            )  # fmt: skip
+            _tail(s2, p, cst, opos, otab, n_h, car, full)
+            _finish(s2, cx, cy, p, cst, n_h, tmp[k])
+        _tail(s, p, cst, opos, otab, n_h, car, full)
+        _finish(s, cx, cy, p, cst, n_h, out[k])
+        if jf >= 0 and tmp[k, RO_FIT] > out[k, RO_FIT]:
+            out[k, :] = tmp[k, :]
+            n += 1
+    return n
 
 
 # =============================================================================== GA
@@ -1319,29 +1486,6 @@ def ga_paper(
         paper_evaluate(child, consts, obst, cfit, cfeas)
         pop, fit, feas = _next_generation(pop, fit, feas, keep, child, cfit, cfeas)
     return pop, fit, feas
-
-
-@_jit
-def rollout_best(cand, ref_a, ref_b, ref_s, p, sp, stp, ps0, opos, otab, full, out, tmp):
-    """Each candidate as a held command and, when ``ref_s`` is given, as a command sequence.
-
-    ``out`` (K, RO_COUNT) receives, per candidate, the result of the better
-    plan (higher fitness; a feasible plan always has the higher);
-    ``tmp`` is scratch of the same shape.  Returns the number of
-    candidates whose sequence was the better.
-    """
-    nt = np.empty((0, 0, 4))
-    held = np.empty(0)
-    rollout_batch(cand, ref_a, ref_b, held, p, sp, stp, ps0, opos, otab, False, full, out, nt)
-    if ref_s.shape[0] == 0:
-        return 0
-    rollout_batch(cand, ref_a, ref_b, ref_s, p, sp, stp, ps0, opos, otab, False, full, tmp, nt)
-    n = 0
-    for k in range(cand.shape[0]):
-        if tmp[k, RO_FIT] > out[k, RO_FIT]:
-            out[k, :] = tmp[k, :]
-            n += 1
-    return n
 
 
 @_jit
