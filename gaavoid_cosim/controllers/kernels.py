@@ -111,6 +111,20 @@ def _jit(fn):
         return numba.njit(cache=False, **opts)(fn)
 
 
+def _jit_inline(fn):
+    """:func:`_jit` inlined into its compiled callers (numba ``inline="always"``).
+
+    For the scalar cores of the controllers' steps: their callers keep the
+    state in locals, and no array is handed over per call.
+    """
+    global CACHE_WARNING
+    opts = {"error_model": "numpy", "nogil": True, "inline": "always"}
+    try:
+        return numba.njit(cache=True, **opts)(fn)
+    except RuntimeError:  # no cache location: as _jit
+        return numba.njit(cache=False, **opts)(fn)
+
+
 # =============================================================================== layouts
 # Speed PID configuration (SpeedConfig), packed by speed.pack_speed_config.
 SP_H = 0  # sample time h, s
@@ -210,6 +224,41 @@ def reference_push(buffer, count, weights, vx, vy):
     return sx / sw, sy / sw, count
 
 
+@_jit_inline
+def pid_core(
+    h, tf, umax, umin, aw, adapt, eta_p, eta_i, eta_d, lo_p, lo_i, lo_d, hi_p, hi_i, hi_d, e_s,
+    kp, ki, kd, i_old, d_old, e_old, r_old, sat_old, phi_e, phi_i, phi_d,
+    r, v, sens,
+):  # fmt: skip
+    """The arithmetic of :func:`speed_step` on scalars (configuration, state, inputs).
+
+    The configuration comes in the ``SP_*`` order, the state in the ``PS_*``
+    order up to ``PS_PHI + 2``; returns ``(u, saturated, ea)`` and the new
+    state ``kp, ki, kd, I, D, E, R, SAT, phi_e, phi_i, phi_d, DI``.  The
+    rollout calls it with its state in locals; :func:`speed_step` with the
+    state in its array.
+    """
+    ea = math.nan
+    if not math.isnan(r_old):
+        ea = r_old - v
+        if adapt != 0.0 and sat_old == 0.0:
+            g = (ea / (e_s * e_s)) * (-sens)
+            kp = min(max(kp - eta_p * (g * phi_e), lo_p), hi_p)
+            ki = min(max(ki - eta_i * (g * phi_i), lo_i), hi_i)
+            kd = min(max(kd - eta_d * (g * phi_d), lo_d), hi_d)
+    e = r - v
+    d = (tf * d_old + (e - e_old)) / (tf + h)
+    i_new = i_old + h * e
+    u_raw = kp * e + ki * i_new + kd * d
+    if aw != 0.0 and ((u_raw > umax and e > 0.0) or (u_raw < umin and e < 0.0)):
+        i_new = i_old
+        u_raw = kp * e + ki * i_new + kd * d
+    u = min(max(u_raw, umin), umax)
+    saturated = u != u_raw
+    sat = 1.0 if saturated else 0.0
+    return u, saturated, ea, kp, ki, kd, i_new, d, e, r, sat, e, i_new, d, i_new - i_old
+
+
 @_jit
 def speed_step(sp, ps, r, v, sens):
     """One step of the speed PID: the MIT-rule gain step, then the PID; ``ps`` in place.
@@ -235,43 +284,49 @@ def speed_step(sp, ps, r, v, sens):
         The unlimited output was beyond a limit.
     ea : float
         ``|v_ref,t-1| - v_t``, m/s (NaN at the first step).
+
+    Notes
+    -----
+    The arithmetic is :func:`pid_core`'s.
     """
-    ea = math.nan
-    if not math.isnan(ps[PS_R]):
-        ea = ps[PS_R] - v
-        if sp[SP_ADAPT] != 0.0 and ps[PS_SAT] == 0.0:
-            es = sp[SP_ES]
-            g = (ea / (es * es)) * (-sens)
-            for n in range(3):
-                k = ps[PS_KP + n] - sp[SP_ETA + n] * (g * ps[PS_PHI + n])
-                ps[PS_KP + n] = min(max(k, sp[SP_LO + n]), sp[SP_HI + n])
-    kp = ps[PS_KP]
-    ki = ps[PS_KI]
-    kd = ps[PS_KD]
-    h = sp[SP_H]
-    tf = sp[SP_TF]
-    umax = sp[SP_UMAX]
-    umin = sp[SP_UMIN]
-    e = r - v
-    d = (tf * ps[PS_D] + (e - ps[PS_E])) / (tf + h)
-    i_old = ps[PS_I]
-    i_new = i_old + h * e
-    u_raw = kp * e + ki * i_new + kd * d
-    if sp[SP_AW] != 0.0 and ((u_raw > umax and e > 0.0) or (u_raw < umin and e < 0.0)):
-        i_new = i_old
-        u_raw = kp * e + ki * i_new + kd * d
-    u = min(max(u_raw, umin), umax)
-    saturated = u != u_raw
-    ps[PS_DI] = i_new - i_old
-    ps[PS_I] = i_new
+    u, saturated, ea, kp, ki, kd, i, d, e, rr, sat, p_e, p_i, p_d, di = pid_core(
+        sp[SP_H], sp[SP_TF], sp[SP_UMAX], sp[SP_UMIN], sp[SP_AW], sp[SP_ADAPT],
+        sp[SP_ETA], sp[SP_ETA + 1], sp[SP_ETA + 2], sp[SP_LO], sp[SP_LO + 1], sp[SP_LO + 2],
+        sp[SP_HI], sp[SP_HI + 1], sp[SP_HI + 2], sp[SP_ES],
+        ps[PS_KP], ps[PS_KI], ps[PS_KD], ps[PS_I], ps[PS_D], ps[PS_E], ps[PS_R], ps[PS_SAT],
+        ps[PS_PHI], ps[PS_PHI + 1], ps[PS_PHI + 2],
+        r, v, sens,
+    )  # fmt: skip
+    ps[PS_KP] = kp
+    ps[PS_KI] = ki
+    ps[PS_KD] = kd
+    ps[PS_DI] = di
+    ps[PS_I] = i
     ps[PS_D] = d
-    ps[PS_PHI] = e
-    ps[PS_PHI + 1] = i_new
-    ps[PS_PHI + 2] = d
+    ps[PS_PHI] = p_e
+    ps[PS_PHI + 1] = p_i
+    ps[PS_PHI + 2] = p_d
     ps[PS_E] = e
-    ps[PS_R] = r
-    ps[PS_SAT] = 1.0 if saturated else 0.0
+    ps[PS_R] = rr
+    ps[PS_SAT] = sat
     return u, saturated, ea
+
+
+@_jit_inline
+def override_core(u, u_applied, sat, integral, phi_i, di):
+    """The arithmetic of :func:`speed_override` on scalars.
+
+    Returns ``(differs, sat, integral, phi_i, di)`` (state as in ``PS_*``).
+    """
+    gap = u - u_applied
+    if abs(gap) <= 1e-9 * max(1.0, abs(u)):
+        return False, sat, integral, phi_i, di
+    sat = 1.0
+    if di != 0.0 and math.copysign(1.0, di) == math.copysign(1.0, gap):
+        integral -= di
+        phi_i = integral
+        di = 0.0
+    return True, sat, integral, phi_i, di
 
 
 @_jit
@@ -279,18 +334,18 @@ def speed_override(ps, u, u_applied):
     """The torque applied differs from the command ``u``: no gain step, undo a pushing integration.
 
     ``u`` and ``u_applied`` are total torques, N.m; ``ps`` is updated.  Returns
-    True when they differ (beyond 1e-9 relative).
+    True when they differ (beyond 1e-9 relative).  The arithmetic is
+    :func:`override_core`'s.
     """
-    gap = u - u_applied
-    if abs(gap) <= 1e-9 * max(1.0, abs(u)):
-        return False
-    ps[PS_SAT] = 1.0
-    di = ps[PS_DI]
-    if di != 0.0 and math.copysign(1.0, di) == math.copysign(1.0, gap):
-        ps[PS_I] -= di
-        ps[PS_PHI + 1] = ps[PS_I]
-        ps[PS_DI] = 0.0
-    return True
+    differs, sat, integral, phi_i, di = override_core(
+        u, u_applied, ps[PS_SAT], ps[PS_I], ps[PS_PHI + 1], ps[PS_DI]
+    )
+    if differs:
+        ps[PS_SAT] = sat
+        ps[PS_I] = integral
+        ps[PS_PHI + 1] = phi_i
+        ps[PS_DI] = di
+    return differs
 
 
 @_jit
@@ -329,6 +384,35 @@ def course_error(ux, uy, vrx, vry):
 def _wrap(a):
     """``a`` (rad) wrapped to [-pi, pi)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@_jit_inline
+def steer_core(
+    thr, kb, bmax, vmin, creep, trig, kind, lever, smax, betamax,
+    vrx, vry, r, course, ux, uy, psi, v, held, prx, pry,
+):  # fmt: skip
+    """The arithmetic of :func:`steer_step` on scalars: the configuration in the ``ST_*`` order."""
+    if r < vmin:
+        return held, False, 0.0, 0.0, True, False
+    err = course_error(ux, uy, vrx, vry)
+    if trig == 0.0:
+        braking = abs(err) > thr
+    elif math.isnan(prx):
+        braking = False
+    else:
+        braking = abs(course_error(prx, pry, vrx, vry)) > thr
+    brake = min(kb * abs(v), bmax) if braking else 0.0
+    cut = braking and abs(v) >= creep
+    if kind == 0.0:
+        return course + err - psi, braking, brake, err, False, cut
+    e = _wrap(course + err - psi)
+    if lever == 0.0:  # the course does not follow the steering: steer by the yaw error
+        delta = e
+    elif abs(e) < betamax:
+        delta = math.atan(math.tan(e) / lever)
+    else:
+        delta = math.copysign(smax, e)
+    return min(max(delta, -smax), smax), braking, brake, err, False, cut
 
 
 @_jit
@@ -374,29 +458,11 @@ def steer_step(stp, vrx, vry, r, course, ux, uy, psi, v, held, prx, pry):
     cut : bool
         The drive is cut: ``braking`` and ``|v| >= creep_speed``.
     """
-    if r < stp[ST_VMIN]:
-        return held, False, 0.0, 0.0, True, False
-    err = course_error(ux, uy, vrx, vry)
-    if stp[ST_TRIG] == 0.0:
-        braking = abs(err) > stp[ST_THR]
-    elif math.isnan(prx):
-        braking = False
-    else:
-        braking = abs(course_error(prx, pry, vrx, vry)) > stp[ST_THR]
-    brake = min(stp[ST_KB] * abs(v), stp[ST_BMAX]) if braking else 0.0
-    cut = braking and abs(v) >= stp[ST_CREEP]
-    if stp[ST_KIND] == 0.0:
-        return course + err - psi, braking, brake, err, False, cut
-    e = _wrap(course + err - psi)
-    smax = stp[ST_SMAX]
-    lever = stp[ST_LEVER]
-    if lever == 0.0:  # the course does not follow the steering: steer by the yaw error
-        delta = e
-    elif abs(e) < stp[ST_BETAMAX]:
-        delta = math.atan(math.tan(e) / lever)
-    else:
-        delta = math.copysign(smax, e)
-    return min(max(delta, -smax), smax), braking, brake, err, False, cut
+    return steer_core(
+        stp[ST_THR], stp[ST_KB], stp[ST_BMAX], stp[ST_VMIN], stp[ST_CREEP], stp[ST_TRIG],
+        stp[ST_KIND], stp[ST_LEVER], stp[ST_SMAX], stp[ST_BETAMAX],
+        vrx, vry, r, course, ux, uy, psi, v, held, prx, pry,
+    )  # fmt: skip
 
 
 @_jit
@@ -810,9 +876,9 @@ def rollout_pack(static, raw, obs_pos, obs_rad):
     return p, otab
 
 
-@_jit
-def _judge(p, x, y, v, op, otab, cpsi, spsi, total, frame, fv, fc, nc, ms, yaws):
-    """Walls and obstacles at one judged frame.
+@_jit_inline
+def _judge(p, x, y, v, opos, jo, otab, cpsi, spsi, total, frame, fv, fc, nc, ms, yaws):
+    """Walls and obstacles at one judged frame (obstacle centres ``opos[jo]``).
 
     ``fv, fc, nc, ms`` (first violation, first contact, contact frames, min
     slack) are returned updated; ``yaws``: the footprint's yaw ``(cpsi,
@@ -836,8 +902,8 @@ def _judge(p, x, y, v, op, otab, cpsi, spsi, total, frame, fv, fc, nc, ms, yaws)
     fb = p[RP_FB]
     for i in range(otab.shape[0]):
         rad = otab[i, 0]
-        dx = op[i, 0] - x
-        dy = op[i, 1] - y
+        dx = opos[jo, i, 0] - x
+        dy = opos[jo, i, 1] - y
         lim = rad + reach
         if dx * dx + dy * dy > lim * lim:
             continue
@@ -976,6 +1042,18 @@ def _horizon(
     switched = s[S_SWITCHED] != 0.0
     c2x = s[S_C2X]
     c2y = s[S_C2Y]
+    # the speed PID's configuration and state, and the steering's configuration, in locals
+    sp_h, sp_tf, sp_umax, sp_umin = sp[SP_H], sp[SP_TF], sp[SP_UMAX], sp[SP_UMIN]
+    sp_aw, sp_adapt, sp_es = sp[SP_AW], sp[SP_ADAPT], sp[SP_ES]
+    eta_p, eta_i, eta_d = sp[SP_ETA], sp[SP_ETA + 1], sp[SP_ETA + 2]
+    lo_p, lo_i, lo_d = sp[SP_LO], sp[SP_LO + 1], sp[SP_LO + 2]
+    hi_p, hi_i, hi_d = sp[SP_HI], sp[SP_HI + 1], sp[SP_HI + 2]
+    kp, ki, kd = ps[PS_KP], ps[PS_KI], ps[PS_KD]
+    pi_, pd_, pe_, pr_, psat = ps[PS_I], ps[PS_D], ps[PS_E], ps[PS_R], ps[PS_SAT]
+    ph_e, ph_i, ph_d, pdi = ps[PS_PHI], ps[PS_PHI + 1], ps[PS_PHI + 2], ps[PS_DI]
+    st_thr, st_kb, st_bmax, st_vmin = stp[ST_THR], stp[ST_KB], stp[ST_BMAX], stp[ST_VMIN]
+    st_creep, st_trig, st_kind = stp[ST_CREEP], stp[ST_TRIG], stp[ST_KIND]
+    st_betamax = stp[ST_BETAMAX]
     forked = -1
     j = j0
     while alive and j < n_h:
@@ -1007,28 +1085,35 @@ def _horizon(
                 vrx = ra * cx + rbx
                 vry = ra * cy + rby
             r = math.sqrt(vrx * vrx + vry * vry)
-            u, _, _ = speed_step(sp, ps, r, v, sens)
+            u, _, _, kp, ki, kd, pi_, pd_, pe_, pr_, psat, ph_e, ph_i, ph_d, pdi = pid_core(
+                sp_h, sp_tf, sp_umax, sp_umin, sp_aw, sp_adapt, eta_p, eta_i, eta_d,
+                lo_p, lo_i, lo_d, hi_p, hi_i, hi_d, sp_es,
+                kp, ki, kd, pi_, pd_, pe_, pr_, psat, ph_e, ph_i, ph_d,
+                r, v, sens,
+            )  # fmt: skip
             held = ldc
             if car:
                 if math.isnan(held):
                     held = dl
-                dcmd, braking, brake_st, err, hold, cut = steer_step(
-                    stp, vrx, vry, r, chi, ux, uy, psik, v, held, prx, pry
-                )
+                dcmd, braking, brake_st, err, hold, cut = steer_core(
+                    st_thr, st_kb, st_bmax, st_vmin, st_creep, st_trig, st_kind, lever, smax,
+                    st_betamax, vrx, vry, r, chi, ux, uy, psik, v, held, prx, pry,
+                )  # fmt: skip
                 es = min(max(dcmd, -smax), smax) - dl
             else:
                 if math.isnan(held):
                     held = chi - psi
-                dcmd, braking, brake_st, err, hold, cut = steer_step(
-                    stp, vrx, vry, r, chi, ux, uy, psi, v, held, prx, pry
-                )
+                dcmd, braking, brake_st, err, hold, cut = steer_core(
+                    st_thr, st_kb, st_bmax, st_vmin, st_creep, st_trig, st_kind, lever, smax,
+                    st_betamax, vrx, vry, r, chi, ux, uy, psi, v, held, prx, pry,
+                )  # fmt: skip
                 es = held + psi - chi if hold else err
             if not hold:
                 prx = vrx
                 pry = vry
             ldc = dcmd
             drive, brk, u_app = actuate(u, cut, brake_st)
-            speed_override(ps, u, u_app)
+            _, psat, pi_, ph_i, pdi = override_core(u, u_app, psat, pi_, ph_i, pdi)
         v, dist, turn = plant_frame(pc, v, drive, brk, es)
         if car:
             # kinematic bicycle: the servo moved the wheels by ``turn``; the body
@@ -1073,7 +1158,7 @@ def _horizon(
             alive = False
             break
         fv, fc, nc, ms = _judge(
-            p, xk, yk, v, opos[j - 1], otab, cps, sps, total, used, fv, fc, nc, ms, car
+            p, xk, yk, v, opos, j - 1, otab, cps, sps, total, used, fv, fc, nc, ms, car
         )
         if not full and fv <= total:
             alive = False
@@ -1098,6 +1183,18 @@ def _horizon(
     s[S_SWITCHED] = 1.0 if switched else 0.0
     s[S_C2X] = c2x
     s[S_C2Y] = c2y
+    ps[PS_KP] = kp
+    ps[PS_KI] = ki
+    ps[PS_KD] = kd
+    ps[PS_I] = pi_
+    ps[PS_D] = pd_
+    ps[PS_E] = pe_
+    ps[PS_R] = pr_
+    ps[PS_SAT] = psat
+    ps[PS_PHI] = ph_e
+    ps[PS_PHI + 1] = ph_i
+    ps[PS_PHI + 2] = ph_d
+    ps[PS_DI] = pdi
     return forked
 
 
@@ -1139,7 +1236,7 @@ def _tail(s, p, cst, opos, otab, n_h, car, full):
             break
         nc0 = nc
         fv, fc, nc, ms = _judge(
-            p, x, y, vs, opos[j], otab, cps, sps, total, j + 1.0, fv, fc, nc, ms, car
+            p, x, y, vs, opos, j, otab, cps, sps, total, j + 1.0, fv, fc, nc, ms, car
         )
         nc = nc0 + (nc - nc0) * t_step
         if not full and fv <= total:
