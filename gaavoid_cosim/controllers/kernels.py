@@ -348,12 +348,21 @@ def speed_override(ps, u, u_applied):
     return differs
 
 
+#: Below this square of its argument a series ``1 + x^2 P(x^2)`` (|P| <= 1/3 here) rounds
+#: to exactly 1.0 (``|x^2 P| < 2^-54``, under half an ulp of 1 either side), so the
+#: series' value is its argument times 1.0: returned at once, which also spares the
+#: subnormal products of a course error that has decayed toward 0.
+_TINY = 2.0**-54
+
+
 @_jit
 def _atan2(y, x):
     """``atan2(y, x)``; a series when ``|y| <= 0.1 x`` (error below 1e-17), else libm."""
     if x > 0.0 and abs(y) <= 0.1 * x:
         t = y / x
         t2 = t * t
+        if t2 < _TINY:  # the series below is t * 1.0 exactly (and slow on subnormals)
+            return t
         return t * (
             1.0
             + t2
@@ -484,6 +493,8 @@ def _servo_z(z, q):
     """``asinh(q sinh(z))`` for ``0 < q < 1``; series when ``|z| <= 0.1`` (error below 1e-17)."""
     if abs(z) <= 0.1:
         z2 = z * z
+        if z2 < _TINY:  # both series below are exactly 1.0 times their argument
+            return q * z
         sh = z * (1.0 + z2 * (1.0 / 6.0 + z2 * (1.0 / 120.0 + z2 * (1.0 / 5040.0 + z2 / 362880.0))))
         y = q * sh
         y2 = y * y
@@ -499,6 +510,8 @@ def _small_sincos(a):
     if abs(a) > 0.08:
         return math.cos(a), math.sin(a)
     a2 = a * a
+    if a2 < _TINY:  # both series below give exactly (1, a)
+        return 1.0, a
     s = a * (1.0 - a2 * (1.0 / 6.0) * (1.0 - a2 * (1.0 / 20.0) * (1.0 - a2 * (1.0 / 42.0))))
     c = 1.0 - a2 * 0.5 * (1.0 - a2 * (1.0 / 12.0) * (1.0 - a2 * (1.0 / 30.0)))
     return c, s
@@ -1613,12 +1626,50 @@ def ga_rollout(
     feas = out[:, RO_FV] > total
     cout = np.empty((nc, RO_COUNT))
     ctmp = np.empty((nc, RO_COUNT))
+    todo = np.empty((nc, 2))
+    same = np.empty(nc, dtype=np.int64)
+    cfit = np.empty(nc)
+    cfeas = np.empty(nc, dtype=np.bool_)
     for gen in range(g):
         row = u[2 * pn + gen * width : 2 * pn + (gen + 1) * width]
         child = ga_children(pop, fit, row, nc, n_t, mp, vmax)
         keep = ga_keep(fit, e)
-        rollout_best(child, ref_a, ref_b, ref_s, p, sp, stp, ps0, opos, otab, False, cout, ctmp)
-        cfit = cout[:, RO_FIT].copy()
-        cfeas = cout[:, RO_FV] > total
+        # a child equal to a member (a crossover of a row with itself, not mutated) has
+        # that member's result: only the others are rolled out
+        n_new = 0
+        for c in range(nc):
+            same[c] = _same_row(pop, child[c, 0], child[c, 1])
+            if same[c] < 0:
+                todo[n_new, 0] = child[c, 0]
+                todo[n_new, 1] = child[c, 1]
+                n_new += 1
+        rollout_best(
+            todo[:n_new], ref_a, ref_b, ref_s, p, sp, stp, ps0, opos, otab, False, cout, ctmp
+        )
+        n_new = 0
+        for c in range(nc):
+            if same[c] < 0:
+                cfit[c] = cout[n_new, RO_FIT]
+                cfeas[c] = cout[n_new, RO_FV] > total
+                n_new += 1
+            else:
+                cfit[c] = fit[same[c]]
+                cfeas[c] = feas[same[c]]
         pop, fit, feas = _next_generation(pop, fit, feas, keep, child, cfit, cfeas)
     return pop, fit, feas
+
+
+@_jit
+def _same_row(pop, x, y):
+    """The first row of ``pop`` equal to ``(x, y)`` bit for bit (the signs of zeros too), or -1."""
+    for i in range(pop.shape[0]):
+        px = pop[i, 0]
+        py = pop[i, 1]
+        if (
+            px == x
+            and py == y
+            and math.copysign(1.0, px) == math.copysign(1.0, x)
+            and math.copysign(1.0, py) == math.copysign(1.0, y)
+        ):
+            return i
+    return -1
