@@ -10,6 +10,10 @@ typed functions compiled by `numba <https://numba.pydata.org>`_
 * the steering command with the brake rule (:func:`steer_step`: the law of
   the plant's kinematic class, the brake trigger and the creep speed) and the
   course error it is based on (:func:`course_error`);
+* the scalar cores of those three steps (:func:`pid_core`,
+  :func:`override_core`, :func:`steer_core`), inlined into their callers:
+  the array functions above call them, and so does the rollout, with its
+  state in locals, so that its frame loop hands no array to a call;
 * the actuation rule (:func:`actuate`);
 * the Eq. 12 reference average (:func:`reference_push`);
 * the planner's model of the reference plant over one frame (:func:`plant_frame`);
@@ -77,8 +81,10 @@ __all__ = [
     "ga_rollout",
     "ga_seed_population",
     "mutate_row",
+    "override_core",
     "paper_bind",
     "paper_evaluate",
+    "pid_core",
     "plant_constants",
     "plant_frame",
     "reference_push",
@@ -88,6 +94,7 @@ __all__ = [
     "rollout_pack",
     "speed_override",
     "speed_step",
+    "steer_core",
     "steer_step",
 ]
 

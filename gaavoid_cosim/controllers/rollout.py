@@ -105,13 +105,20 @@ Compiled code
 -------------
 The rollout is :func:`~gaavoid_cosim.controllers.kernels.rollout_batch`,
 compiled with numba (see :mod:`gaavoid_cosim.controllers.kernels`).  Its
-controller arithmetic is the controllers' own (the same compiled functions
+controller arithmetic is the controllers' own (the compiled scalar cores
+:func:`~gaavoid_cosim.controllers.kernels.pid_core`,
+:func:`~gaavoid_cosim.controllers.kernels.override_core` and
+:func:`~gaavoid_cosim.controllers.kernels.steer_core` that the functions
 :class:`~gaavoid_cosim.controllers.speed.SpeedController`,
 :class:`~gaavoid_cosim.controllers.steering.SteeringController` and
-:func:`~gaavoid_cosim.controllers.actuation.combine` call); it steps the
-candidates in lockstep, skips far obstacle pairs and stops a candidate at its
-first violation when the search only needs feasibility.  The whole GA of this
-mode runs in one compiled call (:func:`~gaavoid_cosim.controllers.kernels.ga_rollout`).
+:func:`~gaavoid_cosim.controllers.actuation.combine` call are built on); it
+rolls out one candidate at a time with its state in locals, skips far
+obstacle pairs and stops a candidate at its first violation when the search
+only needs feasibility.  A candidate's held plan and its command sequence are
+the same up to the switch: :func:`~gaavoid_cosim.controllers.kernels.rollout_best`
+rolls that part out once.  The whole GA of this mode runs in one compiled call
+(:func:`~gaavoid_cosim.controllers.kernels.ga_rollout`); a child equal to a
+member of the population takes that member's result.
 Rolling candidates through the FMU is not an option: one co-simulated frame
 costs about 0.4 ms, some 2 s per decision.
 
