@@ -10,6 +10,10 @@ typed functions compiled by `numba <https://numba.pydata.org>`_
 * the steering command with the brake rule (:func:`steer_step`: the law of
   the plant's kinematic class, the brake trigger and the creep speed) and the
   course error it is based on (:func:`course_error`);
+* the scalar cores of those three steps (:func:`pid_core`,
+  :func:`override_core`, :func:`steer_core`), inlined into their callers:
+  the array functions above call them, and so does the rollout, with its
+  state in locals, so that its frame loop hands no array to a call;
 * the actuation rule (:func:`actuate`);
 * the Eq. 12 reference average (:func:`reference_push`);
 * the planner's model of the reference plant over one frame (:func:`plant_frame`);
@@ -77,8 +81,10 @@ __all__ = [
     "ga_rollout",
     "ga_seed_population",
     "mutate_row",
+    "override_core",
     "paper_bind",
     "paper_evaluate",
+    "pid_core",
     "plant_constants",
     "plant_frame",
     "reference_push",
@@ -88,6 +94,7 @@ __all__ = [
     "rollout_pack",
     "speed_override",
     "speed_step",
+    "steer_core",
     "steer_step",
 ]
 
@@ -108,6 +115,20 @@ def _jit(fn):
                 "compiled in every process. Set NUMBA_CACHE_DIR to a writable directory."
             )
             warnings.warn(CACHE_WARNING, RuntimeWarning, stacklevel=2)
+        return numba.njit(cache=False, **opts)(fn)
+
+
+def _jit_inline(fn):
+    """:func:`_jit` inlined into its compiled callers (numba ``inline="always"``).
+
+    For the scalar cores of the controllers' steps: their callers keep the
+    state in locals, and no array is handed over per call.
+    """
+    global CACHE_WARNING
+    opts = {"error_model": "numpy", "nogil": True, "inline": "always"}
+    try:
+        return numba.njit(cache=True, **opts)(fn)
+    except RuntimeError:  # no cache location: as _jit
         return numba.njit(cache=False, **opts)(fn)
 
 
@@ -210,6 +231,41 @@ def reference_push(buffer, count, weights, vx, vy):
     return sx / sw, sy / sw, count
 
 
+@_jit_inline
+def pid_core(
+    h, tf, umax, umin, aw, adapt, eta_p, eta_i, eta_d, lo_p, lo_i, lo_d, hi_p, hi_i, hi_d, e_s,
+    kp, ki, kd, i_old, d_old, e_old, r_old, sat_old, phi_e, phi_i, phi_d,
+    r, v, sens,
+):  # fmt: skip
+    """The arithmetic of :func:`speed_step` on scalars (configuration, state, inputs).
+
+    The configuration comes in the ``SP_*`` order, the state in the ``PS_*``
+    order up to ``PS_PHI + 2``; returns ``(u, saturated, ea)`` and the new
+    state ``kp, ki, kd, I, D, E, R, SAT, phi_e, phi_i, phi_d, DI``.  The
+    rollout calls it with its state in locals; :func:`speed_step` with the
+    state in its array.
+    """
+    ea = math.nan
+    if not math.isnan(r_old):
+        ea = r_old - v
+        if adapt != 0.0 and sat_old == 0.0:
+            g = (ea / (e_s * e_s)) * (-sens)
+            kp = min(max(kp - eta_p * (g * phi_e), lo_p), hi_p)
+            ki = min(max(ki - eta_i * (g * phi_i), lo_i), hi_i)
+            kd = min(max(kd - eta_d * (g * phi_d), lo_d), hi_d)
+    e = r - v
+    d = (tf * d_old + (e - e_old)) / (tf + h)
+    i_new = i_old + h * e
+    u_raw = kp * e + ki * i_new + kd * d
+    if aw != 0.0 and ((u_raw > umax and e > 0.0) or (u_raw < umin and e < 0.0)):
+        i_new = i_old
+        u_raw = kp * e + ki * i_new + kd * d
+    u = min(max(u_raw, umin), umax)
+    saturated = u != u_raw
+    sat = 1.0 if saturated else 0.0
+    return u, saturated, ea, kp, ki, kd, i_new, d, e, r, sat, e, i_new, d, i_new - i_old
+
+
 @_jit
 def speed_step(sp, ps, r, v, sens):
     """One step of the speed PID: the MIT-rule gain step, then the PID; ``ps`` in place.
@@ -235,43 +291,49 @@ def speed_step(sp, ps, r, v, sens):
         The unlimited output was beyond a limit.
     ea : float
         ``|v_ref,t-1| - v_t``, m/s (NaN at the first step).
+
+    Notes
+    -----
+    The arithmetic is :func:`pid_core`'s.
     """
-    ea = math.nan
-    if not math.isnan(ps[PS_R]):
-        ea = ps[PS_R] - v
-        if sp[SP_ADAPT] != 0.0 and ps[PS_SAT] == 0.0:
-            es = sp[SP_ES]
-            g = (ea / (es * es)) * (-sens)
-            for n in range(3):
-                k = ps[PS_KP + n] - sp[SP_ETA + n] * (g * ps[PS_PHI + n])
-                ps[PS_KP + n] = min(max(k, sp[SP_LO + n]), sp[SP_HI + n])
-    kp = ps[PS_KP]
-    ki = ps[PS_KI]
-    kd = ps[PS_KD]
-    h = sp[SP_H]
-    tf = sp[SP_TF]
-    umax = sp[SP_UMAX]
-    umin = sp[SP_UMIN]
-    e = r - v
-    d = (tf * ps[PS_D] + (e - ps[PS_E])) / (tf + h)
-    i_old = ps[PS_I]
-    i_new = i_old + h * e
-    u_raw = kp * e + ki * i_new + kd * d
-    if sp[SP_AW] != 0.0 and ((u_raw > umax and e > 0.0) or (u_raw < umin and e < 0.0)):
-        i_new = i_old
-        u_raw = kp * e + ki * i_new + kd * d
-    u = min(max(u_raw, umin), umax)
-    saturated = u != u_raw
-    ps[PS_DI] = i_new - i_old
-    ps[PS_I] = i_new
+    u, saturated, ea, kp, ki, kd, i, d, e, rr, sat, p_e, p_i, p_d, di = pid_core(
+        sp[SP_H], sp[SP_TF], sp[SP_UMAX], sp[SP_UMIN], sp[SP_AW], sp[SP_ADAPT],
+        sp[SP_ETA], sp[SP_ETA + 1], sp[SP_ETA + 2], sp[SP_LO], sp[SP_LO + 1], sp[SP_LO + 2],
+        sp[SP_HI], sp[SP_HI + 1], sp[SP_HI + 2], sp[SP_ES],
+        ps[PS_KP], ps[PS_KI], ps[PS_KD], ps[PS_I], ps[PS_D], ps[PS_E], ps[PS_R], ps[PS_SAT],
+        ps[PS_PHI], ps[PS_PHI + 1], ps[PS_PHI + 2],
+        r, v, sens,
+    )  # fmt: skip
+    ps[PS_KP] = kp
+    ps[PS_KI] = ki
+    ps[PS_KD] = kd
+    ps[PS_DI] = di
+    ps[PS_I] = i
     ps[PS_D] = d
-    ps[PS_PHI] = e
-    ps[PS_PHI + 1] = i_new
-    ps[PS_PHI + 2] = d
+    ps[PS_PHI] = p_e
+    ps[PS_PHI + 1] = p_i
+    ps[PS_PHI + 2] = p_d
     ps[PS_E] = e
-    ps[PS_R] = r
-    ps[PS_SAT] = 1.0 if saturated else 0.0
+    ps[PS_R] = rr
+    ps[PS_SAT] = sat
     return u, saturated, ea
+
+
+@_jit_inline
+def override_core(u, u_applied, sat, integral, phi_i, di):
+    """The arithmetic of :func:`speed_override` on scalars.
+
+    Returns ``(differs, sat, integral, phi_i, di)`` (state as in ``PS_*``).
+    """
+    gap = u - u_applied
+    if abs(gap) <= 1e-9 * max(1.0, abs(u)):
+        return False, sat, integral, phi_i, di
+    sat = 1.0
+    if di != 0.0 and math.copysign(1.0, di) == math.copysign(1.0, gap):
+        integral -= di
+        phi_i = integral
+        di = 0.0
+    return True, sat, integral, phi_i, di
 
 
 @_jit
@@ -279,18 +341,25 @@ def speed_override(ps, u, u_applied):
     """The torque applied differs from the command ``u``: no gain step, undo a pushing integration.
 
     ``u`` and ``u_applied`` are total torques, N.m; ``ps`` is updated.  Returns
-    True when they differ (beyond 1e-9 relative).
+    True when they differ (beyond 1e-9 relative).  The arithmetic is
+    :func:`override_core`'s.
     """
-    gap = u - u_applied
-    if abs(gap) <= 1e-9 * max(1.0, abs(u)):
-        return False
-    ps[PS_SAT] = 1.0
-    di = ps[PS_DI]
-    if di != 0.0 and math.copysign(1.0, di) == math.copysign(1.0, gap):
-        ps[PS_I] -= di
-        ps[PS_PHI + 1] = ps[PS_I]
-        ps[PS_DI] = 0.0
-    return True
+    differs, sat, integral, phi_i, di = override_core(
+        u, u_applied, ps[PS_SAT], ps[PS_I], ps[PS_PHI + 1], ps[PS_DI]
+    )
+    if differs:
+        ps[PS_SAT] = sat
+        ps[PS_I] = integral
+        ps[PS_PHI + 1] = phi_i
+        ps[PS_DI] = di
+    return differs
+
+
+#: Below this square of its argument a series ``1 + x^2 P(x^2)`` (|P| <= 1/3 here) rounds
+#: to exactly 1.0 (``|x^2 P| < 2^-54``, under half an ulp of 1 either side), so the
+#: series' value is its argument times 1.0: returned at once, which also spares the
+#: subnormal products of a course error that has decayed toward 0.
+_TINY = 2.0**-54
 
 
 @_jit
@@ -299,6 +368,8 @@ def _atan2(y, x):
     if x > 0.0 and abs(y) <= 0.1 * x:
         t = y / x
         t2 = t * t
+        if t2 < _TINY:  # the series below is t * 1.0 exactly (and slow on subnormals)
+            return t
         return t * (
             1.0
             + t2
@@ -329,6 +400,35 @@ def course_error(ux, uy, vrx, vry):
 def _wrap(a):
     """``a`` (rad) wrapped to [-pi, pi)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@_jit_inline
+def steer_core(
+    thr, kb, bmax, vmin, creep, trig, kind, lever, smax, betamax,
+    vrx, vry, r, course, ux, uy, psi, v, held, prx, pry,
+):  # fmt: skip
+    """The arithmetic of :func:`steer_step` on scalars: the configuration in the ``ST_*`` order."""
+    if r < vmin:
+        return held, False, 0.0, 0.0, True, False
+    err = course_error(ux, uy, vrx, vry)
+    if trig == 0.0:
+        braking = abs(err) > thr
+    elif math.isnan(prx):
+        braking = False
+    else:
+        braking = abs(course_error(prx, pry, vrx, vry)) > thr
+    brake = min(kb * abs(v), bmax) if braking else 0.0
+    cut = braking and abs(v) >= creep
+    if kind == 0.0:
+        return course + err - psi, braking, brake, err, False, cut
+    e = _wrap(course + err - psi)
+    if lever == 0.0:  # the course does not follow the steering: steer by the yaw error
+        delta = e
+    elif abs(e) < betamax:
+        delta = math.atan(math.tan(e) / lever)
+    else:
+        delta = math.copysign(smax, e)
+    return min(max(delta, -smax), smax), braking, brake, err, False, cut
 
 
 @_jit
@@ -374,29 +474,11 @@ def steer_step(stp, vrx, vry, r, course, ux, uy, psi, v, held, prx, pry):
     cut : bool
         The drive is cut: ``braking`` and ``|v| >= creep_speed``.
     """
-    if r < stp[ST_VMIN]:
-        return held, False, 0.0, 0.0, True, False
-    err = course_error(ux, uy, vrx, vry)
-    if stp[ST_TRIG] == 0.0:
-        braking = abs(err) > stp[ST_THR]
-    elif math.isnan(prx):
-        braking = False
-    else:
-        braking = abs(course_error(prx, pry, vrx, vry)) > stp[ST_THR]
-    brake = min(stp[ST_KB] * abs(v), stp[ST_BMAX]) if braking else 0.0
-    cut = braking and abs(v) >= stp[ST_CREEP]
-    if stp[ST_KIND] == 0.0:
-        return course + err - psi, braking, brake, err, False, cut
-    e = _wrap(course + err - psi)
-    smax = stp[ST_SMAX]
-    lever = stp[ST_LEVER]
-    if lever == 0.0:  # the course does not follow the steering: steer by the yaw error
-        delta = e
-    elif abs(e) < stp[ST_BETAMAX]:
-        delta = math.atan(math.tan(e) / lever)
-    else:
-        delta = math.copysign(smax, e)
-    return min(max(delta, -smax), smax), braking, brake, err, False, cut
+    return steer_core(
+        stp[ST_THR], stp[ST_KB], stp[ST_BMAX], stp[ST_VMIN], stp[ST_CREEP], stp[ST_TRIG],
+        stp[ST_KIND], stp[ST_LEVER], stp[ST_SMAX], stp[ST_BETAMAX],
+        vrx, vry, r, course, ux, uy, psi, v, held, prx, pry,
+    )  # fmt: skip
 
 
 @_jit
@@ -418,6 +500,8 @@ def _servo_z(z, q):
     """``asinh(q sinh(z))`` for ``0 < q < 1``; series when ``|z| <= 0.1`` (error below 1e-17)."""
     if abs(z) <= 0.1:
         z2 = z * z
+        if z2 < _TINY:  # both series below are exactly 1.0 times their argument
+            return q * z
         sh = z * (1.0 + z2 * (1.0 / 6.0 + z2 * (1.0 / 120.0 + z2 * (1.0 / 5040.0 + z2 / 362880.0))))
         y = q * sh
         y2 = y * y
@@ -433,6 +517,8 @@ def _small_sincos(a):
     if abs(a) > 0.08:
         return math.cos(a), math.sin(a)
     a2 = a * a
+    if a2 < _TINY:  # both series below give exactly (1, a)
+        return 1.0, a
     s = a * (1.0 - a2 * (1.0 / 6.0) * (1.0 - a2 * (1.0 / 20.0) * (1.0 - a2 * (1.0 / 42.0))))
     c = 1.0 - a2 * 0.5 * (1.0 - a2 * (1.0 / 12.0) * (1.0 - a2 * (1.0 / 30.0)))
     return c, s
@@ -810,13 +896,14 @@ def rollout_pack(static, raw, obs_pos, obs_rad):
     return p, otab
 
 
-@_jit
-def _judge(p, x, y, v, op, otab, cpsi, spsi, total, frame, st, yaws):
-    """Walls and obstacles at one judged frame: update first violation, contact, slack of ``st``.
+@_jit_inline
+def _judge(p, x, y, v, opos, jo, otab, cpsi, spsi, total, frame, fv, fc, nc, ms, yaws):
+    """Walls and obstacles at one judged frame (obstacle centres ``opos[jo]``).
 
-    ``st`` holds ``first_violation, first_contact, contact_frames, min_slack``;
-    ``yaws``: the footprint's yaw ``(cpsi, spsi)`` is this frame's, so its
-    extents toward the walls are taken from it (else the decision's, packed).
+    ``fv, fc, nc, ms`` (first violation, first contact, contact frames, min
+    slack) are returned updated; ``yaws``: the footprint's yaw ``(cpsi,
+    spsi)`` is this frame's, so its extents toward the walls are taken from
+    it (else the decision's, packed).
     """
     if yaws:
         ex = p[RP_FA] * abs(cpsi) + p[RP_FB] * abs(spsi)
@@ -835,8 +922,8 @@ def _judge(p, x, y, v, op, otab, cpsi, spsi, total, frame, st, yaws):
     fb = p[RP_FB]
     for i in range(otab.shape[0]):
         rad = otab[i, 0]
-        dx = op[i, 0] - x
-        dy = op[i, 1] - y
+        dx = opos[jo, i, 0] - x
+        dy = opos[jo, i, 1] - y
         lim = rad + reach
         if dx * dx + dy * dy > lim * lim:
             continue
@@ -846,15 +933,389 @@ def _judge(p, x, y, v, op, otab, cpsi, spsi, total, frame, st, yaws):
         mi = min(m, otab[i, 1])
         if sdf - mi < slack:
             slack = sdf - mi
-    if slack < 0.0 and st[0] > total:
-        st[0] = frame
+    if slack < 0.0 and fv > total:
+        fv = frame
     if contact:
-        if st[1] > total:
-            st[1] = frame
-        st[2] += 1.0
-    if slack < st[3]:
-        st[3] = slack
-    return contact
+        if fc > total:
+            fc = frame
+        nc += 1.0
+    if slack < ms:
+        ms = slack
+    return fv, fc, nc, ms
+
+
+# One candidate's rollout state (scratch vector of _horizon, _tail, _finish).
+S_X, S_Y, S_V, S_CHI, S_UX, S_UY = 0, 1, 2, 3, 4, 5  # plant: m, m, m/s, rad, course unit
+S_LDC, S_PRX, S_PRY, S_PSI, S_DL = 6, 7, 8, 9, 10  # last command; brake trigger; a car's yaw, delta
+S_FV, S_FC, S_NC, S_MS = 11, 12, 13, 14  # first violation, first contact, contact frames, slack
+S_REACHED, S_USED, S_ALIVE, S_SWITCHED = 15, 16, 17, 18  # goal frame, frames used, flags
+S_C2X, S_C2Y = 19, 20  # the plan's command after the switch, m/s
+S_COUNT = 21
+
+# Constants of one batch (_rollout_constants).
+C_CPSI, C_SPSI, C_TOGO0 = 0, 1, 2
+C_COUNT = 3
+
+
+@_jit
+def _rollout_constants(p):
+    """``(cos psi, sin psi, time to go now)`` of the packed problem, once per batch."""
+    cst = np.empty(C_COUNT)
+    psi = p[RP_PSI]
+    cst[C_CPSI] = math.cos(psi)
+    cst[C_SPSI] = math.sin(psi)
+    x0 = p[RP_X0]
+    y0 = p[RP_Y0]
+    chi0 = p[RP_CHI0]
+    a0 = 0.0
+    if p[RP_DGOAL] > 0.0:
+        g0x = p[RP_GX] - x0
+        g0y = p[RP_GY] - y0
+        c0 = math.cos(chi0)
+        s0 = math.sin(chi0)
+        a0 = abs(math.atan2(c0 * g0y - s0 * g0x, c0 * g0x + s0 * g0y))
+    cst[C_TOGO0] = p[RP_DGOAL] / p[RP_VMAX] + a0 / p[RP_WMAX]
+    return cst
+
+
+@_jit
+def _start(s, ps, p, ps0, n_h):
+    """Fill a candidate's state ``s`` and PID state ``ps`` with the robot and the loop now.
+
+    ``n_h``: horizon frames (frame indices above horizon plus tail mean none).
+    """
+    big = float(n_h + int(p[RP_TAIL]) + 1)
+    chi0 = p[RP_CHI0]
+    s[S_X] = p[RP_X0]
+    s[S_Y] = p[RP_Y0]
+    s[S_V] = p[RP_V0]
+    s[S_CHI] = chi0
+    s[S_UX] = math.cos(chi0)
+    s[S_UY] = math.sin(chi0)
+    s[S_LDC] = p[RP_DC0]
+    s[S_PRX] = p[RP_PRX]
+    s[S_PRY] = p[RP_PRY]
+    s[S_PSI] = p[RP_PSI]
+    s[S_DL] = p[RP_D0]
+    s[S_NC] = 0.0
+    s[S_MS] = p[RP_CAP]
+    s[S_USED] = 0.0
+    s[S_ALIVE] = 1.0
+    s[S_SWITCHED] = 0.0
+    s[S_C2X] = 0.0
+    s[S_C2Y] = 0.0
+    s[S_FV] = big
+    s[S_FC] = big
+    s[S_REACHED] = big
+    for i in range(PS_COUNT):
+        ps[i] = ps0[i]
+
+
+@_jit
+def _horizon(
+    s, ps, cx, cy, j0, fork, ref_a, ref_b, ref_s, p, sp, stp, pc, cst, opos, otab,
+    brake_mode, full, traj, k,
+):  # fmt: skip
+    """Frames ``j0 ..`` of the horizon for one candidate ``(cx, cy)``, state ``s`` and ``ps``.
+
+    With ``fork``, stop at the start of the frame where the plan switches
+    (the first ``ref_s[j] > 0``) and return that frame; else (or when the
+    candidate stops first, or there is no switch) return -1.  ``traj``
+    (empty: none) receives row ``k``.
+    """
+    n_h = ref_a.shape[0]
+    total = n_h + int(p[RP_TAIL])
+    psi = p[RP_PSI]
+    cpsi = cst[C_CPSI]
+    spsi = cst[C_SPSI]
+    chi0 = p[RP_CHI0]
+    sens = p[RP_SENS]
+    gx = p[RP_GX]
+    gy = p[RP_GY]
+    ghx = p[RP_GHX]
+    ghy = p[RP_GHY]
+    vmax = p[RP_VMAX]
+    car = stp[ST_KIND] != 0.0
+    lever = stp[ST_LEVER]
+    wheelbase = stp[ST_L]
+    smax = stp[ST_SMAX]
+    want_traj = traj.shape[0] > 0
+    has_seq = ref_s.shape[0] > 0
+    xk = s[S_X]
+    yk = s[S_Y]
+    v = s[S_V]
+    chi = s[S_CHI]
+    ux = s[S_UX]
+    uy = s[S_UY]
+    ldc = s[S_LDC]
+    prx = s[S_PRX]
+    pry = s[S_PRY]
+    psik = s[S_PSI]
+    dl = s[S_DL]
+    fv = s[S_FV]
+    fc = s[S_FC]
+    nc = s[S_NC]
+    ms = s[S_MS]
+    reached = s[S_REACHED]
+    used = s[S_USED]
+    alive = s[S_ALIVE] != 0.0
+    switched = s[S_SWITCHED] != 0.0
+    c2x = s[S_C2X]
+    c2y = s[S_C2Y]
+    # the speed PID's configuration and state, and the steering's configuration, in locals
+    sp_h, sp_tf, sp_umax, sp_umin = sp[SP_H], sp[SP_TF], sp[SP_UMAX], sp[SP_UMIN]
+    sp_aw, sp_adapt, sp_es = sp[SP_AW], sp[SP_ADAPT], sp[SP_ES]
+    eta_p, eta_i, eta_d = sp[SP_ETA], sp[SP_ETA + 1], sp[SP_ETA + 2]
+    lo_p, lo_i, lo_d = sp[SP_LO], sp[SP_LO + 1], sp[SP_LO + 2]
+    hi_p, hi_i, hi_d = sp[SP_HI], sp[SP_HI + 1], sp[SP_HI + 2]
+    kp, ki, kd = ps[PS_KP], ps[PS_KI], ps[PS_KD]
+    pi_, pd_, pe_, pr_, psat = ps[PS_I], ps[PS_D], ps[PS_E], ps[PS_R], ps[PS_SAT]
+    ph_e, ph_i, ph_d, pdi = ps[PS_PHI], ps[PS_PHI + 1], ps[PS_PHI + 2], ps[PS_DI]
+    st_thr, st_kb, st_bmax, st_vmin = stp[ST_THR], stp[ST_KB], stp[ST_BMAX], stp[ST_VMIN]
+    st_creep, st_trig, st_kind = stp[ST_CREEP], stp[ST_TRIG], stp[ST_KIND]
+    st_betamax = stp[ST_BETAMAX]
+    forked = -1
+    j = j0
+    while alive and j < n_h:
+        ra = ref_a[j]
+        rbx = ref_b[j, 0]
+        rby = ref_b[j, 1]
+        rs = ref_s[j] if has_seq else 0.0
+        if rs > 0.0 and not switched:  # the plan turns toward the goal from where it is
+            if fork:
+                forked = j
+                break
+            switched = True
+            dx = gx - xk
+            dy = gy - yk
+            dn = math.sqrt(dx * dx + dy * dy)
+            if dn > 0.0:
+                c2x = vmax * dx / dn
+                c2y = vmax * dy / dn
+        if brake_mode:
+            drive = 0.0
+            brk = p[RP_BRAKE]
+            # the course held; a car holds its steering angle
+            es = p[RP_D0] - dl if car else chi0 - chi
+        else:
+            if rs > 0.0:
+                vrx = (ra - rs) * cx + rs * c2x + rbx
+                vry = (ra - rs) * cy + rs * c2y + rby
+            else:
+                vrx = ra * cx + rbx
+                vry = ra * cy + rby
+            r = math.sqrt(vrx * vrx + vry * vry)
+            u, _, _, kp, ki, kd, pi_, pd_, pe_, pr_, psat, ph_e, ph_i, ph_d, pdi = pid_core(
+                sp_h, sp_tf, sp_umax, sp_umin, sp_aw, sp_adapt, eta_p, eta_i, eta_d,
+                lo_p, lo_i, lo_d, hi_p, hi_i, hi_d, sp_es,
+                kp, ki, kd, pi_, pd_, pe_, pr_, psat, ph_e, ph_i, ph_d,
+                r, v, sens,
+            )  # fmt: skip
+            held = ldc
+            if car:
+                if math.isnan(held):
+                    held = dl
+                dcmd, braking, brake_st, err, hold, cut = steer_core(
+                    st_thr, st_kb, st_bmax, st_vmin, st_creep, st_trig, st_kind, lever, smax,
+                    st_betamax, vrx, vry, r, chi, ux, uy, psik, v, held, prx, pry,
+                )  # fmt: skip
+                es = min(max(dcmd, -smax), smax) - dl
+            else:
+                if math.isnan(held):
+                    held = chi - psi
+                dcmd, braking, brake_st, err, hold, cut = steer_core(
+                    st_thr, st_kb, st_bmax, st_vmin, st_creep, st_trig, st_kind, lever, smax,
+                    st_betamax, vrx, vry, r, chi, ux, uy, psi, v, held, prx, pry,
+                )  # fmt: skip
+                es = held + psi - chi if hold else err
+            if not hold:
+                prx = vrx
+                pry = vry
+            ldc = dcmd
+            drive, brk, u_app = actuate(u, cut, brake_st)
+            _, psat, pi_, ph_i, pdi = override_core(u, u_app, psat, pi_, ph_i, pdi)
+        v, dist, turn = plant_frame(pc, v, drive, brk, es)
+        if car:
+            # kinematic bicycle: the servo moved the wheels by ``turn``; the body
+            # yaws along the travelled distance with the mid-frame curvature
+            d_old = dl
+            d_mid = d_old + 0.5 * turn
+            d_new = d_old + turn
+            b_mid = math.atan(lever * math.tan(d_mid))
+            dpsi = dist * math.cos(b_mid) * math.tan(d_mid) / wheelbase
+            psi_old = psik
+            c_mid = psi_old + 0.5 * dpsi + b_mid
+            psi_new = psi_old + dpsi
+            chi = psi_new + math.atan(lever * math.tan(d_new))
+            xk = xk + dist * math.cos(c_mid)
+            yk = yk + dist * math.sin(c_mid)
+            dl = d_new
+            psik = psi_new
+            ux = math.cos(chi)
+            uy = math.sin(chi)
+            cps = math.cos(psi_new)
+            sps = math.sin(psi_new)
+        else:
+            ch, sh = _small_sincos(0.5 * turn)
+            mx = ux * ch - uy * sh
+            my = ux * sh + uy * ch
+            xk = xk + dist * mx
+            yk = yk + dist * my
+            chi = chi + turn
+            ux = mx * ch - my * sh
+            uy = mx * sh + my * ch
+            cps = cpsi
+            sps = spsi
+        if want_traj:
+            traj[k, j, 0] = xk
+            traj[k, j, 1] = yk
+            traj[k, j, 2] = v
+            traj[k, j, 3] = chi
+        used = j + 1.0
+        j += 1
+        if abs(xk - gx) <= ghx and abs(yk - gy) <= ghy:
+            reached = used
+            alive = False
+            break
+        fv, fc, nc, ms = _judge(
+            p, xk, yk, v, opos, j - 1, otab, cps, sps, total, used, fv, fc, nc, ms, car
+        )
+        if not full and fv <= total:
+            alive = False
+    s[S_X] = xk
+    s[S_Y] = yk
+    s[S_V] = v
+    s[S_CHI] = chi
+    s[S_UX] = ux
+    s[S_UY] = uy
+    s[S_LDC] = ldc
+    s[S_PRX] = prx
+    s[S_PRY] = pry
+    s[S_PSI] = psik
+    s[S_DL] = dl
+    s[S_FV] = fv
+    s[S_FC] = fc
+    s[S_NC] = nc
+    s[S_MS] = ms
+    s[S_REACHED] = reached
+    s[S_USED] = used
+    s[S_ALIVE] = 1.0 if alive else 0.0
+    s[S_SWITCHED] = 1.0 if switched else 0.0
+    s[S_C2X] = c2x
+    s[S_C2Y] = c2y
+    ps[PS_KP] = kp
+    ps[PS_KI] = ki
+    ps[PS_KD] = kd
+    ps[PS_I] = pi_
+    ps[PS_D] = pd_
+    ps[PS_E] = pe_
+    ps[PS_R] = pr_
+    ps[PS_SAT] = psat
+    ps[PS_PHI] = ph_e
+    ps[PS_PHI + 1] = ph_i
+    ps[PS_PHI + 2] = ph_d
+    ps[PS_DI] = pdi
+    return forked
+
+
+@_jit
+def _tail(s, p, cst, opos, otab, n_h, car, full):
+    """The tail of one candidate: straight on at its final speed and course (module doc)."""
+    n_tail = int(p[RP_TAIL])
+    t_step = max(int(p[RP_TSTEP]), 1)
+    total = n_h + n_tail
+    h = p[RP_H]
+    gx = p[RP_GX]
+    gy = p[RP_GY]
+    ghx = p[RP_GHX]
+    ghy = p[RP_GHY]
+    xs = s[S_X]
+    ys = s[S_Y]
+    vs = s[S_V]
+    uxs = s[S_UX]
+    uys = s[S_UY]
+    if car:
+        cps = math.cos(s[S_PSI])
+        sps = math.sin(s[S_PSI])
+    else:
+        cps = cst[C_CPSI]
+        sps = cst[C_SPSI]
+    fv = s[S_FV]
+    fc = s[S_FC]
+    nc = s[S_NC]
+    ms = s[S_MS]
+    alive = s[S_ALIVE] != 0.0
+    step = t_step
+    while step <= n_tail and alive:
+        j = n_h + step - 1
+        x = xs + vs * uxs * (step * h)
+        y = ys + vs * uys * (step * h)
+        if abs(x - gx) <= ghx and abs(y - gy) <= ghy:
+            s[S_REACHED] = j + 1
+            alive = False
+            break
+        nc0 = nc
+        fv, fc, nc, ms = _judge(
+            p, x, y, vs, opos, j, otab, cps, sps, total, j + 1.0, fv, fc, nc, ms, car
+        )
+        nc = nc0 + (nc - nc0) * t_step
+        if not full and fv <= total:
+            alive = False
+        step += t_step
+    s[S_FV] = fv
+    s[S_FC] = fc
+    s[S_NC] = nc
+    s[S_MS] = ms
+    s[S_ALIVE] = 1.0 if alive else 0.0
+
+
+@_jit
+def _finish(s, cx, cy, p, cst, n_h, o):
+    """The result row ``o`` (rollout.OUTPUTS) of one candidate ``(cx, cy)`` from its state."""
+    total = n_h + int(p[RP_TAIL])
+    h = p[RP_H]
+    cap = p[RP_CAP]
+    gx = p[RP_GX]
+    gy = p[RP_GY]
+    vmax = p[RP_VMAX]
+    wmax = p[RP_WMAX]
+    fv = s[S_FV]
+    ms = min(s[S_MS], cap)
+    xe = s[S_X]
+    ye = s[S_Y]
+    ux = s[S_UX]
+    uy = s[S_UY]
+    reached = s[S_REACHED]
+    used = s[S_USED]
+    o[RO_FV] = fv
+    o[RO_FC] = s[S_FC]
+    o[RO_NC] = s[S_NC]
+    o[RO_MS] = ms
+    o[RO_RF] = reached
+    o[RO_XE] = xe
+    o[RO_YE] = ye
+    o[RO_VE] = s[S_V]
+    o[RO_FU] = used
+    # fitness: trajectory S and G, the paper's C on the command, clearance term
+    gdx = gx - xe
+    gdy = gy - ye
+    gdist = math.sqrt(gdx * gdx + gdy * gdy)
+    a_end = 0.0
+    if gdist > 0.0:
+        a_end = abs(math.atan2(ux * gdy - uy * gdx, ux * gdx + uy * gdy))
+    togo = 0.0 if reached <= n_h else gdist / vmax + a_end / wmax
+    gterm = (cst[C_TOGO0] - togo) / (max(used, 1.0) * h)
+    dx = xe - p[RP_X0]
+    dy = ye - p[RP_Y0]
+    dn = math.sqrt(dx * dx + dy * dy)
+    sterm = (dx * p[RP_REPX] + dy * p[RP_REPY]) / dn if dn > 1e-9 else 0.0
+    cn = math.sqrt(cx * cx + cy * cy)
+    cterm = min(max((cx * p[RP_PREVX] + cy * p[RP_PREVY]) / cn, -1.0), 1.0) if cn > 0.0 else 0.0
+    f = p[RP_ALPHA] * sterm + p[RP_BETA] * gterm + p[RP_GAMMA] * cterm + p[RP_WC] * (ms / cap - 1.0)
+    if fv > total:
+        o[RO_FIT] = f
+    else:  # graded far below every feasible value: first violation, then slack
+        o[RO_FIT] = INFEASIBLE + 1e3 * fv + min(max(ms, -1.0), 1.0) + 1e-3 * f
 
 
 @_jit
@@ -895,252 +1356,75 @@ def rollout_batch(
     traj : float64 array (K, N, 4) or (0, 0, 4)
         ``x, y, v, course`` per frame when not empty.
     """
-    k_n = cand.shape[0]
     n_h = ref_a.shape[0]
-    h = p[RP_H]
-    psi = p[RP_PSI]
-    cpsi = math.cos(psi)
-    spsi = math.sin(psi)
-    n_tail = int(p[RP_TAIL])
-    t_step = max(int(p[RP_TSTEP]), 1)
-    total = n_h + n_tail
-    big = float(total + 1)
-    x0 = p[RP_X0]
-    y0 = p[RP_Y0]
-    chi0 = p[RP_CHI0]
-    sens = p[RP_SENS]
-    want_traj = traj.shape[0] > 0
     pc = plant_constants(p)
-    gx = p[RP_GX]
-    gy = p[RP_GY]
-    ghx = p[RP_GHX]
-    ghy = p[RP_GHY]
-    vmax = p[RP_VMAX]
-    wmax = p[RP_WMAX]
-    a0 = 0.0
-    if p[RP_DGOAL] > 0.0:
-        g0x = gx - x0
-        g0y = gy - y0
-        c0 = math.cos(chi0)
-        s0 = math.sin(chi0)
-        a0 = abs(math.atan2(c0 * g0y - s0 * g0x, c0 * g0x + s0 * g0y))
-    togo0 = p[RP_DGOAL] / vmax + a0 / wmax
-    # per-candidate state: plant x, y, v, chi, ux, uy; last steering command; alive
-    xs = np.full(k_n, x0)
-    ys = np.full(k_n, y0)
-    vs = np.full(k_n, p[RP_V0])
-    chis = np.full(k_n, chi0)
-    uxs = np.full(k_n, math.cos(chi0))
-    uys = np.full(k_n, math.sin(chi0))
-    ldc = np.full(k_n, p[RP_DC0])
-    # the brake trigger's last reference; a car's yaw and steering angle
-    prxs = np.full(k_n, p[RP_PRX])
-    prys = np.full(k_n, p[RP_PRY])
+    cst = _rollout_constants(p)
     car = stp[ST_KIND] != 0.0
-    psis = np.full(k_n, psi)
-    dls = np.full(k_n, p[RP_D0])
-    lever = stp[ST_LEVER]
-    wheelbase = stp[ST_L]
-    smax = stp[ST_SMAX]
-    pid = np.empty((k_n, PS_COUNT))
-    for k in range(k_n):
-        pid[k, :] = ps0
-    st = np.empty((k_n, 4))  # first violation, first contact, contact frames, min slack
-    st[:, 0] = big
-    st[:, 1] = big
-    st[:, 2] = 0.0
-    st[:, 3] = p[RP_CAP]
-    reached = np.full(k_n, big)
-    used = np.zeros(k_n)
-    alive = np.ones(k_n, dtype=np.bool_)
-    n_alive = k_n
-    c2x = np.zeros(k_n)
-    c2y = np.zeros(k_n)
-    switched = False
-    for j in range(n_h):
-        if n_alive == 0:
-            break
-        ra = ref_a[j]
-        rbx = ref_b[j, 0]
-        rby = ref_b[j, 1]
-        rs = ref_s[j] if ref_s.shape[0] > 0 else 0.0
-        op = opos[j]
-        if rs > 0.0 and not switched:  # the plans turn toward the goal from where they are
-            switched = True
-            for k in range(k_n):
-                dx = gx - xs[k]
-                dy = gy - ys[k]
-                dn = math.sqrt(dx * dx + dy * dy)
-                if dn > 0.0:
-                    c2x[k] = vmax * dx / dn
-                    c2y[k] = vmax * dy / dn
-        for k in range(k_n):
-            if not alive[k]:
-                continue
-            v = vs[k]
-            chi = chis[k]
-            ux = uxs[k]
-            uy = uys[k]
-            if brake_mode:
-                drive = 0.0
-                brk = p[RP_BRAKE]
-                # the course held; a car holds its steering angle
-                es = p[RP_D0] - dls[k] if car else chi0 - chi
-            else:
-                if rs > 0.0:
-                    vrx = (ra - rs) * cand[k, 0] + rs * c2x[k] + rbx
-                    vry = (ra - rs) * cand[k, 1] + rs * c2y[k] + rby
-                else:
-                    vrx = ra * cand[k, 0] + rbx
-                    vry = ra * cand[k, 1] + rby
-                r = math.sqrt(vrx * vrx + vry * vry)
-                ps = pid[k]
-                u, _, _ = speed_step(sp, ps, r, v, sens)
-                held = ldc[k]
-                if car:
-                    if math.isnan(held):
-                        held = dls[k]
-                    dcmd, braking, brake_st, err, hold, cut = steer_step(
-                        stp, vrx, vry, r, chi, ux, uy, psis[k], v, held, prxs[k], prys[k]
-                    )
-                    es = min(max(dcmd, -smax), smax) - dls[k]
-                else:
-                    if math.isnan(held):
-                        held = chi - psi
-                    dcmd, braking, brake_st, err, hold, cut = steer_step(
-                        stp, vrx, vry, r, chi, ux, uy, psi, v, held, prxs[k], prys[k]
-                    )
-                    es = held + psi - chi if hold else err
-                if not hold:
-                    prxs[k] = vrx
-                    prys[k] = vry
-                ldc[k] = dcmd
-                drive, brk, u_app = actuate(u, cut, brake_st)
-                speed_override(ps, u, u_app)
-            v, dist, turn = plant_frame(pc, v, drive, brk, es)
-            if car:
-                # kinematic bicycle: the servo moved the wheels by ``turn``; the body
-                # yaws along the travelled distance with the mid-frame curvature
-                d_old = dls[k]
-                d_mid = d_old + 0.5 * turn
-                d_new = d_old + turn
-                b_mid = math.atan(lever * math.tan(d_mid))
-                dpsi = dist * math.cos(b_mid) * math.tan(d_mid) / wheelbase
-                psi_old = psis[k]
-                c_mid = psi_old + 0.5 * dpsi + b_mid
-                psi_new = psi_old + dpsi
-                chi_new = psi_new + math.atan(lever * math.tan(d_new))
-                x = xs[k] + dist * math.cos(c_mid)
-                y = ys[k] + dist * math.sin(c_mid)
-                dls[k] = d_new
-                psis[k] = psi_new
-                xs[k] = x
-                ys[k] = y
-                vs[k] = v
-                chis[k] = chi_new
-                uxs[k] = math.cos(chi_new)
-                uys[k] = math.sin(chi_new)
-                cps = math.cos(psi_new)
-                sps = math.sin(psi_new)
-            else:
-                ch, sh = _small_sincos(0.5 * turn)
-                mx = ux * ch - uy * sh
-                my = ux * sh + uy * ch
-                x = xs[k] + dist * mx
-                y = ys[k] + dist * my
-                xs[k] = x
-                ys[k] = y
-                vs[k] = v
-                chis[k] = chi + turn
-                uxs[k] = mx * ch - my * sh
-                uys[k] = mx * sh + my * ch
-                cps = cpsi
-                sps = spsi
-            if want_traj:
-                traj[k, j, 0] = x
-                traj[k, j, 1] = y
-                traj[k, j, 2] = v
-                traj[k, j, 3] = chis[k]
-            used[k] = j + 1
-            if abs(x - gx) <= ghx and abs(y - gy) <= ghy:
-                reached[k] = j + 1
-                alive[k] = False
-                n_alive -= 1
-                continue
-            _judge(p, x, y, v, op, otab, cps, sps, total, j + 1.0, st[k], car)
-            if not full and st[k, 0] <= total:
-                alive[k] = False
-                n_alive -= 1
-    # tail: straight on at the final speed and course, judged every t_step frames
-    step = t_step
-    while step <= n_tail and n_alive > 0:
-        j = n_h + step - 1
-        op = opos[j]
-        for k in range(k_n):
-            if not alive[k]:
-                continue
-            x = xs[k] + vs[k] * uxs[k] * (step * h)
-            y = ys[k] + vs[k] * uys[k] * (step * h)
-            if abs(x - gx) <= ghx and abs(y - gy) <= ghy:
-                reached[k] = j + 1
-                alive[k] = False
-                n_alive -= 1
-                continue
-            nc0 = st[k, 2]
-            if car:
-                _judge(
-                    p, x, y, vs[k], op, otab, math.cos(psis[k]), math.sin(psis[k]), total,
-                    j + 1.0, st[k], True,
-                )  # fmt: skip
-            else:
-                _judge(p, x, y, vs[k], op, otab, cpsi, spsi, total, j + 1.0, st[k], False)
-            st[k, 2] = nc0 + (st[k, 2] - nc0) * t_step
-            if not full and st[k, 0] <= total:
-                alive[k] = False
-                n_alive -= 1
-        step += t_step
-    cap = p[RP_CAP]
-    for k in range(k_n):
-        ms = min(st[k, 3], cap)
-        xe = xs[k]
-        ye = ys[k]
-        o = out[k]
-        o[RO_FV] = st[k, 0]
-        o[RO_FC] = st[k, 1]
-        o[RO_NC] = st[k, 2]
-        o[RO_MS] = ms
-        o[RO_RF] = reached[k]
-        o[RO_XE] = xe
-        o[RO_YE] = ye
-        o[RO_VE] = vs[k]
-        o[RO_FU] = used[k]
-        # fitness: trajectory S and G, the paper's C on the command, clearance term
+    s = np.empty(S_COUNT)
+    ps = np.empty(PS_COUNT)
+    for k in range(cand.shape[0]):
         cx = cand[k, 0]
         cy = cand[k, 1]
-        gdx = gx - xe
-        gdy = gy - ye
-        gdist = math.sqrt(gdx * gdx + gdy * gdy)
-        a_end = 0.0
-        if gdist > 0.0:
-            a_end = abs(math.atan2(uxs[k] * gdy - uys[k] * gdx, uxs[k] * gdx + uys[k] * gdy))
-        togo = 0.0 if reached[k] <= n_h else gdist / vmax + a_end / wmax
-        gterm = (togo0 - togo) / (max(used[k], 1.0) * h)
-        dx = xe - x0
-        dy = ye - y0
-        dn = math.sqrt(dx * dx + dy * dy)
-        sterm = (dx * p[RP_REPX] + dy * p[RP_REPY]) / dn if dn > 1e-9 else 0.0
-        cn = math.sqrt(cx * cx + cy * cy)
-        cterm = min(max((cx * p[RP_PREVX] + cy * p[RP_PREVY]) / cn, -1.0), 1.0) if cn > 0.0 else 0.0
-        f = (
-            p[RP_ALPHA] * sterm
-            + p[RP_BETA] * gterm
-            + p[RP_GAMMA] * cterm
-            + p[RP_WC] * (ms / cap - 1.0)
-        )
-        if st[k, 0] > total:
-            o[RO_FIT] = f
-        else:  # graded far below every feasible value: first violation, then slack
-            o[RO_FIT] = INFEASIBLE + 1e3 * st[k, 0] + min(max(ms, -1.0), 1.0) + 1e-3 * f
+        _start(s, ps, p, ps0, n_h)
+        _horizon(
+            s, ps, cx, cy, 0, False, ref_a, ref_b, ref_s, p, sp, stp, pc, cst, opos, otab,
+            brake_mode, full, traj, k,
+        )  # fmt: skip
+        _tail(s, p, cst, opos, otab, n_h, car, full)
+        _finish(s, cx, cy, p, cst, n_h, out[k])
+
+
+@_jit
+def rollout_best(cand, ref_a, ref_b, ref_s, p, sp, stp, ps0, opos, otab, full, out, tmp):
+    """Each candidate as a held command and, when ``ref_s`` is given, as a command sequence.
+
+    ``out`` (K, RO_COUNT) receives, per candidate, the result of the better
+    plan (higher fitness; a feasible plan always has the higher);
+    ``tmp`` is scratch of the same shape.  Returns the number of
+    candidates whose sequence was the better.
+
+    The two plans of a candidate are the same up to the switch: that part is
+    rolled out once and both plans go on from there.
+    """
+    n_h = ref_a.shape[0]
+    pc = plant_constants(p)
+    cst = _rollout_constants(p)
+    car = stp[ST_KIND] != 0.0
+    held = np.empty(0)
+    nt = np.empty((0, 0, 4))
+    s = np.empty(S_COUNT)
+    ps = np.empty(PS_COUNT)
+    s2 = np.empty(S_COUNT)
+    ps2 = np.empty(PS_COUNT)
+    seq = ref_s.shape[0] > 0
+    n = 0
+    for k in range(cand.shape[0]):
+        cx = cand[k, 0]
+        cy = cand[k, 1]
+        _start(s, ps, p, ps0, n_h)
+        jf = _horizon(
+            s, ps, cx, cy, 0, seq, ref_a, ref_b, ref_s, p, sp, stp, pc, cst, opos, otab,
+            False, full, nt, k,
+        )  # fmt: skip
+        if jf >= 0:  # the plans part at frame jf
+            s2[:] = s
+            ps2[:] = ps
+            _horizon(
+                s, ps, cx, cy, jf, False, ref_a, ref_b, held, p, sp, stp, pc, cst, opos, otab,
+                False, full, nt, k,
+            )  # fmt: skip
+            _horizon(
+                s2, ps2, cx, cy, jf, False, ref_a, ref_b, ref_s, p, sp, stp, pc, cst, opos,
+                otab, False, full, nt, k,
+            )  # fmt: skip
+            _tail(s2, p, cst, opos, otab, n_h, car, full)
+            _finish(s2, cx, cy, p, cst, n_h, tmp[k])
+        _tail(s, p, cst, opos, otab, n_h, car, full)
+        _finish(s, cx, cy, p, cst, n_h, out[k])
+        if jf >= 0 and tmp[k, RO_FIT] > out[k, RO_FIT]:
+            out[k, :] = tmp[k, :]
+            n += 1
+    return n
 
 
 # =============================================================================== GA
@@ -1322,29 +1606,6 @@ def ga_paper(
 
 
 @_jit
-def rollout_best(cand, ref_a, ref_b, ref_s, p, sp, stp, ps0, opos, otab, full, out, tmp):
-    """Each candidate as a held command and, when ``ref_s`` is given, as a command sequence.
-
-    ``out`` (K, RO_COUNT) receives, per candidate, the result of the better
-    plan (higher fitness; a feasible plan always has the higher);
-    ``tmp`` is scratch of the same shape.  Returns the number of
-    candidates whose sequence was the better.
-    """
-    nt = np.empty((0, 0, 4))
-    held = np.empty(0)
-    rollout_batch(cand, ref_a, ref_b, held, p, sp, stp, ps0, opos, otab, False, full, out, nt)
-    if ref_s.shape[0] == 0:
-        return 0
-    rollout_batch(cand, ref_a, ref_b, ref_s, p, sp, stp, ps0, opos, otab, False, full, tmp, nt)
-    n = 0
-    for k in range(cand.shape[0]):
-        if tmp[k, RO_FIT] > out[k, RO_FIT]:
-            out[k, :] = tmp[k, :]
-            n += 1
-    return n
-
-
-@_jit
 def ga_rollout(
     u, ga, position, goal, velocity, previous, has_previous,
     ref_a, ref_b, ref_s, p, sp, stp, ps0, opos, otab,
@@ -1372,12 +1633,50 @@ def ga_rollout(
     feas = out[:, RO_FV] > total
     cout = np.empty((nc, RO_COUNT))
     ctmp = np.empty((nc, RO_COUNT))
+    todo = np.empty((nc, 2))
+    same = np.empty(nc, dtype=np.int64)
+    cfit = np.empty(nc)
+    cfeas = np.empty(nc, dtype=np.bool_)
     for gen in range(g):
         row = u[2 * pn + gen * width : 2 * pn + (gen + 1) * width]
         child = ga_children(pop, fit, row, nc, n_t, mp, vmax)
         keep = ga_keep(fit, e)
-        rollout_best(child, ref_a, ref_b, ref_s, p, sp, stp, ps0, opos, otab, False, cout, ctmp)
-        cfit = cout[:, RO_FIT].copy()
-        cfeas = cout[:, RO_FV] > total
+        # a child equal to a member (a crossover of a row with itself, not mutated) has
+        # that member's result: only the others are rolled out
+        n_new = 0
+        for c in range(nc):
+            same[c] = _same_row(pop, child[c, 0], child[c, 1])
+            if same[c] < 0:
+                todo[n_new, 0] = child[c, 0]
+                todo[n_new, 1] = child[c, 1]
+                n_new += 1
+        rollout_best(
+            todo[:n_new], ref_a, ref_b, ref_s, p, sp, stp, ps0, opos, otab, False, cout, ctmp
+        )
+        n_new = 0
+        for c in range(nc):
+            if same[c] < 0:
+                cfit[c] = cout[n_new, RO_FIT]
+                cfeas[c] = cout[n_new, RO_FV] > total
+                n_new += 1
+            else:
+                cfit[c] = fit[same[c]]
+                cfeas[c] = feas[same[c]]
         pop, fit, feas = _next_generation(pop, fit, feas, keep, child, cfit, cfeas)
     return pop, fit, feas
+
+
+@_jit
+def _same_row(pop, x, y):
+    """The first row of ``pop`` equal to ``(x, y)`` bit for bit (the signs of zeros too), or -1."""
+    for i in range(pop.shape[0]):
+        px = pop[i, 0]
+        py = pop[i, 1]
+        if (
+            px == x
+            and py == y
+            and math.copysign(1.0, px) == math.copysign(1.0, x)
+            and math.copysign(1.0, py) == math.copysign(1.0, y)
+        ):
+            return i
+    return -1
