@@ -222,7 +222,7 @@ def test_the_first_paper_run_talks_and_compiles_only_the_paper_mode(
     # the run then loads it from the cache without compiling "the rest".
     assert announced == [
         f"{PREFIX}compiling the paper planner in a second process "
-        "(once after installing, about 9 s)...",
+        "(once after installing, about 12 s)...",
         f"{PREFIX}compiling the controllers "
         "(speed PID, steering, filter, world; once after installing, about 6 s)...",
         f"{PREFIX}writing the plots...",

@@ -304,8 +304,8 @@ def _compile_listener(reporter: StageReporter, stage: Stage) -> Any:
 NOTES = {
     "fmu": "when missing or stale, about 2 s",
     "controllers": "speed PID, steering, filter, world; once after installing, about 6 s",
-    "paper": "once after installing, about 9 s",
-    "rollout": "once after installing, about 40 s",
+    "paper": "once after installing, about 12 s",
+    "rollout": "once after installing, about 30 s",
 }
 
 
