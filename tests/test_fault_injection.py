@@ -252,14 +252,14 @@ def _so(fmu: Path) -> str:
 # ---------------------------------------------------------------- XML
 
 
-def _xml(fn: Callable[[str], str | bytes]) -> Callable[[Any, Path], dict[str, Any]]:
+def _xml(fn: Callable[[str], str | bytes], **extra: Any) -> Callable[[Any, Path], dict[str, Any]]:
     def edit(name: str, data: bytes) -> bytes:
         if name != "modelDescription.xml":
             return data
         out = fn(data.decode())
         return out if isinstance(out, bytes) else out.encode()
 
-    return _edited(edit)
+    return _edited(edit, **extra)
 
 
 INVALID = r"invalid modelDescription.xml: "
@@ -365,7 +365,7 @@ case(
 case(
     "xml/no interface element",
     "load",
-    _xml(lambda t: re.sub(r"<ModelExchange [^>]*/>", "", t, count=1)),
+    _xml(lambda t: re.sub(r"<(ModelExchange|CoSimulation) [^>]*/>", "", t)),
     "refused",
     r"(has no (CS|ME) interface \(offers: none\)|" + INVALID + ")",
 )
@@ -450,7 +450,9 @@ for var in ("x", "v", "course"):
 case(
     "contract/Co-Simulation asked of a Model Exchange FMU",
     "load",
-    lambda env, where: {"fmu": env.fmus["reference"], "kind": "CS"},
+    # The project's FMUs offer both interfaces: this one is the reference FMU without
+    # its <CoSimulation> element.
+    _xml(lambda t: re.sub(r"<CoSimulation [^>]*/>", "", t), kind="CS"),
     "refused",
     r"has no CS interface \(offers: ME\)",
 )

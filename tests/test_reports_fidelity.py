@@ -75,7 +75,7 @@ def test_the_report_runs_end_to_end_on_a_tiny_budget(
         jobs=1,
         screen_seeds=(1000,),
         confirm_seeds=(1001,),
-        horizon=12.0,  # long enough for sets 1 and 4 to arrive (about 7 s)
+        horizon=20.0,  # long enough for sets 1 and 4 to arrive on these seeds (12 s no longer was)
         periods=(5, 50),
         sets=(1, 4),
         options=("drive_torque_max",),
@@ -100,7 +100,7 @@ def test_the_report_runs_end_to_end_on_a_tiny_budget(
         "alpha.png",
     }
     assert report.preset == Reading((("drive_torque_max", 20.0),))
-    # Sets 1 and 4 arrive within 12 s, so a second candidate (closest to the three claims) is
+    # Sets 1 and 4 arrive within 20 s, so a second candidate (closest to the three claims) is
     # picked; unless it is the preset, it is run held out beside it.
     assert report.claims is not None
     assert "A second candidate: closest to the three claims alone" in md

@@ -303,6 +303,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     scenario = scenario_of(args.scenario)
     check_duration(scenario, args.duration)
     limits = limits_from(args)
+    mapping = map_path(args.map)  # before the build and the compilation below
     # The first run after installing builds the FMU and compiles the controllers
     # (seconds; said on stderr while it lasts), later runs load both at once; the
     # logged planner times are then the decisions' own.
@@ -310,7 +311,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     plant = prepare_run(
         lambda: plant_path(args.plant), args.planner, stages, builds=args.plant is None
     )
-    mapping = map_path(args.map)
     base = RunConfig(
         scenario=args.scenario,
         seed=args.seed,

@@ -110,6 +110,7 @@ import numbers
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -832,6 +833,7 @@ class GAPlanner:
         self._pop_out = np.empty((c.population, 2))
         self._seen = np.empty((0, OB_COUNT))
         self._lazy: tuple[float, float, float, int] | None = None
+        self._last: PlannerDecision | None = None
         self._seed = seed
         self.reset(seed)
 
@@ -866,7 +868,7 @@ class GAPlanner:
         if seed is not None:
             self._seed = seed
         self._rng = np.random.default_rng(self._seed)
-        self._last: PlannerDecision | None = None
+        self._last = None
         self._lazy = None
 
     def step(self, t: float, inputs: PlannerInputs) -> np.ndarray:
@@ -955,7 +957,7 @@ class GAPlanner:
         if work is None:
             work = self._work = np.empty(W_U + len(self._u))
             work[:W_CFG] = self.packed
-            work[W_CFG:W_FR] = self.evaluator.packed
+            work[W_CFG:W_FR] = cast(PaperEvaluator, self.evaluator).packed
             self._u_view = work[W_U:]
             self._res_view = work[W_RES : W_RES + D_COUNT]
         work[W_FR : W_FR + FR_COUNT] = frame

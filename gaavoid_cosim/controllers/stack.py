@@ -495,7 +495,7 @@ class PaperController:
             goal=self._goal,
             obstacles=world.perceive(position),
             bounds=self._bounds,  # type: ignore[arg-type]
-            previous=previous,
+            previous=None if previous is None else np.asarray(previous, dtype=float),
             half_size=self._half_size,
             goal_half=self._goal_half,
             loop=loop,
