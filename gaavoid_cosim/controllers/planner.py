@@ -898,7 +898,14 @@ class GAPlanner:
             choice = (pop[best_i], float(fit[best_i]), True, "ga", math.nan)
         else:
             choice = judge.fallback(pop, self._fan) or self._fallback(judge, pop)
-        v = _clip_speed(choice[0], c.v_max)
+        return self._decided(choice, len(perceived))
+
+    def _decided(self, choice: tuple, n_obstacles: int) -> np.ndarray:
+        """The velocity of ``choice`` (clipped to ``v_max``, m/s), kept as :attr:`last_decision`.
+
+        ``choice`` is ``(velocity, fitness, feasible, source, predicted_contact)``.
+        """
+        v = _clip_speed(choice[0], self.config.v_max)
         self._lazy = None
         self._last = PlannerDecision(
             velocity=v.copy(),
@@ -906,7 +913,7 @@ class GAPlanner:
             feasible=choice[2],
             fallback_used=choice[3] != "ga",
             source=choice[3],
-            n_obstacles=len(perceived),
+            n_obstacles=n_obstacles,
             predicted_contact=choice[4],
         )
         return v
@@ -981,18 +988,7 @@ class GAPlanner:
         judge = self.evaluator.bind(inputs_of(perceived))
         pop = self._pop_out.copy()
         choice = judge.fallback(pop, self._fan) or self._fallback(judge, pop)
-        v = _clip_speed(choice[0], self.config.v_max)
-        self._lazy = None
-        self._last = PlannerDecision(
-            velocity=v.copy(),
-            fitness=choice[1],
-            feasible=choice[2],
-            fallback_used=choice[3] != "ga",
-            source=choice[3],
-            n_obstacles=k,
-            predicted_contact=choice[4],
-        )
-        vx, vy = v.tolist()
+        vx, vy = self._decided(choice, k).tolist()
         return vx, vy
 
     def _search(

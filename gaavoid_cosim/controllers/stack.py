@@ -410,22 +410,39 @@ class PaperController:
         self, world: World, state: RobotState, perceived: ObstacleSet
     ) -> PlannerInputs:
         """The inputs :meth:`_planner_inputs` gives the planner, with the perceived obstacles."""
+        return self._trusted_inputs(state.x, state.y, state.velocity, perceived, None, None)
+
+    def _trusted_inputs(
+        self,
+        x: float,
+        y: float,
+        velocity: np.ndarray,
+        obstacles: ObstacleSet,
+        loop: object,
+        world_obstacles: ObstacleSet | None,
+    ) -> PlannerInputs:
+        """:class:`PlannerInputs` built without its checks, from values the world guarantees.
+
+        For the project's :class:`~gaavoid_cosim.world.World` only, after
+        :meth:`_planner_inputs` checked its constants once and the measured
+        state of this frame.
+        """
         previous = self._previous
         inputs = object.__new__(PlannerInputs)
         object.__setattr__(
             inputs,
             "__dict__",
             {
-                "position": np.array([state.x, state.y]),
-                "velocity": state.velocity,
+                "position": np.array([x, y]),
+                "velocity": velocity,
                 "goal": self._goal.copy(),
-                "obstacles": perceived,
+                "obstacles": obstacles,
                 "bounds": self._bounds,
                 "previous": None if previous is None else np.array(previous, dtype=float),
                 "half_size": self._half_size,
                 "goal_half": self._goal_half.copy(),
-                "loop": None,
-                "world_obstacles": None,
+                "loop": loop,
+                "world_obstacles": world_obstacles,
             },
         )
         return inputs
@@ -458,24 +475,9 @@ class PaperController:
                 and math.isfinite(v)
                 and math.isfinite(course)
             ):
-                inputs = object.__new__(PlannerInputs)
-                object.__setattr__(
-                    inputs,
-                    "__dict__",
-                    {
-                        "position": np.array([x, y]),
-                        "velocity": state.velocity,
-                        "goal": self._goal.copy(),
-                        "obstacles": world.perceive_xy(x, y),
-                        "bounds": self._bounds,
-                        "previous": None if previous is None else np.array(previous, dtype=float),
-                        "half_size": self._half_size,
-                        "goal_half": self._goal_half.copy(),
-                        "loop": loop,
-                        "world_obstacles": world_obstacles,
-                    },
+                return self._trusted_inputs(
+                    x, y, state.velocity, world.perceive_xy(x, y), loop, world_obstacles
                 )
-                return inputs
         else:
             scenario = world.scenario
             self._goal = np.asarray(scenario.goal.center, dtype=float)
