@@ -111,7 +111,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numba
 import numpy as np
 
 try:
@@ -123,6 +122,7 @@ except ImportError as exc:  # pragma: no cover - exercised in a subprocess by th
         'pip install "gaavoid-cosim[gym]"'
     ) from exc
 
+from gaavoid_cosim.core.compiled import njit_cached
 from gaavoid_cosim.core.signals import RobotState
 from gaavoid_cosim.experiments.config import RunConfig
 from gaavoid_cosim.experiments.cosim import CoSimulation, run_frames
@@ -266,21 +266,14 @@ def _frame_kernel(
     return onsets, touching, nearest, d_goal
 
 
-def _compile(fn):
-    try:
-        return numba.njit(cache=True, error_model="numpy", nogil=True)(fn)
-    except RuntimeError:  # no writable cache location: compile in every process
-        return numba.njit(cache=False, error_model="numpy", nogil=True)(fn)
-
-
 # The helpers are compiled into the kernel (numba reads these globals when it compiles it).
-_rect_sdf = _compile(_rect_sdf)
-_clearance = _compile(_clearance)
-_clip32 = _compile(_clip32)
+_rect_sdf = njit_cached(_rect_sdf)
+_clearance = njit_cached(_clearance)
+_clip32 = njit_cached(_clip32)
 #: ``frame_kernel(head, world_pos, world_r, contact, seen_pos, seen_vel, seen_r, geometry,
 #: bounds, obs) -> (onsets, in_contact, min_clearance, goal_distance)``: updates ``contact``
 #: (bool, one per obstacle) and writes the observation to ``obs`` (float32).
-frame_kernel = _compile(_frame_kernel)
+frame_kernel = njit_cached(_frame_kernel)
 
 
 class VelocityBox(spaces.Box):

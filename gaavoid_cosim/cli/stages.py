@@ -447,9 +447,10 @@ class _PlannerProcess:
 
 def _planner_process(mode: str | None) -> _PlannerProcess | None:
     """A child compiling ``mode``'s planner, when that saves time; else None."""
-    from gaavoid_cosim.controllers import kernels
+    from gaavoid_cosim.controllers import kernels  # noqa: F401 - its kernels set CACHE_WARNING
+    from gaavoid_cosim.core import compiled
 
-    if mode is None or (os.cpu_count() or 1) < 2 or kernels.CACHE_WARNING is not None:
+    if mode is None or (os.cpu_count() or 1) < 2 or compiled.CACHE_WARNING is not None:
         return None
     if cache_is_cold(_WITNESSES[mode]) is not True:
         return None

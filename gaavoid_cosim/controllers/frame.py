@@ -22,13 +22,13 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
 from gaavoid_cosim.controllers import kernels as K
 from gaavoid_cosim.controllers.reference import ReferenceFilter
 from gaavoid_cosim.controllers.speed import N_WHEELS, SpeedCommand, SpeedController
 from gaavoid_cosim.controllers.steering import SteeringController
+from gaavoid_cosim.core.compiled import njit_cached
 from gaavoid_cosim.world.kernels import perceive_select
 
 __all__ = [
@@ -84,10 +84,7 @@ def _follow(
     out[O_KD] = ps[K.PS_KD]
 
 
-try:
-    follow_kernel = numba.njit(cache=True, error_model="numpy", nogil=True)(_follow)
-except RuntimeError:  # no writable cache location: compile in every process
-    follow_kernel = numba.njit(cache=False, error_model="numpy", nogil=True)(_follow)
+follow_kernel = njit_cached(_follow)
 
 
 # Slots of the paper decision's frame vector (what GAPlanner.step reads of its inputs).
@@ -163,10 +160,7 @@ def _paper_decide(work, wpos, wvel, wrad, reach, surface, obs, pop_out):
 #: number ``k`` of perceived obstacles, with the chosen velocity (clipped to the disk)
 #: and its fitness in ``work`` (slots ``W_RES + D_*``), when that row is feasible; else
 #: ``-1 - k``, with the final population in ``pop_out`` for the planner's fallback.
-try:
-    paper_decide_kernel = numba.njit(cache=True, error_model="numpy", nogil=True)(_paper_decide)
-except RuntimeError:  # no writable cache location: compile in every process
-    paper_decide_kernel = numba.njit(cache=False, error_model="numpy", nogil=True)(_paper_decide)
+paper_decide_kernel = njit_cached(_paper_decide)
 
 
 def can_fuse(speed: SpeedController) -> bool:

@@ -50,7 +50,7 @@ and are cached next to this file in ``__pycache__``; when that
 directory is not writable numba uses ``$NUMBA_CACHE_DIR`` or the user's cache
 directory (``~/.cache/numba``).  When no cache location is writable at all
 the functions still compile, without a cache (so in every new process), and
-:data:`CACHE_WARNING` says so once.
+:data:`gaavoid_cosim.core.compiled.CACHE_WARNING` says so once.
 
 Packed parameters
 -----------------
@@ -64,13 +64,12 @@ Booleans are stored as 0.0 / 1.0.  All units SI: m, s, m/s, rad, N.m.
 from __future__ import annotations
 
 import math
-import warnings
 
-import numba
 import numpy as np
 
+from gaavoid_cosim.core.compiled import njit_cached
+
 __all__ = [
-    "CACHE_WARNING",
     "actuate",
     "clip_speed",
     "course_error",
@@ -98,24 +97,8 @@ __all__ = [
     "steer_step",
 ]
 
-#: Set when no cache location is writable: the functions are compiled in every process.
-CACHE_WARNING: str | None = None
-
-
-def _jit(fn):
-    """``numba.njit`` with the on-disk cache (or without it when nothing is writable)."""
-    global CACHE_WARNING
-    opts = {"error_model": "numpy", "nogil": True}
-    try:
-        return numba.njit(cache=True, **opts)(fn)
-    except RuntimeError as exc:  # numba: "cannot cache function ...: no locator available"
-        if CACHE_WARNING is None:
-            CACHE_WARNING = (
-                f"gaavoid_cosim: numba cannot cache the compiled controllers ({exc}); they are "
-                "compiled in every process. Set NUMBA_CACHE_DIR to a writable directory."
-            )
-            warnings.warn(CACHE_WARNING, RuntimeWarning, stacklevel=2)
-        return numba.njit(cache=False, **opts)(fn)
+#: ``numba.njit`` with the on-disk cache (:func:`~gaavoid_cosim.core.compiled.njit_cached`).
+_jit = njit_cached
 
 
 def _jit_inline(fn):
@@ -124,12 +107,7 @@ def _jit_inline(fn):
     For the scalar cores of the controllers' steps: their callers keep the
     state in locals, and no array is handed over per call.
     """
-    global CACHE_WARNING
-    opts = {"error_model": "numpy", "nogil": True, "inline": "always"}
-    try:
-        return numba.njit(cache=True, **opts)(fn)
-    except RuntimeError:  # no cache location: as _jit
-        return numba.njit(cache=False, **opts)(fn)
+    return njit_cached(fn, inline=True)
 
 
 # =============================================================================== layouts

@@ -6,41 +6,18 @@ import math
 from numbers import Integral
 from typing import ClassVar
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
 from gaavoid_cosim.core.signals import Bounds, ObstacleSet
 from gaavoid_cosim.world.geometry import footprint_disk_distance
-from gaavoid_cosim.world.kernels import perceive_select, step_in_place
+from gaavoid_cosim.world.kernels import fold_times, perceive_select, step_in_place
 from gaavoid_cosim.world.scenario import Scenario, ScenarioError
 
 __all__ = ["World", "fold_motion"]
 
 
 # --------------------------------------------------------------------------- motion
-
-
-def _motion_kernel(pos, vel, lo, hi, times, out_pos, out_vel):
-    n = pos.shape[0]
-    for j in range(times.shape[0]):
-        t = times[j]
-        for i in range(n):
-            for a in range(2):
-                span = max(hi[i, a] - lo[i, a], 1e-12)
-                unfolded = pos[i, a] - lo[i, a] + vel[i, a] * t
-                k = math.floor(unfolded / span)
-                rest = unfolded - k * span
-                odd = k - 2.0 * math.floor(0.5 * k) == 1.0
-                folded = span - rest if odd else rest
-                out_pos[j, i, a] = min(max(lo[i, a] + folded, lo[i, a]), hi[i, a])
-                out_vel[j, i, a] = -vel[i, a] if odd else vel[i, a]
-
-
-try:
-    _motion = numba.njit(cache=True, error_model="numpy", nogil=True)(_motion_kernel)
-except RuntimeError:  # no writable cache location: compile in every process
-    _motion = numba.njit(cache=False, error_model="numpy", nogil=True)(_motion_kernel)
 
 
 def fold_motion(
@@ -80,7 +57,7 @@ def fold_motion(
     t = np.ascontiguousarray(times, dtype=np.float64).reshape(-1)
     out_pos = np.empty((len(t), len(pos), 2))
     out_vel = np.empty((len(t), len(pos), 2))
-    _motion(pos, vel, lo_, hi_, t, out_pos, out_vel)
+    fold_times(pos, vel, lo_, hi_, t, out_pos, out_vel)
     return out_pos, out_vel
 
 
