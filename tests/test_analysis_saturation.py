@@ -35,12 +35,12 @@ def test_linear_validity_two_ways() -> None:
 
 def test_circle_criterion_table4_passes_and_low_kp_high_ki_fails() -> None:
     ok = sat.circle_criterion(_loop())
-    assert ok.global_pass and ok.k1 == 0.0 and math.isinf(ok.overload)
+    assert ok.every_k1_pass and ok.k1 == 0.0 and math.isinf(ok.overload)
     assert -1.0 < ok.min_real < 0.0
     # the minimum of Re L is at the Nyquist frequency here: -1/GM
     assert ok.min_real == pytest.approx(-1 / linear.loop_margins(_loop()).gain_margin, rel=1e-6)
     bad = sat.circle_criterion(_loop((2.0, 4.0, 0.0)))
-    assert bad.stable and not bad.global_pass and 0 < bad.k1 < 1
+    assert bad.stable and not bad.every_k1_pass and 0 < bad.k1 < 1
     assert bad.min_real < -1.0
     # the sector bound is tight: the disk for k1 is avoided, a slightly larger one is not
     w = np.logspace(-5, math.log10(math.pi / H), 6000)

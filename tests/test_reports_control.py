@@ -77,13 +77,14 @@ def test_files_are_written_and_self_contained(report) -> None:
     # definitions first, then the verdict, then the analyses
     headings = [line for line in md.splitlines() if line.startswith("## ")]
     wanted = (
+        "Claims and their methods",
         "Metric definitions",
         "Verdict",
         "Linearisation",
         "Fixed gains",
         "Saturation and windup",
         "Robust margins over the uncertainty box",
-        "An adaptive law with a guarantee",
+        "An adaptive law on a checked gain set",
         "Eq. 10-11 as printed",
         "Caveats",
     )
@@ -339,5 +340,60 @@ def test_certificate_and_eq10_numbers(report) -> None:
     assert e["kp_step_median"] == pytest.approx(e["kp_step_expected"], rel=1e-6)
     assert e["kp_steps_negative"] == 0 and e["kp_final"] > 20.0
     circle = {c["name"]: c for c in r["circle"]}
-    assert circle["fixed (Table 4)"]["global_pass"]
-    assert not circle["MIT box corner lhl"]["global_pass"]  # Kp 2, Ki 4, Kd 0
+    assert circle["fixed (Table 4)"]["every_k1_pass"]
+    assert not circle["MIT box corner lhl"]["every_k1_pass"]  # Kp 2, Ki 4, Kd 0
+
+
+# ------------------------------------------------------------------------ claims and methods
+
+
+@pytest.mark.slow
+def test_claims_table_leads_and_no_sentence_claims_more(report) -> None:
+    from gaavoid_cosim.reports.control_claims import CLAIM_METHODS, claims_rows
+
+    analysis, paths, _ = report
+    md = paths["markdown"].read_text()
+    assert md.index("## Claims and their methods") < md.index("## 1. Metric definitions")
+    rows = claims_rows(analysis)
+    assert len(rows) >= 15
+    for claim, domain, method, _section in rows:
+        assert claim and domain
+        assert any(m in method for m in (*CLAIM_METHODS, "not computed")), method
+    by_claim = {r[0]: r[2] for r in rows}
+    assert any("Ms <= 2" in c and m == "measurement" for c, m in by_claim.items())
+    assert any("rho =" in c and m == "certified numerical bound" for c, m in by_claim.items())
+    # the words the methods do not support
+    for word in ("Guarantee", "pass globally", "global pass", "guaranteed"):
+        assert word not in md, word
+    # the LMI's decay in seconds and its transient bound are stated
+    ly = analysis.robust.certificate["lyapunov"]
+    assert ly["time_constant"] == pytest.approx(-H / math.log(ly["rho"]), rel=1e-12)
+    assert ly["transient_bound"] == pytest.approx(math.sqrt(ly["condition"]), rel=1e-12)
+
+
+@pytest.mark.slow
+def test_without_cvxpy_the_report_says_what_it_skips(report) -> None:
+    from dataclasses import replace as dc_replace
+
+    analysis, _, _ = report
+    cert = {**analysis.robust.certificate, "lyapunov": None}
+    designed = [{**d, "lyapunov": None} for d in analysis.robust.designed]
+    bare = dc_replace(
+        analysis, robust=dc_replace(analysis.robust, certificate=cert, designed=designed)
+    )
+    md = cr._build_doc(bare).markdown("figures")
+    assert "cvxpy is not installed" in md and "skipped" in md
+
+
+def test_report_halves_do_not_import_each_other() -> None:
+    import ast
+
+    import gaavoid_cosim.reports.control_robust as half
+
+    tree = ast.parse(Path(half.__file__).read_text())
+    imported = {
+        node.module
+        for node in ast.walk(tree)
+        if isinstance(node, ast.ImportFrom) and node.module is not None
+    }
+    assert "gaavoid_cosim.reports.control" not in imported

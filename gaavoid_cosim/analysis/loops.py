@@ -70,6 +70,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, fields, replace
+from functools import cached_property
 from typing import TYPE_CHECKING, Any
 
 import casadi as ca
@@ -360,6 +361,28 @@ def _strip(p: np.ndarray) -> np.ndarray:
     return p[nz[0] :] if nz.size else np.zeros(1)
 
 
+#: Roots within this distance of ``z = 1`` (``s = 0``) are taken as exactly there.
+_ROOT_SNAP = 1e-9
+
+
+def _factored(poly: np.ndarray, discrete: bool) -> tuple[float, np.ndarray]:
+    """Leading coefficient and roots of ``poly`` (descending powers).
+
+    A root within ``_ROOT_SNAP`` of ``z = 1`` (discrete) or ``s = 0``
+    (continuous) is snapped there: the PID's integrator is exactly there by
+    construction, and ``np.roots`` returns it only to rounding, which near
+    ``omega = 0`` would be relative errors of ``1e-16 / (omega h)``.
+    """
+    p = _strip(poly)
+    roots = np.roots(p) if p.size > 1 else np.zeros(0)
+    target = 1.0 if discrete else 0.0
+    near = np.abs(roots - target) < _ROOT_SNAP
+    roots = np.where(near, target, roots)
+    if np.all(np.abs(roots.imag) == 0):
+        roots = roots.real
+    return float(p[0]), roots
+
+
 def _cancel_root(num: np.ndarray, den: np.ndarray, root: float) -> tuple[np.ndarray, np.ndarray]:
     """Divide ``(s - root)`` (or ``(z - root)``) out of both polynomials."""
     factor = np.array([1.0, -root])
@@ -560,20 +583,72 @@ class SpeedLoop:
         w = np.asarray(omega, dtype=float)
         return np.exp(1j * w * self.dt) if self.discrete else 1j * w
 
+    @cached_property
+    def _factors(self) -> dict[str, tuple[float, np.ndarray]]:
+        """Leading coefficient and roots of each polynomial (see :func:`_factored`)."""
+        return {
+            name: _factored(getattr(self, name), self.discrete)
+            for name in ("p_num", "p_den", "c_num", "c_den")
+        }
+
+    def _evaluate(self, name: str, omega: np.ndarray | float) -> np.ndarray:
+        lead, roots = self._factors[name]
+        w = np.asarray(omega, dtype=float)
+        out = np.full(w.shape, lead, dtype=complex)
+        if self.discrete:
+            # z - r = (z - 1) + (1 - r), with z - 1 = expm1(j w h) free of cancellation
+            d = np.expm1(1j * w * self.dt)
+            for r in roots:
+                out = out * (d + (1.0 - r))
+        else:
+            s = 1j * w
+            for r in roots:
+                out = out * (s - r)
+        return out
+
     def loop_response(self, omega: np.ndarray | float) -> np.ndarray:
-        """``L`` at the frequencies ``omega`` (rad/s), evaluated with numpy."""
-        z = self.point(omega)
-        return np.polyval(self.l_num, z) / np.polyval(self.l_den, z)
+        """``L = C P`` at the frequencies ``omega`` (rad/s), in factored form.
+
+        Each polynomial is evaluated as ``lead * prod (z - r_i)`` with
+        ``z - 1 = expm1(j omega h)``: no expanded polynomial is evaluated near
+        ``z = 1``, where the integrator pole and the slow plant pole would make
+        it lose digits (see :func:`_factored`).
+        """
+        return self.controller_response(omega) * self.plant_response(omega)
 
     def plant_response(self, omega: np.ndarray | float) -> np.ndarray:
-        """``P`` (with the extra delay) at ``omega`` (rad/s)."""
-        z = self.point(omega)
-        return np.polyval(self.p_num, z) / np.polyval(self.p_den, z) / z**self.extra_delay
+        """``P`` (with the extra delay) at ``omega`` (rad/s), factored form."""
+        p = self._evaluate("p_num", omega) / self._evaluate("p_den", omega)
+        if self.extra_delay:
+            p = p / self.point(omega) ** self.extra_delay
+        return p
 
     def controller_response(self, omega: np.ndarray | float) -> np.ndarray:
-        """``C`` at ``omega`` (rad/s)."""
-        z = self.point(omega)
-        return np.polyval(self.c_num, z) / np.polyval(self.c_den, z)
+        """``C`` at ``omega`` (rad/s), factored form."""
+        return self._evaluate("c_num", omega) / self._evaluate("c_den", omega)
+
+    def low_frequency_real_limit(self) -> float:
+        """``lim_{omega -> 0} Re L(e^{j omega h})`` of a discrete loop, exact.
+
+        With one integrator ``L(z) = F(z) / (z - 1)`` and, from
+        ``1/(e^{j theta} - 1) = -1/2 - (j/2) cot(theta/2)``, the real part
+        tends to ``F'(1) - F(1)/2``.  Without an integrator it is ``Re L(1)``.
+        NaN for a continuous loop or more than one pole at ``z = 1``.
+        """
+        if not self.discrete:
+            return math.nan
+        num, den = self.l_num, self.l_den
+        lead, roots = _factored(den, True)
+        at_one = int(np.sum(roots == 1.0))
+        if at_one == 0:
+            return float(np.real(np.polyval(num, 1.0) / np.polyval(den, 1.0)))
+        if at_one > 1:
+            return math.nan
+        d1, _ = np.polydiv(den, np.array([1.0, -1.0]))
+        n1, n1p = np.polyval(num, 1.0), np.polyval(np.polyder(num), 1.0)
+        e1, e1p = np.polyval(d1, 1.0), np.polyval(np.polyder(d1), 1.0)
+        f, fp = n1 / e1, (n1p * e1 - n1 * e1p) / e1**2
+        return float(fp - f / 2.0)
 
     def frequency_grid(self, n: int = 4000, w_min: float = 1e-3) -> np.ndarray:
         """Log-spaced frequencies, rad/s, ending exactly at Nyquist (discrete) or at 1e4."""

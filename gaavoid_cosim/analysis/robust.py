@@ -74,6 +74,7 @@ __all__ = [
     "frame_rate_limit",
     "gain_set_worst_ms",
     "latency_limit",
+    "lmi_available",
     "loop_response",
     "noise_sensitivity",
     "plant_points",
@@ -316,10 +317,12 @@ def theta_grid(n: int = 1200) -> np.ndarray:
     return np.r_[np.logspace(-5, math.log10(math.pi), n - 1, endpoint=False), math.pi]
 
 
-def _controller(gains: Sequence[float], h: float, tf: float, q: np.ndarray) -> np.ndarray:
+def _controller(gains: Sequence[float], h: float, tf: float, one_q: np.ndarray) -> np.ndarray:
+    """``C`` from ``1 - q`` (``q = e^{-j theta}``), each factor written without cancellation."""
     kp, ki, kd = (float(g) for g in gains)
     beta = tf / (tf + h)
-    return kp + ki * h / (1.0 - q) + kd / (tf + h) * (1.0 - q) / (1.0 - beta * q)
+    # 1 - beta q = (1 - beta) + beta (1 - q)
+    return kp + ki * h / one_q + kd / (tf + h) * one_q / ((1.0 - beta) + beta * one_q)
 
 
 def loop_response(
@@ -335,17 +338,70 @@ def loop_response(
     theta : numpy.ndarray
         Normalised frequencies ``omega h`` in (0, pi], rad.
     """
-    q = np.exp(-1j * np.asarray(theta, dtype=float))
+    th = np.asarray(theta, dtype=float)
+    q = np.exp(-1j * th)
+    one_q = -np.expm1(-1j * th)  # 1 - q, exact near theta = 0
     out = np.empty((len(points), q.size), dtype=complex)
     cache: dict[tuple[float, float], np.ndarray] = {}
     for i, p in enumerate(points):
         key = (p.h, p.derivative_time_constant)
         c = cache.get(key)
         if c is None:
-            c = cache[key] = _controller(gains, p.h, p.derivative_time_constant, q)
+            c = cache[key] = _controller(gains, p.h, p.derivative_time_constant, one_q)
         ad, g1, g2, n = p.coefficients()
-        out[i] = c * q ** (1 + n) * (g1 + g2 * q) / (1.0 - ad * q)
+        # 1 - a_d q = (1 - a_d) + a_d (1 - q): the slow plant pole without cancellation
+        out[i] = c * q ** (1 + n) * (g1 + g2 * q) / ((1.0 - ad) + ad * one_q)
     return out
+
+
+def _loop_response_rows(
+    gains: Sequence[float], points: Sequence[PlantPoint], theta: np.ndarray
+) -> np.ndarray:
+    """``L`` with one row of frequencies per plant point (``theta`` shape ``(n, k)``)."""
+    kp, ki, kd = (float(g) for g in gains)
+    coeff = np.array([p.coefficients() for p in points], dtype=float)
+    ad, g1, g2, n = (coeff[:, i : i + 1] for i in range(4))
+    h = np.array([[p.h] for p in points])
+    tf = np.array([[p.derivative_time_constant] for p in points])
+    beta = tf / (tf + h)
+    q = np.exp(-1j * theta)
+    one_q = -np.expm1(-1j * theta)
+    c = kp + ki * h / one_q + kd / (tf + h) * one_q / ((1.0 - beta) + beta * one_q)
+    return c * q ** (1 + n) * (g1 + g2 * q) / ((1.0 - ad) + ad * one_q)
+
+
+def _refine_peaks(
+    gains: Sequence[float],
+    points: Sequence[PlantPoint],
+    theta: np.ndarray,
+    peak: np.ndarray,
+    rounds: int = 3,
+    k: int = 17,
+) -> np.ndarray:
+    """``max |S|`` per point, zooming on the grid peak (column ``peak`` of ``theta``).
+
+    Each round samples ``k`` frequencies between the neighbours of the best
+    frequency so far and keeps the best: the grid's worst Ms and a finer
+    grid's agree to many digits, so one quantity has one value.
+    """
+    n = theta.size
+    lo = theta[np.maximum(peak - 1, 0)]
+    hi = theta[np.minimum(peak + 1, n - 1)]
+    best_t = theta[peak]
+    best = np.abs(1.0 / (1.0 + _loop_response_rows(gains, points, best_t[:, None])))[:, 0]
+    frac = np.linspace(0.0, 1.0, k)
+    for _ in range(rounds):
+        th = lo[:, None] + (hi - lo)[:, None] * frac[None, :]
+        mag = np.abs(1.0 / (1.0 + _loop_response_rows(gains, points, th)))
+        j = np.argmax(mag, axis=1)
+        rows = np.arange(len(points))
+        better = mag[rows, j] > best
+        best = np.where(better, mag[rows, j], best)
+        best_t = np.where(better, th[rows, j], best_t)
+        step = (hi - lo) / (k - 1)
+        lo = np.maximum(best_t - step, theta[0])
+        hi = np.minimum(best_t + step, math.pi)
+    return best
 
 
 def _characteristic(gains: Sequence[float], p: PlantPoint) -> np.ndarray:
@@ -489,7 +545,8 @@ def robust_margins(
         ``(K_p, K_i, K_d)``.
     box : UncertaintyBox or sequence of PlantPoint
     n_theta : int
-        Frequency-grid size (log-spaced ``omega h`` up to pi, Nyquist included).
+        Frequency-grid size (log-spaced ``omega h`` up to pi, Nyquist included);
+        each point's Ms peak is then refined around its grid maximum.
     chunk : int
         Plant points per vectorised block.
 
@@ -508,8 +565,11 @@ def robust_margins(
     gm = np.empty(len(pts))
     pm = np.empty(len(pts))
     for i in range(0, len(pts), chunk):
-        lv = loop_response(g, pts[i : i + chunk], theta)
+        block = pts[i : i + chunk]
+        lv = loop_response(g, block, theta)
         ms[i : i + chunk], gm[i : i + chunk], pm[i : i + chunk] = _margins_from_response(lv)
+        peak = np.argmax(np.abs(1.0 / (1.0 + lv)), axis=1)
+        ms[i : i + chunk] = np.maximum(ms[i : i + chunk], _refine_peaks(g, block, theta, peak))
     stable = rho < 1.0
     ms = np.where(stable, ms, np.inf)
     i_ms = int(np.argmax(ms))
@@ -656,11 +716,10 @@ def noise_sensitivity(
     """
     p = point or nominal_point()
     theta = np.linspace(0.0, math.pi, n_theta)[1:]
-    q = np.exp(-1j * theta)
-    c = _controller(gains, p.h, p.derivative_time_constant, q)
+    c = _controller(gains, p.h, p.derivative_time_constant, -np.expm1(-1j * theta))
     lv = loop_response(gains, [p], theta)[0]
     cs = c / (1.0 + lv)
-    c_nyq = abs(_controller(gains, p.h, p.derivative_time_constant, np.array([-1.0 + 0j]))[0])
+    c_nyq = abs(_controller(gains, p.h, p.derivative_time_constant, np.array([2.0 + 0j]))[0])
     h2_freq = math.sqrt(float(np.trapezoid(np.abs(cs) ** 2, theta)) / math.pi)
     # impulse response of CS from the state-space loop (independent of the above)
     a_cl, b_n, c_u, d_u = _noise_to_torque(gains, p)
@@ -795,12 +854,28 @@ class LyapunovCertificate:
     scaling: np.ndarray = field(repr=False)
     groups: int = 0
     failed: tuple[tuple[float, float], ...] = ()
+    frame_period: float = math.nan
+
+    @property
+    def time_constant(self) -> float:
+        """``-h / ln rho``, s: the certified decay of ``sqrt(V)`` by ``1/e`` takes this long."""
+        if not (0.0 < self.rho < 1.0) or not math.isfinite(self.frame_period):
+            return math.nan
+        return -self.frame_period / math.log(self.rho)
+
+    @property
+    def transient_bound(self) -> float:
+        """``sqrt(cond P)``: the certified bound on ``|x_k| / |x_0|`` (scaled states)."""
+        return math.sqrt(self.condition) if math.isfinite(self.condition) else math.nan
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready values."""
         return {
             "feasible": self.feasible,
             "rho": self.rho,
+            "time_constant": self.time_constant,
+            "transient_bound": self.transient_bound,
+            "frame_period": self.frame_period,
             "vertices": self.vertices,
             "max_check": self.max_check,
             "condition": self.condition,
@@ -839,20 +914,42 @@ def _vertex_groups(
 _STATE_SCALES = np.array([1.0, 20.0, 5.0, 10.0, 1.0])
 
 
-def _solve_lyapunov(mats: list[np.ndarray], rho: float, solver: str) -> np.ndarray | None:
-    """``P >= I`` with ``A_i' P A_i <= rho^2 P`` for every matrix, or None."""
-    import cvxpy as cp
-
-    p = cp.Variable((5, 5), symmetric=True)
-    cons = [p >> np.eye(5)] + [a.T @ p @ a - rho**2 * p << 0 for a in mats]
-    prob = cp.Problem(cp.Minimize(0), cons)
+def lmi_available() -> bool:
+    """True when cvxpy (the optional ``lmi`` extra) can be imported."""
     try:
-        prob.solve(solver=solver)
-    except cp.SolverError:
-        return None
-    if prob.status not in ("optimal", "optimal_inaccurate") or p.value is None:
-        return None
-    return np.asarray(p.value)
+        import cvxpy  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+class _LyapunovLmi:
+    """``P >= I`` with ``A_i' P A_i <= rho^2 P`` for every matrix, ``rho`` a parameter.
+
+    The problem is built once (``rho^2`` is a cvxpy parameter, so the
+    compiled problem is reused by every solve of a bisection).
+    """
+
+    def __init__(self, mats: list[np.ndarray], solver: str) -> None:
+        import cvxpy as cp
+
+        self._cp = cp
+        self.p = cp.Variable((5, 5), symmetric=True)
+        self.rho2 = cp.Parameter(nonneg=True)
+        cons = [self.p >> np.eye(5)] + [a.T @ self.p @ a - self.rho2 * self.p << 0 for a in mats]
+        self.problem = cp.Problem(cp.Minimize(0), cons)
+        self.solver = solver
+
+    def solve(self, rho: float) -> np.ndarray | None:
+        """``P`` for this ``rho``, or None (infeasible or solver failure)."""
+        self.rho2.value = rho**2
+        try:
+            self.problem.solve(solver=self.solver)
+        except self._cp.SolverError:
+            return None
+        if self.problem.status not in ("optimal", "optimal_inaccurate") or self.p.value is None:
+            return None
+        return np.asarray(self.p.value)
 
 
 def _decay(pm: np.ndarray, mats: list[np.ndarray]) -> float:
@@ -928,8 +1025,12 @@ def common_lyapunov(
         mats = [ti @ m @ t for m in raw]
         count += len(mats)
 
-        def attempt(r: float, mats: list[np.ndarray] = mats) -> tuple[float, np.ndarray] | None:
-            pm = _solve_lyapunov(mats, r, chosen)
+        lmi = _LyapunovLmi(mats, chosen)
+
+        def attempt(
+            r: float, mats: list[np.ndarray] = mats, lmi: _LyapunovLmi = lmi
+        ) -> tuple[float, np.ndarray] | None:
+            pm = lmi.solve(r)
             if pm is None:
                 return None
             decay = _decay(pm, mats)
@@ -968,6 +1069,7 @@ def common_lyapunov(
             _STATE_SCALES,
             groups=groups,
             failed=tuple(failed),
+            frame_period=1.0 / box.frame_rate[0],
         )
     decay, pm = worst
     return LyapunovCertificate(
@@ -981,6 +1083,7 @@ def common_lyapunov(
         _STATE_SCALES,
         groups=groups,
         failed=(),
+        frame_period=1.0 / box.frame_rate[0],
     )
 
 
@@ -990,7 +1093,7 @@ def _gain_grid(gain_set: GainSet, n: int) -> np.ndarray:
 
 
 def gain_set_worst_ms(
-    gain_set: GainSet, box: UncertaintyBox = PLANT_BOX, n: int = 5, n_theta: int = 800
+    gain_set: GainSet, box: UncertaintyBox = PLANT_BOX, n: int = 5, n_theta: int = 400
 ) -> tuple[float, tuple[float, float, float], dict[str, float]]:
     """Worst Ms over an ``n^3`` grid of the gain set times the box grid.
 
@@ -1055,6 +1158,7 @@ def certify_gain_set(
     samples: int = 200,
     seed: int = 0,
     lyapunov: bool = True,
+    grid_worst: tuple[float, tuple[float, float, float], dict[str, float]] | None = None,
 ) -> dict[str, Any]:
     """Check a gain box for the projected law: robust Ms and a common Lyapunov function.
 
@@ -1072,6 +1176,8 @@ def certify_gain_set(
     seed : int
     lyapunov : bool
         Solve the LMI as well.
+    grid_worst : tuple, optional
+        ``gain_set_worst_ms(gain_set, box, n)`` when the caller has it already.
 
     Returns
     -------
@@ -1081,7 +1187,7 @@ def certify_gain_set(
         None), ``certified`` (both Ms values <= ``ms_limit`` and, if asked, the
         LMI feasible).
     """
-    ms_grid, g_grid, p_grid = gain_set_worst_ms(gain_set, box, n)
+    ms_grid, g_grid, p_grid = grid_worst or gain_set_worst_ms(gain_set, box, n)
     ms_s, g_s, p_s = (
         _refined_sample(gain_set, box, samples, seed) if samples else (math.nan, (), {})
     )
@@ -1146,7 +1252,7 @@ def design_gain_set(
         )
 
     def ok(scale: float) -> bool:
-        return gain_set_worst_ms(make(scale), plant_box, n, n_theta=600)[0] <= ms_limit
+        return gain_set_worst_ms(make(scale), plant_box, n, n_theta=300)[0] <= ms_limit
 
     if not ok(tol):
         return None

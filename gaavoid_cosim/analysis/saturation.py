@@ -14,23 +14,30 @@ limits: ``dr <= (u_max - u0) / max_k y_u(k)`` upward (and the brake limit
 downward).  :func:`linear_validity` computes both, from the first-frame formula
 and from python-control's step response of ``CS``.
 
-Circle criterion (absolute stability)
--------------------------------------
+Circle criterion (absolute stability, regional)
+-----------------------------------------------
 Around the equilibrium the saturation is ``psi(du) = sat(u0 + du) - u0``, in the
 sector ``[0, 1]``, and the commanded torque obeys ``du = -L psi(du)`` (the PID
 and plant are linear).  The discrete circle criterion: with ``psi`` in
 ``[k1, 1]``, ``0 < k1 < 1``, the loop is absolutely stable when the nominal
 loop (``k = 1``) is stable and the Nyquist curve of ``L`` stays outside the disk
-whose diameter is ``[-1/k1, -1]`` on the real axis.  As ``k1 -> 0`` the disk
-becomes the half-plane ``Re L <= -1``: ``Re L(e^{j w h}) > -1`` for every
-``w`` is absolute stability for any saturation depth (global).  A sector
-``[k1, 1]`` holds while the command stays below ``u_max / k1``: it is a
-regional result for commands up to ``1/k1`` times the limit.
+whose diameter is ``[-1/k1, -1]`` on the real axis.  ``Re L(e^{j w h}) > -1``
+for every ``w`` means the curve avoids every such disk: the criterion passes
+for every ``k1 > 0``.  It does **not** pass for ``k1 = 0``: every speed loop
+here has an integrator, the sector ``[0, 1]`` contains ``psi = 0`` (the
+deepest saturation, which is windup), and the criterion with ``k1 -> 0``
+needs a stable open loop.  So no result of this module is global.  The
+saturation lies in ``[k1, 1]`` only while the command stays below ``1/k1``
+times the headroom: a pass is a regional statement, and it becomes a
+stability result for the saturated loop only with an invariant set that keeps
+the command there, which this module does not compute.
 :func:`circle_criterion` returns the smallest ``k1`` that passes.  The criterion
-treats the PID as linear (integrator running): it is exact for
+treats the PID as linear (integrator running): it models
 ``anti_windup="none"``; conditional integration changes the loop only in
 saturated frames, where the criterion is a sufficient check of the
-unmodified integrator, not a proof for the switched one.
+unmodified integrator, not a proof for the switched one.  ``L`` is evaluated
+in factored form (:meth:`~gaavoid_cosim.analysis.loops.SpeedLoop.loop_response`)
+and the infimum of ``Re L`` includes the exact limit ``w -> 0``.
 
 Describing function
 -------------------
@@ -161,24 +168,30 @@ class CircleResult:
     stable : bool
         Nominal closed loop stable (``k = 1``).
     min_real : float
-        ``min_w Re L(e^{j w h})`` over ``0 < w <= pi/h`` (grid, refined).
+        ``inf_w Re L(e^{j w h})`` over ``0 < w <= pi/h``: the grid minimum,
+        refined, or the exact limit ``w -> 0``
+        (:meth:`~gaavoid_cosim.analysis.loops.SpeedLoop.low_frequency_real_limit`)
+        when lower; ``L`` is evaluated in factored form.
     min_real_frequency : float
-        Where, rad/s.
-    global_pass : bool
-        ``stable`` and ``min_real > -1``: absolutely stable for the sector
-        ``[0, 1]`` (any depth of saturation).
+        Where, rad/s (0: the limit ``w -> 0``).
+    every_k1_pass : bool
+        ``stable`` and ``min_real > -1``: the criterion passes for every
+        sector ``[k1, 1]`` with ``k1 > 0`` (each regional; not for ``k1 = 0``,
+        see the module docstring).
     k1 : float
-        Smallest lower sector bound that passes (0 when global; 1 when none,
-        NaN when the nominal loop is unstable).
+        Smallest lower sector bound that passes (0 when every ``k1 > 0``
+        passes: an infimum, not a pass at 0; 1 when none, NaN when the
+        nominal loop is unstable).
     overload : float
-        ``1 / k1``: commands up to this multiple of the torque limit are
-        covered (inf when global).
+        ``1 / k1``: the sector holds for commands up to this multiple of the
+        torque headroom (inf when every ``k1 > 0`` passes); a region of
+        attraction that keeps the command there is not computed.
     """
 
     stable: bool
     min_real: float
     min_real_frequency: float
-    global_pass: bool
+    every_k1_pass: bool
     k1: float
     overload: float
 
@@ -214,6 +227,10 @@ def circle_criterion(loop: loops.SpeedLoop, n_freq: int = 6000) -> CircleResult:
     min_re, w_min = (
         (float(re[j]), float(fine[j])) if re[j] < lv.real[i] else (float(lv.real[i]), float(w[i]))
     )
+    # the infimum may be the limit omega -> 0 (integrator), below every grid frequency
+    limit = loop.low_frequency_real_limit()
+    if math.isfinite(limit) and limit < min_re:
+        min_re, w_min = limit, 0.0
     stable = loop.stable
     if not stable:
         return CircleResult(False, min_re, w_min, False, math.nan, math.nan)

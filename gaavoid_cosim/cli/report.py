@@ -7,6 +7,7 @@ the control report loads python-control.
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 
 from gaavoid_cosim.cli.common import (
@@ -139,6 +140,13 @@ def add_report_control_command(
     )
     p.add_argument("--plant", default=None, help="FMU file (default: the reference plant)")
     p.add_argument("--scenario", default=d.scenario, help="scenario name or TOML file")
+    p.add_argument(
+        "--jobs",
+        type=integer("--jobs", 1),
+        default=os.cpu_count() or 1,
+        help="worker processes of the co-simulations (the numbers do not depend on it; "
+        f"default: the cores, {os.cpu_count() or 1} here)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_report_control)
     return p
@@ -164,6 +172,7 @@ def cmd_report_control(args: argparse.Namespace) -> int:
         rate_scales=tuple(args.rate_scales),
         sweep_periods=tuple(args.periods),
         sweep_seeds=tuple(sweep_seeds),
+        jobs=args.jobs,
     )
     an = analyse_control(config, progress=not args.no_progress)
     an.command = command_line(config, args.out)

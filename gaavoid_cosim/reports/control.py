@@ -22,13 +22,12 @@ What is computed (see :mod:`gaavoid_cosim.analysis.loops` for the models)
    at what cost in robustness.
 6. Beyond the nominal linear loop (:mod:`gaavoid_cosim.reports.control_robust`):
    saturation and windup, robust margins over an uncertainty box, the projected
-   normalised-gradient law on a certified gain box beside fixed gains and the MIT
+   normalised-gradient law on a checked gain set beside fixed gains and the MIT
    rule, and the paper's Eq. 10-11 as printed.
 """
 
 from __future__ import annotations
 
-import io
 import json
 import math
 import sys
@@ -42,7 +41,13 @@ import numpy as np
 
 from gaavoid_cosim.analysis import loops as linear
 from gaavoid_cosim.controllers.speed import SpeedConfig
-from gaavoid_cosim.experiments.metrics import RunMetrics
+from gaavoid_cosim.reports.control_claims import claims_rows
+from gaavoid_cosim.reports.control_common import (
+    metrics_dict,
+    png,
+    replay_metrics,
+    tracking_metrics,
+)
 from gaavoid_cosim.reports.control_robust import (
     RobustAnalysis,
     RobustReportConfig,
@@ -149,6 +154,9 @@ class ControlReportConfig:
         Seeds of every sweep cell.
     n_freq : int
         Frequency-grid size of the margins and envelopes.
+    jobs : int
+        Worker processes of the co-simulations (1: in this process). The
+        numbers do not depend on it: every run is seeded and deterministic.
     robust : RobustReportConfig
         Saturation, robust-margin and three-law settings
         (:mod:`gaavoid_cosim.reports.control_robust`).
@@ -173,6 +181,7 @@ class ControlReportConfig:
     sweep_periods: tuple[int, ...] = (5, 10, 15, 30, 50)
     sweep_seeds: tuple[int, ...] = (0, 1, 2)
     n_freq: int = 2000
+    jobs: int = 1
     robust: RobustReportConfig = field(default_factory=RobustReportConfig)
 
     def __post_init__(self) -> None:
@@ -227,6 +236,8 @@ class ControlReportConfig:
             raise ValueError(
                 f"ControlReportConfig.n_freq must be an integer >= 200, got {self.n_freq!r}"
             )
+        if isinstance(self.jobs, bool) or not isinstance(self.jobs, int) or self.jobs < 1:
+            raise ValueError(f"ControlReportConfig.jobs must be an integer >= 1, got {self.jobs!r}")
         if len(self.weights) != 3:
             raise ValueError(
                 f"ControlReportConfig.weights must be three numbers, got {self.weights!r}"
@@ -235,42 +246,6 @@ class ControlReportConfig:
 
 
 # ============================================================================== computation
-
-
-def tracking_metrics(log: Any, speed: SpeedConfig) -> dict[str, float]:
-    """Tracking numbers of one co-simulated run beyond its metrics.
-
-    Its metrics are :meth:`~gaavoid_cosim.experiments.result.RunResult.metrics`.
-
-    Parameters
-    ----------
-    log : RunLog
-        The run's log (``t``, ``speed_error``, ``steer_brake``, ``tau_drive``, ``tau_brake``).
-    speed : SpeedConfig
-        The run's speed controller (for the torque limits).
-
-    Returns
-    -------
-    dict
-        ``ise`` (m^2/s, ``sum e^2 h``); ``charge_fraction`` (frames where the
-        PID is in charge: steering brake idle and torque inside the limits);
-        ``charge_rmse`` and ``charge_mean_abs`` (m/s) over those frames.
-    """
-    t = np.asarray(log["t"], dtype=float)
-    e = np.asarray(log["speed_error"], dtype=float)
-    h = float(np.median(np.diff(t))) if t.size > 1 else speed.sample_time
-    u_drive = 4.0 * np.asarray(log["tau_drive"], dtype=float)
-    u_brake = 4.0 * np.asarray(log["tau_brake"], dtype=float)
-    steer = np.nan_to_num(np.asarray(log["steer_brake"], dtype=float)) > 0.5
-    sat = (u_drive >= speed.u_max * (1 - 1e-9)) | (u_brake >= -speed.u_min * (1 - 1e-9))
-    charge = ~steer & ~sat
-    ec = e[charge]
-    return {
-        "ise": float(np.sum(e[:-1] ** 2) * h),
-        "charge_fraction": float(np.mean(charge)) if e.size else math.nan,
-        "charge_rmse": float(np.sqrt(np.mean(ec**2))) if ec.size else math.nan,
-        "charge_mean_abs": float(np.mean(np.abs(ec))) if ec.size else math.nan,
-    }
 
 
 @dataclass
@@ -283,7 +258,8 @@ class RunPair:
     fixed, adaptive : RunResult
         The co-simulations (full stack, same scenario, seed and period).
     metrics : dict
-        ``{"fixed": {...}, "adaptive": {...}}``: :class:`RunMetrics` fields plus
+        ``{"fixed": {...}, "adaptive": {...}}``:
+        :class:`~gaavoid_cosim.experiments.metrics.RunMetrics` fields plus
         :func:`tracking_metrics`.
     envelope : GainEnvelope
         Frozen-gain analysis along the adaptive run.
@@ -450,12 +426,6 @@ class ControlAnalysis:
         )
 
 
-def _metrics_dict(m: RunMetrics, extra: dict[str, float]) -> dict[str, float]:
-    d = {k: v for k, v in m.to_dict().items()}
-    d.update(extra)
-    return {k: (math.nan if v is None else v) for k, v in d.items()}
-
-
 def _stack_run(
     config: ControlReportConfig,
     seed: int,
@@ -492,22 +462,13 @@ def _stack_run(
     return result, stack
 
 
-def _replay_metrics(run: linear.NlsysRun, h: float) -> dict[str, float]:
-    e = run.e
-    return {
-        "iae": float(np.sum(np.abs(e[:-1])) * h),
-        "rmse": float(np.sqrt(np.mean(e**2))),
-        "mean_abs_error": float(np.mean(np.abs(e))),
-    }
-
-
 def _pair(config: ControlReportConfig, seed: int) -> RunPair:
     fixed, fstack = _stack_run(config, seed, config.period, None)
     adaptive, astack = _stack_run(config, seed, config.period, 1.0)
     metrics = {}
     for mode, res, stack in (("fixed", fixed, fstack), ("adaptive", adaptive, astack)):
         m = res.metrics()
-        metrics[mode] = _metrics_dict(m, tracking_metrics(res.log, stack.speed))
+        metrics[mode] = metrics_dict(m, tracking_metrics(res.log, stack.speed))
     log = adaptive.log
     env = linear.frozen_gain_envelope(
         log["t"],
@@ -535,7 +496,7 @@ def _pair(config: ControlReportConfig, seed: int) -> RunPair:
     replay = {}
     for mode, stack in (("fixed", fstack), ("adaptive", astack)):
         rep = linear.replay_log(fixed.log, stack.speed, stack.steering)
-        replay[mode] = _replay_metrics(rep, h)
+        replay[mode] = replay_metrics(rep, h)
     return RunPair(seed, fixed, adaptive, metrics, env, nl_err, replay, nl)
 
 
@@ -551,21 +512,32 @@ def median_final_gains(pairs: Sequence[RunPair]) -> tuple[float, float, float]:
     return float(med[0]), float(med[1]), float(med[2])
 
 
-def _retune(config: ControlReportConfig, pairs: list[RunPair]) -> None:
+def _retune_one(
+    config: ControlReportConfig, seed: int, fixed_log: Any, gains: tuple[float, float, float]
+) -> tuple[dict[str, float], dict[str, float]]:
+    """One seed with fixed gains at ``gains``: its metrics and its replay on ``fixed_log``."""
+    res, stack = _stack_run(config, seed, config.period, None, gains)
+    m = res.metrics()
+    rep = linear.replay_log(fixed_log, stack.speed, stack.steering)
+    return (
+        metrics_dict(m, tracking_metrics(res.log, stack.speed)),
+        replay_metrics(rep, stack.speed.sample_time),
+    )
+
+
+def _retune(config: ControlReportConfig, pairs: list[RunPair], ex: Any = None) -> None:
     """Run every seed once more with fixed gains at the median final adapted gains."""
+    from gaavoid_cosim.experiments.executor import Executor
+
     gains = median_final_gains(pairs)
-    for p in pairs:
-        res, stack = _stack_run(config, p.seed, config.period, None, gains)
-        m = res.metrics()
-        rep = linear.replay_log(p.fixed.log, stack.speed, stack.steering)
-        p.retuned = {
-            "gains": list(gains),
-            "metrics": _metrics_dict(m, tracking_metrics(res.log, stack.speed)),
-        }
-        p.replay["retuned"] = _replay_metrics(rep, stack.speed.sample_time)
+    tasks = [(config, p.seed, p.fixed.log, gains) for p in pairs]
+    results = (ex or Executor()).imap(_retune_one, tasks)
+    for p, (metrics, replay) in zip(pairs, results, strict=True):
+        p.retuned = {"gains": list(gains), "metrics": metrics}
+        p.replay["retuned"] = replay
 
 
-def _sweep(config: ControlReportConfig, progress: bool = False) -> list[SweepCell]:
+def _sweep(config: ControlReportConfig, progress: bool = False, ex: Any = None) -> list[SweepCell]:
     from gaavoid_cosim.experiments.executor import Executor
 
     tasks = [
@@ -574,7 +546,7 @@ def _sweep(config: ControlReportConfig, progress: bool = False) -> list[SweepCel
         for scale in config.rate_scales
         for seed in config.sweep_seeds
     ]
-    runs = Executor().imap(_stack_run, tasks, progress="sweep" if progress else None)
+    runs = (ex or Executor()).imap(_stack_run, tasks, progress="sweep" if progress else None)
     cells = []
     for period in config.sweep_periods:
         for scale in config.rate_scales:
@@ -906,14 +878,20 @@ def analyse_control(
     ControlAnalysis
     """
     from gaavoid_cosim.experiments.config import RunConfig
+    from gaavoid_cosim.experiments.executor import Executor
     from gaavoid_cosim.experiments.runner import default_plant_path, open_plant, resolve_scenario
 
     config = config if config is not None else ControlReportConfig()
     timings: dict[str, float] = {}
 
+    started = time.perf_counter()
+
     def say(text: str) -> None:
+        # one line per stage, with the time since the start (information only: no result
+        # depends on it)
         if progress:
-            print(f"[control report] {text}", file=sys.stderr, flush=True)
+            elapsed = time.perf_counter() - started
+            print(f"[control report {elapsed:6.1f} s] {text}", file=sys.stderr, flush=True)
 
     t0 = time.perf_counter()
     scenario = resolve_scenario(config.scenario)
@@ -1013,14 +991,17 @@ def analyse_control(
 
     # 4. co-simulations: fixed vs adaptive
     t2 = time.perf_counter()
-    pairs = []
-    for seed in config.seeds:
-        say(f"co-simulating seed {seed} (fixed and adaptive)")
-        pairs.append(_pair(config, seed))
+    ex = Executor(config.jobs)
+    say(
+        f"co-simulating seeds {config.seeds[0]}..{config.seeds[-1]} (fixed and adaptive; "
+        f"{ex.describe()})"
+    )
+    pairs = list(ex.imap(_pair, [(config, seed) for seed in config.seeds]))
     if pairs:
         say("co-simulating the retuned fixed gains")
-        _retune(config, pairs)
+        _retune(config, pairs, ex)
     timings["pairs"] = time.perf_counter() - t2
+    say("frozen-gain analysis over the MIT rule's gain box")
     box = gain_box_envelope(speed, config.nominal_speed, n_freq=max(200, config.n_freq // 2))
     frozen = _frozen(config, speed, pairs, box)
     t3 = time.perf_counter()
@@ -1028,13 +1009,17 @@ def analyse_control(
         f"sweep: {len(config.rate_scales)} rate scales x {len(config.sweep_periods)} periods "
         f"x {len(config.sweep_seeds)} seeds"
     )
-    sweep = _sweep(config, progress)
+    sweep = _sweep(config, progress, ex)
     timings["sweep"] = time.perf_counter() - t3
     verdict = _verdict(config, pairs, margins["discrete"], box)
     t4 = time.perf_counter()
-    robust = analyse_robustness(config, speed, plant, pairs, say)
+    try:
+        robust = analyse_robustness(config, speed, plant, pairs, say, ex)
+    finally:
+        ex.close()
     timings["robustness"] = time.perf_counter() - t4
     timings["total"] = time.perf_counter() - t0
+    say(f"analysis done in {timings['total']:.1f} s")
     return ControlAnalysis(
         config=config,
         speed=speed,
@@ -1078,15 +1063,6 @@ def _db(x: float) -> str:
 
 
 # ================================================================================== figures
-
-
-def _png(fig: Any) -> bytes:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
-    return buf.getvalue()
 
 
 _COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#17becf")
@@ -1134,7 +1110,7 @@ def _fig_step(an: ControlAnalysis) -> bytes:
     ax.set_title("Step overlay: fixed vs frozen adaptive gains (discrete loop)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
-    return _png(fig)
+    return png(fig)
 
 
 _PLOT_LOOPS = (
@@ -1190,7 +1166,7 @@ def _fig_bode(an: ControlAnalysis) -> bytes:
         "phase margin (bar and dot)",
         fontsize=10,
     )
-    return _png(fig)
+    return png(fig)
 
 
 def _fig_nyquist(an: ControlAnalysis) -> bytes:
@@ -1215,7 +1191,7 @@ def _fig_nyquist(an: ControlAnalysis) -> bytes:
     ax.set_ylabel("Im L")
     ax.legend(fontsize=7.5, loc="lower right")
     ax.set_title("Nyquist (0 < w <= pi/h; pale: mirror) with circles |1 + L| = 1/Ms", fontsize=10)
-    return _png(fig)
+    return png(fig)
 
 
 def _fig_gang(an: ControlAnalysis) -> bytes:
@@ -1246,7 +1222,7 @@ def _fig_gang(an: ControlAnalysis) -> bytes:
         ax.set_xlabel("frequency (rad/s)")
     axes[0, 0].legend(fontsize=7.5)
     fig.suptitle("Gang of four (magnitudes; dashed: Nyquist frequency)")
-    return _png(fig)
+    return png(fig)
 
 
 def _fig_gains(an: ControlAnalysis) -> bytes:
@@ -1271,7 +1247,7 @@ def _fig_gains(an: ControlAnalysis) -> bytes:
     axes[0].legend(fontsize=7, ncol=6)
     axes[-1].set_xlabel("time (s)")
     axes[0].set_title("Adapted gains along the co-simulated runs")
-    return _png(fig)
+    return png(fig)
 
 
 def _fig_envelope(an: ControlAnalysis) -> bytes:
@@ -1297,7 +1273,7 @@ def _fig_envelope(an: ControlAnalysis) -> bytes:
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7, ncol=6)
     axes[0].set_title("Frozen-gain envelope along the adaptive runs")
-    return _png(fig)
+    return png(fig)
 
 
 def _fig_nlsys(an: ControlAnalysis) -> bytes:
@@ -1325,7 +1301,7 @@ def _fig_nlsys(an: ControlAnalysis) -> bytes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     axes[0].set_title(f"Nonlinear loop model (control.nlsys) vs co-simulation, seed {p.seed}")
-    return _png(fig)
+    return png(fig)
 
 
 def _fig_tracking(an: ControlAnalysis) -> bytes:
@@ -1351,7 +1327,7 @@ def _fig_tracking(an: ControlAnalysis) -> bytes:
         ax.set_ylabel(f"adaptive: {label}")
         ax.grid(alpha=0.3)
     fig.suptitle("Co-simulated tracking error per seed (below the diagonal: adaptive lower)")
-    return _png(fig)
+    return png(fig)
 
 
 def _fig_sweep(an: ControlAnalysis) -> bytes:
@@ -1380,7 +1356,7 @@ def _fig_sweep(an: ControlAnalysis) -> bytes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7.5)
     fig.suptitle("Sweep over the adaptation rates and the period M (means / worst over seeds)")
-    return _png(fig)
+    return png(fig)
 
 
 # ==================================================================================== writing
@@ -1493,11 +1469,12 @@ def _definitions(doc: ReportDocument, an: ControlAnalysis) -> None:
                 "linear loop; beyond it the torque saturates",
             ],
             [
-                "circle criterion (sector [k1, 1])",
-                "nominal loop stable and L(e^{jwh}) outside the disk on [-1/k1, -1]; k1 -> 0: "
-                "Re L > -1 for all w",
+                "circle criterion (sector [k1, 1], k1 > 0)",
+                "nominal loop stable and L(e^{jwh}) outside the disk on [-1/k1, -1]; Re L > -1 "
+                "for all w: passes for every k1 > 0 (never for k1 = 0: integrator)",
                 "-",
-                "saturation as a sector nonlinearity, PID linear",
+                "saturation as a sector nonlinearity, PID linear; regional (commands up to "
+                "1/k1 times the headroom), no region of attraction computed",
             ],
             [
                 "describing-function limit cycle",
@@ -1520,9 +1497,11 @@ def _definitions(doc: ReportDocument, an: ControlAnalysis) -> None:
             ],
             [
                 "Lyapunov decay rho",
-                "V = x' P x with A_i' P A_i <= rho^2 P at every vertex (cvxpy LMI)",
-                "per frame",
-                "certified gain box x the plant's input gain b, per (loss pole, latency)",
+                "V = x' P x with A_i' P A_i <= rho^2 P at every vertex (cvxpy LMI); time "
+                "constant -h/ln rho; transient growth <= sqrt(cond P)",
+                "per frame; s; factor",
+                "gain set Theta x the plant's input gain b, one P per grid point of (loss "
+                "pole, latency)",
             ],
         ],
     )
@@ -1670,6 +1649,21 @@ def _build_doc(an: ControlAnalysis) -> ReportDocument:
         f"rates {tuple(sp.learning_rates)}, gain bounds Kp {sp.kp_bounds}, Ki {sp.ki_bounds}, "
         f"Kd {sp.kd_bounds}. Total time {an.timings.get('total', math.nan):.1f} s."
     )
+    doc.h(2, "Claims and their methods")
+    doc.p(
+        "Every claim of this report, the domain it holds on (gains, plant, frame rate and "
+        "latency, input sizes) and how it was obtained: proof (an argument over the whole "
+        "domain), certified numerical bound (a solver's answer rechecked independently, valid "
+        "at the stated grid points only), computed (exact on the linear model), measurement "
+        "(observed on a grid, samples or seeds; nothing is bounded between them), "
+        "approximation. No sentence below states more than its row."
+    )
+    doc.table(["claim", "domain", "method", "section"], claims_rows(an))
+    if an.robust is not None and an.robust.certificate.get("lyapunov") is None:
+        doc.p(
+            "cvxpy is not installed: the LMI certificate of section 10 and the LMI column of "
+            "its other-frame-rate table are skipped (pip install 'gaavoid-cosim[lmi]')."
+        )
     _definitions(doc, an)
     _verdict_section(doc, an)
 
@@ -2096,6 +2090,12 @@ def _build_doc(an: ControlAnalysis) -> ReportDocument:
             "the steering brake; 'RMSE in charge' leaves those frames out.",
             "Fixed and adaptive runs of one seed see different references after their first "
             "difference (the planner reacts to the robot); the nlsys replay gives both the same.",
+            "Not covered by this report: a Lyapunov function valid over the continuum of loss "
+            "pole and latency (the certificate holds at grid points only), one LMI that "
+            "combines the gain set with the saturation sector (an invariant ellipsoid, a "
+            "region of attraction), a certified upper bound of Ms over the box (Ms is "
+            "measured), and a comparison free of confounds (fixed-gain arms at the projected "
+            "start and at each law's final gains, a fixed PID tuned over the box).",
         ]
     )
     return doc
@@ -2135,8 +2135,8 @@ def write_control_report(an: ControlAnalysis, out_dir: str | Path = DEFAULT_OUT)
     title = "Speed loop: fixed versus adaptive PID gains"
     (out / "report.html").write_text(doc.html(title), encoding="utf-8")
     (out / "report.md").write_text(doc.markdown("figures"), encoding="utf-8")
-    for name, png in doc.figures.items():
-        (figs / f"{name}.png").write_bytes(png)
+    for name, data in doc.figures.items():
+        (figs / f"{name}.png").write_bytes(data)
     (out / "numbers.json").write_text(json.dumps(an.numbers(), indent=2) + "\n", encoding="utf-8")
     return {
         "html": out / "report.html",

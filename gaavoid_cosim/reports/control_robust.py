@@ -9,15 +9,16 @@ What is computed
 1. Saturation and windup (:mod:`gaavoid_cosim.analysis.saturation`): the step
    size where the linear metrics stop holding; the circle criterion and the
    describing function over the corners of the MIT rule's gain box, named gain
-   sets and the certified box; co-simulated large steps beside the linear
+   sets and the corners of the projected law's gain set; co-simulated large steps beside the linear
    prediction; the nonlinear loop on a corner that fails the criterion.
 2. Robust margins (:mod:`gaavoid_cosim.analysis.robust`): worst Ms, gain and
    phase margin of each gain set over the plant box (30 Hz) and the full box
    (frame rate 15-60 Hz and ``T_f`` included); the frame rate and latency where
    each loses stability; noise to torque.
 3. The projected normalised-gradient law
-   (:mod:`gaavoid_cosim.controllers.adaptation`): its certified box (grid,
-   refined samples, LMI), boxes designed for the other frame rates, and the
+   (:mod:`gaavoid_cosim.controllers.adaptation`): its gain set checked on a
+   grid and refined samples (measured) and by an LMI at grid points, boxes
+   designed for the other frame rates, and the
    three-way comparison with fixed gains and the MIT rule on the same seeds
    (tracking, margins over time, worst case over the plant box per frame).
 4. Eq. 10-11 as printed, run in the nonlinear loop: the gains diverge.
@@ -25,6 +26,7 @@ What is computed
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -41,6 +43,12 @@ from gaavoid_cosim.controllers.adaptation import (
     step_bound,
 )
 from gaavoid_cosim.controllers.speed import SpeedConfig
+from gaavoid_cosim.reports.control_common import (
+    metrics_dict,
+    png,
+    replay_metrics,
+    tracking_metrics,
+)
 from gaavoid_cosim.reports.document import ReportDocument
 
 __all__ = [
@@ -76,7 +84,7 @@ class RobustReportConfig:
     n_theta : int
         Frequency grid of the box evaluations.
     design_rates : tuple of float
-        Frame rates (Hz) for which a certified box is designed besides 30 Hz.
+        Frame rates (Hz) for which a gain set is designed besides 30 Hz.
     lyapunov_steps : int
         Bisection steps of the Lyapunov decay factor (0: certify ``rho = 0.9999``).
     certify_samples : int
@@ -150,6 +158,7 @@ class RobustAnalysis:
 
     config: RobustReportConfig
     validity: dict[str, Any]
+    validity_domain: dict[str, Any]
     large_steps: list[saturation.LargeStep]
     circle: list[dict[str, Any]]
     windup: dict[str, Any]
@@ -169,6 +178,7 @@ class RobustAnalysis:
         return {
             "config": asdict(self.config),
             "validity": self.validity,
+            "validity_domain": self.validity_domain,
             "large_steps": [s.summary() for s in self.large_steps],
             "circle": self.circle,
             "windup": self.windup,
@@ -229,7 +239,7 @@ def _circle_row(name: str, gains: Sequence[float], speed: SpeedConfig, box_pts) 
         "stable": cc.stable,
         "min_real": cc.min_real,
         "min_real_frequency": cc.min_real_frequency,
-        "global_pass": cc.global_pass,
+        "every_k1_pass": cc.every_k1_pass,
         "k1": cc.k1,
         "overload": cc.overload,
         "box_points": len(box_pts),
@@ -239,6 +249,55 @@ def _circle_row(name: str, gains: Sequence[float], speed: SpeedConfig, box_pts) 
         "limit_cycles": [asdict(x) for x in lcs],
         "linear_step_up": saturation.linear_validity(linear.with_gains(speed, *gains), lin).step_up,
         "df_level": float(level),
+    }
+
+
+def _projected_run(cfg_run: Any) -> tuple[Any, Any]:
+    """One co-simulation with the projected law: ``(result, stack config)``."""
+    from gaavoid_cosim.experiments.runner import run
+
+    res = run(cfg_run)
+    if res.error:
+        raise RuntimeError(f"co-simulation seed {cfg_run.seed} (projected): {res.error}")
+    return res, cfg_run.stack_config(res.scenario.run.frame_rate)
+
+
+def _validity_domain(
+    speed: SpeedConfig, rc: RobustReportConfig, speeds: Sequence[float]
+) -> dict[str, Any]:
+    """Smallest 'largest linear step up' over the plant box's corners and ``speeds``.
+
+    Corners of mass, wheel radius, viscous loss and rolling resistance (the
+    last two move the equilibrium torque, hence the headroom); steps from the
+    equilibrium at each speed (m/s); no latency.
+    """
+    from plant_models.reference import ReferencePlantParams
+
+    b = rc.box
+    worst: tuple[float, dict[str, float]] | None = None
+    for v0, m, rw, bv, crr in itertools.product(
+        sorted(set(speeds)), b.mass, b.wheel_radius, b.viscous_loss, b.rolling_resistance
+    ):
+        params = ReferencePlantParams(m=m, r_w=rw, b_v=bv, c_rr=crr)
+        up = saturation.linear_validity(speed, linear.linearise_casadi(v0, params)).step_up
+        if worst is None or up < worst[0]:
+            worst = (
+                up,
+                {
+                    "v0": v0,
+                    "mass": m,
+                    "wheel_radius": rw,
+                    "viscous_loss": bv,
+                    "rolling_resistance": crr,
+                },
+            )
+    assert worst is not None
+    return {
+        "v0": rc.large_step_speed,
+        "speeds": sorted(set(speeds)),
+        "box_corner_step_up": worst[0],
+        "box_corner": worst[1],
+        "gains": {},
     }
 
 
@@ -372,11 +431,11 @@ def _rate_curves(gains: Sequence[float], cfg: RobustReportConfig) -> dict[str, l
     ms_rate = []
     for r in rates:
         b = replace(pbox, frame_rate=(r, r), latency=(0.0, 0.0))
-        ms_rate.append(robust.robust_margins(gains, b, n_theta=600).ms_max)
+        ms_rate.append(robust.robust_margins(gains, b, n_theta=300).ms_max)
     ms_lat = []
     for lam in lats:
         b = replace(pbox, latency=(float(lam), float(lam)))
-        ms_lat.append(robust.robust_margins(gains, b, n_theta=600).ms_max)
+        ms_lat.append(robust.robust_margins(gains, b, n_theta=300).ms_max)
     return {"rates": rates, "ms_by_rate": ms_rate, "latencies": lats, "ms_by_latency": ms_lat}
 
 
@@ -395,7 +454,7 @@ def _box_worst_series(
         key = (round(float(kp[i]), 9), round(float(ki[i]), 9), round(float(kd[i]), 9))
         val = cache.get(key)
         if val is None:
-            val = cache[key] = robust.robust_margins(key, pts, n_theta=500).ms_max
+            val = cache[key] = robust.robust_margins(key, pts, n_theta=300).ms_max
         out[j] = val
     return t[idx], out
 
@@ -451,6 +510,7 @@ def analyse_robustness(
     plant: Any,
     pairs: Sequence[Any],
     say: Callable[[str], None] = lambda s: None,
+    ex: Any = None,
 ) -> RobustAnalysis:
     """Saturation, robust margins, the projected law and Eq. 10-11 (see the module docstring).
 
@@ -466,13 +526,14 @@ def analyse_robustness(
         The fixed and MIT-rule co-simulations, one per seed.
     say : callable
         Progress printer.
+    ex : Executor, optional
+        Runs the projected law's co-simulations (default: in this process).
     """
     import time
 
     from gaavoid_cosim.experiments.config import RunConfig
+    from gaavoid_cosim.experiments.executor import Executor
     from gaavoid_cosim.experiments.metrics import compute_metrics
-    from gaavoid_cosim.experiments.runner import run
-    from gaavoid_cosim.reports.control import _metrics_dict, _replay_metrics, tracking_metrics
 
     rc: RobustReportConfig = config.robust
     timings: dict[str, float] = {}
@@ -484,6 +545,9 @@ def analyse_robustness(
         f"{v0:g}": asdict(saturation.linear_validity(speed, linear.linearise_casadi(v0)))
         for v0 in sorted({config.nominal_speed, rc.large_step_speed})
     }
+    validity_domain = _validity_domain(
+        speed, rc, (*config.speed_band, rc.large_step_speed, config.nominal_speed)
+    )
     large = saturation.cosim_large_steps(
         plant,
         speed,
@@ -506,12 +570,12 @@ def analyse_robustness(
                 name = f"MIT box corner {'lh'[i]}{'lh'[j]}{'lh'[k]}"
                 circle.append(_circle_row(name, (kp, ki, kd), speed, box_pts))
     for v in CERTIFIED_30HZ.vertices():
-        circle.append(_circle_row("certified box corner", tuple(v), speed, box_pts))
+        circle.append(_circle_row("Theta corner", tuple(v), speed, box_pts))
     load = _load_disturbance(speed, linear.linearise_casadi(config.nominal_speed))
     # a corner that fails on the nominal plant and does reach the torque limit in the
     # speed range; else one that fails on a plant of the box
-    nominal_fail = [c for c in circle if not c["global_pass"] and c["linear_step_up"] < 3.5]
-    box_fail = [c for c in circle if c["box_pass"] < c["box_points"] and c["global_pass"]]
+    nominal_fail = [c for c in circle if not c["every_k1_pass"] and c["linear_step_up"] < 3.5]
+    box_fail = [c for c in circle if c["box_pass"] < c["box_points"] and c["every_k1_pass"]]
     windup: dict[str, Any] = {}
     if nominal_fail:
         windup = _windup(speed, nominal_fail[0], rc.windup_duration)
@@ -523,28 +587,33 @@ def analyse_robustness(
     # ---- 3a. the projected law's runs (needed for its gain sets in the table)
     t1 = time.perf_counter()
     laws: dict[str, Any] = {"seeds": [p.seed for p in pairs]}
-    proj_runs = []
-    for p in pairs:
-        say(f"co-simulating seed {p.seed} with the projected law")
-        cfg_run = RunConfig(
-            scenario=config.scenario,
-            seed=p.seed,
-            period=config.period,
-            weights=config.weights,
-            pid="projected",
-            plant=config.plant,
-            duration=config.duration,
+    say("co-simulating the seeds with the projected law")
+    tasks = [
+        (
+            RunConfig(
+                scenario=config.scenario,
+                seed=p.seed,
+                period=config.period,
+                weights=config.weights,
+                pid="projected",
+                plant=config.plant,
+                duration=config.duration,
+            ),
         )
-        res = run(cfg_run)
-        if res.error:
-            raise RuntimeError(f"co-simulation seed {p.seed} (projected): {res.error}")
-        stack = cfg_run.stack_config(res.scenario.run.frame_rate)
-        proj_runs.append((res, stack))
+        for p in pairs
+    ]
+    proj_runs = list((ex or Executor()).imap(_projected_run, tasks))
     if proj_runs:
         finals = np.array([[r.log[k][-1] for k in ("kp", "ki", "kd")] for r, _ in proj_runs])
         gain_sets["projected, median final"] = _triple(np.median(finals, axis=0))
-    cert_worst, cert_at, _ = robust.gain_set_worst_ms(CERTIFIED_30HZ, rc.plant_box, 5, 600)
-    gain_sets["certified box, worst grid gains"] = cert_at
+    lin_v = linear.linearise_casadi(rc.large_step_speed)
+    validity_domain["gains"] = {
+        name: saturation.linear_validity(linear.with_gains(speed, *g), lin_v).step_up
+        for name, g in gain_sets.items()
+    }
+    cert_grid = robust.gain_set_worst_ms(CERTIFIED_30HZ, rc.plant_box, 5)
+    cert_at = cert_grid[1]
+    gain_sets["Theta, worst grid gains"] = cert_at
     timings["projected_runs"] = time.perf_counter() - t1
 
     # ---- 2. robust margins
@@ -558,16 +627,27 @@ def analyse_robustness(
     say("certifying the projected law's gain box (grid, samples, LMI)")
     t3 = time.perf_counter()
     cert = robust.certify_gain_set(
-        CERTIFIED_30HZ, rc.plant_box, MS_TARGET, n=5, samples=rc.certify_samples, lyapunov=False
-    )
-    lyap = robust.common_lyapunov(
         CERTIFIED_30HZ,
         rc.plant_box,
-        rho=None if rc.lyapunov_steps else 0.9999,
-        steps=rc.lyapunov_steps,
+        MS_TARGET,
+        n=5,
+        samples=rc.certify_samples,
+        lyapunov=False,
+        grid_worst=cert_grid,
     )
-    cert["lyapunov"] = lyap.summary()
-    cert["certified"] = bool(cert["certified"] and lyap.feasible)
+    lmi = robust.lmi_available()
+    if lmi:
+        lyap = robust.common_lyapunov(
+            CERTIFIED_30HZ,
+            rc.plant_box,
+            rho=None if rc.lyapunov_steps else 0.9999,
+            steps=rc.lyapunov_steps,
+        )
+        cert["lyapunov"] = lyap.summary()
+        cert["certified"] = bool(cert["certified"] and lyap.feasible)
+    else:
+        say("cvxpy is not installed: skipping the LMI certificates (extra 'lmi')")
+        cert["lyapunov"] = None
     switching = _switching_check(CERTIFIED_30HZ, rc.plant_box)
     designed = []
     for rate in rc.design_rates:
@@ -578,9 +658,16 @@ def analyse_robustness(
         else:
             gs, row["scale"] = found
             b = rc.box.with_timing(rate, 0.1)
-            ms, at, where = robust.gain_set_worst_ms(gs, b, 5, 600)
-            lf = robust.common_lyapunov(
-                gs, b, rho=None if rc.lyapunov_steps else 0.9999, steps=min(rc.lyapunov_steps, 3)
+            ms, at, where = robust.gain_set_worst_ms(gs, b, 5)
+            lf = (
+                robust.common_lyapunov(
+                    gs,
+                    b,
+                    rho=None if rc.lyapunov_steps else 0.9999,
+                    steps=min(rc.lyapunov_steps, 3),
+                ).summary()
+                if lmi
+                else None
             )
             row.update(
                 kp=list(gs.kp),
@@ -588,7 +675,7 @@ def analyse_robustness(
                 kd=list(gs.kd),
                 ms=ms,
                 ms_gains=list(at),
-                lyapunov=lf.summary(),
+                lyapunov=lf,
             )
         designed.append(row)
     timings["certify"] = time.perf_counter() - t3
@@ -604,9 +691,9 @@ def analyse_robustness(
         nl_err = []
         for p, (res, stack) in zip(pairs, proj_runs, strict=True):
             m = compute_metrics(res.log, res.scenario, res.goal_time)
-            pm = _metrics_dict(m, tracking_metrics(res.log, stack.speed))
+            pm = metrics_dict(m, tracking_metrics(res.log, stack.speed))
             rep = linear.replay_log(p.fixed.log, stack.speed, stack.steering)
-            pm.update({f"replay_{k}": v for k, v in _replay_metrics(rep, h).items()})
+            pm.update({f"replay_{k}": v for k, v in replay_metrics(rep, h).items()})
             own = linear.replay_log(res.log, stack.speed, stack.steering)
             nl_err.append(
                 {
@@ -704,6 +791,7 @@ def analyse_robustness(
     return RobustAnalysis(
         config=rc,
         validity=validity,
+        validity_domain=validity_domain,
         large_steps=large,
         circle=circle,
         windup=windup,
@@ -832,12 +920,6 @@ def _fmt(x: Any, digits: int = 3) -> str:
 _COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#17becf")
 
 
-def _png(fig: Any) -> bytes:
-    from gaavoid_cosim.reports.control import _png as png
-
-    return png(fig)
-
-
 def _fig_large_steps(an: RobustAnalysis) -> bytes:
     import matplotlib.pyplot as plt
 
@@ -871,7 +953,7 @@ def _fig_large_steps(an: RobustAnalysis) -> bytes:
     ax.set_title("Reference steps with the torque limits on (dotted: nonlinear loop model)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7.5, loc="lower right")
-    return _png(fig)
+    return png(fig)
 
 
 def _fig_circle(an: RobustAnalysis, speed: SpeedConfig) -> bytes:
@@ -880,7 +962,7 @@ def _fig_circle(an: RobustAnalysis, speed: SpeedConfig) -> bytes:
     fig, axes = plt.subplots(1, 2, figsize=(12, 5))
     lin = linear.linearise_casadi(2.0)
     picks = [c for c in an.circle if c["name"] in ("fixed (Table 4)", "MIT rule, median final")]
-    fails = [c for c in an.circle if not c["global_pass"]][:2]
+    fails = [c for c in an.circle if not c["every_k1_pass"]][:2]
     for ax, rows, title, lim in (
         (axes[0], picks, "passing loops: Re L > -1 everywhere", (-3, 1.5, -2.5, 1.5)),
         (
@@ -896,10 +978,10 @@ def _fig_circle(an: RobustAnalysis, speed: SpeedConfig) -> bytes:
             lv = loop.loop_response(w)
             g = tuple(round(x, 3) for x in c["gains"])
             lab = f"{c['name']} {g}: min Re L {_fmt(c['min_real'])}"
-            if not c["global_pass"]:
+            if not c["every_k1_pass"]:
                 lab += f", passes for sector [{_fmt(c['k1'])}, 1]"
             ax.plot(lv.real, lv.imag, color=_COLORS[i], label=lab)
-            if not c["global_pass"] and math.isfinite(c["k1"]) and c["k1"] < 1:
+            if not c["every_k1_pass"] and math.isfinite(c["k1"]) and c["k1"] < 1:
                 k1 = c["k1"]
                 th = np.linspace(0, 2 * np.pi, 400)
                 cc, rr = -0.5 * (1 / k1 + 1), 0.5 * (1 / k1 - 1)
@@ -918,7 +1000,7 @@ def _fig_circle(an: RobustAnalysis, speed: SpeedConfig) -> bytes:
         "the disk of the smallest passing sector (dashed)",
         fontsize=10,
     )
-    return _png(fig)
+    return png(fig)
 
 
 def _fig_robust(an: RobustAnalysis) -> bytes:
@@ -956,7 +1038,7 @@ def _fig_robust(an: RobustAnalysis) -> bytes:
     axes[2].legend(fontsize=7)
     axes[2].grid(alpha=0.3, which="both", axis="y")
     fig.suptitle("Robustness over the uncertainty box (dotted: Ms = 2)")
-    return _png(fig)
+    return png(fig)
 
 
 def _fig_laws(an: RobustAnalysis) -> bytes:
@@ -965,7 +1047,7 @@ def _fig_laws(an: RobustAnalysis) -> bytes:
 
     fig, axes = plt.subplots(4, 1, figsize=(10, 10), sharex=True)
     colors = {"fixed": _COLORS[0], "mit": _COLORS[1], "projected": _COLORS[2]}
-    labels = {"fixed": "fixed (Table 4)", "mit": "MIT rule", "projected": "projected (certified)"}
+    labels = {"fixed": "fixed (Table 4)", "mit": "MIT rule", "projected": "projected (on Theta)"}
     seen = set()
     for s in an.laws.get("series", []):
         law = s["law"]
@@ -995,7 +1077,7 @@ def _fig_laws(an: RobustAnalysis) -> bytes:
     axes[0].legend(fontsize=7)
     axes[3].legend(fontsize=7)
     axes[0].set_title("Gains and margins over time, every seed: fixed, MIT rule, projected law")
-    return _png(fig)
+    return png(fig)
 
 
 def _fig_eq10(an: RobustAnalysis) -> bytes:
@@ -1024,7 +1106,7 @@ def _fig_eq10(an: RobustAnalysis) -> bytes:
         f"Eq. 10-11 as printed (nonlinear loop, gains unbounded; {an.eq10['source']})",
         fontsize=10,
     )
-    return _png(fig)
+    return png(fig)
 
 
 # ================================================================================ document
@@ -1038,10 +1120,13 @@ def verdict_lines(an: RobustAnalysis) -> list[str]:
     if v is not None and big is not None:
         out.append(
             f"Saturation (section 8): the linear step metrics hold for steps up to "
-            f"{_fmt(v['step_up'], 3)} m/s (the first frame asks {_fmt(v['first_frame'], 4)} N.m "
-            f"per m/s against {v['u_max']:g} N.m); a {big.dv:g} m/s step saturates "
+            f"{_fmt(v['step_up'], 3)} m/s, for Table 4's gains on the nominal plant stepping "
+            f"from the equilibrium at {an.config.large_step_speed:g} m/s (the first frame asks "
+            f"{_fmt(v['first_frame'], 4)} N.m per m/s against {v['u_max']:g} N.m); "
+            + _validity_domain_text(an)
+            + f"; a {big.dv:g} m/s step saturates "
             f"{big.saturated_frames} frames and rises in {_fmt(big.rise_cosim, 3)} s, not "
-            f"{_fmt(big.rise_linear, 3)} s."
+            f"{_fmt(big.rise_linear, 3)} s (co-simulated)."
         )
     names = list(an.gain_sets)
     parts = []
@@ -1080,6 +1165,25 @@ def verdict_lines(an: RobustAnalysis) -> list[str]:
             f"{_fmt(e['first_unstable_time'], 3)} s."
         )
     return out
+
+
+def _validity_domain_text(an: RobustAnalysis) -> str:
+    d = an.validity_domain
+    if not d:
+        return "other plants and gains not computed"
+    corner = d["box_corner"]
+    parts = [
+        f"{_fmt(d['box_corner_step_up'], 3)} m/s at the worst corner of the plant box over "
+        f"steps from {min(d['speeds']):g}-{max(d['speeds']):g} m/s ({corner['mass']:g} kg, "
+        f"{corner['wheel_radius']:g} m, {corner['viscous_loss']:g} N.s/m, c_rr "
+        f"{corner['rolling_resistance']:g}, from {corner['v0']:g} m/s)"
+    ]
+    for name, up in d.get("gains", {}).items():
+        if name != "fixed (Table 4)":
+            parts.append(
+                f"{_fmt(up, 3)} m/s for the gains '{name}' (nominal plant, from {d['v0']:g} m/s)"
+            )
+    return "; ".join(parts)
 
 
 def write_sections(doc: ReportDocument, an: RobustAnalysis, speed: SpeedConfig, start: int) -> int:
@@ -1130,6 +1234,12 @@ def _saturation_section(doc: ReportDocument, an: RobustAnalysis, speed: SpeedCon
         rows,
     )
     doc.p(
+        "Domain of these limits: Table 4's gains, the nominal plant, a step from the "
+        "equilibrium (any state away from it, or an earlier saturation, changes them). "
+        "Elsewhere, from the same speed: " + _validity_domain_text(an) + ". Of the first "
+        "frame's torque per m/s, Kd/(T_f + h) is the derivative kick."
+    )
+    doc.p(
         "Large steps co-simulated with the limits on (speed PID alone, FMU plant, from "
         f"{rc_speed(an):g} m/s), normalised by the step, beside the linear prediction; the "
         "nonlinear loop model (control.nlsys) repeats every run."
@@ -1163,13 +1273,23 @@ def _saturation_section(doc: ReportDocument, an: RobustAnalysis, speed: SpeedCon
     )
     doc.p(
         "Circle criterion (discrete, sector [k1, 1] of the saturation around the equilibrium, "
-        "PID linear with its integrator running: exact for anti_windup='none'; for the "
+        "PID linear with its integrator running: it models anti_windup='none'; for the "
         "conditional anti-windup it checks the unmodified integrator, not the switched one). "
-        "'global' = Re L > -1 at every frequency with the nominal loop stable: absolute "
-        "stability for any depth of saturation. Otherwise the smallest passing k1 covers "
-        "commands up to 1/k1 times the limit. 'plant box' = points of the plant box (30 Hz) "
-        "where Re L > -1 holds. Describing function: predicted limit cycles where L crosses "
-        "the negative real axis left of -1 (symmetric saturation at the smaller headroom)."
+        "What it proves, and what it does not. For a sector [k1, 1] with k1 > 0 the "
+        "criterion proves absolute stability for every nonlinearity in that sector. The "
+        "saturation lies in [k1, 1] only while the command stays below 1/k1 times the "
+        "torque headroom, so for the saturated loop the result is regional, and this report "
+        "computes no region of attraction (no invariant set that keeps the command there): "
+        "it is not a stability statement for large steps. The sector [0, 1] (k1 -> 0) "
+        "contains psi = 0, the deepest saturation, which leaves the integrator open: every "
+        "loop here has an integrator, so no loop passes for [0, 1] and no result below is "
+        "global. Column 'Re L > -1': the curve avoids every disk D(-1/k1, -1), i.e. the "
+        "criterion passes for every k1 > 0, each of them still regional. Re L is evaluated "
+        "in factored form, and its infimum includes the exact limit w -> 0 (frequency 0 in "
+        "the table). 'plant box' = points of the plant box (30 Hz) where Re L > -1 holds. "
+        "Describing function (an approximation, not a proof): predicted limit cycles where "
+        "L crosses the negative real axis left of -1 (symmetric saturation at the smaller "
+        "headroom)."
     )
     doc.table(
         [
@@ -1178,7 +1298,7 @@ def _saturation_section(doc: ReportDocument, an: RobustAnalysis, speed: SpeedCon
             "linear step up (m/s)",
             "min Re L (nominal)",
             "at (rad/s)",
-            "global pass",
+            "Re L > -1 (every k1 > 0)",
             "smallest k1 / overload",
             "plant box: pass",
             "plant box: min Re L",
@@ -1191,8 +1311,10 @@ def _saturation_section(doc: ReportDocument, an: RobustAnalysis, speed: SpeedCon
                 _fmt(c["linear_step_up"], 3),
                 _fmt(c["min_real"], 4),
                 _fmt(c["min_real_frequency"], 3),
-                "yes" if c["global_pass"] else "NO",
-                "-" if c["global_pass"] else f"{_fmt(c['k1'], 3)} / {_fmt(c['overload'], 3)}x",
+                "yes" if c["every_k1_pass"] else "NO",
+                "any > 0"
+                if c["every_k1_pass"]
+                else f"{_fmt(c['k1'], 3)} / {_fmt(c['overload'], 3)}x",
                 f"{c['box_pass']}/{c['box_points']}",
                 _fmt(c["box_min_real"], 4),
                 "none"
@@ -1210,7 +1332,7 @@ def _saturation_section(doc: ReportDocument, an: RobustAnalysis, speed: SpeedCon
         _fig_circle(an, speed),
         "Nyquist curves against the circle criterion's line Re L = -1.",
     )
-    fails = [c for c in an.circle if not c["global_pass"]]
+    fails = [c for c in an.circle if not c["every_k1_pass"]]
     if fails:
         doc.p(
             "Nominal failures: "
@@ -1224,7 +1346,7 @@ def _saturation_section(doc: ReportDocument, an: RobustAnalysis, speed: SpeedCon
                 )
                 for c in fails
             )
-            + ". Over the plant box the criterion fails wherever Ki/Kp exceeds about the loss "
+            + ". Over the plant box Re L > -1 fails wherever Ki/Kp exceeds about the loss "
             "pole |a| = b_v/m_eff (low losses, heavy robot), Table 4 and the MIT rule's gains "
             "included (column 'plant box: pass')."
         )
@@ -1246,10 +1368,11 @@ def _saturation_section(doc: ReportDocument, an: RobustAnalysis, speed: SpeedCon
             f"{_fmt(nw['mid_peak_to_peak'], 3)} -> {_fmt(nw['tail_peak_to_peak'], 3)} / "
             f"{_fmt(li['mid_peak_to_peak'], 3)} -> {_fmt(li['tail_peak_to_peak'], 3)} m/s. "
             + (
-                "The oscillation decays: no limit cycle, as the describing function predicts "
-                "(none for any row). Saturation makes this corner overshoot more and settle "
-                "more slowly than its linear loop, with or without anti-windup; the criterion is "
-                "sufficient only, and its failure marks where saturation is not proven harmless."
+                "The oscillation decays in this run: no limit cycle, as the describing "
+                "function predicts (none for any row); one run, measured, not a proof. "
+                "Saturation makes this corner overshoot more and settle more slowly than its "
+                "linear loop, with or without anti-windup; the criterion is sufficient only, "
+                "and its failure marks where saturation is not proven harmless."
                 if w["decaying"]
                 else "The oscillation does NOT decay within the run: the describing function "
                 "predicts no limit cycle here, so the two checks disagree."
@@ -1268,8 +1391,8 @@ def _robust_section(doc: ReportDocument, an: RobustAnalysis, n: int) -> None:
         "The box (grid points in the last column). Mass, wheel radius and losses are what the "
         "controller cannot know; the latency is the delay of the torque after its frame; frame "
         "rate and T_f are the controller's own settings, in the box because the paper gives "
-        "neither: a fixed gain set is judged over them ('full box'), the projected law is "
-        "certified per timing ('plant box' = the plant ranges and the latency at 30 Hz, "
+        "neither: a fixed gain set is measured over them ('full box'), the projected law is "
+        "checked per timing ('plant box' = the plant ranges and the latency at 30 Hz, "
         "T_f 0.1 s). Rolling resistance only moves the equilibrium torque u0."
     )
     doc.table(["quantity", "range", "grid"], [list(r) for r in rc.box.describe()])
@@ -1372,7 +1495,7 @@ def _robust_section(doc: ReportDocument, an: RobustAnalysis, n: int) -> None:
 
 
 def _law_section(doc: ReportDocument, an: RobustAnalysis, speed: SpeedConfig, n: int) -> None:
-    doc.h(2, f"{n}. An adaptive law with a guarantee: projected normalised gradient")
+    doc.h(2, f"{n}. An adaptive law on a checked gain set: projected normalised gradient")
     pc = ProjectedGradientConfig()
     gs = CERTIFIED_30HZ
     doc.p(
@@ -1386,10 +1509,13 @@ def _law_section(doc: ReportDocument, an: RobustAnalysis, speed: SpeedConfig, n:
         "a stable set; Lyapunov-based MRAC needs a reference model and a plant of known "
         "relative degree and sign of b, and replaces the paper's PID structure. Projection "
         "keeps the PID and makes the set, not the law, carry the robustness, and the set can "
-        "be checked before a run."
+        "be checked before a run. What follows says, claim by claim, how strong each check is "
+        "(proof, certificate at grid points, or measurement); the claims table at the top "
+        "gives the same in one place."
     )
+    rc = an.config
     cert = an.certificate
-    ly = cert["lyapunov"]
+    ly = cert.get("lyapunov")
     start = gs.project((speed.kp, speed.ki, speed.kd))
     sw = an.switching
     bound = _fmt(an.laws.get("step_bound_per_mps", math.nan), 3)
@@ -1399,45 +1525,75 @@ def _law_section(doc: ReportDocument, an: RobustAnalysis, speed: SpeedConfig, n:
         f"{where.get('mass', math.nan):g} kg, {where.get('wheel_radius', math.nan):g} m, "
         f"{where.get('viscous_loss', math.nan):g} N.s/m, {where.get('latency', math.nan):g} frame"
     )
-    lyap = "feasible at every point" if ly["feasible"] else f"NOT feasible at {ly['failed']}"
-    doc.items(
-        [
-            "Guarantee 1 (set): the gains are in Theta at every frame, the first included "
-            f"(Table 4 is projected to ({start[0]:g}, {start[1]:g}, {start[2]:g})).",
-            "Guarantee 2 (rate): ||(K_t - K_{t-1})/sigma|| <= gamma |e^a| / (2 sqrt c) = "
-            f"{bound} per m/s of error, whatever the regressor (x/(c + x^2) <= 1/(2 sqrt c)).",
-            "Guarantee 3 (robust Ms): over a 5^3 grid of Theta times the plant box, worst Ms "
-            f"{_fmt(cert['ms_grid'], 4)} at gains {grid_gains}, plant {plant}; "
-            f"{cert['samples']} seeded random (gains, plant) samples refined with "
-            f"loops.loop_margins: worst {_fmt(cert['ms_sample'], 4)} (limit {MS_TARGET:g}).",
-            "Guarantee 4 (stability while the gains move): the loop matrix is affine in each of "
-            "b, Kp, Ki, Kd, so a quadratic Lyapunov function that decreases at the 16 vertices "
-            "(8 gain corners x the extremes of b) decreases on their convex hull. Solved with "
-            f"cvxpy ({ly['solver']}) at each of {ly['groups']} grid points of (loss pole a, "
-            f"latency): {lyap}; certified decay V_(k+1) <= rho^2 V_k with rho = "
-            f"{_fmt(ly['rho'], 7)} (rho^2 rechecked with numpy eigenvalues: "
-            f"{_fmt(ly['max_check'], 8)}), condition number of P up to "
-            f"{_fmt(ly['condition'], 3)}. So the unsaturated loop is exponentially stable for "
-            "any gain sequence in Theta, jumping every frame if it likes: no slow-adaptation "
-            "assumption. Cross-check: gains jumping between random vertices every frame for "
-            f"{sw['frames']} frames, {sw['runs']} runs at the light and heavy corners: the "
-            f"state's norm never grew beyond {_fmt(sw['peak_growth_max'], 3)} times its start "
-            f"and ended at {_fmt(sw['final_ratio_max'], 3)} of it.",
-            "Domain: the linear loop (torque inside its limits; the law takes no step after a "
-            "saturated or overridden frame), the plant box at 30 Hz, T_f 0.1 s, the latency "
-            "grid (0, 1/4, ..., 1 frame; b is covered exactly, the loss pole and latency on a "
-            "grid). Theta is not a tracking optimum: Kp above 32 or Kd above 1 breaks Ms <= 2 "
-            "at the light corner with one frame of latency; Kp below 16 with Ki up to 2 admits "
-            "no common Lyapunov function; Ki below 0.4 makes the slow pole too slow for the LMI "
-            "at the margin used.",
-        ]
+    box = rc.plant_box
+    grid_text = (
+        f"{box.points}^3 plant grid (mass {box.mass[0]:g}-{box.mass[1]:g} kg, wheel radius "
+        f"{box.wheel_radius[0]:g}-{box.wheel_radius[1]:g} m, losses {box.viscous_loss[0]:g}-"
+        f"{box.viscous_loss[1]:g} N.s/m) x {box.latency_points} latencies "
+        f"{box.latency[0]:g}-{box.latency[1]:g} frame, 30 Hz, T_f 0.1 s"
     )
+    items = [
+        "Proof 1 (set): the gains are in Theta at every frame, the first included "
+        f"(Table 4 is projected to ({start[0]:g}, {start[1]:g}, {start[2]:g})). Domain: every "
+        "run of the law, by construction of the projection.",
+        "Proof 2 (rate): ||(K_t - K_{t-1})/sigma|| <= gamma |e^a| / (2 sqrt c) = "
+        f"{bound} per m/s of error, whatever the regressor (x/(c + x^2) <= 1/(2 sqrt c)).",
+        "Measurement 3 (robust Ms <= 2), not a proof: measured on a 5^3 grid of Theta times "
+        f"the {grid_text}: worst Ms {_fmt(cert['ms_grid'], 4)} at gains {grid_gains}, plant "
+        f"{plant}; {cert['samples']} seeded random (gains, plant) samples refined with "
+        f"loops.loop_margins: worst {_fmt(cert['ms_sample'], 4)} (limit {MS_TARGET:g}). Between "
+        "grid points and samples nothing is bounded.",
+    ]
+    if ly is None:
+        items.append(
+            "Certificate 4 (Lyapunov, the LMI): skipped, cvxpy is not installed "
+            "(pip install 'gaavoid-cosim[lmi]' adds it)."
+        )
+    else:
+        lyap = (
+            "feasible at every grid point" if ly["feasible"] else f"NOT feasible at {ly['failed']}"
+        )
+        items.append(
+            "Certificate 4 (Lyapunov, a certified numerical bound at grid points only): the "
+            "loop matrix is affine in each of b, Kp, Ki, Kd, so a quadratic Lyapunov function "
+            "that decreases at the 16 vertices (8 gain corners x the extremes of b) decreases "
+            "on their convex hull. Solved with "
+            f"cvxpy ({ly['solver']}) separately at each of {ly['groups']} grid points of (loss "
+            f"pole a, latency), one P per point: {lyap}; decay V_(k+1) <= rho^2 V_k with rho = "
+            f"{_fmt(ly['rho'], 7)} per frame (rho^2 rechecked with numpy eigenvalues: "
+            f"{_fmt(ly['max_check'], 8)}). In the run's own time scale: a time constant "
+            f"-h/ln(rho) = {_fmt(ly.get('time_constant'), 3)} s, against {_run_lengths(an)}, and "
+            f"cond(P) up to {_fmt(ly['condition'], 3)}, so the state may first grow by up to "
+            f"sqrt(cond P) = {_fmt(ly.get('transient_bound'), 3)} times (scaled states). What "
+            "it covers: the unsaturated linear loop, at those grid points of (a, latency), for "
+            "any gain sequence in Theta, jumping every frame if it likes (b anywhere in its "
+            "range). What it does not: values of a and of the latency between grid points (a "
+            "P found at one latency need not hold at the next), saturation (with one frame of "
+            "latency only the unsaturated sector is feasible), and tracking: with a nonzero set "
+            "point the integrator's equilibrium moves when Ki changes, so the certificate "
+            "bounds the error while the gains move; it does not prove convergence to the set "
+            "point. Cross-check (measured): gains jumping between random vertices every frame "
+            f"for {sw['frames']} frames, {sw['runs']} runs at the light and heavy corners: the "
+            f"state's norm never grew beyond {_fmt(sw['peak_growth_max'], 3)} times its start "
+            f"and ended at {_fmt(sw['final_ratio_max'], 3)} of it."
+        )
+    items.append(
+        "Domain of all four: the linear loop (torque inside its limits; the law takes no step "
+        "after a saturated or overridden frame), the plant box at 30 Hz, T_f 0.1 s, the latency "
+        "grid (0, 1/4, ..., 1 frame; b is covered exactly, the loss pole and latency on a "
+        "grid). Theta is not a tracking optimum: Kp above 32 or Kd above 1 breaks Ms <= 2 "
+        "at the light corner with one frame of latency (measured); Kp below 16 with Ki up to 2 "
+        "admits no common Lyapunov function at some grid point; Ki below 0.4 makes the slow "
+        "pole too slow for the LMI at the margin used."
+    )
+    doc.items(items)
     if an.designed:
         doc.p(
             "Boxes for other frame rates (design_gain_set: the 30 Hz box with every bound "
-            "multiplied by the largest factor whose grid worst Ms over the plant box at that "
-            "rate stays <= 2; T_f 0.1 s; the LMI solved again at that rate). So at every frame "
-            "rate of the box the law has a certified set of its own:"
+            "multiplied by the largest factor whose worst Ms over a 3^3 gain grid and the plant "
+            "grid at that rate stays <= 2 (measured); T_f 0.1 s; the LMI solved again at that "
+            "rate, at the same grid points of (a, latency)). So each of these frame rates has "
+            "a gain set of its own, checked the same way as the 30 Hz one:"
         )
         doc.table(
             ["frame rate (Hz)", "factor", "Kp", "Ki", "Kd", "worst Ms (grid)", "Lyapunov (rho)"],
@@ -1450,9 +1606,11 @@ def _law_section(doc: ReportDocument, an: RobustAnalysis, speed: SpeedConfig, n:
                     tuple(round(x, 3) for x in d["kd"]) if d["kp"] else "-",
                     _fmt(d.get("ms"), 4),
                     ("feasible, " + _fmt(d["lyapunov"]["rho"], 7))
-                    if d.get("lyapunov", {}).get("feasible")
+                    if (d.get("lyapunov") or {}).get("feasible")
                     else "not feasible"
                     if d.get("lyapunov")
+                    else "skipped (no cvxpy)"
+                    if d.get("kp")
                     else "-",
                 ]
                 for d in an.designed
@@ -1546,6 +1704,18 @@ def _law_section(doc: ReportDocument, an: RobustAnalysis, speed: SpeedConfig, n:
         "Kp and Kd along the runs, the frozen-gain Ms on the nominal plant, and the worst "
         "Ms over the plant box per frame.",
     )
+
+
+def _run_lengths(an: RobustAnalysis) -> str:
+    """'runs of a-b s' from the co-simulated runs of the comparison."""
+    ends = [
+        float(s["t_all"][-1])
+        for s in an.laws.get("series", [])
+        if s.get("law") in ("fixed", "mit", "projected") and len(s.get("t_all", ())) > 0
+    ]
+    if not ends:
+        return "the co-simulated runs"
+    return f"co-simulated runs of {min(ends):.3g}-{max(ends):.3g} s"
 
 
 def _gains_final(laws: dict[str, Any], seed: int, law: str) -> str:
