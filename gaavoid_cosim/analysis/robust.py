@@ -253,11 +253,13 @@ class PlantPoint:
     derivative_time_constant: float
     a: float = field(init=False)
     b: float = field(init=False)
+    _coefficients: tuple[float, float, float, int] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         m_eff = self.mass + 4.0 * _NOMINAL.J_w / self.wheel_radius**2
         object.__setattr__(self, "a", -self.viscous_loss / m_eff)
         object.__setattr__(self, "b", 1.0 / (self.wheel_radius * m_eff))
+        object.__setattr__(self, "_coefficients", self._discretise())
 
     @property
     def h(self) -> float:
@@ -266,6 +268,9 @@ class PlantPoint:
 
     def coefficients(self) -> tuple[float, float, float, int]:
         """``(a_d, g_1, g_2, n)``: ``P(z) = (g_1 z + g_2) / (z^(n+1) (z - a_d))``."""
+        return self._coefficients
+
+    def _discretise(self) -> tuple[float, float, float, int]:
         h, a, b = self.h, self.a, self.b
         whole = int(math.floor(self.latency))
         frac = self.latency - whole
@@ -430,17 +435,50 @@ def _characteristic(gains: Sequence[float], p: PlantPoint) -> np.ndarray:
     return np.r_[a, np.zeros(size - a.size)] + np.r_[b, np.zeros(size - b.size)]
 
 
+def _characteristics(gains: Sequence[float], points: Sequence[PlantPoint]) -> dict[int, Any]:
+    """:func:`_characteristic` of every point, batched: ``{size: (indices, coefficients)}``.
+
+    Points sharing a timing and a whole-frame latency share the controller
+    polynomials; the plant enters linearly through ``a_d``, ``g_1`` and ``g_2``.
+    """
+    kp, ki, kd = (float(g) for g in gains)
+    groups: dict[tuple[float, float, int], list[int]] = {}
+    coeff = [p.coefficients() for p in points]
+    for i, p in enumerate(points):
+        groups.setdefault((p.h, p.derivative_time_constant, coeff[i][3]), []).append(i)
+    by_size: dict[int, tuple[list[int], list[np.ndarray]]] = {}
+    for (h, tf, n), idx in groups.items():
+        beta = tf / (tf + h)
+        kdp = kd / (tf + h)
+        one_q = np.array([1.0, -1.0])
+        fb = np.array([1.0, -beta])
+        if ki > 0:
+            dc = np.convolve(one_q, fb)
+            nc = kp * dc + ki * h * np.r_[fb, 0.0] + kdp * np.convolve(one_q, one_q)
+        else:  # the integrator factor cancels
+            dc = fb
+            nc = kp * fb + kdp * one_q
+        ad = np.array([coeff[i][0] for i in idx])[:, None]
+        g1 = np.array([coeff[i][1] for i in idx])[:, None]
+        g2 = np.array([coeff[i][2] for i in idx])[:, None]
+        size = max(dc.size + 1, nc.size + 2 + n)
+        c = np.zeros((len(idx), size))
+        c[:, : dc.size] += dc
+        c[:, 1 : dc.size + 1] -= ad * dc
+        c[:, 1 + n : 1 + n + nc.size] += g1 * nc
+        c[:, 2 + n : 2 + n + nc.size] += g2 * nc
+        entry = by_size.setdefault(size, ([], []))
+        entry[0].extend(idx)
+        entry[1].append(c)
+    return {size: (idx, np.vstack(blocks)) for size, (idx, blocks) in by_size.items()}
+
+
 def spectral_radius(gains: Sequence[float], points: Sequence[PlantPoint]) -> np.ndarray:
     """Largest closed-loop pole magnitude per plant point (batched companion eigenvalues)."""
-    chars = [_characteristic(gains, p) for p in points]
-    out = np.empty(len(chars))
-    by_size: dict[int, list[int]] = {}
-    for i, c in enumerate(chars):
-        by_size.setdefault(c.size, []).append(i)
-    for size, idx in by_size.items():
+    out = np.empty(len(points))
+    for size, (idx, coeffs) in _characteristics(gains, points).items():
         deg = size - 1
         comp = np.zeros((len(idx), deg, deg))
-        coeffs = np.array([chars[i] for i in idx])
         comp[:, 0, :] = -coeffs[:, 1:] / coeffs[:, :1]
         if deg > 1:
             comp[:, np.arange(1, deg), np.arange(deg - 1)] = 1.0

@@ -841,7 +841,8 @@ def _verdict(
         robust = "at a cost in robustness: " + "; ".join(cost_reasons)
     else:
         robust = (
-            f"without a cost in robustness (frozen-gain Ms never above the fixed "
+            f"without a cost in robustness on the nominal plant (measured over the runs' "
+            f"frames with the gains frozen: Ms never above the fixed "
             f"{fixed_margins.ms:.3f}, median {env['ms_median']:.3f}; GM never below "
             f"{fixed_margins.gain_margin:.3f}; PM at worst {env['phase_margin_min']:.1f} deg "
             f"vs {fixed_margins.phase_margin:.1f})"

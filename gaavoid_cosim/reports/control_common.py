@@ -66,7 +66,7 @@ def metrics_dict(m: RunMetrics, extra: dict[str, float]) -> dict[str, float]:
 
 
 def replay_metrics(run: NlsysRun, h: float) -> dict[str, float]:
-    """IAE (m), RMSE and mean |e| (m/s) of a replay of the nonlinear loop model."""
+    """IAE (m), RMSE and mean ``|e|`` (m/s) of a replay of the nonlinear loop model."""
     e = run.e
     return {
         "iae": float(np.sum(np.abs(e[:-1])) * h),

@@ -252,6 +252,32 @@ def _circle_row(name: str, gains: Sequence[float], speed: SpeedConfig, box_pts) 
     }
 
 
+def _design_row(rate: float, rc: RobustReportConfig, lmi: bool) -> dict[str, Any]:
+    """The gain set designed for one frame rate, its worst grid Ms and (with cvxpy) its LMI."""
+    found = robust.design_gain_set(rate, 0.1, rc.box, ms_limit=MS_TARGET)
+    row: dict[str, Any] = {"frame_rate": rate}
+    if found is None:
+        row["kp"] = None
+        return row
+    gs, row["scale"] = found
+    b = rc.box.with_timing(rate, 0.1)
+    ms, at, _ = robust.gain_set_worst_ms(gs, b, 5)
+    lf = (
+        robust.common_lyapunov(
+            gs,
+            b,
+            rho=None if rc.lyapunov_steps else 0.9999,
+            steps=min(rc.lyapunov_steps, 3),
+        ).summary()
+        if lmi
+        else None
+    )
+    row.update(
+        kp=list(gs.kp), ki=list(gs.ki), kd=list(gs.kd), ms=ms, ms_gains=list(at), lyapunov=lf
+    )
+    return row
+
+
 def _projected_run(cfg_run: Any) -> tuple[Any, Any]:
     """One co-simulation with the projected law: ``(result, stack config)``."""
     from gaavoid_cosim.experiments.runner import run
@@ -649,35 +675,8 @@ def analyse_robustness(
         say("cvxpy is not installed: skipping the LMI certificates (extra 'lmi')")
         cert["lyapunov"] = None
     switching = _switching_check(CERTIFIED_30HZ, rc.plant_box)
-    designed = []
-    for rate in rc.design_rates:
-        found = robust.design_gain_set(rate, 0.1, rc.box, ms_limit=MS_TARGET)
-        row: dict[str, Any] = {"frame_rate": rate}
-        if found is None:
-            row["kp"] = None
-        else:
-            gs, row["scale"] = found
-            b = rc.box.with_timing(rate, 0.1)
-            ms, at, where = robust.gain_set_worst_ms(gs, b, 5)
-            lf = (
-                robust.common_lyapunov(
-                    gs,
-                    b,
-                    rho=None if rc.lyapunov_steps else 0.9999,
-                    steps=min(rc.lyapunov_steps, 3),
-                ).summary()
-                if lmi
-                else None
-            )
-            row.update(
-                kp=list(gs.kp),
-                ki=list(gs.ki),
-                kd=list(gs.kd),
-                ms=ms,
-                ms_gains=list(at),
-                lyapunov=lf,
-            )
-        designed.append(row)
+    say(f"gain sets for {len(rc.design_rates)} other frame rates")
+    designed = list((ex or Executor()).imap(_design_row, [(r, rc, lmi) for r in rc.design_rates]))
     timings["certify"] = time.perf_counter() - t3
 
     # ---- 3c. three-way comparison
@@ -1568,8 +1567,8 @@ def _law_section(doc: ReportDocument, an: RobustAnalysis, speed: SpeedConfig, n:
             "it covers: the unsaturated linear loop, at those grid points of (a, latency), for "
             "any gain sequence in Theta, jumping every frame if it likes (b anywhere in its "
             "range). What it does not: values of a and of the latency between grid points (a "
-            "P found at one latency need not hold at the next), saturation (with one frame of "
-            "latency only the unsaturated sector is feasible), and tracking: with a nonzero set "
+            "P found at one latency need not hold at the next), saturation (the LMI has no "
+            "saturation sector), and tracking: with a nonzero set "
             "point the integrator's equilibrium moves when Ki changes, so the certificate "
             "bounds the error while the gains move; it does not prove convergence to the set "
             "point. Cross-check (measured): gains jumping between random vertices every frame "
@@ -1578,8 +1577,9 @@ def _law_section(doc: ReportDocument, an: RobustAnalysis, speed: SpeedConfig, n:
             f"and ended at {_fmt(sw['final_ratio_max'], 3)} of it."
         )
     items.append(
-        "Domain of all four: the linear loop (torque inside its limits; the law takes no step "
-        "after a saturated or overridden frame), the plant box at 30 Hz, T_f 0.1 s, the latency "
+        "Domain of items 3 and 4 (1 and 2 hold in every run): the linear loop (torque "
+        "inside its limits; the law takes no step after a saturated or overridden frame), "
+        "the plant box at 30 Hz, T_f 0.1 s, the latency "
         "grid (0, 1/4, ..., 1 frame; b is covered exactly, the loss pole and latency on a "
         "grid). Theta is not a tracking optimum: Kp above 32 or Kd above 1 breaks Ms <= 2 "
         "at the light corner with one frame of latency (measured); Kp below 16 with Ki up to 2 "
