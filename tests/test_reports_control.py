@@ -247,6 +247,7 @@ def test_tracking_metrics_by_hand() -> None:
         ("speed_band", (2.0, 1.0)),
         ("n_freq", 10),
         ("step_tolerance", math.nan),
+        ("jobs", 0),
     ],
 )
 def test_config_rejects_bad_values(field: str, value) -> None:

@@ -43,7 +43,10 @@ it lies in the convex hull of its values at those vertices, and
 ``A' P A - rho^2 P <= 0`` (affine in ``A`` after a Schur complement) holds on
 the whole hull: the unsaturated loop decays at least as ``rho^k`` for gains
 that vary arbitrarily inside ``Theta`` and any fixed or varying ``b`` in its
-range, at the gridded ``(a, lambda)``.
+range, at the gridded ``(a, lambda)`` only (between grid points nothing is
+certified).  The Ms checks are measurements on the grid and the samples, not
+bounds.  cvxpy is the optional ``lmi`` extra; :func:`lmi_available` says
+whether it is installed.
 """
 
 from __future__ import annotations
@@ -880,6 +883,16 @@ class LyapunovCertificate:
         Grid points ``(a, latency)``, one LMI each.
     failed : tuple
         ``(a, latency)`` of the grid points without a solution.
+    frame_period : float
+        ``h``, s: turns ``rho`` per frame into :attr:`time_constant`.
+
+    Notes
+    -----
+    What it certifies: at the solved grid points of ``(a, latency)`` only,
+    the unsaturated linear loop with set point 0 under any gain sequence in
+    the gain set.  With a nonzero set point the integrator's equilibrium moves
+    when ``K_i`` changes: the bound is on the error while the gains move, not
+    convergence.
     """
 
     feasible: bool
