@@ -13,9 +13,7 @@ from __future__ import annotations
 
 import argparse
 import math
-import tempfile
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from typing import Any
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
@@ -32,7 +30,6 @@ __all__ = [
     "add_limit_options",
     "first_seed_range",
     "limits_from",
-    "prepare_out",
     "slug",
     "choice",
     "float_list",
@@ -262,7 +259,7 @@ def first_seed_range(first: int | None, count: int, flag: str = "--seeds") -> ra
     return range(start, start + count)
 
 
-# ------------------------------------------------------------------ isolation, limits, outputs
+# ------------------------------------------------------------------ isolation, limits, names
 
 
 def add_limit_options(parser: argparse.ArgumentParser) -> None:
@@ -309,54 +306,3 @@ def slug(text: str) -> str:
     """``text`` as a safe file-name part (letters, digits, ``.``, ``_``, ``-``)."""
     out = "".join(c if c.isalnum() or c in "._-" else "-" for c in text).strip("-.")
     return out or "run"
-
-
-def prepare_out(
-    path: str | Path,
-    produces: Sequence[str],
-    *,
-    overwrite: bool = False,
-    flag: str = "--out",
-) -> Path:
-    """Make sure the output folder can take this run's files, before anything runs.
-
-    Parameters
-    ----------
-    path : str or pathlib.Path
-        The folder (created if missing).
-    produces : sequence of str
-        Glob patterns of the files a run writes there; a folder that already
-        holds such a file holds another run.
-    overwrite : bool
-        Remove the files of the earlier run instead of refusing.
-    flag : str
-        The option that named the folder, for the messages.
-
-    Raises
-    ------
-    UserError
-        The path is a file, the folder holds another run (without
-        ``overwrite``), or it cannot be created or written.
-    """
-    out = Path(path)
-    if out.exists() and not out.is_dir():
-        raise UserError(f"{flag}: {out} exists and is not a folder")
-    earlier = sorted({p for pattern in produces for p in out.glob(pattern)}) if out.is_dir() else []
-    if earlier and not overwrite:
-        shown = ", ".join(p.name for p in earlier[:3]) + (", ..." if len(earlier) > 3 else "")
-        raise UserError(
-            f"{flag}: {out} already holds the outputs of a run ({shown}); pass --overwrite to "
-            f"replace them, or give another {flag}"
-        )
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=out):
-            pass
-    except OSError as exc:
-        raise UserError(f"{flag}: cannot write to {out}: {exc.strerror or exc}") from None
-    for old in earlier:
-        try:
-            old.unlink()
-        except OSError as exc:
-            raise UserError(f"{flag}: cannot remove {old}: {exc.strerror or exc}") from None
-    return out

@@ -37,7 +37,6 @@ from gaavoid_cosim.cli.common import (
     integer,
     limits_from,
     number,
-    prepare_out,
     slug,
     weights,
 )
@@ -158,21 +157,26 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     plant = plant_path(args.plant)
     mapping = map_path(args.map)
     default = Path("runs") / f"simulate-{slug(scenario.name)}-seed{args.seed}"
-    out = prepare_out(args.out or default, SIMULATE_OUTPUTS, overwrite=args.overwrite)
-    checked_interface(plant, args.interface)  # after --out: its check comes first
-    csv_path = out / "log.csv"
-    run = RunConfig(
-        seed=args.seed,
-        plant=plant,
-        plant_map=mapping,
-        duration=args.duration,
-        interface=args.interface,
-    )
-    with CoSimulation(
-        run, controller=OpenLoopController(config), scenario=scenario, limits=limits
-    ) as sim:
-        sim.reset(log_file=csv_path, stop_at_goal=False)
-        result = sim.run()
+    with output_folder(args.out, default, "simulate", SIMULATE_OUTPUTS, args.overwrite) as folder:
+        out = folder.path
+        checked_interface(plant, args.interface)  # after --out: its check comes first
+        csv_path = out / "log.csv"
+        folder.add([csv_path])
+        run = RunConfig(
+            seed=args.seed,
+            plant=plant,
+            plant_map=mapping,
+            duration=args.duration,
+            interface=args.interface,
+        )
+        with CoSimulation(
+            run, controller=OpenLoopController(config), scenario=scenario, limits=limits
+        ) as sim:
+            sim.reset(log_file=csv_path, stop_at_goal=False)
+            result = sim.run()
+        folder.finish(_state_of([result]), result.error)
+    if result.interrupted:
+        return _interrupted([result], out, metrics=False)
     log = result.log
     print(f"plant      {result.plant.path} (FMI {result.plant.fmi_version} {result.plant.kind})")
     print(f"frames     {len(log)}  ({log['t'][-1] if len(log) else 0:.3f} s simulated)")
@@ -247,6 +251,7 @@ def _run_with_progress(config, enabled: bool, limits=None, log_file: Path | None
     lets the configured stack decide; the log is written to ``log_file`` frame
     by frame.
     """
+    from gaavoid_cosim.core import interrupt
     from gaavoid_cosim.experiments.cosim import CoSimulation
     from gaavoid_cosim.experiments.executor import progress_bar
 
@@ -255,14 +260,58 @@ def _run_with_progress(config, enabled: bool, limits=None, log_file: Path | None
         limit = config.duration if config.duration is not None else sim.scenario.run.timeout
         total = int(round(limit / sim.frame_period))
         with progress_bar(total, f"{config.pid} PID", unit="frame", enabled=enabled) as bar:
-            while not sim.done:
-                sim.step()
-                bar.update()
+            # A signal while the frames run is acted on between two frames (core.interrupt).
+            with interrupt.deferred():
+                while not sim.done:
+                    sim.step()
+                    bar.update()
             # The total was the time limit's frames; a run that ends sooner (at the
             # goal, on a fault) ends its bar full at the frames it ran.
             bar.total = bar.n
             bar.refresh()
         return sim.result()
+
+
+def output_folder(arg: str | None, default: Path, kind: str, produces, overwrite: bool):
+    """The :class:`~gaavoid_cosim.experiments.outfolder.OutputFolder` of ``--out`` (not opened).
+
+    ``--out ''`` is refused (it would write into the current folder by accident).
+    """
+    from gaavoid_cosim.experiments.outfolder import OutputFolder
+
+    if arg is not None and not str(arg).strip():
+        raise UserError("--out: the folder name is empty; give a folder, or leave --out out")
+    path = Path(arg) if arg is not None else default
+    return OutputFolder(path, kind, produces, earlier="replace" if overwrite else "refuse")
+
+
+def _state_of(results) -> str:
+    """The manifest state of a command's runs: interrupted, failed or complete."""
+    results = list(results)
+    if any(r.interrupted for r in results):
+        return "interrupted"
+    return "failed" if any(r.error for r in results) else "complete"
+
+
+def _first_error(results) -> str | None:
+    return next((r.error for r in results if r.error), None)
+
+
+def _interrupted(results, out: Path, signum: int | None = None, *, metrics: bool = True) -> int:
+    """One line for a command a signal stopped; its exit code (128 + the signal number)."""
+    import signal
+
+    from gaavoid_cosim.core.interrupt import signal_name
+
+    stopped = next((r for r in results if r.interrupted), None)
+    if stopped is not None:
+        signum = int(getattr(signal, stopped.interrupted))
+        what = stopped.error
+    else:
+        what = f"interrupted by {signal_name(signum or signal.SIGINT)} before the next run"
+    kept = "the log and the metrics of what ran are" if metrics else "the log of what ran is"
+    print(f"gaavoid: {what}; {kept} in {out}/ (its manifest says interrupted)", file=sys.stderr)
+    return 128 + (signum or signal.SIGINT)
 
 
 #: What ``gaavoid run`` writes into its folder (a folder holding any of them holds a run).
@@ -292,6 +341,7 @@ RUN_OUTPUTS = ("log_*.csv", "metrics_*.json", "trajectory_*.png", "run_*.gif", "
 def cmd_run(args: argparse.Namespace) -> int:
     from gaavoid_cosim.cli.stages import StageReporter, prepare_run
     from gaavoid_cosim.controllers.registry import UnknownPlannerError, check_name
+    from gaavoid_cosim.core import interrupt
     from gaavoid_cosim.experiments.config import RunConfig
     from gaavoid_cosim.experiments.result import save_runs
 
@@ -330,19 +380,34 @@ def cmd_run(args: argparse.Namespace) -> int:
     # The same command again makes the same run (same seed, same numbers): its
     # outputs are replaced without --overwrite; another run's are not.
     again = _holds_only(out_arg, configs)
-    out = prepare_out(out_arg, RUN_OUTPUTS, overwrite=args.overwrite or again)
-    stepped = checked_interface(plant, args.interface)  # after --out: its check comes first
-    results = {}
-    for mode in modes:
-        config = replace(base, pid=mode)
-        log_file = out / f"log_{config.pid}_pid.csv"
-        stages.say(f"running seed {args.seed} with the {mode} PID")
-        result = _run_with_progress(config, not args.no_progress, limits, log_file)
-        results[result.tag] = result
-    plots = "writing the plots" + (" and the GIFs" if args.animate else "")
-    with stages.stage(plots, when="now", talkative=True):
-        save_runs(results, out, animate=args.animate)
-    stages.close()
+    with output_folder(out_arg, default, "run", RUN_OUTPUTS, args.overwrite or again) as folder:
+        out = folder.path
+        stepped = checked_interface(plant, args.interface)  # after --out: its check comes first
+        results = {}
+        for mode in modes:
+            if interrupt.pending() is not None:
+                break  # the run before was interrupted: no new run
+            config = replace(base, pid=mode)
+            log_file = out / f"log_{config.pid}_pid.csv"
+            folder.add([log_file])
+            stages.say(f"running seed {args.seed} with the {mode} PID")
+            try:
+                result = _run_with_progress(config, not args.no_progress, limits, log_file)
+            except interrupt.Interrupted:
+                if not results:
+                    raise
+                break  # stopped before this run's first frame: the earlier run is kept
+            results[result.tag] = result
+        stopped = any(r.interrupted for r in results.values()) or interrupt.pending() is not None
+        plots = "writing the plots" + (" and the GIFs" if args.animate else "")
+        with stages.stage(plots, when="now", talkative=True):
+            # An interrupted command ends promptly: its logs and metrics, no plots.
+            saved = save_runs(results, out, animate=args.animate, plots=not stopped)
+        stages.close()
+        folder.add(p for files in saved.values() for p in files.values())
+        folder.finish(_state_of(results.values()), _first_error(results.values()))
+    if stopped:
+        return _interrupted(list(results.values()), out, interrupt.pending())
     columns, failed = [], False
     for result in results.values():
         label = result.tag.replace("_pid", " PID")
@@ -538,16 +603,27 @@ def build_parser(
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``gaavoid`` console script; returns the exit code."""
+    """Entry point of the ``gaavoid`` console script; returns the exit code.
+
+    SIGINT and SIGTERM end a command with one line and the exit code
+    ``128 + signal`` (130, 143): a run ends at the next frame, its log and
+    metrics kept (:mod:`gaavoid_cosim.core.interrupt`).
+    """
+    from gaavoid_cosim.core.interrupt import Interrupted, handling
+
     try:
-        parser = build_parser(argv)
-        args = parser.parse_args(argv)
-        return args.func(args)
+        with handling():
+            parser = build_parser(argv)
+            args = parser.parse_args(argv)
+            return args.func(args)
     except _user_errors() as exc:
         print(f"gaavoid: error: {exc}", file=sys.stderr)
         return EXIT_FAILED
+    except Interrupted as exc:
+        print(f"gaavoid: {exc}; stopped", file=sys.stderr)
+        return exc.exit_code
     except KeyboardInterrupt:
-        print("gaavoid: interrupted", file=sys.stderr)
+        print("gaavoid: interrupted by SIGINT; stopped", file=sys.stderr)
         return 130
 
 

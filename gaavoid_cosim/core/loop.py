@@ -31,6 +31,12 @@ construction, with the number asked for), and an optional wall-clock limit
 frame.  A plant with a ``set_deadline(when)`` method (the isolated FMU
 adapter) is told the deadline, so a step that hangs is stopped at it too.
 
+Signals: the plant is stepped inside :func:`~gaavoid_cosim.core.interrupt.deferred`,
+so a SIGINT or SIGTERM that arrives while the plant runs (inside fmpy's C
+callbacks) is only recorded; the run ends after that frame, as for a fault,
+with :attr:`FrameLoop.interrupted` set and the log kept (when the handlers of
+:func:`~gaavoid_cosim.core.interrupt.handling` are installed).
+
 This module knows nothing of FMI, of the controllers or of scenario files: it
 works on the protocols of :mod:`gaavoid_cosim.core.protocols`.
 """
@@ -48,6 +54,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gaavoid_cosim.core import interrupt
 from gaavoid_cosim.core.plausibility import MotionCheck
 from gaavoid_cosim.core.protocols import FrameCommand, FrameController, PlantLike, WorldLike
 from gaavoid_cosim.core.runlog import COLUMNS, RunLog
@@ -205,6 +212,8 @@ class FrameLoop:
         self.frame = 0
         self.goal_time: float | None = None
         self.error: str | None = None
+        #: The signal that ended the run (see the module docstring), or ``None``.
+        self.interrupted: int | None = None
         self.done = True
         self._wall = 0.0
         self._deadline: float | None = None
@@ -241,7 +250,8 @@ class FrameLoop:
 
     def sensitivity(self) -> float | None:
         """The plant's one-frame speed sensitivity now, (m/s)/(N.m), or ``None``."""
-        return self.plant.speed_sensitivity(self.h)
+        with interrupt.deferred():
+            return self.plant.speed_sensitivity(self.h)
 
     # ------------------------------------------------------------- stepping
     def reset(self) -> None:
@@ -253,6 +263,7 @@ class FrameLoop:
         self._rows = 0
         self._pending = []
         self.frame, self.goal_time, self.error, self._outputs = 0, None, None, None
+        self.interrupted = None
         self._state = None
         self.done = False
         if self._motion is not None:
@@ -263,7 +274,8 @@ class FrameLoop:
         if self.log_file is not None:
             self._open_sink(n_obs)
         try:
-            self._outputs = dict(self.plant.reset_pose(*self.start))
+            with interrupt.deferred():
+                self._outputs = dict(self.plant.reset_pose(*self.start))
         except PlantFault as exc:
             self._end(str(exc))
         self._wall = time.perf_counter() - wall0
@@ -286,8 +298,13 @@ class FrameLoop:
             raise RuntimeError("the loop has not been reset (or the plant failed at reset)")
         t = self.frame * self.h
         self._log_row(t, before, command.record)
+        if self.done:  # the log file could not take the row (a full disk)
+            self._end(self.error)
+            self._wall += time.perf_counter() - wall0
+            return
         try:
-            after = dict(self.plant.step(self.h, command.inputs))
+            with interrupt.deferred():
+                after = dict(self.plant.step(self.h, command.inputs))
         except PlantFault as exc:
             self._end(str(exc))
             self._wall += time.perf_counter() - wall0
@@ -319,19 +336,20 @@ class FrameLoop:
         perf = time.perf_counter
         plant, world, h, decide = self.plant, self.world, self.h, controller.step
         step = self.step
-        while not self.done:
-            wall0 = perf()
-            try:
-                sensitivity = plant.speed_sensitivity(h)
-            except PlantFault as exc:
-                self._end(str(exc))
-                break
-            state = self._state
-            if state is None:  # the outputs are the loop's own: no copy to read them
-                state = self._state = robot_state(self._outputs)  # type: ignore[arg-type]
-            command = decide(self.frame * h, state, world, sensitivity)  # type: ignore[arg-type]
-            self._wall += perf() - wall0
-            step(command)
+        with interrupt.deferred():
+            while not self.done:
+                wall0 = perf()
+                try:
+                    sensitivity = plant.speed_sensitivity(h)
+                except PlantFault as exc:
+                    self._end(str(exc))
+                    break
+                state = self._state
+                if state is None:  # the outputs are the loop's own: no copy to read them
+                    state = self._state = robot_state(self._outputs)  # type: ignore[arg-type]
+                command = decide(self.frame * h, state, world, sensitivity)  # type: ignore[arg-type]
+                self._wall += perf() - wall0
+                step(command)
 
     def _goal_reached(self) -> bool:
         if self._goal_xy is not None and self._outputs is not None:
@@ -340,7 +358,15 @@ class FrameLoop:
         return bool(self.world.goal_reached(self.state.position))
 
     def _check_end(self) -> None:
-        if self.stop_at_goal and self._goal_reached():
+        signum = interrupt.pending()
+        if signum is not None:
+            self.interrupted = signum
+            self._end(
+                f"interrupted by {interrupt.signal_name(signum)} at t = {self.t:g} s "
+                f"(frame {self.frame} of {self.n_frames}); the {self._rows} frames before it "
+                "are kept"
+            )
+        elif self.stop_at_goal and self._goal_reached():
             self.goal_time = self.t
             self._end(None)
         elif self.frame >= self.n_frames:
@@ -400,7 +426,10 @@ class FrameLoop:
             except (TypeError, ValueError):
                 self._write_block()  # says which value
                 raise
-            _write_all(self._sink, (",".join(map(repr, row)) + "\r\n").encode())
+            try:
+                _write_all(self._sink, (",".join(map(repr, row)) + "\r\n").encode())
+            except OSError as exc:
+                self._sink_failed(exc)
         if len(pending) >= BLOCK:
             self._write_block()
 
@@ -435,6 +464,17 @@ class FrameLoop:
         csv.writer(text).writerow(header)
         self._sink = os.open(self.log_file, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
         _write_all(self._sink, text.getvalue().encode())
+
+    def _sink_failed(self, exc: OSError) -> None:
+        """The log file cannot take the row (a full disk): the run ends, the log in memory stays."""
+        self._close_sink()
+        full = " (the disk or the quota is full)" if exc.errno in (28, 122) else ""
+        self.error = (
+            f"cannot write the log file {self.log_file}: {exc.strerror or exc}{full}, at "
+            f"t = {self.t:g} s (frame {self.frame}); the run stopped there, and the log in "
+            f"memory keeps its {self._rows} frames"
+        )
+        self.done = True
 
     def _close_sink(self) -> None:
         sink, self._sink = self._sink, None

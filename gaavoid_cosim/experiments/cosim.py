@@ -47,7 +47,8 @@ from types import TracebackType
 
 import numpy as np
 
-from gaavoid_cosim.core import contract
+from gaavoid_cosim.core import contract, interrupt
+from gaavoid_cosim.core.interrupt import signal_name
 from gaavoid_cosim.core.loop import MAX_FRAMES, FrameLoop, PlantFault, RunLimitError
 from gaavoid_cosim.core.protocols import FrameCommand, FrameController, Planner, PlantLike
 from gaavoid_cosim.core.signals import RobotState
@@ -192,7 +193,11 @@ class CoSimulation:
 
             stack = self.config.stack_config(self.scenario.run.frame_rate)
             h = self.scenario.run.frame_period
-            model = plant_model(self.plant, h, probe=self._probe(fmu))
+            # The experiments step the plant (fmpy's C callbacks): a signal then is
+            # recorded and acted on once they end.
+            with interrupt.deferred():
+                model = plant_model(self.plant, h, probe=self._probe(fmu))
+            interrupt.check("while identifying the plant (before the run's first frame)")
             stack = stack_for_plant(stack, self.plant, h, model=model)
             self.plant_model = model.record()
             self.controller = PaperController(stack, planner=planner)
@@ -449,6 +454,7 @@ class CoSimulation:
             loop.error,
             config=self._result_config,
             plant_model=self.plant_model,
+            interrupted=None if loop.interrupted is None else signal_name(loop.interrupted),
         )
 
 

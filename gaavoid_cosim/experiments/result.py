@@ -45,6 +45,9 @@ class RunResult:
         rollout model and where each came from,
         :meth:`gaavoid_cosim.experiments.identify.PlantModel.record`); None
         when the run used another controller.
+    interrupted : str or None
+        The signal that stopped the run between two frames (``"SIGINT"``,
+        ``"SIGTERM"``); :attr:`error` then says at which frame.
     """
 
     log: RunLog
@@ -56,6 +59,7 @@ class RunResult:
     error: str | None = None
     config: RunConfig | None = None
     plant_model: dict[str, Any] | None = None
+    interrupted: str | None = None
 
     @property
     def reached_goal(self) -> bool:
@@ -84,6 +88,7 @@ class RunResult:
         metrics["plant"] = plant_record(self.plant)
         metrics["plant_model"] = self.plant_model
         metrics["error"] = self.error
+        metrics["interrupted"] = self.interrupted
         return metrics
 
     @property
@@ -149,7 +154,11 @@ def plant_record(info: Any) -> dict[str, Any] | None:
 
 
 def save_runs(
-    results: Mapping[str, RunResult], directory: str | Path, *, animate: bool = False
+    results: Mapping[str, RunResult],
+    directory: str | Path,
+    *,
+    animate: bool = False,
+    plots: bool = True,
 ) -> dict[str, dict[str, Path]]:
     """Write the outputs of one or more runs of the same scenario into one folder.
 
@@ -158,7 +167,14 @@ def save_runs(
     header with units), ``metrics_TAG.json`` (:meth:`RunResult.describe`),
     ``trajectory_TAG.png`` and, with ``animate``, ``run_TAG.gif``.  For all
     runs together: ``speed_tracking.png`` (reference vs actual speed and the
-    gains, one panel per run).
+    gains, one panel per run).  ``plots=False`` writes the logs and the
+    metrics only (an interrupted command, which must end promptly).
+
+    Each file is written under a temporary name and renamed into place
+    (:func:`~gaavoid_cosim.experiments.outfolder.written`): a failed write
+    (a full disk) raises
+    :class:`~gaavoid_cosim.experiments.outfolder.OutputWriteError` naming the
+    file and leaves the earlier file, if any, as it was.
 
     Returns
     -------
@@ -166,32 +182,50 @@ def save_runs(
         ``{TAG: {"log": path, "metrics": path, "trajectory": path[, "gif": path]},
         "speed_tracking": {"plot": path}}``.
     """
-    from gaavoid_cosim.experiments.figures import animate_run, plot_speed_tracking, plot_trajectory
+    from gaavoid_cosim.experiments.outfolder import OutputWriteError, written
+
+    if plots:  # matplotlib: a second to import
+        from gaavoid_cosim.experiments.figures import (
+            animate_run,
+            plot_speed_tracking,
+            plot_trajectory,
+        )
 
     out = Path(directory)
-    out.mkdir(parents=True, exist_ok=True)
-    written: dict[str, dict[str, Path]] = {}
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputWriteError(out, exc) from None
+    saved: dict[str, dict[str, Path]] = {}
     logs: dict[str, RunLog] = {}
     for tag, result in results.items():
-        files: dict[str, Path] = {"log": result.log.write_csv(out / f"log_{tag}.csv")}
+        files: dict[str, Path] = {"log": out / f"log_{tag}.csv"}
+        with written(files["log"]) as tmp:
+            result.log.write_csv(tmp)
         description = result.describe()
         files["metrics"] = out / f"metrics_{tag}.json"
-        files["metrics"].write_text(json.dumps(description, indent=2, default=str) + "\n")
-        if len(result.log):
+        with written(files["metrics"]) as tmp:
+            tmp.write_text(json.dumps(description, indent=2, default=str) + "\n")
+        if len(result.log) and plots:
             label = tag.replace("_pid", " PID").replace("_", " ")
-            files["trajectory"] = plot_trajectory(
-                result.log,
-                result.scenario,
-                out / f"trajectory_{tag}.png",
-                metrics=description,
-                title=f"{result.scenario.name}, seed {result.seed}, {label}",
-            )
-            if animate:
-                files["gif"] = animate_run(
-                    result.log, result.scenario, out / f"run_{tag}.gif", dpi=80
+            files["trajectory"] = out / f"trajectory_{tag}.png"
+            with written(files["trajectory"]) as tmp:
+                plot_trajectory(
+                    result.log,
+                    result.scenario,
+                    tmp,
+                    metrics=description,
+                    title=f"{result.scenario.name}, seed {result.seed}, {label}",
                 )
+            if animate:
+                files["gif"] = out / f"run_{tag}.gif"
+                with written(files["gif"]) as tmp:
+                    animate_run(result.log, result.scenario, tmp, dpi=80)
             logs[label] = result.log
-        written[tag] = files
+        saved[tag] = files
     if logs:
-        written["speed_tracking"] = {"plot": plot_speed_tracking(logs, out / "speed_tracking.png")}
-    return written
+        plot = out / "speed_tracking.png"
+        with written(plot) as tmp:
+            plot_speed_tracking(logs, tmp)
+        saved["speed_tracking"] = {"plot": plot}
+    return saved

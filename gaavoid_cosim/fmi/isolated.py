@@ -25,6 +25,12 @@ raised at construction.  The archive is unpacked once per calling process
 (:func:`~gaavoid_cosim.fmi.plant.acquire_extraction`); the child uses that
 folder and never owns one, so a crashed child leaves nothing behind.
 
+The child runs in a session (and a process group) of its own: a Ctrl-C at
+the terminal reaches the caller only, which ends the run between two frames
+(:mod:`gaavoid_cosim.core.interrupt`), and stopping the child ends its whole
+group with SIGKILL, so a process the FMU forked does not outlive the run.  The
+groups of children still alive are ended when the caller exits.
+
 The child is started at the first reset (about half a second: a fresh Python
 interpreter) and serves every later run; after a fault it is replaced at the
 next reset.  One round trip per frame: a step's reply carries the outputs and
@@ -39,6 +45,7 @@ that a crash, which leaves no reply, is still reported with its stage.
 
 from __future__ import annotations
 
+import atexit
 import math
 import mmap
 import os
@@ -205,6 +212,25 @@ def _read_message(fd: int) -> bytes | None:
 # --------------------------------------------------------------------------- the caller's side
 
 
+#: Process groups of the children started here and not yet ended.
+_GROUPS: set[int] = set()
+
+
+def _end_group(pgid: int) -> None:
+    """SIGKILL every process of the group ``pgid`` (none left: nothing to do)."""
+    try:
+        os.killpg(pgid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+@atexit.register
+def _end_groups() -> None:  # a caller that exits with children alive ends their groups
+    for pgid in list(_GROUPS):
+        _end_group(pgid)
+    _GROUPS.clear()
+
+
 class _Child:
     """One child process with its pipes, shared stage record and captured output."""
 
@@ -231,7 +257,9 @@ class _Child:
                 stderr=self.output,
                 pass_fds=(req_r, rep_w, self.record_file.fileno()),
                 env=env,
+                start_new_session=True,  # its own group: see the module docstring
             )
+            _GROUPS.add(self.proc.pid)
         finally:
             os.close(req_r)
             os.close(rep_w)
@@ -261,16 +289,20 @@ class _Child:
         return " ".join(lines[-1].split())[:200] if lines else ""
 
     def kill(self) -> int | None:
-        """Kill the child (if alive) and reap it; its return code."""
+        """Kill the child and every process of its group, reap the child; its return code."""
         if self.proc.poll() is None:
+            _end_group(self.proc.pid)  # the child leads its group: what the FMU forked too
             try:
                 self.proc.kill()
             except OSError:
                 pass
         try:
-            return self.proc.wait(timeout=10.0)
+            code = self.proc.wait(timeout=10.0)
         except subprocess.TimeoutExpired:  # pragma: no cover - uninterruptible sleep
             return None
+        _end_group(self.proc.pid)  # what the child forked as it died
+        _GROUPS.discard(self.proc.pid)
+        return code
 
     def close(self) -> None:
         for fd in (self.req_w, self.rep_r):
