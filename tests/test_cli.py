@@ -97,7 +97,8 @@ def test_bad_input_is_one_clear_line(
 def test_corrupt_fmu_exit_code_from_console(tmp_path: Path) -> None:
     bad = tmp_path / "corrupt.fmu"
     bad.write_bytes(b"PK\x03\x04 truncated")
-    proc = _gaavoid("simulate", "--plant", str(bad), "--duration", "1", "--out", str(tmp_path))
+    out = str(tmp_path / "o")  # not tmp_path: it holds the FMU, and a folder of other files
+    proc = _gaavoid("simulate", "--plant", str(bad), "--duration", "1", "--out", out)
     assert proc.returncode == 1
     assert proc.stderr.strip().startswith("gaavoid: error:")
     assert "Traceback" not in proc.stderr

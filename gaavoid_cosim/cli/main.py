@@ -602,6 +602,20 @@ def build_parser(
     return parser
 
 
+def _dispatch(args: argparse.Namespace) -> int:
+    """Run the sub-command; a report holds the lock of its folder while it writes it.
+
+    A report regenerates its folder in place (no manifest, no refusal of what
+    the folder holds), but two reports into one folder are refused.
+    """
+    if args.command == "report" and getattr(args, "out", None):
+        from gaavoid_cosim.experiments.outfolder import OutputFolder
+
+        with OutputFolder(args.out, f"report {args.report}", manifest=False):
+            return args.func(args)
+    return args.func(args)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``gaavoid`` console script; returns the exit code.
 
@@ -615,7 +629,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         with handling():
             parser = build_parser(argv)
             args = parser.parse_args(argv)
-            return args.func(args)
+            return _dispatch(args)
     except _user_errors() as exc:
         print(f"gaavoid: error: {exc}", file=sys.stderr)
         return EXIT_FAILED

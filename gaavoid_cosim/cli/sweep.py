@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
 
 from gaavoid_cosim.cli.common import (
@@ -91,7 +92,8 @@ def add_sweep_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Handler of ``gaavoid sweep``; prints a summary, returns 0 (1 if any run failed)."""
-    from gaavoid_cosim.experiments.sweep import execute_sweep, list_sweeps, load_sweep
+    from gaavoid_cosim.core.interrupt import Interrupted
+    from gaavoid_cosim.experiments.sweep import DEFAULT_OUT_ROOT, list_sweeps, load_sweep
 
     if args.list or not args.sweep:
         names = list_sweeps()
@@ -114,7 +116,34 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         spec.validate()  # RunConfig checks the reading
     limits = limits_from(args)
     t0 = time.perf_counter()
-    summary = execute_sweep(
+    try:
+        summary = _execute(args, spec, limits)
+    except Interrupted as exc:
+        where = args.out if args.out is not None else DEFAULT_OUT_ROOT / spec.name
+        print(
+            f"gaavoid: {exc}; the rows of the runs that ended are in {where}/results.csv "
+            "(its manifest says interrupted): continue with --resume",
+            file=sys.stderr,
+        )
+        return exc.exit_code
+    wall = time.perf_counter() - t0
+    print(
+        f"sweep {spec.name}: {summary.recorded}/{len(spec)} runs recorded, {summary.failed} "
+        f"failed ({summary.ran} run now), {wall:.1f} s wall"
+    )
+    ran = spec.seed_block()
+    last = ran["first_seed"] + ran["count"] - 1
+    shown = f"seeds {ran['first_seed']}-{last}" if ran["contiguous"] else "seeds (a list)"
+    print(f"{shown}, interface {', '.join(spec.interfaces())}")
+    print(f"results {summary.path}")
+    return EXIT_FAILED if summary.failed else EXIT_OK
+
+
+def _execute(args: argparse.Namespace, spec, limits):
+    """:func:`~gaavoid_cosim.experiments.sweep.execute_sweep` with the command line's options."""
+    from gaavoid_cosim.experiments.sweep import execute_sweep
+
+    return execute_sweep(
         spec,
         args.out,
         jobs=args.jobs,
@@ -128,14 +157,3 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         limits=limits,
         progress=not args.no_progress,
     )
-    wall = time.perf_counter() - t0
-    print(
-        f"sweep {spec.name}: {summary.recorded}/{len(spec)} runs recorded, {summary.failed} "
-        f"failed ({summary.ran} run now), {wall:.1f} s wall"
-    )
-    ran = spec.seed_block()
-    last = ran["first_seed"] + ran["count"] - 1
-    shown = f"seeds {ran['first_seed']}-{last}" if ran["contiguous"] else "seeds (a list)"
-    print(f"{shown}, interface {', '.join(spec.interfaces())}")
-    print(f"results {summary.path}")
-    return EXIT_FAILED if summary.failed else EXIT_OK

@@ -80,6 +80,7 @@ class _State:
     def __init__(self) -> None:
         self.signum: int | None = None
         self.depth = 0  # nesting of deferred blocks
+        self.escalate = True  # a second signal raises even in a deferred block
 
 
 _STATE = _State()
@@ -106,7 +107,7 @@ def _handler(signum: int, frame: FrameType | None) -> None:
     first = _STATE.signum is None
     if first:
         _STATE.signum = signum
-    if first and _STATE.depth > 0:
+    if _STATE.depth > 0 and (first or not _STATE.escalate):
         return  # the frame loop ends the run at the next frame
     raise Interrupted(signum)
 
@@ -151,8 +152,16 @@ def handling() -> Iterator[None]:
 
 
 def install_in_worker() -> None:
-    """Install the handlers for the life of a worker process (a sweep's pool worker)."""
+    """Install the handlers for the life of a worker process (a sweep's pool worker).
+
+    The whole life of the worker is a deferred block, and a second signal does
+    not escalate (a Ctrl-C reaches the worker, then its pool's SIGTERM): the
+    task's run ends at its next frame and the task raises :class:`Interrupted`
+    to the pool; an idle worker exits at the pool's shutdown.
+    """
     if threading.current_thread() is threading.main_thread():
         reset()
+        _STATE.depth += 1
+        _STATE.escalate = False
         for s in HANDLED:
             signal.signal(s, _handler)

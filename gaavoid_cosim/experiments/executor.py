@@ -116,7 +116,15 @@ def require_main_guard() -> None:
 
 
 def _watch_parent(parent: int) -> None:  # pragma: no cover - runs in pool workers
-    """Pool-worker initializer: exit when the process that started the pool is gone."""
+    """Pool-worker initializer: exit when the process that started the pool is gone.
+
+    It also installs the signal handlers of :mod:`gaavoid_cosim.core.interrupt`:
+    a SIGINT (a Ctrl-C reaches every process of the terminal's group) or the
+    SIGTERM an interrupted caller sends ends the task's run at its next frame.
+    """
+    from gaavoid_cosim.core.interrupt import install_in_worker
+
+    install_in_worker()
 
     def loop() -> None:
         while True:
@@ -125,6 +133,41 @@ def _watch_parent(parent: int) -> None:  # pragma: no cover - runs in pool worke
                 os._exit(1)
 
     threading.Thread(target=loop, daemon=True).start()
+
+
+def _stop_workers(pool: cf.ProcessPoolExecutor) -> None:
+    """SIGTERM the pool's worker processes (their handlers end the task's run promptly)."""
+    import signal
+
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        try:
+            if proc.is_alive() and proc.pid is not None:
+                os.kill(proc.pid, signal.SIGTERM)
+        except (OSError, ValueError):
+            pass
+
+
+#: Prefix of the scratch folders of a LocalCluster, in the temp dir; ``p<pid>-`` follows.
+DASK_SCRATCH_PREFIX = "gaavoid-dask-"
+
+
+def _reap_dask_scratch() -> None:
+    """Remove the scratch folders of LocalClusters whose process is gone (killed with SIGKILL)."""
+    import shutil
+    import tempfile
+
+    for folder in Path(tempfile.gettempdir()).glob(DASK_SCRATCH_PREFIX + "p*"):
+        digits = folder.name[len(DASK_SCRATCH_PREFIX) + 1 :].split("-", 1)[0]
+        if not digits.isdigit():
+            continue
+        try:
+            os.kill(int(digits), 0)
+            continue  # its owner runs
+        except ProcessLookupError:
+            pass
+        except OSError:
+            continue  # someone else's process: alive
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 # ----------------------------------------------------------------------------- progress
@@ -202,6 +245,9 @@ class Executor:
         self.cluster: Any = None
         self.client: Any = None
         self.current: cf.Executor | None = None
+        #: The LocalCluster's scratch folder (removed at :meth:`close`; one a SIGKILL
+        #: left is removed by the next LocalCluster, see :func:`_reap_dask_scratch`).
+        self.scratch: str | None = None
 
     # -- description --------------------------------------------------------------
 
@@ -372,13 +418,17 @@ class Executor:
                     ) from None
             else:
                 import logging
+                import tempfile
 
+                _reap_dask_scratch()
+                self.scratch = tempfile.mkdtemp(prefix=f"{DASK_SCRATCH_PREFIX}p{os.getpid()}-")
                 self.cluster = LocalCluster(
                     n_workers=self.jobs,
                     threads_per_worker=1,
                     processes=True,
                     dashboard_address=None,
                     silence_logs=logging.ERROR,
+                    local_directory=self.scratch,
                 )
                 self.client = Client(self.cluster)
         return self.client.get_executor(pure=False)
@@ -388,6 +438,8 @@ class Executor:
         if ex is None or ex is self.given:
             return
         if isinstance(ex, cf.ProcessPoolExecutor):
+            if not wait:  # an interrupted caller: the running tasks end at their next frame
+                _stop_workers(ex)
             ex.shutdown(wait=wait, cancel_futures=True)
         else:  # Dask's ClientExecutor has no cancel_futures
             ex.shutdown(wait=wait)
@@ -406,11 +458,18 @@ class Executor:
             Bad file descriptor" when its wake-up pipe is already closed.)
         """
         self._shutdown(wait=wait)
-        if self.client is not None:
-            self.client.close()
-        if self.cluster is not None:
-            self.cluster.close()
-        self.client = self.cluster = None
+        try:
+            if self.client is not None:
+                self.client.close()
+            if self.cluster is not None:
+                self.cluster.close()
+        finally:
+            self.client = self.cluster = None
+            scratch, self.scratch = self.scratch, None
+            if scratch is not None:
+                import shutil
+
+                shutil.rmtree(scratch, ignore_errors=True)
 
     def __enter__(self) -> Executor:
         return self

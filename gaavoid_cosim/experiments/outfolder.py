@@ -190,6 +190,9 @@ class OutputFolder:
         The option that named the folder, for the messages.
     command : sequence of str, optional
         The command line to record (default ``sys.argv``).
+    manifest : bool
+        False: the lock only -- no check of what the folder holds and no
+        manifest (a report, which regenerates its folder in place).
 
     Raises
     ------
@@ -207,6 +210,7 @@ class OutputFolder:
         earlier: Earlier = "refuse",
         flag: str = "--out",
         command: Sequence[str] | None = None,
+        manifest: bool = True,
     ) -> None:
         if earlier not in ("refuse", "replace", "keep"):
             raise ValueError(f"earlier must be 'refuse', 'replace' or 'keep', got {earlier!r}")
@@ -225,6 +229,7 @@ class OutputFolder:
         self.error: str | None = None
         #: Files of the folder gaavoid did not write, left in place by ``replace``.
         self.kept: list[str] = []
+        self.manifest = bool(manifest)
         self._fd: int | None = None
 
     # ------------------------------------------------------------------ lock
@@ -240,6 +245,8 @@ class OutputFolder:
         except OSError as exc:
             raise OutputFolderError(f"{flag}: cannot create {out}: {exc.strerror or exc}") from None
         self._lock()
+        if not self.manifest:
+            return self
         try:
             self._clear()
             self._write_manifest()
@@ -323,17 +330,15 @@ class OutputFolder:
         if self.earlier == "refuse":
             shown = ", ".join(p.name for p in entries[:3]) + (", ..." if len(entries) > 3 else "")
             if manifest is not None:
-                what = (
-                    f"the outputs of another {manifest.get('kind', 'gaavoid')} run "
-                    f"({manifest.get('state', 'incomplete')}: {manifest.get('command', '?')})"
-                )
+                by = f"; written by `{manifest.get('command', '?')}`"
+                what = f"the outputs of a run ({shown}{by}, {manifest.get('state', '?')})"
             elif ours:
-                what = "the outputs of another run"
+                what = f"the outputs of a run ({shown})"
             else:
-                what = "files gaavoid did not write"
+                what = f"files gaavoid did not write ({shown})"
             raise FolderTakenError(
-                f"{flag}: {out} already holds {what} ({shown}); pass --overwrite to replace "
-                f"them, or give another {flag} (an empty or new folder)"
+                f"{flag}: {out} already holds {what}; pass --overwrite to replace them, or "
+                f"give another {flag} (an empty or new folder)"
             )
         for old in sorted(ours):
             try:
@@ -377,6 +382,8 @@ class OutputFolder:
         }
 
     def _write_manifest(self) -> None:
+        if not self.manifest:
+            return
         with written(self.path / MANIFEST_NAME) as tmp:
             tmp.write_text(json.dumps(self._record(), indent=2) + "\n", encoding="utf-8")
 

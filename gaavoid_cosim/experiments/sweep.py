@@ -67,6 +67,7 @@ from typing import Any, TypeGuard
 
 import numpy as np
 
+from gaavoid_cosim.core import interrupt
 from gaavoid_cosim.core.packaged import packaged_tomls
 from gaavoid_cosim.experiments.config import RunConfig
 from gaavoid_cosim.experiments.executor import (
@@ -78,6 +79,7 @@ from gaavoid_cosim.experiments.executor import (
 )
 from gaavoid_cosim.experiments.limits import RunLimits
 from gaavoid_cosim.experiments.metrics import RunMetrics
+from gaavoid_cosim.experiments.outfolder import OutputFolder
 
 __all__ = [
     "sweep",
@@ -776,6 +778,8 @@ def execute_run(
     t0 = time.perf_counter()
     try:
         result = run(config, limits=limits)
+        # A run a signal stopped is not a result: it is not recorded (a resume runs it).
+        interrupt.check(f"during run {index} (seed {config.seed}); it is not recorded")
         if result.error:
             row["status"], row["error"] = "failed", _one_line(f"plant fault: {result.error}")
         try:
@@ -1338,70 +1342,84 @@ def execute_sweep(
         map_record = _plant_map(side)[1] if side.is_file() else None
 
     interfaces = _interfaces(spec, plant_path if not names_plant else None)
-    status = _prepare(out, spec, plant_sha, resume, overwrite, map_record, interfaces)
-    counts = {"ran": 0, "failed": status.count(_FAILED)}
-    invalid: list[dict[str, Any]] = []
+    # The folder is this sweep's for its whole life: a second sweep into it is refused
+    # (experiments.outfolder); its own results are kept for --resume and replaced by
+    # --overwrite, anything else in it is refused.
+    folder = OutputFolder(
+        out,
+        "sweep",
+        (RESULTS_NAME, SIDECAR_NAME),
+        earlier="replace" if overwrite else "keep",
+        flag="--out",
+    )
+    with folder:
+        folder.add([SIDECAR_NAME, RESULTS_NAME])
+        status = _prepare(out, spec, plant_sha, resume, overwrite, map_record, interfaces)
+        counts = {"ran": 0, "failed": status.count(_FAILED)}
+        invalid: list[dict[str, Any]] = []
 
-    def tasks() -> Iterator[tuple[Any, ...]]:
-        for i, ident in spec.iter_runs():
-            if status[i] == _OK or (status[i] == _FAILED and not retry_failed):
-                continue
-            try:
-                config = spec.config_at(i)
-            except GridFileError as exc:  # a combination of valid values that is not valid
-                invalid.append(_failed_row(i, None, ident, exc))
-                continue
-            if config.plant is None:
-                extra: dict[str, Any] = (
-                    {"plant_map": map_path} if config.plant_map is None and map_path else {}
-                )
-                config = dataclasses.replace(config, plant=plant_path, **extra)
-            yield (i, config, ident) if limits is None else (i, config, ident, limits)
-
-    skipped = status.count(_OK) + (0 if retry_failed else status.count(_FAILED))
-    todo = len(spec) - skipped
-    runner = Executor(jobs, dask=dask, dask_scheduler=dask_scheduler, executor=executor)
-    bar = progress_bar(len(spec), spec.name, initial=len(spec) - todo, enabled=progress)
-    with open(out / RESULTS_NAME, "a", newline="") as fh:
-
-        def record(row: dict[str, Any]) -> None:
-            fh.write(_row_line(row))
-            fh.flush()
-            os.fsync(fh.fileno())
-            i = row["index"]
-            was = status[i]
-            status[i] = _OK if row["status"] == "ok" else _FAILED
-            counts["failed"] += (status[i] == _FAILED) - (was == _FAILED)
-            counts["ran"] += 1
-            if row["status"] != "ok":
-                bar.set_postfix(failed=counts["failed"])
-                if progress:
-                    bar.write(
-                        f"run {row['index']} (seed {row['seed']}) failed: {row['error']}",
-                        file=sys.stderr,
+        def tasks() -> Iterator[tuple[Any, ...]]:
+            for i, ident in spec.iter_runs():
+                if status[i] == _OK or (status[i] == _FAILED and not retry_failed):
+                    continue
+                try:
+                    config = spec.config_at(i)
+                except GridFileError as exc:  # a combination of valid values that is not valid
+                    invalid.append(_failed_row(i, None, ident, exc))
+                    continue
+                if config.plant is None:
+                    extra: dict[str, Any] = (
+                        {"plant_map": map_path} if config.plant_map is None and map_path else {}
                     )
-            bar.update(1)
+                    config = dataclasses.replace(config, plant=plant_path, **extra)
+                yield (i, config, ident) if limits is None else (i, config, ident, limits)
 
-        def rows() -> Iterator[tuple[Any, ...]]:
-            for task in tasks():
+        skipped = status.count(_OK) + (0 if retry_failed else status.count(_FAILED))
+        todo = len(spec) - skipped
+        runner = Executor(jobs, dask=dask, dask_scheduler=dask_scheduler, executor=executor)
+        bar = progress_bar(len(spec), spec.name, initial=len(spec) - todo, enabled=progress)
+        with open(out / RESULTS_NAME, "a", newline="") as fh:
+
+            def record(row: dict[str, Any]) -> None:
+                interrupt.check("between two runs of the sweep")  # the row waits for a resume
+                fh.write(_row_line(row))
+                fh.flush()
+                os.fsync(fh.fileno())
+                i = row["index"]
+                was = status[i]
+                status[i] = _OK if row["status"] == "ok" else _FAILED
+                counts["failed"] += (status[i] == _FAILED) - (was == _FAILED)
+                counts["ran"] += 1
+                if row["status"] != "ok":
+                    bar.set_postfix(failed=counts["failed"])
+                    if progress:
+                        bar.write(
+                            f"run {row['index']} (seed {row['seed']}) failed: {row['error']}",
+                            file=sys.stderr,
+                        )
+                bar.update(1)
+
+            def rows() -> Iterator[tuple[Any, ...]]:
+                for task in tasks():
+                    while invalid:
+                        record(invalid.pop())
+                    yield task
                 while invalid:
                     record(invalid.pop())
-                yield task
-            while invalid:
-                record(invalid.pop())
 
-        finished = False
-        try:
-            _drive(rows(), runner, record)
-            finished = True
-        except ExecutorError as exc:
-            raise SweepError(str(exc)) from None
-        finally:
-            # Join the workers after a normal end; an interrupted sweep does not wait.
-            runner.close(wait=finished)
-            bar.close()
-    recorded = len(status) - status.count(_NOT_RUN)
-    return SweepSummary(spec, out / RESULTS_NAME, recorded, counts["failed"], counts["ran"])
+            finished = False
+            try:
+                _drive(rows(), runner, record)
+                finished = True
+            except ExecutorError as exc:
+                raise SweepError(str(exc)) from None
+            finally:
+                # Join the workers after a normal end; an interrupted sweep does not wait.
+                runner.close(wait=finished)
+                bar.close()
+        recorded = len(status) - status.count(_NOT_RUN)
+        folder.finish("failed" if counts["failed"] else "complete")
+        return SweepSummary(spec, out / RESULTS_NAME, recorded, counts["failed"], counts["ran"])
 
 
 def run_sweep(
