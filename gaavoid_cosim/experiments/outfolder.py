@@ -243,7 +243,9 @@ class OutputFolder:
         try:
             out.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise OutputFolderError(f"{flag}: cannot create {out}: {exc.strerror or exc}") from None
+            raise OutputFolderError(
+                f"{flag}: cannot write to {out}: {exc.strerror or exc}"
+            ) from None
         self._lock()
         if not self.manifest:
             return self
