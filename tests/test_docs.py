@@ -141,7 +141,7 @@ def test_readme_metrics_fields_match_the_metrics_file() -> None:
     for cells in _table(README.read_text(), "**Metrics**"):
         documented += re.findall(r"`(\w+)`", cells[0])
     fields = [f.name for f in dataclasses.fields(RunMetrics)]
-    assert documented == [*fields, "config", "plant", "plant_model", "error"]
+    assert documented == [*fields, "config", "plant", "plant_model", "error", "interrupted"]
 
 
 def test_readme_picture_is_a_small_png() -> None:

@@ -7,6 +7,7 @@ to import nothing of this test module.
 from __future__ import annotations
 
 import operator
+import os
 import sys
 import types
 from pathlib import Path
@@ -115,3 +116,25 @@ def test_a_guarded_script_and_an_interactive_session_pass(main_script, monkeypat
     require_main_guard()
     monkeypatch.setitem(sys.modules, "__main__", types.ModuleType("__main__"))  # no __file__
     require_main_guard()
+
+
+def test_a_scratch_folder_whose_process_is_gone_is_removed(tmp_path, monkeypatch) -> None:
+    import subprocess
+    import sys
+    import tempfile
+
+    from gaavoid_cosim.experiments import executor
+
+    monkeypatch.setattr(tempfile, "gettempdir", lambda: str(tmp_path))
+    gone = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        text=True,
+        capture_output=True,
+        check=True,
+    )
+    dead = tmp_path / f"{executor.DASK_SCRATCH_PREFIX}p{gone.stdout.strip()}-x"
+    mine = tmp_path / f"{executor.DASK_SCRATCH_PREFIX}p{os.getpid()}-y"
+    for folder in (dead, mine):
+        (folder / "worker-1").mkdir(parents=True)
+    executor._reap_dask_scratch()
+    assert not dead.exists() and mine.is_dir()  # a SIGKILLed sweep's is reaped, a live one's kept

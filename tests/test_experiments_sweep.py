@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -194,6 +195,9 @@ def test_same_numbers_serial_pool_and_dask(tmp_path, reference_fmu):
     serial = run_sweep(spec, tmp_path / "serial", jobs=1, **kw)
     pool = run_sweep(spec, tmp_path / "pool", jobs=2, **kw)
     own = run_sweep(spec, tmp_path / "dask", jobs=2, dask=True, **kw)
+    # The LocalCluster's scratch folder went with it.
+    scratch = f"gaavoid-dask-p{os.getpid()}-"
+    assert not [p for p in os.listdir(tempfile.gettempdir()) if p.startswith(scratch)]
     with distributed.LocalCluster(
         n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None
     ) as cluster:

@@ -33,12 +33,13 @@ def _no_command_outlives_its_test():
             proc.communicate()
 
 
-def _start(*args: str) -> subprocess.Popen[str]:
+def _start(*args: str, env: dict[str, str] | None = None) -> subprocess.Popen[str]:
     proc = subprocess.Popen(
         [sys.executable, "-m", "gaavoid_cosim.cli", *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        env=env,
     )
     _STARTED.append(proc)
     return proc
@@ -165,6 +166,33 @@ def test_an_isolated_plant_ends_with_its_whole_process_group(
     while _alive(helper) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert not _alive(helper)
+
+
+@pytest.mark.slow
+def test_a_plant_that_sends_sigterm_to_its_caller_ends_the_run_with_one_line(
+    reference_fmu: Path, tmp_path: Path
+) -> None:
+    # The plant process signals its parent as it starts, i.e. while the run
+    # identifies the plant, before the first frame.
+    (tmp_path / "sitecustomize.py").write_text(
+        "import os, signal, sys\n"
+        "if 'gaavoid_cosim.fmi.isolated' in ' '.join(sys.orig_argv):\n"
+        "    os.kill(os.getppid(), signal.SIGTERM)\n"
+    )
+    out = tmp_path / "r"
+    env = dict(os.environ, PYTHONPATH=str(tmp_path))
+    args = ["run", "--plant", str(reference_fmu), "--isolate", "always", "--no-progress"]
+    proc = _start(*args, "--duration", "1", "--out", str(out), env=env)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 143, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert lines[0] == (
+        "gaavoid: interrupted by SIGTERM while identifying the plant (before the run's first "
+        "frame); stopped"
+    )
+    assert read_manifest(out)["state"] == "interrupted"
+    assert _extractions(proc.pid) == []
 
 
 @pytest.mark.slow

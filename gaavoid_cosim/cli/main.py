@@ -24,6 +24,7 @@ from gaavoid_cosim import __version__
 
 if TYPE_CHECKING:
     from gaavoid_cosim.experiments.config import RunConfig
+    from gaavoid_cosim.experiments.result import RunResult
 from gaavoid_cosim.cli.common import (
     EXIT_FAILED,
     EXIT_OK,
@@ -376,14 +377,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     )
     default = Path("runs") / f"{slug(scenario.name)}-seed{args.seed}"
     configs = [replace(base, pid=mode) for mode in modes]
-    out_arg = Path(args.out or default)
+    folder = output_folder(args.out, default, "run", RUN_OUTPUTS, args.overwrite)
     # The same command again makes the same run (same seed, same numbers): its
     # outputs are replaced without --overwrite; another run's are not.
-    again = _holds_only(out_arg, configs)
-    with output_folder(out_arg, default, "run", RUN_OUTPUTS, args.overwrite or again) as folder:
+    if _holds_only(folder.path, configs):
+        folder.earlier = "replace"
+    with folder:
         out = folder.path
         stepped = checked_interface(plant, args.interface)  # after --out: its check comes first
-        results = {}
+        results: dict[str, RunResult] = {}
         for mode in modes:
             if interrupt.pending() is not None:
                 break  # the run before was interrupted: no new run

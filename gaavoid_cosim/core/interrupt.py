@@ -149,6 +149,7 @@ def handling() -> Iterator[None]:
     finally:
         for s, old in earlier.items():
             signal.signal(s, old)
+        reset()  # a signal of this block must not end a later run of this process
 
 
 def install_in_worker() -> None:
