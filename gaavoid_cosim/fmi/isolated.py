@@ -414,9 +414,8 @@ class IsolatedPlant:
 
     def _environment(self) -> dict[str, str]:
         env = dict(os.environ)
-        import gaavoid_cosim
-
-        root = str(Path(gaavoid_cosim.__file__).resolve().parents[1])
+        # The folder holding the gaavoid_cosim package (this file is gaavoid_cosim/fmi/isolated.py).
+        root = str(Path(__file__).resolve().parents[2])
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         env.setdefault("PYTHONUNBUFFERED", "1")
         return env
