@@ -25,7 +25,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from gaavoid_cosim.bench.stepping import H, input_profile
+from gaavoid_cosim.bench.profile import H, input_profile
 from gaavoid_cosim.core import contract
 
 __all__ = ["bench_isolation"]

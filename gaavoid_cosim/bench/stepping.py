@@ -14,10 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
+from gaavoid_cosim.bench.profile import H, input_profile
 from gaavoid_cosim.core import contract
 from gaavoid_cosim.fmi.plant import Plant
 
-H = 1.0 / 30.0
+# H and input_profile live in bench.profile: the isolation benchmark, which this one calls,
+# steps them too.
 
 
 def _median_time(fn: Callable[[], object], repeats: int) -> float:
@@ -27,20 +29,6 @@ def _median_time(fn: Callable[[], object], repeats: int) -> float:
         fn()
         samples.append(time.perf_counter() - t0)
     return statistics.median(samples)
-
-
-def input_profile(frames: int) -> np.ndarray:
-    """A torque/brake/steering profile, shape (frames, 6), in contract input order.
-
-    Drive for the first half with a slowly varying torque and a steering sweep,
-    then brake: every input changes every frame, as under closed-loop control.
-    """
-    t = np.arange(frames) * H
-    half = frames // 2
-    tau = np.where(np.arange(frames) < half, 0.6 + 0.3 * np.sin(2.0 * t), 0.0)
-    brake = np.where(np.arange(frames) < half, 0.0, 2.0)
-    delta = math.pi / 2 + 0.6 * np.sin(0.8 * t)
-    return np.column_stack([tau, tau, tau, tau, brake, delta])
 
 
 def _raw_call_floor(plant: Plant, calls: int) -> float:
