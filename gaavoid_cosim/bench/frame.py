@@ -205,7 +205,7 @@ def bench_frame(
     duration : float, optional
         Time limit per run, s; default the scenario's timeout.
     interface : {"auto", "ME", "CS"}
-        FMI interface of the plant (:func:`~gaavoid_cosim.experiments.runner.open_plant`).
+        FMI interface of the plant (:func:`~gaavoid_cosim.experiments.plants.open_plant`).
     repeats : int
         Timed passes over the seeds, >= 1; every figure is the median over them.
     progress : bool

@@ -43,6 +43,13 @@ def plant_kind(interface: str) -> str:
     return "auto" if interface == "auto" else interface.upper()
 
 
+def resolve_scenario(scenario: str | Path | Scenario) -> Scenario:
+    """A :class:`~gaavoid_cosim.world.Scenario` from a packaged name, a TOML path or a Scenario."""
+    from gaavoid_cosim.world import Scenario, load_scenario
+
+    return scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+
+
 @dataclass(frozen=True)
 class RunConfig:
     """One co-simulation run of the paper's stack, as data (what a sweep varies).
@@ -160,8 +167,6 @@ class RunConfig:
 
     def scenario_object(self) -> Scenario:
         """The :class:`~gaavoid_cosim.world.Scenario` this run uses (the reading applied)."""
-        from gaavoid_cosim.experiments.runner import resolve_scenario
-
         return self.resolved_reading().apply_scenario(resolve_scenario(self.scenario))
 
     def plant_map_path(self) -> str | Path | None:

@@ -53,6 +53,7 @@ from gaavoid_cosim.core.protocols import FrameCommand, FrameController, Planner,
 from gaavoid_cosim.core.signals import RobotState
 from gaavoid_cosim.experiments.config import RunConfig
 from gaavoid_cosim.experiments.limits import RunLimits
+from gaavoid_cosim.experiments.plants import default_plant_path, open_run_plant
 from gaavoid_cosim.experiments.result import RunResult
 from gaavoid_cosim.world import Scenario, World
 
@@ -144,11 +145,6 @@ class CoSimulation:
         scenario: Scenario | None = None,
         limits: RunLimits | None = None,
     ) -> None:
-        from gaavoid_cosim.experiments.runner import (
-            default_plant_path,
-            open_run_plant,
-        )
-
         self.config = config if config is not None else RunConfig()
         if planner is not None and controller is not None:
             raise ValueError("give a planner or a controller, not both")
