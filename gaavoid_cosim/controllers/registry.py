@@ -27,17 +27,22 @@ from __future__ import annotations
 import importlib
 from collections.abc import Callable
 from importlib.metadata import entry_points
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 from gaavoid_cosim.controllers.planner import planner_modes
 
 if TYPE_CHECKING:
-    from gaavoid_cosim.controllers.stack import StackConfig
+    from gaavoid_cosim.controllers.planner import PlannerConfig
+    from gaavoid_cosim.controllers.reference import ReferenceConfig
+    from gaavoid_cosim.controllers.speed import SpeedConfig
+    from gaavoid_cosim.controllers.steering import SteeringConfig
+    from gaavoid_cosim.core.kinematics import Kinematics
     from gaavoid_cosim.core.protocols import Planner
 
 __all__ = [
     "ENTRY_POINT_GROUP",
     "PlannerFactory",
+    "StackSettings",
     "UnknownPlannerError",
     "check_name",
     "is_ga_mode",
@@ -47,21 +52,56 @@ __all__ = [
     "unregister_planner",
 ]
 
+
+class StackSettings(Protocol):
+    """What a planner factory is given: the run's stack settings.
+
+    :class:`~gaavoid_cosim.controllers.stack.StackConfig` is one (the stack
+    builds on this registry, so the registry names the settings through this
+    protocol rather than the class).
+    """
+
+    @property
+    def planner(self) -> PlannerConfig:
+        """The GA's settings (``v_max`` in m/s, the robot radius in m, ...)."""
+        ...
+
+    @property
+    def reference(self) -> ReferenceConfig:
+        """The reference filter's settings (its period ``M``, frames)."""
+        ...
+
+    @property
+    def speed(self) -> SpeedConfig:
+        """The speed controller's settings (``sample_time``: the frame period, s)."""
+        ...
+
+    @property
+    def steering(self) -> SteeringConfig:
+        """The steering controller's settings."""
+        ...
+
+    @property
+    def kinematics(self) -> Kinematics:
+        """How steering turns the plant."""
+        ...
+
+
 #: ``factory(stack_config) -> planner``: builds a fresh planner for one run.
-PlannerFactory = Callable[["StackConfig"], "Planner"]
+PlannerFactory = Callable[[StackSettings], "Planner"]
 
 
 class UnknownPlannerError(ValueError):
     """A planner name that is not registered; the message lists the known ones."""
 
 
-def _orca(stack: StackConfig) -> Planner:
+def _orca(stack: StackSettings) -> Planner:
     from gaavoid_cosim.controllers.peers import make_peer
 
     return make_peer("orca", stack.planner, frame_period=stack.speed.sample_time)
 
 
-def _dwa(stack: StackConfig) -> Planner:
+def _dwa(stack: StackSettings) -> Planner:
     from gaavoid_cosim.controllers.peers import make_peer
 
     return make_peer(
@@ -72,7 +112,7 @@ def _dwa(stack: StackConfig) -> Planner:
     )
 
 
-def _straight(stack: StackConfig) -> Planner:
+def _straight(stack: StackSettings) -> Planner:
     from gaavoid_cosim.controllers.peers import make_peer
 
     return make_peer("straight", stack.planner, frame_period=stack.speed.sample_time)
@@ -102,7 +142,7 @@ def _load_entry_points() -> None:
 def _deferred(spec: str, load: Callable[[], object]) -> PlannerFactory:
     """A factory that imports its target on first call and checks that it is callable."""
 
-    def factory(stack: StackConfig) -> Planner:
+    def factory(stack: StackSettings) -> Planner:
         target = load()
         if not callable(target):
             raise UnknownPlannerError(f"planner {spec!r} names {target!r}, which is not callable")
@@ -171,7 +211,8 @@ def register_planner(name: str, factory: PlannerFactory, *, replace: bool = Fals
     factory : callable
         ``factory(stack_config) -> planner``, called once per run with the
         run's :class:`~gaavoid_cosim.controllers.stack.StackConfig` (its
-        ``planner.v_max`` in m/s, ``speed.sample_time`` in s, ...); the planner
+        ``planner.v_max`` in m/s, ``speed.sample_time`` in s, ...; typed as
+        :class:`StackSettings`); the planner
         satisfies :class:`~gaavoid_cosim.core.protocols.Planner`.
     replace : bool
         Allow replacing a name registered before (never a built-in one).
@@ -203,7 +244,7 @@ def unregister_planner(name: str) -> None:
     _FACTORIES.pop(name, None)
 
 
-def make_registered(name: str, stack: StackConfig) -> Planner:
+def make_registered(name: str, stack: StackSettings) -> Planner:
     """A fresh planner of the non-GA planner ``name`` for a run with ``stack``."""
     check_name(name)
     if is_ga_mode(name):
