@@ -329,7 +329,7 @@ class FrameLoop:
             state = self._state
             if state is None:  # the outputs are the loop's own: no copy to read them
                 state = self._state = robot_state(self._outputs)  # type: ignore[arg-type]
-            command = decide(self.frame * h, state, world, sensitivity)  # type: ignore[arg-type]
+            command = decide(self.frame * h, state, world, sensitivity)
             self._wall += perf() - wall0
             step(command)
 

@@ -17,15 +17,18 @@ command in rad.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+from typing import Any, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 
 from gaavoid_cosim.core.planning import PlannerDecision, PlannerInputs
 from gaavoid_cosim.core.signals import ObstacleSet, RobotState
 
-if TYPE_CHECKING:
-    from gaavoid_cosim.world import World
+#: The world a frame controller reads: at least a :class:`WorldLike` (the frame
+#: loop steps it); the paper's stack reads the project's
+#: :class:`gaavoid_cosim.world.World`.  ``core`` lies below ``world`` and names it
+#: only through this variable.
+W_contra = TypeVar("W_contra", bound="WorldLike", contravariant=True)
 
 __all__ = ["FrameCommand", "FrameController", "PlantLike", "Planner", "WorldLike", "last_decision"]
 
@@ -51,19 +54,21 @@ class FrameCommand:
 
 
 @runtime_checkable
-class FrameController(Protocol):
+class FrameController(Protocol[W_contra]):
     """Anything the frame loop can call once per frame.
 
     The paper's stack (:class:`gaavoid_cosim.controllers.stack.PaperController`)
     is one; an open-loop profile
     (:class:`gaavoid_cosim.controllers.openloop.OpenLoopController`) is another.
+    The parameter is the world the controller reads: ``FrameController[World]``
+    for the paper's stack; a bare ``FrameController`` takes any world.
     """
 
     def reset(self, seed: int) -> None:
         """Prepare for a new run; every random choice flows from ``seed``."""
 
     def step(
-        self, t: float, state: RobotState, world: World, sensitivity: float | None
+        self, t: float, state: RobotState, world: W_contra, sensitivity: float | None
     ) -> FrameCommand:
         """Commands for the frame starting at ``t`` (s).
 
@@ -73,8 +78,10 @@ class FrameController(Protocol):
             Simulated time at the start of the frame, s.
         state : RobotState
             The plant's outputs at ``t``.
-        world : World
-            The obstacle world at ``t`` (perception: :meth:`World.perceive`).
+        world : WorldLike
+            The obstacle world at ``t``; the paper's stack reads the project's
+            :class:`gaavoid_cosim.world.World` (perception:
+            :meth:`gaavoid_cosim.world.World.perceive`).
         sensitivity : float or None
             ``dv(t + h) / du(t)``, the plant's one-frame speed sensitivity to the
             total drive torque, (m/s)/(N.m); ``None`` when the plant gives none.
