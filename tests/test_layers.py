@@ -1,24 +1,38 @@
-"""The package's layers, enforced: imports run one way, downwards.
+"""The package's import structure, enforced by import-linter and grimp.
 
-Layers, bottom to top (a module may import its own layer's package and any
-layer below; ``fmi`` and ``controllers`` never import each other):
+The contracts in ``pyproject.toml`` (``[tool.importlinter]``) are the one
+statement of the layers, bottom to top (a module may import its own layer's
+package and any layer below; the packages of one layer never import each
+other)::
 
-    core < world < fmi, controllers < experiments < analysis, gym < reports, bench < cli
+    core < world < fmi | controllers < experiments < analysis | gym < reports | bench < cli
 
-The Gymnasium environment (``gym``) is an application of the co-simulation,
-beside the analysis; its benchmark (``bench.gym``) sits above it.
+and of the rules beside them: no import cycle between the modules or packages
+of any one package, only ``fmi`` imports fmpy, ``core``, ``world`` and
+``controllers`` reach neither the FMI nor CasADi, and ``plant_models`` knows
+nothing of the co-simulation.  :func:`test_import_contracts_are_kept` runs
+``lint-imports`` on them.  Function-level (lazy) imports and imports under
+``if TYPE_CHECKING:`` count like any other: a type a lower layer needs from a
+higher one is named through a protocol in the lower layer
+(:class:`gaavoid_cosim.core.protocols.FrameController` is generic in the world
+it reads).
 
-Imports under ``if TYPE_CHECKING:`` are annotations, not dependencies: they may
-name a class of a higher layer (``core.protocols`` names ``World`` that way).
-Function-level (lazy) imports count like any other.
+``acyclic_siblings`` sees cycles between the children of a package; a cycle
+that runs through a package's own ``__init__`` (a module importing the package
+that imports it back) is not one of them, so :func:`test_no_module_is_on_an_import_cycle`
+looks for every cycle over single modules with grimp, the graph import-linter
+builds.  The tests at the end check what importing actually loads.
 """
 
 from __future__ import annotations
 
-import ast
 import json
+import os
+import shutil
 import subprocess
 import sys
+import textwrap
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -26,79 +40,135 @@ import pytest
 import gaavoid_cosim
 
 PACKAGE = Path(gaavoid_cosim.__file__).parent
+ROOT = PACKAGE.parent
 
-LAYER = {
-    "core": 0,
-    "world": 1,
-    "fmi": 2,
-    "controllers": 2,
-    "experiments": 3,
-    "analysis": 4,
-    "gym": 4,
-    "reports": 5,
-    "bench": 5,
-    "cli": 6,
-}
+#: Cycles left to other work, as sets of modules; each is also an ignored import of the
+#: "acyclic" contract in pyproject.toml.  The control report's two modules import each other.
+KNOWN_CYCLES = [{"gaavoid_cosim.reports.control", "gaavoid_cosim.reports.control_robust"}]
 
 
-def _runtime_imports(tree: ast.AST) -> list[tuple[int, str]]:
-    """``(line, module)`` of every gaavoid_cosim import outside ``if TYPE_CHECKING:``."""
-    skip: set[int] = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
-            skip.update(id(child) for stmt in node.body for child in ast.walk(stmt))
-    found = []
-    for node in ast.walk(tree):
-        if id(node) in skip:
-            continue
-        if isinstance(node, ast.ImportFrom) and node.module:
-            names = [node.module]
-        elif isinstance(node, ast.Import):
-            names = [a.name for a in node.names]
-        else:
-            continue
-        found += [(node.lineno, n) for n in names if n.startswith("gaavoid_cosim.")]
+def _lint_imports() -> str:
+    found = Path(sys.executable).with_name("lint-imports")
+    path = str(found) if found.is_file() else shutil.which("lint-imports")
+    if path is None:
+        pytest.fail("lint-imports is missing: pip install -e '.[test]' installs import-linter")
+    return path
+
+
+def _run_lint(cwd: Path, *extra: str, env: dict[str, str] | None = None) -> tuple[int, str]:
+    proc = subprocess.run(
+        [_lint_imports(), "--no-cache", "--no-logo", *extra],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=300,  # guards a hung run only; the check takes about a second
+        env=env,
+    )
+    return proc.returncode, proc.stdout + proc.stderr
+
+
+def _cycles(*packages: str) -> list[set[str]]:
+    """Every strongly connected set of two or more modules in the import graph (Tarjan)."""
+    import grimp
+
+    graph = grimp.build_graph(*packages, include_external_packages=False, cache_dir=None)
+    modules = sorted(graph.modules)
+    edges = {m: sorted(graph.find_modules_directly_imported_by(m) & graph.modules) for m in modules}
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    found: list[set[str]] = []
+
+    def visit(start: str) -> None:
+        # Iterative, so that a deep import chain cannot exhaust the recursion limit.
+        work = [(start, iter(edges[start]))]
+        index[start] = low[start] = len(index)
+        stack.append(start)
+        on_stack.add(start)
+        while work:
+            node, children = work[-1]
+            child = next(children, None)
+            if child is not None:
+                if child not in index:
+                    index[child] = low[child] = len(index)
+                    stack.append(child)
+                    on_stack.add(child)
+                    work.append((child, iter(edges[child])))
+                elif child in on_stack:
+                    low[node] = min(low[node], index[child])
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[node])
+            if low[node] == index[node]:
+                component = set()
+                while True:
+                    member = stack.pop()
+                    on_stack.discard(member)
+                    component.add(member)
+                    if member == node:
+                        break
+                if len(component) > 1:
+                    found.append(component)
+
+    for module in modules:
+        if module not in index:
+            visit(module)
     return found
 
 
-def _modules() -> list[Path]:
-    return sorted(p for p in PACKAGE.rglob("*.py") if p.parent != PACKAGE or p.stem == "gym")
+def test_import_contracts_are_kept() -> None:
+    code, out = _run_lint(ROOT)
+    assert code == 0, f"an import contract of pyproject.toml is broken:\n{out}"
+    assert "0 broken" in out, out
 
 
-def test_every_subpackage_has_a_layer() -> None:
-    folders = {p.name for p in PACKAGE.iterdir() if (p / "__init__.py").is_file()}
-    assert folders <= set(LAYER), folders - set(LAYER)
+def test_the_contracts_count_lazy_and_type_checking_imports() -> None:
+    options = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]
+    assert not options.get("exclude_type_checking_imports", False)
+    kinds = {c["type"] for c in options["contracts"]}
+    assert {"layers", "independence", "acyclic_siblings", "forbidden"} <= kinds
+    layers = next(c for c in options["contracts"] if c["type"] == "layers")
+    assert layers["exhaustive"], "every subpackage must have a layer"
 
 
-@pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(PACKAGE)))
-def test_imports_point_down(path: Path) -> None:
-    mine = path.relative_to(PACKAGE).parts[0].removesuffix(".py")
-    upward = []
-    for line, module in _runtime_imports(ast.parse(path.read_text())):
-        other = module.split(".")[1]
-        if other not in LAYER or other == mine:
-            continue
-        if LAYER[other] >= LAYER[mine]:
-            upward.append(f"line {line}: {module}")
-    assert not upward, f"{path.relative_to(PACKAGE)} imports a layer that is not below it: {upward}"
+def test_no_module_is_on_an_import_cycle() -> None:
+    cycles = [c for c in _cycles("gaavoid_cosim", "plant_models") if c not in KNOWN_CYCLES]
+    assert not cycles, f"modules that import each other, directly or around: {cycles}"
 
 
-@pytest.mark.slow
-def test_only_fmi_imports_fmpy() -> None:
-    users = []
-    for path in PACKAGE.rglob("*.py"):
-        tree = ast.parse(path.read_text())
-        for node in ast.walk(tree):
-            names = (
-                [node.module or ""]
-                if isinstance(node, ast.ImportFrom)
-                else [a.name for a in node.names]
-                if isinstance(node, ast.Import)
-                else []
-            )
-            if any(n == "fmpy" or n.startswith("fmpy.") for n in names):
-                users.append(path.relative_to(PACKAGE))
-    assert users and all(p.parts[0] == "fmi" for p in users), users
+def test_the_checks_see_a_lazy_and_a_type_checking_cycle(tmp_path: Path) -> None:
+    # A package whose two modules import each other only inside a function and under
+    # TYPE_CHECKING: both checks must call it a cycle.
+    pkg = tmp_path / "cyclic_pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("def f():\n    from cyclic_pkg import b\n\n    return b\n")
+    (pkg / "b.py").write_text(
+        "from typing import TYPE_CHECKING\n\nif TYPE_CHECKING:\n    from cyclic_pkg.a import f\n"
+    )
+    (tmp_path / "pyproject.toml").write_text(
+        textwrap.dedent(
+            """\
+            [tool.importlinter]
+            root_packages = ["cyclic_pkg"]
+
+            [[tool.importlinter.contracts]]
+            name = "acyclic"
+            type = "acyclic_siblings"
+            ancestors = ["cyclic_pkg"]
+            """
+        )
+    )
+    env = {**os.environ, "PYTHONPATH": str(tmp_path)}
+    code, out = _run_lint(tmp_path, env=env)
+    assert code != 0 and "No cycles are allowed in cyclic_pkg" in out, out
+    sys.path.insert(0, str(tmp_path))
+    try:
+        assert _cycles("cyclic_pkg") == [{"cyclic_pkg.a", "cyclic_pkg.b"}]
+    finally:
+        sys.path.remove(str(tmp_path))
 
 
 def _loaded_after(statement: str) -> set[str]:
@@ -126,10 +196,3 @@ def test_core_loads_neither_controllers_nor_fmpy() -> None:
 def test_the_package_itself_is_cheap_to_import() -> None:
     loaded = _loaded_after("import gaavoid_cosim")
     assert not {"fmpy", "casadi", "control", "distributed", "matplotlib"} & loaded
-
-
-def test_plant_models_know_nothing_of_the_cosimulation() -> None:
-    root = PACKAGE.parent / "plant_models"
-    for path in root.glob("*.py"):
-        text = path.read_text()
-        assert "gaavoid_cosim" not in text, path
