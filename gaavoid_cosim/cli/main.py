@@ -407,7 +407,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             saved = save_runs(results, out, animate=args.animate, plots=not stopped)
         stages.close()
         folder.add(p for files in saved.values() for p in files.values())
-        folder.finish(_state_of(results.values()), _first_error(results.values()))
+        state = "interrupted" if stopped else _state_of(results.values())
+        folder.finish(state, _first_error(results.values()))
     if stopped:
         return _interrupted(list(results.values()), out, interrupt.pending())
     columns, failed = [], False

@@ -63,7 +63,7 @@ import tomllib
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TypeGuard
+from typing import Any, Literal, TypeGuard
 
 import numpy as np
 
@@ -1345,81 +1345,102 @@ def execute_sweep(
     # The folder is this sweep's for its whole life: a second sweep into it is refused
     # (experiments.outfolder); its own results are kept for --resume and replaced by
     # --overwrite, anything else in it is refused.
-    folder = OutputFolder(
-        out,
-        "sweep",
-        (RESULTS_NAME, SIDECAR_NAME),
-        earlier="replace" if overwrite else "keep",
-        flag="--out",
-    )
-    with folder:
+    earlier: Literal["replace", "keep"] = "replace" if overwrite else "keep"
+    with OutputFolder(out, "sweep", (RESULTS_NAME, SIDECAR_NAME), earlier=earlier) as folder:
         folder.add([SIDECAR_NAME, RESULTS_NAME])
-        status = _prepare(out, spec, plant_sha, resume, overwrite, map_record, interfaces)
-        counts = {"ran": 0, "failed": status.count(_FAILED)}
-        invalid: list[dict[str, Any]] = []
+        summary = _run_grid(
+            spec,
+            out,
+            (plant_sha, map_record, interfaces, plant_path, map_path),
+            resume=resume,
+            overwrite=overwrite,
+            retry_failed=retry_failed,
+            limits=limits,
+            runner=Executor(jobs, dask=dask, dask_scheduler=dask_scheduler, executor=executor),
+            progress=progress,
+        )
+        folder.finish("failed" if summary.failed else "complete")
+    return summary
 
-        def tasks() -> Iterator[tuple[Any, ...]]:
-            for i, ident in spec.iter_runs():
-                if status[i] == _OK or (status[i] == _FAILED and not retry_failed):
-                    continue
-                try:
-                    config = spec.config_at(i)
-                except GridFileError as exc:  # a combination of valid values that is not valid
-                    invalid.append(_failed_row(i, None, ident, exc))
-                    continue
-                if config.plant is None:
-                    extra: dict[str, Any] = (
-                        {"plant_map": map_path} if config.plant_map is None and map_path else {}
+
+def _run_grid(
+    spec: SweepSpec,
+    out: Path,
+    plant: tuple[Any, ...],
+    *,
+    resume: bool,
+    overwrite: bool,
+    retry_failed: bool,
+    limits: RunLimits | None,
+    runner: Executor,
+    progress: bool,
+) -> SweepSummary:
+    """The body of :func:`execute_sweep`, once the folder's lock is held."""
+    plant_sha, map_record, interfaces, plant_path, map_path = plant
+    status = _prepare(out, spec, plant_sha, resume, overwrite, map_record, interfaces)
+    counts = {"ran": 0, "failed": status.count(_FAILED)}
+    invalid: list[dict[str, Any]] = []
+
+    def tasks() -> Iterator[tuple[Any, ...]]:
+        for i, ident in spec.iter_runs():
+            if status[i] == _OK or (status[i] == _FAILED and not retry_failed):
+                continue
+            try:
+                config = spec.config_at(i)
+            except GridFileError as exc:  # a combination of valid values that is not valid
+                invalid.append(_failed_row(i, None, ident, exc))
+                continue
+            if config.plant is None:
+                extra: dict[str, Any] = (
+                    {"plant_map": map_path} if config.plant_map is None and map_path else {}
+                )
+                config = dataclasses.replace(config, plant=plant_path, **extra)
+            yield (i, config, ident) if limits is None else (i, config, ident, limits)
+
+    skipped = status.count(_OK) + (0 if retry_failed else status.count(_FAILED))
+    todo = len(spec) - skipped
+    bar = progress_bar(len(spec), spec.name, initial=len(spec) - todo, enabled=progress)
+    with open(out / RESULTS_NAME, "a", newline="") as fh:
+
+        def record(row: dict[str, Any]) -> None:
+            interrupt.check("between two runs of the sweep")  # the row waits for a resume
+            fh.write(_row_line(row))
+            fh.flush()
+            os.fsync(fh.fileno())
+            i = row["index"]
+            was = status[i]
+            status[i] = _OK if row["status"] == "ok" else _FAILED
+            counts["failed"] += (status[i] == _FAILED) - (was == _FAILED)
+            counts["ran"] += 1
+            if row["status"] != "ok":
+                bar.set_postfix(failed=counts["failed"])
+                if progress:
+                    bar.write(
+                        f"run {row['index']} (seed {row['seed']}) failed: {row['error']}",
+                        file=sys.stderr,
                     )
-                    config = dataclasses.replace(config, plant=plant_path, **extra)
-                yield (i, config, ident) if limits is None else (i, config, ident, limits)
+            bar.update(1)
 
-        skipped = status.count(_OK) + (0 if retry_failed else status.count(_FAILED))
-        todo = len(spec) - skipped
-        runner = Executor(jobs, dask=dask, dask_scheduler=dask_scheduler, executor=executor)
-        bar = progress_bar(len(spec), spec.name, initial=len(spec) - todo, enabled=progress)
-        with open(out / RESULTS_NAME, "a", newline="") as fh:
-
-            def record(row: dict[str, Any]) -> None:
-                interrupt.check("between two runs of the sweep")  # the row waits for a resume
-                fh.write(_row_line(row))
-                fh.flush()
-                os.fsync(fh.fileno())
-                i = row["index"]
-                was = status[i]
-                status[i] = _OK if row["status"] == "ok" else _FAILED
-                counts["failed"] += (status[i] == _FAILED) - (was == _FAILED)
-                counts["ran"] += 1
-                if row["status"] != "ok":
-                    bar.set_postfix(failed=counts["failed"])
-                    if progress:
-                        bar.write(
-                            f"run {row['index']} (seed {row['seed']}) failed: {row['error']}",
-                            file=sys.stderr,
-                        )
-                bar.update(1)
-
-            def rows() -> Iterator[tuple[Any, ...]]:
-                for task in tasks():
-                    while invalid:
-                        record(invalid.pop())
-                    yield task
+        def rows() -> Iterator[tuple[Any, ...]]:
+            for task in tasks():
                 while invalid:
                     record(invalid.pop())
+                yield task
+            while invalid:
+                record(invalid.pop())
 
-            finished = False
-            try:
-                _drive(rows(), runner, record)
-                finished = True
-            except ExecutorError as exc:
-                raise SweepError(str(exc)) from None
-            finally:
-                # Join the workers after a normal end; an interrupted sweep does not wait.
-                runner.close(wait=finished)
-                bar.close()
-        recorded = len(status) - status.count(_NOT_RUN)
-        folder.finish("failed" if counts["failed"] else "complete")
-        return SweepSummary(spec, out / RESULTS_NAME, recorded, counts["failed"], counts["ran"])
+        finished = False
+        try:
+            _drive(rows(), runner, record)
+            finished = True
+        except ExecutorError as exc:
+            raise SweepError(str(exc)) from None
+        finally:
+            # Join the workers after a normal end; an interrupted sweep does not wait.
+            runner.close(wait=finished)
+            bar.close()
+    recorded = len(status) - status.count(_NOT_RUN)
+    return SweepSummary(spec, out / RESULTS_NAME, recorded, counts["failed"], counts["ran"])
 
 
 def run_sweep(
