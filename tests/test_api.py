@@ -135,7 +135,10 @@ def test_save_writes_what_the_cli_writes(reference_fmu: Path, tmp_path: Path) ->
     assert main([*args, "--plant", str(reference_fmu)]) == 0
     config = gc.RunConfig(seed=2, duration=1.0, pid="adaptive", plant=reference_fmu)
     written = gc.run(config).save(api_out)
-    assert sorted(p.name for p in api_out.iterdir()) == sorted(p.name for p in cli_out.iterdir())
+    # the command adds its folder's manifest (and holds the folder's lock while it runs)
+    cli_files = sorted(p.name for p in cli_out.iterdir() if p.name != "manifest.json")
+    assert (cli_out / "manifest.json").is_file()
+    assert sorted(p.name for p in api_out.iterdir()) == cli_files
     assert sorted(p.name for p in written.values()) == sorted(p.name for p in api_out.iterdir())
     cli_log = gc.RunLog.read_csv(cli_out / "log_adaptive_pid.csv")
     api_log = gc.RunLog.read_csv(api_out / "log_adaptive_pid.csv")
