@@ -31,11 +31,15 @@ construction, with the number asked for), and an optional wall-clock limit
 frame.  A plant with a ``set_deadline(when)`` method (the isolated FMU
 adapter) is told the deadline, so a step that hangs is stopped at it too.
 
-Signals: the plant is stepped inside :func:`~gaavoid_cosim.core.interrupt.deferred`,
-so a SIGINT or SIGTERM that arrives while the plant runs (inside fmpy's C
-callbacks) is only recorded; the run ends after that frame, as for a fault,
-with :attr:`FrameLoop.interrupted` set and the log kept (when the handlers of
-:func:`~gaavoid_cosim.core.interrupt.handling` are installed).
+Signals: :meth:`FrameLoop.run` and the plant's reset run inside
+:func:`~gaavoid_cosim.core.interrupt.deferred`, so a SIGINT or SIGTERM that
+arrives while the plant runs (inside fmpy's C callbacks) is only recorded
+(when the handlers of :func:`~gaavoid_cosim.core.interrupt.handling` are
+installed); every frame's end asks :func:`~gaavoid_cosim.core.interrupt.pending`
+and ends the run there, as for a fault, with :attr:`FrameLoop.interrupted` set
+and the log kept.  A caller that steps frame by frame (:meth:`FrameLoop.step`,
+``CoSimulation.step``) under those handlers wraps its loop in ``deferred()``
+itself, as ``gaavoid run`` does: one block per run, not one per frame.
 
 This module knows nothing of FMI, of the controllers or of scenario files: it
 works on the protocols of :mod:`gaavoid_cosim.core.protocols`.
@@ -250,8 +254,7 @@ class FrameLoop:
 
     def sensitivity(self) -> float | None:
         """The plant's one-frame speed sensitivity now, (m/s)/(N.m), or ``None``."""
-        with interrupt.deferred():
-            return self.plant.speed_sensitivity(self.h)
+        return self.plant.speed_sensitivity(self.h)
 
     # ------------------------------------------------------------- stepping
     def reset(self) -> None:
@@ -303,8 +306,7 @@ class FrameLoop:
             self._wall += time.perf_counter() - wall0
             return
         try:
-            with interrupt.deferred():
-                after = dict(self.plant.step(self.h, command.inputs))
+            after = dict(self.plant.step(self.h, command.inputs))
         except PlantFault as exc:
             self._end(str(exc))
             self._wall += time.perf_counter() - wall0
