@@ -63,10 +63,11 @@ import tomllib
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TypeGuard
+from typing import Any, Literal, TypeGuard
 
 import numpy as np
 
+from gaavoid_cosim.core import interrupt
 from gaavoid_cosim.core.packaged import packaged_tomls
 from gaavoid_cosim.experiments.config import RunConfig
 from gaavoid_cosim.experiments.executor import (
@@ -78,6 +79,7 @@ from gaavoid_cosim.experiments.executor import (
 )
 from gaavoid_cosim.experiments.limits import RunLimits
 from gaavoid_cosim.experiments.metrics import RunMetrics
+from gaavoid_cosim.experiments.outfolder import OutputFolder
 
 __all__ = [
     "sweep",
@@ -776,6 +778,8 @@ def execute_run(
     t0 = time.perf_counter()
     try:
         result = run(config, limits=limits)
+        # A run a signal stopped is not a result: it is not recorded (a resume runs it).
+        interrupt.check(f"during run {index} (seed {config.seed}); it is not recorded")
         if result.error:
             row["status"], row["error"] = "failed", _one_line(f"plant fault: {result.error}")
         try:
@@ -1338,6 +1342,41 @@ def execute_sweep(
         map_record = _plant_map(side)[1] if side.is_file() else None
 
     interfaces = _interfaces(spec, plant_path if not names_plant else None)
+    # The folder is this sweep's for its whole life: a second sweep into it is refused
+    # (experiments.outfolder); its own results are kept for --resume and replaced by
+    # --overwrite, anything else in it is refused.
+    earlier: Literal["replace", "keep"] = "replace" if overwrite else "keep"
+    with OutputFolder(out, "sweep", (RESULTS_NAME, SIDECAR_NAME), earlier=earlier) as folder:
+        folder.add([SIDECAR_NAME, RESULTS_NAME])
+        summary = _run_grid(
+            spec,
+            out,
+            (plant_sha, map_record, interfaces, plant_path, map_path),
+            resume=resume,
+            overwrite=overwrite,
+            retry_failed=retry_failed,
+            limits=limits,
+            runner=Executor(jobs, dask=dask, dask_scheduler=dask_scheduler, executor=executor),
+            progress=progress,
+        )
+        folder.finish("failed" if summary.failed else "complete")
+    return summary
+
+
+def _run_grid(
+    spec: SweepSpec,
+    out: Path,
+    plant: tuple[Any, ...],
+    *,
+    resume: bool,
+    overwrite: bool,
+    retry_failed: bool,
+    limits: RunLimits | None,
+    runner: Executor,
+    progress: bool,
+) -> SweepSummary:
+    """The body of :func:`execute_sweep`, once the folder's lock is held."""
+    plant_sha, map_record, interfaces, plant_path, map_path = plant
     status = _prepare(out, spec, plant_sha, resume, overwrite, map_record, interfaces)
     counts = {"ran": 0, "failed": status.count(_FAILED)}
     invalid: list[dict[str, Any]] = []
@@ -1360,11 +1399,11 @@ def execute_sweep(
 
     skipped = status.count(_OK) + (0 if retry_failed else status.count(_FAILED))
     todo = len(spec) - skipped
-    runner = Executor(jobs, dask=dask, dask_scheduler=dask_scheduler, executor=executor)
     bar = progress_bar(len(spec), spec.name, initial=len(spec) - todo, enabled=progress)
     with open(out / RESULTS_NAME, "a", newline="") as fh:
 
         def record(row: dict[str, Any]) -> None:
+            interrupt.check("between two runs of the sweep")  # the row waits for a resume
             fh.write(_row_line(row))
             fh.flush()
             os.fsync(fh.fileno())

@@ -19,10 +19,7 @@ An approximation (the describing function) is named as such.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
-
-if TYPE_CHECKING:
-    from gaavoid_cosim.reports.control import ControlAnalysis
+from typing import Any
 
 __all__ = ["CLAIM_METHODS", "claims_rows"]
 
@@ -39,13 +36,15 @@ def _g(x: Any, digits: int = 4) -> str:
     return f"{x:.{digits}g}"
 
 
-def claims_rows(an: ControlAnalysis) -> list[list[str]]:
+def claims_rows(an: Any) -> list[list[str]]:
     """``[claim, domain, method, section]`` rows of the report's claims table.
 
     Parameters
     ----------
-    an : ControlAnalysis
-        The analysed report (its robustness half may be absent).
+    an : gaavoid_cosim.reports.control.ControlAnalysis
+        The analysed report (its robustness half may be absent). Typed ``Any``
+        here: this module is imported by :mod:`gaavoid_cosim.reports.control`
+        and imports nothing of it back.
 
     Returns
     -------
