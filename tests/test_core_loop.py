@@ -387,3 +387,53 @@ def test_a_record_value_that_is_not_a_number_is_named() -> None:
     loop.step(FrameCommand({"tau_fl": 0.5}, {"kp": "fast"}))
     with pytest.raises(ValueError, match=r"column 'kp' of frame 0 got 'fast', not a number"):
         loop.log()
+
+
+class WalledLineWorld(LineWorld):
+    """LineWorld with a plane y in [0, 0.5]: the goal (y >= 1) lies beyond its wall."""
+
+    def left_plane_xy(self, x: float, y: float) -> bool:
+        return not (0.0 <= y <= 0.5)
+
+
+def test_a_centre_outside_the_plane_ends_the_run_as_no_goal_and_no_truncation() -> None:
+    loop = FrameLoop(
+        PointPlant(), WalledLineWorld(), frame_period=H, n_frames=50, start=(0.0, 0.0, 1.0)
+    )
+    loop.reset()
+    while not loop.done:
+        loop.step(drive(2.0))
+    # y = 0.2 k: 0.6 at frame 3 is outside; frames 0-2 are logged
+    assert loop.exit_time == pytest.approx(0.3)
+    assert len(loop.log()) == 3
+    assert loop.goal_time is None and loop.error is None and not loop.truncated
+    loop.reset()
+    assert loop.exit_time is None
+
+
+def test_a_plant_experiment_runs_on_past_the_walls_unless_asked() -> None:
+    free = FrameLoop(
+        PointPlant(),
+        WalledLineWorld(),
+        frame_period=H,
+        n_frames=10,
+        start=(0.0, 0.0, 1.0),
+        stop_at_goal=False,
+    )
+    free.reset()
+    while not free.done:
+        free.step(drive(2.0))
+    assert free.exit_time is None and free.truncated and len(free.log()) == 10
+    walled = FrameLoop(
+        PointPlant(),
+        WalledLineWorld(),
+        frame_period=H,
+        n_frames=10,
+        start=(0.0, 0.0, 1.0),
+        stop_at_goal=False,
+        stop_off_plane=True,
+    )
+    walled.reset()
+    while not walled.done:
+        walled.step(drive(2.0))
+    assert walled.exit_time == pytest.approx(0.3)

@@ -181,3 +181,22 @@ def test_frames_shape_mismatch_raises():
         footprint_disk_distance_frames(
             np.zeros(3), np.zeros(2), np.zeros(3), SQUARE, np.zeros((3, 2, 2)), np.zeros(2)
         )
+
+
+def test_wall_gaps_are_the_corners_nearest_each_wall() -> None:
+    from gaavoid_cosim.core.signals import Bounds
+    from gaavoid_cosim.world.geometry import WALLS, footprint_wall_gaps
+
+    rng = np.random.default_rng(4)
+    bounds = Bounds(0.0, 10.0, 0.0, 20.0)
+    half = np.array([0.5, 0.3])
+    x, y = rng.uniform(-1, 11, 200), rng.uniform(-1, 21, 200)
+    psi = rng.uniform(-np.pi, np.pi, 200)
+    gaps = footprint_wall_gaps(x, y, psi, half, bounds)
+    assert gaps.shape == (200, len(WALLS))
+    for k in range(200):
+        c = footprint_corners(x[k], y[k], psi[k], half)
+        want = [c[:, 0].min(), 10.0 - c[:, 0].max(), c[:, 1].min(), 20.0 - c[:, 1].max()]
+        np.testing.assert_allclose(gaps[k], want, atol=1e-12)
+    one = footprint_wall_gaps(0.4, 5.0, 0.0, (0.4, 0.4), (0.0, 10.0, 0.0, 20.0))
+    np.testing.assert_allclose(one, [0.0, 9.2, 4.6, 14.6], atol=1e-15)

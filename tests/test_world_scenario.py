@@ -636,3 +636,10 @@ def test_touches_standing_robot_follows_bounces(paper):
     away = -toward
     assert not world.touches_standing_robot(centre, away, k, 6.8)[0]
     assert world.touches_standing_robot(centre, away, k, 7.2)[0]
+
+
+def test_the_world_s_walls_are_the_plane_s_edges() -> None:
+    world = World(load_scenario("paper"), 0)  # 10 x 20 m
+    assert not world.left_plane_xy(0.0, 20.0) and not world.left_plane_xy(5.0, 10.0)
+    assert world.left_plane_xy(-1e-9, 5.0) and world.left_plane_xy(5.0, 20.000001)
+    np.testing.assert_allclose(world.wall_gaps(0.4, 10.0, 0.0), [0.0, 9.2, 9.6, 9.6], atol=1e-12)

@@ -3,8 +3,9 @@
 Every frame ``k`` (``t_k = k h``, ``h`` the frame period):
 
 1. the plant's outputs at ``t_k`` are the robot's state; the run ends if the
-   robot centre is inside the goal box (``goal_time = t_k``) or ``k`` reaches
-   the frame limit;
+   robot centre is inside the goal box (``goal_time = t_k``), if it is
+   outside the plane (``exit_time = t_k``: it went through a wall, a
+   failure), or if ``k`` reaches the frame limit;
 2. someone decides the plant inputs for ``[t_k, t_k + h)``: a
    :class:`~gaavoid_cosim.core.protocols.FrameController` (the paper's stack),
    or a script through :class:`~gaavoid_cosim.experiments.cosim.CoSimulation`;
@@ -138,6 +139,12 @@ class FrameLoop:
         ``(x0, y0, course0)``: start pose at rest, m, m, rad.
     stop_at_goal : bool
         End the run when the robot centre is inside the goal box.
+    stop_off_plane : bool, optional
+        End the run when the robot centre is outside the plane (the world's
+        ``left_plane_xy(x, y)``; a world without that method has no walls
+        and never ends a run so); default: as ``stop_at_goal``, so that an
+        episode ends at the goal or off the plane, and a plant experiment
+        (``stop_at_goal=False``) runs to its frame limit.
     wall_limit : float, optional
         Wall-clock seconds the run may take from :meth:`reset` (> 0); when
         they run out the run ends with an error naming the frame.  ``None``:
@@ -166,6 +173,7 @@ class FrameLoop:
         n_frames: int,
         start: tuple[float, float, float],
         stop_at_goal: bool = True,
+        stop_off_plane: bool | None = None,
         wall_limit: float | None = None,
         log_file: str | Path | None = None,
         check_motion: bool = False,
@@ -187,6 +195,7 @@ class FrameLoop:
         self.n_frames = int(n_frames)
         self.start = start
         self.stop_at_goal = stop_at_goal
+        self.stop_off_plane = stop_at_goal if stop_off_plane is None else bool(stop_off_plane)
         self.wall_limit = None if wall_limit is None else float(wall_limit)
         self.log_file = None if log_file is None else Path(log_file)
         self._motion = MotionCheck(self.h) if check_motion else None
@@ -202,8 +211,11 @@ class FrameLoop:
         # The world copies its obstacle centres into the log's row, when it can.
         self._copy_positions = getattr(type(world), "copy_positions", None)
         self._goal_xy = getattr(type(world), "goal_reached_xy", None)  # the same test on floats
+        self._off_plane_xy = getattr(type(world), "left_plane_xy", None)
         self.frame = 0
         self.goal_time: float | None = None
+        #: First frame time with the robot centre outside the plane, s (the run ended there).
+        self.exit_time: float | None = None
         self.error: str | None = None
         self.done = True
         self._wall = 0.0
@@ -231,8 +243,10 @@ class FrameLoop:
 
     @property
     def truncated(self) -> bool:
-        """True when the run ended at the frame limit without reaching the goal."""
-        return self.done and self.error is None and self.goal_time is None
+        """True when the run ended at the frame limit (neither at the goal nor off the plane)."""
+        return (
+            self.done and self.error is None and self.goal_time is None and self.exit_time is None
+        )
 
     @property
     def wall_time(self) -> float:
@@ -253,6 +267,7 @@ class FrameLoop:
         self._rows = 0
         self._pending = []
         self.frame, self.goal_time, self.error, self._outputs = 0, None, None, None
+        self.exit_time = None
         self._state = None
         self.done = False
         if self._motion is not None:
@@ -339,9 +354,18 @@ class FrameLoop:
             return bool(self._goal_xy(self.world, float(out["x"]), float(out["y"])))
         return bool(self.world.goal_reached(self.state.position))
 
+    def _left_plane(self) -> bool:
+        if self._off_plane_xy is None or self._outputs is None:
+            return False
+        out = self._outputs
+        return bool(self._off_plane_xy(self.world, float(out["x"]), float(out["y"])))
+
     def _check_end(self) -> None:
         if self.stop_at_goal and self._goal_reached():
             self.goal_time = self.t
+            self._end(None)
+        elif self.stop_off_plane and self._left_plane():
+            self.exit_time = self.t
             self._end(None)
         elif self.frame >= self.n_frames:
             self._end(None)

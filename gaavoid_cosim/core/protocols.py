@@ -152,7 +152,12 @@ class PlantLike(Protocol):
 
 @runtime_checkable
 class WorldLike(Protocol):
-    """What the frame loop needs of the world (:class:`gaavoid_cosim.world.World` is one)."""
+    """What the frame loop needs of the world (:class:`gaavoid_cosim.world.World` is one).
+
+    Optional: ``left_plane_xy(x, y) -> bool``, whether the robot centre (m) is
+    outside the world's plane; the loop ends a run there.  A world without it
+    has no walls.
+    """
 
     def goal_reached(self, position: np.ndarray) -> bool:
         """Is the robot centre ``position`` (m) inside the goal box?"""

@@ -25,13 +25,20 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
+from gaavoid_cosim.core.signals import Bounds
+
 __all__ = [
     "circumscribed_radius",
     "footprint_corners",
     "footprint_disk_distance",
     "footprint_disk_distance_frames",
+    "footprint_wall_gaps",
     "rectangle_sdf",
+    "WALLS",
 ]
+
+#: The plane's walls, in the order of :func:`footprint_wall_gaps`' columns.
+WALLS = ("x_min", "x_max", "y_min", "y_max")
 
 
 def _half_extents(half_extents: ArrayLike) -> np.ndarray:
@@ -188,3 +195,48 @@ def footprint_disk_distance_frames(
     r = _radii(radii, cen.shape[1])
     local = _to_body(cen[..., 0] - xs[:, None], cen[..., 1] - ys[:, None], ps[:, None])
     return rectangle_sdf(local, half_extents) - r[None, :]
+
+
+def footprint_wall_gaps(
+    x: ArrayLike,
+    y: ArrayLike,
+    psi: ArrayLike,
+    half_extents: ArrayLike,
+    bounds: Bounds | tuple[float, float, float, float],
+) -> np.ndarray:
+    """Exact signed gaps between the footprint and each of the plane's four walls.
+
+    Parameters
+    ----------
+    x, y, psi : array_like, shape (T,) or scalars
+        Footprint centre (m) and body yaw (rad), per frame.
+    half_extents : array_like, shape (2,)
+        Half length (along ``psi``) and half width of the footprint, m.
+    bounds : Bounds or tuple of float
+        The plane, m: a :class:`~gaavoid_cosim.core.signals.Bounds` or
+        ``(xmin, xmax, ymin, ymax)``.
+
+    Returns
+    -------
+    numpy.ndarray, shape (T, 4) (or (4,) for scalars)
+        Gap to the walls :data:`WALLS` (``x = xmin``, ``x = xmax``,
+        ``y = ymin``, ``y = ymax``), m: positive inside the plane, ``<= 0``
+        when the footprint touches or crosses that wall (see the module
+        docstring).
+    """
+    a, b = _half_extents(half_extents)
+    xs = np.asarray(x, dtype=float)
+    ys = np.asarray(y, dtype=float)
+    ps = np.asarray(psi, dtype=float)
+    if ys.shape != xs.shape or ps.shape != xs.shape or xs.ndim > 1:
+        raise ValueError(
+            f"x, y, psi must be scalars or 1-D of one length, got {xs.shape}, {ys.shape}, "
+            f"{ps.shape}"
+        )
+    if isinstance(bounds, Bounds):
+        bounds = (bounds.xmin, bounds.xmax, bounds.ymin, bounds.ymax)
+    xmin, xmax, ymin, ymax = (float(v) for v in bounds)
+    c, s = np.abs(np.cos(ps)), np.abs(np.sin(ps))
+    ex = a * c + b * s
+    ey = a * s + b * c
+    return np.stack([xs - ex - xmin, xmax - xs - ex, ys - ey - ymin, ymax - ys - ey], axis=-1)

@@ -10,7 +10,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from gaavoid_cosim.core.signals import Bounds, ObstacleSet
-from gaavoid_cosim.world.geometry import footprint_disk_distance
+from gaavoid_cosim.world.geometry import footprint_disk_distance, footprint_wall_gaps
 from gaavoid_cosim.world.kernels import fold_times, perceive_select, step_in_place
 from gaavoid_cosim.world.scenario import Scenario, ScenarioError
 
@@ -85,6 +85,11 @@ class World:
     including one that crosses a wall or several, gives the exact position.
     Obstacles pass through each other and through the robot.
 
+    Walls: the plane's four edges.  Obstacles bounce off them; the robot does
+    not (there is no collision response): a footprint that touches a wall is
+    a wall contact (:meth:`wall_gaps`, counted by the metrics), and a centre
+    outside the plane (:meth:`left_plane_xy`) ends the run as a failure.
+
     Parameters
     ----------
     scenario : Scenario
@@ -120,6 +125,7 @@ class World:
         self._goal_center = tuple(float(c) for c in scenario.goal.center)
         self._goal_half = tuple(float(s) for s in scenario.goal.half_extents)
         self._bounds = scenario.bounds
+        self._plane = (0.0, float(scenario.plane.width), 0.0, float(scenario.plane.length))
         self.reset(seed)
 
     # ----------------------------------------------------------------------- state
@@ -340,3 +346,23 @@ class World:
         (cx, cy), (hx, hy) = self._goal_center, self._goal_half
         # Goal.contains on floats: |p - centre| <= half size, per axis (closed box).
         return abs(x - cx) <= hx and abs(y - cy) <= hy
+
+    def left_plane_xy(self, x: float, y: float) -> bool:
+        """Whether the robot's centre ``(x, y)`` (m) is outside the closed plane.
+
+        The plane's edges are walls: a centre outside them has gone through a
+        wall, and the frame loop ends the run there as a failure
+        (:attr:`~gaavoid_cosim.core.loop.FrameLoop.exit_time`).  A centre on an
+        edge is still inside.
+        """
+        xmin, xmax, ymin, ymax = self._plane
+        return x < xmin or x > xmax or y < ymin or y > ymax
+
+    def wall_gaps(self, x: float, y: float, psi: float) -> np.ndarray:
+        """Gaps between the footprint at ``(x, y, psi)`` (m, m, rad) and the four walls, m.
+
+        Shape (4,), walls in the order of
+        :data:`~gaavoid_cosim.world.geometry.WALLS`; ``<= 0`` is a wall contact
+        (:func:`~gaavoid_cosim.world.geometry.footprint_wall_gaps`).
+        """
+        return footprint_wall_gaps(x, y, psi, self._scenario.robot.half_extents, self._plane)
