@@ -629,3 +629,19 @@ def test_report_fidelity_takes_a_first_seed(monkeypatch) -> None:
         cli_fidelity.cmd_report_fidelity(parser.parse_args(["report", "fidelity"]))
     assert seen["config"].screen_seeds == default.screen_seeds
     assert seen["config"].confirm_seeds == default.confirm_seeds
+
+
+def test_the_run_summary_says_how_the_run_ended_and_counts_walls_apart() -> None:
+    from gaavoid_cosim.cli.main import _summary_rows
+
+    rows = dict(
+        _summary_rows(
+            "adaptive PID",
+            {"success": False, "outcome": "left_plane", "collisions": 2, "wall_contacts": 1}
+            | {"left_plane": True},
+        )
+    )
+    assert rows["outcome"] == "left the plane (failure)"
+    assert rows["collision onsets"] == "2" and rows["wall contact onsets"] == "1"
+    assert rows["left the plane"] == "yes"
+    assert dict(_summary_rows("x", {"outcome": "timeout"}))["outcome"] == "timeout"

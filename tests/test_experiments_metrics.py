@@ -314,3 +314,52 @@ def test_metrics_of_a_straight_drive_through_the_paper_world(paper):
     assert m.collisions == int(onsets.sum()) > 1
     assert m.min_clearance < 0
     assert m.min_clearance == pytest.approx(np.min(clearances(log, paper)))
+
+
+# --------------------------------------------------------------------------- walls
+
+
+def test_wall_contacts_are_onsets_per_wall_counted_apart_from_collisions(empty_paper):
+    # Yaw 0 (half extents 0.4 m): the footprint touches x = 0 when the centre is at x <= 0.4.
+    x = [1.0, 0.5, 0.4, 0.3, 0.6, 0.35, 0.35, 1.0]
+    log = make_log(len(x), x=x)
+    m = compute_metrics(log, empty_paper, None)
+    assert m.wall_contacts == 2  # frames 2 and 5
+    assert m.collisions == 0
+    assert m.min_wall_clearance == pytest.approx(0.3 - 0.4)
+    assert not m.left_plane and m.outcome == "timeout"
+
+
+def test_a_corner_in_the_plane_s_corner_touches_two_walls_and_yaw_turns_the_footprint(
+    empty_paper,
+):
+    # 45 deg yaw: the half extent along each axis is 0.4 * sqrt(2) = 0.566 m.
+    log = make_log(2, x=[1.0, 0.5], y=[1.0, 0.5], psi=math.pi / 4)
+    m = compute_metrics(log, empty_paper, None)
+    assert m.wall_contacts == 2  # x = 0 and y = 0 at frame 1
+    assert m.min_wall_clearance == pytest.approx(0.5 - 0.4 * math.sqrt(2))
+    straight = compute_metrics(make_log(2, x=[1.0, 0.5], y=[1.0, 0.5]), empty_paper, None)
+    assert straight.wall_contacts == 0 and straight.min_wall_clearance == pytest.approx(0.1)
+
+
+def test_leaving_the_plane_fails_the_run_from_the_exit_time_or_the_log(empty_paper):
+    log = make_log(3, x=[1.0, 0.5, 0.3])
+    exited = compute_metrics(log, empty_paper, None, exit_time=0.1)
+    assert exited.left_plane and not exited.success and exited.outcome == "left_plane"
+    assert exited.to_dict()["outcome"] == "left_plane"
+    # a logged centre outside the plane (a run that was not stopped there) counts too
+    outside = compute_metrics(make_log(3, y=[19.0, 20.0, 20.01]), empty_paper, goal_time=None)
+    assert outside.left_plane and outside.outcome == "left_plane"
+    on_edge = compute_metrics(make_log(2, y=[19.0, 20.0]), empty_paper, goal_time=None)
+    assert not on_edge.left_plane
+    # a goal time after an exit is not a success
+    assert not compute_metrics(log, empty_paper, 1.0, exit_time=0.1).success
+    with pytest.raises(ValueError, match="exit_time"):
+        compute_metrics(log, empty_paper, None, exit_time=math.nan)
+
+
+def test_outcome_names_how_the_run_ended(empty_paper):
+    log = make_log(3)
+    assert compute_metrics(log, empty_paper, 1.0).outcome == "goal"
+    assert compute_metrics(log, empty_paper, None).outcome == "timeout"
+    assert compute_metrics(log, empty_paper, None, error="plant fault").outcome == "fault"

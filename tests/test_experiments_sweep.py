@@ -621,3 +621,26 @@ def test_results_of_an_earlier_version_are_not_held(tmp_path, finished):
     assert not holds_results_of(out, mini_spec())
     with pytest.raises(ResultsFileError, match="written with other columns"):
         read_results(out)
+
+
+def test_the_summary_counts_how_the_runs_ended_and_the_outcome_column_reads_back(
+    tmp_path, monkeypatch
+):
+    ends = ["goal", "left_plane", "goal", "timeout"]
+
+    def fake_run(index, config, ident, limits=None):
+        row = dict.fromkeys(COLUMNS)
+        row.update(sweep._config_row(index, config), run_id=ident, status="ok", wall_time=0.0)
+        row.update(outcome=ends[index], wall_contacts=int(index == 1), left_plane=index == 1)
+        return row
+
+    monkeypatch.setattr(sweep, "execute_run", fake_run)
+    fmu = tmp_path / "stub.fmu"
+    fmu.write_bytes(b"stub")  # never opened: the fake run does not run it
+    spec = SweepSpec("ends", base=(("duration", 1.0),), grid=(("seed", range(4)),))
+    summary = sweep.execute_sweep(spec, tmp_path / "out", plant=fmu, progress=False)
+    assert summary.outcomes == {"goal": 2, "left_plane": 1, "timeout": 1}
+    assert summary.wall_contact_runs == 1
+    rows = sweep.read_results(tmp_path / "out").rows
+    assert [r["outcome"] for r in rows] == ends
+    assert [r["left_plane"] for r in rows] == [False, True, False, False]

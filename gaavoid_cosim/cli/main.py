@@ -192,6 +192,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 # ------------------------------------------------------------------------ run
 
 
+#: How ``gaavoid run`` names each outcome of a run (``RunMetrics.outcome``).
+_OUTCOME_TEXT = {
+    "goal": "reached the goal",
+    "left_plane": "left the plane (failure)",
+    "fault": "fault (see error)",
+    "timeout": "timeout",
+}
+
+
 def _summary_rows(name: str, metrics: dict) -> list[tuple[str, str]]:
     def fmt(value, unit="", digits=3):
         if value is None or (isinstance(value, float) and math.isnan(value)):
@@ -206,9 +215,12 @@ def _summary_rows(name: str, metrics: dict) -> list[tuple[str, str]]:
     return [
         ("run", name),
         ("success", fmt(m.get("success"))),
+        ("outcome", _OUTCOME_TEXT.get(str(m.get("outcome")), fmt(m.get("outcome")))),
         ("travel time", fmt(m.get("travel_time"), "s", 2)),
         ("collision onsets", fmt(m.get("collisions"))),
         ("min clearance", fmt(m.get("min_clearance"), "m")),
+        ("wall contact onsets", fmt(m.get("wall_contacts"))),
+        ("left the plane", fmt(m.get("left_plane"))),
         ("path length", fmt(m.get("path_length"), "m", 2)),
         ("control error (paper Eq. 10)", fmt(m.get("control_error_paper"), "", 4)),
         ("mean |e|", fmt(m.get("mean_abs_error"), "m/s", 4)),

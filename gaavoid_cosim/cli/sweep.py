@@ -133,6 +133,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         f"sweep {spec.name}: {summary.recorded}/{len(spec)} runs recorded, {summary.failed} "
         f"failed ({summary.ran} run now), {wall:.1f} s wall"
     )
+    if summary.outcomes:
+        finished = sum(summary.outcomes.values())
+        ends = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in sorted(summary.outcomes.items()))
+        print(
+            f"of the {finished} runs finished now: {ends}; "
+            f"{summary.wall_contact_runs} with a wall contact"
+        )
     ran = spec.seed_block()
     last = ran["first_seed"] + ran["count"] - 1
     shown = f"seeds {ran['first_seed']}-{last}" if ran["contiguous"] else "seeds (a list)"

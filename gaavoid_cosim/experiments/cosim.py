@@ -260,6 +260,7 @@ class CoSimulation:
         duration: float | None = None,
         stop_at_goal: bool = True,
         log_file: str | Path | None = None,
+        stop_off_plane: bool | None = None,
     ) -> RobotState:
         """Start a new run: place the obstacles, reset the controllers and the plant.
 
@@ -276,6 +277,9 @@ class CoSimulation:
         log_file : str or pathlib.Path, optional
             CSV file the log is written to frame by frame (flushed every frame),
             as :meth:`~gaavoid_cosim.core.runlog.RunLog.write_csv` writes it.
+        stop_off_plane : bool, optional
+            End the run, as a failure, when the robot centre leaves the plane
+            (:attr:`left_plane`); default: as ``stop_at_goal``.
 
         Returns
         -------
@@ -308,6 +312,7 @@ class CoSimulation:
             n_frames=frames,
             start=(x0, y0, self.scenario.robot.course),
             stop_at_goal=stop_at_goal,
+            stop_off_plane=stop_off_plane,
             wall_limit=self.limits.wall_limit_for(limit),
             log_file=log_file,
             check_motion=self.limits.check_motion,
@@ -417,7 +422,8 @@ class CoSimulation:
 
     @property
     def done(self) -> bool:
-        """True once the goal is reached, the time limit is hit or the plant failed."""
+        """True once the goal is reached, the robot left the plane, the time limit is hit or the
+        plant failed."""
         return self._require_loop().done
 
     @property
@@ -426,8 +432,13 @@ class CoSimulation:
         return self._require_loop().goal_time is not None
 
     @property
+    def left_plane(self) -> bool:
+        """True when the run ended because the robot centre left the plane (a failure)."""
+        return self._require_loop().exit_time is not None
+
+    @property
     def truncated(self) -> bool:
-        """True when the run ended at the time limit without reaching the goal."""
+        """True when the run ended at the time limit (neither at the goal nor off the plane)."""
         return self._require_loop().truncated
 
     @property
@@ -449,6 +460,7 @@ class CoSimulation:
             loop.error,
             config=self._result_config,
             plant_model=self.plant_model,
+            exit_time=loop.exit_time,
         )
 
 
@@ -481,6 +493,7 @@ def simulate(
     stop_at_goal: bool = True,
     limits: RunLimits | None = None,
     log_file: str | Path | None = None,
+    stop_off_plane: bool | None = None,
 ) -> RunResult:
     """Run one co-simulation to its end with a plant and a controller.
 
@@ -503,6 +516,9 @@ def simulate(
         Isolation (for an FMU path), watchdog and wall-clock limit.
     log_file : str or pathlib.Path, optional
         CSV file the log is written to frame by frame.
+    stop_off_plane : bool, optional
+        End the run when the robot centre leaves the plane; default: as
+        ``stop_at_goal``.
 
     Returns
     -------
@@ -514,5 +530,11 @@ def simulate(
         scenario=scenario,
         limits=limits,
     )
-    sim.reset(seed, duration=duration, stop_at_goal=stop_at_goal, log_file=log_file)
+    sim.reset(
+        seed,
+        duration=duration,
+        stop_at_goal=stop_at_goal,
+        log_file=log_file,
+        stop_off_plane=stop_off_plane,
+    )
     return sim.run()

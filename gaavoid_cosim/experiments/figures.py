@@ -175,7 +175,15 @@ _METRIC_UNITS = {
     "kd_final": "N·m·s²/m",
 }
 #: The metrics a title shows, in order, when the mapping holds any of them.
-_TRAJECTORY_KEYS = ("success", "travel_time", "collisions", "min_clearance", "path_length")
+_TRAJECTORY_KEYS = (
+    "success",
+    "travel_time",
+    "collisions",
+    "wall_contacts",
+    "left_plane",
+    "min_clearance",
+    "path_length",
+)
 _TRACKING_KEYS = ("control_error_paper", "mean_abs_error", "rmse", "iae")
 _METRIC_LABELS = {
     "control_error_paper": "control error (paper)",
@@ -289,8 +297,9 @@ def plot_trajectory(
     metrics : RunMetrics or mapping, optional
         Per-run metrics printed under the title: of a
         :class:`~gaavoid_cosim.experiments.metrics.RunMetrics` (or its ``to_dict()``)
-        the success, travel time (s), collisions, minimum clearance (m) and
-        path length (m); of any other mapping every scalar entry.
+        the success, travel time (s), collisions, wall contacts, whether the
+        robot left the plane, minimum clearance (m) and path length (m); of any
+        other mapping every scalar entry.
     title : str, optional
         Figure title; default ``"Robot trajectory"``.
     footprint_period : float, optional

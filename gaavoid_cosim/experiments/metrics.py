@@ -10,6 +10,16 @@ Conventions
   frame).  A disk that touches, leaves and touches again counts twice.  Contact
   is sampled at the frame rate: a graze that begins and ends between two frames
   is not seen.
+- Wall contacts are counted the same way against the plane's four walls:
+  frame ``k`` is a wall-contact onset for a wall when the footprint's exact
+  gap to it (:func:`~gaavoid_cosim.world.geometry.footprint_wall_gaps`) is
+  ``<= 0`` at frame ``k`` and ``> 0`` at frame ``k - 1`` (or ``k`` is the
+  first frame).  A corner that touches two walls at once is two onsets.
+  Wall contacts are counted apart from obstacle contacts (``collisions``).
+- A run whose robot centre left the plane (the frame loop ended it there,
+  ``exit_time``, or a logged centre lies outside the closed plane) failed:
+  ``left_plane`` is true, ``success`` false and ``outcome`` is
+  ``"left_plane"``.
 - Integrals over time (IAE) hold each frame's value until the next frame (the
   zero-order hold the controllers apply) and cover ``[t_0, t_{T-1}]``.
 - The paper's control error (Eq. 10) is the mean over frames ``t >= 1`` of
@@ -32,7 +42,7 @@ import numpy as np
 
 from gaavoid_cosim.core.runlog import RunLog
 from gaavoid_cosim.world import Scenario
-from gaavoid_cosim.world.geometry import footprint_disk_distance_frames
+from gaavoid_cosim.world.geometry import footprint_disk_distance_frames, footprint_wall_gaps
 
 __all__ = [
     "DEFAULT_E_MIN",
@@ -41,8 +51,13 @@ __all__ = [
     "compute_metrics",
     "contact_onsets",
     "first_goal_time",
+    "OUTCOMES",
+    "wall_gaps",
     "paper_control_error",
 ]
+
+#: How a run ended (:attr:`RunMetrics.outcome`).
+OUTCOMES = ("goal", "left_plane", "fault", "timeout")
 
 #: Guard of the paper's control-error ratio, m/s: frames with a smaller previous error are skipped.
 DEFAULT_E_MIN = 0.05
@@ -73,11 +88,23 @@ class RunMetrics:
         The goal box was reached no later than the scenario's timeout.
     travel_time : float
         Time at which the goal was reached, s; NaN if the run failed.
+    outcome : str
+        How the run ended, one of :data:`OUTCOMES`: ``"goal"`` (success),
+        ``"left_plane"`` (the robot centre went through a wall), ``"fault"``
+        (the plant faulted or a limit stopped the run) or ``"timeout"`` (the
+        goal was not reached within the scenario's timeout).
     collisions : int
         Contact onsets summed over obstacles (the paper's "number of collisions").
     min_clearance : float
         Smallest footprint-disk signed distance over frames and obstacles, m;
         negative is a penetration depth; NaN without obstacles.
+    wall_contacts : int
+        Wall-contact onsets summed over the plane's four walls (not in ``collisions``).
+    min_wall_clearance : float
+        Smallest footprint-wall gap over frames and walls, m; negative is how
+        far the footprint reached past a wall.
+    left_plane : bool
+        The robot centre left the plane: the run ended there as a failure.
     path_length : float
         Length of the polyline through the logged centres, m.
     control_error_paper : float
@@ -106,8 +133,12 @@ class RunMetrics:
 
     success: bool
     travel_time: float
+    outcome: str
     collisions: int
     min_clearance: float
+    wall_contacts: int
+    min_wall_clearance: float
+    left_plane: bool
     path_length: float
     control_error_paper: float
     control_error_frames: int
@@ -137,7 +168,9 @@ class RunMetrics:
         out: dict[str, Any] = {}
         for f in fields(self):
             value = getattr(self, f.name)
-            if isinstance(value, bool | np.bool_):
+            if isinstance(value, str):
+                out[f.name] = value
+            elif isinstance(value, bool | np.bool_):
                 out[f.name] = bool(value)
             elif isinstance(value, int | np.integer):
                 out[f.name] = int(value)
@@ -196,6 +229,23 @@ def clearances(log: RunLog, scenario: Scenario) -> np.ndarray:
         scenario.robot.half_extents,
         pos,
         radii,
+    )
+
+
+def wall_gaps(log: RunLog, scenario: Scenario) -> np.ndarray:
+    """Footprint-wall gaps per frame and wall, m, shape (T, 4).
+
+    The footprint is ``scenario.robot.footprint`` at the logged ``x``, ``y``,
+    ``psi``; the walls are the plane's edges, in the order of
+    :data:`~gaavoid_cosim.world.geometry.WALLS`.
+    """
+    n = len(log)
+    return footprint_wall_gaps(
+        _column(log, "x", n),
+        _column(log, "y", n),
+        _column(log, "psi", n),
+        scenario.robot.half_extents,
+        scenario.bounds,
     )
 
 
@@ -278,6 +328,8 @@ def compute_metrics(
     goal_time: float | None,
     *,
     e_min: float = DEFAULT_E_MIN,
+    exit_time: float | None = None,
+    error: str | None = None,
 ) -> RunMetrics:
     """Compute the metrics of one run.
 
@@ -293,6 +345,12 @@ def compute_metrics(
         When the goal was reached, s, or None if it was not.
     e_min : float, optional
         Guard of the paper's control error, m/s.
+    exit_time : float or None, optional
+        When the frame loop ended the run because the robot centre was
+        outside the plane, s (that frame is not in the log); None if it did
+        not.  A logged centre outside the plane counts as leaving it too.
+    error : str or None, optional
+        The fault that ended the run early, if any (``outcome = "fault"``).
 
     Returns
     -------
@@ -313,11 +371,19 @@ def compute_metrics(
         raise ValueError("RunLog column 't' must increase strictly")
     if goal_time is not None and not (math.isfinite(goal_time) and goal_time >= 0):
         raise ValueError(f"goal_time must be None or a finite time >= 0 s, got {goal_time!r}")
-    success = goal_time is not None and goal_time <= scenario.run.timeout
+    if exit_time is not None and not (math.isfinite(exit_time) and exit_time >= 0):
+        raise ValueError(f"exit_time must be None or a finite time >= 0 s, got {exit_time!r}")
+    plane = scenario.plane
+    x, y = cols["x"], cols["y"]
+    outside = (x < 0.0) | (x > plane.width) | (y < 0.0) | (y > plane.length)
+    left_plane = exit_time is not None or bool(np.any(outside))
+    success = goal_time is not None and goal_time <= scenario.run.timeout and not left_plane
+    outcome = "goal" if success else "left_plane" if left_plane else "fault" if error else "timeout"
 
     dist = clearances(log, scenario)
     collisions = int(np.count_nonzero(contact_onsets(dist)))
     min_clearance = float(np.min(dist)) if dist.size else math.nan
+    gaps = wall_gaps(log, scenario)
 
     steps = np.hypot(np.diff(cols["x"]), np.diff(cols["y"]))
     e = cols["speed_error"]
@@ -331,8 +397,12 @@ def compute_metrics(
     return RunMetrics(
         success=bool(success),
         travel_time=float(goal_time) if success and goal_time is not None else math.nan,
+        outcome=outcome,
         collisions=collisions,
         min_clearance=min_clearance,
+        wall_contacts=int(np.count_nonzero(contact_onsets(gaps))),
+        min_wall_clearance=float(np.min(gaps)),
+        left_plane=left_plane,
         path_length=float(np.sum(steps)),
         control_error_paper=ratio,
         control_error_frames=ratio_frames,

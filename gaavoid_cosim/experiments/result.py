@@ -45,6 +45,9 @@ class RunResult:
         rollout model and where each came from,
         :meth:`gaavoid_cosim.experiments.identify.PlantModel.record`); None
         when the run used another controller.
+    exit_time : float or None
+        Time of the first frame whose robot centre was outside the plane, s:
+        the run ended there, a failure; ``None`` if it stayed inside.
     """
 
     log: RunLog
@@ -56,6 +59,7 @@ class RunResult:
     error: str | None = None
     config: RunConfig | None = None
     plant_model: dict[str, Any] | None = None
+    exit_time: float | None = None
 
     @property
     def reached_goal(self) -> bool:
@@ -75,7 +79,9 @@ class RunResult:
 
         if len(self.log) == 0 and self.error:
             raise ValueError(f"the run has no frame to measure: {self.error}")
-        return compute_metrics(self.log, self.scenario, self.goal_time)
+        return compute_metrics(
+            self.log, self.scenario, self.goal_time, exit_time=self.exit_time, error=self.error
+        )
 
     def describe(self) -> dict[str, Any]:
         """The metrics as a JSON-ready dict, with the configuration and the error."""

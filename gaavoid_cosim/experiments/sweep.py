@@ -166,7 +166,7 @@ _TYPES: dict[str, type] = {c: _FIELD_TYPES.get(c, str) for c in CONFIG_COLUMNS}
 _TYPES.update(index=int, alpha=float, beta=float, gamma=float)
 _TYPES.update(status=str, error=str, wall_time=float, worker=str, checksum=str)
 for _f in dataclasses.fields(RunMetrics):
-    _TYPES[_f.name] = {"bool": bool, "int": int}.get(str(_f.type), float)
+    _TYPES[_f.name] = {"bool": bool, "int": int, "str": str}.get(str(_f.type), float)
 
 # ----------------------------------------------------------------------------- the spec
 
@@ -1275,6 +1275,11 @@ class SweepSummary:
         Of those, runs whose newest row failed.
     ran : int
         Runs run by this call.
+    outcomes : dict of str to int
+        Of the runs this call ran and finished (``status = "ok"``): how many
+        ended each way (:data:`~gaavoid_cosim.experiments.metrics.OUTCOMES`).
+    wall_contact_runs : int
+        Of those, runs with at least one wall contact.
     """
 
     spec: SweepSpec
@@ -1282,6 +1287,8 @@ class SweepSummary:
     recorded: int
     failed: int
     ran: int
+    outcomes: dict[str, int] = field(default_factory=dict)
+    wall_contact_runs: int = 0
 
     @property
     def complete(self) -> bool:
@@ -1339,7 +1346,8 @@ def execute_sweep(
 
     interfaces = _interfaces(spec, plant_path if not names_plant else None)
     status = _prepare(out, spec, plant_sha, resume, overwrite, map_record, interfaces)
-    counts = {"ran": 0, "failed": status.count(_FAILED)}
+    counts = {"ran": 0, "failed": status.count(_FAILED), "walls": 0}
+    outcomes: dict[str, int] = {}
     invalid: list[dict[str, Any]] = []
 
     def tasks() -> Iterator[tuple[Any, ...]]:
@@ -1373,6 +1381,10 @@ def execute_sweep(
             status[i] = _OK if row["status"] == "ok" else _FAILED
             counts["failed"] += (status[i] == _FAILED) - (was == _FAILED)
             counts["ran"] += 1
+            if row["status"] == "ok":
+                outcome = str(row.get("outcome"))
+                outcomes[outcome] = outcomes.get(outcome, 0) + 1
+                counts["walls"] += bool(row.get("wall_contacts"))
             if row["status"] != "ok":
                 bar.set_postfix(failed=counts["failed"])
                 if progress:
@@ -1401,7 +1413,15 @@ def execute_sweep(
             runner.close(wait=finished)
             bar.close()
     recorded = len(status) - status.count(_NOT_RUN)
-    return SweepSummary(spec, out / RESULTS_NAME, recorded, counts["failed"], counts["ran"])
+    return SweepSummary(
+        spec,
+        out / RESULTS_NAME,
+        recorded,
+        counts["failed"],
+        counts["ran"],
+        outcomes,
+        counts["walls"],
+    )
 
 
 def run_sweep(
