@@ -56,7 +56,8 @@ The obstacle slots hold the ``K`` nearest obstacles the robot *perceives* (the s
 robot's rectangular footprint and the disk (:mod:`gaavoid_cosim.world.geometry`).  Unused slots
 are all zeros (``present = 0``).  At ``t = 0`` ``v_ref`` and the last action are zero.  Bounds are
 exact where they are known (unit vectors, radii, flags, ranges of a finite perception) and
-infinite elsewhere (the robot may leave the plane; the plant bounds no speed).
+infinite elsewhere (the last observation of an episode that leaves the plane lies outside it;
+the plant bounds no speed).
 
 Reward
 ------
@@ -75,10 +76,12 @@ Contacts use every obstacle of the world, perceived or not.  Obstacles pass thro
 
 Episode end
 -----------
-``terminated`` when the robot centre is in the goal box, or when the plant faults (then the
-reward of that frame is 0, the observation is the last valid one and ``info["error"]`` says
-what failed).  ``truncated`` when the simulated time reaches ``duration`` (default the
-scenario's timeout, 60 s for ``"paper"``) without either.  The registration's
+``terminated`` when the robot centre is in the goal box, when it is outside the plane (it went
+through a wall: the run ends there as a failure, as every run does, ``info["left_plane"]`` is
+true and the frame's reward has no extra term), or when the plant faults (then the reward of
+that frame is 0, the observation is the last valid one and ``info["error"]`` says what
+failed).  ``truncated`` when the simulated time reaches ``duration`` (default the scenario's
+timeout, 60 s for ``"paper"``) without any of these.  The registration's
 ``max_episode_steps`` is :data:`MAX_EPISODE_STEPS` (1800, the paper's 60 s), so
 ``gymnasium.make`` adds a ``TimeLimit`` that ends the default episode on the same step; for a
 longer episode pass ``max_episode_steps=env.unwrapped.episode_steps`` (or ``-1``) as well.
@@ -96,7 +99,9 @@ Info
 ----
 ``t`` (s, simulated time), ``seed`` (the episode's seed), ``reached_goal`` (bool),
 ``contacts`` (contact onsets so far, counting every frame the agent has seen, ``t = 0``
-included), ``in_contact`` (obstacles touching the footprint now), ``min_clearance`` (m, the
+included), ``in_contact`` (obstacles touching the footprint now), ``wall_contacts`` (onsets of
+contact between the footprint and one of the plane's four walls so far, counted the same way;
+not in ``contacts`` and not in the reward), ``left_plane`` (bool), ``min_clearance`` (m, the
 smallest footprint-to-disk distance now over all obstacles; ``inf`` without obstacles),
 ``goal_distance`` (m), ``reward_terms`` (dict of the three terms above; in ``step`` only) and
 ``error`` (the plant fault, or ``None``).  :meth:`PaperObstaclesEnv.result` gives the episode's
@@ -426,6 +431,8 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self._seeded = False
         self._contact = np.zeros(self.scenario.n_obstacles, dtype=bool)
         self._contacts = 0
+        self._wall_contact = np.zeros(4, dtype=bool)  # per wall: touching last frame
+        self._wall_contacts = 0
         self._last_action = np.zeros(2)
         self._last_obs: np.ndarray | None = None
         # Per-step constants and buffers of the frame's kernel.
@@ -473,7 +480,8 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
 
     def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
         inf, v, limit = np.inf, self._v_max, self._limit
-        # x, y, v, course, psi, goal offset: the robot may leave the plane, no speed is bounded
+        # x, y, v, course, psi, goal offset: the last state of an episode may lie off the
+        # plane (it ends there), no speed is bounded
         head_low = [-inf, -inf, -inf, -1.0, -1.0, -1.0, -1.0, -inf, -inf]
         head_high = [inf, inf, inf, 1.0, 1.0, 1.0, 1.0, inf, inf]
         # v_ref (an average of clipped actions), the last action, time left
@@ -532,8 +540,10 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self._radii = world.radii
         self._positions = np.zeros((len(self._radii), 2))
         self._contact = np.zeros(len(self._radii), dtype=bool)
+        self._wall_contact = np.zeros(4, dtype=bool)
         obs, onsets, touching, nearest = self._frame(state)
         self._contacts = onsets
+        self._wall_contacts = self._wall_onsets(state)
         self._last_obs = obs
         info = {
             "t": self.sim.t,
@@ -541,6 +551,8 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             "reached_goal": self.sim.reached_goal,
             "contacts": self._contacts,
             "in_contact": touching,
+            "wall_contacts": self._wall_contacts,
+            "left_plane": self.sim.left_plane,
             "min_clearance": nearest,
             "goal_distance": self._goal_distance,
             "error": self.sim.error,
@@ -570,7 +582,9 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             return self._last_obs.copy(), 0.0, True, False, info
         obs, onsets, touching, nearest = self._frame(state)
         self._contacts += onsets
+        self._wall_contacts += self._wall_onsets(state)
         reached = sim.reached_goal
+        left = sim.left_plane
         s = self.settings
         terms = {
             "progress": s.progress_weight * (d_before - self._goal_distance),
@@ -584,13 +598,15 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             "reached_goal": reached,
             "contacts": self._contacts,
             "in_contact": touching,
+            "wall_contacts": self._wall_contacts,
+            "left_plane": left,
             "min_clearance": nearest,
             "goal_distance": self._goal_distance,
             "error": error,
             "reward_terms": terms,
         }
         reward = float(terms["progress"] + terms["contact"] + terms["goal"])
-        return obs.copy(), reward, bool(reached), bool(sim.truncated), info
+        return obs.copy(), reward, bool(reached or left), bool(sim.truncated), info
 
     def close(self) -> None:
         """End the episode (the plant stays loaded in this process for the next environment)."""
@@ -675,6 +691,13 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         )  # fmt: skip
         return obs, onsets, touching, nearest
 
+    def _wall_onsets(self, state: RobotState) -> int:
+        """Walls whose contact with the footprint begins at ``state``; updates the wall flags."""
+        touching = self.sim.world.wall_gaps(state.x, state.y, state.psi) <= 0.0
+        onsets = int(np.count_nonzero(touching & ~self._wall_contact))
+        self._wall_contact = touching
+        return onsets
+
     def _clearances(self, state: RobotState) -> np.ndarray:
         obstacles = self.sim.world.obstacles()
         if not len(obstacles):
@@ -690,6 +713,8 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             "reached_goal": self.sim.reached_goal,
             "contacts": self._contacts,
             "in_contact": int(np.count_nonzero(distances <= 0.0)),
+            "wall_contacts": self._wall_contacts,
+            "left_plane": self.sim.left_plane,
             "min_clearance": float(distances.min()) if distances.size else math.inf,
             "goal_distance": float(self.scenario.goal.distance(state.position)),
             "error": self.sim.error,

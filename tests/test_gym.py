@@ -486,3 +486,25 @@ def test_the_env_samples_actions_as_a_box_would(reference_fmu: Path) -> None:
     box.seed(9)
     for _ in range(50):
         assert env.action_space.sample().tobytes() == box.sample().tobytes()
+
+
+# The open lane's plane is only 4 m wide: driving west reaches its wall at x = 0 within seconds.
+@pytest.mark.filterwarnings("ignore:.*maximum and minimum values are equal")
+def test_leaving_the_plane_terminates_the_episode_as_the_run_ends(
+    reference_fmu: Path, tmp_path: Path
+) -> None:
+    lane = _write(tmp_path, "lane", OPEN_LANE)
+    env = PaperObstaclesEnv(lane, plant=reference_fmu, n_obstacles=2)
+    obs, info = env.reset(seed=0)
+    assert info["wall_contacts"] == 0 and info["left_plane"] is False
+    terminated = truncated = False
+    while not (terminated or truncated):
+        obs, _, terminated, truncated, info = env.step(np.array([-2.0, 0.0], dtype=np.float32))
+    assert terminated and not truncated
+    assert info["left_plane"] and not info["reached_goal"] and info["error"] is None
+    assert obs[0] < 0.0  # the centre the agent last sees is past the wall x = 0
+    assert info["wall_contacts"] >= 1
+    m = env.unwrapped.result().metrics()
+    assert m.left_plane and m.outcome == "left_plane" and not m.success
+    assert 1 <= m.wall_contacts <= info["wall_contacts"]  # the log stops one frame earlier
+    assert env.unwrapped.result().exit_time == pytest.approx(info["t"])
