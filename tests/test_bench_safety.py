@@ -59,6 +59,17 @@ def test_the_table_counts_runs_onsets_and_classes():
     assert b["clean"] == 0.0 and b["clean_ci"][0] == 0.0 and b["onsets_per_run"] == 1.0
     text = format_table(t)
     assert "| a | 10 | 0-9 | 0.8000" in text and "spawn 1, trapped 1" in text
+    assert a["wall_contacts"] == 0 and a["left_plane"] == 0  # rows without the wall fields
+
+
+def test_the_table_counts_wall_contacts_and_plane_exits_apart_from_onsets():
+    rows = [_row("a", 0, True, []), _row("a", 1, False, ["late"]), _row("a", 2, True, [])]
+    rows[1].update(wall_contacts=3, left_plane=True)
+    rows[2].update(wall_contacts=1, left_plane=False)
+    a = safety_table(rows)["a"]
+    assert a["wall_contacts"] == 4 and a["wall_runs"] == 2 and a["left_plane"] == 1
+    assert a["onsets"] == 1 and a["clean"] == pytest.approx(2 / 3)
+    assert "| 4 (2) | 1 |" in format_table({"a": a})
 
 
 def test_onsets_of_a_straight_run_are_found_and_never_announced(reference_fmu: Path):

@@ -74,7 +74,9 @@ def test_the_report_runs_end_to_end_on_a_tiny_budget(
         sweeps=tmp_path / "sweeps",
         jobs=1,
         screen_seeds=(1000,),
-        confirm_seeds=(1001,),
+        # on seed 1001 drive_torque_max=inf leaves the plane once (period 50, set 4): no
+        # reading would arrive there; on 1002 every reading of this space arrives in 20 s
+        confirm_seeds=(1002,),
         horizon=20.0,  # long enough for sets 1 and 4 to arrive on these seeds (12 s no longer was)
         periods=(5, 50),
         sets=(1, 4),

@@ -154,6 +154,9 @@ def _synthetic(period_change: float, pid_change: float, growth: float):
             travel_time=travel,
             collisions=int(rng.integers(0, 3)),
             min_clearance=0.2,
+            outcome="goal",
+            wall_contacts=int(config.seed == 1),
+            left_plane=False,
             control_error_paper=ce,
             mean_abs_error=ce,
             rmse=ce,
@@ -208,6 +211,9 @@ def test_report_measures_known_effects_and_is_self_contained(tmp_path, synthetic
     assert re.search(r"\| 15 \| Set 4 \| .* \| 0\.192 \|", md)
     assert "0.35569" in md and "0.29003" in md
     assert md.count("| reproduced |") == 3
+    # Walls: seed 1 of each Table 3 cell touched a wall once (30 cells), no run left the plane.
+    assert "Walls: 30 of them touched a wall of the plane (30 wall contact onsets" in md
+    assert re.search(r"\| 15 \| Set 4 \| .* \| 1 / 0 \|", md)
 
 
 @pytest.mark.slow

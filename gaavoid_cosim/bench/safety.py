@@ -360,6 +360,8 @@ def _one(
         "success": bool(m.success),
         "travel_time": m.travel_time,
         "onsets": len(onsets),
+        "wall_contacts": m.wall_contacts,
+        "left_plane": bool(m.left_plane),
         "min_clearance": m.min_clearance,
         "frames": len(result.log),
         "wall_time": result.wall_time,
@@ -452,7 +454,11 @@ def safety_table(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
         onset) with ``clean_ci`` (Wilson), ``onsets`` (count), ``onsets_per_run``
         with ``onsets_ci`` (Garwood), ``arrived`` with ``arrived_ci`` (Wilson),
         ``classes`` (onsets per class), ``travel_time`` (mean over the runs
-        that arrived, s), ``min_clearance`` (m), ``errors``.
+        that arrived, s), ``min_clearance`` (m), ``wall_contacts`` (wall-contact
+        onsets, counted apart from the obstacle onsets), ``wall_runs`` (runs
+        with a wall contact), ``left_plane`` (runs whose centre left the plane,
+        failures), ``errors``.  Rows written before walls were counted count
+        none.
     """
     out: dict[str, dict[str, Any]] = {}
     for p in dict.fromkeys(r["planner"] for r in rows):
@@ -481,6 +487,9 @@ def safety_table(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
             if arrived
             else math.nan,
             "min_clearance": float(np.nanmin([r["min_clearance"] for r in rs])),
+            "wall_contacts": sum(int(r.get("wall_contacts") or 0) for r in rs),
+            "wall_runs": sum(bool(r.get("wall_contacts")) for r in rs),
+            "left_plane": sum(bool(r.get("left_plane")) for r in rs),
             "errors": sum(r["error"] is not None for r in rs),
         }
     return out
@@ -490,7 +499,8 @@ def format_table(table: dict[str, dict[str, Any]]) -> str:
     """The safety table as Markdown (intervals in brackets)."""
     head = (
         "| planner | runs | seeds | clean [95 % CI] | onsets/run [95 % CI] | arrived [95 % CI] "
-        "| travel s | min clearance m | onsets by class |\n|---|---|---|---|---|---|---|---|---|"
+        "| travel s | min clearance m | wall contacts (runs) | left plane | onsets by class |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|"
     )
     lines = [head]
     for p, a in table.items():
@@ -500,7 +510,8 @@ def format_table(table: dict[str, dict[str, Any]]) -> str:
             f"| {a['clean']:.4f} [{a['clean_ci'][0]:.4f}, {a['clean_ci'][1]:.4f}] "
             f"| {a['onsets_per_run']:.4f} [{a['onsets_ci'][0]:.4f}, {a['onsets_ci'][1]:.4f}] "
             f"| {a['arrived']:.4f} [{a['arrived_ci'][0]:.4f}, {a['arrived_ci'][1]:.4f}] "
-            f"| {a['travel_time']:.2f} | {a['min_clearance']:.3f} | {cls} |"
+            f"| {a['travel_time']:.2f} | {a['min_clearance']:.3f} "
+            f"| {a['wall_contacts']} ({a['wall_runs']}) | {a['left_plane']} | {cls} |"
         )
     return "\n".join(lines)
 

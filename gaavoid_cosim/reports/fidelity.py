@@ -519,6 +519,7 @@ def _rollout_check(
                 f"{sum(1 for r in ok if r.get('success'))}/{len(configs)}",
                 f"{sum(1 for o in onsets if o == 0)}/{len(configs)}",
                 f"{np.mean(onsets):.2f}" if onsets else "n/a",
+                f"{sum(1 for r in ok if r.get('left_plane'))}/{len(configs)}",
                 f"{np.mean([r['travel_time'] for r in ok if r.get('success')]):.2f}"
                 if any(r.get("success") for r in ok)
                 else "n/a",
@@ -1188,15 +1189,29 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
                         )
                     ),
                     _fmt(float(np.mean([r["collisions"] for r in cell])), 2),
+                    _fmt(float(np.mean([r.get("wall_contacts") or 0 for r in cell])), 2),
+                    f"{sum(1 for r in cell if r.get('left_plane'))}/{len(cell)}",
                 ]
             )
     if arrival_rows:
         doc.p(
             "Table 3 per weight set (all periods, held-out seeds): the target is ≥ 95 % of "
-            "the runs reaching the goal within 60 s."
+            "the runs reaching the goal within 60 s. Collisions and wall contacts are onsets "
+            "per run (obstacles and the plane's walls, counted apart); left plane: runs whose "
+            "centre went through a wall (each a failure, ended there)."
         )
         doc.table(
-            ["reading", "set", "arrived", "share", "travel time s", "control error", "collisions"],
+            [
+                "reading",
+                "set",
+                "arrived",
+                "share",
+                "travel time s",
+                "control error",
+                "collisions",
+                "wall contacts",
+                "left plane",
+            ],
             arrival_rows,
         )
     cell_rows = _cell_rows(held.get("table3"), held.get("table3-calibrated"), targets)
@@ -1271,7 +1286,15 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
             f"0–{config.rollout_seeds - 1} (60 s), under both readings:"
         )
         doc.table(
-            ["reading", "reached", "no contact", "onsets/run", "travel time s", "min clearance m"],
+            [
+                "reading",
+                "reached",
+                "no contact",
+                "onsets/run",
+                "left plane",
+                "travel time s",
+                "min clearance m",
+            ],
             rollout_rows,
         )
     else:

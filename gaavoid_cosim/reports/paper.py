@@ -482,6 +482,13 @@ def _provenance(doc: ReportDocument, label: str, results: SweepResults) -> None:
             f" {arrived} of the {len(ok)} runs that finished reached the goal before the "
             "time limit."
         )
+        walls = sum(1 for r in ok if r.get("wall_contacts"))
+        exits = sum(1 for r in ok if r.get("left_plane"))
+        text += (
+            f" Walls: {walls} of them touched a wall of the plane "
+            f"({sum(int(r.get('wall_contacts') or 0) for r in ok)} wall contact onsets, not "
+            f"counted as collisions) and {exits} left the plane (each a failure, ended there)."
+        )
     if failed:
         text += " First failure: " + str(failed[0]["error"])
     doc.p(text)
@@ -517,6 +524,8 @@ def _table3_section(doc: ReportDocument, results: SweepResults | None) -> Verdic
             tt = cell_stats(_values(cell, "travel_time"))
             col = cell_stats(_values(cell, "collisions"))
             arrived = sum(1 for r in cell if r["success"])
+            walls = sum(int(r.get("wall_contacts") or 0) for r in cell)
+            exits = sum(1 for r in cell if r.get("left_plane"))
             table.append(
                 [
                     str(p),
@@ -527,14 +536,17 @@ def _table3_section(doc: ReportDocument, results: SweepResults | None) -> Verdic
                     f"{paper[1]:.2f}" if paper else "–",
                     col.text(2),
                     f"{paper[2]:.1f}" if paper else "–",
+                    f"{walls} / {exits}",
                 ]
             )
     doc.p(
         "Each cell: mean ± standard deviation [95 % t-interval of the mean] over the seeds. "
         "Control error is the paper's Eq. 10 ratio (fraction of the previous frame's speed "
         "error left one frame later, frames with |e| < 0.05 m/s skipped). Travel time over the "
-        "runs that reached the goal (arrived/runs); collisions are contact onsets. The paper's "
-        "values are means of 5 runs, without spread."
+        "runs that reached the goal (arrived/runs); collisions are contact onsets with obstacles. "
+        "Walls: wall contact onsets summed over the cell's runs / runs whose centre left the "
+        "plane (a failure; the paper reports neither). The paper's values are means of 5 runs, "
+        "without spread."
     )
     doc.table(
         [
@@ -546,6 +558,7 @@ def _table3_section(doc: ReportDocument, results: SweepResults | None) -> Verdic
             "paper",
             "Collisions (ours)",
             "paper",
+            "Walls: contacts / exits",
         ],
         table,
     )
@@ -918,6 +931,7 @@ def _alpha_section(
                 f"{arrived}/{len(cell)}",
                 cell_stats(_values(cell, "collisions")).text(2),
                 cell_stats(_values(cell, "min_clearance")).text(3),
+                f"{sum(1 for r in cell if r.get('left_plane'))}/{len(cell)}",
             ]
         )
         previous = tt.mean
@@ -927,7 +941,15 @@ def _alpha_section(
         "previous alpha's."
     )
     doc.table(
-        ["alpha", "travel time s", "step", "arrived/runs", "collisions", "min clearance m"],
+        [
+            "alpha",
+            "travel time s",
+            "step",
+            "arrived/runs",
+            "collisions",
+            "min clearance m",
+            "left plane/runs",
+        ],
         table,
     )
     t3 = None
