@@ -431,7 +431,7 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self._seeded = False
         self._contact = np.zeros(self.scenario.n_obstacles, dtype=bool)
         self._contacts = 0
-        self._wall_contact = np.zeros(4, dtype=bool)  # per wall: touching last frame
+        self._wall_contact: tuple[bool, ...] = (False,) * 4  # per wall: touching last frame
         self._wall_contacts = 0
         self._last_action = np.zeros(2)
         self._last_obs: np.ndarray | None = None
@@ -540,7 +540,7 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self._radii = world.radii
         self._positions = np.zeros((len(self._radii), 2))
         self._contact = np.zeros(len(self._radii), dtype=bool)
-        self._wall_contact = np.zeros(4, dtype=bool)
+        self._wall_contact = (False,) * 4
         obs, onsets, touching, nearest = self._frame(state)
         self._contacts = onsets
         self._wall_contacts = self._wall_onsets(state)
@@ -693,8 +693,10 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
 
     def _wall_onsets(self, state: RobotState) -> int:
         """Walls whose contact with the footprint begins at ``state``; updates the wall flags."""
-        touching = self.sim.world.wall_gaps(state.x, state.y, state.psi) <= 0.0
-        onsets = int(np.count_nonzero(touching & ~self._wall_contact))
+        gaps = self.sim.world.wall_gaps(state.x, state.y, state.psi)
+        touching = tuple(g <= 0.0 for g in gaps)
+        before = self._wall_contact
+        onsets = sum(now and not was for now, was in zip(touching, before, strict=True))
         self._wall_contact = touching
         return onsets
 

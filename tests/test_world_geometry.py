@@ -185,7 +185,7 @@ def test_frames_shape_mismatch_raises():
 
 def test_wall_gaps_are_the_corners_nearest_each_wall() -> None:
     from gaavoid_cosim.core.signals import Bounds
-    from gaavoid_cosim.world.geometry import WALLS, footprint_wall_gaps
+    from gaavoid_cosim.world.geometry import WALLS, footprint_wall_gaps, footprint_wall_gaps_xy
 
     rng = np.random.default_rng(4)
     bounds = Bounds(0.0, 10.0, 0.0, 20.0)
@@ -198,5 +198,8 @@ def test_wall_gaps_are_the_corners_nearest_each_wall() -> None:
         c = footprint_corners(x[k], y[k], psi[k], half)
         want = [c[:, 0].min(), 10.0 - c[:, 0].max(), c[:, 1].min(), 20.0 - c[:, 1].max()]
         np.testing.assert_allclose(gaps[k], want, atol=1e-12)
+    for k in range(0, 200, 7):  # the per-frame form: the same numbers
+        xy = footprint_wall_gaps_xy(x[k], y[k], psi[k], 0.5, 0.3, (0.0, 10.0, 0.0, 20.0))
+        np.testing.assert_allclose(xy, gaps[k], rtol=0, atol=1e-12)
     one = footprint_wall_gaps(0.4, 5.0, 0.0, (0.4, 0.4), (0.0, 10.0, 0.0, 20.0))
     np.testing.assert_allclose(one, [0.0, 9.2, 4.6, 14.6], atol=1e-15)

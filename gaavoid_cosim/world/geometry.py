@@ -22,6 +22,8 @@ All lengths are in m, angles in rad, in the world frame of
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -33,6 +35,7 @@ __all__ = [
     "footprint_disk_distance",
     "footprint_disk_distance_frames",
     "footprint_wall_gaps",
+    "footprint_wall_gaps_xy",
     "rectangle_sdf",
     "WALLS",
 ]
@@ -240,3 +243,33 @@ def footprint_wall_gaps(
     ex = a * c + b * s
     ey = a * s + b * c
     return np.stack([xs - ex - xmin, xmax - xs - ex, ys - ey - ymin, ymax - ys - ey], axis=-1)
+
+
+def footprint_wall_gaps_xy(
+    x: float,
+    y: float,
+    psi: float,
+    a: float,
+    b: float,
+    plane: tuple[float, float, float, float],
+) -> tuple[float, float, float, float]:
+    """:func:`footprint_wall_gaps` of one pose, on floats (the per-frame form).
+
+    Parameters
+    ----------
+    x, y, psi : float
+        Footprint centre (m) and body yaw (rad).
+    a, b : float
+        Half length (along ``psi``) and half width of the footprint, m, > 0.
+    plane : tuple of float
+        ``(xmin, xmax, ymin, ymax)``, m.
+
+    Returns
+    -------
+    tuple of float
+        Gaps to the walls :data:`WALLS`, m (``<= 0``: contact).
+    """
+    c, s = abs(math.cos(psi)), abs(math.sin(psi))
+    ex, ey = a * c + b * s, a * s + b * c
+    xmin, xmax, ymin, ymax = plane
+    return (x - ex - xmin, xmax - x - ex, y - ey - ymin, ymax - y - ey)

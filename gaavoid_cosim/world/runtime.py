@@ -10,7 +10,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from gaavoid_cosim.core.signals import Bounds, ObstacleSet
-from gaavoid_cosim.world.geometry import footprint_disk_distance, footprint_wall_gaps
+from gaavoid_cosim.world.geometry import footprint_disk_distance, footprint_wall_gaps_xy
 from gaavoid_cosim.world.kernels import fold_times, perceive_select, step_in_place
 from gaavoid_cosim.world.scenario import Scenario, ScenarioError
 
@@ -126,6 +126,7 @@ class World:
         self._goal_half = tuple(float(s) for s in scenario.goal.half_extents)
         self._bounds = scenario.bounds
         self._plane = (0.0, float(scenario.plane.width), 0.0, float(scenario.plane.length))
+        self._half = tuple(float(v) for v in scenario.robot.half_extents)
         self.reset(seed)
 
     # ----------------------------------------------------------------------- state
@@ -358,11 +359,12 @@ class World:
         xmin, xmax, ymin, ymax = self._plane
         return x < xmin or x > xmax or y < ymin or y > ymax
 
-    def wall_gaps(self, x: float, y: float, psi: float) -> np.ndarray:
+    def wall_gaps(self, x: float, y: float, psi: float) -> tuple[float, float, float, float]:
         """Gaps between the footprint at ``(x, y, psi)`` (m, m, rad) and the four walls, m.
 
-        Shape (4,), walls in the order of
-        :data:`~gaavoid_cosim.world.geometry.WALLS`; ``<= 0`` is a wall contact
-        (:func:`~gaavoid_cosim.world.geometry.footprint_wall_gaps`).
+        Walls in the order of :data:`~gaavoid_cosim.world.geometry.WALLS`;
+        ``<= 0`` is a wall contact
+        (:func:`~gaavoid_cosim.world.geometry.footprint_wall_gaps_xy`).
         """
-        return footprint_wall_gaps(x, y, psi, self._scenario.robot.half_extents, self._plane)
+        a, b = self._half
+        return footprint_wall_gaps_xy(float(x), float(y), float(psi), a, b, self._plane)
