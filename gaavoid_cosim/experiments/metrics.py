@@ -91,7 +91,7 @@ class RunMetrics:
     outcome : str
         How the run ended, one of :data:`OUTCOMES`: ``"goal"`` (success),
         ``"left_plane"`` (the robot centre went through a wall), ``"fault"``
-        (the plant faulted or a limit stopped the run) or ``"timeout"`` (the
+        (the plant faulted, or a limit or a signal stopped the run) or ``"timeout"`` (the
         goal was not reached within the scenario's timeout).
     collisions : int
         Contact onsets summed over obstacles (the paper's "number of collisions").
