@@ -85,7 +85,8 @@ class RunMetrics:
     Attributes
     ----------
     success : bool
-        The goal box was reached no later than the scenario's timeout.
+        The goal box was reached no later than the scenario's timeout, the
+        robot centre never outside the plane.
     travel_time : float
         Time at which the goal was reached, s; NaN if the run failed.
     outcome : str
