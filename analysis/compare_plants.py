@@ -7,7 +7,7 @@ writes ``report.md``, ``report.html`` (figures embedded), ``runs.csv`` and
 ``figures/*.png``.
 
     python analysis/compare_plants.py                          # seeds 0-4, full runs
-    python analysis/compare_plants.py --seeds 0 --duration 3   # a quick look
+    python analysis/compare_plants.py --seeds 1 --duration 3   # a quick look (seed 0)
 
 The same is ``gaavoid report plants`` on the command line.
 """
@@ -84,20 +84,28 @@ def main(
 
 
 def _cli(argv: Sequence[str] | None = None) -> int:
+    # The flags of ``gaavoid report plants``: --seeds N --first-seed F, comma-separated lists.
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default=str(DEFAULT_OUT), help="report directory")
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
-    parser.add_argument("--plants", nargs="+", default=list(PLANT_NAMES), choices=PLANT_NAMES)
+    parser.add_argument("--seeds", type=int, default=5, help="seeds per plant: F .. F+N-1")
+    parser.add_argument("--first-seed", type=int, default=0, help="first seed F")
+    parser.add_argument(
+        "--plants", default=",".join(PLANT_NAMES), help="plants to compare, comma-separated"
+    )
     parser.add_argument("--duration", type=float, default=None, help="time limit per run, s")
-    parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--jobs", type=int, default=1, help="worker processes")
     parser.add_argument("--show", action="store_true", help="open the report in a browser")
     args = parser.parse_args(argv)
+    plants = [p for p in args.plants.split(",") if p]
+    unknown = [p for p in plants if p not in PLANT_NAMES]
+    if unknown or args.seeds < 1 or args.first_seed < 0:
+        parser.error(f"--plants among {', '.join(PLANT_NAMES)}; --seeds >= 1; --first-seed >= 0")
     report = main(
         args.out,
-        args.seeds,
-        plants=args.plants,
+        range(args.first_seed, args.first_seed + args.seeds),
+        plants=plants,
         duration=args.duration,
-        workers=args.workers,
+        workers=args.jobs,
         progress=True,
         show_plot=args.show,
     )

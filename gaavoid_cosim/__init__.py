@@ -47,15 +47,15 @@ loads neither fmpy nor CasADi.  ``import gaavoid_cosim.gym`` registers the
 Gymnasium environment ``gaavoid/PaperObstacles-v0`` (extra ``gym``).
 """
 
-from __future__ import annotations
-
-import importlib
-from importlib.metadata import PackageNotFoundError, version
-from typing import TYPE_CHECKING, Any
+# Nothing is imported here under its own name: ``dir(gaavoid_cosim)`` is the public API
+# (``__all__``) and nothing else (tests/test_api.py).
+import importlib as _importlib
+import importlib.metadata as _metadata
+import typing as _typing
 
 try:
-    __version__: str = version("gaavoid-cosim")
-except PackageNotFoundError:  # pragma: no cover - running from a tree that is not installed
+    __version__: str = _metadata.version("gaavoid-cosim")
+except _metadata.PackageNotFoundError:  # pragma: no cover - a tree that is not installed
     __version__ = "0+unknown"
 
 #: Public name -> the module that defines it.
@@ -103,20 +103,25 @@ _EXPORTS: dict[str, str] = {
 __all__ = ["__version__", *_EXPORTS]
 
 
-def __getattr__(name: str) -> Any:
+def __getattr__(name: str) -> _typing.Any:
     module = _EXPORTS.get(name)
     if module is None:
         raise AttributeError(f"module 'gaavoid_cosim' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
+    value = getattr(_importlib.import_module(module), name)
     globals()[name] = value
     return value
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+    """The public API (``__all__``) and the module's own dunder attributes.
+
+    The sub-packages (``gaavoid_cosim.experiments``, ...) stay importable; they
+    are not listed, since loading a public name binds some of them here.
+    """
+    return sorted({n for n in globals() if n.startswith("__")} | set(__all__))
 
 
-if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
+if _typing.TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
     from gaavoid_cosim.controllers.registry import planner_names, register_planner
     from gaavoid_cosim.controllers.stack import PaperController, StackConfig
     from gaavoid_cosim.core.planning import PlannerDecision, PlannerInputs

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import inspect
 import json
+import subprocess
+import sys
 import tomllib
 from pathlib import Path
 
@@ -30,6 +32,30 @@ def test_every_public_name_resolves_and_is_documented(name: str) -> None:
     doc = inspect.getdoc(obj) or ""
     assert len(doc) > 20, f"gc.{name} has no docstring"
     assert name in dir(gc)
+
+
+def test_the_namespace_is_the_public_api() -> None:
+    # In a fresh interpreter: after the import, and after loading names (which imports
+    # sub-packages), no helper (importlib, version, Any, TYPE_CHECKING, ...) is public.
+    code = (
+        "import json, types, gaavoid_cosim as gc\n"
+        "def public(names): return sorted(n for n in names if not n.startswith('_'))\n"
+        "first = public(dir(gc)), public(vars(gc))\n"
+        "gc.run, gc.Plant, gc.sweep\n"
+        "later = public(dir(gc))\n"
+        "extra = [n for n in public(vars(gc)) if n not in gc.__all__]\n"
+        "modules = [n for n in extra if isinstance(getattr(gc, n), types.ModuleType)\n"
+        "           and getattr(gc, n).__name__ == 'gaavoid_cosim.' + n]\n"
+        "print(json.dumps([first, later, extra, modules, gc.__all__]))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    (dir_first, vars_first), dir_later, extra, modules, all_names = json.loads(proc.stdout)
+    api = sorted(n for n in all_names if not n.startswith("_"))
+    assert dir_first == api and dir_later == api
+    assert vars_first == []  # nothing public is bound before a name is asked for
+    assert extra == modules  # only the sub-packages the loaded names imported
+    assert "__version__" in all_names
 
 
 def test_unknown_attribute_is_an_attribute_error() -> None:

@@ -161,7 +161,11 @@ def test_every_help_shows_defaults_and_no_markup() -> None:
         assert not markup.search(text), (parser.prog, markup.search(text).group())
         for action in parser._actions:
             takes_value = action.option_strings and action.nargs != 0
-            if not takes_value or isinstance(action, argparse._VersionAction):
+            if (
+                not takes_value
+                or action.help is argparse.SUPPRESS
+                or isinstance(action, argparse._VersionAction)
+            ):
                 continue
             help_text = parser._get_formatter()._expand_help(action)
             assert "default" in help_text, (parser.prog, action.option_strings, help_text)
@@ -195,6 +199,7 @@ def test_every_help_shows_defaults_and_no_markup() -> None:
             "--reading: readings 'today' and 'brake_gain=1' are the same reading",
         ),
         (["bench", "sweep", "--jobs", "x"], "--jobs must be an integer >= 1"),
+        (["check-fmu", "x.fmu", "--interface", "XX"], "--interface must be one of auto, me, cs"),
         (["check-fmu", "x.fmu", "--kind", "XX"], "--kind must be one of auto, ME, CS"),
         (["check-fmu", "x.fmu", "--timeout", "0"], "--timeout must be a finite number > 0 s"),
     ],
@@ -318,10 +323,11 @@ def test_check_fmu_options_reach_the_handler() -> None:
     from gaavoid_cosim.cli.check import cmd_check_fmu
 
     args = build_parser(["check-fmu"]).parse_args(
-        ["check-fmu", "x.fmu", "--map", "m.toml", "--kind", "ME"]
+        ["check-fmu", "x.fmu", "--map", "m.toml", "--interface", "me"]
     )
     assert args.func is cmd_check_fmu
-    assert (args.path, args.map, args.kind, args.in_process) == ("x.fmu", "m.toml", "ME", False)
+    assert (args.path, args.map, args.interface) == ("x.fmu", "m.toml", "me")
+    assert args.in_process is False
 
 
 def test_help_imports_no_heavy_module() -> None:
@@ -461,6 +467,7 @@ PLANT_COMMANDS = [
     ["bench", "planner"],
     ["bench", "sweep"],
     ["bench", "frame"],
+    ["check-fmu", "x.fmu"],
 ]
 
 
@@ -594,10 +601,10 @@ def test_reports_take_a_first_seed(monkeypatch) -> None:
         cli_report.cmd_report_control(args)
     assert seen["config"].seeds == (700, 701) and seen["config"].sweep_seeds == (700, 701, 702)
     assert "--first-seed 700" in control.command_line(seen["config"], "out")
-    args = parser.parse_args(["report", "plants", "--first-seed", "50", "--seeds", "0", "3"])
+    args = parser.parse_args(["report", "plants", "--first-seed", "50", "--seeds", "3"])
     with pytest.raises(Stop):
         cli_report.cmd_report_plants(args)
-    assert seen["config"].seeds == (50, 53)
+    assert seen["config"].seeds == (50, 51, 52)
     args = parser.parse_args(["report", "plants"])
     with pytest.raises(Stop):
         cli_report.cmd_report_plants(args)
@@ -629,3 +636,98 @@ def test_report_fidelity_takes_a_first_seed(monkeypatch) -> None:
         cli_fidelity.cmd_report_fidelity(parser.parse_args(["report", "fidelity"]))
     assert seen["config"].screen_seeds == default.screen_seeds
     assert seen["config"].confirm_seeds == default.confirm_seeds
+
+
+# ------------------------------------------------------------------ one vocabulary
+
+
+def test_every_command_speaks_one_vocabulary() -> None:
+    from gaavoid_cosim.cli.doc import commands
+
+    for command in commands(build_parser(full=True)):
+        names = {o for a in command.options() for o in a.option_strings}
+        assert not names & {"--workers", "--quiet", "--kind", "--sweep-seeds"} or (
+            command.prog == "gaavoid report control" and names & {"--sweep-seeds"}
+        ), command.prog  # report control's --sweep-seeds is a second, separate count
+        for action in command.options():
+            # a list is one comma-separated argument, never several
+            assert action.nargs in (None, 0), (command.prog, action.option_strings)
+            if action.option_strings == ["--seeds"]:
+                assert action.type is not None and action.type("3") == 3  # a count
+                if command.prog != "gaavoid bench sweep":  # times a sweep on seeds 0..N-1
+                    assert "--first-seed" in names, command.prog
+        if any("progress" in (a.help or "") for a in command.options()):
+            assert "--no-progress" in names, command.prog
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "dest", "value"),
+    [
+        (["report", "plants", "--workers", "3"], "--jobs", "jobs", 3),
+        (["report", "plants", "--quiet"], "--no-progress", "no_progress", True),
+        (["bench", "sweep", "--sweep-seeds", "4"], "--seeds", "sweep_seeds", 4),
+        (["check-fmu", "x.fmu", "--kind", "ME"], "--interface", "interface", "me"),
+    ],
+)
+def test_an_old_spelling_works_for_one_release_and_says_so(old, new, dest, value, capsys) -> None:
+    args = build_parser(old).parse_args(old)
+    assert getattr(args, dest) == value
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is deprecated" in err[0] and f"use {new}" in err[0], err
+    flag = old[-1] if value is True else old[-2]
+    assert flag in err[0]
+    from gaavoid_cosim.cli.doc import commands
+
+    prog = "gaavoid " + " ".join(a for a in old[:2] if not a.startswith("-") and a != "x.fmu")
+    (parser,) = [c.parser for c in commands(build_parser(old)) if c.prog == prog]
+    assert flag not in parser.format_help() and new in parser.format_help()  # hidden from --help
+
+
+def test_report_plants_reads_counts_and_comma_lists(monkeypatch) -> None:
+    from gaavoid_cosim.cli import report as cli_report
+    from gaavoid_cosim.reports import plants
+
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    def capture(config, **kwargs):
+        seen["config"], seen["progress"] = config, kwargs.get("progress")
+        raise Stop
+
+    monkeypatch.setattr(plants, "run_plants_report", capture)
+    argv = ["report", "plants", "--seeds", "2", "--first-seed", "7", "--plants", "tyre,bicycle"]
+    argv += ["--planners", "rollout,straight", "--jobs", "2", "--no-progress"]
+    with pytest.raises(Stop):
+        cli_report.cmd_report_plants(build_parser(argv).parse_args(argv))
+    config = seen["config"]
+    assert config.seeds == (7, 8) and config.plants == ("tyre", "bicycle")
+    assert config.planners == ("rollout", "straight") and config.workers == 2
+    assert seen["progress"] is False
+    assert plants._command(config).startswith(
+        "gaavoid report plants --seeds 2 --first-seed 7 --scenario paper --pid adaptive "
+        "--planners rollout,straight --plants tyre,bicycle"
+    )
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["report", "plants", "--plants", "tyre,nope"], "--plants must be one of reference"),
+        (["report", "plants", "--planners", ","], "--planners must be names separated by commas"),
+        (["report", "plants", "--seeds", "0"], "--seeds must be an integer >= 1"),
+        (["report", "plants", "--planners", "paper,nope"], "--planners: unknown planner 'nope'"),
+    ],
+)
+def test_report_plants_bad_lists_are_one_line(args: list[str], message: str, capsys) -> None:
+    assert main(args) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
+
+
+def test_a_list_given_as_several_arguments_is_a_usage_error(capsys) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["report", "plants", "--seeds", "1", "2", "3"])
+    assert exc.value.code == 2
+    assert "unrecognized arguments: 2 3" in capsys.readouterr().err

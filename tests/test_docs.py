@@ -248,3 +248,75 @@ def test_license_matches_pyproject() -> None:
     text = (ROOT / "LICENSE").read_text()
     assert text.startswith("MIT License\n")
     assert "Copyright (c) 2026 the gaavoid-cosim authors" in text
+
+
+# ----------------------------------------------------------------------------- commands
+
+
+@pytest.fixture(scope="module")
+def full_parser():
+    from gaavoid_cosim.cli.main import build_parser
+
+    return build_parser(full=True)
+
+
+def test_readme_commands_table_is_the_parsers(full_parser) -> None:
+    from gaavoid_cosim.cli import doc
+
+    text = README.read_text()
+    wanted = doc.with_table(text, doc.render_table(full_parser))
+    assert text == wanted, "README.md's table is stale: run python -m gaavoid_cosim.cli.doc"
+    reference = ROOT / doc.REFERENCE
+    assert reference.read_text() == doc.render_reference(full_parser), (
+        "docs/cli.md is stale: run python -m gaavoid_cosim.cli.doc"
+    )
+
+
+def test_commands_table_names_every_command_and_option(full_parser) -> None:
+    from gaavoid_cosim.cli import doc
+    from gaavoid_cosim.experiments.sweep import list_sweeps
+
+    table = doc.render_table(full_parser)
+    rows = {r[0].strip("`"): r for r in _table("## x\n" + table, "## x")}
+    heads = {
+        c.prog: " ".join([c.prog, *(a.metavar or a.dest.upper() for a in c.positionals())])
+        for c in doc.commands(full_parser)
+    }
+    heads["gaavoid sweep"] = "gaavoid sweep [SWEEP]"  # nargs="?"
+    assert sorted(rows) == sorted(heads.values()) and len(rows) == 15
+    assert {"gaavoid report fidelity", "gaavoid run", "gaavoid bench safety"} <= set(rows)
+    for command in doc.commands(full_parser):
+        row = rows[heads[command.prog]]
+        for action in command.options():
+            assert f"`{action.option_strings[0]}`" in row[2], (command.prog, action.option_strings)
+    for name in list_sweeps():  # the calibrated sweeps too
+        assert name in rows["gaavoid sweep [SWEEP]"][1]
+    assert any(n.endswith("-calibrated") for n in list_sweeps())
+    for flag in ("--reading", "--overwrite", "--isolate"):
+        assert flag in rows["gaavoid run"][2]
+
+
+def test_generator_check_fails_on_a_stale_readme(tmp_path: Path, capsys) -> None:
+    from gaavoid_cosim.cli import doc
+
+    (tmp_path / "docs").mkdir()
+    stale = README.read_text().replace("| `gaavoid run` |", "| `gaavoid walk` |")
+    (tmp_path / "README.md").write_text(stale)
+    assert doc.main(["--check", "--root", str(tmp_path)]) == 1
+    err = capsys.readouterr().err
+    assert "README.md differs from the parsers" in err and "cli.md differs" in err
+    assert doc.main(["--root", str(tmp_path)]) == 0  # rewrites both
+    assert (tmp_path / "README.md").read_text() == README.read_text()
+    assert doc.main(["--check", "--root", str(tmp_path)]) == 0
+    (tmp_path / "README.md").write_text("# no markers\n")
+    assert doc.main(["--check", "--root", str(tmp_path)]) == 1
+    assert "no generated commands block" in capsys.readouterr().err
+
+
+def test_readme_lists_every_doc() -> None:
+    text = README.read_text()
+    listed = text[text.index("## Documentation") :]
+    missing = [
+        p.name for p in sorted((ROOT / "docs").glob("*.md")) if f"docs/{p.name}" not in listed
+    ]
+    assert not missing, f"README.md's Documentation list lacks {missing}"

@@ -49,7 +49,8 @@ def test_report_on_every_plant(tmp_path: Path, work_dir: Path) -> None:
     for name in PLANT_NAMES:
         assert f"| {name} | rollout | 0/1 |" in md
     assert (
-        "gaavoid report plants --seeds 3 --scenario paper --pid adaptive --planners rollout "
+        "gaavoid report plants --seeds 1 --first-seed 3 --scenario paper --pid adaptive "
+        "--planners rollout "
         "--duration 2"
     ) in md
     # the rollout's one-second prediction, per plant, with the model it used
@@ -159,7 +160,8 @@ def test_the_command(tmp_path: Path, work_dir: Path, capsys) -> None:
     # the command builds into out/fmus; point it at the shared directory instead
     (tmp_path / "fmus").symlink_to(work_dir, target_is_directory=True)
     code = gaavoid(
-        ["report", "plants", "--seeds", "5", "--plants", "tyre", "--duration", "1"]
+        ["report", "plants", "--seeds", "1", "--first-seed", "5", "--plants", "tyre"]
+        + ["--duration", "1"]
         + ["--out", str(tmp_path), "--no-prediction"]
     )
     assert code == 0

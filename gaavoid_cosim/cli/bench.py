@@ -8,6 +8,7 @@ from gaavoid_cosim.cli.common import (
     EXIT_OK,
     UserError,
     add_command,
+    add_deprecated_alias,
     add_first_seed_option,
     add_interface_option,
     first_seed_range,
@@ -102,10 +103,14 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     p.add_argument("--plant", default=None, help=plant_help)
     p.add_argument("--sweep", default="table3", help="the named sweep or grid file to time")
     p.add_argument(
-        "--sweep-seeds",
-        type=integer("--sweep-seeds", 1),
+        "--seeds",
+        dest="sweep_seeds",
+        type=integer("--seeds", 1),
         default=None,
         help="use seeds 0 .. N-1 (default: the sweep's seeds)",
+    )
+    add_deprecated_alias(
+        p, "--sweep-seeds", "--seeds", dest="sweep_seeds", type=integer("--sweep-seeds", 1)
     )
     add_interface_option(p, default=None)
     p.add_argument(

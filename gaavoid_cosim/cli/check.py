@@ -8,6 +8,8 @@ from gaavoid_cosim.cli.common import (
     EXIT_FAILED,
     EXIT_OK,
     add_command,
+    add_deprecated_alias,
+    add_interface_option,
     choice,
     integer,
     number,
@@ -24,6 +26,15 @@ DESCRIPTION = (
     "first and the FMU is checked with it. Exit code 0 when there is no problem, "
     "else 1; one line per problem, each saying what to change."
 )
+
+
+#: ``--interface`` value -> the interface ``check_fmu`` takes.
+_KINDS = {"auto": "auto", "me": "ME", "cs": "CS"}
+
+
+def _old_kind(text: str) -> str:
+    """The deprecated ``--kind {auto,ME,CS}`` as an ``--interface`` value."""
+    return choice("--kind", ("auto", "ME", "CS"))(text).lower()
 
 
 def add_check_fmu_command(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -49,13 +60,8 @@ def add_check_fmu_command(subparsers: argparse._SubParsersAction) -> argparse.Ar
         "descriptions, refined by the probe) to FILE, then check the FMU with it "
         "(default: no draft)",
     )
-    p.add_argument(
-        "--kind",
-        type=choice("--kind", ("auto", "ME", "CS")),
-        default="auto",
-        metavar="{auto,ME,CS}",
-        help="interface to check: Model Exchange, Co-Simulation, or whichever the FMU has",
-    )
+    add_interface_option(p)
+    add_deprecated_alias(p, "--kind", "--interface", dest="interface", type=_old_kind)
     p.add_argument(
         "--frames",
         type=integer("--frames", 1),
@@ -82,7 +88,7 @@ def cmd_check_fmu(args: argparse.Namespace) -> int:
     report = check_fmu(
         args.path,
         args.map,
-        kind=args.kind,
+        kind=_KINDS[args.interface],
         frames=args.frames,
         isolate=not args.in_process,
         timeout=args.timeout,

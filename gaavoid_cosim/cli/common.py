@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -27,6 +28,7 @@ __all__ = [
     "HelpFormatter",
     "UserError",
     "add_command",
+    "add_deprecated_alias",
     "add_first_seed_option",
     "add_interface_option",
     "add_limit_options",
@@ -38,6 +40,7 @@ __all__ = [
     "float_list",
     "int_list",
     "integer",
+    "name_list",
     "number",
     "weights",
 ]
@@ -184,6 +187,29 @@ def int_list(flag: str, *, minimum: int | None = None) -> Callable[[str], tuple[
     return parse
 
 
+def name_list(flag: str, choices: Sequence[str] | None = None) -> Callable[[str], tuple[str, ...]]:
+    """A type that reads ``a,b,c``: names, at least one, each among ``choices`` if given.
+
+    Every list option of the command line is written this way (comma-separated,
+    one argument), never as several arguments.
+    """
+
+    def parse(text: str) -> tuple[str, ...]:
+        names = tuple(_items(text))
+        if not names:
+            raise UserError(f"{flag} must be names separated by commas, got {text!r}")
+        if choices is not None:
+            bad = [n for n in names if n not in choices]
+            if bad:
+                raise UserError(
+                    f"{flag} must be one of {', '.join(choices)} (comma-separated); "
+                    f"got {', '.join(repr(b) for b in bad)}"
+                )
+        return names
+
+    return parse
+
+
 def weights(flag: str) -> Callable[[str], tuple[float, float, float]]:
     """A type that reads ``alpha,beta,gamma``: three numbers >= 0 that sum to 1."""
 
@@ -260,6 +286,57 @@ def first_seed_range(first: int | None, count: int, flag: str = "--seeds") -> ra
             f"{start + count - 1}; seeds must stay below 2**32 = {SEED_BOUND}"
         )
     return range(start, start + count)
+
+
+# ------------------------------------------------------------------ old spellings
+
+
+class _DeprecatedAlias(argparse.Action):
+    """An old option name that still works for one release, saying what replaces it."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, *, replacement: str, **kw: Any):
+        self.replacement = replacement
+        super().__init__(option_strings, dest, **kw)
+
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: Any,
+        option_string: str | None = None,
+    ) -> None:
+        print(
+            f"gaavoid: warning: {option_string} is deprecated and will be removed in the next "
+            f"release; use {self.replacement}",
+            file=sys.stderr,
+        )
+        setattr(namespace, self.dest, True if self.nargs == 0 else values)
+
+
+def add_deprecated_alias(
+    parser: argparse.ArgumentParser,
+    old: str,
+    replacement: str,
+    *,
+    dest: str,
+    type: Callable[[str], Any] | None = None,
+) -> None:
+    """Keep ``old`` working as ``replacement`` (same ``dest``) for one release.
+
+    It is hidden from ``--help`` and from the generated option reference, and
+    prints one deprecation line on stderr when used.  ``type=None`` makes it a
+    flag (no value).
+    """
+    extra: dict[str, Any] = {"nargs": 0} if type is None else {"type": type}
+    parser.add_argument(
+        old,
+        action=_DeprecatedAlias,
+        dest=dest,
+        replacement=replacement,
+        default=argparse.SUPPRESS,
+        help=argparse.SUPPRESS,
+        **extra,
+    )
 
 
 # ------------------------------------------------------------------ isolation, limits, outputs

@@ -216,7 +216,7 @@ def _summary_rows(name: str, metrics: dict) -> list[tuple[str, str]]:
         ("IAE", fmt(m.get("iae"), "m", 4)),
         ("final gains Kp/Ki/Kd", m.get("_gains", "n/a")),
         ("planner time mean / p99", m.get("_planner", "n/a")),
-        ("fallback frames", fmt(m.get("fallback_fraction"), "", 4)),
+        ("fallback frames", m.get("_fallback", "n/a")),
     ]
 
 
@@ -229,8 +229,26 @@ def _print_table(columns: list[list[tuple[str, str]]]) -> None:
         print(f"{label.ljust(width)}  {cells}")
 
 
-def _decorate(metrics: dict) -> dict:
+def fallback_frames(flags) -> str:
+    """``"12 of 600 decisions (2.0 %)"``: the frames the planner's fallback chose.
+
+    ``flags`` is the log's ``planner_fallback`` column (1: the fallback chose;
+    NaN: no decision logged); ``"n/a"`` when no frame has a decision.
+    """
+    import numpy as np
+
+    values = np.asarray(flags, dtype=float)
+    decided = values[np.isfinite(values)]
+    if not decided.size:
+        return "n/a"
+    count = int(np.count_nonzero(decided >= 0.5))
+    return f"{count} of {decided.size} decisions ({100.0 * count / decided.size:.1f} %)"
+
+
+def _decorate(metrics: dict, log=None) -> dict:
     m = dict(metrics)
+    if log is not None and len(log):
+        m["_fallback"] = fallback_frames(log["planner_fallback"])
     gains = [m.get(f"{g}_final") for g in ("kp", "ki", "kd")]
     if all(isinstance(g, float) for g in gains):
         m["_gains"] = "/".join(f"{g:.3g}" for g in gains)
@@ -346,7 +364,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     columns, failed = [], False
     for result in results.values():
         label = result.tag.replace("_pid", " PID")
-        columns.append(_summary_rows(label, _decorate(result.describe())))
+        columns.append(_summary_rows(label, _decorate(result.describe(), result.log)))
         if result.error:
             print(f"gaavoid: error: {result.error}", file=sys.stderr)
             failed = True
@@ -372,7 +390,7 @@ _LAZY_COMMANDS: dict[str, tuple[str, str]] = {
         "gaavoid_cosim.cli.sweep:add_sweep_command",
     ),
     "report": (
-        "generate an HTML + Markdown report (paper, control, plants)",
+        "generate an HTML + Markdown report (paper, control, plants, fidelity)",
         "gaavoid_cosim.cli.report:add_report_command",
     ),
     "bench": (
@@ -537,8 +555,24 @@ def build_parser(
     return parser
 
 
+def current_directory_on_path() -> None:
+    """Put the current directory on ``sys.path``, after everything already there.
+
+    So ``--planner mymodule:make`` finds ``./mymodule.py`` without
+    ``PYTHONPATH=.``, as ``python -m`` would; appended last, a file here never
+    shadows an installed module of the same name.  Worker processes of a
+    sweep inherit the path (the ``spawn`` start method passes ``sys.path`` on).
+    """
+    import os
+
+    here = os.getcwd()
+    if here not in sys.path and "" not in sys.path:
+        sys.path.append(here)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``gaavoid`` console script; returns the exit code."""
+    current_directory_on_path()
     try:
         parser = build_parser(argv)
         args = parser.parse_args(argv)

@@ -1,4 +1,4 @@
-"""``gaavoid report paper|control|plants``: HTML + Markdown reports.
+"""``gaavoid report paper|control|plants|fidelity``: HTML + Markdown reports.
 
 The report modules are imported only when ``report`` is on the command line:
 the control report loads python-control.
@@ -13,12 +13,14 @@ from gaavoid_cosim.cli.common import (
     EXIT_OK,
     UserError,
     add_command,
+    add_deprecated_alias,
     add_first_seed_option,
     choice,
     first_seed_range,
     float_list,
     int_list,
     integer,
+    name_list,
     number,
 )
 
@@ -34,9 +36,11 @@ __all__ = [
 
 
 def add_report_command(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    """Register ``gaavoid report`` and its three reports."""
+    """Register ``gaavoid report`` and its four reports."""
     report = add_command(
-        subparsers, "report", help="generate an HTML + Markdown report (paper, control, plants)"
+        subparsers,
+        "report",
+        help="generate an HTML + Markdown report (paper, control, plants, fidelity)",
     )
     group = report.add_subparsers(
         dest="report", required=True, metavar="{paper,control,plants,fidelity}"
@@ -191,34 +195,25 @@ def add_report_plants_command(
     )
     p.add_argument(
         "--seeds",
-        type=integer("--seeds", 0),
-        nargs="+",
-        default=[0, 1, 2, 3, 4],
-        help="seeds, counted from --first-seed",
+        type=integer("--seeds", 1),
+        default=5,
+        help="seeds per plant and planner: 0 .. N-1, or from --first-seed",
     )
-    p.add_argument(
-        "--first-seed",
-        type=integer("--first-seed", 0),
-        default=0,
-        metavar="N",
-        help="added to every seed of --seeds: the default seeds 0 .. 4 become N .. N+4, a "
-        "block never used while developing",
-    )
+    add_first_seed_option(p)
     p.add_argument(
         "--plants",
-        nargs="+",
-        type=choice("--plants", PLANT_NAMES),
-        default=list(PLANT_NAMES),
-        metavar="PLANT",
-        help=f"plants to compare, among {', '.join(PLANT_NAMES)}",
+        type=name_list("--plants", PLANT_NAMES),
+        default=PLANT_NAMES,
+        metavar="PLANT,PLANT",
+        help=f"plants to compare, comma-separated, among {', '.join(PLANT_NAMES)}",
     )
     p.add_argument("--scenario", default="paper", help="scenario name or TOML file")
     p.add_argument(
         "--planners",
-        nargs="+",
-        default=["paper", "rollout"],
-        metavar="PLANNER",
-        help="planners run on every plant, side by side",
+        type=name_list("--planners"),
+        default=("paper", "rollout"),
+        metavar="PLANNER,PLANNER",
+        help="planners run on every plant, side by side, comma-separated",
     )
     p.add_argument(
         "--pid",
@@ -234,15 +229,17 @@ def add_report_plants_command(
         help="time limit per run, s (default: the scenario's timeout)",
     )
     p.add_argument(
-        "--workers", type=integer("--workers", 1), default=1, help="worker processes (1: serial)"
+        "--jobs", type=integer("--jobs", 1), default=1, help="worker processes (1: serial)"
     )
+    add_deprecated_alias(p, "--workers", "--jobs", dest="jobs", type=integer("--workers", 1))
     p.add_argument("--out", default=str(DEFAULT_OUT), help="report directory")
     p.add_argument(
         "--no-prediction",
         action="store_true",
         help="skip the rollout planner's one-second prediction error per plant",
     )
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_deprecated_alias(p, "--quiet", "--no-progress", dest="no_progress")
     p.set_defaults(func=cmd_report_plants)
     return p
 
@@ -264,20 +261,18 @@ def cmd_report_plants(args: argparse.Namespace) -> int:
             check_name(name)
         except UnknownPlannerError as exc:
             raise UserError(f"--planners: {exc}") from None
-    top = max(args.seeds)
-    first_seed_range(args.first_seed, top + 1)  # the largest seed stays below the bound
     config = PlantsReportConfig(
-        seeds=tuple(args.first_seed + s for s in args.seeds),
+        seeds=tuple(first_seed_range(args.first_seed, args.seeds)),
         plants=tuple(args.plants),
         planners=tuple(args.planners),
         prediction=not args.no_prediction,
         scenario=args.scenario,
         pid=args.pid,
         duration=args.duration,
-        workers=args.workers,
+        workers=args.jobs,
         out_dir=Path(args.out),
     )
-    report = run_plants_report(config, progress=not args.quiet)
+    report = run_plants_report(config, progress=not args.no_progress)
     tables = [summary_table(report.summary)]
     goal = target_rows(report.summary, "rollout")
     if goal:

@@ -45,7 +45,7 @@ def add_sweep_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
         type=integer("--jobs", 1),
         default=os.cpu_count() or 1,
         help="worker processes; 1 runs in this process (default: the number of cores, "
-        f"{os.cpu_count() or 1} here)",
+        "os.cpu_count())",
     )
     where = p.add_mutually_exclusive_group()
     where.add_argument(

@@ -226,6 +226,22 @@ class Executor:
             return 2 * max(1, sum(self.client.nthreads().values()))
         return 2 * self.jobs
 
+    def start(self) -> None:
+        """Start the pool or the cluster now, instead of at the first batch.
+
+        A caller that writes files for the batch calls this first, so that an
+        executor that cannot start (Dask missing, a scheduler out of reach, a
+        script without the ``__main__`` guard) fails before anything is
+        written.  A serial executor has nothing to start.
+
+        Raises
+        ------
+        ExecutorError
+            The executor cannot start (the message says why).
+        """
+        if not self.serial:
+            self._make()
+
     # -- running ------------------------------------------------------------------
 
     def imap_unordered(

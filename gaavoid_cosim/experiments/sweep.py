@@ -1060,8 +1060,13 @@ def _prepare(
     overwrite: bool,
     plant_map: dict[str, Any] | None = None,
     interfaces: dict[str, str | None] | None = None,
-) -> bytearray:
-    """Create or reopen the results file; one status byte per run of the grid."""
+) -> tuple[bytearray, Callable[[], None]]:
+    """Check the results folder; one status byte per run of the grid, and what to write.
+
+    Nothing is written here: the second value writes (or repairs) ``sweep.json``
+    and the results file's header, and is called once the executor has started,
+    so that a sweep whose executor cannot start leaves no file behind.
+    """
     csv_path, side_path = out / RESULTS_NAME, out / SIDECAR_NAME
     status = bytearray(len(spec))
     exists = csv_path.exists() or side_path.exists()
@@ -1104,23 +1109,28 @@ def _prepare(
                 f"mapping is a different plant): {again}"
             )
         if not csv_path.exists():
-            _write_header(csv_path)
-            return status
+            return status, lambda: _write_header(csv_path)
         for _, row in _iter_rows(csv_path, spec):
             status[row["index"]] = _OK if row["status"] == "ok" else _FAILED
         torn_at = _torn_tail(csv_path)
-        if torn_at is not None:
-            with open(csv_path, "r+b") as fh:
-                fh.truncate(torn_at)
-                os.fsync(fh.fileno())
-        return status
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = side_path.with_suffix(".json.tmp")
+
+        def repair() -> None:
+            if torn_at is not None:
+                with open(csv_path, "r+b") as fh:
+                    fh.truncate(torn_at)
+                    os.fsync(fh.fileno())
+
+        return status, repair
     sidecar = _sidecar(spec, plant_sha, plant_map, interfaces)
-    tmp.write_text(json.dumps(sidecar, indent=2) + "\n")
-    os.replace(tmp, side_path)
-    _write_header(csv_path)
-    return status
+
+    def create() -> None:
+        out.mkdir(parents=True, exist_ok=True)
+        tmp = side_path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(sidecar, indent=2) + "\n")
+        os.replace(tmp, side_path)
+        _write_header(csv_path)
+
+    return status, create
 
 
 def _plant_map(
@@ -1338,7 +1348,7 @@ def execute_sweep(
         map_record = _plant_map(side)[1] if side.is_file() else None
 
     interfaces = _interfaces(spec, plant_path if not names_plant else None)
-    status = _prepare(out, spec, plant_sha, resume, overwrite, map_record, interfaces)
+    status, write_files = _prepare(out, spec, plant_sha, resume, overwrite, map_record, interfaces)
     counts = {"ran": 0, "failed": status.count(_FAILED)}
     invalid: list[dict[str, Any]] = []
 
@@ -1361,6 +1371,18 @@ def execute_sweep(
     skipped = status.count(_OK) + (0 if retry_failed else status.count(_FAILED))
     todo = len(spec) - skipped
     runner = Executor(jobs, dask=dask, dask_scheduler=dask_scheduler, executor=executor)
+    # The pool or the cluster starts before any file is written: a sweep whose
+    # executor cannot start leaves the folder as it was, and the same command
+    # can be given again.
+    try:
+        runner.start()
+        write_files()
+    except ExecutorError as exc:
+        runner.close(wait=False)
+        raise SweepError(str(exc)) from None
+    except BaseException:
+        runner.close(wait=False)
+        raise
     bar = progress_bar(len(spec), spec.name, initial=len(spec) - todo, enabled=progress)
     with open(out / RESULTS_NAME, "a", newline="") as fh:
 

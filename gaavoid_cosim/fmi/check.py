@@ -160,7 +160,7 @@ def _read(path: Path, mapping: str | Path | None, kind: str) -> CheckReport:
     if chosen not in offers:
         problems.append(
             f"{path}: has no {chosen} interface (offers: {', '.join(offers) or 'none'}); "
-            f"check it with --kind {offers[0] if offers else 'auto'}"
+            f"check it with --interface {offers[0].lower() if offers else 'auto'}"
         )
     else:
         iface = md.modelExchange if chosen == "ME" else md.coSimulation

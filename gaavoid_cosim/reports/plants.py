@@ -953,9 +953,22 @@ def _intro(config: PlantsReportConfig) -> str:
 
 
 def _command(config: PlantsReportConfig) -> str:
-    seeds = " ".join(str(s) for s in config.seeds)
-    cmd = f"gaavoid report plants --seeds {seeds} --scenario {config.scenario} --pid {config.pid}"
-    cmd += f" --planners {' '.join(config.planners)}"
+    """The command line that makes this report (its seeds as ``--seeds N --first-seed F``).
+
+    Seeds that are not one block ``F .. F+N-1`` (given through the Python API) have no
+    command line; the report then names them in words.
+    """
+    seeds = config.seeds
+    first = seeds[0] if seeds else 0
+    if tuple(seeds) != tuple(range(first, first + len(seeds))):
+        shown = ", ".join(str(s) for s in seeds)
+        return f"run_plants_report(PlantsReportConfig(seeds=({shown}), ...))"
+    cmd = f"gaavoid report plants --seeds {len(seeds)}"
+    cmd += f" --first-seed {first}" if first else ""
+    cmd += f" --scenario {config.scenario} --pid {config.pid}"
+    cmd += f" --planners {','.join(config.planners)}"
+    if tuple(config.plants) != tuple(PLANT_NAMES):
+        cmd += f" --plants {','.join(config.plants)}"
     if config.duration:
         cmd += f" --duration {config.duration:g}"
     return cmd
