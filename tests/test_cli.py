@@ -731,3 +731,88 @@ def test_a_list_given_as_several_arguments_is_a_usage_error(capsys) -> None:
         main(["report", "plants", "--seeds", "1", "2", "3"])
     assert exc.value.code == 2
     assert "unrecognized arguments: 2 3" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ run's summary and progress
+
+
+def test_fallback_frames_are_a_count_with_their_share() -> None:
+    from gaavoid_cosim.cli.main import _decorate, _summary_rows, fallback_frames
+
+    nan = float("nan")
+    assert fallback_frames([0, 1, 1, 0, nan, 0, 0, 0, 0, 0, 0]) == "2 of 10 decisions (20.0 %)"
+    assert fallback_frames([nan, nan]) == "n/a" and fallback_frames([]) == "n/a"
+    log = {"planner_fallback": [0.0, 1.0, 0.0, 0.0]}
+
+    class Log(dict):
+        def __len__(self) -> int:
+            return 4
+
+    rows = dict(_summary_rows("x", _decorate({"fallback_fraction": 0.25}, Log(log))))
+    assert rows["fallback frames"] == "1 of 4 decisions (25.0 %)"
+
+
+def test_the_progress_bar_ends_full_when_the_run_ends_early(monkeypatch, capsys) -> None:
+    # A run that reaches the goal after 3 of its 30 frames: the bar ends at 3/3, 100 %.
+    from types import SimpleNamespace
+
+    from gaavoid_cosim.cli.main import _run_with_progress
+    from gaavoid_cosim.experiments import cosim
+
+    class Sim:
+        frame_period = 1 / 30
+        scenario = SimpleNamespace(run=SimpleNamespace(timeout=1.0))
+
+        def __init__(self, config, limits=None):
+            self.frames = 0
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+        def reset(self, log_file=None):
+            pass
+
+        @property
+        def done(self):
+            return self.frames == 3
+
+        def step(self):
+            self.frames += 1
+
+        def result(self):
+            return "result"
+
+    monkeypatch.setattr(cosim, "CoSimulation", Sim)
+    config = SimpleNamespace(duration=None, pid="fixed")
+    assert _run_with_progress(config, True) == "result"
+    last = capsys.readouterr().err.replace("\r", "\n").strip().splitlines()[-1]
+    assert "fixed PID: 100%" in last and "3/3" in last, last
+
+
+@pytest.mark.slow
+def test_a_planner_module_in_the_current_directory_is_found(
+    reference_fmu: Path, tmp_path: Path, monkeypatch, capsys
+) -> None:
+    import os
+
+    (tmp_path / "my_planners_here.py").write_text(
+        "import numpy as np\n"
+        "class ToGoal:\n"
+        "    def reset(self, seed): pass\n"
+        "    def step(self, t, inputs):\n"
+        "        d = inputs.goal - inputs.position\n"
+        "        return 2.0 * d / max(float(np.linalg.norm(d)), 1e-9)\n"
+        "def make(stack): return ToGoal()\n"
+    )
+    monkeypatch.chdir(tmp_path)
+    here = os.getcwd()
+    monkeypatch.setattr(sys, "path", [p for p in sys.path if p not in ("", here)])
+    args = ["run", "--planner", "my_planners_here:make", "--plant", str(reference_fmu)]
+    args += ["--duration", "0.5", "--pid", "fixed", "--no-progress", "--out", "out"]
+    assert main(args) == 0, capsys.readouterr().err
+    assert sys.path[-1] == here  # searched after the installed packages
+    metrics = json.loads((tmp_path / "out" / "metrics_fixed_pid.json").read_text())
+    assert metrics["config"]["planner"] == "my_planners_here:make"

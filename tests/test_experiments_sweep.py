@@ -221,6 +221,29 @@ def test_unreachable_scheduler_is_one_clear_error(tmp_path, reference_fmu, monke
         )
 
 
+def test_an_executor_that_cannot_start_writes_no_file(tmp_path, reference_fmu, monkeypatch):
+    # A Dask cluster that does not start (here: refused at once, as by a missing
+    # scheduler) leaves nothing behind, so the same command can be given again.
+    def refuse(self):
+        raise executor.ExecutorError("cannot reach the Dask scheduler at tcp://nowhere:1")
+
+    monkeypatch.setattr(executor.Executor, "_dask", refuse)
+    out = tmp_path / "out"
+    for _ in range(2):  # the retry is refused for the same reason, not for the folder
+        with pytest.raises(SweepError, match="cannot reach the Dask scheduler"):
+            run_sweep(mini_spec(), out, dask=True, plant=reference_fmu, progress=False)
+        assert not out.exists()
+    # a resume of a sweep whose executor does not start leaves its files as they were
+    _, write_files = sweep._prepare(out, mini_spec(), None, False, False)
+    write_files()  # sweep.json and the header, as a sweep that started writes them
+    with open(out / "results.csv", "a") as fh:
+        fh.write("0,torn")  # a row cut short: a resume that runs truncates it
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    with pytest.raises(SweepError, match="cannot reach the Dask scheduler"):
+        run_sweep(mini_spec(), out, dask=True, plant=reference_fmu, progress=False, resume=True)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
 def test_failed_run_is_recorded_and_the_sweep_goes_on(tmp_path, reference_fmu, capsys):
     spec = SweepSpec(
         "faults",
