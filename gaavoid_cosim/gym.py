@@ -127,6 +127,7 @@ from gaavoid_cosim.core.signals import RobotState
 from gaavoid_cosim.experiments.config import RunConfig
 from gaavoid_cosim.experiments.cosim import CoSimulation, run_frames
 from gaavoid_cosim.experiments.result import RunResult
+from gaavoid_cosim.world import load_scenario
 from gaavoid_cosim.world.geometry import footprint_disk_distance
 
 __all__ = ["ENV_ID", "MAX_EPISODE_STEPS", "EnvSettings", "PaperObstaclesEnv", "VelocityBox"]
@@ -134,11 +135,12 @@ __all__ = ["ENV_ID", "MAX_EPISODE_STEPS", "EnvSettings", "PaperObstaclesEnv", "V
 #: The registered id.
 ENV_ID = "gaavoid/PaperObstacles-v0"
 
-#: ``max_episode_steps`` of the registration: the default episode's frames, the ``"paper"``
-#: scenario's 60 s timeout at 30 frames per second.  ``gymnasium.make`` wraps the
-#: environment in a ``TimeLimit`` of that many steps; a longer episode needs its own
-#: ``gymnasium.make(..., max_episode_steps=n)`` (``env.unwrapped.episode_steps``).
-MAX_EPISODE_STEPS = 1800
+#: ``max_episode_steps`` of the registration: the default episode's frames, computed from the
+#: default (``"paper"``) scenario's timeout and frame rate (60 s at 30 frames per second: 1800).
+#: ``gymnasium.make`` wraps the environment in a ``TimeLimit`` of that many steps; a longer
+#: episode needs its own ``gymnasium.make(..., max_episode_steps=n)``
+#: (``env.unwrapped.episode_steps``).
+MAX_EPISODE_STEPS = run_frames(load_scenario("paper"), None)[1]
 
 #: RunConfig fields that only the built-in planners read; the agent is the planner here.
 _PLANNER_FIELDS = ("planner", "weights", "population", "generations")

@@ -12,8 +12,11 @@ import csv
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+
+from gaavoid_cosim.core.optional import import_optional
 
 #: Scalar columns, in CSV order, with their units.
 COLUMNS: dict[str, str] = {
@@ -95,6 +98,29 @@ class RunLog:
             writer.writerow(header)
             writer.writerows(table.tolist())
         return path
+
+    def to_pandas(self) -> Any:
+        """The log as a ``pandas.DataFrame``: one row per frame, the CSV's columns.
+
+        The scalar columns keep their bare names (``t``, ``v``, ...; units as in
+        :data:`COLUMNS`: s, m, m/s, rad, N.m); obstacle ``j`` gives ``obs{j}_x`` and
+        ``obs{j}_y`` (m), as in the CSV.  The frame time ``t`` (s) is a column,
+        the index is the frame number.  Needs pandas (extra ``pandas``).
+
+        Raises
+        ------
+        ImportError
+            pandas is not installed (the message names the extra).
+        """
+        pd = import_optional("pandas", extra="pandas", feature="RunLog.to_pandas()")
+        data: dict[str, np.ndarray] = {c: self.columns[c] for c in COLUMNS if c in self.columns}
+        n_obs = self.obstacle_positions.shape[1] if self.obstacle_positions.ndim == 3 else 0
+        for j in range(n_obs if len(self) else 0):
+            data[f"obs{j}_x"] = self.obstacle_positions[:, j, 0]
+            data[f"obs{j}_y"] = self.obstacle_positions[:, j, 1]
+        frame = pd.DataFrame(data)
+        frame.index.name = "frame"
+        return frame
 
     @classmethod
     def read_csv(cls, path: str | Path, obstacle_radii: np.ndarray | None = None) -> RunLog:

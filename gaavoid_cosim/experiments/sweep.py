@@ -871,6 +871,23 @@ class SweepResults:
         rows = self.rows if rows is None else rows
         return np.array([np.nan if r[name] is None else float(r[name]) for r in rows], dtype=float)
 
+    def to_pandas(self) -> Any:
+        """The results table as a ``pandas.DataFrame``: one row per run, :data:`COLUMNS`.
+
+        The rows of :attr:`rows` in grid order, the columns in the order of
+        ``results.csv`` (units as in its header); an undefined value is NaN or
+        None.  Needs pandas (extra ``pandas``).
+
+        Raises
+        ------
+        ImportError
+            pandas is not installed (the message names the extra).
+        """
+        from gaavoid_cosim.core.optional import import_optional
+
+        pd = import_optional("pandas", extra="pandas", feature="SweepResults.to_pandas()")
+        return pd.DataFrame.from_records(self.rows, columns=list(COLUMNS))
+
     def comparable(self) -> list[dict[str, Any]]:
         """The rows without :data:`TIMING_COLUMNS` and the checksum (equal across executors)."""
         skip = (*TIMING_COLUMNS, CHECKSUM_COLUMN)  # the checksum covers the timings
