@@ -177,6 +177,34 @@ def test_a_hang_at_instantiation_is_stopped(chaos) -> None:
             plant.reset_pose(*START)
 
 
+def _slow_interpreter(monkeypatch: pytest.MonkeyPatch, where: Path, seconds: float) -> None:
+    """Children whose Python takes ``seconds`` to start (a loaded machine's start-up)."""
+    where.mkdir()
+    (where / "sitecustomize.py").write_text(f"import time\ntime.sleep({seconds})\n")
+    old = os.environ.get("PYTHONPATH")
+    monkeypatch.setenv("PYTHONPATH", str(where) + (os.pathsep + old if old else ""))
+
+
+def test_a_slow_interpreter_start_is_not_charged_to_the_plant(reference_fmu, tmp_path, monkeypatch):
+    _slow_interpreter(monkeypatch, tmp_path / "site", 1.5)
+    with IsolatedPlant(reference_fmu, start_timeout=1.0) as plant:
+        out = plant.reset_pose(*START)  # 1.5 s of start-up, then well within 1 s of loading
+    assert out["x"] == pytest.approx(START[0])
+
+
+def test_an_interpreter_that_never_starts_is_stopped_by_its_own_guard(
+    reference_fmu, tmp_path, monkeypatch
+):
+    import gaavoid_cosim.fmi.isolated as isolated
+
+    _slow_interpreter(monkeypatch, tmp_path / "site", 30.0)
+    monkeypatch.setattr(isolated, "INTERPRETER_TIMEOUT", 0.5)
+    with IsolatedPlant(reference_fmu) as plant:
+        with pytest.raises(PlantTimeoutError, match=r"Python did not start within 0.5 s"):
+            plant.reset_pose(*START)
+        assert plant.pid is None  # the child was stopped
+
+
 def test_close_ends_the_child(reference_fmu: Path) -> None:
     plant = IsolatedPlant(reference_fmu)
     plant.reset_pose(*START)

@@ -83,8 +83,13 @@ __all__ = [
 #: Seconds one step (or any call but the start) may take before the child is killed.
 DEFAULT_STEP_TIMEOUT = 10.0
 
-#: Seconds for starting the child, loading the FMU, instantiating and initialising it.
+#: Seconds for loading the FMU in the child, instantiating and initialising it.
 DEFAULT_START_TIMEOUT = 60.0
+
+#: Seconds the child's Python may take to start and import its modules, before the
+#: FMU is touched: a wall-clock fault guard, apart from ``start_timeout`` so that a
+#: loaded machine's slow start-up is never blamed on the plant.
+INTERPRETER_TIMEOUT = 120.0
 
 #: Seconds a child is given to quit on its own at close before it is killed.
 _QUIT_GRACE = 2.0
@@ -267,6 +272,10 @@ class _Child:
         self.poller = select.poll()
         self.poller.register(self.rep_r, select.POLLIN | select.POLLHUP | select.POLLERR)
 
+    def sequence(self) -> int:
+        """How many stages the child has entered (0 while its Python starts)."""
+        return int(_RECORD.unpack_from(self.record, 0)[0])
+
     def stage(self) -> tuple[str, float]:
         """The stage the child last entered and the simulated time then."""
         _, code, t = _RECORD.unpack_from(self.record, 0)
@@ -331,8 +340,9 @@ class IsolatedPlant:
     step_timeout : float
         Seconds one step (or any other call) may take, s (> 0).
     start_timeout : float
-        Seconds for starting the child, loading, instantiating and
-        initialising the FMU, s (> 0).
+        Seconds for loading, instantiating and initialising the FMU, s (> 0),
+        counted from when the child's Python has started (its own start-up is
+        guarded apart, by :data:`INTERPRETER_TIMEOUT`).
 
     Raises
     ------
@@ -459,7 +469,31 @@ class IsolatedPlant:
         except OSError as exc:
             raise PlantLoadError(f"{self.path}: cannot start the plant process: {exc}") from exc
         self._tainted = False
+        self._await_interpreter()
         self._request(_OP_INIT + self._init, self.start_timeout, "starting the plant process")
+
+    def _await_interpreter(self) -> None:
+        """Wait until the child's Python has imported its modules and waits for requests.
+
+        ``start_timeout`` is the FMU's own budget (loading, instantiating): the
+        interpreter's start-up, which on a loaded machine can take longer, is
+        waited for apart, under the fault guard :data:`INTERPRETER_TIMEOUT`.
+        """
+        child = self._child
+        assert child is not None
+        t0 = time.monotonic()
+        while child.sequence() == 0:
+            if child.proc.poll() is not None:
+                raise self._died("starting the plant process")
+            if time.monotonic() - t0 > INTERPRETER_TIMEOUT:
+                child.kill()
+                self._discard()
+                raise PlantTimeoutError(
+                    f"{self.path}: the plant process's Python did not start within "
+                    f"{INTERPRETER_TIMEOUT:g} s (a wall-clock fault guard: the machine may be "
+                    "overloaded, or the interpreter cannot import gaavoid_cosim)"
+                )
+            time.sleep(0.005)
 
     def _stop(self) -> None:
         child, self._child = self._child, None
