@@ -122,12 +122,19 @@ except ImportError as exc:  # pragma: no cover - exercised in a subprocess by th
         'pip install "gaavoid-cosim[gym]"'
     ) from exc
 
+from gaavoid_cosim.core.boundary import BoundaryError, describe, pair_problem
 from gaavoid_cosim.core.compiled import njit_cached
 from gaavoid_cosim.core.signals import RobotState
 from gaavoid_cosim.experiments.config import RunConfig
 from gaavoid_cosim.experiments.cosim import CoSimulation, run_frames
 from gaavoid_cosim.experiments.result import RunResult
 from gaavoid_cosim.world.geometry import footprint_disk_distance
+
+#: What an action must be, for the messages that refuse one.
+_ACTION = (
+    "an action must be a velocity [vx, vy] in m/s: a numpy array of two finite real floats "
+    "(or a list or tuple of two real numbers), clipped to the action space"
+)
 
 __all__ = ["ENV_ID", "MAX_EPISODE_STEPS", "EnvSettings", "PaperObstaclesEnv", "VelocityBox"]
 
@@ -607,13 +614,15 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         """The action as two finite floats, m/s; anything else is refused with its value."""
         if type(action) is np.ndarray and action.shape == (2,) and action.dtype.kind == "f":
             vx, vy = float(action[0]), float(action[1])
+            if math.isfinite(vx) and math.isfinite(vy):
+                return vx, vy  # any finite float is clipped to the box
         else:
-            a = np.asarray(action, dtype=float).reshape(-1)
-            if a.shape != (2,):
-                raise ValueError(f"action must be a finite [vx, vy] in m/s, got {action!r}")
-            vx, vy = float(a[0]), float(a[1])
+            problem = pair_problem(action)
+            if problem is not None:
+                raise BoundaryError(f"the action {describe(action)}: {problem}; {_ACTION}")
+            vx, vy = float(action[0]), float(action[1])
         if not (math.isfinite(vx) and math.isfinite(vy)):
-            raise ValueError(f"action must be a finite [vx, vy] in m/s, got {action!r}")
+            raise BoundaryError(f"the action {describe(action)} is not finite; {_ACTION}")
         return vx, vy
 
     def _clip(self, a: tuple[float, float]) -> np.ndarray:

@@ -50,6 +50,9 @@ FAULTS: dict[str, int] = {
     "lie_cm": 22,  # reports x, y in cm (declared m)
     "lie_course": 23,  # reports a course 90 degrees off the direction it moves
     "lie_frozen": 24,  # x, y stop changing while v says it drives
+    "jump_y": 25,  # y jumps by fault_value m once, at fault_time (a teleport)
+    "spin": 26,  # steering angle and course become 1e6 rad
+    "teleport_x": 27,  # x becomes 1e300 m: finite, and absurd
 }
 
 #: Faults at instantiation: one FMU each (the code is fixed in the script).
@@ -101,6 +104,7 @@ class {cls}(Fmi2Slave):
         self.px, self.py = self.x0, self.y0
         self.sv, self.sdelta, self.spsi = 0.0, self.delta0, 0.0
         self.scourse = self.sdelta
+        self.jumped = False
 
     def _fault(self):
         code = int(self.fault_code)
@@ -132,6 +136,13 @@ class {cls}(Fmi2Slave):
             raise SystemExit(2)
         elif code == 13:
             self.sv = 1e300
+        elif code == 25 and not self.jumped:
+            self.py += self.fault_value
+            self.jumped = True
+        elif code == 26:
+            self.sdelta = self.scourse = 1e6
+        elif code == 27:
+            self.px = 1e300
 
     def exit_initialization_mode(self):
         self._start()

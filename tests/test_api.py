@@ -122,7 +122,7 @@ def test_a_planner_returning_garbage_is_named(reference_fmu: Path) -> None:
         def step(self, t, inputs):
             return np.array([np.nan, 1.0])
 
-    with pytest.raises(ValueError, match="planner Broken returned"):
+    with pytest.raises(ValueError, match=r"planner Broken \(test_api\) returned array\(\[nan"):
         gc.run(gc.RunConfig(plant=reference_fmu, duration=0.5), planner=Broken())
 
 

@@ -219,7 +219,7 @@ def test_a_non_finite_planner_output_is_named_on_the_fused_path_too():
     ctrl = PaperController(RunConfig().stack_config())
     ctrl.reset(0)
     state = RobotState(x=5.0, y=5.0, psi=0.0, v=1.0, course=0.0, delta=0.0)
-    with pytest.raises(ValueError, match="ReferenceFilter.step: v_plan must be a finite"):
+    with pytest.raises(ValueError, match=r"the desired velocity \(v_plan\) array\(\[nan,  1\.\]\)"):
         ctrl.follow(0.0, state, np.array([math.nan, 1.0]), 0.008)
 
 

@@ -60,8 +60,14 @@ class LineWorld:
         self.x += h
 
 
+def inputs(speed: float) -> dict[str, float]:
+    """Every contract input: ``speed`` on the wheels (the point plant reads ``tau_fl``)."""
+    wheels = {w: speed for w in ("tau_fl", "tau_fr", "tau_rl", "tau_rr")}
+    return wheels | {"tau_brake": 0.0, "delta_cmd": 0.0}
+
+
 def drive(speed: float) -> FrameCommand:
-    return FrameCommand({"tau_fl": speed}, {"tau_drive": speed})
+    return FrameCommand(inputs(speed), {"tau_drive": speed})
 
 
 def make(plant: PointPlant, n_frames: int = 50) -> FrameLoop:
@@ -364,7 +370,7 @@ def test_a_long_run_logs_every_frame_through_the_blocks() -> None:
     loop.reset()
     speeds = np.linspace(0.0, 1.0, n)
     for s in speeds:
-        loop.step(FrameCommand({"tau_fl": float(s)}, {"tau_drive": float(s)}))
+        loop.step(FrameCommand(inputs(float(s)), {"tau_drive": float(s)}))
     log = loop.log()
     assert len(log) == n and loop.truncated
     np.testing.assert_array_equal(log["tau_drive"], speeds)
@@ -375,15 +381,23 @@ def test_a_long_run_logs_every_frame_through_the_blocks() -> None:
 def test_the_record_overrides_an_output_unknown_names_are_dropped_and_gaps_are_nan() -> None:
     loop = make(PointPlant())
     loop.reset()
-    loop.step(FrameCommand({"tau_fl": 0.5}, {"x": 7.0, "not a column": 3.0, "kp": True}))
+    loop.step(FrameCommand(inputs(0.5), {"x": 7.0, "not a column": 3.0, "kp": True}))
     log = loop.log()
     assert log["x"][0] == 7.0 and log["kp"][0] == 1.0 and math.isnan(log["ki"][0])
     assert "not a column" not in log.columns
 
 
 def test_a_record_value_that_is_not_a_number_is_named() -> None:
+    with pytest.raises(ValueError, match=r"record 'kp' = 'fast' \(str\) is not a real number"):
+        FrameCommand(inputs(0.5), {"kp": "fast"})
+
+
+def test_a_record_value_that_is_not_a_number_is_named_by_the_log_too() -> None:
+    """A command built around the checks (a record edited after construction)."""
     loop = make(PointPlant())
     loop.reset()
-    loop.step(FrameCommand({"tau_fl": 0.5}, {"kp": "fast"}))
+    command = FrameCommand(inputs(0.5), {})
+    command.record["kp"] = "fast"
+    loop.step(command)
     with pytest.raises(ValueError, match=r"column 'kp' of frame 0 got 'fast', not a number"):
         loop.log()

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from gaavoid_cosim.controllers.openloop import OpenLoopConfig, OpenLoopController
+from gaavoid_cosim.core.boundary import BoundaryError
 from gaavoid_cosim.core.loop import RunLimitError
 from gaavoid_cosim.core.protocols import FrameCommand
 from gaavoid_cosim.experiments.config import RunConfig
@@ -76,13 +77,38 @@ class _FaultyController:
         return FrameCommand({n: tau for n in names} | {"tau_brake": 0.0, "delta_cmd": 1.57})
 
 
-def test_fault_keeps_the_log_up_to_it(plant: Plant) -> None:
-    result = simulate(plant, _FaultyController(), resolve_scenario("paper"), seed=0, duration=5)
-    assert result.error is not None and "input tau_fl is nan" in result.error
-    # ten frames were stepped; the eleventh was logged with its command, then refused
-    assert len(result.log) == 11
+def test_a_controller_fault_names_the_controller_and_keeps_the_log_up_to_it(plant: Plant) -> None:
+    sim = CoSimulation(
+        controller=_FaultyController(), plant=plant, scenario=resolve_scenario("paper")
+    )
+    sim.reset(0, duration=5)
+    with pytest.raises(BoundaryError, match=r"frame controller _FaultyController \(test_experi"):
+        sim.run()
+    with pytest.raises(ValueError, match=r"at t = 0.333333 s: FrameCommand: input tau_fl = nan"):
+        sim.reset(0, duration=5)
+        sim.run()
+    result = sim.result()
+    # ten frames were stepped; the eleventh was refused before it reached the plant
+    assert len(result.log) == 10
     assert np.all(np.isfinite(result.log["v"]))
-    assert result.log.obstacle_positions.shape[0] == 11
+    assert result.log.obstacle_positions.shape[0] == 10
+
+
+def test_a_controller_returning_no_frame_command_is_named(plant: Plant) -> None:
+    class Dict(_FaultyController):
+        def step(self, t, state, world, sensitivity):
+            return {"tau_fl": 1.0}
+
+    sim = CoSimulation(controller=Dict(), plant=plant, scenario=resolve_scenario("paper"))
+    sim.reset(0, duration=1)
+    with pytest.raises(
+        BoundaryError,
+        match=r"frame controller Dict \(test_experiments_cosim\) "
+        r"returned \{'tau_fl': 1.0\} \(dict\) at t = 0 s, not a FrameCommand",
+    ):
+        sim.run()
+    with pytest.raises(BoundaryError, match=r"returned \{'tau_fl': 1.0\} \(dict\)"):
+        sim.step()
 
 
 def test_run_is_deterministic(reference_fmu: Path) -> None:
@@ -191,9 +217,16 @@ def test_stepping_with_no_decider_runs_the_whole_stack(reference_fmu: Path) -> N
     ("call", "message"),
     [
         (lambda sim: sim.step({"tau_front": 1.0}), "unknown plant inputs \\['tau_front'\\]"),
-        (lambda sim: sim.step({"tau_fl": math.nan}), "must be finite"),
-        (lambda sim: sim.step({"tau_brake": -1.0}), "tau_brake must be >= 0"),
-        (lambda sim: sim.step(velocity=[1.0]), "finite \\[vx, vy\\]"),
+        (lambda sim: sim.step({"tau_fl": math.nan}), "input tau_fl = nan is not finite"),
+        (lambda sim: sim.step({"tau_fl": "1.0"}), "input tau_fl = '1.0' \\(str\\) is not a real"),
+        (lambda sim: sim.step({"tau_fl": True}), "input tau_fl = True \\(bool\\) is not a real"),
+        (lambda sim: sim.step({"tau_fl": 1j}), "input tau_fl = 1j \\(complex\\) is not a real"),
+        (lambda sim: sim.step({"tau_brake": -1.0}), "tau_brake = -1.0 N.m is negative"),
+        (lambda sim: sim.step(velocity=[1.0]), "1 items, not 2"),
+        (lambda sim: sim.step(velocity=["1", "2"]), "'1' \\(str\\) is not a real number"),
+        (lambda sim: sim.step(velocity=np.array([True, False])), "dtype bool is not real"),
+        (lambda sim: sim.step(velocity=np.array([1j, 0])), "dtype complex128 is not real"),
+        (lambda sim: sim.step(velocity=[1e300, 0.0]), "a speed of 1e\\+300 m/s, above the 100"),
         (lambda sim: sim.step({"tau_fl": 1.0}, velocity=[0, 1]), "not both"),
         (lambda sim: sim.reset(seed=-3), "seed must be an integer >= 0"),
     ],

@@ -656,6 +656,35 @@ for fault, what in (
 MOTION = r"do not describe one motion in 3 frames in a row"
 case("lies/speed in km/h", "run", _chaos("lie_kmh"), "fails", MOTION, None, slow=False)
 case("lies/position frozen while driving", "run", _chaos("lie_frozen"), "fails", MOTION, None)
+# Jumps: one frame is enough (the motion check's bounds, core/plausibility.py); the
+# step that starts at t = 1 s ends the run, so the rows up to it are kept.
+JUMP_FRAME = r"in frame 30 \(t = 1 s to 1.03333 s\)"
+case(
+    "lies/y jumps 5 m in one frame",
+    "run",
+    _chaos("jump_y", value=5.0),
+    "fails",
+    r"the plant's y went from [\d.]+ m to [\d.]+ m " + JUMP_FRAME + r".*teleported",
+    ROWS_AT_1S,
+    slow=False,
+)
+case(
+    "lies/steering and course of 1e6 rad",
+    "run",
+    _chaos("spin"),
+    "fails",
+    r"the plant's course went from [\d.]+ rad to 1e\+06 rad " + JUMP_FRAME,
+    ROWS_AT_1S,
+    slow=False,
+)
+case(
+    "lies/x teleported to 1e300 m",
+    "run",
+    _chaos("teleport_x"),
+    "fails",
+    r"the plant's x went from [\d.]+ m to 1e\+300 m " + JUMP_FRAME,
+    ROWS_AT_1S,
+)
 for fault, what in (
     ("lie_deg", r"does not start at the scenario's start pose: course = 90 rad"),
     ("lie_cm", r"does not start at the scenario's start pose: x = 500 m \(asked 5\)"),

@@ -88,6 +88,13 @@ from gaavoid_cosim.controllers.rollout import (
 )
 from gaavoid_cosim.controllers.speed import SpeedConfig, SpeedController
 from gaavoid_cosim.controllers.steering import SteeringConfig, SteeringController
+from gaavoid_cosim.core.boundary import (
+    MAX_PLAN_SPEED,
+    BoundaryError,
+    checked_velocity,
+    describe,
+    who,
+)
 from gaavoid_cosim.core.kinematics import Kinematics
 from gaavoid_cosim.core.planning import PlannerDecision, source_code
 from gaavoid_cosim.core.protocols import FrameCommand, Planner, last_decision
@@ -254,6 +261,14 @@ class PaperController:
                 f"planner must have reset(seed) and step(t, inputs) methods, got {planner!r}"
             )
         self.planner: Planner = planner if planner is not None else make_planner(self.config)
+        self._named_planner = planner is None  # made from the config's name
+        if planner is None and not isinstance(self.planner, Planner):
+            raise BoundaryError(
+                f"planner {self.config.planner_name!r}: its factory returned "
+                f"{describe(self.planner)}, which is not a planner: a factory "
+                "factory(stack_config) must return an object with reset(seed) and "
+                "step(t, inputs) methods (gaavoid_cosim.core.protocols.Planner)"
+            )
         self.reference = ReferenceFilter(self.config.reference)
         self.speed = SpeedController(self.config.speed)
         self.steering = SteeringController(self.config.steering, kinematics=self.config.kinematics)
@@ -315,13 +330,9 @@ class PaperController:
         world_obstacles = world.obstacles() if self._needs_world else None
         inputs = self._planner_inputs(world, state, loop, world_obstacles)
         t0 = time.perf_counter()
-        v_plan = np.asarray(self.planner.step(t, inputs), dtype=float)
+        returned = self.planner.step(t, inputs)
         planner_time = time.perf_counter() - t0
-        if v_plan.shape != (2,) or not all(map(math.isfinite, v_plan.tolist())):
-            raise ValueError(
-                f"planner {type(self.planner).__name__} returned {v_plan!r} at t = {t:.3f} s; "
-                "a planner must return a finite velocity [vx, vy] in m/s"
-            )
+        v_plan = checked_velocity(returned, self._planner_label(), t)
         decision = last_decision(self.planner)
         if self._fuse and (decision is None or decision.source != "brake"):
             fused = self._follow_fused(state, v_plan, s, planner_time, decision)
@@ -383,11 +394,10 @@ class PaperController:
             lambda perceived: self._fallback_inputs(world, state, perceived),
         )
         planner_time = time.perf_counter() - t0
-        if not (math.isfinite(vx) and math.isfinite(vy)):
-            raise ValueError(
-                f"planner {type(planner).__name__} returned {np.array([vx, vy])!r} at "
-                f"t = {t:.3f} s; a planner must return a finite velocity [vx, vy] in m/s"
-            )
+        if not (
+            -MAX_PLAN_SPEED <= vx <= MAX_PLAN_SPEED and -MAX_PLAN_SPEED <= vy <= MAX_PLAN_SPEED
+        ):
+            checked_velocity(np.array([vx, vy]), self._planner_label(), t)  # says which
         decision = planner._last  # None: the GA's best row, built only when read
         if decision is None:
             fallback, source, contact = 0.0, 0.0, math.nan  # source_code("ga")
@@ -405,6 +415,10 @@ class PaperController:
                 decision=planner.last_decision,
             )
         return command
+
+    def _planner_label(self) -> str:
+        """The planner for a message: its class, and the name it was made from."""
+        return who(self.planner, self.config.replacement if self._named_planner else None)
 
     def _fallback_inputs(
         self, world: World, state: RobotState, perceived: ObstacleSet
@@ -537,7 +551,7 @@ class PaperController:
             makes the stack brake (rollout mode).
         """
         s = sensitivity if sensitivity is not None else self.config.nominal_sensitivity
-        v_plan = np.asarray(v_plan, dtype=float)
+        v_plan = checked_velocity(v_plan, "", t, what="desired velocity (v_plan)")
         if self._fuse and (decision is None or decision.source != "brake"):
             fused = self._follow_fused(state, v_plan, s, planner_time, decision)
             if fused is not None:

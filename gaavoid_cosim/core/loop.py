@@ -48,12 +48,21 @@ from pathlib import Path
 
 import numpy as np
 
+from gaavoid_cosim.core.boundary import BoundaryError, describe, who
 from gaavoid_cosim.core.plausibility import MotionCheck
 from gaavoid_cosim.core.protocols import FrameCommand, FrameController, PlantLike, WorldLike
 from gaavoid_cosim.core.runlog import COLUMNS, RunLog
 from gaavoid_cosim.core.signals import RobotState
 
-__all__ = ["MAX_FRAMES", "FrameLoop", "PlantFault", "RunLimitError", "robot_state"]
+__all__ = [
+    "MAX_FRAMES",
+    "FrameLoop",
+    "PlantFault",
+    "RunLimitError",
+    "name_controller",
+    "not_a_command",
+    "robot_state",
+]
 
 #: Most frames one run may have (10^6 frames = 9.3 h at 30 Hz; the log takes ~0.4 GB).
 MAX_FRAMES = 1_000_000
@@ -88,6 +97,27 @@ def _write_all(fd: int, data: bytes) -> None:
     view = memoryview(data)
     while view:
         view = view[os.write(fd, view) :]
+
+
+def not_a_command(command: object, controller: object | None, t: float) -> BoundaryError:
+    """The error for a frame controller that returned something else than a FrameCommand."""
+    if controller is not None:
+        head = f"frame controller {who(controller)} returned {describe(command)}"
+    else:
+        head = f"the frame loop was given {describe(command)}"
+    return BoundaryError(
+        f"{head} at t = {t:.6g} s, not a FrameCommand: a frame "
+        "controller's step must return FrameCommand(inputs, record) (gaavoid_cosim.core."
+        "protocols), with every contract input in inputs"
+    )
+
+
+def name_controller(exc: BoundaryError, controller: object, t: float) -> BoundaryError:
+    """``exc`` with the controller that built the bad :class:`FrameCommand` named."""
+    text = str(exc)
+    if text.startswith("FrameCommand:"):
+        return BoundaryError(f"frame controller {who(controller)} at t = {t:.6g} s: {text}")
+    return exc
 
 
 class PlantFault(Exception):
@@ -277,9 +307,13 @@ class FrameLoop:
         ------
         RuntimeError
             When the run has ended (:attr:`done`).
+        BoundaryError
+            When ``command`` is not a :class:`FrameCommand`.
         """
         if self.done:
             raise RuntimeError("the run has ended: reset it before stepping again")
+        if not isinstance(command, FrameCommand):
+            raise not_a_command(command, None, self.frame * self.h)
         wall0 = time.perf_counter()
         before = self._outputs
         if before is None:
@@ -329,8 +363,13 @@ class FrameLoop:
             state = self._state
             if state is None:  # the outputs are the loop's own: no copy to read them
                 state = self._state = robot_state(self._outputs)  # type: ignore[arg-type]
-            command = decide(self.frame * h, state, world, sensitivity)  # type: ignore[arg-type]
+            try:
+                command = decide(self.frame * h, state, world, sensitivity)  # type: ignore[arg-type]
+            except BoundaryError as exc:
+                raise name_controller(exc, controller, self.frame * h) from None
             self._wall += perf() - wall0
+            if type(command) is not FrameCommand:
+                raise not_a_command(command, controller, self.frame * h)
             step(command)
 
     def _goal_reached(self) -> bool:

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from gaavoid_cosim.core.boundary import checked_inputs, checked_record
 from gaavoid_cosim.core.planning import PlannerDecision, PlannerInputs
 from gaavoid_cosim.core.signals import ObstacleSet, RobotState
 
@@ -34,6 +35,10 @@ __all__ = ["FrameCommand", "FrameController", "PlantLike", "Planner", "WorldLike
 class FrameCommand:
     """What a frame controller returns: plant inputs and values to log.
 
+    Both are checked at construction (:mod:`gaavoid_cosim.core.boundary`):
+    every input must be there, each a finite real number (not a bool, a
+    complex number or a string), ``tau_brake >= 0``.
+
     Attributes
     ----------
     inputs : dict of str to float
@@ -43,11 +48,24 @@ class FrameCommand:
         command, rad).
     record : dict of str to float
         Extra log columns (names from :data:`gaavoid_cosim.core.runlog.COLUMNS`);
-        names the log does not know are dropped.
+        names the log does not know are dropped.  Real numbers (a bool is
+        logged as 0/1, NaN as "not set").
     """
 
     inputs: dict[str, float]
     record: dict[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        """Every contract input, finite real numbers, ``tau_brake >= 0``; a numeric record.
+
+        Raises
+        ------
+        BoundaryError
+            Naming the input or record entry at fault
+            (:mod:`gaavoid_cosim.core.boundary`).
+        """
+        object.__setattr__(self, "inputs", checked_inputs(self.inputs))
+        object.__setattr__(self, "record", checked_record(self.record))
 
 
 @runtime_checkable
@@ -115,7 +133,10 @@ class Planner(Protocol):
         Returns
         -------
         numpy.ndarray, shape (2,)
-            Velocity ``[vx, vy]`` in the world frame, m/s; finite.  The stack
+            Velocity ``[vx, vy]`` in the world frame, m/s: two finite real
+            floats (a list or tuple of two real numbers is accepted; bool,
+            complex, str or any other shape is refused, and so is a speed
+            above 100 m/s; :mod:`gaavoid_cosim.core.boundary`).  The stack
             clips nothing: a planner should respect ``v_max`` (3.5 m/s).
         """
         ...

@@ -48,7 +48,15 @@ from types import TracebackType
 import numpy as np
 
 from gaavoid_cosim.core import contract
-from gaavoid_cosim.core.loop import MAX_FRAMES, FrameLoop, PlantFault, RunLimitError
+from gaavoid_cosim.core.boundary import BoundaryError, checked_inputs, checked_velocity
+from gaavoid_cosim.core.loop import (
+    MAX_FRAMES,
+    FrameLoop,
+    PlantFault,
+    RunLimitError,
+    name_controller,
+    not_a_command,
+)
 from gaavoid_cosim.core.protocols import FrameCommand, FrameController, Planner, PlantLike
 from gaavoid_cosim.core.signals import RobotState
 from gaavoid_cosim.experiments.config import RunConfig
@@ -366,13 +374,15 @@ class CoSimulation:
                     "step(velocity=...) needs the paper's stack as the controller; "
                     f"{type(self.controller).__name__} has no follow()"
                 )
-            v = np.asarray(velocity, dtype=float)
-            # two floats: math.isfinite is np.isfinite without numpy's per-call overhead
-            if v.shape != (2,) or not (math.isfinite(v[0]) and math.isfinite(v[1])):
-                raise ValueError(f"velocity must be a finite [vx, vy] in m/s, got {velocity!r}")
+            v = checked_velocity(velocity, "", loop.t, what="velocity of step(velocity=...)")
             command = follow(loop.t, loop.state, v, sensitivity)
         else:
-            command = self.controller.step(loop.t, loop.state, world, sensitivity)
+            try:
+                command = self.controller.step(loop.t, loop.state, world, sensitivity)
+            except BoundaryError as exc:
+                raise name_controller(exc, self.controller, loop.t) from None
+            if type(command) is not FrameCommand:
+                raise not_a_command(command, self.controller, loop.t)
         loop.step(command)
         return self.state if loop.error is None else _nan_state()
 
@@ -462,13 +472,8 @@ def _contract_inputs(inputs: Mapping[str, float]) -> dict[str, float]:
         raise ValueError(
             f"unknown plant inputs {unknown}; the contract's are {list(contract.INPUTS)}"
         )
-    values = {name: float(inputs.get(name, 0.0)) for name in contract.INPUTS}
-    bad = {k: v for k, v in values.items() if not math.isfinite(v)}
-    if bad:
-        raise ValueError(f"plant inputs must be finite, got {bad}")
-    if values["tau_brake"] < 0:
-        raise ValueError(f"tau_brake must be >= 0 N.m, got {values['tau_brake']!r}")
-    return values
+    values = {name: inputs.get(name, 0.0) for name in contract.INPUTS}  # unset: 0
+    return checked_inputs(values, "CoSimulation.step(inputs=...)")
 
 
 def simulate(
