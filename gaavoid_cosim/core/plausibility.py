@@ -216,12 +216,10 @@ class MotionCheck:
             vx0, vy0 = v0 * math.cos(c0), v0 * math.sin(c0)
         values = _values(after)
         x1, y1, psi1, v1, c1, d1 = values
-        if not math.isfinite(x1 + y1 + v1 + c1 + psi1 + d1):  # NaN or inf somewhere (or overflow)
-            fault = self._not_finite(after, t)
-            if fault is not None:
-                return fault
+        # A NaN fails every comparison below and an inf all but the first: each fault
+        # branch first names a non-finite output.
         if abs(v1) > self.max_speed:
-            return (
+            return self._not_finite(after, t) or (
                 f"the plant reports v = {v1:.4g} m/s at t = {t + h:g} s, faster than "
                 f"{self.max_speed:g} m/s, which no robot here drives: v is not in m/s, or the "
                 "plant has diverged"
@@ -231,6 +229,9 @@ class MotionCheck:
         if not (
             -yaw <= psi1 - psi0 <= yaw and -swing <= c1 - c0 <= swing and -swing <= d1 - d0 <= swing
         ):
+            fault = self._not_finite(after, t)
+            if fault is not None:
+                return fault
             for name, a0, a1, step, why in (
                 ("psi", psi0, psi1, yaw, "a yaw rate of"),
                 ("course", c0, c1, swing, "pi plus a turn rate of"),
@@ -244,11 +245,15 @@ class MotionCheck:
         dvx, dvy = vx1 - vx0, vy1 - vy0
         dv_max = self._dv_max
         if not dvx * dvx + dvy * dvy <= dv_max * dv_max:
-            return self._velocity_jump(before, after, math.hypot(dvx, dvy), t)
+            return self._not_finite(after, t) or self._velocity_jump(
+                before, after, math.hypot(dvx, dvy), t
+            )
         dx, dy = x1 - x0, y1 - y0
         reach = self._half_h * (abs(v0) + abs(v1)) + self._reach0
         if not dx * dx + dy * dy <= reach * reach:
-            return self._teleport(before, after, math.hypot(dx, dy), reach, t)
+            return self._not_finite(after, t) or self._teleport(
+                before, after, math.hypot(dx, dy), reach, t
+            )
         if inputs is not None:
             if v1 < -SPEED_MIN:  # moving backwards: is it under forward drive?
                 fault = self._drive(v1, inputs, t)
