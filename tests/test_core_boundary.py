@@ -253,3 +253,36 @@ def test_a_planner_factory_returning_no_planner_is_named() -> None:
     assert str(err.value).startswith(
         "planner 'returns_a_dict': its factory returned {'step': 1} (dict), which is not a planner"
     )
+
+
+# ------------------------------------------------------------------ gym actions
+
+
+@pytest.mark.parametrize(
+    ("action", "problem"),
+    [
+        (np.array([True, False]), r"dtype bool is not real numbers"),
+        (np.array([1j, 0j]), r"dtype complex128 is not real numbers"),
+        (["0.5", "1"], r"'0.5' \(str\) is not a real number"),
+        (np.zeros((1, 2), dtype=np.float32), r"shape \(1, 2\) is not \(2,\)"),
+        (np.array([math.nan, 0.0], dtype=np.float32), r"is not finite"),
+        ([math.inf, 0.0], r"is not finite"),
+        ({"vx": 1.0}, r"a dict is not a velocity"),
+    ],
+)
+def test_a_bad_gym_action_is_refused_saying_what_it_was(action, problem):
+    from gaavoid_cosim.gym import PaperObstaclesEnv
+
+    with pytest.raises(BoundaryError, match=r"^the action .*" + problem + ".*an action must be"):
+        PaperObstaclesEnv._checked(action)
+
+
+@pytest.mark.parametrize(
+    "action",
+    [np.array([0.5, -1.0], dtype=np.float32), [0.5, -1], (np.float64(1e300), 0.0)],
+)
+def test_a_real_gym_action_passes_and_is_clipped_later(action):
+    from gaavoid_cosim.gym import PaperObstaclesEnv
+
+    vx, vy = PaperObstaclesEnv._checked(action)
+    assert type(vx) is float and type(vy) is float
