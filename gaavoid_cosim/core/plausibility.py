@@ -63,8 +63,8 @@ cannot drive the robot backwards.  When the wheel torques sum to more than
 :data:`DRIVE_FRAMES` frames in a row, the torque inputs (or ``v``) have the
 wrong sign -- a mapping with reversed weights or scale.
 
-Cost: about 2 us a frame in Python (``tests/test_core_plausibility.py``
-times nothing; see ``docs/faults.md`` for the measurement).
+Cost: the jump tests add about 1.5-2.5 us a frame to the consistency test
+(measured on a loaded 2-core machine; the command is in ``docs/faults.md``).
 
 Numbers only: no FMI, no controllers.
 """
