@@ -197,6 +197,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 # ------------------------------------------------------------------------ run
 
 
+#: How ``gaavoid run`` names each outcome of a run (``RunMetrics.outcome``).
+_OUTCOME_TEXT = {
+    "goal": "reached the goal",
+    "left_plane": "left the plane (failure)",
+    "fault": "fault (see error)",
+    "timeout": "timeout",
+}
+
+
 def _summary_rows(name: str, metrics: dict) -> list[tuple[str, str]]:
     def fmt(value, unit="", digits=3):
         if value is None or (isinstance(value, float) and math.isnan(value)):
@@ -211,9 +220,12 @@ def _summary_rows(name: str, metrics: dict) -> list[tuple[str, str]]:
     return [
         ("run", name),
         ("success", fmt(m.get("success"))),
+        ("outcome", _OUTCOME_TEXT.get(str(m.get("outcome")), fmt(m.get("outcome")))),
         ("travel time", fmt(m.get("travel_time"), "s", 2)),
         ("collision onsets", fmt(m.get("collisions"))),
         ("min clearance", fmt(m.get("min_clearance"), "m")),
+        ("wall contact onsets", fmt(m.get("wall_contacts"))),
+        ("left the plane", fmt(m.get("left_plane"))),
         ("path length", fmt(m.get("path_length"), "m", 2)),
         ("control error (paper Eq. 10)", fmt(m.get("control_error_paper"), "", 4)),
         ("mean |e|", fmt(m.get("mean_abs_error"), "m/s", 4)),
@@ -221,7 +233,7 @@ def _summary_rows(name: str, metrics: dict) -> list[tuple[str, str]]:
         ("IAE", fmt(m.get("iae"), "m", 4)),
         ("final gains Kp/Ki/Kd", m.get("_gains", "n/a")),
         ("planner time mean / p99", m.get("_planner", "n/a")),
-        ("fallback frames", fmt(m.get("fallback_fraction"), "", 4)),
+        ("fallback frames", m.get("_fallback", "n/a")),
     ]
 
 
@@ -234,8 +246,26 @@ def _print_table(columns: list[list[tuple[str, str]]]) -> None:
         print(f"{label.ljust(width)}  {cells}")
 
 
-def _decorate(metrics: dict) -> dict:
+def fallback_frames(flags) -> str:
+    """``"12 of 600 decisions (2.0 %)"``: the frames the planner's fallback chose.
+
+    ``flags`` is the log's ``planner_fallback`` column (1: the fallback chose;
+    NaN: no decision logged); ``"n/a"`` when no frame has a decision.
+    """
+    import numpy as np
+
+    values = np.asarray(flags, dtype=float)
+    decided = values[np.isfinite(values)]
+    if not decided.size:
+        return "n/a"
+    count = int(np.count_nonzero(decided >= 0.5))
+    return f"{count} of {decided.size} decisions ({100.0 * count / decided.size:.1f} %)"
+
+
+def _decorate(metrics: dict, log=None) -> dict:
     m = dict(metrics)
+    if log is not None and len(log):
+        m["_fallback"] = fallback_frames(log["planner_fallback"])
     gains = [m.get(f"{g}_final") for g in ("kp", "ki", "kd")]
     if all(isinstance(g, float) for g in gains):
         m["_gains"] = "/".join(f"{g:.3g}" for g in gains)
@@ -414,7 +444,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     columns, failed = [], False
     for result in results.values():
         label = result.tag.replace("_pid", " PID")
-        columns.append(_summary_rows(label, _decorate(result.describe())))
+        columns.append(_summary_rows(label, _decorate(result.describe(), result.log)))
         if result.error:
             print(f"gaavoid: error: {result.error}", file=sys.stderr)
             failed = True
@@ -440,7 +470,7 @@ _LAZY_COMMANDS: dict[str, tuple[str, str]] = {
         "gaavoid_cosim.cli.sweep:add_sweep_command",
     ),
     "report": (
-        "generate an HTML + Markdown report (paper, control, plants)",
+        "generate an HTML + Markdown report (paper, control, plants, fidelity)",
         "gaavoid_cosim.cli.report:add_report_command",
     ),
     "bench": (
@@ -605,6 +635,21 @@ def build_parser(
     return parser
 
 
+def current_directory_on_path() -> None:
+    """Put the current directory on ``sys.path``, after everything already there.
+
+    So ``--planner mymodule:make`` finds ``./mymodule.py`` without
+    ``PYTHONPATH=.``, as ``python -m`` would; appended last, a file here never
+    shadows an installed module of the same name.  Worker processes of a
+    sweep inherit the path (the ``spawn`` start method passes ``sys.path`` on).
+    """
+    import os
+
+    here = os.getcwd()
+    if here not in sys.path and "" not in sys.path:
+        sys.path.append(here)
+
+
 def _dispatch(args: argparse.Namespace) -> int:
     """Run the sub-command; a report holds the lock of its folder while it writes it.
 
@@ -628,6 +673,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     from gaavoid_cosim.core.interrupt import Interrupted, handling
 
+    current_directory_on_path()
     try:
         with handling():
             parser = build_parser(argv)
