@@ -60,8 +60,14 @@ class LineWorld:
         self.x += h
 
 
+def inputs(speed: float) -> dict[str, float]:
+    """Every contract input: ``speed`` on the wheels (the point plant reads ``tau_fl``)."""
+    wheels = {w: speed for w in ("tau_fl", "tau_fr", "tau_rl", "tau_rr")}
+    return wheels | {"tau_brake": 0.0, "delta_cmd": 0.0}
+
+
 def drive(speed: float) -> FrameCommand:
-    return FrameCommand({"tau_fl": speed}, {"tau_drive": speed})
+    return FrameCommand(inputs(speed), {"tau_drive": speed})
 
 
 def make(plant: PointPlant, n_frames: int = 50) -> FrameLoop:
@@ -364,7 +370,7 @@ def test_a_long_run_logs_every_frame_through_the_blocks() -> None:
     loop.reset()
     speeds = np.linspace(0.0, 1.0, n)
     for s in speeds:
-        loop.step(FrameCommand({"tau_fl": float(s)}, {"tau_drive": float(s)}))
+        loop.step(FrameCommand(inputs(float(s)), {"tau_drive": float(s)}))
     log = loop.log()
     assert len(log) == n and loop.truncated
     np.testing.assert_array_equal(log["tau_drive"], speeds)
@@ -375,15 +381,73 @@ def test_a_long_run_logs_every_frame_through_the_blocks() -> None:
 def test_the_record_overrides_an_output_unknown_names_are_dropped_and_gaps_are_nan() -> None:
     loop = make(PointPlant())
     loop.reset()
-    loop.step(FrameCommand({"tau_fl": 0.5}, {"x": 7.0, "not a column": 3.0, "kp": True}))
+    loop.step(FrameCommand(inputs(0.5), {"x": 7.0, "not a column": 3.0, "kp": True}))
     log = loop.log()
     assert log["x"][0] == 7.0 and log["kp"][0] == 1.0 and math.isnan(log["ki"][0])
     assert "not a column" not in log.columns
 
 
 def test_a_record_value_that_is_not_a_number_is_named() -> None:
+    with pytest.raises(ValueError, match=r"record 'kp' = 'fast' \(str\) is not a real number"):
+        FrameCommand(inputs(0.5), {"kp": "fast"})
+
+
+def test_a_record_value_that_is_not_a_number_is_named_by_the_log_too() -> None:
+    """A command built around the checks (a record edited after construction)."""
     loop = make(PointPlant())
     loop.reset()
-    loop.step(FrameCommand({"tau_fl": 0.5}, {"kp": "fast"}))
+    command = FrameCommand(inputs(0.5), {})
+    command.record["kp"] = "fast"
+    loop.step(command)
     with pytest.raises(ValueError, match=r"column 'kp' of frame 0 got 'fast', not a number"):
         loop.log()
+
+
+class WalledLineWorld(LineWorld):
+    """LineWorld with a plane y in [0, 0.5]: the goal (y >= 1) lies beyond its wall."""
+
+    def left_plane_xy(self, x: float, y: float) -> bool:
+        return not (0.0 <= y <= 0.5)
+
+
+def test_a_centre_outside_the_plane_ends_the_run_as_no_goal_and_no_truncation() -> None:
+    loop = FrameLoop(
+        PointPlant(), WalledLineWorld(), frame_period=H, n_frames=50, start=(0.0, 0.0, 1.0)
+    )
+    loop.reset()
+    while not loop.done:
+        loop.step(drive(2.0))
+    # y = 0.2 k: 0.6 at frame 3 is outside; frames 0-2 are logged
+    assert loop.exit_time == pytest.approx(0.3)
+    assert len(loop.log()) == 3
+    assert loop.goal_time is None and loop.error is None and not loop.truncated
+    loop.reset()
+    assert loop.exit_time is None
+
+
+def test_a_plant_experiment_runs_on_past_the_walls_unless_asked() -> None:
+    free = FrameLoop(
+        PointPlant(),
+        WalledLineWorld(),
+        frame_period=H,
+        n_frames=10,
+        start=(0.0, 0.0, 1.0),
+        stop_at_goal=False,
+    )
+    free.reset()
+    while not free.done:
+        free.step(drive(2.0))
+    assert free.exit_time is None and free.truncated and len(free.log()) == 10
+    walled = FrameLoop(
+        PointPlant(),
+        WalledLineWorld(),
+        frame_period=H,
+        n_frames=10,
+        start=(0.0, 0.0, 1.0),
+        stop_at_goal=False,
+        stop_off_plane=True,
+    )
+    walled.reset()
+    while not walled.done:
+        walled.step(drive(2.0))
+    assert walled.exit_time == pytest.approx(0.3)

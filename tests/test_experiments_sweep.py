@@ -225,6 +225,29 @@ def test_unreachable_scheduler_is_one_clear_error(tmp_path, reference_fmu, monke
         )
 
 
+def test_an_executor_that_cannot_start_writes_no_file(tmp_path, reference_fmu, monkeypatch):
+    # A Dask cluster that does not start (here: refused at once, as by a missing
+    # scheduler) leaves nothing behind, so the same command can be given again.
+    def refuse(self):
+        raise executor.ExecutorError("cannot reach the Dask scheduler at tcp://nowhere:1")
+
+    monkeypatch.setattr(executor.Executor, "_dask", refuse)
+    out = tmp_path / "out"
+    for _ in range(2):  # the retry is refused for the same reason, not for the folder
+        with pytest.raises(SweepError, match="cannot reach the Dask scheduler"):
+            run_sweep(mini_spec(), out, dask=True, plant=reference_fmu, progress=False)
+        assert not out.exists()
+    # a resume of a sweep whose executor does not start leaves its files as they were
+    _, write_files = sweep._prepare(out, mini_spec(), None, False, False)
+    write_files()  # sweep.json and the header, as a sweep that started writes them
+    with open(out / "results.csv", "a") as fh:
+        fh.write("0,torn")  # a row cut short: a resume that runs truncates it
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    with pytest.raises(SweepError, match="cannot reach the Dask scheduler"):
+        run_sweep(mini_spec(), out, dask=True, plant=reference_fmu, progress=False, resume=True)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
 def test_failed_run_is_recorded_and_the_sweep_goes_on(tmp_path, reference_fmu, capsys):
     spec = SweepSpec(
         "faults",
@@ -625,3 +648,26 @@ def test_results_of_an_earlier_version_are_not_held(tmp_path, finished):
     assert not holds_results_of(out, mini_spec())
     with pytest.raises(ResultsFileError, match="written with other columns"):
         read_results(out)
+
+
+def test_the_summary_counts_how_the_runs_ended_and_the_outcome_column_reads_back(
+    tmp_path, monkeypatch
+):
+    ends = ["goal", "left_plane", "goal", "timeout"]
+
+    def fake_run(index, config, ident, limits=None):
+        row = dict.fromkeys(COLUMNS)
+        row.update(sweep._config_row(index, config), run_id=ident, status="ok", wall_time=0.0)
+        row.update(outcome=ends[index], wall_contacts=int(index == 1), left_plane=index == 1)
+        return row
+
+    monkeypatch.setattr(sweep, "execute_run", fake_run)
+    fmu = tmp_path / "stub.fmu"
+    fmu.write_bytes(b"stub")  # never opened: the fake run does not run it
+    spec = SweepSpec("ends", base=(("duration", 1.0),), grid=(("seed", range(4)),))
+    summary = sweep.execute_sweep(spec, tmp_path / "out", plant=fmu, progress=False)
+    assert summary.outcomes == {"goal": 2, "left_plane": 1, "timeout": 1}
+    assert summary.wall_contact_runs == 1
+    rows = sweep.read_results(tmp_path / "out").rows
+    assert [r["outcome"] for r in rows] == ends
+    assert [r["left_plane"] for r in rows] == [False, True, False, False]

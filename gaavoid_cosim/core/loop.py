@@ -3,8 +3,9 @@
 Every frame ``k`` (``t_k = k h``, ``h`` the frame period):
 
 1. the plant's outputs at ``t_k`` are the robot's state; the run ends if the
-   robot centre is inside the goal box (``goal_time = t_k``) or ``k`` reaches
-   the frame limit;
+   robot centre is inside the goal box (``goal_time = t_k``), if it is
+   outside the plane (``exit_time = t_k``: it went through a wall, a
+   failure), or if ``k`` reaches the frame limit;
 2. someone decides the plant inputs for ``[t_k, t_k + h)``: a
    :class:`~gaavoid_cosim.core.protocols.FrameController` (the paper's stack),
    or a script through :class:`~gaavoid_cosim.experiments.cosim.CoSimulation`;
@@ -59,12 +60,21 @@ from pathlib import Path
 import numpy as np
 
 from gaavoid_cosim.core import interrupt
+from gaavoid_cosim.core.boundary import BoundaryError, describe, who
 from gaavoid_cosim.core.plausibility import MotionCheck
 from gaavoid_cosim.core.protocols import FrameCommand, FrameController, PlantLike, WorldLike
 from gaavoid_cosim.core.runlog import COLUMNS, RunLog
 from gaavoid_cosim.core.signals import RobotState
 
-__all__ = ["MAX_FRAMES", "FrameLoop", "PlantFault", "RunLimitError", "robot_state"]
+__all__ = [
+    "MAX_FRAMES",
+    "FrameLoop",
+    "PlantFault",
+    "RunLimitError",
+    "name_controller",
+    "not_a_command",
+    "robot_state",
+]
 
 #: Most frames one run may have (10^6 frames = 9.3 h at 30 Hz; the log takes ~0.4 GB).
 MAX_FRAMES = 1_000_000
@@ -99,6 +109,27 @@ def _write_all(fd: int, data: bytes) -> None:
     view = memoryview(data)
     while view:
         view = view[os.write(fd, view) :]
+
+
+def not_a_command(command: object, controller: object | None, t: float) -> BoundaryError:
+    """The error for a frame controller that returned something else than a FrameCommand."""
+    if controller is not None:
+        head = f"frame controller {who(controller)} returned {describe(command)}"
+    else:
+        head = f"the frame loop was given {describe(command)}"
+    return BoundaryError(
+        f"{head} at t = {t:.6g} s, not a FrameCommand: a frame "
+        "controller's step must return FrameCommand(inputs, record) (gaavoid_cosim.core."
+        "protocols), with every contract input in inputs"
+    )
+
+
+def name_controller(exc: BoundaryError, controller: object, t: float) -> BoundaryError:
+    """``exc`` with the controller that built the bad :class:`FrameCommand` named."""
+    text = str(exc)
+    if text.startswith("FrameCommand:"):
+        return BoundaryError(f"frame controller {who(controller)} at t = {t:.6g} s: {text}")
+    return exc
 
 
 class PlantFault(Exception):
@@ -149,6 +180,12 @@ class FrameLoop:
         ``(x0, y0, course0)``: start pose at rest, m, m, rad.
     stop_at_goal : bool
         End the run when the robot centre is inside the goal box.
+    stop_off_plane : bool, optional
+        End the run when the robot centre is outside the plane (the world's
+        ``left_plane_xy(x, y)``; a world without that method has no walls
+        and never ends a run so); default: as ``stop_at_goal``, so that an
+        episode ends at the goal or off the plane, and a plant experiment
+        (``stop_at_goal=False``) runs to its frame limit.
     wall_limit : float, optional
         Wall-clock seconds the run may take from :meth:`reset` (> 0); when
         they run out the run ends with an error naming the frame.  ``None``:
@@ -177,6 +214,7 @@ class FrameLoop:
         n_frames: int,
         start: tuple[float, float, float],
         stop_at_goal: bool = True,
+        stop_off_plane: bool | None = None,
         wall_limit: float | None = None,
         log_file: str | Path | None = None,
         check_motion: bool = False,
@@ -198,6 +236,7 @@ class FrameLoop:
         self.n_frames = int(n_frames)
         self.start = start
         self.stop_at_goal = stop_at_goal
+        self.stop_off_plane = stop_at_goal if stop_off_plane is None else bool(stop_off_plane)
         self.wall_limit = None if wall_limit is None else float(wall_limit)
         self.log_file = None if log_file is None else Path(log_file)
         self._motion = MotionCheck(self.h) if check_motion else None
@@ -213,8 +252,11 @@ class FrameLoop:
         # The world copies its obstacle centres into the log's row, when it can.
         self._copy_positions = getattr(type(world), "copy_positions", None)
         self._goal_xy = getattr(type(world), "goal_reached_xy", None)  # the same test on floats
+        self._off_plane_xy = getattr(type(world), "left_plane_xy", None)
         self.frame = 0
         self.goal_time: float | None = None
+        #: First frame time with the robot centre outside the plane, s (the run ended there).
+        self.exit_time: float | None = None
         self.error: str | None = None
         #: The signal that ended the run (see the module docstring), or ``None``.
         self.interrupted: int | None = None
@@ -244,8 +286,10 @@ class FrameLoop:
 
     @property
     def truncated(self) -> bool:
-        """True when the run ended at the frame limit without reaching the goal."""
-        return self.done and self.error is None and self.goal_time is None
+        """True when the run ended at the frame limit (neither at the goal nor off the plane)."""
+        return (
+            self.done and self.error is None and self.goal_time is None and self.exit_time is None
+        )
 
     @property
     def wall_time(self) -> float:
@@ -267,6 +311,7 @@ class FrameLoop:
         self._pending = []
         self.frame, self.goal_time, self.error, self._outputs = 0, None, None, None
         self.interrupted = None
+        self.exit_time = None
         self._state = None
         self.done = False
         if self._motion is not None:
@@ -292,9 +337,13 @@ class FrameLoop:
         ------
         RuntimeError
             When the run has ended (:attr:`done`).
+        BoundaryError
+            When ``command`` is not a :class:`FrameCommand`.
         """
         if self.done:
             raise RuntimeError("the run has ended: reset it before stepping again")
+        if not isinstance(command, FrameCommand):
+            raise not_a_command(command, None, self.frame * self.h)
         wall0 = time.perf_counter()
         before = self._outputs
         if before is None:
@@ -349,8 +398,13 @@ class FrameLoop:
                 state = self._state
                 if state is None:  # the outputs are the loop's own: no copy to read them
                     state = self._state = robot_state(self._outputs)  # type: ignore[arg-type]
-                command = decide(self.frame * h, state, world, sensitivity)
+                try:
+                    command = decide(self.frame * h, state, world, sensitivity)
+                except BoundaryError as exc:
+                    raise name_controller(exc, controller, self.frame * h) from None
                 self._wall += perf() - wall0
+                if type(command) is not FrameCommand:
+                    raise not_a_command(command, controller, self.frame * h)
                 step(command)
 
     def _goal_reached(self) -> bool:
@@ -358,6 +412,12 @@ class FrameLoop:
             out = self._outputs
             return bool(self._goal_xy(self.world, float(out["x"]), float(out["y"])))
         return bool(self.world.goal_reached(self.state.position))
+
+    def _left_plane(self) -> bool:
+        if self._off_plane_xy is None or self._outputs is None:
+            return False
+        out = self._outputs
+        return bool(self._off_plane_xy(self.world, float(out["x"]), float(out["y"])))
 
     def _check_end(self) -> None:
         signum = interrupt.pending()
@@ -370,6 +430,9 @@ class FrameLoop:
             )
         elif self.stop_at_goal and self._goal_reached():
             self.goal_time = self.t
+            self._end(None)
+        elif self.stop_off_plane and self._left_plane():
+            self.exit_time = self.t
             self._end(None)
         elif self.frame >= self.n_frames:
             self._end(None)

@@ -48,8 +48,16 @@ from types import TracebackType
 import numpy as np
 
 from gaavoid_cosim.core import contract, interrupt
+from gaavoid_cosim.core.boundary import BoundaryError, checked_inputs, checked_velocity
 from gaavoid_cosim.core.interrupt import signal_name
-from gaavoid_cosim.core.loop import MAX_FRAMES, FrameLoop, PlantFault, RunLimitError
+from gaavoid_cosim.core.loop import (
+    MAX_FRAMES,
+    FrameLoop,
+    PlantFault,
+    RunLimitError,
+    name_controller,
+    not_a_command,
+)
 from gaavoid_cosim.core.protocols import FrameCommand, FrameController, Planner, PlantLike
 from gaavoid_cosim.core.signals import RobotState
 from gaavoid_cosim.experiments.config import RunConfig
@@ -261,6 +269,7 @@ class CoSimulation:
         duration: float | None = None,
         stop_at_goal: bool = True,
         log_file: str | Path | None = None,
+        stop_off_plane: bool | None = None,
     ) -> RobotState:
         """Start a new run: place the obstacles, reset the controllers and the plant.
 
@@ -277,6 +286,9 @@ class CoSimulation:
         log_file : str or pathlib.Path, optional
             CSV file the log is written to frame by frame (flushed every frame),
             as :meth:`~gaavoid_cosim.core.runlog.RunLog.write_csv` writes it.
+        stop_off_plane : bool, optional
+            End the run, as a failure, when the robot centre leaves the plane
+            (:attr:`left_plane`); default: as ``stop_at_goal``.
 
         Returns
         -------
@@ -309,6 +321,7 @@ class CoSimulation:
             n_frames=frames,
             start=(x0, y0, self.scenario.robot.course),
             stop_at_goal=stop_at_goal,
+            stop_off_plane=stop_off_plane,
             wall_limit=self.limits.wall_limit_for(limit),
             log_file=log_file,
             check_motion=self.limits.check_motion,
@@ -367,13 +380,15 @@ class CoSimulation:
                     "step(velocity=...) needs the paper's stack as the controller; "
                     f"{type(self.controller).__name__} has no follow()"
                 )
-            v = np.asarray(velocity, dtype=float)
-            # two floats: math.isfinite is np.isfinite without numpy's per-call overhead
-            if v.shape != (2,) or not (math.isfinite(v[0]) and math.isfinite(v[1])):
-                raise ValueError(f"velocity must be a finite [vx, vy] in m/s, got {velocity!r}")
+            v = checked_velocity(velocity, "", loop.t, what="velocity of step(velocity=...)")
             command = follow(loop.t, loop.state, v, sensitivity)
         else:
-            command = self.controller.step(loop.t, loop.state, world, sensitivity)
+            try:
+                command = self.controller.step(loop.t, loop.state, world, sensitivity)
+            except BoundaryError as exc:
+                raise name_controller(exc, self.controller, loop.t) from None
+            if type(command) is not FrameCommand:
+                raise not_a_command(command, self.controller, loop.t)
         loop.step(command)
         return self.state if loop.error is None else _nan_state()
 
@@ -418,7 +433,8 @@ class CoSimulation:
 
     @property
     def done(self) -> bool:
-        """True once the goal is reached, the time limit is hit or the plant failed."""
+        """True once the goal is reached, the robot left the plane, the time limit is hit or the
+        plant failed."""
         return self._require_loop().done
 
     @property
@@ -427,8 +443,13 @@ class CoSimulation:
         return self._require_loop().goal_time is not None
 
     @property
+    def left_plane(self) -> bool:
+        """True when the run ended because the robot centre left the plane (a failure)."""
+        return self._require_loop().exit_time is not None
+
+    @property
     def truncated(self) -> bool:
-        """True when the run ended at the time limit without reaching the goal."""
+        """True when the run ended at the time limit (neither at the goal nor off the plane)."""
         return self._require_loop().truncated
 
     @property
@@ -451,6 +472,7 @@ class CoSimulation:
             config=self._result_config,
             plant_model=self.plant_model,
             interrupted=None if loop.interrupted is None else signal_name(loop.interrupted),
+            exit_time=loop.exit_time,
         )
 
 
@@ -464,13 +486,8 @@ def _contract_inputs(inputs: Mapping[str, float]) -> dict[str, float]:
         raise ValueError(
             f"unknown plant inputs {unknown}; the contract's are {list(contract.INPUTS)}"
         )
-    values = {name: float(inputs.get(name, 0.0)) for name in contract.INPUTS}
-    bad = {k: v for k, v in values.items() if not math.isfinite(v)}
-    if bad:
-        raise ValueError(f"plant inputs must be finite, got {bad}")
-    if values["tau_brake"] < 0:
-        raise ValueError(f"tau_brake must be >= 0 N.m, got {values['tau_brake']!r}")
-    return values
+    values = {name: inputs.get(name, 0.0) for name in contract.INPUTS}  # unset: 0
+    return checked_inputs(values, "CoSimulation.step(inputs=...)")
 
 
 def simulate(
@@ -483,6 +500,7 @@ def simulate(
     stop_at_goal: bool = True,
     limits: RunLimits | None = None,
     log_file: str | Path | None = None,
+    stop_off_plane: bool | None = None,
 ) -> RunResult:
     """Run one co-simulation to its end with a plant and a controller.
 
@@ -505,6 +523,9 @@ def simulate(
         Isolation (for an FMU path), watchdog and wall-clock limit.
     log_file : str or pathlib.Path, optional
         CSV file the log is written to frame by frame.
+    stop_off_plane : bool, optional
+        End the run when the robot centre leaves the plane; default: as
+        ``stop_at_goal``.
 
     Returns
     -------
@@ -516,5 +537,11 @@ def simulate(
         scenario=scenario,
         limits=limits,
     )
-    sim.reset(seed, duration=duration, stop_at_goal=stop_at_goal, log_file=log_file)
+    sim.reset(
+        seed,
+        duration=duration,
+        stop_at_goal=stop_at_goal,
+        log_file=log_file,
+        stop_off_plane=stop_off_plane,
+    )
     return sim.run()
