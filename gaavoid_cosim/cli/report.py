@@ -148,8 +148,8 @@ def add_report_control_command(
         "--jobs",
         type=integer("--jobs", 1),
         default=os.cpu_count() or 1,
-        help="worker processes of the co-simulations (the numbers do not depend on it; "
-        f"default: the cores, {os.cpu_count() or 1} here)",
+        help="worker processes of the co-simulations; 1 runs in this process; the numbers "
+        "do not depend on it (default: the number of cores, os.cpu_count())",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_report_control)
