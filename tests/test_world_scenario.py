@@ -202,20 +202,20 @@ BAD = [
     (_set(("colour",), "red"), "colour", "unknown key"),
     (_set(("plane", "depth"), 3.0), "plane.depth", "unknown key"),
     (_set(("obstacles", 1, "colour"), "red"), "obstacles[1].colour", "unknown key"),
-    (_set(("run", "frame_rate"), -30.0), "run.frame_rate", "> 0"),
-    (_set(("run", "timeout"), 0.0), "run.timeout", "> 0"),
-    (_set(("plane", "width"), 0.0), "plane.width", "> 0"),
-    (_set(("plane", "length"), -20.0), "plane.length", "> 0"),
+    (_set(("run", "frame_rate"), -30.0), "run.frame_rate", "in [1, 1,000] Hz"),
+    (_set(("run", "timeout"), 0.0), "run.timeout", "in (0, 1,000,000] s"),
+    (_set(("plane", "width"), 0.0), "plane.width", "in (0, 10,000] m"),
+    (_set(("plane", "length"), -20.0), "plane.length", "in (0, 10,000] m"),
     (_set(("plane", "width"), "10"), "plane.width", "must be a number"),
     (_set(("plane", "width"), True), "plane.width", "must be a number"),
-    (_set(("plane", "width"), float("nan")), "plane.width", "finite"),
-    (_set(("obstacles", 0, "radius"), 0.0), "obstacles[0].radius", "> 0"),
-    (_set(("obstacles", 1, "radius"), -0.2), "obstacles[1].radius", "> 0"),
+    (_set(("plane", "width"), float("nan")), "plane.width", "in (0, 10,000] m"),
+    (_set(("obstacles", 0, "radius"), 0.0), "obstacles[0].radius", "in [0.001, 5,000] m"),
+    (_set(("obstacles", 1, "radius"), -0.2), "obstacles[1].radius", "in [0.001, 5,000] m"),
     (_set(("obstacles", 0, "radius"), 5.0), "obstacles[0].radius", "diameter"),
     (_set(("obstacles", 1, "count"), -1), "obstacles[1].count", ">= 0"),
     (_set(("obstacles", 1, "count"), 2.5), "obstacles[1].count", "integer"),
-    (_set(("obstacles", 0, "speeds"), [1.0, 0.0]), "obstacles[0].speeds", "> 0"),
-    (_set(("obstacles", 0, "speeds"), [1.0, -2.0]), "obstacles[0].speeds", "> 0"),
+    (_set(("obstacles", 0, "speeds"), [1.0, 0.0]), "obstacles[0].speeds", "in (0, 100] m/s"),
+    (_set(("obstacles", 0, "speeds"), [1.0, -2.0]), "obstacles[0].speeds", "in (0, 100] m/s"),
     (_set(("obstacles", 0, "speeds"), []), "obstacles[0].speeds", "empty"),
     (_set(("obstacles", 0, "speeds"), 2.0), "obstacles[0].speeds", "array"),
     (_set(("obstacles", 0, "speeds"), ["fast"]), "obstacles[0].speeds", "numbers"),
@@ -223,23 +223,23 @@ BAD = [
     (_set(("obstacles",), 3), "obstacles", "array of tables"),
     (_set(("goal", "center"), [5.0, 25.0]), "goal.center", "inside the plane"),
     (_set(("goal", "center"), [9.8, 10.0]), "goal.center", "inside the plane"),
-    (_set(("goal", "size"), [1.0, 0.0]), "goal.size", "> 0"),
+    (_set(("goal", "size"), [1.0, 0.0]), "goal.size", "in (0, 10,000] m"),
     (_set(("robot", "start"), [5.0, -1.0]), "robot.start", "inside the plane"),
     (_set(("robot", "start"), [12.0, 5.0]), "robot.start", "inside the plane"),
     (_set(("robot", "start"), [5.0, 0.3]), "robot.start", "circumscribed"),
     (_set(("robot", "start"), [5.0, 19.0]), "robot.start", "inside the goal box"),
     (_set(("robot", "start"), [5.0]), "robot.start", "2 elements"),
-    (_set(("robot", "footprint"), [0.8, -0.8]), "robot.footprint", "> 0"),
+    (_set(("robot", "footprint"), [0.8, -0.8]), "robot.footprint", "in [0.01, 100] m"),
     (_set(("robot", "course"), "north"), "robot.course", "must be a number"),
-    (_set(("perception", "range"), 0.0), "perception.range", "> 0"),
+    (_set(("perception", "range"), 0.0), "perception.range", "in (0, inf] m"),
     (_set(("perception", "measure"), "edge"), "perception.measure", "one of"),
-    (_set(("spawn", "clearance"), -1.0), "spawn.clearance", ">= 0"),
-    (_set(("spawn", "seed"), -1), "spawn.seed", ">= 0"),
+    (_set(("spawn", "clearance"), -1.0), "spawn.clearance", "in [0, 10,000] m"),
+    (_set(("spawn", "seed"), -1), "spawn.seed", "in [0, 4,294,967,296)"),
     (_set(("spawn", "seed"), 1.5), "spawn.seed", "integer"),
     (_set(("spawn", "clearance"), 30.0), "obstacles[0]", "no position"),
-    (_set(("spawn", "start_free_time"), -0.1), "spawn.start_free_time", ">= 0"),
-    (_set(("spawn", "start_free_time"), float("nan")), "spawn.start_free_time", "finite"),
-    (_set(("spawn", "start_free_time"), float("inf")), "spawn.start_free_time", "finite"),
+    (_set(("spawn", "start_free_time"), -0.1), "spawn.start_free_time", "in [0, 1,000,000] s"),
+    (_set(("spawn", "start_free_time"), float("nan")), "spawn.start_free_time", "in [0, 1"),
+    (_set(("spawn", "start_free_time"), float("inf")), "spawn.start_free_time", "in [0, 1"),
     (_set(("spawn", "start_free_time"), True), "spawn.start_free_time", "must be a number"),
     (_set(("spawn", "start_free_time"), 61.0), "spawn.start_free_time", "run.timeout"),
     (_delete(("run",)), "run", "missing"),
@@ -272,7 +272,7 @@ def test_from_dict_errors_name_the_source(paper_dict):
 
 def test_value_is_shown_in_the_message(paper_dict):
     paper_dict["obstacles"][0]["speeds"] = [1.0, 0.0]
-    with pytest.raises(ScenarioError, match=r"speeds = \(1\.0, 0\.0\)"):
+    with pytest.raises(ScenarioError, match=r"speeds = \[1\.0, 0\.0\]"):
         Scenario.from_dict(paper_dict)
 
 
@@ -316,15 +316,15 @@ def test_obstacles_that_cannot_fit_are_refused_at_load_time():
         _small(obstacles=[{"count": 20, "radius": 0.5, "speeds": [1.0]}])
     # an absurd count is refused at once too, with the number (no array of that size is made)
     with pytest.raises(ScenarioError, match=r"1,000,000,000,000 obstacles in all, more than"):
-        _small(obstacles=[{"count": 10**12, "radius": 1e-9, "speeds": [1.0]}])
+        _small(obstacles=[{"count": 10**12, "radius": 0.001, "speeds": [1.0]}])
 
 
 @pytest.mark.parametrize(
     ("run", "message"),
     [
-        ({"frame_rate": 1e9}, r"60 s at this rate would be 60,000,000,000 frames, more than"),
-        ({"frame_rate": 1e-9}, r"frame period 1e\+09 s is longer than run.timeout = 60 s"),
-        ({"timeout": 1e300}, r"would be 3e\+301 frames|would be [\d,]+ frames"),
+        ({"frame_rate": 1000.0, "timeout": 10_000.0}, r"10000 s at this rate would be 10,000,000"),
+        ({"frame_rate": 1.0, "timeout": 0.4}, r"frame period 1 s is longer than run.timeout = 0.4 s"),
+        ({"timeout": 1e6}, r"would be 30,000,000 frames"),
     ],
 )
 def test_absurd_frame_counts_are_refused_with_the_number(run, message):

@@ -69,7 +69,6 @@ from __future__ import annotations
 
 import math
 import os
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import MISSING, dataclass, field, fields
 from numbers import Integral, Real
@@ -81,8 +80,14 @@ from numpy.typing import ArrayLike
 
 from gaavoid_cosim.core.loop import MAX_FRAMES
 from gaavoid_cosim.core.packaged import packaged_tomls
+from gaavoid_cosim.core.ranges import Range
+from gaavoid_cosim.core.tomlfile import TomlFileError, parse_toml, read_toml
 from gaavoid_cosim.core.signals import Bounds
-from gaavoid_cosim.world.geometry import circumscribed_radius, rectangle_sdf
+from gaavoid_cosim.world.geometry import (
+    circumscribed_radius,
+    footprint_disk_distance,
+    rectangle_sdf,
+)
 
 __all__ = [
     "Goal",
@@ -94,6 +99,7 @@ __all__ = [
     "Scenario",
     "ScenarioError",
     "Spawn",
+    "SCENARIO_RANGES",
     "list_scenarios",
     "load_scenario",
 ]
@@ -109,6 +115,77 @@ MAX_OBSTACLES = 100_000
 #: Largest fraction of the plane the obstacles' disks may cover together (the densest
 #: packing of equal disks covers 0.9069; a random placement stalls near 0.55).
 MAX_COVER = 0.9
+
+#: Largest side of the plane, m.
+MAX_SIDE = 10_000.0
+
+#: Fastest obstacle, m/s.
+MAX_OBSTACLE_SPEED = 100.0
+
+#: Longest scenario name (it names the output folders) and description, characters.
+MAX_NAME, MAX_DESCRIPTION = 100, 10_000
+
+_UNIT_SLIP = "larger is most likely a unit slip"
+
+#: The admissible range of every number of a scenario, and why (``docs/scenarios.md``
+#: lists them).  Positions are bounded by the plane (the rules across sections).
+SCENARIO_RANGES: dict[str, Range] = {
+    "plane.width": Range(
+        0.0,
+        MAX_SIDE,
+        "m",
+        f"a test ground of at most 10 km, 48 min at the robot's 3.5 m/s; {_UNIT_SLIP}",
+        lo_open=True,
+    ),
+    "robot.course": Range(
+        -2 * math.pi,
+        2 * math.pi,
+        "rad",
+        "one turn either way names every direction; a larger angle is most likely in "
+        "degrees, and the sine of a huge angle has lost its digits",
+    ),
+    "robot.footprint": Range(
+        0.01, 100.0, "m", "from a 1 cm toy to a 100 m machine; the plane bounds it too"
+    ),
+    "goal.size": Range(0.0, MAX_SIDE, "m", "the box lies inside the plane", lo_open=True),
+    "obstacles.radius": Range(
+        0.001,
+        MAX_SIDE / 2,
+        "m",
+        "a disk under 1 mm is no obstacle to a robot; the diameter stays below the plane's sides",
+    ),
+    "obstacles.speeds": Range(
+        0.0,
+        MAX_OBSTACLE_SPEED,
+        "m/s",
+        "about 29 times the robot's top speed of 3.5 m/s: a faster obstacle crosses more "
+        "than 3 m between two frames at 30 Hz, past any planner's reach",
+        lo_open=True,
+    ),
+    "spawn.clearance": Range(0.0, MAX_SIDE, "m", "a gap inside the plane"),
+    "spawn.seed": Range(0.0, 2**32, "", "seeds are 32-bit, as numpy's", hi_open=True, integer=True),
+    "spawn.start_free_time": Range(
+        0.0, 1e6, "s", "and at most run.timeout: a rule beyond the run's end constrains nothing"
+    ),
+    "perception.range": Range(
+        0.0, math.inf, "m", "inf perceives everything; 0 would perceive nothing", lo_open=True
+    ),
+    "run.timeout": Range(
+        0.0,
+        1e6,
+        "s",
+        "11.6 days of simulated time, and at most 1,000,000 frames at run.frame_rate",
+        lo_open=True,
+    ),
+    "run.frame_rate": Range(
+        1.0,
+        1000.0,
+        "Hz",
+        "below 1 Hz the robot moves up to 3.5 m between two decisions; above 1 kHz a frame "
+        "is shorter than the plant's actuators can follow",
+    ),
+}
+SCENARIO_RANGES["plane.length"] = SCENARIO_RANGES["plane.width"]
 
 
 class ScenarioError(ValueError):
@@ -159,20 +236,24 @@ class ScenarioError(ValueError):
 # --------------------------------------------------------------------------- value checks
 
 
-def _real(value: Any, key: str, *, finite: bool = True) -> float:
+def _ranged(value: Any, key: str) -> float:
+    """``value`` as a float, checked against :data:`SCENARIO_RANGES` ``[key]``."""
+    rng = SCENARIO_RANGES[key]
     if isinstance(value, bool) or not isinstance(value, Real):
         raise ScenarioError(f"must be a number, not {type(value).__name__}", key=key, value=value)
-    out = float(value)
-    if math.isnan(out) or (finite and not math.isfinite(out)):
-        raise ScenarioError("must be finite", key=key, value=value)
-    return out
+    why = rng.problem(value, got=False)
+    if why is not None:
+        raise ScenarioError(why, key=key, value=value)
+    return float(value)
 
 
-def _positive(value: Any, key: str, *, finite: bool = True) -> float:
-    out = _real(value, key, finite=finite)
-    if not out > 0:
-        raise ScenarioError("must be > 0", key=key, value=value)
-    return out
+def _ranged_each(values: tuple[float, ...], key: str, shown: str | None = None) -> None:
+    """Every element of ``values`` checked against :data:`SCENARIO_RANGES` ``[key]``."""
+    rng = SCENARIO_RANGES[key]
+    for v in values:
+        why = rng.problem(v, got=False)
+        if why is not None:
+            raise ScenarioError(f"every element {why}", key=shown or key, value=list(values))
 
 
 def _integer(value: Any, key: str) -> int:
@@ -208,6 +289,21 @@ def _string(value: Any, key: str) -> str:
     return value
 
 
+def _check_name(name: str, source: str | None) -> None:
+    """A name that can name an output folder: 1 to 100 printable characters."""
+    shown = name if len(name) <= 60 else name[:40] + "..."
+    if not name.strip() or not name.isprintable() or len(name) > MAX_NAME:
+        raise ScenarioError(
+            f"must be 1 to {MAX_NAME} printable characters (it names the run's output "
+            f"folder, runs/<name>-seedN), has {len(name):,}"
+            + ("" if name.isprintable() else " and unprintable ones")
+            + "; set a shorter 'name' in the scenario file (without one, the file's name is used)",
+            key="name",
+            value=shown,
+            source=source,
+        )
+
+
 def _set(obj: object, name: str, value: Any) -> None:
     object.__setattr__(obj, name, value)
 
@@ -231,8 +327,8 @@ class Plane:
     length: float
 
     def __post_init__(self) -> None:
-        _set(self, "width", _positive(self.width, "plane.width"))
-        _set(self, "length", _positive(self.length, "plane.length"))
+        _set(self, "width", _ranged(self.width, "plane.width"))
+        _set(self, "length", _ranged(self.length, "plane.length"))
 
     @property
     def bounds(self) -> Bounds:
@@ -261,10 +357,9 @@ class Robot:
 
     def __post_init__(self) -> None:
         _set(self, "start", _reals(self.start, "robot.start", 2))
-        _set(self, "course", _real(self.course, "robot.course"))
+        _set(self, "course", _ranged(self.course, "robot.course"))
         fp = _reals(self.footprint, "robot.footprint", 2)
-        if not all(v > 0 for v in fp):
-            raise ScenarioError("both sides must be > 0", key="robot.footprint", value=list(fp))
+        _ranged_each(fp, "robot.footprint")
         _set(self, "footprint", fp)
 
     @property
@@ -291,8 +386,7 @@ class Goal:
     def __post_init__(self) -> None:
         _set(self, "center", _reals(self.center, "goal.center", 2))
         size = _reals(self.size, "goal.size", 2)
-        if not all(v > 0 for v in size):
-            raise ScenarioError("both sizes must be > 0", key="goal.size", value=list(size))
+        _ranged_each(size, "goal.size")
         _set(self, "size", size)
 
     @property
@@ -348,10 +442,9 @@ class ObstacleGroup:
         if count < 0:
             raise ScenarioError("must be >= 0", key="obstacles.count", value=self.count)
         _set(self, "count", count)
-        _set(self, "radius", _positive(self.radius, "obstacles.radius"))
+        _set(self, "radius", _ranged(self.radius, "obstacles.radius"))
         speeds = _reals(self.speeds, "obstacles.speeds")
-        if not all(s > 0 for s in speeds):
-            raise ScenarioError("every speed must be > 0", key="obstacles.speeds", value=speeds)
+        _ranged_each(speeds, "obstacles.speeds")
         _set(self, "speeds", speeds)
         _set(self, "name", _string(self.name, "obstacles.name"))
 
@@ -381,18 +474,11 @@ class Spawn:
     start_free_time: float = 0.0
 
     def __post_init__(self) -> None:
-        clearance = _real(self.clearance, "spawn.clearance")
-        if clearance < 0:
-            raise ScenarioError("must be >= 0", key="spawn.clearance", value=self.clearance)
-        _set(self, "clearance", clearance)
+        _set(self, "clearance", _ranged(self.clearance, "spawn.clearance"))
         seed = _integer(self.seed, "spawn.seed")
-        if seed < 0:
-            raise ScenarioError("must be >= 0", key="spawn.seed", value=self.seed)
+        _ranged(seed, "spawn.seed")
         _set(self, "seed", seed)
-        free = _real(self.start_free_time, "spawn.start_free_time")
-        if free < 0:
-            raise ScenarioError("must be >= 0 s", key="spawn.start_free_time", value=free)
-        _set(self, "start_free_time", free)
+        _set(self, "start_free_time", _ranged(self.start_free_time, "spawn.start_free_time"))
 
 
 @dataclass(frozen=True)
@@ -412,7 +498,7 @@ class Perception:
     measure: str = "surface"
 
     def __post_init__(self) -> None:
-        _set(self, "range", _positive(self.range, "perception.range", finite=False))
+        _set(self, "range", _ranged(self.range, "perception.range"))
         measure = _string(self.measure, "perception.measure")
         if measure not in PERCEPTION_MEASURES:
             raise ScenarioError(
@@ -437,8 +523,8 @@ class Run:
     frame_rate: float
 
     def __post_init__(self) -> None:
-        _set(self, "timeout", _positive(self.timeout, "run.timeout"))
-        _set(self, "frame_rate", _positive(self.frame_rate, "run.frame_rate"))
+        _set(self, "timeout", _ranged(self.timeout, "run.timeout"))
+        _set(self, "frame_rate", _ranged(self.frame_rate, "run.frame_rate"))
         frames = self.timeout * self.frame_rate
         if frames > MAX_FRAMES:
             raise ScenarioError(
@@ -525,6 +611,14 @@ class Scenario:
         _set(self, "obstacles", groups)
         _set(self, "name", _string(self.name, "name"))
         _set(self, "description", _string(self.description, "description"))
+        if len(self.description) > MAX_DESCRIPTION:
+            raise ScenarioError(
+                f"is {len(self.description):,} characters, more than the {MAX_DESCRIPTION:,} "
+                "a description may have",
+                key="description",
+                value=self.description[:40] + "...",
+            )
+        _check_name(self.name, self.source)
         try:
             self._check_layout()
         except ScenarioError as err:
@@ -634,9 +728,11 @@ class Scenario:
     def spawn_admissible(self, points: ArrayLike, radius: float) -> np.ndarray:
         """Which candidate centres are admissible spawn positions for one obstacle.
 
-        A centre is admissible when the disk lies inside the plane and its
+        A centre is admissible when the disk lies inside the plane, its
         surface is at least ``spawn.clearance`` from the start point and from
-        the goal box.  Overlap with other obstacles is not checked here.
+        the goal box, and it does not touch the robot's footprint at its start
+        pose (which a clearance below the footprint's circumscribed radius
+        would allow).  Overlap with other obstacles is not checked here.
 
         Parameters
         ----------
@@ -656,7 +752,17 @@ class Scenario:
         inside = (p[:, 0] >= r) & (p[:, 0] <= w - r) & (p[:, 1] >= r) & (p[:, 1] <= length - r)
         off_start = np.hypot(p[:, 0] - self.robot.start[0], p[:, 1] - self.robot.start[1]) >= keep
         off_goal = self.goal.distance(p) >= keep
-        return inside & off_start & off_goal
+        ok = inside & off_start & off_goal
+        if self.spawn.clearance < circumscribed_radius(self.robot.half_extents) and ok.any():
+            # A clearance below the footprint's circumscribed radius would let a disk
+            # spawn on the robot itself: whatever the clearance, none overlaps it at t = 0.
+            idx = np.flatnonzero(ok)
+            sx, sy = self.robot.start
+            d = footprint_disk_distance(
+                sx, sy, self.robot.course, self.robot.half_extents, p[idx], np.full(idx.size, r)
+            )
+            ok[idx] = d > 0.0
+        return ok
 
     # ----------------------------------------------------------------------- dict / TOML
 
@@ -789,7 +895,9 @@ def load_scenario(path_or_name: str | os.PathLike[str]) -> Scenario:
     Raises
     ------
     ScenarioError
-        Unknown packaged name, invalid TOML or an invalid scenario, naming the file.
+        Unknown packaged name, a path that is not a regular file (a folder, a
+        named pipe, a device), a file over 1 MB, invalid TOML, nesting deeper
+        than any scenario, or an invalid scenario, naming the file.
     FileNotFoundError
         A path that does not exist.
     """
@@ -809,12 +917,16 @@ def load_scenario(path_or_name: str | os.PathLike[str]) -> Scenario:
                 "give a path ending in .toml to load a file"
             )
         entry = packaged[text]
-        source, stem, raw = f"scenario {text!r} ({entry.name})", text, entry.read_bytes()
+        source, stem = f"scenario {text!r} ({entry.name})", text
+        try:
+            data = parse_toml(entry.read_bytes().decode("utf-8"), source)
+        except TomlFileError as err:
+            raise ScenarioError(err.reason, source=source) from None
     else:
         path = Path(text)
-        source, stem, raw = str(path), path.stem, path.read_bytes()
-    try:
-        data = tomllib.loads(raw.decode("utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
-        raise ScenarioError(f"not valid TOML: {err}", source=source) from None
+        source, stem = str(path), path.stem
+        try:
+            data = read_toml(path, "scenario file")
+        except TomlFileError as err:
+            raise ScenarioError(err.reason, source=source) from None
     return Scenario.from_dict(data, name=stem, source=source)
