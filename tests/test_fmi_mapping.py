@@ -358,7 +358,7 @@ BAD_V2 = {
     ),
     "negative wheelbase": (
         V2 + '[plant]\nkinematics = "front_steer"\nwheelbase = -0.6\n',
-        r"\[plant.wheelbase\] must be > 0 m, got -0.6",
+        r"\[plant.wheelbase\] must be a number in \(0, 100\] m .*, got -0.6",
     ),
     "rear axle beyond the wheelbase": (
         V2 + CAR + "rear_axle = 0.7\n",

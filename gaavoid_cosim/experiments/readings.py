@@ -55,11 +55,12 @@ from __future__ import annotations
 import hashlib
 import math
 import os
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
+
+from gaavoid_cosim.core.tomlfile import TomlFileError, read_toml
 
 if TYPE_CHECKING:
     from gaavoid_cosim.controllers.stack import StackConfig
@@ -654,12 +655,12 @@ def _unknown(key: str, known: Mapping[str, Any] | list[str], what: str) -> str:
 def _read_file(path: Path, depth: int) -> dict[str, Any]:
     if depth > 8:
         raise ReadingError(f"reading file {path}: 'base' files nest too deeply")
-    if not path.is_file():
-        raise ReadingError(f"reading file {path} does not exist")
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ReadingError(f"reading file {path}: not valid TOML: {exc}") from None
+        data = read_toml(path, "reading file")
+    except FileNotFoundError:
+        raise ReadingError(f"reading file {path} does not exist") from None
+    except TomlFileError as exc:
+        raise ReadingError(f"reading file {exc}") from None
     for key in data:
         if key not in ("name", "description", "base", "options"):
             raise ReadingError(

@@ -59,7 +59,6 @@ import os
 import socket
 import sys
 import time
-import tomllib
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -68,6 +67,7 @@ from typing import Any, TypeGuard
 import numpy as np
 
 from gaavoid_cosim.core.packaged import packaged_tomls
+from gaavoid_cosim.core.tomlfile import TomlFileError, parse_toml, read_toml
 from gaavoid_cosim.experiments.config import RunConfig
 from gaavoid_cosim.experiments.executor import (
     Executor,
@@ -697,13 +697,11 @@ def load_sweep(
         source, raw, root = f"sweep {text!r}", packaged[text].read_bytes(), None
     else:
         path = Path(text)
-        if not path.is_file():
-            raise FileNotFoundError(f"grid file {path} does not exist")
-        source, raw, root = str(path), path.read_bytes(), path.resolve().parent
+        source, root = str(path), path.resolve().parent
     try:
-        data = tomllib.loads(raw.decode("utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise GridFileError(f"{source}: not valid TOML: {exc}") from None
+        data = read_toml(path, "grid file") if is_path else parse_toml(raw.decode(), source)
+    except TomlFileError as exc:
+        raise GridFileError(str(exc)) from None
     if not is_path:
         data.setdefault("sweep", {}).setdefault("name", text)
     spec = SweepSpec.from_dict(data, source=source, root=root)

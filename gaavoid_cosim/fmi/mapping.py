@@ -68,7 +68,6 @@ from __future__ import annotations
 
 import math
 import sys
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -76,12 +75,15 @@ from typing import Any
 
 from gaavoid_cosim.core import contract
 from gaavoid_cosim.core.kinematics import KINEMATIC_CLASSES, Kinematics
+from gaavoid_cosim.core.ranges import Range
+from gaavoid_cosim.core.tomlfile import TomlFileError, read_toml
 from gaavoid_cosim.fmi.expressions import Expression, ExpressionError, parse_expression
 
 __all__ = [
     "Conversion",
     "FanIn",
     "Frame",
+    "MAPPING_RANGES",
     "MAPPING_VERSION",
     "MappingError",
     "PlantMapping",
@@ -125,6 +127,57 @@ UNIT_CONVERSIONS: dict[tuple[str, str], float] = {
     ("N.cm", "N.m"): 1e-2,
     ("kN.m", "N.m"): 1e3,
 }
+
+#: The admissible range of every number of a mapping file, and why (``fmu/README.md``
+#: lists them).  The entries of :data:`MAGNITUDES` bound the absolute value (a scale
+#: or an offset may be negative); ``[parameters]`` values are the FMU's own, in its
+#: units, and only need to be finite.
+MAPPING_RANGES: dict[str, Range] = {
+    "scale": Range(
+        1e-9,
+        1e9,
+        "",
+        "the unit conversions a plant needs span at most 1e6 (km to mm); a larger factor "
+        "is a typo, and would overflow the commands sent to the FMU",
+    ),
+    "offset": Range(
+        0.0, 1e6, "contract units", "a million m, rad or N.m is beyond any plant's offset"
+    ),
+    "fan_in.weights": Range(0.0, 1e6, "", "a share of a command, not an amplifier of it"),
+    "time_constant": Range(
+        0.0, 60.0, "s", "a steering servo slower than a minute steers nothing", lo_open=True
+    ),
+    "frame.rotation": Range(
+        -2 * math.pi,
+        2 * math.pi,
+        "rad",
+        "one turn either way names every rotation; a larger angle is most likely in degrees",
+    ),
+    "frame.offset": Range(
+        0.0,
+        1e7,
+        "m",
+        "a map frame of the whole Earth (UTM northings reach 10,000 km); positions there "
+        "keep a resolution of 1e-9 m",
+    ),
+    "plant.wheelbase": Range(
+        0.0, 100.0, "m", "from a toy to a 100 m vehicle; the robot is 0.8 m long", lo_open=True
+    ),
+    "plant.rear_axle": Range(0.0, 100.0, "m", "and at most the wheelbase"),
+    "plant.steer_max": Range(
+        0.0, math.pi, "rad", "a wheel turned more than half a turn steers backwards", lo_open=True
+    ),
+    "plant.steer_rate_max": Range(
+        0.0,
+        100.0,
+        "rad/s",
+        "a full turn in 63 ms; the reference robot steers at pi/2 rad/s",
+        lo_open=True,
+    ),
+}
+
+#: Keys of :data:`MAPPING_RANGES` that bound the absolute value.
+MAGNITUDES = frozenset({"scale", "offset", "fan_in.weights", "frame.offset"})
 
 _V1_TOP = frozenset(
     {"version", "description", "inputs", "fan_in", "outputs", "start", "parameters"}
@@ -455,17 +508,11 @@ def load_mapping(path: str | Path) -> PlantMapping:
     """
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        data = read_toml(p, "mapping file")
     except FileNotFoundError:
         raise MappingError(f"{p}: no such mapping file") from None
-    except IsADirectoryError:
-        raise MappingError(f"{p}: is a directory, not a mapping file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise MappingError(f"{p}: cannot read the mapping file: {exc}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise MappingError(f"{p}: not valid TOML: {exc}") from None
+    except TomlFileError as exc:
+        raise MappingError(str(exc)) from None
     return PlantMapping.from_dict(data, p)
 
 
@@ -484,11 +531,26 @@ def _number(where: str, key: str, value: Any) -> float:
     return float(value)
 
 
-def _normal(where: str, key: str, value: Any, zero_ok: bool) -> float:
+def _normal(where: str, key: str, value: Any, zero_ok: bool, bound: str | None = None) -> float:
     number = _number(where, key, value)
     why = _normal_problem(number, zero_ok)
     if why is not None:
         raise _fail(where, key, f"{why}, got {value!r}")
+    return number if bound is None else _bounded(where, key, number, bound)
+
+
+def _bounded(where: str, key: str, number: float, bound: str) -> float:
+    """``number`` checked against :data:`MAPPING_RANGES` ``[bound]`` (0 passes a magnitude)."""
+    rng = MAPPING_RANGES[bound]
+    if bound in MAGNITUDES:
+        if number != 0.0 and not rng.contains(abs(number)):
+            raise _fail(
+                where, key, f"must have |value| in {rng.text()} ({rng.why}), got {number!r}"
+            )
+        return number
+    why = rng.problem(number)
+    if why is not None:
+        raise _fail(where, key, why)
     return number
 
 
@@ -503,7 +565,7 @@ def _conversion(where: str, key: str, entry: Mapping[str, Any], contract_unit: s
     if unit is not None:
         unit = _name(where, f"{key}.unit", unit)
     if "scale" in entry:
-        scale = _normal(where, f"{key}.scale", entry["scale"], zero_ok=False)
+        scale = _normal(where, f"{key}.scale", entry["scale"], zero_ok=False, bound="scale")
     elif unit is not None and not contract.unit_matches(contract_unit, unit):
         known_scale = UNIT_CONVERSIONS.get((unit, contract_unit))
         if known_scale is None:
@@ -518,7 +580,9 @@ def _conversion(where: str, key: str, entry: Mapping[str, Any], contract_unit: s
     else:
         scale = 1.0
     offset = (
-        _normal(where, f"{key}.offset", entry["offset"], zero_ok=True) if "offset" in entry else 0.0
+        _normal(where, f"{key}.offset", entry["offset"], zero_ok=True, bound="offset")
+        if "offset" in entry
+        else 0.0
     )
     return Conversion(scale=scale, offset=offset, unit=unit)
 
@@ -575,8 +639,7 @@ def _entry(
         if command != "rate":
             raise _fail(where, f"{key}.time_constant", "is for command = 'rate' only")
         time_constant = _number(where, f"{key}.time_constant", raw["time_constant"])
-        if not time_constant > 0:
-            raise _fail(where, f"{key}.time_constant", f"must be > 0 s, got {time_constant!r}")
+        _bounded(where, f"{key}.time_constant", time_constant, "time_constant")
     unit = RATE_UNIT if command == "rate" else contract_unit
     return Target(
         name,
@@ -611,16 +674,11 @@ def _plant(where: str, data: Mapping[str, Any]) -> Kinematics | None:
             f"must be one of {', '.join(KINEMATIC_CLASSES)}, got {kind!r}",
         )
     values: dict[str, float] = {}
-    for key, unit in _PLANT_UNITS.items():
+    for key in _PLANT_UNITS:
         if key not in table:
             continue
         value = _number(where, f"plant.{key}", table[key])
-        if key == "rear_axle" and value == 0.0:
-            values[key] = value
-            continue
-        if not value > 0 or abs(value) < sys.float_info.min:
-            raise _fail(where, f"plant.{key}", f"must be > 0 {unit}, got {table[key]!r}")
-        values[key] = value
+        values[key] = _bounded(where, f"plant.{key}", value, f"plant.{key}")
     steer_only = {"wheelbase", "rear_axle"}
     if kind != "front_steer":
         extra = sorted(steer_only & set(values))
@@ -662,14 +720,14 @@ def _frame(where: str, data: Mapping[str, Any]) -> Frame:
     if unknown:
         raise _fail(where, "frame", f"unknown keys {unknown} (allowed: {sorted(_FRAME_KEYS)})")
     rotation = (
-        _normal(where, "frame.rotation", table["rotation"], zero_ok=True)
+        _normal(where, "frame.rotation", table["rotation"], zero_ok=True, bound="frame.rotation")
         if "rotation" in table
         else 0.0
     )
     offset = table.get("offset", [0.0, 0.0])
     if not isinstance(offset, list) or len(offset) != 2:
         raise _fail(where, "frame.offset", f"must be [dx, dy] in m, got {offset!r}")
-    dx, dy = (_normal(where, "frame.offset", o, zero_ok=True) for o in offset)
+    dx, dy = (_normal(where, "frame.offset", o, zero_ok=True, bound="frame.offset") for o in offset)
     return Frame(rotation, (dx, dy))
 
 
@@ -736,7 +794,14 @@ def _parse(data: Mapping[str, Any], where: str, source: Path | None) -> PlantMap
         raise _fail(
             where, "version", f"missing; this reader understands versions 1 and {MAPPING_VERSION}"
         )
-    if isinstance(version, bool) or version not in SUPPORTED_VERSIONS:
+    if isinstance(version, bool) or not isinstance(version, int):
+        raise _fail(
+            where,
+            "version",
+            f"must be the integer 1 or {MAPPING_VERSION} (write version = {MAPPING_VERSION}, "
+            f"no decimal point or quotes), got {version!r}",
+        )
+    if version not in SUPPORTED_VERSIONS:
         raise _fail(
             where,
             "version",
@@ -816,7 +881,10 @@ def _parse(data: Mapping[str, Any], where: str, source: Path | None) -> PlantMap
             raise _fail(
                 where, f"{key}.weights", f"must list one number per source, got {weights_raw!r}"
             )
-        weights = tuple(_normal(where, f"{key}.weights", w, zero_ok=True) for w in weights_raw)
+        weights = tuple(
+            _normal(where, f"{key}.weights", w, zero_ok=True, bound="fan_in.weights")
+            for w in weights_raw
+        )
         if not any(weights):
             raise _fail(
                 where,

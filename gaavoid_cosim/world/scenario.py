@@ -81,8 +81,8 @@ from numpy.typing import ArrayLike
 from gaavoid_cosim.core.loop import MAX_FRAMES
 from gaavoid_cosim.core.packaged import packaged_tomls
 from gaavoid_cosim.core.ranges import Range
-from gaavoid_cosim.core.tomlfile import TomlFileError, parse_toml, read_toml
 from gaavoid_cosim.core.signals import Bounds
+from gaavoid_cosim.core.tomlfile import TomlFileError, parse_toml, read_toml
 from gaavoid_cosim.world.geometry import (
     circumscribed_radius,
     footprint_disk_distance,
