@@ -193,6 +193,11 @@ def test_stepping_with_no_decider_runs_the_whole_stack(reference_fmu: Path) -> N
         (lambda sim: sim.step({"tau_front": 1.0}), "unknown plant inputs \\['tau_front'\\]"),
         (lambda sim: sim.step({"tau_fl": math.nan}), "must be finite"),
         (lambda sim: sim.step({"tau_brake": -1.0}), "tau_brake must be >= 0"),
+        (
+            lambda sim: sim.step({"tau_rr": 1e308}),
+            r"plant input tau_rr must be a number in \[-10,000, 10,000\] N.m .*got 1e\+308",
+        ),
+        (lambda sim: sim.step({"delta_cmd": 90.0}), r"delta_cmd .*most likely in degrees"),
         (lambda sim: sim.step(velocity=[1.0]), "finite \\[vx, vy\\]"),
         (lambda sim: sim.step({"tau_fl": 1.0}, velocity=[0, 1]), "not both"),
         (lambda sim: sim.reset(seed=-3), "seed must be an integer >= 0"),

@@ -208,7 +208,7 @@ case(
     slow=False,
 )
 case("archive/no such file", "load", _missing, "refused", r"nowhere.fmu: no such FMU file")
-case("archive/a folder", "load", _folder, "refused", r"folder.fmu: is not a file")
+case("archive/a folder", "load", _folder, "refused", r"folder.fmu: is a folder, not an FMU file")
 for label, name in (
     ("a member escaping the folder (..)", "../../evil.py"),
     ("an absolute member", "/absolute/evil.py"),
@@ -296,13 +296,14 @@ case(
     INVALID + "<fmiModelDescription> has no fmiVersion attribute",
     slow=False,
 )
-for version in ("1.0", "4.0", "", "three"):
+for version in ("1.0", "4.0", "", "three", "3.1", " 3.0 ", "3.0x"):
     case(
         f"xml/fmiVersion {version!r}",
         "load",
         _xml(lambda t, v=version: t.replace('fmiVersion="3.0"', f'fmiVersion="{v}"', 1)),
         "refused",
-        rf"FMI {re.escape(version)} is not supported \(FMI 2.0 and 3.0 are\)",
+        rf"fmiVersion={re.escape(repr(version))} is not a version this reader knows: it reads "
+        r"FMI 2.0 and 3.0" + (r".*without the spaces" if version == " 3.0 " else ""),
     )
 _LAUGHS = (
     '<?xml version="1.0"?><!DOCTYPE l [<!ENTITY a "aaaaaaaaaa">'

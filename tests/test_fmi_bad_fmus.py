@@ -307,7 +307,11 @@ CASES: dict[str, Case] = {
         edit=lambda n, d: None if n.startswith("binaries/") else d,
     ),
     "FMI 1.0": Case(
-        "raw", r"FMI 1.0 is not supported \(FMI 2.0 and 3.0 are\)", "read", PlantLoadError, raw=b""
+        "raw",
+        r"fmiVersion='1.0' is not a version this reader knows: it reads FMI 2.0 and 3.0",
+        "read",
+        PlantLoadError,
+        raw=b"",
     ),
     "no Co-Simulation interface": Case(
         "reference",

@@ -7,6 +7,10 @@ these names.
 
 from __future__ import annotations
 
+import math
+
+from gaavoid_cosim.core.ranges import Range
+
 #: Contract version implemented by this module.
 CONTRACT_VERSION = 1
 
@@ -39,6 +43,32 @@ START: dict[str, str] = {
     "x0": "m",
     "y0": "m",
     "course0": "rad",
+}
+
+_TORQUE = Range(
+    -10_000.0,
+    10_000.0,
+    "N.m",
+    "10 kN.m on one wheel is beyond any ground robot's drive; far larger values overflow "
+    "the plant's integrator",
+)
+
+#: Range of each input the co-simulation hands a plant, checked before every step so
+#: that an absurd command is refused naming the input (never an integrator's failure).
+INPUT_RANGES: dict[str, Range] = {
+    "tau_fl": _TORQUE,
+    "tau_fr": _TORQUE,
+    "tau_rl": _TORQUE,
+    "tau_rr": _TORQUE,
+    "tau_brake": Range(
+        0.0, 10_000.0, "N.m", "a brake only resists the motion, and 10 kN.m stops any robot"
+    ),
+    "delta_cmd": Range(
+        -2 * math.pi,
+        2 * math.pi,
+        "rad",
+        "one turn either way names every steering angle; a larger one is most likely in degrees",
+    ),
 }
 
 #: FMU variables tried, in order, for a start value the mapping does not route.

@@ -468,6 +468,10 @@ def _contract_inputs(inputs: Mapping[str, float]) -> dict[str, float]:
         raise ValueError(f"plant inputs must be finite, got {bad}")
     if values["tau_brake"] < 0:
         raise ValueError(f"tau_brake must be >= 0 N.m, got {values['tau_brake']!r}")
+    for name, value in values.items():
+        why = contract.INPUT_RANGES[name].problem(value)
+        if why is not None:
+            raise ValueError(f"plant input {name} {why}")
     return values
 
 

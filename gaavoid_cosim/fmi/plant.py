@@ -43,6 +43,7 @@ from __future__ import annotations
 import atexit
 import math
 import os
+import re
 import shutil
 import sys
 import tempfile
@@ -58,6 +59,7 @@ import numpy as np
 
 from gaavoid_cosim.core import contract
 from gaavoid_cosim.core.loop import PlantFault
+from gaavoid_cosim.core.tomlfile import file_kind
 from gaavoid_cosim.fmi.adapters import MappingAdapter
 from gaavoid_cosim.fmi.calls import FrameCalls
 from gaavoid_cosim.fmi.mapping import Conversion, PlantMapping, load_mapping, sidecar_path
@@ -243,10 +245,30 @@ def _check_description_text(path: Path, data: bytes) -> None:
             f"{path}: invalid modelDescription.xml: <fmiModelDescription> has no fmiVersion "
             "attribute"
         )
-    if version != "2.0" and not version.startswith("3."):
-        raise PlantLoadError(
-            f"{path}: FMI {_short(version, 40)} is not supported (FMI 2.0 and 3.0 are)"
-        )
+    why = fmi_version_problem(version)
+    if why is not None:
+        raise PlantLoadError(f"{path}: invalid modelDescription.xml: {why}")
+
+
+#: The ``fmiVersion`` values read: FMI 2.0, and FMI 3.0 with its patch releases.
+_FMI_VERSION = re.compile(r"2\.0|3\.0(\.\d{1,3})?")
+
+
+def fmi_version_problem(version: str) -> str | None:
+    """Why an ``fmiVersion`` attribute is not one this project reads, or None.
+
+    Exactly ``"2.0"``, ``"3.0"`` or ``"3.0.N"`` (a patch release) is read; any
+    other value, spaces included, is refused naming it as written.
+    """
+    if _FMI_VERSION.fullmatch(version):
+        return None
+    hint = ""
+    if version.strip() != version and _FMI_VERSION.fullmatch(version.strip()):
+        hint = f' (write fmiVersion="{version.strip()}", without the spaces)'
+    return (
+        f"fmiVersion={_short(repr(version), 40)} is not a version this reader knows: it reads "
+        f'FMI 2.0 and 3.0, written exactly "2.0" or "3.0"{hint}'
+    )
 
 
 def read_model_description(path: str | Path):
@@ -273,7 +295,7 @@ def read_model_description(path: str | Path):
     if not path.exists():
         raise PlantLoadError(f"{path}: no such FMU file")
     if not path.is_file():
-        raise PlantLoadError(f"{path}: is not a file")
+        raise PlantLoadError(f"{path}: is {file_kind(path.stat().st_mode)}, not an FMU file")
     if not zipfile.is_zipfile(path):
         raise PlantLoadError(f"{path}: is not an FMU (not a zip archive)")
     members = {info.filename: info for info in _archive_members(path)}
@@ -316,8 +338,9 @@ def read_model_description(path: str | Path):
                 # fmpy stumbled over a reference it could not resolve
                 detail = f"inconsistent content ({type(exc).__name__}: {detail})"
         raise PlantLoadError(f"{path}: invalid modelDescription.xml: {detail}") from exc
-    if md.fmiVersion not in ("2.0",) and not str(md.fmiVersion).startswith("3."):
-        raise PlantLoadError(f"{path}: FMI {md.fmiVersion} is not supported (FMI 2.0 and 3.0 are)")
+    why = fmi_version_problem(str(md.fmiVersion))
+    if why is not None:
+        raise PlantLoadError(f"{path}: invalid modelDescription.xml: {why}")
     return md
 
 
@@ -357,6 +380,11 @@ def check_platform(path: Path, md: Any, kind: str) -> None:
     wanted = binary_path(md, kind)
     with zipfile.ZipFile(path) as zf:
         names = zf.namelist()
+    if wanted not in names and any(n.startswith(wanted + "/") for n in names):
+        raise PlantLoadError(
+            f"{path}: {wanted} is a folder in the archive, not the shared library this "
+            "platform needs; the FMU was packed wrongly (put the library file at that path)"
+        )
     if wanted not in names:
         have = sorted(
             {n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2}
@@ -945,6 +973,9 @@ def _scalar_sensitivity(av: float, bv: float, h: float, scale: float) -> float |
 
 #: The contract inputs in order, as a dict's keys compare (a full set of inputs).
 _INPUT_NAMES = list(contract.INPUTS)
+#: Bounds of the inputs in contract order (:data:`~gaavoid_cosim.core.contract.INPUT_RANGES`).
+_INPUT_LO = tuple(contract.INPUT_RANGES[n].lo for n in _INPUT_NAMES)
+_INPUT_HI = tuple(contract.INPUT_RANGES[n].hi for n in _INPUT_NAMES)
 
 
 class _HeldInputs:
@@ -1548,6 +1579,12 @@ class Plant:
                 raise PlantStepError(
                     f"{self.path}: input {name} is {value} at t = {self._time:g} s"
                 )
+            why = contract.INPUT_RANGES[name].problem(value, got=False)
+            if why is not None:
+                raise PlantStepError(
+                    f"{self.path}: input {name} = {value:g} at t = {self._time:g} s refused "
+                    f"before the step: it {why}; the controller or the command line sent it"
+                )
             held[index] = value
         self._call("set inputs", self._write_inputs)
 
@@ -1623,8 +1660,9 @@ class Plant:
             raise PlantStepError(f"{self.path}: communication step must be > 0 s, got {h}")
         self._step_h = h
         values = list(map(float, inputs.values()))
-        if not all(map(math.isfinite, values)):
-            self.set_inputs(inputs)  # names the bad input
+        for v, lo, hi in zip(values, _INPUT_LO, _INPUT_HI, strict=True):
+            if not lo <= v <= hi:  # NaN fails too
+                self.set_inputs(inputs)  # names the bad input
         held = self._held
         held[:] = values
         calls = self._calls
