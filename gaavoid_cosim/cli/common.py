@@ -12,7 +12,11 @@ argparse lets the error through instead of turning it into a usage error.
 from __future__ import annotations
 
 import argparse
+import errno
+import hashlib
+import importlib
 import math
+import re
 import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -36,9 +40,12 @@ __all__ = [
     "slug",
     "choice",
     "float_list",
+    "folder",
     "int_list",
     "integer",
+    "join_negative_values",
     "number",
+    "ranged",
     "weights",
 ]
 
@@ -129,6 +136,83 @@ def number(
         return value
 
     return parse
+
+
+def ranged(parse: Callable[[str], Any], flag: str, table: str, key: str) -> Callable[[str], Any]:
+    """``parse``, then the value checked against a configuration class's range table.
+
+    Parameters
+    ----------
+    parse : callable
+        The flag's value type (:func:`integer`, :func:`number`), which refuses
+        what is not a number.
+    flag : str
+        The flag, for the message.
+    table : str
+        ``"module:NAME"`` of a dict of :class:`~gaavoid_cosim.core.ranges.Range`
+        (imported when a value is parsed, so that ``--help`` stays fast).
+    key : str
+        The entry of that table.
+    """
+
+    def check(text: str) -> Any:
+        value = parse(text)
+        module, name = table.split(":")
+        rng = getattr(importlib.import_module(module), name)[key]
+        why = rng.problem(value, got=False)
+        if why is not None:
+            raise UserError(f"{flag} {why}, got {text!r}")
+        return value
+
+    return check
+
+
+def folder(flag: str) -> Callable[[str], str]:
+    """A type that reads a folder path: not empty, no NUL character."""
+
+    def parse(text: str) -> str:
+        if not text.strip() or "\0" in text:
+            raise UserError(
+                f"{flag} must name a folder, got {text!r}; leave {flag} out for the default"
+            )
+        return text
+
+    return parse
+
+
+def join_negative_values(parser: argparse.ArgumentParser, argv: Sequence[str]) -> list[str]:
+    """``["--weights", "-1,1,1"]`` as ``["--weights=-1,1,1"]`` for options taking one value.
+
+    argparse reads a value that starts with ``-`` and is not a plain number
+    (``-1,1,1``, ``-1e-3,2``) as another option and reports "expected one
+    argument"; joined to its option, the value reaches the option's own
+    check, which names what is wrong with it.
+    """
+    takes_value: set[str] = set()
+    todo = [parser]
+    while todo:
+        p = todo.pop()
+        for action in p._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                todo.extend(action.choices.values())
+            elif action.option_strings and action.nargs is None:
+                takes_value.update(action.option_strings)
+    out: list[str] = []
+    items = list(argv)
+    i = 0
+    while i < len(items):
+        token = items[i]
+        if (
+            token in takes_value
+            and i + 1 < len(items)
+            and re.match(r"-[\d.]", items[i + 1]) is not None
+        ):
+            out.append(f"{token}={items[i + 1]}")
+            i += 2
+            continue
+        out.append(token)
+        i += 1
+    return out
 
 
 def choice(flag: str, choices: Sequence[str]) -> Callable[[str], str]:
@@ -265,6 +349,10 @@ def first_seed_range(first: int | None, count: int, flag: str = "--seeds") -> ra
 # ------------------------------------------------------------------ isolation, limits, outputs
 
 
+#: Where the time limits' ranges are (``RunLimits``).
+_LIMITS = "gaavoid_cosim.experiments.limits:LIMIT_RANGES"
+
+
 def add_limit_options(parser: argparse.ArgumentParser) -> None:
     """``--isolate``, ``--step-timeout`` and ``--wall-limit`` (see :func:`limits_from`)."""
     group = parser.add_argument_group("isolation and limits")
@@ -279,14 +367,24 @@ def add_limit_options(parser: argparse.ArgumentParser) -> None:
     )
     group.add_argument(
         "--step-timeout",
-        type=number("--step-timeout", minimum=0, strict=True, unit="s"),
+        type=ranged(
+            number("--step-timeout", minimum=0, strict=True, unit="s"),
+            "--step-timeout",
+            _LIMITS,
+            "step_timeout",
+        ),
         default=None,
         metavar="S",
         help="seconds one step of an isolated plant may take before it is stopped (default: 10)",
     )
     group.add_argument(
         "--wall-limit",
-        type=number("--wall-limit", minimum=0, strict=True, unit="s"),
+        type=ranged(
+            number("--wall-limit", minimum=0, strict=True, unit="s"),
+            "--wall-limit",
+            _LIMITS,
+            "wall_limit",
+        ),
         default=None,
         metavar="S",
         help="wall-clock seconds one run may take (default: 60 + 10 per simulated second)",
@@ -305,9 +403,20 @@ def limits_from(args: argparse.Namespace) -> Any:
     return RunLimits(**options)
 
 
+#: Longest folder-name part :func:`slug` makes, characters (file names stop at 255).
+SLUG_MAX = 80
+
+
 def slug(text: str) -> str:
-    """``text`` as a safe file-name part (letters, digits, ``.``, ``_``, ``-``)."""
+    """``text`` as a safe file-name part (letters, digits, ``.``, ``_``, ``-``).
+
+    A part longer than :data:`SLUG_MAX` characters is cut to its first 71 and
+    a short hash of the whole text, so that two long names stay apart.
+    """
     out = "".join(c if c.isalnum() or c in "._-" else "-" for c in text).strip("-.")
+    if len(out) > SLUG_MAX:
+        digest = hashlib.sha256(text.encode("utf-8", "surrogatepass")).hexdigest()[:8]
+        out = f"{out[: SLUG_MAX - 9].rstrip('-.')}-{digest}"
     return out or "run"
 
 
@@ -353,6 +462,13 @@ def prepare_out(
         with tempfile.TemporaryFile(dir=out):
             pass
     except OSError as exc:
+        if exc.errno == errno.ENAMETOOLONG:
+            longest = max(out.parts, key=len)
+            raise UserError(
+                f"{flag}: cannot make {out}: its part {longest[:40]!r}... is {len(longest)} "
+                "characters, longer than the file system allows (255 bytes a name); give a "
+                f"shorter {flag}"
+            ) from None
         raise UserError(f"{flag}: cannot write to {out}: {exc.strerror or exc}") from None
     for old in earlier:
         try:

@@ -34,13 +34,20 @@ from gaavoid_cosim.cli.common import (
     add_interface_option,
     add_limit_options,
     choice,
+    folder,
     integer,
+    join_negative_values,
     limits_from,
     number,
     prepare_out,
+    ranged,
     slug,
     weights,
 )
+
+#: Where the ranges of the flags below are: a run's numbers and the plant's inputs.
+_RUN = "gaavoid_cosim.experiments.config:RUN_RANGES"
+_INPUTS = "gaavoid_cosim.core.contract:INPUT_RANGES"
 
 #: Help of ``--reading`` (``run`` and ``sweep``).
 READING_HELP = (
@@ -61,32 +68,52 @@ def _user_errors() -> tuple[type[BaseException], ...]:
 
 def scenario_of(arg: str):
     """The scenario ``--scenario`` names; an error names the flag."""
+    from gaavoid_cosim.core.tomlfile import regular_file_problem
     from gaavoid_cosim.experiments.runner import resolve_scenario
 
     text = str(arg)
     if text.endswith(".toml") or "/" in text:
-        path = Path(text)
-        if not path.is_file():
-            raise UserError(f"--scenario: scenario file {path} does not exist")
+        why = regular_file_problem(text)
+        if why is not None:
+            raise UserError(f"--scenario: scenario file {text} {why}")
     return resolve_scenario(text)
 
 
-def check_duration(scenario, duration: float | None) -> None:
-    """Refuse a ``--duration`` that makes an absurd number of frames, before anything runs."""
+def check_duration(scenario, duration: float | None) -> int:
+    """Refuse a ``--duration`` that makes an absurd number of frames; the run's frame count."""
     from gaavoid_cosim.core.loop import RunLimitError
     from gaavoid_cosim.experiments.cosim import run_frames
 
     try:
-        run_frames(scenario, duration)
+        _, frames = run_frames(scenario, duration)
     except RunLimitError as exc:
         flag = "--duration" if duration is not None else "--scenario (its run.timeout)"
         raise UserError(f"{flag}: {exc}") from None
+    return frames
+
+
+def check_period(period: int, frames: int, scenario, duration: float | None) -> None:
+    """Refuse a ``--period`` longer than the run allows (:func:`period_limit`), before it runs."""
+    from gaavoid_cosim.experiments.config import PAPER_PERIOD_MAX, period_limit
+
+    most = period_limit(frames)
+    if period > most:
+        limit = "--duration" if duration is not None else "the scenario's run.timeout"
+        raise UserError(
+            f"--period {period:,} is longer than the run: the reference filter averages the "
+            f"last M planner outputs and keeps them, and this run has {frames:,} frames "
+            f"({limit} at {scenario.run.frame_rate:g} Hz); give --period in [1, {most:,}] "
+            f"(the run's frames, or {PAPER_PERIOD_MAX}, the paper's longest M, if more)"
+        )
 
 
 def map_path(arg: str | None) -> str | None:
     """The mapping file ``--map`` names (checked to exist), or None."""
-    if arg is not None and not Path(arg).is_file():
-        raise UserError(f"--map: mapping file {arg} does not exist")
+    from gaavoid_cosim.core.tomlfile import regular_file_problem
+
+    why = None if arg is None else regular_file_problem(arg)
+    if why is not None:
+        raise UserError(f"--map: mapping file {arg} {why}")
     return arg
 
 
@@ -301,7 +328,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise UserError(f"--planner: {exc}") from None
     modes = ["fixed", "adaptive"] if args.pid == "both" else [args.pid]
     scenario = scenario_of(args.scenario)
-    check_duration(scenario, args.duration)
+    check_period(args.period, check_duration(scenario, args.duration), scenario, args.duration)
     limits = limits_from(args)
     mapping = map_path(args.map)  # before the build and the compilation below
     # The first run after installing builds the FMU and compiles the controllers
@@ -435,36 +462,49 @@ def build_parser(
     p.add_argument("--plant", default=None, help=plant_help)
     p.add_argument("--map", default=None, help=map_help)
     p.add_argument("--scenario", default="paper", help="scenario name or TOML file")
-    p.add_argument("--seed", type=integer("--seed", 0), default=0, help="seed of the obstacles")
+    p.add_argument(
+        "--seed",
+        type=ranged(integer("--seed", 0), "--seed", _RUN, "seed"),
+        default=0,
+        help="seed of the obstacles",
+    )
     p.add_argument(
         "--duration",
-        type=number("--duration", minimum=0, strict=True, unit="s"),
+        type=ranged(
+            number("--duration", minimum=0, strict=True, unit="s"), "--duration", _RUN, "duration"
+        ),
         default=20.0,
         help="simulated time, s",
     )
     p.add_argument(
-        "--torque", type=number("--torque"), default=0.5, help="drive torque per wheel, N.m"
+        "--torque",
+        type=ranged(number("--torque"), "--torque", _INPUTS, "tau_fl"),
+        default=0.5,
+        help="drive torque per wheel, N.m",
     )
     p.add_argument(
         "--delta",
-        type=number("--delta"),
+        type=ranged(number("--delta"), "--delta", _INPUTS, "delta_cmd"),
         default=math.pi / 2,
         help="steering command, rad (default: pi/2)",
     )
     p.add_argument(
         "--brake",
-        type=number("--brake", minimum=0, unit="N.m"),
+        type=ranged(number("--brake", minimum=0, unit="N.m"), "--brake", _INPUTS, "tau_brake"),
         default=0.0,
         help="brake torque per wheel, N.m",
     )
     p.add_argument(
         "--brake-after",
-        type=number("--brake-after", minimum=0, unit="s"),
+        type=ranged(
+            number("--brake-after", minimum=0, unit="s"), "--brake-after", _RUN, "brake_after"
+        ),
         default=None,
         help="time to start braking, s (default: never)",
     )
     p.add_argument(
         "--out",
+        type=folder("--out"),
         default=None,
         help="output folder (default: runs/simulate-SCENARIO-seedN); it must not hold "
         "another run's log unless --overwrite",
@@ -477,11 +517,14 @@ def build_parser(
     p = add_command(sub, "run", help="the paper's controllers on a scenario")
     p.add_argument("--scenario", default="paper", help="scenario name or TOML file")
     p.add_argument(
-        "--seed", type=integer("--seed", 0), default=0, help="seed of the obstacles and the GA"
+        "--seed",
+        type=ranged(integer("--seed", 0), "--seed", _RUN, "seed"),
+        default=0,
+        help="seed of the obstacles and the GA",
     )
     p.add_argument(
         "--period",
-        type=integer("--period", 1),
+        type=ranged(integer("--period", 1), "--period", _RUN, "period"),
         default=10,
         help="reference filter period M, frames",
     )
@@ -510,12 +553,15 @@ def build_parser(
     p.add_argument("--map", default=None, help=map_help)
     p.add_argument(
         "--duration",
-        type=number("--duration", minimum=0, strict=True, unit="s"),
+        type=ranged(
+            number("--duration", minimum=0, strict=True, unit="s"), "--duration", _RUN, "duration"
+        ),
         default=None,
         help="time limit, s (default: the scenario's timeout)",
     )
     p.add_argument(
         "--out",
+        type=folder("--out"),
         default=None,
         help="output folder (default: runs/SCENARIO-seedN); it must not hold another run's "
         "outputs unless --overwrite",
@@ -537,11 +583,20 @@ def build_parser(
     return parser
 
 
+def _warning_line(message, category, filename, lineno, line=None) -> str:
+    """A warning as one line ``gaavoid: warning: ...`` (no Python file, line or source)."""
+    return f"gaavoid: warning: {message}\n"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``gaavoid`` console script; returns the exit code."""
+    import warnings
+
+    warnings.formatwarning = _warning_line
     try:
         parser = build_parser(argv)
-        args = parser.parse_args(argv)
+        line = sys.argv[1:] if argv is None else argv
+        args = parser.parse_args(join_negative_values(parser, line))
         return args.func(args)
     except _user_errors() as exc:
         print(f"gaavoid: error: {exc}", file=sys.stderr)

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gaavoid_cosim.controllers import kernels as K
+from gaavoid_cosim.core.loop import MAX_FRAMES
 
 __all__ = ["ReferenceConfig", "ReferenceFilter", "reference_weights"]
 
@@ -55,8 +56,9 @@ class ReferenceConfig:
     Parameters
     ----------
     period : int
-        ``M``, the number of planner outputs (frames) averaged; a positive
-        integer.  The paper uses 5, 10, 15, 30 and 50.
+        ``M``, the number of planner outputs (frames) averaged; an integer
+        in [1, 1,000,000] (the most frames a run may have).  The paper uses
+        5, 10, 15, 30 and 50.
     """
 
     period: int = 10
@@ -65,6 +67,11 @@ class ReferenceConfig:
         p = self.period
         if isinstance(p, bool) or not isinstance(p, numbers.Integral) or p < 1:
             raise ValueError(f"ReferenceConfig.period must be a positive integer, got {p!r}")
+        if p > MAX_FRAMES:
+            raise ValueError(
+                f"ReferenceConfig.period must be at most {MAX_FRAMES:,} frames (the most a run "
+                f"may have; the filter keeps its last M outputs), got {p!r}"
+            )
 
 
 class ReferenceFilter:

@@ -38,6 +38,7 @@ if TYPE_CHECKING:
 __all__ = [
     "ENTRY_POINT_GROUP",
     "PlannerFactory",
+    "PlannerFactoryError",
     "UnknownPlannerError",
     "check_name",
     "is_ga_mode",
@@ -53,6 +54,10 @@ PlannerFactory = Callable[["StackConfig"], "Planner"]
 
 class UnknownPlannerError(ValueError):
     """A planner name that is not registered; the message lists the known ones."""
+
+
+class PlannerFactoryError(ValueError):
+    """A planner factory that cannot be called with a StackConfig or returns no planner."""
 
 
 def _orca(stack: StackConfig) -> Planner:
@@ -208,4 +213,30 @@ def make_registered(name: str, stack: StackConfig) -> Planner:
     check_name(name)
     if is_ga_mode(name):
         raise ValueError(f"{name!r} is a GA mode, built by the stack itself")
-    return _FACTORIES[name](stack)
+    factory = _FACTORIES[name]
+    what = getattr(factory, "__qualname__", None) or repr(factory)
+    try:
+        planner = factory(stack)
+    except TypeError as exc:
+        # A callable that does not take one StackConfig (an import path naming the
+        # wrong function, e.g. os:system) fails here; its own faults keep their type.
+        if exc.__traceback__ is not None and exc.__traceback__.tb_next is None:
+            raise PlannerFactoryError(
+                f"planner {name!r}: its factory {what} cannot be called as "
+                f"factory(stack_config) ({exc}); a planner factory takes the run's StackConfig "
+                "and returns a planner with reset(seed) and step(t, inputs)"
+            ) from None
+        raise
+    missing = [m for m in ("reset", "step") if not callable(getattr(planner, m, None))]
+    if missing:
+        raise PlannerFactoryError(
+            f"planner {name!r}: its factory {what} returned {_short(planner)}, which has no "
+            f"{' and no '.join(m + '()' for m in missing)}; a planner factory returns a "
+            "planner with reset(seed) and step(t, inputs)"
+        )
+    return planner
+
+
+def _short(value: object) -> str:
+    text = repr(value)
+    return f"{type(value).__name__} {text if len(text) <= 60 else text[:57] + '...'}"

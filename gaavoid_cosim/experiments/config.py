@@ -4,7 +4,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
+
+from gaavoid_cosim.core.loop import MAX_FRAMES
+from gaavoid_cosim.core.ranges import Range
 
 if TYPE_CHECKING:
     from gaavoid_cosim.experiments.readings import Reading
@@ -18,6 +21,75 @@ PID_MODES = ("fixed", "adaptive", "projected")
 #: Model Exchange), ``"me"`` (Model Exchange, the project's reference) or ``"cs"``
 #: (CoSimulation).
 INTERFACES = ("auto", "me", "cs")
+
+
+#: The admissible range of every number of a :class:`RunConfig`, and why (the command
+#: line's flags use the same; ``README.md`` lists them).
+RUN_RANGES: dict[str, Range] = {
+    "seed": Range(0, 2**32, "", "seeds are 32-bit, as numpy's", hi_open=True, integer=True),
+    "period": Range(
+        1,
+        MAX_FRAMES,
+        "frames",
+        "the reference filter keeps the last M planner outputs and a run has at most "
+        "1,000,000 frames; each run also checks M against its own frame count",
+        integer=True,
+    ),
+    "weights": Range(0.0, 1.0, "", "each a share of the fitness; the three sum to 1"),
+    "duration": Range(
+        0.0,
+        1e6,
+        "s",
+        "11.6 days of simulated time, and at most 1,000,000 frames at the scenario's rate",
+        lo_open=True,
+    ),
+    "brake_after": Range(
+        0.0, 1e6, "s", "a time within the longest run (open-loop runs of gaavoid simulate)"
+    ),
+    "rtol": Range(
+        1e-12,
+        1e-2,
+        "",
+        "tighter than 1e-12 is below what float64 arithmetic can hold the solver to; looser "
+        "than 1e-2 the plant's error exceeds what the metrics resolve",
+    ),
+    "population": Range(
+        2,
+        10_000,
+        "candidates",
+        "every frame evaluates population x generations candidates; 10,000 already takes "
+        "seconds a frame",
+        integer=True,
+    ),
+    "generations": Range(
+        0,
+        10_000,
+        "",
+        "every frame evaluates population x generations candidates; 10,000 already takes "
+        "seconds a frame",
+        integer=True,
+    ),
+}
+
+
+#: The paper's longest reference period M, frames: every run may use it, however short.
+PAPER_PERIOD_MAX = 50
+
+
+def period_limit(frames: int) -> int:
+    """The longest reference period a run of ``frames`` frames accepts, frames.
+
+    The filter keeps its last M planner outputs, so its memory is bounded by
+    the run's own frame count; any M the paper uses (up to
+    :data:`PAPER_PERIOD_MAX`) is accepted on a shorter run too.
+    """
+    return max(int(frames), PAPER_PERIOD_MAX)
+
+
+def _check(name: str, value: Any) -> None:
+    why = RUN_RANGES[name].problem(value)
+    if why is not None:
+        raise ValueError(f"RunConfig.{name} {why}")
 
 
 def plant_kind(interface: str) -> str:
@@ -47,6 +119,8 @@ def plant_kind(interface: str) -> str:
 class RunConfig:
     """One co-simulation run of the paper's stack, as data (what a sweep varies).
 
+    Every number is checked against :data:`RUN_RANGES` at construction.
+
     Parameters
     ----------
     scenario : str or pathlib.Path
@@ -54,7 +128,8 @@ class RunConfig:
     seed : int
         Seed of the obstacles and of the planner.
     period : int
-        ``M`` of the reference filter (Eq. 12), frames.
+        ``M`` of the reference filter (Eq. 12), frames; at most the run's own
+        frame count (checked when the run starts).
     weights : tuple of float
         ``(alpha, beta, gamma)`` of the fitness (Eq. 5); they must sum to 1.
     pid : {"fixed", "adaptive", "projected"}
@@ -112,8 +187,29 @@ class RunConfig:
             raise ValueError(f"RunConfig.pid must be one of {PID_MODES}, got {self.pid!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"RunConfig.seed must be an integer >= 0, got {self.seed!r}")
-        if self.duration is not None and not self.duration > 0:
-            raise ValueError(f"RunConfig.duration must be > 0 s, got {self.duration!r}")
+        for name in ("seed", "period", "rtol"):
+            _check(name, getattr(self, name))
+        if self.duration is not None:
+            if isinstance(self.duration, bool) or not isinstance(self.duration, int | float):
+                raise ValueError(f"RunConfig.duration must be > 0 s, got {self.duration!r}")
+            if not self.duration > 0:
+                raise ValueError(f"RunConfig.duration must be > 0 s, got {self.duration!r}")
+            _check("duration", self.duration)
+        for name in ("population", "generations"):
+            if getattr(self, name) is not None:
+                _check(name, getattr(self, name))
+        if isinstance(self.weights, str) or not hasattr(self.weights, "__len__"):
+            raise ValueError(
+                f"RunConfig.weights must be three numbers (alpha, beta, gamma), got "
+                f"{self.weights!r}"
+            )
+        if len(self.weights) != 3:
+            raise ValueError(
+                f"RunConfig.weights must be three numbers (alpha, beta, gamma), got "
+                f"{len(self.weights)}: {self.weights!r}"
+            )
+        for w in self.weights:
+            _check("weights", w)
         object.__setattr__(self, "weights", tuple(float(w) for w in self.weights))
         if not isinstance(self.interface, str) or self.interface not in INTERFACES:
             raise ValueError(

@@ -162,7 +162,16 @@ class CoSimulation:
             else self.config.scenario_object()
         )
         # Refuse an absurd run before anything starts.
-        self._frames_for(self.config.duration)
+        _, frames = self._frames_for(self.config.duration)
+        from gaavoid_cosim.experiments.config import period_limit
+
+        if self.config.period > period_limit(frames):
+            raise ValueError(
+                f"RunConfig.period = {self.config.period:,} frames is longer than the run's "
+                f"{frames:,} frames: the reference filter averages the last M planner outputs "
+                f"and keeps them, so M must be in [1, {period_limit(frames):,}] (the run's "
+                "frames, or 50, the paper's longest M, if more)"
+            )
         fmu: str | Path | None = None  # the FMU file this co-simulation opened
         if plant is None or isinstance(plant, str | Path):
             path = plant if plant is not None else self.config.plant

@@ -32,11 +32,13 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from gaavoid_cosim.core.ranges import Range
 from gaavoid_cosim.fmi.isolated import DEFAULT_START_TIMEOUT, DEFAULT_STEP_TIMEOUT
 
 __all__ = [
     "ISOLATE_MODES",
     "ISOLATE_OWN_PLANTS",
+    "LIMIT_RANGES",
     "WALL_BASE",
     "WALL_PER_SIMULATED_SECOND",
     "RunLimits",
@@ -56,11 +58,39 @@ WALL_BASE = 60.0
 WALL_PER_SIMULATED_SECOND = 10.0
 
 
+#: The admissible range of each time limit, and why (``docs/faults.md`` lists them).
+#: They are wall-clock guards against faults; none changes a result.
+LIMIT_RANGES: dict[str, Range] = {
+    "step_timeout": Range(
+        0.1,
+        86_400.0,
+        "s",
+        "a healthy step takes about 1 ms, up to 100 times that on a loaded machine: a "
+        "shorter limit would call a healthy plant hung",
+    ),
+    "start_timeout": Range(
+        1.0,
+        86_400.0,
+        "s",
+        "starting a child process and loading an FMU takes about 1 s on a loaded machine",
+    ),
+    "wall_limit": Range(
+        1.0,
+        1e8,
+        "s",
+        "starting a run takes about a second; the default for the longest run is 1e7 s",
+    ),
+}
+
+
 def _positive_time(name: str, value: object) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ValueError(f"RunLimits.{name} must be a number of seconds, got {value!r}")
     if not (math.isfinite(value) and value > 0):
         raise ValueError(f"RunLimits.{name} must be a finite time > 0 s, got {value!r}")
+    why = LIMIT_RANGES[name].problem(value)
+    if why is not None:
+        raise ValueError(f"RunLimits.{name} {why}")
     return float(value)
 
 
