@@ -420,6 +420,11 @@ def slug(text: str) -> str:
     return out or "run"
 
 
+def _short_path(path: Path) -> str:
+    text = str(path)
+    return text if len(text) <= 120 else f"{text[:60]}...{text[-40:]}"
+
+
 def prepare_out(
     path: str | Path,
     produces: Sequence[str],
@@ -448,6 +453,13 @@ def prepare_out(
         ``overwrite``), or it cannot be created or written.
     """
     out = Path(path)
+    longest = max(out.parts, key=len, default="")
+    if len(longest.encode("utf-8", "surrogateescape")) > 255:
+        raise UserError(
+            f"{flag}: cannot make {_short_path(out)}: its part {longest[:40]!r}... is "
+            f"{len(longest)} characters, longer than the file system allows (255 bytes a "
+            f"name); give a shorter {flag}"
+        )
     if out.exists() and not out.is_dir():
         raise UserError(f"{flag}: {out} exists and is not a folder")
     earlier = sorted({p for pattern in produces for p in out.glob(pattern)}) if out.is_dir() else []
@@ -463,11 +475,9 @@ def prepare_out(
             pass
     except OSError as exc:
         if exc.errno == errno.ENAMETOOLONG:
-            longest = max(out.parts, key=len)
             raise UserError(
-                f"{flag}: cannot make {out}: its part {longest[:40]!r}... is {len(longest)} "
-                "characters, longer than the file system allows (255 bytes a name); give a "
-                f"shorter {flag}"
+                f"{flag}: cannot make {_short_path(out)}: the path is longer than the file "
+                f"system allows; give a shorter {flag}"
             ) from None
         raise UserError(f"{flag}: cannot write to {out}: {exc.strerror or exc}") from None
     for old in earlier:

@@ -15,6 +15,7 @@ import argparse
 import importlib
 import math
 import sys
+import warnings
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -195,11 +196,14 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         duration=args.duration,
         interface=args.interface,
     )
-    with CoSimulation(
-        run, controller=OpenLoopController(config), scenario=scenario, limits=limits
-    ) as sim:
-        sim.reset(log_file=csv_path, stop_at_goal=False)
-        result = sim.run()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with CoSimulation(
+            run, controller=OpenLoopController(config), scenario=scenario, limits=limits
+        ) as sim:
+            sim.reset(log_file=csv_path, stop_at_goal=False)
+            result = sim.run()
+    _print_warnings(caught, [result.error])
     log = result.log
     print(f"plant      {result.plant.path} (FMI {result.plant.fmi_version} {result.plant.kind})")
     print(f"frames     {len(log)}  ({log['t'][-1] if len(log) else 0:.3f} s simulated)")
@@ -265,6 +269,22 @@ def _decorate(metrics: dict) -> dict:
     if isinstance(mean, float) and isinstance(p99, float):
         m["_planner"] = f"{mean:.2f} / {p99:.2f} ms"
     return m
+
+
+def _print_warnings(caught: list, errors: Sequence[str | None]) -> None:
+    """Print the warnings of a run, one line each, but none that repeats the run's error.
+
+    A fault of a foreign plant that first breaks the short experiments before
+    the run (a warning) and then the run itself (its error) is printed once, as
+    the run's error.
+    """
+    shown: set[str] = set()
+    for record in caught:
+        text = str(record.message)
+        if text in shown or any(e and str(e) in text for e in errors):
+            continue
+        shown.add(text)
+        print(f"gaavoid: warning: {text}", file=sys.stderr)
 
 
 def _run_with_progress(config, enabled: bool, limits=None, log_file: Path | None = None):
@@ -364,7 +384,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         config = replace(base, pid=mode)
         log_file = out / f"log_{config.pid}_pid.csv"
         stages.say(f"running seed {args.seed} with the {mode} PID")
-        result = _run_with_progress(config, not args.no_progress, limits, log_file)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            result = _run_with_progress(config, not args.no_progress, limits, log_file)
+        _print_warnings(caught, [result.error])
         results[result.tag] = result
     plots = "writing the plots" + (" and the GIFs" if args.animate else "")
     with stages.stage(plots, when="now", talkative=True):
@@ -590,8 +613,6 @@ def _warning_line(message, category, filename, lineno, line=None) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``gaavoid`` console script; returns the exit code."""
-    import warnings
-
     warnings.formatwarning = _warning_line
     try:
         parser = build_parser(argv)

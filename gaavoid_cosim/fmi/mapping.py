@@ -157,8 +157,8 @@ MAPPING_RANGES: dict[str, Range] = {
         0.0,
         1e7,
         "m",
-        "a map frame of the whole Earth (UTM northings reach 10,000 km); positions there "
-        "keep a resolution of 1e-9 m",
+        "enough for a map frame of the whole Earth, whose UTM northings reach 10,000 km; "
+        "positions there keep a resolution of 1e-9 m",
     ),
     "plant.wheelbase": Range(
         0.0, 100.0, "m", "from a toy to a 100 m vehicle; the robot is 0.8 m long", lo_open=True
