@@ -415,8 +415,12 @@ def test_an_unwritable_out_is_refused_before_anything_runs(tmp_path: Path, capsy
     [
         (
             ["run", "--duration", "1e9"],
-            r"--duration: duration 1e\+09 s at 30 Hz would be "
-            r"30,000,000,000 frames, more than the 1,000,000",
+            r"--duration must be a number in \(0, 1,000,000\] s \(11.6 days of simulated time",
+        ),
+        (
+            ["run", "--duration", "40000"],
+            r"--duration: duration 40000 s at 30 Hz would be "
+            r"1,200,000 frames, more than the 1,000,000",
         ),
         (["simulate", "--duration", "1e-6"], r"--duration: .* is shorter than one frame"),
         (["run", "--scenario", "nowhere/x.toml"], r"--scenario: scenario file nowhere/x.toml does"),

@@ -60,9 +60,16 @@ def test_built_in_names_come_first() -> None:
 def test_a_registered_factory_gets_the_stack_config() -> None:
     seen = []
 
+    class Probe:
+        def reset(self, seed):
+            pass
+
+        def step(self, t, inputs):
+            return inputs.previous
+
     def factory(stack):
         seen.append(stack)
-        return object()
+        return Probe()
 
     register_planner("probe", factory)
     try:
