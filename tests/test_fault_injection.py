@@ -814,6 +814,12 @@ case(
     slow=False,
 )
 case(
+    "scenario/clearance 0 (no obstacle may then start on the robot)",
+    "scenario",
+    _scenario(lambda t: t.replace("clearance = 1.5", "clearance = 0.0")),
+    "runs",
+)
+case(
     "scenario/every count 0",
     "scenario",
     _scenario(lambda t: t.replace("count = 9", "count = 0").replace("count = 6", "count = 0")),
@@ -826,7 +832,7 @@ for label, edit, what in (
     (
         "width negative",
         lambda t: t.replace("width = 10.0", "width = -10.0"),
-        r"plane.width = -10.0: must be > 0",
+        r"plane.width = -10.0: must be a number in \(0, 10,000\] m \(a test ground",
     ),
     ("width NaN", lambda t: t.replace("width = 10.0", "width = nan"), r"plane.width = nan"),
     ("width infinite", lambda t: t.replace("width = 10.0", "width = inf"), r"plane.width = inf"),
@@ -876,28 +882,28 @@ for label, edit, what in (
     (
         "frame rate 1e9 Hz",
         lambda t: t.replace("frame_rate = 30.0", "frame_rate = 1e9"),
-        r"run.frame_rate = 1000000000.0: .* would be 60,000,000,000 frames, more than the",
+        r"run.frame_rate = 1000000000.0: must be a number in \[1, 1,000\] Hz \(below 1 Hz",
     ),
     (
         "frame rate 0",
         lambda t: t.replace("frame_rate = 30.0", "frame_rate = 0.0"),
-        r"run.frame_rate = 0.0: must be > 0",
+        r"run.frame_rate = 0.0: must be a number in \[1, 1,000\] Hz",
     ),
     (
         "frame rate 1e-9 Hz",
         lambda t: t.replace("frame_rate = 30.0", "frame_rate = 1e-9"),
-        r"frame period 1e\+09 s is longer than run.timeout = 60 s: a run would have no frame",
+        r"run.frame_rate = 1e-09: must be a number in \[1, 1,000\] Hz",
     ),
     (
         "timeout 0",
         lambda t: t.replace("timeout = 60.0", "timeout = 0.0"),
-        r"run.timeout = 0.0: must be > 0",
+        r"run.timeout = 0.0: must be a number in \(0, 1,000,000\] s",
     ),
     ("timeout NaN", lambda t: t.replace("timeout = 60.0", "timeout = nan"), r"run.timeout = nan"),
     (
         "timeout 1e300 s",
         lambda t: t.replace("timeout = 60.0", "timeout = 1e300"),
-        r"frames, more than the 1,000,000 a run may have",
+        r"run.timeout = 1e\+300: must be a number in \(0, 1,000,000\] s",
     ),
     (
         "perception range negative",
@@ -913,6 +919,26 @@ for label, edit, what in (
         "clearance leaving no room",
         lambda t: t.replace("clearance = 1.5", "clearance = 100.0"),
         r"no position in the plane keeps an obstacle",
+    ),
+    (
+        "obstacle speed 1e308 m/s",
+        lambda t: t.replace("speeds = [1.0, 2.0]", "speeds = [1.0, 1e308]", 1),
+        r"obstacles\[0\].speeds = \[1.0, 1e\+308\]: every element must be a number in \(0, 100\]",
+    ),
+    (
+        "start course 1e300 rad",
+        lambda t: re.sub(r"course = [-\d.e+]+", "course = 1e300", t, count=1),
+        r"robot.course = 1e\+300: must be a number in \[-6.28319, 6.28319\] rad",
+    ),
+    (
+        "a 5,000-character name",
+        lambda t: t.replace('name = "paper"', f'name = "{"n" * 5000}"', 1),
+        r"name = 'n{40}\.\.\.': must be 1 to 100 printable characters \(it names the run's output",
+    ),
+    (
+        "arrays nested 5,000 deep",
+        lambda t: t + "\n[junk]\na = " + "[" * 5000 + "]" * 5000 + "\n",
+        r"not read: its tables or arrays nest too deeply for the TOML parser",
     ),
 ):
     case(
@@ -938,7 +964,7 @@ for label, config, what in (
     (
         "duration 1e9 s",
         {"duration": 1e9},
-        r"duration 1e\+09 s at 30 Hz would be 30,000,000,000 frames, more than the 1,000,000",
+        r"RunConfig.duration must be a number in \(0, 1,000,000\] s \(11.6 days",
     ),
     ("duration 1e-9 s", {"duration": 1e-9}, r"is shorter than one frame"),
     ("duration 0", {"duration": 0.0}, r"duration must be > 0 s"),
@@ -946,6 +972,10 @@ for label, config, what in (
     ("duration negative", {"duration": -1.0}, r"duration must be > 0 s"),
     ("seed negative", {"seed": -1}, r"seed must be an integer >= 0"),
     ("seed not an integer", {"seed": 1.5}, r"seed must be an integer >= 0"),
+    ("period 1e9 frames", {"period": 10**9}, r"period must be an integer in \[1, 1,000,000\]"),
+    ("period beyond the run", {"period": 1000, "duration": 1.0}, r"longer than the run's 30 "),
+    ("a negative weight", {"weights": (-1.0, 1.0, 1.0)}, r"weights must be a number in \[0, 1\]"),
+    ("rtol 1", {"rtol": 1.0}, r"rtol must be a number in \[1e-12, 0.01\]"),
     ("weights not summing to 1", {"weights": (0.5, 0.6, 0.0)}, r"sum to 1"),
     ("unknown PID mode", {"pid": "fuzzy"}, r"pid must be one of"),
     ("unknown planner", {"planner": "psychic"}, r"unknown planner 'psychic'"),
@@ -953,6 +983,7 @@ for label, config, what in (
     case(f"values/{label}", "run", _values(config), "refused", what, slow=label != "duration 1e9 s")
 for label, limits, what in (
     ("step timeout 0", {"step_timeout": 0}, r"step_timeout must be a finite time > 0 s"),
+    ("step timeout 1e-9 s", {"step_timeout": 1e-9}, r"step_timeout must be a number in \[0.1, "),
     ("wall limit NaN", {"wall_limit": math.nan}, r"wall_limit must be a finite time > 0 s"),
     ("isolation 'maybe'", {"isolate": "maybe"}, r"isolate must be one of auto, always, never"),
 ):
