@@ -26,7 +26,7 @@ from pathlib import Path
 
 import pytest
 
-from gaavoid_cosim.cli.common import SLUG_MAX, join_negative_values, slug
+from gaavoid_cosim.cli.common import CLI_RANGES, SLUG_MAX, join_negative_values, slug
 from gaavoid_cosim.cli.main import _print_warnings, build_parser, main
 from gaavoid_cosim.core import contract
 from gaavoid_cosim.core.ranges import Range
@@ -457,6 +457,11 @@ CLI = [
     (["simulate", "--brake", "1e9"], r"--brake must be a number in \[0, 10,000\] N.m"),
     (["simulate", "--brake-after", "1e300"], r"--brake-after must be a number in \[0, 1,000,000"),
     (["run", "--scenario", "/dev/zero"], r"--scenario: scenario file /dev/zero is a character"),
+    (["sweep", "table3", "--jobs", "100000"], r"--jobs must be an integer in \[1, 1,024\]"),
+    (["sweep", "table3", "--seeds", "100000000"], r"--seeds must be an integer in \[0, 10,000,"),
+    (["sweep", "table3", "--duration", "1e300"], r"--duration must be a number in \(0, 1,000,"),
+    (["check-fmu", "x.fmu", "--frames", "10000000"], r"--frames must be an integer in \[1, 1,0"),
+    (["bench", "planner", "--seeds", "1e3"], r"--seeds must be an integer >= 1, got '1e3'"),
 ]
 
 
@@ -487,6 +492,12 @@ def test_negative_values_reach_their_own_check() -> None:
     ]
     # a flag that takes no value is left alone, as is a value that is no number
     assert join_negative_values(parser, ["run", "--animate", "-5"]) == ["run", "--animate", "-5"]
+    # only the named sub-command's options: sweep takes no --weights
+    assert join_negative_values(parser, ["sweep", "--weights", "-1"]) == [
+        "sweep",
+        "--weights",
+        "-1",
+    ]
 
 
 # ============================================================================ plug-ins, FMU files
@@ -596,7 +607,7 @@ def test_a_warning_that_repeats_the_runs_error_is_printed_once(capsys) -> None:
 DOCS = {
     "docs/scenarios.md": SCENARIO_RANGES,
     "fmu/README.md": MAPPING_RANGES,
-    "README.md": {**RUN_RANGES, **LIMIT_RANGES},
+    "README.md": {**RUN_RANGES, **LIMIT_RANGES, **CLI_RANGES},
 }
 
 

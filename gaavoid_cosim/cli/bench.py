@@ -6,6 +6,7 @@ import argparse
 
 from gaavoid_cosim.cli.common import (
     EXIT_OK,
+    RUN_TABLE,
     UserError,
     add_command,
     add_first_seed_option,
@@ -13,6 +14,7 @@ from gaavoid_cosim.cli.common import (
     first_seed_range,
     integer,
     number,
+    ranged,
 )
 
 __all__ = ["add_bench_command", "cmd_bench"]
@@ -38,7 +40,7 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     )
     p.add_argument("--plant", default=None, help=plant_help)
     p.add_argument(
-        "--frames", type=integer("--frames", 1), default=600, help="frames per timed loop"
+        "--frames", type=integer("--frames", 1, "frames"), default=600, help="frames per timed loop"
     )
     p.add_argument(
         "--repeats", type=integer("--repeats", 1), default=5, help="timed loops per row (median)"
@@ -55,14 +57,14 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     p.add_argument("--plant", default=None, help=plant_help)
     p.add_argument(
         "--seeds",
-        type=integer("--seeds", 1),
+        type=integer("--seeds", 1, "seeds"),
         default=50,
         help="seeds per planner: 0 .. N-1, or from --first-seed",
     )
     add_first_seed_option(p)
     add_interface_option(p)
     p.add_argument(
-        "--jobs", type=integer("--jobs", 1), default=2, help="worker processes of the runs"
+        "--jobs", type=integer("--jobs", 1, "jobs"), default=2, help="worker processes of the runs"
     )
     p.add_argument("--scenarios", default="paper,dense", help="scenarios, comma-separated")
     p.add_argument(
@@ -70,7 +72,12 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     )
     p.add_argument(
         "--duration",
-        type=number("--duration", minimum=0, strict=True, unit="s"),
+        type=ranged(
+            number("--duration", minimum=0, strict=True, unit="s"),
+            "--duration",
+            RUN_TABLE,
+            "duration",
+        ),
         default=None,
         help="time limit per run, s (default: the scenario's timeout)",
     )
@@ -103,14 +110,14 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     p.add_argument("--sweep", default="table3", help="the named sweep or grid file to time")
     p.add_argument(
         "--sweep-seeds",
-        type=integer("--sweep-seeds", 1),
+        type=integer("--sweep-seeds", 1, "seeds"),
         default=None,
         help="use seeds 0 .. N-1 (default: the sweep's seeds)",
     )
     add_interface_option(p, default=None)
     p.add_argument(
         "--jobs",
-        type=integer("--jobs", 1),
+        type=integer("--jobs", 1, "jobs"),
         default=2,
         help="workers of the process pool and of the cluster",
     )
@@ -132,7 +139,7 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     )
     p.add_argument(
         "--seed",
-        type=integer("--seed", 0),
+        type=integer("--seed", 0, "first_seed"),
         default=0,
         help="seed of the first episode and of the action space",
     )
@@ -146,7 +153,7 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     p.add_argument("--plant", default=None, help=plant_help)
     p.add_argument(
         "--seeds",
-        type=integer("--seeds", 1),
+        type=integer("--seeds", 1, "seeds"),
         default=6,
         help="seeds: 0 .. N-1, or from --first-seed",
     )
@@ -178,7 +185,7 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     )
     p.add_argument(
         "--seeds",
-        type=integer("--seeds", 1),
+        type=integer("--seeds", 1, "seeds"),
         default=20,
         help="seeds per planner: 0 .. N-1, or from --first-seed",
     )
@@ -186,7 +193,7 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     p.add_argument("--scenario", default="paper", help="packaged scenario name or scenario file")
     add_interface_option(p)
     p.add_argument(
-        "--jobs", type=integer("--jobs", 1), default=2, help="worker processes of the runs"
+        "--jobs", type=integer("--jobs", 1, "jobs"), default=2, help="worker processes of the runs"
     )
     p.add_argument(
         "--out",

@@ -58,7 +58,7 @@ def add_check_fmu_command(subparsers: argparse._SubParsersAction) -> argparse.Ar
     )
     p.add_argument(
         "--frames",
-        type=integer("--frames", 1),
+        type=integer("--frames", 1, "frames"),
         default=PROBE_FRAMES,
         help="frames of the straight-ahead probe",
     )

@@ -22,6 +22,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from gaavoid_cosim.core.ranges import Range
+
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
 __all__ = [
@@ -30,6 +32,8 @@ __all__ = [
     "EXIT_USAGE",
     "HelpFormatter",
     "UserError",
+    "CLI_RANGES",
+    "RUN_TABLE",
     "add_command",
     "add_first_seed_option",
     "add_interface_option",
@@ -100,8 +104,33 @@ def add_command(
 # ------------------------------------------------------------------ value types
 
 
-def integer(flag: str, minimum: int | None = None) -> Callable[[str], int]:
-    """A type that reads an integer ``>= minimum``; errors name ``flag``."""
+#: Ranges of the command line's counts, and why (the flags name them with ``within``).
+CLI_RANGES: dict[str, Range] = {
+    "jobs": Range(
+        1,
+        1024,
+        "processes",
+        "each worker process holds a plant; 1,024 is beyond any machine",
+        integer=True,
+    ),
+    "seeds": Range(
+        0, 10_000_000, "seeds", "a sweep may have at most 10,000,000 runs", integer=True
+    ),
+    "first_seed": Range(0, 2**32, "", "seeds are 32-bit, as numpy's", hi_open=True, integer=True),
+    "frames": Range(1, 1_000_000, "frames", "the most frames a run may have", integer=True),
+    "trials": Range(
+        0, 1_000_000, "", "each trial is a run; a million is days of work", integer=True
+    ),
+}
+
+#: Where a run's ranges are (``RunConfig``), for :func:`ranged`.
+RUN_TABLE = "gaavoid_cosim.experiments.config:RUN_RANGES"
+
+
+def integer(
+    flag: str, minimum: int | None = None, within: str | None = None
+) -> Callable[[str], int]:
+    """A type that reads an integer ``>= minimum`` (and in ``CLI_RANGES[within]``)."""
 
     def parse(text: str) -> int:
         bound = "" if minimum is None else f" >= {minimum}"
@@ -111,6 +140,9 @@ def integer(flag: str, minimum: int | None = None) -> Callable[[str], int]:
             raise UserError(f"{flag} must be an integer{bound}, got {text!r}") from None
         if minimum is not None and value < minimum:
             raise UserError(f"{flag} must be an integer{bound}, got {text!r}")
+        why = None if within is None else CLI_RANGES[within].problem(value, got=False)
+        if why is not None:
+            raise UserError(f"{flag} {why}, got {text!r}")
         return value
 
     return parse
@@ -190,11 +222,13 @@ def join_negative_values(parser: argparse.ArgumentParser, argv: Sequence[str]) -
     """
     takes_value: set[str] = set()
     todo = [parser]
-    while todo:
+    while todo:  # the parser and the sub-command the line names (only that one)
         p = todo.pop()
         for action in p._actions:
             if isinstance(action, argparse._SubParsersAction):
-                todo.extend(action.choices.values())
+                named = next((a for a in argv if a in action.choices), None)
+                if named is not None:
+                    todo.append(action.choices[named])
             elif action.option_strings and action.nargs is None:
                 takes_value.update(action.option_strings)
     out: list[str] = []
@@ -321,7 +355,7 @@ def add_first_seed_option(
     """
     parser.add_argument(
         "--first-seed",
-        type=integer("--first-seed", 0),
+        type=integer("--first-seed", 0, "first_seed"),
         default=None,
         metavar="N",
         help=f"start the seeds at N: seeds N .. N+{what.lstrip('-').upper()}-1, e.g. a block "

@@ -7,11 +7,13 @@ from pathlib import Path
 
 from gaavoid_cosim.cli.common import (
     EXIT_OK,
+    RUN_TABLE,
     UserError,
     add_command,
     first_seed_range,
     integer,
     number,
+    ranged,
 )
 
 __all__ = ["add_report_fidelity_command", "cmd_report_fidelity"]
@@ -33,16 +35,18 @@ def add_report_fidelity_command(
     p.add_argument("--out", default=str(d.out), help="report directory")
     p.add_argument("--results", default=str(d.results), help="the study's run cache directory")
     p.add_argument("--sweeps", default=str(d.sweeps), help="results root of the held-out sweeps")
-    p.add_argument("--jobs", type=integer("--jobs", 1), default=d.jobs, help="worker processes")
+    p.add_argument(
+        "--jobs", type=integer("--jobs", 1, "jobs"), default=d.jobs, help="worker processes"
+    )
     p.add_argument(
         "--screen-seeds",
-        type=integer("--screen-seeds", 1),
+        type=integer("--screen-seeds", 1, "seeds"),
         default=len(d.screen_seeds),
         help="seeds of the screen and calibration design, from --first-seed",
     )
     p.add_argument(
         "--first-seed",
-        type=integer("--first-seed", 0),
+        type=integer("--first-seed", 0, "first_seed"),
         default=d.screen_seeds[0],
         metavar="N",
         help="first seed of the screen and calibration design; the confirmation seeds follow "
@@ -50,7 +54,12 @@ def add_report_fidelity_command(
     )
     p.add_argument(
         "--horizon",
-        type=number("--horizon", minimum=0, strict=True, unit="s"),
+        type=ranged(
+            number("--horizon", minimum=0, strict=True, unit="s"),
+            "--horizon",
+            RUN_TABLE,
+            "duration",
+        ),
         default=d.horizon,
         help="time limit of the screen and calibration runs, s",
     )
@@ -71,26 +80,26 @@ def add_report_fidelity_command(
     )
     p.add_argument(
         "--claims-trials",
-        type=integer("--claims-trials", 0),
+        type=integer("--claims-trials", 0, "trials"),
         default=None,
         help="budget of the second search, on the paper's three claims alone (default: --trials)",
     )
     p.add_argument(
         "--confirm",
-        type=integer("--confirm", 0),
+        type=integer("--confirm", 0, "trials"),
         default=d.confirm,
         help="best trials re-measured on fresh calibration seeds",
     )
     p.add_argument(
         "--held-out-seeds",
-        type=integer("--held-out-seeds", 1),
+        type=integer("--held-out-seeds", 1, "seeds"),
         default=None,
         help="seeds per cell of the held-out sweeps (default: the sweeps' own, 5 for Table 3, "
         "20 for Table 5 and alpha)",
     )
     p.add_argument(
         "--held-out-first-seed",
-        type=integer("--held-out-first-seed", 0),
+        type=integer("--held-out-first-seed", 0, "first_seed"),
         default=d.held_out_first_seed,
         help=f"first seed of the held-out sweeps (default {d.held_out_first_seed}: seeds no step "
         "of the study used)",
@@ -100,7 +109,7 @@ def add_report_fidelity_command(
     )
     p.add_argument(
         "--rollout-seeds",
-        type=integer("--rollout-seeds", 0),
+        type=integer("--rollout-seeds", 0, "seeds"),
         default=d.rollout_seeds,
         help="seeds of the rollout planner's check under the calibrated reading",
     )

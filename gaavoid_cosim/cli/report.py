@@ -11,6 +11,7 @@ from pathlib import Path
 
 from gaavoid_cosim.cli.common import (
     EXIT_OK,
+    RUN_TABLE,
     UserError,
     add_command,
     add_first_seed_option,
@@ -20,6 +21,7 @@ from gaavoid_cosim.cli.common import (
     int_list,
     integer,
     number,
+    ranged,
 )
 
 __all__ = [
@@ -105,13 +107,18 @@ def add_report_control_command(
     p.add_argument("--out", default=str(DEFAULT_OUT), help="report directory")
     p.add_argument(
         "--seeds",
-        type=integer("--seeds", 1),
+        type=integer("--seeds", 1, "seeds"),
         default=len(d.seeds),
         help="seeds of the fixed-vs-adaptive comparison: 0 .. N-1, or from --first-seed",
     )
     p.add_argument(
         "--duration",
-        type=number("--duration", minimum=0, strict=True, unit="s"),
+        type=ranged(
+            number("--duration", minimum=0, strict=True, unit="s"),
+            "--duration",
+            RUN_TABLE,
+            "duration",
+        ),
         default=None,
         help="time limit per run, s (default: the scenario's timeout)",
     )
@@ -120,7 +127,7 @@ def add_report_control_command(
     )
     p.add_argument(
         "--sweep-seeds",
-        type=integer("--sweep-seeds", 1),
+        type=integer("--sweep-seeds", 1, "seeds"),
         default=len(d.sweep_seeds),
         help="seeds per sweep cell (from --first-seed too)",
     )
@@ -191,14 +198,14 @@ def add_report_plants_command(
     )
     p.add_argument(
         "--seeds",
-        type=integer("--seeds", 0),
+        type=integer("--seeds", 0, "seeds"),
         nargs="+",
         default=[0, 1, 2, 3, 4],
         help="seeds, counted from --first-seed",
     )
     p.add_argument(
         "--first-seed",
-        type=integer("--first-seed", 0),
+        type=integer("--first-seed", 0, "first_seed"),
         default=0,
         metavar="N",
         help="added to every seed of --seeds: the default seeds 0 .. 4 become N .. N+4, a "
@@ -229,7 +236,12 @@ def add_report_plants_command(
     )
     p.add_argument(
         "--duration",
-        type=number("--duration", minimum=0, strict=True, unit="s"),
+        type=ranged(
+            number("--duration", minimum=0, strict=True, unit="s"),
+            "--duration",
+            RUN_TABLE,
+            "duration",
+        ),
         default=None,
         help="time limit per run, s (default: the scenario's timeout)",
     )

@@ -9,6 +9,7 @@ import time
 from gaavoid_cosim.cli.common import (
     EXIT_FAILED,
     EXIT_OK,
+    RUN_TABLE,
     UserError,
     add_command,
     add_first_seed_option,
@@ -18,6 +19,7 @@ from gaavoid_cosim.cli.common import (
     integer,
     limits_from,
     number,
+    ranged,
 )
 from gaavoid_cosim.cli.main import READING_HELP
 
@@ -42,7 +44,7 @@ def add_sweep_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     p.add_argument("--list", action="store_true", help="list the named sweeps and exit")
     p.add_argument(
         "--jobs",
-        type=integer("--jobs", 1),
+        type=integer("--jobs", 1, "jobs"),
         default=os.cpu_count() or 1,
         help="worker processes; 1 runs in this process (default: the number of cores, "
         f"{os.cpu_count() or 1} here)",
@@ -58,14 +60,19 @@ def add_sweep_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     )
     p.add_argument(
         "--seeds",
-        type=integer("--seeds", 1),
+        type=integer("--seeds", 1, "seeds"),
         default=None,
         help="use seeds 0 .. N-1 (default: the grid's seeds)",
     )
     add_first_seed_option(p, default="the grid's own seeds")
     p.add_argument(
         "--duration",
-        type=number("--duration", minimum=0, strict=True, unit="s"),
+        type=ranged(
+            number("--duration", minimum=0, strict=True, unit="s"),
+            "--duration",
+            RUN_TABLE,
+            "duration",
+        ),
         default=None,
         help="simulated time limit per run, s (default: the scenario's timeout)",
     )
