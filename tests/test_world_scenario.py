@@ -323,7 +323,10 @@ def test_obstacles_that_cannot_fit_are_refused_at_load_time():
     ("run", "message"),
     [
         ({"frame_rate": 1000.0, "timeout": 10_000.0}, r"10000 s at this rate would be 10,000,000"),
-        ({"frame_rate": 1.0, "timeout": 0.4}, r"frame period 1 s is longer than run.timeout = 0.4 s"),
+        (
+            {"frame_rate": 1.0, "timeout": 0.4},
+            r"frame period 1 s is longer than run.timeout = 0.4 s",
+        ),
         ({"timeout": 1e6}, r"would be 30,000,000 frames"),
     ],
 )

@@ -12,14 +12,12 @@ argparse lets the error through instead of turning it into a usage error.
 from __future__ import annotations
 
 import argparse
-import errno
 import hashlib
 import importlib
 import math
+import os
 import re
-import tempfile
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from typing import Any
 
 from gaavoid_cosim.core.ranges import Range
@@ -40,7 +38,6 @@ __all__ = [
     "add_limit_options",
     "first_seed_range",
     "limits_from",
-    "prepare_out",
     "slug",
     "choice",
     "float_list",
@@ -200,12 +197,20 @@ def ranged(parse: Callable[[str], Any], flag: str, table: str, key: str) -> Call
 
 
 def folder(flag: str) -> Callable[[str], str]:
-    """A type that reads a folder path: not empty, no NUL character."""
+    """A type that reads a folder path: not empty, no NUL, no part over 255 bytes."""
 
     def parse(text: str) -> str:
-        if not text.strip() or "\0" in text:
+        if not text.strip():
+            raise UserError(f"{flag}: the folder name is empty; give a folder, or leave {flag} out")
+        if "\0" in text:
+            raise UserError(f"{flag}: the folder name {text!r} holds a NUL character")
+        longest = max(text.split(os.sep), key=len)
+        if len(longest.encode("utf-8", "surrogateescape")) > 255:
+            shown = text if len(text) <= 80 else f"{text[:40]}...{text[-20:]}"
             raise UserError(
-                f"{flag} must name a folder, got {text!r}; leave {flag} out for the default"
+                f"{flag}: cannot make {shown}: its part {longest[:20]!r}... is {len(longest)} "
+                "characters, longer than the file system allows (255 bytes a name); give a "
+                f"shorter {flag}"
             )
         return text
 
@@ -380,7 +385,7 @@ def first_seed_range(first: int | None, count: int, flag: str = "--seeds") -> ra
     return range(start, start + count)
 
 
-# ------------------------------------------------------------------ isolation, limits, outputs
+# ------------------------------------------------------------------ isolation, limits, names
 
 
 #: Where the time limits' ranges are (``RunLimits``).
@@ -452,71 +457,3 @@ def slug(text: str) -> str:
         digest = hashlib.sha256(text.encode("utf-8", "surrogatepass")).hexdigest()[:8]
         out = f"{out[: SLUG_MAX - 9].rstrip('-.')}-{digest}"
     return out or "run"
-
-
-def _short_path(path: Path) -> str:
-    text = str(path)
-    return text if len(text) <= 120 else f"{text[:60]}...{text[-40:]}"
-
-
-def prepare_out(
-    path: str | Path,
-    produces: Sequence[str],
-    *,
-    overwrite: bool = False,
-    flag: str = "--out",
-) -> Path:
-    """Make sure the output folder can take this run's files, before anything runs.
-
-    Parameters
-    ----------
-    path : str or pathlib.Path
-        The folder (created if missing).
-    produces : sequence of str
-        Glob patterns of the files a run writes there; a folder that already
-        holds such a file holds another run.
-    overwrite : bool
-        Remove the files of the earlier run instead of refusing.
-    flag : str
-        The option that named the folder, for the messages.
-
-    Raises
-    ------
-    UserError
-        The path is a file, the folder holds another run (without
-        ``overwrite``), or it cannot be created or written.
-    """
-    out = Path(path)
-    longest = max(out.parts, key=len, default="")
-    if len(longest.encode("utf-8", "surrogateescape")) > 255:
-        raise UserError(
-            f"{flag}: cannot make {_short_path(out)}: its part {longest[:40]!r}... is "
-            f"{len(longest)} characters, longer than the file system allows (255 bytes a "
-            f"name); give a shorter {flag}"
-        )
-    if out.exists() and not out.is_dir():
-        raise UserError(f"{flag}: {out} exists and is not a folder")
-    earlier = sorted({p for pattern in produces for p in out.glob(pattern)}) if out.is_dir() else []
-    if earlier and not overwrite:
-        shown = ", ".join(p.name for p in earlier[:3]) + (", ..." if len(earlier) > 3 else "")
-        raise UserError(
-            f"{flag}: {out} already holds the outputs of a run ({shown}); pass --overwrite to "
-            f"replace them, or give another {flag}"
-        )
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=out):
-            pass
-    except OSError as exc:
-        if exc.errno == errno.ENAMETOOLONG:
-            raise UserError(
-                f"{flag}: cannot make {_short_path(out)}: the path is longer than the file "
-                f"system allows; give a shorter {flag}"
-            ) from None
-        raise UserError(f"{flag}: cannot write to {out}: {exc.strerror or exc}") from None
-    for old in earlier:
-        try:
-            old.unlink()
-        except OSError as exc:
-            raise UserError(f"{flag}: cannot remove {old}: {exc.strerror or exc}") from None
-    return out

@@ -47,12 +47,14 @@ from types import TracebackType
 
 import numpy as np
 
-from gaavoid_cosim.core import contract
+from gaavoid_cosim.core import contract, interrupt
+from gaavoid_cosim.core.interrupt import signal_name
 from gaavoid_cosim.core.loop import MAX_FRAMES, FrameLoop, PlantFault, RunLimitError
 from gaavoid_cosim.core.protocols import FrameCommand, FrameController, Planner, PlantLike
 from gaavoid_cosim.core.signals import RobotState
 from gaavoid_cosim.experiments.config import RunConfig
 from gaavoid_cosim.experiments.limits import RunLimits
+from gaavoid_cosim.experiments.plants import default_plant_path, open_run_plant
 from gaavoid_cosim.experiments.result import RunResult
 from gaavoid_cosim.world import Scenario, World
 
@@ -144,11 +146,6 @@ class CoSimulation:
         scenario: Scenario | None = None,
         limits: RunLimits | None = None,
     ) -> None:
-        from gaavoid_cosim.experiments.runner import (
-            default_plant_path,
-            open_run_plant,
-        )
-
         self.config = config if config is not None else RunConfig()
         if planner is not None and controller is not None:
             raise ValueError("give a planner or a controller, not both")
@@ -201,7 +198,11 @@ class CoSimulation:
 
             stack = self.config.stack_config(self.scenario.run.frame_rate)
             h = self.scenario.run.frame_period
-            model = plant_model(self.plant, h, probe=self._probe(fmu))
+            # The experiments step the plant (fmpy's C callbacks): a signal then is
+            # recorded and acted on once they end.
+            with interrupt.deferred():
+                model = plant_model(self.plant, h, probe=self._probe(fmu))
+            interrupt.check("while identifying the plant (before the run's first frame)")
             stack = stack_for_plant(stack, self.plant, h, model=model)
             self.plant_model = model.record()
             self.controller = PaperController(stack, planner=planner)
@@ -458,6 +459,7 @@ class CoSimulation:
             loop.error,
             config=self._result_config,
             plant_model=self.plant_model,
+            interrupted=None if loop.interrupted is None else signal_name(loop.interrupted),
         )
 
 
