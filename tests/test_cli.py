@@ -431,8 +431,11 @@ def test_an_unwritable_out_is_refused_before_anything_runs(tmp_path: Path, capsy
         (["run", "--isolate", "maybe"], r"--isolate must be one of auto, always, never"),
         (
             ["sweep", "table3", "--seeds", "1000000000000"],
-            r"30,000,000,000,000 runs, more than "
-            r"the 10,000,000 a sweep may have",
+            r"--seeds must be an integer in \[0, 10,000,000\] seeds \(a sweep may have at most",
+        ),
+        (
+            ["sweep", "table3", "--seeds", "10000000"],
+            r"300,000,000 runs, more than the 10,000,000 a sweep may have",
         ),
     ],
 )
