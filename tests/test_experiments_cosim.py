@@ -268,8 +268,8 @@ def test_the_log_file_is_written_as_the_run_goes(reference_fmu: Path, tmp_path: 
     ("duration", "message"),
     [
         (
-            1e9,
-            r"duration 1e\+09 s at 30 Hz would be 30,000,000,000 frames, more than the "
+            1e5,
+            r"duration 100000 s at 30 Hz would be 3,000,000 frames, more than the "
             r"1,000,000 a run may have \(at most 33333.3 s at 30 Hz\)",
         ),
         (1e-6, r"duration 1e-06 s at 30 Hz is shorter than one frame"),
