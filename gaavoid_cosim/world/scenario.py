@@ -13,6 +13,10 @@ Scenario schema
 ---------------
 Every key below is required unless a default is given; any other key, at any
 level, is an error.  Lengths in m, angles in rad, speeds in m/s, times in s.
+Every number also lies in the range :data:`SCENARIO_RANGES` gives it, with
+the reason (``docs/scenarios.md`` lists them): e.g. plane sides up to 10 km,
+the course within one turn either way, obstacle speeds up to 100 m/s, a frame
+rate of 1 to 1,000 Hz.
 The plane's origin is its lower-left corner, x along the width, y along the
 length (see :mod:`gaavoid_cosim.core.signals`)::
 
