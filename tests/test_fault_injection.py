@@ -1217,13 +1217,30 @@ for label, argv, what in (
     (
         "--duration 1e9",
         ("simulate", "--duration", "1e9"),
-        r"--duration: duration 1e\+09 s at 30 Hz would be 30,000,000,000 frames",
+        r"--duration must be a number in \(0, 1,000,000\] s \(11.6 days",
+    ),
+    (
+        "--duration 1e5 (3,000,000 frames)",
+        ("simulate", "--duration", "1e5"),
+        r"--duration: duration 100000 s at 30 Hz would be 3,000,000 frames",
     ),
     (
         "--seeds 10^12",
         ("sweep", "table3", "--seeds", "1000000000000"),
-        r"30,000,000,000,000 runs, more than the 10,000,000",
+        r"--seeds must be an integer in \[0, 10,000,000\] seeds",
     ),
+    (
+        "--weights -1,1,1 (a negative value reaches its check)",
+        ("run", "--weights", "-1,1,1"),
+        r"--weights must be three numbers alpha,beta,gamma, each >= 0, summing to 1; got '-1,1,1'",
+    ),
+    (
+        "--period 1e9 --duration 1",
+        ("run", "--period", "1000000000", "--duration", "1"),
+        r"--period must be an integer in \[1, 1,000,000\] frames",
+    ),
+    ("--step-timeout 1e-9", ("run", "--step-timeout", "1e-9"), r"--step-timeout must be a number"),
+    ("--planner os:system", ("run", "--planner", "os:system", "--duration", "0.3"), r"os:system"),
     ("--out under a file", ("run", "--out", "{where}/f/sub"), r"--out: cannot write to .*/f/sub"),
     ("--jobs 0", ("sweep", "table3", "--jobs", "0"), r"--jobs must be an integer >= 1"),
 ):
