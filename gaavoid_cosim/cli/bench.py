@@ -9,6 +9,7 @@ from gaavoid_cosim.cli.common import (
     RUN_TABLE,
     UserError,
     add_command,
+    add_deprecated_alias,
     add_first_seed_option,
     add_interface_option,
     first_seed_range,
@@ -43,7 +44,10 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
         "--frames", type=integer("--frames", 1, "frames"), default=600, help="frames per timed loop"
     )
     p.add_argument(
-        "--repeats", type=integer("--repeats", 1), default=5, help="timed loops per row (median)"
+        "--repeats",
+        type=integer("--repeats", 1, "trials"),
+        default=5,
+        help="timed loops per row (median)",
     )
     add_interface_option(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -109,10 +113,14 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     p.add_argument("--plant", default=None, help=plant_help)
     p.add_argument("--sweep", default="table3", help="the named sweep or grid file to time")
     p.add_argument(
-        "--sweep-seeds",
-        type=integer("--sweep-seeds", 1, "seeds"),
+        "--seeds",
+        dest="sweep_seeds",
+        type=integer("--seeds", 1, "seeds"),
         default=None,
         help="use seeds 0 .. N-1 (default: the sweep's seeds)",
+    )
+    add_deprecated_alias(
+        p, "--sweep-seeds", "--seeds", dest="sweep_seeds", type=integer("--sweep-seeds", 1, "seeds")
     )
     add_interface_option(p, default=None)
     p.add_argument(
@@ -132,10 +140,16 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     p.add_argument("--plant", default=None, help=plant_help)
     p.add_argument("--scenario", default="paper", help="packaged scenario name or scenario file")
     p.add_argument(
-        "--steps", type=integer("--steps", 1), default=3000, help="env steps per timed loop"
+        "--steps",
+        type=integer("--steps", 1, "trials"),
+        default=3000,
+        help="env steps per timed loop",
     )
     p.add_argument(
-        "--repeats", type=integer("--repeats", 1), default=3, help="timed loops per row (median)"
+        "--repeats",
+        type=integer("--repeats", 1, "trials"),
+        default=3,
+        help="timed loops per row (median)",
     )
     p.add_argument(
         "--seed",
@@ -167,7 +181,7 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
         help="PID gains (default: adaptive)",
     )
     p.add_argument(
-        "--repeats", type=integer("--repeats", 1), default=5, help="timed passes (median)"
+        "--repeats", type=integer("--repeats", 1, "trials"), default=5, help="timed passes (median)"
     )
     add_interface_option(p)
     p.add_argument("--no-progress", action="store_true", help="no line per pass")

@@ -76,7 +76,10 @@ def add_report_fidelity_command(
         help="options the calibration searches (default: those the screen finds to matter)",
     )
     p.add_argument(
-        "--trials", type=integer("--trials", 0), default=d.trials, help="calibration budget"
+        "--trials",
+        type=integer("--trials", 0, "trials"),
+        default=d.trials,
+        help="calibration budget",
     )
     p.add_argument(
         "--claims-trials",

@@ -48,7 +48,7 @@ def add_sweep_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
         type=integer("--jobs", 1, "jobs"),
         default=os.cpu_count() or 1,
         help="worker processes; 1 runs in this process (default: the number of cores, "
-        f"{os.cpu_count() or 1} here)",
+        "os.cpu_count())",
     )
     where = p.add_mutually_exclusive_group()
     where.add_argument(
@@ -138,6 +138,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         f"sweep {spec.name}: {summary.recorded}/{len(spec)} runs recorded, {summary.failed} "
         f"failed ({summary.ran} run now), {wall:.1f} s wall"
     )
+    if summary.outcomes:
+        finished = sum(summary.outcomes.values())
+        ends = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in sorted(summary.outcomes.items()))
+        print(
+            f"of the {finished} runs finished now: {ends}; "
+            f"{summary.wall_contact_runs} with a wall contact"
+        )
     ran = spec.seed_block()
     last = ran["first_seed"] + ran["count"] - 1
     shown = f"seeds {ran['first_seed']}-{last}" if ran["contiguous"] else "seeds (a list)"

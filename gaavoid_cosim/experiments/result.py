@@ -48,6 +48,9 @@ class RunResult:
     interrupted : str or None
         The signal that stopped the run between two frames (``"SIGINT"``,
         ``"SIGTERM"``); :attr:`error` then says at which frame.
+    exit_time : float or None
+        Time of the first frame whose robot centre was outside the plane, s:
+        the run ended there, a failure; ``None`` if it stayed inside.
     """
 
     log: RunLog
@@ -60,6 +63,7 @@ class RunResult:
     config: RunConfig | None = None
     plant_model: dict[str, Any] | None = None
     interrupted: str | None = None
+    exit_time: float | None = None
 
     @property
     def reached_goal(self) -> bool:
@@ -79,7 +83,9 @@ class RunResult:
 
         if len(self.log) == 0 and self.error:
             raise ValueError(f"the run has no frame to measure: {self.error}")
-        return compute_metrics(self.log, self.scenario, self.goal_time)
+        return compute_metrics(
+            self.log, self.scenario, self.goal_time, exit_time=self.exit_time, error=self.error
+        )
 
     def describe(self) -> dict[str, Any]:
         """The metrics as a JSON-ready dict, with the configuration and the error."""

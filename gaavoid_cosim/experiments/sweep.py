@@ -168,7 +168,7 @@ _TYPES: dict[str, type] = {c: _FIELD_TYPES.get(c, str) for c in CONFIG_COLUMNS}
 _TYPES.update(index=int, alpha=float, beta=float, gamma=float)
 _TYPES.update(status=str, error=str, wall_time=float, worker=str, checksum=str)
 for _f in dataclasses.fields(RunMetrics):
-    _TYPES[_f.name] = {"bool": bool, "int": int}.get(str(_f.type), float)
+    _TYPES[_f.name] = {"bool": bool, "int": int, "str": str}.get(str(_f.type), float)
 
 # ----------------------------------------------------------------------------- the spec
 
@@ -873,6 +873,23 @@ class SweepResults:
         rows = self.rows if rows is None else rows
         return np.array([np.nan if r[name] is None else float(r[name]) for r in rows], dtype=float)
 
+    def to_pandas(self) -> Any:
+        """The results table as a ``pandas.DataFrame``: one row per run, :data:`COLUMNS`.
+
+        The rows of :attr:`rows` in grid order, the columns in the order of
+        ``results.csv`` (units as in its header); an undefined value is NaN or
+        None.  Needs pandas (extra ``pandas``).
+
+        Raises
+        ------
+        ImportError
+            pandas is not installed (the message names the extra).
+        """
+        from gaavoid_cosim.core.optional import import_optional
+
+        pd = import_optional("pandas", extra="pandas", feature="SweepResults.to_pandas()")
+        return pd.DataFrame.from_records(self.rows, columns=list(COLUMNS))
+
     def comparable(self) -> list[dict[str, Any]]:
         """The rows without :data:`TIMING_COLUMNS` and the checksum (equal across executors)."""
         skip = (*TIMING_COLUMNS, CHECKSUM_COLUMN)  # the checksum covers the timings
@@ -1062,8 +1079,13 @@ def _prepare(
     overwrite: bool,
     plant_map: dict[str, Any] | None = None,
     interfaces: dict[str, str | None] | None = None,
-) -> bytearray:
-    """Create or reopen the results file; one status byte per run of the grid."""
+) -> tuple[bytearray, Callable[[], None]]:
+    """Check the results folder; one status byte per run of the grid, and what to write.
+
+    Nothing is written here: the second value writes (or repairs) ``sweep.json``
+    and the results file's header, and is called once the executor has started,
+    so that a sweep whose executor cannot start leaves no file behind.
+    """
     csv_path, side_path = out / RESULTS_NAME, out / SIDECAR_NAME
     status = bytearray(len(spec))
     exists = csv_path.exists() or side_path.exists()
@@ -1106,23 +1128,28 @@ def _prepare(
                 f"mapping is a different plant): {again}"
             )
         if not csv_path.exists():
-            _write_header(csv_path)
-            return status
+            return status, lambda: _write_header(csv_path)
         for _, row in _iter_rows(csv_path, spec):
             status[row["index"]] = _OK if row["status"] == "ok" else _FAILED
         torn_at = _torn_tail(csv_path)
-        if torn_at is not None:
-            with open(csv_path, "r+b") as fh:
-                fh.truncate(torn_at)
-                os.fsync(fh.fileno())
-        return status
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = side_path.with_suffix(".json.tmp")
+
+        def repair() -> None:
+            if torn_at is not None:
+                with open(csv_path, "r+b") as fh:
+                    fh.truncate(torn_at)
+                    os.fsync(fh.fileno())
+
+        return status, repair
     sidecar = _sidecar(spec, plant_sha, plant_map, interfaces)
-    tmp.write_text(json.dumps(sidecar, indent=2) + "\n")
-    os.replace(tmp, side_path)
-    _write_header(csv_path)
-    return status
+
+    def create() -> None:
+        out.mkdir(parents=True, exist_ok=True)
+        tmp = side_path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(sidecar, indent=2) + "\n")
+        os.replace(tmp, side_path)
+        _write_header(csv_path)
+
+    return status, create
 
 
 def _plant_map(
@@ -1277,6 +1304,11 @@ class SweepSummary:
         Of those, runs whose newest row failed.
     ran : int
         Runs run by this call.
+    outcomes : dict of str to int
+        Of the runs this call ran and finished (``status = "ok"``): how many
+        ended each way (:data:`~gaavoid_cosim.experiments.metrics.OUTCOMES`).
+    wall_contact_runs : int
+        Of those, runs with at least one wall contact.
     """
 
     spec: SweepSpec
@@ -1284,6 +1316,8 @@ class SweepSummary:
     recorded: int
     failed: int
     ran: int
+    outcomes: dict[str, int] = field(default_factory=dict)
+    wall_contact_runs: int = 0
 
     @property
     def complete(self) -> bool:
@@ -1340,24 +1374,41 @@ def execute_sweep(
         map_record = _plant_map(side)[1] if side.is_file() else None
 
     interfaces = _interfaces(spec, plant_path if not names_plant else None)
+    # The pool or the cluster starts before anything is written, the folder's lock and
+    # manifest included: a sweep whose executor cannot start (a Dask cluster that does
+    # not come up, a scheduler out of reach) leaves the folder as it was, and the same
+    # command can simply be given again.
+    runner = Executor(jobs, dask=dask, dask_scheduler=dask_scheduler, executor=executor)
+    try:
+        runner.start()
+    except ExecutorError as exc:
+        runner.close(wait=False)
+        raise SweepError(str(exc)) from None
+    except BaseException:
+        runner.close(wait=False)
+        raise
     # The folder is this sweep's for its whole life: a second sweep into it is refused
     # (experiments.outfolder); its own results are kept for --resume and replaced by
     # --overwrite, anything else in it is refused.
     earlier: Literal["replace", "keep"] = "replace" if overwrite else "keep"
-    with OutputFolder(out, "sweep", (RESULTS_NAME, SIDECAR_NAME), earlier=earlier) as folder:
-        folder.add([SIDECAR_NAME, RESULTS_NAME])
-        summary = _run_grid(
-            spec,
-            out,
-            (plant_sha, map_record, interfaces, plant_path, map_path),
-            resume=resume,
-            overwrite=overwrite,
-            retry_failed=retry_failed,
-            limits=limits,
-            runner=Executor(jobs, dask=dask, dask_scheduler=dask_scheduler, executor=executor),
-            progress=progress,
-        )
-        folder.finish("failed" if summary.failed else "complete")
+    try:
+        with OutputFolder(out, "sweep", (RESULTS_NAME, SIDECAR_NAME), earlier=earlier) as folder:
+            folder.add([SIDECAR_NAME, RESULTS_NAME])
+            summary = _run_grid(
+                spec,
+                out,
+                (plant_sha, map_record, interfaces, plant_path, map_path),
+                resume=resume,
+                overwrite=overwrite,
+                retry_failed=retry_failed,
+                limits=limits,
+                runner=runner,
+                progress=progress,
+            )
+            folder.finish("failed" if summary.failed else "complete")
+    except BaseException:
+        runner.close(wait=False)  # a refused folder, a bad results file (closing twice is a no-op)
+        raise
     return summary
 
 
@@ -1375,8 +1426,10 @@ def _run_grid(
 ) -> SweepSummary:
     """The body of :func:`execute_sweep`, once the folder's lock is held."""
     plant_sha, map_record, interfaces, plant_path, map_path = plant
-    status = _prepare(out, spec, plant_sha, resume, overwrite, map_record, interfaces)
-    counts = {"ran": 0, "failed": status.count(_FAILED)}
+    status, write_files = _prepare(out, spec, plant_sha, resume, overwrite, map_record, interfaces)
+    write_files()  # the executor has started
+    counts = {"ran": 0, "failed": status.count(_FAILED), "walls": 0}
+    outcomes: dict[str, int] = {}
     invalid: list[dict[str, Any]] = []
 
     def tasks() -> Iterator[tuple[Any, ...]]:
@@ -1410,6 +1463,10 @@ def _run_grid(
             status[i] = _OK if row["status"] == "ok" else _FAILED
             counts["failed"] += (status[i] == _FAILED) - (was == _FAILED)
             counts["ran"] += 1
+            if row["status"] == "ok":
+                outcome = str(row.get("outcome"))
+                outcomes[outcome] = outcomes.get(outcome, 0) + 1
+                counts["walls"] += bool(row.get("wall_contacts"))
             if row["status"] != "ok":
                 bar.set_postfix(failed=counts["failed"])
                 if progress:
@@ -1438,7 +1495,15 @@ def _run_grid(
             runner.close(wait=finished)
             bar.close()
     recorded = len(status) - status.count(_NOT_RUN)
-    return SweepSummary(spec, out / RESULTS_NAME, recorded, counts["failed"], counts["ran"])
+    return SweepSummary(
+        spec,
+        out / RESULTS_NAME,
+        recorded,
+        counts["failed"],
+        counts["ran"],
+        outcomes,
+        counts["walls"],
+    )
 
 
 def run_sweep(
