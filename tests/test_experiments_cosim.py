@@ -222,6 +222,11 @@ def test_stepping_with_no_decider_runs_the_whole_stack(reference_fmu: Path) -> N
         (lambda sim: sim.step({"tau_fl": True}), "input tau_fl = True \\(bool\\) is not a real"),
         (lambda sim: sim.step({"tau_fl": 1j}), "input tau_fl = 1j \\(complex\\) is not a real"),
         (lambda sim: sim.step({"tau_brake": -1.0}), "tau_brake = -1.0 N.m is negative"),
+        (
+            lambda sim: sim.step({"tau_rr": 1e308}),
+            r"plant input tau_rr must be a number in \[-10,000, 10,000\] N.m .*got 1e\+308",
+        ),
+        (lambda sim: sim.step({"delta_cmd": 90.0}), r"delta_cmd .*most likely in degrees"),
         (lambda sim: sim.step(velocity=[1.0]), "1 items, not 2"),
         (lambda sim: sim.step(velocity=["1", "2"]), "'1' \\(str\\) is not a real number"),
         (lambda sim: sim.step(velocity=np.array([True, False])), "dtype bool is not real"),
@@ -296,8 +301,8 @@ def test_the_log_file_is_written_as_the_run_goes(reference_fmu: Path, tmp_path: 
     ("duration", "message"),
     [
         (
-            1e9,
-            r"duration 1e\+09 s at 30 Hz would be 30,000,000,000 frames, more than the "
+            1e5,
+            r"duration 100000 s at 30 Hz would be 3,000,000 frames, more than the "
             r"1,000,000 a run may have \(at most 33333.3 s at 30 Hz\)",
         ),
         (1e-6, r"duration 1e-06 s at 30 Hz is shorter than one frame"),

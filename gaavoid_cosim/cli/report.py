@@ -11,6 +11,7 @@ from pathlib import Path
 
 from gaavoid_cosim.cli.common import (
     EXIT_OK,
+    RUN_TABLE,
     UserError,
     add_command,
     add_deprecated_alias,
@@ -22,6 +23,7 @@ from gaavoid_cosim.cli.common import (
     integer,
     name_list,
     number,
+    ranged,
 )
 
 __all__ = [
@@ -109,22 +111,30 @@ def add_report_control_command(
     p.add_argument("--out", default=str(DEFAULT_OUT), help="report directory")
     p.add_argument(
         "--seeds",
-        type=integer("--seeds", 1),
+        type=integer("--seeds", 1, "seeds"),
         default=len(d.seeds),
         help="seeds of the fixed-vs-adaptive comparison: 0 .. N-1, or from --first-seed",
     )
     p.add_argument(
         "--duration",
-        type=number("--duration", minimum=0, strict=True, unit="s"),
+        type=ranged(
+            number("--duration", minimum=0, strict=True, unit="s"),
+            "--duration",
+            RUN_TABLE,
+            "duration",
+        ),
         default=None,
         help="time limit per run, s (default: the scenario's timeout)",
     )
     p.add_argument(
-        "--period", type=integer("--period", 1), default=d.period, help="reference period M, frames"
+        "--period",
+        type=ranged(integer("--period", 1), "--period", RUN_TABLE, "period"),
+        default=d.period,
+        help="reference period M, frames",
     )
     p.add_argument(
         "--sweep-seeds",
-        type=integer("--sweep-seeds", 1),
+        type=integer("--sweep-seeds", 1, "seeds"),
         default=len(d.sweep_seeds),
         help="seeds per sweep cell (from --first-seed too)",
     )
@@ -195,7 +205,7 @@ def add_report_plants_command(
     )
     p.add_argument(
         "--seeds",
-        type=integer("--seeds", 1),
+        type=integer("--seeds", 1, "seeds"),
         default=5,
         help="seeds per plant and planner: 0 .. N-1, or from --first-seed",
     )
@@ -224,14 +234,21 @@ def add_report_plants_command(
     )
     p.add_argument(
         "--duration",
-        type=number("--duration", minimum=0, strict=True, unit="s"),
+        type=ranged(
+            number("--duration", minimum=0, strict=True, unit="s"),
+            "--duration",
+            RUN_TABLE,
+            "duration",
+        ),
         default=None,
         help="time limit per run, s (default: the scenario's timeout)",
     )
     p.add_argument(
-        "--jobs", type=integer("--jobs", 1), default=1, help="worker processes (1: serial)"
+        "--jobs", type=integer("--jobs", 1, "jobs"), default=1, help="worker processes (1: serial)"
     )
-    add_deprecated_alias(p, "--workers", "--jobs", dest="jobs", type=integer("--workers", 1))
+    add_deprecated_alias(
+        p, "--workers", "--jobs", dest="jobs", type=integer("--workers", 1, "jobs")
+    )
     p.add_argument("--out", default=str(DEFAULT_OUT), help="report directory")
     p.add_argument(
         "--no-prediction",
