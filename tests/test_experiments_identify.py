@@ -150,8 +150,15 @@ def test_a_plant_that_cannot_be_identified_warns_and_keeps_the_defaults() -> Non
         def speed_sensitivity(self, h):  # pragma: no cover
             return None
 
-    with pytest.warns(IdentificationWarning, match=r"Faulty: the turn experiment failed \(Runt"):
+    with pytest.warns(IdentificationWarning) as seen:
         stack = stack_for_plant(StackConfig.paper(), Faulty(), 1 / 30)
+    (warning,) = seen
+    text = str(warning.message)
+    assert text.startswith(
+        "Faulty: the turn experiment stopped at a plant fault: RuntimeError: the licence server "
+        "is down; the speed and steering experiments skipped;"
+    )
+    assert text.count("licence server") == 1  # the fault's own words, once
     assert stack.kinematics == Kinematics()
     assert stack.vehicle == VehicleModel.reference()
 
@@ -171,40 +178,170 @@ def test_every_run_uses_it_and_says_so(plants) -> None:
     assert record["vehicle_source"] == "fmu parameters"
 
 
-def test_a_slow_or_faulting_plant_stops_the_experiments() -> None:
-    """Past the wall-clock budget, or after a fault, no further experiment runs."""
-    import time
+class _Still:
+    """A plant object that never moves (every experiment fails, none faults)."""
 
+    info = None
+    resets = 0
+
+    def reset_pose(self, x0, y0, course0):
+        type(self).resets += 1
+        return {"x": x0, "y": y0, "psi": 0.0, "v": 0.0, "course": course0, "delta": 0.0}
+
+    def step(self, h, inputs):
+        return {"x": 5.0, "y": 5.0, "psi": 0.0, "v": 0.0, "course": 0.0, "delta": 0.0}
+
+    def speed_sensitivity(self, h):  # pragma: no cover
+        return None
+
+
+def test_the_budgets_count_plant_calls_and_simulated_time() -> None:
+    """Past a budget no further experiment runs; where it stops is the same on any machine."""
     from gaavoid_cosim.experiments.identify import IdentificationWarning, plant_model
 
-    class Slow:
-        info = None
-        resets = 0
-
-        def reset_pose(self, x0, y0, course0):
-            Slow.resets += 1
-            return {"x": x0, "y": y0, "psi": 0.0, "v": 0.0, "course": course0, "delta": 0.0}
-
-        def step(self, h, inputs):
-            time.sleep(0.01)
-            return {"x": 0.0, "y": 0.0, "psi": 0.0, "v": 0.0, "course": 0.0, "delta": 0.0}
-
-        def speed_sensitivity(self, h):  # pragma: no cover
-            return None
-
-    with pytest.warns(IdentificationWarning, match="took more than 0.05 s of wall-clock time"):
-        model = plant_model(Slow(), 1 / 30, budget=0.05)
+    with pytest.warns(IdentificationWarning, match=r"need more than 30 plant calls"):
+        model = plant_model(_Still(), 1 / 30, calls=30)
     assert model.problems[1] == "the speed and steering experiments skipped"
-    assert Slow.resets == 1 and model.kinematics == Kinematics()
+    assert model.plant_calls == 30 and model.vehicle_source == "default"
+    with pytest.warns(IdentificationWarning, match=r"more than 0.5 s of simulated time"):
+        model = plant_model(_Still(), 1 / 30, simulated=0.5)
+    assert model.simulated_time == pytest.approx(15 / 30)  # 15 frames fit, the 16th does not
+    # within the budgets the turn experiment runs to its end (a body that does not move)
+    with pytest.warns(IdentificationWarning, match=r"moved 0 m in the turn experiment"):
+        model = plant_model(_Still(), 1 / 30)
+    assert model.plant_calls == 1 + 44 + 1 + 85  # turn; speed (it fails, the servo is not run)
 
-    class Crashes(Slow):
+
+def test_a_plant_fault_is_reported_in_its_own_words_once() -> None:
+    from gaavoid_cosim.experiments.identify import IdentificationWarning, plant_model
+    from gaavoid_cosim.fmi.plant import PlantStepError
+
+    class Crashes(_Still):
         def step(self, h, inputs):
-            raise OSError("the plant process died")
+            raise PlantStepError("Crashes: doStep failed at t = 0 s: the plant process died")
 
-    Slow.resets = 0
-    with pytest.warns(IdentificationWarning, match=r"turn experiment failed \(OSError: the plant"):
+    Crashes.resets = 0
+    with pytest.warns(IdentificationWarning) as seen:
         model = plant_model(Crashes(), 1 / 30)
-    assert Slow.resets == 1  # the speed experiment did not reset it again
+    (warning,) = seen
+    assert str(warning.message).startswith(
+        "Crashes: the turn experiment stopped at a plant fault: doStep failed at t = 0 s: the "
+        "plant process died; the speed and steering experiments skipped;"
+    )
+    assert str(warning.message).count("process died") == 1
+    assert Crashes.resets == 1  # no experiment after the fault
+    assert model.kinematics == Kinematics() and model.vehicle_source == "default"
+
+
+def test_a_watchdog_of_the_plant_fails_the_run_too() -> None:
+    """An isolated plant's step watchdog is a wall-clock guard: raised, not a default model."""
+    from gaavoid_cosim.experiments.identify import plant_model
+    from gaavoid_cosim.fmi.isolated import PlantTimeoutError
+
+    class Hangs(_Still):
+        def step(self, h, inputs):
+            raise PlantTimeoutError("Hangs: the plant did not answer within 10 s (step_timeout)")
+
+    with pytest.raises(PlantTimeoutError, match=r"within 10 s \(step_timeout\)"):
+        plant_model(Hangs(), 1 / 30)
+
+
+class _JumpingClock:
+    """A clock that moves ``per_call`` seconds each time it is read (a machine under load)."""
+
+    def __init__(self, per_call: float) -> None:
+        self.now, self.per_call = 0.0, per_call
+
+    def __call__(self) -> float:
+        self.now += self.per_call
+        return self.now
+
+
+def _fresh_model(monkeypatch, path, mapping, clock=None):
+    """``plant_model`` measured anew (the process cache emptied), under ``clock`` if given."""
+    from gaavoid_cosim.experiments import identify
+
+    monkeypatch.setattr(identify, "_MODELS", {})
+    if clock is not None:
+        monkeypatch.setattr(identify, "_clock", clock)
+    with Plant(path, mapping=mapping) as plant:
+        return identify.plant_model(plant, 1 / 30)
+
+
+@pytest.mark.parametrize("name", ["cs3_rover", "rate_car", "bicycle"])
+def test_the_same_model_at_any_load(plants, monkeypatch, name) -> None:
+    """A clock that jumps 0.5 s per plant call (100 s in all, the 5 s budget 20 times over)."""
+    entry = plants[name]
+    quiet = _fresh_model(monkeypatch, entry.path, entry.mapping)
+    loaded = _fresh_model(monkeypatch, entry.path, entry.mapping, _JumpingClock(0.5))
+    assert quiet.problems == () and loaded.problems == ()
+    assert loaded.record() == quiet.record()
+    assert quiet.plant_calls > 40  # the experiments ran, at 0.5 s a call: tens of seconds
+
+
+def test_the_wall_clock_guard_fails_the_run_and_names_itself(plants, monkeypatch) -> None:
+    """Past WALL_GUARD the experiments raise: no default model, one error naming the guard."""
+    from gaavoid_cosim.experiments import identify
+
+    entry = plants["cs3_rover"]
+    with pytest.raises(identify.IdentificationTimeout) as info:
+        _fresh_model(monkeypatch, entry.path, entry.mapping, _JumpingClock(identify.WALL_GUARD / 3))
+    text = str(info.value)
+    assert "stopped by its wall-clock fault guard (identify.WALL_GUARD = 120 s)" in text
+    assert text.startswith(str(entry.path)) and "the run fails" in text
+    assert identify._MODELS == {}  # nothing is kept for the next run
+
+
+def test_a_run_fails_when_the_guard_fires(plants, monkeypatch) -> None:
+    from gaavoid_cosim.experiments import identify
+    from gaavoid_cosim.experiments.config import RunConfig
+    from gaavoid_cosim.experiments.cosim import CoSimulation
+
+    entry = plants["cs3_rover"]
+    monkeypatch.setattr(identify, "_MODELS", {})
+    monkeypatch.setattr(identify, "_clock", _JumpingClock(1000.0))
+    config = RunConfig(plant=entry.path, plant_map=entry.mapping, planner="rollout")
+    with pytest.raises(identify.IdentificationTimeout, match="wall-clock fault guard"):
+        CoSimulation(config)
+
+
+@pytest.mark.slow
+def test_gaavoid_run_fails_when_the_guard_fires(plants, monkeypatch, tmp_path, capsys) -> None:
+    from gaavoid_cosim.cli import main as gaavoid
+    from gaavoid_cosim.experiments import identify
+
+    entry = plants["cs3_rover"]
+    monkeypatch.setattr(identify, "_MODELS", {})
+    monkeypatch.setattr(identify, "_clock", _JumpingClock(1000.0))
+    args = ["run", "--plant", str(entry.path), "--map", str(entry.mapping), "--duration", "0.2"]
+    code = gaavoid([*args, "--planner", "rollout", "--out", str(tmp_path / "run")])
+    err = capsys.readouterr().err
+    errors = [ln for ln in err.splitlines() if ln.startswith("gaavoid: error:")]
+    assert code == 1 and len(errors) == 1, err
+    assert "wall-clock fault guard (identify.WALL_GUARD = 120 s)" in errors[0]
+    assert "IdentificationWarning" not in err  # it did not go on with a default model
+
+
+@pytest.mark.slow
+def test_the_same_model_under_real_cpu_load(plants, monkeypatch) -> None:
+    """Busy-loop processes on every core while cs3_rover is identified (about 2 s)."""
+    import os
+    import subprocess
+    import sys
+
+    entry = plants["cs3_rover"]
+    quiet = _fresh_model(monkeypatch, entry.path, entry.mapping)
+    busy = [
+        subprocess.Popen([sys.executable, "-c", "while True: pass"])
+        for _ in range(2 * (os.cpu_count() or 1))
+    ]
+    try:
+        loaded = _fresh_model(monkeypatch, entry.path, entry.mapping)
+    finally:
+        for proc in busy:
+            proc.kill()
+            proc.wait()
+    assert loaded.problems == () and loaded.record() == quiet.record()
 
 
 def test_a_motor_lag_does_not_bias_the_speed_fit(plants) -> None:

@@ -3,9 +3,9 @@
 The rollout planner predicts with a model of the plant.  For the reference
 plant the model's numbers are the FMU's parameters; a foreign plant names its
 parameters its own way (or hides them), so its model is *identified*: a short
-open-loop experiment through the plant interface contract (at most 6.5 s of
-simulated time, run once per plant and process, and only the parts a plant
-needs) and least-squares fits:
+open-loop experiment through the plant interface contract (194 frames at most:
+6.47 s of simulated time at 30 Hz; run once per plant and process, and only
+the parts a plant needs) and least-squares fits:
 
 1. **Speed**: one frame of ``h`` with the total drive torque ``T`` and the
    total brake torque ``B`` held is, while the robot rolls forwards,
@@ -26,6 +26,13 @@ Everything is in contract units; :meth:`PlantIdentity.parameters` gives the
 reference plant's parameter names (``m``, ``r_w``, ``J_w``, ``c_rr``, ``g``,
 ``b_v``, ``w_max``, ``tau_steer``) with values that reproduce the identified
 dynamics (``r_w = 1`` m, ``J_w = 0``).
+
+The experiments are the same on any machine: what they do is fixed in frames,
+and their budgets (:data:`CALL_BUDGET` plant calls, :data:`TIME_BUDGET` s of
+simulated time) count calls and simulated time, never wall-clock time.  The
+one wall-clock limit, :data:`WALL_GUARD`, is a fault guard: when it fires the
+run fails with :class:`IdentificationTimeout`, it never goes on with a default
+model.
 """
 
 from __future__ import annotations
@@ -45,10 +52,17 @@ from gaavoid_cosim.controllers.rollout import PLANT_PARAMETERS, VehicleModel
 from gaavoid_cosim.controllers.stack import StackConfig
 from gaavoid_cosim.core import contract
 from gaavoid_cosim.core.kinematics import Kinematics
+from gaavoid_cosim.core.loop import PlantFault
 from gaavoid_cosim.core.protocols import PlantLike
+from gaavoid_cosim.fmi.isolated import PlantTimeoutError
+from gaavoid_cosim.fmi.plant import PlantError
 
 __all__ = [
+    "CALL_BUDGET",
+    "TIME_BUDGET",
+    "WALL_GUARD",
     "IdentificationError",
+    "IdentificationTimeout",
     "IdentificationWarning",
     "PlantIdentity",
     "PlantModel",
@@ -381,6 +395,10 @@ class PlantModel:
         The fit, when the speed and servo experiments ran.
     problems : tuple of str
         Why a part could not be measured (empty when all went well).
+    plant_calls : int
+        Plant calls (resets and steps) the experiments made.
+    simulated_time : float
+        Simulated time the experiments stepped, s.
     """
 
     kinematics: Kinematics
@@ -388,6 +406,8 @@ class PlantModel:
     vehicle_source: str
     identity: PlantIdentity | None = None
     problems: tuple[str, ...] = ()
+    plant_calls: int = 0
+    simulated_time: float = 0.0
 
     def __post_init__(self) -> None:
         if self.vehicle_source not in VEHICLE_SOURCES:
@@ -405,6 +425,8 @@ class PlantModel:
             "vehicle": asdict(self.vehicle),
             "identified": None if self.identity is None else self.identity.as_dict(),
             "problems": list(self.problems),
+            "plant_calls": self.plant_calls,
+            "simulated_time": self.simulated_time,
         }
 
 
@@ -440,47 +462,107 @@ def _fmu_parameters(plant: PlantLike, start: tuple[float, float, float]) -> dict
 
 
 def _why(exc: BaseException) -> str:
+    """The exception's own message on one line (a plant fault's text is already the user's)."""
     text = " ".join(str(exc).split()) or type(exc).__name__
-    return text if isinstance(exc, IdentificationError) else f"{type(exc).__name__}: {text}"
+    if isinstance(exc, IdentificationError | PlantFault):
+        return text
+    return f"{type(exc).__name__}: {text}"
 
 
-#: Wall-clock time the experiments on one plant may take, s; a slower plant keeps the defaults.
-WALL_BUDGET = 5.0
+#: Plant calls (resets and steps) the experiments on one plant may make; the
+#: experiments make at most 199 (5 resets, 194 frames).
+CALL_BUDGET = 250
+
+#: Simulated time the experiments on one plant may step, s (today at most 194
+#: frames: 6.47 s at 30 Hz).
+TIME_BUDGET = 10.0
+
+#: Wall-clock time the experiments on one plant may take before they are taken
+#: for a fault, s.  A fault guard only: it never changes a model.  The plants
+#: that ship take 0.03-0.23 s on a quiet machine.
+WALL_GUARD = 120.0
+
+#: The clock of the wall-clock guard (a function, so that a test can make it jump).
+_clock: Callable[[], float] = time.monotonic
 
 
-class _Budgeted:
-    """``plant`` whose ``reset_pose`` and ``step`` stop the experiments past a deadline."""
+class IdentificationTimeout(PlantError):
+    """The wall-clock fault guard of the experiments (:data:`WALL_GUARD`) fired: the run fails.
 
-    def __init__(self, plant: PlantLike, budget: float) -> None:
-        self._plant, self._budget = plant, budget
-        self._deadline = time.perf_counter() + budget
+    A plant that slow is hung or faulty (or the machine is far overloaded);
+    the run does not go on with another model.
+    """
 
-    def _check(self) -> None:
-        if time.perf_counter() > self._deadline:
-            raise _Stop(f"the experiments took more than {self._budget:g} s of wall-clock time")
+
+class _Budget(IdentificationError):
+    """The experiments would exceed :data:`CALL_BUDGET` or :data:`TIME_BUDGET` (deterministic)."""
+
+
+class _Counted:
+    """``plant`` whose ``reset_pose`` and ``step`` are counted against the budgets.
+
+    The budgets count plant calls and simulated time, so they stop the
+    experiments at the same place on any machine; the wall-clock guard only
+    turns a plant that takes far too long into a fault
+    (:class:`IdentificationTimeout`).
+    """
+
+    def __init__(
+        self, plant: PlantLike, calls: int, simulated: float, guard: float, name: str
+    ) -> None:
+        self._plant, self._name = plant, name
+        self._max_calls, self._max_time, self._guard = calls, simulated, guard
+        self.calls, self.simulated = 0, 0.0
+        self._t0 = _clock()
+
+    def _count(self, h: float) -> None:
+        waited = _clock() - self._t0
+        if waited > self._guard:
+            raise IdentificationTimeout(
+                f"{self._name}: identification stopped by its wall-clock fault guard "
+                f"(identify.WALL_GUARD = {self._guard:g} s): {waited:.3g} s after "
+                f"{self.calls} plant calls and {self.simulated:.3g} s of simulated time "
+                f"(a plant that slow is taken for hung or faulty; the run fails rather "
+                f"than go on with another model)"
+            )
+        if self.calls + 1 > self._max_calls:
+            raise _Budget(
+                f"the experiments need more than {self._max_calls} plant calls "
+                f"(identify.CALL_BUDGET)"
+            )
+        if self.simulated + h > self._max_time + 1e-9:
+            raise _Budget(
+                f"the experiments need more than {self._max_time:g} s of simulated time "
+                f"(identify.TIME_BUDGET)"
+            )
+        self.calls += 1
+        self.simulated += h
 
     def reset_pose(self, x0: float, y0: float, course0: float) -> dict[str, float]:
-        self._check()
+        self._count(0.0)
         return self._plant.reset_pose(x0, y0, course0)
 
     def step(self, h: float, inputs: dict[str, float]) -> dict[str, float]:
-        self._check()
+        self._count(h)
         return self._plant.step(h, inputs)
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._plant, name)
 
 
-class _Stop(IdentificationError):
-    """Stop every further experiment (the wall-clock budget ran out)."""
-
-
 def _measure(
-    plant: PlantLike, h: float, start: tuple[float, float, float], budget: float
+    plant: PlantLike,
+    h: float,
+    start: tuple[float, float, float],
+    budgets: tuple[int, float, float],
+    name: str,
 ) -> PlantModel:
-    """The parts in order; after a fault of the plant (or the budget) the rest keep defaults."""
+    """The parts in order; after a plant fault (or past a budget) the rest keep defaults.
+
+    The wall-clock guard's :class:`IdentificationTimeout` is not caught here.
+    """
     problems: list[str] = []
-    timed: Any = _Budgeted(plant, budget)
+    counted: Any = _Counted(plant, *budgets, name)
     declared = getattr(getattr(plant, "mapping", None), "kinematics", None)
     if declared is not None:
         declared = declared.with_source("declared")
@@ -495,14 +577,21 @@ def _measure(
             return None
         try:
             return fn()
-        except Exception as exc:  # noqa: BLE001 - any fault of the plant: a warning, defaults
+        except (IdentificationTimeout, PlantTimeoutError):
+            raise  # a wall-clock guard fired: the run fails, it does not go on with defaults
+        except IdentificationError as exc:  # the plant answered, but not as the fit needs
             problems.append(f"{what} failed ({_why(exc)})")
-            # a faulting plant (crash, hang, error status) or the budget: no more experiments
-            stopped = isinstance(exc, _Stop) or not isinstance(exc, IdentificationError)
+            stopped = isinstance(exc, _Budget)
+            return None
+        except Exception as exc:  # noqa: BLE001 - a plant fault: its own words, no more calls
+            said = _why(exc)  # the fault's own words, without the plant's name a second time
+            said = said[len(name) + 2 :] if said.startswith(f"{name}: ") else said
+            problems.append(f"{what} stopped at a plant fault: {said}")
+            stopped = True
             return None
 
     def from_fmu() -> VehicleModel | None:
-        params = _fmu_parameters(timed, start)
+        params = _fmu_parameters(counted, start)
         try:
             return VehicleModel.from_parameters(params) if params else None
         except ValueError as exc:  # values out of range: not a fault of the plant
@@ -514,14 +603,14 @@ def _measure(
     kinematics = declared
     if kinematics is None:
         kinematics = attempt(
-            "the turn experiment", lambda: identify_kinematics(timed, h=h, start=start)
+            "the turn experiment", lambda: identify_kinematics(counted, h=h, start=start)
         )
     kinematics = kinematics if kinematics is not None else Kinematics()
     identity = None
     if vehicle is None:
         identity = attempt(
             "the speed and steering experiments",
-            lambda: identify_plant(timed, h=h, declared=kinematics, start=start),
+            lambda: identify_plant(counted, h=h, declared=kinematics, start=start),
         )
         if identity is not None:
             fitted = identity.parameters()
@@ -529,7 +618,15 @@ def _measure(
             vehicle_source = "identified" if vehicle is not None else "default"
     if vehicle is None:
         vehicle = VehicleModel.reference()
-    return PlantModel(kinematics, vehicle, vehicle_source, identity, tuple(problems))
+    return PlantModel(
+        kinematics,
+        vehicle,
+        vehicle_source,
+        identity,
+        tuple(problems),
+        plant_calls=counted.calls,
+        simulated_time=counted.simulated,
+    )
 
 
 def plant_model(
@@ -537,7 +634,9 @@ def plant_model(
     h: float,
     *,
     start: tuple[float, float, float] = START,
-    budget: float = WALL_BUDGET,
+    calls: int = CALL_BUDGET,
+    simulated: float = TIME_BUDGET,
+    wall_guard: float = WALL_GUARD,
     probe: Callable[[], ContextManager[PlantLike]] | None = None,
 ) -> PlantModel:
     """What the controllers are told about ``plant``: its kinematic class and model.
@@ -551,7 +650,9 @@ def plant_model(
     Measured once per plant (FMU file and mapping, with their modification
     times) and frame period in a process; a plant object that is not an FMU
     (no ``info.path``) is measured every time.  The experiments step the plant:
-    reset it before a run (the frame loop does).
+    reset it before a run (the frame loop does).  The result depends on the
+    plant and its mapping only, never on the machine's load: the budgets
+    count plant calls and simulated time.
 
     Parameters
     ----------
@@ -562,8 +663,15 @@ def plant_model(
         Frame period, s.
     start : tuple of float
         Start pose of the experiments ``(x0, y0, course0)``, m and rad.
-    budget : float
-        Wall-clock time the experiments may take, s (:data:`WALL_BUDGET`).
+    calls : int
+        Plant calls (resets and steps) the experiments may make
+        (:data:`CALL_BUDGET`).
+    simulated : float
+        Simulated time the experiments may step, s (:data:`TIME_BUDGET`).
+    wall_guard : float
+        Wall-clock time after which the experiments are taken for a fault, s
+        (:data:`WALL_GUARD`): :class:`IdentificationTimeout` is raised, the
+        model is not replaced by a default.
     probe : callable, optional
         Opens another instance of the same plant for the experiments (a
         context manager; e.g. the FMU in a child process, so that a crash in
@@ -573,22 +681,36 @@ def plant_model(
     Returns
     -------
     PlantModel
-        A part that cannot be measured (the plant faults, does not move, ...)
-        keeps the reference plant's default; an :class:`IdentificationWarning`
-        names the plant and why.  After a fault of the plant (an exception
+        A part that cannot be measured (the plant faults, does not move, the
+        experiments would pass a budget, ...) keeps the reference plant's
+        default; one :class:`IdentificationWarning` names the plant and why,
+        a plant fault in its own words.  After a plant fault (an exception
         other than :class:`IdentificationError`: a crash, a hang, an error
-        status) or past ``budget`` no further experiment is run: the run that
+        status) or past a budget no further experiment is run: the run that
         follows meets the fault itself.
+
+    Raises
+    ------
+    IdentificationTimeout
+        The experiments took more than ``wall_guard`` s of wall-clock time.
+    PlantTimeoutError
+        A call to an isolated plant passed its own watchdog
+        (:class:`~gaavoid_cosim.fmi.isolated.IsolatedPlant`'s ``step_timeout``)
+        during the experiments; its message is the watchdog's.
     """
     key = _cache_key(plant, h, start)
     if key is not None and key in _MODELS:
         return _MODELS[key]
+    name = str(getattr(getattr(plant, "info", None), "path", None) or type(plant).__name__)
+    budgets = (int(calls), float(simulated), float(wall_guard))
     if probe is None:
-        model = _measure(plant, h, start, budget)
+        model = _measure(plant, h, start, budgets, name)
     else:
         try:
-            with probe() as other:
-                model = _measure(other, h, start, budget)
+            opened = probe()
+            other = opened.__enter__()
+        except PlantTimeoutError:
+            raise  # its start watchdog fired: the run fails
         except Exception as exc:  # noqa: BLE001 - the probe did not open: defaults, a warning
             model = PlantModel(
                 Kinematics(),
@@ -596,8 +718,15 @@ def plant_model(
                 "default",
                 problems=(f"opening it for the experiments failed ({_why(exc)})",),
             )
+        else:
+            try:
+                model = _measure(other, h, start, budgets, name)
+            finally:
+                try:
+                    opened.__exit__(None, None, None)
+                except Exception:  # noqa: BLE001, S110 - closing after a fault adds nothing
+                    pass
     if model.problems:
-        name = getattr(getattr(plant, "info", None), "path", None) or type(plant).__name__
         warnings.warn(
             f"{name}: {'; '.join(model.problems)}; what could not be measured keeps the "
             f"reference plant's default (kinematics: {model.kinematics.describe()}; the "
