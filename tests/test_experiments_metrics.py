@@ -132,6 +132,18 @@ def test_path_length_of_a_known_polyline(empty_paper):
     assert compute_metrics(log, empty_paper, None).path_length == pytest.approx(11.0)
 
 
+def test_longest_standstill_before_the_goal(empty_paper):
+    """|v| < 0.05 m/s counts (either sign); stretches are consecutive frames; the goal ends it."""
+    v = [0.0, 0.0, 0.3, 0.04, -0.049, 0.01, 0.2, 0.0, 0.0, 0.0, 0.0, 0.0]
+    log = make_log(len(v), v=v)
+    assert compute_metrics(log, empty_paper, None).longest_standstill == pytest.approx(5 / 30)
+    arrived = compute_metrics(log, empty_paper, goal_time=9 / 30)  # frames 9.. are at the goal
+    assert arrived.longest_standstill == pytest.approx(3 / 30)  # frames 3-5 beat frames 7-8
+    assert arrived.to_dict()["longest_standstill"] == pytest.approx(0.1)
+    moving = compute_metrics(make_log(5, v=0.06), empty_paper, None)
+    assert moving.longest_standstill == 0.0
+
+
 def test_success_and_travel_time(empty_paper):
     log = make_log(3)
     ok = compute_metrics(log, empty_paper, goal_time=12.5)

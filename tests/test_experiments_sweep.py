@@ -395,6 +395,39 @@ def test_sidecar_describes_the_sweep(tmp_path, finished):
     assert len(meta["plant_sha256"]) == 64
 
 
+def test_every_row_names_the_plant_and_its_mapping(tmp_path, finished, reference_fmu):
+    import hashlib
+
+    sha = hashlib.sha256(reference_fmu.read_bytes()).hexdigest()
+    rows = read_results(tmp_path / "done").rows
+    assert {(r["plant_file"], r["plant_sha256"]) for r in rows} == {(reference_fmu.name, sha)}
+    assert {(r["plant_map_file"], r["plant_map_sha256"]) for r in rows} == {("none", "none")}
+
+
+def test_plant_columns_of_a_mapping_and_of_a_sidecar(tmp_path, reference_fmu):
+    import hashlib
+    import shutil
+
+    from gaavoid_cosim.experiments.config import RunConfig
+
+    fmu = Path(shutil.copyfile(reference_fmu, tmp_path / "robot.fmu"))
+    mapping = tmp_path / "mine.toml"
+    mapping.write_text("version = 2\n[parameters]\nb_v = 3.0\n")
+    sha = {f: hashlib.sha256(f.read_bytes()).hexdigest() for f in (fmu, mapping)}
+    row = sweep.plant_columns(RunConfig(plant=fmu, plant_map=mapping))
+    assert row == {
+        "plant_file": "robot.fmu",
+        "plant_sha256": sha[fmu],
+        "plant_map_file": "mine.toml",
+        "plant_map_sha256": sha[mapping],
+    }
+    side = Path(shutil.copyfile(mapping, tmp_path / "robot.map.toml"))  # picked up by the adapter
+    row = sweep.plant_columns(RunConfig(plant=fmu))
+    assert (row["plant_map_file"], row["plant_map_sha256"]) == (side.name, sha[mapping])
+    missing = sweep.plant_columns(RunConfig(plant=tmp_path / "gone.fmu"))
+    assert missing["plant_file"] == "gone.fmu" and missing["plant_sha256"] is None
+
+
 @pytest.mark.slow
 def test_killed_sweep_resumes_to_the_uninterrupted_table(tmp_path, reference_fmu):
     """A sweep killed mid-way loses only the run in flight; --resume completes it."""

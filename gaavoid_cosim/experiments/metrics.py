@@ -18,6 +18,12 @@ Conventions
   one frame later.  Frames with ``|e_t-1| < e_min`` (default 0.05 m/s) are left
   out, since the ratio of two near-zero numbers says nothing about tracking;
   it is NaN when no frame qualifies.
+- The longest standstill is the longest stretch of consecutive frames at which
+  the robot stands still, ``|v| <`` :data:`STANDSTILL_SPEED` (0.05 m/s), before
+  the goal is reached (frames at or after the goal time do not count; a run
+  that did not arrive counts all its frames), times the frame period, s.  The
+  start from rest counts: a robot at rest for its first 10 frames at 30 Hz has
+  stood still 0.33 s.
 - Undefined values are NaN (e.g. travel time of a failed run, clearance with
   no obstacles); :meth:`RunMetrics.to_dict` turns them into ``None``.
 """
@@ -36,16 +42,21 @@ from gaavoid_cosim.world.geometry import footprint_disk_distance_frames
 
 __all__ = [
     "DEFAULT_E_MIN",
+    "STANDSTILL_SPEED",
     "RunMetrics",
     "clearances",
     "compute_metrics",
     "contact_onsets",
     "first_goal_time",
+    "longest_standstill",
     "paper_control_error",
 ]
 
 #: Guard of the paper's control-error ratio, m/s: frames with a smaller previous error are skipped.
 DEFAULT_E_MIN = 0.05
+
+#: A robot slower than this stands still, m/s (:func:`longest_standstill`).
+STANDSTILL_SPEED = 0.05
 
 _REQUIRED = (
     "t",
@@ -80,6 +91,9 @@ class RunMetrics:
         negative is a penetration depth; NaN without obstacles.
     path_length : float
         Length of the polyline through the logged centres, m.
+    longest_standstill : float
+        Longest time the robot stood still before the goal, s
+        (:func:`longest_standstill`; see the module docstring).
     control_error_paper : float
         The paper's Eq. 10 ratio (dimensionless), see the module docstring; NaN if no frame
         passes the guard.
@@ -109,6 +123,7 @@ class RunMetrics:
     collisions: int
     min_clearance: float
     path_length: float
+    longest_standstill: float
     control_error_paper: float
     control_error_frames: int
     mean_abs_error: float
@@ -255,6 +270,38 @@ def paper_control_error(
     return float(np.mean(np.abs(remaining[used] / e_prev[used]))), int(np.count_nonzero(used))
 
 
+def longest_standstill(t: Any, v: Any, goal_time: float | None) -> float:
+    """Longest time the robot stood still before the goal, s.
+
+    Parameters
+    ----------
+    t : array_like, shape (T,)
+        Frame times, s, equally spaced.
+    v : array_like, shape (T,)
+        Speed per frame, m/s; a frame stands still when ``|v| <``
+        :data:`STANDSTILL_SPEED`.
+    goal_time : float or None
+        When the goal was reached, s: frames at or after it do not count.
+        None: every frame counts.
+
+    Returns
+    -------
+    float
+        The longest stretch of consecutive standing frames times the frame
+        period ``t[1] - t[0]``, s; 0 for fewer than two frames.
+    """
+    t = np.asarray(t, dtype=float)
+    v = np.asarray(v, dtype=float)
+    if len(t) < 2:
+        return 0.0
+    still = np.abs(v) < STANDSTILL_SPEED
+    if goal_time is not None:
+        still &= t < goal_time
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], still.astype(np.int8), [0]))))
+    longest = int(np.max(edges[1::2] - edges[::2])) if edges.size else 0
+    return longest * float(t[1] - t[0])
+
+
 def first_goal_time(log: RunLog, scenario: Scenario) -> float | None:
     """Time of the first logged frame whose robot centre is inside the goal box, s (or None)."""
     n = len(log)
@@ -334,6 +381,7 @@ def compute_metrics(
         collisions=collisions,
         min_clearance=min_clearance,
         path_length=float(np.sum(steps)),
+        longest_standstill=longest_standstill(t, cols["v"], goal_time),
         control_error_paper=ratio,
         control_error_frames=ratio_frames,
         mean_abs_error=float(np.mean(np.abs(e))),

@@ -85,6 +85,7 @@ __all__ = [
     "CONFIG_COLUMNS",
     "COLUMNS",
     "METRIC_COLUMNS",
+    "PLANT_COLUMNS",
     "TIMING_COLUMNS",
     "GridFileError",
     "ResultsFileError",
@@ -98,6 +99,7 @@ __all__ = [
     "holds_results_of",
     "list_sweeps",
     "load_sweep",
+    "plant_columns",
     "read_results",
     "run_sweep",
 ]
@@ -146,13 +148,23 @@ _FIELD_TYPES: dict[str, type] = {
 CONFIG_COLUMNS: tuple[str, ...] = ("index", "run_id") + tuple(
     c for f in _FIELDS for c in (("alpha", "beta", "gamma") if f == "weights" else (f,))
 )
+#: Which plant ran: the FMU's file name and SHA-256, the mapping file's name and SHA-256
+#: (both ``"none"`` without a mapping), as the run opened them.
+PLANT_COLUMNS: tuple[str, ...] = (
+    "plant_file",
+    "plant_sha256",
+    "plant_map_file",
+    "plant_map_sha256",
+)
 #: Outcome of the run: ``status`` is ``"ok"`` or ``"failed"``; ``wall_time`` in s.
 STATUS_COLUMNS: tuple[str, ...] = ("status", "error", "wall_time", "worker")
 #: The per-run metrics, :class:`~gaavoid_cosim.experiments.metrics.RunMetrics` fields in order.
 METRIC_COLUMNS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(RunMetrics))
 #: The last column: 16 hex digits of the SHA-256 of the row's other fields as written.
 CHECKSUM_COLUMN = "checksum"
-COLUMNS: tuple[str, ...] = CONFIG_COLUMNS + STATUS_COLUMNS + METRIC_COLUMNS + (CHECKSUM_COLUMN,)
+COLUMNS: tuple[str, ...] = (
+    CONFIG_COLUMNS + PLANT_COLUMNS + STATUS_COLUMNS + METRIC_COLUMNS + (CHECKSUM_COLUMN,)
+)
 #: Columns that measure the machine, not the run: they differ between executors.
 TIMING_COLUMNS: tuple[str, ...] = (
     "wall_time",
@@ -165,6 +177,7 @@ TIMING_COLUMNS: tuple[str, ...] = (
 _TYPES: dict[str, type] = {c: _FIELD_TYPES.get(c, str) for c in CONFIG_COLUMNS}
 _TYPES.update(index=int, alpha=float, beta=float, gamma=float)
 _TYPES.update(status=str, error=str, wall_time=float, worker=str, checksum=str)
+_TYPES.update(dict.fromkeys(PLANT_COLUMNS, str))
 for _f in dataclasses.fields(RunMetrics):
     _TYPES[_f.name] = {"bool": bool, "int": int}.get(str(_f.type), float)
 
@@ -746,6 +759,53 @@ def _config_row(index: int, config: RunConfig) -> dict[str, Any]:
     return row
 
 
+#: SHA-256 of files already hashed in this process: (path, mtime, size) -> hex digest.
+_HASHED: dict[tuple[str, int, int], str] = {}
+
+
+def _file_sha256(path: Path) -> str:
+    """The file's SHA-256 (hex), hashed once per process and version of the file."""
+    stat = path.stat()
+    key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size)
+    if key not in _HASHED:
+        _HASHED[key] = _sha256(path)
+    return _HASHED[key]
+
+
+def plant_columns(config: RunConfig) -> dict[str, str | None]:
+    """The :data:`PLANT_COLUMNS` of a run: which FMU and mapping file it opens.
+
+    The mapping is the configured one (``plant_map``, or the one a reading
+    generates), else the sidecar ``<stem>.map.toml`` beside the FMU when there
+    is one (the plant adapter picks it up), else ``"none"``.  A file that
+    cannot be read leaves its columns empty (the run's error says why).
+    """
+    from gaavoid_cosim.fmi.mapping import sidecar_path
+
+    row: dict[str, str | None] = dict.fromkeys(PLANT_COLUMNS)
+    if config.plant is None:
+        return row
+    fmu = Path(config.plant)
+    try:
+        row["plant_file"], row["plant_sha256"] = fmu.name, _file_sha256(fmu)
+    except OSError:
+        row["plant_file"] = fmu.name
+    try:
+        configured = config.plant_map_path()
+    except (ValueError, OSError):
+        return row
+    mapping = Path(configured) if configured is not None else sidecar_path(fmu)
+    if configured is None and not mapping.is_file():
+        row["plant_map_file"] = row["plant_map_sha256"] = "none"
+        return row
+    row["plant_map_file"] = mapping.name
+    try:
+        row["plant_map_sha256"] = _file_sha256(mapping)
+    except OSError:
+        pass
+    return row
+
+
 def _one_line(text: str) -> str:
     return " | ".join(part.strip() for part in str(text).splitlines() if part.strip())
 
@@ -775,6 +835,7 @@ def execute_run(
     row["worker"] = f"{socket.gethostname()}:{os.getpid()}"
     t0 = time.perf_counter()
     try:
+        row.update(plant_columns(config))
         result = run(config, limits=limits)
         if result.error:
             row["status"], row["error"] = "failed", _one_line(f"plant fault: {result.error}")

@@ -43,6 +43,7 @@ from pathlib import Path
 from typing import Any
 
 from gaavoid_cosim.experiments.executor import Executor
+from gaavoid_cosim.experiments.metrics import STANDSTILL_SPEED, longest_standstill
 
 __all__ = [
     "DEFAULT_OUT",
@@ -400,33 +401,6 @@ class PlantsReportConfig:
                 f"got {self.planners!r}"
             )
         object.__setattr__(self, "planners", planners)
-
-
-#: A robot slower than this stands still, m/s.
-STANDSTILL_SPEED = 0.05
-
-
-def longest_standstill(t: Any, v: Any, goal_time: float | None) -> float:
-    """Longest time (s) the robot stood still before the goal: speed below :data:`STANDSTILL_SPEED`.
-
-    Frames at or after ``goal_time`` do not count; each frame that stands
-    still counts one frame period.
-    """
-    import numpy as np
-
-    t = np.asarray(t, dtype=float)
-    v = np.asarray(v, dtype=float)
-    if len(t) < 2:
-        return 0.0
-    h = float(t[1] - t[0])
-    still = np.abs(v) < STANDSTILL_SPEED
-    if goal_time is not None:
-        still &= t < goal_time
-    best = run = 0
-    for s in still:
-        run = run + 1 if s else 0
-        best = max(best, run)
-    return best * h
 
 
 _RUN_KEYS = (
