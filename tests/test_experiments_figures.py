@@ -300,3 +300,49 @@ def test_titles_take_run_metrics(tmp_path, paper):
         {"run": log}, tmp_path / "s.png", metrics={"run": m.to_dict()}, dpi=60
     )
     _check_png(out, min_kb=10)
+
+
+def test_figure_titles_name_the_scenario_planner_and_plant(monkeypatch, tmp_path) -> None:
+    """save_runs titles every figure with the run's scenario, seed, planner and plant."""
+    from pathlib import Path
+    from types import SimpleNamespace
+
+    from gaavoid_cosim.experiments import figures
+    from gaavoid_cosim.experiments.config import RunConfig
+    from gaavoid_cosim.experiments.result import RunResult, save_runs
+
+    scenario = load_scenario("dense")
+    log = synthetic_log(scenario, 12)
+    info = SimpleNamespace(path=Path("/plants/rate_car.fmu"), kind="CS")
+    config = RunConfig(scenario="dense", seed=4, planner="rollout", plant=info.path)
+    results = {
+        f"{pid}_pid": RunResult(log, scenario, 4, None, 0.0, info, config=config)
+        for pid in ("fixed", "adaptive")
+    }
+    head = "dense, seed 4, rollout planner, plant rate_car.fmu"
+    assert results["fixed_pid"].title() == head
+    own = RunResult(log, scenario, 1, None, 0.0, SimpleNamespace(), config=None)
+    assert own.title() == "dense, seed 1, own controller, plant SimpleNamespace"
+
+    titles: dict[str, str | None] = {}
+
+    def keep(name):
+        def plot(*args, title=None, **kwargs):
+            titles[f"{name} {len(titles)}"] = title
+            return Path(args[-1] if name != "speed" else args[1])
+
+        return plot
+
+    monkeypatch.setattr(figures, "plot_trajectory", keep("trajectory"))
+    monkeypatch.setattr(figures, "plot_speed_tracking", keep("speed"))
+    monkeypatch.setattr(figures, "animate_run", keep("gif"))
+    save_runs(results, tmp_path, animate=True)
+    assert sorted(titles.values()) == sorted(
+        [
+            f"{head}, fixed PID",
+            head.replace(", plant ", "\nplant ") + ", fixed PID",
+            f"{head}, adaptive PID",
+            head.replace(", plant ", "\nplant ") + ", adaptive PID",
+            f"Speed tracking: reference vs actual\n{head}",
+        ]
+    )

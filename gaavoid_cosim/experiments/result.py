@@ -86,6 +86,23 @@ class RunResult:
         metrics["error"] = self.error
         return metrics
 
+    def title(self) -> str:
+        """What the run's figures are titled: scenario, seed, planner and plant.
+
+        E.g. ``"paper, seed 3, rollout planner, plant rate_car.fmu"``; the
+        planner is ``"own controller"`` for a run without a configuration,
+        the plant the FMU's file name (a plant object: its class name).
+        """
+        planner = f"{self.config.planner} planner" if self.config is not None else "own controller"
+        path = getattr(self.plant, "path", None)
+        if path:
+            plant = Path(str(path)).name
+        elif self.config is not None and self.config.plant is not None:
+            plant = Path(self.config.plant).name
+        else:
+            plant = type(self.plant).__name__ if self.plant is not None else "unknown"
+        return f"{self.scenario.name}, seed {self.seed}, {planner}, plant {plant}"
+
     @property
     def tag(self) -> str:
         """File-name tag of the run's outputs: ``"<pid>_pid"`` (``"run"`` without a config)."""
@@ -184,14 +201,23 @@ def save_runs(
                 result.scenario,
                 out / f"trajectory_{tag}.png",
                 metrics=description,
-                title=f"{result.scenario.name}, seed {result.seed}, {label}",
+                title=f"{result.title()}, {label}",
             )
             if animate:
                 files["gif"] = animate_run(
-                    result.log, result.scenario, out / f"run_{tag}.gif", dpi=80
+                    result.log,
+                    result.scenario,
+                    out / f"run_{tag}.gif",
+                    # two lines: the GIF is 320 pixels wide
+                    title=result.title().replace(", plant ", "\nplant ") + f", {label}",
+                    dpi=80,
                 )
             logs[label] = result.log
         written[tag] = files
     if logs:
-        written["speed_tracking"] = {"plot": plot_speed_tracking(logs, out / "speed_tracking.png")}
+        titles = {r.title() for r in results.values() if len(r.log)}
+        head = "Speed tracking: reference vs actual"
+        title = f"{head}\n{titles.pop()}" if len(titles) == 1 else head
+        plot = plot_speed_tracking(logs, out / "speed_tracking.png", title=title)
+        written["speed_tracking"] = {"plot": plot}
     return written
