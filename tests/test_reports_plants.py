@@ -218,3 +218,69 @@ def test_targets_judge_each_plant_against_the_reference() -> None:
     table = target_table(rows)
     assert table[2] == ["bicycle", "95 %", "0.20", "0.10", "1.90", "met"]
     assert target_rows(summary, "orca") == []
+
+
+@pytest.mark.slow  # about 15 s: three plants, identified
+def test_your_own_plants_beside_the_packaged_ones(tmp_path: Path, work_dir: Path, capsys) -> None:
+    """``--plant FILE.fmu [--map FILE.toml]``, repeatable: each runs beside the packaged ones."""
+    import shutil
+
+    (tmp_path / "fmus").symlink_to(work_dir, target_is_directory=True)
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    car = Path(shutil.copyfile(work_dir / "rate_car.fmu", mine / "my_car.fmu"))
+    car_map = Path(shutil.copyfile(work_dir / "rate_car.map.toml", mine / "car.toml"))
+    robot = Path(shutil.copyfile(work_dir / "cs2_robot.fmu", mine / "reference.fmu"))
+    broken = mine / "broken.fmu"
+    broken.write_bytes(b"not an archive")
+    code = gaavoid(
+        ["report", "plants", "--seeds", "0", "--plants", "reference", "--duration", "1"]
+        + ["--plant", str(car), "--map", str(car_map), "--plant", str(robot)]
+        + ["--plant", str(broken)]
+        + ["--planners", "rollout", "--out", str(tmp_path / "out"), "--no-prediction", "--quiet"]
+    )
+    out = capsys.readouterr().out
+    assert code == 0, out
+    for name in ("reference", "my_car", "reference-2", "broken"):  # a taken name: a suffix
+        assert re.search(rf"^{re.escape(name)}\s+rollout\s+0/1\s", out, re.M), out
+    md = (tmp_path / "out" / "report.md").read_text()
+    assert f"- **my_car**: your plant: {car}, mapping {car_map}." in md
+    assert f"- **reference-2**: your plant: {robot}, no mapping." in md
+    assert f"--plant {car} --map {car_map} --plant {robot}" in md  # the command that made it
+    rows = list(csv.DictReader((tmp_path / "out" / "runs.csv").open()))
+    told = {r["plant"]: r["kinematics"] for r in rows}
+    assert told["my_car"].startswith("front_steer") and told["my_car"].endswith("(declared)")
+    errors = {r["plant"]: r["error"] for r in rows}
+    assert "broken.fmu" in errors["broken"] and not errors["my_car"]  # the others went on
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--map", "x.toml"], "--map x.toml: give it after the --plant it maps"),
+        (["--plant", "nowhere.fmu"], "--plant nowhere.fmu: plant FMU nowhere.fmu does not exist"),
+    ],
+)
+def test_your_own_plant_given_wrong_is_one_clear_error(args, message, capsys) -> None:
+    assert gaavoid(["report", "plants", *args]) == 1
+    err = capsys.readouterr().err
+    assert f"gaavoid: error: {message}" in err, err
+
+
+def test_user_plants_are_checked_and_named(tmp_path: Path) -> None:
+    from gaavoid_cosim.reports.plants import UserPlant, user_entries
+
+    fmu = tmp_path / "robot.fmu"
+    fmu.write_bytes(b"not opened here")
+    side = tmp_path / "robot.map.toml"
+    assert UserPlant(fmu).mapping is None
+    side.write_text("version = 2\n[parameters]\nm = 50.0\n")
+    assert UserPlant(fmu).mapping == side  # the sidecar, as a run would pick it up
+    bad = tmp_path / "bad.toml"
+    bad.write_text("version = 2\n[nonsense]\n")
+    with pytest.raises(ValueError, match="bad.toml"):
+        UserPlant(fmu, bad)
+    with pytest.raises(ValueError, match=r"mapping file .*gone.toml \(for robot.fmu\) does not"):
+        UserPlant(fmu, tmp_path / "gone.toml")
+    names = [e.name for e in user_entries([UserPlant(fmu)] * 3, ["robot", "reference"])]
+    assert names == ["robot-2", "robot-3", "robot-4"]

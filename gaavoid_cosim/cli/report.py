@@ -212,6 +212,21 @@ def add_report_plants_command(
         metavar="PLANT",
         help=f"plants to compare, among {', '.join(PLANT_NAMES)}",
     )
+    p.add_argument(
+        "--plant",
+        action=_InOrder,
+        dest="own_plants",
+        metavar="FILE.fmu",
+        help="a plant of your own, run beside the packaged ones (repeatable; its sidecar "
+        "<stem>.map.toml is used unless --map follows it)",
+    )
+    p.add_argument(
+        "--map",
+        action=_InOrder,
+        dest="own_plants",
+        metavar="FILE.toml",
+        help="the mapping file of the --plant before it",
+    )
     p.add_argument("--scenario", default="paper", help="scenario name or TOML file")
     p.add_argument(
         "--planners",
@@ -247,6 +262,40 @@ def add_report_plants_command(
     return p
 
 
+class _InOrder(argparse.Action):
+    """Keeps ``--plant`` and ``--map`` in the order given, so a map goes with its plant."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        seen = list(getattr(namespace, self.dest, None) or [])
+        seen.append((option_string, values))
+        setattr(namespace, self.dest, seen)
+
+
+def _own_plants(given: list[tuple[str, str]] | None) -> tuple:
+    """``--plant`` / ``--map`` pairs as :class:`~gaavoid_cosim.reports.plants.UserPlant`."""
+    from gaavoid_cosim.reports.plants import UserPlant
+
+    pairs: list[list[str | None]] = []
+    for flag, value in given or []:
+        if flag == "--plant":
+            pairs.append([value, None])
+        elif not pairs:
+            raise UserError(f"--map {value}: give it after the --plant it maps")
+        elif pairs[-1][1] is not None:
+            raise UserError(
+                f"--map {value}: the plant {pairs[-1][0]} has a mapping already ({pairs[-1][1]})"
+            )
+        else:
+            pairs[-1][1] = value
+    plants = []
+    for fmu, mapping in pairs:
+        try:
+            plants.append(UserPlant(Path(str(fmu)), None if mapping is None else Path(mapping)))
+        except ValueError as exc:
+            raise UserError(f"--plant {fmu}: {exc}") from None
+    return tuple(plants)
+
+
 def cmd_report_plants(args: argparse.Namespace) -> int:
     """Handler of ``gaavoid report plants``; prints the summary table."""
     from gaavoid_cosim.controllers.registry import UnknownPlannerError, check_name
@@ -269,6 +318,7 @@ def cmd_report_plants(args: argparse.Namespace) -> int:
     config = PlantsReportConfig(
         seeds=tuple(args.first_seed + s for s in args.seeds),
         plants=tuple(args.plants),
+        user_plants=_own_plants(args.own_plants),
         planners=tuple(args.planners),
         prediction=not args.no_prediction,
         scenario=args.scenario,

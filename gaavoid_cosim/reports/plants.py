@@ -51,6 +51,7 @@ __all__ = [
     "FOREIGN_DIR",
     "ForeignBuildError",
     "PLANT_NAMES",
+    "UserPlant",
     "PlantEntry",
     "PlantsReport",
     "PlantsReportConfig",
@@ -64,6 +65,7 @@ __all__ = [
     "summary_table",
     "target_rows",
     "target_table",
+    "user_entries",
 ]
 
 #: Sources of the Python-built plants (in the repository, not an import package).
@@ -322,6 +324,61 @@ def prepare_plants(
     return entries
 
 
+@dataclass(frozen=True)
+class UserPlant:
+    """A plant of one's own, compared beside the packaged ones (``report plants --plant``).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        Its FMU file.
+    mapping : pathlib.Path, optional
+        Its mapping file (``fmu/README.md``); None: the sidecar
+        ``<stem>.map.toml`` beside the FMU when there is one, else no mapping.
+
+    Raises
+    ------
+    ValueError
+        The FMU or the mapping file does not exist, or the mapping is not valid
+        (the message names the file and what is wrong).
+    """
+
+    path: Path
+    mapping: Path | None = None
+
+    def __post_init__(self) -> None:
+        from gaavoid_cosim.fmi.mapping import load_mapping, sidecar_path
+
+        path = Path(self.path)
+        if not path.is_file():
+            raise ValueError(f"plant FMU {path} does not exist")
+        mapping = Path(self.mapping) if self.mapping is not None else sidecar_path(path)
+        if self.mapping is not None and not mapping.is_file():
+            raise ValueError(f"mapping file {mapping} (for {path.name}) does not exist")
+        if mapping.is_file():
+            load_mapping(mapping)  # a MappingError (a ValueError) names the key
+        object.__setattr__(self, "path", path)
+        object.__setattr__(self, "mapping", mapping if mapping.is_file() else None)
+
+    def entry(self, name: str) -> PlantEntry:
+        """This plant as a :class:`PlantEntry` named ``name``."""
+        how = f"mapping {self.mapping}" if self.mapping is not None else "no mapping"
+        return PlantEntry(name, self.path, self.mapping, f"your plant: {self.path}, {how}")
+
+
+def user_entries(plants: Sequence[UserPlant], taken: Sequence[str] = ()) -> list[PlantEntry]:
+    """Entries for the user's plants, named by their FMU's stem (``-2``, ``-3`` ... when taken)."""
+    used, out = set(taken), []
+    for plant in plants:
+        name, k = plant.path.stem, 1
+        while name in used:
+            k += 1
+            name = f"{plant.path.stem}-{k}"
+        used.add(name)
+        out.append(plant.entry(name))
+    return out
+
+
 # ------------------------------------------------------------------ running
 
 
@@ -353,6 +410,9 @@ class PlantsReportConfig:
     prediction : bool
         Also measure how well the rollout planner's model predicts each plant
         over one second (:func:`prediction_error`).
+    user_plants : tuple of UserPlant
+        Plants of one's own, run beside the packaged ones (after them, named by
+        their FMU's file stem, :func:`user_entries`).
     """
 
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
@@ -365,15 +425,22 @@ class PlantsReportConfig:
     work_dir: Path | None = None
     planners: tuple[str, ...] = ("paper", "rollout")
     prediction: bool = True
+    user_plants: tuple[UserPlant, ...] = ()
 
     def __post_init__(self) -> None:
         seeds = tuple(self.seeds)
         if not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds):
             raise ValueError(f"PlantsReportConfig.seeds must be integers >= 0, got {self.seeds!r}")
         object.__setattr__(self, "seeds", seeds)
+        user = tuple(self.user_plants)
+        if any(not isinstance(u, UserPlant) for u in user):
+            raise ValueError(
+                f"PlantsReportConfig.user_plants must be UserPlant objects, got {user!r}"
+            )
+        object.__setattr__(self, "user_plants", user)
         plants = tuple(self.plants)
         bad = [p for p in plants if p not in PLANT_NAMES]
-        if not plants or bad:
+        if not (plants or user) or bad:
             raise ValueError(
                 f"PlantsReportConfig.plants must be among {list(PLANT_NAMES)}, got {self.plants!r}"
             )
@@ -430,10 +497,16 @@ def _run_one(job: dict[str, Any]) -> dict[str, Any]:
         duration=job["duration"],
     )
     t0 = time.perf_counter()
-    result = run(config)
-    wall = time.perf_counter() - t0
-    metrics = result.metrics().to_dict()
     row = {"plant": job["plant"], "planner": config.planner, "seed": job["seed"]}
+    try:
+        result = run(config)
+    except Exception as exc:  # noqa: BLE001 - a plant that does not open: its row says why
+        row |= dict.fromkeys(_RUN_KEYS) | {"success": False, "collisions": math.nan}
+        row |= {"standstill": math.nan, "kinematics": "", "model_source": "", "frames": 0}
+        row |= {"wall_time": time.perf_counter() - t0, "error": " ".join(str(exc).split())}
+        return {"row": row, "trace": {}}
+    wall = time.perf_counter() - t0
+    metrics = result.metrics().to_dict() if len(result.log) else {}
     row |= {k: metrics.get(k) for k in _RUN_KEYS}
     log = result.log
     row["standstill"] = (
@@ -541,9 +614,10 @@ def run_plants_report(
     out = config.out_dir
     out.mkdir(parents=True, exist_ok=True)
     work = config.work_dir or out / "fmus"
-    if progress:
+    if progress and config.plants:
         print(f"plants: building {len(config.plants)} FMUs in {work} ...", file=sys.stderr)
-    entries = prepare_plants(work, config.plants)
+    entries = prepare_plants(work, config.plants) if config.plants else []
+    entries += user_entries(config.user_plants, [e.name for e in entries])
     jobs = [
         {
             "plant": e.name,
@@ -564,7 +638,7 @@ def run_plants_report(
             _run_one, [(job,) for job in jobs], progress="plants" if progress else None
         )
     rows = [r["row"] for r in results]
-    summary = _summarise(rows, config.plants, config.planners)
+    summary = _summarise(rows, [e.name for e in entries], config.planners)
     first, shown = config.seeds[0], config.planners[-1]
     traces = {
         r["row"]["plant"]: r["trace"]
@@ -787,9 +861,20 @@ def _targets_intro(planner: str) -> str:
 
 
 def _prediction_both(path: str | Path, mapping: str | Path | None) -> dict[str, Any]:
-    """:func:`prediction_error` told the plant, and untold (``before_*`` keys)."""
-    row = prediction_error(path, mapping)
-    before = prediction_error(path, mapping, told=False)
+    """:func:`prediction_error` told the plant, and untold (``before_*`` keys).
+
+    A plant that does not open or faults gets NaN errors and the reason as its class.
+    """
+    try:
+        row = prediction_error(path, mapping)
+        before = prediction_error(path, mapping, told=False)
+    except Exception as exc:  # noqa: BLE001 - the other plants go on
+        nan = dict.fromkeys(("position", "speed", "course"), math.nan)
+        why = " ".join(str(exc).split())
+        return {**nan, **{f"before_{k}": v for k, v in nan.items()}} | {
+            "kinematics": f"not measured: {why}",
+            "model_source": "",
+        }
     row |= {f"before_{k}": before[k] for k in ("position", "speed", "course")}
     return row
 
@@ -930,6 +1015,10 @@ def _command(config: PlantsReportConfig) -> str:
     seeds = " ".join(str(s) for s in config.seeds)
     cmd = f"gaavoid report plants --seeds {seeds} --scenario {config.scenario} --pid {config.pid}"
     cmd += f" --planners {' '.join(config.planners)}"
+    if config.plants != PLANT_NAMES:
+        cmd += f" --plants {' '.join(config.plants)}"
+    for own in config.user_plants:
+        cmd += f" --plant {own.path}" + (f" --map {own.mapping}" if own.mapping else "")
     if config.duration:
         cmd += f" --duration {config.duration:g}"
     return cmd
