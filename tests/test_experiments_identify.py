@@ -323,25 +323,22 @@ def test_gaavoid_run_fails_when_the_guard_fires(plants, monkeypatch, tmp_path, c
 
 
 @pytest.mark.slow
-def test_the_same_model_under_real_cpu_load(plants, monkeypatch) -> None:
-    """Busy-loop processes on every core while cs3_rover is identified (about 2 s)."""
+def test_the_same_model_under_real_cpu_load(plants, capsys) -> None:
+    """analysis/identify_under_load.py: busy-loop processes on every core (about 5 s)."""
+    import importlib.util
     import os
-    import subprocess
-    import sys
+    from pathlib import Path
 
-    entry = plants["cs3_rover"]
-    quiet = _fresh_model(monkeypatch, entry.path, entry.mapping)
-    busy = [
-        subprocess.Popen([sys.executable, "-c", "while True: pass"])
-        for _ in range(2 * (os.cpu_count() or 1))
-    ]
-    try:
-        loaded = _fresh_model(monkeypatch, entry.path, entry.mapping)
-    finally:
-        for proc in busy:
-            proc.kill()
-            proc.wait()
-    assert loaded.problems == () and loaded.record() == quiet.record()
+    script = Path(__file__).resolve().parents[1] / "analysis" / "identify_under_load.py"
+    spec = importlib.util.spec_from_file_location("identify_under_load", script)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    work = plants["cs3_rover"].path.parent  # built already: reused
+    assert module.main(["cs3_rover", "rate_car"], 2 * (os.cpu_count() or 1), work) == 0
+    out = capsys.readouterr().out
+    assert out.count("the same model under load: yes") == 2, out
+    assert "problems: none" in out and "identified;" in out
 
 
 def test_a_motor_lag_does_not_bias_the_speed_fit(plants) -> None:
