@@ -473,9 +473,9 @@ def _why(exc: BaseException) -> str:
 #: experiments make at most 199 (5 resets, 194 frames).
 CALL_BUDGET = 250
 
-#: Simulated time the experiments on one plant may step, s (today at most 194
-#: frames: 6.47 s at 30 Hz).
-TIME_BUDGET = 10.0
+#: Simulated time the experiments on one plant may step, s.  They step at most
+#: 194 frames: 6.47 s at 30 Hz, 30 s at 6.5 Hz (a lower frame rate passes it).
+TIME_BUDGET = 30.0
 
 #: Wall-clock time the experiments on one plant may take before they are taken
 #: for a fault, s.  A fault guard only: it never changes a model.  The plants
