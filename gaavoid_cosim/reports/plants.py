@@ -23,7 +23,9 @@ its plant (:func:`~gaavoid_cosim.experiments.identify.stack_for_plant`: the
 kinematic class and the rollout's model, declared, read from the FMU or
 identified).  :func:`prediction_error` measures how well the rollout planner
 predicts each plant over one second.  It writes ``report.md``, ``report.html``
-(figures embedded), ``runs.csv`` and ``figures/*.png``.
+(figures embedded), ``runs.csv`` and ``figures/*.png``.  Plants of one's own
+(:class:`UserPlant`: an FMU and its mapping; ``--plant FILE.fmu --map
+FILE.toml`` on the command line) run beside the catalogue's.
 """
 
 from __future__ import annotations
