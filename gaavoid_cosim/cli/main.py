@@ -210,6 +210,7 @@ def _summary_rows(name: str, metrics: dict) -> list[tuple[str, str]]:
         ("collision onsets", fmt(m.get("collisions"))),
         ("min clearance", fmt(m.get("min_clearance"), "m")),
         ("path length", fmt(m.get("path_length"), "m", 2)),
+        ("longest standstill", fmt(m.get("longest_standstill"), "s", 2)),
         ("control error (paper Eq. 10)", fmt(m.get("control_error_paper"), "", 4)),
         ("mean |e|", fmt(m.get("mean_abs_error"), "m/s", 4)),
         ("RMSE", fmt(m.get("rmse"), "m/s", 4)),

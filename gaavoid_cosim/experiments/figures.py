@@ -164,6 +164,7 @@ _METRIC_UNITS = {
     "travel_time": "s",
     "min_clearance": "m",
     "path_length": "m",
+    "longest_standstill": "s",
     "iae": "m",
     "rmse": "m/s",
     "mean_abs_error": "m/s",
