@@ -257,23 +257,23 @@ class _JumpingClock:
         return self.now
 
 
-def _fresh_model(monkeypatch, path, mapping, clock=None):
+def _fresh_model(monkeypatch, plant, clock=None):
     """``plant_model`` measured anew (the process cache emptied), under ``clock`` if given."""
     from gaavoid_cosim.experiments import identify
 
     monkeypatch.setattr(identify, "_MODELS", {})
     if clock is not None:
         monkeypatch.setattr(identify, "_clock", clock)
-    with Plant(path, mapping=mapping) as plant:
-        return identify.plant_model(plant, 1 / 30)
+    return identify.plant_model(plant, 1 / 30)
 
 
 @pytest.mark.parametrize("name", ["cs3_rover", "rate_car", "bicycle"])
 def test_the_same_model_at_any_load(plants, monkeypatch, name) -> None:
     """A clock that jumps 0.5 s per plant call (100 s in all, the 5 s budget 20 times over)."""
     entry = plants[name]
-    quiet = _fresh_model(monkeypatch, entry.path, entry.mapping)
-    loaded = _fresh_model(monkeypatch, entry.path, entry.mapping, _JumpingClock(0.5))
+    with Plant(entry.path, mapping=entry.mapping) as plant:
+        quiet = _fresh_model(monkeypatch, plant)
+        loaded = _fresh_model(monkeypatch, plant, _JumpingClock(0.5))
     assert quiet.problems == () and loaded.problems == ()
     assert loaded.record() == quiet.record()
     assert quiet.plant_calls > 40  # the experiments ran, at 0.5 s a call: tens of seconds
@@ -284,8 +284,9 @@ def test_the_wall_clock_guard_fails_the_run_and_names_itself(plants, monkeypatch
     from gaavoid_cosim.experiments import identify
 
     entry = plants["cs3_rover"]
-    with pytest.raises(identify.IdentificationTimeout) as info:
-        _fresh_model(monkeypatch, entry.path, entry.mapping, _JumpingClock(identify.WALL_GUARD / 3))
+    with Plant(entry.path, mapping=entry.mapping) as plant:
+        with pytest.raises(identify.IdentificationTimeout) as info:
+            _fresh_model(monkeypatch, plant, _JumpingClock(identify.WALL_GUARD / 3))
     text = str(info.value)
     assert "stopped by its wall-clock fault guard (identify.WALL_GUARD = 120 s)" in text
     assert text.startswith(str(entry.path)) and "the run fails" in text
