@@ -329,7 +329,9 @@ def test_figure_titles_name_the_scenario_planner_and_plant(monkeypatch, tmp_path
     def keep(name):
         def plot(*args, title=None, **kwargs):
             titles[f"{name} {len(titles)}"] = title
-            return Path(args[-1] if name != "speed" else args[1])
+            path = Path(args[1] if name == "speed" else args[2])
+            path.write_bytes(b"figure")  # written into place as a real figure is
+            return path
 
         return plot
 

@@ -13,9 +13,8 @@ from __future__ import annotations
 
 import argparse
 import math
-import tempfile
+import sys
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from typing import Any
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
@@ -27,17 +26,18 @@ __all__ = [
     "HelpFormatter",
     "UserError",
     "add_command",
+    "add_deprecated_alias",
     "add_first_seed_option",
     "add_interface_option",
     "add_limit_options",
     "first_seed_range",
     "limits_from",
-    "prepare_out",
     "slug",
     "choice",
     "float_list",
     "int_list",
     "integer",
+    "name_list",
     "number",
     "weights",
 ]
@@ -184,6 +184,29 @@ def int_list(flag: str, *, minimum: int | None = None) -> Callable[[str], tuple[
     return parse
 
 
+def name_list(flag: str, choices: Sequence[str] | None = None) -> Callable[[str], tuple[str, ...]]:
+    """A type that reads ``a,b,c``: names, at least one, each among ``choices`` if given.
+
+    Every list option of the command line is written this way (comma-separated,
+    one argument), never as several arguments.
+    """
+
+    def parse(text: str) -> tuple[str, ...]:
+        names = tuple(_items(text))
+        if not names:
+            raise UserError(f"{flag} must be names separated by commas, got {text!r}")
+        if choices is not None:
+            bad = [n for n in names if n not in choices]
+            if bad:
+                raise UserError(
+                    f"{flag} must be one of {', '.join(choices)} (comma-separated); "
+                    f"got {', '.join(repr(b) for b in bad)}"
+                )
+        return names
+
+    return parse
+
+
 def weights(flag: str) -> Callable[[str], tuple[float, float, float]]:
     """A type that reads ``alpha,beta,gamma``: three numbers >= 0 that sum to 1."""
 
@@ -262,7 +285,58 @@ def first_seed_range(first: int | None, count: int, flag: str = "--seeds") -> ra
     return range(start, start + count)
 
 
-# ------------------------------------------------------------------ isolation, limits, outputs
+# ------------------------------------------------------------------ old spellings
+
+
+class _DeprecatedAlias(argparse.Action):
+    """An old option name that still works for one release, saying what replaces it."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, *, replacement: str, **kw: Any):
+        self.replacement = replacement
+        super().__init__(option_strings, dest, **kw)
+
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: Any,
+        option_string: str | None = None,
+    ) -> None:
+        print(
+            f"gaavoid: warning: {option_string} is deprecated and will be removed in the next "
+            f"release; use {self.replacement}",
+            file=sys.stderr,
+        )
+        setattr(namespace, self.dest, True if self.nargs == 0 else values)
+
+
+def add_deprecated_alias(
+    parser: argparse.ArgumentParser,
+    old: str,
+    replacement: str,
+    *,
+    dest: str,
+    type: Callable[[str], Any] | None = None,
+) -> None:
+    """Keep ``old`` working as ``replacement`` (same ``dest``) for one release.
+
+    It is hidden from ``--help`` and from the generated option reference, and
+    prints one deprecation line on stderr when used.  ``type=None`` makes it a
+    flag (no value).
+    """
+    extra: dict[str, Any] = {"nargs": 0} if type is None else {"type": type}
+    parser.add_argument(
+        old,
+        action=_DeprecatedAlias,
+        dest=dest,
+        replacement=replacement,
+        default=argparse.SUPPRESS,
+        help=argparse.SUPPRESS,
+        **extra,
+    )
+
+
+# ------------------------------------------------------------------ isolation, limits, names
 
 
 def add_limit_options(parser: argparse.ArgumentParser) -> None:
@@ -309,54 +383,3 @@ def slug(text: str) -> str:
     """``text`` as a safe file-name part (letters, digits, ``.``, ``_``, ``-``)."""
     out = "".join(c if c.isalnum() or c in "._-" else "-" for c in text).strip("-.")
     return out or "run"
-
-
-def prepare_out(
-    path: str | Path,
-    produces: Sequence[str],
-    *,
-    overwrite: bool = False,
-    flag: str = "--out",
-) -> Path:
-    """Make sure the output folder can take this run's files, before anything runs.
-
-    Parameters
-    ----------
-    path : str or pathlib.Path
-        The folder (created if missing).
-    produces : sequence of str
-        Glob patterns of the files a run writes there; a folder that already
-        holds such a file holds another run.
-    overwrite : bool
-        Remove the files of the earlier run instead of refusing.
-    flag : str
-        The option that named the folder, for the messages.
-
-    Raises
-    ------
-    UserError
-        The path is a file, the folder holds another run (without
-        ``overwrite``), or it cannot be created or written.
-    """
-    out = Path(path)
-    if out.exists() and not out.is_dir():
-        raise UserError(f"{flag}: {out} exists and is not a folder")
-    earlier = sorted({p for pattern in produces for p in out.glob(pattern)}) if out.is_dir() else []
-    if earlier and not overwrite:
-        shown = ", ".join(p.name for p in earlier[:3]) + (", ..." if len(earlier) > 3 else "")
-        raise UserError(
-            f"{flag}: {out} already holds the outputs of a run ({shown}); pass --overwrite to "
-            f"replace them, or give another {flag}"
-        )
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=out):
-            pass
-    except OSError as exc:
-        raise UserError(f"{flag}: cannot write to {out}: {exc.strerror or exc}") from None
-    for old in earlier:
-        try:
-            old.unlink()
-        except OSError as exc:
-            raise UserError(f"{flag}: cannot remove {old}: {exc.strerror or exc}") from None
-    return out

@@ -3,8 +3,9 @@
 Every frame ``k`` (``t_k = k h``, ``h`` the frame period):
 
 1. the plant's outputs at ``t_k`` are the robot's state; the run ends if the
-   robot centre is inside the goal box (``goal_time = t_k``) or ``k`` reaches
-   the frame limit;
+   robot centre is inside the goal box (``goal_time = t_k``), if it is
+   outside the plane (``exit_time = t_k``: it went through a wall, a
+   failure), or if ``k`` reaches the frame limit;
 2. someone decides the plant inputs for ``[t_k, t_k + h)``: a
    :class:`~gaavoid_cosim.core.protocols.FrameController` (the paper's stack),
    or a script through :class:`~gaavoid_cosim.experiments.cosim.CoSimulation`;
@@ -31,6 +32,16 @@ construction, with the number asked for), and an optional wall-clock limit
 frame.  A plant with a ``set_deadline(when)`` method (the isolated FMU
 adapter) is told the deadline, so a step that hangs is stopped at it too.
 
+Signals: :meth:`FrameLoop.run` and the plant's reset run inside
+:func:`~gaavoid_cosim.core.interrupt.deferred`, so a SIGINT or SIGTERM that
+arrives while the plant runs (inside fmpy's C callbacks) is only recorded
+(when the handlers of :func:`~gaavoid_cosim.core.interrupt.handling` are
+installed); every frame's end asks :func:`~gaavoid_cosim.core.interrupt.pending`
+and ends the run there, as for a fault, with :attr:`FrameLoop.interrupted` set
+and the log kept.  A caller that steps frame by frame (:meth:`FrameLoop.step`,
+``CoSimulation.step``) under those handlers wraps its loop in ``deferred()``
+itself, as ``gaavoid run`` does: one block per run, not one per frame.
+
 This module knows nothing of FMI, of the controllers or of scenario files: it
 works on the protocols of :mod:`gaavoid_cosim.core.protocols`.
 """
@@ -48,6 +59,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gaavoid_cosim.core import interrupt
 from gaavoid_cosim.core.plausibility import MotionCheck
 from gaavoid_cosim.core.protocols import FrameCommand, FrameController, PlantLike, WorldLike
 from gaavoid_cosim.core.runlog import COLUMNS, RunLog
@@ -138,6 +150,12 @@ class FrameLoop:
         ``(x0, y0, course0)``: start pose at rest, m, m, rad.
     stop_at_goal : bool
         End the run when the robot centre is inside the goal box.
+    stop_off_plane : bool, optional
+        End the run when the robot centre is outside the plane (the world's
+        ``left_plane_xy(x, y)``; a world without that method has no walls
+        and never ends a run so); default: as ``stop_at_goal``, so that an
+        episode ends at the goal or off the plane, and a plant experiment
+        (``stop_at_goal=False``) runs to its frame limit.
     wall_limit : float, optional
         Wall-clock seconds the run may take from :meth:`reset` (> 0); when
         they run out the run ends with an error naming the frame.  ``None``:
@@ -166,6 +184,7 @@ class FrameLoop:
         n_frames: int,
         start: tuple[float, float, float],
         stop_at_goal: bool = True,
+        stop_off_plane: bool | None = None,
         wall_limit: float | None = None,
         log_file: str | Path | None = None,
         check_motion: bool = False,
@@ -187,6 +206,7 @@ class FrameLoop:
         self.n_frames = int(n_frames)
         self.start = start
         self.stop_at_goal = stop_at_goal
+        self.stop_off_plane = stop_at_goal if stop_off_plane is None else bool(stop_off_plane)
         self.wall_limit = None if wall_limit is None else float(wall_limit)
         self.log_file = None if log_file is None else Path(log_file)
         self._motion = MotionCheck(self.h) if check_motion else None
@@ -202,9 +222,14 @@ class FrameLoop:
         # The world copies its obstacle centres into the log's row, when it can.
         self._copy_positions = getattr(type(world), "copy_positions", None)
         self._goal_xy = getattr(type(world), "goal_reached_xy", None)  # the same test on floats
+        self._off_plane_xy = getattr(type(world), "left_plane_xy", None)
         self.frame = 0
         self.goal_time: float | None = None
+        #: First frame time with the robot centre outside the plane, s (the run ended there).
+        self.exit_time: float | None = None
         self.error: str | None = None
+        #: The signal that ended the run (see the module docstring), or ``None``.
+        self.interrupted: int | None = None
         self.done = True
         self._wall = 0.0
         self._deadline: float | None = None
@@ -231,8 +256,10 @@ class FrameLoop:
 
     @property
     def truncated(self) -> bool:
-        """True when the run ended at the frame limit without reaching the goal."""
-        return self.done and self.error is None and self.goal_time is None
+        """True when the run ended at the frame limit (neither at the goal nor off the plane)."""
+        return (
+            self.done and self.error is None and self.goal_time is None and self.exit_time is None
+        )
 
     @property
     def wall_time(self) -> float:
@@ -253,6 +280,8 @@ class FrameLoop:
         self._rows = 0
         self._pending = []
         self.frame, self.goal_time, self.error, self._outputs = 0, None, None, None
+        self.interrupted = None
+        self.exit_time = None
         self._state = None
         self.done = False
         if self._motion is not None:
@@ -263,7 +292,8 @@ class FrameLoop:
         if self.log_file is not None:
             self._open_sink(n_obs)
         try:
-            self._outputs = dict(self.plant.reset_pose(*self.start))
+            with interrupt.deferred():
+                self._outputs = dict(self.plant.reset_pose(*self.start))
         except PlantFault as exc:
             self._end(str(exc))
         self._wall = time.perf_counter() - wall0
@@ -286,6 +316,10 @@ class FrameLoop:
             raise RuntimeError("the loop has not been reset (or the plant failed at reset)")
         t = self.frame * self.h
         self._log_row(t, before, command.record)
+        if self.done:  # the log file could not take the row (a full disk)
+            self._end(self.error)
+            self._wall += time.perf_counter() - wall0
+            return
         try:
             after = dict(self.plant.step(self.h, command.inputs))
         except PlantFault as exc:
@@ -319,19 +353,20 @@ class FrameLoop:
         perf = time.perf_counter
         plant, world, h, decide = self.plant, self.world, self.h, controller.step
         step = self.step
-        while not self.done:
-            wall0 = perf()
-            try:
-                sensitivity = plant.speed_sensitivity(h)
-            except PlantFault as exc:
-                self._end(str(exc))
-                break
-            state = self._state
-            if state is None:  # the outputs are the loop's own: no copy to read them
-                state = self._state = robot_state(self._outputs)  # type: ignore[arg-type]
-            command = decide(self.frame * h, state, world, sensitivity)
-            self._wall += perf() - wall0
-            step(command)
+        with interrupt.deferred():
+            while not self.done:
+                wall0 = perf()
+                try:
+                    sensitivity = plant.speed_sensitivity(h)
+                except PlantFault as exc:
+                    self._end(str(exc))
+                    break
+                state = self._state
+                if state is None:  # the outputs are the loop's own: no copy to read them
+                    state = self._state = robot_state(self._outputs)  # type: ignore[arg-type]
+                command = decide(self.frame * h, state, world, sensitivity)
+                self._wall += perf() - wall0
+                step(command)
 
     def _goal_reached(self) -> bool:
         if self._goal_xy is not None and self._outputs is not None:
@@ -339,9 +374,26 @@ class FrameLoop:
             return bool(self._goal_xy(self.world, float(out["x"]), float(out["y"])))
         return bool(self.world.goal_reached(self.state.position))
 
+    def _left_plane(self) -> bool:
+        if self._off_plane_xy is None or self._outputs is None:
+            return False
+        out = self._outputs
+        return bool(self._off_plane_xy(self.world, float(out["x"]), float(out["y"])))
+
     def _check_end(self) -> None:
-        if self.stop_at_goal and self._goal_reached():
+        signum = interrupt.pending()
+        if signum is not None:
+            self.interrupted = signum
+            self._end(
+                f"interrupted by {interrupt.signal_name(signum)} at t = {self.t:g} s "
+                f"(frame {self.frame} of {self.n_frames}); the {self._rows} frames before it "
+                "are kept"
+            )
+        elif self.stop_at_goal and self._goal_reached():
             self.goal_time = self.t
+            self._end(None)
+        elif self.stop_off_plane and self._left_plane():
+            self.exit_time = self.t
             self._end(None)
         elif self.frame >= self.n_frames:
             self._end(None)
@@ -400,7 +452,10 @@ class FrameLoop:
             except (TypeError, ValueError):
                 self._write_block()  # says which value
                 raise
-            _write_all(self._sink, (",".join(map(repr, row)) + "\r\n").encode())
+            try:
+                _write_all(self._sink, (",".join(map(repr, row)) + "\r\n").encode())
+            except OSError as exc:
+                self._sink_failed(exc)
         if len(pending) >= BLOCK:
             self._write_block()
 
@@ -435,6 +490,17 @@ class FrameLoop:
         csv.writer(text).writerow(header)
         self._sink = os.open(self.log_file, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
         _write_all(self._sink, text.getvalue().encode())
+
+    def _sink_failed(self, exc: OSError) -> None:
+        """The log file cannot take the row (a full disk): the run ends, the log in memory stays."""
+        self._close_sink()
+        full = " (the disk or the quota is full)" if exc.errno in (28, 122) else ""
+        self.error = (
+            f"cannot write the log file {self.log_file}: {exc.strerror or exc}{full}, at "
+            f"t = {self.t:g} s (frame {self.frame}); the run stopped there, and the log in "
+            f"memory keeps its {self._rows} frames"
+        )
+        self.done = True
 
     def _close_sink(self) -> None:
         sink, self._sink = self._sink, None

@@ -47,7 +47,8 @@ from types import TracebackType
 
 import numpy as np
 
-from gaavoid_cosim.core import contract
+from gaavoid_cosim.core import contract, interrupt
+from gaavoid_cosim.core.interrupt import signal_name
 from gaavoid_cosim.core.loop import MAX_FRAMES, FrameLoop, PlantFault, RunLimitError
 from gaavoid_cosim.core.protocols import FrameCommand, FrameController, Planner, PlantLike
 from gaavoid_cosim.core.signals import RobotState
@@ -188,7 +189,11 @@ class CoSimulation:
 
             stack = self.config.stack_config(self.scenario.run.frame_rate)
             h = self.scenario.run.frame_period
-            model = plant_model(self.plant, h, probe=self._probe(fmu))
+            # The experiments step the plant (fmpy's C callbacks): a signal then is
+            # recorded and acted on once they end.
+            with interrupt.deferred():
+                model = plant_model(self.plant, h, probe=self._probe(fmu))
+            interrupt.check("while identifying the plant (before the run's first frame)")
             stack = stack_for_plant(stack, self.plant, h, model=model)
             self.plant_model = model.record()
             self.controller = PaperController(stack, planner=planner)
@@ -256,6 +261,7 @@ class CoSimulation:
         duration: float | None = None,
         stop_at_goal: bool = True,
         log_file: str | Path | None = None,
+        stop_off_plane: bool | None = None,
     ) -> RobotState:
         """Start a new run: place the obstacles, reset the controllers and the plant.
 
@@ -272,6 +278,9 @@ class CoSimulation:
         log_file : str or pathlib.Path, optional
             CSV file the log is written to frame by frame (flushed every frame),
             as :meth:`~gaavoid_cosim.core.runlog.RunLog.write_csv` writes it.
+        stop_off_plane : bool, optional
+            End the run, as a failure, when the robot centre leaves the plane
+            (:attr:`left_plane`); default: as ``stop_at_goal``.
 
         Returns
         -------
@@ -304,6 +313,7 @@ class CoSimulation:
             n_frames=frames,
             start=(x0, y0, self.scenario.robot.course),
             stop_at_goal=stop_at_goal,
+            stop_off_plane=stop_off_plane,
             wall_limit=self.limits.wall_limit_for(limit),
             log_file=log_file,
             check_motion=self.limits.check_motion,
@@ -413,7 +423,8 @@ class CoSimulation:
 
     @property
     def done(self) -> bool:
-        """True once the goal is reached, the time limit is hit or the plant failed."""
+        """True once the goal is reached, the robot left the plane, the time limit is hit or the
+        plant failed."""
         return self._require_loop().done
 
     @property
@@ -422,8 +433,13 @@ class CoSimulation:
         return self._require_loop().goal_time is not None
 
     @property
+    def left_plane(self) -> bool:
+        """True when the run ended because the robot centre left the plane (a failure)."""
+        return self._require_loop().exit_time is not None
+
+    @property
     def truncated(self) -> bool:
-        """True when the run ended at the time limit without reaching the goal."""
+        """True when the run ended at the time limit (neither at the goal nor off the plane)."""
         return self._require_loop().truncated
 
     @property
@@ -445,6 +461,8 @@ class CoSimulation:
             loop.error,
             config=self._result_config,
             plant_model=self.plant_model,
+            interrupted=None if loop.interrupted is None else signal_name(loop.interrupted),
+            exit_time=loop.exit_time,
         )
 
 
@@ -477,6 +495,7 @@ def simulate(
     stop_at_goal: bool = True,
     limits: RunLimits | None = None,
     log_file: str | Path | None = None,
+    stop_off_plane: bool | None = None,
 ) -> RunResult:
     """Run one co-simulation to its end with a plant and a controller.
 
@@ -499,6 +518,9 @@ def simulate(
         Isolation (for an FMU path), watchdog and wall-clock limit.
     log_file : str or pathlib.Path, optional
         CSV file the log is written to frame by frame.
+    stop_off_plane : bool, optional
+        End the run when the robot centre leaves the plane; default: as
+        ``stop_at_goal``.
 
     Returns
     -------
@@ -510,5 +532,11 @@ def simulate(
         scenario=scenario,
         limits=limits,
     )
-    sim.reset(seed, duration=duration, stop_at_goal=stop_at_goal, log_file=log_file)
+    sim.reset(
+        seed,
+        duration=duration,
+        stop_at_goal=stop_at_goal,
+        log_file=log_file,
+        stop_off_plane=stop_off_plane,
+    )
     return sim.run()

@@ -25,6 +25,12 @@ raised at construction.  The archive is unpacked once per calling process
 (:func:`~gaavoid_cosim.fmi.plant.acquire_extraction`); the child uses that
 folder and never owns one, so a crashed child leaves nothing behind.
 
+The child runs in a session (and a process group) of its own: a Ctrl-C at
+the terminal reaches the caller only, which ends the run between two frames
+(:mod:`gaavoid_cosim.core.interrupt`), and stopping the child ends its whole
+group with SIGKILL, so a process the FMU forked does not outlive the run.  The
+groups of children still alive are ended when the caller exits.
+
 The child is started at the first reset (about half a second: a fresh Python
 interpreter) and serves every later run; after a fault it is replaced at the
 next reset.  One round trip per frame: a step's reply carries the outputs and
@@ -39,6 +45,7 @@ that a crash, which leaves no reply, is still reported with its stage.
 
 from __future__ import annotations
 
+import atexit
 import math
 import mmap
 import os
@@ -76,8 +83,13 @@ __all__ = [
 #: Seconds one step (or any call but the start) may take before the child is killed.
 DEFAULT_STEP_TIMEOUT = 10.0
 
-#: Seconds for starting the child, loading the FMU, instantiating and initialising it.
+#: Seconds for loading the FMU in the child, instantiating and initialising it.
 DEFAULT_START_TIMEOUT = 60.0
+
+#: Seconds the child's Python may take to start and import its modules, before the
+#: FMU is touched: a wall-clock fault guard, apart from ``start_timeout`` so that a
+#: loaded machine's slow start-up is never blamed on the plant.
+INTERPRETER_TIMEOUT = 120.0
 
 #: Seconds a child is given to quit on its own at close before it is killed.
 _QUIT_GRACE = 2.0
@@ -205,6 +217,25 @@ def _read_message(fd: int) -> bytes | None:
 # --------------------------------------------------------------------------- the caller's side
 
 
+#: Process groups of the children started here and not yet ended.
+_GROUPS: set[int] = set()
+
+
+def _end_group(pgid: int) -> None:
+    """SIGKILL every process of the group ``pgid`` (none left: nothing to do)."""
+    try:
+        os.killpg(pgid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+@atexit.register
+def _end_groups() -> None:  # a caller that exits with children alive ends their groups
+    for pgid in list(_GROUPS):
+        _end_group(pgid)
+    _GROUPS.clear()
+
+
 class _Child:
     """One child process with its pipes, shared stage record and captured output."""
 
@@ -231,13 +262,19 @@ class _Child:
                 stderr=self.output,
                 pass_fds=(req_r, rep_w, self.record_file.fileno()),
                 env=env,
+                start_new_session=True,  # its own group: see the module docstring
             )
+            _GROUPS.add(self.proc.pid)
         finally:
             os.close(req_r)
             os.close(rep_w)
         self.record = mmap.mmap(self.record_file.fileno(), mmap.PAGESIZE)
         self.poller = select.poll()
         self.poller.register(self.rep_r, select.POLLIN | select.POLLHUP | select.POLLERR)
+
+    def sequence(self) -> int:
+        """How many stages the child has entered (0 while its Python starts)."""
+        return int(_RECORD.unpack_from(self.record, 0)[0])
 
     def stage(self) -> tuple[str, float]:
         """The stage the child last entered and the simulated time then."""
@@ -261,16 +298,20 @@ class _Child:
         return " ".join(lines[-1].split())[:200] if lines else ""
 
     def kill(self) -> int | None:
-        """Kill the child (if alive) and reap it; its return code."""
+        """Kill the child and every process of its group, reap the child; its return code."""
         if self.proc.poll() is None:
+            _end_group(self.proc.pid)  # the child leads its group: what the FMU forked too
             try:
                 self.proc.kill()
             except OSError:
                 pass
         try:
-            return self.proc.wait(timeout=10.0)
+            code = self.proc.wait(timeout=10.0)
         except subprocess.TimeoutExpired:  # pragma: no cover - uninterruptible sleep
             return None
+        _end_group(self.proc.pid)  # what the child forked as it died
+        _GROUPS.discard(self.proc.pid)
+        return code
 
     def close(self) -> None:
         for fd in (self.req_w, self.rep_r):
@@ -299,8 +340,9 @@ class IsolatedPlant:
     step_timeout : float
         Seconds one step (or any other call) may take, s (> 0).
     start_timeout : float
-        Seconds for starting the child, loading, instantiating and
-        initialising the FMU, s (> 0).
+        Seconds for loading, instantiating and initialising the FMU, s (> 0),
+        counted from when the child's Python has started (its own start-up is
+        guarded apart, by :data:`INTERPRETER_TIMEOUT`).
 
     Raises
     ------
@@ -427,7 +469,31 @@ class IsolatedPlant:
         except OSError as exc:
             raise PlantLoadError(f"{self.path}: cannot start the plant process: {exc}") from exc
         self._tainted = False
+        self._await_interpreter()
         self._request(_OP_INIT + self._init, self.start_timeout, "starting the plant process")
+
+    def _await_interpreter(self) -> None:
+        """Wait until the child's Python has imported its modules and waits for requests.
+
+        ``start_timeout`` is the FMU's own budget (loading, instantiating): the
+        interpreter's start-up, which on a loaded machine can take longer, is
+        waited for apart, under the fault guard :data:`INTERPRETER_TIMEOUT`.
+        """
+        child = self._child
+        assert child is not None
+        t0 = time.monotonic()
+        while child.sequence() == 0:
+            if child.proc.poll() is not None:
+                raise self._died("starting the plant process")
+            if time.monotonic() - t0 > INTERPRETER_TIMEOUT:
+                child.kill()
+                self._discard()
+                raise PlantTimeoutError(
+                    f"{self.path}: the plant process's Python did not start within "
+                    f"{INTERPRETER_TIMEOUT:g} s (a wall-clock fault guard: the machine may be "
+                    "overloaded, or the interpreter cannot import gaavoid_cosim)"
+                )
+            time.sleep(0.005)
 
     def _stop(self) -> None:
         child, self._child = self._child, None
