@@ -223,14 +223,14 @@ def add_report_plants_command(
         dest="own_plants",
         metavar="FILE.fmu",
         help="a plant of your own, run beside the packaged ones (repeatable; its sidecar "
-        "<stem>.map.toml is used unless --map follows it)",
+        "<stem>.map.toml is used unless --map follows it; default: none)",
     )
     p.add_argument(
         "--map",
         action=_InOrder,
         dest="own_plants",
         metavar="FILE.toml",
-        help="the mapping file of the --plant before it",
+        help="the mapping file of the --plant before it (default: its sidecar, if any)",
     )
     p.add_argument("--scenario", default="paper", help="scenario name or TOML file")
     p.add_argument(
