@@ -242,17 +242,20 @@ def test_the_loop_refuses_a_step_that_is_not_a_frame_command():
 
 
 def test_a_planner_factory_returning_no_planner_is_named() -> None:
-    from gaavoid_cosim.controllers.registry import register_planner, unregister_planner
+    from gaavoid_cosim.controllers.registry import (
+        PlannerFactoryError,
+        register_planner,
+        unregister_planner,
+    )
 
     register_planner("returns_a_dict", lambda stack: {"step": 1})
     try:
-        with pytest.raises(BoundaryError) as err:
+        with pytest.raises(PlannerFactoryError) as err:
             PaperController(RunConfig(planner="returns_a_dict").stack_config())
     finally:
         unregister_planner("returns_a_dict")
-    assert str(err.value).startswith(
-        "planner 'returns_a_dict': its factory returned {'step': 1} (dict), which is not a planner"
-    )
+    assert str(err.value).startswith("planner 'returns_a_dict': its factory ")
+    assert "returned dict {'step': 1}, which has no reset()" in str(err.value)
 
 
 # ------------------------------------------------------------------ gym actions

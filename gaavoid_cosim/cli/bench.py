@@ -6,6 +6,7 @@ import argparse
 
 from gaavoid_cosim.cli.common import (
     EXIT_OK,
+    RUN_TABLE,
     UserError,
     add_command,
     add_deprecated_alias,
@@ -14,6 +15,7 @@ from gaavoid_cosim.cli.common import (
     first_seed_range,
     integer,
     number,
+    ranged,
 )
 
 __all__ = ["add_bench_command", "cmd_bench"]
@@ -39,10 +41,13 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     )
     p.add_argument("--plant", default=None, help=plant_help)
     p.add_argument(
-        "--frames", type=integer("--frames", 1), default=600, help="frames per timed loop"
+        "--frames", type=integer("--frames", 1, "frames"), default=600, help="frames per timed loop"
     )
     p.add_argument(
-        "--repeats", type=integer("--repeats", 1), default=5, help="timed loops per row (median)"
+        "--repeats",
+        type=integer("--repeats", 1, "trials"),
+        default=5,
+        help="timed loops per row (median)",
     )
     add_interface_option(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -56,14 +61,14 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     p.add_argument("--plant", default=None, help=plant_help)
     p.add_argument(
         "--seeds",
-        type=integer("--seeds", 1),
+        type=integer("--seeds", 1, "seeds"),
         default=50,
         help="seeds per planner: 0 .. N-1, or from --first-seed",
     )
     add_first_seed_option(p)
     add_interface_option(p)
     p.add_argument(
-        "--jobs", type=integer("--jobs", 1), default=2, help="worker processes of the runs"
+        "--jobs", type=integer("--jobs", 1, "jobs"), default=2, help="worker processes of the runs"
     )
     p.add_argument("--scenarios", default="paper,dense", help="scenarios, comma-separated")
     p.add_argument(
@@ -71,7 +76,12 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     )
     p.add_argument(
         "--duration",
-        type=number("--duration", minimum=0, strict=True, unit="s"),
+        type=ranged(
+            number("--duration", minimum=0, strict=True, unit="s"),
+            "--duration",
+            RUN_TABLE,
+            "duration",
+        ),
         default=None,
         help="time limit per run, s (default: the scenario's timeout)",
     )
@@ -105,17 +115,17 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     p.add_argument(
         "--seeds",
         dest="sweep_seeds",
-        type=integer("--seeds", 1),
+        type=integer("--seeds", 1, "seeds"),
         default=None,
         help="use seeds 0 .. N-1 (default: the sweep's seeds)",
     )
     add_deprecated_alias(
-        p, "--sweep-seeds", "--seeds", dest="sweep_seeds", type=integer("--sweep-seeds", 1)
+        p, "--sweep-seeds", "--seeds", dest="sweep_seeds", type=integer("--sweep-seeds", 1, "seeds")
     )
     add_interface_option(p, default=None)
     p.add_argument(
         "--jobs",
-        type=integer("--jobs", 1),
+        type=integer("--jobs", 1, "jobs"),
         default=2,
         help="workers of the process pool and of the cluster",
     )
@@ -130,14 +140,20 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     p.add_argument("--plant", default=None, help=plant_help)
     p.add_argument("--scenario", default="paper", help="packaged scenario name or scenario file")
     p.add_argument(
-        "--steps", type=integer("--steps", 1), default=3000, help="env steps per timed loop"
+        "--steps",
+        type=integer("--steps", 1, "trials"),
+        default=3000,
+        help="env steps per timed loop",
     )
     p.add_argument(
-        "--repeats", type=integer("--repeats", 1), default=3, help="timed loops per row (median)"
+        "--repeats",
+        type=integer("--repeats", 1, "trials"),
+        default=3,
+        help="timed loops per row (median)",
     )
     p.add_argument(
         "--seed",
-        type=integer("--seed", 0),
+        type=integer("--seed", 0, "first_seed"),
         default=0,
         help="seed of the first episode and of the action space",
     )
@@ -151,7 +167,7 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     p.add_argument("--plant", default=None, help=plant_help)
     p.add_argument(
         "--seeds",
-        type=integer("--seeds", 1),
+        type=integer("--seeds", 1, "seeds"),
         default=6,
         help="seeds: 0 .. N-1, or from --first-seed",
     )
@@ -165,7 +181,7 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
         help="PID gains (default: adaptive)",
     )
     p.add_argument(
-        "--repeats", type=integer("--repeats", 1), default=5, help="timed passes (median)"
+        "--repeats", type=integer("--repeats", 1, "trials"), default=5, help="timed passes (median)"
     )
     add_interface_option(p)
     p.add_argument("--no-progress", action="store_true", help="no line per pass")
@@ -183,7 +199,7 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     )
     p.add_argument(
         "--seeds",
-        type=integer("--seeds", 1),
+        type=integer("--seeds", 1, "seeds"),
         default=20,
         help="seeds per planner: 0 .. N-1, or from --first-seed",
     )
@@ -191,7 +207,7 @@ def add_bench_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     p.add_argument("--scenario", default="paper", help="packaged scenario name or scenario file")
     add_interface_option(p)
     p.add_argument(
-        "--jobs", type=integer("--jobs", 1), default=2, help="worker processes of the runs"
+        "--jobs", type=integer("--jobs", 1, "jobs"), default=2, help="worker processes of the runs"
     )
     p.add_argument(
         "--out",

@@ -64,7 +64,7 @@ def add_check_fmu_command(subparsers: argparse._SubParsersAction) -> argparse.Ar
     add_deprecated_alias(p, "--kind", "--interface", dest="interface", type=_old_kind)
     p.add_argument(
         "--frames",
-        type=integer("--frames", 1),
+        type=integer("--frames", 1, "frames"),
         default=PROBE_FRAMES,
         help="frames of the straight-ahead probe",
     )

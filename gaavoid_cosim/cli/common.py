@@ -12,10 +12,16 @@ argparse lets the error through instead of turning it into a usage error.
 from __future__ import annotations
 
 import argparse
+import hashlib
+import importlib
 import math
+import os
+import re
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any
+
+from gaavoid_cosim.core.ranges import Range
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -25,6 +31,8 @@ __all__ = [
     "EXIT_USAGE",
     "HelpFormatter",
     "UserError",
+    "CLI_RANGES",
+    "RUN_TABLE",
     "add_command",
     "add_deprecated_alias",
     "add_first_seed_option",
@@ -35,10 +43,13 @@ __all__ = [
     "slug",
     "choice",
     "float_list",
+    "folder",
     "int_list",
     "integer",
+    "join_negative_values",
     "name_list",
     "number",
+    "ranged",
     "weights",
 ]
 
@@ -93,8 +104,33 @@ def add_command(
 # ------------------------------------------------------------------ value types
 
 
-def integer(flag: str, minimum: int | None = None) -> Callable[[str], int]:
-    """A type that reads an integer ``>= minimum``; errors name ``flag``."""
+#: Ranges of the command line's counts, and why (the flags name them with ``within``).
+CLI_RANGES: dict[str, Range] = {
+    "jobs": Range(
+        1,
+        1024,
+        "processes",
+        "each worker process holds a plant; 1,024 is beyond any machine",
+        integer=True,
+    ),
+    "seeds": Range(
+        0, 10_000_000, "seeds", "a sweep may have at most 10,000,000 runs", integer=True
+    ),
+    "first_seed": Range(0, 2**32, "", "seeds are 32-bit, as numpy's", hi_open=True, integer=True),
+    "frames": Range(1, 1_000_000, "frames", "the most frames a run may have", integer=True),
+    "trials": Range(
+        0, 1_000_000, "", "each trial is a run; a million is days of work", integer=True
+    ),
+}
+
+#: Where a run's ranges are (``RunConfig``), for :func:`ranged`.
+RUN_TABLE = "gaavoid_cosim.experiments.config:RUN_RANGES"
+
+
+def integer(
+    flag: str, minimum: int | None = None, within: str | None = None
+) -> Callable[[str], int]:
+    """A type that reads an integer ``>= minimum`` (and in ``CLI_RANGES[within]``)."""
 
     def parse(text: str) -> int:
         bound = "" if minimum is None else f" >= {minimum}"
@@ -104,6 +140,9 @@ def integer(flag: str, minimum: int | None = None) -> Callable[[str], int]:
             raise UserError(f"{flag} must be an integer{bound}, got {text!r}") from None
         if minimum is not None and value < minimum:
             raise UserError(f"{flag} must be an integer{bound}, got {text!r}")
+        why = None if within is None else CLI_RANGES[within].problem(value, got=False)
+        if why is not None:
+            raise UserError(f"{flag} {why}, got {text!r}")
         return value
 
     return parse
@@ -129,6 +168,93 @@ def number(
         return value
 
     return parse
+
+
+def ranged(parse: Callable[[str], Any], flag: str, table: str, key: str) -> Callable[[str], Any]:
+    """``parse``, then the value checked against a configuration class's range table.
+
+    Parameters
+    ----------
+    parse : callable
+        The flag's value type (:func:`integer`, :func:`number`), which refuses
+        what is not a number.
+    flag : str
+        The flag, for the message.
+    table : str
+        ``"module:NAME"`` of a dict of :class:`~gaavoid_cosim.core.ranges.Range`
+        (imported when a value is parsed, so that ``--help`` stays fast).
+    key : str
+        The entry of that table.
+    """
+
+    def check(text: str) -> Any:
+        value = parse(text)
+        module, name = table.split(":")
+        rng = getattr(importlib.import_module(module), name)[key]
+        why = rng.problem(value, got=False)
+        if why is not None:
+            raise UserError(f"{flag} {why}, got {text!r}")
+        return value
+
+    return check
+
+
+def folder(flag: str) -> Callable[[str], str]:
+    """A type that reads a folder path: not empty, no NUL, no part over 255 bytes."""
+
+    def parse(text: str) -> str:
+        if not text.strip():
+            raise UserError(f"{flag}: the folder name is empty; give a folder, or leave {flag} out")
+        if "\0" in text:
+            raise UserError(f"{flag}: the folder name {text!r} holds a NUL character")
+        longest = max(text.split(os.sep), key=len)
+        if len(longest.encode("utf-8", "surrogateescape")) > 255:
+            shown = text if len(text) <= 80 else f"{text[:40]}...{text[-20:]}"
+            raise UserError(
+                f"{flag}: cannot make {shown}: its part {longest[:20]!r}... is {len(longest)} "
+                "characters, longer than the file system allows (255 bytes a name); give a "
+                f"shorter {flag}"
+            )
+        return text
+
+    return parse
+
+
+def join_negative_values(parser: argparse.ArgumentParser, argv: Sequence[str]) -> list[str]:
+    """``["--weights", "-1,1,1"]`` as ``["--weights=-1,1,1"]`` for options taking one value.
+
+    argparse reads a value that starts with ``-`` and is not a plain number
+    (``-1,1,1``, ``-1e-3,2``) as another option and reports "expected one
+    argument"; joined to its option, the value reaches the option's own
+    check, which names what is wrong with it.
+    """
+    takes_value: set[str] = set()
+    todo = [parser]
+    while todo:  # the parser and the sub-command the line names (only that one)
+        p = todo.pop()
+        for action in p._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                named = next((a for a in argv if a in action.choices), None)
+                if named is not None:
+                    todo.append(action.choices[named])
+            elif action.option_strings and action.nargs is None:
+                takes_value.update(action.option_strings)
+    out: list[str] = []
+    items = list(argv)
+    i = 0
+    while i < len(items):
+        token = items[i]
+        if (
+            token in takes_value
+            and i + 1 < len(items)
+            and re.match(r"-[\d.]", items[i + 1]) is not None
+        ):
+            out.append(f"{token}={items[i + 1]}")
+            i += 2
+            continue
+        out.append(token)
+        i += 1
+    return out
 
 
 def choice(flag: str, choices: Sequence[str]) -> Callable[[str], str]:
@@ -260,7 +386,7 @@ def add_first_seed_option(
     """
     parser.add_argument(
         "--first-seed",
-        type=integer("--first-seed", 0),
+        type=integer("--first-seed", 0, "first_seed"),
         default=None,
         metavar="N",
         help=f"start the seeds at N: seeds N .. N+{what.lstrip('-').upper()}-1, e.g. a block "
@@ -339,6 +465,10 @@ def add_deprecated_alias(
 # ------------------------------------------------------------------ isolation, limits, names
 
 
+#: Where the time limits' ranges are (``RunLimits``).
+_LIMITS = "gaavoid_cosim.experiments.limits:LIMIT_RANGES"
+
+
 def add_limit_options(parser: argparse.ArgumentParser) -> None:
     """``--isolate``, ``--step-timeout`` and ``--wall-limit`` (see :func:`limits_from`)."""
     group = parser.add_argument_group("isolation and limits")
@@ -353,14 +483,24 @@ def add_limit_options(parser: argparse.ArgumentParser) -> None:
     )
     group.add_argument(
         "--step-timeout",
-        type=number("--step-timeout", minimum=0, strict=True, unit="s"),
+        type=ranged(
+            number("--step-timeout", minimum=0, strict=True, unit="s"),
+            "--step-timeout",
+            _LIMITS,
+            "step_timeout",
+        ),
         default=None,
         metavar="S",
         help="seconds one step of an isolated plant may take before it is stopped (default: 10)",
     )
     group.add_argument(
         "--wall-limit",
-        type=number("--wall-limit", minimum=0, strict=True, unit="s"),
+        type=ranged(
+            number("--wall-limit", minimum=0, strict=True, unit="s"),
+            "--wall-limit",
+            _LIMITS,
+            "wall_limit",
+        ),
         default=None,
         metavar="S",
         help="wall-clock seconds one run may take (default: 60 + 10 per simulated second)",
@@ -379,7 +519,18 @@ def limits_from(args: argparse.Namespace) -> Any:
     return RunLimits(**options)
 
 
+#: Longest folder-name part :func:`slug` makes, characters (file names stop at 255).
+SLUG_MAX = 80
+
+
 def slug(text: str) -> str:
-    """``text`` as a safe file-name part (letters, digits, ``.``, ``_``, ``-``)."""
+    """``text`` as a safe file-name part (letters, digits, ``.``, ``_``, ``-``).
+
+    A part longer than :data:`SLUG_MAX` characters is cut to its first 71 and
+    a short hash of the whole text, so that two long names stay apart.
+    """
     out = "".join(c if c.isalnum() or c in "._-" else "-" for c in text).strip("-.")
+    if len(out) > SLUG_MAX:
+        digest = hashlib.sha256(text.encode("utf-8", "surrogatepass")).hexdigest()[:8]
+        out = f"{out[: SLUG_MAX - 9].rstrip('-.')}-{digest}"
     return out or "run"

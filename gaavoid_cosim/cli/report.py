@@ -12,6 +12,7 @@ from pathlib import Path
 
 from gaavoid_cosim.cli.common import (
     EXIT_OK,
+    RUN_TABLE,
     UserError,
     add_command,
     add_deprecated_alias,
@@ -23,6 +24,7 @@ from gaavoid_cosim.cli.common import (
     integer,
     name_list,
     number,
+    ranged,
 )
 
 __all__ = [
@@ -110,22 +112,30 @@ def add_report_control_command(
     p.add_argument("--out", default=str(DEFAULT_OUT), help="report directory")
     p.add_argument(
         "--seeds",
-        type=integer("--seeds", 1),
+        type=integer("--seeds", 1, "seeds"),
         default=len(d.seeds),
         help="seeds of the fixed-vs-adaptive comparison: 0 .. N-1, or from --first-seed",
     )
     p.add_argument(
         "--duration",
-        type=number("--duration", minimum=0, strict=True, unit="s"),
+        type=ranged(
+            number("--duration", minimum=0, strict=True, unit="s"),
+            "--duration",
+            RUN_TABLE,
+            "duration",
+        ),
         default=None,
         help="time limit per run, s (default: the scenario's timeout)",
     )
     p.add_argument(
-        "--period", type=integer("--period", 1), default=d.period, help="reference period M, frames"
+        "--period",
+        type=ranged(integer("--period", 1), "--period", RUN_TABLE, "period"),
+        default=d.period,
+        help="reference period M, frames",
     )
     p.add_argument(
         "--sweep-seeds",
-        type=integer("--sweep-seeds", 1),
+        type=integer("--sweep-seeds", 1, "seeds"),
         default=len(d.sweep_seeds),
         help="seeds per sweep cell (from --first-seed too)",
     )
@@ -204,7 +214,7 @@ def add_report_plants_command(
     )
     p.add_argument(
         "--seeds",
-        type=integer("--seeds", 1),
+        type=integer("--seeds", 1, "seeds"),
         default=5,
         help="seeds per plant and planner: 0 .. N-1, or from --first-seed",
     )
@@ -215,6 +225,21 @@ def add_report_plants_command(
         default=PLANT_NAMES,
         metavar="PLANT,PLANT",
         help=f"plants to compare, comma-separated, among {', '.join(PLANT_NAMES)}",
+    )
+    p.add_argument(
+        "--plant",
+        action=_InOrder,
+        dest="own_plants",
+        metavar="FILE.fmu",
+        help="a plant of your own, run beside the packaged ones (repeatable; its sidecar "
+        "<stem>.map.toml is used unless --map follows it; default: none)",
+    )
+    p.add_argument(
+        "--map",
+        action=_InOrder,
+        dest="own_plants",
+        metavar="FILE.toml",
+        help="the mapping file of the --plant before it (default: its sidecar, if any)",
     )
     p.add_argument("--scenario", default="paper", help="scenario name or TOML file")
     p.add_argument(
@@ -233,14 +258,21 @@ def add_report_plants_command(
     )
     p.add_argument(
         "--duration",
-        type=number("--duration", minimum=0, strict=True, unit="s"),
+        type=ranged(
+            number("--duration", minimum=0, strict=True, unit="s"),
+            "--duration",
+            RUN_TABLE,
+            "duration",
+        ),
         default=None,
         help="time limit per run, s (default: the scenario's timeout)",
     )
     p.add_argument(
-        "--jobs", type=integer("--jobs", 1), default=1, help="worker processes (1: serial)"
+        "--jobs", type=integer("--jobs", 1, "jobs"), default=1, help="worker processes (1: serial)"
     )
-    add_deprecated_alias(p, "--workers", "--jobs", dest="jobs", type=integer("--workers", 1))
+    add_deprecated_alias(
+        p, "--workers", "--jobs", dest="jobs", type=integer("--workers", 1, "jobs")
+    )
     p.add_argument("--out", default=str(DEFAULT_OUT), help="report directory")
     p.add_argument(
         "--no-prediction",
@@ -251,6 +283,40 @@ def add_report_plants_command(
     add_deprecated_alias(p, "--quiet", "--no-progress", dest="no_progress")
     p.set_defaults(func=cmd_report_plants)
     return p
+
+
+class _InOrder(argparse.Action):
+    """Keeps ``--plant`` and ``--map`` in the order given, so a map goes with its plant."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        seen = list(getattr(namespace, self.dest, None) or [])
+        seen.append((option_string, values))
+        setattr(namespace, self.dest, seen)
+
+
+def _own_plants(given: list[tuple[str, str]] | None) -> tuple:
+    """``--plant`` / ``--map`` pairs as :class:`~gaavoid_cosim.reports.plants.UserPlant`."""
+    from gaavoid_cosim.reports.plants import UserPlant
+
+    pairs: list[list[str | None]] = []
+    for flag, value in given or []:
+        if flag == "--plant":
+            pairs.append([value, None])
+        elif not pairs:
+            raise UserError(f"--map {value}: give it after the --plant it maps")
+        elif pairs[-1][1] is not None:
+            raise UserError(
+                f"--map {value}: the plant {pairs[-1][0]} has a mapping already ({pairs[-1][1]})"
+            )
+        else:
+            pairs[-1][1] = value
+    plants = []
+    for fmu, mapping in pairs:
+        try:
+            plants.append(UserPlant(Path(str(fmu)), None if mapping is None else Path(mapping)))
+        except ValueError as exc:
+            raise UserError(f"--plant {fmu}: {exc}") from None
+    return tuple(plants)
 
 
 def cmd_report_plants(args: argparse.Namespace) -> int:
@@ -273,6 +339,7 @@ def cmd_report_plants(args: argparse.Namespace) -> int:
     config = PlantsReportConfig(
         seeds=tuple(first_seed_range(args.first_seed, args.seeds)),
         plants=tuple(args.plants),
+        user_plants=_own_plants(args.own_plants),
         planners=tuple(args.planners),
         prediction=not args.no_prediction,
         scenario=args.scenario,

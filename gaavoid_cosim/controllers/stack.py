@@ -90,9 +90,7 @@ from gaavoid_cosim.controllers.speed import SpeedConfig, SpeedController
 from gaavoid_cosim.controllers.steering import SteeringConfig, SteeringController
 from gaavoid_cosim.core.boundary import (
     MAX_PLAN_SPEED,
-    BoundaryError,
     checked_velocity,
-    describe,
     who,
 )
 from gaavoid_cosim.core.kinematics import Kinematics
@@ -261,14 +259,8 @@ class PaperController:
                 f"planner must have reset(seed) and step(t, inputs) methods, got {planner!r}"
             )
         self.planner: Planner = planner if planner is not None else make_planner(self.config)
+        # A registered factory's result is checked by the registry (PlannerFactoryError).
         self._named_planner = planner is None  # made from the config's name
-        if planner is None and not isinstance(self.planner, Planner):
-            raise BoundaryError(
-                f"planner {self.config.planner_name!r}: its factory returned "
-                f"{describe(self.planner)}, which is not a planner: a factory "
-                "factory(stack_config) must return an object with reset(seed) and "
-                "step(t, inputs) methods (gaavoid_cosim.core.protocols.Planner)"
-            )
         self.reference = ReferenceFilter(self.config.reference)
         self.speed = SpeedController(self.config.speed)
         self.steering = SteeringController(self.config.steering, kinematics=self.config.kinematics)

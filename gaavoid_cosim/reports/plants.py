@@ -23,7 +23,9 @@ its plant (:func:`~gaavoid_cosim.experiments.identify.stack_for_plant`: the
 kinematic class and the rollout's model, declared, read from the FMU or
 identified).  :func:`prediction_error` measures how well the rollout planner
 predicts each plant over one second.  It writes ``report.md``, ``report.html``
-(figures embedded), ``runs.csv`` and ``figures/*.png``.
+(figures embedded), ``runs.csv`` and ``figures/*.png``.  Plants of one's own
+(:class:`UserPlant`: an FMU and its mapping; ``--plant FILE.fmu --map
+FILE.toml`` on the command line) run beside the catalogue's.
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ from pathlib import Path
 from typing import Any
 
 from gaavoid_cosim.experiments.executor import Executor
+from gaavoid_cosim.experiments.metrics import STANDSTILL_SPEED, longest_standstill
 
 __all__ = [
     "DEFAULT_OUT",
@@ -50,6 +53,7 @@ __all__ = [
     "FOREIGN_DIR",
     "ForeignBuildError",
     "PLANT_NAMES",
+    "UserPlant",
     "PlantEntry",
     "PlantsReport",
     "PlantsReportConfig",
@@ -63,6 +67,7 @@ __all__ = [
     "summary_table",
     "target_rows",
     "target_table",
+    "user_entries",
 ]
 
 #: Sources of the Python-built plants (in the repository, not an import package).
@@ -321,6 +326,61 @@ def prepare_plants(
     return entries
 
 
+@dataclass(frozen=True)
+class UserPlant:
+    """A plant of one's own, compared beside the packaged ones (``report plants --plant``).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        Its FMU file.
+    mapping : pathlib.Path, optional
+        Its mapping file (``fmu/README.md``); None: the sidecar
+        ``<stem>.map.toml`` beside the FMU when there is one, else no mapping.
+
+    Raises
+    ------
+    ValueError
+        The FMU or the mapping file does not exist, or the mapping is not valid
+        (the message names the file and what is wrong).
+    """
+
+    path: Path
+    mapping: Path | None = None
+
+    def __post_init__(self) -> None:
+        from gaavoid_cosim.fmi.mapping import load_mapping, sidecar_path
+
+        path = Path(self.path)
+        if not path.is_file():
+            raise ValueError(f"plant FMU {path} does not exist")
+        mapping = Path(self.mapping) if self.mapping is not None else sidecar_path(path)
+        if self.mapping is not None and not mapping.is_file():
+            raise ValueError(f"mapping file {mapping} (for {path.name}) does not exist")
+        if mapping.is_file():
+            load_mapping(mapping)  # a MappingError (a ValueError) names the key
+        object.__setattr__(self, "path", path)
+        object.__setattr__(self, "mapping", mapping if mapping.is_file() else None)
+
+    def entry(self, name: str) -> PlantEntry:
+        """This plant as a :class:`PlantEntry` named ``name``."""
+        how = f"mapping {self.mapping}" if self.mapping is not None else "no mapping"
+        return PlantEntry(name, self.path, self.mapping, f"your plant: {self.path}, {how}")
+
+
+def user_entries(plants: Sequence[UserPlant], taken: Sequence[str] = ()) -> list[PlantEntry]:
+    """Entries for the user's plants, named by their FMU's stem (``-2``, ``-3`` ... when taken)."""
+    used, out = set(taken), []
+    for plant in plants:
+        name, k = plant.path.stem, 1
+        while name in used:
+            k += 1
+            name = f"{plant.path.stem}-{k}"
+        used.add(name)
+        out.append(plant.entry(name))
+    return out
+
+
 # ------------------------------------------------------------------ running
 
 
@@ -352,6 +412,9 @@ class PlantsReportConfig:
     prediction : bool
         Also measure how well the rollout planner's model predicts each plant
         over one second (:func:`prediction_error`).
+    user_plants : tuple of UserPlant
+        Plants of one's own, run beside the packaged ones (after them, named by
+        their FMU's file stem, :func:`user_entries`).
     """
 
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
@@ -364,15 +427,22 @@ class PlantsReportConfig:
     work_dir: Path | None = None
     planners: tuple[str, ...] = ("paper", "rollout")
     prediction: bool = True
+    user_plants: tuple[UserPlant, ...] = ()
 
     def __post_init__(self) -> None:
         seeds = tuple(self.seeds)
         if not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds):
             raise ValueError(f"PlantsReportConfig.seeds must be integers >= 0, got {self.seeds!r}")
         object.__setattr__(self, "seeds", seeds)
+        user = tuple(self.user_plants)
+        if any(not isinstance(u, UserPlant) for u in user):
+            raise ValueError(
+                f"PlantsReportConfig.user_plants must be UserPlant objects, got {user!r}"
+            )
+        object.__setattr__(self, "user_plants", user)
         plants = tuple(self.plants)
         bad = [p for p in plants if p not in PLANT_NAMES]
-        if not plants or bad:
+        if not (plants or user) or bad:
             raise ValueError(
                 f"PlantsReportConfig.plants must be among {list(PLANT_NAMES)}, got {self.plants!r}"
             )
@@ -402,33 +472,6 @@ class PlantsReportConfig:
         object.__setattr__(self, "planners", planners)
 
 
-#: A robot slower than this stands still, m/s.
-STANDSTILL_SPEED = 0.05
-
-
-def longest_standstill(t: Any, v: Any, goal_time: float | None) -> float:
-    """Longest time (s) the robot stood still before the goal: speed below :data:`STANDSTILL_SPEED`.
-
-    Frames at or after ``goal_time`` do not count; each frame that stands
-    still counts one frame period.
-    """
-    import numpy as np
-
-    t = np.asarray(t, dtype=float)
-    v = np.asarray(v, dtype=float)
-    if len(t) < 2:
-        return 0.0
-    h = float(t[1] - t[0])
-    still = np.abs(v) < STANDSTILL_SPEED
-    if goal_time is not None:
-        still &= t < goal_time
-    best = run = 0
-    for s in still:
-        run = run + 1 if s else 0
-        best = max(best, run)
-    return best * h
-
-
 _RUN_KEYS = (
     "success",
     "travel_time",
@@ -456,10 +499,16 @@ def _run_one(job: dict[str, Any]) -> dict[str, Any]:
         duration=job["duration"],
     )
     t0 = time.perf_counter()
-    result = run(config)
-    wall = time.perf_counter() - t0
-    metrics = result.metrics().to_dict()
     row = {"plant": job["plant"], "planner": config.planner, "seed": job["seed"]}
+    try:
+        result = run(config)
+    except Exception as exc:  # noqa: BLE001 - a plant that does not open: its row says why
+        row |= dict.fromkeys(_RUN_KEYS) | {"success": False, "collisions": math.nan}
+        row |= {"standstill": math.nan, "kinematics": "", "model_source": "", "frames": 0}
+        row |= {"wall_time": time.perf_counter() - t0, "error": " ".join(str(exc).split())}
+        return {"row": row, "trace": {}}
+    wall = time.perf_counter() - t0
+    metrics = result.metrics().to_dict() if len(result.log) else {}
     row |= {k: metrics.get(k) for k in _RUN_KEYS}
     log = result.log
     row["standstill"] = (
@@ -567,9 +616,10 @@ def run_plants_report(
     out = config.out_dir
     out.mkdir(parents=True, exist_ok=True)
     work = config.work_dir or out / "fmus"
-    if progress:
+    if progress and config.plants:
         print(f"plants: building {len(config.plants)} FMUs in {work} ...", file=sys.stderr)
-    entries = prepare_plants(work, config.plants)
+    entries = prepare_plants(work, config.plants) if config.plants else []
+    entries += user_entries(config.user_plants, [e.name for e in entries])
     jobs = [
         {
             "plant": e.name,
@@ -590,7 +640,7 @@ def run_plants_report(
             _run_one, [(job,) for job in jobs], progress="plants" if progress else None
         )
     rows = [r["row"] for r in results]
-    summary = _summarise(rows, config.plants, config.planners)
+    summary = _summarise(rows, [e.name for e in entries], config.planners)
     first, shown = config.seeds[0], config.planners[-1]
     traces = {
         r["row"]["plant"]: r["trace"]
@@ -813,9 +863,20 @@ def _targets_intro(planner: str) -> str:
 
 
 def _prediction_both(path: str | Path, mapping: str | Path | None) -> dict[str, Any]:
-    """:func:`prediction_error` told the plant, and untold (``before_*`` keys)."""
-    row = prediction_error(path, mapping)
-    before = prediction_error(path, mapping, told=False)
+    """:func:`prediction_error` told the plant, and untold (``before_*`` keys).
+
+    A plant that does not open or faults gets NaN errors and the reason as its class.
+    """
+    try:
+        row = prediction_error(path, mapping)
+        before = prediction_error(path, mapping, told=False)
+    except Exception as exc:  # noqa: BLE001 - the other plants go on
+        nan = dict.fromkeys(("position", "speed", "course"), math.nan)
+        why = " ".join(str(exc).split())
+        return {**nan, **{f"before_{k}": v for k, v in nan.items()}} | {
+            "kinematics": f"not measured: {why}",
+            "model_source": "",
+        }
     row |= {f"before_{k}": before[k] for k in ("position", "speed", "course")}
     return row
 
@@ -969,6 +1030,8 @@ def _command(config: PlantsReportConfig) -> str:
     cmd += f" --planners {','.join(config.planners)}"
     if tuple(config.plants) != tuple(PLANT_NAMES):
         cmd += f" --plants {','.join(config.plants)}"
+    for own in config.user_plants:
+        cmd += f" --plant {own.path}" + (f" --map {own.mapping}" if own.mapping else "")
     if config.duration:
         cmd += f" --duration {config.duration:g}"
     return cmd
