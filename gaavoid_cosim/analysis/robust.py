@@ -412,23 +412,32 @@ def _refine_peaks(
     return best
 
 
-def _characteristic(gains: Sequence[float], p: PlantPoint) -> np.ndarray:
-    """Closed-loop characteristic polynomial, coefficients of ``q^0, q^1, ...``.
+def _controller_polynomials(
+    gains: Sequence[float], h: float, tf: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The PID's denominator and numerator in ``q^-1`` (coefficients of ``q^0, q^-1, ...``).
 
-    Read as descending powers of ``z`` they give the closed-loop poles.
+    ``h`` is the frame period, s, and ``tf`` the derivative filter's time
+    constant, s; with ``ki > 0`` the integrator's factor ``1 - q^-1`` is kept,
+    else it cancels.
     """
     kp, ki, kd = (float(g) for g in gains)
-    h, tf = p.h, p.derivative_time_constant
     beta = tf / (tf + h)
     kdp = kd / (tf + h)
     one_q = np.array([1.0, -1.0])
     fb = np.array([1.0, -beta])
     if ki > 0:
         dc = np.convolve(one_q, fb)
-        nc = kp * dc + ki * h * np.r_[fb, 0.0] + kdp * np.convolve(one_q, one_q)
-    else:  # the integrator factor cancels
-        dc = fb
-        nc = kp * fb + kdp * one_q
+        return dc, kp * dc + ki * h * np.r_[fb, 0.0] + kdp * np.convolve(one_q, one_q)
+    return fb, kp * fb + kdp * one_q  # the integrator factor cancels
+
+
+def _characteristic(gains: Sequence[float], p: PlantPoint) -> np.ndarray:
+    """Closed-loop characteristic polynomial, coefficients of ``q^0, q^1, ...``.
+
+    Read as descending powers of ``z`` they give the closed-loop poles.
+    """
+    dc, nc = _controller_polynomials(gains, p.h, p.derivative_time_constant)
     ad, g1, g2, n = p.coefficients()
     dp = np.array([1.0, -ad])
     np_ = np.r_[np.zeros(1 + n), g1, g2]
@@ -444,23 +453,13 @@ def _characteristics(gains: Sequence[float], points: Sequence[PlantPoint]) -> di
     Points sharing a timing and a whole-frame latency share the controller
     polynomials; the plant enters linearly through ``a_d``, ``g_1`` and ``g_2``.
     """
-    kp, ki, kd = (float(g) for g in gains)
     groups: dict[tuple[float, float, int], list[int]] = {}
     coeff = [p.coefficients() for p in points]
     for i, p in enumerate(points):
         groups.setdefault((p.h, p.derivative_time_constant, coeff[i][3]), []).append(i)
     by_size: dict[int, tuple[list[int], list[np.ndarray]]] = {}
     for (h, tf, n), idx in groups.items():
-        beta = tf / (tf + h)
-        kdp = kd / (tf + h)
-        one_q = np.array([1.0, -1.0])
-        fb = np.array([1.0, -beta])
-        if ki > 0:
-            dc = np.convolve(one_q, fb)
-            nc = kp * dc + ki * h * np.r_[fb, 0.0] + kdp * np.convolve(one_q, one_q)
-        else:  # the integrator factor cancels
-            dc = fb
-            nc = kp * fb + kdp * one_q
+        dc, nc = _controller_polynomials(gains, h, tf)
         ad = np.array([coeff[i][0] for i in idx])[:, None]
         g1 = np.array([coeff[i][1] for i in idx])[:, None]
         g2 = np.array([coeff[i][2] for i in idx])[:, None]
