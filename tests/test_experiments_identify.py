@@ -233,17 +233,23 @@ def test_a_plant_fault_is_reported_in_its_own_words_once() -> None:
     assert model.kinematics == Kinematics() and model.vehicle_source == "default"
 
 
-def test_a_watchdog_of_the_plant_fails_the_run_too() -> None:
-    """An isolated plant's step watchdog is a wall-clock guard: raised, not a default model."""
-    from gaavoid_cosim.experiments.identify import plant_model
+def test_a_watchdog_of_the_plant_is_a_plant_fault_named_once() -> None:
+    """An isolated plant's step watchdog: the experiments stop, its words in one warning."""
+    from gaavoid_cosim.experiments.identify import IdentificationWarning, plant_model
     from gaavoid_cosim.fmi.isolated import PlantTimeoutError
+
+    said = "Hangs: the plant did not answer within 10 s (step_timeout)"
 
     class Hangs(_Still):
         def step(self, h, inputs):
-            raise PlantTimeoutError("Hangs: the plant did not answer within 10 s (step_timeout)")
+            raise PlantTimeoutError(said)
 
-    with pytest.raises(PlantTimeoutError, match=r"within 10 s \(step_timeout\)"):
-        plant_model(Hangs(), 1 / 30)
+    with pytest.warns(IdentificationWarning) as caught:
+        model = plant_model(Hangs(), 1 / 30)
+    texts = [str(w.message) for w in caught]
+    assert len(texts) == 1 and texts[0].count("did not answer within 10 s") == 1, texts
+    assert "stopped at a plant fault" in texts[0]
+    assert model.vehicle_source == "default"
 
 
 class _JumpingClock:

@@ -620,7 +620,9 @@ case(
     r"the run exceeded its wall-clock limit of 4 s at t = [\d.]+ s \(frame \d+ of 45\)|"
     r"the run's wall-clock limit ran out",
     None,
-    budget=30,
+    # identification counts plant calls, not wall time: at 0.4 s a step from t = 0.5 s its
+    # experiments take about 40 s before the run's own limit of 4 s can fire
+    budget=75,
 )
 for fault, what in (
     ("raise", r"could not be instantiated.*licence server not found"),

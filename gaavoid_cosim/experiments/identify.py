@@ -30,9 +30,12 @@ dynamics (``r_w = 1`` m, ``J_w = 0``).
 The experiments are the same on any machine: what they do is fixed in frames,
 and their budgets (:data:`CALL_BUDGET` plant calls, :data:`TIME_BUDGET` s of
 simulated time) count calls and simulated time, never wall-clock time.  The
-one wall-clock limit, :data:`WALL_GUARD`, is a fault guard: when it fires the
-run fails with :class:`IdentificationTimeout`, it never goes on with a default
-model.
+one wall-clock limit of its own, :data:`WALL_GUARD`, is a fault guard: when it
+fires the run fails with :class:`IdentificationTimeout`, it never goes on with a
+default model.  An isolated plant's step watchdog firing during the experiments
+is a plant fault like a crash: the experiments stop, the warning gives the
+watchdog's words, and the run that follows meets the hang itself and fails with
+its log (a plant that hangs at t = 1 s hangs in the run at t = 1 s too).
 """
 
 from __future__ import annotations
@@ -54,7 +57,6 @@ from gaavoid_cosim.core import contract
 from gaavoid_cosim.core.kinematics import Kinematics
 from gaavoid_cosim.core.loop import PlantFault
 from gaavoid_cosim.core.protocols import PlantLike
-from gaavoid_cosim.fmi.isolated import PlantTimeoutError
 from gaavoid_cosim.fmi.plant import PlantError
 
 __all__ = [
@@ -577,8 +579,8 @@ def _measure(
             return None
         try:
             return fn()
-        except (IdentificationTimeout, PlantTimeoutError):
-            raise  # a wall-clock guard fired: the run fails, it does not go on with defaults
+        except IdentificationTimeout:
+            raise  # the experiments' own guard fired: the run fails, no default model
         except IdentificationError as exc:  # the plant answered, but not as the fit needs
             problems.append(f"{what} failed ({_why(exc)})")
             stopped = isinstance(exc, _Budget)
@@ -693,10 +695,6 @@ def plant_model(
     ------
     IdentificationTimeout
         The experiments took more than ``wall_guard`` s of wall-clock time.
-    PlantTimeoutError
-        A call to an isolated plant passed its own watchdog
-        (:class:`~gaavoid_cosim.fmi.isolated.IsolatedPlant`'s ``step_timeout``)
-        during the experiments; its message is the watchdog's.
     """
     key = _cache_key(plant, h, start)
     if key is not None and key in _MODELS:
@@ -709,8 +707,6 @@ def plant_model(
         try:
             opened = probe()
             other = opened.__enter__()
-        except PlantTimeoutError:
-            raise  # its start watchdog fired: the run fails
         except Exception as exc:  # noqa: BLE001 - the probe did not open: defaults, a warning
             model = PlantModel(
                 Kinematics(),
