@@ -665,7 +665,7 @@ def build_parser(
         default="both",
         metavar="{fixed,adaptive,projected,both}",
         help="speed controller: fixed gains, the MIT rule, the projected law with a "
-        "certified gain box, or one fixed and one MIT-rule run",
+        "checked gain box, or one fixed and one MIT-rule run",
     )
     p.add_argument(
         "--planner",

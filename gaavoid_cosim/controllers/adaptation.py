@@ -1,4 +1,4 @@
-r"""Gain-adaptation laws of the speed PID beside the MIT rule: a law with a guarantee.
+r"""Gain-adaptation laws of the speed PID beside the MIT rule: one keeps its gains in a box.
 
 The speed PID (:mod:`gaavoid_cosim.controllers.speed`) adapts its gains
 ``K = (K_p, K_i, K_d)`` from the error one frame after each output,
@@ -16,14 +16,15 @@ output (m/s, m, m/s^2).  Three laws use it:
 
 ``"projected"`` (:func:`projected_gradient_step`, this module)
     The same loss, a normalised gradient step and a projection onto a gain set
-    certified in advance::
+    checked in advance::
 
         psi_t = s_t (sigma * phi_{t-1})                       (m/s)
         K_t   = Proj_Theta( K_{t-1} + gamma e^a_t sigma * psi_t / (c + psi_t . psi_t) )
 
     ``sigma`` are gain scales (gain units), ``c`` a normaliser ((m/s)^2) and
     ``0 < gamma < 2`` the step.  ``Theta`` is a box, so the projection (in the
-    ``sigma``-weighted norm) is a clip.  What the law guarantees:
+    ``sigma``-weighted norm) is a clip.  What is proven of the law (1, 2), what
+    motivates it (3) and what is checked of its box (4):
 
     1. ``K_t`` lies in ``Theta`` at every frame, the first included (the
        initial gains are projected).
@@ -35,16 +36,20 @@ output (m/s, m, m/s^2).  Three laws use it:
        would never grow for ``0 < gamma < 2`` (normalised LMS, and the
        projection onto a convex set is non-expansive).  The speed loop is not in
        that setting (the reference moves), so this property motivates the law;
-       the guarantee used is 1 with the certificate of ``Theta``:
-    4. ``Theta`` is certified by :func:`gaavoid_cosim.analysis.robust.certify_gain_set`:
-       (a) over the plant's uncertainty box (mass, losses, wheel radius, 0-1
-       frame of latency) every frozen loop with gains in ``Theta`` has
-       Ms <= 2; (b) one quadratic Lyapunov function ``V = x' P x`` decreases
-       for every vertex of ``Theta`` and of the plant's input gain at each
-       grid point of losses and latency (an LMI, solved with cvxpy).  As the
-       closed-loop matrix is affine in each gain, (b) proves the linear
-       (unsaturated) loop exponentially stable for gains that jump anywhere
-       inside ``Theta`` at every frame: no slow-adaptation assumption.
+       what is used is 1 with the checks of ``Theta``:
+    4. ``Theta`` is checked by :func:`gaavoid_cosim.analysis.robust.certify_gain_set`:
+       (a) Ms <= 2 for every frozen loop with gains in ``Theta``, *measured* on
+       a grid of gains and plants of the uncertainty box (mass, losses, wheel
+       radius, 0-1 frame of latency) plus seeded random samples, not proven
+       between grid points; (b) at each grid point of losses and latency, one
+       quadratic Lyapunov function ``V = x' P x`` decreases for every vertex of
+       ``Theta`` and of the plant's input gain (an LMI, solved with cvxpy, when
+       the ``lmi`` extra is installed).  As the closed-loop matrix is affine in
+       each gain, (b) proves the linear, unsaturated loop exponentially stable
+       for gains that jump anywhere inside ``Theta`` at every frame, at those
+       grid points only; with a nonzero set point it bounds the error under gain
+       changes and does not give convergence, and saturation is not covered
+       (``gaavoid report control`` states the domain of each claim).
 
 ``"paper"`` (:func:`paper_eq10_step`)
     Eq. 10-11 as printed: ``L = (v_ref,t-1 - v_t) / e_{t-1}`` and

@@ -141,8 +141,9 @@ class RunConfig:
         ``(alpha, beta, gamma)`` of the fitness (Eq. 5); they must sum to 1.
     pid : {"fixed", "adaptive", "projected"}
         Fixed Table-4 gains, the self-tuning MIT rule, or the projected
-        normalised gradient onto a certified gain box (a law with a stability
-        guarantee, :mod:`gaavoid_cosim.controllers.adaptation`).
+        normalised gradient onto a checked gain box (its gains never leave the
+        box; what is proven and what is measured of the box:
+        :mod:`gaavoid_cosim.controllers.adaptation`).
     planner : str
         Planner name: a GA mode (``"paper"``, ``"rollout"``), a peer
         (``"orca"``, ``"straight"``) or a name added with
