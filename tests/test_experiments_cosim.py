@@ -226,7 +226,7 @@ def test_stepping_with_no_decider_runs_the_whole_stack(reference_fmu: Path) -> N
             lambda sim: sim.step({"tau_rr": 1e308}),
             r"plant input tau_rr must be a number in \[-10,000, 10,000\] N.m .*got 1e\+308",
         ),
-        (lambda sim: sim.step({"delta_cmd": 90.0}), r"delta_cmd .*most likely in degrees"),
+        (lambda sim: sim.step({"delta_cmd": 1e12}), r"delta_cmd .*unwrapped angle"),
         (lambda sim: sim.step(velocity=[1.0]), "1 items, not 2"),
         (lambda sim: sim.step(velocity=["1", "2"]), "'1' \\(str\\) is not a real number"),
         (lambda sim: sim.step(velocity=np.array([True, False])), "dtype bool is not real"),

@@ -276,7 +276,7 @@ def test_run_limits_at_the_edge_of_their_range(field, good, bad) -> None:
         ("tau_fl", -10_000.0, -1e308),
         ("tau_rr", 10_000.0, 10_000.5),
         ("tau_brake", 10_000.0, 1e5),
-        ("delta_cmd", TWO_PI, 90.0),
+        ("delta_cmd", 3 * TWO_PI, 1e12),  # unwrapped: more than a turn is a command
     ],
     ids=lambda v: f"edge-input-{v}",
 )

@@ -49,6 +49,7 @@ from gaavoid_cosim.cli.common import (
 #: Where the ranges of the flags below are: a run's numbers and the plant's inputs.
 _RUN = "gaavoid_cosim.experiments.config:RUN_RANGES"
 _INPUTS = "gaavoid_cosim.core.contract:INPUT_RANGES"
+_OPEN_LOOP = "gaavoid_cosim.core.contract:OPEN_LOOP_RANGES"
 
 #: Help of ``--reading`` (``run`` and ``sweep``).
 READING_HELP = (
@@ -608,7 +609,7 @@ def build_parser(
     )
     p.add_argument(
         "--delta",
-        type=ranged(number("--delta"), "--delta", _INPUTS, "delta_cmd"),
+        type=ranged(number("--delta"), "--delta", _OPEN_LOOP, "delta_cmd"),
         default=math.pi / 2,
         help="steering command, rad (default: pi/2)",
     )

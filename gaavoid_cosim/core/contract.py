@@ -64,6 +64,18 @@ INPUT_RANGES: dict[str, Range] = {
         0.0, 10_000.0, "N.m", "a brake only resists the motion, and 10 kN.m stops any robot"
     ),
     "delta_cmd": Range(
+        -1e8,
+        1e8,
+        "rad",
+        "the stack's steering command is an unwrapped angle that follows the robot's turns "
+        "so it may pass one turn; 1e8 rad is beyond any run's turning "
+        "(15.7 rad/s for 10^6 s is 1.6e7 rad) and catches overflowed values",
+    ),
+}
+
+#: Ranges of a constant open-loop command (``gaavoid simulate --delta``): one turn.
+OPEN_LOOP_RANGES: dict[str, Range] = {
+    "delta_cmd": Range(
         -2 * math.pi,
         2 * math.pi,
         "rad",
