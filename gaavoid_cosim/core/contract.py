@@ -67,7 +67,7 @@ INPUT_RANGES: dict[str, Range] = {
         -1e8,
         1e8,
         "rad",
-        "the stack's steering command is an unwrapped angle that follows the robot's turns "
+        "the stack's steering command is an unwrapped angle that follows the robot's turns, "
         "so it may pass one turn; 1e8 rad is beyond any run's turning "
         "(15.7 rad/s for 10^6 s is 1.6e7 rad) and catches overflowed values",
     ),
