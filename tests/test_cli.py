@@ -203,6 +203,16 @@ def test_every_help_shows_defaults_and_no_markup() -> None:
         (["check-fmu", "x.fmu", "--interface", "XX"], "--interface must be one of auto, me, cs"),
         (["check-fmu", "x.fmu", "--kind", "XX"], "--kind must be one of auto, ME, CS"),
         (["check-fmu", "x.fmu", "--timeout", "0"], "--timeout must be a finite number > 0 s"),
+        (
+            ["check-fmu", "x.fmu", "--timeout", "1e9"],
+            "--timeout must be a number in [1, 86,400] s (a guard against a hung plant only",
+        ),
+        (["check-fmu", "x.fmu", "--timeout", "0.001"], "--timeout must be a number in [1, 86,400]"),
+        (
+            ["report", "control", "--rate-scales", "0,1e6"],
+            "--rate-scales: each value must be a number in [0, 1,000] (a factor on the default "
+            "adaptation rates",
+        ),
     ],
 )
 def test_a_bad_value_exits_1_naming_the_flag(args: list[str], message: str, capsys) -> None:
@@ -840,3 +850,12 @@ def test_a_planner_module_in_the_current_directory_is_found(
     assert sys.path[-1] == here  # searched after the installed packages
     metrics = json.loads((tmp_path / "out" / "metrics_fixed_pid.json").read_text())
     assert metrics["config"]["planner"] == "my_planners_here:make"
+
+
+def test_the_bounds_of_timeout_and_rate_scales_are_admitted() -> None:
+    parser = build_parser(["report"])
+    args = parser.parse_args(["report", "control", "--rate-scales", "0,1000"])
+    assert args.rate_scales == (0.0, 1000.0)
+    for value in ("1", "86400"):
+        args = build_parser(["check-fmu"]).parse_args(["check-fmu", "x.fmu", "--timeout", value])
+        assert args.timeout == float(value)

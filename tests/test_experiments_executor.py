@@ -138,3 +138,27 @@ def test_a_scratch_folder_whose_process_is_gone_is_removed(tmp_path, monkeypatch
         (folder / "worker-1").mkdir(parents=True)
     executor._reap_dask_scratch()
     assert not dead.exists() and mine.is_dir()  # a SIGKILLed sweep's is reaped, a live one's kept
+
+
+def test_a_signal_during_a_serial_task_stops_the_batch_without_its_result() -> None:
+    import signal as _signal
+
+    from gaavoid_cosim.core import interrupt
+
+    started = []
+
+    def task(i: int) -> int:
+        started.append(i)
+        if i == 1:  # a run that a signal ended at a frame: the handler only recorded it
+            interrupt._STATE.signum = _signal.SIGTERM
+        return i
+
+    got = []
+    try:
+        with pytest.raises(interrupt.Interrupted) as caught:
+            for value in Executor(1).imap(task, [(i,) for i in range(4)]):
+                got.append(value)
+    finally:
+        interrupt.reset()
+    assert caught.value.exit_code == 143
+    assert got == [0] and started == [0, 1]  # the cut-short result is not handed on

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+from pathlib import Path
 
 import pytest
 
@@ -41,3 +42,38 @@ def test_figure_names_are_unique() -> None:
     doc = _doc()
     with pytest.raises(ValueError, match="added twice"):
         doc.figure("fig1", PNG, "again")
+
+
+def test_write_puts_every_file_in_place(tmp_path) -> None:
+    html_path, md_path, figures = _doc().write(tmp_path / "r", "T")
+    assert html_path.read_text().endswith("</html>\n")
+    assert md_path.read_text().startswith("# Title")
+    assert figures == [tmp_path / "r" / "figures" / "fig1.png"]
+    assert figures[0].read_bytes() == PNG
+
+
+def test_an_interrupt_while_writing_leaves_the_earlier_page_and_no_partial_file(
+    tmp_path, monkeypatch
+) -> None:
+    from gaavoid_cosim.core.interrupt import Interrupted
+
+    out = tmp_path / "r"
+    _doc().write(out, "T")
+    earlier = (out / "report.html").read_text()
+    doc = _doc()
+    doc.p("a second version")
+
+    real = Path.write_text
+
+    def stopped(self: Path, data: str, *args, **kwargs) -> int:
+        if self.suffix == ".html":  # the signal lands halfway through the page
+            real(self, data[: len(data) // 2], *args, **kwargs)
+            raise Interrupted(15)
+        return real(self, data, *args, **kwargs)
+
+    monkeypatch.setattr(Path, "write_text", stopped)
+    with pytest.raises(Interrupted):
+        doc.write(out, "T")
+    assert (out / "report.html").read_text() == earlier
+    left = [p.name for p in out.rglob("*") if p.name.startswith(".partial-")]
+    assert left == []

@@ -220,3 +220,37 @@ def test_sigterm_during_a_sweep_stops_between_runs_and_resume_finishes(
     assert again.returncode == 0, again.stderr
     assert "4/4 runs recorded, 0 failed" in again.stdout
     assert read_manifest(out)["state"] == "complete"
+
+
+@pytest.mark.slow
+def test_sigterm_during_a_report_ends_it_with_one_line_and_no_partial_file(
+    tmp_path: Path,
+) -> None:
+    out = tmp_path / "plants"
+    proc = _start(
+        "report", "plants", "--plants", "reference", "--planners", "straight", "--seeds", "40",
+        "--no-prediction", "--no-progress", "--out", str(out),
+    )  # fmt: skip
+    # The report copies its plant into its folder before the first run; the 40 runs
+    # that follow take many seconds, so the signal lands while they run.
+    end = time.monotonic() + 120
+    while not (out / "fmus" / "reference.fmu").is_file():
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < end, "the report never started its runs"
+        time.sleep(0.05)
+    time.sleep(1.0)
+    assert proc.poll() is None, proc.communicate()
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    stdout, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    assert time.monotonic() - t0 < 10  # prompt (a guard against a hang, not a measure)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert lines[0].startswith("gaavoid: interrupted by SIGTERM") and lines[0].endswith("stopped")
+    assert stdout == ""  # no summary of runs that did not all run
+    names = {p.name for p in out.rglob("*")}
+    assert not [n for n in names if n.startswith(".partial-")], names
+    assert not names & {"report.html", "report.md", "runs.csv"}, names
+    assert LOCK_NAME not in names
+    assert _extractions(proc.pid) == []

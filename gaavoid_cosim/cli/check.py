@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from gaavoid_cosim.cli.common import (
+    CLI_TABLE,
     EXIT_FAILED,
     EXIT_OK,
     add_command,
@@ -13,6 +14,7 @@ from gaavoid_cosim.cli.common import (
     choice,
     integer,
     number,
+    ranged,
 )
 
 __all__ = ["add_check_fmu_command", "cmd_check_fmu"]
@@ -70,7 +72,12 @@ def add_check_fmu_command(subparsers: argparse._SubParsersAction) -> argparse.Ar
     )
     p.add_argument(
         "--timeout",
-        type=number("--timeout", minimum=0, strict=True, unit="s"),
+        type=ranged(
+            number("--timeout", minimum=0, strict=True, unit="s"),
+            "--timeout",
+            CLI_TABLE,
+            "probe_timeout",
+        ),
         default=PROBE_TIMEOUT,
         help="seconds the probe may take",
     )

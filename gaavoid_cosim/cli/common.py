@@ -32,6 +32,7 @@ __all__ = [
     "HelpFormatter",
     "UserError",
     "CLI_RANGES",
+    "CLI_TABLE",
     "RUN_TABLE",
     "add_command",
     "add_deprecated_alias",
@@ -121,10 +122,27 @@ CLI_RANGES: dict[str, Range] = {
     "trials": Range(
         0, 1_000_000, "", "each trial is a run; a million is days of work", integer=True
     ),
+    "probe_timeout": Range(
+        1,
+        86_400,
+        "s",
+        "a guard against a hung plant only: starting the probe's process and loading an FMU "
+        "takes about 1 s on a loaded machine, and a day is beyond any healthy probe",
+    ),
+    "rate_scale": Range(
+        0,
+        1_000,
+        "",
+        "a factor on the default adaptation rates (100, 10, 10); a thousand times them is far "
+        "beyond the factors the report studies (up to 4) and keeps the gains' updates far from "
+        "float64 overflow",
+    ),
 }
 
 #: Where a run's ranges are (``RunConfig``), for :func:`ranged`.
 RUN_TABLE = "gaavoid_cosim.experiments.config:RUN_RANGES"
+#: Where the command line's own ranges are (:data:`CLI_RANGES`), for :func:`ranged`.
+CLI_TABLE = "gaavoid_cosim.cli.common:CLI_RANGES"
 
 
 def integer(
@@ -272,8 +290,10 @@ def _items(text: str) -> list[str]:
     return [p for p in text.replace(" ", "").split(",") if p]
 
 
-def float_list(flag: str, *, minimum: float | None = None) -> Callable[[str], tuple[float, ...]]:
-    """A type that reads ``A,B,C``: finite numbers ``>= minimum``, at least one."""
+def float_list(
+    flag: str, *, minimum: float | None = None, within: str | None = None
+) -> Callable[[str], tuple[float, ...]]:
+    """A type that reads ``A,B,C``: finite numbers ``>= minimum`` (and ``within``)."""
     one = number(flag, minimum=minimum)
 
     def parse(text: str) -> tuple[float, ...]:
@@ -281,12 +301,17 @@ def float_list(flag: str, *, minimum: float | None = None) -> Callable[[str], tu
         if not parts:
             raise UserError(f"{flag} must be numbers separated by commas, got {text!r}")
         try:
-            return tuple(one(p) for p in parts)
+            values = tuple(one(p) for p in parts)
         except UserError:
             bound = "" if minimum is None else f", each >= {minimum:g}"
             raise UserError(
                 f"{flag} must be numbers separated by commas{bound}, got {text!r}"
             ) from None
+        for part, value in zip(parts, values, strict=True):
+            why = None if within is None else CLI_RANGES[within].problem(value, got=False)
+            if why is not None:
+                raise UserError(f"{flag}: each value {why}, got {part!r} in {text!r}")
+        return values
 
     return parse
 

@@ -142,7 +142,7 @@ def add_report_control_command(
     add_first_seed_option(p)
     p.add_argument(
         "--rate-scales",
-        type=float_list("--rate-scales", minimum=0),
+        type=float_list("--rate-scales", minimum=0, within="rate_scale"),
         default=d.rate_scales,
         help="adaptation-rate factors of the sweep (0: fixed gains)",
     )

@@ -303,11 +303,16 @@ class Executor:
         """
         source = enumerate(tuple(t) for t in tasks)
         if self.serial:
+            from gaavoid_cosim.core import interrupt
+
             for i, task in source:
                 try:
                     value = fn(*task)
                 except Exception as exc:  # noqa: BLE001 - handed to the caller
                     value = TaskFailed(exc)
+                # A signal during the task ended its run at a frame (core.interrupt): its
+                # result is cut short, so it is not handed on and no further task starts.
+                interrupt.check("during a task in this process; its result is not kept")
                 yield i, value
             return
         inflight: dict[cf.Future[Any], int] = {}

@@ -878,6 +878,7 @@ def analyse_control(
     -------
     ControlAnalysis
     """
+    from gaavoid_cosim.core import interrupt
     from gaavoid_cosim.experiments.config import RunConfig
     from gaavoid_cosim.experiments.executor import Executor
     from gaavoid_cosim.experiments.runner import default_plant_path, open_plant, resolve_scenario
@@ -906,7 +907,11 @@ def analyse_control(
     rows = []
     for v0 in config.operating_speeds:
         c = linear.linearise_casadi(v0)
-        f = linear.linearise_fmu(plant, v0)
+        # The FMU's derivatives run in its C code: a signal then is recorded and
+        # acted on once they return, as between two frames of a run.
+        with interrupt.deferred():
+            f = linear.linearise_fmu(plant, v0)
+        interrupt.check("while linearising the plant")
         ad, bd = c.zoh(speed.sample_time)
         rows.append(
             {
@@ -950,6 +955,7 @@ def analyse_control(
         duration=config.step_run,
         scenario=config.scenario,
     )
+    interrupt.check("during the co-simulated validation step")
     horizon = float(step.t[-1])
     step_errors = {}
     for name, extra_delay in (("discrete", 0), ("discrete + 1 frame", 1)):
@@ -2129,21 +2135,18 @@ def write_control_report(an: ControlAnalysis, out_dir: str | Path = DEFAULT_OUT)
     import matplotlib
 
     matplotlib.use("Agg", force=False)
+    from gaavoid_cosim.experiments.outfolder import written
+
     out = Path(out_dir)
-    figs = out / "figures"
-    figs.mkdir(parents=True, exist_ok=True)
     doc = _build_doc(an)
-    title = "Speed loop: fixed versus adaptive PID gains"
-    (out / "report.html").write_text(doc.html(title), encoding="utf-8")
-    (out / "report.md").write_text(doc.markdown("figures"), encoding="utf-8")
-    for name, data in doc.figures.items():
-        (figs / f"{name}.png").write_bytes(data)
-    (out / "numbers.json").write_text(json.dumps(an.numbers(), indent=2) + "\n", encoding="utf-8")
+    doc.write(out, "Speed loop: fixed versus adaptive PID gains")
+    with written(out / "numbers.json") as tmp:
+        tmp.write_text(json.dumps(an.numbers(), indent=2) + "\n", encoding="utf-8")
     return {
         "html": out / "report.html",
         "markdown": out / "report.md",
         "numbers": out / "numbers.json",
-        "figures": figs,
+        "figures": out / "figures",
     }
 
 

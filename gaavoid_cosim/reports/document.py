@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import base64
 import html
+import os
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
+
+from gaavoid_cosim.experiments.outfolder import written
 
 
 @dataclass
@@ -39,6 +43,47 @@ class ReportDocument:
             raise ValueError(f"figure {name!r} added twice")
         self.figures[name] = png
         self.blocks.append(("figure", name, caption))
+
+    def write(
+        self, out_dir: str | os.PathLike[str], title: str, figure_dir: str = "figures"
+    ) -> tuple[Path, Path, list[Path]]:
+        """Write ``report.html``, ``report.md`` and the figures' PNG files into ``out_dir``.
+
+        Every file is written under a temporary name and renamed into place
+        (:func:`~gaavoid_cosim.experiments.outfolder.written`): a signal or a
+        full disk while a file is written leaves the earlier file, never half
+        of one.  The figures go first and the two pages last, so a page never
+        links a figure that is not yet on disk.
+
+        Parameters
+        ----------
+        out_dir : path
+            The report folder (created if missing).
+        title : str
+            The HTML page's title.
+        figure_dir : str
+            The figures' folder, relative to ``out_dir``.
+
+        Returns
+        -------
+        tuple
+            The HTML page, the Markdown page and the figures' paths.
+        """
+        out = Path(out_dir)
+        figs = out / figure_dir
+        figs.mkdir(parents=True, exist_ok=True)
+        paths = []
+        for name, png in self.figures.items():
+            path = figs / f"{name}.png"
+            with written(path) as tmp:
+                tmp.write_bytes(png)
+            paths.append(path)
+        html_path, md_path = out / "report.html", out / "report.md"
+        with written(html_path) as tmp:
+            tmp.write_text(self.html(title), encoding="utf-8")
+        with written(md_path) as tmp:
+            tmp.write_text(self.markdown(figure_dir), encoding="utf-8")
+        return html_path, md_path, paths
 
     def markdown(self, figure_dir: str = "figures") -> str:
         out = []

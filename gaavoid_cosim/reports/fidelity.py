@@ -1390,18 +1390,9 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
         "`gaavoid sweep alpha-calibrated`, `gaavoid run --reading paper-calibrated`."
     )
 
-    fig_dir = out / "figures"
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    figures = []
-    for name, png in doc.figures.items():
-        path = fig_dir / f"{name}.png"
-        path.write_bytes(png)
-        figures.append(path)
-    html_path, md_path = out / "report.html", out / "report.md"
-    html_path.write_text(
-        doc.html("Which reading of the paper reproduces its numbers?"), encoding="utf-8"
+    html_path, md_path, figures = doc.write(
+        out, "Which reading of the paper reproduces its numbers?"
     )
-    md_path.write_text(doc.markdown("figures"), encoding="utf-8")
     verdicts = {
         "today": today_report.verdicts if today_report else [],
         "paper-calibrated": best_report.verdicts if best_report else [],

@@ -1286,15 +1286,5 @@ def build_paper_report(
         "if it excludes 0 on the other side."
     )
 
-    out = Path(out_dir)
-    fig_dir = out / "figures"
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    figures = []
-    for name, png in doc.figures.items():
-        path = fig_dir / f"{name}.png"
-        path.write_bytes(png)
-        figures.append(path)
-    html_path, md_path = out / "report.html", out / "report.md"
-    html_path.write_text(doc.html("The paper's experiments, re-measured"), encoding="utf-8")
-    md_path.write_text(doc.markdown("figures"), encoding="utf-8")
+    html_path, md_path, figures = doc.write(out_dir, "The paper's experiments, re-measured")
     return PaperReport(html_path, md_path, figures, verdicts)

@@ -46,6 +46,7 @@ from typing import Any
 
 from gaavoid_cosim.experiments.executor import Executor
 from gaavoid_cosim.experiments.metrics import STANDSTILL_SPEED, longest_standstill
+from gaavoid_cosim.experiments.outfolder import written
 
 __all__ = [
     "DEFAULT_OUT",
@@ -734,6 +735,7 @@ def prediction_error(
 
     from gaavoid_cosim.controllers import rollout as R
     from gaavoid_cosim.controllers.stack import PaperController, StackConfig
+    from gaavoid_cosim.core import interrupt
     from gaavoid_cosim.core.signals import ObstacleSet
     from gaavoid_cosim.experiments.cosim import simulate
     from gaavoid_cosim.experiments.identify import plant_model, stack_for_plant
@@ -742,7 +744,11 @@ def prediction_error(
     scenario = resolve_scenario("paper")
     h = scenario.run.frame_period
     plant = open_plant(path, mapping=mapping)
-    model = plant_model(plant, h)
+    # The identification steps the plant (fmpy's C callbacks): a signal then is
+    # recorded and acted on once it returns, as between two frames of a run.
+    with interrupt.deferred():
+        model = plant_model(plant, h)
+    interrupt.check("while identifying the plant for the prediction check")
     cfg = StackConfig.paper(planner_mode="rollout")
     if told:
         cfg = stack_for_plant(cfg, plant, h, model=model)
@@ -755,6 +761,7 @@ def prediction_error(
         result = simulate(
             plant, ctrl, scenario, 0, duration=(warmup + frames + 1) * h, stop_at_goal=False
         )
+        interrupt.check("during the prediction check")
         inp = script.saved
         assert inp is not None and inp.loop is not None
         problem = R.RolloutProblem.build(
@@ -1108,7 +1115,8 @@ def _write_markdown(summary, rows, entries, config, figures, path: Path, predict
         f"Made by `{_command(config)}`.",
         "",
     ]
-    path.write_text("\n".join(parts), encoding="utf-8")
+    with written(path) as tmp:
+        tmp.write_text("\n".join(parts), encoding="utf-8")
     return path
 
 
@@ -1157,14 +1165,15 @@ img {{ max-width: 100%; }}
 <p>Made by <code>{html.escape(_command(config))}</code>.</p>
 </body></html>
 """
-    path.write_text(page, encoding="utf-8")
+    with written(path) as tmp:
+        tmp.write_text(page, encoding="utf-8")
     return path
 
 
 def _write_csv(rows: list[dict[str, Any]], path: Path) -> Path:
     keys = ["plant", "planner", "seed", *_RUN_KEYS, "standstill", "kinematics", "model_source"]
     keys += ["frames", "wall_time", "error"]
-    with path.open("w", newline="", encoding="utf-8") as fh:
+    with written(path) as tmp, tmp.open("w", newline="", encoding="utf-8") as fh:
         writer = csv.DictWriter(fh, fieldnames=keys)
         writer.writeheader()
         for r in rows:
@@ -1214,7 +1223,8 @@ def _figures(traces: dict[str, dict], config: PlantsReportConfig, where: Path) -
     )
     fig.tight_layout()
     traj = where / "trajectories.png"
-    fig.savefig(traj, dpi=90)
+    with written(traj) as tmp:
+        fig.savefig(tmp, dpi=90)
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(8, 3.5))
@@ -1228,6 +1238,7 @@ def _figures(traces: dict[str, dict], config: PlantsReportConfig, where: Path) -
     ax.grid(alpha=0.3)
     fig.tight_layout()
     speed = where / "speed.png"
-    fig.savefig(speed, dpi=90)
+    with written(speed) as tmp:
+        fig.savefig(tmp, dpi=90)
     plt.close(fig)
     return [traj, speed]
