@@ -240,6 +240,18 @@ def make_planner(config: StackConfig) -> Planner:
     return GAPlanner(config.planner)
 
 
+def _measured_ok(x: object, y: object, v: float, course: float) -> bool:
+    """Whether a measured pose may skip the general checks: finite, x and y Python floats."""
+    return (
+        type(x) is float
+        and type(y) is float
+        and math.isfinite(x)
+        and math.isfinite(y)
+        and math.isfinite(v)
+        and math.isfinite(course)
+    )
+
+
 class PaperController:
     """Planner, reference filter, speed and steering controllers, per frame.
 
@@ -354,14 +366,7 @@ class PaperController:
         general path then checks and says which.
         """
         x, y, v, course = state.x, state.y, state.v, state.course
-        if not (
-            type(x) is float
-            and type(y) is float
-            and math.isfinite(x)
-            and math.isfinite(y)
-            and math.isfinite(v)
-            and math.isfinite(course)
-        ):
+        if not _measured_ok(x, y, v, course):
             return None
         fr = self._frame
         fr[FR_X] = x
@@ -473,14 +478,7 @@ class PaperController:
         previous = self._previous
         if self._world is world:
             x, y, v, course = state.x, state.y, state.v, state.course
-            if (
-                type(x) is float
-                and type(y) is float
-                and math.isfinite(x)
-                and math.isfinite(y)
-                and math.isfinite(v)
-                and math.isfinite(course)
-            ):
+            if _measured_ok(x, y, v, course):
                 return self._trusted_inputs(
                     x, y, state.velocity, world.perceive_xy(x, y), loop, world_obstacles
                 )
@@ -576,7 +574,7 @@ class PaperController:
             "predicted_contact": decision.predicted_contact if decision is not None else math.nan,
             "steer_brake": float(steer_cmd.braking),
         }
-        return FrameCommand(act.as_dict(), record)
+        return FrameCommand._trusted(act.as_dict(), record)
 
     def _follow_fused(
         self,
@@ -668,9 +666,7 @@ class PaperController:
             "tau_brake": brake,
             "delta_cmd": delta_cmd,
         }
-        command = object.__new__(FrameCommand)  # the two dicts are its only fields
-        object.__setattr__(command, "__dict__", {"inputs": inputs, "record": record})
-        return command
+        return FrameCommand._trusted(inputs, record)
 
     def _emergency_brake(self, state: RobotState, act: Actuation) -> Actuation:
         """Drive cut, full brake on every wheel (rollout mode, ``"brake"``).

@@ -168,6 +168,13 @@ def pair_problem(value: Any) -> str | None:
     return f"a {type(value).__name__} is not a velocity"
 
 
+#: What a frame command's inputs must be, said by every error about them.
+_SHOULD_INPUTS = (
+    f"a frame command's inputs are every contract input ({', '.join(contract.INPUTS)}; N.m, "
+    "N.m, N.m, N.m, N.m >= 0, rad), each a finite real number"
+)
+
+
 def checked_inputs(inputs: object, source: str = "FrameCommand") -> dict[str, float]:
     """The contract inputs of a frame command as floats, or a :class:`BoundaryError`.
 
@@ -175,10 +182,7 @@ def checked_inputs(inputs: object, source: str = "FrameCommand") -> dict[str, fl
     number, ``tau_brake >= 0`` (N.m).
     """
     names = contract.INPUTS
-    should = (
-        f"a frame command's inputs are every contract input ({', '.join(names)}; N.m, N.m, "
-        "N.m, N.m, N.m >= 0, rad), each a finite real number"
-    )
+    should = _SHOULD_INPUTS
     if not isinstance(inputs, Mapping):
         raise BoundaryError(f"{source}: inputs must be a dict, got {describe(inputs)}; {should}")
     missing = [n for n in names if n not in inputs]
@@ -193,7 +197,7 @@ def checked_inputs(inputs: object, source: str = "FrameCommand") -> dict[str, fl
     out: dict[str, float] = {}
     for name in names:
         value = inputs[name]
-        if not _is_real(value):
+        if type(value) is not float and not _is_real(value):  # a float is the common case
             raise BoundaryError(
                 f"{source}: input {name} = {describe(value)} is not a real number; {should}"
             )
@@ -219,7 +223,7 @@ def checked_record(record: object, source: str = "FrameCommand") -> dict[str, fl
     for name, value in record.items():
         if not isinstance(name, str):
             raise BoundaryError(f"{source}: record key {name!r} is not a column name (a str)")
-        if not isinstance(value, Real):
+        if type(value) is not float and not isinstance(value, Real):  # float: the common case
             raise BoundaryError(
                 f"{source}: record {name!r} = {describe(value)} is not a real number "
                 "(the log holds numbers only)"

@@ -70,6 +70,18 @@ class FrameCommand:
         object.__setattr__(self, "inputs", checked_inputs(self.inputs))
         object.__setattr__(self, "record", checked_record(self.record))
 
+    @classmethod
+    def _trusted(cls, inputs: dict[str, float], record: dict[str, float]) -> FrameCommand:
+        """A command built without the checks, for the package's own controllers.
+
+        Their inputs are floats by construction (from checked planner outputs);
+        the plant still bounds every input before its step.  The checks cost
+        about 17 us a frame, half the stack's budget outside plant and planner.
+        """
+        command = object.__new__(cls)  # the two dicts are its only fields
+        object.__setattr__(command, "__dict__", {"inputs": inputs, "record": record})
+        return command
+
 
 @runtime_checkable
 class FrameController(Protocol[W_contra]):
