@@ -5,7 +5,8 @@ statement of the layers, bottom to top (a module may import its own layer's
 package and any layer below; the packages of one layer never import each
 other)::
 
-    core < world < fmi | controllers < experiments < analysis | gym < reports | bench < cli
+    core < world < fmi | controllers < experiments < analysis | gym < studies
+        < reports | bench < cli
 
 and of the rules beside them: no import cycle between the modules or packages
 of any one package, only ``fmi`` imports fmpy, ``core``, ``world`` and
