@@ -1,18 +1,58 @@
-"""Shared fixtures: the reference plant FMU is built once per test session."""
+"""Shared fixtures: the FMUs many tests use are built once per test run.
+
+Once per run, not once per process: with pytest-xdist every worker is a process of its
+own; :mod:`support.builds` shares one folder between them (see there).
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
+from support.builds import built_once, catalogue
+
+if TYPE_CHECKING:
+    from gaavoid_cosim.reports.plants import PlantEntry
 
 
 @pytest.fixture(scope="session")
 def reference_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A freshly built reference-plant FMU in a session temp directory."""
+    """A reference-plant FMU freshly built (from this tree's sources) for this test run."""
     from plant_models.export import build_fmu
 
-    return build_fmu("reference", out_dir=tmp_path_factory.mktemp("fmu"), force=True)
+    return built_once(
+        tmp_path_factory,
+        "reference-fmu",
+        lambda where: build_fmu("reference", out_dir=where, force=True),
+    )
+
+
+@pytest.fixture(scope="session")
+def plants(tmp_path_factory: pytest.TempPathFactory) -> dict[str, PlantEntry]:
+    """Every plant of the catalogue, built once per run (shared work folder)."""
+    return catalogue(tmp_path_factory)
+
+
+@pytest.fixture(scope="session")
+def rate_car(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The rate-steered pythonfmu3 car (no units, no start pose), its shipped mapping beside it."""
+    import shutil
+
+    from gaavoid_cosim.reports.plants import FOREIGN_DIR, build_python_fmus
+
+    def build(where: Path) -> Path:
+        job = {
+            "script": FOREIGN_DIR / "rate_car.py",
+            "dest": where / "rate_car.fmu",
+            "tool": "pythonfmu3",
+            "state": True,
+        }
+        (path,) = build_python_fmus([job])
+        shutil.copyfile(FOREIGN_DIR / "rate_car.map.toml", where / "rate_car.map.toml")
+        return path
+
+    return built_once(tmp_path_factory, "rate-car", build)
 
 
 # ------------------------------------------------------------------ the end of the session

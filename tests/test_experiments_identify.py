@@ -6,17 +6,11 @@ import math
 from dataclasses import replace
 
 import pytest
+from support.builds import shared_dir
 
 from gaavoid_cosim.core.kinematics import Kinematics
 from gaavoid_cosim.experiments.identify import IdentificationError, identify_plant
 from gaavoid_cosim.fmi.plant import Plant
-from gaavoid_cosim.reports.plants import PlantEntry, prepare_plants
-
-
-@pytest.fixture(scope="session")
-def plants(tmp_path_factory: pytest.TempPathFactory) -> dict[str, PlantEntry]:
-    """Every plant of the catalogue, built once per session (shared work directory)."""
-    return {e.name: e for e in prepare_plants(tmp_path_factory.getbasetemp() / "plants")}
 
 
 def _reference_truth() -> tuple[float, float, float]:
@@ -330,7 +324,7 @@ def test_gaavoid_run_fails_when_the_guard_fires(plants, monkeypatch, tmp_path, c
 
 
 @pytest.mark.slow
-def test_the_same_model_under_real_cpu_load(plants, capsys) -> None:
+def test_the_same_model_under_real_cpu_load(plants, tmp_path_factory, capsys) -> None:
     """analysis/identify_under_load.py: busy-loop processes on every core (about 5 s)."""
     import importlib.util
     import os
@@ -341,8 +335,9 @@ def test_the_same_model_under_real_cpu_load(plants, capsys) -> None:
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    work = plants["cs3_rover"].path.parent  # built already: reused
-    assert module.main(["cs3_rover", "rate_car"], 2 * (os.cpu_count() or 1), work) == 0
+    assert plants["cs3_rover"].path.is_file()
+    with shared_dir(tmp_path_factory, "plants") as work:  # built already: reused
+        assert module.main(["cs3_rover", "rate_car"], 2 * (os.cpu_count() or 1), work) == 0
     out = capsys.readouterr().out
     assert out.count("the same model under load: yes") == 2, out
     assert "problems: none" in out and "identified;" in out

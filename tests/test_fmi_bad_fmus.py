@@ -21,13 +21,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support.builds import catalogue
 
 from gaavoid_cosim.cli import main as gaavoid
 from gaavoid_cosim.core.runlog import RunLog
 from gaavoid_cosim.fmi.check import check_fmu, format_report
 from gaavoid_cosim.fmi.mapping import MappingError
 from gaavoid_cosim.fmi.plant import ContractError, Plant, PlantError, PlantLoadError
-from gaavoid_cosim.reports.plants import FOREIGN_DIR, build_python_fmus, prepare_plants
+from gaavoid_cosim.reports.plants import FOREIGN_DIR, build_python_fmus
 
 # ------------------------------------------------------------------ Python plants with faults
 
@@ -187,8 +188,8 @@ def _script(name: str) -> str:
 
 @pytest.fixture(scope="session")
 def good(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    entries = prepare_plants(tmp_path_factory.getbasetemp() / "plants", ["reference", "cs3_rover"])
-    return {e.name: e.path for e in entries}
+    entries = catalogue(tmp_path_factory, ("reference", "cs3_rover"))
+    return {name: e.path for name, e in entries.items()}
 
 
 @pytest.fixture(scope="session")

@@ -16,18 +16,12 @@ import pytest
 from gaavoid_cosim.cli import main as gaavoid
 from gaavoid_cosim.core import contract
 from gaavoid_cosim.fmi.check import check_fmu, format_report, probe_plant
-from gaavoid_cosim.reports.plants import FOREIGN_DIR, PlantEntry, prepare_plants
+from gaavoid_cosim.reports.plants import FOREIGN_DIR
 
 
 def main(argv: list[str]) -> int:
     """``gaavoid check-fmu ARGV``; its exit code."""
     return gaavoid(["check-fmu", *argv])
-
-
-@pytest.fixture(scope="session")
-def plants(tmp_path_factory: pytest.TempPathFactory) -> dict[str, PlantEntry]:
-    """Every plant of the catalogue, built once per session (shared work directory)."""
-    return {e.name: e for e in prepare_plants(tmp_path_factory.getbasetemp() / "plants")}
 
 
 @pytest.mark.slow
@@ -136,19 +130,6 @@ def test_missing_file_is_one_problem(tmp_path: Path, capsys) -> None:
 
 
 # ------------------------------------------------------------------ mapping version 2
-
-
-@pytest.fixture(scope="session")
-def rate_car(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The rate-steered pythonfmu3 car (no units, no start pose), with its shipped mapping."""
-    from gaavoid_cosim.reports.plants import build_python_fmus
-
-    out = tmp_path_factory.mktemp("car")
-    script = FOREIGN_DIR / "rate_car.py"
-    job = {"script": script, "dest": out / "rate_car.fmu", "tool": "pythonfmu3", "state": True}
-    (path,) = build_python_fmus([job])
-    shutil.copyfile(FOREIGN_DIR / "rate_car.map.toml", out / "rate_car.map.toml")
-    return path
 
 
 def _variant(tmp_path: Path, old: str, new: str) -> Path:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support.builds import catalogue
 
 from gaavoid_cosim.core import contract
 from gaavoid_cosim.fmi.adapters import MappingAdapter
@@ -24,7 +25,7 @@ from gaavoid_cosim.fmi.mapping import (
 )
 from gaavoid_cosim.fmi.plant import Plant
 from gaavoid_cosim.fmi.units import dimension_problem
-from gaavoid_cosim.reports.plants import FOREIGN_DIR, prepare_plants
+from gaavoid_cosim.reports.plants import FOREIGN_DIR
 
 DEG = math.pi / 180
 H = 1.0 / 30.0
@@ -34,8 +35,7 @@ ROVER_MAP = FOREIGN_DIR / "cs3_rover.map.toml"
 @pytest.fixture(scope="session")
 def rover(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The pythonfmu3 rover, built once per session (shared work directory)."""
-    (entry,) = prepare_plants(tmp_path_factory.getbasetemp() / "plants", ["cs3_rover"])
-    return entry.path
+    return catalogue(tmp_path_factory, ("cs3_rover",))["cs3_rover"].path
 
 
 def _write(tmp_path: Path, text: str) -> Path:
@@ -282,19 +282,6 @@ def test_sensitivity_is_in_contract_units(rover: Path) -> None:
 
 CAR_SCRIPT = FOREIGN_DIR / "rate_car.py"
 CAR_MAP = FOREIGN_DIR / "rate_car.map.toml"
-
-
-@pytest.fixture(scope="session")
-def rate_car(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The rate-steered pythonfmu3 car, built once per session, its mapping beside it."""
-    from gaavoid_cosim.reports.plants import build_python_fmus
-
-    out = tmp_path_factory.mktemp("rate_car")
-    (path,) = build_python_fmus(
-        [{"script": CAR_SCRIPT, "dest": out / "rate_car.fmu", "tool": "pythonfmu3", "state": True}]
-    )
-    shutil.copyfile(CAR_MAP, out / "rate_car.map.toml")
-    return path
 
 
 def test_shipped_rate_car_mapping_is_version_2() -> None:

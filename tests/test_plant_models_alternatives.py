@@ -22,7 +22,6 @@ from gaavoid_cosim.core.runlog import RunLog
 from gaavoid_cosim.experiments.config import RunConfig
 from gaavoid_cosim.experiments.runner import run
 from gaavoid_cosim.fmi.plant import Plant
-from gaavoid_cosim.reports.plants import PlantEntry, prepare_plants
 from plant_models.bicycle import BicyclePlantParams, build_bicycle_plant, max_side_slip
 from plant_models.bicycle import make_integrator as bicycle_integrator
 from plant_models.reference import terminal_speed
@@ -31,12 +30,6 @@ from plant_models.tyre import make_integrator as tyre_integrator
 
 H = 1.0 / 30.0
 ALTERNATIVES = ("bicycle", "tyre", "cs2_robot", "cs3_rover")
-
-
-@pytest.fixture(scope="session")
-def plants(tmp_path_factory: pytest.TempPathFactory) -> dict[str, PlantEntry]:
-    """Every plant of the catalogue, built once per session (shared work directory)."""
-    return {e.name: e for e in prepare_plants(tmp_path_factory.getbasetemp() / "plants")}
 
 
 def _u(torque: float = 0.0, brake: float = 0.0, delta_cmd: float = 0.0) -> list[float]:

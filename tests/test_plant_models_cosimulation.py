@@ -22,6 +22,7 @@ import pytest
 from fmpy import read_model_description
 from fmpy.fmi3 import FMU3Slave
 from fmpy.validation import validate_fmu
+from support.builds import built_once
 
 from gaavoid_cosim.core import contract
 from gaavoid_cosim.fmi.plant import Plant
@@ -35,8 +36,14 @@ FRAMES = 900  # 30 s
 
 @pytest.fixture(scope="module")
 def fmus(tmp_path_factory: pytest.TempPathFactory, reference_fmu: Path) -> dict[str, Path]:
-    out = tmp_path_factory.mktemp("cs-fmus")
-    built = {name: build_fmu(name, out, force=True) for name in PLANTS if name != "reference"}
+    def build(out: Path) -> Path:
+        for name in PLANTS:
+            if name != "reference":
+                build_fmu(name, out, force=True)
+        return out
+
+    out = built_once(tmp_path_factory, "casadi-plants", build)
+    built = {name: out / f"{name}.fmu" for name in PLANTS if name != "reference"}
     return {"reference": reference_fmu, **built}
 
 

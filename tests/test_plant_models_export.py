@@ -38,8 +38,9 @@ STATES = ("x", "y", "v", "delta")
 
 
 @pytest.fixture(scope="module")
-def fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return build_fmu("reference", tmp_path_factory.mktemp("fmu"), force=True)
+def fmu(reference_fmu: Path) -> Path:
+    """The run's reference FMU (built with ``force=True`` once per run, conftest.py)."""
+    return reference_fmu
 
 
 @pytest.fixture(scope="module")
