@@ -25,6 +25,7 @@ script guards its entry point with ``if __name__ == "__main__":``
 from __future__ import annotations
 
 import concurrent.futures as cf
+import concurrent.futures.process  # noqa: F401 - defines cf.process (used below) before any pool
 import multiprocessing
 import os
 import sys
