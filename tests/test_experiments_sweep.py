@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -12,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+from support.fakes import InlineExecutor, fake_row, stub_fmu
 
 from gaavoid_cosim.experiments import executor, sweep
 from gaavoid_cosim.experiments.sweep import (
@@ -284,11 +286,19 @@ def test_bad_options(tmp_path, reference_fmu):
 # ----------------------------------------------------------------------------- resume
 
 
+@pytest.fixture(scope="module")
+def finished_once(tmp_path_factory, reference_fmu):
+    """A finished 4-run sweep on the reference FMU, run once for this module."""
+    out = tmp_path_factory.mktemp("finished") / "done"
+    run_sweep(mini_spec(), out, plant=reference_fmu, progress=False)
+    return out
+
+
 @pytest.fixture
-def finished(tmp_path, reference_fmu):
-    """A finished 4-run sweep in tmp_path/done."""
-    res = run_sweep(mini_spec(), tmp_path / "done", plant=reference_fmu, progress=False)
-    return res
+def finished(tmp_path, finished_once):
+    """A copy of the finished 4-run sweep in tmp_path/done (the tests edit it), read back."""
+    shutil.copytree(finished_once, tmp_path / "done")
+    return read_results(tmp_path / "done")
 
 
 def test_resume_skips_finished_runs(tmp_path, reference_fmu, finished, monkeypatch):
@@ -572,19 +582,18 @@ def _fake_sweep(spec, out, monkeypatch, stop_after, **kwargs):
         calls.append(index)
         if len(calls) > stop_after:
             raise _Stop
-        row = dict.fromkeys(COLUMNS)
-        row.update(sweep._config_row(index, config), run_id=ident, status="ok", wall_time=0.0)
-        return row
+        return fake_row(index, config, ident)
 
     monkeypatch.setattr(sweep, "execute_run", fake_run)
-    fmu = out.parent / "stub.fmu"
-    fmu.write_bytes(b"stub")  # never opened: the fake run does not run it
+    fmu = stub_fmu(out.parent)  # never opened: the fake run does not run it
     spec.config_at(0)  # imports done before measuring
     tracemalloc.start()
-    t0 = time.perf_counter()
+    # CPU time of this process: the work done before the first run, whatever the load of
+    # the machine (another process's work does not count).
+    t0 = time.process_time()
     with pytest.raises(_Stop):
         sweep.execute_sweep(spec, out, plant=fmu, progress=False, **kwargs)
-    elapsed = time.perf_counter() - t0
+    elapsed = time.process_time() - t0
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     return calls, elapsed, peak
@@ -689,14 +698,17 @@ def test_the_summary_counts_how_the_runs_ended_and_the_outcome_column_reads_back
     ends = ["goal", "left_plane", "goal", "timeout"]
 
     def fake_run(index, config, ident, limits=None):
-        row = dict.fromkeys(COLUMNS)
-        row.update(sweep._config_row(index, config), run_id=ident, status="ok", wall_time=0.0)
-        row.update(outcome=ends[index], wall_contacts=int(index == 1), left_plane=index == 1)
-        return row
+        return fake_row(
+            index,
+            config,
+            ident,
+            outcome=ends[index],
+            wall_contacts=int(index == 1),
+            left_plane=index == 1,
+        )
 
     monkeypatch.setattr(sweep, "execute_run", fake_run)
-    fmu = tmp_path / "stub.fmu"
-    fmu.write_bytes(b"stub")  # never opened: the fake run does not run it
+    fmu = stub_fmu(tmp_path)  # never opened: the fake run does not run it
     spec = SweepSpec("ends", base=(("duration", 1.0),), grid=(("seed", range(4)),))
     summary = sweep.execute_sweep(spec, tmp_path / "out", plant=fmu, progress=False)
     assert summary.outcomes == {"goal": 2, "left_plane": 1, "timeout": 1}
@@ -704,3 +716,36 @@ def test_the_summary_counts_how_the_runs_ended_and_the_outcome_column_reads_back
     rows = sweep.read_results(tmp_path / "out").rows
     assert [r["outcome"] for r in rows] == ends
     assert [r["left_plane"] for r in rows] == [False, True, False, False]
+
+
+def test_a_given_executor_takes_the_pool_path_and_rows_stay_in_grid_order(tmp_path, monkeypatch):
+    """Bookkeeping of a non-serial executor (window, futures, a failed task) on fakes."""
+
+    def fake_run(index, config, ident, limits=None):
+        if index == 2:
+            raise RuntimeError("lost worker")  # as a future whose worker raised
+        return fake_row(index, config, ident, outcome="goal")
+
+    monkeypatch.setattr(sweep, "execute_run", fake_run)
+    pool = InlineExecutor()
+    spec = mini_spec()
+    res = run_sweep(spec, tmp_path / "out", executor=pool, plant=stub_fmu(tmp_path))
+    assert [args[0] for args in pool.submitted] == [0, 1, 2, 3]
+    assert not pool.shut_down  # a given executor is the caller's to shut down
+    assert [r["index"] for r in res.rows] == [0, 1, 2, 3]
+    assert [r["run_id"] for r in res.rows] == [ident for ident, _ in spec.runs()]
+    assert [r["status"] for r in res.rows] == ["ok", "ok", "failed", "ok"]
+    assert "RuntimeError: lost worker" in res.rows[2]["error"]
+    # the failed run is the only one a retry runs again
+    pool = InlineExecutor()
+    again = run_sweep(
+        spec,
+        tmp_path / "out",
+        executor=pool,
+        resume=True,
+        retry_failed=True,
+        plant=tmp_path / "stub.fmu",
+        progress=False,
+    )
+    assert [args[0] for args in pool.submitted] == [2]
+    assert [r["status"] for r in again.rows] == ["ok", "ok", "failed", "ok"]
