@@ -309,6 +309,7 @@ def test_robust_worst_point_two_ways(report) -> None:
     assert n["cs_h2"] == pytest.approx(n["cs_h2_frequency"], rel=1e-5)
 
 
+@pytest.mark.slow  # the module's report fixture: the whole control analysis
 def test_projected_runs_match_a_fresh_run_and_targets_follow_their_rule(
     report, reference_fmu: Path
 ) -> None:
