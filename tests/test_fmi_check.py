@@ -214,12 +214,14 @@ def test_a_declared_class_the_probe_contradicts_is_a_warning(rate_car, tmp_path)
     )
 
 
-def test_a_wrong_rear_axle_is_a_warning(rate_car, tmp_path) -> None:
+def test_a_wrong_rear_axle_is_a_problem(rate_car, tmp_path) -> None:
+    """x, y are the centre 0.3 m ahead of the rear axle; a declared 0.6 m is caught."""
     mapping = _variant(tmp_path, "rear_axle = 0.3", "rear_axle = 0.6")
     report = check_fmu(rate_car, mapping, isolate=False)
-    assert any(
-        "declares rear_axle / wheelbase = 1, the probe measured 0.5" in w for w in report.warnings
-    )
+    (line,) = [p for p in report.problems if "rear_axle = 0.6 m ahead of the rear axle" in p]
+    assert "(rear_axle / wheelbase 1 declared, 0.5 measured)" in line
+    assert "write rear_axle = 0.3 in [plant]" in line
+    assert report.probe["ahead_of_rear_axle"] == pytest.approx(0.3, abs=1e-3)
 
 
 def test_draft_map_for_the_rate_car(rate_car, tmp_path, capsys) -> None:
@@ -230,7 +232,9 @@ def test_draft_map_for_the_rate_car(rate_car, tmp_path, capsys) -> None:
     shutil.copy(rate_car, bare)
     draft = tmp_path / "out" / "car.map.toml"
     report = check_fmu(bare, draft_map=draft, isolate=False)
-    assert report.ok, report.problems
+    # the one guess the probe cannot confirm is the brake's scale: a problem saying what to check
+    (brake,) = report.problems
+    assert brake.startswith("draft: tau_brake -> brake, scale = 0.25") and "check whether" in brake
     assert report.header["draft written"] == str(draft)
     text = draft.read_text()
     assert "#   steer_rate         input" in text  # every FMU variable listed
@@ -245,8 +249,9 @@ def test_draft_map_for_the_rate_car(rate_car, tmp_path, capsys) -> None:
     assert m.fan_in[0].variable == "throttle"
     # the command line does the same, and the draft it writes passes as --map
     again = tmp_path / "cli.toml"
-    assert main([str(bare), "--draft-map", str(again), "--in-process"]) == 0
-    assert f"draft written  {again}" in capsys.readouterr().out
+    assert main([str(bare), "--draft-map", str(again), "--in-process"]) == 1
+    out = capsys.readouterr().out
+    assert f"draft written  {again}" in out and "problem: draft: tau_brake -> brake" in out
     assert main([str(bare), "--map", str(again), "--in-process"]) == 0
 
 

@@ -69,8 +69,24 @@ PROBE_TORQUE = 0.5
 #: Steering command step of the second part of the probe, rad.
 PROBE_TURN = 0.3
 
-#: Largest angle between the direction moved and the reported course, rad.
+#: Largest angle between the direction moved and the reported course on the straight
+#: part, rad.
 COURSE_TOLERANCE = math.radians(10.0)
+
+#: Largest angle between the direction moved and the reported course during the turn,
+#: rad.  A kinematic plant moves exactly along its course; a reported point 0.25 m
+#: behind the body centre of a 0.5 m wheelbase misses it by 8.8 deg at the probe's
+#: 0.3 rad of steering, a point 0.05 m off by 1.8 deg.
+TURN_COURSE_TOLERANCE = math.radians(1.5)
+
+#: Longest wheelbase the probe takes for a car-like plant, m (a body that yaws slower
+#: than this wheelbase implies, and mostly turns its motion without yawing, is
+#: all-wheel steering).
+LONGEST_WHEELBASE = 3.0
+
+#: Largest distance between the measured and the declared position of the reported
+#: point along the body, as a share of the wheelbase (a front_steer plant).
+REFERENCE_TOLERANCE = 0.05
 
 #: Accepted range of (distance moved) / (integral of v) over the straight part.
 SPEED_RATIO = (0.8, 1.25)
@@ -309,6 +325,54 @@ def _ratio_hint(ratio: float) -> str:
     return ""
 
 
+def _reference_point(rows: Sequence[dict[str, float]], h: float) -> dict[str, float]:
+    """Where the reported point ``x, y`` lies along the body of a car-like plant.
+
+    For a rigid body yawing at ``w``, every point on its long axis has the same
+    longitudinal velocity ``u`` and a lateral velocity that grows by ``w`` per metre
+    ahead.  On a plant whose rear axle does not slip sideways (a kinematic bicycle or
+    Ackermann car), a point ``s`` ahead of the rear axle therefore moves sideways at
+    ``u_lat = s w``, and the front axle, ``L`` ahead, along its wheels:
+    ``w L = u tan(delta)``.  A point ``d`` behind a body centre that lies ``l_r`` ahead
+    of the rear axle has ``s = l_r - d``; its velocity points at
+    ``atan((l_r - d) tan(delta) / L)`` from the heading (0 at the rear axle).
+
+    Each frame's chord gives the velocity of the reported point (its direction against
+    the mean heading gives ``u`` and ``u_lat``); least squares over the frames give
+    ``s = sum(u_lat w) / sum(w**2)`` and ``1 / L = sum(w u tan(delta)) / sum((u
+    tan(delta))**2)``.  Only ``x, y, psi, delta`` enter: not the course or ``v``
+    outputs, so a wrong course expression cannot confirm itself.
+
+    Returns
+    -------
+    dict
+        ``ahead_of_rear_axle`` (s, m) and ``wheelbase`` (L, m); empty when the turn
+        was too slight to measure.
+    """
+    sw = ww = gw = gg = 0.0
+    for p, q in zip(rows, rows[1:], strict=False):
+        dx, dy = q["x"] - p["x"], q["y"] - p["y"]
+        chord = math.hypot(dx, dy)
+        if chord < 1e-7:
+            continue
+        turn = _wrap(q["psi"] - p["psi"])
+        heading = p["psi"] + 0.5 * turn
+        slip = _wrap(math.atan2(dy, dx) - heading)
+        speed = chord / h
+        u, u_lat, w = speed * math.cos(slip), speed * math.sin(slip), turn / h
+        g = u * math.tan(0.5 * (p["delta"] + q["delta"]))
+        sw, ww, gw, gg = sw + u_lat * w, ww + w * w, gw + g * w, gg + g * g
+    if ww < 1e-12 or gw <= 0.0 or gg < 1e-12:
+        return {}
+    return {"ahead_of_rear_axle": sw / ww, "wheelbase": gg / gw}
+
+
+def _heading_of_motion(rows: Sequence[dict[str, float]]) -> float | None:
+    """Direction of the chord from the first to the last row, rad (None: no motion)."""
+    dx, dy = rows[-1]["x"] - rows[0]["x"], rows[-1]["y"] - rows[0]["y"]
+    return math.atan2(dy, dx) if math.hypot(dx, dy) > 1e-7 else None
+
+
 def _turn_facts(rows: list[dict[str, float]], h: float) -> dict[str, Any]:
     """How the plant turned: yaw rate, side slip, and the kinematic class they suggest."""
     last = rows[-6:]
@@ -323,24 +387,90 @@ def _turn_facts(rows: list[dict[str, float]], h: float) -> dict[str, Any]:
         "turn_delta": delta,
         "turn_speed": b["v"],
     }
-    yaw_total = abs(_wrap(rows[-1]["psi"] - rows[0]["psi"]))
-    course_total = abs(_wrap(rows[-1]["course"] - rows[0]["course"]))
+    yaw_total = abs(_wrap(rows[-1]["psi"] - rows[1]["psi"]))
+    # the class from how x, y turned (not from the course output: it may be a guess)
+    first, final = _heading_of_motion(rows[:2]), _heading_of_motion(rows[-2:])
+    if first is None or final is None:
+        return facts
+    course_total = abs(_wrap(final - first))
     if abs(delta) < 0.02 or course_total < 1e-3:
         return facts
-    if yaw_total < 0.2 * course_total:
+    # a car yaws at u tan(delta) / L: a slow one turns its motion mostly by side slip
+    # at first, so a yaw rate that fits a wheelbase a robot can have also counts
+    point = _reference_point(rows, h)
+    car = 0.0 < point.get("wheelbase", math.inf) <= LONGEST_WHEELBASE
+    if yaw_total < 0.2 * course_total and not car:
         facts["kinematics_guess"] = "all_wheel_steer"
     else:
         facts["kinematics_guess"] = "front_steer"
-        lever = math.tan(beta) / math.tan(delta)
-        facts["lever"] = lever
-        yaw = _wrap(b["psi"] - a["psi"])
-        path = sum(
-            math.hypot(q["x"] - p["x"], q["y"] - p["y"])
-            for p, q in zip(last, last[1:], strict=False)
-        )
-        if abs(yaw) > 1e-9 and path > 1e-4:  # yaw per distance: cos(beta) tan(delta) / L
-            facts["wheelbase"] = math.cos(beta) * math.tan(delta) * path / yaw
+        if point:
+            facts.update(point)
+            facts["lever"] = point["ahead_of_rear_axle"] / point["wheelbase"]
     return facts
+
+
+def _course_mismatch(rows: Sequence[dict[str, float]]) -> float:
+    """Largest angle between a frame's chord and the mean course at its ends, rad."""
+    worst = 0.0
+    for a, b in zip(rows, rows[1:], strict=False):
+        dx, dy = b["x"] - a["x"], b["y"] - a["y"]
+        if math.hypot(dx, dy) > 1e-6:
+            mean = a["course"] + 0.5 * _wrap(b["course"] - a["course"])
+            worst = max(worst, abs(_wrap(math.atan2(dy, dx) - mean)))
+    return worst
+
+
+def _mm(length: float) -> str:
+    """A length in m to the millimetre, without a negative zero."""
+    return f"{round(length, 3) + 0.0:g}"
+
+
+def _consistency(facts: dict[str, Any], declared: Any) -> list[str]:
+    """Problems of a turn whose motion, course and declared layout disagree.
+
+    Two checks: ``x, y`` move along ``course`` during the turn (within
+    :data:`TURN_COURSE_TOLERANCE`), and on a declared ``front_steer`` plant the
+    reported point lies where ``[plant] rear_axle`` puts the body centre, on the
+    declared wheelbase (within :data:`REFERENCE_TOLERANCE` of it).  The position along
+    the body and the wheelbase are measured from ``x, y, psi, delta`` alone
+    (:func:`_reference_point`), never from the mapping's course.
+    """
+    problems = []
+    mismatch = facts.get("turn_course_mismatch_deg", 0.0)
+    where = ""
+    if "ahead_of_rear_axle" in facts:
+        where = (
+            f"; the probe finds x, y {_mm(facts['ahead_of_rear_axle'])} m ahead of the rear axle "
+            f"on a {facts['wheelbase']:.3g} m wheelbase"
+        )
+    if math.radians(mismatch) > TURN_COURSE_TOLERANCE:
+        problems.append(
+            f"in the turn x, y moved up to {mismatch:.2f} deg away from the reported course "
+            f"(at most {math.degrees(TURN_COURSE_TOLERANCE):.1f} deg){where}: x, y and course "
+            "must describe the body centre's motion -- a plant that reports another point "
+            '(its rear axle) needs x, y and v moved to the centre, e.g. x = { expr = "X + '
+            'd*cos(psi)" } (gaavoid check-fmu FMU --draft-map FILE writes them), or course '
+            "computed for the point it reports"
+        )
+    if declared is None or declared.kind != "front_steer" or "wheelbase" not in facts:
+        return problems
+    s, length = facts["ahead_of_rear_axle"], facts["wheelbase"]
+    tol = REFERENCE_TOLERANCE * declared.wheelbase
+    if abs(length - declared.wheelbase) > tol:
+        problems.append(
+            f"the mapping declares wheelbase = {declared.wheelbase:.4g} m, the probe measured "
+            f"{length:.4g} m (yaw rate against speed and steering): check [plant] wheelbase "
+            "and the mapping of delta (its unit and scale)"
+        )
+    elif abs(s - declared.rear_axle) > tol:
+        problems.append(
+            f"the mapping puts the body centre rear_axle = {declared.rear_axle:.4g} m ahead of "
+            f"the rear axle, but x, y lie {_mm(s)} m ahead of it (rear_axle / wheelbase "
+            f"{declared.lever:.3g} declared, {s / length:.3g} measured): if x, y are the "
+            f"body centre, write rear_axle = {_mm(s)} in [plant]; if they are another point, "
+            "move x, y and v to the centre with expressions (fmu/README.md, section 3)"
+        )
+    return problems
 
 
 def _describe_turn(facts: dict[str, Any]) -> str:
@@ -351,8 +481,9 @@ def _describe_turn(facts: dict[str, Any]) -> str:
     ]
     if "wheelbase" in facts:
         parts.append(
-            f"wheelbase ~ {facts['wheelbase']:.3g} m, rear_axle / wheelbase ~ "
-            f"{facts.get('lever', math.nan):.3g}"
+            f"wheelbase ~ {facts['wheelbase']:.3g} m, x, y ~ "
+            f"{facts.get('ahead_of_rear_axle', math.nan):.3g} m ahead of the rear axle "
+            f"(rear_axle / wheelbase ~ {facts.get('lever', math.nan):.3g})"
         )
     return ", ".join(parts)
 
@@ -472,6 +603,7 @@ def probe_plant(
                 "scales of delta_cmd and delta; else negate the scale of course)"
             )
         facts.update(_turn_facts(turning, h))
+        facts["turn_course_mismatch_deg"] = math.degrees(_course_mismatch(turning))
         stage("step back to straight")
         turned = max(frames // 2, 1) * h
         held = end["delta"]
@@ -510,12 +642,7 @@ def probe_plant(
                 f"the mapping declares kinematics = {declared.kind!r}, the probe measured "
                 f"{guess!r} ({_describe_turn(facts)}); check [plant] kinematics"
             )
-        elif declared is not None and declared.kind == "front_steer" and "lever" in facts:
-            if abs(facts["lever"] - declared.lever) > 0.1:
-                warnings.append(
-                    f"the mapping declares rear_axle / wheelbase = {declared.lever:.3g}, the "
-                    f"probe measured {facts['lever']:.3g}; check [plant] rear_axle and wheelbase"
-                )
+        problems += _consistency(facts, declared)
         stage("close")
     except (PlantError, _ProbeFailed) as exc:
         text = str(exc)

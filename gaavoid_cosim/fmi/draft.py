@@ -40,6 +40,14 @@ __all__ = ["Draft", "Entry", "draft_from_description", "render_draft"]
 
 DEG = math.pi / 180.0
 
+#: The steering limit the controllers assume for a ``front_steer`` plant that declares
+#: none (``controllers.steering.FRONT_STEER_MAX``), deg; named in the draft's problem line.
+FRONT_STEER_LIMIT_DEG = 35.0
+
+#: Agreement of a measured and a declared or guessed length of the layout (wheelbase,
+#: position of the reported point), as a share of the wheelbase.
+LAYOUT_TOLERANCE = 0.05
+
 #: Aliases of the contract outputs (normalised: lower case, no separators).
 OUTPUT_ALIASES: dict[str, tuple[str, ...]] = {
     "x": ("x", "posx", "px", "xpos", "positionx", "east", "easting", "xw", "xworld"),
@@ -88,7 +96,19 @@ START_ALIASES: dict[str, tuple[str, ...]] = {
 _WHEELBASE = ("wheelbase", "l", "wheelbaselength", "lwb", "axledistance")
 _REAR_AXLE = ("lr", "lrear", "b", "rearaxle", "cgtorear", "distrear")
 _FRONT_AXLE = ("lf", "lfront", "a", "frontaxle", "cgtofront", "distfront")
-_STEER_MAX = ("maxsteer", "steermax", "deltamax", "maxsteering", "steeringlimit", "steerlimit")
+_STEER_MAX = (
+    "maxsteer",
+    "steermax",
+    "deltamax",
+    "maxsteering",
+    "steeringmax",
+    "steeringlimit",
+    "steerlimit",
+    "maxsteerangle",
+    "steeranglemax",
+)
+#: Unit words a parameter name may end with: ``SteerMax_deg``.
+_NAME_UNITS = {"deg": "deg", "degs": "deg/s", "degps": "deg/s", "rad": "", "rads": "", "m": ""}
 _RATE_MAX = ("maxsteerrate", "steerratemax", "wmax", "steeringratelimit", "maxsteeringrate")
 
 _MEANING = {
@@ -147,7 +167,15 @@ class Draft:
     rate_input : bool
         ``delta_cmd`` drives a steering rate.
     problems : list of str
-        What the user must still decide, one line each, saying what to write.
+        What the user must still decide or check, one line each, saying what to write.
+    terms : dict of str to str
+        Each output found, as an expression text in contract units (``x``, ``psi``,
+        ``delta``, ...: ``0.017453292519943295 * Psi_deg`` for a heading in degrees).
+    rear_axle_declared : float or None
+        The FMU's own distance from the rear axle to the body centre, m, if a
+        parameter declares it.
+    lr_text : str or None
+        ``rear_axle / wheelbase`` as expression text over those parameters.
     """
 
     fmu: Path
@@ -160,6 +188,9 @@ class Draft:
     strategy: str = "variables"
     rate_input: bool = False
     problems: list[str] = field(default_factory=list)
+    terms: dict[str, str] = field(default_factory=dict)
+    rear_axle_declared: float | None = None
+    lr_text: str | None = None
 
 
 # ------------------------------------------------------------------ matching
@@ -263,7 +294,18 @@ def _parameter(params: Sequence[Any], aliases: Sequence[str]) -> Any | None:
     for v in params:
         if _norm(v.name) in aliases:
             return v
+    for v in params:  # a unit word at the end of the name: SteerMax_deg
+        words = re.split(r"[^A-Za-z0-9]+", v.name)
+        if len(words) > 1 and words[-1].lower() in _NAME_UNITS:
+            if _norm("".join(words[:-1])) in aliases:
+                return v
     return None
+
+
+def _name_unit(var: Any) -> str:
+    """The unit a parameter's name ends with (``SteerMax_deg``: ``deg``), or ``""``."""
+    words = re.split(r"[^A-Za-z0-9]+", var.name)
+    return _NAME_UNITS.get(words[-1].lower(), "") if len(words) > 1 else ""
 
 
 def _number(var: Any) -> float | None:
@@ -321,13 +363,30 @@ def draft_from_description(path: str | Path, md: Any) -> Draft:
             f", {rear.name} = {lr:g} m" if rear is not None else ", rear axle guessed at L/2"
         )
         lr_expr = f"{rear.name} / {wheelbase.name}" if rear is not None else repr(lr / L)
+        if rear is not None or front is not None:
+            draft.rear_axle_declared = lr
+            draft.lr_text = lr_expr
     for key, var in (("steer_max", steer_max), ("steer_rate_max", rate_max)):
         limit = _number(var) if var is not None else None
         if var is not None and limit is not None and limit > 0:
             u = _unit(var)
+            guessed = not u and _name_unit(var) in ("deg", "deg/s")
+            if guessed:
+                u = _name_unit(var)
             if u in ("deg", "deg/s"):
                 limit *= DEG
             draft.plant_extra[key] = f"{limit!r}  # from {var.name}" + (f" ({u})" if u else "")
+            if guessed:
+                draft.problems.append(
+                    f"[plant] {key} = {limit:.4g} from {var.name} = {_number(var):g}, read as "
+                    f"{u} from its name (the FMU declares no unit): check the unit"
+                )
+    if draft.kinematics.kind == "front_steer" and steer_max is None:
+        draft.problems.append(
+            "no parameter looks like a steering-angle limit: if the plant limits its steering "
+            "angle, write it as [plant] steer_max (rad); without one the controllers steer a "
+            f"front_steer plant within +-{FRONT_STEER_LIMIT_DEG:g} deg"
+        )
 
     # inputs -----------------------------------------------------------------------------
     inputs: list[Entry] = []
@@ -367,6 +426,17 @@ def draft_from_description(path: str | Path, md: Any) -> Draft:
         if brake_total:
             value = "{ " + f'variable = "{brake.name}", scale = 0.25' + " }"
             note = "the description says total: per-wheel contract = 0.25 x FMU"
+        if brake_total or brake.name != "tau_brake" or not _unit(brake):
+            what = (
+                "scale = 0.25: its description says a total of the four wheels"
+                if brake_total
+                else "taken as the torque of one wheel (scale 1)"
+            )
+            draft.problems.append(
+                f"tau_brake -> {brake.name}, {what}; the probe does not brake: check whether "
+                f"{brake.name} takes one wheel's brake torque (scale = 1) or the total of the "
+                "four (scale = 0.25), in N.m"
+            )
         inputs.append(Entry("tau_brake", value, note))
     else:
         inputs.append(Entry("tau_brake", "{ ignore = true }", "no brake input found: dropped"))
@@ -396,6 +466,28 @@ def draft_from_description(path: str | Path, md: Any) -> Draft:
             taken.add(var.name)
             value, note, _, _ = _entry_for(w, var, "N.m")
             inputs.append(Entry(w, value, note))
+        by_word = [f"{v.name} -> {w}" for w, v in wheels.items() if _norm(v.name) != _norm(w)]
+        if by_word:
+            draft.problems.append(
+                f"drive torques {', '.join(by_word)} guessed from their names: check which "
+                "wheel each one drives and that it takes N.m"
+            )
+    elif wheels:
+        # only some wheels are driven (rear- or front-wheel drive): each driven wheel is
+        # fed the torque of its side, so the total the controllers command still arrives
+        side = {"tau_fl": "left", "tau_rl": "left", "tau_fr": "right", "tau_rr": "right"}
+        for w, var in wheels.items():
+            taken.add(var.name)
+            feeds = [c for c in contract.WHEEL_TORQUES if side[c] == side[w]]
+            feeds = feeds if sum(side[o] == side[w] for o in wheels) == 1 else [w]
+            quoted = ", ".join(f'"{c}"' for c in feeds)
+            draft.fan_in.append(f'variable = "{var.name}"\nsources = [{quoted}]')
+        names = ", ".join(f"{v.name} ({w[-2:].upper()})" for w, v in wheels.items())
+        draft.problems.append(
+            f"drive torques {names} guessed from their names, the only driven wheels: each "
+            "is fed the contract torques of its side (the total torque is kept); check which "
+            "wheel each one drives and that it takes N.m"
+        )
     else:
         left = next(
             (v for v in ins if v.name not in taken and {"left", "l"} & _words(v.name)), None
@@ -419,6 +511,14 @@ def draft_from_description(path: str | Path, md: Any) -> Draft:
                 "in [inputs], or one total torque with a [[fan_in]] block"
             )
     draft.sections["inputs"] = inputs
+    for var in ins:
+        if var.name not in taken:
+            draft.problems.append(
+                f"FMU input {var.name} ({var.description or 'no description'}) is not mapped: "
+                "the draft could not tell what it is; if it is a drive torque, map it in "
+                "[inputs] or a [[fan_in]] block, else check that the plant runs with it at "
+                "its start value"
+            )
 
     # outputs ----------------------------------------------------------------------------
     outputs: list[Entry] = []
@@ -430,6 +530,7 @@ def draft_from_description(path: str | Path, md: Any) -> Draft:
         signed = name in ("psi", "course", "delta")
         value, note, scale, offset = _entry_for(name, var, contract.OUTPUTS[name], signed=signed)
         found[name] = (var, scale, offset)
+        draft.terms[name] = _term(var.name, scale, offset)
         outputs.append(Entry(name, value, note))
     if "course" not in found:
         expr = _course_expression(draft.kinematics, found, lr_expr)
@@ -483,6 +584,12 @@ def draft_from_description(path: str | Path, md: Any) -> Draft:
     return draft
 
 
+def _term(name: str, scale: float, offset: float) -> str:
+    """``scale * name + offset`` as expression text (contract units)."""
+    text = name if scale == 1.0 else f"{scale!r} * {name}"
+    return text if not offset else f"({text} + {offset!r})"
+
+
 def _course_expression(
     kin: Kinematics, found: dict[str, tuple[Any, float, float]], lr_expr: str | None
 ) -> str | None:
@@ -491,8 +598,7 @@ def _course_expression(
 
     def term(name: str) -> str:
         var, scale, offset = found[name]
-        text = var.name if scale == 1.0 else f"{scale!r} * {var.name}"
-        return text if not offset else f"({text} + {offset!r})"
+        return _term(var.name, scale, offset)
 
     if "delta" not in found:
         return None
@@ -572,7 +678,8 @@ def refine_draft(draft: Draft, facts: dict[str, Any], problems: Sequence[str]) -
     draft : Draft
         Changed in place.
     facts : dict
-        ``CheckReport.probe``: ``kinematics_guess``, ``wheelbase``, ``lever``, ...
+        ``CheckReport.probe``: ``kinematics_guess``, ``wheelbase``,
+        ``ahead_of_rear_axle``, ...
     problems : sequence of str
         The check's problems (a steering input that behaves like a rate is one).
 
@@ -592,37 +699,155 @@ def refine_draft(draft: Draft, facts: dict[str, Any], problems: Sequence[str]) -
                 draft.rate_input = True
                 changes.append("delta_cmd drives a steering rate")
     guess = facts.get("kinematics_guess")
-    if guess is not None and guess != draft.kinematics.kind:
-        if guess == "front_steer" and facts.get("wheelbase", 0) > 0:
-            wheelbase = float(f"{facts['wheelbase']:.3g}")
-            lever = min(max(float(facts.get("lever", 0.5)), 0.0), 1.0)
-            draft.kinematics = Kinematics(
-                "front_steer", wheelbase=wheelbase, rear_axle=round(lever * wheelbase, 3)
-            )
-        elif guess != "front_steer":
+    if guess is None:
+        return "; ".join(changes) if changes else None
+    if guess != "front_steer":
+        if guess != draft.kinematics.kind:
             draft.kinematics = Kinematics(guess)
-        else:
-            return None
-        draft.kinematics_note = "measured by the probe (yaw rate and side slip in a turn)"
-        changes.append(f"kinematics {draft.kinematics.describe()}")
-        course = next((e for e in draft.sections["outputs"] if e.name == "course"), None)
-        if course is not None and course.value is not None and "expr" in course.value:
-            psi = next((e for e in draft.sections["outputs"] if e.name == "psi"), None)
-            delta = next((e for e in draft.sections["outputs"] if e.name == "delta"), None)
-            names = {}
-            for key, e in (("psi", psi), ("delta", delta)):
-                value = e.value if e is not None else None
-                m = re.search(r'"([^"]+)"', value) if value else None
-                if m is not None and value is not None and value.startswith('"'):
-                    names[key] = m.group(1)
-            if "psi" in names:
-                k = draft.kinematics
-                if "delta" not in names:
-                    expr = None
-                elif k.kind == "all_wheel_steer":
-                    expr = f"{names['psi']} + {names['delta']}"
-                else:
-                    expr = f"{names['psi']} + atan({k.lever!r} * tan({names['delta']}))"
-                if expr is not None:
-                    course.value = f'{{ expr = "{expr}" }}'
+            draft.kinematics_note = "measured by the probe (the body does not yaw in a turn)"
+            changes.append(f"kinematics {draft.kinematics.describe()}")
+            _rewrite_course(draft, None)
+        return "; ".join(changes) if changes else None
+    if not facts.get("wheelbase", 0) > 0:
+        return "; ".join(changes) if changes else None
+    change = _refine_layout(draft, float(facts["wheelbase"]), float(facts["ahead_of_rear_axle"]))
+    if change:
+        changes.append(change)
     return "; ".join(changes) if changes else None
+
+
+def _refine_layout(draft: Draft, measured_wheelbase: float, ahead: float) -> str | None:
+    """The measured layout of a car-like plant: class, wheelbase, where ``x, y`` lie.
+
+    ``ahead`` is where the probe found the reported point, m ahead of the rear axle.
+    The body centre is the FMU's own (a parameter such as ``lr``) when it declares
+    one; else the reported point when it lies between the axles; else (a point on
+    an axle or outside them) mid-wheelbase, a guess written as a problem line.  When
+    the reported point is not the centre, ``x``, ``y`` and ``v`` become expressions
+    that move them to it and the start parameters of ``x0``, ``y0`` are dropped for
+    ``[start] strategy = "transform"``.
+    """
+    old = draft.kinematics
+    declared = old.wheelbase if old.kind == "front_steer" and old.source == "declared" else None
+    if declared is not None and abs(measured_wheelbase - declared) <= LAYOUT_TOLERANCE * declared:
+        length = declared
+    else:
+        length = float(f"{measured_wheelbase:.3g}")
+        if declared is not None:
+            draft.problems.append(
+                f"the FMU's wheelbase parameter says {declared:g} m, the probe measured "
+                f"{measured_wheelbase:.3g} m (yaw rate against speed and steering): the draft "
+                "uses the measured one; check [plant] wheelbase and the unit of delta"
+            )
+    tol = LAYOUT_TOLERANCE * length
+    if draft.rear_axle_declared is not None:
+        centre, lr_text = draft.rear_axle_declared, draft.lr_text
+    elif tol < ahead < length - tol:
+        centre, lr_text = round(ahead, 3), None
+    else:
+        centre, lr_text = round(0.5 * length, 3), None
+        draft.problems.append(
+            f"x, y lie {ahead:.3g} m ahead of the rear axle (on an axle, not between them) and "
+            f"the FMU declares no body centre: the draft puts the centre at mid-wheelbase, "
+            f"{centre:g} m ahead of the rear axle; if the plant's footprint is centred "
+            "elsewhere, change [plant] rear_axle and the offset in the x, y, v expressions"
+        )
+    if abs(ahead) < tol:
+        ahead = 0.0
+    draft.kinematics = Kinematics("front_steer", wheelbase=length, rear_axle=centre)
+    lever = lr_text or repr(round(centre / length, 6))
+    draft.kinematics_note = (
+        f"measured by the probe: wheelbase {length:g} m, x, y {ahead:.3g} m ahead of the "
+        f"rear axle, the body centre {centre:g} m ahead of it"
+    )
+    moved = abs(ahead - centre) > tol
+    if moved:
+        _move_to_centre(draft, round(centre - ahead, 4), ahead / length, lever)
+    _rewrite_course(draft, lever)
+    if "steer_max" not in draft.plant_extra and not any(
+        "steering-angle limit" in p for p in draft.problems
+    ):
+        draft.problems.append(
+            "no parameter looks like a steering-angle limit: if the plant limits its steering "
+            "angle, write it as [plant] steer_max (rad); without one the controllers steer a "
+            f"front_steer plant within +-{FRONT_STEER_LIMIT_DEG:g} deg"
+        )
+    if (old.kind, old.wheelbase, old.rear_axle) == (
+        "front_steer",
+        length,
+        centre,
+    ) and not moved:
+        return None
+    what = f"kinematics {draft.kinematics.describe()}"
+    if moved:
+        what += f"; x, y, v moved {centre - ahead:.3g} m forward to the body centre"
+    return what
+
+
+def _move_to_centre(draft: Draft, d: float, point_lever: float, lever: str) -> None:
+    """Outputs ``x, y, v`` of a point ``d`` m behind the body centre moved to the centre.
+
+    ``x_c = x + d cos(psi)``, ``y_c = y + d sin(psi)``; the speed of the centre is
+    ``v sqrt((1 + (k_c tan(delta))**2) / (1 + (k_p tan(delta))**2))`` with ``k`` the
+    distance ahead of the rear axle over the wheelbase (the longitudinal velocity is
+    the same at every point of the body's axis, the lateral grows with ``k``).
+    """
+    t = draft.terms
+    outputs = draft.sections["outputs"]
+    if "psi" not in t:
+        draft.problems.append(
+            f"x, y lie {d:.3g} m behind the body centre, but no output gives the yaw to move "
+            "them: map psi, then write x, y as expressions"
+        )
+        return
+    exprs = {}
+    if "x" in t:
+        exprs["x"] = f"{t['x']} + {d!r} * cos({t['psi']})"
+    if "y" in t:
+        exprs["y"] = f"{t['y']} + {d!r} * sin({t['psi']})"
+    if "v" in t and "delta" in t:
+        tan = f"tan({t['delta']})"
+        grow = f"(1 + ({lever} * {tan})**2)"
+        if point_lever == 0.0:
+            exprs["v"] = f"{t['v']} * sqrt{grow}"
+        else:
+            exprs["v"] = f"{t['v']} * sqrt({grow} / (1 + ({point_lever!r} * {tan})**2))"
+    elif "v" in t:
+        draft.problems.append(
+            "no output gives the steering angle: v stays the reported point's speed (the "
+            "centre moves faster in a turn); map delta and move v with an expression"
+        )
+    for e in outputs:
+        if e.name in exprs:
+            e.value = f'{{ expr = "{exprs[e.name]}" }}'
+            e.comment = f"the probe: the FMU reports a point {d:g} m behind the body centre"
+    start = draft.sections.get("start", [])
+    dropped = [e for e in start if e.name in ("x0", "y0")]
+    if dropped:
+        names = ", ".join(
+            m.group(1) if (m := re.search(r'"([^"]+)"', e.value or "")) else e.name for e in dropped
+        )
+        draft.sections["start"] = [e for e in start if e not in dropped]
+        draft.problems.append(
+            f"start parameters {names} place the point the FMU reports, {d:g} m behind the "
+            "body centre: the draft leaves them at their defaults and moves the frame onto the "
+            'scenario\'s start ([start] strategy = "transform"); check that the plant then '
+            "starts at rest with its wheels straight"
+        )
+    draft.strategy = "transform"
+
+
+def _rewrite_course(draft: Draft, lever: str | None) -> None:
+    """The ``course`` expression of the body centre, when the draft derives it."""
+    course = next((e for e in draft.sections["outputs"] if e.name == "course"), None)
+    if course is None or (course.value is not None and "expr" not in course.value):
+        return
+    t = draft.terms
+    if "psi" not in t or "delta" not in t:
+        return
+    if draft.kinematics.kind == "all_wheel_steer":
+        expr = f"{t['psi']} + {t['delta']}"
+    else:
+        expr = f"{t['psi']} + atan({lever or repr(draft.kinematics.lever)} * tan({t['delta']}))"
+    course.value = f'{{ expr = "{expr}" }}'
+    course.problem = None
