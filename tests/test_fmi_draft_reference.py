@@ -191,3 +191,34 @@ def test_the_ackermann_draft_names_every_guess(rear_axle_plants, tmp_path) -> No
     ):
         assert what in problems
     assert len(report.problems) == 5
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["rear_axle_bicycle", "ackermann_car"])
+def test_the_draft_describes_the_motion_of_the_shipped_mapping(
+    rear_axle_plants, name, tmp_path
+) -> None:
+    """Draft and hand-written mapping: the same layout and the same outputs, at any state."""
+    bare = tmp_path / f"{name}.fmu"
+    shutil.copy(rear_axle_plants[name], bare)
+    check_fmu(bare, draft_map=tmp_path / "draft.toml", isolate=False)
+    draft, shipped = (
+        load_mapping(tmp_path / "draft.toml"),
+        load_mapping(FOREIGN_DIR / f"{name}.map.toml"),
+    )
+    assert draft.kinematics is not None and shipped.kinematics is not None
+    assert draft.kinematics.as_dict() == shipped.kinematics.as_dict()
+    assert set(draft.derived) == set(shipped.derived) == {"x", "y", "v", "course"}
+    for state in (
+        {"x": 1.0, "y": -2.0, "X": 1.0, "Y": -2.0, "v": 0.7, "Speed_kmh": 2.5},
+        {"x": 0.0, "y": 3.0, "X": 0.0, "Y": 3.0, "v": -0.2, "Speed_kmh": -0.7},
+    ):
+        for psi, delta in ((0.3, 0.2), (-2.0, -0.45), (3.0, 0.0)):
+            values = state | {"theta": psi, "delta": delta}
+            values |= {"Psi_deg": math.degrees(psi), "Steer_deg": math.degrees(delta)}
+            for out in draft.derived:
+                assert draft.derived[out](values) == pytest.approx(
+                    shipped.derived[out](values), abs=1e-12
+                )
+    assert draft.start_strategy == shipped.start_strategy == "transform"
+    assert set(draft.start) == set(shipped.start)

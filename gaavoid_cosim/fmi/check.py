@@ -19,8 +19,13 @@ it can get past):
 The probe also compares the speed with the motion (a ``v`` in km/h mapped as
 m/s moves 3.6 times less than it says), brings ``delta_cmd`` back to straight
 (a steering-*rate* input mapped as an angle keeps its angle: detected), and
-measures how the plant turns (yaw rate and side slip), from which it guesses
-the kinematic class and compares it with the one the mapping declares.
+measures how the plant turns, from which it guesses the kinematic class and
+compares it with the one the mapping declares.  On a car-like plant it also
+measures where the reported point ``x, y`` lies along the body and the
+wheelbase, from the motion of ``x, y`` against the heading alone
+(:func:`_reference_point`), and checks that ``x, y`` move along ``course`` in
+the turn within :data:`TURN_COURSE_TOLERANCE` and lie where the declared
+``rear_axle`` puts the body centre (a rear axle mapped as the centre fails both).
 
 Every ``problem:`` line says what to change.  ``draft_map=FILE``
 (``gaavoid check-fmu FMU --draft-map FILE``) first writes a commented draft
@@ -792,9 +797,11 @@ def write_draft(
     1. The draft is guessed from the model description
        (:func:`gaavoid_cosim.fmi.draft.draft_from_description`) and written.
     2. The FMU is checked with it (read, then probed).
-    3. What the probe measured -- the kinematic class, wheelbase and side-slip
-       lever of a car-like plant, a steering input that behaves like a rate --
-       is written into the draft, and the FMU is checked once more.
+    3. What the probe measured -- the kinematic class, the wheelbase of a
+       car-like plant and where its ``x, y`` lie along the body (moved to the
+       body centre with expressions when they are another point), a steering
+       input that behaves like a rate -- is written into the draft, and the FMU
+       is checked once more.
 
     Parameters
     ----------
@@ -809,7 +816,8 @@ def write_draft(
     -------
     CheckReport
         The check with the final draft; its header names the draft, and every
-        guess the draft could not make is a problem saying what to write.
+        guess the draft could not make or the probe could not confirm is a
+        problem (``draft: ...``) saying what to write or check.
     """
     from gaavoid_cosim.fmi.draft import draft_from_description, refine_draft, render_draft
     from gaavoid_cosim.fmi.plant import PlantError, read_model_description

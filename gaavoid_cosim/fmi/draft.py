@@ -14,13 +14,23 @@ version 2 mapping (``fmu/README.md``) guessed from the FMU's variables:
   "clockwise" or "positive to the right" in a description flips the sign;
 * **kinematic class**: from parameters such as ``wheelbase`` / ``lr`` (front
   steering), else all-wheel steering; the
-  probe of ``check-fmu`` then measures it (yaw rate and side slip in a turn)
+  probe of ``check-fmu`` then measures it (how ``x, y`` turn against the yaw),
   and the draft is rewritten with what it measured;
+* **the reference point** of a car-like plant: the probe measures where ``x, y``
+  lie along the body; when they are not the body centre (a rear axle), ``x``,
+  ``y`` and ``v`` become expressions that move them there
+  (``x = X + d*cos(psi)``), and start parameters that place that point give way
+  to ``[start] strategy = "transform"``;
 * **what is missing** (no course output, no start parameters): ``course``
-  as an expression of yaw and steering, ``[start] strategy = "transform"``.
+  as an expression of yaw and steering, ``[start] strategy = "transform"``;
+* **rear- or front-wheel drive** (torque inputs for some wheels only): each is
+  fed the contract torques of its side.
 
-Every guess that could not be made is a commented ``# problem:`` line that
-says what to write; :attr:`Draft.problems` lists them.
+Every guess that could not be made, and every guess the probe cannot confirm
+(a brake's scale, a missing or name-guessed steering limit, start parameters
+of another point, torque names matched by a word, unmapped inputs, a body
+centre taken at mid-wheelbase), is a commented ``# problem:`` line that says
+what to write or check; :attr:`Draft.problems` lists them.
 """
 
 from __future__ import annotations
