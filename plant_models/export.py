@@ -154,10 +154,12 @@ def build_fmu(
             f"casadi {_CASADI_INSTALLED} is installed, but the FMU repairs were written against "
             f"casadi {CASADI_VERSION}; review plant_models/export.py before changing the pin"
         )
+    if out.exists() and not out.is_dir():
+        raise FmuBuildError(f"output folder {out} exists and is not a folder")
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise FmuBuildError(f"cannot create output directory {out}: {exc}") from exc
+        raise FmuBuildError(f"cannot create output folder {out}: {exc.strerror or exc}") from exc
     with tempfile.TemporaryDirectory(prefix=f"fmu-{definition.name}-") as tmp:
         entries = _build_entries(definition, Path(tmp))
         partial = out / f".{target.name}.{os.getpid()}.partial"

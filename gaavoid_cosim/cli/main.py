@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import math
+import os
 import sys
 import warnings
 from collections.abc import Sequence
@@ -742,15 +743,36 @@ def _dispatch(args: argparse.Namespace) -> int:
     return args.func(args)
 
 
+def _null_for_closed_streams() -> None:
+    """Give a closed ``sys.stdout`` / ``sys.stderr`` (``>&-``, ``2>&-``) the null device."""
+    for name in ("stdout", "stderr"):
+        if getattr(sys, name) is None:
+            setattr(sys, name, open(os.devnull, "w"))  # noqa: SIM115 - lives until the exit
+
+
+def _stdout_reader_gone() -> bool:
+    """Whether standard output is a pipe whose reader has closed it."""
+    import select
+
+    try:
+        poller = select.poll()
+        poller.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(event & select.POLLERR for _, event in poller.poll(0))
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``gaavoid`` console script; returns the exit code.
 
-    SIGINT and SIGTERM end a command with one line and the exit code
-    ``128 + signal`` (130, 143): a run ends at the next frame, its log and
-    metrics kept (:mod:`gaavoid_cosim.core.interrupt`).
+    SIGINT, SIGTERM and SIGHUP end a command with one line and the exit code
+    ``128 + signal`` (130, 143, 129): a run ends at the next frame, its log and
+    metrics kept (:mod:`gaavoid_cosim.core.interrupt`).  A closed standard output
+    or error is replaced by the null device, so it cannot end a run part-way.
     """
     from gaavoid_cosim.core.interrupt import Interrupted, handling
 
+    _null_for_closed_streams()
     warnings.formatwarning = _warning_line
     current_directory_on_path()
     try:
@@ -759,6 +781,18 @@ def main(argv: Sequence[str] | None = None) -> int:
             line = sys.argv[1:] if argv is None else argv
             args = parser.parse_args(join_negative_values(parser, line))
             return _dispatch(args)
+    except BrokenPipeError as exc:
+        if not _stdout_reader_gone():
+            print(f"gaavoid: error: {exc}", file=sys.stderr)
+            return EXIT_FAILED
+        # The reader of the summary went away (``gaavoid run | head -1``); the outputs
+        # are written.  Point stdout at the null device so the exit's flush is quiet.
+        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - lives until the exit
+        print(
+            "gaavoid: error: standard output was closed before all of it was read",
+            file=sys.stderr,
+        )
+        return EXIT_FAILED
     except _user_errors() as exc:
         print(f"gaavoid: error: {exc}", file=sys.stderr)
         return EXIT_FAILED

@@ -1,4 +1,4 @@
-"""SIGINT and SIGTERM as a request to stop, honoured between frames and between runs.
+"""SIGINT, SIGTERM and SIGHUP as a request to stop, honoured between frames and between runs.
 
 A signal that Python turns into an exception at once lands wherever the
 interpreter happens to be: inside fmpy's ctypes callbacks (the FMU's logger,
@@ -16,7 +16,7 @@ returns cannot hold the command.
 blocks let it through, ``finally`` blocks and context managers run, so
 unpacked FMUs, child processes and worker pools are cleaned up on the way out.
 The exit code of a command that ends this way is ``128 + signal number``
-(130 for SIGINT, 143 for SIGTERM).
+(130 for SIGINT, 143 for SIGTERM, 129 for SIGHUP).
 """
 
 from __future__ import annotations
@@ -40,8 +40,17 @@ __all__ = [
     "signal_name",
 ]
 
-#: The signals :func:`handling` turns into a stop request.
-HANDLED = (signal.SIGINT, signal.SIGTERM)
+#: The signals :func:`handling` turns into a stop request: Ctrl-C, ``kill``, and the
+#: hang-up a closed terminal or SSH session sends (129).  A hang-up that is ignored when
+#: the handlers are installed (``nohup gaavoid ...``) stays ignored.
+HANDLED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+def _to_install() -> list[int]:
+    """The signals of :data:`HANDLED` to handle now: all but a hang-up ``nohup`` ignores."""
+    return [
+        s for s in HANDLED if not (s == signal.SIGHUP and signal.getsignal(s) == signal.SIG_IGN)
+    ]
 
 
 def signal_name(signum: int) -> str:
@@ -143,7 +152,7 @@ def handling() -> Iterator[None]:
         yield
         return
     reset()
-    earlier = {s: signal.signal(s, _handler) for s in HANDLED}
+    earlier = {s: signal.signal(s, _handler) for s in _to_install()}
     try:
         yield
     finally:
@@ -164,5 +173,5 @@ def install_in_worker() -> None:
         reset()
         _STATE.depth += 1
         _STATE.escalate = False
-        for s in HANDLED:
+        for s in _to_install():
             signal.signal(s, _handler)

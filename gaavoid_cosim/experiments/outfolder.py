@@ -238,6 +238,12 @@ class OutputFolder:
         out, flag = self.path, self.flag
         if str(out) == "":
             raise OutputFolderError(f"{flag}: the folder name is empty")
+        if out.is_symlink() and not out.exists():
+            raise OutputFolderError(
+                f"{flag}: {out} is a symbolic link to {os.readlink(out)!r}, which does not "
+                f"resolve to a folder (missing, or a loop of links); remove the link or "
+                f"give another --out"
+            )
         if out.exists() and not out.is_dir():
             raise OutputFolderError(f"{flag}: {out} exists and is not a folder")
         try:
@@ -411,7 +417,15 @@ class OutputFolder:
             if exc is not None and self.state == "incomplete":
                 from gaavoid_cosim.core.interrupt import Interrupted
 
-                state: State = "interrupted" if isinstance(exc, Interrupted) else "incomplete"
+                # A signal: interrupted.  A write that failed (a full disk): incomplete, since
+                # the manifest may not be writable either.  Any other error ended the run.
+                state: State = (
+                    "interrupted"
+                    if isinstance(exc, Interrupted)
+                    else "incomplete"
+                    if isinstance(exc, OSError)
+                    else "failed"
+                )
                 try:
                     self.finish(state, str(exc) or type(exc).__name__)
                 except OSError:

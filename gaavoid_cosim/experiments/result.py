@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -176,6 +177,31 @@ def plant_record(info: Any) -> dict[str, Any] | None:
     }
 
 
+def _figure_functions(out: Path) -> tuple[Any, Any, Any]:
+    """The drawing functions, imported now (matplotlib: a second); a bad ``MPLBACKEND`` named.
+
+    matplotlib validates the ``MPLBACKEND`` environment variable when it is first
+    imported, although the figures here are drawn with its Agg canvas whatever the
+    variable says.
+    """
+    try:
+        from gaavoid_cosim.experiments.figures import (
+            animate_run,
+            plot_speed_tracking,
+            plot_trajectory,
+        )
+    except ValueError as exc:
+        backend = os.environ.get("MPLBACKEND")
+        if backend is None or "backend" not in str(exc):
+            raise
+        raise ValueError(
+            f"the environment variable MPLBACKEND={backend!r} names no matplotlib backend "
+            f"({exc}); unset it or set it to 'agg' to draw the plots (the logs and the "
+            f"metrics are written in {out}/)"
+        ) from None
+    return animate_run, plot_speed_tracking, plot_trajectory
+
+
 def save_runs(
     results: Mapping[str, RunResult],
     directory: str | Path,
@@ -207,29 +233,30 @@ def save_runs(
     """
     from gaavoid_cosim.experiments.outfolder import OutputWriteError, written
 
-    if plots:  # matplotlib: a second to import
-        from gaavoid_cosim.experiments.figures import (
-            animate_run,
-            plot_speed_tracking,
-            plot_trajectory,
-        )
-
     out = Path(directory)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OutputWriteError(out, exc) from None
     saved: dict[str, dict[str, Path]] = {}
-    logs: dict[str, RunLog] = {}
+    descriptions: dict[str, dict[str, Any]] = {}
+    # Every log and metrics file first: an error while drawing loses neither.
     for tag, result in results.items():
         files: dict[str, Path] = {"log": out / f"log_{tag}.csv"}
         with written(files["log"]) as tmp:
             result.log.write_csv(tmp)
-        description = result.describe()
+        descriptions[tag] = result.describe()
         files["metrics"] = out / f"metrics_{tag}.json"
         with written(files["metrics"]) as tmp:
-            tmp.write_text(json.dumps(description, indent=2, default=str) + "\n")
-        if len(result.log) and plots:
+            tmp.write_text(json.dumps(descriptions[tag], indent=2, default=str) + "\n")
+        saved[tag] = files
+    if not plots:
+        return saved
+    animate_run, plot_speed_tracking, plot_trajectory = _figure_functions(out)
+    logs: dict[str, RunLog] = {}
+    for tag, result in results.items():
+        files = saved[tag]
+        if len(result.log):
             label = tag.replace("_pid", " PID").replace("_", " ")
             files["trajectory"] = out / f"trajectory_{tag}.png"
             with written(files["trajectory"]) as tmp:
@@ -237,7 +264,7 @@ def save_runs(
                     result.log,
                     result.scenario,
                     tmp,
-                    metrics=description,
+                    metrics=descriptions[tag],
                     title=f"{result.title()}, {label}",
                 )
             if animate:
@@ -252,7 +279,6 @@ def save_runs(
                         dpi=80,
                     )
             logs[label] = result.log
-        saved[tag] = files
     if logs:
         titles = {r.title() for r in results.values() if len(r.log)}
         head = "Speed tracking: reference vs actual"
