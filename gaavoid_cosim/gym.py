@@ -129,12 +129,16 @@ except ImportError as exc:  # pragma: no cover - exercised in a subprocess by th
 
 from gaavoid_cosim.core.boundary import BoundaryError, describe, pair_problem
 from gaavoid_cosim.core.compiled import njit_cached
+from gaavoid_cosim.core.ranges import Range
 from gaavoid_cosim.core.signals import RobotState
 from gaavoid_cosim.experiments.config import RunConfig
 from gaavoid_cosim.experiments.cosim import CoSimulation, run_frames
 from gaavoid_cosim.experiments.result import RunResult
 from gaavoid_cosim.world import load_scenario
 from gaavoid_cosim.world.geometry import footprint_disk_distance
+
+#: The episode seeds ``reset(seed=...)`` takes: those of every other entry point.
+_SEED = Range(0, 2**32, "", "seeds are 32-bit, as numpy's", hi_open=True, integer=True)
 
 #: What an action must be, for the messages that refuse one.
 _ACTION = (
@@ -518,7 +522,7 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         Parameters
         ----------
         seed : int, optional
-            The episode's seed, >= 0 (obstacles and controllers).
+            The episode's seed, in [0, 2**32) (obstacles and controllers).
         options : dict, optional
             Not used; must be empty.
 
@@ -530,8 +534,9 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         if options:
             raise ValueError(f"reset() takes no options, got {sorted(options)}")
         if seed is not None:
-            if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-                raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+            why = _SEED.problem(seed)
+            if why is not None:
+                raise ValueError(f"reset(seed=...) {why}")
             super().reset(seed=int(seed))
             episode_seed = int(seed)
         elif not self._seeded:

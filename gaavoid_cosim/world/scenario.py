@@ -905,7 +905,17 @@ def load_scenario(path_or_name: str | os.PathLike[str]) -> Scenario:
     FileNotFoundError
         A path that does not exist.
     """
+    if isinstance(path_or_name, bytes) or not isinstance(path_or_name, str | os.PathLike):
+        raise ScenarioError(
+            f"a scenario is named by a text (a packaged name such as 'paper') or a path to a "
+            f"TOML file, got {type(path_or_name).__name__} {path_or_name!r:.80}"
+        )
     text = os.fspath(path_or_name)
+    if not isinstance(text, str) or not text.strip():
+        raise ScenarioError(
+            f"the scenario name is empty ({path_or_name!r:.80}); give a packaged name such as "
+            "'paper' or a path to a TOML file"
+        )
     is_name = (
         isinstance(path_or_name, str)
         and text
