@@ -40,3 +40,28 @@ def test_the_gym_refuses_seeds_the_other_entry_points_refuse(seed: object) -> No
             env.reset(seed=seed)
     finally:
         env.close()
+
+
+@pytest.mark.parametrize(
+    ("grid", "shown"),
+    [
+        ({"seed": [1, 1, 1]}, "lists the value 1 3 times"),
+        ({"period": [5, 10, 5]}, "lists the value 5 2 times"),
+        ({"weights": [[0.3, 0.7, 0.0], [0.3, 0.7, 0.0]]}, "lists the value [0.3, 0.7, 0.0] 2"),
+    ],
+)
+def test_a_grid_axis_that_repeats_a_value_is_refused(grid: dict, shown: str) -> None:
+    from gaavoid_cosim.experiments.sweep import GridFileError, SweepSpec
+
+    with pytest.raises(GridFileError, match="must be distinct") as caught:
+        SweepSpec.from_dict({"grid": grid}, source="g.toml")
+    assert shown in str(caught.value)
+
+
+def test_sweep_refuses_a_seed_list_with_repeats_before_writing(tmp_path) -> None:
+    from gaavoid_cosim.experiments.sweep import GridFileError
+
+    out = tmp_path / "s"
+    with pytest.raises(GridFileError, match="'seed' lists the value 1 2 times"):
+        gc.sweep("table3", seeds=[1, 1], out=out, progress=False)
+    assert not out.exists()

@@ -295,6 +295,8 @@ class SweepSpec:
             if not values:
                 raise GridFileError(f"{where}: grid axis {key!r} has no values")
         grid = tuple((k, v if isinstance(v, range) else tuple(v)) for k, v in self.grid)
+        for key, values in grid:
+            _check_distinct(key, values, where)
         object.__setattr__(self, "grid", grid)
         _check_size(len(self), where)
 
@@ -614,6 +616,24 @@ def _from_json(key: str, value: Any) -> Any:
     if key == "weights":
         return tuple(float(w) for w in value)
     return value
+
+
+def _check_distinct(key: str, values: Sequence[Any], where: str) -> None:
+    """Refuse an axis that lists one value twice: it would run and count a run twice."""
+    if isinstance(values, range):
+        return
+    seen: dict[str, int] = {}
+    for value in values:
+        text = json.dumps(value, sort_keys=True, default=str)
+        seen[text] = seen.get(text, 0) + 1
+    repeated = [(text, n) for text, n in seen.items() if n > 1]
+    if repeated:
+        text, n = repeated[0]
+        raise GridFileError(
+            f"{where}: grid axis {key!r} lists the value {text} {n} times; each value of an axis "
+            "must be distinct (a repeated value runs the same configuration again and counts it "
+            "twice in every rate and interval)"
+        )
 
 
 def _axis_json(values: Sequence[Any]) -> Any:
