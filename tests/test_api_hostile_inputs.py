@@ -8,6 +8,8 @@ or an AttributeError from deep inside a run.
 
 from __future__ import annotations
 
+import re
+
 import pytest
 
 import gaavoid_cosim as gc
@@ -65,3 +67,40 @@ def test_sweep_refuses_a_seed_list_with_repeats_before_writing(tmp_path) -> None
     with pytest.raises(GridFileError, match="'seed' lists the value 1 2 times"):
         gc.sweep("table3", seeds=[1, 1], out=out, progress=False)
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("fields", "words"),
+    [
+        (
+            {"plant": 5},
+            "RunConfig.plant must be a file path (str or pathlib.Path) or None, got int",
+        ),
+        ({"plant_map": ["a"]}, "RunConfig.plant_map must be a file path"),
+        ({"scenario": {"plane": {}}}, "RunConfig.scenario must be a packaged scenario name"),
+        ({"scenario": ""}, "RunConfig.scenario must be a packaged scenario name"),
+        (
+            {"duration": 1j},
+            "RunConfig.duration must be a number in (0, 1,000,000] s, not complex",
+        ),
+        ({"seed": 1.5}, "RunConfig.seed must be an integer in"),
+    ],
+)
+def test_run_config_refuses_the_wrong_type_naming_the_field(fields: dict, words: str) -> None:
+    with pytest.raises(ValueError, match=re.escape(words)):
+        gc.RunConfig(**fields)
+
+
+def test_run_config_takes_numpy_numbers_as_python_ones() -> None:
+    np = pytest.importorskip("numpy")
+    config = gc.RunConfig(seed=np.int64(3), period=np.int32(5), duration=np.float32(2.5))
+    assert (config.seed, config.period, config.duration) == (3, 5, 2.5)
+    assert (
+        type(config.seed) is int and type(config.period) is int and type(config.duration) is float
+    )
+
+
+@pytest.mark.parametrize("config", [{"seed": 1}, 5, "paper"])
+def test_run_refuses_what_is_not_a_run_config(config: object) -> None:
+    with pytest.raises(TypeError, match="a run's configuration must be a RunConfig, got "):
+        gc.run(config)  # type: ignore[arg-type]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -90,6 +91,27 @@ def _check(name: str, value: Any) -> None:
     why = RUN_RANGES[name].problem(value)
     if why is not None:
         raise ValueError(f"RunConfig.{name} {why}")
+
+
+def _check_path(name: str, value: Any, *, optional: bool) -> None:
+    """A name or path field must be a non-empty text or a path (or None where optional)."""
+    if value is None and optional:
+        return
+    if isinstance(value, os.PathLike) and not isinstance(os.fspath(value), bytes):
+        return
+    if isinstance(value, str) and value.strip():
+        return
+    if name == "scenario":
+        from gaavoid_cosim.world import Scenario
+
+        if isinstance(value, Scenario):  # resolve_scenario takes one as it is
+            return
+    what = "a file path" if name != "scenario" else "a packaged scenario name or a file path"
+    none = " or None" if optional else ""
+    raise ValueError(
+        f"RunConfig.{name} must be {what} (str or pathlib.Path){none}, "
+        f"got {type(value).__name__} {value!r:.80}"
+    )
 
 
 def plant_kind(interface: str) -> str:
@@ -193,16 +215,16 @@ class RunConfig:
     def __post_init__(self) -> None:
         if self.pid not in PID_MODES:
             raise ValueError(f"RunConfig.pid must be one of {PID_MODES}, got {self.pid!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"RunConfig.seed must be an integer >= 0, got {self.seed!r}")
         for name in ("seed", "period", "rtol"):
             _check(name, getattr(self, name))
+        # numpy's integers and floats are numbers too; held as Python's own.
+        object.__setattr__(self, "seed", int(self.seed))
+        object.__setattr__(self, "period", int(self.period))
         if self.duration is not None:
-            if isinstance(self.duration, bool) or not isinstance(self.duration, int | float):
-                raise ValueError(f"RunConfig.duration must be > 0 s, got {self.duration!r}")
-            if not self.duration > 0:
-                raise ValueError(f"RunConfig.duration must be > 0 s, got {self.duration!r}")
             _check("duration", self.duration)
+            object.__setattr__(self, "duration", float(self.duration))
+        for name in ("scenario", "plant", "plant_map"):
+            _check_path(name, getattr(self, name), optional=name != "scenario")
         for name in ("population", "generations"):
             if getattr(self, name) is not None:
                 _check(name, getattr(self, name))

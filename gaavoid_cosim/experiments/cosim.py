@@ -154,6 +154,12 @@ class CoSimulation:
         scenario: Scenario | None = None,
         limits: RunLimits | None = None,
     ) -> None:
+        if config is not None and not isinstance(config, RunConfig):
+            raise TypeError(
+                f"a run's configuration must be a RunConfig, got {type(config).__name__} "
+                f"{config!r:.80}"
+                + ("; write RunConfig(**that)" if isinstance(config, dict) else "")
+            )
         self.config = config if config is not None else RunConfig()
         if planner is not None and controller is not None:
             raise ValueError("give a planner or a controller, not both")
