@@ -129,3 +129,41 @@ def test_a_bad_mplbackend_is_named_after_the_logs_and_metrics_are_written(
         assert (out / f"log_{tag}.csv").is_file() and (out / f"metrics_{tag}.json").is_file()
     manifest = read_manifest(out)
     assert manifest["state"] == "failed" and "MPLBACKEND" in manifest["error"]
+
+
+@pytest.mark.slow
+def test_a_sweep_whose_disk_fills_names_the_file_and_keeps_whole_rows(
+    reference_fmu: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The disk fills while the third row is written (its fsync fails, as on a full disk)."""
+    import errno
+
+    import gaavoid_cosim as gc
+    from gaavoid_cosim.experiments.outfolder import OutputWriteError
+
+    grid = tmp_path / "g.toml"
+    grid.write_text("[base]\nduration = 0.2\n[grid]\nseed = { start = 0, count = 4 }\n")
+    out = tmp_path / "s"
+    real_fsync = os.fsync
+    rows = []
+
+    def fsync(fd: int) -> None:
+        if os.readlink(f"/proc/self/fd/{fd}").endswith("results.csv"):
+            rows.append(fd)
+            if len(rows) == 4:  # the header, two rows, then the third row
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        real_fsync(fd)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    plant = str(reference_fmu)
+    with pytest.raises(OutputWriteError) as caught:
+        gc.sweep(grid, jobs=1, out=out, plant=plant, progress=False)
+    assert str(caught.value) == (
+        f"cannot write {out / 'results.csv'}: No space left on device (the disk or the quota "
+        "is full)"
+    )
+    text = (out / "results.csv").read_text()
+    assert text.endswith("\n") and len(text.splitlines()) == 1 + 2  # the torn row is cut off
+    monkeypatch.setattr(os, "fsync", real_fsync)
+    again = gc.sweep(grid, jobs=1, out=out, plant=plant, progress=False, resume=True)
+    assert len(again.rows) == 4 and not again.failed()

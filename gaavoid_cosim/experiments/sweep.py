@@ -79,7 +79,7 @@ from gaavoid_cosim.experiments.executor import (
 )
 from gaavoid_cosim.experiments.limits import RunLimits
 from gaavoid_cosim.experiments.metrics import RunMetrics
-from gaavoid_cosim.experiments.outfolder import OutputFolder
+from gaavoid_cosim.experiments.outfolder import OutputFolder, OutputWriteError, written
 
 __all__ = [
     "sweep",
@@ -1225,9 +1225,8 @@ def _prepare(
 
     def create() -> None:
         out.mkdir(parents=True, exist_ok=True)
-        tmp = side_path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(sidecar, indent=2) + "\n")
-        os.replace(tmp, side_path)
+        with written(side_path) as tmp:
+            tmp.write_text(json.dumps(sidecar, indent=2) + "\n")
         _write_header(csv_path)
 
     return status, create
@@ -1303,8 +1302,29 @@ def _identity(spec_dict: Mapping[str, Any]) -> dict[str, Any]:
     return {k: spec_dict.get(k) for k in ("name", "base", "grid")}
 
 
+def _append_row(fh: Any, path: Path, line: bytes) -> None:
+    """Append one whole row to the open results file, or leave the file as it was.
+
+    A write that fails part-way (a full disk) is cut back to the end of the last
+    whole row, so ``--resume`` finds the rows before it, and the error names the
+    file (:class:`~gaavoid_cosim.experiments.outfolder.OutputWriteError`).
+    """
+    start = fh.seek(0, os.SEEK_END)
+    try:
+        done = 0
+        while done < len(line):
+            done += fh.write(line[done:])
+        os.fsync(fh.fileno())
+    except OSError as exc:
+        try:
+            os.ftruncate(fh.fileno(), start)
+        except OSError:
+            pass  # the reader skips a torn last line too
+        raise OutputWriteError(path, exc) from None
+
+
 def _write_header(path: Path) -> None:
-    with open(path, "w", newline="") as fh:
+    with written(path) as tmp, open(tmp, "w", newline="") as fh:
         fh.write(",".join(COLUMNS) + "\n")
         fh.flush()
         os.fsync(fh.fileno())
@@ -1532,13 +1552,13 @@ def _run_grid(
     skipped = status.count(_OK) + (0 if retry_failed else status.count(_FAILED))
     todo = len(spec) - skipped
     bar = progress_bar(len(spec), spec.name, initial=len(spec) - todo, enabled=progress)
-    with open(out / RESULTS_NAME, "a", newline="") as fh:
+    results_path = out / RESULTS_NAME
+    # Unbuffered: a row is on disk whole, or (a full disk) not at all.
+    with open(results_path, "ab", buffering=0) as fh:
 
         def record(row: dict[str, Any]) -> None:
             interrupt.check("between two runs of the sweep")  # the row waits for a resume
-            fh.write(_row_line(row))
-            fh.flush()
-            os.fsync(fh.fileno())
+            _append_row(fh, results_path, _row_line(row).encode("utf-8"))
             i = row["index"]
             was = status[i]
             status[i] = _OK if row["status"] == "ok" else _FAILED
