@@ -104,3 +104,12 @@ def test_run_config_takes_numpy_numbers_as_python_ones() -> None:
 def test_run_refuses_what_is_not_a_run_config(config: object) -> None:
     with pytest.raises(TypeError, match="a run's configuration must be a RunConfig, got "):
         gc.run(config)  # type: ignore[arg-type]
+
+
+def test_a_reading_that_sets_one_option_twice_is_refused() -> None:
+    from gaavoid_cosim.experiments.readings import ReadingError, load_reading
+
+    with pytest.raises(ReadingError, match=re.escape("wheel_radius is given twice (0.05, then")):
+        load_reading("wheel_radius=0.05,wheel_radius=0.1")
+    # an item after a preset overrides the preset's value: that is how readings layer
+    assert "wheel_radius=0.08" in load_reading("paper-calibrated,wheel_radius=0.08").spec

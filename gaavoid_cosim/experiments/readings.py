@@ -686,7 +686,13 @@ def _read_file(path: Path, depth: int) -> dict[str, Any]:
 
 
 def _items(text: str, root: Path | None, depth: int = 0) -> dict[str, Any]:
+    """The options of a comma-separated reading; a later item overrides a preset or file.
+
+    An ``option=value`` item may set an option once per text: a second one would
+    silently replace the first.
+    """
     values: dict[str, Any] = {}
+    given: dict[str, str] = {}
     for raw in text.split(","):
         item = raw.strip()
         if not item:
@@ -695,6 +701,12 @@ def _items(text: str, root: Path | None, depth: int = 0) -> dict[str, Any]:
             key, _, value = (s.strip() for s in item.partition("="))
             if key not in OPTIONS:
                 raise ReadingError(f"reading {text!r}: {_unknown(key, OPTIONS, 'option')}")
+            if key in given:
+                raise ReadingError(
+                    f"reading {text!r}: option {key} is given twice ({given[key]}, then "
+                    f"{value}); give it once"
+                )
+            given[key] = value
             values[key] = OPTIONS[key].parse(value)
         elif item.endswith(".toml"):
             path = Path(item)
