@@ -750,6 +750,8 @@ def _refine_layout(draft: Draft, measured_wheelbase: float, ahead: float) -> str
                 "uses the measured one; check [plant] wheelbase and the unit of delta"
             )
     tol = LAYOUT_TOLERANCE * length
+    # to the millimetre, and a point within the tolerance of the rear axle is on it
+    ahead = 0.0 if abs(ahead) < tol else round(ahead, 3) + 0.0
     if draft.rear_axle_declared is not None:
         centre, lr_text = draft.rear_axle_declared, draft.lr_text
     elif tol < ahead < length - tol:
@@ -757,17 +759,15 @@ def _refine_layout(draft: Draft, measured_wheelbase: float, ahead: float) -> str
     else:
         centre, lr_text = round(0.5 * length, 3), None
         draft.problems.append(
-            f"x, y lie {ahead:.3g} m ahead of the rear axle (on an axle, not between them) and "
+            f"x, y lie {ahead:g} m ahead of the rear axle (not between the axles) and "
             f"the FMU declares no body centre: the draft puts the centre at mid-wheelbase, "
             f"{centre:g} m ahead of the rear axle; if the plant's footprint is centred "
             "elsewhere, change [plant] rear_axle and the offset in the x, y, v expressions"
         )
-    if abs(ahead) < tol:
-        ahead = 0.0
     draft.kinematics = Kinematics("front_steer", wheelbase=length, rear_axle=centre)
     lever = lr_text or repr(round(centre / length, 6))
     draft.kinematics_note = (
-        f"measured by the probe: wheelbase {length:g} m, x, y {ahead:.3g} m ahead of the "
+        f"measured by the probe: wheelbase {length:g} m, x, y {ahead:g} m ahead of the "
         f"rear axle, the body centre {centre:g} m ahead of it"
     )
     moved = abs(ahead - centre) > tol
