@@ -222,3 +222,54 @@ def test_the_draft_describes_the_motion_of_the_shipped_mapping(
                 )
     assert draft.start_strategy == shipped.start_strategy == "transform"
     assert set(draft.start) == set(shipped.start)
+
+
+# ------------------------------------------------------------------ problem lines, no FMU
+
+
+def _description(*variables: tuple[str, str, str, str]):
+    """A model description: ``(name, causality, unit, description)`` of Float64 variables."""
+    from types import SimpleNamespace
+
+    def var(name: str, causality: str, unit: str, text: str) -> SimpleNamespace:
+        start = "0.5" if causality == "parameter" else None
+        return SimpleNamespace(
+            name=name,
+            causality=causality,
+            type="Float64",
+            unit=unit or None,
+            declaredType=None,
+            description=text,
+            start=start,
+            initial="exact" if causality == "parameter" else None,
+        )
+
+    return SimpleNamespace(modelVariables=[var(*v) for v in variables])
+
+
+def test_every_unconfirmed_input_guess_is_a_problem_line() -> None:
+    from gaavoid_cosim.fmi.draft import draft_from_description
+
+    md = _description(
+        ("wheelbase", "parameter", "", "front to rear axle, m"),
+        ("TqRL", "input", "", "rear left drive torque"),
+        ("TqRR", "input", "", "rear right drive torque"),
+        ("tau_brake", "input", "N.m", "brake torque per wheel"),
+        ("steer_cmd", "input", "", "steering angle command, rad"),
+        ("horn", "input", "", "horn volume"),
+        ("x", "output", "", ""),
+        ("y", "output", "", ""),
+        ("yaw", "output", "", ""),
+        ("speed", "output", "", ""),
+        ("steer", "output", "", ""),
+    )
+    draft = draft_from_description("car.fmu", md)
+    text = " | ".join(draft.problems)
+    assert "FMU input horn (horn volume) is not mapped" in text
+    assert "drive torques TqRL (RL), TqRR (RR) guessed from their names" in text
+    assert "no parameter looks like a steering-angle limit" in text
+    assert "tau_brake" not in text  # the contract's own name and unit: nothing guessed
+    assert draft.fan_in == [
+        'variable = "TqRL"\nsources = ["tau_fl", "tau_rl"]',
+        'variable = "TqRR"\nsources = ["tau_fr", "tau_rr"]',
+    ]
