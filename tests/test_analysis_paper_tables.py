@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from gaavoid_cosim.reports import paper as paper_report
+from gaavoid_cosim.studies import paper_stats
 
 SCRIPT = Path(__file__).resolve().parents[1] / "analysis" / "paper_tables.py"
 
@@ -23,7 +23,7 @@ def paper_tables():
 
 @pytest.mark.slow
 def test_paper_tables_one_seed(tmp_path, reference_fmu, paper_tables, monkeypatch):
-    monkeypatch.setattr(paper_report, "N_RESAMPLES", 999)
+    monkeypatch.setattr(paper_stats, "N_RESAMPLES", 999)
     report = paper_tables.main(
         tmp_path / "paper", seeds=1, jobs=1, duration=3.0, plant=reference_fmu, show_plot=False
     )

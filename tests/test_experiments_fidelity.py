@@ -8,6 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gaavoid_cosim.core.paper_numbers import TABLE3 as PAPER_TABLE3
+from gaavoid_cosim.core.paper_numbers import TABLE5_PID_CHANGE as PAPER_PID_CHANGE_TABLE5
 from gaavoid_cosim.experiments.config import RunConfig
 from gaavoid_cosim.experiments.executor import Executor
 from gaavoid_cosim.experiments.fidelity import (
@@ -30,11 +32,7 @@ from gaavoid_cosim.experiments.fidelity import (
     zscores,
 )
 from gaavoid_cosim.experiments.readings import OPTIONS, Reading
-from gaavoid_cosim.reports.paper import (
-    PAPER_PID_CHANGE_TABLE5,
-    PAPER_TABLE3,
-    paper_alpha_growth,
-)
+from gaavoid_cosim.studies.paper_stats import paper_alpha_growth
 
 TARGETS = PaperTargets.from_table3(
     PAPER_TABLE3, pid_change=PAPER_PID_CHANGE_TABLE5, pid_change_se=0.05

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from gaavoid_cosim.core.paper_numbers import TABLE2 as PAPER_TABLE2
 from gaavoid_cosim.experiments import executor, sweep
 from gaavoid_cosim.experiments.sweep import (
     COLUMNS,
@@ -26,7 +27,6 @@ from gaavoid_cosim.experiments.sweep import (
     read_results,
     run_sweep,
 )
-from gaavoid_cosim.reports.paper import PAPER_TABLE2
 
 SHORT = 2.0  # s simulated per run in the fast tests
 

@@ -29,11 +29,13 @@ from gaavoid_cosim.reports.paper import (
     judge,
     relative_change,
 )
+from gaavoid_cosim.studies import paper as sp
+from gaavoid_cosim.studies import paper_stats
 
 
 @pytest.fixture(autouse=True)
 def fewer_resamples(monkeypatch):
-    monkeypatch.setattr(pr, "N_RESAMPLES", 999)
+    monkeypatch.setattr(paper_stats, "N_RESAMPLES", 999)
 
 
 # ----------------------------------------------------------------------------- the paper
@@ -272,10 +274,13 @@ def test_the_calibrated_column_says_which_preset_its_sweeps_ran(monkeypatch, tmp
 
         return load
 
-    monkeypatch.setattr(pr, "_load", loader({"paper-calibrated": now}))
-    assert pr._calibrated_provenance(tmp_path) == f"The preset then and now: `{now}`."
-    monkeypatch.setattr(pr, "_load", loader({"paper-calibrated": "brake_gain=4"}))
-    text = pr._calibrated_provenance(tmp_path)
+    def provenance() -> str:
+        return pr._calibrated_provenance(sp.calibrated_presets(tmp_path))
+
+    monkeypatch.setattr(sp, "load_results", loader({"paper-calibrated": now}))
+    assert provenance() == f"The preset then and now: `{now}`."
+    monkeypatch.setattr(sp, "load_results", loader({"paper-calibrated": "brake_gain=4"}))
+    text = provenance()
     assert "ran with another `paper-calibrated`** (`brake_gain=4`)" in text and now in text
-    monkeypatch.setattr(pr, "_load", loader(None))
-    assert "do not record which options" in pr._calibrated_provenance(tmp_path)
+    monkeypatch.setattr(sp, "load_results", loader(None))
+    assert "do not record which options" in provenance()

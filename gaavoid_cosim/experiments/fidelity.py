@@ -68,6 +68,7 @@ from typing import Any
 
 import numpy as np
 
+from gaavoid_cosim.core.paper_numbers import TABLE2
 from gaavoid_cosim.experiments.config import RunConfig
 from gaavoid_cosim.experiments.executor import Executor, TaskFailed, progress_bar
 from gaavoid_cosim.experiments.readings import OPTIONS, Reading, load_reading
@@ -97,15 +98,6 @@ __all__ = [
     "zscores",
 ]
 
-#: The paper's Table 2 weight sets, set number -> (alpha, beta, gamma).
-TABLE2: dict[int, tuple[float, float, float]] = {
-    1: (0.3, 0.7, 0.0),
-    2: (0.5, 0.5, 0.0),
-    3: (0.7, 0.3, 0.0),
-    4: (0.225, 0.625, 0.15),
-    5: (0.425, 0.425, 0.15),
-    6: (0.625, 0.225, 0.15),
-}
 
 #: Required share of runs that reach the goal (the paper's robot always does).
 ARRIVAL_TARGET = 0.95

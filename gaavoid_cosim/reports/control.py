@@ -1053,16 +1053,8 @@ def analyse_control(
 # ================================================================================= document
 
 
-def _f(x: float, digits: int = 3) -> str:
-    if x is None or (isinstance(x, float) and math.isnan(x)):
-        return "n/a"
-    if isinstance(x, float) and math.isinf(x):
-        return "inf" if x > 0 else "-inf"
-    return f"{x:.{digits}g}" if abs(x) >= 1e-3 or x == 0 else f"{x:.2e}"
-
-
-def _pct(x: float) -> str:
-    return "n/a" if not math.isfinite(x) else f"{100 * x:+.1f} %"
+from gaavoid_cosim.reports.render import pct as _pct  # noqa: E402
+from gaavoid_cosim.reports.render import sig as _f  # noqa: E402
 
 
 def _db(x: float) -> str:

@@ -8,11 +8,12 @@ private helpers: the report's modules form no import cycle.
 
 from __future__ import annotations
 
-import io
 import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from gaavoid_cosim.reports.render import png
 
 if TYPE_CHECKING:
     from gaavoid_cosim.analysis.loops import NlsysRun
@@ -73,13 +74,3 @@ def replay_metrics(run: NlsysRun, h: float) -> dict[str, float]:
         "rmse": float(np.sqrt(np.mean(e**2))),
         "mean_abs_error": float(np.mean(np.abs(e))),
     }
-
-
-def png(fig: Any) -> bytes:
-    """A matplotlib figure as PNG bytes (110 dpi), the figure closed."""
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
-    return buf.getvalue()

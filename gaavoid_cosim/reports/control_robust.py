@@ -905,16 +905,7 @@ def _eq10(speed: SpeedConfig, pairs: Sequence[Any], rc: RobustReportConfig) -> d
 # ================================================================================ figures
 
 
-def _fmt(x: Any, digits: int = 3) -> str:
-    if x is None:
-        return "n/a"
-    x = float(x)
-    if math.isnan(x):
-        return "n/a"
-    if math.isinf(x):
-        return "inf" if x > 0 else "-inf"
-    return f"{x:.{digits}g}" if abs(x) >= 1e-3 or x == 0 else f"{x:.2e}"
-
+from gaavoid_cosim.reports.render import sig as _fmt  # noqa: E402
 
 _COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#17becf")
 

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import io
 import math
 import sys
 import time
@@ -295,16 +294,8 @@ def select_space(entries: Sequence[ScreenEntry], threshold: float) -> list[str]:
 # ----------------------------------------------------------------------------- figures
 
 
-def _png(fig: Any) -> bytes:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    return buf.getvalue()
-
-
-def _fmt(x: float, digits: int = 3, pct: bool = False) -> str:
-    if not math.isfinite(x):
-        return "n/a"
-    return f"{100 * x:+.1f} %" if pct else f"{x:.{digits}f}"
+from gaavoid_cosim.reports.render import fixed as _fmt  # noqa: E402
+from gaavoid_cosim.reports.render import png as _png  # noqa: E402
 
 
 def _screen_figure(entries: Sequence[ScreenEntry], targets: PaperTargets) -> bytes:
