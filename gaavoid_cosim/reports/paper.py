@@ -43,9 +43,9 @@ import numpy as np
 from gaavoid_cosim.core.paper_numbers import ABSTRACT_ALPHA_GROWTH as PAPER_ALPHA_GROWTH
 from gaavoid_cosim.core.paper_numbers import ABSTRACT_PERIOD_CHANGE as PAPER_PERIOD_CHANGE
 from gaavoid_cosim.core.paper_numbers import ABSTRACT_PID_CHANGE as PAPER_PID_CHANGE_ABSTRACT
+from gaavoid_cosim.core.paper_numbers import RUNS_PER_CELL, TABLE3_PERIODS
 from gaavoid_cosim.core.paper_numbers import TABLE2 as PAPER_TABLE2
 from gaavoid_cosim.core.paper_numbers import TABLE3 as PAPER_TABLE3
-from gaavoid_cosim.core.paper_numbers import TABLE3_PERIODS
 from gaavoid_cosim.core.paper_numbers import TABLE5 as PAPER_TABLE5
 from gaavoid_cosim.core.paper_numbers import TABLE5_PID_CHANGE as PAPER_PID_CHANGE_TABLE5
 from gaavoid_cosim.experiments.executor import progress_bar
@@ -64,6 +64,7 @@ from gaavoid_cosim.studies.paper import (
     calibrated_presets,
     calibrated_verdicts,
     load_results,
+    quoted,
     require_some,
     table3_study,
     table5_study,
@@ -160,8 +161,8 @@ def _table3_section(doc: ReportDocument, study: Table3Study) -> Verdict:
         "error left one frame later, frames with |e| < 0.05 m/s skipped). Travel time over the "
         "runs that reached the goal (arrived/runs); collisions are contact onsets with obstacles. "
         "Walls: wall contact onsets summed over the cell's runs / runs whose centre left the "
-        "plane (a failure; the paper reports neither). The paper's values are means of 5 runs, "
-        "without spread."
+        "plane (a failure; the paper reports neither). The paper's values are means of "
+        f"{RUNS_PER_CELL} runs, without spread."
     )
     doc.table(
         [
@@ -193,7 +194,8 @@ def _table3_section(doc: ReportDocument, study: Table3Study) -> Verdict:
         )
         doc.p(
             f"All sets (paired by seed and set, {effect.units} pairs): {effect.text()} "
-            f"({effect.method}); paper −29.9 % (mean over the six sets). Other speed-error "
+            f"({effect.method}); paper {quoted(PAPER_PERIOD_CHANGE)} (mean over the six sets). "
+            "Other speed-error "
             "measures over the same pairs:"
         )
         doc.table(
@@ -244,7 +246,7 @@ def _fig_table3(study: Table3Study) -> bytes:
         ylabel="control error (Eq. 10 ratio)",
     )
     ax_paper.set(
-        title="paper, Table 3 (means of 5 runs)",
+        title=f"paper, Table 3 (means of {RUNS_PER_CELL} runs)",
         xlabel="period M (frames)",
         ylabel="control error (Eq. 10 ratio)",
     )
@@ -294,12 +296,20 @@ def _fig_change(study: Table3Study) -> bytes:
 def _explain_period(study: Table3Study) -> str:
     outcome, m0, m1 = study.verdict.outcome, study.first, study.last
     p0, p1 = study.periods[0], study.periods[-1]
+    first, last = TABLE3_PERIODS[0], TABLE3_PERIODS[-1]
+    paper_first = float(np.mean([PAPER_TABLE3[(first, k)][0] for k in PAPER_TABLE2]))
+    paper_last = float(np.mean([PAPER_TABLE3[(last, k)][0] for k in PAPER_TABLE2]))
+    per_set = {
+        k: PAPER_TABLE3[(last, k)][0] / PAPER_TABLE3[(first, k)][0] - 1 for k in PAPER_TABLE2
+    }
+    low_set, high_set = min(per_set, key=per_set.__getitem__), max(per_set, key=per_set.__getitem__)
+    low, high = per_set[low_set], per_set[high_set]
     parts = [
         f"Our control error is {m0.mean:.3f} at period {p0} and {m1.mean:.3f} at period {p1} "
-        "(the paper's: 0.165 and 0.116, means over the sets)."
+        f"(the paper's: {paper_first:.3f} and {paper_last:.3f}, means over the sets)."
     ]
     if outcome == "reproduced":
-        parts.append("Our interval contains the paper's −29.9 %.")
+        parts.append(f"Our interval contains the paper's {quoted(PAPER_PERIOD_CHANGE)}.")
     if math.isfinite(m0.mean) and m0.mean > 0.5:
         parts.append(
             f"Our ratio is near 1: our speed loop removes about {100 * (1 - m0.mean):.0f} % of "
@@ -313,9 +323,11 @@ def _explain_period(study: Table3Study) -> str:
         parts.append(note)
     if outcome != "reproduced":
         parts.append(
-            "The paper's own per-set changes from 5 to 50 range from −52.6 % (set 6) to −16.5 % "
-            "(set 4) and are not monotone in the period (set 4 rises to 0.192 at period 15, "
-            "set 6 to 0.211 at period 10), from 5 runs per cell without a spread: its −29.9 % "
+            f"The paper's own per-set changes from 5 to 50 range from {quoted(low)} (set "
+            f"{low_set}) to {quoted(high)} (set {high_set}) and are not monotone in the period "
+            f"(set 4 rises to {PAPER_TABLE3[(15, 4)][0]:.3f} at period 15, set 6 to "
+            f"{PAPER_TABLE3[(10, 6)][0]:.3f} at period 10), from {RUNS_PER_CELL} runs per cell "
+            f"without a spread: its {quoted(PAPER_PERIOD_CHANGE)} "
             "is uncertain by about the size of these swings."
         )
     return " ".join(parts)
@@ -443,9 +455,10 @@ def _explain_pid(study: Table5Study) -> str:
     settings = f"period {', '.join(map(str, study.periods))}, {', '.join(study.set_labels)}"
     level = (
         f"Our control error is {ce.fixed.mean:.4f} fixed and {ce.adaptive.mean:.4f} adaptive "
-        f"(paper 0.35569 and 0.29003). The paper does not say which period and weight set "
-        f"Table 5 used; ours: {settings}. Its abstract's −13.6 % does not match its "
-        "own Table 5 (−18.5 %); we compare with Table 5."
+        f"(paper {PAPER_TABLE5['fixed']:.5f} and {PAPER_TABLE5['adaptive']:.5f}). The paper "
+        f"does not say which period and weight set Table 5 used; ours: {settings}. Its "
+        f"abstract's {quoted(PAPER_PID_CHANGE_ABSTRACT)} does not match its own Table 5 "
+        f"({quoted(PAPER_PID_CHANGE_TABLE5)}); we compare with Table 5."
     )
     note = _other_measures_note(
         {
@@ -515,7 +528,8 @@ def _alpha_section(doc: ReportDocument, study: AlphaStudy) -> Verdict:
     doc.p(
         f"Fit of log(travel time) on alpha: {effect.text()} per 0.1 alpha ({effect.method}); "
         f"counting the runs that did not arrive as arriving at the timeout: {censored.text()}. "
-        f"Paper: +9.54 % (its method is not stated; the same fit on the paper's Table 3, within "
+        f"Paper: {quoted(PAPER_ALPHA_GROWTH)} (its method is not stated; the same fit on the "
+        "paper's Table 3, within "
         f"each period and gamma, gives {_pct(study.paper_fit)})."
         + (
             f" The same fit on our Table 3 sweep (within each period and gamma): {t3.text()}."

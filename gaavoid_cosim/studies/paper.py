@@ -29,7 +29,10 @@ import numpy as np
 from gaavoid_cosim.core.paper_numbers import (
     ABSTRACT_ALPHA_GROWTH,
     ABSTRACT_PERIOD_CHANGE,
+    ABSTRACT_PID_CHANGE,
     TABLE3,
+    TABLE3_PERIODS,
+    TABLE5,
     TABLE5_PID_CHANGE,
 )
 from gaavoid_cosim.experiments.sweep import ResultsFileError, SweepResults, read_results
@@ -68,18 +71,29 @@ __all__ = [
     "load_results",
     "paper_study",
     "provenance",
+    "quoted",
     "require_some",
     "table3_study",
     "table5_study",
 ]
 
+
+def quoted(change: float) -> str:
+    """A relative change as the paper prints it: ``"−29.9 %"``, ``"+9.54 %"`` (3 digits)."""
+    return ("−" if change < 0 else "+") + f"{abs(100 * change):.3g} %"
+
+
 #: The claims, as the paper makes them (the keys of the verdicts).
-CLAIM_PERIOD = "Control error falls with the period (paper: −29.9 % from period 5 to 50)"
-CLAIM_PID = (
-    "The self-tuning PID beats the fixed gains (paper Table 5: 0.35569 → 0.29003, −18.5 %; "
-    "the abstract says −13.6 %)"
+CLAIM_PERIOD = (
+    f"Control error falls with the period (paper: {quoted(ABSTRACT_PERIOD_CHANGE)} from period "
+    f"{TABLE3_PERIODS[0]} to {TABLE3_PERIODS[-1]})"
 )
-CLAIM_ALPHA = "Travel time grows with alpha (paper: +9.54 % per 0.1 alpha)"
+CLAIM_PID = (
+    f"The self-tuning PID beats the fixed gains (paper Table 5: {TABLE5['fixed']:.5f} → "
+    f"{TABLE5['adaptive']:.5f}, {quoted(TABLE5_PID_CHANGE)}; "
+    f"the abstract says {quoted(ABSTRACT_PID_CHANGE)})"
+)
+CLAIM_ALPHA = f"Travel time grows with alpha (paper: {quoted(ABSTRACT_ALPHA_GROWTH)} per 0.1 alpha)"
 
 #: The measures Table 5 compares, in table order (results columns).
 TABLE5_METRICS: tuple[str, ...] = (
