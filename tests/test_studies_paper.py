@@ -135,3 +135,19 @@ def test_paper_numbers_are_the_papers():
     assert pn.source("TABLE3").text() == "Table 3 (3. Experiments)"
     with pytest.raises(KeyError, match="not a paper number"):
         pn.source("TABLE9")
+
+
+def test_the_defaults_that_come_from_the_paper_agree_with_its_numbers():
+    """Table 1 and Table 4 values typed where they must be (plant_models may not import the
+    package; config defaults are literals) stay equal to the paper's numbers."""
+    from gaavoid_cosim.controllers.planner import PlannerConfig
+    from gaavoid_cosim.controllers.speed import SpeedConfig
+    from gaavoid_cosim.world.scenario import load_scenario
+    from plant_models.reference import ReferencePlantParams
+
+    speed = SpeedConfig()
+    assert (speed.kp, speed.ki, speed.kd) == tuple(pn.TABLE4[k] for k in ("kp", "ki", "kd"))
+    assert PlannerConfig().v_max == pn.TABLE1["v_max"]
+    params = ReferencePlantParams()
+    assert (params.m, params.w_max) == (pn.TABLE1["mass"], pn.TABLE1["w_max"])
+    assert tuple(load_scenario("paper").robot.footprint) == pn.TABLE1["size"]
