@@ -246,7 +246,7 @@ class Table3Study:
     per_set : tuple of SetChange
         The same per weight set.
     other_measures : tuple of (str, Effect)
-        The same change of mean |e|, RMSE and IAE over the same pairs.
+        The same change of mean ``|e|``, RMSE and IAE over the same pairs.
     change_vs_first : tuple of Effect
         Per period, the change relative to the first period (0 for the first).
     first, last : CellStats
