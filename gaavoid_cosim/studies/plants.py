@@ -42,13 +42,13 @@ __all__ = [
     "target_rows",
 ]
 
-#: Default report directory.
+#: Default report directory (the config names it; the study itself writes nothing).
 DEFAULT_OUT = Path("analysis/reports/plants")
 
 
 @dataclass(frozen=True)
 class PlantsReportConfig:
-    """What ``report plants`` runs.
+    """What ``report plants`` runs (the study's settings and where its report goes).
 
     Parameters
     ----------
@@ -134,6 +134,8 @@ class PlantsReportConfig:
         object.__setattr__(self, "planners", planners)
 
 
+#: The metrics of a run kept in its row
+#: (:meth:`~gaavoid_cosim.experiments.result.RunResult.metrics`).
 RUN_KEYS = (
     "success",
     "travel_time",
