@@ -8,6 +8,7 @@ import re
 from pathlib import Path
 
 import pytest
+from support.builds import catalogue
 
 from gaavoid_cosim.cli import main as gaavoid
 from gaavoid_cosim.reports.plants import (
@@ -24,10 +25,9 @@ SCRIPT = Path(__file__).resolve().parents[1] / "analysis" / "compare_plants.py"
 
 @pytest.fixture(scope="session")
 def work_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The shared plant work directory, filled once per session."""
-    where = tmp_path_factory.getbasetemp() / "plants"
-    prepare_plants(where)
-    return where
+    """The plant work directory every worker of the run shares, filled once per run."""
+    entries = catalogue(tmp_path_factory)  # every plant, built already: reports reuse them
+    return next(iter(entries.values())).path.parent
 
 
 @pytest.mark.slow  # about 15 s: six plants and their prediction errors
