@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from support.fakes import fake_figures
 
 from gaavoid_cosim.cli import main
 from gaavoid_cosim.cli.main import build_parser
@@ -373,6 +374,7 @@ def _run(*args: str) -> list[str]:
 def test_the_default_out_names_the_scenario_and_the_seed(
     reference_fmu: Path, tmp_path: Path, monkeypatch, capsys
 ) -> None:
+    fake_figures(monkeypatch)  # the folder is the subject, not the pictures
     monkeypatch.chdir(tmp_path)
     assert main(_run("--plant", str(reference_fmu), "--pid", "fixed", "--seed", "3")) == 0
     assert (tmp_path / "runs" / "paper-seed3" / "log_fixed_pid.csv").is_file()
@@ -382,8 +384,9 @@ def test_the_default_out_names_the_scenario_and_the_seed(
 
 
 def test_a_folder_holding_another_run_is_refused_unless_overwrite(
-    reference_fmu: Path, tmp_path: Path, capsys
+    reference_fmu: Path, tmp_path: Path, monkeypatch, capsys
 ) -> None:
+    drawn = fake_figures(monkeypatch)  # the folder is the subject, not the pictures
     out = tmp_path / "o"
     args = _run("--plant", str(reference_fmu), "--out", str(out))
     assert main([*args, "--pid", "both"]) == 0
@@ -398,11 +401,14 @@ def test_a_folder_holding_another_run_is_refused_unless_overwrite(
     # the earlier run's files are gone: the folder holds one run, not a mix
     assert not (out / "log_adaptive_pid.csv").exists() and (out / "log_fixed_pid.csv").exists()
     assert not (out / "metrics_adaptive_pid.json").exists()
+    assert not (out / "trajectory_adaptive_pid.png").exists()
+    assert len(drawn) == 3 + 2  # two trajectories and the speed plot, then one and one
 
 
 def test_the_same_command_again_replaces_its_own_outputs(
-    reference_fmu: Path, tmp_path: Path, capsys
+    reference_fmu: Path, tmp_path: Path, monkeypatch, capsys
 ) -> None:
+    fake_figures(monkeypatch)  # the folder is the subject, not the pictures
     out = tmp_path / "o"
     args = _run("--plant", str(reference_fmu), "--out", str(out), "--pid", "fixed")
     assert main([*args, "--seed", "4"]) == 0
@@ -550,8 +556,9 @@ def test_an_interface_the_fmu_lacks_is_one_line_naming_what_it_offers(
 
 
 def test_run_records_the_interface_asked_for_and_the_one_that_ran(
-    reference_fmu: Path, tmp_path: Path, capsys
+    reference_fmu: Path, tmp_path: Path, monkeypatch, capsys
 ) -> None:
+    fake_figures(monkeypatch)  # the metrics are the subject, not the pictures
     out = tmp_path / "run"
     args = ["run", "--plant", str(reference_fmu), "--duration", "0.3", "--pid", "fixed"]
     assert main([*args, "--interface", "me", "--out", str(out), "--no-progress"]) == 0

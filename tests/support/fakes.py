@@ -21,7 +21,7 @@ from typing import Any
 
 from gaavoid_cosim.experiments import sweep
 
-__all__ = ["InlineExecutor", "fake_row", "stub_fmu"]
+__all__ = ["PNG_SIGNATURE", "InlineExecutor", "fake_figures", "fake_row", "stub_fmu"]
 
 
 def fake_row(index: int, config: Any, ident: str, **values: Any) -> dict[str, Any]:
@@ -74,3 +74,43 @@ class InlineExecutor(cf.Executor):
 
     def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
         self.shut_down = True
+
+
+#: The eight bytes every PNG file starts with (all a fake figure holds).
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def fake_figures(monkeypatch: Any) -> list[Path]:
+    """Replace the drawing of a run's figures by files holding only a PNG signature.
+
+    For tests of a command's folder handling (which files, refusals, replacement),
+    where the pictures are not the subject: matplotlib's drawing is most of the cost of
+    a short ``gaavoid run``.  The files keep their names and their temporary-then-rename
+    writing (:func:`gaavoid_cosim.experiments.result.save_runs` is unchanged).  The real
+    figures are drawn in ``test_experiments_figures.py`` and by ``gaavoid run`` in
+    ``test_cli.py::test_run_writes_every_output``.
+
+    Returns
+    -------
+    list of pathlib.Path
+        Every file a fake drew, in order (filled as the test runs).
+    """
+    from gaavoid_cosim.experiments import figures
+
+    drawn: list[Path] = []
+
+    def draw(path: str | Path) -> Path:
+        Path(path).write_bytes(PNG_SIGNATURE)
+        drawn.append(Path(path))
+        return Path(path)
+
+    def trajectory(log: Any, scenario: Any, path: str | Path, **kwargs: Any) -> Path:
+        return draw(path)
+
+    def speed(logs: Any, path: str | Path, **kwargs: Any) -> Path:
+        return draw(path)
+
+    monkeypatch.setattr(figures, "plot_trajectory", trajectory)
+    monkeypatch.setattr(figures, "plot_speed_tracking", speed)
+    monkeypatch.setattr(figures, "animate_run", trajectory)
+    return drawn
