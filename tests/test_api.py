@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import inspect
 import json
+import re
 import subprocess
 import sys
 import tomllib
@@ -148,7 +149,9 @@ def test_a_planner_returning_garbage_is_named(reference_fmu: Path) -> None:
         def step(self, t, inputs):
             return np.array([np.nan, 1.0])
 
-    with pytest.raises(ValueError, match=r"planner Broken \(test_api\) returned array\(\[nan"):
+    with pytest.raises(
+        ValueError, match=rf"planner Broken \({re.escape(__name__)}\) returned array\(\[nan"
+    ):
         gc.run(gc.RunConfig(plant=reference_fmu, duration=0.5), planner=Broken())
 
 

@@ -85,7 +85,7 @@ def test_a_planner_returning_the_wrong_thing_is_named_with_what_it_returned(valu
     with pytest.raises(BoundaryError) as err:
         plan(value)
     text = str(err.value)
-    assert text.startswith("planner Returns (test_core_boundary) returned ")
+    assert text.startswith(f"planner Returns ({__name__}) returned ")
     assert "at t = 0 s" in text
     assert re.search(problem, text), text
     assert "a planner must return a velocity [vx, vy] in m/s" in text
@@ -112,7 +112,7 @@ def test_a_planner_returning_two_real_numbers_is_followed(value):
 
 def test_a_planner_made_from_a_name_is_named_by_it_too():
     assert who(Returns(0), "mypkg.plans:factory") == (
-        "Returns (test_core_boundary, made by 'mypkg.plans:factory')"
+        f"Returns ({__name__}, made by 'mypkg.plans:factory')"
     )
 
 
@@ -218,7 +218,7 @@ def test_a_controller_returning_no_frame_command_is_named(value, what):
     with pytest.raises(BoundaryError) as err:
         loop.run(Controller(value, at=3))
     text = str(err.value)
-    assert text.startswith("frame controller Controller (test_core_boundary) ")
+    assert text.startswith(f"frame controller Controller ({__name__}) ")
     assert re.search(what, text) and "at t = 0.3 s, not a FrameCommand" in text
     assert "must return FrameCommand(inputs, record)" in text
     assert len(loop.log()) == 3  # the frames before it are kept
@@ -229,7 +229,7 @@ def test_a_controller_building_a_bad_command_is_named_with_the_input():
     with pytest.raises(BoundaryError) as err:
         loop.run(Controller(lambda: FrameCommand(GOOD | {"tau_brake": -1.0}), at=2))
     assert str(err.value).startswith(
-        "frame controller Controller (test_core_boundary) at t = 0.2 s: FrameCommand: "
+        f"frame controller Controller ({__name__}) at t = 0.2 s: FrameCommand: "
         "input tau_brake = -1.0 N.m is negative"
     )
     assert len(loop.log()) == 2

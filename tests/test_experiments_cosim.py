@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -82,7 +83,9 @@ def test_a_controller_fault_names_the_controller_and_keeps_the_log_up_to_it(plan
         controller=_FaultyController(), plant=plant, scenario=resolve_scenario("paper")
     )
     sim.reset(0, duration=5)
-    with pytest.raises(BoundaryError, match=r"frame controller _FaultyController \(test_experi"):
+    with pytest.raises(
+        BoundaryError, match=rf"frame controller _FaultyController \({re.escape(__name__)}\)"
+    ):
         sim.run()
     with pytest.raises(ValueError, match=r"at t = 0.333333 s: FrameCommand: input tau_fl = nan"):
         sim.reset(0, duration=5)
@@ -103,7 +106,7 @@ def test_a_controller_returning_no_frame_command_is_named(plant: Plant) -> None:
     sim.reset(0, duration=1)
     with pytest.raises(
         BoundaryError,
-        match=r"frame controller Dict \(test_experiments_cosim\) "
+        match=rf"frame controller Dict \({re.escape(__name__)}\) "
         r"returned \{'tau_fl': 1.0\} \(dict\) at t = 0 s, not a FrameCommand",
     ):
         sim.run()

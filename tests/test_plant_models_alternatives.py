@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support.fakes import fake_figures
 
 import plant_models
 from gaavoid_cosim.bench.stepping import input_profile
@@ -286,7 +287,10 @@ def test_run_config_takes_an_explicit_mapping(plants, tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("name", ALTERNATIVES)
-def test_gaavoid_run_on_each_alternative_plant(plants, name: str, tmp_path: Path) -> None:
+def test_gaavoid_run_on_each_alternative_plant(
+    plants, name: str, tmp_path: Path, monkeypatch
+) -> None:
+    fake_figures(monkeypatch)  # the run on the plant is the subject, not the pictures
     out = tmp_path / name
     code = gaavoid(
         ["run", "--plant", str(plants[name].path), "--pid", "adaptive"]
