@@ -41,6 +41,7 @@ import numpy as np
 
 from gaavoid_cosim.analysis import loops as linear
 from gaavoid_cosim.controllers.speed import SpeedConfig
+from gaavoid_cosim.reports import control_certificates
 from gaavoid_cosim.reports.control_claims import claims_rows
 from gaavoid_cosim.reports.control_common import (
     metrics_dict,
@@ -2083,6 +2084,7 @@ def _build_doc(an: ControlAnalysis) -> ReportDocument:
         doc.figure("sweep", _fig_sweep(an), "Sweep over the adaptation-rate scale and M.")
 
     caveat = write_sections(doc, an.robust, sp, 8) if an.robust is not None else 8
+    caveat = control_certificates.write_sections(doc, an, caveat)
     doc.h(2, f"{caveat}. Caveats")
     doc.items(
         [
@@ -2097,12 +2099,11 @@ def _build_doc(an: ControlAnalysis) -> ReportDocument:
             "the steering brake; 'RMSE in charge' leaves those frames out.",
             "Fixed and adaptive runs of one seed see different references after their first "
             "difference (the planner reacts to the robot); the nlsys replay gives both the same.",
-            "Not covered by this report: a Lyapunov function valid over the continuum of loss "
-            "pole and latency (the certificate holds at grid points only), one LMI that "
-            "combines the gain set with the saturation sector (an invariant ellipsoid, a "
-            "region of attraction), a certified upper bound of Ms over the box (Ms is "
-            "measured), and a comparison free of confounds (fixed-gain arms at the projected "
-            "start and at each law's final gains, a fixed PID tuned over the box).",
+            "Not covered by this report: a Lyapunov function for the projected law's gain "
+            "box Theta over the continuum with the saturation (the Theta certificate holds "
+            "at grid points, unsaturated; the certificates section covers fixed gains), and a "
+            "comparison free of confounds (fixed-gain arms at the projected start and at each "
+            "law's final gains, a fixed PID tuned over the box).",
         ]
     )
     return doc

@@ -21,6 +21,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from gaavoid_cosim.reports.control_certificates import claim_rows as certificate_claim_rows
+
 __all__ = ["CLAIM_METHODS", "claims_rows"]
 
 #: The methods a claim may have, strongest first.
@@ -131,12 +133,12 @@ def claims_rows(an: Any) -> list[list[str]]:
         )
     rows += [
         [
-            "Circle criterion: Re L > -1 (passes for every sector [k1, 1], k1 > 0) or the "
-            "smallest passing k1",
+            "Circle criterion: the frequency condition for a sector [k1, 1] holds (Re L > -1: "
+            "every k1 > 0) or the smallest k1 for which it holds; a condition, not a "
+            "stability result for the saturated loop (that is the invariant-ellipsoid row)",
             "each gain set of section 8, nominal plant, PID linear (anti_windup 'none'); "
-            "regional: commands up to 1/k1 times the headroom, region of attraction NOT "
-            "computed; k1 = 0 (global) not covered: the loop has an integrator",
-            "proof (for the sector only)",
+            "k1 = 0 (global) never holds: the loop has an integrator",
+            "proof (of the frequency condition only)",
             "8",
         ],
         [
@@ -230,6 +232,7 @@ def claims_rows(an: Any) -> list[list[str]]:
                 "10",
             ]
         )
+    rows += certificate_claim_rows(an)
     if r.eq10:
         rows.append(
             [

@@ -1,0 +1,275 @@
+"""The control report's certificate section: regional absolute stability and certified Ms.
+
+Renders :class:`gaavoid_cosim.studies.control_certificates.CertificateStudy`
+into a :class:`~gaavoid_cosim.reports.document.ReportDocument` and gives the
+claims table its rows.  The study is computed once per report (cached), for
+the gain sets of the report's robustness half; without that half there is
+nothing to certify and both functions add nothing.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from gaavoid_cosim.reports.document import ReportDocument
+from gaavoid_cosim.studies.control_certificates import (
+    CertificateConfig,
+    CertificateStudy,
+    certificate_study,
+)
+
+__all__ = ["claim_rows", "study_for", "write_sections"]
+
+#: Label of the section in the claims table (its number depends on the report's layout).
+SECTION = "certificates"
+
+
+def _g(x: Any, digits: int = 4) -> str:
+    if x is None:
+        return "n/a"
+    x = float(x)
+    if not math.isfinite(x):
+        return "inf" if x > 0 else "n/a"
+    return f"{x:.{digits}g}"
+
+
+def study_for(an: Any, config: CertificateConfig | None = None) -> CertificateStudy | None:
+    """The certificate study of a :class:`~gaavoid_cosim.reports.control.ControlAnalysis`.
+
+    ``an`` is typed ``Any``: this module is imported by the control report and
+    imports nothing of it back.  None when the analysis has no robustness half.
+    """
+    r = getattr(an, "robust", None)
+    if r is None:
+        return None
+    gain_sets = tuple(
+        (str(name), (float(g[0]), float(g[1]), float(g[2]))) for name, g in r.gain_sets.items()
+    )
+    return certificate_study(
+        gain_sets,
+        r.config.plant_box,
+        (float(an.speed.u_min), float(an.speed.u_max)),
+        config or CertificateConfig(),
+    )
+
+
+def _box_text(st: CertificateStudy) -> str:
+    b = st.box
+    return (
+        f"every plant with mass {b.mass[0]:g}-{b.mass[1]:g} kg, wheel radius "
+        f"{b.wheel_radius[0]:g}-{b.wheel_radius[1]:g} m, viscous loss {b.viscous_loss[0]:g}-"
+        f"{b.viscous_loss[1]:g} N.s/m, latency {b.latency[0]:g}-{b.latency[1]:g} frame "
+        f"(continuous ranges), {b.frame_rate[0]:g} Hz, T_f {b.derivative_time_constant[0]:g} s"
+    )
+
+
+def claim_rows(an: Any) -> list[list[str]]:
+    """``[claim, domain, method, section]`` rows for the claims table."""
+    st = study_for(an)
+    if st is None:
+        return []
+    worst = "; ".join(
+        f"{n} {_g(m.bound)} (attained {_g(m.attained)})" for n, m in st.ms_box.items()
+    )
+    gaps = max(m.gap for m in st.ms_box.values())
+    rows = [
+        [
+            f"Ms <= certified bound over the plant box: {worst}; closed loop stable at "
+            "every plant of the box"
+            if all(m.stable for m in st.ms_box.values())
+            else f"Ms <= certified bound over the plant box: {worst}",
+            f"{_box_text(st)}; all frequencies; each gain set's fixed gains; linear loop; "
+            f"bound within {_g(100 * gaps, 2)} % of a value attained in the box",
+            "certified numerical bound",
+            SECTION,
+        ]
+    ]
+    if not st.lmi:
+        rows.append(
+            [
+                "Invariant ellipsoid of the saturated loop (regional absolute stability)",
+                "skipped: cvxpy not installed (extra 'lmi')",
+                "not computed",
+                SECTION,
+            ]
+        )
+        return rows
+    ok = {n: e for n, e in st.ellipsoid_nominal.items() if e.feasible}
+    steps = "; ".join(f"{n} {_g(e.step, 3)} m/s" for n, e in ok.items())
+    failed = [n for n, e in st.ellipsoid_nominal.items() if not e.feasible]
+    c = st.config
+    rows.append(
+        [
+            "With the torque limits, every set-point step up to "
+            f"({steps}) and every load step up to {_g(c.load_reserve, 3)} N.m converges to "
+            "its set point; the state never leaves an invariant ellipsoid"
+            + (f" (not found for: {', '.join(failed)})" if failed else ""),
+            f"nominal plant, fixed gains, set points {c.speeds[0]:g}-{c.speeds[1]:g} m/s, torque "
+            "limits of the stack, integrator running in saturation (anti_windup 'none'); "
+            "linear plant (speeds far above v_eps)",
+            "certified numerical bound",
+            SECTION,
+        ]
+    )
+    e = st.ellipsoid_box
+    if e is not None:
+        rows.append(
+            [
+                f"The same over the continuous plant box (Table 4 gains): steps up to "
+                f"{_g(e.step, 3)} m/s, V halves within {_g(e.halving_time, 3)} s"
+                if e.feasible
+                else "Invariant ellipsoid over the plant box (Table 4 gains): not found",
+                f"{_box_text(st)}; one Lyapunov matrix per cell of (loss pole, latency), "
+                f"{len(e.cells)} cells, each proven over its whole cell",
+                "certified numerical bound",
+                SECTION,
+            ]
+        )
+    return rows
+
+
+def write_sections(doc: ReportDocument, an: Any, start: int) -> int:
+    """Add the certificate section to ``doc`` as number ``start``; return the next number."""
+    st = study_for(an)
+    if st is None:
+        return start
+    n = start
+    doc.h(2, f"{n}. Certificates: absolute stability with the torque limit, Ms as a bound")
+    t = st.timings
+    doc.p(
+        "Two results that the sections above only measure, stated with their domains. "
+        f"Computed in {sum(t.values()):.1f} s (Ms bounds {t.get('ms_bound', 0.0):.1f} s, "
+        f"ellipsoids {t.get('ellipsoid_nominal', 0.0) + t.get('ellipsoid_box', 0.0):.1f} s)."
+    )
+    _ms_part(doc, st, n)
+    _ellipsoid_part(doc, st, n)
+    return n + 1
+
+
+def _ms_part(doc: ReportDocument, st: CertificateStudy, n: int) -> None:
+    doc.h(3, f"{n}.1 Ms over the plant box: a certified upper bound")
+    doc.p(
+        "Branch and bound over mass x wheel radius x viscous loss x latency x frequency "
+        "(continuous ranges, 0 <= omega h <= pi): every quantity of the loop is enclosed in "
+        "a disk of the complex plane over a cell, which bounds |S| from above on the whole "
+        "cell; cells are halved until the largest bound is within the gap of a value of |S| "
+        "attained at a point of the box. A finite bound also proves the loop stable at every "
+        "plant of the box (no closed-loop pole can cross the unit circle, and the centre "
+        f"is stable). Target gap {_g(100 * st.config.ms_gap, 2)} %; the grid values of the "
+        "robustness section are samples of the same box and lie below the bound."
+    )
+    doc.table(
+        ["gains", "Kp, Ki, Kd", "nominal bound", "box bound", "attained", "gap", "at", "cells"],
+        [
+            [
+                name,
+                ", ".join(_g(x, 4) for x in m.gains),
+                _g(st.ms_nominal[name].bound),
+                _g(m.bound),
+                _g(m.attained),
+                f"{100 * m.gap:.2f} %" + ("" if m.converged else " (budget reached)"),
+                ", ".join(f"{k} {_g(v, 3)}" for k, v in m.attained_at.items()),
+                m.cells,
+            ]
+            for name, m in st.ms_box.items()
+        ],
+    )
+
+
+def _ellipsoid_part(doc: ReportDocument, st: CertificateStudy, n: int) -> None:
+    doc.h(3, f"{n}.2 The saturated loop: an invariant ellipsoid (regional absolute stability)")
+    doc.p(
+        "Every speed loop here has an integrator, so no global (sector [0, 1]) result "
+        "exists: with the torque at its limit the integrator winds up. The circle-criterion "
+        "column of the saturation section is a frequency condition for a sector [k1, 1]; it "
+        "becomes a stability result only with a region that keeps the command inside that "
+        "sector. This is that region: an LMI (cvxpy, every answer rechecked with numpy "
+        "eigenvalues) finds V = x' P x that decreases by rho^2 per frame wherever the "
+        "saturation keeps at least the fraction eps of the command, and an ellipsoid "
+        "V <= 1 inside that zone, so it is invariant. Set-point and load steps whose "
+        "initial state lies inside are covered: they converge to their set point, "
+        "saturation included."
+    )
+    if not st.lmi:
+        doc.p("Skipped: cvxpy is not installed (pip install 'gaavoid-cosim[lmi]').")
+        return
+    c = st.config
+    rows = []
+    for name, e in st.ellipsoid_nominal.items():
+        rows.append(
+            [
+                name,
+                "nominal",
+                "yes" if e.feasible else "no",
+                _g(e.summary()["eps"][0] if e.feasible else math.nan, 2),
+                _g(e.step, 3),
+                _g(e.load, 3),
+                _g(e.speed_peak, 3),
+                _g(e.halving_time, 3),
+                _g(e.transient_bound, 3),
+            ]
+        )
+    eb = st.ellipsoid_box
+    if eb is not None:
+        e = eb
+        eps = e.summary()["eps"]
+        rows.append(
+            [
+                "fixed (Table 4)",
+                f"plant box, {len(e.cells)} cells",
+                "yes" if e.feasible else "no",
+                ", ".join(_g(x, 2) for x in eps) or "n/a",
+                _g(e.step, 3),
+                _g(e.load, 3),
+                _g(e.speed_peak, 3),
+                _g(e.halving_time, 3),
+                _g(e.transient_bound, 3),
+            ]
+        )
+    doc.table(
+        [
+            "gains",
+            "plant",
+            "certified",
+            "eps",
+            "set-point step (m/s)",
+            "load step (N.m)",
+            "speed error peak (per m/s of step)",
+            "V halves within (s)",
+            "sqrt(cond P)",
+        ],
+        rows,
+    )
+    e0 = next(iter(st.ellipsoid_nominal.values()), None)
+    head = f"{_g(e0.headroom, 3)} N.m" if e0 is not None else "n/a"
+    doc.items(
+        [
+            f"Domain: set points {c.speeds[0]:g}-{c.speeds[1]:g} m/s (equilibrium torque over "
+            f"them and the plant), symmetric torque headroom {head} after {_g(c.load_reserve, 3)}"
+            " N.m kept for load steps; fixed gains; latency as stated; the integrator runs "
+            "in saturation (anti_windup 'none': the stack's conditional integration is not "
+            "covered); the plant is linear (rolling resistance a constant force: speeds far "
+            "above v_eps; the speed-error peak column bounds how far a covered step goes).",
+            "Decay: V halves within the time given, against runs of 7-18 s: over one run the "
+            "certificate gives boundedness and slow convergence, not a settling time (the "
+            "loops' slowest pole, set by Ki/Kp, is itself that slow). sqrt(cond P) bounds "
+            "the growth of the (scaled) state.",
+            "Over the plant box the Lyapunov matrix is one per cell of (loss pole, latency), "
+            "each proven over its whole cell by convexity (the loop is multi-affine in the "
+            "plant's discrete coefficients, which are monotone in the loss pole and the "
+            "latency), cells halved until the LMI holds; inside a cell the input gain b may "
+            "vary from frame to frame.",
+            "Moving gains (adaptation) are not certified here: the integrator's equilibrium "
+            "u*/Ki moves with Ki, so convergence to the set point is claimed for fixed gains "
+            "only. The gain box Theta of the projected law (128 corner matrices per cell) was "
+            "not found feasible with the saturation sector at the decay rates tried; the "
+            "rate bound of the law was not used to enlarge a certified box.",
+        ]
+    )
+    if st.ellipsoid_box is None:
+        doc.p(
+            "The plant-box ellipsoid is not computed by default (24 LMI solves, about 30 s): "
+            "`certificate_study(..., CertificateConfig(box_ellipsoid=True))` of "
+            "gaavoid_cosim.studies.control_certificates computes it (docs/control.md)."
+        )
