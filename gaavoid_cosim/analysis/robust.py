@@ -45,8 +45,9 @@ the whole hull: the unsaturated loop decays at least as ``rho^k`` for gains
 that vary arbitrarily inside ``Theta`` and any fixed or varying ``b`` in its
 range, at the gridded ``(a, lambda)`` only (between grid points nothing is
 certified).  The Ms checks are measurements on the grid and the samples, not
-bounds.  cvxpy is the optional ``lmi`` extra; :func:`lmi_available` says
-whether it is installed.
+bounds (:func:`gaavoid_cosim.analysis.ms_bound.certified_ms` bounds Ms over the
+continuous plant box for one gain triple).  cvxpy is the optional ``lmi``
+extra; :func:`lmi_available` says whether it is installed.
 """
 
 from __future__ import annotations

@@ -30,7 +30,8 @@ needs a stable open loop.  So no result of this module is global.  The
 saturation lies in ``[k1, 1]`` only while the command stays below ``1/k1``
 times the headroom: a pass is a regional statement, and it becomes a
 stability result for the saturated loop only with an invariant set that keeps
-the command there, which this module does not compute.
+the command there: :func:`gaavoid_cosim.analysis.certificates.invariant_ellipsoid`
+computes one (an invariant ellipsoid with a sector ``[eps, 1]``).
 :func:`circle_criterion` returns the smallest ``k1`` that passes.  The criterion
 treats the PID as linear (integrator running): it models
 ``anti_windup="none"``; conditional integration changes the loop only in
