@@ -80,6 +80,18 @@ def test_plant_box_bound_is_above_the_grid_and_within_the_gap() -> None:
     assert r.attained <= grid * (1 + 1e-9)
 
 
+@pytest.mark.slow
+def test_a_gain_box_bound_covers_every_gain_in_it() -> None:
+    gs = GainSet(kp=(30.0, 32.0), ki=(1.8, 2.0), kd=(0.8, 1.0))
+    r = ms_bound.certified_ms(gs, robust.PLANT_BOX, gap=0.03)
+    assert r.converged and r.stable
+    rng = np.random.default_rng(1)
+    inside = [gs.low + (gs.high - gs.low) * rng.random(3) for _ in range(3)]
+    for g in [*gs.vertices(), *inside]:
+        assert robust.robust_margins(tuple(g), robust.PLANT_BOX, n_theta=400).ms_max <= r.bound
+    assert gs.contains(r.gains) and r.bound <= r.attained * 1.0301
+
+
 def test_an_unstable_box_gets_no_finite_bound() -> None:
     r = ms_bound.certified_ms((200.0, 2.0, 1.0), robust.PLANT_BOX, max_cells=20_000)
     assert not r.converged and not r.stable and r.bound == math.inf

@@ -44,6 +44,21 @@ def test_rows_and_section_state_bounds_above_the_grid() -> None:
         assert word not in md
 
 
+def test_a_theta_bound_gets_its_sentence_and_row() -> None:
+    from dataclasses import replace
+
+    from gaavoid_cosim.analysis import ms_bound
+    from gaavoid_cosim.controllers.adaptation import GainSet
+
+    st = cc.study_for(_analysis())
+    assert st is not None
+    small = GainSet(kp=(31.5, 32.0), ki=(1.9, 2.0), kd=(0.9, 1.0))
+    st2 = replace(st, ms_theta=ms_bound.certified_ms(small, robust.PLANT_BOX, gap=0.1))
+    doc = ReportDocument()
+    cc._ms_part(doc, st2, 12)
+    assert "Over the projected law's gain box Theta" in doc.markdown()
+
+
 def test_without_robustness_half_nothing_is_added() -> None:
     an = SimpleNamespace(robust=None, speed=SpeedConfig())
     doc = ReportDocument()

@@ -61,6 +61,7 @@ from typing import Any
 import numpy as np
 
 from gaavoid_cosim.analysis.robust import PlantPoint, UncertaintyBox, plant_points, spectral_radius
+from gaavoid_cosim.controllers.adaptation import GainSet
 
 __all__ = ["MsBound", "certified_ms", "sensitivity_enclosure"]
 
@@ -167,7 +168,9 @@ def sensitivity_enclosure(
         ``(K_p, K_i, K_d)``.
     lo, hi : numpy.ndarray
         Cells, shape ``(n, 5)``: mass (kg), wheel radius (m), viscous loss
-        (N.s/m), latency (frames, 0..1), ``theta = omega h`` (rad, 0..pi).
+        (N.s/m), latency (frames, 0..1), ``theta = omega h`` (rad, 0..pi);
+        or ``(n, 8)`` with the gains ``K_p, K_i, K_d`` as three more
+        intervals (then ``gains`` is ignored).
     frame_rate, tf : float
         Hz and the derivative filter's time constant, s.
     wheel_inertia : float
@@ -179,10 +182,9 @@ def sensitivity_enclosure(
         ``sup |S|`` bound per cell (inf where the enclosure fails) and
         ``|S|`` at the cell's centre.
     """
-    kp, ki, kd = (float(g) for g in gains)
+    gains = tuple(float(g) for g in gains) if lo.shape[1] == 5 else (0.0, 0.0, 0.0)
     h = 1.0 / frame_rate
     beta = tf / (tf + h)
-    kdp = kd / (tf + h)
 
     def evaluate(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         m0, m1 = lo[:, 0], hi[:, 0]
@@ -190,6 +192,15 @@ def sensitivity_enclosure(
         bv0, bv1 = lo[:, 2], hi[:, 2]
         t0, t1 = lo[:, 3] * h, hi[:, 3] * h
         th0, th1 = lo[:, 4], hi[:, 4]
+        if lo.shape[1] == 8:
+            kp = _real(lo[:, 5], hi[:, 5])
+            ki = _real(lo[:, 6] * h, hi[:, 6] * h)
+            kdp = _real(lo[:, 7] / (tf + h), hi[:, 7] / (tf + h))
+        else:
+            kp = _real(np.full(lo.shape[0], gains[0]), np.full(lo.shape[0], gains[0]))
+            ki = _real(np.full(lo.shape[0], gains[1] * h), np.full(lo.shape[0], gains[1] * h))
+            kdv = gains[2] / (tf + h)
+            kdp = _real(np.full(lo.shape[0], kdv), np.full(lo.shape[0], kdv))
         a0 = -bv1 / (m0 + 4 * wheel_inertia / r1**2)
         a1 = -bv0 / (m1 + 4 * wheel_inertia / r0**2)
         b0 = 1.0 / (r1 * m1 + 4 * wheel_inertia / r0)
@@ -205,8 +216,9 @@ def sensitivity_enclosure(
         # (1 - q) C
         oq2 = _mul(*oq, *oq)
         fb = _inv((1.0 - beta) + beta * oq[0], beta * oq[1])  # 1 / (1 - beta q)
-        dterm = _mul(kdp * oq2[0], kdp * oq2[1], *fb)
-        cc = (kp * oq[0] + ki * h + dterm[0], kp * oq[1] + dterm[1])
+        dterm = _mul(*_mul(*kdp, *oq2), *fb)
+        kpoq = _mul(*kp, *oq)
+        cc = (kpoq[0] + ki[0] + dterm[0], kpoq[1] + ki[1] + dterm[1])
         # q b (Gamma - gamma_2 (1 - q)) / (1 - a_d q)
         g2oq = _mul(*g2, *oq)
         num = _mul(*b, gam[0] - g2oq[0], gam[1] + g2oq[1])
@@ -230,7 +242,7 @@ def sensitivity_enclosure(
 
 
 def certified_ms(
-    gains: Sequence[float],
+    gains: Sequence[float] | GainSet,
     box: UncertaintyBox,
     *,
     gap: float = 0.01,
@@ -244,8 +256,11 @@ def certified_ms(
 
     Parameters
     ----------
-    gains : sequence of float
-        ``(K_p, K_i, K_d)``.
+    gains : sequence of float or GainSet
+        ``(K_p, K_i, K_d)``, or a box of gains (its timing the box's, ``K_i``
+        low > 0): then the gains are three more coordinates of the branch and
+        bound, and :attr:`MsBound.gains` are the gains where the worst value
+        was attained.
     box : UncertaintyBox
         Mass, wheel radius, viscous loss and latency ranges (latency within
         ``[0, 1]`` frame); one frame rate and one ``T_f``.
@@ -277,32 +292,51 @@ def certified_ms(
         raise ValueError(f"certified_ms: latency must be <= 1 frame, got {box.latency}")
     if not (gap > 0 and math.isfinite(gap)):
         raise ValueError(f"certified_ms: gap must be > 0, got {gap!r}")
-    g = tuple(float(x) for x in gains)
-    if len(g) != 3 or g[1] <= 0:
-        raise ValueError(f"certified_ms: gains must be (Kp, Ki > 0, Kd), got {gains!r}")
     rate, tf = box.frame_rate[0], box.derivative_time_constant[0]
     ranges = [box.mass, box.wheel_radius, box.viscous_loss, box.latency]
+    gain_set = gains if isinstance(gains, GainSet) else None
+    if gain_set is not None:
+        if not gain_set.matches(1.0 / rate, tf):
+            raise ValueError("certified_ms: the gain set's timing is not the box's")
+        if gain_set.ki[0] <= 0:
+            raise ValueError("certified_ms: the gain set needs Ki low > 0")
+        g = tuple(float(x) for x in 0.5 * (gain_set.low + gain_set.high))
+        extra = [gain_set.kp, gain_set.ki, gain_set.kd]
+        corners = [tuple(float(x) for x in v) for v in np.unique(gain_set.vertices(), axis=0)]
+    else:
+        g = tuple(float(x) for x in gains)  # type: ignore[union-attr]
+        if len(g) != 3 or g[1] <= 0:
+            raise ValueError(f"certified_ms: gains must be (Kp, Ki > 0, Kd), got {gains!r}")
+        extra, corners = [], [()]
     edges = np.r_[0.0, np.logspace(-4, math.log10(math.pi), theta_pieces)]
-    lo = np.array([[r[0] for r in ranges] + [edges[i]] for i in range(edges.size - 1)])
-    hi = np.array([[r[1] for r in ranges] + [edges[i + 1]] for i in range(edges.size - 1)])
+    lo = np.array(
+        [[r[0] for r in ranges] + [edges[i]] + [e[0] for e in extra] for i in range(edges.size - 1)]
+    )
+    hi = np.array(
+        [
+            [r[1] for r in ranges] + [edges[i + 1]] + [e[1] for e in extra]
+            for i in range(edges.size - 1)
+        ]
+    )
     # theta is split on a 100x finer scale: |S| peaks sharply in frequency, and the
     # disk enclosure's width grows with the arc (measured: 30 to 400 times fewer cells)
-    scale = np.array([max(r[1] - r[0], 1e-12) for r in ranges] + [_THETA_SCALE])
+    scale = np.array(
+        [max(r[1] - r[0], 1e-12) for r in ranges]
+        + [_THETA_SCALE]
+        + [max(e[1] - e[0], 1e-12) for e in extra]
+    )
     jw = box.wheel_inertia
     closed = 0.0
-    best, best_at = -1.0, np.zeros(5)
     grid = [
-        (p.mass, p.wheel_radius, p.viscous_loss, p.latency, t)
+        (p.mass, p.wheel_radius, p.viscous_loss, p.latency, t, *k)
         for p in plant_points(box)
         for t in np.r_[np.logspace(-4, math.log10(math.pi), seed_theta - 1), math.pi]
+        for k in corners
     ]
     pts = np.array(grid + [tuple(float(x) for x in s) for s in seeds], dtype=float)
-    inside = np.all(
-        (pts >= np.r_[[r[0] for r in ranges], 0.0])
-        & (pts <= np.r_[[r[1] for r in ranges], math.pi]),
-        axis=1,
-    )
-    if not np.all(inside):
+    low = np.r_[[r[0] for r in ranges], 0.0, [e[0] for e in extra]]
+    high = np.r_[[r[1] for r in ranges], math.pi, [e[1] for e in extra]]
+    if pts.shape[1] != low.size or not np.all((pts >= low) & (pts <= high)):
         raise ValueError("certified_ms: a seed point lies outside the box")
     _, vals = sensitivity_enclosure(g, pts, pts, rate, tf, box.wheel_inertia)
     j = int(np.argmax(vals))
@@ -343,7 +377,7 @@ def certified_ms(
         hi = np.vstack([hi[rest], new_hi])
         up = np.r_[up[rest], new_up]
     # the lower bound: a dense theta scan around the best point (attained values only)
-    scan = np.tile(best_at, (2001, 1))
+    scan = np.tile(best_at, (2001, 1))  # theta is column 4 in either layout
     scan[:, 4] = np.clip(best_at[4] + np.linspace(-0.02, 0.02, 2001), 0.0, math.pi)
     _, vals = sensitivity_enclosure(g, scan, scan, rate, tf, jw)
     if float(np.max(vals)) > best:
@@ -351,13 +385,16 @@ def certified_ms(
     bound = closed if best >= 0 else math.inf
     mid = [0.5 * (r[0] + r[1]) for r in ranges]
     centre = PlantPoint(mid[0], mid[1], mid[2], mid[3], rate, tf)
-    stable = math.isfinite(bound) and bool(spectral_radius(g, [centre])[0] < 1.0)
-    names = ("mass", "wheel_radius", "viscous_loss", "latency", "theta")
+    g_mid = g if gain_set is None else tuple(float(x) for x in 0.5 * (gain_set.low + gain_set.high))
+    stable = math.isfinite(bound) and bool(spectral_radius(g_mid, [centre])[0] < 1.0)
+    if gain_set is not None:
+        g = (float(best_at[5]), float(best_at[6]), float(best_at[7]))
+    names = ("mass", "wheel_radius", "viscous_loss", "latency", "theta", "kp", "ki", "kd")
     return MsBound(
         gains=(g[0], g[1], g[2]),
         bound=float(bound),
         attained=float(best),
-        attained_at={k: float(v) for k, v in zip(names, best_at, strict=True)},
+        attained_at={k: float(v) for k, v in zip(names, best_at, strict=False)},
         gap=float(bound / best - 1.0) if best > 0 else math.inf,
         target_gap=float(gap),
         converged=converged and math.isfinite(bound),

@@ -85,6 +85,16 @@ def claim_rows(an: Any) -> list[list[str]]:
             SECTION,
         ]
     ]
+    mt = st.ms_theta
+    if mt is not None:
+        rows.append(
+            [
+                f"Ms <= {_g(mt.bound)} over Theta x the plant box (attained {_g(mt.attained)})",
+                f"every gain in Theta and {_box_text(st)}; all frequencies; gains fixed in time",
+                "certified numerical bound",
+                SECTION,
+            ]
+        )
     if not st.lmi:
         rows.append(
             [
@@ -175,6 +185,14 @@ def _ms_part(doc: ReportDocument, st: CertificateStudy, n: int) -> None:
             for name, m in st.ms_box.items()
         ],
     )
+    mt = st.ms_theta
+    if mt is not None:
+        doc.p(
+            f"Over the projected law's gain box Theta x the plant box (gains as three more "
+            f"coordinates): Ms <= {_g(mt.bound)}, attained {_g(mt.attained)} at "
+            + ", ".join(f"{k} {_g(v, 3)}" for k, v in mt.attained_at.items())
+            + f" ({100 * mt.gap:.2f} % gap, {mt.cells} cells)."
+        )
 
 
 def _ellipsoid_part(doc: ReportDocument, st: CertificateStudy, n: int) -> None:

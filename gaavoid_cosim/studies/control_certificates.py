@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from gaavoid_cosim.analysis import certificates, ms_bound, robust
-from gaavoid_cosim.controllers.adaptation import GainSet
+from gaavoid_cosim.controllers.adaptation import GainSet, certified_gain_set
 
 __all__ = ["CertificateConfig", "CertificateStudy", "certificate_study"]
 
@@ -53,6 +53,10 @@ class CertificateConfig:
         Also certify Table 4's gains over the continuous plant box (24 LMI
         solves of 128 corners, 31 s measured on the shared 2-core machine;
         the nominal-plant ellipsoids take about 1 s each).
+    theta_ms : bool
+        Also bound Ms over the projected law's gain box ``Theta`` x the plant
+        box (gains as three more coordinates of the branch and bound, 2 % gap:
+        about 600 000 cells, 14 s measured on the shared 2-core machine).
     """
 
     ms_gap: float = 0.01
@@ -62,6 +66,7 @@ class CertificateConfig:
     speeds: tuple[float, float] = (0.5, 3.5)
     load_reserve: float = 2.0
     box_ellipsoid: bool = False
+    theta_ms: bool = False
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.ms_gap) and self.ms_gap > 0):
@@ -114,6 +119,8 @@ class CertificateStudy:
         (empty without cvxpy).
     ellipsoid_box : EllipsoidCertificate or None
         Table 4's gains over the plant box (None without cvxpy or when not asked).
+    ms_theta : MsBound or None
+        Ms over ``Theta`` x the plant box (None when not asked).
     lmi : bool
         cvxpy was available.
     timings : dict
@@ -128,6 +135,7 @@ class CertificateStudy:
     ellipsoid_nominal: dict[str, certificates.EllipsoidCertificate]
     ellipsoid_box: certificates.EllipsoidCertificate | None
     lmi: bool
+    ms_theta: ms_bound.MsBound | None = None
     timings: dict[str, float] = field(default_factory=dict)
 
     def numbers(self) -> dict[str, Any]:
@@ -138,6 +146,7 @@ class CertificateStudy:
             "ellipsoid_nominal": {k: v.summary() for k, v in self.ellipsoid_nominal.items()},
             "ellipsoid_box": self.ellipsoid_box.summary() if self.ellipsoid_box else None,
             "lmi": self.lmi,
+            "ms_theta": self.ms_theta.summary() if self.ms_theta else None,
             "timings": self.timings,
         }
 
@@ -198,6 +207,14 @@ def certificate_study(
     ms_nominal = {
         name: ms_bound.certified_ms(g, nominal, gap=config.ms_gap) for name, g in gain_sets
     }
+    ms_theta = None
+    if config.theta_ms:
+        ms_theta = ms_bound.certified_ms(
+            certified_gain_set(1.0 / rate, tf),
+            box,
+            gap=max(config.ms_gap, 0.02),
+            max_cells=config.ms_max_cells,
+        )
     timings["ms_bound"] = time.perf_counter() - t0
     lmi = robust.lmi_available()
     ell_nom: dict[str, certificates.EllipsoidCertificate] = {}
@@ -237,5 +254,6 @@ def certificate_study(
         ellipsoid_nominal=ell_nom,
         ellipsoid_box=ell_box,
         lmi=lmi,
+        ms_theta=ms_theta,
         timings=timings,
     )
