@@ -14,7 +14,12 @@ turns both into the plant's inputs (plant interface contract v1):
   first steers the wheels and then drives; a car (``front_steer``), which
   cannot turn in place, keeps its drive below its creep speed;
 * otherwise the speed controller's drive torque goes to all four wheels;
-* ``delta_cmd`` is the steering controller's.
+* ``delta_cmd`` is the steering controller's;
+* a ``differential`` plant (skid steer) turns by the steering controller's
+  torque difference ``turn_torque`` per wheel: the right wheels get
+  ``drive + turn_torque``, the left ``drive - turn_torque`` (either may be
+  negative), also while the drive is cut; the difference sums to zero, so
+  ``u_applied`` is unchanged.
 
 The applied total torque in the speed controller's convention,
 ``u_applied = 4 (drive - brake)``, is returned so the caller can hand it to
@@ -44,7 +49,8 @@ class Actuation:
     Parameters
     ----------
     tau_fl, tau_fr, tau_rl, tau_rr : float
-        Drive torque per wheel, N.m, ``>= 0``.
+        Drive torque per wheel, N.m, ``>= 0`` (a ``differential`` plant: the
+        common drive minus / plus the turn torque, either sign).
     tau_brake : float
         Brake torque per wheel, N.m, ``>= 0``.
     delta_cmd : float
@@ -98,11 +104,12 @@ def combine(speed_cmd: SpeedCommand, steer_cmd: SteeringCommand) -> Actuation:
     drive, brake, u_applied = K.actuate(
         float(speed_cmd.u_total), cut, float(steer_cmd.brake_torque_per_wheel)
     )
+    turn = float(steer_cmd.turn_torque)
     return Actuation(
-        tau_fl=drive,
-        tau_fr=drive,
-        tau_rl=drive,
-        tau_rr=drive,
+        tau_fl=drive - turn,
+        tau_fr=drive + turn,
+        tau_rl=drive - turn,
+        tau_rr=drive + turn,
         tau_brake=brake,
         delta_cmd=float(steer_cmd.delta_cmd),
         drive_suppressed=cut and speed_cmd.u_total > 0.0,

@@ -287,7 +287,8 @@ class PaperController:
         self._needs_world = bool(getattr(evaluator, "needs_world_obstacles", False))
         self._brake_torque = default_brake_torque(self.config.speed)
         # follow() in one compiled call when the controllers allow it (controllers.frame).
-        self._fuse = can_fuse(self.speed)
+        # A differential plant's turn torque is computed in Python (SteeringController).
+        self._fuse = can_fuse(self.speed) and self.config.kinematics.kind != "differential"
         self._out = np.zeros(OUT_COUNT)
         # The paper mode's decision and the stack below it without the planner's
         # Python objects (step): the GA itself with the paper's evaluator, perceiving
@@ -562,7 +563,7 @@ class PaperController:
             "v_ref_y": v_ref[1],
             "v_ref": math.hypot(v_ref[0], v_ref[1]),
             "speed_error": math.hypot(v_ref[0], v_ref[1]) - state.v,
-            "tau_drive": act.tau_fl,
+            "tau_drive": 0.5 * (act.tau_fl + act.tau_fr),
             "tau_brake": act.tau_brake,
             "delta_cmd": act.delta_cmd,
             "kp": kp,

@@ -33,6 +33,24 @@ The steering law follows the plant's kinematic class
     declared limit, 35 degrees when none is declared
     (:data:`FRONT_STEER_MAX`); with ``l_r = 0`` (centre on the rear axle) the
     course cannot follow the steering and ``delta_cmd = clip(e)``.
+``differential`` (a skid steer: no wheel steers)
+    The course is the heading, ``chi = psi``, and the body yaws by the
+    torque difference of its sides.  The heading error
+    ``e = chi* - psi`` (wrapped to [-pi, pi)) becomes a torque difference
+    per wheel, a PD law on the heading::
+
+        tau_turn = clip(yaw_gain * e - yaw_damping * dpsi/dt, +-turn_torque_max)
+
+    with ``dpsi/dt`` the yaw rate measured from the heading of the previous
+    frame (0 on the first).  The right wheels get ``drive + tau_turn``, the
+    left ``drive - tau_turn`` (positive turns counter-clockwise); no steering
+    command is sent (``delta_cmd = 0``).  The defaults (``yaw_gain`` 20 N.m/rad,
+    ``yaw_damping`` 5 N.m per rad/s, ``turn_torque_max`` 4 N.m per wheel)
+    place the heading loop of the 50 kg skid steer of ``fmu/foreign/`` (track
+    0.5 m, wheel radius 0.1 m, yaw inertia 4 kg.m^2) near 7 rad/s, damped
+    critically; a plant of another size needs its own (the gains are not
+    identified).  The brake rule and the drive cut are those of
+    ``all_wheel_steer``: the robot turns in place while its heading is off.
 
 Brake rule (paper §3)
 ---------------------
@@ -136,6 +154,14 @@ class SteeringConfig:
         (the default, ``|chi* - chi| > brake_threshold``) or
         ``"reference_turn"`` (the reference direction turned by more than
         ``brake_threshold`` since the previous frame).
+    yaw_gain : float
+        ``differential`` only: torque difference per wheel per rad of heading
+        error, N.m/rad.
+    yaw_damping : float
+        ``differential`` only: torque difference per wheel per rad/s of yaw
+        rate, N.m.s/rad.
+    turn_torque_max : float
+        ``differential`` only: cap of the torque difference per wheel, N.m.
     """
 
     brake_threshold: float = math.radians(2.0)
@@ -144,9 +170,20 @@ class SteeringConfig:
     v_ref_min: float = 1e-3
     creep_speed: float | None = None
     brake_trigger: str = "course_error"
+    yaw_gain: float = 20.0
+    yaw_damping: float = 5.0
+    turn_torque_max: float = 4.0
 
     def __post_init__(self) -> None:
-        for name in ("brake_threshold", "brake_gain", "brake_torque_max", "v_ref_min"):
+        for name in (
+            "brake_threshold",
+            "brake_gain",
+            "brake_torque_max",
+            "v_ref_min",
+            "yaw_gain",
+            "yaw_damping",
+            "turn_torque_max",
+        ):
             val = getattr(self, name)
             if isinstance(val, bool) or not isinstance(val, int | float):
                 raise ValueError(f"SteeringConfig.{name} must be a number, got {val!r}")
@@ -184,6 +221,10 @@ def pack_steering_config(
     the creep speed when ``config.creep_speed`` is None.
     """
     kin = kinematics if kinematics is not None else Kinematics()
+    if kin.kind == "differential":
+        # The compiled law of all_wheel_steer gives chi* - psi: the heading error the
+        # differential law turns into a torque difference (SteeringController.step).
+        kin = Kinematics()
     out = np.zeros(K.ST_COUNT)
     out[K.ST_THR] = config.brake_threshold
     out[K.ST_KB] = config.brake_gain
@@ -224,6 +265,10 @@ class SteeringCommand:
     cuts_drive : bool, optional
         The drive is cut this frame (the rule fires at ``|v| >= creep_speed``);
         None: the same as ``braking`` (creep speed 0).
+    turn_torque : float
+        ``differential`` plants: torque difference per wheel, N.m, added to
+        the right wheels and taken from the left (positive turns
+        counter-clockwise); 0 for the other classes.
     """
 
     delta_cmd: float
@@ -231,6 +276,7 @@ class SteeringCommand:
     braking: bool
     course_error: float = 0.0
     cuts_drive: bool | None = None
+    turn_torque: float = 0.0
 
     def __post_init__(self) -> None:
         if self.cuts_drive is None:
@@ -283,6 +329,8 @@ class SteeringController:
         """Forget the previous command and reference."""
         self._last_delta_cmd: float | None = None
         self._last_ref: tuple[float, float] = (math.nan, math.nan)
+        self._last_course_goal: float | None = None  # differential: chi* of the last command
+        self._last_heading: tuple[float, float] | None = None  # differential: (t, psi)
 
     def step(self, t: float, v_ref: np.ndarray, state: RobotState) -> SteeringCommand:
         """Compute the steering command of one frame.
@@ -311,7 +359,13 @@ class SteeringController:
                 f"SteeringController.step: v_ref must be a finite (2,) vector, got {vr}"
             )
         course = float(state.course)
-        held = self._last_delta_cmd if self._last_delta_cmd is not None else float(state.delta)
+        differential = self.kinematics.kind == "differential"
+        if differential:
+            psi = float(state.psi)
+            goal = self._last_course_goal
+            held = 0.0 if goal is None else wrap_angle(goal - psi)
+        else:
+            held = self._last_delta_cmd if self._last_delta_cmd is not None else float(state.delta)
         delta_cmd, braking, brake, err, hold, cut = K.steer_step(
             self._packed,
             vx,
@@ -326,9 +380,47 @@ class SteeringController:
             self._last_ref[0],
             self._last_ref[1],
         )
-        self._last_delta_cmd = float(delta_cmd)
         if not hold:
             self._last_ref = (vx, vy)
+        if differential:
+            return self._differential(t, state, float(delta_cmd), braking, brake, err, cut)
+        self._last_delta_cmd = float(delta_cmd)
         return SteeringCommand(
             float(delta_cmd), float(brake), bool(braking), float(err), cuts_drive=bool(cut)
+        )
+
+    def _differential(
+        self,
+        t: float,
+        state: RobotState,
+        heading_goal: float,
+        braking: bool,
+        brake: float,
+        err: float,
+        cut: bool,
+    ) -> SteeringCommand:
+        """The ``differential`` law: heading error -> torque difference (module docstring).
+
+        ``heading_goal`` is ``chi* - psi`` (rad) as the compiled law computed it.
+        """
+        cfg = self.config
+        psi = float(state.psi)
+        e = wrap_angle(heading_goal)
+        self._last_course_goal = psi + e
+        rate = 0.0
+        if self._last_heading is not None:
+            t0, psi0 = self._last_heading
+            if t > t0:
+                rate = wrap_angle(psi - psi0) / (t - t0)
+        self._last_heading = (float(t), psi)
+        turn = cfg.yaw_gain * e - cfg.yaw_damping * rate
+        turn = min(max(turn, -cfg.turn_torque_max), cfg.turn_torque_max)
+        self._last_delta_cmd = 0.0
+        return SteeringCommand(
+            0.0,
+            float(brake),
+            bool(braking),
+            float(err),
+            cuts_drive=bool(cut),
+            turn_torque=float(turn),
         )

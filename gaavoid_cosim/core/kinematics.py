@@ -6,7 +6,7 @@ the course (the direction of the velocity of the body centre); a mapping file
 declares it (``[plant]`` table, ``fmu/README.md``), or the plant is identified
 by a short open-loop experiment.
 
-Two classes:
+Three classes:
 
 ``all_wheel_steer``
     Every wheel steers to one angle; the body does not yaw
@@ -18,6 +18,13 @@ Two classes:
     rear axle, the side slip is ``beta = atan(l_r tan(delta) / L)``,
     ``course = psi + beta`` and ``dpsi/dt = v cos(beta) tan(delta) / L``.  At rest
     the course can swing by ``beta`` only; the rest of a turn needs motion.
+``differential``
+    A skid steer or differential drive: no wheel steers; the two sides are
+    driven apart and the body yaws by their torque difference.  The body
+    centre moves along the heading (``course = psi``) and the robot turns in
+    place.  ``track`` is the distance between the left and right wheels, m.
+    There is no steering angle (``delta = 0``): the steering controller's
+    command becomes a torque difference between the sides.
 
 Only numbers and formulas here; no FMI, no controllers.
 """
@@ -30,7 +37,7 @@ from dataclasses import dataclass, replace
 __all__ = ["KINEMATIC_CLASSES", "Kinematics"]
 
 #: The kinematic classes a plant may declare.
-KINEMATIC_CLASSES: tuple[str, ...] = ("all_wheel_steer", "front_steer")
+KINEMATIC_CLASSES: tuple[str, ...] = ("all_wheel_steer", "front_steer", "differential")
 
 #: Where a :class:`Kinematics` came from.
 SOURCES: tuple[str, ...] = ("default", "declared", "identified")
@@ -60,6 +67,9 @@ class Kinematics:
     rear_axle : float, optional
         ``front_steer`` only: rear axle to body centre, m (``0 <= l_r <= L``);
         default half the wheelbase (centre between the axles).
+    track : float, optional
+        ``differential`` only: distance between the left and right wheels, m
+        (required for that class).
     steer_max : float, optional
         Limit of ``|delta|``, rad (``< pi/2`` for ``front_steer``); ``None``:
         no limit declared.
@@ -75,6 +85,7 @@ class Kinematics:
     steer_max: float | None = None
     steer_rate_max: float | None = None
     source: str = "default"
+    track: float | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in KINEMATIC_CLASSES:
@@ -106,6 +117,15 @@ class Kinematics:
             for name in ("wheelbase", "rear_axle"):
                 if getattr(self, name) is not None:
                     raise ValueError(f"Kinematics.{name} is for front_steer only, not {self.kind}")
+        if self.kind == "differential":
+            _positive("track", self.track, allow_none=False)
+            for name in ("steer_max", "steer_rate_max"):
+                if getattr(self, name) is not None:
+                    raise ValueError(
+                        f"Kinematics.{name}: a differential plant has no steering to limit"
+                    )
+        elif self.track is not None:
+            raise ValueError(f"Kinematics.track is for differential only, not {self.kind}")
 
     # ---------------------------------------------------------------- formulas
 
@@ -113,6 +133,11 @@ class Kinematics:
     def turns_in_place(self) -> bool:
         """Whether the course can be pointed anywhere at rest."""
         return self.kind != "front_steer"
+
+    @property
+    def steers(self) -> bool:
+        """Whether the plant has a steering input (every class but ``differential``)."""
+        return self.kind != "differential"
 
     @property
     def lever(self) -> float:
@@ -123,7 +148,9 @@ class Kinematics:
         return 1.0
 
     def side_slip(self, delta: float) -> float:
-        """``course - psi`` for a steering angle ``delta`` (rad), rad."""
+        """``course - psi`` for a steering angle ``delta`` (rad), rad (0 for differential)."""
+        if self.kind == "differential":
+            return 0.0
         if self.kind == "all_wheel_steer":
             return delta
         return math.atan(self.lever * math.tan(delta))
@@ -136,12 +163,17 @@ class Kinematics:
         """
         if self.kind == "all_wheel_steer":
             return beta
+        if self.kind == "differential":
+            return 0.0
         if self.lever == 0.0:
             return 0.0
         return math.atan(math.tan(beta) / self.lever)
 
     def yaw_rate(self, v: float, delta: float) -> float:
-        """``dpsi/dt`` at speed ``v`` (m/s) and steering ``delta`` (rad), rad/s."""
+        """``dpsi/dt`` at speed ``v`` (m/s) and steering ``delta`` (rad), rad/s.
+
+        0 for ``differential``, whose yaw follows the torque difference, not ``delta``.
+        """
         if self.kind != "front_steer":
             return 0.0
         assert self.wheelbase is not None
@@ -163,6 +195,8 @@ class Kinematics:
         parts = [self.kind]
         if self.kind == "front_steer":
             parts.append(f"L {self.wheelbase:.4g} m, l_r {self.rear_axle:.4g} m")
+        if self.kind == "differential":
+            parts.append(f"track {self.track:.4g} m")
         if self.steer_max is not None:
             parts.append(f"|delta| <= {math.degrees(self.steer_max):.4g} deg")
         if self.steer_rate_max is not None:
@@ -178,4 +212,5 @@ class Kinematics:
             "steer_max": self.steer_max,
             "steer_rate_max": self.steer_rate_max,
             "source": self.source,
+            "track": self.track,
         }

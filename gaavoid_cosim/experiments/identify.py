@@ -16,6 +16,10 @@ the parts a plant needs) and least-squares fits:
    :data:`SETTLE` frames after each step are left out (a motor's lag settles).
 2. **Steering servo**: a 0.4 rad step of ``delta_cmd``; the largest rate seen is
    the rate limit ``w_max``, the settling near the command gives ``tau_steer``.
+   A ``differential`` plant (declared; it has no steering) takes the same 0.4 rad
+   step of its heading under the steering controller's differential law
+   (default :class:`~gaavoid_cosim.controllers.steering.SteeringConfig`): its
+   heading loop stands in for the servo the rollout's model predicts with.
 3. **Kinematic class** (unless declared): a turn at about 0.5 m/s; a body that
    does not yaw steers all wheels, one that yaws with side slip is car-like
    (wheelbase ``L = cos(beta) tan(delta) ds / dpsi``, ``l_r / L =
@@ -53,10 +57,12 @@ import numpy as np
 
 from gaavoid_cosim.controllers.rollout import PLANT_PARAMETERS, VehicleModel
 from gaavoid_cosim.controllers.stack import StackConfig
+from gaavoid_cosim.controllers.steering import SteeringController
 from gaavoid_cosim.core import contract
 from gaavoid_cosim.core.kinematics import Kinematics
 from gaavoid_cosim.core.loop import PlantFault
 from gaavoid_cosim.core.protocols import PlantLike
+from gaavoid_cosim.core.signals import RobotState
 from gaavoid_cosim.fmi.plant import PlantError
 
 __all__ = [
@@ -211,7 +217,10 @@ def identify_plant(
         The robot did not move, or the fit is not a decaying speed.
     """
     a, b, c, brake_ratio, fit_rms = _speed(plant, h, start)
-    w_max, tau = _servo(plant, h, start)
+    if declared is not None and declared.kind == "differential":
+        w_max, tau = _heading_servo(plant, h, start, declared)
+    else:
+        w_max, tau = _servo(plant, h, start)
     kinematics = declared if declared is not None else identify_kinematics(plant, h=h, start=start)
     return PlantIdentity(a, b, c, brake_ratio, w_max, tau, kinematics, fit_rms)
 
@@ -274,6 +283,40 @@ def _servo(plant: PlantLike, h: float, start: tuple[float, float, float]) -> tup
     if not (w_max > 0 and math.isfinite(w_max)):
         raise IdentificationError("the steering angle did not move when delta_cmd did")
     errors = np.abs(d0 + SERVO_STEP - np.asarray(deltas))
+    ratios = [
+        errors[k + 1] / errors[k]
+        for k in range(len(errors) - 1)
+        if 1e-9 < errors[k] < 0.05 and errors[k + 1] > 1e-12
+    ]
+    tau = -h / math.log(min(ratios)) if ratios and 0 < min(ratios) < 1 else h / 4
+    return w_max, max(tau, 1e-3)
+
+
+def _heading_servo(
+    plant: PlantLike, h: float, start: tuple[float, float, float], kinematics: Kinematics
+) -> tuple[float, float]:
+    """A differential plant's heading step under the steering law: ``(w_max, tau_steer)``."""
+    out = plant.reset_pose(*start)
+    law = SteeringController(kinematics=kinematics)
+    psi0 = float(out["psi"])
+    goal = psi0 + SERVO_STEP
+    ref = np.array([math.cos(goal), math.sin(goal)])
+    headings = [psi0]
+    for k in range(20):
+        state = RobotState(*(float(out[n]) for n in ("x", "y", "psi", "v", "course", "delta")))
+        turn = law.step(k * h, ref, state).turn_torque
+        inputs = _inputs(0.0, 0.0, 0.0)
+        for wheel in ("tau_fl", "tau_rl"):
+            inputs[wheel] = -turn
+        for wheel in ("tau_fr", "tau_rr"):
+            inputs[wheel] = turn
+        out = plant.step(h, inputs)
+        headings.append(psi0 + _wrap(float(out["psi"]) - psi0))
+    steps = np.diff(headings)
+    w_max = float(np.max(np.abs(steps))) / h
+    if not (w_max > 0 and math.isfinite(w_max)):
+        raise IdentificationError("the heading did not move under a torque difference")
+    errors = np.abs(goal - np.asarray(headings))
     ratios = [
         errors[k + 1] / errors[k]
         for k in range(len(errors) - 1)

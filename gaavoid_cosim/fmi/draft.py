@@ -24,7 +24,14 @@ version 2 mapping (``fmu/README.md``) guessed from the FMU's variables:
 * **what is missing** (no course output, no start parameters): ``course``
   as an expression of yaw and steering, ``[start] strategy = "transform"``;
 * **rear- or front-wheel drive** (torque inputs for some wheels only): each is
-  fed the contract torques of its side.
+  fed the contract torques of its side;
+* **differential drive** (a skid steer): a left and a right torque input and
+  no steering input make the class ``differential``; each side's input is
+  fed the contract torques of its wheels, ``delta_cmd`` is ignored, the
+  ``delta`` output is 0 and the course is the yaw; the ``track`` comes from
+  a parameter such as ``track`` / ``wheel_separation``, else it is a guess
+  written as a problem line.  The probe of ``check-fmu`` steers, so it
+  cannot measure this class: the draft keeps it.
 
 Every guess that could not be made, and every guess the probe cannot confirm
 (a brake's scale, a missing or name-guessed steering limit, start parameters
@@ -119,6 +126,9 @@ _STEER_MAX = (
 )
 #: Unit words a parameter name may end with: ``SteerMax_deg``.
 _NAME_UNITS = {"deg": "deg", "degs": "deg/s", "degps": "deg/s", "rad": "", "rads": "", "m": ""}
+_TRACK = ("track", "trackwidth", "tread", "wheelseparation", "wheeltrack", "axlewidth")
+#: The track a ``differential`` draft writes when no parameter names one, m (a guess).
+TRACK_GUESS = 0.5
 _RATE_MAX = ("maxsteerrate", "steerratemax", "wmax", "steeringratelimit", "maxsteeringrate")
 
 _MEANING = {
@@ -510,6 +520,8 @@ def draft_from_description(path: str | Path, md: Any) -> Draft:
             for var, srcs in ((left, '"tau_fl", "tau_rl"'), (right, '"tau_fr", "tau_rr"')):
                 taken.add(var.name)
                 draft.fan_in.append(f'variable = "{var.name}"\nsources = [{srcs}]')
+            if steer is None:
+                _differential(draft, inputs, params, left.name, right.name)
         elif total is not None:
             taken.add(total.name)
             draft.fan_in.append(
@@ -542,6 +554,9 @@ def draft_from_description(path: str | Path, md: Any) -> Draft:
         found[name] = (var, scale, offset)
         draft.terms[name] = _term(var.name, scale, offset)
         outputs.append(Entry(name, value, note))
+    if draft.kinematics.kind == "differential" and "delta" not in found:
+        outputs.append(Entry("delta", '{ expr = "0" }', "no wheel steers"))
+        found["delta"] = (None, 1.0, 0.0)
     if "course" not in found:
         expr = _course_expression(draft.kinematics, found, lr_expr)
         if expr is not None:
@@ -610,6 +625,8 @@ def _course_expression(
         var, scale, offset = found[name]
         return _term(var.name, scale, offset)
 
+    if kin.kind == "differential":
+        return term("psi")  # the body centre moves along the heading
     if "delta" not in found:
         return None
     if kin.kind == "all_wheel_steer":
@@ -651,6 +668,8 @@ def render_draft(draft: Draft, measured: str | None = None) -> str:
     if k.kind == "front_steer":
         lines.append(f"wheelbase = {k.wheelbase!r}  # m, front to rear axle")
         lines.append(f"rear_axle = {k.rear_axle!r}  # m, rear axle to the body centre")
+    if k.kind == "differential":
+        lines.append(f"track = {k.track!r}  # m, left to right wheels")
     for key, text in draft.plant_extra.items():
         lines.append(f"{key} = {text}")
     if draft.rate_input and "steer_rate_max" not in draft.plant_extra:
@@ -709,7 +728,8 @@ def refine_draft(draft: Draft, facts: dict[str, Any], problems: Sequence[str]) -
                 draft.rate_input = True
                 changes.append("delta_cmd drives a steering rate")
     guess = facts.get("kinematics_guess")
-    if guess is None:
+    if guess is None or draft.kinematics.kind == "differential":
+        # the probe turns by steering: it cannot tell a differential plant's class
         return "; ".join(changes) if changes else None
     if guess != "front_steer":
         if guess != draft.kinematics.kind:
@@ -861,3 +881,31 @@ def _rewrite_course(draft: Draft, lever: str | None) -> None:
         expr = f"{t['psi']} + atan({lever or repr(draft.kinematics.lever)} * tan({t['delta']}))"
     course.value = f'{{ expr = "{expr}" }}'
     course.problem = None
+
+
+def _differential(
+    draft: Draft, inputs: list[Entry], params: Sequence[Any], left: str, right: str
+) -> None:
+    """Left and right torque inputs and no steering input: the ``differential`` class."""
+    track_var = _parameter(params, _TRACK)
+    track = _number(track_var) if track_var is not None else None
+    if track_var is not None and track is not None and track > 0:
+        draft.kinematics_note = (
+            f"inputs {left} and {right}, no steering input; parameter {track_var.name} = "
+            f"{track:g} m"
+        )
+    else:
+        track = TRACK_GUESS
+        draft.kinematics_note = f"inputs {left} and {right}, no steering input"
+        draft.problems.append(
+            f"[plant] track = {TRACK_GUESS:g} is a guess (no parameter looks like the track): "
+            "write the distance between the left and right wheels, m"
+        )
+    draft.kinematics = Kinematics("differential", track=track, source="declared")
+    for i, e in enumerate(inputs):
+        if e.name == "delta_cmd":
+            inputs[i] = Entry(
+                "delta_cmd",
+                "{ ignore = true }",
+                "no steering input: a differential plant turns by its torque difference",
+            )

@@ -14,8 +14,13 @@ input receives ``(sum_k weight_k * contract_k - offset) / scale``.
 Version 2 adds what a plant built unlike the reference robot needs:
 
 * ``[plant]``: its kinematic class (``all_wheel_steer``, ``front_steer`` with
-  ``wheelbase`` and ``rear_axle``) and its steering limits
-  (``steer_max``, ``steer_rate_max``), which the controllers use;
+  ``wheelbase`` and ``rear_axle``, ``differential`` with ``track``) and its
+  steering limits (``steer_max``, ``steer_rate_max``), which the controllers
+  use.  A ``differential`` plant (skid steer) has no steering input:
+  ``delta_cmd`` is dropped unless the file maps it (which is an error), the
+  ``delta`` output is 0 unless the file maps it, and its left and right
+  torque inputs are ``[[fan_in]]`` blocks that each sum one side's wheels
+  (``tau_fl + tau_rl``, ``tau_fr + tau_rr``), never both sides;
 * ``[inputs.delta_cmd] command = "rate"``: the FMU takes a steering *rate*;
   the co-simulation closes the steering servo itself each frame, with the
   declared rate limit;
@@ -164,6 +169,9 @@ MAPPING_RANGES: dict[str, Range] = {
         0.0, 100.0, "m", "from a toy to a 100 m vehicle; the robot is 0.8 m long", lo_open=True
     ),
     "plant.rear_axle": Range(0.0, 100.0, "m", "and at most the wheelbase"),
+    "plant.track": Range(
+        0.0, 100.0, "m", "from a toy to a 100 m vehicle; the robot is 0.6 m wide", lo_open=True
+    ),
     "plant.steer_max": Range(
         0.0, math.pi, "rad", "a wheel turned more than half a turn steers backwards", lo_open=True
     ),
@@ -186,14 +194,19 @@ _V2_TOP = _V1_TOP | {"plant", "frame"}
 _ENTRY_KEYS = frozenset({"variable", "unit", "scale", "offset", "ignore"})
 _STEER_KEYS = frozenset({"command", "time_constant"})
 _FAN_KEYS = frozenset({"variable", "sources", "weights", "unit", "scale", "offset"})
-_PLANT_KEYS = frozenset({"kinematics", "wheelbase", "rear_axle", "steer_max", "steer_rate_max"})
+_PLANT_KEYS = frozenset(
+    {"kinematics", "wheelbase", "rear_axle", "steer_max", "steer_rate_max", "track"}
+)
 _FRAME_KEYS = frozenset({"rotation", "offset"})
 _PLANT_UNITS = {
     "wheelbase": "m",
     "rear_axle": "m",
     "steer_max": "rad",
     "steer_rate_max": "rad/s",
+    "track": "m",
 }
+_LEFT = frozenset({"tau_fl", "tau_rl"})
+_RIGHT = frozenset({"tau_fr", "tau_rr"})
 
 
 class MappingError(ValueError):
@@ -679,6 +692,23 @@ def _plant(where: str, data: Mapping[str, Any]) -> Kinematics | None:
             continue
         value = _number(where, f"plant.{key}", table[key])
         values[key] = _bounded(where, f"plant.{key}", value, f"plant.{key}")
+    if kind == "differential":
+        if "track" not in values:
+            raise _fail(
+                where,
+                "plant.track",
+                "missing: a differential plant needs its track (left to right wheels, m)",
+            )
+        extra = sorted({"steer_max", "steer_rate_max"} & set(values))
+        if extra:
+            raise _fail(
+                where,
+                f"plant.{extra[0]}",
+                "is for a plant that steers; a differential plant turns by its torque "
+                "difference (remove the key)",
+            )
+    elif "track" in values:
+        raise _fail(where, "plant.track", f"is for kinematics = 'differential', not {kind!r}")
     steer_only = {"wheelbase", "rear_axle"}
     if kind != "front_steer":
         extra = sorted(steer_only & set(values))
@@ -833,7 +863,18 @@ def _parse(data: Mapping[str, Any], where: str, source: Path | None) -> PlantMap
                 f"is not a contract input (inputs: {', '.join(contract.INPUTS)})",
             )
         inputs[name] = _entry(where, "inputs", name, raw, contract.INPUTS[name], True, version)
+    differential = kinematics is not None and kinematics.kind == "differential"
     steer = inputs.get("delta_cmd")
+    if differential:
+        if steer is not None and not steer.ignore:
+            raise _fail(
+                where,
+                "inputs.delta_cmd",
+                "a differential plant has no steering input: it turns by the torque "
+                "difference of its sides (remove the entry or write { ignore = true })",
+            )
+        if steer is None:
+            inputs["delta_cmd"] = steer = Target("delta_cmd", None, Conversion(), ignore=True)
     if steer is not None and steer.command == "rate":
         if kinematics is None or kinematics.steer_rate_max is None:
             raise _fail(
@@ -891,6 +932,16 @@ def _parse(data: Mapping[str, Any], where: str, source: Path | None) -> PlantMap
                 f"{key}.weights",
                 f"are all zero ({weights_raw!r}): {variable!r} would never receive a command",
             )
+        if differential:
+            fed_by = {s for s, w in zip(sources, weights, strict=True) if w != 0.0}
+            if fed_by & _LEFT and fed_by & _RIGHT:
+                raise _fail(
+                    where,
+                    f"{key}.sources",
+                    f"{variable!r} sums wheels of both sides {sorted(fed_by)}; a differential "
+                    "plant turns by the difference of its sides: feed the left input from "
+                    "tau_fl and tau_rl, the right from tau_fr and tau_rr",
+                )
         conversion = _conversion(where, key, raw, units.pop())
         fan_in.append(FanIn(variable, tuple(sources), weights, conversion))
     targets = [t.variable for t in inputs.values() if t.variable] + [f.variable for f in fan_in]
@@ -899,6 +950,8 @@ def _parse(data: Mapping[str, Any], where: str, source: Path | None) -> PlantMap
         raise _fail(where, "inputs", f"FMU inputs {dup} are fed twice; use one [[fan_in]]")
 
     outputs, derived = _outputs(where, data, version)
+    if differential and "delta" not in outputs and "delta" not in derived:
+        derived["delta"] = parse_expression("0")  # no wheel steers
     start, strategy = _start(where, data, version)
     frame = _frame(where, data) if version >= 2 else Frame()
 
