@@ -264,5 +264,20 @@ def test_the_stack_turns_the_skid_steer_by_its_torque_difference(skid_steer: Pat
     assert state.v > 0.5 and state.y > 0.2 and abs(state.x) < 0.05  # turned in place
 
 
+@pytest.mark.slow
+def test_identification_steps_the_heading_of_a_differential_plant(skid_steer: Path) -> None:
+    from gaavoid_cosim.experiments.identify import plant_model
+    from gaavoid_cosim.fmi.plant import Plant
+
+    with Plant(skid_steer) as plant:
+        model = plant_model(plant, H)
+    assert model.problems == ()
+    assert model.vehicle_source == "identified"
+    assert model.kinematics.kind == "differential"
+    assert model.identity is not None
+    # the heading loop (yaw_gain 20, yaw_damping 5) turns at well under its 4 N.m cap's 10 rad/s
+    assert 0.5 < model.identity.w_max < 10.0
+
+
 def wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi

@@ -350,7 +350,8 @@ BAD_V2 = {
     ),
     "unknown kinematics": (
         V2 + '[plant]\nkinematics = "bicycle"\n',
-        r"\[plant.kinematics\] must be one of all_wheel_steer, front_steer, got 'bicycle'",
+        r"\[plant.kinematics\] must be one of all_wheel_steer, front_steer, differential, "
+        r"got 'bicycle'",
     ),
     "front steer without wheelbase": (
         V2 + '[plant]\nkinematics = "front_steer"\n',

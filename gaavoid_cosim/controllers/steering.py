@@ -317,7 +317,10 @@ class SteeringController:
 
     @property
     def last_delta_cmd(self) -> float | None:
-        """The steering command of the last step, rad; None before the first."""
+        """The steering command of the last step, rad; None before the first.
+
+        ``differential``: the heading error of the last step (no steering is sent).
+        """
         return self._last_delta_cmd
 
     @property
@@ -415,7 +418,9 @@ class SteeringController:
         self._last_heading = (float(t), psi)
         turn = cfg.yaw_gain * e - cfg.yaw_damping * rate
         turn = min(max(turn, -cfg.turn_torque_max), cfg.turn_torque_max)
-        self._last_delta_cmd = 0.0
+        # What the rollout holds when the reference has no direction: the heading change
+        # still asked, the "steering" of the all-wheel-steer model it predicts this class with.
+        self._last_delta_cmd = e
         return SteeringCommand(
             0.0,
             float(brake),
