@@ -108,6 +108,13 @@ FOREIGN: dict[str, _Foreign] = {
         "car-like (front steering, body yaws), steered by a steering rate, no units, no "
         "start pose, no course output; through its version 2 mapping (pythonfmu3, FMI 3.0 CS)",
     ),
+    "heavy_awd": _Foreign(
+        "heavy_awd.py",
+        "pythonfmu3",
+        "heavy_awd.map.toml",
+        "300 kg, four-wheel steering, 5 N.m motors, steering servo with a 0.2 s lag; "
+        "through its mapping (pythonfmu3, FMI 3.0 CS)",
+    ),
 }
 
 _CASADI = {
