@@ -7,7 +7,7 @@ emptied each time), then starts ``--busy`` processes that spin on the CPU and
 measures again.  The model depends on the plant and its mapping only, so the
 two records must be equal; only the wall-clock time differs.
 
-    python analysis/identify_under_load.py                       # reference, cs3_rover, rate_car
+    python analysis/identify_under_load.py        # reference, cs3_rover, rate_car, heavy_awd
     python analysis/identify_under_load.py --plants cs3_rover --busy 16
 
 Exit status 1 when any plant's model differs under load.
@@ -40,10 +40,12 @@ def _measure(entry: PlantEntry) -> tuple[identify.PlantModel, float]:
 
 def _line(model: identify.PlantModel) -> str:
     v = model.vehicle
+    cap = "the stack's own" if model.torque_max is None else f"{model.torque_max:.6g} N.m per wheel"
     return (
         f"{model.vehicle_source}; {model.kinematics.describe()}; "
         f"1/(r_w m_eff) {1 / (v.r_w * v.m_eff):.6g} (m/s2)/(N.m), b_v/m_eff "
-        f"{v.b_v / v.m_eff:.6g} 1/s, w_max {v.w_max:.6g} rad/s; {model.plant_calls} plant calls, "
+        f"{v.b_v / v.m_eff:.6g} 1/s, w_max {v.w_max:.6g} rad/s, tau_steer {v.tau_steer:.6g} s; "
+        f"torque cap {cap} ({model.torque_source}); {model.plant_calls} plant calls, "
         f"{model.simulated_time:.4g} s simulated; problems: {list(model.problems) or 'none'}"
     )
 
@@ -79,7 +81,7 @@ if __name__ == "__main__":
         "--plants",
         nargs="+",
         choices=PLANT_NAMES,
-        default=["reference", "cs3_rover", "rate_car"],
+        default=["reference", "cs3_rover", "rate_car", "heavy_awd"],
         help="plants of the catalogue",
     )
     parser.add_argument("--busy", type=int, default=8, help="CPU-spinning processes")

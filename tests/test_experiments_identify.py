@@ -63,9 +63,15 @@ def test_car_layouts_identified(plants) -> None:
 
 
 def test_a_declared_class_is_kept(plants) -> None:
+    """The declared class and geometry stay; a steering limit it leaves out is measured."""
     declared = Kinematics("front_steer", wheelbase=0.5, rear_axle=0.1, source="declared")
     with Plant(plants["rate_car"].path) as plant:
-        assert identify_plant(plant, declared=declared).kinematics is declared
+        kept = identify_plant(plant, declared=declared).kinematics
+    assert kept == replace(declared, steer_max=kept.steer_max)
+    assert kept.steer_max == pytest.approx(0.6, rel=1e-6)  # the FMU's max_steer
+    limited = replace(declared, steer_max=0.4)
+    with Plant(plants["rate_car"].path) as plant:
+        assert identify_plant(plant, declared=limited).kinematics is limited
 
 
 def test_a_plant_that_does_not_move_is_one_clear_error() -> None:
@@ -155,8 +161,8 @@ def test_a_plant_that_cannot_be_identified_warns_and_keeps_the_defaults() -> Non
     (warning,) = seen
     text = str(warning.message)
     assert text.startswith(
-        "Faulty: the turn experiment stopped at a plant fault: RuntimeError: the licence server "
-        "is down; the speed and steering experiments skipped;"
+        "Faulty: the speed and steering experiments stopped at a plant fault: RuntimeError: "
+        "the licence server is down; the turn experiment skipped;"
     )
     assert text.count("licence server") == 1  # the fault's own words, once
     assert stack.kinematics == Kinematics()
@@ -201,15 +207,18 @@ def test_the_budgets_count_plant_calls_and_simulated_time() -> None:
 
     with pytest.warns(IdentificationWarning, match=r"need more than 30 plant calls"):
         model = plant_model(_Still(), 1 / 30, calls=30)
-    assert model.problems[1] == "the speed and steering experiments skipped"
+    assert model.problems[1] == "the turn experiment skipped"
     assert model.plant_calls == 30 and model.vehicle_source == "default"
     with pytest.warns(IdentificationWarning, match=r"more than 0.5 s of simulated time"):
         model = plant_model(_Still(), 1 / 30, simulated=0.5)
     assert model.simulated_time == pytest.approx(15 / 30)  # 15 frames fit, the 16th does not
-    # within the budgets the turn experiment runs to its end (a body that does not move)
-    with pytest.warns(IdentificationWarning, match=r"moved 0 m in the turn experiment"):
+    # within the budgets every experiment runs to its end (a body that does not move): the
+    # speed experiment's first phase at 1, 2, 4 and 8 N.m per wheel, then all of it at 16
+    # (PROBE_MAX); it fails, the servo is not run; the turn experiment on its own
+    with pytest.warns(IdentificationWarning, match=r"16 N.m per wheel, the largest probe") as seen:
         model = plant_model(_Still(), 1 / 30)
-    assert model.plant_calls == 1 + 44 + 1 + 85  # turn; speed (it fails, the servo is not run)
+    assert "moved 0 m in the turn experiment" in str(seen[0].message)
+    assert model.plant_calls == 4 * (1 + 45) + (1 + 85) + (1 + 44)
 
 
 def test_a_plant_fault_is_reported_in_its_own_words_once() -> None:
@@ -225,8 +234,8 @@ def test_a_plant_fault_is_reported_in_its_own_words_once() -> None:
         model = plant_model(Crashes(), 1 / 30)
     (warning,) = seen
     assert str(warning.message).startswith(
-        "Crashes: the turn experiment stopped at a plant fault: doStep failed at t = 0 s: the "
-        "plant process died; the speed and steering experiments skipped;"
+        "Crashes: the speed and steering experiments stopped at a plant fault: doStep failed at "
+        "t = 0 s: the plant process died; the turn experiment skipped;"
     )
     assert str(warning.message).count("process died") == 1
     assert Crashes.resets == 1  # no experiment after the fault
@@ -275,11 +284,13 @@ def _fresh_model(monkeypatch, plant, clock=None):
 
 @pytest.mark.parametrize("name", ["cs3_rover", "rate_car", "bicycle"])
 def test_the_same_model_at_any_load(plants, monkeypatch, name) -> None:
-    """A clock that jumps 0.5 s per plant call (100 s in all, the 5 s budget 20 times over)."""
+    """A clock that jumps 0.25 s per plant call (57 s in all on cs3_rover, 11 times the 5 s budget).
+
+    Below WALL_GUARD (120 s): cs3_rover's 229 calls at 0.5 s would pass it."""
     entry = plants[name]
     with Plant(entry.path, mapping=entry.mapping) as plant:
         quiet = _fresh_model(monkeypatch, plant)
-        loaded = _fresh_model(monkeypatch, plant, _JumpingClock(0.5))
+        loaded = _fresh_model(monkeypatch, plant, _JumpingClock(0.25))
     assert quiet.problems == () and loaded.problems == ()
     assert loaded.record() == quiet.record()
     assert quiet.plant_calls > 40  # the experiments ran, at 0.5 s a call: tens of seconds

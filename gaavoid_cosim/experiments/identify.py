@@ -1,26 +1,43 @@
-"""Identify a plant's longitudinal dynamics, steering servo and kinematic class by experiment.
+"""Identify a plant's speed dynamics, limits, steering servo and kinematic class by experiment.
 
 The rollout planner predicts with a model of the plant.  For the reference
 plant the model's numbers are the FMU's parameters; a foreign plant names its
-parameters its own way (or hides them), so its model is *identified*: a short
-open-loop experiment through the plant interface contract (194 frames at most:
-6.47 s of simulated time at 30 Hz; run once per plant and process, and only
-the parts a plant needs) and least-squares fits:
+parameters its own way (or hides them), so its model is *identified*: short
+open-loop experiments through the plant interface contract (at most 554
+frames: 18.5 s of simulated time at 30 Hz; run once per plant and process,
+and only the parts a plant needs; a 38 kg plant takes about 230 calls, the
+300 kg heavy_awd 366) and least-squares fits.  The experiments scale with the
+plant: a torque too small to move a heavy robot measurably is doubled.
 
 1. **Speed**: one frame of ``h`` with the total drive torque ``T`` and the
    total brake torque ``B`` held is, while the robot rolls forwards,
    ``v' = alpha v + beta T + beta_b B + gamma``.  The continuous model
    ``dv/dt = b (T - B) - a v - c`` (the reference plant's form) follows:
-   ``a = -ln(alpha) / h``, ``b = beta a / (1 - alpha)``, ``c = -gamma a / (1 - alpha)``.
-   The drive steps through 4, 1, 0 N.m and a brake of 2 N.m; the first
-   :data:`SETTLE` frames after each step are left out (a motor's lag settles).
-2. **Steering servo**: a 0.4 rad step of ``delta_cmd``; the largest rate seen is
-   the rate limit ``w_max``, the settling near the command gives ``tau_steer``.
-3. **Kinematic class** (unless declared): a turn at about 0.5 m/s; a body that
-   does not yaw steers all wheels, one that yaws with side slip is car-like
-   (wheelbase ``L = cos(beta) tan(delta) ds / dpsi``, ``l_r / L =
-   tan(beta) / tan(delta)``); a car's steering limit is where its wheels stop
-   under an 80 degree command at rest.
+   ``a = -ln(alpha) / h``, ``b = beta a / (1 - alpha)``, ``c = -gamma a / (1 - alpha)``;
+   ``1 / b`` is the inertia (wheel radius times effective mass, kg.m), ``a``
+   and ``c`` the losses (viscous and rolling, from the coast-down and brake
+   phases).  The drive steps through ``4 P``, ``P``, 0 N.m and a brake of
+   ``2 P`` N.m in all, with the probe torque ``P`` = :data:`PROBE_TORQUE`
+   (1 N.m per wheel) at first; while its first phase gives fewer than
+   :data:`MIN_ROWS` frames above :data:`FIT_MIN_SPEED`, ``P`` doubles and the
+   experiment starts again from rest, up to the mapping's ``[plant]
+   torque_max`` or :data:`PROBE_MAX`.  The first :data:`SETTLE` frames after
+   each step are left out (a motor's lag settles).
+2. **Torque limit** (unless declared): from rest ``max(2 P, 5)`` N.m per wheel
+   is held for :data:`LIMIT_TEST_FRAMES` frames; when the fitted model needs
+   less than :data:`SATURATION_SHARE` of that torque to explain the speed, the
+   plant saturates at the median torque it shows (:func:`_saturation`).
+3. **Kinematic class** (unless declared): a turn at about 0.5 m/s (its
+   torques scaled by ``P``); a body that does not yaw steers all wheels, one
+   that yaws with side slip is car-like (wheelbase ``L = cos(beta) tan(delta)
+   ds / dpsi``, ``l_r / L = tan(beta) / tan(delta)``).
+4. **Steering servo**: a 0.4 rad step of ``delta_cmd``, 20 frames, longer (up
+   to 80) while the angle has not come within 0.05 rad of the command; the
+   largest rate seen is the rate limit ``w_max``, the decay of the error near
+   the command the servo's first-order time constant ``tau_steer`` (its lag).
+5. **Steering limit** (unless declared): where the wheels stop under an 80
+   degree command at rest, waited for up to :data:`LIMIT_FRAMES_MAX` frames
+   while a slow servo still moves.
 
 Everything is in contract units; :meth:`PlantIdentity.parameters` gives the
 reference plant's parameter names (``m``, ``r_w``, ``J_w``, ``c_rr``, ``g``,
@@ -52,6 +69,7 @@ from typing import Any
 import numpy as np
 
 from gaavoid_cosim.controllers.rollout import PLANT_PARAMETERS, VehicleModel
+from gaavoid_cosim.controllers.speed import SpeedConfig
 from gaavoid_cosim.controllers.stack import StackConfig
 from gaavoid_cosim.core import contract
 from gaavoid_cosim.core.kinematics import Kinematics
@@ -74,13 +92,40 @@ __all__ = [
     "stack_for_plant",
 ]
 
-#: Drive torque per wheel of each phase of the speed experiment (N.m) and its frames.
+#: Phases of the speed experiment: drive and brake per wheel as multiples of the
+#: probe torque (:data:`PROBE_TORQUE` at first, doubled while the robot is too
+#: slow to measure), and their frames.
 SPEED_PHASES: tuple[tuple[float, float, int], ...] = (
-    (1.0, 0.0, 45),  # per wheel drive, per wheel brake, frames
+    (1.0, 0.0, 45),  # per wheel drive, per wheel brake (x probe torque), frames
     (0.25, 0.0, 15),
     (0.0, 0.0, 15),
     (0.0, 0.5, 10),
 )
+
+#: First probe torque of the speed experiment, N.m per wheel (4 N.m in all).
+PROBE_TORQUE = 1.0
+
+#: Largest probe torque when the mapping declares no ``[plant] torque_max``, N.m per wheel.
+PROBE_MAX = 16.0
+
+#: Frames of the first phase above :data:`FIT_MIN_SPEED` the speed fit needs; fewer:
+#: the probe torque doubles and the experiment starts again.
+MIN_ROWS = 10
+
+#: Torque per wheel of the saturation test, at least (the controllers' default cap), N.m.
+LIMIT_TEST_TORQUE = 5.0
+
+#: Frames of the saturation test (from rest, one drive torque held).
+LIMIT_TEST_FRAMES = 30
+
+#: A plant saturates when a drive torque moves it less than this share of what the fit predicts.
+SATURATION_SHARE = 0.9
+
+#: Frames of the servo step at first; doubled (up to :data:`SERVO_FRAMES_MAX`) until it settles.
+SERVO_FRAMES, SERVO_FRAMES_MAX = 20, 80
+
+#: Frames the limit experiment may extend to while the wheels still move.
+LIMIT_FRAMES_MAX = 135
 
 #: Speeds below this are left out of the speed fit (the smoothed sign of friction), m/s.
 FIT_MIN_SPEED = 0.2
@@ -123,9 +168,21 @@ class PlantIdentity:
     tau_steer : float
         Steering servo time constant near the command, s.
     kinematics : Kinematics
-        Declared (passed in) or identified.
+        Declared (passed in) or identified; its ``steer_max`` is the declared
+        or identified steering limit (None: none below 80 degrees).
     fit_rms : float
         RMS residual of the speed fit, m/s per frame.
+    probe_torque : float
+        Drive torque per wheel of the speed experiment's first phase, N.m (the
+        probe torque it ended with, after doubling).
+    torque_max : float, optional
+        Drive torque per wheel where the plant saturates, N.m; None: it did
+        not saturate up to ``torque_tested``.
+    torque_tested : float
+        Drive torque per wheel of the saturation test, N.m (0: not run).
+    wheel_radius : float, optional
+        The declared wheel radius (``[plant] wheel_radius``), m; with it the
+        effective mass and the losses are given in kg and N.
     """
 
     a: float
@@ -136,6 +193,10 @@ class PlantIdentity:
     tau_steer: float
     kinematics: Kinematics = field(default_factory=Kinematics)
     fit_rms: float = 0.0
+    probe_torque: float = PROBE_TORQUE
+    torque_max: float | None = None
+    torque_tested: float = 0.0
+    wheel_radius: float | None = None
 
     def parameters(self) -> dict[str, float]:
         """The reference plant's parameter names with values giving these dynamics.
@@ -155,6 +216,23 @@ class PlantIdentity:
             "tau_steer": self.tau_steer,
         }
 
+    def physical(self) -> dict[str, float | None]:
+        """Inertia and losses in physical units.
+
+        ``r_m_eff = 1 / b`` (kg.m: wheel radius times effective mass) needs no
+        radius; with :attr:`wheel_radius` also ``m_eff = 1 / (b r)`` (kg), the
+        viscous loss ``b_v = a m_eff`` (N.s/m) and the rolling resistance
+        ``c m_eff`` (N); without it those are None.
+        """
+        r = self.wheel_radius
+        m_eff = None if r is None else 1.0 / (self.b * r)
+        return {
+            "r_m_eff": 1.0 / self.b,
+            "m_eff": m_eff,
+            "b_v": None if m_eff is None else self.a * m_eff,
+            "rolling_force": None if m_eff is None else max(self.c, 0.0) * m_eff,
+        }
+
     def as_dict(self) -> dict[str, Any]:
         """Plain values (JSON-ready)."""
         return {
@@ -166,6 +244,12 @@ class PlantIdentity:
             "tau_steer": self.tau_steer,
             "kinematics": self.kinematics.as_dict(),
             "fit_rms": self.fit_rms,
+            "probe_torque": self.probe_torque,
+            "torque_max": self.torque_max,
+            "torque_tested": self.torque_tested,
+            "steer_max": self.kinematics.steer_max,
+            "wheel_radius": self.wheel_radius,
+            **self.physical(),
         }
 
 
@@ -186,20 +270,30 @@ def identify_plant(
     h: float = 1.0 / 30.0,
     declared: Kinematics | None = None,
     start: tuple[float, float, float] = START,
+    torque_max: float | None = None,
+    wheel_radius: float | None = None,
 ) -> PlantIdentity:
     """Run the experiment on ``plant`` and fit its model (see the module docstring).
 
     Parameters
     ----------
     plant : PlantLike
-        Reset here (up to three times); reset it again before a run.
+        Reset here (several times); reset it again before a run.
     h : float
         Frame period, s.
     declared : Kinematics, optional
         The kinematic class the mapping declares; the turn experiment is then
-        skipped and this one is kept (its steering limits too).
+        skipped and this one is kept (its steering limits too; the limit
+        experiment runs only when it declares no ``steer_max``).
     start : tuple of float
         Start pose ``(x0, y0, course0)`` of the experiment, m and rad.
+    torque_max : float, optional
+        The declared drive torque limit per wheel (``[plant] torque_max``), N.m:
+        the probe torque never passes it, and the saturation test is not run.
+        None: the probe may rise to :data:`PROBE_MAX`.
+    wheel_radius : float, optional
+        The declared wheel radius, m (only for the physical units of
+        :meth:`PlantIdentity.physical`).
 
     Returns
     -------
@@ -208,40 +302,93 @@ def identify_plant(
     Raises
     ------
     IdentificationError
-        The robot did not move, or the fit is not a decaying speed.
+        The robot did not move (at the largest probe torque), or the fit is
+        not a decaying speed.
     """
-    a, b, c, brake_ratio, fit_rms = _speed(plant, h, start)
+    ceiling = PROBE_MAX if torque_max is None else float(torque_max)
+    a, b, c, brake_ratio, fit_rms, probe = _speed(plant, h, start, ceiling)
+    limit, tested = None, 0.0
+    if torque_max is None:
+        limit, tested = _saturation(plant, h, start, (a, b, c), probe, ceiling)
+    kinematics = (
+        declared
+        if declared is not None
+        else identify_kinematics(plant, h=h, start=start, drive=probe / PROBE_TORQUE)
+    )
     w_max, tau = _servo(plant, h, start)
-    kinematics = declared if declared is not None else identify_kinematics(plant, h=h, start=start)
-    return PlantIdentity(a, b, c, brake_ratio, w_max, tau, kinematics, fit_rms)
+    # identify_kinematics has probed an identified car's limit; every other class without
+    # a declared limit is probed here
+    if kinematics.steer_max is None and (declared is not None or kinematics.kind != "front_steer"):
+        found = _steer_limit(plant, h, start)
+        if found is not None:
+            kinematics = replace(kinematics, steer_max=found)
+    return PlantIdentity(
+        a,
+        b,
+        c,
+        brake_ratio,
+        w_max,
+        tau,
+        kinematics,
+        fit_rms,
+        probe_torque=probe,
+        torque_max=limit,
+        torque_tested=tested,
+        wheel_radius=wheel_radius,
+    )
+
+
+def _fit_rows(speeds: np.ndarray, since: list[int], first: int = 0) -> list[int]:
+    """Frames ``k`` (from ``first``) that enter the speed fit: rolling on both sides, settled."""
+    return [
+        k
+        for k in range(first, len(since))
+        if speeds[k] > FIT_MIN_SPEED and speeds[k + 1] > FIT_MIN_SPEED and since[k] >= SETTLE
+    ]
 
 
 def _speed(
-    plant: PlantLike, h: float, start: tuple[float, float, float]
-) -> tuple[float, float, float, float, float]:
-    """The speed experiment: ``(a, b, c, brake_ratio, fit_rms)``."""
-    out = plant.reset_pose(*start)
-    straight = float(out["delta"])
-    v, drive, brake, since = [float(out["v"])], [], [], []
-    for per_wheel, per_brake, frames in SPEED_PHASES:
-        for k in range(frames):
-            out = plant.step(h, _inputs(per_wheel, per_brake, straight))
-            v.append(float(out["v"]))
-            drive.append(4.0 * per_wheel)
-            brake.append(4.0 * per_brake)
-            since.append(k)
+    plant: PlantLike, h: float, start: tuple[float, float, float], ceiling: float
+) -> tuple[float, float, float, float, float, float]:
+    """The speed experiment: ``(a, b, c, brake_ratio, fit_rms, probe torque per wheel)``.
+
+    The first phase runs at :data:`PROBE_TORQUE` per wheel; while it gives
+    fewer than :data:`MIN_ROWS` frames to fit, the torque doubles (up to
+    ``ceiling``) and the experiment starts again from rest.
+    """
+    probe = min(PROBE_TORQUE, ceiling)
+    while True:
+        out = plant.reset_pose(*start)
+        straight = float(out["delta"])
+        v, drive, brake, since = [float(out["v"])], [], [], []
+        for phase, (drive_share, brake_share, frames) in enumerate(SPEED_PHASES):
+            for k in range(frames):
+                out = plant.step(h, _inputs(drive_share * probe, brake_share * probe, straight))
+                v.append(float(out["v"]))
+                drive.append(4.0 * drive_share * probe)
+                brake.append(4.0 * brake_share * probe)
+                since.append(k)
+            if phase == 0:
+                first = np.asarray(v)
+                if not np.all(np.isfinite(first)):
+                    raise IdentificationError(
+                        "the speed output became non-finite during the experiment"
+                    )
+                if len(_fit_rows(first, since)) < MIN_ROWS and probe < ceiling:
+                    break  # too slow to measure: a larger torque, from rest
+        else:
+            break
+        probe = min(2.0 * probe, ceiling)
     speeds = np.asarray(v)
     if not np.all(np.isfinite(speeds)):
         raise IdentificationError("the speed output became non-finite during the experiment")
-    rows = [
-        k
-        for k in range(len(drive))
-        if speeds[k] > FIT_MIN_SPEED and speeds[k + 1] > FIT_MIN_SPEED and since[k] >= SETTLE
-    ]
-    if len(rows) < 10:
+    rows = _fit_rows(speeds, since)
+    if len(rows) < MIN_ROWS:
+        why = "PROBE_MAX" if ceiling == PROBE_MAX else "the mapping's [plant] torque_max"
         raise IdentificationError(
-            f"the robot reached only {speeds.max():.3g} m/s with {4 * SPEED_PHASES[0][0]:g} N.m "
-            "of total drive torque: too slow to identify its speed dynamics"
+            f"the robot reached only {speeds.max():.3g} m/s with {4 * probe:g} N.m "
+            f"of total drive torque ({probe:g} N.m per wheel, the largest probe torque: {why}): "
+            "too slow to identify its speed dynamics"
         )
     A = np.column_stack(
         [speeds[rows], np.asarray(drive)[rows], np.asarray(brake)[rows], np.ones(len(rows))]
@@ -258,27 +405,84 @@ def _speed(
     alpha = min(alpha, 1.0 - 1e-12)
     a = -math.log(alpha) / h
     gain = a / (1.0 - alpha)
-    return a, beta * gain, -gamma * gain, beta_b / beta, fit_rms
+    return a, beta * gain, -gamma * gain, beta_b / beta, fit_rms, probe
+
+
+def _saturation(
+    plant: PlantLike,
+    h: float,
+    start: tuple[float, float, float],
+    fitted: tuple[float, float, float],
+    probe: float,
+    ceiling: float,
+) -> tuple[float | None, float]:
+    """The drive torque limit per wheel, N.m (None: none seen), and the torque tested.
+
+    From rest a drive torque ``T_test = max(2 probe, LIMIT_TEST_TORQUE)`` per
+    wheel (at most ``ceiling``) is held for :data:`LIMIT_TEST_FRAMES` frames.
+    Each rolling, settled frame gives the total torque the fitted model needs
+    to explain it, ``(v' - alpha v - gamma) / beta``; when their median is
+    below :data:`SATURATION_SHARE` of ``4 T_test`` the plant saturates there.
+    """
+    tested = min(max(2.0 * probe, LIMIT_TEST_TORQUE), ceiling)
+    if tested <= probe:
+        return None, 0.0
+    a, b, c = fitted
+    alpha = math.exp(-a * h)
+    gain = (1.0 - alpha) / a if a > 0 else h
+    out = plant.reset_pose(*start)
+    straight = float(out["delta"])
+    v = [float(out["v"])]
+    for _ in range(LIMIT_TEST_FRAMES):
+        v.append(float(plant.step(h, _inputs(tested, 0.0, straight))["v"]))
+    speeds = np.asarray(v)
+    if not np.all(np.isfinite(speeds)):
+        raise IdentificationError("the speed output became non-finite in the saturation test")
+    rows = [
+        k
+        for k in range(2 * SETTLE, LIMIT_TEST_FRAMES)
+        if speeds[k] > FIT_MIN_SPEED and speeds[k + 1] > FIT_MIN_SPEED
+    ]
+    if len(rows) < 3:
+        return None, tested
+    # v' = alpha v + gain (b T - c): the total torque T each frame shows
+    torque = [((speeds[k + 1] - alpha * speeds[k]) / gain + c) / b for k in rows]
+    seen = float(np.median(torque))
+    if seen < SATURATION_SHARE * 4.0 * tested:
+        return max(seen, 0.0) / 4.0, tested
+    return None, tested
 
 
 def _servo(plant: PlantLike, h: float, start: tuple[float, float, float]) -> tuple[float, float]:
-    """The steering step: ``(w_max, tau_steer)``."""
+    """The steering step: ``(w_max, tau_steer)``.
+
+    :data:`SERVO_FRAMES` frames of a :data:`SERVO_STEP` command; while the
+    angle has not come within 0.05 rad of it (a slow servo), the step goes on
+    for as many frames again, up to :data:`SERVO_FRAMES_MAX`.
+    """
     out = plant.reset_pose(*start)
     d0 = float(out["delta"])
     deltas = [d0]
-    for _ in range(20):
-        out = plant.step(h, _inputs(0.0, 0.0, d0 + SERVO_STEP))
-        deltas.append(float(out["delta"]))
+    frames = SERVO_FRAMES
+    while True:
+        while len(deltas) <= frames:
+            out = plant.step(h, _inputs(0.0, 0.0, d0 + SERVO_STEP))
+            deltas.append(float(out["delta"]))
+        errors = np.abs(d0 + SERVO_STEP - np.asarray(deltas))
+        if not np.all(np.isfinite(errors)):
+            raise IdentificationError("the steering angle became non-finite in the servo step")
+        ratios = [
+            errors[k + 1] / errors[k]
+            for k in range(len(errors) - 1)
+            if 1e-9 < errors[k] < 0.05 and errors[k + 1] > 1e-12
+        ]
+        if len(ratios) >= 2 or errors[-1] <= 1e-9 or frames >= SERVO_FRAMES_MAX:
+            break
+        frames = min(2 * frames, SERVO_FRAMES_MAX)
     steps = np.diff(deltas)
     w_max = float(np.max(np.abs(steps))) / h
     if not (w_max > 0 and math.isfinite(w_max)):
         raise IdentificationError("the steering angle did not move when delta_cmd did")
-    errors = np.abs(d0 + SERVO_STEP - np.asarray(deltas))
-    ratios = [
-        errors[k + 1] / errors[k]
-        for k in range(len(errors) - 1)
-        if 1e-9 < errors[k] < 0.05 and errors[k + 1] > 1e-12
-    ]
     tau = -h / math.log(min(ratios)) if ratios and 0 < min(ratios) < 1 else h / 4
     return w_max, max(tau, 1e-3)
 
@@ -288,6 +492,7 @@ def identify_kinematics(
     *,
     h: float = 1.0 / 30.0,
     start: tuple[float, float, float] = START,
+    drive: float = 1.0,
 ) -> Kinematics:
     """The kinematic class of ``plant`` from a turn (see the module docstring, step 3).
 
@@ -304,6 +509,10 @@ def identify_kinematics(
         Frame period, s.
     start : tuple of float
         Start pose ``(x0, y0, course0)``, m and rad.
+    drive : float
+        Multiple of the turn's torques (0.6 then 0.3 N.m per wheel); the
+        speed experiment's probe torque over :data:`PROBE_TORQUE`, so that a
+        heavy plant turns at a measurable speed too.
 
     Raises
     ------
@@ -313,10 +522,10 @@ def identify_kinematics(
     out = plant.reset_pose(*start)
     d0 = float(out["delta"])
     for _ in range(20):
-        out = plant.step(h, _inputs(0.6, 0.0, d0))
+        out = plant.step(h, _inputs(0.6 * drive, 0.0, d0))
     rows = [out]
     for _ in range(24):
-        rows.append(plant.step(h, _inputs(0.3, 0.0, d0 + 0.25)))
+        rows.append(plant.step(h, _inputs(0.3 * drive, 0.0, d0 + 0.25)))
     last = rows[-9:]  # the steering has settled: yaw per distance is cos(beta) tan(delta) / L
     yaw = _wrap(last[-1]["psi"] - last[0]["psi"])
     path = sum(
@@ -349,18 +558,27 @@ def identify_kinematics(
 
 
 def _steer_limit(plant: PlantLike, h: float, start: tuple[float, float, float]) -> float | None:
-    """A car's steering limit: where the wheels stop under a :data:`LIMIT_STEP` command; rad.
+    """A steering limit: where the wheels stop under a :data:`LIMIT_STEP` command; rad.
 
-    None when they reach the command (no limit below it) or do not settle.
+    The command is held for :data:`LIMIT_FRAMES` frames, and for as many
+    again (up to :data:`LIMIT_FRAMES_MAX`) while the wheels still move below
+    it (a slow servo).  None when they reach the command (no limit below it)
+    or do not settle.
     """
     out = plant.reset_pose(*start)
     d0 = float(out["delta"])
-    seen = []
-    for _ in range(LIMIT_FRAMES):
-        out = plant.step(h, _inputs(0.0, 0.0, d0 + LIMIT_STEP))
-        seen.append(float(out["delta"]) - d0)
-    reached, before = seen[-1], seen[-4]
-    settled = math.isfinite(reached) and abs(reached - before) < 1e-6
+    seen: list[float] = []
+    frames = LIMIT_FRAMES
+    while True:
+        while len(seen) < frames:
+            out = plant.step(h, _inputs(0.0, 0.0, d0 + LIMIT_STEP))
+            seen.append(float(out["delta"]) - d0)
+        reached, before = seen[-1], seen[-4]
+        settled = math.isfinite(reached) and abs(reached - before) < 1e-6
+        moving = math.isfinite(reached) and reached < LIMIT_STEP - 1e-3
+        if settled or not moving or frames >= LIMIT_FRAMES_MAX:
+            break
+        frames = min(frames + LIMIT_FRAMES, LIMIT_FRAMES_MAX)  # a slow servo: wait for it
     if not settled or reached >= LIMIT_STEP - 1e-3 or not 0.0 < reached < math.pi / 2:
         return None
     return reached
@@ -401,6 +619,14 @@ class PlantModel:
         Plant calls (resets and steps) the experiments made.
     simulated_time : float
         Simulated time the experiments stepped, s.
+    torque_max : float, optional
+        The plant's drive torque limit per wheel, N.m, which the speed
+        controller's cap follows (:func:`stack_for_plant`); None: none known,
+        the controllers keep their own cap (5 N.m per wheel by default).
+    torque_source : str
+        Where ``torque_max`` came from: ``"declared"`` (the mapping's
+        ``[plant] torque_max``), ``"identified"`` (the saturation test) or
+        ``"default"`` (none known).
     """
 
     kinematics: Kinematics
@@ -410,12 +636,30 @@ class PlantModel:
     problems: tuple[str, ...] = ()
     plant_calls: int = 0
     simulated_time: float = 0.0
+    torque_max: float | None = None
+    torque_source: str = "default"
 
     def __post_init__(self) -> None:
         if self.vehicle_source not in VEHICLE_SOURCES:
             raise ValueError(
                 f"PlantModel.vehicle_source must be one of {VEHICLE_SOURCES}, "
                 f"got {self.vehicle_source!r}"
+            )
+        if self.torque_source not in ("default", "declared", "identified"):
+            raise ValueError(
+                "PlantModel.torque_source must be 'default', 'declared' or 'identified', "
+                f"got {self.torque_source!r}"
+            )
+        if (self.torque_max is None) != (self.torque_source == "default"):
+            raise ValueError(
+                f"PlantModel.torque_max ({self.torque_max!r}) and torque_source "
+                f"({self.torque_source!r}) disagree: a limit needs a source, 'default' none"
+            )
+        if self.torque_max is not None and not (
+            math.isfinite(self.torque_max) and self.torque_max > 0
+        ):
+            raise ValueError(
+                f"PlantModel.torque_max must be finite and > 0 N.m, got {self.torque_max!r}"
             )
 
     def record(self) -> dict[str, Any]:
@@ -429,6 +673,8 @@ class PlantModel:
             "problems": list(self.problems),
             "plant_calls": self.plant_calls,
             "simulated_time": self.simulated_time,
+            "torque_max": self.torque_max,
+            "torque_source": self.torque_source,
         }
 
 
@@ -472,12 +718,13 @@ def _why(exc: BaseException) -> str:
 
 
 #: Plant calls (resets and steps) the experiments on one plant may make; the
-#: experiments make at most 199 (5 resets, 194 frames).
-CALL_BUDGET = 250
+#: experiments make at most 563 (9 resets, 554 frames: five probe torques, the
+#: saturation test, the turn, the longest servo step and limit experiment).
+CALL_BUDGET = 600
 
 #: Simulated time the experiments on one plant may step, s.  They step at most
-#: 194 frames: 6.47 s at 30 Hz, 30 s at 6.5 Hz (a lower frame rate passes it).
-TIME_BUDGET = 30.0
+#: 554 frames: 18.5 s at 30 Hz, 90 s at 6.2 Hz (a lower frame rate passes it).
+TIME_BUDGET = 90.0
 
 #: Wall-clock time the experiments on one plant may take before they are taken
 #: for a fault, s.  A fault guard only: it never changes a model.  The plants
@@ -599,27 +846,44 @@ def _measure(
         except ValueError as exc:  # values out of range: not a fault of the plant
             raise IdentificationError(str(exc)) from None
 
+    mapping = getattr(plant, "mapping", None)
+    torque_declared = getattr(mapping, "torque_max", None)
+    radius = getattr(mapping, "wheel_radius", None)
     vehicle = attempt("reading its parameters", from_fmu)
     if vehicle is not None:
         vehicle_source = "fmu parameters"
     kinematics = declared
+    identity = None
+    if vehicle is None:
+        # speed first: its probe torque scales the turn experiment's torques
+        identity = attempt(
+            "the speed and steering experiments",
+            lambda: identify_plant(
+                counted,
+                h=h,
+                declared=declared,
+                start=start,
+                torque_max=torque_declared,
+                wheel_radius=radius,
+            ),
+        )
+        if identity is not None:
+            kinematics = identity.kinematics
+            fitted = identity.parameters()
+            vehicle = attempt("the identified model", lambda: VehicleModel.from_parameters(fitted))
+            vehicle_source = "identified" if vehicle is not None else "default"
     if kinematics is None:
         kinematics = attempt(
             "the turn experiment", lambda: identify_kinematics(counted, h=h, start=start)
         )
     kinematics = kinematics if kinematics is not None else Kinematics()
-    identity = None
-    if vehicle is None:
-        identity = attempt(
-            "the speed and steering experiments",
-            lambda: identify_plant(counted, h=h, declared=kinematics, start=start),
-        )
-        if identity is not None:
-            fitted = identity.parameters()
-            vehicle = attempt("the identified model", lambda: VehicleModel.from_parameters(fitted))
-            vehicle_source = "identified" if vehicle is not None else "default"
     if vehicle is None:
         vehicle = VehicleModel.reference()
+    torque_max, torque_source = None, "default"
+    if torque_declared is not None:
+        torque_max, torque_source = float(torque_declared), "declared"
+    elif identity is not None and identity.torque_max is not None:
+        torque_max, torque_source = identity.torque_max, "identified"
     return PlantModel(
         kinematics,
         vehicle,
@@ -628,6 +892,8 @@ def _measure(
         tuple(problems),
         plant_calls=counted.calls,
         simulated_time=counted.simulated,
+        torque_max=torque_max,
+        torque_source=torque_source,
     )
 
 
@@ -740,8 +1006,14 @@ def stack_for_plant(
 ) -> StackConfig:
     """``config`` with the plant's kinematic class and rollout model (:func:`plant_model`).
 
+    The speed controller's drive torque cap (``speed.drive_torque_max``, per
+    wheel) follows the plant's limit when one is known
+    (:attr:`PlantModel.torque_max`: declared by the mapping, else identified);
+    the steering limit comes with the kinematic class (``steer_max``).
+
     What the caller set itself is kept: a ``config.kinematics`` whose source
-    is not ``"default"`` and a ``config.vehicle`` that is not None.
+    is not ``"default"``, a ``config.vehicle`` that is not None and a
+    ``speed.drive_torque_max`` other than :class:`SpeedConfig`'s default.
 
     Parameters
     ----------
@@ -758,9 +1030,13 @@ def stack_for_plant(
     -------
     StackConfig
     """
-    if config.kinematics.source != "default" and config.vehicle is not None:
+    own_cap = config.speed.drive_torque_max != SpeedConfig.drive_torque_max
+    if config.kinematics.source != "default" and config.vehicle is not None and own_cap:
         return config
     model = model if model is not None else plant_model(plant, h)
     kinematics = config.kinematics if config.kinematics.source != "default" else model.kinematics
     vehicle = config.vehicle if config.vehicle is not None else model.vehicle
-    return replace(config, kinematics=kinematics, vehicle=vehicle)
+    speed = config.speed
+    if not own_cap and model.torque_max is not None:
+        speed = replace(speed, drive_torque_max=model.torque_max)
+    return replace(config, kinematics=kinematics, vehicle=vehicle, speed=speed)

@@ -15,7 +15,9 @@ Version 2 adds what a plant built unlike the reference robot needs:
 
 * ``[plant]``: its kinematic class (``all_wheel_steer``, ``front_steer`` with
   ``wheelbase`` and ``rear_axle``) and its steering limits
-  (``steer_max``, ``steer_rate_max``), which the controllers use;
+  (``steer_max``, ``steer_rate_max``), which the controllers use; its drive
+  torque limit per wheel (``torque_max``, the speed controller's cap) and
+  wheel radius (``wheel_radius``), which may be given without the class;
 * ``[inputs.delta_cmd] command = "rate"``: the FMU takes a steering *rate*;
   the co-simulation closes the steering servo itself each frame, with the
   declared rate limit;
@@ -174,6 +176,21 @@ MAPPING_RANGES: dict[str, Range] = {
         "a full turn in 63 ms; the reference robot steers at pi/2 rad/s",
         lo_open=True,
     ),
+    "plant.torque_max": Range(
+        0.0,
+        10_000.0,
+        "N.m",
+        "per wheel, the contract's range of a wheel torque (10 kN.m); the reference "
+        "robot's controllers cap it at 5 N.m",
+        lo_open=True,
+    ),
+    "plant.wheel_radius": Range(
+        0.0,
+        10.0,
+        "m",
+        "from a toy's wheel to a mining truck's; the reference robot's is 0.1 m",
+        lo_open=True,
+    ),
 }
 
 #: Keys of :data:`MAPPING_RANGES` that bound the absolute value.
@@ -186,7 +203,10 @@ _V2_TOP = _V1_TOP | {"plant", "frame"}
 _ENTRY_KEYS = frozenset({"variable", "unit", "scale", "offset", "ignore"})
 _STEER_KEYS = frozenset({"command", "time_constant"})
 _FAN_KEYS = frozenset({"variable", "sources", "weights", "unit", "scale", "offset"})
-_PLANT_KEYS = frozenset({"kinematics", "wheelbase", "rear_axle", "steer_max", "steer_rate_max"})
+_DRIVE_KEYS = frozenset({"torque_max", "wheel_radius"})
+_PLANT_KEYS = (
+    frozenset({"kinematics", "wheelbase", "rear_axle", "steer_max", "steer_rate_max"}) | _DRIVE_KEYS
+)
 _FRAME_KEYS = frozenset({"rotation", "offset"})
 _PLANT_UNITS = {
     "wheelbase": "m",
@@ -410,6 +430,13 @@ class PlantMapping:
         ``"variables"``: the start pose goes to FMU start variables and the
         plant must start there; ``"transform"``: what can be routed is, and
         the frame is moved so that the plant's own start pose is the asked one.
+    torque_max : float or None
+        ``[plant] torque_max``: the drive torque limit per wheel, N.m.  The
+        speed controller's cap follows it and identification probes no higher;
+        None: identified (or the controllers' own cap).
+    wheel_radius : float or None
+        ``[plant] wheel_radius``, m: gives the identified inertia and losses in
+        kg and N (the plant model record); None: not declared.
     """
 
     inputs: dict[str, Target] = field(default_factory=dict)
@@ -424,6 +451,8 @@ class PlantMapping:
     derived: dict[str, Expression] = field(default_factory=dict)
     frame: Frame = field(default_factory=Frame)
     start_strategy: str = "variables"
+    torque_max: float | None = None
+    wheel_radius: float | None = None
 
     def __post_init__(self) -> None:
         if self.start_strategy not in START_STRATEGIES:
@@ -446,6 +475,8 @@ class PlantMapping:
             or self.parameters
             or self.derived
             or self.kinematics is not None
+            or self.torque_max is not None
+            or self.wheel_radius is not None
             or not self.frame.is_identity
             or self.start_strategy != "variables"
         )
@@ -665,8 +696,15 @@ def _plant(where: str, data: Mapping[str, Any]) -> Kinematics | None:
     if unknown:
         raise _fail(where, "plant", f"unknown keys {unknown} (allowed: {sorted(_PLANT_KEYS)})")
     kind = table.get("kinematics")
+    if kind is None and set(table) <= _DRIVE_KEYS:
+        return None  # only the drive's numbers (_drive): the class is identified
     if kind is None:
-        raise _fail(where, "plant.kinematics", f"missing; one of {', '.join(KINEMATIC_CLASSES)}")
+        raise _fail(
+            where,
+            "plant.kinematics",
+            f"missing; one of {', '.join(KINEMATIC_CLASSES)} (only torque_max and "
+            "wheel_radius may go without it)",
+        )
     if kind not in KINEMATIC_CLASSES:
         raise _fail(
             where,
@@ -710,6 +748,16 @@ def _plant(where: str, data: Mapping[str, Any]) -> Kinematics | None:
         return Kinematics(kind=kind, source="declared", **values)
     except ValueError as exc:  # pragma: no cover - every case is checked above
         raise _fail(where, "plant", str(exc)) from None
+
+
+def _drive(where: str, data: Mapping[str, Any]) -> dict[str, float]:
+    """``torque_max`` (N.m per wheel) and ``wheel_radius`` (m) of the ``[plant]`` table."""
+    table = _table(where, data, "plant") if "plant" in data else {}
+    values = {}
+    for key in sorted(_DRIVE_KEYS & set(table)):
+        value = _number(where, f"plant.{key}", table[key])
+        values[key] = _bounded(where, f"plant.{key}", value, f"plant.{key}")
+    return values
 
 
 def _frame(where: str, data: Mapping[str, Any]) -> Frame:
@@ -824,6 +872,7 @@ def _parse(data: Mapping[str, Any], where: str, source: Path | None) -> PlantMap
         raise _fail(where, "description", f"must be a string, got {description!r}")
 
     kinematics = _plant(where, data) if version >= 2 else None
+    drive = _drive(where, data) if version >= 2 else {}
     inputs: dict[str, Target] = {}
     for name, raw in _table(where, data, "inputs").items():
         if name not in contract.INPUTS:
@@ -919,4 +968,6 @@ def _parse(data: Mapping[str, Any], where: str, source: Path | None) -> PlantMap
         derived=derived,
         frame=frame,
         start_strategy=strategy,
+        torque_max=drive.get("torque_max"),
+        wheel_radius=drive.get("wheel_radius"),
     )
