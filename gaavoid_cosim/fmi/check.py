@@ -63,8 +63,16 @@ PROBE_FRAMES = 30
 #: Seconds the child process may take for the probe.
 PROBE_TIMEOUT = 60.0
 
-#: Drive torque per wheel during the probe, N.m.
+#: Drive torque per wheel during the probe at first, N.m; doubled while the robot
+#: ends the straight part slower than :data:`PROBE_SPEED` (a heavy plant), up to
+#: the mapping's ``[plant] torque_max`` or :data:`PROBE_TORQUE_MAX`.
 PROBE_TORQUE = 0.5
+
+#: Speed the straight part must reach for the probe to judge the plant, m/s.
+PROBE_SPEED = 0.2
+
+#: Largest probe torque per wheel without a declared ``[plant] torque_max``, N.m.
+PROBE_TORQUE_MAX = 16.0
 
 #: Steering command step of the second part of the probe, rad.
 PROBE_TURN = 0.3
@@ -410,20 +418,29 @@ def probe_plant(
         facts["sensitivity_source"] = plant.sensitivity_source
         facts["sensitivity"] = sens
         stage("step straight ahead")
-        inputs = {n: PROBE_TORQUE for n in contract.WHEEL_TORQUES}
-        inputs |= {"tau_brake": 0.0, "delta_cmd": straight}
-        rows = [out]
-        t0 = time.perf_counter()
-        for _ in range(frames):
-            rows.append(plant.step(h, inputs))
-        facts["step_us"] = 1e6 * (time.perf_counter() - t0) / max(frames, 1)
-        end = rows[-1]
+        torque = PROBE_TORQUE
+        ceiling = plant.mapping.torque_max or PROBE_TORQUE_MAX
+        while True:
+            inputs = {n: torque for n in contract.WHEEL_TORQUES}
+            inputs |= {"tau_brake": 0.0, "delta_cmd": straight}
+            rows = [out]
+            t0 = time.perf_counter()
+            for _ in range(frames):
+                rows.append(plant.step(h, inputs))
+            facts["step_us"] = 1e6 * (time.perf_counter() - t0) / max(frames, 1)
+            end = rows[-1]
+            slow = 0.0 <= end["v"] < PROBE_SPEED  # a sign error (v < 0) is judged below
+            if not (slow and torque < ceiling):
+                break
+            torque = min(2.0 * torque, ceiling)  # a heavy plant: more torque, from rest
+            out = plant.reset_pose(x0, y0, c0)
+        facts["probe_torque"] = torque
         facts["v_after_straight"] = end["v"]
         facts["distance"] = math.hypot(end["x"] - x0, end["y"] - y0)
         # The semantic checks stop at the first failure: the later ones assume it.
         if not end["v"] > 1e-3:
             raise _ProbeFailed(
-                f"a drive torque of {PROBE_TORQUE:g} N.m per wheel for {frames * h:.2g} s left "
+                f"a drive torque of {torque:g} N.m per wheel for {frames * h:.2g} s left "
                 f"v = {end['v']:.4g} m/s: v must grow positive (if x, y moved backwards, negate "
                 "the weights of the torque fan-in or the scales of the wheel torques; if they "
                 "moved forwards, negate the scale of v)"
@@ -760,6 +777,7 @@ def format_report(report: CheckReport) -> str:
         facts = [
             ("reset", f"{p.get('reset_ms', math.nan):.1f} ms"),
             ("step", f"{p.get('step_us', math.nan):.0f} us per frame"),
+            ("drive torque", f"{p.get('probe_torque', math.nan):.4g} N.m per wheel"),
             ("v after straight part", f"{p.get('v_after_straight', math.nan):.4g} m/s"),
             ("course mismatch", f"{p.get('course_mismatch_deg', math.nan):.2f} deg"),
             ("course change in turn", f"{p.get('course_change_deg', math.nan):.1f} deg"),
