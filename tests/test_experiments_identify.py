@@ -342,7 +342,7 @@ def test_gaavoid_run_fails_when_the_guard_fires(plants, monkeypatch, tmp_path, c
 
 @pytest.mark.slow
 def test_the_same_model_under_real_cpu_load(plants, capsys) -> None:
-    """analysis/identify_under_load.py: busy-loop processes on every core (about 5 s)."""
+    """analysis/identify_under_load.py: busy-loop processes on every core (about 15 s)."""
     import importlib.util
     import os
     from pathlib import Path
@@ -353,9 +353,11 @@ def test_the_same_model_under_real_cpu_load(plants, capsys) -> None:
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     work = plants["cs3_rover"].path.parent  # built already: reused
-    assert module.main(["cs3_rover", "rate_car"], 2 * (os.cpu_count() or 1), work) == 0
+    names = ["cs3_rover", "rate_car", "heavy_awd"]
+    assert module.main(names, 2 * (os.cpu_count() or 1), work) == 0
     out = capsys.readouterr().out
-    assert out.count("the same model under load: yes") == 2, out
+    assert out.count("the same model under load: yes") == 3, out
+    assert out.count(" N.m per wheel (identified)") == 2  # heavy_awd's motor limit, both times
     assert "problems: none" in out and "identified;" in out
 
 

@@ -40,8 +40,10 @@ def test_report_on_every_plant(tmp_path: Path, work_dir: Path) -> None:
     assert all(r["seed"] == 3 and r["frames"] == 60 and r["error"] == "" for r in report.rows)
     assert all(r["planner"] == "rollout" for r in report.rows)
     assert all(not r["success"] for r in report.rows)  # 2 s is too short for 18 m
-    # every plant got going; none stood still for 2 s (the rollout planner may wait a while)
-    assert all(r["standstill"] < 2.0 and r["path_length"] > 0.2 for r in report.rows)
+    # every plant got going; none stood still for 2 s (the rollout planner may wait a while),
+    # but the 300 kg heavy_awd, which the rollout holds at the start (fmu/README.md section 7.1)
+    light = [r for r in report.rows if r["plant"] != "heavy_awd"]
+    assert all(r["standstill"] < 2.0 and r["path_length"] > 0.2 for r in light)
     assert [s["runs"] for s in report.summary] == [1] * len(PLANT_NAMES)
     # Markdown: the summary table with every plant, and the command that made it
     md = report.markdown.read_text()
