@@ -164,3 +164,21 @@ def test_mapping_drive_fields(tmp_path) -> None:
         load_mapping(_mapping(tmp_path, "[plant]\ntorque_max = 5.0\nsteer_max = 1.0\n"))
     with pytest.raises(MappingError, match=r"version 2"):
         load_mapping(_mapping(tmp_path, "[plant]\ntorque_max = 5.0\n", 1))
+
+
+def test_a_robot_that_rolls_backwards_is_not_probed_harder() -> None:
+    """A sign error (v < 0 under drive) is not a heavy plant: no doubling, one experiment."""
+
+    class Backwards:
+        info = None
+
+        def reset_pose(self, x0, y0, course0):
+            self.v = 0.0
+            return {"x": x0, "y": y0, "psi": 0.0, "v": 0.0, "course": course0, "delta": 0.0}
+
+        def step(self, h, inputs):
+            self.v -= 0.25 * h * sum(inputs[n] for n in ("tau_fl", "tau_fr", "tau_rl", "tau_rr"))
+            return {"x": 5.0, "y": 5.0, "psi": 0.0, "v": self.v, "course": 0.0, "delta": 0.0}
+
+    with pytest.raises(identify.IdentificationError, match=r"with 4 N.m of total drive torque"):
+        identify.identify_plant(Backwards())

@@ -374,7 +374,8 @@ def _speed(
                     raise IdentificationError(
                         "the speed output became non-finite during the experiment"
                     )
-                if len(_fit_rows(first, since)) < MIN_ROWS and probe < ceiling:
+                backwards = float(first.min()) < -FIT_MIN_SPEED  # a sign, not a size, is wrong
+                if len(_fit_rows(first, since)) < MIN_ROWS and probe < ceiling and not backwards:
                     break  # too slow to measure: a larger torque, from rest
         else:
             break
