@@ -425,3 +425,58 @@ def test_both_interfaces_run_and_each_is_recorded(reference_fmu: Path, tmp_path:
     cs_only = without_interface(reference_fmu, "ME", tmp_path / "cs_only.fmu")
     with pytest.raises(PlantLoadError, match=r"cs_only.fmu: has no ME interface \(offers: CS\)"):
         run(RunConfig(seed=1, plant=cs_only, interface="me", duration=0.3))
+
+
+# ----------------------------------------------------------------------------- one pass from config
+
+
+def test_resolve_builds_the_run_once_with_the_reading_parsed_once(monkeypatch) -> None:
+    from gaavoid_cosim.experiments import readings
+    from gaavoid_cosim.experiments.config import ResolvedRun
+
+    config = RunConfig(seed=5, period=7, duration=2.0, reading="perception_range=4", population=6)
+    calls: list[object] = []
+    parse = readings.load_reading
+    monkeypatch.setattr(readings, "load_reading", lambda spec: calls.append(spec) or parse(spec))
+    resolved = config.resolve()
+    assert calls == ["perception_range=4"]
+    assert isinstance(resolved, ResolvedRun) and resolved.config is config and resolved.seed == 5
+    assert resolved.scenario.perception.range == 4.0  # the reading applied to the scenario
+    assert (resolved.limit, resolved.frames) == (2.0, 60)
+    assert resolved.stack.planner.population == 6 and resolved.stack.reference.period == 7
+    assert resolved.stack == config.stack_config(resolved.scenario.run.frame_rate)
+    assert (resolved.plant, resolved.plant_map, resolved.plant_kind) == (None, None, "auto")
+    assert RunConfig(interface="cs").resolve().plant_kind == "CS"
+
+
+def test_resolve_refuses_an_absurd_run_before_anything_opens() -> None:
+    with pytest.raises(RunLimitError, match="more than the 1,000,000 a run may have"):
+        RunConfig(duration=1e5).resolve()
+    with pytest.raises(
+        ValueError, match=r"RunConfig.period = 60 frames is longer than the run.s 15"
+    ):
+        RunConfig(period=60, duration=0.5).resolve(resolve_scenario("dense"))
+
+
+def test_a_cosimulation_reads_its_resolved_run_only(plant: Plant, monkeypatch) -> None:
+    from gaavoid_cosim.experiments import config as config_module
+    from gaavoid_cosim.experiments import readings
+
+    resolved = RunConfig(seed=2, duration=1.0, reading="perception_range=4").resolve()
+
+    def refused(*args, **kwargs):
+        raise AssertionError("the configuration was read again")
+
+    for module, name in (
+        (readings, "load_reading"),
+        (config_module, "resolve_scenario"),
+        (config_module.RunConfig, "stack_config"),
+        (config_module.RunConfig, "resolve"),
+    ):
+        monkeypatch.setattr(module, name, refused)
+    sim = CoSimulation(resolved, plant=plant)
+    assert sim.resolved is resolved and sim.scenario is resolved.scenario
+    sim.reset()
+    assert sim.frame == 0 and sim.run().log["t"].size == 30
+    with pytest.raises(ValueError, match=r"give the scenario to RunConfig.resolve\(scenario=...\)"):
+        CoSimulation(resolved, plant=plant, scenario=resolve_scenario("paper"))

@@ -1,15 +1,24 @@
-"""What one co-simulated run of the paper's stack is, as data."""
+"""What one co-simulated run of the paper's stack is, as data.
+
+:class:`RunConfig` is what a user or a sweep writes; :meth:`RunConfig.resolve`
+turns it, in one pass, into a :class:`ResolvedRun`: the reading parsed once,
+the scenario with the reading applied, the run's time limit and frame count,
+the stack's settings and the plant to open with its mapping.  The
+co-simulation is built from the resolved run alone.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from gaavoid_cosim.core.loop import MAX_FRAMES
+from gaavoid_cosim.core.loop import MAX_FRAMES, RunLimitError
 from gaavoid_cosim.core.ranges import Range
 
 if TYPE_CHECKING:
+    from gaavoid_cosim.controllers.stack import StackConfig
     from gaavoid_cosim.experiments.readings import Reading
     from gaavoid_cosim.world import Scenario
 
@@ -122,6 +131,98 @@ def resolve_scenario(scenario: str | Path | Scenario) -> Scenario:
     return scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
 
 
+def run_frames(scenario: Scenario, duration: float | None) -> tuple[float, int]:
+    """The time limit (s) and the frame count of a run of ``duration`` s on ``scenario``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Gives the frame rate, and the timeout when ``duration`` is None.
+    duration : float, optional
+        Simulated time, s.
+
+    Raises
+    ------
+    RunLimitError
+        The run would have more than :data:`~gaavoid_cosim.core.loop.MAX_FRAMES`
+        frames, or less than one; the message gives the number.
+    ValueError
+        ``duration`` is not a finite time > 0 s.
+    """
+    limit = scenario.run.timeout if duration is None else duration
+    if isinstance(limit, bool) or not isinstance(limit, int | float):
+        raise ValueError(f"duration must be a number of seconds, got {limit!r}")
+    limit = float(limit)
+    if not (math.isfinite(limit) and limit > 0):
+        raise ValueError(f"duration must be a finite time > 0 s, got {limit!r}")
+    rate = scenario.run.frame_rate
+    frames = int(round(limit * rate))
+    if frames > MAX_FRAMES:
+        raise RunLimitError(
+            f"duration {limit:g} s at {rate:g} Hz would be {frames:,} frames, more than the "
+            f"{MAX_FRAMES:,} a run may have (at most {MAX_FRAMES / rate:g} s at {rate:g} Hz)"
+        )
+    if frames < 1:
+        raise RunLimitError(
+            f"duration {limit:g} s at {rate:g} Hz is shorter than one frame "
+            f"({1 / rate:g} s): the run would have no frame"
+        )
+    return limit, frames
+
+
+@dataclass(frozen=True)
+class ResolvedRun:
+    """One run's configuration resolved once: the parts a co-simulation is built from.
+
+    Made by :meth:`RunConfig.resolve`; nothing of a run reads its
+    :class:`RunConfig` again.
+
+    Parameters
+    ----------
+    config : RunConfig
+        The configuration resolved (the result's record of the run).
+    reading : Reading
+        The reading of the paper's open decisions, parsed once.
+    scenario : Scenario
+        The scenario with the reading applied.
+    limit : float
+        The run's simulated time limit, s (``config.duration``, else the
+        scenario's timeout).
+    frames : int
+        Frames of a run of ``limit`` s at the scenario's frame rate.
+    stack : StackConfig
+        The paper stack's settings at the scenario's frame rate, the reading
+        and the GA size overrides applied (before the plant's kinematics and
+        rollout model are known: the co-simulation adds those).
+    plant : str or pathlib.Path, optional
+        The FMU file; ``None`` is the reference plant (built when the run
+        opens it, if missing).
+    plant_map : str or pathlib.Path, optional
+        The mapping file the plant is opened with (the reading's generated
+        one when it sets plant options); ``None``: the FMU's sidecar, if any.
+    plant_kind : {"auto", "ME", "CS"}
+        The FMI interface the plant is opened with.
+    rtol : float
+        Relative tolerance of the Model Exchange solver.
+    """
+
+    config: RunConfig
+    reading: Reading
+    scenario: Scenario
+    limit: float
+    frames: int
+    stack: StackConfig
+    plant: str | Path | None
+    plant_map: str | Path | None
+    plant_kind: str
+    rtol: float
+
+    @property
+    def seed(self) -> int:
+        """Seed of the obstacles and of the planner."""
+        return self.config.seed
+
+
 @dataclass(frozen=True)
 class RunConfig:
     """One co-simulation run of the paper's stack, as data (what a sweep varies).
@@ -229,10 +330,90 @@ class RunConfig:
         # Validate the controller settings (and the reading) now, not frames into a run.
         self.stack_config()
 
+    def resolve(self, scenario: Scenario | None = None) -> ResolvedRun:
+        """This run's parts, built in one pass: what a co-simulation is made of.
+
+        The reading is parsed once and applied to the scenario, the stack's
+        settings and the plant's mapping; the run's frame count is checked
+        before anything is opened.
+
+        Parameters
+        ----------
+        scenario : Scenario, optional
+            A scenario object run instead of the one :attr:`scenario` names
+            (the reading applies to it too).
+
+        Returns
+        -------
+        ResolvedRun
+
+        Raises
+        ------
+        RunLimitError
+            The duration at the scenario's frame rate would make more than
+            :data:`~gaavoid_cosim.core.loop.MAX_FRAMES` frames, or less than one.
+        ValueError
+            :attr:`period` is longer than the run's frames allow
+            (:func:`period_limit`).
+        ReadingError
+            The reading does not fit the scenario, or sets plant options on a
+            run that names its own mapping.
+        """
+        from gaavoid_cosim.controllers.stack import StackConfig
+        from gaavoid_cosim.experiments.readings import load_reading
+
+        # A reading changes the scenario's perception and obstacles, never its run
+        # table (frame rate, timeout): the frames and the stack's rate come first.
+        base = resolve_scenario(scenario if scenario is not None else self.scenario)
+        limit, frames = run_frames(base, self.duration)
+        if self.period > period_limit(frames):
+            raise ValueError(
+                f"RunConfig.period = {self.period:,} frames is longer than the run's "
+                f"{frames:,} frames: the reference filter averages the last M planner outputs "
+                f"and keeps them, so M must be in [1, {period_limit(frames):,}] (the run's "
+                "frames, or 50, the paper's longest M, if more)"
+            )
+        kind = plant_kind(self.interface)
+        paper = StackConfig.paper(
+            period=self.period,
+            weights=self.weights,
+            adaptive=self.pid != "fixed",
+            planner_mode=self.planner,
+            frame_rate=base.run.frame_rate,
+        )
+        reading = load_reading(self.reading)
+        resolved = reading.apply_scenario(base)
+        stack = reading.apply_stack(paper)
+        plant_map = reading.plant_map(self.plant_map)
+        # This run's own GA size and speed law override the reading's.
+        if self.population is not None:
+            stack = replace(stack, planner=replace(stack.planner, population=self.population))
+        if self.generations is not None:
+            stack = replace(stack, planner=replace(stack.planner, generations=self.generations))
+        if self.pid == "projected":
+            stack = replace(stack, speed=replace(stack.speed, adaptation="projected"))
+        if resolved.run != base.run:
+            raise RuntimeError(
+                f"reading {reading.spec} changed the run table of scenario {base.name!r}; "
+                "the run's frames and the stack's rate were taken before it"
+            )
+        return ResolvedRun(
+            config=self,
+            reading=reading,
+            scenario=resolved,
+            limit=limit,
+            frames=frames,
+            stack=stack,
+            plant=self.plant,
+            plant_map=plant_map
+            if plant_map is None or isinstance(plant_map, str | Path)
+            else Path(plant_map),
+            plant_kind=kind,
+            rtol=self.rtol,
+        )
+
     def stack_config(self, frame_rate: float = 30.0):
         """The :class:`~gaavoid_cosim.controllers.stack.StackConfig` this run uses."""
-        from dataclasses import replace
-
         from gaavoid_cosim.controllers.stack import StackConfig
 
         stack = StackConfig.paper(

@@ -1,9 +1,10 @@
 """The stepping API: one co-simulation that a script drives frame by frame.
 
-:class:`CoSimulation` resolves a :class:`~gaavoid_cosim.experiments.config.RunConfig`
-into its parts -- the scenario and its seeded world, the plant (an FMU through
-fmpy, unless a plant object is given) and the frame controller (the paper's
-stack, unless a controller or a planner is given) -- and steps them with the
+:class:`CoSimulation` is built from a :class:`~gaavoid_cosim.experiments.config.RunConfig`
+resolved once (:meth:`~gaavoid_cosim.experiments.config.RunConfig.resolve`) into its
+parts -- the scenario and its seeded world, the plant (an FMU through fmpy, unless a
+plant object is given) and the frame controller (the paper's stack, unless a
+controller or a planner is given) -- and steps them with the
 frame loop of :mod:`gaavoid_cosim.core.loop`.  :func:`gaavoid_cosim.run`, the
 sweeps and the Gymnasium environment are all built on it.
 
@@ -41,7 +42,8 @@ Example
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from contextlib import AbstractContextManager
 from pathlib import Path
 from types import TracebackType
 
@@ -51,61 +53,24 @@ from gaavoid_cosim.core import contract, interrupt
 from gaavoid_cosim.core.boundary import BoundaryError, checked_inputs, checked_velocity
 from gaavoid_cosim.core.interrupt import signal_name
 from gaavoid_cosim.core.loop import (
-    MAX_FRAMES,
     FrameLoop,
     PlantFault,
-    RunLimitError,
     name_controller,
     not_a_command,
 )
 from gaavoid_cosim.core.protocols import FrameCommand, FrameController, Planner, PlantLike
 from gaavoid_cosim.core.signals import RobotState
-from gaavoid_cosim.experiments.config import RunConfig
+from gaavoid_cosim.experiments.config import ResolvedRun, RunConfig, run_frames
 from gaavoid_cosim.experiments.limits import RunLimits
-from gaavoid_cosim.experiments.plants import default_plant_path, open_run_plant
+from gaavoid_cosim.experiments.plants import (
+    default_plant_path,
+    identification_probe,
+    open_run_plant,
+)
 from gaavoid_cosim.experiments.result import RunResult
 from gaavoid_cosim.world import Scenario, World
 
 __all__ = ["CoSimulation", "run_frames", "simulate"]
-
-
-def run_frames(scenario: Scenario, duration: float | None) -> tuple[float, int]:
-    """The time limit (s) and the frame count of a run of ``duration`` s on ``scenario``.
-
-    Parameters
-    ----------
-    scenario : Scenario
-        Gives the frame rate, and the timeout when ``duration`` is None.
-    duration : float, optional
-        Simulated time, s.
-
-    Raises
-    ------
-    RunLimitError
-        The run would have more than :data:`~gaavoid_cosim.core.loop.MAX_FRAMES`
-        frames, or less than one; the message gives the number.
-    ValueError
-        ``duration`` is not a finite time > 0 s.
-    """
-    limit = scenario.run.timeout if duration is None else duration
-    if isinstance(limit, bool) or not isinstance(limit, int | float):
-        raise ValueError(f"duration must be a number of seconds, got {limit!r}")
-    limit = float(limit)
-    if not (math.isfinite(limit) and limit > 0):
-        raise ValueError(f"duration must be a finite time > 0 s, got {limit!r}")
-    rate = scenario.run.frame_rate
-    frames = int(round(limit * rate))
-    if frames > MAX_FRAMES:
-        raise RunLimitError(
-            f"duration {limit:g} s at {rate:g} Hz would be {frames:,} frames, more than the "
-            f"{MAX_FRAMES:,} a run may have (at most {MAX_FRAMES / rate:g} s at {rate:g} Hz)"
-        )
-    if frames < 1:
-        raise RunLimitError(
-            f"duration {limit:g} s at {rate:g} Hz is shorter than one frame "
-            f"({1 / rate:g} s): the run would have no frame"
-        )
-    return limit, frames
 
 
 class CoSimulation:
@@ -113,9 +78,11 @@ class CoSimulation:
 
     Parameters
     ----------
-    config : RunConfig, optional
+    config : RunConfig or ResolvedRun, optional
         Scenario, seed, stack settings and plant; default ``RunConfig()`` (the
-        paper scenario, seed 0, adaptive PID, the reference FMU).
+        paper scenario, seed 0, adaptive PID, the reference FMU).  A
+        :class:`RunConfig` is resolved here (:meth:`RunConfig.resolve`); a
+        :class:`~gaavoid_cosim.experiments.config.ResolvedRun` is used as it is.
     planner : Planner, optional
         A planner instance that replaces the one ``config.planner`` names;
         the reference filter, PID and steering stay the paper's.
@@ -133,7 +100,8 @@ class CoSimulation:
         an FMU path; default ``config.plant`` (the reference FMU, built when
         missing).
     scenario : Scenario, optional
-        A scenario object; default the one ``config.scenario`` names.
+        A scenario object; default the one ``config.scenario`` names (not
+        with a ``ResolvedRun``: resolve it with the scenario instead).
     limits : RunLimits, optional
         Isolation, watchdog and wall-clock limit; default ``RunLimits()``.
 
@@ -142,11 +110,20 @@ class CoSimulation:
     RunLimitError
         The configured duration at the scenario's frame rate would make more
         than :data:`~gaavoid_cosim.core.loop.MAX_FRAMES` frames.
+
+    Attributes
+    ----------
+    resolved : ResolvedRun
+        The run's parts: scenario, frames, stack settings, plant and mapping.
+    config : RunConfig
+        The configuration they were resolved from.
+    scenario : Scenario
+        The scenario stepped (the reading applied).
     """
 
     def __init__(
         self,
-        config: RunConfig | None = None,
+        config: RunConfig | ResolvedRun | None = None,
         *,
         planner: Planner | None = None,
         controller: FrameController | None = None,
@@ -154,39 +131,36 @@ class CoSimulation:
         scenario: Scenario | None = None,
         limits: RunLimits | None = None,
     ) -> None:
-        self.config = config if config is not None else RunConfig()
         if planner is not None and controller is not None:
             raise ValueError("give a planner or a controller, not both")
         if limits is not None and not isinstance(limits, RunLimits):
             raise TypeError(f"limits must be a RunLimits, got {limits!r}")
+        if isinstance(config, ResolvedRun):
+            if scenario is not None:
+                raise ValueError(
+                    "give the scenario to RunConfig.resolve(scenario=...), not beside a ResolvedRun"
+                )
+            resolved = config
+        else:
+            # The configuration's reading (experiments.readings) applies to a given scenario
+            # too; an absurd run is refused here, before anything starts.
+            resolved = (config if config is not None else RunConfig()).resolve(scenario)
+        #: The run's parts (:meth:`RunConfig.resolve`); nothing below reads the config again.
+        self.resolved: ResolvedRun = resolved
+        self.config: RunConfig = resolved.config
+        self.scenario: Scenario = resolved.scenario
         self.limits = limits if limits is not None else RunLimits()
-        # The configuration's reading (experiments.readings) applies to a given scenario too.
-        self.scenario = (
-            self.config.resolved_reading().apply_scenario(scenario)
-            if scenario is not None
-            else self.config.scenario_object()
-        )
-        # Refuse an absurd run before anything starts.
-        _, frames = self._frames_for(self.config.duration)
-        from gaavoid_cosim.experiments.config import period_limit
-
-        if self.config.period > period_limit(frames):
-            raise ValueError(
-                f"RunConfig.period = {self.config.period:,} frames is longer than the run's "
-                f"{frames:,} frames: the reference filter averages the last M planner outputs "
-                f"and keeps them, so M must be in [1, {period_limit(frames):,}] (the run's "
-                "frames, or 50, the paper's longest M, if more)"
-            )
-        fmu: str | Path | None = None  # the FMU file this co-simulation opened
+        # How the plant identification opens its own instance of the plant (None: it
+        # steps the run's plant, as it does a plant object).
+        probe: Callable[[], AbstractContextManager[PlantLike]] | None = None
         if plant is None or isinstance(plant, str | Path):
-            path = plant if plant is not None else self.config.plant
+            path = plant if plant is not None else resolved.plant
             fmu = path if path is not None else default_plant_path()
+            probe = identification_probe(
+                fmu, resolved.rtol, resolved.plant_map, self.limits, kind=resolved.plant_kind
+            )
             self.plant: PlantLike = open_run_plant(
-                fmu,
-                self.config.rtol,
-                self.config.plant_map_path(),
-                self.limits,
-                kind=self.config.plant_kind,
+                fmu, resolved.rtol, resolved.plant_map, self.limits, kind=resolved.plant_kind
             )
         else:
             self.plant = plant
@@ -204,47 +178,21 @@ class CoSimulation:
             from gaavoid_cosim.controllers.stack import PaperController
             from gaavoid_cosim.experiments.identify import plant_model, stack_for_plant
 
-            stack = self.config.stack_config(self.scenario.run.frame_rate)
             h = self.scenario.run.frame_period
             # The experiments step the plant (fmpy's C callbacks): a signal then is
             # recorded and acted on once they end.
             with interrupt.deferred():
-                model = plant_model(self.plant, h, probe=self._probe(fmu))
+                model = plant_model(self.plant, h, probe=probe)
             interrupt.check("while identifying the plant (before the run's first frame)")
-            stack = stack_for_plant(stack, self.plant, h, model=model)
+            stack = stack_for_plant(resolved.stack, self.plant, h, model=model)
             self.plant_model = model.record()
             self.controller = PaperController(stack, planner=planner)
         # The result names the configuration only when the stack came from it.
-        self._result_config = self.config if controller is None else None
+        self._result_config = resolved.config if controller is None else None
         self._loop: FrameLoop | None = None
         self._world: World | None = None
-        self._seed = self.config.seed
+        self._seed = resolved.seed
         self._closed = False
-
-    def _probe(self, fmu: str | Path | None):
-        """A foreign FMU stepped in this process is identified in a child process.
-
-        The experiments (:func:`~gaavoid_cosim.experiments.identify.plant_model`)
-        step the plant before the run; run in this process, a crash in them
-        would end it before the run's log starts.  None: the experiments step
-        the run's plant (isolated already, the project's own build, or a plant
-        object).
-        """
-        from gaavoid_cosim.experiments.limits import is_own_plant
-
-        if fmu is None or self.limits.isolates(fmu) or is_own_plant(fmu):
-            return None
-        from gaavoid_cosim.fmi.isolated import IsolatedPlant
-
-        limits, config = self.limits, self.config
-        return lambda: IsolatedPlant(
-            fmu,
-            kind=config.plant_kind,
-            rtol=config.rtol,
-            mapping=config.plant_map_path(),
-            step_timeout=limits.step_timeout,
-            start_timeout=limits.start_timeout,
-        )
 
     # ------------------------------------------------------------ lifecycle
     def __enter__(self) -> CoSimulation:
@@ -266,10 +214,6 @@ class CoSimulation:
         self._closed = True
         if self._loop is not None:
             self._loop.close()
-
-    def _frames_for(self, duration: float | None) -> tuple[float, int]:
-        """The time limit (s) and frame count of a run of ``duration`` (None: the timeout)."""
-        return run_frames(self.scenario, duration)
 
     def reset(
         self,
@@ -315,8 +259,11 @@ class CoSimulation:
             raise RuntimeError("this co-simulation is closed: make a new one")
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
             raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
-        limit, frames = self._frames_for(duration if duration is not None else self.config.duration)
-        self._seed = self.config.seed if seed is None else seed
+        if duration is None:
+            limit, frames = self.resolved.limit, self.resolved.frames
+        else:
+            limit, frames = run_frames(self.scenario, duration)
+        self._seed = self.resolved.seed if seed is None else seed
         h = self.scenario.run.frame_period
         if self._loop is not None:
             self._loop.close()

@@ -9,13 +9,22 @@ run at exit) closes them all.
 from __future__ import annotations
 
 import atexit
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
-from gaavoid_cosim.experiments.limits import RunLimits
+from gaavoid_cosim.experiments.limits import RunLimits, is_own_plant
 from gaavoid_cosim.fmi.isolated import IsolatedPlant
 from gaavoid_cosim.fmi.plant import Plant
 
-__all__ = ["close_plants", "default_plant_path", "interface_of", "open_plant", "open_run_plant"]
+__all__ = [
+    "close_plants",
+    "default_plant_path",
+    "identification_probe",
+    "interface_of",
+    "open_plant",
+    "open_run_plant",
+]
 
 
 def default_plant_path() -> Path:
@@ -146,8 +155,9 @@ def open_run_plant(
 ) -> Plant | IsolatedPlant:
     """The plant a run steps: in a child process or in this one, as ``limits`` say.
 
-    Kept per process like :func:`open_plant`: an isolated plant's child process
-    serves every run of this process (and is replaced after a fault).
+    Kept per process like :func:`open_plant` (one cache for both): an isolated
+    plant's child process serves every run of this process (and is replaced
+    after a fault).
 
     Parameters
     ----------
@@ -163,21 +173,65 @@ def open_run_plant(
         The FMI interface to step, in this process or in the child.
     """
     limits = limits if limits is not None else RunLimits()
-    if not limits.isolates(path):
-        return open_plant(path, rtol, mapping, kind=kind)
-    key = (*_plant_key(path, rtol, mapping, kind), limits.step_timeout, limits.start_timeout)
-    plant = _ISOLATED.get(key)
+    key = _plant_key(path, rtol, mapping, kind)
+    if limits.isolates(path):
+        key = (*key, limits.step_timeout, limits.start_timeout)
+        isolated = _ISOLATED.get(key)
+        if isolated is None:
+            isolated = _ISOLATED[key] = _isolated(path, rtol, mapping, limits, kind)
+        return isolated
+    plant = _PLANTS.get(key)
     if plant is None:
-        plant = IsolatedPlant(
-            path,
-            kind=kind,
-            rtol=rtol,
-            mapping=mapping,
-            step_timeout=limits.step_timeout,
-            start_timeout=limits.start_timeout,
-        )
-        _ISOLATED[key] = plant
+        plant = _PLANTS[key] = Plant(path, kind=kind, rtol=rtol, mapping=mapping)
     return plant
+
+
+def _isolated(
+    path: str | Path, rtol: float, mapping: str | Path | None, limits: RunLimits, kind: str
+) -> IsolatedPlant:
+    """A new instance of the plant in a child process, not kept."""
+    return IsolatedPlant(
+        path,
+        kind=kind,
+        rtol=rtol,
+        mapping=mapping,
+        step_timeout=limits.step_timeout,
+        start_timeout=limits.start_timeout,
+    )
+
+
+def identification_probe(
+    path: str | Path,
+    rtol: float = 1e-6,
+    mapping: str | Path | None = None,
+    limits: RunLimits | None = None,
+    *,
+    kind: str = "auto",
+) -> Callable[[], IsolatedPlant] | None:
+    """How the plant identification of a run opens its own instance of the plant.
+
+    The experiments (:func:`~gaavoid_cosim.experiments.identify.plant_model`)
+    step the plant before the run; stepped in this process, a crash of a
+    foreign FMU in them would end the process before the run's log starts, so
+    they step a new instance in a child process (made only when the plant is
+    not measured yet).
+
+    Parameters
+    ----------
+    path, rtol, mapping, limits, kind
+        As :func:`open_run_plant` opens the run's plant.
+
+    Returns
+    -------
+    callable or None
+        Opens the instance (a context manager); None when the experiments may
+        step the run's plant: it is isolated already, or it is the project's
+        own build.
+    """
+    limits = limits if limits is not None else RunLimits()
+    if limits.isolates(path) or is_own_plant(path):
+        return None
+    return partial(_isolated, path, rtol, mapping, limits, kind)
 
 
 def close_plants() -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from gaavoid_cosim.core.protocols import FrameController, Planner, PlantLike
-from gaavoid_cosim.experiments.config import RunConfig, resolve_scenario
+from gaavoid_cosim.experiments.config import ResolvedRun, RunConfig, resolve_scenario
 from gaavoid_cosim.experiments.cosim import CoSimulation
 from gaavoid_cosim.experiments.limits import RunLimits
 
@@ -33,7 +33,7 @@ __all__ = [
 
 
 def run(
-    config: RunConfig | None = None,
+    config: RunConfig | ResolvedRun | None = None,
     *,
     planner: Planner | None = None,
     controller: FrameController | None = None,
@@ -45,8 +45,9 @@ def run(
 
     Parameters
     ----------
-    config : RunConfig, optional
-        Scenario, seed, stack settings and plant; default ``RunConfig()``.
+    config : RunConfig or ResolvedRun, optional
+        Scenario, seed, stack settings and plant; default ``RunConfig()``.  It
+        is resolved once (:meth:`RunConfig.resolve`) before the plant is opened.
     planner : Planner, optional
         A planner instance replacing the one ``config.planner`` names (the
         reference filter, PID and steering stay the paper's).
@@ -69,6 +70,10 @@ def run(
         writes.  A crash or a hang of the plant, or the wall-clock limit, ends
         the run with ``result.error`` set and the log kept up to it.
     """
+    if config is None:
+        config = RunConfig()
+    if isinstance(config, RunConfig):
+        config = config.resolve()
     with CoSimulation(
         config, planner=planner, controller=controller, plant=plant, limits=limits
     ) as sim:
