@@ -381,7 +381,6 @@ class RunConfig:
             The reading does not fit the scenario, or sets plant options on a
             run that names its own mapping.
         """
-        from gaavoid_cosim.controllers.stack import StackConfig
         from gaavoid_cosim.experiments.readings import load_reading
 
         # A reading changes the scenario's perception and obstacles, never its run
@@ -396,24 +395,10 @@ class RunConfig:
                 "frames, or 50, the paper's longest M, if more)"
             )
         kind = plant_kind(self.interface)
-        paper = StackConfig.paper(
-            period=self.period,
-            weights=self.weights,
-            adaptive=self.pid != "fixed",
-            planner_mode=self.planner,
-            frame_rate=base.run.frame_rate,
-        )
         reading = load_reading(self.reading)
         resolved = reading.apply_scenario(base)
-        stack = reading.apply_stack(paper)
         plant_map = reading.plant_map(self.plant_map)
-        # This run's own GA size and speed law override the reading's.
-        if self.population is not None:
-            stack = replace(stack, planner=replace(stack.planner, population=self.population))
-        if self.generations is not None:
-            stack = replace(stack, planner=replace(stack.planner, generations=self.generations))
-        if self.pid == "projected":
-            stack = replace(stack, speed=replace(stack.speed, adaptation="projected"))
+        stack = self._stack(base.run.frame_rate, reading)
         if resolved.run != base.run:
             raise RuntimeError(
                 f"reading {reading.spec} changed the run table of scenario {base.name!r}; "
@@ -436,6 +421,10 @@ class RunConfig:
 
     def stack_config(self, frame_rate: float = 30.0):
         """The :class:`~gaavoid_cosim.controllers.stack.StackConfig` this run uses."""
+        return self._stack(frame_rate, self.resolved_reading())
+
+    def _stack(self, frame_rate: float, reading: Reading) -> StackConfig:
+        """The paper's stack at ``frame_rate`` (Hz), ``reading`` and this run's choices applied."""
         from gaavoid_cosim.controllers.stack import StackConfig
 
         stack = StackConfig.paper(
@@ -445,7 +434,8 @@ class RunConfig:
             planner_mode=self.planner,
             frame_rate=frame_rate,
         )
-        stack = self.resolved_reading().apply_stack(stack)
+        stack = reading.apply_stack(stack)
+        # This run's own GA size and speed law override the reading's.
         if self.population is not None:
             stack = replace(stack, planner=replace(stack.planner, population=self.population))
         if self.generations is not None:
