@@ -905,16 +905,7 @@ def _eq10(speed: SpeedConfig, pairs: Sequence[Any], rc: RobustReportConfig) -> d
 # ================================================================================ figures
 
 
-def _fmt(x: Any, digits: int = 3) -> str:
-    if x is None:
-        return "n/a"
-    x = float(x)
-    if math.isnan(x):
-        return "n/a"
-    if math.isinf(x):
-        return "inf" if x > 0 else "-inf"
-    return f"{x:.{digits}g}" if abs(x) >= 1e-3 or x == 0 else f"{x:.2e}"
-
+from gaavoid_cosim.reports.render import sig as _fmt  # noqa: E402
 
 _COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#17becf")
 
@@ -1277,9 +1268,10 @@ def _saturation_section(doc: ReportDocument, an: RobustAnalysis, speed: SpeedCon
         "What it proves, and what it does not. For a sector [k1, 1] with k1 > 0 the "
         "criterion proves absolute stability for every nonlinearity in that sector. The "
         "saturation lies in [k1, 1] only while the command stays below 1/k1 times the "
-        "torque headroom, so for the saturated loop the result is regional, and this report "
-        "computes no region of attraction (no invariant set that keeps the command there): "
-        "it is not a stability statement for large steps. The sector [0, 1] (k1 -> 0) "
+        "torque headroom, so for the saturated loop the result is regional, and this table "
+        "has no region of attraction (the certificates section computes one, an invariant "
+        "ellipsoid): alone it is not a stability statement for large steps. The sector "
+        "[0, 1] (k1 -> 0) "
         "contains psi = 0, the deepest saturation, which leaves the integrator open: every "
         "loop here has an integrator, so no loop passes for [0, 1] and no result below is "
         "global. Column 'Re L > -1': the curve avoids every disk D(-1/k1, -1), i.e. the "
