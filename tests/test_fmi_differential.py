@@ -279,5 +279,21 @@ def test_identification_steps_the_heading_of_a_differential_plant(skid_steer: Pa
     assert 0.5 < model.identity.w_max < 10.0
 
 
+@pytest.mark.slow
+def test_check_fmu_turns_a_differential_plant_by_its_sides(skid_steer: Path, tmp_path) -> None:
+    from gaavoid_cosim.fmi.check import check_fmu
+
+    report = check_fmu(skid_steer, isolate=False)
+    assert report.problems == ()
+    assert report.probe["course_change_deg"] > 1.0
+    # left and right swapped: the probe's left turn goes right, and it says what to change
+    swapped = SKID_MAP.read_text().replace('"TqLeft"', '"TMP"')
+    swapped = swapped.replace('"TqRight"', '"TqLeft"').replace('"TMP"', '"TqRight"')
+    path = tmp_path / "swapped.toml"
+    path.write_text(swapped)
+    (problem,) = check_fmu(skid_steer, path, isolate=False).problems
+    assert "it must turn counter-clockwise (swap the variables of the left and right" in problem
+
+
 def wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi

@@ -611,6 +611,26 @@ def probe_plant(
             )
         stage("step with a turn")
         before = end
+        declared = plant.mapping.kinematics
+        if declared is not None and declared.kind == "differential":
+            # no steering: the right side drives, the left does not (a left turn)
+            turning = [end]
+            turn = dict(inputs, tau_fl=0.0, tau_rl=0.0, tau_fr=2 * torque, tau_rr=2 * torque)
+            for _ in range(max(frames // 2, 1)):
+                turning.append(plant.step(h, turn))
+            change = _wrap(turning[-1]["course"] - before["course"])
+            facts["course_change_deg"] = math.degrees(change)
+            if not change > 0.05:
+                raise _ProbeFailed(
+                    f"{2 * torque:g} N.m per wheel on the right side and none on the left "
+                    f"changed the course by {change:.3g} rad; it must turn counter-clockwise "
+                    "(swap the variables of the left and right [[fan_in]] blocks, or negate "
+                    "the scales of psi and course)"
+                )
+            facts["turn_course_mismatch_deg"] = math.degrees(_course_mismatch(turning))
+            problems += _consistency(facts, declared)
+            stage("close")
+            return {"problems": problems, "warnings": warnings, "facts": facts}
         turn = dict(inputs, delta_cmd=straight + PROBE_TURN)
         turning = [end]
         for _ in range(max(frames // 2, 1)):

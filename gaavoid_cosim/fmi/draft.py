@@ -561,7 +561,13 @@ def draft_from_description(path: str | Path, md: Any) -> Draft:
         expr = _course_expression(draft.kinematics, found, lr_expr)
         if expr is not None:
             outputs.append(
-                Entry("course", f'{{ expr = "{expr}" }}', "no course output: from yaw and steering")
+                Entry(
+                    "course",
+                    f'{{ expr = "{expr}" }}',
+                    "no course output: the body moves along its heading"
+                    if draft.kinematics.kind == "differential"
+                    else "no course output: from yaw and steering",
+                )
             )
         else:
             outputs.append(
