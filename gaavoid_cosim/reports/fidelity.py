@@ -66,6 +66,7 @@ from gaavoid_cosim.experiments.sweep import (
     run_sweep,
 )
 from gaavoid_cosim.reports.document import ReportDocument
+from gaavoid_cosim.reports.fidelity_bound import add_ratio_bound_section
 from gaavoid_cosim.reports.paper import (
     PAPER_PID_CHANGE_ABSTRACT,
     PAPER_PID_CHANGE_TABLE5,
@@ -1251,6 +1252,7 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
     # -- what does not match
     doc.h(2, "What still does not match, and why")
     doc.items(_mismatch_notes(measured, targets, preset))
+    add_ratio_bound_section(doc)  # the proof where reproduction fails (Eq. 10 ratio)
 
     # -- rollout
     doc.h(2, "The rollout planner under the calibrated reading")
