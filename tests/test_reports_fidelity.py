@@ -92,7 +92,14 @@ def test_the_report_runs_end_to_end_on_a_tiny_budget(
     report = build_fidelity_report(config)
     html = report.html.read_text()
     md = report.markdown.read_text()
-    for text in ("The options", "Screen", "Calibration", "Held-out comparison", "rollout"):
+    for text in (
+        "The options",
+        "Screen",
+        "Calibration",
+        "Held-out comparison",
+        "rollout",
+        "Proof where",
+    ):
         assert text in md, text
     assert "data:image/png;base64," in html and "figures/" not in html
     assert {p.name for p in report.figures} == {
@@ -100,6 +107,7 @@ def test_the_report_runs_end_to_end_on_a_tiny_budget(
         "calibration.png",
         "cells.png",
         "alpha.png",
+        "ratio_bound.png",
     }
     assert report.preset == Reading((("drive_torque_max", 20.0),))
     # Sets 1 and 4 arrive within 20 s, so a second candidate (closest to the three claims) is
