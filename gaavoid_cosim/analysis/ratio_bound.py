@@ -27,7 +27,7 @@ With the PID's ``C(z) = (n_0 z^2 + n_1 z + n_2) / ((z - 1)(z - beta))``
 
 whose coefficients are affine in ``b``.  Jury's conditions for a monic cubic
 ``z^3 + A z^2 + B z + C`` (``chi(1) > 0``, ``chi(-1) < 0``, ``|C| < 1``,
-``1 - C^2 > |C A - B|``) are then seven polynomial inequalities of degree <= 2 in
+``1 - C^2 > |C A - B|``) are then six polynomial inequalities of degree <= 2 in
 ``b``.  :func:`stable_set` solves them in exact rational arithmetic on the binary64
 values of the inputs: roots of degree-1 conditions are exact, those of quadratics
 are enclosed by integer square roots, and the sign of every condition between
@@ -35,7 +35,8 @@ consecutive roots is evaluated exactly at one rational point, so each interval i
 reports is stable (or not) for all its points.  The same on ``chi_b(c z)`` decides
 where every pole lies inside ``|z| < c``; bisection on ``c``
 (:func:`certified_radius_floor`) gives a ``c`` with ``rho(b) >= c`` for every ``b``
-of the window, certified, and a witness ``b`` with ``rho(b) < c + 2^-30``.
+of the window, certified, and a witness ``b`` with ``rho(b) < ceiling``, the
+smallest radius tried at which one was found.
 
 What follows for the ratio (proved in ``docs/fidelity.md``)
 -----------------------------------------------------------
@@ -89,7 +90,7 @@ GAIN_BASES = {"total": 1.0, "per-wheel": float(N_WHEELS)}
 
 #: Bits of the integer square roots that enclose the quadratic conditions' roots.
 _SQRT_BITS = 96
-#: Bisection steps of :func:`certified_radius_floor` (the floor is within 2^-30 of its witness).
+#: Bisection steps of :func:`certified_radius_floor` (floor and ceiling 2^-30 apart at best).
 _RADIUS_STEPS = 30
 
 
@@ -328,6 +329,35 @@ class StableInterval:
         return float(self.hi_bracket[0])
 
 
+def _classify(
+    loop: RatioLoop, scale: Fraction
+) -> tuple[list[StableInterval], list[tuple[Fraction, Fraction]]]:
+    if scale <= 0:
+        raise ValueError(f"scale must be > 0, got {scale!r}")
+    conds = _jury(loop, scale)
+    brackets = sorted(br for p in conds for br in _roots(p) if br[1] > 0)
+    groups: list[list[Fraction]] = [[Fraction(0), Fraction(0)]]
+    mixed = [False]  # a group holding brackets of different roots: a sliver may hide inside
+    for lo, hi in brackets:
+        lo = max(lo, Fraction(0))
+        if lo <= groups[-1][1]:
+            mixed[-1] = mixed[-1] or (lo, hi) != tuple(groups[-1])
+            groups[-1][1] = max(groups[-1][1], hi)
+        else:
+            groups.append([lo, hi])
+            mixed.append(False)
+    out: list[StableInterval] = []
+    for i, g in enumerate(groups):
+        right = groups[i + 1][0] if i + 1 < len(groups) else None
+        probe = (g[1] + right) / 2 if right is not None else g[1] + 1
+        if all(_value(p, probe) > 0 for p in conds):
+            if right is None:
+                raise ArithmeticError("the stable set is unbounded in b; the loop model is wrong")
+            out.append(StableInterval((g[0], g[1]), (right, groups[i + 1][1])))
+    unresolved = [(g[0], g[1]) for g, m in zip(groups, mixed, strict=True) if m]
+    return out, unresolved
+
+
 def stable_set(loop: RatioLoop, scale: Fraction | float = 1) -> list[StableInterval]:
     """The ``b > 0`` at which every pole of ``chi_b`` lies in ``|z| < scale``, exactly.
 
@@ -341,30 +371,11 @@ def stable_set(loop: RatioLoop, scale: Fraction | float = 1) -> list[StableInter
     -------
     list of StableInterval
         Maximal intervals between consecutive roots of the conditions, in order.
-        Where root brackets of different conditions overlap, the points inside
-        the overlap are left out (never reported stable).
+        Where root brackets of different roots overlap, the points inside the
+        overlap are left out (never reported stable; :func:`certified_radius_floor`
+        counts such an overlap as possibly stable).
     """
-    c = Fraction(scale)
-    if c <= 0:
-        raise ValueError(f"scale must be > 0, got {scale!r}")
-    conds = _jury(loop, c)
-    brackets = sorted(br for p in conds for br in _roots(p) if br[1] > 0)
-    groups: list[list[Fraction]] = [[Fraction(0), Fraction(0)]]
-    for lo, hi in brackets:
-        lo = max(lo, Fraction(0))
-        if lo <= groups[-1][1]:
-            groups[-1][1] = max(groups[-1][1], hi)
-        else:
-            groups.append([lo, hi])
-    out: list[StableInterval] = []
-    for i, g in enumerate(groups):
-        right = groups[i + 1][0] if i + 1 < len(groups) else None
-        probe = (g[1] + right) / 2 if right is not None else g[1] + 1
-        if all(_value(p, probe) > 0 for p in conds):
-            if right is None:
-                raise ArithmeticError("the stable set is unbounded in b; the loop model is wrong")
-            out.append(StableInterval((g[0], g[1]), (right, groups[i + 1][1])))
-    return out
+    return _classify(loop, Fraction(scale))[0]
 
 
 def certified_radius_floor(
@@ -375,36 +386,42 @@ def certified_radius_floor(
     Returns
     -------
     floor : Fraction
-        ``rho(b) >= floor`` for every ``b`` of the window (no ``b`` of it has all
-        poles inside ``|z| < floor``, by :func:`stable_set`).
+        ``rho(b) >= floor`` for every ``b`` of the window: no ``b`` of it has all
+        poles inside ``|z| < floor`` (by the exact classification of
+        :func:`stable_set`, overlapping root brackets counted as possibly inside).
     ceiling : Fraction
-        ``floor + 2^-30``: some ``b`` of the window has every pole in ``|z| < ceiling``.
+        The smallest radius tried at which some ``b`` of the window was found,
+        exactly, with every pole inside ``|z| < ceiling``: ``floor + 2^-30`` unless
+        overlapping root brackets stopped the bisection short of a witness.
     witness : Fraction
-        That ``b`` (checked exactly), m/s per N.m.
+        That ``b``, m/s per N.m.
     """
     lo, hi = Fraction(0), Fraction(1)
-    witness: Fraction | None = None
+    found: tuple[Fraction, Fraction] | None = None  # (c, b)
     w_lo, w_hi = window.lo_bracket[0], window.hi_bracket[1]
 
-    def inside(c: Fraction) -> Fraction | None:
-        for s in stable_set(loop, c):
+    def inside(c: Fraction) -> tuple[bool, Fraction | None]:
+        stable, unresolved = _classify(loop, c)
+        for s in stable:
             a, b = max(s.lo_bracket[1], w_lo), min(s.hi_bracket[0], w_hi)
             if a < b:
-                return (a + b) / 2
-            if s.hi_bracket[1] > w_lo and s.lo_bracket[0] < w_hi:  # undecided: count as inside
-                return (s.lo_bracket[1] + s.hi_bracket[0]) / 2
-        return None
+                return True, (a + b) / 2
+        hit = any(s.hi_bracket[1] > w_lo and s.lo_bracket[0] < w_hi for s in stable)
+        hit = hit or any(g_hi > w_lo and g_lo < w_hi for g_lo, g_hi in unresolved)
+        return hit, None
 
     for _ in range(_RADIUS_STEPS):
         mid = (lo + hi) / 2
-        hit = inside(mid)
-        if hit is None:
+        hit, b = inside(mid)
+        if not hit:
             lo = mid
         else:
-            hi, witness = mid, hit
-    if witness is None:
-        raise ArithmeticError("no b of the window has all poles inside the unit circle")
-    return lo, hi, witness
+            hi = mid
+            if b is not None:
+                found = (mid, b)
+    if found is None:
+        raise ArithmeticError("no b of the window was found with all poles inside |z| < 1")
+    return lo, found[0], found[1]
 
 
 # ------------------------------------------------------------------- computed part
