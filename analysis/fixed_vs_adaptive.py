@@ -24,6 +24,7 @@ import argparse
 import sys
 import webbrowser
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 from gaavoid_cosim.reports.control import (
@@ -33,7 +34,7 @@ from gaavoid_cosim.reports.control import (
     command_line,
     write_control_report,
 )
-from gaavoid_cosim.reports.control_robust import RobustReportConfig
+from gaavoid_cosim.studies.control_robust import RobustReportConfig
 
 _DEFAULT = ControlReportConfig()
 
@@ -102,7 +103,7 @@ def main(
         robust=robust if robust is not None else RobustReportConfig(),
     )
     analysis = analyse_control(config, progress=progress)
-    analysis.command = command_line(config, out_dir)
+    analysis = replace(analysis, command=command_line(config, out_dir))
     paths = write_control_report(analysis, out_dir)
     if show_plot:
         webbrowser.open(paths["html"].resolve().as_uri())

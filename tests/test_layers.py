@@ -44,8 +44,8 @@ PACKAGE = Path(gaavoid_cosim.__file__).parent
 ROOT = PACKAGE.parent
 
 #: Cycles left to other work, as sets of modules; each is also an ignored import of the
-#: "acyclic" contract in pyproject.toml.  The control report's two modules import each other.
-KNOWN_CYCLES = [{"gaavoid_cosim.reports.control", "gaavoid_cosim.reports.control_robust"}]
+#: "acyclic" contract in pyproject.toml.  None is left: every cycle fails.
+KNOWN_CYCLES: list[set[str]] = []
 
 
 def _lint_imports() -> str:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import os
+from dataclasses import replace
 from pathlib import Path
 
 from gaavoid_cosim.cli.common import (
@@ -189,7 +190,7 @@ def cmd_report_control(args: argparse.Namespace) -> int:
         jobs=args.jobs,
     )
     an = analyse_control(config, progress=not args.no_progress)
-    an.command = command_line(config, args.out)
+    an = replace(an, command=command_line(config, args.out))
     paths = write_control_report(an, args.out)
     if an.verdict:
         print(an.verdict["summary"])
