@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -162,7 +163,9 @@ def add_report_control_command(
         help="worker processes of the co-simulations; 1 runs in this process; the numbers "
         "do not depend on it (default: the number of cores, os.cpu_count())",
     )
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument(
+        "--no-progress", action="store_true", help="no progress bars (the stage lines stay)"
+    )
     p.set_defaults(func=cmd_report_control)
     return p
 
@@ -189,9 +192,11 @@ def cmd_report_control(args: argparse.Namespace) -> int:
         sweep_seeds=tuple(sweep_seeds),
         jobs=args.jobs,
     )
-    an = analyse_control(config, progress=not args.no_progress)
+    # one stage line each on stderr, also with --no-progress (which hides the bars only)
+    started = time.perf_counter()
+    an = analyse_control(config, progress=not args.no_progress, stages=True, started=started)
     an = replace(an, command=command_line(config, args.out))
-    paths = write_control_report(an, args.out)
+    paths = write_control_report(an, args.out, stages=True, started=started)
     if an.verdict:
         print(an.verdict["summary"])
     print(f"report {paths['html']}")

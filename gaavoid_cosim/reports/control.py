@@ -18,6 +18,11 @@ from typing import Any
 import numpy as np
 
 from gaavoid_cosim.analysis import loops as linear
+from gaavoid_cosim.reports.control_baseline import (
+    baseline_claims,
+    baseline_verdict_lines,
+    write_baseline_section,
+)
 from gaavoid_cosim.reports.control_claims import claims_rows
 from gaavoid_cosim.reports.control_common import png
 from gaavoid_cosim.reports.control_robust import verdict_lines, write_sections
@@ -33,6 +38,7 @@ from gaavoid_cosim.studies.control import (
     analyse_control,
     gain_box_envelope,
     median_final_gains,
+    stage_printer,
     tracking_metrics,
 )
 
@@ -602,8 +608,17 @@ def _verdict_section(doc: ReportDocument, an: ControlAnalysis) -> None:
             "and the in-charge RMSE are lower on average and in most seeds. These robustness "
             "numbers are for the nominal plant; the plant box follows.",
             *(verdict_lines(an.robust) if an.robust is not None else []),
+            *baseline_verdict_lines(an.baseline),
         ]
     )
+
+
+#: Sections of the robustness half (saturation, box, projected law, Eq. 10-11), numbered from 8.
+_ROBUST_SECTIONS = 4
+
+
+def _baseline_number(an: ControlAnalysis) -> int:
+    return 8 + (_ROBUST_SECTIONS if an.robust is not None else 0)
 
 
 def _load_text(an: ControlAnalysis) -> str:
@@ -671,7 +686,10 @@ def _build_doc(an: ControlAnalysis) -> ReportDocument:
         "(observed on a grid, samples or seeds; nothing is bounded between them), "
         "approximation. No sentence below states more than its row."
     )
-    doc.table(["claim", "domain", "method", "section"], claims_rows(an))
+    doc.table(
+        ["claim", "domain", "method", "section"],
+        claims_rows(an) + baseline_claims(an.baseline, _baseline_number(an)),
+    )
     if an.robust is not None and an.robust.certificate.get("lyapunov") is None:
         doc.p(
             "cvxpy is not installed: the LMI certificate of section 10 and the LMI column of "
@@ -1088,7 +1106,9 @@ def _build_doc(an: ControlAnalysis) -> ReportDocument:
         )
         doc.figure("sweep", _fig_sweep(an), "Sweep over the adaptation-rate scale and M.")
 
-    caveat = write_sections(doc, an.robust, sp, 8) if an.robust is not None else 8
+    after = write_sections(doc, an.robust, sp, 8) if an.robust is not None else 8
+    assert after == _baseline_number(an)
+    caveat = write_baseline_section(doc, an.baseline, after)
     doc.h(2, f"{caveat}. Caveats")
     doc.items(
         [
@@ -1107,8 +1127,8 @@ def _build_doc(an: ControlAnalysis) -> ReportDocument:
             "pole and latency (the certificate holds at grid points only), one LMI that "
             "combines the gain set with the saturation sector (an invariant ellipsoid, a "
             "region of attraction), a certified upper bound of Ms over the box (Ms is "
-            "measured), and a comparison free of confounds (fixed-gain arms at the projected "
-            "start and at each law's final gains, a fixed PID tuned over the box).",
+            "measured). The fixed-gain arms compare laws on one scenario and one seed block; "
+            "another scenario may rank them otherwise.",
         ]
     )
     return doc
@@ -1123,7 +1143,13 @@ def _version(pkg: str) -> str:
         return "unknown"
 
 
-def write_control_report(an: ControlAnalysis, out_dir: str | Path = DEFAULT_OUT) -> dict[str, Path]:
+def write_control_report(
+    an: ControlAnalysis,
+    out_dir: str | Path = DEFAULT_OUT,
+    *,
+    stages: bool = False,
+    started: float | None = None,
+) -> dict[str, Path]:
     """Write ``report.html``, ``report.md``, ``figures/*.png`` and ``numbers.json``.
 
     Parameters
@@ -1132,6 +1158,11 @@ def write_control_report(an: ControlAnalysis, out_dir: str | Path = DEFAULT_OUT)
         From :func:`analyse_control`.
     out_dir : path
         Report directory (created).
+    stages : bool
+        Print a line per stage on stderr (building the document and its figures,
+        writing the files), with the wall time since ``started``.
+    started : float, optional
+        :func:`time.perf_counter` value the stage lines count from (default: now).
 
     Returns
     -------
@@ -1143,11 +1174,15 @@ def write_control_report(an: ControlAnalysis, out_dir: str | Path = DEFAULT_OUT)
     matplotlib.use("Agg", force=False)
     from gaavoid_cosim.experiments.outfolder import written
 
+    say = stage_printer(stages, started)
     out = Path(out_dir)
+    say("building the document and its figures")
     doc = _build_doc(an)
+    say("writing report.html, report.md, figures/ and numbers.json")
     doc.write(out, "Speed loop: fixed versus adaptive PID gains")
     with written(out / "numbers.json") as tmp:
         tmp.write_text(json.dumps(an.numbers(), indent=2) + "\n", encoding="utf-8")
+    say("report written")
     return {
         "html": out / "report.html",
         "markdown": out / "report.md",

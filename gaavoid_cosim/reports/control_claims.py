@@ -223,9 +223,9 @@ def claims_rows(an: Any) -> list[list[str]]:
         rows.append(
             [
                 "Three-way comparison: fixed, MIT rule, projected law",
-                f"{seed_text}; not a controlled comparison: the projection moves the start "
-                "gains, and no fixed-gain arm runs at the projected start or at each law's "
-                "final gains",
+                f"{seed_text}; not a controlled comparison on its own: the projection moves "
+                "the start gains (the fixed-gain arms of the comparison without confounds "
+                "separate start, finals and moving gains)",
                 "measurement",
                 "10",
             ]

@@ -37,6 +37,12 @@ import numpy as np
 
 from gaavoid_cosim.analysis import loops as linear
 from gaavoid_cosim.controllers.speed import SpeedConfig
+from gaavoid_cosim.studies.control_baseline import (
+    BaselineComparison,
+    arm_row,
+    compare_arms,
+    tune_robust_pid,
+)
 from gaavoid_cosim.studies.control_robust import (
     RobustAnalysis,
     RobustReportConfig,
@@ -45,6 +51,7 @@ from gaavoid_cosim.studies.control_robust import (
 from gaavoid_cosim.studies.control_tracking import (
     metrics_dict,
     replay_metrics,
+    start_tasks,
     tracking_metrics,
 )
 
@@ -58,6 +65,7 @@ __all__ = [
     "analyse_control",
     "gain_box_envelope",
     "median_final_gains",
+    "stage_printer",
     "tracking_metrics",
 ]
 
@@ -351,6 +359,7 @@ class ControlAnalysis:
     timings: dict[str, float]
     command: str = ""
     robust: RobustAnalysis | None = None
+    baseline: BaselineComparison | None = None
 
     def numbers(self) -> dict[str, Any]:
         """All reported numbers as plain JSON-ready values (non-finite floats as None)."""
@@ -418,6 +427,7 @@ class ControlAnalysis:
                 "sweep": [asdict(c) for c in self.sweep],
                 "verdict": self.verdict,
                 "robustness": self.robust.numbers() if self.robust is not None else None,
+                "baseline": self.baseline.numbers() if self.baseline is not None else None,
                 "timings": self.timings,
                 "command": self.command,
             }
@@ -491,10 +501,11 @@ def _pair(config: ControlReportConfig, seed: int) -> RunPair:
         }
     # both controllers on the same set points and brake flags (the fixed run's)
     h = fstack.speed.sample_time
-    replay = {}
-    for mode, stack in (("fixed", fstack), ("adaptive", astack)):
-        rep = linear.replay_log(fixed.log, stack.speed, stack.steering)
-        replay[mode] = replay_metrics(rep, h)
+    # the fixed controller on its own run's set points is the replay above: reused
+    replay = {
+        "fixed": replay_metrics(nl["fixed"], h),
+        "adaptive": replay_metrics(linear.replay_log(fixed.log, astack.speed, astack.steering), h),
+    }
     return RunPair(seed, fixed, adaptive, metrics, env, nl_err, replay, nl)
 
 
@@ -540,39 +551,120 @@ def _retune(config: ControlReportConfig, pairs: list[RunPair], ex: Any = None) -
     ]
 
 
-def _sweep(config: ControlReportConfig, progress: bool = False, ex: Any = None) -> list[SweepCell]:
-    from gaavoid_cosim.experiments.executor import Executor
+def _arm_run(
+    config: ControlReportConfig, seed: int, gains: tuple[float, float, float]
+) -> dict[str, float]:
+    """One seed with fixed gains at ``gains``: the compared metrics of the run."""
+    res, stack = _stack_run(config, seed, config.period, None, gains)
+    return arm_row(metrics_dict(res.metrics(), tracking_metrics(res.log, stack.speed)))
 
+
+def _baseline(
+    config: ControlReportConfig,
+    speed: SpeedConfig,
+    pairs: list[RunPair],
+    rob: RobustAnalysis,
+    ex: Any,
+) -> BaselineComparison:
+    """Fixed-gain arms on the comparison's seeds beside the two adaptive laws."""
+    from gaavoid_cosim.analysis import robust as rb
+    from gaavoid_cosim.controllers.adaptation import CERTIFIED_30HZ
+
+    box = config.robust.plant_box
+    tuning = tune_robust_pid(CERTIFIED_30HZ, box)
+    start = tuple(float(x) for x in CERTIFIED_30HZ.project((speed.kp, speed.ki, speed.kd)))
+    gains: dict[str, tuple[float, float, float]] = {
+        "Table 4": (speed.kp, speed.ki, speed.kd),
+        "projected start": (start[0], start[1], start[2]),
+        "MIT finals": median_final_gains(pairs),
+    }
+    if "projected, median final" in rob.gain_sets:
+        gains["projected finals"] = rob.gain_sets["projected, median final"]
+    gains["robust fixed PID"] = tuning.gains
+    new_arms = [name for name in gains if name not in ("Table 4", "MIT finals")]
+    tasks = [(config, p.seed, gains[name]) for name in new_arms for p in pairs]
+    rows = iter(list(ex.imap(_arm_run, tasks)))
+    arms: dict[str, dict[str, Any]] = {}
+    for name, g in gains.items():
+        if name == "Table 4":
+            per = [arm_row(p.metrics["fixed"]) for p in pairs]
+        elif name == "MIT finals":
+            per = [arm_row(p.retuned["metrics"]) for p in pairs]
+        else:
+            per = [next(rows) for _ in pairs]
+        arms[name] = {"gains": [float(x) for x in g], "kind": "fixed", "per_seed": per}
+    arms["MIT rule"] = {
+        "gains": None,
+        "kind": "adaptive",
+        "per_seed": [arm_row(p.metrics["adaptive"]) for p in pairs],
+    }
+    projected = rob.laws.get("per_seed", {}).get("projected", [])
+    laws = ["MIT rule"]
+    if len(projected) == len(pairs):
+        arms["projected law"] = {
+            "gains": None,
+            "kind": "adaptive",
+            "per_seed": [arm_row(r) for r in projected],
+        }
+        laws.append("projected law")
+    ms = {
+        name: float(rb.robust_margins(g, box, n_theta=config.robust.n_theta).ms_max)
+        for name, g in gains.items()
+    }
+    return compare_arms([p.seed for p in pairs], tuning, arms, laws, list(gains), ms)
+
+
+def _sweep_run(
+    config: ControlReportConfig, seed: int, period: int, scale: float | None
+) -> tuple[tuple[float, float, float, float], dict[str, float], dict[str, float], float]:
+    """One run of a sweep cell and its frozen-gain envelope (runs in a worker).
+
+    Returns the tracking row ``(mean |e|, RMSE, Eq. 10, in-charge RMSE)``, the
+    envelope's worst values over all frames and over the adapted frames, and its
+    final Ms.
+    """
+    res, stack = _stack_run(config, seed, period, scale)
+    m = res.metrics()
+    extra = tracking_metrics(res.log, stack.speed)
+    log = res.log
+    env = linear.frozen_gain_envelope(
+        log["t"],
+        log["kp"],
+        log["ki"],
+        log["kd"],
+        log["v"],
+        stack.speed,
+        speed_band=config.speed_band,
+        n_freq=max(200, config.n_freq // 4),
+    )
+    row = (m.mean_abs_error, m.rmse, m.control_error_paper, extra["charge_rmse"])
+    return row, env.worst(), env.worst(_adapted_or_all(env)), float(env.ms[-1])
+
+
+def _sweep_start(config: ControlReportConfig, ex: Any) -> Any:
+    """Start the sweep's runs on the workers; call the result for the cells."""
     tasks = [
         (config, seed, period, scale if scale > 0 else None)
         for period in config.sweep_periods
         for scale in config.rate_scales
         for seed in config.sweep_seeds
     ]
-    runs = (ex or Executor()).imap(_stack_run, tasks, progress="sweep" if progress else None)
+    pending = start_tasks(ex, _sweep_run, tasks)
+    return lambda: _sweep_cells(config, pending())
+
+
+def _sweep_cells(config: ControlReportConfig, results: list[Any]) -> list[SweepCell]:
+    runs = iter(results)
     cells = []
     for period in config.sweep_periods:
         for scale in config.rate_scales:
             rows, worst, adapted, final = [], [], [], []
             for _seed in config.sweep_seeds:
-                res, stack = next(runs)
-                m = res.metrics()
-                extra = tracking_metrics(res.log, stack.speed)
-                rows.append((m.mean_abs_error, m.rmse, m.control_error_paper, extra["charge_rmse"]))
-                log = res.log
-                env = linear.frozen_gain_envelope(
-                    log["t"],
-                    log["kp"],
-                    log["ki"],
-                    log["kd"],
-                    log["v"],
-                    stack.speed,
-                    speed_band=config.speed_band,
-                    n_freq=max(200, config.n_freq // 4),
-                )
-                worst.append(env.worst())
-                adapted.append(env.worst(_adapted_or_all(env)))
-                final.append(float(env.ms[-1]))
+                row, w_all, w_adapted, ms_final = next(runs)
+                rows.append(row)
+                worst.append(w_all)
+                adapted.append(w_adapted)
+                final.append(ms_final)
             arr = np.array(rows, dtype=float)
 
             def mean(col: int, arr: np.ndarray = arr) -> float:
@@ -865,8 +957,28 @@ def _verdict(
     return out
 
 
+def stage_printer(enabled: bool, started: float | None = None) -> Any:
+    """A ``say(text)`` that prints ``[control report  12.3 s] text`` on stderr.
+
+    The time is the wall time since ``started`` (a :func:`time.perf_counter`
+    value; default now): information only, no result depends on it.
+    """
+    origin = time.perf_counter() if started is None else started
+
+    def say(text: str) -> None:
+        if enabled:
+            elapsed = time.perf_counter() - origin
+            print(f"[control report {elapsed:6.1f} s] {text}", file=sys.stderr, flush=True)
+
+    return say
+
+
 def analyse_control(
-    config: ControlReportConfig | None = None, progress: bool = False
+    config: ControlReportConfig | None = None,
+    progress: bool = False,
+    *,
+    stages: bool | None = None,
+    started: float | None = None,
 ) -> ControlAnalysis:
     """Run the whole analysis (linear models, co-simulations, sweep).
 
@@ -875,7 +987,13 @@ def analyse_control(
     config : ControlReportConfig, optional
         Settings; the defaults take about a minute and a half.
     progress : bool
-        Print one line per stage to stderr.
+        Show progress bars on stderr (and, unless ``stages`` says otherwise, the
+        stage lines).
+    stages : bool, optional
+        Print one line per stage to stderr, with the wall time since ``started``;
+        default: as ``progress``.
+    started : float, optional
+        :func:`time.perf_counter` value the stage lines count from (default: now).
 
     Returns
     -------
@@ -889,14 +1007,7 @@ def analyse_control(
     config = config if config is not None else ControlReportConfig()
     timings: dict[str, float] = {}
 
-    started = time.perf_counter()
-
-    def say(text: str) -> None:
-        # one line per stage, with the time since the start (information only: no result
-        # depends on it)
-        if progress:
-            elapsed = time.perf_counter() - started
-            print(f"[control report {elapsed:6.1f} s] {text}", file=sys.stderr, flush=True)
+    say = stage_printer(progress if stages is None else stages, started)
 
     t0 = time.perf_counter()
     scenario = resolve_scenario(config.scenario)
@@ -970,6 +1081,10 @@ def analyse_control(
     step_errors["continuous"] = float(np.max(np.abs(np.interp(step.t, tc, yc) - step.response)))
     timings["step"] = time.perf_counter() - t1
 
+    # 4 starts first: the workers co-simulate while this process analyses the fixed gains
+    ex = Executor(config.jobs)
+    pending_pairs = start_tasks(ex, _pair, [(config, seed) for seed in config.seeds])
+
     # 3. fixed gains
     say("analysing the fixed gains")
     margins = {k: linear.loop_margins(loop, config.n_freq) for k, loop in loops.items()}
@@ -1001,33 +1116,39 @@ def analyse_control(
 
     # 4. co-simulations: fixed vs adaptive
     t2 = time.perf_counter()
-    ex = Executor(config.jobs)
     say(
         f"co-simulating seeds {config.seeds[0]}..{config.seeds[-1]} (fixed and adaptive; "
         f"{ex.describe()})"
     )
-    pairs = list(ex.imap(_pair, [(config, seed) for seed in config.seeds]))
+    pairs = pending_pairs()
     if pairs:
         say("co-simulating the retuned fixed gains")
         pairs = _retune(config, pairs, ex)
     timings["pairs"] = time.perf_counter() - t2
+    t3 = time.perf_counter()
+    say(
+        f"sweep started on the workers: {len(config.rate_scales)} rate scales x "
+        f"{len(config.sweep_periods)} periods x {len(config.sweep_seeds)} seeds"
+    )
+    sweep_cells = _sweep_start(config, ex)
     say("frozen-gain analysis over the MIT rule's gain box")
     box = gain_box_envelope(speed, config.nominal_speed, n_freq=max(200, config.n_freq // 2))
     frozen = _frozen(config, speed, pairs, box)
-    t3 = time.perf_counter()
-    say(
-        f"sweep: {len(config.rate_scales)} rate scales x {len(config.sweep_periods)} periods "
-        f"x {len(config.sweep_seeds)} seeds"
-    )
-    sweep = _sweep(config, progress, ex)
-    timings["sweep"] = time.perf_counter() - t3
     verdict = _verdict(config, pairs, margins["discrete"], box)
     t4 = time.perf_counter()
     try:
         robust = analyse_robustness(config, speed, plant, pairs, say, ex)
+        sweep = sweep_cells()
+        timings["sweep"] = time.perf_counter() - t3
+        timings["robustness"] = time.perf_counter() - t4
+        t5 = time.perf_counter()
+        baseline = None
+        if pairs:
+            say("fixed-gain arms: projected start, each law's finals, the robust fixed PID")
+            baseline = _baseline(config, speed, pairs, robust, ex)
+        timings["baseline"] = time.perf_counter() - t5
     finally:
         ex.close()
-    timings["robustness"] = time.perf_counter() - t4
     timings["total"] = time.perf_counter() - t0
     say(f"analysis done in {timings['total']:.1f} s")
     return ControlAnalysis(
@@ -1050,4 +1171,5 @@ def analyse_control(
         verdict=verdict,
         timings=timings,
         robust=robust,
+        baseline=baseline,
     )

@@ -48,6 +48,7 @@ from gaavoid_cosim.controllers.speed import SpeedConfig
 from gaavoid_cosim.studies.control_tracking import (
     metrics_dict,
     replay_metrics,
+    start_tasks,
     tracking_metrics,
 )
 
@@ -527,6 +528,59 @@ def _switching_check(gain_set: GainSet, box: robust.UncertaintyBox, seed: int = 
     }
 
 
+def _three_way_seed(
+    p: Any,
+    res: Any,
+    stack: Any,
+    speed_band: tuple[float, float],
+    n_freq: int,
+    box_pts: Sequence[robust.PlantPoint],
+    stride: int,
+) -> tuple[dict[str, Any], dict[str, float], Any, dict[str, tuple[np.ndarray, np.ndarray]]]:
+    """The heavy part of one seed of the three-way comparison (runs in a worker).
+
+    Returns the projected run's metrics, its nlsys replay error, its frozen-gain
+    envelope and, per law, the worst Ms over the box along the run.
+    """
+    from gaavoid_cosim.experiments.metrics import compute_metrics
+
+    h = stack.speed.sample_time
+    m = compute_metrics(res.log, res.scenario, res.goal_time)
+    pm = metrics_dict(m, tracking_metrics(res.log, stack.speed))
+    rep = linear.replay_log(p.fixed.log, stack.speed, stack.steering)
+    pm.update({f"replay_{k}": v for k, v in replay_metrics(rep, h).items()})
+    own = linear.replay_log(res.log, stack.speed, stack.steering)
+    nl_err = {
+        "v": float(np.max(np.abs(own.v - res.log["v"]))),
+        "kp": float(np.max(np.abs(own.kp - res.log["kp"]))),
+    }
+    env = linear.frozen_gain_envelope(
+        res.log["t"],
+        res.log["kp"],
+        res.log["ki"],
+        res.log["kd"],
+        res.log["v"],
+        stack.speed,
+        speed_band=speed_band,
+        n_freq=n_freq,
+    )
+    pm.update({"env_" + k: v for k, v in env.worst().items()})
+    cache: dict[tuple[float, float, float], float] = {}
+    box = {}
+    for law, log in (("fixed", p.fixed.log), ("mit", p.adaptive.log), ("projected", res.log)):
+        box[law] = _box_worst_series(
+            log["t"], log["kp"], log["ki"], log["kd"], box_pts, stride, cache
+        )
+    return pm, nl_err, env, box
+
+
+def _lyapunov_of(gain_set: GainSet, box: robust.UncertaintyBox, steps: int) -> Any:
+    """The common Lyapunov LMI of the certified box (runs in a worker)."""
+    return robust.common_lyapunov(
+        gain_set, box, rho=None if steps else 0.9999, steps=steps
+    ).summary()
+
+
 # ================================================================================ analysis
 
 
@@ -559,11 +613,34 @@ def analyse_robustness(
 
     from gaavoid_cosim.experiments.config import RunConfig
     from gaavoid_cosim.experiments.executor import Executor
-    from gaavoid_cosim.experiments.metrics import compute_metrics
 
     rc: RobustReportConfig = config.robust
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
+    # Independent of the runs: the workers compute the LMI and the other frame rates'
+    # gain sets while this process goes on with saturation and the box.
+    proj_tasks = [
+        (
+            RunConfig(
+                scenario=config.scenario,
+                seed=p.seed,
+                period=config.period,
+                weights=config.weights,
+                pid="projected",
+                plant=config.plant,
+                duration=config.duration,
+            ),
+        )
+        for p in pairs
+    ]
+    projected = start_tasks(ex, _projected_run, proj_tasks)
+    lmi = robust.lmi_available()
+    designs = start_tasks(ex, _design_row, [(r, rc, lmi) for r in rc.design_rates])
+    lyapunov = (
+        start_tasks(ex, _lyapunov_of, [(CERTIFIED_30HZ, rc.plant_box, rc.lyapunov_steps)])
+        if lmi
+        else None
+    )
 
     # ---- 1. saturation
     say("saturation: validity of the linear metrics, circle criterion, large steps")
@@ -614,21 +691,7 @@ def analyse_robustness(
     t1 = time.perf_counter()
     laws: dict[str, Any] = {"seeds": [p.seed for p in pairs]}
     say("co-simulating the seeds with the projected law")
-    tasks = [
-        (
-            RunConfig(
-                scenario=config.scenario,
-                seed=p.seed,
-                period=config.period,
-                weights=config.weights,
-                pid="projected",
-                plant=config.plant,
-                duration=config.duration,
-            ),
-        )
-        for p in pairs
-    ]
-    proj_runs = list((ex or Executor()).imap(_projected_run, tasks))
+    proj_runs = projected()
     if proj_runs:
         finals = np.array([[r.log[k][-1] for k in ("kp", "ki", "kd")] for r, _ in proj_runs])
         gain_sets["projected, median final"] = _triple(np.median(finals, axis=0))
@@ -661,64 +724,47 @@ def analyse_robustness(
         lyapunov=False,
         grid_worst=cert_grid,
     )
-    lmi = robust.lmi_available()
-    if lmi:
-        lyap = robust.common_lyapunov(
-            CERTIFIED_30HZ,
-            rc.plant_box,
-            rho=None if rc.lyapunov_steps else 0.9999,
-            steps=rc.lyapunov_steps,
-        )
-        cert["lyapunov"] = lyap.summary()
-        cert["certified"] = bool(cert["certified"] and lyap.feasible)
+    switching = _switching_check(CERTIFIED_30HZ, rc.plant_box)
+    if lyapunov is not None:
+        say("waiting for the LMI certificate")
+        (summary,) = lyapunov()
+        cert["lyapunov"] = summary
+        cert["certified"] = bool(cert["certified"] and summary["feasible"])
     else:
         say("cvxpy is not installed: skipping the LMI certificates (extra 'lmi')")
         cert["lyapunov"] = None
-    switching = _switching_check(CERTIFIED_30HZ, rc.plant_box)
     say(f"gain sets for {len(rc.design_rates)} other frame rates")
-    designed = list((ex or Executor()).imap(_design_row, [(r, rc, lmi) for r in rc.design_rates]))
+    designed = designs()
     timings["certify"] = time.perf_counter() - t3
 
     # ---- 3c. three-way comparison
     say("three-way comparison: tracking, margins over time, worst case over the box")
     t4 = time.perf_counter()
     if pairs:
-        h = speed.sample_time
         per: dict[str, list[dict[str, Any]]] = {"fixed": [], "mit": [], "projected": []}
         series = []
-        cache: dict[tuple[float, float, float], float] = {}
         nl_err = []
-        for p, (res, stack) in zip(pairs, proj_runs, strict=True):
-            m = compute_metrics(res.log, res.scenario, res.goal_time)
-            pm = metrics_dict(m, tracking_metrics(res.log, stack.speed))
-            rep = linear.replay_log(p.fixed.log, stack.speed, stack.steering)
-            pm.update({f"replay_{k}": v for k, v in replay_metrics(rep, h).items()})
-            own = linear.replay_log(res.log, stack.speed, stack.steering)
-            nl_err.append(
-                {
-                    "v": float(np.max(np.abs(own.v - res.log["v"]))),
-                    "kp": float(np.max(np.abs(own.kp - res.log["kp"]))),
-                }
+        tasks3 = [
+            (
+                p,
+                res,
+                stack,
+                config.speed_band,
+                max(200, config.n_freq // 4),
+                box_pts,
+                rc.envelope_stride,
             )
-            env = linear.frozen_gain_envelope(
-                res.log["t"],
-                res.log["kp"],
-                res.log["ki"],
-                res.log["kd"],
-                res.log["v"],
-                stack.speed,
-                speed_band=config.speed_band,
-                n_freq=max(200, config.n_freq // 4),
-            )
-            pm.update({"env_" + k: v for k, v in env.worst().items()})
+            for p, (res, stack) in zip(pairs, proj_runs, strict=True)
+        ]
+        seeds3 = (ex or Executor()).imap(_three_way_seed, tasks3)
+        for p, (res, _stack), (pm, err, env, box) in zip(pairs, proj_runs, seeds3, strict=True):
+            nl_err.append(err)
             for law, log, mdict, replay in (
                 ("fixed", p.fixed.log, p.metrics["fixed"], p.replay["fixed"]),
                 ("mit", p.adaptive.log, p.metrics["adaptive"], p.replay["adaptive"]),
                 ("projected", res.log, pm, None),
             ):
-                tb, wb = _box_worst_series(
-                    log["t"], log["kp"], log["ki"], log["kd"], box_pts, rc.envelope_stride, cache
-                )
+                tb, wb = box[law]
                 row = dict(mdict) if law != "projected" else pm
                 if replay is not None:
                     row = {**row, **{f"replay_{k}": v for k, v in replay.items()}}

@@ -1,4 +1,4 @@
-"""Tracking numbers of the control study's co-simulated runs and nonlinear replays.
+"""Tracking numbers of the control study's runs and replays, and its way of starting work early.
 
 Shared by :mod:`gaavoid_cosim.studies.control` (fixed versus the MIT rule) and
 :mod:`gaavoid_cosim.studies.control_robust` (the projected law), which import
@@ -8,6 +8,7 @@ from here and not from each other's private helpers.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -17,7 +18,7 @@ if TYPE_CHECKING:
     from gaavoid_cosim.controllers.speed import SpeedConfig
     from gaavoid_cosim.experiments.metrics import RunMetrics
 
-__all__ = ["metrics_dict", "replay_metrics", "tracking_metrics"]
+__all__ = ["metrics_dict", "replay_metrics", "start_tasks", "tracking_metrics"]
 
 
 def tracking_metrics(log: Any, speed: SpeedConfig) -> dict[str, float]:
@@ -71,3 +72,16 @@ def replay_metrics(run: NlsysRun, h: float) -> dict[str, float]:
         "rmse": float(np.sqrt(np.mean(e**2))),
         "mean_abs_error": float(np.mean(np.abs(e))),
     }
+
+
+def start_tasks(ex: Any, fn: Callable[..., Any], tasks: Sequence[tuple[Any, ...]]) -> Any:
+    """Start ``fn(*task)`` for every task now on ``ex``'s workers; call the result to collect.
+
+    The workers compute while this process goes on; a serial executor runs the
+    tasks when collected. Results are in task order and the same either way.
+    """
+    if ex is None or ex.serial:
+        return lambda: [fn(*t) for t in tasks]
+    ex.start()
+    futures = [ex.current.submit(fn, *t) for t in tasks]
+    return lambda: [f.result() for f in futures]
