@@ -270,7 +270,9 @@ def test_the_command_writes_the_report(tmp_path: Path, reference_fmu: Path, caps
     assert code == 0
     captured = capsys.readouterr()
     assert "report" in captured.out and (tmp_path / "report.html").exists()
-    assert "sweep: 100%" in captured.err and "2/2" in captured.err  # the progress bar
+    # a progress bar (three fixed-gain arms, one seed) and the stage lines
+    assert "fixed-gain arms: 100%" in captured.err and "3/3" in captured.err
+    assert "[control report" in captured.err and "] report written" in captured.err
 
 
 # ------------------------------------------------------------- saturation, box, three laws
@@ -370,6 +372,26 @@ def test_claims_table_leads_and_no_sentence_claims_more(report) -> None:
     ly = analysis.robust.certificate["lyapunov"]
     assert ly["time_constant"] == pytest.approx(-H / math.log(ly["rho"]), rel=1e-12)
     assert ly["transient_bound"] == pytest.approx(math.sqrt(ly["condition"]), rel=1e-12)
+
+
+def test_fixed_gain_arms_and_the_baseline_in_the_report(report) -> None:
+    from gaavoid_cosim.controllers.adaptation import CERTIFIED_30HZ
+
+    analysis, paths, numbers = report
+    b = numbers["baseline"]
+    assert b["seeds"] == [0]
+    assert b["arms"]["projected start"]["gains"] == pytest.approx([20.0, 0.8, 1.0])
+    # the MIT finals arm is the retuned run of the same seed
+    retuned = numbers["runs"][0]["retuned"]["metrics"]["charge_rmse"]
+    assert b["arms"]["MIT finals"]["per_seed"][0]["charge_rmse"] == pytest.approx(retuned)
+    assert CERTIFIED_30HZ.contains(b["tuning"]["gains"])
+    assert b["ms"]["Table 4"] == pytest.approx(
+        numbers["robustness"]["robust_margins"]["fixed (Table 4)"]["plant_box"]["ms_max"]
+    )
+    # one seed: no interval, so no verdict beyond "not resolved"
+    assert {v for d in b["verdict"].values() for v in d.values()} == {"not resolved"}
+    md = paths["markdown"].read_text()
+    assert "Comparisons without confounds" in md and "robust fixed PID" in md
 
 
 @pytest.mark.slow

@@ -192,11 +192,17 @@ def cmd_report_control(args: argparse.Namespace) -> int:
         sweep_seeds=tuple(sweep_seeds),
         jobs=args.jobs,
     )
-    # one stage line each on stderr, also with --no-progress (which hides the bars only)
+    from gaavoid_cosim.experiments.executor import Executor
+
+    # one stage line each on stderr, also with --no-progress (which hides the bars only);
+    # the workers of the analysis draw the figures too
     started = time.perf_counter()
-    an = analyse_control(config, progress=not args.no_progress, stages=True, started=started)
-    an = replace(an, command=command_line(config, args.out))
-    paths = write_control_report(an, args.out, stages=True, started=started)
+    with Executor(config.jobs) as ex:
+        an = analyse_control(
+            config, progress=not args.no_progress, stages=True, started=started, ex=ex
+        )
+        an = replace(an, command=command_line(config, args.out))
+        paths = write_control_report(an, args.out, stages=True, started=started, ex=ex)
     if an.verdict:
         print(an.verdict["summary"])
     print(f"report {paths['html']}")

@@ -24,8 +24,8 @@ from gaavoid_cosim.reports.control_baseline import (
     write_baseline_section,
 )
 from gaavoid_cosim.reports.control_claims import claims_rows
-from gaavoid_cosim.reports.control_common import png
-from gaavoid_cosim.reports.control_robust import verdict_lines, write_sections
+from gaavoid_cosim.reports.control_common import drawn, png, rendering_on
+from gaavoid_cosim.reports.control_robust import figure_tasks, verdict_lines, write_sections
 from gaavoid_cosim.reports.document import ReportDocument
 from gaavoid_cosim.studies.control import (
     PHASE_TOLERANCE,
@@ -762,7 +762,7 @@ def _build_doc(an: ControlAnalysis) -> ReportDocument:
     )
     doc.figure(
         "step",
-        _fig_step(an),
+        drawn(_fig_step, an),
         "Left: the co-simulated step against the three loop models. Right: step "
         "responses of the discrete loop with the fixed gains and with frozen adaptive "
         "gains (see section 6).",
@@ -888,13 +888,15 @@ def _build_doc(an: ControlAnalysis) -> ReportDocument:
     )
     doc.figure(
         "bode",
-        _fig_bode(an),
+        drawn(_fig_bode, an),
         "Bode plot of L: fixed gains (discrete and continuous) and "
         "frozen adaptive gains, with the gain margin (vertical bar at the phase crossover) "
         "and the phase margin (bar at the gain crossover).",
     )
-    doc.figure("nyquist", _fig_nyquist(an), "Nyquist plot of L with the circles |1 + L| = 1/Ms.")
-    doc.figure("gang_of_four", _fig_gang(an), "Gang of four: S, T, PS, CS.")
+    doc.figure(
+        "nyquist", drawn(_fig_nyquist, an), "Nyquist plot of L with the circles |1 + L| = 1/Ms."
+    )
+    doc.figure("gang_of_four", drawn(_fig_gang, an), "Gang of four: S, T, PS, CS.")
 
     # adaptive
     doc.h(2, "6. Adaptive gains")
@@ -905,10 +907,10 @@ def _build_doc(an: ControlAnalysis) -> ReportDocument:
             "the MIT rule. The gains used in each frame are logged; the frozen-gain envelope "
             "analyses the discrete loop with each frame's gains."
         )
-        doc.figure("gains", _fig_gains(an), "Adapted gains vs time (dashed: Table 4).")
+        doc.figure("gains", drawn(_fig_gains, an), "Adapted gains vs time (dashed: Table 4).")
         doc.figure(
             "envelope",
-            _fig_envelope(an),
+            drawn(_fig_envelope, an),
             "Ms, gain margin and spectral radius of the "
             "frozen-gain loop along each adaptive run (dashed: fixed gains).",
         )
@@ -1003,7 +1005,7 @@ def _build_doc(an: ControlAnalysis) -> ReportDocument:
         )
         doc.figure(
             "nlsys",
-            _fig_nlsys(an),
+            drawn(_fig_nlsys, an),
             "The nonlinear loop model with the adaptation law "
             "as states (control.nlsys), driven by the logged set points and steering-brake "
             "flags, against the co-simulation.",
@@ -1028,7 +1030,7 @@ def _build_doc(an: ControlAnalysis) -> ReportDocument:
                 rows.append([f"{p.seed} {mode}"] + [_f(float(m[k]), 4) for k, _ in keys])
         doc.table(["seed, gains"] + [label for _, label in keys], rows)
         doc.figure(
-            "tracking", _fig_tracking(an), "Tracking error per seed, adaptive against fixed."
+            "tracking", drawn(_fig_tracking, an), "Tracking error per seed, adaptive against fixed."
         )
         doc.p(
             "'retuned': the stack with fixed gains at the median final adapted gains "
@@ -1104,7 +1106,7 @@ def _build_doc(an: ControlAnalysis) -> ReportDocument:
                 for cell in an.sweep
             ],
         )
-        doc.figure("sweep", _fig_sweep(an), "Sweep over the adaptation-rate scale and M.")
+        doc.figure("sweep", drawn(_fig_sweep, an), "Sweep over the adaptation-rate scale and M.")
 
     after = write_sections(doc, an.robust, sp, 8) if an.robust is not None else 8
     assert after == _baseline_number(an)
@@ -1143,12 +1145,30 @@ def _version(pkg: str) -> str:
         return "unknown"
 
 
+def _figure_tasks(an: ControlAnalysis) -> list[tuple[Any, tuple[Any, ...]]]:
+    """Every figure of the report with its arguments, in the order the document draws them."""
+    tasks: list[tuple[Any, tuple[Any, ...]]] = [
+        (_fig_step, (an,)),
+        (_fig_bode, (an,)),
+        (_fig_nyquist, (an,)),
+        (_fig_gang, (an,)),
+    ]
+    if an.pairs:
+        tasks += [(f, (an,)) for f in (_fig_gains, _fig_envelope, _fig_nlsys, _fig_tracking)]
+    if an.sweep:
+        tasks.append((_fig_sweep, (an,)))
+    if an.robust is not None:
+        tasks += figure_tasks(an.robust, an.speed)
+    return tasks
+
+
 def write_control_report(
     an: ControlAnalysis,
     out_dir: str | Path = DEFAULT_OUT,
     *,
     stages: bool = False,
     started: float | None = None,
+    ex: Any = None,
 ) -> dict[str, Path]:
     """Write ``report.html``, ``report.md``, ``figures/*.png`` and ``numbers.json``.
 
@@ -1163,6 +1183,9 @@ def write_control_report(
         writing the files), with the wall time since ``started``.
     started : float, optional
         :func:`time.perf_counter` value the stage lines count from (default: now).
+    ex : Executor, optional
+        Its workers draw the figures while this process builds the text
+        (default: all in this process); the files are the same either way.
 
     Returns
     -------
@@ -1177,7 +1200,8 @@ def write_control_report(
     say = stage_printer(stages, started)
     out = Path(out_dir)
     say("building the document and its figures")
-    doc = _build_doc(an)
+    with rendering_on(ex, _figure_tasks(an)):
+        doc = _build_doc(an)
     say("writing report.html, report.md, figures/ and numbers.json")
     doc.write(out, "Speed loop: fixed versus adaptive PID gains")
     with written(out / "numbers.json") as tmp:

@@ -9,6 +9,7 @@ by :func:`gaavoid_cosim.studies.control_robust.analyse_robustness`):
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -16,7 +17,7 @@ import numpy as np
 from gaavoid_cosim.analysis import loops as linear
 from gaavoid_cosim.controllers.adaptation import CERTIFIED_30HZ, ProjectedGradientConfig
 from gaavoid_cosim.controllers.speed import SpeedConfig
-from gaavoid_cosim.reports.control_common import png
+from gaavoid_cosim.reports.control_common import drawn, png
 from gaavoid_cosim.reports.document import ReportDocument
 from gaavoid_cosim.studies.control_robust import (
     MS_TARGET,
@@ -29,6 +30,7 @@ __all__ = [
     "RobustAnalysis",
     "RobustReportConfig",
     "analyse_robustness",
+    "figure_tasks",
     "verdict_lines",
     "write_sections",
 ]
@@ -243,6 +245,22 @@ def _fig_eq10(an: RobustAnalysis) -> bytes:
 # ================================================================================ document
 
 
+def figure_tasks(
+    an: RobustAnalysis, speed: SpeedConfig
+) -> list[tuple[Callable[..., bytes], tuple[Any, ...]]]:
+    """The figures of this half with their arguments, in the order the sections draw them."""
+    tasks: list[tuple[Callable[..., bytes], tuple[Any, ...]]] = [
+        (_fig_large_steps, (an,)),
+        (_fig_circle, (an, speed)),
+        (_fig_robust, (an,)),
+    ]
+    if "comparison" in an.laws:
+        tasks.append((_fig_laws, (an,)))
+    if an.eq10:
+        tasks.append((_fig_eq10, (an,)))
+    return tasks
+
+
 def verdict_lines(an: RobustAnalysis) -> list[str]:
     """Bullets for the report's verdict: saturation, the box, the three laws (sections 8-11)."""
     out = []
@@ -398,7 +416,7 @@ def _saturation_section(doc: ReportDocument, an: RobustAnalysis, speed: SpeedCon
     )
     doc.figure(
         "saturation_steps",
-        _fig_large_steps(an),
+        drawn(_fig_large_steps, an),
         "Normalised step responses with the torque limits on: co-simulation (solid), "
         "nonlinear model (dotted), linear loop (dashed).",
     )
@@ -460,7 +478,7 @@ def _saturation_section(doc: ReportDocument, an: RobustAnalysis, speed: SpeedCon
     )
     doc.figure(
         "circle",
-        _fig_circle(an, speed),
+        drawn(_fig_circle, an, speed),
         "Nyquist curves against the circle criterion's line Re L = -1.",
     )
     fails = [c for c in an.circle if not c["every_k1_pass"]]
@@ -592,7 +610,7 @@ def _robust_section(doc: ReportDocument, an: RobustAnalysis, n: int) -> None:
     )
     doc.figure(
         "robust_box",
-        _fig_robust(an),
+        drawn(_fig_robust, an),
         "Worst Ms over the plant box against the frame rate and the latency, and over "
         "both boxes per gain set.",
     )
@@ -832,7 +850,7 @@ def _law_section(doc: ReportDocument, an: RobustAnalysis, speed: SpeedConfig, n:
     )
     doc.figure(
         "three_laws",
-        _fig_laws(an),
+        drawn(_fig_laws, an),
         "Kp and Kd along the runs, the frozen-gain Ms on the nominal plant, and the worst "
         "Ms over the plant box per frame.",
     )
@@ -878,7 +896,7 @@ def _eq10_section(doc: ReportDocument, an: RobustAnalysis, speed: SpeedConfig, n
     )
     doc.figure(
         "eq10_divergence",
-        _fig_eq10(an),
+        drawn(_fig_eq10, an),
         "Eq. 10-11 as printed in the nonlinear loop: gains, frozen-loop spectral radius, "
         "speed and torque.",
     )

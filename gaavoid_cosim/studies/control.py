@@ -534,13 +534,17 @@ def _retune_one(
     )
 
 
-def _retune(config: ControlReportConfig, pairs: list[RunPair], ex: Any = None) -> list[RunPair]:
+def _retune(
+    config: ControlReportConfig, pairs: list[RunPair], ex: Any = None, progress: bool = False
+) -> list[RunPair]:
     """Every seed once more with fixed gains at the median final adapted gains."""
     from gaavoid_cosim.experiments.executor import Executor
 
     gains = median_final_gains(pairs)
     tasks = [(config, p.seed, p.fixed.log, gains) for p in pairs]
-    results = (ex or Executor()).imap(_retune_one, tasks)
+    results = (ex or Executor()).imap(
+        _retune_one, tasks, progress="retuned gains" if progress else None
+    )
     return [
         replace(
             p,
@@ -565,6 +569,7 @@ def _baseline(
     pairs: list[RunPair],
     rob: RobustAnalysis,
     ex: Any,
+    progress: bool = False,
 ) -> BaselineComparison:
     """Fixed-gain arms on the comparison's seeds beside the two adaptive laws."""
     from gaavoid_cosim.analysis import robust as rb
@@ -583,7 +588,7 @@ def _baseline(
     gains["robust fixed PID"] = tuning.gains
     new_arms = [name for name in gains if name not in ("Table 4", "MIT finals")]
     tasks = [(config, p.seed, gains[name]) for name in new_arms for p in pairs]
-    rows = iter(list(ex.imap(_arm_run, tasks)))
+    rows = iter(list(ex.imap(_arm_run, tasks, progress="fixed-gain arms" if progress else None)))
     arms: dict[str, dict[str, Any]] = {}
     for name, g in gains.items():
         if name == "Table 4":
@@ -979,6 +984,7 @@ def analyse_control(
     *,
     stages: bool | None = None,
     started: float | None = None,
+    ex: Any = None,
 ) -> ControlAnalysis:
     """Run the whole analysis (linear models, co-simulations, sweep).
 
@@ -994,6 +1000,10 @@ def analyse_control(
         default: as ``progress``.
     started : float, optional
         :func:`time.perf_counter` value the stage lines count from (default: now).
+    ex : Executor, optional
+        Runs the co-simulations and the other parallel work; the caller closes it
+        (default: a new ``Executor(config.jobs)``, closed at the end). The numbers
+        do not depend on it.
 
     Returns
     -------
@@ -1082,7 +1092,8 @@ def analyse_control(
     timings["step"] = time.perf_counter() - t1
 
     # 4 starts first: the workers co-simulate while this process analyses the fixed gains
-    ex = Executor(config.jobs)
+    own = ex is None
+    ex = Executor(config.jobs) if own else ex
     pending_pairs = start_tasks(ex, _pair, [(config, seed) for seed in config.seeds])
 
     # 3. fixed gains
@@ -1123,7 +1134,7 @@ def analyse_control(
     pairs = pending_pairs()
     if pairs:
         say("co-simulating the retuned fixed gains")
-        pairs = _retune(config, pairs, ex)
+        pairs = _retune(config, pairs, ex, progress)
     timings["pairs"] = time.perf_counter() - t2
     t3 = time.perf_counter()
     say(
@@ -1145,10 +1156,11 @@ def analyse_control(
         baseline = None
         if pairs:
             say("fixed-gain arms: projected start, each law's finals, the robust fixed PID")
-            baseline = _baseline(config, speed, pairs, robust, ex)
+            baseline = _baseline(config, speed, pairs, robust, ex, progress)
         timings["baseline"] = time.perf_counter() - t5
     finally:
-        ex.close()
+        if own:
+            ex.close()
     timings["total"] = time.perf_counter() - t0
     say(f"analysis done in {timings['total']:.1f} s")
     return ControlAnalysis(

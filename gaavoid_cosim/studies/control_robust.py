@@ -617,8 +617,9 @@ def analyse_robustness(
     rc: RobustReportConfig = config.robust
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    # Independent of the runs: the workers compute the LMI and the other frame rates'
-    # gain sets while this process goes on with saturation and the box.
+    # The workers run the projected law's seeds, then compute the LMI and the other frame
+    # rates' gain sets (none depends on this process) while it goes on with saturation
+    # and the box.
     proj_tasks = [
         (
             RunConfig(
@@ -635,12 +636,12 @@ def analyse_robustness(
     ]
     projected = start_tasks(ex, _projected_run, proj_tasks)
     lmi = robust.lmi_available()
-    designs = start_tasks(ex, _design_row, [(r, rc, lmi) for r in rc.design_rates])
     lyapunov = (
         start_tasks(ex, _lyapunov_of, [(CERTIFIED_30HZ, rc.plant_box, rc.lyapunov_steps)])
         if lmi
         else None
     )
+    designs = start_tasks(ex, _design_row, [(r, rc, lmi) for r in rc.design_rates])
 
     # ---- 1. saturation
     say("saturation: validity of the linear metrics, circle criterion, large steps")
