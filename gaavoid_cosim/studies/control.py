@@ -1020,6 +1020,7 @@ def analyse_control(
     say = stage_printer(progress if stages is None else stages, started)
 
     t0 = time.perf_counter()
+    say("loading the scenario and the plant (Model Exchange)")
     scenario = resolve_scenario(config.scenario)
     rc = RunConfig(scenario=config.scenario, period=config.period, weights=config.weights)
     speed = replace(rc.stack_config(scenario.run.frame_rate).speed, adaptive=False)
