@@ -163,3 +163,22 @@ def test_the_baseline_renders_its_section_verdict_and_claims() -> None:
     assert all(r[3] == "12" for r in claims)
     assert write_baseline_section(ReportDocument(), None, 12) == 12
     assert baseline_verdict_lines(None) == [] and baseline_claims(None, 12) == []
+
+
+def test_the_verdict_says_when_fixed_gains_at_the_laws_finals_track_better() -> None:
+    tuning = tune_robust_pid(THETA, SMALL_BOX, grid=2)
+    rows = lambda rmse: [  # noqa: E731
+        {"charge_rmse": r, "travel_time": 10.0 + i, "contacts": 0.0} for i, r in enumerate(rmse)
+    ]
+    arms = {
+        "MIT finals": {
+            "gains": [39.6, 1.87, 1.76],
+            "kind": "fixed",
+            "per_seed": rows([0.20, 0.22, 0.21]),
+        },
+        "MIT rule": {"gains": None, "kind": "adaptive", "per_seed": rows([0.50, 0.52, 0.55])},
+    }
+    b = compare_arms((0, 1, 2), tuning, arms, ["MIT rule"], ["MIT finals"], {"MIT finals": 2.68})
+    (line,) = baseline_verdict_lines(b)
+    assert "MIT rule's own median finals (39.6, 1.87, 1.76)" in line and "higher" in line
+    assert "not their moving" in line

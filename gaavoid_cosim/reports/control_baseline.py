@@ -75,6 +75,24 @@ def baseline_verdict_lines(b: BaselineComparison | None) -> list[str]:
             + "; ".join(parts)
             + " (measured; law minus fixed, paired by seed)."
         )
+    for law, finals in (("MIT rule", "MIT finals"), ("projected law", "projected finals")):
+        key = f"{law} vs {finals}"
+        if key not in b.verdict:
+            continue
+        iv = b.intervals[key]["charge_rmse"]
+        word = {"lower": "lower", "higher": "higher", "not resolved": "not resolved"}[
+            b.verdict[key]["charge_rmse"]
+        ]
+        lines.append(
+            f"Moving gains against fixed gains at the {law}'s own median finals "
+            f"{_gains(b.arms[finals]['gains'])}: in-charge RMSE {word} with the law "
+            f"(difference {_interval(iv, 4)} m/s; measured)"
+            + (
+                ": what the law buys is the gains it finds, not their moving."
+                if word == "higher"
+                else "."
+            )
+        )
     return lines
 
 
