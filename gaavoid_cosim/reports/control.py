@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from gaavoid_cosim.analysis import loops as linear
+from gaavoid_cosim.reports import control_certificates
 from gaavoid_cosim.reports.control_baseline import (
     baseline_claims,
     baseline_verdict_lines,
@@ -65,16 +66,8 @@ DEFAULT_OUT = Path("analysis/reports/control")
 # ================================================================================= document
 
 
-def _f(x: float, digits: int = 3) -> str:
-    if x is None or (isinstance(x, float) and math.isnan(x)):
-        return "n/a"
-    if isinstance(x, float) and math.isinf(x):
-        return "inf" if x > 0 else "-inf"
-    return f"{x:.{digits}g}" if abs(x) >= 1e-3 or x == 0 else f"{x:.2e}"
-
-
-def _pct(x: float) -> str:
-    return "n/a" if not math.isfinite(x) else f"{100 * x:+.1f} %"
+from gaavoid_cosim.reports.render import pct as _pct  # noqa: E402
+from gaavoid_cosim.reports.render import sig as _f  # noqa: E402
 
 
 def _db(x: float) -> str:
@@ -613,8 +606,9 @@ def _verdict_section(doc: ReportDocument, an: ControlAnalysis) -> None:
     )
 
 
-#: Sections of the robustness half (saturation, box, projected law, Eq. 10-11), numbered from 8.
-_ROBUST_SECTIONS = 4
+#: Sections of the robustness half (saturation, box, projected law, Eq. 10-11, then the
+#: certificates), numbered from 8.
+_ROBUST_SECTIONS = 5
 
 
 def _baseline_number(an: ControlAnalysis) -> int:
@@ -1109,6 +1103,7 @@ def _build_doc(an: ControlAnalysis) -> ReportDocument:
         doc.figure("sweep", drawn(_fig_sweep, an), "Sweep over the adaptation-rate scale and M.")
 
     after = write_sections(doc, an.robust, sp, 8) if an.robust is not None else 8
+    after = control_certificates.write_sections(doc, an, after)
     assert after == _baseline_number(an)
     caveat = write_baseline_section(doc, an.baseline, after)
     doc.h(2, f"{caveat}. Caveats")
@@ -1125,12 +1120,11 @@ def _build_doc(an: ControlAnalysis) -> ReportDocument:
             "the steering brake; 'RMSE in charge' leaves those frames out.",
             "Fixed and adaptive runs of one seed see different references after their first "
             "difference (the planner reacts to the robot); the nlsys replay gives both the same.",
-            "Not covered by this report: a Lyapunov function valid over the continuum of loss "
-            "pole and latency (the certificate holds at grid points only), one LMI that "
-            "combines the gain set with the saturation sector (an invariant ellipsoid, a "
-            "region of attraction), a certified upper bound of Ms over the box (Ms is "
-            "measured). The fixed-gain arms compare laws on one scenario and one seed block; "
-            "another scenario may rank them otherwise.",
+            "Not covered by this report: a Lyapunov function for the projected law's gain "
+            "box Theta over the continuum with the saturation (the Theta certificate holds "
+            "at grid points, unsaturated; the certificates section covers fixed gains). The "
+            "fixed-gain arms compare laws on one scenario and one seed block; another "
+            "scenario may rank them otherwise.",
         ]
     )
     return doc

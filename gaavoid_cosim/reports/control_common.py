@@ -10,26 +10,17 @@ report's modules form no import cycle.  The numbers come from
 from __future__ import annotations
 
 import importlib
-import io
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from contextvars import ContextVar
 from typing import Any
 
+from gaavoid_cosim.reports.render import png
+
 __all__ = ["drawn", "png", "rendering_on"]
 
 #: Figures being rendered elsewhere, by ``module.function`` (see :func:`rendering_on`).
 _PENDING: ContextVar[dict[str, Any] | None] = ContextVar("control_report_figures", default=None)
-
-
-def png(fig: Any) -> bytes:
-    """A matplotlib figure as PNG bytes (110 dpi), the figure closed."""
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
-    return buf.getvalue()
 
 
 def _key(fn: Callable[..., bytes]) -> str:
