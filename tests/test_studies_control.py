@@ -182,3 +182,13 @@ def test_the_verdict_says_when_fixed_gains_at_the_laws_finals_track_better() -> 
     (line,) = baseline_verdict_lines(b)
     assert "MIT rule's own median finals (39.6, 1.87, 1.76)" in line and "higher" in line
     assert "not their moving" in line
+
+
+def test_the_report_takes_the_certificates_the_analysis_computed() -> None:
+    from types import SimpleNamespace
+
+    from gaavoid_cosim.reports import control_certificates as cc
+
+    done = object()
+    an = SimpleNamespace(robust=SimpleNamespace(certificates=done), speed=None)
+    assert cc.study_for(an) is done  # not computed again while the document is built

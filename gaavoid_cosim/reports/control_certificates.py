@@ -43,6 +43,8 @@ def study_for(an: Any, config: CertificateConfig | None = None) -> CertificateSt
     r = getattr(an, "robust", None)
     if r is None:
         return None
+    if config is None and getattr(r, "certificates", None) is not None:
+        return r.certificates  # computed with the analysis, with the default settings
     gain_sets = tuple(
         (str(name), (float(g[0]), float(g[1]), float(g[2]))) for name, g in r.gain_sets.items()
     )

@@ -173,6 +173,9 @@ class RobustAnalysis:
     eq10: dict[str, Any]
     timings: dict[str, float]
     load: dict[str, Any] = field(default_factory=dict)
+    #: The certificate study of :attr:`gain_sets` with its default settings
+    #: (:func:`gaavoid_cosim.studies.control_certificates.certificate_study`), or None.
+    certificates: Any = None
 
     def numbers(self) -> dict[str, Any]:
         """JSON-ready numbers (arrays dropped)."""
@@ -574,6 +577,17 @@ def _three_way_seed(
     return pm, nl_err, env, box
 
 
+def _certificate_study(
+    gain_sets: tuple[tuple[str, tuple[float, float, float]], ...],
+    box: robust.UncertaintyBox,
+    speed: SpeedConfig,
+) -> Any:
+    """The certificate study of the gain sets with its default settings (runs in a worker)."""
+    from gaavoid_cosim.studies.control_certificates import certificate_study
+
+    return certificate_study(gain_sets, box, (float(speed.u_min), float(speed.u_max)))
+
+
 def _lyapunov_of(gain_set: GainSet, box: robust.UncertaintyBox, steps: int) -> Any:
     """The common Lyapunov LMI of the certified box (runs in a worker)."""
     return robust.common_lyapunov(
@@ -704,6 +718,13 @@ def analyse_robustness(
     cert_grid = robust.gain_set_worst_ms(CERTIFIED_30HZ, rc.plant_box, 5)
     cert_at = cert_grid[1]
     gain_sets["Theta, worst grid gains"] = cert_at
+    # the certificates of every gain set (Ms bounds, invariant ellipsoids) on a worker while
+    # this process computes the margins; the report renders them
+    certificates = start_tasks(
+        ex,
+        _certificate_study,
+        [(tuple((n, _triple(g)) for n, g in gain_sets.items()), rc.plant_box, speed)],
+    )
     timings["projected_runs"] = time.perf_counter() - t1
 
     # ---- 2. robust margins
@@ -833,6 +854,10 @@ def analyse_robustness(
     t5 = time.perf_counter()
     eq10 = _eq10(speed, pairs, rc)
     timings["eq10"] = time.perf_counter() - t5
+    say("waiting for the certificates (Ms bounds, invariant ellipsoids)")
+    t6 = time.perf_counter()
+    (certified,) = certificates()
+    timings["certificates"] = time.perf_counter() - t6
     timings["total"] = time.perf_counter() - t0
     return RobustAnalysis(
         config=rc,
@@ -851,6 +876,7 @@ def analyse_robustness(
         eq10=eq10,
         timings=timings,
         load=load,
+        certificates=certified,
     )
 
 
