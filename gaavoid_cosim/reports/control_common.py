@@ -1,76 +1,70 @@
-"""Helpers shared by the two halves of the control report.
+"""Render helpers shared by the two halves of the control report.
 
 :mod:`gaavoid_cosim.reports.control` (linear loop, fixed vs adaptive) and
 :mod:`gaavoid_cosim.reports.control_robust` (saturation, robustness, the
-projected law) both import from here, and neither imports the other's
-private helpers: the report's modules form no import cycle.
+projected law) both import from here, and neither imports the other: the
+report's modules form no import cycle.  The numbers come from
+:mod:`gaavoid_cosim.studies.control` and :mod:`gaavoid_cosim.studies.control_robust`.
 """
 
 from __future__ import annotations
 
-import math
-from typing import TYPE_CHECKING, Any
-
-import numpy as np
+import importlib
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
+from typing import Any
 
 from gaavoid_cosim.reports.render import png
 
-if TYPE_CHECKING:
-    from gaavoid_cosim.analysis.loops import NlsysRun
-    from gaavoid_cosim.controllers.speed import SpeedConfig
-    from gaavoid_cosim.experiments.metrics import RunMetrics
+__all__ = ["drawn", "png", "rendering_on"]
 
-__all__ = ["metrics_dict", "png", "replay_metrics", "tracking_metrics"]
+#: Figures being rendered elsewhere, by ``module.function`` (see :func:`rendering_on`).
+_PENDING: ContextVar[dict[str, Any] | None] = ContextVar("control_report_figures", default=None)
 
 
-def tracking_metrics(log: Any, speed: SpeedConfig) -> dict[str, float]:
-    """Tracking numbers of one co-simulated run beyond its metrics.
+def _key(fn: Callable[..., bytes]) -> str:
+    return f"{fn.__module__}:{fn.__qualname__}"
 
-    Its metrics are :meth:`~gaavoid_cosim.experiments.result.RunResult.metrics`.
 
-    Parameters
-    ----------
-    log : RunLog
-        The run's log (``t``, ``speed_error``, ``steer_brake``, ``tau_drive``, ``tau_brake``).
-    speed : SpeedConfig
-        The run's speed controller (for the torque limits).
+def _render(key: str, args: tuple[Any, ...]) -> bytes:
+    """Draw one figure (runs in a worker process)."""
+    import matplotlib
 
-    Returns
-    -------
-    dict
-        ``ise`` (m^2/s, ``sum e^2 h``); ``charge_fraction`` (frames where the
-        PID is in charge: steering brake idle and torque inside the limits);
-        ``charge_rmse`` and ``charge_mean_abs`` (m/s) over those frames.
+    matplotlib.use("Agg", force=False)
+    module, name = key.split(":")
+    return getattr(importlib.import_module(module), name)(*args)
+
+
+def drawn(fn: Callable[..., bytes], *args: Any) -> bytes:
+    """``fn(*args)``, or its PNG from a worker when :func:`rendering_on` started it."""
+    pending = _PENDING.get()
+    future = pending.get(_key(fn)) if pending is not None else None
+    if future is not None:
+        try:
+            return future.result()
+        except Exception:  # noqa: BLE001 - drawn again here, where the error shows in full
+            pass
+    return fn(*args)
+
+
+@contextmanager
+def rendering_on(
+    ex: Any, figures: list[tuple[Callable[..., bytes], tuple[Any, ...]]]
+) -> Iterator[None]:
+    """Draw ``figures`` on the executor's workers while the document is built.
+
+    Inside the block, :func:`drawn` takes each figure's PNG from its worker; a
+    figure that failed there, or any figure with a serial (or no) executor, is
+    drawn in this process. The bytes are the same either way.
     """
-    t = np.asarray(log["t"], dtype=float)
-    e = np.asarray(log["speed_error"], dtype=float)
-    h = float(np.median(np.diff(t))) if t.size > 1 else speed.sample_time
-    u_drive = 4.0 * np.asarray(log["tau_drive"], dtype=float)
-    u_brake = 4.0 * np.asarray(log["tau_brake"], dtype=float)
-    steer = np.nan_to_num(np.asarray(log["steer_brake"], dtype=float)) > 0.5
-    sat = (u_drive >= speed.u_max * (1 - 1e-9)) | (u_brake >= -speed.u_min * (1 - 1e-9))
-    charge = ~steer & ~sat
-    ec = e[charge]
-    return {
-        "ise": float(np.sum(e[:-1] ** 2) * h),
-        "charge_fraction": float(np.mean(charge)) if e.size else math.nan,
-        "charge_rmse": float(np.sqrt(np.mean(ec**2))) if ec.size else math.nan,
-        "charge_mean_abs": float(np.mean(np.abs(ec))) if ec.size else math.nan,
-    }
-
-
-def metrics_dict(m: RunMetrics, extra: dict[str, float]) -> dict[str, float]:
-    """A run's metrics and ``extra`` in one dict, None as NaN."""
-    d = dict(m.to_dict())
-    d.update(extra)
-    return {k: (math.nan if v is None else v) for k, v in d.items()}
-
-
-def replay_metrics(run: NlsysRun, h: float) -> dict[str, float]:
-    """IAE (m), RMSE and mean ``|e|`` (m/s) of a replay of the nonlinear loop model."""
-    e = run.e
-    return {
-        "iae": float(np.sum(np.abs(e[:-1])) * h),
-        "rmse": float(np.sqrt(np.mean(e**2))),
-        "mean_abs_error": float(np.mean(np.abs(e))),
-    }
+    if ex is None or ex.serial:
+        yield
+        return
+    ex.start()
+    futures = {_key(fn): ex.current.submit(_render, _key(fn), args) for fn, args in figures}
+    token = _PENDING.set(futures)
+    try:
+        yield
+    finally:
+        _PENDING.reset(token)
