@@ -485,8 +485,9 @@ def _definitions(doc: ReportDocument, an: ControlAnalysis) -> None:
                 "nominal loop stable and L(e^{jwh}) outside the disk on [-1/k1, -1]; Re L > -1 "
                 "for all w: passes for every k1 > 0 (never for k1 = 0: integrator)",
                 "-",
-                "saturation as a sector nonlinearity, PID linear; regional (commands up to "
-                "1/k1 times the headroom), no region of attraction computed",
+                "saturation as a sector nonlinearity, PID linear; a frequency condition "
+                "only: no stability statement for the saturated loop without a region of "
+                "attraction (the invariant ellipsoids of the certificates section)",
             ],
             [
                 "describing-function limit cycle",
