@@ -62,7 +62,7 @@ def rate_car(tmp_path_factory: pytest.TempPathFactory) -> Path:
 # ``finalizePythonInterpreter`` of the FMU's .so, after its slave object was deleted by an
 # exit handler), which now and then corrupts the heap and aborts the process with
 # "corrupted double-linked list" after every test has passed (measured: 1 run in 3-6 of
-# tests/test_experiments_identify.py).  A user's run steps such plants in a child process
+# tests/experiments/test_identify.py).  A user's run steps such plants in a child process
 # (``--isolate auto``), where this cannot reach the caller.  The test process therefore
 # ends as pytest decided, after the Python exit handlers (which close the plants and
 # remove their unpacked files), without running the C libraries' destructors.

@@ -2,7 +2,7 @@
 
 Each :class:`Case` builds one bad (or tricky-but-valid) input -- a corrupt archive
 or XML, an FMU that breaks the contract, a plant that crashes, hangs, exits,
-returns NaN or lies about its units (the chaos plant of ``tests/hostile.py``), a
+returns NaN or lies about its units (the chaos plant of ``tests/support/hostile.py``), a
 broken mapping, a broken scenario, an absurd run value, a corrupted sweep
 results file, a bad command line -- and feeds it to the entry point a user would
 use: loading the plant, :func:`gaavoid_cosim.run`, ``load_scenario``, a sweep
@@ -46,8 +46,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import hostile
 import pytest
+from support import hostile
 
 from gaavoid_cosim.core.runlog import RunLog
 from gaavoid_cosim.experiments import runner, sweep

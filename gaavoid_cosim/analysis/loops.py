@@ -31,7 +31,7 @@ is **no additional** computation delay: ``L(z) = C(z) P(z)``.  A model with an
 extra ``z^-1`` (``extra_delay=1``) describes a loop that applies ``u_k`` one
 frame later; :func:`cosim_speed_step` (a co-simulation: it lives in
 :mod:`gaavoid_cosim.experiments.speed_step` and is importable from here) and
-``tests/test_analysis_loops.py`` show that the co-simulated step matches
+``tests/analysis/test_loops.py`` show that the co-simulated step matches
 ``extra_delay=0`` to about 1e-5 and misses ``extra_delay=1`` by more than half
 the step.
 

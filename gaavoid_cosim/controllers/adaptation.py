@@ -168,7 +168,7 @@ class GainSet:
 #: pushes the worst Ms past 2 (at ``K_d = 1``: 33.5); ``K_p`` below 16 with
 #: ``K_i`` up to 2 admits no common Lyapunov function (the low-``K_p``,
 #: high-``K_i`` corner); ``K_i`` below 0.4 makes the slow pole so slow that
-#: the LMI is not solved at the margin used.  ``tests/test_analysis_robust.py``
+#: the LMI is not solved at the margin used.  ``tests/analysis/test_robust.py``
 #: repeats the checks.
 CERTIFIED_30HZ = GainSet(
     kp=(16.0, 32.0),

@@ -32,7 +32,7 @@ Model
   FMU over 1 s (six commands from 2.9 m/s: straight, 90 and 180 degree turns,
   stop, emergency brake) the largest errors measured are 1.1 mm in position,
   4 mm/s in speed (the stop: the plant's ``tanh`` creep) and 0.1 mrad in
-  course; ``tests/test_controllers_rollout.py`` holds them to 5 mm, 0.01 m/s
+  course; ``tests/controllers/test_rollout.py`` holds them to 5 mm, 0.01 m/s
   and 2 mrad.
 * **Plant of another kinematic class** (:attr:`LoopModel.kinematics`).  For
   ``front_steer`` (a car, :mod:`gaavoid_cosim.core.kinematics`) the same

@@ -24,7 +24,7 @@ needed: the Table-4 derivative gain ``K_d = 8`` N.m.s/m exceeds ``r m_eff``
 30 Hz loop is unstable (largest closed-loop pole ~2.1).  With the default
 ``T_f = 0.1`` s (three frames) the Table-4 loop has poles
 {0.9987, 0.952, 0.130}, and it stays stable over the whole default gain box
-(checked by ``tests/test_controllers_speed.py``).  The state starts at rest
+(checked by ``tests/controllers/test_speed.py``).  The state starts at rest
 (``I = d = e_{-1} = 0``), so :func:`pid_discrete_coefficients` reproduces
 :meth:`SpeedController.step` exactly when the limits are off.
 

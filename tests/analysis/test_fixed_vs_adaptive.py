@@ -13,7 +13,7 @@ from gaavoid_cosim.analysis.robust import UncertaintyBox
 from gaavoid_cosim.controllers.speed import SpeedConfig
 from gaavoid_cosim.reports.control_robust import RobustReportConfig
 
-SCRIPT = Path(__file__).resolve().parents[1] / "analysis" / "fixed_vs_adaptive.py"
+SCRIPT = Path(__file__).resolve().parents[2] / "analysis" / "fixed_vs_adaptive.py"
 
 
 @pytest.fixture(scope="module")

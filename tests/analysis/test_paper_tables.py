@@ -10,7 +10,7 @@ import pytest
 
 from gaavoid_cosim.studies import paper_stats
 
-SCRIPT = Path(__file__).resolve().parents[1] / "analysis" / "paper_tables.py"
+SCRIPT = Path(__file__).resolve().parents[2] / "analysis" / "paper_tables.py"
 
 
 @pytest.fixture(scope="module")

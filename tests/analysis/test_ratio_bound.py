@@ -164,7 +164,7 @@ def test_bad_loop_settings_are_refused_by_name() -> None:
 def test_docs_state_the_certified_numbers_the_code_computes() -> None:
     from pathlib import Path
 
-    text = (Path(__file__).resolve().parents[1] / "docs" / "fidelity.md").read_text()
+    text = (Path(__file__).resolve().parents[2] / "docs" / "fidelity.md").read_text()
     for form in FORMS:
         loop = RatioLoop(pid_time=form)
         w = stable_set(loop)[0]

@@ -233,7 +233,7 @@ def test_a_block_of_fresh_seeds_and_the_interface_are_recorded(reference_fmu: Pa
 def test_an_interface_the_fmu_lacks_or_a_bad_one_is_refused_before_any_run(
     reference_fmu: Path, tmp_path: Path, monkeypatch
 ):
-    from fmu_variants import without_interface
+    from support.fmu_variants import without_interface
 
     from gaavoid_cosim.bench import planner as bench
     from gaavoid_cosim.fmi.plant import PlantLoadError
@@ -253,7 +253,7 @@ def test_an_interface_the_fmu_lacks_or_a_bad_one_is_refused_before_any_run(
 
 
 def test_on_cosimulation_the_run_cost_is_read_against_the_me_floor_too(reference_fmu: Path, capsys):
-    from fmu_variants import offers
+    from support.fmu_variants import offers
 
     if offers(reference_fmu) != {"ME", "CS"}:
         pytest.skip("this build of the reference plant has one interface")

@@ -354,7 +354,7 @@ def test_help_imports_no_heavy_module() -> None:
 
 
 def test_every_argparse_parser_lives_in_cli() -> None:
-    package = Path(__file__).resolve().parents[1] / "gaavoid_cosim"
+    package = Path(__file__).resolve().parents[2] / "gaavoid_cosim"
     outside = [
         str(path.relative_to(package))
         for path in package.rglob("*.py")
@@ -537,7 +537,7 @@ def test_a_bad_interface_or_first_seed_is_one_line(args: list[str], message: str
 def test_an_interface_the_fmu_lacks_is_one_line_naming_what_it_offers(
     reference_fmu: Path, tmp_path: Path, capsys
 ) -> None:
-    from fmu_variants import without_interface
+    from support.fmu_variants import without_interface
 
     me_only = without_interface(reference_fmu, "CS", tmp_path / "me_only.fmu")
     for command in (

@@ -282,15 +282,18 @@ def test_the_paper_modes_fast_path_decides_what_the_planner_decides(pid):
     assert "ga" in sources and len(sources) > 1, sources  # the fallback decided too
 
 
+GOLDEN_FRAME = Path(__file__).parents[1] / "support" / "golden" / "golden_frame.json"
+
+
 def _golden_runs() -> dict:
-    return json.loads((Path(__file__).parent / "golden_frame.json").read_text())["runs"]
+    return json.loads(GOLDEN_FRAME.read_text())["runs"]
 
 
 @pytest.mark.parametrize("case", sorted(_golden_runs()))
 def test_runs_compute_the_numbers_the_frame_loop_computed_before_it_was_made_lean(
     case: str, reference_fmu: Path
 ):
-    """Stored values come from the code before the lean-frame change (tests/golden_frame.json).
+    """Stored values come from the code before the lean-frame change (golden_frame.json).
 
     The plant steps Model Exchange (the reference) so that only the frame code
     is under test; the tolerance allows for a rebuilt FMU's last bits.

@@ -386,7 +386,7 @@ def test_the_interface_is_a_checked_setting() -> None:
 def test_the_interface_reaches_the_plant_and_the_metrics(
     reference_fmu: Path, tmp_path: Path, isolate: str
 ) -> None:
-    from fmu_variants import offers, without_interface
+    from support.fmu_variants import offers, without_interface
 
     from gaavoid_cosim.fmi.plant import PlantLoadError
 
@@ -403,7 +403,7 @@ def test_the_interface_reaches_the_plant_and_the_metrics(
 
 
 def test_auto_steps_cosimulation_when_the_fmu_has_it(reference_fmu: Path, tmp_path: Path) -> None:
-    from fmu_variants import offers
+    from support.fmu_variants import offers
 
     from gaavoid_cosim.experiments.runner import interface_of
 
@@ -413,7 +413,7 @@ def test_auto_steps_cosimulation_when_the_fmu_has_it(reference_fmu: Path, tmp_pa
 
 
 def test_both_interfaces_run_and_each_is_recorded(reference_fmu: Path, tmp_path: Path) -> None:
-    from fmu_variants import offers, without_interface
+    from support.fmu_variants import offers, without_interface
 
     from gaavoid_cosim.fmi.plant import PlantLoadError
 

@@ -341,7 +341,7 @@ def test_the_same_model_under_real_cpu_load(plants, tmp_path_factory, capsys) ->
     import os
     from pathlib import Path
 
-    script = Path(__file__).resolve().parents[1] / "analysis" / "identify_under_load.py"
+    script = Path(__file__).resolve().parents[2] / "analysis" / "identify_under_load.py"
     spec = importlib.util.spec_from_file_location("identify_under_load", script)
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)

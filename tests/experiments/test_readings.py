@@ -212,7 +212,7 @@ def test_scenario_options_change_perception_speeds_and_spawn() -> None:
 
 
 def test_obstacle_speeds_needs_the_paper_groups(tmp_path: Path) -> None:
-    text = (Path(__file__).parents[1] / "gaavoid_cosim/world/scenarios/paper.toml").read_text()
+    text = (Path(__file__).parents[2] / "gaavoid_cosim/world/scenarios/paper.toml").read_text()
     other = tmp_path / "other.toml"
     other.write_text(text.replace('name = "large"', 'name = "big"'))
     with pytest.raises(ReadingError, match="no obstacle groups named 'large' and 'small'"):

@@ -671,7 +671,7 @@ def test_sweep_records_seeds_and_interface_and_refuses_to_mix_them(tmp_path, ref
 
 
 def test_an_interface_the_plant_lacks_is_refused_before_any_run(tmp_path, reference_fmu):
-    from fmu_variants import without_interface
+    from support.fmu_variants import without_interface
 
     me_only = without_interface(reference_fmu, "CS", tmp_path / "me_only.fmu")
     spec = mini_spec(periods=(5,), seeds=(0,)).replaced(interface="cs")

@@ -1,6 +1,6 @@
 """``gaavoid check-fmu``: the report, the table, the probe, the command line.
 
-The broken plants are in ``tests/test_fmi_bad_fmus.py``; here the good ones pass and the
+The broken plants are in ``tests/fmi/test_bad_fmus.py``; here the good ones pass and the
 pieces of the check are exercised one by one.
 """
 

@@ -12,8 +12,8 @@ import textwrap
 import time
 from pathlib import Path
 
-import hostile
 import pytest
+from support import hostile
 
 from gaavoid_cosim.bench.stepping import input_profile
 from gaavoid_cosim.core import contract

@@ -20,7 +20,7 @@ from gaavoid_cosim.reports.plants import (
     run_plants_report,
 )
 
-SCRIPT = Path(__file__).resolve().parents[1] / "analysis" / "compare_plants.py"
+SCRIPT = Path(__file__).resolve().parents[2] / "analysis" / "compare_plants.py"
 
 
 @pytest.fixture(scope="session")

@@ -8,8 +8,8 @@ task in this process when it is submitted, so a sweep takes the path of a pool (
 window of tasks in flight, futures, ``wait``) without starting a process.
 
 What these fakes replace stays covered on the real FMU elsewhere: the rows of a real run
-in ``test_experiments_sweep.py`` (``finished``, the failed-run and serial/pool/Dask
-tests), the process pool in ``test_experiments_executor.py``.
+in ``tests/experiments/test_sweep.py`` (``finished``, the failed-run and serial/pool/Dask
+tests), the process pool in ``tests/experiments/test_executor.py``.
 """
 
 from __future__ import annotations
@@ -87,8 +87,8 @@ def fake_figures(monkeypatch: Any) -> list[Path]:
     where the pictures are not the subject: matplotlib's drawing is most of the cost of
     a short ``gaavoid run``.  The files keep their names and their temporary-then-rename
     writing (:func:`gaavoid_cosim.experiments.result.save_runs` is unchanged).  The real
-    figures are drawn in ``test_experiments_figures.py`` and by ``gaavoid run`` in
-    ``test_cli.py::test_run_writes_every_output``.
+    figures are drawn in ``tests/experiments/test_figures.py`` and by ``gaavoid run`` in
+    ``tests/cli/test_cli.py::test_run_writes_every_output``.
 
     Returns
     -------

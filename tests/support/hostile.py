@@ -1,6 +1,6 @@
 """Hostile plants for the fault tests: FMUs that crash, hang, exit, return NaN or lie.
 
-Not a test module (no ``test_`` prefix): ``tests/test_fmi_isolated.py`` and
+Not a test module (no ``test_`` prefix): ``tests/fmi/test_isolated.py`` and
 ``tests/test_fault_injection.py`` import it.
 
 The *chaos plant* is one Python FMU (FMI 2.0 Co-Simulation, built with
