@@ -129,7 +129,7 @@ def test_fmpy_validates_every_plant(fmus: dict[str, Path], name: str) -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(PLANTS))
 def test_fmutool_checks_every_plant(fmus: dict[str, Path], name: str) -> None:
-    from test_plant_models_export import _fmutool
+    from support.tools import fmutool as _fmutool
 
     proc = subprocess.run(
         [_fmutool(), "-input", str(fmus[name]), "-check"],

@@ -12,7 +12,6 @@ import dataclasses
 import math
 import os
 import re
-import shutil
 import subprocess
 import sys
 import textwrap
@@ -125,11 +124,7 @@ def test_fmpy_validate_fmu_reports_no_problem(fmu: Path) -> None:
     assert validate_fmu(str(fmu)) == []
 
 
-def _fmutool() -> str:
-    found = shutil.which("fmutool") or str(Path(sys.executable).with_name("fmutool"))
-    if not Path(found).exists():
-        pytest.fail("fmutool (fmu-manipulation-toolbox) is not installed")
-    return found
+from support.tools import fmutool as _fmutool  # noqa: E402
 
 
 @pytest.mark.slow
