@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from gaavoid_cosim.controllers.reference import (
+    PROFILES,
     ReferenceConfig,
     ReferenceFilter,
     reference_weights,
@@ -94,3 +95,36 @@ def test_history_is_a_copy_of_the_window() -> None:
     np.testing.assert_array_equal(hist, [[0.0, 2.0], [1.0, 0.0], [0.0, 0.0]])
     hist[0] = 99.0
     assert filt.history[0, 0] == 0.0
+
+
+# ----------------------------------------------------------------------------- profiles
+
+
+@pytest.mark.parametrize("m", [1, 2, 5, 10, 50])
+def test_profiles_sum_to_one_and_never_weigh_an_older_sample_more(m):
+    for profile in PROFILES:
+        w = reference_weights(m, profile)
+        assert w.shape == (m,) and np.isclose(w.sum(), 1.0)
+        assert np.all(np.diff(w) <= 1e-15), profile
+    np.testing.assert_array_equal(reference_weights(m), reference_weights(m, "linear"))
+    np.testing.assert_allclose(reference_weights(m, "uniform"), np.full(m, 1.0 / m))
+
+
+def test_exponential_profile_is_the_ema_of_span_m_cut_at_m_samples():
+    m = 10
+    q = 1.0 - 2.0 / (m + 1)
+    w = reference_weights(m, "exponential")
+    np.testing.assert_allclose(w[1:] / w[:-1], q)
+    np.testing.assert_allclose(w[0], (1 - q) / (1 - q**m))
+    assert reference_weights(1, "exponential").tolist() == [1.0]
+
+
+def test_the_filter_follows_its_profile_and_unknown_profiles_are_refused():
+    f = ReferenceFilter(ReferenceConfig(period=3, profile="uniform"))
+    for v in ([3.0, 0.0], [0.0, 3.0], [0.0, 0.0]):
+        out = f.step(0.0, np.array(v))
+    np.testing.assert_allclose(out, [1.0, 1.0])
+    with pytest.raises(ValueError, match="profile must be one of linear, uniform, exponential"):
+        ReferenceConfig(profile="triangular")
+    with pytest.raises(ValueError, match="profile must be one of"):
+        reference_weights(3, "gauss")

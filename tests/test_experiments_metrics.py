@@ -10,10 +10,12 @@ import pytest
 
 from gaavoid_cosim.core.runlog import COLUMNS, RunLog
 from gaavoid_cosim.experiments.metrics import (
+    ControlErrorForm,
     RunMetrics,
     clearances,
     compute_metrics,
     contact_onsets,
+    control_error,
     first_goal_time,
     paper_control_error,
 )
@@ -375,3 +377,90 @@ def test_outcome_names_how_the_run_ended(empty_paper):
     assert compute_metrics(log, empty_paper, 1.0).outcome == "goal"
     assert compute_metrics(log, empty_paper, None).outcome == "timeout"
     assert compute_metrics(log, empty_paper, None, error="plant fault").outcome == "fault"
+
+
+# ----------------------------------------------------------------------------- Eq. 10 forms
+
+
+def _form_log() -> RunLog:
+    """Five frames: filtered reference 1 m/s, the planner's raw output 2 m/s, brake at frame 2."""
+    v = np.array([0.5, 0.7, 0.8, 0.95, 0.98])
+    v_ref = np.ones(5)
+    return make_log(
+        5,
+        v=v,
+        v_ref=v_ref,
+        speed_error=v_ref - v,
+        v_plan_x=np.full(5, 1.2),
+        v_plan_y=np.full(5, 1.6),  # |v_plan| = 2 m/s
+        steer_brake=[0, 0, 1, 0, 0],
+    )
+
+
+def test_the_default_form_is_todays_ratio_bit_for_bit():
+    log = _form_log()
+    today = paper_control_error(log["v_ref"], log["v"], log["speed_error"])
+    assert control_error(log) == today
+    assert control_error(log, ControlErrorForm()) == today
+    assert ControlErrorForm().is_default and not ControlErrorForm("vmax").is_default
+
+
+def test_each_form_of_eq10_by_hand():
+    log = _form_log()
+    e = np.array([0.5, 0.3, 0.2, 0.05, 0.02])  # 1 - v
+    left = 1.0 - log["v"][1:]  # error of frame t-1 left at frame t: 0.3, 0.2, 0.05, 0.02
+    used = np.abs(e[:-1]) >= 0.05  # the frame with e = 0.02 is never a previous error here
+    ratios = left[used] / e[:-1][used]
+    got = {f: control_error(log, ControlErrorForm(f)) for f in ("ratio-abs", "ratio-signed")}
+    assert got["ratio-abs"] == (pytest.approx(np.mean(np.abs(ratios))), 4)
+    assert got["ratio-signed"] == (pytest.approx(np.mean(ratios)), 4)
+    pooled = control_error(log, ControlErrorForm("ratio-pooled"))
+    assert pooled == (pytest.approx(np.sum(np.abs(left)) / np.sum(e[:-1])), 4)
+    assert control_error(log, ControlErrorForm("reference")) == (pytest.approx(np.mean(e)), 5)
+    assert control_error(log, ControlErrorForm("vmax")) == (pytest.approx(np.mean(e) / 3.5), 5)
+    assert control_error(log, ControlErrorForm("vmax", v_max=2.0))[0] == pytest.approx(
+        np.mean(e) / 2.0
+    )
+
+
+def test_raw_reference_and_brake_exclusion():
+    log = _form_log()
+    v = log["v"]
+    raw = 2.0 - v  # the planner asked for 2 m/s throughout
+    ratio, n = control_error(log, ControlErrorForm("ratio-abs", reference="raw"))
+    assert n == 4 and ratio == pytest.approx(np.mean((2.0 - v[1:]) / raw[:-1]))
+    level, _ = control_error(log, ControlErrorForm("reference", reference="raw"))
+    assert level == pytest.approx(np.mean(raw / 2.0))
+    # The brake fired at frame 2: the pair (2, 3) goes, and frame 3's level with it.
+    e = 1.0 - v
+    ratio, n = control_error(log, ControlErrorForm("ratio-abs", brake="exclude"))
+    kept = [0, 1, 3]
+    assert n == 3
+    assert ratio == pytest.approx(np.mean([(1.0 - v[t + 1]) / e[t] for t in kept]))
+    level, n = control_error(log, ControlErrorForm("reference", brake="exclude"))
+    assert n == 4 and level == pytest.approx(np.mean(e[[0, 1, 2, 4]]))
+
+
+def test_reference_form_guards_a_standing_reference_and_bad_forms_are_refused():
+    log = make_log(3, v=[0.0, 0.1, 0.0], v_ref=[0.0, 0.01, 1.0], speed_error=[0.0, -0.09, 1.0])
+    assert control_error(log, ControlErrorForm("reference")) == (1.0, 1)
+    with pytest.raises(ValueError, match="form must be one of ratio-abs"):
+        ControlErrorForm("ratio")
+    with pytest.raises(ValueError, match="e_min must be a finite speed"):
+        ControlErrorForm(e_min=0.0)
+    with pytest.raises(ValueError, match="no column 'steer_brake'"):
+        bare = make_log(3)
+        del bare.columns["steer_brake"]
+        control_error(bare, ControlErrorForm(brake="exclude"))
+
+
+def test_compute_metrics_takes_the_form(empty_paper):
+    log = _form_log()
+    today = compute_metrics(log, empty_paper, None)
+    vmax = compute_metrics(log, empty_paper, None, control_error_form=ControlErrorForm("vmax"))
+    assert today.control_error_paper == control_error(log)[0]
+    assert vmax.control_error_paper == control_error(log, ControlErrorForm("vmax"))[0]
+    assert vmax.control_error_frames == 5
+    assert {k: v for k, v in today.to_dict().items() if not k.startswith("control_error")} == {
+        k: v for k, v in vmax.to_dict().items() if not k.startswith("control_error")
+    }

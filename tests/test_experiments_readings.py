@@ -340,3 +340,43 @@ def test_cli_sweep_reading_replaces_the_grids(tmp_path: Path, reference_fmu: Pat
     assert code == 0
     rows = read_results(out).rows
     assert [r["reading"] for r in rows] == ["today,brake_gain=2"] * 2
+
+
+# ----------------------------------------------------------------------------- part 2-3 options
+
+
+def test_metric_options_choose_the_form_of_eq10_and_leave_the_run_alone() -> None:
+    from gaavoid_cosim.experiments.metrics import ControlErrorForm
+    from gaavoid_cosim.experiments.readings import METRIC_OPTIONS
+
+    assert METRIC_OPTIONS == ("control_error", "control_error_reference", "control_error_brake")
+    assert Reading().control_error_form() == ControlErrorForm()
+    r = load_reading("paper-calibrated,control_error=reference,control_error_brake=exclude")
+    assert r.control_error_form() == ControlErrorForm("reference", brake="exclude")
+    assert r.run_options() == load_reading("paper-calibrated")
+    assert r.metric_options().spec == "control_error=reference,control_error_brake=exclude"
+    stack = RunConfig(period=10).stack_config()
+    assert (
+        load_reading("control_error=vmax,control_error_reference=raw").apply_stack(stack) == stack
+    )
+    with pytest.raises(ReadingError, match="is not one of ratio-abs, ratio-signed"):
+        load_reading("control_error=ratio")
+
+
+def test_the_wheel_radius_is_continuous_within_its_physical_range() -> None:
+    assert load_reading("wheel_radius=0.08")["wheel_radius"] == 0.08
+    assert load_reading("wheel_radius=0.03").plant_parameters() == {"r_w": 0.03}
+    with pytest.raises(
+        ReadingError, match=r"must be <= 0.2 m \(its physical range is 0.03-0.2 m\)"
+    ):
+        load_reading("wheel_radius=0.25")
+    with pytest.raises(ReadingError, match="must be >= 0.03 m"):
+        load_reading("wheel_radius=0.01")
+
+
+def test_the_reference_profile_reaches_the_filter() -> None:
+    stack = RunConfig(period=10).stack_config()
+    changed = load_reading("reference_profile=exponential").apply_stack(stack)
+    assert changed.reference.profile == "exponential" and changed.reference.period == 10
+    assert stack.reference.profile == "linear"
+    assert replace(changed, reference=stack.reference) == stack

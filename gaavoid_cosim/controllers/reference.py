@@ -10,7 +10,18 @@ speed and steering controllers follow a weighted moving average of the last
     \qquad w_i = \frac{2 (M - i + 1)}{M (M + 1)},
 
 where ``i = 1`` is the newest sample.  The weights decrease linearly with age
-and sum to 1.  Until ``M`` samples have been seen, the average runs over the
+and sum to 1.  That is the ``"linear"`` profile, the paper's; the others
+(:data:`PROFILES`, chosen by :attr:`ReferenceConfig.profile`) read the
+"weighted average" of Eq. 12 otherwise:
+
+* ``"uniform"``: ``w_i = 1 / M``, the plain moving average;
+* ``"exponential"``: ``w_i = q^{i-1} (1 - q) / (1 - q^M)`` with
+  ``q = 1 - 2 / (M + 1)``, the exponential moving average of span ``M``
+  (the span convention gives it the centre of mass ``(M - 1) / 2`` of the
+  uniform average) cut at ``M`` samples and renormalised; ``M = 1`` gives
+  ``w_1 = 1``.
+
+Until ``M`` samples have been seen, the average runs over the
 ``k < M`` available samples with the first ``k`` weights renormalised to sum
 to 1 (``w_i * (sum_{j<=k} w_j)^-1``), so the first output equals the first
 planner output and the filter never averages in made-up zeros.
@@ -27,26 +38,39 @@ import numpy as np
 from gaavoid_cosim.controllers import kernels as K
 from gaavoid_cosim.core.loop import MAX_FRAMES
 
-__all__ = ["ReferenceConfig", "ReferenceFilter", "reference_weights"]
+__all__ = ["PROFILES", "ReferenceConfig", "ReferenceFilter", "reference_weights"]
+
+#: Weight profiles of Eq. 12 (module docstring), the paper's first.
+PROFILES = ("linear", "uniform", "exponential")
 
 
-def reference_weights(period: int) -> np.ndarray:
-    """Linear Eq. 12 weights, newest first.
+def reference_weights(period: int, profile: str = "linear") -> np.ndarray:
+    """Eq. 12 weights, newest first.
 
     Parameters
     ----------
     period : int
         Number ``M`` of averaged samples (frames), ``M >= 1``.
+    profile : str
+        One of :data:`PROFILES` (module docstring); default the paper's linear fall.
 
     Returns
     -------
     numpy.ndarray, shape (M,)
-        ``w_i = 2 (M - i + 1) / (M (M + 1))`` for ``i = 1 .. M`` (dimensionless),
-        decreasing, summing to 1.
+        Dimensionless, non-increasing with age, summing to 1; ``"linear"``:
+        ``w_i = 2 (M - i + 1) / (M (M + 1))`` for ``i = 1 .. M``.
     """
     m = int(period)
-    i = np.arange(1, m + 1)
-    return 2.0 * (m - i + 1) / (m * (m + 1))
+    if profile == "linear":
+        i = np.arange(1, m + 1)
+        return 2.0 * (m - i + 1) / (m * (m + 1))
+    if profile == "uniform":
+        return np.full(m, 1.0 / m)
+    if profile == "exponential":
+        q = 1.0 - 2.0 / (m + 1.0)
+        w = q ** np.arange(m)
+        return w / w.sum()
+    raise ValueError(f"reference profile must be one of {', '.join(PROFILES)}, got {profile!r}")
 
 
 @dataclass(frozen=True)
@@ -59,11 +83,20 @@ class ReferenceConfig:
         ``M``, the number of planner outputs (frames) averaged; an integer
         in [1, 1,000,000] (the most frames a run may have).  The paper uses
         5, 10, 15, 30 and 50.
+    profile : str
+        How the weights fall with age, one of :data:`PROFILES`: ``"linear"``
+        (Eq. 12 as printed, the default), ``"uniform"`` or ``"exponential"``.
     """
 
     period: int = 10
+    profile: str = "linear"
 
     def __post_init__(self) -> None:
+        if self.profile not in PROFILES:
+            raise ValueError(
+                f"ReferenceConfig.profile must be one of {', '.join(PROFILES)}, "
+                f"got {self.profile!r}"
+            )
         p = self.period
         if isinstance(p, bool) or not isinstance(p, numbers.Integral) or p < 1:
             raise ValueError(f"ReferenceConfig.period must be a positive integer, got {p!r}")
@@ -85,7 +118,7 @@ class ReferenceFilter:
 
     def __init__(self, config: ReferenceConfig | None = None) -> None:
         self.config = config if config is not None else ReferenceConfig()
-        self._weights = reference_weights(self.config.period)
+        self._weights = reference_weights(self.config.period, self.config.profile)
         self._buffer = np.zeros((self.config.period, 2))  # row 0 = newest
         self._count = 0
 

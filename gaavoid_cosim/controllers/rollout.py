@@ -625,18 +625,21 @@ def predict_obstacles(obstacles: ObstacleSet, bounds: Bounds, h: float, frames: 
     return fold_motion(obstacles.positions, obstacles.velocities, lo, hi, times)[0]
 
 
-def reference_coefficients(period: int, count: int, frames: int) -> tuple[np.ndarray, np.ndarray]:
+def reference_coefficients(
+    period: int, count: int, frames: int, profile: str = "linear"
+) -> tuple[np.ndarray, np.ndarray]:
     """Eq. 12 over the horizon when the planner repeats one candidate ``c``.
 
     ``v_ref,j = A[j] c + Bm[j] @ buffer`` for frame ``j = 0 .. frames-1``, where
-    ``buffer`` holds the filter's past samples, newest first, ``count`` of them.
+    ``buffer`` holds the filter's past samples, newest first, ``count`` of them;
+    ``profile`` is the filter's weight profile (:func:`reference_weights`).
 
     Returns
     -------
     A : numpy.ndarray, shape (frames,)
     Bm : numpy.ndarray, shape (frames, period)
     """
-    w = reference_weights(period)
+    w = reference_weights(period, profile)
     a = np.empty(frames)
     bm = np.zeros((frames, period))
     for j in range(frames):
@@ -649,7 +652,9 @@ def reference_coefficients(period: int, count: int, frames: int) -> tuple[np.nda
     return a, bm
 
 
-def sequence_coefficients(period: int, count: int, frames: int, switch: int) -> np.ndarray:
+def sequence_coefficients(
+    period: int, count: int, frames: int, switch: int, profile: str = "linear"
+) -> np.ndarray:
     """Eq. 12 weight of a plan's second segment, which starts at frame ``switch``.
 
     With the plan's command ``c`` before frame ``switch`` and ``c_2`` from it
@@ -661,7 +666,7 @@ def sequence_coefficients(period: int, count: int, frames: int, switch: int) -> 
     S : numpy.ndarray, shape (frames,)
         0 before ``switch``.
     """
-    w = reference_weights(period)
+    w = reference_weights(period, profile)
     out = np.zeros(frames)
     for j in range(switch, frames):
         cnt = min(count + j + 1, period)
@@ -815,12 +820,18 @@ class RolloutProblem:
         """
         n_h = settings.horizon
         if coefficients is None:
-            coefficients = reference_coefficients(loop.reference.period, state.ref_count, n_h)
+            coefficients = reference_coefficients(
+                loop.reference.period, state.ref_count, n_h, loop.reference.profile
+            )
         a, bm = coefficients
         if sequence is None:
             sequence = (
                 sequence_coefficients(
-                    loop.reference.period, state.ref_count, n_h, settings.resume_after
+                    loop.reference.period,
+                    state.ref_count,
+                    n_h,
+                    settings.resume_after,
+                    loop.reference.profile,
                 )
                 if settings.resume_after > 0
                 else np.zeros(0)
@@ -987,7 +998,8 @@ class RolloutEvaluator(CandidateEvaluator):
         n_h = self.settings.horizon if horizon is None else horizon
         co = self._coefficients.get((count, n_h))
         if co is None:
-            co = reference_coefficients(self.loop.reference.period, count, n_h)
+            ref = self.loop.reference
+            co = reference_coefficients(ref.period, count, n_h, ref.profile)
             self._coefficients[(count, n_h)] = co
         return co
 
@@ -999,7 +1011,8 @@ class RolloutEvaluator(CandidateEvaluator):
         co = self._sequences.get(count)
         if co is None:
             period, horizon = self.loop.reference.period, self.settings.horizon
-            co = self._sequences[count] = sequence_coefficients(period, count, horizon, n)
+            profile = self.loop.reference.profile
+            co = self._sequences[count] = sequence_coefficients(period, count, horizon, n, profile)
         return co
 
     def bind(self, inputs: PlannerInputs) -> BoundEvaluator:

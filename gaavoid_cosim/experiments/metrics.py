@@ -27,7 +27,10 @@ Conventions
   |v_ref,t-1| - v_t-1``: the fraction of last frame's speed error still left
   one frame later.  Frames with ``|e_t-1| < e_min`` (default 0.05 m/s) are left
   out, since the ratio of two near-zero numbers says nothing about tracking;
-  it is NaN when no frame qualifies.
+  it is NaN when no frame qualifies.  That is the default form of the
+  reading option ``control_error``; the other forms (:class:`ControlErrorForm`,
+  :func:`control_error`, ``docs/fidelity.md``) read Eq. 10 otherwise, and
+  ``control_error_paper`` holds the form the run's reading names.
 - The longest standstill is the longest stretch of consecutive frames at which
   the robot stands still, ``|v| <`` :data:`STANDSTILL_SPEED` (0.05 m/s), before
   the goal is reached (frames at or after the goal time do not count; a run
@@ -51,7 +54,13 @@ from gaavoid_cosim.world import Scenario
 from gaavoid_cosim.world.geometry import footprint_disk_distance_frames, footprint_wall_gaps
 
 __all__ = [
+    "CONTROL_ERROR_BRAKE",
+    "CONTROL_ERROR_FORMS",
+    "CONTROL_ERROR_REFERENCES",
     "DEFAULT_E_MIN",
+    "PAPER_V_MAX",
+    "ControlErrorForm",
+    "control_error",
     "STANDSTILL_SPEED",
     "RunMetrics",
     "clearances",
@@ -70,8 +79,143 @@ OUTCOMES = ("goal", "left_plane", "fault", "timeout")
 #: Guard of the paper's control-error ratio, m/s: frames with a smaller previous error are skipped.
 DEFAULT_E_MIN = 0.05
 
+#: Top speed of the robot (Table 1; the planner's ``v_max``), m/s: the ``vmax`` form's scale.
+PAPER_V_MAX = 3.5
+
+#: Forms of the Eq. 10 control error (:class:`ControlErrorForm`), the default first.
+CONTROL_ERROR_FORMS = ("ratio-abs", "ratio-signed", "ratio-pooled", "reference", "vmax")
+#: Which reference the error is taken to: the Eq. 12 output (default) or the planner's output.
+CONTROL_ERROR_REFERENCES = ("filtered", "raw")
+#: Whether frames shaped by the steering brake count (default) or are left out.
+CONTROL_ERROR_BRAKE = ("include", "exclude")
+
 #: A robot slower than this stands still, m/s (:func:`longest_standstill`).
 STANDSTILL_SPEED = 0.05
+
+
+@dataclass(frozen=True)
+class ControlErrorForm:
+    """One reading of the paper's control error, Eq. 10 (formulas: ``docs/fidelity.md``).
+
+    Parameters
+    ----------
+    form : str
+        One of :data:`CONTROL_ERROR_FORMS`.  With ``e_t = r_t - v_t`` (m/s)
+        and ``e'_t = r_t-1 - v_t`` (the error of frame ``t - 1`` left one
+        frame later), over the frames ``t >= 1`` that pass the guard:
+        ``"ratio-abs"`` mean of ``|e'_t / e_t-1|`` (today's);
+        ``"ratio-signed"`` mean of ``e'_t / e_t-1``;
+        ``"ratio-pooled"`` ``sum |e'_t| / sum |e_t-1|``;
+        ``"reference"`` mean of ``|e_t| / r_t``;
+        ``"vmax"`` mean of ``|e_t| / v_max``.
+    reference : str
+        ``r_t``: ``"filtered"``, the speed of the Eq. 12 output ``|v_ref,t|``
+        (the PID's set point, today's), or ``"raw"``, the speed of the
+        planner's output ``|v_plan,t|`` before smoothing.
+    brake : str
+        ``"include"`` every frame (today's) or ``"exclude"`` the frames
+        shaped by the steering brake: for the ratio forms the pairs
+        ``(t - 1, t)`` whose interval began with the brake firing
+        (``steer_brake_t-1 = 1``), for the level forms the frames ``t``
+        whose speed came out of such an interval.
+    e_min : float
+        Guard, m/s, > 0: the ratio forms skip ``|e_t-1| < e_min``, the
+        ``reference`` form skips ``r_t < e_min``; the ``vmax`` form needs none.
+    v_max : float
+        Scale of the ``vmax`` form, m/s, > 0 (default Table 1's 3.5 m/s).
+    """
+
+    form: str = "ratio-abs"
+    reference: str = "filtered"
+    brake: str = "include"
+    e_min: float = DEFAULT_E_MIN
+    v_max: float = PAPER_V_MAX
+
+    def __post_init__(self) -> None:
+        for name, allowed in (
+            ("form", CONTROL_ERROR_FORMS),
+            ("reference", CONTROL_ERROR_REFERENCES),
+            ("brake", CONTROL_ERROR_BRAKE),
+        ):
+            if getattr(self, name) not in allowed:
+                raise ValueError(
+                    f"ControlErrorForm.{name} must be one of {', '.join(allowed)}, "
+                    f"got {getattr(self, name)!r}"
+                )
+        for name in ("e_min", "v_max"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (
+                isinstance(value, int | float) and math.isfinite(value) and value > 0
+            ):
+                raise ValueError(
+                    f"ControlErrorForm.{name} must be a finite speed > 0 m/s, got {value!r}"
+                )
+
+    @property
+    def is_default(self) -> bool:
+        """True for today's form (the mean absolute ratio to the filtered reference)."""
+        return self == ControlErrorForm()
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """Log columns this form reads."""
+        ref = ("v_plan_x", "v_plan_y") if self.reference == "raw" else ("v_ref", "speed_error")
+        return ("v", *ref, *(("steer_brake",) if self.brake == "exclude" else ()))
+
+
+def control_error(log: RunLog, form: ControlErrorForm | None = None) -> tuple[float, int]:
+    """The Eq. 10 control error of a run's log in one form.
+
+    Parameters
+    ----------
+    log : RunLog
+        Needs ``v``, ``v_ref`` (``v_plan_x, v_plan_y`` for the raw
+        reference, ``steer_brake`` to exclude brake frames).
+    form : ControlErrorForm, optional
+        The reading of Eq. 10; default today's (:func:`paper_control_error`,
+        bit for bit).
+
+    Returns
+    -------
+    value : float
+        Dimensionless; NaN when no frame qualifies.
+    frames : int
+        Frames (or frame pairs) averaged.
+    """
+    form = form if form is not None else ControlErrorForm()
+    n = len(log)
+    v = _column(log, "v", n)
+    if form.reference == "raw":
+        r = np.hypot(_column(log, "v_plan_x", n), _column(log, "v_plan_y", n))
+        e = r - v
+    else:  # the error the PID saw, as logged
+        r = np.abs(_column(log, "v_ref", n))
+        e = _column(log, "speed_error", n)
+    if (form.form, form.reference, form.brake) == ("ratio-abs", "filtered", "include"):
+        # today's form, computed by the function it always was (the PID input as logged)
+        return paper_control_error(log["v_ref"], v, _column(log, "speed_error", n), form.e_min)
+    braked = _column(log, "steer_brake", n) >= 0.5 if form.brake == "exclude" else np.zeros(n, bool)
+    if form.form.startswith("ratio"):
+        e_prev, left = e[:-1], r[:-1] - v[1:]
+        used = (np.abs(e_prev) >= form.e_min) & ~braked[:-1]
+        if not np.any(used):
+            return math.nan, 0
+        frames = int(np.count_nonzero(used))
+        if form.form == "ratio-pooled":
+            return float(np.sum(np.abs(left[used])) / np.sum(np.abs(e_prev[used]))), frames
+        ratio = left[used] / e_prev[used]
+        return float(np.mean(ratio if form.form == "ratio-signed" else np.abs(ratio))), frames
+    keep = np.ones(n, bool)
+    keep[1:] = ~braked[:-1]
+    if form.form == "reference":
+        keep &= r >= form.e_min
+        scale = r
+    else:
+        scale = np.full(n, form.v_max)
+    if not np.any(keep):
+        return math.nan, 0
+    return float(np.mean(np.abs(e[keep]) / scale[keep])), int(np.count_nonzero(keep))
+
 
 _REQUIRED = (
     "t",
@@ -123,8 +267,9 @@ class RunMetrics:
         Longest time the robot stood still before the goal, s
         (:func:`longest_standstill`; see the module docstring).
     control_error_paper : float
-        The paper's Eq. 10 ratio (dimensionless), see the module docstring; NaN if no frame
-        passes the guard.
+        The paper's Eq. 10 control error (dimensionless) in the form the run's reading
+        names (:class:`ControlErrorForm`; today's: the ratio of the module docstring);
+        NaN if no frame passes the guard.
     control_error_frames : int
         Frames that entered ``control_error_paper``.
     mean_abs_error, rmse : float
@@ -378,6 +523,7 @@ def compute_metrics(
     e_min: float = DEFAULT_E_MIN,
     exit_time: float | None = None,
     error: str | None = None,
+    control_error_form: ControlErrorForm | None = None,
 ) -> RunMetrics:
     """Compute the metrics of one run.
 
@@ -392,13 +538,17 @@ def compute_metrics(
     goal_time : float or None
         When the goal was reached, s, or None if it was not.
     e_min : float, optional
-        Guard of the paper's control error, m/s.
+        Guard of the paper's control error, m/s (used when
+        ``control_error_form`` is not given).
     exit_time : float or None, optional
         When the frame loop ended the run because the robot centre was
         outside the plane, s (that frame is not in the log); None if it did
         not.  A logged centre outside the plane counts as leaving it too.
     error : str or None, optional
         The fault that ended the run early, if any (``outcome = "fault"``).
+    control_error_form : ControlErrorForm, optional
+        The reading of Eq. 10 that ``control_error_paper`` takes (the run's
+        reading option ``control_error``); default today's, with ``e_min``.
 
     Returns
     -------
@@ -435,7 +585,8 @@ def compute_metrics(
 
     steps = np.hypot(np.diff(cols["x"]), np.diff(cols["y"]))
     e = cols["speed_error"]
-    ratio, ratio_frames = paper_control_error(cols["v_ref"], cols["v"], e, e_min)
+    form = control_error_form if control_error_form is not None else ControlErrorForm(e_min=e_min)
+    ratio, ratio_frames = control_error(log, form)
 
     planner_ms = cols["planner_time"] * 1e3
     decided = planner_ms[np.isfinite(planner_ms)]

@@ -47,7 +47,10 @@ plausible values): ``gain_basis``, ``pid_time``, ``drive_torque_max``,
 ``learning_rate_scale``,
 ``anti_windup``, ``vo_robot_radius``, ``vo_horizon``, ``ga_size``,
 ``repulsion_obstacles``, ``safety_zero``, ``safety_speed``, ``perception_range``,
-``perception_measure``, ``obstacle_speeds``, ``spawn_clearance``, ``drag``, ``wheel_radius``.
+``perception_measure``, ``obstacle_speeds``, ``spawn_clearance``, ``drag``, ``wheel_radius``,
+``reference_profile``, and the metric options ``control_error``,
+``control_error_reference``, ``control_error_brake`` (:data:`METRIC_OPTIONS`), which
+change how a run is scored, not the run: :meth:`Reading.control_error_form`.
 """
 
 from __future__ import annotations
@@ -64,9 +67,11 @@ from gaavoid_cosim.core.tomlfile import TomlFileError, read_toml
 
 if TYPE_CHECKING:
     from gaavoid_cosim.controllers.stack import StackConfig
+    from gaavoid_cosim.experiments.metrics import ControlErrorForm
     from gaavoid_cosim.world import Scenario
 
 __all__ = [
+    "METRIC_OPTIONS",
     "OPTIONS",
     "PRESETS",
     "Option",
@@ -95,7 +100,8 @@ class Option:
         Identifier used in reading texts and files.
     target : str
         What it changes: ``"speed"``, ``"steering"``, ``"planner"``,
-        ``"scenario"`` or ``"plant"``.
+        ``"reference"`` (the Eq. 12 filter), ``"scenario"``, ``"plant"``, or
+        ``"metric"`` (how a run is scored; the run itself is the same).
     decision : str
         The open question, in one sentence.
     default : str or float
@@ -111,6 +117,10 @@ class Option:
     minimum : float
         Numeric options: values must be ``> minimum`` (``>=`` when
         ``inclusive``); ``inf`` is accepted when ``allow_inf``.
+    maximum : float
+        Numeric options: values must be ``<= maximum`` (default no bound); an
+        option with a finite maximum takes any value of its range, not only
+        the plausible ones.
     inclusive : bool
         Whether ``minimum`` itself is allowed.
     allow_inf : bool
@@ -127,6 +137,7 @@ class Option:
     unit: str = ""
     choices: tuple[str, ...] | None = None
     minimum: float = 0.0
+    maximum: float = math.inf
     inclusive: bool = False
     allow_inf: bool = False
     why: str = ""
@@ -163,6 +174,11 @@ class Option:
                 op = ">=" if self.inclusive else ">"
                 raise ReadingError(
                     f"option {self.name}: must be {op} {self.minimum:g} {self.unit}, got {value!r}"
+                )
+            if number > self.maximum:
+                raise ReadingError(
+                    f"option {self.name}: must be <= {self.maximum:g} {self.unit} (its physical "
+                    f"range is {self.minimum:g}-{self.maximum:g} {self.unit}), got {value!r}"
                 )
             return number
         text = str(value).strip() if isinstance(value, str) else None
@@ -398,11 +414,60 @@ OPTIONS: dict[str, Option] = {
             default=0.1,
             plausible=(0.05, 0.1, 0.2),
             unit="m",
+            minimum=0.03,
+            inclusive=True,
+            maximum=0.2,
             why="Table 1 gives mass and size, no wheels; the radius sets how much speed a "
-            "newton-metre buys per frame (the Eq. 10 ratio's plant gain h / (r_w m_eff)).",
+            "newton-metre buys per frame (the Eq. 10 ratio's plant gain h / (r_w m_eff)); "
+            "any radius in the physical range 0.03-0.2 m is accepted: from 6 cm wheels, the "
+            "smallest that carry 40 kg over a floor, to 40 cm ones, half the 0.8 m body",
+        ),
+        _opt(
+            name="reference_profile",
+            target="reference",
+            decision="How do the Eq. 12 weights fall with the sample's age?",
+            default="linear",
+            plausible=("linear", "uniform", "exponential"),
+            why="Eq. 12 as printed weighs the newest of the M samples most, falling linearly "
+            "(today); a plain moving average (uniform) and an exponential fall "
+            "(1 - 2/(M+1) per frame, an EMA of span M cut at M samples) are the other "
+            "filters a 'weighted average of the last M outputs' is written as.",
+        ),
+        _opt(
+            name="control_error",
+            target="metric",
+            decision="Which quantity is Eq. 10's control error?",
+            default="ratio-abs",
+            plausible=("ratio-abs", "ratio-signed", "ratio-pooled", "reference", "vmax"),
+            why="Eq. 10 divides the speed error by something it does not define.  The ratio "
+            "of the error left one frame later to the previous error, averaged absolute "
+            "(today), signed, or pooled (sum over sum); or the error as a fraction of the "
+            "reference speed, or of v_max.  Scores the run only: the co-simulation is the same.",
+        ),
+        _opt(
+            name="control_error_reference",
+            target="metric",
+            decision="Is Eq. 10's reference the smoothed one or the planner's output?",
+            default="filtered",
+            plausible=("filtered", "raw"),
+            why="'filtered': the Eq. 12 output, the PID's set point (today); 'raw': the "
+            "planner's decision before smoothing.  Scores the run only.",
+        ),
+        _opt(
+            name="control_error_brake",
+            target="metric",
+            decision="Do the frames shaped by the steering brake count in Eq. 10?",
+            default="include",
+            plausible=("include", "exclude"),
+            why="The brake overrides the PID; 'exclude' leaves out the frames it shaped "
+            "(docs/fidelity.md), 'include' keeps every frame (today).  Scores the run only.",
         ),
     )
 }
+
+#: Options that score a run without changing it (the control error's reading): a stored
+#: run's log is rescored with them (``gaavoid sweep --rescore``), never rerun.
+METRIC_OPTIONS = tuple(name for name, o in OPTIONS.items() if o.target == "metric")
 
 #: Plant options and the FMU parameter each sets (reference plant, FMU units).
 _PLANT_PARAMETERS = {"drag": "b_v", "wheel_radius": "r_w"}
@@ -493,6 +558,24 @@ class Reading:
             return "today"
         return ",".join(f"{k}={OPTIONS[k].text(v)}" for k, v in self.values)
 
+    def control_error_form(self) -> ControlErrorForm:
+        """The reading of Eq. 10 this reading scores runs with (``control_error*`` options)."""
+        from gaavoid_cosim.experiments.metrics import ControlErrorForm
+
+        return ControlErrorForm(
+            form=str(self["control_error"]),
+            reference=str(self["control_error_reference"]),
+            brake=str(self["control_error_brake"]),
+        )
+
+    def run_options(self) -> Reading:
+        """This reading without its metric options: what decides the co-simulation."""
+        return Reading(tuple((k, v) for k, v in self.values if k not in METRIC_OPTIONS))
+
+    def metric_options(self) -> Reading:
+        """Only this reading's metric options (:data:`METRIC_OPTIONS`)."""
+        return Reading(tuple((k, v) for k, v in self.values if k in METRIC_OPTIONS))
+
     def describe(self) -> list[tuple[str, str, str]]:
         """``(option, value, default)`` of every option, as text."""
         return [(k, o.text(self[k]), o.text(o.default)) for k, o in OPTIONS.items()]
@@ -573,7 +656,10 @@ class Reading:
             planner = replace(planner, safety_zero=str(given["safety_zero"]))
         if paper_ga and "safety_speed" in given:
             planner = replace(planner, safety_speed=str(given["safety_speed"]))
-        return replace(stack, speed=speed, steering=steering, planner=planner)
+        reference = stack.reference
+        if "reference_profile" in given:
+            reference = replace(reference, profile=str(given["reference_profile"]))
+        return replace(stack, speed=speed, steering=steering, planner=planner, reference=reference)
 
     def apply_scenario(self, scenario: Scenario) -> Scenario:
         """``scenario`` with this reading's perception, obstacle and spawn options applied."""

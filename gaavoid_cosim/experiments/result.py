@@ -83,8 +83,15 @@ class RunResult:
 
         if len(self.log) == 0 and self.error:
             raise ValueError(f"the run has no frame to measure: {self.error}")
+        # The reading's control_error options choose the form of Eq. 10 (docs/fidelity.md).
+        reading = self.config.resolved_reading() if self.config is not None else None
         return compute_metrics(
-            self.log, self.scenario, self.goal_time, exit_time=self.exit_time, error=self.error
+            self.log,
+            self.scenario,
+            self.goal_time,
+            exit_time=self.exit_time,
+            error=self.error,
+            control_error_form=None if reading is None else reading.control_error_form(),
         )
 
     def describe(self) -> dict[str, Any]:
