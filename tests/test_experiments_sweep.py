@@ -704,3 +704,65 @@ def test_the_summary_counts_how_the_runs_ended_and_the_outcome_column_reads_back
     rows = sweep.read_results(tmp_path / "out").rows
     assert [r["outcome"] for r in rows] == ends
     assert [r["left_plane"] for r in rows] == [False, True, False, False]
+
+
+# ----------------------------------------------------------------------------- logs, rescoring
+
+
+def test_rescoring_the_kept_logs_reproduces_results_csv_exactly(tmp_path, finished):
+    from gaavoid_cosim.experiments.rescore import rescore
+
+    done = tmp_path / "done"
+    logs = sorted(p.name for p in done.glob("log-*.npz"))
+    assert logs == [f"log-{i}.npz" for i in range(4)]
+    again = rescore(done)
+    assert again.rows == finished.rows
+    assert (tmp_path / "done-rescored" / "results.csv").read_bytes() == (
+        done / "results.csv"
+    ).read_bytes()
+    meta = json.loads((tmp_path / "done-rescored" / "sweep.json").read_text())
+    assert meta["rescored"] == {"from": str(done), "metric_options": "own"}
+
+
+def test_rescoring_under_another_form_changes_only_the_control_error(tmp_path, finished):
+    from gaavoid_cosim.experiments.metrics import ControlErrorForm, control_error
+    from gaavoid_cosim.experiments.rescore import rescore
+    from gaavoid_cosim.experiments.runstore import read_stored_run
+
+    done = tmp_path / "done"
+    vmax = rescore(done, "control_error=vmax", tmp_path / "vmax")
+    for old, new in zip(finished.rows, vmax.rows, strict=True):
+        stored = read_stored_run(done / f"log-{old['index']}.npz")
+        assert new["control_error_paper"] == control_error(stored.log, ControlErrorForm("vmax"))[0]
+        assert new["control_error_paper"] != old["control_error_paper"]
+        changed = {k for k in COLUMNS if new[k] != old[k]}
+        assert changed <= {"control_error_paper", "control_error_frames", "checksum"}
+    meta = json.loads((tmp_path / "vmax" / "sweep.json").read_text())
+    assert meta["rescored"]["metric_options"] == "control_error=vmax"
+    # a second rescoring into the same folder needs --overwrite
+    with pytest.raises(OSError, match="--overwrite"):
+        rescore(done, "control_error=vmax", tmp_path / "vmax")
+
+
+def test_rescoring_refuses_what_it_cannot_do(tmp_path, finished):
+    from gaavoid_cosim.experiments.rescore import rescore
+
+    done = tmp_path / "done"
+    with pytest.raises(SweepError, match="changes the run itself: run the sweep again"):
+        rescore(done, "control_error=vmax,wheel_radius=0.05")
+    with pytest.raises(SweepError, match="--reading: option control_error"):
+        rescore(done, "control_error=level")
+    with pytest.raises(SweepError, match="cannot replace the sweep it reads"):
+        rescore(done, out=done)
+    (done / "log-2.npz").unlink()
+    with pytest.raises(SweepError, match=r"log-2\.npz is missing: run 2 .*--no-logs"):
+        rescore(done, out=tmp_path / "x")
+    (done / "log-1.npz").write_bytes(b"not a zip")
+    with pytest.raises(SweepError, match=r"log-1\.npz is damaged"):
+        rescore(done, out=tmp_path / "y")
+
+
+def test_no_logs_keeps_none(tmp_path, reference_fmu):
+    spec = mini_spec(duration=0.5, seeds=(0,), periods=(5,))
+    run_sweep(spec, tmp_path / "bare", plant=reference_fmu, progress=False, keep_logs=False)
+    assert not list((tmp_path / "bare").glob("log-*"))

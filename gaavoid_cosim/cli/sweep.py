@@ -92,6 +92,21 @@ def add_sweep_command(subparsers: argparse._SubParsersAction) -> argparse.Argume
     again.add_argument("--overwrite", action="store_true", help="discard earlier results")
     p.add_argument("--retry-failed", action="store_true", help="with --resume: rerun failures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--no-logs",
+        action="store_true",
+        help="do not keep each run's log (OUT/log-INDEX.npz, compressed; kept by default so "
+        "that --rescore can score the runs again)",
+    )
+    p.add_argument(
+        "--rescore",
+        metavar="DIR",
+        default=None,
+        help="run nothing: compute the metric columns of the sweep in DIR again from its kept "
+        "logs, under the metric options of --reading (control_error, control_error_reference, "
+        "control_error_brake; default: each run's own reading), into --out (default: "
+        "DIR-rescored)",
+    )
     add_limit_options(p)
     p.set_defaults(func=cmd_sweep)
     return p
@@ -102,6 +117,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from gaavoid_cosim.core.interrupt import Interrupted
     from gaavoid_cosim.experiments.sweep import DEFAULT_OUT_ROOT, list_sweeps, load_sweep
 
+    if args.rescore is not None:
+        return _rescore(args)
     if args.list or not args.sweep:
         names = list_sweeps()
         width = max(len(n) for n in names)
@@ -153,6 +170,26 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return EXIT_FAILED if summary.failed else EXIT_OK
 
 
+def _rescore(args: argparse.Namespace) -> int:
+    """``gaavoid sweep --rescore DIR``: the metric columns again from the kept logs."""
+    from gaavoid_cosim.experiments.rescore import rescore
+
+    if args.sweep or args.list:
+        raise UserError(
+            f"--rescore {args.rescore} scores a stored sweep and runs nothing: give it "
+            f"without a sweep name or --list (got {args.sweep or '--list'!r})"
+        )
+    results = rescore(args.rescore, args.reading, args.out, overwrite=args.overwrite)
+    scored = "each run's own reading" if args.reading is None else f"--reading {args.reading}"
+    assert results.path is not None
+    print(
+        f"sweep {results.spec.name}: {len(results)} runs of {args.rescore} scored again from "
+        f"their logs under {scored}"
+    )
+    print(f"results {results.path}")
+    return EXIT_OK
+
+
 def _execute(args: argparse.Namespace, spec, limits):
     """:func:`~gaavoid_cosim.experiments.sweep.execute_sweep` with the command line's options."""
     from gaavoid_cosim.experiments.sweep import execute_sweep
@@ -170,4 +207,5 @@ def _execute(args: argparse.Namespace, spec, limits):
         plant_map=args.map,
         limits=limits,
         progress=not args.no_progress,
+        keep_logs=not args.no_logs,
     )

@@ -32,6 +32,16 @@ recorded with ``status = "failed"`` and its error, and the sweep goes on;
 ``retry_failed=True`` runs those again (the newest row of a run wins).
 :attr:`SweepResults.rows` is in grid order, whatever the executor.
 
+Logs
+----
+With ``keep_logs`` (the default) the per-frame log of every recorded run that
+has frames is kept beside its row, compressed, as ``OUT/log-INDEX.npz``
+(:mod:`gaavoid_cosim.experiments.runstore`; written before the row, so a row
+with frames always has its log): every metric of ``results.csv`` can be
+computed again from them without rerunning (:func:`~gaavoid_cosim.experiments.rescore.rescore`).
+The worker sends the compressed bytes with the row, and this process writes the
+file, so the workers need not share a file system with it.
+
 Scale
 -----
 The grid is never expanded as a whole: runs are generated one at a time as
@@ -79,7 +89,8 @@ from gaavoid_cosim.experiments.executor import (
 )
 from gaavoid_cosim.experiments.limits import RunLimits
 from gaavoid_cosim.experiments.metrics import RunMetrics
-from gaavoid_cosim.experiments.outfolder import OutputFolder
+from gaavoid_cosim.experiments.outfolder import OutputFolder, written
+from gaavoid_cosim.experiments.runstore import LOG_PATTERN, log_name, stored_run_bytes
 
 __all__ = [
     "sweep",
@@ -810,8 +821,16 @@ def _one_line(text: str) -> str:
     return " | ".join(part.strip() for part in str(text).splitlines() if part.strip())
 
 
+#: Key of a row that carries its run's stored log (bytes) from a worker; never written.
+LOG_KEY = "_log"
+
+
 def execute_run(
-    index: int, config: RunConfig, ident: str, limits: RunLimits | None = None
+    index: int,
+    config: RunConfig,
+    ident: str,
+    limits: RunLimits | None = None,
+    keep_log: bool = True,
 ) -> dict[str, Any]:
     """Run one configuration and return its results row; never raises for a failed run.
 
@@ -825,6 +844,10 @@ def execute_run(
         The run's :func:`run_id` (from the values its spec sets).
     limits : RunLimits, optional
         Isolation, watchdog and wall-clock limit of the run; default ``RunLimits()``.
+    keep_log : bool
+        Also return the run's log (default), compressed
+        (:func:`~gaavoid_cosim.experiments.runstore.stored_run_bytes`), under
+        :data:`LOG_KEY` when it has frames.
     """
     from gaavoid_cosim.experiments.runner import run
 
@@ -846,6 +869,10 @@ def execute_run(
         except ValueError as exc:
             row["status"] = "failed"
             row["error"] = row["error"] or _one_line(f"metrics: {exc}")
+        if keep_log and len(result.log):
+            row[LOG_KEY] = stored_run_bytes(
+                result.log, result.goal_time, result.exit_time, result.error
+            )
     except Exception as exc:  # noqa: BLE001 - recorded, the sweep goes on
         row["status"], row["error"] = "failed", _one_line(f"{type(exc).__name__}: {exc}")
     row["wall_time"] = time.perf_counter() - t0
@@ -1401,6 +1428,7 @@ def execute_sweep(
     plant_map: str | os.PathLike[str] | None = None,
     limits: RunLimits | None = None,
     progress: bool = True,
+    keep_logs: bool = True,
 ) -> SweepSummary:
     """Run the grid into ``out_dir/results.csv``, holding one byte per run in memory.
 
@@ -1453,7 +1481,8 @@ def execute_sweep(
     # --overwrite, anything else in it is refused.
     earlier: Literal["replace", "keep"] = "replace" if overwrite else "keep"
     try:
-        with OutputFolder(out, "sweep", (RESULTS_NAME, SIDECAR_NAME), earlier=earlier) as folder:
+        produces = (RESULTS_NAME, SIDECAR_NAME, LOG_PATTERN)
+        with OutputFolder(out, "sweep", produces, earlier=earlier) as folder:
             folder.add([SIDECAR_NAME, RESULTS_NAME])
             summary = _run_grid(
                 spec,
@@ -1465,6 +1494,7 @@ def execute_sweep(
                 limits=limits,
                 runner=runner,
                 progress=progress,
+                keep_logs=keep_logs,
             )
             folder.finish("failed" if summary.failed else "complete")
     except BaseException:
@@ -1484,6 +1514,7 @@ def _run_grid(
     limits: RunLimits | None,
     runner: Executor,
     progress: bool,
+    keep_logs: bool = True,
 ) -> SweepSummary:
     """The body of :func:`execute_sweep`, once the folder's lock is held."""
     plant_sha, map_record, interfaces, plant_path, map_path = plant
@@ -1507,7 +1538,10 @@ def _run_grid(
                     {"plant_map": map_path} if config.plant_map is None and map_path else {}
                 )
                 config = dataclasses.replace(config, plant=plant_path, **extra)
-            yield (i, config, ident) if limits is None else (i, config, ident, limits)
+            if not keep_logs:
+                yield (i, config, ident, limits, False)
+            else:
+                yield (i, config, ident) if limits is None else (i, config, ident, limits)
 
     skipped = status.count(_OK) + (0 if retry_failed else status.count(_FAILED))
     todo = len(spec) - skipped
@@ -1516,6 +1550,10 @@ def _run_grid(
 
         def record(row: dict[str, Any]) -> None:
             interrupt.check("between two runs of the sweep")  # the row waits for a resume
+            stored = row.pop(LOG_KEY, None)
+            if stored is not None:  # the log first: a recorded row has its log
+                with written(out / log_name(row["index"])) as tmp:
+                    tmp.write_bytes(stored)
             fh.write(_row_line(row))
             fh.flush()
             os.fsync(fh.fileno())
@@ -1582,6 +1620,7 @@ def run_sweep(
     plant_map: str | os.PathLike[str] | None = None,
     limits: RunLimits | None = None,
     progress: bool = True,
+    keep_logs: bool = True,
 ) -> SweepResults:
     """Run every configuration of ``spec`` and record one row per finished run.
 
@@ -1621,6 +1660,9 @@ def run_sweep(
         run; default ``RunLimits()``.  A run stopped by them is a failed row.
     progress : bool
         Show a progress bar with ETA on stderr.
+    keep_logs : bool
+        Keep each recorded run's log, compressed, as ``out_dir/log-INDEX.npz``
+        (module docstring, *Logs*), for rescoring without rerunning.
 
     Returns
     -------
@@ -1648,6 +1690,7 @@ def run_sweep(
         plant_map=plant_map,
         limits=limits,
         progress=progress,
+        keep_logs=keep_logs,
     )
     return read_results(summary.path.parent)
 
@@ -1668,6 +1711,7 @@ def sweep(
     plant_map: str | os.PathLike[str] | None = None,
     limits: RunLimits | None = None,
     progress: bool = True,
+    keep_logs: bool = True,
 ) -> SweepResults:
     """Run a grid of runs into one resumable results table.
 
@@ -1707,6 +1751,8 @@ def sweep(
         Isolation, watchdog and wall-clock limit of every run.
     progress : bool
         Show a progress bar on stderr.
+    keep_logs : bool
+        Keep each run's log, compressed, in ``out`` (``log-INDEX.npz``) for rescoring.
 
     Returns
     -------
@@ -1741,6 +1787,7 @@ def sweep(
         plant_map=plant_map,
         limits=limits,
         progress=progress,
+        keep_logs=keep_logs,
     )
 
 
