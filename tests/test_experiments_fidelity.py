@@ -29,7 +29,7 @@ from gaavoid_cosim.experiments.fidelity import (
     table_alpha_growth,
     zscores,
 )
-from gaavoid_cosim.experiments.readings import OPTIONS, Reading
+from gaavoid_cosim.experiments.readings import METRIC_OPTIONS, OPTIONS, Reading
 from gaavoid_cosim.reports.paper import (
     PAPER_PID_CHANGE_TABLE5,
     PAPER_TABLE3,
@@ -153,8 +153,10 @@ def test_claims_ranking_takes_readings_that_arrive_closest_to_the_three_claims()
 def test_screen_variants_change_one_option_at_a_time() -> None:
     variants = screen_variants()
     assert variants[0] == ("", "", Reading())
-    expected = sum(len(o.plausible) - 1 for o in OPTIONS.values())
+    # the metric options score the same runs (every row holds each form): not screened
+    expected = sum(len(o.plausible) - 1 for o in OPTIONS.values() if o.target != "metric")
     assert len(variants) == 1 + expected
+    assert not {option for option, _, _ in variants} & set(METRIC_OPTIONS)
     for option, value, reading in variants[1:]:
         assert [k for k, _ in reading.values] == [option]
         assert OPTIONS[option].text(reading[option]) == value

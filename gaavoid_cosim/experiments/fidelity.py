@@ -70,10 +70,12 @@ import numpy as np
 
 from gaavoid_cosim.experiments.config import RunConfig
 from gaavoid_cosim.experiments.executor import Executor, TaskFailed, progress_bar
+from gaavoid_cosim.experiments.metrics import ControlErrorForm, control_error
 from gaavoid_cosim.experiments.readings import OPTIONS, Reading, load_reading
 
 __all__ = [
     "ARRIVAL_TARGET",
+    "CONTROL_ERROR_EXTRAS",
     "CLAIM_TERMS",
     "TABLE2",
     "Design",
@@ -288,17 +290,31 @@ def _set_of(weights: Sequence[float]) -> int | None:
     return None
 
 
+#: Extra columns of :func:`measure_run`: other forms of Eq. 10 on the same log.
+CONTROL_ERROR_EXTRAS: dict[str, ControlErrorForm] = {
+    "ce_signed": ControlErrorForm("ratio-signed"),
+    "ce_pooled": ControlErrorForm("ratio-pooled"),
+    "ce_reference": ControlErrorForm("reference"),
+    "ce_vmax": ControlErrorForm("vmax"),
+    "ce_raw": ControlErrorForm("ratio-abs", reference="raw"),
+    "ce_no_brake": ControlErrorForm("ratio-abs", brake="exclude"),
+}
+
+
 def measure_run(config: RunConfig) -> dict[str, Any]:
     """Run ``config`` and return its metrics plus the extra control-error forms.
 
     Besides :class:`~gaavoid_cosim.experiments.metrics.RunMetrics`, the row
-    holds ``ce_signed`` (the Eq. 10 ratio averaged with its sign),
-    ``ce_pooled`` (``sum |e'_t| / sum |e_t-1|`` over the same frames: the
-    error left per unit of error) and ``steer_brake_fraction`` (share of
-    frames the steering brake fired).  Never raises for a failed run: the
-    row has ``status = "failed"`` and ``error``.
+    holds the other forms of Eq. 10 on the same log (:data:`CONTROL_ERROR_EXTRAS`):
+    ``ce_signed`` (the ratio averaged with its sign), ``ce_pooled``
+    (``sum |e'_t| / sum |e_t-1|`` over the same frames: the error left per unit
+    of error), ``ce_reference`` (the error over the reference speed),
+    ``ce_vmax`` (over v_max), ``ce_raw`` (today's ratio to the planner's
+    unsmoothed output), ``ce_no_brake`` (today's ratio without the steering
+    brake's frames), and ``steer_brake_fraction`` (share of frames the steering
+    brake fired).  Never raises for a failed run: the row has ``status =
+    "failed"`` and ``error``.
     """
-    from gaavoid_cosim.experiments.metrics import DEFAULT_E_MIN
     from gaavoid_cosim.experiments.runner import run
 
     row: dict[str, Any] = {
@@ -321,15 +337,9 @@ def measure_run(config: RunConfig) -> dict[str, Any]:
             }
         )
         log = result.log
-        e = np.asarray(log["speed_error"], dtype=float)
-        v = np.asarray(log["v"], dtype=float)
-        v_ref = np.abs(np.asarray(log["v_ref"], dtype=float))
-        e_prev, left = e[:-1], v_ref[:-1] - v[1:]
-        used = np.abs(e_prev) >= DEFAULT_E_MIN
-        row["ce_signed"] = float(np.mean(left[used] / e_prev[used])) if used.any() else None
-        row["ce_pooled"] = (
-            float(np.sum(np.abs(left[used])) / np.sum(np.abs(e_prev[used]))) if used.any() else None
-        )
+        for key, form in CONTROL_ERROR_EXTRAS.items():
+            value = control_error(log, form)[0]
+            row[key] = value if math.isfinite(value) else None
         row["steer_brake_fraction"] = float(np.mean(np.asarray(log["steer_brake"], dtype=float)))
         if result.error:
             row["status"], row["error"] = "failed", f"plant fault: {result.error}"
@@ -442,7 +452,7 @@ class Estimates:
     control_error, travel_time, collisions : float
         Means over all adaptive runs (travel time: arrived runs).
     extra : dict
-        Means of the other control-error forms (``ce_signed``, ``ce_pooled``)
+        Means of the other control-error forms (:data:`CONTROL_ERROR_EXTRAS`)
         and of ``mean_abs_error`` and ``steer_brake_fraction``.
     """
 
@@ -579,7 +589,7 @@ def measure(rows: Sequence[Mapping[str, Any]]) -> Estimates:
     growth, growth_se = _alpha_growth(ok)
     extra = {
         key: _mean(_num(r, key) for r in adaptive)
-        for key in ("ce_signed", "ce_pooled", "mean_abs_error", "steer_brake_fraction")
+        for key in (*CONTROL_ERROR_EXTRAS, "mean_abs_error", "steer_brake_fraction")
     }
     return Estimates(
         cells=cells,
@@ -770,10 +780,17 @@ class ScreenEntry:
 def screen_variants(
     base: Reading | None = None, options: Sequence[str] | None = None
 ) -> list[tuple[str, str, Reading]]:
-    """``(option, value, reading)``: ``base`` itself, then each option at each other value."""
+    """``(option, value, reading)``: ``base`` itself, then each option at each other value.
+
+    ``options`` defaults to every option but the metric ones (they score a run, they do
+    not change it: :data:`CONTROL_ERROR_EXTRAS`).
+    """
     base = base if base is not None else Reading()
     out = [("", "", base)]
-    for name in options if options is not None else list(OPTIONS):
+    # The metric options do not change a run: every run's row holds each form of Eq. 10
+    # already (CONTROL_ERROR_EXTRAS), so the screen does not rerun the design for them.
+    default = [n for n, o in OPTIONS.items() if o.target != "metric"]
+    for name in options if options is not None else default:
         opt = OPTIONS[name]
         for value in opt.plausible:
             if value == base[name]:
@@ -850,6 +867,7 @@ def calibrate(
     plant: str | os.PathLike[str] | None = None,
     progress: bool = False,
     objective: Callable[[Estimates, PaperTargets], float] | None = None,
+    admissible: Callable[[Reading], bool] | None = None,
 ) -> list[Trial]:
     """Search ``space`` for the reading with the smallest :func:`loss` (Optuna TPE, seeded).
 
@@ -882,6 +900,13 @@ def calibrate(
         :func:`loss` (e.g. :func:`claims_loss` for the paper's three claims
         alone).  ``Trial.loss`` holds its value, ``Trial.terms`` the terms of
         :func:`loss` either way.
+    admissible : callable, optional
+        ``admissible(reading)`` false: the sampled reading is not run; the
+        trial is told pruned (it costs one trial of the budget, no runs, and
+        is not in the result).  E.g.
+        :func:`~gaavoid_cosim.experiments.stability_window.inside_window`
+        searches only readings whose speed loop is stable.  Default: every
+        reading is run.
 
     Returns
     -------
@@ -918,6 +943,10 @@ def calibrate(
             trial = study.ask()
             chosen = {name: trial.suggest_categorical(name, texts[name]) for name in space}
             reading = base.with_values(**chosen)
+            if admissible is not None and not admissible(reading):
+                study.tell(trial, state=optuna.trial.TrialState.PRUNED)
+                bar.update(1)
+                continue
             rows = run_design(reading, design, executor=executor, cache=cache, plant=plant)
             est = measure(rows)
             total, terms = loss(est, targets)

@@ -60,6 +60,7 @@ from gaavoid_cosim.experiments.fidelity import (
 )
 from gaavoid_cosim.experiments.fidelity import loss as loss_of
 from gaavoid_cosim.experiments.readings import OPTIONS, Reading, load_reading
+from gaavoid_cosim.experiments.stability_window import StabilityWindow, stability_window
 from gaavoid_cosim.experiments.sweep import (
     SweepResults,
     holds_results_of,
@@ -742,6 +743,111 @@ def _options_section(doc: ReportDocument) -> None:
     )
 
 
+#: The PID readings the stability-window section shows: (label, reading).
+WINDOW_READINGS = (
+    ("today (total torque, per second)", "today"),
+    ("per-wheel gains", "gain_basis=per-wheel"),
+    ("per-frame PID", "pid_time=frame"),
+    ("per-frame PID, per-wheel gains", "pid_time=frame,gain_basis=per-wheel"),
+)
+#: Wheel radii marked in the window figure, m.
+WINDOW_RADII = (0.05, 0.08, 0.1, 0.2)
+
+
+def _window_figure(windows: Sequence[tuple[str, StabilityWindow]]) -> bytes:
+    from matplotlib.figure import Figure
+
+    from gaavoid_cosim.experiments.stability_window import plant_gain
+
+    fig = Figure(figsize=(10.5, 3.8))
+    left, right = fig.subplots(1, 2)
+    for label, w in windows:
+        (line,) = left.semilogx(w.b, w.radius, label=label)
+        inside = w.b < w.b_max
+        right.semilogx(w.b[inside], w.second[inside], color=line.get_color(), label=label)
+    for ax in (left, right):
+        for r in WINDOW_RADII:
+            b = plant_gain(r)[1]
+            ax.axvline(b, color="0.6", lw=0.8, ls=":")
+            ax.text(
+                b,
+                0.03,
+                f"r_w={r:g} m ",
+                transform=ax.get_xaxis_transform(),
+                fontsize=7,
+                rotation=90,
+                ha="right",
+                va="bottom",
+                color="0.4",
+            )
+        ax.set_xlim(1e-4, 0.2)
+        ax.set_xlabel("plant gain b_d, m/s per N.m of total torque per frame")
+    left.axhline(1.0, color="k", lw=0.8)
+    left.set_ylim(0.85, 1.3)
+    left.set_ylabel("largest closed-loop pole |z|")
+    left.set_title("Stable where the largest pole is below 1")
+    right.set_ylabel("second-largest pole |z| (stable gains only)")
+    right.set_title("The slow poles inside the window")
+    left.legend(fontsize=7, loc="upper left")
+    return _png(fig)
+
+
+def _window_section(doc: ReportDocument) -> None:
+    """The speed loop's stability window for the PID readings (wheel radius, gain units)."""
+    windows = [(label, stability_window(spec)) for label, spec in WINDOW_READINGS]
+    doc.h(2, "The speed loop's stability window")
+    doc.p(
+        "Which plants Table 4's PID keeps stable depends on the reading of its units. At a "
+        "cruise of 1 m/s the reference plant's speed obeys v(k+1) = a_d v(k) + b_d u(k) over a "
+        "frame, u the total drive torque, with b_d = (1 − a_d) / (b_v r_w) ≈ h / (r_w m_eff): "
+        "the speed one newton-metre buys in one frame (0.0083 m/s with today's 0.1 m wheels, "
+        "0.0145 with 0.05 m). With the PID exactly as implemented (per-wheel gains 4×; per "
+        "frame Ki/h and Kd·h with no derivative filter), limits off, the closed loop's poles "
+        "are the roots of D(z⁻¹)(1 − a_d z⁻¹) + b_d z⁻¹ N(z⁻¹). The window is the range "
+        "0 < b_d < b_max over which every pole is inside the unit circle, found on a "
+        "logarithmic grid of 400 gains from 1e-4 to 1 and refined by bisection "
+        "(`gaavoid_cosim.experiments.stability_window.stability_window`): measured "
+        "numerically, not proven. A smaller wheel raises b_d, so each window is also a "
+        "smallest stable wheel radius; torque limits do not enter the linear loop (they bound "
+        "an unstable loop's swing, they do not stabilise it). The fidelity search keeps its "
+        "readings inside the window."
+    )
+    doc.table(
+        [
+            "reading",
+            "Kp, Ki, Kd (SI, total)",
+            "T_f, s",
+            "b_max",
+            "Kp·b_max",
+            "smallest stable r_w, m",
+            "today's r_w = 0.1 m",
+            "second pole inside",
+        ],
+        [
+            [
+                label,
+                f"{w.kp:g}, {w.ki:g}, {w.kd:.3g}",
+                f"{w.tf:g}",
+                _fmt(w.b_max, 4),
+                _fmt(w.kp_b_max, 3),
+                _fmt(w.radius_min, 3) if math.isfinite(w.radius_min) else "none in 0.03-0.2",
+                "stable" if w.stable else "**unstable**",
+                f"{_fmt(w.slow_poles[0], 3)}–{_fmt(w.slow_poles[1], 3)}",
+            ]
+            for label, w in windows
+        ],
+    )
+    doc.figure(
+        "stability_window",
+        _window_figure(windows),
+        "Left: the largest closed-loop pole modulus of the speed loop against the plant gain "
+        "b_d for each reading of the PID's units; the loop is stable below the black line. "
+        "Dotted: b_d of four wheel radii. Right: inside each window, the second-largest pole: "
+        "with the per-second PID two poles stay near 1 at every stable gain, so the error a "
+        "frame leaves decays slowly whatever the wheels.",
+    )
+
+
 def _estimate_row(label: str, est: Estimates, total: float) -> list[str]:
     return [
         label,
@@ -954,6 +1060,7 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
     )
     verdict_slot = len(doc.blocks)
     _options_section(doc)
+    _window_section(doc)
 
     # -- method
     doc.h(2, "Method and loss")
