@@ -233,3 +233,31 @@ def test_calibrate_refuses_a_bad_space() -> None:
             )
         with pytest.raises(ValueError, match="trials must be >= 1"):
             calibrate(TARGETS, Design(), {}, trials=0, executor=ex, cache=RunCache(None))
+
+
+def test_calibrate_runs_only_admissible_readings(monkeypatch: pytest.MonkeyPatch) -> None:
+    pytest.importorskip("optuna")
+    import gaavoid_cosim.experiments.fidelity as fidelity
+    from gaavoid_cosim.experiments.stability_window import inside_window
+
+    ran: list[Reading] = []
+
+    def fake_design(reading, design, **kwargs):
+        ran.append(reading)
+        return []
+
+    monkeypatch.setattr(fidelity, "run_design", fake_design)
+    space = {"gain_basis": ("total", "per-wheel")}  # per-wheel gains on 0.1 m wheels: unstable
+    with Executor(1) as ex:
+        trials = calibrate(
+            TARGETS,
+            Design(),
+            space,
+            trials=6,
+            executor=ex,
+            cache=RunCache(None),
+            admissible=inside_window,
+        )
+    assert 0 < len(ran) < 6  # the sampler drew per-wheel gains too: those were not run
+    assert all(r["gain_basis"] == "total" for r in ran)
+    assert [t.reading for t in trials] == ran

@@ -57,7 +57,13 @@ def test_per_wheel_gains_put_today_s_wheels_outside_and_small_wheels_need_the_pe
     assert not inside_window("gain_basis=per-wheel")
     assert inside_window("gain_basis=per-wheel,wheel_radius=0.2")
     both = stability_window("pid_time=frame,gain_basis=per-wheel")
-    assert 0.05 < both.radius_min < 0.06
+    assert both.radius_min == pytest.approx(0.0541, abs=1e-4)
+    assert inside_window(
+        f"pid_time=frame,gain_basis=per-wheel,wheel_radius={both.radius_min + 1e-6}"
+    )
+    assert not inside_window(
+        f"pid_time=frame,gain_basis=per-wheel,wheel_radius={both.radius_min - 1e-6}"
+    )
     assert inside_window("pid_time=frame,gain_basis=per-wheel,wheel_radius=0.08")
     assert not inside_window("pid_time=frame,gain_basis=per-wheel,wheel_radius=0.05")
 

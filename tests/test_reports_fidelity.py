@@ -61,6 +61,23 @@ def test_held_out_seeds_start_after_the_used_ones_and_may_not_overlap_them() -> 
         FidelityConfig(held_out_first_seed=-1)
 
 
+def test_the_window_section_gives_each_pid_reading_its_window_and_a_figure() -> None:
+    from gaavoid_cosim.reports.document import ReportDocument
+    from gaavoid_cosim.reports.fidelity import WINDOW_READINGS, _window_section
+
+    doc = ReportDocument()
+    _window_section(doc)
+    assert set(doc.figures) == {"stability_window"}
+    assert doc.figures["stability_window"].startswith(b"\x89PNG")
+    tables = [b for b in doc.blocks if b[0] == "table"]
+    assert len(tables) == 1
+    rows = tables[0][2]
+    assert [r[0] for r in rows] == [label for label, _ in WINDOW_READINGS]
+    today, per_wheel = rows[0], rows[1]
+    assert today[4] == "0.451" and today[6] == "stable"
+    assert per_wheel[6] == "**unstable**" and per_wheel[5] == "0.152"
+
+
 @pytest.mark.slow
 def test_the_report_runs_end_to_end_on_a_tiny_budget(
     reference_fmu: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys
@@ -92,10 +109,18 @@ def test_the_report_runs_end_to_end_on_a_tiny_budget(
     report = build_fidelity_report(config)
     html = report.html.read_text()
     md = report.markdown.read_text()
-    for text in ("The options", "Screen", "Calibration", "Held-out comparison", "rollout"):
+    for text in (
+        "The options",
+        "The speed loop's stability window",
+        "Screen",
+        "Calibration",
+        "Held-out comparison",
+        "rollout",
+    ):
         assert text in md, text
     assert "data:image/png;base64," in html and "figures/" not in html
     assert {p.name for p in report.figures} == {
+        "stability_window.png",
         "screen.png",
         "calibration.png",
         "cells.png",

@@ -113,6 +113,22 @@ def _radius(speed: SpeedConfig, a_d: float, b_d: float) -> float:
     return float(np.max(np.abs(closed_loop_poles(speed, a_d, b_d))))
 
 
+def _smallest_stable_radius(
+    speed: SpeedConfig, radii: np.ndarray, stable: np.ndarray, drag: float, h: float
+) -> float:
+    """The smallest stable radius of the grid, refined by bisection below it (NaN: none)."""
+    if not stable.any():
+        return math.nan
+    first = int(np.argmax(stable))
+    if first == 0:
+        return float(radii[0])
+    lo, hi = float(radii[first - 1]), float(radii[first])
+    while hi - lo > 1e-7:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if _radius(speed, *plant_gain(mid, drag, h)) < 1.0 else (mid, hi)
+    return hi
+
+
 @dataclass(frozen=True)
 class StabilityWindow:
     """The stability window of one reading's speed loop (module docstring).
@@ -140,8 +156,8 @@ class StabilityWindow:
     b_of_radius : numpy.ndarray
         ``b_d`` at each of those radii.
     radius_min : float
-        The smallest wheel radius of the range whose loop is stable, m (NaN:
-        none is).
+        The smallest wheel radius of the range whose loop is stable, m, to
+        1e-7 m (NaN: none is; b_d falls as the radius grows over the range).
     slow_poles : tuple of float
         ``(min, max)`` over the stable grid gains of the second-largest pole
         modulus: how slowly the slowest two poles decay where the loop is stable.
@@ -252,7 +268,8 @@ def stability_window(
     radii = np.linspace(option.minimum, option.maximum, 69)
     plants = [plant_gain(x, drag, h) for x in radii]
     b_r = np.array([bd for _, bd in plants])
-    ok = radii[[_radius(speed, ad, bd) < 1.0 for ad, bd in plants]]  # each at its own a_d
+    stable_r = np.array([_radius(speed, ad, bd) < 1.0 for ad, bd in plants])  # own a_d each
+    radius_min = _smallest_stable_radius(speed, radii, stable_r, drag, h)
     return StabilityWindow(
         reading=r.spec,
         kp=speed.kp,
@@ -267,7 +284,7 @@ def stability_window(
         b_reading=b_reading,
         wheel_radii=radii,
         b_of_radius=b_r,
-        radius_min=float(ok.min()) if ok.size else math.nan,
+        radius_min=radius_min,
         slow_poles=slow,
     )
 
