@@ -165,3 +165,22 @@ def test_the_report_runs_end_to_end_on_a_tiny_budget(
     assert "held another grid or reading than now; started again" in capsys.readouterr().err
     assert redone.readings == {"paper-calibrated": "drive_torque_max=10"}
     assert {r["seed"] for r in redone.rows} == {40}
+
+
+def test_the_table5_condition_is_an_option_of_the_study() -> None:
+    from gaavoid_cosim.experiments.sweep import load_sweep
+    from gaavoid_cosim.reports.fidelity import _held_out_dir, _table5_condition
+
+    spec = load_sweep("table5")
+    default = FidelityConfig()
+    assert _table5_condition("table5", spec, default) is spec  # the named sweep as it is
+    at1 = FidelityConfig(table5_period=1, table5_set=4)
+    moved = dict(_table5_condition("table5", spec, at1).base)
+    assert moved["period"] == 1 and moved["weights"] == (0.225, 0.625, 0.15)
+    assert _table5_condition("alpha", load_sweep("alpha"), at1) == load_sweep("alpha")
+    assert _held_out_dir("table5", at1, None).name == "table5-period1-set4"
+    assert _held_out_dir("table5", default, None).name == "table5"
+    with pytest.raises(ValueError, match="table5_set must be a Table 2 set"):
+        FidelityConfig(table5_set=7)
+    with pytest.raises(ValueError, match="table5_period must be an integer >= 1"):
+        FidelityConfig(table5_period=0)

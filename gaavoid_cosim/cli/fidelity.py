@@ -116,6 +116,21 @@ def add_report_fidelity_command(
         default=d.rollout_seeds,
         help="seeds of the rollout planner's check under the calibrated reading",
     )
+    p.add_argument(
+        "--table5-period",
+        type=integer("--table5-period", 1, "frames"),
+        default=d.table5_period,
+        help="reference filter period of the held-out Table 5 sweeps, frames (the paper does not "
+        f"say; default {d.table5_period})",
+    )
+    p.add_argument(
+        "--table5-set",
+        type=integer("--table5-set", 1),
+        default=d.table5_set,
+        choices=range(1, 7),
+        metavar="{1..6}",
+        help=f"Table 2 weight set of the held-out Table 5 sweeps (default {d.table5_set})",
+    )
     p.add_argument("--plant", default=None, help="FMU file (default: the reference plant)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_report_fidelity)
@@ -165,6 +180,8 @@ def cmd_report_fidelity(args: argparse.Namespace) -> int:
         held_out_seeds=args.held_out_seeds,
         held_out_first_seed=args.held_out_first_seed,
         rollout_seeds=args.rollout_seeds,
+        table5_period=args.table5_period,
+        table5_set=args.table5_set,
         plant=plant,
         progress=not args.no_progress,
     )

@@ -63,6 +63,7 @@ from gaavoid_cosim.experiments.readings import OPTIONS, Reading, load_reading
 from gaavoid_cosim.experiments.stability_window import StabilityWindow, stability_window
 from gaavoid_cosim.experiments.sweep import (
     SweepResults,
+    SweepSpec,
     holds_results_of,
     load_sweep,
     run_sweep,
@@ -179,6 +180,10 @@ class FidelityConfig:
         only for quick checks of the machinery).
     rollout_seeds : int
         Seeds of the rollout planner's check under the calibrated reading.
+    table5_period, table5_set : int
+        The condition the held-out Table 5 sweeps run at: the reference
+        filter's period, frames (>= 1), and the Table 2 weight set (1-6).  The
+        paper does not say; default period 10, set 1 (the named sweeps').
     plant : path, optional
         FMU (default: the reference plant).
     progress : bool
@@ -206,10 +211,23 @@ class FidelityConfig:
     held_out_first_seed: int = 40
     held_out_duration: float | None = None
     rollout_seeds: int = 10
+    table5_period: int = 10
+    table5_set: int = 1
     plant: Path | None = None
     progress: bool = False
 
     def __post_init__(self) -> None:
+        if isinstance(self.table5_period, bool) or not (
+            isinstance(self.table5_period, int) and self.table5_period >= 1
+        ):
+            raise ValueError(
+                f"FidelityConfig.table5_period must be an integer >= 1 frame, got "
+                f"{self.table5_period!r}"
+            )
+        if self.table5_set not in TABLE2:
+            raise ValueError(
+                f"FidelityConfig.table5_set must be a Table 2 set (1-6), got {self.table5_set!r}"
+            )
         if self.held_out_first_seed < 0:
             raise ValueError(
                 f"FidelityConfig.held_out_first_seed must be >= 0, got {self.held_out_first_seed}"
@@ -449,11 +467,34 @@ def _alpha_figure(today: SweepResults | None, best: SweepResults | None) -> byte
 
 
 def _held_out_dir(name: str, config: FidelityConfig, reading: Reading | None) -> Path:
-    """Where a held-out sweep goes; a reading other than the sweep's own gets its own folder."""
+    """Where a held-out sweep goes; a reading other than the sweep's own gets its own folder.
+
+    So does a Table 5 sweep at another condition than period 10, set 1.
+    """
+    if name.startswith("table5") and (config.table5_period, config.table5_set) != (10, 1):
+        name = f"{name}-period{config.table5_period}-set{config.table5_set}"
     if reading is None:
         return config.sweeps / name
     tag = hashlib.sha256(reading.spec.encode()).hexdigest()[:10]
     return config.sweeps / f"reading-{tag}" / name
+
+
+def _table5_condition(name: str, spec: SweepSpec, config: FidelityConfig) -> SweepSpec:
+    """The Table 5 sweep ``spec`` at the configured period and weight set (others unchanged).
+
+    The named sweeps' own condition (period 10, set 1) leaves the spec as it is, so the
+    held-out folders of earlier reports are still theirs.
+    """
+    if not name.startswith("table5"):
+        return spec
+    base = dict(spec.base)
+    weights = TABLE2[config.table5_set]
+    changes: dict[str, Any] = {}
+    if base.get("period") != config.table5_period:
+        changes["period"] = config.table5_period
+    if tuple(base.get("weights", ())) != weights:
+        changes["weights"] = weights
+    return spec.replaced(**changes) if changes else spec
 
 
 def _held_out(
@@ -465,6 +506,7 @@ def _held_out(
     )
     if reading is not None:
         spec = spec.replaced(reading=reading.spec)
+    spec = _table5_condition(name, spec, config)
     out = _held_out_dir(name, config, reading)
     # The study's own cache: results of another grid (other seeds) or of a preset that has
     # since been re-calibrated are stale, and started again rather than refused.
@@ -1072,7 +1114,9 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
         "its way counts as not arrived). Held-out comparison: the named sweeps on seeds "
         f"{_seeds_text(config.held_out_seed_range('table3'))} (Table 3) and "
         f"{_seeds_text(config.held_out_seed_range('alpha'))} (Table 5, α), which no step of the "
-        "study used, with the full 60 s."
+        "study used, with the full 60 s. Table 5 runs at period "
+        f"{config.table5_period} with weight set {config.table5_set} (the paper does not say "
+        "which; `--table5-period`, `--table5-set`)."
     )
     doc.p(
         "Loss: the squared distance of each claim to the paper in units of the combined "
