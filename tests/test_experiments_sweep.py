@@ -766,3 +766,18 @@ def test_no_logs_keeps_none(tmp_path, reference_fmu):
     spec = mini_spec(duration=0.5, seeds=(0,), periods=(5,))
     run_sweep(spec, tmp_path / "bare", plant=reference_fmu, progress=False, keep_logs=False)
     assert not list((tmp_path / "bare").glob("log-*"))
+
+
+def test_gaavoid_sweep_rescore(tmp_path, finished, capsys):
+    from gaavoid_cosim.cli.main import main
+
+    done, out = tmp_path / "done", tmp_path / "pooled"
+    args = ["sweep", "--rescore", str(done), "--reading", "control_error=ratio-pooled"]
+    assert main([*args, "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "4 runs of" in printed and "--reading control_error=ratio-pooled" in printed
+    assert len(read_results(out)) == 4
+    assert main(["sweep", "mini.toml", "--rescore", str(done)]) == 1
+    assert "runs nothing: give it without a sweep name" in capsys.readouterr().err
+    assert main([*args, "--out", str(out)]) == 1  # the folder is taken
+    assert "--overwrite" in capsys.readouterr().err
