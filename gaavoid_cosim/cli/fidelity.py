@@ -117,6 +117,12 @@ def add_report_fidelity_command(
         help="seeds of the rollout planner's check under the calibrated reading",
     )
     p.add_argument(
+        "--in-window",
+        action="store_true",
+        help="calibrate only readings whose speed loop is stable at their own wheel radius "
+        "(the stability window, docs/fidelity.md); default: every reading of the space",
+    )
+    p.add_argument(
         "--table5-period",
         type=integer("--table5-period", 1, "frames"),
         default=d.table5_period,
@@ -180,6 +186,7 @@ def cmd_report_fidelity(args: argparse.Namespace) -> int:
         held_out_seeds=args.held_out_seeds,
         held_out_first_seed=args.held_out_first_seed,
         rollout_seeds=args.rollout_seeds,
+        in_window=args.in_window,
         table5_period=args.table5_period,
         table5_set=args.table5_set,
         plant=plant,

@@ -60,7 +60,11 @@ from gaavoid_cosim.experiments.fidelity import (
 )
 from gaavoid_cosim.experiments.fidelity import loss as loss_of
 from gaavoid_cosim.experiments.readings import OPTIONS, Reading, load_reading
-from gaavoid_cosim.experiments.stability_window import StabilityWindow, stability_window
+from gaavoid_cosim.experiments.stability_window import (
+    StabilityWindow,
+    inside_window,
+    stability_window,
+)
 from gaavoid_cosim.experiments.sweep import (
     SweepResults,
     SweepSpec,
@@ -180,6 +184,10 @@ class FidelityConfig:
         only for quick checks of the machinery).
     rollout_seeds : int
         Seeds of the rollout planner's check under the calibrated reading.
+    in_window : bool
+        Search only readings whose speed loop is stable at their own wheel
+        radius (:func:`~gaavoid_cosim.experiments.stability_window.inside_window`);
+        default False, the search as the packaged preset was found.
     table5_period, table5_set : int
         The condition the held-out Table 5 sweeps run at: the reference
         filter's period, frames (>= 1), and the Table 2 weight set (1-6).  The
@@ -211,6 +219,7 @@ class FidelityConfig:
     held_out_first_seed: int = 40
     held_out_duration: float | None = None
     rollout_seeds: int = 10
+    in_window: bool = False
     table5_period: int = 10
     table5_set: int = 1
     plant: Path | None = None
@@ -1002,6 +1011,7 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
                 plant=plant,
                 progress=config.progress,
                 objective=objective,
+                admissible=inside_window if config.in_window else None,
             )
 
         trials = search(config.trials, start)
@@ -1196,7 +1206,14 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
                 for n in space_names
             )
             + f" ({size} combinations); the others keep "
-            f"today's value. Optuna TPE (seed {config.calibration_seed}), {len(trials)} trials "
+            + (
+                "today's value; only readings whose speed loop lies inside its stability "
+                "window were run (`--in-window`; the others were told to the sampler as "
+                "pruned, each costing a trial). "
+                if config.in_window
+                else "today's value. "
+            )
+            + f"Optuna TPE (seed {config.calibration_seed}), {len(trials)} trials "
             f"(the budget), the first one the combination of each option's best screen value. "
             f"The {len(confirmed)} best distinct readings by the loss — of this search and of "
             "the second one below, on the same design — were then re-measured on seeds "
