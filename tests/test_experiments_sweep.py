@@ -754,6 +754,20 @@ def test_rescoring_refuses_what_it_cannot_do(tmp_path, finished):
         rescore(done, "control_error=level")
     with pytest.raises(SweepError, match="cannot replace the sweep it reads"):
         rescore(done, out=done)
+    from gaavoid_cosim.core.runlog import RunLog
+    from gaavoid_cosim.experiments.runstore import read_stored_run, stored_run_bytes
+
+    kept = (done / "log-3.npz").read_bytes()
+    old = read_stored_run(done / "log-3.npz")
+    short = RunLog(
+        {k: v[:10] for k, v in old.log.columns.items()},
+        old.log.obstacle_positions[:10],
+        old.log.obstacle_radii,
+    )
+    (done / "log-3.npz").write_bytes(stored_run_bytes(short, None, None, None))
+    with pytest.raises(SweepError, match=r"log-3\.npz holds 10 frames but run 3's row has"):
+        rescore(done, out=tmp_path / "stale")
+    (done / "log-3.npz").write_bytes(kept)
     (done / "log-2.npz").unlink()
     with pytest.raises(SweepError, match=r"log-2\.npz is missing: run 2 .*--no-logs"):
         rescore(done, out=tmp_path / "x")

@@ -118,9 +118,8 @@ class Option:
         Numeric options: values must be ``> minimum`` (``>=`` when
         ``inclusive``); ``inf`` is accepted when ``allow_inf``.
     maximum : float
-        Numeric options: values must be ``<= maximum`` (default no bound); an
-        option with a finite maximum takes any value of its range, not only
-        the plausible ones.
+        Numeric options: values must be ``<= maximum`` (default no bound; a
+        physical range such as the wheel radius's 0.03-0.2 m).
     inclusive : bool
         Whether ``minimum`` itself is allowed.
     allow_inf : bool

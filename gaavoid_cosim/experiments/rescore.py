@@ -97,6 +97,9 @@ def rescore_rows(
     out = []
     for row in results.rows:
         path = folder / log_name(row["index"])
+        if row.get("frames") is None and row["status"] != "ok":
+            out.append(dict(row))  # never scored (no frame, or it failed before): kept as it is
+            continue
         if not path.is_file():
             if row["status"] == "ok" or row.get("frames"):
                 raise SweepError(
@@ -110,6 +113,11 @@ def rescore_rows(
             stored = read_stored_run(path)
         except ValueError as exc:
             raise SweepError(str(exc)) from None
+        if len(stored.log) != row["frames"]:
+            raise SweepError(
+                f"{path} holds {len(stored.log)} frames but run {row['index']}'s row has "
+                f"{row['frames']}: the log is not that row's run; run the sweep again to rescore it"
+            )
         config = results.spec.config_at(row["index"])
         own = config.resolved_reading()
         reading = (
