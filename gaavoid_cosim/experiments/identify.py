@@ -35,6 +35,11 @@ plant: a torque too small to move a heavy robot measurably is doubled.
    to 80) while the angle has not come within 0.05 rad of the command; the
    largest rate seen is the rate limit ``w_max``, the decay of the error near
    the command the servo's first-order time constant ``tau_steer`` (its lag).
+   A ``differential`` plant (declared; it has no steering) takes the same 0.4
+   rad step of its heading, :data:`SERVO_FRAMES` frames, under the steering
+   controller's differential law (default
+   :class:`~gaavoid_cosim.controllers.steering.SteeringConfig`): its heading
+   loop stands in for the servo the rollout's model predicts with.
 5. **Steering limit** (unless declared): where the wheels stop under an 80
    degree command at rest, waited for up to :data:`LIMIT_FRAMES_MAX` frames
    while a slow servo still moves.
@@ -71,10 +76,12 @@ import numpy as np
 from gaavoid_cosim.controllers.rollout import PLANT_PARAMETERS, VehicleModel
 from gaavoid_cosim.controllers.speed import SpeedConfig
 from gaavoid_cosim.controllers.stack import StackConfig
+from gaavoid_cosim.controllers.steering import SteeringController
 from gaavoid_cosim.core import contract
 from gaavoid_cosim.core.kinematics import Kinematics
 from gaavoid_cosim.core.loop import PlantFault
 from gaavoid_cosim.core.protocols import PlantLike
+from gaavoid_cosim.core.signals import RobotState
 from gaavoid_cosim.fmi.plant import PlantError
 
 __all__ = [
@@ -315,10 +322,17 @@ def identify_plant(
         if declared is not None
         else identify_kinematics(plant, h=h, start=start, drive=probe / PROBE_TORQUE)
     )
-    w_max, tau = _servo(plant, h, start)
-    # identify_kinematics has probed an identified car's limit; every other class without
-    # a declared limit is probed here
-    if kinematics.steer_max is None and (declared is not None or kinematics.kind != "front_steer"):
+    if kinematics.kind == "differential":
+        w_max, tau = _heading_servo(plant, h, start, kinematics)
+    else:
+        w_max, tau = _servo(plant, h, start)
+    # identify_kinematics has probed an identified car's limit; every other steered class
+    # without a declared limit is probed here
+    if (
+        kinematics.steers
+        and kinematics.steer_max is None
+        and (declared is not None or kinematics.kind != "front_steer")
+    ):
         found = _steer_limit(plant, h, start)
         if found is not None:
             kinematics = replace(kinematics, steer_max=found)
@@ -484,6 +498,40 @@ def _servo(plant: PlantLike, h: float, start: tuple[float, float, float]) -> tup
     w_max = float(np.max(np.abs(steps))) / h
     if not (w_max > 0 and math.isfinite(w_max)):
         raise IdentificationError("the steering angle did not move when delta_cmd did")
+    tau = -h / math.log(min(ratios)) if ratios and 0 < min(ratios) < 1 else h / 4
+    return w_max, max(tau, 1e-3)
+
+
+def _heading_servo(
+    plant: PlantLike, h: float, start: tuple[float, float, float], kinematics: Kinematics
+) -> tuple[float, float]:
+    """A differential plant's heading step under the steering law: ``(w_max, tau_steer)``."""
+    out = plant.reset_pose(*start)
+    law = SteeringController(kinematics=kinematics)
+    psi0 = float(out["psi"])
+    goal = psi0 + SERVO_STEP
+    ref = np.array([math.cos(goal), math.sin(goal)])
+    headings = [psi0]
+    for k in range(SERVO_FRAMES):
+        state = RobotState(*(float(out[n]) for n in ("x", "y", "psi", "v", "course", "delta")))
+        turn = law.step(k * h, ref, state).turn_torque
+        inputs = _inputs(0.0, 0.0, 0.0)
+        for wheel in ("tau_fl", "tau_rl"):
+            inputs[wheel] = -turn
+        for wheel in ("tau_fr", "tau_rr"):
+            inputs[wheel] = turn
+        out = plant.step(h, inputs)
+        headings.append(psi0 + _wrap(float(out["psi"]) - psi0))
+    steps = np.diff(headings)
+    w_max = float(np.max(np.abs(steps))) / h
+    if not (w_max > 0 and math.isfinite(w_max)):
+        raise IdentificationError("the heading did not move under a torque difference")
+    errors = np.abs(goal - np.asarray(headings))
+    ratios = [
+        errors[k + 1] / errors[k]
+        for k in range(len(errors) - 1)
+        if 1e-9 < errors[k] < 0.05 and errors[k + 1] > 1e-12
+    ]
     tau = -h / math.log(min(ratios)) if ratios and 0 < min(ratios) < 1 else h / 4
     return w_max, max(tau, 1e-3)
 
