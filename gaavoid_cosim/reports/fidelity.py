@@ -852,8 +852,10 @@ def _window_section(doc: ReportDocument) -> None:
         "(`gaavoid_cosim.experiments.stability_window.stability_window`): measured "
         "numerically, not proven. A smaller wheel raises b_d, so each window is also a "
         "smallest stable wheel radius; torque limits do not enter the linear loop (they bound "
-        "an unstable loop's swing, they do not stabilise it). The fidelity search keeps its "
-        "readings inside the window."
+        "an unstable loop's swing, they do not stabilise it). The section *Proof where "
+        "reproduction fails* certifies the total-torque windows with Jury's conditions "
+        "(0.02254 per second, 0.05485 per frame, as here); this one adds the per-wheel "
+        "readings and each window's wheel radii, and is the test `--in-window` searches with."
     )
     doc.table(
         [
