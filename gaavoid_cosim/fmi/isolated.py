@@ -28,8 +28,13 @@ folder and never owns one, so a crashed child leaves nothing behind.
 The child runs in a session (and a process group) of its own: a Ctrl-C at
 the terminal reaches the caller only, which ends the run between two frames
 (:mod:`gaavoid_cosim.core.interrupt`), and stopping the child ends its whole
-group with SIGKILL, so a process the FMU forked does not outlive the run.  The
-groups of children still alive are ended when the caller exits.
+group with SIGKILL, so a process the FMU forked does not outlive the run.  On
+Linux the child is also a child subreaper: a process the FMU starts and orphans,
+even one that leaves the group in a session of its own (``setsid``, a daemon's
+double fork), is re-parented to the child instead of init, and is ended with it
+-- by the child itself when it quits, by the caller (read from ``/proc``) when
+it kills the child.  The groups of children still alive are ended when the
+caller exits.
 
 The child is started at the first reset (about half a second: a fresh Python
 interpreter) and serves every later run; after a fault it is replaced at the
@@ -229,6 +234,44 @@ def _end_group(pgid: int) -> None:
         pass
 
 
+def _descendants(pid: int) -> list[int]:
+    """Every living descendant of ``pid``, read from ``/proc`` (empty where there is none).
+
+    The plant process is a child subreaper (Linux): a process the FMU started and
+    orphaned -- even one that left the group with ``setsid`` -- is re-parented to
+    it, not to init, so this finds it.
+    """
+    found: list[int] = []
+    todo = [pid]
+    while todo:
+        current = todo.pop()
+        try:
+            tasks = os.listdir(f"/proc/{current}/task")
+        except OSError:
+            continue
+        for task in tasks:
+            try:
+                with open(f"/proc/{current}/task/{task}/children") as fh:
+                    children = [int(c) for c in fh.read().split()]
+            except (OSError, ValueError):
+                continue
+            for child in children:
+                if child not in found:
+                    found.append(child)
+                    todo.append(child)
+    return found
+
+
+def _end_all(pids: Sequence[int]) -> None:
+    """Stop, then SIGKILL, each of ``pids`` (stopped first, so none forks meanwhile)."""
+    for sig in (signal.SIGSTOP, signal.SIGKILL):
+        for pid in pids:
+            try:
+                os.kill(pid, sig)
+            except (ProcessLookupError, PermissionError):
+                pass
+
+
 @atexit.register
 def _end_groups() -> None:  # a caller that exits with children alive ends their groups
     for pgid in list(_GROUPS):
@@ -298,8 +341,11 @@ class _Child:
         return " ".join(lines[-1].split())[:200] if lines else ""
 
     def kill(self) -> int | None:
-        """Kill the child and every process of its group, reap the child; its return code."""
+        """Kill the child, its group and its descendants, reap the child; its return code."""
         if self.proc.poll() is None:
+            # What the FMU started, in the group or out of it (setsid), before the child
+            # dies: its orphans would then go to init.
+            _end_all(_descendants(self.proc.pid))
             _end_group(self.proc.pid)  # the child leads its group: what the FMU forked too
             try:
                 self.proc.kill()
@@ -784,7 +830,12 @@ def _watch_parent(parent: int) -> None:
         try:  # and let the kernel kill this process when the parent dies
             import ctypes
 
-            ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+            libc = ctypes.CDLL(None)
+            libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+            # PR_SET_CHILD_SUBREAPER: a process the FMU starts and orphans (a daemon,
+            # even one in a session of its own) becomes this process's child, so the
+            # caller finds and ends it with this one.
+            libc.prctl(36, 1)
         except (OSError, AttributeError):
             pass
         if os.getppid() != parent:
@@ -900,6 +951,7 @@ def _child_main(argv: Sequence[str]) -> int:  # pragma: no cover - runs in the c
     stage("close")
     if plant is not None:
         plant.close()
+    _end_all(_descendants(os.getpid()))  # what the FMU started and left running
     return 0
 
 
