@@ -73,6 +73,29 @@ from gaavoid_cosim.world import Scenario, World
 __all__ = ["CoSimulation", "run_frames", "simulate"]
 
 
+#: What this process has compiled (or loaded from numba's cache) before a run's clock starts.
+_COMPILED: set[str] = set()
+
+
+def _compile_once(planner: str | None) -> None:
+    """Compile the stack below the planner, and ``planner``'s GA mode, once per process.
+
+    Outside the run's clock: the run's wall-clock fault guard starts at
+    :meth:`CoSimulation.reset`, and a first compilation on a loaded machine (tens
+    of seconds of CPU) must not count against it, nor against the first logged
+    planner times.  With numba's cache warm each is tens of milliseconds, once.
+    """
+    from gaavoid_cosim.controllers.warmup import compiled_mode, warm_up_controllers, warm_up_planner
+
+    if "controllers" not in _COMPILED:
+        warm_up_controllers()
+        _COMPILED.add("controllers")
+    mode = None if planner is None else compiled_mode(planner)
+    if mode is not None and mode not in _COMPILED:
+        warm_up_planner(mode, below=False)
+        _COMPILED.add(mode)
+
+
 class CoSimulation:
     """One co-simulation run, stepped by the caller.
 
@@ -193,6 +216,7 @@ class CoSimulation:
             stack = stack_for_plant(resolved.stack, self.plant, h, model=model)
             self.plant_model = model.record()
             self.controller = PaperController(stack, planner=planner)
+            _compile_once(None if planner is not None else resolved.config.planner)
         # The result names the configuration only when the stack came from it.
         self._result_config = resolved.config if controller is None else None
         self._loop: FrameLoop | None = None
