@@ -59,8 +59,14 @@ from gaavoid_cosim.experiments.fidelity import (
 )
 from gaavoid_cosim.experiments.fidelity import loss as loss_of
 from gaavoid_cosim.experiments.readings import OPTIONS, Reading, load_reading
+from gaavoid_cosim.experiments.stability_window import (
+    StabilityWindow,
+    inside_window,
+    stability_window,
+)
 from gaavoid_cosim.experiments.sweep import (
     SweepResults,
+    SweepSpec,
     holds_results_of,
     load_sweep,
     run_sweep,
@@ -178,6 +184,14 @@ class FidelityConfig:
         only for quick checks of the machinery).
     rollout_seeds : int
         Seeds of the rollout planner's check under the calibrated reading.
+    in_window : bool
+        Search only readings whose speed loop is stable at their own wheel
+        radius (:func:`~gaavoid_cosim.experiments.stability_window.inside_window`);
+        default False, the search as the packaged preset was found.
+    table5_period, table5_set : int
+        The condition the held-out Table 5 sweeps run at: the reference
+        filter's period, frames (>= 1), and the Table 2 weight set (1-6).  The
+        paper does not say; default period 10, set 1 (the named sweeps').
     plant : path, optional
         FMU (default: the reference plant).
     progress : bool
@@ -205,10 +219,24 @@ class FidelityConfig:
     held_out_first_seed: int = 40
     held_out_duration: float | None = None
     rollout_seeds: int = 10
+    in_window: bool = False
+    table5_period: int = 10
+    table5_set: int = 1
     plant: Path | None = None
     progress: bool = False
 
     def __post_init__(self) -> None:
+        if isinstance(self.table5_period, bool) or not (
+            isinstance(self.table5_period, int) and self.table5_period >= 1
+        ):
+            raise ValueError(
+                f"FidelityConfig.table5_period must be an integer >= 1 frame, got "
+                f"{self.table5_period!r}"
+            )
+        if self.table5_set not in TABLE2:
+            raise ValueError(
+                f"FidelityConfig.table5_set must be a Table 2 set (1-6), got {self.table5_set!r}"
+            )
         if self.held_out_first_seed < 0:
             raise ValueError(
                 f"FidelityConfig.held_out_first_seed must be >= 0, got {self.held_out_first_seed}"
@@ -440,11 +468,34 @@ def _alpha_figure(today: SweepResults | None, best: SweepResults | None) -> byte
 
 
 def _held_out_dir(name: str, config: FidelityConfig, reading: Reading | None) -> Path:
-    """Where a held-out sweep goes; a reading other than the sweep's own gets its own folder."""
+    """Where a held-out sweep goes; a reading other than the sweep's own gets its own folder.
+
+    So does a Table 5 sweep at another condition than period 10, set 1.
+    """
+    if name.startswith("table5") and (config.table5_period, config.table5_set) != (10, 1):
+        name = f"{name}-period{config.table5_period}-set{config.table5_set}"
     if reading is None:
         return config.sweeps / name
     tag = hashlib.sha256(reading.spec.encode()).hexdigest()[:10]
     return config.sweeps / f"reading-{tag}" / name
+
+
+def _table5_condition(name: str, spec: SweepSpec, config: FidelityConfig) -> SweepSpec:
+    """The Table 5 sweep ``spec`` at the configured period and weight set (others unchanged).
+
+    The named sweeps' own condition (period 10, set 1) leaves the spec as it is, so the
+    held-out folders of earlier reports are still theirs.
+    """
+    if not name.startswith("table5"):
+        return spec
+    base = dict(spec.base)
+    weights = TABLE2[config.table5_set]
+    changes: dict[str, Any] = {}
+    if base.get("period") != config.table5_period:
+        changes["period"] = config.table5_period
+    if tuple(base.get("weights", ())) != weights:
+        changes["weights"] = weights
+    return spec.replaced(**changes) if changes else spec
 
 
 def _held_out(
@@ -456,6 +507,7 @@ def _held_out(
     )
     if reading is not None:
         spec = spec.replaced(reading=reading.spec)
+    spec = _table5_condition(name, spec, config)
     out = _held_out_dir(name, config, reading)
     # The study's own cache: results of another grid (other seeds) or of a preset that has
     # since been re-calibrated are stale, and started again rather than refused.
@@ -734,6 +786,113 @@ def _options_section(doc: ReportDocument) -> None:
     )
 
 
+#: The PID readings the stability-window section shows: (label, reading).
+WINDOW_READINGS = (
+    ("today (total torque, per second)", "today"),
+    ("per-wheel gains", "gain_basis=per-wheel"),
+    ("per-frame PID", "pid_time=frame"),
+    ("per-frame PID, per-wheel gains", "pid_time=frame,gain_basis=per-wheel"),
+)
+#: Wheel radii marked in the window figure, m.
+WINDOW_RADII = (0.05, 0.08, 0.1, 0.2)
+
+
+def _window_figure(windows: Sequence[tuple[str, StabilityWindow]]) -> bytes:
+    from matplotlib.figure import Figure
+
+    from gaavoid_cosim.experiments.stability_window import plant_gain
+
+    fig = Figure(figsize=(10.5, 3.8))
+    left, right = fig.subplots(1, 2)
+    for label, w in windows:
+        (line,) = left.semilogx(w.b, w.radius, label=label)
+        inside = w.b < w.b_max
+        right.semilogx(w.b[inside], w.second[inside], color=line.get_color(), label=label)
+    for ax in (left, right):
+        for r in WINDOW_RADII:
+            b = plant_gain(r)[1]
+            ax.axvline(b, color="0.6", lw=0.8, ls=":")
+            ax.text(
+                b,
+                0.03,
+                f"r_w={r:g} m ",
+                transform=ax.get_xaxis_transform(),
+                fontsize=7,
+                rotation=90,
+                ha="right",
+                va="bottom",
+                color="0.4",
+            )
+        ax.set_xlim(1e-4, 0.2)
+        ax.set_xlabel("plant gain b_d, m/s per N.m of total torque per frame")
+    left.axhline(1.0, color="k", lw=0.8)
+    left.set_ylim(0.85, 1.3)
+    left.set_ylabel("largest closed-loop pole |z|")
+    left.set_title("Stable where the largest pole is below 1")
+    right.set_ylabel("second-largest pole |z| (stable gains only)")
+    right.set_title("The slow poles inside the window")
+    left.legend(fontsize=7, loc="upper left")
+    return _png(fig)
+
+
+def _window_section(doc: ReportDocument) -> None:
+    """The speed loop's stability window for the PID readings (wheel radius, gain units)."""
+    windows = [(label, stability_window(spec)) for label, spec in WINDOW_READINGS]
+    doc.h(2, "The speed loop's stability window")
+    doc.p(
+        "Which plants Table 4's PID keeps stable depends on the reading of its units. At a "
+        "cruise of 1 m/s the reference plant's speed obeys v(k+1) = a_d v(k) + b_d u(k) over a "
+        "frame, u the total drive torque, with b_d = (1 − a_d) / (b_v r_w) ≈ h / (r_w m_eff): "
+        "the speed one newton-metre buys in one frame (0.0083 m/s with today's 0.1 m wheels, "
+        "0.0145 with 0.05 m). With the PID exactly as implemented (per-wheel gains 4×; per "
+        "frame Ki/h and Kd·h with no derivative filter), limits off, the closed loop's poles "
+        "are the roots of D(z⁻¹)(1 − a_d z⁻¹) + b_d z⁻¹ N(z⁻¹). The window is the range "
+        "0 < b_d < b_max over which every pole is inside the unit circle, found on a "
+        "logarithmic grid of 400 gains from 1e-4 to 1 and refined by bisection "
+        "(`gaavoid_cosim.experiments.stability_window.stability_window`): measured "
+        "numerically, not proven. A smaller wheel raises b_d, so each window is also a "
+        "smallest stable wheel radius; torque limits do not enter the linear loop (they bound "
+        "an unstable loop's swing, they do not stabilise it). The section *Proof where "
+        "reproduction fails* certifies the total-torque windows with Jury's conditions "
+        "(0.02254 per second, 0.05485 per frame, as here); this one adds the per-wheel "
+        "readings and each window's wheel radii, and is the test `--in-window` searches with."
+    )
+    doc.table(
+        [
+            "reading",
+            "Kp, Ki, Kd (SI, total)",
+            "T_f, s",
+            "b_max",
+            "Kp·b_max",
+            "smallest stable r_w, m",
+            "today's r_w = 0.1 m",
+            "second pole inside",
+        ],
+        [
+            [
+                label,
+                f"{w.kp:g}, {w.ki:g}, {w.kd:.3g}",
+                f"{w.tf:g}",
+                _fmt(w.b_max, 4),
+                _fmt(w.kp_b_max, 3),
+                _fmt(w.radius_min, 3) if math.isfinite(w.radius_min) else "none in 0.03-0.2",
+                "stable" if w.stable else "**unstable**",
+                f"{_fmt(w.slow_poles[0], 3)}–{_fmt(w.slow_poles[1], 3)}",
+            ]
+            for label, w in windows
+        ],
+    )
+    doc.figure(
+        "stability_window",
+        _window_figure(windows),
+        "Left: the largest closed-loop pole modulus of the speed loop against the plant gain "
+        "b_d for each reading of the PID's units; the loop is stable below the black line. "
+        "Dotted: b_d of four wheel radii. Right: inside each window, the second-largest pole: "
+        "with the per-second PID two poles stay near 1 at every stable gain, so the error a "
+        "frame leaves decays slowly whatever the wheels.",
+    )
+
+
 def _estimate_row(label: str, est: Estimates, total: float) -> list[str]:
     return [
         label,
@@ -846,6 +1005,7 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
                 plant=plant,
                 progress=config.progress,
                 objective=objective,
+                admissible=inside_window if config.in_window else None,
             )
 
         trials = search(config.trials, start)
@@ -946,6 +1106,7 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
     )
     verdict_slot = len(doc.blocks)
     _options_section(doc)
+    _window_section(doc)
 
     # -- method
     doc.h(2, "Method and loss")
@@ -957,7 +1118,9 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
         "its way counts as not arrived). Held-out comparison: the named sweeps on seeds "
         f"{_seeds_text(config.held_out_seed_range('table3'))} (Table 3) and "
         f"{_seeds_text(config.held_out_seed_range('alpha'))} (Table 5, α), which no step of the "
-        "study used, with the full 60 s."
+        "study used, with the full 60 s. Table 5 runs at period "
+        f"{config.table5_period} with weight set {config.table5_set} (the paper does not say "
+        "which; `--table5-period`, `--table5-set`)."
     )
     doc.p(
         "Loss: the squared distance of each claim to the paper in units of the combined "
@@ -1037,7 +1200,14 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
                 for n in space_names
             )
             + f" ({size} combinations); the others keep "
-            f"today's value. Optuna TPE (seed {config.calibration_seed}), {len(trials)} trials "
+            + (
+                "today's value; only readings whose speed loop lies inside its stability "
+                "window were run (`--in-window`; the others were told to the sampler as "
+                "pruned, each costing a trial). "
+                if config.in_window
+                else "today's value. "
+            )
+            + f"Optuna TPE (seed {config.calibration_seed}), {len(trials)} trials "
             f"(the budget), the first one the combination of each option's best screen value. "
             f"The {len(confirmed)} best distinct readings by the loss — of this search and of "
             "the second one below, on the same design — were then re-measured on seeds "

@@ -31,7 +31,7 @@ from gaavoid_cosim.experiments.fidelity import (
     table_alpha_growth,
     zscores,
 )
-from gaavoid_cosim.experiments.readings import OPTIONS, Reading
+from gaavoid_cosim.experiments.readings import METRIC_OPTIONS, OPTIONS, Reading
 from gaavoid_cosim.studies.paper_stats import paper_alpha_growth
 
 TARGETS = PaperTargets.from_table3(
@@ -151,8 +151,10 @@ def test_claims_ranking_takes_readings_that_arrive_closest_to_the_three_claims()
 def test_screen_variants_change_one_option_at_a_time() -> None:
     variants = screen_variants()
     assert variants[0] == ("", "", Reading())
-    expected = sum(len(o.plausible) - 1 for o in OPTIONS.values())
+    # the metric options score the same runs (every row holds each form): not screened
+    expected = sum(len(o.plausible) - 1 for o in OPTIONS.values() if o.target != "metric")
     assert len(variants) == 1 + expected
+    assert not {option for option, _, _ in variants} & set(METRIC_OPTIONS)
     for option, value, reading in variants[1:]:
         assert [k for k, _ in reading.values] == [option]
         assert OPTIONS[option].text(reading[option]) == value
@@ -229,3 +231,31 @@ def test_calibrate_refuses_a_bad_space() -> None:
             )
         with pytest.raises(ValueError, match="trials must be >= 1"):
             calibrate(TARGETS, Design(), {}, trials=0, executor=ex, cache=RunCache(None))
+
+
+def test_calibrate_runs_only_admissible_readings(monkeypatch: pytest.MonkeyPatch) -> None:
+    pytest.importorskip("optuna")
+    import gaavoid_cosim.experiments.fidelity as fidelity
+    from gaavoid_cosim.experiments.stability_window import inside_window
+
+    ran: list[Reading] = []
+
+    def fake_design(reading, design, **kwargs):
+        ran.append(reading)
+        return []
+
+    monkeypatch.setattr(fidelity, "run_design", fake_design)
+    space = {"gain_basis": ("total", "per-wheel")}  # per-wheel gains on 0.1 m wheels: unstable
+    with Executor(1) as ex:
+        trials = calibrate(
+            TARGETS,
+            Design(),
+            space,
+            trials=6,
+            executor=ex,
+            cache=RunCache(None),
+            admissible=inside_window,
+        )
+    assert 0 < len(ran) < 6  # the sampler drew per-wheel gains too: those were not run
+    assert all(r["gain_basis"] == "total" for r in ran)
+    assert [t.reading for t in trials] == ran

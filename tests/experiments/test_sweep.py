@@ -749,3 +749,94 @@ def test_a_given_executor_takes_the_pool_path_and_rows_stay_in_grid_order(tmp_pa
     )
     assert [args[0] for args in pool.submitted] == [2]
     assert [r["status"] for r in again.rows] == ["ok", "ok", "failed", "ok"]
+
+
+# ----------------------------------------------------------------------------- logs, rescoring
+
+
+def test_rescoring_the_kept_logs_reproduces_results_csv_exactly(tmp_path, finished):
+    from gaavoid_cosim.experiments.rescore import rescore
+
+    done = tmp_path / "done"
+    logs = sorted(p.name for p in done.glob("log-*.npz"))
+    assert logs == [f"log-{i}.npz" for i in range(4)]
+    again = rescore(done)
+    assert again.rows == finished.rows
+    assert (tmp_path / "done-rescored" / "results.csv").read_bytes() == (
+        done / "results.csv"
+    ).read_bytes()
+    meta = json.loads((tmp_path / "done-rescored" / "sweep.json").read_text())
+    assert meta["rescored"] == {"from": str(done), "metric_options": "own"}
+
+
+def test_rescoring_under_another_form_changes_only_the_control_error(tmp_path, finished):
+    from gaavoid_cosim.experiments.metrics import ControlErrorForm, control_error
+    from gaavoid_cosim.experiments.rescore import rescore
+    from gaavoid_cosim.experiments.runstore import read_stored_run
+
+    done = tmp_path / "done"
+    vmax = rescore(done, "control_error=vmax", tmp_path / "vmax")
+    for old, new in zip(finished.rows, vmax.rows, strict=True):
+        stored = read_stored_run(done / f"log-{old['index']}.npz")
+        assert new["control_error_paper"] == control_error(stored.log, ControlErrorForm("vmax"))[0]
+        assert new["control_error_paper"] != old["control_error_paper"]
+        changed = {k for k in COLUMNS if new[k] != old[k]}
+        assert changed <= {"control_error_paper", "control_error_frames", "checksum"}
+    meta = json.loads((tmp_path / "vmax" / "sweep.json").read_text())
+    assert meta["rescored"]["metric_options"] == "control_error=vmax"
+    # a second rescoring into the same folder needs --overwrite
+    with pytest.raises(OSError, match="--overwrite"):
+        rescore(done, "control_error=vmax", tmp_path / "vmax")
+
+
+def test_rescoring_refuses_what_it_cannot_do(tmp_path, finished):
+    from gaavoid_cosim.experiments.rescore import rescore
+
+    done = tmp_path / "done"
+    with pytest.raises(SweepError, match="changes the run itself: run the sweep again"):
+        rescore(done, "control_error=vmax,wheel_radius=0.05")
+    with pytest.raises(SweepError, match="--reading: option control_error"):
+        rescore(done, "control_error=level")
+    with pytest.raises(SweepError, match="cannot replace the sweep it reads"):
+        rescore(done, out=done)
+    from gaavoid_cosim.core.runlog import RunLog
+    from gaavoid_cosim.experiments.runstore import read_stored_run, stored_run_bytes
+
+    kept = (done / "log-3.npz").read_bytes()
+    old = read_stored_run(done / "log-3.npz")
+    short = RunLog(
+        {k: v[:10] for k, v in old.log.columns.items()},
+        old.log.obstacle_positions[:10],
+        old.log.obstacle_radii,
+    )
+    (done / "log-3.npz").write_bytes(stored_run_bytes(short, None, None, None))
+    with pytest.raises(SweepError, match=r"log-3\.npz holds 10 frames but run 3's row has"):
+        rescore(done, out=tmp_path / "stale")
+    (done / "log-3.npz").write_bytes(kept)
+    (done / "log-2.npz").unlink()
+    with pytest.raises(SweepError, match=r"log-2\.npz is missing: run 2 .*--no-logs"):
+        rescore(done, out=tmp_path / "x")
+    (done / "log-1.npz").write_bytes(b"not a zip")
+    with pytest.raises(SweepError, match=r"log-1\.npz is damaged"):
+        rescore(done, out=tmp_path / "y")
+
+
+def test_no_logs_keeps_none(tmp_path, reference_fmu):
+    spec = mini_spec(duration=0.5, seeds=(0,), periods=(5,))
+    run_sweep(spec, tmp_path / "bare", plant=reference_fmu, progress=False, keep_logs=False)
+    assert not list((tmp_path / "bare").glob("log-*"))
+
+
+def test_gaavoid_sweep_rescore(tmp_path, finished, capsys):
+    from gaavoid_cosim.cli.main import main
+
+    done, out = tmp_path / "done", tmp_path / "pooled"
+    args = ["sweep", "--rescore", str(done), "--reading", "control_error=ratio-pooled"]
+    assert main([*args, "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "4 runs of" in printed and "--reading control_error=ratio-pooled" in printed
+    assert len(read_results(out)) == 4
+    assert main(["sweep", "mini.toml", "--rescore", str(done)]) == 1
+    assert "runs nothing: give it without a sweep name" in capsys.readouterr().err
+    assert main([*args, "--out", str(out)]) == 1  # the folder is taken
+    assert "--overwrite" in capsys.readouterr().err

@@ -61,6 +61,23 @@ def test_held_out_seeds_start_after_the_used_ones_and_may_not_overlap_them() -> 
         FidelityConfig(held_out_first_seed=-1)
 
 
+def test_the_window_section_gives_each_pid_reading_its_window_and_a_figure() -> None:
+    from gaavoid_cosim.reports.document import ReportDocument
+    from gaavoid_cosim.reports.fidelity import WINDOW_READINGS, _window_section
+
+    doc = ReportDocument()
+    _window_section(doc)
+    assert set(doc.figures) == {"stability_window"}
+    assert doc.figures["stability_window"].startswith(b"\x89PNG")
+    tables = [b for b in doc.blocks if b[0] == "table"]
+    assert len(tables) == 1
+    rows = tables[0][2]
+    assert [r[0] for r in rows] == [label for label, _ in WINDOW_READINGS]
+    today, per_wheel = rows[0], rows[1]
+    assert today[4] == "0.451" and today[6] == "stable"
+    assert per_wheel[6] == "**unstable**" and per_wheel[5] == "0.152"
+
+
 @pytest.mark.slow
 def test_the_report_runs_end_to_end_on_a_tiny_budget(
     reference_fmu: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys
@@ -94,6 +111,7 @@ def test_the_report_runs_end_to_end_on_a_tiny_budget(
     md = report.markdown.read_text()
     for text in (
         "The options",
+        "The speed loop's stability window",
         "Screen",
         "Calibration",
         "Held-out comparison",
@@ -103,6 +121,7 @@ def test_the_report_runs_end_to_end_on_a_tiny_budget(
         assert text in md, text
     assert "data:image/png;base64," in html and "figures/" not in html
     assert {p.name for p in report.figures} == {
+        "stability_window.png",
         "screen.png",
         "calibration.png",
         "cells.png",
@@ -148,3 +167,22 @@ def test_the_report_runs_end_to_end_on_a_tiny_budget(
     assert "held another grid or reading than now; started again" in capsys.readouterr().err
     assert redone.readings == {"paper-calibrated": "drive_torque_max=10"}
     assert {r["seed"] for r in redone.rows} == {40}
+
+
+def test_the_table5_condition_is_an_option_of_the_study() -> None:
+    from gaavoid_cosim.experiments.sweep import load_sweep
+    from gaavoid_cosim.reports.fidelity import _held_out_dir, _table5_condition
+
+    spec = load_sweep("table5")
+    default = FidelityConfig()
+    assert _table5_condition("table5", spec, default) is spec  # the named sweep as it is
+    at1 = FidelityConfig(table5_period=1, table5_set=4)
+    moved = dict(_table5_condition("table5", spec, at1).base)
+    assert moved["period"] == 1 and moved["weights"] == (0.225, 0.625, 0.15)
+    assert _table5_condition("alpha", load_sweep("alpha"), at1) == load_sweep("alpha")
+    assert _held_out_dir("table5", at1, None).name == "table5-period1-set4"
+    assert _held_out_dir("table5", default, None).name == "table5"
+    with pytest.raises(ValueError, match="table5_set must be a Table 2 set"):
+        FidelityConfig(table5_set=7)
+    with pytest.raises(ValueError, match="table5_period must be an integer >= 1"):
+        FidelityConfig(table5_period=0)
