@@ -140,9 +140,10 @@ def test_prepare_reuses_fresh_fmus(work_dir: Path) -> None:
     entries = prepare_plants(work_dir)
     assert {p.name: p.stat().st_mtime_ns for p in work_dir.glob("*.fmu")} == before
     mapped = {e.name: e.mapping for e in entries}
-    assert mapped["cs3_rover"] == work_dir / "cs3_rover.map.toml"
-    assert mapped["rate_car"] == work_dir / "rate_car.map.toml"
-    assert all(mapped[n] is None for n in PLANT_NAMES if n not in ("cs3_rover", "rate_car"))
+    mapped_foreign = ("cs3_rover", "rate_car", "heavy_awd")  # the ones that ship a mapping
+    for name in mapped_foreign:
+        assert mapped[name] == work_dir / f"{name}.map.toml"
+    assert all(mapped[n] is None for n in PLANT_NAMES if n not in mapped_foreign)
     with pytest.raises(ValueError, match="unknown plants"):
         prepare_plants(work_dir, ["reference", "unicycle"])
 
