@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import pytest
+from support.processes import alive
 
 from gaavoid_cosim.core import interrupt
 from gaavoid_cosim.experiments.outfolder import LOCK_NAME, read_manifest
@@ -61,15 +62,6 @@ def _wait_rows(path: Path, rows: int, proc: subprocess.Popen[str], timeout: floa
 
 def _extractions(pid: int) -> list[str]:
     return [p for p in os.listdir(tempfile.gettempdir()) if p.startswith(f"gaavoid-fmu-p{pid}-")]
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    stat = Path(f"/proc/{pid}/stat")
-    return not stat.exists() or stat.read_text().rsplit(")", 1)[1].split()[0] != "Z"
 
 
 def test_the_handler_defers_inside_the_frame_loop_and_raises_outside() -> None:
@@ -160,12 +152,12 @@ def test_an_isolated_plant_ends_with_its_whole_process_group(
     assert child is not None
     assert os.getsid(child) == child and os.getpgid(child) == child  # a session of its own
     helper = int((tmp_path / "helper.pid").read_text())
-    assert _alive(helper) and os.getpgid(helper) == child
+    assert alive(helper) and os.getpgid(helper) == child
     plant.close()
     deadline = time.monotonic() + 5
-    while _alive(helper) and time.monotonic() < deadline:
+    while alive(helper) and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert not _alive(helper)
+    assert not alive(helper)
 
 
 @pytest.mark.slow

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 from support import hostile
+from support.processes import alive
 
 from gaavoid_cosim.bench.stepping import input_profile
 from gaavoid_cosim.core import contract
@@ -209,20 +210,11 @@ def test_close_ends_the_child(reference_fmu: Path) -> None:
     plant = IsolatedPlant(reference_fmu)
     plant.reset_pose(*START)
     pid = plant.pid
-    assert pid is not None and _alive(pid)
+    assert pid is not None and alive(pid)
     plant.close()
-    assert not _alive(pid)
+    assert not alive(pid)
     with pytest.raises(PlantError, match="closed"):
         plant.reset_pose(*START)
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    return state != "Z"
 
 
 _SCRIPT = """
@@ -283,6 +275,6 @@ def test_no_unpacked_fmu_is_left_on_any_exit_path(chaos, tmp_path) -> None:
 
 def _wait_gone(pid: int, timeout: float = 5.0) -> None:
     t0 = time.monotonic()
-    while _alive(pid):
+    while alive(pid):
         assert time.monotonic() - t0 < timeout, f"process {pid} outlived its parent"
         time.sleep(0.05)

@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
+from support.processes import alive
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux subreaper")
 
@@ -38,15 +39,6 @@ if 'gaavoid_cosim.fmi.isolated' in ' '.join(sys.orig_argv):
             os._exit(0)
     threading.Thread(target=daemonize, daemon=True).start()
 """
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    stat = Path(f"/proc/{pid}/stat")
-    return not stat.exists() or stat.read_text().rsplit(")", 1)[1].split()[0] != "Z"
 
 
 @pytest.mark.slow
@@ -79,9 +71,9 @@ def test_a_daemon_the_plant_started_in_its_own_session_ends_with_it(
     finally:
         plant.close()
     deadline = time.monotonic() + 10
-    while _alive(daemon) and time.monotonic() < deadline:
+    while alive(daemon) and time.monotonic() < deadline:
         time.sleep(0.05)
-    alive = _alive(daemon)
-    if alive:
+    left = alive(daemon)
+    if left:
         os.kill(daemon, signal.SIGKILL)
-    assert not alive, f"the daemon {daemon} outlived the plant process ({end})"
+    assert not left, f"the daemon {daemon} outlived the plant process ({end})"
