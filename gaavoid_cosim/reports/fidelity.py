@@ -30,13 +30,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from gaavoid_cosim.experiments.fidelity import (
     ARRIVAL_TARGET,
-    LOSS_TERMS,
     claims_loss,
-    zscores,
 )
 from gaavoid_cosim.experiments.fidelity import loss as loss_of
 from gaavoid_cosim.experiments.readings import OPTIONS, Reading
@@ -70,7 +66,6 @@ from gaavoid_cosim.studies.fidelity import (
     FidelityConfig,
     FidelityStudy,
     RolloutCheck,
-    by_set,
     fidelity_study,
     paper_targets,
     select_space,
@@ -374,21 +369,13 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
         "cannot be fitted because no high-α run arrives +10, arrival the shortfall below 95 % "
         "in units of 5 %.",
     )
-    movers = []
-    for term in LOSS_TERMS:
-        z0 = zscores(base.estimates, targets)[term]
-        shifts = sorted(
-            ((abs(zscores(e.estimates, targets)[term]) - abs(z0), e) for e in entries if e.option),
-            key=lambda x: x[0],
-        )
-        if shifts and shifts[0][0] < -1.0:
-            d, e = shifts[0]
-            movers.append(
-                f"{TERM_LABELS[term]}: `{e.option}={e.value}` brings it closest "
-                f"(|z| {abs(z0):.1f} → {abs(z0) + d:.1f})"
-            )
-        else:
-            movers.append(f"{TERM_LABELS[term]}: no single option brings it closer by 1 z")
+    movers = [
+        f"{TERM_LABELS[m.term]}: `{m.entry.option}={m.entry.value}` brings it closest "
+        f"(|z| {abs(m.z_today):.1f} → {m.z_moved:.1f})"
+        if m.entry is not None
+        else f"{TERM_LABELS[m.term]}: no single option brings it closer by 1 z"
+        for m in study.movers
+    ]
     doc.items(movers)
 
     # -- calibration
@@ -527,42 +514,25 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
                 doc.p(
                     f"The full paper report under {label}'s reading: `{rep.html.relative_to(out)}`."
                 )
-    arrival_rows = []
-    for key, label in (
-        ("table3", "today"),
-        ("table3-calibrated", "paper-calibrated"),
-        ("table3-claims", "claims-closest"),
-    ):
-        res = held.get(key)
-        if res is None:
-            continue
-        for k, cell in by_set(res):
-            arrived = [r for r in cell if r["success"]]
-            arrival_rows.append(
-                [
-                    label,
-                    f"Set {k}",
-                    f"{len(arrived)}/{len(cell)}",
-                    f"{100 * len(arrived) / len(cell):.0f} %",
-                    _fmt(float(np.mean([r["travel_time"] for r in arrived])), 1)
-                    if arrived
-                    else "n/a",
-                    _fmt(
-                        float(
-                            np.mean(
-                                [
-                                    r["control_error_paper"]
-                                    for r in cell
-                                    if r["control_error_paper"] is not None
-                                ]
-                            )
-                        )
-                    ),
-                    _fmt(float(np.mean([r["collisions"] for r in cell])), 2),
-                    _fmt(float(np.mean([r.get("wall_contacts") or 0 for r in cell])), 2),
-                    f"{sum(1 for r in cell if r.get('left_plane'))}/{len(cell)}",
-                ]
-            )
+    arrival_rows = [
+        [
+            label,
+            f"Set {a.set}",
+            f"{a.arrived}/{a.runs}",
+            f"{100 * a.share:.0f} %",
+            _fmt(a.travel_time, 1) if a.travel_time is not None else "n/a",
+            _fmt(a.control_error),
+            _fmt(a.collisions, 2),
+            _fmt(a.wall_contacts, 2),
+            f"{a.left_plane}/{a.runs}",
+        ]
+        for key, label in (
+            ("table3", "today"),
+            ("table3-calibrated", "paper-calibrated"),
+            ("table3-claims", "claims-closest"),
+        )
+        for a in study.arrival.get(key, ())
+    ]
     if arrival_rows:
         doc.p(
             "Table 3 per weight set (all periods, held-out seeds): the target is ≥ 95 % of "
@@ -584,7 +554,7 @@ def build_fidelity_report(config: FidelityConfig | None = None) -> FidelityRepor
             ],
             arrival_rows,
         )
-    by_cell = cell_rows(held.get("table3"), held.get("table3-calibrated"), targets)
+    by_cell = cell_rows(study.cells)
     if by_cell:
         doc.p(
             "Table 3 cell by cell (held-out seeds): the paper's value, today's and the calibrated "

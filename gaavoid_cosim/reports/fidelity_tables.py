@@ -10,23 +10,20 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 
-from gaavoid_cosim.core.paper_numbers import TABLE3 as PAPER_TABLE3
 from gaavoid_cosim.experiments.fidelity import (
     CLAIM_TERMS,
-    TABLE2,
     Estimates,
     PaperTargets,
     arrival_shortfall,
     zscores,
 )
 from gaavoid_cosim.experiments.readings import OPTIONS, Reading
-from gaavoid_cosim.experiments.sweep import SweepResults
 from gaavoid_cosim.reports.document import ReportDocument
 from gaavoid_cosim.reports.render import fixed as _fmt
+from gaavoid_cosim.studies.fidelity import CellComparison
 
 __all__ = [
     "ESTIMATE_HEADER",
@@ -50,69 +47,33 @@ TERM_LABELS = {
 }
 
 
-def cell_rows(
-    today: SweepResults | None, best: SweepResults | None, targets: PaperTargets
-) -> list[list[str]]:
+def cell_rows(cells: Sequence[CellComparison]) -> list[list[str]]:
     """Table 3 cell by cell: the paper, today's and the calibrated means, the calibrated z."""
-    if today is None and best is None:
-        return []
 
-    def cell(res: SweepResults | None, p: int, k: int) -> list[dict[str, Any]]:
-        if res is None:
-            return []
-        return [
-            r
-            for r in res.ok()
-            if r["period"] == p and np.allclose((r["alpha"], r["beta"], r["gamma"]), TABLE2[k])
-        ]
-
-    def mean(rows: list[dict[str, Any]], key: str) -> float:
-        vals = [r[key] for r in rows if r[key] is not None]
-        return float(np.mean(vals)) if vals else math.nan
+    def z(value: float) -> str:
+        return f"{value:+.1f}" if math.isfinite(value) else "n/a"
 
     out = []
-    for (p, k), (ce_p, tt_p, co_p) in sorted(PAPER_TABLE3.items()):
-        t_rows, b_rows = cell(today, p, k), cell(best, p, k)
-        if not t_rows and not b_rows:
-            continue
-        ce_t, ce_b = mean(t_rows, "control_error_paper"), mean(b_rows, "control_error_paper")
-        tt_t, tt_b = mean(t_rows, "travel_time"), mean(b_rows, "travel_time")
-        co_t, co_b = mean(t_rows, "collisions"), mean(b_rows, "collisions")
-        n = max(len(b_rows), 1)
-        arrived = sum(1 for r in b_rows if r["success"])
-        sd, sdt = targets.cell_log_sd_error, targets.cell_log_sd_time
-        z_ce = (
-            (math.log(ce_b) - math.log(ce_p)) / math.hypot(sd, sd / math.sqrt(n))
-            if ce_b > 0
-            else math.nan
-        )
-        z_tt = (
-            (math.log(tt_b) - math.log(tt_p)) / math.hypot(sdt, sdt / math.sqrt(max(arrived, 1)))
-            if math.isfinite(tt_b)
-            else math.nan
-        )
-        z_co = (
-            (co_b - co_p) / math.hypot(targets.cell_sd_collisions, math.sqrt(max(co_b, 0.5) / n))
-            if math.isfinite(co_b)
-            else math.nan
-        )
-        t_arr = f" ({sum(1 for r in t_rows if r['success'])}/{len(t_rows)})" if t_rows else ""
+    for c in cells:
+        (ce_p, tt_p, co_p), (ce_t, tt_t, co_t) = c.paper, c.today
+        (ce_b, tt_b, co_b), (z_ce, z_tt, z_co) = c.calibrated, c.z
+        t_arr = f" ({c.today_arrived}/{c.today_runs})" if c.today_runs else ""
         out.append(
             [
-                str(p),
-                f"Set {k}",
+                str(c.period),
+                f"Set {c.set}",
                 f"{ce_p:.3f}",
                 _fmt(ce_t),
                 _fmt(ce_b),
-                f"{z_ce:+.1f}" if math.isfinite(z_ce) else "n/a",
+                z(z_ce),
                 f"{tt_p:.1f}",
                 _fmt(tt_t, 1) + t_arr,
-                _fmt(tt_b, 1) + f" ({arrived}/{len(b_rows)})",
-                f"{z_tt:+.1f}" if math.isfinite(z_tt) else "n/a",
+                _fmt(tt_b, 1) + f" ({c.calibrated_arrived}/{c.calibrated_runs})",
+                z(z_tt),
                 f"{co_p:.1f}",
                 _fmt(co_t, 1),
                 _fmt(co_b, 1),
-                f"{z_co:+.1f}" if math.isfinite(z_co) else "n/a",
+                z(z_co),
             ]
         )
     return out

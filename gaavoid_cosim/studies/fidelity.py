@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import math
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -32,6 +33,7 @@ import numpy as np
 from gaavoid_cosim.core.paper_numbers import ABSTRACT_PID_CHANGE, TABLE3, TABLE5_PID_CHANGE
 from gaavoid_cosim.experiments.executor import Executor
 from gaavoid_cosim.experiments.fidelity import (
+    LOSS_TERMS,
     TABLE2,
     Design,
     Estimates,
@@ -48,6 +50,7 @@ from gaavoid_cosim.experiments.fidelity import (
     measure_run,
     run_design,
     screen,
+    zscores,
 )
 from gaavoid_cosim.experiments.fidelity import loss as loss_of
 from gaavoid_cosim.experiments.readings import OPTIONS, Reading, load_reading
@@ -67,18 +70,24 @@ __all__ = [
     "DEFAULT_SWEEPS",
     "HELD_OUT_SWEEPS",
     "SAFETY_OPTIONS",
+    "CellComparison",
     "Confirmed",
     "FidelityConfig",
     "FidelityStudy",
+    "Mover",
     "RolloutCheck",
+    "SetArrival",
     "by_set",
+    "cell_comparison",
     "fidelity_study",
     "held_out_dir",
     "load_held_out",
     "paper_targets",
     "rollout_check",
     "run_held_out",
+    "screen_movers",
     "select_space",
+    "set_arrival",
     "set_shares",
     "table5_condition",
 ]
@@ -303,6 +312,65 @@ class RolloutCheck:
 
 
 @dataclass(frozen=True)
+class CellComparison:
+    """One Table 3 cell held out: the paper's value, today's and the calibrated reading's means.
+
+    Each triple is (control error (Eq. 10), travel time s, collisions per run); a mean is
+    NaN when no run gives it (travel time averages the runs that reached the goal).  ``z``
+    is the calibrated reading's distance to the paper (control error and travel time on the
+    log scale), with the paper's cell uncertainty and ours; NaN when not measurable.
+    """
+
+    period: int
+    set: int
+    paper: tuple[float, float, float]
+    today: tuple[float, float, float]
+    calibrated: tuple[float, float, float]
+    z: tuple[float, float, float]
+    today_runs: int
+    today_arrived: int
+    calibrated_runs: int
+    calibrated_arrived: int
+
+
+@dataclass(frozen=True)
+class SetArrival:
+    """One Table 2 set of a held-out Table 3 sweep, over all its periods.
+
+    ``travel_time`` (s) averages the runs that reached the goal (None when none did);
+    ``control_error`` (NaN when no run has one), ``collisions`` and ``wall_contacts``
+    (onsets per run) average every finished run.
+    """
+
+    set: int
+    runs: int
+    arrived: int
+    travel_time: float | None
+    control_error: float
+    collisions: float
+    wall_contacts: float
+    left_plane: int
+
+    @property
+    def share(self) -> float:
+        """Share of the runs that reached the goal."""
+        return self.arrived / self.runs
+
+
+@dataclass(frozen=True)
+class Mover:
+    """The one-option change of the screen that brings a loss term closest to the paper.
+
+    ``entry`` is None when no single change brings the term's |z| down by more than 1.
+    """
+
+    term: str
+    z_today: float
+    entry: ScreenEntry | None
+    z_moved: float
+
+
+@dataclass(frozen=True)
 class FidelityStudy:
     """Every result of the fidelity study, as :func:`fidelity_study` found it.
 
@@ -341,6 +409,13 @@ class FidelityStudy:
         ``table3-claims``, ...); None for a sweep that has not run.
     rollout : tuple of RolloutCheck
         Today's reading and the preset (empty when ``rollout_seeds`` is 0).
+    movers : tuple of Mover
+        For each loss term, the screen's change that brings it closest to the paper.
+    cells : tuple of CellComparison
+        Held-out Table 3 cell by cell, today's reading and ``paper-calibrated``.
+    arrival : dict
+        Per held-out Table 3 sweep run (``table3``, ``table3-calibrated``,
+        ``table3-claims``), its sets' arrival and means.
     """
 
     config: FidelityConfig
@@ -359,6 +434,9 @@ class FidelityStudy:
     measured: tuple[tuple[Reading, Estimates], ...]
     held: dict[str, SweepResults | None]
     rollout: tuple[RolloutCheck, ...]
+    movers: tuple[Mover, ...]
+    cells: tuple[CellComparison, ...]
+    arrival: dict[str, tuple[SetArrival, ...]]
 
     @property
     def base(self) -> ScreenEntry:
@@ -403,6 +481,117 @@ def select_space(entries: Sequence[ScreenEntry], threshold: float) -> list[str]:
         if moved and max(moved) > threshold:
             picked.append(name)
     return picked
+
+
+def screen_movers(entries: Sequence[ScreenEntry], targets: PaperTargets) -> tuple[Mover, ...]:
+    """Per loss term, the one-option change that lowers its |z| the most (by more than 1)."""
+    base = entries[0]
+    movers = []
+    for term in LOSS_TERMS:
+        z0 = zscores(base.estimates, targets)[term]
+        shifts = sorted(
+            ((abs(zscores(e.estimates, targets)[term]) - abs(z0), e) for e in entries if e.option),
+            key=lambda x: x[0],
+        )
+        if shifts and shifts[0][0] < -1.0:
+            d, e = shifts[0]
+            movers.append(Mover(term, z0, e, abs(z0) + d))
+        else:
+            movers.append(Mover(term, z0, None, math.nan))
+    return tuple(movers)
+
+
+def set_arrival(res: SweepResults) -> tuple[SetArrival, ...]:
+    """Arrival and means of each Table 2 set of a Table 3 sweep (sets without runs left out)."""
+    out = []
+    for k, cell in by_set(res):
+        arrived = [r for r in cell if r["success"]]
+        out.append(
+            SetArrival(
+                set=k,
+                runs=len(cell),
+                arrived=len(arrived),
+                travel_time=float(np.mean([r["travel_time"] for r in arrived]))
+                if arrived
+                else None,
+                control_error=float(
+                    np.mean(
+                        [
+                            r["control_error_paper"]
+                            for r in cell
+                            if r["control_error_paper"] is not None
+                        ]
+                    )
+                ),
+                collisions=float(np.mean([r["collisions"] for r in cell])),
+                wall_contacts=float(np.mean([r.get("wall_contacts") or 0 for r in cell])),
+                left_plane=sum(1 for r in cell if r.get("left_plane")),
+            )
+        )
+    return tuple(out)
+
+
+def cell_comparison(
+    today: SweepResults | None, best: SweepResults | None, targets: PaperTargets
+) -> tuple[CellComparison, ...]:
+    """Table 3 cell by cell: the paper, today's and the calibrated means, the calibrated z."""
+    if today is None and best is None:
+        return ()
+
+    def cell(res: SweepResults | None, p: int, k: int) -> list[dict[str, Any]]:
+        if res is None:
+            return []
+        return [
+            r
+            for r in res.ok()
+            if r["period"] == p and np.allclose((r["alpha"], r["beta"], r["gamma"]), TABLE2[k])
+        ]
+
+    def mean(rows: list[dict[str, Any]], key: str) -> float:
+        vals = [r[key] for r in rows if r[key] is not None]
+        return float(np.mean(vals)) if vals else math.nan
+
+    out = []
+    for (p, k), (ce_p, tt_p, co_p) in sorted(TABLE3.items()):
+        t_rows, b_rows = cell(today, p, k), cell(best, p, k)
+        if not t_rows and not b_rows:
+            continue
+        ce_t, ce_b = mean(t_rows, "control_error_paper"), mean(b_rows, "control_error_paper")
+        tt_t, tt_b = mean(t_rows, "travel_time"), mean(b_rows, "travel_time")
+        co_t, co_b = mean(t_rows, "collisions"), mean(b_rows, "collisions")
+        n = max(len(b_rows), 1)
+        arrived = sum(1 for r in b_rows if r["success"])
+        sd, sdt = targets.cell_log_sd_error, targets.cell_log_sd_time
+        z_ce = (
+            (math.log(ce_b) - math.log(ce_p)) / math.hypot(sd, sd / math.sqrt(n))
+            if ce_b > 0
+            else math.nan
+        )
+        z_tt = (
+            (math.log(tt_b) - math.log(tt_p)) / math.hypot(sdt, sdt / math.sqrt(max(arrived, 1)))
+            if math.isfinite(tt_b)
+            else math.nan
+        )
+        z_co = (
+            (co_b - co_p) / math.hypot(targets.cell_sd_collisions, math.sqrt(max(co_b, 0.5) / n))
+            if math.isfinite(co_b)
+            else math.nan
+        )
+        out.append(
+            CellComparison(
+                period=p,
+                set=k,
+                paper=(ce_p, tt_p, co_p),
+                today=(ce_t, tt_t, co_t),
+                calibrated=(ce_b, tt_b, co_b),
+                z=(z_ce, z_tt, z_co),
+                today_runs=len(t_rows),
+                today_arrived=sum(1 for r in t_rows if r["success"]),
+                calibrated_runs=len(b_rows),
+                calibrated_arrived=arrived,
+            )
+        )
+    return tuple(out)
 
 
 def held_out_dir(name: str, config: FidelityConfig, reading: Reading | None) -> Path:
@@ -666,4 +855,11 @@ def fidelity_study(config: FidelityConfig | None = None) -> FidelityStudy:
         measured=tuple(measured),
         held=held,
         rollout=rollout,
+        movers=screen_movers(entries, targets),
+        cells=cell_comparison(held.get("table3"), held.get("table3-calibrated"), targets),
+        arrival={
+            key: set_arrival(res)
+            for key in ("table3", "table3-calibrated", "table3-claims")
+            if (res := held.get(key)) is not None
+        },
     )

@@ -144,3 +144,70 @@ def test_no_budget_no_search_and_no_rollout(tmp_path: Path, faked: list[RunConfi
     assert study.trials == () and study.claims_trials == () and study.rollout == ()
     assert study.confirmed == ()
     assert study.best == study.base.reading
+
+
+def test_the_screen_movers_name_a_change_only_when_it_gains_more_than_1_z(
+    tmp_path: Path, faked: list[RunConfig]
+) -> None:
+    study = fidelity_study(_config(tmp_path, trials=0, claims_trials=0, rollout_seeds=0))
+    assert [m.term for m in study.movers] == list(fid.LOSS_TERMS)
+    for m in study.movers:
+        z = [abs(fid.zscores(e.estimates, study.targets)[m.term]) for e in study.entries[1:]]
+        if m.entry is None:
+            assert min(z) >= abs(m.z_today) - 1.0
+        else:
+            assert m.z_moved == pytest.approx(min(z))
+            assert m.z_moved < abs(m.z_today) - 1.0
+
+
+class _Rows:
+    """Sweep results reduced to what the held-out summaries read: the finished rows."""
+
+    def __init__(self, rows: list[dict[str, Any]]) -> None:
+        self.rows = rows
+
+    def ok(self) -> list[dict[str, Any]]:
+        return self.rows
+
+
+def _row(period: int, k: int, seed: int, success: bool, ce: float) -> dict[str, Any]:
+    a, b, g = fid.TABLE2[k]
+    return {
+        "period": period,
+        "alpha": a,
+        "beta": b,
+        "gamma": g,
+        "seed": seed,
+        "success": success,
+        "travel_time": 12.0 + seed if success else None,
+        "control_error_paper": ce,
+        "collisions": seed,
+        "wall_contacts": None,
+        "left_plane": not success,
+    }
+
+
+def test_held_out_summaries_count_and_average_each_set_and_cell() -> None:
+    from gaavoid_cosim.core.paper_numbers import TABLE3
+
+    today = _Rows([_row(5, 1, 0, True, 0.9), _row(5, 1, 1, False, 1.1)])
+    best = _Rows([_row(5, 1, 0, True, 0.5), _row(5, 1, 1, True, 0.7), _row(50, 4, 0, True, 0.4)])
+    (s1,) = study_mod.set_arrival(today)  # type: ignore[arg-type]
+    assert (s1.set, s1.runs, s1.arrived, s1.left_plane) == (1, 2, 1, 1)
+    assert s1.share == 0.5 and s1.travel_time == 12.0
+    assert s1.control_error == pytest.approx(1.0) and s1.collisions == 0.5
+    assert s1.wall_contacts == 0.0
+    cells = study_mod.cell_comparison(today, best, study_mod.paper_targets())  # type: ignore[arg-type]
+    assert [(c.period, c.set) for c in cells] == [(5, 1), (50, 4)]
+    first, second = cells
+    assert first.paper == TABLE3[(5, 1)]
+    assert first.today[0] == pytest.approx(1.0) and first.calibrated[0] == pytest.approx(0.6)
+    assert (first.calibrated_runs, first.calibrated_arrived) == (2, 2)
+    assert (first.today_runs, first.today_arrived) == (2, 1)
+    targets = study_mod.paper_targets()
+    sd = targets.cell_log_sd_error
+    expected = (math.log(0.6) - math.log(TABLE3[(5, 1)][0])) / math.hypot(sd, sd / math.sqrt(2))
+    assert first.z[0] == pytest.approx(expected)
+    # A cell today's reading has no run in: NaN means, no runs.
+    assert second.today_runs == 0 and math.isnan(second.today[0])
+    assert study_mod.cell_comparison(None, None, targets) == ()
