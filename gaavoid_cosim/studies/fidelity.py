@@ -361,7 +361,7 @@ class SetArrival:
 class Mover:
     """The one-option change of the screen that brings a loss term closest to the paper.
 
-    ``entry`` is None when no single change brings the term's |z| down by more than 1.
+    ``entry`` is None when no single change brings the term's ``|z|`` down by more than 1.
     """
 
     term: str
@@ -484,7 +484,7 @@ def select_space(entries: Sequence[ScreenEntry], threshold: float) -> list[str]:
 
 
 def screen_movers(entries: Sequence[ScreenEntry], targets: PaperTargets) -> tuple[Mover, ...]:
-    """Per loss term, the one-option change that lowers its |z| the most (by more than 1)."""
+    """Per loss term, the one-option change that lowers its ``|z|`` the most (by more than 1)."""
     base = entries[0]
     movers = []
     for term in LOSS_TERMS:
