@@ -375,6 +375,7 @@ def test_claims_table_leads_and_no_sentence_claims_more(report) -> None:
     assert ly["transient_bound"] == pytest.approx(math.sqrt(ly["condition"]), rel=1e-12)
 
 
+@pytest.mark.slow
 def test_fixed_gain_arms_and_the_baseline_in_the_report(report) -> None:
     from gaavoid_cosim.controllers.adaptation import CERTIFIED_30HZ
 
