@@ -676,8 +676,10 @@ def _build_doc(an: ControlAnalysis) -> ReportDocument:
     doc.p(
         "Every claim of this report, the domain it holds on (gains, plant, frame rate and "
         "latency, input sizes) and how it was obtained: proof (an argument over the whole "
-        "domain), certified numerical bound (a solver's answer rechecked independently, valid "
-        "at the stated grid points only), computed (exact on the linear model), measurement "
+        "domain), certified numerical bound (a numerical answer rechecked independently, "
+        "valid on the domain its row states and nowhere else: grid points, or a continuous "
+        "box or its cells where the row says so), computed (exact on the linear model), "
+        "measurement "
         "(observed on a grid, samples or seeds; nothing is bounded between them), "
         "approximation. No sentence below states more than its row."
     )

@@ -5,9 +5,11 @@ sentence of the report states more than its row here:
 
 * **proof**: holds over the stated domain by an argument (algebra, convexity,
   construction);
-* **certified numerical bound**: a solver's answer rechecked independently
-  (here: the LMI's Lyapunov matrix rechecked with numpy eigenvalues), valid
-  only at the stated grid points;
+* **certified numerical bound**: a numerical answer rechecked independently
+  (an LMI's Lyapunov matrix rechecked with numpy eigenvalues; the Ms bound's
+  disk enclosures of every cell of a branch and bound), valid on the domain
+  its row states and nowhere else: at the grid points of a per-point LMI, over
+  the continuous box or cells where the row says so;
 * **computed**: an exact computation on the linear model (poles, a step
   response, margins with refined crossings), no uncertainty beyond the model's;
 * **measurement**: a value observed on a grid, on random samples or on
