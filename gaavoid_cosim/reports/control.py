@@ -28,6 +28,8 @@ from gaavoid_cosim.reports.control_claims import claims_rows
 from gaavoid_cosim.reports.control_common import drawn, png, rendering_on
 from gaavoid_cosim.reports.control_robust import figure_tasks, verdict_lines, write_sections
 from gaavoid_cosim.reports.document import ReportDocument
+from gaavoid_cosim.reports.render import pct as _pct
+from gaavoid_cosim.reports.render import sig as _f
 from gaavoid_cosim.studies.control import (
     PHASE_TOLERANCE,
     ROBUSTNESS_TOLERANCE,
@@ -64,10 +66,6 @@ DEFAULT_OUT = Path("analysis/reports/control")
 
 
 # ================================================================================= document
-
-
-from gaavoid_cosim.reports.render import pct as _pct  # noqa: E402
-from gaavoid_cosim.reports.render import sig as _f  # noqa: E402
 
 
 def _db(x: float) -> str:

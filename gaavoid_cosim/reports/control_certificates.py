@@ -13,6 +13,7 @@ import math
 from typing import Any
 
 from gaavoid_cosim.reports.document import ReportDocument
+from gaavoid_cosim.reports.render import general as _g
 from gaavoid_cosim.studies.control_certificates import (
     CertificateConfig,
     CertificateStudy,
@@ -23,15 +24,6 @@ __all__ = ["claim_rows", "study_for", "write_sections"]
 
 #: Label of the section in the claims table (its number depends on the report's layout).
 SECTION = "certificates"
-
-
-def _g(x: Any, digits: int = 4) -> str:
-    if x is None:
-        return "n/a"
-    x = float(x)
-    if not math.isfinite(x):
-        return "inf" if x > 0 else "n/a"
-    return f"{x:.{digits}g}"
 
 
 def study_for(an: Any, config: CertificateConfig | None = None) -> CertificateStudy | None:

@@ -24,20 +24,12 @@ import math
 from typing import Any
 
 from gaavoid_cosim.reports.control_certificates import claim_rows as certificate_claim_rows
+from gaavoid_cosim.reports.render import general as _g
 
 __all__ = ["CLAIM_METHODS", "claims_rows"]
 
 #: The methods a claim may have, strongest first.
 CLAIM_METHODS = ("proof", "certified numerical bound", "computed", "measurement", "approximation")
-
-
-def _g(x: Any, digits: int = 4) -> str:
-    if x is None:
-        return "n/a"
-    x = float(x)
-    if not math.isfinite(x):
-        return "inf" if x > 0 else "n/a"
-    return f"{x:.{digits}g}"
 
 
 def claims_rows(an: Any) -> list[list[str]]:

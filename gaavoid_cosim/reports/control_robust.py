@@ -19,6 +19,7 @@ from gaavoid_cosim.controllers.adaptation import CERTIFIED_30HZ, ProjectedGradie
 from gaavoid_cosim.controllers.speed import SpeedConfig
 from gaavoid_cosim.reports.control_common import drawn, png
 from gaavoid_cosim.reports.document import ReportDocument
+from gaavoid_cosim.reports.render import sig as _fmt
 from gaavoid_cosim.studies.control_robust import (
     MS_TARGET,
     RobustAnalysis,
@@ -38,8 +39,6 @@ __all__ = [
 
 # ================================================================================ figures
 
-
-from gaavoid_cosim.reports.render import sig as _fmt  # noqa: E402
 
 _COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#17becf")
 

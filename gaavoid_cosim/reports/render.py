@@ -20,7 +20,7 @@ import io
 import math
 from typing import Any
 
-__all__ = ["DPI", "cell", "fixed", "pct", "png", "sig"]
+__all__ = ["DPI", "cell", "fixed", "general", "pct", "png", "sig"]
 
 #: Resolution of the reports' figures, dots per inch.
 DPI = 110
@@ -65,6 +65,20 @@ def sig(x: Any, digits: int = 3) -> str:
     if math.isinf(x):
         return "inf" if x > 0 else "-inf"
     return f"{x:.{digits}g}" if abs(x) >= 1e-3 or x == 0 else f"{x:.2e}"
+
+
+def general(x: Any, digits: int = 4) -> str:
+    """A number in ``%g`` form with ``digits`` significant digits.
+
+    ``"n/a"`` for None, NaN and -inf; ``"inf"`` for +inf (an unbounded Ms, an
+    unstable loop).
+    """
+    if x is None:
+        return "n/a"
+    x = float(x)
+    if not math.isfinite(x):
+        return "inf" if x > 0 else "n/a"
+    return f"{x:.{digits}g}"
 
 
 def fixed(x: float, digits: int = 3, pct: bool = False) -> str:
