@@ -129,16 +129,12 @@ except ImportError as exc:  # pragma: no cover - exercised in a subprocess by th
 
 from gaavoid_cosim.core.boundary import BoundaryError, describe, pair_problem
 from gaavoid_cosim.core.compiled import njit_cached
-from gaavoid_cosim.core.ranges import Range
 from gaavoid_cosim.core.signals import RobotState
-from gaavoid_cosim.experiments.config import RunConfig
+from gaavoid_cosim.experiments.config import RUN_RANGES, RunConfig
 from gaavoid_cosim.experiments.cosim import CoSimulation, run_frames
 from gaavoid_cosim.experiments.result import RunResult
 from gaavoid_cosim.world import load_scenario
 from gaavoid_cosim.world.geometry import footprint_disk_distance
-
-#: The episode seeds ``reset(seed=...)`` takes: those of every other entry point.
-_SEED = Range(0, 2**32, "", "seeds are 32-bit, as numpy's", hi_open=True, integer=True)
 
 #: What an action must be, for the messages that refuse one.
 _ACTION = (
@@ -534,7 +530,7 @@ class PaperObstaclesEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         if options:
             raise ValueError(f"reset() takes no options, got {sorted(options)}")
         if seed is not None:
-            why = _SEED.problem(seed)
+            why = RUN_RANGES["seed"].problem(seed)  # the seeds of every entry point
             if why is not None:
                 raise ValueError(f"reset(seed=...) {why}")
             super().reset(seed=int(seed))
