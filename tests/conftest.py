@@ -10,22 +10,38 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import pytest
-from support.builds import built_once, catalogue
+from support.builds import built_once, catalogue, compile_kernels_once
 
 if TYPE_CHECKING:
     from gaavoid_cosim.reports.plants import PlantEntry
 
+pytest_plugins = ["support.cpu_durations"]  # --cpu-durations=N
+
+#: Runs of at least this many tests compile numba's kernels once at their start.
+WARM_UP_FROM = 300
+
+
+@pytest.fixture(scope="session", autouse=True)
+def compiled_kernels(
+    request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+) -> list[str]:
+    """numba's kernels compiled once per run before the first test (see support.builds).
+
+    Only for a run of many tests (the suite, or a large part of it): a run of a few
+    files compiles what its tests call, when they call it.
+    """
+    if len(request.session.items) < WARM_UP_FROM:
+        return []
+    return compile_kernels_once(tmp_path_factory)
+
 
 @pytest.fixture(scope="session")
 def reference_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A reference-plant FMU freshly built (from this tree's sources) for this test run."""
-    from plant_models.export import build_fmu
+    """A reference-plant FMU freshly built (from this tree's sources) for this test run.
 
-    return built_once(
-        tmp_path_factory,
-        "reference-fmu",
-        lambda where: build_fmu("reference", out_dir=where, force=True),
-    )
+    The catalogue's reference: one build serves both fixtures.
+    """
+    return catalogue(tmp_path_factory, ("reference",))["reference"].path
 
 
 @pytest.fixture(scope="session")
@@ -53,6 +69,36 @@ def rate_car(tmp_path_factory: pytest.TempPathFactory) -> Path:
         return path
 
     return built_once(tmp_path_factory, "rate-car", build)
+
+
+# ------------------------------------------------------------------ the order of the files
+#
+# Under ``--dist loadfile`` pytest-xdist hands the files to the workers in collection
+# order, one at a time as a worker gets free.  A long file handed out last keeps one
+# worker busy while the other waits, so the files that take longest (measured with
+# ``--cpu-durations``, most of them waiting on child processes too) go first; the rest
+# keep their order.  Every worker sorts the same way, as xdist requires.
+
+LONG_FILES = (
+    "tests/test_fault_injection.py",
+    "tests/fmi/test_bad_fmus.py",
+    "tests/fmi/test_isolated.py",
+    "tests/cli/test_cli.py",
+    "tests/plant_models/test_alternatives.py",
+    "tests/experiments/test_figures.py",
+    "tests/plant_models/test_cosimulation.py",
+    "tests/test_signals.py",
+)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    root = config.rootpath
+    rank = {name: i for i, name in enumerate(LONG_FILES)}
+
+    def key(item: pytest.Item) -> int:
+        return rank.get(item.path.relative_to(root).as_posix(), len(LONG_FILES))
+
+    items.sort(key=key)  # stable: within a file, and among the other files, the order stays
 
 
 # ------------------------------------------------------------------ the end of the session

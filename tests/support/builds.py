@@ -21,7 +21,7 @@ import pytest
 if TYPE_CHECKING:
     from gaavoid_cosim.reports.plants import PlantEntry
 
-__all__ = ["built_once", "catalogue", "shared_dir"]
+__all__ = ["built_once", "catalogue", "compile_kernels_once", "shared_dir"]
 
 
 @contextmanager
@@ -44,6 +44,85 @@ def shared_dir(factory: pytest.TempPathFactory, name: str) -> Iterator[Path]:
             yield where
         finally:
             fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+@contextmanager
+def _try_lock(path: Path) -> Iterator[bool]:
+    """An ``flock`` on ``path`` if it is free now: yields True (held) or False (busy)."""
+    with open(path, "w") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            yield False
+            return
+        try:
+            yield True
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+#: The parts of numba's compilation, each a separate compile (disjoint kernels mostly), the
+#: longest first: from a cold cache the rollout planner takes about 40 s of CPU, the paper
+#: planner 20 s and the controllers 6 s, so worker 0 compiles the rollout planner while
+#: worker 1 compiles the other two.
+KERNEL_PARTS = ("rollout", "controllers", "paper")
+
+
+def _compile_part(part: str) -> None:
+    from gaavoid_cosim.controllers.warmup import warm_up_controllers, warm_up_planner
+
+    if part == "controllers":
+        warm_up_controllers()
+    else:
+        warm_up_planner(part, below=False)
+
+
+def compile_kernels_once(factory: pytest.TempPathFactory) -> list[str]:
+    """Compile the package's numba kernels once per run, before any test compiles them.
+
+    numba caches what it compiles on disk (next to the sources), so with a cold
+    cache (a fresh clone) every xdist worker, and every child process a test
+    starts meanwhile, would compile the same kernels: about a minute of CPU each.
+    Here each part of :data:`KERNEL_PARTS` is compiled by one worker only, under
+    an ``flock`` of its own: a worker takes the parts no other worker holds (in an
+    order that starts at its own number, so two workers compile two parts at
+    once), then waits for the parts another worker is compiling.  After that the
+    kernels load from the cache in every process.  With a warm cache each part
+    only loads (a second of CPU per worker).
+
+    Returns
+    -------
+    list of str
+        The parts this process compiled or loaded itself (the others were
+        compiled by another worker of the run).
+    """
+    base = factory.getbasetemp()
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    if worker:
+        base = base.parent
+    root = base / "shared" / "numba"
+    root.mkdir(parents=True, exist_ok=True)
+    n = int(worker[2:]) if worker[2:].isdigit() else 0
+    order = [KERNEL_PARTS[(n + i) % len(KERNEL_PARTS)] for i in range(len(KERNEL_PARTS))]
+    mine: list[str] = []
+    waiting: list[str] = []
+    for part in order:
+        with _try_lock(root / f"{part}.lock") as held:
+            if not held:
+                waiting.append(part)
+            elif not (root / f"{part}.done").exists():
+                _compile_part(part)
+                (root / f"{part}.done").touch()
+                mine.append(part)
+    for part in waiting:  # another worker compiles it: wait for its lock, then it is done
+        with open(root / f"{part}.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            if not (root / f"{part}.done").exists():  # that worker failed: compile it here
+                _compile_part(part)
+                (root / f"{part}.done").touch()
+                mine.append(part)
+            fcntl.flock(lock, fcntl.LOCK_UN)
+    return mine
 
 
 def built_once(factory: pytest.TempPathFactory, name: str, build: Callable[[Path], Path]) -> Path:
