@@ -22,12 +22,12 @@ import pytest
 from fmpy import read_model_description
 from fmpy.fmi3 import FMU3Slave
 from fmpy.validation import validate_fmu
-from support.builds import built_once
+from support.builds import catalogue
 
 from gaavoid_cosim.core import contract
 from gaavoid_cosim.fmi.plant import Plant
 from plant_models import PLANTS, get_plant
-from plant_models.export import COSIMULATION_ATTRIBUTES, build_fmu
+from plant_models.export import COSIMULATION_ATTRIBUTES
 from plant_models.reference import make_integrator
 
 H = 1.0 / 30.0
@@ -35,16 +35,9 @@ FRAMES = 900  # 30 s
 
 
 @pytest.fixture(scope="module")
-def fmus(tmp_path_factory: pytest.TempPathFactory, reference_fmu: Path) -> dict[str, Path]:
-    def build(out: Path) -> Path:
-        for name in PLANTS:
-            if name != "reference":
-                build_fmu(name, out, force=True)
-        return out
-
-    out = built_once(tmp_path_factory, "casadi-plants", build)
-    built = {name: out / f"{name}.fmu" for name in PLANTS if name != "reference"}
-    return {"reference": reference_fmu, **built}
+def fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Every plant of ``plant_models``, as the catalogue built it for this run."""
+    return {name: entry.path for name, entry in catalogue(tmp_path_factory, tuple(PLANTS)).items()}
 
 
 # ----------------------------------------------------------------------------- input profiles
