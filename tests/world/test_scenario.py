@@ -603,15 +603,21 @@ def test_start_free_time_zero_draws_the_same_worlds(paper, paper_dict):
         assert np.array_equal(a.velocities, b.velocities)
 
 
-def test_start_free_time_keeps_obstacles_off_the_standing_robot(paper):
+@pytest.mark.parametrize(
+    "seeds",
+    [range(0, 40), pytest.param(range(40, 120), marks=pytest.mark.slow)],
+    ids=["seeds 0-39", "seeds 40-119"],
+)
+def test_start_free_time_keeps_obstacles_off_the_standing_robot(paper, seeds):
     # standing_contact steps the world frame by frame with the footprint held at the start:
-    # a check of the rule independent of the path check that spawning uses.
+    # a check of the rule independent of the path check that spawning uses.  120 seeds in
+    # all; the quick suite checks the first 40 (each block changes some layouts).
     from gaavoid_cosim.bench.safety import standing_contact
 
     free = load_scenario("paper-free-start")
     assert free.spawn.start_free_time == 1.5
     changed = 0
-    for seed in range(120):
+    for seed in seeds:
         ruled, plain = World(free, seed), World(paper, seed)
         assert np.array_equal(ruled.obstacles().velocities, plain.obstacles().velocities)
         moved = not np.array_equal(ruled.obstacles().positions, plain.obstacles().positions)
