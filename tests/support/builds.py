@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import fcntl
 import os
+import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -93,8 +94,8 @@ def compile_kernels_once(factory: pytest.TempPathFactory) -> list[str]:
     Returns
     -------
     list of str
-        The parts this process compiled or loaded itself (the others were
-        compiled by another worker of the run).
+        The parts this process compiled (from a cold cache) or loaded (from a
+        warm one); the others another worker of the run took.
     """
     base = factory.getbasetemp()
     worker = os.environ.get("PYTEST_XDIST_WORKER", "")
@@ -108,21 +109,37 @@ def compile_kernels_once(factory: pytest.TempPathFactory) -> list[str]:
     waiting: list[str] = []
     for part in order:
         with _try_lock(root / f"{part}.lock") as held:
-            if not held:
+            if held:
+                _compile_unless_done(root, part, mine)
+            else:
                 waiting.append(part)
-            elif not (root / f"{part}.done").exists():
-                _compile_part(part)
-                (root / f"{part}.done").touch()
-                mine.append(part)
     for part in waiting:  # another worker compiles it: wait for its lock, then it is done
         with open(root / f"{part}.lock", "w") as lock:
             fcntl.flock(lock, fcntl.LOCK_EX)
-            if not (root / f"{part}.done").exists():  # that worker failed: compile it here
-                _compile_part(part)
-                (root / f"{part}.done").touch()
-                mine.append(part)
-            fcntl.flock(lock, fcntl.LOCK_UN)
+            try:
+                _compile_unless_done(root, part, mine)  # only if that worker did not finish
+            finally:
+                fcntl.flock(lock, fcntl.LOCK_UN)
     return mine
+
+
+def _compile_unless_done(root: Path, part: str, mine: list[str]) -> None:
+    """Compile ``part`` unless a worker of this run did (or tried and failed); lock held."""
+    if (root / f"{part}.done").exists() or (root / f"{part}.failed").exists():
+        return
+    try:
+        _compile_part(part)
+    except Exception as exc:  # the tests that call these kernels fail with the real error
+        (root / f"{part}.failed").write_text(repr(exc))
+        warnings.warn(
+            f"compiling numba's {part} kernels before the tests failed ({exc!r}); "
+            "each test compiles what it calls",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        return
+    (root / f"{part}.done").touch()
+    mine.append(part)
 
 
 def built_once(factory: pytest.TempPathFactory, name: str, build: Callable[[Path], Path]) -> Path:
