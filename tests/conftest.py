@@ -15,7 +15,7 @@ from support.builds import built_once, catalogue, compile_kernels_once
 if TYPE_CHECKING:
     from gaavoid_cosim.reports.plants import PlantEntry
 
-pytest_plugins = ["support.cpu_durations"]  # --cpu-durations=N
+pytest_plugins = ["support.cpu_durations", "pytester"]  # --cpu-durations=N; pytester
 
 #: Runs of at least this many tests compile numba's kernels once at their start.
 WARM_UP_FROM = 300

@@ -14,10 +14,11 @@ from __future__ import annotations
 import os
 from collections import defaultdict
 from collections.abc import Generator
+from typing import Any
 
 import pytest
 
-__all__ = ["pytest_addoption"]
+__all__ = ["pytest_addoption", "pytest_configure"]
 
 _KEY = "cpu_seconds"
 
@@ -69,31 +70,40 @@ def pytest_runtest_teardown(item: pytest.Item) -> Generator[None, None, None]:
     yield
 
 
-_SEEN: list[tuple[float, str, str]] = []
+def pytest_configure(config: pytest.Config) -> None:
+    if config.getoption("cpu_durations") is not None:
+        config.pluginmanager.register(_Summary(config), "cpu_durations_summary")
 
 
-def pytest_runtest_logreport(report: pytest.TestReport) -> None:
-    for key, value in report.user_properties:
-        if key == _KEY:
-            _SEEN.append((float(value), report.when, report.nodeid))
+class _Summary:
+    """The phases measured in this run (one per config: a nested pytester run has its own)."""
 
+    def __init__(self, config: pytest.Config) -> None:
+        self.n: int = config.getoption("cpu_durations")
+        self.seen: list[tuple[float, str, str]] = []
 
-def pytest_terminal_summary(terminalreporter, exitstatus: int, config: pytest.Config) -> None:
-    n = config.getoption("cpu_durations")
-    if n is None or not _SEEN:
-        return
-    tr = terminalreporter
-    total = sum(s for s, _, _ in _SEEN)
-    ranked = sorted(_SEEN, reverse=True)
-    files: dict[str, float] = defaultdict(float)
-    for s, _, nodeid in _SEEN:
-        files[nodeid.split("::")[0]] += s
-    top = sorted(((s, f) for f, s in files.items()), reverse=True)
-    if n:
-        ranked, top = ranked[:n], top[:n]
-    tr.write_sep("=", f"CPU time: {total:.1f} s in test phases (user + system, waited children)")
-    for s, when, nodeid in ranked:
-        tr.write_line(f"{s:8.2f}s {when:<9}{nodeid}")
-    tr.write_sep("-", "CPU time by file")
-    for s, f in top:
-        tr.write_line(f"{s:8.2f}s {f}")
+    def pytest_runtest_logreport(self, report: pytest.TestReport) -> None:
+        for key, value in report.user_properties:
+            if key == _KEY:
+                self.seen.append((float(value), report.when, report.nodeid))
+
+    def pytest_terminal_summary(self, terminalreporter: Any) -> None:
+        if not self.seen:
+            return
+        tr = terminalreporter
+        total = sum(s for s, _, _ in self.seen)
+        ranked = sorted(self.seen, reverse=True)
+        files: dict[str, float] = defaultdict(float)
+        for s, _, nodeid in self.seen:
+            files[nodeid.split("::")[0]] += s
+        top = sorted(((s, f) for f, s in files.items()), reverse=True)
+        if self.n:
+            ranked, top = ranked[: self.n], top[: self.n]
+        tr.write_sep(
+            "=", f"CPU time: {total:.1f} s in test phases (user + system, waited children)"
+        )
+        for s, when, nodeid in ranked:
+            tr.write_line(f"{s:8.2f}s {when:<9}{nodeid}")
+        tr.write_sep("-", "CPU time by file")
+        for s, f in top:
+            tr.write_line(f"{s:8.2f}s {f}")
