@@ -144,12 +144,13 @@ def _parsers(parser: argparse.ArgumentParser):
                 yield from _parsers(sub)
 
 
-def test_version() -> None:
+def test_version(capsys) -> None:
     import gaavoid_cosim
 
-    proc = _gaavoid("--version")
-    assert proc.returncode == 0
-    assert proc.stdout.strip() == f"gaavoid {gaavoid_cosim.__version__}"
+    with pytest.raises(SystemExit) as info:  # argparse's version action ends the command
+        main(["--version"])
+    assert info.value.code == 0
+    assert capsys.readouterr().out.strip() == f"gaavoid {gaavoid_cosim.__version__}"
 
 
 def test_every_help_shows_defaults_and_no_markup() -> None:
