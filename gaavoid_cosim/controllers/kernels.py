@@ -16,11 +16,13 @@ typed functions compiled by `numba <https://numba.pydata.org>`_
   state in locals, so that its frame loop hands no array to a call;
 * the actuation rule (:func:`actuate`);
 * the Eq. 12 reference average (:func:`reference_push`);
-* the planner's model of the reference plant over one frame (:func:`plant_frame`);
+* the planner's model of the reference plant over one frame (:func:`plant_frame`)
+  and of a differential plant's yaw (:func:`yaw_frame`);
 * the paper mode's VO and wall tests with the Eq. 5 fitness
   (:func:`paper_bind`, :func:`paper_evaluate`);
 * the rollout of candidate velocities through the closed loop
-  (:func:`rollout_batch`; a ``front_steer`` plant as a kinematic bicycle);
+  (:func:`rollout_batch`; a ``front_steer`` plant as a kinematic bicycle, a
+  ``differential`` one as a unicycle);
 * the genetic algorithm: initial population, tournaments, crossover, mutation,
   elites (:func:`ga_children`), and whole searches for the two built-in modes
   (:func:`ga_paper`, :func:`ga_rollout`).
@@ -95,6 +97,8 @@ __all__ = [
     "speed_step",
     "steer_core",
     "steer_step",
+    "yaw_constants",
+    "yaw_frame",
 ]
 
 #: ``numba.njit`` with the on-disk cache (:func:`~gaavoid_cosim.core.compiled.njit_cached`).
@@ -147,7 +151,9 @@ ST_LEVER = 7  # front_steer: l_r / L
 ST_SMAX = 8  # front_steer: steering limit, rad
 ST_BETAMAX = 9  # front_steer: largest side slip, atan(lever tan(steer_max)), rad
 ST_L = 10  # front_steer: wheelbase L, m
-ST_COUNT = 11
+ST_DIFF = 11  # 1: differential (the law above is all_wheel_steer's, giving chi* - psi)
+ST_KYAW, ST_DYAW, ST_TMAX = 12, 13, 14  # differential: yaw gain, yaw damping, turn torque cap
+ST_COUNT = 15
 
 #: Codes of SteeringConfig.brake_trigger (ST_TRIG) and of the kinematic class (ST_KIND).
 TRIGGERS = ("course_error", "reference_turn")
@@ -174,7 +180,11 @@ RP_VMAX, RP_WC, RP_DGOAL = 39, 40, 41  # v_max m/s, clearance weight, goal dista
 RP_PRX, RP_PRY = 42, 43  # last reference with a direction, m/s (NaN: none), brake trigger
 RP_D0 = 44  # measured steering angle now, rad (front_steer)
 RP_WXMIN, RP_WXMAX, RP_WYMIN, RP_WYMAX = 45, 46, 47, 48  # walls, m (front_steer: body yaws)
-RP_COUNT = 49
+# differential plant's yaw model (NaN: none): yaw acceleration per N.m of turn torque per
+# wheel (rad/s^2/N.m), decay (1/s), friction (rad/s^2), per N.m of brake per wheel (rad/s^2/N.m)
+RP_YB, RP_YA, RP_YC, RP_YK = 49, 50, 51, 52
+RP_W0, RP_HG = 53, 54  # differential: yaw rate the heading law measures now rad/s; held goal rad
+RP_COUNT = 55
 
 # Rollout result columns (rollout.OUTPUTS).
 RO_FV, RO_FC, RO_NC, RO_MS, RO_RF, RO_XE, RO_YE, RO_VE, RO_FU, RO_FIT = range(10)
@@ -574,6 +584,76 @@ def plant_frame(pc, v, drive, brake, es):
     return v_new, dist, es - e1
 
 
+@_jit
+def yaw_constants(p):
+    """Constants of :func:`yaw_frame` from the packed problem ``p``: ``(h, A, B, C, K)``.
+
+    Frame period (s), yaw decay (1/s), yaw acceleration per N.m of turn torque
+    per wheel (rad/s^2 per N.m), yaw friction (rad/s^2) and its growth per
+    N.m of brake per wheel (rad/s^2 per N.m); NaN when the problem has no yaw model.
+    """
+    return p[RP_H], p[RP_YA], p[RP_YB], p[RP_YC], p[RP_YK]
+
+
+@_jit
+def _yaw_piece(w, winf, a, t):
+    """``w(t)`` and the heading change over ``t`` of ``w' = -a (w - winf)`` from ``w``."""
+    em = -math.expm1(-a * t)  # 1 - exp(-a t)
+    return winf + (w - winf) * (1.0 - em), winf * t + (w - winf) * em / a
+
+
+@_jit
+def yaw_frame(yc, w, turn, brake):
+    """A differential plant's yaw over one frame with held inputs, in closed form.
+
+    ``w' = B turn - A w - (C + K brake) sgn(w)``: the torque difference
+    ``turn`` (N.m per wheel, positive counter-clockwise) against a viscous
+    and a Coulomb loss, which the brake (N.m per wheel) raises.  At rest
+    (``w = 0``) the body stays put while ``|B turn| <= C + K brake``; a yaw
+    rate that reaches 0 within the frame stops there and goes on from rest.
+
+    Parameters
+    ----------
+    yc : tuple
+        :func:`yaw_constants`.
+    w : float
+        Yaw rate at the start of the frame, rad/s.
+    turn, brake : float
+        Torque difference and brake per wheel, N.m.
+
+    Returns
+    -------
+    w : float
+        Yaw rate at the end of the frame, rad/s.
+    dpsi : float
+        Heading change over the frame, rad.
+    """
+    h, a, b, c, k = yc
+    d = b * turn
+    f = c + k * brake
+    left = h
+    dpsi = 0.0
+    for _ in range(2):
+        if abs(w) < 1e-12:
+            if abs(d) <= f:
+                return 0.0, dpsi
+            sgn = 1.0 if d > 0.0 else -1.0
+            w = 0.0
+        else:
+            sgn = 1.0 if w > 0.0 else -1.0
+        winf = (d - sgn * f) / a
+        w_end, turned = _yaw_piece(w, winf, a, left)
+        if w != 0.0 and w_end * sgn < 0.0:  # the rate reaches 0 within the frame
+            t0 = math.log((w - winf) / (-winf)) / a
+            _, turned = _yaw_piece(w, winf, a, t0)
+            dpsi += turned
+            left -= t0
+            w = 0.0
+            continue
+        return w_end, dpsi + turned
+    return w, dpsi
+
+
 # =============================================================================== paper mode
 @_jit
 def _unit(x, y):
@@ -790,7 +870,8 @@ RW_FA, RW_FB = 15, 16  # footprint half sizes, m
 RW_PREVX, RW_PREVY, RW_HAS_PREV = 17, 18, 19  # previous output, m/s
 RW_SHRINK, RW_WALL_MARGIN = 20, 21  # margin shrink, wall margin, m
 RW_PRX, RW_PRY, RW_DELTA = 22, 23, 24  # last reference with a direction m/s, steering rad
-RW_COUNT = 25
+RW_W0, RW_HG = 25, 26  # differential: measured yaw rate rad/s, held heading goal rad (NaN: none)
+RW_COUNT = 27
 
 
 @_jit
@@ -863,6 +944,8 @@ def rollout_pack(static, raw, obs_pos, obs_rad):
     p[RP_WXMAX] = raw[RW_XMAX]
     p[RP_WYMIN] = raw[RW_YMIN]
     p[RP_WYMAX] = raw[RW_YMAX]
+    p[RP_W0] = raw[RW_W0]
+    p[RP_HG] = raw[RW_HG]
     # a margin never asks for more clearance than the robot has now (less a shrink)
     shrink = raw[RW_SHRINK]
     wall_now = min(min(px - xlo, xhi - px), min(py - ylo, yhi - py))
@@ -928,7 +1011,8 @@ S_LDC, S_PRX, S_PRY, S_PSI, S_DL = 6, 7, 8, 9, 10  # last command; brake trigger
 S_FV, S_FC, S_NC, S_MS = 11, 12, 13, 14  # first violation, first contact, contact frames, slack
 S_REACHED, S_USED, S_ALIVE, S_SWITCHED = 15, 16, 17, 18  # goal frame, frames used, flags
 S_C2X, S_C2Y = 19, 20  # the plan's command after the switch, m/s
-S_COUNT = 21
+S_W, S_WM, S_HG = 21, 22, 23  # differential: yaw rate, the law's measured rate rad/s; goal rad
+S_COUNT = 24
 
 # Constants of one batch (_rollout_constants).
 C_CPSI, C_SPSI, C_TOGO0 = 0, 1, 2
@@ -957,6 +1041,12 @@ def _rollout_constants(p):
 
 
 @_jit
+def _unicycle(stp, p):
+    """A differential plant with a yaw model: the rollout predicts it as a unicycle."""
+    return stp[ST_DIFF] != 0.0 and not math.isnan(p[RP_YB])
+
+
+@_jit
 def _start(s, ps, p, ps0, n_h):
     """Fill a candidate's state ``s`` and PID state ``ps`` with the robot and the loop now.
 
@@ -982,6 +1072,9 @@ def _start(s, ps, p, ps0, n_h):
     s[S_SWITCHED] = 0.0
     s[S_C2X] = 0.0
     s[S_C2Y] = 0.0
+    s[S_W] = p[RP_W0]
+    s[S_WM] = p[RP_W0]
+    s[S_HG] = p[RP_HG]
     s[S_FV] = big
     s[S_FC] = big
     s[S_REACHED] = big
@@ -1014,6 +1107,10 @@ def _horizon(
     ghy = p[RP_GHY]
     vmax = p[RP_VMAX]
     car = stp[ST_KIND] != 0.0
+    uni = _unicycle(stp, p)
+    yc = yaw_constants(p)
+    h = p[RP_H]
+    kyaw, dyaw, tmax = stp[ST_KYAW], stp[ST_DYAW], stp[ST_TMAX]
     lever = stp[ST_LEVER]
     wheelbase = stp[ST_L]
     smax = stp[ST_SMAX]
@@ -1040,6 +1137,10 @@ def _horizon(
     switched = s[S_SWITCHED] != 0.0
     c2x = s[S_C2X]
     c2y = s[S_C2Y]
+    wk = s[S_W]
+    wm = s[S_WM]
+    hg = s[S_HG]
+    turn_t = 0.0
     # the speed PID's configuration and state, and the steering's configuration, in locals
     sp_h, sp_tf, sp_umax, sp_umin = sp[SP_H], sp[SP_TF], sp[SP_UMAX], sp[SP_UMIN]
     sp_aw, sp_adapt, sp_es = sp[SP_AW], sp[SP_ADAPT], sp[SP_ES]
@@ -1073,8 +1174,10 @@ def _horizon(
         if brake_mode:
             drive = 0.0
             brk = p[RP_BRAKE]
-            # the course held; a car holds its steering angle
-            es = p[RP_D0] - dl if car else chi0 - chi
+            # the course held; a car holds its steering angle; a differential plant
+            # gets no torque difference
+            es = p[RP_D0] - dl if car else (0.0 if uni else chi0 - chi)
+            turn_t = 0.0
         else:
             if rs > 0.0:
                 vrx = (ra - rs) * cx + rs * c2x + rbx
@@ -1098,6 +1201,18 @@ def _horizon(
                     st_betamax, vrx, vry, r, chi, ux, uy, psik, v, held, prx, pry,
                 )  # fmt: skip
                 es = min(max(dcmd, -smax), smax) - dl
+            elif uni:
+                # the differential law: the heading error (held: toward the last goal)
+                # becomes a torque difference, PD on the heading
+                held = 0.0 if math.isnan(hg) else _wrap(hg - psik)
+                dcmd, braking, brake_st, err, hold, cut = steer_core(
+                    st_thr, st_kb, st_bmax, st_vmin, st_creep, st_trig, st_kind, lever, smax,
+                    st_betamax, vrx, vry, r, chi, ux, uy, psik, v, held, prx, pry,
+                )  # fmt: skip
+                e_h = _wrap(dcmd)
+                hg = psik + e_h
+                turn_t = min(max(kyaw * e_h - dyaw * wm, -tmax), tmax)
+                es = 0.0
             else:
                 if math.isnan(held):
                     held = chi - psi
@@ -1133,6 +1248,20 @@ def _horizon(
             uy = math.sin(chi)
             cps = math.cos(psi_new)
             sps = math.sin(psi_new)
+        elif uni:
+            # unicycle: the yaw rate follows the torque difference; the centre moves
+            # along the heading, taken at the middle of the frame
+            wk, dpsi = yaw_frame(yc, wk, turn_t, brk)
+            c_mid = psik + 0.5 * dpsi
+            xk = xk + dist * math.cos(c_mid)
+            yk = yk + dist * math.sin(c_mid)
+            psik = psik + dpsi
+            chi = psik
+            wm = dpsi / h
+            ux = math.cos(chi)
+            uy = math.sin(chi)
+            cps = ux
+            sps = uy
         else:
             ch, sh = _small_sincos(0.5 * turn)
             mx = ux * ch - uy * sh
@@ -1156,7 +1285,7 @@ def _horizon(
             alive = False
             break
         fv, fc, nc, ms = _judge(
-            p, xk, yk, v, opos, j - 1, otab, cps, sps, total, used, fv, fc, nc, ms, car
+            p, xk, yk, v, opos, j - 1, otab, cps, sps, total, used, fv, fc, nc, ms, car or uni
         )
         if not full and fv <= total:
             alive = False
@@ -1181,6 +1310,9 @@ def _horizon(
     s[S_SWITCHED] = 1.0 if switched else 0.0
     s[S_C2X] = c2x
     s[S_C2Y] = c2y
+    s[S_W] = wk
+    s[S_WM] = wm
+    s[S_HG] = hg
     ps[PS_KP] = kp
     ps[PS_KI] = ki
     ps[PS_KD] = kd
@@ -1337,7 +1469,7 @@ def rollout_batch(
     n_h = ref_a.shape[0]
     pc = plant_constants(p)
     cst = _rollout_constants(p)
-    car = stp[ST_KIND] != 0.0
+    car = stp[ST_KIND] != 0.0 or _unicycle(stp, p)  # the body yaws
     s = np.empty(S_COUNT)
     ps = np.empty(PS_COUNT)
     for k in range(cand.shape[0]):
@@ -1367,7 +1499,7 @@ def rollout_best(cand, ref_a, ref_b, ref_s, p, sp, stp, ps0, opos, otab, full, o
     n_h = ref_a.shape[0]
     pc = plant_constants(p)
     cst = _rollout_constants(p)
-    car = stp[ST_KIND] != 0.0
+    car = stp[ST_KIND] != 0.0 or _unicycle(stp, p)  # the body yaws
     held = np.empty(0)
     nt = np.empty((0, 0, 4))
     s = np.empty(S_COUNT)

@@ -167,6 +167,7 @@ __all__ = [
     "RolloutEvaluator",
     "RolloutProblem",
     "RolloutResult",
+    "YAW_PARAMETERS",
     "VehicleModel",
     "default_brake_torque",
     "predict_obstacles",
@@ -178,6 +179,9 @@ __all__ = [
 
 #: Parameters of the reference plant the rollout's model is built from (FMU names).
 PLANT_PARAMETERS = ("m", "r_w", "J_w", "c_rr", "g", "b_v", "w_max", "tau_steer")
+
+#: A differential plant's yaw model (:class:`VehicleModel`), read when all are given.
+YAW_PARAMETERS = ("yaw_gain", "yaw_decay", "yaw_friction", "yaw_brake")
 
 
 # --------------------------------------------------------------------------- configuration
@@ -201,7 +205,24 @@ class VehicleModel:
     w_max : float
         Steering rate limit, rad/s.
     tau_steer : float
-        Steering servo time constant near the command, s.
+        Steering servo time constant near the command, s (a ``differential``
+        plant: of its heading loop, which the fallback without a yaw model
+        predicts with).
+    yaw_gain : float, optional
+        ``differential``: yaw acceleration per N.m of torque difference per
+        wheel, rad/s^2 per N.m, ``> 0`` (``B`` of
+        ``dw/dt = B turn - A w - (C + K brake) sgn(w)``).
+    yaw_decay : float, optional
+        ``A``, 1/s, ``> 0``: viscous yaw loss over yaw inertia.
+    yaw_friction : float, optional
+        ``C``, rad/s^2, ``>= 0``: Coulomb yaw loss (scrubbing) over yaw inertia.
+    yaw_brake : float, optional
+        ``K``, rad/s^2 per N.m of brake per wheel, ``>= 0``: how much the
+        brakes resist a turn.
+
+    The four yaw fields are given together or not at all.  With them the
+    rollout predicts a ``differential`` plant as a unicycle; without them
+    (the default) as an all-wheel-steer robot whose servo is the heading loop.
     """
 
     m_eff: float
@@ -210,6 +231,10 @@ class VehicleModel:
     rolling_force: float
     w_max: float
     tau_steer: float
+    yaw_gain: float | None = None
+    yaw_decay: float | None = None
+    yaw_friction: float | None = None
+    yaw_brake: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("m_eff", "r_w", "b_v", "w_max", "tau_steer"):
@@ -220,6 +245,26 @@ class VehicleModel:
             raise ValueError(
                 f"VehicleModel.rolling_force must be finite and >= 0, got {self.rolling_force!r}"
             )
+        given = [name for name in YAW_PARAMETERS if getattr(self, name) is not None]
+        if given and len(given) != len(YAW_PARAMETERS):
+            missing = [name for name in YAW_PARAMETERS if name not in given]
+            raise ValueError(
+                f"VehicleModel: the yaw model needs all of {list(YAW_PARAMETERS)}; "
+                f"{given} given, {missing} missing"
+            )
+        for name in given:
+            val = getattr(self, name)
+            strict = name in ("yaw_gain", "yaw_decay")
+            if isinstance(val, bool) or not isinstance(val, int | float):
+                raise ValueError(f"VehicleModel.{name} must be a number, got {val!r}")
+            if not (math.isfinite(val) and (val > 0.0 if strict else val >= 0.0)):
+                bound = "> 0" if strict else ">= 0"
+                raise ValueError(f"VehicleModel.{name} must be finite and {bound}, got {val!r}")
+
+    @property
+    def has_yaw(self) -> bool:
+        """Whether it carries a differential plant's yaw model (:data:`YAW_PARAMETERS`)."""
+        return self.yaw_gain is not None
 
     @classmethod
     def from_parameters(cls, parameters: Mapping[str, float]) -> VehicleModel:
@@ -230,7 +275,8 @@ class VehicleModel:
         parameters : mapping of str to float
             At least :data:`PLANT_PARAMETERS`: ``m`` (kg), ``r_w`` (m), ``J_w``
             (kg.m^2), ``c_rr``, ``g`` (m/s^2), ``b_v`` (N.s/m), ``w_max``
-            (rad/s), ``tau_steer`` (s); e.g. an FMU's parameter values.
+            (rad/s), ``tau_steer`` (s); e.g. an FMU's parameter values.  When
+            all of :data:`YAW_PARAMETERS` are there too, the yaw model.
 
         Raises
         ------
@@ -246,6 +292,9 @@ class VehicleModel:
         p = {name: float(parameters[name]) for name in PLANT_PARAMETERS}
         if not p["r_w"] > 0.0:
             raise ValueError(f"VehicleModel.from_parameters: r_w must be > 0, got {p['r_w']!r}")
+        yaw: dict[str, float] = {}
+        if all(name in parameters for name in YAW_PARAMETERS):
+            yaw = {name: float(parameters[name]) for name in YAW_PARAMETERS}
         return cls(
             m_eff=p["m"] + 4.0 * p["J_w"] / p["r_w"] ** 2,
             r_w=p["r_w"],
@@ -253,6 +302,7 @@ class VehicleModel:
             rolling_force=p["c_rr"] * p["m"] * p["g"],
             w_max=p["w_max"],
             tau_steer=p["tau_steer"],
+            **yaw,
         )
 
     @classmethod
@@ -436,6 +486,13 @@ class LoopState:
     last_reference : tuple of float
         The steering controller's last reference velocity with a direction,
         m/s (NaNs: none), which the brake trigger ``reference_turn`` compares with.
+    yaw_rate : float
+        ``differential``: the yaw rate the heading law measures this frame
+        (the heading change since its last step over one frame), rad/s; the
+        unicycle model also starts the plant's yaw rate from it.
+    heading_goal : float
+        ``differential``: the heading the last step aimed at, rad (NaN:
+        none), which a reference without a direction holds.
     """
 
     ref_buffer: np.ndarray
@@ -454,6 +511,8 @@ class LoopState:
     psi: float
     delta: float = 0.0
     last_reference: tuple[float, float] = (math.nan, math.nan)
+    yaw_rate: float = 0.0
+    heading_goal: float = math.nan
 
     @classmethod
     def at_rest(
@@ -538,6 +597,13 @@ def snapshot(reference, speed, steering, state, sensitivity: float | None) -> Lo
     held = steering.last_delta_cmd
     pid = speed.loop_state
     last_ref = getattr(steering, "last_reference", (math.nan, math.nan))
+    # differential: the rate the heading law will measure (frames are one sample time apart)
+    heading = getattr(steering, "last_heading", None)
+    rate = 0.0
+    if heading is not None:
+        turned = (float(state.psi) - heading[1] + math.pi) % (2.0 * math.pi) - math.pi
+        rate = turned / speed.config.sample_time
+    goal = getattr(steering, "heading_goal", None)
     return LoopState(
         ref_buffer=reference.history,
         ref_count=reference.count,
@@ -555,6 +621,8 @@ def snapshot(reference, speed, steering, state, sensitivity: float | None) -> Lo
         psi=float(state.psi),
         delta=float(state.delta),
         last_reference=(float(last_ref[0]), float(last_ref[1])),
+        yaw_rate=rate,
+        heading_goal=math.nan if goal is None else float(goal),
     )
 
 
@@ -685,6 +753,9 @@ def _static_params(loop: LoopModel, settings: RolloutConfig, planner: PlannerCon
     p[K.RP_FROLL] = veh.rolling_force
     p[K.RP_WMAX] = veh.w_max
     p[K.RP_TAU] = veh.tau_steer
+    if veh.has_yaw and loop.kinematics.kind == "differential":
+        p[K.RP_YB], p[K.RP_YA] = veh.yaw_gain, veh.yaw_decay
+        p[K.RP_YC], p[K.RP_YK] = veh.yaw_friction, veh.yaw_brake
     p[K.RP_M0] = settings.margin
     p[K.RP_KV] = settings.margin_per_speed
     p[K.RP_CAP] = settings.slack_cap
@@ -874,6 +945,8 @@ class RolloutProblem:
                 float(state.last_reference[0]),
                 float(state.last_reference[1]),
                 float(state.delta),
+                float(state.yaw_rate),
+                float(state.heading_goal),
             ]
         )
         obs_pos = np.ascontiguousarray(obstacles.positions, dtype=np.float64)
@@ -1031,7 +1104,8 @@ class _RolloutBound(BoundEvaluator):
             speed = math.hypot(vel[0], vel[1])
             course = math.atan2(vel[1], vel[0]) if speed > 0.0 else 0.0
             # a car without a loop state is taken with its wheels straight
-            psi = course if loop.kinematics.kind == "front_steer" else 0.0
+            # (a differential plant moves along its heading)
+            psi = course if loop.kinematics.kind in ("front_steer", "differential") else 0.0
             state = LoopState.at_rest(loop, speed=speed, course=course, psi=psi)
         half = inputs.goal_half if inputs.goal_half is not None else np.zeros(2)
         self._state, self._inputs = state, inputs

@@ -221,11 +221,16 @@ def pack_steering_config(
     the creep speed when ``config.creep_speed`` is None.
     """
     kin = kinematics if kinematics is not None else Kinematics()
+    out = np.zeros(K.ST_COUNT)
     if kin.kind == "differential":
         # The compiled law of all_wheel_steer gives chi* - psi: the heading error the
-        # differential law turns into a torque difference (SteeringController.step).
+        # differential law turns into a torque difference (SteeringController.step;
+        # the rollout repeats it with these gains).
         kin = Kinematics()
-    out = np.zeros(K.ST_COUNT)
+        out[K.ST_DIFF] = 1.0
+        out[K.ST_KYAW] = config.yaw_gain
+        out[K.ST_DYAW] = config.yaw_damping
+        out[K.ST_TMAX] = config.turn_torque_max
     out[K.ST_THR] = config.brake_threshold
     out[K.ST_KB] = config.brake_gain
     out[K.ST_BMAX] = config.brake_torque_max
@@ -322,6 +327,16 @@ class SteeringController:
         ``differential``: the heading error of the last step (no steering is sent).
         """
         return self._last_delta_cmd
+
+    @property
+    def heading_goal(self) -> float | None:
+        """``differential``: the heading the last step aimed at, rad; None before one."""
+        return self._last_course_goal
+
+    @property
+    def last_heading(self) -> tuple[float, float] | None:
+        """``differential``: ``(t, psi)`` of the last step (s, rad); None before one."""
+        return self._last_heading
 
     @property
     def last_reference(self) -> tuple[float, float]:

@@ -73,7 +73,7 @@ from typing import Any
 
 import numpy as np
 
-from gaavoid_cosim.controllers.rollout import PLANT_PARAMETERS, VehicleModel
+from gaavoid_cosim.controllers.rollout import PLANT_PARAMETERS, YAW_PARAMETERS, VehicleModel
 from gaavoid_cosim.controllers.speed import SpeedConfig
 from gaavoid_cosim.controllers.stack import StackConfig
 from gaavoid_cosim.controllers.steering import SteeringController
@@ -146,6 +146,27 @@ SERVO_STEP = 0.4
 #: Steering command of a car's limit experiment (rad, 80 degrees) and its frames.
 LIMIT_STEP, LIMIT_FRAMES = 1.4, 45
 
+#: Phases of a ``differential`` plant's yaw experiment (in place): torque difference and
+#: brake per wheel as multiples of the yaw probe torque, and their frames.  The yaw rate
+#: stays positive throughout (the fit takes the sign of the scrubbing as 1); the last
+#: phase brakes against a turn torque, which identifies how much the brakes resist a turn.
+YAW_PHASES: tuple[tuple[float, float, int], ...] = (
+    (1.0, 0.0, 30),
+    (0.25, 0.0, 10),
+    (0.0, 0.0, 8),
+    (1.0, 0.0, 12),
+    (0.5, 0.5, 10),
+)
+
+#: Yaw rates below this are left out of the yaw fit (the smoothed sign of scrubbing), rad/s.
+YAW_FIT_MIN = 0.2
+
+#: Frames after each change of torque left out of the yaw fit.
+YAW_SETTLE = 2
+
+#: Times the yaw probe torque may double (from the speed experiment's probe torque).
+YAW_DOUBLINGS = 2
+
 #: Start pose ``(x0, y0, course0)`` of the experiments, m and rad (heading +y).
 START: tuple[float, float, float] = (5.0, 5.0, math.pi / 2)
 
@@ -190,6 +211,15 @@ class PlantIdentity:
     wheel_radius : float, optional
         The declared wheel radius (``[plant] wheel_radius``), m; with it the
         effective mass and the losses are given in kg and N.
+    yaw : tuple of float, optional
+        ``differential``: the yaw model ``(yaw_gain, yaw_decay, yaw_friction,
+        yaw_brake)`` of ``dw/dt = B turn - A w - (C + K brake) sgn(w)``
+        (rad/s^2 per N.m, 1/s, rad/s^2, rad/s^2 per N.m; torques per wheel),
+        :data:`~gaavoid_cosim.controllers.rollout.YAW_PARAMETERS`; None: not identified.
+    yaw_probe : float
+        Torque difference per wheel of the yaw experiment's first phase, N.m (0: not run).
+    yaw_fit_rms : float
+        RMS residual of the yaw fit, rad/s per frame.
     """
 
     a: float
@@ -204,14 +234,19 @@ class PlantIdentity:
     torque_max: float | None = None
     torque_tested: float = 0.0
     wheel_radius: float | None = None
+    yaw: tuple[float, float, float, float] | None = None
+    yaw_probe: float = 0.0
+    yaw_fit_rms: float = 0.0
 
     def parameters(self) -> dict[str, float]:
         """The reference plant's parameter names with values giving these dynamics.
 
         ``r_w = 1`` m and ``J_w = 0`` make ``m`` the effective mass ``1 / b``;
-        ``b_v = a / b``; ``c_rr = c / g``.
+        ``b_v = a / b``; ``c_rr = c / g``; a ``differential`` plant's yaw
+        model under :data:`~gaavoid_cosim.controllers.rollout.YAW_PARAMETERS`.
         """
         g = 9.81
+        yaw = {} if self.yaw is None else dict(zip(YAW_PARAMETERS, self.yaw, strict=True))
         return {
             "m": 1.0 / self.b,
             "r_w": 1.0,
@@ -221,6 +256,7 @@ class PlantIdentity:
             "b_v": max(self.a, 1e-9) / self.b,
             "w_max": self.w_max,
             "tau_steer": self.tau_steer,
+            **yaw,
         }
 
     def physical(self) -> dict[str, float | None]:
@@ -257,6 +293,9 @@ class PlantIdentity:
             "steer_max": self.kinematics.steer_max,
             "wheel_radius": self.wheel_radius,
             **self.physical(),
+            **({} if self.yaw is None else dict(zip(YAW_PARAMETERS, self.yaw, strict=True))),
+            "yaw_probe": self.yaw_probe,
+            "yaw_fit_rms": self.yaw_fit_rms,
         }
 
 
@@ -322,8 +361,10 @@ def identify_plant(
         if declared is not None
         else identify_kinematics(plant, h=h, start=start, drive=probe / PROBE_TORQUE)
     )
+    yaw, yaw_probe, yaw_rms = None, 0.0, 0.0
     if kinematics.kind == "differential":
         w_max, tau = _heading_servo(plant, h, start, kinematics)
+        yaw, yaw_rms, yaw_probe = _yaw(plant, h, start, probe, ceiling)
     else:
         w_max, tau = _servo(plant, h, start)
     # identify_kinematics has probed an identified car's limit; every other steered class
@@ -349,6 +390,9 @@ def identify_plant(
         torque_max=limit,
         torque_tested=tested,
         wheel_radius=wheel_radius,
+        yaw=yaw,
+        yaw_probe=yaw_probe,
+        yaw_fit_rms=yaw_rms,
     )
 
 
@@ -534,6 +578,87 @@ def _heading_servo(
     ]
     tau = -h / math.log(min(ratios)) if ratios and 0 < min(ratios) < 1 else h / 4
     return w_max, max(tau, 1e-3)
+
+
+def _turn_inputs(turn: float, brake: float) -> dict[str, float]:
+    """A torque difference ``turn`` per wheel (right ``+turn``, left ``-turn``) and a brake."""
+    out = _inputs(0.0, brake, 0.0)
+    for wheel in ("tau_fl", "tau_rl"):
+        out[wheel] = -turn
+    for wheel in ("tau_fr", "tau_rr"):
+        out[wheel] = turn
+    return out
+
+
+def _yaw(
+    plant: PlantLike, h: float, start: tuple[float, float, float], probe: float, ceiling: float
+) -> tuple[tuple[float, float, float, float], float, float]:
+    """A ``differential`` plant's yaw experiment: ``((B, A, C, K), fit_rms, probe)``.
+
+    In place, the phases :data:`YAW_PHASES` of a torque difference and a
+    brake (multiples of the probe torque, at first the speed experiment's);
+    the mean yaw rate of each frame (its heading change over ``h``) obeys,
+    while positive and with the inputs of two frames alike,
+    ``w_{k+1} = alpha w_k + beta turn + beta_b brake + gamma``, exactly for
+    ``dw/dt = B turn - A w - (C + K brake)``: ``A = -ln(alpha) / h`` and
+    ``(B, -K, -C) = (beta, beta_b, gamma) A / (1 - alpha)``.  While the first
+    phase gives fewer than :data:`MIN_ROWS` frames above :data:`YAW_FIT_MIN`
+    the probe doubles (at most :data:`YAW_DOUBLINGS` times, up to ``ceiling``).
+    """
+    torque = min(probe, ceiling)
+    for attempt in range(YAW_DOUBLINGS + 1):
+        out = plant.reset_pose(*start)
+        headings, turns, brakes, since, phases = [float(out["psi"])], [], [], [], []
+        for phase, (turn_share, brake_share, frames) in enumerate(YAW_PHASES):
+            for k in range(frames):
+                out = plant.step(h, _turn_inputs(turn_share * torque, brake_share * torque))
+                headings.append(headings[-1] + _wrap(float(out["psi"]) - headings[-1]))
+                turns.append(turn_share * torque)
+                brakes.append(brake_share * torque)
+                since.append(k)
+                phases.append(phase)
+            if phase == 0:
+                rates = np.diff(headings) / h
+                if not np.all(np.isfinite(rates)):
+                    raise IdentificationError("the heading became non-finite in the yaw experiment")
+                enough = int(np.sum(rates[YAW_SETTLE:] > YAW_FIT_MIN)) >= MIN_ROWS
+                if not enough and attempt < YAW_DOUBLINGS and torque < ceiling:
+                    break  # too slow to measure: a larger torque difference, from rest
+        else:
+            break
+        torque = min(2.0 * torque, ceiling)
+    rates = np.diff(headings) / h
+    if not np.all(np.isfinite(rates)):
+        raise IdentificationError("the heading became non-finite in the yaw experiment")
+    rows = [
+        k
+        for k in range(len(rates) - 1)
+        if phases[k] == phases[k + 1]
+        and since[k] >= YAW_SETTLE
+        and rates[k] > YAW_FIT_MIN
+        and rates[k + 1] > YAW_FIT_MIN
+    ]
+    if len(rows) < MIN_ROWS:
+        raise IdentificationError(
+            f"the body yawed at only {rates.max():.3g} rad/s under a torque difference of "
+            f"{torque:g} N.m per wheel: too slow to identify its yaw dynamics"
+        )
+    A = np.column_stack(
+        [rates[rows], np.asarray(turns)[rows], np.asarray(brakes)[rows], np.ones(len(rows))]
+    )
+    target = rates[[k + 1 for k in rows]]
+    coef, *_ = np.linalg.lstsq(A, target, rcond=None)
+    alpha, beta, beta_b, gamma = (float(c) for c in coef)
+    fit_rms = float(np.sqrt(np.mean((A @ coef - target) ** 2)))
+    if not (0.0 < alpha < 1.0 and beta > 0.0):
+        raise IdentificationError(
+            f"the yaw rate does not follow a torque difference as a decaying first-order "
+            f"system (fit w' = {alpha:.4g} w + {beta:.4g} turn + {gamma:.4g})"
+        )
+    decay = -math.log(alpha) / h
+    gain = decay / (1.0 - alpha)
+    model = (beta * gain, decay, max(-gamma * gain, 0.0), max(-beta_b * gain, 0.0))
+    return model, fit_rms, torque
 
 
 def identify_kinematics(
