@@ -184,7 +184,9 @@ RP_WXMIN, RP_WXMAX, RP_WYMIN, RP_WYMAX = 45, 46, 47, 48  # walls, m (front_steer
 # wheel (rad/s^2/N.m), decay (1/s), friction (rad/s^2), per N.m of brake per wheel (rad/s^2/N.m)
 RP_YB, RP_YA, RP_YC, RP_YK = 49, 50, 51, 52
 RP_W0, RP_HG = 53, 54  # differential: yaw rate the heading law measures now rad/s; held goal rad
-RP_COUNT = 55
+RP_REAR = 55  # front_steer: 1 when the drive moves the rear axle (speed u = v cos(beta))
+RP_LAG, RP_SRATE = 56, 57  # 1: the servo is a first-order lag clipped at SRATE rad/s (inf: none)
+RP_COUNT = 58
 
 # Rollout result columns (rollout.OUTPUTS).
 RO_FV, RO_FC, RO_NC, RO_MS, RO_RF, RO_XE, RO_YE, RO_VE, RO_FU, RO_FIT = range(10)
@@ -516,10 +518,11 @@ def _small_sincos(a):
 def plant_constants(p):
     """Constants of :func:`plant_frame` from the packed problem ``p``, once per batch.
 
-    ``(h, q, dq, f_per_tau, froll, bv, wt, servo_q, wh)``: frame period (s),
-    ``exp(-b_v h / m_eff)``, ``(1 - q) m_eff / b_v`` (s), ``4 / r_w`` (1/m),
-    rolling force (N), ``b_v`` (N.s/m), ``w_max tau`` (rad),
-    ``exp(-h / tau)`` and ``w_max h`` (rad).
+    ``(h, q, dq, f_per_tau, froll, bv, wt, servo_q, wh, lag, srate, tau)``:
+    frame period (s), ``exp(-b_v h / m_eff)``, ``(1 - q) m_eff / b_v`` (s),
+    ``4 / r_w`` (1/m), rolling force (N), ``b_v`` (N.s/m), ``w_max tau``
+    (rad), ``exp(-h / tau)``, ``w_max h`` (rad), 1.0 when the servo is a
+    clipped first-order lag, its rate clip (rad/s, inf: none) and ``tau`` (s).
     """
     h = p[RP_H]
     meff = p[RP_MEFF]
@@ -535,6 +538,9 @@ def plant_constants(p):
         p[RP_WMAX] * p[RP_TAU],
         math.exp(-h / p[RP_TAU]),
         p[RP_WMAX] * h,
+        p[RP_LAG],
+        p[RP_SRATE],
+        p[RP_TAU],
     )
 
 
@@ -545,7 +551,10 @@ def plant_frame(pc, v, drive, brake, es):
     Speed: ``m_eff v' = 4 drive / r_w - 4 brake / r_w - c_rr m g - b_v v``
     (the ``tanh`` sign taken as 1), stopped at 0.  Steering error ``es``
     (command minus angle, rad) under ``delta' = w_max tanh(e / (w_max tau))``:
-    ``sinh(e(t) / (w_max tau)) = sinh(e_0 / (w_max tau)) exp(-t / tau)``.
+    ``sinh(e(t) / (w_max tau)) = sinh(e_0 / (w_max tau)) exp(-t / tau)``; a
+    servo that is a first-order lag clipped at the rate ``srate``
+    (``delta' = clip(e / tau, +-srate)``): the error falls at ``srate``
+    while above ``srate tau``, then decays as ``exp(-t / tau)``.
 
     Parameters
     ----------
@@ -567,7 +576,7 @@ def plant_frame(pc, v, drive, brake, es):
     turn : float
         Change of the steering angle (= of the course), rad.
     """
-    h, q, dq, f_per_tau, froll, bv, wt, servo_q, wh = pc
+    h, q, dq, f_per_tau, froll, bv, wt, servo_q, wh, lag, srate, tau = pc
     vinf = (f_per_tau * drive - (f_per_tau * brake + froll)) / bv
     vlin = vinf + (v - vinf) * q
     if vlin < 0.0:
@@ -576,6 +585,18 @@ def plant_frame(pc, v, drive, brake, es):
     else:
         dist = vinf * h + (v - vinf) * dq
         v_new = vlin
+    if lag != 0.0:
+        lin = srate * tau  # inf without a rate clip
+        a = abs(es)
+        if a <= lin:
+            e1 = es * servo_q
+        else:
+            t1 = (a - lin) / srate
+            if t1 >= h:
+                e1 = es - math.copysign(srate * h, es)
+            else:
+                e1 = math.copysign(lin, es) * math.exp(-(h - t1) / tau)
+        return v_new, dist, es - e1
     z0 = es / wt
     if abs(z0) > 20.0:
         e1 = es - math.copysign(wh, es)
@@ -1107,6 +1128,8 @@ def _horizon(
     ghy = p[RP_GHY]
     vmax = p[RP_VMAX]
     car = stp[ST_KIND] != 0.0
+    rear = car and p[RP_REAR] == 1.0
+    u = 0.0
     uni = _unicycle(stp, p)
     yc = yaw_constants(p)
     h = p[RP_H]
@@ -1227,7 +1250,12 @@ def _horizon(
             ldc = dcmd
             drive, brk, u_app = actuate(u, cut, brake_st)
             _, psat, pi_, ph_i, pdi = override_core(u, u_app, psat, pi_, ph_i, pdi)
-        v, dist, turn = plant_frame(pc, v, drive, brk, es)
+        if car and rear:
+            # the drive line moves the rear axle, at u = v cos(beta) along the heading
+            tl = lever * math.tan(dl)
+            u, dist, turn = plant_frame(pc, v / math.sqrt(1.0 + tl * tl), drive, brk, es)
+        else:
+            v, dist, turn = plant_frame(pc, v, drive, brk, es)
         if car:
             # kinematic bicycle: the servo moved the wheels by ``turn``; the body
             # yaws along the travelled distance with the mid-frame curvature
@@ -1235,6 +1263,10 @@ def _horizon(
             d_mid = d_old + 0.5 * turn
             d_new = d_old + turn
             b_mid = math.atan(lever * math.tan(d_mid))
+            if rear:  # the centre travels 1 / cos(beta) as far, and is that much faster
+                dist = dist / math.cos(b_mid)
+                tl = lever * math.tan(d_old + turn)
+                v = u * math.sqrt(1.0 + tl * tl)
             dpsi = dist * math.cos(b_mid) * math.tan(d_mid) / wheelbase
             psi_old = psik
             c_mid = psi_old + 0.5 * dpsi + b_mid

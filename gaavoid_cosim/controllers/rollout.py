@@ -180,6 +180,12 @@ __all__ = [
 #: Parameters of the reference plant the rollout's model is built from (FMU names).
 PLANT_PARAMETERS = ("m", "r_w", "J_w", "c_rr", "g", "b_v", "w_max", "tau_steer")
 
+#: Forms of the steering servo (:attr:`VehicleModel.servo`).
+SERVOS = ("tanh", "lag")
+
+#: Where the drive line's speed is measured (:attr:`VehicleModel.speed_point`).
+SPEED_POINTS = ("centre", "rear_axle")
+
 #: A differential plant's yaw model (:class:`VehicleModel`), read when all are given.
 YAW_PARAMETERS = ("yaw_gain", "yaw_decay", "yaw_friction", "yaw_brake")
 
@@ -219,6 +225,18 @@ class VehicleModel:
     yaw_brake : float, optional
         ``K``, rad/s^2 per N.m of brake per wheel, ``>= 0``: how much the
         brakes resist a turn.
+    servo : str
+        The steering servo's form: ``"tanh"`` (the reference plant's,
+        ``d(delta)/dt = w_max tanh(e / (w_max tau_steer))``) or ``"lag"``
+        (a first-order lag clipped at ``servo_rate``,
+        ``d(delta)/dt = clip(e / tau_steer, +-servo_rate)``).
+    servo_rate : float
+        ``"lag"``: its rate clip, rad/s, ``> 0``; ``inf`` (the default): none.
+    speed_point : str
+        ``front_steer``: the point whose speed the drive line moves by the
+        equation above, ``"centre"`` (the body centre) or ``"rear_axle"``
+        (the rear axle, which moves along the heading at ``v cos(beta)``:
+        the centre is then ``1 / cos(beta)`` faster in a turn).
 
     The four yaw fields are given together or not at all.  With them the
     rollout predicts a ``differential`` plant as a unicycle; without them
@@ -235,8 +253,19 @@ class VehicleModel:
     yaw_decay: float | None = None
     yaw_friction: float | None = None
     yaw_brake: float | None = None
+    servo: str = "tanh"
+    servo_rate: float = math.inf
+    speed_point: str = "centre"
 
     def __post_init__(self) -> None:
+        if self.servo not in SERVOS:
+            raise ValueError(f"VehicleModel.servo must be one of {SERVOS}, got {self.servo!r}")
+        if not (self.servo_rate > 0.0):  # inf allowed: no clip
+            raise ValueError(f"VehicleModel.servo_rate must be > 0 rad/s, got {self.servo_rate!r}")
+        if self.speed_point not in SPEED_POINTS:
+            raise ValueError(
+                f"VehicleModel.speed_point must be one of {SPEED_POINTS}, got {self.speed_point!r}"
+            )
         for name in ("m_eff", "r_w", "b_v", "w_max", "tau_steer"):
             val = getattr(self, name)
             if not (math.isfinite(val) and val > 0.0):
@@ -753,6 +782,9 @@ def _static_params(loop: LoopModel, settings: RolloutConfig, planner: PlannerCon
     p[K.RP_FROLL] = veh.rolling_force
     p[K.RP_WMAX] = veh.w_max
     p[K.RP_TAU] = veh.tau_steer
+    p[K.RP_REAR] = float(veh.speed_point == "rear_axle")
+    p[K.RP_LAG] = float(veh.servo == "lag")
+    p[K.RP_SRATE] = veh.servo_rate
     if veh.has_yaw and loop.kinematics.kind == "differential":
         p[K.RP_YB], p[K.RP_YA] = veh.yaw_gain, veh.yaw_decay
         p[K.RP_YC], p[K.RP_YK] = veh.yaw_friction, veh.yaw_brake

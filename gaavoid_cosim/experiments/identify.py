@@ -3,11 +3,12 @@
 The rollout planner predicts with a model of the plant.  For the reference
 plant the model's numbers are the FMU's parameters; a foreign plant names its
 parameters its own way (or hides them), so its model is *identified*: short
-open-loop experiments through the plant interface contract (at most 554
-frames: 18.5 s of simulated time at 30 Hz; run once per plant and process,
+open-loop experiments through the plant interface contract (at most 599
+frames: 20 s of simulated time at 30 Hz; run once per plant and process,
 and only the parts a plant needs; a 38 kg plant takes about 230 calls, the
-300 kg heavy_awd 366) and least-squares fits.  The experiments scale with the
-plant: a torque too small to move a heavy robot measurably is doubled.
+300 kg heavy_awd 366, the 50 kg skid steer 209) and least-squares fits.  The
+experiments scale with the plant: a torque too small to move a heavy robot
+measurably is doubled.
 
 1. **Speed**: one frame of ``h`` with the total drive torque ``T`` and the
    total brake torque ``B`` held is, while the robot rolls forwards,
@@ -35,11 +36,23 @@ plant: a torque too small to move a heavy robot measurably is doubled.
    to 80) while the angle has not come within 0.05 rad of the command; the
    largest rate seen is the rate limit ``w_max``, the decay of the error near
    the command the servo's first-order time constant ``tau_steer`` (its lag).
+   The servo's form is the one that predicts the step's frames best
+   (:attr:`~gaavoid_cosim.controllers.rollout.VehicleModel.servo`): the
+   reference plant's ``w_max tanh(e / (w_max tau))``, a first-order lag
+   ``e / tau``, or that lag clipped at ``w_max``.
    A ``differential`` plant (declared; it has no steering) takes the same 0.4
    rad step of its heading, :data:`SERVO_FRAMES` frames, under the steering
    controller's differential law (default
-   :class:`~gaavoid_cosim.controllers.steering.SteeringConfig`): its heading
-   loop stands in for the servo the rollout's model predicts with.
+   :class:`~gaavoid_cosim.controllers.steering.SteeringConfig`): the heading
+   loop's rate and lag, which the fitness's time to go and a model without
+   yaw dynamics use; then its **yaw dynamics**, in place: the phases
+   :data:`YAW_PHASES` of a torque difference and a brake, fitted as the
+   speed is, ``dw/dt = B turn - A w - (C + K brake)`` while the yaw rate is
+   positive (from the heading's change per frame), which the rollout's
+   unicycle model predicts with.
+6. **Speed point** (``front_steer``): whether the drive line moves the body
+   centre or the rear axle (which is slower in a turn by ``cos(beta)``), from
+   :data:`SPEED_POINT_FRAMES` frames of drive with the wheels turned.
 5. **Steering limit** (unless declared): where the wheels stop under an 80
    degree command at rest, waited for up to :data:`LIMIT_FRAMES_MAX` frames
    while a slow servo still moves.
@@ -73,6 +86,7 @@ from typing import Any
 
 import numpy as np
 
+from gaavoid_cosim.controllers import kernels
 from gaavoid_cosim.controllers.rollout import PLANT_PARAMETERS, YAW_PARAMETERS, VehicleModel
 from gaavoid_cosim.controllers.speed import SpeedConfig
 from gaavoid_cosim.controllers.stack import StackConfig
@@ -167,6 +181,9 @@ YAW_SETTLE = 2
 #: Times the yaw probe torque may double (from the speed experiment's probe torque).
 YAW_DOUBLINGS = 2
 
+#: Steering command (rad from straight) and frames of a car's speed-point experiment.
+SPEED_POINT_STEER, SPEED_POINT_FRAMES = 0.3, 45
+
 #: Start pose ``(x0, y0, course0)`` of the experiments, m and rad (heading +y).
 START: tuple[float, float, float] = (5.0, 5.0, math.pi / 2)
 
@@ -220,6 +237,16 @@ class PlantIdentity:
         Torque difference per wheel of the yaw experiment's first phase, N.m (0: not run).
     yaw_fit_rms : float
         RMS residual of the yaw fit, rad/s per frame.
+    servo : str
+        The form of the steering servo that fits the step best
+        (:attr:`~gaavoid_cosim.controllers.rollout.VehicleModel.servo`):
+        ``"tanh"`` or ``"lag"``.
+    servo_rate : float
+        ``"lag"``: its rate clip, rad/s (``inf``: none seen).
+    speed_point : str
+        ``front_steer``: the point whose speed the drive line moves, ``"centre"``
+        or ``"rear_axle"``
+        (:attr:`~gaavoid_cosim.controllers.rollout.VehicleModel.speed_point`).
     """
 
     a: float
@@ -237,6 +264,18 @@ class PlantIdentity:
     yaw: tuple[float, float, float, float] | None = None
     yaw_probe: float = 0.0
     yaw_fit_rms: float = 0.0
+    servo: str = "tanh"
+    servo_rate: float = math.inf
+    speed_point: str = "centre"
+
+    def vehicle(self) -> VehicleModel:
+        """The rollout's model of these dynamics (:meth:`parameters` and the servo's form)."""
+        return replace(
+            VehicleModel.from_parameters(self.parameters()),
+            servo=self.servo,
+            servo_rate=self.servo_rate,
+            speed_point=self.speed_point,
+        )
 
     def parameters(self) -> dict[str, float]:
         """The reference plant's parameter names with values giving these dynamics.
@@ -296,6 +335,9 @@ class PlantIdentity:
             **({} if self.yaw is None else dict(zip(YAW_PARAMETERS, self.yaw, strict=True))),
             "yaw_probe": self.yaw_probe,
             "yaw_fit_rms": self.yaw_fit_rms,
+            "servo": self.servo,
+            "servo_rate": None if math.isinf(self.servo_rate) else self.servo_rate,
+            "speed_point": self.speed_point,
         }
 
 
@@ -362,11 +404,15 @@ def identify_plant(
         else identify_kinematics(plant, h=h, start=start, drive=probe / PROBE_TORQUE)
     )
     yaw, yaw_probe, yaw_rms = None, 0.0, 0.0
+    servo, servo_rate = "tanh", math.inf
     if kinematics.kind == "differential":
         w_max, tau = _heading_servo(plant, h, start, kinematics)
         yaw, yaw_rms, yaw_probe = _yaw(plant, h, start, probe, ceiling)
     else:
-        w_max, tau = _servo(plant, h, start)
+        w_max, tau, servo, servo_rate = _servo(plant, h, start)
+    speed_point = "centre"
+    if kinematics.kind == "front_steer" and kinematics.lever > 0.0:
+        speed_point = _speed_point(plant, h, start, (a, b, c), probe, kinematics)
     # identify_kinematics has probed an identified car's limit; every other steered class
     # without a declared limit is probed here
     if (
@@ -393,6 +439,9 @@ def identify_plant(
         yaw=yaw,
         yaw_probe=yaw_probe,
         yaw_fit_rms=yaw_rms,
+        servo=servo,
+        servo_rate=servo_rate,
+        speed_point=speed_point,
     )
 
 
@@ -512,12 +561,40 @@ def _saturation(
     return None, tested
 
 
-def _servo(plant: PlantLike, h: float, start: tuple[float, float, float]) -> tuple[float, float]:
-    """The steering step: ``(w_max, tau_steer)``.
+def _servo_error(e0: float, h: float, w_max: float, tau: float, form: str, rate: float) -> float:
+    """The servo error after one frame from ``e0`` (rad), as the rollout's model steps it."""
+    pc = (h, 1.0, h, 0.0, 0.0, 1.0, w_max * tau, math.exp(-h / tau), w_max * h)
+    pc += (float(form == "lag"), rate, tau)
+    return e0 - float(kernels.plant_frame(pc, 0.0, 0.0, 0.0, e0)[2])
+
+
+def _servo_form(errors: np.ndarray, h: float, w_max: float, tau: float) -> tuple[str, float, float]:
+    """The servo form that predicts the step's frames best: ``(form, rate, rms)``.
+
+    Candidates, in order (a tie keeps the first): the reference plant's
+    ``tanh`` with ``w_max``; a first-order lag without a rate clip; one
+    clipped at ``w_max``.  Each predicts every frame of the step from the
+    error before it (rad); the smallest RMS residual wins.
+    """
+    best: tuple[str, float, float] | None = None
+    for form, rate in (("tanh", math.inf), ("lag", math.inf), ("lag", w_max)):
+        pred = [_servo_error(float(e), h, w_max, tau, form, rate) for e in errors[:-1]]
+        rms = float(np.sqrt(np.mean((np.asarray(pred) - errors[1:]) ** 2)))
+        if best is None or rms < best[2] * (1.0 - 1e-9):
+            best = (form, rate, rms)
+    assert best is not None
+    return best
+
+
+def _servo(
+    plant: PlantLike, h: float, start: tuple[float, float, float]
+) -> tuple[float, float, str, float]:
+    """The steering step: ``(w_max, tau_steer, servo form, servo rate)``.
 
     :data:`SERVO_FRAMES` frames of a :data:`SERVO_STEP` command; while the
     angle has not come within 0.05 rad of it (a slow servo), the step goes on
-    for as many frames again, up to :data:`SERVO_FRAMES_MAX`.
+    for as many frames again, up to :data:`SERVO_FRAMES_MAX`.  The servo's
+    form is the one of :func:`_servo_form` that predicts the step best.
     """
     out = plant.reset_pose(*start)
     d0 = float(out["delta"])
@@ -543,7 +620,10 @@ def _servo(plant: PlantLike, h: float, start: tuple[float, float, float]) -> tup
     if not (w_max > 0 and math.isfinite(w_max)):
         raise IdentificationError("the steering angle did not move when delta_cmd did")
     tau = -h / math.log(min(ratios)) if ratios and 0 < min(ratios) < 1 else h / 4
-    return w_max, max(tau, 1e-3)
+    tau = max(tau, 1e-3)
+    signed = d0 + SERVO_STEP - np.asarray(deltas)
+    form, rate, _ = _servo_form(signed, h, w_max, tau)
+    return w_max, tau, form, rate
 
 
 def _heading_servo(
@@ -578,6 +658,59 @@ def _heading_servo(
     ]
     tau = -h / math.log(min(ratios)) if ratios and 0 < min(ratios) < 1 else h / 4
     return w_max, max(tau, 1e-3)
+
+
+def _speed_point(
+    plant: PlantLike,
+    h: float,
+    start: tuple[float, float, float],
+    fitted: tuple[float, float, float],
+    probe: float,
+    kinematics: Kinematics,
+) -> str:
+    """A car's speed point: does the drive move the body centre or the rear axle?
+
+    From rest, :data:`SPEED_POINT_FRAMES` frames of the probe torque with the
+    wheels steered toward :data:`SPEED_POINT_STEER` (within the limit).  Over
+    the frames after :data:`SETTLE` with the robot rolling and the wheels
+    turned, the fitted speed model predicts each next speed twice: as the
+    centre's (``v' = alpha v + g (b T - c)``) and as the rear axle's,
+    ``u = v cos(beta)`` (``u' = alpha u + g (b T - c)``,
+    ``v' = u' / cos(beta)``; ``beta = atan(l_r / L tan(delta))`` at each
+    frame's measured steering: the rear axle's speed does not depend on it,
+    so neither needs the steering settled).  The rear axle wins when its RMS
+    residual is below half the centre's; else, or with too few frames,
+    ``"centre"``.
+    """
+    a, b, c = fitted
+    alpha = math.exp(-a * h)
+    gain = (1.0 - alpha) / a if a > 0 else h
+    out = plant.reset_pose(*start)
+    d0 = float(out["delta"])
+    cmd = d0 + kinematics.limit(SPEED_POINT_STEER)
+    v, d = [float(out["v"])], [float(out["delta"])]
+    for _ in range(SPEED_POINT_FRAMES):
+        out = plant.step(h, _inputs(probe, 0.0, cmd))
+        v.append(float(out["v"]))
+        d.append(float(out["delta"]) - d0)
+    speeds, deltas = np.asarray(v), np.asarray(d)
+    if not (np.all(np.isfinite(speeds)) and np.all(np.isfinite(deltas))):
+        raise IdentificationError("the outputs became non-finite in the speed-point experiment")
+    rows = [
+        k
+        for k in range(SETTLE, SPEED_POINT_FRAMES)
+        if speeds[k] > FIT_MIN_SPEED and abs(deltas[k]) > 0.05
+    ]
+    if len(rows) < MIN_ROWS:
+        return "centre"
+    force = gain * (4.0 * probe * b - c)
+    cos_beta = np.cos(np.arctan(kinematics.lever * np.tan(deltas)))
+    k_, k1 = np.asarray(rows), np.asarray(rows) + 1
+    centre = alpha * speeds[k_] + force
+    rear = (alpha * speeds[k_] * cos_beta[k_] + force) / cos_beta[k1]
+    res_c = float(np.sqrt(np.mean((centre - speeds[k1]) ** 2)))
+    res_r = float(np.sqrt(np.mean((rear - speeds[k1]) ** 2)))
+    return "rear_axle" if res_r < 0.5 * res_c else "centre"
 
 
 def _turn_inputs(turn: float, brake: float) -> dict[str, float]:
@@ -892,13 +1025,15 @@ def _why(exc: BaseException) -> str:
 
 
 #: Plant calls (resets and steps) the experiments on one plant may make; the
-#: experiments make at most 563 (9 resets, 554 frames: five probe torques, the
-#: saturation test, the turn, the longest servo step and limit experiment).
-CALL_BUDGET = 600
+#: experiments make at most 609 (10 resets, 599 frames: five probe torques, the
+#: saturation test, the turn, a car's speed-point experiment, the longest servo
+#: step and limit experiment; a differential plant's yaw experiment is shorter
+#: than the car's experiments it replaces).
+CALL_BUDGET = 650
 
 #: Simulated time the experiments on one plant may step, s.  They step at most
-#: 554 frames: 18.5 s at 30 Hz, 90 s at 6.2 Hz (a lower frame rate passes it).
-TIME_BUDGET = 90.0
+#: 599 frames: 20 s at 30 Hz, 100 s at 6 Hz (a lower frame rate passes it).
+TIME_BUDGET = 100.0
 
 #: Wall-clock time the experiments on one plant may take before they are taken
 #: for a fault, s.  A fault guard only: it never changes a model.  The plants
@@ -1043,8 +1178,8 @@ def _measure(
         )
         if identity is not None:
             kinematics = identity.kinematics
-            fitted = identity.parameters()
-            vehicle = attempt("the identified model", lambda: VehicleModel.from_parameters(fitted))
+            found = identity
+            vehicle = attempt("the identified model", found.vehicle)
             vehicle_source = "identified" if vehicle is not None else "default"
     if kinematics is None:
         kinematics = attempt(

@@ -27,6 +27,7 @@ def test_reference_plant_identified_exactly(plants) -> None:
     assert ident.brake_ratio == pytest.approx(-1.0, abs=1e-3)
     assert ident.w_max == pytest.approx(math.pi / 2, rel=1e-3)
     assert ident.tau_steer == pytest.approx(0.02, rel=0.2)
+    assert ident.servo == "tanh"  # the reference plant's servo form
     assert ident.kinematics == Kinematics("all_wheel_steer", source="identified")  # no limit
     p = ident.parameters()  # the reference plant's names, the same dynamics
     assert p["r_w"] == 1.0 and p["J_w"] == 0.0
@@ -53,6 +54,7 @@ def test_car_layouts_identified(plants) -> None:
         assert ident.b == pytest.approx(1 / (radius * m_eff), rel=1e-3), name
         assert ident.a == pytest.approx(drag / m_eff, rel=1e-3), name
         assert ident.c == pytest.approx(rolling * mass * 9.81 / m_eff, rel=2e-3), name
+        assert ident.speed_point == "centre", name  # their drive moves the body centre
     assert ident.w_max == pytest.approx(1.2, rel=1e-6)  # the rate car's own limit
 
 
