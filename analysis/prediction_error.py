@@ -15,8 +15,10 @@ rule) and windows that run past the end of the run are left out.
 
 Per window the largest deviation over its 30 frames is taken for the
 position of the body centre (m), the speed (m/s) and the course (rad); the
-table gives the median and the largest of those over every window of every
-seed.
+table gives the median, the 95th percentile and the largest of those over
+every window of every seed.  The largest are where a small course error
+flips one of the controllers' thresholds (the brake rule's 2 degrees) in the
+prediction and not in the plant, or the other way round.
 
     python analysis/prediction_error.py                  # seeds 0-4, every plant
     python analysis/prediction_error.py --seeds 2 --plants skid_steer heavy_awd
@@ -189,10 +191,11 @@ def plant_errors(
 
 
 def table(results: dict[str, dict[str, Any]], seeds: Sequence[int]) -> str:
-    """The Markdown table: median and largest error per plant."""
+    """The Markdown table: median, 95th percentile and largest error per plant."""
     lines = [
         f"One-second prediction error, rollout planner, paper scenario, seeds "
-        f"{seeds[0]}-{seeds[-1]} (median / largest over every window of every seed)",
+        f"{seeds[0]}-{seeds[-1]} (median / 95th percentile / largest over every window "
+        f"of every seed)",
         "",
         "| plant | model | windows | position, mm | speed, m/s | course, mrad |",
         "|---|---|---|---|---|---|",
@@ -202,11 +205,11 @@ def table(results: dict[str, dict[str, Any]], seeds: Sequence[int]) -> str:
         if len(e) == 0:
             lines.append(f"| {name} | {r['model_source']} | 0 | - | - | - |")
             continue
-        med, top = np.median(e, axis=0), e.max(axis=0)
-        lines.append(
-            f"| {name} | {r['model_source']} | {len(e)} | {med[0] * 1e3:.3g} / {top[0] * 1e3:.3g} "
-            f"| {med[1]:.3g} / {top[1]:.3g} | {med[2] * 1e3:.3g} / {top[2] * 1e3:.3g} |"
-        )
+        qs = np.quantile(e, [0.5, 0.95, 1.0], axis=0)  # rows: median, p95, largest
+        pos = " / ".join(f"{q:.2f}" for q in qs[:, 0] * 1e3)
+        speed = " / ".join(f"{q:.4f}" for q in qs[:, 1])
+        course = " / ".join(f"{q:.2f}" for q in qs[:, 2] * 1e3)
+        lines.append(f"| {name} | {r['model_source']} | {len(e)} | {pos} | {speed} | {course} |")
     return "\n".join(lines)
 
 

@@ -186,7 +186,8 @@ RP_YB, RP_YA, RP_YC, RP_YK = 49, 50, 51, 52
 RP_W0, RP_HG = 53, 54  # differential: yaw rate the heading law measures now rad/s; held goal rad
 RP_REAR = 55  # front_steer: 1 when the drive moves the rear axle (speed u = v cos(beta))
 RP_LAG, RP_SRATE = 56, 57  # 1: the servo is a first-order lag clipped at SRATE rad/s (inf: none)
-RP_COUNT = 58
+RP_YS = 58  # differential: yaw rate below which the friction grows linearly, rad/s (0: a sign)
+RP_COUNT = 59
 
 # Rollout result columns (rollout.OUTPUTS).
 RO_FV, RO_FC, RO_NC, RO_MS, RO_RF, RO_XE, RO_YE, RO_VE, RO_FU, RO_FIT = range(10)
@@ -607,13 +608,14 @@ def plant_frame(pc, v, drive, brake, es):
 
 @_jit
 def yaw_constants(p):
-    """Constants of :func:`yaw_frame` from the packed problem ``p``: ``(h, A, B, C, K)``.
+    """Constants of :func:`yaw_frame` from the packed problem ``p``: ``(h, A, B, C, K, w_s)``.
 
     Frame period (s), yaw decay (1/s), yaw acceleration per N.m of turn torque
-    per wheel (rad/s^2 per N.m), yaw friction (rad/s^2) and its growth per
-    N.m of brake per wheel (rad/s^2 per N.m); NaN when the problem has no yaw model.
+    per wheel (rad/s^2 per N.m), yaw friction (rad/s^2), its growth per N.m
+    of brake per wheel (rad/s^2 per N.m) and the yaw rate below which the
+    friction grows linearly (rad/s, 0: a sign); NaN when the problem has no yaw model.
     """
-    return p[RP_H], p[RP_YA], p[RP_YB], p[RP_YC], p[RP_YK]
+    return p[RP_H], p[RP_YA], p[RP_YB], p[RP_YC], p[RP_YK], p[RP_YS]
 
 
 @_jit
@@ -629,9 +631,13 @@ def yaw_frame(yc, w, turn, brake):
 
     ``w' = B turn - A w - (C + K brake) sgn(w)``: the torque difference
     ``turn`` (N.m per wheel, positive counter-clockwise) against a viscous
-    and a Coulomb loss, which the brake (N.m per wheel) raises.  At rest
-    (``w = 0``) the body stays put while ``|B turn| <= C + K brake``; a yaw
-    rate that reaches 0 within the frame stops there and goes on from rest.
+    and a Coulomb loss, which the brake (N.m per wheel) raises.  With
+    ``w_s = 0`` the sign is sharp: at rest (``w = 0``) the body stays put
+    while ``|B turn| <= C + K brake``, and a yaw rate that reaches 0 within
+    the frame stops there and goes on from rest.  With ``w_s > 0`` the
+    Coulomb loss grows linearly below ``|w| = w_s``, ``(C + K brake)
+    clip(w / w_s, -1, 1)`` (a plant's smoothed sign): each region is linear
+    and solved in closed form, the frame split where the rate crosses ``+-w_s``.
 
     Parameters
     ----------
@@ -649,11 +655,13 @@ def yaw_frame(yc, w, turn, brake):
     dpsi : float
         Heading change over the frame, rad.
     """
-    h, a, b, c, k = yc
+    h, a, b, c, k, ws = yc
     d = b * turn
     f = c + k * brake
     left = h
     dpsi = 0.0
+    if ws > 0.0:
+        return _yaw_smooth(a, d, f, ws, w, left)
     for _ in range(2):
         if abs(w) < 1e-12:
             if abs(d) <= f:
@@ -670,6 +678,45 @@ def yaw_frame(yc, w, turn, brake):
             dpsi += turned
             left -= t0
             w = 0.0
+            continue
+        return w_end, dpsi + turned
+    return w, dpsi
+
+
+@_jit
+def _yaw_smooth(a, d, f, ws, w, left):
+    """:func:`yaw_frame` with the friction linear below ``|w| = ws``: ``(w, dpsi)``."""
+    al = a + f / ws  # the decay inside the linear region
+    dpsi = 0.0
+    # inside when below ws, or on the boundary and not moving out
+    inner = abs(w) < ws or (
+        abs(w) <= ws * (1.0 + 1e-12) and (d - a * w - math.copysign(f, w)) * w <= 0.0
+    )
+    for _ in range(4):
+        if inner:
+            winf = d / al
+            w_end, turned = _yaw_piece(w, winf, al, left)
+            if abs(w_end) > ws:  # leaves the linear region within the frame
+                bnd = math.copysign(ws, winf)
+                t0 = math.log((w - winf) / (bnd - winf)) / al
+                _, turned = _yaw_piece(w, winf, al, t0)
+                dpsi += turned
+                left -= t0
+                w = bnd
+                inner = False
+                continue
+            return w_end, dpsi + turned
+        sgn = 1.0 if w > 0.0 else -1.0
+        winf = (d - sgn * f) / a
+        w_end, turned = _yaw_piece(w, winf, a, left)
+        if sgn * w_end < ws:  # enters the linear region within the frame
+            bnd = sgn * ws
+            t0 = math.log((w - winf) / (bnd - winf)) / a
+            _, turned = _yaw_piece(w, winf, a, t0)
+            dpsi += turned
+            left -= t0
+            w = bnd
+            inner = True
             continue
         return w_end, dpsi + turned
     return w, dpsi

@@ -49,6 +49,32 @@ Model
   in speed (the emergency stop's ``tanh`` creep) and 1.1 mrad in course; the
   tests hold them to 5 mm, 0.01 m/s and 5 mrad.  ``all_wheel_steer`` runs the
   code above, unchanged.
+* **Rear-axle drive, servo lag** (:class:`VehicleModel` ``speed_point``,
+  ``servo``).  A car whose drive line moves the rear axle: the speed and
+  servo solutions move the rear axle's speed ``u = v cos(beta)``, and the
+  centre travels ``1 / cos(beta)`` as far.  A servo that is a first-order lag
+  ``d(delta)/dt = clip(e / tau, +-servo_rate)`` (rate-clipped or not) in
+  place of the ``tanh`` form: the error falls at ``servo_rate`` while above
+  ``servo_rate tau``, then decays as ``exp(-t / tau)``.  Against a direct
+  integration of a 120 kg rear-wheel-drive car (0.15 s lag, 30 degrees) with
+  its identified model, 1 s from 2 m/s: at most 2.6 mm, 7.2 mm/s and 1.6 mrad
+  in the turns (``tests/controllers/test_rollout_rear_axle.py``).
+* **Differential plant** (``differential`` with a yaw model in the
+  :class:`VehicleModel`): a unicycle.  The heading law of the steering
+  controller is repeated exactly (heading error, or the held heading goal,
+  and the yaw rate measured from the last frame's heading change give the
+  torque difference ``tau_turn``); the yaw rate obeys
+  ``dw/dt = B tau_turn - A w - (C + K brake) s(w)``, ``s`` a sign that is
+  linear below ``|w| = w_s`` (:func:`~gaavoid_cosim.controllers.kernels.yaw_frame`,
+  closed form per region); the heading is its integral, the course the
+  heading, the centre advances along the frame's mean heading and the
+  footprint turns with it.  The emergency brake cuts the drive and the
+  torque difference.  Against a direct integration of the 50 kg skid steer
+  with its identified model, 1 s from 2 m/s (straight, turns of up to 180
+  degrees, stop, emergency brake): at most 1.6 mm, 21 mm/s (the emergency
+  stop's ``tanh`` creep) and 3.5 mrad (``tests/controllers/test_rollout_unicycle.py``).
+  Without a yaw model a ``differential`` plant is predicted with the
+  ``all_wheel_steer`` code whose servo is the identified heading loop.
 * **Obstacles** move in straight lines and bounce off the walls exactly as the
   world moves them (:func:`predict_obstacles`): for a perceived obstacle the
   prediction is exact.  Obstacles outside the sensing range are unknown.
@@ -136,7 +162,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -225,6 +251,10 @@ class VehicleModel:
     yaw_brake : float, optional
         ``K``, rad/s^2 per N.m of brake per wheel, ``>= 0``: how much the
         brakes resist a turn.
+    yaw_smooth : float
+        ``w_s``, rad/s, ``>= 0``: below ``|w| = w_s`` the Coulomb yaw loss
+        grows linearly, ``(C + K brake) clip(w / w_s, -1, 1)`` (a plant's
+        smoothed sign of scrubbing); 0 (the default): a sharp sign.
     servo : str
         The steering servo's form: ``"tanh"`` (the reference plant's,
         ``d(delta)/dt = w_max tanh(e / (w_max tau_steer))``) or ``"lag"``
@@ -253,11 +283,15 @@ class VehicleModel:
     yaw_decay: float | None = None
     yaw_friction: float | None = None
     yaw_brake: float | None = None
+    yaw_smooth: float = 0.0
     servo: str = "tanh"
     servo_rate: float = math.inf
     speed_point: str = "centre"
 
     def __post_init__(self) -> None:
+        ws = self.yaw_smooth
+        if isinstance(ws, bool) or not isinstance(ws, int | float) or not 0.0 <= ws < math.inf:
+            raise ValueError(f"VehicleModel.yaw_smooth must be finite and >= 0 rad/s, got {ws!r}")
         if self.servo not in SERVOS:
             raise ValueError(f"VehicleModel.servo must be one of {SERVOS}, got {self.servo!r}")
         if not (self.servo_rate > 0.0):  # inf allowed: no clip
@@ -305,7 +339,8 @@ class VehicleModel:
             At least :data:`PLANT_PARAMETERS`: ``m`` (kg), ``r_w`` (m), ``J_w``
             (kg.m^2), ``c_rr``, ``g`` (m/s^2), ``b_v`` (N.s/m), ``w_max``
             (rad/s), ``tau_steer`` (s); e.g. an FMU's parameter values.  When
-            all of :data:`YAW_PARAMETERS` are there too, the yaw model.
+            all of :data:`YAW_PARAMETERS` are there too, the yaw model (and
+            ``yaw_smooth`` when given).
 
         Raises
         ------
@@ -321,17 +356,23 @@ class VehicleModel:
         p = {name: float(parameters[name]) for name in PLANT_PARAMETERS}
         if not p["r_w"] > 0.0:
             raise ValueError(f"VehicleModel.from_parameters: r_w must be > 0, got {p['r_w']!r}")
-        yaw: dict[str, float] = {}
-        if all(name in parameters for name in YAW_PARAMETERS):
-            yaw = {name: float(parameters[name]) for name in YAW_PARAMETERS}
-        return cls(
+        model = cls(
             m_eff=p["m"] + 4.0 * p["J_w"] / p["r_w"] ** 2,
             r_w=p["r_w"],
             b_v=p["b_v"],
             rolling_force=p["c_rr"] * p["m"] * p["g"],
             w_max=p["w_max"],
             tau_steer=p["tau_steer"],
-            **yaw,
+        )
+        if not all(name in parameters for name in YAW_PARAMETERS):
+            return model
+        return replace(
+            model,
+            yaw_gain=float(parameters["yaw_gain"]),
+            yaw_decay=float(parameters["yaw_decay"]),
+            yaw_friction=float(parameters["yaw_friction"]),
+            yaw_brake=float(parameters["yaw_brake"]),
+            yaw_smooth=float(parameters.get("yaw_smooth", 0.0)),
         )
 
     @classmethod
@@ -788,6 +829,7 @@ def _static_params(loop: LoopModel, settings: RolloutConfig, planner: PlannerCon
     if veh.has_yaw and loop.kinematics.kind == "differential":
         p[K.RP_YB], p[K.RP_YA] = veh.yaw_gain, veh.yaw_decay
         p[K.RP_YC], p[K.RP_YK] = veh.yaw_friction, veh.yaw_brake
+        p[K.RP_YS] = veh.yaw_smooth
     p[K.RP_M0] = settings.margin
     p[K.RP_KV] = settings.margin_per_speed
     p[K.RP_CAP] = settings.slack_cap

@@ -48,14 +48,16 @@ measurably is doubled.
    yaw dynamics use; then its **yaw dynamics**, in place: the phases
    :data:`YAW_PHASES` of a torque difference and a brake, fitted as the
    speed is, ``dw/dt = B turn - A w - (C + K brake)`` while the yaw rate is
-   positive (from the heading's change per frame), which the rollout's
-   unicycle model predicts with.
-6. **Speed point** (``front_steer``): whether the drive line moves the body
-   centre or the rear axle (which is slower in a turn by ``cos(beta)``), from
-   :data:`SPEED_POINT_FRAMES` frames of drive with the wheels turned.
+   positive (from the heading's change per frame), and the yaw rate ``w_s``
+   below which the scrubbing grows linearly (:func:`_yaw_smooth`), which the
+   rollout's unicycle model predicts with.
 5. **Steering limit** (unless declared): where the wheels stop under an 80
    degree command at rest, waited for up to :data:`LIMIT_FRAMES_MAX` frames
    while a slow servo still moves.
+6. **Speed point** (``front_steer``): whether the drive line moves the body
+   centre or the rear axle (which is slower in a turn by ``cos(beta)``), from
+   :data:`SPEED_POINT_FRAMES` frames of drive with the wheels turned
+   (:func:`_speed_point`).
 
 Everything is in contract units; :meth:`PlantIdentity.parameters` gives the
 reference plant's parameter names (``m``, ``r_w``, ``J_w``, ``c_rr``, ``g``,
@@ -230,9 +232,11 @@ class PlantIdentity:
         effective mass and the losses are given in kg and N.
     yaw : tuple of float, optional
         ``differential``: the yaw model ``(yaw_gain, yaw_decay, yaw_friction,
-        yaw_brake)`` of ``dw/dt = B turn - A w - (C + K brake) sgn(w)``
-        (rad/s^2 per N.m, 1/s, rad/s^2, rad/s^2 per N.m; torques per wheel),
-        :data:`~gaavoid_cosim.controllers.rollout.YAW_PARAMETERS`; None: not identified.
+        yaw_brake, yaw_smooth)`` of ``dw/dt = B turn - A w - (C + K brake)
+        sgn(w)`` (rad/s^2 per N.m, 1/s, rad/s^2, rad/s^2 per N.m; torques per
+        wheel), the sign linear below ``|w| = w_s`` (rad/s);
+        :data:`~gaavoid_cosim.controllers.rollout.YAW_PARAMETERS` and
+        ``yaw_smooth``; None: not identified.
     yaw_probe : float
         Torque difference per wheel of the yaw experiment's first phase, N.m (0: not run).
     yaw_fit_rms : float
@@ -261,7 +265,7 @@ class PlantIdentity:
     torque_max: float | None = None
     torque_tested: float = 0.0
     wheel_radius: float | None = None
-    yaw: tuple[float, float, float, float] | None = None
+    yaw: tuple[float, float, float, float, float] | None = None
     yaw_probe: float = 0.0
     yaw_fit_rms: float = 0.0
     servo: str = "tanh"
@@ -285,7 +289,11 @@ class PlantIdentity:
         model under :data:`~gaavoid_cosim.controllers.rollout.YAW_PARAMETERS`.
         """
         g = 9.81
-        yaw = {} if self.yaw is None else dict(zip(YAW_PARAMETERS, self.yaw, strict=True))
+        yaw = (
+            {}
+            if self.yaw is None
+            else dict(zip((*YAW_PARAMETERS, "yaw_smooth"), self.yaw, strict=True))
+        )
         return {
             "m": 1.0 / self.b,
             "r_w": 1.0,
@@ -332,7 +340,11 @@ class PlantIdentity:
             "steer_max": self.kinematics.steer_max,
             "wheel_radius": self.wheel_radius,
             **self.physical(),
-            **({} if self.yaw is None else dict(zip(YAW_PARAMETERS, self.yaw, strict=True))),
+            **(
+                {}
+                if self.yaw is None
+                else dict(zip((*YAW_PARAMETERS, "yaw_smooth"), self.yaw, strict=True))
+            ),
             "yaw_probe": self.yaw_probe,
             "yaw_fit_rms": self.yaw_fit_rms,
             "servo": self.servo,
@@ -563,8 +575,8 @@ def _saturation(
 
 def _servo_error(e0: float, h: float, w_max: float, tau: float, form: str, rate: float) -> float:
     """The servo error after one frame from ``e0`` (rad), as the rollout's model steps it."""
-    pc = (h, 1.0, h, 0.0, 0.0, 1.0, w_max * tau, math.exp(-h / tau), w_max * h)
-    pc += (float(form == "lag"), rate, tau)
+    lag = float(form == "lag")
+    pc = (h, 1.0, h, 0.0, 0.0, 1.0, w_max * tau, math.exp(-h / tau), w_max * h, lag, rate, tau)
     return e0 - float(kernels.plant_frame(pc, 0.0, 0.0, 0.0, e0)[2])
 
 
@@ -725,8 +737,8 @@ def _turn_inputs(turn: float, brake: float) -> dict[str, float]:
 
 def _yaw(
     plant: PlantLike, h: float, start: tuple[float, float, float], probe: float, ceiling: float
-) -> tuple[tuple[float, float, float, float], float, float]:
-    """A ``differential`` plant's yaw experiment: ``((B, A, C, K), fit_rms, probe)``.
+) -> tuple[tuple[float, float, float, float, float], float, float]:
+    """A ``differential`` plant's yaw experiment: ``((B, A, C, K, w_s), fit_rms, probe)``.
 
     In place, the phases :data:`YAW_PHASES` of a torque difference and a
     brake (multiples of the probe torque, at first the speed experiment's);
@@ -791,7 +803,39 @@ def _yaw(
     decay = -math.log(alpha) / h
     gain = decay / (1.0 - alpha)
     model = (beta * gain, decay, max(-gamma * gain, 0.0), max(-beta_b * gain, 0.0))
-    return model, fit_rms, torque
+    smooth = _yaw_smooth(rates, np.asarray(turns), np.asarray(brakes), h, model)
+    return (*model, smooth), fit_rms, torque
+
+
+#: Candidates of the yaw rate below which the scrubbing grows linearly, rad/s (0: a sign).
+YAW_SMOOTH_GRID: tuple[float, ...] = (0.0, *(float(w) for w in np.geomspace(1e-3, 0.5, 46)))
+
+
+def _yaw_smooth(
+    rates: np.ndarray,
+    turns: np.ndarray,
+    brakes: np.ndarray,
+    h: float,
+    model: tuple[float, float, float, float],
+) -> float:
+    """The ``w_s`` of :data:`YAW_SMOOTH_GRID` whose model replays the experiment best, rad/s.
+
+    The fitted model (frames above :data:`YAW_FIT_MIN` only) is run open loop
+    from rest through every frame of the experiment with each candidate; the
+    mean yaw rate of each frame is compared with the plant's.  A plant with a
+    smoothed sign of scrubbing starts to turn earlier than a sharp sign lets it.
+    """
+    b, a, c, k = model
+    best, best_rms = 0.0, math.inf
+    for ws in YAW_SMOOTH_GRID:
+        yc = (h, a, b, c, k, ws)
+        w, err = 0.0, 0.0
+        for j in range(len(rates)):
+            w, dpsi = kernels.yaw_frame(yc, w, float(turns[j]), float(brakes[j]))
+            err += (dpsi / h - rates[j]) ** 2
+        if err < best_rms * (1.0 - 1e-9):
+            best, best_rms = ws, err
+    return best
 
 
 def identify_kinematics(

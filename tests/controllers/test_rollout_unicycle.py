@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -55,11 +56,37 @@ def _integrate_yaw(a, b, c, k, w, turn, brake, h, n=20000):
     ],
 )
 def test_yaw_frame_is_the_solution_of_its_equation(w, turn, brake):
+    """Sharp sign (``w_s = 0``), with sticking at zero."""
     a, b, c, k = 1.5, 2.5, 0.5, 2.5
-    yc = (H, a, b, c, k)
+    yc = (H, a, b, c, k, 0.0)
     w_end, dpsi = K.yaw_frame(yc, w, turn, brake)
     w_ref, psi_ref = _integrate_yaw(a, b, c, k, w, turn, brake, H)
     assert w_end == pytest.approx(w_ref, abs=1e-4)
+    assert dpsi == pytest.approx(psi_ref, abs=1e-6)
+
+
+def _integrate_smooth(a, b, c, k, ws, w, turn, brake, h, n=20000):
+    """``w' = b turn - a w - (c + k brake) clip(w / ws, -1, 1)`` by small steps."""
+    dt, psi = h / n, 0.0
+    f, d = c + k * brake, b * turn
+    for _ in range(n):
+        w_new = w + dt * (d - a * w - f * max(-1.0, min(1.0, w / ws)))
+        psi += 0.5 * dt * (w + w_new)
+        w = w_new
+    return w, psi
+
+
+@pytest.mark.parametrize(
+    ("w", "turn", "brake"),
+    [(0.0, 1.0, 0.0), (0.0, 0.1, 0.0), (1.0, 0.0, 0.0), (0.3, 0.0, 2.0), (0.4, -2.0, 0.0),
+     (-1.5, 0.5, 0.5), (0.05, 0.0, 0.0), (0.07, 0.3, 0.0)],
+)  # fmt: skip
+def test_smoothed_yaw_frame_is_the_solution_of_its_equation(w, turn, brake):
+    """Friction linear below ``w_s`` = 0.07 rad/s: regions crossed within the frame."""
+    a, b, c, k, ws = 1.5, 2.5, 0.5, 2.5, 0.07
+    w_end, dpsi = K.yaw_frame((H, a, b, c, k, ws), w, turn, brake)
+    w_ref, psi_ref = _integrate_smooth(a, b, c, k, ws, w, turn, brake, H)
+    assert w_end == pytest.approx(w_ref, abs=1e-5)
     assert dpsi == pytest.approx(psi_ref, abs=1e-6)
 
 
@@ -75,6 +102,8 @@ def test_vehicle_model_takes_the_yaw_model_whole_or_not_at_all():
         R.VehicleModel(**{**base, "yaw_decay": 0.0})
     with pytest.raises(ValueError, match=r"VehicleModel.yaw_friction must be finite and >= 0"):
         R.VehicleModel(**{**base, "yaw_friction": -0.1})
+    with pytest.raises(ValueError, match=r"VehicleModel.yaw_smooth must be finite and >= 0"):
+        R.VehicleModel(**{**base, "yaw_smooth": math.nan})
     # from parameters: the yaw names when all are there
     params = {"m": 50.0, "r_w": 0.1, "J_w": 0.0, "c_rr": 0.02, "g": 9.81, "b_v": 4.0}
     params |= {"w_max": 3.0, "tau_steer": 0.2}
@@ -93,15 +122,23 @@ def test_only_a_differential_loop_with_a_yaw_model_is_a_unicycle():
 
 
 # ----------------------------------------------------------------------------- against the plant
-def _drive_skid(command, source="ga", k0=60, frames=30, **plant):
+@functools.cache
+def _identified(**plant) -> R.VehicleModel:
+    from gaavoid_cosim.experiments.identify import identify_plant
+
+    return identify_plant(SkidSteer(**plant), declared=SKID).vehicle()
+
+
+def _drive_skid(command, source="ga", k0=60, frames=30, vehicle=None, **plant):
     """The stack on the skid steer's equations: 2 m/s straight, then hold ``command`` for 1 s.
 
+    ``vehicle``: the rollout's model; default the one identified on this plant.
     Returns the rollout's prediction (x, y, v, course per frame), the plant's own
     outputs over the same frames and the loop state the prediction started from.
     """
     from gaavoid_cosim.controllers.stack import PaperController, StackConfig
 
-    vehicle = R.VehicleModel(**skid_vehicle(**plant))
+    vehicle = vehicle if vehicle is not None else _identified(**plant)
     cfg = StackConfig.paper(planner_mode="rollout")
     cfg = dataclasses.replace(cfg, kinematics=SKID, vehicle=vehicle)
     ctrl = PaperController(cfg)
@@ -139,7 +176,8 @@ def test_unicycle_is_the_plant_with_a_hard_sign_of_scrubbing(command):
     Only turns that end before the yaw rate comes back to zero: there the plant's
     near-discontinuous sign chatters under RK4 and is no reference.
     """
-    pred, real, state = _drive_skid(command, rate_eps=1e-4)
+    exact = R.VehicleModel(**skid_vehicle())  # the equations' own numbers, a sharp sign
+    pred, real, state = _drive_skid(command, vehicle=exact, rate_eps=1e-4)
     assert state.speed > 1.9
     assert np.hypot(*(pred[:, :2] - real[:, :2]).T).max() < 2e-3
     assert np.abs(pred[:, 2] - real[:, 2]).max() < 2e-3
@@ -148,16 +186,22 @@ def test_unicycle_is_the_plant_with_a_hard_sign_of_scrubbing(command):
 
 @pytest.mark.parametrize("command", COMMANDS)
 def test_unicycle_predicts_the_skid_steer(command):
-    """The shipped plant (scrubbing's sign smoothed over 0.05 rad/s), 1 s from 2 m/s.
-
-    Measured largest errors: 13.8 mm, 0.2 mm/s, 29 mrad (the 180 degree turn): the
-    smoothed sign lets the plant start a turn faster than the model's full friction.
-    """
+    """The shipped plant (scrubbing's sign smoothed, ``tanh(w / 0.05)``), its identified
+    model (``w_s`` 0.072 rad/s), 1 s from 2 m/s: measured at most 1.6 mm, 1.9 mm/s, 3.5 mrad."""
     pred, real, state = _drive_skid(command)
     assert state.speed > 1.9
-    assert np.hypot(*(pred[:, :2] - real[:, :2]).T).max() < 2e-2
-    assert np.abs(pred[:, 2] - real[:, 2]).max() < 5e-3
-    assert _course_error(pred[:, 3], real[:, 3]) < 4e-2
+    assert np.hypot(*(pred[:, :2] - real[:, :2]).T).max() < 3e-3
+    assert np.abs(pred[:, 2] - real[:, 2]).max() < 3e-3
+    assert _course_error(pred[:, 3], real[:, 3]) < 5e-3
+
+
+def test_a_sharp_sign_misses_the_smoothed_plant():
+    """The same plant predicted with ``w_s = 0``: the 90 degree turn 27 mrad off, not 1."""
+    sharp = dataclasses.replace(_identified(), yaw_smooth=0.0)
+    pred, real, _ = _drive_skid((2.0, 0.0), vehicle=sharp)
+    assert _course_error(pred[:, 3], real[:, 3]) > 1e-2
+    pred, real, _ = _drive_skid((2.0, 0.0))
+    assert _course_error(pred[:, 3], real[:, 3]) < 2e-3
 
 
 def test_unicycle_emergency_brake():
@@ -197,7 +241,10 @@ def test_identification_finds_the_yaw_model():
     identity = identify_plant(SkidSteer(), declared=SKID)
     truth = skid_vehicle()
     assert identity.yaw is not None
-    for name, value in zip(R.YAW_PARAMETERS, identity.yaw, strict=True):
+    assert 0.05 < identity.yaw[4] < 0.1  # w_s of the plant's tanh(w / 0.05)
+    sharp = identify_plant(SkidSteer(rate_eps=1e-4), declared=SKID)
+    assert sharp.yaw is not None and sharp.yaw[4] < 5e-3
+    for name, value in zip(R.YAW_PARAMETERS, identity.yaw[:4], strict=True):
         assert value == pytest.approx(truth[name], rel=2e-3), name
     vehicle = R.VehicleModel.from_parameters(identity.parameters())
     assert vehicle.has_yaw and vehicle.yaw_decay == pytest.approx(truth["yaw_decay"], rel=2e-3)
