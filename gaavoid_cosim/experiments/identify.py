@@ -1019,7 +1019,7 @@ class PlantModel:
             "kinematics": self.kinematics.describe(),
             "kinematics_detail": self.kinematics.as_dict(),
             "vehicle_source": self.vehicle_source,
-            "vehicle": asdict(self.vehicle),
+            "vehicle": _finite(asdict(self.vehicle)),
             "identified": None if self.identity is None else self.identity.as_dict(),
             "problems": list(self.problems),
             "plant_calls": self.plant_calls,
@@ -1027,6 +1027,11 @@ class PlantModel:
             "torque_max": self.torque_max,
             "torque_source": self.torque_source,
         }
+
+
+def _finite(values: dict[str, Any]) -> dict[str, Any]:
+    """``values`` with infinite numbers as None (JSON has no infinity; ``servo_rate``: no clip)."""
+    return {k: None if isinstance(v, float) and math.isinf(v) else v for k, v in values.items()}
 
 
 _MODELS: dict[tuple, PlantModel] = {}

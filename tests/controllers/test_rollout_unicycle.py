@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 import math
 
 import numpy as np
@@ -271,5 +272,7 @@ def test_the_plant_model_record_carries_the_yaw_model():
     model = plant_model(Mapped(), H)
     assert model.problems == () and model.vehicle_source == "identified"
     record = model.record()
+    json.dumps(record, allow_nan=False)  # strict JSON: no servo clip is null, not infinity
+    assert record["vehicle"]["servo_rate"] is None
     assert record["vehicle"]["yaw_gain"] == pytest.approx(2.5, rel=2e-3)
     assert record["identified"]["yaw_brake"] == pytest.approx(2.5, rel=2e-3)
