@@ -956,3 +956,467 @@ def calibrate(
 def reading_from(spec: str | Reading | None) -> Reading:
     """A :class:`Reading` from a text, a reading or None (today's)."""
     return load_reading(spec)
+
+
+# ----------------------------------------------------------------------------- preregistered
+
+
+def form_key(form: Mapping[str, str]) -> str:
+    """Row column of one Eq. 10 form: ``"ce:ratio-abs/filtered/include"``."""
+    return (
+        f"ce:{form.get('control_error', 'ratio-abs')}/"
+        f"{form.get('control_error_reference', 'filtered')}/"
+        f"{form.get('control_error_brake', 'include')}"
+    )
+
+
+#: Every combination of the three Eq. 10 options (5 x 2 x 2), as option -> value.
+ALL_FORMS: tuple[dict[str, str], ...] = tuple(
+    {"control_error": f, "control_error_reference": r, "control_error_brake": b}
+    for f in ("ratio-abs", "ratio-signed", "ratio-pooled", "reference", "vmax")
+    for r in ("filtered", "raw")
+    for b in ("include", "exclude")
+)
+
+
+def measure_run_forms(config: RunConfig) -> dict[str, Any]:
+    """:func:`measure_run` plus every form of :data:`ALL_FORMS` (columns :func:`form_key`).
+
+    The preregistered calibration scores each run in every Eq. 10 form it searches
+    without running it again.
+    """
+    from gaavoid_cosim.experiments.runner import run
+
+    row: dict[str, Any] = {"status": "ok", "error": ""}
+    t0 = time.perf_counter()
+    try:
+        result = run(config)
+        metrics = result.metrics().to_dict()
+        for k in ("success", "travel_time", "collisions", "wall_contacts", "left_plane"):
+            v = metrics.get(k)
+            row[k] = None if isinstance(v, float) and not math.isfinite(v) else v
+        for form in ALL_FORMS:
+            value = control_error(
+                result.log,
+                ControlErrorForm(
+                    form["control_error"],
+                    reference=form["control_error_reference"],
+                    brake=form["control_error_brake"],
+                ),
+            )[0]
+            row[form_key(form)] = value if math.isfinite(value) else None
+        if result.error:
+            row["status"], row["error"] = "failed", f"plant fault: {result.error}"
+    except Exception as exc:  # noqa: BLE001 - recorded, the calibration goes on
+        row["status"], row["error"] = "failed", f"{type(exc).__name__}: {exc}"
+    row["wall_time"] = time.perf_counter() - t0
+    return row
+
+
+def run_configs(
+    configs: Sequence[RunConfig],
+    *,
+    executor: Executor,
+    cache: RunCache,
+    worker: Callable[[RunConfig], dict[str, Any]] = measure_run_forms,
+    progress: str | None = None,
+) -> list[dict[str, Any]]:
+    """The rows of ``configs`` (cached ones not rerun; duplicates run once), each annotated.
+
+    Each row gets the run's ``seed``, ``period``, ``alpha``, ``gamma``, ``pid`` and Table 2
+    ``set`` (None off Table 2) from its configuration.
+    """
+    todo: list[RunConfig] = []
+    seen: set[str] = set()
+    for c in configs:
+        key = _config_key(c)
+        if cache.get(c) is None and key not in seen:
+            todo.append(c)
+            seen.add(key)
+    if todo:
+        bar = progress_bar(len(todo), progress or "", unit="run", enabled=progress is not None)
+        with bar:
+            for i, value in executor.imap_unordered(worker, [(c,) for c in todo]):
+                if isinstance(value, TaskFailed):
+                    value = {"status": "failed", "error": f"{value.error}"}
+                cache.put(todo[i], value)
+                bar.update(1)
+    rows = []
+    for c in configs:
+        row = dict(cache.get(c) or {"status": "failed", "error": "not run"})
+        row.update(
+            seed=c.seed,
+            period=c.period,
+            alpha=float(c.weights[0]),
+            gamma=float(c.weights[2]),
+            pid=c.pid,
+            set=_set_of(c.weights),
+        )
+        rows.append(row)
+    return rows
+
+
+@dataclass(frozen=True)
+class PreregEstimates:
+    """The preregistered loss's quantities on one reading's runs, in one Eq. 10 form.
+
+    Attributes
+    ----------
+    form : str
+        The Eq. 10 column scored (:func:`form_key`).
+    cells : dict
+        ``(period, set) -> dict`` over the Table 3 runs: ``control_error``, ``log_se_error``
+        (standard error of the mean log control error), ``travel_time`` (arrived runs),
+        ``log_se_time``, ``collisions``, ``se_collisions``, ``runs``, ``arrived``.
+    claims : dict
+        ``name -> (estimate, standard error)`` for ``period_change``, ``pid_change``,
+        ``alpha_growth``, ``contacts_per_run``, ``travel_time_trend`` (NaN: not measurable).
+    arrival_by_set : dict
+        Table 2 set -> share of its Table 3 runs that reached the goal.
+    left_plane : int
+        Runs of every sweep whose centre left the plane.
+    runs, failed : int
+        Runs counted, and failed runs (not counted).
+    """
+
+    form: str
+    cells: dict[tuple[int, int], dict[str, float]]
+    claims: dict[str, tuple[float, float]]
+    arrival_by_set: dict[int, float]
+    left_plane: int
+    runs: int
+    failed: int
+
+
+def _log_mean_se(values: Sequence[float]) -> tuple[float, float]:
+    """Mean and the standard error of the mean log (NaN when a value is <= 0 or fewer than 2)."""
+    x = np.array([v for v in values if math.isfinite(v)], dtype=float)
+    if x.size == 0:
+        return math.nan, math.nan
+    mean = float(np.mean(x))
+    if x.size < 2 or np.any(x <= 0):
+        return mean, math.nan
+    return mean, float(np.std(np.log(x), ddof=1) / math.sqrt(x.size))
+
+
+def prereg_measure(rows: Mapping[str, Sequence[Mapping[str, Any]]], form: str) -> PreregEstimates:
+    """The quantities of the preregistered loss (:class:`PreregEstimates`).
+
+    Parameters
+    ----------
+    rows : mapping
+        Sweep name (``table3``, ``table5``, ``alpha``) -> its annotated rows
+        (:func:`run_configs`).
+    form : str
+        The Eq. 10 column to score (:func:`form_key`).
+    """
+    every = [r for rs in rows.values() for r in rs]
+    ok_all = [r for r in every if r.get("status") == "ok"]
+    t3 = [r for r in rows.get("table3", ()) if r.get("status") == "ok" and r["set"] is not None]
+    cells: dict[tuple[int, int], dict[str, float]] = {}
+    for key in sorted({(r["period"], r["set"]) for r in t3}):
+        cell = [r for r in t3 if (r["period"], r["set"]) == key]
+        ce, ce_se = _log_mean_se([_num(r, form) for r in cell])
+        arrived = [_num(r, "travel_time") for r in cell if r.get("success")]
+        tt, tt_se = _log_mean_se(arrived)
+        co = np.array([_num(r, "collisions") for r in cell], dtype=float)
+        cells[key] = {
+            "control_error": ce,
+            "log_se_error": ce_se,
+            "travel_time": tt,
+            "log_se_time": tt_se,
+            "collisions": float(np.mean(co)),
+            "se_collisions": float(np.std(co, ddof=1) / math.sqrt(co.size))
+            if co.size > 1
+            else math.nan,
+            "runs": float(len(cell)),
+            "arrived": float(len(arrived)),
+        }
+    claims: dict[str, tuple[float, float]] = {}
+    periods = sorted({r["period"] for r in t3})
+    by = {(r["period"], r["seed"], r["set"]): r for r in t3}
+    units = sorted({(r["seed"], r["set"]) for r in t3})
+    if len(periods) >= 2:
+        p0, p1 = periods[0], periods[-1]
+        pairs = [(by.get((p0, *u)), by.get((p1, *u))) for u in units]
+        both = [(a, b) for a, b in pairs if a is not None and b is not None]
+        claims["period_change"] = _ratio_change(
+            np.array([_num(a, form) for a, _ in both]), np.array([_num(b, form) for _, b in both])
+        )
+        arrived = [(a, b) for a, b in both if a.get("success") and b.get("success")]
+        claims["travel_time_trend"] = _ratio_change(
+            np.array([_num(a, "travel_time") for a, _ in arrived]),
+            np.array([_num(b, "travel_time") for _, b in arrived]),
+        )
+    else:
+        claims["period_change"] = claims["travel_time_trend"] = (math.nan, math.nan)
+    t5 = [r for r in rows.get("table5", ()) if r.get("status") == "ok"]
+    fixed = {r["seed"]: r for r in t5 if r["pid"] == "fixed"}
+    adaptive = {r["seed"]: r for r in t5 if r["pid"] == "adaptive"}
+    seeds5 = sorted(set(fixed) & set(adaptive))
+    claims["pid_change"] = _ratio_change(
+        np.array([_num(fixed[s], form) for s in seeds5]),
+        np.array([_num(adaptive[s], form) for s in seeds5]),
+    )
+    al = [r for r in rows.get("alpha", ()) if r.get("status") == "ok"]
+    claims["alpha_growth"] = _growth_over_alpha(al)
+    co = np.array([_num(r, "collisions") for r in t3], dtype=float)
+    claims["contacts_per_run"] = (
+        (float(np.mean(co)), float(np.std(co, ddof=1) / math.sqrt(co.size)))
+        if co.size > 1
+        else (math.nan, math.nan)
+    )
+    return PreregEstimates(
+        form=form,
+        cells=cells,
+        claims=claims,
+        arrival_by_set={
+            k: float(np.mean([bool(r.get("success")) for r in t3 if r["set"] == k]))
+            for k in sorted({r["set"] for r in t3})
+        },
+        left_plane=sum(1 for r in ok_all if r.get("left_plane")),
+        runs=len(ok_all),
+        failed=len(every) - len(ok_all),
+    )
+
+
+def _growth_over_alpha(rows: Sequence[Mapping[str, Any]]) -> tuple[float, float]:
+    """Travel-time growth per 0.1 alpha of arrived runs (one intercept per gamma and period)."""
+    arrived = [r for r in rows if r.get("success") and math.isfinite(_num(r, "travel_time"))]
+    if len({r["alpha"] for r in arrived}) < 2:
+        return math.nan, math.nan
+    alpha = np.array([r["alpha"] for r in arrived])
+    log_t = np.log([_num(r, "travel_time") for r in arrived])
+    groups = [f"{r['period']}/{r['gamma']}" for r in arrived]
+    slope = log_slope(alpha, log_t, groups)
+    if not math.isfinite(slope):
+        return math.nan, math.nan
+    est = math.exp(0.1 * slope) - 1.0
+    seeds = sorted({r["seed"] for r in arrived})
+    if len(seeds) < 2:
+        return est, math.nan
+    by_seed = {s: [i for i, r in enumerate(arrived) if r["seed"] == s] for s in seeds}
+    rng = np.random.default_rng(_BOOTSTRAP_SEED)
+    boots = []
+    for _ in range(BOOTSTRAP):
+        idx = np.concatenate([by_seed[s] for s in rng.choice(seeds, size=len(seeds))])
+        b = log_slope(alpha[idx], log_t[idx], [groups[i] for i in idx])
+        if math.isfinite(b):
+            boots.append(math.exp(0.1 * b) - 1.0)
+    return est, float(np.std(boots, ddof=1)) if len(boots) > 1 else math.nan
+
+
+#: The preregistered loss's terms (a preregistration weighs a subset).
+PREREG_TERMS = (
+    "cell_control_error",
+    "cell_travel_time",
+    "cell_collisions",
+    "period_change",
+    "pid_change",
+    "alpha_growth",
+    "contacts_per_run",
+    "travel_time_trend",
+)
+
+
+@dataclass(frozen=True)
+class PreregTargets:
+    """The paper's numbers for the preregistered loss, each with the uncertainty granted it.
+
+    Attributes
+    ----------
+    table3 : PaperTargets
+        Table 3 and its cell uncertainties (:meth:`PaperTargets.from_table3`).
+    claims : dict
+        ``name -> (paper, paper's standard error)`` for the scalar claims of
+        :data:`PREREG_TERMS`.
+    """
+
+    table3: PaperTargets
+    claims: dict[str, tuple[float, float]]
+
+    @classmethod
+    def from_paper(cls) -> PreregTargets:
+        """From :mod:`gaavoid_cosim.core.paper_numbers` (see ``docs/fidelity.md``).
+
+        The period change is the abstract's -29.9 % with Table 3's set-to-set standard
+        error; Table 5's -18.5 % gets the gap to the abstract's -13.6 %; the alpha growth is
+        the abstract's +9.54 % with Table 3's bootstrap error; contacts per run 1.36 (Table 3's
+        mean) with the cells' spread over the square root of their number; the travel-time
+        trend, period 5 -> 50 (-25.2 %), with its set-to-set standard error.
+        """
+        from gaavoid_cosim.core.paper_numbers import (
+            ABSTRACT_ALPHA_GROWTH,
+            ABSTRACT_PERIOD_CHANGE,
+            ABSTRACT_PID_CHANGE,
+            TABLE3,
+            TABLE5_PID_CHANGE,
+        )
+
+        base = PaperTargets.from_table3(
+            TABLE3,
+            pid_change=TABLE5_PID_CHANGE,
+            pid_change_se=abs(TABLE5_PID_CHANGE - ABSTRACT_PID_CHANGE),
+        )
+        sets = sorted(TABLE2)
+        t5 = np.array([TABLE3[(5, k)][1] for k in sets])
+        t50 = np.array([TABLE3[(50, k)][1] for k in sets])
+        trend_se = float(np.std(t50 / t5 - 1.0, ddof=1) / math.sqrt(len(sets)))
+        co = np.array([v[2] for v in TABLE3.values()])
+        return cls(
+            table3=base,
+            claims={
+                "period_change": (ABSTRACT_PERIOD_CHANGE, base.period_change_se),
+                "pid_change": (TABLE5_PID_CHANGE, base.pid_change_se),
+                "alpha_growth": (ABSTRACT_ALPHA_GROWTH, base.alpha_growth_se),
+                "contacts_per_run": (
+                    float(np.mean(co)),
+                    float(np.std(co, ddof=1) / math.sqrt(co.size)),
+                ),
+                "travel_time_trend": (float(np.mean(t50) / np.mean(t5) - 1.0), trend_se),
+            },
+        )
+
+
+def _z_raw(ours: float, ours_se: float, paper: float, paper_se: float) -> float:
+    """Unclipped z; NaN when ``ours`` is not measurable (an own NaN error counts as 0)."""
+    if not math.isfinite(ours):
+        return math.nan
+    se = math.hypot(ours_se if math.isfinite(ours_se) else 0.0, paper_se)
+    return (ours - paper) / se
+
+
+def prereg_zscores(est: PreregEstimates, targets: PreregTargets) -> dict[str, float]:
+    """Each term's z-score, unclipped; a cell term is the root mean square over the cells.
+
+    NaN for a term that cannot be measured (a cell term: when any Table 3 cell of the
+    paper's cannot be; e.g. no run of the cell arrived, or its mean control error is <= 0).
+    """
+    t3 = targets.table3
+    cells: dict[str, list[float]] = {"ce": [], "tt": [], "co": []}
+    for key, (ce_p, tt_p, co_p) in sorted(t3.table3.items()):
+        cell = est.cells.get(key)
+        if cell is None:
+            for v in cells.values():
+                v.append(math.nan)
+            continue
+        ce = cell["control_error"]
+        cells["ce"].append(
+            _z_raw(math.log(ce), cell["log_se_error"], math.log(ce_p), t3.cell_log_sd_error)
+            if ce > 0
+            else math.nan
+        )
+        tt = cell["travel_time"]
+        tt_se = cell["log_se_time"]
+        if not math.isfinite(tt_se) and cell["arrived"] > 0:
+            tt_se = t3.cell_log_sd_time / math.sqrt(cell["arrived"])
+        cells["tt"].append(
+            _z_raw(math.log(tt), tt_se, math.log(tt_p), t3.cell_log_sd_time)
+            if math.isfinite(tt) and tt > 0
+            else math.nan
+        )
+        cells["co"].append(
+            _z_raw(cell["collisions"], cell["se_collisions"], co_p, t3.cell_sd_collisions)
+        )
+
+    def rms(z: list[float]) -> float:
+        if not z or not all(math.isfinite(x) for x in z):
+            return math.nan
+        return math.copysign(math.sqrt(float(np.mean(np.square(z)))), float(np.mean(z)))
+
+    out = {
+        "cell_control_error": rms(cells["ce"]),
+        "cell_travel_time": rms(cells["tt"]),
+        "cell_collisions": rms(cells["co"]),
+    }
+    for name, (paper, paper_se) in targets.claims.items():
+        ours, ours_se = est.claims.get(name, (math.nan, math.nan))
+        out[name] = _z_raw(ours, ours_se, paper, paper_se)
+    return out
+
+
+@dataclass(frozen=True)
+class PreregLoss:
+    """The preregistered loss of one reading in one Eq. 10 form.
+
+    Attributes
+    ----------
+    total : float
+        Weighted mean of the measurable terms' ``z^2`` (NaN when none is measurable).
+    z : dict
+        Each term's z-score (NaN: not measurable).
+    terms : dict
+        Each term's weighted contribution ``w z^2 / sum(w)`` (NaN: not measurable); they sum
+        to ``total``.
+    shares : dict
+        Each term's share of ``total`` (0-1; NaN: not measurable).
+    unmeasured : tuple of str
+        Terms that cannot be measured.
+    arrival_shortfall : float
+        ``max(0, target - worst set's share)``.
+    left_plane : int
+        Runs whose centre left the plane.
+    """
+
+    total: float
+    z: dict[str, float]
+    terms: dict[str, float]
+    shares: dict[str, float]
+    unmeasured: tuple[str, ...]
+    arrival_shortfall: float
+    left_plane: int
+    runs: int
+
+    def violation(self, *, left_plane: int = 0, measurable: bool = True) -> float:
+        """Total constraint violation: arrival shortfall + share of runs off the plane beyond
+        ``left_plane`` + unmeasured terms (when ``measurable``); 0 when every constraint holds.
+        """
+        exits = max(0, self.left_plane - left_plane) / max(self.runs, 1)
+        missing = float(len(self.unmeasured)) if measurable else 0.0
+        return self.arrival_shortfall + exits + missing
+
+
+def prereg_loss(
+    est: PreregEstimates,
+    targets: PreregTargets,
+    weights: Mapping[str, float],
+    arrival_target: float = ARRIVAL_TARGET,
+) -> PreregLoss:
+    """The preregistered loss (``docs/fidelity.md``): no clipping, no constant for a gap.
+
+    A term that cannot be measured is left out of the mean and named in
+    ``unmeasured`` (the preregistration makes that a constraint), so it adds no
+    constant; every other term enters as its unclipped ``z^2``, and its share of the
+    total is returned so that a dominating term is seen.
+
+    Parameters
+    ----------
+    est : PreregEstimates
+    targets : PreregTargets
+    weights : mapping
+        Term -> weight (> 0); the terms of the loss.
+    arrival_target : float
+        Least share of each set's runs that reach the goal.
+    """
+    bad = [k for k in weights if k not in PREREG_TERMS]
+    if bad:
+        raise ValueError(f"prereg_loss: unknown terms {bad} (known: {', '.join(PREREG_TERMS)})")
+    z = prereg_zscores(est, targets)
+    z = {k: z[k] for k in weights}
+    measured = {k: w for k, w in weights.items() if math.isfinite(z[k])}
+    wsum = sum(measured.values())
+    terms = {k: (weights[k] * z[k] ** 2 / wsum if k in measured else math.nan) for k in weights}
+    total = float(sum(terms[k] for k in measured)) if measured else math.nan
+    shares = {k: (terms[k] / total if k in measured and total > 0 else math.nan) for k in weights}
+    shares_ok = [v for v in est.arrival_by_set.values() if math.isfinite(v)]
+    shortfall = max(0.0, arrival_target - min(shares_ok)) if shares_ok else 1.0
+    return PreregLoss(
+        total=total,
+        z=z,
+        terms=terms,
+        shares=shares,
+        unmeasured=tuple(k for k in weights if k not in measured),
+        arrival_shortfall=shortfall,
+        left_plane=est.left_plane,
+        runs=est.runs,
+    )
