@@ -139,6 +139,21 @@ def add_report_fidelity_command(
     )
     p.add_argument("--plant", default=None, help="FMU file (default: the reference plant)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument(
+        "--preregistration",
+        default=None,
+        metavar="FILE",
+        help="a preregistration file (analysis/preregistration/*.toml): its calibration, "
+        "confirmation and report instead of the study's search (docs/fidelity.md)",
+    )
+    p.add_argument(
+        "--stage",
+        default="report",
+        choices=("calibrate", "confirm", "report"),
+        help="with --preregistration: calibrate on its calibration block, confirm on its "
+        "confirmation block (runs what is missing, then reports), or report what the run "
+        "caches hold (default)",
+    )
     p.set_defaults(func=cmd_report_fidelity)
     return p
 
@@ -164,6 +179,8 @@ def cmd_report_fidelity(args: argparse.Namespace) -> int:
         plant = Path(args.plant)
         if not plant.is_file():
             raise UserError(f"--plant: plant FMU {plant} does not exist")
+    if args.preregistration is not None:
+        return _preregistered(args, plant)
     d = FidelityConfig()
     screen = first_seed_range(args.first_seed, args.screen_seeds, "--screen-seeds")
     confirm = first_seed_range(
@@ -198,6 +215,71 @@ def cmd_report_fidelity(args: argparse.Namespace) -> int:
     for label, verdicts in report.verdicts.items():
         for v in verdicts:
             print(f"{label:18s}  {v.line()}")
+    print(f"report {report.html}")
+    print(f"       {report.markdown}")
+    return EXIT_OK
+
+
+def _preregistered(args: argparse.Namespace, plant: Path | None) -> int:
+    """``--preregistration FILE --stage ...``: the preregistered calibration or confirmation."""
+    from gaavoid_cosim.experiments.preregistration import (
+        PreregistrationError,
+        load_preregistration,
+    )
+    from gaavoid_cosim.reports.fidelity_prereg import build_prereg_report, trial_table
+    from gaavoid_cosim.studies.fidelity_prereg import (
+        DEFAULT_PREREG_RESULTS,
+        calibrate_preregistered,
+        confirm_preregistered,
+        rank_trials,
+    )
+
+    try:
+        prereg = load_preregistration(args.preregistration)
+    except PreregistrationError as exc:
+        raise UserError(f"--preregistration: {exc}") from None
+    print(f"preregistration {prereg.path}  sha256 {prereg.sha256}")
+    results = DEFAULT_PREREG_RESULTS if args.results == "runs/fidelity" else Path(args.results)
+    progress = not args.no_progress
+    trials = []
+    cache = results / prereg.name / "calibration.jsonl"
+    if args.stage == "calibrate" or cache.is_file():
+        # A finished calibration replays from its run cache without running anything.
+        trials = calibrate_preregistered(
+            prereg, jobs=args.jobs, results=results, plant=plant, progress=progress
+        )
+    if args.stage == "calibrate":
+        for row in trial_table(trials):
+            print("  ".join(row))
+        best = rank_trials(trials)[0]
+        print(f"best reading        {best.reading.spec}")
+        print(
+            "terms               "
+            + ", ".join(
+                f"{k} z={best.loss.z[k]:+.2f} ({100 * best.loss.shares[k]:.0f} %)"
+                for k in prereg.terms
+            )
+        )
+        print(f"freeze it as        readings.PRESETS[{prereg.preset!r}]")
+        return EXIT_OK
+    try:
+        confirmation = confirm_preregistered(
+            prereg,
+            jobs=args.jobs,
+            results=results,
+            plant=plant,
+            progress=progress,
+            run=args.stage == "confirm",
+        )
+    except PreregistrationError as exc:
+        if args.stage == "confirm":
+            raise UserError(str(exc)) from None
+        print(f"confirmation not shown: {exc}")
+        confirmation = None
+    out = Path(args.out) / prereg.name
+    report = build_prereg_report(prereg, out, confirmation=confirmation, trials=trials)
+    for line in report.summary:
+        print(line)
     print(f"report {report.html}")
     print(f"       {report.markdown}")
     return EXIT_OK

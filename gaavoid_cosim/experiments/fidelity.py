@@ -1143,10 +1143,10 @@ def prereg_measure(rows: Mapping[str, Sequence[Mapping[str, Any]]], form: str) -
         claims["period_change"] = _ratio_change(
             np.array([_num(a, form) for a, _ in both]), np.array([_num(b, form) for _, b in both])
         )
-        arrived = [(a, b) for a, b in both if a.get("success") and b.get("success")]
+        reached = [(a, b) for a, b in both if a.get("success") and b.get("success")]
         claims["travel_time_trend"] = _ratio_change(
-            np.array([_num(a, "travel_time") for a, _ in arrived]),
-            np.array([_num(b, "travel_time") for _, b in arrived]),
+            np.array([_num(a, "travel_time") for a, _ in reached]),
+            np.array([_num(b, "travel_time") for _, b in reached]),
         )
     else:
         claims["period_change"] = claims["travel_time_trend"] = (math.nan, math.nan)

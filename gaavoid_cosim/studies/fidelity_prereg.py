@@ -184,7 +184,7 @@ def calibrate_preregistered(
                 i += len(cs)
             form, est, lo, violation = _score(rows, prereg, targets)
             # Feasible (<= 0) when every constraint holds; TPE models the infeasible apart.
-            trial.set_constraint([violation])
+            trial.set_constraint("violation", violation)
             study.tell(trial, lo.total if math.isfinite(lo.total) else 1e12)
             out.append(PreregTrial(len(out), reading.with_values(**form), est, lo, violation))
             bar.update(1)
@@ -283,7 +283,7 @@ def judge(
     for claim, _interval in claims:
         if claim in ("table3_control_error", "table3_travel_time"):
             idx = 0 if claim == "table3_control_error" else 1
-            for (p, k), paper in sorted(TABLE3.items()):
+            for (p, k), cell_paper in sorted(TABLE3.items()):
                 values = {}
                 for lab in labels:
                     cell = [r for r in t3(lab) if (r["period"], r["set"]) == (p, k)]
@@ -291,10 +291,10 @@ def judge(
                         values[lab] = _t([_num(r, forms[lab]) for r in cell])
                     else:
                         values[lab] = _t([_num(r, "travel_time") for r in cell if r.get("success")])
-                add(claim, f"period {p}, set {k}", paper[idx], values, "t-interval over runs")
+                add(claim, f"period {p}, set {k}", cell_paper[idx], values, "t-interval over runs")
         elif claim == "set_travel_time":
             for k in sorted(TABLE2):
-                paper = float(np.mean([TABLE3[(p, k)][1] for p in (5, 10, 15, 30, 50)]))
+                set_paper = float(np.mean([TABLE3[(p, k)][1] for p in (5, 10, 15, 30, 50)]))
                 values = {
                     lab: _t(
                         [
@@ -305,7 +305,7 @@ def judge(
                     )
                     for lab in labels
                 }
-                add(claim, f"set {k}", paper, values, "t-interval over arrived runs")
+                add(claim, f"set {k}", set_paper, values, "t-interval over arrived runs")
         elif claim in ("period_change", "travel_time_trend"):
             values = {}
             for lab in labels:
@@ -352,11 +352,11 @@ def judge(
         elif claim in ("contacts_per_run", "wall_contacts"):
             key = "collisions" if claim == "contacts_per_run" else "wall_contacts"
             values = {lab: _t([_num(r, key) for r in t3(lab)]) for lab in labels}
-            paper = CLAIMS[claim]
+            number = CLAIMS[claim]
             add(
                 claim,
                 "per Table 3 run",
-                float(paper) if not isinstance(paper, str) else math.nan,
+                float(number) if not isinstance(number, str) else math.nan,
                 values,
                 "t-interval over runs",
             )
