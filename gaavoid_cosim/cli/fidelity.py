@@ -246,9 +246,16 @@ def _preregistered(args: argparse.Namespace, plant: Path | None) -> int:
     if args.stage == "calibrate" or cache.is_file():
         # A finished calibration replays from its run cache without running anything.
         trials = calibrate_preregistered(
-            prereg, jobs=args.jobs, results=results, plant=plant, progress=progress
+            prereg,
+            jobs=args.jobs,
+            results=results,
+            plant=plant,
+            progress=progress,
+            run=args.stage == "calibrate",
         )
     if args.stage == "calibrate":
+        if not trials:
+            raise UserError(f"--preregistration {prereg.path}: no reading was measured")
         for row in trial_table(trials):
             print("  ".join(row))
         best = rank_trials(trials)[0]

@@ -1099,7 +1099,11 @@ def _log_mean_se(values: Sequence[float]) -> tuple[float, float]:
     return mean, float(np.std(np.log(x), ddof=1) / math.sqrt(x.size))
 
 
-def prereg_measure(rows: Mapping[str, Sequence[Mapping[str, Any]]], form: str) -> PreregEstimates:
+def prereg_measure(
+    rows: Mapping[str, Sequence[Mapping[str, Any]]],
+    form: str,
+    like: PreregEstimates | None = None,
+) -> PreregEstimates:
     """The quantities of the preregistered loss (:class:`PreregEstimates`).
 
     Parameters
@@ -1109,6 +1113,9 @@ def prereg_measure(rows: Mapping[str, Sequence[Mapping[str, Any]]], form: str) -
         (:func:`run_configs`).
     form : str
         The Eq. 10 column to score (:func:`form_key`).
+    like : PreregEstimates, optional
+        The same rows measured in another form: its claims that do not depend on the form
+        (the alpha growth and the travel-time trend, both bootstrapped) are taken from it.
     """
     every = [r for rs in rows.values() for r in rs]
     ok_all = [r for r in every if r.get("status") == "ok"]
@@ -1144,9 +1151,13 @@ def prereg_measure(rows: Mapping[str, Sequence[Mapping[str, Any]]], form: str) -
             np.array([_num(a, form) for a, _ in both]), np.array([_num(b, form) for _, b in both])
         )
         reached = [(a, b) for a, b in both if a.get("success") and b.get("success")]
-        claims["travel_time_trend"] = _ratio_change(
-            np.array([_num(a, "travel_time") for a, _ in reached]),
-            np.array([_num(b, "travel_time") for _, b in reached]),
+        claims["travel_time_trend"] = (
+            like.claims["travel_time_trend"]
+            if like is not None
+            else _ratio_change(
+                np.array([_num(a, "travel_time") for a, _ in reached]),
+                np.array([_num(b, "travel_time") for _, b in reached]),
+            )
         )
     else:
         claims["period_change"] = claims["travel_time_trend"] = (math.nan, math.nan)
@@ -1159,7 +1170,9 @@ def prereg_measure(rows: Mapping[str, Sequence[Mapping[str, Any]]], form: str) -
         np.array([_num(adaptive[s], form) for s in seeds5]),
     )
     al = [r for r in rows.get("alpha", ()) if r.get("status") == "ok"]
-    claims["alpha_growth"] = _growth_over_alpha(al)
+    claims["alpha_growth"] = (
+        like.claims["alpha_growth"] if like is not None else (_growth_over_alpha(al))
+    )
     co = np.array([_num(r, "collisions") for r in t3], dtype=float)
     claims["contacts_per_run"] = (
         (float(np.mean(co)), float(np.std(co, ddof=1) / math.sqrt(co.size)))

@@ -18,7 +18,7 @@ finished one is read back without running anything.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from gaavoid_cosim.core.paper_numbers import TABLE2, TABLE3
+from gaavoid_cosim.experiments.config import RunConfig
 from gaavoid_cosim.experiments.executor import Executor, progress_bar
 from gaavoid_cosim.experiments.fidelity import (
     PreregEstimates,
@@ -33,6 +34,7 @@ from gaavoid_cosim.experiments.fidelity import (
     PreregTargets,
     RunCache,
     form_key,
+    measure_run_forms,
     prereg_loss,
     prereg_measure,
     run_configs,
@@ -104,8 +106,10 @@ def _score(
     """The best metric form of ``rows`` by the preregistered ranking, and its scores."""
     best: tuple[tuple[float, float], dict[str, str], PreregEstimates, PreregLoss, float] | None
     best = None
+    first: PreregEstimates | None = None
     for form in prereg.metric_forms():
-        est = prereg_measure(rows, form_key(form))
+        est = prereg_measure(rows, form_key(form), like=first)
+        first = first if first is not None else est
         lo = prereg_loss(est, targets, prereg.weight_of, prereg.arrival_per_set)
         v = lo.violation(left_plane=prereg.left_plane, measurable=prereg.measurable)
         rank = (v, lo.total if math.isfinite(lo.total) else math.inf)
@@ -122,6 +126,8 @@ def calibrate_preregistered(
     results: str | Path | None = None,
     plant: str | Path | None = None,
     progress: bool = False,
+    run: bool = True,
+    worker: Callable[[RunConfig], dict[str, Any]] = measure_run_forms,
 ) -> list[PreregTrial]:
     """Search the preregistration's space on its calibration block (module doc).
 
@@ -137,6 +143,12 @@ def calibrate_preregistered(
         FMU (default: the reference plant).
     progress : bool
         Progress bars on stderr.
+    run : bool
+        False: replay from the run cache only, stopping at the first reading whose runs
+        are not all in it (a report never starts a calibration).
+    worker : callable
+        What runs one configuration (default
+        :func:`~gaavoid_cosim.experiments.fidelity.measure_run_forms`; a fake in tests).
 
     Returns
     -------
@@ -176,7 +188,9 @@ def calibrate_preregistered(
                 prereg, reading, prereg.calibration_first_seed, prereg.calibration_seeds, plant
             )
             flat = [c for cs in configs.values() for c in cs]
-            done = run_configs(flat, executor=executor, cache=cache)
+            if not run and any(cache.get(c) is None for c in flat):
+                break
+            done = run_configs(flat, executor=executor, cache=cache, worker=worker)
             rows: dict[str, list[dict[str, Any]]] = {}
             i = 0
             for name, cs in configs.items():
