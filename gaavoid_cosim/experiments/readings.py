@@ -24,7 +24,7 @@ Everywhere a reading is accepted (``RunConfig(reading=...)``, ``gaavoid run
 --reading``, ``gaavoid sweep --reading``, a sweep grid's ``reading`` axis) it is
 a text of comma-separated items, applied left to right:
 
-* a preset name (:data:`PRESETS`: ``today``, ``paper-calibrated``);
+* a preset name (:data:`PRESETS`: ``today``, ``paper-calibrated``, ``paper-preregistered``);
 * a reading file, a path ending in ``.toml``::
 
       name = "mine"
@@ -493,6 +493,26 @@ PRESETS: dict[str, dict[str, Value]] = {
         "perception_measure": "centre",
         "obstacle_speeds": "large-slow",
         "wheel_radius": 0.05,
+    },
+    # The preregistered calibration: analysis/preregistration/fidelity-v1.toml, sha256
+    # 166b4516e8b50e9535e71a4b07e727bc462ac00899617e97346a0202deb6c43f; 24 readings measured
+    # (TPE, seed 0) on seeds 30000-30007 (280 runs each), each scored in the best of 20 Eq. 10
+    # forms. No reading met the constraints; by the file's rule the smallest violation wins:
+    # this one, violation 0.146 (worst set arrives in 88 % of its Table 3 runs, 22 of 312 rows
+    # leave the plane), loss 8.07 (docs/fidelity.md gives every term and its share).
+    "paper-preregistered": {
+        "pid_time": "frame",
+        "drive_torque_max": 20.0,
+        "learning_rate_scale": 0.1,
+        "vo_robot_radius": 0.4,
+        "safety_speed": "speed",
+        "perception_range": 2.0,
+        "obstacle_speeds": "large-slow",
+        "spawn_clearance": 3.0,
+        "wheel_radius": 0.08,
+        "reference_profile": "exponential",
+        "control_error": "vmax",
+        "control_error_brake": "exclude",
     },
 }
 
