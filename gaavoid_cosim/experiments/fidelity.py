@@ -1072,7 +1072,8 @@ class PreregEstimates:
         ``name -> (estimate, standard error)`` for ``period_change``, ``pid_change``,
         ``alpha_growth``, ``contacts_per_run``, ``travel_time_trend`` (NaN: not measurable).
     arrival_by_set : dict
-        Table 2 set -> share of its Table 3 runs that reached the goal.
+        Table 2 set -> share of its Table 3 runs that reached the goal (a failed run
+        did not).
     left_plane : int
         Runs of every sweep whose centre left the plane.
     runs, failed : int
@@ -1119,7 +1120,8 @@ def prereg_measure(
     """
     every = [r for rs in rows.values() for r in rs]
     ok_all = [r for r in every if r.get("status") == "ok"]
-    t3 = [r for r in rows.get("table3", ()) if r.get("status") == "ok" and r["set"] is not None]
+    t3_all = [r for r in rows.get("table3", ()) if r.get("set") is not None]
+    t3 = [r for r in t3_all if r.get("status") == "ok"]
     cells: dict[tuple[int, int], dict[str, float]] = {}
     for key in sorted({(r["period"], r["set"]) for r in t3}):
         cell = [r for r in t3 if (r["period"], r["set"]) == key]
@@ -1183,9 +1185,18 @@ def prereg_measure(
         form=form,
         cells=cells,
         claims=claims,
+        # A failed run (a plant fault) is a run that did not reach the goal.
         arrival_by_set={
-            k: float(np.mean([bool(r.get("success")) for r in t3 if r["set"] == k]))
-            for k in sorted({r["set"] for r in t3})
+            k: float(
+                np.mean(
+                    [
+                        r.get("status") == "ok" and bool(r.get("success"))
+                        for r in t3_all
+                        if r["set"] == k
+                    ]
+                )
+            )
+            for k in sorted({r["set"] for r in t3_all})
         },
         left_plane=sum(1 for r in ok_all if r.get("left_plane")),
         runs=len(ok_all),

@@ -393,8 +393,9 @@ def judge(
             for k in sorted(TABLE2):
                 values = {}
                 for lab in labels:
-                    cell = [r for r in t3(lab) if r["set"] == k]
-                    n = sum(1 for r in cell if r.get("success"))
+                    # every run of the set, a failed one (plant fault) counted as not arrived
+                    cell = [r for r in rows_by_reading[lab].get("table3", ()) if r.get("set") == k]
+                    n = sum(1 for r in cell if r.get("status") == "ok" and r.get("success"))
                     lo, hi = wilson(n, len(cell)) if cell else (math.nan, math.nan)
                     values[lab] = (n / len(cell) if cell else math.nan, lo, hi)
                 add(

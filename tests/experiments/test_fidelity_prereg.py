@@ -197,3 +197,13 @@ def test_the_configs_of_a_block_take_the_readings_run_options_only():
     first = configs["table3"][0]
     assert isinstance(first, RunConfig)
     assert first.reading == "wheel_radius=0.08"
+
+
+def test_a_failed_run_counts_as_not_arrived():
+    rows = paper_rows()
+    for r in rows["table3"]:
+        if r["set"] == 2 and r["seed"] in (0, 1, 2):
+            r["status"] = "failed"  # a plant fault: 25 of 40 runs of set 2 are left
+    est = prereg_measure(rows, FORM)
+    assert est.arrival_by_set[2] == pytest.approx(25 / 40)
+    assert est.failed == 15
