@@ -1075,9 +1075,9 @@ class PreregEstimates:
         Table 2 set -> share of its Table 3 runs that reached the goal (a failed run
         did not).
     left_plane : int
-        Runs of every sweep whose centre left the plane.
+        Distinct runs of the sweeps whose centre left the plane.
     runs, failed : int
-        Runs counted, and failed runs (not counted).
+        Distinct runs counted, and failed rows (not counted).
     """
 
     form: str
@@ -1087,6 +1087,15 @@ class PreregEstimates:
     left_plane: int
     runs: int
     failed: int
+
+
+def distinct_runs(rows: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
+    """``rows`` with each run once: a Table 3 run that is also a Table 5 or alpha run (same
+    seed, period, weights and PID mode) appears in each sweep's rows."""
+    seen: dict[tuple[Any, ...], Mapping[str, Any]] = {}
+    for r in rows:
+        seen.setdefault((r["seed"], r["period"], r["alpha"], r["gamma"], r["pid"]), r)
+    return list(seen.values())
 
 
 def _log_mean_se(values: Sequence[float]) -> tuple[float, float]:
@@ -1198,8 +1207,8 @@ def prereg_measure(
             )
             for k in sorted({r["set"] for r in t3_all})
         },
-        left_plane=sum(1 for r in ok_all if r.get("left_plane")),
-        runs=len(ok_all),
+        left_plane=sum(1 for r in distinct_runs(ok_all) if r.get("left_plane")),
+        runs=len(distinct_runs(ok_all)),
         failed=len(every) - len(ok_all),
     )
 

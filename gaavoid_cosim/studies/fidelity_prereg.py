@@ -33,6 +33,7 @@ from gaavoid_cosim.experiments.fidelity import (
     PreregLoss,
     PreregTargets,
     RunCache,
+    distinct_runs,
     form_key,
     measure_run_forms,
     prereg_loss,
@@ -377,13 +378,13 @@ def judge(
         elif claim == "left_plane":
             values = {}
             for lab in labels:
-                every = [r for s in rows_by_reading[lab] for r in ok(lab, s)]
+                every = distinct_runs([r for s in rows_by_reading[lab] for r in ok(lab, s)])
                 k = sum(1 for r in every if r.get("left_plane"))
                 lo, hi = wilson(k, len(every))
                 values[lab] = (float(k), lo * len(every), hi * len(every))
             add(
                 claim,
-                "runs (all sweeps)",
+                "distinct runs (all sweeps)",
                 0.0,
                 values,
                 "count; Wilson interval of the share × runs",

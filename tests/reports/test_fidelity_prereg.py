@@ -55,7 +55,7 @@ def test_runs_that_reproduce_the_paper_hold_its_numbers_inside_the_intervals():
     assert not any(r.inside["off"] for r in ce)
     assert by[("alpha_growth", "per +0.1 α")].inside["paper-like"]
     assert by[("pid_change", "fixed → adaptive")].inside["paper-like"]
-    assert by[("left_plane", "runs (all sweeps)")].inside["paper-like"] is True
+    assert by[("left_plane", "distinct runs (all sweeps)")].inside["paper-like"] is True
     assert all(r.inside["paper-like"] for r in table if r.claim == "arrival_per_set")
     assert by[("wall_contacts", "per Table 3 run")].inside["paper-like"] is None
     assert math.isnan(by[("wall_contacts", "per Table 3 run")].paper)
