@@ -75,7 +75,18 @@ from gaavoid_cosim.experiments.metrics import ControlErrorForm, control_error
 from gaavoid_cosim.experiments.readings import OPTIONS, Reading, load_reading
 
 __all__ = [
+    "ALL_FORMS",
     "ARRIVAL_TARGET",
+    "PREREG_TERMS",
+    "PreregEstimates",
+    "PreregLoss",
+    "PreregTargets",
+    "distinct_runs",
+    "form_key",
+    "measure_run_forms",
+    "prereg_loss",
+    "prereg_measure",
+    "run_configs",
     "CONTROL_ERROR_EXTRAS",
     "CLAIM_TERMS",
     "TABLE2",

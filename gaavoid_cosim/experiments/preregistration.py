@@ -4,7 +4,7 @@ Before any run on its seed blocks, a TOML file (``analysis/preregistration/fidel
 is the first) fixes
 
 * the design: the named sweeps whose grids one reading is run on, and the Table 5 condition;
-* the loss: its terms (:data:`~gaavoid_cosim.experiments.fidelity.PREREG_TERMS`) and weights;
+* the loss: its terms (``PREREG_TERMS`` of :mod:`gaavoid_cosim.experiments.fidelity`) and weights;
 * the constraints: each Table 2 set's arrival share, plane exits, measurable terms;
 * the search space: option values (``[space.options]``), the Eq. 10 forms searched from the
   runs' own rows (``[space.metric]``), and whether readings outside the speed loop's
@@ -43,7 +43,6 @@ from gaavoid_cosim.experiments.config import RunConfig
 from gaavoid_cosim.experiments.readings import (
     METRIC_OPTIONS,
     OPTIONS,
-    PRESETS,
     Reading,
     ReadingError,
     load_reading,
@@ -515,8 +514,3 @@ def block_configs(
             configs = [dataclasses.replace(c, plant=Path(plant)) for c in configs]
         out[name] = configs
     return out
-
-
-def preset_names() -> list[str]:
-    """The presets known now (for messages)."""
-    return list(PRESETS)

@@ -58,6 +58,7 @@ __all__ = [
     "PreregTrial",
     "calibrate_preregistered",
     "confirm_preregistered",
+    "judge",
     "rank_trials",
 ]
 
