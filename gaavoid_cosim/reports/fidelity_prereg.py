@@ -98,9 +98,8 @@ def preregistration_lines(prereg: Preregistration) -> list[str]:
         "loss: weighted mean of unclipped z² over "
         + ", ".join(f"{t} (w {w:g})" for t, w in zip(prereg.terms, prereg.weights, strict=True)),
         f"constraints: every Table 2 set arrives in ≥ {100 * prereg.arrival_per_set:.0f} % of its "
-        f"Table 3 runs; ≤ {prereg.left_plane} runs leave the plane; every loss term measurable"
-        if prereg.measurable
-        else "",
+        f"Table 3 runs; ≤ {prereg.left_plane} runs leave the plane"
+        + ("; every loss term measurable" if prereg.measurable else ""),
         f"space: {space}; Eq. 10 forms scored from each run's row: {metric}; "
         f"{'readings outside the speed loop stability window pruned' if prereg.in_window else ''}",
     ]
