@@ -49,6 +49,32 @@ Model
   in speed (the emergency stop's ``tanh`` creep) and 1.1 mrad in course; the
   tests hold them to 5 mm, 0.01 m/s and 5 mrad.  ``all_wheel_steer`` runs the
   code above, unchanged.
+* **Rear-axle drive, servo lag** (:class:`VehicleModel` ``speed_point``,
+  ``servo``).  A car whose drive line moves the rear axle: the speed and
+  servo solutions move the rear axle's speed ``u = v cos(beta)``, and the
+  centre travels ``1 / cos(beta)`` as far.  A servo that is a first-order lag
+  ``d(delta)/dt = clip(e / tau, +-servo_rate)`` (rate-clipped or not) in
+  place of the ``tanh`` form: the error falls at ``servo_rate`` while above
+  ``servo_rate tau``, then decays as ``exp(-t / tau)``.  Against a direct
+  integration of a 120 kg rear-wheel-drive car (0.15 s lag, 30 degrees) with
+  its identified model, 1 s from 2 m/s: at most 2.6 mm, 7.2 mm/s and 1.6 mrad
+  in the turns (``tests/controllers/test_rollout_rear_axle.py``).
+* **Differential plant** (``differential`` with a yaw model in the
+  :class:`VehicleModel`): a unicycle.  The heading law of the steering
+  controller is repeated exactly (heading error, or the held heading goal,
+  and the yaw rate measured from the last frame's heading change give the
+  torque difference ``tau_turn``); the yaw rate obeys
+  ``dw/dt = B tau_turn - A w - (C + K brake) s(w)``, ``s`` a sign that is
+  linear below ``|w| = w_s`` (:func:`~gaavoid_cosim.controllers.kernels.yaw_frame`,
+  closed form per region); the heading is its integral, the course the
+  heading, the centre advances along the frame's mean heading and the
+  footprint turns with it.  The emergency brake cuts the drive and the
+  torque difference.  Against a direct integration of the 50 kg skid steer
+  with its identified model, 1 s from 2 m/s (straight, turns of up to 180
+  degrees, stop, emergency brake): at most 1.6 mm, 21 mm/s (the emergency
+  stop's ``tanh`` creep) and 3.5 mrad (``tests/controllers/test_rollout_unicycle.py``).
+  Without a yaw model a ``differential`` plant is predicted with the
+  ``all_wheel_steer`` code whose servo is the identified heading loop.
 * **Obstacles** move in straight lines and bounce off the walls exactly as the
   world moves them (:func:`predict_obstacles`): for a perceived obstacle the
   prediction is exact.  Obstacles outside the sensing range are unknown.
@@ -136,7 +162,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -167,6 +193,7 @@ __all__ = [
     "RolloutEvaluator",
     "RolloutProblem",
     "RolloutResult",
+    "YAW_PARAMETERS",
     "VehicleModel",
     "default_brake_torque",
     "predict_obstacles",
@@ -178,6 +205,15 @@ __all__ = [
 
 #: Parameters of the reference plant the rollout's model is built from (FMU names).
 PLANT_PARAMETERS = ("m", "r_w", "J_w", "c_rr", "g", "b_v", "w_max", "tau_steer")
+
+#: Forms of the steering servo (:attr:`VehicleModel.servo`).
+SERVOS = ("tanh", "lag")
+
+#: Where the drive line's speed is measured (:attr:`VehicleModel.speed_point`).
+SPEED_POINTS = ("centre", "rear_axle")
+
+#: A differential plant's yaw model (:class:`VehicleModel`), read when all are given.
+YAW_PARAMETERS = ("yaw_gain", "yaw_decay", "yaw_friction", "yaw_brake")
 
 
 # --------------------------------------------------------------------------- configuration
@@ -201,7 +237,40 @@ class VehicleModel:
     w_max : float
         Steering rate limit, rad/s.
     tau_steer : float
-        Steering servo time constant near the command, s.
+        Steering servo time constant near the command, s (a ``differential``
+        plant: of its heading loop, which the fallback without a yaw model
+        predicts with).
+    yaw_gain : float, optional
+        ``differential``: yaw acceleration per N.m of torque difference per
+        wheel, rad/s^2 per N.m, ``> 0`` (``B`` of
+        ``dw/dt = B turn - A w - (C + K brake) sgn(w)``).
+    yaw_decay : float, optional
+        ``A``, 1/s, ``> 0``: viscous yaw loss over yaw inertia.
+    yaw_friction : float, optional
+        ``C``, rad/s^2, ``>= 0``: Coulomb yaw loss (scrubbing) over yaw inertia.
+    yaw_brake : float, optional
+        ``K``, rad/s^2 per N.m of brake per wheel, ``>= 0``: how much the
+        brakes resist a turn.
+    yaw_smooth : float
+        ``w_s``, rad/s, ``>= 0``: below ``|w| = w_s`` the Coulomb yaw loss
+        grows linearly, ``(C + K brake) clip(w / w_s, -1, 1)`` (a plant's
+        smoothed sign of scrubbing); 0 (the default): a sharp sign.
+    servo : str
+        The steering servo's form: ``"tanh"`` (the reference plant's,
+        ``d(delta)/dt = w_max tanh(e / (w_max tau_steer))``) or ``"lag"``
+        (a first-order lag clipped at ``servo_rate``,
+        ``d(delta)/dt = clip(e / tau_steer, +-servo_rate)``).
+    servo_rate : float
+        ``"lag"``: its rate clip, rad/s, ``> 0``; ``inf`` (the default): none.
+    speed_point : str
+        ``front_steer``: the point whose speed the drive line moves by the
+        equation above, ``"centre"`` (the body centre) or ``"rear_axle"``
+        (the rear axle, which moves along the heading at ``v cos(beta)``:
+        the centre is then ``1 / cos(beta)`` faster in a turn).
+
+    The four yaw fields are given together or not at all.  With them the
+    rollout predicts a ``differential`` plant as a unicycle; without them
+    (the default) as an all-wheel-steer robot whose servo is the heading loop.
     """
 
     m_eff: float
@@ -210,8 +279,27 @@ class VehicleModel:
     rolling_force: float
     w_max: float
     tau_steer: float
+    yaw_gain: float | None = None
+    yaw_decay: float | None = None
+    yaw_friction: float | None = None
+    yaw_brake: float | None = None
+    yaw_smooth: float = 0.0
+    servo: str = "tanh"
+    servo_rate: float = math.inf
+    speed_point: str = "centre"
 
     def __post_init__(self) -> None:
+        ws = self.yaw_smooth
+        if isinstance(ws, bool) or not isinstance(ws, int | float) or not 0.0 <= ws < math.inf:
+            raise ValueError(f"VehicleModel.yaw_smooth must be finite and >= 0 rad/s, got {ws!r}")
+        if self.servo not in SERVOS:
+            raise ValueError(f"VehicleModel.servo must be one of {SERVOS}, got {self.servo!r}")
+        if not (self.servo_rate > 0.0):  # inf allowed: no clip
+            raise ValueError(f"VehicleModel.servo_rate must be > 0 rad/s, got {self.servo_rate!r}")
+        if self.speed_point not in SPEED_POINTS:
+            raise ValueError(
+                f"VehicleModel.speed_point must be one of {SPEED_POINTS}, got {self.speed_point!r}"
+            )
         for name in ("m_eff", "r_w", "b_v", "w_max", "tau_steer"):
             val = getattr(self, name)
             if not (math.isfinite(val) and val > 0.0):
@@ -220,6 +308,26 @@ class VehicleModel:
             raise ValueError(
                 f"VehicleModel.rolling_force must be finite and >= 0, got {self.rolling_force!r}"
             )
+        given = [name for name in YAW_PARAMETERS if getattr(self, name) is not None]
+        if given and len(given) != len(YAW_PARAMETERS):
+            missing = [name for name in YAW_PARAMETERS if name not in given]
+            raise ValueError(
+                f"VehicleModel: the yaw model needs all of {list(YAW_PARAMETERS)}; "
+                f"{given} given, {missing} missing"
+            )
+        for name in given:
+            val = getattr(self, name)
+            strict = name in ("yaw_gain", "yaw_decay")
+            if isinstance(val, bool) or not isinstance(val, int | float):
+                raise ValueError(f"VehicleModel.{name} must be a number, got {val!r}")
+            if not (math.isfinite(val) and (val > 0.0 if strict else val >= 0.0)):
+                bound = "> 0" if strict else ">= 0"
+                raise ValueError(f"VehicleModel.{name} must be finite and {bound}, got {val!r}")
+
+    @property
+    def has_yaw(self) -> bool:
+        """Whether it carries a differential plant's yaw model (:data:`YAW_PARAMETERS`)."""
+        return self.yaw_gain is not None
 
     @classmethod
     def from_parameters(cls, parameters: Mapping[str, float]) -> VehicleModel:
@@ -230,7 +338,9 @@ class VehicleModel:
         parameters : mapping of str to float
             At least :data:`PLANT_PARAMETERS`: ``m`` (kg), ``r_w`` (m), ``J_w``
             (kg.m^2), ``c_rr``, ``g`` (m/s^2), ``b_v`` (N.s/m), ``w_max``
-            (rad/s), ``tau_steer`` (s); e.g. an FMU's parameter values.
+            (rad/s), ``tau_steer`` (s); e.g. an FMU's parameter values.  When
+            all of :data:`YAW_PARAMETERS` are there too, the yaw model (and
+            ``yaw_smooth`` when given).
 
         Raises
         ------
@@ -246,13 +356,23 @@ class VehicleModel:
         p = {name: float(parameters[name]) for name in PLANT_PARAMETERS}
         if not p["r_w"] > 0.0:
             raise ValueError(f"VehicleModel.from_parameters: r_w must be > 0, got {p['r_w']!r}")
-        return cls(
+        model = cls(
             m_eff=p["m"] + 4.0 * p["J_w"] / p["r_w"] ** 2,
             r_w=p["r_w"],
             b_v=p["b_v"],
             rolling_force=p["c_rr"] * p["m"] * p["g"],
             w_max=p["w_max"],
             tau_steer=p["tau_steer"],
+        )
+        if not all(name in parameters for name in YAW_PARAMETERS):
+            return model
+        return replace(
+            model,
+            yaw_gain=float(parameters["yaw_gain"]),
+            yaw_decay=float(parameters["yaw_decay"]),
+            yaw_friction=float(parameters["yaw_friction"]),
+            yaw_brake=float(parameters["yaw_brake"]),
+            yaw_smooth=float(parameters.get("yaw_smooth", 0.0)),
         )
 
     @classmethod
@@ -436,6 +556,13 @@ class LoopState:
     last_reference : tuple of float
         The steering controller's last reference velocity with a direction,
         m/s (NaNs: none), which the brake trigger ``reference_turn`` compares with.
+    yaw_rate : float
+        ``differential``: the yaw rate the heading law measures this frame
+        (the heading change since its last step over one frame), rad/s; the
+        unicycle model also starts the plant's yaw rate from it.
+    heading_goal : float
+        ``differential``: the heading the last step aimed at, rad (NaN:
+        none), which a reference without a direction holds.
     """
 
     ref_buffer: np.ndarray
@@ -454,6 +581,8 @@ class LoopState:
     psi: float
     delta: float = 0.0
     last_reference: tuple[float, float] = (math.nan, math.nan)
+    yaw_rate: float = 0.0
+    heading_goal: float = math.nan
 
     @classmethod
     def at_rest(
@@ -538,6 +667,13 @@ def snapshot(reference, speed, steering, state, sensitivity: float | None) -> Lo
     held = steering.last_delta_cmd
     pid = speed.loop_state
     last_ref = getattr(steering, "last_reference", (math.nan, math.nan))
+    # differential: the rate the heading law will measure (frames are one sample time apart)
+    heading = getattr(steering, "last_heading", None)
+    rate = 0.0
+    if heading is not None:
+        turned = (float(state.psi) - heading[1] + math.pi) % (2.0 * math.pi) - math.pi
+        rate = turned / speed.config.sample_time
+    goal = getattr(steering, "heading_goal", None)
     return LoopState(
         ref_buffer=reference.history,
         ref_count=reference.count,
@@ -555,6 +691,8 @@ def snapshot(reference, speed, steering, state, sensitivity: float | None) -> Lo
         psi=float(state.psi),
         delta=float(state.delta),
         last_reference=(float(last_ref[0]), float(last_ref[1])),
+        yaw_rate=rate,
+        heading_goal=math.nan if goal is None else float(goal),
     )
 
 
@@ -685,6 +823,13 @@ def _static_params(loop: LoopModel, settings: RolloutConfig, planner: PlannerCon
     p[K.RP_FROLL] = veh.rolling_force
     p[K.RP_WMAX] = veh.w_max
     p[K.RP_TAU] = veh.tau_steer
+    p[K.RP_REAR] = float(veh.speed_point == "rear_axle")
+    p[K.RP_LAG] = float(veh.servo == "lag")
+    p[K.RP_SRATE] = veh.servo_rate
+    if veh.has_yaw and loop.kinematics.kind == "differential":
+        p[K.RP_YB], p[K.RP_YA] = veh.yaw_gain, veh.yaw_decay
+        p[K.RP_YC], p[K.RP_YK] = veh.yaw_friction, veh.yaw_brake
+        p[K.RP_YS] = veh.yaw_smooth
     p[K.RP_M0] = settings.margin
     p[K.RP_KV] = settings.margin_per_speed
     p[K.RP_CAP] = settings.slack_cap
@@ -874,6 +1019,8 @@ class RolloutProblem:
                 float(state.last_reference[0]),
                 float(state.last_reference[1]),
                 float(state.delta),
+                float(state.yaw_rate),
+                float(state.heading_goal),
             ]
         )
         obs_pos = np.ascontiguousarray(obstacles.positions, dtype=np.float64)
@@ -1031,7 +1178,8 @@ class _RolloutBound(BoundEvaluator):
             speed = math.hypot(vel[0], vel[1])
             course = math.atan2(vel[1], vel[0]) if speed > 0.0 else 0.0
             # a car without a loop state is taken with its wheels straight
-            psi = course if loop.kinematics.kind == "front_steer" else 0.0
+            # (a differential plant moves along its heading)
+            psi = course if loop.kinematics.kind in ("front_steer", "differential") else 0.0
             state = LoopState.at_rest(loop, speed=speed, course=course, psi=psi)
         half = inputs.goal_half if inputs.goal_half is not None else np.zeros(2)
         self._state, self._inputs = state, inputs
