@@ -79,15 +79,23 @@ def rate_car(tmp_path_factory: pytest.TempPathFactory) -> Path:
 # ``--cpu-durations``, most of them waiting on child processes too) go first; the rest
 # keep their order.  Every worker sorts the same way, as xdist requires.
 
-LONG_FILES = (
+LONG_FILES = (  # by CPU time in the full suite (a fresh clone, cold cache), longest first
     "tests/test_fault_injection.py",
+    "tests/reports/test_control.py",
+    "tests/test_first_run.py",
+    "tests/test_docs.py",
+    "tests/experiments/test_sweep.py",
+    "tests/test_typing.py",
     "tests/fmi/test_bad_fmus.py",
-    "tests/fmi/test_isolated.py",
     "tests/cli/test_cli.py",
-    "tests/plant_models/test_alternatives.py",
-    "tests/experiments/test_figures.py",
-    "tests/plant_models/test_cosimulation.py",
+    "tests/test_hostile_config.py",
     "tests/test_signals.py",
+    "tests/reports/test_fidelity.py",
+    "tests/test_examples.py",
+    "tests/plant_models/test_alternatives.py",
+    "tests/fmi/test_isolated.py",
+    "tests/plant_models/test_cosimulation.py",
+    "tests/experiments/test_figures.py",
 )
 
 

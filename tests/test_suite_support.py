@@ -100,5 +100,5 @@ def test_cpu_durations_lists_the_costly_tests(pytester: pytest.Pytester) -> None
     at = next(i for i, ln in enumerate(lines) if "CPU time:" in ln)
     top = lines[at + 1]
     assert top.endswith("call     test_burn.py::test_burns"), top
-    assert float(top.split("s")[0]) >= 0.3
+    assert float(top.split("s")[0]) >= 0.25  # 0.3 s of CPU, read in clock ticks of 10 ms
     assert lines[at + 3].endswith("s test_burn.py")  # by file
