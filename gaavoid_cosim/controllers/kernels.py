@@ -174,7 +174,8 @@ RP_VMAX, RP_WC, RP_DGOAL = 39, 40, 41  # v_max m/s, clearance weight, goal dista
 RP_PRX, RP_PRY = 42, 43  # last reference with a direction, m/s (NaN: none), brake trigger
 RP_D0 = 44  # measured steering angle now, rad (front_steer)
 RP_WXMIN, RP_WXMAX, RP_WYMIN, RP_WYMAX = 45, 46, 47, 48  # walls, m (front_steer: body yaws)
-RP_COUNT = 49
+RP_SRATE = 49  # 1: S is the displacement along the repulsion per second over v_max; 0: its cosine
+RP_COUNT = 50
 
 # Rollout result columns (rollout.OUTPUTS).
 RO_FV, RO_FC, RO_NC, RO_MS, RO_RF, RO_XE, RO_YE, RO_VE, RO_FU, RO_FIT = range(10)
@@ -1286,7 +1287,10 @@ def _finish(s, cx, cy, p, cst, n_h, o):
     dx = xe - p[RP_X0]
     dy = ye - p[RP_Y0]
     dn = math.sqrt(dx * dx + dy * dy)
-    sterm = (dx * p[RP_REPX] + dy * p[RP_REPY]) / dn if dn > 1e-9 else 0.0
+    if p[RP_SRATE] != 0.0:  # a rate, as G: standing scores 0, a slow motion little
+        sterm = (dx * p[RP_REPX] + dy * p[RP_REPY]) / (max(used, 1.0) * h * vmax)
+    else:  # the direction only: any motion against the repulsion scores -1
+        sterm = (dx * p[RP_REPX] + dy * p[RP_REPY]) / dn if dn > 1e-9 else 0.0
     cn = math.sqrt(cx * cx + cy * cy)
     cterm = min(max((cx * p[RP_PREVX] + cy * p[RP_PREVY]) / cn, -1.0), 1.0) if cn > 0.0 else 0.0
     f = p[RP_ALPHA] * sterm + p[RP_BETA] * gterm + p[RP_GAMMA] * cterm + p[RP_WC] * (ms / cap - 1.0)

@@ -80,8 +80,12 @@ Judgement (:class:`RolloutConfig`)
   to go once in the goal box; 1 for driving straight at the goal at
   ``v_max``): it values turning toward the goal, which at rest must happen
   before any driving (the 2 degree brake rule cuts the drive; a car creeps,
-  :mod:`~gaavoid_cosim.controllers.steering`).  ``S`` is the
-  cosine between the repulsion Eq. 1 and the predicted displacement, ``C`` the
+  :mod:`~gaavoid_cosim.controllers.steering`).  ``S`` is the predicted
+  displacement along the unit repulsion (Eq. 1) per second of horizon used,
+  over ``v_max`` (``safety="rate"``, the default: a rate like ``G``, 0 for
+  standing); ``safety="cosine"`` reads it as the cosine between the two, as
+  before, which scores any motion against the repulsion -1 however slow and
+  kept slow plants standing while obstacles lay ahead.  ``C`` is the
   paper's Eq. 4 on the command; the clearance term (``clearance_weight``,
   default 0) penalises a path close to its margin.
 * **Infeasible** candidates are graded far below every feasible one,
@@ -167,6 +171,7 @@ __all__ = [
     "RolloutEvaluator",
     "RolloutProblem",
     "RolloutResult",
+    "SAFETY_TERMS",
     "VehicleModel",
     "default_brake_torque",
     "predict_obstacles",
@@ -175,6 +180,9 @@ __all__ = [
     "sequence_coefficients",
     "snapshot",
 ]
+
+#: Readings of the safety term ``S`` on the predicted path (:attr:`RolloutConfig.safety`).
+SAFETY_TERMS = ("rate", "cosine")
 
 #: Parameters of the reference plant the rollout's model is built from (FMU names).
 PLANT_PARAMETERS = ("m", "r_w", "J_w", "c_rr", "g", "b_v", "w_max", "tau_steer")
@@ -358,6 +366,15 @@ class RolloutConfig:
         planner still outputs the candidate; it plans again next frame).
         0: candidates are held over the whole horizon.  ``< horizon``.
         Default 10 frames (1/3 s), chosen by measurement (``docs/planner.md``).
+    safety : {"rate", "cosine"}
+        How the predicted path enters the safety term ``S``: ``"rate"``
+        (default) its displacement along the unit repulsion per second of
+        judged path, over ``v_max`` (a rate like ``G``: 1 for moving straight
+        away from the obstacles at ``v_max``, 0 for standing, small for a slow
+        motion); ``"cosine"`` the cosine between the displacement and the
+        repulsion (any motion against the repulsion scores -1, however slow,
+        so a plant that accelerates slowly stood still whenever obstacles lay
+        ahead: ``fmu/README.md``, "Standstills").
     """
 
     horizon: int = 30
@@ -371,6 +388,7 @@ class RolloutConfig:
     clearance_weight: float = 0.0
     goal_margin: float = 0.0
     resume_after: int = 10
+    safety: str = "rate"
 
     def __post_init__(self) -> None:
         h = self.horizon
@@ -401,6 +419,11 @@ class RolloutConfig:
         if isinstance(r, bool) or not isinstance(r, int) or not 0 <= r < self.horizon:
             raise ValueError(
                 f"RolloutConfig.resume_after must be an integer in [0, horizon), got {r!r}"
+            )
+        if self.safety not in SAFETY_TERMS:
+            raise ValueError(
+                f"RolloutConfig.safety must be one of {', '.join(SAFETY_TERMS)}, "
+                f"got {self.safety!r}"
             )
 
 
@@ -695,6 +718,7 @@ def _static_params(loop: LoopModel, settings: RolloutConfig, planner: PlannerCon
     p[K.RP_ALPHA], p[K.RP_BETA], p[K.RP_GAMMA] = planner.weights
     p[K.RP_VMAX] = planner.v_max
     p[K.RP_WC] = settings.clearance_weight
+    p[K.RP_SRATE] = float(settings.safety == "rate")
     return p
 
 

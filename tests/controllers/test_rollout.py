@@ -683,3 +683,45 @@ def test_car_at_rest_drives_away_from_closing_obstacles(seed):
     res = R.rollout(ev.bind(scene).problem, v_on[None], trajectory=True)
     assert res["first_violation"][0] > ev.bind(scene).problem.frames  # its path is clear
     assert res.trajectory[0][-1, 2] > 1.0  # and it drives off
+
+
+# ----------------------------------------------------------------------------- safety term
+_HEAVY = R.VehicleModel(
+    m_eff=30.8, r_w=1.0, b_v=1.2, rolling_force=4.4, w_max=math.radians(60), tau_steer=0.2
+)
+
+
+def _slow_start(safety: str) -> R.RolloutResult:
+    """A 300 kg robot at rest heading for the goal, one obstacle standing far ahead on its line."""
+    loop = R.LoopModel(vehicle=_HEAVY)
+    state = R.LoopState.at_rest(loop, speed=0.0, course=math.pi / 2)
+    prob = R.RolloutProblem.build(
+        loop,
+        R.RolloutConfig(safety=safety),
+        state,
+        np.array([5.0, 1.0]),
+        np.array([5.0, 19.0]),
+        np.array([0.5, 0.5]),
+        obstacles([5.0, 9.0], [0.0, 0.0], [0.3]),
+        PLANE,
+        HALF,
+    )
+    return R.rollout(prob, np.array([[0.0, 0.0], [0.0, 1.0], [0.0, 3.0]]))
+
+
+def test_safety_rate_lets_a_slow_plant_start_toward_obstacles_ahead():
+    """As a cosine, any motion against the repulsion scores -1: standing beat every motion."""
+    old, new = _slow_start("cosine"), _slow_start("rate")
+    assert (old["first_violation"] > 60).all() and (new["first_violation"] > 60).all()
+    assert old["fitness"][0] == 0.0 and (old["fitness"][1:] < 0.0).all()
+    assert new["fitness"][0] == 0.0 and (new["fitness"][1:] > 0.0).all()
+    # the same path: only the safety term differs, by alpha x (rate - cosine)
+    alpha, v_max = PlannerConfig().weights[0], PlannerConfig().v_max
+    dy, seconds = new["y_end"][2] - 1.0, new["frames_used"][2] * H
+    rate = -dy / (seconds * v_max)
+    assert new["fitness"][2] - old["fitness"][2] == pytest.approx(alpha * (rate + 1.0), rel=1e-9)
+
+
+def test_safety_reading_is_checked():
+    with pytest.raises(ValueError, match="RolloutConfig.safety must be one of rate, cosine"):
+        R.RolloutConfig(safety="speed")
