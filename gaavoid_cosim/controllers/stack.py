@@ -87,7 +87,7 @@ from gaavoid_cosim.controllers.rollout import (
     snapshot,
 )
 from gaavoid_cosim.controllers.speed import SpeedConfig, SpeedController
-from gaavoid_cosim.controllers.steering import SteeringConfig, SteeringController
+from gaavoid_cosim.controllers.steering import ROLLOUT_CREEP, SteeringConfig, SteeringController
 from gaavoid_cosim.core.boundary import (
     MAX_PLAN_SPEED,
     checked_velocity,
@@ -157,6 +157,10 @@ class StackConfig:
             raise ValueError(
                 f"StackConfig.kinematics must be a Kinematics, got {self.kinematics!r}"
             )
+        if self.planner.mode == "rollout" and self.steering.creep_speed is None:
+            # The rollout predicts every turn the steering makes: never cut the drive.
+            steering = replace(self.steering, creep_speed=ROLLOUT_CREEP)
+            object.__setattr__(self, "steering", steering)
         if not (math.isfinite(self.nominal_sensitivity) and self.nominal_sensitivity > 0):
             raise ValueError(
                 f"StackConfig.nominal_sensitivity must be > 0, got {self.nominal_sensitivity!r}"

@@ -69,8 +69,18 @@ What makes it fire is :attr:`SteeringConfig.brake_trigger`:
     (no previous direction: it does not fire).
 
 ``creep_speed`` (m/s): 0 cuts the drive whenever the rule fires (the
-default for ``all_wheel_steer``: the robot first turns its wheels, then
-drives); ``inf`` never cuts it.  A car cannot turn in place: at rest with a
+default for ``all_wheel_steer`` and ``differential`` under the paper's
+planner: the robot first turns its wheels, then drives); ``inf`` never cuts
+it.  Under the rollout planner the default is :data:`ROLLOUT_CREEP`, ``inf``,
+for every class (``StackConfig`` sets it when ``creep_speed`` is None): the
+rollout predicts the path the robot drives while its course turns, so the cut
+is not needed to keep a wrong course short, and it cost slow plants seconds
+standing while their wheels or body turned (measured on the paper scenario,
+seeds 0-19, in ``fmu/README.md``, "Standstills": the 300 kg ``heavy_awd``'s
+longest standstill 3.73 s with the cut, 1.10 s without; the skid steer's 2.50 s
+and 0.15 contact onsets per run, 0.43 s and none; the reference plant's 1.30 s,
+0.53 s, no contact either way).  The paper's planner, which takes a candidate
+as if the robot had it at once, keeps the cut.  A car cannot turn in place: at rest with a
 large course error a cut drive would stand it still for good, so its default
 (``creep_speed = None``, by kinematic class) is :data:`FRONT_STEER_CREEP`,
 ``inf``: the drive is never cut, and the steering brake alone slows it while
@@ -104,6 +114,7 @@ __all__ = [
     "BRAKE_TRIGGERS",
     "FRONT_STEER_CREEP",
     "FRONT_STEER_MAX",
+    "ROLLOUT_CREEP",
     "SteeringConfig",
     "SteeringCommand",
     "SteeringController",
@@ -118,6 +129,10 @@ BRAKE_TRIGGERS: tuple[str, ...] = K.TRIGGERS
 #: Creep speed of a ``front_steer`` plant when ``SteeringConfig.creep_speed`` is None, m/s:
 #: never cut the drive (measured best of 0.5, 0.7, 1.0, 1.5 m/s and inf; module docstring).
 FRONT_STEER_CREEP = math.inf
+
+#: Creep speed under the rollout planner when ``SteeringConfig.creep_speed`` is None, m/s:
+#: never cut the drive, whatever the class (``StackConfig`` sets it; module docstring).
+ROLLOUT_CREEP = math.inf
 
 #: Steering limit of a ``front_steer`` plant that declares none, rad (35 degrees).
 FRONT_STEER_MAX = math.radians(35.0)
@@ -148,7 +163,8 @@ class SteeringConfig:
         While the rule fires the drive is cut only at ``|v| >= creep_speed``,
         m/s, ``>= 0``: 0 always cuts it, ``math.inf`` never does.  None (the
         default): by kinematic class, 0 for ``all_wheel_steer`` (today's rule),
-        :data:`FRONT_STEER_CREEP` for ``front_steer``.
+        :data:`FRONT_STEER_CREEP` for ``front_steer``; under the rollout
+        planner ``StackConfig`` makes it :data:`ROLLOUT_CREEP` for every class.
     brake_trigger : str
         What fires the rule, one of :data:`BRAKE_TRIGGERS`: ``"course_error"``
         (the default, ``|chi* - chi| > brake_threshold``) or

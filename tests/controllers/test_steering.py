@@ -233,3 +233,22 @@ def test_front_steer_course_converges_on_a_bicycle():
         psi += v * math.cos(kin.side_slip(delta)) * math.tan(delta) / 0.6 * h
         chi = psi + kin.side_slip(delta)
     assert abs(chi - target) < math.radians(2) and abs(psi - target) < math.radians(5)
+
+
+def test_the_rollout_planner_never_cuts_the_drive_by_default():
+    """StackConfig: creep_speed None becomes ROLLOUT_CREEP (inf) under the rollout planner only."""
+    import dataclasses
+
+    from gaavoid_cosim.controllers.stack import StackConfig
+    from gaavoid_cosim.controllers.steering import ROLLOUT_CREEP
+
+    paper = StackConfig.paper()
+    assert paper.steering.creep_speed is None and paper.steering.creep_for(Kinematics()) == 0.0
+    rollout = StackConfig.paper(planner_mode="rollout")
+    assert rollout.steering.creep_speed == ROLLOUT_CREEP == math.inf
+    assert rollout.loop.steering.creep_speed == math.inf  # the rollout predicts the same rule
+    cut = dataclasses.replace(rollout, steering=SteeringConfig(creep_speed=0.0))
+    assert cut.steering.creep_speed == 0.0  # what the caller set is kept
+    ctl = SteeringController(rollout.steering)
+    cmd = ctl.step(0.0, heading(1.0), state(course=0.0, v=0.0))
+    assert cmd.braking and not cmd.cuts_drive
