@@ -37,6 +37,7 @@ from gaavoid_cosim.studies.plant_catalogue import (
     user_entries,
 )
 from gaavoid_cosim.studies.plants import (
+    CONTACT_TEST_LEVEL,
     DEFAULT_OUT,
     RUN_KEYS,
     TARGET_CONTACT_RATIO,
@@ -152,21 +153,30 @@ def target_table(rows: list[dict[str, Any]]) -> list[list[str]]:
         "plant",
         "arrival",
         "contact onsets / run",
+        "95 % interval",
         "reference's",
+        "contacts vs reference",
         "longest standstill (s)",
         "targets",
     ]
-    body = [
-        [
-            r["plant"],
-            f"{100 * r['arrival']:.0f} %",
-            _fmt(r["collisions"]),
-            _fmt(r["reference_collisions"]),
-            _fmt(r["standstill"]),
-            "met" if r["met"] else "missed",
-        ]
-        for r in rows
-    ]
+    body = []
+    for r in rows:
+        lo, hi = r.get("collisions_interval", (math.nan, math.nan))
+        contacts = r.get("contacts", "met" if r["met"] else "missed")
+        if math.isfinite(r.get("contact_p", math.nan)):
+            contacts += f" (p = {r['contact_p']:.2f})"
+        body.append(
+            [
+                r["plant"],
+                f"{100 * r['arrival']:.0f} %",
+                _fmt(r["collisions"]),
+                f"{_fmt(lo)}–{_fmt(hi)}",
+                _fmt(r["reference_collisions"]),
+                contacts,
+                _fmt(r["standstill"]),
+                r.get("verdict", "met" if r["met"] else "missed"),
+            ]
+        )
     return [head, *body]
 
 
@@ -174,7 +184,11 @@ def _targets_intro(planner: str) -> str:
     return (
         f"Targets, {planner} planner: the goal in at least {100 * TARGET_SUCCESS:.0f} % of "
         f"the runs, contact onsets per run at most {TARGET_CONTACT_RATIO:g} times the "
-        f"reference plant's, no standstill longer than {TARGET_STANDSTILL:g} s before the goal."
+        f"reference plant's, no standstill longer than {TARGET_STANDSTILL:g} s before the goal. "
+        "The interval is the exact Poisson 95 % interval of the onsets per run. Contacts are "
+        f"'met' at most {TARGET_CONTACT_RATIO:g} times the reference's, 'missed' when the exact "
+        f"one-sided test shows more than {TARGET_CONTACT_RATIO:g} times (p < "
+        f"{CONTACT_TEST_LEVEL:g}), 'undecided' in between: more seeds decide."
     )
 
 

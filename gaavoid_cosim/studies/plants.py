@@ -28,6 +28,7 @@ from gaavoid_cosim.experiments.metrics import longest_standstill
 from gaavoid_cosim.studies.plant_catalogue import PLANT_NAMES, PlantEntry, UserPlant
 
 __all__ = [
+    "CONTACT_TEST_LEVEL",
     "DEFAULT_OUT",
     "PREDICTION_COMMANDS",
     "RUN_KEYS",
@@ -35,6 +36,7 @@ __all__ = [
     "TARGET_STANDSTILL",
     "TARGET_SUCCESS",
     "PlantsReportConfig",
+    "contact_ratio_p",
     "PlantsStudy",
     "prediction_error",
     "run_plants_study",
@@ -226,6 +228,8 @@ def _summary_row(p: str, planner: str, mine: list[dict[str, Any]]) -> dict[str, 
             default=math.nan,
         ),
         "faults": sum(1 for r in mine if r["error"]),
+        "onsets": sum(int(r["collisions"]) for r in mine if math.isfinite(r["collisions"])),
+        "counted": sum(1 for r in mine if math.isfinite(r["collisions"])),
     }
 
 
@@ -363,42 +367,132 @@ def prediction_error(
 #: relative to the reference plant's, longest standstill before the goal (s).
 TARGET_SUCCESS, TARGET_CONTACT_RATIO, TARGET_STANDSTILL = 0.95, 2.0, 2.0
 
+#: One-sided level of the contact test (:func:`contact_ratio_p`): below it, a plant's
+#: contact onsets are shown to exceed :data:`TARGET_CONTACT_RATIO` times the reference's.
+CONTACT_TEST_LEVEL = 0.05
+
+
+def contact_ratio_p(
+    onsets: int, runs: int, ref_onsets: int, ref_runs: int, ratio: float = TARGET_CONTACT_RATIO
+) -> float:
+    """One-sided p-value of "the plant's onset rate is at most ``ratio`` times the reference's".
+
+    The exact conditional test of two Poisson rates: given the ``k = onsets +
+    ref_onsets`` onsets of both plants, under the hypothesis that the plant's
+    rate per run is ``ratio`` times the reference's, the plant's share of them
+    is binomial with ``p = ratio runs / (ratio runs + ref_runs)``; the p-value
+    is the chance of the plant having ``onsets`` or more.  It is 1 with no
+    onsets at all.  With the reference at 0 onsets over as many runs as the
+    plant, ``p = (2/3)^onsets``: 20 runs against 20 need 8 onsets (0.40 per
+    run) to be shown above twice the reference's.  Like
+    :func:`~gaavoid_cosim.experiments.intervals.poisson_rate`, it treats onsets
+    as a Poisson count, which onsets clustered in a few runs are not quite.
+
+    Parameters
+    ----------
+    onsets, runs : int
+        The plant's contact onsets and runs.
+    ref_onsets, ref_runs : int
+        The reference plant's.
+    ratio : float
+        The allowed ratio of the rates, ``> 0``.
+
+    Returns
+    -------
+    float
+        In [0, 1]; NaN when either plant has no runs.
+    """
+    for name, value in (
+        ("onsets", onsets),
+        ("runs", runs),
+        ("ref_onsets", ref_onsets),
+        ("ref_runs", ref_runs),
+    ):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise ValueError(f"contact_ratio_p: {name} must be an integer >= 0, got {value!r}")
+    if not (math.isfinite(ratio) and ratio > 0.0):
+        raise ValueError(f"contact_ratio_p: ratio must be finite and > 0, got {ratio!r}")
+    if runs == 0 or ref_runs == 0:
+        return math.nan
+    k = onsets + ref_onsets
+    share = ratio * runs / (ratio * runs + ref_runs)
+    tail = sum(math.comb(k, i) * share**i * (1.0 - share) ** (k - i) for i in range(onsets, k + 1))
+    return min(1.0, tail)
+
 
 def target_rows(summary: list[dict[str, Any]], planner: str = "rollout") -> list[dict[str, Any]]:
     """Each plant against the targets, with ``planner``'s runs.
 
     Targets: the goal reached in at least :data:`TARGET_SUCCESS` of the runs;
     contact onsets per run at most :data:`TARGET_CONTACT_RATIO` times the
-    reference plant's (with the same planner; none allowed when the reference
-    has none); no standstill longer than :data:`TARGET_STANDSTILL` s before the
-    goal.  Empty when ``planner`` did not run.
+    reference plant's (with the same planner); no standstill longer than
+    :data:`TARGET_STANDSTILL` s before the goal.  Empty when ``planner`` did
+    not run.
+
+    The contact target is judged three ways (``contacts``): ``"met"`` when the
+    plant's onsets per run are at most twice the reference's (both 0
+    included); ``"missed"`` when the exact one-sided test
+    (:func:`contact_ratio_p`) shows them above twice the reference's at
+    :data:`CONTACT_TEST_LEVEL`; otherwise ``"undecided"``: more than twice the
+    reference's in these runs, but too few onsets to tell from twice (more
+    seeds decide).  When the reference has no onsets, any onset is above
+    twice its rate, so a plant with onsets is at best undecided.
 
     Returns
     -------
     list of dict
         ``plant``, ``arrival`` (fraction), ``collisions`` (per run),
-        ``reference_collisions``, ``standstill`` (s) and ``met`` (bool), per plant.
+        ``collisions_interval`` (exact Poisson 95 % interval, per run),
+        ``reference_collisions``, ``contacts`` (``"met"``, ``"undecided"``,
+        ``"missed"``), ``contact_p`` (the test's p-value), ``standstill`` (s),
+        ``verdict`` (``"met"``, ``"undecided"``, ``"missed"``: every target
+        met; one undecided and none missed; one missed) and ``met`` (bool:
+        ``verdict == "met"``), per plant.
     """
+    from gaavoid_cosim.experiments.intervals import poisson_rate
+
     mine = [s for s in summary if s.get("planner", "paper") == planner]
     ref = next((s for s in mine if s["plant"] == "reference"), None)
     out = []
     for s in mine:
         arrival = s["success"] / s["runs"] if s["runs"] else 0.0
         ref_c = ref["collisions"] if ref is not None else math.nan
-        contacts_ok = not math.isfinite(ref_c) or s["collisions"] <= TARGET_CONTACT_RATIO * ref_c
+        onsets, counted = _onsets(s)
+        p_value = math.nan
+        if not math.isfinite(ref_c) or s["collisions"] <= TARGET_CONTACT_RATIO * ref_c:
+            contacts = "met"
+        else:
+            assert ref is not None
+            p_value = contact_ratio_p(onsets, counted, *_onsets(ref))
+            contacts = "missed" if p_value < CONTACT_TEST_LEVEL else "undecided"
         still_ok = not (s["standstill"] > TARGET_STANDSTILL)
-        met = arrival >= TARGET_SUCCESS and contacts_ok and still_ok and s["faults"] == 0
+        hard_ok = arrival >= TARGET_SUCCESS and still_ok and s["faults"] == 0
+        verdict = "missed" if not hard_ok or contacts == "missed" else contacts
         out.append(
             {
                 "plant": s["plant"],
                 "arrival": arrival,
                 "collisions": s["collisions"],
+                "collisions_interval": poisson_rate(onsets, counted)
+                if counted
+                else (math.nan, math.nan),
                 "reference_collisions": ref_c,
+                "contacts": contacts,
+                "contact_p": p_value,
                 "standstill": s["standstill"],
-                "met": met,
+                "verdict": verdict,
+                "met": verdict == "met",
             }
         )
     return out
+
+
+def _onsets(s: dict[str, Any]) -> tuple[int, int]:
+    """(onsets, runs counted) of a summary row; from the mean when the counts are absent."""
+    if "onsets" in s and "counted" in s:
+        return int(s["onsets"]), int(s["counted"])
+    runs = int(s["runs"])
+    return (round(s["collisions"] * runs) if math.isfinite(s["collisions"]) else 0), runs
 
 
 def _prediction_both(path: str | Path, mapping: str | Path | None) -> dict[str, Any]:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import importlib.util
+import math
 import re
 from pathlib import Path
 
@@ -220,9 +221,57 @@ def test_targets_judge_each_plant_against_the_reference() -> None:
         ("rate_car", False),
         ("cs3_rover", False),
     ]
+    # cs2_robot: 5 onsets against the reference's 2 in 20 runs each: above twice, not shown to be
+    assert (rows[3]["contacts"], rows[3]["verdict"]) == ("undecided", "undecided")
+    assert rows[3]["contact_p"] == pytest.approx(0.5706, abs=1e-4)
     table = target_table(rows)
-    assert table[2] == ["bicycle", "95 %", "0.20", "0.10", "1.90", "met"]
+    assert table[2] == ["bicycle", "95 %", "0.20", "0.05–0.51", "0.10", "met", "1.90", "met"]
+    assert table[4][5] == "undecided (p = 0.57)" and table[4][7] == "undecided"
     assert target_rows(summary, "orca") == []
+
+
+def test_contacts_against_a_reference_without_any_are_judged_by_the_exact_test() -> None:
+    """Reference 0 onsets in 20 runs: 7 onsets are undecided, 8 are shown above twice its rate."""
+    from gaavoid_cosim.reports.plants import target_rows
+
+    def row(plant, onsets):
+        return {
+            "plant": plant,
+            "planner": "rollout",
+            "runs": 20,
+            "success": 20,
+            "collisions": onsets / 20,
+            "standstill": 1.0,
+            "faults": 0,
+            "onsets": onsets,
+            "counted": 20,
+        }
+
+    rows = target_rows([row("reference", 0), row("a", 0), row("b", 7), row("c", 8)])
+    assert [(r["contacts"], r["verdict"], r["met"]) for r in rows] == [
+        ("met", "met", True),
+        ("met", "met", True),
+        ("undecided", "undecided", False),
+        ("missed", "missed", False),
+    ]
+    assert rows[2]["contact_p"] == pytest.approx((2 / 3) ** 7)
+    assert rows[3]["contact_p"] == pytest.approx((2 / 3) ** 8)
+    assert rows[1]["collisions_interval"][0] == 0.0
+    assert rows[1]["collisions_interval"][1] == pytest.approx(3.689 / 20, abs=1e-3)
+
+
+def test_contact_ratio_p_is_the_conditional_binomial_tail() -> None:
+    from gaavoid_cosim.studies.plants import contact_ratio_p
+
+    assert contact_ratio_p(0, 20, 0, 20) == 1.0
+    assert contact_ratio_p(3, 20, 0, 100) == pytest.approx((40 / 140) ** 3)
+    # 2 against 1 in equal runs is exactly the ratio: P(X >= 2 | k = 3, p = 2/3)
+    assert contact_ratio_p(2, 10, 1, 10) == pytest.approx(3 * (2 / 3) ** 2 / 3 + (2 / 3) ** 3)
+    assert math.isnan(contact_ratio_p(0, 0, 0, 20))
+    with pytest.raises(ValueError, match="onsets must be an integer"):
+        contact_ratio_p(-1, 20, 0, 20)
+    with pytest.raises(ValueError, match="ratio must be finite"):
+        contact_ratio_p(1, 20, 0, 20, ratio=0.0)
 
 
 @pytest.mark.slow  # about 15 s: three plants, identified
