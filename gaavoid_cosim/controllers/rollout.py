@@ -140,7 +140,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -173,7 +173,10 @@ __all__ = [
     "RolloutResult",
     "SAFETY_TERMS",
     "VehicleModel",
+    "SLOW_PLANT_ACCEL",
+    "SLOW_PLANT_FRAMES",
     "default_brake_torque",
+    "for_plant",
     "predict_obstacles",
     "reference_coefficients",
     "rollout",
@@ -425,6 +428,46 @@ class RolloutConfig:
                 f"RolloutConfig.safety must be one of {', '.join(SAFETY_TERMS)}, "
                 f"got {self.safety!r}"
             )
+
+
+#: Full-drive acceleration below which the rollout judges a longer path, m/s^2
+#: (:func:`for_plant`; the reference plant reaches 5, the 300 kg ``heavy_awd`` 0.65).
+SLOW_PLANT_ACCEL = 1.0
+
+#: Horizon and tail, frames each, of a plant slower than :data:`SLOW_PLANT_ACCEL` (1.5 s + 1.5 s).
+SLOW_PLANT_FRAMES = 45
+
+
+def for_plant(settings: RolloutConfig, drive_accel: float) -> RolloutConfig:
+    """``settings`` with the judged path of a plant that accelerates slowly.
+
+    The default path (1 s through the loop and a 1 s tail) is short for a
+    plant that needs seconds to get out of an obstacle's way: it commits to
+    paths that turn hopeless just beyond them.  A plant whose full drive
+    accelerates it by less than :data:`SLOW_PLANT_ACCEL` (m/s^2) is judged
+    over :data:`SLOW_PLANT_FRAMES` frames of horizon and as many of tail.
+    Settings whose horizon or tail differ from :class:`RolloutConfig`'s
+    defaults (set by the caller) are kept.  Measured on ``heavy_awd`` only
+    (``fmu/README.md``, §7.7): the one slow plant of the corpus.
+
+    Parameters
+    ----------
+    settings : RolloutConfig
+    drive_accel : float
+        Acceleration at the full drive torque from rest, losses ignored, m/s^2
+        (``inf`` allowed).
+
+    Returns
+    -------
+    RolloutConfig
+        ``settings`` itself when nothing changes.
+    """
+    default = RolloutConfig()
+    if (settings.horizon, settings.tail) != (default.horizon, default.tail):
+        return settings
+    if not drive_accel < SLOW_PLANT_ACCEL:
+        return settings
+    return replace(settings, horizon=SLOW_PLANT_FRAMES, tail=SLOW_PLANT_FRAMES)
 
 
 # --------------------------------------------------------------------------- loop state

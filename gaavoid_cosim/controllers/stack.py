@@ -84,9 +84,10 @@ from gaavoid_cosim.controllers.rollout import (
     RolloutEvaluator,
     VehicleModel,
     default_brake_torque,
+    for_plant,
     snapshot,
 )
-from gaavoid_cosim.controllers.speed import SpeedConfig, SpeedController
+from gaavoid_cosim.controllers.speed import N_WHEELS, SpeedConfig, SpeedController
 from gaavoid_cosim.controllers.steering import ROLLOUT_CREEP, SteeringConfig, SteeringController
 from gaavoid_cosim.core.boundary import (
     MAX_PLAN_SPEED,
@@ -157,6 +158,9 @@ class StackConfig:
             raise ValueError(
                 f"StackConfig.kinematics must be a Kinematics, got {self.kinematics!r}"
             )
+        if self.vehicle is not None:  # a slow plant is judged over a longer path
+            accel = N_WHEELS * self.speed.drive_torque_max / (self.vehicle.r_w * self.vehicle.m_eff)
+            object.__setattr__(self, "rollout", for_plant(self.rollout, accel))
         if self.planner.mode == "rollout" and self.steering.creep_speed is None:
             # The rollout predicts every turn the steering makes: never cut the drive.
             steering = replace(self.steering, creep_speed=ROLLOUT_CREEP)

@@ -725,3 +725,26 @@ def test_safety_rate_lets_a_slow_plant_start_toward_obstacles_ahead():
 def test_safety_reading_is_checked():
     with pytest.raises(ValueError, match="RolloutConfig.safety must be one of rate, cosine"):
         R.RolloutConfig(safety="speed")
+
+
+def test_a_slow_plant_is_judged_over_a_longer_path():
+    """for_plant and StackConfig: below 1 m/s^2 of full drive, 45 + 45 frames; else unchanged."""
+    from gaavoid_cosim.controllers.stack import StackConfig
+
+    base = R.RolloutConfig()
+    assert R.for_plant(base, 5.0) is base and R.for_plant(base, math.inf) is base
+    assert R.for_plant(base, R.SLOW_PLANT_ACCEL) is base
+    slow = R.for_plant(base, 0.65)
+    assert (slow.horizon, slow.tail) == (R.SLOW_PLANT_FRAMES,) * 2 == (45, 45)
+    own = R.RolloutConfig(horizon=20)
+    assert R.for_plant(own, 0.65) is own  # what the caller set is kept
+    paper = StackConfig.paper(planner_mode="rollout")
+    assert paper.rollout.horizon == 30
+    assert dataclasses.replace(paper, vehicle=R.VehicleModel.reference()).rollout.horizon == 30
+    heavy = dataclasses.replace(paper, vehicle=_HEAVY)  # 20 N / 30.8 kg: 0.65 m/s^2
+    assert (heavy.rollout.horizon, heavy.rollout.tail) == (45, 45)
+    # four times the torque cap: 2.6 m/s^2, not slow
+    strong = dataclasses.replace(
+        paper, vehicle=_HEAVY, speed=dataclasses.replace(paper.speed, drive_torque_max=20.0)
+    )
+    assert strong.rollout.horizon == 30
