@@ -377,7 +377,7 @@ class RolloutConfig:
         motion); ``"cosine"`` the cosine between the displacement and the
         repulsion (any motion against the repulsion scores -1, however slow,
         so a plant that accelerates slowly stood still whenever obstacles lay
-        ahead: ``fmu/README.md``, "Standstills").
+        ahead: ``fmu/README.md``, section 7.7).
     """
 
     horizon: int = 30

@@ -76,7 +76,7 @@ for every class (``StackConfig`` sets it when ``creep_speed`` is None): the
 rollout predicts the path the robot drives while its course turns, so the cut
 is not needed to keep a wrong course short, and it cost slow plants seconds
 standing while their wheels or body turned (measured on the paper scenario,
-seeds 0-19, in ``fmu/README.md``, "Standstills": the 300 kg ``heavy_awd``'s
+seeds 0-19, judged over 2 s, in ``fmu/README.md`` section 7.7: the 300 kg ``heavy_awd``'s
 longest standstill 3.73 s with the cut, 1.10 s without; the skid steer's 2.50 s
 and 0.15 contact onsets per run, 0.43 s and none; the reference plant's 1.30 s,
 0.53 s, no contact either way).  The paper's planner, which takes a candidate
