@@ -187,7 +187,8 @@ RP_W0, RP_HG = 53, 54  # differential: yaw rate the heading law measures now rad
 RP_REAR = 55  # front_steer: 1 when the drive moves the rear axle (speed u = v cos(beta))
 RP_LAG, RP_SRATE = 56, 57  # 1: the servo is a first-order lag clipped at SRATE rad/s (inf: none)
 RP_YS = 58  # differential: yaw rate below which the friction grows linearly, rad/s (0: a sign)
-RP_COUNT = 59
+RP_SAFE = 59  # 1: S is the displacement along the repulsion per second over v_max; 0: its cosine
+RP_COUNT = 60
 
 # Rollout result columns (rollout.OUTPUTS).
 RO_FV, RO_FC, RO_NC, RO_MS, RO_RF, RO_XE, RO_YE, RO_VE, RO_FU, RO_FIT = range(10)
@@ -1497,7 +1498,10 @@ def _finish(s, cx, cy, p, cst, n_h, o):
     dx = xe - p[RP_X0]
     dy = ye - p[RP_Y0]
     dn = math.sqrt(dx * dx + dy * dy)
-    sterm = (dx * p[RP_REPX] + dy * p[RP_REPY]) / dn if dn > 1e-9 else 0.0
+    if p[RP_SAFE] != 0.0:  # a rate, as G: standing scores 0, a slow motion little
+        sterm = (dx * p[RP_REPX] + dy * p[RP_REPY]) / (max(used, 1.0) * h * vmax)
+    else:  # the direction only: any motion against the repulsion scores -1
+        sterm = (dx * p[RP_REPX] + dy * p[RP_REPY]) / dn if dn > 1e-9 else 0.0
     cn = math.sqrt(cx * cx + cy * cy)
     cterm = min(max((cx * p[RP_PREVX] + cy * p[RP_PREVY]) / cn, -1.0), 1.0) if cn > 0.0 else 0.0
     f = p[RP_ALPHA] * sterm + p[RP_BETA] * gterm + p[RP_GAMMA] * cterm + p[RP_WC] * (ms / cap - 1.0)
