@@ -116,6 +116,7 @@ def claim_rows(an: Any) -> list[list[str]]:
             SECTION,
         ]
     )
+    rows += _new_rows(st)
     e = st.ellipsoid_box
     if e is not None:
         rows.append(
@@ -126,6 +127,91 @@ def claim_rows(an: Any) -> list[list[str]]:
                 else "Invariant ellipsoid over the plant box (Table 4 gains): not found",
                 f"{_box_text(st)}; one Lyapunov matrix per cell of (loss pole, latency), "
                 f"{len(e.cells)} cells, each proven over its whole cell",
+                "certified numerical bound",
+                SECTION,
+            ]
+        )
+    return rows
+
+
+def _step_text(step: float, speeds: tuple[float, float]) -> str:
+    """A covered step, or 'every step of the set-point range' when it covers the range."""
+    span = speeds[1] - speeds[0]
+    if math.isfinite(step) and step >= span:
+        return (
+            f"every step of the range ({_g(span, 3)} m/s; {_g(step, 3)} m/s for the linear plant)"
+        )
+    return f"{_g(step, 3)} m/s"
+
+
+def _new_rows(st: CertificateStudy) -> list[list[str]]:
+    """Rows of the Lur'e regions and the rate-bounded certificates."""
+    rows: list[list[str]] = []
+    c = st.config
+    ok = {n: lq[0] for n, lq in st.lure.items() if lq[0].feasible}
+    if ok:
+        better = [
+            n
+            for n, (lu, qu) in st.lure.items()
+            if lu.feasible and not (qu.feasible and qu.summary()["eps"][0] <= lu.eps)
+        ]
+        rows.append(
+            [
+                "With the torque limits, set-point steps up to ("
+                + "; ".join(
+                    f"{n} {_step_text(e.step, c.speeds)} at eps {_g(e.eps, 2)}"
+                    for n, e in ok.items()
+                )
+                + ") converge to their set point inside an invariant region of a Lur'e-"
+                "Postnikov function with a slope multiplier"
+                + (
+                    f"; a smaller eps than the quadratic ellipsoid's for: {', '.join(better)}"
+                    if better
+                    else "; no smaller eps than the quadratic ellipsoid's on the list tried"
+                ),
+                f"nominal plant, fixed gains, set points {c.speeds[0]:g}-{c.speeds[1]:g} m/s, "
+                "torque limits of the stack, integrator running in saturation, linear plant "
+                f"(speeds far above v_eps); eps from {', '.join(_g(e, 2) for e in c.lure_eps)}",
+                "certified numerical bound",
+                SECTION,
+            ]
+        )
+    for name, r in st.rate.items():
+        tracking = r.gains.ki[0] == r.gains.ki[1]
+        rows.append(
+            [
+                (
+                    f"Moving gains ({name}) under the law's rate bound, with the torque limits: "
+                    + (
+                        f"set-point steps up to {_g(r.step, 3)} m/s converge"
+                        if tracking
+                        else "the deviation decays with the equilibrium held (no tracking)"
+                    )
+                    if r.feasible
+                    else f"Moving gains ({name}) under the rate bound with the torque limits: "
+                    "not certified"
+                ),
+                f"nominal plant, gains inside Kp {_g(r.gains.kp[0])}-{_g(r.gains.kp[1])}, Ki "
+                f"{_g(r.gains.ki[0])}-{_g(r.gains.ki[1])}, Kd {_g(r.gains.kd[0])}-"
+                f"{_g(r.gains.kd[1])} moving <= {', '.join(_g(x, 3) for x in r.delta)} per "
+                f"frame (speed error <= {_g(r.e_max, 3)} m/s), sector eps {_g(r.eps or 0, 2)}",
+                "certified numerical bound",
+                SECTION,
+            ]
+        )
+    g = st.rate_grid
+    if g is not None:
+        rows.append(
+            [
+                f"Moving gains in Kp {_g(g.gains.kp[0])}-{_g(g.gains.kp[1])} under the rate "
+                "bound: the unsaturated deviation decays at every plant-box grid point where "
+                "arbitrary switching fails"
+                if g.feasible
+                else "Moving gains in the enlarged box under the rate bound: not certified at "
+                f"{len(g.failed)} grid points",
+                "grid points of the plant box only (loss pole x latency, both extremes of b), "
+                f"rate bound at speed error <= {_g(c.rate_e_max, 3)} m/s, no saturation, "
+                "equilibrium held",
                 "certified numerical bound",
                 SECTION,
             ]
@@ -144,10 +230,15 @@ def write_sections(doc: ReportDocument, an: Any, start: int) -> int:
     doc.p(
         "Two results that the sections above only measure, stated with their domains. "
         f"Computed in {sum(t.values()):.1f} s (Ms bounds {t.get('ms_bound', 0.0):.1f} s, "
-        f"ellipsoids {t.get('ellipsoid_nominal', 0.0) + t.get('ellipsoid_box', 0.0):.1f} s)."
+        f"ellipsoids {t.get('ellipsoid_nominal', 0.0) + t.get('ellipsoid_box', 0.0):.1f} s, "
+        f"Lur'e regions {t.get('lure', 0.0):.1f} s"
+        + (f", rate-bounded {t['rate_bounded']:.1f} s" if "rate_bounded" in t else "")
+        + ")."
     )
     _ms_part(doc, st, n)
     _ellipsoid_part(doc, st, n)
+    _lure_part(doc, st, n)
+    _rate_part(doc, st, n)
     return n + 1
 
 
@@ -272,11 +363,9 @@ def _ellipsoid_part(doc: ReportDocument, st: CertificateStudy, n: int) -> None:
             "plant's discrete coefficients, which are monotone in the loss pole and the "
             "latency), cells halved until the LMI holds; inside a cell the input gain b may "
             "vary from frame to frame.",
-            "Moving gains (adaptation) are not certified here: the integrator's equilibrium "
-            "u*/Ki moves with Ki, so convergence to the set point is claimed for fixed gains "
-            "only. The gain box Theta of the projected law (128 corner matrices per cell) was "
-            "not found feasible with the saturation sector at the decay rates tried; the "
-            "rate bound of the law was not used to enlarge a certified box.",
+            "Moving gains (adaptation) are not covered by this table: the integrator's "
+            "equilibrium u*/Ki moves with Ki, so convergence to the set point is claimed for "
+            "fixed gains here; the rate-bounded part below covers moving gains where it says.",
         ]
     )
     if st.ellipsoid_box is None:
@@ -284,4 +373,152 @@ def _ellipsoid_part(doc: ReportDocument, st: CertificateStudy, n: int) -> None:
             "The plant-box ellipsoid is not computed by default (24 LMI solves, about 30 s): "
             "`certificate_study(..., CertificateConfig(box_ellipsoid=True))` of "
             "gaavoid_cosim.studies.control_certificates computes it (docs/control.md)."
+        )
+
+
+def _lure_part(doc: ReportDocument, st: CertificateStudy, n: int) -> None:
+    doc.h(3, f"{n}.3 A less conservative test: a Lur'e-Postnikov function with a slope multiplier")
+    doc.p(
+        "The saturation is monotone with slope in [0, 1], not only in a sector. After the "
+        "loop transformation that closes the loop with the full command (the integrator "
+        "inside the stable closed loop, the deadzone as the nonlinearity), V = xi' P xi with "
+        "xi = (x, deadzone output) -- the discrete Lur'e-Postnikov function behind the "
+        "Tsypkin and Jury-Lee criteria -- must decrease by rho^2 per frame under the sector "
+        "conditions at two consecutive frames and the slope condition between them "
+        "(S-procedure, cvxpy, every answer rechecked with numpy eigenvalues). Its region is "
+        "{|command| <= headroom/eps, V <= 1}, invariant because the LMI also puts the next "
+        "command inside the slab. A smaller eps means that the sector holds for larger "
+        "commands (1/eps times the headroom), so larger steps are covered. Both forms are "
+        "tried on the same eps list, smallest first, at the same rho, nominal plant."
+    )
+    if not st.lmi:
+        doc.p("Skipped: cvxpy is not installed (pip install 'gaavoid-cosim[lmi]').")
+        return
+    if not st.lure:
+        doc.p("Not computed: CertificateConfig(lure_eps=()) turned it off.")
+        return
+    rows = []
+    for name, (lu, qu) in st.lure.items():
+        qe = qu.summary()["eps"]
+        rows.append(
+            [
+                name,
+                _g(lu.eps, 2) if lu.feasible else "none",
+                _step_text(lu.step, st.config.speeds) if lu.feasible else "n/a",
+                _g(lu.speed_peak, 3),
+                _g(lu.halving_time, 3),
+                _g(qe[0], 2) if qu.feasible else "none",
+                _step_text(qu.step, st.config.speeds) if qu.feasible else "n/a",
+            ]
+        )
+    doc.table(
+        [
+            "gains",
+            "Lur'e: smallest eps",
+            "set-point step (m/s)",
+            "speed error bound (per m/s of step)",
+            "V halves within (s)",
+            "quadratic: smallest eps",
+            "set-point step (m/s)",
+        ],
+        rows,
+    )
+    c = st.config
+    doc.items(
+        [
+            f"eps tried: {', '.join(_g(e, 2) for e in c.lure_eps)} (smallest first); rho per "
+            "gain set from the linear loop's slowest pole (as the ellipsoids above). 'none': "
+            "no eps of the list was certified.",
+            "Domain: nominal plant, fixed gains, set points "
+            f"{c.speeds[0]:g}-{c.speeds[1]:g} m/s with {_g(c.load_reserve, 3)} N.m kept for "
+            "loads, the integrator running in saturation (anti_windup 'none'), the plant "
+            "linear. Steps whose speed error bound reaches low speeds leave the linear "
+            "plant's validity (v_eps); the step column is then a result for the linear "
+            "plant only.",
+            "Decay: V halves within the time given (the linear loop's slowest pole sets it), "
+            "against 7-18 s runs: boundedness with slow convergence over one run.",
+        ]
+    )
+
+
+def _rate_part(doc: ReportDocument, st: CertificateStudy, n: int) -> None:
+    doc.h(3, f"{n}.4 Moving gains: the adaptation's rate bound")
+    doc.p(
+        "The projected law moves its gains by at most sigma_i gamma |e| / (2 sqrt(c)) per "
+        "frame, so while the speed error stays below e_max the gains are rate bounded. "
+        "A Lyapunov function P(theta) affine in the gains, with a slack matrix, must "
+        "decrease at every vertex of the polytope of (gains now, gains next) allowed by the "
+        "box and the rate bound (216 vertices; the condition is jointly affine in both), "
+        "and its level sets must keep the speed error below e_max, where the rate bound "
+        "holds. With the saturation, one LMI combines the gain polytope with the sector "
+        "[eps, 1] and an ellipsoid inside the slab. Every answer is rechecked with numpy."
+    )
+    if not st.lmi:
+        doc.p("Skipped: cvxpy is not installed (pip install 'gaavoid-cosim[lmi]').")
+        return
+    c = st.config
+    if not st.rate and st.rate_grid is None:
+        doc.p(
+            "Not computed by default (about 1 min for the nominal cases, 10-15 min for the "
+            "plant-box grid): CertificateConfig(rate_bounded=True) and "
+            "CertificateConfig(rate_box=True) of gaavoid_cosim.studies.control_certificates "
+            "compute them (docs/control.md)."
+        )
+        return
+    if st.rate:
+        rows = []
+        for name, r in st.rate.items():
+            sw = st.rate_switching.get(name)
+            rows.append(
+                [
+                    name,
+                    f"{_g(r.gains.kp[0])}-{_g(r.gains.kp[1])}, {_g(r.gains.ki[0])}-"
+                    f"{_g(r.gains.ki[1])}, {_g(r.gains.kd[0])}-{_g(r.gains.kd[1])}",
+                    ", ".join(_g(x, 3) for x in r.delta),
+                    "yes" if r.feasible else "no",
+                    _g(r.step, 3),
+                    "yes" if sw is not None and sw.feasible else "no",
+                    _g(sw.step, 3) if sw is not None else "n/a",
+                    _g(r.halving_time, 3),
+                ]
+            )
+        doc.table(
+            [
+                "gain box",
+                "Kp, Ki, Kd",
+                "rate bound per frame",
+                "rate-bounded certified",
+                "set-point step (m/s)",
+                "arbitrary switching certified",
+                "set-point step (m/s)",
+                "V halves within (s)",
+            ],
+            rows,
+        )
+        doc.p(
+            f"Nominal plant, saturation sector eps {_g(c.rate_eps, 2)}, rho {_g(c.rate_rho, 5)}"
+            f", e_max {_g(c.rate_e_max_saturated, 3)} m/s (the covered step is at most e_max). "
+            "Tracking (convergence to the set point) is covered where Ki is a point: moving "
+            "Kp and Kd leave the equilibrium in place. Where Ki moves, the integrator's "
+            "equilibrium u*/Ki moves with it and that shift is not covered: the result is the "
+            "decay of the deviation with the equilibrium held (exact for u* = 0), and no step "
+            "is given."
+        )
+    g = st.rate_grid
+    if g is not None:
+        cm = st.rate_common
+        n_fail = len(cm.failed) if cm is not None else 0
+        doc.p(
+            f"Enlarged box Kp {_g(g.gains.kp[0])}-{_g(g.gains.kp[1])}, Ki {_g(g.gains.ki[0])}-"
+            f"{_g(g.gains.ki[1])}, Kd {_g(g.gains.kd[0])}-{_g(g.gains.kd[1])}, unsaturated, "
+            f"over the plant-box grid: arbitrary switching (one P per grid point) fails at "
+            f"{n_fail} of {cm.groups if cm is not None else 0} grid points; under the rate "
+            f"bound (e_max {_g(c.rate_e_max, 3)} m/s) "
+            + (
+                f"all {len(g.points)} of them are certified"
+                if g.feasible
+                else f"{len(g.points) - len(g.failed)} of {len(g.points)} are certified"
+            )
+            + ". As for the switching certificate, nothing is certified between grid points; "
+            "the deviation with the equilibrium held, not tracking."
         )

@@ -8,7 +8,13 @@ worst grid gains of the projected law's box ``Theta``) this study computes
   plant;
 * when cvxpy is installed (the ``lmi`` extra), the invariant ellipsoid of the
   saturated loop on the nominal plant and, for Table 4's gains, over the
-  continuous plant box (:func:`gaavoid_cosim.analysis.certificates.invariant_ellipsoid`).
+  continuous plant box (:func:`gaavoid_cosim.analysis.certificates.invariant_ellipsoid`);
+* with cvxpy, the smallest sector bound ``eps`` (largest covered command) of
+  the Lur'e-Postnikov region with the slope multiplier
+  (:func:`gaavoid_cosim.analysis.absolute_stability.lure_region`) beside the
+  quadratic ellipsoid's on the same ``eps`` list, nominal plant;
+* on request (``rate_bounded``), the moving-gain loop under the projected
+  law's rate bound (:func:`gaavoid_cosim.analysis.rate_bounded.rate_bounded_certificate`).
 
 It formats nothing; :mod:`gaavoid_cosim.reports.control_certificates` renders
 it.  The result is cached per argument set, so the claims table and the
@@ -23,7 +29,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from gaavoid_cosim.analysis import certificates, ms_bound, robust
+from gaavoid_cosim.analysis import absolute_stability, certificates, ms_bound, rate_bounded, robust
 from gaavoid_cosim.controllers.adaptation import GainSet, certified_gain_set
 
 __all__ = ["CertificateConfig", "CertificateStudy", "certificate_study"]
@@ -57,6 +63,31 @@ class CertificateConfig:
         Also bound Ms over the projected law's gain box ``Theta`` x the plant
         box (gains as three more coordinates of the branch and bound, 2 % gap:
         about 600 000 cells, 14 s measured on the shared 2-core machine).
+    lure_eps : tuple of float
+        Sector bounds tried, smallest first, by the Lur'e region and by the
+        quadratic ellipsoid it is compared with (nominal plant, each gain
+        set); in (0, 1).  Empty: the comparison is skipped.
+    rate_bounded : bool
+        Also certify the moving-gain loop with the saturation under the
+        projected law's rate bound on the nominal plant (parameter-dependent
+        Lyapunov function, 216 vertex LMIs per solve): ``Theta`` and
+        ``Theta`` with ``K_i`` held at Table 4's value, each beside arbitrary
+        switching (about 1 min measured on the shared 2-core machine).
+    rate_box : bool
+        Also certify the enlarged box ``K_p`` 8-32 (``K_i``, ``K_d`` as
+        ``Theta``), unsaturated, under the rate bound at every plant-box grid
+        point where arbitrary switching fails (432 vertex LMIs per point,
+        about 1 min per point: 10-15 min).
+    rate_e_max : float
+        Speed error bound (m/s) under which the rate bound is used, unsaturated (> 0);
+        0.05 m/s certifies the enlarged box at every grid point (0.25 m/s misses one).
+    rate_e_max_saturated : float
+        The same with the saturation (> 0): a step that saturates is about
+        1 m/s, and the covered step is at most this bound.
+    rate_rho : float
+        Decay of ``sqrt(V)`` per frame certified under the rate bound, in (0, 1).
+    rate_eps : float
+        Sector bound of the rate-bounded certificates with the saturation.
     """
 
     ms_gap: float = 0.01
@@ -67,6 +98,13 @@ class CertificateConfig:
     load_reserve: float = 2.0
     box_ellipsoid: bool = False
     theta_ms: bool = False
+    lure_eps: tuple[float, ...] = (0.02, 0.03, 0.05)
+    rate_bounded: bool = False
+    rate_box: bool = False
+    rate_e_max: float = 0.05
+    rate_e_max_saturated: float = 1.0
+    rate_rho: float = 0.9999
+    rate_eps: float = 0.3
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.ms_gap) and self.ms_gap > 0):
@@ -98,6 +136,20 @@ class CertificateConfig:
             raise ValueError(
                 f"CertificateConfig.load_reserve must be >= 0 N.m, got {self.load_reserve!r}"
             )
+        lure = tuple(float(x) for x in self.lure_eps)
+        if any(not (0.0 < e < 1.0) for e in lure):
+            raise ValueError(
+                f"CertificateConfig.lure_eps must lie in (0, 1), got {self.lure_eps!r}"
+            )
+        object.__setattr__(self, "lure_eps", lure)
+        for name in ("rate_e_max", "rate_e_max_saturated"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"CertificateConfig.{name} must be > 0 m/s, got {value!r}")
+        if not (0.0 < self.rate_rho < 1.0):
+            raise ValueError(f"CertificateConfig.rate_rho must be in (0, 1), got {self.rate_rho!r}")
+        if not (0.0 < self.rate_eps < 1.0):
+            raise ValueError(f"CertificateConfig.rate_eps must be in (0, 1), got {self.rate_eps!r}")
 
 
 @dataclass(frozen=True)
@@ -121,6 +173,22 @@ class CertificateStudy:
         Table 4's gains over the plant box (None without cvxpy or when not asked).
     ms_theta : MsBound or None
         Ms over ``Theta`` x the plant box (None when not asked).
+    lure : dict
+        Gain-set name to ``(Lur'e region, quadratic ellipsoid)``: the first
+        certified over ``config.lure_eps`` of each (nominal plant; empty
+        without cvxpy).
+    rate : dict
+        Case name to
+        :class:`~gaavoid_cosim.analysis.rate_bounded.RateBoundedCertificate`
+        with the saturation, nominal plant (empty unless ``config.rate_bounded``).
+    rate_switching : dict
+        The same cases with arbitrary switching (one ``P``,
+        :func:`~gaavoid_cosim.analysis.certificates.invariant_ellipsoid`).
+    rate_grid : GridCertificate or None
+        The enlarged box (``K_p`` from 8) under the rate bound at the plant-box
+        grid points where arbitrary switching fails (``config.rate_box``).
+    rate_common : LyapunovCertificate or None
+        Arbitrary switching over the enlarged box on the plant-box grid.
     lmi : bool
         cvxpy was available.
     timings : dict
@@ -137,6 +205,13 @@ class CertificateStudy:
     lmi: bool
     ms_theta: ms_bound.MsBound | None = None
     timings: dict[str, float] = field(default_factory=dict)
+    lure: dict[
+        str, tuple[absolute_stability.LureCertificate, certificates.EllipsoidCertificate]
+    ] = field(default_factory=dict)
+    rate: dict[str, rate_bounded.RateBoundedCertificate] = field(default_factory=dict)
+    rate_switching: dict[str, certificates.EllipsoidCertificate] = field(default_factory=dict)
+    rate_grid: rate_bounded.GridCertificate | None = None
+    rate_common: robust.LyapunovCertificate | None = None
 
     def numbers(self) -> dict[str, Any]:
         """JSON-ready values."""
@@ -147,6 +222,14 @@ class CertificateStudy:
             "ellipsoid_box": self.ellipsoid_box.summary() if self.ellipsoid_box else None,
             "lmi": self.lmi,
             "ms_theta": self.ms_theta.summary() if self.ms_theta else None,
+            "lure": {
+                k: {"lure": a.summary(), "quadratic": q.summary()}
+                for k, (a, q) in self.lure.items()
+            },
+            "rate_bounded": {k: v.summary() for k, v in self.rate.items()},
+            "rate_switching": {k: v.summary() for k, v in self.rate_switching.items()},
+            "rate_grid": self.rate_grid.summary() if self.rate_grid else None,
+            "rate_common": self.rate_common.summary() if self.rate_common else None,
             "timings": self.timings,
         }
 
@@ -219,6 +302,13 @@ def certificate_study(
     lmi = robust.lmi_available()
     ell_nom: dict[str, certificates.EllipsoidCertificate] = {}
     ell_box = None
+    lure: dict[
+        str, tuple[absolute_stability.LureCertificate, certificates.EllipsoidCertificate]
+    ] = {}
+    rate_certs: dict[str, rate_bounded.RateBoundedCertificate] = {}
+    rate_switching: dict[str, certificates.EllipsoidCertificate] = {}
+    rate_grid = None
+    rate_common = None
     if lmi:
         t1 = time.perf_counter()
         h = 1.0 / rate
@@ -245,6 +335,17 @@ def certificate_study(
             t2 = time.perf_counter()
             ell_box = ellipsoid(g4, box)
             timings["ellipsoid_box"] = time.perf_counter() - t2
+        if config.lure_eps:
+            t3 = time.perf_counter()
+            for name, g in gain_sets:
+                lure[name] = _lure_pair(_point(g, h, tf), nominal, u_limits, config)
+            timings["lure"] = time.perf_counter() - t3
+        if config.rate_bounded or config.rate_box:
+            t4 = time.perf_counter()
+            rate_certs, rate_switching, rate_grid, rate_common = _rate_cases(
+                nominal, box, h, tf, dict(gain_sets).get(table4), u_limits, config
+            )
+            timings["rate_bounded"] = time.perf_counter() - t4
     return CertificateStudy(
         config=config,
         box=box,
@@ -256,4 +357,99 @@ def certificate_study(
         lmi=lmi,
         ms_theta=ms_theta,
         timings=timings,
+        lure=lure,
+        rate=rate_certs,
+        rate_switching=rate_switching,
+        rate_grid=rate_grid,
+        rate_common=rate_common,
     )
+
+
+def _lure_pair(
+    gains: GainSet,
+    nominal: robust.UncertaintyBox,
+    u_limits: tuple[float, float],
+    config: CertificateConfig,
+) -> tuple[absolute_stability.LureCertificate, certificates.EllipsoidCertificate]:
+    """The first certified ``eps`` of ``config.lure_eps`` for each form (same ``rho``)."""
+    kw: dict[str, Any] = dict(
+        u_min=u_limits[0], u_max=u_limits[1], speeds=config.speeds, load_reserve=config.load_reserve
+    )
+    lure = absolute_stability.smallest_eps(gains, nominal, config.lure_eps, rho=config.rho, **kw)
+    quad = None
+    for e in config.lure_eps:
+        quad = certificates.invariant_ellipsoid(
+            gains, nominal, rho=lure.rho, eps_values=(e,), max_depth=0, **kw
+        )
+        if quad.feasible:
+            break
+    assert quad is not None
+    return lure, quad
+
+
+#: The enlarged gain box of the rate-bounded grid certificate: Theta with K_p down to 8.
+ENLARGED_KP = (8.0, 32.0)
+
+
+def _rate_cases(
+    nominal: robust.UncertaintyBox,
+    box: robust.UncertaintyBox,
+    h: float,
+    tf: float,
+    table4: tuple[float, float, float] | None,
+    u_limits: tuple[float, float],
+    config: CertificateConfig,
+) -> tuple[
+    dict[str, rate_bounded.RateBoundedCertificate],
+    dict[str, certificates.EllipsoidCertificate],
+    rate_bounded.GridCertificate | None,
+    robust.LyapunovCertificate | None,
+]:
+    """The rate-bounded cases beside arbitrary switching (see :class:`CertificateConfig`)."""
+    theta = certified_gain_set(h, tf)
+    plant = robust.nominal_point(1.0 / h, tf)
+    rate: dict[str, rate_bounded.RateBoundedCertificate] = {}
+    switching: dict[str, certificates.EllipsoidCertificate] = {}
+    grid = common = None
+    if config.rate_bounded:
+        cases = {"Theta": theta}
+        if table4 is not None:
+            cases["Theta at Table 4's Ki"] = GainSet(
+                kp=theta.kp,
+                ki=(table4[1], table4[1]),
+                kd=theta.kd,
+                sample_time=h,
+                derivative_time_constant=tf,
+            )
+        for name, gs in cases.items():
+            rate[name] = rate_bounded.rate_bounded_certificate(
+                gs,
+                plant,
+                e_max=config.rate_e_max_saturated,
+                rho=config.rate_rho,
+                eps=config.rate_eps,
+                box=nominal,
+                u_limits=u_limits,
+                speeds=config.speeds,
+                load_reserve=config.load_reserve,
+            )
+            switching[name] = certificates.invariant_ellipsoid(
+                gs,
+                nominal,
+                u_min=u_limits[0],
+                u_max=u_limits[1],
+                speeds=config.speeds,
+                load_reserve=config.load_reserve,
+                rho=config.rate_rho,
+                eps_values=(config.rate_eps,),
+                max_depth=0,
+            )
+    if config.rate_box:
+        big = GainSet(
+            kp=ENLARGED_KP, ki=theta.ki, kd=theta.kd, sample_time=h, derivative_time_constant=tf
+        )
+        common = robust.common_lyapunov(big, box, rho=config.rate_rho)
+        grid = rate_bounded.grid_certificate(
+            big, box, list(common.failed), e_max=config.rate_e_max, rho=config.rate_rho
+        )
+    return rate, switching, grid, common

@@ -88,8 +88,63 @@ def test_without_cvxpy_the_section_says_what_it_skips(monkeypatch: pytest.Monkey
         ("eps_values", ()),
         ("speeds", (0, 1)),
         ("load_reserve", -1.0),
+        ("lure_eps", (0.0,)),
+        ("lure_eps", (1.0,)),
+        ("rate_e_max", 0.0),
+        ("rate_e_max_saturated", -1.0),
+        ("rate_rho", 1.0),
+        ("rate_eps", 0.0),
     ],
 )
 def test_config_rejects_bad_values(field: str, value) -> None:
     with pytest.raises(ValueError, match=field):
         study.CertificateConfig(**{field: value})
+
+
+def test_lure_rows_follow_their_comparison() -> None:
+    """The Lur'e table and row: the (32, 2, 1) corner reaches a smaller eps than the ellipsoid."""
+    pytest.importorskip("cvxpy")
+    st = cc.study_for(_analysis())
+    assert st is not None and set(st.lure) == set(GAINS)
+    lu, qu = st.lure["Theta, worst grid gains"]
+    assert lu.feasible and lu.eps == 0.02
+    assert not (qu.feasible and qu.summary()["eps"][0] <= 0.02)
+    rows = [r for r in cc.claim_rows(_analysis()) if "Lur'e" in r[0]]
+    assert len(rows) == 1 and "smaller eps than the quadratic ellipsoid's for: Theta" in rows[0][0]
+    # a step beyond the set-point range is stated as the range, with the linear plant's number
+    assert "every step of the range (3 m/s" in rows[0][0]
+    doc = ReportDocument()
+    cc.write_sections(doc, _analysis(), 12)
+    md = doc.markdown()
+    assert "12.3 A less conservative test" in md and "12.4 Moving gains" in md
+    assert "CertificateConfig(rate_bounded=True)" in md  # says which option adds the rest
+
+
+def test_rate_rows_say_tracking_only_where_ki_is_fixed() -> None:
+    """Rate-bounded rows from small certificates (only K_p moves: fast LMIs)."""
+    pytest.importorskip("cvxpy")
+    from dataclasses import replace
+
+    from gaavoid_cosim.analysis import rate_bounded
+    from gaavoid_cosim.controllers.adaptation import GainSet
+
+    st = cc.study_for(_analysis())
+    assert st is not None
+    plant = robust.nominal_point()
+    kp_only = GainSet(kp=(16.0, 32.0), ki=(0.8, 0.8), kd=(1.0, 1.0))
+    moving_ki = GainSet(kp=(16.0, 16.0), ki=(0.8, 1.0), kd=(1.0, 1.0))
+    sat = dict(e_max=1.0, rho=0.9999, eps=0.3, box=st.nominal)
+    rate = {
+        "fixed Ki": rate_bounded.rate_bounded_certificate(kp_only, plant, **sat),
+        "moving Ki": rate_bounded.rate_bounded_certificate(moving_ki, plant, **sat),
+    }
+    assert all(r.feasible for r in rate.values())
+    st2 = replace(st, rate=rate)
+    rows = {r[0].split(")")[0]: r for r in cc._new_rows(st2) if r[0].startswith("Moving")}
+    assert "converge" in rows["Moving gains (fixed Ki"][0]
+    assert "no tracking" in rows["Moving gains (moving Ki"][0]
+    assert all(r[2] == "certified numerical bound" for r in rows.values())
+    doc = ReportDocument()
+    cc._rate_part(doc, st2, 12)
+    md = doc.markdown()
+    assert "fixed Ki" in md and "shift is not covered" in md
