@@ -48,8 +48,10 @@ and (1) gives ``V(x_{k+1}) <= rho^2 V(x_k) <= 1``: ``Omega`` is invariant and
 positive definite, so the state converges to the equilibrium.  ``P``
 restricted to ``(x, 0)`` with ``lambda = 0`` is the quadratic certificate
 of :func:`~gaavoid_cosim.analysis.certificates.invariant_ellipsoid` (the
-circle criterion): its ``P`` satisfies (1) and (3) with ``mu = s^2 tau``, so
-the test here never certifies less (up to the solver's accuracy); the report
+circle criterion): its ``P``, padded with zeros and a small ``phi^2`` term (its
+inequalities hold with a margin), satisfies (1)-(3) with ``mu = s^2 tau``, so
+every ``eps`` it certifies is certified here too (up to the solver's
+accuracy); the report
 compares the two at the same ``rho`` and ``eps``.  :func:`lure_region` with
 ``slope=False`` drops the slope multiplier (``lambda = 0``) to show what it
 adds.  The slope multiplier uses the monotone slope-restricted property of
@@ -60,7 +62,9 @@ sweep: what is proven is what the rechecked matrix inequalities prove.
 Over a plant box
 ----------------
 Every inequality is affine in ``(A, B)`` for fixed gains (``C`` fixed), and
-``(A, B)`` are multi-affine in the plant's discrete coefficients
+``(A, B)`` are multi-affine in the plant's discrete coefficients (the
+multipliers are one set for every corner, so no product of a multiplier and
+a loop matrix varies)
 (:mod:`~gaavoid_cosim.analysis.certificates`), so one ``P`` satisfying them
 at the corners holds over the whole box of ``(a_d, Gamma, gamma_2, b)``, for
 a plant fixed or varying from frame to frame inside it.  One cell, no
@@ -325,12 +329,12 @@ def lure_region(
     p = cp.Variable((6, 6), symmetric=True)
     top = cp.Variable()
     cons = [p >> _MARGIN * np.eye(6)]
-    mults = []
+    # one set of multipliers for every corner: the inequalities are then affine in (A, B),
+    # which is what makes the corners cover the box (products tau * A would not be)
+    m = {k: cp.Variable(nonneg=True) for k in ("t0", "t1", "t2", "lam", "mu")}
+    if not slope:
+        cons += [m["lam"] == 0]
     for f in forms:
-        m = {k: cp.Variable(nonneg=True) for k in ("t0", "t1", "t2", "lam", "mu")}
-        if not slope:
-            cons += [m["lam"] == 0]
-        mults.append(m)
         dec, pos, nxt = _lmis(p, m, f, rho, slab_s, cp.bmat)
         cons += [
             0.5 * (dec + dec.T) >> _MARGIN * np.eye(13),
@@ -365,10 +369,10 @@ def lure_region(
         return fail
     pv = _sym(np.asarray(p.value))
     worst = float(np.linalg.eigvalsh(pv)[0])
-    for f, m in zip(forms, mults, strict=True):
-        mv = {k: max(float(np.asarray(v.value)), 0.0) for k, v in m.items()}
-        if not slope:
-            mv["lam"] = 0.0
+    mv = {k: max(float(np.asarray(v.value)), 0.0) for k, v in m.items()}
+    if not slope:
+        mv["lam"] = 0.0
+    for f in forms:
         dec, pos, nxt = _lmis(pv, mv, f, rho, slab_s, np.block)
         pos = pos - _MARGIN * np.diag([1.0] * 5 + [0.0])
         worst = min(worst, *(float(np.linalg.eigvalsh(_sym(x))[0]) for x in (dec, pos, nxt)))
