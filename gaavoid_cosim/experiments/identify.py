@@ -3,11 +3,12 @@
 The rollout planner predicts with a model of the plant.  For the reference
 plant the model's numbers are the FMU's parameters; a foreign plant names its
 parameters its own way (or hides them), so its model is *identified*: short
-open-loop experiments through the plant interface contract (at most 554
-frames: 18.5 s of simulated time at 30 Hz; run once per plant and process,
+open-loop experiments through the plant interface contract (at most 599
+frames: 20 s of simulated time at 30 Hz; run once per plant and process,
 and only the parts a plant needs; a 38 kg plant takes about 230 calls, the
-300 kg heavy_awd 366) and least-squares fits.  The experiments scale with the
-plant: a torque too small to move a heavy robot measurably is doubled.
+300 kg heavy_awd 366, the 50 kg skid steer 209) and least-squares fits.  The
+experiments scale with the plant: a torque too small to move a heavy robot
+measurably is doubled.
 
 1. **Speed**: one frame of ``h`` with the total drive torque ``T`` and the
    total brake torque ``B`` held is, while the robot rolls forwards,
@@ -35,14 +36,28 @@ plant: a torque too small to move a heavy robot measurably is doubled.
    to 80) while the angle has not come within 0.05 rad of the command; the
    largest rate seen is the rate limit ``w_max``, the decay of the error near
    the command the servo's first-order time constant ``tau_steer`` (its lag).
+   The servo's form is the one that predicts the step's frames best
+   (:attr:`~gaavoid_cosim.controllers.rollout.VehicleModel.servo`): the
+   reference plant's ``w_max tanh(e / (w_max tau))``, a first-order lag
+   ``e / tau``, or that lag clipped at ``w_max``.
    A ``differential`` plant (declared; it has no steering) takes the same 0.4
    rad step of its heading, :data:`SERVO_FRAMES` frames, under the steering
    controller's differential law (default
-   :class:`~gaavoid_cosim.controllers.steering.SteeringConfig`): its heading
-   loop stands in for the servo the rollout's model predicts with.
+   :class:`~gaavoid_cosim.controllers.steering.SteeringConfig`): the heading
+   loop's rate and lag, which the fitness's time to go and a model without
+   yaw dynamics use; then its **yaw dynamics**, in place: the phases
+   :data:`YAW_PHASES` of a torque difference and a brake, fitted as the
+   speed is, ``dw/dt = B turn - A w - (C + K brake)`` while the yaw rate is
+   positive (from the heading's change per frame), and the yaw rate ``w_s``
+   below which the scrubbing grows linearly (:func:`_yaw_smooth`), which the
+   rollout's unicycle model predicts with.
 5. **Steering limit** (unless declared): where the wheels stop under an 80
    degree command at rest, waited for up to :data:`LIMIT_FRAMES_MAX` frames
    while a slow servo still moves.
+6. **Speed point** (``front_steer``): whether the drive line moves the body
+   centre or the rear axle (which is slower in a turn by ``cos(beta)``), from
+   :data:`SPEED_POINT_FRAMES` frames of drive with the wheels turned
+   (:func:`_speed_point`).
 
 Everything is in contract units; :meth:`PlantIdentity.parameters` gives the
 reference plant's parameter names (``m``, ``r_w``, ``J_w``, ``c_rr``, ``g``,
@@ -73,7 +88,8 @@ from typing import Any
 
 import numpy as np
 
-from gaavoid_cosim.controllers.rollout import PLANT_PARAMETERS, VehicleModel
+from gaavoid_cosim.controllers import kernels
+from gaavoid_cosim.controllers.rollout import PLANT_PARAMETERS, YAW_PARAMETERS, VehicleModel
 from gaavoid_cosim.controllers.speed import SpeedConfig
 from gaavoid_cosim.controllers.stack import StackConfig
 from gaavoid_cosim.controllers.steering import SteeringController
@@ -146,6 +162,30 @@ SERVO_STEP = 0.4
 #: Steering command of a car's limit experiment (rad, 80 degrees) and its frames.
 LIMIT_STEP, LIMIT_FRAMES = 1.4, 45
 
+#: Phases of a ``differential`` plant's yaw experiment (in place): torque difference and
+#: brake per wheel as multiples of the yaw probe torque, and their frames.  The yaw rate
+#: stays positive throughout (the fit takes the sign of the scrubbing as 1); the last
+#: phase brakes against a turn torque, which identifies how much the brakes resist a turn.
+YAW_PHASES: tuple[tuple[float, float, int], ...] = (
+    (1.0, 0.0, 30),
+    (0.25, 0.0, 10),
+    (0.0, 0.0, 8),
+    (1.0, 0.0, 12),
+    (0.5, 0.5, 10),
+)
+
+#: Yaw rates below this are left out of the yaw fit (the smoothed sign of scrubbing), rad/s.
+YAW_FIT_MIN = 0.2
+
+#: Frames after each change of torque left out of the yaw fit.
+YAW_SETTLE = 2
+
+#: Times the yaw probe torque may double (from the speed experiment's probe torque).
+YAW_DOUBLINGS = 2
+
+#: Steering command (rad from straight) and frames of a car's speed-point experiment.
+SPEED_POINT_STEER, SPEED_POINT_FRAMES = 0.3, 45
+
 #: Start pose ``(x0, y0, course0)`` of the experiments, m and rad (heading +y).
 START: tuple[float, float, float] = (5.0, 5.0, math.pi / 2)
 
@@ -190,6 +230,27 @@ class PlantIdentity:
     wheel_radius : float, optional
         The declared wheel radius (``[plant] wheel_radius``), m; with it the
         effective mass and the losses are given in kg and N.
+    yaw : tuple of float, optional
+        ``differential``: the yaw model ``(yaw_gain, yaw_decay, yaw_friction,
+        yaw_brake, yaw_smooth)`` of ``dw/dt = B turn - A w - (C + K brake)
+        sgn(w)`` (rad/s^2 per N.m, 1/s, rad/s^2, rad/s^2 per N.m; torques per
+        wheel), the sign linear below ``|w| = w_s`` (rad/s);
+        :data:`~gaavoid_cosim.controllers.rollout.YAW_PARAMETERS` and
+        ``yaw_smooth``; None: not identified.
+    yaw_probe : float
+        Torque difference per wheel of the yaw experiment's first phase, N.m (0: not run).
+    yaw_fit_rms : float
+        RMS residual of the yaw fit, rad/s per frame.
+    servo : str
+        The form of the steering servo that fits the step best
+        (:attr:`~gaavoid_cosim.controllers.rollout.VehicleModel.servo`):
+        ``"tanh"`` or ``"lag"``.
+    servo_rate : float
+        ``"lag"``: its rate clip, rad/s (``inf``: none seen).
+    speed_point : str
+        ``front_steer``: the point whose speed the drive line moves, ``"centre"``
+        or ``"rear_axle"``
+        (:attr:`~gaavoid_cosim.controllers.rollout.VehicleModel.speed_point`).
     """
 
     a: float
@@ -204,14 +265,35 @@ class PlantIdentity:
     torque_max: float | None = None
     torque_tested: float = 0.0
     wheel_radius: float | None = None
+    yaw: tuple[float, float, float, float, float] | None = None
+    yaw_probe: float = 0.0
+    yaw_fit_rms: float = 0.0
+    servo: str = "tanh"
+    servo_rate: float = math.inf
+    speed_point: str = "centre"
+
+    def vehicle(self) -> VehicleModel:
+        """The rollout's model of these dynamics (:meth:`parameters` and the servo's form)."""
+        return replace(
+            VehicleModel.from_parameters(self.parameters()),
+            servo=self.servo,
+            servo_rate=self.servo_rate,
+            speed_point=self.speed_point,
+        )
 
     def parameters(self) -> dict[str, float]:
         """The reference plant's parameter names with values giving these dynamics.
 
         ``r_w = 1`` m and ``J_w = 0`` make ``m`` the effective mass ``1 / b``;
-        ``b_v = a / b``; ``c_rr = c / g``.
+        ``b_v = a / b``; ``c_rr = c / g``; a ``differential`` plant's yaw
+        model under :data:`~gaavoid_cosim.controllers.rollout.YAW_PARAMETERS`.
         """
         g = 9.81
+        yaw = (
+            {}
+            if self.yaw is None
+            else dict(zip((*YAW_PARAMETERS, "yaw_smooth"), self.yaw, strict=True))
+        )
         return {
             "m": 1.0 / self.b,
             "r_w": 1.0,
@@ -221,6 +303,7 @@ class PlantIdentity:
             "b_v": max(self.a, 1e-9) / self.b,
             "w_max": self.w_max,
             "tau_steer": self.tau_steer,
+            **yaw,
         }
 
     def physical(self) -> dict[str, float | None]:
@@ -257,6 +340,16 @@ class PlantIdentity:
             "steer_max": self.kinematics.steer_max,
             "wheel_radius": self.wheel_radius,
             **self.physical(),
+            **(
+                {}
+                if self.yaw is None
+                else dict(zip((*YAW_PARAMETERS, "yaw_smooth"), self.yaw, strict=True))
+            ),
+            "yaw_probe": self.yaw_probe,
+            "yaw_fit_rms": self.yaw_fit_rms,
+            "servo": self.servo,
+            "servo_rate": None if math.isinf(self.servo_rate) else self.servo_rate,
+            "speed_point": self.speed_point,
         }
 
 
@@ -322,10 +415,16 @@ def identify_plant(
         if declared is not None
         else identify_kinematics(plant, h=h, start=start, drive=probe / PROBE_TORQUE)
     )
+    yaw, yaw_probe, yaw_rms = None, 0.0, 0.0
+    servo, servo_rate = "tanh", math.inf
     if kinematics.kind == "differential":
         w_max, tau = _heading_servo(plant, h, start, kinematics)
+        yaw, yaw_rms, yaw_probe = _yaw(plant, h, start, probe, ceiling)
     else:
-        w_max, tau = _servo(plant, h, start)
+        w_max, tau, servo, servo_rate = _servo(plant, h, start)
+    speed_point = "centre"
+    if kinematics.kind == "front_steer" and kinematics.lever > 0.0:
+        speed_point = _speed_point(plant, h, start, (a, b, c), probe, kinematics)
     # identify_kinematics has probed an identified car's limit; every other steered class
     # without a declared limit is probed here
     if (
@@ -349,6 +448,12 @@ def identify_plant(
         torque_max=limit,
         torque_tested=tested,
         wheel_radius=wheel_radius,
+        yaw=yaw,
+        yaw_probe=yaw_probe,
+        yaw_fit_rms=yaw_rms,
+        servo=servo,
+        servo_rate=servo_rate,
+        speed_point=speed_point,
     )
 
 
@@ -468,12 +573,40 @@ def _saturation(
     return None, tested
 
 
-def _servo(plant: PlantLike, h: float, start: tuple[float, float, float]) -> tuple[float, float]:
-    """The steering step: ``(w_max, tau_steer)``.
+def _servo_error(e0: float, h: float, w_max: float, tau: float, form: str, rate: float) -> float:
+    """The servo error after one frame from ``e0`` (rad), as the rollout's model steps it."""
+    lag = float(form == "lag")
+    pc = (h, 1.0, h, 0.0, 0.0, 1.0, w_max * tau, math.exp(-h / tau), w_max * h, lag, rate, tau)
+    return e0 - float(kernels.plant_frame(pc, 0.0, 0.0, 0.0, e0)[2])
+
+
+def _servo_form(errors: np.ndarray, h: float, w_max: float, tau: float) -> tuple[str, float, float]:
+    """The servo form that predicts the step's frames best: ``(form, rate, rms)``.
+
+    Candidates, in order (a tie keeps the first): the reference plant's
+    ``tanh`` with ``w_max``; a first-order lag without a rate clip; one
+    clipped at ``w_max``.  Each predicts every frame of the step from the
+    error before it (rad); the smallest RMS residual wins.
+    """
+    best: tuple[str, float, float] | None = None
+    for form, rate in (("tanh", math.inf), ("lag", math.inf), ("lag", w_max)):
+        pred = [_servo_error(float(e), h, w_max, tau, form, rate) for e in errors[:-1]]
+        rms = float(np.sqrt(np.mean((np.asarray(pred) - errors[1:]) ** 2)))
+        if best is None or rms < best[2] * (1.0 - 1e-9):
+            best = (form, rate, rms)
+    assert best is not None
+    return best
+
+
+def _servo(
+    plant: PlantLike, h: float, start: tuple[float, float, float]
+) -> tuple[float, float, str, float]:
+    """The steering step: ``(w_max, tau_steer, servo form, servo rate)``.
 
     :data:`SERVO_FRAMES` frames of a :data:`SERVO_STEP` command; while the
     angle has not come within 0.05 rad of it (a slow servo), the step goes on
-    for as many frames again, up to :data:`SERVO_FRAMES_MAX`.
+    for as many frames again, up to :data:`SERVO_FRAMES_MAX`.  The servo's
+    form is the one of :func:`_servo_form` that predicts the step best.
     """
     out = plant.reset_pose(*start)
     d0 = float(out["delta"])
@@ -499,7 +632,10 @@ def _servo(plant: PlantLike, h: float, start: tuple[float, float, float]) -> tup
     if not (w_max > 0 and math.isfinite(w_max)):
         raise IdentificationError("the steering angle did not move when delta_cmd did")
     tau = -h / math.log(min(ratios)) if ratios and 0 < min(ratios) < 1 else h / 4
-    return w_max, max(tau, 1e-3)
+    tau = max(tau, 1e-3)
+    signed = d0 + SERVO_STEP - np.asarray(deltas)
+    form, rate, _ = _servo_form(signed, h, w_max, tau)
+    return w_max, tau, form, rate
 
 
 def _heading_servo(
@@ -534,6 +670,172 @@ def _heading_servo(
     ]
     tau = -h / math.log(min(ratios)) if ratios and 0 < min(ratios) < 1 else h / 4
     return w_max, max(tau, 1e-3)
+
+
+def _speed_point(
+    plant: PlantLike,
+    h: float,
+    start: tuple[float, float, float],
+    fitted: tuple[float, float, float],
+    probe: float,
+    kinematics: Kinematics,
+) -> str:
+    """A car's speed point: does the drive move the body centre or the rear axle?
+
+    From rest, :data:`SPEED_POINT_FRAMES` frames of the probe torque with the
+    wheels steered toward :data:`SPEED_POINT_STEER` (within the limit).  Over
+    the frames after :data:`SETTLE` with the robot rolling and the wheels
+    turned, the fitted speed model predicts each next speed twice: as the
+    centre's (``v' = alpha v + g (b T - c)``) and as the rear axle's,
+    ``u = v cos(beta)`` (``u' = alpha u + g (b T - c)``,
+    ``v' = u' / cos(beta)``; ``beta = atan(l_r / L tan(delta))`` at each
+    frame's measured steering: the rear axle's speed does not depend on it,
+    so neither needs the steering settled).  The rear axle wins when its RMS
+    residual is below half the centre's; else, or with too few frames,
+    ``"centre"``.
+    """
+    a, b, c = fitted
+    alpha = math.exp(-a * h)
+    gain = (1.0 - alpha) / a if a > 0 else h
+    out = plant.reset_pose(*start)
+    d0 = float(out["delta"])
+    cmd = d0 + kinematics.limit(SPEED_POINT_STEER)
+    v, d = [float(out["v"])], [float(out["delta"])]
+    for _ in range(SPEED_POINT_FRAMES):
+        out = plant.step(h, _inputs(probe, 0.0, cmd))
+        v.append(float(out["v"]))
+        d.append(float(out["delta"]) - d0)
+    speeds, deltas = np.asarray(v), np.asarray(d)
+    if not (np.all(np.isfinite(speeds)) and np.all(np.isfinite(deltas))):
+        raise IdentificationError("the outputs became non-finite in the speed-point experiment")
+    rows = [
+        k
+        for k in range(SETTLE, SPEED_POINT_FRAMES)
+        if speeds[k] > FIT_MIN_SPEED and abs(deltas[k]) > 0.05
+    ]
+    if len(rows) < MIN_ROWS:
+        return "centre"
+    force = gain * (4.0 * probe * b - c)
+    cos_beta = np.cos(np.arctan(kinematics.lever * np.tan(deltas)))
+    k_, k1 = np.asarray(rows), np.asarray(rows) + 1
+    centre = alpha * speeds[k_] + force
+    rear = (alpha * speeds[k_] * cos_beta[k_] + force) / cos_beta[k1]
+    res_c = float(np.sqrt(np.mean((centre - speeds[k1]) ** 2)))
+    res_r = float(np.sqrt(np.mean((rear - speeds[k1]) ** 2)))
+    return "rear_axle" if res_r < 0.5 * res_c else "centre"
+
+
+def _turn_inputs(turn: float, brake: float) -> dict[str, float]:
+    """A torque difference ``turn`` per wheel (right ``+turn``, left ``-turn``) and a brake."""
+    out = _inputs(0.0, brake, 0.0)
+    for wheel in ("tau_fl", "tau_rl"):
+        out[wheel] = -turn
+    for wheel in ("tau_fr", "tau_rr"):
+        out[wheel] = turn
+    return out
+
+
+def _yaw(
+    plant: PlantLike, h: float, start: tuple[float, float, float], probe: float, ceiling: float
+) -> tuple[tuple[float, float, float, float, float], float, float]:
+    """A ``differential`` plant's yaw experiment: ``((B, A, C, K, w_s), fit_rms, probe)``.
+
+    In place, the phases :data:`YAW_PHASES` of a torque difference and a
+    brake (multiples of the probe torque, at first the speed experiment's);
+    the mean yaw rate of each frame (its heading change over ``h``) obeys,
+    while positive and with the inputs of two frames alike,
+    ``w_{k+1} = alpha w_k + beta turn + beta_b brake + gamma``, exactly for
+    ``dw/dt = B turn - A w - (C + K brake)``: ``A = -ln(alpha) / h`` and
+    ``(B, -K, -C) = (beta, beta_b, gamma) A / (1 - alpha)``.  While the first
+    phase gives fewer than :data:`MIN_ROWS` frames above :data:`YAW_FIT_MIN`
+    the probe doubles (at most :data:`YAW_DOUBLINGS` times, up to ``ceiling``).
+    """
+    torque = min(probe, ceiling)
+    for attempt in range(YAW_DOUBLINGS + 1):
+        out = plant.reset_pose(*start)
+        headings, turns, brakes, since, phases = [float(out["psi"])], [], [], [], []
+        for phase, (turn_share, brake_share, frames) in enumerate(YAW_PHASES):
+            for k in range(frames):
+                out = plant.step(h, _turn_inputs(turn_share * torque, brake_share * torque))
+                headings.append(headings[-1] + _wrap(float(out["psi"]) - headings[-1]))
+                turns.append(turn_share * torque)
+                brakes.append(brake_share * torque)
+                since.append(k)
+                phases.append(phase)
+            if phase == 0:
+                rates = np.diff(headings) / h
+                if not np.all(np.isfinite(rates)):
+                    raise IdentificationError("the heading became non-finite in the yaw experiment")
+                enough = int(np.sum(rates[YAW_SETTLE:] > YAW_FIT_MIN)) >= MIN_ROWS
+                if not enough and attempt < YAW_DOUBLINGS and torque < ceiling:
+                    break  # too slow to measure: a larger torque difference, from rest
+        else:
+            break
+        torque = min(2.0 * torque, ceiling)
+    rates = np.diff(headings) / h
+    if not np.all(np.isfinite(rates)):
+        raise IdentificationError("the heading became non-finite in the yaw experiment")
+    rows = [
+        k
+        for k in range(len(rates) - 1)
+        if phases[k] == phases[k + 1]
+        and since[k] >= YAW_SETTLE
+        and rates[k] > YAW_FIT_MIN
+        and rates[k + 1] > YAW_FIT_MIN
+    ]
+    if len(rows) < MIN_ROWS:
+        raise IdentificationError(
+            f"the body yawed at only {rates.max():.3g} rad/s under a torque difference of "
+            f"{torque:g} N.m per wheel: too slow to identify its yaw dynamics"
+        )
+    A = np.column_stack(
+        [rates[rows], np.asarray(turns)[rows], np.asarray(brakes)[rows], np.ones(len(rows))]
+    )
+    target = rates[[k + 1 for k in rows]]
+    coef, *_ = np.linalg.lstsq(A, target, rcond=None)
+    alpha, beta, beta_b, gamma = (float(c) for c in coef)
+    fit_rms = float(np.sqrt(np.mean((A @ coef - target) ** 2)))
+    if not (0.0 < alpha < 1.0 and beta > 0.0):
+        raise IdentificationError(
+            f"the yaw rate does not follow a torque difference as a decaying first-order "
+            f"system (fit w' = {alpha:.4g} w + {beta:.4g} turn + {gamma:.4g})"
+        )
+    decay = -math.log(alpha) / h
+    gain = decay / (1.0 - alpha)
+    model = (beta * gain, decay, max(-gamma * gain, 0.0), max(-beta_b * gain, 0.0))
+    smooth = _yaw_smooth(rates, np.asarray(turns), np.asarray(brakes), h, model)
+    return (*model, smooth), fit_rms, torque
+
+
+#: Candidates of the yaw rate below which the scrubbing grows linearly, rad/s (0: a sign).
+YAW_SMOOTH_GRID: tuple[float, ...] = (0.0, *(float(w) for w in np.geomspace(1e-3, 0.5, 46)))
+
+
+def _yaw_smooth(
+    rates: np.ndarray,
+    turns: np.ndarray,
+    brakes: np.ndarray,
+    h: float,
+    model: tuple[float, float, float, float],
+) -> float:
+    """The ``w_s`` of :data:`YAW_SMOOTH_GRID` whose model replays the experiment best, rad/s.
+
+    The fitted model (frames above :data:`YAW_FIT_MIN` only) is run open loop
+    from rest through every frame of the experiment with each candidate; the
+    mean yaw rate of each frame is compared with the plant's.  A plant with a
+    smoothed sign of scrubbing starts to turn earlier than a sharp sign lets it.
+    """
+    b, a, c, k = model
+    best, best_rms = 0.0, math.inf
+    for ws in YAW_SMOOTH_GRID:
+        yc = (h, a, b, c, k, ws)
+        w, err = 0.0, 0.0
+        for j in range(len(rates)):
+            w, dpsi = kernels.yaw_frame(yc, w, float(turns[j]), float(brakes[j]))
+            err += (dpsi / h - rates[j]) ** 2
+        if err < best_rms * (1.0 - 1e-9):
+            best, best_rms = ws, err
+    return best
 
 
 def identify_kinematics(
@@ -717,7 +1019,7 @@ class PlantModel:
             "kinematics": self.kinematics.describe(),
             "kinematics_detail": self.kinematics.as_dict(),
             "vehicle_source": self.vehicle_source,
-            "vehicle": asdict(self.vehicle),
+            "vehicle": _finite(asdict(self.vehicle)),
             "identified": None if self.identity is None else self.identity.as_dict(),
             "problems": list(self.problems),
             "plant_calls": self.plant_calls,
@@ -725,6 +1027,11 @@ class PlantModel:
             "torque_max": self.torque_max,
             "torque_source": self.torque_source,
         }
+
+
+def _finite(values: dict[str, Any]) -> dict[str, Any]:
+    """``values`` with infinite numbers as None (JSON has no infinity; ``servo_rate``: no clip)."""
+    return {k: None if isinstance(v, float) and math.isinf(v) else v for k, v in values.items()}
 
 
 _MODELS: dict[tuple, PlantModel] = {}
@@ -767,13 +1074,15 @@ def _why(exc: BaseException) -> str:
 
 
 #: Plant calls (resets and steps) the experiments on one plant may make; the
-#: experiments make at most 563 (9 resets, 554 frames: five probe torques, the
-#: saturation test, the turn, the longest servo step and limit experiment).
-CALL_BUDGET = 600
+#: experiments make at most 609 (10 resets, 599 frames: five probe torques, the
+#: saturation test, the turn, a car's speed-point experiment, the longest servo
+#: step and limit experiment; a differential plant's yaw experiment is shorter
+#: than the car's experiments it replaces).
+CALL_BUDGET = 650
 
 #: Simulated time the experiments on one plant may step, s.  They step at most
-#: 554 frames: 18.5 s at 30 Hz, 90 s at 6.2 Hz (a lower frame rate passes it).
-TIME_BUDGET = 90.0
+#: 599 frames: 20 s at 30 Hz, 100 s at 6 Hz (a lower frame rate passes it).
+TIME_BUDGET = 100.0
 
 #: Wall-clock time the experiments on one plant may take before they are taken
 #: for a fault, s.  A fault guard only: it never changes a model.  The plants
@@ -918,8 +1227,8 @@ def _measure(
         )
         if identity is not None:
             kinematics = identity.kinematics
-            fitted = identity.parameters()
-            vehicle = attempt("the identified model", lambda: VehicleModel.from_parameters(fitted))
+            found = identity
+            vehicle = attempt("the identified model", found.vehicle)
             vehicle_source = "identified" if vehicle is not None else "default"
     if kinematics is None:
         kinematics = attempt(
