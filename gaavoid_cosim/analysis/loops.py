@@ -1334,24 +1334,7 @@ def frozen_gain_envelope(
     beta = tf / (tf + h)
     kdp = kd / (tf + h)
 
-    # characteristic polynomials in q = z^-1 (ascending), the cubic with integral action
-    q1 = np.array([1.0, -1.0])
-    fb = np.array([1.0, -beta])
-    rho = np.empty(n)
-    for i in range(n):
-        pa = np.array([1.0, -ad[i]])
-        if ki[i] > 0:
-            den = np.convolve(np.convolve(q1, fb), pa)
-            num = (
-                kp[i] * np.convolve(q1, fb)
-                + ki[i] * h * np.r_[fb, 0.0]
-                + kdp[i] * np.convolve(q1, q1)
-            )
-        else:
-            den = np.r_[np.convolve(fb, pa), 0.0]
-            num = kp[i] * np.r_[fb, 0.0] + kdp[i] * np.r_[q1, 0.0]
-        char = den + np.r_[0.0, bd[i] * num][: den.size]
-        rho[i] = float(np.max(np.abs(np.roots(_strip(char)))))
+    rho = _envelope_spectral_radius(kp, ki, kdp, ad, bd, h, beta)
 
     w = np.r_[np.logspace(-3, math.log10(math.pi / h), n_freq - 1, endpoint=False), math.pi / h]
     q = np.exp(-1j * w * h)[None, :]
@@ -1362,29 +1345,94 @@ def frozen_gain_envelope(
     ms = np.max(np.abs(s), axis=1)
     mt = np.max(np.abs(lv * s), axis=1)
     alpha = 1.0 / np.max(np.abs(s - 0.5), axis=1)
+    gm, pm = _envelope_margins(lv)
+    return GainEnvelope(t, kp, ki, kd, v_op, rho, ms, mt, gm, pm, alpha)
+
+
+def _envelope_spectral_radius(
+    kp: np.ndarray,
+    ki: np.ndarray,
+    kdp: np.ndarray,
+    ad: np.ndarray,
+    bd: np.ndarray,
+    h: float,
+    beta: float,
+) -> np.ndarray:
+    """Largest closed-loop pole magnitude per frame (batched companion eigenvalues).
+
+    The characteristic polynomial in ``q = z^-1`` (ascending; read descending in
+    ``z``) is ``den + q bd num`` with the PID's ``den``/``num`` (the integrator's
+    factor cancelled when ``K_i = 0``) and the ZOH plant ``bd q / (1 - ad q)``.
+    Trailing zero coefficients are roots at 0 (they leave the maximum alone) and
+    are stripped as :func:`numpy.roots` does.
+    """
+    n = kp.size
+    integral = ki > 0
+    char = np.zeros((n, 4))
+    # with integral action: den = (1 - q)(1 - beta q)(1 - ad q), a cubic
+    d1 = np.array([1.0, -beta - 1.0, beta])
+    den_i = np.column_stack([np.ones(n), d1[1] - ad, d1[2] - ad * d1[1], -ad * d1[2]])
+    num_i = (
+        kp[:, None] * d1
+        + (ki * h)[:, None] * np.array([1.0, -beta, 0.0])
+        + kdp[:, None] * np.array([1.0, -2.0, 1.0])
+    )
+    # without: den = (1 - beta q)(1 - ad q), num = kp (1 - beta q) + kdp (1 - q)
+    den_p = np.column_stack([np.ones(n), -beta - ad, beta * ad, np.zeros(n)])
+    num_p = np.column_stack([kp + kdp, -kp * beta - kdp, np.zeros(n)])
+    den = np.where(integral[:, None], den_i, den_p)
+    num = np.where(integral[:, None], num_i, num_p)
+    char[:, 0] = den[:, 0]
+    char[:, 1:] = den[:, 1:] + bd[:, None] * num
+    rho = np.zeros(n)
+    nonzero = char != 0.0
+    last = 3 - np.argmax(nonzero[:, ::-1], axis=1)
+    for size in np.unique(last + 1):
+        rows = np.flatnonzero((last + 1) == size)
+        if size < 2:
+            continue
+        deg = int(size) - 1
+        comp = np.zeros((rows.size, deg, deg))
+        comp[:, 0, :] = -char[rows, 1:size] / char[rows, :1]
+        if deg > 1:
+            comp[:, np.arange(1, deg), np.arange(deg - 1)] = 1.0
+        rho[rows] = np.max(np.abs(np.linalg.eigvals(comp)), axis=1)
+    return rho
+
+
+def _envelope_margins(lv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Upper gain margin and phase margin per row of ``L`` samples (last column: Nyquist).
+
+    Phase crossovers by linear interpolation of ``Im L`` (left of -1 on the real
+    axis counts), the Nyquist point included; gain crossovers by linear
+    interpolation of ``|L|`` and of the phase.  ``inf`` where there is none.
+    """
+    n = lv.shape[0]
     gm = np.full(n, np.inf)
     pm = np.full(n, np.inf)
-    for i in range(n):
-        li = lv[i]
-        cand = []
-        for j in _crossings(li.imag):
-            f = li.imag[j] / (li.imag[j] - li.imag[j + 1])
-            lc = li[j] + f * (li[j + 1] - li[j])
-            if lc.real < 0:
-                cand.append(abs(lc.real))
-        if li[-1].real < 0:
-            cand.append(abs(li[-1]))
-        upper = [1.0 / m for m in cand if 0 < m < 1]
-        if upper:
-            gm[i] = min(upper)
-        mag = np.abs(li)
-        for j in _crossings(mag - 1.0):
-            f = (mag[j] - 1.0) / (mag[j] - mag[j + 1])
-            ph0 = np.angle(li[j])
-            dph = np.angle(li[j + 1] / li[j])
-            phase = math.degrees(float(np.angle(np.exp(1j * (ph0 + f * dph)))))
-            pm[i] = min(pm[i], 180.0 - abs(phase))
-    return GainEnvelope(t, kp, ki, kd, v_op, rho, ms, mt, gm, pm, alpha)
+    im = lv.imag
+    sign = np.sign(im)
+    rows, cols = np.nonzero(sign[:, :-1] * sign[:, 1:] < 0)
+    if rows.size:
+        f = im[rows, cols] / (im[rows, cols] - im[rows, cols + 1])
+        lc = lv[rows, cols] + f * (lv[rows, cols + 1] - lv[rows, cols])
+        m = np.abs(lc.real)
+        ok = (lc.real < 0) & (m > 0) & (m < 1)
+        np.minimum.at(gm, rows[ok], 1.0 / m[ok])
+    end = lv[:, -1]
+    m_end = np.abs(end)
+    ok = (end.real < 0) & (m_end > 0) & (m_end < 1)
+    gm[ok] = np.minimum(gm[ok], 1.0 / m_end[ok])
+    mag = np.abs(lv)
+    sign = np.sign(mag - 1.0)
+    rows, cols = np.nonzero(sign[:, :-1] * sign[:, 1:] < 0)
+    if rows.size:
+        f = (mag[rows, cols] - 1.0) / (mag[rows, cols] - mag[rows, cols + 1])
+        ph0 = np.angle(lv[rows, cols])
+        dph = np.angle(lv[rows, cols + 1] / lv[rows, cols])
+        phase = np.degrees(np.angle(np.exp(1j * (ph0 + f * dph))))
+        np.minimum.at(pm, rows, 180.0 - np.abs(phase))
+    return gm, pm
 
 
 # ===================================================================================== nlsys

@@ -84,6 +84,7 @@ __all__ = [
     "plant_points",
     "robust_margins",
     "spectral_radius",
+    "worst_ms_over_gains",
 ]
 
 _NOMINAL = ReferencePlantParams()
@@ -637,6 +638,161 @@ def robust_margins(
     )
 
 
+def _gain_rows_response(
+    gains: np.ndarray, points: Sequence[PlantPoint], theta: np.ndarray
+) -> np.ndarray:
+    """:func:`_loop_response_rows` for many gain triples at once: shape ``(G, P, k)``.
+
+    ``gains`` has shape ``(G, 3)`` and ``theta`` shape ``(G, P, k)``; every element is
+    the same arithmetic, in the same order, as :func:`_loop_response_rows`, so the
+    values are identical.
+    """
+    kp, ki, kd = (gains[:, i][:, None, None] for i in range(3))
+    coeff = np.array([p.coefficients() for p in points], dtype=float)
+    ad, g1, g2, n = (coeff[:, i : i + 1][None] for i in range(4))
+    h = np.array([[p.h] for p in points])[None]
+    tf = np.array([[p.derivative_time_constant] for p in points])[None]
+    beta = tf / (tf + h)
+    q = np.exp(-1j * theta)
+    one_q = -np.expm1(-1j * theta)
+    c = kp + ki * h / one_q + kd / (tf + h) * one_q / ((1.0 - beta) + beta * one_q)
+    return c * q ** (1 + n) * (g1 + g2 * q) / ((1.0 - ad) + ad * one_q)
+
+
+def _worst_ms_block(
+    gains: np.ndarray, points: Sequence[PlantPoint], theta: np.ndarray
+) -> np.ndarray:
+    """Refined Ms per (gain triple, point), shape ``(G, P)``: as :func:`robust_margins`."""
+    q = np.exp(-1j * theta)
+    one_q = -np.expm1(-1j * theta)
+    lv = np.empty((gains.shape[0], len(points), theta.size), dtype=complex)
+    groups: dict[tuple[float, float], list[int]] = {}
+    for i, p in enumerate(points):
+        groups.setdefault((p.h, p.derivative_time_constant), []).append(i)
+    for (h, tf), idx in groups.items():
+        c = np.stack([_controller(g, h, tf, one_q) for g in gains])[:, None, :]
+        coeff = [points[i].coefficients() for i in idx]
+        for n in sorted({cf[3] for cf in coeff}):
+            sel = [i for i, cf in zip(idx, coeff, strict=True) if cf[3] == n]
+            cs = [cf for cf in coeff if cf[3] == n]
+            ad = np.array([cf[0] for cf in cs])[:, None]
+            g1 = np.array([cf[1] for cf in cs])[:, None]
+            g2 = np.array([cf[2] for cf in cs])[:, None]
+            lv[:, sel] = c * q ** (1 + n) * (g1 + g2 * q) / ((1.0 - ad) + ad * one_q)
+    mag = np.abs(1.0 / (1.0 + lv))
+    ms = np.max(mag, axis=2)
+    peak = np.argmax(mag, axis=2)
+    # the refinement of _refine_peaks, with a leading axis of gains
+    nt, k = theta.size, 17
+    lo = theta[np.maximum(peak - 1, 0)]
+    hi = theta[np.minimum(peak + 1, nt - 1)]
+    best_t = theta[peak]
+    best = np.abs(1.0 / (1.0 + _gain_rows_response(gains, points, best_t[..., None])))[..., 0]
+    frac = np.linspace(0.0, 1.0, k)
+    for _ in range(3):
+        th = lo[..., None] + (hi - lo)[..., None] * frac
+        m = np.abs(1.0 / (1.0 + _gain_rows_response(gains, points, th)))
+        j = np.argmax(m, axis=2)
+        top = np.take_along_axis(m, j[..., None], axis=2)[..., 0]
+        at = np.take_along_axis(th, j[..., None], axis=2)[..., 0]
+        better = top > best
+        best = np.where(better, top, best)
+        best_t = np.where(better, at, best_t)
+        step = (hi - lo) / (k - 1)
+        lo = np.maximum(best_t - step, theta[0])
+        hi = np.minimum(best_t + step, math.pi)
+    return np.maximum(ms, best)
+
+
+def worst_ms_over_gains(
+    gains: np.ndarray | Sequence[Sequence[float]],
+    box: UncertaintyBox | Sequence[PlantPoint],
+    n_theta: int = 1200,
+    chunk: int = 1_000_000,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``robust_margins(g, box, n_theta).ms_max`` for many gain triples, vectorised.
+
+    Parameters
+    ----------
+    gains : array_like, shape (G, 3)
+        ``(K_p, K_i, K_d)`` per row.
+    box : UncertaintyBox or sequence of PlantPoint
+    n_theta : int
+        Frequency-grid size, as :func:`robust_margins`.
+    chunk : int
+        Largest number of complex samples per vectorised block (memory only).
+
+    Returns
+    -------
+    ms_max, at : numpy.ndarray, shape (G,)
+        The worst Ms of each row (inf when a point is unstable) and the index of
+        the plant point that attains it (the first, as :func:`robust_margins`).
+        The values equal :func:`robust_margins`'s to the last bit: the same
+        arithmetic on the same grid, batched over the gains.
+    """
+    pts = plant_points(box) if isinstance(box, UncertaintyBox) else list(box)
+    g = np.asarray(gains, dtype=float).reshape(-1, 3)
+    if not pts or not g.size:
+        raise ValueError("worst_ms_over_gains: no plant points or no gains")
+    theta = theta_grid(n_theta)
+    per = max(1, chunk // (len(pts) * theta.size))
+    ms = np.empty((g.shape[0], len(pts)))
+    for i in range(0, g.shape[0], per):
+        ms[i : i + per] = _worst_ms_block(g[i : i + per], pts, theta)
+    rho = _spectral_radii(g, pts)
+    ms = np.where(rho < 1.0, ms, np.inf)
+    at = np.argmax(ms, axis=1)
+    return ms[np.arange(g.shape[0]), at], at
+
+
+def _spectral_radii(gains: np.ndarray, points: Sequence[PlantPoint]) -> np.ndarray:
+    """:func:`spectral_radius` of every row of ``gains``, shape ``(G, P)``, batched.
+
+    The characteristic polynomials of :func:`_characteristics`, built for all
+    gain rows at once (rows with ``K_i > 0`` keep the integrator's factor).
+    """
+    out = np.empty((gains.shape[0], len(points)))
+    groups: dict[tuple[float, float, int], list[int]] = {}
+    coeff = [p.coefficients() for p in points]
+    for i, p in enumerate(points):
+        groups.setdefault((p.h, p.derivative_time_constant, coeff[i][3]), []).append(i)
+    kp, ki, kd = (gains[:, j][:, None] for j in range(3))
+    for integral in (True, False):
+        rows = np.flatnonzero((gains[:, 1] > 0) == integral)
+        if not rows.size:
+            continue
+        kp_r, ki_r, kd_r = kp[rows], ki[rows], kd[rows]
+        for (h, tf, n), idx in groups.items():
+            beta = tf / (tf + h)
+            kdp = kd_r / (tf + h)
+            one_q = np.array([1.0, -1.0])
+            fb = np.array([1.0, -beta])
+            if integral:
+                dc = np.convolve(one_q, fb)
+                nc = kp_r * dc + ki_r * h * np.r_[fb, 0.0] + kdp * np.convolve(one_q, one_q)
+            else:
+                dc = fb
+                nc = kp_r * fb + kdp * one_q
+            ad = np.array([coeff[i][0] for i in idx])[None, :, None]
+            g1 = np.array([coeff[i][1] for i in idx])[None, :, None]
+            g2 = np.array([coeff[i][2] for i in idx])[None, :, None]
+            size = max(dc.size + 1, nc.shape[1] + 2 + n)
+            c = np.zeros((rows.size, len(idx), size))
+            c[:, :, : dc.size] += dc
+            c[:, :, 1 : dc.size + 1] -= ad * dc
+            c[:, :, 1 + n : 1 + n + nc.shape[1]] += g1 * nc[:, None, :]
+            c[:, :, 2 + n : 2 + n + nc.shape[1]] += g2 * nc[:, None, :]
+            flat = c.reshape(-1, size)
+            deg = size - 1
+            comp = np.zeros((flat.shape[0], deg, deg))
+            comp[:, 0, :] = -flat[:, 1:] / flat[:, :1]
+            if deg > 1:
+                comp[:, np.arange(1, deg), np.arange(deg - 1)] = 1.0
+            radius = np.max(np.abs(np.linalg.eigvals(comp)), axis=1)
+            out[np.ix_(rows, idx)] = radius.reshape(rows.size, len(idx))
+    return out
+
+
 # ========================================================================= stability limits
 
 
@@ -1154,12 +1310,11 @@ def gain_set_worst_ms(
         The worst Ms (inf if any loop is unstable), the gains and the box point.
     """
     pts = plant_points(box)
-    worst, at, where = -1.0, (0.0, 0.0, 0.0), {}
-    for g in _gain_grid(gain_set, n):
-        rm = robust_margins(tuple(g), pts, n_theta=n_theta)
-        if rm.ms_max > worst:
-            worst, at, where = rm.ms_max, rm.gains, rm.ms_at
-    return worst, at, where
+    grid = _gain_grid(gain_set, n)
+    ms, idx = worst_ms_over_gains(grid, pts, n_theta=n_theta)
+    i = int(np.argmax(ms))  # the first of equal values, as a scan in grid order
+    at = (float(grid[i, 0]), float(grid[i, 1]), float(grid[i, 2]))
+    return float(ms[i]), at, pts[int(idx[i])].as_dict()
 
 
 def _refined_sample(

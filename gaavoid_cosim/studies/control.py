@@ -49,8 +49,10 @@ from gaavoid_cosim.studies.control_robust import (
     analyse_robustness,
 )
 from gaavoid_cosim.studies.control_tracking import (
+    cosimulate,
     metrics_dict,
     replay_metrics,
+    scenario_of,
     start_tasks,
     tracking_metrics,
 )
@@ -445,7 +447,6 @@ def _stack_run(
     replaces Table 4 for a fixed run)."""
     from gaavoid_cosim.controllers.stack import PaperController
     from gaavoid_cosim.experiments.config import RunConfig
-    from gaavoid_cosim.experiments.runner import resolve_scenario, run
 
     adaptive = scale is not None and scale > 0
     rc = RunConfig(
@@ -457,14 +458,13 @@ def _stack_run(
         plant=config.plant,
         duration=config.duration,
     )
-    scenario = resolve_scenario(rc.scenario)
-    stack = rc.stack_config(scenario.run.frame_rate)
+    stack = rc.stack_config(scenario_of(rc.scenario).run.frame_rate)
     if adaptive and scale != 1.0:
         eta = tuple(scale * x for x in stack.speed.learning_rates)
         stack = replace(stack, speed=replace(stack.speed, learning_rates=eta))
     if gains is not None and not adaptive:
         stack = replace(stack, speed=linear.with_gains(stack.speed, *gains))
-    result = run(rc, controller=PaperController(stack))
+    result = cosimulate(rc, PaperController(stack))
     if result.error:
         raise RuntimeError(f"co-simulation seed {seed}, M {period}: {result.error}")
     return result, stack

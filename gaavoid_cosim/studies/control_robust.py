@@ -46,6 +46,7 @@ from gaavoid_cosim.controllers.adaptation import (
 )
 from gaavoid_cosim.controllers.speed import SpeedConfig
 from gaavoid_cosim.studies.control_tracking import (
+    cosimulate,
     metrics_dict,
     replay_metrics,
     start_tasks,
@@ -284,9 +285,7 @@ def _design_row(rate: float, rc: RobustReportConfig, lmi: bool) -> dict[str, Any
 
 def _projected_run(cfg_run: Any) -> tuple[Any, Any]:
     """One co-simulation with the projected law: ``(result, stack config)``."""
-    from gaavoid_cosim.experiments.runner import run
-
-    res = run(cfg_run)
+    res = cosimulate(cfg_run)
     if res.error:
         raise RuntimeError(f"co-simulation seed {cfg_run.seed} (projected): {res.error}")
     return res, cfg_run.stack_config(res.scenario.run.frame_rate)
@@ -469,24 +468,42 @@ def _rate_curves(gains: Sequence[float], cfg: RobustReportConfig) -> dict[str, l
     return {"rates": rates, "ms_by_rate": ms_rate, "latencies": lats, "ms_by_latency": ms_lat}
 
 
+def _gain_key(kp: float, ki: float, kd: float) -> tuple[float, float, float]:
+    return (round(float(kp), 9), round(float(ki), 9), round(float(kd), 9))
+
+
 def _box_worst_series(
     t: np.ndarray,
     kp: np.ndarray,
     ki: np.ndarray,
     kd: np.ndarray,
-    pts,
     stride: int,
     cache: dict[tuple[float, float, float], float],
 ) -> tuple[np.ndarray, np.ndarray]:
+    """Worst Ms over the box every ``stride`` frames, from ``cache`` (see :func:`_box_cache`)."""
     idx = np.arange(0, t.size, stride)
-    out = np.empty(idx.size)
-    for j, i in enumerate(idx):
-        key = (round(float(kp[i]), 9), round(float(ki[i]), 9), round(float(kd[i]), 9))
-        val = cache.get(key)
-        if val is None:
-            val = cache[key] = robust.robust_margins(key, pts, n_theta=300).ms_max
-        out[j] = val
+    out = np.array([cache[_gain_key(kp[i], ki[i], kd[i])] for i in idx], dtype=float)
     return t[idx], out
+
+
+def _box_cache(
+    logs: Sequence[Any], pts: Sequence[robust.PlantPoint], stride: int
+) -> dict[tuple[float, float, float], float]:
+    """Worst Ms over ``pts`` of every gain triple the logs hold every ``stride`` frames.
+
+    Each distinct triple (rounded to 1e-9) is evaluated once, all in one batch
+    (:func:`robust.worst_ms_over_gains`, 300 frequencies, each peak refined).
+    """
+    keys: dict[tuple[float, float, float], None] = {}
+    for log in logs:
+        kp, ki, kd = (np.asarray(log[k]) for k in ("kp", "ki", "kd"))
+        for i in range(0, kp.size, stride):
+            keys.setdefault(_gain_key(kp[i], ki[i], kd[i]))
+    gains = np.array(list(keys), dtype=float).reshape(-1, 3)
+    if not gains.size:
+        return {}
+    ms, _ = robust.worst_ms_over_gains(gains, pts, n_theta=300)
+    return {k: float(v) for k, v in zip(keys, ms, strict=True)}
 
 
 def _switching_check(gain_set: GainSet, box: robust.UncertaintyBox, seed: int = 0) -> dict:
@@ -568,12 +585,11 @@ def _three_way_seed(
         n_freq=n_freq,
     )
     pm.update({"env_" + k: v for k, v in env.worst().items()})
-    cache: dict[tuple[float, float, float], float] = {}
+    laws = (("fixed", p.fixed.log), ("mit", p.adaptive.log), ("projected", res.log))
+    cache = _box_cache([log for _, log in laws], box_pts, stride)
     box = {}
-    for law, log in (("fixed", p.fixed.log), ("mit", p.adaptive.log), ("projected", res.log)):
-        box[law] = _box_worst_series(
-            log["t"], log["kp"], log["ki"], log["kd"], box_pts, stride, cache
-        )
+    for law, log in laws:
+        box[law] = _box_worst_series(log["t"], log["kp"], log["ki"], log["kd"], stride, cache)
     return pm, nl_err, env, box
 
 

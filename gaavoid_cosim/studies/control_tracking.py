@@ -18,7 +18,41 @@ if TYPE_CHECKING:
     from gaavoid_cosim.controllers.speed import SpeedConfig
     from gaavoid_cosim.experiments.metrics import RunMetrics
 
-__all__ = ["metrics_dict", "replay_metrics", "start_tasks", "tracking_metrics"]
+__all__ = [
+    "cosimulate",
+    "metrics_dict",
+    "replay_metrics",
+    "scenario_of",
+    "start_tasks",
+    "tracking_metrics",
+]
+
+#: Scenarios already loaded in this process, by name or path (a Scenario is frozen).
+_SCENARIOS: dict[str, Any] = {}
+
+
+def cosimulate(rc: Any, controller: Any = None) -> Any:
+    """:func:`gaavoid_cosim.experiments.runner.run` of ``rc``, its scenario loaded once per process.
+
+    The study runs a hundred and more co-simulations of one scenario; loading and
+    validating its TOML file for each run (twice: for the stack's frame rate and
+    in the run) cost about a tenth of a run's time. The run is the same: the
+    scenario object is the one ``rc.scenario`` names.
+    """
+    from gaavoid_cosim.experiments.runner import run
+
+    return run(rc.resolve(scenario_of(rc.scenario)), controller=controller)
+
+
+def scenario_of(name: Any) -> Any:
+    """The scenario ``name`` names (a packaged name or a TOML path), loaded once per process."""
+    from gaavoid_cosim.experiments.runner import resolve_scenario
+
+    key = str(name)
+    scenario = _SCENARIOS.get(key)
+    if scenario is None:
+        scenario = _SCENARIOS[key] = resolve_scenario(name)
+    return scenario
 
 
 def tracking_metrics(log: Any, speed: SpeedConfig) -> dict[str, float]:

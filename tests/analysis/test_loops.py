@@ -423,3 +423,37 @@ def test_nlsys_paper_law_steps_kp_by_a_constant() -> None:
     np.testing.assert_allclose(dkp[late], 100.0 * bd, rtol=1e-6)
     assert np.all(dkp[moving] > 0)
     assert run.kp[-1] > 60.0  # and nothing stops it
+
+
+def test_envelope_batched_poles_and_crossings_equal_a_frame_by_frame_scan() -> None:
+    rng = np.random.default_rng(3)
+    n = 40
+    kp, ki, kd = rng.uniform(2, 40, n), rng.uniform(0, 4, n), rng.uniform(0, 16, n)
+    ki[::5] = 0.0  # no integral action: the integrator's factor cancels
+    v = rng.uniform(0.3, 3.6, n)
+    cfg = SpeedConfig()
+    env = linear.frozen_gain_envelope(np.arange(n, dtype=float), kp, ki, kd, v, cfg, n_freq=700)
+    h = cfg.sample_time
+    w = np.r_[np.logspace(-3, math.log10(math.pi / h), 699, endpoint=False), math.pi / h]
+    for i in range(n):
+        loop = linear.speed_loop(
+            linear.with_gains(cfg, kp[i], ki[i], kd[i]), linear.linearise_casadi(env.v_op[i])
+        )
+        assert env.spectral_radius[i] == pytest.approx(loop.spectral_radius, rel=1e-12)
+        li = loop.loop_response(w)
+        # phase crossovers left of -1 (and the Nyquist point), gain crossovers: one by one
+        gm, pm = math.inf, math.inf
+        for j in np.flatnonzero(np.sign(li.imag[:-1]) * np.sign(li.imag[1:]) < 0):
+            lc = li[j] + li.imag[j] / (li.imag[j] - li.imag[j + 1]) * (li[j + 1] - li[j])
+            if -1 < lc.real < 0:
+                gm = min(gm, 1 / abs(lc.real))
+        if li[-1].real < 0 and 0 < abs(li[-1]) < 1:
+            gm = min(gm, 1 / abs(li[-1]))
+        mag = np.abs(li)
+        for j in np.flatnonzero(np.sign(mag[:-1] - 1) * np.sign(mag[1:] - 1) < 0):
+            f = (mag[j] - 1) / (mag[j] - mag[j + 1])
+            phase = np.angle(li[j]) + f * np.angle(li[j + 1] / li[j])
+            pm = min(pm, 180 - abs(math.degrees(float(np.angle(np.exp(1j * phase))))))
+        assert env.gain_margin[i] == pytest.approx(gm, rel=1e-9)
+        assert env.phase_margin[i] == pytest.approx(pm, abs=1e-7)
+        assert env.ms[i] == pytest.approx(np.max(np.abs(1 / (1 + li))), rel=1e-9)

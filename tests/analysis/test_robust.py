@@ -191,3 +191,34 @@ def test_certify_and_design_reproduce_the_packaged_box() -> None:
     assert scale >= 1.0 and designed.kp[1] >= CERTIFIED_30HZ.kp[1]
     slow = robust.design_gain_set(15.0, 0.1, robust.FULL_BOX)
     assert slow is not None and slow[1] < 1.0  # fewer frames per second: smaller gains
+
+
+def test_worst_ms_over_gains_is_robust_margins_batched() -> None:
+    # rows: Table 4, an unstable corner, no integral action, a Theta corner; two frame
+    # rates, two T_f and whole-frame latencies beyond one in the box
+    gains = np.array([[20.0, 0.8, 8.0], [40.0, 4.0, 16.0], [10.0, 0.0, 4.0], [32.0, 2.0, 1.0]])
+    box = robust.UncertaintyBox(
+        latency=(0.0, 2.0), frame_rate=(20.0, 30.0), derivative_time_constant=(0.05, 0.1), points=2
+    )
+    pts = robust.plant_points(box)
+    ms, at = robust.worst_ms_over_gains(gains, pts, n_theta=300)
+    one = [robust.robust_margins(tuple(g), pts, n_theta=300) for g in gains]
+    assert math.isinf(one[1].ms_max) and math.isinf(ms[1])
+    for i, rm in enumerate(one):
+        if math.isfinite(rm.ms_max):
+            assert ms[i] == pytest.approx(rm.ms_max, rel=1e-12, abs=0.0)
+        assert pts[int(at[i])].as_dict() == rm.ms_at
+    rho = robust._spectral_radii(gains, pts)
+    for i, g in enumerate(gains):
+        np.testing.assert_array_equal(rho[i], robust.spectral_radius(tuple(g), pts))
+    # the gain-set scan picks the first of equal worst values, as a loop in grid order
+    worst, g_at, p_at = robust.gain_set_worst_ms(CERTIFIED_30HZ, robust.PLANT_BOX, 2)
+    scan = [
+        robust.robust_margins(tuple(g), robust.PLANT_BOX, n_theta=400)
+        for g in robust._gain_grid(CERTIFIED_30HZ, 2)
+    ]
+    best = max(range(len(scan)), key=lambda i: (scan[i].ms_max, -i))
+    assert worst == pytest.approx(scan[best].ms_max, rel=1e-12)
+    assert g_at == scan[best].gains and p_at == scan[best].ms_at
+    with pytest.raises(ValueError, match="no plant points or no gains"):
+        robust.worst_ms_over_gains(np.zeros((0, 3)), pts)
