@@ -164,6 +164,12 @@ def add_report_control_command(
         "do not depend on it (default: the number of cores, os.cpu_count())",
     )
     p.add_argument(
+        "--design-lmi",
+        action="store_true",
+        help="also solve the Lyapunov LMI of the gain sets designed for the other frame rates "
+        "(about 6 s of CPU more; default: their Ms only)",
+    )
+    p.add_argument(
         "--no-progress", action="store_true", help="no progress bars (the stage lines stay)"
     )
     p.set_defaults(func=cmd_report_control)
@@ -178,6 +184,7 @@ def cmd_report_control(args: argparse.Namespace) -> int:
         command_line,
         write_control_report,
     )
+    from gaavoid_cosim.studies.control_robust import RobustReportConfig
 
     seeds = first_seed_range(args.first_seed, args.seeds)
     sweep_seeds = first_seed_range(args.first_seed, args.sweep_seeds, "--sweep-seeds")
@@ -191,6 +198,7 @@ def cmd_report_control(args: argparse.Namespace) -> int:
         sweep_periods=tuple(args.periods),
         sweep_seeds=tuple(sweep_seeds),
         jobs=args.jobs,
+        robust=RobustReportConfig(design_lmi=args.design_lmi),
     )
     from gaavoid_cosim.experiments.executor import Executor
 

@@ -1233,4 +1233,6 @@ def command_line(config: ControlReportConfig, out: str | Path) -> str:
         parts.append(f"--plant {config.plant}")
     if config.scenario != "paper":
         parts.append(f"--scenario {config.scenario}")
+    if config.robust.design_lmi:
+        parts.append("--design-lmi")
     return " ".join(parts)

@@ -210,8 +210,15 @@ def claims_rows(an: Any) -> list[list[str]]:
             [
                 "Gain sets for other frame rates",
                 "frame rates " + ", ".join(f"{d['frame_rate']:g}" for d in r.designed) + " Hz; "
-                "3^3 gain grid x plant grid (Ms), LMI at grid points as above",
-                "measurement (Ms); certified numerical bound (LMI, grid points)",
+                "3^3 gain grid x plant grid (Ms)"
+                + (
+                    ", LMI at grid points as above"
+                    if r.config.design_lmi
+                    else "; their LMI not computed (--design-lmi)"
+                ),
+                "measurement (Ms); certified numerical bound (LMI, grid points)"
+                if r.config.design_lmi
+                else "measurement (Ms)",
                 "10",
             ]
         )

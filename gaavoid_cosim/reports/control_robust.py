@@ -729,12 +729,25 @@ def _law_section(doc: ReportDocument, an: RobustAnalysis, speed: SpeedConfig, n:
     )
     doc.items(items)
     if an.designed:
+        skipped = (
+            "skipped (no cvxpy)"
+            if cert.get("lyapunov") is None
+            else "not computed (--design-lmi)"
+            if not an.config.design_lmi
+            else "skipped"
+        )
         doc.p(
             "Boxes for other frame rates (design_gain_set: the 30 Hz box with every bound "
             "multiplied by the largest factor whose worst Ms over a 3^3 gain grid and the plant "
-            "grid at that rate stays <= 2 (measured); T_f 0.1 s; the LMI solved again at that "
-            "rate, at the same grid points of (a, latency)). So each of these frame rates has "
-            "a gain set of its own, checked the same way as the 30 Hz one:"
+            "grid at that rate stays <= 2 (measured); T_f 0.1 s; with --design-lmi the LMI "
+            "solved again at that rate, at the same grid points of (a, latency)). So each of "
+            "these frame rates has a gain set of its own, checked the same way as the 30 Hz one"
+            + (
+                ":"
+                if an.config.design_lmi
+                else " in Ms; the LMI column is not computed by default (about 1.5 s of CPU per "
+                "frame rate): `gaavoid report control --design-lmi` fills it in:"
+            )
         )
         doc.table(
             ["frame rate (Hz)", "factor", "Kp", "Ki", "Kd", "worst Ms (grid)", "Lyapunov (rho)"],
@@ -750,7 +763,7 @@ def _law_section(doc: ReportDocument, an: RobustAnalysis, speed: SpeedConfig, n:
                     if (d.get("lyapunov") or {}).get("feasible")
                     else "not feasible"
                     if d.get("lyapunov")
-                    else "skipped (no cvxpy)"
+                    else skipped
                     if d.get("kp")
                     else "-",
                 ]

@@ -87,6 +87,11 @@ class RobustReportConfig:
         Frequency grid of the box evaluations.
     design_rates : tuple of float
         Frame rates (Hz) for which a gain set is designed besides 30 Hz.
+    design_lmi : bool
+        Solve the common Lyapunov LMI for each of those gain sets too (with
+        cvxpy). Off by default: it is about 1.5 s of CPU per frame rate
+        (15 compiled LMIs each), a tenth of the report's time; the table then
+        says the column was skipped and how to get it (``--design-lmi``).
     lyapunov_steps : int
         Bisection steps of the Lyapunov decay factor (0: certify ``rho = 0.9999``).
     certify_samples : int
@@ -105,6 +110,7 @@ class RobustReportConfig:
     box: robust.UncertaintyBox = field(default_factory=lambda: robust.FULL_BOX)
     n_theta: int = 1200
     design_rates: tuple[float, ...] = (15.0, 20.0, 45.0, 60.0)
+    design_lmi: bool = False
     lyapunov_steps: int = 8
     certify_samples: int = 200
     envelope_stride: int = 5
@@ -145,6 +151,10 @@ class RobustReportConfig:
         if any(not (math.isfinite(r) and r > 0) for r in rates):
             raise ValueError(f"RobustReportConfig.design_rates must be > 0 Hz, got {rates!r}")
         object.__setattr__(self, "design_rates", rates)
+        if not isinstance(self.design_lmi, bool):
+            raise ValueError(
+                f"RobustReportConfig.design_lmi must be True or False, got {self.design_lmi!r}"
+            )
         if not isinstance(self.box, robust.UncertaintyBox):
             raise ValueError(f"RobustReportConfig.box must be an UncertaintyBox, got {self.box!r}")
 
@@ -671,7 +681,9 @@ def analyse_robustness(
         if lmi
         else None
     )
-    designs = start_tasks(ex, _design_row, [(r, rc, lmi) for r in rc.design_rates])
+    designs = start_tasks(
+        ex, _design_row, [(r, rc, lmi and rc.design_lmi) for r in rc.design_rates]
+    )
 
     # ---- 1. saturation
     say("saturation: validity of the linear metrics, circle criterion, large steps")

@@ -257,7 +257,22 @@ def test_config_rejects_bad_values(field: str, value) -> None:
 
 def test_command_line_reproduces_the_config() -> None:
     line = cr.command_line(cr.ControlReportConfig(seeds=(0, 1), duration=4.0), "out")
-    assert "--seeds 2" in line and "--duration 4" in line
+    assert "--seeds 2" in line and "--duration 4" in line and "--design-lmi" not in line
+    lmi = cr.ControlReportConfig(robust=RobustReportConfig(design_lmi=True))
+    assert cr.command_line(lmi, "out").endswith("--design-lmi")
+    with pytest.raises(ValueError, match="design_lmi must be True or False"):
+        RobustReportConfig(design_lmi=1)  # type: ignore[arg-type]
+
+
+@pytest.mark.slow
+def test_the_other_rates_lmi_is_left_out_by_default_and_said_so(report) -> None:
+    analysis, paths, _ = report
+    assert not analysis.config.robust.design_lmi
+    assert all(d["lyapunov"] is None for d in analysis.robust.designed)
+    md = paths["markdown"].read_text()
+    assert "not computed (--design-lmi)" in md
+    assert "`gaavoid report control --design-lmi` fills it in" in md
+    assert "their LMI not computed (--design-lmi)" in md  # the claims row
 
 
 @pytest.mark.slow
