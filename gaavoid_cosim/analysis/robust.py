@@ -789,7 +789,7 @@ def _spectral_radii(gains: np.ndarray, points: Sequence[PlantPoint]) -> np.ndarr
             if deg > 1:
                 comp[:, np.arange(1, deg), np.arange(deg - 1)] = 1.0
             radius = np.max(np.abs(np.linalg.eigvals(comp)), axis=1)
-            out[np.ix_(rows, idx)] = radius.reshape(rows.size, len(idx))
+            out[np.ix_(rows, np.asarray(idx, dtype=np.intp))] = radius.reshape(rows.size, len(idx))
     return out
 
 
