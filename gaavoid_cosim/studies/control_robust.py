@@ -46,6 +46,7 @@ from gaavoid_cosim.controllers.adaptation import (
 )
 from gaavoid_cosim.controllers.speed import SpeedConfig
 from gaavoid_cosim.studies.control_tracking import (
+    cosimulate,
     metrics_dict,
     replay_metrics,
     start_tasks,
@@ -86,6 +87,11 @@ class RobustReportConfig:
         Frequency grid of the box evaluations.
     design_rates : tuple of float
         Frame rates (Hz) for which a gain set is designed besides 30 Hz.
+    design_lmi : bool
+        Solve the common Lyapunov LMI for each of those gain sets too (with
+        cvxpy). Off by default: it is about 1.5 s of CPU per frame rate
+        (15 compiled LMIs each), a tenth of the report's time; the table then
+        says the column was skipped and how to get it (``--design-lmi``).
     lyapunov_steps : int
         Bisection steps of the Lyapunov decay factor (0: certify ``rho = 0.9999``).
     certify_samples : int
@@ -104,6 +110,7 @@ class RobustReportConfig:
     box: robust.UncertaintyBox = field(default_factory=lambda: robust.FULL_BOX)
     n_theta: int = 1200
     design_rates: tuple[float, ...] = (15.0, 20.0, 45.0, 60.0)
+    design_lmi: bool = False
     lyapunov_steps: int = 8
     certify_samples: int = 200
     envelope_stride: int = 5
@@ -144,6 +151,10 @@ class RobustReportConfig:
         if any(not (math.isfinite(r) and r > 0) for r in rates):
             raise ValueError(f"RobustReportConfig.design_rates must be > 0 Hz, got {rates!r}")
         object.__setattr__(self, "design_rates", rates)
+        if not isinstance(self.design_lmi, bool):
+            raise ValueError(
+                f"RobustReportConfig.design_lmi must be True or False, got {self.design_lmi!r}"
+            )
         if not isinstance(self.box, robust.UncertaintyBox):
             raise ValueError(f"RobustReportConfig.box must be an UncertaintyBox, got {self.box!r}")
 
@@ -284,9 +295,7 @@ def _design_row(rate: float, rc: RobustReportConfig, lmi: bool) -> dict[str, Any
 
 def _projected_run(cfg_run: Any) -> tuple[Any, Any]:
     """One co-simulation with the projected law: ``(result, stack config)``."""
-    from gaavoid_cosim.experiments.runner import run
-
-    res = run(cfg_run)
+    res = cosimulate(cfg_run)
     if res.error:
         raise RuntimeError(f"co-simulation seed {cfg_run.seed} (projected): {res.error}")
     return res, cfg_run.stack_config(res.scenario.run.frame_rate)
@@ -469,24 +478,42 @@ def _rate_curves(gains: Sequence[float], cfg: RobustReportConfig) -> dict[str, l
     return {"rates": rates, "ms_by_rate": ms_rate, "latencies": lats, "ms_by_latency": ms_lat}
 
 
+def _gain_key(kp: float, ki: float, kd: float) -> tuple[float, float, float]:
+    return (round(float(kp), 9), round(float(ki), 9), round(float(kd), 9))
+
+
 def _box_worst_series(
     t: np.ndarray,
     kp: np.ndarray,
     ki: np.ndarray,
     kd: np.ndarray,
-    pts,
     stride: int,
     cache: dict[tuple[float, float, float], float],
 ) -> tuple[np.ndarray, np.ndarray]:
+    """Worst Ms over the box every ``stride`` frames, from ``cache`` (see :func:`_box_cache`)."""
     idx = np.arange(0, t.size, stride)
-    out = np.empty(idx.size)
-    for j, i in enumerate(idx):
-        key = (round(float(kp[i]), 9), round(float(ki[i]), 9), round(float(kd[i]), 9))
-        val = cache.get(key)
-        if val is None:
-            val = cache[key] = robust.robust_margins(key, pts, n_theta=300).ms_max
-        out[j] = val
+    out = np.array([cache[_gain_key(kp[i], ki[i], kd[i])] for i in idx], dtype=float)
     return t[idx], out
+
+
+def _box_cache(
+    logs: Sequence[Any], pts: Sequence[robust.PlantPoint], stride: int
+) -> dict[tuple[float, float, float], float]:
+    """Worst Ms over ``pts`` of every gain triple the logs hold every ``stride`` frames.
+
+    Each distinct triple (rounded to 1e-9) is evaluated once, all in one batch
+    (:func:`robust.worst_ms_over_gains`, 300 frequencies, each peak refined).
+    """
+    keys: dict[tuple[float, float, float], None] = {}
+    for log in logs:
+        kp, ki, kd = (np.asarray(log[k]) for k in ("kp", "ki", "kd"))
+        for i in range(0, kp.size, stride):
+            keys.setdefault(_gain_key(kp[i], ki[i], kd[i]))
+    gains = np.array(list(keys), dtype=float).reshape(-1, 3)
+    if not gains.size:
+        return {}
+    ms, _ = robust.worst_ms_over_gains(gains, pts, n_theta=300)
+    return {k: float(v) for k, v in zip(keys, ms, strict=True)}
 
 
 def _switching_check(gain_set: GainSet, box: robust.UncertaintyBox, seed: int = 0) -> dict:
@@ -568,12 +595,11 @@ def _three_way_seed(
         n_freq=n_freq,
     )
     pm.update({"env_" + k: v for k, v in env.worst().items()})
-    cache: dict[tuple[float, float, float], float] = {}
+    laws = (("fixed", p.fixed.log), ("mit", p.adaptive.log), ("projected", res.log))
+    cache = _box_cache([log for _, log in laws], box_pts, stride)
     box = {}
-    for law, log in (("fixed", p.fixed.log), ("mit", p.adaptive.log), ("projected", res.log)):
-        box[law] = _box_worst_series(
-            log["t"], log["kp"], log["ki"], log["kd"], box_pts, stride, cache
-        )
+    for law, log in laws:
+        box[law] = _box_worst_series(log["t"], log["kp"], log["ki"], log["kd"], stride, cache)
     return pm, nl_err, env, box
 
 
@@ -655,7 +681,9 @@ def analyse_robustness(
         if lmi
         else None
     )
-    designs = start_tasks(ex, _design_row, [(r, rc, lmi) for r in rc.design_rates])
+    designs = start_tasks(
+        ex, _design_row, [(r, rc, lmi and rc.design_lmi) for r in rc.design_rates]
+    )
 
     # ---- 1. saturation
     say("saturation: validity of the linear metrics, circle criterion, large steps")
