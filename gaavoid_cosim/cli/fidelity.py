@@ -144,7 +144,8 @@ def add_report_fidelity_command(
         default=None,
         metavar="FILE",
         help="a preregistration file (analysis/preregistration/*.toml): its calibration, "
-        "confirmation and report instead of the study's search (docs/fidelity.md)",
+        "confirmation and report instead of the study's search (docs/fidelity.md; "
+        "default: none, the study's own search)",
     )
     p.add_argument(
         "--stage",
