@@ -518,13 +518,13 @@ def log_slope(alpha: np.ndarray, log_t: np.ndarray, groups: Sequence[str]) -> fl
     return float(np.linalg.lstsq(design, log_t, rcond=None)[0][0])
 
 
-def _alpha_growth(rows: Sequence[Mapping[str, Any]]) -> tuple[float, float]:
-    arrived = [r for r in rows if r.get("success") and math.isfinite(_num(r, "travel_time"))]
-    if len(arrived) < 3:
-        return math.nan, math.nan
-    alpha = np.array([TABLE2[r["set"]][0] for r in arrived])
+def _growth_with_se(
+    arrived: Sequence[Mapping[str, Any]], alpha: np.ndarray, groups: Sequence[str]
+) -> tuple[float, float]:
+    """Travel-time growth per 0.1 alpha, ``exp(0.1 b) - 1`` of the log travel time's slope
+    ``b`` on alpha (one intercept per group), and its standard error from a bootstrap that
+    resamples seeds (NaN with fewer than two seeds)."""
     log_t = np.log([_num(r, "travel_time") for r in arrived])
-    groups = [f"{r['period']}/{TABLE2[r['set']][2]}/{r['pid']}" for r in arrived]
     slope = log_slope(alpha, log_t, groups)
     if not math.isfinite(slope):
         return math.nan, math.nan
@@ -541,6 +541,15 @@ def _alpha_growth(rows: Sequence[Mapping[str, Any]]) -> tuple[float, float]:
         if math.isfinite(b):
             boots.append(math.exp(0.1 * b) - 1.0)
     return est, float(np.std(boots, ddof=1)) if len(boots) > 1 else math.nan
+
+
+def _alpha_growth(rows: Sequence[Mapping[str, Any]]) -> tuple[float, float]:
+    arrived = [r for r in rows if r.get("success") and math.isfinite(_num(r, "travel_time"))]
+    if len(arrived) < 3:
+        return math.nan, math.nan
+    alpha = np.array([TABLE2[r["set"]][0] for r in arrived])
+    groups = [f"{r['period']}/{TABLE2[r['set']][2]}/{r['pid']}" for r in arrived]
+    return _growth_with_se(arrived, alpha, groups)
 
 
 def _mean(values: Iterable[float]) -> float:
@@ -1230,24 +1239,8 @@ def _growth_over_alpha(rows: Sequence[Mapping[str, Any]]) -> tuple[float, float]
     if len({r["alpha"] for r in arrived}) < 2:
         return math.nan, math.nan
     alpha = np.array([r["alpha"] for r in arrived])
-    log_t = np.log([_num(r, "travel_time") for r in arrived])
     groups = [f"{r['period']}/{r['gamma']}" for r in arrived]
-    slope = log_slope(alpha, log_t, groups)
-    if not math.isfinite(slope):
-        return math.nan, math.nan
-    est = math.exp(0.1 * slope) - 1.0
-    seeds = sorted({r["seed"] for r in arrived})
-    if len(seeds) < 2:
-        return est, math.nan
-    by_seed = {s: [i for i, r in enumerate(arrived) if r["seed"] == s] for s in seeds}
-    rng = np.random.default_rng(_BOOTSTRAP_SEED)
-    boots = []
-    for _ in range(BOOTSTRAP):
-        idx = np.concatenate([by_seed[s] for s in rng.choice(seeds, size=len(seeds))])
-        b = log_slope(alpha[idx], log_t[idx], [groups[i] for i in idx])
-        if math.isfinite(b):
-            boots.append(math.exp(0.1 * b) - 1.0)
-    return est, float(np.std(boots, ddof=1)) if len(boots) > 1 else math.nan
+    return _growth_with_se(arrived, alpha, groups)
 
 
 #: The preregistered loss's terms (a preregistration weighs a subset).
