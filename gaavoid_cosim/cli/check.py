@@ -79,7 +79,8 @@ def add_check_fmu_command(subparsers: argparse._SubParsersAction) -> argparse.Ar
             "probe_timeout",
         ),
         default=PROBE_TIMEOUT,
-        help="seconds the probe may take",
+        help="seconds the probe may take, counted from the FMU's loading (its process's "
+        "start and imports are not counted)",
     )
     p.add_argument(
         "--in-process", action="store_true", help="probe in this process (no crash isolation)"

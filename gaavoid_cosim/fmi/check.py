@@ -46,6 +46,7 @@ import math
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -65,8 +66,13 @@ __all__ = [
 #: Frames of the straight-ahead part of the probe (1 s at 30 Hz).
 PROBE_FRAMES = 30
 
-#: Seconds the child process may take for the probe.
+#: Seconds the child process may take for the probe, counted from its first stage (the
+#: FMU's loading): the interpreter's start and imports are not the FMU's time.
 PROBE_TIMEOUT = 60.0
+
+#: Seconds the child process may take to reach its first stage (start and imports; a
+#: fault guard only, never the FMU's limit).
+PROBE_START_GUARD = 300.0
 
 #: Drive torque per wheel during the probe at first, N.m; doubled while the robot
 #: ends the straight part slower than :data:`PROBE_SPEED` (a heavy plant), up to
@@ -713,33 +719,38 @@ def _probe_isolated(
         "frames": frames,
     }
     cmd = [sys.executable, "-m", "gaavoid_cosim.fmi.check", json.dumps(job)]
-    try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)
-    except subprocess.TimeoutExpired as exc:
-        out = exc.stdout.decode() if isinstance(exc.stdout, bytes) else (exc.stdout or "")
-        last = _last_stage(out)
-        return {
-            "problems": [
+    child = _ProbeChild(cmd)
+    hung = child.wait(timeout)
+    stdout, stderr = child.output()
+    if hung is not None:
+        last = _last_stage(stdout)
+        if hung == "start":
+            problem = (
+                f"{path}: the probe's process did not reach the FMU within "
+                f"{PROBE_START_GUARD:g} s of starting (a fault guard: the machine or the "
+                "Python installation, not the FMU); run check-fmu again"
+            )
+        else:
+            problem = (
                 f"{path}: the FMU did not finish the probe within {timeout:g} s "
                 f"(stage: {last}); it hangs: the FMU needs fixing, or raise --timeout if it is "
                 "only slow"
-            ],
-            "warnings": [],
-            "facts": {},
-        }
-    for line in proc.stdout.splitlines():
+            )
+        return {"problems": [problem], "warnings": [], "facts": {}}
+    for line in stdout.splitlines():
         if line.startswith(_RESULT_TAG):
             return json.loads(line[len(_RESULT_TAG) :])
-    last = _last_stage(proc.stdout)
-    if proc.returncode < 0:
+    last = _last_stage(stdout)
+    returncode = child.returncode
+    if returncode < 0:
         try:
-            name = signal.Signals(-proc.returncode).name
+            name = signal.Signals(-returncode).name
         except ValueError:
-            name = f"signal {-proc.returncode}"
+            name = f"signal {-returncode}"
         what = f"crashed the process ({name})"
     else:
-        what = f"ended the process with exit code {proc.returncode}"
-    tail = [ln for ln in proc.stderr.strip().splitlines() if ln.strip()][-1:]
+        what = f"ended the process with exit code {returncode}"
+    tail = [ln for ln in stderr.strip().splitlines() if ln.strip()][-1:]
     detail = f"; last message: {tail[0].strip()}" if tail else ""
     return {
         "problems": [
@@ -749,6 +760,68 @@ def _probe_isolated(
         "warnings": [],
         "facts": {},
     }
+
+
+class _ProbeChild:
+    """The probe's child process, its output read as it comes.
+
+    The probe's time limit starts at the child's first stage line (the FMU's loading),
+    so a slow interpreter start on a busy machine is not counted as the FMU's hang.
+    """
+
+    def __init__(self, cmd: Sequence[str]) -> None:
+        self._proc = subprocess.Popen(
+            list(cmd), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
+        self._out: list[str] = []
+        self._err: list[str] = []
+        self._first_stage = threading.Event()
+        self._readers = [
+            threading.Thread(target=self._read_out, daemon=True),
+            threading.Thread(target=self._read_err, daemon=True),
+        ]
+        for reader in self._readers:
+            reader.start()
+
+    def _read_out(self) -> None:
+        assert self._proc.stdout is not None
+        for line in self._proc.stdout:
+            self._out.append(line)
+            if line.startswith(_STAGE_TAG):
+                self._first_stage.set()
+        self._first_stage.set()  # the child ended before any stage: nothing more to wait for
+
+    def _read_err(self) -> None:
+        assert self._proc.stderr is not None
+        for line in self._proc.stderr:
+            self._err.append(line)
+
+    def wait(self, timeout: float) -> str | None:
+        """Wait for the child; ``"start"`` or ``"probe"`` when it was killed for hanging."""
+        if not self._first_stage.wait(PROBE_START_GUARD):
+            self._kill()
+            return "start"
+        try:
+            self._proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self._kill()
+            return "probe"
+        return None
+
+    def _kill(self) -> None:
+        self._proc.kill()
+        self._proc.wait()
+
+    def output(self) -> tuple[str, str]:
+        """The child's whole stdout and stderr (after :meth:`wait`)."""
+        for reader in self._readers:
+            reader.join(timeout=5.0)
+        return "".join(self._out), "".join(self._err)
+
+    @property
+    def returncode(self) -> int:
+        code = self._proc.returncode
+        return 0 if code is None else code
 
 
 def _last_stage(stdout: str) -> str:

@@ -265,3 +265,34 @@ def test_draft_map_of_a_bicycle_measures_the_layout(plants, tmp_path) -> None:
 def test_draft_and_map_are_exclusive(tmp_path) -> None:
     with pytest.raises(ValueError, match="give a mapping or draft_map, not both"):
         check_fmu(tmp_path / "x.fmu", tmp_path / "m.toml", draft_map=tmp_path / "d.toml")
+
+
+def _slow_python(tmp_path: Path, delay: str, starts: bool = True) -> Path:
+    """An interpreter that waits ``delay`` s before it starts (a busy machine), or never does."""
+    import sys
+
+    script = tmp_path / "slow-python"
+    then = f'exec "{sys.executable}" "$@"' if starts else ""
+    wait = f"sleep {delay}" if starts else f"exec sleep {delay}"
+    script.write_text(f"#!/bin/sh\n{wait}\n{then}\n")
+    script.chmod(0o755)
+    return script
+
+
+def test_the_probe_time_limit_starts_when_the_fmu_loads(plants, tmp_path, monkeypatch) -> None:
+    # 3 s of interpreter start against a 2 s limit: the FMU's own probe takes well under 2 s
+    monkeypatch.setattr("sys.executable", str(_slow_python(tmp_path, "3")))
+    report = check_fmu(plants["bicycle"].path, isolate=True, timeout=2.0)
+    assert report.ok, report.problems
+
+
+def test_a_probe_process_that_never_starts_is_not_called_a_hanging_fmu(
+    plants, tmp_path, monkeypatch
+) -> None:
+    from gaavoid_cosim.fmi import check
+
+    monkeypatch.setattr("sys.executable", str(_slow_python(tmp_path, "30", starts=False)))
+    monkeypatch.setattr(check, "PROBE_START_GUARD", 1.0)
+    (problem,) = check_fmu(plants["bicycle"].path, isolate=True, timeout=60.0).problems
+    assert "did not reach the FMU within 1 s of starting" in problem
+    assert "not the FMU" in problem
