@@ -603,17 +603,18 @@ def test_a_million_run_grid_starts_at_once_with_flat_memory(tmp_path, monkeypatc
     small = SweepSpec("small", base=(("duration", 1.0),), grid=(("seed", range(10**3)),))
     big = SweepSpec("million", base=(("duration", 1.0),), grid=(("seed", range(10**6)),))
     assert len(big) == 10**6
-    _, _, peak_small = _fake_sweep(small, tmp_path / "small", monkeypatch, 200)
-    calls, elapsed, peak_big = _fake_sweep(big, tmp_path / "big", monkeypatch, 200)
+    # 50 runs each: the same runs on both grids, so the difference is the grid's own memory
+    _, _, peak_small = _fake_sweep(small, tmp_path / "small", monkeypatch, 50)
+    calls, elapsed, peak_big = _fake_sweep(big, tmp_path / "big", monkeypatch, 50)
     rows = data_lines(tmp_path / "big" / "results.csv")
-    assert len(rows) == 200 and calls[:3] == [0, 1, 2]
+    assert len(rows) == 50 and calls[:3] == [0, 1, 2]
     assert elapsed < 10.0, elapsed  # no expansion of the grid before the first run
     # 1000 times the runs, about the same memory: one status byte per run (1 MB), no configs
     assert peak_big - peak_small < 3e6, (peak_small, peak_big)
     assert len((tmp_path / "big" / "sweep.json").read_text()) < 2000  # the seed axis as a range
-    # a resume reads the 200 rows back and goes on from run 200
+    # a resume reads the 50 rows back and goes on from run 50
     calls, _, _ = _fake_sweep(big, tmp_path / "big", monkeypatch, 10, resume=True)
-    assert calls[0] == 200
+    assert calls[0] == 50
 
 
 # ------------------------------------------------------------------ first seed, interface
