@@ -26,7 +26,20 @@ from gaavoid_cosim.experiments.outfolder import OutputFolder, OutputFolderError,
 _CLI = [sys.executable, "-m", "gaavoid_cosim.cli"]
 
 
-def test_a_hangup_is_a_stop_request_with_exit_code_129() -> None:
+def _hangup_not_ignored() -> None:
+    """SIGHUP at its default, as in a terminal: a suite started under ``nohup`` inherits it
+    ignored, and the command then rightly keeps ignoring it."""
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
+
+
+@pytest.fixture
+def default_hangup():
+    earlier = signal.signal(signal.SIGHUP, signal.SIG_DFL)
+    yield
+    signal.signal(signal.SIGHUP, earlier)
+
+
+def test_a_hangup_is_a_stop_request_with_exit_code_129(default_hangup) -> None:
     with interrupt.handling():
         with interrupt.deferred():
             os.kill(os.getpid(), signal.SIGHUP)  # recorded only, as SIGTERM
@@ -78,7 +91,11 @@ def test_sighup_during_run_keeps_log_and_metrics_marked_interrupted(
     out = tmp_path / "r"
     args = ["run", "--plant", str(reference_fmu), "--no-progress", "--duration", "60"]
     proc = subprocess.Popen(
-        [*_CLI, *args, "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        [*_CLI, *args, "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=_hangup_not_ignored,
     )
     try:
         log = out / "log_fixed_pid.csv"
