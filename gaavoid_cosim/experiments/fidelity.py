@@ -398,6 +398,26 @@ class RunCache:
                 fh.flush()
 
 
+def _run_into_cache(
+    executor: Executor,
+    cache: RunCache,
+    todo: Sequence[RunConfig],
+    worker: Callable[[RunConfig], dict[str, Any]],
+    progress: str | None,
+) -> None:
+    """Run ``worker`` on every config of ``todo`` and keep each row in ``cache`` (a failed
+    task's row says so)."""
+    if not todo:
+        return
+    bar = progress_bar(len(todo), progress or "", unit="run", enabled=progress is not None)
+    with bar:
+        for i, value in executor.imap_unordered(worker, [(c,) for c in todo]):
+            if isinstance(value, TaskFailed):
+                value = {"status": "failed", "error": f"{value.error}"}
+            cache.put(todo[i], value)
+            bar.update(1)
+
+
 def run_design(
     reading: Reading,
     design: Design,
@@ -410,14 +430,7 @@ def run_design(
     """The rows of every run of ``design`` under ``reading`` (cached runs are not rerun)."""
     configs = design.configs(reading, plant)
     todo = [c for c in configs if cache.get(c) is None]
-    if todo:
-        bar = progress_bar(len(todo), progress or "", unit="run", enabled=progress is not None)
-        with bar:
-            for i, value in executor.imap_unordered(measure_run, [(c,) for c in todo]):
-                if isinstance(value, TaskFailed):
-                    value = {"status": "failed", "error": f"{value.error}"}
-                cache.put(todo[i], value)
-                bar.update(1)
+    _run_into_cache(executor, cache, todo, measure_run, progress)
     rows = []
     for c in configs:
         row = cache.get(c)
@@ -1053,14 +1066,7 @@ def run_configs(
         if cache.get(c) is None and key not in seen:
             todo.append(c)
             seen.add(key)
-    if todo:
-        bar = progress_bar(len(todo), progress or "", unit="run", enabled=progress is not None)
-        with bar:
-            for i, value in executor.imap_unordered(worker, [(c,) for c in todo]):
-                if isinstance(value, TaskFailed):
-                    value = {"status": "failed", "error": f"{value.error}"}
-                cache.put(todo[i], value)
-                bar.update(1)
+    _run_into_cache(executor, cache, todo, worker, progress)
     rows = []
     for c in configs:
         row = dict(cache.get(c) or {"status": "failed", "error": "not run"})
